@@ -1,0 +1,135 @@
+"""The FastAPI application: routers, error mapping, metrics middleware, health endpoints."""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, PlainTextResponse
+from sqlalchemy import text
+from sqlalchemy.exc import DBAPIError, OperationalError
+
+from service.db import make_engine, session_factory
+from service.errors import HaulwiseError
+from service.observability import LATENCY, REJECTS, REQUESTS, InflightLimiter, TokenBuckets, metrics_payload
+from service.settings import Settings, get_settings
+
+log = logging.getLogger("haulwise.api")
+
+API_DESCRIPTION = """Haulwise: fleet telematics analytics for heavy goods vehicles.
+
+* **Loggers** POST packets to `/v1/ingest/packets` with `X-Device-Key: hwd_…`.
+* **Fleet managers / analysts / admins** use `Authorization: Bearer hwt_…` tokens; every read is scoped
+  to the token's fleet, and another fleet's objects answer 404.
+* Errors are JSON `{"error": code, "message": …, "details": [{field/signal, index, reason}]}`.
+"""
+
+
+class MetricsMiddleware:
+    """Counts requests and latency per route template (pure ASGI: no per-request task overhead)."""
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+
+    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        t0 = time.perf_counter()
+        status = {"code": 500}
+
+        async def _send(msg: dict[str, Any]) -> None:
+            if msg["type"] == "http.response.start":
+                status["code"] = msg["status"]
+            await send(msg)
+
+        try:
+            await self.app(scope, receive, _send)
+        finally:
+            route = scope.get("route")
+            label = getattr(route, "path", "unmatched")
+            LATENCY.labels(label).observe(time.perf_counter() - t0)
+            REQUESTS.labels(label, scope.get("method", ""), str(status["code"])).inc()
+
+
+def _error_response(exc: HaulwiseError) -> JSONResponse:
+    if exc.status >= 400 and exc.status != 500:
+        REJECTS.labels(exc.code).inc()
+    return JSONResponse(exc.to_dict(), status_code=exc.status, headers=exc.headers)
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    app = FastAPI(title="Haulwise", version="0.1.0", description=API_DESCRIPTION)
+    engine = make_engine(settings.database_url, pool_size=settings.db_pool_size,
+                         sqlite_synchronous=settings.sqlite_synchronous)
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.sessions = session_factory(engine)
+    app.state.rate_limiter = TokenBuckets(settings.rate_limit_packets_per_s, settings.rate_limit_burst)
+    app.state.inflight = InflightLimiter(settings.max_inflight_requests)
+
+    @app.exception_handler(HaulwiseError)
+    async def _haulwise_error(_req: Request, exc: HaulwiseError) -> JSONResponse:
+        return _error_response(exc)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation_error(_req: Request, exc: RequestValidationError) -> JSONResponse:
+        details = [{"parameter": ".".join(str(x) for x in e.get("loc", ()) if x not in ("query", "path", "body"))
+                    or "body", "location": (e.get("loc") or ["?"])[0], "reason": e.get("msg", "invalid")}
+                   for e in exc.errors()]
+        first = details[0] if details else {"parameter": "?", "reason": "invalid"}
+        REJECTS.labels("validation").inc()
+        return JSONResponse({"error": "unprocessable", "message": f"{first['location']} parameter "
+                             f"'{first['parameter']}': {first['reason']}", "details": details}, status_code=422)
+
+    @app.exception_handler(OperationalError)
+    async def _db_down(_req: Request, exc: OperationalError) -> JSONResponse:
+        log.warning("database unavailable: %s", exc.__class__.__name__)
+        return JSONResponse({"error": "database_unavailable", "message": "the database is unavailable; retry"},
+                            status_code=503, headers={"Retry-After": "2"})
+
+    @app.exception_handler(DBAPIError)
+    async def _db_error(_req: Request, exc: DBAPIError) -> JSONResponse:
+        if exc.connection_invalidated:
+            return JSONResponse({"error": "database_unavailable", "message": "database connection lost; retry"},
+                                status_code=503, headers={"Retry-After": "2"})
+        log.exception("database error")
+        return JSONResponse({"error": "internal_error", "message": "internal database error"}, status_code=500)
+
+    @app.get("/healthz", tags=["ops"], summary="Liveness: the process answers")
+    def healthz() -> dict[str, str]:
+        return {"status": "ok"}
+
+    @app.get("/readyz", tags=["ops"], summary="Readiness: database reachable and migrations current")
+    def readyz() -> JSONResponse:
+        from service.migrate import current_revision, head_revision
+
+        try:
+            with engine.connect() as conn:
+                conn.execute(text("SELECT 1"))
+            current, head = current_revision(engine), head_revision()
+        except Exception as exc:  # noqa: BLE001 - any failure means not ready
+            return JSONResponse({"status": "unavailable", "database": f"unreachable: {exc.__class__.__name__}"},
+                                status_code=503)
+        if current != head:
+            return JSONResponse({"status": "unavailable", "migrations": {"current": current, "head": head}},
+                                status_code=503)
+        return JSONResponse({"status": "ok", "migrations": {"current": current, "head": head}})
+
+    @app.get("/metrics", tags=["ops"], summary="Prometheus metrics", response_class=PlainTextResponse)
+    def metrics() -> PlainTextResponse:
+        return PlainTextResponse(metrics_payload().decode(), media_type="text/plain; version=0.0.4")
+
+    from service.admin.endpoints import router as admin_router
+    from service.ingest.endpoints import router as ingest_router
+    from service.trips.endpoints import router as trips_router
+
+    for r in (ingest_router, trips_router, admin_router):
+        app.include_router(r)
+    app.add_middleware(MetricsMiddleware)
+    return app
+

@@ -1,0 +1,120 @@
+"""FastAPI dependencies: the database session per request and the authenticated principal."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, Request
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from service import auth
+from service.errors import Forbidden, NotFound, Unauthorized
+from service.models import ApiToken, Device, Role, Truck
+from service.settings import Settings
+
+
+def get_settings_dep(request: Request) -> Settings:
+    return request.app.state.settings  # type: ignore[no-any-return]
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    """One session per request; endpoints that write commit explicitly at the request boundary."""
+    with request.app.state.sessions() as session:
+        try:
+            yield session
+        finally:
+            session.rollback()
+
+
+SessionDep = Annotated[Session, Depends(get_session)]
+
+
+@dataclass(frozen=True)
+class User:
+    """An authenticated user token: its role and fleet (``None`` = every fleet, admins only)."""
+
+    token_id: int
+    role: Role
+    fleet_id: int | None
+
+    def can_see_fleet(self, fleet_id: int) -> bool:
+        return self.fleet_id is None or self.fleet_id == fleet_id
+
+
+@dataclass(frozen=True)
+class DevicePrincipal:
+    device_id: int
+    truck_id: int
+    fleet_id: int
+
+
+def _bearer(request: Request) -> str | None:
+    h = request.headers.get("authorization", "")
+    if h.lower().startswith("bearer "):
+        return h[7:].strip()
+    return None
+
+
+def current_user(request: Request, session: SessionDep) -> User:
+    cred = _bearer(request)
+    if not cred:
+        raise Unauthorized("missing credentials: send 'Authorization: Bearer <token>'",
+                           headers={"WWW-Authenticate": "Bearer"})
+    parts = auth.split(cred, auth.TOKEN_KIND)
+    if parts is None:
+        raise Unauthorized("malformed or wrong kind of token", headers={"WWW-Authenticate": "Bearer"})
+    tok = session.scalar(select(ApiToken).where(ApiToken.token_prefix == parts[0]))
+    if tok is None or tok.revoked_at is not None or not auth.verify(parts[1], tok.token_hash):
+        raise Unauthorized("invalid or revoked token", headers={"WWW-Authenticate": "Bearer"})
+    return User(tok.id, Role(tok.role), tok.fleet_id)
+
+
+UserDep = Annotated[User, Depends(current_user)]
+
+
+def require(*roles: Role):  # type: ignore[no-untyped-def]
+    """Dependency factory: the user must have one of ``roles``."""
+
+    def _dep(user: UserDep) -> User:
+        if user.role not in roles:
+            raise Forbidden(f"this action needs role {' or '.join(r.value for r in roles)}; "
+                            f"your token has role {user.role.value}")
+        return user
+
+    return Depends(_dep)
+
+
+ANY_USER = (Role.MANAGER, Role.ANALYST, Role.ADMIN)
+Reader = Annotated[User, require(*ANY_USER)]
+Analyst = Annotated[User, require(Role.ANALYST, Role.ADMIN)]
+Admin = Annotated[User, require(Role.ADMIN)]
+
+
+def current_device(request: Request, session: SessionDep) -> DevicePrincipal:
+    cred = request.headers.get("x-device-key") or _bearer(request)
+    if not cred:
+        raise Unauthorized("missing device key: send 'X-Device-Key: <key>'")
+    parts = auth.split(cred, auth.DEVICE_KIND)
+    if parts is None:
+        raise Unauthorized("malformed device key")
+    dev = session.scalar(select(Device).where(Device.key_prefix == parts[0]))
+    if dev is None or dev.revoked_at is not None or not auth.verify(parts[1], dev.key_hash):
+        raise Unauthorized("invalid or revoked device key")
+    fleet_id = session.scalar(select(Truck.fleet_id).where(Truck.id == dev.truck_id))
+    assert fleet_id is not None
+    return DevicePrincipal(dev.id, dev.truck_id, fleet_id)
+
+
+DeviceDep = Annotated[DevicePrincipal, Depends(current_device)]
+
+
+def check_fleet(user: User, fleet_id: int | None, what: str) -> None:
+    """404 (not 403) for another fleet's resource, so existence does not leak."""
+    if fleet_id is None or not user.can_see_fleet(fleet_id):
+        raise NotFound(f"{what} not found")

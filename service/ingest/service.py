@@ -1,0 +1,143 @@
+"""Ingest domain logic: store one validated packet exactly once, inside one transaction.
+
+The caller commits after :func:`store_packet` returns; the HTTP reply is sent only after that commit,
+so a 2xx always means the samples are durable. A retried packet (same device and ``seq``, same
+content hash) is a duplicate and stores nothing; the same ``seq`` with different content is a
+conflict (409).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+from sqlalchemy import insert, select
+from sqlalchemy.orm import Session
+
+from service import jobs
+from service.errors import Conflict
+from service.ingest.wire import ParsedPacket
+from service.models import Device, Packet, SampleChunk, TripStatus
+from service.trips.lifecycle import Segment, assign_segments, lock_truck, split_timeline
+
+PIPELINE_JOB = "pipeline"
+
+
+class Outcome(StrEnum):
+    ACCEPTED = "accepted"
+    DUPLICATE = "duplicate"
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    outcome: Outcome
+    packet_id: int
+    seq: int
+    n_samples: int
+    trip_ids: list[int] = field(default_factory=list)
+    can: dict[str, int] | None = None
+
+
+def pipeline_dedupe_key(trip_id: int) -> str:
+    return f"pipeline:trip:{trip_id}"
+
+
+def enqueue_pipeline(session: Session, trip_id: int, fleet_id: int) -> None:
+    """Queue the trip's pipeline run (once, however many packets ask for it)."""
+    jobs.enqueue(session, PIPELINE_JOB, {"trip_id": trip_id}, fleet_id=fleet_id,
+                 dedupe_key=pipeline_dedupe_key(trip_id), priority=50)
+
+
+def _segment_index(t: np.ndarray, segments: list[Segment]) -> np.ndarray:
+    """Index of the segment each timestamp belongs to (segments are cut at ignition-on times)."""
+    starts = np.array([s.t_start_s for s in segments[1:]], dtype=np.float64)
+    return np.searchsorted(starts, t, side="right")
+
+
+def store_packet(session: Session, device: Device, pkt: ParsedPacket, *, idle_gap_s: float, tz: str,
+                 extra_signals: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> IngestResult:
+    """Store ``pkt`` from ``device`` (raises :class:`Conflict` for a reused seq with other content).
+
+    ``extra_signals`` are canonical signals decoded from the packet's CAN frames; they are stored
+    like the packet's own signals.
+    """
+    truck = lock_truck(session, device.truck_id)
+    digest = pkt.content_hash()
+    existing = session.scalar(select(Packet).where(Packet.device_id == device.id, Packet.seq == pkt.seq))
+    if existing is not None:
+        if existing.content_hash == digest:
+            return IngestResult(Outcome.DUPLICATE, existing.id, pkt.seq, existing.n_samples)
+        raise Conflict(f"seq {pkt.seq} of this device was already accepted with different content",
+                       details=[{"field": "seq", "reason": "sequence number reused with different content"}])
+
+    signals = dict(pkt.signals)
+    for name, (t, v) in (extra_signals or {}).items():
+        if name in signals:  # decoded frames and decoded signals of one name: keep both, time-ordered
+            t0, v0 = signals[name]
+            tt, vv = np.concatenate([t0, t]), np.concatenate([v0, v])
+            order = np.argsort(tt, kind="stable")
+            signals[name] = (tt[order], vv[order])
+        elif len(t):
+            signals[name] = (t, v)
+    all_t = [t for t, _ in signals.values()]
+    if pkt.can_frames is not None and len(pkt.can_frames["t"]):
+        all_t.append(np.asarray(pkt.can_frames["t"]))
+    times = np.concatenate(all_t) if all_t else np.empty(0)
+    segments = split_timeline(times, pkt.ignition)
+    if not segments:  # only events outside any sample: treat the events as the timeline
+        segments = split_timeline(np.array([t for t, _ in pkt.ignition]), pkt.ignition)
+    was_closed = {}
+    pairs, closed_ids = assign_segments(session, truck, segments, idle_gap_s=idle_gap_s, tz=tz)
+    for _seg, trip in pairs:
+        was_closed.setdefault(trip.id, trip.status == TripStatus.CLOSED and trip.id not in closed_ids)
+
+    t_first, t_last = pkt.time_range
+    n_frames = 0 if pkt.can_frames is None else len(pkt.can_frames["t"])
+    n_samples = sum(int(t.shape[0]) for t, _ in signals.values())
+    packet = Packet(device_id=device.id, seq=pkt.seq, content_hash=digest, t_first=t_first, t_last=t_last,
+                    n_samples=n_samples, n_frames=n_frames)
+    session.add(packet)
+    session.flush()
+
+    rows = []
+    per_trip: dict[int, int] = {}
+    for name, (t, v) in signals.items():
+        seg_idx = _segment_index(t, segments)
+        for k in np.unique(seg_idx):
+            sel = seg_idx == k
+            trip = pairs[int(k)][1]
+            ts, vs = t[sel], v[sel]
+            rows.append({"packet_id": packet.id, "trip_id": trip.id, "signal": name, "t_first": float(ts[0]),
+                         "t_last": float(ts[-1]), "n": int(ts.shape[0]), "t_data": ts.astype("<f8").tobytes(),
+                         "v_data": vs.astype("<f8").tobytes()})
+            per_trip[trip.id] = per_trip.get(trip.id, 0) + int(ts.shape[0])
+    if pkt.ignition:
+        ign_t = np.array([t for t, _ in pkt.ignition], dtype=np.float64)
+        ign_v = np.array([1.0 if on else 0.0 for _, on in pkt.ignition])
+        seg_idx = _segment_index(ign_t, segments)
+        for k in np.unique(seg_idx):
+            sel = seg_idx == k
+            trip = pairs[int(k)][1]
+            rows.append({"packet_id": packet.id, "trip_id": trip.id, "signal": "ignition",
+                         "t_first": float(ign_t[sel][0]), "t_last": float(ign_t[sel][-1]), "n": int(sel.sum()),
+                         "t_data": ign_t[sel].astype("<f8").tobytes(),
+                         "v_data": ign_v[sel].astype("<f8").tobytes()})
+    if rows:
+        session.execute(insert(SampleChunk), rows)
+    if pkt.can_frames is not None and n_frames:
+        from service.ingest.can import store_frames
+
+        store_frames(session, packet.id, pkt.can_frames, segments, pairs)
+
+    trips = {trip.id: trip for _seg, trip in pairs}
+    for trip_id, trip in trips.items():
+        trip.n_samples = (trip.n_samples or 0) + per_trip.get(trip_id, 0)
+        trip.n_packets = (trip.n_packets or 0) + 1
+        if was_closed.get(trip_id):
+            closed_ids.add(trip_id)  # late data for a finished trip: rerun its pipeline
+    session.flush()
+    for trip_id in sorted(closed_ids):
+        fleet_id = trips[trip_id].fleet_id if trip_id in trips else truck.fleet_id
+        enqueue_pipeline(session, trip_id, fleet_id)
+    return IngestResult(Outcome.ACCEPTED, packet.id, pkt.seq, n_samples, sorted(trips))

@@ -1,0 +1,245 @@
+"""Database models (SQLAlchemy 2), portable across SQLite and PostgreSQL.
+
+Times of samples and trips are epoch seconds as double precision (the logger's own clock domain);
+bookkeeping times (created, received) are timezone-aware timestamps.
+
+Raw samples are stored as per-packet columnar chunks: one ``sample_chunks`` row per (packet,
+signal) holding the signal's timestamps and values as little-endian float64 byte strings. That keeps
+every original timestamp and value bit-exact, makes ingest cost O(signals) rows per packet instead of
+O(samples), and still lets a query fetch one trip's signal over a time range through the
+``(trip_id, signal, t_first)`` index.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from enum import StrEnum
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    DateTime,
+    Double,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    UniqueConstraint,
+    func,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+#: BIGINT on PostgreSQL, INTEGER (rowid alias, autoincrement) on SQLite
+BigId = BigInteger().with_variant(Integer, "sqlite")
+
+
+class Base(DeclarativeBase):
+    type_annotation_map: ClassVar[dict[Any, Any]] = {dict[str, Any]: JSON, list[Any]: JSON}
+
+
+def _now() -> dt.datetime:
+    return dt.datetime.now(dt.UTC)
+
+
+class Role(StrEnum):
+    """What a user token may do (devices authenticate with their own keys)."""
+
+    MANAGER = "manager"  # fleet manager: reads its fleet's trips and reports
+    ANALYST = "analyst"  # manager's reads plus pipeline runs, fits and simulations
+    ADMIN = "admin"  # everything in its fleet (or every fleet when the token has no fleet)
+
+
+class TripStatus(StrEnum):
+    OPEN = "open"
+    CLOSED = "closed"
+
+
+class JobStatus(StrEnum):
+    QUEUED = "queued"
+    RUNNING = "running"
+    DONE = "done"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+
+class Fleet(Base):
+    __tablename__ = "fleets"
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class Truck(Base):
+    __tablename__ = "trucks"
+    __table_args__ = (UniqueConstraint("fleet_id", "registration", name="uq_trucks_fleet_registration"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
+    registration: Mapped[str] = mapped_column(String(64))
+    #: vehicle parameters (pipelines.truck.TruckSpec fields; SPEC §7 / Table 3-1 defaults)
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class Driver(Base):
+    __tablename__ = "drivers"
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    #: the driver card number seen on the FMS bus (DI message), when known
+    card_id: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class DriverAssignment(Base):
+    """Driver ``driver_id`` drives truck ``truck_id`` from ``valid_from_s`` until the next assignment."""
+
+    __tablename__ = "driver_assignments"
+    __table_args__ = (Index("ix_assignments_truck_from", "truck_id", "valid_from_s"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    truck_id: Mapped[int] = mapped_column(ForeignKey("trucks.id", ondelete="CASCADE"))
+    driver_id: Mapped[int] = mapped_column(ForeignKey("drivers.id", ondelete="CASCADE"))
+    valid_from_s: Mapped[float] = mapped_column(Double)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class Device(Base):
+    """An in-cab logger bound to one truck; authenticates with ``hwd_<prefix>_<secret>``."""
+
+    __tablename__ = "devices"
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    truck_id: Mapped[int] = mapped_column(ForeignKey("trucks.id", ondelete="CASCADE"), index=True)
+    key_prefix: Mapped[str] = mapped_column(String(32), unique=True)
+    key_hash: Mapped[str] = mapped_column(String(64))  # sha256 hex of the secret part
+    revoked_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class ApiToken(Base):
+    """A user token ``hwt_<prefix>_<secret>`` with a role, scoped to a fleet (or global for admins)."""
+
+    __tablename__ = "api_tokens"
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True,
+                                                 index=True)
+    role: Mapped[str] = mapped_column(String(16))
+    name: Mapped[str] = mapped_column(String(200), default="")
+    token_prefix: Mapped[str] = mapped_column(String(32), unique=True)
+    token_hash: Mapped[str] = mapped_column(String(64))
+    revoked_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class Trip(Base):
+    """One trip of a truck (thesis §2.1.2): opened by ignition-on or the first packet, closed by
+    ignition-off or an idle gap; ``code`` is ``YYYY.MM.DD-t``, counted per truck per day."""
+
+    __tablename__ = "trips"
+    __table_args__ = (
+        Index("ix_trips_truck_start", "truck_id", "start_s"),
+        Index("ix_trips_fleet_start", "fleet_id", "start_s"),
+    )
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"))
+    truck_id: Mapped[int] = mapped_column(ForeignKey("trucks.id", ondelete="CASCADE"))
+    driver_id: Mapped[int | None] = mapped_column(ForeignKey("drivers.id", ondelete="SET NULL"), nullable=True,
+                                                  index=True)
+    code: Mapped[str] = mapped_column(String(32))
+    day: Mapped[str] = mapped_column(String(10))  # YYYY-MM-DD in the trip time zone
+    start_s: Mapped[float] = mapped_column(Double)
+    end_s: Mapped[float | None] = mapped_column(Double, nullable=True)
+    first_sample_s: Mapped[float] = mapped_column(Double)
+    last_sample_s: Mapped[float] = mapped_column(Double)
+    ignition_on_s: Mapped[float | None] = mapped_column(Double, nullable=True)
+    ignition_off_s: Mapped[float | None] = mapped_column(Double, nullable=True)
+    status: Mapped[str] = mapped_column(String(16), default=TripStatus.OPEN)
+    weighbridge_mass_kg: Mapped[float | None] = mapped_column(Double, nullable=True)
+    n_samples: Mapped[int] = mapped_column(BigInteger, default=0)
+    n_packets: Mapped[int] = mapped_column(Integer, default=0)
+    archive_uri: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    closed_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class Packet(Base):
+    """One accepted logger packet, for idempotency (device, seq) and audit."""
+
+    __tablename__ = "packets"
+    __table_args__ = (UniqueConstraint("device_id", "seq", name="uq_packets_device_seq"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    device_id: Mapped[int] = mapped_column(ForeignKey("devices.id", ondelete="CASCADE"))
+    seq: Mapped[int] = mapped_column(BigInteger)
+    content_hash: Mapped[str] = mapped_column(String(64))
+    t_first: Mapped[float] = mapped_column(Double)
+    t_last: Mapped[float] = mapped_column(Double)
+    n_samples: Mapped[int] = mapped_column(Integer)
+    n_frames: Mapped[int] = mapped_column(Integer, default=0)
+    received_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class SampleChunk(Base):
+    """The samples of one signal from one packet within one trip, as float64 LE byte strings."""
+
+    __tablename__ = "sample_chunks"
+    __table_args__ = (Index("ix_chunks_trip_signal_t", "trip_id", "signal", "t_first"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    packet_id: Mapped[int] = mapped_column(ForeignKey("packets.id", ondelete="CASCADE"), index=True)
+    trip_id: Mapped[int] = mapped_column(ForeignKey("trips.id", ondelete="CASCADE"))
+    signal: Mapped[str] = mapped_column(String(32))
+    t_first: Mapped[float] = mapped_column(Double)
+    t_last: Mapped[float] = mapped_column(Double)
+    n: Mapped[int] = mapped_column(Integer)
+    t_data: Mapped[bytes] = mapped_column(LargeBinary)
+    v_data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class Job(Base):
+    """A unit of background work (pipeline run, map refit, driver fit, what-if simulation).
+
+    Claimed with a lease; a worker heartbeats to extend it, and a job whose lease expired (worker
+    died) is claimed again until ``max_attempts``.
+    """
+
+    __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_status_priority", "status", "priority", "id"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    kind: Mapped[str] = mapped_column(String(32))
+    fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True,
+                                                 index=True)
+    payload: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    dedupe_key: Mapped[str | None] = mapped_column(String(200), nullable=True, unique=True)
+    status: Mapped[str] = mapped_column(String(16), default=JobStatus.QUEUED)
+    priority: Mapped[int] = mapped_column(Integer, default=100)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    max_attempts: Mapped[int] = mapped_column(Integer, default=3)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    worker_id: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    lease_until_s: Mapped[float | None] = mapped_column(Double, nullable=True)
+    progress: Mapped[float] = mapped_column(Double, default=0.0)
+    result: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    started_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class TripResult(Base):
+    """Per-trip pipeline results (issue 4), replaced wholesale when a trip is rerun."""
+
+    __tablename__ = "trip_results"
+    trip_id: Mapped[int] = mapped_column(ForeignKey("trips.id", ondelete="CASCADE"), primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
+    pipeline_version: Mapped[str] = mapped_column(String(32))
+    summary: Mapped[dict[str, Any]] = mapped_column(JSON)
+    steps: Mapped[dict[str, Any]] = mapped_column(JSON)
+    state_a: Mapped[dict[str, Any]] = mapped_column(JSON)
+    state_b: Mapped[dict[str, Any]] = mapped_column(JSON)
+    n_segments: Mapped[int] = mapped_column(Integer)
+    junctions: Mapped[list[Any]] = mapped_column(JSON)
+    #: per-trip aggregates reports are computed from (histograms, counts) — see service/reports
+    aggregates: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    computed_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now,
+                                                     server_default=func.now())

@@ -1,0 +1,64 @@
+"""Service configuration: one validated ``Settings`` object from ``HAULWISE_*`` environment variables
+or a ``.env`` file. Safe defaults make ``haulwise serve`` work with no configuration (SQLite under
+``./var/``)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """All tunables of the API, the worker and the CLI."""
+
+    model_config = SettingsConfigDict(env_prefix="HAULWISE_", env_file=".env", extra="ignore")
+
+    database_url: str = Field(
+        default_factory=lambda: f"sqlite:///{Path('var/haulwise.db').resolve()}",
+        description="SQLAlchemy URL: sqlite:///path (embedded default, WAL) or postgresql+psycopg://…",
+    )
+    archive_dir: str = Field(default="var/archive", description="folder or fsspec URL for MCAP trip archives")
+    log_level: str = Field(default="INFO", description="logging level")
+    log_json: bool = Field(default=True, description="structured JSON log lines")
+
+    # ingest limits
+    max_body_bytes: int = Field(default=8 * 1024 * 1024, gt=0, description="largest request body on the wire")
+    max_decompressed_bytes: int = Field(default=32 * 1024 * 1024, gt=0, description="largest body after gunzip")
+    max_samples_per_packet: int = Field(default=200_000, gt=0)
+    future_tolerance_s: float = Field(default=300.0, ge=0, description="how far ahead of the server clock "
+                                      "a timestamp may lie")
+    earliest_timestamp_s: float = Field(default=946684800.0, description="timestamps before this are rejected "
+                                        "(2000-01-01)")
+    trip_idle_gap_s: float = Field(default=1800.0, gt=0, description="a trip closes after this long without data")
+    rate_limit_packets_per_s: float = Field(default=20.0, gt=0, description="per-device sustained packet rate")
+    rate_limit_burst: int = Field(default=200, gt=0, description="per-device burst")
+    max_inflight_requests: int = Field(default=64, gt=0, description="ingest requests in progress per process "
+                                       "before shedding with 503")
+    db_pool_size: int = Field(default=8, gt=0)
+    sqlite_synchronous: str = Field(default="FULL", description="SQLite synchronous pragma (FULL = durable)")
+    trip_timezone: str = Field(default="UTC", description="time zone for trip codes YYYY.MM.DD-t")
+
+    @field_validator("sqlite_synchronous")
+    @classmethod
+    def _check_sync(cls, v: str) -> str:
+        if v.upper() not in {"OFF", "NORMAL", "FULL", "EXTRA"}:
+            raise ValueError(f"sqlite_synchronous must be OFF|NORMAL|FULL|EXTRA, got {v!r}")
+        return v.upper()
+
+    @field_validator("database_url")
+    @classmethod
+    def _check_url(cls, v: str) -> str:
+        if not (v.startswith("sqlite") or v.startswith("postgresql")):
+            raise ValueError(f"database_url must be a sqlite:// or postgresql:// URL, got {v!r}")
+        if v.startswith("postgresql://"):
+            v = "postgresql+psycopg://" + v[len("postgresql://"):]
+        return v
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process-wide settings (read once)."""
+    return Settings()

@@ -1,0 +1,93 @@
+"""All SQL for trips and their raw samples."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from pipelines.tripdata import RawTrip, SignalSeries
+from service.models import Driver, SampleChunk, Trip, Truck
+
+
+def list_trips(session: Session, *, fleet_id: int | None, truck_id: int | None = None,
+               driver_id: int | None = None, from_s: float | None = None, to_s: float | None = None,
+               status: str | None = None, limit: int = 100, offset: int = 0) -> Sequence[Trip]:
+    q = select(Trip)
+    if fleet_id is not None:
+        q = q.where(Trip.fleet_id == fleet_id)
+    if truck_id is not None:
+        q = q.where(Trip.truck_id == truck_id)
+    if driver_id is not None:
+        q = q.where(Trip.driver_id == driver_id)
+    if from_s is not None:
+        q = q.where(Trip.last_sample_s >= from_s)
+    if to_s is not None:
+        q = q.where(Trip.start_s < to_s)
+    if status is not None:
+        q = q.where(Trip.status == status)
+    return session.scalars(q.order_by(Trip.start_s, Trip.id).limit(limit).offset(offset)).all()
+
+
+def truck_by_ref(session: Session, ref: str, fleet_id: int | None) -> Truck | None:
+    """A truck by numeric id or registration, within ``fleet_id`` when given."""
+    q = select(Truck)
+    q = q.where(Truck.id == int(ref)) if ref.isdigit() else q.where(Truck.registration == ref)
+    if fleet_id is not None:
+        q = q.where(Truck.fleet_id == fleet_id)
+    return session.scalars(q.limit(1)).first()
+
+
+def driver_by_ref(session: Session, ref: str, fleet_id: int | None) -> Driver | None:
+    q = select(Driver)
+    q = q.where(Driver.id == int(ref)) if ref.isdigit() else q.where(Driver.name == ref)
+    if fleet_id is not None:
+        q = q.where(Driver.fleet_id == fleet_id)
+    return session.scalars(q.limit(1)).first()
+
+
+def signals_of_trip(session: Session, trip_id: int) -> list[str]:
+    return sorted(session.scalars(select(SampleChunk.signal).where(SampleChunk.trip_id == trip_id)
+                                  .distinct()).all())
+
+
+def read_samples(session: Session, trip_id: int, signals: Sequence[str] | None = None,
+                 from_s: float | None = None, to_s: float | None = None) -> dict[str, SignalSeries]:
+    """Samples of ``trip_id`` per signal with ``from_s <= t <= to_s``, in time order (stable)."""
+    q = select(SampleChunk.signal, SampleChunk.t_data, SampleChunk.v_data).where(SampleChunk.trip_id == trip_id)
+    if signals:
+        q = q.where(SampleChunk.signal.in_(list(signals)))
+    if from_s is not None:
+        q = q.where(SampleChunk.t_last >= from_s)
+    if to_s is not None:
+        q = q.where(SampleChunk.t_first <= to_s)
+    parts: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {}
+    for name, t_data, v_data in session.execute(q.order_by(SampleChunk.signal, SampleChunk.t_first,
+                                                           SampleChunk.id)):
+        ts, vs = parts.setdefault(name, ([], []))
+        ts.append(np.frombuffer(t_data, dtype="<f8"))
+        vs.append(np.frombuffer(v_data, dtype="<f8"))
+    out: dict[str, SignalSeries] = {}
+    for name, (ts, vs) in parts.items():
+        t = np.concatenate(ts).astype(np.float64)
+        v = np.concatenate(vs).astype(np.float64)
+        order = np.argsort(t, kind="stable")
+        t, v = t[order], v[order]
+        keep = np.ones(t.shape[0], dtype=bool)
+        if from_s is not None:
+            keep &= t >= from_s
+        if to_s is not None:
+            keep &= t <= to_s
+        out[name] = SignalSeries(t[keep], v[keep])
+    return out
+
+
+def load_raw_trip(session: Session, trip: Trip) -> RawTrip:
+    """The whole trip as a :class:`RawTrip` (for pipelines and archives)."""
+    truck = session.get(Truck, trip.truck_id)
+    meta = {"trip_id": trip.id, "trip_code": trip.code, "truck": truck.registration if truck else None,
+            "truck_id": trip.truck_id, "driver_id": trip.driver_id, "fleet_id": trip.fleet_id,
+            "weighbridge_mass_kg": trip.weighbridge_mass_kg}
+    return RawTrip(read_samples(session, trip.id), meta)
