@@ -1,0 +1,335 @@
+"""Geofence crossings: every pass of a GPS track through a junction border (thesis §2.3.3).
+
+"The GPS history of all trips is then explored for any trace that falls within the boundary. The time and
+date of any detected crossing is recorded in a log. The distance between the first GPS position logged
+inside the border and each of the entry points is measured, and the smallest distance corresponds to the
+entry point used. Similarly ... the last GPS position inside the border ... and all exit points" (§2.3.3).
+
+Matching is vectorised: a boolean grid over the geofences' bounding boxes rejects almost every fix with two
+array look-ups, the few candidates are tested against the border polygons with a shapely 2 ``STRtree``
+bulk query, passes are runs of consecutive inside fixes, and the gate distances are pyproj geodesic
+distances (WGS84 ellipsoid) computed for all (pass, gate) pairs at once. Build a :class:`GeofenceIndex`
+once and call :meth:`GeofenceIndex.match` for every new trip as it is processed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+import shapely
+from pyproj import Geod
+
+from pipelines.columns import LAT_DEG, LON_DEG, T_S
+from pipelines.fleet.geofences import GateRole, Geofence, GeofenceError
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+_GEOD = Geod(ellps="WGS84")
+
+#: Columns of the crossing log returned by :meth:`GeofenceIndex.match` (plus any ``meta`` columns).
+CROSSING_COLUMNS: tuple[str, ...] = (
+    "geofence_id", "entry_gate", "exit_gate", "entry_t_s", "exit_t_s", "duration_s",
+    "entry_lat_deg", "entry_lon_deg", "exit_lat_deg", "exit_lon_deg",
+    "entry_gate_distance_m", "exit_gate_distance_m", "i_entry", "i_exit", "n_fixes", "complete",
+)
+
+
+class GateRule(StrEnum):
+    """How the entry/exit gate of a pass is chosen.
+
+    ``FIRST_LAST_FIX`` is the thesis's rule (§2.3.3): the gate nearest to the first (last) fix inside the
+    border. ``CLOSEST_APPROACH`` (Haulwise's default) takes the gate the track passes closest to between the
+    first fix and the fix nearest the geofence centre (for the exit: between that fix and the last fix). It
+    agrees with the thesis rule whenever the track crosses the border at its arm's end, and stays right when
+    a track enters an arm corridor from the side or where two arms run close together at the border.
+    """
+
+    FIRST_LAST_FIX = "first_last_fix"
+    CLOSEST_APPROACH = "closest_approach"
+
+
+class CrossingInputError(ValueError):
+    """Bad track arrays or matcher parameters."""
+
+
+@dataclass(frozen=True)
+class Track:
+    """One trip's GPS track for batch matching.
+
+    Attributes
+    ----------
+    t_s : fix times, non-decreasing [s]
+    lat_deg, lon_deg : WGS84 fixes [deg]; NaN where there is no fix
+    meta : constant columns added to every crossing of this track (``trip_id``, ``driver``, ``truck``,
+        ``mass_kg`` …)
+    """
+
+    t_s: FloatArray
+    lat_deg: FloatArray
+    lon_deg: FloatArray
+    meta: Mapping[str, object] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GeofenceIndex:
+    """Pre-built spatial index over a set of geofences for fast crossing detection.
+
+    Build with :func:`build_index`. Attributes are read-only arrays; the object holds no mutable state.
+    """
+
+    geofences: tuple[Geofence, ...]
+    tree: shapely.STRtree
+    lon0_deg: float
+    lat0_deg: float
+    cell_deg: float
+    grid: npt.NDArray[np.bool_]
+    max_gap_s: float
+    merge_gap_s: float
+    gate_rule: GateRule = GateRule.CLOSEST_APPROACH
+
+    def match(self, t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
+              meta: Mapping[str, object] | None = None) -> pd.DataFrame:
+        """All crossings of one track through the indexed geofences (thesis §2.3.3).
+
+        A *pass* is a run of consecutive fixes inside a border; runs separated by less than
+        ``merge_gap_s`` of time (GPS jitter at the border, a dropped fix) are one pass. When the geofence
+        has a ``core``, a pass counts only if one of its fixes is inside the core. The entry (exit) gate
+        is the entry (exit) gate nearest, by geodesic distance, to the first (last) fix inside.
+
+        Parameters
+        ----------
+        t_s : fix times [s], non-decreasing
+        lat_deg, lon_deg : WGS84 fixes [deg], same length; NaN fixes are ignored
+        meta : constant columns to add (``trip_id``, ``driver``, ``truck``, ``mass_kg`` …)
+
+        Returns
+        -------
+        DataFrame with :data:`CROSSING_COLUMNS` (+ meta), sorted by ``entry_t_s``. ``complete`` is False when
+        the pass starts or ends at the track's end or at a data gap longer than ``max_gap_s`` (entry or
+        exit then unknown). ``i_entry``/``i_exit`` index the input arrays. Empty (with the columns) when
+        nothing is crossed.
+
+        Raises
+        ------
+        CrossingInputError
+            for arrays of different lengths or decreasing times.
+        """
+        t = np.asarray(t_s, dtype=float)
+        lat = np.asarray(lat_deg, dtype=float)
+        lon = np.asarray(lon_deg, dtype=float)
+        if not (t.ndim == lat.ndim == lon.ndim == 1 and t.shape == lat.shape == lon.shape):
+            raise CrossingInputError(f"t_s, lat_deg, lon_deg must be 1-D of equal length, got shapes {t.shape}, "
+                                     f"{lat.shape}, {lon.shape}")
+        if t.size > 1 and np.any(np.diff(t) < 0):
+            k = int(np.argmax(np.diff(t) < 0))
+            raise CrossingInputError(f"t_s must be non-decreasing, but t_s[{k + 1}] = {t[k + 1]} < t_s[{k}] = {t[k]}")
+        meta = dict(meta or {})
+        cand = self._candidates(lat, lon)
+        if cand.size == 0:
+            return _empty(meta)
+        pts = shapely.points(lon[cand], lat[cand])
+        p_idx, g_idx = self.tree.query(pts, predicate="intersects")
+        if p_idx.size == 0:
+            return _empty(meta)
+        fix = cand[p_idx]
+        order = np.lexsort((fix, g_idx))
+        fix, g_idx, p_idx = fix[order], g_idx[order], p_idx[order]
+        # runs: new run when the geofence changes or the time since the previous inside fix exceeds merge_gap_s
+        new = np.ones(fix.size, dtype=bool)
+        new[1:] = (g_idx[1:] != g_idx[:-1]) | (t[fix[1:]] - t[fix[:-1]] > self.merge_gap_s)
+        starts = np.flatnonzero(new)
+        ends = np.append(starts[1:], fix.size) - 1
+        run_g = g_idx[starts]
+        # core test (vectorised per geofence with a core)
+        in_core = np.ones(fix.size, dtype=bool)
+        for g in np.unique(run_g):
+            core = self.geofences[g].core
+            if core is not None:
+                sel = g_idx == g
+                in_core[sel] = shapely.intersects_xy(core, lon[fix[sel]], lat[fix[sel]])
+        run_has_core = np.logical_or.reduceat(in_core, starts)
+        keep = run_has_core
+        starts, ends, run_g = starts[keep], ends[keep], run_g[keep]
+        if starts.size == 0:
+            return _empty(meta)
+        i_in, i_out = fix[starts], fix[ends]
+        n_fixes = ends - starts + 1
+        complete = self._complete(t, lat, i_in, i_out)
+        if self.gate_rule == GateRule.FIRST_LAST_FIX:
+            ea, eb, xa, xb = i_in, i_in, i_out, i_out
+        else:
+            # split each pass at its fix closest to the geofence centre (local equirectangular metric)
+            lat_c = np.array([gf.centre_lat_deg for gf in self.geofences])[run_g]
+            lon_c = np.array([gf.centre_lon_deg for gf in self.geofences])[run_g]
+            run_of_fix = np.repeat(np.arange(starts.size), n_fixes)
+            members = np.concatenate([fix[a:b + 1] for a, b in zip(starts, ends, strict=True)])
+            dx = (lon[members] - lon_c[run_of_fix]) * np.cos(np.radians(lat_c[run_of_fix]))
+            dy = lat[members] - lat_c[run_of_fix]
+            r2 = dx * dx + dy * dy
+            off = np.r_[0, np.cumsum(n_fixes)[:-1]]
+            r2_min = np.minimum.reduceat(r2, off)
+            hit = np.flatnonzero(r2 == np.repeat(r2_min, n_fixes))
+            _, first = np.unique(run_of_fix[hit], return_index=True)
+            i_mid = members[hit[first]]
+            ea, eb, xa, xb = i_in, i_mid, i_mid, i_out
+        entry_gate, entry_d = self._nearest_gates(run_g, ea, eb, lat, lon, GateRole.ENTRY)
+        exit_gate, exit_d = self._nearest_gates(run_g, xa, xb, lat, lon, GateRole.EXIT)
+        df = pd.DataFrame({
+            "geofence_id": [self.geofences[g].geofence_id for g in run_g],
+            "entry_gate": entry_gate, "exit_gate": exit_gate,
+            "entry_t_s": t[i_in], "exit_t_s": t[i_out], "duration_s": t[i_out] - t[i_in],
+            "entry_lat_deg": lat[i_in], "entry_lon_deg": lon[i_in],
+            "exit_lat_deg": lat[i_out], "exit_lon_deg": lon[i_out],
+            "entry_gate_distance_m": entry_d, "exit_gate_distance_m": exit_d,
+            "i_entry": i_in.astype(np.int64), "i_exit": i_out.astype(np.int64),
+            "n_fixes": n_fixes.astype(np.int64), "complete": complete,
+        })
+        for k, v in meta.items():
+            df[k] = v
+        return df.sort_values(["entry_t_s", "geofence_id"], kind="stable").reset_index(drop=True)
+
+    def match_frame(self, frame: pd.DataFrame, **meta: object) -> pd.DataFrame:
+        """:meth:`match` on a 20 Hz trip frame (columns ``t_s``, ``lat_deg``, ``lon_deg``, :mod:`pipelines.columns`)."""
+        missing = [c for c in (T_S, LAT_DEG, LON_DEG) if c not in frame.columns]
+        if missing:
+            raise CrossingInputError(f"trip frame lacks column(s) {missing}; expected {T_S}, {LAT_DEG}, {LON_DEG}")
+        return self.match(frame[T_S].to_numpy(float), frame[LAT_DEG].to_numpy(float),
+                          frame[LON_DEG].to_numpy(float), meta)
+
+    def match_tracks(self, tracks: Iterable[Track]) -> pd.DataFrame:
+        """Crossing log of many tracks: the concatenation of :meth:`match` over ``tracks``."""
+        parts = [self.match(tr.t_s, tr.lat_deg, tr.lon_deg, tr.meta) for tr in tracks]
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return _empty({})
+        return pd.concat(parts, ignore_index=True)
+
+    # ------------------------------------------------------------------ internals
+    def _candidates(self, lat: FloatArray, lon: FloatArray) -> IntArray:
+        ny, nx = self.grid.shape
+        with np.errstate(invalid="ignore"):
+            ix = np.floor((lon - self.lon0_deg) / self.cell_deg)
+            iy = np.floor((lat - self.lat0_deg) / self.cell_deg)
+            ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        idx = np.flatnonzero(ok)
+        hit = self.grid[iy[idx].astype(np.intp), ix[idx].astype(np.intp)]
+        return idx[hit]
+
+    def _complete(self, t: FloatArray, lat: FloatArray, i_in: IntArray, i_out: IntArray) -> npt.NDArray[np.bool_]:
+        finite = np.flatnonzero(np.isfinite(lat))
+        pos_in = np.searchsorted(finite, i_in)  # position of i_in among finite fixes
+        pos_out = np.searchsorted(finite, i_out)
+        has_prev = pos_in > 0
+        has_next = pos_out < finite.size - 1
+        prev = finite[np.maximum(pos_in - 1, 0)]
+        nxt = finite[np.minimum(pos_out + 1, finite.size - 1)]
+        ok_prev = has_prev & (t[i_in] - t[prev] <= self.max_gap_s)
+        ok_next = has_next & (t[nxt] - t[i_out] <= self.max_gap_s)
+        return ok_prev & ok_next
+
+    def _nearest_gates(self, run_g: IntArray, seg_a: IntArray, seg_b: IntArray, lat: FloatArray, lon: FloatArray,
+                       role: GateRole) -> tuple[list[str], FloatArray]:
+        """Per run: the ``role`` gate with the smallest geodesic distance to any fix ``lat/lon[seg_a..seg_b]``.
+
+        All (run, gate, fix) triples go through one vectorised ``Geod.inv`` call, ordered so that each
+        (run, gate) block is contiguous for ``np.minimum.reduceat``.
+        """
+        gates = [[g for g in gf.gates if g.role == role] for gf in self.geofences]
+        n_gate = np.array([len(gates[g]) for g in run_g], dtype=np.int64)
+        n_fix = (seg_b - seg_a + 1).astype(np.int64)
+        n_pair = n_gate * n_fix
+        run_of_pair = np.repeat(np.arange(run_g.size), n_pair)
+        k = np.arange(run_of_pair.size) - np.repeat(np.cumsum(n_pair) - n_pair, n_pair)
+        gate_k = k // n_fix[run_of_pair]
+        fix_k = seg_a[run_of_pair] + k % n_fix[run_of_pair]
+        glat = np.array([gates[g][j].lat_deg for g, j in zip(run_g[run_of_pair], gate_k, strict=True)])
+        glon = np.array([gates[g][j].lon_deg for g, j in zip(run_g[run_of_pair], gate_k, strict=True)])
+        _, _, d = _GEOD.inv(lon[fix_k], lat[fix_k], glon, glat)
+        block = np.flatnonzero(np.r_[True, (np.diff(run_of_pair) != 0) | (np.diff(gate_k) != 0)])
+        d_gate = np.minimum.reduceat(np.asarray(d, dtype=float), block)  # per (run, gate), in run order
+        run_of_block = run_of_pair[block]
+        gate_of_block = gate_k[block]
+        first_block = np.flatnonzero(np.r_[True, np.diff(run_of_block) != 0])
+        d_best = np.minimum.reduceat(d_gate, first_block)
+        is_best = d_gate == np.repeat(d_best, np.diff(np.r_[first_block, d_gate.size]))
+        best_block = np.flatnonzero(is_best)
+        _, first = np.unique(run_of_block[best_block], return_index=True)
+        best_gate = gate_of_block[best_block[first]]
+        names = [gates[g][j].name for g, j in zip(run_g, best_gate, strict=True)]
+        return names, d_best
+
+
+def _empty(meta: Mapping[str, object]) -> pd.DataFrame:
+    df = pd.DataFrame({c: pd.Series(dtype=float) for c in CROSSING_COLUMNS})
+    df = df.astype({"geofence_id": object, "entry_gate": object, "exit_gate": object, "i_entry": np.int64,
+                    "i_exit": np.int64, "n_fixes": np.int64, "complete": bool})
+    for k in meta:
+        df[k] = pd.Series(dtype=object)
+    return df
+
+
+def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None, max_gap_s: float = 5.0,
+                merge_gap_s: float = 3.0, gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
+                max_cells: int = 4_000_000) -> GeofenceIndex:
+    """Index ``geofences`` for :meth:`GeofenceIndex.match`.
+
+    Parameters
+    ----------
+    geofences : the borders to match against
+    cell_deg : prefilter grid cell size [deg]; default: half the median border extent (a pure spatial hash,
+        exact tests follow, so the unit does not enter any threshold)
+    max_gap_s : a pass is ``complete`` only if a fix outside precedes and follows it within this time [s]
+    merge_gap_s : inside fixes further apart in time than this start a new pass [s]
+    gate_rule : :class:`GateRule` (``FIRST_LAST_FIX`` is exactly the thesis's rule)
+    max_cells : cap on the grid size (the cell grows to respect it)
+
+    Raises
+    ------
+    GeofenceError
+        for an empty set or duplicate ids.
+    CrossingInputError
+        for non-positive parameters.
+    """
+    gfs = tuple(geofences)
+    if not gfs:
+        raise GeofenceError("build_index needs at least one geofence, got none")
+    ids = [g.geofence_id for g in gfs]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise GeofenceError(f"duplicate geofence ids {dup}; expected unique geofence_id values")
+    for nm, v in (("max_gap_s", max_gap_s), ("merge_gap_s", merge_gap_s)):
+        if not v > 0:
+            raise CrossingInputError(f"{nm} must be > 0 [s], got {v!r}")
+    borders = np.array([g.border for g in gfs], dtype=object)
+    bounds = shapely.bounds(borders)  # (n, 4): minx, miny, maxx, maxy
+    if cell_deg is None:
+        cell_deg = 0.5 * float(np.median(np.maximum(bounds[:, 2] - bounds[:, 0], bounds[:, 3] - bounds[:, 1])))
+    if not cell_deg > 0:
+        raise CrossingInputError(f"cell_deg must be > 0, got {cell_deg!r}")
+    lon0, lat0 = float(bounds[:, 0].min()), float(bounds[:, 1].min())
+    span_x, span_y = float(bounds[:, 2].max()) - lon0, float(bounds[:, 3].max()) - lat0
+    while (span_x / cell_deg + 2) * (span_y / cell_deg + 2) > max_cells:
+        cell_deg *= 2
+    nx, ny = int(span_x / cell_deg) + 2, int(span_y / cell_deg) + 2
+    grid = np.zeros((ny, nx), dtype=bool)
+    ix0 = np.floor((bounds[:, 0] - lon0) / cell_deg).astype(int)
+    ix1 = np.floor((bounds[:, 2] - lon0) / cell_deg).astype(int)
+    iy0 = np.floor((bounds[:, 1] - lat0) / cell_deg).astype(int)
+    iy1 = np.floor((bounds[:, 3] - lat0) / cell_deg).astype(int)
+    for a, b, c, d in zip(ix0, ix1, iy0, iy1, strict=True):  # one slice per geofence, not per sample
+        grid[c:d + 1, a:b + 1] = True
+    return GeofenceIndex(gfs, shapely.STRtree(borders), lon0, lat0, float(cell_deg), grid, float(max_gap_s),
+                         float(merge_gap_s), GateRule(gate_rule))
+
+
+def find_crossings(t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
+                   geofences: Iterable[Geofence], *, gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
+                   **meta: object) -> pd.DataFrame:
+    """One-shot convenience: :func:`build_index` then :meth:`GeofenceIndex.match` (thesis §2.3.3)."""
+    return build_index(geofences, gate_rule=gate_rule).match(t_s, lat_deg, lon_deg, meta)
