@@ -1,0 +1,253 @@
+"""Road gradient: thesis eq 2.1 from a ground-elevation source, and a fused estimate (§5.2.2).
+
+Eq 2.1: θ_road = Δh / (v t_s) — the change of ground elevation between two time steps divided by
+the distance travelled. The thesis takes h from a map service and rules out GPS altitude; GPS
+altitude is used here only as a labelled fallback when no elevation source is available.
+
+Beyond the thesis (§5.2.2 asks for better gradient sources): :func:`fuse_gradient`, a Kalman filter +
+Rauch–Tung–Striebel smoother along the travelled distance with state x = [h, θ, b]: road elevation
+h [m], gradient θ [rad] (a random walk in distance) and the GPS altitude bias b [m] (a slow random
+walk in time: the thesis notes an inconsistent offset, Fig 2-7). Observations are
+
+- DEM elevation  z = h + ε_dem  (σ_dem; its errors are spatially correlated, so one independent
+  observation is counted per ``dem_corr_m`` metres),
+- GPS altitude   z = h + b + ε_gps,
+- the vehicle's own force balance (§2.2.6 solved for the grade where the engine drives the wheels
+  in a known gear, no braking): z = θ + ε_fb.
+
+The smoother runs on ≈ 1 Hz blocks of the 20 Hz grid (a compiled loop over blocks) and returns θ
+with its 1-σ uncertainty.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from pipelines.trip.filtering import lowpass_runs
+from pipelines.truck import G_MPS2
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FusionParams:
+    """Noise model of :func:`fuse_gradient` (SI units).
+
+    Attributes
+    ----------
+    sigma_dem_m : DEM elevation error std [m]
+    dem_corr_m : correlation length of DEM errors along the road [m]
+    sigma_gps_m : GPS altitude white-noise std [m]
+    gps_corr_s : correlation time of GPS altitude noise [s]
+    sigma_fb_rad : force-balance grade error std per block [rad]
+    q_grade_rad2pm : gradient random-walk intensity [rad²/m]
+    q_height_m2pm : elevation model error intensity [m²/m]
+    q_bias_m2ps : GPS bias random-walk intensity [m²/s]
+    block : grid samples per smoother step (20 → 1 Hz at 20 Hz)
+    """
+
+    sigma_dem_m: float = 2.0
+    dem_corr_m: float = 60.0
+    sigma_gps_m: float = 4.0
+    gps_corr_s: float = 10.0
+    sigma_fb_rad: float = 0.006
+    q_grade_rad2pm: float = 2e-7
+    q_height_m2pm: float = 1e-3
+    q_bias_m2ps: float = 0.01
+    block: int = 20
+
+
+@dataclass(frozen=True)
+class GradientEstimate:
+    """Gradient on the 20 Hz grid [rad], its 1-σ uncertainty [rad] (NaN if unknown) and the method label."""
+
+    grade_rad: FloatArray
+    grade_std_rad: FloatArray
+    method: str
+    elevation_m: FloatArray | None = None
+
+
+def grade_eq21(elevation_m: npt.ArrayLike, speed_mps: npt.ArrayLike, rate_hz: float = 20.0,
+               min_speed_mps: float = 2.0, filter_cutoff_hz: float | None = 1.0) -> FloatArray:
+    """Thesis eq 2.1, θ = Δh / (v t_s) [rad], on a uniform grid.
+
+    Δh is the forward difference of the elevation [m] between grid samples, v the mean speed over the
+    step [m/s], t_s = 1/rate_hz [s]. Below ``min_speed_mps`` the ratio is ill-conditioned: the last
+    valid gradient is held (first valid one before it). The result is low-pass filtered like every
+    signal of §2.2.1 (set ``filter_cutoff_hz=None`` for the raw ratio). All-NaN if nothing is valid.
+    """
+    h = np.asarray(elevation_m, dtype=np.float64)
+    v = np.asarray(speed_mps, dtype=np.float64)
+    n = h.size
+    th = np.full(n, np.nan)
+    if n < 2:
+        return th
+    vm = 0.5 * (v[1:] + v[:-1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step = (h[1:] - h[:-1]) / (vm / rate_hz)
+    step[~(vm >= min_speed_mps)] = np.nan
+    th[1:] = step
+    th[0] = th[1]
+    th = _hold_fill(th)
+    if filter_cutoff_hz is not None:
+        th = lowpass_runs(th, cutoff_hz=filter_cutoff_hz, rate_hz=rate_hz)
+    return th
+
+
+def _hold_fill(x: FloatArray) -> FloatArray:
+    """Forward-fill NaNs with the last finite value, back-fill the leading ones."""
+    ok = np.isfinite(x)
+    if not ok.any():
+        return x.copy()
+    idx = np.where(ok, np.arange(x.size), 0)
+    np.maximum.accumulate(idx, out=idx)
+    out = x[idx]
+    first = int(np.argmax(ok))
+    out[:first] = x[first]
+    return out
+
+
+def force_balance_grade(wheel_force_n: npt.ArrayLike, accel_mps2: npt.ArrayLike, aero_n: npt.ArrayLike,
+                        mass_kg: float, crr: float) -> FloatArray:
+    """Gradient implied by the force balance (§2.2.6 solved for θ) [rad].
+
+    sin θ + C_rr cos θ = (F − M a − F_aero) / (M g); with small θ this is θ ≈ (F − M a − F_aero)/(M g) − C_rr.
+    NaN where the inputs are NaN or the implied |sin θ| > 0.3.
+    """
+    F = np.asarray(wheel_force_n, dtype=np.float64)
+    a = np.asarray(accel_mps2, dtype=np.float64)
+    s = (F - mass_kg * a - np.asarray(aero_n, dtype=np.float64)) / (mass_kg * G_MPS2)
+    # solve sin θ + crr cos θ = s exactly: R sin(θ + φ) = s with R = √(1 + crr²), φ = atan(crr)
+    R = np.hypot(1.0, crr)
+    with np.errstate(invalid="ignore"):
+        th = np.arcsin(np.clip(s / R, -1, 1)) - np.arctan(crr)
+    th[~(np.abs(s) < 0.3)] = np.nan
+    return th
+
+
+def _block_mean(x: FloatArray, k: int) -> FloatArray:
+    n = x.size
+    m = -(-n // k)
+    pad = np.full(m * k, np.nan)
+    pad[:n] = x
+    r = pad.reshape(m, k)
+    cnt = np.sum(np.isfinite(r), axis=1)
+    s = np.nansum(r, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cnt > 0, s / np.maximum(cnt, 1), np.nan)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z_gps: np.ndarray,
+         r_gps: np.ndarray, z_fb: np.ndarray, r_fb: np.ndarray, x0: np.ndarray, p0: np.ndarray,
+         q_th: float, q_h: float, q_b: float):  # pragma: no cover - compiled
+    m = z_dem.shape[0]
+    xf = np.zeros((m, 3))
+    pf = np.zeros((m, 3, 3))
+    xp = np.zeros((m, 3))
+    pp = np.zeros((m, 3, 3))
+    x = x0.copy()
+    P = p0.copy()
+    F = np.eye(3)
+    for k in range(m):
+        if k > 0:
+            F[0, 1] = ds[k - 1]
+            x = F @ x
+            P = F @ P @ F.T
+            P[0, 0] += q_h * ds[k - 1]
+            P[1, 1] += q_th * ds[k - 1]
+            P[2, 2] += q_b * dt[k - 1]
+        xp[k] = x
+        pp[k] = P
+        # sequential scalar updates
+        for j in range(3):
+            if j == 0:
+                z = z_dem[k]
+                r = r_dem[k]
+                h0, h1, h2 = 1.0, 0.0, 0.0
+            elif j == 1:
+                z = z_gps[k]
+                r = r_gps[k]
+                h0, h1, h2 = 1.0, 0.0, 1.0
+            else:
+                z = z_fb[k]
+                r = r_fb[k]
+                h0, h1, h2 = 0.0, 1.0, 0.0
+            if not np.isfinite(z):
+                continue
+            ph0 = P[0, 0] * h0 + P[0, 1] * h1 + P[0, 2] * h2
+            ph1 = P[1, 0] * h0 + P[1, 1] * h1 + P[1, 2] * h2
+            ph2 = P[2, 0] * h0 + P[2, 1] * h1 + P[2, 2] * h2
+            s = h0 * ph0 + h1 * ph1 + h2 * ph2 + r
+            innov = z - (h0 * x[0] + h1 * x[1] + h2 * x[2])
+            K = np.array([ph0 / s, ph1 / s, ph2 / s])
+            x = x + K * innov
+            P = P - np.outer(K, np.array([ph0, ph1, ph2]))
+            P = 0.5 * (P + P.T)
+        xf[k] = x
+        pf[k] = P
+    xs = xf.copy()
+    ps = pf.copy()
+    for k in range(m - 2, -1, -1):
+        F[0, 1] = ds[k]
+        C = pf[k] @ F.T @ np.linalg.inv(pp[k + 1])
+        xs[k] = xf[k] + C @ (xs[k + 1] - xp[k + 1])
+        ps[k] = pf[k] + C @ (ps[k + 1] - pp[k + 1]) @ C.T
+    return xs, ps
+
+
+def fuse_gradient(t_s: FloatArray, distance_m: FloatArray, *, dem_elevation_m: FloatArray | None = None,
+                  gps_altitude_m: FloatArray | None = None, fb_grade_rad: FloatArray | None = None,
+                  params: FusionParams = FusionParams()) -> GradientEstimate:
+    """Fused road gradient with uncertainty: Kalman/RTS smoother over DEM, GPS altitude and force balance.
+
+    Parameters
+    ----------
+    t_s : grid times [s] (uniform within runs)
+    distance_m : cumulative travelled distance on the grid [m], non-decreasing (NaN allowed; held)
+    dem_elevation_m : ground elevation from an :class:`~pipelines.trip.elevation.ElevationSource` [m]
+    gps_altitude_m : GPS altitude [m]
+    fb_grade_rad : grade from :func:`force_balance_grade` where the force balance is usable, else NaN [rad]
+    params : noise model
+
+    Returns
+    -------
+    :class:`GradientEstimate` on the input grid; method ``"fused:" + sources``. With no observation
+    at all the gradient is 0 with NaN uncertainty and method ``"none"``.
+    """
+    n = t_s.size
+    nan = np.full(n, np.nan)
+    dem = nan if dem_elevation_m is None else np.asarray(dem_elevation_m, dtype=np.float64)
+    gps = nan if gps_altitude_m is None else np.asarray(gps_altitude_m, dtype=np.float64)
+    fb = nan if fb_grade_rad is None else np.asarray(fb_grade_rad, dtype=np.float64)
+    used = [name for name, arr in (("dem", dem), ("gps_altitude", gps), ("force_balance", fb))
+            if np.isfinite(arr).any()]
+    if n == 0 or not used:
+        return GradientEstimate(np.zeros(n), np.full(n, np.nan), "none")
+    k = max(int(params.block), 1)
+    s = _hold_fill(np.asarray(distance_m, dtype=np.float64))
+    if not np.isfinite(s).any():
+        s = np.zeros(n)
+    tb, sb = _block_mean(t_s, k), _block_mean(s, k)
+    zd, zg, zf = _block_mean(dem, k), _block_mean(gps, k), _block_mean(fb, k)
+    ds = np.maximum(np.diff(sb), 0.0)
+    dt = np.maximum(np.diff(tb), 0.0)
+    ds_c = np.concatenate((ds, ds[-1:] if ds.size else [0.0]))
+    dt_c = np.concatenate((dt, dt[-1:] if dt.size else [1.0]))
+    # correlated errors: one independent DEM observation per dem_corr_m, GPS per gps_corr_s
+    r_dem = params.sigma_dem_m ** 2 * np.maximum(1.0, params.dem_corr_m / np.maximum(ds_c, 1e-3))
+    r_gps = params.sigma_gps_m ** 2 * np.maximum(1.0, params.gps_corr_s / np.maximum(dt_c, 1e-3))
+    r_fb = np.full(zd.size, params.sigma_fb_rad ** 2)
+    h0 = zd[np.isfinite(zd)][0] if np.isfinite(zd).any() else (zg[np.isfinite(zg)][0] if np.isfinite(zg).any() else 0.0)
+    x0 = np.array([h0, 0.0, 0.0])
+    p0 = np.diag([100.0 ** 2, 0.05 ** 2, (20.0 if np.isfinite(zd).any() else 1e-6) ** 2])
+    xs, ps = _rts(ds, dt, zd, r_dem, zg, r_gps, zf, r_fb, x0, p0, params.q_grade_rad2pm, params.q_height_m2pm,
+                  params.q_bias_m2ps)
+    th = np.interp(t_s, tb, xs[:, 1])
+    sd = np.interp(t_s, tb, np.sqrt(np.maximum(ps[:, 1, 1], 0.0)))
+    h = np.interp(t_s, tb, xs[:, 0])
+    return GradientEstimate(th, sd, "fused:" + "+".join(used), h)

@@ -1,0 +1,192 @@
+"""Junction and roundabout detection from lateral acceleration and path curvature (thesis §2.3.2).
+
+Two detectors, combined as in the thesis:
+
+- **accelerometer**: peaks of the (filtered) lateral acceleration beyond a threshold [m/s²];
+- **curvature**: from a = v²/r, the path radius r = v / |ψ̇| with the heading rate ψ̇ taken from the
+  GPS track (projected to a local metric frame with pyproj, then low-pass filtered and
+  differentiated), so a trip without accelerometer still works. Curvature copes better with slow
+  manoeuvres, where the lateral acceleration is low (§2.3.2).
+
+Flagged samples of either detector are merged into events (holes shorter than ``merge_gap_s``
+closed, events shorter than ``min_duration_s`` dropped, events closer than ``merge_m`` metres in the
+local frame joined). Each event gets its time and position (at the peak), speed, peak lateral
+acceleration, minimum radius, which detector(s) fired, and a type hint: *roundabout* for sustained
+turning (accumulated |Δψ| ≥ ``roundabout_turn_deg``) else *turn*.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from pipelines.trip.filtering import derivative, lowpass_runs
+from pipelines.trip.resample import valid_runs
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+JUNCTION_COLUMNS = ("t_s", "lat_deg", "lon_deg", "speed_mps", "kind", "peak_lat_accel", "min_radius_m", "detector",
+                    "t_start_s", "t_end_s", "turn_deg")
+
+
+@dataclass(frozen=True)
+class JunctionParams:
+    """Thresholds of the junction detectors (tuned, as in §2.3.2).
+
+    Attributes
+    ----------
+    lat_accel_threshold_mps2 : |a_lat| above this flags a sample [m/s²]
+    radius_threshold_m : path radius below this flags a sample [m]
+    min_speed_mps : curvature is ignored below this speed [m/s] (heading ill-defined)
+    min_yaw_rate_radps : and below this heading rate [rad/s]
+    gps_cutoff_hz : low-pass cut-off for the projected GPS track before differentiation [Hz]
+    merge_gap_s : flagged runs separated by less than this are one event [s]
+    min_duration_s : shorter events are dropped [s]
+    merge_m : consecutive events whose peaks lie closer than this are one event [m]
+    roundabout_turn_deg : accumulated absolute heading change that marks a roundabout [deg]
+    """
+
+    lat_accel_threshold_mps2: float = 1.0
+    radius_threshold_m: float = 60.0
+    min_speed_mps: float = 1.5
+    min_yaw_rate_radps: float = 0.04
+    gps_cutoff_hz: float = 0.25
+    merge_gap_s: float = 3.0
+    min_duration_s: float = 1.0
+    merge_m: float = 30.0
+    roundabout_turn_deg: float = 200.0
+
+
+def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Project WGS84 positions to a local azimuthal-equidistant frame centred on their median [m] (east, north)."""
+    from pyproj import Transformer
+
+    ok = np.isfinite(lat_deg) & np.isfinite(lon_deg)
+    if not ok.any():
+        return np.full(lat_deg.shape, np.nan), np.full(lat_deg.shape, np.nan)
+    lat0, lon0 = float(np.median(lat_deg[ok])), float(np.median(lon_deg[ok]))
+    tr = Transformer.from_crs("EPSG:4326", f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +datum=WGS84 +units=m",
+                              always_xy=True)
+    x, y = tr.transform(np.where(ok, lon_deg, lon0), np.where(ok, lat_deg, lat0))
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    x[~ok] = np.nan
+    y[~ok] = np.nan
+    return x, y
+
+
+def heading_rate_from_track(x_m: FloatArray, y_m: FloatArray, rate_hz: float = 20.0,
+                            cutoff_hz: float = 0.25) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Heading ψ [rad] (clockwise from north, unwrapped), heading rate ψ̇ [rad/s] and track speed [m/s].
+
+    The projected track is low-pass filtered per gap-free run and differentiated.
+    """
+    xf = lowpass_runs(x_m, cutoff_hz=cutoff_hz, rate_hz=rate_hz)
+    yf = lowpass_runs(y_m, cutoff_hz=cutoff_hz, rate_hz=rate_hz)
+    vx, vy = derivative(xf, rate_hz), derivative(yf, rate_hz)
+    sp = np.hypot(vx, vy)
+    psi = np.arctan2(vx, vy)
+    ok = np.isfinite(psi)
+    out = np.full(psi.shape, np.nan)
+    for a, b in valid_runs(ok):  # per run, not per sample
+        out[a:b] = np.unwrap(psi[a:b])
+    return out, derivative(out, rate_hz), sp
+
+
+def _event_runs(flag: BoolArray, merge_gap: int, min_len: int) -> npt.NDArray[np.int64]:
+    runs = valid_runs(flag)
+    if runs.size == 0:
+        return runs
+    new = np.concatenate(([True], runs[1:, 0] - runs[:-1, 1] >= merge_gap))
+    gid = np.cumsum(new) - 1
+    starts = runs[new, 0]
+    ends = np.zeros(starts.size, dtype=np.int64)
+    np.maximum.at(ends, gid, runs[:, 1])
+    keep = (ends - starts) >= min_len
+    return np.column_stack((starts[keep], ends[keep]))
+
+
+def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: FloatArray | None = None,
+                     lat_deg: FloatArray | None = None, lon_deg: FloatArray | None = None, rate_hz: float = 20.0,
+                     params: JunctionParams = JunctionParams()) -> pd.DataFrame:
+    """Junction events of one trip (thesis §2.3.2); see the module docstring for the method.
+
+    Parameters
+    ----------
+    t_s : grid times [s]; speed_mps : filtered speed [m/s]
+    accel_lat_mps2 : filtered lateral acceleration [m/s²] or ``None``
+    lat_deg, lon_deg : WGS84 position on the grid [deg] or ``None``
+    rate_hz : grid rate [Hz]
+    params : thresholds
+
+    Returns
+    -------
+    DataFrame with columns :data:`JUNCTION_COLUMNS` (empty if neither input is available).
+    """
+    n = t_s.size
+    empty = pd.DataFrame({c: pd.Series(dtype="object" if c in ("kind", "detector") else "float64")
+                          for c in JUNCTION_COLUMNS})
+    v = np.asarray(speed_mps, dtype=np.float64)
+    acc_flag = np.zeros(n, dtype=bool)
+    gps_flag = np.zeros(n, dtype=bool)
+    a_lat = np.full(n, np.nan)
+    if accel_lat_mps2 is not None:
+        a_lat = np.asarray(accel_lat_mps2, dtype=np.float64)
+        acc_flag = np.abs(a_lat) > params.lat_accel_threshold_mps2
+    wrate = np.full(n, np.nan)
+    x = y = np.full(n, np.nan)
+    if lat_deg is not None and lon_deg is not None:
+        x, y = local_xy_m(np.asarray(lat_deg, dtype=np.float64), np.asarray(lon_deg, dtype=np.float64))
+        _, wrate, _ = heading_rate_from_track(x, y, rate_hz, params.gps_cutoff_hz)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            radius = v / np.abs(wrate)
+        gps_flag = ((v > params.min_speed_mps) & (np.abs(wrate) > params.min_yaw_rate_radps)
+                    & (radius < params.radius_threshold_m))
+    if n == 0 or not (acc_flag.any() or gps_flag.any()):
+        return empty
+    runs = _event_runs(acc_flag | gps_flag, round(params.merge_gap_s * rate_hz), round(params.min_duration_s * rate_hz))
+    if runs.size == 0:
+        return empty
+    # spatial merge of consecutive events closer than merge_m (local metric frame)
+    if np.isfinite(x).any():
+        mid = (runs[:, 0] + runs[:, 1] - 1) // 2
+        d = np.hypot(np.diff(x[mid]), np.diff(y[mid]))
+        new = np.concatenate(([True], ~(d < params.merge_m)))
+        gid = np.cumsum(new) - 1
+        ends = np.zeros(int(new.sum()), dtype=np.int64)
+        np.maximum.at(ends, gid, runs[:, 1])
+        runs = np.column_stack((runs[new, 0], ends))
+    starts, stops = runs[:, 0], runs[:, 1]
+    with np.errstate(invalid="ignore"):
+        lat_gps = v * wrate
+    strength = np.where(np.isfinite(a_lat), np.abs(a_lat), np.abs(np.nan_to_num(lat_gps)))
+    strength = np.nan_to_num(strength, nan=0.0)
+    peak = np.array([a + int(np.argmax(strength[a:b])) for a, b in runs])  # per event (few)
+    ca = np.concatenate(([0], np.cumsum(acc_flag)))
+    cg = np.concatenate(([0], np.cumsum(gps_flag)))
+    acc_any = (ca[stops] - ca[starts]) > 0
+    gps_any = (cg[stops] - cg[starts]) > 0
+    detector = np.where(acc_any & gps_any, "both", np.where(acc_any, "accel", "gps"))
+    # accumulated turning: ∫|ψ̇| dt from GPS, else from the accelerometer via ψ̇ = a_lat / v
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w_acc = np.where(v > params.min_speed_mps, a_lat / v, 0.0)
+    w_use = np.where(np.isfinite(wrate), np.abs(wrate), np.abs(np.nan_to_num(w_acc)))
+    cw = np.concatenate(([0.0], np.cumsum(np.nan_to_num(w_use)) / rate_hz))
+    turn_deg = np.degrees(cw[stops] - cw[starts])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_gps = np.where(v > params.min_speed_mps, v / np.abs(wrate), np.nan)
+        r_acc = np.where(v > params.min_speed_mps, v ** 2 / np.abs(a_lat), np.nan)
+    r_all = np.fmin(r_gps, r_acc)
+    min_r = np.array([np.nanmin(r_all[a:b]) if np.isfinite(r_all[a:b]).any() else np.nan for a, b in runs])
+    peak_lat = np.where(np.isfinite(a_lat[peak]), np.abs(a_lat[peak]), np.abs(lat_gps[peak]))
+    lat = np.full(n, np.nan) if lat_deg is None else np.asarray(lat_deg, dtype=np.float64)
+    lon = np.full(n, np.nan) if lon_deg is None else np.asarray(lon_deg, dtype=np.float64)
+    return pd.DataFrame({
+        "t_s": t_s[peak], "lat_deg": lat[peak], "lon_deg": lon[peak], "speed_mps": v[peak],
+        "kind": np.where(turn_deg >= params.roundabout_turn_deg, "roundabout", "turn").astype(object),
+        "peak_lat_accel": peak_lat, "min_radius_m": min_r, "detector": detector.astype(object),
+        "t_start_s": t_s[starts], "t_end_s": t_s[stops - 1], "turn_deg": turn_deg,
+    })

@@ -1,0 +1,236 @@
+"""Vehicle mass: thesis eq 2.2 on full-power samples, mass-change detection, and least squares (§5.2.1).
+
+Thesis §2.2.5. The weighbridge mass at departure is used when known. The FMS gross weight (from the
+air suspension, noisy) is only used to *detect* a mass change: a moving average that moves by more
+than 10 % flags one and the data after it are set aside.
+
+Eq 2.2 (as printed, garbled): M = (η P_eng − ½ρC_dA(v + v_wind)²) / (a + g(α + C_rr)). The numerator
+mixes a power with a force; the physics around it (force balance of Fig 2-10 with the engine at its
+rated power) gives the dimensionally consistent form used here:
+
+    M_est = (η P_eng / v − ½ ρ C_dA (v + v_wind)²) / (a + g (α + C_rr))            (eq 2.2, derived)
+
+evaluated on samples where the engine is assumed at full power (pedal > 95 % for ≥ 2 s, no brake,
+no cruise, no gear change within 2 s, engine speed in the power band). The estimates are positively
+skewed; a log-normal is fitted and its median is the estimate (4 % error in the thesis, mode/mean
+up to 25 %).
+
+Beyond the thesis (§5.2.1 asks for better mass estimation): :func:`fit_mass_least_squares` regresses
+the wheel force from the FMS engine torque in the identified gear, minus drag, on
+a + g(sin θ + C_rr cos θ) over *all* suitable driving data — recursive least squares
+(:func:`rls_mass_trace`, exact for a scalar parameter) whose final value is the batch solution —
+with a confidence interval from the residuals of ≈ 1 Hz blocks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy import signal as sps
+from scipy import stats
+
+from pipelines.trip.traction import aero_force_n
+from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, TruckSpec
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class LogNormalFit:
+    """Log-normal fit of mass estimates [kg]: ln M ~ N(mu, sigma²); median = e^mu (the thesis's estimate)."""
+
+    mu: float
+    sigma: float
+    n: int
+
+    @property
+    def median_kg(self) -> float:
+        return float(np.exp(self.mu))
+
+    @property
+    def mode_kg(self) -> float:
+        return float(np.exp(self.mu - self.sigma ** 2))
+
+    @property
+    def mean_kg(self) -> float:
+        return float(np.exp(self.mu + self.sigma ** 2 / 2))
+
+
+@dataclass(frozen=True)
+class MassFit:
+    """A least-squares mass estimate [kg] with its confidence interval ``(lo, hi)`` [kg] and sample count."""
+
+    mass_kg: float
+    ci_kg: tuple[float, float]
+    n_blocks: int
+    level: float = 0.95
+
+
+def full_load_power_w(engine_speed_radps: npt.ArrayLike, truck: TruckSpec, band: str = "power") -> FloatArray:
+    """Rated engine power P_eng at the engine speed [W] (Table 2-2), NaN outside the selected band.
+
+    ``band="power"``: P_max between ω_P1 and ω_P2 (the issue's criterion). ``band="full_load"``: the
+    whole full-load curve min(T_max ω, P_max) from ω_T1 to ω_P2 (the torque regime of Fig 2-8 too).
+    """
+    w = np.asarray(engine_speed_radps, dtype=np.float64)
+    if band == "power":
+        lo, hi = truck.power_band_radps
+        return np.where((w >= lo) & (w <= hi), truck.max_power_w, np.nan)
+    if band == "full_load":
+        lo, hi = truck.torque_band_radps[0], truck.power_band_radps[1]
+        return np.where((w >= lo) & (w <= hi), np.minimum(truck.max_torque_nm * w, truck.max_power_w), np.nan)
+    raise ValueError(f"band must be 'power' or 'full_load', got {band!r}")
+
+
+def held_for(mask: npt.ArrayLike, hold_s: float, rate_hz: float = 20.0) -> BoolArray:
+    """True where ``mask`` has been True for at least the last ``hold_s`` seconds (inclusive)."""
+    m = np.asarray(mask, dtype=bool)
+    k = max(round(hold_s * rate_hz), 1)
+    c = np.concatenate(([0], np.cumsum(~m, dtype=np.int64)))
+    i = np.arange(m.size)
+    lo = np.maximum(i + 1 - k, 0)
+    return m & (i + 1 >= k) & (c[i + 1] - c[lo] == 0)
+
+
+def full_power_mask(pedal_pct: npt.ArrayLike, brake: npt.ArrayLike, cruise: npt.ArrayLike,
+                    no_gear_change: npt.ArrayLike, p_eng_w: npt.ArrayLike, *, pedal_threshold_pct: float = 95.0,
+                    hold_s: float = 2.0, rate_hz: float = 20.0) -> BoolArray:
+    """Samples where the engine is assumed at full power (§2.2.5 criteria).
+
+    pedal > ``pedal_threshold_pct`` [%] for ≥ ``hold_s`` [s], brake and cruise off (NaN = unknown →
+    excluded), no gear change within 2 s, and a rated power available (engine speed in band).
+    """
+    p = np.asarray(pedal_pct, dtype=np.float64)
+    b = np.asarray(brake, dtype=np.float64)
+    c = np.asarray(cruise, dtype=np.float64)
+    return (held_for(p > pedal_threshold_pct, hold_s, rate_hz) & (b < 0.5) & (c < 0.5)
+            & np.asarray(no_gear_change, dtype=bool) & np.isfinite(np.asarray(p_eng_w, dtype=np.float64)))
+
+
+def mass_eq22(p_eng_w: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike, grade_rad: npt.ArrayLike,
+              truck: TruckSpec, wind_mps: float = 0.0, rho_kgpm3: float = RHO_AIR_KGPM3) -> FloatArray:
+    """Per-sample mass estimate of eq 2.2 (derived form, see module docstring) [kg].
+
+    Parameters
+    ----------
+    p_eng_w : rated engine power at the current engine speed [W]
+    speed_mps, accel_mps2, grade_rad : v [m/s], a [m/s²], α [rad]
+    truck : η, C_dA, C_rr
+    wind_mps : longitudinal effective head-wind speed [m/s]
+    """
+    v = np.asarray(speed_mps, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        num = truck.drivetrain_efficiency * np.asarray(p_eng_w, dtype=np.float64) / v - aero_force_n(
+            v, truck.cda_m2, rho_kgpm3, wind_mps)
+        den = np.asarray(accel_mps2, dtype=np.float64) + G_MPS2 * (np.asarray(grade_rad, dtype=np.float64) + truck.crr)
+        return num / den
+
+
+def fit_lognormal(mass_kg: npt.ArrayLike) -> LogNormalFit:
+    """Maximum-likelihood log-normal fit (location 0) of positive finite mass estimates (§2.2.5, Fig 2-9).
+
+    Raises ``ValueError`` if fewer than 2 usable estimates.
+    """
+    m = np.asarray(mass_kg, dtype=np.float64)
+    m = m[np.isfinite(m) & (m > 0)]
+    if m.size < 2:
+        raise ValueError(f"mass_kg: need at least 2 positive finite estimates for a log-normal fit, got {m.size}")
+    shape, _, scale = stats.lognorm.fit(m, floc=0.0)
+    return LogNormalFit(float(np.log(scale)), float(shape), int(m.size))
+
+
+def moving_average(x: npt.ArrayLike, window: int) -> FloatArray:
+    """Centred NaN-aware moving average over ``window`` samples (NaN where the window holds no data)."""
+    xa = np.asarray(x, dtype=np.float64)
+    ok = np.isfinite(xa)
+    c = np.concatenate(([0.0], np.cumsum(np.where(ok, xa, 0.0))))
+    cn = np.concatenate(([0], np.cumsum(ok, dtype=np.int64)))
+    i = np.arange(xa.size)
+    lo = np.clip(i - window // 2, 0, xa.size)
+    hi = np.clip(i - window // 2 + window, 0, xa.size)
+    cnt = cn[hi] - cn[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1), np.nan)
+
+
+def detect_mass_change(gross_weight_kg: npt.ArrayLike, *, rate_hz: float = 20.0, window_s: float = 60.0,
+                       threshold: float = 0.10) -> int | None:
+    """Index of the first detected mass change, or ``None`` (§2.2.5).
+
+    The moving average of the FMS gross weight over ``window_s`` [s] is compared with its first
+    value; a relative change above ``threshold`` (thesis: 10 %) flags a mass change.
+    """
+    ma = moving_average(gross_weight_kg, max(round(window_s * rate_hz), 1))
+    ok = np.flatnonzero(np.isfinite(ma))
+    if ok.size == 0:
+        return None
+    ref = ma[ok[0]]
+    if not ref > 0:
+        return None
+    hit = np.flatnonzero(np.abs(ma - ref) > threshold * ref)
+    return int(hit[0]) if hit.size else None
+
+
+def mass_regression_terms(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike,
+                          grade_rad: npt.ArrayLike, truck: TruckSpec, rho_kgpm3: float = RHO_AIR_KGPM3
+                          ) -> tuple[FloatArray, FloatArray]:
+    """``y = F_wheel − F_aero`` [N] and ``φ = a + g(sin θ + C_rr cos θ)`` [m/s²], so that y = M φ (§2.2.6)."""
+    th = np.asarray(grade_rad, dtype=np.float64)
+    y = np.asarray(wheel_force_n, dtype=np.float64) - aero_force_n(speed_mps, truck.cda_m2, rho_kgpm3)
+    phi = np.asarray(accel_mps2, dtype=np.float64) + G_MPS2 * (np.sin(th) + truck.crr * np.cos(th))
+    return y, phi
+
+
+def rls_mass_trace(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, forgetting: float = 1.0) -> FloatArray:
+    """Recursive least-squares mass estimate after each sample [kg] for y = M φ.
+
+    For a scalar parameter RLS with forgetting factor λ is exactly
+    M_k = Σ_i λ^(k−i) φ_i y_i / Σ_i λ^(k−i) φ_i², computed here with two first-order recursive filters
+    (``scipy.signal.lfilter``) instead of a loop. NaN samples contribute nothing.
+    """
+    y = np.asarray(y_n, dtype=np.float64)
+    p = np.asarray(phi_mps2, dtype=np.float64)
+    ok = np.isfinite(y) & np.isfinite(p)
+    num = sps.lfilter([1.0], [1.0, -forgetting], np.where(ok, p * y, 0.0))
+    den = sps.lfilter([1.0], [1.0, -forgetting], np.where(ok, p * p, 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / den, np.nan)
+
+
+def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: npt.ArrayLike, *, block: int = 20,
+                           level: float = 0.95, min_blocks: int = 10) -> MassFit:
+    """Least-squares mass M = Σφy/Σφ² over ≈ 1 Hz blocks of suitable samples, with a t-interval [kg].
+
+    Parameters
+    ----------
+    y_n, phi_mps2 : from :func:`mass_regression_terms`
+    mask : suitable samples (engine driving in a known gear, no gear change within 2 s, no brake or
+        clutch, moving, before any mass change)
+    block : samples per block; blocks must be fully suitable (their means are the regression data,
+        which makes the residuals close to independent for the interval)
+    level : confidence level of the interval
+    min_blocks : fewer usable blocks raise ``ValueError``
+
+    The final value equals :func:`rls_mass_trace` with λ = 1 on the block data.
+    """
+    y = np.asarray(y_n, dtype=np.float64)
+    p = np.asarray(phi_mps2, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool) & np.isfinite(y) & np.isfinite(p)
+    nb = m.size // block
+    if nb == 0:
+        raise ValueError(f"mask: no complete block of {block} samples, got {m.size} samples")
+    mb = m[:nb * block].reshape(nb, block).all(axis=1)
+    yb = np.where(m, y, 0.0)[:nb * block].reshape(nb, block).mean(axis=1)[mb]
+    pb = np.where(m, p, 0.0)[:nb * block].reshape(nb, block).mean(axis=1)[mb]
+    if yb.size < min_blocks:
+        raise ValueError(f"mask: need >= {min_blocks} fully suitable blocks for the mass fit, got {yb.size}")
+    sxx = float(np.dot(pb, pb))
+    M = float(np.dot(pb, yb) / sxx)
+    resid = yb - M * pb
+    s2 = float(np.dot(resid, resid) / max(yb.size - 1, 1))
+    se = np.sqrt(s2 / sxx)
+    q = float(stats.t.ppf(0.5 + level / 2, max(yb.size - 1, 1)))
+    return MassFit(M, (M - q * se, M + q * se), int(yb.size), level)
