@@ -116,7 +116,7 @@ def decode_body(body: bytes, content_type: str | None, content_encoding: str | N
     try:
         if media in JSON_TYPES:
             return orjson.loads(body)
-        return msgpack.unpackb(body, raw=False, strict_map_key=True, max_buffer_size=len(body))
+        return msgpack.unpackb(body, raw=False, strict_map_key=True)
     except (orjson.JSONDecodeError, ValueError, msgpack.ExtraData, msgpack.FormatError,
             msgpack.StackError, TypeError) as exc:
         kind = "JSON" if media in JSON_TYPES else "msgpack"
