@@ -25,7 +25,7 @@ def make_packet(seq: int, t0_s: float, rng: np.random.Generator, *, seconds: flo
     sig: dict[str, dict[str, list[float]]] = {}
     for name in signals:
         rate = SIGNALS[name].rate_hz
-        n = max(1, int(round(seconds * rate)))
+        n = max(1, round(seconds * rate))
         t = t0_s + np.arange(n) / rate
         sig[name] = {"t": t.tolist(), "v": signal_values(name, n, rng).tolist()}
     pkt: dict[str, Any] = {"seq": seq, "signals": sig}
