@@ -197,8 +197,12 @@ def _is_int(x: object) -> bool:
 
 
 def _is_finite_number(x: object) -> bool:
-    return isinstance(x, int | float | np.integer | np.floating) and not isinstance(x, bool | np.bool_) \
-        and math.isfinite(float(x))
+    if not isinstance(x, int | float | np.integer | np.floating) or isinstance(x, bool | np.bool_):
+        return False
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:  # an integer too large for a float
+        return False
 
 
 def _frame_reject(t: object, ident: object, hexdata: object) -> tuple[str, str] | None:

@@ -169,10 +169,8 @@ def _read_csv(path: Path, channel: int | str | None) -> tuple[Frames, dict[str, 
         counts["other_channel"] = int((~keep).sum())
         df = df[keep]
     t = pd.to_numeric(df["t_s"], errors="coerce").to_numpy(np.float64)
-    ids = df["can_id"].str.strip().str.removeprefix("0x").str.removeprefix("0X")
-    id_num = pd.to_numeric(ids.map(_hex_or_none, na_action="ignore"), errors="coerce")
-    wire = {"t": t.tolist(), "id": [int(x) if x == x else None for x in id_num.tolist()],
-            "data": df["data"].str.strip().tolist()}
+    wire = {"t": t.tolist(), "id": [_hex_id(x) for x in df["can_id"].astype(str).tolist()],
+            "data": [x.strip() for x in df["data"].astype(str).tolist()]}
     frames, rejects = frames_from_wire(wire)
     row_index = df.index.to_numpy()
     for r in rejects:
@@ -182,11 +180,13 @@ def _read_csv(path: Path, channel: int | str | None) -> tuple[Frames, dict[str, 
     return frames, counts, rejects
 
 
-def _hex_or_none(s: str) -> float:
+def _hex_id(text: str) -> int | str:
+    """A hexadecimal identifier (``18FEF100`` or ``0x18FEF100``) as int; the text itself when malformed,
+    so that the wire parser rejects the row naming the value."""
     try:
-        return float(int(s, 16))
+        return int(text.strip(), 16)
     except ValueError:
-        return float("nan")
+        return text
 
 
 def _read_mf4(path: Path, channel: int | str | None) -> tuple[Frames, dict[str, int]]:
