@@ -43,7 +43,7 @@ class MapDataError(ValueError):
     """Bad input to the fleet map fits (missing columns, wrong types, bad parameters)."""
 
 
-class InsufficientData(MapDataError):  # noqa: N818 — name fixed by the issue interface
+class InsufficientData(MapDataError):
     """The selection holds too little data to fit a map (few bins filled, no steady-state samples …).
 
     ``missing`` names what was missing, ``report`` (if any) is the :class:`SelectionReport` of the

@@ -610,8 +610,8 @@ class TractionMap(LaggedPolynomialMap):
 
         Eq 2.3 is quadratic in φ: p02 φ² + (p01 + p11 v) φ + (p00 + p10 v + p20 v² − F) = 0. Of its two
         roots the thesis takes the one in 0–100 %; that is the root on the rising branch
-        (∂F/∂φ ≥ 0), φ = −2c / (b + √(b² − 4ac)) (the cancellation-free form of (−b + √Δ)/2a, which
-        also holds when p02 → 0). Forces beyond what the map reaches in 0–100 % are clipped to the
+        (∂F/∂φ = 2aφ + b = +√Δ ≥ 0), φ = (−b + √Δ)/2a, computed as −2c / (b + √Δ) where b ≥ 0 (no
+        cancellation, and valid as p02 → 0). Forces beyond what the map reaches in 0–100 % are clipped to the
         pedal range (0 % for lower forces, 100 % for higher).
         """
         v = np.asarray(speed_mps, dtype=float)
@@ -621,13 +621,15 @@ class TractionMap(LaggedPolynomialMap):
         b = p01 + p11 * v
         c = p00 + p10 * v + p20 * v**2 - F
         disc = b * b - 4 * a * c
+        sq = np.sqrt(np.maximum(disc, 0.0))
         with np.errstate(invalid="ignore", divide="ignore"):
-            root = -2 * c / (b + np.sqrt(np.maximum(disc, 0.0)))
-        # no real root, or a falling branch: take the end of the pedal range that comes closest
+            # the same root in two forms, each used where it has no cancellation
+            root = np.where(b >= 0, -2 * c / (b + sq), (-b + sq) / (2 * a))
+        # no real root, or no rising branch: take the end of the pedal range that comes closest
         f0 = self.predict(v, 0.0)
         f100 = self.predict(v, 100.0)
         fallback = np.where(np.abs(F - f100) < np.abs(F - f0), 100.0, 0.0)
-        root = np.where((disc >= 0) & np.isfinite(root) & (b + np.sqrt(np.maximum(disc, 0.0)) > 0), root, fallback)
+        root = np.where((disc >= 0) & np.isfinite(root), root, fallback)
         root = np.clip(root, 0.0, 100.0)
         return np.where(np.isfinite(v) & np.isfinite(F), root, np.nan)
 
