@@ -92,6 +92,8 @@ class GeofenceIndex:
     max_gap_s: float
     merge_gap_s: float
     gate_rule: GateRule = GateRule.CLOSEST_APPROACH
+    centre_lat_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
+    centre_lon_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
 
     def match(self, t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
               meta: Mapping[str, object] | None = None) -> pd.DataFrame:
@@ -165,8 +167,7 @@ class GeofenceIndex:
             ea, eb, xa, xb = i_in, i_in, i_out, i_out
         else:
             # split each pass at its fix closest to the geofence centre (local equirectangular metric)
-            lat_c = np.array([gf.centre_lat_deg for gf in self.geofences])[run_g]
-            lon_c = np.array([gf.centre_lon_deg for gf in self.geofences])[run_g]
+            lat_c, lon_c = self.centre_lat_deg[run_g], self.centre_lon_deg[run_g]
             run_of_fix = np.repeat(np.arange(starts.size), n_fixes)
             members = np.concatenate([fix[a:b + 1] for a, b in zip(starts, ends, strict=True)])
             dx = (lon[members] - lon_c[run_of_fix]) * np.cos(np.radians(lat_c[run_of_fix]))
@@ -325,7 +326,8 @@ def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None,
     for a, b, c, d in zip(ix0, ix1, iy0, iy1, strict=True):  # one slice per geofence, not per sample
         grid[c:d + 1, a:b + 1] = True
     return GeofenceIndex(gfs, shapely.STRtree(borders), lon0, lat0, float(cell_deg), grid, float(max_gap_s),
-                         float(merge_gap_s), GateRule(gate_rule))
+                         float(merge_gap_s), GateRule(gate_rule), np.array([g.centre_lat_deg for g in gfs]),
+                         np.array([g.centre_lon_deg for g in gfs]))
 
 
 def find_crossings(t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,

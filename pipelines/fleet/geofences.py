@@ -30,7 +30,6 @@ import numpy.typing as npt
 import shapely
 from pyproj import CRS, Transformer
 from shapely.geometry import LineString, MultiPoint, Point, Polygon
-from shapely.ops import transform as shapely_transform
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -598,7 +597,8 @@ def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corrid
         border_m = shapely.union_all([core_m, *corridors])
         if not isinstance(border_m, Polygon):
             border_m = max(border_m.geoms, key=lambda g: g.area)
-        border_m = Polygon(border_m.exterior).simplify(0.5)
+        border_m = shapely.union_all([Polygon(border_m.exterior).simplify(0.5), core_m])  # keep the core inside
+        border_m = Polygon(border_m.exterior) if isinstance(border_m, Polygon) else border_m.convex_hull
         # gates: clockwise from north around the ring centre
         gate_xy = [_point_at_distance(a.xy_m, max(float(np.hypot(*np.diff(a.xy_m, axis=0).T).sum()) - gate_offset_m,
                                                   0.5 * float(np.hypot(*np.diff(a.xy_m, axis=0).T).sum())))
@@ -619,8 +619,8 @@ def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corrid
             osm_arms.append(OsmArm(entry_name, exit_name, np.asarray(alat), np.asarray(alon)))
         if not any(g.role == GateRole.ENTRY for g in gates) or not any(g.role == GateRole.EXIT for g in gates):
             continue
-        border = shapely_transform(lambda x, y: inv.transform(x, y), border_m)
-        core = shapely_transform(lambda x, y: inv.transform(x, y), core_m)
+        border = shapely.transform(border_m, lambda xy: np.c_[inv.transform(xy[:, 0], xy[:, 1])])
+        core = shapely.transform(core_m, lambda xy: np.c_[inv.transform(xy[:, 0], xy[:, 1])])
         wid = min(ring_ids)
         names = sorted({w.tags["name"] for w in group if "name" in w.tags})
         border = border if border.is_valid else border.buffer(0)

@@ -46,7 +46,7 @@ class SynthPass:
 def pass_path_xy(rb: OsmRoundabout, entry: str, exit_: str, approach_m: float = 250.0):
     """Noise-free path along the real arms and an anticlockwise arc round the ring, local metric frame [m]."""
     g = rb.geofence
-    fwd, inv = local_transformers(g.centre_lat_deg, g.centre_lon_deg)
+    fwd, inv = _transformers(g.centre_lat_deg, g.centre_lon_deg)
     arm_in = next(a for a in rb.arms if a.entry_name == entry)
     arm_out = next(a for a in rb.arms if a.exit_name == exit_)
     a_in = np.c_[fwd.transform(arm_in.lon_deg, arm_in.lat_deg)]
@@ -64,6 +64,11 @@ def pass_path_xy(rb: OsmRoundabout, entry: str, exit_: str, approach_m: float = 
     return path, fwd, inv
 
 
+@cache
+def _transformers(lat0_deg: float, lon0_deg: float):
+    return local_transformers(lat0_deg, lon0_deg)
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.hypot(*v)
 
@@ -79,7 +84,7 @@ def synth_pass(rb: OsmRoundabout, entry: str, exit_: str, rng: np.random.Generat
     s = t * speed_mps
     x, y = np.interp(s, cum, path[:, 0]), np.interp(s, cum, path[:, 1])
     # truth: inside times of the noise-free path, sampled finely
-    sf = np.linspace(0, cum[-1], 20000)
+    sf = np.linspace(0, cum[-1], 4000)
     lon_f, lat_f = inv.transform(np.interp(sf, cum, path[:, 0]), np.interp(sf, cum, path[:, 1]))
     inside = shapely.intersects_xy(geofence.border, lon_f, lat_f)
     k = np.flatnonzero(inside)

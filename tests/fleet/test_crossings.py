@@ -1,0 +1,227 @@
+"""Tests for pipelines.fleet.crossings against synthetic tracks through the real OSM roundabouts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pyproj import Geod
+from shapely.geometry import Point, Polygon
+
+from pipelines.fleet.crossings import (
+    CROSSING_COLUMNS,
+    CrossingInputError,
+    GateRule,
+    Track,
+    build_index,
+    find_crossings,
+)
+from pipelines.fleet.geofences import Gate, GateRole, Geofence, GeofenceError, local_transformers
+from tests.fleet.geofence_synth import gate_pairs, osm_roundabouts, synth_pass
+
+LAT0, LON0 = 43.7384, 7.4246
+GEOD = Geod(ellps="WGS84")
+
+
+def _all_passes(name: str, rng: np.random.Generator, **kw):
+    for rb in osm_roundabouts(name):
+        for e, x in gate_pairs(rb):
+            yield rb, synth_pass(rb, e, x, rng, **kw)
+
+
+@pytest.mark.parametrize("name", ["monaco", "liechtenstein"])
+def test_every_synthetic_pass_found_once_with_true_gates(name):
+    """Every (entry arm, exit arm) pair of every OSM roundabout: one crossing each, none missed, true times.
+
+    Exact fixes must give every arm right; with 3 m GPS noise, where two same-role arms run 8–20 m apart at
+    the border, the issue's ≥ 98 % applies.
+    """
+    rbs = osm_roundabouts(name)
+    index = build_index([r.geofence for r in rbs])
+    rng = np.random.default_rng(6)
+    n = {0.0: 0, 3.0: 0}
+    n_right = {0.0: 0, 3.0: 0}
+    for noise_m in (0.0, 3.0):
+        for rb, p in _all_passes(name, rng, noise_m=noise_m):
+            df = index.match(p.t_s, p.lat_deg, p.lon_deg)
+            mine = df[df.geofence_id == rb.geofence.geofence_id]
+            assert len(mine) == 1, (rb.geofence.geofence_id, p.entry_gate, p.exit_gate, mine)
+            row = mine.iloc[0]
+            n[noise_m] += 1
+            n_right[noise_m] += row.entry_gate == p.entry_gate and row.exit_gate == p.exit_gate
+            assert row.complete
+            if noise_m == 0.0:
+                # exact fixes: the first fix inside comes within one fix interval (1 s) after the true entry
+                # (truth resolved to 0.02 s by the generator),
+                # the last one within one interval before the true exit
+                assert -0.02 <= row.entry_t_s - p.t_entry_s < 1.02
+                assert -0.02 <= p.t_exit_s - row.exit_t_s < 1.02
+    assert n[0.0] > 100
+    assert n_right[0.0] == n[0.0]  # exact fixes: every arm right
+    assert n_right[3.0] >= 0.98 * n[3.0]  # issue 6 acceptance: right entry and exit arm in ≥ 98 % of passes
+
+
+def test_thesis_first_last_fix_rule_is_available_and_exact_where_arms_are_distinct():
+    """Liechtenstein's arms are well separated: the thesis rule gets every gate right too."""
+    rbs = osm_roundabouts("liechtenstein")
+    index = build_index([r.geofence for r in rbs], gate_rule=GateRule.FIRST_LAST_FIX)
+    rng = np.random.default_rng(7)
+    for rb, p in _all_passes("liechtenstein", rng):
+        df = index.match(p.t_s, p.lat_deg, p.lon_deg)
+        row = df[df.geofence_id == rb.geofence.geofence_id].iloc[0]
+        assert (row.entry_gate, row.exit_gate) == (p.entry_gate, p.exit_gate)
+        # thesis rule: the reported distance is the distance from the first fix inside to the gate
+        g = next(x for x in rb.geofence.entries if x.name == row.entry_gate)
+        d = GEOD.inv(row.entry_lon_deg, row.entry_lat_deg, g.lon_deg, g.lat_deg)[2]
+        assert row.entry_gate_distance_m == pytest.approx(d, rel=1e-9)
+
+
+def test_multi_pass_track_20hz_finds_all_in_order_and_invents_none():
+    rbs = osm_roundabouts("monaco")
+    index = build_index([r.geofence for r in rbs])
+    rng = np.random.default_rng(8)
+    chosen = [rbs[k] for k in rng.choice(len(rbs), 6, replace=False)]
+    parts, truth, t0 = [], [], 0.0
+    for rb in chosen:
+        pairs = gate_pairs(rb)
+        if not pairs:
+            continue
+        e, x = pairs[int(rng.integers(len(pairs)))]
+        p = synth_pass(rb, e, x, rng, t0_s=t0, rate_hz=20.0)
+        parts.append(p)
+        truth.append((rb.geofence.geofence_id, e, x))
+        t0 = p.t_s[-1] + 600.0  # ten minutes elsewhere (no fixes): a long data gap between passes
+    t = np.concatenate([p.t_s for p in parts])
+    lat = np.concatenate([p.lat_deg for p in parts])
+    lon = np.concatenate([p.lon_deg for p in parts])
+    df = index.match(t, lat, lon, {"trip_id": "T1", "driver": "d1", "mass_kg": 40000.0})
+    # passes may also clip neighbouring roundabouts (dense Monaco), but every true one is there, in order
+    for p, (gid, e, x) in zip(parts, truth, strict=True):
+        got = df[(df.geofence_id == gid) & (df.entry_t_s >= p.t_s[0]) & (df.exit_t_s <= p.t_s[-1])]
+        assert list(zip(got.entry_gate, got.exit_gate, strict=True)) == [(e, x)]
+    assert (df.trip_id == "T1").all() and (df.mass_kg == 40000.0).all()
+    assert set(CROSSING_COLUMNS) <= set(df.columns)
+    assert (np.diff(df.entry_t_s.to_numpy()) >= 0).all()
+    # none invented: every reported crossing's fixes really are inside that geofence's border
+    gf = {r.geofence.geofence_id: r.geofence for r in rbs}
+    for row in df.itertuples():
+        for lon_, lat_ in ((row.entry_lon_deg, row.entry_lat_deg), (row.exit_lon_deg, row.exit_lat_deg)):
+            assert gf[row.geofence_id].border.covers(Point(lon_, lat_))
+
+
+def _square_geofence(core: bool) -> Geofence:
+    _, inv = local_transformers(LAT0, LON0)
+
+    def poly(h):
+        lon, lat = inv.transform(np.array([-h, h, h, -h]), np.array([-h, -h, h, h]))
+        return Polygon(np.c_[lon, lat])
+
+    def gate(name, role, x, y):
+        lon, lat = inv.transform(x, y)
+        return Gate(name, role, float(lat), float(lon))
+
+    gates = (gate("W", GateRole.ENTRY, -45, 0), gate("E", GateRole.EXIT, 45, 0), gate("S", GateRole.ENTRY, 0, -45),
+             gate("N", GateRole.EXIT, 0, 45))
+    return Geofence("sq", "square", poly(50), gates, core=poly(10) if core else None)
+
+
+def _line_track(x0, y0, x1, y1, speed_mps=10.0, rate_hz=1.0, t0_s=0.0):
+    _, inv = local_transformers(LAT0, LON0)
+    n = int(np.hypot(x1 - x0, y1 - y0) / speed_mps * rate_hz) + 1
+    u = np.linspace(0, 1, n)
+    lon, lat = inv.transform(x0 + u * (x1 - x0), y0 + u * (y1 - y0))
+    return t0_s + np.arange(n) / rate_hz, np.asarray(lat), np.asarray(lon)
+
+
+def test_straight_west_east_oracle():
+    """A straight track along y = 0 enters at W and leaves at E; gate distances are geodesic."""
+    g = _square_geofence(core=True)
+    t, lat, lon = _line_track(-200, 0, 200, 0)
+    df = find_crossings(t, lat, lon, [g], gate_rule=GateRule.FIRST_LAST_FIX)
+    assert len(df) == 1
+    row = df.iloc[0]
+    assert (row.entry_gate, row.exit_gate) == ("W", "E")
+    # fixes every 10 m from x = -200: first inside at x = -50 (on the border), last at x = +50
+    assert row.entry_t_s == pytest.approx(15.0) and row.exit_t_s == pytest.approx(25.0)
+    assert row.entry_gate_distance_m == pytest.approx(5.0, abs=0.01)
+    assert row.n_fixes == 11 and row.i_entry == 15 and row.i_exit == 25
+
+
+def test_pass_that_misses_the_core_is_not_a_crossing():
+    t, lat, lon = _line_track(-200, 30, 200, 30)  # through the border, 20 m off the 10 m core
+    assert len(find_crossings(t, lat, lon, [_square_geofence(core=True)])) == 0
+    assert len(find_crossings(t, lat, lon, [_square_geofence(core=False)])) == 1
+
+
+def test_far_away_track_gives_empty_log_with_columns():
+    t, lat, lon = _line_track(5000, 5000, 6000, 6000)
+    df = find_crossings(t, lat, lon, [_square_geofence(core=True)], trip_id="x")
+    assert len(df) == 0 and set(CROSSING_COLUMNS) | {"trip_id"} <= set(df.columns)
+
+
+def test_gaps_split_passes_and_mark_them_incomplete():
+    g = _square_geofence(core=False)
+    t, lat, lon = _line_track(-200, 0, 200, 0, speed_mps=1.0)
+    inside = np.flatnonzero((t > 170) & (t < 230))  # 60 s without fixes in the middle of the pass
+    lat, lon = lat.copy(), lon.copy()
+    lat[inside], lon[inside] = np.nan, np.nan
+    df = find_crossings(t, lat, lon, [g])
+    assert len(df) == 2 and not df.complete.any()
+
+
+def test_short_jitter_outside_is_merged_and_start_inside_is_incomplete():
+    g = _square_geofence(core=False)
+    t, lat, lon = _line_track(-200, 0, 200, 0, speed_mps=1.0)
+    lat = lat.copy()
+    lat[200] = lat[200] + 0.01  # one fix ~1 km away (GPS glitch) in the middle of the pass
+    assert len(find_crossings(t, lat, lon, [g])) == 1
+    t2, lat2, lon2 = _line_track(0, 0, 200, 0)
+    df = find_crossings(t2, lat2, lon2, [g])
+    assert len(df) == 1 and not df.complete.iloc[0]
+
+
+@settings(max_examples=25, deadline=None)
+@given(shift=st.floats(-1e9, 2e9), k=st.integers(0, 50))
+def test_property_time_shift_equivariance(shift, k):
+    """Shifting all times shifts entry/exit times by the same amount and changes nothing else."""
+    rbs = osm_roundabouts("liechtenstein")
+    index = build_index([r.geofence for r in rbs])
+    rb = rbs[k % len(rbs)]
+    pairs = gate_pairs(rb)
+    p = synth_pass(rb, *pairs[k % len(pairs)], np.random.default_rng(k))
+    a = index.match(p.t_s, p.lat_deg, p.lon_deg)
+    b = index.match(p.t_s + shift, p.lat_deg, p.lon_deg)
+    pd.testing.assert_frame_equal(a.drop(columns=["entry_t_s", "exit_t_s"]), b.drop(columns=["entry_t_s", "exit_t_s"]))
+    np.testing.assert_allclose(b.entry_t_s - a.entry_t_s, shift, atol=1e-6 * max(1.0, abs(shift)))
+
+
+def test_match_tracks_concatenates_with_meta_and_frames_work():
+    rbs = osm_roundabouts("liechtenstein")
+    index = build_index([r.geofence for r in rbs])
+    rng = np.random.default_rng(3)
+    tracks = []
+    for i, rb in enumerate(rbs[:4]):
+        p = synth_pass(rb, *gate_pairs(rb)[0], rng)
+        tracks.append(Track(p.t_s, p.lat_deg, p.lon_deg, {"trip_id": f"t{i}"}))
+    df = index.match_tracks(tracks)
+    assert list(df.trip_id) == ["t0", "t1", "t2", "t3"]
+    frame = pd.DataFrame({"t_s": tracks[0].t_s, "lat_deg": tracks[0].lat_deg, "lon_deg": tracks[0].lon_deg})
+    pd.testing.assert_frame_equal(index.match_frame(frame, trip_id="t0"), df.iloc[:1])
+
+
+def test_bad_inputs_raise_clear_errors():
+    g = _square_geofence(core=False)
+    with pytest.raises(CrossingInputError, match="equal length"):
+        find_crossings([0, 1], [LAT0], [LON0], [g])
+    with pytest.raises(CrossingInputError, match=r"non-decreasing.*t_s\[1\]"):
+        find_crossings([1.0, 0.0], [LAT0, LAT0], [LON0, LON0], [g])
+    with pytest.raises(GeofenceError, match="at least one geofence"):
+        build_index([])
+    with pytest.raises(GeofenceError, match="duplicate geofence ids"):
+        build_index([g, g])
+    with pytest.raises(CrossingInputError, match="merge_gap_s must be > 0"):
+        build_index([g], merge_gap_s=0)
+    with pytest.raises(CrossingInputError, match="lacks column"):
+        build_index([g]).match_frame(pd.DataFrame({"t_s": [0.0]}))
