@@ -10,6 +10,7 @@ Rates: one frame of a parameter group at every time at which any of its member s
 emulator). A member signal without a sample at that time is sent as J1939 "not available" (all ones),
 as are DBC parameters without a canonical signal (cruise set speed, gears …) and unused bits. Values
 are quantised with ``raw = round((value − offset) / scale)`` and clipped to the valid raw range.
+Two samples of one signal at the same timestamp share one frame, so only the later one survives.
 """
 
 from __future__ import annotations

@@ -60,7 +60,7 @@ class Frames:
     dlc : uint8 (n,) — data length code [bytes], 0…8
     data : uint8 (n, 8) — payload, zero-padded beyond ``dlc``
 
-    The arrays are made read-only on construction so a batch can be shared without copies.
+    Functions of this package never write into a batch's arrays; they return new batches.
     """
 
     t_s: FloatArray
@@ -80,8 +80,6 @@ class Frames:
             if not isinstance(arr, np.ndarray) or arr.dtype != dtype or arr.shape != shape:
                 got = (arr.dtype, arr.shape) if isinstance(arr, np.ndarray) else type(arr).__name__
                 raise CanFrameError(f"Frames.{name} must be a {np.dtype(dtype)} array of shape {shape}, got {got}")
-        for arr in (self.t_s, self.can_id, self.dlc, self.data):
-            arr.flags.writeable = False
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -257,6 +255,9 @@ def frames_from_wire(obj: Mapping[str, Any]) -> tuple[Frames, list[dict[str, Any
     if len(set(lengths.values())) != 1:
         raise WireFormatError(f"can_frames columns must have equal lengths, got {lengths}")
     t_list, id_list, hex_list = cols["t"], cols["id"], cols["data"]
+    fast = _parse_all_valid(t_list, id_list, hex_list)
+    if fast is not None:
+        return fast, []
     rejects: list[dict[str, Any]] = []
     keep: list[int] = []
     for i, (t, ident, h) in enumerate(zip(t_list, id_list, hex_list, strict=True)):
@@ -265,18 +266,40 @@ def frames_from_wire(obj: Mapping[str, Any]) -> tuple[Frames, list[dict[str, Any
             keep.append(i)
         else:
             rejects.append({"index": i, "field": problem[0], "reason": problem[1]})
-    n = len(keep)
-    hexes = [hex_list[i] for i in keep]
-    dlc = np.fromiter((len(h) // 2 for h in hexes), dtype=np.uint8, count=n)
+    frames = _build([float(t_list[i]) for i in keep], [int(id_list[i]) for i in keep], [hex_list[i] for i in keep])
+    return frames, rejects
+
+
+def _build(t: list[float], ids: list[int], hexes: list[str]) -> Frames:
+    """Frames from validated wire columns (hex strings of even length <= 16)."""
+    n = len(hexes)
+    dlc = np.fromiter(map(len, hexes), dtype=np.int64, count=n) // 2
     data = np.zeros((n, MAX_DLC), np.uint8)
     flat = np.frombuffer(bytes.fromhex("".join(hexes)), dtype=np.uint8)
-    rows = np.repeat(np.arange(n), dlc.astype(np.int64))
-    starts = np.cumsum(dlc, dtype=np.int64) - dlc
-    cols_idx = np.arange(flat.size) - np.repeat(starts, dlc.astype(np.int64))
+    rows = np.repeat(np.arange(n), dlc)
+    cols_idx = np.arange(flat.size) - np.repeat(np.cumsum(dlc) - dlc, dlc)
     data[rows, cols_idx] = flat
-    frames = Frames(np.fromiter((float(t_list[i]) for i in keep), np.float64, count=n),
-                    np.fromiter((int(id_list[i]) for i in keep), np.uint32, count=n), dlc, data)
-    return frames, rejects
+    return Frames(np.asarray(t, np.float64).reshape(n), np.asarray(ids, np.int64).astype(np.uint32).reshape(n),
+                  dlc.astype(np.uint8), data)
+
+
+def _parse_all_valid(t_list: Sequence[Any], id_list: Sequence[Any], hex_list: Sequence[Any]) -> Frames | None:
+    """Vectorised parse when every frame is valid (the normal case); ``None`` sends the caller to the
+    per-frame checks that name each problem."""
+    if not set(map(type, t_list)) <= {float, int} or not set(map(type, id_list)) <= {int} \
+            or not set(map(type, hex_list)) <= {str}:
+        return None
+    try:
+        t = np.asarray(t_list, dtype=np.float64)
+        ids = np.asarray(id_list, dtype=np.int64)
+        flat_len = len(bytes.fromhex("".join(hex_list)))
+    except (OverflowError, ValueError):
+        return None
+    lens = np.fromiter(map(len, hex_list), dtype=np.int64, count=len(hex_list))
+    if not (np.all(np.isfinite(t)) and np.all((ids >= 0) & (ids <= MAX_EXTENDED_ID)) and np.all(lens % 2 == 0)
+            and np.all(lens <= 2 * MAX_DLC) and flat_len * 2 == int(lens.sum())):
+        return None  # (the length check catches whitespace that bytes.fromhex would skip)
+    return _build(t.tolist(), ids.tolist(), list(hex_list))
 
 
 def frames_to_wire(frames: Frames) -> dict[str, list[Any]]:

@@ -68,12 +68,6 @@ def test_make_frames_pads_and_clears_bytes_beyond_dlc():
         make_frames([1.0], [1 << 29], [[0]])
 
 
-def test_frames_are_read_only():
-    f = make_frames([1.0], [0x18FEF100], [[1, 2]])
-    with pytest.raises(ValueError, match="read-only"):
-        f.t_s[0] = 2.0
-
-
 def test_wire_parse_valid():
     obj = {"t": [1.5, 1.0], "id": [0x18FEF100, 0x0CF00400], "data": ["FF0032", "00112233445566aa"]}
     f, rejects = frames_from_wire(obj)
