@@ -200,38 +200,43 @@ def _read_mf4(path: Path, channel: int | str | None) -> tuple[Frames, dict[str, 
     try:
         t0 = mdf.header.start_time.timestamp()
         batches: list[Frames] = []
-        for gi, group in enumerate(mdf.groups):
+        groups: list[Any] = list(mdf.groups)
+        for gi, group in enumerate(groups):
             names = {c.name for c in group.channels}
-            if "CAN_DataFrame.ID" not in names or group.channel_group.cycles_nr == 0:
-                continue
-            def col(name: str, gi: int = gi) -> np.ndarray:
-                return np.asarray(mdf.get(name, group=gi, raw=True).samples)
-            ident = col("CAN_DataFrame.ID").astype(np.int64)
-            t = np.asarray(mdf.get("CAN_DataFrame.ID", group=gi, raw=True).timestamps, np.float64) + t0
-            ide = col("CAN_DataFrame.IDE").astype(bool) if "CAN_DataFrame.IDE" in names \
-                else (ident > 0x7FF)
-            length = col("CAN_DataFrame.DataLength" if "CAN_DataFrame.DataLength" in names
-                         else "CAN_DataFrame.DLC").astype(np.int64)
-            raw = col("CAN_DataFrame.DataBytes")
-            data = raw.reshape(raw.shape[0], -1).astype(np.uint8)
-            bus = col("CAN_DataFrame.BusChannel") if "CAN_DataFrame.BusChannel" in names else np.ones(t.size)
-            counts["read"] += t.size
-            ok = ide.copy()
-            counts["standard_id"] += int(np.count_nonzero(~ide))
-            too_long = ok & (length > MAX_DLC)
-            counts["too_long"] += int(np.count_nonzero(too_long))
-            ok &= ~too_long
-            if channel is not None:
-                other = ok & (bus.astype(str) != str(channel))
-                counts["other_channel"] += int(np.count_nonzero(other))
-                ok &= ~other
-            width = min(data.shape[1], MAX_DLC)
-            batches.append(make_frames(t[ok], ident[ok] & MAX_EXTENDED_ID, data[ok, :width], length[ok]))
+            if "CAN_DataFrame.ID" in names and group.channel_group.cycles_nr > 0:
+                batches.append(_mf4_group_frames(mdf, gi, names, t0, channel, counts))
     finally:
         mdf.close()
     frames = concat_frames(batches).sorted_by_time() if batches else empty_frames()
     counts["kept"] = len(frames)
     return frames, counts
+
+
+def _mf4_group_frames(mdf: Any, gi: int, names: set[str], t0: float, channel: int | str | None,
+                      counts: dict[str, int]) -> Frames:
+    """The classic extended frames of one ``CAN_DataFrame`` data group (counts skipped ones)."""
+    def col(name: str) -> np.ndarray:
+        return np.asarray(mdf.get(name, group=gi, raw=True).samples)
+
+    ident = col("CAN_DataFrame.ID").astype(np.int64)
+    t = np.asarray(mdf.get("CAN_DataFrame.ID", group=gi, raw=True).timestamps, np.float64) + t0
+    ide = col("CAN_DataFrame.IDE").astype(bool) if "CAN_DataFrame.IDE" in names else ident > 0x7FF
+    length = col("CAN_DataFrame.DataLength" if "CAN_DataFrame.DataLength" in names
+                 else "CAN_DataFrame.DLC").astype(np.int64)
+    raw = col("CAN_DataFrame.DataBytes")
+    data = raw.reshape(raw.shape[0], -1).astype(np.uint8)
+    bus = col("CAN_DataFrame.BusChannel") if "CAN_DataFrame.BusChannel" in names else np.ones(t.size, np.int64)
+    counts["read"] += t.size
+    counts["standard_id"] += int(np.count_nonzero(~ide))
+    too_long = ide & (length > MAX_DLC)
+    counts["too_long"] += int(np.count_nonzero(too_long))
+    ok = ide & ~too_long
+    if channel is not None:
+        other = ok & (bus.astype(str) != str(channel))
+        counts["other_channel"] += int(np.count_nonzero(other))
+        ok &= ~other
+    width = min(data.shape[1], MAX_DLC)
+    return make_frames(t[ok], ident[ok] & MAX_EXTENDED_ID, data[ok, :width], length[ok])
 
 
 def read_can_log_report(path: str | Path, fmt: LogFormat | None = None,
