@@ -23,11 +23,12 @@ from pipelines.trip import TripInputError
 from pipelines.trip.elevation import ElevationSource, as_elevation_source
 from pipelines.trip.filtering import derivative, lowpass_runs
 from pipelines.trip.gears import identify_gears
-from pipelines.trip.gradient import FusionParams, force_balance_grade, fuse_gradient, grade_eq21
+from pipelines.trip.gradient import FusionParams, force_balance_grade, fuse_gradient, fusion_loglik_fn, grade_eq21
 from pipelines.trip.junctions import JUNCTION_COLUMNS, JunctionParams, detect_junctions
 from pipelines.trip.mass import (
     detect_mass_change,
     fit_lognormal,
+    fit_mass_joint,
     fit_mass_least_squares,
     full_load_power_w,
     full_power_mask,
@@ -309,27 +310,39 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     else:
         reasons.append("eq 2.2: needs engine_speed and accel_pedal")
     F_wheel = wheel_force_from_torque_n(torque, gear, truck)
+    fb_ok = np.zeros(n, dtype=bool)
+    joint = None
     if "engine_torque" in sig and steps["gears"] == "ok":
-        ls_mask = (valid & mass_valid & (gear > 0) & no_gc & (torque > cfg.ls_min_torque_pct)
-                   & (v > cfg.ls_min_speed_mps) & ~(brake > 0.5) & ~(clutch > 0.5))
+        fb_ok = (valid & mass_valid & (gear > 0) & no_gc & (torque > cfg.ls_min_torque_pct)
+                 & (v > cfg.ls_min_speed_mps) & ~(brake > 0.5) & ~(clutch > 0.5))
         if "retarder_torque" in sig:
-            ls_mask &= ~(np.abs(sig["retarder_torque"]) > 0.5)
+            fb_ok &= ~(np.abs(sig["retarder_torque"]) > 0.5)
         y, phi = mass_regression_terms(F_wheel, v, acc, grade_for_mass, truck)
         try:
-            ls = fit_mass_least_squares(y, phi, ls_mask, block=max(round(rate), 1))
+            ls = fit_mass_least_squares(y, phi, fb_ok, block=max(round(rate), 1))
         except ValueError:
             reasons.append("least squares: too few suitable samples")
+        if dem is not None or gps_alt is not None:
+            ll = fusion_loglik_fn(t, dist, dem_elevation_m=dem, gps_altitude_m=gps_alt, params=cfg.fusion)
+            try:
+                joint = fit_mass_joint(F_wheel, v, acc, fb_ok, ll, truck)
+            except ValueError:
+                reasons.append("joint ML: too few force-balance samples")
+        else:
+            reasons.append("joint ML: needs an elevation source or GPS altitude")
     else:
-        reasons.append("least squares: needs engine_torque and identified gears")
+        reasons.append("least squares / joint ML: need engine_torque and identified gears")
     summary["eq22_mass_kg"] = eq22_kg
     summary["ls_mass_kg"] = ls.mass_kg if ls else None
-    summary["mass_ci_kg"] = list(ls.ci_kg) if ls else None
+    summary["joint_mass_kg"] = joint.mass_kg if joint else None
+    best = joint if joint is not None and not joint.ci_kg[0] <= 8000.0 else ls
+    summary["mass_ci_kg"] = list(best.ci_kg) if best else None
     fms_kg = float(np.nanmedian(gw[: max(round(cfg.mass_change_window_s * rate), 1)])) if gw is not None and \
         np.isfinite(gw[: max(round(cfg.mass_change_window_s * rate), 1)]).any() else None
     if wb is not None:
         mass_kg, method = wb, "weighbridge"
-    elif ls is not None and 5000 < ls.mass_kg < 100000:
-        mass_kg, method = ls.mass_kg, "least_squares"
+    elif best is not None and 5000 < best.mass_kg < 100000:
+        mass_kg, method = best.mass_kg, ("joint_ml" if best is joint else "least_squares")
     elif eq22_kg is not None:
         mass_kg, method = eq22_kg, "eq2.2"
     elif fms_kg is not None and fms_kg > 0:
@@ -338,14 +351,12 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
         mass_kg, method = truck.mass_kg, "nominal"
     summary["mass_kg"] = float(mass_kg)
     summary["mass_method"] = method
-    steps["mass"] = "ok" if method in ("weighbridge", "least_squares", "eq2.2") else _skip(
+    steps["mass"] = "ok" if method in ("weighbridge", "joint_ml", "least_squares", "eq2.2") else _skip(
         "; ".join(reasons) + f" — using {method} mass")
 
     # --- fused gradient (§2.2.3 + §5.2.2) ----------------------------------------------------------
     fb = None
-    if "engine_torque" in sig and steps["gears"] == "ok":
-        fb_ok = (valid & mass_valid & (gear > 0) & no_gc & (torque > cfg.ls_min_torque_pct)
-                 & (v > cfg.ls_min_speed_mps) & ~(brake > 0.5) & ~(clutch > 0.5))
+    if fb_ok.any():
         fb = np.where(fb_ok, force_balance_grade(F_wheel, acc, aero_force_n(v, truck.cda_m2), mass_kg, truck.crr),
                       np.nan)
     fused = fuse_gradient(t, dist, dem_elevation_m=dem, gps_altitude_m=gps_alt, fb_grade_rad=fb, params=cfg.fusion)

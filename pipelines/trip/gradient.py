@@ -21,6 +21,7 @@ with its 1-σ uncertainty.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -55,7 +56,7 @@ class FusionParams:
     sigma_gps_m: float = 4.0
     gps_corr_s: float = 10.0
     sigma_fb_rad: float = 0.006
-    q_grade_rad2pm: float = 2e-7
+    q_grade_rad2pm: float = 5e-6
     q_height_m2pm: float = 1e-3
     q_bias_m2ps: float = 0.01
     block: int = 20
@@ -144,8 +145,9 @@ def _block_mean(x: FloatArray, k: int) -> FloatArray:
 @numba.njit(cache=True, nogil=True)
 def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z_gps: np.ndarray,
          r_gps: np.ndarray, z_fb: np.ndarray, r_fb: np.ndarray, x0: np.ndarray, p0: np.ndarray,
-         q_th: float, q_h: float, q_b: float):  # pragma: no cover - compiled
+         q_th: float, q_h: float, q_b: float, smooth: bool):  # pragma: no cover - compiled
     m = z_dem.shape[0]
+    loglik = 0.0
     xf = np.zeros((m, 3))
     pf = np.zeros((m, 3, 3))
     xp = np.zeros((m, 3))
@@ -184,6 +186,7 @@ def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z
             ph2 = P[2, 0] * h0 + P[2, 1] * h1 + P[2, 2] * h2
             s = h0 * ph0 + h1 * ph1 + h2 * ph2 + r
             innov = z - (h0 * x[0] + h1 * x[1] + h2 * x[2])
+            loglik -= 0.5 * (np.log(2.0 * np.pi * s) + innov * innov / s)
             K = np.array([ph0 / s, ph1 / s, ph2 / s])
             x = x + K * innov
             P = P - np.outer(K, np.array([ph0, ph1, ph2]))
@@ -192,12 +195,45 @@ def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z
         pf[k] = P
     xs = xf.copy()
     ps = pf.copy()
+    if not smooth:
+        return xs, ps, loglik
     for k in range(m - 2, -1, -1):
         F[0, 1] = ds[k]
         C = pf[k] @ F.T @ np.linalg.inv(pp[k + 1])
         xs[k] = xf[k] + C @ (xs[k + 1] - xp[k + 1])
         ps[k] = pf[k] + C @ (ps[k + 1] - pp[k + 1]) @ C.T
-    return xs, ps
+    return xs, ps, loglik
+
+
+def _prepare(t_s: FloatArray, distance_m: FloatArray, dem: FloatArray, gps: FloatArray, params: FusionParams
+             ) -> tuple[FloatArray, tuple]:
+    """Block means and noise variances shared by every smoother run on the same trip."""
+    n = t_s.size
+    k = max(int(params.block), 1)
+    s = _hold_fill(np.asarray(distance_m, dtype=np.float64))
+    if not np.isfinite(s).any():
+        s = np.zeros(n)
+    tb, sb = _block_mean(t_s, k), _block_mean(s, k)
+    zd, zg = _block_mean(dem, k), _block_mean(gps, k)
+    ds = np.maximum(np.diff(sb), 0.0)
+    dt = np.maximum(np.diff(tb), 0.0)
+    ds_c = np.concatenate((ds, ds[-1:] if ds.size else [0.0]))
+    dt_c = np.concatenate((dt, dt[-1:] if dt.size else [1.0]))
+    # correlated errors: one independent DEM observation per dem_corr_m, GPS per gps_corr_s
+    r_dem = params.sigma_dem_m ** 2 * np.maximum(1.0, params.dem_corr_m / np.maximum(ds_c, 1e-3))
+    r_gps = params.sigma_gps_m ** 2 * np.maximum(1.0, params.gps_corr_s / np.maximum(dt_c, 1e-3))
+    fin_d, fin_g = np.isfinite(zd), np.isfinite(zg)
+    h0 = zd[fin_d][0] if fin_d.any() else (zg[fin_g][0] if fin_g.any() else 0.0)
+    x0 = np.array([h0, 0.0, 0.0])
+    p0 = np.diag([100.0 ** 2, 0.05 ** 2, (20.0 if fin_d.any() else 1e-6) ** 2])
+    return tb, (ds, dt, zd, r_dem, zg, r_gps, x0, p0)
+
+
+def _run(prep: tuple, zf: FloatArray, params: FusionParams, smooth: bool) -> tuple[FloatArray, FloatArray, float]:
+    ds, dt, zd, r_dem, zg, r_gps, x0, p0 = prep
+    r_fb = np.full(zd.size, params.sigma_fb_rad ** 2)
+    return _rts(ds, dt, zd, r_dem, zg, r_gps, zf, r_fb, x0, p0, params.q_grade_rad2pm, params.q_height_m2pm,
+                params.q_bias_m2ps, smooth)
 
 
 def fuse_gradient(t_s: FloatArray, distance_m: FloatArray, *, dem_elevation_m: FloatArray | None = None,
@@ -228,26 +264,31 @@ def fuse_gradient(t_s: FloatArray, distance_m: FloatArray, *, dem_elevation_m: F
             if np.isfinite(arr).any()]
     if n == 0 or not used:
         return GradientEstimate(np.zeros(n), np.full(n, np.nan), "none")
-    k = max(int(params.block), 1)
-    s = _hold_fill(np.asarray(distance_m, dtype=np.float64))
-    if not np.isfinite(s).any():
-        s = np.zeros(n)
-    tb, sb = _block_mean(t_s, k), _block_mean(s, k)
-    zd, zg, zf = _block_mean(dem, k), _block_mean(gps, k), _block_mean(fb, k)
-    ds = np.maximum(np.diff(sb), 0.0)
-    dt = np.maximum(np.diff(tb), 0.0)
-    ds_c = np.concatenate((ds, ds[-1:] if ds.size else [0.0]))
-    dt_c = np.concatenate((dt, dt[-1:] if dt.size else [1.0]))
-    # correlated errors: one independent DEM observation per dem_corr_m, GPS per gps_corr_s
-    r_dem = params.sigma_dem_m ** 2 * np.maximum(1.0, params.dem_corr_m / np.maximum(ds_c, 1e-3))
-    r_gps = params.sigma_gps_m ** 2 * np.maximum(1.0, params.gps_corr_s / np.maximum(dt_c, 1e-3))
-    r_fb = np.full(zd.size, params.sigma_fb_rad ** 2)
-    h0 = zd[np.isfinite(zd)][0] if np.isfinite(zd).any() else (zg[np.isfinite(zg)][0] if np.isfinite(zg).any() else 0.0)
-    x0 = np.array([h0, 0.0, 0.0])
-    p0 = np.diag([100.0 ** 2, 0.05 ** 2, (20.0 if np.isfinite(zd).any() else 1e-6) ** 2])
-    xs, ps = _rts(ds, dt, zd, r_dem, zg, r_gps, zf, r_fb, x0, p0, params.q_grade_rad2pm, params.q_height_m2pm,
-                  params.q_bias_m2ps)
+    tb, prep = _prepare(t_s, distance_m, dem, gps, params)
+    xs, ps, _ = _run(prep, _block_mean(fb, max(int(params.block), 1)), params, True)
     th = np.interp(t_s, tb, xs[:, 1])
     sd = np.interp(t_s, tb, np.sqrt(np.maximum(ps[:, 1, 1], 0.0)))
     h = np.interp(t_s, tb, xs[:, 0])
     return GradientEstimate(th, sd, "fused:" + "+".join(used), h)
+
+
+def fusion_loglik_fn(t_s: FloatArray, distance_m: FloatArray, *, dem_elevation_m: FloatArray | None = None,
+                     gps_altitude_m: FloatArray | None = None, params: FusionParams = FusionParams()
+                     ) -> Callable[[FloatArray], float]:
+    """``f(fb_grade_rad) -> log-likelihood`` of the fusion model's innovations (forward Kalman filter).
+
+    Used to estimate a static parameter of the force-balance observation (the mass) by maximum
+    likelihood with the gradient marginalised (:func:`pipelines.trip.mass.fit_mass_joint`). The block
+    preparation is done once.
+    """
+    n = t_s.size
+    nan = np.full(n, np.nan)
+    dem = nan if dem_elevation_m is None else np.asarray(dem_elevation_m, dtype=np.float64)
+    gps = nan if gps_altitude_m is None else np.asarray(gps_altitude_m, dtype=np.float64)
+    _, prep = _prepare(t_s, distance_m, dem, gps, params)
+    k = max(int(params.block), 1)
+
+    def f(fb_grade_rad: FloatArray) -> float:
+        return float(_run(prep, _block_mean(np.asarray(fb_grade_rad, dtype=np.float64), k), params, False)[2])
+
+    return f

@@ -10,7 +10,8 @@ Two detectors, combined as in the thesis:
 
 Flagged samples of either detector are merged into events (holes shorter than ``merge_gap_s``
 closed, events shorter than ``min_duration_s`` dropped, events closer than ``merge_m`` metres in the
-local frame joined). Each event gets its time and position (at the peak), speed, peak lateral
+local frame joined, events turning the truck by less than ``min_turn_deg`` dropped, GPS-only events
+the accelerometer contradicts dropped). Each event gets its time and position (at the peak), speed, peak lateral
 acceleration, minimum radius, which detector(s) fired, and a type hint: *roundabout* for sustained
 turning (accumulated |Δψ| ≥ ``roundabout_turn_deg``) else *turn*.
 """
@@ -48,17 +49,22 @@ class JunctionParams:
     min_duration_s : shorter events are dropped [s]
     merge_m : consecutive events whose peaks lie closer than this are one event [m]
     roundabout_turn_deg : accumulated absolute heading change that marks a roundabout [deg]
+    min_turn_deg : events with less accumulated heading change are dropped (a junction turns the truck) [deg]
+    accel_veto_ratio : with an accelerometer, a GPS-only event whose peak |a_lat| is below this fraction
+        of the v²/r the GPS curvature implies is dropped as GPS noise (the two must agree physically) [-]
     """
 
     lat_accel_threshold_mps2: float = 1.0
     radius_threshold_m: float = 60.0
-    min_speed_mps: float = 1.5
+    min_speed_mps: float = 2.5
     min_yaw_rate_radps: float = 0.04
     gps_cutoff_hz: float = 0.25
     merge_gap_s: float = 3.0
     min_duration_s: float = 1.0
     merge_m: float = 30.0
     roundabout_turn_deg: float = 200.0
+    min_turn_deg: float = 45.0
+    accel_veto_ratio: float = 0.3
 
 
 def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -173,7 +179,8 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
     # accumulated turning: ∫|ψ̇| dt from GPS, else from the accelerometer via ψ̇ = a_lat / v
     with np.errstate(divide="ignore", invalid="ignore"):
         w_acc = np.where(v > params.min_speed_mps, a_lat / v, 0.0)
-    w_use = np.where(np.isfinite(wrate), np.abs(wrate), np.abs(np.nan_to_num(w_acc)))
+    w_use = np.where(np.isfinite(wrate), np.where(v > params.min_speed_mps, np.abs(wrate), 0.0),
+                     np.abs(np.nan_to_num(w_acc)))
     cw = np.concatenate(([0.0], np.cumsum(np.nan_to_num(w_use)) / rate_hz))
     turn_deg = np.degrees(cw[stops] - cw[starts])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -182,6 +189,15 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
     r_all = np.fmin(r_gps, r_acc)
     min_r = np.array([np.nanmin(r_all[a:b]) if np.isfinite(r_all[a:b]).any() else np.nan for a, b in runs])
     peak_lat = np.where(np.isfinite(a_lat[peak]), np.abs(a_lat[peak]), np.abs(lat_gps[peak]))
+    keep = turn_deg >= params.min_turn_deg
+    if accel_lat_mps2 is not None:
+        # physical consistency: GPS-implied lateral acceleration v·ψ̇ vs the accelerometer
+        pred = np.array([np.nanmax(np.abs(lat_gps[a:b])) if np.isfinite(lat_gps[a:b]).any() else 0.0 for a, b in runs])
+        meas = np.array([np.nanmax(np.abs(a_lat[a:b])) if np.isfinite(a_lat[a:b]).any() else np.inf for a, b in runs])
+        keep &= ~((detector == "gps") & (meas < params.accel_veto_ratio * pred))
+    runs, peak, turn_deg, min_r, peak_lat, detector = (runs[keep], peak[keep], turn_deg[keep], min_r[keep],
+                                                        peak_lat[keep], detector[keep])
+    starts, stops = runs[:, 0], runs[:, 1]
     lat = np.full(n, np.nan) if lat_deg is None else np.asarray(lat_deg, dtype=np.float64)
     lon = np.full(n, np.nan) if lon_deg is None else np.asarray(lon_deg, dtype=np.float64)
     return pd.DataFrame({

@@ -19,18 +19,24 @@ Beyond the thesis (§5.2.1 asks for better mass estimation): :func:`fit_mass_lea
 the wheel force from the FMS engine torque in the identified gear, minus drag, on
 a + g(sin θ + C_rr cos θ) over *all* suitable driving data — recursive least squares
 (:func:`rls_mass_trace`, exact for a scalar parameter) whose final value is the batch solution —
-with a confidence interval from the residuals of ≈ 1 Hz blocks.
+with a confidence interval from the residuals of ≈ 1 Hz blocks; and :func:`fit_mass_joint`, the
+estimator the flow uses: the mass as a static parameter of the force-balance observation of the
+gradient fusion (:mod:`pipelines.trip.gradient`), found by maximising the Kalman-filter likelihood
+with the road gradient marginalised (DEM and GPS altitude pin the gradient, so mass and gradient are
+not confounded), with a profile-likelihood confidence interval.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy import optimize, stats
 from scipy import signal as sps
-from scipy import stats
 
+from pipelines.trip.gradient import force_balance_grade
 from pipelines.trip.traction import aero_force_n
 from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, TruckSpec
 
@@ -234,3 +240,55 @@ def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: np
     se = np.sqrt(s2 / sxx)
     q = float(stats.t.ppf(0.5 + level / 2, max(yb.size - 1, 1)))
     return MassFit(M, (M - q * se, M + q * se), int(yb.size), level)
+
+
+def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike,
+                   mask: npt.ArrayLike, loglik: Callable[[FloatArray], float], truck: TruckSpec, *,
+                   bounds_kg: tuple[float, float] = (8000.0, 90000.0), level: float = 0.95, min_samples: int = 200,
+                   rho_kgpm3: float = RHO_AIR_KGPM3) -> MassFit:
+    """Maximum-likelihood mass with the road gradient marginalised by the fusion Kalman filter (§5.2.1).
+
+    For a candidate mass M the force balance gives a gradient observation
+    θ_fb(M) = asin((F − M a − F_aero)/(M g) ...) (:func:`~pipelines.trip.gradient.force_balance_grade`)
+    on the ``mask`` samples; ``loglik`` (from :func:`~pipelines.trip.gradient.fusion_loglik_fn`) scores
+    it jointly with the DEM and GPS altitude. The maximiser is the estimate; the interval is where
+    the log-likelihood is within χ²₁(level)/2 of its maximum (profile likelihood).
+
+    Parameters
+    ----------
+    wheel_force_n : traction at the wheels from the engine torque [N]
+    speed_mps, accel_mps2 : v [m/s], a [m/s²]
+    mask : samples where the force balance holds (driving torque, known gear, no brake/shift)
+    loglik : log-likelihood of a force-balance gradient series
+    truck : C_dA, C_rr
+    bounds_kg : search range [kg]
+
+    Raises ``ValueError`` if fewer than ``min_samples`` samples are usable.
+    """
+    F = np.asarray(wheel_force_n, dtype=np.float64)
+    a = np.asarray(accel_mps2, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool) & np.isfinite(F) & np.isfinite(a)
+    if np.count_nonzero(m) < min_samples:
+        raise ValueError(f"mask: need >= {min_samples} force-balance samples for the mass fit, "
+                         f"got {np.count_nonzero(m)}")
+    aero = aero_force_n(speed_mps, truck.cda_m2, rho_kgpm3)
+
+    def nll(M: float) -> float:
+        return -loglik(np.where(m, force_balance_grade(F, a, aero, M, truck.crr), np.nan))
+
+    lo, hi = bounds_kg
+    grid = np.geomspace(lo, hi, 25)  # coarse scan against local optima, then refine
+    vals = np.array([nll(g) for g in grid])
+    i = int(np.argmin(vals))
+    res = optimize.minimize_scalar(nll, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
+                                   method="bounded", options={"xatol": 5.0})
+    M = float(res.x)
+    f_max = -float(res.fun)
+    drop = float(stats.chi2.ppf(level, 1)) / 2.0
+
+    def g(x: float) -> float:
+        return -nll(x) - (f_max - drop)
+
+    m_lo = optimize.brentq(g, lo, M, xtol=5.0) if g(lo) < 0 else lo
+    m_hi = optimize.brentq(g, M, hi, xtol=5.0) if g(hi) < 0 else hi
+    return MassFit(M, (float(m_lo), float(m_hi)), int(np.count_nonzero(m)), level)

@@ -164,17 +164,13 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
     stop_marks = [(a, w) for k, a, b, w in marks if k == "stop"]
     leg_speed = []  # (s0, s1, v_leg)
     s = 0.0
-    for kind, length, v, p in legs:
+    for kind, length, v, _p in legs:
         if kind == "straight":
             leg_speed.append((s, s + length, v))
             s += length
         elif kind in ("turn", "bend", "roundabout"):
             sub = [pc for pc in pieces if pc[0] >= s - 1e-9]
-            L = 0.0
-            if kind == "roundabout":
-                L = sum(pc[1] - pc[0] for pc in sub[:3])
-            else:
-                L = sub[0][1] - sub[0][0]
+            L = sum(pc[1] - pc[0] for pc in sub[:3]) if kind == "roundabout" else sub[0][1] - sub[0][0]
             leg_speed.append((s, s + L, v))
             s += L
 
@@ -188,6 +184,8 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
     stop_idx = 0
     wait_left = 0.0
     cruise_on = False
+    brake_hold = 0.0  # brake stays on at least 1.5 s once applied (no chattering switches)
+    cruise_lock = 0.0  # cruise is not re-engaged for 5 s after a cancel
     pedal_prev = 0.0
     b_comf = 0.7
     floor_gap = 3.0 if cfg.style == 1 else 4.5
@@ -218,11 +216,11 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
                     wait_left -= DT
                     if wait_left <= 0:
                         stop_idx += 1
-            elif d <= 0.5 and v < 0.3:
+            elif d <= 1.0:
                 wait_left = w
                 v_ref = 0.0
-            elif d > 0:
-                v_ref = min(v_ref, math.sqrt(max(2 * b_comf * max(d - 0.5, 0.0), 0.0)))
+            else:
+                v_ref = min(v_ref, math.sqrt(2 * b_comf * (d - 1.0)))
         # --- grade
         grade = grade_grid[min(int(s), grade_grid.size - 1)]
         # --- engine / gearbox
@@ -241,19 +239,26 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
             w_eng = max(idle, ((1 - frac) * ratios[gear - 1] + frac * ratios[shift_to - 1]) * v)
         T_full = min(truck.max_torque_nm, truck.max_power_w / w_eng) if w_eng >= 104.0 else \
             truck.max_torque_nm * (0.55 + 0.45 * (w_eng - idle) / (104.0 - idle))
-        F_full = truck.drivetrain_efficiency * T_full * truck.gear_ratios[gear - 1] * truck.final_drive / truck.wheel_radius_m
-        resist = 0.5 * RHO_AIR_KGPM3 * truck.cda_m2 * v * v + M * G_MPS2 * (math.sin(grade) + truck.crr * math.cos(grade))
+        G_w = truck.gear_ratios[gear - 1] * truck.final_drive / truck.wheel_radius_m
+        F_full = truck.drivetrain_efficiency * T_full * G_w
+        resist = (0.5 * RHO_AIR_KGPM3 * truck.cda_m2 * v * v
+                  + M * G_MPS2 * (math.sin(grade) + truck.crr * math.cos(grade)))
         err = v_ref - v
         a_des = max(min(kp * err, 1.0), -1.5)
         F_req = M * a_des + resist
         brake = 0.0
         pedal = 0.0
         F_brake = 0.0
-        if cfg.style == 2 and v_ref == v_leg and v_leg > 15 and abs(err) < 0.8:
+        brake_hold = max(brake_hold - DT, 0.0)
+        cruise_lock = max(cruise_lock - DT, 0.0)
+        if cfg.style == 2 and v_ref == v_leg and v_leg > 15 and abs(err) < 0.8 and cruise_lock <= 0:
             cruise_on = True
-        if err < -1.0 or v_ref < v_leg - 0.1:
+        if cruise_on and (err < -1.5 or v_ref < v_leg - 0.1):
             cruise_on = False
-        if F_req > 0:
+            cruise_lock = 5.0
+        if brake_hold > 0:
+            brake, T, F_brake = 1.0, 0.0, max(-F_req, 0.0)
+        elif F_req > 0:
             pedal = 100.0 if err > floor_gap else min(100.0, 100.0 * F_req / F_full)
             if cruise_on:
                 pedal = 0.0
@@ -264,7 +269,9 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
             T = 0.0
             if F_req < -0.25 * M:
                 brake = 1.0
-                cruise_on = False
+                brake_hold = 1.5
+                if cruise_on:
+                    cruise_on, cruise_lock = False, 5.0
                 F_brake = -F_req
         if v_ref == 0.0 and v < 0.3:
             brake, F_brake, T = 1.0, 0.0, 0.0
@@ -331,10 +338,10 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
     dem = CallableElevation(dem_fn, name="synth-dem")
 
     # --- truth states (Tables 2-5/2-6) per sample
-    st_a = np.select([rec["v"] < 0.5, rec["a"] > 0.2, rec["a"] < -0.2], ["stationary", "accelerating", "decelerating"],
-                     "constant")
-    st_b = np.select([rec["brake"] > 0.5, rec["cruise"] > 0.5, rec["pedal"] > 5.0], ["braking", "cruise", "accelerator"],
-                     "coasting")
+    st_a = np.select([rec["v"] < 0.5, rec["a"] > 0.2, rec["a"] < -0.2],
+                     ["stationary", "accelerating", "decelerating"], "constant")
+    st_b = np.select([rec["brake"] > 0.5, rec["cruise"] > 0.5, rec["pedal"] > 5.0],
+                     ["braking", "cruise", "accelerator"], "coasting")
     st_b = np.where(st_a == "stationary", "", st_b)
     samples = pd.DataFrame({"t_s": t, "speed_mps": rec["v"], "accel_mps2": rec["a"], "distance_m": rec["s"],
                             "gear": rec["gear"].astype(int), "grade_rad": rec["grade"], "elev_m": road_h, "x_m": x,
