@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated
@@ -96,10 +97,19 @@ Analyst = Annotated[User, require(Role.ANALYST, Role.ADMIN)]
 Admin = Annotated[User, require(Role.ADMIN)]
 
 
+#: verified device keys → (principal, expiry); a revoked key stops working within DEVICE_CACHE_S
+DEVICE_CACHE_S = 5.0
+_device_cache: dict[str, tuple[DevicePrincipal, float]] = {}
+
+
 def current_device(request: Request, session: SessionDep) -> DevicePrincipal:
     cred = request.headers.get("x-device-key") or _bearer(request)
     if not cred:
         raise Unauthorized("missing device key: send 'X-Device-Key: <key>'")
+    now = time.monotonic()
+    hit = _device_cache.get(cred)
+    if hit is not None and hit[1] > now:
+        return hit[0]
     parts = auth.split(cred, auth.DEVICE_KIND)
     if parts is None:
         raise Unauthorized("malformed device key")
@@ -108,7 +118,11 @@ def current_device(request: Request, session: SessionDep) -> DevicePrincipal:
         raise Unauthorized("invalid or revoked device key")
     fleet_id = session.scalar(select(Truck.fleet_id).where(Truck.id == dev.truck_id))
     assert fleet_id is not None
-    return DevicePrincipal(dev.id, dev.truck_id, fleet_id)
+    principal = DevicePrincipal(dev.id, dev.truck_id, fleet_id)
+    if len(_device_cache) > 50_000:
+        _device_cache.clear()
+    _device_cache[cred] = (principal, now + DEVICE_CACHE_S)
+    return principal
 
 
 DeviceDep = Annotated[DevicePrincipal, Depends(current_device)]

@@ -3,11 +3,11 @@
 Times of samples and trips are epoch seconds as double precision (the logger's own clock domain);
 bookkeeping times (created, received) are timezone-aware timestamps.
 
-Raw samples are stored as per-packet columnar chunks: one ``sample_chunks`` row per (packet,
-signal) holding the signal's timestamps and values as little-endian float64 byte strings. That keeps
-every original timestamp and value bit-exact, makes ingest cost O(signals) rows per packet instead of
-O(samples), and still lets a query fetch one trip's signal over a time range through the
-``(trip_id, signal, t_first)`` index.
+Raw samples are stored as per-packet columnar blocks: one ``sample_blocks`` row per (packet, trip)
+holding each signal's timestamps and values as little-endian float64 byte strings. That keeps every
+original timestamp and value bit-exact, makes ingest cost O(1) rows per packet instead of
+O(samples), and still lets a query fetch one trip's signals over a time range through the
+``(trip_id, t_first)`` index.
 """
 
 from __future__ import annotations
@@ -180,20 +180,25 @@ class Packet(Base):
     received_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
 
 
-class SampleChunk(Base):
-    """The samples of one signal from one packet within one trip, as float64 LE byte strings."""
+class SampleBlock(Base):
+    """The samples one packet carried for one trip: every signal's timestamps and values, bit-exact.
 
-    __tablename__ = "sample_chunks"
-    __table_args__ = (Index("ix_chunks_trip_signal_t", "trip_id", "signal", "t_first"),)
+    ``data`` is :func:`service.ingest.blocks.encode_block` output (msgpack map of signal name →
+    little-endian float64 timestamps and values). One row per packet (two if an ignition-on inside
+    the packet starts a new trip) keeps ingest at a handful of statements per packet; ``signals``
+    lists the names inside so a query for a few signals can skip blocks without them.
+    """
+
+    __tablename__ = "sample_blocks"
+    __table_args__ = (Index("ix_blocks_trip_t", "trip_id", "t_first"),)
     id: Mapped[int] = mapped_column(BigId, primary_key=True)
     packet_id: Mapped[int] = mapped_column(ForeignKey("packets.id", ondelete="CASCADE"), index=True)
     trip_id: Mapped[int] = mapped_column(ForeignKey("trips.id", ondelete="CASCADE"))
-    signal: Mapped[str] = mapped_column(String(32))
     t_first: Mapped[float] = mapped_column(Double)
     t_last: Mapped[float] = mapped_column(Double)
     n: Mapped[int] = mapped_column(Integer)
-    t_data: Mapped[bytes] = mapped_column(LargeBinary)
-    v_data: Mapped[bytes] = mapped_column(LargeBinary)
+    signals: Mapped[str] = mapped_column(Text)  # comma-separated names in the block
+    data: Mapped[bytes] = mapped_column(LargeBinary)
 
 
 class Job(Base):

@@ -12,13 +12,14 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 import numpy as np
-from sqlalchemy import insert, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from service import jobs
 from service.errors import Conflict
+from service.ingest.blocks import encode_block
 from service.ingest.wire import ParsedPacket
-from service.models import Device, Packet, SampleChunk, TripStatus
+from service.models import Device, Packet, SampleBlock, TripStatus
 from service.trips.lifecycle import Segment, assign_segments, lock_truck, split_timeline
 
 PIPELINE_JOB = "pipeline"
@@ -55,6 +56,18 @@ def _segment_index(t: np.ndarray, segments: list[Segment]) -> np.ndarray:
     return np.searchsorted(starts, t, side="right")
 
 
+def _insert_packet(session: Session, values: dict[str, object]) -> int | None:
+    """INSERT the packet row unless (device, seq) exists; its id, or None for an existing seq."""
+    dialect = session.get_bind().dialect.name
+    if dialect == "postgresql":
+        from sqlalchemy.dialects.postgresql import insert as dialect_insert
+    else:
+        from sqlalchemy.dialects.sqlite import insert as dialect_insert
+    stmt = dialect_insert(Packet.__table__).values(**values).on_conflict_do_nothing(
+        index_elements=["device_id", "seq"]).returning(Packet.__table__.c.id)
+    return session.execute(stmt).scalar()
+
+
 def store_packet(session: Session, device: Device, pkt: ParsedPacket, *, idle_gap_s: float, tz: str,
                  extra_signals: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> IngestResult:
     """Store ``pkt`` from ``device`` (raises :class:`Conflict` for a reused seq with other content).
@@ -64,12 +77,6 @@ def store_packet(session: Session, device: Device, pkt: ParsedPacket, *, idle_ga
     """
     truck = lock_truck(session, device.truck_id)
     digest = pkt.content_hash()
-    existing = session.scalar(select(Packet).where(Packet.device_id == device.id, Packet.seq == pkt.seq))
-    if existing is not None:
-        if existing.content_hash == digest:
-            return IngestResult(Outcome.DUPLICATE, existing.id, pkt.seq, existing.n_samples)
-        raise Conflict(f"seq {pkt.seq} of this device was already accepted with different content",
-                       details=[{"field": "seq", "reason": "sequence number reused with different content"}])
 
     signals = dict(pkt.signals)
     for name, (t, v) in (extra_signals or {}).items():
@@ -80,55 +87,60 @@ def store_packet(session: Session, device: Device, pkt: ParsedPacket, *, idle_ga
             signals[name] = (tt[order], vv[order])
         elif len(t):
             signals[name] = (t, v)
-    all_t = [t for t, _ in signals.values()]
-    if pkt.can_frames is not None and len(pkt.can_frames["t"]):
-        all_t.append(np.asarray(pkt.can_frames["t"]))
-    times = np.concatenate(all_t) if all_t else np.empty(0)
-    segments = split_timeline(times, pkt.ignition)
-    if not segments:  # only events outside any sample: treat the events as the timeline
-        segments = split_timeline(np.array([t for t, _ in pkt.ignition]), pkt.ignition)
-    was_closed = {}
-    pairs, closed_ids = assign_segments(session, truck, segments, idle_gap_s=idle_gap_s, tz=tz)
-    for _seg, trip in pairs:
-        was_closed.setdefault(trip.id, trip.status == TripStatus.CLOSED and trip.id not in closed_ids)
-
     t_first, t_last = pkt.time_range
     n_frames = 0 if pkt.can_frames is None else len(pkt.can_frames["t"])
     n_samples = sum(int(t.shape[0]) for t, _ in signals.values())
-    packet = Packet(device_id=device.id, seq=pkt.seq, content_hash=digest, t_first=t_first, t_last=t_last,
-                    n_samples=n_samples, n_frames=n_frames)
-    session.add(packet)
-    session.flush()
+    packet_id = _insert_packet(session, {"device_id": device.id, "seq": pkt.seq, "content_hash": digest,
+                                         "t_first": t_first, "t_last": t_last, "n_samples": n_samples,
+                                         "n_frames": n_frames})
+    if packet_id is None:
+        existing = session.execute(select(Packet.id, Packet.content_hash, Packet.n_samples).where(
+            Packet.device_id == device.id, Packet.seq == pkt.seq)).one()
+        if existing.content_hash == digest:
+            return IngestResult(Outcome.DUPLICATE, existing.id, pkt.seq, existing.n_samples)
+        raise Conflict(f"seq {pkt.seq} of this device was already accepted with different content",
+                       details=[{"field": "seq", "reason": "sequence number reused with different content"}])
 
+    all_t = [t for t, _ in signals.values()]
+    if pkt.can_frames is not None and n_frames:
+        all_t.append(np.asarray(pkt.can_frames["t"]))
+    times = np.concatenate(all_t) if all_t else np.empty(0)
+    segments = split_timeline(times, pkt.ignition)
+    pairs, closed_ids = assign_segments(session, truck, segments, idle_gap_s=idle_gap_s, tz=tz)
+    was_closed = {trip.id: trip.status == TripStatus.CLOSED and trip.id not in closed_ids for _s, trip in pairs}
+
+    # one block per (packet, trip): all signals' samples of that segment
+    per_segment: list[dict[str, tuple[np.ndarray, np.ndarray]]] = [{} for _ in segments]
+    columns = dict(signals)
+    if pkt.ignition:
+        columns["ignition"] = (np.array([t for t, _ in pkt.ignition], dtype=np.float64),
+                               np.array([1.0 if on else 0.0 for _, on in pkt.ignition]))
+    if len(segments) == 1:
+        per_segment[0] = columns
+    else:
+        for name, (t, v) in columns.items():
+            seg_idx = _segment_index(t, segments)
+            for k in np.unique(seg_idx):
+                sel = seg_idx == k
+                per_segment[int(k)][name] = (t[sel], v[sel])
     rows = []
     per_trip: dict[int, int] = {}
-    for name, (t, v) in signals.items():
-        seg_idx = _segment_index(t, segments)
-        for k in np.unique(seg_idx):
-            sel = seg_idx == k
-            trip = pairs[int(k)][1]
-            ts, vs = t[sel], v[sel]
-            rows.append({"packet_id": packet.id, "trip_id": trip.id, "signal": name, "t_first": float(ts[0]),
-                         "t_last": float(ts[-1]), "n": int(ts.shape[0]), "t_data": ts.astype("<f8").tobytes(),
-                         "v_data": vs.astype("<f8").tobytes()})
-            per_trip[trip.id] = per_trip.get(trip.id, 0) + int(ts.shape[0])
-    if pkt.ignition:
-        ign_t = np.array([t for t, _ in pkt.ignition], dtype=np.float64)
-        ign_v = np.array([1.0 if on else 0.0 for _, on in pkt.ignition])
-        seg_idx = _segment_index(ign_t, segments)
-        for k in np.unique(seg_idx):
-            sel = seg_idx == k
-            trip = pairs[int(k)][1]
-            rows.append({"packet_id": packet.id, "trip_id": trip.id, "signal": "ignition",
-                         "t_first": float(ign_t[sel][0]), "t_last": float(ign_t[sel][-1]), "n": int(sel.sum()),
-                         "t_data": ign_t[sel].astype("<f8").tobytes(),
-                         "v_data": ign_v[sel].astype("<f8").tobytes()})
+    for k, cols in enumerate(per_segment):
+        if not cols:
+            continue
+        trip = pairs[k][1]
+        n = sum(int(t.shape[0]) for name, (t, _v) in cols.items() if name != "ignition")
+        rows.append({"packet_id": packet_id, "trip_id": trip.id,
+                     "t_first": float(min(t[0] for t, _ in cols.values())),
+                     "t_last": float(max(t[-1] for t, _ in cols.values())), "n": n,
+                     "signals": ",".join(sorted(cols)), "data": encode_block(cols)})
+        per_trip[trip.id] = per_trip.get(trip.id, 0) + n
     if rows:
-        session.execute(insert(SampleChunk), rows)
+        session.execute(SampleBlock.__table__.insert(), rows)
     if pkt.can_frames is not None and n_frames:
         from service.ingest.can import store_frames
 
-        store_frames(session, packet.id, pkt.can_frames, segments, pairs)
+        store_frames(session, packet_id, pkt.can_frames, segments, pairs)
 
     trips = {trip.id: trip for _seg, trip in pairs}
     for trip_id, trip in trips.items():
@@ -140,4 +152,4 @@ def store_packet(session: Session, device: Device, pkt: ParsedPacket, *, idle_ga
     for trip_id in sorted(closed_ids):
         fleet_id = trips[trip_id].fleet_id if trip_id in trips else truck.fleet_id
         enqueue_pipeline(session, trip_id, fleet_id)
-    return IngestResult(Outcome.ACCEPTED, packet.id, pkt.seq, n_samples, sorted(trips))
+    return IngestResult(Outcome.ACCEPTED, packet_id, pkt.seq, n_samples, sorted(trips))

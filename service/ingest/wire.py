@@ -228,21 +228,22 @@ def parse_packet(obj: Any, *, now_s: float, future_tolerance_s: float, earliest_
         back = np.diff(t) < 0
         if back.any():
             i = _first(back) + 1
-            p.add(f"timestamp goes backwards ({t[i]!r} after {t[i - 1]!r})", signal=name, field="t", index=i)
+            p.add(f"timestamp goes backwards ({float(t[i])!r} after {float(t[i - 1])!r})", signal=name, field="t",
+                  index=i)
             continue
         if t[-1] > t_max:
             i = _first(t > t_max)
-            p.add(f"timestamp {t[i]!r} lies more than {future_tolerance_s:g} s in the future", signal=name,
+            p.add(f"timestamp {float(t[i])!r} lies more than {future_tolerance_s:g} s in the future", signal=name,
                   field="t", index=i)
             continue
         if t[0] < earliest_s:
-            p.add(f"timestamp {t[0]!r} is implausibly early (before {earliest_s:g})", signal=name, field="t",
+            p.add(f"timestamp {float(t[0])!r} is implausibly early (before {earliest_s:g})", signal=name, field="t",
                   index=0)
             continue
         out = (v < spec.lo) | (v > spec.hi)
         if out.any():
             i = _first(out)
-            p.add(f"value {v[i]!r} outside the physical range [{spec.lo:g}, {spec.hi:g}] {spec.wire_unit}",
+            p.add(f"value {float(v[i])!r} outside the physical range [{spec.lo:g}, {spec.hi:g}] {spec.wire_unit}",
                   signal=name, field="v", index=i)
             continue
         signals[name] = (t, v)

@@ -9,7 +9,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from pipelines.tripdata import RawTrip, SignalSeries
-from service.models import Driver, SampleChunk, Trip, Truck
+from service.ingest.blocks import decode_block
+from service.models import Driver, SampleBlock, Trip, Truck
 
 
 def list_trips(session: Session, *, fleet_id: int | None, truck_id: int | None = None,
@@ -48,29 +49,26 @@ def driver_by_ref(session: Session, ref: str, fleet_id: int | None) -> Driver | 
     return session.scalars(q.limit(1)).first()
 
 
-def signals_of_trip(session: Session, trip_id: int) -> list[str]:
-    return sorted(session.scalars(select(SampleChunk.signal).where(SampleChunk.trip_id == trip_id)
-                                  .distinct()).all())
-
-
 def read_samples(session: Session, trip_id: int, signals: Sequence[str] | None = None,
                  from_s: float | None = None, to_s: float | None = None) -> dict[str, SignalSeries]:
     """Samples of ``trip_id`` per signal with ``from_s <= t <= to_s``, in time order (stable)."""
-    q = select(SampleChunk.signal, SampleChunk.t_data, SampleChunk.v_data).where(SampleChunk.trip_id == trip_id)
-    if signals:
-        q = q.where(SampleChunk.signal.in_(list(signals)))
+    q = select(SampleBlock.signals, SampleBlock.data).where(SampleBlock.trip_id == trip_id)
     if from_s is not None:
-        q = q.where(SampleChunk.t_last >= from_s)
+        q = q.where(SampleBlock.t_last >= from_s)
     if to_s is not None:
-        q = q.where(SampleChunk.t_first <= to_s)
+        q = q.where(SampleBlock.t_first <= to_s)
+    wanted = set(signals) if signals else None
     parts: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {}
-    for name, t_data, v_data in session.execute(q.order_by(SampleChunk.signal, SampleChunk.t_first,
-                                                           SampleChunk.id)):
-        ts, vs = parts.setdefault(name, ([], []))
-        ts.append(np.frombuffer(t_data, dtype="<f8"))
-        vs.append(np.frombuffer(v_data, dtype="<f8"))
+    for names, data in session.execute(q.order_by(SampleBlock.t_first, SampleBlock.id)):
+        if wanted is not None and wanted.isdisjoint(names.split(",")):
+            continue
+        for name, (t, v) in decode_block(data, wanted).items():
+            ts, vs = parts.setdefault(name, ([], []))
+            ts.append(t)
+            vs.append(v)
     out: dict[str, SignalSeries] = {}
-    for name, (ts, vs) in parts.items():
+    for name in sorted(parts):
+        ts, vs = parts[name]
         t = np.concatenate(ts).astype(np.float64)
         v = np.concatenate(vs).astype(np.float64)
         order = np.argsort(t, kind="stable")

@@ -12,7 +12,7 @@ import pytest
 from sqlalchemy import func, select
 
 from service.db import session_scope
-from service.models import Packet, SampleChunk, Trip
+from service.models import Packet, SampleBlock, Trip
 from tests.conftest import make_fleet
 from tests.service.factories import make_packet
 
@@ -23,7 +23,7 @@ FEW = ("wheel_speed", "engine_speed", "accel_pedal", "brake_switch")
 def counts(engine) -> tuple[int, int, int]:
     with session_scope(engine) as s:
         return (s.scalar(select(func.count()).select_from(Packet)),
-                s.scalar(select(func.count()).select_from(SampleChunk)),
+                s.scalar(select(func.count()).select_from(SampleBlock)),
                 s.scalar(select(func.count()).select_from(Trip)))
 
 

@@ -1,0 +1,257 @@
+"""Ingest load test on loopback against the service on PostgreSQL (issue 2).
+
+N emulated loggers each send 10 s packets carrying every Table 2-1 signal at its native rate
+(≈ 537 samples per second of driving, so 5,370 samples a packet) as msgpack with binary float64
+arrays. The service runs as ``haulwise serve --workers W`` on a fresh PostgreSQL database. The
+benchmark prints
+
+* closed loop (every logger sends its next packet as soon as the previous one is acknowledged):
+  sustained durable samples/s and packets/s (a packet counts once its 2xx arrived, i.e. after the
+  commit), p50/p99 latency;
+* open loop at half that rate: p50/p99 latency;
+* the reference: a bare psycopg ``COPY`` of the same samples, one row per sample, into an unindexed
+  table of the same database, and the ratio of the service's rate to it.
+
+Bounded: every phase runs for ``--seconds`` and stops by itself; only 127.0.0.1 is contacted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import multiprocessing as mp
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from pipelines.signals import SAMPLES_PER_SECOND, SIGNALS, STREAMED_SIGNALS  # noqa: E402
+
+PG_ADMIN = os.environ.get("HAULWISE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+
+
+def make_packet(seq: int, t0: float, rng: np.random.Generator) -> dict:
+    sig = {}
+    for name in STREAMED_SIGNALS:
+        s = SIGNALS[name]
+        n = int(round(10 * s.rate_hz))
+        t = t0 + np.arange(n) / s.rate_hz
+        v = rng.uniform(max(s.lo, 0), min(s.hi, 100), n)
+        if s.hi - s.lo <= 1:
+            v = np.round(v / 100)
+        sig[name] = {"t": t.astype("<f8").tobytes(), "v": v.astype("<f8").tobytes()}
+    return {"seq": seq, "signals": sig}
+
+
+def encode(pkt: dict) -> bytes:
+    import msgpack
+
+    return msgpack.packb(pkt, use_bin_type=True)
+
+
+def create_database() -> str:
+    from sqlalchemy import create_engine, text
+
+    name = f"haulwise_bench_{uuid.uuid4().hex[:8]}"
+    eng = create_engine(PG_ADMIN, isolation_level="AUTOCOMMIT")
+    with eng.connect() as c:
+        c.execute(text(f'CREATE DATABASE "{name}"'))
+    eng.dispose()
+    return PG_ADMIN.rsplit("/", 1)[0] + "/" + name
+
+
+def drop_database(url: str) -> None:
+    from sqlalchemy import create_engine, text
+
+    name = url.rsplit("/", 1)[1]
+    eng = create_engine(PG_ADMIN, isolation_level="AUTOCOMMIT")
+    with eng.connect() as c:
+        c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+    eng.dispose()
+
+
+def setup_fleet(url: str, n: int) -> list[str]:
+    from service.admin import service as svc
+    from service.db import make_engine, session_scope
+
+    eng = make_engine(url)
+    keys = []
+    with session_scope(eng) as s:
+        f = svc.create_fleet(s, "bench")
+        for i in range(n):
+            t = svc.create_truck(s, f["id"], f"B-{i:04d}")
+            keys.append(svc.create_device(s, t["id"])["secret"])
+    eng.dispose()
+    return keys
+
+
+async def _logger(url: str, key: str, bodies: list[bytes], stop_at: float, lat: list[float], acked: list[int],
+                  interval_s: float | None, seq0: int) -> None:
+    import httpx
+
+    headers = {"Content-Type": "application/msgpack", "X-Device-Key": key}
+    async with httpx.AsyncClient(timeout=30) as client:
+        k = 0
+        next_t = time.perf_counter()
+        while time.perf_counter() < stop_at and k < len(bodies):
+            if interval_s is not None:
+                delay = next_t - time.perf_counter()
+                if delay > 0:
+                    await asyncio.sleep(delay)
+                next_t += interval_s
+            t0 = time.perf_counter()
+            r = await client.post(url, content=bodies[k], headers=headers)
+            if r.status_code in (200, 201):
+                lat.append(time.perf_counter() - t0)
+                acked.append(1)
+                k += 1
+            elif r.status_code in (429, 503):
+                await asyncio.sleep(float(r.headers.get("retry-after", "0.1")))
+            else:
+                raise RuntimeError(f"unexpected {r.status_code}: {r.text[:200]}")
+
+
+def _client_proc(args: tuple) -> tuple[list[float], int, float]:
+    url, keys, seconds, interval_s, seq0, n_packets, seed = args
+    rng = np.random.default_rng(seed)
+    t_base = time.time() - 200 * 86400
+    bodies_per_key = []
+    for i, _ in enumerate(keys):
+        bodies_per_key.append([encode(make_packet(seq0 + k, t_base + i * 1e5 + (seq0 + k) * 10, rng))
+                               for k in range(n_packets)])
+    lat: list[float] = []
+    acked: list[int] = []
+
+    async def main() -> float:
+        start = time.perf_counter()
+        stop_at = start + seconds
+        await asyncio.gather(*[_logger(url, k, b, stop_at, lat, acked, interval_s, seq0)
+                               for k, b in zip(keys, bodies_per_key, strict=True)])
+        return time.perf_counter() - start
+
+    elapsed = asyncio.run(main())
+    return lat, len(acked), elapsed
+
+
+def run_phase(url: str, keys: list[str], seconds: float, interval_s: float | None, seq0: int, procs: int,
+              n_packets: int) -> dict:
+    chunks = [keys[i::procs] for i in range(procs)]
+    with mp.get_context("spawn").Pool(procs) as pool:
+        res = pool.map(_client_proc, [(url, c, seconds, interval_s, seq0, n_packets, 100 + i)
+                                      for i, c in enumerate(chunks)])
+    lat = sorted(x for r in res for x in r[0])
+    n = sum(r[1] for r in res)
+    elapsed = max(r[2] for r in res)
+    per_packet = int(round(SAMPLES_PER_SECOND * 10))
+    return {"packets": n, "elapsed_s": elapsed, "packets_per_s": n / elapsed,
+            "samples_per_s": n * per_packet / elapsed,
+            "p50_ms": 1000 * lat[len(lat) // 2] if lat else float("nan"),
+            "p99_ms": 1000 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else float("nan")}
+
+
+def copy_reference(url: str, n_packets: int) -> float:
+    """Rows/s of a bare psycopg COPY of the same samples (one row per sample, no indexes)."""
+    import psycopg
+
+    rng = np.random.default_rng(7)
+    pkts = [make_packet(k, 1.6e9 + 10 * k, rng) for k in range(n_packets)]
+    rows = []
+    for p in pkts:
+        for name, c in p["signals"].items():
+            t = np.frombuffer(c["t"], "<f8")
+            v = np.frombuffer(c["v"], "<f8")
+            rows.append((name, t, v))
+    dsn = url.replace("postgresql+psycopg://", "postgresql://")
+    with psycopg.connect(dsn, autocommit=True) as conn:
+        conn.execute("CREATE UNLOGGED TABLE IF NOT EXISTS copy_ref (trip_id bigint, signal text, t double precision,"
+                     " v double precision)")
+        conn.execute("ALTER TABLE copy_ref SET LOGGED")
+        times = []
+        for _ in range(3):
+            conn.execute("TRUNCATE copy_ref")
+            t0 = time.perf_counter()
+            n = 0
+            with conn.cursor() as cur, cur.copy("COPY copy_ref (trip_id, signal, t, v) FROM STDIN") as cp:
+                for name, t, v in rows:
+                    for ti, vi in zip(t.tolist(), v.tolist(), strict=True):
+                        cp.write_row((1, name, ti, vi))
+                    n += len(t)
+            times.append(n / (time.perf_counter() - t0))
+        return statistics.median(times)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--loggers", type=int, default=64)
+    ap.add_argument("--seconds", type=float, default=15.0)
+    ap.add_argument("--server-workers", type=int, default=2)
+    ap.add_argument("--client-procs", type=int, default=2)
+    ap.add_argument("--port", type=int, default=18765)
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args()
+
+    url = create_database()
+    env = {**os.environ, "HAULWISE_DATABASE_URL": url, "HAULWISE_RATE_LIMIT_PACKETS_PER_S": "1000",
+           "HAULWISE_RATE_LIMIT_BURST": "100000", "HAULWISE_MAX_INFLIGHT_REQUESTS": "512",
+           "HAULWISE_LOG_LEVEL": "WARNING"}
+    server = None
+    try:
+        from service import migrate
+
+        migrate.upgrade(url)
+        keys = setup_fleet(url, a.loggers)
+        server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(a.port),
+                                   "--workers", str(a.server_workers)], env=env, cwd=ROOT,
+                                  start_new_session=True)
+        import httpx
+
+        base = f"http://127.0.0.1:{a.port}"
+        for _ in range(100):
+            try:
+                if httpx.get(base + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                time.sleep(0.2)
+        ingest = base + "/v1/ingest/packets"
+        per_logger = int(a.seconds * 60) + 10  # enough packets for the phase
+        closed = []
+        seq0 = 0
+        for _ in range(a.repeats):
+            closed.append(run_phase(ingest, keys, a.seconds, None, seq0, a.client_procs, per_logger))
+            seq0 += per_logger
+        best = statistics.median([c["samples_per_s"] for c in closed])
+        pkt_rate = statistics.median([c["packets_per_s"] for c in closed])
+        half_interval = a.loggers / (pkt_rate / 2)
+        half = run_phase(ingest, keys, a.seconds, half_interval, seq0, a.client_procs,
+                         int(a.seconds / half_interval) + 5)
+        copy_rate = copy_reference(url, 200)
+        print(f"loggers={a.loggers} server_workers={a.server_workers} samples/packet="
+              f"{int(round(SAMPLES_PER_SECOND * 10))} phase={a.seconds:g}s repeats={a.repeats}")
+        for i, c in enumerate(closed):
+            print(f"  closed-loop run {i + 1}: {c['samples_per_s']:,.0f} samples/s, {c['packets_per_s']:.1f} "
+                  f"packets/s, p50 {c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms")
+        print(f"sustained durable ingest (median): {best:,.0f} samples/s, {pkt_rate:.1f} packets/s "
+              f"(≈ {best / SAMPLES_PER_SECOND:,.0f} trucks driving)")
+        print(f"open loop at half load ({half['packets_per_s']:.1f} packets/s): p50 {half['p50_ms']:.1f} ms, "
+              f"p99 {half['p99_ms']:.1f} ms")
+        print(f"reference bare psycopg COPY, one row per sample (median of 3): {copy_rate:,.0f} rows/s")
+        print(f"ratio service / COPY: {best / copy_rate:.2f}")
+    finally:
+        if server is not None:
+            os.killpg(server.pid, signal.SIGTERM)
+            server.wait(timeout=20)
+        drop_database(url)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
