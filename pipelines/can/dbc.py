@@ -118,6 +118,12 @@ def load_fms_dbc(path: str | Path | None = None) -> cantools.database.can.Databa
     return db
 
 
+def dbc_version(db: cantools.database.can.Database | None = None) -> str:
+    """The DBC's ``VERSION`` string (``"haulwise-fms 1.0"`` for the shipped file), to record with decoded
+    data so a re-decode after a DBC change can tell which trips are stale."""
+    return str((db or load_fms_dbc()).version or "")
+
+
 def layout_from_db(db: cantools.database.can.Database) -> dict[int, MessageLayout]:
     """Immutable bit layouts of every message in ``db``, keyed by PGN.
 

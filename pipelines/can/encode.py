@@ -171,7 +171,7 @@ def encode_trip(raw: RawTrip, rng: np.random.Generator | None = None,
         batches.append(encode_message(msg, grid, on_grid, ids[msg.name]))
     t0, t1 = raw.t_start_s, raw.t_end_s
     if np.isfinite(t0):
-        times = np.arange(t0, t1 + 1e-9, ident_period_s)
+        times = t0 + ident_period_s * np.arange(int(np.floor((t1 - t0) / ident_period_s)) + 1)
         sa = TACHOGRAPH_SA if rng is None else int(rng.integers(0, 254))
         driver, vin = raw.meta.get("driver"), raw.meta.get("vin")
         if isinstance(driver, str) and driver:

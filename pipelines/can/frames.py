@@ -104,6 +104,19 @@ class Frames:
         return self.take(np.argsort(self.t_s, kind="stable"))
 
 
+def frames_window(frames: Frames, t0_s: float | None = None, t1_s: float | None = None) -> Frames:
+    """The frames with ``t0_s <= t_s < t1_s`` [epoch s] (either bound optional), in batch order.
+
+    Used to cut an emulated bus into the ~10 s ingest packets of :func:`pipelines.packets.packetize`.
+    """
+    keep = np.ones(len(frames), bool)
+    if t0_s is not None:
+        keep &= frames.t_s >= t0_s
+    if t1_s is not None:
+        keep &= frames.t_s < t1_s
+    return frames.take(keep)
+
+
 def empty_frames() -> Frames:
     """A batch with no frames."""
     return Frames(np.zeros(0), np.zeros(0, np.uint32), np.zeros(0, np.uint8), np.zeros((0, MAX_DLC), np.uint8))

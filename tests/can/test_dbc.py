@@ -8,7 +8,15 @@ from pathlib import Path
 import pytest
 
 import pipelines.can
-from pipelines.can.dbc import FMS_DBC_PATH, DbcError, fms_layout, j1939_limits, layout_from_db, load_fms_dbc
+from pipelines.can.dbc import (
+    FMS_DBC_PATH,
+    DbcError,
+    dbc_version,
+    fms_layout,
+    j1939_limits,
+    layout_from_db,
+    load_fms_dbc,
+)
 
 # issue 11's table, restated: message, PGN, signal, first byte, first bit (1-based), length [bits], scale, offset
 ISSUE_TABLE = [
@@ -58,6 +66,7 @@ def test_dbc_matches_issue_table(msg, pgn, sig, byte, bit, length, scale, offset
 def test_dbc_has_provenance_header():
     text = FMS_DBC_PATH.read_text()
     assert "FMS-Standard" in text and "project" in text.lower()
+    assert dbc_version() == "haulwise-fms 1.0"
 
 
 def test_dbc_ranges_are_the_j1939_valid_ranges():

@@ -15,6 +15,7 @@ from pipelines.can.frames import (
     WireFormatError,
     frames_from_wire,
     frames_to_wire,
+    frames_window,
     j1939_id,
     make_frames,
     pgn_of,
@@ -133,3 +134,9 @@ def test_wire_never_raises_on_frame_content(rows):
     for j, i in enumerate(kept):  # every kept frame is exactly the input frame
         assert f.can_id[j] == rows[i][1] and math.isclose(f.t_s[j], float(rows[i][0]))
         assert f.data[j, : f.dlc[j]].tobytes().hex() == rows[i][2].lower()
+
+
+def test_frames_window_partitions_a_batch():
+    f = make_frames([0.0, 5.0, 10.0, 12.0, 9.99], [1, 2, 3, 4, 5], [[0]] * 5)
+    parts = [frames_window(f, None, 5.0), frames_window(f, 5.0, 10.0), frames_window(f, 10.0, None)]
+    assert [p.can_id.tolist() for p in parts] == [[1], [2, 5], [3, 4]]
