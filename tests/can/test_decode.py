@@ -279,3 +279,29 @@ def test_vectorised_matches_cantools(msg_i, payload, sa, prio):
         else:
             assert in_range
             assert got == pytest.approx(ref[s.name], rel=1e-12, abs=1e-9), s.name
+
+
+_PGNS = [*fms_layout(), 0xFE6B, 0xFEEC, 0xEC00, 0xEB00, 0xFECA, 0xEF00, 0x1F004]
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 100), st.sampled_from(_PGNS), st.integers(0, 255), st.integers(0, 7),
+                          st.binary(max_size=8)), max_size=60))
+def test_decode_never_raises_and_counts_add_up(rows):
+    """Arbitrary frames (known, transport, unknown PGNs, any DLC, any order) decode without raising; every
+    frame is counted exactly once and no decoded value is NaN or outside its signal's range."""
+    if rows:
+        t, p, sa, prio, payload = zip(*rows, strict=True)
+        data = [list(b.ljust(8, b"\0")) for b in payload]
+        f = make_frames(t, [j1939_id(pg, s, pr) for pg, s, pr in zip(p, sa, prio, strict=True)], data,
+                        [len(b) for b in payload])
+    else:
+        f = make_frames(np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 8), np.uint8))
+    res = decode_frames(f)
+    c = res.counts
+    assert c["frames"] == len(rows) == c["decoded"] + c["transport"] + c["unknown_pgn"]
+    from pipelines.signals import SIGNALS
+
+    for name, (tt, v) in res.signals.items():
+        assert np.all(np.diff(tt) >= 0) and np.all(np.isfinite(v))
+        assert np.all((v >= SIGNALS[name].lo - 1e-9) & (v <= SIGNALS[name].hi + 1e-9)), name

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -109,3 +111,28 @@ def test_random_identifiers_still_decode():
 def test_unknown_signal_name_raises():
     with pytest.raises(KeyError, match="EEC1"):
         encode_message(_LAYOUT["EEC1"], [0.0], {"NoSuchSignal": [1.0]})
+
+
+def test_emulated_packets_decode_like_the_whole_bus():
+    """Cut the emulated bus into 10 s ingest packets (wire form), decode each: same signals as the trip."""
+    from pipelines.can.frames import concat_frames, frames_window
+
+    rng = np.random.default_rng(3)
+    t = 1.6e9 + np.arange(0, 35, 0.02)
+    trip = RawTrip({"engine_speed": SignalSeries(t, np.round(rng.uniform(600, 1800, t.size), 3)),
+                    "wheel_speed": SignalSeries(t[::5], rng.uniform(0, 90, t[::5].size)),
+                    "fuel_used_hr": SignalSeries(t[::50], 1000 + 0.01 * np.arange(t[::50].size))},
+                   {"driver": "NB00012345678901"})
+    frames = encode_trip(trip, rng)
+    edges = trip.t_start_s + 10.0 * np.arange(5)
+    parts = [frames_from_wire(frames_to_wire(frames_window(frames, a, b)))[0] for a, b in itertools.pairwise(edges)]
+    assert sum(len(p) for p in parts) == len(frames)
+    per_packet = [decode_frames(p) for p in parts]
+    for name, s in trip.signals.items():
+        tt = np.concatenate([r.signals[name][0] for r in per_packet if name in r.signals])
+        vv = np.concatenate([r.signals[name][1] for r in per_packet if name in r.signals])
+        np.testing.assert_array_equal(tt, s.t_s)
+        assert np.max(np.abs(vv - s.values)) <= RES[name][0] / 2 + 1e-6
+    assert [d for r in per_packet for _, d in r.driver_ids] == ["NB00012345678901"] * 4
+    whole = decode_frames(concat_frames(parts))
+    assert whole.counts["truncated_multipacket"] == 0
