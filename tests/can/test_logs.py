@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
 import can
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import pipelines
 from pipelines.can.decode import decode_frames
@@ -47,14 +52,19 @@ def test_python_can_formats(tmp_path, writer, ext):
     np.testing.assert_array_equal(res.signals["wheel_speed"][1], [50.0])
 
 
-def test_csv_roundtrip_lossless(tmp_path):
-    rng = np.random.default_rng(7)
-    n = 50
-    f = make_frames(T0 + np.sort(rng.uniform(0, 10, n)), rng.integers(0, 1 << 29, n),
-                    rng.integers(0, 256, (n, 8)), rng.integers(0, 9, n))
-    path = tmp_path / "bus.csv"
-    write_can_csv(f, path)
-    g = read_can_log(path)
+_frames_st = st.lists(st.tuples(st.floats(1e9, 2e9), st.integers(0, (1 << 29) - 1), st.binary(max_size=8)),
+                      max_size=30)
+
+
+@settings(max_examples=25, deadline=None)
+@given(rows=_frames_st)
+def test_csv_roundtrip_lossless(rows):
+    f = make_frames([r[0] for r in rows], [r[1] for r in rows], [list(r[2].ljust(8, b"\0")) for r in rows],
+                    [len(r[2]) for r in rows]) if rows else make_frames([], [], np.zeros((0, 8)))
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "bus.csv"
+        write_can_csv(f, path)
+        g = read_can_log(path)
     np.testing.assert_array_equal(g.t_s, f.t_s)
     np.testing.assert_array_equal(g.can_id, f.can_id)
     np.testing.assert_array_equal(g.dlc, f.dlc)
