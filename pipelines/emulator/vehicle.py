@@ -137,7 +137,7 @@ CORE_COLUMNS: tuple[str, ...] = (
     "t_s", "s_m", "speed_mps", "accel_mps2", "gear", "pedal_pct", "engine_torque_nm", "engine_speed_radps",
     "cruise", "brake", "brake_force_n", "retarder_force_n", "traction_force_n", "fuel_rate_lph", "fuel_used_l",
     "mass_kg", "grade_rad", "curvature_1pm", "zone", "clutch_open", "target_speed_mps", "engine_force_n",
-    "f_aero_n", "f_roll_n", "f_grade_n", "shifting", "held", "pto",
+    "f_aero_n", "f_roll_n", "f_grade_n", "shifting", "held", "pto", "cruise_set_mps",
 )
 _NCOL = len(CORE_COLUMNS)
 _NSTATE = 40
@@ -315,12 +315,13 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
             if stop_active and d_stop < n_prev:
                 venv = min(venv, np.sqrt(2.0 * bb * max(d_stop - 1.0, 0.0)))
                 a_stop = -v * v / (2.0 * max(d_stop - 0.5, 0.3))
-            venv = min(venv, limiter)
             nz = normals[int(S[24])]
             S[24] += 1
             vt = max(venv * (1.0 + vnoise * nz), 0.0)
             if venv < 0.5:
                 vt = venv
+            vt = min(vt, limiter)
+            venv = min(venv, limiter)
             S[19] = vt
             ades = kv * (vt - v)
             if ades > amax:
@@ -336,7 +337,7 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
             cruise_zone = z == 1 or z == 2 or z == 3
             rb_zone = z == 4
             if S[8] > 0.5:
-                if vt < S[9] - 0.8 or (stop_active and d_stop < n_prev) or not (cruise_zone or rb_zone):
+                if venv < S[9] - 1.0 or (stop_active and d_stop < n_prev) or not (cruise_zone or rb_zone):
                     S[8] = 0.0
                     S[10] = 0.0
             else:
@@ -445,17 +446,19 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
             tdem = pto_tq
         elif S[8] > 0.5:
             e = S[9] - v
-            S[10] += e * dt
-            if S[10] > 20.0:
-                S[10] = 20.0
-            if S[10] < -20.0:
-                S[10] = -20.0
-            f_cc = m * (0.8 * e + 0.08 * S[10]) + f_res_true
+            f_cc = m * (1.5 * e + 0.3 * S[10]) + f_res_true
             tdem = f_cc * r / (G * eta)
+            # PI with conditional integration (no wind-up while the torque saturates)
+            if (td < tdem < tf) or (tdem >= tf and e < 0) or (tdem <= td and e > 0):
+                S[10] += e * dt
+            if S[10] > 3.0:
+                S[10] = 3.0
+            if S[10] < -3.0:
+                S[10] = -3.0
             if tdem < td:
                 # downhill speed control with the retarder above the set speed
                 f_drag_w = td * G / (eta * r)
-                if v > S[9] + 0.3:
+                if v > S[9] + 0.15:
                     S[27] = min(max(f_drag_w - f_cc, 0.0), ret_max)
                 else:
                     S[27] = 0.0
@@ -468,6 +471,11 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
             tdem = 0.0
         else:
             tdem = td + phi / 100.0 * (tf - td)
+        # road speed limiter: torque cut above the limit
+        if not pto and v > limiter - 0.2:
+            t_lim = (f_res_true - m * 2.0 * (v - limiter + 0.2)) * r / (G * eta)
+            if tdem > t_lim:
+                tdem = max(t_lim, td)
         # engine torque response: PT1 build-up, fast reduction
         te = S[6]
         if tdem > te:
@@ -570,6 +578,7 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
             out[row, 25] = 1.0 if shifting else 0.0
             out[row, 26] = 1.0 if held else 0.0
             out[row, 27] = 1.0 if pto else 0.0
+            out[row, 28] = S[9] if S[8] > 0.5 else 0.0
             row += 1
         S[26] += 1
         S[0] = t + dt
