@@ -13,6 +13,7 @@ import argparse
 import statistics
 import time
 
+import cantools.database
 import numpy as np
 
 from pipelines.can.dbc import fms_layout, load_fms_dbc
@@ -61,7 +62,8 @@ def synthetic_bus_log(duration_s: float, rng: np.random.Generator) -> Frames:
     return Frames(log.t_s + 1.7e9, log.can_id.copy(), log.dlc.copy(), log.data.copy())
 
 
-def cantools_per_frame(frames: Frames, db: object, pgn_to_id: dict[int, int]) -> tuple[int, float]:
+def cantools_per_frame(frames: Frames, db: cantools.database.can.Database,
+                       pgn_to_id: dict[int, int]) -> tuple[int, float]:
     """Decode frame by frame with ``db.decode_message``; returns (frames decoded, seconds)."""
     ids = frames.can_id.tolist()
     payloads = [row[:n].tobytes() for row, n in zip(frames.data, frames.dlc.tolist(), strict=True)]
