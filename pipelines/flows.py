@@ -335,7 +335,11 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     summary["eq22_mass_kg"] = eq22_kg
     summary["ls_mass_kg"] = ls.mass_kg if ls else None
     summary["joint_mass_kg"] = joint.mass_kg if joint else None
-    best = joint if joint is not None and not joint.ci_kg[0] <= 8000.0 else ls
+    summary["joint_mass_ci_kg"] = list(joint.ci_kg) if joint else None
+    summary["ls_mass_ci_kg"] = list(ls.ci_kg) if ls else None
+    # the improved estimate: whichever of least squares / joint ML has the narrower confidence interval
+    cands = [f for f in (ls, joint) if f is not None and 5000 < f.mass_kg < 100000]
+    best = min(cands, key=lambda f: f.ci_kg[1] - f.ci_kg[0]) if cands else None
     summary["mass_ci_kg"] = list(best.ci_kg) if best else None
     fms_kg = float(np.nanmedian(gw[: max(round(cfg.mass_change_window_s * rate), 1)])) if gw is not None and \
         np.isfinite(gw[: max(round(cfg.mass_change_window_s * rate), 1)]).any() else None

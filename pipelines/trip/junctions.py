@@ -186,7 +186,7 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
     with np.errstate(divide="ignore", invalid="ignore"):
         r_gps = np.where(v > params.min_speed_mps, v / np.abs(wrate), np.nan)
         r_acc = np.where(v > params.min_speed_mps, v ** 2 / np.abs(a_lat), np.nan)
-    r_all = np.fmin(r_gps, r_acc)
+    r_all = np.where(np.isfinite(r_acc), r_acc, r_gps)  # the accelerometer radius when there is one
     min_r = np.array([np.nanmin(r_all[a:b]) if np.isfinite(r_all[a:b]).any() else np.nan for a, b in runs])
     peak_lat = np.where(np.isfinite(a_lat[peak]), np.abs(a_lat[peak]), np.abs(lat_gps[peak]))
     keep = turn_deg >= params.min_turn_deg

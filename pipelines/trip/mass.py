@@ -239,7 +239,7 @@ def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: np
     s2 = float(np.dot(resid, resid) / max(yb.size - 1, 1))
     se = np.sqrt(s2 / sxx)
     q = float(stats.t.ppf(0.5 + level / 2, max(yb.size - 1, 1)))
-    return MassFit(M, (M - q * se, M + q * se), int(yb.size), level)
+    return MassFit(M, (float(M - q * se), float(M + q * se)), int(yb.size), level)
 
 
 def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike,

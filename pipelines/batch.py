@@ -1,0 +1,132 @@
+"""Parallel fan-out of per-trip work with dask.distributed (issue 4 item 11).
+
+:func:`run_batch` maps a function over tasks on a Dask cluster — by default a ``LocalCluster`` of
+``workers`` processes with one thread each (the numerics release little of the GIL, so processes
+scale), or an existing cluster at ``scheduler="tcp://HOST:PORT"`` — and yields ``(task, result)``
+as results complete. A failing task yields its exception instead of stopping the batch.
+:func:`run_archives` runs :func:`pipelines.flows.run_trip` over archived trips and can collect
+the summaries into a Parquet file.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class BatchError(ValueError):
+    """Bad batch arguments (the message names the argument, its value and what was expected)."""
+
+
+def _call(fn: Callable[[Any], Any], task: Any) -> tuple[bool, Any]:
+    """Run ``fn(task)`` on a worker, returning the exception as a value so one failure never kills the batch."""
+    try:
+        return True, fn(task)
+    except Exception as exc:  # noqa: BLE001 - reported to the caller per task
+        return False, exc
+
+
+def run_batch(tasks: Sequence[T], fn: Callable[[T], R], *, workers: int | None = None, scheduler: str | None = None,
+              progress: bool = False) -> Iterator[tuple[T, R | BaseException]]:
+    """Run ``fn`` over ``tasks`` on Dask and yield ``(task, result or exception)`` as each completes.
+
+    Parameters
+    ----------
+    tasks : the work items (each must be picklable, as must ``fn``)
+    fn : the per-task function (e.g. a closure over :func:`pipelines.flows.run_trip`)
+    workers : local worker processes (default: ``os.cpu_count()``); ignored with ``scheduler``
+    scheduler : address of an existing Dask scheduler, ``"tcp://HOST:PORT"``
+    progress : show a tqdm progress bar
+
+    The local cluster is started on the first ``next()`` and closed when the iterator finishes or is
+    closed. Results arrive in completion order, not task order.
+    """
+    if workers is not None and workers < 1:
+        raise BatchError(f"workers must be >= 1, got {workers!r}")
+    if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://")):
+        raise BatchError(f"scheduler must be an address like 'tcp://HOST:PORT', got {scheduler!r}")
+    items = list(tasks)
+    if not items:
+        return
+    from distributed import Client, LocalCluster, as_completed
+
+    with ExitStack() as stack:
+        if scheduler is None:
+            n = workers or os.cpu_count() or 1
+            cluster = stack.enter_context(LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                       dashboard_address=None, silence_logs=40))
+            client = stack.enter_context(Client(cluster))
+        else:
+            client = stack.enter_context(Client(scheduler))
+        futures = {client.submit(_call, fn, t, pure=False): i for i, t in enumerate(items)}
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = stack.enter_context(tqdm(total=len(items), unit="trip"))
+        for fut in as_completed(futures):
+            i = futures[fut]
+            try:
+                _, value = fut.result()
+            except Exception as exc:  # noqa: BLE001 - worker death, unpicklable result …
+                value = exc
+            fut.release()
+            if bar is not None:
+                bar.update(1)
+            yield items[i], value
+
+
+def _trip_task(path: str, truck_for_path: Callable[[str], Any], elevation: Any, config: Any) -> dict[str, Any]:
+    from pipelines.archive import read_archive
+    from pipelines.flows import TripConfig, run_trip
+
+    raw = read_archive(path)
+    res = run_trip(raw, truck_for_path(path), elevation=elevation, config=config or TripConfig())
+    out = res.to_dict()
+    out["path"] = path
+    return out
+
+
+class _ArchiveFn:
+    """Picklable per-archive function for :func:`run_archives`."""
+
+    def __init__(self, truck_for_path: Callable[[str], Any], elevation: Any, config: Any) -> None:
+        self.truck_for_path, self.elevation, self.config = truck_for_path, elevation, config
+
+    def __call__(self, path: str) -> dict[str, Any]:
+        return _trip_task(path, self.truck_for_path, self.elevation, self.config)
+
+
+def run_archives(paths: Iterable[str | Path], truck_for_path: Callable[[str], Any],
+                 out_parquet: str | Path | None = None, *, elevation: Any = None, config: Any = None,
+                 workers: int | None = None, scheduler: str | None = None, progress: bool = False
+                 ) -> list[dict[str, Any]]:
+    """Run the trip flow over archived trips (``pipelines.archive.read_archive``) in parallel.
+
+    Returns one record per archive: the :meth:`~pipelines.flows.TripResult.to_dict` results plus
+    ``path``, or ``{"path", "error"}`` for a failed one. With ``out_parquet`` the flattened summaries
+    (one row per trip) are written there.
+    """
+    fn = _ArchiveFn(truck_for_path, elevation, config)
+    records: list[dict[str, Any]] = []
+    for path, res in run_batch([str(p) for p in paths], fn, workers=workers, scheduler=scheduler, progress=progress):
+        records.append({"path": path, "error": repr(res)} if isinstance(res, BaseException) else res)
+    if out_parquet is not None:
+        import pandas as pd
+
+        rows = []
+        for r in records:
+            row = {"path": r["path"], "error": r.get("error")}
+            for k, v in (r.get("summary") or {}).items():
+                if isinstance(v, int | float | str | bool) or v is None:
+                    row[k] = v
+            row["steps"] = str(r.get("steps"))
+            rows.append(row)
+        pd.DataFrame(rows).to_parquet(out_parquet, index=False)
+    return records

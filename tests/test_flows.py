@@ -1,0 +1,182 @@
+"""The per-trip flow (pipelines.flows.run_trip): column contract, JSON results, robustness, truth checks."""
+
+from __future__ import annotations
+
+import ast
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import pipelines
+from pipelines import columns as C
+from pipelines.flows import FRAME_COLUMNS, TripConfig, TripResult, run_trip
+from pipelines.trip import TripInputError
+from pipelines.tripdata import RawTrip, SignalSeries, from_columns
+from pipelines.truck import DAF_CF85
+from tests.trip.evaluate import gear_accuracy, junction_scores
+from tests.trip.synth import SynthConfig, SynthTrip, generate
+
+
+@pytest.fixture(scope="module")
+def trip() -> SynthTrip:
+    return generate(SynthConfig(duration_s=420, style=2, mass_kg=38000.0), DAF_CF85, np.random.default_rng(11))
+
+
+@pytest.fixture(scope="module")
+def result(trip: SynthTrip) -> TripResult:
+    return run_trip(trip.raw, DAF_CF85, elevation=trip.dem)
+
+
+def _without(raw: RawTrip, *names: str) -> RawTrip:
+    return RawTrip({k: v for k, v in raw.signals.items() if k not in names}, raw.meta)
+
+
+def _check_contract(res: TripResult) -> None:
+    assert tuple(res.frame.columns) == FRAME_COLUMNS
+    expected = {v for k, v in vars(C).items() if k.isupper() and isinstance(v, str)}
+    assert set(res.frame.columns) == expected
+    for step in ("resample", "filter", "gears", "elevation", "gradient", "mass", "traction", "segmentation",
+                 "states", "junctions"):
+        assert res.steps[step] == "ok" or res.steps[step].startswith(("ok (", "skipped: "))
+    json.dumps(res.to_dict(), allow_nan=False)
+    assert list(res.segments.columns[:2]) == ["i_start", "i_end"] or len(res.segments) == 0
+    for col in ("t_s", "lat_deg", "lon_deg", "speed_mps", "kind", "peak_lat_accel", "min_radius_m", "detector"):
+        assert col in res.junctions.columns
+
+
+def test_full_trip_contract_and_truth(trip: SynthTrip, result: TripResult) -> None:
+    _check_contract(result)
+    assert all(s == "ok" for s in result.steps.values()), result.steps
+    f = result.frame
+    assert np.allclose(np.diff(f[C.T_S]), 0.05)
+    assert gear_accuracy(result, trip.truth.samples) > 0.98
+    recall, precision = junction_scores(result, trip.truth.junctions)
+    assert recall >= 0.95 and precision >= 0.9
+    s = result.summary
+    assert s["distance_m"] == pytest.approx(trip.truth.samples["distance_m"].iloc[-1], rel=0.01)
+    assert s["duration_s"] == pytest.approx(trip.truth.samples["t_s"].iloc[-1] - trip.truth.samples["t_s"].iloc[0],
+                                            abs=0.2)
+    assert s["mass_method"] in ("least_squares", "joint_ml")
+    assert s["mass_kg"] == pytest.approx(38000.0, rel=0.08)
+    assert s["gaps"] == []
+    share_a = sum(v["share"] for v in result.state_a.values())
+    assert share_a == pytest.approx(1.0, abs=1e-9)
+    d = result.to_dict()
+    assert d["segment_count"] == len(result.segments) > 0
+
+
+def test_weighbridge_mass_wins(trip: SynthTrip) -> None:
+    res = run_trip(trip.raw, DAF_CF85, elevation=trip.dem, weighbridge_mass_kg=37000.0)
+    assert res.summary["mass_method"] == "weighbridge" and res.summary["mass_kg"] == 37000.0
+    assert (res.frame[C.MASS_KG] == 37000.0).all()
+    assert res.summary["eq22_mass_kg"] is not None  # estimators still reported next to it
+
+
+def test_inputs_are_not_mutated(trip: SynthTrip) -> None:
+    before = {k: (s.t_s.copy(), s.values.copy()) for k, s in trip.raw.signals.items()}
+    run_trip(trip.raw, DAF_CF85)
+    for k, s in trip.raw.signals.items():
+        np.testing.assert_array_equal(s.t_s, before[k][0])
+        np.testing.assert_array_equal(s.values, before[k][1])
+
+
+@pytest.mark.parametrize(("drop", "step", "reason"), [
+    (("latitude", "longitude", "altitude", "bearing", "gps_speed"), "elevation", "no GPS position"),
+    (("engine_speed",), "gears", "no engine_speed"),
+    (("gross_weight",), None, None),
+    (("accel_lat", "latitude", "longitude"), "junctions", "no lateral acceleration and no GPS"),
+])
+def test_missing_signals_are_skipped_with_reason(trip: SynthTrip, drop: tuple[str, ...], step: str | None,
+                                                 reason: str | None) -> None:
+    res = run_trip(_without(trip.raw, *drop), DAF_CF85, elevation=trip.dem)
+    _check_contract(res)
+    if step is not None:
+        assert res.steps[step].startswith("skipped: ") and reason in res.steps[step]
+        assert step in res.summary["missing"]
+    else:
+        assert res.summary["mass_change_t_s"] is None and res.steps["mass"] == "ok"
+
+
+def test_no_gps_still_finds_gradient_from_force_balance_and_junctions_from_accel(trip: SynthTrip) -> None:
+    res = run_trip(_without(trip.raw, "latitude", "longitude", "altitude"), DAF_CF85, elevation=trip.dem)
+    assert res.summary["gradient_method"] == "fused:force_balance"
+    assert res.steps["junctions"] == "ok (accelerometer only)"
+    assert len(res.junctions) > 0
+
+
+def test_gps_only_junctions(trip: SynthTrip) -> None:
+    res = run_trip(_without(trip.raw, "accel_lat"), DAF_CF85, elevation=trip.dem)
+    assert res.steps["junctions"] == "ok (GPS curvature only)"
+    recall, precision = junction_scores(res, trip.truth.junctions)
+    assert recall >= 0.95 and precision >= 0.9
+
+
+def test_nans_duplicates_clock_jump_and_gap(trip: SynthTrip) -> None:
+    rng = np.random.default_rng(0)
+    sigs = {}
+    for k, s in trip.raw.signals.items():
+        t, v = s.t_s.copy(), s.values.copy()
+        if len(t) > 10:
+            v[rng.random(v.size) < 0.02] = np.nan  # NaNs
+            t = np.concatenate((t, t[:5]))  # duplicated timestamps
+            v = np.concatenate((v, v[:5]))
+        sigs[k] = (t, v)
+    # a 30 s gap in the speed signal and a clock jump of +1 day for all signals after 300 s
+    t_ws, v_ws = sigs["wheel_speed"]
+    keep = (t_ws < t_ws[0] + 100) | (t_ws > t_ws[0] + 130)
+    sigs["wheel_speed"] = (t_ws[keep], v_ws[keep])
+    t_cut = trip.raw.t_start_s + 300
+    sigs = {k: (np.where(t > t_cut, t + 86400.0, t), v) for k, (t, v) in sigs.items()}
+    raw = from_columns(sigs, trip.raw.meta)
+    res = run_trip(raw, DAF_CF85, elevation=trip.dem)
+    _check_contract(res)
+    gaps = res.summary["gaps"]
+    assert any(g["t_end_s"] - g["t_start_s"] > 25 for g in gaps)  # the 30 s speed gap
+    assert any(g["t_end_s"] - g["t_start_s"] > 80000 for g in gaps)  # the clock jump, cut from the grid
+    assert len(res.frame) < 20 * 500  # the day is not filled with samples
+    assert not res.frame[C.VALID].all()
+    assert res.steps["gears"] == "ok" and res.steps["segmentation"] == "ok"
+
+
+@pytest.mark.parametrize("kind", ["single", "empty", "no_speed", "all_nan"])
+def test_degenerate_trips_do_not_crash(kind: str) -> None:
+    if kind == "single":
+        raw = from_columns({"wheel_speed": ([1e9], [36.0]), "engine_speed": ([1e9], [800.0])})
+    elif kind == "empty":
+        raw = RawTrip({})
+    elif kind == "no_speed":
+        raw = from_columns({"engine_speed": (np.arange(0, 10, 0.02), np.full(500, 800.0))})
+    else:
+        raw = RawTrip({"wheel_speed": SignalSeries(np.arange(10.0), np.full(10, np.nan))})
+    res = run_trip(raw, DAF_CF85)
+    _check_contract(res)
+    assert any(v.startswith("skipped") for v in res.steps.values())
+
+
+def test_config_validation() -> None:
+    with pytest.raises(TripInputError, match="dp_tolerance_mps"):
+        TripConfig(dp_tolerance_mps=-1)
+    with pytest.raises(TripInputError, match="mass_band"):
+        TripConfig(mass_band="bogus")  # type: ignore[arg-type]
+
+
+def test_pipelines_never_import_service_or_web() -> None:
+    root = Path(pipelines.__file__).parent
+    for path in [root / "flows.py", root / "batch.py", *sorted((root / "trip").glob("*.py"))]:
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for n in names:
+                assert not n.startswith(("service", "sqlalchemy", "fastapi", "pipelines.fleet")), (path, n)
+
+
+def test_frame_dtypes(result: TripResult) -> None:
+    f = result.frame
+    for col in (C.VALID, C.BRAKE, C.CRUISE, C.CLUTCH, C.GEAR_CHANGE, C.NO_GEAR_CHANGE_2S, C.MASS_VALID, C.ENGINE_ON):
+        assert f[col].dtype == bool, col
+    assert pd.api.types.is_integer_dtype(f[C.GEAR])
+    assert set(f[C.STATE_A].unique()) <= {"accelerating", "constant", "decelerating", "stationary", ""}
