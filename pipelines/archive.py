@@ -244,9 +244,9 @@ def read_archive(path_or_url: str | Path | IO[bytes]) -> RawTrip:
     finally:
         if own:
             fh.close()
-    reader = make_reader(io.BytesIO(data))
     blocks: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     try:
+        reader = make_reader(io.BytesIO(data))
         for schema, _channel, message in reader.iter_messages(log_time_order=False):
             if schema is None or schema.name != SCHEMA_NAME:
                 raise ArchiveError(f"message with schema {getattr(schema, 'name', None)!r}; expected {SCHEMA_NAME!r}")

@@ -1,0 +1,117 @@
+"""Fleets: config validation, trip identity and truth schema, determinism, the two driving styles."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipelines.archive import read_archive
+from pipelines.emulator.fleet import FleetConfig, simulate_fleet, write_fleet
+from pipelines.tripdata import read_long_csv
+
+from .conftest import SMALL
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"trucks": -1}, "trucks"), ({"days": 0}, "days"), ({"seed": -3}, "seed"), ({"styles": ("reckless",)}, "reckless"),
+    ({"styles": ()}, "styles"), ({"motorway_km": -2.0}, "motorway_km"), ({"trips_per_day": (3, 1)}, "trips_per_day"),
+    ({"osm_path": "/nonexistent/x.osm.pbf"}, "osm_path"),
+])
+def test_invalid_config_names_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        FleetConfig(**kwargs)
+
+
+def test_unreadable_osm_file_is_rejected(tmp_path):
+    bad = tmp_path / "bad.osm.pbf"
+    bad.write_bytes(b"\x00garbage" * 10)
+    with pytest.raises(ValueError, match="osm_path"):
+        FleetConfig(osm_path=str(bad))
+
+
+def test_trip_identity_truth_and_mass_drop(small_trip):
+    t = small_trip
+    assert re.fullmatch(r"\d{4}\.\d{2}\.\d{2}-\d+", t.trip_code)
+    s = t.truth.summary
+    json.dumps(s)  # JSON-serialisable
+    for key in ("truck", "driver", "style", "trip_code", "weighbridge_mass_kg", "mass_profile", "payload_drops",
+                "fuel_used_l", "distance_m", "duration_s", "crossings"):
+        assert key in s
+    assert 30000 <= s["weighbridge_mass_kg"] <= 44000
+    assert s["payload_drops"] and s["payload_drops"][0]["mass_after_kg"] < s["payload_drops"][0]["mass_before_kg"]
+    kinds = {c["kind"] for c in s["crossings"]}
+    assert "roundabout" in kinds
+    for c in s["crossings"]:
+        assert c["t_enter_s"] <= c["t_exit_s"] and c["entry_arm"] != "" and c["distance_m"] >= 0
+    df = t.truth.samples
+    assert np.median(np.diff(df["t_s"])) == pytest.approx(0.05)
+    assert set(df["state_a"]) <= {"accelerating", "constant", "decelerating", "stationary"}
+    assert set(df["state_b"]) <= {"", "braking", "cruise", "accelerator", "coasting"}
+    assert s["fuel_used_l"] == pytest.approx(df["fuel_used_l"].iloc[-1] - df["fuel_used_l"].iloc[0])
+    assert t.raw.meta["trip_code"] == t.trip_code
+    assert callable(t.route.dem.elevation_m)
+
+
+def test_same_seed_gives_byte_identical_files(tmp_path):
+    cfg = FleetConfig(trucks=2, days=1, seed=5, **SMALL)
+    a = write_fleet(cfg, tmp_path / "a")
+    b = write_fleet(cfg, tmp_path / "b")
+    files_a = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    files_b = sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    assert files_a == files_b and len(files_a) == 1 + 2 * 3
+    for rel in files_a:
+        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+    fleet = json.loads((a / "fleet.json").read_text())
+    assert [t["style"] for t in fleet["trucks"]] == ["aggressive", "economical"]
+    assert fleet["trucks"][0]["spec"]["max_torque_nm"] == 2100.0
+    trip0 = fleet["trips"][0]
+    raw = read_archive(a / trip0["path"])
+    assert raw.meta["trip_code"] == trip0["trip_code"]
+    truth = pd.read_parquet(a / trip0["path"].replace(".mcap", ".truth.parquet"))
+    assert {"t_s", "speed_mps", "gear", "traction_force_n", "grade_rad", "mass_kg", "state_a", "state_b"} <= set(truth)
+    c = write_fleet(FleetConfig(trucks=2, days=1, seed=6, **SMALL), tmp_path / "c")
+    assert (c / "fleet.json").read_bytes() != (a / "fleet.json").read_bytes()
+
+
+def test_csv_format_round_trips_the_raw_trip(tmp_path):
+    cfg = FleetConfig(trucks=1, days=1, seed=5, **SMALL)
+    out = write_fleet(cfg, tmp_path, fmt="csv")
+    trip = next(iter(simulate_fleet(cfg)))
+    path = next(out.rglob("*.csv"))
+    back = read_long_csv(path)
+    for name, s in trip.raw.signals.items():
+        np.testing.assert_array_equal(back.signals[name].values, s.values)
+    with pytest.raises(ValueError, match="fmt"):
+        write_fleet(cfg, tmp_path / "x", fmt="json")  # type: ignore[arg-type]
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.slow
+def test_economical_driver_uses_less_fuel_per_roundabout_and_more_cruise():
+    """Thesis §2.3.3 / Table 2-7: Driver 2 (economical) uses cruise on ~40 % of roundabout distance, Driver 1 never,
+    and less fuel per roundabout crossing; paired by roundabout and direction."""
+    cfg = FleetConfig(trucks=2, days=4, seed=21, routes=2, motorway_km=4.0, rural_km=2.0, urban_features=4,
+                      start_date=dt.date(2016, 9, 5))
+    rows = []
+    cruise_share = {"aggressive": [], "economical": []}
+    for trip in simulate_fleet(cfg):
+        cruise_share[trip.style].append(trip.truth.summary["cruise_share"])
+        for c in trip.truth.summary["crossings"]:
+            if c["kind"] == "roundabout":
+                rows.append({"style": trip.style, "key": f'{c["id"]}:{c["entry_arm"]}>{c["exit_arm"]}',
+                             "fuel": c["fuel_used_l"], "cruise_m": c["cruise_distance_m"], "dist": c["distance_m"]})
+    df = pd.DataFrame(rows)
+    per = df.groupby(["key", "style"])["fuel"].mean().unstack().dropna()
+    assert len(per) >= 5
+    assert (per["economical"] < per["aggressive"]).mean() > 0.7
+    assert per["economical"].sum() < per["aggressive"].sum()
+    share = df.groupby("style")[["cruise_m", "dist"]].sum()
+    rb_cruise = share["cruise_m"] / share["dist"]
+    assert rb_cruise["aggressive"] == 0.0
+    assert 0.2 < rb_cruise["economical"] < 0.6
+    assert np.mean(cruise_share["economical"]) > np.mean(cruise_share["aggressive"])
