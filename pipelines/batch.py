@@ -82,6 +82,16 @@ def run_batch(tasks: Sequence[T], fn: Callable[[T], R], *, workers: int | None =
             yield items[i], value
 
 
+class FixedTruck:
+    """Picklable ``truck_for_path`` for :func:`run_archives` when every archive is the same truck."""
+
+    def __init__(self, truck: Any) -> None:
+        self.truck = truck
+
+    def __call__(self, path: str) -> Any:
+        return self.truck
+
+
 def _trip_task(path: str, truck_for_path: Callable[[str], Any], elevation: Any, config: Any) -> dict[str, Any]:
     from pipelines.archive import read_archive
     from pipelines.flows import TripConfig, run_trip
