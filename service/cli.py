@@ -213,6 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_replay)
 
+    from service import commands
+
+    commands.register_all(sub)
     return p
 
 

@@ -33,6 +33,7 @@ class SendReport:
     rejections: list[dict[str, Any]] = field(default_factory=list)
     gave_up_seqs: list[int] = field(default_factory=list)
     acked_seqs: list[int] = field(default_factory=list)
+    last_trip_ids: list[int] = field(default_factory=list)  # trips of the most recently acknowledged packet
 
     def merge(self, other: SendReport) -> None:
         for k in ("accepted", "duplicate", "rejected", "gave_up", "retries", "samples"):
@@ -108,6 +109,7 @@ class LoggerClient:
                     report.accepted += 1
                     report.samples += int(j["samples"])
                 report.acked_seqs.append(int(pkt["seq"]))
+                report.last_trip_ids = list(j.get("trip_ids", []))
                 return report
             if r is not None and r.status_code < 500 and r.status_code != 429:
                 report.rejected += 1
