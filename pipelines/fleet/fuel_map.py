@@ -51,7 +51,6 @@ from pipelines.fleet.traction_map import (
     _num,
     coefficients_from_table,
     polynomial_surface,
-    r_squared,
     term_names,
 )
 
@@ -131,7 +130,8 @@ def fit_fuel_map(frames: Sequence[pd.DataFrame], *,
                  max_pedal_rate_pct_per_s: float = STEADY_PEDAL_RATE_PCT_PER_S,
                  min_bin_count: int = DEFAULT_MIN_BIN_COUNT, min_bins: int | None = None,
                  lag_bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ, min_speed_mps: float | None = None,
-                 bootstrap: int = 0, rng: np.random.Generator | None = None, ci_level: float = 0.95) -> FuelMap:
+                 bootstrap: int = 0, rng: np.random.Generator | None = None, ci_level: float = 0.95,
+                 max_lag_search_samples: int | None = None) -> FuelMap:
     """Fit the fuel-rate map of eq 2.5 (Table 2-4) to a truck's trips (§2.2.7).
 
     1. Steady-state surface: ``select_samples(kind="fuel")`` (no cruise, brake or gear change within
@@ -151,6 +151,8 @@ def fit_fuel_map(frames: Sequence[pd.DataFrame], *,
     lag_bounds_hz : search range of the lag [Hz]
     min_speed_mps : minimum sample speed [m/s]
     bootstrap, rng, ci_level : bootstrap coefficient intervals of the dynamic map (0 = none)
+    max_lag_search_samples : larger selections run the lag search on every m-th trip (see
+        :func:`~pipelines.fleet.traction_map.fit_traction_map`)
 
     Raises
     ------
@@ -166,6 +168,7 @@ def fit_fuel_map(frames: Sequence[pd.DataFrame], *,
     dyn = _fit_lagged(FuelMap, frames, "fuel", False, bins=bins, lag=lag, min_bin_count=min_count,
                       min_bins=min_bins, lag_bounds_hz=lag_bounds_hz, min_speed_mps=min_speed_mps,
                       bootstrap=bootstrap, rng=rng, ci_level=ci_level, selection_kwargs=sel, what="dynamic fuel map",
+                      max_search_samples=max_lag_search_samples,
                       extra=lambda _b: {"steady_coefficients": steady.coefficients, "r2_steady": steady.r2,
                                         "steady_bins": steady.bins, "n_steady_samples": steady.n_samples,
                                         "mass_band_kg": (float(mass_band_kg[0]), float(mass_band_kg[1]))})
@@ -267,7 +270,14 @@ def fit_power_fuel_map(frames: Sequence[pd.DataFrame], *, mass_band_kg: tuple[fl
     if min_speed_mps is not None:
         kw["min_speed_mps"] = float(min_speed_mps)
     masks, report = selection_masks(frames, "traction", **kw)
-    w_parts, p_parts, y_parts, t_parts = [], [], [], []
+    # normal equations accumulated per trip (no N × 6 design matrix), columns scaled for conditioning
+    k = len(POWER_TERMS)
+    scale = np.array([150.0**i for i, _ in POWER_TERMS])  # ω ~ 150 rad/s; P is already in 100 kW
+    G = np.zeros((k, k))
+    b = np.zeros(k)
+    n = 0
+    sy = syy = 0.0
+    t_lo, t_hi = math.inf, -math.inf
     for i, (f, m) in enumerate(zip(frames, masks, strict=True)):
         for c in (cols.FUEL_RATE_LPH, cols.ENGINE_SPEED_RADPS):
             if c not in f.columns:
@@ -280,22 +290,30 @@ def fit_power_fuel_map(frames: Sequence[pd.DataFrame], *, mass_band_kg: tuple[fl
         P = f[cols.TRACTION_FORCE_N].to_numpy(dtype=float) * f[cols.SPEED_MPS].to_numpy(dtype=float)
         y = f[cols.FUEL_RATE_LPH].to_numpy(dtype=float)
         sel &= np.isfinite(w) & np.isfinite(P) & np.isfinite(y)
-        w_parts.append(w[sel])
-        p_parts.append(np.maximum(P[sel], 0.0) / POWER_SCALE_W)
-        y_parts.append(y[sel])
-        t_parts.append(f[cols.T_S].to_numpy(dtype=float)[sel])
-    w = np.concatenate(w_parts) if w_parts else np.zeros(0)
-    if w.size < min_samples:
-        raise InsufficientData(f"power fuel map: {w.size} usable samples, need ≥ {min_samples} "
+        if not sel.any():
+            continue
+        X = _power_design(w[sel], np.maximum(P[sel], 0.0) / POWER_SCALE_W) / scale
+        ys = y[sel]
+        G += X.T @ X
+        b += X.T @ ys
+        n += ys.size
+        sy += float(ys.sum())
+        syy += float(ys @ ys)
+        t = f[cols.T_S].to_numpy(dtype=float)[sel]
+        t_lo, t_hi = min(t_lo, float(t[0])), max(t_hi, float(t[-1]))
+    if n < min_samples:
+        raise InsufficientData(f"power fuel map: {n} usable samples, need ≥ {min_samples} "
                                f"({report.summary()})", missing="selected samples", report=report)
-    P = np.concatenate(p_parts)
-    y = np.concatenate(y_parts)
-    t = np.concatenate(t_parts)
-    X = np.stack([w**i * P**j for i, j in POWER_TERMS], axis=-1)
-    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    r2 = r_squared(y, X @ coef)
-    return PowerFuelMap(tuple(float(c) for c in coef), float(r2), int(w.size), (float(t.min()), float(t.max())),
-                        None, report)
+    beta = np.linalg.lstsq(G, b, rcond=None)[0]
+    ss_res = max(syy - 2.0 * float(beta @ b) + float(beta @ G @ beta), 0.0)  # from the normal equations
+    ss_tot = syy - sy * sy / n
+    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
+    coef = beta / scale
+    return PowerFuelMap(tuple(float(c) for c in coef), float(r2), int(n), (t_lo, t_hi), None, report)
+
+
+def _power_design(engine_speed_radps: FloatArray, power_100kw: FloatArray) -> FloatArray:
+    return np.stack([engine_speed_radps**i * power_100kw**j for i, j in POWER_TERMS], axis=-1)
 
 
 __all__ = ["FUEL_TERMS", "POWER_TERMS", "TABLE_2_4", "THESIS_FUEL_LAG_HZ", "THESIS_FUEL_R2", "THESIS_FUEL_STEADY_R2",

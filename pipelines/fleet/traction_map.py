@@ -52,6 +52,9 @@ DEFAULT_SPEED_EDGES_MPS: tuple[float, ...] = tuple(float(x) for x in np.arange(0
 DEFAULT_PEDAL_EDGES_PCT: tuple[float, ...] = tuple(float(x) for x in np.arange(0.0, 100.1, 10.0))
 DEFAULT_MIN_BIN_COUNT = 20  # samples (1 s at 20 Hz) for a bin mean to enter the least squares
 LAG_BOUNDS_HZ: tuple[float, float] = (0.05, 20.0)
+#: Above this many selected samples the lag search runs on every m-th trip (the lag is a property of
+#: the truck, and 1 M samples pin it to ≈ 2 %); the coefficients are always fitted on all samples.
+MAX_LAG_SEARCH_SAMPLES = 1_000_000
 
 LagSpec = Literal["fit"] | float | None
 
@@ -221,8 +224,22 @@ def _check_edges(edges: Sequence[float], name: str) -> FloatArray:
 
 
 def bin_index(values: npt.ArrayLike, edges: FloatArray) -> npt.NDArray[np.int64]:
-    """Bin of each value (−1 outside [edges[0], edges[-1]]; the top edge belongs to the last bin)."""
+    """Bin of each value (−1 outside [edges[0], edges[-1]]; the top edge belongs to the last bin).
+
+    Uniform edges are binned arithmetically (one pass), others by binary search.
+    """
     x = np.asarray(values, dtype=float)
+    w = np.diff(edges)
+    if np.allclose(w, w[0], rtol=1e-12, atol=0):
+        nb = edges.size - 1
+        with np.errstate(invalid="ignore"):
+            k = np.floor((x - edges[0]) * (nb / (edges[-1] - edges[0])))
+        k = np.where(np.isfinite(k), k, -1).astype(np.int64)
+        k[k == nb] = nb - 1  # the top edge
+        # guard the arithmetic against round-off at interior edges
+        k = np.where((k >= 0) & (k < nb) & (x < edges[np.clip(k, 0, nb - 1)]), k - 1, k)
+        k = np.where((k >= 0) & (k < nb - 1) & (x >= edges[np.clip(k + 1, 0, nb)]), k + 1, k)
+        return np.where((x >= edges[0]) & (x <= edges[-1]), k, -1)
     i = np.searchsorted(edges, x, side="right") - 1
     i = np.where(x == edges[-1], edges.size - 2, i)
     return np.where((x >= edges[0]) & (x <= edges[-1]), i, -1).astype(np.int64)
@@ -246,17 +263,22 @@ def _bin_stats_idx(iv: npt.NDArray[np.int64], ip: npt.NDArray[np.int64], y: Floa
                    pe: FloatArray) -> BinStats:
     nv, npd = ve.size - 1, pe.size - 1
     ok = (iv >= 0) & (ip >= 0) & np.isfinite(y)
-    flat = iv[ok] * npd + ip[ok]
-    yy = y[ok]
+    flat = iv * npd + ip
+    yy = y
+    if not ok.all():
+        flat = flat[ok]
+        yy = y[ok]
+    # one pass: sums of y − c and (y − c)² about a global shift c (removes most of the cancellation)
+    c = float(yy.mean()) if yy.size else 0.0
+    d = yy - c
     n = np.bincount(flat, minlength=nv * npd).astype(np.int64)
-    s1 = np.bincount(flat, weights=yy, minlength=nv * npd)
+    s1 = np.bincount(flat, weights=d, minlength=nv * npd)
+    s2 = np.bincount(flat, weights=d * d, minlength=nv * npd)
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = s1 / n
-        # second pass about the bin mean: numerically stable std
-        dev2 = np.bincount(flat, weights=(yy - mean[flat]) ** 2, minlength=nv * npd)
-        std = np.sqrt(dev2 / (n - 1))
-    mean = np.where(n > 0, mean, np.nan)
-    std = np.where(n > 1, std, np.nan)
+        mean_d = s1 / n
+        var = np.maximum(s2 - n * mean_d * mean_d, 0.0) / (n - 1)
+    mean = np.where(n > 0, mean_d + c, np.nan)
+    std = np.where(n > 1, np.sqrt(var), np.nan)
     return BinStats(_ro(ve.copy()), _ro(pe.copy()), _ro(mean.reshape(nv, npd)), _ro(std.reshape(nv, npd)),
                     _ro(n.reshape(nv, npd)))
 
@@ -301,7 +323,6 @@ def fit_bin_means(bins: BinStats, terms: Terms, min_count: int, *, what: str = "
 class _Evaluation:
     lag_hz: float | None
     coefficients: FloatArray
-    bins: BinStats
     r2: float
 
 
@@ -312,6 +333,11 @@ class LaggedSurfaceProblem:
     selection) and the selected samples; :meth:`evaluate` is one objective evaluation, :meth:`solve`
     maximises r² over the lag frequency (the thesis used fmincon; here a log-spaced grid brackets the
     maximum and a bounded Brent search refines it).
+
+    Selected samples with a speed outside the bin grid are dropped; lagged pedal values are clipped to
+    the pedal grid (the pedal is 0–100 %, so this only guards against out-of-range input). Everything
+    that does not depend on the lag (speed bins, speed powers, SS_tot) is computed once, so an
+    evaluation costs one lag filter, two ``bincount`` calls and one small matrix product per sample.
     """
 
     def __init__(self, frames: Sequence[pd.DataFrame], masks: Sequence[npt.NDArray[np.bool_]], target: str,
@@ -325,22 +351,28 @@ class LaggedSurfaceProblem:
         self.pe = _check_edges(pedal_edges_pct, "pedal_edges_pct")
         self._pedal: list[FloatArray] = []
         self._dt: list[float] = []
-        self._mask: list[npt.NDArray[np.bool_]] = []
+        self._idx: list[npt.NDArray[np.intp]] = []
         v_parts: list[FloatArray] = []
         y_parts: list[FloatArray] = []
         for f, m in zip(frames, masks, strict=True):
-            if not m.any():
+            v = f[cols.SPEED_MPS].to_numpy(dtype=float)
+            idx = np.flatnonzero(m & (v >= self.ve[0]) & (v <= self.ve[-1]))
+            if idx.size == 0:
                 continue
             self._pedal.append(f[cols.PEDAL_PCT].to_numpy(dtype=float, na_value=np.nan))
             self._dt.append(sample_time_s(f[cols.T_S].to_numpy(dtype=float)))
-            self._mask.append(m)
-            v_parts.append(f[cols.SPEED_MPS].to_numpy(dtype=float)[m])
-            y_parts.append(f[target].to_numpy(dtype=float)[m])
+            self._idx.append(idx)
+            v_parts.append(v[idx])
+            y_parts.append(f[target].to_numpy(dtype=float)[idx])
         self.speed_mps = np.concatenate(v_parts) if v_parts else np.zeros(0)
         self.y = np.concatenate(y_parts) if y_parts else np.zeros(0)
-        self._iv = bin_index(self.speed_mps, self.ve)
-        deg_v = max(i for i, _ in terms)
-        self._vpow = [self.speed_mps**i for i in range(deg_v + 1)]
+        self._npd = self.pe.size - 1
+        self._base = bin_index(self.speed_mps, self.ve) * self._npd
+        self._deg_v = max(i for i, _ in terms)
+        self._deg_p = max(j for _, j in terms)
+        self._ss_tot = float(np.sum((self.y - self.y.mean()) ** 2)) if self.y.size else 0.0
+        w = np.diff(self.pe)
+        self._uniform_pedal = bool(np.allclose(w, w[0], rtol=1e-12, atol=0))
         self.history: list[tuple[float | None, float]] = []
 
     @property
@@ -348,35 +380,91 @@ class LaggedSurfaceProblem:
         return int(self.y.size)
 
     def lagged_pedal(self, lag_hz: float | None) -> FloatArray:
-        """Selected samples of the lagged pedal [%] (lag applied per trip over the whole trip)."""
+        """Selected samples of the lagged pedal [%] (lag applied per trip over the whole trip), clipped to the grid."""
         if not self._pedal:
             return np.zeros(0)
-        return np.concatenate([first_order_lag(p, dt, lag_hz)[m]
-                               for p, dt, m in zip(self._pedal, self._dt, self._mask, strict=True)])
+        phi = np.concatenate([first_order_lag(p, dt, lag_hz)[i]
+                              for p, dt, i in zip(self._pedal, self._dt, self._idx, strict=True)])
+        return np.clip(phi, self.pe[0], self.pe[-1], out=phi)
+
+    def _pedal_bins(self, phi: FloatArray) -> npt.NDArray[np.int64]:
+        if self._uniform_pedal:
+            k = ((phi - self.pe[0]) * (self._npd / (self.pe[-1] - self.pe[0]))).astype(np.int64)
+            return np.minimum(k, self._npd - 1, out=k)
+        return bin_index(phi, self.pe)
+
+    def _coef_matrix(self, coefficients: Sequence[float]) -> FloatArray:
+        Cm = np.zeros((self._deg_v + 1, self._deg_p + 1))
+        for c, (i, j) in zip(coefficients, self.terms, strict=True):
+            Cm[i, j] = c
+        return Cm
 
     def predict_samples(self, coefficients: Sequence[float], pedal_pct: FloatArray) -> FloatArray:
-        out = np.zeros_like(pedal_pct)
-        ppow: dict[int, FloatArray] = {0: np.ones_like(pedal_pct)}
-        for c, (i, j) in zip(coefficients, self.terms, strict=True):
-            if j not in ppow:
-                ppow[j] = pedal_pct**j
-            out += c * self._vpow[i] * ppow[j]
-        return out
+        """Map at the selected samples' speeds and the given pedal, by nested Horner (φ outer, v inner).
+
+        Written as in-place vector operations (≈ 10 passes over the samples for eq 2.3): this is the
+        inner loop of the lag search.
+        """
+        Cm = self._coef_matrix(coefficients)
+        v = self.speed_mps
+        out: FloatArray | None = None
+        tmp = np.empty_like(v)
+        for j in range(self._deg_p, -1, -1):
+            col = Cm[:, j]
+            top = int(np.max(np.flatnonzero(col), initial=0))
+            if top > 0:  # Horner in v for the coefficient of φ^j, into tmp
+                np.multiply(v, col[top], out=tmp)
+                tmp += col[top - 1]
+                for i in range(top - 2, -1, -1):
+                    tmp *= v
+                    tmp += col[i]
+            if out is None:
+                out = np.full_like(v, col[0]) if top == 0 else tmp.copy()
+                continue
+            out *= pedal_pct
+            out += col[0] if top == 0 else tmp
+        return np.zeros_like(v) if out is None else out
+
+    def bins(self, lag_hz: float | None) -> BinStats:
+        """Full bin statistics (mean, std, count) over speed × lagged pedal."""
+        phi = self.lagged_pedal(lag_hz)
+        return _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe)
 
     def evaluate(self, lag_hz: float | None) -> _Evaluation:
         """Bin, fit and score the map for one lag frequency [Hz] (None: no lag)."""
-        phi = self.lagged_pedal(lag_hz)
-        ip = bin_index(phi, self.pe)
-        bins = _bin_stats_idx(self._iv, ip, self.y, self.ve, self.pe)
-        coef = fit_bin_means(bins, self.terms, self.min_count, what=self.what, min_bins=self.min_bins)
-        inside = (self._iv >= 0) & (ip >= 0)
-        r2 = r_squared(self.y[inside], self.predict_samples(coef, phi)[inside])
-        self.history.append((lag_hz, r2))
-        return _Evaluation(lag_hz, coef, bins, r2)
+        return self._evaluate(self.lagged_pedal(lag_hz), lag_hz)
 
-    def solve(self, lag: LagSpec, bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ, grid_points: int = 9,
-              xatol_log: float = 0.005) -> _Evaluation:
-        """Best map for ``lag``: ``"fit"`` maximises r² over the lag frequency, a number fixes it, None = no lag."""
+    def evaluate_with_bins(self, lag_hz: float | None) -> tuple[_Evaluation, BinStats]:
+        """:meth:`evaluate` plus the full bin statistics (mean, std, count) at that lag."""
+        phi = self.lagged_pedal(lag_hz)
+        ev = self._evaluate(phi, lag_hz)
+        return ev, _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe)
+
+    def _evaluate(self, phi: FloatArray, lag_hz: float | None) -> _Evaluation:
+        flat = self._base + self._pedal_bins(phi)
+        nb = (self.ve.size - 1) * self._npd
+        n = np.bincount(flat, minlength=nb)
+        s1 = np.bincount(flat, weights=self.y, minlength=nb)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(n > 0, s1 / n, np.nan)
+        shape = (self.ve.size - 1, self._npd)
+        stub = BinStats(self.ve, self.pe, mean.reshape(shape), mean.reshape(shape), n.reshape(shape))
+        coef = fit_bin_means(stub, self.terms, self.min_count, what=self.what, min_bins=self.min_bins)
+        if self._ss_tot > 0 and self.y.size > 1:
+            r = self.y - self.predict_samples(coef, phi)
+            r2 = 1.0 - float(np.dot(r, r)) / self._ss_tot
+        else:
+            r2 = math.nan
+        self.history.append((lag_hz, r2))
+        return _Evaluation(lag_hz, coef, r2)
+
+    def solve(self, lag: LagSpec, bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ, grid_points: int = 7,
+              xatol_log: float = 0.01) -> _Evaluation:
+        """Best map for ``lag``: ``"fit"`` maximises r² over the lag frequency, a number fixes it, None = no lag.
+
+        The grid (``grid_points`` log-spaced over ``bounds_hz``) brackets the maximum; Brent's bounded
+        search then refines log f to ``xatol_log`` (0.01 ≈ 1 % in frequency).
+        """
         if lag is None:
             return self.evaluate(None)
         if lag != "fit":
@@ -484,6 +572,8 @@ class LaggedPolynomialMap:
     selection : the :class:`SelectionReport` of the fit's selection
     coefficient_ci : per-coefficient (low, high) bootstrap interval, or None
     ci_level : level of ``coefficient_ci``
+    n_lag_search_samples : samples the lag search ran on (fewer than ``n_samples`` when the selection
+        exceeded :data:`MAX_LAG_SEARCH_SAMPLES`; 0 when the lag was not fitted)
     """
 
     kind: ClassVar[str] = "map"
@@ -501,6 +591,7 @@ class LaggedPolynomialMap:
     selection: SelectionReport | None = None
     coefficient_ci: tuple[tuple[float, float], ...] | None = None
     ci_level: float | None = None
+    n_lag_search_samples: int = 0
 
     def __post_init__(self) -> None:
         if len(self.coefficients) != len(self.terms):
@@ -550,6 +641,7 @@ class LaggedPolynomialMap:
             "coefficient_ci": None if self.coefficient_ci is None else
             {n: list(ci) for n, ci in zip(term_names(self.terms), self.coefficient_ci, strict=True)},
             "ci_level": self.ci_level,
+            "n_lag_search_samples": self.n_lag_search_samples,
         }
 
     @classmethod
@@ -574,6 +666,7 @@ class LaggedPolynomialMap:
                 **{**sel, "mass_band_kg": None if sel["mass_band_kg"] is None else tuple(sel["mass_band_kg"])}),
             "coefficient_ci": None if ci is None else tuple(tuple(map(float, ci[n])) for n in term_names(cls.terms)),
             "ci_level": d.get("ci_level"),
+            "n_lag_search_samples": int(d.get("n_lag_search_samples", 0)),
         }
 
 
@@ -698,7 +791,8 @@ def fit_traction_map(frames: Sequence[pd.DataFrame], *,
                      min_bins: int | None = None, lag_bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ,
                      truck: TruckSpec = DAF_CF85, simple_gear_ratio: float | None = None,
                      min_speed_mps: float | None = None, bootstrap: int = 0,
-                     rng: np.random.Generator | None = None, ci_level: float = 0.95) -> TractionMap:
+                     rng: np.random.Generator | None = None, ci_level: float = 0.95,
+                     max_lag_search_samples: int | None = None) -> TractionMap:
     """Fit the traction-force map of eq 2.3 (Table 2-3) to a truck's trips (§2.2.6).
 
     Selection: :func:`~pipelines.fleet.selection.select_samples` with ``kind="traction"`` (no cruise,
@@ -721,6 +815,8 @@ def fit_traction_map(frames: Sequence[pd.DataFrame], *,
     bootstrap : number of bootstrap replicates for coefficient intervals (0 = none); needs ``rng``
     rng : random generator for the bootstrap
     ci_level : level of the bootstrap intervals
+    max_lag_search_samples : selections larger than this run the lag search on every m-th trip
+        (default :data:`MAX_LAG_SEARCH_SAMPLES`); coefficients and r² always use every sample
 
     Raises
     ------
@@ -731,7 +827,7 @@ def fit_traction_map(frames: Sequence[pd.DataFrame], *,
     """
     return _fit_lagged(TractionMap, frames, "traction", None, bins=bins, lag=lag, min_bin_count=min_bin_count,
                        min_bins=min_bins, lag_bounds_hz=lag_bounds_hz, min_speed_mps=min_speed_mps,
-                       bootstrap=bootstrap, rng=rng, ci_level=ci_level,
+                       bootstrap=bootstrap, rng=rng, ci_level=ci_level, max_search_samples=max_lag_search_samples,
                        extra=lambda b: _simple_scores(b, _check_min_count(min_bin_count), truck, simple_gear_ratio))
 
 
@@ -749,8 +845,9 @@ def _fit_lagged(cls: type, frames: Sequence[pd.DataFrame], kind: MapKind, steady
                 min_bins: int | None, lag_bounds_hz: tuple[float, float], min_speed_mps: float | None,
                 bootstrap: int, rng: np.random.Generator | None, ci_level: float,
                 extra: Any = None, selection_kwargs: Mapping[str, Any] | None = None,
-                what: str | None = None) -> Any:
+                what: str | None = None, max_search_samples: int | None = None) -> Any:
     """Shared fit of a lagged polynomial map (traction eq 2.3, fuel eq 2.5)."""
+    max_search_samples = MAX_LAG_SEARCH_SAMPLES if max_search_samples is None else int(max_search_samples)
     min_count = _check_min_count(min_bin_count)
     if bootstrap and not isinstance(rng, np.random.Generator):
         raise MapDataError(f"bootstrap={bootstrap} needs rng=np.random.Generator, got {type(rng).__name__}")
@@ -768,19 +865,50 @@ def _fit_lagged(cls: type, frames: Sequence[pd.DataFrame], kind: MapKind, steady
         raise InsufficientData(f"{what}: no {missing} pass the selection ({report.summary()})",
                                missing=missing, report=report)
     target = cols.TRACTION_FORCE_N if kind == "traction" else cols.FUEL_RATE_LPH
-    problem = LaggedSurfaceProblem(frames, masks, target, cls.terms, bins[0], bins[1], min_count, what, min_bins)
+    if isinstance(lag, str) and lag != "fit":
+        raise MapDataError(f"lag must be 'fit', a frequency in Hz or None, got {lag!r}")
+    n_search = 0
     try:
-        best = problem.solve(lag, lag_bounds_hz)
+        search_trips = _search_subset(masks, lag, max_search_samples)
+        if search_trips is not None:
+            # lag search on every m-th trip, coefficients and r² on all trips at the found lag
+            sub = LaggedSurfaceProblem([frames[i] for i in search_trips], [masks[i] for i in search_trips], target,
+                                       cls.terms, bins[0], bins[1], min_count, what, min_bins)
+            lag = sub.solve(lag, lag_bounds_hz).lag_hz
+            n_search = sub.n_samples
+            del sub
+        problem = LaggedSurfaceProblem(frames, masks, target, cls.terms, bins[0], bins[1], min_count, what, min_bins)
+        if lag == "fit":
+            best = problem.solve(lag, lag_bounds_hz)
+            best_bins = problem.bins(best.lag_hz)
+            n_search = problem.n_samples
+        else:
+            best, best_bins = problem.evaluate_with_bins(None if lag is None else float(lag))
     except InsufficientData as exc:
         raise InsufficientData(f"{exc} ({report.summary()})", missing=exc.missing, report=report) from None
-    fields: dict[str, Any] = {} if extra is None else dict(extra(best.bins))
+    fields: dict[str, Any] = {} if extra is None else dict(extra(best_bins))
     m = cls(coefficients=tuple(float(c) for c in best.coefficients), lag_hz=best.lag_hz, r2=float(best.r2),
-            r2_bins=_bins_r2(best.bins, best.coefficients, cls.terms, min_count), bins=best.bins,
+            r2_bins=_bins_r2(best_bins, best.coefficients, cls.terms, min_count), bins=best_bins,
             n_samples=problem.n_samples, n_trips=int(sum(bool(x.any()) for x in masks)),
-            fit_window_s=fit_window_s(frames, masks), min_bin_count=min_count, selection=report, **fields)
+            fit_window_s=fit_window_s(frames, masks), min_bin_count=min_count, selection=report,
+            n_lag_search_samples=int(n_search), **fields)
     if bootstrap:
         m = m.with_bootstrap(rng, int(bootstrap), ci_level)  # type: ignore[arg-type]
     return m
+
+
+def _search_subset(masks: Sequence[npt.NDArray[np.bool_]], lag: LagSpec, max_samples: int) -> list[int] | None:
+    """Trips for the lag search when the selection is larger than ``max_samples`` (None: use all)."""
+    if lag != "fit":
+        return None
+    counts = np.array([int(m.sum()) for m in masks])
+    total = int(counts.sum())
+    if total <= max_samples:
+        return None
+    trips = np.flatnonzero(counts)
+    step = math.ceil(total / max_samples)
+    chosen = trips[::step].tolist()
+    return chosen if len(chosen) >= 2 else None
 
 
 def _bins_r2(b: BinStats, coef: Sequence[float], terms: Terms, min_count: int) -> float:

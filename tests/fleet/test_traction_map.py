@@ -231,3 +231,25 @@ def test_fit_does_not_mutate_frames(thesis_frames: list[pd.DataFrame]) -> None:
     before = f.copy(deep=True)
     fit_traction_map([f, thesis_frames[1]], lag=2.0)
     pd.testing.assert_frame_equal(f, before)
+
+
+def test_large_selections_search_the_lag_on_a_trip_subset(thesis_frames: list[pd.DataFrame],
+                                                          fitted: TractionMap) -> None:
+    sub = fit_traction_map(thesis_frames, max_lag_search_samples=fitted.n_samples // 3)
+    assert 0 < sub.n_lag_search_samples < sub.n_samples == fitted.n_samples
+    assert sub.lag_hz == pytest.approx(2.84, rel=0.10)
+    assert fitted.n_lag_search_samples == fitted.n_samples
+
+
+@settings(max_examples=50, deadline=None)
+@given(x=st.lists(st.one_of(st.floats(-5, 40), st.sampled_from([0.0, 2.0, 4.0, 6.0, 30.0, 32.0])), min_size=1,
+                  max_size=50), step=st.sampled_from([0.1, 2.0, 10.0 / 3.0]))
+def test_uniform_bin_index_matches_binary_search(x: list[float], step: float) -> None:
+    from pipelines.fleet.traction_map import bin_index
+
+    edges = np.arange(0, 32 + 1e-9, step) if step != 10.0 / 3.0 else np.linspace(0, 30, 10)
+    xs = np.array(x)
+    ref = np.searchsorted(edges, xs, side="right") - 1
+    ref = np.where(xs == edges[-1], edges.size - 2, ref)
+    ref = np.where((xs >= edges[0]) & (xs <= edges[-1]), ref, -1)
+    np.testing.assert_array_equal(bin_index(xs, edges), ref)
