@@ -286,3 +286,31 @@ def modify_cycle(cycle: DriveCycle, stop_speed_mps: float = 0.5, duration_s: flo
     out = DriveCycle(f"{cycle.name}-modified", t, sv, sg, cycle.source, cycle.licence,
                      f"{cycle.description} with stops removed (thesis §3.3.1)")
     return out.truncate(duration_s) if duration_s is not None else out
+
+
+def limit_deceleration(cycle: DriveCycle, max_decel_mps2: float) -> DriveCycle:
+    """A coastable version of ``cycle``: decelerations limited to ``max_decel_mps2`` [m/s²] by raising speed.
+
+    The thesis's drivers had no brake pedal (§3.3.1); a cycle whose decelerations exceed the truck's
+    coast-down (rolling resistance + drag, ≈ 0.1 m/s² for Table 3-1) cannot be followed, and a lead
+    vehicle braking harder than that cannot be followed without collision. ``v'(t) = max_{τ ≤ t}
+    (v(τ) + d τ) − d t`` (a running maximum) is the smallest speed profile ≥ v that decelerates at most
+    at ``d``.
+    """
+    if not max_decel_mps2 > 0:
+        raise CycleError(f"max_decel_mps2 must be > 0, got {max_decel_mps2!r}")
+    t = cycle.t_s - cycle.t_s[0]
+    v = np.maximum.accumulate(cycle.speed_mps + max_decel_mps2 * t) - max_decel_mps2 * t
+    return DriveCycle(cycle.name + f"-coast{max_decel_mps2:g}", cycle.t_s.copy(), v, cycle.grade_rad.copy(),
+                      cycle.source, cycle.licence, cycle.description + f", decelerations <= {max_decel_mps2:g} m/s²")
+
+
+#: The stand-in for the thesis's modified Millbrook Suburban cycle (not available as a table): the CSHVR
+#: suburban heavy-vehicle route, stops removed (§3.3.1), 240 s, made coastable at 0.1 m/s².
+REFERENCE_CYCLE = ("cshvr", 240.0, 0.1)
+
+
+def reference_cycle(dt_s: float = 0.02) -> DriveCycle:
+    """The 4-minute stop-free, coastable suburban cycle used for the thesis-style experiments, at ``dt_s``."""
+    name, duration_s, decel = REFERENCE_CYCLE
+    return limit_deceleration(modify_cycle(load_cycle(name), duration_s=duration_s), decel).resample(dt_s)

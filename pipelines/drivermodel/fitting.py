@@ -1,0 +1,377 @@
+"""Fitting the driver model to sessions and on-road drives (thesis §3.5, eq 3.46–3.47).
+
+The fitting function compares the model's closed-loop run on the session's own task with the
+recorded pedal displacement and speed (drive cycle, Γ_DC eq 3.46) or following distance (car
+following, Γ_CF eq 3.47); each squared-error sum is normalised by its value for the all-q-zero run
+(the model then stays still), so Γ = 1 for that run and Γ → 0 for a perfect fit. The chosen
+weights are optimised within positive bounds with ``r1 = 1`` (§3.5): a coarse scan in log-weight
+followed by a bounded local search; the result always carries the optimiser's status.
+
+Also: sensitivity curves of Γ (Figs 3-33/3-42), weight-combination comparisons (Tables 3-4/3-5),
+trade-off sweeps of RMS error vs RMS force (Figs 3-40/3-50), the critical weight at which the
+vehicle first moves off (§3.5), and fitting to on-road data (a recorded speed trace as the previewed
+target and the recorded pedal as what to reproduce, on the truck's vehicle model).
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import minimize, minimize_scalar
+
+from pipelines.drivermodel.errors import DriverModelError
+from pipelines.drivermodel.sessions import Session, estimate_headway
+from pipelines.drivermodel.tasks import (
+    WEIGHT_NAMES,
+    DriverWeights,
+    Headway,
+    Scenario,
+    SimulationOptions,
+    SimulationResult,
+    TaskKind,
+    simulate,
+)
+from pipelines.drivermodel.vehicle import VehiclePedalModel
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Bounds of the fitted weights in log10 (the thesis's fitted values span 1e-4 … 1e8, Tables 3-4/3-5).
+LOG10_BOUNDS = (-3.0, 6.0)
+
+#: The run a fitting function is evaluated on: weights → closed-loop result on the session's task.
+Runner = Callable[[DriverWeights], SimulationResult]
+
+
+@dataclass(frozen=True)
+class GammaValue:
+    """Γ and its two normalised halves (eq 3.46 / 3.47)."""
+
+    gamma: float
+    pedal_term: float
+    task_term: float
+
+
+@dataclass(frozen=True)
+class FitStatus:
+    """What the optimiser reported; a fit never returns a silent default."""
+
+    converged: bool
+    message: str
+    n_evaluations: int
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Fitted driver weights.
+
+    Attributes
+    ----------
+    weights : fitted :class:`DriverWeights` (r1 = 1; unfitted weights at their given values)
+    fitted : names of the fitted weights
+    gamma : fitting-function value at the fit (Γ_DC or Γ_CF)
+    task : the session's task
+    headway : the THW target used (car following)
+    status : optimiser status
+    curve : (log10 weight, Γ) of the coarse scan of the first fitted weight (the sensitivity curve;
+        the thesis shows the fit is a lower bound, so the curve is reported with it)
+    """
+
+    weights: DriverWeights
+    fitted: tuple[str, ...]
+    gamma: GammaValue
+    task: TaskKind
+    headway: Headway | None
+    status: FitStatus
+    curve: tuple[FloatArray, FloatArray] = field(default=(np.empty(0), np.empty(0)))
+
+    def as_dict(self) -> dict[str, object]:
+        return {"weights": self.weights.as_dict(), "fitted": list(self.fitted), "gamma": self.gamma.gamma,
+                "gamma_pedal": self.gamma.pedal_term, "gamma_task": self.gamma.task_term, "task": str(self.task),
+                "headway": None if self.headway is None else {"t_thw_s": self.headway.t_thw_s,
+                                                              "l_thw_m": self.headway.l_thw_m},
+                "converged": self.status.converged, "message": self.status.message,
+                "n_evaluations": self.status.n_evaluations,
+                "curve": {"log10_weight": self.curve[0].tolist(), "gamma": self.curve[1].tolist()}}
+
+
+def _task_signal(r: SimulationResult) -> FloatArray:
+    """The second compared signal: speed (drive cycle) or following distance (car following)."""
+    if r.lead_position_m is not None:
+        return r.lead_position_m - r.position_m
+    return r.speed_mps
+
+
+@dataclass(frozen=True)
+class FittingProblem:
+    """A session's fitting function Γ as a callable over driver weights (eq 3.46 / 3.47).
+
+    Built by :func:`fitting_problem`; ``measured_pedal``/``measured_task`` are the recorded pedal and
+    speed (or gap) on the simulation grid, ``zero_*`` the all-q-zero run's squared-error sums.
+    """
+
+    runner: Runner
+    measured_pedal: FloatArray
+    measured_task: FloatArray
+    zero_pedal_sse: float
+    zero_task_sse: float
+    task: TaskKind
+    headway: Headway | None
+
+    def __call__(self, weights: DriverWeights) -> GammaValue:
+        r = self.runner(weights)
+        ep = float(np.sum((self.measured_pedal - r.pedal_rad) ** 2)) / self.zero_pedal_sse
+        et = float(np.sum((self.measured_task - _task_signal(r)) ** 2)) / self.zero_task_sse
+        return GammaValue(0.5 * ep + 0.5 * et, 0.5 * ep, 0.5 * et)
+
+
+def make_runner(scenario: Scenario, model: VehiclePedalModel, options: SimulationOptions) -> Runner:
+    """A deterministic closed-loop runner of the unassisted driver model on ``scenario``."""
+    def run(w: DriverWeights) -> SimulationResult:
+        return simulate(scenario, w, model, options)
+    return run
+
+
+def fitting_problem(session: Session, model: VehiclePedalModel | None = None,
+                    options: SimulationOptions | None = None, headway: Headway | None = None,
+                    runner_factory: Callable[[Scenario, VehiclePedalModel, SimulationOptions], Runner] | None = None,
+                    dt_s: float | None = None) -> FittingProblem:
+    """Build Γ for ``session`` (eq 3.46 for drive cycles, 3.47 for car following).
+
+    For car following the driver's THW target is estimated from the session (:func:`estimate_headway`,
+    §3.5.2) unless ``headway`` is given. ``runner_factory`` lets the assisted frameworks (``aap``)
+    reuse the same fitting function.
+    """
+    model = model or VehiclePedalModel()
+    options = options or SimulationOptions()
+    hw = None
+    if session.task is TaskKind.CAR_FOLLOWING:
+        hw = headway or estimate_headway(session)
+        options = replace(options, headway=hw)
+    dt = dt_s or session.dt_s
+    scen = session.scenario(dt)
+    s = session.resample(dt)
+    runner = (runner_factory or make_runner)(scen, model, options)
+    measured_task = (s.lead_position_m - s.position_m) if s.lead_position_m is not None else s.speed_mps
+    zero = runner(DriverWeights())
+    zp = float(np.sum((s.pedal_rad - zero.pedal_rad) ** 2))
+    zt = float(np.sum((measured_task - _task_signal(zero)) ** 2))
+    if zp <= 0 or zt <= 0:
+        raise DriverModelError(f"{session.name}: the all-q-zero run reproduces the session exactly (driver never "
+                               "presses the pedal); nothing to fit")
+    return FittingProblem(runner, s.pedal_rad, measured_task, zp, zt, session.task, hw)  # type: ignore[arg-type]
+
+
+def default_fit_weights(task: TaskKind) -> tuple[str, ...]:
+    """The thesis's chosen cost: speed error only (drive cycle), distance error only (car following)."""
+    return ("q1s",) if task is TaskKind.DRIVE_CYCLE else ("q1d",)
+
+
+def _weights_from(base: DriverWeights, names: Sequence[str], log10_values: Sequence[float]) -> DriverWeights:
+    return replace(base, **{n: float(10.0 ** v) for n, v in zip(names, log10_values, strict=True)}, r1=1.0)
+
+
+def fit_weights(problem: FittingProblem, weights: Sequence[str], base: DriverWeights | None = None,
+                n_scan: int = 13, bounds_log10: tuple[float, float] = LOG10_BOUNDS) -> FitResult:
+    """Minimise Γ over the named weights (log10, bounded; r1 = 1) — §3.5.
+
+    A coarse log-spaced scan of the first weight locates the basin (and is returned as the
+    sensitivity curve); a bounded scalar search (one weight) or bounded Powell (several) refines it.
+    """
+    names = tuple(weights)
+    for n in names:
+        if n not in WEIGHT_NAMES:
+            raise DriverModelError(f"weights: unknown weight {n!r}, expected a subset of {WEIGHT_NAMES}")
+    if not names:
+        raise DriverModelError("weights: at least one weight must be fitted")
+    if problem.task is TaskKind.DRIVE_CYCLE and "q1d" in names:
+        raise DriverModelError("weights: q1d is a car-following weight; the session is a drive cycle")
+    base = base or DriverWeights()
+    lo, hi = bounds_log10
+    n_eval = 0
+
+    def g(z: Sequence[float]) -> float:
+        nonlocal n_eval
+        n_eval += 1
+        return problem(_weights_from(base, names, z)).gamma
+
+    grid = np.linspace(lo, hi, n_scan)
+    start_rest = [lo] * (len(names) - 1)
+    curve = np.array([g([z, *start_rest]) for z in grid])
+    i = int(np.argmin(curve))
+    if len(names) == 1:
+        a, b = grid[max(i - 1, 0)], grid[min(i + 1, n_scan - 1)]
+        res = minimize_scalar(lambda z: g([z]), bounds=(a, b), method="bounded", options={"xatol": 1e-3})
+        z_best = [float(res.x)]
+        ok, msg = bool(res.success), str(res.message)
+        if float(res.fun) > curve[i]:
+            z_best, msg = [float(grid[i])], msg + "; scan point better than refinement"
+    else:
+        res = minimize(lambda z: g(z), x0=np.array([grid[i], *start_rest]), method="Powell",
+                       bounds=[(lo, hi)] * len(names), options={"xtol": 1e-3, "ftol": 1e-6, "maxfev": 400})
+        z_best, ok, msg = [float(v) for v in res.x], bool(res.success), str(res.message)
+    at_bound = [n for n, z in zip(names, z_best, strict=True) if min(z - lo, hi - z) < 1e-2]
+    if at_bound:
+        msg += f"; at the bound of {', '.join(at_bound)} (Γ is flat there: the value is a bound, not a point)"
+    w = _weights_from(base, names, z_best)
+    return FitResult(w, names, problem(w), problem.task, problem.headway, FitStatus(ok, msg, n_eval),
+                     (grid, curve))
+
+
+def fit_driver(session: Session, task: TaskKind | str | None = None, weights: Sequence[str] | None = None,
+               model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
+               headway: Headway | None = None) -> FitResult:
+    """Fit a driver's cost weights to one session (§3.5): Γ_DC (eq 3.46) or Γ_CF (eq 3.47), r1 = 1.
+
+    Parameters
+    ----------
+    session : the recorded session (its task is inferred from its columns)
+    task : optional check that the session is of this task
+    weights : weights to fit (default: ``("q1s",)`` drive cycle, ``("q1d",)`` car following, Tables 3-4/3-5)
+    model, options : the vehicle/pedal model and simulation options of the fitted model
+    headway : car-following THW target (default: estimated from the session)
+    """
+    if task is not None and TaskKind(task) is not session.task:
+        raise DriverModelError(f"task: session {session.name!r} is a {session.task} session, not {TaskKind(task)}")
+    prob = fitting_problem(session, model, options, headway)
+    return fit_weights(prob, weights or default_fit_weights(session.task))
+
+
+def compare_weight_sets(session: Session, combinations: Sequence[Sequence[str]],
+                        model: VehiclePedalModel | None = None, options: SimulationOptions | None = None
+                        ) -> list[FitResult]:
+    """Fit each weight combination and report Γ (Tables 3-4 / 3-5)."""
+    prob = fitting_problem(session, model, options)
+    return [fit_weights(prob, c) for c in combinations]
+
+
+def sensitivity_curve(problem: FittingProblem, weight: str, values: FloatArray,
+                      base: DriverWeights | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Γ and its two halves over ``values`` of one weight (Figs 3-33 / 3-42)."""
+    base = base or DriverWeights()
+    out = np.array([[v.gamma, v.pedal_term, v.task_term]
+                    for v in (problem(replace(base, **{weight: float(x)})) for x in values)])
+    return out[:, 0], out[:, 1], out[:, 2]
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """A trade-off sweep (Figs 3-40 / 3-50): metrics per weight value."""
+
+    weight: str
+    values: FloatArray
+    rms_speed_error_mps: FloatArray
+    rms_distance_error_m: FloatArray
+    rms_pedal_force_n: FloatArray
+    peak_pedal_rad: FloatArray
+    distance_m: FloatArray
+
+    def as_dict(self) -> dict[str, object]:
+        return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
+
+
+def sweep(scenario: Scenario, weight: str, values: Sequence[float], base: DriverWeights | None = None,
+          model: VehiclePedalModel | None = None, options: SimulationOptions | None = None) -> SweepResult:
+    """Closed-loop metrics over a sweep of one weight (trade-off curves, Figs 3-40 / 3-50)."""
+    if weight not in WEIGHT_NAMES:
+        raise DriverModelError(f"weight: unknown weight {weight!r}, expected one of {WEIGHT_NAMES}")
+    base = base or DriverWeights()
+    ms = [simulate(scenario, replace(base, **{weight: float(v)}), model, options).metrics for v in values]
+    return SweepResult(weight, np.asarray(values, dtype=float),
+                       np.array([m.rms_speed_error_mps for m in ms]),
+                       np.array([np.nan if m.rms_distance_error_m is None else m.rms_distance_error_m for m in ms]),
+                       np.array([m.rms_pedal_force_n for m in ms]), np.array([m.peak_pedal_rad for m in ms]),
+                       np.array([m.distance_m for m in ms]))
+
+
+def critical_weight(scenario: Scenario, weight: str = "q1s", base: DriverWeights | None = None,
+                    model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
+                    move_off_m: float = 1.0, log10_range: tuple[float, float] = (-3.0, 3.0), tol_log10: float = 0.01
+                    ) -> float:
+    """The weight at which the vehicle first moves off (travels more than ``move_off_m``), by bisection in log10.
+
+    Below it the model's force never overcomes rolling resistance and the vehicle stays still (§3.5,
+    thesis ≈ 1.2 for q1s). Raises if the vehicle moves at the lower end or never moves at the upper end.
+    """
+    base = base or DriverWeights()
+
+    def moves(z: float) -> bool:
+        r = simulate(scenario, replace(base, **{weight: float(10.0 ** z)}), model, options)
+        return r.metrics.distance_m > move_off_m
+
+    lo, hi = log10_range
+    if moves(lo) or not moves(hi):
+        raise DriverModelError(f"{weight}: no move-off threshold inside 10^{lo} … 10^{hi}")
+    while hi - lo > tol_log10:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if moves(mid) else (mid, hi)
+    return float(10.0 ** (0.5 * (lo + hi)))
+
+
+def on_road_session(t_s: FloatArray, speed_mps: FloatArray, pedal_pct: FloatArray, max_travel_rad: float = 0.36,
+                    name: str = "on-road") -> Session:
+    """A :class:`Session` from an on-road drive: the recorded speed is the previewed target, the pedal is in %.
+
+    The on-road logger has no pedal force, so forces are zero (Γ uses pedal position and speed only).
+    """
+    t = np.asarray(t_s, dtype=float)
+    v = np.asarray(speed_mps, dtype=float)
+    phi = np.clip(np.asarray(pedal_pct, dtype=float), 0, 100) / 100.0 * max_travel_rad
+    pos = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    z = np.zeros_like(t)
+    return Session(t - t[0], phi, z, z.copy(), v, pos, v.copy(), None, name)
+
+
+def fit_on_road(t_s: FloatArray, speed_mps: FloatArray, pedal_pct: FloatArray, model: VehiclePedalModel,
+                options: SimulationOptions | None = None, dt_s: float = 0.1) -> FitResult:
+    """Fit q1s to an on-road drive (issue 8 §6): the driver's own speed trace as the previewed target and
+    their pedal trace as what to reproduce, on the truck's fitted vehicle model (Γ_DC, eq 3.46).
+
+    Segments where the driver brakes are not modelled (no brake in the model); pass accelerator-only
+    stretches for a meaningful fit.
+    """
+    s = on_road_session(t_s, speed_mps, pedal_pct, model.pedal.max_travel_rad)
+    prob = fitting_problem(s, model, options, dt_s=dt_s)
+    return fit_weights(prob, ("q1s",))
+
+
+def fit_chart_png(session: Session, fit: FitResult, model: VehiclePedalModel | None = None,
+                  options: SimulationOptions | None = None) -> bytes:
+    """Measured vs modelled speed (or gap), pedal position and force (Figs 3-37–3-39, 3-46–3-49), PNG bytes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    options = options or SimulationOptions()
+    if fit.headway is not None:
+        options = replace(options, headway=fit.headway)
+    r = simulate(session.scenario(), fit.weights, model, options)
+    s = session.resample(session.dt_s)
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    if s.lead_position_m is not None:
+        axes[0].plot(s.t_s, s.lead_position_m - s.position_m, label="measured")
+        axes[0].plot(r.t_s, _task_signal(r), label="model")
+        axes[0].set_ylabel("gap [m]")
+    else:
+        axes[0].plot(s.t_s, s.speed_mps, label="measured")
+        axes[0].plot(r.t_s, r.speed_mps, label="model")
+        axes[0].plot(s.t_s, s.target_speed_mps, "k:", label="target")
+        axes[0].set_ylabel("speed [m/s]")
+    axes[1].plot(s.t_s, s.pedal_rad)
+    axes[1].plot(r.t_s, r.pedal_rad)
+    axes[1].set_ylabel("pedal [rad]")
+    axes[2].plot(s.t_s, s.pedal_force_n)
+    axes[2].plot(r.t_s[:-1], r.driver_force_n)
+    axes[2].set_ylabel("force [N]")
+    axes[2].set_xlabel("time [s]")
+    axes[0].legend(fontsize=7)
+    axes[0].set_title(f"{session.name}: Γ = {fit.gamma.gamma:.4f}")
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png", dpi=80)
+    plt.close(fig)
+    return buf.getvalue()
