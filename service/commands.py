@@ -60,3 +60,198 @@ def register_all(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     s.add_argument("--reliable-link", action="store_true", help="no reordering/duplicates on the link")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_simulate_fleet)
+    register_pipeline(sub)
+
+
+# -- pipeline ------------------------------------------------------------------------------------------
+
+class DbTripTask:
+    """Picklable Dask task: run and persist the pipeline of one stored trip (in a worker process)."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+
+    def __call__(self, trip_id: int) -> dict:
+        from service.db import make_engine
+        from service.results.service import process_trip
+
+        engine = make_engine(self.url, pool_size=1)
+        try:
+            return process_trip(engine, trip_id)
+        finally:
+            engine.dispose()
+
+
+class SpecByFolder:
+    """Picklable truck lookup for archives laid out ``<truck>/<trip>.mcap`` next to a ``fleet.json``."""
+
+    def __init__(self, specs: dict) -> None:
+        self.specs = specs
+
+    def __call__(self, path: str):  # type: ignore[no-untyped-def]
+        from pathlib import Path
+
+        from pipelines.truck import DAF_CF85
+
+        return self.specs.get(Path(path).parent.name, DAF_CF85)
+
+
+def _archive_specs(root) -> SpecByFolder:  # type: ignore[no-untyped-def]
+    from service.admin.service import spec_from_dict
+
+    fleet_json = root / "fleet.json"
+    specs = {}
+    if fleet_json.exists():
+        for t in json.loads(fleet_json.read_text()).get("trucks", []):
+            specs[t["registration"].replace(" ", "_")] = spec_from_dict(t.get("spec"))
+    return SpecByFolder(specs)
+
+
+def cmd_pipeline_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pipelines.batch import run_batch
+
+    if args.archive:
+        import pandas as pd
+
+        from pipelines.batch import run_archives
+
+        root = Path(args.archive)
+        if not root.is_dir():
+            print(f"pipeline run: --archive {root} is not a folder", file=sys.stderr)
+            return 2
+        paths = sorted(str(p) for p in root.rglob("*.mcap"))
+        if args.truck:
+            paths = [p for p in paths if Path(p).parent.name == args.truck.replace(" ", "_")]
+        out = Path(args.out) if args.out else None
+        done: pd.DataFrame | None = None
+        if out is not None and out.exists() and not args.force:
+            done = pd.read_parquet(out)
+            paths = [p for p in paths if p not in set(done["path"])]
+        print(f"pipeline run: {len(paths)} archives to process" + (" (others already done)" if done is not None
+                                                                     else ""))
+        tmp = out.with_suffix(".new.parquet") if out is not None else None
+        records = run_archives(paths, _archive_specs(root), tmp, workers=args.workers, scheduler=args.scheduler,
+                               progress=not args.json) if paths else []
+        if out is not None and tmp is not None and tmp.exists():
+            new = pd.read_parquet(tmp)
+            merged = pd.concat([done, new], ignore_index=True) if done is not None else new
+            merged.to_parquet(out, index=False)
+            tmp.unlink()
+        failed = [r for r in records if r.get("error")]
+        print(json.dumps({"processed": len(records), "failed": len(failed), "out": str(out) if out else None})
+              if args.json else f"processed {len(records)} trips, {len(failed)} failed"
+              + (f"; summaries in {out}" if out else ""))
+        for r in failed[:10]:
+            print(f"  {r['path']}: {r['error']}", file=sys.stderr)
+        return 1 if failed else 0
+
+    from sqlalchemy import select
+
+    from service.db import get_engine, session_scope
+    from service.models import Trip, TripResult, TripStatus
+    from service.settings import get_settings
+    from service.trips import repository as repo
+    from service.trips.endpoints import parse_time
+
+    engine = get_engine()
+    with session_scope(engine) as s:
+        q = select(Trip.id).where(Trip.status == TripStatus.CLOSED)
+        if args.fleet:
+            from service.admin.service import _fleet
+
+            q = q.where(Trip.fleet_id == _fleet(s, args.fleet).id)
+        if args.truck:
+            tr = repo.truck_by_ref(s, args.truck, None)
+            if tr is None:
+                print(f"pipeline run: truck {args.truck!r} not found", file=sys.stderr)
+                return 2
+            q = q.where(Trip.truck_id == tr.id)
+        if args.driver:
+            dr = repo.driver_by_ref(s, args.driver, None)
+            if dr is None:
+                print(f"pipeline run: driver {args.driver!r} not found", file=sys.stderr)
+                return 2
+            q = q.where(Trip.driver_id == dr.id)
+        if args.from_:
+            q = q.where(Trip.start_s >= parse_time(args.from_, "--from"))
+        if args.to:
+            q = q.where(Trip.start_s < parse_time(args.to, "--to"))
+        if not args.force:
+            q = q.where(~select(TripResult.trip_id).where(TripResult.trip_id == Trip.id).exists())
+        trip_ids = list(s.scalars(q.order_by(Trip.id)).all())
+    print(f"pipeline run: {len(trip_ids)} trips to process" + ("" if args.force else " (done ones skipped)"))
+    results, failed = [], []
+    for trip_id, res in run_batch(trip_ids, DbTripTask(get_settings().database_url), workers=args.workers,
+                                  scheduler=args.scheduler, progress=not args.json):
+        (failed if isinstance(res, BaseException) else results).append((trip_id, res))
+    if args.out and results:
+        import pandas as pd
+
+        pd.DataFrame([{"trip_id": t, **{k: v for k, v in r.items() if k != "steps"}} for t, r in results]) \
+            .to_parquet(args.out, index=False)
+    print(json.dumps({"processed": len(results), "failed": len(failed)}) if args.json
+          else f"processed {len(results)} trips, {len(failed)} failed")
+    for t, e in failed[:10]:
+        print(f"  trip {t}: {e!r}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def cmd_pipeline_show(args: argparse.Namespace) -> int:
+    from service.db import get_engine, session_scope
+    from service.models import Trip
+    from service.results.endpoints import job_status
+    from service.results.service import get_result, result_public
+
+    with session_scope(get_engine()) as s:
+        trip = s.get(Trip, int(args.trip)) if str(args.trip).isdigit() else None
+        if trip is None:
+            from sqlalchemy import select
+
+            trip = s.scalars(select(Trip).where(Trip.code == args.trip).order_by(Trip.id)).first()
+        if trip is None:
+            print(f"pipeline show: trip {args.trip!r} not found", file=sys.stderr)
+            return 2
+        doc = result_public(trip, get_result(s, trip.id), job_status(s, trip.id))
+    if args.json:
+        print(json.dumps(doc, default=str))
+        return 0
+    print(f"trip {doc['trip_id']} ({doc['trip_code']}): {doc['status']}")
+    if doc["status"] != "done":
+        print(f"  {doc['message']}")
+        return 0
+    sm = doc["summary"]
+    for k in ("distance_m", "duration_s", "engine_on_s", "fuel_used_l", "l_per_100km", "mass_kg", "mass_method"):
+        print(f"  {k}: {sm.get(k)}")
+    print(f"  gaps: {len(sm.get('gaps') or [])}")
+    print("  group A:", ", ".join(f"{k} {v.get('share', 0):.1%}" for k, v in doc["state_a"].items()))
+    print("  group B:", ", ".join(f"{k} {v.get('share', 0):.1%}" for k, v in doc["state_b"].items()))
+    print(f"  segments: {doc['segment_count']}, junction events: {len(doc['junctions'])}")
+    for step, st in doc["steps"].items():
+        print(f"  step {step}: {st}")
+    return 0
+
+
+def register_pipeline(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    s = sub.add_parser("pipeline", help="run the trip pipelines (batch) and show results")
+    ps = s.add_subparsers(dest="pipeline_cmd", required=True)
+    r = ps.add_parser("run", help="run over archives or the database, in parallel with Dask")
+    src = r.add_mutually_exclusive_group()
+    src.add_argument("--archive", help="folder of MCAP trip archives (e.g. from simulate-fleet --archive)")
+    src.add_argument("--database", action="store_true", help="closed trips in the database (default)")
+    r.add_argument("--fleet")
+    r.add_argument("--truck")
+    r.add_argument("--driver")
+    r.add_argument("--from", dest="from_", help="trip start on or after (epoch s or ISO 8601)")
+    r.add_argument("--to", help="trip start before")
+    r.add_argument("--out", help="write per-trip summaries to this Parquet file")
+    r.add_argument("--workers", type=int, help="local Dask worker processes (default: CPU count)")
+    r.add_argument("--scheduler", help="existing Dask scheduler, tcp://HOST:PORT")
+    r.add_argument("--force", action="store_true", help="redo trips already done")
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=cmd_pipeline_run)
+    sh = ps.add_parser("show", help="print a trip's results")
+    sh.add_argument("trip", help="trip id or trip code")
+    sh.add_argument("--json", action="store_true")
+    sh.set_defaults(func=cmd_pipeline_show)

@@ -27,17 +27,24 @@ def _now() -> dt.datetime:
 
 
 def enqueue(session: Session, kind: str, payload: dict[str, Any], *, fleet_id: int | None = None,
-            dedupe_key: str | None = None, priority: int = 100, max_attempts: int = 3) -> Job:
-    """Add a job; with ``dedupe_key``, an identical job still queued or running is returned instead."""
+            dedupe_key: str | None = None, priority: int = 100, max_attempts: int = 3,
+            run_after_s: float | None = None) -> Job:
+    """Add a job; with ``dedupe_key``, an identical job still queued or running is returned instead.
+
+    ``run_after_s`` delays the job; enqueueing a duplicate pushes a queued job's start back to the
+    later time (a debounce: a trip's pipeline runs once late packets have stopped arriving).
+    """
     if dedupe_key is not None:
         existing = session.scalar(select(Job).where(Job.dedupe_key == dedupe_key))
         if existing is not None:
             if existing.status == JobStatus.RUNNING:
                 # the running instance may miss the newest data: queue a rerun once it finishes
-                existing.payload = {**existing.payload, "rerun": True}
+                existing.payload = {**existing.payload, "rerun": True, "rerun_after_s": run_after_s}
+            elif run_after_s is not None:
+                existing.run_after_s = max(existing.run_after_s or 0.0, run_after_s)
             return existing
     job = Job(kind=kind, payload=payload, fleet_id=fleet_id, dedupe_key=dedupe_key, priority=priority,
-              max_attempts=max_attempts, status=JobStatus.QUEUED)
+              max_attempts=max_attempts, status=JobStatus.QUEUED, run_after_s=run_after_s)
     try:
         with session.begin_nested():
             session.add(job)
@@ -54,7 +61,8 @@ def claim(session: Session, worker_id: str, *, kinds: list[str] | None = None, l
           now_s: float | None = None) -> Job | None:
     """Claim the next runnable job (queued, or running with an expired lease) for ``worker_id``."""
     now_s = time.time() if now_s is None else now_s
-    q = (select(Job).where(or_(Job.status == JobStatus.QUEUED,
+    q = (select(Job).where(or_((Job.status == JobStatus.QUEUED)
+                               & or_(Job.run_after_s.is_(None), Job.run_after_s <= now_s),
                                (Job.status == JobStatus.RUNNING) & (Job.lease_until_s < now_s)))
          .order_by(Job.priority, Job.id).limit(1))
     if kinds:
@@ -115,8 +123,9 @@ def finish(session: Session, job_id: int, worker_id: str, *, result: dict[str, A
         job.dedupe_key = None
         if rerun:
             session.flush()
-            enqueue(session, job.kind, {k: v for k, v in job.payload.items() if k != "rerun"},
-                    fleet_id=job.fleet_id, dedupe_key=key, priority=job.priority, max_attempts=job.max_attempts)
+            enqueue(session, job.kind, {k: v for k, v in job.payload.items() if k not in ("rerun", "rerun_after_s")},
+                    fleet_id=job.fleet_id, dedupe_key=key, priority=job.priority, max_attempts=job.max_attempts,
+                    run_after_s=job.payload.get("rerun_after_s"))
     elif job.cancel_requested:
         job.status = JobStatus.CANCELLED
         job.error = error

@@ -21,6 +21,8 @@ class Settings(BaseSettings):
         description="SQLAlchemy URL: sqlite:///path (embedded default, WAL) or postgresql+psycopg://…",
     )
     archive_dir: str = Field(default="var/archive", description="folder or fsspec URL for MCAP trip archives")
+    dem_path: str | None = Field(default=None, description="GeoTIFF ground-elevation model for the road "
+                                 "gradient (thesis §2.2.3); GPS altitude is the labelled fallback without it")
     log_level: str = Field(default="INFO", description="logging level")
     log_json: bool = Field(default=True, description="structured JSON log lines")
 
@@ -32,6 +34,8 @@ class Settings(BaseSettings):
                                       "a timestamp may lie")
     earliest_timestamp_s: float = Field(default=946684800.0, description="timestamps before this are rejected "
                                         "(2000-01-01)")
+    pipeline_settle_s: float = Field(default=30.0, ge=0, description="a closed trip's pipeline runs once no "
+                                     "packet for it arrived for this long")
     trip_idle_gap_s: float = Field(default=1800.0, gt=0, description="a trip closes after this long without data")
     rate_limit_packets_per_s: float = Field(default=20.0, gt=0, description="per-device sustained packet rate")
     rate_limit_burst: int = Field(default=200, gt=0, description="per-device burst")

@@ -97,6 +97,19 @@ def settings(db_url: str, tmp_path: Path) -> Any:
 
 
 @pytest.fixture
+def env_settings(db_url: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
+    """Process-wide settings (worker, CLI) pointing at the test database and a temporary archive."""
+    from service.settings import get_settings
+
+    monkeypatch.setenv("HAULWISE_DATABASE_URL", db_url)
+    monkeypatch.setenv("HAULWISE_ARCHIVE_DIR", str(tmp_path / "archive"))
+    monkeypatch.setenv("HAULWISE_PIPELINE_SETTLE_S", "0")
+    get_settings.cache_clear()
+    yield get_settings()
+    get_settings.cache_clear()
+
+
+@pytest.fixture
 def app(settings: Any, engine: Engine) -> Iterator[Any]:
     from service.app import create_app
 

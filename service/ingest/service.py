@@ -8,6 +8,7 @@ conflict (409).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -44,10 +45,15 @@ def pipeline_dedupe_key(trip_id: int) -> str:
     return f"pipeline:trip:{trip_id}"
 
 
-def enqueue_pipeline(session: Session, trip_id: int, fleet_id: int) -> None:
-    """Queue the trip's pipeline run (once, however many packets ask for it)."""
+def enqueue_pipeline(session: Session, trip_id: int, fleet_id: int, settle_s: float | None = None) -> None:
+    """Queue the trip's pipeline run once the trip has been quiet for ``settle_s`` (however many packets
+    ask for it: a queued run is pushed back, a running one is rerun after it)."""
+    if settle_s is None:
+        from service.settings import get_settings
+
+        settle_s = get_settings().pipeline_settle_s
     jobs.enqueue(session, PIPELINE_JOB, {"trip_id": trip_id}, fleet_id=fleet_id,
-                 dedupe_key=pipeline_dedupe_key(trip_id), priority=50)
+                 dedupe_key=pipeline_dedupe_key(trip_id), priority=50, run_after_s=time.time() + settle_s)
 
 
 def _segment_index(t: np.ndarray, segments: list[Segment]) -> np.ndarray:

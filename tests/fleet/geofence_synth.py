@@ -75,7 +75,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def synth_pass(rb: OsmRoundabout, entry: str, exit_: str, rng: np.random.Generator, *, t0_s: float = 0.0,
                speed_mps: float = 8.0, rate_hz: float = 1.0, noise_m: float = 2.0) -> SynthPass:
-    """GPS fixes at ``rate_hz`` along :func:`pass_path_xy` at constant speed with Gaussian noise ``noise_m``."""
+    """Fixes at ``rate_hz`` along :func:`pass_path_xy` at constant speed, Gaussian 1 Hz GPS noise ``noise_m``."""
     geofence = rb.geofence
     path, _, inv = pass_path_xy(rb, entry, exit_)
     seg = np.hypot(*np.diff(path, axis=0).T)
@@ -88,7 +88,10 @@ def synth_pass(rb: OsmRoundabout, entry: str, exit_: str, rng: np.random.Generat
     lon_f, lat_f = inv.transform(np.interp(sf, cum, path[:, 0]), np.interp(sf, cum, path[:, 1]))
     inside = shapely.intersects_xy(geofence.border, lon_f, lat_f)
     k = np.flatnonzero(inside)
-    xn, yn = x + rng.normal(0, noise_m, x.size), y + rng.normal(0, noise_m, y.size)
+    # GPS noise drawn at the phone's 1 Hz and interpolated, as in a resampled 20 Hz trip frame (§2.2.1)
+    knots = np.arange(0.0, t[-1] + 2.0)
+    xn = x + np.interp(t, knots, rng.normal(0, noise_m, knots.size))
+    yn = y + np.interp(t, knots, rng.normal(0, noise_m, knots.size))
     lon, lat = inv.transform(xn, yn)
     return SynthPass(t + t0_s, np.asarray(lat), np.asarray(lon), np.full(t.size, speed_mps), entry, exit_,
                      t0_s + sf[k[0]] / speed_mps, t0_s + sf[k[-1]] / speed_mps)

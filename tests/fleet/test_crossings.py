@@ -31,7 +31,7 @@ def _all_passes(name: str, rng: np.random.Generator, **kw):
             yield rb, synth_pass(rb, e, x, rng, **kw)
 
 
-@pytest.mark.parametrize("name", ["monaco", "liechtenstein"])
+@pytest.mark.parametrize("name", [pytest.param("monaco", marks=pytest.mark.slow), "liechtenstein"])
 def test_every_synthetic_pass_found_once_with_true_gates(name):
     """Every (entry arm, exit arm) pair of every OSM roundabout: one crossing each, none missed, true times.
 
@@ -109,6 +109,20 @@ def test_multi_pass_track_20hz_finds_all_in_order_and_invents_none():
     for row in df.itertuples():
         for lon_, lat_ in ((row.entry_lon_deg, row.entry_lat_deg), (row.exit_lon_deg, row.exit_lat_deg)):
             assert gf[row.geofence_id].border.covers(Point(lon_, lat_))
+
+
+def test_coarse_to_fine_search_equals_exhaustive_search_at_20hz():
+    """The 1 s coarse-to-fine search reports the same passes, times and gates as testing every 20 Hz fix."""
+    rbs = osm_roundabouts("liechtenstein")
+    gfs = [r.geofence for r in rbs]
+    fast, full = build_index(gfs), build_index(gfs, coarse_dt_s=0.0)
+    rng = np.random.default_rng(11)
+    for rb in rbs[::2]:
+        for e, x in gate_pairs(rb)[:3]:
+            p = synth_pass(rb, e, x, rng, rate_hz=20.0, t0_s=1e9)
+            a, b = fast.match(p.t_s, p.lat_deg, p.lon_deg), full.match(p.t_s, p.lat_deg, p.lon_deg)
+            cols = ["geofence_id", "entry_gate", "exit_gate", "entry_t_s", "exit_t_s", "i_entry", "i_exit", "complete"]
+            pd.testing.assert_frame_equal(a[cols], b[cols])
 
 
 def _square_geofence(core: bool) -> Geofence:

@@ -1,0 +1,150 @@
+"""Mergeable per-trip aggregates behind the driver reports (thesis §2.3.4, Figs 2-31…2-38).
+
+A driver's report over a period is the sum of its trips' aggregates: every figure is either a
+total (seconds, metres, litres, counts) or a histogram with fixed bin edges, so reports are computed
+from persisted per-trip numbers — fast, and consistent with the trip results — instead of from raw
+samples. :func:`merge` adds aggregates; :func:`shares` and :func:`pdf` turn them into the figures.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipelines import columns as C
+
+#: Histogram bin edges (SI units). Speed and pedal PDFs exclude zeros, as Figs 2-33/2-35 do.
+SPEED_EDGES_MPS = np.arange(0.0, 36.0, 1.0)  # 0…35 m/s
+ACCEL_EDGES_MPS2 = np.round(np.arange(-3.0, 3.0001, 0.1), 10)
+PEDAL_EDGES_PCT = np.arange(0.0, 102.0, 2.0)  # 0…100 %
+SPEED_BANDS_MPS = {"urban": (0.5, 50 / 3.6), "rural": (50 / 3.6, 80 / 3.6), "motorway": (80 / 3.6, 1e9)}
+HARSH_ACCEL_MPS2 = 1.5  # a > 1.5 m/s² for ≥ 0.5 s
+HARSH_BRAKE_MPS2 = -2.0  # a < −2 m/s² for ≥ 0.5 s
+HIGH_PEDAL_PCT, HIGH_SPEED_MPS = 90.0, 20.0
+STATES_A = ("accelerating", "constant", "decelerating", "stationary")
+STATES_B = ("braking", "cruise", "accelerator", "coasting")
+
+
+def _hist(x: np.ndarray, edges: np.ndarray, weights: np.ndarray | None = None) -> list[float]:
+    return np.histogram(x, bins=edges, weights=weights)[0].astype(float).tolist()
+
+
+def _events(mask: np.ndarray, min_len: int) -> int:
+    """Number of runs of True at least ``min_len`` samples long."""
+    if not mask.any():
+        return 0
+    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    d = np.diff(m)
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    return int(np.count_nonzero(ends - starts >= min_len))
+
+
+def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: float = C.RATE_HZ) -> dict[str, Any]:
+    """Aggregates of one trip's 20 Hz frame (columns of :mod:`pipelines.columns`).
+
+    Samples outside gap-free runs (``valid`` false) are left out of every figure.
+    """
+    dt = 1.0 / rate_hz
+    n = len(frame)
+    empty = {"n_samples": 0, "duration_s": 0.0}
+    if n == 0 or C.SPEED_MPS not in frame:
+        return empty
+
+    def col(name: str, default: float = np.nan) -> np.ndarray:
+        return frame[name].to_numpy() if name in frame else np.full(n, default)
+
+    valid = col(C.VALID, True).astype(bool) & np.isfinite(col(C.SPEED_MPS))
+    v = col(C.SPEED_MPS)[valid]
+    a = col(C.ACCEL_MPS2)[valid]
+    pedal = col(C.PEDAL_PCT)[valid]
+    cruise = np.nan_to_num(col(C.CRUISE, 0.0)[valid]).astype(bool)
+    engine_on = np.nan_to_num(col(C.ENGINE_ON, 1.0)[valid]).astype(bool)
+    sa = frame[C.STATE_A].to_numpy()[valid] if C.STATE_A in frame else np.full(valid.sum(), "")
+    sb = frame[C.STATE_B].to_numpy()[valid] if C.STATE_B in frame else np.full(valid.sum(), "")
+    moving = v >= 0.5
+    dist_step = np.nan_to_num(v) * dt
+    mass = summary.get("mass_kg")
+    distance_m = float(summary.get("distance_m") or dist_step.sum())
+    fuel = summary.get("fuel_used_l")
+    out: dict[str, Any] = {
+        "n_samples": int(valid.sum()),
+        "duration_s": float(summary.get("duration_s") or n * dt),
+        "engine_on_s": float(engine_on.sum() * dt),
+        "moving_s": float(moving.sum() * dt),
+        "idle_s": float((engine_on & ~moving).sum() * dt),
+        "distance_m": distance_m,
+        "fuel_used_l": float(fuel) if fuel is not None else None,
+        "mass_kg": float(mass) if mass is not None else None,
+        "mass_method": summary.get("mass_method"),
+        "tonne_km": float(mass) / 1000 * distance_m / 1000 if mass is not None else None,
+        "state_a_s": {s: float(np.count_nonzero((sa == s) & engine_on) * dt) for s in STATES_A},
+        "state_b_s": {s: float(np.count_nonzero((sb == s) & moving) * dt) for s in STATES_B},
+        "state_b_m": {s: float(dist_step[(sb == s) & moving].sum()) for s in STATES_B},
+        "speed_hist": _hist(v[moving], SPEED_EDGES_MPS),
+        "accel_hist": _hist(a[moving & np.isfinite(a)], ACCEL_EDGES_MPS2),
+        "pedal_hist": _hist(pedal[np.isfinite(pedal) & (pedal > 0)], PEDAL_EDGES_PCT),
+        "speed_pedal_hist": np.histogram2d(v[moving & np.isfinite(pedal)], pedal[moving & np.isfinite(pedal)],
+                                           bins=[SPEED_EDGES_MPS, PEDAL_EDGES_PCT])[0].astype(float).tolist(),
+        "cruise_by_speed": _hist(v[moving & cruise], SPEED_EDGES_MPS),
+        "cruise_by_accel": _hist(a[moving & cruise & np.isfinite(a)], ACCEL_EDGES_MPS2),
+        "harsh_accel": _events(a > HARSH_ACCEL_MPS2, int(0.5 * rate_hz)),
+        "harsh_brake": _events(a < HARSH_BRAKE_MPS2, int(0.5 * rate_hz)),
+        "high_pedal_high_speed_s": float(np.count_nonzero((pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)) * dt),
+        "band_m": {b: float(dist_step[(v >= lo) & (v < hi)].sum()) for b, (lo, hi) in SPEED_BANDS_MPS.items()},
+        "band_fuel_l": {},
+    }
+    fuel_rate = col(C.FUEL_RATE_LPH)[valid]
+    if np.isfinite(fuel_rate).any():
+        fr = np.nan_to_num(fuel_rate) * dt / 3600.0
+        out["band_fuel_l"] = {b: float(fr[(v >= lo) & (v < hi)].sum()) for b, (lo, hi) in SPEED_BANDS_MPS.items()}
+        out["idle_fuel_l"] = float(fr[engine_on & ~moving].sum())
+    return out
+
+
+def _add(a: Any, b: Any) -> Any:
+    if a is None:
+        return b
+    if b is None:
+        return a
+    if isinstance(a, dict):
+        return {k: _add(a.get(k), b.get(k)) for k in set(a) | set(b)}
+    if isinstance(a, list):
+        return (np.asarray(a, float) + np.asarray(b, float)).tolist()
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        return a + b
+    return a if a == b else None  # categorical fields (mass_method) survive only when equal
+
+
+def merge(aggs: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """Sum of aggregates (histograms add bin-wise). Trip masses are kept as a list for mass statistics."""
+    total: dict[str, Any] = {}
+    masses: list[float] = []
+    n_trips = 0
+    for g in aggs:
+        if not g or not g.get("n_samples"):
+            continue
+        n_trips += 1
+        if g.get("mass_kg") is not None:
+            masses.append(float(g["mass_kg"]))
+        g = {k: v for k, v in g.items() if k not in ("mass_kg", "mass_method")}
+        total = dict(g) if not total else {k: _add(total.get(k), g.get(k)) for k in set(total) | set(g)}
+    total["trip_masses_kg"] = masses
+    total["n_trips"] = n_trips
+    return total
+
+
+def shares(seconds: Mapping[str, float]) -> dict[str, float]:
+    """Fractions of the total (Figs 2-31/2-32)."""
+    tot = sum(seconds.values())
+    return {k: (v / tot if tot > 0 else 0.0) for k, v in seconds.items()}
+
+
+def pdf(counts: list[float], edges: np.ndarray) -> list[float]:
+    """Probability density over bins (integrates to 1), the form of Figs 2-33…2-35."""
+    c = np.asarray(counts, float)
+    w = np.diff(edges)
+    tot = c.sum()
+    return (c / (tot * w)).tolist() if tot > 0 else np.zeros_like(c).tolist()

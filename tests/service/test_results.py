@@ -1,0 +1,61 @@
+"""From ingest to pipeline results: an emulated trip posted like a logger, processed by the worker."""
+
+from __future__ import annotations
+
+import pytest
+
+from pipelines.emulator.fleet import FleetConfig, simulate_fleet
+from pipelines.packets import packetize
+from service.loggerclient import LoggerClient
+from service.worker import Worker
+
+CFG = FleetConfig(trucks=1, days=1, seed=3, trips_per_day=(1, 1), motorway_km=2, rural_km=1, urban_features=2,
+                  routes=1)
+
+
+@pytest.fixture(scope="module")
+def emulated_trip():
+    return next(iter(simulate_fleet(CFG)))
+
+
+def test_closed_trip_is_processed_by_worker_and_results_served(client, fleet, engine, env_settings, emulated_trip,
+                                                               tmp_path):
+    lc = LoggerClient("http://testserver", fleet.device_key, client=client)
+    rep = lc.send_all(packetize(emulated_trip.raw, 10.0))
+    assert rep.rejected == 0 and rep.gave_up == 0
+    trips = client.get("/v1/trips", headers=fleet.h(fleet.manager)).json()
+    assert len(trips) == 1 and trips[0]["status"] == "closed"
+    trip_id = trips[0]["id"]
+    pending = client.get(f"/v1/trips/{trip_id}/results", headers=fleet.h(fleet.manager)).json()
+    assert pending["status"] == "pending" and pending["job_status"] == "queued"
+
+    Worker(engine, poll_s=0.05).run(once=True)
+
+    res = client.get(f"/v1/trips/{trip_id}/results", headers=fleet.h(fleet.manager)).json()
+    assert res["status"] == "done", res
+    truth = emulated_trip.truth.summary
+    sm = res["summary"]
+    assert sm["distance_m"] == pytest.approx(truth["distance_m"], rel=0.02)
+    assert sm["fuel_used_l"] == pytest.approx(truth["fuel_used_l"], rel=0.02)
+    assert set(res["steps"]) >= {"resample", "gears", "segmentation", "junctions"}
+    assert res["segment_count"] > 0
+    shares = sum(v["share"] for v in res["state_a"].values())
+    assert shares == pytest.approx(1.0, abs=1e-6)
+    # the trip was archived and the archive reads back the stored samples
+    from pipelines.archive import read_archive
+    from service.db import session_scope
+    from service.models import Trip
+
+    with session_scope(engine) as s:
+        uri = s.get(Trip, trip_id).archive_uri
+    assert uri.startswith(str(tmp_path))
+    back = read_archive(uri)
+    assert back.n_samples == emulated_trip.raw.n_samples
+    # rerunning replaces, not duplicates
+    from service.results.service import process_trip
+
+    process_trip(engine, trip_id)
+    again = client.get(f"/v1/trips/{trip_id}/results", headers=fleet.h(fleet.manager)).json()
+    assert again["summary"]["distance_m"] == sm["distance_m"]
+    other = client.get(f"/v1/trips/{trip_id}/results", headers={"Authorization": "Bearer hwt_x_y"})
+    assert other.status_code == 401
