@@ -5,10 +5,11 @@ date of any detected crossing is recorded in a log. The distance between the fir
 inside the border and each of the entry points is measured, and the smallest distance corresponds to the
 entry point used. Similarly ... the last GPS position inside the border ... and all exit points" (§2.3.3).
 
-Matching is vectorised: a boolean grid over the geofences' bounding boxes rejects almost every fix with two
-array look-ups, the few candidates are tested against the border polygons with a shapely 2 ``STRtree``
-bulk query, passes are runs of consecutive inside fixes, and the gate distances are pyproj geodesic
-distances (WGS84 ellipsoid) computed for all (pass, gate) pairs at once. Build a :class:`GeofenceIndex`
+Matching is vectorised: a sparse grid of the cells that the borders touch rejects almost every fix with one
+sorted-array look-up (on a 1 s coarse subsample of 20 Hz frames, refined where membership changes), the few
+candidates are tested against the border polygons with a shapely 2 ``STRtree`` bulk query, passes are runs
+of consecutive inside fixes, and the gate distances are pyproj geodesic distances (WGS84 ellipsoid)
+computed for all (pass, gate) pairs at once. Build a :class:`GeofenceIndex`
 once and call :meth:`GeofenceIndex.match` for every new trip as it is processed.
 """
 
@@ -88,12 +89,15 @@ class GeofenceIndex:
     lon0_deg: float
     lat0_deg: float
     cell_deg: float
-    grid: npt.NDArray[np.bool_]
+    cell_keys: IntArray  # sorted keys ``iy * nx + ix`` of the grid cells touched by some border
+    nx: int
     max_gap_s: float
     merge_gap_s: float
     gate_rule: GateRule = GateRule.CLOSEST_APPROACH
     centre_lat_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
     centre_lon_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
+    coarse_dt_s: float = 1.0
+    gate_tables: Mapping[GateRole, GateTable] = field(default_factory=dict)
 
     def match(self, t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
               meta: Mapping[str, object] | None = None) -> pd.DataFrame:
@@ -132,16 +136,11 @@ class GeofenceIndex:
             k = int(np.argmax(np.diff(t) < 0))
             raise CrossingInputError(f"t_s must be non-decreasing, but t_s[{k + 1}] = {t[k + 1]} < t_s[{k}] = {t[k]}")
         meta = dict(meta or {})
-        cand = self._candidates(lat, lon)
-        if cand.size == 0:
+        fix, g_idx = self._inside_pairs(t, lat, lon)
+        if fix.size == 0:
             return _empty(meta)
-        pts = shapely.points(lon[cand], lat[cand])
-        p_idx, g_idx = self.tree.query(pts, predicate="intersects")
-        if p_idx.size == 0:
-            return _empty(meta)
-        fix = cand[p_idx]
         order = np.lexsort((fix, g_idx))
-        fix, g_idx, p_idx = fix[order], g_idx[order], p_idx[order]
+        fix, g_idx = fix[order], g_idx[order]
         # runs: new run when the geofence changes or the time since the previous inside fix exceeds merge_gap_s
         new = np.ones(fix.size, dtype=bool)
         new[1:] = (g_idx[1:] != g_idx[:-1]) | (t[fix[1:]] - t[fix[:-1]] > self.merge_gap_s)
@@ -161,21 +160,22 @@ class GeofenceIndex:
         if starts.size == 0:
             return _empty(meta)
         i_in, i_out = fix[starts], fix[ends]
-        n_fixes = ends - starts + 1
+        n_fixes = i_out - i_in + 1  # samples spanned (the search may skip samples inside a pass)
         complete = self._complete(t, lat, i_in, i_out)
         if self.gate_rule == GateRule.FIRST_LAST_FIX:
             ea, eb, xa, xb = i_in, i_in, i_out, i_out
         else:
             # split each pass at its fix closest to the geofence centre (local equirectangular metric)
             lat_c, lon_c = self.centre_lat_deg[run_g], self.centre_lon_deg[run_g]
-            run_of_fix = np.repeat(np.arange(starts.size), n_fixes)
+            n_members = ends - starts + 1
+            run_of_fix = np.repeat(np.arange(starts.size), n_members)
             members = np.concatenate([fix[a:b + 1] for a, b in zip(starts, ends, strict=True)])
             dx = (lon[members] - lon_c[run_of_fix]) * np.cos(np.radians(lat_c[run_of_fix]))
             dy = lat[members] - lat_c[run_of_fix]
             r2 = dx * dx + dy * dy
-            off = np.r_[0, np.cumsum(n_fixes)[:-1]]
+            off = np.r_[0, np.cumsum(n_members)[:-1]]
             r2_min = np.minimum.reduceat(r2, off)
-            hit = np.flatnonzero(r2 == np.repeat(r2_min, n_fixes))
+            hit = np.flatnonzero(r2 == np.repeat(r2_min, n_members))
             _, first = np.unique(run_of_fix[hit], return_index=True)
             i_mid = members[hit[first]]
             ea, eb, xa, xb = i_in, i_mid, i_mid, i_out
@@ -213,14 +213,53 @@ class GeofenceIndex:
 
     # ------------------------------------------------------------------ internals
     def _candidates(self, lat: FloatArray, lon: FloatArray) -> IntArray:
-        ny, nx = self.grid.shape
+        """Indices of fixes in a grid cell that some border touches (one ``searchsorted`` on the cell keys)."""
         with np.errstate(invalid="ignore"):
-            ix = np.floor((lon - self.lon0_deg) / self.cell_deg)
-            iy = np.floor((lat - self.lat0_deg) / self.cell_deg)
-            ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+            fx = np.floor((lon - self.lon0_deg) * (1.0 / self.cell_deg))
+            fy = np.floor((lat - self.lat0_deg) * (1.0 / self.cell_deg))
+            ok = (fx >= 0) & (fx < self.nx) & (fy >= 0)  # False for NaN
         idx = np.flatnonzero(ok)
-        hit = self.grid[iy[idx].astype(np.intp), ix[idx].astype(np.intp)]
-        return idx[hit]
+        key = fy[idx].astype(np.int64) * self.nx + fx[idx].astype(np.int64)
+        pos = np.minimum(np.searchsorted(self.cell_keys, key), self.cell_keys.size - 1)
+        return idx[self.cell_keys[pos] == key]
+
+    def _inside(self, idx: IntArray, lat: FloatArray, lon: FloatArray) -> tuple[IntArray, IntArray]:
+        """(fix, geofence) pairs with fix ``idx[k]`` inside that geofence's border (grid, then STRtree)."""
+        c = idx[self._candidates(lat[idx], lon[idx])]
+        if c.size == 0:
+            return c.astype(np.int64), c.astype(np.int64)
+        hit, g = self.tree.query(shapely.points(lon[c], lat[c]), predicate="intersects")
+        return c[hit].astype(np.int64), g.astype(np.int64)
+
+    def _inside_pairs(self, t: FloatArray, lat: FloatArray, lon: FloatArray) -> tuple[IntArray, IntArray]:
+        """(fix, geofence) inside pairs: on a ``coarse_dt_s`` subsample, at full rate where membership changes.
+
+        A 20 Hz trip frame interpolates 1 Hz phone GPS. Testing every ``step``-th fix, then every fix between
+        two coarse fixes whose geofence membership differs, finds every pass lasting longer than
+        ``coarse_dt_s`` with its first and last inside fixes (entry/exit times) at full time resolution;
+        inside a pass the coarse fixes suffice (gaps shorter than ``merge_gap_s`` are merged anyway).
+        """
+        n = t.size
+        step = 1
+        if self.coarse_dt_s > 0 and n > 2:
+            dt = np.diff(t[: min(n, 4001)])
+            dt_med = float(np.median(dt)) if dt.size else 0.0
+            if dt_med > 0:
+                step = max(1, round(self.coarse_dt_s / dt_med))
+        if step == 1:
+            return self._inside(np.arange(n), lat, lon)
+        coarse = np.arange(0, n, step)
+        fix_c, g_c = self._inside(coarse, lat, lon)
+        if fix_c.size == 0:
+            return fix_c, g_c
+        # membership key per coarse fix (which geofences it is in; a sum-and-count signature); 0 = none
+        pos = fix_c // step
+        n_in = np.bincount(pos, minlength=coarse.size)
+        key = np.bincount(pos, weights=g_c + 1.0, minlength=coarse.size) * (len(self.geofences) + 1) + n_in
+        lo = coarse[np.flatnonzero(key[1:] != key[:-1])]  # membership changes between lo and lo + step
+        win = (lo[:, None] + np.arange(1, step)[None, :]).ravel()
+        fix_f, g_f = self._inside(win[win < n], lat, lon)
+        return np.concatenate([fix_c, fix_f]), np.concatenate([g_c, g_f])
 
     def _complete(self, t: FloatArray, lat: FloatArray, i_in: IntArray, i_out: IntArray) -> npt.NDArray[np.bool_]:
         finite = np.flatnonzero(np.isfinite(lat))
@@ -238,32 +277,61 @@ class GeofenceIndex:
                        role: GateRole) -> tuple[list[str], FloatArray]:
         """Per run: the ``role`` gate with the smallest geodesic distance to any fix ``lat/lon[seg_a..seg_b]``.
 
-        All (run, gate, fix) triples go through one vectorised ``Geod.inv`` call, ordered so that each
-        (run, gate) block is contiguous for ``np.minimum.reduceat``.
+        All (run, gate, fix) triples are built as flat arrays, ordered so that each (run, gate) block is
+        contiguous. Within a block the closest fix is found with a local equirectangular distance (an
+        argmin over fixes a few metres apart); the geodesic distance (pyproj, WGS84) of that fix to the gate
+        then decides between the gates and is the reported distance.
         """
-        gates = [[g for g in gf.gates if g.role == role] for gf in self.geofences]
-        n_gate = np.array([len(gates[g]) for g in run_g], dtype=np.int64)
+        tab = self.gate_tables[role]
+        n_gate = tab.count[run_g]
         n_fix = (seg_b - seg_a + 1).astype(np.int64)
         n_pair = n_gate * n_fix
         run_of_pair = np.repeat(np.arange(run_g.size), n_pair)
         k = np.arange(run_of_pair.size) - np.repeat(np.cumsum(n_pair) - n_pair, n_pair)
         gate_k = k // n_fix[run_of_pair]
         fix_k = seg_a[run_of_pair] + k % n_fix[run_of_pair]
-        glat = np.array([gates[g][j].lat_deg for g, j in zip(run_g[run_of_pair], gate_k, strict=True)])
-        glon = np.array([gates[g][j].lon_deg for g, j in zip(run_g[run_of_pair], gate_k, strict=True)])
-        _, _, d = _GEOD.inv(lon[fix_k], lat[fix_k], glon, glat)
-        block = np.flatnonzero(np.r_[True, (np.diff(run_of_pair) != 0) | (np.diff(gate_k) != 0)])
-        d_gate = np.minimum.reduceat(np.asarray(d, dtype=float), block)  # per (run, gate), in run order
+        gidx = tab.start[run_g[run_of_pair]] + gate_k
+        glat, glon = tab.lat_deg[gidx], tab.lon_deg[gidx]
+        dx = (lon[fix_k] - glon) * np.cos(np.radians(glat))
+        dy = lat[fix_k] - glat
+        r2 = dx * dx + dy * dy
+        is_start = np.r_[True, (np.diff(run_of_pair) != 0) | (np.diff(gate_k) != 0)]
+        block = np.flatnonzero(is_start)
+        block_of_pair = np.cumsum(is_start) - 1
+        r2_min = np.minimum.reduceat(r2, block)
+        cand = np.flatnonzero(r2 == r2_min[block_of_pair])
+        _, first = np.unique(block_of_pair[cand], return_index=True)
+        best_pair = cand[first]  # closest fix of each (run, gate) block
+        _, _, d = _GEOD.inv(lon[fix_k[best_pair]], lat[fix_k[best_pair]], glon[best_pair], glat[best_pair])
+        d_gate = np.asarray(d, dtype=float)
         run_of_block = run_of_pair[block]
-        gate_of_block = gate_k[block]
         first_block = np.flatnonzero(np.r_[True, np.diff(run_of_block) != 0])
         d_best = np.minimum.reduceat(d_gate, first_block)
-        is_best = d_gate == np.repeat(d_best, np.diff(np.r_[first_block, d_gate.size]))
-        best_block = np.flatnonzero(is_best)
-        _, first = np.unique(run_of_block[best_block], return_index=True)
-        best_gate = gate_of_block[best_block[first]]
-        names = [gates[g][j].name for g, j in zip(run_g, best_gate, strict=True)]
-        return names, d_best
+        is_best = np.flatnonzero(d_gate == d_best[np.searchsorted(first_block, np.arange(block.size), "right") - 1])
+        _, first = np.unique(run_of_block[is_best], return_index=True)
+        best_gate = gidx[block[is_best[first]]]
+        return [tab.names[i] for i in best_gate], d_best
+
+
+@dataclass(frozen=True)
+class GateTable:
+    """All gates of one role of the indexed geofences as flat arrays (geofence ``g`` owns
+    ``start[g] : start[g] + count[g]``)."""
+
+    lat_deg: FloatArray
+    lon_deg: FloatArray
+    start: IntArray
+    count: IntArray
+    names: tuple[str, ...]
+
+    @classmethod
+    def build(cls, geofences: tuple[Geofence, ...], role: GateRole) -> GateTable:
+        """Flatten the ``role`` gates of ``geofences``."""
+        gates = [[g for g in gf.gates if g.role == role] for gf in geofences]
+        count = np.array([len(g) for g in gates], dtype=np.int64)
+        flat = [g for gs in gates for g in gs]
+        return cls(np.array([g.lat_deg for g in flat]), np.array([g.lon_deg for g in flat]),
+                   np.cumsum(count) - count, count, tuple(g.name for g in flat))
 
 
 def _empty(meta: Mapping[str, object]) -> pd.DataFrame:
@@ -277,18 +345,19 @@ def _empty(meta: Mapping[str, object]) -> pd.DataFrame:
 
 def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None, max_gap_s: float = 5.0,
                 merge_gap_s: float = 3.0, gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
-                max_cells: int = 4_000_000) -> GeofenceIndex:
+                coarse_dt_s: float = 1.0) -> GeofenceIndex:
     """Index ``geofences`` for :meth:`GeofenceIndex.match`.
 
     Parameters
     ----------
     geofences : the borders to match against
-    cell_deg : prefilter grid cell size [deg]; default: half the median border extent (a pure spatial hash,
-        exact tests follow, so the unit does not enter any threshold)
+    cell_deg : prefilter grid cell size [deg]; default: a quarter of the median border extent (a pure spatial
+        hash — exact polygon tests follow — so no distance threshold depends on it)
     max_gap_s : a pass is ``complete`` only if a fix outside precedes and follows it within this time [s]
     merge_gap_s : inside fixes further apart in time than this start a new pass [s]
     gate_rule : :class:`GateRule` (``FIRST_LAST_FIX`` is exactly the thesis's rule)
-    max_cells : cap on the grid size (the cell grows to respect it)
+    coarse_dt_s : subsample interval of the coarse-to-fine search [s] (the 1 Hz phone GPS rate; 0 tests every
+        fix). Passes shorter than this can be missed; they are not junction manoeuvres.
 
     Raises
     ------
@@ -307,27 +376,33 @@ def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None,
     for nm, v in (("max_gap_s", max_gap_s), ("merge_gap_s", merge_gap_s)):
         if not v > 0:
             raise CrossingInputError(f"{nm} must be > 0 [s], got {v!r}")
+    if not coarse_dt_s >= 0:
+        raise CrossingInputError(f"coarse_dt_s must be >= 0 [s], got {coarse_dt_s!r}")
     borders = np.array([g.border for g in gfs], dtype=object)
     bounds = shapely.bounds(borders)  # (n, 4): minx, miny, maxx, maxy
     if cell_deg is None:
-        cell_deg = 0.5 * float(np.median(np.maximum(bounds[:, 2] - bounds[:, 0], bounds[:, 3] - bounds[:, 1])))
+        cell_deg = 0.25 * float(np.median(np.maximum(bounds[:, 2] - bounds[:, 0], bounds[:, 3] - bounds[:, 1])))
     if not cell_deg > 0:
         raise CrossingInputError(f"cell_deg must be > 0, got {cell_deg!r}")
     lon0, lat0 = float(bounds[:, 0].min()), float(bounds[:, 1].min())
-    span_x, span_y = float(bounds[:, 2].max()) - lon0, float(bounds[:, 3].max()) - lat0
-    while (span_x / cell_deg + 2) * (span_y / cell_deg + 2) > max_cells:
-        cell_deg *= 2
-    nx, ny = int(span_x / cell_deg) + 2, int(span_y / cell_deg) + 2
-    grid = np.zeros((ny, nx), dtype=bool)
-    ix0 = np.floor((bounds[:, 0] - lon0) / cell_deg).astype(int)
-    ix1 = np.floor((bounds[:, 2] - lon0) / cell_deg).astype(int)
-    iy0 = np.floor((bounds[:, 1] - lat0) / cell_deg).astype(int)
-    iy1 = np.floor((bounds[:, 3] - lat0) / cell_deg).astype(int)
-    for a, b, c, d in zip(ix0, ix1, iy0, iy1, strict=True):  # one slice per geofence, not per sample
-        grid[c:d + 1, a:b + 1] = True
-    return GeofenceIndex(gfs, shapely.STRtree(borders), lon0, lat0, float(cell_deg), grid, float(max_gap_s),
+    nx = int((float(bounds[:, 2].max()) - lon0) / cell_deg) + 2
+    ix0 = np.floor((bounds[:, 0] - lon0) / cell_deg).astype(np.int64)
+    ix1 = np.floor((bounds[:, 2] - lon0) / cell_deg).astype(np.int64)
+    iy0 = np.floor((bounds[:, 1] - lat0) / cell_deg).astype(np.int64)
+    iy1 = np.floor((bounds[:, 3] - lat0) / cell_deg).astype(np.int64)
+    keys = []
+    for g, a, b, c, d in zip(borders, ix0, ix1, iy0, iy1, strict=True):  # per geofence, not per sample
+        # keep only the cells of the bounding box that the border really touches
+        gx, gy = np.meshgrid(np.arange(a, b + 1), np.arange(c, d + 1))
+        boxes = shapely.box(lon0 + gx * cell_deg, lat0 + gy * cell_deg, lon0 + (gx + 1) * cell_deg,
+                            lat0 + (gy + 1) * cell_deg)
+        touched = shapely.intersects(boxes, g)
+        keys.append(gy[touched] * nx + gx[touched])
+    cell_keys = np.unique(np.concatenate(keys))
+    return GeofenceIndex(gfs, shapely.STRtree(borders), lon0, lat0, float(cell_deg), cell_keys, nx, float(max_gap_s),
                          float(merge_gap_s), GateRule(gate_rule), np.array([g.centre_lat_deg for g in gfs]),
-                         np.array([g.centre_lon_deg for g in gfs]))
+                         np.array([g.centre_lon_deg for g in gfs]), float(coarse_dt_s),
+                         {role: GateTable.build(gfs, role) for role in GateRole})
 
 
 def find_crossings(t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
