@@ -50,7 +50,11 @@ class FleetConfig:
     motorway_km, rural_km : leg lengths of the generated routes [km]
     urban_features : junctions per urban section
     trips_per_day : inclusive range of trips per truck and day
-    osm_path : optional OSM extract (``.osm.pbf``) checked for readability and recorded (see report)
+    osm_path : optional OSM extract (``.osm.pbf``): routes then run on its real roads through its real roundabouts
+        (:mod:`pipelines.emulator.osm`) instead of being generated
+    dem_path : optional GeoTIFF ground elevation for OSM routes (e.g. ``dem/monaco_srtm3.tif``); without it a
+        random terrain is used
+    osm_roundabouts : roundabouts each OSM route passes on the way out
     wind : draw a daily wind (else calm)
     origin_lat_deg, origin_lon_deg : depot position [deg]
     logger : logger noise and reliability
@@ -67,6 +71,8 @@ class FleetConfig:
     urban_features: int = 5
     trips_per_day: tuple[int, int] = (2, 3)
     osm_path: str | None = None
+    dem_path: str | None = None
+    osm_roundabouts: int = 4
     wind: bool = True
     origin_lat_deg: float = 51.48
     origin_lon_deg: float = 0.32
@@ -96,6 +102,10 @@ class FleetConfig:
             raise ValueError(f"FleetConfig.start_date must be a datetime.date, got {self.start_date!r}")
         if self.osm_path is not None:
             _check_osm(self.osm_path)
+        if self.dem_path is not None:
+            _check_dem(self.dem_path)
+        if self.osm_roundabouts < 1:
+            raise ValueError(f"FleetConfig.osm_roundabouts must be >= 1, got {self.osm_roundabouts!r}")
 
 
 def _check_osm(path: str) -> None:
@@ -114,6 +124,17 @@ def _check_osm(path: str) -> None:
         raise ValueError(f"FleetConfig.osm_path {path!r} is not a readable OSM file: {exc}") from exc
     if n == 0:
         raise ValueError(f"FleetConfig.osm_path {path!r} contains no OSM objects")
+
+
+def _check_dem(path: str) -> None:
+    from pipelines.emulator.roads import load_dem_geotiff
+
+    if not Path(path).is_file():
+        raise ValueError(f"FleetConfig.dem_path {path!r} is not a readable file")
+    try:
+        load_dem_geotiff(path)
+    except Exception as exc:  # rasterio raises RasterioIOError and others for unreadable rasters
+        raise ValueError(f"FleetConfig.dem_path {path!r} is not a readable EPSG:4326 GeoTIFF: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -148,6 +169,16 @@ def build_network(config: FleetConfig) -> tuple[Route, ...]:
     """The fleet's customer routes (deterministic for the seed)."""
     ss = np.random.SeedSequence([config.seed, 1])
     routes = []
+    if config.osm_path is not None:
+        from pipelines.emulator.osm import load_osm_network, osm_route
+        from pipelines.emulator.roads import load_dem_geotiff
+
+        net = load_osm_network(str(config.osm_path))
+        dem = load_dem_geotiff(config.dem_path) if config.dem_path else None
+        for k, child in enumerate(ss.spawn(config.routes)):
+            routes.append(osm_route(net, np.random.default_rng(child), name=f"R{k + 1}",
+                                    n_roundabouts=config.osm_roundabouts, dem=dem))
+        return tuple(routes)
     for k, child in enumerate(ss.spawn(config.routes)):
         rng = np.random.default_rng(child)
         routes.append(generate_route(rng, name=f"R{k + 1}", lat0=config.origin_lat_deg, lon0=config.origin_lon_deg,

@@ -602,7 +602,8 @@ def _mirror_return(b: _Builder, rng: np.random.Generator) -> _Builder:
 
 def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Generator,
             terrain: Terrain | None = None, dem: DemRaster | None = None, ground_fn=None,  # noqa: ANN001
-            source: str = "generated", traffic_side: str = "left", smooth_sigma_m: float = 5.0) -> Route:
+            source: str = "generated", traffic_side: str = "left", smooth_sigma_m: float = 5.0,
+            max_grade: float = 0.07) -> Route:
     """Resample the builder's polyline at 1 m, smooth it, and derive curvature, bearing, elevation and features."""
     x = np.asarray(b.x)
     y = np.asarray(b.y)
@@ -639,7 +640,7 @@ def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Gen
         ground = ground_fn(lat, lon)
     else:
         ground = terrain.height_m(xm, ym)
-    road = road_profile(ground, zone)
+    road = road_profile(ground, zone, max_grade=max_grade)
     grade = np.arctan(np.gradient(road))
     if dem is None:
         dem = dem_from_terrain(terrain, lat0, lon0, (float(xm.min()), float(xm.max())),

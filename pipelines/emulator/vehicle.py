@@ -489,7 +489,18 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
             te = td
         S[6] = te
         # ---------------------------------------------------------------- automated gear selection
-        if not shifting and not clutch_open and S[13] > 1.5 and not held:
+        slipping = clutch_open and not shifting and not held and not pto and w_wheel < idle * 1.02
+        if slipping and gi > launch:
+            # lugging below idle in a high gear (e.g. slowed on a steep climb): drop to the gear that fits
+            tgt = launch
+            for gg in range(gi - 1, launch - 1, -1):
+                if ratios[gg] * fd * v / r >= idle * 1.1:
+                    tgt = gg
+                    break
+            S[22] = float(tgt)
+            S[12] = shift_s
+            shifting = True
+        elif not shifting and not clutch_open and S[13] > 1.5 and not held:
             dem = 0.0 if tf <= 0 else max(min(tdem / tf, 1.0), 0.0)
             w_up = 125.0 + 55.0 * dem
             w_dn = 85.0 + 40.0 * dem
@@ -500,6 +511,10 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
                     tgt = gi + 2
             elif gi > launch and w_wheel < w_dn and w_wheel * ratios[gi - 1] / ratios[gi] < wmax - 8.0:
                 tgt = gi - 1
+                # skip-downshift when far below the threshold (slowing fast)
+                while tgt > launch and w_wheel * ratios[tgt] / ratios[gi] < w_dn and \
+                        w_wheel * ratios[tgt - 1] / ratios[gi] < wmax - 20.0:
+                    tgt -= 1
             elif gi > 0 and gi <= launch and w_wheel < idle * 1.05 and tdem > 0.9 * tf:
                 tgt = gi - 1
             if tgt != gi:
