@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from pipelines import columns as C  # noqa: N812 - short alias for the column contract
+from pipelines import columns as C
 from pipelines.trip import TripInputError
 from pipelines.trip.elevation import ElevationSource, as_elevation_source
 from pipelines.trip.filtering import derivative, lowpass_runs
@@ -34,10 +34,11 @@ from pipelines.trip.mass import (
     full_power_mask,
     mass_eq22,
     mass_regression_terms,
+    rotating_mass_kg,
 )
 from pipelines.trip.resample import gap_intervals, resample_trip, valid_runs
 from pipelines.trip.segmentation import StateA, segment_speed
-from pipelines.trip.states import StateB, state_a_per_sample, state_b_per_sample, state_shares
+from pipelines.trip.states import STATES_A, StateB, state_a_per_sample, state_b_per_sample, state_shares
 from pipelines.trip.traction import aero_force_n, traction_forces, wheel_force_from_torque_n
 from pipelines.tripdata import RawTrip
 from pipelines.truck import TruckSpec
@@ -73,6 +74,8 @@ class TripConfig:
         engine speed in the power band)
     wind_mps : effective head-wind of eq 2.2 [m/s]
     mass_change_window_s, mass_change_threshold : FMS gross-weight moving average and relative change (10 %)
+    rotating_inertia : subtract the rotating parts' equivalent mass (``TruckSpec.rotating_mass_kg``) in the
+        improved mass estimators and the force-balance gradient (beyond the thesis)
     ls_min_torque_pct, ls_min_speed_mps : selection of the least-squares mass estimator (§5.2.1)
     dp_tolerance_mps : Douglas-Peucker vertical speed tolerance [m/s] (§2.3.1)
     accel_threshold_mps2, stationary_speed_mps, pedal_threshold_pct : Tables 2-5/2-6 (0.2, 0.5, 5 %)
@@ -96,6 +99,7 @@ class TripConfig:
     wind_mps: float = 0.0
     mass_change_window_s: float = 60.0
     mass_change_threshold: float = 0.10
+    rotating_inertia: bool = True
     ls_min_torque_pct: float = 10.0
     ls_min_speed_mps: float = 3.0
     dp_tolerance_mps: float = 0.15
@@ -252,7 +256,13 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
         steps["elevation"] = _skip("no GPS position to query the elevation source")
     else:
         src = as_elevation_source(elevation)
-        dem = src.elevation_m(lat, lon)
+        pos_ok = np.isfinite(lat) & np.isfinite(lon)
+        dem = np.full(n, np.nan)
+        try:  # query only where there is a position; a failing plug-in source must not crash the trip
+            dem[pos_ok] = src.elevation_m(lat[pos_ok], lon[pos_ok])
+        except Exception as exc:  # noqa: BLE001 - reported in the step status
+            dem[:] = np.nan
+            summary["elevation_error"] = f"{type(exc).__name__}: {exc}"
         if np.isfinite(dem).any():
             steps["elevation"] = "ok"
             summary["elevation_source"] = src.name
@@ -310,6 +320,7 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     else:
         reasons.append("eq 2.2: needs engine_speed and accel_pedal")
     F_wheel = wheel_force_from_torque_n(torque, gear, truck)
+    F_drive = F_wheel
     fb_ok = np.zeros(n, dtype=bool)
     joint = None
     if "engine_torque" in sig and steps["gears"] == "ok":
@@ -317,7 +328,9 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
                  & (v > cfg.ls_min_speed_mps) & ~(brake > 0.5) & ~(clutch > 0.5))
         if "retarder_torque" in sig:
             fb_ok &= ~(np.abs(sig["retarder_torque"]) > 0.5)
-        y, phi = mass_regression_terms(F_wheel, v, acc, grade_for_mass, truck)
+        if cfg.rotating_inertia:
+            F_drive = F_wheel - rotating_mass_kg(gear, truck) * acc  # force left for the truck's own mass
+        y, phi = mass_regression_terms(F_drive, v, acc, grade_for_mass, truck)
         try:
             ls = fit_mass_least_squares(y, phi, fb_ok, block=max(round(rate), 1))
         except ValueError:
@@ -325,7 +338,7 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
         if dem is not None or gps_alt is not None:
             ll = fusion_loglik_fn(t, dist, dem_elevation_m=dem, gps_altitude_m=gps_alt, params=cfg.fusion)
             try:
-                joint = fit_mass_joint(F_wheel, v, acc, fb_ok, ll, truck)
+                joint = fit_mass_joint(F_drive, v, acc, fb_ok, ll, truck)
             except ValueError:
                 reasons.append("joint ML: too few force-balance samples")
         else:
@@ -337,9 +350,9 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     summary["joint_mass_kg"] = joint.mass_kg if joint else None
     summary["joint_mass_ci_kg"] = list(joint.ci_kg) if joint else None
     summary["ls_mass_ci_kg"] = list(ls.ci_kg) if ls else None
-    # the improved estimate: whichever of least squares / joint ML has the narrower confidence interval
-    cands = [f for f in (ls, joint) if f is not None and 5000 < f.mass_kg < 100000]
-    best = min(cands, key=lambda f: f.ci_kg[1] - f.ci_kg[0]) if cands else None
+    # the improved estimate: joint ML (gradient marginalised) when available, else least squares
+    cands = [f for f in (joint, ls) if f is not None and 5000 < f.mass_kg < 100000]
+    best = cands[0] if cands else None
     summary["mass_ci_kg"] = list(best.ci_kg) if best else None
     fms_kg = float(np.nanmedian(gw[: max(round(cfg.mass_change_window_s * rate), 1)])) if gw is not None and \
         np.isfinite(gw[: max(round(cfg.mass_change_window_s * rate), 1)]).any() else None
@@ -361,7 +374,7 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     # --- fused gradient (§2.2.3 + §5.2.2) ----------------------------------------------------------
     fb = None
     if fb_ok.any():
-        fb = np.where(fb_ok, force_balance_grade(F_wheel, acc, aero_force_n(v, truck.cda_m2), mass_kg, truck.crr),
+        fb = np.where(fb_ok, force_balance_grade(F_drive, acc, aero_force_n(v, truck.cda_m2), mass_kg, truck.crr),
                       np.nan)
     fused = fuse_gradient(t, dist, dem_elevation_m=dem, gps_altitude_m=gps_alt, fb_grade_rad=fb, params=cfg.fusion)
     if fused.method == "none":
@@ -393,7 +406,8 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
 
     # --- states (Tables 2-5/2-6) -------------------------------------------------------------------
     st_a = state_a_per_sample(n, segments, v, cfg.stationary_speed_mps)
-    moving = valid & (st_a != "") & (st_a != StateA.STATIONARY.value)
+    a_codes = np.asarray(st_a.codes)
+    moving = valid & (a_codes != STATES_A.index("")) & (a_codes != STATES_A.index(StateA.STATIONARY.value))
     st_b = state_b_per_sample(brake, cruise, pedal, moving, cfg.pedal_threshold_pct)
     if "engine_speed" in sig:
         engine_on = w_eng > cfg.engine_on_speed_radps
@@ -472,7 +486,7 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
         C.F_GRADE_N: tf.grade_n, C.F_AERO_N: tf.aero_n, C.F_ROLL_N: tf.roll_n,
         C.LAT_DEG: _switch(lat, n), C.LON_DEG: _switch(lon, n), C.HEADING_DEG: _switch(sig.get("bearing"), n),
         C.ACCEL_LAT_MPS2: _switch(a_lat, n), C.STATE_A: st_a, C.STATE_B: st_b, C.ENGINE_ON: engine_on,
-    }, columns=list(FRAME_COLUMNS))
+    }, columns=list(FRAME_COLUMNS), copy=False)  # fresh arrays: no need to copy/consolidate 35 columns
     return TripResult(frame, summary, steps, segments, state_a, state_b, junctions)
 
 

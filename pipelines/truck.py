@@ -36,6 +36,8 @@ class TruckSpec:
     mass_kg : nominal gross combination mass [kg]
     idle_speed_radps : engine idle speed [rad/s]
     max_engine_speed_radps : governed engine speed [rad/s]
+    engine_inertia_kgm2 : engine + flywheel rotational inertia [kg m²] (VECTO 40 t generic engine .veng: 5.1471)
+    wheel_inertia_kgm2 : all wheels together [kg m²] (VECTO .vveh: 14.9 per wheel, 12 wheels)
     """
 
     max_torque_nm: float = 2100.0
@@ -51,6 +53,8 @@ class TruckSpec:
     mass_kg: float = 40000.0
     idle_speed_radps: float = 600.0 * 2 * math.pi / 60
     max_engine_speed_radps: float = 190.0
+    engine_inertia_kgm2: float = 5.1471
+    wheel_inertia_kgm2: float = 12 * 14.9
 
     def __post_init__(self) -> None:
         for name in ("max_torque_nm", "max_power_w", "final_drive", "wheel_radius_m", "cda_m2", "mass_kg"):
@@ -70,6 +74,16 @@ class TruckSpec:
     def speed_ratios(self) -> tuple[float, ...]:
         """Engine speed [rad/s] per vehicle speed [m/s] per gear, ``G_gear G_FD / r_wheel`` [rad/m] (§2.2.2)."""
         return tuple(g * self.final_drive / self.wheel_radius_m for g in self.gear_ratios)
+
+    def rotating_mass_kg(self, gear: int) -> float:
+        """Equivalent mass of the rotating parts in ``gear`` (1 = lowest) with the clutch closed [kg].
+
+        ``J_wheel / r² + η J_engine (G_gear G_FD / r)²`` — added to the vehicle mass in the inertia
+        term of the force balance (not in the thesis's balance, large in low gears).
+        """
+        k = self.gear_ratios[gear - 1] * self.final_drive / self.wheel_radius_m
+        wheels = self.wheel_inertia_kgm2 / self.wheel_radius_m ** 2
+        return wheels + self.drivetrain_efficiency * self.engine_inertia_kgm2 * k * k
 
     def with_(self, **changes: object) -> TruckSpec:
         """A copy with ``changes`` applied (validated)."""

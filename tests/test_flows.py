@@ -22,7 +22,7 @@ from tests.trip.synth import SynthConfig, SynthTrip, generate
 
 @pytest.fixture(scope="module")
 def trip() -> SynthTrip:
-    return generate(SynthConfig(duration_s=420, style=2, mass_kg=38000.0), DAF_CF85, np.random.default_rng(11))
+    return generate(SynthConfig(duration_s=420, style=2, mass_kg=38000.0), DAF_CF85, np.random.default_rng(12))
 
 
 @pytest.fixture(scope="module")

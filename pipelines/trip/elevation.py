@@ -110,11 +110,13 @@ class RasterElevation:
 
 def as_elevation_source(src: ElevationSource | Callable[[FloatArray, FloatArray], npt.ArrayLike] | str | Path
                         ) -> ElevationSource:
-    """Accept an :class:`ElevationSource`, a raster path or a plain callable."""
+    """Accept an :class:`ElevationSource`, an object with ``elevation_m(lat, lon)``, a raster path or a callable."""
     if isinstance(src, ElevationSource):
         return src
     if isinstance(src, str | Path):
         return RasterElevation.open(src)
+    if callable(getattr(src, "elevation_m", None)):  # duck-typed source without a name
+        return CallableElevation(src.elevation_m, name=type(src).__name__)  # type: ignore[union-attr]
     if callable(src):
         return CallableElevation(src)
     raise TripInputError(f"elevation must be an ElevationSource, a raster path or a callable, got {type(src)!r}")

@@ -21,7 +21,6 @@ with its 1-σ uncertainty.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -205,6 +204,52 @@ def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z
     return xs, ps, loglik
 
 
+@numba.njit(cache=True, nogil=True)
+def _loglik(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z_gps: np.ndarray,
+            r_gps: np.ndarray, z_fb: np.ndarray, r_fb: float, x0: np.ndarray, p0: np.ndarray,
+            q_th: float, q_h: float, q_b: float) -> float:  # pragma: no cover - compiled
+    """Forward Kalman filter of the same model as :func:`_rts`, scalar arithmetic, innovations' log-likelihood."""
+    x0_, x1, x2 = x0[0], x0[1], x0[2]
+    P00, P01, P02, P11, P12, P22 = p0[0, 0], p0[0, 1], p0[0, 2], p0[1, 1], p0[1, 2], p0[2, 2]
+    ll = 0.0
+    two_pi = 2.0 * np.pi
+    for k in range(z_dem.shape[0]):
+        if k > 0:
+            d = ds[k - 1]
+            x0_ += d * x1
+            P00 = P00 + 2.0 * d * P01 + d * d * P11 + q_h * d
+            P01 = P01 + d * P11
+            P02 = P02 + d * P12
+            P11 = P11 + q_th * d
+            P22 = P22 + q_b * dt[k - 1]
+        for j in range(3):
+            if j == 0:
+                z, r, h0, h1, h2 = z_dem[k], r_dem[k], 1.0, 0.0, 0.0
+            elif j == 1:
+                z, r, h0, h1, h2 = z_gps[k], r_gps[k], 1.0, 0.0, 1.0
+            else:
+                z, r, h0, h1, h2 = z_fb[k], r_fb, 0.0, 1.0, 0.0
+            if not np.isfinite(z):
+                continue
+            a0 = P00 * h0 + P01 * h1 + P02 * h2
+            a1 = P01 * h0 + P11 * h1 + P12 * h2
+            a2 = P02 * h0 + P12 * h1 + P22 * h2
+            S = h0 * a0 + h1 * a1 + h2 * a2 + r
+            e = z - (h0 * x0_ + h1 * x1 + h2 * x2)
+            ll -= 0.5 * (np.log(two_pi * S) + e * e / S)
+            k0, k1, k2 = a0 / S, a1 / S, a2 / S
+            x0_ += k0 * e
+            x1 += k1 * e
+            x2 += k2 * e
+            P00 -= k0 * a0
+            P01 -= k0 * a1
+            P02 -= k0 * a2
+            P11 -= k1 * a1
+            P12 -= k1 * a2
+            P22 -= k2 * a2
+    return ll
+
+
 def _prepare(t_s: FloatArray, distance_m: FloatArray, dem: FloatArray, gps: FloatArray, params: FusionParams
              ) -> tuple[FloatArray, tuple]:
     """Block means and noise variances shared by every smoother run on the same trip."""
@@ -272,23 +317,55 @@ def fuse_gradient(t_s: FloatArray, distance_m: FloatArray, *, dem_elevation_m: F
     return GradientEstimate(th, sd, "fused:" + "+".join(used), h)
 
 
+@dataclass(frozen=True, eq=False)
+class FusionLikelihood:
+    """Log-likelihood of a force-balance gradient series under the fusion model (forward Kalman filter).
+
+    Built once per trip by :func:`fusion_loglik_fn` (DEM and GPS blocks prepared); calling it with a
+    per-sample gradient series [rad] (NaN where unavailable) returns the innovations' log-likelihood.
+    :meth:`from_blocks` takes block means directly (used by :func:`pipelines.trip.mass.fit_mass_joint`,
+    which precomputes them).
+    """
+
+    prep: tuple
+    params: FusionParams
+
+    @property
+    def block(self) -> int:
+        return max(int(self.params.block), 1)
+
+    def block_sums(self, x: FloatArray, mask: npt.NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
+        """Sums of ``x`` over ``mask`` samples per block, and the counts."""
+        k = self.block
+        n = x.size
+        m = -(-n // k)
+        xs = np.zeros(m * k)
+        ms = np.zeros(m * k)
+        xs[:n] = np.where(mask, x, 0.0)
+        ms[:n] = mask
+        return xs.reshape(m, k).sum(axis=1), ms.reshape(m, k).sum(axis=1)
+
+    def from_blocks(self, z_fb_blocks: FloatArray) -> float:
+        ds, dt, zd, r_dem, zg, r_gps, x0, p0 = self.prep
+        p = self.params
+        return float(_loglik(ds, dt, zd, r_dem, zg, r_gps, np.ascontiguousarray(z_fb_blocks, dtype=np.float64),
+                             p.sigma_fb_rad ** 2, x0, p0, p.q_grade_rad2pm, p.q_height_m2pm, p.q_bias_m2ps))
+
+    def __call__(self, fb_grade_rad: FloatArray) -> float:
+        return self.from_blocks(_block_mean(np.asarray(fb_grade_rad, dtype=np.float64), self.block))
+
+
 def fusion_loglik_fn(t_s: FloatArray, distance_m: FloatArray, *, dem_elevation_m: FloatArray | None = None,
                      gps_altitude_m: FloatArray | None = None, params: FusionParams = FusionParams()
-                     ) -> Callable[[FloatArray], float]:
-    """``f(fb_grade_rad) -> log-likelihood`` of the fusion model's innovations (forward Kalman filter).
+                     ) -> FusionLikelihood:
+    """The fusion model's likelihood of a force-balance gradient series, with DEM/GPS blocks prepared once.
 
     Used to estimate a static parameter of the force-balance observation (the mass) by maximum
-    likelihood with the gradient marginalised (:func:`pipelines.trip.mass.fit_mass_joint`). The block
-    preparation is done once.
+    likelihood with the gradient marginalised (:func:`pipelines.trip.mass.fit_mass_joint`).
     """
     n = t_s.size
     nan = np.full(n, np.nan)
     dem = nan if dem_elevation_m is None else np.asarray(dem_elevation_m, dtype=np.float64)
     gps = nan if gps_altitude_m is None else np.asarray(gps_altitude_m, dtype=np.float64)
     _, prep = _prepare(t_s, distance_m, dem, gps, params)
-    k = max(int(params.block), 1)
-
-    def f(fb_grade_rad: FloatArray) -> float:
-        return float(_run(prep, _block_mean(np.asarray(fb_grade_rad, dtype=np.float64), k), params, False)[2])
-
-    return f
+    return FusionLikelihood(prep, params)

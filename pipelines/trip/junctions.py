@@ -67,21 +67,30 @@ class JunctionParams:
     accel_veto_ratio: float = 0.3
 
 
-def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Project WGS84 positions to a local azimuthal-equidistant frame centred on their median [m] (east, north)."""
+def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray, stride: int = 10) -> tuple[FloatArray, FloatArray]:
+    """Project WGS84 positions to a local azimuthal-equidistant frame centred on their median [m] (east, north).
+
+    pyproj transforms every ``stride``-th finite position (and the last); positions in between are
+    linearly interpolated in the metric frame (over ``stride`` grid samples — 0.5 s at 20 Hz — the
+    projection is linear to far below a millimetre, and grid positions are interpolated fixes anyway).
+    """
     from pyproj import Transformer
 
     ok = np.isfinite(lat_deg) & np.isfinite(lon_deg)
+    out_x = np.full(lat_deg.shape, np.nan)
+    out_y = np.full(lat_deg.shape, np.nan)
     if not ok.any():
-        return np.full(lat_deg.shape, np.nan), np.full(lat_deg.shape, np.nan)
-    lat0, lon0 = float(np.median(lat_deg[ok])), float(np.median(lon_deg[ok]))
+        return out_x, out_y
+    idx = np.flatnonzero(ok)
+    lat0, lon0 = float(np.median(lat_deg[idx])), float(np.median(lon_deg[idx]))
     tr = Transformer.from_crs("EPSG:4326", f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +datum=WGS84 +units=m",
                               always_xy=True)
-    x, y = tr.transform(np.where(ok, lon_deg, lon0), np.where(ok, lat_deg, lat0))
-    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-    x[~ok] = np.nan
-    y[~ok] = np.nan
-    return x, y
+    runs = valid_runs(ok)  # run ends are always projected, so nothing is interpolated across a gap
+    pick = np.unique(np.concatenate((idx[:: max(stride, 1)], runs[:, 0], runs[:, 1] - 1)))
+    x, y = tr.transform(lon_deg[pick], lat_deg[pick])
+    out_x[idx] = np.interp(idx, pick, np.asarray(x, dtype=np.float64))
+    out_y[idx] = np.interp(idx, pick, np.asarray(y, dtype=np.float64))
+    return out_x, out_y
 
 
 def heading_rate_from_track(x_m: FloatArray, y_m: FloatArray, rate_hz: float = 20.0,

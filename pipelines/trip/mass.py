@@ -28,7 +28,6 @@ not confounded), with a profile-likelihood confidence interval.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +35,7 @@ import numpy.typing as npt
 from scipy import optimize, stats
 from scipy import signal as sps
 
-from pipelines.trip.gradient import force_balance_grade
+from pipelines.trip.gradient import FusionLikelihood
 from pipelines.trip.traction import aero_force_n
 from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, TruckSpec
 
@@ -67,12 +66,17 @@ class LogNormalFit:
 
 @dataclass(frozen=True)
 class MassFit:
-    """A least-squares mass estimate [kg] with its confidence interval ``(lo, hi)`` [kg] and sample count."""
+    """A mass estimate [kg] with its confidence interval ``(lo, hi)`` [kg] and sample (block) count.
+
+    ``inertia_kgm2`` is the fitted engine-side rotating inertia J [kg m²] when it was estimated
+    alongside the mass (see :func:`inertia_regressor`), else NaN.
+    """
 
     mass_kg: float
     ci_kg: tuple[float, float]
     n_blocks: int
     level: float = 0.95
+    inertia_kgm2: float = float("nan")
 
 
 def full_load_power_w(engine_speed_radps: npt.ArrayLike, truck: TruckSpec, band: str = "power") -> FloatArray:
@@ -190,6 +194,32 @@ def mass_regression_terms(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike
     return y, phi
 
 
+def inertia_regressor(accel_mps2: npt.ArrayLike, gear: npt.ArrayLike, truck: TruckSpec) -> FloatArray:
+    """ψ = η (G_gear G_FD / r_wheel)² a [1/(m s²)]: the engine-side rotating inertia J [kg m²] adds J ψ [N].
+
+    Not in the thesis's force balance: with the clutch closed the engine and gearbox inertia J
+    accelerate with the truck, seen at the wheels as an extra mass η J (G/r)², large in low gears
+    (tens of tonnes in first gear for J ≈ 5 kg m²). Fitting J alongside M removes the gear-dependent
+    bias this would otherwise put into the mass. NaN where the gear is unknown.
+    """
+    g = np.asarray(gear, dtype=np.int64)
+    ratios = np.concatenate(([np.nan], np.asarray(truck.gear_ratios, dtype=np.float64)))
+    k = ratios[np.clip(g, 0, len(truck.gear_ratios))] * truck.final_drive / truck.wheel_radius_m
+    return truck.drivetrain_efficiency * k * k * np.asarray(accel_mps2, dtype=np.float64)
+
+
+def rotating_mass_kg(gear: npt.ArrayLike, truck: TruckSpec) -> FloatArray:
+    """Per-sample equivalent mass of the rotating parts [kg] (:meth:`TruckSpec.rotating_mass_kg`); 0 for gear 0.
+
+    The thesis's balance (eq 2.2, §2.2.6) omits it; the improved estimators subtract
+    ``rotating_mass_kg · a`` from the wheel force so that the remaining force accelerates the truck's
+    own mass only.
+    """
+    g = np.asarray(gear, dtype=np.int64)
+    table = np.concatenate(([0.0], [truck.rotating_mass_kg(k) for k in range(1, len(truck.gear_ratios) + 1)]))
+    return table[np.clip(g, 0, len(truck.gear_ratios))]
+
+
 def rls_mass_trace(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, forgetting: float = 1.0) -> FloatArray:
     """Recursive least-squares mass estimate after each sample [kg] for y = M φ.
 
@@ -206,60 +236,79 @@ def rls_mass_trace(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, forgetting: floa
         return np.where(den > 0, num / den, np.nan)
 
 
-def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: npt.ArrayLike, *, block: int = 20,
-                           level: float = 0.95, min_blocks: int = 10) -> MassFit:
-    """Least-squares mass M = Σφy/Σφ² over ≈ 1 Hz blocks of suitable samples, with a t-interval [kg].
+def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: npt.ArrayLike, *,
+                           psi: npt.ArrayLike | None = None, block: int = 20, level: float = 0.95,
+                           min_blocks: int = 10) -> MassFit:
+    """Least-squares mass over ≈ 1 Hz blocks of suitable samples, with a t-interval [kg].
+
+    Model y = M φ (+ J ψ): without ``psi`` M = Σφy/Σφ² (the final value of :func:`rls_mass_trace`
+    with λ = 1 on the block data); with ``psi`` (:func:`inertia_regressor`) the rotating inertia J is
+    fitted too and the interval on M comes from the 2×2 parameter covariance. A negative J is not
+    physical: the fit then falls back to the mass alone.
 
     Parameters
     ----------
     y_n, phi_mps2 : from :func:`mass_regression_terms`
     mask : suitable samples (engine driving in a known gear, no gear change within 2 s, no brake or
         clutch, moving, before any mass change)
+    psi : optional inertia regressor
     block : samples per block; blocks must be fully suitable (their means are the regression data,
         which makes the residuals close to independent for the interval)
     level : confidence level of the interval
     min_blocks : fewer usable blocks raise ``ValueError``
-
-    The final value equals :func:`rls_mass_trace` with λ = 1 on the block data.
     """
     y = np.asarray(y_n, dtype=np.float64)
     p = np.asarray(phi_mps2, dtype=np.float64)
-    m = np.asarray(mask, dtype=bool) & np.isfinite(y) & np.isfinite(p)
+    cols = [p] if psi is None else [p, np.asarray(psi, dtype=np.float64)]
+    m = np.asarray(mask, dtype=bool) & np.isfinite(y)
+    for c in cols:
+        m &= np.isfinite(c)
     nb = m.size // block
     if nb == 0:
         raise ValueError(f"mask: no complete block of {block} samples, got {m.size} samples")
     mb = m[:nb * block].reshape(nb, block).all(axis=1)
-    yb = np.where(m, y, 0.0)[:nb * block].reshape(nb, block).mean(axis=1)[mb]
-    pb = np.where(m, p, 0.0)[:nb * block].reshape(nb, block).mean(axis=1)[mb]
-    if yb.size < min_blocks:
+
+    def bmean(x: FloatArray) -> FloatArray:
+        return np.where(m, x, 0.0)[:nb * block].reshape(nb, block).mean(axis=1)[mb]
+
+    yb = bmean(y)
+    X = np.column_stack([bmean(c) for c in cols])
+    if yb.size < min_blocks + X.shape[1]:
         raise ValueError(f"mask: need >= {min_blocks} fully suitable blocks for the mass fit, got {yb.size}")
-    sxx = float(np.dot(pb, pb))
-    M = float(np.dot(pb, yb) / sxx)
-    resid = yb - M * pb
-    s2 = float(np.dot(resid, resid) / max(yb.size - 1, 1))
-    se = np.sqrt(s2 / sxx)
-    q = float(stats.t.ppf(0.5 + level / 2, max(yb.size - 1, 1)))
-    return MassFit(M, (float(M - q * se), float(M + q * se)), int(yb.size), level)
+    beta, *_ = np.linalg.lstsq(X, yb, rcond=None)
+    if X.shape[1] == 2 and not beta[1] >= 0:
+        return fit_mass_least_squares(y, p, mask, block=block, level=level, min_blocks=min_blocks)
+    resid = yb - X @ beta
+    dof = max(yb.size - X.shape[1], 1)
+    s2 = float(np.dot(resid, resid) / dof)
+    cov = s2 * np.linalg.inv(X.T @ X)
+    se = float(np.sqrt(cov[0, 0]))
+    q = float(stats.t.ppf(0.5 + level / 2, dof))
+    M = float(beta[0])
+    J = float(beta[1]) if X.shape[1] == 2 else float("nan")
+    return MassFit(M, (M - q * se, M + q * se), int(yb.size), level, J)
 
 
 def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike,
-                   mask: npt.ArrayLike, loglik: Callable[[FloatArray], float], truck: TruckSpec, *,
+                   mask: npt.ArrayLike, loglik: FusionLikelihood, truck: TruckSpec, *,
                    bounds_kg: tuple[float, float] = (8000.0, 90000.0), level: float = 0.95, min_samples: int = 200,
                    rho_kgpm3: float = RHO_AIR_KGPM3) -> MassFit:
     """Maximum-likelihood mass with the road gradient marginalised by the fusion Kalman filter (§5.2.1).
 
-    For a candidate mass M the force balance gives a gradient observation
-    θ_fb(M) = asin((F − M a − F_aero)/(M g) ...) (:func:`~pipelines.trip.gradient.force_balance_grade`)
-    on the ``mask`` samples; ``loglik`` (from :func:`~pipelines.trip.gradient.fusion_loglik_fn`) scores
-    it jointly with the DEM and GPS altitude. The maximiser is the estimate; the interval is where
-    the log-likelihood is within χ²₁(level)/2 of its maximum (profile likelihood).
+    For a candidate mass M the force balance gives a gradient observation per block,
+    θ_fb(M) ≈ (F − F_aero)/(M g) − a/g − C_rr (the small-angle form of
+    :func:`~pipelines.trip.gradient.force_balance_grade`, averaged over the ``mask`` samples of each
+    block, so the block sums are computed once); ``loglik``
+    (:func:`~pipelines.trip.gradient.fusion_loglik_fn`) scores it jointly with the DEM and GPS
+    altitude. The maximiser is the estimate; the interval is where the log-likelihood is within
+    χ²₁(level)/2 of its maximum (profile likelihood).
 
     Parameters
     ----------
-    wheel_force_n : traction at the wheels from the engine torque [N]
+    wheel_force_n : traction at the wheels from the engine torque, less any rotating-inertia term [N]
     speed_mps, accel_mps2 : v [m/s], a [m/s²]
     mask : samples where the force balance holds (driving torque, known gear, no brake/shift)
-    loglik : log-likelihood of a force-balance gradient series
+    loglik : the trip's :class:`~pipelines.trip.gradient.FusionLikelihood`
     truck : C_dA, C_rr
     bounds_kg : search range [kg]
 
@@ -271,17 +320,22 @@ def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel
     if np.count_nonzero(m) < min_samples:
         raise ValueError(f"mask: need >= {min_samples} force-balance samples for the mass fit, "
                          f"got {np.count_nonzero(m)}")
-    aero = aero_force_n(speed_mps, truck.cda_m2, rho_kgpm3)
+    drive = F - aero_force_n(speed_mps, truck.cda_m2, rho_kgpm3)
+    s_drive, cnt = loglik.block_sums(drive, m)
+    s_acc, _ = loglik.block_sums(a, m)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d_mean = np.where(cnt > 0, s_drive / np.maximum(cnt, 1), np.nan)
+        a_mean = np.where(cnt > 0, s_acc / np.maximum(cnt, 1), np.nan)
 
     def nll(M: float) -> float:
-        return -loglik(np.where(m, force_balance_grade(F, a, aero, M, truck.crr), np.nan))
+        return -loglik.from_blocks(d_mean / (M * G_MPS2) - a_mean / G_MPS2 - truck.crr)
 
     lo, hi = bounds_kg
-    grid = np.geomspace(lo, hi, 25)  # coarse scan against local optima, then refine
+    grid = np.geomspace(lo, hi, 13)  # coarse scan against local optima, then refine
     vals = np.array([nll(g) for g in grid])
     i = int(np.argmin(vals))
     res = optimize.minimize_scalar(nll, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
-                                   method="bounded", options={"xatol": 5.0})
+                                   method="bounded", options={"xatol": 10.0})
     M = float(res.x)
     f_max = -float(res.fun)
     drop = float(stats.chi2.ppf(level, 1)) / 2.0
@@ -289,6 +343,6 @@ def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel
     def g(x: float) -> float:
         return -nll(x) - (f_max - drop)
 
-    m_lo = optimize.brentq(g, lo, M, xtol=5.0) if g(lo) < 0 else lo
-    m_hi = optimize.brentq(g, M, hi, xtol=5.0) if g(hi) < 0 else hi
+    m_lo = optimize.brentq(g, lo, M, xtol=20.0) if g(lo) < 0 else lo
+    m_hi = optimize.brentq(g, M, hi, xtol=20.0) if g(hi) < 0 else hi
     return MassFit(M, (float(m_lo), float(m_hi)), int(np.count_nonzero(m)), level)

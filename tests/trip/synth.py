@@ -281,7 +281,10 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
         if shifting:
             T = 0.0
         F = truck.drivetrain_efficiency * T * truck.gear_ratios[gear - 1] * truck.final_drive / truck.wheel_radius_m
-        acc = (F - F_brake - resist) / M
+        # rotating parts add their equivalent mass (engine side only with the driveline closed)
+        m_wheels = truck.wheel_inertia_kgm2 / truck.wheel_radius_m ** 2
+        m_eff = M + (m_wheels if shifting else truck.rotating_mass_kg(gear))
+        acc = (F - F_brake - resist) / m_eff
         if v <= 0 and acc < 0:
             acc = 0.0
         rec["v"][i], rec["a"][i], rec["s"][i], rec["psi"][i], rec["kappa"][i] = v, acc, s, psi, kap
