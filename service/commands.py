@@ -61,6 +61,7 @@ def register_all(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_simulate_fleet)
     register_pipeline(sub)
+    register_can(sub)
 
 
 # -- pipeline ------------------------------------------------------------------------------------------
@@ -225,8 +226,8 @@ def cmd_pipeline_show(args: argparse.Namespace) -> int:
     for k in ("distance_m", "duration_s", "engine_on_s", "fuel_used_l", "l_per_100km", "mass_kg", "mass_method"):
         print(f"  {k}: {sm.get(k)}")
     print(f"  gaps: {len(sm.get('gaps') or [])}")
-    print("  group A:", ", ".join(f"{k} {v.get('share', 0):.1%}" for k, v in doc["state_a"].items()))
-    print("  group B:", ", ".join(f"{k} {v.get('share', 0):.1%}" for k, v in doc["state_b"].items()))
+    print("  group A:", ", ".join(f"{k} {(v.get('share') or 0):.1%}" for k, v in doc["state_a"].items()))
+    print("  group B:", ", ".join(f"{k} {(v.get('share') or 0):.1%}" for k, v in doc["state_b"].items()))
     print(f"  segments: {doc['segment_count']}, junction events: {len(doc['junctions'])}")
     for step, st in doc["steps"].items():
         print(f"  step {step}: {st}")
@@ -255,3 +256,61 @@ def register_pipeline(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     sh.add_argument("trip", help="trip id or trip code")
     sh.add_argument("--json", action="store_true")
     sh.set_defaults(func=cmd_pipeline_show)
+
+
+# -- CAN -----------------------------------------------------------------------------------------------
+
+def cmd_import_can(args: argparse.Namespace) -> int:
+    from pipelines.can.logs import read_can_log_report
+    from service.db import get_engine, session_scope
+    from service.ingest.can import import_frames
+    from service.settings import get_settings
+    from service.trips import repository as repo
+
+    frames, report = read_can_log_report(args.file, args.format, args.channel)
+    s = get_settings()
+    with session_scope(get_engine()) as session:
+        truck = repo.truck_by_ref(session, args.truck, None)
+        if truck is None:
+            print(f"import-can: truck {args.truck!r} not found", file=sys.stderr)
+            return 2
+        out = import_frames(session, truck.id, frames, idle_gap_s=s.trip_idle_gap_s, tz=s.trip_timezone)
+    out["log"] = {"format": report.fmt, "counts": report.counts}
+    print(json.dumps(out, default=str) if args.json else
+          f"imported {out['frames']} frames as {out['packets']} packets into "
+          f"{len(out['trips'])} trip(s): " + ", ".join(f"trip {t['trip_id']} ({t['samples']} samples)"
+                                                      for t in out["trips"]))
+    return 0
+
+
+def cmd_redecode(args: argparse.Namespace) -> int:
+    from service.db import get_engine, session_scope
+    from service.ingest.can import redecode_trip
+    from service.ingest.service import enqueue_pipeline
+    from service.models import Trip
+
+    with session_scope(get_engine()) as session:
+        trip = session.get(Trip, int(args.trip))
+        if trip is None:
+            print(f"redecode: trip {args.trip} not found", file=sys.stderr)
+            return 2
+        out = redecode_trip(session, trip.id)
+        enqueue_pipeline(session, trip.id, trip.fleet_id)
+    print(json.dumps(out) if args.json else
+          f"trip {out['trip_id']}: {out['frames']} frames re-decoded with {out['dbc_version']} into "
+          f"{out['samples']} samples; pipeline rerun queued")
+    return 0
+
+
+def register_can(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    s = sub.add_parser("import-can", help="import a CAN bus log (candump/ASC/BLF/CSV/MF4) as a truck's trips")
+    s.add_argument("file")
+    s.add_argument("--truck", required=True, help="truck id or registration")
+    s.add_argument("--format", choices=["candump", "asc", "blf", "csv", "mf4"], help="default: from the extension")
+    s.add_argument("--channel", type=int, help="only frames of this bus channel")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_import_can)
+    s = sub.add_parser("redecode", help="rebuild a trip's signals from its stored raw CAN frames")
+    s.add_argument("trip", help="trip id")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_redecode)

@@ -198,6 +198,28 @@ class SampleBlock(Base):
     t_last: Mapped[float] = mapped_column(Double)
     n: Mapped[int] = mapped_column(Integer)
     signals: Mapped[str] = mapped_column(Text)  # comma-separated names in the block
+    #: "signals" = decoded by the logger; "can" = decoded here from the packet's raw CAN frames
+    source: Mapped[str] = mapped_column(String(8), default="signals", server_default="signals")
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class CanBlock(Base):
+    """The raw CAN frames one packet carried for one trip, lossless (issue 11), for re-decoding.
+
+    ``data`` is msgpack of the :class:`pipelines.can.Frames` columns (t float64, id uint32, dlc uint8,
+    data n × 8 uint8); ``dbc_version`` names the DBC that produced the trip's ``source="can"`` blocks.
+    """
+
+    __tablename__ = "can_blocks"
+    __table_args__ = (Index("ix_can_blocks_trip_t", "trip_id", "t_first"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    packet_id: Mapped[int] = mapped_column(ForeignKey("packets.id", ondelete="CASCADE"), index=True)
+    trip_id: Mapped[int] = mapped_column(ForeignKey("trips.id", ondelete="CASCADE"))
+    t_first: Mapped[float] = mapped_column(Double)
+    t_last: Mapped[float] = mapped_column(Double)
+    n: Mapped[int] = mapped_column(Integer)
+    dbc_version: Mapped[str] = mapped_column(String(64))
+    counts: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     data: Mapped[bytes] = mapped_column(LargeBinary)
 
 

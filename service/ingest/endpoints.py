@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, Request, Response
 from fastapi.concurrency import run_in_threadpool
@@ -59,7 +59,11 @@ class IngestReply(BaseModel):
     packet_id: int
     samples: int = Field(description="samples stored by this packet (or by the original, for a duplicate)")
     trip_ids: list[int]
-    can: dict[str, int] | None = Field(default=None, description="per-frame counts when CAN frames were sent")
+    can: dict[str, int] | None = Field(default=None, description="per-frame counts when CAN frames were sent: "
+                                       "frames, decoded, unknown_pgn (kept raw), invalid (dropped: DLC > 8, "
+                                       "malformed id or data), truncated_multipacket, out_of_order, …")
+    can_rejects: list[dict[str, Any]] | None = Field(default=None, description="the dropped frames: index, "
+                                                     "field, reason (first 20)")
 
 
 async def _read_limited(request: Request, limit: int) -> bytes:
@@ -94,23 +98,24 @@ def _ingest_sync(request: Request, body: bytes, content_type: str | None, conten
             reg = session.scalar(select(Truck.registration).where(Truck.id == principal.truck_id))
             if reg != pkt.truck:
                 raise Forbidden(f"truck: this device key belongs to truck {reg!r}, not {pkt.truck!r}")
-        extra, can_counts = None, None
+        can, can_counts = None, None
         if pkt.can_frames is not None:
-            from service.ingest.can import decode_packet_frames
+            from service.ingest.can import decode
 
-            extra, can_counts = decode_packet_frames(pkt.can_frames)
+            can = decode(pkt.can_frames, pkt.can_rejects)
+            can_counts = can.counts
         device = session.get(Device, principal.device_id)
         assert device is not None
         try:
             result = store_packet(session, device, pkt, idle_gap_s=settings.trip_idle_gap_s,
-                                  tz=settings.trip_timezone, extra_signals=extra)
+                                  tz=settings.trip_timezone, can=can)
             session.commit()
         except BaseException:
             session.rollback()
             raise
         if can_counts is not None:
             result = IngestResult(result.outcome, result.packet_id, result.seq, result.n_samples,
-                                  result.trip_ids, can_counts)
+                                  result.trip_ids, can_counts, pkt.can_rejects[:20])
         return result
 
 
@@ -150,4 +155,5 @@ async def ingest_packet(request: Request, response: Response, settings: Settings
     else:
         response.status_code = 200
     return IngestReply(status=result.outcome.value, seq=result.seq, packet_id=result.packet_id,
-                       samples=result.n_samples, trip_ids=result.trip_ids, can=result.can)
+                       samples=result.n_samples, trip_ids=result.trip_ids, can=result.can,
+                       can_rejects=result.can_rejects)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from sqlalchemy import select
@@ -20,6 +21,9 @@ from service import jobs
 from service.errors import Conflict
 from service.ingest.blocks import encode_block
 from service.ingest.wire import ParsedPacket
+
+if TYPE_CHECKING:
+    from service.ingest.can import DecodedFrames
 from service.models import Device, Packet, SampleBlock, TripStatus
 from service.trips.lifecycle import Segment, assign_segments, lock_truck, split_timeline
 
@@ -39,6 +43,7 @@ class IngestResult:
     n_samples: int
     trip_ids: list[int] = field(default_factory=list)
     can: dict[str, int] | None = None
+    can_rejects: list[dict[str, Any]] | None = None
 
 
 def pipeline_dedupe_key(trip_id: int) -> str:
@@ -75,27 +80,21 @@ def _insert_packet(session: Session, values: dict[str, object]) -> int | None:
 
 
 def store_packet(session: Session, device: Device, pkt: ParsedPacket, *, idle_gap_s: float, tz: str,
-                 extra_signals: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> IngestResult:
+                 can: DecodedFrames | None = None) -> IngestResult:
     """Store ``pkt`` from ``device`` (raises :class:`Conflict` for a reused seq with other content).
 
-    ``extra_signals`` are canonical signals decoded from the packet's CAN frames; they are stored
-    like the packet's own signals.
+    ``can`` holds the canonical signals decoded from the packet's raw CAN frames: they are stored as a
+    separate ``source="can"`` block next to the raw frames, so a re-decode can replace them.
     """
     truck = lock_truck(session, device.truck_id)
     digest = pkt.content_hash()
 
-    signals = dict(pkt.signals)
-    for name, (t, v) in (extra_signals or {}).items():
-        if name in signals:  # decoded frames and decoded signals of one name: keep both, time-ordered
-            t0, v0 = signals[name]
-            tt, vv = np.concatenate([t0, t]), np.concatenate([v0, v])
-            order = np.argsort(tt, kind="stable")
-            signals[name] = (tt[order], vv[order])
-        elif len(t):
-            signals[name] = (t, v)
+    sources: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {"signals": dict(pkt.signals)}
+    if can is not None and can.signals:
+        sources["can"] = can.signals
     t_first, t_last = pkt.time_range
-    n_frames = 0 if pkt.can_frames is None else len(pkt.can_frames["t"])
-    n_samples = sum(int(t.shape[0]) for t, _ in signals.values())
+    n_frames = 0 if pkt.can_frames is None else len(pkt.can_frames)
+    n_samples = sum(int(t.shape[0]) for cols in sources.values() for t, _ in cols.values())
     packet_id = _insert_packet(session, {"device_id": device.id, "seq": pkt.seq, "content_hash": digest,
                                          "t_first": t_first, "t_last": t_last, "n_samples": n_samples,
                                          "n_frames": n_frames})
@@ -107,46 +106,51 @@ def store_packet(session: Session, device: Device, pkt: ParsedPacket, *, idle_ga
         raise Conflict(f"seq {pkt.seq} of this device was already accepted with different content",
                        details=[{"field": "seq", "reason": "sequence number reused with different content"}])
 
-    all_t = [t for t, _ in signals.values()]
+    all_t = [t for cols in sources.values() for t, _ in cols.values()]
     if pkt.can_frames is not None and n_frames:
-        all_t.append(np.asarray(pkt.can_frames["t"]))
+        all_t.append(pkt.can_frames.t_s)
     times = np.concatenate(all_t) if all_t else np.empty(0)
     segments = split_timeline(times, pkt.ignition)
     pairs, closed_ids = assign_segments(session, truck, segments, idle_gap_s=idle_gap_s, tz=tz)
     was_closed = {trip.id: trip.status == TripStatus.CLOSED and trip.id not in closed_ids for _s, trip in pairs}
 
-    # one block per (packet, trip): all signals' samples of that segment
-    per_segment: list[dict[str, tuple[np.ndarray, np.ndarray]]] = [{} for _ in segments]
-    columns = dict(signals)
+    # one block per (packet, trip, source): all signals' samples of that segment
     if pkt.ignition:
-        columns["ignition"] = (np.array([t for t, _ in pkt.ignition], dtype=np.float64),
-                               np.array([1.0 if on else 0.0 for _, on in pkt.ignition]))
-    if len(segments) == 1:
-        per_segment[0] = columns
-    else:
-        for name, (t, v) in columns.items():
-            seg_idx = _segment_index(t, segments)
-            for k in np.unique(seg_idx):
-                sel = seg_idx == k
-                per_segment[int(k)][name] = (t[sel], v[sel])
+        sources["signals"]["ignition"] = (np.array([t for t, _ in pkt.ignition], dtype=np.float64),
+                                          np.array([1.0 if on else 0.0 for _, on in pkt.ignition]))
     rows = []
     per_trip: dict[int, int] = {}
-    for k, cols in enumerate(per_segment):
-        if not cols:
-            continue
-        trip = pairs[k][1]
-        n = sum(int(t.shape[0]) for name, (t, _v) in cols.items() if name != "ignition")
-        rows.append({"packet_id": packet_id, "trip_id": trip.id,
-                     "t_first": float(min(t[0] for t, _ in cols.values())),
-                     "t_last": float(max(t[-1] for t, _ in cols.values())), "n": n,
-                     "signals": ",".join(sorted(cols)), "data": encode_block(cols)})
-        per_trip[trip.id] = per_trip.get(trip.id, 0) + n
+    for source, columns in sources.items():
+        per_segment: list[dict[str, tuple[np.ndarray, np.ndarray]]] = [{} for _ in segments]
+        if len(segments) == 1:
+            per_segment[0] = columns
+        else:
+            for name, (t, v) in columns.items():
+                seg_idx = _segment_index(t, segments)
+                for k in np.unique(seg_idx):
+                    sel = seg_idx == k
+                    per_segment[int(k)][name] = (t[sel], v[sel])
+        for k, cols in enumerate(per_segment):
+            cols = {n: tv for n, tv in cols.items() if len(tv[0])}
+            if not cols:
+                continue
+            trip = pairs[k][1]
+            n = sum(int(t.shape[0]) for name, (t, _v) in cols.items() if name != "ignition")
+            rows.append({"packet_id": packet_id, "trip_id": trip.id, "source": source,
+                         "t_first": float(min(t[0] for t, _ in cols.values())),
+                         "t_last": float(max(t[-1] for t, _ in cols.values())), "n": n,
+                         "signals": ",".join(sorted(cols)), "data": encode_block(cols)})
+            per_trip[trip.id] = per_trip.get(trip.id, 0) + n
     if rows:
         session.execute(SampleBlock.__table__.insert(), rows)
-    if pkt.can_frames is not None and n_frames:
-        from service.ingest.can import store_frames
+    if pkt.can_frames is not None and n_frames and can is not None:
+        from service.ingest.can import apply_driver_ids, store_frames
 
-        store_frames(session, packet_id, pkt.can_frames, segments, pairs)
+        seg_idx = _segment_index(pkt.can_frames.t_s, segments)
+        store_frames(session, packet_id, seg_idx, [t for _s, t in pairs], pkt.can_frames, can.counts)
+        if can.driver_ids:
+            for _seg, trip in pairs:
+                apply_driver_ids(session, trip, can.driver_ids)
 
     trips = {trip.id: trip for _seg, trip in pairs}
     for trip_id, trip in trips.items():

@@ -37,7 +37,8 @@ class ParsedPacket:
     seq: int
     signals: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]
     ignition: list[tuple[float, bool]] = field(default_factory=list)
-    can_frames: dict[str, Any] | None = None
+    can_frames: Any = None  # pipelines.can.Frames of the valid raw frames, time-ordered as sent
+    can_rejects: list[dict[str, Any]] = field(default_factory=list)  # frames dropped, with reasons
     sent_at: float | None = None
     truck: str | None = None  # optional registration the logger believes it is installed in
 
@@ -53,8 +54,9 @@ class ParsedPacket:
                 lo, hi = min(lo, float(t[0])), max(hi, float(t[-1]))
         for t, _on in self.ignition:
             lo, hi = min(lo, t), max(hi, t)
-        if self.can_frames is not None and len(self.can_frames["t"]):
-            lo, hi = min(lo, float(np.min(self.can_frames["t"]))), max(hi, float(np.max(self.can_frames["t"])))
+        if self.can_frames is not None and len(self.can_frames):
+            lo = min(lo, float(np.min(self.can_frames.t_s)))
+            hi = max(hi, float(np.max(self.can_frames.t_s)))
         return lo, hi
 
     def content_hash(self) -> str:
@@ -71,11 +73,11 @@ class ParsedPacket:
         for t, on in sorted(self.ignition):
             h.update(struct.pack("<d?", t, on))
         if self.can_frames is not None:
+            f = self.can_frames
             h.update(b"can")
-            h.update(np.asarray(self.can_frames["t"], "<f8").tobytes())
-            h.update(np.asarray(self.can_frames["id"], "<u4").tobytes())
-            h.update(np.asarray(self.can_frames["dlc"], "u1").tobytes())
-            h.update(np.asarray(self.can_frames["data"], "u1").tobytes())
+            for arr, dt in ((f.t_s, "<f8"), (f.can_id, "<u4"), (f.dlc, "u1"), (f.data, "u1")):
+                h.update(np.ascontiguousarray(arr, dt).tobytes())
+            h.update(str(len(self.can_rejects)).encode())
         return h.hexdigest()
 
 
@@ -264,11 +266,12 @@ def parse_packet(obj: Any, *, now_s: float, future_tolerance_s: float, earliest_
             continue
         ignition.append((t, ev["on"]))
 
-    can_frames = None
+    can_frames, can_rejects = None, []
     if obj.get("can_frames") is not None:
-        can_frames = parse_can_frames(obj["can_frames"], p, t_max=t_max, earliest_s=earliest_s)
-        if can_frames is not None:
-            total += len(can_frames["t"])
+        parsed = parse_can_frames(obj["can_frames"], p, t_max=t_max, earliest_s=earliest_s)
+        if parsed is not None:
+            can_frames, can_rejects = parsed
+            total += len(can_frames)
 
     p.raise_if_any()
     if total == 0 and not ignition:
@@ -277,51 +280,27 @@ def parse_packet(obj: Any, *, now_s: float, future_tolerance_s: float, earliest_
     if total > max_samples:
         raise PayloadTooLarge(f"packet: {total} samples exceed the limit of {max_samples} per packet")
     return ParsedPacket(seq=seq, signals=signals, ignition=sorted(ignition), can_frames=can_frames,
-                        sent_at=float(sent_at) if sent_at is not None else None, truck=truck)
+                        can_rejects=can_rejects, sent_at=float(sent_at) if sent_at is not None else None,
+                        truck=truck)
 
 
-def parse_can_frames(obj: Any, p: _Problems, *, t_max: float, earliest_s: float) -> dict[str, Any] | None:
-    """Validate the ``can_frames`` columns: ``t`` (epoch s), ``id`` (29-bit), ``data`` (hex, ≤ 8 bytes).
+def parse_can_frames(obj: Any, p: _Problems, *, t_max: float, earliest_s: float
+                     ) -> tuple[Any, list[dict[str, Any]]] | None:
+    """The ``can_frames`` columns (issue 11) as a :class:`pipelines.can.Frames` batch plus per-frame rejects.
 
-    Frames with a malformed identifier or DLC > 8 reject the packet (nothing is stored), so the
-    logger learns which frame it mangled. Returns arrays ``t``, ``id``, ``dlc``, ``data`` (n × 8).
+    A structurally wrong object rejects the packet; individual bad frames (DLC > 8, malformed
+    identifier, bad hex, implausible time) are dropped and counted, and every valid frame is kept.
     """
-    if not isinstance(obj, dict) or not {"t", "id", "data"} <= set(obj) or set(obj) - {"t", "id", "data"}:
-        p.add("expected an object with the arrays 't', 'id' and 'data'", field="can_frames")
+    from pipelines.can.frames import WireFormatError, frames_from_wire
+
+    try:
+        frames, rejects = frames_from_wire(obj)
+    except WireFormatError as exc:
+        p.add(str(exc), field="can_frames")
         return None
-    t = _as_float_array(obj["t"], p, field="can_frames.t")
-    ids, data = obj["id"], obj["data"]
-    if t is None:
-        return None
-    if not isinstance(ids, list) or not isinstance(data, list):
-        p.add("'id' and 'data' must be arrays", field="can_frames")
-        return None
-    n = t.shape[0]
-    if len(ids) != n or len(data) != n:
-        p.add(f"arrays of unequal length: t {n}, id {len(ids)}, data {len(data)}", field="can_frames")
-        return None
-    bad_t = ~np.isfinite(t) | (t > t_max) | (t < earliest_s)
-    if bad_t.any():
-        p.add("non-finite or implausible timestamp", field="can_frames.t", index=_first(bad_t))
-        return None
-    id_arr = np.zeros(n, dtype=np.uint32)
-    dlc = np.zeros(n, dtype=np.uint8)
-    payload = np.zeros((n, 8), dtype=np.uint8)
-    for i, (cid, d) in enumerate(zip(ids, data, strict=True)):
-        if isinstance(cid, bool) or not isinstance(cid, int) or not 0 <= cid < 2**29:
-            p.add(f"malformed identifier {cid!r:.20} (expected an integer 0..2^29-1)", field="can_frames.id",
-                  index=i)
-            continue
-        try:
-            b = bytes.fromhex(d) if isinstance(d, str) else bytes(d) if isinstance(d, bytes | bytearray) else None
-        except ValueError:
-            b = None
-        if b is None:
-            p.add("data is not a hex string", field="can_frames.data", index=i)
-            continue
-        if len(b) > 8:
-            p.add(f"DLC {len(b)} > 8", field="can_frames.data", index=i)
-            continue
-        id_arr[i], dlc[i] = cid, len(b)
-        payload[i, : len(b)] = np.frombuffer(b, dtype=np.uint8)
-    return {"t": t, "id": id_arr, "dlc": dlc, "data": payload}
+    bad = (frames.t_s > t_max) | (frames.t_s < earliest_s)
+    if bad.any():
+        idx = np.flatnonzero(bad)
+        rejects = [*rejects, *({"index": int(i), "field": "t", "reason": "implausible timestamp"} for i in idx[:20])]
+        frames = frames.take(np.flatnonzero(~bad))
+    return frames, rejects

@@ -35,7 +35,8 @@ def test_closed_trip_is_processed_by_worker_and_results_served(client, fleet, en
     assert res["status"] == "done", res
     truth = emulated_trip.truth.summary
     sm = res["summary"]
-    assert sm["distance_m"] == pytest.approx(truth["distance_m"], rel=0.02)
+    # the emulated wheel-based odometer carries a per-trip tyre scale error (σ = 1 %): allow 3.5 σ
+    assert sm["distance_m"] == pytest.approx(truth["distance_m"], rel=0.035)
     assert sm["fuel_used_l"] == pytest.approx(truth["fuel_used_l"], rel=0.02)
     assert set(res["steps"]) >= {"resample", "gears", "segmentation", "junctions"}
     assert res["segment_count"] > 0

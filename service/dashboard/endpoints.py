@@ -1,0 +1,41 @@
+"""The web dashboard at ``/dashboard``: static HTML/JS/CSS that calls the JSON API in the browser.
+
+The pages (sign-in, fleet overview, driver, trip, roundabouts) are one small single-page app; the
+manager's token stays in the browser's ``sessionStorage`` and is sent as ``Authorization: Bearer``
+to the API, so the dashboard itself needs no server-side session.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import APIRouter
+from fastapi.responses import FileResponse, RedirectResponse
+
+from service.errors import NotFound
+
+STATIC_DIR = Path(__file__).resolve().parent / "static"
+MEDIA_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
+               ".css": "text/css; charset=utf-8", ".svg": "image/svg+xml"}
+
+router = APIRouter(tags=["dashboard"])
+
+
+@router.get("/dashboard", summary="The web dashboard for fleet managers (HTML)", response_class=FileResponse)
+def dashboard() -> FileResponse:
+    """Sign in with a manager token; fleet overview, driver, trip and roundabout pages."""
+    return FileResponse(STATIC_DIR / "index.html", media_type=MEDIA_TYPES[".html"],
+                        headers={"Cache-Control": "no-cache"})
+
+
+@router.get("/dashboard/", include_in_schema=False)
+def dashboard_slash() -> RedirectResponse:
+    return RedirectResponse("/dashboard")
+
+
+@router.get("/dashboard/static/{name}", summary="A static file of the dashboard", response_class=FileResponse)
+def static_file(name: str) -> FileResponse:
+    path = (STATIC_DIR / name).resolve()
+    if path.parent != STATIC_DIR or not path.is_file() or path.suffix not in MEDIA_TYPES:
+        raise NotFound(f"dashboard file {name!r} not found")
+    return FileResponse(path, media_type=MEDIA_TYPES[path.suffix], headers={"Cache-Control": "no-cache"})
