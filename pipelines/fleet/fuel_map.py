@@ -41,10 +41,12 @@ from pipelines.fleet.traction_map import (
     DEFAULT_PEDAL_EDGES_PCT,
     DEFAULT_SPEED_EDGES_MPS,
     LAG_BOUNDS_HZ,
+    BinLocation,
     BinStats,
     LaggedPolynomialMap,
     LagSpec,
     Terms,
+    Weighting,
     _check_min_count,
     _fit_lagged,
     _flt,
@@ -131,7 +133,8 @@ def fit_fuel_map(frames: Sequence[pd.DataFrame], *,
                  min_bin_count: int = DEFAULT_MIN_BIN_COUNT, min_bins: int | None = None,
                  lag_bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ, min_speed_mps: float | None = None,
                  bootstrap: int = 0, rng: np.random.Generator | None = None, ci_level: float = 0.95,
-                 max_lag_search_samples: int | None = None) -> FuelMap:
+                 max_lag_search_samples: int | None = None, weighting: Weighting = "none",
+                 bin_location: BinLocation = "centre") -> FuelMap:
     """Fit the fuel-rate map of eq 2.5 (Table 2-4) to a truck's trips (§2.2.7).
 
     1. Steady-state surface: ``select_samples(kind="fuel")`` (no cruise, brake or gear change within
@@ -153,6 +156,8 @@ def fit_fuel_map(frames: Sequence[pd.DataFrame], *,
     bootstrap, rng, ci_level : bootstrap coefficient intervals of the dynamic map (0 = none)
     max_lag_search_samples : larger selections run the lag search on every m-th trip (see
         :func:`~pipelines.fleet.traction_map.fit_traction_map`)
+    weighting : ``"none"`` (thesis) or ``"count"`` (bin means weighted by their sample counts)
+    bin_location : ``"centre"`` (thesis) or ``"mean"`` (bin means at their samples' mean v and φ)
 
     Raises
     ------
@@ -164,11 +169,12 @@ def fit_fuel_map(frames: Sequence[pd.DataFrame], *,
     steady = _fit_lagged(FuelMap, frames, "fuel", True, bins=bins, lag=None, min_bin_count=min_count,
                          min_bins=min_bins, lag_bounds_hz=lag_bounds_hz, min_speed_mps=min_speed_mps, bootstrap=0,
                          rng=None, ci_level=ci_level, selection_kwargs=sel,
-                         what="steady-state fuel map")
+                         what="steady-state fuel map", weighting=weighting,
+                         bin_location=bin_location)
     dyn = _fit_lagged(FuelMap, frames, "fuel", False, bins=bins, lag=lag, min_bin_count=min_count,
                       min_bins=min_bins, lag_bounds_hz=lag_bounds_hz, min_speed_mps=min_speed_mps,
                       bootstrap=bootstrap, rng=rng, ci_level=ci_level, selection_kwargs=sel, what="dynamic fuel map",
-                      max_search_samples=max_lag_search_samples,
+                      max_search_samples=max_lag_search_samples, weighting=weighting, bin_location=bin_location,
                       extra=lambda _b: {"steady_coefficients": steady.coefficients, "r2_steady": steady.r2,
                                         "steady_bins": steady.bins, "n_steady_samples": steady.n_samples,
                                         "mass_band_kg": (float(mass_band_kg[0]), float(mass_band_kg[1]))})

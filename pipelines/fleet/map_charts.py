@@ -58,8 +58,8 @@ def surface_chart_png(m: LaggedPolynomialMap, *, truck: TruckSpec | None = DAF_C
     fig = Figure(figsize=(7.5, 5.5))
     ax = fig.add_subplot(projection="3d")
     ax.plot_surface(V, P, Z, cmap="viridis", alpha=0.7, linewidth=0)
-    vc, pc = bins.centres()
     ok = bins.filled(m.min_bin_count) & np.isfinite(bins.mean)
+    vc, pc = bins.locations("mean") if bins.speed_mean_mps is not None else bins.centres()
     ax.scatter(vc[ok], pc[ok], bins.mean[ok], c="k", marker="o", s=14, label="bin means")
     if isinstance(m, TractionMap) and truck is not None:
         v = np.linspace(max(ve[0], 0.5), ve[-1], 100)

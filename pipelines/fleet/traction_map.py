@@ -57,6 +57,8 @@ LAG_BOUNDS_HZ: tuple[float, float] = (0.05, 20.0)
 MAX_LAG_SEARCH_SAMPLES = 1_000_000
 
 LagSpec = Literal["fit"] | float | None
+Weighting = Literal["none", "count"]
+BinLocation = Literal["centre", "mean"]
 
 
 def term_names(terms: Terms) -> tuple[str, ...]:
@@ -171,6 +173,8 @@ class BinStats:
     mean : (n_v, n_φ) bin means (unit of the mapped quantity; NaN where empty)
     std : (n_v, n_φ) sample standard deviations (ddof 1; NaN with < 2 samples)
     count : (n_v, n_φ) number of samples
+    speed_mean_mps, pedal_mean_pct : (n_v, n_φ) mean speed and pedal of the samples in each bin
+        (NaN where empty; None if not recorded)
     """
 
     speed_edges_mps: FloatArray
@@ -178,6 +182,18 @@ class BinStats:
     mean: FloatArray
     std: FloatArray
     count: npt.NDArray[np.int64]
+    speed_mean_mps: FloatArray | None = None
+    pedal_mean_pct: FloatArray | None = None
+
+    def locations(self, where: BinLocation = "centre") -> tuple[FloatArray, FloatArray]:
+        """Where each bin mean sits: the bin centres (thesis) or the samples' mean (v, φ) in the bin."""
+        if where == "centre":
+            return self.centres()
+        if where != "mean":
+            raise MapDataError(f"bin_location must be 'centre' or 'mean', got {where!r}")
+        if self.speed_mean_mps is None or self.pedal_mean_pct is None:
+            raise MapDataError("bin_location='mean' needs BinStats with speed_mean_mps and pedal_mean_pct")
+        return self.speed_mean_mps, self.pedal_mean_pct
 
     def centres(self) -> tuple[FloatArray, FloatArray]:
         """Bin-centre grids (speed [m/s], pedal [%]), each of shape (n_v, n_φ)."""
@@ -192,7 +208,9 @@ class BinStats:
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict (NaN → None)."""
         return {"speed_edges_mps": self.speed_edges_mps.tolist(), "pedal_edges_pct": self.pedal_edges_pct.tolist(),
-                "mean": _nan_to_none(self.mean), "std": _nan_to_none(self.std), "count": self.count.tolist()}
+                "mean": _nan_to_none(self.mean), "std": _nan_to_none(self.std), "count": self.count.tolist(),
+                "speed_mean_mps": None if self.speed_mean_mps is None else _nan_to_none(self.speed_mean_mps),
+                "pedal_mean_pct": None if self.pedal_mean_pct is None else _nan_to_none(self.pedal_mean_pct)}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> BinStats:
@@ -200,7 +218,9 @@ class BinStats:
         return cls(speed_edges_mps=_ro(np.asarray(d["speed_edges_mps"], dtype=float)),
                    pedal_edges_pct=_ro(np.asarray(d["pedal_edges_pct"], dtype=float)),
                    mean=_ro(_none_to_nan(d["mean"])), std=_ro(_none_to_nan(d["std"])),
-                   count=_ro(np.asarray(d["count"], dtype=np.int64)))
+                   count=_ro(np.asarray(d["count"], dtype=np.int64)),
+                   speed_mean_mps=None if d.get("speed_mean_mps") is None else _ro(_none_to_nan(d["speed_mean_mps"])),
+                   pedal_mean_pct=None if d.get("pedal_mean_pct") is None else _ro(_none_to_nan(d["pedal_mean_pct"])))
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -254,13 +274,13 @@ def bin_statistics(speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike, values: n
     """
     ve = _check_edges(speed_edges_mps, "speed_edges_mps")
     pe = _check_edges(pedal_edges_pct, "pedal_edges_pct")
-    iv = bin_index(speed_mps, ve)
-    ip = bin_index(pedal_pct, pe)
-    return _bin_stats_idx(iv, ip, np.asarray(values, dtype=float), ve, pe)
+    v = np.asarray(speed_mps, dtype=float)
+    p = np.asarray(pedal_pct, dtype=float)
+    return _bin_stats_idx(bin_index(v, ve), bin_index(p, pe), np.asarray(values, dtype=float), ve, pe, v, p)
 
 
 def _bin_stats_idx(iv: npt.NDArray[np.int64], ip: npt.NDArray[np.int64], y: FloatArray, ve: FloatArray,
-                   pe: FloatArray) -> BinStats:
+                   pe: FloatArray, v: FloatArray | None = None, p: FloatArray | None = None) -> BinStats:
     nv, npd = ve.size - 1, pe.size - 1
     ok = (iv >= 0) & (ip >= 0) & np.isfinite(y)
     flat = iv * npd + ip
@@ -268,6 +288,8 @@ def _bin_stats_idx(iv: npt.NDArray[np.int64], ip: npt.NDArray[np.int64], y: Floa
     if not ok.all():
         flat = flat[ok]
         yy = y[ok]
+        v = None if v is None else v[ok]
+        p = None if p is None else p[ok]
     # one pass: sums of y − c and (y − c)² about a global shift c (removes most of the cancellation)
     c = float(yy.mean()) if yy.size else 0.0
     d = yy - c
@@ -279,16 +301,30 @@ def _bin_stats_idx(iv: npt.NDArray[np.int64], ip: npt.NDArray[np.int64], y: Floa
         var = np.maximum(s2 - n * mean_d * mean_d, 0.0) / (n - 1)
     mean = np.where(n > 0, mean_d + c, np.nan)
     std = np.where(n > 1, np.sqrt(var), np.nan)
-    return BinStats(_ro(ve.copy()), _ro(pe.copy()), _ro(mean.reshape(nv, npd)), _ro(std.reshape(nv, npd)),
-                    _ro(n.reshape(nv, npd)))
+    shape = (nv, npd)
+    locs: list[FloatArray | None] = [None, None]
+    if v is not None and p is not None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            locs = [_ro(np.where(n > 0, np.bincount(flat, weights=x, minlength=nv * npd) / n, np.nan).reshape(shape))
+                    for x in (v, p)]
+    return BinStats(_ro(ve.copy()), _ro(pe.copy()), _ro(mean.reshape(shape)), _ro(std.reshape(shape)),
+                    _ro(n.reshape(shape)), locs[0], locs[1])
 
 
 def fit_bin_means(bins: BinStats, terms: Terms, min_count: int, *, what: str = "map",
-                  min_bins: int | None = None) -> FloatArray:
+                  min_bins: int | None = None, weighting: Weighting = "none",
+                  location: BinLocation = "centre") -> FloatArray:
     """Least squares of the map polynomial on the bin means at the bin centres (§2.2.6, eq 2.3/2.5).
 
-    Unweighted, as in the thesis: every filled bin counts once, so densely driven regions do not
-    dominate the surface.
+    ``location="centre"`` is the thesis (bin means placed at the bin centres); ``"mean"`` places each
+    bin mean at the mean speed and pedal of its samples, which removes the bias of bins whose
+    samples crowd one side — pedal bins at 0 % and 100 % above all, where the pedal rests.
+
+    ``weighting="none"`` is the thesis's least squares: every filled bin counts once, so densely
+    driven regions do not dominate the surface. ``"count"`` weights each bin mean by its sample count
+    (√n on the rows), which is the sample least squares restricted to the bin-centre design: the
+    surface is then most accurate where the truck actually drives, which is what cumulative fuel
+    (§2.2.8) integrates over.
 
     Raises
     ------
@@ -312,9 +348,15 @@ def fit_bin_means(bins: BinStats, terms: Terms, min_count: int, *, what: str = "
         raise InsufficientData(
             f"{what}: filled bins span {n_v} speed and {n_p} pedal levels; the polynomial needs ≥ {deg_v + 1} "
             f"speed and ≥ {deg_p + 1} pedal levels", missing="speed/pedal coverage")
-    vc, pc = bins.centres()
+    vc, pc = bins.locations(location)
     X = polynomial_design(vc[ok], pc[ok], terms)
-    coef, *_ = np.linalg.lstsq(X, bins.mean[ok], rcond=None)
+    y = bins.mean[ok]
+    if weighting == "count":
+        w = np.sqrt(bins.count[ok].astype(float))
+        X, y = X * w[:, None], y * w
+    elif weighting != "none":
+        raise MapDataError(f"weighting must be 'none' or 'count', got {weighting!r}")
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
     return coef
 
 
@@ -342,8 +384,11 @@ class LaggedSurfaceProblem:
 
     def __init__(self, frames: Sequence[pd.DataFrame], masks: Sequence[npt.NDArray[np.bool_]], target: str,
                  terms: Terms, speed_edges_mps: Sequence[float], pedal_edges_pct: Sequence[float],
-                 min_count: int, what: str, min_bins: int | None = None) -> None:
+                 min_count: int, what: str, min_bins: int | None = None, weighting: Weighting = "none",
+                 location: BinLocation = "centre") -> None:
         self.terms = terms
+        self.weighting = weighting
+        self.location = location
         self.min_count = int(min_count)
         self.min_bins = min_bins
         self.what = what
@@ -428,7 +473,8 @@ class LaggedSurfaceProblem:
     def bins(self, lag_hz: float | None) -> BinStats:
         """Full bin statistics (mean, std, count) over speed × lagged pedal."""
         phi = self.lagged_pedal(lag_hz)
-        return _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe)
+        return _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe,
+                              self.speed_mps, phi)
 
     def evaluate(self, lag_hz: float | None) -> _Evaluation:
         """Bin, fit and score the map for one lag frequency [Hz] (None: no lag)."""
@@ -438,7 +484,8 @@ class LaggedSurfaceProblem:
         """:meth:`evaluate` plus the full bin statistics (mean, std, count) at that lag."""
         phi = self.lagged_pedal(lag_hz)
         ev = self._evaluate(phi, lag_hz)
-        return ev, _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe)
+        return ev, _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe,
+                                  self.speed_mps, phi)
 
     def _evaluate(self, phi: FloatArray, lag_hz: float | None) -> _Evaluation:
         flat = self._base + self._pedal_bins(phi)
@@ -448,8 +495,13 @@ class LaggedSurfaceProblem:
         with np.errstate(invalid="ignore", divide="ignore"):
             mean = np.where(n > 0, s1 / n, np.nan)
         shape = (self.ve.size - 1, self._npd)
-        stub = BinStats(self.ve, self.pe, mean.reshape(shape), mean.reshape(shape), n.reshape(shape))
-        coef = fit_bin_means(stub, self.terms, self.min_count, what=self.what, min_bins=self.min_bins)
+        locs: list[FloatArray | None] = [None, None]
+        if self.location == "mean":
+            with np.errstate(invalid="ignore", divide="ignore"):
+                locs = [(np.bincount(flat, weights=x, minlength=nb) / n).reshape(shape) for x in (self.speed_mps, phi)]
+        stub = BinStats(self.ve, self.pe, mean.reshape(shape), mean.reshape(shape), n.reshape(shape), *locs)
+        coef = fit_bin_means(stub, self.terms, self.min_count, what=self.what, min_bins=self.min_bins,
+                             weighting=self.weighting, location=self.location)  # type: ignore[arg-type]
         if self._ss_tot > 0 and self.y.size > 1:
             r = self.y - self.predict_samples(coef, phi)
             r2 = 1.0 - float(np.dot(r, r)) / self._ss_tot
@@ -519,7 +571,8 @@ class CoefficientBootstrap:
 
 
 def bootstrap_bin_fit(bins: BinStats, terms: Terms, min_count: int, rng: np.random.Generator, n_boot: int = 500,
-                      level: float = 0.95) -> CoefficientBootstrap:
+                      level: float = 0.95, weighting: Weighting = "none",
+                      location: BinLocation = "centre") -> CoefficientBootstrap:
     """Bootstrap CIs of the bin-mean least squares (§2.2.6): resample filled bins with replacement.
 
     The lag frequency is held at its fitted value (refitting it per replicate would cost ``n_boot``
@@ -533,9 +586,12 @@ def bootstrap_bin_fit(bins: BinStats, terms: Terms, min_count: int, rng: np.rand
     if not 0 < level < 1:
         raise MapDataError(f"level must be in (0, 1), got {level!r}")
     ok = bins.filled(min_count) & np.isfinite(bins.mean)
-    vc, pc = bins.centres()
+    vc, pc = bins.locations(location)
     X = polynomial_design(vc[ok], pc[ok], terms)
     y = bins.mean[ok]
+    if weighting == "count":
+        w = np.sqrt(bins.count[ok].astype(float))
+        X, y = X * w[:, None], y * w
     n = y.size
     if n <= len(terms):
         raise InsufficientData(f"bootstrap: {n} filled bins for {len(terms)} coefficients", missing="filled bins")
@@ -574,6 +630,8 @@ class LaggedPolynomialMap:
     ci_level : level of ``coefficient_ci``
     n_lag_search_samples : samples the lag search ran on (fewer than ``n_samples`` when the selection
         exceeded :data:`MAX_LAG_SEARCH_SAMPLES`; 0 when the lag was not fitted)
+    weighting : least-squares weighting of the bin means (``"none"`` = thesis, ``"count"``)
+    bin_location : where the bin means sit in the least squares (``"centre"`` = thesis, ``"mean"``)
     """
 
     kind: ClassVar[str] = "map"
@@ -592,6 +650,8 @@ class LaggedPolynomialMap:
     coefficient_ci: tuple[tuple[float, float], ...] | None = None
     ci_level: float | None = None
     n_lag_search_samples: int = 0
+    weighting: str = "none"
+    bin_location: str = "centre"
 
     def __post_init__(self) -> None:
         if len(self.coefficients) != len(self.terms):
@@ -616,13 +676,15 @@ class LaggedPolynomialMap:
 
     def with_bootstrap(self, rng: np.random.Generator, n_boot: int = 500, level: float = 0.95) -> Any:
         """A copy with bootstrap coefficient intervals (see :func:`bootstrap_bin_fit`)."""
-        bs = bootstrap_bin_fit(self.bins, self.terms, self.min_bin_count, rng, n_boot, level)
+        bs = bootstrap_bin_fit(self.bins, self.terms, self.min_bin_count, rng, n_boot, level,
+                               self.weighting, self.bin_location)  # type: ignore[arg-type]
         ci = tuple((float(a), float(b)) for a, b in zip(bs.lower, bs.upper, strict=True))
         return replace(self, coefficient_ci=ci, ci_level=float(level))
 
     def bootstrap(self, rng: np.random.Generator, n_boot: int = 500, level: float = 0.95) -> CoefficientBootstrap:
         """Bootstrap replicates of the coefficients (for prediction intervals, see map_validation)."""
-        return bootstrap_bin_fit(self.bins, self.terms, self.min_bin_count, rng, n_boot, level)
+        return bootstrap_bin_fit(self.bins, self.terms, self.min_bin_count, rng, n_boot, level,
+                                 self.weighting, self.bin_location)  # type: ignore[arg-type]
 
     def _base_dict(self) -> dict[str, Any]:
         return {
@@ -642,6 +704,8 @@ class LaggedPolynomialMap:
             {n: list(ci) for n, ci in zip(term_names(self.terms), self.coefficient_ci, strict=True)},
             "ci_level": self.ci_level,
             "n_lag_search_samples": self.n_lag_search_samples,
+            "weighting": self.weighting,
+            "bin_location": self.bin_location,
         }
 
     @classmethod
@@ -667,6 +731,8 @@ class LaggedPolynomialMap:
             "coefficient_ci": None if ci is None else tuple(tuple(map(float, ci[n])) for n in term_names(cls.terms)),
             "ci_level": d.get("ci_level"),
             "n_lag_search_samples": int(d.get("n_lag_search_samples", 0)),
+            "weighting": str(d.get("weighting", "none")),
+            "bin_location": str(d.get("bin_location", "centre")),
         }
 
 
@@ -792,7 +858,8 @@ def fit_traction_map(frames: Sequence[pd.DataFrame], *,
                      truck: TruckSpec = DAF_CF85, simple_gear_ratio: float | None = None,
                      min_speed_mps: float | None = None, bootstrap: int = 0,
                      rng: np.random.Generator | None = None, ci_level: float = 0.95,
-                     max_lag_search_samples: int | None = None) -> TractionMap:
+                     max_lag_search_samples: int | None = None, weighting: Weighting = "none",
+                     bin_location: BinLocation = "centre") -> TractionMap:
     """Fit the traction-force map of eq 2.3 (Table 2-3) to a truck's trips (§2.2.6).
 
     Selection: :func:`~pipelines.fleet.selection.select_samples` with ``kind="traction"`` (no cruise,
@@ -817,6 +884,9 @@ def fit_traction_map(frames: Sequence[pd.DataFrame], *,
     ci_level : level of the bootstrap intervals
     max_lag_search_samples : selections larger than this run the lag search on every m-th trip
         (default :data:`MAX_LAG_SEARCH_SAMPLES`); coefficients and r² always use every sample
+    weighting : ``"none"`` (thesis: each filled bin counts once) or ``"count"`` (bins weighted by samples)
+    bin_location : ``"centre"`` (thesis: bin means at the bin centres) or ``"mean"`` (at the samples'
+        mean speed and pedal in each bin; see :func:`fit_bin_means`)
 
     Raises
     ------
@@ -828,6 +898,7 @@ def fit_traction_map(frames: Sequence[pd.DataFrame], *,
     return _fit_lagged(TractionMap, frames, "traction", None, bins=bins, lag=lag, min_bin_count=min_bin_count,
                        min_bins=min_bins, lag_bounds_hz=lag_bounds_hz, min_speed_mps=min_speed_mps,
                        bootstrap=bootstrap, rng=rng, ci_level=ci_level, max_search_samples=max_lag_search_samples,
+                       weighting=weighting, bin_location=bin_location,
                        extra=lambda b: _simple_scores(b, _check_min_count(min_bin_count), truck, simple_gear_ratio))
 
 
@@ -845,7 +916,8 @@ def _fit_lagged(cls: type, frames: Sequence[pd.DataFrame], kind: MapKind, steady
                 min_bins: int | None, lag_bounds_hz: tuple[float, float], min_speed_mps: float | None,
                 bootstrap: int, rng: np.random.Generator | None, ci_level: float,
                 extra: Any = None, selection_kwargs: Mapping[str, Any] | None = None,
-                what: str | None = None, max_search_samples: int | None = None) -> Any:
+                what: str | None = None, max_search_samples: int | None = None,
+                weighting: Weighting = "none", bin_location: BinLocation = "centre") -> Any:
     """Shared fit of a lagged polynomial map (traction eq 2.3, fuel eq 2.5)."""
     max_search_samples = MAX_LAG_SEARCH_SAMPLES if max_search_samples is None else int(max_search_samples)
     min_count = _check_min_count(min_bin_count)
@@ -873,11 +945,13 @@ def _fit_lagged(cls: type, frames: Sequence[pd.DataFrame], kind: MapKind, steady
         if search_trips is not None:
             # lag search on every m-th trip, coefficients and r² on all trips at the found lag
             sub = LaggedSurfaceProblem([frames[i] for i in search_trips], [masks[i] for i in search_trips], target,
-                                       cls.terms, bins[0], bins[1], min_count, what, min_bins)
+                                       cls.terms, bins[0], bins[1], min_count, what, min_bins, weighting,
+                                       bin_location)
             lag = sub.solve(lag, lag_bounds_hz).lag_hz
             n_search = sub.n_samples
             del sub
-        problem = LaggedSurfaceProblem(frames, masks, target, cls.terms, bins[0], bins[1], min_count, what, min_bins)
+        problem = LaggedSurfaceProblem(frames, masks, target, cls.terms, bins[0], bins[1], min_count, what, min_bins,
+                                       weighting, bin_location)
         if lag == "fit":
             best = problem.solve(lag, lag_bounds_hz)
             best_bins = problem.bins(best.lag_hz)
@@ -888,10 +962,10 @@ def _fit_lagged(cls: type, frames: Sequence[pd.DataFrame], kind: MapKind, steady
         raise InsufficientData(f"{exc} ({report.summary()})", missing=exc.missing, report=report) from None
     fields: dict[str, Any] = {} if extra is None else dict(extra(best_bins))
     m = cls(coefficients=tuple(float(c) for c in best.coefficients), lag_hz=best.lag_hz, r2=float(best.r2),
-            r2_bins=_bins_r2(best_bins, best.coefficients, cls.terms, min_count), bins=best_bins,
+            r2_bins=_bins_r2(best_bins, best.coefficients, cls.terms, min_count, bin_location), bins=best_bins,
             n_samples=problem.n_samples, n_trips=int(sum(bool(x.any()) for x in masks)),
             fit_window_s=fit_window_s(frames, masks), min_bin_count=min_count, selection=report,
-            n_lag_search_samples=int(n_search), **fields)
+            n_lag_search_samples=int(n_search), weighting=weighting, bin_location=bin_location, **fields)
     if bootstrap:
         m = m.with_bootstrap(rng, int(bootstrap), ci_level)  # type: ignore[arg-type]
     return m
@@ -911,9 +985,10 @@ def _search_subset(masks: Sequence[npt.NDArray[np.bool_]], lag: LagSpec, max_sam
     return chosen if len(chosen) >= 2 else None
 
 
-def _bins_r2(b: BinStats, coef: Sequence[float], terms: Terms, min_count: int) -> float:
+def _bins_r2(b: BinStats, coef: Sequence[float], terms: Terms, min_count: int,
+             location: BinLocation = "centre") -> float:
     ok = b.filled(min_count) & np.isfinite(b.mean)
-    vc, pc = b.centres()
+    vc, pc = b.locations(location)
     return r_squared(b.mean[ok], polynomial_surface(coef, terms, vc[ok], pc[ok]))
 
 

@@ -253,3 +253,28 @@ def test_uniform_bin_index_matches_binary_search(x: list[float], step: float) ->
     ref = np.where(xs == edges[-1], edges.size - 2, ref)
     ref = np.where((xs >= edges[0]) & (xs <= edges[-1]), ref, -1)
     np.testing.assert_array_equal(bin_index(xs, edges), ref)
+
+
+def test_bin_means_at_sample_means_remove_the_bin_centre_bias() -> None:
+    """Oracle: a linear-in-φ surface sampled only at the bin edges φ ∈ {0, 10, …}: each bin mean is
+    exact at the samples' mean location, and biased at the centre; ``location="mean"`` is exact."""
+    rng = np.random.default_rng(9)
+    coef = (500.0, 300.0, 80.0, 0.0, 2.0, 0.0)  # no v², φ² terms: within a bin the map is linear in v
+    v = rng.uniform(0, 32, 50_000)
+    phi = rng.choice(np.arange(0.0, 100.0, 10.0), 50_000)  # pedal resting on the lower bin edges
+    y = polynomial_surface(coef, TRACTION_TERMS, v, phi)
+    b = bin_statistics(v, phi, y)
+    exact = fit_bin_means(b, TRACTION_TERMS, 1, location="mean")
+    centre = fit_bin_means(b, TRACTION_TERMS, 1)
+    np.testing.assert_allclose(exact, coef, rtol=1e-6, atol=1e-6)
+    assert abs(centre[0] - coef[0]) > 100.0  # 5 % pedal offset × 80 N/% ≈ 400 N
+    with pytest.raises(MapDataError, match="bin_location"):
+        fit_bin_means(b, TRACTION_TERMS, 1, location="median")  # type: ignore[arg-type]
+
+
+def test_mean_location_and_count_weighting_round_trip(thesis_frames: list[pd.DataFrame]) -> None:
+    m = fit_traction_map(thesis_frames[:4], lag=2.84, bin_location="mean", weighting="count")
+    back = TractionMap.from_dict(json.loads(json.dumps(m.to_dict(), allow_nan=False)))
+    assert back.bin_location == "mean" and back.weighting == "count"
+    np.testing.assert_allclose(back.bins.pedal_mean_pct, m.bins.pedal_mean_pct, equal_nan=True)
+    assert back.with_bootstrap(np.random.default_rng(0), n_boot=20).coefficient_ci is not None
