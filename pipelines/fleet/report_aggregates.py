@@ -101,6 +101,15 @@ def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: fl
         fr = np.nan_to_num(fuel_rate) * dt / 3600.0
         out["band_fuel_l"] = {b: float(fr[(v >= lo) & (v < hi)].sum()) for b, (lo, hi) in SPEED_BANDS_MPS.items()}
         out["idle_fuel_l"] = float(fr[engine_on & ~moving].sum())
+        # coaching evidence (service/reports): fuel and distance with cruise engaged per band, and while
+        # the pedal is above HIGH_PEDAL_PCT at speeds above HIGH_SPEED_MPS
+        out["cruise_band_fuel_l"] = {b: float(fr[cruise & (v >= lo) & (v < hi)].sum())
+                                     for b, (lo, hi) in SPEED_BANDS_MPS.items()}
+        hp = (pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)
+        out["high_pedal_high_speed_fuel_l"] = float(fr[hp].sum())
+    out["cruise_band_m"] = {b: float(dist_step[cruise & (v >= lo) & (v < hi)].sum())
+                            for b, (lo, hi) in SPEED_BANDS_MPS.items()}
+    out["high_pedal_high_speed_m"] = float(dist_step[(pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)].sum())
     return out
 
 
