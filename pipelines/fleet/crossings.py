@@ -37,7 +37,7 @@ _GEOD = Geod(ellps="WGS84")
 CROSSING_COLUMNS: tuple[str, ...] = (
     "geofence_id", "entry_gate", "exit_gate", "entry_t_s", "exit_t_s", "duration_s",
     "entry_lat_deg", "entry_lon_deg", "exit_lat_deg", "exit_lon_deg",
-    "entry_gate_distance_m", "exit_gate_distance_m", "i_entry", "i_exit", "n_fixes", "complete",
+    "entry_gate_distance_m", "exit_gate_distance_m", "i_entry", "i_exit", "n_fixes", "complete", "bridged_gap_s",
 )
 
 
@@ -93,6 +93,7 @@ class GeofenceIndex:
     nx: int
     max_gap_s: float
     merge_gap_s: float
+    bridge_gap_s: float
     gate_rule: GateRule = GateRule.CLOSEST_APPROACH
     centre_lat_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
     centre_lon_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
@@ -104,7 +105,10 @@ class GeofenceIndex:
         """All crossings of one track through the indexed geofences (thesis §2.3.3).
 
         A *pass* is a run of consecutive fixes inside a border; runs separated by less than
-        ``merge_gap_s`` of time (GPS jitter at the border, a dropped fix) are one pass. When the geofence
+        ``merge_gap_s`` of time (GPS jitter at the border, a dropped fix) are one pass, and so are runs
+        separated only by missing data (no fix outside in between) for up to ``bridge_gap_s`` — a logger
+        outage while queueing or delivering inside the border does not split the pass (``bridged_gap_s``
+        reports the time bridged). When the geofence
         has a ``core``, a pass counts only if one of its fixes is inside the core. The entry (exit) gate
         is the entry (exit) gate nearest, by geodesic distance, to the first (last) fix inside.
 
@@ -141,9 +145,15 @@ class GeofenceIndex:
             return _empty(meta)
         order = np.lexsort((fix, g_idx))
         fix, g_idx = fix[order], g_idx[order]
-        # runs: new run when the geofence changes or the time since the previous inside fix exceeds merge_gap_s
+        # runs: a new run when the geofence changes, or when consecutive inside fixes are more than merge_gap_s
+        # apart with a fix outside in between (an excursion) or with a data gap longer than bridge_gap_s
+        n_finite = np.r_[0, np.cumsum(np.isfinite(lat) & np.isfinite(lon))]
+        dt = t[fix[1:]] - t[fix[:-1]]
+        between = n_finite[fix[1:]] - n_finite[fix[:-1] + 1]  # finite fixes strictly between (outside)
+        long_gap = dt > self.merge_gap_s
         new = np.ones(fix.size, dtype=bool)
-        new[1:] = (g_idx[1:] != g_idx[:-1]) | (t[fix[1:]] - t[fix[:-1]] > self.merge_gap_s)
+        new[1:] = (g_idx[1:] != g_idx[:-1]) | (long_gap & ((between > 0) | (dt > self.bridge_gap_s)))
+        bridged = np.r_[0.0, np.where(long_gap & ~new[1:], dt, 0.0)]
         starts = np.flatnonzero(new)
         ends = np.append(starts[1:], fix.size) - 1
         run_g = g_idx[starts]
@@ -154,22 +164,24 @@ class GeofenceIndex:
             if core is not None:
                 sel = g_idx == g
                 in_core[sel] = shapely.intersects_xy(core, lon[fix[sel]], lat[fix[sel]])
-        run_has_core = np.logical_or.reduceat(in_core, starts)
-        keep = run_has_core
+        keep = np.logical_or.reduceat(in_core, starts)
+        run_bridged = np.add.reduceat(bridged, starts)[keep]
+        keep_elem = keep[np.cumsum(new) - 1]
         starts, ends, run_g = starts[keep], ends[keep], run_g[keep]
         if starts.size == 0:
             return _empty(meta)
         i_in, i_out = fix[starts], fix[ends]
         n_fixes = i_out - i_in + 1  # samples spanned (the search may skip samples inside a pass)
         complete = self._complete(t, lat, i_in, i_out)
+        runs = np.arange(starts.size)
         if self.gate_rule == GateRule.FIRST_LAST_FIX:
-            ea, eb, xa, xb = i_in, i_in, i_out, i_out
+            entry_sel, exit_sel = (i_in, runs), (i_out, runs)
         else:
             # split each pass at its fix closest to the geofence centre (local equirectangular metric)
             lat_c, lon_c = self.centre_lat_deg[run_g], self.centre_lon_deg[run_g]
             n_members = ends - starts + 1
             run_of_fix = np.repeat(np.arange(starts.size), n_members)
-            members = np.concatenate([fix[a:b + 1] for a, b in zip(starts, ends, strict=True)])
+            members = fix[keep_elem]
             dx = (lon[members] - lon_c[run_of_fix]) * np.cos(np.radians(lat_c[run_of_fix]))
             dy = lat[members] - lat_c[run_of_fix]
             r2 = dx * dx + dy * dy
@@ -178,9 +190,12 @@ class GeofenceIndex:
             hit = np.flatnonzero(r2 == np.repeat(r2_min, n_members))
             _, first = np.unique(run_of_fix[hit], return_index=True)
             i_mid = members[hit[first]]
-            ea, eb, xa, xb = i_in, i_mid, i_mid, i_out
-        entry_gate, entry_d = self._nearest_gates(run_g, ea, eb, lat, lon, GateRole.ENTRY)
-        exit_gate, exit_d = self._nearest_gates(run_g, xa, xb, lat, lon, GateRole.EXIT)
+            before = members <= i_mid[run_of_fix]
+            after = members >= i_mid[run_of_fix]
+            entry_sel = (members[before], run_of_fix[before])
+            exit_sel = (members[after], run_of_fix[after])
+        entry_gate, entry_d = self._nearest_gates(run_g, *entry_sel, lat, lon, GateRole.ENTRY)
+        exit_gate, exit_d = self._nearest_gates(run_g, *exit_sel, lat, lon, GateRole.EXIT)
         df = pd.DataFrame({
             "geofence_id": [self.geofences[g].geofence_id for g in run_g],
             "entry_gate": entry_gate, "exit_gate": exit_gate,
@@ -189,7 +204,7 @@ class GeofenceIndex:
             "exit_lat_deg": lat[i_out], "exit_lon_deg": lon[i_out],
             "entry_gate_distance_m": entry_d, "exit_gate_distance_m": exit_d,
             "i_entry": i_in.astype(np.int64), "i_exit": i_out.astype(np.int64),
-            "n_fixes": n_fixes.astype(np.int64), "complete": complete,
+            "n_fixes": n_fixes.astype(np.int64), "complete": complete, "bridged_gap_s": run_bridged,
         })
         for k, v in meta.items():
             df[k] = v
@@ -273,23 +288,25 @@ class GeofenceIndex:
         ok_next = has_next & (t[nxt] - t[i_out] <= self.max_gap_s)
         return ok_prev & ok_next
 
-    def _nearest_gates(self, run_g: IntArray, seg_a: IntArray, seg_b: IntArray, lat: FloatArray, lon: FloatArray,
-                       role: GateRole) -> tuple[list[str], FloatArray]:
-        """Per run: the ``role`` gate with the smallest geodesic distance to any fix ``lat/lon[seg_a..seg_b]``.
+    def _nearest_gates(self, run_g: IntArray, mem_fix: IntArray, mem_run: IntArray, lat: FloatArray,
+                       lon: FloatArray, role: GateRole) -> tuple[list[str], FloatArray]:
+        """Per run: the ``role`` gate with the smallest geodesic distance to any of the run's member fixes.
 
-        All (run, gate, fix) triples are built as flat arrays, ordered so that each (run, gate) block is
-        contiguous. Within a block the closest fix is found with a local equirectangular distance (an
-        argmin over fixes a few metres apart); the geodesic distance (pyproj, WGS84) of that fix to the gate
-        then decides between the gates and is the reported distance.
+        ``mem_fix``/``mem_run`` list the fixes considered (sorted by run, ≥ 1 per run). All (run, gate, fix)
+        triples are built as flat arrays, ordered so that each (run, gate) block is contiguous. Within a
+        block the closest fix is found with a local equirectangular distance (an argmin over fixes metres
+        apart); the geodesic distance (pyproj, WGS84) of that fix to the gate then decides between the
+        gates and is the reported distance.
         """
         tab = self.gate_tables[role]
         n_gate = tab.count[run_g]
-        n_fix = (seg_b - seg_a + 1).astype(np.int64)
+        n_fix = np.bincount(mem_run, minlength=run_g.size).astype(np.int64)
+        mem_off = np.cumsum(n_fix) - n_fix
         n_pair = n_gate * n_fix
         run_of_pair = np.repeat(np.arange(run_g.size), n_pair)
         k = np.arange(run_of_pair.size) - np.repeat(np.cumsum(n_pair) - n_pair, n_pair)
         gate_k = k // n_fix[run_of_pair]
-        fix_k = seg_a[run_of_pair] + k % n_fix[run_of_pair]
+        fix_k = mem_fix[mem_off[run_of_pair] + k % n_fix[run_of_pair]]
         gidx = tab.start[run_g[run_of_pair]] + gate_k
         glat, glon = tab.lat_deg[gidx], tab.lon_deg[gidx]
         dx = (lon[fix_k] - glon) * np.cos(np.radians(glat))
@@ -337,14 +354,14 @@ class GateTable:
 def _empty(meta: Mapping[str, object]) -> pd.DataFrame:
     df = pd.DataFrame({c: pd.Series(dtype=float) for c in CROSSING_COLUMNS})
     df = df.astype({"geofence_id": object, "entry_gate": object, "exit_gate": object, "i_entry": np.int64,
-                    "i_exit": np.int64, "n_fixes": np.int64, "complete": bool})
+                    "i_exit": np.int64, "n_fixes": np.int64, "complete": bool, "bridged_gap_s": float})
     for k in meta:
         df[k] = pd.Series(dtype=object)
     return df
 
 
 def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None, max_gap_s: float = 5.0,
-                merge_gap_s: float = 3.0, gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
+                merge_gap_s: float = 3.0, bridge_gap_s: float = 600.0, gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
                 coarse_dt_s: float = 1.0) -> GeofenceIndex:
     """Index ``geofences`` for :meth:`GeofenceIndex.match`.
 
@@ -354,7 +371,9 @@ def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None,
     cell_deg : prefilter grid cell size [deg]; default: a quarter of the median border extent (a pure spatial
         hash — exact polygon tests follow — so no distance threshold depends on it)
     max_gap_s : a pass is ``complete`` only if a fix outside precedes and follows it within this time [s]
-    merge_gap_s : inside fixes further apart in time than this start a new pass [s]
+    merge_gap_s : inside fixes further apart in time than this, with a fix outside in between, start a new
+        pass [s]
+    bridge_gap_s : inside fixes separated only by missing data stay one pass up to this gap [s]
     gate_rule : :class:`GateRule` (``FIRST_LAST_FIX`` is exactly the thesis's rule)
     coarse_dt_s : subsample interval of the coarse-to-fine search [s] (the 1 Hz phone GPS rate; 0 tests every
         fix). Passes shorter than this can be missed; they are not junction manoeuvres.
@@ -373,7 +392,7 @@ def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None,
     dup = sorted({i for i in ids if ids.count(i) > 1})
     if dup:
         raise GeofenceError(f"duplicate geofence ids {dup}; expected unique geofence_id values")
-    for nm, v in (("max_gap_s", max_gap_s), ("merge_gap_s", merge_gap_s)):
+    for nm, v in (("max_gap_s", max_gap_s), ("merge_gap_s", merge_gap_s), ("bridge_gap_s", bridge_gap_s)):
         if not v > 0:
             raise CrossingInputError(f"{nm} must be > 0 [s], got {v!r}")
     if not coarse_dt_s >= 0:
@@ -400,8 +419,9 @@ def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None,
         keys.append(gy[touched] * nx + gx[touched])
     cell_keys = np.unique(np.concatenate(keys))
     return GeofenceIndex(gfs, shapely.STRtree(borders), lon0, lat0, float(cell_deg), cell_keys, nx, float(max_gap_s),
-                         float(merge_gap_s), GateRule(gate_rule), np.array([g.centre_lat_deg for g in gfs]),
-                         np.array([g.centre_lon_deg for g in gfs]), float(coarse_dt_s),
+                         float(merge_gap_s), float(bridge_gap_s), GateRule(gate_rule),
+                         np.array([g.centre_lat_deg for g in gfs]), np.array([g.centre_lon_deg for g in gfs]),
+                         float(coarse_dt_s),
                          {role: GateTable.build(gfs, role) for role in GateRole})
 
 

@@ -408,6 +408,7 @@ class _Arm:
     xy_m: FloatArray  # (n, 2) polyline from the ring node outwards [m]
     direction: int  # +1 traffic leaves the ring (exit), −1 enters (entry), 0 both
     road: str
+    ring_node_id: int
 
 
 def _follow_arm(start_node: int, way: _Way, idx: int, step: int, xy_of: Mapping[int, FloatArray],
@@ -448,7 +449,7 @@ def _follow_arm(start_node: int, way: _Way, idx: int, step: int, xy_of: Mapping[
             break
         _, cur_way, i, s = best
         visited.add(cur_way.way_id)
-    return _Arm(np.array(pts), direction, road)
+    return _Arm(np.array(pts), direction, road, start_node)
 
 
 def _place_gate(placed: list[tuple[GateRole, FloatArray, str]], gates: list[Gate], role: GateRole, xy: FloatArray,
@@ -478,11 +479,13 @@ class OsmArm:
     ----------
     entry_name : name of its entry gate, None if traffic cannot join the ring here (one-way away)
     exit_name : name of its exit gate, None if traffic cannot leave the ring here
+    ring_node_id : OSM id of the ring node where the arm meets the roundabout
     lat_deg, lon_deg : WGS84 polyline from the ring node outwards [deg]
     """
 
     entry_name: str | None
     exit_name: str | None
+    ring_node_id: int
     lat_deg: FloatArray
     lon_deg: FloatArray
 
@@ -616,7 +619,7 @@ def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corrid
             exit_name = (_place_gate(placed, gates, GateRole.EXIT, gxy, name, merge_gates_m, inv)
                          if arm.direction >= 0 else None)
             alon, alat = inv.transform(arm.xy_m[:, 0], arm.xy_m[:, 1])
-            osm_arms.append(OsmArm(entry_name, exit_name, np.asarray(alat), np.asarray(alon)))
+            osm_arms.append(OsmArm(entry_name, exit_name, arm.ring_node_id, np.asarray(alat), np.asarray(alon)))
         if not any(g.role == GateRole.ENTRY for g in gates) or not any(g.role == GateRole.EXIT for g in gates):
             continue
         border = shapely.transform(border_m, lambda xy: np.c_[inv.transform(xy[:, 0], xy[:, 1])])

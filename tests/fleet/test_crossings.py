@@ -175,14 +175,23 @@ def test_far_away_track_gives_empty_log_with_columns():
     assert len(df) == 0 and set(CROSSING_COLUMNS) | {"trip_id"} <= set(df.columns)
 
 
-def test_gaps_split_passes_and_mark_them_incomplete():
+def test_data_gaps_inside_are_bridged_but_excursions_and_long_gaps_split():
     g = _square_geofence(core=False)
     t, lat, lon = _line_track(-200, 0, 200, 0, speed_mps=1.0)
-    inside = np.flatnonzero((t > 170) & (t < 230))  # 60 s without fixes in the middle of the pass
-    lat, lon = lat.copy(), lon.copy()
-    lat[inside], lon[inside] = np.nan, np.nan
-    df = find_crossings(t, lat, lon, [g])
+    inside = np.flatnonzero((t > 170) & (t < 230))  # 59 s without fixes in the middle of the pass
+    lat_gap, lon_gap = lat.copy(), lon.copy()
+    lat_gap[inside], lon_gap[inside] = np.nan, np.nan
+    df = find_crossings(t, lat_gap, lon_gap, [g])
+    assert len(df) == 1 and df.complete.iloc[0]
+    assert df.bridged_gap_s.iloc[0] == pytest.approx(60.0)
+    # the same outage longer than bridge_gap_s: two passes, each with an unknown end
+    df = build_index([g], bridge_gap_s=30.0).match(t, lat_gap, lon_gap)
     assert len(df) == 2 and not df.complete.any()
+    # fixes outside for 20 s in the middle (the truck really left and came back): two complete passes
+    lat_out = lat.copy()
+    lat_out[inside[:20]] += 0.01
+    df = find_crossings(t, lat_out, lon, [g])
+    assert len(df) == 2 and df.complete.all() and (df.bridged_gap_s == 0).all()
 
 
 def test_short_jitter_outside_is_merged_and_start_inside_is_incomplete():
