@@ -20,8 +20,11 @@ Summary (:attr:`TripTruth.summary`, JSON-serialisable)::
      "fuel_used_l", "weighbridge_mass_kg", "engine_on_s", "cruise_share",
      "mass_profile": [{"t_s", "mass_kg"}],                       # piecewise constant between drops
      "payload_drops": [{"t_start_s", "t_end_s", "lat", "lon", "mass_before_kg", "mass_after_kg"}],
-     "crossings": [{"kind", "id", "t_enter_s", "t_exit_s", "lat", "lon", "radius_m", "entry_arm", "exit_arm",
-                    "cruise_distance_m", "distance_m", "fuel_used_l"}],
+     "crossings": [{"kind", "id", "t_enter_s", "t_exit_s",          # entering/leaving the junction itself
+                    "lat", "lon", "radius_m", "entry_arm", "exit_arm",
+                    "border_m", "t_border_enter_s", "t_border_exit_s",  # the border: ±border_m of road
+                    "cruise_distance_m", "distance_m", "fuel_used_l",    # over the border
+                    "junction_distance_m", "junction_fuel_used_l", "junction_cruise_distance_m"}],  # junction only
      "gaps": [{"t_start_s", "t_end_s"}]}
 """
 
@@ -60,8 +63,12 @@ def group_b_states(speed_mps: np.ndarray, brake: np.ndarray, cruise: np.ndarray,
 
 
 def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: dict[str, Any],
-                gaps: list[tuple[float, float]], weighbridge_mass_kg: float) -> TripTruth:
-    """Assemble the per-sample truth frame and the summary of one drive."""
+                gaps: list[tuple[float, float]], weighbridge_mass_kg: float, border_m: float = 100.0) -> TripTruth:
+    """Assemble the per-sample truth frame and the summary of one drive.
+
+    ``border_m`` [m]: approach and exit road included in a crossing's distance, fuel and cruise figures (the
+    thesis's roundabout border of §2.3.3 spans the approach and exit, not just the circulating carriageway).
+    """
     c = {name: drive.data[:, i] for i, name in enumerate(CORE_COLUMNS)}
     t_rel = c["t_s"] - c["t_s"][0]
     s = c["s_m"]
@@ -111,6 +118,8 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
     fuel = c["fuel_used_l"]
     dt = np.diff(t_rel, prepend=t_rel[0])
     ds = np.diff(s, prepend=s[0])
+    # fuel per sample while driving (a delivery's discharge compressor near a junction is not the junction's)
+    driving_fuel = np.diff(fuel, prepend=fuel[0]) * (c["pto"] < 0.5)
     crossings = []
     for j in route.junctions:
         inside = (s >= j.s_enter_m) & (s <= j.s_exit_m)
@@ -118,12 +127,19 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
             continue
         k = np.flatnonzero(inside)
         k0, k1 = int(k[0]), int(k[-1])
+        # the "border" of §2.3.3: the junction plus border_m of approach and exit road
+        border = (s >= j.s_enter_m - border_m) & (s <= j.s_exit_m + border_m)
+        kb = np.flatnonzero(border)
+        b0, b1 = int(kb[0]), int(kb[-1])
         crossings.append({
             "kind": j.kind, "id": j.id, "t_enter_s": float(t_abs[k0]), "t_exit_s": float(t_abs[k1]),
             "lat": j.centre_lat_deg, "lon": j.centre_lon_deg, "radius_m": j.radius_m,
-            "entry_arm": j.entry_arm, "exit_arm": j.exit_arm,
-            "cruise_distance_m": float(np.sum(ds[k0:k1 + 1] * (c["cruise"][k0:k1 + 1] > 0.5))),
-            "distance_m": float(s[k1] - s[k0]), "fuel_used_l": float(fuel[k1] - fuel[k0]),
+            "entry_arm": j.entry_arm, "exit_arm": j.exit_arm, "border_m": border_m,
+            "t_border_enter_s": float(t_abs[b0]), "t_border_exit_s": float(t_abs[b1]),
+            "cruise_distance_m": float(np.sum(ds[b0 + 1:b1 + 1] * (c["cruise"][b0 + 1:b1 + 1] > 0.5))),
+            "distance_m": float(s[b1] - s[b0]), "fuel_used_l": float(np.sum(driving_fuel[b0 + 1:b1 + 1])),
+            "junction_distance_m": float(s[k1] - s[k0]), "junction_fuel_used_l": float(np.sum(driving_fuel[k0 + 1:k1 + 1])),
+            "junction_cruise_distance_m": float(np.sum(ds[k0 + 1:k1 + 1] * (c["cruise"][k0 + 1:k1 + 1] > 0.5))),
         })
     m = c["mass_kg"]
     changing = np.abs(np.diff(m, prepend=m[0])) > 1e-9

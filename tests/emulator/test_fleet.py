@@ -104,14 +104,17 @@ def test_economical_driver_uses_less_fuel_per_roundabout_and_more_cruise():
         for c in trip.truth.summary["crossings"]:
             if c["kind"] == "roundabout":
                 rows.append({"style": trip.style, "key": f'{c["id"]}:{c["entry_arm"]}>{c["exit_arm"]}',
-                             "fuel": c["fuel_used_l"], "cruise_m": c["cruise_distance_m"], "dist": c["distance_m"]})
+                             "fuel": c["fuel_used_l"], "cruise_m": c["cruise_distance_m"], "dist": c["distance_m"],
+                             "jcruise_m": c["junction_cruise_distance_m"], "jdist": c["junction_distance_m"]})
     df = pd.DataFrame(rows)
     per = df.groupby(["key", "style"])["fuel"].mean().unstack().dropna()
     assert len(per) >= 5
     assert (per["economical"] < per["aggressive"]).mean() > 0.7
     assert per["economical"].sum() < per["aggressive"].sum()
-    share = df.groupby("style")[["cruise_m", "dist"]].sum()
-    rb_cruise = share["cruise_m"] / share["dist"]
-    assert rb_cruise["aggressive"] == 0.0
-    assert 0.2 < rb_cruise["economical"] < 0.6
+    share = df.groupby("style")[["cruise_m", "dist", "jcruise_m", "jdist"]].sum()
+    on_ring = share["jcruise_m"] / share["jdist"]  # share of the roundabout distance driven on cruise
+    assert on_ring["aggressive"] == 0.0  # Driver 1 never engages cruise on a roundabout
+    assert 0.25 < on_ring["economical"] < 0.6  # Driver 2: about 40 %
+    border = share["cruise_m"] / share["dist"]
+    assert border["economical"] > 5 * border["aggressive"]
     assert np.mean(cruise_share["economical"]) > np.mean(cruise_share["aggressive"])
