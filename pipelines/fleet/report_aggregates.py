@@ -109,6 +109,9 @@ def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: fl
         out["high_pedal_high_speed_fuel_l"] = float(fr[hp].sum())
     out["cruise_band_m"] = {b: float(dist_step[cruise & (v >= lo) & (v < hi)].sum())
                             for b, (lo, hi) in SPEED_BANDS_MPS.items()}
+    nz = moving & np.isfinite(pedal) & (pedal > 0)  # Fig 2-36 is given non-zero pedal position
+    out["speed_pedal_nonzero_hist"] = np.histogram2d(v[nz], pedal[nz], bins=[SPEED_EDGES_MPS, PEDAL_EDGES_PCT])[
+        0].astype(float).tolist()
     out["high_pedal_high_speed_m"] = float(dist_step[(pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)].sum())
     return out
 

@@ -15,6 +15,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np
+from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
 
@@ -79,11 +80,14 @@ def _draw(name: ChartName, doc: Mapping[str, Any], fig: Figure) -> None:
         draw[name]()
     elif name == ChartName.speed_pedal:
         z = np.asarray(f["speed_pedal_pdf"], float)
-        mesh = ax.pcolormesh(e["speed_mps"], e["pedal_pct"], z.T, cmap="viridis", shading="flat")
+        pos = z[z > 0]
+        norm = LogNorm(vmin=float(pos.min()), vmax=float(pos.max())) if pos.size and pos.max() > pos.min() else None
+        mesh = ax.pcolormesh(e["speed_mps"], e["pedal_pct"], np.ma.masked_less_equal(z.T, 0.0), cmap="viridis",
+                             shading="flat", norm=norm)
         fig.colorbar(mesh, ax=ax, label="probability density [1/(m/s·%)]")
         ax.set_xlabel("vehicle speed [m/s]")
         ax.set_ylabel("pedal position [%]")
-        ax.set_title(f"Speed × pedal bivariate PDF — {who}")
+        ax.set_title(f"Speed × pedal PDF given non-zero pedal — {who}")
     elif name == ChartName.fuel_trend:
         weeks = doc.get("weekly") or []
         xs = [w["week"] for w in weeks]

@@ -207,8 +207,8 @@ def figures(g: Mapping[str, Any]) -> dict[str, Any]:
     tkm = _f(g.get("tonne_km"))
     engine_on = _f(g.get("engine_on_s"))
     moving = _f(g.get("moving_s"))
-    sp = np.asarray(g.get("speed_pedal_hist") or np.zeros((ra.SPEED_EDGES_MPS.size - 1,
-                                                          ra.PEDAL_EDGES_PCT.size - 1)), float)
+    sp = np.asarray(g.get("speed_pedal_nonzero_hist") or g.get("speed_pedal_hist")
+                    or np.zeros((ra.SPEED_EDGES_MPS.size - 1, ra.PEDAL_EDGES_PCT.size - 1)), float)
     sp_tot = sp.sum()
     area = np.outer(np.diff(ra.SPEED_EDGES_MPS), np.diff(ra.PEDAL_EDGES_PCT))
     band_m = {b: _f((g.get("band_m") or {}).get(b)) for b in BANDS}
