@@ -23,17 +23,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from pipelines.archive import read_archive, write_archive  # noqa: E402
-from pipelines.emulator import fleet as fl  # noqa: E402
-from pipelines.emulator import vehicle as vh  # noqa: E402
-from pipelines.emulator.drivers import STYLES  # noqa: E402
-from pipelines.emulator.engine import build_engine_map  # noqa: E402
-from pipelines.signals import SIGNALS, STREAMED_SIGNALS  # noqa: E402
-from pipelines.truck import DAF_CF85  # noqa: E402
-from pipelines.tripdata import RawTrip, SignalSeries  # noqa: E402
+from pipelines.archive import read_archive, write_archive
+from pipelines.emulator import fleet as fl
+from pipelines.emulator import vehicle as vh
+from pipelines.emulator.drivers import STYLES
+from pipelines.emulator.engine import build_engine_map
+from pipelines.signals import SIGNALS, STREAMED_SIGNALS
+from pipelines.tripdata import RawTrip, SignalSeries
+from pipelines.truck import DAF_CF85
 
 
-def bench_day(cfg: fl.FleetConfig, routes, trucks, engine) -> tuple[float, float, int]:  # noqa: ANN001
+def bench_day(cfg: fl.FleetConfig, routes, trucks, engine) -> tuple[float, float, int]:
     """Simulate one truck-day; returns (simulated s, wall s, raw samples)."""
     params = vh.VehicleParams(DAF_CF85, engine)
     rng = np.random.default_rng(123)
@@ -55,7 +55,7 @@ def bench_day(cfg: fl.FleetConfig, routes, trucks, engine) -> tuple[float, float
     return sim, time.perf_counter() - t0, samples
 
 
-def bench_python_core(engine, sim_s: float = 60.0) -> float:  # noqa: ANN001
+def bench_python_core(engine, sim_s: float = 60.0) -> float:
     """Wall seconds per simulated second of the pure-Python core (numba ``py_func``)."""
     n = 3001
     params = vh.VehicleParams(DAF_CF85, engine)
@@ -104,7 +104,8 @@ def main() -> None:
     print(f"one truck-day: {sim / 3600:.2f} h simulated, {samples / 1e6:.1f} M raw samples, wall {wall:.2f} s "
           f"(median of {args.repeats}) -> {multiple:,.0f}x real time (target >= 1,000x)")
     py = statistics.median(bench_python_core(engine) for _ in range(args.repeats))
-    print(f"baseline pure-Python core: {1 / py:,.1f}x real time (core only) -> emulator/baseline = {multiple * py:,.0f}")
+    print(f"baseline pure-Python core: {1 / py:,.1f}x real time (core only) "
+          f"-> emulator/baseline = {multiple * py:,.0f}")
     rng = np.random.default_rng(0)
     trip = ten_hour_trip(rng)
     with tempfile.TemporaryDirectory() as d:

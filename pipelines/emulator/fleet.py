@@ -28,9 +28,9 @@ from pipelines.emulator.engine import EngineMap, build_engine_map
 from pipelines.emulator.logger import LoggerConfig, TruckCounters, draw_gaps, log_trip
 from pipelines.emulator.roads import Route, generate_route
 from pipelines.emulator.truth import TripTruth, build_truth
-from pipelines.emulator.vehicle import StopKind, StopPlan, VehicleParams, simulate_drive
-from pipelines.truck import DAF_CF85, TruckSpec
+from pipelines.emulator.vehicle import DriveResult, StopKind, StopPlan, VehicleParams, simulate_drive
 from pipelines.tripdata import RawTrip, write_long_csv
+from pipelines.truck import DAF_CF85, TruckSpec
 
 UNLADEN_MASS_KG = 15000.0  # tractor + bulk powder trailer, empty [kg]
 
@@ -231,13 +231,12 @@ def simulate_trip(route: Route, truck: FleetTruck, params: VehicleParams, rng: n
     """Drive ``route`` once with ``truck``'s driver and log it."""
     stops = plan_stops(route, truck.style, rng, mass_kg)
     head = wind_mps * np.cos(np.radians(route.bearing_deg - wind_from_deg))
-    drive = simulate_drive(params, truck.style, speed_limit_mps=route.speed_limit_mps, curvature_1pm=route.curvature_1pm,
+    drive = simulate_drive(params, truck.style, speed_limit_mps=route.speed_limit_mps,
+                           curvature_1pm=route.curvature_1pm,
                            grade_rad=route.grade_rad, zone=route.zone, stops=stops, mass_kg=mass_kg, rng=rng,
                            t0_s=t_epoch0_s, wind_mps=head)
     rel = drive.data.copy()
     rel[:, 0] -= t_epoch0_s
-    from pipelines.emulator.vehicle import DriveResult
-
     drive_rel = DriveResult(rel, drive.completed)
     ident = {"truck": truck.registration, "driver": truck.driver, "style": truck.style.name, "trip_code": trip_code}
     gaps = draw_gaps(float(rel[-1, 0]), logger_cfg, rng)
@@ -294,7 +293,7 @@ def _json_default(o: object) -> object:
 
 
 def write_fleet(config: FleetConfig, out_dir: str | Path, fmt: Literal["mcap", "csv"] = "mcap") -> Path:
-    """Simulate the fleet and write ``<truck>/<trip_code>.<fmt>``, its ``.truth.json``/``.truth.parquet`` and ``fleet.json``.
+    """Simulate the fleet; write ``<truck>/<trip_code>.<fmt>``, ``.truth.json``, ``.truth.parquet`` and ``fleet.json``.
 
     Output is byte-identical for the same config. Returns ``out_dir``. Raises ``ValueError`` for an
     unknown ``fmt`` before anything is written.
@@ -317,7 +316,8 @@ def write_fleet(config: FleetConfig, out_dir: str | Path, fmt: Literal["mcap", "
         (folder / f"{trip.trip_code}.truth.json").write_text(
             json.dumps(trip.truth.summary, indent=1, sort_keys=True, default=_json_default) + "\n")
         trip.truth.samples.to_parquet(folder / f"{trip.trip_code}.truth.parquet", index=False)
-        trips_index.append({"truck": trip.truck, "driver": trip.driver, "style": trip.style, "trip_code": trip.trip_code,
+        trips_index.append({"truck": trip.truck, "driver": trip.driver, "style": trip.style,
+                            "trip_code": trip.trip_code,
                             "route": trip.route.name, "path": str(data_path.relative_to(out)),
                             "fuel_used_l": trip.truth.summary["fuel_used_l"],
                             "distance_m": trip.truth.summary["distance_m"]})

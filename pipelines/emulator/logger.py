@@ -31,7 +31,7 @@ import numpy.typing as npt
 from scipy.signal import lfilter
 
 from pipelines.emulator.engine import EngineMap
-from pipelines.emulator.roads import Route
+from pipelines.emulator.roads import Route, to_wgs84
 from pipelines.emulator.vehicle import CORE_COLUMNS, DriveResult
 from pipelines.signals import SIGNALS
 from pipelines.tripdata import RawTrip, SignalSeries
@@ -165,13 +165,11 @@ def log_trip(drive: DriveResult, route: Route, engine: EngineMap, *, t_epoch0_s:
         out[sig] = (t, prev(t, col).round())
     t = grid(rate["engine_torque"])
     te = lin(t, "engine_torque_nm")
-    we = lin(t, "engine_speed_radps")
     out["engine_torque"] = (t, np.clip(np.round(100 * te / engine.full_torque_nm.max()), -125, 125))
     t2 = grid(rate["engine_load"])
     te2 = lin(t2, "engine_torque_nm")
     full = engine.full_torque(lin(t2, "engine_speed_radps"))
     out["engine_load"] = (t2, np.clip(np.round(100 * np.maximum(te2, 0) / np.maximum(full, 1.0)), 0, 100))
-    del we
     t = grid(rate["retarder_torque"])
     out["retarder_torque"] = (t, np.clip(np.round(-100 * lin(t, "retarder_force_n") / retarder_max_n), -125, 0))
     # --- fuel
@@ -227,8 +225,6 @@ def log_trip(drive: DriveResult, route: Route, engine: EngineMap, *, t_epoch0_s:
     y = np.interp(s_t, route.s_m, route.y_m) + _gauss_markov(rng, t.shape[0], 1.0, cfg.gps_tau_s, cfg.gps_sigma_m)
     x = x + rng.normal(0, 0.5, t.shape)
     y = y + rng.normal(0, 0.5, t.shape)
-    from pipelines.emulator.roads import to_wgs84
-
     lat, lon = to_wgs84(x, y, route.origin_lat_deg, route.origin_lon_deg)
     out["latitude"] = (t, np.round(lat, 7))
     out["longitude"] = (t, np.round(lon, 7))
@@ -295,10 +291,8 @@ def transmit(packets: list[dict[str, Any]], rng: np.random.Generator, *, p_drop_
         if down_left > 0:
             buffer.append(pkt)
             down_left -= 1
-            if down_left == 0:
-                # link back: the live packet after the outage first, then the buffered backlog
-                pass
             continue
+        # link up: the live packet first, then the backlog buffered during the outage
         delivered.append(copy.deepcopy(pkt))
         if buffer:
             for b in buffer:

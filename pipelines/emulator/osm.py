@@ -15,6 +15,7 @@ follows it through the smoothing and gradient cap of :func:`~pipelines.emulator.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -143,7 +144,7 @@ def load_osm_network(path: str) -> OsmNetwork:
         limit = (_maxspeed_kmh(tags.get("maxspeed")) or HIGHWAY_LIMITS_KMH[hw]) * KMH
         zone = Zone.ROUNDABOUT if is_ring else (Zone.SLIP if hw.endswith("_link") else _ZONES.get(hw, Zone.URBAN))
         name = tags.get("name") or tags.get("ref") or f"way {wid}"
-        for a, b in zip(nodes[:-1], nodes[1:], strict=True):
+        for a, b in itertools.pairwise(nodes):
             d = float(math.hypot(x[b] - x[a], y[b] - y[a]))
             if d <= 0:
                 continue
@@ -247,7 +248,7 @@ def _route_from_nodes(net: OsmNetwork, nodes: list[int], delivery_at: int, rng: 
     b.x, b.y, b.limit, b.zone = [x0], [y0], [10 * MPH], [int(Zone.YARD)]
     b.stops.append({"i": 0, "kind": "stop", "duration_s": 10.0})
     raw_index_of_node: list[int] = [0]
-    for a, c in zip(nodes[:-1], nodes[1:], strict=True):
+    for a, c in itertools.pairwise(nodes):
         lim = net.edge_limit_mps.get((a, c), 30 * KMH)
         zn = net.edge_zone.get((a, c), int(Zone.URBAN))
         b._line_to(float(net.x_m[c]), float(net.y_m[c]), lim, zn)

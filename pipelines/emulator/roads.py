@@ -192,7 +192,7 @@ class Route:
 
 # --------------------------------------------------------------------------------------------- projection
 @lru_cache(maxsize=32)
-def _transformers(lat0: float, lon0: float):  # noqa: ANN202
+def _transformers(lat0: float, lon0: float):
     from pyproj import Transformer
 
     aeqd = f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +datum=WGS84 +units=m"
@@ -249,7 +249,7 @@ class Terrain:
 
 def dem_from_terrain(terrain: Terrain, lat0: float, lon0: float, x_range: tuple[float, float],
                      y_range: tuple[float, float], rng: np.random.Generator, cell_m: float = 90.0) -> DemRaster:
-    """A coarse DEM of ``terrain`` over a local box: cell means approximated at cell centres, 1.5 m noise, integer metres."""
+    """A coarse DEM of ``terrain`` over a local box: values at cell centres, 1.5 m noise, integer metres (like SRTM)."""
     dlat = cell_m / 111_320.0
     dlon = cell_m / (111_320.0 * math.cos(math.radians(lat0)))
     lat_c, lon_c = to_wgs84([x_range[0] - 500, x_range[1] + 500], [y_range[0] - 500, y_range[1] + 500], lat0, lon0)
@@ -354,9 +354,10 @@ class _Builder:
         s_enter = self.i
         if light:
             cyc = float(self.rng.uniform(60, 120))
-            self.lights.append({"i": max(self.i - 6, 0), "cycle_s": cyc, "green_s": cyc * float(self.rng.uniform(0.35, 0.6)),
+            green = cyc * float(self.rng.uniform(0.35, 0.6))
+            self.lights.append({"i": max(self.i - 6, 0), "cycle_s": cyc, "green_s": green,
                                 "offset_s": float(self.rng.uniform(0, cyc)), "junction_id": jid})
-        elif kind == "t_junction" and turn != "straight" or kind == "crossroads":
+        elif (kind == "t_junction" and turn != "straight") or kind == "crossroads":
             self.stops.append({"i": max(self.i - 4, 0), "kind": "give_way", "junction_id": jid})
         if turn == "straight":
             self.straight(2 * r, limit, Zone.JUNCTION)
@@ -368,7 +369,8 @@ class _Builder:
         a_in = h_in + math.pi
         a_out = h_out
         if kind == "crossroads":
-            others = [a for a in (h_in, h_in + math.pi / 2, h_in - math.pi / 2) if abs(math.remainder(a - a_out, 2 * math.pi)) > 0.1]
+            others = [a for a in (h_in, h_in + math.pi / 2, h_in - math.pi / 2)
+                      if abs(math.remainder(a - a_out, 2 * math.pi)) > 0.1]
         elif turn == "straight":
             others = [h_in + (math.pi / 2 if self.rng.random() < 0.5 else -math.pi / 2)]
         else:
@@ -469,7 +471,8 @@ def _urban_section(b: _Builder, rng: np.random.Generator, n_features: int, limit
             n_arms = int(rng.integers(3, 6))
             b.roundabout(float(rng.uniform(15, 40)), n_arms, int(rng.integers(1, n_arms)), limit)
         elif u < 0.75:
-            b.junction("crossroads", ("left", "right", "straight")[int(rng.integers(3))], limit, light=rng.random() < 0.6)
+            turn = ("left", "right", "straight")[int(rng.integers(3))]
+            b.junction("crossroads", turn, limit, light=rng.random() < 0.6)
         else:
             b.junction("t_junction", ("left", "right")[int(rng.integers(2))], limit, light=rng.random() < 0.3)
 
@@ -500,7 +503,8 @@ def generate_route(rng: np.random.Generator, *, name: str = "R1", lat0: float = 
     _urban_section(b, rng, urban_features, 30 * MPH)
     if motorway_km > 0:
         b.roundabout(float(rng.uniform(25, 40)), int(rng.integers(4, 6)), 1, 40 * MPH)
-        b.arc(float(rng.uniform(150, 300)), float(rng.choice([-1, 1])) * float(rng.uniform(0.4, 1.0)), 50 * MPH, Zone.SLIP)
+        slip_angle = float(rng.choice([-1, 1])) * float(rng.uniform(0.4, 1.0))
+        b.arc(float(rng.uniform(150, 300)), slip_angle, 50 * MPH, Zone.SLIP)
         b.straight(400.0, 50 * MPH, Zone.SLIP)
         b.vecto_leg("LongHaul", 0.3 * motorway_km * 1000.0, Zone.DUAL, 80.0, 800.0)
         b.vecto_leg("LongHaul", 0.7 * motorway_km * 1000.0, Zone.MOTORWAY, 90.0, 2500.0)
@@ -601,7 +605,7 @@ def _mirror_return(b: _Builder, rng: np.random.Generator) -> _Builder:
 
 
 def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Generator,
-            terrain: Terrain | None = None, dem: DemRaster | None = None, ground_fn=None,  # noqa: ANN001
+            terrain: Terrain | None = None, dem: DemRaster | None = None, ground_fn=None,
             source: str = "generated", traffic_side: str = "left", smooth_sigma_m: float = 5.0,
             max_grade: float = 0.07) -> Route:
     """Resample the builder's polyline at 1 m, smooth it, and derive curvature, bearing, elevation and features."""
@@ -636,10 +640,7 @@ def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Gen
     lat, lon = to_wgs84(xm, ym, lat0, lon0)
     if terrain is None and ground_fn is None:
         terrain = Terrain.random(rng)
-    if ground_fn is not None:
-        ground = ground_fn(lat, lon)
-    else:
-        ground = terrain.height_m(xm, ym)
+    ground = ground_fn(lat, lon) if ground_fn is not None else terrain.height_m(xm, ym)
     road = road_profile(ground, zone, max_grade=max_grade)
     grade = np.arctan(np.gradient(road))
     if dem is None:

@@ -138,7 +138,8 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
             "t_border_enter_s": float(t_abs[b0]), "t_border_exit_s": float(t_abs[b1]),
             "cruise_distance_m": float(np.sum(ds[b0 + 1:b1 + 1] * (c["cruise"][b0 + 1:b1 + 1] > 0.5))),
             "distance_m": float(s[b1] - s[b0]), "fuel_used_l": float(np.sum(driving_fuel[b0 + 1:b1 + 1])),
-            "junction_distance_m": float(s[k1] - s[k0]), "junction_fuel_used_l": float(np.sum(driving_fuel[k0 + 1:k1 + 1])),
+            "junction_distance_m": float(s[k1] - s[k0]),
+            "junction_fuel_used_l": float(np.sum(driving_fuel[k0 + 1:k1 + 1])),
             "junction_cruise_distance_m": float(np.sum(ds[k0 + 1:k1 + 1] * (c["cruise"][k0 + 1:k1 + 1] > 0.5))),
         })
     m = c["mass_kg"]

@@ -177,7 +177,7 @@ def _light_green(t: float, cycle: float, green: float, offset: float) -> bool:
 
 
 @numba.njit(cache=True)
-def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  # noqa: C901
+def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,
               limit, kappa, grade, zone, wind, st_s, st_kind, st_dwell, st_cycle, st_green, st_off, st_queue,
               st_dm, normals, uniforms, out, dt, rec_every):
     """Advance state ``S`` until the route ends, ``out`` is full or the random numbers run out.
@@ -192,7 +192,7 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
     sb_max = P[14]
     pto_tq = P[15]
     pto_w = P[16]
-    (vf, alat, amax, bcomf, kv, pmax, upd, pnoise, prev_s, p_cc_mw, p_cc_rb, cc_min, ptau, react, vnoise, _dwf,
+    (vf, alat, amax, bcomf, kv, pmax, upd, pnoise, prev_s, p_cc_mw, p_cc_rb, cc_min, ptau, _react, vnoise, _dwf,
      ret_use) = (D[0], D[1], D[2], D[3], D[4], D[5], D[6], D[7], D[8], D[9], D[10], D[11], D[12], D[13], D[14],
                  D[15], D[16])
     ngear = ratios.shape[0]
@@ -426,10 +426,7 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
             we = pto_w
         elif w_wheel < idle * 1.02:
             clutch_open = True
-            if phi > 1.0 or S[8] > 0.5:
-                we = max(w_wheel, 75.0 + 45.0 * phi / 100.0)
-            else:
-                we = idle
+            we = max(w_wheel, 75.0 + 45.0 * phi / 100.0) if phi > 1.0 or S[8] > 0.5 else idle
         else:
             we = w_wheel
         if we > wmax:
@@ -467,7 +464,7 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
                 S[27] = 0.0
             if tdem > tf:
                 tdem = tf
-        elif held or clutch_open and phi < 1.0:
+        elif held or (clutch_open and phi < 1.0):
             tdem = 0.0
         else:
             tdem = td + phi / 100.0 * (tf - td)
@@ -522,10 +519,7 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
                 S[12] = shift_s
                 shifting = True
         # ---------------------------------------------------------------- forces and motion
-        if shifting or (held and not pto) or (clutch_open and phi < 1.0 and S[8] < 0.5):
-            f_t = 0.0
-            m_eff = m + m_rot_w
-        elif pto:
+        if shifting or (held and not pto) or (clutch_open and phi < 1.0 and S[8] < 0.5) or pto:
             f_t = 0.0
             m_eff = m + m_rot_w
         elif clutch_open:
@@ -543,7 +537,7 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,  #
         if f_sb > sb_max * m:
             f_sb = sb_max * m
         a = (f_t - f_aero - f_roll - f_grade - f_sb - f_ret) / m_eff
-        if v <= 0.0 and (held or a <= 0.0 or brake_on and f_t <= 0.0):
+        if v <= 0.0 and (held or a <= 0.0 or (brake_on and f_t <= 0.0)):
             a = 0.0
         v_new = v + a * dt
         if v_new < 0.0:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -126,7 +128,7 @@ def test_transmit_reorders_and_duplicates_when_the_link_drops():
     out = transmit(packets, np.random.default_rng(1), p_drop_link=0.1, p_duplicate=0.3)
     seqs = [pk["seq"] for pk in out]
     assert len(seqs) > len(set(seqs))  # duplicates
-    assert any(b < a for a, b in zip(seqs, seqs[1:], strict=False))  # out of order
+    assert any(b < a for a, b in itertools.pairwise(seqs))  # out of order
 
 
 def test_transmit_rejects_bad_probabilities():

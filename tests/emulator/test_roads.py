@@ -7,9 +7,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipelines.emulator.roads import (DemRaster, Terrain, Zone, generate_route, load_dem_geotiff, read_vdri, to_local,
-                                      to_wgs84)
 from pipelines import DATA_DIR
+from pipelines.emulator.roads import (
+    DemRaster,
+    Terrain,
+    Zone,
+    generate_route,
+    load_dem_geotiff,
+    read_vdri,
+    to_local,
+    to_wgs84,
+)
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +99,7 @@ def test_terrain_slope_scale():
 
 
 def test_vecto_cycle_and_monaco_dem_load():
-    s, v, grad, stop = read_vdri("LongHaul")
+    s, v, _grad, _stop = read_vdri("LongHaul")
     assert s[-1] > 50_000 and v.max() <= 90 and np.all(np.diff(s) >= 0)
     dem = load_dem_geotiff(DATA_DIR / "dem" / "monaco_srtm3.tif")
     z = dem.elevation_m(43.74, 7.42)
