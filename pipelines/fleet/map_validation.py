@@ -8,9 +8,9 @@ error under cruise, 4 % outside. Here both are measured per trip and per segment
 accelerator-pedal driving and cruise control, for the thesis method and for the improved power-based
 formulation (:class:`pipelines.fleet.fuel_map.PowerFuelMap`) on the same samples.
 
-Modes: ``"pedal"`` = moving, valid, cruise off (braking and coasting included, as in the thesis's
-non-cruise region); ``"cruise"`` = moving, valid, cruise on. Stationary samples (idle) are left out of
-both; ``"all"`` is their union.
+Modes: ``"pedal"`` = moving, valid, before any mass change, cruise off (braking and coasting included,
+as in the thesis's non-cruise region); ``"cruise"`` = the same with cruise on. Stationary samples
+(idle) are left out of both; ``"all"`` is their union.
 """
 
 from __future__ import annotations
@@ -98,12 +98,15 @@ def integration_weights_s(t_s: npt.ArrayLike, max_step_s: float = 1.0) -> FloatA
 
 
 def predict_fuel_rate(frame: pd.DataFrame, fuel_map: FuelMap, traction_map: TractionMap,
-                      power_map: PowerFuelMap | None = None, *, min_speed_mps: float = MIN_SPEED_MPS) -> FuelPrediction:
+                      power_map: PowerFuelMap | None = None, *, min_speed_mps: float = MIN_SPEED_MPS,
+                      require_mass_valid: bool = True) -> FuelPrediction:
     """Predict one trip's fuel rate by the thesis method (§2.2.8) and, optionally, the power-based model.
 
     Without cruise control the fuel map (eq 2.5) takes the measured pedal through its own lag. Under
     cruise control the effective pedal is the root in 0–100 % of the traction map (eq 2.3) at the
     measured speed and estimated traction force (:meth:`TractionMap.invert_pedal`), fed to the fuel map.
+    With ``require_mass_valid`` samples after a detected mass change (``mass_valid`` False) are not
+    counted: the thesis discards them (§2.2.5) and the maps know nothing of the new mass.
     """
     _check(frame, 0, power_map is not None)
     t = frame[cols.T_S].to_numpy(dtype=float)
@@ -120,6 +123,8 @@ def predict_fuel_rate(frame: pd.DataFrame, fuel_map: FuelMap, traction_map: Trac
     counted = valid & (np.nan_to_num(v) >= min_speed_mps) & np.isfinite(meas) & np.isfinite(thesis)
     if power is not None:
         counted &= np.isfinite(power)
+    if require_mass_valid and cols.MASS_VALID in frame.columns:
+        counted &= frame[cols.MASS_VALID].to_numpy(dtype=bool, na_value=False)
     dt = np.where(counted, integration_weights_s(t), 0.0)
     return FuelPrediction(t, dt, meas, thesis, power, eff, cruise, counted)
 
@@ -268,7 +273,8 @@ def _comparisons(trip: int, pred: FuelPrediction, segment_s: float | None, metho
 
 def validate_fuel(frames: Sequence[pd.DataFrame], fuel_map: FuelMap, traction_map: TractionMap,
                   power_map: PowerFuelMap | None = None, *, segment_s: float = THESIS_SEGMENT_S,
-                  min_fuel_l: float = 0.05, min_speed_mps: float = MIN_SPEED_MPS) -> ValidationReport:
+                  min_fuel_l: float = 0.05, min_speed_mps: float = MIN_SPEED_MPS,
+                  require_mass_valid: bool = True) -> ValidationReport:
     """Compare predicted with measured cumulative fuel per trip and per segment (thesis §2.2.8).
 
     Parameters
@@ -281,6 +287,7 @@ def validate_fuel(frames: Sequence[pd.DataFrame], fuel_map: FuelMap, traction_ma
     min_fuel_l : comparisons with less measured fuel [L] are kept in the rows but left out of the
         error summaries (a relative error of a near-zero total is meaningless)
     min_speed_mps : samples below this speed [m/s] (idle) are not counted
+    require_mass_valid : samples after a detected mass change are not counted (§2.2.5)
 
     Raises
     ------
@@ -298,7 +305,8 @@ def validate_fuel(frames: Sequence[pd.DataFrame], fuel_map: FuelMap, traction_ma
     segments: list[FuelComparison] = []
     for i, f in enumerate(frames):
         _check(f, i, power_map is not None)
-        pred = predict_fuel_rate(f, fuel_map, traction_map, power_map, min_speed_mps=min_speed_mps)
+        pred = predict_fuel_rate(f, fuel_map, traction_map, power_map, min_speed_mps=min_speed_mps,
+                                 require_mass_valid=require_mass_valid)
         trips += _comparisons(i, pred, None, methods)
         segments += _comparisons(i, pred, segment_s, methods)
     return ValidationReport(tuple(trips), tuple(segments), float(segment_s), float(min_fuel_l), methods,

@@ -163,3 +163,78 @@ def test_charts_are_png(cruise_frames: list[pd.DataFrame]) -> None:
     with pytest.raises(MapDataError, match="steady"):
         map_charts.surface_chart_png(thesis_traction_map(), steady=True)
     assert thesis_fuel_map().kind == "fuel"
+
+
+# ------------------------------------------------------------------------------ emulated fleet (issue 5)
+def _nan_safe(dem: object):
+    def elevation(lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+        lat = np.asarray(lat, dtype=float)
+        lon = np.asarray(lon, dtype=float)
+        ok = np.isfinite(lat) & np.isfinite(lon)
+        out = np.full(lat.shape, np.nan)
+        if ok.any():
+            out[ok] = dem.elevation_m(lat[ok], lon[ok])  # type: ignore[attr-defined]
+        return out
+
+    return elevation
+
+
+@pytest.fixture(scope="module")
+def emulated_fleet() -> dict[str, list[pd.DataFrame]]:
+    """24 emulated trips (2 identical DAF CF85s, one driver each, 6 days × 2 trips) through run_trip."""
+    from pipelines.emulator.fleet import FleetConfig, simulate_fleet
+    from pipelines.flows import run_trip
+    from pipelines.truck import DAF_CF85
+
+    cfg = FleetConfig(trucks=2, days=6, seed=5, routes=3, motorway_km=8.0, rural_km=4.0, urban_features=3,
+                      trips_per_day=(2, 2))
+    out: dict[str, list[pd.DataFrame]] = {}
+    for trip in simulate_fleet(cfg):
+        res = run_trip(trip.raw, DAF_CF85, elevation=_nan_safe(trip.route.dem))
+        out.setdefault(trip.truck, []).append(res.frame)
+    return out
+
+
+@pytest.mark.slow
+def test_emulated_fleet_acceptance(emulated_fleet: dict[str, list[pd.DataFrame]]) -> None:
+    """Issue 5 acceptance on ≥ 20 emulated trips, validated out of sample (3-fold over each truck's trips).
+
+    Maps per truck (one driver per truck). The emulated gross masses spread over 38–44 t (N(41 t, 1.7 t)),
+    so the fuel map's mass band is widened from the thesis's 41.8–42.0 t (114 + 44 days of data) to
+    38–44 t for 12 trips a truck. Bin means at their samples' mean (v, φ) (``bin_location="mean"``).
+    Asserted: r² of both maps in (0, 1); accelerator-pedal cumulative fuel error ≤ 10 % on every trip;
+    under cruise control the power-based formulation's pooled error below the thesis method's.
+    """
+    assert sum(len(v) for v in emulated_fleet.values()) >= 20
+    band = (38000.0, 44000.0)
+    k = 3
+    errors: dict[tuple[str, str], list[float]] = {}
+    totals: dict[tuple[str, str], list[float]] = {}
+    lines = []
+    for truck, frames in emulated_fleet.items():
+        for fold in range(k):
+            fit = [f for j, f in enumerate(frames) if j % k != fold]
+            val = [f for j, f in enumerate(frames) if j % k == fold]
+            tm = fit_traction_map(fit, bin_location="mean")
+            fm = fit_fuel_map(fit, mass_band_kg=band, bin_location="mean")
+            pm = fit_power_fuel_map(fit)
+            assert 0 < tm.r2 < 1 and 0 < fm.r2 < 1 and 0 < fm.r2_steady < 1 and 0 < pm.r2 < 1
+            lines.append(f"{truck} fold {fold}: traction lag {tm.lag_hz:.2f} Hz r² {tm.r2:.3f} (simple eq 2.4 "
+                         f"r² {tm.simple_r2:.2f}); fuel lag {fm.lag_hz:.2f} Hz r² {fm.r2:.3f}, steady r² "
+                         f"{fm.r2_steady:.3f}; power map r² {pm.r2:.3f}")
+            rep = validate_fuel(val, fm, tm, pm)
+            for mode in ("pedal", "cruise"):
+                for method in ("thesis", "power"):
+                    errors.setdefault((mode, method), []).extend(rep.trip_errors(mode, method))  # type: ignore[arg-type]
+                    rows = [r for r in rep.trips if r.mode == mode and r.method == method]
+                    t = totals.setdefault((mode, method), [0.0, 0.0])
+                    t[0] += sum(r.measured_l for r in rows)
+                    t[1] += sum(r.predicted_l for r in rows)
+    pooled = {key: (p - m) / m for key, (m, p) in totals.items()}
+    for (mode, method), e in errors.items():
+        a = np.abs(e)
+        lines.append(f"{mode:6s} {method:6s}: pooled {pooled[(mode, method)]:+.3f}, median |trip| {np.median(a):.3f}, "
+                     f"max |trip| {a.max():.3f} over {a.size} trips")
+    print("\n".join(lines))
+    assert np.all(np.abs(errors[("pedal", "thesis")]) <= 0.10)
+    assert abs(pooled[("cruise", "power")]) < abs(pooled[("cruise", "thesis")])
