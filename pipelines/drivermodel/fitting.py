@@ -128,6 +128,26 @@ class FittingProblem:
         return GammaValue(0.5 * ep + 0.5 * et, 0.5 * ep, 0.5 * et)
 
 
+@dataclass(frozen=True)
+class PooledFittingProblem:
+    """Mean Γ over several sessions of one driver and task (the thesis fitted each driver over three runs)."""
+
+    problems: tuple[FittingProblem, ...]
+
+    @property
+    def task(self) -> TaskKind:
+        return self.problems[0].task
+
+    @property
+    def headway(self) -> Headway | None:
+        return self.problems[0].headway
+
+    def __call__(self, weights: DriverWeights) -> GammaValue:
+        vals = [p(weights) for p in self.problems]
+        return GammaValue(float(np.mean([v.gamma for v in vals])), float(np.mean([v.pedal_term for v in vals])),
+                          float(np.mean([v.task_term for v in vals])))
+
+
 def make_runner(scenario: Scenario, model: VehiclePedalModel, options: SimulationOptions) -> Runner:
     """A deterministic closed-loop runner of the unassisted driver model on ``scenario``."""
     def run(w: DriverWeights) -> SimulationResult:
@@ -174,7 +194,7 @@ def _weights_from(base: DriverWeights, names: Sequence[str], log10_values: Seque
     return replace(base, **{n: float(10.0 ** v) for n, v in zip(names, log10_values, strict=True)}, r1=1.0)
 
 
-def fit_weights(problem: FittingProblem, weights: Sequence[str], base: DriverWeights | None = None,
+def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequence[str], base: DriverWeights | None = None,
                 n_scan: int = 13, bounds_log10: tuple[float, float] = LOG10_BOUNDS) -> FitResult:
     """Minimise Γ over the named weights (log10, bounded; r1 = 1) — §3.5.
 
@@ -238,6 +258,26 @@ def fit_driver(session: Session, task: TaskKind | str | None = None, weights: Se
         raise DriverModelError(f"task: session {session.name!r} is a {session.task} session, not {TaskKind(task)}")
     prob = fitting_problem(session, model, options, headway)
     return fit_weights(prob, weights or default_fit_weights(session.task))
+
+
+def fit_driver_sessions(sessions: Sequence[Session], weights: Sequence[str] | None = None,
+                        model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
+                        headway: Headway | None = None) -> FitResult:
+    """Fit one driver's weights to several sessions of one task (mean Γ; §3.5 fits per driver over 3 runs).
+
+    For car following the THW target is estimated from all sessions pooled unless given.
+    """
+    if not sessions:
+        raise DriverModelError("sessions: at least one session is needed")
+    tasks = {s.task for s in sessions}
+    if len(tasks) != 1:
+        raise DriverModelError(f"sessions: all sessions must be of one task, got {sorted(map(str, tasks))}")
+    task = sessions[0].task
+    if task is TaskKind.CAR_FOLLOWING and headway is None:
+        hws = [estimate_headway(s) for s in sessions]
+        headway = Headway(float(np.mean([h.t_thw_s for h in hws])), float(np.mean([h.l_thw_m for h in hws])))
+    pooled = PooledFittingProblem(tuple(fitting_problem(s, model, options, headway) for s in sessions))
+    return fit_weights(pooled, weights or default_fit_weights(task))
 
 
 def compare_weight_sets(session: Session, combinations: Sequence[Sequence[str]],

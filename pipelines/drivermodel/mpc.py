@@ -234,17 +234,24 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
         g2v = (np.asarray(g2, dtype=float) + float(k2_x[IDX_ONE])).tolist()  # type: ignore[index]
     na = noise1_n.tolist() if noise1_n is not None else None
     nr = noise1_rel.tolist() if noise1_rel is not None else None
-    xs = np.empty((n + 1, N_STATES))
-    xs[:, IDX_ONE] = 1.0
-    f1s = np.empty(n)
-    f2s = np.zeros(n)
     p, pd, v, y = (float(x0[i]) for i in range(4))
-    xs[0, :4] = (p, pd, v, y)
+    P, PD, V, Y = [p], [pd], [v], [y]
+    F1: list[float] = []
+    F2: list[float] = []
     a0, a1, a2, a3 = a
+    a00, a01, a02, a03, a04 = a0
+    a10, a11, a12, a13, a14 = a1
+    a20, a21, a22, a23, a24 = a2
+    a30, a31, a32, a33, a34 = a3
+    b0, b1, b2, b3 = b
+    c0, c1, c2, c3 = k1
+    if two:
+        d0, d1, d2, d3 = k2
     f1 = 0.0
+    phimax = float(max_travel_rad)
     for k in range(n):
         if k % hold_steps == 0:
-            f1 = k1[0] * p + k1[1] * pd + k1[2] * v + k1[3] * y + g1v[k]
+            f1 = c0 * p + c1 * pd + c2 * v + c3 * y + g1v[k]
             if nr is not None:
                 f1 *= 1.0 + nr[k]
             if na is not None:
@@ -252,30 +259,34 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
             f1 = 0.0 if f1 < 0.0 else (f1_max_n if f1 > f1_max_n else f1)
         f = f1
         if two:
-            f2 = k2[0] * p + k2[1] * pd + k2[2] * v + k2[3] * y + g2v[k]
+            f2 = d0 * p + d1 * pd + d2 * v + d3 * y + g2v[k]
             f2 = -f2_limit_n if f2 < -f2_limit_n else (f2_limit_n if f2 > f2_limit_n else f2)
-            f2s[k] = f2
+            F2.append(f2)
             f += f2
-        f1s[k] = f1
-        pn = a0[0] * p + a0[1] * pd + a0[2] * v + a0[3] * y + a0[4] + b[0] * f
-        pdn = a1[0] * p + a1[1] * pd + a1[2] * v + a1[3] * y + a1[4] + b[1] * f
-        vn = a2[0] * p + a2[1] * pd + a2[2] * v + a2[3] * y + a2[4] + b[2] * f
-        yn = a3[0] * p + a3[1] * pd + a3[2] * v + a3[3] * y + a3[4] + b[3] * f
+        F1.append(f1)
+        pn = a00 * p + a01 * pd + a02 * v + a03 * y + a04 + b0 * f
+        pdn = a10 * p + a11 * pd + a12 * v + a13 * y + a14 + b1 * f
+        vn = a20 * p + a21 * pd + a22 * v + a23 * y + a24 + b2 * f
+        yn = a30 * p + a31 * pd + a32 * v + a33 * y + a34 + b3 * f
         if pn < 0.0:
             pn = 0.0
-            pdn = pdn if pdn > 0.0 else 0.0
-        elif pn > max_travel_rad:
-            pn = max_travel_rad
-            pdn = pdn if pdn < 0.0 else 0.0
+            if pdn < 0.0:
+                pdn = 0.0
+        elif pn > phimax:
+            pn = phimax
+            if pdn > 0.0:
+                pdn = 0.0
         if vn < 0.0:
             vn = 0.0
             yn = y
         p, pd, v, y = pn, pdn, vn, yn
-        row = xs[k + 1]
-        row[0] = p
-        row[1] = pd
-        row[2] = v
-        row[3] = y
+        P.append(p)
+        PD.append(pd)
+        V.append(v)
+        Y.append(y)
+    xs = np.column_stack([P, PD, V, Y, np.ones(n + 1)])
+    f1s = np.array(F1)
+    f2s = np.array(F2) if two else np.zeros(n)
     return ClosedLoopTrace(x=xs, f1_n=f1s, f2_n=f2s)
 
 

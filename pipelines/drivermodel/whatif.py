@@ -1,0 +1,457 @@
+"""What-if simulations of an Active Accelerator Pedal for a driver, and pedal-strategy optimisation.
+
+For a driver's fitted weights (from sessions or on-road fitting), a truck and a set of scenarios
+(standard cycles, or the speed profiles of their own recorded trips), each scenario is driven without
+feedback and with each framework (Chapter 4; ``aap``); predicted fuel comes from the truck's fuel map
+through the gear choice (``nmpc.Powertrain``/``FuelMap``), journey time from the distance shortfall,
+and the differences to the unassisted run are summarised with t-based 95 % confidence intervals
+across scenarios. The thesis's reference point: peak pedal displacement about 20 % lower with
+feedback (§4.6). The non-linear MPC (Appendix 2) is available for unassisted runs where the vehicle's
+non-linearity matters.
+
+Pedal strategy optimisation (thesis future work §5.2.5): search the feedback controller's weights
+(q2s, q2φ) to maximise the predicted fuel saving subject to limits a driver would accept (RMS
+feedback force, added journey time, speed-error increase) and report the Pareto front of saving vs
+RMS feedback force.
+
+:func:`run_simulation` is the JSON-in/JSON-out entry point the worker and API call; it validates
+first (:func:`validate_simulation_spec`), so bad specs are rejected at submission.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from scipy import stats
+
+from pipelines.drivermodel.aap import FeedbackWeights, Framework, simulate_assisted
+from pipelines.drivermodel.cycles import CATALOGUE, limit_deceleration, load_cycle, modify_cycle
+from pipelines.drivermodel.errors import DriverModelError, SimulationSpecError
+from pipelines.drivermodel.nmpc import FuelMap, FuelModel, NmpcOptions, Powertrain, simulate_nmpc
+from pipelines.drivermodel.tasks import (
+    DriverWeights,
+    Headway,
+    SimulationOptions,
+    SimulationResult,
+    TaskKind,
+    car_following_scenario,
+    drive_cycle_scenario,
+)
+from pipelines.drivermodel.vehicle import VehiclePedalModel
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class WhatIfScenario:
+    """A route to drive: a speed profile [m/s] over time [s] (a cycle or a recorded trip)."""
+
+    name: str
+    t_s: FloatArray
+    speed_mps: FloatArray
+
+    def __post_init__(self) -> None:
+        if self.t_s.shape != self.speed_mps.shape or self.t_s.size < 3 or np.any(np.diff(self.t_s) <= 0):
+            raise DriverModelError(f"scenario {self.name!r}: t_s and speed_mps must be one length >= 3, t increasing")
+        if np.any(self.speed_mps < 0) or np.max(self.speed_mps) > 45:
+            raise DriverModelError(f"scenario {self.name!r}: speed_mps must be in [0, 45] m/s")
+
+    def on_grid(self, dt_s: float) -> FloatArray:
+        t = np.arange(0.0, self.t_s[-1] - self.t_s[0] + 1e-9, dt_s)
+        return np.interp(t + self.t_s[0], self.t_s, self.speed_mps)
+
+
+def cycle_scenario(name: str, modify: bool = True, duration_s: float | None = 240.0,
+                   max_decel_mps2: float | None = 0.1) -> WhatIfScenario:
+    """A shipped cycle as a what-if scenario: stop-free (§3.3.1), truncated and coastable by default."""
+    c = load_cycle(name)
+    if modify:
+        c = modify_cycle(c, duration_s=duration_s)
+    elif duration_s is not None:
+        c = c.truncate(duration_s)
+    if max_decel_mps2 is not None:
+        c = limit_deceleration(c, max_decel_mps2)
+    return WhatIfScenario(c.name, c.t_s, c.speed_mps)
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """Predicted outcome of one scenario under one framework."""
+
+    scenario: str
+    framework: str
+    fuel_l: float
+    fuel_l_per_100km: float
+    journey_time_s: float
+    rms_speed_error_mps: float
+    rms_distance_error_m: float | None
+    peak_pedal_rad: float
+    mean_pedal_rad: float
+    rms_driver_force_n: float
+    rms_feedback_force_n: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class Difference:
+    """Mean difference (framework − unassisted) across scenarios with a 95 % confidence interval."""
+
+    mean: float
+    ci_low: float
+    ci_high: float
+    n: int
+
+    def as_dict(self) -> dict[str, float | int]:
+        return dict(self.__dict__)
+
+
+def mean_ci(x: Sequence[float], level: float = 0.95) -> Difference:
+    """Mean and t-based confidence interval (degenerate to the mean for one scenario)."""
+    a = np.asarray(x, float)
+    m = float(np.mean(a))
+    if a.size < 2:
+        return Difference(m, m, m, int(a.size))
+    h = float(stats.t.ppf(0.5 + level / 2, a.size - 1) * np.std(a, ddof=1) / math.sqrt(a.size))
+    return Difference(m, m - h, m + h, int(a.size))
+
+
+@dataclass(frozen=True)
+class WhatIfReport:
+    """Runs per framework and scenario, and differences to the unassisted runs."""
+
+    runs: dict[str, list[RunSummary]]
+    differences: dict[str, dict[str, Difference]]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"runs": {k: [r.as_dict() for r in v] for k, v in self.runs.items()},
+                "differences": {k: {m: d.as_dict() for m, d in v.items()} for k, v in self.differences.items()}}
+
+
+def summarise_run(r: SimulationResult, scenario: str, framework: str, model: VehiclePedalModel,
+                  powertrain: Powertrain, fuel: FuelModel, traction_n: FloatArray | None = None) -> RunSummary:
+    """Fuel (fuel map through the gear choice), journey time and pedal/force metrics of one run."""
+    from pipelines.drivermodel.nmpc import fuel_used_l
+
+    if traction_n is None:  # the linear model's traction (eq 3.1–3.3)
+        traction_n = model.vehicle.traction_per_rad(model.pedal.max_travel_rad) * r.pedal_rad
+    fuel_l = fuel_used_l(r.t_s, r.speed_mps, traction_n, powertrain, fuel)
+    dist = float(r.position_m[-1] - r.position_m[0])
+    if r.lead_position_m is not None:
+        target_dist = float(r.lead_position_m[-1] - r.lead_position_m[0])
+    else:
+        target_dist = float(np.trapezoid(r.target_speed_mps, r.t_s))
+    v_mean = max(target_dist / max(r.metrics.duration_s, 1e-9), 0.1)
+    m = r.metrics
+    return RunSummary(scenario, framework, fuel_l, 100e3 * fuel_l / max(dist, 1.0),
+                      m.duration_s + (target_dist - dist) / v_mean, m.rms_speed_error_mps, m.rms_distance_error_m,
+                      m.peak_pedal_rad, m.mean_pedal_rad, m.rms_pedal_force_n, m.rms_feedback_force_n)
+
+
+def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], frameworks: Sequence[Framework | str],
+               task: TaskKind | str = TaskKind.DRIVE_CYCLE, rho1: float = 0.75, feedback: FeedbackWeights | None = None,
+               model: VehiclePedalModel | None = None, powertrain: Powertrain | None = None,
+               fuel: FuelModel | None = None, dt_s: float = 0.1, horizon_s: float = 4.0,
+               headway: Headway | None = None, nonlinear: bool = False) -> WhatIfReport:
+    """Simulate every scenario without feedback and with each framework; summarise and difference.
+
+    ``nonlinear=True`` drives the unassisted runs with the Appendix 2 controller (speed weight q1s)
+    instead of the linear model; frameworks with feedback always use the linear model.
+    """
+    kind = TaskKind(task)
+    model = model or VehiclePedalModel()
+    pt = powertrain or Powertrain()
+    fuel = fuel or FuelMap.from_vecto()
+    opts = SimulationOptions(horizon_s=horizon_s, headway=headway or Headway())
+    fws = [Framework.NONE] + [Framework(f) for f in frameworks if Framework(f) is not Framework.NONE]
+    runs: dict[str, list[RunSummary]] = {str(f): [] for f in fws}
+    for sc in scenarios:  # loop over routes and frameworks, not samples
+        v = sc.on_grid(dt_s)
+        scen = drive_cycle_scenario(v, dt_s) if kind is TaskKind.DRIVE_CYCLE else \
+            car_following_scenario(v, dt_s, opts.headway.l_thw_m)
+        for fw in fws:
+            if fw is Framework.NONE and nonlinear:
+                res, fuel_l = simulate_nmpc(scen.t_s, v, None, model.pedal, pt,
+                                            NmpcOptions(q_speed=max(weights.q1s, 1.0), dt_s=0.02), fuel)
+                s = summarise_run(res, sc.name, str(fw), model, pt, fuel,
+                                  pt.traction_n(res.speed_mps, res.pedal_rad / model.pedal.max_travel_rad))
+            else:
+                res = simulate_assisted(scen, weights, fw, rho1, feedback, model, opts)
+                s = summarise_run(res, sc.name, str(fw), model, pt, fuel)
+            runs[str(fw)].append(s)
+    base = runs[str(Framework.NONE)]
+    diffs: dict[str, dict[str, Difference]] = {}
+    for fw in fws[1:]:
+        rs = runs[str(fw)]
+        diffs[str(fw)] = {
+            "fuel_saving_pct": mean_ci([100 * (b.fuel_l - r.fuel_l) / max(b.fuel_l, 1e-9) for b, r in zip(base, rs)]),
+            "added_time_s": mean_ci([r.journey_time_s - b.journey_time_s for b, r in zip(base, rs)]),
+            "speed_error_increase_mps": mean_ci([r.rms_speed_error_mps - b.rms_speed_error_mps
+                                                 for b, r in zip(base, rs)]),
+            "peak_pedal_change_pct": mean_ci([100 * (r.peak_pedal_rad - b.peak_pedal_rad) / max(b.peak_pedal_rad, 1e-9)
+                                              for b, r in zip(base, rs)]),
+            "mean_pedal_change_pct": mean_ci([100 * (r.mean_pedal_rad - b.mean_pedal_rad) / max(b.mean_pedal_rad, 1e-9)
+                                              for b, r in zip(base, rs)]),
+            "rms_feedback_force_n": mean_ci([r.rms_feedback_force_n for r in rs]),
+        }
+    return WhatIfReport(runs, diffs)
+
+
+# --- pedal strategy optimisation (§5.2.5) ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StrategyLimits:
+    """What a driver would accept from the pedal."""
+
+    max_rms_feedback_force_n: float = 20.0
+    max_added_time_s: float = 10.0
+    max_speed_error_increase_mps: float = 0.5
+
+    def __post_init__(self) -> None:
+        for k, v in self.__dict__.items():
+            if not (np.isfinite(v) and v >= 0):
+                raise DriverModelError(f"StrategyLimits.{k} must be finite and >= 0, got {v!r}")
+        if self.max_rms_feedback_force_n == 0:
+            raise DriverModelError("StrategyLimits.max_rms_feedback_force_n = 0 allows no feedback at all: "
+                                   "an impossible limit for a pedal strategy")
+
+
+@dataclass(frozen=True)
+class StrategyPoint:
+    """One candidate feedback tuning and its predicted outcome."""
+
+    q2s: float
+    q2phi: float
+    fuel_saving_pct: float
+    rms_feedback_force_n: float
+    added_time_s: float
+    speed_error_increase_mps: float
+    feasible: bool
+
+
+@dataclass(frozen=True)
+class StrategyResult:
+    """All candidates, the Pareto front (max saving, min RMS feedback force) and the best feasible point."""
+
+    points: list[StrategyPoint]
+    pareto: list[StrategyPoint]
+    best: StrategyPoint | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"points": [p.__dict__ for p in self.points], "pareto": [p.__dict__ for p in self.pareto],
+                "best": None if self.best is None else self.best.__dict__}
+
+
+def pareto_front(points: Sequence[StrategyPoint]) -> list[StrategyPoint]:
+    """Non-dominated points for (maximise fuel saving, minimise RMS feedback force), sorted by force."""
+    pts = sorted(points, key=lambda p: (p.rms_feedback_force_n, -p.fuel_saving_pct))
+    front: list[StrategyPoint] = []
+    best = -np.inf
+    for p in pts:
+        if p.fuel_saving_pct > best:
+            front.append(p)
+            best = p.fuel_saving_pct
+    return front
+
+
+def optimise_pedal_strategy(weights: DriverWeights, scenarios: Sequence[WhatIfScenario],
+                            framework: Framework | str = Framework.DECENTRALISED, rho1: float = 0.75,
+                            limits: StrategyLimits | None = None, q2s_grid: Sequence[float] = (10, 40, 80, 160, 320),
+                            q2phi_grid: Sequence[float] = (10, 50, 200, 800, 3200),
+                            task: TaskKind | str = TaskKind.DRIVE_CYCLE, base: FeedbackWeights | None = None,
+                            model: VehiclePedalModel | None = None, dt_s: float = 0.1) -> StrategyResult:
+    """Grid search of the feedback weights maximising predicted fuel saving within ``limits`` (§5.2.5)."""
+    limits = limits or StrategyLimits()
+    base = base or FeedbackWeights()
+    fuel = FuelMap.from_vecto()
+    pts = []
+    for q2s in q2s_grid:
+        for q2phi in q2phi_grid:
+            fb = replace(base, q2s=float(q2s), q2phi=float(q2phi))
+            rep = run_whatif(weights, scenarios, [framework], task, rho1, fb, model, fuel=fuel, dt_s=dt_s)
+            d = rep.differences[str(Framework(framework))]
+            p = StrategyPoint(float(q2s), float(q2phi), d["fuel_saving_pct"].mean, d["rms_feedback_force_n"].mean,
+                              d["added_time_s"].mean, d["speed_error_increase_mps"].mean, False)
+            feas = (p.rms_feedback_force_n <= limits.max_rms_feedback_force_n
+                    and p.added_time_s <= limits.max_added_time_s
+                    and p.speed_error_increase_mps <= limits.max_speed_error_increase_mps)
+            pts.append(replace(p, feasible=feas))
+    feasible = [p for p in pts if p.feasible]
+    best = max(feasible, key=lambda p: p.fuel_saving_pct) if feasible else None
+    return StrategyResult(pts, pareto_front(pts), best)
+
+
+# --- JSON entry point for the worker and API ---------------------------------------------------------------
+
+SPEC_KEYS = {"driver", "task", "frameworks", "framework", "rho1", "feedback", "scenarios", "horizon_s", "dt_s",
+             "model", "optimise", "headway"}
+
+
+def _num(spec: Mapping[str, Any], key: str, lo: float, hi: float, default: float, field: str | None = None,
+         lo_open: bool = False) -> float:
+    f = field or key
+    v = spec.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise SimulationSpecError(f, f"must be a number, got {v!r}")
+    if v < lo or v > hi or (lo_open and v == lo):
+        raise SimulationSpecError(f, f"must be in {'(' if lo_open else '['}{lo}, {hi}], got {v!r}")
+    return float(v)
+
+
+def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """Check a what-if spec and return it normalised; raise :class:`SimulationSpecError` naming the field.
+
+    Keys: ``driver`` ({"weights": {...}} or a weights mapping), ``task`` ("drive-cycle" |
+    "car-following"), ``frameworks`` (list of "none" | "decentralised" | "cooperative" | "one-sided") or
+    ``framework``, ``rho1`` [0, 1], ``feedback`` (q2s, q2phi, q2d, r2, t_thw_s, l_thw_m, f2_limit_n),
+    ``scenarios`` (list of {"cycle": NAME, "modify": bool, "duration_s": s, "max_decel_mps2": a} or
+    {"name": str, "t_s": [...], "speed_mps": [...]}), ``horizon_s`` (0, 30], ``dt_s`` [0.01, 0.5],
+    ``model`` ("linear" | "nonlinear"), ``optimise`` ({"limits": {...}, "q2s_grid": [...], "q2phi_grid": [...]}).
+    """
+    if not isinstance(spec, Mapping):
+        raise SimulationSpecError("spec", f"must be a JSON object, got {type(spec).__name__}")
+    unknown = set(spec) - SPEC_KEYS
+    if unknown:
+        raise SimulationSpecError(sorted(unknown)[0], f"unknown key; expected one of {sorted(SPEC_KEYS)}")
+    drv = spec.get("driver")
+    if not isinstance(drv, Mapping):
+        raise SimulationSpecError("driver", "required: an object with the driver's fitted weights "
+                                            "(fit the driver first: drivermodel fit)")
+    wmap = drv.get("weights", drv)
+    if not isinstance(wmap, Mapping) or not wmap:
+        raise SimulationSpecError("driver.weights", "required: fitted weights such as {\"q1s\": 300}")
+    wkeys = {"q1s", "q1phi", "q1phidot", "q1d", "r1"}
+    weights = {}
+    for k, v in wmap.items():
+        if k not in wkeys:
+            raise SimulationSpecError(f"driver.weights.{k}", f"unknown weight; expected {sorted(wkeys)}")
+        weights[k] = _num(wmap, k, 0.0, 1e6, 0.0, f"driver.weights.{k}")
+    try:
+        task = TaskKind(spec.get("task", "drive-cycle"))
+    except ValueError:
+        raise SimulationSpecError("task", f"must be one of {[t.value for t in TaskKind]}, got {spec.get('task')!r}")
+    if task is TaskKind.DRIVE_CYCLE and weights.get("q1s", 0) == 0:
+        raise SimulationSpecError("driver.weights.q1s", "drive-cycle what-ifs need a fitted q1s > 0")
+    if task is TaskKind.CAR_FOLLOWING and weights.get("q1d", 0) == 0 and weights.get("q1s", 0) == 0:
+        raise SimulationSpecError("driver.weights.q1d", "car-following what-ifs need a fitted q1d > 0")
+    fws_raw = spec.get("frameworks", [spec["framework"]] if "framework" in spec else ["decentralised"])
+    if not isinstance(fws_raw, list) or not fws_raw:
+        raise SimulationSpecError("frameworks", "must be a non-empty list")
+    fws = []
+    for f in fws_raw:
+        try:
+            fws.append(str(Framework(f)))
+        except ValueError:
+            raise SimulationSpecError("framework", f"unknown framework {f!r}; expected one of "
+                                                   f"{[x.value for x in Framework]}")
+    rho1 = _num(spec, "rho1", 0.0, 1.0, 0.75)
+    if "cooperative" in fws and rho1 in (0.0, 1.0):
+        raise SimulationSpecError("rho1", "must be strictly between 0 and 1 for the cooperative framework")
+    fb_raw = spec.get("feedback", {})
+    if not isinstance(fb_raw, Mapping):
+        raise SimulationSpecError("feedback", "must be an object")
+    fb_keys = {"q2s", "q2phi", "q2d", "r2", "t_thw_s", "l_thw_m", "f2_limit_n"}
+    for k in fb_raw:
+        if k not in fb_keys:
+            raise SimulationSpecError(f"feedback.{k}", f"unknown key; expected {sorted(fb_keys)}")
+    fb = {k: _num(fb_raw, k, 0.0, 1e6, getattr(FeedbackWeights(), k, 0.0) if k not in ("t_thw_s", "l_thw_m") else 0.0,
+                  f"feedback.{k}", lo_open=k in ("r2", "f2_limit_n"))
+          for k in fb_raw}
+    if "t_thw_s" in fb and fb["t_thw_s"] > 10:
+        raise SimulationSpecError("feedback.t_thw_s", f"must be <= 10 s, got {fb['t_thw_s']}")
+    horizon = _num(spec, "horizon_s", 0.0, 30.0, 4.0, lo_open=True)
+    dt = _num(spec, "dt_s", 0.01, 0.5, 0.1)
+    if horizon / dt > 1000:
+        raise SimulationSpecError("horizon_s", f"horizon_s / dt_s must be <= 1000 steps, got {horizon / dt:.0f}")
+    model = spec.get("model", "linear")
+    if model not in ("linear", "nonlinear"):
+        raise SimulationSpecError("model", f"must be 'linear' or 'nonlinear', got {model!r}")
+    scen_raw = spec.get("scenarios", [{"cycle": "cshvr"}])
+    if not isinstance(scen_raw, list) or not scen_raw:
+        raise SimulationSpecError("scenarios", "must be a non-empty list")
+    scenarios = []
+    for i, s in enumerate(scen_raw):
+        f = f"scenarios[{i}]"
+        if not isinstance(s, Mapping):
+            raise SimulationSpecError(f, "must be an object")
+        if "cycle" in s:
+            if s["cycle"] not in CATALOGUE:
+                raise SimulationSpecError(f"{f}.cycle", f"unknown cycle {s['cycle']!r}; see drivermodel cycles")
+            sc = {"cycle": s["cycle"], "modify": bool(s.get("modify", True)),
+                  "duration_s": _num(s, "duration_s", 10.0, 1e6, 240.0, f"{f}.duration_s"),
+                  "max_decel_mps2": _num(s, "max_decel_mps2", 0.01, 10.0, 0.1, f"{f}.max_decel_mps2")}
+        elif "speed_mps" in s:
+            try:
+                v = np.asarray(s["speed_mps"], float)
+                t = np.asarray(s.get("t_s", np.arange(v.size, dtype=float)), float)
+                WhatIfScenario(str(s.get("name", f"trip-{i}")), t, v)
+            except (ValueError, TypeError) as exc:
+                raise SimulationSpecError(f"{f}.speed_mps", str(exc)) from exc
+            sc = {"name": str(s.get("name", f"trip-{i}")), "t_s": t.tolist(), "speed_mps": v.tolist()}
+        else:
+            raise SimulationSpecError(f, "needs 'cycle' or 'speed_mps'")
+        scenarios.append(sc)
+    out: dict[str, Any] = {"driver": {"weights": weights}, "task": str(task), "frameworks": fws, "rho1": rho1,
+                           "feedback": fb, "scenarios": scenarios, "horizon_s": horizon, "dt_s": dt, "model": model}
+    if "optimise" in spec:
+        o = spec["optimise"]
+        if not isinstance(o, Mapping):
+            raise SimulationSpecError("optimise", "must be an object")
+        lim = o.get("limits", {})
+        if not isinstance(lim, Mapping):
+            raise SimulationSpecError("optimise.limits", "must be an object")
+        lkeys = {"max_rms_feedback_force_n", "max_added_time_s", "max_speed_error_increase_mps"}
+        for k in lim:
+            if k not in lkeys:
+                raise SimulationSpecError(f"optimise.limits.{k}", f"unknown limit; expected {sorted(lkeys)}")
+        lims = {k: _num(lim, k, 0.0, 1e6, 0.0, f"optimise.limits.{k}") for k in lim}
+        try:
+            StrategyLimits(**lims)
+        except DriverModelError as exc:
+            raise SimulationSpecError("optimise.limits", str(exc)) from exc
+        grids = {}
+        for g in ("q2s_grid", "q2phi_grid"):
+            if g in o:
+                vals = o[g]
+                if not isinstance(vals, list) or not vals or len(vals) > 12 or any(
+                        isinstance(x, bool) or not isinstance(x, int | float) or not 0 <= x <= 1e6 for x in vals):
+                    raise SimulationSpecError(f"optimise.{g}", "must be a list of 1–12 weights in [0, 1e6]")
+                grids[g] = [float(x) for x in vals]
+        out["optimise"] = {"limits": lims, **grids}
+    return out
+
+
+def _scenario_from(s: Mapping[str, Any]) -> WhatIfScenario:
+    if "cycle" in s:
+        return cycle_scenario(s["cycle"], s["modify"], s["duration_s"], s["max_decel_mps2"])
+    return WhatIfScenario(s["name"], np.asarray(s["t_s"], float), np.asarray(s["speed_mps"], float))
+
+
+def run_simulation(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """JSON-in/JSON-out what-if (and optional pedal-strategy optimisation) for the worker and the CLI."""
+    s = validate_simulation_spec(spec)
+    w = DriverWeights(**s["driver"]["weights"])
+    fb_raw = dict(s["feedback"])
+    hw = FeedbackWeights().headway
+    if "t_thw_s" in fb_raw or "l_thw_m" in fb_raw:
+        hw = Headway(fb_raw.pop("t_thw_s", hw.t_thw_s), fb_raw.pop("l_thw_m", hw.l_thw_m))
+    fb = FeedbackWeights(**fb_raw, headway=hw)
+    scenarios = [_scenario_from(x) for x in s["scenarios"]]
+    rep = run_whatif(w, scenarios, s["frameworks"], s["task"], s["rho1"], fb, dt_s=s["dt_s"], horizon_s=s["horizon_s"],
+                     nonlinear=s["model"] == "nonlinear")
+    out: dict[str, Any] = {"spec": s, "whatif": rep.as_dict()}
+    if "optimise" in s:
+        o = s["optimise"]
+        fw = next((f for f in s["frameworks"] if f != "none"), "decentralised")
+        kw: dict[str, Any] = {k: o[k] for k in ("q2s_grid", "q2phi_grid") if k in o}
+        res = optimise_pedal_strategy(w, scenarios, fw, s["rho1"], StrategyLimits(**o["limits"]), task=s["task"],
+                                      base=fb, dt_s=s["dt_s"], **kw)
+        out["strategy"] = res.as_dict()
+    return out
