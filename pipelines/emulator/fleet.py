@@ -165,6 +165,11 @@ def _registration(rng: np.random.Generator) -> str:
     return "HW16 " + "".join(letters[int(i)] for i in rng.integers(0, len(letters), 3))
 
 
+def draw_weighbridge_mass(rng: np.random.Generator, size: int | None = None) -> float | np.ndarray:
+    """Departure gross mass [kg]: N(41 t, 1.7 t) clipped to 30–44 t (thesis Table 2-8: means 40.96/41.53 t)."""
+    return np.clip(rng.normal(41000.0, 1700.0, size), 30000.0, 44000.0)
+
+
 def build_network(config: FleetConfig) -> tuple[Route, ...]:
     """The fleet's customer routes (deterministic for the seed)."""
     ss = np.random.SeedSequence([config.seed, 1])
@@ -243,7 +248,8 @@ def simulate_trip(route: Route, truck: FleetTruck, params: VehicleParams, rng: n
     meta = {**ident, "weighbridge_mass_kg": round(mass_kg, 1), "route": route.name}
     raw = log_trip(drive_rel, route, params.engine, t_epoch0_s=t_epoch0_s, counters=counters, rng=rng, cfg=logger_cfg,
                    retarder_max_n=params.retarder_max_n, gaps=gaps, meta=meta)
-    truth = build_truth(drive_rel, route, t_epoch0_s=t_epoch0_s, ident=ident, gaps=gaps, weighbridge_mass_kg=mass_kg)
+    truth = build_truth(drive_rel, route, t_epoch0_s=t_epoch0_s, ident=ident, gaps=gaps, weighbridge_mass_kg=mass_kg,
+                        head_wind_mps=head)
     return SimulatedTrip(truck.registration, truck.driver, truck.style.name, trip_code, raw, truth, route)
 
 
@@ -269,7 +275,7 @@ def simulate_fleet(config: FleetConfig, *, engine: EngineMap | None = None) -> I
             wind_from = float(rng.uniform(0, 360))
             for k in range(n_trips):
                 route = routes[int(rng.integers(len(routes)))]
-                mass = float(np.clip(rng.normal(41000.0, 1700.0), 30000.0, 44000.0))
+                mass = float(draw_weighbridge_mass(rng))
                 code = f"{date:%Y.%m.%d}-{k + 1}"
                 counters = TruckCounters(odo, fuel_total, def_pct, ambient)
                 trip = simulate_trip(route, truck, params, rng, t_epoch0_s=round(t, 2), mass_kg=mass, trip_code=code,

@@ -7,7 +7,8 @@ apply; SI units)::
     driveline inertia), engine_force_n, brake_force_n, retarder_force_n, f_aero_n, f_roll_n, f_grade_n,
     grade_rad, road_elevation_m, ground_elevation_m, mass_kg, state_a, state_b, cruise, brake,
     pedal_pct, engine_speed_radps, engine_torque_nm, fuel_rate_lph, fuel_used_l (since trip start),
-    lat_deg, lon_deg, heading_deg, curvature_1pm, accel_lat_mps2 (v²κ), distance_m, zone, junction_id
+    lat_deg, lon_deg, heading_deg, curvature_1pm, accel_lat_mps2 (v²κ), distance_m, zone, junction_id,
+    head_wind_mps (the v_wind of eq. 2.2, positive against the truck)
 
 Group A states (thesis Table 2-5) from the true speed and its 1 s mean acceleration: ``stationary``
 (|v| < 0.5 m/s), ``accelerating`` (a > 0.2 m/s²), ``decelerating`` (a < −0.2 m/s²), ``constant``.
@@ -63,7 +64,8 @@ def group_b_states(speed_mps: np.ndarray, brake: np.ndarray, cruise: np.ndarray,
 
 
 def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: dict[str, Any],
-                gaps: list[tuple[float, float]], weighbridge_mass_kg: float, border_m: float = 100.0) -> TripTruth:
+                gaps: list[tuple[float, float]], weighbridge_mass_kg: float, border_m: float = 100.0,
+                head_wind_mps: np.ndarray | None = None) -> TripTruth:
     """Assemble the per-sample truth frame and the summary of one drive.
 
     ``border_m`` [m]: approach and exit road included in a crossing's distance, fuel and cruise figures (the
@@ -113,6 +115,7 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
         "distance_m": s,
         "zone": c["zone"].astype(np.int64),
         "junction_id": jid.astype(str),
+        "head_wind_mps": np.zeros(s.shape) if head_wind_mps is None else head_wind_mps[idx],
     })
     t_abs = df["t_s"].to_numpy()
     fuel = c["fuel_used_l"]

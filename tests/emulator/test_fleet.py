@@ -118,3 +118,31 @@ def test_economical_driver_uses_less_fuel_per_roundabout_and_more_cruise():
     border = share["cruise_m"] / share["dist"]
     assert border["economical"] > 5 * border["aggressive"]
     assert np.mean(cruise_share["economical"]) > np.mean(cruise_share["aggressive"])
+
+
+def test_weighbridge_mass_distribution_matches_table_2_8():
+    from pipelines.emulator.fleet import draw_weighbridge_mass
+
+    m = draw_weighbridge_mass(np.random.default_rng(0), 20000)
+    assert m.min() >= 30000 and m.max() <= 44000
+    assert np.mean(m) == pytest.approx(41000, abs=60)
+    assert np.std(m) == pytest.approx(1700, rel=0.06)  # clipping at 44 t trims the upper tail slightly
+
+
+def test_packets_through_a_flaky_link_reassemble_to_the_raw_trip(small_trip):
+    """What the lead's ingest receives (packetize → transmit) carries the trip losslessly, whatever the order."""
+    from pipelines.emulator.logger import transmit
+    from pipelines.packets import packetize
+
+    packets = transmit(packetize(small_trip.raw), np.random.default_rng(3), p_drop_link=0.2, p_duplicate=0.5)
+    unique = {p["seq"]: p for p in packets}
+    cols: dict[str, list[tuple[list[float], list[float]]]] = {}
+    for seq in sorted(unique):
+        for name, block in unique[seq]["signals"].items():
+            cols.setdefault(name, []).append((block["t"], block["v"]))
+        for ev in unique[seq].get("ignition", []):
+            cols.setdefault("ignition", []).append(([ev["t"]], [1.0 if ev["on"] else 0.0]))
+    for name, series in small_trip.raw.signals.items():
+        t = np.concatenate([np.asarray(b[0]) for b in cols[name]])
+        v = np.concatenate([np.asarray(b[1]) for b in cols[name]])
+        assert t.tobytes() == series.t_s.tobytes() and v.tobytes() == series.values.tobytes(), name
