@@ -45,4 +45,5 @@ def test_best_bsfc_is_that_of_a_modern_diesel():
     assert ENG.fuel_rate_gph(130.0, -50.0) == 0.0  # overrun fuel cut-off
     idle_lph = ENG.fuel_rate_lph(ENG.idle_radps, 0.0)
     assert 1.0 < idle_lph < 3.0
-    assert ENG.fuel_rate_lph(130.0, 1000.0) == pytest.approx(ENG.fuel_rate_gph(130.0, 1000.0) / (1000 * DIESEL_DENSITY_KGPL))
+    gph = ENG.fuel_rate_gph(130.0, 1000.0)
+    assert ENG.fuel_rate_lph(130.0, 1000.0) == pytest.approx(gph / (1000 * DIESEL_DENSITY_KGPL))
