@@ -28,7 +28,7 @@ car following adds q2d = 40 with a 2.5 s + 5 m headway target; constant-accelera
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -86,7 +86,7 @@ class FeedbackWeights:
     q2phi: float = 50.0
     q2d: float = 40.0
     r2: float = 1.0
-    headway: Headway = Headway(2.5, 5.0)
+    headway: Headway = field(default_factory=lambda: Headway(2.5, 5.0))
     f2_limit_n: float = 100.0
 
     def __post_init__(self) -> None:
@@ -209,10 +209,10 @@ def plan_maps(m: FrameworkMatrices, framework: Framework) -> PlanMaps:
                                    f"got {m.rho1!r}")
         K1, K2 = m.K1_common(), m.K2_common()
         Th, Om, Ps = m.Theta_c, m.Omega_c, m.Psi_c
-        I = np.eye(m.n_p)
+        eye = np.eye(m.n_p)
         # eq 4.27–4.28: U1 = (I − K1 Ω K2 Θ)⁻¹ K1 (I − Ω K2) ε,  U2 = (I − K2 Θ K1 Ω)⁻¹ K2 (I − Θ K1) ε
-        G1 = np.linalg.solve(I - K1 @ Om @ K2 @ Th, K1 - K1 @ Om @ K2)
-        G2 = np.linalg.solve(I - K2 @ Th @ K1 @ Om, K2 - K2 @ Th @ K1)
+        G1 = np.linalg.solve(eye - K1 @ Om @ K2 @ Th, K1 - K1 @ Om @ K2)
+        G2 = np.linalg.solve(eye - K2 @ Th @ K1 @ Om, K2 - K2 @ Th @ K1)
         return PlanMaps(-G1 @ Ps, G1[:, :n1], G1[:, n1:], -G2 @ Ps, G2[:, :n1], G2[:, n1:])
     # decentralised and one-sided: the controller is unaware of the driver (eq 4.32–4.34)
     K2 = m.K2_unaware()

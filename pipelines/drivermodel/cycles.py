@@ -40,7 +40,8 @@ _ADVISOR_SOURCE = "NREL ADVISOR cycle library"
 #: name → (relative path, source, licence, description)
 CATALOGUE: dict[str, tuple[str, str, str, str]] = {
     "vecto-long-haul": ("vecto/LongHaul.vdri", _VECTO_SOURCE, _VECTO_LICENCE, "VECTO Long Haul (distance-based)"),
-    "vecto-regional-delivery": ("vecto/RegionalDelivery.vdri", _VECTO_SOURCE, _VECTO_LICENCE, "VECTO Regional Delivery"),
+    "vecto-regional-delivery": ("vecto/RegionalDelivery.vdri", _VECTO_SOURCE, _VECTO_LICENCE,
+                                "VECTO Regional Delivery"),
     "vecto-urban-delivery": ("vecto/UrbanDelivery.vdri", _VECTO_SOURCE, _VECTO_LICENCE, "VECTO Urban Delivery"),
     "vecto-suburban": ("vecto/Suburban.vdri", _VECTO_SOURCE, _VECTO_LICENCE, "VECTO Suburban"),
     "vecto-interurban": ("vecto/Interurban.vdri", _VECTO_SOURCE, _VECTO_LICENCE, "VECTO Interurban"),
@@ -100,7 +101,7 @@ class DriveCycle:
         """The cycle on a uniform grid of ``dt_s`` [s] (linear interpolation)."""
         if not dt_s > 0:
             raise CycleError(f"dt_s must be > 0, got {dt_s!r}")
-        t = self.t_s[0] + dt_s * np.arange(int(math.floor(self.duration_s / dt_s + 1e-9)) + 1)
+        t = self.t_s[0] + dt_s * np.arange(math.floor(self.duration_s / dt_s + 1e-9) + 1)
         return DriveCycle(self.name, t - t[0], np.interp(t, self.t_s, self.speed_mps),
                           np.interp(t, self.t_s, self.grade_rad), self.source, self.licence, self.description)
 

@@ -194,7 +194,8 @@ def _weights_from(base: DriverWeights, names: Sequence[str], log10_values: Seque
     return replace(base, **{n: float(10.0 ** v) for n, v in zip(names, log10_values, strict=True)}, r1=1.0)
 
 
-def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequence[str], base: DriverWeights | None = None,
+def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequence[str],
+                base: DriverWeights | None = None,
                 n_scan: int = 13, bounds_log10: tuple[float, float] = LOG10_BOUNDS) -> FitResult:
     """Minimise Γ over the named weights (log10, bounded; r1 = 1) — §3.5.
 

@@ -216,7 +216,8 @@ def feedforward(K_w: FloatArray, names: tuple[str, ...], scenario: Scenario, mod
             if mode is PreviewMode.EXACT:
                 g += exact_preview_feedforward(Ko[o], ref, n)
             else:
-                g += constant_acceleration_feedforward(Ko[o], scenario.dt_s, ref[:n], backward_rate(ref, scenario.dt_s)[:n])
+                g += constant_acceleration_feedforward(Ko[o], scenario.dt_s, ref[:n],
+                                                       backward_rate(ref, scenario.dt_s)[:n])
         elif name == "distance":
             if scenario.lead_position_m is None:
                 raise DriverModelError("output 'distance' needs a car-following scenario with lead_position_m")

@@ -177,7 +177,7 @@ def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], fram
             car_following_scenario(v, dt_s, opts.headway.l_thw_m)
         for fw in fws:
             if fw is Framework.NONE and nonlinear:
-                res, fuel_l = simulate_nmpc(scen.t_s, v, None, model.pedal, pt,
+                res, _ = simulate_nmpc(scen.t_s, v, None, model.pedal, pt,
                                             NmpcOptions(q_speed=max(weights.q1s, 1.0), dt_s=0.02), fuel)
                 s = summarise_run(res, sc.name, str(fw), model, pt, fuel,
                                   pt.traction_n(res.speed_mps, res.pedal_rad / model.pedal.max_travel_rad))
@@ -190,14 +190,15 @@ def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], fram
     for fw in fws[1:]:
         rs = runs[str(fw)]
         diffs[str(fw)] = {
-            "fuel_saving_pct": mean_ci([100 * (b.fuel_l - r.fuel_l) / max(b.fuel_l, 1e-9) for b, r in zip(base, rs)]),
-            "added_time_s": mean_ci([r.journey_time_s - b.journey_time_s for b, r in zip(base, rs)]),
+            "fuel_saving_pct": mean_ci([100 * (b.fuel_l - r.fuel_l) / max(b.fuel_l, 1e-9)
+                                        for b, r in zip(base, rs, strict=True)]),
+            "added_time_s": mean_ci([r.journey_time_s - b.journey_time_s for b, r in zip(base, rs, strict=True)]),
             "speed_error_increase_mps": mean_ci([r.rms_speed_error_mps - b.rms_speed_error_mps
-                                                 for b, r in zip(base, rs)]),
+                                                 for b, r in zip(base, rs, strict=True)]),
             "peak_pedal_change_pct": mean_ci([100 * (r.peak_pedal_rad - b.peak_pedal_rad) / max(b.peak_pedal_rad, 1e-9)
-                                              for b, r in zip(base, rs)]),
+                                              for b, r in zip(base, rs, strict=True)]),
             "mean_pedal_change_pct": mean_ci([100 * (r.mean_pedal_rad - b.mean_pedal_rad) / max(b.mean_pedal_rad, 1e-9)
-                                              for b, r in zip(base, rs)]),
+                                              for b, r in zip(base, rs, strict=True)]),
             "rms_feedback_force_n": mean_ci([r.rms_feedback_force_n for r in rs]),
         }
     return WhatIfReport(runs, diffs)
@@ -329,14 +330,15 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         raise SimulationSpecError("driver.weights", "required: fitted weights such as {\"q1s\": 300}")
     wkeys = {"q1s", "q1phi", "q1phidot", "q1d", "r1"}
     weights = {}
-    for k, v in wmap.items():
+    for k in wmap:
         if k not in wkeys:
             raise SimulationSpecError(f"driver.weights.{k}", f"unknown weight; expected {sorted(wkeys)}")
         weights[k] = _num(wmap, k, 0.0, 1e6, 0.0, f"driver.weights.{k}")
     try:
         task = TaskKind(spec.get("task", "drive-cycle"))
-    except ValueError:
-        raise SimulationSpecError("task", f"must be one of {[t.value for t in TaskKind]}, got {spec.get('task')!r}")
+    except ValueError as exc:
+        raise SimulationSpecError("task", f"must be one of {[t.value for t in TaskKind]}, "
+                                          f"got {spec.get('task')!r}") from exc
     if task is TaskKind.DRIVE_CYCLE and weights.get("q1s", 0) == 0:
         raise SimulationSpecError("driver.weights.q1s", "drive-cycle what-ifs need a fitted q1s > 0")
     if task is TaskKind.CAR_FOLLOWING and weights.get("q1d", 0) == 0 and weights.get("q1s", 0) == 0:
@@ -348,9 +350,9 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
     for f in fws_raw:
         try:
             fws.append(str(Framework(f)))
-        except ValueError:
+        except ValueError as exc:
             raise SimulationSpecError("framework", f"unknown framework {f!r}; expected one of "
-                                                   f"{[x.value for x in Framework]}")
+                                                   f"{[x.value for x in Framework]}") from exc
     rho1 = _num(spec, "rho1", 0.0, 1.0, 0.75)
     if "cooperative" in fws and rho1 in (0.0, 1.0):
         raise SimulationSpecError("rho1", "must be strictly between 0 and 1 for the cooperative framework")
