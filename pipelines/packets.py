@@ -5,6 +5,7 @@ A packet is a JSON (or msgpack) document::
     {
       "seq": 17,                              # device sequence number, >= 0, unique per device
       "sent_at": 1490083210.0,                # optional: when the logger sent it [epoch s]
+      "truck": "HW-01",                       # optional: registration of the truck (403 if not the key's)
       "ignition": [{"t": 1490083200.0, "on": true}],        # optional ignition events
       "signals": {                            # columnar arrays per Table 2-1 signal, wire units
         "wheel_speed": {"t": [1490083200.00, 1490083200.05], "v": [52.3, 52.4]},

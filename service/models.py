@@ -272,3 +272,38 @@ class TripResult(Base):
     aggregates: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     computed_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now,
                                                      server_default=func.now())
+
+
+class SimulatorSession(Base):
+    """A driving-simulator session (thesis §3.4) imported for a driver, in the documented CSV format."""
+
+    __tablename__ = "simulator_sessions"
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
+    driver_id: Mapped[int] = mapped_column(ForeignKey("drivers.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    task: Mapped[str] = mapped_column(String(32))  # drive-cycle | car-following
+    assisted: Mapped[bool] = mapped_column(Boolean, default=False)  # feedback force present (AAP sessions)
+    n_samples: Mapped[int] = mapped_column(Integer)
+    duration_s: Mapped[float] = mapped_column(Double)
+    metrics: Mapped[dict[str, Any]] = mapped_column(JSON)  # RMS force, RMS speed error, mean THW (eq 3.45) …
+    csv: Mapped[str] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class DriverFit(Base):
+    """A fit of a driver's MPC weights (thesis §3.5) to sessions or on-road trips, run as a job."""
+
+    __tablename__ = "driver_fits"
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
+    driver_id: Mapped[int] = mapped_column(ForeignKey("drivers.id", ondelete="CASCADE"), index=True)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="SET NULL"), nullable=True)
+    source: Mapped[str] = mapped_column(String(16))  # sessions | trips
+    task: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    request: Mapped[dict[str, Any]] = mapped_column(JSON)
+    status: Mapped[str] = mapped_column(String(16), default="queued")  # queued|running|done|failed
+    result: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)

@@ -15,4 +15,11 @@ def run_pipeline(ctx: JobContext) -> dict[str, Any]:
     return process_trip(ctx.engine, int(ctx.payload["trip_id"]), progress=ctx.progress)
 
 
-HANDLERS = {"pipeline": run_pipeline}
+def run_driver_fit(ctx: JobContext) -> dict[str, Any]:
+    """Fit a driver's MPC weights (issue 8) for ``payload["fit_id"]``."""
+    from service.drivermodel.service import run_fit
+
+    return run_fit(ctx.engine, int(ctx.payload["fit_id"]), progress=ctx.progress)
+
+
+HANDLERS = {"pipeline": run_pipeline, "driver_fit": run_driver_fit}

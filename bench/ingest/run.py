@@ -43,7 +43,7 @@ def make_packet(seq: int, t0: float, rng: np.random.Generator) -> dict:
     sig = {}
     for name in STREAMED_SIGNALS:
         s = SIGNALS[name]
-        n = int(round(10 * s.rate_hz))
+        n = round(10 * s.rate_hz)
         t = t0 + np.arange(n) / s.rate_hz
         v = rng.uniform(max(s.lo, 0), min(s.hi, 100), n)
         if s.hi - s.lo <= 1:
@@ -151,7 +151,7 @@ def run_phase(url: str, keys: list[str], seconds: float, interval_s: float | Non
     lat = sorted(x for r in res for x in r[0])
     n = sum(r[1] for r in res)
     elapsed = max(r[2] for r in res)
-    per_packet = int(round(SAMPLES_PER_SECOND * 10))
+    per_packet = round(SAMPLES_PER_SECOND * 10)
     return {"packets": n, "elapsed_s": elapsed, "packets_per_s": n / elapsed,
             "samples_per_s": n * per_packet / elapsed,
             "p50_ms": 1000 * lat[len(lat) // 2] if lat else float("nan"),
@@ -235,7 +235,7 @@ def main() -> int:
                          int(a.seconds / half_interval) + 5)
         copy_rate = copy_reference(url, 200)
         print(f"loggers={a.loggers} server_workers={a.server_workers} samples/packet="
-              f"{int(round(SAMPLES_PER_SECOND * 10))} phase={a.seconds:g}s repeats={a.repeats}")
+              f"{round(SAMPLES_PER_SECOND * 10)} phase={a.seconds:g}s repeats={a.repeats}")
         for i, c in enumerate(closed):
             print(f"  closed-loop run {i + 1}: {c['samples_per_s']:,.0f} samples/s, {c['packets_per_s']:.1f} "
                   f"packets/s, p50 {c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms")

@@ -1,0 +1,200 @@
+"""Driver-model domain logic (issue 8): simulator sessions, fit jobs and their results.
+
+Sessions are validated and summarised on import (RMS pedal force, RMS speed error, RMS distance
+error, mean THW over 60–240 s, eq 3.45); fits run as worker jobs calling
+:func:`pipelines.drivermodel.fitting.fit_driver` / ``fit_driver_sessions`` / ``fit_on_road``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+from typing import Any
+
+from sqlalchemy import Engine, select
+from sqlalchemy.orm import Session
+
+from pipelines.drivermodel.errors import DriverModelError
+from pipelines.drivermodel.tasks import DriverWeights
+from pipelines.drivermodel.sessions import parse_session_csv, session_metrics
+from service import jobs
+from service.db import session_scope
+from service.errors import NotFound, Unprocessable
+from service.models import Driver, DriverFit, SimulatorSession, Trip
+
+FIT_JOB = "driver_fit"
+WEIGHT_NAMES = tuple(f.name for f in dataclasses.fields(DriverWeights))
+
+
+def _driver(session: Session, driver_id: int, fleet_id: int | None) -> Driver:
+    d = session.get(Driver, driver_id)
+    if d is None or (fleet_id is not None and d.fleet_id != fleet_id):
+        raise NotFound(f"driver {driver_id} not found")
+    return d
+
+
+def import_session(session: Session, driver_id: int, fleet_id: int | None, csv_text: str,
+                   name: str | None = None) -> dict[str, Any]:
+    """Validate and store a simulator session CSV for ``driver_id``; 422 naming the problem."""
+    d = _driver(session, driver_id, fleet_id)
+    try:
+        s = parse_session_csv(csv_text, name or "session")
+        metrics = session_metrics(s).as_dict()
+    except DriverModelError as exc:
+        raise Unprocessable(f"session: {exc}") from None
+    row = SimulatorSession(fleet_id=d.fleet_id, driver_id=d.id, name=s.name, task=str(s.task),
+                           assisted=bool(abs(s.feedback_force_n).max() > 0), n_samples=len(s.t_s),
+                           duration_s=float(s.t_s[-1] - s.t_s[0]), metrics=metrics, csv=csv_text)
+    session.add(row)
+    session.flush()
+    return session_public(row)
+
+
+def session_public(r: SimulatorSession) -> dict[str, Any]:
+    return {"id": r.id, "driver_id": r.driver_id, "name": r.name, "task": r.task, "assisted": r.assisted,
+            "n_samples": r.n_samples, "duration_s": r.duration_s, "metrics": r.metrics,
+            "created_at": r.created_at.isoformat() if r.created_at else None}
+
+
+def list_sessions(session: Session, fleet_id: int | None, driver_id: int | None = None) -> list[dict[str, Any]]:
+    q = select(SimulatorSession)
+    if fleet_id is not None:
+        q = q.where(SimulatorSession.fleet_id == fleet_id)
+    if driver_id is not None:
+        q = q.where(SimulatorSession.driver_id == driver_id)
+    return [session_public(r) for r in session.scalars(q.order_by(SimulatorSession.id))]
+
+
+def submit_fit(session: Session, driver_id: int, fleet_id: int | None, *, session_ids: list[int] | None,
+               trip_ids: list[int] | None, weights: list[str] | None) -> dict[str, Any]:
+    """Check a fit request now (so a bad one is a 4xx, not a failed job) and queue it."""
+    d = _driver(session, driver_id, fleet_id)
+    if bool(session_ids) == bool(trip_ids):
+        raise Unprocessable("give exactly one of session_ids (simulator sessions) or trip_ids (on-road fit)")
+    for w in weights or []:
+        if w not in WEIGHT_NAMES or w == "r1":
+            raise Unprocessable(f"weights: {w!r} is not a fittable weight; expected some of "
+                                f"{[n for n in WEIGHT_NAMES if n != 'r1']} (r1 = 1 is fixed, §3.5)")
+    if session_ids:
+        rows = session.scalars(select(SimulatorSession).where(SimulatorSession.id.in_(session_ids))).all()
+        found = {r.id for r in rows if r.driver_id == d.id}
+        missing = sorted(set(session_ids) - found)
+        if missing:
+            raise NotFound(f"session(s) {missing} not found for driver {driver_id}")
+        if len({r.task for r in rows}) > 1:
+            raise Unprocessable("session_ids: sessions of one fit must share a task (drive-cycle or car-following)")
+        task = rows[0].task
+    else:
+        assert trip_ids is not None
+        trips = session.scalars(select(Trip).where(Trip.id.in_(trip_ids))).all()
+        found = {t.id for t in trips if t.driver_id == d.id}
+        missing = sorted(set(trip_ids) - found)
+        if missing:
+            raise NotFound(f"trip(s) {missing} not found for driver {driver_id}")
+        task = "drive-cycle"
+    fit = DriverFit(fleet_id=d.fleet_id, driver_id=d.id, source="sessions" if session_ids else "trips", task=task,
+                    request={"session_ids": session_ids, "trip_ids": trip_ids, "weights": weights}, status="queued")
+    session.add(fit)
+    session.flush()
+    job = jobs.enqueue(session, FIT_JOB, {"fit_id": fit.id}, fleet_id=d.fleet_id)
+    fit.job_id = job.id
+    return fit_public(fit, job.status)
+
+
+def fit_public(f: DriverFit, job_status: str | None = None) -> dict[str, Any]:
+    return {"id": f.id, "driver_id": f.driver_id, "job_id": f.job_id, "source": f.source, "task": f.task,
+            "request": f.request, "status": f.status if f.status in ("done", "failed") else (job_status or f.status),
+            "result": f.result, "error": f.error,
+            "created_at": f.created_at.isoformat() if f.created_at else None,
+            "finished_at": f.finished_at.isoformat() if f.finished_at else None}
+
+
+def get_fit(session: Session, driver_id: int, fit_id: int, fleet_id: int | None) -> dict[str, Any]:
+    from service.models import Job
+
+    f = session.get(DriverFit, fit_id)
+    if f is None or f.driver_id != driver_id or (fleet_id is not None and f.fleet_id != fleet_id):
+        raise NotFound(f"fit {fit_id} of driver {driver_id} not found")
+    job = session.get(Job, f.job_id) if f.job_id else None
+    return fit_public(f, job.status if job else None)
+
+
+def latest_weights(session: Session, driver_id: int) -> dict[str, Any] | None:
+    """The driver's most recent successful fit (weights, Γ), or None."""
+    f = session.scalars(select(DriverFit).where(DriverFit.driver_id == driver_id, DriverFit.status == "done")
+                        .order_by(DriverFit.id.desc())).first()
+    return None if f is None else {"fit_id": f.id, **(f.result or {})}
+
+
+def _on_road_arrays(engine: Engine, trip_ids: list[int]) -> list[tuple[Any, Any, Any]]:
+    """Accelerator-pedal stretches (no braking, speed > 1 m/s) of the trips' 20 Hz frames."""
+    import numpy as np
+
+    from pipelines import columns as C
+    from pipelines.flows import run_trip
+    from service.admin.service import spec_from_dict
+    from service.models import Truck
+    from service.trips.repository import load_raw_trip
+
+    out = []
+    for tid in trip_ids:
+        with session_scope(engine) as s:
+            trip = s.get(Trip, tid)
+            assert trip is not None
+            spec = spec_from_dict(s.get(Truck, trip.truck_id).spec)  # type: ignore[union-attr]
+            raw = load_raw_trip(s, trip)
+        fr = run_trip(raw, spec, weighbridge_mass_kg=trip.weighbridge_mass_kg).frame
+        ok = fr[C.VALID].to_numpy(bool) & ~fr[C.BRAKE].to_numpy(bool) & (fr[C.SPEED_MPS].to_numpy() > 1.0)
+        idx = np.flatnonzero(ok)
+        if idx.size < 200:
+            continue
+        # longest run of accelerator driving
+        breaks = np.flatnonzero(np.diff(idx) > 1)
+        starts = np.concatenate([[0], breaks + 1])
+        ends = np.concatenate([breaks, [idx.size - 1]])
+        k = int(np.argmax(ends - starts))
+        sel = idx[starts[k]:ends[k] + 1]
+        out.append((fr[C.T_S].to_numpy()[sel], fr[C.SPEED_MPS].to_numpy()[sel], fr[C.PEDAL_PCT].to_numpy()[sel]))
+    return out
+
+
+def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]:
+    """The ``driver_fit`` job: fit and store the result on the fit row."""
+    from pipelines.drivermodel.fitting import fit_driver, fit_driver_sessions, fit_on_road
+    from pipelines.drivermodel.vehicle import VehiclePedalModel
+
+    with session_scope(engine) as s:
+        f = s.get(DriverFit, fit_id)
+        if f is None:
+            raise NotFound(f"fit {fit_id} not found")
+        f.status = "running"
+        req = dict(f.request)
+        csvs = [(r.csv, r.name) for r in s.scalars(select(SimulatorSession).where(
+            SimulatorSession.id.in_(req.get("session_ids") or [])).order_by(SimulatorSession.id))]
+    weights = req.get("weights") or None
+    try:
+        if req.get("session_ids"):
+            sessions = [parse_session_csv(text, name) for text, name in csvs]
+            res = fit_driver(sessions[0], weights=weights) if len(sessions) == 1 else \
+                fit_driver_sessions(sessions, weights=weights)
+        else:
+            stretches = _on_road_arrays(engine, list(req["trip_ids"]))
+            if not stretches:
+                raise Unprocessable("trips: no accelerator-pedal stretch of at least 10 s to fit to")
+            t, v, p = max(stretches, key=lambda x: len(x[0]))
+            res = fit_on_road(t, v, p, VehiclePedalModel())
+        result = res.as_dict()
+    except Exception as exc:
+        with session_scope(engine) as s:
+            f = s.get(DriverFit, fit_id)
+            if f is not None:
+                f.status, f.error, f.finished_at = "failed", str(exc), dt.datetime.now(dt.UTC)
+        raise
+    from service.results.service import json_clean
+
+    result = json_clean(result)
+    with session_scope(engine) as s:
+        f = s.get(DriverFit, fit_id)
+        assert f is not None
+        f.status, f.result, f.error, f.finished_at = "done", result, None, dt.datetime.now(dt.UTC)
+    return {"fit_id": fit_id, "gamma": result.get("gamma"), "converged": result.get("converged")}
