@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from pipelines.drivermodel.cycles import reference_cycle
-from pipelines.drivermodel.tasks import DriverWeights
 from pipelines.drivermodel.sessions import session_from_result, session_to_csv
-from pipelines.drivermodel.tasks import drive_cycle_scenario, simulate
+from pipelines.drivermodel.tasks import DriverWeights, drive_cycle_scenario, simulate
 from service.worker import Worker
 
 
