@@ -337,12 +337,14 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,
             cruise_zone = z == 1 or z == 2 or z == 3
             rb_zone = z == 4
             if S[8] > 0.5:
-                if venv < S[9] - 1.0 or (stop_active and d_stop < n_prev) or not (cruise_zone or rb_zone):
+                # off when slower is needed (brake tap) or when the driver wants to go much faster (takes over)
+                if venv < S[9] - 1.0 or venv > S[9] + 2.0 or (stop_active and d_stop < n_prev) or not (cruise_zone or rb_zone):
                     S[8] = 0.0
                     S[10] = 0.0
             else:
                 p_eng = p_cc_mw if cruise_zone else (p_cc_rb if rb_zone else 0.0)
-                if p_eng > 0.0 and v > cc_min and abs(vt - v) < 0.6 and not (stop_active and d_stop < n_prev):
+                if p_eng > 0.0 and v > cc_min and abs(vt - v) < 0.6 and v > venv - 1.5 and \
+                        not (stop_active and d_stop < n_prev):
                     u1 = uniforms[int(S[25])]
                     S[25] += 1
                     if u1 < p_eng * S[11]:
