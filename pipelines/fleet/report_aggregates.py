@@ -160,3 +160,63 @@ def pdf(counts: list[float], edges: np.ndarray) -> list[float]:
     w = np.diff(edges)
     tot = c.sum()
     return (c / (tot * w)).tolist() if tot > 0 else np.zeros_like(c).tolist()
+
+
+def fit_band_fuel_model(tonne_km: np.ndarray, fuel_l: np.ndarray, group: np.ndarray, n_groups: int, *,
+                        max_iter: int = 200, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """Fleet fuel per tonne-km per speed band and a per-driver efficiency factor, fitted jointly.
+
+    Model (ours, extending the thesis's two-driver comparison of §2.3.4 to a fleet): trip ``t`` driven by
+    group ``d`` uses ``fuel_t = e_d · Σ_b k_b · (m·d)_{t,b}``, where ``(m·d)_{t,b}`` is the trip's tonne-km in
+    speed band ``b``. Pooling the fleet (``k_b = Σ fuel_b / Σ (m·d)_b``) lets a driver who alone drives a
+    band set that band's reference; fitting ``e`` and ``k`` together removes that bias whenever the drivers'
+    trips overlap in band mix. Alternating least squares: ``k`` by non-negative least squares given ``e``,
+    then ``e_d = Σ fuel·x / Σ x²`` with ``x = Σ_b k_b (m·d)_b`` given ``k``; ``e`` is normalised to a
+    tonne-km-weighted mean of 1, so ``k`` is the fuel per tonne-km of the fleet's average driving.
+
+    Parameters
+    ----------
+    tonne_km : (n, B) tonne-km per trip and band [t·km]
+    fuel_l : (n,) fuel of the trip's moving samples [L]
+    group : (n,) integer driver index of each trip, ``0 <= group < n_groups``
+    n_groups : number of groups
+
+    Returns
+    -------
+    k : (B,) fuel per tonne-km per band [L/(t·km)]
+    e : (n_groups,) efficiency factors (1 = fleet average; 1.0 for groups without trips)
+
+    Raises
+    ------
+    ValueError
+        shapes disagree, a value is negative or not finite, or a group index is out of range.
+    """
+    from scipy.optimize import nnls
+
+    x = np.asarray(tonne_km, float)
+    f = np.asarray(fuel_l, float)
+    g = np.asarray(group, np.int64)
+    if x.ndim != 2 or f.shape != (x.shape[0],) or g.shape != f.shape:
+        raise ValueError(f"tonne_km (n, B), fuel_l (n,) and group (n,) must agree, got shapes {x.shape}, "
+                         f"{f.shape}, {g.shape}")
+    if not (np.isfinite(x).all() and np.isfinite(f).all()) or (x < 0).any() or (f < 0).any():
+        raise ValueError("tonne_km and fuel_l must be finite and >= 0")
+    if g.size and (g.min() < 0 or g.max() >= n_groups):
+        raise ValueError(f"group indices must be in [0, {n_groups}), got {g.min()}…{g.max()}")
+    e = np.ones(n_groups)
+    if f.size == 0 or x.sum() <= 0:
+        return np.zeros(x.shape[1]), e
+    w = np.bincount(g, x.sum(axis=1), n_groups)
+    k = nnls(x, f)[0]
+    for _ in range(max_iter):
+        k = nnls(x * e[g][:, None], f)[0]
+        pred = x @ k
+        num, den = np.bincount(g, f * pred, n_groups), np.bincount(g, pred * pred, n_groups)
+        e_new = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
+        scale = float(w @ e_new / w.sum())
+        e_new = e_new / scale if scale > 0 else e_new
+        done = float(np.max(np.abs(e_new - e))) < tol
+        e = e_new
+        if done:
+            break
+    return nnls(x * e[g][:, None], f)[0], e

@@ -8,10 +8,13 @@ or a driver re-assignment is visible on the next request.
 
 Fair comparison
     Fuel depends on the work: gross mass and the speed-band (urban/rural/motorway) mix. The fleet's own
-    data give the fuel per tonne-kilometre in each speed band, ``k_b = Σ fuel_b / Σ (m·d)_b`` over every
-    trip of the fleet; a driver's *expected* fuel is ``Σ_b k_b (m·d)_{driver,b}`` and the ranking figure
-    is the fleet's L/100 km scaled by the driver's actual/expected ratio (relative to the fleet's own
-    ratio): the L/100 km the driver would have on the fleet's average work.
+    data give the fuel per tonne-kilometre of average driving in each speed band ``k_b``, fitted over the
+    period's trips jointly with a per-driver efficiency factor (so a driver who alone drives a band does
+    not set its reference; :func:`pipelines.fleet.report_aggregates.fit_band_fuel_model`). A driver's
+    *expected* fuel is ``Σ_b k_b (m·d)_{driver,b}`` and the ranking figure is the fleet's L/100 km scaled by
+    the driver's actual/expected ratio (relative to the fleet's own ratio): the L/100 km the driver would
+    have on the fleet's average work. Idle fuel is in the actual but not the expected fuel, so idling
+    counts against the driver.
 
 Coaching findings
     Each finding compares the driver with the fleet median and estimates its saving from the fleet's
@@ -81,6 +84,8 @@ class FleetPeriod:
     drivers: dict[int, str] = field(default_factory=dict)
     trucks: dict[int, str] = field(default_factory=dict)
     weekly_by_driver: dict[int, list[dict[str, Any]]] = field(default_factory=dict)
+    #: fitted fleet fuel per tonne-km per band (:func:`fit_band_k`) [L/(t·km)]
+    band_k: dict[str, float] = field(default_factory=dict)
 
 
 def _week(start_s: float) -> str:
@@ -110,9 +115,31 @@ def build_fleet_period(fleet_id: int, rows: list[repo.TripAggregateRow], drivers
         return [{"week": k, "distance_km": v[0] / 1000, "fuel_used_l": v[1], "n_trips": int(v[2]),
                  "l_per_100km": (v[1] / (v[0] / 1e5) if v[0] > 0 else None)} for k, v in sorted(d.items())]
 
-    return FleetPeriod(fleet_id, from_s, to_s, ra.merge(aggs), {k: ra.merge(v) for k, v in by_d.items()},
+    total = ra.merge(aggs)
+    return FleetPeriod(fleet_id, from_s, to_s, total, {k: ra.merge(v) for k, v in by_d.items()},
                        {k: ra.merge(v) for k, v in by_t.items()}, table(weeks.get(None, {})), dict(drivers),
-                       dict(trucks), {k: table(v) for k, v in weeks.items() if k is not None})
+                       dict(trucks), {k: table(v) for k, v in weeks.items() if k is not None},
+                       fit_band_k(rows, aggs, total))
+
+
+def fit_band_k(rows: list[repo.TripAggregateRow], aggs: list[dict[str, Any]],
+               total: Mapping[str, Any]) -> dict[str, float]:
+    """Fleet fuel per tonne-km per band, fitted jointly with per-driver efficiencies
+    (:func:`pipelines.fleet.report_aggregates.fit_band_fuel_model`) on trips with fuel-rate data; the
+    pooled :func:`band_fuel_per_tkm` when no trip has band fuel."""
+    use = [(r, g) for r, g in zip(rows, aggs, strict=True)
+           if g.get("n_samples") and sum(_f(v) for v in (g.get("band_fuel_l") or {}).values()) > 0]
+    if not use:
+        return band_fuel_per_tkm(total)
+    ids = sorted({r.driver_id if r.driver_id is not None else -1 for r, _ in use})
+    index = {d: i for i, d in enumerate(ids)}
+    x = np.array([[_f(g["band_tkm"].get(b)) for b in BANDS] for _, g in use])
+    fuel = np.array([_band(g, "band_fuel_l") for _, g in use])
+    who = np.array([index[r.driver_id if r.driver_id is not None else -1] for r, _ in use])
+    k, _e = ra.fit_band_fuel_model(x, fuel, who, len(ids))
+    pooled = band_fuel_per_tkm(total)
+    # a band none of the fitted trips drove keeps the pooled rate (it multiplies zero tonne-km there anyway)
+    return {b: (float(k[i]) if x[:, i].sum() > 0 else pooled[b]) for i, b in enumerate(BANDS)}
 
 
 class _PeriodCache:
@@ -411,7 +438,7 @@ def report(session: Session, user: User, kind: SubjectKind, subject_id: int, fro
         else fp.total
     g = g or {}
     fig = figures(g)
-    k = band_fuel_per_tkm(fp.total)
+    k = fp.band_k or band_fuel_per_tkm(fp.total)
     has = bool(g.get("n_trips"))
     out: dict[str, Any] = {
         "subject": {"kind": kind, "id": subject_id, "name": repo.subject_name(session, kind, subject_id),
@@ -452,7 +479,7 @@ def ranking(session: Session, user: User, fleet_id: int, from_s: float | None, t
     and how comparable their work was."""
     fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
     fp = fleet_period(session, fleet_id, from_s, to_s)
-    k = band_fuel_per_tkm(fp.total)
+    k = fp.band_k or band_fuel_per_tkm(fp.total)
     rows = []
     for did, g in fp.by_driver.items():
         if not g.get("n_trips"):
