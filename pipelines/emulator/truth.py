@@ -26,7 +26,8 @@ Summary (:attr:`TripTruth.summary`, JSON-serialisable)::
                     "border_m", "t_border_enter_s", "t_border_exit_s",  # the border: ±border_m of road
                     "cruise_distance_m", "distance_m", "fuel_used_l",    # over the border
                     "junction_distance_m", "junction_fuel_used_l", "junction_cruise_distance_m"}],  # junction only
-     "gaps": [{"t_start_s", "t_end_s"}]}
+     "lights": [{"junction_id", "s_m", "t_pass_s", "lat", "lon", "stopped", "wait_s"}],  # traffic-light passes
+     "gaps": [{"t_start_s", "t_end_s"}]}                          # logger outages (no samples)
 """
 
 from __future__ import annotations
@@ -145,6 +146,17 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
             "junction_fuel_used_l": float(np.sum(driving_fuel[k0 + 1:k1 + 1])),
             "junction_cruise_distance_m": float(np.sum(ds[k0 + 1:k1 + 1] * (c["cruise"][k0 + 1:k1 + 1] > 0.5))),
         })
+    lights = []
+    for lt in route.lights:
+        k = int(np.searchsorted(s, lt.s_m))
+        if k >= s.shape[0]:
+            continue
+        near = (s >= lt.s_m - 60.0) & (s <= lt.s_m + 1.0)
+        stopped = near & (v < 0.5)
+        lights.append({"junction_id": lt.junction_id, "s_m": lt.s_m, "t_pass_s": float(t_abs[k]),
+                       "lat": float(np.interp(lt.s_m, route.s_m, route.lat_deg)),
+                       "lon": float(np.interp(lt.s_m, route.s_m, route.lon_deg)),
+                       "stopped": bool(stopped.any()), "wait_s": float(np.sum(dt * stopped))})
     m = c["mass_kg"]
     changing = np.abs(np.diff(m, prepend=m[0])) > 1e-9
     drops = []
@@ -165,7 +177,7 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
         "distance_m": float(s[-1] - s[0]), "fuel_used_l": float(fuel[-1] - fuel[0]),
         "weighbridge_mass_kg": float(weighbridge_mass_kg), "engine_on_s": float(t_rel[-1]),
         "cruise_share": float(np.sum(dt * (c["cruise"] > 0.5)) / max(np.sum(dt * moving), 1e-9)),
-        "mass_profile": profile, "payload_drops": drops, "crossings": crossings,
+        "mass_profile": profile, "payload_drops": drops, "crossings": crossings, "lights": lights,
         "gaps": [{"t_start_s": t_epoch0_s + a, "t_end_s": t_epoch0_s + b} for a, b in gaps],
     }
     return TripTruth(summary, df)

@@ -48,6 +48,8 @@ def test_trip_identity_truth_and_mass_drop(small_trip):
     assert "roundabout" in kinds
     for c in s["crossings"]:
         assert c["t_enter_s"] <= c["t_exit_s"] and c["entry_arm"] != "" and c["distance_m"] >= 0
+    for lt in s["lights"]:
+        assert lt["stopped"] == (lt["wait_s"] > 0)
     df = t.truth.samples
     assert np.median(np.diff(df["t_s"])) == pytest.approx(0.05)
     assert set(df["state_a"]) <= {"accelerating", "constant", "decelerating", "stationary"}
