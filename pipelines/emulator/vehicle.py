@@ -338,7 +338,8 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,
             rb_zone = z == 4
             if S[8] > 0.5:
                 # off when slower is needed (brake tap) or when the driver wants to go much faster (takes over)
-                if venv < S[9] - 1.0 or venv > S[9] + 2.0 or (stop_active and d_stop < n_prev) or not (cruise_zone or rb_zone):
+                stop_ahead = stop_active and d_stop < n_prev
+                if venv < S[9] - 1.0 or venv > S[9] + 2.0 or stop_ahead or not (cruise_zone or rb_zone):
                     S[8] = 0.0
                     S[10] = 0.0
             else:
