@@ -436,7 +436,9 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
         steps["junctions"] = _skip("no lateral acceleration and no GPS position")
     else:
         junctions = detect_junctions(t, v, accel_lat_mps2=a_lat, lat_deg=lat if has_pos else None,
-                                     lon_deg=lon if has_pos else None, rate_hz=rate, params=cfg.junctions)
+                                     lon_deg=lon if has_pos else None,
+                                     heading_deg=sig.get("bearing") if has_pos else None, rate_hz=rate,
+                                     params=cfg.junctions)
         steps["junctions"] = "ok" if a_lat is not None and has_pos else (
             "ok (GPS curvature only)" if has_pos else "ok (accelerometer only)")
 

@@ -65,6 +65,39 @@ def assign_gears(ratio_radpm: npt.ArrayLike, spec_ratios_radpm: tuple[float, ...
     return gear
 
 
+def fill_shift_holes(gear: npt.ArrayLike, ratio_radpm: npt.ArrayLike, spec_ratios_radpm: tuple[float, ...],
+                     max_len: int = 10) -> IntArray:
+    """Assign short runs of gear 0 between two identified gears, where a speed ratio exists, to the nearer one.
+
+    While the automated gearbox shifts, engine speed moves between the two gears' ratios for a few
+    tenths of a second, so the ratio matches neither within tolerance; the driveline is still in the
+    old or the new gear. Holes of at most ``max_len`` samples are given the neighbouring gear
+    (previous or next) whose ratio is closer in log space, or the next gear where no ratio exists (the
+    clutch switch lags the end of the shift). Longer holes (clutch, coasting in neutral, standstill)
+    stay 0.
+    """
+    g = np.asarray(gear, dtype=np.int64).copy()
+    r = np.asarray(ratio_radpm, dtype=np.float64)
+    n = g.size
+    if n == 0:
+        return g
+    i = np.arange(n)
+    nz = g > 0
+    prev_i = np.maximum.accumulate(np.where(nz, i, -1))
+    next_i = np.minimum.accumulate(np.where(nz, i, n)[::-1])[::-1]
+    hole = ~nz & (prev_i >= 0) & (next_i < n) & (next_i - prev_i - 1 <= max_len)
+    if not hole.any():
+        return g
+    lr = np.log(np.asarray(spec_ratios_radpm, dtype=np.float64))
+    gp = g[prev_i[hole]]
+    gn = g[next_i[hole]]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lx = np.log(r[hole])
+    # no ratio (clutch switch still reporting open as the shift ends): the new gear is engaged
+    g[hole] = np.where(np.isfinite(lx) & (np.abs(lx - lr[gp - 1]) <= np.abs(lx - lr[gn - 1])), gp, gn)
+    return g
+
+
 def gear_changes(gear: npt.ArrayLike) -> BoolArray:
     """True at the first sample of a new gear: the gear differs from the previous *identified* gear.
 
@@ -93,7 +126,7 @@ def no_event_within(events: npt.ArrayLike, window_s: float = 2.0, rate_hz: float
 
 def identify_gears(engine_speed_radps: npt.ArrayLike, speed_mps: npt.ArrayLike, truck: TruckSpec, *,
                    clutch: npt.ArrayLike | None = None, min_speed_mps: float = 1.0, tolerance: float = 0.08,
-                   window_s: float = 2.0, rate_hz: float = 20.0) -> GearResult:
+                   window_s: float = 2.0, rate_hz: float = 20.0, fill_s: float = 1.0) -> GearResult:
     """Gears, gear changes and the no-change mask for a trip on a uniform grid (thesis §2.2.2).
 
     Parameters
@@ -105,11 +138,13 @@ def identify_gears(engine_speed_radps: npt.ArrayLike, speed_mps: npt.ArrayLike, 
     min_speed_mps : below this speed [m/s] no gear is assigned (ratio ill-conditioned)
     tolerance : see :func:`assign_gears`
     window_s : half-width of the no-gear-change window [s] (§2.2.5: 2 s)
+    fill_s : shift holes up to this long [s] get the nearer neighbouring gear (:func:`fill_shift_holes`)
     """
     r = speed_ratio(engine_speed_radps, speed_mps, min_speed_mps)
     if clutch is not None:
         c = np.asarray(clutch, dtype=np.float64)
         r = np.where(c > 0.5, np.nan, r)
-    g = assign_gears(r, truck.speed_ratios(), tolerance)
+    g = fill_shift_holes(assign_gears(r, truck.speed_ratios(), tolerance), r, truck.speed_ratios(),
+                         max_len=round(fill_s * rate_hz))
     ev = gear_changes(g)
     return GearResult(g, r, ev, no_event_within(ev, window_s, rate_hz))

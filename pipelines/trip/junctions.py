@@ -8,7 +8,7 @@ Two detectors, combined as in the thesis:
   differentiated), so a trip without accelerometer still works. Curvature copes better with slow
   manoeuvres, where the lateral acceleration is low (§2.3.2).
 
-Flagged samples of either detector are merged into events (holes shorter than ``merge_gap_s``
+Flagged samples of either detector, turning the same way, are merged into events (holes shorter than ``merge_gap_s``
 closed, events shorter than ``min_duration_s`` dropped, events closer than ``merge_m`` metres in the
 local frame joined, events turning the truck by less than ``min_turn_deg`` dropped, GPS-only events
 the accelerometer contradicts dropped). Each event gets its time and position (at the peak), speed, peak lateral
@@ -49,6 +49,11 @@ class JunctionParams:
     min_duration_s : shorter events are dropped [s]
     merge_m : consecutive events whose peaks lie closer than this are one event [m]
     roundabout_turn_deg : accumulated absolute heading change that marks a roundabout [deg]
+    yard_stop_s, yard_radius_m, yard_window_s : manoeuvres within ``yard_radius_m`` [m] (local metric
+        frame; without GPS: within ``yard_window_s`` [s]) of where the trip starts or ends or the truck
+        stood longer than ``yard_stop_s`` [s] (depot, customer yard at a delivery) are yard manoeuvres
+        (turning loops, reversing), not junctions; they are dropped
+    max_radius_m : events whose tightest radius (v²/|a_lat| or v/|ψ̇|) exceeds this are bends, not junctions [m]
     min_turn_deg : events with less accumulated heading change are dropped (a junction turns the truck) [deg]
     accel_veto_ratio : with an accelerometer, a GPS-only event whose peak |a_lat| is below this fraction
         of the v²/r the GPS curvature implies is dropped as GPS noise (the two must agree physically) [-]
@@ -62,9 +67,13 @@ class JunctionParams:
     merge_gap_s: float = 3.0
     min_duration_s: float = 1.0
     merge_m: float = 30.0
-    roundabout_turn_deg: float = 200.0
-    min_turn_deg: float = 45.0
-    accel_veto_ratio: float = 0.3
+    roundabout_turn_deg: float = 140.0
+    yard_stop_s: float = 300.0
+    yard_radius_m: float = 45.0
+    max_radius_m: float = 100.0
+    yard_window_s: float = 30.0
+    min_turn_deg: float = 25.0
+    accel_veto_ratio: float = 0.5
 
 
 def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray, stride: int = 10) -> tuple[FloatArray, FloatArray]:
@@ -111,6 +120,21 @@ def heading_rate_from_track(x_m: FloatArray, y_m: FloatArray, rate_hz: float = 2
     return out, derivative(out, rate_hz), sp
 
 
+def heading_rate_from_bearing(heading_deg: FloatArray, rate_hz: float = 20.0,
+                              cutoff_hz: float = 0.25) -> tuple[FloatArray, FloatArray]:
+    """Heading ψ [rad] (unwrapped per run) and heading rate ψ̇ [rad/s] from the GPS course over ground.
+
+    A phone's course comes from Doppler velocity and is far less noisy than differencing noisy
+    positions at junction speeds, so it is preferred when logged; it is low-pass filtered per run.
+    """
+    h = np.radians(np.asarray(heading_deg, dtype=np.float64))
+    psi = np.full(h.shape, np.nan)
+    for a, b in valid_runs(np.isfinite(h)):  # per run, not per sample
+        psi[a:b] = np.unwrap(h[a:b])
+    psi = lowpass_runs(psi, cutoff_hz=cutoff_hz, rate_hz=rate_hz)
+    return psi, derivative(psi, rate_hz)
+
+
 def _event_runs(flag: BoolArray, merge_gap: int, min_len: int) -> npt.NDArray[np.int64]:
     runs = valid_runs(flag)
     if runs.size == 0:
@@ -124,8 +148,35 @@ def _event_runs(flag: BoolArray, merge_gap: int, min_len: int) -> npt.NDArray[np
     return np.column_stack((starts[keep], ends[keep]))
 
 
+def _near_long_stop(t_s: FloatArray, v: FloatArray, x_m: FloatArray, y_m: FloatArray, runs: npt.NDArray[np.int64],
+                    peak: npt.NDArray[np.int64], params: JunctionParams, rate_hz: float) -> BoolArray:
+    """Yard manoeuvres: events near where the trip starts or ends or the truck stood longer than ``yard_stop_s``.
+
+    With positions, "near" is within ``yard_radius_m`` in the local metric frame; without, within
+    ``yard_window_s`` in time.
+    """
+    still = ~(np.nan_to_num(v, nan=0.0) > params.min_speed_mps)
+    stops = valid_runs(still)
+    long = stops[(stops[:, 1] - stops[:, 0]) >= params.yard_stop_s * rate_hz] if stops.size else stops
+    idx = [0, t_s.size - 1]
+    for a, b in long:  # a few long stops per trip
+        idx.extend((int(a), int(b) - 1))
+    marks = np.asarray(idx)
+    if np.isfinite(x_m).any():
+        ok = np.flatnonzero(np.isfinite(x_m))
+        # nearest finite position to each mark (the trip may start before the first GPS fix)
+        near = ok[np.clip(np.searchsorted(ok, marks), 0, ok.size - 1)]
+        d = np.hypot(x_m[peak][:, None] - x_m[near][None, :], y_m[peak][:, None] - y_m[near][None, :])
+        return np.any(d < params.yard_radius_m, axis=1)
+    t0, t1 = t_s[runs[:, 0]], t_s[runs[:, 1] - 1]
+    m = t_s[marks]
+    w = params.yard_window_s
+    return np.any((t1[:, None] >= m[None, :] - w) & (t0[:, None] <= m[None, :] + w), axis=1)
+
+
 def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: FloatArray | None = None,
-                     lat_deg: FloatArray | None = None, lon_deg: FloatArray | None = None, rate_hz: float = 20.0,
+                     lat_deg: FloatArray | None = None, lon_deg: FloatArray | None = None,
+                     heading_deg: FloatArray | None = None, rate_hz: float = 20.0,
                      params: JunctionParams = JunctionParams()) -> pd.DataFrame:
     """Junction events of one trip (thesis §2.3.2); see the module docstring for the method.
 
@@ -134,6 +185,7 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
     t_s : grid times [s]; speed_mps : filtered speed [m/s]
     accel_lat_mps2 : filtered lateral acceleration [m/s²] or ``None``
     lat_deg, lon_deg : WGS84 position on the grid [deg] or ``None``
+    heading_deg : GPS course over ground [deg] or ``None``; preferred over the track for ψ̇ where finite
     rate_hz : grid rate [Hz]
     params : thresholds
 
@@ -156,24 +208,36 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
     if lat_deg is not None and lon_deg is not None:
         x, y = local_xy_m(np.asarray(lat_deg, dtype=np.float64), np.asarray(lon_deg, dtype=np.float64))
         _, wrate, _ = heading_rate_from_track(x, y, rate_hz, params.gps_cutoff_hz)
+        if heading_deg is not None and np.isfinite(heading_deg).any():
+            _, w_brg = heading_rate_from_bearing(heading_deg, rate_hz, params.gps_cutoff_hz)
+            wrate = np.where(np.isfinite(w_brg), w_brg, wrate)
         with np.errstate(divide="ignore", invalid="ignore"):
             radius = v / np.abs(wrate)
         gps_flag = ((v > params.min_speed_mps) & (np.abs(wrate) > params.min_yaw_rate_radps)
                     & (radius < params.radius_threshold_m))
     if n == 0 or not (acc_flag.any() or gps_flag.any()):
         return empty
-    runs = _event_runs(acc_flag | gps_flag, round(params.merge_gap_s * rate_hz), round(params.min_duration_s * rate_hz))
+    # turning direction per sample: a_lat is left-positive, ψ̇ (clockwise from north) right-positive
+    with np.errstate(invalid="ignore"):
+        direction = np.where(np.isfinite(a_lat), np.sign(a_lat), -np.sign(np.nan_to_num(wrate)))
+    flag = acc_flag | gps_flag
+    gap, min_len = round(params.merge_gap_s * rate_hz), round(params.min_duration_s * rate_hz)
+    parts = []
+    for sgn in (1.0, -1.0):  # events are runs of turning one way: a roundabout's circulating part, a turn
+        r = _event_runs(flag & (direction == sgn), gap, min_len)
+        if r.size and np.isfinite(x).any():  # join same-direction pieces closer than merge_m (metric frame)
+            mid = (r[:, 0] + r[:, 1] - 1) // 2
+            d = np.hypot(np.diff(x[mid]), np.diff(y[mid]))
+            new = np.concatenate(([True], ~(d < params.merge_m)))
+            gid = np.cumsum(new) - 1
+            ends = np.zeros(int(new.sum()), dtype=np.int64)
+            np.maximum.at(ends, gid, r[:, 1])
+            r = np.column_stack((r[new, 0], ends))
+        parts.append(r.reshape(-1, 2))
+    runs = np.concatenate(parts)
+    runs = runs[np.argsort(runs[:, 0], kind="stable")]
     if runs.size == 0:
         return empty
-    # spatial merge of consecutive events closer than merge_m (local metric frame)
-    if np.isfinite(x).any():
-        mid = (runs[:, 0] + runs[:, 1] - 1) // 2
-        d = np.hypot(np.diff(x[mid]), np.diff(y[mid]))
-        new = np.concatenate(([True], ~(d < params.merge_m)))
-        gid = np.cumsum(new) - 1
-        ends = np.zeros(int(new.sum()), dtype=np.int64)
-        np.maximum.at(ends, gid, runs[:, 1])
-        runs = np.column_stack((runs[new, 0], ends))
     starts, stops = runs[:, 0], runs[:, 1]
     with np.errstate(invalid="ignore"):
         lat_gps = v * wrate
@@ -198,7 +262,8 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
     r_all = np.where(np.isfinite(r_acc), r_acc, r_gps)  # the accelerometer radius when there is one
     min_r = np.array([np.nanmin(r_all[a:b]) if np.isfinite(r_all[a:b]).any() else np.nan for a, b in runs])
     peak_lat = np.where(np.isfinite(a_lat[peak]), np.abs(a_lat[peak]), np.abs(lat_gps[peak]))
-    keep = turn_deg >= params.min_turn_deg
+    keep = (turn_deg >= params.min_turn_deg) & ~(min_r > params.max_radius_m)
+    keep &= ~_near_long_stop(t_s, v, x, y, runs, peak, params, rate_hz)
     if accel_lat_mps2 is not None:
         # physical consistency: GPS-implied lateral acceleration v·ψ̇ vs the accelerometer
         pred = np.array([np.nanmax(np.abs(lat_gps[a:b])) if np.isfinite(lat_gps[a:b]).any() else 0.0 for a, b in runs])

@@ -45,3 +45,17 @@ def test_no_event_within_matches_brute_force(events: list[bool], window_s: float
     idx = np.flatnonzero(e)
     want = np.array([not np.any(np.abs(idx - i) <= k) for i in range(e.size)], dtype=bool)
     np.testing.assert_array_equal(got, want)
+
+
+def test_shift_holes_filled_with_nearer_gear_but_long_holes_kept() -> None:
+    ratios = DAF_CF85.speed_ratios()
+    g = np.array([5, 5, 0, 0, 6, 6, 0, 0, 0, 0, 0, 0, 6])
+    r = np.full(g.size, np.nan)
+    r[2] = ratios[4] * 0.95  # closer to gear 5
+    r[3] = ratios[5] * 1.02  # closer to gear 6
+    r[6:12] = ratios[5]
+    from pipelines.trip.gears import fill_shift_holes
+    out = fill_shift_holes(g, r, ratios, max_len=3)
+    assert out.tolist() == [5, 5, 5, 6, 6, 6, 0, 0, 0, 0, 0, 0, 6]
+    g2 = np.array([5, 0, 6])
+    assert fill_shift_holes(g2, np.array([np.nan, np.nan, np.nan]), ratios, max_len=3).tolist() == [5, 6, 6]

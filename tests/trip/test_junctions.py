@@ -35,7 +35,7 @@ def _path(segments: list[tuple[float, float, float]]):
 
 def test_turn_and_roundabout_found_with_kinds_and_radius() -> None:
     r_turn, r_rb = 15.0, 20.0
-    segs = [(30, 15, 0), (np.pi / 2 * r_turn / 6, 6, 1 / r_turn), (40, 15, 0),
+    segs = [(60, 15, 0), (np.pi / 2 * r_turn / 6, 6, 1 / r_turn), (40, 15, 0),
             (1.5 * np.pi * r_rb / 7, 7, -1 / r_rb), (40, 15, 0), (60, 22, 1 / 1000)]  # last: motorway bend
     t, v, a_lat, lat, lon, windows = _path(segs)
     rng = np.random.default_rng(0)
@@ -51,7 +51,7 @@ def test_turn_and_roundabout_found_with_kinds_and_radius() -> None:
 
 @pytest.mark.parametrize("use", ["gps", "accel"])
 def test_single_detector_trips(use: str) -> None:
-    segs = [(30, 12, 0), (np.pi / 2 * 15 / 5, 5, -1 / 15), (30, 12, 0)]
+    segs = [(60, 12, 0), (np.pi / 2 * 15 / 5, 5, -1 / 15), (60, 12, 0)]
     t, v, a_lat, lat, lon, windows = _path(segs)
     if use == "gps":
         ev = detect_junctions(t, v, lat_deg=lat, lon_deg=lon)
@@ -69,7 +69,7 @@ def test_straight_road_and_no_inputs_give_no_events() -> None:
 
 
 def test_thresholds_are_configurable() -> None:
-    segs = [(30, 12, 0), (np.pi / 2 * 15 / 5, 5, -1 / 15), (30, 12, 0)]
+    segs = [(60, 12, 0), (np.pi / 2 * 15 / 5, 5, -1 / 15), (60, 12, 0)]
     t, v, a_lat, *_ = _path(segs)
     strict = JunctionParams(lat_accel_threshold_mps2=5.0)
     assert len(detect_junctions(t, v, accel_lat_mps2=a_lat, params=strict)) == 0
