@@ -16,6 +16,7 @@ Run: ``.venv/bin/python bench/maps/run.py [--days N] [--repeats R]``.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -40,13 +41,19 @@ from pipelines.fleet.traction_map import (
     r_squared,
 )
 
+CPU: list[tuple[str, float]] = []
 
-def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
-    times, out = [], None
+
+def median_time(fn: Callable[[], object], repeats: int, label: str = "") -> tuple[float, object]:
+    """Median wall time [s] of ``repeats`` calls (the median CPU time is kept in ``CPU`` for the summary)."""
+    times, cpu, out = [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    if label:
+        CPU.append((label, statistics.median(cpu)))
     return statistics.median(times), out
 
 
@@ -79,17 +86,19 @@ def main() -> None:
     print(f"data: {a.days} trips × {a.hours_per_day:g} h at 20 Hz = {n / 1e6:.2f} M samples "
           f"(generated in {time.perf_counter() - t0:.1f} s); median of {a.repeats} runs")
 
-    t_tm, tm = median_time(lambda: fit_traction_map(frames), a.repeats)
+    t_tm, tm = median_time(lambda: fit_traction_map(frames), a.repeats, "traction")
     print(f"fit_traction_map (lag fitted):      {t_tm:6.2f} s   lag {tm.lag_hz:.2f} Hz (true 2.84), "  # type: ignore[union-attr]
           f"r² {tm.r2:.3f}, {tm.n_samples / 1e6:.2f} M selected samples")  # type: ignore[union-attr]
-    t_fm, fm = median_time(lambda: fit_fuel_map(frames), a.repeats)
+    t_fm, fm = median_time(lambda: fit_fuel_map(frames), a.repeats, "fuel")
     print(f"fit_fuel_map (steady + lag fitted): {t_fm:6.2f} s   lag {fm.lag_hz:.2f} Hz (true 5.0), "  # type: ignore[union-attr]
           f"r² {fm.r2:.3f}, steady r² {fm.r2_steady:.3f}")  # type: ignore[union-attr]
-    t_pm, pm = median_time(lambda: fit_power_fuel_map(frames), a.repeats)
+    t_pm, pm = median_time(lambda: fit_power_fuel_map(frames), a.repeats, "power")
     print(f"fit_power_fuel_map:                 {t_pm:6.2f} s   r² {pm.r2:.3f}")  # type: ignore[union-attr]
     total = t_tm + t_fm + t_pm
-    print(f"all three map fits:                 {total:6.2f} s   (target ≤ 10 s) -> "
-          f"{'OK' if total <= 10 else 'OVER TARGET'}")
+    cpu = dict(CPU)
+    print(f"traction + fuel maps (the issue's): {t_tm + t_fm:6.2f} s wall, {cpu['traction'] + cpu['fuel']:.2f} s CPU "
+          f"(target ≤ 10 s) -> {'OK' if t_tm + t_fm <= 10 else 'OVER TARGET'}")
+    print(f"all three map fits:                 {total:6.2f} s wall, {sum(cpu.values()):.2f} s CPU")
     t_val, rep = median_time(lambda: validate_fuel(frames, fm, tm, pm), a.repeats)  # type: ignore[arg-type]
     s = rep.summary()  # type: ignore[union-attr]
     print(f"validate_fuel (whole month):        {t_val:6.2f} s   pedal error thesis "
@@ -101,6 +110,7 @@ def main() -> None:
                                    DEFAULT_PEDAL_EDGES_PCT, DEFAULT_MIN_BIN_COUNT, "traction map")
     t_ours, ev = median_time(lambda: problem.evaluate(2.84), a.repeats)
     t_base, r2b = median_time(lambda: baseline_evaluation(frames, masks, 2.84), a.repeats)
+    print(f"machine load (1-min average) at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"one lag-search evaluation: ours {t_ours:.3f} s, baseline (pandas cut/groupby) {t_base:.3f} s, "
           f"ratio baseline/ours {t_base / t_ours:.2f}×  (r² {ev.r2:.6f} vs {r2b:.6f})")  # type: ignore[union-attr]
     print(f"traction fit / one evaluation: {t_tm / t_ours:.1f} (≈ objective evaluations per lag search, "

@@ -54,6 +54,7 @@ from pipelines.fleet.traction_map import (
     coefficients_from_table,
     polynomial_surface,
     term_names,
+    thesis_traction_map,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -183,8 +184,6 @@ def fit_fuel_map(frames: Sequence[pd.DataFrame], *,
 
 def thesis_fuel_map() -> FuelMap:
     """The published map: Table 2-4 coefficients with the 5.0 Hz lag (no bins; for comparisons)."""
-    from pipelines.fleet.traction_map import thesis_traction_map
-
     t = thesis_traction_map()
     c = coefficients_from_table(TABLE_2_4, FUEL_TERMS)
     return FuelMap(c, THESIS_FUEL_LAG_HZ, THESIS_FUEL_R2, math.nan, t.bins, 0, 0, (math.nan, math.nan),

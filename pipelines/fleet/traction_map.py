@@ -244,22 +244,8 @@ def _check_edges(edges: Sequence[float], name: str) -> FloatArray:
 
 
 def bin_index(values: npt.ArrayLike, edges: FloatArray) -> npt.NDArray[np.int64]:
-    """Bin of each value (−1 outside [edges[0], edges[-1]]; the top edge belongs to the last bin).
-
-    Uniform edges are binned arithmetically (one pass), others by binary search.
-    """
+    """Bin of each value (−1 outside [edges[0], edges[-1]]; the top edge belongs to the last bin)."""
     x = np.asarray(values, dtype=float)
-    w = np.diff(edges)
-    if np.allclose(w, w[0], rtol=1e-12, atol=0):
-        nb = edges.size - 1
-        with np.errstate(invalid="ignore"):
-            k = np.floor((x - edges[0]) * (nb / (edges[-1] - edges[0])))
-        k = np.where(np.isfinite(k), k, -1).astype(np.int64)
-        k[k == nb] = nb - 1  # the top edge
-        # guard the arithmetic against round-off at interior edges
-        k = np.where((k >= 0) & (k < nb) & (x < edges[np.clip(k, 0, nb - 1)]), k - 1, k)
-        k = np.where((k >= 0) & (k < nb - 1) & (x >= edges[np.clip(k + 1, 0, nb)]), k + 1, k)
-        return np.where((x >= edges[0]) & (x <= edges[-1]), k, -1)
     i = np.searchsorted(edges, x, side="right") - 1
     i = np.where(x == edges[-1], edges.size - 2, i)
     return np.where((x >= edges[0]) & (x <= edges[-1]), i, -1).astype(np.int64)
@@ -433,6 +419,8 @@ class LaggedSurfaceProblem:
         return np.clip(phi, self.pe[0], self.pe[-1], out=phi)
 
     def _pedal_bins(self, phi: FloatArray) -> npt.NDArray[np.int64]:
+        """Pedal bin of the (clipped) lagged pedal; uniform edges arithmetically (a value exactly on an
+        interior edge may land on either side by round-off, consistently within one fit)."""
         if self._uniform_pedal:
             k = ((phi - self.pe[0]) * (self._npd / (self.pe[-1] - self.pe[0]))).astype(np.int64)
             return np.minimum(k, self._npd - 1, out=k)
@@ -483,9 +471,17 @@ class LaggedSurfaceProblem:
     def evaluate_with_bins(self, lag_hz: float | None) -> tuple[_Evaluation, BinStats]:
         """:meth:`evaluate` plus the full bin statistics (mean, std, count) at that lag."""
         phi = self.lagged_pedal(lag_hz)
-        ev = self._evaluate(phi, lag_hz)
-        return ev, _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe,
-                                  self.speed_mps, phi)
+        bins = _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe,
+                              self.speed_mps, phi)
+        coef = fit_bin_means(bins, self.terms, self.min_count, what=self.what, min_bins=self.min_bins,
+                             weighting=self.weighting, location=self.location)  # type: ignore[arg-type]
+        return _Evaluation(lag_hz, coef, self._r2(coef, phi)), bins
+
+    def _r2(self, coef: FloatArray, phi: FloatArray) -> float:
+        if not (self._ss_tot > 0 and self.y.size > 1):
+            return math.nan
+        r = self.y - self.predict_samples(coef, phi)
+        return 1.0 - float(np.dot(r, r)) / self._ss_tot
 
     def _evaluate(self, phi: FloatArray, lag_hz: float | None) -> _Evaluation:
         flat = self._base + self._pedal_bins(phi)
@@ -502,11 +498,7 @@ class LaggedSurfaceProblem:
         stub = BinStats(self.ve, self.pe, mean.reshape(shape), mean.reshape(shape), n.reshape(shape), *locs)
         coef = fit_bin_means(stub, self.terms, self.min_count, what=self.what, min_bins=self.min_bins,
                              weighting=self.weighting, location=self.location)  # type: ignore[arg-type]
-        if self._ss_tot > 0 and self.y.size > 1:
-            r = self.y - self.predict_samples(coef, phi)
-            r2 = 1.0 - float(np.dot(r, r)) / self._ss_tot
-        else:
-            r2 = math.nan
+        r2 = self._r2(coef, phi)
         self.history.append((lag_hz, r2))
         return _Evaluation(lag_hz, coef, r2)
 

@@ -244,7 +244,7 @@ def test_large_selections_search_the_lag_on_a_trip_subset(thesis_frames: list[pd
 @settings(max_examples=50, deadline=None)
 @given(x=st.lists(st.one_of(st.floats(-5, 40), st.sampled_from([0.0, 2.0, 4.0, 6.0, 30.0, 32.0])), min_size=1,
                   max_size=50), step=st.sampled_from([0.1, 2.0, 10.0 / 3.0]))
-def test_uniform_bin_index_matches_binary_search(x: list[float], step: float) -> None:
+def test_bin_index_matches_binary_search_with_a_closed_top_edge(x: list[float], step: float) -> None:
     from pipelines.fleet.traction_map import bin_index
 
     edges = np.arange(0, 32 + 1e-9, step) if step != 10.0 / 3.0 else np.linspace(0, 30, 10)
