@@ -80,16 +80,15 @@ def test_same_seed_gives_byte_identical_files(tmp_path):
     assert (c / "fleet.json").read_bytes() != (a / "fleet.json").read_bytes()
 
 
-def test_csv_format_round_trips_the_raw_trip(tmp_path):
-    cfg = FleetConfig(trucks=1, days=1, seed=5, **SMALL)
-    out = write_fleet(cfg, tmp_path, fmt="csv")
-    trip = next(iter(simulate_fleet(cfg)))
+def test_csv_format_round_trips_the_raw_trip(tmp_path, small_config, small_trip):
+    out = write_fleet(small_config, tmp_path, fmt="csv")
     path = next(out.rglob("*.csv"))
     back = read_long_csv(path)
-    for name, s in trip.raw.signals.items():
+    for name, s in small_trip.raw.signals.items():  # same config → the same trip (determinism)
+        np.testing.assert_array_equal(back.signals[name].t_s, s.t_s)
         np.testing.assert_array_equal(back.signals[name].values, s.values)
     with pytest.raises(ValueError, match="fmt"):
-        write_fleet(cfg, tmp_path / "x", fmt="json")  # type: ignore[arg-type]
+        write_fleet(small_config, tmp_path / "x", fmt="json")  # type: ignore[arg-type]
     assert not (tmp_path / "x").exists()
 
 
