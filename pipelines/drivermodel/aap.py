@@ -14,7 +14,8 @@ see the plant through the same input matrix: for player i, ``Z_i = Ψ_i x + Θ_i
   the driver minimises the common objective with driver dominance ρ1 (eq 4.35–4.39) given the
   controller's plan.
 
-Here ``ρ2 = 1 − ρ1``. Then ρ1 = 1 makes the one-sided driver's cost exactly V1 with the controller's
+A variant, **decentralised-unaware**, reads eq 4.6 literally: the driver plans as if unassisted
+(``f1 = K1p [x; T1]``) and meets the feedback only through the state. Here ``ρ2 = 1 − ρ1``. Then ρ1 = 1 makes the one-sided driver's cost exactly V1 with the controller's
 plan in the prediction, i.e. the decentralised driver (the thesis: "decentralised (ρ1 = 1)", Fig 4-18),
 and ρ1 = 0 removes the driver's own target and force cost (§4.5.1). Reading notes on the extracted
 text: ``Θ^one = [Θ1; 0]`` (eq 4.31) would make the driver's cost independent of ρ1, contradicting
@@ -64,6 +65,7 @@ class Framework(StrEnum):
 
     NONE = "none"
     DECENTRALISED = "decentralised"
+    UNAWARE = "decentralised-unaware"
     COOPERATIVE = "cooperative"
     ONE_SIDED = "one-sided"
 
@@ -217,6 +219,9 @@ def plan_maps(m: FrameworkMatrices, framework: Framework) -> PlanMaps:
     # decentralised and one-sided: the controller is unaware of the driver (eq 4.32–4.34)
     K2 = m.K2_unaware()
     L2, M22 = -K2 @ m.Psi2, K2
+    if framework is Framework.UNAWARE:  # eq 4.6 read literally: the driver plans as if unassisted
+        K1 = m.K1_own()
+        return PlanMaps(-K1 @ m.Psi1, K1, Z((m.n_p, n2)), L2, Z((m.n_p, n1)), M22)
     if framework is Framework.DECENTRALISED:
         K1 = m.K1_own()
         # U1 = K1 (T1 − Ψ1 x − Ω1 U2)  (eq 4.1 with 4.4)

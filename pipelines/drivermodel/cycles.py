@@ -276,7 +276,7 @@ def modify_cycle(cycle: DriveCycle, stop_speed_mps: float = 0.5, duration_s: flo
             reach = np.flatnonzero(seg_v >= v_end)
             if reach.size == 0:
                 continue
-            seg_v, seg_g = seg_v[reach[0] + 1:], seg_g[reach[0] + 1:]
+            seg_v, seg_g = seg_v[reach[0]:], seg_g[reach[0]:]
             if seg_v.size == 0:
                 continue
         pieces_v.append(seg_v)

@@ -163,7 +163,7 @@ def fitting_problem(session: Session, model: VehiclePedalModel | None = None,
 
     For car following the driver's THW target is estimated from the session (:func:`estimate_headway`,
     §3.5.2) unless ``headway`` is given. ``runner_factory`` lets the assisted frameworks (``aap``)
-    reuse the same fitting function.
+    reuse the same fitting function; the normalising all-q-zero run is always the unassisted one.
     """
     model = model or VehiclePedalModel()
     options = options or SimulationOptions()
@@ -176,7 +176,9 @@ def fitting_problem(session: Session, model: VehiclePedalModel | None = None,
     s = session.resample(dt)
     runner = (runner_factory or make_runner)(scen, model, options)
     measured_task = (s.lead_position_m - s.position_m) if s.lead_position_m is not None else s.speed_mps
-    zero = runner(DriverWeights())
+    # |…|_0 of eq 3.46/3.47: the all-q-zero *unassisted* run, in which the vehicle stays still (also for the
+    # assisted frameworks, so that Γ stays comparable between unassisted and assisted fits, Fig 4-20)
+    zero = make_runner(scen, model, options)(DriverWeights())
     zp = float(np.sum((s.pedal_rad - zero.pedal_rad) ** 2))
     zt = float(np.sum((measured_task - _task_signal(zero)) ** 2))
     if zp <= 0 or zt <= 0:

@@ -112,7 +112,9 @@ class Session:
         if s.task is TaskKind.CAR_FOLLOWING:
             lead = s.lead_position_m
             dt = s.dt_s
-            v_lead = np.gradient(lead, dt)  # type: ignore[arg-type]
+            v_lead = np.empty_like(lead)  # inverse of the position integration in car_following_scenario
+            v_lead[:-1] = np.diff(lead) / dt  # type: ignore[arg-type]
+            v_lead[-1] = v_lead[-2]
             return Scenario(TaskKind.CAR_FOLLOWING, dt, np.clip(v_lead, 0, None), lead, x0)
         return Scenario(TaskKind.DRIVE_CYCLE, s.dt_s, s.target_speed_mps, None, x0)  # type: ignore[arg-type]
 

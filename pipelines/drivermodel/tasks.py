@@ -148,7 +148,7 @@ def car_following_scenario(lead_speed_mps: FloatArray, dt_s: float, initial_gap_
                            start_speed_mps: float | None = None) -> Scenario:
     """Car-following task behind a lead vehicle driving ``lead_speed_mps`` (§3.3.2), ``initial_gap_m`` ahead."""
     v = np.asarray(lead_speed_mps, dtype=float)
-    pos = initial_gap_m + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt_s)])
+    pos = initial_gap_m + np.concatenate([[0.0], np.cumsum(v[:-1] * dt_s)])  # exactly invertible (sessions)
     v0 = float(v[0]) if start_speed_mps is None else start_speed_mps
     return Scenario(TaskKind.CAR_FOLLOWING, dt_s, v, pos, initial_state(speed_mps=v0))
 

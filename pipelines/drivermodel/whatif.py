@@ -190,7 +190,7 @@ def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], fram
     for fw in fws[1:]:
         rs = runs[str(fw)]
         diffs[str(fw)] = {
-            "fuel_saving_pct": mean_ci([100 * (b.fuel_l - r.fuel_l) / max(b.fuel_l, 1e-9)
+            "fuel_saving_pct": mean_ci([100 * (b.fuel_l_per_100km - r.fuel_l_per_100km) / max(b.fuel_l_per_100km, 1e-9)
                                         for b, r in zip(base, rs, strict=True)]),
             "added_time_s": mean_ci([r.journey_time_s - b.journey_time_s for b, r in zip(base, rs, strict=True)]),
             "speed_error_increase_mps": mean_ci([r.rms_speed_error_mps - b.rms_speed_error_mps
