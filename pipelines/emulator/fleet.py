@@ -240,6 +240,9 @@ def simulate_trip(route: Route, truck: FleetTruck, params: VehicleParams, rng: n
                            curvature_1pm=route.curvature_1pm,
                            grade_rad=route.grade_rad, zone=route.zone, stops=stops, mass_kg=mass_kg, rng=rng,
                            t0_s=t_epoch0_s, wind_mps=head)
+    if not drive.completed:
+        raise RuntimeError(f"trip {trip_code} of {truck.registration} on route {route.name} did not reach its "
+                           f"destination ({drive.data[-1, 1]:.0f} of {route.length_m:.0f} m) within the time cap")
     rel = drive.data.copy()
     rel[:, 0] -= t_epoch0_s
     drive_rel = DriveResult(rel, drive.completed)
