@@ -71,3 +71,19 @@ def test_likelihood_prefers_the_true_force_balance() -> None:
     assert ll(grade) > ll(grade * 1.5) and ll(grade) > ll(grade + 0.02)
     assert np.isfinite(ll(grade))
     assert ll(np.full(t.size, np.nan)) == pytest.approx(ll(np.full(t.size, np.nan)))
+
+
+def test_fused_beats_dem_on_the_real_e4_profile() -> None:
+    """A drive along the real E4 Södertälje–Norrköping slope profile (pipelines/data/roads) with a 90 m DEM."""
+    from pipelines.flows import run_trip
+    from pipelines.truck import DAF_CF85
+    from tests.trip.evaluate import grade_rms
+    from tests.trip.synth import SynthConfig, generate
+
+    st = generate(SynthConfig(duration_s=600, terrain="e4", n_junctions=2), DAF_CF85, np.random.default_rng(8))
+    res = run_trip(st.raw, DAF_CF85, elevation=st.dem)
+    f = res.frame
+    dem = st.dem.elevation_m(f["lat_deg"].to_numpy(), f["lon_deg"].to_numpy())
+    rms_dem = grade_rms(grade_eq21(dem, f["speed_mps"].to_numpy()), res, st.truth.samples)
+    rms_fused = grade_rms(f["grade_rad"].to_numpy(), res, st.truth.samples)
+    assert rms_fused < 0.5 * rms_dem
