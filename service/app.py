@@ -127,13 +127,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     from service.admin.endpoints import router as admin_router
     from service.dashboard.endpoints import router as dashboard_router
     from service.drivermodel.endpoints import router as drivermodel_router
+    from service.geofences.endpoints import router as geofences_router
     from service.ingest.endpoints import router as ingest_router
     from service.reports.endpoints import router as reports_router
     from service.results.endpoints import router as results_router
     from service.trips.endpoints import router as trips_router
 
-    for r in (ingest_router, trips_router, results_router, drivermodel_router, admin_router, reports_router,
-              dashboard_router):
+    for r in (ingest_router, trips_router, results_router, drivermodel_router, geofences_router, admin_router,
+              reports_router, dashboard_router):
         app.include_router(r)
     app.add_middleware(MetricsMiddleware)
     return app

@@ -62,6 +62,10 @@ def register_all(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     s.set_defaults(func=cmd_simulate_fleet)
     register_pipeline(sub)
     register_can(sub)
+    from service.lifecycle import register as register_lifecycle
+
+    register_lifecycle(sub)
+    register_geofences(sub)
 
 
 # -- pipeline ------------------------------------------------------------------------------------------
@@ -314,3 +318,49 @@ def register_can(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     s.add_argument("trip", help="trip id")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_redecode)
+
+
+# -- geofences -----------------------------------------------------------------------------------------
+
+def cmd_geofences(args: argparse.Namespace) -> int:
+    from service.admin.service import _fleet
+    from service.db import get_engine, session_scope
+    from service.geofences import service as gsvc
+
+    with session_scope(get_engine()) as session:
+        fleet = _fleet(session, args.fleet)
+        if args.geofences_cmd == "import-osm":
+            out = gsvc.import_osm(session, fleet.id, args.file)
+        elif args.geofences_cmd == "propose":
+            out = gsvc.propose(session, fleet.id, eps_m=args.eps_m, min_trips=args.min_trips)
+        else:
+            out = {"geofences": gsvc.list_geofences(session, fleet.id)}
+            for g in out["geofences"]:
+                g.pop("geojson", None)
+    if args.json:
+        print(json.dumps(out, default=str))
+    elif args.geofences_cmd == "list":
+        for g in out["geofences"]:
+            print(f"{g['id']:>5} {g['status']:<9} {g['source']:<8} {g['name'][:40]:<40} "
+                  f"{g['lat_deg']:.5f},{g['lon_deg']:.5f} crossings={g['n_crossings']}")
+    else:
+        print(" ".join(f"{k}={v}" for k, v in out.items()))
+    return 0
+
+
+def register_geofences(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    s = sub.add_parser("geofences", help="junction/roundabout geofences: import from OSM, propose, list")
+    gs = s.add_subparsers(dest="geofences_cmd", required=True)
+    x = gs.add_parser("import-osm", help="import every junction=roundabout way (with its arms) of an OSM extract")
+    x.add_argument("file")
+    x.add_argument("--fleet", required=True)
+    x.add_argument("--json", action="store_true")
+    x = gs.add_parser("propose", help="propose geofences by clustering the fleet's junction detections (DBSCAN)")
+    x.add_argument("--fleet", required=True)
+    x.add_argument("--eps-m", type=float, default=30.0, help="DBSCAN radius in metres")
+    x.add_argument("--min-trips", type=int, default=3)
+    x.add_argument("--json", action="store_true")
+    x = gs.add_parser("list", help="list the fleet's geofences")
+    x.add_argument("--fleet", required=True)
+    x.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_geofences)

@@ -307,3 +307,65 @@ class DriverFit(Base):
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
     finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class Simulation(Base):
+    """A what-if request (issue 9): one ``simulation_driver`` job per driver, results per driver."""
+
+    __tablename__ = "simulations"
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
+    request: Mapped[dict[str, Any]] = mapped_column(JSON)
+    job_ids: Mapped[list[Any]] = mapped_column(JSON, default=list)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class GeofenceRow(Base):
+    """A junction/roundabout geofence of a fleet (thesis §2.3.3): border, core and named gates as GeoJSON.
+
+    ``status`` is ``active`` (crossings are matched) or ``proposed`` (from automatic clustering, waiting
+    for a manager to accept or edit it).
+    """
+
+    __tablename__ = "geofences"
+    __table_args__ = (UniqueConstraint("fleet_id", "key", name="uq_geofences_fleet_key"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
+    key: Mapped[str] = mapped_column(String(100))  # pipelines Geofence.geofence_id (e.g. osm-<way>)
+    name: Mapped[str] = mapped_column(String(200))
+    source: Mapped[str] = mapped_column(String(16))  # manual | osm | proposal
+    status: Mapped[str] = mapped_column(String(16), default="active")
+    lat_deg: Mapped[float] = mapped_column(Double)
+    lon_deg: Mapped[float] = mapped_column(Double)
+    geojson: Mapped[dict[str, Any]] = mapped_column(JSON)
+    info: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)  # e.g. proposal score, detections
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class Crossing(Base):
+    """One pass of a trip through a geofence, with the pass's 20 Hz traces for route comparisons."""
+
+    __tablename__ = "crossings"
+    __table_args__ = (Index("ix_crossings_geofence_route", "geofence_id", "entry_gate", "exit_gate"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
+    geofence_id: Mapped[int] = mapped_column(ForeignKey("geofences.id", ondelete="CASCADE"))
+    trip_id: Mapped[int] = mapped_column(ForeignKey("trips.id", ondelete="CASCADE"), index=True)
+    driver_id: Mapped[int | None] = mapped_column(ForeignKey("drivers.id", ondelete="SET NULL"), nullable=True,
+                                                  index=True)
+    truck_id: Mapped[int] = mapped_column(ForeignKey("trucks.id", ondelete="CASCADE"))
+    t_enter_s: Mapped[float] = mapped_column(Double)
+    t_exit_s: Mapped[float] = mapped_column(Double)
+    entry_gate: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    exit_gate: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    entry_lat_deg: Mapped[float | None] = mapped_column(Double, nullable=True)
+    entry_lon_deg: Mapped[float | None] = mapped_column(Double, nullable=True)
+    exit_lat_deg: Mapped[float | None] = mapped_column(Double, nullable=True)
+    exit_lon_deg: Mapped[float | None] = mapped_column(Double, nullable=True)
+    complete: Mapped[bool] = mapped_column(Boolean)
+    mass_kg: Mapped[float | None] = mapped_column(Double, nullable=True)
+    time_s: Mapped[float | None] = mapped_column(Double, nullable=True)
+    length_m: Mapped[float | None] = mapped_column(Double, nullable=True)
+    fuel_l: Mapped[float | None] = mapped_column(Double, nullable=True)
+    cruise_share: Mapped[float | None] = mapped_column(Double, nullable=True)
+    pass_data: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)  # msgpack of the Pass arrays

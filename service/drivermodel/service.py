@@ -15,8 +15,8 @@ from sqlalchemy import Engine, select
 from sqlalchemy.orm import Session
 
 from pipelines.drivermodel.errors import DriverModelError
-from pipelines.drivermodel.tasks import DriverWeights
 from pipelines.drivermodel.sessions import parse_session_csv, session_metrics
+from pipelines.drivermodel.tasks import DriverWeights
 from service import jobs
 from service.db import session_scope
 from service.errors import NotFound, Unprocessable

@@ -101,8 +101,12 @@ def process_trip(engine: Engine, trip_id: int, *, progress: Callable[[float], No
         persist_result(session, trip, res)
         if archive and raw.n_samples:
             trip.archive_uri = uri
+        from service.geofences.service import match_trip
+
+        n_crossings = match_trip(session, trip, res.frame, res.summary.get("mass_kg"))
     return {"trip_id": trip_id, "steps": res.steps, "distance_m": res.summary.get("distance_m"),
-            "fuel_used_l": res.summary.get("fuel_used_l"), "archive": uri if archive else None}
+            "fuel_used_l": res.summary.get("fuel_used_l"), "archive": uri if archive else None,
+            "crossings": n_crossings}
 
 
 def get_result(session: Session, trip_id: int) -> TripResult | None:

@@ -1,0 +1,121 @@
+"""Geofences through the API: crossings matched as trips are processed, route comparison, Table 2-7."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pyproj import Geod
+
+from pipelines.emulator.fleet import FleetConfig, simulate_fleet
+from pipelines.packets import packetize
+from service.loggerclient import LoggerClient
+from service.worker import Worker
+
+GEOD = Geod(ellps="WGS84")
+CFG = FleetConfig(trucks=1, days=1, seed=21, trips_per_day=(2, 2), motorway_km=1, rural_km=1, urban_features=3,
+                  routes=1)
+
+
+def ring(lat: float, lon: float, r_m: float, n: int = 48) -> list[list[float]]:
+    az = np.linspace(0, 360, n, endpoint=False)
+    lons, lats, _ = GEOD.fwd(np.full(n, lon), np.full(n, lat), az, np.full(n, r_m))
+    pts = [[float(x), float(y)] for x, y in zip(lons, lats, strict=True)]
+    return [*pts, pts[0]]
+
+
+def junction_geojson(j: dict, border_m: float) -> dict:
+    """A circular border around an emulated roundabout with a gate on every arm (names as the truth's)."""
+    r = j["radius_m"]
+    feats = [{"type": "Feature", "properties": {"role": "border", "id": f"emu-{j['id']}", "name": f"Roundabout {j['id']}"},
+              "geometry": {"type": "Polygon", "coordinates": [ring(j["centre_lat"], j["centre_lon"], r + border_m)]}},
+             {"type": "Feature", "properties": {"role": "core"},
+              "geometry": {"type": "Polygon", "coordinates": [ring(j["centre_lat"], j["centre_lon"], r + 6)]}}]
+    for a in j["arms"]:
+        lon, lat, _ = GEOD.fwd(j["centre_lon"], j["centre_lat"], a["bearing_deg"], r + border_m - 8)
+        for role in ("entry", "exit"):
+            feats.append({"type": "Feature", "properties": {"role": role, "name": a["name"]},
+                          "geometry": {"type": "Point", "coordinates": [lon, lat]}})
+    return {"type": "FeatureCollection", "features": feats}
+
+
+@pytest.fixture(scope="module")
+def trips():
+    return list(simulate_fleet(CFG))
+
+
+def test_geofence_crossings_route_comparison_and_summary(client, fleet, engine, env_settings, trips):
+    route = trips[0].route.geometry()
+    rbs = list({j["id"]: j for j in route["junctions"] if j["kind"] == "roundabout"}.values())  # out and back
+    assert rbs, "the emulated route has roundabouts"
+    h = fleet.h(fleet.analyst)
+    truth = [c for t in trips for c in t.truth.summary["crossings"] if c["kind"] == "roundabout"]
+    border_m = truth[0]["border_m"]
+    for j in rbs:
+        r = client.post("/v1/geofences", json=junction_geojson(j, border_m), headers=h)
+        assert r.status_code == 201, r.text
+    lc = LoggerClient("http://testserver", fleet.device_key, client=client)
+    seq = 0
+    for t in trips:
+        pk = packetize(t.raw, 10.0, first_seq=seq)
+        seq += len(pk)
+        assert lc.send_all(pk).rejected == 0
+    Worker(engine, poll_s=0.05).run(once=True)
+
+    fences = client.get("/v1/geofences", headers=fleet.h(fleet.manager)).json()
+    assert sum(f["n_crossings"] for f in fences) == len(truth)  # every true crossing found, none invented
+    by_key = {f["key"]: f for f in fences}
+    got = []
+    for f in fences:
+        log = client.get(f"/v1/geofences/{f['id']}/crossings", headers=fleet.h(fleet.manager)).json()
+        got += [(f["key"], c["t_enter_s"], c["entry_gate"], c["exit_gate"]) for c in log["crossings"]]
+    right = 0
+    for c in truth:
+        key = f"emu-{c['id']}"
+        # the circular test border is wider than the emulator's along-road border: allow queueing time
+        near = [g for g in got if g[0] == key and abs(g[1] - c["t_border_enter_s"]) < 90]
+        assert len(near) == 1, (c, near)
+        right += (near[0][2], near[0][3]) == (c["entry_arm"], c["exit_arm"])
+    assert right / len(truth) >= 0.98
+
+    f = by_key[f"emu-{rbs[0]['id']}"]
+    log = client.get(f"/v1/geofences/{f['id']}/crossings", headers=fleet.h(fleet.manager)).json()["crossings"]
+    c0 = next(c for c in log if c["complete"])
+    cmp = client.get(f"/v1/geofences/{f['id']}/routes/{c0['entry_gate']}/{c0['exit_gate']}",
+                     headers=fleet.h(fleet.manager)).json()
+    assert cmp["drivers"] and cmp["drivers"][0]["n_passes"] >= 1
+    assert len(cmp["drivers"][0]["typical_pass"]["speed_mps"]) > 10
+    summ = client.get("/v1/geofences/summary", headers=fleet.h(fleet.manager)).json()
+    assert summ["rows"] and {"fuel_typical_l", "cruise_pct_mean", "n_passes"} <= set(summ["rows"][0])
+    csv = client.get("/v1/geofences/summary?format=csv", headers=fleet.h(fleet.manager)).text
+    assert csv.splitlines()[0].startswith("geofence_id,name,lat_deg,lon_deg")
+    # unknown gate, other fleet: 404
+    assert client.get(f"/v1/geofences/{f['id']}/routes/nope/{c0['exit_gate']}",
+                      headers=fleet.h(fleet.manager)).status_code == 404
+    from tests.conftest import make_fleet
+
+    other = make_fleet(engine, "Rival", "RV-2")
+    assert client.get(f"/v1/geofences/{f['id']}/crossings", headers=other.h(other.manager)).status_code == 404
+
+
+def test_bad_geojson_is_a_clear_422(client, fleet):
+    h = fleet.h(fleet.analyst)
+    j = {"id": 1, "centre_lat": 51.5, "centre_lon": 0.3, "radius_m": 20.0,
+         "arms": [{"name": "a1", "bearing_deg": 0.0}, {"name": "a2", "bearing_deg": 120.0}]}
+    good = junction_geojson(j, 40.0)
+    assert client.post("/v1/geofences", json=good, headers=h).status_code == 201
+    assert client.post("/v1/geofences", json=good, headers=h).status_code == 409
+    r = client.post("/v1/geofences", json={"type": "FeatureCollection"}, headers=h)
+    assert r.status_code == 422 and "geofence" in r.json()["message"]
+    bow = {**good, "features": [dict(good["features"][0])] + good["features"][1:]}
+    bow["features"][0] = {**bow["features"][0], "properties": {"role": "border", "id": "bow"},
+                          "geometry": {"type": "Polygon", "coordinates": [[[0.3, 51.5], [0.301, 51.501], [0.301, 51.5],
+                                                                           [0.3, 51.501], [0.3, 51.5]]]}}
+    r = client.post("/v1/geofences", json=bow, headers=h)
+    assert r.status_code == 422 and ("self" in r.json()["message"].lower() or "valid" in r.json()["message"])
+    far = dict(good)
+    far["features"] = [*good["features"], {"type": "Feature", "properties": {"role": "entry", "name": "far"},
+                                           "geometry": {"type": "Point", "coordinates": [1.0, 52.0]}}]
+    far["features"][0] = {**far["features"][0], "properties": {"role": "border", "id": "far", "name": "x"}}
+    r = client.post("/v1/geofences", json=far, headers=h)
+    assert r.status_code == 422 and "outside" in r.json()["message"]
+    assert client.post("/v1/geofences", json=good, headers=fleet.h(fleet.manager)).status_code == 403
