@@ -26,7 +26,8 @@ def ring(lat: float, lon: float, r_m: float, n: int = 48) -> list[list[float]]:
 def junction_geojson(j: dict, border_m: float) -> dict:
     """A circular border around an emulated roundabout with a gate on every arm (names as the truth's)."""
     r = j["radius_m"]
-    feats = [{"type": "Feature", "properties": {"role": "border", "id": f"emu-{j['id']}", "name": f"Roundabout {j['id']}"},
+    props = {"role": "border", "id": f"emu-{j['id']}", "name": f"Roundabout {j['id']}"}
+    feats = [{"type": "Feature", "properties": props,
               "geometry": {"type": "Polygon", "coordinates": [ring(j["centre_lat"], j["centre_lon"], r + border_m)]}},
              {"type": "Feature", "properties": {"role": "core"},
               "geometry": {"type": "Polygon", "coordinates": [ring(j["centre_lat"], j["centre_lon"], r + 6)]}}]
@@ -106,7 +107,7 @@ def test_bad_geojson_is_a_clear_422(client, fleet):
     assert client.post("/v1/geofences", json=good, headers=h).status_code == 409
     r = client.post("/v1/geofences", json={"type": "FeatureCollection"}, headers=h)
     assert r.status_code == 422 and "geofence" in r.json()["message"]
-    bow = {**good, "features": [dict(good["features"][0])] + good["features"][1:]}
+    bow = {**good, "features": [dict(good["features"][0]), *good["features"][1:]]}
     bow["features"][0] = {**bow["features"][0], "properties": {"role": "border", "id": "bow"},
                           "geometry": {"type": "Polygon", "coordinates": [[[0.3, 51.5], [0.301, 51.501], [0.301, 51.5],
                                                                            [0.3, 51.501], [0.3, 51.5]]]}}
