@@ -632,3 +632,32 @@ def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corrid
                       osm_way_ids=tuple(sorted(ring_ids)))
         out.append(OsmRoundabout(gf, tuple(osm_arms)))
     return tuple(out)
+
+
+def osm_junction_nodes(path: str | Path, *, highways: Iterable[str] = TRUCK_HIGHWAYS) -> tuple[FloatArray, FloatArray]:
+    """Positions (lat_deg, lon_deg) [deg] of OSM nodes where three or more road segments of ``highways`` meet.
+
+    These are the map's junctions (intersections and roundabout arm nodes); :func:`pipelines.fleet.proposals.
+    propose_geofences` can use them to tell junctions from bends.
+
+    Raises
+    ------
+    FileNotFoundError
+        if ``path`` does not exist.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"OSM extract {path} does not exist")
+    ways = _read_osm_highways(path, frozenset(highways))
+    ids = np.concatenate([np.asarray(w.node_ids, dtype=np.int64) for w in ways])
+    lat = np.concatenate([w.lat_deg for w in ways])
+    lon = np.concatenate([w.lon_deg for w in ways])
+    # undirected segment ends per node: interior nodes of a way add 2, its end nodes 1
+    ends = np.concatenate([np.r_[1, np.full(len(w.node_ids) - 2, 2), 1] if len(w.node_ids) > 1 else np.zeros(1)
+                           for w in ways])
+    uniq, inv, _ = np.unique(ids, return_inverse=True, return_counts=True)
+    degree = np.bincount(inv, weights=ends)
+    first = np.zeros(uniq.size, dtype=np.int64)
+    first[inv[::-1]] = np.arange(ids.size)[::-1]
+    sel = degree >= 3
+    return lat[first[sel]], lon[first[sel]]
