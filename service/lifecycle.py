@@ -189,7 +189,8 @@ def cmd_restore(args: argparse.Namespace) -> int:
     with session_scope(get_engine()) as session:
         out = restore_trip(session, int(args.trip), uri=args.archive)
     print(json.dumps(out) if args.json else
-          f"trip {out['trip_id']}: restored {out['samples']} samples in {out['blocks']} blocks from {out['archive_uri']}")
+          f"trip {out['trip_id']}: restored {out['samples']} samples in {out['blocks']} blocks "
+          f"from {out['archive_uri']}")
     return 0
 
 
