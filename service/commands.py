@@ -65,9 +65,6 @@ def register_all(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     from service.lifecycle import register as register_lifecycle
 
     register_lifecycle(sub)
-    from service.lifecycle import register as register_lifecycle
-
-    register_lifecycle(sub)
     register_geofences(sub)
 
 
