@@ -90,7 +90,7 @@ AGGRESSIVE = DriverStyle("aggressive", speed_factor=1.0, lat_accel_mps2=1.5, acc
                          cruise_motorway=0.03, cruise_roundabout=0.0, cruise_min_mps=8.0, pedal_tau_s=0.2,
                          reaction_s=1.6, speed_noise=0.025, dwell_factor=1.35, retarder_use=0.4)
 ECONOMICAL = DriverStyle("economical", speed_factor=0.97, lat_accel_mps2=1.45, accel_mps2=0.65, decel_mps2=1.0,
-                         speed_gain_1ps=0.65, pedal_max_pct=85.0, update_s=0.5, pedal_noise_pct=2.5, preview_s=6.0,
+                         speed_gain_1ps=0.65, pedal_max_pct=90.0, update_s=0.5, pedal_noise_pct=2.5, preview_s=6.0,
                          cruise_motorway=0.25, cruise_roundabout=0.25, cruise_min_mps=4.0, pedal_tau_s=0.25,
                          reaction_s=1.2, speed_noise=0.02, dwell_factor=1.0, retarder_use=0.7)
 NORMAL = DriverStyle("normal", speed_factor=1.0, lat_accel_mps2=1.6, accel_mps2=0.9, decel_mps2=1.2,

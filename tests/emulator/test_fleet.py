@@ -110,8 +110,11 @@ def test_economical_driver_uses_less_fuel_per_roundabout_and_more_cruise():
     df = pd.DataFrame(rows)
     per = df.groupby(["key", "style"])["fuel"].mean().unstack().dropna()
     assert len(per) >= 5
-    assert (per["economical"] < per["aggressive"]).mean() > 0.7
-    assert per["economical"].sum() < per["aggressive"].sum()
+    ratio = per["economical"] / per["aggressive"]
+    assert ratio.median() < 1.0
+    assert (ratio < 1.0).mean() > 0.6  # most roundabouts, not all (traffic differs pass to pass)
+    # thesis Table 2-7: up to 7 % less on the most typical pass; over all passes a little more is expected
+    assert 0.80 < per["economical"].sum() / per["aggressive"].sum() < 0.99
     share = df.groupby("style")[["cruise_m", "dist", "jcruise_m", "jdist"]].sum()
     on_ring = share["jcruise_m"] / share["jdist"]  # share of the roundabout distance driven on cruise
     assert on_ring["aggressive"] == 0.0  # Driver 1 never engages cruise on a roundabout
