@@ -139,7 +139,7 @@ def main() -> None:
     repeats = 3 if args.quick else 5
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        speed = bench_trip(tmp, 60.0 if args.quick else 200.0, repeats)
+        speed = bench_trip(tmp, 60.0 if args.quick else 250.0, repeats)
         bench_dp(speed, repeats)
         bench_batch(tmp, 4 if args.quick else 8, 1 if args.quick else 3)
 

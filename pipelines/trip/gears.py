@@ -35,7 +35,7 @@ def speed_ratio(engine_speed_radps: npt.ArrayLike, speed_mps: npt.ArrayLike, min
     """Speed ratio ω_e / v [rad/m] (§2.2.2); NaN where ``v < min_speed_mps`` or data are missing."""
     w = np.asarray(engine_speed_radps, dtype=np.float64)
     v = np.asarray(speed_mps, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         r = w / v
     r[~(v >= min_speed_mps) | ~(w > 0)] = np.nan
     return r
@@ -55,7 +55,7 @@ def assign_gears(ratio_radpm: npt.ArrayLike, spec_ratios_radpm: tuple[float, ...
     lr = np.log(np.asarray(spec_ratios_radpm, dtype=np.float64))
     order = np.argsort(lr)
     lrs = lr[order]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         lx = np.log(r)
     ok = np.isfinite(lx)
     lx_ok = np.where(ok, lx, lrs[0])
@@ -91,7 +91,7 @@ def fill_shift_holes(gear: npt.ArrayLike, ratio_radpm: npt.ArrayLike, spec_ratio
     lr = np.log(np.asarray(spec_ratios_radpm, dtype=np.float64))
     gp = g[prev_i[hole]]
     gn = g[next_i[hole]]
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         lx = np.log(r[hole])
     # no ratio (clutch switch still reporting open as the shift ends): the new gear is engaged
     g[hole] = np.where(np.isfinite(lx) & (np.abs(lx - lr[gp - 1]) <= np.abs(lx - lr[gn - 1])), gp, gn)

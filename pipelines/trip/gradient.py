@@ -87,7 +87,7 @@ def grade_eq21(elevation_m: npt.ArrayLike, speed_mps: npt.ArrayLike, rate_hz: fl
     if n < 2:
         return th
     vm = 0.5 * (v[1:] + v[:-1])
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         step = (h[1:] - h[:-1]) / (vm / rate_hz)
     step[~(vm >= min_speed_mps)] = np.nan
     th[1:] = step
@@ -137,7 +137,7 @@ def _block_mean(x: FloatArray, k: int) -> FloatArray:
     r = pad.reshape(m, k)
     cnt = np.sum(np.isfinite(r), axis=1)
     s = np.nansum(r, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         return np.where(cnt > 0, s / np.maximum(cnt, 1), np.nan)
 
 

@@ -211,7 +211,7 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
         if heading_deg is not None and np.isfinite(heading_deg).any():
             _, w_brg = heading_rate_from_bearing(heading_deg, rate_hz, params.gps_cutoff_hz)
             wrate = np.where(np.isfinite(w_brg), w_brg, wrate)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             radius = v / np.abs(wrate)
         gps_flag = ((v > params.min_speed_mps) & (np.abs(wrate) > params.min_yaw_rate_radps)
                     & (radius < params.radius_threshold_m))
@@ -250,13 +250,13 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
     gps_any = (cg[stops] - cg[starts]) > 0
     detector = np.where(acc_any & gps_any, "both", np.where(acc_any, "accel", "gps"))
     # accumulated turning: ∫|ψ̇| dt from GPS, else from the accelerometer via ψ̇ = a_lat / v
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         w_acc = np.where(v > params.min_speed_mps, a_lat / v, 0.0)
     w_use = np.where(np.isfinite(wrate), np.where(v > params.min_speed_mps, np.abs(wrate), 0.0),
                      np.abs(np.nan_to_num(w_acc)))
     cw = np.concatenate(([0.0], np.cumsum(np.nan_to_num(w_use)) / rate_hz))
     turn_deg = np.degrees(cw[stops] - cw[starts])
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         r_gps = np.where(v > params.min_speed_mps, v / np.abs(wrate), np.nan)
         r_acc = np.where(v > params.min_speed_mps, v ** 2 / np.abs(a_lat), np.nan)
     r_all = np.where(np.isfinite(r_acc), r_acc, r_gps)  # the accelerometer radius when there is one

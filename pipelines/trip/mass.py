@@ -132,7 +132,7 @@ def mass_eq22(p_eng_w: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.
     wind_mps : longitudinal effective head-wind speed [m/s]
     """
     v = np.asarray(speed_mps, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         num = truck.drivetrain_efficiency * np.asarray(p_eng_w, dtype=np.float64) / v - aero_force_n(
             v, truck.cda_m2, rho_kgpm3, wind_mps)
         den = np.asarray(accel_mps2, dtype=np.float64) + G_MPS2 * (np.asarray(grade_rad, dtype=np.float64) + truck.crr)
@@ -162,7 +162,7 @@ def moving_average(x: npt.ArrayLike, window: int) -> FloatArray:
     lo = np.clip(i - window // 2, 0, xa.size)
     hi = np.clip(i - window // 2 + window, 0, xa.size)
     cnt = cn[hi] - cn[lo]
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1), np.nan)
 
 
@@ -232,7 +232,7 @@ def rls_mass_trace(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, forgetting: floa
     ok = np.isfinite(y) & np.isfinite(p)
     num = sps.lfilter([1.0], [1.0, -forgetting], np.where(ok, p * y, 0.0))
     den = sps.lfilter([1.0], [1.0, -forgetting], np.where(ok, p * p, 0.0))
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         return np.where(den > 0, num / den, np.nan)
 
 
@@ -323,7 +323,7 @@ def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel
     drive = F - aero_force_n(speed_mps, truck.cda_m2, rho_kgpm3)
     s_drive, cnt = loglik.block_sums(drive, m)
     s_acc, _ = loglik.block_sums(a, m)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         d_mean = np.where(cnt > 0, s_drive / np.maximum(cnt, 1), np.nan)
         a_mean = np.where(cnt > 0, s_acc / np.maximum(cnt, 1), np.nan)
 
