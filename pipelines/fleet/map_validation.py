@@ -25,9 +25,9 @@ import numpy.typing as npt
 import pandas as pd
 
 from pipelines import columns as cols
-from pipelines.fleet.fuel_map import FuelMap, PowerFuelMap
+from pipelines.fleet.fuel_map import FuelMap, PowerFuelMap, fit_fuel_map, fit_power_fuel_map
 from pipelines.fleet.selection import MIN_SPEED_MPS, MapDataError
-from pipelines.fleet.traction_map import TractionMap, polynomial_design, sample_time_s
+from pipelines.fleet.traction_map import TractionMap, fit_traction_map, polynomial_design, sample_time_s
 
 FloatArray = npt.NDArray[np.float64]
 Mode = Literal["pedal", "cruise", "all"]
@@ -351,3 +351,55 @@ def predicted_fuel_ci(frames: Sequence[pd.DataFrame], fuel_map: FuelMap, tractio
         lo, hi = np.quantile(reps, [a, 1 - a])
         out.append(FuelInterval(i, mode, float(np.sum(w * pred.thesis_lph)), float(lo), float(hi), float(level)))
     return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class TruckMaps:
+    """Everything ``haulwise fit maps`` stores for one truck (or truck group): the three maps and their check.
+
+    Attributes
+    ----------
+    traction : eq 2.3 map (with the eq 2.4 simple-map score)
+    fuel : eq 2.5 map (dynamic + steady surfaces)
+    power : improved power-based fuel map, or None if it could not be fitted
+    validation : :func:`validate_fuel` over the fitted trips (in-sample), or None
+    """
+
+    traction: TractionMap
+    fuel: FuelMap
+    power: PowerFuelMap | None
+    validation: ValidationReport | None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable dict of all maps and the validation (``from_dict`` restores the maps)."""
+        return {"traction": self.traction.to_dict(), "fuel": self.fuel.to_dict(),
+                "power": None if self.power is None else self.power.to_dict(),
+                "validation": None if self.validation is None else self.validation.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TruckMaps:
+        """The maps back from :meth:`to_dict` (the validation is kept only as its dict, so it is None here)."""
+        return cls(TractionMap.from_dict(d["traction"]), FuelMap.from_dict(d["fuel"]),
+                   None if d.get("power") is None else PowerFuelMap.from_dict(d["power"]), None)
+
+
+def fit_truck_maps(frames: Sequence[pd.DataFrame], *, mass_band_kg: tuple[float, float] = (41800.0, 42000.0),
+                   bin_location: Literal["centre", "mean"] = "centre", validate: bool = True, bootstrap: int = 0,
+                   rng: np.random.Generator | None = None) -> TruckMaps:
+    """Fit the traction map, the fuel map and the power-based fuel map to one truck's trips, and check them.
+
+    One call for the service (``haulwise fit maps``, the worker): :func:`fit_traction_map`,
+    :func:`fit_fuel_map` (with ``mass_band_kg``), :func:`fit_power_fuel_map`, then
+    :func:`validate_fuel` on the same trips (in-sample — hold trips out and call :func:`validate_fuel`
+    yourself for an out-of-sample check). ``bootstrap`` > 0 adds coefficient intervals (needs ``rng``).
+    A power map that cannot be fitted (e.g. no engine speed) is left out; the thesis maps raise
+    :class:`~pipelines.fleet.selection.InsufficientData` naming what was missing.
+    """
+    tm = fit_traction_map(frames, bin_location=bin_location, bootstrap=bootstrap, rng=rng)
+    fm = fit_fuel_map(frames, mass_band_kg=mass_band_kg, bin_location=bin_location, bootstrap=bootstrap, rng=rng)
+    try:
+        pm: PowerFuelMap | None = fit_power_fuel_map(frames)
+    except MapDataError:
+        pm = None
+    rep = validate_fuel(frames, fm, tm, pm) if validate else None
+    return TruckMaps(tm, fm, pm, rep)

@@ -238,3 +238,16 @@ def test_emulated_fleet_acceptance(emulated_fleet: dict[str, list[pd.DataFrame]]
     print("\n".join(lines))
     assert np.all(np.abs(errors[("pedal", "thesis")]) <= 0.10)
     assert abs(pooled[("cruise", "power")]) < abs(pooled[("cruise", "thesis")])
+
+
+def test_fit_truck_maps_bundles_and_round_trips(cruise_frames: list[pd.DataFrame]) -> None:
+    from pipelines.fleet.map_validation import TruckMaps, fit_truck_maps
+
+    maps = fit_truck_maps(cruise_frames[:3], mass_band_kg=(41000.0, 43000.0))
+    d = json.loads(json.dumps(maps.to_dict(), allow_nan=False))
+    back = TruckMaps.from_dict(d)
+    assert back.traction.coefficients == maps.traction.coefficients
+    assert back.fuel.coefficients == maps.fuel.coefficients and back.power is not None
+    assert d["validation"]["summary"]["thesis"]["pedal"]["n_trips"] == 3
+    no_engine = [f.drop(columns=[cols.ENGINE_SPEED_RADPS]) for f in cruise_frames[:3]]
+    assert fit_truck_maps(no_engine, mass_band_kg=(41000.0, 43000.0), validate=False).power is None
