@@ -1,0 +1,334 @@
+/* Haulwise dashboard: a small single-page app over the JSON API.
+ * The manager's token is kept in sessionStorage (cleared when the tab closes) and sent as a Bearer token;
+ * every number shown comes from the API response, formatted only for display (data-value keeps the raw). */
+"use strict";
+
+const TOKEN_KEY = "haulwise_token";
+const CHARTS = [
+  ["state_a", "Group A states (Fig 2-31)"], ["state_b", "Group B states (Fig 2-32)"],
+  ["speed_pdf", "Speed PDF (Fig 2-33)"], ["accel_pdf", "Acceleration PDF (Fig 2-34)"],
+  ["pedal_pdf", "Pedal PDF (Fig 2-35)"], ["speed_pedal", "Speed × pedal (Fig 2-36)"],
+  ["cruise_speed", "Cruise vs speed (Fig 2-37)"], ["cruise_accel", "Cruise vs acceleration (Fig 2-38)"],
+  ["mass_pdf", "Gross mass PDF (Fig 2-30)"], ["fuel_trend", "Weekly fuel"],
+];
+const view = document.getElementById("view");
+const objectUrls = [];
+let me = null;
+
+function token() { return sessionStorage.getItem(TOKEN_KEY); }
+
+function el(tag, attrs = {}, ...children) {
+  const ns = ["svg", "polyline", "circle", "line", "text", "rect", "g", "title"].includes(tag)
+    ? "http://www.w3.org/2000/svg" : null;
+  const e = ns ? document.createElementNS(ns, tag) : document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) {
+    if (v === null || v === undefined) continue;
+    if (k === "text") e.textContent = v; else e.setAttribute(k, v);
+  }
+  for (const c of children) e.append(c);
+  return e;
+}
+
+function fmt(x, digits = 1) { return x === null || x === undefined ? "—" : Number(x).toFixed(digits); }
+function pct(x, digits = 0) { return x === null || x === undefined ? "—" : (100 * x).toFixed(digits) + " %"; }
+
+function periodQuery() {
+  const q = new URLSearchParams();
+  const f = document.getElementById("period-from").value;
+  const t = document.getElementById("period-to").value;
+  if (f) q.set("from", f);
+  if (t) q.set("to", t);
+  return q;
+}
+
+async function api(path, params) {
+  const q = params ? "?" + params.toString() : "";
+  const r = await fetch(path + (q === "?" ? "" : q), { headers: { Authorization: "Bearer " + token() } });
+  if (r.status === 401) { signOut(); throw new Error("your token is invalid or revoked; sign in again"); }
+  if (!r.ok) {
+    let msg = r.status + " " + r.statusText;
+    try { msg = (await r.json()).message || msg; } catch (_) { /* not JSON */ }
+    throw new Error(msg);
+  }
+  return r;
+}
+async function json(path, params) { return (await api(path, params)).json(); }
+
+function ready(name) { document.body.dataset.view = name; document.body.dataset.ready = "1"; }
+function busy() { document.body.dataset.ready = "0"; objectUrls.splice(0).forEach(URL.revokeObjectURL); view.replaceChildren(); }
+function fail(err) { view.append(el("p", { class: "error", id: "error", text: String(err.message || err) })); ready("error"); }
+
+function kpi(key, label, value, shown) {
+  return el("div", { class: "kpi", "data-key": key },
+    el("div", { class: "label", text: label }),
+    el("div", { class: "value", "data-value": value === null || value === undefined ? "" : String(value), text: shown }));
+}
+
+/* ---------------------------------------------------------------- sign in */
+function renderSignIn(message) {
+  busy();
+  document.getElementById("nav").hidden = true;
+  const input = el("input", { id: "token", type: "password", placeholder: "hwt_…", autocomplete: "off" });
+  const err = el("p", { id: "signin-error", class: "error", text: message || "" });
+  const form = el("form", { class: "signin card", id: "signin-form" },
+    el("h1", { text: "Sign in" }), el("p", { class: "muted", text: "Paste your fleet manager token." }),
+    input, el("button", { type: "submit", id: "signin", text: "Sign in" }), err);
+  form.addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    const tok = input.value.trim();
+    const r = await fetch("/v1/me", { headers: { Authorization: "Bearer " + tok } });
+    if (!r.ok) {
+      let msg = r.status + " " + r.statusText;
+      try { msg = (await r.json()).message || msg; } catch (_) { /* not JSON */ }
+      err.textContent = "sign-in failed: " + msg;
+      return;
+    }
+    sessionStorage.setItem(TOKEN_KEY, tok);
+    me = await r.json();
+    if (location.hash === "#/fleet") route(); else location.hash = "#/fleet";
+  });
+  view.append(form);
+  ready("signin");
+}
+
+function signOut() { sessionStorage.removeItem(TOKEN_KEY); me = null; location.hash = "#/signin"; }
+
+/* ---------------------------------------------------------------- fleet overview */
+function trendSvg(weekly) {
+  const W = 760, H = 220, P = 40;
+  const pts = weekly.filter((w) => w.l_per_100km !== null);
+  const svg = el("svg", { id: "trend", width: W, height: H, viewBox: `0 0 ${W} ${H}`, role: "img",
+    "aria-label": "weekly fuel consumption" });
+  if (!pts.length) { svg.append(el("text", { x: P, y: H / 2, text: "no data" })); return svg; }
+  const ys = pts.map((w) => w.l_per_100km);
+  const lo = Math.min(...ys) * 0.95, hi = Math.max(...ys) * 1.05;
+  const x = (i) => P + (pts.length === 1 ? (W - 2 * P) / 2 : (i * (W - 2 * P)) / (pts.length - 1));
+  const y = (v) => H - P - ((v - lo) / (hi - lo || 1)) * (H - 2 * P);
+  svg.append(el("polyline", { fill: "none", stroke: "#1f6feb", "stroke-width": 2,
+    points: pts.map((w, i) => `${x(i)},${y(w.l_per_100km)}`).join(" ") }));
+  pts.forEach((w, i) => {
+    const c = el("circle", { cx: x(i), cy: y(w.l_per_100km), r: 4, fill: "#1f6feb", class: "week",
+      "data-week": w.week, "data-value": String(w.l_per_100km) });
+    c.append(el("title", { text: `${w.week}: ${fmt(w.l_per_100km)} L/100 km, ${w.n_trips} trips` }));
+    svg.append(c);
+    svg.append(el("text", { x: x(i), y: H - P + 16, "font-size": 10, "text-anchor": "middle", text: w.week.slice(5) }));
+  });
+  svg.append(el("text", { x: 4, y: y(hi / 1.05) + 4, "font-size": 10, text: fmt(hi / 1.05) }));
+  svg.append(el("text", { x: 4, y: y(lo / 0.95) + 4, "font-size": 10, text: fmt(lo / 0.95) }));
+  svg.append(el("text", { x: P, y: 14, "font-size": 11, text: "fleet L/100 km per week" }));
+  return svg;
+}
+
+async function renderFleet() {
+  busy();
+  const fid = me.fleet_id;
+  if (fid === null) { fail(new Error("this token is not bound to a fleet; use a fleet manager token")); return; }
+  const [rank, rep] = await Promise.all([json(`/v1/fleets/${fid}/ranking`, periodQuery()),
+    json(`/v1/fleets/${fid}/report`, periodQuery())]);
+  const f = rep.figures;
+  view.append(el("h1", { id: "fleet-name", text: rep.subject.name || `Fleet ${fid}` }));
+  if (!rep.has_data) view.append(el("p", { id: "no-data", class: "muted", text: rep.message }));
+  view.append(el("div", { class: "kpis" },
+    kpi("l_per_100km", "fleet L/100 km", rank.fleet_l_per_100km, fmt(rank.fleet_l_per_100km)),
+    kpi("distance_km", "distance [km]", f.distance_km, fmt(f.distance_km, 0)),
+    kpi("fuel_used_l", "fuel [L]", f.fuel_used_l, fmt(f.fuel_used_l, 0)),
+    kpi("l_per_100tkm", "L/100 t·km", f.l_per_100tkm, fmt(f.l_per_100tkm, 2)),
+    kpi("co2_kg", "CO2 [t]", f.co2_kg, fmt(f.co2_kg / 1000, 2)),
+    kpi("n_trips", "trips", f.n_trips, String(f.n_trips))));
+  view.append(el("h2", { text: "Drivers ranked on mass-and-route-adjusted fuel" }));
+  view.append(el("p", { id: "comparability", class: "muted", text: rank.comparability.summary }));
+  const tbody = el("tbody");
+  for (const d of rank.drivers) {
+    tbody.append(el("tr", { "data-driver-id": d.driver_id },
+      el("td", { class: "rank", text: String(d.rank) }),
+      el("td", { class: "name" }, el("a", { href: `#/driver/${d.driver_id}`, text: d.name })),
+      el("td", { class: "adjusted", "data-value": String(d.adjusted_l_per_100km), text: fmt(d.adjusted_l_per_100km) }),
+      el("td", { class: "l100", "data-value": String(d.l_per_100km), text: fmt(d.l_per_100km) }),
+      el("td", { class: "l100tkm", "data-value": String(d.l_per_100tkm), text: fmt(d.l_per_100tkm, 2) }),
+      el("td", { class: "mass", "data-value": String(d.mean_mass_kg), text: fmt(d.mean_mass_kg / 1000) }),
+      el("td", { class: "urban", text: pct(d.band_distance_share.urban) }),
+      el("td", { class: "distance", "data-value": String(d.distance_km), text: fmt(d.distance_km, 0) }),
+      el("td", { class: "cruise", text: pct(d.cruise_share_time) }),
+      el("td", { class: "idle", text: pct(d.idle_share) })));
+  }
+  view.append(el("table", { id: "ranking" }, el("thead", {}, el("tr", {},
+    ...["#", "driver", "adjusted L/100 km", "L/100 km", "L/100 t·km", "mean mass [t]", "urban share",
+      "distance [km]", "cruise (time)", "idle (engine time)"].map((h) => el("th", { text: h })))), tbody));
+  view.append(el("h2", { text: "Fuel trend" }), trendSvg(rep.weekly || []));
+  ready("fleet");
+}
+
+/* ---------------------------------------------------------------- driver page */
+async function loadChart(img, driverId, name) {
+  const r = await api(`/v1/drivers/${driverId}/charts/${name}.png`, periodQuery());
+  const url = URL.createObjectURL(await r.blob());
+  objectUrls.push(url);
+  await new Promise((res) => { img.onload = res; img.onerror = res; img.src = url; });
+  img.dataset.loaded = "1";
+}
+
+async function renderDriver(id) {
+  busy();
+  const rep = await json(`/v1/drivers/${id}/report`, periodQuery());
+  const f = rep.figures;
+  view.append(el("h1", { id: "driver-name", text: rep.subject.name }));
+  if (!rep.has_data) view.append(el("p", { id: "no-data", class: "muted", text: rep.message }));
+  view.append(el("div", { class: "kpis" },
+    kpi("distance_km", "distance [km]", f.distance_km, fmt(f.distance_km)),
+    kpi("fuel_used_l", "fuel [L]", f.fuel_used_l, fmt(f.fuel_used_l)),
+    kpi("l_per_100km", "L/100 km", f.l_per_100km, fmt(f.l_per_100km)),
+    kpi("adjusted_l_per_100km", "adjusted L/100 km", rep.adjusted_l_per_100km, fmt(rep.adjusted_l_per_100km)),
+    kpi("l_per_100tkm", "L/100 t·km", f.l_per_100tkm, fmt(f.l_per_100tkm, 2)),
+    kpi("co2_kg", "CO2 [kg]", f.co2_kg, fmt(f.co2_kg, 0)),
+    kpi("idle_share", "idle (engine time)", f.idle_share, pct(f.idle_share)),
+    kpi("cruise_share_time", "cruise (driving time)", f.cruise_share_time, pct(f.cruise_share_time)),
+    kpi("harsh_brake_per_100km", "harsh brakes /100 km", f.harsh_brake_per_100km, fmt(f.harsh_brake_per_100km, 2)),
+    kpi("mean_mass_kg", "mean gross mass [t]", f.mass.mean_kg, fmt(f.mass.mean_kg / 1000))));
+  view.append(el("h2", { text: "Coaching" }));
+  const list = el("div", { id: "findings" });
+  if (!rep.findings.length) list.append(el("p", { class: "muted", id: "no-findings", text: "No coaching items: at or better than the fleet median on cruise control, pedal at speed and idling." }));
+  for (const x of rep.findings) {
+    list.append(el("div", { class: "finding", "data-kind": x.kind },
+      el("div", { class: "message", text: x.message }),
+      el("div", { class: "saving", "data-value": String(x.saving_l_per_1000km),
+        text: `estimated saving ${fmt(x.saving_l_per_1000km)} L per 1,000 km` }),
+      el("div", { class: "muted", text: x.evidence.method || "" })));
+  }
+  view.append(list);
+  view.append(el("h2", { text: "Charts" }));
+  const grid = el("div", { class: "charts" });
+  const loads = [];
+  for (const [name, title] of CHARTS) {
+    const img = el("img", { alt: title, "data-chart": name });
+    grid.append(el("figure", {}, img, el("figcaption", { class: "muted", text: title })));
+    loads.push(loadChart(img, id, name));
+  }
+  view.append(grid);
+  view.append(el("h2", { text: "Trips" }));
+  const q = periodQuery();
+  q.set("driver", String(id));
+  q.set("limit", "50");
+  const trips = await json("/v1/trips", q);
+  const ul = el("ul", { id: "trips" });
+  for (const t of trips) ul.append(el("li", {}, el("a", { href: `#/trip/${t.id}`, "data-trip-id": t.id, text: `${t.code} (${t.start.slice(0, 16).replace("T", " ")})` })));
+  if (!trips.length) ul.append(el("li", { class: "muted", text: "no trips" }));
+  view.append(ul);
+  await Promise.all(loads);
+  ready("driver");
+}
+
+/* ---------------------------------------------------------------- trip page */
+function every(arr, n) { const k = Math.max(1, Math.ceil(arr.length / n)); return arr.filter((_, i) => i % k === 0); }
+
+function mapSvg(lat, lon, junctions) {
+  const W = 560, H = 420, P = 20;
+  const svg = el("svg", { id: "map", width: W, height: H, viewBox: `0 0 ${W} ${H}`, role: "img", "aria-label": "GPS track" });
+  if (!lat.length) { svg.append(el("text", { x: P, y: H / 2, text: "no GPS samples" })); return svg; }
+  const c = Math.cos((lat.reduce((a, b) => a + b, 0) / lat.length) * Math.PI / 180);  // equirectangular, local
+  const xs = lon.map((v) => v * c), ys = lat;
+  const x0 = Math.min(...xs), x1 = Math.max(...xs), y0 = Math.min(...ys), y1 = Math.max(...ys);
+  const s = Math.min((W - 2 * P) / (x1 - x0 || 1e-9), (H - 2 * P) / (y1 - y0 || 1e-9));
+  const px = (lo) => P + (lo * c - x0) * s, py = (la) => H - P - (la - y0) * s;
+  svg.append(el("polyline", { id: "track", fill: "none", stroke: "#1f6feb", "stroke-width": 2,
+    "data-points": String(lat.length), points: lat.map((la, i) => `${px(lon[i]).toFixed(1)},${py(la).toFixed(1)}`).join(" ") }));
+  svg.append(el("circle", { cx: px(lon[0]), cy: py(lat[0]), r: 6, fill: "#2da44e" }, el("title", { text: "start" })));
+  for (const j of junctions) {
+    if (j.lat_deg === null || j.lon_deg === null) continue;
+    svg.append(el("circle", { class: "junction", cx: px(j.lon_deg), cy: py(j.lat_deg), r: 5, fill: "#d1242f", "fill-opacity": 0.8 },
+      el("title", { text: `${j.kind || "junction"} at ${fmt(j.speed_mps)} m/s (${j.detector || ""})` })));
+  }
+  const km = (1000 * s) / 111320;  // scale bar: 1 km in px (1° of latitude ≈ 111.32 km)
+  svg.append(el("line", { x1: P, y1: H - 8, x2: P + km, y2: H - 8, stroke: "#000", "stroke-width": 2 }));
+  svg.append(el("text", { x: P + 4 + km, y: H - 4, "font-size": 10, text: "1 km" }));
+  return svg;
+}
+
+function seriesSvg(id, t, v, label, unit) {
+  const W = 560, H = 200, P = 36;
+  const svg = el("svg", { id, width: W, height: H, viewBox: `0 0 ${W} ${H}`, role: "img", "aria-label": label });
+  if (!t.length) { svg.append(el("text", { x: P, y: H / 2, text: "no samples" })); return svg; }
+  const idx = every([...t.keys()], 1500);
+  const t0 = t[0], t1 = t[t.length - 1], hi = Math.max(...idx.map((i) => v[i]), 1e-9);
+  const x = (tt) => P + ((tt - t0) / (t1 - t0 || 1)) * (W - 2 * P), y = (vv) => H - P - (vv / hi) * (H - 2 * P);
+  svg.append(el("polyline", { fill: "none", stroke: "#1f6feb", "stroke-width": 1,
+    "data-points": String(t.length), points: idx.map((i) => `${x(t[i]).toFixed(1)},${y(v[i]).toFixed(1)}`).join(" ") }));
+  svg.append(el("text", { x: 4, y: 14, "font-size": 11, text: `${label} [${unit}], max ${fmt(hi)}` }));
+  svg.append(el("text", { x: W - P, y: H - 8, "font-size": 10, "text-anchor": "end", text: `${fmt((t1 - t0) / 60, 0)} min` }));
+  return svg;
+}
+
+function statesTable(res) {
+  const tb = el("tbody");
+  for (const [group, states] of [["A", res.state_a], ["B", res.state_b]]) {
+    for (const [k, v] of Object.entries(states || {})) {
+      tb.append(el("tr", { "data-state": k }, el("td", { text: group }), el("td", { text: k }),
+        el("td", { class: "share", "data-value": String(v.share), text: pct(v.share, 1) })));
+    }
+  }
+  return el("table", { id: "trip-states" }, el("thead", {}, el("tr", {},
+    ...["group", "state", "share"].map((h) => el("th", { text: h })))), tb);
+}
+
+async function renderTrip(id) {
+  busy();
+  const [trip, res] = await Promise.all([json(`/v1/trips/${id}`), json(`/v1/trips/${id}/results`)]);
+  const q = new URLSearchParams({ signals: "latitude,longitude,wheel_speed,accel_pedal" });
+  const samples = (await json(`/v1/trips/${id}/samples`, q)).signals;
+  view.append(el("h1", { id: "trip-code", text: `Trip ${trip.code}` }));
+  const sm = res.summary || {};
+  if (res.status !== "done") view.append(el("p", { class: "muted", id: "trip-pending", text: res.message }));
+  view.append(el("div", { class: "kpis" },
+    kpi("distance_m", "distance [km]", sm.distance_m, fmt(sm.distance_m / 1000, 2)),
+    kpi("fuel_used_l", "fuel [L]", sm.fuel_used_l, fmt(sm.fuel_used_l, 2)),
+    kpi("l_per_100km", "L/100 km", sm.l_per_100km, fmt(sm.l_per_100km)),
+    kpi("mass_kg", "gross mass [t]", sm.mass_kg, fmt(sm.mass_kg / 1000)),
+    kpi("junctions", "junction events", (res.junctions || []).length, String((res.junctions || []).length))));
+  const lat = samples.latitude ? samples.latitude.v : [], lon = samples.longitude ? samples.longitude.v : [];
+  const n = Math.min(lat.length, lon.length);
+  const sp = samples.wheel_speed || { t: [], v: [] }, pd = samples.accel_pedal || { t: [], v: [] };
+  view.append(el("div", { class: "row" },
+    el("div", {}, el("h2", { text: "GPS track and junction events" }), mapSvg(lat.slice(0, n), lon.slice(0, n), res.junctions || [])),
+    el("div", {}, el("h2", { text: "Speed" }), seriesSvg("speed-plot", sp.t, sp.v.map((x) => x / 3.6), "wheel speed", "m/s"),
+      el("h2", { text: "Pedal" }), seriesSvg("pedal-plot", pd.t, pd.v, "accelerator pedal", "%"))));
+  view.append(el("h2", { text: "Driver states (Tables 2-5/2-6)" }), statesTable(res));
+  ready("trip");
+}
+
+/* ---------------------------------------------------------------- roundabouts */
+async function renderRoundabouts() {
+  busy();
+  view.append(el("h1", { text: "Roundabouts" }));
+  const rep = await json(`/v1/fleets/${me.fleet_id}/report`, periodQuery());
+  const r = rep.roundabouts;
+  if (!r.available || !r.rows.length) {
+    view.append(el("p", { id: "roundabouts-message", class: "muted", text: r.message || "no roundabout analysis yet" }));
+  } else {
+    const tb = el("tbody");
+    for (const row of r.rows) tb.append(el("tr", {}, ...Object.values(row).map((v) => el("td", { text: String(v) }))));
+    view.append(el("table", { id: "roundabouts" }, tb));
+  }
+  ready("roundabouts");
+}
+
+/* ---------------------------------------------------------------- routing */
+async function route() {
+  const h = location.hash || "#/fleet";
+  if (!token()) { renderSignIn(); return; }
+  try {
+    if (!me) me = await json("/v1/me");
+    document.getElementById("nav").hidden = false;
+    let m;
+    if (h === "#/signin") renderSignIn();
+    else if ((m = h.match(/^#\/driver\/(\d+)$/))) await renderDriver(m[1]);
+    else if ((m = h.match(/^#\/trip\/(\d+)$/))) await renderTrip(m[1]);
+    else if (h === "#/roundabouts") await renderRoundabouts();
+    else await renderFleet();
+  } catch (e) {
+    if (!token()) renderSignIn(e.message); else fail(e);
+  }
+}
+
+document.getElementById("signout").addEventListener("click", () => { signOut(); renderSignIn(); });
+for (const id of ["period-from", "period-to"]) document.getElementById(id).addEventListener("change", route);
+window.addEventListener("hashchange", route);
+route();
