@@ -140,3 +140,32 @@ def segment_speed(t_s: npt.ArrayLike, speed_mps: npt.ArrayLike, tolerance_mps: f
     return pd.DataFrame({"i_start": a, "i_end": b, "t_start_s": t[a], "t_end_s": t[b], "v_start": v[a],
                          "v_end": v[b], "mean_accel_mps2": acc,
                          "state_a": classify_segment(acc, v[a], v[b], accel_threshold_mps2, stationary_speed_mps)})
+
+
+def simplify_track(lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike, tolerance_m: float) -> npt.NDArray[np.int64]:
+    """Indices of the GPS fixes kept when simplifying a track for map display, tolerance in metres.
+
+    For positions the classic perpendicular-distance Douglas-Peucker is the right metric, so the
+    well-kept library does it (``shapely.simplify``, no topology preservation) on the track projected
+    to a local metric frame (:func:`pipelines.trip.junctions.local_xy_m`); the speed trace uses
+    :func:`douglas_peucker_speed` instead. Non-finite fixes are skipped; returns sorted indices into
+    the input (first and last finite fix always kept).
+    """
+    import shapely
+
+    from pipelines.trip.junctions import local_xy_m
+
+    if not tolerance_m >= 0:
+        raise TripInputError(f"tolerance_m must be >= 0 m, got {tolerance_m!r}")
+    lat = np.asarray(lat_deg, dtype=np.float64)
+    lon = np.asarray(lon_deg, dtype=np.float64)
+    if lat.shape != lon.shape or lat.ndim != 1:
+        raise TripInputError(f"lat_deg and lon_deg must be 1-D of equal length, got {lat.shape} and {lon.shape}")
+    ok = np.flatnonzero(np.isfinite(lat) & np.isfinite(lon))
+    if ok.size < 3:
+        return ok.astype(np.int64)
+    x, y = local_xy_m(lat[ok], lon[ok], stride=1)
+    # a third coordinate carries the index through the simplification
+    line = shapely.LineString(np.column_stack((x, y, np.arange(ok.size, dtype=np.float64))))
+    kept = shapely.get_coordinates(shapely.simplify(line, tolerance_m, preserve_topology=False), include_z=True)
+    return ok[np.rint(kept[:, 2]).astype(np.int64)]

@@ -102,3 +102,23 @@ def test_degenerate_sizes() -> None:
     assert douglas_peucker_speed(np.zeros(0), np.zeros(0), 0.1).tolist() == []
     assert douglas_peucker_speed(np.array([1.0]), np.array([2.0]), 0.1).tolist() == [0]
     assert len(segment_speed(np.array([1.0]), np.array([2.0]), 0.1)) == 0
+
+
+def test_simplify_track_in_metres() -> None:
+    from pyproj import Transformer
+
+    from pipelines.trip.segmentation import simplify_track
+
+    inv = Transformer.from_crs("+proj=aeqd +lat_0=51.5 +lon_0=-0.5 +datum=WGS84 +units=m", "EPSG:4326",
+                               always_xy=True)
+    # an L-shaped track: 1 km east then 1 km north, 1 m steps, ±0.3 m noise, one NaN fix
+    rng = np.random.default_rng(0)
+    x = np.concatenate((np.arange(0, 1000.0), np.full(1000, 1000.0)))
+    y = np.concatenate((np.zeros(1000), np.arange(0, 1000.0)))
+    lon, lat = inv.transform(x + rng.uniform(-0.3, 0.3, x.size), y + rng.uniform(-0.3, 0.3, y.size))
+    lat = np.asarray(lat)
+    lat[500] = np.nan
+    k = simplify_track(lat, np.asarray(lon), 2.0)
+    assert k[0] == 0 and k[-1] == x.size - 1 and 500 not in k
+    assert len(k) <= 6
+    assert np.min(np.abs(k - 1000)) <= 2  # the corner is kept
