@@ -248,8 +248,14 @@ class Terrain:
 
 
 def dem_from_terrain(terrain: Terrain, lat0: float, lon0: float, x_range: tuple[float, float],
-                     y_range: tuple[float, float], rng: np.random.Generator, cell_m: float = 90.0) -> DemRaster:
-    """A coarse DEM of ``terrain`` over a local box: values at cell centres, 1.5 m noise, integer metres (like SRTM)."""
+                     y_range: tuple[float, float], rng: np.random.Generator, cell_m: float = 90.0,
+                     bump: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+                     bump_width_m: float = 250.0) -> DemRaster:
+    """A coarse DEM of ``terrain`` over a local box: values at cell centres, 1.5 m noise, integer metres (like SRTM).
+
+    ``bump = (x_m, y_m, dz_m)``: a landscape change along a path (the hills of a VECTO leg), spread sideways
+    with a Gaussian of ``bump_width_m`` [m] so the DEM knows the valley/hill the road runs through.
+    """
     dlat = cell_m / 111_320.0
     dlon = cell_m / (111_320.0 * math.cos(math.radians(lat0)))
     lat_c, lon_c = to_wgs84([x_range[0] - 500, x_range[1] + 500], [y_range[0] - 500, y_range[1] + 500], lat0, lon0)
@@ -258,7 +264,36 @@ def dem_from_terrain(terrain: Terrain, lat0: float, lon0: float, x_range: tuple[
     glon, glat = np.meshgrid(lons, lats)
     gx, gy = to_local(glat.ravel(), glon.ravel(), lat0, lon0)
     h = terrain.height_m(gx, gy).reshape(glat.shape) + rng.normal(0.0, 1.5, glat.shape)
+    if bump is not None and np.any(bump[2] != 0):
+        from scipy.spatial import cKDTree
+
+        bx, by, dz = (np.asarray(a)[::10] for a in bump)
+        d, idx = cKDTree(np.column_stack([bx, by])).query(np.column_stack([gx, gy]))
+        h = h + (dz[idx] * np.exp(-0.5 * (d / bump_width_m) ** 2)).reshape(glat.shape)
     return DemRaster(lats, lons, np.round(h), cell_m)
+
+
+def vecto_landscape(ground_m: FloatArray, vecto_grade: FloatArray, smooth_m: float = 300.0) -> FloatArray:
+    """Height change [m] that makes the landscape along VECTO legs follow the mission profile's gradients.
+
+    On each run where ``vecto_grade`` (per metre [-], NaN elsewhere) is given, the target profile is the
+    integral of the VECTO grade (thesis eq. 2.1 read backwards: Δh = θ · Δs) anchored to the smoothed ground
+    at both ends of the run (linear detrend); the returned change is target − smoothed ground, tapered at
+    the ends, 0 off the legs.
+    """
+    g_s = gaussian_filter1d(ground_m, smooth_m, mode="nearest")
+    delta = np.zeros_like(ground_m)
+    finite = np.isfinite(vecto_grade)
+    if not finite.any():
+        return delta
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], finite.astype(np.int8), [0]))))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        if b - a < 50:
+            continue
+        z = g_s[a] + np.concatenate(([0.0], np.cumsum(vecto_grade[a:b - 1])))
+        z -= np.linspace(0.0, z[-1] - g_s[b - 1], b - a)
+        delta[a:b] = z - g_s[a:b]
+    return gaussian_filter1d(delta, 60.0, mode="nearest")
 
 
 def road_profile(ground_m: FloatArray, zone: npt.NDArray[np.int64], max_grade: float = 0.07,
@@ -304,6 +339,7 @@ class _Builder:
         self.limit: list[float] = [10 * MPH]
         self.zone: list[int] = [Zone.YARD]
         self.junctions: list[dict] = []
+        self.vgrade: dict[int, float] = {}  # raw index → VECTO mission gradient [-] on VECTO legs
         self.lights: list[dict] = []
         self.stops: list[dict] = []
         self.prefix = name_prefix
@@ -439,10 +475,11 @@ class _Builder:
 
     def vecto_leg(self, cycle: str, length: float, zone: int, cap_kmh: float, wiggle: float) -> None:
         """A leg whose speed limits and stops follow a window of a VECTO mission profile."""
-        s, v, _g, stop = read_vdri(cycle)
+        s, v, grad_pct, stop = read_vdri(cycle)
         start = float(self.rng.uniform(0, max(s[-1] - length, 1.0)))
         pos = start + np.arange(int(length))
         vk = np.interp(pos, s, v)
+        gk = np.interp(pos, s, grad_pct) / 100.0
         vk = np.clip(gaussian_filter1d(vk, 30.0), 30.0, cap_kmh)
         i0 = self.i
         n = vk.shape[0]
@@ -451,6 +488,7 @@ class _Builder:
         for k in range(n):
             self.h += kap[k]
             self._emit(math.cos(self.h), math.sin(self.h), float(vk[k]) * KMH, zone)
+            self.vgrade[self.i] = float(gk[k])
         for sk, dur in zip(s[(stop > 0) & (s > start) & (s < start + length)],
                            stop[(stop > 0) & (s > start) & (s < start + length)], strict=True):
             self.stops.append({"i": i0 + int(sk - start), "kind": "stop", "duration_s": float(min(dur, 60.0))})
@@ -534,6 +572,7 @@ def _mirror_return(b: _Builder, rng: np.random.Generator) -> _Builder:
     px: list[float] = []
     py: list[float] = []
     pl: list[float] = []
+    pg: list[float] = []  # VECTO gradient of the copied point, reversed in sign (NaN off VECTO legs)
     pz: list[int] = []
     new_j: list[dict] = []
     new_stops: list[dict] = []
@@ -559,6 +598,7 @@ def _mirror_return(b: _Builder, rng: np.random.Generator) -> _Builder:
             py.extend(tmp.y)
             pl.extend(tmp.limit)
             pz.extend(tmp.zone)
+            pg.extend([math.nan] * len(tmp.x))
             for key in ("i_enter", "i_exit", "i_arm_out"):
                 jr[key] += offset
             jr["i_arm_in"] = offset
@@ -571,6 +611,7 @@ def _mirror_return(b: _Builder, rng: np.random.Generator) -> _Builder:
         py.append(float(ys[i]))
         pl.append(float(lim[i]))
         pz.append(int(zn[i]))
+        pg.append(-b.vgrade[i] if i in b.vgrade else math.nan)
         for jj in b.junctions:
             if jj["kind"] != "roundabout" and jj["i_exit"] == i:
                 i_enter = base + len(px) - 1
@@ -592,6 +633,8 @@ def _mirror_return(b: _Builder, rng: np.random.Generator) -> _Builder:
     shift = len(b.x) - base
     for k in range(1, len(px)):
         b._point(px[k], py[k], pl[k], pz[k])
+        if not math.isnan(pg[k]):
+            b.vgrade[b.i] = pg[k]
     shift -= 1
     for j in new_j:
         j["i_enter"] += shift
@@ -641,11 +684,20 @@ def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Gen
     if terrain is None and ground_fn is None:
         terrain = Terrain.random(rng)
     ground = ground_fn(lat, lon) if ground_fn is not None else terrain.height_m(xm, ym)
+    vg_raw = np.full(len(b.x), np.nan)
+    for i, gv in b.vgrade.items():
+        vg_raw[i] = gv
+    bump = None
+    if ground_fn is None and np.isfinite(vg_raw).any():
+        # the landscape along VECTO legs follows the mission profile's hills (the DEM knows them too)
+        delta = vecto_landscape(ground, vg_raw[near])
+        ground = ground + delta
+        bump = (xm, ym, delta)
     road = road_profile(ground, zone, max_grade=max_grade)
     grade = np.arctan(np.gradient(road))
     if dem is None:
         dem = dem_from_terrain(terrain, lat0, lon0, (float(xm.min()), float(xm.max())),
-                               (float(ym.min()), float(ym.max())), rng)
+                               (float(ym.min()), float(ym.max())), rng, bump=bump)
     junctions = []
     for j in b.junctions:
         clat, clon = to_wgs84([j["cx"]], [j["cy"]], lat0, lon0)

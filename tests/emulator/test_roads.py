@@ -111,3 +111,22 @@ def test_vecto_cycle_and_monaco_dem_load():
 def test_generate_route_rejects_negative_lengths():
     with pytest.raises(ValueError, match="motorway_km"):
         generate_route(np.random.default_rng(0), motorway_km=-1.0)
+
+
+def test_vecto_landscape_integrates_the_mission_gradient():
+    from pipelines.emulator.roads import vecto_landscape
+
+    n, L, A = 6000, 2000.0, 0.03
+    ground = np.zeros(n)
+    vg = np.full(n, np.nan)
+    s = np.arange(1000, 1000 + int(L))
+    vg[s] = A * np.sin(2 * np.pi * (s - 1000) / L)
+    delta = vecto_landscape(ground, vg)
+    expected = A * L / (2 * np.pi) * (1 - np.cos(2 * np.pi * (s - 1000) / L))  # ∫ θ ds (eq. 2.1 inverted)
+    np.testing.assert_allclose(delta[s][200:-200], expected[200:-200], atol=0.3)
+    assert np.abs(delta[:600]).max() < 1e-3  # zero off the leg (beyond the 60 m taper)
+
+
+def test_motorway_legs_carry_vecto_gradients(route):
+    mw = route.zone == Zone.MOTORWAY
+    assert np.std(np.tan(route.grade_rad[mw])) > 0.005
