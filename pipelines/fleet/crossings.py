@@ -46,7 +46,8 @@ class GateRule(StrEnum):
 
     ``FIRST_LAST_FIX`` is the thesis's rule (§2.3.3): the gate nearest to the first (last) fix inside the
     border. ``CLOSEST_APPROACH`` (Haulwise's default) takes the gate the track passes closest to between the
-    first fix and the fix nearest the geofence centre (for the exit: between that fix and the last fix). It
+    first fix and the fix nearest the geofence centre (for the exit: between that fix and the last fix); of
+    gates passed about equally close (``pass_tolerance_m``), the entry passed last / the exit passed first. It
     agrees with the thesis rule whenever the track crosses the border at its arm's end, and stays right when
     a track enters an arm corridor from the side or where two arms run close together at the border.
     """
@@ -99,6 +100,8 @@ class GeofenceIndex:
     centre_lon_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
     coarse_dt_s: float = 1.0
     gate_tables: Mapping[GateRole, GateTable] = field(default_factory=dict)
+    pass_tolerance_m: float = 0.0
+    min_core_s: float = 2.0
 
     def match(self, t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
               meta: Mapping[str, object] | None = None) -> pd.DataFrame:
@@ -109,7 +112,7 @@ class GeofenceIndex:
         separated only by missing data (no fix outside in between) for up to ``bridge_gap_s`` — a logger
         outage while queueing or delivering inside the border does not split the pass (``bridged_gap_s``
         reports the time bridged). When the geofence
-        has a ``core``, a pass counts only if one of its fixes is inside the core. The entry (exit) gate
+        has a ``core``, a pass counts only if its fixes are inside the core for ``min_core_s``. The entry (exit) gate
         is the entry (exit) gate nearest, by geodesic distance, to the first (last) fix inside.
 
         Parameters
@@ -164,7 +167,12 @@ class GeofenceIndex:
             if core is not None:
                 sel = g_idx == g
                 in_core[sel] = shapely.intersects_xy(core, lon[fix[sel]], lat[fix[sel]])
-        keep = np.logical_or.reduceat(in_core, starts)
+        # the pass must stay in the core for min_core_s (a road skirting the ring within GPS noise does not)
+        t_fix = t[fix]
+        t_first = np.minimum.reduceat(np.where(in_core, t_fix, np.inf), starts)
+        t_last = np.maximum.reduceat(np.where(in_core, t_fix, -np.inf), starts)
+        has_core = np.array([self.geofences[g].core is not None for g in run_g])
+        keep = np.logical_or.reduceat(in_core, starts) & (~has_core | (t_last - t_first >= self.min_core_s))
         run_bridged = np.add.reduceat(bridged, starts)[keep]
         keep_elem = keep[np.cumsum(new) - 1]
         starts, ends, run_g = starts[keep], ends[keep], run_g[keep]
@@ -323,11 +331,16 @@ class GeofenceIndex:
         d_gate = np.asarray(d, dtype=float)
         run_of_block = run_of_pair[block]
         first_block = np.flatnonzero(np.r_[True, np.diff(run_of_block) != 0])
-        d_best = np.minimum.reduceat(d_gate, first_block)
-        is_best = np.flatnonzero(d_gate == d_best[np.searchsorted(first_block, np.arange(block.size), "right") - 1])
-        _, first = np.unique(run_of_block[is_best], return_index=True)
-        best_gate = gidx[block[is_best[first]]]
-        return [tab.names[i] for i in best_gate], d_best
+        d_min = np.minimum.reduceat(d_gate, first_block)
+        # gates the track passed (within pass_tolerance_m of the closest): for an entry the one passed last
+        # before the ring, for an exit the one passed first after it (arms sharing a road further out)
+        passed = np.flatnonzero(d_gate <= d_min[np.searchsorted(first_block, np.arange(block.size), "right") - 1]
+                                + self.pass_tolerance_m)
+        when = fix_k[best_pair][passed].astype(float) * (-1.0 if role == GateRole.ENTRY else 1.0)
+        order = passed[np.lexsort((d_gate[passed], when, run_of_block[passed]))]
+        _, first = np.unique(run_of_block[order], return_index=True)
+        chosen = order[first]
+        return [tab.names[i] for i in gidx[block[chosen]]], d_gate[chosen]
 
 
 @dataclass(frozen=True)
@@ -362,7 +375,7 @@ def _empty(meta: Mapping[str, object]) -> pd.DataFrame:
 
 def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None, max_gap_s: float = 5.0,
                 merge_gap_s: float = 3.0, bridge_gap_s: float = 600.0, gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
-                coarse_dt_s: float = 1.0) -> GeofenceIndex:
+                coarse_dt_s: float = 1.0, pass_tolerance_m: float = 0.0, min_core_s: float = 2.0) -> GeofenceIndex:
     """Index ``geofences`` for :meth:`GeofenceIndex.match`.
 
     Parameters
@@ -375,6 +388,10 @@ def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None,
         pass [s]
     bridge_gap_s : inside fixes separated only by missing data stay one pass up to this gap [s]
     gate_rule : :class:`GateRule` (``FIRST_LAST_FIX`` is exactly the thesis's rule)
+    min_core_s : for geofences with a core, a pass counts only if its fixes stay in the core (first to last
+        fix inside it) for at least this long [s]: a road skirting the ring within GPS noise is no crossing
+    pass_tolerance_m : with ``CLOSEST_APPROACH``, gates passed within this distance of the closest one count as
+        passed; the entry is the one passed last before the ring, the exit the one passed first after it [m]
     coarse_dt_s : subsample interval of the coarse-to-fine search [s] (the 1 Hz phone GPS rate; 0 tests every
         fix). Passes shorter than this can be missed; they are not junction manoeuvres.
 
@@ -422,7 +439,8 @@ def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None,
                          float(merge_gap_s), float(bridge_gap_s), GateRule(gate_rule),
                          np.array([g.centre_lat_deg for g in gfs]), np.array([g.centre_lon_deg for g in gfs]),
                          float(coarse_dt_s),
-                         {role: GateTable.build(gfs, role) for role in GateRole})
+                         {role: GateTable.build(gfs, role) for role in GateRole}, float(pass_tolerance_m),
+                         float(min_core_s))
 
 
 def find_crossings(t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
