@@ -139,7 +139,11 @@ def _check_dem(path: str) -> None:
 
 @dataclass(frozen=True)
 class SimulatedTrip:
-    """One emulated trip: identity, the logger's raw data, the ground truth and the route driven."""
+    """One emulated trip: identity, the logger's raw data, the ground truth and the route driven.
+
+    ``logged`` is False on a day the logger lost (:attr:`LoggerConfig.p_day_lost`): the trip happened (truth)
+    but ``raw`` has no signals and nothing would reach the service.
+    """
 
     truck: str
     driver: str
@@ -148,6 +152,7 @@ class SimulatedTrip:
     raw: RawTrip
     truth: TripTruth
     route: Route
+    logged: bool = True
 
 
 @dataclass(frozen=True)
@@ -276,6 +281,7 @@ def simulate_fleet(config: FleetConfig, *, engine: EngineMap | None = None) -> I
             ambient = float(rng.normal(12.0, 5.0))
             wind = float(rng.weibull(2.0) * 4.5) if config.wind else 0.0
             wind_from = float(rng.uniform(0, 360))
+            day_lost = bool(rng.random() < config.logger.p_day_lost)
             for k in range(n_trips):
                 route = routes[int(rng.integers(len(routes)))]
                 mass = float(draw_weighbridge_mass(rng))
@@ -284,6 +290,9 @@ def simulate_fleet(config: FleetConfig, *, engine: EngineMap | None = None) -> I
                 trip = simulate_trip(route, truck, params, rng, t_epoch0_s=round(t, 2), mass_kg=mass, trip_code=code,
                                      counters=counters, logger_cfg=config.logger, wind_mps=wind,
                                      wind_from_deg=wind_from)
+                if day_lost:
+                    trip = SimulatedTrip(trip.truck, trip.driver, trip.style, trip.trip_code,
+                                         RawTrip({}, trip.raw.meta), trip.truth, trip.route, logged=False)
                 yield trip
                 odo += trip.truth.summary["distance_m"]
                 fuel_total += trip.truth.summary["fuel_used_l"]
@@ -318,16 +327,17 @@ def write_fleet(config: FleetConfig, out_dir: str | Path, fmt: Literal["mcap", "
         folder = out / trip.truck.replace(" ", "_")
         folder.mkdir(exist_ok=True)
         data_path = folder / f"{trip.trip_code}.{fmt}"
-        if fmt == "mcap":
+        if trip.logged and fmt == "mcap":
             write_archive(trip.raw, data_path)
-        else:
-            write_long_csv(trip.raw, data_path)
+        elif trip.logged:
+            write_long_csv(trip.raw, data_path)  # (a lost logger day writes the truth only)
         (folder / f"{trip.trip_code}.truth.json").write_text(
             json.dumps(trip.truth.summary, indent=1, sort_keys=True, default=_json_default) + "\n")
         trip.truth.samples.to_parquet(folder / f"{trip.trip_code}.truth.parquet", index=False)
         trips_index.append({"truck": trip.truck, "driver": trip.driver, "style": trip.style,
                             "trip_code": trip.trip_code,
-                            "route": trip.route.name, "path": str(data_path.relative_to(out)),
+                            "route": trip.route.name, "logged": trip.logged,
+                            "path": str(data_path.relative_to(out)) if trip.logged else None,
                             "fuel_used_l": trip.truth.summary["fuel_used_l"],
                             "distance_m": trip.truth.summary["distance_m"]})
     fleet = {

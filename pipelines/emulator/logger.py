@@ -57,6 +57,8 @@ class LoggerConfig:
     gap_rate_per_h : mean number of logger outages per hour of driving [1/h]
     gap_mean_s : mean outage length [s]
     timestamp_jitter_s : uniform jitter on sample timestamps (kept below half a sample period) [s]
+    p_day_lost : probability that the logger records nothing for a whole truck-day (thesis §2.1.2: most of
+        Driver 2's days were lost to logger reliability) [-]
     """
 
     gps_sigma_m: float = 2.5
@@ -70,11 +72,14 @@ class LoggerConfig:
     gap_rate_per_h: float = 0.4
     gap_mean_s: float = 40.0
     timestamp_jitter_s: float = 0.002
+    p_day_lost: float = 0.0
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"LoggerConfig.{name} must be a finite number >= 0, got {value!r}")
+        if self.p_day_lost > 1:
+            raise ValueError(f"LoggerConfig.p_day_lost must be in [0, 1], got {self.p_day_lost!r}")
 
 
 @dataclass(frozen=True)

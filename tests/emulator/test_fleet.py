@@ -150,3 +150,15 @@ def test_packets_through_a_flaky_link_reassemble_to_the_raw_trip(small_trip):
         t = np.concatenate([np.asarray(b[0]) for b in cols[name]])
         v = np.concatenate([np.asarray(b[1]) for b in cols[name]])
         assert t.tobytes() == series.t_s.tobytes() and v.tobytes() == series.values.tobytes(), name
+
+
+def test_lost_logger_days_keep_the_truth_but_no_data(tmp_path):
+    from pipelines.emulator.logger import LoggerConfig
+
+    cfg = FleetConfig(trucks=1, days=2, seed=5, logger=LoggerConfig(p_day_lost=1.0), **SMALL)
+    out = write_fleet(cfg, tmp_path)
+    fleet = json.loads((out / "fleet.json").read_text())
+    assert all(t["logged"] is False and t["path"] is None for t in fleet["trips"])
+    assert not list(out.rglob("*.mcap")) and len(list(out.rglob("*.truth.json"))) == len(fleet["trips"])
+    with pytest.raises(ValueError, match="p_day_lost"):
+        LoggerConfig(p_day_lost=1.5)
