@@ -145,63 +145,106 @@ def _block_mean(x: FloatArray, k: int) -> FloatArray:
 def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z_gps: np.ndarray,
          r_gps: np.ndarray, z_fb: np.ndarray, r_fb: np.ndarray, x0: np.ndarray, p0: np.ndarray,
          q_th: float, q_h: float, q_b: float, smooth: bool):  # pragma: no cover - compiled
+    """Kalman filter + RTS smoother for x = [h, θ, b] (see the module docstring); scalar arithmetic, no allocations
+    inside the loops. Returns smoothed states (m, 3), covariances (m, 3, 3) and the log-likelihood."""
     m = z_dem.shape[0]
-    loglik = 0.0
     xf = np.zeros((m, 3))
     pf = np.zeros((m, 3, 3))
     xp = np.zeros((m, 3))
     pp = np.zeros((m, 3, 3))
-    x = x0.copy()
-    P = p0.copy()
-    F = np.eye(3)
+    x0_, x1, x2 = x0[0], x0[1], x0[2]
+    P00, P01, P02, P11, P12, P22 = p0[0, 0], p0[0, 1], p0[0, 2], p0[1, 1], p0[1, 2], p0[2, 2]
+    ll = 0.0
+    two_pi = 2.0 * np.pi
     for k in range(m):
         if k > 0:
-            F[0, 1] = ds[k - 1]
-            x = F @ x
-            P = F @ P @ F.T
-            P[0, 0] += q_h * ds[k - 1]
-            P[1, 1] += q_th * ds[k - 1]
-            P[2, 2] += q_b * dt[k - 1]
-        xp[k] = x
-        pp[k] = P
-        # sequential scalar updates
+            d = ds[k - 1]
+            x0_ += d * x1
+            P00 = P00 + 2.0 * d * P01 + d * d * P11 + q_h * d
+            P01 = P01 + d * P11
+            P02 = P02 + d * P12
+            P11 = P11 + q_th * d
+            P22 = P22 + q_b * dt[k - 1]
+        xp[k, 0], xp[k, 1], xp[k, 2] = x0_, x1, x2
+        pp[k, 0, 0], pp[k, 0, 1], pp[k, 0, 2] = P00, P01, P02
+        pp[k, 1, 0], pp[k, 1, 1], pp[k, 1, 2] = P01, P11, P12
+        pp[k, 2, 0], pp[k, 2, 1], pp[k, 2, 2] = P02, P12, P22
         for j in range(3):
             if j == 0:
-                z = z_dem[k]
-                r = r_dem[k]
-                h0, h1, h2 = 1.0, 0.0, 0.0
+                z, r, h0, h1, h2 = z_dem[k], r_dem[k], 1.0, 0.0, 0.0
             elif j == 1:
-                z = z_gps[k]
-                r = r_gps[k]
-                h0, h1, h2 = 1.0, 0.0, 1.0
+                z, r, h0, h1, h2 = z_gps[k], r_gps[k], 1.0, 0.0, 1.0
             else:
-                z = z_fb[k]
-                r = r_fb[k]
-                h0, h1, h2 = 0.0, 1.0, 0.0
+                z, r, h0, h1, h2 = z_fb[k], r_fb[k], 0.0, 1.0, 0.0
             if not np.isfinite(z):
                 continue
-            ph0 = P[0, 0] * h0 + P[0, 1] * h1 + P[0, 2] * h2
-            ph1 = P[1, 0] * h0 + P[1, 1] * h1 + P[1, 2] * h2
-            ph2 = P[2, 0] * h0 + P[2, 1] * h1 + P[2, 2] * h2
-            s = h0 * ph0 + h1 * ph1 + h2 * ph2 + r
-            innov = z - (h0 * x[0] + h1 * x[1] + h2 * x[2])
-            loglik -= 0.5 * (np.log(2.0 * np.pi * s) + innov * innov / s)
-            K = np.array([ph0 / s, ph1 / s, ph2 / s])
-            x = x + K * innov
-            P = P - np.outer(K, np.array([ph0, ph1, ph2]))
-            P = 0.5 * (P + P.T)
-        xf[k] = x
-        pf[k] = P
+            a0 = P00 * h0 + P01 * h1 + P02 * h2
+            a1 = P01 * h0 + P11 * h1 + P12 * h2
+            a2 = P02 * h0 + P12 * h1 + P22 * h2
+            S = h0 * a0 + h1 * a1 + h2 * a2 + r
+            e = z - (h0 * x0_ + h1 * x1 + h2 * x2)
+            ll -= 0.5 * (np.log(two_pi * S) + e * e / S)
+            k0, k1, k2 = a0 / S, a1 / S, a2 / S
+            x0_ += k0 * e
+            x1 += k1 * e
+            x2 += k2 * e
+            P00 -= k0 * a0
+            P01 -= k0 * a1
+            P02 -= k0 * a2
+            P11 -= k1 * a1
+            P12 -= k1 * a2
+            P22 -= k2 * a2
+        xf[k, 0], xf[k, 1], xf[k, 2] = x0_, x1, x2
+        pf[k, 0, 0], pf[k, 0, 1], pf[k, 0, 2] = P00, P01, P02
+        pf[k, 1, 0], pf[k, 1, 1], pf[k, 1, 2] = P01, P11, P12
+        pf[k, 2, 0], pf[k, 2, 1], pf[k, 2, 2] = P02, P12, P22
     xs = xf.copy()
     ps = pf.copy()
     if not smooth:
-        return xs, ps, loglik
+        return xs, ps, ll
+    A = np.zeros((3, 3))  # Pf Fᵀ
+    Q = np.zeros((3, 3))  # inverse of the predicted covariance
+    Cg = np.zeros((3, 3))  # smoother gain
+    D = np.zeros((3, 3))
+    E = np.zeros((3, 3))
+    dx = np.zeros(3)
     for k in range(m - 2, -1, -1):
-        F[0, 1] = ds[k]
-        C = pf[k] @ F.T @ np.linalg.inv(pp[k + 1])
-        xs[k] = xf[k] + C @ (xs[k + 1] - xp[k + 1])
-        ps[k] = pf[k] + C @ (ps[k + 1] - pp[k + 1]) @ C.T
-    return xs, ps, loglik
+        d = ds[k]
+        for i in range(3):
+            A[i, 0] = pf[k, i, 0] + d * pf[k, i, 1]
+            A[i, 1] = pf[k, i, 1]
+            A[i, 2] = pf[k, i, 2]
+        P = pp[k + 1]
+        c00 = P[1, 1] * P[2, 2] - P[1, 2] * P[2, 1]
+        c01 = P[1, 2] * P[2, 0] - P[1, 0] * P[2, 2]
+        c02 = P[1, 0] * P[2, 1] - P[1, 1] * P[2, 0]
+        det = P[0, 0] * c00 + P[0, 1] * c01 + P[0, 2] * c02
+        Q[0, 0] = c00 / det
+        Q[1, 0] = c01 / det
+        Q[2, 0] = c02 / det
+        Q[0, 1] = (P[0, 2] * P[2, 1] - P[0, 1] * P[2, 2]) / det
+        Q[1, 1] = (P[0, 0] * P[2, 2] - P[0, 2] * P[2, 0]) / det
+        Q[2, 1] = (P[0, 1] * P[2, 0] - P[0, 0] * P[2, 1]) / det
+        Q[0, 2] = (P[0, 1] * P[1, 2] - P[0, 2] * P[1, 1]) / det
+        Q[1, 2] = (P[0, 2] * P[1, 0] - P[0, 0] * P[1, 2]) / det
+        Q[2, 2] = (P[0, 0] * P[1, 1] - P[0, 1] * P[1, 0]) / det
+        for i in range(3):
+            for j in range(3):
+                Cg[i, j] = A[i, 0] * Q[0, j] + A[i, 1] * Q[1, j] + A[i, 2] * Q[2, j]
+        for i in range(3):
+            dx[i] = xs[k + 1, i] - xp[k + 1, i]
+        for i in range(3):
+            xs[k, i] = xf[k, i] + Cg[i, 0] * dx[0] + Cg[i, 1] * dx[1] + Cg[i, 2] * dx[2]
+        for i in range(3):
+            for j in range(3):
+                D[i, j] = ps[k + 1, i, j] - pp[k + 1, i, j]
+        for i in range(3):
+            for j in range(3):
+                E[i, j] = Cg[i, 0] * D[0, j] + Cg[i, 1] * D[1, j] + Cg[i, 2] * D[2, j]
+        for i in range(3):
+            for j in range(3):
+                ps[k, i, j] = pf[k, i, j] + E[i, 0] * Cg[j, 0] + E[i, 1] * Cg[j, 1] + E[i, 2] * Cg[j, 2]
+    return xs, ps, ll
 
 
 @numba.njit(cache=True, nogil=True)
