@@ -121,7 +121,26 @@ class TripConfig:
 
 @dataclass(frozen=True)
 class TripResult:
-    """Everything the per-trip flow produces (see the module docstring and ``pipelines.columns``)."""
+    """Everything the per-trip flow produces (see the module docstring and ``pipelines.columns``).
+
+    Attributes
+    ----------
+    frame : the 20 Hz frame, exactly the columns of :mod:`pipelines.columns` (states as categoricals)
+    summary : ``distance_m``, ``duration_s``, ``valid_s``, ``engine_on_s``, ``fuel_used_l``, ``l_per_100km``,
+        ``mass_kg`` and ``mass_method`` (weighbridge | joint_ml | least_squares | eq2.2 | fms_gross_weight |
+        nominal), ``mass_ci_kg`` (95 % interval of the improved estimate), ``eq22_mass_kg`` (thesis eq 2.2
+        log-normal median), ``ls_mass_kg``, ``joint_mass_kg``, ``improved_mass_kg``/``improved_mass_method``,
+        ``mass_change_t_s``, ``gaps`` [{t_start_s, t_end_s}], ``gradient_method``, ``eq21_source``
+        (dem | gps_altitude_fallback), ``speed_source``, ``distance_source``, ``fuel_source``,
+        ``engine_on_source``, ``gear_changes``, ``segment_count``, ``junction_count``, ``n_samples`` and
+        ``missing`` {step: reason}
+    steps : step → ``"ok"`` (possibly ``"ok (…)"`` with a qualifier) or ``"skipped: <reason>"``
+    segments : Douglas-Peucker segments: i_start, i_end, t_start_s, t_end_s, v_start, v_end, mean_accel_mps2, state_a
+    state_a, state_b : state → {seconds, share, distance_m}; Group A shares of engine-on time, Group B of
+        non-stationary time (thesis Figs 2-31/2-32)
+    junctions : t_s, lat_deg, lon_deg, speed_mps, kind, peak_lat_accel, min_radius_m, detector, t_start_s,
+        t_end_s, turn_deg
+    """
 
     frame: pd.DataFrame
     summary: dict[str, Any]
@@ -353,7 +372,9 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     # the improved estimate: joint ML (gradient marginalised) when available, else least squares
     cands = [f for f in (joint, ls) if f is not None and 5000 < f.mass_kg < 100000]
     best = cands[0] if cands else None
-    summary["mass_ci_kg"] = list(best.ci_kg) if best else None
+    summary["improved_mass_kg"] = best.mass_kg if best else None
+    summary["improved_mass_method"] = ("joint_ml" if best is joint else "least_squares") if best else None
+    summary["mass_ci_kg"] = list(best.ci_kg) if best else None  # 95 % interval of the improved estimate
     fms_kg = float(np.nanmedian(gw[: max(round(cfg.mass_change_window_s * rate), 1)])) if gw is not None and \
         np.isfinite(gw[: max(round(cfg.mass_change_window_s * rate), 1)]).any() else None
     if wb is not None:

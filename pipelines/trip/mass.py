@@ -35,6 +35,7 @@ import numpy.typing as npt
 from scipy import optimize, stats
 from scipy import signal as sps
 
+from pipelines.trip import TripInputError
 from pipelines.trip.gradient import FusionLikelihood
 from pipelines.trip.traction import aero_force_n
 from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, TruckSpec
@@ -92,7 +93,7 @@ def full_load_power_w(engine_speed_radps: npt.ArrayLike, truck: TruckSpec, band:
     if band == "full_load":
         lo, hi = truck.torque_band_radps[0], truck.power_band_radps[1]
         return np.where((w >= lo) & (w <= hi), np.minimum(truck.max_torque_nm * w, truck.max_power_w), np.nan)
-    raise ValueError(f"band must be 'power' or 'full_load', got {band!r}")
+    raise TripInputError(f"band must be 'power' or 'full_load', got {band!r}")
 
 
 def held_for(mask: npt.ArrayLike, hold_s: float, rate_hz: float = 20.0) -> BoolArray:
@@ -147,7 +148,7 @@ def fit_lognormal(mass_kg: npt.ArrayLike) -> LogNormalFit:
     m = np.asarray(mass_kg, dtype=np.float64)
     m = m[np.isfinite(m) & (m > 0)]
     if m.size < 2:
-        raise ValueError(f"mass_kg: need at least 2 positive finite estimates for a log-normal fit, got {m.size}")
+        raise TripInputError(f"mass_kg: need at least 2 positive finite estimates for a log-normal fit, got {m.size}")
     shape, _, scale = stats.lognorm.fit(m, floc=0.0)
     return LogNormalFit(float(np.log(scale)), float(shape), int(m.size))
 
@@ -265,7 +266,7 @@ def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: np
         m &= np.isfinite(c)
     nb = m.size // block
     if nb == 0:
-        raise ValueError(f"mask: no complete block of {block} samples, got {m.size} samples")
+        raise TripInputError(f"mask: no complete block of {block} samples, got {m.size} samples")
     mb = m[:nb * block].reshape(nb, block).all(axis=1)
 
     def bmean(x: FloatArray) -> FloatArray:
@@ -274,7 +275,7 @@ def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: np
     yb = bmean(y)
     X = np.column_stack([bmean(c) for c in cols])
     if yb.size < min_blocks + X.shape[1]:
-        raise ValueError(f"mask: need >= {min_blocks} fully suitable blocks for the mass fit, got {yb.size}")
+        raise TripInputError(f"mask: need >= {min_blocks} fully suitable blocks for the mass fit, got {yb.size}")
     beta, *_ = np.linalg.lstsq(X, yb, rcond=None)
     if X.shape[1] == 2 and not beta[1] >= 0:
         return fit_mass_least_squares(y, p, mask, block=block, level=level, min_blocks=min_blocks)
@@ -318,7 +319,7 @@ def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel
     a = np.asarray(accel_mps2, dtype=np.float64)
     m = np.asarray(mask, dtype=bool) & np.isfinite(F) & np.isfinite(a)
     if np.count_nonzero(m) < min_samples:
-        raise ValueError(f"mask: need >= {min_samples} force-balance samples for the mass fit, "
+        raise TripInputError(f"mask: need >= {min_samples} force-balance samples for the mass fit, "
                          f"got {np.count_nonzero(m)}")
     drive = F - aero_force_n(speed_mps, truck.cda_m2, rho_kgpm3)
     s_drive, cnt = loglik.block_sums(drive, m)
