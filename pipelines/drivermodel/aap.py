@@ -313,7 +313,7 @@ class AssistedFit:
 
 def fit_assisted(session: object, framework: Framework | str, feedback: FeedbackWeights | None = None,
                  model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-                 headway: Headway | None = None, weight: str | None = None, n_scan: int = 9,
+                 headway: Headway | None = None, weight: str | None = None, n_scan: int = 7,
                  rho_grid: FloatArray | None = None) -> AssistedFit:
     """Fit the driver's task weight (and ρ1 for one-sided) to an assisted session (§4.5).
 
@@ -348,18 +348,18 @@ def fit_assisted(session: object, framework: Framework | str, feedback: Feedback
 
     lo, hi = -1.0, 5.0
     zs = np.linspace(lo, hi, n_scan)
-    rhos = (rho_grid if rho_grid is not None else np.linspace(0.1, 1.0, 7)) if fw is Framework.ONE_SIDED \
+    rhos = (rho_grid if rho_grid is not None else np.linspace(0.2, 1.0, 5)) if fw is Framework.ONE_SIDED \
         else np.array([1.0])
     scan = np.array([[gamma(np.array([z, r])) for r in rhos] for z in zs])
     i, j = np.unravel_index(int(np.argmin(scan)), scan.shape)
     x0 = np.array([zs[i], rhos[j]])
     if fw is Framework.ONE_SIDED:
         res = minimize(gamma, x0, method="Powell", bounds=[(lo, hi), (0.0, 1.0)],
-                       options={"xtol": 1e-3, "ftol": 1e-7, "maxfev": 300})
+                       options={"xtol": 1e-2, "ftol": 1e-6, "maxfev": 120})
         z_best = res.x
     else:
         res = minimize(lambda z: gamma(np.array([z[0], 1.0])), x0[:1], method="Powell", bounds=[(lo, hi)],
-                       options={"xtol": 1e-3, "ftol": 1e-7, "maxfev": 100})
+                       options={"xtol": 1e-2, "ftol": 1e-6, "maxfev": 60})
         z_best = np.array([res.x[0], 1.0])
     g_best = gamma(z_best)
     if g_best > scan[i, j]:

@@ -374,7 +374,9 @@ def fit_on_road(t_s: FloatArray, speed_mps: FloatArray, pedal_pct: FloatArray, m
     their pedal trace as what to reproduce, on the truck's fitted vehicle model (Γ_DC, eq 3.46).
 
     Segments where the driver brakes are not modelled (no brake in the model); pass accelerator-only
-    stretches for a meaningful fit.
+    stretches for a meaningful fit. The target is the driver's own (realised) speed, so a driver who
+    tracks it perfectly fits at ever larger q1s: the fitted value ranks drivers by how tightly they
+    control speed rather than estimating the unassisted Γ_DC weight; human noise keeps it finite.
     """
     s = on_road_session(t_s, speed_mps, pedal_pct, model.pedal.max_travel_rad)
     prob = fitting_problem(s, model, options, dt_s=dt_s)
