@@ -48,3 +48,41 @@ def monaco_fleet(days: int, seed: int = 11) -> tuple[EmulatedTrip, ...]:
             out.append(EmulatedTrip(f"{trip.truck}/{trip.trip_code}", trip.driver, trip.style, res.frame,
                                     res.junctions, trip.truth.summary, trip.truth.samples))
     return tuple(out)
+
+
+@dataclass(frozen=True)
+class TruthPass:
+    """A true roundabout pass mapped onto an OSM geofence (rings split into several ways are one pass)."""
+
+    geofence_id: str
+    t_enter_s: float
+    t_exit_s: float
+    entry_node: int | None  # OSM ring node where the truck joined the ring (None if the emulator has no arm there)
+    exit_node: int | None
+    in_gap: bool  # a logger outage overlaps the pass (no GPS to find it with)
+
+
+def _node(arm: str) -> int | None:
+    return int(arm.split("@")[1]) if "@" in arm else None
+
+
+def truth_passes(trip: EmulatedTrip, way_to_geofence: dict[int, str]) -> list[TruthPass]:
+    """The emulator's roundabout crossings of ``trip`` as :class:`TruthPass` es.
+
+    The emulator treats every OSM ``junction=roundabout`` way as its own ring; one real roundabout is often
+    split into several ways (Monaco's Rond-Point du Portier has 7), so consecutive crossings of ways of the
+    same geofence less than 60 s apart are one pass (entry of the first, exit of the last).
+    """
+    cs = sorted((c for c in trip.truth["crossings"] if c["kind"] == "roundabout"), key=lambda c: c["t_enter_s"])
+    rows: list[dict[str, Any]] = []
+    for c in cs:
+        gid = way_to_geofence[int(c["id"].split("-")[1])]
+        if rows and rows[-1]["gid"] == gid and c["t_enter_s"] - rows[-1]["t1"] < 60.0:
+            rows[-1].update(t1=c["t_exit_s"], exit=c["exit_arm"])
+        else:
+            rows.append({"gid": gid, "t0": c["t_enter_s"], "t1": c["t_exit_s"], "entry": c["entry_arm"],
+                         "exit": c["exit_arm"]})
+    gaps = trip.truth["gaps"]
+    return [TruthPass(r["gid"], r["t0"], r["t1"], _node(r["entry"]), _node(r["exit"]),
+                      any(g["t_start_s"] <= r["t1"] + 30 and g["t_end_s"] >= r["t0"] - 30 for g in gaps))
+            for r in rows]

@@ -248,3 +248,56 @@ def test_bad_inputs_raise_clear_errors():
         build_index([g], merge_gap_s=0)
     with pytest.raises(CrossingInputError, match="lacks column"):
         build_index([g]).match_frame(pd.DataFrame({"t_s": [0.0]}))
+
+
+# --------------------------------------------------------------------------- acceptance on the emulated fleet
+
+@pytest.mark.slow
+def test_acceptance_emulated_fleet_every_true_crossing_with_right_arms_none_invented():
+    """Issue 6: on an emulated fleet (two drivers, ten days of Monaco round trips through real OSM
+    roundabouts, trip frames from the trip pipeline) every true crossing is found, with the right entry and
+    exit arm in ≥ 98 % of passes, and no crossing is invented.
+
+    Truth arms are the OSM ring nodes where the emulated truck joined and left the ring; a gate is right if
+    its arm meets the ring within 5 m of that node (OSM maps some arms to ring nodes 1 m apart). Crossings
+    during a logger outage (no GPS) cannot be found and are not counted.
+    """
+    from pipelines.emulator.osm import load_osm_network
+    from tests.fleet.emulated_fleet import MONACO, monaco_fleet, truth_passes
+
+    rbs = osm_roundabouts("monaco")
+    index = build_index([r.geofence for r in rbs])
+    way_to_g = {w: r.geofence.geofence_id for r in rbs for w in r.geofence.osm_way_ids}
+    arms = {r.geofence.geofence_id: r.arms for r in rbs}
+    net = load_osm_network(MONACO)
+    node_xy = {int(n): (x, y) for n, x, y in zip(net.node_ids, net.x_m, net.y_m, strict=True)}
+
+    def arm_ok(gid: str, gate: str, node: int | None, role: GateRole) -> bool:
+        if node is None:
+            return True
+        tx, ty = node_xy[node]
+        return any(np.hypot(node_xy[a.ring_node_id][0] - tx, node_xy[a.ring_node_id][1] - ty) <= 5.0
+                   for a in arms[gid] if (a.entry_name if role == GateRole.ENTRY else a.exit_name) == gate)
+
+    n = right = missed = invented = 0
+    for trip in monaco_fleet(10):
+        df = index.match_frame(trip.frame, trip_id=trip.trip_id)
+        used = np.zeros(len(df), dtype=bool)
+        for tp in truth_passes(trip, way_to_g):
+            sel = ((df.geofence_id == tp.geofence_id) & (df.entry_t_s <= tp.t_exit_s)
+                   & (df.exit_t_s >= tp.t_enter_s)).to_numpy()
+            used |= sel
+            if tp.in_gap:
+                continue
+            n += 1
+            m = df[sel]
+            if m.empty:
+                missed += 1
+                continue
+            right += (len(m) == 1 and arm_ok(tp.geofence_id, m.entry_gate.iloc[0], tp.entry_node, GateRole.ENTRY)
+                      and arm_ok(tp.geofence_id, m.exit_gate.iloc[0], tp.exit_node, GateRole.EXIT))
+        invented += int(np.count_nonzero(~used & df.complete.to_numpy()))
+    assert n > 300
+    assert missed == 0
+    assert right >= 0.98 * n
+    assert invented == 0

@@ -238,3 +238,38 @@ def test_state_runs_cover_the_distance():
     r = state_runs(d, s)
     assert list(r.state) == ["a", "b", "a", "c"]
     assert list(r.start_m) == [0, 2, 5, 8] and list(r.end_m) == [2, 5, 8, 9]
+
+
+@pytest.mark.slow
+def test_acceptance_emulated_fleet_table_economical_driver_less_fuel_and_true_cruise_share():
+    """Issue 6: on the emulated two-style fleet the table shows the economical driver using less fuel per
+    crossing (most typical pass) on most roundabouts, and its cruise share near the true share (the emulator's
+    cruise flag over the same samples), within 5 points."""
+    from pipelines.fleet.crossings import build_index
+    from tests.fleet.emulated_fleet import monaco_fleet
+
+    trips = monaco_fleet(10)
+    gfs = osm_geofences("monaco")
+    index = build_index(gfs)
+    frames = {t.trip_id: t.frame for t in trips}
+    cr = pd.concat([index.match_frame(t.frame, trip_id=t.trip_id, driver=t.style) for t in trips],
+                   ignore_index=True)
+    long = roundabout_table(cr, frames, gfs, drivers=["aggressive", "economical"], reference_driver="aggressive",
+                            min_passes=3)
+    w = table_2_7(long, ["aggressive", "economical"])
+    assert len(w) >= 5
+    assert np.count_nonzero(w["fuel_diff_pct"] < 0) > 0.5 * len(w)
+    # true cruise share of the economical driver on the same passes (truth samples between entry and exit)
+    truth = {t.trip_id: t.truth_samples for t in trips}
+    eco = long[long.driver == "economical"]
+    for row in eco.itertuples():
+        sel = cr[(cr.geofence_id == row.geofence_id) & (cr.entry_gate == row.entry_gate)
+                 & (cr.exit_gate == row.exit_gate) & (cr.driver == "economical") & cr.complete]
+        dist = cruise_dist = 0.0
+        for c in sel.itertuples():
+            ts = truth[c.trip_id]
+            s = ts[(ts.t_s >= c.entry_t_s) & (ts.t_s <= c.exit_t_s)]
+            ds = np.diff(s.distance_m.to_numpy())
+            dist += ds.sum()
+            cruise_dist += (ds * s.cruise.to_numpy()[1:]).sum()
+        assert row.cruise_pct_mean == pytest.approx(100 * cruise_dist / dist, abs=5.0)
