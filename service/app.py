@@ -10,9 +10,9 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from sqlalchemy import text
-from sqlalchemy.exc import DBAPIError, OperationalError
+from sqlalchemy.exc import DBAPIError, DataError, OperationalError
 
-from service.db import make_engine, session_factory
+from service.db import make_engine, session_factory, writer
 from service.errors import HaulwiseError
 from service.observability import LATENCY, REJECTS, REQUESTS, InflightLimiter, TokenBuckets, metrics_payload
 from service.settings import Settings, get_settings
@@ -68,7 +68,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                          sqlite_synchronous=settings.sqlite_synchronous)
     app.state.settings = settings
     app.state.engine = engine
-    app.state.sessions = session_factory(engine)
+    app.state.sessions = session_factory(engine)  # request sessions: deferred (read) transactions
+    app.state.write_sessions = session_factory(writer(engine))  # ingest: takes SQLite's write lock up front
     app.state.rate_limiter = TokenBuckets(settings.rate_limit_packets_per_s, settings.rate_limit_burst)
     app.state.inflight = InflightLimiter(settings.max_inflight_requests)
 
@@ -91,6 +92,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         log.warning("database unavailable: %s", exc.__class__.__name__)
         return JSONResponse({"error": "database_unavailable", "message": "the database is unavailable; retry"},
                             status_code=503, headers={"Retry-After": "2"})
+
+    @app.exception_handler(DataError)
+    async def _db_data_error(_req: Request, _exc: DataError) -> JSONResponse:
+        # SQLSTATE class 22 (e.g. an id beyond BIGINT): the value sent is wrong, not the server
+        REJECTS.labels("validation").inc()
+        return JSONResponse({"error": "unprocessable", "message": "a value in the request is out of the "
+                             "database's range (ids are at most 2^63-1)"}, status_code=422)
 
     @app.exception_handler(DBAPIError)
     async def _db_error(_req: Request, exc: DBAPIError) -> JSONResponse:
@@ -129,12 +137,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     from service.drivermodel.endpoints import router as drivermodel_router
     from service.geofences.endpoints import router as geofences_router
     from service.ingest.endpoints import router as ingest_router
+    from service.maps.endpoints import router as maps_router
     from service.reports.endpoints import router as reports_router
     from service.results.endpoints import router as results_router
     from service.trips.endpoints import router as trips_router
 
-    for r in (ingest_router, trips_router, results_router, drivermodel_router, geofences_router, admin_router,
-              reports_router, dashboard_router):
+    for r in (ingest_router, trips_router, results_router, maps_router, drivermodel_router, geofences_router,
+              admin_router, reports_router, dashboard_router):
         app.include_router(r)
     app.add_middleware(MetricsMiddleware)
     return app

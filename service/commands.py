@@ -66,6 +66,7 @@ def register_all(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 
     register_lifecycle(sub)
     register_geofences(sub)
+    register_maps(sub)
 
 
 # -- pipeline ------------------------------------------------------------------------------------------
@@ -364,3 +365,48 @@ def register_geofences(sub: argparse._SubParsersAction) -> None:  # type: ignore
     x.add_argument("--fleet", required=True)
     x.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_geofences)
+
+
+# -- maps ----------------------------------------------------------------------------------------------
+
+def cmd_fit_maps(args: argparse.Namespace) -> int:
+    from service.db import get_engine, session_scope
+    from service.maps.service import fit_truck_maps
+    from service.trips import repository as repo
+    from service.trips.endpoints import parse_time
+
+    engine = get_engine()
+    with session_scope(engine) as s:
+        truck = repo.truck_by_ref(s, args.truck, None)
+        if truck is None:
+            print(f"fit maps: truck {args.truck!r} not found", file=sys.stderr)
+            return 2
+        truck_id = truck.id
+    band = tuple(float(x) for x in args.mass_band.split(",")) if args.mass_band else None
+    out = fit_truck_maps(engine, truck_id, from_s=parse_time(args.from_, "--from"), to_s=parse_time(args.to, "--to"),
+                         mass_band_kg=band)  # type: ignore[arg-type]
+    if args.json:
+        print(json.dumps(out, default=str))
+        return 0
+    print(f"truck {truck_id}: map version {out['version']} ({out['status']}) from {out['n_trips']} trips")
+    for name in ("traction", "fuel", "power_fuel"):
+        m = out.get(name)
+        if m:
+            print(f"  {name}: r2={m.get('r2')} lag_hz={m.get('lag_hz')}")
+        else:
+            print(f"  {name}: {out['problems'].get(name)}")
+    if out.get("validation"):
+        print(f"  validation: {json.dumps(out['validation'], default=str)[:400]}")
+    return 0 if out["status"] != "insufficient_data" else 1
+
+
+def register_maps(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    s = sub.add_parser("fit", help="fit vehicle models from fleet data")
+    fs = s.add_subparsers(dest="fit_cmd", required=True)
+    x = fs.add_parser("maps", help="fit a truck's traction-force and fuel-rate maps (eq 2.3-2.5)")
+    x.add_argument("--truck", required=True)
+    x.add_argument("--from", dest="from_")
+    x.add_argument("--to")
+    x.add_argument("--mass-band", help="fuel-map mass band in kg, 'LO,HI' (default 41800,42000, §2.2.7)")
+    x.add_argument("--json", action="store_true")
+    x.set_defaults(func=cmd_fit_maps)

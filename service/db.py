@@ -1,9 +1,11 @@
 """Database engine and sessions for SQLite (embedded default, WAL) and PostgreSQL (production).
 
 SQLite is opened in WAL mode with ``synchronous=FULL`` (a commit survives power loss), foreign keys on
-and a busy timeout; every transaction starts with ``BEGIN IMMEDIATE`` so concurrent writers queue
-instead of failing on lock upgrades. That makes SQLite a single-writer database: fine for one machine,
-while PostgreSQL serves any number of API replicas and workers.
+and a busy timeout. Read transactions are deferred (WAL readers never block the writer); writing
+transactions — ingest, the worker, the CLI — start with ``BEGIN IMMEDIATE`` (an engine with the
+``sqlite_immediate`` execution option, see :func:`writer`) so concurrent writers queue on the busy
+timeout instead of failing on a read-to-write upgrade. That makes SQLite a single-writer database:
+fine for one machine, while PostgreSQL serves any number of API replicas and workers.
 """
 
 from __future__ import annotations
@@ -44,7 +46,8 @@ def make_engine(url: str, *, pool_size: int = 8, sqlite_synchronous: str = "FULL
 
         @event.listens_for(engine, "begin")
         def _sqlite_begin(conn: Any) -> None:
-            conn.exec_driver_sql("BEGIN IMMEDIATE")
+            immediate = conn.get_execution_options().get("sqlite_immediate", False)
+            conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
         return engine
     return create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True)
@@ -63,14 +66,19 @@ def get_engine(url: str | None = None) -> Engine:
     return _cached_engine(url or s.database_url, s.db_pool_size, s.sqlite_synchronous)
 
 
+def writer(engine: Engine) -> Engine:
+    """The same engine (and pool) whose transactions take SQLite's write lock up front."""
+    return engine.execution_options(sqlite_immediate=True) if is_sqlite(str(engine.url)) else engine
+
+
 def session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(bind=engine, expire_on_commit=False, autoflush=False)
 
 
 @contextmanager
-def session_scope(engine: Engine) -> Iterator[Session]:
-    """A transaction: commits on success, rolls back on any exception."""
-    with session_factory(engine)() as session:
+def session_scope(engine: Engine, *, write: bool = True) -> Iterator[Session]:
+    """A transaction: commits on success, rolls back on any exception (``write``: take the write lock)."""
+    with session_factory(writer(engine) if write else engine)() as session:
         try:
             yield session
             session.commit()

@@ -369,3 +369,24 @@ class Crossing(Base):
     fuel_l: Mapped[float | None] = mapped_column(Double, nullable=True)
     cruise_share: Mapped[float | None] = mapped_column(Double, nullable=True)
     pass_data: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)  # msgpack of the Pass arrays
+
+
+class TruckMap(Base):
+    """A versioned fit of a truck's traction-force and fuel-rate maps (thesis §2.2.6–2.2.8, issue 5)."""
+
+    __tablename__ = "truck_maps"
+    __table_args__ = (UniqueConstraint("truck_id", "version", name="uq_truck_maps_version"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
+    truck_id: Mapped[int] = mapped_column(ForeignKey("trucks.id", ondelete="CASCADE"))
+    version: Mapped[int] = mapped_column(Integer)
+    window_from_s: Mapped[float | None] = mapped_column(Double, nullable=True)
+    window_to_s: Mapped[float | None] = mapped_column(Double, nullable=True)
+    trip_ids: Mapped[list[Any]] = mapped_column(JSON, default=list)
+    status: Mapped[str] = mapped_column(String(16))  # ok | partial | insufficient_data
+    traction: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    fuel: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    power_fuel: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    validation: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    problems: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)  # what was missing, per map
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)

@@ -22,4 +22,13 @@ def run_driver_fit(ctx: JobContext) -> dict[str, Any]:
     return run_fit(ctx.engine, int(ctx.payload["fit_id"]), progress=ctx.progress)
 
 
-HANDLERS = {"pipeline": run_pipeline, "driver_fit": run_driver_fit}
+def run_fit_maps(ctx: JobContext) -> dict[str, Any]:
+    """Refit a truck's traction and fuel maps (issue 5)."""
+    from service.maps.service import fit_truck_maps
+
+    p = ctx.payload
+    return fit_truck_maps(ctx.engine, int(p["truck_id"]), from_s=p.get("from_s"), to_s=p.get("to_s"),
+                          progress=ctx.progress)
+
+
+HANDLERS = {"pipeline": run_pipeline, "driver_fit": run_driver_fit, "fit_maps": run_fit_maps}

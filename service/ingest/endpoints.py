@@ -82,7 +82,7 @@ def _ingest_sync(request: Request, body: bytes, content_type: str | None, conten
                  device_key: str | None) -> IngestResult:
     app = request.app
     settings = app.state.settings
-    with app.state.sessions() as session:
+    with app.state.write_sessions() as session:
         principal = current_device(request, session)
         wait = app.state.rate_limiter.take(principal.device_id)
         if wait > 0:

@@ -1,0 +1,58 @@
+"""Truck maps through the CLI, the worker and the API (issue 5)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from pipelines.emulator.fleet import FleetConfig, simulate_fleet
+from pipelines.packets import packetize
+from service.cli import main
+from service.loggerclient import LoggerClient
+from service.worker import Worker
+
+CFG = FleetConfig(trucks=1, days=2, seed=8, trips_per_day=(2, 2), motorway_km=3, rural_km=2, urban_features=2,
+                  routes=1)
+
+
+@pytest.fixture(scope="module")
+def trips():
+    return list(simulate_fleet(CFG))
+
+
+def test_fit_maps_version_and_charts(client, fleet, engine, env_settings, trips, capsys):
+    lc = LoggerClient("http://testserver", fleet.device_key, client=client)
+    seq = 0
+    for t in trips:
+        pk = packetize(t.raw, 10.0, first_seq=seq)
+        seq += len(pk)
+        assert lc.send_all(pk).rejected == 0
+    h = fleet.h(fleet.manager)
+    assert client.get(f"/v1/trucks/{fleet.truck_id}/maps", headers=h).json()["latest"] is None
+    rc = main(["fit", "maps", "--truck", fleet.registration, "--mass-band", "30000,45000", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["version"] == 1 and out["n_trips"] == len(trips)
+    assert out["traction"]["r2"] is not None and 0 < out["traction"]["lag_hz"] < 20
+    maps = client.get(f"/v1/trucks/{fleet.truck_id}/maps", headers=h).json()
+    assert maps["latest"]["version"] == 1 and len(maps["versions"]) == 1
+    full = client.get(f"/v1/trucks/{fleet.truck_id}/maps/1", headers=h).json()
+    assert full["traction"]["bins"] and "coefficients" in json.dumps(full["traction"])
+    for name in ("traction_surface", "traction_std"):
+        r = client.get(f"/v1/trucks/{fleet.truck_id}/maps/1/charts/{name}.png", headers=h)
+        assert r.status_code == 200 and r.content[:8] == b"\x89PNG\r\n\x1a\n", name
+    assert client.get(f"/v1/trucks/{fleet.truck_id}/maps/1/charts/nope.png", headers=h).status_code == 404
+    assert client.get(f"/v1/trucks/{fleet.truck_id}/maps/9", headers=h).status_code == 404
+    # a refit through the API runs on the worker and makes version 2
+    r = client.post(f"/v1/trucks/{fleet.truck_id}/maps/refit", headers=fleet.h(fleet.analyst))
+    assert r.status_code == 202
+    assert client.post(f"/v1/trucks/{fleet.truck_id}/maps/refit", headers=h).status_code == 403
+    Worker(engine, poll_s=0.05).run(once=True)
+    assert client.get(f"/v1/trucks/{fleet.truck_id}/maps", headers=h).json()["latest"]["version"] == 2
+    from tests.conftest import make_fleet
+
+    other = make_fleet(engine, "Other", "OT-3")
+    assert client.get(f"/v1/trucks/{fleet.truck_id}/maps", headers=other.h(other.manager)).status_code == 404
+    # a truck without trips: insufficient data, named
+    assert main(["fit", "maps", "--truck", "OT-3"]) == 2
+    assert "insufficient data" in capsys.readouterr().err
