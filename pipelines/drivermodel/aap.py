@@ -14,14 +14,15 @@ see the plant through the same input matrix: for player i, ``Z_i = Ψ_i x + Θ_i
   the driver minimises the common objective with driver dominance ρ1 (eq 4.35–4.39) given the
   controller's plan.
 
-A variant, **decentralised-unaware**, reads eq 4.6 literally: the driver plans as if unassisted
-(``f1 = K1p [x; T1]``) and meets the feedback only through the state. Here ``ρ2 = 1 − ρ1``. Then ρ1 = 1 makes the one-sided driver's cost exactly V1 with the controller's
+Here ``ρ2 = 1 − ρ1``. Then ρ1 = 1 makes the one-sided driver's cost exactly V1 with the controller's
 plan in the prediction, i.e. the decentralised driver (the thesis: "decentralised (ρ1 = 1)", Fig 4-18),
 and ρ1 = 0 removes the driver's own target and force cost (§4.5.1). Reading notes on the extracted
 text: ``Θ^one = [Θ1; 0]`` (eq 4.31) would make the driver's cost independent of ρ1, contradicting
 Fig 4-18, so the driver's effect on the controller's outputs is kept (``Θ2``); eq 4.6 is written
 "as in Chapter 3" but eq 4.1 includes ``Ω1 U2``, which is kept. All gains stay time-invariant, so the
-closed loop runs with the same simulator as Chapter 3.
+closed loop runs with the same simulator as Chapter 3. A variant, **decentralised-unaware**, reads
+eq 4.6 literally: the driver plans as if unassisted (``f1 = K1p [x; T1]``) and meets the feedback
+only through the state.
 
 Feedback-controller defaults are the thesis's experiments (§4.4.1): drive cycle q2s = 80, q2φ = 50;
 car following adds q2d = 40 with a 2.5 s + 5 m headway target; constant-acceleration previews.

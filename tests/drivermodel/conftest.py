@@ -17,3 +17,13 @@ def cycle_50hz() -> DriveCycle:
 def cycle_10hz() -> DriveCycle:
     """The same cycle at 10 Hz, for the many-run fits (same physics, cheaper)."""
     return reference_cycle(0.1)
+
+
+@pytest.fixture(scope="package", autouse=True)
+def _single_threaded_blas():  # type: ignore[no-untyped-def]
+    """The driver model does many small dense solves: multi-threaded BLAS only adds contention on the shared
+    CI machine (measured 10–20× slower under load). Restored after this package's tests."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        yield

@@ -68,7 +68,7 @@ def _csv_with(s: Session, **cols: np.ndarray) -> str:
 
 def test_bad_input_gives_clear_errors() -> None:
     s = _session()
-    with pytest.raises(SessionFormatError, match="missing column.*pedal_force_n"):
+    with pytest.raises(SessionFormatError, match=r"missing column.*pedal_force_n"):
         parse_session_csv("time_s,pedal_position_rad,feedback_force_n,speed_mps\n0,0,0,0\n")
     t = s.t_s.copy()
     t[500] = t[499]

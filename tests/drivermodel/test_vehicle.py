@@ -70,7 +70,7 @@ def test_zoh_discretisation_matches_ode_integration(dt: float) -> None:
     for _ in range(5):
         x0 = initial_state(rng.uniform(0, 25), rng.uniform(0, 100), rng.uniform(0, 0.3), rng.uniform(-1, 1))
         f = rng.uniform(0, 60)
-        sol = solve_ivp(lambda _t, x: Ac @ x + Bc * f, (0, dt), x0, rtol=1e-11, atol=1e-12, method="DOP853")
+        sol = solve_ivp(lambda _t, x, f=f: Ac @ x + Bc * f, (0, dt), x0, rtol=1e-11, atol=1e-12, method="DOP853")
         np.testing.assert_allclose(A @ x0 + B * f, sol.y[:, -1], rtol=1e-8, atol=1e-10)
 
 
