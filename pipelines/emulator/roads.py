@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-from scipy.ndimage import gaussian_filter1d
+from scipy.ndimage import gaussian_filter1d, uniform_filter1d
 
 from pipelines import DATA_DIR
 
@@ -267,9 +267,13 @@ def dem_from_terrain(terrain: Terrain, lat0: float, lon0: float, x_range: tuple[
     if bump is not None and np.any(bump[2] != 0):
         from scipy.spatial import cKDTree
 
-        bx, by, dz = (np.asarray(a)[::10] for a in bump)
-        d, idx = cKDTree(np.column_stack([bx, by])).query(np.column_stack([gx, gy]))
-        h = h + (dz[idx] * np.exp(-0.5 * (d / bump_width_m) ** 2)).reshape(glat.shape)
+        bx, by, dz = (np.asarray(a)[::25] for a in bump)
+        reach = 5.0 * bump_width_m  # beyond it the Gaussian weight is < 4e-6: skip the search
+        d, idx = cKDTree(np.column_stack([bx, by])).query(np.column_stack([gx, gy]), distance_upper_bound=reach)
+        hit = np.isfinite(d)
+        add = np.zeros(gx.shape)
+        add[hit] = dz[idx[hit]] * np.exp(-0.5 * (d[hit] / bump_width_m) ** 2)
+        h = h + add.reshape(glat.shape)
     return DemRaster(lats, lons, np.round(h), cell_m)
 
 
@@ -281,7 +285,7 @@ def vecto_landscape(ground_m: FloatArray, vecto_grade: FloatArray, smooth_m: flo
     at both ends of the run (linear detrend); the returned change is target − smoothed ground, tapered at
     the ends, 0 off the legs.
     """
-    g_s = gaussian_filter1d(ground_m, smooth_m, mode="nearest")
+    g_s = _smooth_long(ground_m, smooth_m, step=5)
     delta = np.zeros_like(ground_m)
     finite = np.isfinite(vecto_grade)
     if not finite.any():
@@ -312,8 +316,22 @@ def road_profile(ground_m: FloatArray, zone: npt.NDArray[np.int64], max_grade: f
     grade = np.clip(np.gradient(road), -max_grade, max_grade)
     road = road[0] + np.concatenate(([0.0], np.cumsum(0.5 * (grade[1:] + grade[:-1]))))
     # keep the road anchored to the ground on average (re-centre the slow drift of the cap)
-    drift = gaussian_filter1d(ground_m - road, 2000.0, mode="nearest")
-    return road + drift
+    return road + _smooth_long(ground_m - road, 2000.0)
+
+
+def _smooth_long(x: FloatArray, sigma_m: float, step: int = 20) -> FloatArray:
+    """Gaussian smoothing with a long window [m at 1 m spacing], computed on a ``step``-decimated copy.
+
+    Close to ``gaussian_filter1d(x, sigma_m)`` (a box pre-filter, then decimation; differences of a few
+    decimetres at most near the ends for a rough input) at a fraction of the cost of a 4σ-wide kernel on
+    every metre. Used only to shape the synthetic road, so the approximation is part of the model.
+    """
+    n = x.shape[0]
+    if n < 4 * step:
+        return gaussian_filter1d(x, sigma_m, mode="nearest")
+    idx = np.arange(0, n, step)
+    coarse = gaussian_filter1d(uniform_filter1d(x, step, mode="nearest")[idx], sigma_m / step, mode="nearest")
+    return np.interp(np.arange(n), idx, coarse)
 
 
 # --------------------------------------------------------------------------------------------- VECTO cycles
