@@ -97,7 +97,8 @@ def _table(fleet: list[tuple[SimulatedTrip, TripResult, TripResult]]) -> pd.Data
             "rms_dem": float(np.sqrt(np.mean((eq21[sel] - grade_true[sel]) ** 2))),
             "rms_fused": float(np.sqrt(np.mean((f["grade_rad"].to_numpy()[sel] - grade_true[sel]) ** 2))),
             "err_eq22_kg": (s["eq22_mass_kg"] or np.nan) - m_true,
-            "err_improved_kg": (s["joint_mass_kg"] if s["joint_mass_kg"] is not None else np.nan) - m_true,
+            "err_improved_kg": (s["improved_mass_kg"] if s["improved_mass_kg"] is not None else np.nan) - m_true,
+            "err_joint_kg": (s["joint_mass_kg"] if s["joint_mass_kg"] is not None else np.nan) - m_true,
             "err_ls_kg": (s["ls_mass_kg"] or np.nan) - m_true,
             "ci_covers": bool(s["mass_ci_kg"] and s["mass_ci_kg"][0] <= m_true <= s["mass_ci_kg"][1]),
             "dA_pp": 100 * max(abs(res.state_a[k]["share"] - ta.get(k, 0.0)) for k in res.state_a),
@@ -132,8 +133,10 @@ def test_mass_improved_beats_eq22(table: pd.DataFrame) -> None:
     mae_22 = float(np.nanmedian(np.abs(table["err_eq22_kg"])))
     mae_imp = float(np.nanmedian(np.abs(table["err_improved_kg"])))
     mae_ls = float(np.nanmedian(np.abs(table["err_ls_kg"])))
-    print(f"mass median |error|: eq 2.2 {mae_22:.0f} kg, joint ML {mae_imp:.0f} kg, least squares {mae_ls:.0f} kg; "
-          f"CI covers truth in {table['ci_covers'].mean():.0%}")
+    mae_joint = float(np.nanmedian(np.abs(table["err_joint_kg"])))
+    print(f"mass median |error|: eq 2.2 {mae_22:.0f} kg ({table['err_eq22_kg'].notna().sum()} trips with full-power "
+          f"samples), improved {mae_imp:.0f} kg (joint ML {mae_joint:.0f} kg, least squares {mae_ls:.0f} kg); "
+          f"its 95 % CI covers the truth in {table['ci_covers'].mean():.0%} of trips")
     assert table["err_improved_kg"].notna().all()
     assert mae_imp < mae_22
 
