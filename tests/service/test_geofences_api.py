@@ -57,7 +57,7 @@ def test_geofence_crossings_route_comparison_and_summary(client, fleet, engine, 
     lc = LoggerClient("http://testserver", fleet.device_key, client=client)
     seq = 0
     for t in trips:
-        pk = packetize(t.raw, 10.0, first_seq=seq)
+        pk = packetize(t.raw, 60.0, first_seq=seq)  # long packets keep the test fast
         seq += len(pk)
         assert lc.send_all(pk).rejected == 0
     Worker(engine, poll_s=0.05).run(once=True)

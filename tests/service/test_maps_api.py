@@ -25,7 +25,7 @@ def test_fit_maps_version_and_charts(client, fleet, engine, env_settings, trips,
     lc = LoggerClient("http://testserver", fleet.device_key, client=client)
     seq = 0
     for t in trips:
-        pk = packetize(t.raw, 10.0, first_seq=seq)
+        pk = packetize(t.raw, 60.0, first_seq=seq)  # long packets keep the test fast
         seq += len(pk)
         assert lc.send_all(pk).rejected == 0
     h = fleet.h(fleet.manager)
