@@ -274,20 +274,23 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     elif not has_pos:
         steps["elevation"] = _skip("no GPS position to query the elevation source")
     else:
-        src = as_elevation_source(elevation)
         pos_ok = np.isfinite(lat) & np.isfinite(lon)
         dem = np.full(n, np.nan)
-        try:  # query only where there is a position; a failing plug-in source must not crash the trip
+        name = repr(elevation)[:80]
+        try:  # a missing raster or a failing plug-in source must not crash the trip; query only real fixes
+            src = as_elevation_source(elevation)
+            name = src.name
             dem[pos_ok] = src.elevation_m(lat[pos_ok], lon[pos_ok])
-        except Exception as exc:  # noqa: BLE001 - reported in the step status
+        except Exception as exc:  # noqa: BLE001 - reported in the step status and the summary
             dem[:] = np.nan
             summary["elevation_error"] = f"{type(exc).__name__}: {exc}"
         if np.isfinite(dem).any():
             steps["elevation"] = "ok"
-            summary["elevation_source"] = src.name
+            summary["elevation_source"] = name
         else:
             dem = None
-            steps["elevation"] = _skip(f"elevation source {src.name!r} has no data along the route")
+            why = summary.get("elevation_error", "no data along the route")
+            steps["elevation"] = _skip(f"elevation source {name!r}: {why}")
     gps_alt = sig.get("altitude")
     if gps_alt is not None and not np.isfinite(gps_alt).any():
         gps_alt = None

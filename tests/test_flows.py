@@ -180,3 +180,16 @@ def test_frame_dtypes(result: TripResult) -> None:
         assert f[col].dtype == bool, col
     assert pd.api.types.is_integer_dtype(f[C.GEAR])
     assert set(f[C.STATE_A].unique()) <= {"accelerating", "constant", "decelerating", "stationary", ""}
+
+
+def test_missing_raster_or_failing_source_is_skipped(trip: SynthTrip, tmp_path: Path) -> None:
+    res = run_trip(trip.raw, DAF_CF85, elevation=tmp_path / "nope.tif")
+    assert res.steps["elevation"].startswith("skipped: ") and "elevation_error" in res.summary
+    assert res.summary["eq21_source"] == "gps_altitude_fallback"
+
+    def broken(lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+        raise RuntimeError("DEM service down")
+
+    res = run_trip(trip.raw, DAF_CF85, elevation=broken)
+    assert "DEM service down" in res.steps["elevation"]
+    assert res.steps["gradient"] == "ok"
