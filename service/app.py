@@ -100,6 +100,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"error": "unprocessable", "message": "a value in the request is out of the "
                              "database's range (ids are at most 2^63-1)"}, status_code=422)
 
+    @app.exception_handler(DataError)
+    async def _db_data_error(_req: Request, _exc: DataError) -> JSONResponse:
+        # SQLSTATE class 22 (e.g. an id beyond BIGINT): the value sent is wrong, not the server
+        REJECTS.labels("validation").inc()
+        return JSONResponse({"error": "unprocessable", "message": "a value in the request is out of the "
+                             "database's range (ids are at most 2^63-1)"}, status_code=422)
+
     @app.exception_handler(DBAPIError)
     async def _db_error(_req: Request, exc: DBAPIError) -> JSONResponse:
         if exc.connection_invalidated:
