@@ -46,7 +46,9 @@ def create_geofence(session: SessionDep, user: Analyst, body: Annotated[dict[str
     return out
 
 
-@router.get("/summary", summary="Multi-roundabout table (thesis Table 2-7) with pass counts and intervals")
+@router.get("/summary", summary="Multi-roundabout table (thesis Table 2-7) with pass counts and intervals",
+            responses={200: {"content": {"text/csv": {"schema": {"type": "string"}}},
+                             "description": "JSON rows, or CSV with format=csv"}})
 def summary(session: SessionDep, user: Reader,
             drivers: Annotated[str | None, Query(description="comma-separated driver ids")] = None,
             min_passes: Annotated[int, Query(ge=1)] = 1,
