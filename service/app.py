@@ -10,7 +10,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from sqlalchemy import text
-from sqlalchemy.exc import DBAPIError, DataError, OperationalError
+from sqlalchemy.exc import DataError, DBAPIError, OperationalError
 
 from service.db import make_engine, session_factory, writer
 from service.errors import HaulwiseError
@@ -92,13 +92,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         log.warning("database unavailable: %s", exc.__class__.__name__)
         return JSONResponse({"error": "database_unavailable", "message": "the database is unavailable; retry"},
                             status_code=503, headers={"Retry-After": "2"})
-
-    @app.exception_handler(DataError)
-    async def _db_data_error(_req: Request, _exc: DataError) -> JSONResponse:
-        # SQLSTATE class 22 (e.g. an id beyond BIGINT): the value sent is wrong, not the server
-        REJECTS.labels("validation").inc()
-        return JSONResponse({"error": "unprocessable", "message": "a value in the request is out of the "
-                             "database's range (ids are at most 2^63-1)"}, status_code=422)
 
     @app.exception_handler(DataError)
     async def _db_data_error(_req: Request, _exc: DataError) -> JSONResponse:
