@@ -6,6 +6,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from pipelines.emulator.drivers import AGGRESSIVE, NORMAL
@@ -134,3 +136,43 @@ def test_braking_to_a_stop_and_force_balance(engine):
     moving = d[:, 2] > 1.0
     np.testing.assert_allclose(m[moving] * a[moving], rhs[moving], atol=1.0)
     assert r.completed and d[-1, 2] < 0.5
+
+
+@settings(max_examples=15, deadline=None)
+@given(grade_pct=st.floats(-4.0, 4.0), mass_t=st.floats(15.0, 44.0), limit_kmh=st.floats(30.0, 100.0),
+       seed=st.integers(0, 2**31))
+def test_any_flat_or_graded_drive_obeys_newton_and_the_limits(engine, grade_pct, mass_t, limit_kmh, seed):
+    params = VehicleParams(DAF_CF85, engine)
+    n = 2001
+    stops = _end_only(n - 1)
+    r = simulate_drive(params, NORMAL, speed_limit_mps=np.full(n, limit_kmh / 3.6), curvature_1pm=np.zeros(n),
+                       grade_rad=np.full(n, np.arctan(grade_pct / 100)), zone=np.full(n, 3), stops=stops,
+                       mass_kg=mass_t * 1000, rng=np.random.default_rng(seed))
+    d = r.data
+    assert r.completed
+    moving = d[:, 2] > 1.0
+    rhs = d[:, 12] - d[:, 22] - d[:, 23] - d[:, 24] - d[:, 10] - d[:, 11]
+    np.testing.assert_allclose(d[moving, 15] * d[moving, 3], rhs[moving], atol=1.0)
+    assert np.all(d[:, 7] <= DAF_CF85.max_engine_speed_radps + 1e-9)
+    assert np.all(d[:, 6] <= engine.full_torque(d[:, 7]) + 1e-6)
+    assert np.all(np.diff(d[:, 14]) >= 0)  # fuel only accumulates
+    assert np.all(d[:, 2] <= params.speed_limiter_mps + 1.5)
+
+
+def test_bad_parameters_name_the_field(engine):
+    with pytest.raises(ValueError, match="launch_gear"):
+        VehicleParams(DAF_CF85, engine, launch_gear=13)
+    with pytest.raises(ValueError, match="pedal_max_pct"):
+        dataclasses.replace(NORMAL, pedal_max_pct=120.0)
+    with pytest.raises(ValueError, match="decel_mps2"):
+        dataclasses.replace(NORMAL, decel_mps2=-1.0)
+    with pytest.raises(ValueError, match=r"StopPlan\.kind"):
+        StopPlan(np.zeros(2), np.zeros(1, dtype=np.int64), *(np.zeros(2) for _ in range(6)))
+    with pytest.raises(ValueError, match="mass_kg"):
+        simulate_drive(VehicleParams(DAF_CF85, engine), NORMAL, speed_limit_mps=np.ones(10), curvature_1pm=np.zeros(10),
+                       grade_rad=np.zeros(10), zone=np.zeros(10, dtype=np.int64), stops=_end_only(9.0), mass_kg=0.0,
+                       rng=np.random.default_rng(0))
+    from pipelines.emulator.drivers import style
+
+    with pytest.raises(ValueError, match="reckless"):
+        style("reckless")
