@@ -138,9 +138,14 @@ def solve_gain(problem: MpcProblem) -> MpcGain:
     of eq 3.30, ``U = K_full ε`` with ``K_full = [S_Q Θ; S_R] \\ [S_Q; 0]`` (eq 3.32, QR).
     """
     Psi, Theta = prediction_matrices(problem.A, problem.B, problem.C, problem.n_p)
-    sq = np.sqrt(np.tile(np.asarray(problem.q, dtype=float), problem.n_p))
-    sr = np.full(problem.n_p, np.sqrt(problem.r))
-    K_full = least_squares_gain(sq[:, None] * Theta, sr, sq)
+    q = np.asarray(problem.q, dtype=float)
+    ny, n_p = problem.ny, problem.n_p
+    rows = np.flatnonzero(np.tile(q > 0, n_p))  # zero-weight outputs add only zero rows to eq 3.30
+    sq = np.sqrt(np.tile(q, n_p))[rows]
+    sr = np.full(n_p, np.sqrt(problem.r))
+    K_full = np.zeros((n_p, n_p * ny))
+    if rows.size:
+        K_full[:, rows] = least_squares_gain(sq[:, None] * Theta[rows], sr, sq)
     K_w = K_full[0].copy()
     return MpcGain(K_full=K_full, Psi=Psi, Theta=Theta, K_w=K_w, K_x=-K_w @ Psi, ny=problem.ny, n_p=problem.n_p)
 
