@@ -139,6 +139,19 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     ("GET", "/v1/sessions"): _readers("caller", "simulator sessions of the caller's fleet"),
     ("POST", "/v1/drivers/{driver_id}/fits"): _analysts("object", "queue a driver-model fit"),
     ("GET", "/v1/drivers/{driver_id}/fits/{fit_id}"): _readers("object", "a driver-model fit"),
+    # truck maps (issue 5)
+    ("GET", "/v1/trucks/{truck_id}/maps"): _readers("object", "a truck's latest map and version history"),
+    ("POST", "/v1/trucks/{truck_id}/maps/refit"): _analysts("object", "queue a refit of a truck's maps"),
+    ("GET", "/v1/trucks/{truck_id}/maps/{version}"): _readers("object", "one map version"),
+    ("GET", "/v1/trucks/{truck_id}/maps/{version}/charts/{name}.png"): _readers("object", "a map chart"),
+    # geofences and roundabouts (issue 6)
+    ("GET", "/v1/geofences"): _readers("caller", "the caller's fleet's geofences"),
+    ("POST", "/v1/geofences"): _analysts("caller", "create a geofence in the caller's fleet (global admin: ?fleet=)"),
+    ("GET", "/v1/geofences/summary"): _readers("caller", "Table 2-7 summary of the caller's fleet"),
+    ("GET", "/v1/geofences/{geofence_id}"): _readers("object", "one geofence"),
+    ("POST", "/v1/geofences/{geofence_id}/accept"): _analysts("object", "accept a proposed geofence"),
+    ("GET", "/v1/geofences/{geofence_id}/crossings"): _readers("object", "crossing log of a geofence"),
+    ("GET", "/v1/geofences/{geofence_id}/routes/{entry}/{exit}"): _readers("object", "per-route comparison"),
     # administration
     ("POST", "/v1/admin/fleets"): AccessRule(Audience.GLOBAL_ADMIN, note="create a fleet"),
     ("GET", "/v1/admin/fleets/{fleet}"): _admins("object", "a fleet with its trucks and drivers"),

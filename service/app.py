@@ -140,10 +140,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     from service.maps.endpoints import router as maps_router
     from service.reports.endpoints import router as reports_router
     from service.results.endpoints import router as results_router
+    from service.simulations.endpoints import router as simulations_router
     from service.trips.endpoints import router as trips_router
 
     for r in (ingest_router, trips_router, results_router, maps_router, drivermodel_router, geofences_router,
-              admin_router, reports_router, dashboard_router):
+              simulations_router, admin_router, reports_router, dashboard_router):
         app.include_router(r)
     app.add_middleware(MetricsMiddleware)
     return app

@@ -31,4 +31,12 @@ def run_fit_maps(ctx: JobContext) -> dict[str, Any]:
                           progress=ctx.progress)
 
 
-HANDLERS = {"pipeline": run_pipeline, "driver_fit": run_driver_fit, "fit_maps": run_fit_maps}
+def run_simulation_job(ctx: JobContext) -> dict[str, Any]:
+    """One driver's what-if of a simulation (issue 9)."""
+    from service.simulations.service import run_job
+
+    return run_job(ctx.payload, progress=ctx.progress)
+
+
+HANDLERS = {"pipeline": run_pipeline, "driver_fit": run_driver_fit, "fit_maps": run_fit_maps,
+            "simulation": run_simulation_job}

@@ -116,6 +116,8 @@ class Worker:
         error: str | None = None
         try:
             result = handlers()[kind](ctx)
+            if cancelled.is_set():  # cancellation arrived while the handler ran: discard its result
+                result, error = None, "cancelled"
         except JobCancelled:
             error = "cancelled"
         except Exception as exc:  # noqa: BLE001 - any handler failure is recorded on the job

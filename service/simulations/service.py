@@ -1,0 +1,171 @@
+"""What-if simulations (issue 9): per driver, their fitted weights on cycles or their own trips.
+
+``POST /v1/simulations`` checks everything at submission — drivers exist in the caller's fleet and
+have fitted weights, the spec passes :func:`pipelines.drivermodel.whatif.validate_simulation_spec`
+(frameworks, ρ1, weights, horizon, limits) — then queues one ``simulation`` job per driver, so any
+number of workers share a fleet what-if. The simulation's status, progress and results are derived
+from its jobs.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from pipelines.drivermodel.errors import DriverModelError
+from pipelines.drivermodel.whatif import run_simulation, validate_simulation_spec
+from service import jobs
+from service.drivermodel.service import latest_weights
+from service.errors import NotFound, Unprocessable
+from service.models import Driver, Job, JobStatus, Simulation, Trip, TripStatus
+
+SIMULATION_JOB = "simulation"
+WEIGHT_KEYS = ("q1s", "q1phi", "q1phidot", "q1d", "r1")
+
+
+def trip_speed_profiles(session: Session, driver_id: int, max_trips: int, duration_s: float) -> list[dict[str, Any]]:
+    """The driver's own routes: recorded wheel speed of their latest trips at 1 Hz [m/s], ``duration_s`` long."""
+    from pipelines.signals import to_si
+    from service.trips.repository import read_samples
+
+    trips = session.scalars(select(Trip).where(Trip.driver_id == driver_id, Trip.status == TripStatus.CLOSED)
+                            .order_by(Trip.start_s.desc()).limit(max_trips)).all()
+    out = []
+    for t in trips:
+        s = read_samples(session, t.id, ["wheel_speed"]).get("wheel_speed")
+        if s is None or len(s) < 10:
+            continue
+        v = to_si("wheel_speed", s.values)
+        moving = np.flatnonzero(v > 0.5)
+        if moving.size < 10:
+            continue
+        t0 = s.t_s[moving[0]]
+        grid = np.arange(0.0, min(duration_s, s.t_s[-1] - t0), 1.0)
+        if grid.size < 30:
+            continue
+        out.append({"name": f"trip {t.id} ({t.code})", "t_s": grid.tolist(),
+                    "speed_mps": np.interp(t0 + grid, s.t_s, v).tolist()})
+    return out
+
+
+def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, Any]:
+    """Validate a what-if request for every driver now (4xx on any problem) and queue the jobs."""
+    driver_ids = req.get("drivers")
+    if driver_ids is None:
+        driver_ids = list(session.scalars(select(Driver.id).where(Driver.fleet_id == fleet_id).order_by(Driver.id)))
+        driver_ids = [d for d in driver_ids if latest_weights(session, d) is not None]
+        if not driver_ids:
+            raise Unprocessable("drivers: no driver of this fleet has fitted weights yet; fit drivers first "
+                                "(POST /v1/drivers/{id}/fits)")
+    if not isinstance(driver_ids, list) or not driver_ids or not all(isinstance(d, int) for d in driver_ids):
+        raise Unprocessable("drivers: expected a non-empty list of driver ids")
+    scenario = req.get("scenario", "cycle:cshvr")
+    specs = {}
+    for did in driver_ids:
+        d = session.get(Driver, did)
+        if d is None or d.fleet_id != fleet_id:
+            raise NotFound(f"driver {did} not found")
+        fit = latest_weights(session, did)
+        if fit is None:
+            raise Unprocessable(f"drivers: driver {did} has no fitted weights; fit the driver first "
+                                f"(POST /v1/drivers/{did}/fits with session_ids or trip_ids)")
+        weights = {k: v for k, v in (fit.get("weights") or {}).items() if k in WEIGHT_KEYS}
+        if isinstance(scenario, str) and scenario.startswith("cycle:"):
+            scenarios: list[dict[str, Any]] = [{"cycle": scenario[6:], "duration_s": float(req.get("duration_s",
+                                                                                                 240.0))}]
+        elif scenario == "trips":
+            scenarios = trip_speed_profiles(session, did, int(req.get("max_trips", 5)),
+                                            float(req.get("duration_s", 600.0)))
+            if not scenarios:
+                raise Unprocessable(f"scenario: driver {did} has no closed trips with speed data to use as routes")
+        else:
+            raise Unprocessable(f"scenario: expected 'cycle:NAME' or 'trips', got {scenario!r}")
+        spec = {"driver": {"weights": weights}, "scenarios": scenarios,
+                **{k: req[k] for k in ("frameworks", "framework", "rho1", "feedback", "horizon_s", "dt_s", "model",
+                                       "task", "optimise") if k in req}}
+        try:
+            specs[did] = validate_simulation_spec(spec)
+        except DriverModelError as exc:
+            raise Unprocessable(f"{exc}") from None
+    sim = Simulation(fleet_id=fleet_id, request=req, job_ids=[])
+    session.add(sim)
+    session.flush()
+    ids = []
+    for did, spec in specs.items():
+        job = jobs.enqueue(session, SIMULATION_JOB, {"simulation_id": sim.id, "driver_id": did, "spec": spec},
+                           fleet_id=fleet_id, max_attempts=3)
+        ids.append(job.id)
+    sim.job_ids = ids
+    return public(session, sim, with_results=False)
+
+
+def run_job(payload: dict[str, Any], progress: Any = None) -> dict[str, Any]:
+    """The ``simulation`` job: one driver's what-if."""
+    from service.results.service import json_clean
+
+    out = run_simulation(payload["spec"])
+    out.pop("spec", None)
+    return json_clean({"driver_id": payload["driver_id"], **out})  # type: ignore[no-any-return]
+
+
+def _status(statuses: list[str]) -> str:
+    if not statuses:
+        return JobStatus.DONE
+    if all(s == JobStatus.CANCELLED for s in statuses):
+        return JobStatus.CANCELLED
+    if any(s in (JobStatus.RUNNING, JobStatus.QUEUED) for s in statuses):
+        return JobStatus.RUNNING if any(s != JobStatus.QUEUED for s in statuses) else JobStatus.QUEUED
+    if any(s == JobStatus.FAILED for s in statuses):
+        return JobStatus.FAILED
+    return JobStatus.DONE if all(s == JobStatus.DONE for s in statuses) else JobStatus.CANCELLED
+
+
+def public(session: Session, sim: Simulation, with_results: bool = True) -> dict[str, Any]:
+    rows = session.scalars(select(Job).where(Job.id.in_(sim.job_ids or []))).all() if sim.job_ids else []
+    statuses = [r.status for r in rows]
+    out: dict[str, Any] = {"id": sim.id, "status": _status(statuses), "request": sim.request,
+                           "progress": float(np.mean([r.progress for r in rows])) if rows else 1.0,
+                           "jobs": [{"job_id": r.id, "driver_id": r.payload.get("driver_id"), "status": r.status,
+                                     "attempts": r.attempts, "error": (r.error or "")[:500] or None} for r in rows],
+                           "created_at": sim.created_at.isoformat() if sim.created_at else None}
+    if with_results:
+        out["results"] = [r.result for r in rows if r.result is not None]
+        out["summary"] = fleet_summary(out["results"])
+    return out
+
+
+def fleet_summary(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per driver and framework: predicted fuel saving, added time, peak-pedal change (with CIs)."""
+    rows = []
+    for r in results:
+        for fw, diffs in (r.get("whatif", {}).get("differences") or {}).items():
+            rows.append({"driver_id": r["driver_id"], "framework": fw, **{
+                k: diffs[k] for k in ("fuel_saving_pct", "added_time_s", "peak_pedal_change_pct",
+                                      "speed_error_increase_mps", "rms_feedback_force_n") if k in diffs}})
+    return rows
+
+
+def get(session: Session, sim_id: int, fleet_id: int | None) -> Simulation:
+    sim = session.get(Simulation, sim_id)
+    if sim is None or (fleet_id is not None and sim.fleet_id != fleet_id):
+        raise NotFound(f"simulation {sim_id} not found")
+    return sim
+
+
+def list_simulations(session: Session, fleet_id: int | None, status: str | None) -> list[dict[str, Any]]:
+    q = select(Simulation)
+    if fleet_id is not None:
+        q = q.where(Simulation.fleet_id == fleet_id)
+    out = [public(session, s, with_results=False) for s in session.scalars(q.order_by(Simulation.id.desc()).limit(200))]
+    return [s for s in out if status is None or s["status"] == status]
+
+
+def cancel(session: Session, sim_id: int, fleet_id: int | None) -> dict[str, Any]:
+    sim = get(session, sim_id, fleet_id)
+    for job in session.scalars(select(Job).where(Job.id.in_(sim.job_ids or []))):
+        jobs.request_cancel(session, job)
+    session.flush()
+    return public(session, sim, with_results=False)

@@ -1,0 +1,61 @@
+"""What-if simulations through the API and the worker (issue 9)."""
+
+from __future__ import annotations
+
+from service.db import session_scope
+from service.models import DriverFit
+from service.worker import Worker
+
+
+def plant_fit(engine, fleet_id: int, driver_id: int, q1s: float) -> None:
+    """A completed fit with known weights (the fitting itself is tested in test_drivermodel_api)."""
+    with session_scope(engine) as s:
+        s.add(DriverFit(fleet_id=fleet_id, driver_id=driver_id, source="sessions", task="drive-cycle", request={},
+                        status="done", result={"weights": {"q1s": q1s, "q1phi": 0.0, "q1phidot": 0.0, "q1d": 0.0,
+                                                           "r1": 1.0}, "gamma": 0.01}))
+
+
+def test_what_if_for_two_drivers_and_bad_requests(client, fleet, engine, env_settings):
+    from tests.conftest import make_fleet
+
+    h = fleet.h(fleet.analyst)
+    d2 = client.post("/v1/admin/drivers", json={"fleet": str(fleet.fleet_id), "name": "Second"},
+                     headers=fleet.h(fleet.admin)).json()["id"]
+    # nobody fitted yet: a clear 422 saying what to do first
+    r = client.post("/v1/simulations", json={"scenario": "cycle:cshvr"}, headers=h)
+    assert r.status_code == 422 and "fit" in r.json()["message"]
+    plant_fit(engine, fleet.fleet_id, fleet.driver_id, 600.0)
+    r = client.post("/v1/simulations", json={"drivers": [fleet.driver_id, d2]}, headers=h)
+    assert r.status_code == 422 and str(d2) in r.json()["message"]
+    plant_fit(engine, fleet.fleet_id, d2, 150.0)
+    bad = [({"rho1": 1.5}, "rho1"), ({"frameworks": ["telepathic"]}, "frameworks"),
+           ({"scenario": "cycle:nope"}, "cycle"), ({"scenario": "moon"}, "scenario"),
+           ({"horizon_s": 0}, "horizon_s"), ({"frameworks": ["cooperative"], "rho1": 1.0}, "rho1")]
+    for body, field in bad:
+        r = client.post("/v1/simulations", json=body, headers=h)
+        assert r.status_code == 422 and field in r.text, (body, r.text)
+    other = make_fleet(engine, "Other", "OT-4")
+    assert client.post("/v1/simulations", json={"drivers": [other.driver_id]}, headers=h).status_code == 404
+    assert client.post("/v1/simulations", json={}, headers=fleet.h(fleet.manager)).status_code == 403
+
+    body = {"frameworks": ["decentralised", "one-sided"], "rho1": 0.5, "scenario": "cycle:cshvr", "duration_s": 60}
+    r = client.post("/v1/simulations", json=body, headers=h)
+    assert r.status_code == 202, r.text
+    sim = r.json()
+    assert sim["status"] == "queued" and len(sim["jobs"]) == 2
+    # a second one is cancelled before any worker takes it
+    r2 = client.post("/v1/simulations", json=body, headers=h).json()
+    c = client.post(f"/v1/simulations/{r2['id']}/cancel", headers=h).json()
+    assert c["status"] == "cancelled"
+    Worker(engine, poll_s=0.05).run(once=True)
+    done = client.get(f"/v1/simulations/{sim['id']}", headers=fleet.h(fleet.manager)).json()
+    assert done["status"] == "done", done["jobs"]
+    assert {x["driver_id"] for x in done["results"]} == {fleet.driver_id, d2}
+    rows = done["summary"]
+    assert {(x["driver_id"], x["framework"]) for x in rows} == {(d, f) for d in (fleet.driver_id, d2)
+                                                               for f in ("decentralised", "one-sided")}
+    for x in rows:
+        assert set(x["fuel_saving_pct"]) >= {"mean", "ci_low", "ci_high", "n"}
+    listed = client.get("/v1/simulations?status=done", headers=fleet.h(fleet.manager)).json()
+    assert [s["id"] for s in listed] == [sim["id"]]
+    assert client.get(f"/v1/simulations/{sim['id']}", headers=other.h(other.manager)).status_code == 404
