@@ -6,6 +6,7 @@ import argparse
 import datetime as dt
 import json
 import sys
+from typing import Any
 
 
 def cmd_simulate_fleet(args: argparse.Namespace) -> int:
@@ -67,6 +68,7 @@ def register_all(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     register_lifecycle(sub)
     register_geofences(sub)
     register_maps(sub)
+    register_drivermodel(sub)
 
 
 # -- pipeline ------------------------------------------------------------------------------------------
@@ -410,3 +412,59 @@ def register_maps(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     x.add_argument("--mass-band", help="fuel-map mass band in kg, 'LO,HI' (default 41800,42000, §2.2.7)")
     x.add_argument("--json", action="store_true")
     x.set_defaults(func=cmd_fit_maps)
+
+
+# -- driver model --------------------------------------------------------------------------------------
+
+def _whatif_with_database(local: Any) -> Any:
+    """``haulwise whatif``: a ``--driver`` that names a driver in the database (id or name) uses their
+    latest fitted weights, and ``--scenario trips`` without ``--trip-file`` uses their recorded trips."""
+
+    def run(args: argparse.Namespace) -> int:
+        import tempfile
+        from pathlib import Path
+
+        from pipelines.drivermodel.cli import NAMED_DRIVERS
+
+        if Path(args.driver).is_file() or args.driver in NAMED_DRIVERS:
+            return int(local(args))
+        from service.db import get_engine, session_scope
+        from service.drivermodel.service import latest_weights
+        from service.simulations.service import trip_speed_profiles
+        from service.trips import repository as repo
+
+        with session_scope(get_engine(), write=False) as s:
+            driver = repo.driver_by_ref(s, args.driver, None)
+            if driver is None:
+                print(f"whatif: driver {args.driver!r} is neither a weights file, a named driver "
+                      f"({', '.join(NAMED_DRIVERS)}) nor a driver in the database", file=sys.stderr)
+                return 2
+            fit = latest_weights(s, driver.id)
+            if fit is None:
+                print(f"whatif: driver {driver.id} ({driver.name}) has no fitted weights; fit first: "
+                      "POST /v1/drivers/{id}/fits or haulwise drivermodel fit", file=sys.stderr)
+                return 2
+            profiles = trip_speed_profiles(s, driver.id, 5, 600.0) if "trips" in (args.scenario or []) and \
+                not args.trip_file else []
+        with tempfile.TemporaryDirectory() as tmp:
+            wfile = Path(tmp) / "weights.json"
+            wfile.write_text(json.dumps({"weights": fit["weights"]}))
+            args.driver = str(wfile)
+            if profiles:
+                args.trip_file = []
+                for k, p in enumerate(profiles):
+                    f = Path(tmp) / f"trip{k}.csv"
+                    f.write_text("time_s,speed_mps\n" + "\n".join(f"{t},{v}" for t, v in zip(
+                        p["t_s"], p["speed_mps"], strict=True)))
+                    args.trip_file.append(str(f))
+            return int(local(args))
+
+    return run
+
+
+def register_drivermodel(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from pipelines.drivermodel.cli import register
+
+    register(sub)
+    whatif = sub.choices["whatif"]
+    whatif.set_defaults(func=_whatif_with_database(whatif.get_default("func")))
