@@ -17,9 +17,11 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 import numpy.typing as npt
@@ -64,11 +66,11 @@ class OsmNetwork:
     x_m: FloatArray
     y_m: FloatArray
     graph: csr_matrix
-    edge_limit_mps: dict[tuple[int, int], float]
-    edge_zone: dict[tuple[int, int], int]
+    edge_limit_mps: Mapping[tuple[int, int], float]
+    edge_zone: Mapping[tuple[int, int], int]
     roundabouts: tuple[tuple[int, tuple[int, ...], str], ...]
-    ring_of_node: dict[int, int]
-    arm_names: dict[int, str]
+    ring_of_node: Mapping[int, int]
+    arm_names: Mapping[int, str]
     signals: frozenset[int]
 
 
@@ -168,7 +170,10 @@ def load_osm_network(path: str) -> OsmNetwork:
     if not roundabouts:
         raise ValueError(f"OSM file {path!r} has no junction=roundabout ways")
     signals = frozenset(index[s] for s in signal_nodes if s in index)
-    return OsmNetwork(lat0, lon0, ids, x, y, graph, limits, zones, tuple(roundabouts), ring_of, arm_names, signals)
+    for arr in (ids, x, y):
+        arr.setflags(write=False)  # the network is cached and shared: read-only
+    return OsmNetwork(lat0, lon0, ids, x, y, graph, MappingProxyType(limits), MappingProxyType(zones),
+                      tuple(roundabouts), MappingProxyType(ring_of), MappingProxyType(arm_names), signals)
 
 
 def _path(pred: np.ndarray, target: int) -> list[int]:

@@ -342,6 +342,7 @@ def read_vdri(name: str) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray
     if not path.exists():
         raise FileNotFoundError(f"VECTO cycle {name!r} not found at {path}")
     a = np.loadtxt(path, delimiter=",", skiprows=1, encoding="utf-8-sig")
+    a.setflags(write=False)  # cached: shared by every caller, so read-only
     return a[:, 0], a[:, 1], a[:, 2], a[:, 3]
 
 
