@@ -49,15 +49,19 @@ class _ArchiveTrip:
         return res.summary["duration_s"] / 3600.0
 
 
-def bench_trip(tmp: Path, motorway_km: float, repeats: int) -> np.ndarray:
+def bench_trip(tmp: Path, motorway_km: float, repeats: int, target_h: float = 10.0) -> np.ndarray:
     from pipelines.archive import read_archive, write_archive
     from pipelines.emulator.fleet import FleetConfig, simulate_fleet
 
     t0 = time.perf_counter()
-    cfg = FleetConfig(trucks=1, days=1, seed=3, motorway_km=motorway_km, rural_km=20.0, urban_features=3,
-                      trips_per_day=(1, 1))
-    trip = next(iter(simulate_fleet(cfg)))
-    hours = trip.truth.summary["duration_s"] / 3600.0
+    for _ in range(2):  # one retry with the motorway leg scaled to hit the target duration
+        cfg = FleetConfig(trucks=1, days=1, seed=3, motorway_km=motorway_km, rural_km=20.0, urban_features=3,
+                          trips_per_day=(1, 1))
+        trip = next(iter(simulate_fleet(cfg)))
+        hours = trip.truth.summary["duration_s"] / 3600.0
+        if abs(hours - target_h) < 0.1 * target_h:
+            break
+        motorway_km *= target_h / hours
     print(f"emulated trip: {hours:.2f} h, {trip.raw.n_samples:,} raw samples "
           f"(simulated in {time.perf_counter() - t0:.0f} s)")
     path = tmp / "long.mcap"
@@ -139,7 +143,7 @@ def main() -> None:
     repeats = 3 if args.quick else 5
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        speed = bench_trip(tmp, 60.0 if args.quick else 250.0, repeats)
+        speed = bench_trip(tmp, 60.0 if args.quick else 250.0, repeats, 2.5 if args.quick else 10.0)
         bench_dp(speed, repeats)
         bench_batch(tmp, 4 if args.quick else 8, 1 if args.quick else 3)
 
