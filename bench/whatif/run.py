@@ -1,0 +1,87 @@
+"""Benchmark of the AAP what-if simulations (issue 9): simulations/s per framework, NMPC real-time factor,
+and the speed-up from one to two worker processes.
+
+Run: ``.venv/bin/python bench/whatif/run.py``. Each figure is the median of repeated runs; ratios are to
+the baseline measured in the same run (targets: linear ≥ 50 simulations of 240 s per second per core,
+non-linear ≥ 20× real time; the 2-worker speed-up is relative to 1 worker). What-if simulations run at
+10 Hz with a 4 s horizon; the 50 Hz figure is printed for reference. BLAS is limited to one thread per
+process.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from pipelines.drivermodel.aap import Framework, simulate_assisted
+from pipelines.drivermodel.cycles import reference_cycle
+from pipelines.drivermodel.nmpc import FuelMap, NmpcOptions, simulate_nmpc
+from pipelines.drivermodel.tasks import DriverWeights, drive_cycle_scenario
+
+REPEATS = 5
+
+
+def _sims(fw: Framework, dt: float, n: int) -> float:
+    cyc = reference_cycle(dt)
+    sc = drive_cycle_scenario(cyc.speed_mps, dt)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(n):  # a different driver each time: gains are recomputed per simulation
+        simulate_assisted(sc, DriverWeights(q1s=float(rng.uniform(100, 750))), fw, 0.75)
+    return time.perf_counter() - t0
+
+
+def rate(fw: Framework, dt: float, n: int) -> float:
+    """Median simulations per second (each a different driver, gain included)."""
+    return statistics.median(n / _sims(fw, dt, n) for _ in range(REPEATS))
+
+
+def _worker(args: tuple[str, int]) -> float:
+    with threadpool_limits(limits=1):
+        return _sims(Framework(args[0]), 0.1, args[1])
+
+
+def pool_throughput(workers: int, n_jobs: int, per_job: int) -> float:
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers) as pool:
+        pool.map(_worker, [("decentralised", 1)] * workers)  # warm-up imports
+        t0 = time.perf_counter()
+        pool.map(_worker, [("decentralised", per_job)] * n_jobs)
+        return n_jobs * per_job / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    print("240 s stop-free suburban cycle, driver q1s ∈ [100, 750], feedback q2s = 80, q2φ = 50, ρ1 = 0.75")
+    target = 50.0
+    for fw in (Framework.NONE, Framework.DECENTRALISED, Framework.ONE_SIDED, Framework.COOPERATIVE):
+        r10 = rate(fw, 0.1, 20)
+        r50 = rate(fw, 0.02, 3)
+        print(f"linear {fw.value:14} 10 Hz: {r10:7.1f} sim/s  ({r10 / target:5.2f} x target 50/s)   "
+              f"50 Hz: {r50:6.1f} sim/s")
+    cyc = reference_cycle(0.1)
+    fuel = FuelMap.from_vecto()
+    ts = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        simulate_nmpc(cyc.t_s, cyc.speed_mps, options=NmpcOptions(q_speed=300.0, q_fuel=500.0), fuel=fuel)
+        ts.append(time.perf_counter() - t0)
+    rt = cyc.duration_s / statistics.median(ts)
+    print(f"non-linear MPC (Appendix 2, fuel in cost): {statistics.median(ts):.3f} s per 240 s = {rt:6.1f} x real "
+          f"time ({rt / 20:5.2f} x target 20x)")
+    one = statistics.median(pool_throughput(1, 8, 10) for _ in range(3))
+    two = statistics.median(pool_throughput(2, 8, 10) for _ in range(3))
+    print(f"workers: 1 → {one:6.1f} sim/s, 2 → {two:6.1f} sim/s, speed-up {two / one:4.2f} x "
+          f"(machine has {mp.cpu_count()} cores, shared)")
+
+
+if __name__ == "__main__":
+    with threadpool_limits(limits=1):
+        main()
