@@ -152,6 +152,11 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     ("POST", "/v1/geofences/{geofence_id}/accept"): _analysts("object", "accept a proposed geofence"),
     ("GET", "/v1/geofences/{geofence_id}/crossings"): _readers("object", "crossing log of a geofence"),
     ("GET", "/v1/geofences/{geofence_id}/routes/{entry}/{exit}"): _readers("object", "per-route comparison"),
+    # what-if simulations (issue 9)
+    ("POST", "/v1/simulations"): _analysts("caller", "submit a what-if simulation for the caller's fleet"),
+    ("GET", "/v1/simulations"): _readers("caller", "simulations of the caller's fleet"),
+    ("GET", "/v1/simulations/{sim_id}"): _readers("object", "one simulation"),
+    ("POST", "/v1/simulations/{sim_id}/cancel"): _analysts("object", "cancel a simulation"),
     # administration
     ("POST", "/v1/admin/fleets"): AccessRule(Audience.GLOBAL_ADMIN, note="create a fleet"),
     ("GET", "/v1/admin/fleets/{fleet}"): _admins("object", "a fleet with its trucks and drivers"),

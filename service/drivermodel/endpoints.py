@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Query, Request
+from fastapi.responses import Response
 from pydantic import BaseModel, Field
 
 from service.deps import Analyst, Reader, SessionDep
@@ -71,3 +72,15 @@ def submit_fit(driver_id: int, session: SessionDep, user: Analyst,
 @router.get("/v1/drivers/{driver_id}/fits/{fit_id}", summary="A fit: status, weights and fitting-function value")
 def get_fit(driver_id: int, fit_id: int, session: SessionDep, user: Reader) -> dict[str, Any]:
     return svc.get_fit(session, driver_id, fit_id, user.fleet_id)
+
+
+@router.get("/v1/drivers/{driver_id}/fits", summary="A driver's fits, newest first")
+def list_fits(driver_id: int, session: SessionDep, user: Reader) -> list[dict[str, Any]]:
+    return svc.list_fits(session, driver_id, user.fleet_id)
+
+
+@router.get("/v1/drivers/{driver_id}/fits/{fit_id}/charts/fit.png", response_class=Response,
+            summary="Measured vs modelled speed/gap, pedal position and force (Figs 3-37–3-39, 3-46–3-49)",
+            responses={200: {"content": {"image/png": {}}}})
+def fit_chart(driver_id: int, fit_id: int, session: SessionDep, user: Reader) -> Response:
+    return Response(svc.fit_chart(session, driver_id, fit_id, user.fleet_id), media_type="image/png")

@@ -198,3 +198,53 @@ def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]
         assert f is not None
         f.status, f.result, f.error, f.finished_at = "done", result, None, dt.datetime.now(dt.UTC)
     return {"fit_id": fit_id, "gamma": result.get("gamma"), "converged": result.get("converged")}
+
+
+def list_fits(session: Session, driver_id: int, fleet_id: int | None) -> list[dict[str, Any]]:
+    from service.models import Job
+
+    _driver(session, driver_id, fleet_id)
+    rows = session.scalars(select(DriverFit).where(DriverFit.driver_id == driver_id).order_by(DriverFit.id.desc()))
+    out = []
+    for f in rows:
+        job = session.get(Job, f.job_id) if f.job_id else None
+        d = fit_public(f, job.status if job else None)
+        if d["result"]:
+            d["result"] = {k: v for k, v in d["result"].items() if k != "curve"}
+        out.append(d)
+    return out
+
+
+def fit_chart(session: Session, driver_id: int, fit_id: int, fleet_id: int | None) -> bytes:
+    """Measured vs modelled speed (or gap), pedal position and force of a session fit (Figs 3-37–3-39)."""
+    from pipelines.drivermodel.fitting import fit_chart_png
+    from pipelines.drivermodel.sessions import parse_session_csv
+
+    f = session.get(DriverFit, fit_id)
+    if f is None or f.driver_id != driver_id or (fleet_id is not None and f.fleet_id != fleet_id):
+        raise NotFound(f"fit {fit_id} of driver {driver_id} not found")
+    if f.status != "done" or not f.result:
+        raise Unprocessable(f"fit {fit_id} is {f.status}; charts exist once it is done")
+    ids = (f.request or {}).get("session_ids") or []
+    if not ids:
+        raise Unprocessable(f"fit {fit_id} is an on-road fit; the chart compares simulator sessions")
+    row = session.get(SimulatorSession, ids[0])
+    assert row is not None
+    s = parse_session_csv(row.csv, row.name)
+    return fit_chart_png(s, _fit_result(f.result))
+
+
+def _fit_result(d: dict[str, Any]) -> Any:
+    """A :class:`FitResult` rebuilt from its stored ``as_dict`` form (for charts)."""
+    import numpy as np
+
+    from pipelines.drivermodel.fitting import FitResult, FitStatus, GammaValue
+    from pipelines.drivermodel.tasks import Headway, TaskKind
+
+    hw = d.get("headway")
+    return FitResult(DriverWeights(**d["weights"]), tuple(d.get("fitted", ())),
+                     GammaValue(d["gamma"], d.get("gamma_pedal") or 0.0, d.get("gamma_task") or 0.0),
+                     TaskKind(d["task"]), Headway(hw["t_thw_s"], hw["l_thw_m"]) if hw else None,
+                     FitStatus(bool(d.get("converged")), str(d.get("message", "")), int(d.get("n_evaluations", 0))),
+                     (np.asarray(d.get("curve", {}).get("log10_weight", [])),
+                      np.asarray(d.get("curve", {}).get("gamma", []))))

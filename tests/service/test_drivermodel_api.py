@@ -70,3 +70,7 @@ def test_session_import_fit_and_errors(client, fleet, engine, env_settings, plan
     assert client.get(f"/v1/drivers/{other.driver_id}/fits/{fit['id']}",
                       headers=other.h(other.manager)).status_code == 404
     assert np.isfinite(res["gamma"])
+    listed = client.get(f"{url}", headers=fleet.h(fleet.manager)).json()
+    assert [f["id"] for f in listed] == [fit["id"]]
+    png = client.get(f"{url}/{fit['id']}/charts/fit.png", headers=fleet.h(fleet.manager))
+    assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
