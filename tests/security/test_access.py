@@ -21,7 +21,7 @@ import pytest
 from service.access import POLICY, AccessRule, Audience, Caller, expected, iter_routes, stale_rules, unruled_routes
 from service.admin import service as svc
 from service.db import session_scope
-from service.models import Role
+from service.models import Role, Simulation, TruckMap
 from tests.conftest import FleetFixture, make_fleet
 from tests.service.factories import make_packet
 
@@ -37,6 +37,8 @@ class World:
     spare_token_id: int
     spare_device_id: int
     fit_id: int | None
+    geofence_id: int
+    sim_id: int
     counter: itertools.count
 
     def headers(self, caller: Caller) -> dict[str, str]:
@@ -67,7 +69,30 @@ def build_world(client: Any, engine: Any, global_admin: str) -> World:
     trip_id = r.json()["trip_ids"][0]
     fit = client.post(f"/v1/drivers/{a.driver_id}/fits", json={"trip_ids": [trip_id]}, headers=a.h(a.analyst))
     fit_id = fit.json()["id"] if fit.status_code == 202 else None
-    return World(a, b, global_admin, trip_id, spare_tok, spare_dev, fit_id, itertools.count(1))
+    r = client.post("/v1/geofences", json=geofence_doc("A"), headers=a.h(a.analyst))
+    assert r.status_code == 201, r.text
+    with session_scope(engine) as s:  # a map version row, as a refit job would write it
+        s.add(TruckMap(fleet_id=a.fleet_id, truck_id=a.truck_id, version=1, status="partial",
+                       trip_ids=[], problems={"traction": "no trips"}))
+        sim = Simulation(fleet_id=a.fleet_id, request={"scenario": "cycle:cshvr"}, job_ids=[])
+        s.add(sim)
+        s.flush()
+        sim_id = sim.id
+    return World(a, b, global_admin, trip_id, spare_tok, spare_dev, fit_id, r.json()["id"], sim_id,
+                 itertools.count(1))
+
+
+def geofence_doc(tag: str) -> dict[str, Any]:
+    """A small roundabout: border polygon, one entry and one exit point (WGS84 lon, lat)."""
+    lon, lat, d = 5.10, 52.09, 0.0008
+    ring = [[lon - d, lat - d], [lon + d, lat - d], [lon + d, lat + d], [lon - d, lat + d], [lon - d, lat - d]]
+    return {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"role": "border", "id": f"rb-{tag}", "name": f"Roundabout {tag}"},
+         "geometry": {"type": "Polygon", "coordinates": [ring]}},
+        {"type": "Feature", "properties": {"role": "entry", "name": "north"},
+         "geometry": {"type": "Point", "coordinates": [lon, lat + d]}},
+        {"type": "Feature", "properties": {"role": "exit", "name": "south"},
+         "geometry": {"type": "Point", "coordinates": [lon, lat - d]}}]}
 
 
 def session_csv() -> str:
@@ -83,8 +108,11 @@ def path_params(w: World, path: str) -> dict[str, str]:
     """Concrete values for the path parameters: fleet A's objects (spare credentials for revocations)."""
     values = {"trip_id": w.trip_id, "driver_id": w.a.driver_id, "truck_id": w.a.truck_id,
               "fleet_id": w.a.fleet_id, "fleet": w.a.fleet_id, "device_id": w.spare_device_id,
-              "token_id": w.spare_token_id, "fmt": "png", "fit_id": w.fit_id,
-              "name": "index.html" if path.startswith("/dashboard") else "speed_pdf"}
+              "token_id": w.spare_token_id, "fmt": "png", "fit_id": w.fit_id, "geofence_id": w.geofence_id,
+              "sim_id": w.sim_id,
+              "version": 1, "entry": "north", "exit": "south",
+              "name": "index.html" if path.startswith("/dashboard") else
+              "traction_surface" if "/maps/" in path else "speed_pdf"}
     return {k: str(v) for k, v in values.items() if "{" + k + "}" in path}
 
 
@@ -103,6 +131,7 @@ def bodies(w: World) -> dict[tuple[str, str], Callable[[], dict[str, Any]]]:
         ("POST", "/v1/admin/tokens"): lambda: {"fleet": str(a.fleet_id), "role": "analyst"},
         ("PUT", "/v1/admin/trips/{trip_id}/weighbridge"): lambda: {"mass_kg": 32000.0},
         ("POST", "/v1/drivers/{driver_id}/fits"): lambda: {"trip_ids": [w.trip_id]},
+        ("POST", "/v1/geofences"): lambda: geofence_doc(f"n{next(w.counter)}"),
     }
 
 
