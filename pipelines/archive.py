@@ -176,7 +176,7 @@ def write_archive(trip: RawTrip, path: str | Path | IO[bytes], *, block_s: float
         raise ArchiveError(f"block_s={block_s!r}; expected a positive number of seconds")
     meta = _meta_record(trip.meta)
     own = isinstance(path, str | Path)
-    fh: IO[bytes] = open(path, "wb") if own else path  # type: ignore[assignment]  # noqa: SIM115
+    fh: IO[bytes] = open(path, "wb") if isinstance(path, str | Path) else path  # noqa: SIM115
     try:
         w = Writer(fh, compression=comp, chunk_size=4 * 1024 * 1024)
         w.start(profile=PROFILE, library="haulwise")

@@ -231,8 +231,8 @@ def log_trip(drive: DriveResult, route: Route, engine: EngineMap, *, t_epoch0_s:
     x = x + rng.normal(0, 0.5, t.shape)
     y = y + rng.normal(0, 0.5, t.shape)
     lat, lon = to_wgs84(x, y, route.origin_lat_deg, route.origin_lon_deg)
-    out["latitude"] = (t, np.round(lat, 7))
-    out["longitude"] = (t, np.round(lon, 7))
+    out["latitude"] = (t, np.round(lat, 7).astype(np.float64))
+    out["longitude"] = (t, np.round(lon, 7).astype(np.float64))
     alt = (np.interp(s_t, route.s_m, route.road_elevation_m) + float(rng.normal(0, cfg.gps_alt_bias_m))
            + _gauss_markov(rng, t.shape[0], 1.0, 60.0, cfg.gps_alt_sigma_m))
     out["altitude"] = (t, np.round(alt, 1))
@@ -242,8 +242,8 @@ def log_trip(drive: DriveResult, route: Route, engine: EngineMap, *, t_epoch0_s:
     moving = v_gps > 1.0
     last = np.maximum.accumulate(np.where(moving, np.arange(t.shape[0]), 0))
     brg_deg = np.where(moving, brg_deg, brg_deg[last])
-    out["bearing"] = (t, np.round(brg_deg, 1))
-    out["gps_speed"] = (t, np.round(np.maximum(v_gps + rng.normal(0, 0.15, t.shape), 0.0), 2))
+    out["bearing"] = (t, np.round(brg_deg, 1).astype(np.float64))
+    out["gps_speed"] = (t, np.round(np.maximum(v_gps + rng.normal(0, 0.15, t.shape), 0.0), 2).astype(np.float64))
     # --- phone accelerometer (100 Hz), calibrated to vehicle axes
     t = grid(rate["accel_long"])
     v = lin(t, "speed_mps")

@@ -102,10 +102,10 @@ def load_osm_network(path: str) -> OsmNetwork:
     signal_nodes: set[int] = set()
     try:
         for o in osmium.FileProcessor(str(p)).with_locations():
-            if o.is_node():
+            if isinstance(o, osmium.osm.Node):
                 if o.tags.get("highway") == "traffic_signals":
                     signal_nodes.add(o.id)
-            elif o.is_way():
+            elif isinstance(o, osmium.osm.Way):
                 hw = o.tags.get("highway")
                 if hw not in HIGHWAY_LIMITS_KMH:
                     continue

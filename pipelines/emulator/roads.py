@@ -702,7 +702,11 @@ def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Gen
     lat, lon = to_wgs84(xm, ym, lat0, lon0)
     if terrain is None and ground_fn is None:
         terrain = Terrain.random(rng)
-    ground = ground_fn(lat, lon) if ground_fn is not None else terrain.height_m(xm, ym)
+    if ground_fn is not None:
+        ground = ground_fn(lat, lon)
+    else:
+        assert terrain is not None  # drawn above
+        ground = terrain.height_m(xm, ym)
     vg_raw = np.full(len(b.x), np.nan)
     for i, gv in b.vgrade.items():
         vg_raw[i] = gv
@@ -715,6 +719,8 @@ def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Gen
     road = road_profile(ground, zone, max_grade=max_grade)
     grade = np.arctan(np.gradient(road))
     if dem is None:
+        if terrain is None:
+            raise ValueError("a route needs a DEM: pass dem= with ground_fn=, or let a terrain be drawn")
         dem = dem_from_terrain(terrain, lat0, lon0, (float(xm.min()), float(xm.max())),
                                (float(ym.min()), float(ym.max())), rng, bump=bump)
     junctions = []

@@ -148,12 +148,12 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
         })
     lights = []
     for lt in route.lights:
-        k = int(np.searchsorted(s, lt.s_m))
-        if k >= s.shape[0]:
+        kp = int(np.searchsorted(s, lt.s_m))
+        if kp >= s.shape[0]:
             continue
         near = (s >= lt.s_m - 60.0) & (s <= lt.s_m + 1.0)
         stopped = near & (v < 0.5)
-        lights.append({"junction_id": lt.junction_id, "s_m": lt.s_m, "t_pass_s": float(t_abs[k]),
+        lights.append({"junction_id": lt.junction_id, "s_m": lt.s_m, "t_pass_s": float(t_abs[kp]),
                        "lat": float(np.interp(lt.s_m, route.s_m, route.lat_deg)),
                        "lon": float(np.interp(lt.s_m, route.s_m, route.lon_deg)),
                        "stopped": bool(stopped.any()), "wait_s": float(np.sum(dt * stopped))})
