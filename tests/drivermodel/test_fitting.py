@@ -47,8 +47,8 @@ def test_gamma_is_one_for_all_zero_weights(cycle_10hz: DriveCycle) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("q1s", [100.0, 300.0, 750.0])
-def test_drive_cycle_fit_recovers_planted_weight_from_human_like_sessions(cycle_10hz: DriveCycle, q1s: float) -> None:
-    s = _dc_session(cycle_10hz, 0.1, q1s, np.random.default_rng(int(q1s)))
+def test_drive_cycle_fit_recovers_planted_weight_from_human_like_sessions(cycle_50hz: DriveCycle, q1s: float) -> None:
+    s = _dc_session(cycle_50hz, 0.02, q1s, np.random.default_rng(int(q1s)))
     fit = fit_driver(s)
     assert fit.status.converged
     assert q1s / 1.5 <= fit.weights.q1s <= q1s * 1.5
