@@ -3,17 +3,21 @@
 Two detectors, combined as in the thesis:
 
 - **accelerometer**: peaks of the (filtered) lateral acceleration beyond a threshold [m/s²];
-- **curvature**: from a = v²/r, the path radius r = v / |ψ̇| with the heading rate ψ̇ taken from the
-  GPS track (projected to a local metric frame with pyproj, then low-pass filtered and
-  differentiated), so a trip without accelerometer still works. Curvature copes better with slow
+- **curvature**: from a = v²/r, the path radius r = v / |ψ̇| with the heading rate ψ̇ from the GPS —
+  the logged course over ground where there is one (Doppler-based, far less noisy at junction
+  speeds), else the track projected to a local metric frame with pyproj — low-pass filtered and
+  differentiated, so a trip without accelerometer still works. Curvature copes better with slow
   manoeuvres, where the lateral acceleration is low (§2.3.2).
 
-Flagged samples of either detector, turning the same way, are merged into events (holes shorter than ``merge_gap_s``
-closed, events shorter than ``min_duration_s`` dropped, events closer than ``merge_m`` metres in the
-local frame joined, events turning the truck by less than ``min_turn_deg`` dropped, GPS-only events
-the accelerometer contradicts dropped). Each event gets its time and position (at the peak), speed, peak lateral
-acceleration, minimum radius, which detector(s) fired, and a type hint: *roundabout* for sustained
-turning (accumulated |Δψ| ≥ ``roundabout_turn_deg``) else *turn*.
+Flagged samples of either detector turning the same way are merged into events: holes shorter than
+``merge_gap_s`` closed, same-direction pieces closer than ``merge_m`` metres (local frame) joined,
+events shorter than ``min_duration_s`` dropped. Splitting by turning direction keeps two roundabouts in
+quick succession apart and leaves a roundabout's entry/exit deflections as small events that the
+``min_turn_deg`` filter removes. Also dropped: bends (tightest radius above ``max_radius_m``), GPS-only
+events the accelerometer contradicts, and yard manoeuvres near long stops and the trip ends. Each event
+gets its time and position (at the peak), speed, peak lateral acceleration, minimum radius, which
+detector(s) fired, and a type hint: *roundabout* for sustained turning (accumulated |Δψ| ≥
+``roundabout_turn_deg``) else *turn*. Thresholds were tuned on emulated trips, as the thesis tuned its own.
 """
 
 from __future__ import annotations
