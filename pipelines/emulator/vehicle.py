@@ -286,9 +286,6 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,
                 elif d_stop < -1.0 or (not stop_active and d_stop < 0.0):
                     S[14] = sp + 1.0
                     S[32] = 0.0
-        if S[23] > 0.5 and held:
-            # record the final standstill row and stop
-            pass
         # ---------------------------------------------------------------- driver perception (intermittent)
         S[11] -= dt
         if not held and S[11] <= 0.0:
@@ -558,7 +555,7 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,
             fg = 0.0
         else:
             fg = _fuel_gph(we, max(te, 0.0), ew0, edw, ft0, fdt, fgrid)
-        flph = fg / (1000.0 * 0.835)
+        flph = fg / (1000.0 * DIESEL_DENSITY_KGPL)
         S[17] += flph * dt / 3600.0
         # ---------------------------------------------------------------- record
         if int(S[26]) % rec_every == 0:
