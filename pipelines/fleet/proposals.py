@@ -119,7 +119,8 @@ def propose_geofences(events: pd.DataFrame, *, tracks: Iterable[Track] | None = 
         its detections are of kind ``roundabout`` (sustained turning); a bend that every truck takes the same
         way has only two places and is dropped. Without tracks only the roundabout share applies.
     junction_lat_deg, junction_lon_deg : optional known junction positions (e.g. OSM nodes joining ≥ 3 road
-        segments); when given, a cluster is also kept if one lies within ``junction_radius_m`` [m] of its centre
+        segments, :func:`pipelines.fleet.geofences.osm_junction_nodes`); when given, the map decides: a cluster
+        is kept if and only if one lies within ``junction_radius_m`` [m] of its centre
 
     Returns
     -------
@@ -180,7 +181,8 @@ def propose_geofences(events: pd.DataFrame, *, tracks: Iterable[Track] | None = 
             places = len(set(DBSCAN(eps=gate_eps_m, min_samples=1).fit_predict(gp)))
         rb_share = float(np.mean(kinds_all[m] == "roundabout"))
         near_known = bool(jxy is not None and jxy.size and np.min(np.hypot(*(jxy - c).T)) <= junction_radius_m)
-        if not (places >= min_arms or rb_share >= min_roundabout_share or near_known):
+        is_junction = near_known if jxy is not None else (places >= min_arms or rb_share >= min_roundabout_share)
+        if not is_junction:
             continue
         if roles != {GateRole.ENTRY, GateRole.EXIT}:
             compass = ((0, 1), (1, 0), (0, -1), (-1, 0))
