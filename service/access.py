@@ -138,7 +138,9 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     ("POST", "/v1/sessions"): _analysts("object", "import a driving-simulator session of a driver"),
     ("GET", "/v1/sessions"): _readers("caller", "simulator sessions of the caller's fleet"),
     ("POST", "/v1/drivers/{driver_id}/fits"): _analysts("object", "queue a driver-model fit"),
+    ("GET", "/v1/drivers/{driver_id}/fits"): _readers("object", "a driver's fits"),
     ("GET", "/v1/drivers/{driver_id}/fits/{fit_id}"): _readers("object", "a driver-model fit"),
+    ("GET", "/v1/drivers/{driver_id}/fits/{fit_id}/charts/fit.png"): _readers("object", "a fit's chart"),
     # truck maps (issue 5)
     ("GET", "/v1/trucks/{truck_id}/maps"): _readers("object", "a truck's latest map and version history"),
     ("POST", "/v1/trucks/{truck_id}/maps/refit"): _analysts("object", "queue a refit of a truck's maps"),
