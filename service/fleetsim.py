@@ -105,7 +105,8 @@ def post_fleet(base_url: str, admin_token: str, config: FleetConfig, *, fleet_na
                 summary.trips += 1
                 summary.packets += len(sent)
                 summary.truth_fuel_l += float(trip.truth.summary["fuel_used_l"])
-                futures.append(pool.submit(deliver, trip.truck, sent, trip.truth.summary.get("weighbridge_mass_kg")))
+                # the weighbridge ticket (0.1 kg) as the archive records it
+                futures.append(pool.submit(deliver, trip.truck, sent, trip.raw.meta.get("weighbridge_mass_kg")))
             for f in futures:
                 f.result()
         for c in clients.values():
