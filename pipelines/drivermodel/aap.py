@@ -109,6 +109,7 @@ def feedback_outputs(kind: TaskKind) -> tuple[str, ...]:
 
 
 def feedback_weight_vector(kind: TaskKind, w: FeedbackWeights) -> FloatArray:
+    """Diagonal of ``Q2(i)`` in the order of :func:`feedback_outputs`."""
     return np.array([w.q2s, w.q2phi]) if kind is TaskKind.DRIVE_CYCLE else np.array([w.q2s, w.q2phi, w.q2d])
 
 

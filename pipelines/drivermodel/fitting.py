@@ -420,3 +420,25 @@ def fit_chart_png(session: Session, fit: FitResult, model: VehiclePedalModel | N
     fig.savefig(buf, format="png", dpi=80)
     plt.close(fig)
     return buf.getvalue()
+
+
+def tradeoff_chart_png(result: SweepResult, distance: bool = False) -> bytes:
+    """Trade-off curve (Figs 3-40 / 3-50): RMS pedal force against RMS speed (or distance) error over a sweep."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    err = result.rms_distance_error_m if distance else result.rms_speed_error_mps
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.plot(err, result.rms_pedal_force_n, "o-")
+    for v, e, f in zip(result.values, err, result.rms_pedal_force_n, strict=True):
+        ax.annotate(f"{v:.3g}", (e, f), fontsize=6)
+    ax.set_xlabel("RMS following-distance error [m]" if distance else "RMS speed error [m/s]")
+    ax.set_ylabel("RMS pedal force [N]")
+    ax.set_title(f"trade-off over {result.weight}")
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return buf.getvalue()

@@ -93,3 +93,14 @@ def test_on_road_fit_reproduces_the_pedal_and_ranks_drivers(cycle_10hz: DriveCyc
         assert fit.gamma.gamma < 0.01
         fitted.append(fit.weights.q1s)
     assert fitted[0] < fitted[1] < fitted[2]
+
+
+def test_tradeoff_chart_and_car_following_sweep(cycle_10hz: DriveCycle) -> None:
+    from pipelines.drivermodel.fitting import sweep, tradeoff_chart_png
+    from pipelines.drivermodel.tasks import car_following_scenario
+
+    sc = car_following_scenario(cycle_10hz.speed_mps, 0.1, 5.0)
+    res = sweep(sc, "q1d", [0.0, 25.0, 300.0], options=SimulationOptions(headway=Headway(2.0, 5.0)))
+    assert res.rms_pedal_force_n[0] == 0.0 and res.distance_m[0] == 0.0
+    assert res.rms_distance_error_m[2] < res.rms_distance_error_m[0]
+    assert tradeoff_chart_png(res, distance=True)[:4] == b"\x89PNG"
