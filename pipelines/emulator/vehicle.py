@@ -94,9 +94,9 @@ class VehicleParams:
 
     Attributes
     ----------
-    spec : Table 2-2 / Table 3-1 truck specification
+    spec : Table 2-2 / Table 3-1 truck specification (its ``engine_inertia_kgm2`` and ``wheel_inertia_kgm2``
+        give the rotating masses, so the emulator and the trip pipelines' force balance share one value)
     engine : the scaled VECTO engine map
-    wheel_inertia_kgm2 : total inertia of all wheels [kg m²]
     retarder_max_n : largest retarder force at the wheels [N]
     service_brake_max_mps2 : largest service-brake deceleration at full mass [m/s²]
     speed_limiter_mps : road speed limiter [m/s] (EU 92/6/EEC: 90 km/h); ``inf`` disables it
@@ -107,7 +107,6 @@ class VehicleParams:
 
     spec: TruckSpec
     engine: EngineMap
-    wheel_inertia_kgm2: float = 6 * 2 * 14.9
     retarder_max_n: float = 18000.0
     service_brake_max_mps2: float = 6.0
     speed_limiter_mps: float = 90.0 / 3.6
@@ -125,8 +124,8 @@ class VehicleParams:
 
     def as_array(self) -> FloatArray:
         s = self.spec
-        return np.array([self.wheel_inertia_kgm2 / s.wheel_radius_m**2, s.wheel_radius_m, s.drivetrain_efficiency,
-                         s.cda_m2, s.crr, s.final_drive, self.engine.inertia_kgm2, self.engine.idle_radps,
+        return np.array([s.wheel_inertia_kgm2 / s.wheel_radius_m**2, s.wheel_radius_m, s.drivetrain_efficiency,
+                         s.cda_m2, s.crr, s.final_drive, s.engine_inertia_kgm2, self.engine.idle_radps,
                          s.max_engine_speed_radps, RHO_AIR_KGPM3, self.speed_limiter_mps, self.shift_s,
                          float(self.launch_gear - 1), self.retarder_max_n, self.service_brake_max_mps2,
                          self.pto_torque_nm, self.pto_speed_radps], dtype=np.float64)
