@@ -393,3 +393,27 @@ def identify_framework(session: object, frameworks: tuple[Framework, ...] = (Fra
 def with_feedback(feedback: FeedbackWeights, **changes: object) -> FeedbackWeights:
     """A copy of ``feedback`` with changes (validated)."""
     return replace(feedback, **changes)  # type: ignore[arg-type]
+
+
+def assisted_sweep(scenario: Scenario, weight: str, values: FloatArray | list[float], framework: Framework | str,
+                   rho1: float = 0.75, feedback: FeedbackWeights | None = None,
+                   model: VehiclePedalModel | None = None, options: SimulationOptions | None = None
+                   ) -> dict[str, FloatArray]:
+    """Trade-off curves with feedback (Figs 4-25, 4-34): metrics over a sweep of one driver weight.
+
+    Returns arrays keyed ``values``, ``rms_speed_error_mps``, ``rms_distance_error_m``,
+    ``rms_pedal_force_n``, ``rms_feedback_force_n`` and ``peak_pedal_rad``.
+    """
+    from pipelines.drivermodel.tasks import WEIGHT_NAMES
+
+    if weight not in WEIGHT_NAMES:
+        raise DriverModelError(f"weight: unknown weight {weight!r}, expected one of {WEIGHT_NAMES}")
+    ms = [simulate_assisted(scenario, DriverWeights(**{weight: float(v)}), framework, rho1, feedback, model,
+                            options).metrics for v in values]
+    return {"values": np.asarray(values, dtype=float),
+            "rms_speed_error_mps": np.array([m.rms_speed_error_mps for m in ms]),
+            "rms_distance_error_m": np.array([np.nan if m.rms_distance_error_m is None else m.rms_distance_error_m
+                                              for m in ms]),
+            "rms_pedal_force_n": np.array([m.rms_pedal_force_n for m in ms]),
+            "rms_feedback_force_n": np.array([m.rms_feedback_force_n for m in ms]),
+            "peak_pedal_rad": np.array([m.peak_pedal_rad for m in ms])}

@@ -309,3 +309,16 @@ def cost_diagram_png(points: dict[str, DriveMetrics], task: TaskKind = TaskKind.
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
     return buf.getvalue()
+
+
+def driver_metrics(sessions: list[Session], headway: Headway | None = None) -> DriveMetrics:
+    """Per-driver summary: the mean of each session metric over the driver's runs (§3.4: three runs each)."""
+    if not sessions:
+        raise SessionFormatError("driver_metrics needs at least one session")
+    ms = [session_metrics(s, headway) for s in sessions]
+
+    def mean(name: str) -> float | None:
+        vals = [getattr(m, name) for m in ms if getattr(m, name) is not None]
+        return float(np.mean(vals)) if vals else None
+
+    return DriveMetrics(**{k: mean(k) for k in DriveMetrics.__dataclass_fields__})  # type: ignore[arg-type]

@@ -143,3 +143,12 @@ def test_car_following_one_sided_rho1_recovered_from_model_session(cycle_10hz: D
     fit = fit_assisted(session_from_result(r), Framework.ONE_SIDED, headway=HW)
     assert abs(fit.rho1 - 0.4) <= 0.15
     assert fit.gamma < 0.01
+
+
+def test_assisted_trade_off_sweep_zero_weight_leaves_the_work_to_the_pedal(cycle_10hz: DriveCycle) -> None:
+    from pipelines.drivermodel.aap import assisted_sweep
+
+    sc = drive_cycle_scenario(cycle_10hz.speed_mps, DT)
+    res = assisted_sweep(sc, "q1s", [0.0, 100.0, 1000.0], Framework.DECENTRALISED)
+    assert res["rms_pedal_force_n"][0] == 0.0 and res["rms_feedback_force_n"][0] > 0.0
+    assert res["rms_pedal_force_n"][2] > res["rms_pedal_force_n"][1]

@@ -109,3 +109,13 @@ def test_headway_needs_a_lead_vehicle() -> None:
     with pytest.raises(SessionFormatError, match="lead_position_m"):
         estimate_headway(_session())
     assert Headway().t_thw_s == 2.0
+
+
+def test_driver_metrics_average_the_runs() -> None:
+    from pipelines.drivermodel.sessions import driver_metrics
+
+    a, b = _session(seed=1), _session(seed=2)
+    m = driver_metrics([a, b])
+    assert m.rms_pedal_force_n == pytest.approx(0.5 * (session_metrics(a).rms_pedal_force_n
+                                                       + session_metrics(b).rms_pedal_force_n))
+    assert m.rms_distance_error_m is None
