@@ -216,7 +216,7 @@ def upgrade() -> None:
         batch_op.create_index("ix_blocks_trip_t", ["trip_id", "t_first"], unique=False)
         batch_op.create_index(batch_op.f("ix_sample_blocks_packet_id"), ["packet_id"], unique=False)
     if op.get_bind().dialect.name == "postgresql":
-        # float64 sample blocks do not compress: skip TOAST compression, store out of line directly
+        # sample blocks arrive LZ4-compressed: skip TOAST compression, store out of line directly
         op.execute("ALTER TABLE sample_blocks ALTER COLUMN data SET STORAGE EXTERNAL")
 
 
