@@ -21,10 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
+from scipy.cluster.hierarchy import fcluster, linkage
 from shapely.geometry import Polygon
 from sklearn.cluster import DBSCAN
 
-from pipelines.fleet.crossings import Track
+from pipelines.fleet.crossings import GateRule, Track, build_index
 from pipelines.fleet.geofences import Gate, GateRole, Geofence, GeofenceSource, local_transformers
 
 FloatArray = npt.NDArray[np.float64]
@@ -64,27 +65,25 @@ def _disk(x0: float, y0: float, r: float, inv: object, n: int = 48) -> Polygon:
     return Polygon(np.c_[lon, lat])
 
 
-def _gates_from_tracks(tracks: list[tuple[FloatArray, FloatArray]], x0: float, y0: float, r: float,
+def _single_link(p: FloatArray, eps_m: float, min_size: int) -> npt.NDArray[np.int64]:
+    """Single-linkage clusters of points ``p`` [m] joined below ``eps_m``; clusters smaller than ``min_size``
+    get label −1 (DBSCAN-like, without sklearn's per-call overhead for these tiny sets)."""
+    if len(p) == 1:
+        lab = np.zeros(1, dtype=np.int64)
+    else:
+        lab = fcluster(linkage(p, method="single"), t=eps_m, criterion="distance").astype(np.int64) - 1
+    sizes = np.bincount(lab)
+    return np.where(sizes[lab] >= min_size, lab, -1)
+
+
+def _gates_from_passes(first_xy: FloatArray, last_xy: FloatArray, x0: float, y0: float, r: float,
                        gate_eps_m: float, min_uses: int) -> list[tuple[GateRole, float, float]]:
-    """Gate positions [m] from where tracks (local metric xy) entered and left the disk, clustered."""
-    firsts, lasts = [], []
-    for x, y in tracks:  # one iteration per track
-        inside = np.hypot(x - x0, y - y0) <= r
-        if not inside.any():
-            continue
-        d = np.diff(np.r_[0, inside.astype(np.int8), 0])
-        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
-        ok = (starts > 0) & (ends < x.size - 1)  # complete passes only
-        firsts.append(np.c_[x[starts[ok]], y[starts[ok]]])
-        lasts.append(np.c_[x[ends[ok]], y[ends[ok]]])
+    """Gate positions [m]: clusters of the first (entry) and last (exit) fixes of passes through the disk."""
     out: list[tuple[GateRole, float, float]] = []
-    for role, pts in ((GateRole.ENTRY, firsts), (GateRole.EXIT, lasts)):
-        if not pts:
-            continue
-        p = np.vstack(pts)
+    for role, p in ((GateRole.ENTRY, first_xy), (GateRole.EXIT, last_xy)):
         if len(p) < min_uses:
             continue
-        lab = DBSCAN(eps=gate_eps_m, min_samples=min_uses).fit_predict(p)
+        lab = _single_link(p, gate_eps_m, min_uses)
         for k in sorted(set(lab) - {-1}):
             c = p[lab == k].mean(axis=0)
             # pull the gate onto 0.9 r so it lies inside the border
@@ -148,12 +147,6 @@ def propose_geofences(events: pd.DataFrame, *, tracks: Iterable[Track] | None = 
     x, y = fwd.transform(ev["lon_deg"].to_numpy(float), ev["lat_deg"].to_numpy(float))
     xy = np.c_[x, y]
     labels = DBSCAN(eps=eps_m, min_samples=min_trips).fit_predict(xy)
-    track_xy: list[tuple[FloatArray, FloatArray]] = []
-    if tracks is not None:
-        for tr in tracks:
-            ok = np.isfinite(tr.lat_deg) & np.isfinite(tr.lon_deg)
-            tx, ty = fwd.transform(tr.lon_deg[ok], tr.lat_deg[ok])
-            track_xy.append((np.asarray(tx), np.asarray(ty)))
     jxy = None
     if junction_lat_deg is not None and junction_lon_deg is not None:
         jx, jy = fwd.transform(np.asarray(junction_lon_deg, float), np.asarray(junction_lat_deg, float))
@@ -161,24 +154,45 @@ def propose_geofences(events: pd.DataFrame, *, tracks: Iterable[Track] | None = 
     kinds_all = ev["kind"].astype(str).to_numpy() if "kind" in ev else np.full(len(ev), "junction")
     trip = ev["trip_id"].astype(str).to_numpy()
     t = ev["t_s"].to_numpy(float)
-    out: list[Proposal] = []
+    clusters = []
     for k in sorted(set(labels) - {-1}):  # one iteration per cluster
         m = labels == k
-        n_trips = len(set(trip[m]))
-        if n_trips < min_trips:
+        if len(set(trip[m])) < min_trips:
             continue
+        c = xy[m].mean(axis=0)
+        spread = float(np.percentile(np.hypot(*(xy[m] - c).T), 90))
+        clusters.append((m, c, float(np.clip(spread + margin_m, min_radius_m, max_radius_m))))
+    # passes of the tracks through every cluster's disk, found at once with the crossing matcher
+    first_last: dict[int, tuple[FloatArray, FloatArray]] = {}
+    if tracks is not None and clusters:
+        disks = []
+        for i, (_, c, r) in enumerate(clusters):
+            clon, clat = inv.transform(c[0], c[1])
+            centre = (Gate("c", GateRole.ENTRY, float(clat), float(clon)), Gate("c", GateRole.EXIT, float(clat),
+                                                                                  float(clon)))
+            disks.append(Geofence(str(i), str(i), _disk(c[0], c[1], r, inv), centre))
+        cr = build_index(disks, gate_rule=GateRule.FIRST_LAST_FIX).match_tracks(tracks)
+        cr = cr[cr["complete"]]
+        if len(cr):
+            ex, ey = fwd.transform(cr["entry_lon_deg"].to_numpy(), cr["entry_lat_deg"].to_numpy())
+            xx, xy_ = fwd.transform(cr["exit_lon_deg"].to_numpy(), cr["exit_lat_deg"].to_numpy())
+            gi = cr["geofence_id"].astype(int).to_numpy()
+            for i in np.unique(gi):
+                s_ = gi == i
+                first_last[int(i)] = (np.c_[ex[s_], ey[s_]], np.c_[xx[s_], xy_[s_]])
+    out: list[Proposal] = []
+    for i, (m, c, r) in enumerate(clusters):
+        n_trips = len(set(trip[m]))
         order = np.lexsort((t[m], trip[m]))
         tt, tp = t[m][order], trip[m][order]
         new_visit = np.r_[True, (tp[1:] != tp[:-1]) | (np.diff(tt) > visit_gap_s)]
-        c = xy[m].mean(axis=0)
-        spread = float(np.percentile(np.hypot(*(xy[m] - c).T), 90))
-        r = float(np.clip(spread + margin_m, min_radius_m, max_radius_m))
-        gates_xy = _gates_from_tracks(track_xy, c[0], c[1], r, gate_eps_m, min_gate_uses) if track_xy else []
+        gates_xy = (_gates_from_passes(*first_last[i], c[0], c[1], r, gate_eps_m, min_gate_uses)
+                    if i in first_last else [])
         roles = {g[0] for g in gates_xy}
         places = 0
         if gates_xy:
             gp = np.array([[g[1], g[2]] for g in gates_xy])
-            places = len(set(DBSCAN(eps=gate_eps_m, min_samples=1).fit_predict(gp)))
+            places = len(set(_single_link(gp, gate_eps_m, 1)))
         rb_share = float(np.mean(kinds_all[m] == "roundabout"))
         near_known = bool(jxy is not None and jxy.size and np.min(np.hypot(*(jxy - c).T)) <= junction_radius_m)
         is_junction = near_known if jxy is not None else (places >= min_arms or rb_share >= min_roundabout_share)
