@@ -220,3 +220,77 @@ def fit_band_fuel_model(tonne_km: np.ndarray, fuel_l: np.ndarray, group: np.ndar
         if done:
             break
     return nnls(x * e[g][:, None], f)[0], e
+
+
+def merge_groups(aggs: list[Mapping[str, Any]], groups: Mapping[Any, np.ndarray]) -> dict[Any, dict[str, Any]]:
+    """:func:`merge` of many subsets of ``aggs`` at once, vectorised (same result, one pass).
+
+    Every numeric field is gathered once into an array of shape ``(n_trips, …)``, and each group's sum
+    is a masked sum over it, so merging a fleet's period per driver, per truck and in total costs one
+    conversion of the per-trip lists instead of one per group and trip.
+
+    Parameters
+    ----------
+    aggs : per-trip aggregates (:func:`trip_aggregates` documents, as stored)
+    groups : group key → integer indices into ``aggs`` of that group's trips
+
+    Returns
+    -------
+    group key → merged aggregates, equal to ``merge([aggs[i] for i in idx])`` except that a field no trip
+    of the group has is present as ``None`` (``merge`` leaves it out)
+    """
+    keep = np.array([bool(g) and bool(g.get("n_samples")) for g in aggs], bool)
+    idx_all = np.flatnonzero(keep)
+    scalars: dict[str, np.ndarray] = {}
+    nested: dict[str, dict[str, np.ndarray]] = {}
+    arrays: dict[str, np.ndarray] = {}
+    present: dict[str, np.ndarray] = {}
+    nulls: set[str] = set()
+    keys = {k for i in idx_all for k in aggs[i]} - {"mass_kg", "mass_method"}
+    for k in sorted(keys):
+        vals = [aggs[i].get(k) for i in idx_all]
+        has = np.array([v is not None for v in vals], bool)
+        sample = next((v for v in vals if v is not None), None)
+        present[k] = has
+        if isinstance(sample, dict):
+            sub = sorted({s for v in vals if isinstance(v, dict) for s in v})
+            nested[k] = {s: np.array([float((v or {}).get(s) or 0.0) for v in vals]) for s in sub}
+            present.update({f"{k}.{s}": np.array([isinstance(v, dict) and v.get(s) is not None for v in vals])
+                            for s in sub})
+        elif isinstance(sample, list):
+            shape = np.asarray(sample, float).shape
+            arrays[k] = np.array([v if v is not None else np.zeros(shape) for v in vals], float)
+        elif isinstance(sample, int | float) and not isinstance(sample, bool):
+            scalars[k] = np.array([float(v) if v is not None else 0.0 for v in vals])
+        elif sample is None:  # null in every trip (e.g. no fuel counter): stays null
+            nulls.add(k)
+    ints = {k for k in scalars if all(isinstance(aggs[i].get(k), int) for i in idx_all if aggs[i].get(k) is not None)}
+    pos = np.full(len(aggs), -1)
+    pos[idx_all] = np.arange(idx_all.size)
+    masses = [aggs[i].get("mass_kg") for i in idx_all]
+    out: dict[Any, dict[str, Any]] = {}
+    for gk, idx in groups.items():
+        p = pos[np.asarray(idx, np.int64)]
+        p = p[p >= 0]
+        if p.size == 0:
+            out[gk] = {"trip_masses_kg": [], "n_trips": 0}
+            continue
+        m: dict[str, Any] = {}
+        for k, a in scalars.items():
+            if present[k][p].any():
+                s = float(a[p].sum())
+                m[k] = round(s) if k in ints else s
+            else:
+                m[k] = None
+        for k, subs in nested.items():
+            if present[k][p].any():
+                m[k] = {s: (float(a[p].sum()) if present[f"{k}.{s}"][p].any() else None) for s, a in subs.items()}
+            else:
+                m[k] = None
+        for k, a in arrays.items():
+            m[k] = a[p].sum(axis=0).tolist() if present[k][p].any() else None
+        m.update(dict.fromkeys(nulls))
+        m["trip_masses_kg"] = [float(masses[i]) for i in p if masses[i] is not None]
+        m["n_trips"] = int(p.size)
+        out[gk] = m
+    return out

@@ -97,13 +97,8 @@ def build_fleet_period(fleet_id: int, rows: list[repo.TripAggregateRow], drivers
                        trucks: Mapping[int, str], from_s: float | None, to_s: float | None) -> FleetPeriod:
     """Merge the period's trip aggregates per driver, per truck, in total and per week (fuel trend)."""
     aggs = [with_band_tonne_km(r.aggregates) for r in rows]
-    by_d: dict[int, list[dict[str, Any]]] = {}
-    by_t: dict[int, list[dict[str, Any]]] = {}
     weeks: dict[int | None, dict[str, list[float]]] = {}
     for r, g in zip(rows, aggs, strict=True):
-        if r.driver_id is not None:
-            by_d.setdefault(r.driver_id, []).append(g)
-        by_t.setdefault(r.truck_id, []).append(g)
         if g.get("n_samples"):
             for who in {None, r.driver_id}:
                 w = weeks.setdefault(who, {}).setdefault(_week(r.start_s), [0.0, 0.0, 0.0])
@@ -115,11 +110,18 @@ def build_fleet_period(fleet_id: int, rows: list[repo.TripAggregateRow], drivers
         return [{"week": k, "distance_km": v[0] / 1000, "fuel_used_l": v[1], "n_trips": int(v[2]),
                  "l_per_100km": (v[1] / (v[0] / 1e5) if v[0] > 0 else None)} for k, v in sorted(d.items())]
 
-    total = ra.merge(aggs)
-    return FleetPeriod(fleet_id, from_s, to_s, total, {k: ra.merge(v) for k, v in by_d.items()},
-                       {k: ra.merge(v) for k, v in by_t.items()}, table(weeks.get(None, {})), dict(drivers),
-                       dict(trucks), {k: table(v) for k, v in weeks.items() if k is not None},
-                       fit_band_k(rows, aggs, total))
+    groups: dict[tuple[str, int | None], list[int]] = {("total", None): list(range(len(rows)))}
+    for i, r in enumerate(rows):
+        if r.driver_id is not None:
+            groups.setdefault(("driver", r.driver_id), []).append(i)
+        groups.setdefault(("truck", r.truck_id), []).append(i)
+    merged = ra.merge_groups(aggs, {k: np.asarray(v, np.int64) for k, v in groups.items()})
+    total = merged[("total", None)]
+    return FleetPeriod(fleet_id, from_s, to_s, total,
+                       {k[1]: v for k, v in merged.items() if k[0] == "driver" and k[1] is not None},
+                       {k[1]: v for k, v in merged.items() if k[0] == "truck" and k[1] is not None},
+                       table(weeks.get(None, {})), dict(drivers), dict(trucks),
+                       {k: table(v) for k, v in weeks.items() if k is not None}, fit_band_k(rows, aggs, total))
 
 
 def fit_band_k(rows: list[repo.TripAggregateRow], aggs: list[dict[str, Any]],

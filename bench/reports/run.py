@@ -1,0 +1,279 @@
+"""Report API latency on a year of derived data for 20 trucks (issue 7).
+
+Builds (once; reused while it holds the same data) a PostgreSQL database with one year of trips and
+trip results for a 20-truck fleet — 2 trips per truck and day, 14,600 trips — whose aggregates are real
+pipeline aggregates of emulated trips of both styles, rescaled per trip (distance/time factor, gross mass
+drawn as in the emulator). Then, against the service under uvicorn on 127.0.0.1, 10 concurrent clients
+request driver reports (random driver) and the fleet ranking, for the last 30 days and for the whole
+year, and the benchmark prints p50/p95 latency:
+
+* ``cold``: the first request for a (fleet, period) after the data changed (the period is loaded and
+  merged from the per-trip aggregates);
+* ``warm``: the steady state (the merged period is reused while its fingerprint is unchanged);
+* ``baseline``: the same requests with the period cache disabled (every request loads and merges), and
+  the ratio of the warm p50/p95 to it.
+
+Target: p95 ≤ 100 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import datetime as dt
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+PG_ADMIN = os.environ.get("HAULWISE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+DB_NAME = "haulwise_bench_reports"
+TRUCKS, DAYS, TRIPS_PER_DAY = 20, 365, 2
+START = dt.datetime(2025, 1, 1, tzinfo=dt.UTC)
+EXTENSIVE_SKIP = {"mass_kg", "mass_method", "tonne_km", "n_samples"}
+
+
+def templates() -> dict[str, list[dict[str, Any]]]:
+    """Pipeline aggregates of a few short emulated trips per style (the realistic shapes to rescale)."""
+    from pipelines.emulator.fleet import FleetConfig, simulate_fleet
+    from pipelines.fleet.report_aggregates import trip_aggregates
+    from pipelines.flows import run_trip
+    from pipelines.truck import DAF_CF85
+    from service.results.service import json_clean
+
+    out: dict[str, list[dict[str, Any]]] = {}
+    cfg = FleetConfig(trucks=2, days=2, seed=21, trips_per_day=(1, 1), motorway_km=3, rural_km=2, urban_features=2,
+                      routes=2)
+    for trip in simulate_fleet(cfg):
+        res = run_trip(trip.raw, DAF_CF85, weighbridge_mass_kg=trip.truth.summary["weighbridge_mass_kg"])
+        out.setdefault(trip.style, []).append(json_clean(trip_aggregates(res.frame, res.summary)))
+    return out
+
+
+def scaled(x: Any, f: float) -> Any:
+    if isinstance(x, dict):
+        return {k: (v if k in EXTENSIVE_SKIP else scaled(v, f)) for k, v in x.items()}
+    if isinstance(x, list):
+        return [scaled(v, f) for v in x]
+    if isinstance(x, float):
+        return round(x * f, 3)
+    if isinstance(x, int) and not isinstance(x, bool):
+        return round(x * f)
+    return x
+
+
+def build(db_url: str, rng: np.random.Generator) -> dict[str, Any]:
+    """Fleet, 20 trucks and drivers, a manager token, and a year of trips with results."""
+    from sqlalchemy import insert
+
+    from service.admin import service as adm
+    from service.db import make_engine, session_scope
+    from service.models import Trip, TripResult
+
+    tpl = templates()
+    engine = make_engine(db_url)
+    with session_scope(engine) as s:
+        f = adm.create_fleet(s, "Bench Haulage")
+        trucks, drivers = [], []
+        for i in range(TRUCKS):
+            t = adm.create_truck(s, f["id"], f"BENCH-{i:02d}")
+            d = adm.create_driver(s, f["id"], f"Driver {i:02d}")
+            adm.assign_driver(s, t["id"], d["id"], 0.0)
+            trucks.append(t["id"])
+            drivers.append(d["id"])
+        token = adm.create_token(s, f["id"], "manager")["secret"]
+    styles = ("aggressive", "economical")
+    trips, results = [], []
+    tid = 0
+    now = dt.datetime.now(dt.UTC)
+    for day in range(DAYS):
+        d0 = START + dt.timedelta(days=day)
+        for i in range(TRUCKS):
+            for k in range(TRIPS_PER_DAY):
+                tid += 1
+                g = dict(tpl[styles[i % 2]][int(rng.integers(len(tpl[styles[i % 2]])))])
+                fct = float(rng.uniform(0.6, 2.5))
+                mass = float(np.clip(rng.normal(41000.0, 1700.0), 30000.0, 44000.0))
+                g = scaled(g, fct)
+                g["mass_kg"] = mass
+                g["tonne_km"] = mass / 1000 * g["distance_m"] / 1000
+                start = d0.timestamp() + 6 * 3600 + k * 5 * 3600 + float(rng.uniform(0, 1800))
+                end = start + g["duration_s"]
+                trips.append({"id": tid, "fleet_id": f["id"], "truck_id": trucks[i], "driver_id": drivers[i],
+                              "code": f"{d0:%Y.%m.%d}-{k + 1}", "day": f"{d0:%Y-%m-%d}", "start_s": start,
+                              "end_s": end, "first_sample_s": start, "last_sample_s": end, "status": "closed",
+                              "weighbridge_mass_kg": mass, "n_samples": g["n_samples"], "n_packets": 0})
+                results.append({"trip_id": tid, "fleet_id": f["id"], "pipeline_version": "1",
+                                "summary": {"distance_m": g["distance_m"], "fuel_used_l": g["fuel_used_l"],
+                                            "duration_s": g["duration_s"], "mass_kg": mass,
+                                            "mass_method": "weighbridge"},
+                                "steps": {}, "state_a": {}, "state_b": {}, "n_segments": 0, "junctions": [],
+                                "aggregates": g, "computed_at": now})
+    with engine.begin() as conn:
+        for a in range(0, len(trips), 1000):
+            conn.execute(insert(Trip), trips[a:a + 1000])
+            conn.execute(insert(TripResult), results[a:a + 1000])
+    engine.dispose()
+    return {"fleet_id": f["id"], "drivers": drivers, "token": token, "n_trips": len(trips)}
+
+
+def prepare(rebuild: bool) -> tuple[str, dict[str, Any]]:
+    from sqlalchemy import create_engine, text
+
+    from service import migrate
+
+    admin = create_engine(PG_ADMIN, isolation_level="AUTOCOMMIT")
+    url = PG_ADMIN.rsplit("/", 1)[0] + f"/{DB_NAME}"
+    with admin.connect() as c:
+        exists = c.execute(text("SELECT 1 FROM pg_database WHERE datname = :n"), {"n": DB_NAME}).scalar()
+        if exists and rebuild:
+            c.execute(text(f'DROP DATABASE "{DB_NAME}" WITH (FORCE)'))
+            exists = None
+        if not exists:
+            c.execute(text(f'CREATE DATABASE "{DB_NAME}"'))
+    admin.dispose()
+    eng = create_engine(url)
+    with eng.connect() as c:
+        ready = exists and c.execute(text("SELECT to_regclass('trip_results') IS NOT NULL")).scalar() and \
+            c.execute(text("SELECT count(*) FROM trip_results")).scalar() == TRUCKS * DAYS * TRIPS_PER_DAY
+    eng.dispose()
+    if not ready:
+        if exists:
+            return prepare(True)
+        migrate.upgrade(url)
+        t0 = time.perf_counter()
+        info = build(url, np.random.default_rng(7))
+        print(f"built {info['n_trips']} trips in {time.perf_counter() - t0:.1f} s")
+    from service.admin import service as adm
+    from service.db import make_engine, session_scope
+    from service.models import Driver, Fleet
+
+    eng = make_engine(url)
+    with session_scope(eng) as s:
+        fleet_id = s.query(Fleet.id).filter(Fleet.name == "Bench Haulage").scalar()
+        drivers = [d for (d,) in s.query(Driver.id).filter(Driver.fleet_id == fleet_id).order_by(Driver.id)]
+        token = adm.create_token(s, fleet_id, "manager", "bench")["secret"]
+    eng.dispose()
+    return url, {"fleet_id": fleet_id, "drivers": drivers, "token": token}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_server(url: str, cache_size: int) -> tuple[subprocess.Popen[bytes], str]:
+    import httpx
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("serve.py")), "--db", url, "--port",
+                             str(port), "--cache-size", str(cache_size)])
+    base = f"http://127.0.0.1:{port}"
+    for _ in range(300):
+        try:
+            if httpx.get(base + "/healthz", timeout=1).status_code == 200:
+                return proc, base
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.1)
+    proc.kill()
+    raise RuntimeError("the service did not start")
+
+
+def load(base: str, token: str, paths: list[str], clients: int) -> list[float]:
+    """Latencies [s] of ``paths`` requested by ``clients`` concurrent clients (each its own connection)."""
+    import httpx
+
+    chunks = [paths[i::clients] for i in range(clients)]
+
+    def run(chunk: list[str]) -> list[float]:
+        out = []
+        with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=120) as c:
+            for p in chunk:
+                t0 = time.perf_counter()
+                r = c.get(p)
+                out.append(time.perf_counter() - t0)
+                r.raise_for_status()
+        return out
+
+    with cf.ThreadPoolExecutor(clients) as ex:
+        return [x for xs in ex.map(run, chunks) for x in xs]
+
+
+def pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(xs) * 1000, q))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--clients", type=int, default=10)
+    ap.add_argument("--requests", type=int, default=200, help="warm requests per endpoint and period")
+    ap.add_argument("--baseline-requests", type=int, default=20)
+    ap.add_argument("--rebuild", action="store_true", help="rebuild the database")
+    ap.add_argument("--repeats", type=int, default=3, help="warm runs; the median of their p50/p95 is printed")
+    a = ap.parse_args()
+    url, info = prepare(a.rebuild)
+    rng = np.random.default_rng(3)
+    end = (START + dt.timedelta(days=DAYS)).date().isoformat()
+    periods = {"30 days": f"from={(START + dt.timedelta(days=DAYS - 30)).date()}&to={end}",
+               "year": f"from={START.date()}&to={end}"}
+
+    def paths(kind: str, period: str, n: int) -> list[str]:
+        if kind == "ranking":
+            return [f"/v1/fleets/{info['fleet_id']}/ranking?{periods[period]}"] * n
+        return [f"/v1/drivers/{int(rng.choice(info['drivers']))}/report?{periods[period]}" for _ in range(n)]
+
+    print(f"fleet of {TRUCKS} trucks, {DAYS} days, {TRUCKS * DAYS * TRIPS_PER_DAY} trips; {a.clients} clients")
+    rows = []
+    proc, base = start_server(url, 64)
+    try:
+        load(base, info["token"], ["/v1/me"] * a.clients, a.clients)  # connections, imports
+        for period in periods:
+            for kind in ("report", "ranking"):
+                # cold: the first request of the period after a change (a fresh server process per period
+                # would be the same); measured once, sequentially
+                from service.reports import service as _svc  # noqa: F401 - same code the server runs
+
+                cold = load(base, info["token"], paths(kind, period, 1), 1) if kind == "report" else None
+                warm = [load(base, info["token"], paths(kind, period, a.requests), a.clients)
+                        for _ in range(a.repeats)]
+                rows.append([period, kind, cold, warm])
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    base_rows = {}
+    proc, base = start_server(url, 0)
+    try:
+        load(base, info["token"], ["/v1/me"] * a.clients, a.clients)
+        for period in periods:
+            for kind in ("report", "ranking"):
+                n = a.baseline_requests if period == "30 days" else max(a.clients, a.baseline_requests // 4)
+                base_rows[(period, kind)] = load(base, info["token"], paths(kind, period, n), a.clients)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    print(f"{'period':8} {'endpoint':8} {'cold ms':>8} {'warm p50':>9} {'warm p95':>9} {'base p50':>9} "
+          f"{'base p95':>9} {'p50 ratio':>9} {'p95 ratio':>9}  target p95 <= 100 ms")
+    for period, kind, cold, warm in rows:
+        w50 = statistics.median(pct(w, 50) for w in warm)
+        w95 = statistics.median(pct(w, 95) for w in warm)
+        b = base_rows[(period, kind)]
+        b50, b95 = pct(b, 50), pct(b, 95)
+        c = f"{1000 * cold[0]:8.0f}" if cold else f"{'(above)':>8}"
+        ok = "ok" if w95 <= 100 else "MISSED"
+        print(f"{period:8} {kind:8} {c} {w50:9.1f} {w95:9.1f} {b50:9.1f} {b95:9.1f} {w50 / b50:9.3f} "
+              f"{w95 / b95:9.3f}  {ok}")
+
+
+if __name__ == "__main__":
+    main()
