@@ -3,7 +3,8 @@
 Workload: 10 trucks × 22 working days, one 8-hour trip a day. Geofences: the 57 OSM roundabouts of Monaco and
 Liechtenstein plus 43 copies of Monaco's moved 0.1° north (a synthetic neighbouring town) = 100. A day's
 trip alternates 5 minutes of driving between random points of the region with a pass straight through a
-random roundabout (entry gate → centre → exit gate), 15 m/s, 3 m GPS noise (1 Hz, interpolated): a deliberately dense,
+random roundabout (entry gate → centre → exit gate; 15 m/s between, 7 m/s through), 3 m GPS noise (1 Hz,
+interpolated): a deliberately dense,
 urban worst case (a real month has long motorway stretches far from any border). To bound memory, the 10 trucks
 reuse a pool of 22 generated day-trips (each truck's month = all 22, time-shifted). Both the 20 Hz trip frame
 (what the worker matches) and the 1 Hz native phone GPS are timed.
@@ -59,9 +60,10 @@ def day_trip(gfs: list[Geofence], rng: np.random.Generator, rate_hz: float) -> t
         x = g.exits[int(rng.integers(len(g.exits)))]
         seq = [cur, np.array([e.lat_deg, e.lon_deg]), np.array([g.centre_lat_deg, g.centre_lon_deg]),
                np.array([x.lat_deg, x.lon_deg])]
-        for a, b in itertools.pairwise(seq):
+        for k, (a, b) in enumerate(itertools.pairwise(seq)):
             d_m = np.hypot((b[0] - a[0]) * m_per_deg, (b[1] - a[1]) * m_per_deg * cos)
-            n = max(int(d_m / 15.0 * rate_hz), 1)
+            speed = 15.0 if k == 0 else 7.0  # between junctions, then through the roundabout
+            n = max(int(d_m / speed * rate_hz), 1)
             u = np.arange(n) / n
             pts_lat.append(a[0] + u * (b[0] - a[0]))
             pts_lon.append(a[1] + u * (b[1] - a[1]))
@@ -88,16 +90,17 @@ def main() -> None:
     for rate_hz in (20.0, 1.0):
         pool = [day_trip(gfs, rng, rate_hz) for _ in range(N_DAYS)]
         n_fix = sum(p[0].size for p in pool) * N_TRUCKS
-        runs, n_found = [], 0
+        runs, cpu, n_found = [], [], 0
         for _ in range(REPEATS):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             n_found = 0
             for truck in range(N_TRUCKS):
                 for day, (t, lat, lon, _) in enumerate(pool):
                     df = index.match(t + 86400.0 * day, lat, lon, {"truck": truck})
                     n_found += len(df)
             runs.append(time.perf_counter() - t0)
-        month_s = float(np.median(runs))
+            cpu.append(time.process_time() - c0)
+        month_s, month_cpu_s = float(np.median(runs)), float(np.median(cpu))
         n_true = sum(p[3] for p in pool) * N_TRUCKS
         # per-trip medians: indexed vs baseline on the first 5 trips
         per_idx, per_base = [], []
@@ -114,8 +117,9 @@ def main() -> None:
             per_base.append(np.median(r_b))
         mi, mb = float(np.median(per_idx)), float(np.median(per_base))
         print(f"[{rate_hz:g} Hz] month: {N_TRUCKS} trucks × {N_DAYS} days × {HOURS:g} h = {n_fix / 1e6:.1f} M fixes; "
-              f"match time median of {REPEATS}: {month_s:.2f} s (target ≤ 5 s); crossings found {n_found} "
-              f"(generated passes {n_true}; extra ones are other roundabouts clipped on the way)")
+              f"match time median of {REPEATS}: wall {month_s:.2f} s, CPU {month_cpu_s:.2f} s (target ≤ 5 s); "
+              f"crossings found {n_found} for {n_true} generated passes (others are clipped on the way; straight "
+              f"chords through a ring's edge shorter than min_core_s are not counted)")
         print(f"[{rate_hz:g} Hz] per trip median: indexed {mi * 1e3:.1f} ms, baseline shapely STRtree on all fixes "
               f"{mb * 1e3:.1f} ms; ratio baseline/indexed {mb / mi:.1f}×")
         del pool
