@@ -159,34 +159,40 @@ def run_phase(url: str, keys: list[str], seconds: float, interval_s: float | Non
 
 
 def copy_reference(url: str, n_packets: int) -> float:
-    """Rows/s of a bare psycopg COPY of the same samples (one row per sample, no indexes)."""
+    """Rows/s of a bare psycopg binary ``COPY`` of the same samples: one row (trip, signal id, t, v) per
+    sample into an unindexed table, the tuples built with numpy so Python is not the bottleneck."""
     import psycopg
 
     rng = np.random.default_rng(7)
-    pkts = [make_packet(k, 1.6e9 + 10 * k, rng) for k in range(n_packets)]
-    rows = []
-    for p in pkts:
-        for name, c in p["signals"].items():
+    names = {n: k for k, n in enumerate(STREAMED_SIGNALS)}
+    sig, ts, vs = [], [], []
+    for k in range(n_packets):
+        for name, c in make_packet(k, 1.6e9 + 10 * k, rng)["signals"].items():
             t = np.frombuffer(c["t"], "<f8")
-            v = np.frombuffer(c["v"], "<f8")
-            rows.append((name, t, v))
+            sig.append(np.full(t.size, names[name], np.int16))
+            ts.append(t)
+            vs.append(np.frombuffer(c["v"], "<f8"))
+    n = sum(x.size for x in ts)
+    row = np.dtype([("nf", ">i2"), ("l1", ">i4"), ("trip", ">i8"), ("l2", ">i4"), ("sig", ">i2"), ("l3", ">i4"),
+                    ("t", ">f8"), ("l4", ">i4"), ("v", ">f8")])
+    rows = np.zeros(n, row)
+    rows["nf"], rows["l1"], rows["trip"], rows["l2"], rows["l3"], rows["l4"] = 4, 8, 1, 2, 8, 8
+    rows["sig"], rows["t"], rows["v"] = np.concatenate(sig), np.concatenate(ts), np.concatenate(vs)
+    payload = b"PGCOPY\n\xff\r\n\x00" + b"\x00" * 8 + rows.tobytes() + b"\xff\xff"
     dsn = url.replace("postgresql+psycopg://", "postgresql://")
     with psycopg.connect(dsn, autocommit=True) as conn:
-        conn.execute("CREATE UNLOGGED TABLE IF NOT EXISTS copy_ref (trip_id bigint, signal text, t double precision,"
+        conn.execute("CREATE TABLE IF NOT EXISTS copy_ref (trip_id bigint, signal smallint, t double precision,"
                      " v double precision)")
-        conn.execute("ALTER TABLE copy_ref SET LOGGED")
-        times = []
+        rates = []
         for _ in range(3):
             conn.execute("TRUNCATE copy_ref")
             t0 = time.perf_counter()
-            n = 0
-            with conn.cursor() as cur, cur.copy("COPY copy_ref (trip_id, signal, t, v) FROM STDIN") as cp:
-                for name, t, v in rows:
-                    for ti, vi in zip(t.tolist(), v.tolist(), strict=True):
-                        cp.write_row((1, name, ti, vi))
-                    n += len(t)
-            times.append(n / (time.perf_counter() - t0))
-        return statistics.median(times)
+            with conn.cursor() as cur, cur.copy("COPY copy_ref (trip_id, signal, t, v) FROM STDIN (FORMAT BINARY)") \
+                    as cp:
+                for off in range(0, len(payload), 1 << 20):
+                    cp.write(payload[off:off + (1 << 20)])
+            rates.append(n / (time.perf_counter() - t0))
+        return statistics.median(rates)
 
 
 def main() -> int:
@@ -243,7 +249,8 @@ def main() -> int:
               f"(≈ {best / SAMPLES_PER_SECOND:,.0f} trucks driving)")
         print(f"open loop at half load ({half['packets_per_s']:.1f} packets/s): p50 {half['p50_ms']:.1f} ms, "
               f"p99 {half['p99_ms']:.1f} ms")
-        print(f"reference bare psycopg COPY, one row per sample (median of 3): {copy_rate:,.0f} rows/s")
+        print(f"reference bare psycopg binary COPY, one row per sample, no indexes (median of 3): "
+              f"{copy_rate:,.0f} rows/s")
         print(f"ratio service / COPY: {best / copy_rate:.2f}")
     finally:
         if server is not None:
