@@ -42,7 +42,7 @@ from pipelines.signals import SIGNALS, Source
 from pipelines.tripdata import RawTrip, SignalSeries
 
 #: seconds of samples per MCAP message (per signal)
-BLOCK_S: Final = 60.0
+BLOCK_S: Final = 600.0
 SCHEMA_NAME: Final = "haulwise_msgs/msg/SignalBlock"
 SCHEMA_TEXT: Final = (
     "# Haulwise signal block: samples of one thesis Table 2-1 signal in wire units\n"
