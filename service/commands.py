@@ -25,7 +25,7 @@ def cmd_simulate_fleet(args: argparse.Namespace) -> int:
         print(f"simulate-fleet: --start-date {args.start_date!r} is not YYYY-MM-DD", file=sys.stderr)
         return 2
     config = FleetConfig(trucks=args.trucks, days=args.days, seed=args.seed, styles=styles, start_date=start,
-                         osm_path=args.osm)
+                         osm_path=args.osm, dem_path=args.dem, osm_roundabouts=args.osm_roundabouts)
     if args.archive:
         out = write_fleet(config, args.archive, args.format)
         fleet = json.loads((out / "fleet.json").read_text())
@@ -52,7 +52,9 @@ def register_all(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--styles", default="aggressive,economical", help="comma-separated, assigned round-robin")
     s.add_argument("--start-date", default="2016-09-05", help="first day, YYYY-MM-DD")
-    s.add_argument("--osm", help="OSM extract to check and record")
+    s.add_argument("--osm", help="OSM extract (.osm.pbf): route on its real roads and roundabouts")
+    s.add_argument("--dem", help="GeoTIFF ground elevation for --osm routes (e.g. the Monaco SRTM tile)")
+    s.add_argument("--osm-roundabouts", type=int, default=4, help="roundabouts per OSM route")
     s.add_argument("--archive", help="write trip archives (and ground truth) to this folder")
     s.add_argument("--format", choices=["mcap", "csv"], default="mcap")
     s.add_argument("--post", metavar="URL", help="post through the ingest API of the service at URL")

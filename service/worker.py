@@ -174,10 +174,14 @@ class Worker:
 
 
 def run_worker(*, concurrency: int = 1, once: bool = False, poll_s: float = 1.0) -> int:
+    from threadpoolctl import threadpool_limits
+
     from service.observability import configure_logging
 
     s = get_settings()
     configure_logging(s.log_level, s.log_json)
+    # jobs run small dense solves (MPC gains, map fits): multi-threaded BLAS only adds contention
+    threadpool_limits(1)
     w = Worker(get_engine(), concurrency=concurrency, poll_s=poll_s)
 
     def _stop(*_: object) -> None:

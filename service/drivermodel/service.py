@@ -146,7 +146,7 @@ def _on_road_arrays(engine: Engine, trip_ids: list[int]) -> list[tuple[Any, Any,
         fr = run_trip(raw, spec, weighbridge_mass_kg=trip.weighbridge_mass_kg).frame
         ok = fr[C.VALID].to_numpy(bool) & ~fr[C.BRAKE].to_numpy(bool) & (fr[C.SPEED_MPS].to_numpy() > 1.0)
         idx = np.flatnonzero(ok)
-        if idx.size < 200:
+        if idx.size < 400:  # the on-road fit needs >= 20 s of accelerator driving
             continue
         # longest run of accelerator driving
         breaks = np.flatnonzero(np.diff(idx) > 1)
@@ -180,7 +180,7 @@ def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]
         else:
             stretches = _on_road_arrays(engine, list(req["trip_ids"]))
             if not stretches:
-                raise Unprocessable("trips: no accelerator-pedal stretch of at least 10 s to fit to")
+                raise Unprocessable("trips: no accelerator-pedal stretch of at least 20 s to fit to")
             t, v, p = max(stretches, key=lambda x: len(x[0]))
             res = fit_on_road(t, v, p, VehiclePedalModel())
         result = res.as_dict()
