@@ -185,17 +185,17 @@ def test_kills_and_database_restarts_lose_nothing(tmp_path: Path) -> None:
                 t.start()
             time.sleep(2.0)
             for round_ in range(KILLS_EACH):
-                with session_scope(engine) as s:
-                    for i in range(JOBS_PER_ROUND):
-                        jobs.enqueue(s, "fault_sleep", {"token": f"r{round_}.{i}", "steps": 8, "step_s": 0.25},
-                                     max_attempts=20)
-                n_jobs += JOBS_PER_ROUND
                 api.kill()
                 faults["api_sigkill"] += 1
                 time.sleep(0.5)
                 api.start()
                 time.sleep(1.5)
-                # a worker holding a running job
+                # a worker holding a running job: queue a few slow ones now, kill the worker of one
+                with session_scope(engine) as s:
+                    for i in range(JOBS_PER_ROUND):
+                        jobs.enqueue(s, "fault_sleep", {"token": f"r{round_}.{i}", "steps": 16, "step_s": 0.25},
+                                     max_attempts=20)
+                n_jobs += JOBS_PER_ROUND
                 deadline = time.monotonic() + 20
                 while time.monotonic() < deadline:
                     idx = running_job_of(engine, {w.pid: i for i, w in enumerate(workers)})
