@@ -9,8 +9,8 @@ Afterwards the database is audited against what the loggers were told:
 * every acknowledged packet is stored exactly once, with the content the logger sent;
 * every packet a logger did not get acknowledged is reported by it as given up (none silently lost),
   and a stored but unacknowledged packet is one whose reply was lost;
-* no trip is corrupted: its sample count equals the sum of its blocks, its packet count the number of
-  packets with blocks in it, and every block decodes;
+* no trip is corrupted: its sample count equals the sum of its blocks and what the read path returns, its
+  packet count the number of packets with blocks in it, and every block decodes;
 * every job completes once, with one result written by the worker holding its lease.
 
 The audit figures are printed (``-s`` shows them).
@@ -35,6 +35,7 @@ from service.db import make_engine, session_scope
 from service.ingest.blocks import decode_block
 from service.loggerclient import LoggerClient, SendReport
 from service.models import Job, JobStatus, Packet, SampleBlock, Trip
+from service.trips.repository import read_samples
 from tests.e2e.procs import PYTHON, ROOT, api_proc, fresh_database, restart_postgres, service_env, worker_proc
 from tests.service.factories import make_packet
 
@@ -133,7 +134,8 @@ def audit(engine: Any, loggers: list[Logger], exec_log: Path) -> dict[str, Any]:
                              .where(SampleBlock.trip_id == trip.id)).all()
             decoded = sum(len(t) for r in rows for name, (t, _v) in decode_block(r.data).items()
                           if name != "ignition")
-            if (trip.n_samples != sum(r.n for r in rows) or decoded != trip.n_samples
+            readable = sum(len(x) for name, x in read_samples(s, trip.id).items() if name != "ignition")
+            if (trip.n_samples != sum(r.n for r in rows) or decoded != trip.n_samples or readable != trip.n_samples
                     or trip.n_packets != len({r.packet_id for r in rows})):
                 corrupted += 1
         out["trips"] = n_trips
