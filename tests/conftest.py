@@ -175,3 +175,29 @@ def global_admin(engine: Engine) -> str:
 
     with session_scope(engine) as s:
         return str(svc.create_token(s, None, "admin", "root")["secret"])
+
+
+@pytest.fixture
+def live_url(settings: Any, engine: Engine) -> Iterator[str]:
+    """The app served by uvicorn on a free loopback port (for clients that need a real HTTP server)."""
+    import socket
+    import threading
+    import time
+
+    import uvicorn
+
+    from service.app import create_app
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
+    th = threading.Thread(target=server.run, daemon=True)
+    th.start()
+    for _ in range(400):
+        if server.started:
+            break
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    th.join(timeout=10)

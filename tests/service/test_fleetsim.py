@@ -3,10 +3,6 @@ identical to the archives the emulator writes directly (issue 3 round trip)."""
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
-
 import numpy as np
 import pytest
 
@@ -15,27 +11,6 @@ from pipelines.emulator.fleet import FleetConfig, write_fleet
 
 CFG = FleetConfig(trucks=2, days=1, seed=31, trips_per_day=(1, 1), motorway_km=1, rural_km=1, urban_features=1,
                   routes=1)
-
-
-@pytest.fixture
-def live_url(settings, engine):
-    import uvicorn
-
-    from service.app import create_app
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=server.run, daemon=True)
-    th.start()
-    for _ in range(200):
-        if server.started:
-            break
-        time.sleep(0.05)
-    yield f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    th.join(timeout=10)
 
 
 def test_posted_fleet_reads_back_identical_to_the_archives(live_url, global_admin, engine, tmp_path):
