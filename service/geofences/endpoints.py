@@ -62,6 +62,15 @@ def summary(session: SessionDep, user: Reader,
             "reason": None if len(df) else "no complete crossings of active geofences yet"}
 
 
+@router.get("/summary/chart.png", summary="Table 2-7 as a chart", response_class=Response,
+            responses={200: {"content": {"image/png": {}}}})
+def summary_chart(session: SessionDep, user: Reader,
+                  drivers: Annotated[str | None, Query(description="comma-separated driver ids")] = None,
+                  min_passes: Annotated[int, Query(ge=1)] = 1) -> Response:
+    df = svc.summary_table(session, user.fleet_id, _drivers(drivers), min_passes)
+    return Response(svc.summary_chart(df), media_type="image/png")
+
+
 @router.get("/{geofence_id}", summary="A geofence")
 def get_geofence(geofence_id: int, session: SessionDep, user: Reader) -> dict[str, Any]:
     return svc.geofence_public(svc.get_geofence(session, geofence_id, user.fleet_id))
@@ -84,3 +93,12 @@ def crossings(geofence_id: int, session: SessionDep, user: Reader,
 def route(geofence_id: int, entry: str, exit: str, session: SessionDep, user: Reader,
           drivers: Annotated[str | None, Query(description="comma-separated driver ids")] = None) -> dict[str, Any]:
     return svc.route_comparison(session, geofence_id, entry, exit, user.fleet_id, _drivers(drivers))
+
+
+@router.get("/{geofence_id}/routes/{entry}/{exit}/charts/{name}.png", response_class=Response,
+            summary="Route charts: states_a, states_b (along distance), traction (Fig 2-28), fuel (Fig 2-29)",
+            responses={200: {"content": {"image/png": {}}}})
+def route_chart(geofence_id: int, entry: str, exit: str, name: str, session: SessionDep,
+                user: Reader, drivers: Annotated[str | None, Query()] = None) -> Response:
+    png = svc.route_chart(session, geofence_id, entry, exit, name, user.fleet_id, _drivers(drivers))
+    return Response(png, media_type="image/png")

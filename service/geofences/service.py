@@ -250,9 +250,8 @@ def _route_doc(cmp: Any) -> dict[str, Any]:
                        "fuel_mean_diff_ci_pct": {k: list(v) for k, v in cmp.fuel_mean_diff_ci_pct.items()}})
 
 
-def route_comparison(session: Session, geofence_id: int, entry: str, exit_: str, fleet_id: int | None,
-                     driver_ids: Sequence[int] | None = None) -> dict[str, Any]:
-    """The thesis's per-route comparison (most typical pass per driver, Figs 2-25…2-29)."""
+def _comparison(session: Session, geofence_id: int, entry: str, exit_: str, fleet_id: int | None,
+                driver_ids: Sequence[int] | None) -> tuple[GeofenceRow, Any]:
     g = get_geofence(session, geofence_id, fleet_id)
     gate_names = {x.name for x in from_row(g).gates}
     for name, v in (("entry", entry), ("exit", exit_)):
@@ -260,12 +259,49 @@ def route_comparison(session: Session, geofence_id: int, entry: str, exit_: str,
             raise NotFound(f"{name} gate {v!r} not found in geofence {geofence_id}; gates: {sorted(gate_names)}")
     passes, _ = _passes(session, g, entry, exit_, driver_ids)
     if not passes:
-        return {"geofence": g.key, "entry": entry, "exit": exit_, "drivers": [],
-                "reason": "no complete crossings on this route yet"}
+        return g, None
     try:
-        return _route_doc(compare_route(passes))
+        return g, compare_route(passes)
     except RoundaboutInputError as exc:
         raise Unprocessable(f"route: {exc}") from None
+
+
+def route_comparison(session: Session, geofence_id: int, entry: str, exit_: str, fleet_id: int | None,
+                     driver_ids: Sequence[int] | None = None) -> dict[str, Any]:
+    """The thesis's per-route comparison (most typical pass per driver, Figs 2-25…2-29)."""
+    g, cmp = _comparison(session, geofence_id, entry, exit_, fleet_id, driver_ids)
+    if cmp is None:
+        return {"geofence": g.key, "entry": entry, "exit": exit_, "drivers": [],
+                "reason": "no complete crossings on this route yet"}
+    return _route_doc(cmp)
+
+
+ROUTE_CHARTS = ("states_a", "states_b", "traction", "fuel")
+
+
+def route_chart(session: Session, geofence_id: int, entry: str, exit_: str, name: str, fleet_id: int | None,
+                driver_ids: Sequence[int] | None = None) -> bytes:
+    """Group A/B states along distance, traction force vs speed by gear (Fig 2-28), cumulative fuel (Fig 2-29)."""
+    from pipelines.fleet import roundabout_charts as rc
+
+    if name not in ROUTE_CHARTS:
+        raise NotFound(f"chart {name!r} not found; charts: {', '.join(ROUTE_CHARTS)}")
+    _g, cmp = _comparison(session, geofence_id, entry, exit_, fleet_id, driver_ids)
+    if cmp is None:
+        raise Unprocessable(f"route {entry}→{exit_} of geofence {geofence_id}: no complete crossings yet")
+    if name == "states_a":
+        return rc.states_png(cmp, group="A")
+    if name == "states_b":
+        return rc.states_png(cmp, group="B")
+    return rc.traction_png(cmp) if name == "traction" else rc.fuel_png(cmp)
+
+
+def summary_chart(df: pd.DataFrame) -> bytes:
+    from pipelines.fleet.roundabout_charts import table_png
+
+    if df.empty:
+        raise Unprocessable("summary: no complete crossings of active geofences yet")
+    return table_png(df)
 
 
 def summary_table(session: Session, fleet_id: int | None, driver_ids: Sequence[int] | None = None,

@@ -36,11 +36,14 @@ CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
 
 def _report(session: SessionDep, user: Reader, kind: svc.SubjectKind, subject_id: int, from_: str | None,
             to: str | None, fmt: str, compare_to: int | None = None) -> Any:
-    doc = svc.report(session, user, kind, subject_id, parse_time(from_, "from"), parse_time(to, "to"), compare_to)
+    from_s, to_s = parse_time(from_, "from"), parse_time(to, "to")
     if fmt == "csv":
+        doc = svc.report(session, user, kind, subject_id, from_s, to_s, compare_to)
         return Response(svc.report_csv(doc), media_type="text/csv",
                         headers={"Content-Disposition": f'attachment; filename="{kind}-{subject_id}-report.csv"'})
-    return ReportPublic.model_validate(doc)
+    # serialised once per cached period (validated against ReportPublic there)
+    return Response(svc.report_json(session, user, kind, subject_id, from_s, to_s, compare_to),
+                    media_type="application/json")
 
 
 @router.get("/v1/drivers/{driver_id}/report", response_model=ReportPublic, responses=CSV_RESPONSE,
@@ -67,12 +70,12 @@ def fleet_report(fleet_id: int, session: SessionDep, user: Reader, from_: From =
 @router.get("/v1/fleets/{fleet_id}/ranking", response_model=RankingPublic,
             summary="The fleet's drivers ranked on mass-and-route-adjusted fuel")
 def fleet_ranking(fleet_id: int, session: SessionDep, user: Reader, from_: From = None,
-                  to: To = None) -> RankingPublic:
+                  to: To = None) -> Response:
     """Ranked lowest adjusted L/100 km first (the L/100 km each driver would have on the fleet's average
     work, from the fleet's fuel per tonne-km in each speed band); raw L/100 km, L/100 t·km, mean mass and
     speed-band shares alongside, and how comparable the drivers' work was."""
-    return RankingPublic.model_validate(svc.ranking(session, user, fleet_id, parse_time(from_, "from"),
-                                                    parse_time(to, "to")))
+    return Response(svc.ranking_json(session, user, fleet_id, parse_time(from_, "from"), parse_time(to, "to")),
+                    media_type="application/json")
 
 
 @router.get("/v1/drivers/{driver_id}/charts/{name}.{fmt}", summary="A figure of the driver report (PNG or SVG)",

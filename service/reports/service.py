@@ -28,7 +28,7 @@ from __future__ import annotations
 import datetime as dt
 import threading
 from collections import OrderedDict
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -86,6 +86,15 @@ class FleetPeriod:
     weekly_by_driver: dict[int, list[dict[str, Any]]] = field(default_factory=dict)
     #: fitted fleet fuel per tonne-km per band (:func:`fit_band_k`) [L/(t·km)]
     band_k: dict[str, float] = field(default_factory=dict)
+    #: documents already built from this period (reports, ranking, their JSON); read-only once stored
+    memo: dict[tuple[Any, ...], Any] = field(default_factory=dict, compare=False, repr=False)
+
+    def cached(self, key: tuple[Any, ...], build: Callable[[], Any]) -> Any:
+        """``build()`` once per key (a race builds twice and keeps one: the documents are equal)."""
+        hit = self.memo.get(key)
+        if hit is None:
+            hit = self.memo.setdefault(key, build())
+        return hit
 
 
 def _week(start_s: float) -> str:
@@ -430,12 +439,50 @@ def _iso(t: float | None) -> str | None:
 
 def report(session: Session, user: User, kind: SubjectKind, subject_id: int, from_s: float | None,
            to_s: float | None, compare_to: int | None = None) -> dict[str, Any]:
-    """The report of a driver, truck or fleet over ``[from_s, to_s)`` (the ``ReportPublic`` document)."""
+    """The report of a driver, truck or fleet over ``[from_s, to_s)`` (the ``ReportPublic`` document).
+
+    The returned document is shared (memoised on the cached period): do not modify it.
+    """
+    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to)
+    return fp.cached(("report", kind, subject_id, compare_to),  # type: ignore[no-any-return]
+                     lambda: report_doc(fp, kind, subject_id, name, compare_to))
+
+
+def report_json(session: Session, user: User, kind: SubjectKind, subject_id: int, from_s: float | None,
+                to_s: float | None, compare_to: int | None = None) -> bytes:
+    """:func:`report` validated against ``ReportPublic`` and serialised (memoised with the period)."""
+    from service.reports.schemas import ReportPublic
+
+    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to)
+    return fp.cached(("report.json", kind, subject_id, compare_to),  # type: ignore[no-any-return]
+                     lambda: ReportPublic.model_validate(fp.cached(
+                         ("report", kind, subject_id, compare_to),
+                         lambda: report_doc(fp, kind, subject_id, name, compare_to))).model_dump_json(
+                         by_alias=True).encode())
+
+
+def _report_period(session: Session, user: User, kind: SubjectKind, subject_id: int, from_s: float | None,
+                   to_s: float | None, compare_to: int | None) -> tuple[FleetPeriod, str]:
+    """Check the period and access, and return the subject's fleet period and the subject's name."""
     if from_s is not None and to_s is not None and to_s <= from_s:
         raise InsufficientData(f"query parameter 'to': {_iso(to_s)} must be after 'from' ({_iso(from_s)})",
                                details=[{"parameter": "to", "reason": "must be after from"}])
     fleet_id = _authorised_fleet(session, user, kind, subject_id)
+    if compare_to is not None:
+        if kind != "driver":
+            raise InsufficientData("query parameter 'compare_to': only driver reports compare with another driver",
+                                   details=[{"parameter": "compare_to", "reason": "driver reports only"}])
+        if repo.subject_fleet_id(session, "driver", compare_to) != fleet_id:
+            raise NotFound(f"driver {compare_to} not found")
     fp = fleet_period(session, fleet_id, from_s, to_s)
+    names = {"driver": fp.drivers, "truck": fp.trucks}.get(kind, {})
+    name = names.get(subject_id) if kind != "fleet" else None
+    return fp, name if name is not None else repo.subject_name(session, kind, subject_id)
+
+
+def report_doc(fp: FleetPeriod, kind: SubjectKind, subject_id: int, name: str,
+               compare_to: int | None = None) -> dict[str, Any]:
+    """The ``ReportPublic`` document of a subject of the fleet period ``fp`` (no database access)."""
     g = {"driver": fp.by_driver, "truck": fp.by_truck}.get(kind, {}).get(subject_id, {}) if kind != "fleet" \
         else fp.total
     g = g or {}
@@ -443,9 +490,8 @@ def report(session: Session, user: User, kind: SubjectKind, subject_id: int, fro
     k = fp.band_k or band_fuel_per_tkm(fp.total)
     has = bool(g.get("n_trips"))
     out: dict[str, Any] = {
-        "subject": {"kind": kind, "id": subject_id, "name": repo.subject_name(session, kind, subject_id),
-                    "fleet_id": fleet_id},
-        "period": {"from": _iso(from_s), "to": _iso(to_s), "from_s": from_s, "to_s": to_s},
+        "subject": {"kind": kind, "id": subject_id, "name": name, "fleet_id": fp.fleet_id},
+        "period": {"from": _iso(fp.from_s), "to": _iso(fp.to_s), "from_s": fp.from_s, "to_s": fp.to_s},
         "has_data": has,
         "message": None if has else "no processed trips in this period",
         "figures": fig,
@@ -463,11 +509,6 @@ def report(session: Session, user: User, kind: SubjectKind, subject_id: int, fro
     elif kind == "driver":
         out["weekly"] = fp.weekly_by_driver.get(subject_id, [])
     if compare_to is not None:
-        if kind != "driver":
-            raise InsufficientData("query parameter 'compare_to': only driver reports compare with another driver",
-                                   details=[{"parameter": "compare_to", "reason": "driver reports only"}])
-        if repo.subject_fleet_id(session, "driver", compare_to) != fleet_id:
-            raise NotFound(f"driver {compare_to} not found")
         other = fp.by_driver.get(compare_to, {})
         out["comparison"] = {"driver_id": compare_to, "name": fp.drivers.get(compare_to, ""),
                              "mass_welch_t_test": welch_t_test(g.get("trip_masses_kg") or [],
@@ -481,6 +522,22 @@ def ranking(session: Session, user: User, fleet_id: int, from_s: float | None, t
     and how comparable their work was."""
     fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
     fp = fleet_period(session, fleet_id, from_s, to_s)
+    return fp.cached(("ranking",), lambda: ranking_doc(fp))  # type: ignore[no-any-return]
+
+
+def ranking_json(session: Session, user: User, fleet_id: int, from_s: float | None, to_s: float | None) -> bytes:
+    """:func:`ranking` validated against ``RankingPublic`` and serialised (memoised with the period)."""
+    from service.reports.schemas import RankingPublic
+
+    fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
+    fp = fleet_period(session, fleet_id, from_s, to_s)
+    return fp.cached(("ranking.json",), lambda: RankingPublic.model_validate(  # type: ignore[no-any-return]
+        fp.cached(("ranking",), lambda: ranking_doc(fp))).model_dump_json(by_alias=True).encode())
+
+
+def ranking_doc(fp: FleetPeriod) -> dict[str, Any]:
+    """The ``RankingPublic`` document of the fleet period ``fp`` (no database access)."""
+    fleet_id, from_s, to_s = fp.fleet_id, fp.from_s, fp.to_s
     k = fp.band_k or band_fuel_per_tkm(fp.total)
     rows = []
     for did, g in fp.by_driver.items():

@@ -85,6 +85,11 @@ def test_geofence_crossings_route_comparison_and_summary(client, fleet, engine, 
                      headers=fleet.h(fleet.manager)).json()
     assert cmp["drivers"] and cmp["drivers"][0]["n_passes"] >= 1
     assert len(cmp["drivers"][0]["typical_pass"]["speed_mps"]) > 10
+    for name in ("states_a", "states_b", "traction", "fuel"):
+        png = client.get(f"/v1/geofences/{f['id']}/routes/{c0['entry_gate']}/{c0['exit_gate']}/charts/{name}.png",
+                         headers=fleet.h(fleet.manager))
+        assert png.status_code == 200 and png.content[:4] == b"\x89PNG", name
+    assert client.get("/v1/geofences/summary/chart.png", headers=fleet.h(fleet.manager)).content[:4] == b"\x89PNG"
     summ = client.get("/v1/geofences/summary", headers=fleet.h(fleet.manager)).json()
     assert summ["rows"] and {"fuel_typical_l", "cruise_pct_mean", "n_passes"} <= set(summ["rows"][0])
     csv = client.get("/v1/geofences/summary?format=csv", headers=fleet.h(fleet.manager)).text
