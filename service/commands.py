@@ -337,7 +337,7 @@ def cmd_geofences(args: argparse.Namespace) -> int:
         if args.geofences_cmd == "import-osm":
             out = gsvc.import_osm(session, fleet.id, args.file)
         elif args.geofences_cmd == "propose":
-            out = gsvc.propose(session, fleet.id, eps_m=args.eps_m, min_trips=args.min_trips)
+            out = gsvc.propose(session, fleet.id, args.osm, eps_m=args.eps_m, min_trips=args.min_trips)
         else:
             out = {"geofences": gsvc.list_geofences(session, fleet.id)}
             for g in out["geofences"]:
@@ -364,6 +364,7 @@ def register_geofences(sub: argparse._SubParsersAction) -> None:  # type: ignore
     x.add_argument("--fleet", required=True)
     x.add_argument("--eps-m", type=float, default=30.0, help="DBSCAN radius in metres")
     x.add_argument("--min-trips", type=int, default=3)
+    x.add_argument("--osm", help="OSM extract: keep only clusters at a mapped junction")
     x.add_argument("--json", action="store_true")
     x = gs.add_parser("list", help="list the fleet's geofences")
     x.add_argument("--fleet", required=True)

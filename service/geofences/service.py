@@ -347,8 +347,9 @@ def summary_csv(df: pd.DataFrame) -> str:
     return buf.getvalue()
 
 
-def propose(session: Session, fleet_id: int, **params: Any) -> dict[str, Any]:
-    """Cluster the fleet's junction detections (stored with trip results) into proposed geofences."""
+def propose(session: Session, fleet_id: int, osm_path: str | None = None, **params: Any) -> dict[str, Any]:
+    """Cluster the fleet's junction detections (stored with trip results) into proposed geofences; with an
+    OSM extract, clusters are kept only where the map has a junction (three or more road segments)."""
     from pipelines.fleet.proposals import ProposalInputError, propose_geofences
     from service.models import TripResult
 
@@ -361,6 +362,12 @@ def propose(session: Session, fleet_id: int, **params: Any) -> dict[str, Any]:
                                "kind": j.get("kind", "turn"), "trip_id": str(trip_id)})
     if not events:
         return {"proposed": 0, "reason": "no junction detections in processed trips yet"}
+    if osm_path is not None:
+        try:
+            lat, lon = gf.osm_junction_nodes(osm_path)
+        except (FileNotFoundError, RuntimeError, OSError) as exc:
+            raise Unprocessable(f"osm: {osm_path!r} is not a readable OSM extract ({exc})") from None
+        params = {**params, "junction_lat_deg": lat, "junction_lon_deg": lon}
     try:
         proposals = propose_geofences(pd.DataFrame(events), **params)
     except ProposalInputError as exc:
