@@ -139,13 +139,21 @@ def bench_batch(tmp: Path, n_trips: int, repeats: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter trip and fewer repeats")
+    ap.add_argument("--parts", default="trip,dp,batch", help="comma-separated subset of trip,dp,batch")
     args = ap.parse_args()
+    parts = set(args.parts.split(","))
     repeats = 3 if args.quick else 5
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        speed = bench_trip(tmp, 60.0 if args.quick else 250.0, repeats, 2.5 if args.quick else 10.0)
-        bench_dp(speed, repeats)
-        bench_batch(tmp, 4 if args.quick else 8, 1 if args.quick else 3)
+        speed = None
+        if "trip" in parts:
+            speed = bench_trip(tmp, 60.0 if args.quick else 250.0, repeats, 2.5 if args.quick else 10.0)
+        if "dp" in parts:
+            if speed is None:  # a random-walk speed trace stands in for the trip's
+                speed = np.abs(np.cumsum(np.random.default_rng(0).normal(0, 0.05, 1_000_000)))
+            bench_dp(speed, repeats)
+        if "batch" in parts:
+            bench_batch(tmp, 4 if args.quick else 16, 1 if args.quick else 3)
 
 
 if __name__ == "__main__":
