@@ -11,6 +11,7 @@ import datetime as dt
 import logging
 import math
 from collections.abc import Callable
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -88,8 +89,7 @@ def process_trip(engine: Engine, trip_id: int, *, progress: Callable[[float], No
         uri = archive_path(settings.archive_dir, trip, truck.registration)
     if progress:
         progress(0.1)
-    elevation = settings.dem_path or None
-    res = run_trip(raw, spec, elevation=elevation, weighbridge_mass_kg=mass)
+    res = run_trip(raw, spec, elevation=elevation_source(settings.dem_path), weighbridge_mass_kg=mass)
     if progress:
         progress(0.8)
     if archive and raw.n_samples:
@@ -107,6 +107,16 @@ def process_trip(engine: Engine, trip_id: int, *, progress: Callable[[float], No
     return {"trip_id": trip_id, "steps": res.steps, "distance_m": res.summary.get("distance_m"),
             "fuel_used_l": res.summary.get("fuel_used_l"), "archive": uri if archive else None,
             "crossings": n_crossings}
+
+
+@lru_cache(maxsize=4)
+def elevation_source(dem_path: str | None) -> Any:
+    """The configured ground-elevation raster, opened once per process (thesis §2.2.3), or None."""
+    if not dem_path:
+        return None
+    from pipelines.trip.elevation import RasterElevation
+
+    return RasterElevation.open(dem_path)
 
 
 def get_result(session: Session, trip_id: int) -> TripResult | None:

@@ -30,6 +30,9 @@ class SimulationRequest(BaseModel):
     horizon_s: float = Field(default=4.0, gt=0, le=30)
     dt_s: float = Field(default=0.1, ge=0.01, le=0.5)
     task: Literal["drive-cycle", "car-following"] = "drive-cycle"
+    maps: Literal["truck", "vecto"] = Field(default="truck", description="fuel model of the prediction: 'truck' "
+                                            "(the truck's latest fitted fuel map when it has one, else VECTO) or "
+                                            "'vecto' (the VECTO engine map)")
     optimise: dict[str, Any] | None = Field(default=None, description="pedal-strategy search: {limits: "
                                             "{max_rms_feedback_force_n, max_added_time_s, "
                                             "max_speed_error_increase_mps}, q2s_grid, q2phi_grid}")

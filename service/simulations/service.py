@@ -51,6 +51,27 @@ def trip_speed_profiles(session: Session, driver_id: int, max_trips: int, durati
     return out
 
 
+def truck_maps(session: Session, driver_id: int) -> dict[str, Any] | None:
+    """The fuel maps (coefficients only) of the latest fitted map of the driver's truck, for the prediction.
+
+    The truck is the one of the driver's latest closed trip, else of their latest assignment.
+    """
+    from service.maps.service import latest_map
+    from service.models import DriverAssignment
+
+    truck_id = session.scalar(select(Trip.truck_id).where(Trip.driver_id == driver_id, Trip.status == TripStatus.CLOSED)
+                              .order_by(Trip.start_s.desc()).limit(1)) or session.scalar(
+        select(DriverAssignment.truck_id).where(DriverAssignment.driver_id == driver_id)
+        .order_by(DriverAssignment.valid_from_s.desc()).limit(1))
+    m = latest_map(session, truck_id) if truck_id is not None else None
+    if m is None or not (m.power_fuel or m.fuel):
+        return None
+    fuel = {"steady": {"coefficients": ((m.fuel.get("steady") or {}).get("coefficients"))},
+            "coefficients": m.fuel.get("coefficients")} if m.fuel else None
+    return {"truck_id": truck_id, "version": m.version,
+            "power_fuel": {"coefficients": m.power_fuel["coefficients"]} if m.power_fuel else None, "fuel": fuel}
+
+
 def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, Any]:
     """Validate a what-if request for every driver now (4xx on any problem) and queue the jobs."""
     driver_ids = req.get("drivers")
@@ -63,6 +84,9 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
     if not isinstance(driver_ids, list) or not driver_ids or not all(isinstance(d, int) for d in driver_ids):
         raise Unprocessable("drivers: expected a non-empty list of driver ids")
     scenario = req.get("scenario", "cycle:cshvr")
+    if req.get("maps", "truck") not in ("truck", "vecto"):
+        raise Unprocessable(f"maps: expected 'truck' (the truck's latest fitted fuel map when it has one) or "
+                            f"'vecto' (the VECTO engine map), got {req.get('maps')!r}")
     specs = {}
     for did in driver_ids:
         d = session.get(Driver, did)
@@ -86,6 +110,9 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
         spec = {"driver": {"weights": weights}, "scenarios": scenarios,
                 **{k: req[k] for k in ("frameworks", "framework", "rho1", "feedback", "horizon_s", "dt_s", "model",
                                        "task", "optimise") if k in req}}
+        maps = truck_maps(session, did) if req.get("maps", "truck") == "truck" else None
+        if maps is not None:
+            spec["maps"] = maps
         try:
             specs[did] = validate_simulation_spec(spec)
         except DriverModelError as exc:
