@@ -10,8 +10,9 @@ year, and the benchmark prints p50/p95 latency:
 * ``cold``: the first request for a (fleet, period) after the data changed (the period is loaded and
   merged from the per-trip aggregates);
 * ``warm``: the steady state (the merged period is reused while its fingerprint is unchanged);
-* ``baseline``: the same requests with the period cache disabled (every request loads and merges), and
-  the ratio of the warm p50/p95 to it.
+* ``baseline``: the 30-day requests with the period cache disabled (every request loads and merges the
+  period, i.e. the cold path under load), and the ratio of the warm p50/p95 to it. (The year's
+  baseline is its cold figure: ten concurrent year-long loads would take minutes on this machine.)
 
 Target: p95 ≤ 100 ms.
 """
@@ -218,7 +219,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--clients", type=int, default=10)
     ap.add_argument("--requests", type=int, default=200, help="warm requests per endpoint and period")
-    ap.add_argument("--baseline-requests", type=int, default=20)
+    ap.add_argument("--baseline-requests", type=int, default=10)
     ap.add_argument("--rebuild", action="store_true", help="rebuild the database")
     ap.add_argument("--repeats", type=int, default=3, help="warm runs; the median of their p50/p95 is printed")
     a = ap.parse_args()
@@ -234,45 +235,47 @@ def main() -> None:
         return [f"/v1/drivers/{int(rng.choice(info['drivers']))}/report?{periods[period]}" for _ in range(n)]
 
     print(f"fleet of {TRUCKS} trucks, {DAYS} days, {TRUCKS * DAYS * TRIPS_PER_DAY} trips; {a.clients} clients")
-    rows = []
+    cold: dict[str, float] = {}
+    warm: dict[tuple[str, str], list[list[float]]] = {}
     proc, base = start_server(url, 64)
     try:
         load(base, info["token"], ["/v1/me"] * a.clients, a.clients)  # connections, imports
         for period in periods:
+            # cold: the first request of a period after its data changed loads and merges the period;
+            # the ranking and every driver report of that period then share it
+            cold[period] = load(base, info["token"], paths("report", period, 1), 1)[0]
             for kind in ("report", "ranking"):
-                # cold: the first request of the period after a change (a fresh server process per period
-                # would be the same); measured once, sequentially
-                from service.reports import service as _svc  # noqa: F401 - same code the server runs
-
-                cold = load(base, info["token"], paths(kind, period, 1), 1) if kind == "report" else None
-                warm = [load(base, info["token"], paths(kind, period, a.requests), a.clients)
-                        for _ in range(a.repeats)]
-                rows.append([period, kind, cold, warm])
+                warm[(period, kind)] = [load(base, info["token"], paths(kind, period, a.requests), a.clients)
+                                        for _ in range(a.repeats)]
     finally:
         proc.terminate()
         proc.wait(10)
-    base_rows = {}
+    baseline: dict[tuple[str, str], list[float]] = {}
     proc, base = start_server(url, 0)
     try:
         load(base, info["token"], ["/v1/me"] * a.clients, a.clients)
-        for period in periods:
-            for kind in ("report", "ranking"):
-                n = a.baseline_requests if period == "30 days" else max(a.clients, a.baseline_requests // 4)
-                base_rows[(period, kind)] = load(base, info["token"], paths(kind, period, n), a.clients)
+        for kind in ("report", "ranking"):
+            baseline[("30 days", kind)] = load(base, info["token"], paths(kind, "30 days", a.baseline_requests),
+                                               a.clients)
     finally:
         proc.terminate()
         proc.wait(10)
-    print(f"{'period':8} {'endpoint':8} {'cold ms':>8} {'warm p50':>9} {'warm p95':>9} {'base p50':>9} "
-          f"{'base p95':>9} {'p50 ratio':>9} {'p95 ratio':>9}  target p95 <= 100 ms")
-    for period, kind, cold, warm in rows:
-        w50 = statistics.median(pct(w, 50) for w in warm)
-        w95 = statistics.median(pct(w, 95) for w in warm)
-        b = base_rows[(period, kind)]
-        b50, b95 = pct(b, 50), pct(b, 95)
-        c = f"{1000 * cold[0]:8.0f}" if cold else f"{'(above)':>8}"
-        ok = "ok" if w95 <= 100 else "MISSED"
-        print(f"{period:8} {kind:8} {c} {w50:9.1f} {w95:9.1f} {b50:9.1f} {b95:9.1f} {w50 / b50:9.3f} "
-              f"{w95 / b95:9.3f}  {ok}")
+    print(f"cold (first request of the period, sequential): 30 days {1000 * cold['30 days']:.0f} ms, "
+          f"year {1000 * cold['year']:.0f} ms")
+    print(f"{'period':8} {'endpoint':8} {'warm p50':>9} {'warm p95':>9} {'base p50':>9} {'base p95':>9} "
+          f"{'p50 ratio':>9} {'p95 ratio':>9}  (ms; warm: median of {a.repeats} runs of {a.requests} requests)")
+    for (period, kind), runs in warm.items():
+        w50 = statistics.median(pct(w, 50) for w in runs)
+        w95 = statistics.median(pct(w, 95) for w in runs)
+        b = baseline.get((period, kind))
+        if b:
+            b50, b95 = pct(b, 50), pct(b, 95)
+            tail = f"{b50:9.1f} {b95:9.1f} {w50 / b50:9.4f} {w95 / b95:9.4f}"
+        else:
+            tail = f"{'—':>9} {'—':>9} {'—':>9} {'—':>9}"
+        print(f"{period:8} {kind:8} {w50:9.1f} {w95:9.1f} {tail}  target p95 <= 100 ms: "
+              f"{'ok' if w95 <= 100 else 'MISSED'}")
+    print("baseline = the same requests with the period cache off (every request loads and merges the period)")
 
 
 if __name__ == "__main__":
