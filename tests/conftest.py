@@ -58,10 +58,21 @@ def postgres_url() -> Iterator[str]:
         c.execute(text(f'CREATE DATABASE "{name}"'))
     url = PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
     migrate.upgrade(url)
-    yield url
-    with admin.connect() as c:
-        c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
     admin.dispose()
+    yield url
+    # a fresh connection: the fault suite may have restarted PostgreSQL meanwhile
+    import time
+
+    for attempt in range(30):
+        admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
+        try:
+            with admin.connect() as c:
+                c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+            break
+        except Exception:  # noqa: BLE001 - server restarting: retry
+            time.sleep(1 + attempt * 0.1)
+        finally:
+            admin.dispose()
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

@@ -94,6 +94,17 @@ def test_geofence_crossings_route_comparison_and_summary(client, fleet, engine, 
     assert summ["rows"] and {"fuel_typical_l", "cruise_pct_mean", "n_passes"} <= set(summ["rows"][0])
     csv = client.get("/v1/geofences/summary?format=csv", headers=fleet.h(fleet.manager)).text
     assert csv.splitlines()[0].startswith("geofence_id,name,lat_deg,lon_deg")
+    # proposals from the processed trips' junction detections: clusters already covered are not re-proposed
+    from service.cli import main
+
+    assert main(["geofences", "propose", "--fleet", str(fleet.fleet_id), "--min-trips", "2"]) == 0
+    proposed = client.get("/v1/geofences?status=proposed", headers=fleet.h(fleet.manager)).json()
+    active_keys = {g["key"] for g in fences}
+    assert all(p["source"] == "proposal" and p["key"] not in active_keys for p in proposed)
+    if proposed:
+        acc = client.post(f"/v1/geofences/{proposed[0]['id']}/accept", headers=h)
+        assert acc.status_code == 200 and acc.json()["status"] == "active"
+        assert client.post(f"/v1/geofences/{proposed[0]['id']}/accept", headers=h).status_code == 422
     # unknown gate, other fleet: 404
     assert client.get(f"/v1/geofences/{f['id']}/routes/nope/{c0['exit_gate']}",
                       headers=fleet.h(fleet.manager)).status_code == 404
