@@ -87,7 +87,7 @@ def test_fleet_whatif_over_emulated_trips_of_both_styles(live_url, global_admin,
         assert len(sim["jobs"]) == 2
         workers = _run_two_workers(engine)
         done = c.get(f"/v1/simulations/{sim['id']}").json()
-    import json, os; os.environ.get("HW_DUMP") and open(os.environ["HW_DUMP"], "w").write(json.dumps({"done": done, "maps": maps, "sim": sim, "specs": [j for j in sim["jobs"]]}))
+    import json; import os; os.environ.get("HW_DUMP") and open(os.environ["HW_DUMP"], "w").write(json.dumps({"done": done, "maps": maps, "sim": sim, "specs": [j for j in sim["jobs"]]}))
     assert done["status"] == "done", done["jobs"]
     assert len(done["results"]) == 2 and {x["driver_id"] for x in done["results"]} == set(drivers.values())
     with session_scope(engine) as s:  # one simulation job per driver, each run once, shared by the two workers
