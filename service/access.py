@@ -150,10 +150,13 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     ("GET", "/v1/geofences"): _readers("caller", "the caller's fleet's geofences"),
     ("POST", "/v1/geofences"): _analysts("caller", "create a geofence in the caller's fleet (global admin: ?fleet=)"),
     ("GET", "/v1/geofences/summary"): _readers("caller", "Table 2-7 summary of the caller's fleet"),
+    ("GET", "/v1/geofences/summary/chart.png"): _readers("caller", "chart of the caller's fleet's summary"),
     ("GET", "/v1/geofences/{geofence_id}"): _readers("object", "one geofence"),
     ("POST", "/v1/geofences/{geofence_id}/accept"): _analysts("object", "accept a proposed geofence"),
     ("GET", "/v1/geofences/{geofence_id}/crossings"): _readers("object", "crossing log of a geofence"),
     ("GET", "/v1/geofences/{geofence_id}/routes/{entry}/{exit}"): _readers("object", "per-route comparison"),
+    ("GET", "/v1/geofences/{geofence_id}/routes/{entry}/{exit}/charts/{name}.png"): _readers("object",
+                                                                                         "a route chart"),
     # what-if simulations (issue 9)
     ("POST", "/v1/simulations"): _analysts("caller", "submit a what-if simulation for the caller's fleet"),
     ("GET", "/v1/simulations"): _readers("caller", "simulations of the caller's fleet"),

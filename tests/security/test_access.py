@@ -112,7 +112,7 @@ def path_params(w: World, path: str) -> dict[str, str]:
               "sim_id": w.sim_id,
               "version": 1, "entry": "north", "exit": "south",
               "name": "index.html" if path.startswith("/dashboard") else
-              "traction_surface" if "/maps/" in path else "speed_pdf"}
+              "traction_surface" if "/maps/" in path else "states_a" if "/routes/" in path else "speed_pdf"}
     return {k: str(v) for k, v in values.items() if "{" + k + "}" in path}
 
 
@@ -222,7 +222,7 @@ def test_audit_detects_a_removed_or_changed_rule(client: Any, app: Any, world: W
     """The audit is not vacuous: dropping a rule, or documenting a looser/stricter one, is reported."""
     key = ("GET", "/v1/trips/{trip_id}")
     without = {k: v for k, v in POLICY.items() if k != key}
-    assert unruled_routes(app, without) == [key]
+    assert set(unruled_routes(app, without)) - set(unruled_routes(app)) == {key}
     assert audit(client, world, [key], without) == [f"GET {key[1]}: no access rule"]
     stricter = {**POLICY, key: AccessRule(Audience.USER, frozenset({Role.ADMIN}), "object")}
     problems = audit(client, world, [key], stricter)
