@@ -220,7 +220,11 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
 
     Constraints of the physical loop: ``0 ≤ f1 ≤ f1_max`` (the foot cannot pull, eq 3.19 note),
     ``|f2| ≤ f2_limit`` (motor), pedal travel ``0 ≤ φ ≤ φ_max`` (the stop zeroes the rate into it),
-    and the vehicle cannot roll backwards (speed clipped at 0, position held). Intermittent control:
+    and the vehicle cannot roll backwards (speed clipped at 0, position held). A step that would take
+    the pedal through a stop is propagated with the pedal held at the stop (``φ = φ_stop``, ``φ̇ = 0``,
+    the force holding it there): the traction of eq 3.1–3.3 never sees a pedal angle outside its
+    travel, so a pull on a released pedal (the feedback motor's ``f2 < 0``) cannot brake the vehicle
+    and a push beyond full travel cannot add traction. Intermittent control:
     the driver's force is updated every ``hold_steps`` steps and held between. Noise: the driver's
     command becomes ``f (1 + noise1_rel[k]) + noise1_n[k]`` at each update.
 
@@ -254,6 +258,8 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
         d0, d1, d2, d3 = k2
     f1 = 0.0
     phimax = float(max_travel_rad)
+    # the pad force that holds the pedal at full travel: φmax = a00 φmax + b0 f_hold (a ZOH equilibrium)
+    f_hold_max = phimax * (1.0 - a00) / b0 if b0 != 0.0 else 0.0
     for k in range(n):
         if k % hold_steps == 0:
             f1 = c0 * p + c1 * pd + c2 * v + c3 * y + g1v[k]
@@ -273,14 +279,18 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
         pdn = a10 * p + a11 * pd + a12 * v + a13 * y + a14 + b1 * f
         vn = a20 * p + a21 * pd + a22 * v + a23 * y + a24 + b2 * f
         yn = a30 * p + a31 * pd + a32 * v + a33 * y + a34 + b3 * f
-        if pn < 0.0:
+        if pn < 0.0:  # at the released stop over the step: no traction from a pedal angle below 0
             pn = 0.0
             if pdn < 0.0:
                 pdn = 0.0
-        elif pn > phimax:
+            vn = a22 * v + a23 * y + a24
+            yn = a32 * v + a33 * y + a34
+        elif pn > phimax:  # at the full-travel stop over the step
             pn = phimax
             if pdn > 0.0:
                 pdn = 0.0
+            vn = a20 * phimax + a22 * v + a23 * y + a24 + b2 * f_hold_max
+            yn = a30 * phimax + a32 * v + a33 * y + a34 + b3 * f_hold_max
         if vn < 0.0:
             vn = 0.0
             yn = y

@@ -80,6 +80,93 @@ def cycle_scenario(name: str, modify: bool = True, duration_s: float | None = 24
 
 
 @dataclass(frozen=True)
+class PowerMapFuel:
+    """The truck's fitted power-based fuel map λ(ω, P⁺) (§2.2.8 formulation) as a :class:`FuelModel`.
+
+    The what-if gives engine speed ω [rad/s] and torque T [N m] (``Powertrain.engine_operating_point``);
+    the map wants positive traction power at the wheel, ``P⁺ = η T ω`` [W] (η the drivetrain efficiency).
+
+    Attributes
+    ----------
+    coefficients : q_ij of :data:`pipelines.fleet.fuel_map.POWER_TERMS` (P in units of 100 kW)
+    drivetrain_efficiency : η [-] in (0, 1]
+    """
+
+    coefficients: tuple[float, ...]
+    drivetrain_efficiency: float
+
+    def fuel_rate_lph(self, engine_speed_radps: FloatArray, engine_torque_nm: FloatArray) -> FloatArray:
+        from pipelines.fleet.fuel_map import POWER_SCALE_W, POWER_TERMS
+        from pipelines.fleet.traction_map import polynomial_surface
+
+        w = np.asarray(engine_speed_radps, float)
+        p = np.maximum(self.drivetrain_efficiency * np.asarray(engine_torque_nm, float) * w, 0.0) / POWER_SCALE_W
+        return np.maximum(polynomial_surface(self.coefficients, POWER_TERMS, w, p), 0.0)
+
+
+@dataclass(frozen=True)
+class PedalMapFuel:
+    """The truck's fitted steady-state fuel map λ(v, φ) of eq 2.5 (Table 2-4 form, §2.2.7) [L/h].
+
+    Fed the simulated speed [m/s] and the pedal position as a percentage of full travel (the map's φ),
+    as the thesis uses pedal position as the indicator of fuel use (§3.3.2, Chapter 2).
+
+    Attributes
+    ----------
+    coefficients : eq 2.5 coefficients in :data:`pipelines.fleet.fuel_map.FUEL_TERMS` order (v in m/s, φ in %)
+    """
+
+    coefficients: tuple[float, ...]
+
+    def fuel_rate_lph_speed_pedal(self, speed_mps: FloatArray, pedal_pct: FloatArray) -> FloatArray:
+        from pipelines.fleet.fuel_map import FUEL_TERMS
+        from pipelines.fleet.traction_map import polynomial_surface
+
+        return np.maximum(polynomial_surface(self.coefficients, FUEL_TERMS, np.asarray(speed_mps, float),
+                                             np.clip(np.asarray(pedal_pct, float), 0.0, 100.0)), 0.0)
+
+
+def _coefficients(table: object, terms_name: str, field: str) -> tuple[float, ...]:
+    from pipelines.fleet import fuel_map as fm
+    from pipelines.fleet.traction_map import coefficients_from_table
+
+    terms = getattr(fm, terms_name)
+    if not isinstance(table, Mapping):
+        raise SimulationSpecError(field, f"must be an object of coefficients, got {type(table).__name__}")
+    try:  # the power map names its terms q_ij (PowerFuelMap.to_dict), the eq 2.5 map p_ij (Table 2-4)
+        c = tuple(float(table[f"q{i}{j}"]) for i, j in terms) if terms_name == "POWER_TERMS" else \
+            coefficients_from_table(table, terms)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SimulationSpecError(field, f"needs coefficients {sorted(table)} to cover the map's terms: {exc}") from exc
+    if not all(math.isfinite(x) for x in c):
+        raise SimulationSpecError(field, "coefficients must be finite numbers")
+    return tuple(float(x) for x in c)
+
+
+def fuel_model_from_maps(maps: Mapping[str, Any] | None, powertrain: Powertrain
+                         ) -> tuple[FuelModel | PedalMapFuel, str]:
+    """The fuel model of a what-if: the truck's fitted maps when given, else the VECTO engine map.
+
+    Preference: the power-based map (consistent with the simulated traction force whatever the pedal
+    calibration), then the steady (v, φ) surface of eq 2.5, then the VECTO engine map through the gear
+    choice. ``maps`` is the spec's ``maps`` object: ``{"power_fuel": {"coefficients": {...}}, "fuel":
+    {"steady": {"coefficients": {...}}} | {"coefficients": {...}}, "truck_id": .., "version": ..}``.
+    Returns the model and a description of it.
+    """
+    if maps:
+        tag = f"truck {maps.get('truck_id')} map v{maps.get('version')}"
+        if maps.get("power_fuel"):
+            c = _coefficients(maps["power_fuel"].get("coefficients"), "POWER_TERMS", "maps.power_fuel.coefficients")
+            return PowerMapFuel(c, powertrain.truck.drivetrain_efficiency), f"{tag}: power-based fuel map"
+        if maps.get("fuel"):
+            f = maps["fuel"]
+            steady = (f.get("steady") or {}).get("coefficients")
+            c = _coefficients(steady if steady else f.get("coefficients"), "FUEL_TERMS", "maps.fuel.coefficients")
+            return PedalMapFuel(c), f"{tag}: (speed, pedal) fuel map (eq 2.5)"
+    return FuelMap.from_vecto(), "VECTO engine map (no fitted truck map)"
+
+
+@dataclass(frozen=True)
 class RunSummary:
     """Predicted outcome of one scenario under one framework."""
 
@@ -135,13 +222,18 @@ class WhatIfReport:
 
 
 def summarise_run(r: SimulationResult, scenario: str, framework: str, model: VehiclePedalModel,
-                  powertrain: Powertrain, fuel: FuelModel, traction_n: FloatArray | None = None) -> RunSummary:
-    """Fuel (fuel map through the gear choice), journey time and pedal/force metrics of one run."""
+                  powertrain: Powertrain, fuel: FuelModel | PedalMapFuel,
+                  traction_n: FloatArray | None = None) -> RunSummary:
+    """Fuel (fuel map through the gear choice, or the truck's (v, φ) map), journey time and pedal/force metrics."""
     from pipelines.drivermodel.nmpc import fuel_used_l
 
-    if traction_n is None:  # the linear model's traction (eq 3.1–3.3)
-        traction_n = model.vehicle.traction_per_rad(model.pedal.max_travel_rad) * r.pedal_rad
-    fuel_l = fuel_used_l(r.t_s, r.speed_mps, traction_n, powertrain, fuel)
+    if isinstance(fuel, PedalMapFuel):  # eq 2.5 on speed and pedal % of full travel; engine off at standstill
+        rate = fuel.fuel_rate_lph_speed_pedal(r.speed_mps, 100.0 * r.pedal_rad / model.pedal.max_travel_rad)
+        fuel_l = float(np.trapezoid(rate * (r.speed_mps > 0.1), r.t_s) / 3600.0)
+    else:
+        if traction_n is None:  # the linear model's traction (eq 3.1–3.3)
+            traction_n = model.vehicle.traction_per_rad(model.pedal.max_travel_rad) * r.pedal_rad
+        fuel_l = fuel_used_l(r.t_s, r.speed_mps, traction_n, powertrain, fuel)
     dist = float(r.position_m[-1] - r.position_m[0])
     if r.lead_position_m is not None:
         target_dist = float(r.lead_position_m[-1] - r.lead_position_m[0])
@@ -157,12 +249,13 @@ def summarise_run(r: SimulationResult, scenario: str, framework: str, model: Veh
 def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], frameworks: Sequence[Framework | str],
                task: TaskKind | str = TaskKind.DRIVE_CYCLE, rho1: float = 0.75, feedback: FeedbackWeights | None = None,
                model: VehiclePedalModel | None = None, powertrain: Powertrain | None = None,
-               fuel: FuelModel | None = None, dt_s: float = 0.1, horizon_s: float = 4.0,
+               fuel: FuelModel | PedalMapFuel | None = None, dt_s: float = 0.1, horizon_s: float = 4.0,
                headway: Headway | None = None, nonlinear: bool = False) -> WhatIfReport:
     """Simulate every scenario without feedback and with each framework; summarise and difference.
 
     ``nonlinear=True`` drives the unassisted runs with the Appendix 2 controller (speed weight q1s)
-    instead of the linear model; frameworks with feedback always use the linear model.
+    instead of the linear model; frameworks with feedback always use the linear model. ``fuel`` is the
+    fuel model (:func:`fuel_model_from_maps`: the truck's fitted maps when it has them), default VECTO.
     """
     kind = TaskKind(task)
     model = model or VehiclePedalModel()
@@ -177,8 +270,9 @@ def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], fram
             car_following_scenario(v, dt_s, opts.headway.l_thw_m)
         for fw in fws:
             if fw is Framework.NONE and nonlinear:
+                nfuel = fuel if not isinstance(fuel, PedalMapFuel) else FuelMap.from_vecto()  # NMPC cost: engine map
                 res, _ = simulate_nmpc(scen.t_s, v, None, model.pedal, pt,
-                                            NmpcOptions(q_speed=max(weights.q1s, 1.0), dt_s=0.02), fuel)
+                                       NmpcOptions(q_speed=max(weights.q1s, 1.0), dt_s=0.02), nfuel)
                 s = summarise_run(res, sc.name, str(fw), model, pt, fuel,
                                   pt.traction_n(res.speed_mps, res.pedal_rad / model.pedal.max_travel_rad))
             else:
@@ -267,11 +361,15 @@ def optimise_pedal_strategy(weights: DriverWeights, scenarios: Sequence[WhatIfSc
                             limits: StrategyLimits | None = None, q2s_grid: Sequence[float] = (10, 40, 80, 160, 320),
                             q2phi_grid: Sequence[float] = (10, 50, 200, 800, 3200),
                             task: TaskKind | str = TaskKind.DRIVE_CYCLE, base: FeedbackWeights | None = None,
-                            model: VehiclePedalModel | None = None, dt_s: float = 0.1) -> StrategyResult:
-    """Grid search of the feedback weights maximising predicted fuel saving within ``limits`` (§5.2.5)."""
+                            model: VehiclePedalModel | None = None, dt_s: float = 0.1,
+                            fuel: FuelModel | PedalMapFuel | None = None) -> StrategyResult:
+    """Grid search of the feedback weights maximising predicted fuel saving within ``limits`` (§5.2.5).
+
+    ``fuel`` is the prediction's fuel model (the truck's fitted maps, :func:`fuel_model_from_maps`), default VECTO.
+    """
     limits = limits or StrategyLimits()
     base = base or FeedbackWeights()
-    fuel = FuelMap.from_vecto()
+    fuel = fuel or FuelMap.from_vecto()
     pts = []
     for q2s in q2s_grid:
         for q2phi in q2phi_grid:
@@ -292,7 +390,7 @@ def optimise_pedal_strategy(weights: DriverWeights, scenarios: Sequence[WhatIfSc
 # --- JSON entry point for the worker and API ---------------------------------------------------------------
 
 SPEC_KEYS = {"driver", "task", "frameworks", "framework", "rho1", "feedback", "scenarios", "horizon_s", "dt_s",
-             "model", "optimise", "headway"}
+             "model", "optimise", "headway", "maps"}
 
 
 def _num(spec: Mapping[str, Any], key: str, lo: float, hi: float, default: float, field: str | None = None,
@@ -314,7 +412,8 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
     ``framework``, ``rho1`` [0, 1], ``feedback`` (q2s, q2phi, q2d, r2, t_thw_s, l_thw_m, f2_limit_n),
     ``scenarios`` (list of {"cycle": NAME, "modify": bool, "duration_s": s, "max_decel_mps2": a} or
     {"name": str, "t_s": [...], "speed_mps": [...]}), ``horizon_s`` (0, 30], ``dt_s`` [0.01, 0.5],
-    ``model`` ("linear" | "nonlinear"), ``optimise`` ({"limits": {...}, "q2s_grid": [...], "q2phi_grid": [...]}).
+    ``model`` ("linear" | "nonlinear"), ``optimise`` ({"limits": {...}, "q2s_grid": [...], "q2phi_grid": [...]}),
+    ``maps`` (the truck's fitted maps, see :func:`fuel_model_from_maps`; the fuel model of the prediction).
     """
     if not isinstance(spec, Mapping):
         raise SimulationSpecError("spec", f"must be a JSON object, got {type(spec).__name__}")
@@ -402,6 +501,16 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         scenarios.append(sc)
     out: dict[str, Any] = {"driver": {"weights": weights}, "task": str(task), "frameworks": fws, "rho1": rho1,
                            "feedback": fb, "scenarios": scenarios, "horizon_s": horizon, "dt_s": dt, "model": model}
+    if spec.get("maps") is not None:
+        mp = spec["maps"]
+        if not isinstance(mp, Mapping) or not any(isinstance(mp.get(k), Mapping) for k in ("power_fuel", "fuel")):
+            raise SimulationSpecError("maps", "must be an object with a 'power_fuel' or 'fuel' map (a truck's "
+                                              f"fitted maps), got {mp!r:.80}")
+        for k in ("power_fuel", "fuel"):
+            if mp.get(k) is not None and not isinstance(mp[k], Mapping):
+                raise SimulationSpecError(f"maps.{k}", f"must be an object, got {type(mp[k]).__name__}")
+        fuel_model_from_maps(mp, Powertrain())  # raises naming the bad coefficients
+        out["maps"] = dict(mp)
     if "optimise" in spec:
         o = spec["optimise"]
         if not isinstance(o, Mapping):
@@ -446,14 +555,16 @@ def run_simulation(spec: Mapping[str, Any]) -> dict[str, Any]:
         hw = Headway(fb_raw.pop("t_thw_s", hw.t_thw_s), fb_raw.pop("l_thw_m", hw.l_thw_m))
     fb = FeedbackWeights(**fb_raw, headway=hw)
     scenarios = [_scenario_from(x) for x in s["scenarios"]]
-    rep = run_whatif(w, scenarios, s["frameworks"], s["task"], s["rho1"], fb, dt_s=s["dt_s"], horizon_s=s["horizon_s"],
-                     nonlinear=s["model"] == "nonlinear")
-    out: dict[str, Any] = {"spec": s, "whatif": rep.as_dict()}
+    pt = Powertrain()
+    fuel, fuel_desc = fuel_model_from_maps(s.get("maps"), pt)
+    rep = run_whatif(w, scenarios, s["frameworks"], s["task"], s["rho1"], fb, powertrain=pt, fuel=fuel, dt_s=s["dt_s"],
+                     horizon_s=s["horizon_s"], nonlinear=s["model"] == "nonlinear")
+    out: dict[str, Any] = {"spec": s, "fuel_model": fuel_desc, "whatif": rep.as_dict()}
     if "optimise" in s:
         o = s["optimise"]
         fw = next((f for f in s["frameworks"] if f != "none"), "decentralised")
         kw: dict[str, Any] = {k: o[k] for k in ("q2s_grid", "q2phi_grid") if k in o}
         res = optimise_pedal_strategy(w, scenarios, fw, s["rho1"], StrategyLimits(**o["limits"]), task=s["task"],
-                                      base=fb, dt_s=s["dt_s"], **kw)
+                                      base=fb, dt_s=s["dt_s"], fuel=fuel, **kw)
         out["strategy"] = res.as_dict()
     return out
