@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -158,11 +157,10 @@ def restore_trip(session: Session, trip_id: int, *, uri: str | None = None) -> d
 # -- CLI -------------------------------------------------------------------------------------------------
 
 def retention_days_default() -> float:
-    """``HAULWISE_RAW_RETENTION_DAYS`` (or the settings' ``raw_retention_days`` if defined), else 90."""
+    """The configured retention, ``HAULWISE_RAW_RETENTION_DAYS`` (settings' ``raw_retention_days``, default 90)."""
     from service.settings import get_settings
 
-    value = getattr(get_settings(), "raw_retention_days", None) or os.environ.get("HAULWISE_RAW_RETENTION_DAYS")
-    return float(value) if value is not None else DEFAULT_RETENTION_DAYS
+    return float(get_settings().raw_retention_days)
 
 
 def cmd_purge(args: argparse.Namespace) -> int:

@@ -383,7 +383,7 @@ class TruckMap(Base):
     window_from_s: Mapped[float | None] = mapped_column(Double, nullable=True)
     window_to_s: Mapped[float | None] = mapped_column(Double, nullable=True)
     trip_ids: Mapped[list[Any]] = mapped_column(JSON, default=list)
-    status: Mapped[str] = mapped_column(String(16))  # ok | partial | insufficient_data
+    status: Mapped[str] = mapped_column(String(32))  # ok | partial | insufficient_data
     traction: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     fuel: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     power_fuel: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)

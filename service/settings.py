@@ -43,6 +43,8 @@ class Settings(BaseSettings):
                                        "before shedding with 503")
     db_pool_size: int = Field(default=8, gt=0)
     sqlite_synchronous: str = Field(default="FULL", description="SQLite synchronous pragma (FULL = durable)")
+    raw_retention_days: float = Field(default=90.0, gt=0, description="raw sample blocks of closed, archived "
+                                      "trips older than this are purged by `haulwise lifecycle purge`")
     trip_timezone: str = Field(default="UTC", description="time zone for trip codes YYYY.MM.DD-t")
 
     @field_validator("sqlite_synchronous")

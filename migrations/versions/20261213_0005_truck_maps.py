@@ -28,7 +28,7 @@ def upgrade() -> None:
         sa.Column("window_from_s", sa.Double(), nullable=True),
         sa.Column("window_to_s", sa.Double(), nullable=True),
         sa.Column("trip_ids", sa.JSON(), nullable=False),
-        sa.Column("status", sa.String(length=16), nullable=False),
+        sa.Column("status", sa.String(length=32), nullable=False),
         sa.Column("traction", sa.JSON(), nullable=True),
         sa.Column("fuel", sa.JSON(), nullable=True),
         sa.Column("power_fuel", sa.JSON(), nullable=True),

@@ -153,7 +153,7 @@ def import_frames(session: Session, truck_id: int, frames: Frames, *, packet_s: 
             continue
         n_packets += 1
         pkt = ParsedPacket(seq=seq0 + n_packets, signals={}, can_frames=part)
-        res = store_packet(session, dev, pkt, idle_gap_s=idle_gap_s, tz=tz, can=decode(part))
+        res = store_packet(session, dev.id, truck_id, pkt, idle_gap_s=idle_gap_s, tz=tz, can=decode(part))
         trip_ids.update(res.trip_ids)
     out = []
     for trip_id in sorted(trip_ids):

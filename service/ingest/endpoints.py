@@ -14,7 +14,7 @@ from service.deps import SettingsDep, current_device
 from service.errors import Forbidden, Overloaded, PayloadTooLarge, TooManyRequests
 from service.ingest import wire
 from service.ingest.service import IngestResult, Outcome, store_packet
-from service.models import Device, Truck
+from service.models import Truck
 from service.observability import PACKETS, REJECTS, SAMPLES
 
 router = APIRouter(prefix="/v1/ingest", tags=["ingest"])
@@ -104,10 +104,9 @@ def _ingest_sync(request: Request, body: bytes, content_type: str | None, conten
 
             can = decode(pkt.can_frames, pkt.can_rejects)
             can_counts = can.counts
-        device = session.get(Device, principal.device_id)
-        assert device is not None
         try:
-            result = store_packet(session, device, pkt, idle_gap_s=settings.trip_idle_gap_s,
+            result = store_packet(session, principal.device_id, principal.truck_id, pkt,
+                                  idle_gap_s=settings.trip_idle_gap_s,
                                   tz=settings.trip_timezone, can=can)
             session.commit()
         except BaseException:

@@ -24,7 +24,7 @@ from service.ingest.wire import ParsedPacket
 
 if TYPE_CHECKING:
     from service.ingest.can import DecodedFrames
-from service.models import Device, Packet, SampleBlock, TripStatus
+from service.models import Packet, SampleBlock, TripStatus
 from service.trips.lifecycle import Segment, assign_segments, lock_truck, split_timeline
 
 PIPELINE_JOB = "pipeline"
@@ -79,14 +79,15 @@ def _insert_packet(session: Session, values: dict[str, object]) -> int | None:
     return session.execute(stmt).scalar()
 
 
-def store_packet(session: Session, device: Device, pkt: ParsedPacket, *, idle_gap_s: float, tz: str,
-                 can: DecodedFrames | None = None) -> IngestResult:
-    """Store ``pkt`` from ``device`` (raises :class:`Conflict` for a reused seq with other content).
+def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPacket, *, idle_gap_s: float,
+                 tz: str, can: DecodedFrames | None = None) -> IngestResult:
+    """Store ``pkt`` from device ``device_id`` of truck ``truck_id`` (raises :class:`Conflict` for a reused
+    seq with other content).
 
     ``can`` holds the canonical signals decoded from the packet's raw CAN frames: they are stored as a
     separate ``source="can"`` block next to the raw frames, so a re-decode can replace them.
     """
-    truck = lock_truck(session, device.truck_id)
+    truck = lock_truck(session, truck_id)
     digest = pkt.content_hash()
 
     sources: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {"signals": dict(pkt.signals)}
@@ -95,12 +96,12 @@ def store_packet(session: Session, device: Device, pkt: ParsedPacket, *, idle_ga
     t_first, t_last = pkt.time_range
     n_frames = 0 if pkt.can_frames is None else len(pkt.can_frames)
     n_samples = sum(int(t.shape[0]) for cols in sources.values() for t, _ in cols.values())
-    packet_id = _insert_packet(session, {"device_id": device.id, "seq": pkt.seq, "content_hash": digest,
+    packet_id = _insert_packet(session, {"device_id": device_id, "seq": pkt.seq, "content_hash": digest,
                                          "t_first": t_first, "t_last": t_last, "n_samples": n_samples,
                                          "n_frames": n_frames})
     if packet_id is None:
         existing = session.execute(select(Packet.id, Packet.content_hash, Packet.n_samples).where(
-            Packet.device_id == device.id, Packet.seq == pkt.seq)).one()
+            Packet.device_id == device_id, Packet.seq == pkt.seq)).one()
         if existing.content_hash == digest:
             return IngestResult(Outcome.DUPLICATE, existing.id, pkt.seq, existing.n_samples)
         raise Conflict(f"seq {pkt.seq} of this device was already accepted with different content",
