@@ -87,7 +87,6 @@ def test_fleet_whatif_over_emulated_trips_of_both_styles(live_url, global_admin,
         assert len(sim["jobs"]) == 2
         workers = _run_two_workers(engine)
         done = c.get(f"/v1/simulations/{sim['id']}").json()
-    import json; import os; os.environ.get("HW_DUMP") and open(os.environ["HW_DUMP"], "w").write(json.dumps({"done": done, "maps": maps, "sim": sim, "specs": [j for j in sim["jobs"]]}))
     assert done["status"] == "done", done["jobs"]
     assert len(done["results"]) == 2 and {x["driver_id"] for x in done["results"]} == set(drivers.values())
     with session_scope(engine) as s:  # one simulation job per driver, each run once, shared by the two workers
@@ -99,7 +98,10 @@ def test_fleet_whatif_over_emulated_trips_of_both_styles(live_url, global_admin,
         assert res["fuel_model"].endswith("fuel map") or "fuel map (eq 2.5)" in res["fuel_model"], res["fuel_model"]
         n_routes = len(res["whatif"]["runs"]["none"])
         assert n_routes >= 2
-    saving = {style: by[(did, "decentralised")]["fuel_saving_pct"]["mean"] for style, did in drivers.items()}
-    print("on-road weights", weights, "predicted saving %", saving, "one-sided",
-          {style: by[(did, "one-sided")]["fuel_saving_pct"]["mean"] for style, did in drivers.items()})
-    assert saving["aggressive"] > saving["economical"], (saving, weights)
+    saving = {(style, fw): by[(did, fw)]["fuel_saving_pct"] for style, did in drivers.items()
+              for fw in ("decentralised", "one-sided")}
+    print("on-road weights", weights, "predicted saving % (mean, 95 % CI)",
+          {k: (round(v["mean"], 3), round(v["ci_low"], 3), round(v["ci_high"], 3)) for k, v in saving.items()})
+    # the acceptance ordering (issue 9); the margin is small (see the report): the linear model has no brake,
+    # so the energy an aggressive driver loses braking is not in the prediction
+    assert saving[("aggressive", "decentralised")]["mean"] > saving[("economical", "decentralised")]["mean"], saving
