@@ -11,6 +11,7 @@ process.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import statistics
 import sys
 import time
@@ -44,18 +45,23 @@ def rate(fw: Framework, dt: float, n: int) -> float:
     return statistics.median(n / _sims(fw, dt, n) for _ in range(REPEATS))
 
 
-def _worker(args: tuple[str, int]) -> float:
+def _worker(args: tuple[str, int]) -> tuple[float, float]:
+    """One job in a worker process: (wall, CPU) seconds of ``args[1]`` simulations."""
     with threadpool_limits(limits=1):
-        return _sims(Framework(args[0]), 0.1, args[1])
+        c0 = time.process_time()
+        wall = _sims(Framework(args[0]), 0.1, args[1])
+        return wall, time.process_time() - c0
 
 
-def pool_throughput(workers: int, n_jobs: int, per_job: int) -> float:
+def pool_throughput(workers: int, n_jobs: int, per_job: int) -> tuple[float, float]:
+    """Simulations per wall second of ``workers`` processes, and per CPU second inside them."""
     ctx = mp.get_context("spawn")
     with ctx.Pool(workers) as pool:
         pool.map(_worker, [("decentralised", 1)] * workers)  # warm-up imports
         t0 = time.perf_counter()
-        pool.map(_worker, [("decentralised", per_job)] * n_jobs)
-        return n_jobs * per_job / (time.perf_counter() - t0)
+        out = pool.map(_worker, [("decentralised", per_job)] * n_jobs, chunksize=1)
+        wall = time.perf_counter() - t0
+    return n_jobs * per_job / wall, n_jobs * per_job / sum(c for _, c in out)
 
 
 def main() -> None:
@@ -76,12 +82,20 @@ def main() -> None:
     rt = cyc.duration_s / statistics.median(ts)
     print(f"non-linear MPC (Appendix 2, fuel in cost): {statistics.median(ts):.3f} s per 240 s = {rt:6.1f} x real "
           f"time ({rt / 20:5.2f} x target 20x)")
-    one = statistics.median(pool_throughput(1, 8, 10) for _ in range(3))
-    two = statistics.median(pool_throughput(2, 8, 10) for _ in range(3))
-    print(f"workers: 1 → {one:6.1f} sim/s, 2 → {two:6.1f} sim/s, speed-up {two / one:4.2f} x "
-          f"(machine has {mp.cpu_count()} cores, shared)")
+    # worker processes (spawned, BLAS limited to one thread each: env before spawn + threadpool_limits in the job)
+    print(f"load average before the worker runs: {os.getloadavg()[0]:.2f} on {mp.cpu_count()} cores (shared)")
+    runs1 = [pool_throughput(1, 8, 20) for _ in range(3)]
+    runs2 = [pool_throughput(2, 8, 20) for _ in range(3)]
+    one, two = statistics.median(r[0] for r in runs1), statistics.median(r[0] for r in runs2)
+    cpu1, cpu2 = statistics.median(r[1] for r in runs1), statistics.median(r[1] for r in runs2)
+    print(f"workers: 1 → {one:6.1f} sim/s, 2 → {two:6.1f} sim/s, speed-up {two / one:4.2f} x (wall clock)")
+    print(f"per CPU second inside the workers: 1 → {cpu1:6.1f} sim/s, 2 → {cpu2:6.1f} sim/s "
+          f"(ratio {cpu2 / cpu1:4.2f}: < 1 means the two processes slow each other, e.g. shared cache/memory)")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"  # inherited by the spawned worker processes before they import numpy
     with threadpool_limits(limits=1):
         main()
