@@ -24,8 +24,8 @@ from service.ingest.wire import ParsedPacket
 
 if TYPE_CHECKING:
     from service.ingest.can import DecodedFrames
-from service.models import Packet, SampleBlock, TripStatus
-from service.trips.lifecycle import Segment, assign_segments, lock_truck, split_timeline
+from service.models import Packet, SampleBlock, Trip, TripStatus, Truck
+from service.trips.lifecycle import Segment, assign_segments, split_timeline
 
 PIPELINE_JOB = "pipeline"
 
@@ -67,16 +67,16 @@ def _segment_index(t: np.ndarray, segments: list[Segment]) -> np.ndarray:
     return np.searchsorted(starts, t, side="right")
 
 
-def _insert_packet(session: Session, values: dict[str, object]) -> int | None:
+def _insert_packet(conn: Any, values: dict[str, object]) -> int | None:
     """INSERT the packet row unless (device, seq) exists; its id, or None for an existing seq."""
-    dialect = session.get_bind().dialect.name
+    dialect = conn.dialect.name
     if dialect == "postgresql":
         from sqlalchemy.dialects.postgresql import insert as dialect_insert
     else:
         from sqlalchemy.dialects.sqlite import insert as dialect_insert
     stmt = dialect_insert(Packet.__table__).values(**values).on_conflict_do_nothing(
         index_elements=["device_id", "seq"]).returning(Packet.__table__.c.id)
-    return session.execute(stmt).scalar()
+    return conn.execute(stmt).scalar()  # type: ignore[no-any-return]
 
 
 def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPacket, *, idle_gap_s: float,
@@ -87,7 +87,11 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
     ``can`` holds the canonical signals decoded from the packet's raw CAN frames: they are stored as a
     separate ``source="can"`` block next to the raw frames, so a re-decode can replace them.
     """
-    truck = lock_truck(session, truck_id)
+    conn = session.connection()
+    truck_row = conn.execute(select(Truck.__table__.c.id, Truck.__table__.c.fleet_id).where(
+        Truck.__table__.c.id == truck_id).with_for_update()).first()  # serialises this truck's packets
+    if truck_row is None:
+        raise LookupError(f"truck {truck_id} does not exist")
     digest = pkt.content_hash()
 
     sources: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {"signals": dict(pkt.signals)}
@@ -96,7 +100,7 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
     t_first, t_last = pkt.time_range
     n_frames = 0 if pkt.can_frames is None else len(pkt.can_frames)
     n_samples = sum(int(t.shape[0]) for cols in sources.values() for t, _ in cols.values())
-    packet_id = _insert_packet(session, {"device_id": device_id, "seq": pkt.seq, "content_hash": digest,
+    packet_id = _insert_packet(conn, {"device_id": device_id, "seq": pkt.seq, "content_hash": digest,
                                          "t_first": t_first, "t_last": t_last, "n_samples": n_samples,
                                          "n_frames": n_frames})
     if packet_id is None:
@@ -112,8 +116,16 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
         all_t.append(pkt.can_frames.t_s)
     times = np.concatenate(all_t) if all_t else np.empty(0)
     segments = split_timeline(times, pkt.ignition)
-    pairs, closed_ids = assign_segments(session, truck, segments, idle_gap_s=idle_gap_s, tz=tz)
-    was_closed = {trip.id: trip.status == TripStatus.CLOSED and trip.id not in closed_ids for _s, trip in pairs}
+    fast = None if pkt.can_frames is not None else _continuing_trip(conn, truck_id, segments, idle_gap_s)
+    pairs: list[tuple[Segment, Any]]
+    if fast is not None:  # the common case: more data of the truck's open trip
+        pairs, closed_ids, was_closed = [(segments[0], fast)], set(), {}
+    else:
+        truck = session.get(Truck, truck_id)
+        assert truck is not None
+        pairs, closed_ids = assign_segments(session, truck, segments, idle_gap_s=idle_gap_s, tz=tz)
+        was_closed = {trip.id: trip.status == TripStatus.CLOSED and trip.id not in closed_ids for _s, trip in pairs}
+        session.flush()
 
     # one block per (packet, trip, source): all signals' samples of that segment
     if pkt.ignition:
@@ -143,7 +155,7 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
                          "signals": ",".join(sorted(cols)), "data": encode_block(cols)})
             per_trip[trip.id] = per_trip.get(trip.id, 0) + n
     if rows:
-        session.execute(SampleBlock.__table__.insert(), rows)
+        conn.execute(SampleBlock.__table__.insert(), rows)
     if pkt.can_frames is not None and n_frames and can is not None:
         from service.ingest.can import apply_driver_ids, store_frames
 
@@ -154,13 +166,47 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
                 apply_driver_ids(session, trip, can.driver_ids)
 
     trips = {trip.id: trip for _seg, trip in pairs}
-    for trip_id, trip in trips.items():
-        trip.n_samples = (trip.n_samples or 0) + per_trip.get(trip_id, 0)
-        trip.n_packets = (trip.n_packets or 0) + 1
+    t = Trip.__table__
+    for trip_id in trips:
+        values: dict[str, Any] = {"n_samples": t.c.n_samples + per_trip.get(trip_id, 0),
+                                  "n_packets": t.c.n_packets + 1}
+        if fast is not None:
+            values["first_sample_s"] = min(fast.first_sample_s, segments[0].t_start_s)
+            values["last_sample_s"] = max(fast.last_sample_s, segments[0].t_end_s)
+        conn.execute(t.update().where(t.c.id == trip_id).values(**values))
         if was_closed.get(trip_id):
             closed_ids.add(trip_id)  # late data for a finished trip: rerun its pipeline
-    session.flush()
     for trip_id in sorted(closed_ids):
-        fleet_id = trips[trip_id].fleet_id if trip_id in trips else truck.fleet_id
+        fleet_id = trips[trip_id].fleet_id if trip_id in trips else truck_row.fleet_id
         enqueue_pipeline(session, trip_id, fleet_id)
     return IngestResult(Outcome.ACCEPTED, packet_id, pkt.seq, n_samples, sorted(trips))
+
+
+@dataclass(frozen=True)
+class _OpenTrip:
+    id: int
+    fleet_id: int
+    first_sample_s: float
+    last_sample_s: float
+
+
+def _continuing_trip(conn: Any, truck_id: int, segments: list[Segment], idle_gap_s: float) -> _OpenTrip | None:
+    """The open trip a packet without ignition events simply continues, or None (take the general path).
+
+    The latest trip of the truck starting before the packet's end (plus the idle gap) must start at or
+    before the packet, be open, and have had data within the idle gap — exactly the trip
+    :func:`~service.trips.lifecycle.assign_segments` would choose, found with one indexed query.
+    """
+    if len(segments) != 1 or segments[0].ignition_on or segments[0].ignition_off_s is not None:
+        return None
+    seg = segments[0]
+    t = Trip.__table__
+    row = conn.execute(select(t.c.id, t.c.fleet_id, t.c.start_s, t.c.first_sample_s, t.c.last_sample_s,
+                              t.c.ignition_off_s, t.c.status)
+                       .where(t.c.truck_id == truck_id, t.c.start_s <= seg.t_end_s + idle_gap_s)
+                       .order_by(t.c.start_s.desc(), t.c.id.desc()).limit(1)).first()
+    if row is None or row.status != TripStatus.OPEN or row.ignition_off_s is not None:
+        return None
+    if not row.start_s <= seg.t_start_s <= row.last_sample_s + idle_gap_s:
+        return None
+    return _OpenTrip(row.id, row.fleet_id, row.first_sample_s, row.last_sample_s)
