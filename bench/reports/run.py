@@ -123,6 +123,8 @@ def build(db_url: str, rng: np.random.Generator) -> dict[str, Any]:
         for a in range(0, len(trips), 1000):
             conn.execute(insert(Trip), trips[a:a + 1000])
             conn.execute(insert(TripResult), results[a:a + 1000])
+    with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as conn:
+        conn.exec_driver_sql("ANALYZE")  # planner statistics, as autovacuum would gather after a bulk load
     engine.dispose()
     return {"fleet_id": f["id"], "drivers": drivers, "token": token, "n_trips": len(trips)}
 
