@@ -101,7 +101,9 @@ async def _logger(url: str, key: str, bodies: list[bytes], stop_at: float, lat: 
     headers = {"Content-Type": "application/msgpack", "X-Device-Key": key}
     async with httpx.AsyncClient(timeout=30) as client:
         k = 0
-        next_t = time.perf_counter()
+        # open loop: each logger starts at a random phase of its interval, as real trucks do
+        next_t = time.perf_counter() + (np.random.default_rng(seq0 + hash(key) % 10_000).uniform(0, interval_s)
+                                        if interval_s is not None else 0.0)
         while time.perf_counter() < stop_at and k < len(bodies):
             if interval_s is not None:
                 delay = next_t - time.perf_counter()
