@@ -244,9 +244,34 @@ def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequenc
                      (grid, curve))
 
 
+def estimate_hold_s(session: Session, max_hold_s: float = 1.0, concentration: float = 0.95) -> float:
+    """The driver's intermittent-control interval [s] from the session's pedal-force trace (0 = continuous).
+
+    An intermittent driver (§3.6; the thesis's humans held their force up to ~1 s, §4.4.5) updates the
+    force every h samples and holds it, so the samples where the force changes (``|Δf| > tol_n``) all
+    fall in one residue class of the sample index modulo h. Returns ``h·dt`` for the largest
+    h ≤ ``max_hold_s / dt`` whose best residue class holds at least ``concentration`` of the changes
+    (multiples of the true h split them between classes; a continuous driver changes at every sample).
+    Needs a uniformly sampled force; the update phase is assumed to be the first sample's (as simulated).
+    """
+    if not 0 < concentration <= 1:
+        raise DriverModelError(f"concentration must be in (0, 1], got {concentration!r}")
+    f = np.asarray(session.pedal_force_n, float)
+    dt = float(np.median(np.diff(session.t_s)))
+    tol_n = 1e-6 + 1e-9 * float(np.max(np.abs(f), initial=0.0))
+    k = np.flatnonzero(np.abs(np.diff(f)) > tol_n) + 1  # Δf[j] = f[j+1] − f[j]: an update at sample j + 1
+    if k.size < 10 or not dt > 0:
+        return 0.0
+    best = 1
+    for h in range(2, max(2, int(max_hold_s / dt + 1e-9)) + 1):  # candidate intervals, not samples
+        if np.bincount(k % h, minlength=h).max() >= concentration * k.size:
+            best = h
+    return 0.0 if best == 1 else best * dt
+
+
 def fit_driver(session: Session, task: TaskKind | str | None = None, weights: Sequence[str] | None = None,
                model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-               headway: Headway | None = None) -> FitResult:
+               headway: Headway | None = None, hold_s: float | str | None = None) -> FitResult:
     """Fit a driver's cost weights to one session (§3.5): Γ_DC (eq 3.46) or Γ_CF (eq 3.47), r1 = 1.
 
     Parameters
@@ -256,9 +281,20 @@ def fit_driver(session: Session, task: TaskKind | str | None = None, weights: Se
     weights : weights to fit (default: ``("q1s",)`` drive cycle, ``("q1d",)`` car following, Tables 3-4/3-5)
     model, options : the vehicle/pedal model and simulation options of the fitted model
     headway : car-following THW target (default: estimated from the session)
+    hold_s : the fitted model's intermittent-control interval [s]; ``"auto"`` estimates it from the
+        session (:func:`estimate_hold_s`). A continuous model fitted to an intermittent driver's
+        car-following session overestimates q1d 3–450× (the held force acts like a lag the fit
+        compensates with gain); with the driver's interval the planted weight is recovered.
+        ``None`` keeps ``options.hold_s`` (the thesis's continuous model by default).
     """
     if task is not None and TaskKind(task) is not session.task:
         raise DriverModelError(f"task: session {session.name!r} is a {session.task} session, not {TaskKind(task)}")
+    if hold_s is not None:
+        if hold_s == "auto":
+            hold_s = estimate_hold_s(session)
+        if isinstance(hold_s, str | bool) or not 0 <= float(hold_s) <= 5:
+            raise DriverModelError(f"hold_s must be 'auto' or a number of seconds in [0, 5], got {hold_s!r}")
+        options = replace(options or SimulationOptions(), hold_s=float(hold_s))
     prob = fitting_problem(session, model, options, headway)
     return fit_weights(prob, weights or default_fit_weights(session.task))
 

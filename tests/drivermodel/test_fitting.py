@@ -104,3 +104,56 @@ def test_tradeoff_chart_and_car_following_sweep(cycle_10hz: DriveCycle) -> None:
     assert res.rms_pedal_force_n[0] == 0.0 and res.distance_m[0] == 0.0
     assert res.rms_distance_error_m[2] < res.rms_distance_error_m[0]
     assert tradeoff_chart_png(res, distance=True)[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("hold_s", [0.0, 0.2, 0.3, 0.5, 0.8])
+def test_hold_interval_is_recovered_from_the_force_trace(cycle_10hz: DriveCycle, hold_s: float) -> None:
+    """Round trip: a session simulated with a planted intermittency interval gives that interval back."""
+    from pipelines.drivermodel.fitting import estimate_hold_s
+
+    opts = SimulationOptions(hold_s=hold_s, noise=SensorimotorNoise(relative=0.1), headway=Headway(2.0, 5.0))
+    rng = np.random.default_rng(7)
+    r = simulate_car_following(cycle_10hz.speed_mps, 0.1, DriverWeights(q1d=300.0), options=opts, rng=rng)
+    assert estimate_hold_s(session_from_result(r)) == pytest.approx(hold_s, abs=1e-9)
+
+
+@pytest.mark.parametrize("q1d", [25.0, 300.0, 2200.0])
+def test_car_following_fit_of_an_intermittent_driver_needs_their_interval(cycle_10hz: DriveCycle,
+                                                                          q1d: float) -> None:
+    """Cause of the issue-8 car-following identifiability failure: intermittency, not noise clipping.
+
+    A continuous model fitted to a driver who holds the force 0.3 s overestimates q1d several-fold (the hold
+    acts like a lag the fit compensates with gain); fitted with the interval estimated from the session the
+    planted weight is recovered within the acceptance factor 1.5 and Γ < 0.05.
+    """
+    hw = Headway(2.0, 5.0)
+    opts = SimulationOptions(hold_s=0.3, headway=hw)
+    rng = np.random.default_rng(int(q1d))
+    r = simulate_car_following(cycle_10hz.speed_mps, 0.1, DriverWeights(q1d=q1d), options=opts, rng=rng)
+    s = session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng)
+    continuous = fit_driver(s, headway=hw)
+    assert continuous.weights.q1d > 1.5 * q1d
+    fit = fit_driver(s, headway=hw, hold_s="auto")
+    assert q1d / 1.5 <= fit.weights.q1d <= q1d * 1.5
+    assert fit.gamma.gamma < 0.05
+
+
+@pytest.mark.xfail(strict=True, reason="open (issue 8): with 1 N additive + 10 % force noise on top of a 0.3 s "
+                   "hold, the output-error fit of q1d is biased 0.3x at q1d = 25 and 2200 even with the interval "
+                   "known; refuted cause: clipping the noisy force at zero (removing the clip makes it worse)")
+@pytest.mark.parametrize("q1d", [25.0, 2200.0])
+def test_car_following_fit_recovers_planted_weight_from_human_like_sessions(cycle_10hz: DriveCycle,
+                                                                            q1d: float) -> None:
+    hw = Headway(2.0, 5.0)
+    rng = np.random.default_rng(int(q1d))
+    r = simulate_car_following(cycle_10hz.speed_mps, 0.1, DriverWeights(q1d=q1d),
+                               options=SimulationOptions(hold_s=HUMAN.hold_s, noise=HUMAN.noise, headway=hw), rng=rng)
+    fit = fit_driver(session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng), headway=hw, hold_s="auto")
+    assert q1d / 1.5 <= fit.weights.q1d <= q1d * 1.5
+
+
+def test_fit_rejects_a_bad_hold(cycle_10hz: DriveCycle) -> None:
+    s = _dc_session(cycle_10hz, 0.1, 300.0, None, SimulationOptions())
+    for bad in ("sometimes", -1.0, 9.0, True):
+        with pytest.raises(DriverModelError, match="hold_s"):
+            fit_driver(s, hold_s=bad)
