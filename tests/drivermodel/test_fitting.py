@@ -138,9 +138,10 @@ def test_car_following_fit_of_an_intermittent_driver_needs_their_interval(cycle_
     assert fit.gamma.gamma < 0.05
 
 
-@pytest.mark.xfail(strict=True, reason="open (issue 8): with 1 N additive + 10 % force noise on top of a 0.3 s "
-                   "hold, the output-error fit of q1d is biased 0.3x at q1d = 25 and 2200 even with the interval "
-                   "known; refuted cause: clipping the noisy force at zero (removing the clip makes it worse)")
+@pytest.mark.xfail(strict=True, reason="open (issue 8): with 1 N additive + 10 % force noise on a 0.3 s hold the "
+                   "fit is 0.3x at q1d = 25 and 2200 even with the interval known. Cause: weak identifiability, "
+                   "Γ_CF changes <= 0.003 over q1d/3..3 q1d while the noise floor is 0.03-0.06 with +-0.0005 "
+                   "random variation; refuted: clipping the noisy force at zero (mean force bias -0.003 N)")
 @pytest.mark.parametrize("q1d", [25.0, 2200.0])
 def test_car_following_fit_recovers_planted_weight_from_human_like_sessions(cycle_10hz: DriveCycle,
                                                                             q1d: float) -> None:
