@@ -1,8 +1,9 @@
 """Issue 7 acceptance: an emulated fleet (two styles, four trucks) through the trip pipeline; every report
 figure against a recomputation from the emulator's ground truth.
 
-Tolerances: state shares and driving time as a share of engine-on time ±2 percentage points (pipeline states come from Douglas-Peucker segments of the
-filtered measured speed, truth from the true speed — thesis §2.3.1), fuel and distance ±2 % (FMS
+Tolerances: state shares and driving time as a share of engine-on time ±2 percentage points (pipeline
+states come from Douglas-Peucker segments of the filtered measured speed, truth from the true speed —
+thesis §2.3.1), fuel and distance ±2 % (FMS
 high-resolution counters vs the true integral), cruise and high-pedal shares ±2 points (measured vs
 true pedal and speed), masses exact (the trip mass is the weighbridge mass).
 """
