@@ -77,8 +77,12 @@ class FeedbackWeights:
 
     Attributes
     ----------
-    q2s : speed-error weight (80)
-    q2phi : pedal-displacement weight (50): the controller pulls the pedal back to save fuel
+    q2s : speed-error weight (80) [N²/(m/s)²]
+    q2phi : pedal-displacement weight (50) [N²/rad²]: the controller pulls the pedal back to save fuel.
+        On the pedal angle in radians, as the thesis's state (eq 3.20) and its human fits (Table 3-4:
+        q1φ = 0.23 and 5e-4 in the same units, so 50 is the "more focussed on the reduction in pedal
+        displacements than the human drivers" of §4.4.1); not a unit error. It is weak next to q2s:
+        full travel (0.36 rad) costs 50·0.36² ≈ 6.5, a 0.3 m/s speed error 80·0.3² ≈ 7.
     q2d : following-distance weight (40, car following)
     r2 : feedback-force weight (1)
     headway : the controller's THW target (2.5 s + 5 m)

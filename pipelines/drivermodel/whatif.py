@@ -2,12 +2,18 @@
 
 For a driver's fitted weights (from sessions or on-road fitting), a truck and a set of scenarios
 (standard cycles, or the speed profiles of their own recorded trips), each scenario is driven without
-feedback and with each framework (Chapter 4; ``aap``); predicted fuel comes from the truck's fuel map
-through the gear choice (``nmpc.Powertrain``/``FuelMap``), journey time from the distance shortfall,
+feedback and with each framework (Chapter 4; ``aap``); predicted fuel comes from the truck's fitted maps
+when the spec carries them (:func:`fuel_model_from_maps`: the power-based map through the gear choice,
+else the eq 2.5 (v, φ) map), otherwise the VECTO engine map (``nmpc.Powertrain``/``FuelMap``), journey
+time from the distance shortfall,
 and the differences to the unassisted run are summarised with t-based 95 % confidence intervals
 across scenarios. The thesis's reference point: peak pedal displacement about 20 % lower with
-feedback (§4.6). The non-linear MPC (Appendix 2) is available for unassisted runs where the vehicle's
-non-linearity matters.
+feedback (§4.6) — observed in the thesis's humans, whose behaviour changed under feedback; a what-if
+holds the driver's fitted weights fixed, and a driver who tracks their own speed trace tightly (on-road
+q1s ~1e3) compensates the feedback, so with the thesis's tuning the predicted trajectory, and hence
+fuel, barely changes (|saving| < 0.2 % on emulated trips). The linear model has no brake: energy a
+driver loses braking is not predicted, so savings from anticipation are out of reach of this model.
+The non-linear MPC (Appendix 2) is available for unassisted runs where the vehicle's non-linearity matters.
 
 Pedal strategy optimisation (thesis future work §5.2.5): search the feedback controller's weights
 (q2s, q2φ) to maximise the predicted fuel saving subject to limits a driver would accept (RMS
