@@ -188,10 +188,14 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
             q = q.where(Trip.start_s >= parse_time(args.from_, "--from"))
         if args.to:
             q = q.where(Trip.start_s < parse_time(args.to, "--to"))
-        if not args.force:
-            q = q.where(~select(TripResult.trip_id).where(TripResult.trip_id == Trip.id).exists())
+        if not args.force:  # done = results of the current pipeline version (older ones are redone)
+            from service.results.service import PIPELINE_VERSION
+
+            q = q.where(~select(TripResult.trip_id).where(TripResult.trip_id == Trip.id,
+                                                         TripResult.pipeline_version == PIPELINE_VERSION).exists())
         trip_ids = list(s.scalars(q.order_by(Trip.id)).all())
-    print(f"pipeline run: {len(trip_ids)} trips to process" + ("" if args.force else " (done ones skipped)"))
+    print(f"pipeline run: {len(trip_ids)} trips to process" + ("" if args.force else
+                                                              " (trips done by this pipeline version skipped)"))
     results, failed = [], []
     for trip_id, res in run_batch(trip_ids, DbTripTask(get_settings().database_url), workers=args.workers,
                                   scheduler=args.scheduler, progress=not args.json):

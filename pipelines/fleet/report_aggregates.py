@@ -284,7 +284,8 @@ def merge_groups(aggs: list[Mapping[str, Any]], groups: Mapping[Any, np.ndarray]
                 m[k] = None
         for k, subs in nested.items():
             if present[k][p].any():
-                m[k] = {s: (float(a[p].sum()) if present[f"{k}.{s}"][p].any() else None) for s, a in subs.items()}
+                # only the sub-keys some trip of this group has, as merge() does
+                m[k] = {s: float(a[p].sum()) for s, a in subs.items() if present[f"{k}.{s}"][p].any()}
             else:
                 m[k] = None
         for k, a in arrays.items():

@@ -28,7 +28,7 @@ from service.settings import get_settings
 from service.trips.repository import load_raw_trip
 
 log = logging.getLogger("haulwise.results")
-PIPELINE_VERSION = "1"
+PIPELINE_VERSION = "2"  # 2: report aggregates gained cruise/high-pedal band keys
 
 
 def archive_path(archive_dir: str, trip: Trip, registration: str) -> str:
