@@ -20,6 +20,11 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+#: environment of local worker processes: numerical libraries single-threaded (trips run in parallel)
+SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                     "NUMBA_NUM_THREADS": "1"}
+
+
 class BatchError(ValueError):
     """Bad batch arguments (the message names the argument, its value and what was expected)."""
 
@@ -59,8 +64,10 @@ def run_batch(tasks: Sequence[T], fn: Callable[[T], R], *, workers: int | None =
     with ExitStack() as stack:
         if scheduler is None:
             n = workers or os.cpu_count() or 1
+            # one process per core, one BLAS thread per process: the parallelism is across trips
             cluster = stack.enter_context(LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                       dashboard_address=None, silence_logs=40))
+                                                       dashboard_address=None, silence_logs=40,
+                                                       env=SINGLE_THREAD_ENV))
             client = stack.enter_context(Client(cluster))
         else:
             client = stack.enter_context(Client(scheduler))

@@ -106,7 +106,7 @@ def bench_batch(tmp: Path, n_trips: int, repeats: int) -> None:
     from distributed import LocalCluster
 
     from pipelines.archive import write_archive
-    from pipelines.batch import run_batch
+    from pipelines.batch import SINGLE_THREAD_ENV, run_batch
     from pipelines.emulator.fleet import FleetConfig, simulate_fleet
 
     cfg = FleetConfig(trucks=1, days=n_trips, seed=5, routes=1, motorway_km=2.0, rural_km=2.0, urban_features=3,
@@ -121,7 +121,7 @@ def bench_batch(tmp: Path, n_trips: int, repeats: int) -> None:
     rates = {}
     for workers in (1, 2):
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                          silence_logs=40) as cluster:
+                          silence_logs=40, env=SINGLE_THREAD_ENV) as cluster:
             addr = cluster.scheduler_address
             list(run_batch(paths[:workers], task, scheduler=addr))  # warm-up every worker
             hours = []
@@ -153,7 +153,7 @@ def main() -> None:
                 speed = np.abs(np.cumsum(np.random.default_rng(0).normal(0, 0.05, 1_000_000)))
             bench_dp(speed, repeats)
         if "batch" in parts:
-            bench_batch(tmp, 4 if args.quick else 16, 1 if args.quick else 3)
+            bench_batch(tmp, 4 if args.quick else 32, 1 if args.quick else 3)
 
 
 if __name__ == "__main__":
