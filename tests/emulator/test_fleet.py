@@ -94,9 +94,9 @@ def test_csv_format_round_trips_the_raw_trip(tmp_path, small_config, small_trip)
 
 @pytest.mark.slow
 def test_economical_driver_uses_less_fuel_per_roundabout_and_more_cruise():
-    """Thesis §2.3.3 / Table 2-7: Driver 2 (economical) uses cruise on ~40 % of roundabout distance, Driver 1 never,
-    and less fuel per roundabout crossing; paired by roundabout and direction."""
-    cfg = FleetConfig(trucks=2, days=4, seed=21, routes=2, motorway_km=4.0, rural_km=2.0, urban_features=4,
+    """Thesis §2.3.3 / Table 2-7, over a simulated month of two trucks: Driver 2 (economical) uses cruise on ~40 % of
+    roundabout distance, Driver 1 never, and less fuel per roundabout crossing; paired by roundabout and direction."""
+    cfg = FleetConfig(trucks=2, days=30, seed=21, routes=2, motorway_km=4.0, rural_km=2.0, urban_features=4,
                       start_date=dt.date(2016, 9, 5))
     rows = []
     cruise_share = {"aggressive": [], "economical": []}
