@@ -22,8 +22,8 @@ from pipelines.flows import TripResult as FlowResult
 from pipelines.flows import run_trip
 from pipelines.truck import DAF_CF85
 
-#: 4 trucks (2 per style) × 5 days × 1 trip: 20 trips, about 20 s of simulation and pipeline
-CFG = FleetConfig(trucks=4, days=5, seed=11, trips_per_day=(1, 1), motorway_km=2.5, rural_km=1.5, urban_features=2,
+#: an emulated month: 4 trucks (2 per style) × 30 days × 1 trip = 120 trips (≈ 2 min of simulation and pipeline)
+CFG = FleetConfig(trucks=4, days=30, seed=11, trips_per_day=(1, 1), motorway_km=2.5, rural_km=1.5, urban_features=2,
                   routes=2)
 
 
