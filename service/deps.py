@@ -25,8 +25,14 @@ SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 
 
 def get_session(request: Request) -> Iterator[Session]:
-    """One session per request; endpoints that write commit explicitly at the request boundary."""
-    with request.app.state.sessions() as session:
+    """One session per request; endpoints that write commit explicitly at the request boundary.
+
+    Reads (GET/HEAD) get a deferred transaction; other methods take SQLite's write lock up front, so a
+    write request waits its turn behind ingest instead of failing on a read-to-write upgrade.
+    """
+    factory = request.app.state.sessions if request.method in ("GET", "HEAD", "OPTIONS") else \
+        request.app.state.write_sessions
+    with factory() as session:
         try:
             yield session
         finally:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+import time
 from collections import Counter
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -91,7 +92,12 @@ def post_fleet(base_url: str, admin_token: str, config: FleetConfig, *, fleet_na
                     trip_ids.update(rep.last_trip_ids)
             if mass_kg is not None and trip_ids:
                 trip_id = trip_ids.most_common(1)[0][0]
-                http.put(f"/v1/admin/trips/{trip_id}/weighbridge", json={"mass_kg": mass_kg}).raise_for_status()
+                for attempt in range(10):  # 503 (busy) and 429 are retried like every logger request
+                    r = http.put(f"/v1/admin/trips/{trip_id}/weighbridge", json={"mass_kg": mass_kg})
+                    if r.status_code not in (429, 503):
+                        break
+                    time.sleep(float(r.headers.get("retry-after", "1")) * (1 + attempt / 4))
+                r.raise_for_status()
             with lock:
                 summary.report.merge(rep)
                 summary.trip_ids.update(trip_ids)
