@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import uuid
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -188,27 +189,36 @@ def global_admin(engine: Engine) -> str:
         return str(svc.create_token(s, None, "admin", "root")["secret"])
 
 
-@pytest.fixture
-def live_url(settings: Any, engine: Engine) -> Iterator[str]:
-    """The app served by uvicorn on a free loopback port (for clients that need a real HTTP server)."""
+@contextmanager
+def serve_in_thread(application: Any) -> Iterator[str]:
+    """Serve ``application`` with uvicorn on a free loopback port in a thread; yields its base URL."""
     import socket
     import threading
     import time
 
     import uvicorn
 
-    from service.app import create_app
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(application, host="127.0.0.1", port=port, log_level="warning"))
     th = threading.Thread(target=server.run, daemon=True)
     th.start()
     for _ in range(400):
         if server.started:
             break
         time.sleep(0.05)
-    yield f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    th.join(timeout=10)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        th.join(timeout=10)
+
+
+@pytest.fixture
+def live_url(settings: Any, engine: Engine) -> Iterator[str]:
+    """The app served by uvicorn on a free loopback port (for clients that need a real HTTP server)."""
+    from service.app import create_app
+
+    with serve_in_thread(create_app(settings)) as url:
+        yield url

@@ -10,10 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import tempfile
-import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +18,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from tests.conftest import serve_in_thread
 from tests.reports.emulated import LoadedFleet, emulated_fleet, load_fleet
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -34,12 +32,6 @@ def _need_chromium() -> None:
         if os.environ.get("CI"):
             pytest.fail(f"Chromium is required in CI but missing: {missing} (make chromium)")
         pytest.skip(f"Chromium not installed: {missing}")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -58,8 +50,6 @@ class Site:
 @pytest.fixture(scope="module")
 def site() -> Iterator[Site]:
     _need_chromium()
-    import uvicorn
-
     from pipelines.packets import packetize
     from service import migrate
     from service.admin import service as adm
@@ -79,15 +69,8 @@ def site() -> Iterator[Site]:
         key = adm.create_device(s, loaded.truck_ids[trips[0].truth.truck])["secret"]
     settings = Settings(database_url=url, archive_dir=str(tmp / "archive"), log_json=False,
                         rate_limit_packets_per_s=1000, rate_limit_burst=10000)
-    port = _free_port()
-    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=server.run, daemon=True)
-    th.start()
-    for _ in range(200):
-        if server.started:
-            break
-        time.sleep(0.05)
-    base = f"http://127.0.0.1:{port}"
+    served = serve_in_thread(create_app(settings))
+    base = served.__enter__()
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("HAULWISE_DATABASE_URL", url)
         mp.setenv("HAULWISE_ARCHIVE_DIR", str(tmp / "archive"))
@@ -102,8 +85,7 @@ def site() -> Iterator[Site]:
     assert len(ingested) == 1
     site.ingested_trip_id = ingested[0]["id"]
     yield site
-    server.should_exit = True
-    th.join(timeout=10)
+    served.__exit__(None, None, None)
     engine.dispose()
     shutil.rmtree(tmp, ignore_errors=True)
 

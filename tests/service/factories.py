@@ -37,3 +37,18 @@ def make_packet(seq: int, t0_s: float, rng: np.random.Generator, *, seconds: flo
     if ign:
         pkt["ignition"] = ign
     return pkt
+
+
+def post_trips(client: Any, device_key: str, raws: list[Any], packet_s: float = 60.0) -> None:
+    """Send raw trips through the ingest API as one logger would (consecutive seq numbers); long packets
+    keep the tests fast. Fails the test if anything is rejected or given up."""
+    from pipelines.packets import packetize
+    from service.loggerclient import LoggerClient
+
+    lc = LoggerClient("http://testserver", device_key, client=client)
+    seq = 0
+    for raw in raws:
+        pk = packetize(raw, packet_s, first_seq=seq)
+        seq += len(pk)
+        rep = lc.send_all(pk)
+        assert rep.rejected == 0 and rep.gave_up == 0, rep.rejections[:3]

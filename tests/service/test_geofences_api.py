@@ -7,9 +7,8 @@ import pytest
 from pyproj import Geod
 
 from pipelines.emulator.fleet import FleetConfig, simulate_fleet
-from pipelines.packets import packetize
-from service.loggerclient import LoggerClient
 from service.worker import Worker
+from tests.service.factories import post_trips
 
 GEOD = Geod(ellps="WGS84")
 CFG = FleetConfig(trucks=1, days=1, seed=21, trips_per_day=(2, 2), motorway_km=1, rural_km=1, urban_features=3,
@@ -54,12 +53,7 @@ def test_geofence_crossings_route_comparison_and_summary(client, fleet, engine, 
     for j in rbs:
         r = client.post("/v1/geofences", json=junction_geojson(j, border_m), headers=h)
         assert r.status_code == 201, r.text
-    lc = LoggerClient("http://testserver", fleet.device_key, client=client)
-    seq = 0
-    for t in trips:
-        pk = packetize(t.raw, 60.0, first_seq=seq)  # long packets keep the test fast
-        seq += len(pk)
-        assert lc.send_all(pk).rejected == 0
+    post_trips(client, fleet.device_key, [t.raw for t in trips])
     Worker(engine, poll_s=0.05).run(once=True)
 
     fences = client.get("/v1/geofences", headers=fleet.h(fleet.manager)).json()

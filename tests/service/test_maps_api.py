@@ -7,10 +7,9 @@ import json
 import pytest
 
 from pipelines.emulator.fleet import FleetConfig, simulate_fleet
-from pipelines.packets import packetize
 from service.cli import main
-from service.loggerclient import LoggerClient
 from service.worker import Worker
+from tests.service.factories import post_trips
 
 CFG = FleetConfig(trucks=1, days=2, seed=8, trips_per_day=(2, 2), motorway_km=3, rural_km=2, urban_features=2,
                   routes=1)
@@ -22,12 +21,7 @@ def trips():
 
 
 def test_fit_maps_version_and_charts(client, fleet, engine, env_settings, trips, capsys):
-    lc = LoggerClient("http://testserver", fleet.device_key, client=client)
-    seq = 0
-    for t in trips:
-        pk = packetize(t.raw, 60.0, first_seq=seq)  # long packets keep the test fast
-        seq += len(pk)
-        assert lc.send_all(pk).rejected == 0
+    post_trips(client, fleet.device_key, [t.raw for t in trips])
     h = fleet.h(fleet.manager)
     assert client.get(f"/v1/trucks/{fleet.truck_id}/maps", headers=h).json()["latest"] is None
     rc = main(["fit", "maps", "--truck", fleet.registration, "--mass-band", "30000,45000", "--json"])
