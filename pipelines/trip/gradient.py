@@ -141,6 +141,29 @@ def _block_mean(x: FloatArray, k: int) -> FloatArray:
         return np.where(cnt > 0, s / np.maximum(cnt, 1), np.nan)
 
 
+@numba.njit(inline="always", cache=True, nogil=True)
+def _predict(x0_: float, x1: float, P00: float, P01: float, P02: float, P11: float, P12: float, P22: float,
+             d: float, dtk: float, q_th: float, q_h: float, q_b: float):  # pragma: no cover - compiled
+    """Time update over a step of ``d`` metres (``dtk`` seconds): h += d·θ, random-walk noise on h, θ and b."""
+    return (x0_ + d * x1, P00 + 2.0 * d * P01 + d * d * P11 + q_h * d, P01 + d * P11, P02 + d * P12,
+            P11 + q_th * d, P22 + q_b * dtk)
+
+
+@numba.njit(inline="always", cache=True, nogil=True)
+def _update(x0_: float, x1: float, x2: float, P00: float, P01: float, P02: float, P11: float, P12: float,
+            P22: float, z: float, r: float, h0: float, h1: float, h2: float):  # pragma: no cover - compiled
+    """Scalar measurement update for z = h·x + v, v ~ N(0, r); returns the new state, covariance and the
+    innovation's log-likelihood."""
+    a0 = P00 * h0 + P01 * h1 + P02 * h2
+    a1 = P01 * h0 + P11 * h1 + P12 * h2
+    a2 = P02 * h0 + P12 * h1 + P22 * h2
+    S = h0 * a0 + h1 * a1 + h2 * a2 + r
+    e = z - (h0 * x0_ + h1 * x1 + h2 * x2)
+    k0, k1, k2 = a0 / S, a1 / S, a2 / S
+    return (x0_ + k0 * e, x1 + k1 * e, x2 + k2 * e, P00 - k0 * a0, P01 - k0 * a1, P02 - k0 * a2, P11 - k1 * a1,
+            P12 - k1 * a2, P22 - k2 * a2, -0.5 * (np.log(2.0 * np.pi * S) + e * e / S))
+
+
 @numba.njit(cache=True, nogil=True)
 def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z_gps: np.ndarray,
          r_gps: np.ndarray, z_fb: np.ndarray, r_fb: np.ndarray, x0: np.ndarray, p0: np.ndarray,
@@ -155,16 +178,10 @@ def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z
     x0_, x1, x2 = x0[0], x0[1], x0[2]
     P00, P01, P02, P11, P12, P22 = p0[0, 0], p0[0, 1], p0[0, 2], p0[1, 1], p0[1, 2], p0[2, 2]
     ll = 0.0
-    two_pi = 2.0 * np.pi
     for k in range(m):
         if k > 0:
-            d = ds[k - 1]
-            x0_ += d * x1
-            P00 = P00 + 2.0 * d * P01 + d * d * P11 + q_h * d
-            P01 = P01 + d * P11
-            P02 = P02 + d * P12
-            P11 = P11 + q_th * d
-            P22 = P22 + q_b * dt[k - 1]
+            x0_, P00, P01, P02, P11, P22 = _predict(x0_, x1, P00, P01, P02, P11, P12, P22, ds[k - 1], dt[k - 1],
+                                                     q_th, q_h, q_b)
         xp[k, 0], xp[k, 1], xp[k, 2] = x0_, x1, x2
         pp[k, 0, 0], pp[k, 0, 1], pp[k, 0, 2] = P00, P01, P02
         pp[k, 1, 0], pp[k, 1, 1], pp[k, 1, 2] = P01, P11, P12
@@ -178,22 +195,9 @@ def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z
                 z, r, h0, h1, h2 = z_fb[k], r_fb[k], 0.0, 1.0, 0.0
             if not np.isfinite(z):
                 continue
-            a0 = P00 * h0 + P01 * h1 + P02 * h2
-            a1 = P01 * h0 + P11 * h1 + P12 * h2
-            a2 = P02 * h0 + P12 * h1 + P22 * h2
-            S = h0 * a0 + h1 * a1 + h2 * a2 + r
-            e = z - (h0 * x0_ + h1 * x1 + h2 * x2)
-            ll -= 0.5 * (np.log(two_pi * S) + e * e / S)
-            k0, k1, k2 = a0 / S, a1 / S, a2 / S
-            x0_ += k0 * e
-            x1 += k1 * e
-            x2 += k2 * e
-            P00 -= k0 * a0
-            P01 -= k0 * a1
-            P02 -= k0 * a2
-            P11 -= k1 * a1
-            P12 -= k1 * a2
-            P22 -= k2 * a2
+            x0_, x1, x2, P00, P01, P02, P11, P12, P22, dll = _update(x0_, x1, x2, P00, P01, P02, P11, P12, P22,
+                                                                     z, r, h0, h1, h2)
+            ll += dll
         xf[k, 0], xf[k, 1], xf[k, 2] = x0_, x1, x2
         pf[k, 0, 0], pf[k, 0, 1], pf[k, 0, 2] = P00, P01, P02
         pf[k, 1, 0], pf[k, 1, 1], pf[k, 1, 2] = P01, P11, P12
@@ -255,16 +259,10 @@ def _loglik(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray
     x0_, x1, x2 = x0[0], x0[1], x0[2]
     P00, P01, P02, P11, P12, P22 = p0[0, 0], p0[0, 1], p0[0, 2], p0[1, 1], p0[1, 2], p0[2, 2]
     ll = 0.0
-    two_pi = 2.0 * np.pi
     for k in range(z_dem.shape[0]):
         if k > 0:
-            d = ds[k - 1]
-            x0_ += d * x1
-            P00 = P00 + 2.0 * d * P01 + d * d * P11 + q_h * d
-            P01 = P01 + d * P11
-            P02 = P02 + d * P12
-            P11 = P11 + q_th * d
-            P22 = P22 + q_b * dt[k - 1]
+            x0_, P00, P01, P02, P11, P22 = _predict(x0_, x1, P00, P01, P02, P11, P12, P22, ds[k - 1], dt[k - 1],
+                                                     q_th, q_h, q_b)
         for j in range(3):
             if j == 0:
                 z, r, h0, h1, h2 = z_dem[k], r_dem[k], 1.0, 0.0, 0.0
@@ -274,22 +272,9 @@ def _loglik(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray
                 z, r, h0, h1, h2 = z_fb[k], r_fb, 0.0, 1.0, 0.0
             if not np.isfinite(z):
                 continue
-            a0 = P00 * h0 + P01 * h1 + P02 * h2
-            a1 = P01 * h0 + P11 * h1 + P12 * h2
-            a2 = P02 * h0 + P12 * h1 + P22 * h2
-            S = h0 * a0 + h1 * a1 + h2 * a2 + r
-            e = z - (h0 * x0_ + h1 * x1 + h2 * x2)
-            ll -= 0.5 * (np.log(two_pi * S) + e * e / S)
-            k0, k1, k2 = a0 / S, a1 / S, a2 / S
-            x0_ += k0 * e
-            x1 += k1 * e
-            x2 += k2 * e
-            P00 -= k0 * a0
-            P01 -= k0 * a1
-            P02 -= k0 * a2
-            P11 -= k1 * a1
-            P12 -= k1 * a2
-            P22 -= k2 * a2
+            x0_, x1, x2, P00, P01, P02, P11, P12, P22, dll = _update(x0_, x1, x2, P00, P01, P02, P11, P12, P22,
+                                                                     z, r, h0, h1, h2)
+            ll += dll
     return ll
 
 
