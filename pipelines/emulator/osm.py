@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from pipelines.emulator.roads import KMH, MPH, DemRaster, Route, Terrain, Zone, _Builder, _finish, to_local
 
@@ -184,7 +185,8 @@ def _path(pred: np.ndarray, target: int) -> list[int]:
 
 
 def osm_route(net: OsmNetwork, rng: np.random.Generator, *, name: str = "OSM1", n_roundabouts: int = 4,
-              dem: DemRaster | None = None, max_grade: float = 0.12) -> Route:
+              dem: DemRaster | None = None, max_grade: float = 0.12, delivery_min_m: float = 200.0,
+              delivery_max_m: float = 1500.0, delivery_clear_m: float = 80.0) -> Route:
     """A round trip on ``net`` through ``n_roundabouts`` real roundabouts and back, with a delivery at the far end.
 
     Parameters
@@ -195,6 +197,9 @@ def osm_route(net: OsmNetwork, rng: np.random.Generator, *, name: str = "OSM1", 
     n_roundabouts : roundabouts to pass on the way out (at least 1)
     dem : ground elevation raster; a random terrain (and its coarse DEM) when ``None``
     max_grade : road gradient cap [-] (real extracts such as Monaco are steep)
+    delivery_min_m, delivery_max_m : road distance from the last roundabout to the customer [m]
+    delivery_clear_m : the customer lies at least this far (straight line) from every roundabout node [m], so
+        the truck leaves the ring through an arm and its unloading stop is not on (or next to) a roundabout
     """
     if n_roundabouts < 1:
         raise ValueError(f"n_roundabouts must be >= 1, got {n_roundabouts}")
@@ -220,7 +225,15 @@ def osm_route(net: OsmNetwork, rng: np.random.Generator, *, name: str = "OSM1", 
         if leg[0] != nodes[-1]:
             continue
         nodes.extend(leg[1:])
-    # far end: delivery, then back to the start
+    # far end: a customer off the last ring (a truck does not unload on a roundabout), then back to the start
+    dist_far, pred = dijkstra(net.graph, indices=nodes[-1], return_predecessors=True)
+    clear, _ = cKDTree(np.c_[net.x_m, net.y_m][list(net.ring_of_node)]).query(np.c_[net.x_m, net.y_m])
+    customers = np.flatnonzero(both & (dist_far > delivery_min_m) & (dist_far < delivery_max_m)
+                               & (clear > delivery_clear_m))
+    if customers.size:
+        leg = _path(pred, int(customers[int(rng.integers(customers.size))]))
+        if leg[0] == nodes[-1]:
+            nodes.extend(leg[1:])
     far = nodes[-1]
     _, pred = dijkstra(net.graph, indices=far, return_predecessors=True)
     back = _path(pred, start)

@@ -315,8 +315,13 @@ def road_profile(ground_m: FloatArray, zone: npt.NDArray[np.int64], max_grade: f
     road = road + np.clip(flat * 1.5, 0, 1) * (local - road)
     grade = np.clip(np.gradient(road), -max_grade, max_grade)
     road = road[0] + np.concatenate(([0.0], np.cumsum(0.5 * (grade[1:] + grade[:-1]))))
-    # keep the road anchored to the ground on average (re-centre the slow drift of the cap)
-    return road + _smooth_long(ground_m - road, 2000.0)
+    # keep the road anchored to the ground on average (re-centre the slow drift of the cap) ...
+    road = road + _smooth_long(ground_m - road, 2000.0)
+    grade = np.gradient(road)
+    if np.abs(grade).max(initial=0.0) > max_grade:  # ... and cap again where the drift's slope pushed past it
+        grade = np.clip(grade, -max_grade, max_grade)
+        road = road[0] + np.concatenate(([0.0], np.cumsum(0.5 * (grade[1:] + grade[:-1]))))
+    return road
 
 
 def _smooth_long(x: FloatArray, sigma_m: float, step: int = 20) -> FloatArray:

@@ -297,6 +297,7 @@ def test_acceptance_emulated_fleet_every_true_crossing_with_right_arms_none_inve
             right += (len(m) == 1 and arm_ok(tp.geofence_id, m.entry_gate.iloc[0], tp.entry_node, GateRole.ENTRY)
                       and arm_ok(tp.geofence_id, m.exit_gate.iloc[0], tp.exit_node, GateRole.EXIT))
         invented += int(np.count_nonzero(~used & df.complete.to_numpy()))
+    print(f"true passes {n}: right arms {right} ({100 * right / n:.1f} %), missed {missed}, invented {invented}")
     assert n > 300
     assert missed == 0
     assert right >= 0.98 * n

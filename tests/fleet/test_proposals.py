@@ -118,10 +118,9 @@ def test_acceptance_emulated_fleet_proposals_cover_busy_roundabouts():
     cover ≥ 90 % of the roundabouts crossed ≥ 5 times, with ≤ 10 % proposals that are not junctions.
 
     A proposal is a junction if its border reaches an OSM roundabout ring or its centre is within 40 m of a
-    road-graph node joining ≥ 3 segments of the network the emulator drove on. Measured on this fleet: 0
-    non-junction proposals, 11 of 13 busy roundabouts covered (85 %) — of the two missed, one gets no
-    detection from the trip pipeline's junction detector (trucks go straight through) and one only
-    detections 50 m out on an arm; the coverage shortfall is reported as xfail, not hidden.
+    road-graph node joining ≥ 3 segments of the network the emulator drove on. (The two roundabouts this once
+    missed were the emulator's fault: it put each route's customer on the last ring, so the truck stood on the
+    roundabout to unload and the yard-manoeuvre filter rightly dropped its turns; customers are now off-ring.)
     """
     from pipelines.emulator.osm import load_osm_network
     from pipelines.emulator.roads import to_local
@@ -154,6 +153,6 @@ def test_acceptance_emulated_fleet_proposals_cover_busy_roundabouts():
     non_junction = int(np.count_nonzero((dj > 40.0) & ~on_ring))
     assert len(props) > 10
     assert non_junction <= 0.10 * len(props)
-    if len(covered) < 0.9 * len(busy):
-        pytest.xfail(f"coverage {len(covered)}/{len(busy)} busy roundabouts < 90 %: the junction detector gives "
-                     "the others no (or only off-centre) detections")
+    print(f"busy roundabouts covered {len(covered)}/{len(busy)}, proposals {len(props)}, non-junction {non_junction}")
+    assert len(busy) >= 10
+    assert len(covered) >= 0.9 * len(busy), sorted(set(busy) - set(covered))

@@ -257,6 +257,8 @@ def test_acceptance_emulated_fleet_table_economical_driver_less_fuel_and_true_cr
     long = roundabout_table(cr, frames, gfs, drivers=["aggressive", "economical"], reference_driver="aggressive",
                             min_passes=3)
     w = table_2_7(long, ["aggressive", "economical"])
+    print(f"table rows {len(w)}: economical less fuel on {np.count_nonzero(w['fuel_diff_pct'] < 0)}, "
+          f"fuel diff % {np.round(w['fuel_diff_pct'].to_numpy(), 1).tolist()}")
     assert len(w) >= 5
     assert np.count_nonzero(w["fuel_diff_pct"] < 0) > 0.5 * len(w)
     # true cruise share of the economical driver on the same passes (truth samples between entry and exit)
