@@ -17,7 +17,7 @@ import numpy as np
 from pipelines.drivermodel.aap import Framework
 from pipelines.drivermodel.cycles import limit_deceleration, list_cycles, load_cycle, modify_cycle
 from pipelines.drivermodel.errors import DriverModelError
-from pipelines.drivermodel.fitting import fit_chart_png, fit_driver, sweep
+from pipelines.drivermodel.fitting import FitMethod, fit_chart_png, fit_driver, sweep
 from pipelines.drivermodel.sessions import read_session_csv, session_metrics
 from pipelines.drivermodel.tasks import (
     WEIGHT_NAMES,
@@ -83,14 +83,15 @@ def cmd_fit(args: argparse.Namespace) -> int:
     """``drivermodel fit``: fit weights to a session CSV; prints weights, Γ and the optimiser status."""
     s = read_session_csv(args.session)
     weights = tuple(w.strip() for w in args.weights.split(",")) if args.weights else None
-    fit = fit_driver(s, args.task, weights, options=SimulationOptions(horizon_s=args.horizon_s))
+    fit = fit_driver(s, args.task, weights, options=SimulationOptions(horizon_s=args.horizon_s), method=args.method)
     if args.chart:
         Path(args.chart).write_bytes(fit_chart_png(s, fit))
     d = fit.as_dict()
     d["session"] = s.name
     d["session_metrics"] = session_metrics(s, fit.headway).as_dict()
     fitted = ", ".join(f"{n} = {getattr(fit.weights, n):.4g}" for n in fit.fitted)
-    human = (f"{s.name} ({s.task}): {fitted} (r1 = 1), Γ = {fit.gamma.gamma:.4f}; "
+    human = (f"{s.name} ({s.task}, {fit.method} fit, hold {fit.hold_s:.2f} s): {fitted} (r1 = 1), "
+             f"Γ = {fit.gamma.gamma:.4f}; "
              f"{'converged' if fit.status.converged else 'NOT converged'}: {fit.status.message}")
     _print(args, d, human)
     return 0 if fit.status.converged else 1
@@ -209,6 +210,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--session", required=True)
     p.add_argument("--task", choices=[t.value for t in TaskKind], default=None)
     p.add_argument("--weights", default=None, help="comma-separated weights to fit (default q1s or q1d)")
+    p.add_argument("--method", choices=[m.value for m in FitMethod], default=FitMethod.AUTO.value,
+                   help="output-error (minimise Γ, the thesis) or prediction-error (the force predicted from the "
+                        "recorded state); auto: prediction error when the session records the force")
     p.add_argument("--horizon-s", type=float, default=4.0)
     p.add_argument("--chart", default=None, help="write measured-vs-model PNG here")
     p.add_argument("--json", action="store_true")

@@ -7,6 +7,22 @@ following, Γ_CF eq 3.47); each squared-error sum is normalised by its value for
 weights are optimised within positive bounds with ``r1 = 1`` (§3.5): a coarse scan in log-weight
 followed by a bounded local search; the result always carries the optimiser's status.
 
+Two estimators of the weights (:class:`FitMethod`):
+
+* ``output-error`` — the thesis's fit: minimise Γ itself, i.e. the closed-loop run of the whole
+  session against the recorded one. Consistent for a deterministic driver, but a noisy driver's
+  closed loop drifts from the deterministic model's, so on human-like sessions Γ is nearly flat in
+  the weight and its minimum is biased (car following: fitted q1d ≈ 0.2–0.3× planted).
+* ``prediction-error`` — the equation-error form of the same law: the MPC law is linear and
+  time-invariant, ``f_k = K_x(q) x_k + K_w(q) T_k`` (eq 3.34), so with the state ``x_k`` and preview
+  ``T_k`` reconstructed from the *recorded* session at each of the driver's update instants the
+  weights minimise ``Σ (f_recorded − max(0, f_model))²``. Sensorimotor noise is zero-mean given the
+  state, so this is consistent for a noisy, intermittent driver. Γ (3.46/3.47) is then reported at the
+  fitted weights with its sensitivity curve, as for the output-error fit. Needs the recorded force.
+
+``auto`` (the default of :func:`fit_driver`) uses prediction error when the session records the
+driver's force and output error otherwise (on-road drives).
+
 Also: sensitivity curves of Γ (Figs 3-33/3-42), weight-combination comparisons (Tables 3-4/3-5),
 trade-off sweeps of RMS error vs RMS force (Figs 3-40/3-50), the critical weight at which the
 vehicle first moves off (§3.5), and fitting to on-road data (a recorded speed trace as the previewed
@@ -18,12 +34,14 @@ from __future__ import annotations
 import io
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import minimize, minimize_scalar
 
 from pipelines.drivermodel.errors import DriverModelError
+from pipelines.drivermodel.mpc import solve_gain
 from pipelines.drivermodel.sessions import Session, estimate_headway
 from pipelines.drivermodel.tasks import (
     WEIGHT_NAMES,
@@ -33,11 +51,32 @@ from pipelines.drivermodel.tasks import (
     SimulationOptions,
     SimulationResult,
     TaskKind,
+    driver_outputs,
+    driver_preview_mode,
+    driver_problem,
+    feedforward,
     simulate,
 )
-from pipelines.drivermodel.vehicle import VehiclePedalModel
+from pipelines.drivermodel.vehicle import IDX_ONE, VehiclePedalModel
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+class FitMethod(StrEnum):
+    """How the weights are estimated (module docstring): the thesis's closed-loop Γ, or the law's prediction error."""
+
+    OUTPUT_ERROR = "output-error"
+    PREDICTION_ERROR = "prediction-error"
+    AUTO = "auto"
+
+
+#: Time constant [s] of the speed observer of the prediction-error fit (:func:`reconstruct_states`).
+SPEED_OBSERVER_S = 2.0
+
+#: Start of a session [s] left out of the prediction error: the pedal rate (not logged) and the lead
+#: vehicle's perceived rate and acceleration (backward differences) are not yet known there.
+PREDICTION_SETTLE_S = 1.0
 
 #: Bounds of the fitted weights in log10 (the thesis's fitted values span 1e-4 … 1e8, Tables 3-4/3-5).
 LOG10_BOUNDS = (-3.0, 6.0)
@@ -78,6 +117,10 @@ class FitResult:
     status : optimiser status
     curve : (log10 weight, Γ) of the coarse scan of the first fitted weight (the sensitivity curve;
         the thesis shows the fit is a lower bound, so the curve is reported with it)
+    method : the estimator used (``output-error`` or ``prediction-error``)
+    hold_s : the fitted model's intermittent-control interval [s] (0 = continuous)
+    prediction_error : normalised prediction error of the force at the fit (prediction-error fits;
+        :class:`PredictionErrorProblem`), else None
     """
 
     weights: DriverWeights
@@ -87,6 +130,9 @@ class FitResult:
     headway: Headway | None
     status: FitStatus
     curve: tuple[FloatArray, FloatArray] = field(default=(np.empty(0), np.empty(0)))
+    method: FitMethod = FitMethod.OUTPUT_ERROR
+    hold_s: float = 0.0
+    prediction_error: float | None = None
 
     def as_dict(self) -> dict[str, object]:
         return {"weights": self.weights.as_dict(), "fitted": list(self.fitted), "gamma": self.gamma.gamma,
@@ -95,7 +141,8 @@ class FitResult:
                                                               "l_thw_m": self.headway.l_thw_m},
                 "converged": self.status.converged, "message": self.status.message,
                 "n_evaluations": self.status.n_evaluations,
-                "curve": {"log10_weight": self.curve[0].tolist(), "gamma": self.curve[1].tolist()}}
+                "curve": {"log10_weight": self.curve[0].tolist(), "gamma": self.curve[1].tolist()},
+                "method": str(self.method), "hold_s": self.hold_s, "prediction_error": self.prediction_error}
 
 
 def _task_signal(r: SimulationResult) -> FloatArray:
@@ -120,6 +167,7 @@ class FittingProblem:
     zero_task_sse: float
     task: TaskKind
     headway: Headway | None
+    hold_s: float = 0.0
 
     def __call__(self, weights: DriverWeights) -> GammaValue:
         r = self.runner(weights)
@@ -184,7 +232,8 @@ def fitting_problem(session: Session, model: VehiclePedalModel | None = None,
     if zp <= 0 or zt <= 0:
         raise DriverModelError(f"{session.name}: the all-q-zero run reproduces the session exactly (driver never "
                                "presses the pedal); nothing to fit")
-    return FittingProblem(runner, s.pedal_rad, measured_task, zp, zt, session.task, hw)  # type: ignore[arg-type]
+    return FittingProblem(runner, s.pedal_rad, measured_task, zp, zt, session.task, hw,  # type: ignore[arg-type]
+                          options.hold_s)
 
 
 def default_fit_weights(task: TaskKind) -> tuple[str, ...]:
@@ -196,30 +245,40 @@ def _weights_from(base: DriverWeights, names: Sequence[str], log10_values: Seque
     return replace(base, **{n: float(10.0 ** v) for n, v in zip(names, log10_values, strict=True)}, r1=1.0)
 
 
-def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequence[str],
-                base: DriverWeights | None = None,
-                n_scan: int = 13, bounds_log10: tuple[float, float] = LOG10_BOUNDS) -> FitResult:
-    """Minimise Γ over the named weights (log10, bounded; r1 = 1) — §3.5.
-
-    A coarse log-spaced scan of the first weight locates the basin (and is returned as the
-    sensitivity curve); a bounded scalar search (one weight) or bounded Powell (several) refines it.
-    """
+def _check_names(task: TaskKind, weights: Sequence[str]) -> tuple[str, ...]:
     names = tuple(weights)
     for n in names:
         if n not in WEIGHT_NAMES:
             raise DriverModelError(f"weights: unknown weight {n!r}, expected a subset of {WEIGHT_NAMES}")
     if not names:
         raise DriverModelError("weights: at least one weight must be fitted")
-    if problem.task is TaskKind.DRIVE_CYCLE and "q1d" in names:
+    if task is TaskKind.DRIVE_CYCLE and "q1d" in names:
         raise DriverModelError("weights: q1d is a car-following weight; the session is a drive cycle")
-    base = base or DriverWeights()
+    return names
+
+
+@dataclass(frozen=True)
+class _Minimum:
+    weights: DriverWeights
+    status: FitStatus
+    grid: FloatArray
+    scan: FloatArray
+
+
+def _minimise_log10(objective: Callable[[DriverWeights], float], names: tuple[str, ...], base: DriverWeights,
+                    n_scan: int, bounds_log10: tuple[float, float]) -> _Minimum:
+    """Bounded minimisation of ``objective`` over the named weights in log10 with r1 = 1 (§3.5).
+
+    A coarse log-spaced scan of the first weight locates the basin; a bounded scalar search (one
+    weight) or bounded Powell (several) refines it. The status says when the optimum is at a bound.
+    """
     lo, hi = bounds_log10
     n_eval = 0
 
     def g(z: Sequence[float]) -> float:
         nonlocal n_eval
         n_eval += 1
-        return problem(_weights_from(base, names, z)).gamma
+        return objective(_weights_from(base, names, z))
 
     grid = np.linspace(lo, hi, n_scan)
     start_rest = [lo] * (len(names) - 1)
@@ -238,10 +297,203 @@ def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequenc
         z_best, ok, msg = [float(v) for v in res.x], bool(res.success), str(res.message)
     at_bound = [n for n, z in zip(names, z_best, strict=True) if min(z - lo, hi - z) < 1e-2]
     if at_bound:
-        msg += f"; at the bound of {', '.join(at_bound)} (Γ is flat there: the value is a bound, not a point)"
-    w = _weights_from(base, names, z_best)
-    return FitResult(w, names, problem(w), problem.task, problem.headway, FitStatus(ok, msg, n_eval),
-                     (grid, curve))
+        msg += f"; at the bound of {', '.join(at_bound)} (the fit is flat there: the value is a bound, not a point)"
+    return _Minimum(_weights_from(base, names, z_best), FitStatus(ok, msg, n_eval), grid, curve)
+
+
+def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequence[str],
+                base: DriverWeights | None = None,
+                n_scan: int = 13, bounds_log10: tuple[float, float] = LOG10_BOUNDS) -> FitResult:
+    """Output-error fit: minimise Γ over the named weights (log10, bounded; r1 = 1) — §3.5, eq 3.46/3.47.
+
+    A coarse log-spaced scan of the first weight locates the basin (and is returned as the
+    sensitivity curve); a bounded scalar search (one weight) or bounded Powell (several) refines it.
+    """
+    names = _check_names(problem.task, weights)
+    m = _minimise_log10(lambda w: problem(w).gamma, names, base or DriverWeights(), n_scan, bounds_log10)
+    hold = problem.hold_s if isinstance(problem, FittingProblem) else problem.problems[0].hold_s
+    return FitResult(m.weights, names, problem(m.weights), problem.task, problem.headway, m.status,
+                     (m.grid, m.scan), FitMethod.OUTPUT_ERROR, hold)
+
+
+# --- prediction-error (equation-error) fit -------------------------------------------------------------------
+
+
+def reconstruct_states(session: Session, model: VehiclePedalModel,
+                       speed_observer_s: float = SPEED_OBSERVER_S) -> FloatArray:
+    """The model's state ``x_k = [φ, φ̇, v, y, 1]`` (eq 3.20) at every sample of a uniformly sampled session.
+
+    Pedal angle and rate: the pedal model (eq 3.18–3.19, exact ZOH, the stops as in the closed loop)
+    driven by the recorded pad force (driver + feedback) from the recorded initial angle (the initial
+    rate, not logged, from the first two angles); the recorded force is what moved the pedal. Speed: the vehicle model
+    (eq 3.1–3.20) driven by that pedal, corrected towards the measured speed by a steady-state
+    observer gain ``L = 1 − exp(−dt/τ)`` with ``τ = speed_observer_s`` [s] — a raw speed sample's
+    noise would enter the regressors of the prediction-error fit (errors in variables: with
+    σ = 0.02 m/s the fitted q1d falls to 0.2×); the observer lowers it ~6× at τ = 2 s while model
+    errors (mass, grade) decay within τ. ``speed_observer_s = 0`` uses the measured speed. Position:
+    as recorded.
+
+    Raises
+    ------
+    DriverModelError
+        If ``speed_observer_s`` is negative.
+    """
+    if not speed_observer_s >= 0:
+        raise DriverModelError(f"speed_observer_s must be >= 0 s, got {speed_observer_s!r}")
+    dt = session.dt_s
+    A, B = model.discretise(dt)
+    f = (np.asarray(session.pedal_force_n, float) + np.asarray(session.feedback_force_n, float)).tolist()
+    vm = np.asarray(session.speed_mps, float).tolist()
+    n = len(f)
+    L = 1.0 - float(np.exp(-dt / speed_observer_s)) if speed_observer_s > 0 else 1.0
+    a00, a01, a04, b0 = float(A[0, 0]), float(A[0, 1]), float(A[0, IDX_ONE]), float(B[0])
+    a10, a11, a14, b1 = float(A[1, 0]), float(A[1, 1]), float(A[1, IDX_ONE]), float(B[1])
+    a20, a21, a22, a24, b2 = (float(A[2, 0]), float(A[2, 1]), float(A[2, 2]), float(A[2, IDX_ONE]), float(B[2]))
+    phimax = float(model.pedal.max_travel_rad)
+    f_hold_max = phimax * (1.0 - a00) / b0 if b0 != 0.0 else 0.0
+    phi = np.asarray(session.pedal_rad, float)
+    p, pd, v = float(phi[0]), 0.0, vm[0]
+    if min(phi[0], phi[1]) > 0.0 and max(phi[0], phi[1]) < phimax and a01 != 0.0:
+        pd = (float(phi[1]) - a00 * p - a04 - b0 * f[0]) / a01  # the initial rate that moves φ0 to φ1 (eq 3.21)
+    P, PD, V = [p], [pd], [v]
+    for k in range(n - 1):  # a sequential recurrence with the pedal stops (as simulate_closed_loop)
+        fk = f[k]
+        pn = a00 * p + a01 * pd + a04 + b0 * fk
+        pdn = a10 * p + a11 * pd + a14 + b1 * fk
+        vn = a20 * p + a21 * pd + a22 * v + a24 + b2 * fk
+        if pn < 0.0:
+            pn, pdn, vn = 0.0, max(pdn, 0.0), a22 * v + a24
+        elif pn > phimax:
+            pn, pdn, vn = phimax, min(pdn, 0.0), a20 * phimax + a22 * v + a24 + b2 * f_hold_max
+        vn += L * (vm[k + 1] - vn)
+        p, pd, v = pn, pdn, (vn if vn > 0.0 else 0.0)
+        P.append(p)
+        PD.append(pd)
+        V.append(v)
+    return np.column_stack([P, PD, V, np.asarray(session.position_m, float), np.ones(n)])
+
+
+def update_instants(force_n: FloatArray, hold_steps: int) -> IntArray:
+    """Sample indices at which an intermittent driver updates the force (§3.6), every ``hold_steps`` samples.
+
+    The update phase is the residue class (modulo ``hold_steps``) holding most of the force changes
+    (see :func:`estimate_hold_s`); ``hold_steps = 1`` is a continuous driver (every sample).
+    """
+    if hold_steps < 1:
+        raise DriverModelError(f"hold_steps must be >= 1, got {hold_steps}")
+    f = np.asarray(force_n, float)
+    n = f.size - 1  # the last sample carries no step
+    phase = 0
+    if hold_steps > 1:
+        tol_n = 1e-6 + 1e-9 * float(np.max(np.abs(f), initial=0.0))
+        k = np.flatnonzero(np.abs(np.diff(f)) > tol_n) + 1
+        if k.size:
+            phase = int(np.argmax(np.bincount(k % hold_steps, minlength=hold_steps)))
+    return np.arange(phase, n, hold_steps, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class PredictionErrorProblem:
+    """The driver's law (eq 3.34) in equation-error form on one recorded session.
+
+    ``__call__(w)`` is the normalised prediction error ``Σ (f_k − max(0, K_x x_k + K_w T_k))² / Σ f_k²``
+    over the driver's update instants ``k`` (:func:`update_instants`; from ``PREDICTION_SETTLE_S``), with ``x_k`` from
+    :func:`reconstruct_states` and the preview ``T_k`` of the task built from the recorded targets
+    (the drive cycle exactly; the lead vehicle by constant acceleration from its recorded position,
+    §3.3.2). It is 1 at all-q-zero (the model exerts no force), like Γ, and 0 for a noise-free
+    session of the model itself at its weights.
+    """
+
+    scenario: Scenario
+    model: VehiclePedalModel
+    options: SimulationOptions
+    states: FloatArray
+    index: IntArray
+    force_n: FloatArray
+    task: TaskKind
+    headway: Headway | None
+
+    def predict(self, weights: DriverWeights) -> FloatArray:
+        """The model's force [N] at the update instants from the recorded state and preview (eq 3.34)."""
+        sc, o = self.scenario, self.options
+        gain = solve_gain(driver_problem(self.model, sc.kind, weights, sc.dt_s, o.horizon_s, o.headway))
+        g = feedforward(gain.K_w, driver_outputs(sc.kind), sc, driver_preview_mode(sc.kind))
+        return np.clip(self.states @ gain.K_x + g[self.index], 0.0, o.f1_max_n)
+
+    def sse(self, weights: DriverWeights) -> float:
+        return float(np.sum((self.force_n - self.predict(weights)) ** 2))
+
+    def __call__(self, weights: DriverWeights) -> float:
+        return self.sse(weights) / float(np.sum(self.force_n**2))
+
+
+@dataclass(frozen=True)
+class PooledPredictionErrorProblem:
+    """Prediction error pooled over several sessions of one driver and task (sums of squares added)."""
+
+    problems: tuple[PredictionErrorProblem, ...]
+
+    @property
+    def task(self) -> TaskKind:
+        return self.problems[0].task
+
+    def __call__(self, weights: DriverWeights) -> float:
+        return sum(p.sse(weights) for p in self.problems) / sum(float(np.sum(p.force_n**2)) for p in self.problems)
+
+
+def prediction_error_problem(session: Session, model: VehiclePedalModel | None = None,
+                             options: SimulationOptions | None = None, headway: Headway | None = None,
+                             speed_observer_s: float = SPEED_OBSERVER_S) -> PredictionErrorProblem:
+    """Build the prediction-error problem of ``session`` (eq 3.34 on the recorded state and preview).
+
+    The driver's update interval is ``options.hold_s`` (pass the session's, e.g. from
+    :func:`estimate_hold_s`); for car following the THW target is estimated (:func:`estimate_headway`)
+    unless ``headway`` is given.
+
+    Raises
+    ------
+    DriverModelError
+        If the session records (almost) no driver force: there is nothing to predict.
+    """
+    model = model or VehiclePedalModel()
+    options = options or SimulationOptions()
+    hw = None
+    if session.task is TaskKind.CAR_FOLLOWING:
+        hw = headway or estimate_headway(session)
+        options = replace(options, headway=hw)
+    s = session.resample(session.dt_s)
+    scen = s.scenario(s.dt_s)
+    hold = max(1, round(options.hold_s / s.dt_s)) if options.hold_s > 0 else 1
+    idx = update_instants(s.pedal_force_n, hold)
+    idx = idx[idx * s.dt_s >= PREDICTION_SETTLE_S]
+    f = np.asarray(s.pedal_force_n, float)[idx]
+    if np.count_nonzero(f > 0) < 10:
+        raise DriverModelError(f"{session.name}: pedal_force_n is zero at (nearly) every update instant; "
+                               "a prediction-error fit needs the recorded driver force (use method='output-error')")
+    x = reconstruct_states(s, model, speed_observer_s)[idx]
+    return PredictionErrorProblem(scen, model, options, x, idx, f, session.task, hw)
+
+
+def fit_weights_prediction_error(problem: PredictionErrorProblem | PooledPredictionErrorProblem,
+                                 gamma_problem: FittingProblem | PooledFittingProblem, weights: Sequence[str],
+                                 base: DriverWeights | None = None, n_scan: int = 13,
+                                 bounds_log10: tuple[float, float] = LOG10_BOUNDS) -> FitResult:
+    """Prediction-error fit: minimise the force prediction error over the named weights (log10, bounded, r1 = 1).
+
+    Same search as :func:`fit_weights` on the objective of :class:`PredictionErrorProblem`; the result
+    reports Γ (``gamma_problem``, eq 3.46/3.47) at the fitted weights and the Γ sensitivity curve over
+    the same log10 grid (Figs 3-33/3-42).
+    """
+    names = _check_names(problem.task, weights)
+    base = base or DriverWeights()
+    m = _minimise_log10(problem, names, base, n_scan, bounds_log10)
+    lo = bounds_log10[0]
+    curve = np.array([gamma_problem(_weights_from(base, names, [z] + [lo] * (len(names) - 1))).gamma
+                      for z in m.grid])
+    hold = gamma_problem.hold_s if isinstance(gamma_problem, FittingProblem) else \
+        float(np.median([p.hold_s for p in gamma_problem.problems]))
+    return FitResult(m.weights, names, gamma_problem(m.weights), gamma_problem.task, gamma_problem.headway,
+                     m.status, (m.grid, curve), FitMethod.PREDICTION_ERROR, hold, problem(m.weights))
 
 
 def estimate_hold_s(session: Session, max_hold_s: float = 1.0, concentration: float = 0.95) -> float:
@@ -252,7 +504,7 @@ def estimate_hold_s(session: Session, max_hold_s: float = 1.0, concentration: fl
     fall in one residue class of the sample index modulo h. Returns ``h·dt`` for the largest
     h ≤ ``max_hold_s / dt`` whose best residue class holds at least ``concentration`` of the changes
     (multiples of the true h split them between classes; a continuous driver changes at every sample).
-    Needs a uniformly sampled force; the update phase is assumed to be the first sample's (as simulated).
+    Needs a uniformly sampled force; :func:`update_instants` finds the update phase.
     """
     if not 0 < concentration <= 1:
         raise DriverModelError(f"concentration must be in (0, 1], got {concentration!r}")
@@ -269,10 +521,35 @@ def estimate_hold_s(session: Session, max_hold_s: float = 1.0, concentration: fl
     return 0.0 if best == 1 else best * dt
 
 
+def _resolve_method(method: FitMethod | str, sessions: Sequence[Session]) -> FitMethod:
+    try:
+        m = FitMethod(method)
+    except ValueError as exc:
+        raise DriverModelError(f"method must be one of {[str(x) for x in FitMethod]}, got {method!r}") from exc
+    if m is FitMethod.AUTO:
+        has_force = all(np.count_nonzero(np.asarray(s.pedal_force_n) > 0) >= 10 for s in sessions)
+        return FitMethod.PREDICTION_ERROR if has_force else FitMethod.OUTPUT_ERROR
+    return m
+
+
+def _resolve_hold(session: Session, hold_s: float | str | None, options: SimulationOptions | None,
+                  method: FitMethod) -> SimulationOptions | None:
+    if hold_s is None and method is FitMethod.PREDICTION_ERROR:
+        hold_s = "auto"  # the prediction error is taken at the driver's update instants
+    if hold_s is None:
+        return options
+    if hold_s == "auto":
+        hold_s = estimate_hold_s(session)
+    if isinstance(hold_s, str | bool) or not 0 <= float(hold_s) <= 5:
+        raise DriverModelError(f"hold_s must be 'auto' or a number of seconds in [0, 5], got {hold_s!r}")
+    return replace(options or SimulationOptions(), hold_s=float(hold_s))
+
+
 def fit_driver(session: Session, task: TaskKind | str | None = None, weights: Sequence[str] | None = None,
                model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-               headway: Headway | None = None, hold_s: float | str | None = None) -> FitResult:
-    """Fit a driver's cost weights to one session (§3.5): Γ_DC (eq 3.46) or Γ_CF (eq 3.47), r1 = 1.
+               headway: Headway | None = None, hold_s: float | str | None = None,
+               method: FitMethod | str = FitMethod.AUTO) -> FitResult:
+    """Fit a driver's cost weights to one session (§3.5), r1 = 1; reports Γ_DC (eq 3.46) or Γ_CF (eq 3.47).
 
     Parameters
     ----------
@@ -282,29 +559,42 @@ def fit_driver(session: Session, task: TaskKind | str | None = None, weights: Se
     model, options : the vehicle/pedal model and simulation options of the fitted model
     headway : car-following THW target (default: estimated from the session)
     hold_s : the fitted model's intermittent-control interval [s]; ``"auto"`` estimates it from the
-        session (:func:`estimate_hold_s`). A continuous model fitted to an intermittent driver's
-        car-following session overestimates q1d 3–450× (the held force acts like a lag the fit
-        compensates with gain); with the driver's interval the planted weight is recovered.
-        ``None`` keeps ``options.hold_s`` (the thesis's continuous model by default).
+        session (:func:`estimate_hold_s`). A continuous model fitted by output error to an intermittent
+        driver's car-following session overestimates q1d 3–450× (the held force acts like a lag the
+        fit compensates with gain); with the driver's interval the planted weight is recovered.
+        ``None`` keeps ``options.hold_s`` (the thesis's continuous model by default) for an
+        output-error fit and means ``"auto"`` for a prediction-error fit (it needs the update instants).
+    method : ``"output-error"`` (minimise Γ, the thesis), ``"prediction-error"`` (minimise the force
+        prediction error of eq 3.34 on the recorded state; consistent for noisy drivers, module
+        docstring) or ``"auto"``: prediction error when the session records the driver's force.
+
+    Raises
+    ------
+    DriverModelError
+        Wrong task, unknown weights or method, a bad ``hold_s``, a session with nothing to fit.
     """
     if task is not None and TaskKind(task) is not session.task:
         raise DriverModelError(f"task: session {session.name!r} is a {session.task} session, not {TaskKind(task)}")
-    if hold_s is not None:
-        if hold_s == "auto":
-            hold_s = estimate_hold_s(session)
-        if isinstance(hold_s, str | bool) or not 0 <= float(hold_s) <= 5:
-            raise DriverModelError(f"hold_s must be 'auto' or a number of seconds in [0, 5], got {hold_s!r}")
-        options = replace(options or SimulationOptions(), hold_s=float(hold_s))
+    m = _resolve_method(method, [session])
+    options = _resolve_hold(session, hold_s, options, m)
     prob = fitting_problem(session, model, options, headway)
-    return fit_weights(prob, weights or default_fit_weights(session.task))
+    names = weights or default_fit_weights(session.task)
+    if m is FitMethod.OUTPUT_ERROR:
+        return fit_weights(prob, names)
+    pe = prediction_error_problem(session, model, options, prob.headway)
+    return fit_weights_prediction_error(pe, prob, names)
 
 
 def fit_driver_sessions(sessions: Sequence[Session], weights: Sequence[str] | None = None,
                         model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-                        headway: Headway | None = None) -> FitResult:
-    """Fit one driver's weights to several sessions of one task (mean Γ; §3.5 fits per driver over 3 runs).
+                        headway: Headway | None = None, hold_s: float | str | None = None,
+                        method: FitMethod | str = FitMethod.AUTO) -> FitResult:
+    """Fit one driver's weights to several sessions of one task (§3.5 fits per driver over 3 runs).
 
-    For car following the THW target is estimated from all sessions pooled unless given.
+    Output error minimises the mean Γ; prediction error the pooled force prediction error (each
+    session at its own update instants, ``hold_s`` resolved per session as in :func:`fit_driver`), and
+    the mean Γ is reported. For car following the THW target is estimated from all sessions pooled
+    unless given.
     """
     if not sessions:
         raise DriverModelError("sessions: at least one session is needed")
@@ -315,8 +605,16 @@ def fit_driver_sessions(sessions: Sequence[Session], weights: Sequence[str] | No
     if task is TaskKind.CAR_FOLLOWING and headway is None:
         hws = [estimate_headway(s) for s in sessions]
         headway = Headway(float(np.mean([h.t_thw_s for h in hws])), float(np.mean([h.l_thw_m for h in hws])))
-    pooled = PooledFittingProblem(tuple(fitting_problem(s, model, options, headway) for s in sessions))
-    return fit_weights(pooled, weights or default_fit_weights(task))
+    m = _resolve_method(method, sessions)
+    opts = [_resolve_hold(s, hold_s, options, m) for s in sessions]
+    pooled = PooledFittingProblem(tuple(fitting_problem(s, model, o, headway) for s, o in zip(sessions, opts,
+                                                                                           strict=True)))
+    names = weights or default_fit_weights(task)
+    if m is FitMethod.OUTPUT_ERROR:
+        return fit_weights(pooled, names)
+    pe = PooledPredictionErrorProblem(tuple(prediction_error_problem(s, model, o, headway)
+                                            for s, o in zip(sessions, opts, strict=True)))
+    return fit_weights_prediction_error(pe, pooled, names)
 
 
 def compare_weight_sets(session: Session, combinations: Sequence[Sequence[str]],
@@ -427,7 +725,7 @@ def fit_chart_png(session: Session, fit: FitResult, model: VehiclePedalModel | N
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    options = options or SimulationOptions()
+    options = options or SimulationOptions(hold_s=fit.hold_s)
     if fit.headway is not None:
         options = replace(options, headway=fit.headway)
     r = simulate(session.scenario(), fit.weights, model, options)

@@ -238,7 +238,7 @@ def _fit_result(d: dict[str, Any]) -> Any:
     """A :class:`FitResult` rebuilt from its stored ``as_dict`` form (for charts)."""
     import numpy as np
 
-    from pipelines.drivermodel.fitting import FitResult, FitStatus, GammaValue
+    from pipelines.drivermodel.fitting import FitMethod, FitResult, FitStatus, GammaValue
     from pipelines.drivermodel.tasks import Headway, TaskKind
 
     hw = d.get("headway")
@@ -247,4 +247,6 @@ def _fit_result(d: dict[str, Any]) -> Any:
                      TaskKind(d["task"]), Headway(hw["t_thw_s"], hw["l_thw_m"]) if hw else None,
                      FitStatus(bool(d.get("converged")), str(d.get("message", "")), int(d.get("n_evaluations", 0))),
                      (np.asarray(d.get("curve", {}).get("log10_weight", [])),
-                      np.asarray(d.get("curve", {}).get("gamma", []))))
+                      np.asarray(d.get("curve", {}).get("gamma", []))),
+                     FitMethod(d.get("method", "output-error")), float(d.get("hold_s") or 0.0),
+                     d.get("prediction_error"))

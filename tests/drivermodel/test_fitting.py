@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from pipelines.drivermodel.cycles import DriveCycle
 from pipelines.drivermodel.errors import DriverModelError
@@ -46,11 +50,14 @@ def test_gamma_is_one_for_all_zero_weights(cycle_10hz: DriveCycle) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("q1s", [100.0, 300.0, 750.0])
-def test_drive_cycle_fit_recovers_planted_weight_from_human_like_sessions(cycle_50hz: DriveCycle, q1s: float) -> None:
-    s = _dc_session(cycle_50hz, 0.02, q1s, np.random.default_rng(int(q1s)))
+def test_drive_cycle_fit_recovers_planted_weight_from_human_like_sessions(cycle_50hz: DriveCycle, q1s: float,
+                                                                         seed: int) -> None:
+    """Issue-8 identifiability, drive cycle at 50 Hz: default (prediction-error) fit within 1.5x, Γ_DC < 0.05."""
+    s = _dc_session(cycle_50hz, 0.02, q1s, np.random.default_rng(100 * seed + int(q1s)))
     fit = fit_driver(s)
-    assert fit.status.converged
+    assert fit.method == "prediction-error" and fit.status.converged
     assert q1s / 1.5 <= fit.weights.q1s <= q1s * 1.5
     assert fit.gamma.gamma < 0.05
     assert fit.curve[1][0] == pytest.approx(1.0, abs=0.01)  # the sensitivity curve starts at the no-action fit
@@ -131,26 +138,136 @@ def test_car_following_fit_of_an_intermittent_driver_needs_their_interval(cycle_
     rng = np.random.default_rng(int(q1d))
     r = simulate_car_following(cycle_10hz.speed_mps, 0.1, DriverWeights(q1d=q1d), options=opts, rng=rng)
     s = session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng)
-    continuous = fit_driver(s, headway=hw)
+    continuous = fit_driver(s, headway=hw, method="output-error")
     assert continuous.weights.q1d > 1.5 * q1d
-    fit = fit_driver(s, headway=hw, hold_s="auto")
+    fit = fit_driver(s, headway=hw, hold_s="auto", method="output-error")
     assert q1d / 1.5 <= fit.weights.q1d <= q1d * 1.5
     assert fit.gamma.gamma < 0.05
 
 
-@pytest.mark.xfail(strict=True, reason="open (issue 8): with 1 N additive + 10 % force noise on a 0.3 s hold the "
-                   "fit is 0.3x at q1d = 25 and 2200 even with the interval known. Cause: weak identifiability, "
-                   "Γ_CF changes <= 0.003 over q1d/3..3 q1d while the noise floor is 0.03-0.06 with +-0.0005 "
-                   "random variation; refuted: clipping the noisy force at zero (mean force bias -0.003 N)")
-@pytest.mark.parametrize("q1d", [25.0, 2200.0])
-def test_car_following_fit_recovers_planted_weight_from_human_like_sessions(cycle_10hz: DriveCycle,
-                                                                            q1d: float) -> None:
+def _cf_session(cycle: DriveCycle, dt: float, q1d: float, seed: int) -> Session:
+    """A human-like car-following session of the model itself: 0.3 s hold, 1 N + 10 % force noise, sensor noise."""
+    rng = np.random.default_rng(seed)
+    opts = SimulationOptions(hold_s=HUMAN.hold_s, noise=HUMAN.noise, headway=Headway(2.0, 5.0))
+    r = simulate_car_following(cycle.speed_mps, dt, DriverWeights(q1d=q1d), options=opts, rng=rng)
+    return session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("q1d", [25.0, 300.0, 2200.0])
+def test_car_following_fit_recovers_planted_weight_from_human_like_sessions(cycle_10hz: DriveCycle, q1d: float,
+                                                                            seed: int) -> None:
+    """Issue-8 identifiability, car following: the default (prediction-error) fit recovers q1d within 1.5x.
+
+    The output-error fit (minimising Γ_CF itself) gave 0.2-0.3x here: Γ_CF is nearly flat in q1d. The fit
+    reaches the Γ_CF of the planted weights (the noise floor), which it cannot beat: see
+    test_car_following_gamma_on_human_like_sessions for that floor.
+    """
     hw = Headway(2.0, 5.0)
-    rng = np.random.default_rng(int(q1d))
-    r = simulate_car_following(cycle_10hz.speed_mps, 0.1, DriverWeights(q1d=q1d),
-                               options=SimulationOptions(hold_s=HUMAN.hold_s, noise=HUMAN.noise, headway=hw), rng=rng)
-    fit = fit_driver(session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng), headway=hw, hold_s="auto")
+    s = _cf_session(cycle_10hz, 0.1, q1d, 100 * seed + int(q1d))
+    fit = fit_driver(s, headway=hw)
+    assert fit.method == "prediction-error" and fit.status.converged
+    assert fit.hold_s == pytest.approx(0.3, abs=1e-9)
     assert q1d / 1.5 <= fit.weights.q1d <= q1d * 1.5
+    floor = fitting_problem(s, options=SimulationOptions(hold_s=0.3), headway=hw)(DriverWeights(q1d=q1d)).gamma
+    assert fit.gamma.gamma <= floor + 0.002
+    grid, curve = fit.curve  # the Γ_CF sensitivity curve (Fig 3-42) over log10 q1d: near no-action at 1e-3, ...
+    assert grid.shape == curve.shape == (13,) and curve[0] > 0.5
+    assert np.min(curve) > fit.gamma.gamma - 0.005  # ... and flat near the fit: Γ_CF is not much lower anywhere
+
+
+_GAMMA_FLOOR_REASON = ("issue 8, measured: at q1d = 2200 Γ_CF of the *planted* weights on these sessions is "
+                       "0.052-0.073 (10 seeds): the pedal term of the noise realisation (1 N + 10 % force noise held "
+                       "0.3 s moves the pedal by 0.016 rad rms, 35 % of its rms) which no deterministic model run "
+                       "reproduces; sensor noise adds 0.0008")
+
+
+@pytest.mark.parametrize("q1d", [25.0, 300.0, pytest.param(2200.0, marks=pytest.mark.xfail(
+    strict=True, reason=_GAMMA_FLOOR_REASON))])
+def test_car_following_gamma_on_human_like_sessions(cycle_10hz: DriveCycle, q1d: float) -> None:
+    """Issue-8 acceptance Γ < 0.05 (Γ_CF eq 3.47, as the thesis computes it) on human-like sessions, 3 seeds.
+
+    Measured over 10 seeds, Γ_CF at the planted weights (the floor): 0.028-0.036 (q1d = 25), 0.034-0.046 (300),
+    0.052-0.073 (2200). Almost all of it is the pedal term: Γ_CF = ½ Σ(φ_meas − φ_model)² / Σφ_meas² + ½ (gap
+    term ≈ 1e-5), and the noisy driver's pedal departs from any deterministic run by the force noise it applied
+    and its closed-loop reaction to it; the recorded-pedal sensor noise (0.002 rad) contributes 0.0008.
+    So with these noise levels Γ < 0.05 is unattainable at q1d = 2200 even at the true weights (strict xfail).
+    """
+    for seed in range(3):
+        fit = fit_driver(_cf_session(cycle_10hz, 0.1, q1d, 100 * seed + int(q1d)), headway=Headway(2.0, 5.0))
+        assert fit.gamma.gamma < 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("q1d", [25.0, 300.0, 2200.0])
+def test_car_following_fit_at_the_simulator_rate(cycle_50hz: DriveCycle, q1d: float) -> None:
+    """The same identifiability at the simulator's 50 Hz (hold 15 samples, update phase from the force trace)."""
+    fit = fit_driver(_cf_session(cycle_50hz, 0.02, q1d, int(q1d)), headway=Headway(2.0, 5.0))
+    assert fit.hold_s == pytest.approx(0.3, abs=1e-9)
+    assert q1d / 1.5 <= fit.weights.q1d <= q1d * 1.5
+
+
+def test_output_error_fit_is_biased_on_the_same_sessions(cycle_10hz: DriveCycle) -> None:
+    """Why the default changed: the thesis's output-error fit with the driver's interval is ~0.2x at q1d = 2200."""
+    fit = fit_driver(_cf_session(cycle_10hz, 0.1, 2200.0, 2200), headway=Headway(2.0, 5.0), hold_s="auto",
+                     method="output-error")
+    assert fit.method == "output-error"
+    assert fit.weights.q1d < 2200.0 / 1.5
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(log10_q=st.floats(np.log10(25.0), np.log10(2200.0)), hold_steps=st.sampled_from([1, 2, 3, 5]),
+       skip=st.integers(0, 4), car_following=st.booleans())
+def test_prediction_error_fit_is_exact_on_noise_free_sessions(cycle_10hz: DriveCycle, log10_q: float,
+                                                              hold_steps: int, skip: int, car_following: bool) -> None:
+    """Round trip: on a noise-free session of the model, at any hold and update phase, the prediction error is 0
+    at the planted weight and the fit returns it (the recorded state and preview are the model's own)."""
+    from pipelines.drivermodel.fitting import prediction_error_problem
+
+    q = float(10.0**log10_q)
+    hw = Headway(2.0, 5.0)
+    opts = SimulationOptions(hold_s=0.1 * hold_steps if hold_steps > 1 else 0.0, headway=hw)
+    if car_following:
+        r = simulate_car_following(cycle_10hz.speed_mps, 0.1, DriverWeights(q1d=q), options=opts)
+    else:
+        r = simulate_drive_cycle(cycle_10hz.speed_mps, 0.1, DriverWeights(q1s=q), options=opts)
+    full = session_from_result(r)
+    cut = slice(skip, None)  # a recording that starts mid-hold: the update phase is not the first sample's
+    s = Session(full.t_s[cut] - full.t_s[skip], full.pedal_rad[cut], full.pedal_force_n[cut],
+                full.feedback_force_n[cut], full.speed_mps[cut], full.position_m[cut],
+                None if full.target_speed_mps is None else full.target_speed_mps[cut],
+                None if full.lead_position_m is None else full.lead_position_m[cut])
+    fit = fit_driver(s, headway=hw if car_following else None)
+    name = "q1d" if car_following else "q1s"
+    assert fit.method == "prediction-error"
+    assert fit.hold_s == pytest.approx(opts.hold_s, abs=1e-9)
+    pe = prediction_error_problem(s, options=replace(opts, hold_s=fit.hold_s), headway=hw)
+    assert pe(DriverWeights(**{name: q})) < 1e-12
+    assert getattr(fit.weights, name) == pytest.approx(q, rel=1e-3)
+
+
+@pytest.mark.parametrize("q1d", [25.0, 2200.0])
+def test_pooled_prediction_error_fit_of_three_runs(cycle_10hz: DriveCycle, q1d: float) -> None:
+    """fit_driver_sessions: one driver's three human-like runs pooled (§3.5 fits over three runs)."""
+    from pipelines.drivermodel.fitting import fit_driver_sessions
+
+    runs = [_cf_session(cycle_10hz, 0.1, q1d, 10 + k) for k in range(3)]
+    fit = fit_driver_sessions(runs, headway=Headway(2.0, 5.0))
+    assert fit.method == "prediction-error" and fit.hold_s == pytest.approx(0.3, abs=1e-9)
+    assert q1d / 1.5 <= fit.weights.q1d <= q1d * 1.5
+    assert fit.prediction_error is not None and 0 < fit.prediction_error < 0.1
+
+
+def test_fit_method_is_validated_and_needs_a_force_for_prediction_error(cycle_10hz: DriveCycle) -> None:
+    s = _dc_session(cycle_10hz, 0.1, 300.0, None, SimulationOptions())
+    with pytest.raises(DriverModelError, match="method"):
+        fit_driver(s, method="closed-loop")
+    r = simulate_drive_cycle(cycle_10hz.speed_mps, 0.1, DriverWeights(q1s=300.0))
+    on_road = Session(r.t_s, r.pedal_rad, np.zeros_like(r.t_s), np.zeros_like(r.t_s), r.speed_mps, r.position_m,
+                      r.target_speed_mps)
+    with pytest.raises(DriverModelError, match="pedal_force_n"):
+        fit_driver(on_road, method="prediction-error")
+    assert fit_driver(on_road).method == "output-error"  # auto: no recorded force, the thesis's fit
 
 
 def test_fit_rejects_a_bad_hold(cycle_10hz: DriveCycle) -> None:
