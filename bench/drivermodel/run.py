@@ -108,7 +108,8 @@ def main() -> None:
     print(f"240 s closed loop             median {t_sim * 1e3:8.2f} ms  ({REPEATS} runs)")
     print(f"gain + simulation             {1e3 * (t_gain + t_sim):8.2f} ms   target <= 50 ms: "
           f"{'met' if t_gain + t_sim <= 0.05 else 'NOT met'}")
-    print(f"one driver fit (Γ_DC, q1s)    median {t_fit:8.3f} s   ({3} runs; {fit.status.n_evaluations} Γ evaluations, "  # type: ignore[union-attr]
+    print(f"one driver fit (q1s)          median {t_fit:8.3f} s   ({3} runs; {fit.method} fit, "  # type: ignore[union-attr]
+          f"{fit.status.n_evaluations} objective evaluations + Γ_DC curve, "  # type: ignore[union-attr]
           f"q1s = {fit.weights.q1s:.0f} planted 300, Γ = {fit.gamma.gamma:.4f}) target <= 5 s: "  # type: ignore[union-attr]
           f"{'met' if t_fit <= 5 else 'NOT met'}")
     print(f"per-step OSQP, same 240 s     {t_qp:8.3f} s    (1 run, {sc.n_steps} QPs)")
