@@ -232,7 +232,7 @@ def fitting_problem(session: Session, model: VehiclePedalModel | None = None,
     if zp <= 0 or zt <= 0:
         raise DriverModelError(f"{session.name}: the all-q-zero run reproduces the session exactly (driver never "
                                "presses the pedal); nothing to fit")
-    return FittingProblem(runner, s.pedal_rad, measured_task, zp, zt, session.task, hw,  # type: ignore[arg-type]
+    return FittingProblem(runner, s.pedal_rad, measured_task, zp, zt, session.task, hw,
                           options.hold_s)
 
 
