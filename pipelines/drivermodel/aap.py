@@ -87,6 +87,9 @@ class FeedbackWeights:
     r2 : feedback-force weight (1)
     headway : the controller's THW target (2.5 s + 5 m)
     f2_limit_n : motor force limit at the pad [N]
+    haptic : the motor acts only through the driver's foot: it cannot press a pedal the driver has
+        released (``f2 ≤ 0`` while ``f1 = 0``). False (the thesis's loop): the motor alone may press the
+        pedal, i.e. drive the vehicle with the driver's foot off.
     """
 
     q2s: float = 80.0
@@ -95,6 +98,7 @@ class FeedbackWeights:
     r2: float = 1.0
     headway: Headway = field(default_factory=lambda: Headway(2.5, 5.0))
     f2_limit_n: float = 100.0
+    haptic: bool = False
 
     def __post_init__(self) -> None:
         for name in ("q2s", "q2phi", "q2d"):
@@ -256,24 +260,50 @@ def driver_own_cost(m: FrameworkMatrices, x: FloatArray, T1: FloatArray, U1: Flo
 
 
 def _first_row_feedforward(row_T1: FloatArray, row_T2: FloatArray, kind: TaskKind, scenario: Scenario,
-                           mode1: PreviewMode) -> FloatArray:
+                           mode1: PreviewMode, scenario2: Scenario | None = None) -> FloatArray:
     g = np.zeros(scenario.n_steps)
     if np.any(row_T1):
         g += feedforward(row_T1, driver_outputs(kind), scenario, mode1)
     if np.any(row_T2):
-        g += feedforward(row_T2, feedback_outputs(kind), scenario, PreviewMode.CONSTANT_ACCELERATION)
+        g += feedforward(row_T2, feedback_outputs(kind), scenario2 or scenario, PreviewMode.CONSTANT_ACCELERATION)
     return g
+
+
+def feedback_scenario(scenario: Scenario, feedback_speed_mps: FloatArray | None) -> Scenario:
+    """The task as the feedback controller sees it: its speed reference ``r2`` of eq 4.5 replaced.
+
+    ``feedback_speed_mps`` [m/s] (shape of ``scenario.target_speed_mps``) is the speed entry of the
+    controller's targets T2 (eq 4.7); ``None`` keeps the thesis's experiments (§4.4.1), where the
+    controller's speed reference is the driver's own target. The distance target (car following) is
+    unchanged: the lead vehicle's position.
+
+    Raises
+    ------
+    DriverModelError
+        If the reference has the wrong shape, is not finite or is negative.
+    """
+    if feedback_speed_mps is None:
+        return scenario
+    v2 = np.asarray(feedback_speed_mps, dtype=float)
+    if v2.shape != scenario.target_speed_mps.shape or not np.all(np.isfinite(v2)) or np.any(v2 < 0):
+        raise DriverModelError(f"feedback_speed_mps must be finite, >= 0 and of shape "
+                               f"{scenario.target_speed_mps.shape}, got shape {v2.shape}")
+    return replace(scenario, target_speed_mps=v2)
 
 
 def simulate_assisted(scenario: Scenario, driver: DriverWeights, framework: Framework | str = Framework.DECENTRALISED,
                       rho1: float = 1.0, feedback: FeedbackWeights | None = None,
                       model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-                      rng: np.random.Generator | None = None) -> SimulationResult:
+                      rng: np.random.Generator | None = None,
+                      feedback_speed_mps: FloatArray | None = None) -> SimulationResult:
     """Closed-loop run of driver + feedback controller in a framework (Chapter 4).
 
     ``framework="none"`` runs the unassisted driver (Chapter 3). The driver previews the task as in
     Chapter 3 (exact cycle, constant-acceleration lead); the controller previews by constant
     acceleration (§4.4.1). Driver intermittency and noise options apply to the driver only.
+    ``feedback_speed_mps`` [m/s]: the controller's own speed reference (:func:`feedback_scenario`;
+    e.g. an eco target), default the driver's target as in the thesis's experiments. In the
+    cooperative and one-sided frameworks the driver knows it (T2 enters their plan, eq 4.27, 4.41).
     """
     fw = Framework(framework)
     model = model or VehiclePedalModel()
@@ -285,14 +315,16 @@ def simulate_assisted(scenario: Scenario, driver: DriverWeights, framework: Fram
     m = framework_matrices(model, kind, driver, feedback, rho1, scenario.dt_s, options.horizon_s, options.headway)
     pm = plan_maps(m, fw)
     mode1 = driver_preview_mode(kind)
-    g1 = _first_row_feedforward(pm.M11[0], pm.M12[0], kind, scenario, mode1)
-    g2 = _first_row_feedforward(pm.M21[0], pm.M22[0], kind, scenario, mode1)
+    scen2 = feedback_scenario(scenario, feedback_speed_mps)
+    g1 = _first_row_feedforward(pm.M11[0], pm.M12[0], kind, scenario, mode1, scen2)
+    g2 = _first_row_feedforward(pm.M21[0], pm.M22[0], kind, scenario, mode1, scen2)
     A, B = model.discretise(scenario.dt_s)
     na, nr = noise_arrays(scenario.n_steps, options.noise, rng)
     hold = max(1, round(options.hold_s / scenario.dt_s)) if options.hold_s > 0 else 1
     trace = simulate_closed_loop(A, B, scenario.x0, pm.L1[0], g1, pm.L2[0], g2,
                                  max_travel_rad=model.pedal.max_travel_rad, hold_steps=hold, noise1_n=na,
-                                 noise1_rel=nr, f1_max_n=options.f1_max_n, f2_limit_n=feedback.f2_limit_n)
+                                 noise1_rel=nr, f1_max_n=options.f1_max_n, f2_limit_n=feedback.f2_limit_n,
+                                 f2_needs_foot=feedback.haptic, **options.brake_kwargs(scenario))  # type: ignore[arg-type]
     return result_from_trace(trace, scenario, options.headway)
 
 

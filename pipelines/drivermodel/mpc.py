@@ -215,7 +215,9 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
                          k2_x: FloatArray | None = None, g2: FloatArray | None = None, *, max_travel_rad: float,
                          hold_steps: int = 1, noise1_n: FloatArray | None = None,
                          noise1_rel: FloatArray | None = None, f1_max_n: float = np.inf,
-                         f2_limit_n: float = np.inf) -> ClosedLoopTrace:
+                         f2_limit_n: float = np.inf, brake_target_mps: FloatArray | None = None,
+                         max_brake_mps2: float = 3.0, dt_s: float | None = None,
+                         f2_needs_foot: bool = False) -> ClosedLoopTrace:
     """Run the linear plant under ``f1 = K1x·x + g1[k]`` (and optionally ``f2 = K2x·x + g2[k]``).
 
     Constraints of the physical loop: ``0 ≤ f1 ≤ f1_max`` (the foot cannot pull, eq 3.19 note),
@@ -227,6 +229,17 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
     and a push beyond full travel cannot add traction. Intermittent control:
     the driver's force is updated every ``hold_steps`` steps and held between. Noise: the driver's
     command becomes ``f (1 + noise1_rel[k]) + noise1_n[k]`` at each update.
+
+    ``f2_needs_foot``: the feedback motor acts only through the driver's foot: while the driver's
+    force is 0 (foot off, or lifting) the motor cannot push (``f2 ≤ 0``), so it cannot press a
+    released pedal and drive the vehicle on its own (a haptic pedal; the thesis's loop allows it).
+
+    Brake (an extension; the thesis's drivers had no brake pedal, §3.3.1, so its cycles are made
+    coastable): with ``brake_target_mps`` ((n+1,) [m/s], the driver's target speed) and the step
+    ``dt_s`` [s], a step in which the driver is off the accelerator (``f1 = 0``) and the vehicle would
+    end faster than the target is braked towards it, at most ``max_brake_mps2`` [m/s²] below the
+    coasting speed; the position follows the mean speed over the step. Kinetic energy braked away is
+    lost (no traction, so no fuel is credited for it), as in a truck's service brake or retarder.
 
     The loop is a sequential recurrence; it runs on Python floats (faster than small numpy ops).
     """
@@ -260,6 +273,18 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
     phimax = float(max_travel_rad)
     # the pad force that holds the pedal at full travel: φmax = a00 φmax + b0 f_hold (a ZOH equilibrium)
     f_hold_max = phimax * (1.0 - a00) / b0 if b0 != 0.0 else 0.0
+    brake = brake_target_mps is not None
+    if brake:
+        if not max_brake_mps2 > 0:
+            raise DriverModelError(f"max_brake_mps2 must be > 0, got {max_brake_mps2!r}")
+        vb = np.asarray(brake_target_mps, dtype=float)
+        if vb.shape != (n + 1,):
+            raise DriverModelError(f"brake_target_mps must have shape ({n + 1},), got {vb.shape}")
+        if dt_s is None or not dt_s > 0:
+            raise DriverModelError(f"braking needs the step dt_s > 0, got {dt_s!r}")
+        vbl = vb.tolist()
+        dv_brake = float(max_brake_mps2) * float(dt_s)
+        half_dt = 0.5 * float(dt_s)
     for k in range(n):
         if k % hold_steps == 0:
             f1 = c0 * p + c1 * pd + c2 * v + c3 * y + g1v[k]
@@ -272,6 +297,8 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
         if two:
             f2 = d0 * p + d1 * pd + d2 * v + d3 * y + g2v[k]
             f2 = -f2_limit_n if f2 < -f2_limit_n else (f2_limit_n if f2 > f2_limit_n else f2)
+            if f2_needs_foot and f1 == 0.0 and f2 > 0.0:  # a haptic motor cannot press a released pedal
+                f2 = 0.0
             F2.append(f2)
             f += f2
         F1.append(f1)
@@ -291,6 +318,10 @@ def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: Flo
                 pdn = 0.0
             vn = a20 * phimax + a22 * v + a23 * y + a24 + b2 * f_hold_max
             yn = a30 * phimax + a32 * v + a33 * y + a34 + b3 * f_hold_max
+        if brake and f1 == 0.0 and vn > vbl[k + 1]:  # off the accelerator and too fast: service brake
+            vb_n = vn - dv_brake if vn - dv_brake > vbl[k + 1] else vbl[k + 1]
+            yn -= half_dt * (vn - vb_n)
+            vn = vb_n
         if vn < 0.0:
             vn = 0.0
             yn = y

@@ -264,6 +264,10 @@ class SimulationOptions:
     hold_s : intermittent control: the driver updates every ``hold_s`` seconds and holds (0 = every step)
     noise : sensorimotor noise (needs ``rng``)
     f1_max_n : maximum driver force [N]
+    brake : the driver also brakes: off the accelerator and faster than the task's target speed (the
+        cycle, or the lead vehicle's speed), they brake towards it (``mpc.simulate_closed_loop``). An
+        extension for recorded routes with stops; the thesis's drivers had no brake (§3.3.1), the default.
+    max_brake_mps2 : the brake's largest deceleration beyond coasting [m/s²]
     """
 
     horizon_s: float = 4.0
@@ -271,12 +275,23 @@ class SimulationOptions:
     hold_s: float = 0.0
     noise: SensorimotorNoise | None = None
     f1_max_n: float = 400.0
+    brake: bool = False
+    max_brake_mps2: float = 3.0
 
     def __post_init__(self) -> None:
         if not (0 <= self.hold_s <= 5):
             raise DriverModelError(f"hold_s must be in [0, 5] s, got {self.hold_s!r}")
         if not self.f1_max_n > 0:
             raise DriverModelError(f"f1_max_n must be > 0, got {self.f1_max_n!r}")
+        if not (np.isfinite(self.max_brake_mps2) and 0 < self.max_brake_mps2 <= 10):
+            raise DriverModelError(f"max_brake_mps2 must be in (0, 10] m/s², got {self.max_brake_mps2!r}")
+
+    def brake_kwargs(self, scenario: Scenario) -> dict[str, object]:
+        """Keyword arguments of :func:`~pipelines.drivermodel.mpc.simulate_closed_loop` for the brake."""
+        if not self.brake:
+            return {}
+        return {"brake_target_mps": scenario.target_speed_mps, "max_brake_mps2": self.max_brake_mps2,
+                "dt_s": scenario.dt_s}
 
 
 @dataclass(frozen=True)
@@ -396,7 +411,8 @@ def simulate(scenario: Scenario, weights: DriverWeights, model: VehiclePedalMode
     na, nr = noise_arrays(scenario.n_steps, options.noise, rng)
     hold = max(1, round(options.hold_s / scenario.dt_s)) if options.hold_s > 0 else 1
     trace = simulate_closed_loop(prob.A, prob.B, scenario.x0, gain.K_x, g1, max_travel_rad=model.pedal.max_travel_rad,
-                                 hold_steps=hold, noise1_n=na, noise1_rel=nr, f1_max_n=options.f1_max_n)
+                                 hold_steps=hold, noise1_n=na, noise1_rel=nr, f1_max_n=options.f1_max_n,
+                                 **options.brake_kwargs(scenario))  # type: ignore[arg-type]
     return result_from_trace(trace, scenario, options.headway)
 
 
