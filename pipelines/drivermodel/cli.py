@@ -150,6 +150,14 @@ def cmd_whatif(args: argparse.Namespace) -> int:
     fw = [args.framework] if args.framework else ["decentralised", "one-sided"]
     spec: dict[str, Any] = {"driver": {"weights": _driver_weights(args.driver)}, "task": args.task, "frameworks": fw,
                             "rho1": args.rho1, "scenarios": scenarios, "model": args.model}
+    if args.pedal_target != "scenario" or args.haptic:
+        spec["pedal"] = {"target": args.pedal_target, "haptic": args.haptic}
+        if args.eco_speed_mps is not None:
+            spec["pedal"]["max_speed_mps"] = args.eco_speed_mps
+        if args.eco_accel_mps2 is not None:
+            spec["pedal"]["max_accel_mps2"] = args.eco_accel_mps2
+    if args.brake:
+        spec["brake"] = True
     if args.optimise:
         spec["optimise"] = {"limits": {}}
     out = run_simulation(spec)
@@ -240,6 +248,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     w.add_argument("--scenario", action="append", help="cycle:NAME or trips (repeatable)")
     w.add_argument("--trip-file", action="append", help="CSV time_s,speed_mps for --scenario trips")
     w.add_argument("--model", choices=["linear", "nonlinear"], default="linear")
+    w.add_argument("--pedal-target", choices=["scenario", "eco"], default="scenario",
+                   help="the controller's speed reference: the driver's own (thesis) or an eco target")
+    w.add_argument("--eco-speed-mps", type=float, default=None, help="eco target's speed cap [m/s] (default 22.2)")
+    w.add_argument("--eco-accel-mps2", type=float, default=None, help="eco target's acceleration limit [m/s²]")
+    w.add_argument("--haptic", action="store_true", help="the motor cannot press a released pedal")
+    w.add_argument("--brake", action="store_true", help="the simulated driver brakes to their target")
     w.add_argument("--optimise", action="store_true", help="also search the pedal strategy (§5.2.5)")
     w.add_argument("--json", action="store_true")
     w.set_defaults(func=_guard(cmd_whatif))

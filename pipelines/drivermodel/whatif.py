@@ -5,14 +5,50 @@ For a driver's fitted weights (from sessions or on-road fitting), a truck and a 
 feedback and with each framework (Chapter 4; ``aap``); predicted fuel comes from the truck's fitted maps
 when the spec carries them (:func:`fuel_model_from_maps`: the power-based map through the gear choice,
 else the eq 2.5 (v, φ) map), otherwise the VECTO engine map (``nmpc.Powertrain``/``FuelMap``), journey
-time from the distance shortfall,
-and the differences to the unassisted run are summarised with t-based 95 % confidence intervals
-across scenarios. The thesis's reference point: peak pedal displacement about 20 % lower with
-feedback (§4.6) — observed in the thesis's humans, whose behaviour changed under feedback; a what-if
-holds the driver's fitted weights fixed, and a driver who tracks their own speed trace tightly (on-road
-q1s ~1e3) compensates the feedback, so with the thesis's tuning the predicted trajectory, and hence
-fuel, barely changes (|saving| < 0.2 % on emulated trips). The linear model has no brake: energy a
-driver loses braking is not predicted, so savings from anticipation are out of reach of this model.
+time from the distance shortfall, and the differences to the unassisted run are summarised with t-based
+95 % confidence intervals across scenarios.
+
+What the model can and cannot predict. A what-if holds the driver's fitted weights fixed: it predicts
+how the fitted driver (eq 4.4) and the controller (eq 4.5) share the pedal, not how a human would adapt
+to feedback over weeks (the thesis's ≈ 20 % lower peak pedal, §4.6, came from humans who changed). On-road
+fits track their own recorded trace tightly (q1s ~ 1e3–5e3 against the controller's q2s = 80), so at a
+steady cruise the speed moves towards the controller's target by only about q2s / (q1s + q2s) of the gap
+(70–80 % of that share; the force costs take the rest; tested). Pedal settings (:class:`PedalSetting`):
+
+* ``target="scenario"`` (the thesis, §4.4.1): the controller's speed reference is the driver's own
+  trace, so there is little to push towards; ``target="eco"``: the trace capped at a fleet eco speed
+  (default 80 km/h) and optionally acceleration-limited (:func:`eco_speed_profile`): the controller
+  pushes back only where the driver is above eco, so a faster driver is pushed more.
+* ``haptic``: in the thesis's loop the motor may press a pedal the driver has released. Where the
+  controller plans to push, the decentralised driver's best response (eq 4.1 with 4.4) is to push less,
+  down to nothing, and the motor alone then drives the truck (6–8 % of the time on emulated trips,
+  3 N on average); the prediction is a fuel *increase*. ``haptic=True`` forbids it (``f2 ≤ 0`` while
+  ``f1 = 0``): a haptic pedal pushes against the foot, it does not press the pedal for the driver.
+  (A counterforce-only motor, ``f2 ≤ 0`` always, was tried and rejected: the two players' loop then
+  chatters, ~230 pedal reversals a minute against ~45 unassisted.)
+* ``brake`` (a driver-model extension, :class:`~pipelines.drivermodel.tasks.SimulationOptions`): the
+  thesis's drivers had no brake (§3.3.1) and its cycles are made coastable (``limit_deceleration``,
+  ≈ 0.1 m/s²); recorded trips stop at 1–1.4 m/s², so the brake-less model overshoots them (RMS speed
+  error ~4 m/s, 10–34 % more distance than the trip, 14 % on average). With ``brake`` the driver
+  brakes to the target when off the accelerator (RMS error 0.02 m/s); braked kinetic energy is lost,
+  fairly in both runs.
+
+Measured on an emulated month (2 trucks × 30 days, one trip a day, first 600 s of each; fitted truck maps;
+decentralised; mean [95 % CI] over the 30 routes, fleet seed 21 / seed 7): the thesis setting predicts
+−0.28 [−0.35, −0.21] % (aggressive) vs −0.09 [−0.12, −0.05] % (economical) / −0.72 vs −0.37 %;
+brake + haptic with the scenario target +0.61 [0.52, 0.70] vs +0.28 [0.25, 0.31] / +0.32 vs +0.13;
+the eco pedal (80 km/h, haptic, brake) +0.59 [0.47, 0.72] vs +0.27 [0.24, 0.31] / +0.47 [0.37, 0.57]
+vs +0.12 [0.06, 0.18]. In traction work per km (the energy the truck must deliver, independent of the
+fuel map) the eco cap is what separates the drivers: it cuts the aggressive driver's by 0.3 pp more
+than the scenario target (−0.32 → −0.01 %, −0.15 → +0.12 %) and leaves the economical driver's unchanged
+(−0.37 → −0.35 %, −0.22 → −0.22 %): only the aggressive driver is above eco. The level of the fuel
+saving (how much of it is positive) depends on the fuel map: with the VECTO map the eco savings are
+−0.09 vs −0.41 % / +0.04 vs −0.37 % (the same ordering). An acceleration limit costs fuel in this model
+(a tight driver fights the pedal and catches up later: −3.7 % with 0.3 m/s² on a synthetic stop-and-go
+profile), so it is off by default. Savings from anticipation (coasting into a slow-down instead of
+braking) stay out of reach: the fitted driver already previews their trace exactly, and the controller
+previews only by constant acceleration. The defaults (``target="scenario"``, ``haptic=False``,
+``brake=False``) are the thesis's model.
 The non-linear MPC (Appendix 2) is available for unassisted runs where the vehicle's non-linearity matters.
 
 Pedal strategy optimisation (thesis future work §5.2.5): search the feedback controller's weights
@@ -29,6 +65,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -83,6 +120,98 @@ def cycle_scenario(name: str, modify: bool = True, duration_s: float | None = 24
     if max_decel_mps2 is not None:
         c = limit_deceleration(c, max_decel_mps2)
     return WhatIfScenario(c.name, c.t_s, c.speed_mps)
+
+
+class FeedbackTargetKind(StrEnum):
+    """Whose speed profile the feedback controller tracks (the speed entry of its reference r2, eq 4.5)."""
+
+    SCENARIO = "scenario"  # the thesis's experiments (§4.4.1): the same speed profile as the driver
+    ECO = "eco"  # an eco target derived from the scenario (:func:`eco_speed_profile`)
+
+
+#: Default fleet eco speed [m/s] of the ``eco`` pedal setting: 80 km/h, below the 90 km/h truck limiter.
+ECO_SPEED_MPS = 80.0 / 3.6
+
+
+@dataclass(frozen=True)
+class PedalSetting:
+    """A pedal setting beyond the feedback weights: the controller's speed reference and how its motor acts.
+
+    ``target="scenario"`` is the thesis's setting (§4.4.1): the controller's speed reference r2 (eq 4.5;
+    T2 of eq 4.7) is the driver's own target (a cycle or their recorded trip), so it acts mainly through
+    the pedal weight q2φ. ``target="eco"`` is a speed-limiting / eco-driving pedal (the haptic
+    speed-limiting AAPs of §1.2.2): r2 is the scenario capped at ``max_speed_mps`` with accelerations
+    limited to ``max_accel_mps2`` when given (:func:`eco_speed_profile`), so the controller pushes back
+    only when the driver is faster, or accelerates harder, than eco; the driver's own target and weights are
+    unchanged. ``haptic=True``: the motor only acts through the driver's foot: it cannot press a pedal
+    the driver has released (``f2 ≤ 0`` while ``f1 = 0``; :attr:`aap.FeedbackWeights.haptic`). The
+    thesis's model (``haptic=False``) lets the motor alone press the pedal and drive the truck.
+
+    Attributes
+    ----------
+    target : scenario | eco
+    max_speed_mps : fleet eco speed [m/s] (eco only), in [1, 45]
+    max_accel_mps2 : eco acceleration [m/s²] (eco only), in [0.05, 3]; None (default): no limit. With
+        fitted drivers who track their own trace tightly a limit makes them fight the pedal and catch up
+        later, which costs fuel in this model (see the module docstring)
+    haptic : the motor cannot press a released pedal
+    """
+
+    target: FeedbackTargetKind = FeedbackTargetKind.SCENARIO
+    max_speed_mps: float = ECO_SPEED_MPS
+    max_accel_mps2: float | None = None
+    haptic: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_speed_mps) and 1.0 <= self.max_speed_mps <= 45.0):
+            raise DriverModelError(f"PedalSetting.max_speed_mps must be in [1, 45] m/s, got {self.max_speed_mps!r}")
+        if self.max_accel_mps2 is not None and not (math.isfinite(self.max_accel_mps2)
+                                                    and 0.05 <= self.max_accel_mps2 <= 3.0):
+            raise DriverModelError(f"PedalSetting.max_accel_mps2 must be in [0.05, 3] m/s², "
+                                   f"got {self.max_accel_mps2!r}")
+
+    def speed_mps(self, t_s: FloatArray, speed_mps: FloatArray) -> FloatArray | None:
+        """The controller's speed reference on a scenario (None: the scenario's own, the thesis default)."""
+        if self.target is FeedbackTargetKind.SCENARIO:
+            return None
+        return eco_speed_profile(t_s, speed_mps, self.max_speed_mps, self.max_accel_mps2)
+
+    def as_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"target": str(self.target), "haptic": self.haptic}
+        if self.target is FeedbackTargetKind.ECO:
+            d["max_speed_mps"] = self.max_speed_mps
+            if self.max_accel_mps2 is not None:
+                d["max_accel_mps2"] = self.max_accel_mps2
+        return d
+
+
+def eco_speed_profile(t_s: FloatArray, speed_mps: FloatArray, max_speed_mps: float,
+                      max_accel_mps2: float | None = None) -> FloatArray:
+    """The eco target [m/s]: the largest profile under both ``speed_mps`` and ``max_speed_mps`` rising <= ``a``.
+
+    ``w(t) = min_{τ ≤ t} (u(τ) + a (t − τ))`` with ``u = min(v, v_eco)`` (a running minimum, the
+    mirror of :func:`pipelines.drivermodel.cycles.limit_deceleration`): where the driver's profile
+    accelerates faster than ``a`` the eco target rises at ``a`` and rejoins it later; decelerations are
+    kept. Parameters: ``t_s`` [s] increasing, ``speed_mps`` [m/s] of the same shape, ``max_speed_mps``
+    [m/s] > 0, ``max_accel_mps2`` (``a``) [m/s²] > 0 or None (only the cap).
+
+    Raises
+    ------
+    DriverModelError
+        On mismatched shapes or non-positive limits.
+    """
+    t = np.asarray(t_s, float)
+    v = np.asarray(speed_mps, float)
+    if t.shape != v.shape or t.ndim != 1:
+        raise DriverModelError(f"eco_speed_profile: t_s and speed_mps must be 1-D of one shape, "
+                               f"got {t.shape}, {v.shape}")
+    if not (max_speed_mps > 0 and (max_accel_mps2 is None or max_accel_mps2 > 0)):
+        raise DriverModelError(f"eco_speed_profile: limits must be > 0, got {max_speed_mps!r}, {max_accel_mps2!r}")
+    u = np.minimum(v, max_speed_mps)
+    if max_accel_mps2 is None:
+        return u
+    tau = t - t[0]
+    return np.minimum.accumulate(u - max_accel_mps2 * tau) + max_accel_mps2 * tau
 
 
 @dataclass(frozen=True)
@@ -256,24 +385,33 @@ def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], fram
                task: TaskKind | str = TaskKind.DRIVE_CYCLE, rho1: float = 0.75, feedback: FeedbackWeights | None = None,
                model: VehiclePedalModel | None = None, powertrain: Powertrain | None = None,
                fuel: FuelModel | PedalMapFuel | None = None, dt_s: float = 0.1, horizon_s: float = 4.0,
-               headway: Headway | None = None, nonlinear: bool = False) -> WhatIfReport:
+               headway: Headway | None = None, nonlinear: bool = False,
+               pedal: PedalSetting | None = None, brake: bool = False) -> WhatIfReport:
     """Simulate every scenario without feedback and with each framework; summarise and difference.
 
-    ``nonlinear=True`` drives the unassisted runs with the Appendix 2 controller (speed weight q1s)
-    instead of the linear model; frameworks with feedback always use the linear model. ``fuel`` is the
-    fuel model (:func:`fuel_model_from_maps`: the truck's fitted maps when it has them), default VECTO.
+    ``pedal`` is the pedal setting (:class:`PedalSetting`: the controller's speed reference and
+    whether its motor is haptic-only; default the thesis's). ``brake=True`` lets the simulated driver
+    brake when off the accelerator and faster than their target (``SimulationOptions.brake``; for
+    recorded trips with stops, which the thesis's brake-less model cannot follow). ``nonlinear=True``
+    drives the unassisted runs with the Appendix 2 controller (speed weight q1s) instead of the linear
+    model; frameworks with feedback always use the linear model. ``fuel`` is the fuel model
+    (:func:`fuel_model_from_maps`: the truck's fitted maps when it has them), default VECTO.
     """
     kind = TaskKind(task)
     model = model or VehiclePedalModel()
     pt = powertrain or Powertrain()
     fuel = fuel or FuelMap.from_vecto()
-    opts = SimulationOptions(horizon_s=horizon_s, headway=headway or Headway())
+    opts = SimulationOptions(horizon_s=horizon_s, headway=headway or Headway(), brake=brake)
+    target = pedal or PedalSetting()
+    fb0 = feedback or FeedbackWeights()
+    feedback = replace(fb0, haptic=fb0.haptic or target.haptic)
     fws = [Framework.NONE] + [Framework(f) for f in frameworks if Framework(f) is not Framework.NONE]
     runs: dict[str, list[RunSummary]] = {str(f): [] for f in fws}
     for sc in scenarios:  # loop over routes and frameworks, not samples
         v = sc.on_grid(dt_s)
         scen = drive_cycle_scenario(v, dt_s) if kind is TaskKind.DRIVE_CYCLE else \
             car_following_scenario(v, dt_s, opts.headway.l_thw_m)
+        v2 = target.speed_mps(scen.t_s, v)
         for fw in fws:
             if fw is Framework.NONE and nonlinear:
                 nfuel = fuel if not isinstance(fuel, PedalMapFuel) else FuelMap.from_vecto()  # NMPC cost: engine map
@@ -282,7 +420,7 @@ def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], fram
                 s = summarise_run(res, sc.name, str(fw), model, pt, fuel,
                                   pt.traction_n(res.speed_mps, res.pedal_rad / model.pedal.max_travel_rad))
             else:
-                res = simulate_assisted(scen, weights, fw, rho1, feedback, model, opts)
+                res = simulate_assisted(scen, weights, fw, rho1, feedback, model, opts, feedback_speed_mps=v2)
                 s = summarise_run(res, sc.name, str(fw), model, pt, fuel)
             runs[str(fw)].append(s)
     base = runs[str(Framework.NONE)]
@@ -368,10 +506,12 @@ def optimise_pedal_strategy(weights: DriverWeights, scenarios: Sequence[WhatIfSc
                             q2phi_grid: Sequence[float] = (10, 50, 200, 800, 3200),
                             task: TaskKind | str = TaskKind.DRIVE_CYCLE, base: FeedbackWeights | None = None,
                             model: VehiclePedalModel | None = None, dt_s: float = 0.1,
-                            fuel: FuelModel | PedalMapFuel | None = None) -> StrategyResult:
+                            fuel: FuelModel | PedalMapFuel | None = None,
+                            pedal: PedalSetting | None = None, brake: bool = False) -> StrategyResult:
     """Grid search of the feedback weights maximising predicted fuel saving within ``limits`` (§5.2.5).
 
-    ``fuel`` is the prediction's fuel model (the truck's fitted maps, :func:`fuel_model_from_maps`), default VECTO.
+    ``fuel`` is the prediction's fuel model (the truck's fitted maps, :func:`fuel_model_from_maps`), default VECTO;
+    ``pedal`` the pedal setting (:class:`PedalSetting`) and ``brake`` as :func:`run_whatif`, kept over the search.
     """
     limits = limits or StrategyLimits()
     base = base or FeedbackWeights()
@@ -380,7 +520,8 @@ def optimise_pedal_strategy(weights: DriverWeights, scenarios: Sequence[WhatIfSc
     for q2s in q2s_grid:
         for q2phi in q2phi_grid:
             fb = replace(base, q2s=float(q2s), q2phi=float(q2phi))
-            rep = run_whatif(weights, scenarios, [framework], task, rho1, fb, model, fuel=fuel, dt_s=dt_s)
+            rep = run_whatif(weights, scenarios, [framework], task, rho1, fb, model, fuel=fuel, dt_s=dt_s,
+                             pedal=pedal, brake=brake)
             d = rep.differences[str(Framework(framework))]
             p = StrategyPoint(float(q2s), float(q2phi), d["fuel_saving_pct"].mean, d["rms_feedback_force_n"].mean,
                               d["added_time_s"].mean, d["speed_error_increase_mps"].mean, False)
@@ -396,7 +537,7 @@ def optimise_pedal_strategy(weights: DriverWeights, scenarios: Sequence[WhatIfSc
 # --- JSON entry point for the worker and API ---------------------------------------------------------------
 
 SPEC_KEYS = {"driver", "task", "frameworks", "framework", "rho1", "feedback", "scenarios", "horizon_s", "dt_s",
-             "model", "optimise", "headway", "maps"}
+             "model", "optimise", "headway", "maps", "pedal", "brake"}
 
 
 def _num(spec: Mapping[str, Any], key: str, lo: float, hi: float, default: float, field: str | None = None,
@@ -410,6 +551,35 @@ def _num(spec: Mapping[str, Any], key: str, lo: float, hi: float, default: float
     return float(v)
 
 
+def validate_pedal_setting(raw: object) -> PedalSetting:
+    """The spec's ``pedal`` as a :class:`PedalSetting`; :class:`SimulationSpecError` names a bad field."""
+    if raw is None:
+        return PedalSetting()
+    if not isinstance(raw, Mapping):
+        raise SimulationSpecError("pedal", f"must be an object such as {{\"target\": \"eco\"}}, "
+                                           f"got {type(raw).__name__}")
+    keys = {"target", "max_speed_mps", "max_accel_mps2", "haptic"}
+    for k in raw:
+        if k not in keys:
+            raise SimulationSpecError(f"pedal.{k}", f"unknown key; expected {sorted(keys)}")
+    try:
+        target = FeedbackTargetKind(raw.get("target", "scenario"))
+    except ValueError as exc:
+        raise SimulationSpecError("pedal.target", f"must be one of {[k.value for k in FeedbackTargetKind]}, "
+                                                  f"got {raw.get('target')!r}") from exc
+    haptic = raw.get("haptic", False)
+    if not isinstance(haptic, bool):
+        raise SimulationSpecError("pedal.haptic", f"must be true or false, got {haptic!r}")
+    if target is FeedbackTargetKind.SCENARIO:
+        extra = sorted(set(raw) - {"target", "haptic"})
+        if extra:
+            raise SimulationSpecError(f"pedal.{extra[0]}", "applies only to target 'eco'")
+        return PedalSetting(haptic=haptic)
+    vmax = _num(raw, "max_speed_mps", 1.0, 45.0, ECO_SPEED_MPS, "pedal.max_speed_mps")
+    amax = _num(raw, "max_accel_mps2", 0.05, 3.0, 1.0, "pedal.max_accel_mps2") if "max_accel_mps2" in raw else None
+    return PedalSetting(target, vmax, amax, haptic)
+
+
 def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
     """Check a what-if spec and return it normalised; raise :class:`SimulationSpecError` naming the field.
 
@@ -419,7 +589,12 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
     ``scenarios`` (list of {"cycle": NAME, "modify": bool, "duration_s": s, "max_decel_mps2": a} or
     {"name": str, "t_s": [...], "speed_mps": [...]}), ``horizon_s`` (0, 30], ``dt_s`` [0.01, 0.5],
     ``model`` ("linear" | "nonlinear"), ``optimise`` ({"limits": {...}, "q2s_grid": [...], "q2phi_grid": [...]}),
-    ``maps`` (the truck's fitted maps, see :func:`fuel_model_from_maps`; the fuel model of the prediction).
+    ``maps`` (the truck's fitted maps, see :func:`fuel_model_from_maps`; the fuel model of the prediction),
+    ``pedal`` (the pedal setting, :class:`PedalSetting`: {"target": "scenario" (default, the thesis) |
+    "eco", "max_speed_mps": [1, 45] (default 22.2), "max_accel_mps2": [0.05, 3] (default none), "haptic": bool
+    (default false)}),
+    ``brake`` (bool, default false as the thesis: the simulated driver brakes to their target when off the
+    accelerator; see :func:`run_whatif`).
     """
     if not isinstance(spec, Mapping):
         raise SimulationSpecError("spec", f"must be a JSON object, got {type(spec).__name__}")
@@ -507,6 +682,10 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         scenarios.append(sc)
     out: dict[str, Any] = {"driver": {"weights": weights}, "task": str(task), "frameworks": fws, "rho1": rho1,
                            "feedback": fb, "scenarios": scenarios, "horizon_s": horizon, "dt_s": dt, "model": model}
+    out["pedal"] = validate_pedal_setting(spec.get("pedal")).as_dict()
+    if not isinstance(spec.get("brake", False), bool):
+        raise SimulationSpecError("brake", f"must be true or false, got {spec.get('brake')!r}")
+    out["brake"] = bool(spec.get("brake", False))
     if spec.get("maps") is not None:
         mp = spec["maps"]
         if not isinstance(mp, Mapping) or not any(isinstance(mp.get(k), Mapping) for k in ("power_fuel", "fuel")):
@@ -563,14 +742,17 @@ def run_simulation(spec: Mapping[str, Any]) -> dict[str, Any]:
     scenarios = [_scenario_from(x) for x in s["scenarios"]]
     pt = Powertrain()
     fuel, fuel_desc = fuel_model_from_maps(s.get("maps"), pt)
+    pedal = validate_pedal_setting(s["pedal"])
     rep = run_whatif(w, scenarios, s["frameworks"], s["task"], s["rho1"], fb, powertrain=pt, fuel=fuel, dt_s=s["dt_s"],
-                     horizon_s=s["horizon_s"], nonlinear=s["model"] == "nonlinear")
+                     horizon_s=s["horizon_s"], nonlinear=s["model"] == "nonlinear", pedal=pedal,
+                     brake=s["brake"])
     out: dict[str, Any] = {"spec": s, "fuel_model": fuel_desc, "whatif": rep.as_dict()}
     if "optimise" in s:
         o = s["optimise"]
         fw = next((f for f in s["frameworks"] if f != "none"), "decentralised")
         kw: dict[str, Any] = {k: o[k] for k in ("q2s_grid", "q2phi_grid") if k in o}
         res = optimise_pedal_strategy(w, scenarios, fw, s["rho1"], StrategyLimits(**o["limits"]), task=s["task"],
-                                      base=fb, dt_s=s["dt_s"], fuel=fuel, **kw)
+                                      base=fb, dt_s=s["dt_s"], fuel=fuel, pedal=pedal, brake=s["brake"],
+                                      **kw)
         out["strategy"] = res.as_dict()
     return out

@@ -33,6 +33,14 @@ class SimulationRequest(BaseModel):
     maps: Literal["truck", "vecto"] = Field(default="truck", description="fuel model of the prediction: 'truck' "
                                             "(the truck's latest fitted fuel map when it has one, else VECTO) or "
                                             "'vecto' (the VECTO engine map)")
+    pedal: dict[str, Any] | None = Field(default=None, description="pedal setting: {target: 'scenario' (the "
+                                         "thesis: the controller tracks the driver's own target) | 'eco' (the "
+                                         "driver's target capped at max_speed_mps, accelerations limited to "
+                                         "max_accel_mps2 if given; default 22.2 m/s, no acceleration limit), haptic: "
+                                         "bool (the motor "
+                                         "cannot press a released pedal; default false)}")
+    brake: bool = Field(default=False, description="the simulated driver brakes to their target when off the "
+                        "accelerator (recorded trips with stops); false = the thesis's brake-less model")
     optimise: dict[str, Any] | None = Field(default=None, description="pedal-strategy search: {limits: "
                                             "{max_rms_feedback_force_n, max_added_time_s, "
                                             "max_speed_error_increase_mps}, q2s_grid, q2phi_grid}")

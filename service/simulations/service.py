@@ -109,7 +109,7 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
             raise Unprocessable(f"scenario: expected 'cycle:NAME' or 'trips', got {scenario!r}")
         spec = {"driver": {"weights": weights}, "scenarios": scenarios,
                 **{k: req[k] for k in ("frameworks", "framework", "rho1", "feedback", "horizon_s", "dt_s", "model",
-                                       "task", "optimise") if k in req}}
+                                       "task", "optimise", "pedal", "brake") if k in req}}
         maps = truck_maps(session, did) if req.get("maps", "truck") == "truck" else None
         if maps is not None:
             spec["maps"] = maps

@@ -76,3 +76,13 @@ def test_whatif_with_named_driver_and_weights_file(tmp_path, capsys: pytest.Capt
                comments="")
     assert _run(["whatif", "--driver", str(w), "--scenario", "trips", "--trip-file", str(trip)]) == 0
     assert "fuel saving" in capsys.readouterr().out
+
+
+def test_whatif_with_an_eco_pedal_setting(capsys: pytest.CaptureFixture[str]) -> None:
+    assert _run(["whatif", "--driver", "aggressive", "--framework", "decentralised", "--pedal-target", "eco",
+                 "--eco-speed-mps", "15", "--haptic", "--brake", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["spec"]["pedal"] == {"target": "eco", "haptic": True, "max_speed_mps": 15.0}
+    assert out["spec"]["brake"] is True
+    assert _run(["whatif", "--driver", "aggressive", "--pedal-target", "eco", "--eco-speed-mps", "99"]) == 2
+    assert "pedal.max_speed_mps" in capsys.readouterr().err

@@ -49,6 +49,14 @@ def test_run_simulation_is_json_in_json_out() -> None:
     ({"optimise": {"limits": {"max_added_time_s": -1}}}, "optimise.limits.max_added_time_s"),
     ({"frameworks": ["cooperative"], "rho1": 1.0}, "rho1"),
     ({"colour": "red"}, "colour"),
+    ({"pedal": "eco"}, "pedal"),
+    ({"pedal": {"target": "green"}}, "pedal.target"),
+    ({"pedal": {"target": "eco", "max_speed_mps": 60}}, "pedal.max_speed_mps"),
+    ({"pedal": {"target": "eco", "max_accel_mps2": 0}}, "pedal.max_accel_mps2"),
+    ({"pedal": {"target": "scenario", "max_speed_mps": 20}}, "pedal.max_speed_mps"),
+    ({"pedal": {"haptic": "yes"}}, "pedal.haptic"),
+    ({"pedal": {"colour": 1}}, "pedal.colour"),
+    ({"brake": 1}, "brake"),
 ])
 def test_bad_specs_are_rejected_with_the_field(change: dict, field: str) -> None:  # type: ignore[type-arg]
     spec = {**GOOD, **change}
@@ -189,3 +197,118 @@ def test_run_simulation_reports_the_fuel_model_it_used():
     out = run_simulation(spec)
     assert "eq 2.5" in out["fuel_model"]
     assert out["whatif"]["runs"]["none"][0]["fuel_l"] > 0
+
+
+# --- pedal settings (eco target, haptic motor) and the braking driver ---------------------------------------
+
+
+def _stop_and_go(dt_s: float = 0.1) -> np.ndarray:
+    """A recorded-trip-like profile [m/s]: 0 → 20 m/s at 0.8 m/s², cruise, brake at 1.2 m/s² to a stop, again."""
+    t = np.arange(0.0, 200.0 + 1e-9, dt_s)
+    v = np.minimum(0.8 * t, 20.0)
+    v = np.where(t > 60, np.maximum(20.0 - 1.2 * (t - 60), 0.0), v)
+    return np.where(t > 90, np.minimum(0.8 * (t - 90), 20.0), v)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(0.0, 40.0), min_size=3, max_size=60), st.floats(1.0, 40.0), st.floats(0.05, 3.0))
+def test_eco_profile_is_the_largest_capped_rate_limited_profile_below_the_drivers(vs, vmax, a):  # type: ignore[no-untyped-def]
+    from pipelines.drivermodel.whatif import eco_speed_profile
+
+    v = np.asarray(vs)
+    t = np.arange(v.size, dtype=float)
+    w = eco_speed_profile(t, v, vmax, a)
+    assert np.all(w <= np.minimum(v, vmax) + 1e-9)
+    assert np.all(np.diff(w) <= a + 1e-9)
+    # the largest such profile: each sample is bound by one earlier sample of min(v, vmax) plus a ramp at a
+    u = np.minimum(v, vmax)
+    brute = np.array([min(u[j] + a * (t[i] - t[j]) for j in range(i + 1)) for i in range(v.size)])
+    np.testing.assert_allclose(w, brute, atol=1e-9)
+
+
+def test_eco_profile_leaves_an_eco_drivers_profile_alone():
+    from pipelines.drivermodel.whatif import eco_speed_profile
+
+    t = np.arange(0.0, 100.0, 0.5)
+    v = np.minimum(0.2 * t, 15.0)  # accelerates at 0.2 m/s², cruises at 15 m/s
+    np.testing.assert_array_equal(eco_speed_profile(t, v, 22.2, 0.3), v)
+
+
+def test_thesis_pedal_setting_is_the_default_and_bit_identical():
+    """``feedback_speed_mps`` = the driver's own target and haptic/brake off reproduce the thesis's loop exactly."""
+    from pipelines.drivermodel.aap import simulate_assisted
+    from pipelines.drivermodel.tasks import drive_cycle_scenario
+
+    v = _stop_and_go()
+    scen = drive_cycle_scenario(v, 0.1)
+    w = DriverWeights(q1s=1000.0)
+    for fw in ("decentralised", "one-sided", "cooperative"):
+        a = simulate_assisted(scen, w, fw, 0.75)
+        b = simulate_assisted(scen, w, fw, 0.75, feedback_speed_mps=v.copy())
+        np.testing.assert_array_equal(a.speed_mps, b.speed_mps)
+        np.testing.assert_array_equal(a.feedback_force_n, b.feedback_force_n)
+
+
+def test_haptic_motor_cannot_press_a_released_pedal():
+    from pipelines.drivermodel.aap import FeedbackWeights, simulate_assisted
+    from pipelines.drivermodel.tasks import SimulationOptions, drive_cycle_scenario
+
+    scen = drive_cycle_scenario(_stop_and_go(), 0.1)
+    w = DriverWeights(q1s=1000.0)
+    opts = SimulationOptions(brake=True)
+    thesis = simulate_assisted(scen, w, "decentralised", options=opts)
+    off = thesis.driver_force_n == 0.0
+    assert np.any(thesis.feedback_force_n[off] > 1.0)  # the thesis's loop: the motor alone presses the pedal
+    hap = simulate_assisted(scen, w, "decentralised", feedback=FeedbackWeights(haptic=True), options=opts)
+    assert np.all(hap.feedback_force_n[hap.driver_force_n == 0.0] <= 0.0)
+
+
+def test_braking_driver_follows_a_stop_the_brake_less_model_overshoots():
+    """Without a brake the model coasts through a 1.2 m/s² stop (§3.3.1: coast-down ≈ 0.1 m/s²); with it, it stops."""
+    from pipelines.drivermodel.tasks import SimulationOptions, drive_cycle_scenario, simulate
+
+    v = _stop_and_go()
+    scen = drive_cycle_scenario(v, 0.1)
+    w = DriverWeights(q1s=1000.0)
+    coast = simulate(scen, w)
+    braked = simulate(scen, w, options=SimulationOptions(brake=True, max_brake_mps2=3.0))
+    t = scen.t_s
+    assert coast.speed_mps[np.searchsorted(t, 80.0)] > 10.0  # still rolling where the target has stopped
+    assert braked.metrics.rms_speed_error_mps < 0.2 < coast.metrics.rms_speed_error_mps
+    dv = np.diff(braked.speed_mps) / 0.1
+    assert dv.min() >= -3.0 - 0.2  # coasting plus at most max_brake_mps2
+    np.testing.assert_array_equal(simulate(scen, w, options=SimulationOptions(brake=False)).speed_mps,
+                                  coast.speed_mps)
+
+
+@pytest.mark.parametrize("q1s", [300.0, 1000.0, 3000.0])
+def test_eco_pedal_on_a_cruise_moves_the_steady_speed_towards_eco_by_the_weight_share(q1s: float) -> None:
+    """Oracle of the decentralised game (eq 4.4–4.7) at a steady cruise above the eco speed.
+
+    The driver wants v1 (weight q1s), the controller v2 < v1 (q2s = 80): the steady speed lies between, shifted
+    from v1 by a share of the gap at most q2s / (q1s + q2s) (the players' force costs take the rest), so a
+    driver who tracks their trace tightly is pushed back less. Below the eco speed the eco target is the
+    driver's own target, and the prediction is the thesis setting's.
+    """
+    from pipelines.drivermodel.aap import FeedbackWeights, simulate_assisted
+    from pipelines.drivermodel.tasks import SimulationOptions, drive_cycle_scenario
+    from pipelines.drivermodel.whatif import ECO_SPEED_MPS, FeedbackTargetKind, PedalSetting, WhatIfScenario
+
+    t = np.arange(0.0, 600.0 + 1e-9, 0.1)
+    v1, v2 = 24.0, ECO_SPEED_MPS
+    scen = drive_cycle_scenario(np.full(t.size, v1), 0.1)
+    r = simulate_assisted(scen, DriverWeights(q1s=q1s), "decentralised", feedback=FeedbackWeights(haptic=True),
+                          options=SimulationOptions(brake=True), feedback_speed_mps=np.full(t.size, v2))
+    share = (v1 - float(np.mean(r.speed_mps[-100:]))) / (v1 - v2)
+    bound = 80.0 / (q1s + 80.0)
+    assert 0.5 * bound < share < bound, (share, bound)
+
+    w = DriverWeights(q1s=q1s)
+    eco, thesis = PedalSetting(FeedbackTargetKind.ECO, haptic=True), PedalSetting(haptic=True)
+    fast = run_whatif(w, [WhatIfScenario("fast", t, np.full(t.size, v1))], ["decentralised"], pedal=eco, brake=True)
+    slow = [run_whatif(w, [WhatIfScenario("slow", t, np.full(t.size, 20.0))], ["decentralised"], pedal=p, brake=True)
+            for p in (eco, thesis)]
+    d_fast, d_slow = fast.differences["decentralised"], slow[0].differences["decentralised"]
+    assert d_slow["fuel_saving_pct"].mean == slow[1].differences["decentralised"]["fuel_saving_pct"].mean
+    assert d_fast["fuel_saving_pct"].mean > d_slow["fuel_saving_pct"].mean + 0.05
+    assert d_fast["added_time_s"].mean > 0.0

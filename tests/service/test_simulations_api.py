@@ -30,7 +30,10 @@ def test_what_if_for_two_drivers_and_bad_requests(client, fleet, engine, env_set
     plant_fit(engine, fleet.fleet_id, d2, 150.0)
     bad = [({"rho1": 1.5}, "rho1"), ({"frameworks": ["telepathic"]}, "frameworks"),
            ({"scenario": "cycle:nope"}, "cycle"), ({"scenario": "moon"}, "scenario"),
-           ({"horizon_s": 0}, "horizon_s"), ({"frameworks": ["cooperative"], "rho1": 1.0}, "rho1")]
+           ({"horizon_s": 0}, "horizon_s"), ({"frameworks": ["cooperative"], "rho1": 1.0}, "rho1"),
+           ({"pedal": {"target": "green"}}, "pedal.target"),
+           ({"pedal": {"target": "eco", "max_speed_mps": 99}}, "pedal.max_speed_mps"),
+           ({"pedal": {"haptic": "sometimes"}}, "pedal.haptic"), ({"brake": "banana"}, "brake")]
     for body, field in bad:
         r = client.post("/v1/simulations", json=body, headers=h)
         assert r.status_code == 422 and field in r.text, (body, r.text)
