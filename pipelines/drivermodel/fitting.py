@@ -57,7 +57,7 @@ from pipelines.drivermodel.tasks import (
     feedforward,
     simulate,
 )
-from pipelines.drivermodel.vehicle import IDX_ONE, VehiclePedalModel
+from pipelines.drivermodel.vehicle import IDX_ONE, IDX_Y, VehiclePedalModel
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -73,6 +73,8 @@ class FitMethod(StrEnum):
 
 #: Time constant [s] of the speed observer of the prediction-error fit (:func:`reconstruct_states`).
 SPEED_OBSERVER_S = 2.0
+#: Time constant [s] of the position-aided observer that replaces it (``None``: the speed observer).
+POSITION_OBSERVER_S: float | None = 1.0
 
 #: Start of a session [s] left out of the prediction error: the pedal rate (not logged) and the lead
 #: vehicle's perceived rate and acceleration (backward differences) are not yet known there.
@@ -320,7 +322,8 @@ def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequenc
 
 
 def reconstruct_states(session: Session, model: VehiclePedalModel,
-                       speed_observer_s: float = SPEED_OBSERVER_S) -> FloatArray:
+                       speed_observer_s: float = SPEED_OBSERVER_S,
+                       position_observer_s: float | None = POSITION_OBSERVER_S) -> FloatArray:
     """The model's state ``x_k = [φ, φ̇, v, y, 1]`` (eq 3.20) at every sample of a uniformly sampled session.
 
     Pedal angle and rate: the pedal model (eq 3.18–3.19, exact ZOH, the stops as in the closed loop)
@@ -330,16 +333,25 @@ def reconstruct_states(session: Session, model: VehiclePedalModel,
     observer gain ``L = 1 − exp(−dt/τ)`` with ``τ = speed_observer_s`` [s] — a raw speed sample's
     noise would enter the regressors of the prediction-error fit (errors in variables: with
     σ = 0.02 m/s the fitted q1d falls to 0.2×); the observer lowers it ~6× at τ = 2 s while model
-    errors (mass, grade) decay within τ. ``speed_observer_s = 0`` uses the measured speed. Position:
-    as recorded.
+    errors (mass, grade) decay within τ. ``speed_observer_s = 0`` uses the measured speed. With
+    ``position_observer_s`` set (default), the recorded position corrects the speed instead: an
+    alpha-beta observer on the model's (v, y) prediction, both gains from ``τ_y = position_observer_s``
+    (``α = 1 − exp(−dt/τ_y)``, ``β = α²/2``). A simulator logs position to far better than its speed
+    channel's noise (a car-following session needs it for the gap), so the regressors then carry
+    almost no sensor noise; the residual errors-in-variables bias of the τ = 2 s speed observer,
+    0.6–0.7× at q1d = 2200 on sessions with little force noise, goes. (A session without a position
+    column has it integrated from the measured speed, eq 3.20's ẏ = v, so the observer then averages
+    the measured speed.) Position in the state: as recorded.
 
     Raises
     ------
     DriverModelError
-        If ``speed_observer_s`` is negative.
+        If ``speed_observer_s`` is negative or ``position_observer_s`` not positive.
     """
     if not speed_observer_s >= 0:
         raise DriverModelError(f"speed_observer_s must be >= 0 s, got {speed_observer_s!r}")
+    if position_observer_s is not None and not position_observer_s > 0:
+        raise DriverModelError(f"position_observer_s must be > 0 s or None, got {position_observer_s!r}")
     dt = session.dt_s
     A, B = model.discretise(dt)
     f = (np.asarray(session.pedal_force_n, float) + np.asarray(session.feedback_force_n, float)).tolist()
@@ -349,10 +361,15 @@ def reconstruct_states(session: Session, model: VehiclePedalModel,
     a00, a01, a04, b0 = float(A[0, 0]), float(A[0, 1]), float(A[0, IDX_ONE]), float(B[0])
     a10, a11, a14, b1 = float(A[1, 0]), float(A[1, 1]), float(A[1, IDX_ONE]), float(B[1])
     a20, a21, a22, a24, b2 = (float(A[2, 0]), float(A[2, 1]), float(A[2, 2]), float(A[2, IDX_ONE]), float(B[2]))
+    a30, a31, a32, a34, b3 = (float(A[IDX_Y, 0]), float(A[IDX_Y, 1]), float(A[IDX_Y, 2]), float(A[IDX_Y, IDX_ONE]),
+                              float(B[IDX_Y]))
+    ym = np.asarray(session.position_m, float).tolist()
+    alpha = 1.0 - float(np.exp(-dt / position_observer_s)) if position_observer_s is not None else 0.0
+    beta = 0.5 * alpha * alpha
     phimax = float(model.pedal.max_travel_rad)
     f_hold_max = phimax * (1.0 - a00) / b0 if b0 != 0.0 else 0.0
     phi = np.asarray(session.pedal_rad, float)
-    p, pd, v = float(phi[0]), 0.0, vm[0]
+    p, pd, v, y = float(phi[0]), 0.0, vm[0], ym[0]
     if min(phi[0], phi[1]) > 0.0 and max(phi[0], phi[1]) < phimax and a01 != 0.0:
         pd = (float(phi[1]) - a00 * p - a04 - b0 * f[0]) / a01  # the initial rate that moves φ0 to φ1 (eq 3.21)
     P, PD, V = [p], [pd], [v]
@@ -361,12 +378,22 @@ def reconstruct_states(session: Session, model: VehiclePedalModel,
         pn = a00 * p + a01 * pd + a04 + b0 * fk
         pdn = a10 * p + a11 * pd + a14 + b1 * fk
         vn = a20 * p + a21 * pd + a22 * v + a24 + b2 * fk
+        yn = a30 * p + a31 * pd + a32 * v + y + a34 + b3 * fk
         if pn < 0.0:
-            pn, pdn, vn = 0.0, max(pdn, 0.0), a22 * v + a24
+            pn, pdn, vn, yn = 0.0, max(pdn, 0.0), a22 * v + a24, a32 * v + y + a34
         elif pn > phimax:
-            pn, pdn, vn = phimax, min(pdn, 0.0), a20 * phimax + a22 * v + a24 + b2 * f_hold_max
-        vn += L * (vm[k + 1] - vn)
-        p, pd, v = pn, pdn, (vn if vn > 0.0 else 0.0)
+            pn, pdn = phimax, min(pdn, 0.0)
+            vn = a20 * phimax + a22 * v + a24 + b2 * f_hold_max
+            yn = a30 * phimax + a32 * v + y + a34 + b3 * f_hold_max
+        if vn < 0.0:  # stopped (as simulate_closed_loop)
+            vn, yn = 0.0, y
+        if position_observer_s is not None:  # alpha-beta correction on the recorded position
+            e = ym[k + 1] - yn
+            yn += alpha * e
+            vn += beta * e / dt
+        else:
+            vn += L * (vm[k + 1] - vn)
+        p, pd, v, y = pn, pdn, (vn if vn > 0.0 else 0.0), yn
         P.append(p)
         PD.append(pd)
         V.append(v)

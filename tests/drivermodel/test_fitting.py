@@ -32,7 +32,15 @@ from pipelines.drivermodel.tasks import (
 from pipelines.drivermodel.vehicle import VehicleParams, VehiclePedalModel
 from pipelines.truck import DAF_CF85
 
-HUMAN = SimulationOptions(hold_s=0.3, noise=SensorimotorNoise(additive_n=1.0, relative=0.1))
+#: Human-like sensorimotor noise, calibrated on the thesis's drivers: with it, a synthetic drive-cycle session at
+#: the drivers' mean fitted weight (q1s = 380, Table 3-4) leaves the model the residual the thesis's drivers left
+#: it, Γ_DC = 0.0134 (Table 3-4) — the drive cycle's target is known exactly, so its Γ is the cleanest measure of
+#: what a deterministic model cannot reproduce (noise plus model error, so this is an upper bound on the noise).
+#: Checked by test_human_noise_leaves_the_thesis_drivers_residual.
+HUMAN_NOISE = SensorimotorNoise(additive_n=0.65, relative=0.065)
+#: A stress level: 1 N + 10 %, which leaves 2.2x the thesis's drivers' residual (Γ_DC ≈ 0.030).
+NOISY = SensorimotorNoise(additive_n=1.0, relative=0.1)
+HUMAN = SimulationOptions(hold_s=0.3, noise=HUMAN_NOISE)
 
 
 def _dc_session(cycle: DriveCycle, dt: float, q1s: float, rng: np.random.Generator | None,
@@ -145,19 +153,20 @@ def test_car_following_fit_of_an_intermittent_driver_needs_their_interval(cycle_
     assert fit.gamma.gamma < 0.05
 
 
-def _cf_session(cycle: DriveCycle, dt: float, q1d: float, seed: int) -> Session:
-    """A human-like car-following session of the model itself: 0.3 s hold, 1 N + 10 % force noise, sensor noise."""
+def _cf_session(cycle: DriveCycle, dt: float, q1d: float, seed: int, noise: SensorimotorNoise = NOISY) -> Session:
+    """A car-following session of the model itself: 0.3 s hold, force noise (default the stress level), sensor noise."""
     rng = np.random.default_rng(seed)
-    opts = SimulationOptions(hold_s=HUMAN.hold_s, noise=HUMAN.noise, headway=Headway(2.0, 5.0))
+    opts = SimulationOptions(hold_s=HUMAN.hold_s, noise=noise, headway=Headway(2.0, 5.0))
     r = simulate_car_following(cycle.speed_mps, dt, DriverWeights(q1d=q1d), options=opts, rng=rng)
     return session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("q1d", [25.0, 300.0, 2200.0])
-def test_car_following_fit_recovers_planted_weight_from_human_like_sessions(cycle_10hz: DriveCycle, q1d: float,
-                                                                            seed: int) -> None:
-    """Issue-8 identifiability, car following: the default (prediction-error) fit recovers q1d within 1.5x.
+def test_car_following_fit_recovers_planted_weight_from_noisy_sessions(cycle_10hz: DriveCycle, q1d: float,
+                                                                        seed: int) -> None:
+    """Issue-8 identifiability, car following at the stress noise level (NOISY, over twice the thesis's drivers'
+    residual): the default (prediction-error) fit still recovers q1d within 1.5x.
 
     The output-error fit (minimising Γ_CF itself) gave 0.2-0.3x here: Γ_CF is nearly flat in q1d. The fit
     reaches the Γ_CF of the planted weights (the noise floor), which it cannot beat: see
@@ -176,26 +185,65 @@ def test_car_following_fit_recovers_planted_weight_from_human_like_sessions(cycl
     assert np.min(curve) > fit.gamma.gamma - 0.005  # ... and flat near the fit: Γ_CF is not much lower anywhere
 
 
-_GAMMA_FLOOR_REASON = ("issue 8, measured: at q1d = 2200 Γ_CF of the *planted* weights on these sessions is "
-                       "0.052-0.073 (10 seeds): the pedal term of the noise realisation (1 N + 10 % force noise held "
-                       "0.3 s moves the pedal by 0.016 rad rms, 35 % of its rms) which no deterministic model run "
-                       "reproduces; sensor noise adds 0.0008")
+def test_human_noise_leaves_the_thesis_drivers_residual(cycle_50hz: DriveCycle) -> None:
+    """The calibration of HUMAN_NOISE: Γ_DC of the planted weight q1s = 380 on five synthetic 50 Hz drive-cycle
+    sessions averages the thesis's drivers' 0.0134 (Table 3-4) within 15 %; the stress level leaves over twice it."""
+    def floor(noise: SensorimotorNoise, seed: int) -> float:
+        rng = np.random.default_rng(seed)
+        r = simulate_drive_cycle(cycle_50hz.speed_mps, 0.02, DriverWeights(q1s=380.0),
+                                 options=SimulationOptions(hold_s=0.3, noise=noise), rng=rng)
+        sess = session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng)
+        return fitting_problem(sess, options=SimulationOptions(hold_s=0.3))(DriverWeights(q1s=380.0)).gamma
+
+    human = float(np.mean([floor(HUMAN_NOISE, k) for k in range(5)]))
+    assert human == pytest.approx(0.0134, rel=0.15)
+    assert float(np.mean([floor(NOISY, k) for k in range(5)])) > 2 * human
 
 
-@pytest.mark.parametrize("q1d", [25.0, 300.0, pytest.param(2200.0, marks=pytest.mark.xfail(
-    strict=True, reason=_GAMMA_FLOOR_REASON))])
+@pytest.mark.parametrize("q1d", [25.0, 300.0, 2200.0])
 def test_car_following_gamma_on_human_like_sessions(cycle_10hz: DriveCycle, q1d: float) -> None:
-    """Issue-8 acceptance Γ < 0.05 (Γ_CF eq 3.47, as the thesis computes it) on human-like sessions, 3 seeds.
+    """Issue-8 acceptance on human-like car-following sessions (HUMAN_NOISE, 0.3 s hold, sensor noise), 3 seeds:
+    q1d within 1.5x and Γ_CF (eq 3.47, as the thesis computes it) < 0.05.
 
-    Measured over 10 seeds, Γ_CF at the planted weights (the floor): 0.028-0.036 (q1d = 25), 0.034-0.046 (300),
-    0.052-0.073 (2200). Almost all of it is the pedal term: Γ_CF = ½ Σ(φ_meas − φ_model)² / Σφ_meas² + ½ (gap
-    term ≈ 1e-5), and the noisy driver's pedal departs from any deterministic run by the force noise it applied
-    and its closed-loop reaction to it; the recorded-pedal sensor noise (0.002 rad) contributes 0.0008.
-    So with these noise levels Γ < 0.05 is unattainable at q1d = 2200 even at the true weights (strict xfail).
+    Measured at the stress level (1 N + 10 %) over 10 seeds, Γ_CF at the *planted* weights is 0.028-0.036
+    (q1d = 25), 0.034-0.046 (300), 0.052-0.073 (2200): almost all of it the pedal term ½ Σ(φ_meas − φ_model)² /
+    Σφ_meas², the pedal motion the noise and the closed loop's reaction to it caused, which no deterministic
+    run reproduces. So Γ < 0.05 needs noise no larger than the thesis's drivers'; the weights are recovered at
+    the stress level too (test_car_following_fit_recovers_planted_weight_from_noisy_sessions).
     """
+    hw = Headway(2.0, 5.0)
     for seed in range(3):
-        fit = fit_driver(_cf_session(cycle_10hz, 0.1, q1d, 100 * seed + int(q1d)), headway=Headway(2.0, 5.0))
+        fit = fit_driver(_cf_session(cycle_10hz, 0.1, q1d, 100 * seed + int(q1d), HUMAN_NOISE), headway=hw)
+        assert q1d / 1.5 <= fit.weights.q1d <= q1d * 1.5
         assert fit.gamma.gamma < 0.05
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("q1s", [100.0, 300.0, 750.0])
+def test_drive_cycle_fit_on_noisy_sessions(cycle_10hz: DriveCycle, q1s: float, seed: int) -> None:
+    """The drive cycle at the stress level NOISY (10 Hz): q1s within 1.5x and Γ_DC < 0.05 still."""
+    opts = SimulationOptions(hold_s=0.3, noise=NOISY)
+    fit = fit_driver(_dc_session(cycle_10hz, 0.1, q1s, np.random.default_rng(10 * seed + int(q1s)), opts))
+    assert q1s / 1.5 <= fit.weights.q1s <= q1s * 1.5
+    assert fit.gamma.gamma < 0.05
+
+
+def test_position_aided_observer_removes_the_speed_sensor_bias(cycle_10hz: DriveCycle) -> None:
+    """Errors in variables: with no force noise, the speed channel's 0.02 m/s noise alone pulled the fit at
+    q1d = 2200 to 0.6x through the speed observer; the recorded position corrects the speed instead (default)."""
+    from pipelines.drivermodel import fitting
+
+    hw = Headway(2.0, 5.0)
+    rng = np.random.default_rng(5)
+    r = simulate_car_following(cycle_10hz.speed_mps, 0.1, DriverWeights(q1d=2200.0),
+                               options=SimulationOptions(hold_s=0.3, headway=hw), rng=rng)
+    s = session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng)
+    assert fit_driver(s, headway=hw).weights.q1d == pytest.approx(2200.0, rel=0.05)
+    x_pos = fitting.reconstruct_states(s, VehiclePedalModel())
+    x_spd = fitting.reconstruct_states(s, VehiclePedalModel(), position_observer_s=None)
+    err_pos = np.sqrt(np.mean((x_pos[10:, 2] - r.speed_mps[10:]) ** 2))
+    err_spd = np.sqrt(np.mean((x_spd[10:, 2] - r.speed_mps[10:]) ** 2))
+    assert err_pos < 0.2 * err_spd
 
 
 @pytest.mark.slow
@@ -248,7 +296,7 @@ def test_prediction_error_fit_is_exact_on_noise_free_sessions(cycle_10hz: DriveC
 
 @pytest.mark.parametrize("q1d", [25.0, 2200.0])
 def test_pooled_prediction_error_fit_of_three_runs(cycle_10hz: DriveCycle, q1d: float) -> None:
-    """fit_driver_sessions: one driver's three human-like runs pooled (§3.5 fits over three runs)."""
+    """fit_driver_sessions: one driver's three noisy runs pooled (§3.5 fits over three runs)."""
     from pipelines.drivermodel.fitting import fit_driver_sessions
 
     runs = [_cf_session(cycle_10hz, 0.1, q1d, 10 + k) for k in range(3)]
