@@ -48,8 +48,17 @@ class RoundRobinProxy:
         self._server = fut.result(10)
         return self
 
-    def stop(self) -> None:
+    async def _shutdown(self) -> None:
+        """Stop accepting, then cancel the open pipes so each closes its socket while the loop still runs."""
         if self._server is not None:
             self._server.close()
+        tasks = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+
+    def stop(self) -> None:
+        asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop).result(10)
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(5)
+        self._loop.close()
