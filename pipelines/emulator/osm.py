@@ -199,7 +199,8 @@ def osm_route(net: OsmNetwork, rng: np.random.Generator, *, name: str = "OSM1", 
     max_grade : road gradient cap [-] (real extracts such as Monaco are steep)
     delivery_min_m, delivery_max_m : road distance from the last roundabout to the customer [m]
     delivery_clear_m : the customer lies at least this far (straight line) from every roundabout node [m], so
-        the truck leaves the ring through an arm and its unloading stop is not on (or next to) a roundabout
+        the truck leaves the ring through an arm and its unloading stop is not on (or next to) a roundabout;
+        an extract too small to hold such a customer keeps the delivery where the last ring was joined
     """
     if n_roundabouts < 1:
         raise ValueError(f"n_roundabouts must be >= 1, got {n_roundabouts}")
