@@ -41,6 +41,7 @@ chromium:
 
 lint: venv
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 test: venv postgres chromium lint
 	bash scripts/run_tests.sh

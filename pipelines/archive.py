@@ -107,7 +107,7 @@ def decode_block(data: bytes) -> tuple[str, np.ndarray, np.ndarray]:
         pos += _pad(pos, 4)
         (n,) = struct.unpack_from("<I", body, pos)
         pos += 4
-        texts.append(bytes(body[pos:pos + n - 1]).decode("utf-8"))
+        texts.append(bytes(body[pos : pos + n - 1]).decode("utf-8"))
         pos += n
     arrays: list[np.ndarray] = []
     for _ in range(2):
@@ -117,8 +117,9 @@ def decode_block(data: bytes) -> tuple[str, np.ndarray, np.ndarray]:
         if n:
             pos += _pad(pos, 8)
         if pos + 8 * n > len(body):
-            raise ArchiveError(f"SignalBlock for {texts[0]!r} truncated: needs {8 * n} bytes at {pos}, "
-                               f"payload has {len(body)}")
+            raise ArchiveError(
+                f"SignalBlock for {texts[0]!r} truncated: needs {8 * n} bytes at {pos}, payload has {len(body)}"
+            )
         arrays.append(np.frombuffer(body, dtype="<f8", count=n, offset=pos).astype(np.float64))
         pos += 8 * n
     return texts[0], arrays[0], arrays[1]
@@ -130,8 +131,10 @@ def _meta_record(meta: Mapping[str, object]) -> dict[str, str]:
         try:
             out[str(key)] = json.dumps(value, sort_keys=True, allow_nan=True)
         except TypeError as exc:
-            raise ArchiveError(f"RawTrip.meta[{key!r}] = {value!r} is not JSON-serialisable; expected numbers, "
-                               "strings, booleans, None, lists or dicts") from exc
+            raise ArchiveError(
+                f"RawTrip.meta[{key!r}] = {value!r} is not JSON-serialisable; expected numbers, "
+                "strings, booleans, None, lists or dicts"
+            ) from exc
     return out
 
 
@@ -153,8 +156,9 @@ def _log_time_ns(t: float) -> int:
     return int(min(t * 1e9, 2**63 - 1))
 
 
-def write_archive(trip: RawTrip, path: str | Path | IO[bytes], *, block_s: float = BLOCK_S,
-                  compression: str = "zstd") -> None:
+def write_archive(
+    trip: RawTrip, path: str | Path | IO[bytes], *, block_s: float = BLOCK_S, compression: str = "zstd"
+) -> None:
     """Write ``trip`` as one MCAP file (layout in the module docstring).
 
     Parameters
@@ -200,8 +204,9 @@ def write_archive(trip: RawTrip, path: str | Path | IO[bytes], *, block_s: float
         for seq, (log_ns, _, name, lo, hi) in enumerate(pending):
             s = trip.signals[name]
             payload = encode_block(name, SIGNALS[name].wire_unit, s.t_s[lo:hi], s.values[lo:hi])
-            w.add_message(channels[signal_group(name)], log_time=log_ns, data=payload, publish_time=log_ns,
-                          sequence=seq)
+            w.add_message(
+                channels[signal_group(name)], log_time=log_ns, data=payload, publish_time=log_ns, sequence=seq
+            )
         w.add_metadata(ORDER_RECORD, {"order": ",".join(names)})
         w.add_metadata(META_RECORD, meta)
         w.finish()

@@ -21,8 +21,12 @@ R = TypeVar("R")
 
 
 #: environment of local worker processes: numerical libraries single-threaded (trips run in parallel)
-SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-                     "NUMBA_NUM_THREADS": "1"}
+SINGLE_THREAD_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "NUMBA_NUM_THREADS": "1",
+}
 
 
 class BatchError(ValueError):
@@ -37,8 +41,14 @@ def _call(fn: Callable[[Any], Any], task: Any) -> tuple[bool, Any]:
         return False, exc
 
 
-def run_batch(tasks: Sequence[T], fn: Callable[[T], R], *, workers: int | None = None, scheduler: str | None = None,
-              progress: bool = False) -> Iterator[tuple[T, R | BaseException]]:
+def run_batch(
+    tasks: Sequence[T],
+    fn: Callable[[T], R],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> Iterator[tuple[T, R | BaseException]]:
     """Run ``fn`` over ``tasks`` on Dask and yield ``(task, result or exception)`` as each completes.
 
     Parameters
@@ -65,9 +75,16 @@ def run_batch(tasks: Sequence[T], fn: Callable[[T], R], *, workers: int | None =
         if scheduler is None:
             n = workers or os.cpu_count() or 1
             # one process per core, one BLAS thread per process: the parallelism is across trips
-            cluster = stack.enter_context(LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                       dashboard_address=None, silence_logs=40,
-                                                       env=SINGLE_THREAD_ENV))
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=40,
+                    env=SINGLE_THREAD_ENV,
+                )
+            )
             client = stack.enter_context(Client(cluster))
         else:
             client = stack.enter_context(Client(scheduler))
@@ -120,10 +137,17 @@ class _ArchiveFn:
         return _trip_task(path, self.truck_for_path, self.elevation, self.config)
 
 
-def run_archives(paths: Iterable[str | Path], truck_for_path: Callable[[str], Any],
-                 out_parquet: str | Path | None = None, *, elevation: Any = None, config: Any = None,
-                 workers: int | None = None, scheduler: str | None = None, progress: bool = False
-                 ) -> list[dict[str, Any]]:
+def run_archives(
+    paths: Iterable[str | Path],
+    truck_for_path: Callable[[str], Any],
+    out_parquet: str | Path | None = None,
+    *,
+    elevation: Any = None,
+    config: Any = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> list[dict[str, Any]]:
     """Run the trip flow over archived trips (``pipelines.archive.read_archive``) in parallel.
 
     Returns one record per archive: the :meth:`~pipelines.flows.TripResult.to_dict` results plus

@@ -50,11 +50,28 @@ FRAME_COLUMNS: tuple[str, ...] = tuple(v for k, v in vars(C).items() if k.isuppe
 SEGMENT_COLUMNS = ("t_start_s", "t_end_s", "v_start", "v_end", "mean_accel_mps2", "state_a")
 
 
-
-_SIGNALS_USED = ("wheel_speed", "gps_speed", "engine_speed", "accel_pedal", "brake_switch", "cruise_active",
-                 "clutch_switch", "engine_torque", "retarder_torque", "fuel_rate", "fuel_used_hr", "fuel_used_lowres",
-                 "distance_hr", "latitude", "longitude", "altitude", "bearing", "accel_lat", "gross_weight",
-                 "ignition")
+_SIGNALS_USED = (
+    "wheel_speed",
+    "gps_speed",
+    "engine_speed",
+    "accel_pedal",
+    "brake_switch",
+    "cruise_active",
+    "clutch_switch",
+    "engine_torque",
+    "retarder_torque",
+    "fuel_rate",
+    "fuel_used_hr",
+    "fuel_used_lowres",
+    "distance_hr",
+    "latitude",
+    "longitude",
+    "altitude",
+    "bearing",
+    "accel_lat",
+    "gross_weight",
+    "ignition",
+)
 
 
 @dataclass(frozen=True)
@@ -152,12 +169,17 @@ class TripResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable results (no frame): NaN/inf become ``None``, numpy scalars become Python ones."""
-        return _jsonable({
-            "summary": self.summary, "steps": self.steps,
-            "segments": self.segments.loc[:, list(SEGMENT_COLUMNS)].to_dict(orient="records"),
-            "segment_count": len(self.segments), "state_a": self.state_a, "state_b": self.state_b,
-            "junctions": self.junctions.to_dict(orient="records"),
-        })
+        return _jsonable(
+            {
+                "summary": self.summary,
+                "steps": self.steps,
+                "segments": self.segments.loc[:, list(SEGMENT_COLUMNS)].to_dict(orient="records"),
+                "segment_count": len(self.segments),
+                "state_a": self.state_a,
+                "state_b": self.state_b,
+                "junctions": self.junctions.to_dict(orient="records"),
+            }
+        )
 
 
 def _jsonable(x: Any) -> Any:
@@ -189,9 +211,14 @@ def _cumtrapz(v: FloatArray, rate_hz: float) -> FloatArray:
     return np.cumsum(inc)
 
 
-def run_trip(raw: RawTrip, truck: TruckSpec, *,
-             elevation: ElevationSource | Callable[[FloatArray, FloatArray], npt.ArrayLike] | None = None,
-             weighbridge_mass_kg: float | None = None, config: TripConfig = TripConfig()) -> TripResult:
+def run_trip(
+    raw: RawTrip,
+    truck: TruckSpec,
+    *,
+    elevation: ElevationSource | Callable[[FloatArray, FloatArray], npt.ArrayLike] | None = None,
+    weighbridge_mass_kg: float | None = None,
+    config: TripConfig = TripConfig(),
+) -> TripResult:
     """Run the per-trip pipeline of thesis §2.2–2.3 on one raw trip.
 
     Parameters
@@ -213,8 +240,14 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     summary: dict[str, Any] = {}
 
     # --- resample (§2.2.1) ------------------------------------------------------------------------
-    rs = resample_trip(raw, _SIGNALS_USED, rate_hz=rate, max_gap_s=cfg.gap_threshold_s, max_hole_s=cfg.max_hole_s,
-                       span_signals=[s for s in _SIGNALS_USED if s != "ignition"])
+    rs = resample_trip(
+        raw,
+        _SIGNALS_USED,
+        rate_hz=rate,
+        max_gap_s=cfg.gap_threshold_s,
+        max_hole_s=cfg.max_hole_s,
+        span_signals=[s for s in _SIGNALS_USED if s != "ignition"],
+    )
     t = rs.grid.t_s
     n = t.size
     sig = rs.values
@@ -260,9 +293,16 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     elif not valid.any():
         steps["gears"] = _skip("no valid speed samples")
     else:
-        gr = identify_gears(w_eng, v, truck, clutch=clutch if "clutch_switch" in sig else None,
-                            min_speed_mps=cfg.gear_min_speed_mps, tolerance=cfg.gear_tolerance,
-                            window_s=cfg.gear_window_s, rate_hz=rate)
+        gr = identify_gears(
+            w_eng,
+            v,
+            truck,
+            clutch=clutch if "clutch_switch" in sig else None,
+            min_speed_mps=cfg.gear_min_speed_mps,
+            tolerance=cfg.gear_tolerance,
+            window_s=cfg.gear_window_s,
+            rate_hz=rate,
+        )
         gear, gchange, no_gc = gr.gear, gr.gear_change, gr.no_gear_change
         steps["gears"] = "ok"
     summary["gear_changes"] = int(gchange.sum())
@@ -318,8 +358,9 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     gw = sig.get("gross_weight")
     summary["mass_change_t_s"] = None
     if gw is not None:
-        i_change = detect_mass_change(gw, rate_hz=rate, window_s=cfg.mass_change_window_s,
-                                      threshold=cfg.mass_change_threshold)
+        i_change = detect_mass_change(
+            gw, rate_hz=rate, window_s=cfg.mass_change_window_s, threshold=cfg.mass_change_threshold
+        )
         if i_change is not None:
             mass_valid[i_change:] = False
             summary["mass_change_t_s"] = float(t[i_change])
@@ -328,9 +369,16 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     reasons = []
     if "engine_speed" in sig and "accel_pedal" in sig and valid.any():
         p_eng = full_load_power_w(w_eng, truck, cfg.mass_band)
-        sel = full_power_mask(pedal, brake if "brake_switch" in sig else np.zeros(n),
-                              cruise if "cruise_active" in sig else np.zeros(n), no_gc, p_eng,
-                              pedal_threshold_pct=cfg.mass_pedal_pct, hold_s=cfg.mass_hold_s, rate_hz=rate)
+        sel = full_power_mask(
+            pedal,
+            brake if "brake_switch" in sig else np.zeros(n),
+            cruise if "cruise_active" in sig else np.zeros(n),
+            no_gc,
+            p_eng,
+            pedal_threshold_pct=cfg.mass_pedal_pct,
+            hold_s=cfg.mass_hold_s,
+            rate_hz=rate,
+        )
         sel &= valid & mass_valid & (v > cfg.ls_min_speed_mps) & (gear > 0)
         m22 = mass_eq22(p_eng, v, acc, grade_for_mass, truck, cfg.wind_mps)[sel]
         try:
@@ -346,8 +394,16 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     fb_ok = np.zeros(n, dtype=bool)
     joint = None
     if "engine_torque" in sig and steps["gears"] == "ok":
-        fb_ok = (valid & mass_valid & (gear > 0) & no_gc & (torque > cfg.ls_min_torque_pct)
-                 & (v > cfg.ls_min_speed_mps) & ~(brake > 0.5) & ~(clutch > 0.5))
+        fb_ok = (
+            valid
+            & mass_valid
+            & (gear > 0)
+            & no_gc
+            & (torque > cfg.ls_min_torque_pct)
+            & (v > cfg.ls_min_speed_mps)
+            & ~(brake > 0.5)
+            & ~(clutch > 0.5)
+        )
         if "retarder_torque" in sig:
             fb_ok &= ~(np.abs(sig["retarder_torque"]) > 0.5)
         if cfg.rotating_inertia:
@@ -378,8 +434,11 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     summary["improved_mass_kg"] = best.mass_kg if best else None
     summary["improved_mass_method"] = ("joint_ml" if best is joint else "least_squares") if best else None
     summary["mass_ci_kg"] = list(best.ci_kg) if best else None  # 95 % interval of the improved estimate
-    fms_kg = float(np.nanmedian(gw[: max(round(cfg.mass_change_window_s * rate), 1)])) if gw is not None and \
-        np.isfinite(gw[: max(round(cfg.mass_change_window_s * rate), 1)]).any() else None
+    fms_kg = (
+        float(np.nanmedian(gw[: max(round(cfg.mass_change_window_s * rate), 1)]))
+        if gw is not None and np.isfinite(gw[: max(round(cfg.mass_change_window_s * rate), 1)]).any()
+        else None
+    )
     if wb is not None:
         mass_kg, method = wb, "weighbridge"
     elif best is not None and 5000 < best.mass_kg < 100000:
@@ -392,14 +451,18 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
         mass_kg, method = truck.mass_kg, "nominal"
     summary["mass_kg"] = float(mass_kg)
     summary["mass_method"] = method
-    steps["mass"] = "ok" if method in ("weighbridge", "joint_ml", "least_squares", "eq2.2") else _skip(
-        "; ".join(reasons) + f" — using {method} mass")
+    steps["mass"] = (
+        "ok"
+        if method in ("weighbridge", "joint_ml", "least_squares", "eq2.2")
+        else _skip("; ".join(reasons) + f" — using {method} mass")
+    )
 
     # --- fused gradient (§2.2.3 + §5.2.2) ----------------------------------------------------------
     fb = None
     if fb_ok.any():
-        fb = np.where(fb_ok, force_balance_grade(F_drive, acc, aero_force_n(v, truck.cda_m2), mass_kg, truck.crr),
-                      np.nan)
+        fb = np.where(
+            fb_ok, force_balance_grade(F_drive, acc, aero_force_n(v, truck.cda_m2), mass_kg, truck.crr), np.nan
+        )
     fused = fuse_gradient(t, dist, dem_elevation_m=dem, gps_altitude_m=gps_alt, fb_grade_rad=fb, params=cfg.fusion)
     if fused.method == "none":
         grade, grade_std = np.zeros(n), np.full(n, np.nan)
@@ -419,13 +482,21 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     for a, b in valid_runs(valid & np.isfinite(v)):  # per gap-free run (few)
         if b - a < 2:
             continue
-        s = segment_speed(t[a:b], v[a:b], cfg.dp_tolerance_mps, accel_threshold_mps2=cfg.accel_threshold_mps2,
-                          stationary_speed_mps=cfg.stationary_speed_mps)
+        s = segment_speed(
+            t[a:b],
+            v[a:b],
+            cfg.dp_tolerance_mps,
+            accel_threshold_mps2=cfg.accel_threshold_mps2,
+            stationary_speed_mps=cfg.stationary_speed_mps,
+        )
         s["i_start"] += a
         s["i_end"] += a
         seg_frames.append(s)
-    segments = pd.concat(seg_frames, ignore_index=True) if seg_frames else segment_speed(
-        np.zeros(0), np.zeros(0), cfg.dp_tolerance_mps)
+    segments = (
+        pd.concat(seg_frames, ignore_index=True)
+        if seg_frames
+        else segment_speed(np.zeros(0), np.zeros(0), cfg.dp_tolerance_mps)
+    )
     steps["segmentation"] = "ok" if len(segments) else _skip("no gap-free run of at least 2 speed samples")
 
     # --- states (Tables 2-5/2-6) -------------------------------------------------------------------
@@ -459,12 +530,21 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
         junctions = pd.DataFrame({c: pd.Series(dtype="float64") for c in JUNCTION_COLUMNS})
         steps["junctions"] = _skip("no lateral acceleration and no GPS position")
     else:
-        junctions = detect_junctions(t, v, accel_lat_mps2=a_lat, lat_deg=lat if has_pos else None,
-                                     lon_deg=lon if has_pos else None,
-                                     heading_deg=sig.get("bearing") if has_pos else None, rate_hz=rate,
-                                     params=cfg.junctions)
-        steps["junctions"] = "ok" if a_lat is not None and has_pos else (
-            "ok (GPS curvature only)" if has_pos else "ok (accelerometer only)")
+        junctions = detect_junctions(
+            t,
+            v,
+            accel_lat_mps2=a_lat,
+            lat_deg=lat if has_pos else None,
+            lon_deg=lon if has_pos else None,
+            heading_deg=sig.get("bearing") if has_pos else None,
+            rate_hz=rate,
+            params=cfg.junctions,
+        )
+        steps["junctions"] = (
+            "ok"
+            if a_lat is not None and has_pos
+            else ("ok (GPS curvature only)" if has_pos else "ok (accelerometer only)")
+        )
 
     # --- summary -----------------------------------------------------------------------------------
     dt = 1.0 / rate
@@ -495,24 +575,53 @@ def run_trip(raw: RawTrip, truck: TruckSpec, *,
     fin = fuel_cum[np.isfinite(fuel_cum)]
     summary["fuel_used_l"] = float(fin[-1]) if fin.size else None
     dm = summary["distance_m"]
-    summary["l_per_100km"] = (summary["fuel_used_l"] / dm * 1e5) if summary["fuel_used_l"] is not None and dm > 100 \
-        else None
+    summary["l_per_100km"] = (
+        (summary["fuel_used_l"] / dm * 1e5) if summary["fuel_used_l"] is not None and dm > 100 else None
+    )
     summary["n_samples"] = int(n)
     summary["segment_count"] = len(segments)
     summary["junction_count"] = len(junctions)
-    summary["missing"] = {k: s[len("skipped: "):] for k, s in steps.items() if s.startswith("skipped")}
+    summary["missing"] = {k: s[len("skipped: ") :] for k, s in steps.items() if s.startswith("skipped")}
 
-    frame = pd.DataFrame({
-        C.T_S: t, C.VALID: valid, C.SPEED_MPS: v, C.SPEED_RAW_MPS: v_raw, C.ACCEL_MPS2: acc, C.DISTANCE_M: dist,
-        C.PEDAL_PCT: pedal, C.BRAKE: brake > 0.5, C.CRUISE: cruise > 0.5, C.CLUTCH: clutch > 0.5,
-        C.ENGINE_SPEED_RADPS: w_eng, C.ENGINE_TORQUE_PCT: torque, C.FUEL_RATE_LPH: _switch(sig.get("fuel_rate"), n),
-        C.FUEL_USED_L: fuel_cum, C.GEAR: gear, C.GEAR_CHANGE: gchange, C.NO_GEAR_CHANGE_2S: no_gc,
-        C.GRADE_RAD: grade, C.GRADE_STD_RAD: grade_std, C.MASS_KG: np.full(n, float(mass_kg)),
-        C.MASS_VALID: mass_valid, C.TRACTION_FORCE_N: tf.traction_n, C.F_INERTIA_N: tf.inertia_n,
-        C.F_GRADE_N: tf.grade_n, C.F_AERO_N: tf.aero_n, C.F_ROLL_N: tf.roll_n,
-        C.LAT_DEG: _switch(lat, n), C.LON_DEG: _switch(lon, n), C.HEADING_DEG: _switch(sig.get("bearing"), n),
-        C.ACCEL_LAT_MPS2: _switch(a_lat, n), C.STATE_A: st_a, C.STATE_B: st_b, C.ENGINE_ON: engine_on,
-    }, columns=list(FRAME_COLUMNS), copy=False)  # fresh arrays: no need to copy/consolidate 35 columns
+    frame = pd.DataFrame(
+        {
+            C.T_S: t,
+            C.VALID: valid,
+            C.SPEED_MPS: v,
+            C.SPEED_RAW_MPS: v_raw,
+            C.ACCEL_MPS2: acc,
+            C.DISTANCE_M: dist,
+            C.PEDAL_PCT: pedal,
+            C.BRAKE: brake > 0.5,
+            C.CRUISE: cruise > 0.5,
+            C.CLUTCH: clutch > 0.5,
+            C.ENGINE_SPEED_RADPS: w_eng,
+            C.ENGINE_TORQUE_PCT: torque,
+            C.FUEL_RATE_LPH: _switch(sig.get("fuel_rate"), n),
+            C.FUEL_USED_L: fuel_cum,
+            C.GEAR: gear,
+            C.GEAR_CHANGE: gchange,
+            C.NO_GEAR_CHANGE_2S: no_gc,
+            C.GRADE_RAD: grade,
+            C.GRADE_STD_RAD: grade_std,
+            C.MASS_KG: np.full(n, float(mass_kg)),
+            C.MASS_VALID: mass_valid,
+            C.TRACTION_FORCE_N: tf.traction_n,
+            C.F_INERTIA_N: tf.inertia_n,
+            C.F_GRADE_N: tf.grade_n,
+            C.F_AERO_N: tf.aero_n,
+            C.F_ROLL_N: tf.roll_n,
+            C.LAT_DEG: _switch(lat, n),
+            C.LON_DEG: _switch(lon, n),
+            C.HEADING_DEG: _switch(sig.get("bearing"), n),
+            C.ACCEL_LAT_MPS2: _switch(a_lat, n),
+            C.STATE_A: st_a,
+            C.STATE_B: st_b,
+            C.ENGINE_ON: engine_on,
+        },
+        columns=list(FRAME_COLUMNS),
+        copy=False,
+    )  # fresh arrays: no need to copy/consolidate 35 columns
     return TripResult(frame, summary, steps, segments, state_a, state_b, junctions)
 
 

@@ -54,8 +54,10 @@ def packetize(trip: RawTrip, packet_s: float = 10.0, first_seq: int = 0) -> list
             if hi <= lo:
                 continue
             if name == "ignition":
-                ignition = [{"t": float(t), "on": bool(v >= 0.5)}
-                            for t, v in zip(s.t_s[lo:hi].tolist(), s.values[lo:hi].tolist(), strict=True)]
+                ignition = [
+                    {"t": float(t), "on": bool(v >= 0.5)}
+                    for t, v in zip(s.t_s[lo:hi].tolist(), s.values[lo:hi].tolist(), strict=True)
+                ]
             else:
                 sig[name] = {"t": s.t_s[lo:hi].tolist(), "v": s.values[lo:hi].tolist()}
         if not sig and not ignition:

@@ -113,8 +113,9 @@ def signal(name: str) -> Signal:
     try:
         return SIGNALS[name]
     except KeyError:
-        raise KeyError(f"unknown signal {name!r}; expected one of thesis Table 2-1: {', '.join(SIGNAL_NAMES)}")\
-            from None
+        raise KeyError(
+            f"unknown signal {name!r}; expected one of thesis Table 2-1: {', '.join(SIGNAL_NAMES)}"
+        ) from None
 
 
 def to_si(name: str, values: npt.ArrayLike) -> npt.NDArray[np.float64]:

@@ -34,8 +34,9 @@ class SignalSeries:
 
     def __post_init__(self) -> None:
         if self.t_s.shape != self.values.shape or self.t_s.ndim != 1:
-            raise ValueError(f"t_s and values must be 1-D of equal length, got {self.t_s.shape} and "
-                             f"{self.values.shape}")
+            raise ValueError(
+                f"t_s and values must be 1-D of equal length, got {self.t_s.shape} and {self.values.shape}"
+            )
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -86,8 +87,9 @@ class RawTrip:
         return s if s is not None and len(s) else None
 
 
-def from_columns(columns: Mapping[str, tuple[Iterable[float], Iterable[float]]],
-                 meta: Mapping[str, object] | None = None) -> RawTrip:
+def from_columns(
+    columns: Mapping[str, tuple[Iterable[float], Iterable[float]]], meta: Mapping[str, object] | None = None
+) -> RawTrip:
     """Build a :class:`RawTrip` from ``{signal: (t_s, values)}``, sorting each signal by time (stable)."""
     out: dict[str, SignalSeries] = {}
     for name, (t, v) in columns.items():
@@ -119,14 +121,12 @@ def read_long_csv(path: str | Path | io.TextIOBase, meta: Mapping[str, object] |
     import pandas as pd
 
     try:
-        df = pd.read_csv(path, dtype={"time_s": "float64", "signal": "string", "value": "float64"},
-                         engine="c")
+        df = pd.read_csv(path, dtype={"time_s": "float64", "signal": "string", "value": "float64"}, engine="c")
     except (ValueError, pd.errors.ParserError) as exc:
         raise ValueError(f"malformed long CSV trip file: {exc}") from exc
     missing = {"time_s", "signal", "value"} - set(df.columns)
     if missing:
-        raise ValueError(f"long CSV trip file lacks column(s) {sorted(missing)}; header must be "
-                         "time_s,signal,value")
+        raise ValueError(f"long CSV trip file lacks column(s) {sorted(missing)}; header must be time_s,signal,value")
     unknown = sorted(set(df["signal"].dropna().unique()) - set(SIGNALS))
     if unknown:
         raise ValueError(f"long CSV trip file has unknown signal(s) {unknown}")

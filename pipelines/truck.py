@@ -82,7 +82,7 @@ class TruckSpec:
         term of the force balance (not in the thesis's balance, large in low gears).
         """
         k = self.gear_ratios[gear - 1] * self.final_drive / self.wheel_radius_m
-        wheels = self.wheel_inertia_kgm2 / self.wheel_radius_m ** 2
+        wheels = self.wheel_inertia_kgm2 / self.wheel_radius_m**2
         return wheels + self.drivetrain_efficiency * self.engine_inertia_kgm2 * k * k
 
     def with_(self, **changes: object) -> TruckSpec:
@@ -93,5 +93,13 @@ class TruckSpec:
 DAF_CF85 = TruckSpec()
 
 #: Thesis Table 3-1: the generic tractor of the Chapter 3/4 driver model (one fixed gear).
-THESIS_CH3_TRUCK = TruckSpec(max_torque_nm=2000.0, gear_ratios=(5.74,), final_drive=3.44, wheel_radius_m=0.5,
-                             cda_m2=6.62, crr=0.00662, mass_kg=36600.0, drivetrain_efficiency=1.0)
+THESIS_CH3_TRUCK = TruckSpec(
+    max_torque_nm=2000.0,
+    gear_ratios=(5.74,),
+    final_drive=3.44,
+    wheel_radius_m=0.5,
+    cda_m2=6.62,
+    crr=0.00662,
+    mass_kg=36600.0,
+    drivetrain_efficiency=1.0,
+)

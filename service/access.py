@@ -155,8 +155,7 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     ("POST", "/v1/geofences/{geofence_id}/accept"): _analysts("object", "accept a proposed geofence"),
     ("GET", "/v1/geofences/{geofence_id}/crossings"): _readers("object", "crossing log of a geofence"),
     ("GET", "/v1/geofences/{geofence_id}/routes/{entry}/{exit}"): _readers("object", "per-route comparison"),
-    ("GET", "/v1/geofences/{geofence_id}/routes/{entry}/{exit}/charts/{name}.png"): _readers("object",
-                                                                                         "a route chart"),
+    ("GET", "/v1/geofences/{geofence_id}/routes/{entry}/{exit}/charts/{name}.png"): _readers("object", "a route chart"),
     # what-if simulations (issue 9)
     ("POST", "/v1/simulations"): _analysts("caller", "submit a what-if simulation for the caller's fleet"),
     ("GET", "/v1/simulations"): _readers("caller", "simulations of the caller's fleet"),
@@ -170,14 +169,21 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     ("POST", "/v1/admin/assignments"): _admins("object", "assign a driver to a truck"),
     ("POST", "/v1/admin/devices"): _admins("object", "register a logger (key shown once)"),
     ("POST", "/v1/admin/devices/{device_id}/revoke"): _admins("object", "revoke a device key"),
-    ("POST", "/v1/admin/tokens"): _admins("object", "create a user token (shown once); global tokens need "
-                                          "a global admin"),
+    ("POST", "/v1/admin/tokens"): _admins(
+        "object", "create a user token (shown once); global tokens need a global admin"
+    ),
     ("POST", "/v1/admin/tokens/{token_id}/revoke"): _admins("object", "revoke a user token"),
     ("PUT", "/v1/admin/trips/{trip_id}/weighbridge"): _admins("object", "record a trip's weighbridge mass"),
 }
 
-_ROLE_OF = {Caller.MANAGER: Role.MANAGER, Caller.ANALYST: Role.ANALYST, Caller.ADMIN: Role.ADMIN,
-            Caller.MANAGER_B: Role.MANAGER, Caller.ANALYST_B: Role.ANALYST, Caller.ADMIN_B: Role.ADMIN}
+_ROLE_OF = {
+    Caller.MANAGER: Role.MANAGER,
+    Caller.ANALYST: Role.ANALYST,
+    Caller.ADMIN: Role.ADMIN,
+    Caller.MANAGER_B: Role.MANAGER,
+    Caller.ANALYST_B: Role.ANALYST,
+    Caller.ADMIN_B: Role.ADMIN,
+}
 _OTHER_FLEET = frozenset({Caller.DEVICE_B, Caller.MANAGER_B, Caller.ANALYST_B, Caller.ADMIN_B})
 
 
@@ -206,6 +212,7 @@ def iter_routes(app: Any) -> Iterator[tuple[str, str]]:
     Walks plain Starlette routes and FastAPI's included routers, so routes registered without the
     OpenAPI schema (``include_in_schema=False``) are audited too.
     """
+
     def walk(routes: Iterable[Any]) -> Iterator[tuple[str, str]]:
         for r in routes:
             if hasattr(r, "effective_route_contexts"):
@@ -242,8 +249,7 @@ def policy_markdown(policy: Mapping[tuple[str, str], AccessRule] = POLICY) -> st
     sep = "|" + "---|" * (len(callers) + 5)
     rows = [head, sep]
     for (method, path), rule in sorted(policy.items(), key=lambda kv: (kv[0][1], kv[0][0])):
-        who = rule.audience.value if rule.audience != Audience.USER else \
-            ", ".join(sorted(r.value for r in rule.roles))
+        who = rule.audience.value if rule.audience != Audience.USER else ", ".join(sorted(r.value for r in rule.roles))
         cells = ["✔" if (o := expected(rule, c)) == "allow" else str(o) for c in callers]
         rows.append(f"| {method} | `{path}` | {who} | {rule.scope} | " + " | ".join(cells) + f" | {rule.note} |")
     return "\n".join(rows) + "\n"

@@ -64,8 +64,9 @@ def _error_response(exc: HaulwiseError) -> JSONResponse:
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     app = FastAPI(title="Haulwise", version="0.1.0", description=API_DESCRIPTION)
-    engine = make_engine(settings.database_url, pool_size=settings.db_pool_size,
-                         sqlite_synchronous=settings.sqlite_synchronous)
+    engine = make_engine(
+        settings.database_url, pool_size=settings.db_pool_size, sqlite_synchronous=settings.sqlite_synchronous
+    )
     app.state.settings = settings
     app.state.engine = engine
     app.state.sessions = session_factory(engine)  # request sessions: deferred (read) transactions
@@ -79,32 +80,54 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_req: Request, exc: RequestValidationError) -> JSONResponse:
-        details = [{"parameter": ".".join(str(x) for x in e.get("loc", ()) if x not in ("query", "path", "body"))
-                    or "body", "location": (e.get("loc") or ["?"])[0], "reason": e.get("msg", "invalid")}
-                   for e in exc.errors()]
+        details = [
+            {
+                "parameter": ".".join(str(x) for x in e.get("loc", ()) if x not in ("query", "path", "body")) or "body",
+                "location": (e.get("loc") or ["?"])[0],
+                "reason": e.get("msg", "invalid"),
+            }
+            for e in exc.errors()
+        ]
         first = details[0] if details else {"parameter": "?", "reason": "invalid"}
         REJECTS.labels("validation").inc()
-        return JSONResponse({"error": "unprocessable", "message": f"{first['location']} parameter "
-                             f"'{first['parameter']}': {first['reason']}", "details": details}, status_code=422)
+        return JSONResponse(
+            {
+                "error": "unprocessable",
+                "message": f"{first['location']} parameter '{first['parameter']}': {first['reason']}",
+                "details": details,
+            },
+            status_code=422,
+        )
 
     @app.exception_handler(OperationalError)
     async def _db_down(_req: Request, exc: OperationalError) -> JSONResponse:
         log.warning("database unavailable: %s", exc.__class__.__name__)
-        return JSONResponse({"error": "database_unavailable", "message": "the database is unavailable; retry"},
-                            status_code=503, headers={"Retry-After": "2"})
+        return JSONResponse(
+            {"error": "database_unavailable", "message": "the database is unavailable; retry"},
+            status_code=503,
+            headers={"Retry-After": "2"},
+        )
 
     @app.exception_handler(DataError)
     async def _db_data_error(_req: Request, _exc: DataError) -> JSONResponse:
         # SQLSTATE class 22 (e.g. an id beyond BIGINT): the value sent is wrong, not the server
         REJECTS.labels("validation").inc()
-        return JSONResponse({"error": "unprocessable", "message": "a value in the request is out of the "
-                             "database's range (ids are at most 2^63-1)"}, status_code=422)
+        return JSONResponse(
+            {
+                "error": "unprocessable",
+                "message": "a value in the request is out of the database's range (ids are at most 2^63-1)",
+            },
+            status_code=422,
+        )
 
     @app.exception_handler(DBAPIError)
     async def _db_error(_req: Request, exc: DBAPIError) -> JSONResponse:
         if exc.connection_invalidated:
-            return JSONResponse({"error": "database_unavailable", "message": "database connection lost; retry"},
-                                status_code=503, headers={"Retry-After": "2"})
+            return JSONResponse(
+                {"error": "database_unavailable", "message": "database connection lost; retry"},
+                status_code=503,
+                headers={"Retry-After": "2"},
+            )
         log.exception("database error")
         return JSONResponse({"error": "internal_error", "message": "internal database error"}, status_code=500)
 
@@ -121,11 +144,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 conn.execute(text("SELECT 1"))
             current, head = current_revision(engine), head_revision()
         except Exception as exc:  # noqa: BLE001 - any failure means not ready
-            return JSONResponse({"status": "unavailable", "database": f"unreachable: {exc.__class__.__name__}"},
-                                status_code=503)
+            return JSONResponse(
+                {"status": "unavailable", "database": f"unreachable: {exc.__class__.__name__}"}, status_code=503
+            )
         if current != head:
-            return JSONResponse({"status": "unavailable", "migrations": {"current": current, "head": head}},
-                                status_code=503)
+            return JSONResponse(
+                {"status": "unavailable", "migrations": {"current": current, "head": head}}, status_code=503
+            )
         return JSONResponse({"status": "ok", "migrations": {"current": current, "head": head}})
 
     @app.get("/metrics", tags=["ops"], summary="Prometheus metrics", response_class=PlainTextResponse)
@@ -143,9 +168,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     from service.simulations.endpoints import router as simulations_router
     from service.trips.endpoints import router as trips_router
 
-    for r in (ingest_router, trips_router, results_router, maps_router, drivermodel_router, geofences_router,
-              simulations_router, admin_router, reports_router, dashboard_router):
+    for r in (
+        ingest_router,
+        trips_router,
+        results_router,
+        maps_router,
+        drivermodel_router,
+        geofences_router,
+        simulations_router,
+        admin_router,
+        reports_router,
+        dashboard_router,
+    ):
         app.include_router(r)
     app.add_middleware(MetricsMiddleware)
     return app
-

@@ -30,6 +30,7 @@ def _with_session(fn: Callable[..., dict[str, Any]]) -> Callable[[argparse.Names
 
 # -- serve / worker / db -------------------------------------------------------------------------------
 
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -38,8 +39,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     s = get_settings()
     configure_logging(s.log_level, s.log_json)
-    uvicorn.run("service.asgi:app", host=args.host, port=args.port, workers=args.workers,
-                log_level=s.log_level.lower(), access_log=False, timeout_graceful_shutdown=5)
+    uvicorn.run(
+        "service.asgi:app",
+        host=args.host,
+        port=args.port,
+        workers=args.workers,
+        log_level=s.log_level.lower(),
+        access_log=False,
+        timeout_graceful_shutdown=5,
+    )
     return 0
 
 
@@ -67,6 +75,7 @@ def cmd_db(args: argparse.Namespace) -> int:
 
 
 # -- admin ---------------------------------------------------------------------------------------------
+
 
 def _admin(args: argparse.Namespace) -> int:
     from service.admin import service as svc
@@ -109,6 +118,7 @@ def _admin(args: argparse.Namespace) -> int:
 
 # -- replay --------------------------------------------------------------------------------------------
 
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -128,11 +138,19 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
         trip = read_long_csv(path)
     packets = packetize(trip, args.packet_s, first_seq=args.first_seq)
-    with LoggerClient(args.url, args.device_key, max_retries=args.max_retries, encoding=args.encoding,
-                      compress=args.gzip) as client:
+    with LoggerClient(
+        args.url, args.device_key, max_retries=args.max_retries, encoding=args.encoding, compress=args.gzip
+    ) as client:
         rep = client.send_all(packets)
-    out = {"packets": len(packets), "accepted": rep.accepted, "duplicate": rep.duplicate,
-           "rejected": rep.rejected, "gave_up": rep.gave_up, "retries": rep.retries, "samples": rep.samples}
+    out = {
+        "packets": len(packets),
+        "accepted": rep.accepted,
+        "duplicate": rep.duplicate,
+        "rejected": rep.rejected,
+        "gave_up": rep.gave_up,
+        "retries": rep.retries,
+        "samples": rep.samples,
+    }
     _print(out, args.json, " ".join(f"{k}={v}" for k, v in out.items()))
     for r in rep.rejections[:10]:
         print(f"rejected seq {r.get('seq')}: HTTP {r.get('status')} {r.get('message')}", file=sys.stderr)
@@ -140,6 +158,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 # -- parser --------------------------------------------------------------------------------------------
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="haulwise", description="Haulwise fleet telematics analytics")

@@ -24,18 +24,29 @@ def cmd_simulate_fleet(args: argparse.Namespace) -> int:
     except ValueError:
         print(f"simulate-fleet: --start-date {args.start_date!r} is not YYYY-MM-DD", file=sys.stderr)
         return 2
-    config = FleetConfig(trucks=args.trucks, days=args.days, seed=args.seed, styles=styles, start_date=start,
-                         osm_path=args.osm, dem_path=args.dem, osm_roundabouts=args.osm_roundabouts)
+    config = FleetConfig(
+        trucks=args.trucks,
+        days=args.days,
+        seed=args.seed,
+        styles=styles,
+        start_date=start,
+        osm_path=args.osm,
+        dem_path=args.dem,
+        osm_roundabouts=args.osm_roundabouts,
+    )
     if args.archive:
         out = write_fleet(config, args.archive, args.format)
         fleet = json.loads((out / "fleet.json").read_text())
-        print(f"wrote {len(fleet['trips'])} trips of {len(fleet['trucks'])} trucks to {out} ({args.format}, "
-              "with .truth.json/.truth.parquet next to each trip)")
+        print(
+            f"wrote {len(fleet['trips'])} trips of {len(fleet['trucks'])} trucks to {out} ({args.format}, "
+            "with .truth.json/.truth.parquet next to each trip)"
+        )
         return 0
     from service.fleetsim import post_fleet
 
-    summary = post_fleet(args.post, args.admin_token, config, fleet_name=args.fleet_name,
-                         flaky_link=not args.reliable_link)
+    summary = post_fleet(
+        args.post, args.admin_token, config, fleet_name=args.fleet_name, flaky_link=not args.reliable_link
+    )
     out = summary.as_dict()
     if args.json:
         print(json.dumps(out))
@@ -74,6 +85,7 @@ def register_all(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 
 
 # -- pipeline ------------------------------------------------------------------------------------------
+
 
 class DbTripTask:
     """Picklable Dask task: run and persist the pipeline of one stored trip (in a worker process)."""
@@ -139,20 +151,28 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
         if out is not None and out.exists() and not args.force:
             done = pd.read_parquet(out)
             paths = [p for p in paths if p not in set(done["path"])]
-        print(f"pipeline run: {len(paths)} archives to process" + (" (others already done)" if done is not None
-                                                                     else ""))
+        print(
+            f"pipeline run: {len(paths)} archives to process" + (" (others already done)" if done is not None else "")
+        )
         tmp = out.with_suffix(".new.parquet") if out is not None else None
-        records = run_archives(paths, _archive_specs(root), tmp, workers=args.workers, scheduler=args.scheduler,
-                               progress=not args.json) if paths else []
+        records = (
+            run_archives(
+                paths, _archive_specs(root), tmp, workers=args.workers, scheduler=args.scheduler, progress=not args.json
+            )
+            if paths
+            else []
+        )
         if out is not None and tmp is not None and tmp.exists():
             new = pd.read_parquet(tmp)
             merged = pd.concat([done, new], ignore_index=True) if done is not None else new
             merged.to_parquet(out, index=False)
             tmp.unlink()
         failed = [r for r in records if r.get("error")]
-        print(json.dumps({"processed": len(records), "failed": len(failed), "out": str(out) if out else None})
-              if args.json else f"processed {len(records)} trips, {len(failed)} failed"
-              + (f"; summaries in {out}" if out else ""))
+        print(
+            json.dumps({"processed": len(records), "failed": len(failed), "out": str(out) if out else None})
+            if args.json
+            else f"processed {len(records)} trips, {len(failed)} failed" + (f"; summaries in {out}" if out else "")
+        )
         for r in failed[:10]:
             print(f"  {r['path']}: {r['error']}", file=sys.stderr)
         return 1 if failed else 0
@@ -191,22 +211,36 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
         if not args.force:  # done = results of the current pipeline version (older ones are redone)
             from service.results.service import PIPELINE_VERSION
 
-            q = q.where(~select(TripResult.trip_id).where(TripResult.trip_id == Trip.id,
-                                                         TripResult.pipeline_version == PIPELINE_VERSION).exists())
+            q = q.where(
+                ~select(TripResult.trip_id)
+                .where(TripResult.trip_id == Trip.id, TripResult.pipeline_version == PIPELINE_VERSION)
+                .exists()
+            )
         trip_ids = list(s.scalars(q.order_by(Trip.id)).all())
-    print(f"pipeline run: {len(trip_ids)} trips to process" + ("" if args.force else
-                                                              " (trips done by this pipeline version skipped)"))
+    print(
+        f"pipeline run: {len(trip_ids)} trips to process"
+        + ("" if args.force else " (trips done by this pipeline version skipped)")
+    )
     results, failed = [], []
-    for trip_id, res in run_batch(trip_ids, DbTripTask(get_settings().database_url), workers=args.workers,
-                                  scheduler=args.scheduler, progress=not args.json):
+    for trip_id, res in run_batch(
+        trip_ids,
+        DbTripTask(get_settings().database_url),
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.json,
+    ):
         (failed if isinstance(res, BaseException) else results).append((trip_id, res))
     if args.out and results:
         import pandas as pd
 
-        pd.DataFrame([{"trip_id": t, **{k: v for k, v in r.items() if k != "steps"}} for t, r in results]) \
-            .to_parquet(args.out, index=False)
-    print(json.dumps({"processed": len(results), "failed": len(failed)}) if args.json
-          else f"processed {len(results)} trips, {len(failed)} failed")
+        pd.DataFrame([{"trip_id": t, **{k: v for k, v in r.items() if k != "steps"}} for t, r in results]).to_parquet(
+            args.out, index=False
+        )
+    print(
+        json.dumps({"processed": len(results), "failed": len(failed)})
+        if args.json
+        else f"processed {len(results)} trips, {len(failed)} failed"
+    )
     for t, e in failed[:10]:
         print(f"  trip {t}: {e!r}", file=sys.stderr)
     return 1 if failed else 0
@@ -273,6 +307,7 @@ def register_pipeline(sub: argparse._SubParsersAction) -> None:  # type: ignore[
 
 # -- CAN -----------------------------------------------------------------------------------------------
 
+
 def cmd_import_can(args: argparse.Namespace) -> int:
     from pipelines.can.logs import read_can_log_report
     from service.db import get_engine, session_scope
@@ -289,10 +324,13 @@ def cmd_import_can(args: argparse.Namespace) -> int:
             return 2
         out = import_frames(session, truck.id, frames, idle_gap_s=s.trip_idle_gap_s, tz=s.trip_timezone)
     out["log"] = {"format": report.fmt, "counts": report.counts}
-    print(json.dumps(out, default=str) if args.json else
-          f"imported {out['frames']} frames as {out['packets']} packets into "
-          f"{len(out['trips'])} trip(s): " + ", ".join(f"trip {t['trip_id']} ({t['samples']} samples)"
-                                                      for t in out["trips"]))
+    print(
+        json.dumps(out, default=str)
+        if args.json
+        else f"imported {out['frames']} frames as {out['packets']} packets into "
+        f"{len(out['trips'])} trip(s): "
+        + ", ".join(f"trip {t['trip_id']} ({t['samples']} samples)" for t in out["trips"])
+    )
     return 0
 
 
@@ -309,9 +347,12 @@ def cmd_redecode(args: argparse.Namespace) -> int:
             return 2
         out = redecode_trip(session, trip.id)
         enqueue_pipeline(session, trip.id, trip.fleet_id)
-    print(json.dumps(out) if args.json else
-          f"trip {out['trip_id']}: {out['frames']} frames re-decoded with {out['dbc_version']} into "
-          f"{out['samples']} samples; pipeline rerun queued")
+    print(
+        json.dumps(out)
+        if args.json
+        else f"trip {out['trip_id']}: {out['frames']} frames re-decoded with {out['dbc_version']} into "
+        f"{out['samples']} samples; pipeline rerun queued"
+    )
     return 0
 
 
@@ -330,6 +371,7 @@ def register_can(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 
 
 # -- geofences -----------------------------------------------------------------------------------------
+
 
 def cmd_geofences(args: argparse.Namespace) -> int:
     from service.admin.service import _fleet
@@ -350,8 +392,10 @@ def cmd_geofences(args: argparse.Namespace) -> int:
         print(json.dumps(out, default=str))
     elif args.geofences_cmd == "list":
         for g in out["geofences"]:
-            print(f"{g['id']:>5} {g['status']:<9} {g['source']:<8} {g['name'][:40]:<40} "
-                  f"{g['lat_deg']:.5f},{g['lon_deg']:.5f} crossings={g['n_crossings']}")
+            print(
+                f"{g['id']:>5} {g['status']:<9} {g['source']:<8} {g['name'][:40]:<40} "
+                f"{g['lat_deg']:.5f},{g['lon_deg']:.5f} crossings={g['n_crossings']}"
+            )
     else:
         print(" ".join(f"{k}={v}" for k, v in out.items()))
     return 0
@@ -378,6 +422,7 @@ def register_geofences(sub: argparse._SubParsersAction) -> None:  # type: ignore
 
 # -- maps ----------------------------------------------------------------------------------------------
 
+
 def cmd_fit_maps(args: argparse.Namespace) -> int:
     from service.db import get_engine, session_scope
     from service.maps.service import fit_truck_maps
@@ -392,8 +437,9 @@ def cmd_fit_maps(args: argparse.Namespace) -> int:
             return 2
         truck_id = truck.id
     band = tuple(float(x) for x in args.mass_band.split(",")) if args.mass_band else None
-    out = fit_truck_maps(engine, truck_id, from_s=parse_time(args.from_, "--from"), to_s=parse_time(args.to, "--to"),
-                         mass_band_kg=band)  # type: ignore[arg-type]
+    out = fit_truck_maps(
+        engine, truck_id, from_s=parse_time(args.from_, "--from"), to_s=parse_time(args.to, "--to"), mass_band_kg=band
+    )  # type: ignore[arg-type]
     if args.json:
         print(json.dumps(out, default=str))
         return 0
@@ -423,6 +469,7 @@ def register_maps(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
 
 # -- driver model --------------------------------------------------------------------------------------
 
+
 def _whatif_with_database(local: Any) -> Any:
     """``haulwise whatif``: a ``--driver`` that names a driver in the database (id or name) uses their
     latest fitted weights, and ``--scenario trips`` without ``--trip-file`` uses their recorded trips."""
@@ -443,16 +490,25 @@ def _whatif_with_database(local: Any) -> Any:
         with session_scope(get_engine(), write=False) as s:
             driver = repo.driver_by_ref(s, args.driver, None)
             if driver is None:
-                print(f"whatif: driver {args.driver!r} is neither a weights file, a named driver "
-                      f"({', '.join(NAMED_DRIVERS)}) nor a driver in the database", file=sys.stderr)
+                print(
+                    f"whatif: driver {args.driver!r} is neither a weights file, a named driver "
+                    f"({', '.join(NAMED_DRIVERS)}) nor a driver in the database",
+                    file=sys.stderr,
+                )
                 return 2
             fit = latest_weights(s, driver.id)
             if fit is None:
-                print(f"whatif: driver {driver.id} ({driver.name}) has no fitted weights; fit first: "
-                      "POST /v1/drivers/{id}/fits or haulwise drivermodel fit", file=sys.stderr)
+                print(
+                    f"whatif: driver {driver.id} ({driver.name}) has no fitted weights; fit first: "
+                    "POST /v1/drivers/{id}/fits or haulwise drivermodel fit",
+                    file=sys.stderr,
+                )
                 return 2
-            profiles = trip_speed_profiles(s, driver.id, 5, 600.0) if "trips" in (args.scenario or []) and \
-                not args.trip_file else []
+            profiles = (
+                trip_speed_profiles(s, driver.id, 5, 600.0)
+                if "trips" in (args.scenario or []) and not args.trip_file
+                else []
+            )
         with tempfile.TemporaryDirectory() as tmp:
             wfile = Path(tmp) / "weights.json"
             wfile.write_text(json.dumps({"weights": fit["weights"]}))
@@ -461,8 +517,10 @@ def _whatif_with_database(local: Any) -> Any:
                 args.trip_file = []
                 for k, p in enumerate(profiles):
                     f = Path(tmp) / f"trip{k}.csv"
-                    f.write_text("time_s,speed_mps\n" + "\n".join(f"{t},{v}" for t, v in zip(
-                        p["t_s"], p["speed_mps"], strict=True)))
+                    f.write_text(
+                        "time_s,speed_mps\n"
+                        + "\n".join(f"{t},{v}" for t, v in zip(p["t_s"], p["speed_mps"], strict=True))
+                    )
                     args.trip_file.append(str(f))
             return int(local(args))
 

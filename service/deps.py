@@ -30,8 +30,9 @@ def get_session(request: Request) -> Iterator[Session]:
     Reads (GET/HEAD) get a deferred transaction; other methods take SQLite's write lock up front, so a
     write request waits its turn behind ingest instead of failing on a read-to-write upgrade.
     """
-    factory = request.app.state.sessions if request.method in ("GET", "HEAD", "OPTIONS") else \
-        request.app.state.write_sessions
+    factory = (
+        request.app.state.sessions if request.method in ("GET", "HEAD", "OPTIONS") else request.app.state.write_sessions
+    )
     with factory() as session:
         try:
             yield session
@@ -71,8 +72,9 @@ def _bearer(request: Request) -> str | None:
 def current_user(request: Request, session: SessionDep) -> User:
     cred = _bearer(request)
     if not cred:
-        raise Unauthorized("missing credentials: send 'Authorization: Bearer <token>'",
-                           headers={"WWW-Authenticate": "Bearer"})
+        raise Unauthorized(
+            "missing credentials: send 'Authorization: Bearer <token>'", headers={"WWW-Authenticate": "Bearer"}
+        )
     parts = auth.split(cred, auth.TOKEN_KIND)
     if parts is None:
         raise Unauthorized("malformed or wrong kind of token", headers={"WWW-Authenticate": "Bearer"})
@@ -90,8 +92,9 @@ def require(*roles: Role):  # type: ignore[no-untyped-def]
 
     def _dep(user: UserDep) -> User:
         if user.role not in roles:
-            raise Forbidden(f"this action needs role {' or '.join(r.value for r in roles)}; "
-                            f"your token has role {user.role.value}")
+            raise Forbidden(
+                f"this action needs role {' or '.join(r.value for r in roles)}; your token has role {user.role.value}"
+            )
         return user
 
     return Depends(_dep)

@@ -40,14 +40,25 @@ class PostSummary:
 
     def as_dict(self) -> dict[str, Any]:
         r = self.report
-        return {"fleet_id": self.fleet_id, "trucks": self.trucks, "trips_simulated": self.trips,
-                "trips_created": len(self.trip_ids), "packets_sent": self.packets, "accepted": r.accepted,
-                "duplicate": r.duplicate, "rejected": r.rejected, "gave_up": r.gave_up, "retries": r.retries,
-                "samples": r.samples, "true_fuel_used_l": round(self.truth_fuel_l, 3)}
+        return {
+            "fleet_id": self.fleet_id,
+            "trucks": self.trucks,
+            "trips_simulated": self.trips,
+            "trips_created": len(self.trip_ids),
+            "packets_sent": self.packets,
+            "accepted": r.accepted,
+            "duplicate": r.duplicate,
+            "rejected": r.rejected,
+            "gave_up": r.gave_up,
+            "retries": r.retries,
+            "samples": r.samples,
+            "true_fuel_used_l": round(self.truth_fuel_l, 3),
+        }
 
 
 def register_fleet(http: httpx.Client, config: FleetConfig, fleet_name: str) -> Registered:
     """Create the fleet, its trucks (with their TruckSpec), drivers, assignments and devices."""
+
     def post(path: str, body: dict[str, Any]) -> dict[str, Any]:
         r = http.post(path, json=body)
         if r.status_code >= 300:
@@ -62,13 +73,25 @@ def register_fleet(http: httpx.Client, config: FleetConfig, fleet_name: str) -> 
         driver = post("/v1/admin/drivers", {"fleet": str(fleet["id"]), "name": t.driver})
         post("/v1/admin/assignments", {"truck": str(truck["id"]), "driver": str(driver["id"]), "from_s": 0.0})
         dev = post("/v1/admin/devices", {"truck": str(truck["id"])})
-        trucks[t.registration] = {"id": truck["id"], "device_key": dev["secret"], "driver_id": driver["id"],
-                                  "style": t.style.name}
+        trucks[t.registration] = {
+            "id": truck["id"],
+            "device_key": dev["secret"],
+            "driver_id": driver["id"],
+            "style": t.style.name,
+        }
     return Registered(fleet["id"], trucks)
 
 
-def post_fleet(base_url: str, admin_token: str, config: FleetConfig, *, fleet_name: str | None = None,
-               threads: int = 4, packet_s: float = 10.0, flaky_link: bool = True) -> PostSummary:
+def post_fleet(
+    base_url: str,
+    admin_token: str,
+    config: FleetConfig,
+    *,
+    fleet_name: str | None = None,
+    threads: int = 4,
+    packet_s: float = 10.0,
+    flaky_link: bool = True,
+) -> PostSummary:
     """Simulate ``config`` and deliver it to the service at ``base_url``; returns what happened."""
     name = fleet_name or f"Emulated fleet (seed {config.seed})"
     headers = {"Authorization": f"Bearer {admin_token}"}
@@ -118,4 +141,3 @@ def post_fleet(base_url: str, admin_token: str, config: FleetConfig, *, fleet_na
         for c in clients.values():
             c.close()
     return summary
-

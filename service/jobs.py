@@ -26,9 +26,17 @@ def _now() -> dt.datetime:
     return dt.datetime.now(dt.UTC)
 
 
-def enqueue(session: Session, kind: str, payload: dict[str, Any], *, fleet_id: int | None = None,
-            dedupe_key: str | None = None, priority: int = 100, max_attempts: int = 3,
-            run_after_s: float | None = None) -> Job:
+def enqueue(
+    session: Session,
+    kind: str,
+    payload: dict[str, Any],
+    *,
+    fleet_id: int | None = None,
+    dedupe_key: str | None = None,
+    priority: int = 100,
+    max_attempts: int = 3,
+    run_after_s: float | None = None,
+) -> Job:
     """Add a job; with ``dedupe_key``, an identical job still queued or running is returned instead.
 
     ``run_after_s`` delays the job; enqueueing a duplicate pushes a queued job's start back to the
@@ -43,8 +51,16 @@ def enqueue(session: Session, kind: str, payload: dict[str, Any], *, fleet_id: i
             elif run_after_s is not None:
                 existing.run_after_s = max(existing.run_after_s or 0.0, run_after_s)
             return existing
-    job = Job(kind=kind, payload=payload, fleet_id=fleet_id, dedupe_key=dedupe_key, priority=priority,
-              max_attempts=max_attempts, status=JobStatus.QUEUED, run_after_s=run_after_s)
+    job = Job(
+        kind=kind,
+        payload=payload,
+        fleet_id=fleet_id,
+        dedupe_key=dedupe_key,
+        priority=priority,
+        max_attempts=max_attempts,
+        status=JobStatus.QUEUED,
+        run_after_s=run_after_s,
+    )
     try:
         with session.begin_nested():
             session.add(job)
@@ -57,14 +73,27 @@ def enqueue(session: Session, kind: str, payload: dict[str, Any], *, fleet_id: i
     return job
 
 
-def claim(session: Session, worker_id: str, *, kinds: list[str] | None = None, lease_s: float = 60.0,
-          now_s: float | None = None) -> Job | None:
+def claim(
+    session: Session,
+    worker_id: str,
+    *,
+    kinds: list[str] | None = None,
+    lease_s: float = 60.0,
+    now_s: float | None = None,
+) -> Job | None:
     """Claim the next runnable job (queued, or running with an expired lease) for ``worker_id``."""
     now_s = time.time() if now_s is None else now_s
-    q = (select(Job).where(or_((Job.status == JobStatus.QUEUED)
-                               & or_(Job.run_after_s.is_(None), Job.run_after_s <= now_s),
-                               (Job.status == JobStatus.RUNNING) & (Job.lease_until_s < now_s)))
-         .order_by(Job.priority, Job.id).limit(1))
+    q = (
+        select(Job)
+        .where(
+            or_(
+                (Job.status == JobStatus.QUEUED) & or_(Job.run_after_s.is_(None), Job.run_after_s <= now_s),
+                (Job.status == JobStatus.RUNNING) & (Job.lease_until_s < now_s),
+            )
+        )
+        .order_by(Job.priority, Job.id)
+        .limit(1)
+    )
     if kinds:
         q = q.where(Job.kind.in_(kinds))
     if session.get_bind().dialect.name == "postgresql":
@@ -91,21 +120,26 @@ def claim(session: Session, worker_id: str, *, kinds: list[str] | None = None, l
     return job
 
 
-def heartbeat(session: Session, job_id: int, worker_id: str, *, lease_s: float = 60.0,
-              progress: float | None = None) -> bool:
+def heartbeat(
+    session: Session, job_id: int, worker_id: str, *, lease_s: float = 60.0, progress: float | None = None
+) -> bool:
     """Extend the lease; returns False if the job was taken over, finished or cancellation was requested."""
     values: dict[str, Any] = {"lease_until_s": time.time() + lease_s}
     if progress is not None:
         values["progress"] = progress
-    res = session.execute(update(Job).where(Job.id == job_id, Job.worker_id == worker_id,
-                                            Job.status == JobStatus.RUNNING).values(**values))
+    res = session.execute(
+        update(Job)
+        .where(Job.id == job_id, Job.worker_id == worker_id, Job.status == JobStatus.RUNNING)
+        .values(**values)
+    )
     if res.rowcount != 1:  # type: ignore[attr-defined]
         return False
     return not bool(session.scalar(select(Job.cancel_requested).where(Job.id == job_id)))
 
 
-def finish(session: Session, job_id: int, worker_id: str, *, result: dict[str, Any] | None = None,
-           error: str | None = None) -> bool:
+def finish(
+    session: Session, job_id: int, worker_id: str, *, result: dict[str, Any] | None = None, error: str | None = None
+) -> bool:
     """Record the outcome if ``worker_id`` still holds the job; a failure is retried until max_attempts.
 
     Returns False (and writes nothing) when the job was taken over by another worker meanwhile.
@@ -123,9 +157,16 @@ def finish(session: Session, job_id: int, worker_id: str, *, result: dict[str, A
         job.dedupe_key = None
         if rerun:
             session.flush()
-            enqueue(session, job.kind, {k: v for k, v in job.payload.items() if k not in ("rerun", "rerun_after_s")},
-                    fleet_id=job.fleet_id, dedupe_key=key, priority=job.priority, max_attempts=job.max_attempts,
-                    run_after_s=job.payload.get("rerun_after_s"))
+            enqueue(
+                session,
+                job.kind,
+                {k: v for k, v in job.payload.items() if k not in ("rerun", "rerun_after_s")},
+                fleet_id=job.fleet_id,
+                dedupe_key=key,
+                priority=job.priority,
+                max_attempts=job.max_attempts,
+                run_after_s=job.payload.get("rerun_after_s"),
+            )
     elif job.cancel_requested:
         job.status = JobStatus.CANCELLED
         job.error = error

@@ -45,9 +45,14 @@ class PurgeReport:
     dry_run: bool = False
 
     def as_dict(self) -> dict[str, Any]:
-        return {"trips_purged": len(self.trips_purged), "trip_ids": self.trips_purged,
-                "blocks_deleted": self.blocks_deleted, "samples_deleted": self.samples_deleted,
-                "skipped": {str(k): v for k, v in self.skipped.items()}, "dry_run": self.dry_run}
+        return {
+            "trips_purged": len(self.trips_purged),
+            "trip_ids": self.trips_purged,
+            "blocks_deleted": self.blocks_deleted,
+            "samples_deleted": self.samples_deleted,
+            "skipped": {str(k): v for k, v in self.skipped.items()},
+            "dry_run": self.dry_run,
+        }
 
 
 def archive_sample_count(uri: str) -> int:
@@ -58,8 +63,9 @@ def archive_sample_count(uri: str) -> int:
     return sum(len(s) for n, s in raw.signals.items() if n != "ignition")
 
 
-def purge_archived_samples(session: Session, *, older_than_days: float, now_s: float | None = None,
-                           dry_run: bool = False, verify: bool = True) -> PurgeReport:
+def purge_archived_samples(
+    session: Session, *, older_than_days: float, now_s: float | None = None, dry_run: bool = False, verify: bool = True
+) -> PurgeReport:
     """Delete the raw sample blocks of closed, archived trips whose last sample is older than the period.
 
     ``verify`` opens each archive first and keeps the trip's samples when the archive is missing,
@@ -74,7 +80,8 @@ def purge_archived_samples(session: Session, *, older_than_days: float, now_s: f
         select(Trip.id, Trip.archive_uri, Trip.n_samples)
         .where(Trip.archive_uri.is_not(None), Trip.status == TripStatus.CLOSED, Trip.last_sample_s < cutoff)
         .where(select(SampleBlock.id).where(SampleBlock.trip_id == Trip.id).exists())
-        .order_by(Trip.id)).all()
+        .order_by(Trip.id)
+    ).all()
     for trip_id, uri, n_samples in candidates:
         if verify:
             try:
@@ -99,10 +106,13 @@ def purge_archived_samples(session: Session, *, older_than_days: float, now_s: f
 def _trip_packets(session: Session, trip: Trip) -> tuple[np.ndarray, np.ndarray]:
     """Ids and first timestamps of the packets of the trip's truck that overlap the trip, by ``t_first``."""
     rows = session.execute(
-        select(Packet.id, Packet.t_first).join(Device, Device.id == Packet.device_id)
-        .where(Device.truck_id == trip.truck_id, Packet.t_last >= trip.first_sample_s,
-               Packet.t_first <= trip.last_sample_s)
-        .order_by(Packet.t_first, Packet.id)).all()
+        select(Packet.id, Packet.t_first)
+        .join(Device, Device.id == Packet.device_id)
+        .where(
+            Device.truck_id == trip.truck_id, Packet.t_last >= trip.first_sample_s, Packet.t_first <= trip.last_sample_s
+        )
+        .order_by(Packet.t_first, Packet.id)
+    ).all()
     return (np.array([r[0] for r in rows], dtype=np.int64), np.array([r[1] for r in rows], dtype=np.float64))
 
 
@@ -140,21 +150,37 @@ def restore_trip(session: Session, trip_id: int, *, uri: str | None = None) -> d
     rows = []
     for packet_id, cols in per_packet.items():
         n = sum(int(t.shape[0]) for name, (t, _v) in cols.items() if name != "ignition")
-        rows.append({"packet_id": packet_id, "trip_id": trip_id, "source": "signals",
-                     "t_first": float(min(t[0] for t, _ in cols.values())),
-                     "t_last": float(max(t[-1] for t, _ in cols.values())), "n": n,
-                     "signals": ",".join(sorted(cols)), "data": encode_block(cols)})
+        rows.append(
+            {
+                "packet_id": packet_id,
+                "trip_id": trip_id,
+                "source": "signals",
+                "t_first": float(min(t[0] for t, _ in cols.values())),
+                "t_last": float(max(t[-1] for t, _ in cols.values())),
+                "n": n,
+                "signals": ",".join(sorted(cols)),
+                "data": encode_block(cols),
+            }
+        )
     n_samples = sum(r["n"] for r in rows)
     if trip.n_samples != n_samples:
-        raise Conflict(f"trip {trip_id}: the archive {uri} holds {n_samples} samples but the trip recorded "
-                       f"{trip.n_samples}; nothing restored")
+        raise Conflict(
+            f"trip {trip_id}: the archive {uri} holds {n_samples} samples but the trip recorded "
+            f"{trip.n_samples}; nothing restored"
+        )
     if rows:
         session.execute(SampleBlock.__table__.insert(), rows)
-    return {"trip_id": trip_id, "archive_uri": uri, "blocks": len(rows), "samples": n_samples,
-            "packets": len(per_packet)}
+    return {
+        "trip_id": trip_id,
+        "archive_uri": uri,
+        "blocks": len(rows),
+        "samples": n_samples,
+        "packets": len(per_packet),
+    }
 
 
 # -- CLI -------------------------------------------------------------------------------------------------
+
 
 def retention_days_default() -> float:
     """The configured retention, ``HAULWISE_RAW_RETENTION_DAYS`` (settings' ``raw_retention_days``, default 90)."""
@@ -174,8 +200,10 @@ def cmd_purge(args: argparse.Namespace) -> int:
         print(json.dumps(out))
     else:
         verb = "would delete" if rep.dry_run else "deleted"
-        print(f"{verb} {rep.samples_deleted} samples in {rep.blocks_deleted} blocks of {len(rep.trips_purged)} "
-              f"archived trips older than {days:g} days")
+        print(
+            f"{verb} {rep.samples_deleted} samples in {rep.blocks_deleted} blocks of {len(rep.trips_purged)} "
+            f"archived trips older than {days:g} days"
+        )
         for tid, why in rep.skipped.items():
             print(f"  kept trip {tid}: {why}", file=sys.stderr)
     return 0
@@ -186,9 +214,12 @@ def cmd_restore(args: argparse.Namespace) -> int:
 
     with session_scope(get_engine()) as session:
         out = restore_trip(session, int(args.trip), uri=args.archive)
-    print(json.dumps(out) if args.json else
-          f"trip {out['trip_id']}: restored {out['samples']} samples in {out['blocks']} blocks "
-          f"from {out['archive_uri']}")
+    print(
+        json.dumps(out)
+        if args.json
+        else f"trip {out['trip_id']}: restored {out['samples']} samples in {out['blocks']} blocks "
+        f"from {out['archive_uri']}"
+    )
     return 0
 
 
@@ -197,8 +228,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s = sub.add_parser("lifecycle", help="retention of archived raw samples; restore a trip from its archive")
     ls = s.add_subparsers(dest="lifecycle_cmd", required=True)
     p = ls.add_parser("purge", help="delete raw sample blocks of archived trips older than the retention period")
-    p.add_argument("--older-than-days", type=float, help="retention period (default HAULWISE_RAW_RETENTION_DAYS "
-                   f"or {DEFAULT_RETENTION_DAYS:g})")
+    p.add_argument(
+        "--older-than-days",
+        type=float,
+        help=f"retention period (default HAULWISE_RAW_RETENTION_DAYS or {DEFAULT_RETENTION_DAYS:g})",
+    )
     p.add_argument("--dry-run", action="store_true", help="report what would be deleted")
     p.add_argument("--no-verify", action="store_true", help="skip opening each archive before deleting")
     p.add_argument("--json", action="store_true")

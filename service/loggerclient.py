@@ -43,13 +43,15 @@ class SendReport:
         self.acked_seqs += other.acked_seqs
 
 
-def encode_packet(pkt: dict[str, Any], encoding: Literal["json", "msgpack"] = "msgpack",
-                  compress: bool = False) -> tuple[bytes, dict[str, str]]:
+def encode_packet(
+    pkt: dict[str, Any], encoding: Literal["json", "msgpack"] = "msgpack", compress: bool = False
+) -> tuple[bytes, dict[str, str]]:
     """Serialise a packet; msgpack sends t/v arrays as float64 little-endian binaries (compact, exact)."""
     if encoding == "json":
         body = orjson.dumps(pkt, option=orjson.OPT_SERIALIZE_NUMPY)
         headers = {"Content-Type": "application/json"}
     else:
+
         def _bin(col: dict[str, Any]) -> dict[str, bytes]:
             return {k: np.asarray(col[k], dtype="<f8").tobytes() for k in ("t", "v")}
 
@@ -67,10 +69,19 @@ def encode_packet(pkt: dict[str, Any], encoding: Literal["json", "msgpack"] = "m
 class LoggerClient:
     """Posts packets for one device key to ``base_url`` with retries."""
 
-    def __init__(self, base_url: str, device_key: str, *, max_retries: int = 8, backoff_s: float = 0.25,
-                 max_backoff_s: float = 10.0, timeout_s: float = 30.0,
-                 encoding: Literal["json", "msgpack"] = "msgpack", compress: bool = False,
-                 client: httpx.Client | None = None) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        device_key: str,
+        *,
+        max_retries: int = 8,
+        backoff_s: float = 0.25,
+        max_backoff_s: float = 10.0,
+        timeout_s: float = 30.0,
+        encoding: Literal["json", "msgpack"] = "msgpack",
+        compress: bool = False,
+        client: httpx.Client | None = None,
+    ) -> None:
         self.url = base_url.rstrip("/") + "/v1/ingest/packets"
         self.key = device_key
         self.max_retries, self.backoff_s, self.max_backoff_s = max_retries, backoff_s, max_backoff_s
@@ -88,8 +99,9 @@ class LoggerClient:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def send(self, pkt: dict[str, Any], report: SendReport | None = None,
-             body: tuple[bytes, dict[str, str]] | None = None) -> SendReport:
+    def send(
+        self, pkt: dict[str, Any], report: SendReport | None = None, body: tuple[bytes, dict[str, str]] | None = None
+    ) -> SendReport:
         """Send one packet until it is acknowledged, rejected, or the retries run out."""
         report = report or SendReport()
         data, headers = body or encode_packet(pkt, self.encoding, self.compress)

@@ -123,8 +123,7 @@ class ApiToken(Base):
 
     __tablename__ = "api_tokens"
     id: Mapped[int] = mapped_column(BigId, primary_key=True)
-    fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True,
-                                                 index=True)
+    fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True, index=True)
     role: Mapped[str] = mapped_column(String(16))
     name: Mapped[str] = mapped_column(String(200), default="")
     token_prefix: Mapped[str] = mapped_column(String(32), unique=True)
@@ -145,8 +144,9 @@ class Trip(Base):
     id: Mapped[int] = mapped_column(BigId, primary_key=True)
     fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"))
     truck_id: Mapped[int] = mapped_column(ForeignKey("trucks.id", ondelete="CASCADE"))
-    driver_id: Mapped[int | None] = mapped_column(ForeignKey("drivers.id", ondelete="SET NULL"), nullable=True,
-                                                  index=True)
+    driver_id: Mapped[int | None] = mapped_column(
+        ForeignKey("drivers.id", ondelete="SET NULL"), nullable=True, index=True
+    )
     code: Mapped[str] = mapped_column(String(32))
     day: Mapped[str] = mapped_column(String(10))  # YYYY-MM-DD in the trip time zone
     start_s: Mapped[float] = mapped_column(Double)
@@ -234,8 +234,7 @@ class Job(Base):
     __table_args__ = (Index("ix_jobs_status_priority", "status", "priority", "id"),)
     id: Mapped[int] = mapped_column(BigId, primary_key=True)
     kind: Mapped[str] = mapped_column(String(32))
-    fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True,
-                                                 index=True)
+    fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True, index=True)
     payload: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     dedupe_key: Mapped[str | None] = mapped_column(String(200), nullable=True, unique=True)
     status: Mapped[str] = mapped_column(String(16), default=JobStatus.QUEUED)
@@ -270,8 +269,7 @@ class TripResult(Base):
     junctions: Mapped[list[Any]] = mapped_column(JSON)
     #: per-trip aggregates reports are computed from (histograms, counts) — see service/reports
     aggregates: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
-    computed_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now,
-                                                     server_default=func.now())
+    computed_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now, server_default=func.now())
 
 
 class SimulatorSession(Base):
@@ -351,8 +349,9 @@ class Crossing(Base):
     fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), index=True)
     geofence_id: Mapped[int] = mapped_column(ForeignKey("geofences.id", ondelete="CASCADE"))
     trip_id: Mapped[int] = mapped_column(ForeignKey("trips.id", ondelete="CASCADE"), index=True)
-    driver_id: Mapped[int | None] = mapped_column(ForeignKey("drivers.id", ondelete="SET NULL"), nullable=True,
-                                                  index=True)
+    driver_id: Mapped[int | None] = mapped_column(
+        ForeignKey("drivers.id", ondelete="SET NULL"), nullable=True, index=True
+    )
     truck_id: Mapped[int] = mapped_column(ForeignKey("trucks.id", ondelete="CASCADE"))
     t_enter_s: Mapped[float] = mapped_column(Double)
     t_exit_s: Mapped[float] = mapped_column(Double)

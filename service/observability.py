@@ -18,8 +18,12 @@ from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, gene
 from prometheus_client import multiprocess as prom_mp
 
 REQUESTS = Counter("haulwise_http_requests_total", "HTTP requests", ["route", "method", "status"])
-LATENCY = Histogram("haulwise_http_request_seconds", "HTTP request latency", ["route"],
-                    buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10))
+LATENCY = Histogram(
+    "haulwise_http_request_seconds",
+    "HTTP request latency",
+    ["route"],
+    buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10),
+)
 PACKETS = Counter("haulwise_ingest_packets_total", "ingested packets", ["outcome"])
 SAMPLES = Counter("haulwise_ingest_samples_total", "samples durably accepted")
 REJECTS = Counter("haulwise_ingest_rejects_total", "rejected ingest requests", ["reason"])
@@ -38,8 +42,12 @@ def metrics_payload() -> bytes:
 
 class JsonFormatter(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
-        out = {"ts": round(record.created, 3), "level": record.levelname, "logger": record.name,
-               "msg": record.getMessage()}
+        out = {
+            "ts": round(record.created, 3),
+            "level": record.levelname,
+            "logger": record.name,
+            "msg": record.getMessage(),
+        }
         for k, v in record.__dict__.items():
             if k.startswith("hw_"):
                 out[k[3:]] = v
@@ -50,8 +58,9 @@ class JsonFormatter(logging.Formatter):
 
 def configure_logging(level: str = "INFO", as_json: bool = True) -> None:
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(JsonFormatter() if as_json else logging.Formatter("%(asctime)s %(levelname)s "
-                                                                           "%(name)s %(message)s"))
+    handler.setFormatter(
+        JsonFormatter() if as_json else logging.Formatter("%(asctime)s %(levelname)s %(name)s %(message)s")
+    )
     root = logging.getLogger()
     root.handlers[:] = [handler]
     root.setLevel(level.upper())

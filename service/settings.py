@@ -21,8 +21,11 @@ class Settings(BaseSettings):
         description="SQLAlchemy URL: sqlite:///path (embedded default, WAL) or postgresql+psycopg://…",
     )
     archive_dir: str = Field(default="var/archive", description="folder or fsspec URL for MCAP trip archives")
-    dem_path: str | None = Field(default=None, description="GeoTIFF ground-elevation model for the road "
-                                 "gradient (thesis §2.2.3); GPS altitude is the labelled fallback without it")
+    dem_path: str | None = Field(
+        default=None,
+        description="GeoTIFF ground-elevation model for the road "
+        "gradient (thesis §2.2.3); GPS altitude is the labelled fallback without it",
+    )
     log_level: str = Field(default="INFO", description="logging level")
     log_json: bool = Field(default=True, description="structured JSON log lines")
 
@@ -30,21 +33,29 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=8 * 1024 * 1024, gt=0, description="largest request body on the wire")
     max_decompressed_bytes: int = Field(default=32 * 1024 * 1024, gt=0, description="largest body after gunzip")
     max_samples_per_packet: int = Field(default=200_000, gt=0)
-    future_tolerance_s: float = Field(default=300.0, ge=0, description="how far ahead of the server clock "
-                                      "a timestamp may lie")
-    earliest_timestamp_s: float = Field(default=946684800.0, description="timestamps before this are rejected "
-                                        "(2000-01-01)")
-    pipeline_settle_s: float = Field(default=30.0, ge=0, description="a closed trip's pipeline runs once no "
-                                     "packet for it arrived for this long")
+    future_tolerance_s: float = Field(
+        default=300.0, ge=0, description="how far ahead of the server clock a timestamp may lie"
+    )
+    earliest_timestamp_s: float = Field(
+        default=946684800.0, description="timestamps before this are rejected (2000-01-01)"
+    )
+    pipeline_settle_s: float = Field(
+        default=30.0, ge=0, description="a closed trip's pipeline runs once no packet for it arrived for this long"
+    )
     trip_idle_gap_s: float = Field(default=1800.0, gt=0, description="a trip closes after this long without data")
     rate_limit_packets_per_s: float = Field(default=20.0, gt=0, description="per-device sustained packet rate")
     rate_limit_burst: int = Field(default=200, gt=0, description="per-device burst")
-    max_inflight_requests: int = Field(default=64, gt=0, description="ingest requests in progress per process "
-                                       "before shedding with 503")
+    max_inflight_requests: int = Field(
+        default=64, gt=0, description="ingest requests in progress per process before shedding with 503"
+    )
     db_pool_size: int = Field(default=8, gt=0)
     sqlite_synchronous: str = Field(default="FULL", description="SQLite synchronous pragma (FULL = durable)")
-    raw_retention_days: float = Field(default=90.0, gt=0, description="raw sample blocks of closed, archived "
-                                      "trips older than this are purged by `haulwise lifecycle purge`")
+    raw_retention_days: float = Field(
+        default=90.0,
+        gt=0,
+        description="raw sample blocks of closed, archived "
+        "trips older than this are purged by `haulwise lifecycle purge`",
+    )
     trip_timezone: str = Field(default="UTC", description="time zone for trip codes YYYY.MM.DD-t")
 
     @field_validator("sqlite_synchronous")
@@ -60,7 +71,7 @@ class Settings(BaseSettings):
         if not (v.startswith("sqlite") or v.startswith("postgresql")):
             raise ValueError(f"database_url must be a sqlite:// or postgresql:// URL, got {v!r}")
         if v.startswith("postgresql://"):
-            v = "postgresql+psycopg://" + v[len("postgresql://"):]
+            v = "postgresql+psycopg://" + v[len("postgresql://") :]
         return v
 
 

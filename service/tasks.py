@@ -27,8 +27,9 @@ def run_fit_maps(ctx: JobContext) -> dict[str, Any]:
     from service.maps.service import fit_truck_maps
 
     p = ctx.payload
-    return fit_truck_maps(ctx.engine, int(p["truck_id"]), from_s=p.get("from_s"), to_s=p.get("to_s"),
-                          progress=ctx.progress)
+    return fit_truck_maps(
+        ctx.engine, int(p["truck_id"]), from_s=p.get("from_s"), to_s=p.get("to_s"), progress=ctx.progress
+    )
 
 
 def run_simulation_job(ctx: JobContext) -> dict[str, Any]:
@@ -38,5 +39,9 @@ def run_simulation_job(ctx: JobContext) -> dict[str, Any]:
     return run_job(ctx.payload, progress=ctx.progress)
 
 
-HANDLERS = {"pipeline": run_pipeline, "driver_fit": run_driver_fit, "fit_maps": run_fit_maps,
-            "simulation": run_simulation_job}
+HANDLERS = {
+    "pipeline": run_pipeline,
+    "driver_fit": run_driver_fit,
+    "fit_maps": run_fit_maps,
+    "simulation": run_simulation_job,
+}

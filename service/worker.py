@@ -64,8 +64,15 @@ def handlers() -> dict[str, Handler]:
 
 
 class Worker:
-    def __init__(self, engine: Engine, *, concurrency: int = 1, lease_s: float = 30.0, poll_s: float = 1.0,
-                 worker_id: str | None = None) -> None:
+    def __init__(
+        self,
+        engine: Engine,
+        *,
+        concurrency: int = 1,
+        lease_s: float = 30.0,
+        poll_s: float = 1.0,
+        worker_id: str | None = None,
+    ) -> None:
         self.engine = engine
         self.concurrency = concurrency
         self.lease_s = lease_s
@@ -103,8 +110,7 @@ class Worker:
             while not done.wait(self.lease_s / 3):
                 try:
                     with session_scope(self.engine) as s:
-                        if not jobs.heartbeat(s, job_id, self.worker_id, lease_s=self.lease_s,
-                                              progress=progress[0]):
+                        if not jobs.heartbeat(s, job_id, self.worker_id, lease_s=self.lease_s, progress=progress[0]):
                             cancelled.set()
                 except Exception:  # noqa: BLE001 - a failed heartbeat is retried on the next beat
                     log.warning("heartbeat for job %s failed", job_id)
@@ -168,8 +174,11 @@ class Worker:
         from service.models import Job, JobStatus
 
         with session_scope(self.engine) as session:
-            n = session.scalar(select(func.count()).select_from(Job).where(
-                Job.status.in_([JobStatus.QUEUED, JobStatus.RUNNING]), Job.kind.in_(list(handlers()))))
+            n = session.scalar(
+                select(func.count())
+                .select_from(Job)
+                .where(Job.status.in_([JobStatus.QUEUED, JobStatus.RUNNING]), Job.kind.in_(list(handlers())))
+            )
         return bool(n)
 
 

@@ -23,8 +23,7 @@ from service import migrate
 from service.db import make_engine
 from service.models import Base
 
-PG_ADMIN_URL = os.environ.get("HAULWISE_TEST_POSTGRES_URL",
-                              "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+PG_ADMIN_URL = os.environ.get("HAULWISE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 
 
 def _pg_available() -> str | None:
@@ -104,8 +103,13 @@ def engine(db_url: str) -> Iterator[Engine]:
 def settings(db_url: str, tmp_path: Path) -> Any:
     from service.settings import Settings
 
-    return Settings(database_url=db_url, archive_dir=str(tmp_path / "archive"), log_json=False,
-                    rate_limit_packets_per_s=1000, rate_limit_burst=10000)
+    return Settings(
+        database_url=db_url,
+        archive_dir=str(tmp_path / "archive"),
+        log_json=False,
+        rate_limit_packets_per_s=1000,
+        rate_limit_burst=10000,
+    )
 
 
 @pytest.fixture
@@ -171,8 +175,17 @@ def make_fleet(engine: Engine, name: str = "Acme Haulage", registration: str = "
         svc.assign_driver(s, t["id"], d["id"], 0.0)
         dev = svc.create_device(s, t["id"])
         toks = {r: svc.create_token(s, f["id"], r)["secret"] for r in ("manager", "analyst", "admin")}
-    return FleetFixture(f["id"], t["id"], registration, d["id"], dev["id"], dev["secret"], toks["manager"],
-                        toks["analyst"], toks["admin"])
+    return FleetFixture(
+        f["id"],
+        t["id"],
+        registration,
+        d["id"],
+        dev["id"],
+        dev["secret"],
+        toks["manager"],
+        toks["analyst"],
+        toks["admin"],
+    )
 
 
 @pytest.fixture

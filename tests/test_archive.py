@@ -16,10 +16,15 @@ from pipelines.signals import SIGNAL_NAMES
 from pipelines.tripdata import RawTrip, SignalSeries
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
-json_values = st.recursive(st.none() | st.booleans() | st.integers(-2**53, 2**53) | st.text(max_size=8)
-                           | st.floats(allow_nan=False, allow_infinity=False),
-                           lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=5), c, max_size=3),
-                           max_leaves=6)
+json_values = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**53), 2**53)
+    | st.text(max_size=8)
+    | st.floats(allow_nan=False, allow_infinity=False),
+    lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=5), c, max_size=3),
+    max_leaves=6,
+)
 
 
 @st.composite
@@ -66,12 +71,16 @@ def test_cdr_block_round_trip(t, name):
 def _trip() -> RawTrip:
     rng = np.random.default_rng(0)
     t = 1.49e9 + np.arange(0, 300, 0.05)
-    return RawTrip({"wheel_speed": SignalSeries(t, rng.normal(50, 1, t.size)),
-                    "latitude": SignalSeries(t[::20], rng.normal(51, 1e-3, t[::20].size)),
-                    "accel_lat": SignalSeries(t, rng.normal(0, 1, t.size)),
-                    "fuel_used_hr": SignalSeries(t[::20], np.arange(t[::20].size) * 0.001),
-                    "ignition": SignalSeries(np.array([t[0], t[-1]]), np.array([1.0, 0.0]))},
-                   {"truck": "HW16 ABC", "trip_code": "2016.09.05-1", "weighbridge_mass_kg": 41000.5})
+    return RawTrip(
+        {
+            "wheel_speed": SignalSeries(t, rng.normal(50, 1, t.size)),
+            "latitude": SignalSeries(t[::20], rng.normal(51, 1e-3, t[::20].size)),
+            "accel_lat": SignalSeries(t, rng.normal(0, 1, t.size)),
+            "fuel_used_hr": SignalSeries(t[::20], np.arange(t[::20].size) * 0.001),
+            "ignition": SignalSeries(np.array([t[0], t[-1]]), np.array([1.0, 0.0])),
+        },
+        {"truck": "HW16 ABC", "trip_code": "2016.09.05-1", "weighbridge_mass_kg": 41000.5},
+    )
 
 
 def test_standard_mcap_reader_sees_groups_schema_and_metadata(tmp_path):

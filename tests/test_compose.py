@@ -98,8 +98,13 @@ def test_environment_names_real_settings_and_the_database(stack):
         assert not unknown, f"{name}: {unknown} are not settings of service/settings.py"
         url = env["HAULWISE_DATABASE_URL"]
         assert url.startswith("postgresql+psycopg://") and "@postgres:5432/" in url, name
-        Settings(**{k.removeprefix("HAULWISE_").lower(): v for k, v in env.items()
-                    if k.startswith("HAULWISE_") and "${" not in v})  # values validate
+        Settings(
+            **{
+                k.removeprefix("HAULWISE_").lower(): v
+                for k, v in env.items()
+                if k.startswith("HAULWISE_") and "${" not in v
+            }
+        )  # values validate
     pg = s["postgres"]["environment"]
     url = s["api"]["environment"]["HAULWISE_DATABASE_URL"]
     assert f"//{pg['POSTGRES_USER']}:" in url and url.endswith("/" + pg["POSTGRES_DB"])

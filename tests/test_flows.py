@@ -38,8 +38,18 @@ def _check_contract(res: TripResult) -> None:
     assert tuple(res.frame.columns) == FRAME_COLUMNS
     expected = {v for k, v in vars(C).items() if k.isupper() and isinstance(v, str)}
     assert set(res.frame.columns) == expected
-    for step in ("resample", "filter", "gears", "elevation", "gradient", "mass", "traction", "segmentation",
-                 "states", "junctions"):
+    for step in (
+        "resample",
+        "filter",
+        "gears",
+        "elevation",
+        "gradient",
+        "mass",
+        "traction",
+        "segmentation",
+        "states",
+        "junctions",
+    ):
         assert res.steps[step] == "ok" or res.steps[step].startswith(("ok (", "skipped: "))
     json.dumps(res.to_dict(), allow_nan=False)
     assert list(res.segments.columns[:2]) == ["i_start", "i_end"] or len(res.segments) == 0
@@ -57,8 +67,9 @@ def test_full_trip_contract_and_truth(trip: SynthTrip, result: TripResult) -> No
     assert recall >= 0.95 and precision >= 0.9
     s = result.summary
     assert s["distance_m"] == pytest.approx(trip.truth.samples["distance_m"].iloc[-1], rel=0.01)
-    assert s["duration_s"] == pytest.approx(trip.truth.samples["t_s"].iloc[-1] - trip.truth.samples["t_s"].iloc[0],
-                                            abs=0.2)
+    assert s["duration_s"] == pytest.approx(
+        trip.truth.samples["t_s"].iloc[-1] - trip.truth.samples["t_s"].iloc[0], abs=0.2
+    )
     assert s["mass_method"] in ("least_squares", "joint_ml")
     assert s["mass_kg"] == pytest.approx(38000.0, rel=0.08)
     assert s["gaps"] == []
@@ -83,14 +94,18 @@ def test_inputs_are_not_mutated(trip: SynthTrip) -> None:
         np.testing.assert_array_equal(s.values, before[k][1])
 
 
-@pytest.mark.parametrize(("drop", "step", "reason"), [
-    (("latitude", "longitude", "altitude", "bearing", "gps_speed"), "elevation", "no GPS position"),
-    (("engine_speed",), "gears", "no engine_speed"),
-    (("gross_weight",), None, None),
-    (("accel_lat", "latitude", "longitude"), "junctions", "no lateral acceleration and no GPS"),
-])
-def test_missing_signals_are_skipped_with_reason(trip: SynthTrip, drop: tuple[str, ...], step: str | None,
-                                                 reason: str | None) -> None:
+@pytest.mark.parametrize(
+    ("drop", "step", "reason"),
+    [
+        (("latitude", "longitude", "altitude", "bearing", "gps_speed"), "elevation", "no GPS position"),
+        (("engine_speed",), "gears", "no engine_speed"),
+        (("gross_weight",), None, None),
+        (("accel_lat", "latitude", "longitude"), "junctions", "no lateral acceleration and no GPS"),
+    ],
+)
+def test_missing_signals_are_skipped_with_reason(
+    trip: SynthTrip, drop: tuple[str, ...], step: str | None, reason: str | None
+) -> None:
     res = run_trip(_without(trip.raw, *drop), DAF_CF85, elevation=trip.dem)
     _check_contract(res)
     if step is not None:
@@ -168,8 +183,11 @@ def test_pipelines_never_import_service_or_web() -> None:
     for path in [root / "flows.py", root / "batch.py", *sorted((root / "trip").glob("*.py"))]:
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else ([node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            )
             for n in names:
                 assert not n.startswith(("service", "sqlalchemy", "fastapi", "pipelines.fleet")), (path, n)
 

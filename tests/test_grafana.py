@@ -53,12 +53,13 @@ def _macro(sql: str, name: str, render: Any) -> str:
         while depth:
             depth += {"(": 1, ")": -1}.get(sql[j], 0)
             j += 1
-        sql = sql[:i] + render(_split_args(sql[i + len(key):j - 1])) + sql[j:]
+        sql = sql[:i] + render(_split_args(sql[i + len(key) : j - 1])) + sql[j:]
     return sql
 
 
 def substitute(sql: str, variables: dict[str, str]) -> str:
     """Grafana PostgreSQL macros and template variables → plain SQL (what Grafana sends the server)."""
+
     def group(a: list[str]) -> str:
         return f"to_timestamp(floor(extract(epoch FROM {a[0]}) / {_interval_s(a[1])}) * {_interval_s(a[1])})"
 
@@ -96,18 +97,38 @@ def pg_with_data(postgres_url: str, tmp_path_factory: pytest.TempPathFactory) ->
     truncate_all(engine)
     tmp = tmp_path_factory.mktemp("grafana")
     fleet = make_fleet(engine, "Grafana Haulage")
-    trip = next(iter(simulate_fleet(FleetConfig(trucks=1, days=1, seed=5, trips_per_day=(1, 1), motorway_km=2,
-                                                rural_km=1, urban_features=2, routes=1))))
+    trip = next(
+        iter(
+            simulate_fleet(
+                FleetConfig(
+                    trucks=1,
+                    days=1,
+                    seed=5,
+                    trips_per_day=(1, 1),
+                    motorway_km=2,
+                    rural_km=1,
+                    urban_features=2,
+                    routes=1,
+                )
+            )
+        )
+    )
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("HAULWISE_DATABASE_URL", postgres_url)
         mp.setenv("HAULWISE_ARCHIVE_DIR", str(tmp / "archive"))
         mp.setenv("HAULWISE_PIPELINE_SETTLE_S", "0")
         get_settings.cache_clear()
-        app = create_app(Settings(database_url=postgres_url, archive_dir=str(tmp / "archive"), log_json=False,
-                                  rate_limit_packets_per_s=1000, rate_limit_burst=10000))
+        app = create_app(
+            Settings(
+                database_url=postgres_url,
+                archive_dir=str(tmp / "archive"),
+                log_json=False,
+                rate_limit_packets_per_s=1000,
+                rate_limit_burst=10000,
+            )
+        )
         with TestClient(app) as client:
-            rep = LoggerClient("http://testserver", fleet.device_key, client=client).send_all(
-                packetize(trip.raw, 10.0))
+            rep = LoggerClient("http://testserver", fleet.device_key, client=client).send_all(packetize(trip.raw, 10.0))
             assert rep.rejected == 0
         Worker(engine, poll_s=0.05).run(once=True)
         get_settings.cache_clear()
@@ -188,6 +209,8 @@ def test_fleet_panels_agree_with_the_report_api(pg_with_data):
 
 
 def test_substitute_handles_nested_arguments():
-    sql = substitute("SELECT $__timeGroupAlias(to_timestamp(t.start_s), '1d') WHERE $__unixEpochFilter(t.start_s) "
-                     "AND f IN ($fleet)", {"fleet": "7"})
+    sql = substitute(
+        "SELECT $__timeGroupAlias(to_timestamp(t.start_s), '1d') WHERE $__unixEpochFilter(t.start_s) AND f IN ($fleet)",
+        {"fleet": "7"},
+    )
     assert "floor(extract(epoch FROM to_timestamp(t.start_s)) / 86400)" in sql and "f IN (7)" in sql

@@ -24,9 +24,25 @@ from pipelines.can.transport import PGN_DI
 
 #: FMS parameter groups and their periods [s] on the bus (FMS-Standard rates; EEC1 at 10 ms as in the
 #: real CSS truck log, VDC2 at 10 ms per FMS v04)
-PERIODS_S = {"EEC1": 0.01, "VDC2": 0.01, "EEC2": 0.05, "TCO1": 0.05, "CCVS1": 0.1, "LFE1": 0.1, "ETC2": 0.1,
-             "ERC1": 0.1, "ET1": 1.0, "AMB": 1.0, "LFC1": 1.0, "HRLFC": 1.0, "VDHR": 1.0, "VW": 1.0 / 3,
-             "AIR1": 1.0, "AT1T1I": 1.0, "CVW": 10.0}
+PERIODS_S = {
+    "EEC1": 0.01,
+    "VDC2": 0.01,
+    "EEC2": 0.05,
+    "TCO1": 0.05,
+    "CCVS1": 0.1,
+    "LFE1": 0.1,
+    "ETC2": 0.1,
+    "ERC1": 0.1,
+    "ET1": 1.0,
+    "AMB": 1.0,
+    "LFC1": 1.0,
+    "HRLFC": 1.0,
+    "VDHR": 1.0,
+    "VW": 1.0 / 3,
+    "AIR1": 1.0,
+    "AT1T1I": 1.0,
+    "CVW": 10.0,
+}
 BITRATE_BPS = 250_000
 BUS_LOAD = 0.5
 #: bits on the wire of one 29-bit identifier frame with 8 data bytes incl. typical stuff bits
@@ -55,15 +71,19 @@ def synthetic_bus_log(duration_s: float, rng: np.random.Generator) -> Frames:
     fms_frames = sum(len(b) for b in batches)
     n_other = max(int(duration_s * BITRATE_BPS * BUS_LOAD / BITS_PER_FRAME) - fms_frames, 0)
     other_pgns = np.array([0xFECA, 0xFEDF, 0xF00E, 0xF00F, 0xFDA3, 0xFCE1, 0xFE92, 0xFF10, 0xFF21, 0xFD94])
-    ids = (np.uint32(6) << np.uint32(26)) | (rng.choice(other_pgns, n_other).astype(np.uint32) << np.uint32(8)) \
+    ids = (
+        (np.uint32(6) << np.uint32(26))
+        | (rng.choice(other_pgns, n_other).astype(np.uint32) << np.uint32(8))
         | rng.integers(0, 254, n_other).astype(np.uint32)
+    )
     batches.append(make_frames(rng.uniform(0, duration_s, n_other), ids, rng.integers(0, 256, (n_other, 8))))
     log = concat_frames(batches).sorted_by_time()
     return Frames(log.t_s + 1.7e9, log.can_id.copy(), log.dlc.copy(), log.data.copy())
 
 
-def cantools_per_frame(frames: Frames, db: cantools.database.can.Database,
-                       pgn_to_id: dict[int, int]) -> tuple[int, float]:
+def cantools_per_frame(
+    frames: Frames, db: cantools.database.can.Database, pgn_to_id: dict[int, int]
+) -> tuple[int, float]:
     """Decode frame by frame with ``db.decode_message``; returns (frames decoded, seconds)."""
     ids = frames.can_id.tolist()
     payloads = [row[:n].tobytes() for row, n in zip(frames.data, frames.dlc.tolist(), strict=True)]
@@ -89,8 +109,10 @@ def main() -> None:
     t = time.perf_counter()
     log = synthetic_bus_log(60.0 * args.minutes, rng)
     fms = np.isin(pgn_of(log.can_id), list(fms_layout()))
-    print(f"synthetic log: {args.minutes:g} min, {len(log):,} frames ({len(log) / (60 * args.minutes):,.0f}/s, "
-          f"{np.count_nonzero(fms):,} FMS), built in {time.perf_counter() - t:.1f} s")
+    print(
+        f"synthetic log: {args.minutes:g} min, {len(log):,} frames ({len(log) / (60 * args.minutes):,.0f}/s, "
+        f"{np.count_nonzero(fms):,} FMS), built in {time.perf_counter() - t:.1f} s"
+    )
     decode_frames(log)  # warm-up (DBC parse, caches)
     times = []
     for _ in range(args.repeats):
@@ -99,8 +121,10 @@ def main() -> None:
         times.append(time.perf_counter() - t)
     med = statistics.median(times)
     ours = len(log) / med
-    print(f"vectorised decode_frames: median {med:.3f} s over {args.repeats} runs -> {ours:,.0f} frames/s "
-          f"({res.counts['samples']:,} samples, {len(res.driver_ids)} DI messages)")
+    print(
+        f"vectorised decode_frames: median {med:.3f} s over {args.repeats} runs -> {ours:,.0f} frames/s "
+        f"({res.counts['samples']:,} samples, {len(res.driver_ids)} DI messages)"
+    )
     db = load_fms_dbc()
     pgn_to_id = {m.pgn: m.frame_id for m in fms_layout().values()}
     start = len(log) // 2
@@ -111,10 +135,14 @@ def main() -> None:
         base_times.append(dt)
     base_med = statistics.median(base_times)
     base = len(sl) / base_med
-    print(f"cantools decode_message per frame: median {base_med:.3f} s for {len(sl):,} frames ({n_dec:,} FMS) "
-          f"over 3 runs -> {base:,.0f} frames/s (full log would take {len(log) / base:,.0f} s)")
-    print(f"ratio vectorised / cantools: {ours / base:,.1f}x; target >= 500,000 frames/s: "
-          f"{'met' if ours >= 500_000 else 'NOT met'}")
+    print(
+        f"cantools decode_message per frame: median {base_med:.3f} s for {len(sl):,} frames ({n_dec:,} FMS) "
+        f"over 3 runs -> {base:,.0f} frames/s (full log would take {len(log) / base:,.0f} s)"
+    )
+    print(
+        f"ratio vectorised / cantools: {ours / base:,.1f}x; target >= 500,000 frames/s: "
+        f"{'met' if ours >= 500_000 else 'NOT met'}"
+    )
     # the same comparison on FMS frames only (every frame is decoded, no unknown-PGN shortcut)
     only = log.take(np.flatnonzero(fms))
     ft = []
@@ -125,8 +153,10 @@ def main() -> None:
     ours_fms = len(only) / statistics.median(ft)
     sl_fms = only.take(np.arange(len(only) // 2, min(len(only) // 2 + args.baseline_frames, len(only))))
     base_fms = len(sl_fms) / statistics.median([cantools_per_frame(sl_fms, db, pgn_to_id)[1] for _ in range(3)])
-    print(f"FMS frames only ({len(only):,}): vectorised {ours_fms:,.0f} frames/s, cantools {base_fms:,.0f} frames/s, "
-          f"ratio {ours_fms / base_fms:,.1f}x")
+    print(
+        f"FMS frames only ({len(only):,}): vectorised {ours_fms:,.0f} frames/s, cantools {base_fms:,.0f} frames/s, "
+        f"ratio {ours_fms / base_fms:,.1f}x"
+    )
     wire_sl = log.take(np.arange(0, min(9000, len(log))))  # about one 10 s ingest packet
     obj = frames_to_wire(wire_sl)
     wt = []
@@ -134,8 +164,10 @@ def main() -> None:
         t = time.perf_counter()
         frames_from_wire(obj)
         wt.append(time.perf_counter() - t)
-    print(f"frames_from_wire (one ~10 s packet, {len(wire_sl):,} frames): median {statistics.median(wt) * 1e3:.1f} ms "
-          f"-> {len(wire_sl) / statistics.median(wt):,.0f} frames/s")
+    print(
+        f"frames_from_wire (one ~10 s packet, {len(wire_sl):,} frames): median {statistics.median(wt) * 1e3:.1f} ms "
+        f"-> {len(wire_sl) / statistics.median(wt):,.0f} frames/s"
+    )
 
 
 if __name__ == "__main__":

@@ -37,11 +37,20 @@ def fleet_geofences() -> list[Geofence]:
     lie = geofences_from_osm(pipelines.DATA_DIR / "osm/liechtenstein.osm.pbf")
     copies = []
     for g in (mon + lie)[:43]:
+
         def shift(xy):
             return xy + np.array([0.0, 0.1])
+
         gates = tuple(type(x)(x.name, x.role, x.lat_deg + 0.1, x.lon_deg) for x in g.gates)
-        copies.append(Geofence(g.geofence_id + "-n", g.name, shapely.transform(g.border, shift), gates,
-                               core=shapely.transform(g.core, shift) if g.core is not None else None))
+        copies.append(
+            Geofence(
+                g.geofence_id + "-n",
+                g.name,
+                shapely.transform(g.border, shift),
+                gates,
+                core=shapely.transform(g.core, shift) if g.core is not None else None,
+            )
+        )
     return [*mon, *lie, *copies]
 
 
@@ -58,8 +67,12 @@ def day_trip(gfs: list[Geofence], rng: np.random.Generator, rate_hz: float) -> t
         g = region[int(rng.integers(len(region)))]
         e = g.entries[int(rng.integers(len(g.entries)))]
         x = g.exits[int(rng.integers(len(g.exits)))]
-        seq = [cur, np.array([e.lat_deg, e.lon_deg]), np.array([g.centre_lat_deg, g.centre_lon_deg]),
-               np.array([x.lat_deg, x.lon_deg])]
+        seq = [
+            cur,
+            np.array([e.lat_deg, e.lon_deg]),
+            np.array([g.centre_lat_deg, g.centre_lon_deg]),
+            np.array([x.lat_deg, x.lon_deg]),
+        ]
         for k, (a, b) in enumerate(itertools.pairwise(seq)):
             d_m = np.hypot((b[0] - a[0]) * m_per_deg, (b[1] - a[1]) * m_per_deg * cos)
             speed = 15.0 if k == 0 else 7.0  # between junctions, then through the roundabout
@@ -85,8 +98,10 @@ def main() -> None:
     t0 = time.perf_counter()
     index = build_index(gfs)
     t_build = time.perf_counter() - t0
-    print(f"geofences: {len(gfs)}; index build {t_build * 1e3:.1f} ms; {index.cell_keys.size} grid cells of "
-          f"{index.cell_deg * 111_320:.0f} m")
+    print(
+        f"geofences: {len(gfs)}; index build {t_build * 1e3:.1f} ms; {index.cell_keys.size} grid cells of "
+        f"{index.cell_deg * 111_320:.0f} m"
+    )
     for rate_hz in (20.0, 1.0):
         pool = [day_trip(gfs, rng, rate_hz) for _ in range(N_DAYS)]
         n_fix = sum(p[0].size for p in pool) * N_TRUCKS
@@ -116,12 +131,16 @@ def main() -> None:
             per_idx.append(np.median(r_i))
             per_base.append(np.median(r_b))
         mi, mb = float(np.median(per_idx)), float(np.median(per_base))
-        print(f"[{rate_hz:g} Hz] month: {N_TRUCKS} trucks × {N_DAYS} days × {HOURS:g} h = {n_fix / 1e6:.1f} M fixes; "
-              f"match time median of {REPEATS}: wall {month_s:.2f} s, CPU {month_cpu_s:.2f} s (target ≤ 5 s); "
-              f"crossings found {n_found} for {n_true} generated passes (others are clipped on the way; straight "
-              f"chords through a ring's edge shorter than min_core_s are not counted)")
-        print(f"[{rate_hz:g} Hz] per trip median: indexed {mi * 1e3:.1f} ms, baseline shapely STRtree on all fixes "
-              f"{mb * 1e3:.1f} ms; ratio baseline/indexed {mb / mi:.1f}×")
+        print(
+            f"[{rate_hz:g} Hz] month: {N_TRUCKS} trucks × {N_DAYS} days × {HOURS:g} h = {n_fix / 1e6:.1f} M fixes; "
+            f"match time median of {REPEATS}: wall {month_s:.2f} s, CPU {month_cpu_s:.2f} s (target ≤ 5 s); "
+            f"crossings found {n_found} for {n_true} generated passes (others are clipped on the way; straight "
+            f"chords through a ring's edge shorter than min_core_s are not counted)"
+        )
+        print(
+            f"[{rate_hz:g} Hz] per trip median: indexed {mi * 1e3:.1f} ms, baseline shapely STRtree on all fixes "
+            f"{mb * 1e3:.1f} ms; ratio baseline/indexed {mb / mi:.1f}×"
+        )
         del pool
 
 

@@ -57,9 +57,19 @@ def osqp_closed_loop(prob, sc, gain) -> tuple[np.ndarray, float]:  # type: ignor
     H = Theta.T @ (Qd[:, None] * Theta) + prob.r * np.eye(n_p)
     QT = Theta.T * Qd  # Θᵀ Q
     solver = osqp.OSQP()
-    solver.setup(P=sparse.csc_matrix(np.triu(2 * H)), q=np.zeros(n_p), A=sparse.identity(n_p, format="csc"),
-                 l=-1e12 * np.ones(n_p), u=1e12 * np.ones(n_p), eps_abs=1e-10, eps_rel=1e-10, max_iter=100000,
-                 polishing=False, verbose=False, warm_starting=True)
+    solver.setup(
+        P=sparse.csc_matrix(np.triu(2 * H)),
+        q=np.zeros(n_p),
+        A=sparse.identity(n_p, format="csc"),
+        l=-1e12 * np.ones(n_p),
+        u=1e12 * np.ones(n_p),
+        eps_abs=1e-10,
+        eps_rel=1e-10,
+        max_iter=100000,
+        polishing=False,
+        verbose=False,
+        warm_starting=True,
+    )
     n = sc.n_steps
     ref = np.concatenate([sc.target_speed_mps, np.full(n_p + 1, sc.target_speed_mps[-1])])
     x = sc.x0.copy()
@@ -68,7 +78,7 @@ def osqp_closed_loop(prob, sc, gain) -> tuple[np.ndarray, float]:  # type: ignor
     t0 = time.perf_counter()
     for k in range(n):
         T = np.zeros(n_p * ny)
-        T[0::ny] = ref[k + 1:k + 1 + n_p]
+        T[0::ny] = ref[k + 1 : k + 1 + n_p]
         solver.update(q=2 * QT @ (Psi @ x - T))
         f = min(max(float(solver.solve(raise_error=True).x[0]), 0.0), 400.0)
         x = prob.A @ x + prob.B * f
@@ -102,21 +112,29 @@ def main() -> None:
     X_qp, t_qp = osqp_closed_loop(prob, sc, gain)
     dev = float(np.max(np.abs(X_qp[:, :4] - trace.x[:, :4]) / np.maximum(1.0, np.abs(trace.x[:, :4]))))  # type: ignore[union-attr]
 
-    print(f"drive cycle {cyc.name}, {cyc.duration_s:.0f} s at {1 / DT:.0f} Hz, horizon {HORIZON_S} s "
-          f"({prob.n_p} steps), q1s = 300, r1 = 1")
+    print(
+        f"drive cycle {cyc.name}, {cyc.duration_s:.0f} s at {1 / DT:.0f} Hz, horizon {HORIZON_S} s "
+        f"({prob.n_p} steps), q1s = 300, r1 = 1"
+    )
     print(f"gain (QR, eq 3.32)            median {t_gain * 1e3:8.2f} ms  ({REPEATS} runs)")
     print(f"240 s closed loop             median {t_sim * 1e3:8.2f} ms  ({REPEATS} runs)")
-    print(f"gain + simulation             {1e3 * (t_gain + t_sim):8.2f} ms   target <= 50 ms: "
-          f"{'met' if t_gain + t_sim <= 0.05 else 'NOT met'}")
-    print(f"one driver fit (q1s)          median {t_fit:8.3f} s   ({3} runs; {fit.method} fit, "  # type: ignore[union-attr]
-          f"{fit.status.n_evaluations} objective evaluations + Γ_DC curve, "  # type: ignore[union-attr]
-          f"q1s = {fit.weights.q1s:.0f} planted 300, Γ = {fit.gamma.gamma:.4f}) target <= 5 s: "  # type: ignore[union-attr]
-          f"{'met' if t_fit <= 5 else 'NOT met'}")
+    print(
+        f"gain + simulation             {1e3 * (t_gain + t_sim):8.2f} ms   target <= 50 ms: "
+        f"{'met' if t_gain + t_sim <= 0.05 else 'NOT met'}"
+    )
+    print(
+        f"one driver fit (q1s)          median {t_fit:8.3f} s   ({3} runs; {fit.method} fit, "  # type: ignore[union-attr]
+        f"{fit.status.n_evaluations} objective evaluations + Γ_DC curve, "  # type: ignore[union-attr]
+        f"q1s = {fit.weights.q1s:.0f} planted 300, Γ = {fit.gamma.gamma:.4f}) target <= 5 s: "  # type: ignore[union-attr]
+        f"{'met' if t_fit <= 5 else 'NOT met'}"
+    )
     print(f"per-step OSQP, same 240 s     {t_qp:8.3f} s    (1 run, {sc.n_steps} QPs)")
     ratio = t_qp / (t_gain + t_sim)
     print(f"speed-up vs per-step QP       {ratio:8.0f} x   target >= 100 x: {'met' if ratio >= 100 else 'NOT met'}")
-    print(f"trajectory deviation vs QP    {dev:.2e} (max relative, states)   target <= 1e-6: "
-          f"{'met' if dev <= 1e-6 else 'NOT met'}")
+    print(
+        f"trajectory deviation vs QP    {dev:.2e} (max relative, states)   target <= 1e-6: "
+        f"{'met' if dev <= 1e-6 else 'NOT met'}"
+    )
 
 
 if __name__ == "__main__":

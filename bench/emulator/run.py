@@ -45,9 +45,19 @@ def bench_day(cfg: fl.FleetConfig, routes, trucks, engine) -> tuple[float, float
     while sim < 10 * 3600:
         route = routes[k % len(routes)]
         counters = fl.TruckCounters(2e8, 6.6e4, 80.0, 12.0)
-        trip = fl.simulate_trip(route, trucks[0], params, rng, t_epoch0_s=t_epoch, mass_kg=41000.0,
-                                trip_code=f"2016.09.05-{k + 1}", counters=counters, logger_cfg=cfg.logger,
-                                wind_mps=3.0, wind_from_deg=200.0)
+        trip = fl.simulate_trip(
+            route,
+            trucks[0],
+            params,
+            rng,
+            t_epoch0_s=t_epoch,
+            mass_kg=41000.0,
+            trip_code=f"2016.09.05-{k + 1}",
+            counters=counters,
+            logger_cfg=cfg.logger,
+            wind_mps=3.0,
+            wind_from_deg=200.0,
+        )
         sim += trip.truth.summary["duration_s"]
         samples += trip.raw.n_samples
         t_epoch = trip.truth.summary["t_end_s"] + 1800.0
@@ -65,9 +75,18 @@ def bench_python_core(engine, sim_s: float = 60.0) -> float:
     vh._run_core = jit.py_func
     try:
         t0 = time.perf_counter()
-        r = vh.simulate_drive(params, STYLES["normal"], speed_limit_mps=np.full(n, 20.0), curvature_1pm=np.zeros(n),
-                              grade_rad=np.zeros(n), zone=np.full(n, 3), stops=stops, mass_kg=40000.0,
-                              rng=np.random.default_rng(0), max_duration_s=sim_s)
+        r = vh.simulate_drive(
+            params,
+            STYLES["normal"],
+            speed_limit_mps=np.full(n, 20.0),
+            curvature_1pm=np.zeros(n),
+            grade_rad=np.zeros(n),
+            zone=np.full(n, 3),
+            stops=stops,
+            mass_kg=40000.0,
+            rng=np.random.default_rng(0),
+            max_duration_s=sim_s,
+        )
         wall = time.perf_counter() - t0
     finally:
         vh._run_core = jit
@@ -93,27 +112,35 @@ def main() -> None:
     t0 = time.perf_counter()
     routes = fl.build_network(cfg)
     trucks = fl.build_trucks(cfg)
-    print(f"route network: {len(routes)} routes, {sum(r.length_m for r in routes) / 1000:.1f} km, "
-          f"built in {time.perf_counter() - t0:.1f} s (once per fleet)")
+    print(
+        f"route network: {len(routes)} routes, {sum(r.length_m for r in routes) / 1000:.1f} km, "
+        f"built in {time.perf_counter() - t0:.1f} s (once per fleet)"
+    )
     bench_day(cfg, routes[:1], trucks, engine)  # warm-up: numba cache / JIT
     runs = [bench_day(cfg, routes, trucks, engine) for _ in range(args.repeats)]
     sim = statistics.median(r[0] for r in runs)
     wall = statistics.median(r[1] for r in runs)
     samples = statistics.median(r[2] for r in runs)
     multiple = sim / wall
-    print(f"one truck-day: {sim / 3600:.2f} h simulated, {samples / 1e6:.1f} M raw samples, wall {wall:.2f} s "
-          f"(median of {args.repeats}) -> {multiple:,.0f}x real time (target >= 1,000x)")
+    print(
+        f"one truck-day: {sim / 3600:.2f} h simulated, {samples / 1e6:.1f} M raw samples, wall {wall:.2f} s "
+        f"(median of {args.repeats}) -> {multiple:,.0f}x real time (target >= 1,000x)"
+    )
     py = statistics.median(bench_python_core(engine) for _ in range(args.repeats))
-    print(f"baseline pure-Python core: {1 / py:,.1f}x real time (core only) "
-          f"-> emulator/baseline = {multiple * py:,.0f}")
+    print(
+        f"baseline pure-Python core: {1 / py:,.1f}x real time (core only) -> emulator/baseline = {multiple * py:,.0f}"
+    )
     rng = np.random.default_rng(0)
     trip = ten_hour_trip(rng)
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "trip.mcap"
         write_archive(trip, path)
         npz = Path(d) / "trip.npz"
-        np.savez(npz, **{f"{k}_t": s.t_s for k, s in trip.signals.items()}, **{f"{k}_v": s.values
-                                                                                 for k, s in trip.signals.items()})
+        np.savez(
+            npz,
+            **{f"{k}_t": s.t_s for k, s in trip.signals.items()},
+            **{f"{k}_v": s.values for k, s in trip.signals.items()},
+        )
         reads = []
         for _ in range(args.repeats):
             t0 = time.perf_counter()
@@ -126,9 +153,11 @@ def main() -> None:
                 _ = {k: z[k] for k in z.files}
             base.append(time.perf_counter() - t0)
         r_med, b_med = statistics.median(reads), statistics.median(base)
-        print(f"read_archive 10 h trip: {back.n_samples / 1e6:.1f} M samples, {path.stat().st_size / 1e6:.0f} MB, "
-              f"{r_med:.2f} s (median of {args.repeats}) = {back.n_samples / r_med / 1e6:.1f} M samples/s; "
-              f"baseline np.load .npz {b_med:.2f} s -> ratio {r_med / b_med:.1f}x")
+        print(
+            f"read_archive 10 h trip: {back.n_samples / 1e6:.1f} M samples, {path.stat().st_size / 1e6:.0f} MB, "
+            f"{r_med:.2f} s (median of {args.repeats}) = {back.n_samples / r_med / 1e6:.1f} M samples/s; "
+            f"baseline np.load .npz {b_med:.2f} s -> ratio {r_med / b_med:.1f}x"
+        )
 
 
 if __name__ == "__main__":

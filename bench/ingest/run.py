@@ -94,16 +94,25 @@ def setup_fleet(url: str, n: int) -> list[str]:
     return keys
 
 
-async def _logger(url: str, key: str, bodies: list[bytes], stop_at: float, lat: list[float], acked: list[int],
-                  interval_s: float | None, seq0: int) -> None:
+async def _logger(
+    url: str,
+    key: str,
+    bodies: list[bytes],
+    stop_at: float,
+    lat: list[float],
+    acked: list[int],
+    interval_s: float | None,
+    seq0: int,
+) -> None:
     import httpx
 
     headers = {"Content-Type": "application/msgpack", "X-Device-Key": key}
     async with httpx.AsyncClient(timeout=30) as client:
         k = 0
         # open loop: each logger starts at a random phase of its interval, as real trucks do
-        next_t = time.perf_counter() + (np.random.default_rng(seq0 + hash(key) % 10_000).uniform(0, interval_s)
-                                        if interval_s is not None else 0.0)
+        next_t = time.perf_counter() + (
+            np.random.default_rng(seq0 + hash(key) % 10_000).uniform(0, interval_s) if interval_s is not None else 0.0
+        )
         while time.perf_counter() < stop_at and k < len(bodies):
             if interval_s is not None:
                 delay = next_t - time.perf_counter()
@@ -128,36 +137,47 @@ def _client_proc(args: tuple) -> tuple[list[float], int, float]:
     t_base = time.time() - 200 * 86400
     bodies_per_key = []
     for i, _ in enumerate(keys):
-        bodies_per_key.append([encode(make_packet(seq0 + k, t_base + i * 1e5 + (seq0 + k) * 10, rng))
-                               for k in range(n_packets)])
+        bodies_per_key.append(
+            [encode(make_packet(seq0 + k, t_base + i * 1e5 + (seq0 + k) * 10, rng)) for k in range(n_packets)]
+        )
     lat: list[float] = []
     acked: list[int] = []
 
     async def main() -> float:
         start = time.perf_counter()
         stop_at = start + seconds
-        await asyncio.gather(*[_logger(url, k, b, stop_at, lat, acked, interval_s, seq0)
-                               for k, b in zip(keys, bodies_per_key, strict=True)])
+        await asyncio.gather(
+            *[
+                _logger(url, k, b, stop_at, lat, acked, interval_s, seq0)
+                for k, b in zip(keys, bodies_per_key, strict=True)
+            ]
+        )
         return time.perf_counter() - start
 
     elapsed = asyncio.run(main())
     return lat, len(acked), elapsed
 
 
-def run_phase(url: str, keys: list[str], seconds: float, interval_s: float | None, seq0: int, procs: int,
-              n_packets: int) -> dict:
+def run_phase(
+    url: str, keys: list[str], seconds: float, interval_s: float | None, seq0: int, procs: int, n_packets: int
+) -> dict:
     chunks = [keys[i::procs] for i in range(procs)]
     with mp.get_context("spawn").Pool(procs) as pool:
-        res = pool.map(_client_proc, [(url, c, seconds, interval_s, seq0, n_packets, 100 + i)
-                                      for i, c in enumerate(chunks)])
+        res = pool.map(
+            _client_proc, [(url, c, seconds, interval_s, seq0, n_packets, 100 + i) for i, c in enumerate(chunks)]
+        )
     lat = sorted(x for r in res for x in r[0])
     n = sum(r[1] for r in res)
     elapsed = max(r[2] for r in res)
     per_packet = round(SAMPLES_PER_SECOND * 10)
-    return {"packets": n, "elapsed_s": elapsed, "packets_per_s": n / elapsed,
-            "samples_per_s": n * per_packet / elapsed,
-            "p50_ms": 1000 * lat[len(lat) // 2] if lat else float("nan"),
-            "p99_ms": 1000 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else float("nan")}
+    return {
+        "packets": n,
+        "elapsed_s": elapsed,
+        "packets_per_s": n / elapsed,
+        "samples_per_s": n * per_packet / elapsed,
+        "p50_ms": 1000 * lat[len(lat) // 2] if lat else float("nan"),
+        "p99_ms": 1000 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else float("nan"),
+    }
 
 
 def copy_reference(url: str, n_packets: int) -> float:
@@ -175,24 +195,39 @@ def copy_reference(url: str, n_packets: int) -> float:
             ts.append(t)
             vs.append(np.frombuffer(c["v"], "<f8"))
     n = sum(x.size for x in ts)
-    row = np.dtype([("nf", ">i2"), ("l1", ">i4"), ("trip", ">i8"), ("l2", ">i4"), ("sig", ">i2"), ("l3", ">i4"),
-                    ("t", ">f8"), ("l4", ">i4"), ("v", ">f8")])
+    row = np.dtype(
+        [
+            ("nf", ">i2"),
+            ("l1", ">i4"),
+            ("trip", ">i8"),
+            ("l2", ">i4"),
+            ("sig", ">i2"),
+            ("l3", ">i4"),
+            ("t", ">f8"),
+            ("l4", ">i4"),
+            ("v", ">f8"),
+        ]
+    )
     rows = np.zeros(n, row)
     rows["nf"], rows["l1"], rows["trip"], rows["l2"], rows["l3"], rows["l4"] = 4, 8, 1, 2, 8, 8
     rows["sig"], rows["t"], rows["v"] = np.concatenate(sig), np.concatenate(ts), np.concatenate(vs)
     payload = b"PGCOPY\n\xff\r\n\x00" + b"\x00" * 8 + rows.tobytes() + b"\xff\xff"
     dsn = url.replace("postgresql+psycopg://", "postgresql://")
     with psycopg.connect(dsn, autocommit=True) as conn:
-        conn.execute("CREATE TABLE IF NOT EXISTS copy_ref (trip_id bigint, signal smallint, t double precision,"
-                     " v double precision)")
+        conn.execute(
+            "CREATE TABLE IF NOT EXISTS copy_ref (trip_id bigint, signal smallint, t double precision,"
+            " v double precision)"
+        )
         rates = []
         for _ in range(3):
             conn.execute("TRUNCATE copy_ref")
             t0 = time.perf_counter()
-            with conn.cursor() as cur, cur.copy("COPY copy_ref (trip_id, signal, t, v) FROM STDIN (FORMAT BINARY)") \
-                    as cp:
+            with (
+                conn.cursor() as cur,
+                cur.copy("COPY copy_ref (trip_id, signal, t, v) FROM STDIN (FORMAT BINARY)") as cp,
+            ):
                 for off in range(0, len(payload), 1 << 20):
-                    cp.write(payload[off:off + (1 << 20)])
+                    cp.write(payload[off : off + (1 << 20)])
             rates.append(n / (time.perf_counter() - t0))
         return statistics.median(rates)
 
@@ -208,18 +243,26 @@ def main() -> int:
     a = ap.parse_args()
 
     url = create_database()
-    env = {**os.environ, "HAULWISE_DATABASE_URL": url, "HAULWISE_RATE_LIMIT_PACKETS_PER_S": "1000",
-           "HAULWISE_RATE_LIMIT_BURST": "100000", "HAULWISE_MAX_INFLIGHT_REQUESTS": "512",
-           "HAULWISE_LOG_LEVEL": "WARNING"}
+    env = {
+        **os.environ,
+        "HAULWISE_DATABASE_URL": url,
+        "HAULWISE_RATE_LIMIT_PACKETS_PER_S": "1000",
+        "HAULWISE_RATE_LIMIT_BURST": "100000",
+        "HAULWISE_MAX_INFLIGHT_REQUESTS": "512",
+        "HAULWISE_LOG_LEVEL": "WARNING",
+    }
     server = None
     try:
         from service import migrate
 
         migrate.upgrade(url)
         keys = setup_fleet(url, a.loggers)
-        server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(a.port),
-                                   "--workers", str(a.server_workers)], env=env, cwd=ROOT,
-                                  start_new_session=True)
+        server = subprocess.Popen(
+            [sys.executable, "-m", "service.cli", "serve", "--port", str(a.port), "--workers", str(a.server_workers)],
+            env=env,
+            cwd=ROOT,
+            start_new_session=True,
+        )
         import httpx
 
         base = f"http://127.0.0.1:{a.port}"
@@ -239,20 +282,30 @@ def main() -> int:
         best = statistics.median([c["samples_per_s"] for c in closed])
         pkt_rate = statistics.median([c["packets_per_s"] for c in closed])
         half_interval = a.loggers / (pkt_rate / 2)
-        half = run_phase(ingest, keys, a.seconds, half_interval, seq0, a.client_procs,
-                         int(a.seconds / half_interval) + 5)
+        half = run_phase(
+            ingest, keys, a.seconds, half_interval, seq0, a.client_procs, int(a.seconds / half_interval) + 5
+        )
         copy_rate = copy_reference(url, 200)
-        print(f"loggers={a.loggers} server_workers={a.server_workers} samples/packet="
-              f"{round(SAMPLES_PER_SECOND * 10)} phase={a.seconds:g}s repeats={a.repeats}")
+        print(
+            f"loggers={a.loggers} server_workers={a.server_workers} samples/packet="
+            f"{round(SAMPLES_PER_SECOND * 10)} phase={a.seconds:g}s repeats={a.repeats}"
+        )
         for i, c in enumerate(closed):
-            print(f"  closed-loop run {i + 1}: {c['samples_per_s']:,.0f} samples/s, {c['packets_per_s']:.1f} "
-                  f"packets/s, p50 {c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms")
-        print(f"sustained durable ingest (median): {best:,.0f} samples/s, {pkt_rate:.1f} packets/s "
-              f"(≈ {best / SAMPLES_PER_SECOND:,.0f} trucks driving)")
-        print(f"open loop at half load ({half['packets_per_s']:.1f} packets/s): p50 {half['p50_ms']:.1f} ms, "
-              f"p99 {half['p99_ms']:.1f} ms")
-        print(f"reference bare psycopg binary COPY, one row per sample, no indexes (median of 3): "
-              f"{copy_rate:,.0f} rows/s")
+            print(
+                f"  closed-loop run {i + 1}: {c['samples_per_s']:,.0f} samples/s, {c['packets_per_s']:.1f} "
+                f"packets/s, p50 {c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms"
+            )
+        print(
+            f"sustained durable ingest (median): {best:,.0f} samples/s, {pkt_rate:.1f} packets/s "
+            f"(≈ {best / SAMPLES_PER_SECOND:,.0f} trucks driving)"
+        )
+        print(
+            f"open loop at half load ({half['packets_per_s']:.1f} packets/s): p50 {half['p50_ms']:.1f} ms, "
+            f"p99 {half['p99_ms']:.1f} ms"
+        )
+        print(
+            f"reference bare psycopg binary COPY, one row per sample, no indexes (median of 3): {copy_rate:,.0f} rows/s"
+        )
         print(f"ratio service / COPY: {best / copy_rate:.2f}")
     finally:
         if server is not None:

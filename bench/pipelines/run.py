@@ -55,15 +55,18 @@ def bench_trip(tmp: Path, motorway_km: float, repeats: int, target_h: float = 10
 
     t0 = time.perf_counter()
     for _ in range(2):  # one retry with the motorway leg scaled to hit the target duration
-        cfg = FleetConfig(trucks=1, days=1, seed=3, motorway_km=motorway_km, rural_km=20.0, urban_features=3,
-                          trips_per_day=(1, 1))
+        cfg = FleetConfig(
+            trucks=1, days=1, seed=3, motorway_km=motorway_km, rural_km=20.0, urban_features=3, trips_per_day=(1, 1)
+        )
         trip = next(iter(simulate_fleet(cfg)))
         hours = trip.truth.summary["duration_s"] / 3600.0
         if abs(hours - target_h) < 0.1 * target_h:
             break
         motorway_km *= target_h / hours
-    print(f"emulated trip: {hours:.2f} h, {trip.raw.n_samples:,} raw samples "
-          f"(simulated in {time.perf_counter() - t0:.0f} s)")
+    print(
+        f"emulated trip: {hours:.2f} h, {trip.raw.n_samples:,} raw samples "
+        f"(simulated in {time.perf_counter() - t0:.0f} s)"
+    )
     path = tmp / "long.mcap"
     write_archive(trip.raw, path)
     print(f"archive: {path.stat().st_size / 1e6:.1f} MB")
@@ -95,6 +98,7 @@ def bench_dp(speed: np.ndarray, repeats: int, n: int = 1_000_000, tol: float = 0
     kept_shp = len(shapely.get_coordinates(shapely.simplify(line, tol, preserve_topology=False)))
     print(f"Douglas-Peucker on {n:,} points, tolerance {tol} (ours: vertical m/s; libraries: perpendicular in (t, v)):")
     import os
+
     print(f"  (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(f"  ours (speed mode)        : {t_ours:7.3f} s  kept {kept:,}")
     print(f"  shapely.simplify         : {t_shp:7.3f} s  kept {kept_shp:,}")
@@ -109,8 +113,9 @@ def bench_batch(tmp: Path, n_trips: int, repeats: int) -> None:
     from pipelines.batch import SINGLE_THREAD_ENV, run_batch
     from pipelines.emulator.fleet import FleetConfig, simulate_fleet
 
-    cfg = FleetConfig(trucks=1, days=n_trips, seed=5, routes=1, motorway_km=2.0, rural_km=2.0, urban_features=3,
-                      trips_per_day=(1, 1))
+    cfg = FleetConfig(
+        trucks=1, days=n_trips, seed=5, routes=1, motorway_km=2.0, rural_km=2.0, urban_features=3, trips_per_day=(1, 1)
+    )
     paths, dem = [], None
     for i, trip in enumerate(simulate_fleet(cfg)):
         p = tmp / f"batch{i}.mcap"
@@ -120,8 +125,14 @@ def bench_batch(tmp: Path, n_trips: int, repeats: int) -> None:
     task = _ArchiveTrip(dem)
     rates = {}
     for workers in (1, 2):
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                          silence_logs=40, env=SINGLE_THREAD_ENV) as cluster:
+        with LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=40,
+            env=SINGLE_THREAD_ENV,
+        ) as cluster:
             addr = cluster.scheduler_address
             list(run_batch(paths[:workers], task, scheduler=addr))  # warm-up every worker
             hours = []
@@ -131,8 +142,10 @@ def bench_batch(tmp: Path, n_trips: int, repeats: int) -> None:
 
             t = median_time(once, repeats)
             rates[workers] = sum(hours) / t
-            print(f"batch, {workers} worker(s): {len(paths)} trips, {sum(hours):.2f} trip-hours in {t:.2f} s -> "
-                  f"{rates[workers]:.2f} trip-hours/s (median of {repeats})")
+            print(
+                f"batch, {workers} worker(s): {len(paths)} trips, {sum(hours):.2f} trip-hours in {t:.2f} s -> "
+                f"{rates[workers]:.2f} trip-hours/s (median of {repeats})"
+            )
     print(f"  2 workers / 1 worker     : {rates[2] / rates[1]:7.2f} x  (target >= 1.7)")
 
 

@@ -52,8 +52,9 @@ def templates() -> dict[str, list[dict[str, Any]]]:
     from service.results.service import json_clean
 
     out: dict[str, list[dict[str, Any]]] = {}
-    cfg = FleetConfig(trucks=2, days=2, seed=21, trips_per_day=(1, 1), motorway_km=3, rural_km=2, urban_features=2,
-                      routes=2)
+    cfg = FleetConfig(
+        trucks=2, days=2, seed=21, trips_per_day=(1, 1), motorway_km=3, rural_km=2, urban_features=2, routes=2
+    )
     for trip in simulate_fleet(cfg):
         res = run_trip(trip.raw, DAF_CF85, weighbridge_mass_kg=trip.truth.summary["weighbridge_mass_kg"])
         out.setdefault(trip.style, []).append(json_clean(trip_aggregates(res.frame, res.summary)))
@@ -109,20 +110,49 @@ def build(db_url: str, rng: np.random.Generator) -> dict[str, Any]:
                 g["tonne_km"] = mass / 1000 * g["distance_m"] / 1000
                 start = d0.timestamp() + 6 * 3600 + k * 5 * 3600 + float(rng.uniform(0, 1800))
                 end = start + g["duration_s"]
-                trips.append({"id": tid, "fleet_id": f["id"], "truck_id": trucks[i], "driver_id": drivers[i],
-                              "code": f"{d0:%Y.%m.%d}-{k + 1}", "day": f"{d0:%Y-%m-%d}", "start_s": start,
-                              "end_s": end, "first_sample_s": start, "last_sample_s": end, "status": "closed",
-                              "weighbridge_mass_kg": mass, "n_samples": g["n_samples"], "n_packets": 0})
-                results.append({"trip_id": tid, "fleet_id": f["id"], "pipeline_version": "1",
-                                "summary": {"distance_m": g["distance_m"], "fuel_used_l": g["fuel_used_l"],
-                                            "duration_s": g["duration_s"], "mass_kg": mass,
-                                            "mass_method": "weighbridge"},
-                                "steps": {}, "state_a": {}, "state_b": {}, "n_segments": 0, "junctions": [],
-                                "aggregates": g, "computed_at": now})
+                trips.append(
+                    {
+                        "id": tid,
+                        "fleet_id": f["id"],
+                        "truck_id": trucks[i],
+                        "driver_id": drivers[i],
+                        "code": f"{d0:%Y.%m.%d}-{k + 1}",
+                        "day": f"{d0:%Y-%m-%d}",
+                        "start_s": start,
+                        "end_s": end,
+                        "first_sample_s": start,
+                        "last_sample_s": end,
+                        "status": "closed",
+                        "weighbridge_mass_kg": mass,
+                        "n_samples": g["n_samples"],
+                        "n_packets": 0,
+                    }
+                )
+                results.append(
+                    {
+                        "trip_id": tid,
+                        "fleet_id": f["id"],
+                        "pipeline_version": "1",
+                        "summary": {
+                            "distance_m": g["distance_m"],
+                            "fuel_used_l": g["fuel_used_l"],
+                            "duration_s": g["duration_s"],
+                            "mass_kg": mass,
+                            "mass_method": "weighbridge",
+                        },
+                        "steps": {},
+                        "state_a": {},
+                        "state_b": {},
+                        "n_segments": 0,
+                        "junctions": [],
+                        "aggregates": g,
+                        "computed_at": now,
+                    }
+                )
     with engine.begin() as conn:
         for a in range(0, len(trips), 1000):
-            conn.execute(insert(Trip), trips[a:a + 1000])
-            conn.execute(insert(TripResult), results[a:a + 1000])
+            conn.execute(insert(Trip), trips[a : a + 1000])
+            conn.execute(insert(TripResult), results[a : a + 1000])
     with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as conn:
         conn.exec_driver_sql("ANALYZE")  # planner statistics, as autovacuum would gather after a bulk load
     engine.dispose()
@@ -146,8 +176,11 @@ def prepare(rebuild: bool) -> tuple[str, dict[str, Any]]:
     admin.dispose()
     eng = create_engine(url)
     with eng.connect() as c:
-        ready = exists and c.execute(text("SELECT to_regclass('trip_results') IS NOT NULL")).scalar() and \
-            c.execute(text("SELECT count(*) FROM trip_results")).scalar() == TRUCKS * DAYS * TRIPS_PER_DAY
+        ready = (
+            exists
+            and c.execute(text("SELECT to_regclass('trip_results') IS NOT NULL")).scalar()
+            and c.execute(text("SELECT count(*) FROM trip_results")).scalar() == TRUCKS * DAYS * TRIPS_PER_DAY
+        )
     eng.dispose()
     if not ready:
         if exists:
@@ -179,8 +212,18 @@ def start_server(url: str, cache_size: int) -> tuple[subprocess.Popen[bytes], st
     import httpx
 
     port = free_port()
-    proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("serve.py")), "--db", url, "--port",
-                             str(port), "--cache-size", str(cache_size)])
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            str(Path(__file__).with_name("serve.py")),
+            "--db",
+            url,
+            "--port",
+            str(port),
+            "--cache-size",
+            str(cache_size),
+        ]
+    )
     base = f"http://127.0.0.1:{port}"
     for _ in range(300):
         try:
@@ -228,8 +271,10 @@ def main() -> None:
     url, info = prepare(a.rebuild)
     rng = np.random.default_rng(3)
     end = (START + dt.timedelta(days=DAYS)).date().isoformat()
-    periods = {"30 days": f"from={(START + dt.timedelta(days=DAYS - 30)).date()}&to={end}",
-               "year": f"from={START.date()}&to={end}"}
+    periods = {
+        "30 days": f"from={(START + dt.timedelta(days=DAYS - 30)).date()}&to={end}",
+        "year": f"from={START.date()}&to={end}",
+    }
 
     def paths(kind: str, period: str, n: int) -> list[str]:
         if kind == "ranking":
@@ -247,8 +292,9 @@ def main() -> None:
             # the ranking and every driver report of that period then share it
             cold[period] = load(base, info["token"], paths("report", period, 1), 1)[0]
             for kind in ("report", "ranking"):
-                warm[(period, kind)] = [load(base, info["token"], paths(kind, period, a.requests), a.clients)
-                                        for _ in range(a.repeats)]
+                warm[(period, kind)] = [
+                    load(base, info["token"], paths(kind, period, a.requests), a.clients) for _ in range(a.repeats)
+                ]
     finally:
         proc.terminate()
         proc.wait(10)
@@ -257,15 +303,20 @@ def main() -> None:
     try:
         load(base, info["token"], ["/v1/me"] * a.clients, a.clients)
         for kind in ("report", "ranking"):
-            baseline[("30 days", kind)] = load(base, info["token"], paths(kind, "30 days", a.baseline_requests),
-                                               a.clients)
+            baseline[("30 days", kind)] = load(
+                base, info["token"], paths(kind, "30 days", a.baseline_requests), a.clients
+            )
     finally:
         proc.terminate()
         proc.wait(10)
-    print(f"cold (first request of the period, sequential): 30 days {1000 * cold['30 days']:.0f} ms, "
-          f"year {1000 * cold['year']:.0f} ms")
-    print(f"{'period':8} {'endpoint':8} {'warm p50':>9} {'warm p95':>9} {'base p50':>9} {'base p95':>9} "
-          f"{'p50 ratio':>9} {'p95 ratio':>9}  (ms; warm: median of {a.repeats} runs of {a.requests} requests)")
+    print(
+        f"cold (first request of the period, sequential): 30 days {1000 * cold['30 days']:.0f} ms, "
+        f"year {1000 * cold['year']:.0f} ms"
+    )
+    print(
+        f"{'period':8} {'endpoint':8} {'warm p50':>9} {'warm p95':>9} {'base p50':>9} {'base p95':>9} "
+        f"{'p50 ratio':>9} {'p95 ratio':>9}  (ms; warm: median of {a.repeats} runs of {a.requests} requests)"
+    )
     for (period, kind), runs in warm.items():
         w50 = statistics.median(pct(w, 50) for w in runs)
         w95 = statistics.median(pct(w, 95) for w in runs)
@@ -275,8 +326,10 @@ def main() -> None:
             tail = f"{b50:9.1f} {b95:9.1f} {w50 / b50:9.4f} {w95 / b95:9.4f}"
         else:
             tail = f"{'—':>9} {'—':>9} {'—':>9} {'—':>9}"
-        print(f"{period:8} {kind:8} {w50:9.1f} {w95:9.1f} {tail}  target p95 <= 100 ms: "
-              f"{'ok' if w95 <= 100 else 'MISSED'}")
+        print(
+            f"{period:8} {kind:8} {w50:9.1f} {w95:9.1f} {tail}  target p95 <= 100 ms: "
+            f"{'ok' if w95 <= 100 else 'MISSED'}"
+        )
     print("baseline = the same requests with the period cache off (every request loads and merges the period)")
 
 

@@ -70,8 +70,10 @@ def main() -> None:
     for fw in (Framework.NONE, Framework.DECENTRALISED, Framework.ONE_SIDED, Framework.COOPERATIVE):
         r10 = rate(fw, 0.1, 20)
         r50 = rate(fw, 0.02, 3)
-        print(f"linear {fw.value:14} 10 Hz: {r10:7.1f} sim/s  ({r10 / target:5.2f} x target 50/s)   "
-              f"50 Hz: {r50:6.1f} sim/s")
+        print(
+            f"linear {fw.value:14} 10 Hz: {r10:7.1f} sim/s  ({r10 / target:5.2f} x target 50/s)   "
+            f"50 Hz: {r50:6.1f} sim/s"
+        )
     cyc = reference_cycle(0.1)
     fuel = FuelMap.from_vecto()
     ts = []
@@ -80,8 +82,10 @@ def main() -> None:
         simulate_nmpc(cyc.t_s, cyc.speed_mps, options=NmpcOptions(q_speed=300.0, q_fuel=500.0), fuel=fuel)
         ts.append(time.perf_counter() - t0)
     rt = cyc.duration_s / statistics.median(ts)
-    print(f"non-linear MPC (Appendix 2, fuel in cost): {statistics.median(ts):.3f} s per 240 s = {rt:6.1f} x real "
-          f"time ({rt / 20:5.2f} x target 20x)")
+    print(
+        f"non-linear MPC (Appendix 2, fuel in cost): {statistics.median(ts):.3f} s per 240 s = {rt:6.1f} x real "
+        f"time ({rt / 20:5.2f} x target 20x)"
+    )
     # worker processes (spawned, BLAS limited to one thread each: env before spawn + threadpool_limits in the job)
     print(f"load average before the worker runs: {os.getloadavg()[0]:.2f} on {mp.cpu_count()} cores (shared)")
     runs1 = [pool_throughput(1, 8, 20) for _ in range(3)]
@@ -89,8 +93,10 @@ def main() -> None:
     one, two = statistics.median(r[0] for r in runs1), statistics.median(r[0] for r in runs2)
     cpu1, cpu2 = statistics.median(r[1] for r in runs1), statistics.median(r[1] for r in runs2)
     print(f"workers: 1 → {one:6.1f} sim/s, 2 → {two:6.1f} sim/s, speed-up {two / one:4.2f} x (wall clock)")
-    print(f"per CPU second inside the workers: 1 → {cpu1:6.1f} sim/s, 2 → {cpu2:6.1f} sim/s "
-          f"(ratio {cpu2 / cpu1:4.2f}: < 1 means the two processes slow each other, e.g. shared cache/memory)")
+    print(
+        f"per CPU second inside the workers: 1 → {cpu1:6.1f} sim/s, 2 → {cpu2:6.1f} sim/s "
+        f"(ratio {cpu2 / cpu1:4.2f}: < 1 means the two processes slow each other, e.g. shared cache/memory)"
+    )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

@@ -15,7 +15,19 @@ from pipelines.can.frames import CanFrameError, Frames, WireFormatError, frames_
 from pipelines.can.logs import CanLogError, LogReport, read_can_log, read_can_log_report
 
 __all__ = [
-    "CanFrameError", "CanLogError", "DecodeResult", "Frames", "LogReport", "WireFormatError", "decode_frames",
-    "driver_changes", "encode_trip", "frames_from_wire", "frames_to_wire", "pgn_of", "read_can_log",
-    "read_can_log_report", "to_raw_trip",
+    "CanFrameError",
+    "CanLogError",
+    "DecodeResult",
+    "Frames",
+    "LogReport",
+    "WireFormatError",
+    "decode_frames",
+    "driver_changes",
+    "encode_trip",
+    "frames_from_wire",
+    "frames_to_wire",
+    "pgn_of",
+    "read_can_log",
+    "read_can_log_report",
+    "to_raw_trip",
 ]

@@ -144,8 +144,17 @@ def layout_from_db(db: cantools.database.can.Database) -> dict[int, MessageLayou
         for s in msg.signals:
             if s.byte_order != "little_endian" or s.is_signed:
                 raise DbcError(f"signal {msg.name}.{s.name}: J1939 parameters are unsigned little-endian")
-            sigs.append(SignalLayout(s.name, int(s.start), int(s.length), float(s.scale), float(s.offset),
-                                     s.unit or "", j1939_limits(int(s.length))))
+            sigs.append(
+                SignalLayout(
+                    s.name,
+                    int(s.start),
+                    int(s.length),
+                    float(s.scale),
+                    float(s.offset),
+                    s.unit or "",
+                    j1939_limits(int(s.length)),
+                )
+            )
         out[pgn] = MessageLayout(pgn, msg.name, int(msg.frame_id), tuple(sigs))
     return out
 

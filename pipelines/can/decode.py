@@ -34,34 +34,50 @@ FloatArray = npt.NDArray[np.float64]
 Series = tuple[FloatArray, FloatArray]
 
 #: DBC (message, signal) → canonical Table 2-1 signal name (wire units equal the DBC units)
-CANONICAL: Mapping[tuple[str, str], str] = MappingProxyType({
-    ("CCVS1", "WheelBasedVehicleSpeed"): "wheel_speed",
-    ("CCVS1", "CruiseControlActive"): "cruise_active",
-    ("CCVS1", "BrakeSwitch"): "brake_switch",
-    ("CCVS1", "ClutchSwitch"): "clutch_switch",
-    ("EEC1", "ActualEnginePercentTorque"): "engine_torque",
-    ("EEC1", "EngineSpeed"): "engine_speed",
-    ("EEC2", "AcceleratorPedalPosition1"): "accel_pedal",
-    ("EEC2", "EnginePercentLoadAtCurrentSpeed"): "engine_load",
-    ("LFE1", "EngineFuelRate"): "fuel_rate",
-    ("LFE1", "EngineInstantaneousFuelEconomy"): "fuel_economy",
-    ("LFC1", "EngineTotalFuelUsed"): "fuel_used_lowres",
-    ("HRLFC", "HighResEngineTotalFuelUsed"): "fuel_used_hr",
-    ("VDHR", "HighResTotalVehicleDistance"): "distance_hr",
-    ("ET1", "EngineCoolantTemperature"): "coolant_temp",
-    ("AMB", "AmbientAirTemperature"): "ambient_temp",
-    ("CVW", "GrossCombinationVehicleWeight"): "gross_weight",
-    ("AIR1", "ServiceBrakeCircuit1AirPressure"): "brake_air_pressure1",
-    ("AIR1", "ServiceBrakeCircuit2AirPressure"): "brake_air_pressure2",
-    ("AT1T1I", "Aftertreatment1DEFTankLevel"): "def_level",
-    ("ERC1", "ActualRetarderPercentTorque"): "retarder_torque",
-})
+CANONICAL: Mapping[tuple[str, str], str] = MappingProxyType(
+    {
+        ("CCVS1", "WheelBasedVehicleSpeed"): "wheel_speed",
+        ("CCVS1", "CruiseControlActive"): "cruise_active",
+        ("CCVS1", "BrakeSwitch"): "brake_switch",
+        ("CCVS1", "ClutchSwitch"): "clutch_switch",
+        ("EEC1", "ActualEnginePercentTorque"): "engine_torque",
+        ("EEC1", "EngineSpeed"): "engine_speed",
+        ("EEC2", "AcceleratorPedalPosition1"): "accel_pedal",
+        ("EEC2", "EnginePercentLoadAtCurrentSpeed"): "engine_load",
+        ("LFE1", "EngineFuelRate"): "fuel_rate",
+        ("LFE1", "EngineInstantaneousFuelEconomy"): "fuel_economy",
+        ("LFC1", "EngineTotalFuelUsed"): "fuel_used_lowres",
+        ("HRLFC", "HighResEngineTotalFuelUsed"): "fuel_used_hr",
+        ("VDHR", "HighResTotalVehicleDistance"): "distance_hr",
+        ("ET1", "EngineCoolantTemperature"): "coolant_temp",
+        ("AMB", "AmbientAirTemperature"): "ambient_temp",
+        ("CVW", "GrossCombinationVehicleWeight"): "gross_weight",
+        ("AIR1", "ServiceBrakeCircuit1AirPressure"): "brake_air_pressure1",
+        ("AIR1", "ServiceBrakeCircuit2AirPressure"): "brake_air_pressure2",
+        ("AT1T1I", "Aftertreatment1DEFTankLevel"): "def_level",
+        ("ERC1", "ActualRetarderPercentTorque"): "retarder_torque",
+    }
+)
 #: the VW group carries one axle per frame; its weight maps to ``axle{n}_weight`` by axle location
 VW_MESSAGE, VW_LOCATION, VW_WEIGHT = "VW", "AxleLocation", "AxleWeight"
 
-COUNT_KEYS = ("frames", "decoded", "transport", "unknown_pgn", "samples", "not_available", "error",
-              "reserved", "short_dlc", "multipacket_messages", "truncated_multipacket", "malformed_multipacket",
-              "orphan_transport", "out_of_order", "unknown_axle_location")
+COUNT_KEYS = (
+    "frames",
+    "decoded",
+    "transport",
+    "unknown_pgn",
+    "samples",
+    "not_available",
+    "error",
+    "reserved",
+    "short_dlc",
+    "multipacket_messages",
+    "truncated_multipacket",
+    "malformed_multipacket",
+    "orphan_transport",
+    "out_of_order",
+    "unknown_axle_location",
+)
 
 
 @dataclass(frozen=True)
@@ -111,8 +127,9 @@ def payload_words(data: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint64]:
     return np.ascontiguousarray(data).view("<u8").reshape(-1).astype(np.uint64, copy=False)
 
 
-def decode_message_frames(msg: MessageLayout, t_s: FloatArray, words: npt.NDArray[np.uint64],
-                          dlc: npt.NDArray[np.uint8]) -> tuple[dict[str, Series], dict[str, int]]:
+def decode_message_frames(
+    msg: MessageLayout, t_s: FloatArray, words: npt.NDArray[np.uint64], dlc: npt.NDArray[np.uint8]
+) -> tuple[dict[str, Series], dict[str, int]]:
     """Decode all frames of one parameter group at once: ``{signal: (t_s, physical)}`` and drop counts.
 
     ``t_s`` must already be time-sorted. Physical value = ``raw · scale + offset`` in the DBC unit;
@@ -146,8 +163,9 @@ def axle_numbers(location_raw: npt.NDArray[np.integer]) -> npt.NDArray[np.int64]
     return np.where(loc >= 0xFE, 0, axle)
 
 
-def _decode_vw(msg: MessageLayout, t_s: FloatArray, words: npt.NDArray[np.uint64],
-               dlc: npt.NDArray[np.uint8]) -> tuple[dict[str, Series], dict[str, int], int]:
+def _decode_vw(
+    msg: MessageLayout, t_s: FloatArray, words: npt.NDArray[np.uint64], dlc: npt.NDArray[np.uint8]
+) -> tuple[dict[str, Series], dict[str, int], int]:
     """VW frames → ``{"axle{n}_weight": (t_s, kg)}`` by axle location, drop counts, unknown locations."""
     loc_sig, w_sig = msg.signal(VW_LOCATION), msg.signal(VW_WEIGHT)
     present = dlc >= w_sig.n_bytes

@@ -38,8 +38,7 @@ TACHOGRAPH_SA = 0xEE
 ENCODED_AXLES = (1, 2, 3)
 
 
-def quantise(values: npt.ArrayLike, scale: float, offset: float, max_valid: int, na_raw: int) \
-        -> npt.NDArray[np.uint64]:
+def quantise(values: npt.ArrayLike, scale: float, offset: float, max_valid: int, na_raw: int) -> npt.NDArray[np.uint64]:
     """Raw J1939 values for physical ``values``: ``round((v − offset)/scale)`` clipped to 0…``max_valid``.
 
     NaN becomes ``na_raw`` (not available).
@@ -50,8 +49,9 @@ def quantise(values: npt.ArrayLike, scale: float, offset: float, max_valid: int,
     return np.where(finite, r, na_raw).astype(np.uint64)
 
 
-def encode_message(msg: MessageLayout, t_s: npt.ArrayLike, values: Mapping[str, npt.ArrayLike],
-                   can_id: int | None = None) -> Frames:
+def encode_message(
+    msg: MessageLayout, t_s: npt.ArrayLike, values: Mapping[str, npt.ArrayLike], can_id: int | None = None
+) -> Frames:
     """Frames of parameter group ``msg`` at times ``t_s`` [epoch s] (vectorised inverse of decoding).
 
     Parameters
@@ -91,8 +91,7 @@ def _message_ids(layout: Mapping[int, MessageLayout], rng: np.random.Generator |
     """Identifier per message: the DBC's, or with ``rng`` a random priority and source address."""
     if rng is None:
         return {m.name: m.frame_id for m in layout.values()}
-    return {m.name: j1939_id(m.pgn, int(rng.integers(0, 254)), int(rng.integers(0, 8)))
-            for m in layout.values()}
+    return {m.name: j1939_id(m.pgn, int(rng.integers(0, 254)), int(rng.integers(0, 8))) for m in layout.values()}
 
 
 def _union_grid(series: Mapping[str, tuple[FloatArray, FloatArray]]) -> tuple[FloatArray, dict[str, FloatArray]]:
@@ -118,19 +117,25 @@ def identification_frames(pgn: int, text: str, t_s: npt.ArrayLike, source_addres
         return empty_frames()
     if len(payload) <= MAX_DLC:
         row = np.frombuffer(payload.ljust(MAX_DLC, b"\xff"), np.uint8)
-        return Frames(times.copy(), np.full(times.size, j1939_id(pgn, source_address, 6), np.uint32),
-                      np.full(times.size, MAX_DLC, np.uint8), np.tile(row, (times.size, 1)))
+        return Frames(
+            times.copy(),
+            np.full(times.size, j1939_id(pgn, source_address, 6), np.uint32),
+            np.full(times.size, MAX_DLC, np.uint8),
+            np.tile(row, (times.size, 1)),
+        )
     cm, dts = bam_frames_payload(pgn, payload)
     per = 1 + len(dts)
     rows = np.frombuffer(b"".join([cm, *dts]), np.uint8).reshape(per, MAX_DLC)
-    ids = np.array([j1939_id(PGN_TP_CM, source_address, 7)] + [j1939_id(PGN_TP_DT, source_address, 7)] * len(dts),
-                   np.uint32)
+    ids = np.array(
+        [j1939_id(PGN_TP_CM, source_address, 7)] + [j1939_id(PGN_TP_DT, source_address, 7)] * len(dts), np.uint32
+    )
     t = (times[:, None] + BAM_PACKET_GAP_S * np.arange(per)[None, :]).reshape(-1)
     return Frames(t, np.tile(ids, times.size), np.full(t.size, MAX_DLC, np.uint8), np.tile(rows, (times.size, 1)))
 
 
-def encode_trip(raw: RawTrip, rng: np.random.Generator | None = None,
-                ident_period_s: float = DEFAULT_IDENT_PERIOD_S) -> Frames:
+def encode_trip(
+    raw: RawTrip, rng: np.random.Generator | None = None, ident_period_s: float = DEFAULT_IDENT_PERIOD_S
+) -> Frames:
     """The raw FMS frames a truck's bus would carry for ``raw``'s FMS signals (issue 11 emulator).
 
     Parameters

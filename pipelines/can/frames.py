@@ -122,8 +122,9 @@ def empty_frames() -> Frames:
     return Frames(np.zeros(0), np.zeros(0, np.uint32), np.zeros(0, np.uint8), np.zeros((0, MAX_DLC), np.uint8))
 
 
-def make_frames(t_s: npt.ArrayLike, can_id: npt.ArrayLike, data: npt.ArrayLike,
-                dlc: npt.ArrayLike | None = None) -> Frames:
+def make_frames(
+    t_s: npt.ArrayLike, can_id: npt.ArrayLike, data: npt.ArrayLike, dlc: npt.ArrayLike | None = None
+) -> Frames:
     """Build a :class:`Frames` batch from array-likes, padding ``data`` to 8 bytes per frame.
 
     Parameters
@@ -160,8 +161,12 @@ def concat_frames(batches: Sequence[Frames]) -> Frames:
     """Concatenate batches in the given order (no re-sorting)."""
     if not batches:
         return empty_frames()
-    return Frames(np.concatenate([b.t_s for b in batches]), np.concatenate([b.can_id for b in batches]),
-                  np.concatenate([b.dlc for b in batches]), np.concatenate([b.data for b in batches]))
+    return Frames(
+        np.concatenate([b.t_s for b in batches]),
+        np.concatenate([b.can_id for b in batches]),
+        np.concatenate([b.dlc for b in batches]),
+        np.concatenate([b.data for b in batches]),
+    )
 
 
 def pgn_of(can_id: npt.ArrayLike) -> U32Array:
@@ -292,15 +297,22 @@ def _build(t: list[float], ids: list[int], hexes: list[str]) -> Frames:
     rows = np.repeat(np.arange(n), dlc)
     cols_idx = np.arange(flat.size) - np.repeat(np.cumsum(dlc) - dlc, dlc)
     data[rows, cols_idx] = flat
-    return Frames(np.asarray(t, np.float64).reshape(n), np.asarray(ids, np.int64).astype(np.uint32).reshape(n),
-                  dlc.astype(np.uint8), data)
+    return Frames(
+        np.asarray(t, np.float64).reshape(n),
+        np.asarray(ids, np.int64).astype(np.uint32).reshape(n),
+        dlc.astype(np.uint8),
+        data,
+    )
 
 
 def _parse_all_valid(t_list: Sequence[Any], id_list: Sequence[Any], hex_list: Sequence[Any]) -> Frames | None:
     """Vectorised parse when every frame is valid (the normal case); ``None`` sends the caller to the
     per-frame checks that name each problem."""
-    if not set(map(type, t_list)) <= {float, int} or not set(map(type, id_list)) <= {int} \
-            or not set(map(type, hex_list)) <= {str}:
+    if (
+        not set(map(type, t_list)) <= {float, int}
+        or not set(map(type, id_list)) <= {int}
+        or not set(map(type, hex_list)) <= {str}
+    ):
         return None
     try:
         t = np.asarray(t_list, dtype=np.float64)
@@ -309,8 +321,13 @@ def _parse_all_valid(t_list: Sequence[Any], id_list: Sequence[Any], hex_list: Se
     except (OverflowError, ValueError):
         return None
     lens = np.fromiter(map(len, hex_list), dtype=np.int64, count=len(hex_list))
-    if not (np.all(np.isfinite(t)) and np.all((ids >= 0) & (ids <= MAX_EXTENDED_ID)) and np.all(lens % 2 == 0)
-            and np.all(lens <= 2 * MAX_DLC) and flat_len * 2 == int(lens.sum())):
+    if not (
+        np.all(np.isfinite(t))
+        and np.all((ids >= 0) & (ids <= MAX_EXTENDED_ID))
+        and np.all(lens % 2 == 0)
+        and np.all(lens <= 2 * MAX_DLC)
+        and flat_len * 2 == int(lens.sum())
+    ):
         return None  # (the length check catches whitespace that bytes.fromhex would skip)
     return _build(t.tolist(), ids.tolist(), list(hex_list))
 
@@ -318,5 +335,5 @@ def _parse_all_valid(t_list: Sequence[Any], id_list: Sequence[Any], hex_list: Se
 def frames_to_wire(frames: Frames) -> dict[str, list[Any]]:
     """The wire form of a batch (inverse of :func:`frames_from_wire`; lossless, keeps order)."""
     allhex = frames.data.tobytes().hex()  # one conversion, then slice 16 hex digits per frame
-    hexes = [allhex[16 * i: 16 * i + 2 * n] for i, n in enumerate(frames.dlc.tolist())]
+    hexes = [allhex[16 * i : 16 * i + 2 * n] for i, n in enumerate(frames.dlc.tolist())]
     return {"t": frames.t_s.tolist(), "id": frames.can_id.astype(np.int64).tolist(), "data": hexes}

@@ -53,10 +53,15 @@ class LogFormatName(StrEnum):
 
 
 #: file extension → format
-EXTENSIONS: dict[str, LogFormatName] = {".log": LogFormatName.CANDUMP, ".candump": LogFormatName.CANDUMP,
-                                        ".asc": LogFormatName.ASC, ".blf": LogFormatName.BLF,
-                                        ".csv": LogFormatName.CSV, ".mf4": LogFormatName.MF4,
-                                        ".mdf": LogFormatName.MF4}
+EXTENSIONS: dict[str, LogFormatName] = {
+    ".log": LogFormatName.CANDUMP,
+    ".candump": LogFormatName.CANDUMP,
+    ".asc": LogFormatName.ASC,
+    ".blf": LogFormatName.BLF,
+    ".csv": LogFormatName.CSV,
+    ".mf4": LogFormatName.MF4,
+    ".mdf": LogFormatName.MF4,
+}
 
 
 class CanLogError(CanFrameError):
@@ -89,14 +94,17 @@ def log_format(path: str | Path, fmt: LogFormat | None = None) -> LogFormatName:
             raise CanLogError(f"fmt={fmt!r}: expected one of {[f.value for f in LogFormatName]}") from None
     ext = Path(path).suffix.lower()
     if ext not in EXTENSIONS:
-        raise CanLogError(f"cannot tell the CAN log format of {str(path)!r} from extension {ext!r}; pass fmt= one "
-                          f"of {[f.value for f in LogFormatName]} (extensions {sorted(EXTENSIONS)})")
+        raise CanLogError(
+            f"cannot tell the CAN log format of {str(path)!r} from extension {ext!r}; pass fmt= one "
+            f"of {[f.value for f in LogFormatName]} (extensions {sorted(EXTENSIONS)})"
+        )
     return EXTENSIONS[ext]
 
 
 def _new_counts() -> dict[str, int]:
-    return dict.fromkeys(("read", "kept", "standard_id", "error_frame", "remote_frame", "too_long",
-                          "other_channel", "rejected"), 0)
+    return dict.fromkeys(
+        ("read", "kept", "standard_id", "error_frame", "remote_frame", "too_long", "other_channel", "rejected"), 0
+    )
 
 
 def _from_messages(messages: Iterable[Any], channel: int | str | None) -> tuple[Frames, dict[str, int]]:
@@ -154,14 +162,14 @@ def _read_csv(path: Path, channel: int | str | None) -> tuple[Frames, dict[str, 
     import pandas as pd
 
     try:
-        df = pd.read_csv(path, dtype={"can_id": "string", "data": "string", "channel": "string"},
-                         keep_default_na=False)
+        df = pd.read_csv(path, dtype={"can_id": "string", "data": "string", "channel": "string"}, keep_default_na=False)
     except (ValueError, pd.errors.ParserError) as exc:
         raise CanLogError(f"CSV CAN log {str(path)!r} is malformed: {exc}") from exc
     missing = {"t_s", "can_id", "data"} - set(df.columns)
     if missing:
-        raise CanLogError(f"CSV CAN log {str(path)!r} lacks column(s) {sorted(missing)}; header must be "
-                          "t_s,can_id,data[,channel]")
+        raise CanLogError(
+            f"CSV CAN log {str(path)!r} lacks column(s) {sorted(missing)}; header must be t_s,can_id,data[,channel]"
+        )
     counts = _new_counts()
     counts["read"] = len(df)
     if channel is not None and "channel" in df.columns:
@@ -169,8 +177,11 @@ def _read_csv(path: Path, channel: int | str | None) -> tuple[Frames, dict[str, 
         counts["other_channel"] = int((~keep).sum())
         df = df[keep]
     t = pd.to_numeric(df["t_s"], errors="coerce").to_numpy(np.float64)
-    wire = {"t": t.tolist(), "id": [_hex_id(x) for x in df["can_id"].astype(str).tolist()],
-            "data": [x.strip() for x in df["data"].astype(str).tolist()]}
+    wire = {
+        "t": t.tolist(),
+        "id": [_hex_id(x) for x in df["can_id"].astype(str).tolist()],
+        "data": [x.strip() for x in df["data"].astype(str).tolist()],
+    }
     frames, rejects = frames_from_wire(wire)
     row_index = df.index.to_numpy()
     for r in rejects:
@@ -212,17 +223,20 @@ def _read_mf4(path: Path, channel: int | str | None) -> tuple[Frames, dict[str, 
     return frames, counts
 
 
-def _mf4_group_frames(mdf: Any, gi: int, names: set[str], t0: float, channel: int | str | None,
-                      counts: dict[str, int]) -> Frames:
+def _mf4_group_frames(
+    mdf: Any, gi: int, names: set[str], t0: float, channel: int | str | None, counts: dict[str, int]
+) -> Frames:
     """The classic extended frames of one ``CAN_DataFrame`` data group (counts skipped ones)."""
+
     def col(name: str) -> np.ndarray:
         return np.asarray(mdf.get(name, group=gi, raw=True).samples)
 
     ident = col("CAN_DataFrame.ID").astype(np.int64)
     t = np.asarray(mdf.get("CAN_DataFrame.ID", group=gi, raw=True).timestamps, np.float64) + t0
     ide = col("CAN_DataFrame.IDE").astype(bool) if "CAN_DataFrame.IDE" in names else ident > 0x7FF
-    length = col("CAN_DataFrame.DataLength" if "CAN_DataFrame.DataLength" in names
-                 else "CAN_DataFrame.DLC").astype(np.int64)
+    length = col("CAN_DataFrame.DataLength" if "CAN_DataFrame.DataLength" in names else "CAN_DataFrame.DLC").astype(
+        np.int64
+    )
     raw = col("CAN_DataFrame.DataBytes")
     data = raw.reshape(raw.shape[0], -1).astype(np.uint8)
     bus = col("CAN_DataFrame.BusChannel") if "CAN_DataFrame.BusChannel" in names else np.ones(t.size, np.int64)
@@ -239,8 +253,9 @@ def _mf4_group_frames(mdf: Any, gi: int, names: set[str], t0: float, channel: in
     return make_frames(t[ok], ident[ok] & MAX_EXTENDED_ID, data[ok, :width], length[ok])
 
 
-def read_can_log_report(path: str | Path, fmt: LogFormat | None = None,
-                        channel: int | str | None = None) -> tuple[Frames, LogReport]:
+def read_can_log_report(
+    path: str | Path, fmt: LogFormat | None = None, channel: int | str | None = None
+) -> tuple[Frames, LogReport]:
     """Read a CAN log into frames plus a report of what was skipped (see the module docstring).
 
     Parameters
@@ -281,6 +296,7 @@ def write_can_csv(frames: Frames, path: str | Path) -> None:
     import pandas as pd
 
     allhex = frames.data.tobytes().hex().upper()
-    data = [allhex[16 * i: 16 * i + 2 * n] for i, n in enumerate(frames.dlc.tolist())]
-    pd.DataFrame({"t_s": frames.t_s, "can_id": [f"{x:08X}" for x in frames.can_id.tolist()], "data": data}) \
-        .to_csv(path, index=False)
+    data = [allhex[16 * i : 16 * i + 2 * n] for i, n in enumerate(frames.dlc.tolist())]
+    pd.DataFrame({"t_s": frames.t_s, "can_id": [f"{x:08X}" for x in frames.can_id.tolist()], "data": data}).to_csv(
+        path, index=False
+    )

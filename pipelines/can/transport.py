@@ -79,8 +79,7 @@ def reassemble(frames: Frames, t1_s: float = DEFAULT_T1_S) -> TransportResult:
     is_dt = (pgn == PGN_TP_DT) & (frames.dlc >= 2)
     cm = np.flatnonzero(is_cm)
     dt = np.flatnonzero(is_dt)
-    counts = {"multipacket_messages": 0, "truncated_multipacket": 0, "malformed_multipacket": 0,
-              "orphan_transport": 0}
+    counts = {"multipacket_messages": 0, "truncated_multipacket": 0, "malformed_multipacket": 0, "orphan_transport": 0}
     if cm.size == 0:
         counts["orphan_transport"] = int(dt.size)
         return TransportResult((), counts)
@@ -114,7 +113,7 @@ def reassemble(frames: Frames, t1_s: float = DEFAULT_T1_S) -> TransportResult:
         if not 0 < size <= MAX_TP_SIZE or n_packets != -(-size // DT_PAYLOAD):
             counts["malformed_multipacket"] += 1
             continue
-        mine = dt[dt_order[starts[s]:ends[s]]]
+        mine = dt[dt_order[starts[s] : ends[s]]]
         t_seq = np.concatenate(([cm_t[s]], frames.t_s[mine]))
         gaps = np.diff(t_seq) > t1_s
         if gaps.any():
@@ -156,8 +155,9 @@ def bam_frames_payload(pgn: int, payload: bytes) -> tuple[bytes, list[bytes]]:
     if not 0 < len(payload) <= MAX_TP_SIZE:
         raise ValueError(f"transport payload must be 1…{MAX_TP_SIZE} bytes, got {len(payload)}")
     n = -(-len(payload) // DT_PAYLOAD)
-    cm = bytes([TP_BAM, len(payload) & 0xFF, len(payload) >> 8, n, 0xFF,
-                pgn & 0xFF, (pgn >> 8) & 0xFF, (pgn >> 16) & 0xFF])
+    cm = bytes(
+        [TP_BAM, len(payload) & 0xFF, len(payload) >> 8, n, 0xFF, pgn & 0xFF, (pgn >> 8) & 0xFF, (pgn >> 16) & 0xFF]
+    )
     padded = payload + b"\xff" * (n * DT_PAYLOAD - len(payload))
-    dts = [bytes([i + 1]) + padded[DT_PAYLOAD * i: DT_PAYLOAD * (i + 1)] for i in range(n)]
+    dts = [bytes([i + 1]) + padded[DT_PAYLOAD * i : DT_PAYLOAD * (i + 1)] for i in range(n)]
     return cm, dts

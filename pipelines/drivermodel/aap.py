@@ -191,8 +191,16 @@ class PlanMaps:
         return self.L1 @ x + self.M11 @ T1 + self.M12 @ T2, self.L2 @ x + self.M21 @ T1 + self.M22 @ T2
 
 
-def framework_matrices(model: VehiclePedalModel, kind: TaskKind, driver: DriverWeights, feedback: FeedbackWeights,
-                       rho1: float, dt_s: float, horizon_s: float, driver_headway: Headway) -> FrameworkMatrices:
+def framework_matrices(
+    model: VehiclePedalModel,
+    kind: TaskKind,
+    driver: DriverWeights,
+    feedback: FeedbackWeights,
+    rho1: float,
+    dt_s: float,
+    horizon_s: float,
+    driver_headway: Headway,
+) -> FrameworkMatrices:
     """Both players' prediction matrices on the shared plant (eq 4.1–4.3)."""
     if not (0.0 <= rho1 <= 1.0):
         raise DriverModelError(f"rho1 (driver dominance) must be in [0, 1], got {rho1!r}")
@@ -202,9 +210,18 @@ def framework_matrices(model: VehiclePedalModel, kind: TaskKind, driver: DriverW
     C2 = output_matrix(feedback_outputs(kind), feedback.headway)
     Psi1, Theta1 = prediction_matrices(A, B, C1, n_p)
     Psi2, Theta2 = prediction_matrices(A, B, C2, n_p)
-    return FrameworkMatrices(Psi1, Theta1, Psi2, Theta2, np.sqrt(np.tile(driver_weight_vector(kind, driver), n_p)),
-                             np.sqrt(np.tile(feedback_weight_vector(kind, feedback), n_p)), driver.r1, feedback.r2,
-                             rho1, n_p)
+    return FrameworkMatrices(
+        Psi1,
+        Theta1,
+        Psi2,
+        Theta2,
+        np.sqrt(np.tile(driver_weight_vector(kind, driver), n_p)),
+        np.sqrt(np.tile(feedback_weight_vector(kind, feedback), n_p)),
+        driver.r1,
+        feedback.r2,
+        rho1,
+        n_p,
+    )
 
 
 def plan_maps(m: FrameworkMatrices, framework: Framework) -> PlanMaps:
@@ -213,12 +230,12 @@ def plan_maps(m: FrameworkMatrices, framework: Framework) -> PlanMaps:
     Z = np.zeros
     if framework is Framework.NONE:
         K1 = m.K1_own()
-        return PlanMaps(-K1 @ m.Psi1, K1, Z((m.n_p, n2)), Z((m.n_p, m.Psi1.shape[1])), Z((m.n_p, n1)),
-                        Z((m.n_p, n2)))
+        return PlanMaps(-K1 @ m.Psi1, K1, Z((m.n_p, n2)), Z((m.n_p, m.Psi1.shape[1])), Z((m.n_p, n1)), Z((m.n_p, n2)))
     if framework is Framework.COOPERATIVE:
         if not 0.0 < m.rho1 < 1.0:
-            raise DriverModelError(f"rho1 must be strictly between 0 and 1 for the cooperative framework, "
-                                   f"got {m.rho1!r}")
+            raise DriverModelError(
+                f"rho1 must be strictly between 0 and 1 for the cooperative framework, got {m.rho1!r}"
+            )
         K1, K2 = m.K1_common(), m.K2_common()
         Th, Om, Ps = m.Theta_c, m.Omega_c, m.Psi_c
         eye = np.eye(m.n_p)
@@ -245,8 +262,9 @@ def plan_maps(m: FrameworkMatrices, framework: Framework) -> PlanMaps:
     raise DriverModelError(f"framework: unknown {framework!r}")
 
 
-def common_costs(m: FrameworkMatrices, x: FloatArray, T1: FloatArray, T2: FloatArray, U1: FloatArray,
-                 U2: FloatArray) -> tuple[float, float]:
+def common_costs(
+    m: FrameworkMatrices, x: FloatArray, T1: FloatArray, T2: FloatArray, U1: FloatArray, U2: FloatArray
+) -> tuple[float, float]:
     """The cooperative players' costs (V1^coop, V2^coop) of eq 4.11–4.16 for given plans."""
     e = m.Psi_c @ x + m.Theta_c @ U1 + m.Omega_c @ U2 - np.concatenate([T1, T2])
     common = float(np.sum((m.sq_c * e) ** 2))
@@ -259,8 +277,14 @@ def driver_own_cost(m: FrameworkMatrices, x: FloatArray, T1: FloatArray, U1: Flo
     return float(np.sum((m.sq1 * e) ** 2)) + m.r1 * float(U1 @ U1)
 
 
-def _first_row_feedforward(row_T1: FloatArray, row_T2: FloatArray, kind: TaskKind, scenario: Scenario,
-                           mode1: PreviewMode, scenario2: Scenario | None = None) -> FloatArray:
+def _first_row_feedforward(
+    row_T1: FloatArray,
+    row_T2: FloatArray,
+    kind: TaskKind,
+    scenario: Scenario,
+    mode1: PreviewMode,
+    scenario2: Scenario | None = None,
+) -> FloatArray:
     g = np.zeros(scenario.n_steps)
     if np.any(row_T1):
         g += feedforward(row_T1, driver_outputs(kind), scenario, mode1)
@@ -286,16 +310,24 @@ def feedback_scenario(scenario: Scenario, feedback_speed_mps: FloatArray | None)
         return scenario
     v2 = np.asarray(feedback_speed_mps, dtype=float)
     if v2.shape != scenario.target_speed_mps.shape or not np.all(np.isfinite(v2)) or np.any(v2 < 0):
-        raise DriverModelError(f"feedback_speed_mps must be finite, >= 0 and of shape "
-                               f"{scenario.target_speed_mps.shape}, got shape {v2.shape}")
+        raise DriverModelError(
+            f"feedback_speed_mps must be finite, >= 0 and of shape "
+            f"{scenario.target_speed_mps.shape}, got shape {v2.shape}"
+        )
     return replace(scenario, target_speed_mps=v2)
 
 
-def simulate_assisted(scenario: Scenario, driver: DriverWeights, framework: Framework | str = Framework.DECENTRALISED,
-                      rho1: float = 1.0, feedback: FeedbackWeights | None = None,
-                      model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-                      rng: np.random.Generator | None = None,
-                      feedback_speed_mps: FloatArray | None = None) -> SimulationResult:
+def simulate_assisted(
+    scenario: Scenario,
+    driver: DriverWeights,
+    framework: Framework | str = Framework.DECENTRALISED,
+    rho1: float = 1.0,
+    feedback: FeedbackWeights | None = None,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    rng: np.random.Generator | None = None,
+    feedback_speed_mps: FloatArray | None = None,
+) -> SimulationResult:
     """Closed-loop run of driver + feedback controller in a framework (Chapter 4).
 
     ``framework="none"`` runs the unassisted driver (Chapter 3). The driver previews the task as in
@@ -321,10 +353,23 @@ def simulate_assisted(scenario: Scenario, driver: DriverWeights, framework: Fram
     A, B = model.discretise(scenario.dt_s)
     na, nr = noise_arrays(scenario.n_steps, options.noise, rng)
     hold = max(1, round(options.hold_s / scenario.dt_s)) if options.hold_s > 0 else 1
-    trace = simulate_closed_loop(A, B, scenario.x0, pm.L1[0], g1, pm.L2[0], g2,
-                                 max_travel_rad=model.pedal.max_travel_rad, hold_steps=hold, noise1_n=na,
-                                 noise1_rel=nr, f1_max_n=options.f1_max_n, f2_limit_n=feedback.f2_limit_n,
-                                 f2_needs_foot=feedback.haptic, **options.brake_kwargs(scenario))  # type: ignore[arg-type]
+    trace = simulate_closed_loop(
+        A,
+        B,
+        scenario.x0,
+        pm.L1[0],
+        g1,
+        pm.L2[0],
+        g2,
+        max_travel_rad=model.pedal.max_travel_rad,
+        hold_steps=hold,
+        noise1_n=na,
+        noise1_rel=nr,
+        f1_max_n=options.f1_max_n,
+        f2_limit_n=feedback.f2_limit_n,
+        f2_needs_foot=feedback.haptic,
+        **options.brake_kwargs(scenario),
+    )  # type: ignore[arg-type]
     return result_from_trace(trace, scenario, options.headway)
 
 
@@ -344,15 +389,28 @@ class AssistedFit:
     n_evaluations: int
 
     def as_dict(self) -> dict[str, object]:
-        return {"framework": str(self.framework), "weights": self.weights.as_dict(), "rho1": self.rho1,
-                "gamma": self.gamma, "converged": self.converged, "message": self.message,
-                "n_evaluations": self.n_evaluations}
+        return {
+            "framework": str(self.framework),
+            "weights": self.weights.as_dict(),
+            "rho1": self.rho1,
+            "gamma": self.gamma,
+            "converged": self.converged,
+            "message": self.message,
+            "n_evaluations": self.n_evaluations,
+        }
 
 
-def fit_assisted(session: object, framework: Framework | str, feedback: FeedbackWeights | None = None,
-                 model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-                 headway: Headway | None = None, weight: str | None = None, n_scan: int = 7,
-                 rho_grid: FloatArray | None = None) -> AssistedFit:
+def fit_assisted(
+    session: object,
+    framework: Framework | str,
+    feedback: FeedbackWeights | None = None,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    headway: Headway | None = None,
+    weight: str | None = None,
+    n_scan: int = 7,
+    rho_grid: FloatArray | None = None,
+) -> AssistedFit:
     """Fit the driver's task weight (and ρ1 for one-sided) to an assisted session (§4.5).
 
     The fitting function is the Chapter 3 one (eq 3.46 / 3.47) with the model run in ``framework``.
@@ -373,6 +431,7 @@ def fit_assisted(session: object, framework: Framework | str, feedback: Feedback
     def factory(scen: Scenario, mdl: VehiclePedalModel, opts: SimulationOptions):  # type: ignore[no-untyped-def]
         def run(w: DriverWeights) -> SimulationResult:
             return simulate_assisted(scen, w, fw, rho_state["rho1"], fb, mdl, opts)
+
         return run
 
     prob = fitting_problem(session, model, options, headway, runner_factory=factory)
@@ -386,32 +445,56 @@ def fit_assisted(session: object, framework: Framework | str, feedback: Feedback
 
     lo, hi = -1.0, 5.0
     zs = np.linspace(lo, hi, n_scan)
-    rhos = (rho_grid if rho_grid is not None else np.linspace(0.2, 1.0, 5)) if fw is Framework.ONE_SIDED \
+    rhos = (
+        (rho_grid if rho_grid is not None else np.linspace(0.2, 1.0, 5))
+        if fw is Framework.ONE_SIDED
         else np.array([1.0])
+    )
     scan = np.array([[gamma(np.array([z, r])) for r in rhos] for z in zs])
     i, j = np.unravel_index(int(np.argmin(scan)), scan.shape)
     x0 = np.array([zs[i], rhos[j]])
     if fw is Framework.ONE_SIDED:
-        res = minimize(gamma, x0, method="Powell", bounds=[(lo, hi), (0.0, 1.0)],
-                       options={"xtol": 1e-2, "ftol": 1e-6, "maxfev": 120})
+        res = minimize(
+            gamma,
+            x0,
+            method="Powell",
+            bounds=[(lo, hi), (0.0, 1.0)],
+            options={"xtol": 1e-2, "ftol": 1e-6, "maxfev": 120},
+        )
         z_best = res.x
     else:
-        res = minimize(lambda z: gamma(np.array([z[0], 1.0])), x0[:1], method="Powell", bounds=[(lo, hi)],
-                       options={"xtol": 1e-2, "ftol": 1e-6, "maxfev": 60})
+        res = minimize(
+            lambda z: gamma(np.array([z[0], 1.0])),
+            x0[:1],
+            method="Powell",
+            bounds=[(lo, hi)],
+            options={"xtol": 1e-2, "ftol": 1e-6, "maxfev": 60},
+        )
         z_best = np.array([res.x[0], 1.0])
     g_best = gamma(z_best)
     if g_best > scan[i, j]:
         z_best, g_best = x0, gamma(x0)
     rho = float(z_best[1]) if fw is Framework.ONE_SIDED else (0.5 if fw is Framework.COOPERATIVE else 1.0)
-    return AssistedFit(fw, DriverWeights(**{wname: float(10.0 ** z_best[0])}), rho, float(g_best), bool(res.success),
-                       str(res.message), n_eval)
+    return AssistedFit(
+        fw,
+        DriverWeights(**{wname: float(10.0 ** z_best[0])}),
+        rho,
+        float(g_best),
+        bool(res.success),
+        str(res.message),
+        n_eval,
+    )
 
 
-def identify_framework(session: object, frameworks: tuple[Framework, ...] = (Framework.DECENTRALISED,
-                                                                              Framework.ONE_SIDED),
-                       feedback: FeedbackWeights | None = None, model: VehiclePedalModel | None = None,
-                       options: SimulationOptions | None = None, headway: Headway | None = None,
-                       margin: float = 0.0) -> tuple[Framework, dict[Framework, AssistedFit]]:
+def identify_framework(
+    session: object,
+    frameworks: tuple[Framework, ...] = (Framework.DECENTRALISED, Framework.ONE_SIDED),
+    feedback: FeedbackWeights | None = None,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    headway: Headway | None = None,
+    margin: float = 0.0,
+) -> tuple[Framework, dict[Framework, AssistedFit]]:
     """Fit each framework and return the best (lowest Γ) with all fits (§4.5).
 
     A one-sided fit with ρ1 ≈ 1 *is* the decentralised model; the one-sided framework is preferred only
@@ -431,10 +514,16 @@ def with_feedback(feedback: FeedbackWeights, **changes: object) -> FeedbackWeigh
     return replace(feedback, **changes)  # type: ignore[arg-type]
 
 
-def assisted_sweep(scenario: Scenario, weight: str, values: FloatArray | list[float], framework: Framework | str,
-                   rho1: float = 0.75, feedback: FeedbackWeights | None = None,
-                   model: VehiclePedalModel | None = None, options: SimulationOptions | None = None
-                   ) -> dict[str, FloatArray]:
+def assisted_sweep(
+    scenario: Scenario,
+    weight: str,
+    values: FloatArray | list[float],
+    framework: Framework | str,
+    rho1: float = 0.75,
+    feedback: FeedbackWeights | None = None,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+) -> dict[str, FloatArray]:
     """Trade-off curves with feedback (Figs 4-25, 4-34): metrics over a sweep of one driver weight.
 
     Returns arrays keyed ``values``, ``rms_speed_error_mps``, ``rms_distance_error_m``,
@@ -444,12 +533,19 @@ def assisted_sweep(scenario: Scenario, weight: str, values: FloatArray | list[fl
 
     if weight not in WEIGHT_NAMES:
         raise DriverModelError(f"weight: unknown weight {weight!r}, expected one of {WEIGHT_NAMES}")
-    ms = [simulate_assisted(scenario, DriverWeights(**{weight: float(v)}), framework, rho1, feedback, model,
-                            options).metrics for v in values]
-    return {"values": np.asarray(values, dtype=float),
-            "rms_speed_error_mps": np.array([m.rms_speed_error_mps for m in ms]),
-            "rms_distance_error_m": np.array([np.nan if m.rms_distance_error_m is None else m.rms_distance_error_m
-                                              for m in ms]),
-            "rms_pedal_force_n": np.array([m.rms_pedal_force_n for m in ms]),
-            "rms_feedback_force_n": np.array([m.rms_feedback_force_n for m in ms]),
-            "peak_pedal_rad": np.array([m.peak_pedal_rad for m in ms])}
+    ms = [
+        simulate_assisted(
+            scenario, DriverWeights(**{weight: float(v)}), framework, rho1, feedback, model, options
+        ).metrics
+        for v in values
+    ]
+    return {
+        "values": np.asarray(values, dtype=float),
+        "rms_speed_error_mps": np.array([m.rms_speed_error_mps for m in ms]),
+        "rms_distance_error_m": np.array(
+            [np.nan if m.rms_distance_error_m is None else m.rms_distance_error_m for m in ms]
+        ),
+        "rms_pedal_force_n": np.array([m.rms_pedal_force_n for m in ms]),
+        "rms_feedback_force_n": np.array([m.rms_feedback_force_n for m in ms]),
+        "peak_pedal_rad": np.array([m.peak_pedal_rad for m in ms]),
+    }

@@ -53,8 +53,11 @@ def _scenario(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         c = limit_deceleration(c, args.max_decel)
     c = c.resample(args.dt_s)
     task = TaskKind(args.task)
-    sc = drive_cycle_scenario(c.speed_mps, args.dt_s) if task is TaskKind.DRIVE_CYCLE else \
-        car_following_scenario(c.speed_mps, args.dt_s, args.l_thw_m + args.t_thw_s * float(c.speed_mps[0]))
+    sc = (
+        drive_cycle_scenario(c.speed_mps, args.dt_s)
+        if task is TaskKind.DRIVE_CYCLE
+        else car_following_scenario(c.speed_mps, args.dt_s, args.l_thw_m + args.t_thw_s * float(c.speed_mps[0]))
+    )
     return c, sc
 
 
@@ -71,10 +74,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     c, sc = _scenario(args)
     r = simulate(sc, _weights(args), options=_options(args))
     m = r.metrics.as_dict()
-    human = (f"{c.name} ({args.task}, {c.duration_s:.0f} s): RMS speed error {m['rms_speed_error_mps']:.3f} m/s, "
-             f"RMS pedal force {m['rms_pedal_force_n']:.2f} N, RMS distance error "
-             f"{'-' if m['rms_distance_error_m'] is None else format(m['rms_distance_error_m'], '.2f')} m, "
-             f"peak pedal {m['peak_pedal_rad']:.3f} rad")
+    human = (
+        f"{c.name} ({args.task}, {c.duration_s:.0f} s): RMS speed error {m['rms_speed_error_mps']:.3f} m/s, "
+        f"RMS pedal force {m['rms_pedal_force_n']:.2f} N, RMS distance error "
+        f"{'-' if m['rms_distance_error_m'] is None else format(m['rms_distance_error_m'], '.2f')} m, "
+        f"peak pedal {m['peak_pedal_rad']:.3f} rad"
+    )
     _print(args, {"cycle": c.name, "task": args.task, "weights": _weights(args).as_dict(), "metrics": m}, human)
     return 0
 
@@ -90,9 +95,11 @@ def cmd_fit(args: argparse.Namespace) -> int:
     d["session"] = s.name
     d["session_metrics"] = session_metrics(s, fit.headway).as_dict()
     fitted = ", ".join(f"{n} = {getattr(fit.weights, n):.4g}" for n in fit.fitted)
-    human = (f"{s.name} ({s.task}, {fit.method} fit, hold {fit.hold_s:.2f} s): {fitted} (r1 = 1), "
-             f"Γ = {fit.gamma.gamma:.4f}; "
-             f"{'converged' if fit.status.converged else 'NOT converged'}: {fit.status.message}")
+    human = (
+        f"{s.name} ({s.task}, {fit.method} fit, hold {fit.hold_s:.2f} s): {fitted} (r1 = 1), "
+        f"Γ = {fit.gamma.gamma:.4f}; "
+        f"{'converged' if fit.status.converged else 'NOT converged'}: {fit.status.message}"
+    )
     _print(args, d, human)
     return 0 if fit.status.converged else 1
 
@@ -100,13 +107,24 @@ def cmd_fit(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``drivermodel sweep``: trade-off curve (RMS error vs RMS force) over one weight."""
     _, sc = _scenario(args)
-    values = [float(v) for v in args.values.split(",")] if args.values else \
-        np.logspace(np.log10(args.min), np.log10(args.max), args.n).tolist()
+    values = (
+        [float(v) for v in args.values.split(",")]
+        if args.values
+        else np.logspace(np.log10(args.min), np.log10(args.max), args.n).tolist()
+    )
     res = sweep(sc, args.weight, values, _weights(args), options=_options(args))
     lines = [f"{args.weight:>10} {'rms_v_err':>10} {'rms_d_err':>10} {'rms_force':>10} {'peak_pedal':>10}"]
-    lines += [f"{v:10.4g} {e:10.3f} {d:10.3f} {f:10.3f} {p:10.3f}" for v, e, d, f, p in
-              zip(res.values, res.rms_speed_error_mps, res.rms_distance_error_m, res.rms_pedal_force_n,
-                  res.peak_pedal_rad, strict=True)]
+    lines += [
+        f"{v:10.4g} {e:10.3f} {d:10.3f} {f:10.3f} {p:10.3f}"
+        for v, e, d, f, p in zip(
+            res.values,
+            res.rms_speed_error_mps,
+            res.rms_distance_error_m,
+            res.rms_pedal_force_n,
+            res.peak_pedal_rad,
+            strict=True,
+        )
+    ]
     _print(args, res.as_dict(), "\n".join(lines))
     return 0
 
@@ -114,8 +132,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_cycles(args: argparse.Namespace) -> int:
     """``drivermodel cycles``: the shipped cycles with source and licence."""
     infos = list_cycles()
-    _print(args, {"cycles": [i.__dict__ for i in infos]},
-           "\n".join(f"{i.name:26} {i.description} — {i.source}; {i.licence}" for i in infos))
+    _print(
+        args,
+        {"cycles": [i.__dict__ for i in infos]},
+        "\n".join(f"{i.name:26} {i.description} — {i.source}; {i.licence}" for i in infos),
+    )
     return 0
 
 
@@ -124,8 +145,10 @@ def _driver_weights(spec: str) -> dict[str, float]:
         return dict(NAMED_DRIVERS[spec])
     p = Path(spec)
     if not p.is_file():
-        raise DriverModelError(f"--driver: {spec!r} is neither a fitted-weights JSON file nor a named driver "
-                               f"({', '.join(NAMED_DRIVERS)}); fit the driver first (drivermodel fit --json)")
+        raise DriverModelError(
+            f"--driver: {spec!r} is neither a fitted-weights JSON file nor a named driver "
+            f"({', '.join(NAMED_DRIVERS)}); fit the driver first (drivermodel fit --json)"
+        )
     d = json.loads(p.read_text())
     w = d.get("weights", d)
     return {k: float(v) for k, v in w.items() if k in (*WEIGHT_NAMES, "r1")}
@@ -139,17 +162,26 @@ def cmd_whatif(args: argparse.Namespace) -> int:
             scenarios.append({"cycle": sc.split(":", 1)[1]})
         elif sc == "trips":
             if not args.trip_file:
-                raise DriverModelError("--scenario trips needs --trip-file FILE (CSV time_s,speed_mps) for a local "
-                                       "run; the service resolves a driver's trips itself")
+                raise DriverModelError(
+                    "--scenario trips needs --trip-file FILE (CSV time_s,speed_mps) for a local "
+                    "run; the service resolves a driver's trips itself"
+                )
             for f in args.trip_file:
                 d = np.genfromtxt(f, delimiter=",", names=True)
-                scenarios.append({"name": Path(f).stem, "t_s": d["time_s"].tolist(),
-                                  "speed_mps": d["speed_mps"].tolist()})
+                scenarios.append(
+                    {"name": Path(f).stem, "t_s": d["time_s"].tolist(), "speed_mps": d["speed_mps"].tolist()}
+                )
         else:
             raise DriverModelError(f"--scenario: expected cycle:NAME or trips, got {sc!r}")
     fw = [args.framework] if args.framework else ["decentralised", "one-sided"]
-    spec: dict[str, Any] = {"driver": {"weights": _driver_weights(args.driver)}, "task": args.task, "frameworks": fw,
-                            "rho1": args.rho1, "scenarios": scenarios, "model": args.model}
+    spec: dict[str, Any] = {
+        "driver": {"weights": _driver_weights(args.driver)},
+        "task": args.task,
+        "frameworks": fw,
+        "rho1": args.rho1,
+        "scenarios": scenarios,
+        "model": args.model,
+    }
     if args.pedal_target != "scenario" or args.haptic:
         spec["pedal"] = {"target": args.pedal_target, "haptic": args.haptic}
         if args.eco_speed_mps is not None:
@@ -163,17 +195,20 @@ def cmd_whatif(args: argparse.Namespace) -> int:
     out = run_simulation(spec)
     lines = []
     for name, diff in out["whatif"]["differences"].items():
-        lines.append(f"{name}: fuel saving {diff['fuel_saving_pct']['mean']:+.2f} % "
-                     f"[{diff['fuel_saving_pct']['ci_low']:+.2f}, {diff['fuel_saving_pct']['ci_high']:+.2f}], "
-                     f"added time {diff['added_time_s']['mean']:+.1f} s, peak pedal "
-                     f"{diff['peak_pedal_change_pct']['mean']:+.1f} %, RMS feedback force "
-                     f"{diff['rms_feedback_force_n']['mean']:.2f} N")
+        lines.append(
+            f"{name}: fuel saving {diff['fuel_saving_pct']['mean']:+.2f} % "
+            f"[{diff['fuel_saving_pct']['ci_low']:+.2f}, {diff['fuel_saving_pct']['ci_high']:+.2f}], "
+            f"added time {diff['added_time_s']['mean']:+.1f} s, peak pedal "
+            f"{diff['peak_pedal_change_pct']['mean']:+.1f} %, RMS feedback force "
+            f"{diff['rms_feedback_force_n']['mean']:.2f} N"
+        )
     if not lines:
         lines.append("no feedback framework requested: unassisted runs only")
     if "strategy" in out and out["strategy"]["best"]:
         b = out["strategy"]["best"]
-        lines.append(f"best pedal strategy: q2s = {b['q2s']:g}, q2φ = {b['q2phi']:g}: "
-                     f"saving {b['fuel_saving_pct']:+.2f} %")
+        lines.append(
+            f"best pedal strategy: q2s = {b['q2s']:g}, q2φ = {b['q2phi']:g}: saving {b['fuel_saving_pct']:+.2f} %"
+        )
     _print(args, out, "\n".join(lines))
     return 0
 
@@ -185,6 +220,7 @@ def _guard(fn):  # type: ignore[no-untyped-def]
         except DriverModelError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+
     run.__doc__ = fn.__doc__
     return run
 
@@ -218,9 +254,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--session", required=True)
     p.add_argument("--task", choices=[t.value for t in TaskKind], default=None)
     p.add_argument("--weights", default=None, help="comma-separated weights to fit (default q1s or q1d)")
-    p.add_argument("--method", choices=[m.value for m in FitMethod], default=FitMethod.AUTO.value,
-                   help="output-error (minimise Γ, the thesis) or prediction-error (the force predicted from the "
-                        "recorded state); auto: prediction error when the session records the force")
+    p.add_argument(
+        "--method",
+        choices=[m.value for m in FitMethod],
+        default=FitMethod.AUTO.value,
+        help="output-error (minimise Γ, the thesis) or prediction-error (the force predicted from the "
+        "recorded state); auto: prediction error when the session records the force",
+    )
     p.add_argument("--horizon-s", type=float, default=4.0)
     p.add_argument("--chart", default=None, help="write measured-vs-model PNG here")
     p.add_argument("--json", action="store_true")
@@ -240,16 +280,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.set_defaults(func=_guard(cmd_cycles))
 
     w = subparsers.add_parser("whatif", help="AAP what-if for a driver (local run)")
-    w.add_argument("--driver", required=True, help="fitted-weights JSON file or a named driver "
-                                                   f"({', '.join(NAMED_DRIVERS)})")
+    w.add_argument(
+        "--driver", required=True, help=f"fitted-weights JSON file or a named driver ({', '.join(NAMED_DRIVERS)})"
+    )
     w.add_argument("--framework", choices=[f.value for f in Framework], default=None)
     w.add_argument("--rho1", type=float, default=0.75)
     w.add_argument("--task", choices=[t.value for t in TaskKind], default=TaskKind.DRIVE_CYCLE.value)
     w.add_argument("--scenario", action="append", help="cycle:NAME or trips (repeatable)")
     w.add_argument("--trip-file", action="append", help="CSV time_s,speed_mps for --scenario trips")
     w.add_argument("--model", choices=["linear", "nonlinear"], default="linear")
-    w.add_argument("--pedal-target", choices=["scenario", "eco"], default="scenario",
-                   help="the controller's speed reference: the driver's own (thesis) or an eco target")
+    w.add_argument(
+        "--pedal-target",
+        choices=["scenario", "eco"],
+        default="scenario",
+        help="the controller's speed reference: the driver's own (thesis) or an eco target",
+    )
     w.add_argument("--eco-speed-mps", type=float, default=None, help="eco target's speed cap [m/s] (default 22.2)")
     w.add_argument("--eco-accel-mps2", type=float, default=None, help="eco target's acceleration limit [m/s²]")
     w.add_argument("--haptic", action="store_true", help="the motor cannot press a released pedal")

@@ -40,14 +40,17 @@ _ADVISOR_SOURCE = "NREL ADVISOR cycle library"
 #: name → (relative path, source, licence, description)
 CATALOGUE: dict[str, tuple[str, str, str, str]] = {
     "vecto-long-haul": ("vecto/LongHaul.vdri", _VECTO_SOURCE, _VECTO_LICENCE, "VECTO Long Haul (distance-based)"),
-    "vecto-regional-delivery": ("vecto/RegionalDelivery.vdri", _VECTO_SOURCE, _VECTO_LICENCE,
-                                "VECTO Regional Delivery"),
+    "vecto-regional-delivery": (
+        "vecto/RegionalDelivery.vdri",
+        _VECTO_SOURCE,
+        _VECTO_LICENCE,
+        "VECTO Regional Delivery",
+    ),
     "vecto-urban-delivery": ("vecto/UrbanDelivery.vdri", _VECTO_SOURCE, _VECTO_LICENCE, "VECTO Urban Delivery"),
     "vecto-suburban": ("vecto/Suburban.vdri", _VECTO_SOURCE, _VECTO_LICENCE, "VECTO Suburban"),
     "vecto-interurban": ("vecto/Interurban.vdri", _VECTO_SOURCE, _VECTO_LICENCE, "VECTO Interurban"),
     "hhddt65": ("advisor/CYC_HHDDT65.mat", _ADVISOR_SOURCE, _ADVISOR_LICENCE, "Heavy Heavy-Duty Diesel Truck, 65 mph"),
-    "cshvr": ("advisor/CYC_CSHVR_Vehicle.mat", _ADVISOR_SOURCE, _ADVISOR_LICENCE,
-              "City Suburban Heavy Vehicle Route"),
+    "cshvr": ("advisor/CYC_CSHVR_Vehicle.mat", _ADVISOR_SOURCE, _ADVISOR_LICENCE, "City Suburban Heavy Vehicle Route"),
     "ukbus6": ("advisor/CYC_UKBUS6.mat", _ADVISOR_SOURCE, _ADVISOR_LICENCE, "UK bus cycle"),
     "cbdtruck": ("advisor/CYC_CBDTRUCK.mat", _ADVISOR_SOURCE, _ADVISOR_LICENCE, "Central business district truck"),
     "nyctruck": ("advisor/CYC_NYCTRUCK.mat", _ADVISOR_SOURCE, _ADVISOR_LICENCE, "New York City truck"),
@@ -55,8 +58,12 @@ CATALOGUE: dict[str, tuple[str, str, str, str]] = {
     "wvucity": ("advisor/CYC_WVUCITY.mat", _ADVISOR_SOURCE, _ADVISOR_LICENCE, "West Virginia University city"),
     "wvusub": ("advisor/CYC_WVUSUB.mat", _ADVISOR_SOURCE, _ADVISOR_LICENCE, "West Virginia University suburban"),
     "wvuinter": ("advisor/CYC_WVUINTER.mat", _ADVISOR_SOURCE, _ADVISOR_LICENCE, "West Virginia University interstate"),
-    "fastsim-long-haul": ("fastsim/longHaulDriveCycle.csv", "NREL FASTSim 2.1.5", "Apache-2.0 (cycles/fastsim/LICENSE)",
-                          "23 h / 805 km long-haul truck cycle with grade, 1 Hz"),
+    "fastsim-long-haul": (
+        "fastsim/longHaulDriveCycle.csv",
+        "NREL FASTSim 2.1.5",
+        "Apache-2.0 (cycles/fastsim/LICENSE)",
+        "23 h / 805 km long-haul truck cycle with grade, 1 Hz",
+    ),
 }
 
 
@@ -102,14 +109,28 @@ class DriveCycle:
         if not dt_s > 0:
             raise CycleError(f"dt_s must be > 0, got {dt_s!r}")
         t = self.t_s[0] + dt_s * np.arange(math.floor(self.duration_s / dt_s + 1e-9) + 1)
-        return DriveCycle(self.name, t - t[0], np.interp(t, self.t_s, self.speed_mps),
-                          np.interp(t, self.t_s, self.grade_rad), self.source, self.licence, self.description)
+        return DriveCycle(
+            self.name,
+            t - t[0],
+            np.interp(t, self.t_s, self.speed_mps),
+            np.interp(t, self.t_s, self.grade_rad),
+            self.source,
+            self.licence,
+            self.description,
+        )
 
     def truncate(self, duration_s: float) -> DriveCycle:
         """The first ``duration_s`` seconds."""
         keep = self.t_s - self.t_s[0] <= duration_s + 1e-9
-        return DriveCycle(self.name, self.t_s[keep], self.speed_mps[keep], self.grade_rad[keep], self.source,
-                          self.licence, self.description)
+        return DriveCycle(
+            self.name,
+            self.t_s[keep],
+            self.speed_mps[keep],
+            self.grade_rad[keep],
+            self.source,
+            self.licence,
+            self.description,
+        )
 
 
 @dataclass(frozen=True)
@@ -128,9 +149,15 @@ def list_cycles() -> list[CycleInfo]:
     return [CycleInfo(n, p, s, lic, d) for n, (p, s, lic, d) in CATALOGUE.items()]
 
 
-def distance_profile_to_time(s_m: FloatArray, v_target_mps: FloatArray, grade_rad: FloatArray, stop_s: FloatArray,
-                             accel_mps2: float = 0.4, decel_mps2: float = 0.5, ds_m: float = 1.0
-                             ) -> tuple[FloatArray, FloatArray, FloatArray]:
+def distance_profile_to_time(
+    s_m: FloatArray,
+    v_target_mps: FloatArray,
+    grade_rad: FloatArray,
+    stop_s: FloatArray,
+    accel_mps2: float = 0.4,
+    decel_mps2: float = 0.5,
+    ds_m: float = 1.0,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Convert a distance-based target (VECTO ``.vdri``) into time, speed and grade traces.
 
     The target speed holds from each row to the next; acceleration and deceleration are limited by
@@ -199,8 +226,10 @@ def _read_csv(path: Path) -> tuple[FloatArray, FloatArray, FloatArray]:
         t, v = data[:, cols.index("time_s")], data[:, cols.index("speed_mps")]
         g = data[:, cols.index("grade_rad")] if "grade_rad" in cols else np.zeros_like(t)
     else:
-        raise CycleError(f"{path.name}: CSV cycle needs columns time_s,speed_mps[,grade_rad] (or FASTSim "
-                         f"cycSecs,cycMps[,cycGrade]); found {cols}")
+        raise CycleError(
+            f"{path.name}: CSV cycle needs columns time_s,speed_mps[,grade_rad] (or FASTSim "
+            f"cycSecs,cycMps[,cycGrade]); found {cols}"
+        )
     return t - t[0], v, g
 
 
@@ -235,8 +264,9 @@ def _final_deceleration_start(v: FloatArray) -> int:
     return int(rising[-1] + 1) if rising.size else 0
 
 
-def modify_cycle(cycle: DriveCycle, stop_speed_mps: float = 0.5, duration_s: float | None = None,
-                 dt_s: float = 0.1) -> DriveCycle:
+def modify_cycle(
+    cycle: DriveCycle, stop_speed_mps: float = 0.5, duration_s: float | None = None, dt_s: float = 0.1
+) -> DriveCycle:
     """The thesis's stop-free cycle (§3.3.1, Figs 3-16/3-17) from any cycle.
 
     The cycle is split at its stops (speed below ``stop_speed_mps``). From every moving section the
@@ -276,7 +306,7 @@ def modify_cycle(cycle: DriveCycle, stop_speed_mps: float = 0.5, duration_s: flo
             reach = np.flatnonzero(seg_v >= v_end)
             if reach.size == 0:
                 continue
-            seg_v, seg_g = seg_v[reach[0]:], seg_g[reach[0]:]
+            seg_v, seg_g = seg_v[reach[0] :], seg_g[reach[0] :]
             if seg_v.size == 0:
                 continue
         pieces_v.append(seg_v)
@@ -284,8 +314,15 @@ def modify_cycle(cycle: DriveCycle, stop_speed_mps: float = 0.5, duration_s: flo
         v_end = float(seg_v[-1])
     sv, sg = np.concatenate(pieces_v), np.concatenate(pieces_g)
     t = dt_s * np.arange(sv.size)
-    out = DriveCycle(f"{cycle.name}-modified", t, sv, sg, cycle.source, cycle.licence,
-                     f"{cycle.description} with stops removed (thesis §3.3.1)")
+    out = DriveCycle(
+        f"{cycle.name}-modified",
+        t,
+        sv,
+        sg,
+        cycle.source,
+        cycle.licence,
+        f"{cycle.description} with stops removed (thesis §3.3.1)",
+    )
     return out.truncate(duration_s) if duration_s is not None else out
 
 
@@ -302,8 +339,15 @@ def limit_deceleration(cycle: DriveCycle, max_decel_mps2: float) -> DriveCycle:
         raise CycleError(f"max_decel_mps2 must be > 0, got {max_decel_mps2!r}")
     t = cycle.t_s - cycle.t_s[0]
     v = np.maximum.accumulate(cycle.speed_mps + max_decel_mps2 * t) - max_decel_mps2 * t
-    return DriveCycle(cycle.name + f"-coast{max_decel_mps2:g}", cycle.t_s.copy(), v, cycle.grade_rad.copy(),
-                      cycle.source, cycle.licence, cycle.description + f", decelerations <= {max_decel_mps2:g} m/s²")
+    return DriveCycle(
+        cycle.name + f"-coast{max_decel_mps2:g}",
+        cycle.t_s.copy(),
+        v,
+        cycle.grade_rad.copy(),
+        cycle.source,
+        cycle.licence,
+        cycle.description + f", decelerations <= {max_decel_mps2:g} m/s²",
+    )
 
 
 #: The stand-in for the thesis's modified Millbrook Suburban cycle (not available as a table): the CSHVR

@@ -137,14 +137,24 @@ class FitResult:
     prediction_error: float | None = None
 
     def as_dict(self) -> dict[str, object]:
-        return {"weights": self.weights.as_dict(), "fitted": list(self.fitted), "gamma": self.gamma.gamma,
-                "gamma_pedal": self.gamma.pedal_term, "gamma_task": self.gamma.task_term, "task": str(self.task),
-                "headway": None if self.headway is None else {"t_thw_s": self.headway.t_thw_s,
-                                                              "l_thw_m": self.headway.l_thw_m},
-                "converged": self.status.converged, "message": self.status.message,
-                "n_evaluations": self.status.n_evaluations,
-                "curve": {"log10_weight": self.curve[0].tolist(), "gamma": self.curve[1].tolist()},
-                "method": str(self.method), "hold_s": self.hold_s, "prediction_error": self.prediction_error}
+        return {
+            "weights": self.weights.as_dict(),
+            "fitted": list(self.fitted),
+            "gamma": self.gamma.gamma,
+            "gamma_pedal": self.gamma.pedal_term,
+            "gamma_task": self.gamma.task_term,
+            "task": str(self.task),
+            "headway": None
+            if self.headway is None
+            else {"t_thw_s": self.headway.t_thw_s, "l_thw_m": self.headway.l_thw_m},
+            "converged": self.status.converged,
+            "message": self.status.message,
+            "n_evaluations": self.status.n_evaluations,
+            "curve": {"log10_weight": self.curve[0].tolist(), "gamma": self.curve[1].tolist()},
+            "method": str(self.method),
+            "hold_s": self.hold_s,
+            "prediction_error": self.prediction_error,
+        }
 
 
 def _task_signal(r: SimulationResult) -> FloatArray:
@@ -194,21 +204,30 @@ class PooledFittingProblem:
 
     def __call__(self, weights: DriverWeights) -> GammaValue:
         vals = [p(weights) for p in self.problems]
-        return GammaValue(float(np.mean([v.gamma for v in vals])), float(np.mean([v.pedal_term for v in vals])),
-                          float(np.mean([v.task_term for v in vals])))
+        return GammaValue(
+            float(np.mean([v.gamma for v in vals])),
+            float(np.mean([v.pedal_term for v in vals])),
+            float(np.mean([v.task_term for v in vals])),
+        )
 
 
 def make_runner(scenario: Scenario, model: VehiclePedalModel, options: SimulationOptions) -> Runner:
     """A deterministic closed-loop runner of the unassisted driver model on ``scenario``."""
+
     def run(w: DriverWeights) -> SimulationResult:
         return simulate(scenario, w, model, options)
+
     return run
 
 
-def fitting_problem(session: Session, model: VehiclePedalModel | None = None,
-                    options: SimulationOptions | None = None, headway: Headway | None = None,
-                    runner_factory: Callable[[Scenario, VehiclePedalModel, SimulationOptions], Runner] | None = None,
-                    dt_s: float | None = None) -> FittingProblem:
+def fitting_problem(
+    session: Session,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    headway: Headway | None = None,
+    runner_factory: Callable[[Scenario, VehiclePedalModel, SimulationOptions], Runner] | None = None,
+    dt_s: float | None = None,
+) -> FittingProblem:
     """Build Γ for ``session`` (eq 3.46 for drive cycles, 3.47 for car following).
 
     For car following the driver's THW target is estimated from the session (:func:`estimate_headway`,
@@ -232,10 +251,11 @@ def fitting_problem(session: Session, model: VehiclePedalModel | None = None,
     zp = float(np.sum((s.pedal_rad - zero.pedal_rad) ** 2))
     zt = float(np.sum((measured_task - _task_signal(zero)) ** 2))
     if zp <= 0 or zt <= 0:
-        raise DriverModelError(f"{session.name}: the all-q-zero run reproduces the session exactly (driver never "
-                               "presses the pedal); nothing to fit")
-    return FittingProblem(runner, s.pedal_rad, measured_task, zp, zt, session.task, hw,
-                          options.hold_s)
+        raise DriverModelError(
+            f"{session.name}: the all-q-zero run reproduces the session exactly (driver never "
+            "presses the pedal); nothing to fit"
+        )
+    return FittingProblem(runner, s.pedal_rad, measured_task, zp, zt, session.task, hw, options.hold_s)
 
 
 def default_fit_weights(task: TaskKind) -> tuple[str, ...]:
@@ -244,7 +264,7 @@ def default_fit_weights(task: TaskKind) -> tuple[str, ...]:
 
 
 def _weights_from(base: DriverWeights, names: Sequence[str], log10_values: Sequence[float]) -> DriverWeights:
-    return replace(base, **{n: float(10.0 ** v) for n, v in zip(names, log10_values, strict=True)}, r1=1.0)
+    return replace(base, **{n: float(10.0**v) for n, v in zip(names, log10_values, strict=True)}, r1=1.0)
 
 
 def _check_names(task: TaskKind, weights: Sequence[str]) -> tuple[str, ...]:
@@ -267,8 +287,13 @@ class _Minimum:
     scan: FloatArray
 
 
-def _minimise_log10(objective: Callable[[DriverWeights], float], names: tuple[str, ...], base: DriverWeights,
-                    n_scan: int, bounds_log10: tuple[float, float]) -> _Minimum:
+def _minimise_log10(
+    objective: Callable[[DriverWeights], float],
+    names: tuple[str, ...],
+    base: DriverWeights,
+    n_scan: int,
+    bounds_log10: tuple[float, float],
+) -> _Minimum:
     """Bounded minimisation of ``objective`` over the named weights in log10 with r1 = 1 (§3.5).
 
     A coarse log-spaced scan of the first weight locates the basin; a bounded scalar search (one
@@ -294,8 +319,13 @@ def _minimise_log10(objective: Callable[[DriverWeights], float], names: tuple[st
         if float(res.fun) > curve[i]:
             z_best, msg = [float(grid[i])], msg + "; scan point better than refinement"
     else:
-        res = minimize(lambda z: g(z), x0=np.array([grid[i], *start_rest]), method="Powell",
-                       bounds=[(lo, hi)] * len(names), options={"xtol": 1e-3, "ftol": 1e-6, "maxfev": 400})
+        res = minimize(
+            lambda z: g(z),
+            x0=np.array([grid[i], *start_rest]),
+            method="Powell",
+            bounds=[(lo, hi)] * len(names),
+            options={"xtol": 1e-3, "ftol": 1e-6, "maxfev": 400},
+        )
         z_best, ok, msg = [float(v) for v in res.x], bool(res.success), str(res.message)
     at_bound = [n for n, z in zip(names, z_best, strict=True) if min(z - lo, hi - z) < 1e-2]
     if at_bound:
@@ -303,9 +333,13 @@ def _minimise_log10(objective: Callable[[DriverWeights], float], names: tuple[st
     return _Minimum(_weights_from(base, names, z_best), FitStatus(ok, msg, n_eval), grid, curve)
 
 
-def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequence[str],
-                base: DriverWeights | None = None,
-                n_scan: int = 13, bounds_log10: tuple[float, float] = LOG10_BOUNDS) -> FitResult:
+def fit_weights(
+    problem: FittingProblem | PooledFittingProblem,
+    weights: Sequence[str],
+    base: DriverWeights | None = None,
+    n_scan: int = 13,
+    bounds_log10: tuple[float, float] = LOG10_BOUNDS,
+) -> FitResult:
     """Output-error fit: minimise Γ over the named weights (log10, bounded; r1 = 1) — §3.5, eq 3.46/3.47.
 
     A coarse log-spaced scan of the first weight locates the basin (and is returned as the
@@ -314,16 +348,28 @@ def fit_weights(problem: FittingProblem | PooledFittingProblem, weights: Sequenc
     names = _check_names(problem.task, weights)
     m = _minimise_log10(lambda w: problem(w).gamma, names, base or DriverWeights(), n_scan, bounds_log10)
     hold = problem.hold_s if isinstance(problem, FittingProblem) else problem.problems[0].hold_s
-    return FitResult(m.weights, names, problem(m.weights), problem.task, problem.headway, m.status,
-                     (m.grid, m.scan), FitMethod.OUTPUT_ERROR, hold)
+    return FitResult(
+        m.weights,
+        names,
+        problem(m.weights),
+        problem.task,
+        problem.headway,
+        m.status,
+        (m.grid, m.scan),
+        FitMethod.OUTPUT_ERROR,
+        hold,
+    )
 
 
 # --- prediction-error (equation-error) fit -------------------------------------------------------------------
 
 
-def reconstruct_states(session: Session, model: VehiclePedalModel,
-                       speed_observer_s: float = SPEED_OBSERVER_S,
-                       position_observer_s: float | None = POSITION_OBSERVER_S) -> FloatArray:
+def reconstruct_states(
+    session: Session,
+    model: VehiclePedalModel,
+    speed_observer_s: float = SPEED_OBSERVER_S,
+    position_observer_s: float | None = POSITION_OBSERVER_S,
+) -> FloatArray:
     """The model's state ``x_k = [φ, φ̇, v, y, 1]`` (eq 3.20) at every sample of a uniformly sampled session.
 
     Pedal angle and rate: the pedal model (eq 3.18–3.19, exact ZOH, the stops as in the closed loop)
@@ -361,8 +407,13 @@ def reconstruct_states(session: Session, model: VehiclePedalModel,
     a00, a01, a04, b0 = float(A[0, 0]), float(A[0, 1]), float(A[0, IDX_ONE]), float(B[0])
     a10, a11, a14, b1 = float(A[1, 0]), float(A[1, 1]), float(A[1, IDX_ONE]), float(B[1])
     a20, a21, a22, a24, b2 = (float(A[2, 0]), float(A[2, 1]), float(A[2, 2]), float(A[2, IDX_ONE]), float(B[2]))
-    a30, a31, a32, a34, b3 = (float(A[IDX_Y, 0]), float(A[IDX_Y, 1]), float(A[IDX_Y, 2]), float(A[IDX_Y, IDX_ONE]),
-                              float(B[IDX_Y]))
+    a30, a31, a32, a34, b3 = (
+        float(A[IDX_Y, 0]),
+        float(A[IDX_Y, 1]),
+        float(A[IDX_Y, 2]),
+        float(A[IDX_Y, IDX_ONE]),
+        float(B[IDX_Y]),
+    )
     ym = np.asarray(session.position_m, float).tolist()
     alpha = 1.0 - float(np.exp(-dt / position_observer_s)) if position_observer_s is not None else 0.0
     beta = 0.5 * alpha * alpha
@@ -468,9 +519,13 @@ class PooledPredictionErrorProblem:
         return sum(p.sse(weights) for p in self.problems) / sum(float(np.sum(p.force_n**2)) for p in self.problems)
 
 
-def prediction_error_problem(session: Session, model: VehiclePedalModel | None = None,
-                             options: SimulationOptions | None = None, headway: Headway | None = None,
-                             speed_observer_s: float = SPEED_OBSERVER_S) -> PredictionErrorProblem:
+def prediction_error_problem(
+    session: Session,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    headway: Headway | None = None,
+    speed_observer_s: float = SPEED_OBSERVER_S,
+) -> PredictionErrorProblem:
     """Build the prediction-error problem of ``session`` (eq 3.34 on the recorded state and preview).
 
     The driver's update interval is ``options.hold_s`` (pass the session's, e.g. from
@@ -495,16 +550,22 @@ def prediction_error_problem(session: Session, model: VehiclePedalModel | None =
     idx = idx[idx * s.dt_s >= PREDICTION_SETTLE_S]
     f = np.asarray(s.pedal_force_n, float)[idx]
     if np.count_nonzero(f > 0) < 10:
-        raise DriverModelError(f"{session.name}: pedal_force_n is zero at (nearly) every update instant; "
-                               "a prediction-error fit needs the recorded driver force (use method='output-error')")
+        raise DriverModelError(
+            f"{session.name}: pedal_force_n is zero at (nearly) every update instant; "
+            "a prediction-error fit needs the recorded driver force (use method='output-error')"
+        )
     x = reconstruct_states(s, model, speed_observer_s)[idx]
     return PredictionErrorProblem(scen, model, options, x, idx, f, session.task, hw)
 
 
-def fit_weights_prediction_error(problem: PredictionErrorProblem | PooledPredictionErrorProblem,
-                                 gamma_problem: FittingProblem | PooledFittingProblem, weights: Sequence[str],
-                                 base: DriverWeights | None = None, n_scan: int = 13,
-                                 bounds_log10: tuple[float, float] = LOG10_BOUNDS) -> FitResult:
+def fit_weights_prediction_error(
+    problem: PredictionErrorProblem | PooledPredictionErrorProblem,
+    gamma_problem: FittingProblem | PooledFittingProblem,
+    weights: Sequence[str],
+    base: DriverWeights | None = None,
+    n_scan: int = 13,
+    bounds_log10: tuple[float, float] = LOG10_BOUNDS,
+) -> FitResult:
     """Prediction-error fit: minimise the force prediction error over the named weights (log10, bounded, r1 = 1).
 
     Same search as :func:`fit_weights` on the objective of :class:`PredictionErrorProblem`; the result
@@ -515,12 +576,24 @@ def fit_weights_prediction_error(problem: PredictionErrorProblem | PooledPredict
     base = base or DriverWeights()
     m = _minimise_log10(problem, names, base, n_scan, bounds_log10)
     lo = bounds_log10[0]
-    curve = np.array([gamma_problem(_weights_from(base, names, [z] + [lo] * (len(names) - 1))).gamma
-                      for z in m.grid])
-    hold = gamma_problem.hold_s if isinstance(gamma_problem, FittingProblem) else \
-        float(np.median([p.hold_s for p in gamma_problem.problems]))
-    return FitResult(m.weights, names, gamma_problem(m.weights), gamma_problem.task, gamma_problem.headway,
-                     m.status, (m.grid, curve), FitMethod.PREDICTION_ERROR, hold, problem(m.weights))
+    curve = np.array([gamma_problem(_weights_from(base, names, [z] + [lo] * (len(names) - 1))).gamma for z in m.grid])
+    hold = (
+        gamma_problem.hold_s
+        if isinstance(gamma_problem, FittingProblem)
+        else float(np.median([p.hold_s for p in gamma_problem.problems]))
+    )
+    return FitResult(
+        m.weights,
+        names,
+        gamma_problem(m.weights),
+        gamma_problem.task,
+        gamma_problem.headway,
+        m.status,
+        (m.grid, curve),
+        FitMethod.PREDICTION_ERROR,
+        hold,
+        problem(m.weights),
+    )
 
 
 def estimate_hold_s(session: Session, max_hold_s: float = 1.0, concentration: float = 0.95) -> float:
@@ -559,8 +632,9 @@ def _resolve_method(method: FitMethod | str, sessions: Sequence[Session]) -> Fit
     return m
 
 
-def _resolve_hold(session: Session, hold_s: float | str | None, options: SimulationOptions | None,
-                  method: FitMethod) -> SimulationOptions | None:
+def _resolve_hold(
+    session: Session, hold_s: float | str | None, options: SimulationOptions | None, method: FitMethod
+) -> SimulationOptions | None:
     if hold_s is None and method is FitMethod.PREDICTION_ERROR:
         hold_s = "auto"  # the prediction error is taken at the driver's update instants
     if hold_s is None:
@@ -572,10 +646,16 @@ def _resolve_hold(session: Session, hold_s: float | str | None, options: Simulat
     return replace(options or SimulationOptions(), hold_s=float(hold_s))
 
 
-def fit_driver(session: Session, task: TaskKind | str | None = None, weights: Sequence[str] | None = None,
-               model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-               headway: Headway | None = None, hold_s: float | str | None = None,
-               method: FitMethod | str = FitMethod.AUTO) -> FitResult:
+def fit_driver(
+    session: Session,
+    task: TaskKind | str | None = None,
+    weights: Sequence[str] | None = None,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    headway: Headway | None = None,
+    hold_s: float | str | None = None,
+    method: FitMethod | str = FitMethod.AUTO,
+) -> FitResult:
     """Fit a driver's cost weights to one session (§3.5), r1 = 1; reports Γ_DC (eq 3.46) or Γ_CF (eq 3.47).
 
     Parameters
@@ -612,10 +692,15 @@ def fit_driver(session: Session, task: TaskKind | str | None = None, weights: Se
     return fit_weights_prediction_error(pe, prob, names)
 
 
-def fit_driver_sessions(sessions: Sequence[Session], weights: Sequence[str] | None = None,
-                        model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-                        headway: Headway | None = None, hold_s: float | str | None = None,
-                        method: FitMethod | str = FitMethod.AUTO) -> FitResult:
+def fit_driver_sessions(
+    sessions: Sequence[Session],
+    weights: Sequence[str] | None = None,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    headway: Headway | None = None,
+    hold_s: float | str | None = None,
+    method: FitMethod | str = FitMethod.AUTO,
+) -> FitResult:
     """Fit one driver's weights to several sessions of one task (§3.5 fits per driver over 3 runs).
 
     Output error minimises the mean Γ; prediction error the pooled force prediction error (each
@@ -634,30 +719,37 @@ def fit_driver_sessions(sessions: Sequence[Session], weights: Sequence[str] | No
         headway = Headway(float(np.mean([h.t_thw_s for h in hws])), float(np.mean([h.l_thw_m for h in hws])))
     m = _resolve_method(method, sessions)
     opts = [_resolve_hold(s, hold_s, options, m) for s in sessions]
-    pooled = PooledFittingProblem(tuple(fitting_problem(s, model, o, headway) for s, o in zip(sessions, opts,
-                                                                                           strict=True)))
+    pooled = PooledFittingProblem(
+        tuple(fitting_problem(s, model, o, headway) for s, o in zip(sessions, opts, strict=True))
+    )
     names = weights or default_fit_weights(task)
     if m is FitMethod.OUTPUT_ERROR:
         return fit_weights(pooled, names)
-    pe = PooledPredictionErrorProblem(tuple(prediction_error_problem(s, model, o, headway)
-                                            for s, o in zip(sessions, opts, strict=True)))
+    pe = PooledPredictionErrorProblem(
+        tuple(prediction_error_problem(s, model, o, headway) for s, o in zip(sessions, opts, strict=True))
+    )
     return fit_weights_prediction_error(pe, pooled, names)
 
 
-def compare_weight_sets(session: Session, combinations: Sequence[Sequence[str]],
-                        model: VehiclePedalModel | None = None, options: SimulationOptions | None = None
-                        ) -> list[FitResult]:
+def compare_weight_sets(
+    session: Session,
+    combinations: Sequence[Sequence[str]],
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+) -> list[FitResult]:
     """Fit each weight combination and report Γ (Tables 3-4 / 3-5)."""
     prob = fitting_problem(session, model, options)
     return [fit_weights(prob, c) for c in combinations]
 
 
-def sensitivity_curve(problem: FittingProblem, weight: str, values: FloatArray,
-                      base: DriverWeights | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
+def sensitivity_curve(
+    problem: FittingProblem, weight: str, values: FloatArray, base: DriverWeights | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Γ and its two halves over ``values`` of one weight (Figs 3-33 / 3-42)."""
     base = base or DriverWeights()
-    out = np.array([[v.gamma, v.pedal_term, v.task_term]
-                    for v in (problem(replace(base, **{weight: float(x)})) for x in values)])
+    out = np.array(
+        [[v.gamma, v.pedal_term, v.task_term] for v in (problem(replace(base, **{weight: float(x)})) for x in values)]
+    )
     return out[:, 0], out[:, 1], out[:, 2]
 
 
@@ -677,24 +769,40 @@ class SweepResult:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()}
 
 
-def sweep(scenario: Scenario, weight: str, values: Sequence[float], base: DriverWeights | None = None,
-          model: VehiclePedalModel | None = None, options: SimulationOptions | None = None) -> SweepResult:
+def sweep(
+    scenario: Scenario,
+    weight: str,
+    values: Sequence[float],
+    base: DriverWeights | None = None,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+) -> SweepResult:
     """Closed-loop metrics over a sweep of one weight (trade-off curves, Figs 3-40 / 3-50)."""
     if weight not in WEIGHT_NAMES:
         raise DriverModelError(f"weight: unknown weight {weight!r}, expected one of {WEIGHT_NAMES}")
     base = base or DriverWeights()
     ms = [simulate(scenario, replace(base, **{weight: float(v)}), model, options).metrics for v in values]
-    return SweepResult(weight, np.asarray(values, dtype=float),
-                       np.array([m.rms_speed_error_mps for m in ms]),
-                       np.array([np.nan if m.rms_distance_error_m is None else m.rms_distance_error_m for m in ms]),
-                       np.array([m.rms_pedal_force_n for m in ms]), np.array([m.peak_pedal_rad for m in ms]),
-                       np.array([m.distance_m for m in ms]))
+    return SweepResult(
+        weight,
+        np.asarray(values, dtype=float),
+        np.array([m.rms_speed_error_mps for m in ms]),
+        np.array([np.nan if m.rms_distance_error_m is None else m.rms_distance_error_m for m in ms]),
+        np.array([m.rms_pedal_force_n for m in ms]),
+        np.array([m.peak_pedal_rad for m in ms]),
+        np.array([m.distance_m for m in ms]),
+    )
 
 
-def critical_weight(scenario: Scenario, weight: str = "q1s", base: DriverWeights | None = None,
-                    model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-                    move_off_m: float = 1.0, log10_range: tuple[float, float] = (-3.0, 3.0), tol_log10: float = 0.01
-                    ) -> float:
+def critical_weight(
+    scenario: Scenario,
+    weight: str = "q1s",
+    base: DriverWeights | None = None,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    move_off_m: float = 1.0,
+    log10_range: tuple[float, float] = (-3.0, 3.0),
+    tol_log10: float = 0.01,
+) -> float:
     """The weight at which the vehicle first moves off (travels more than ``move_off_m``), by bisection in log10.
 
     Below it the model's force never overcomes rolling resistance and the vehicle stays still (§3.5,
@@ -703,7 +811,7 @@ def critical_weight(scenario: Scenario, weight: str = "q1s", base: DriverWeights
     base = base or DriverWeights()
 
     def moves(z: float) -> bool:
-        r = simulate(scenario, replace(base, **{weight: float(10.0 ** z)}), model, options)
+        r = simulate(scenario, replace(base, **{weight: float(10.0**z)}), model, options)
         return r.metrics.distance_m > move_off_m
 
     lo, hi = log10_range
@@ -715,8 +823,9 @@ def critical_weight(scenario: Scenario, weight: str = "q1s", base: DriverWeights
     return float(10.0 ** (0.5 * (lo + hi)))
 
 
-def on_road_session(t_s: FloatArray, speed_mps: FloatArray, pedal_pct: FloatArray, max_travel_rad: float = 0.36,
-                    name: str = "on-road") -> Session:
+def on_road_session(
+    t_s: FloatArray, speed_mps: FloatArray, pedal_pct: FloatArray, max_travel_rad: float = 0.36, name: str = "on-road"
+) -> Session:
     """A :class:`Session` from an on-road drive: the recorded speed is the previewed target, the pedal is in %.
 
     The on-road logger has no pedal force, so forces are zero (Γ uses pedal position and speed only).
@@ -729,8 +838,14 @@ def on_road_session(t_s: FloatArray, speed_mps: FloatArray, pedal_pct: FloatArra
     return Session(t - t[0], phi, z, z.copy(), v, pos, v.copy(), None, name)
 
 
-def fit_on_road(t_s: FloatArray, speed_mps: FloatArray, pedal_pct: FloatArray, model: VehiclePedalModel,
-                options: SimulationOptions | None = None, dt_s: float = 0.1) -> FitResult:
+def fit_on_road(
+    t_s: FloatArray,
+    speed_mps: FloatArray,
+    pedal_pct: FloatArray,
+    model: VehiclePedalModel,
+    options: SimulationOptions | None = None,
+    dt_s: float = 0.1,
+) -> FitResult:
     """Fit q1s to an on-road drive (issue 8 §6): the driver's own speed trace as the previewed target and
     their pedal trace as what to reproduce, on the truck's fitted vehicle model (Γ_DC, eq 3.46).
 
@@ -744,8 +859,9 @@ def fit_on_road(t_s: FloatArray, speed_mps: FloatArray, pedal_pct: FloatArray, m
     return fit_weights(prob, ("q1s",))
 
 
-def fit_chart_png(session: Session, fit: FitResult, model: VehiclePedalModel | None = None,
-                  options: SimulationOptions | None = None) -> bytes:
+def fit_chart_png(
+    session: Session, fit: FitResult, model: VehiclePedalModel | None = None, options: SimulationOptions | None = None
+) -> bytes:
     """Measured vs modelled speed (or gap), pedal position and force (Figs 3-37–3-39, 3-46–3-49), PNG bytes."""
     import matplotlib
 

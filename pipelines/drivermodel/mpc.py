@@ -173,8 +173,9 @@ def exact_preview_feedforward(K_o: FloatArray, ref: FloatArray, n_steps: int) ->
     return np.correlate(r[1:need], K_o, mode="valid")[:n_steps]
 
 
-def constant_acceleration_feedforward(K_o: FloatArray, dt_s: float, value: FloatArray, rate: FloatArray,
-                                      accel: FloatArray | None = None) -> FloatArray:
+def constant_acceleration_feedforward(
+    K_o: FloatArray, dt_s: float, value: FloatArray, rate: FloatArray, accel: FloatArray | None = None
+) -> FloatArray:
     """Feed-forward of a constant-acceleration preview ``r(k+i) = p + v τ + ½ a τ²``, τ = i dt (vectorised).
 
     Used for the lead vehicle in car following (§3.3.2) and for the feedback controller's previews
@@ -211,13 +212,26 @@ class ClosedLoopTrace:
     f2_n: FloatArray
 
 
-def simulate_closed_loop(A: FloatArray, B: FloatArray, x0: FloatArray, k1_x: FloatArray, g1: FloatArray,
-                         k2_x: FloatArray | None = None, g2: FloatArray | None = None, *, max_travel_rad: float,
-                         hold_steps: int = 1, noise1_n: FloatArray | None = None,
-                         noise1_rel: FloatArray | None = None, f1_max_n: float = np.inf,
-                         f2_limit_n: float = np.inf, brake_target_mps: FloatArray | None = None,
-                         max_brake_mps2: float = 3.0, dt_s: float | None = None,
-                         f2_needs_foot: bool = False) -> ClosedLoopTrace:
+def simulate_closed_loop(
+    A: FloatArray,
+    B: FloatArray,
+    x0: FloatArray,
+    k1_x: FloatArray,
+    g1: FloatArray,
+    k2_x: FloatArray | None = None,
+    g2: FloatArray | None = None,
+    *,
+    max_travel_rad: float,
+    hold_steps: int = 1,
+    noise1_n: FloatArray | None = None,
+    noise1_rel: FloatArray | None = None,
+    f1_max_n: float = np.inf,
+    f2_limit_n: float = np.inf,
+    brake_target_mps: FloatArray | None = None,
+    max_brake_mps2: float = 3.0,
+    dt_s: float | None = None,
+    f2_needs_foot: bool = False,
+) -> ClosedLoopTrace:
     """Run the linear plant under ``f1 = K1x·x + g1[k]`` (and optionally ``f2 = K2x·x + g2[k]``).
 
     Constraints of the physical loop: ``0 ≤ f1 ≤ f1_max`` (the foot cannot pull, eq 3.19 note),

@@ -63,8 +63,9 @@ class FuelMap:
     _interp: LinearNDInterpolator = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_interp", LinearNDInterpolator(np.column_stack([self.speed_radps, self.torque_nm]),
-                                                                 self.fuel_lph))
+        object.__setattr__(
+            self, "_interp", LinearNDInterpolator(np.column_stack([self.speed_radps, self.torque_nm]), self.fuel_lph)
+        )
 
     @classmethod
     def from_vecto(cls, path: str | Path = VECTO_FUEL_MAP) -> FuelMap:
@@ -129,8 +130,9 @@ class Powertrain:
         return w, np.minimum(T, self.full_load_torque_nm(w))
 
 
-def fuel_used_l(t_s: FloatArray, speed_mps: FloatArray, traction_n: FloatArray, powertrain: Powertrain,
-                fuel: FuelModel) -> float:
+def fuel_used_l(
+    t_s: FloatArray, speed_mps: FloatArray, traction_n: FloatArray, powertrain: Powertrain, fuel: FuelModel
+) -> float:
     """Integrated fuel [L] of a trace of speed and traction force, through the gear choice and the fuel map."""
     w, T = powertrain.engine_operating_point(speed_mps, traction_n)
     rate = fuel.fuel_rate_lph(w, T) * (np.asarray(speed_mps) > 0.1)  # engine-off/idle-stop at standstill
@@ -161,8 +163,10 @@ class NmpcOptions:
 
     def __post_init__(self) -> None:
         if self.q_speed < 0 or self.r_force <= 0 or self.q_fuel < 0:
-            raise DriverModelError(f"NmpcOptions: weights must be q_speed >= 0, r_force > 0, q_fuel >= 0; got "
-                                   f"{self.q_speed}, {self.r_force}, {self.q_fuel}")
+            raise DriverModelError(
+                f"NmpcOptions: weights must be q_speed >= 0, r_force > 0, q_fuel >= 0; got "
+                f"{self.q_speed}, {self.r_force}, {self.q_fuel}"
+            )
         if not (0 < self.dt_s <= self.update_s <= self.defining_points_s[-1]):
             raise DriverModelError("NmpcOptions: need 0 < dt_s <= update_s <= last defining point")
 
@@ -175,8 +179,9 @@ def interpolation_matrix(defining_points_s: tuple[float, ...], dt_s: float, n: i
     return np.column_stack([np.interp(t, pts, np.eye(m)[j]) for j in range(m)])
 
 
-def _linearised_model(pedal: PedalParams, pt: Powertrain, v0: float, grade: float, dt: float
-                      ) -> tuple[FloatArray, FloatArray, float]:
+def _linearised_model(
+    pedal: PedalParams, pt: Powertrain, v0: float, grade: float, dt: float
+) -> tuple[FloatArray, FloatArray, float]:
     """ZOH model about speed ``v0`` (eq A2.2 drag tangent, traction slope); returns A, B, traction slope [N/rad]."""
     tr = pt.truck
     M = tr.mass_kg
@@ -198,10 +203,16 @@ def _linearised_model(pedal: PedalParams, pt: Powertrain, v0: float, grade: floa
     return Ed[:5, :5], Ed[:5, 5], slope
 
 
-def simulate_nmpc(t_s: FloatArray, target_speed_mps: FloatArray, grade_rad: FloatArray | None = None,
-                  pedal: PedalParams | None = None, powertrain: Powertrain | None = None,
-                  options: NmpcOptions | None = None, fuel: FuelModel | None = None,
-                  start_speed_mps: float | None = None) -> tuple[SimulationResult, float]:
+def simulate_nmpc(
+    t_s: FloatArray,
+    target_speed_mps: FloatArray,
+    grade_rad: FloatArray | None = None,
+    pedal: PedalParams | None = None,
+    powertrain: Powertrain | None = None,
+    options: NmpcOptions | None = None,
+    fuel: FuelModel | None = None,
+    start_speed_mps: float | None = None,
+) -> tuple[SimulationResult, float]:
     """Drive a (grade-carrying) speed profile with the Appendix 2 non-linear MPC driver.
 
     Returns the run and its fuel [L]. The target is previewed exactly over the last defining point.
@@ -225,8 +236,10 @@ def simulate_nmpc(t_s: FloatArray, target_speed_mps: FloatArray, grade_rad: Floa
     C[1, 0] = 1.0  # pedal (fuel term)
     tr = pt.truck
     M, c_aero = tr.mass_kg, 0.5 * RHO_AIR_KGPM3 * tr.cda_m2
-    Ap = expm(np.array([[0, 1], [-pedal.stiffness_nmprad / pedal.inertia_kgm2,
-                                 -pedal.damping_nmsprad / pedal.inertia_kgm2]]) * dt)
+    Ap = expm(
+        np.array([[0, 1], [-pedal.stiffness_nmprad / pedal.inertia_kgm2, -pedal.damping_nmsprad / pedal.inertia_kgm2]])
+        * dt
+    )
     Ep = np.zeros((3, 3))
     Ep[:2, :2] = [[0, 1], [-pedal.stiffness_nmprad / pedal.inertia_kgm2, -pedal.damping_nmsprad / pedal.inertia_kgm2]]
     Ep[1, 2] = pedal.lever_m / pedal.inertia_kgm2
@@ -249,8 +262,11 @@ def simulate_nmpc(t_s: FloatArray, target_speed_mps: FloatArray, grade_rad: Floa
         if o.q_fuel > 0:  # fuel rate ≈ c0 + c1 φ about the current operating point, linear in U
             w, T = pt.engine_operating_point(np.array(v0), np.array(slope * max(float(x[0]), 0.0)))
             dT = 0.05 * tr.max_torque_nm
-            c1 = float((fuel.fuel_rate_lph(w, T + dT) - fuel.fuel_rate_lph(w, T)) / dT) * float(
-                pt.full_load_torque_nm(w)) / pedal.max_travel_rad
+            c1 = (
+                float((fuel.fuel_rate_lph(w, T + dT) - fuel.fuel_rate_lph(w, T)) / dT)
+                * float(pt.full_load_torque_nm(w))
+                / pedal.max_travel_rad
+            )
             g = g + 0.5 * o.q_fuel * c1 * (Theta[1::2] @ P).sum(axis=0)
         H = H + 1e-9 * np.eye(H.shape[0])
         cf = cho_factor(H)
@@ -279,7 +295,8 @@ def simulate_nmpc(t_s: FloatArray, target_speed_mps: FloatArray, grade_rad: Floa
             X[k] = x
     hw = Headway()
     m: DriveMetrics = drive_metrics(t, X[:, 2], v_ref, X[:, 0], F, np.zeros(n), X[:, 3], None, hw)
-    res_ = SimulationResult(t, X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy(), X[:, 3].copy(), F, np.zeros(n), v_ref,
-                            None, m)
+    res_ = SimulationResult(
+        t, X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy(), X[:, 3].copy(), F, np.zeros(n), v_ref, None, m
+    )
     traction = pt.traction_n(X[:, 2], X[:, 0] / pedal.max_travel_rad)
     return res_, fuel_used_l(t, X[:, 2], traction, pt, fuel)

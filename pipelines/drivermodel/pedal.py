@@ -25,8 +25,9 @@ from pipelines.drivermodel.vehicle import PedalParams
 FloatArray = npt.NDArray[np.float64]
 
 
-def _pedal_tf(inertia: float, damping: float, stiffness: float, lever: float, dt_s: float
-              ) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _pedal_tf(
+    inertia: float, damping: float, stiffness: float, lever: float, dt_s: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """ZOH-discretised transfer functions force → φ and force → φ̇ (numerators, shared denominator)."""
     A = np.array([[0.0, 1.0], [-stiffness / inertia, -damping / inertia]])
     B = np.array([[0.0], [lever / inertia]])
@@ -47,8 +48,9 @@ def simulate_pedal(force_n: FloatArray, dt_s: float, params: PedalParams) -> tup
     """
     if not dt_s > 0:
         raise DriverModelError(f"dt_s must be > 0, got {dt_s!r}")
-    n_phi, n_rate, den = _pedal_tf(params.inertia_kgm2, params.damping_nmsprad, params.stiffness_nmprad,
-                                   params.lever_m, dt_s)
+    n_phi, n_rate, den = _pedal_tf(
+        params.inertia_kgm2, params.damping_nmsprad, params.stiffness_nmprad, params.lever_m, dt_s
+    )
     f = np.concatenate([np.asarray(force_n, dtype=float), [0.0]])
     # output k is the state after k force steps (k = 0 … n): n+1 samples, the first at rest
     return lfilter(n_phi, den, f), lfilter(n_rate, den, f)
@@ -64,9 +66,13 @@ class PedalFit:
     message: str
 
 
-def fit_pedal_dynamics(force_n: FloatArray, pedal_rad: FloatArray, dt_s: float,
-                       pedal_rate_radps: FloatArray | None = None, initial: PedalParams | None = None
-                       ) -> PedalFit:
+def fit_pedal_dynamics(
+    force_n: FloatArray,
+    pedal_rad: FloatArray,
+    dt_s: float,
+    pedal_rate_radps: FloatArray | None = None,
+    initial: PedalParams | None = None,
+) -> PedalFit:
     """Fit inertia, damping and stiffness to recorded force and displacement (eq 3.17, positive bounds).
 
     Parameters
@@ -86,15 +92,24 @@ def fit_pedal_dynamics(force_n: FloatArray, pedal_rad: FloatArray, dt_s: float,
     lam2 = 1.0 / max(float(np.sqrt(np.mean(rate_m**2))), 1e-12)
 
     def residual(z: FloatArray) -> FloatArray:
-        p = PedalParams(float(np.exp(z[0])), float(np.exp(z[1])), float(np.exp(z[2])), init.lever_m,
-                        init.max_travel_rad)
+        p = PedalParams(
+            float(np.exp(z[0])), float(np.exp(z[1])), float(np.exp(z[2])), init.lever_m, init.max_travel_rad
+        )
         phi, rate = simulate_pedal(f, dt_s, p)
         phi, rate = phi[:-1], rate[:-1]  # sample k is recorded before force k acts
         return np.concatenate([np.sqrt(lam1) * (phi_m - phi), np.sqrt(lam2) * (rate_m - rate)])
 
     z0 = np.log([init.inertia_kgm2, max(init.damping_nmsprad, 1e-4), init.stiffness_nmprad])
-    res = least_squares(residual, z0, bounds=(np.log([1e-9, 1e-6, 1e-3]), np.log([10.0, 100.0, 1e4])),
-                        x_scale=1.0, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000)
+    res = least_squares(
+        residual,
+        z0,
+        bounds=(np.log([1e-9, 1e-6, 1e-3]), np.log([10.0, 100.0, 1e4])),
+        x_scale=1.0,
+        xtol=1e-12,
+        ftol=1e-12,
+        gtol=1e-12,
+        max_nfev=2000,
+    )
     p = PedalParams(*(float(v) for v in np.exp(res.x)), init.lever_m, init.max_travel_rad)
     return PedalFit(p, float(2 * res.cost), bool(res.success), str(res.message))
 
@@ -113,8 +128,12 @@ class HysteresisFit:
         return self.preload_nm + self.friction_torque_nm
 
 
-def fit_hysteresis(pedal_rad: FloatArray, torque_nm: FloatArray, loading: npt.NDArray[np.bool_] | None = None,
-                   stop_margin_rad: float = 0.01) -> HysteresisFit:
+def fit_hysteresis(
+    pedal_rad: FloatArray,
+    torque_nm: FloatArray,
+    loading: npt.NDArray[np.bool_] | None = None,
+    stop_margin_rad: float = 0.01,
+) -> HysteresisFit:
     """Fit the loading and unloading lines of a static force–displacement test (§3.1.2).
 
     ``loading`` marks samples on the loading branch (default: where the displacement increases from

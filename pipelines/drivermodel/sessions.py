@@ -97,9 +97,17 @@ class Session:
         def f(a: FloatArray | None) -> FloatArray | None:
             return None if a is None else np.interp(t, self.t_s, a)
 
-        return Session(t - t[0], f(self.pedal_rad), f(self.pedal_force_n), f(self.feedback_force_n),  # type: ignore[arg-type]
-                       f(self.speed_mps), f(self.position_m), f(self.target_speed_mps), f(self.lead_position_m),  # type: ignore[arg-type]
-                       self.name)
+        return Session(
+            t - t[0],
+            f(self.pedal_rad),
+            f(self.pedal_force_n),
+            f(self.feedback_force_n),  # type: ignore[arg-type]
+            f(self.speed_mps),
+            f(self.position_m),
+            f(self.target_speed_mps),
+            f(self.lead_position_m),  # type: ignore[arg-type]
+            self.name,
+        )
 
     def scenario(self, dt_s: float | None = None) -> Scenario:
         """The task the session's driver performed, as a :class:`Scenario` on a uniform grid.
@@ -107,8 +115,9 @@ class Session:
         The model starts from the recorded initial state (pedal, speed, position).
         """
         s = self.resample(dt_s or self.dt_s)
-        x0 = initial_state(speed_mps=float(s.speed_mps[0]), position_m=float(s.position_m[0]),
-                           pedal_rad=float(s.pedal_rad[0]))
+        x0 = initial_state(
+            speed_mps=float(s.speed_mps[0]), position_m=float(s.position_m[0]), pedal_rad=float(s.pedal_rad[0])
+        )
         if s.task is TaskKind.CAR_FOLLOWING:
             lead = s.lead_position_m
             dt = s.dt_s
@@ -122,9 +131,16 @@ class Session:
 def validate_session_arrays(s: Session) -> None:
     """Check shapes, finiteness, monotonic time, units by range and length (raises :class:`SessionFormatError`)."""
     n = s.t_s.shape[0]
-    cols = {"time_s": s.t_s, "pedal_position_rad": s.pedal_rad, "pedal_force_n": s.pedal_force_n,
-            "feedback_force_n": s.feedback_force_n, "speed_mps": s.speed_mps, "position_m": s.position_m,
-            "target_speed_mps": s.target_speed_mps, "lead_position_m": s.lead_position_m}
+    cols = {
+        "time_s": s.t_s,
+        "pedal_position_rad": s.pedal_rad,
+        "pedal_force_n": s.pedal_force_n,
+        "feedback_force_n": s.feedback_force_n,
+        "speed_mps": s.speed_mps,
+        "position_m": s.position_m,
+        "target_speed_mps": s.target_speed_mps,
+        "lead_position_m": s.lead_position_m,
+    }
     for name, a in cols.items():
         if a is None:
             continue
@@ -137,23 +153,30 @@ def validate_session_arrays(s: Session) -> None:
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         i = int(bad[0])
-        raise SessionFormatError(f"{s.name}: time_s must be strictly increasing; row {i + 1} has "
-                                 f"{s.t_s[i + 1]!r} after {s.t_s[i]!r}")
+        raise SessionFormatError(
+            f"{s.name}: time_s must be strictly increasing; row {i + 1} has {s.t_s[i + 1]!r} after {s.t_s[i]!r}"
+        )
     if n < MIN_SAMPLES or s.t_s[-1] - s.t_s[0] < MIN_DURATION_S:
-        raise SessionFormatError(f"{s.name}: too short to analyse or fit: {n} samples over "
-                                 f"{s.t_s[-1] - s.t_s[0]:.1f} s, expected >= {MIN_SAMPLES} samples and "
-                                 f">= {MIN_DURATION_S:.0f} s")
+        raise SessionFormatError(
+            f"{s.name}: too short to analyse or fit: {n} samples over "
+            f"{s.t_s[-1] - s.t_s[0]:.1f} s, expected >= {MIN_SAMPLES} samples and "
+            f">= {MIN_DURATION_S:.0f} s"
+        )
     pmax, pmin = float(np.max(s.pedal_rad)), float(np.min(s.pedal_rad))
     if pmax > MAX_PEDAL_RAD:
-        raise SessionFormatError(f"{s.name}: pedal_position_rad reaches {pmax:.3g}, expected radians in "
-                                 f"[0, 0.36]; the column looks like percent or degrees")
+        raise SessionFormatError(
+            f"{s.name}: pedal_position_rad reaches {pmax:.3g}, expected radians in "
+            f"[0, 0.36]; the column looks like percent or degrees"
+        )
     if pmin < -0.05:
         raise SessionFormatError(f"{s.name}: pedal_position_rad has {pmin:.3g}, expected >= 0 rad")
     for name in ("speed_mps", "target_speed_mps"):
         a = cols[name]
         if a is not None and float(np.max(a)) > MAX_SPEED_MPS:
-            raise SessionFormatError(f"{s.name}: {name} reaches {float(np.max(a)):.3g}, expected m/s <= "
-                                     f"{MAX_SPEED_MPS:.0f}; the column looks like km/h")
+            raise SessionFormatError(
+                f"{s.name}: {name} reaches {float(np.max(a)):.3g}, expected m/s <= "
+                f"{MAX_SPEED_MPS:.0f}; the column looks like km/h"
+            )
         if a is not None and float(np.min(a)) < -0.5:
             raise SessionFormatError(f"{s.name}: {name} has {float(np.min(a)):.3g}, expected >= 0 m/s")
     for name in ("pedal_force_n", "feedback_force_n"):
@@ -161,8 +184,9 @@ def validate_session_arrays(s: Session) -> None:
         if m > MAX_FORCE_N:
             raise SessionFormatError(f"{s.name}: |{name}| reaches {m:.3g}, expected newtons <= {MAX_FORCE_N:.0f}")
     if s.target_speed_mps is None and s.lead_position_m is None:
-        raise SessionFormatError(f"{s.name}: needs target_speed_mps (drive cycle) or lead_position_m "
-                                 "(car following); found neither")
+        raise SessionFormatError(
+            f"{s.name}: needs target_speed_mps (drive cycle) or lead_position_m (car following); found neither"
+        )
 
 
 def _position_from_speed(t_s: FloatArray, v: FloatArray) -> FloatArray:
@@ -184,8 +208,9 @@ def parse_session_csv(text: str, name: str = "session") -> Session:
     header = [h.strip() for h in next(reader)]
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
-        raise SessionFormatError(f"{name}: missing column(s) {', '.join(missing)}; required: "
-                                 f"{', '.join(REQUIRED_COLUMNS)}")
+        raise SessionFormatError(
+            f"{name}: missing column(s) {', '.join(missing)}; required: {', '.join(REQUIRED_COLUMNS)}"
+        )
     rows = list(reader)
     try:
         data = np.array([[float(x) for x in r] for r in rows], dtype=float)
@@ -204,8 +229,17 @@ def parse_session_csv(text: str, name: str = "session") -> Session:
         pos = _position_from_speed(t, v)  # type: ignore[arg-type]
     elif pos is None:
         pos = np.zeros_like(t)
-    return Session(t, col("pedal_position_rad"), col("pedal_force_n"), col("feedback_force_n"), v, pos,  # type: ignore[arg-type]
-                   col("target_speed_mps"), col("lead_position_m"), name)
+    return Session(
+        t,
+        col("pedal_position_rad"),
+        col("pedal_force_n"),
+        col("feedback_force_n"),
+        v,
+        pos,  # type: ignore[arg-type]
+        col("target_speed_mps"),
+        col("lead_position_m"),
+        name,
+    )
 
 
 def read_session_csv(path: str | Path) -> Session:
@@ -218,10 +252,16 @@ def read_session_csv(path: str | Path) -> Session:
 
 def session_to_csv(s: Session) -> str:
     """Serialise a session to the CSV format (inverse of :func:`parse_session_csv`)."""
-    cols: dict[str, FloatArray | None] = {"time_s": s.t_s, "pedal_position_rad": s.pedal_rad,
-                                          "pedal_force_n": s.pedal_force_n, "feedback_force_n": s.feedback_force_n,
-                                          "speed_mps": s.speed_mps, "position_m": s.position_m,
-                                          "target_speed_mps": s.target_speed_mps, "lead_position_m": s.lead_position_m}
+    cols: dict[str, FloatArray | None] = {
+        "time_s": s.t_s,
+        "pedal_position_rad": s.pedal_rad,
+        "pedal_force_n": s.pedal_force_n,
+        "feedback_force_n": s.feedback_force_n,
+        "speed_mps": s.speed_mps,
+        "position_m": s.position_m,
+        "target_speed_mps": s.target_speed_mps,
+        "lead_position_m": s.lead_position_m,
+    }
     names = [k for k, v in cols.items() if v is not None]
     arr = np.column_stack([cols[k] for k in names])
     buf = io.StringIO()
@@ -235,8 +275,12 @@ def write_session_csv(s: Session, path: str | Path) -> None:
     Path(path).write_text(session_to_csv(s), encoding="utf-8")
 
 
-def session_from_result(r: SimulationResult, name: str = "synthetic", measurement_noise: tuple[float, float] = (0, 0),
-                        rng: np.random.Generator | None = None) -> Session:
+def session_from_result(
+    r: SimulationResult,
+    name: str = "synthetic",
+    measurement_noise: tuple[float, float] = (0, 0),
+    rng: np.random.Generator | None = None,
+) -> Session:
     """A session recorded from a simulated run (e.g. synthetic ground-truth sessions for identifiability).
 
     ``measurement_noise = (σ_pedal [rad], σ_speed [m/s])`` adds sensor noise (needs ``rng``).
@@ -286,8 +330,17 @@ def session_metrics(s: Session, headway: Headway | None = None) -> DriveMetrics:
     else:
         hw = headway or Headway()
         target = s.target_speed_mps
-    return drive_metrics(s.t_s, s.speed_mps, target, s.pedal_rad, s.pedal_force_n, s.feedback_force_n,  # type: ignore[arg-type]
-                         s.position_m, s.lead_position_m, hw)
+    return drive_metrics(
+        s.t_s,
+        s.speed_mps,
+        target,
+        s.pedal_rad,
+        s.pedal_force_n,
+        s.feedback_force_n,  # type: ignore[arg-type]
+        s.position_m,
+        s.lead_position_m,
+        hw,
+    )
 
 
 def cost_diagram_png(points: dict[str, DriveMetrics], task: TaskKind = TaskKind.DRIVE_CYCLE) -> bytes:

@@ -125,7 +125,8 @@ class Scenario:
         if self.target_speed_mps.ndim != 1 or self.target_speed_mps.shape[0] < 3:
             raise DriverModelError(f"target_speed_mps must be 1-D with >= 3 samples, got {self.target_speed_mps.shape}")
         if self.kind is TaskKind.CAR_FOLLOWING and (
-                self.lead_position_m is None or self.lead_position_m.shape != self.target_speed_mps.shape):
+            self.lead_position_m is None or self.lead_position_m.shape != self.target_speed_mps.shape
+        ):
             raise DriverModelError("car-following scenario needs lead_position_m with the shape of target_speed_mps")
 
     @property
@@ -144,8 +145,9 @@ def drive_cycle_scenario(speed_mps: FloatArray, dt_s: float, start_speed_mps: fl
     return Scenario(TaskKind.DRIVE_CYCLE, dt_s, v, None, initial_state(speed_mps=v0))
 
 
-def car_following_scenario(lead_speed_mps: FloatArray, dt_s: float, initial_gap_m: float = 5.0,
-                           start_speed_mps: float | None = None) -> Scenario:
+def car_following_scenario(
+    lead_speed_mps: FloatArray, dt_s: float, initial_gap_m: float = 5.0, start_speed_mps: float | None = None
+) -> Scenario:
     """Car-following task behind a lead vehicle driving ``lead_speed_mps`` (§3.3.2), ``initial_gap_m`` ahead."""
     v = np.asarray(lead_speed_mps, dtype=float)
     pos = initial_gap_m + np.concatenate([[0.0], np.cumsum(v[:-1] * dt_s)])  # exactly invertible (sessions)
@@ -183,13 +185,20 @@ def horizon_steps(horizon_s: float, dt_s: float) -> int:
     return max(1, round(horizon_s / dt_s))
 
 
-def driver_problem(model: VehiclePedalModel, kind: TaskKind, weights: DriverWeights, dt_s: float,
-                   horizon_s: float, headway: Headway) -> MpcProblem:
+def driver_problem(
+    model: VehiclePedalModel, kind: TaskKind, weights: DriverWeights, dt_s: float, horizon_s: float, headway: Headway
+) -> MpcProblem:
     """The driver's MPC problem for a task (eq 3.21–3.26 with eq 3.35–3.41)."""
     A, B = model.discretise(dt_s)
     names = driver_outputs(kind)
-    return MpcProblem(A, B, output_matrix(names, headway), driver_weight_vector(kind, weights), weights.r1,
-                      horizon_steps(horizon_s, dt_s))
+    return MpcProblem(
+        A,
+        B,
+        output_matrix(names, headway),
+        driver_weight_vector(kind, weights),
+        weights.r1,
+        horizon_steps(horizon_s, dt_s),
+    )
 
 
 def backward_rate(x: FloatArray, dt_s: float) -> FloatArray:
@@ -216,8 +225,9 @@ def feedforward(K_w: FloatArray, names: tuple[str, ...], scenario: Scenario, mod
             if mode is PreviewMode.EXACT:
                 g += exact_preview_feedforward(Ko[o], ref, n)
             else:
-                g += constant_acceleration_feedforward(Ko[o], scenario.dt_s, ref[:n],
-                                                       backward_rate(ref, scenario.dt_s)[:n])
+                g += constant_acceleration_feedforward(
+                    Ko[o], scenario.dt_s, ref[:n], backward_rate(ref, scenario.dt_s)[:n]
+                )
         elif name == "distance":
             if scenario.lead_position_m is None:
                 raise DriverModelError("output 'distance' needs a car-following scenario with lead_position_m")
@@ -226,8 +236,9 @@ def feedforward(K_w: FloatArray, names: tuple[str, ...], scenario: Scenario, mod
                 g += exact_preview_feedforward(Ko[o], pos, n)
             else:
                 v = scenario.target_speed_mps
-                g += constant_acceleration_feedforward(Ko[o], scenario.dt_s, pos[:n], v[:n],
-                                                       backward_rate(v, scenario.dt_s)[:n])
+                g += constant_acceleration_feedforward(
+                    Ko[o], scenario.dt_s, pos[:n], v[:n], backward_rate(v, scenario.dt_s)[:n]
+                )
     return g
 
 
@@ -249,8 +260,9 @@ class SensorimotorNoise:
 
     def __post_init__(self) -> None:
         if self.additive_n < 0 or self.relative < 0:
-            raise DriverModelError(f"noise levels must be >= 0, got additive_n={self.additive_n}, "
-                                   f"relative={self.relative}")
+            raise DriverModelError(
+                f"noise levels must be >= 0, got additive_n={self.additive_n}, relative={self.relative}"
+            )
 
 
 @dataclass(frozen=True)
@@ -290,8 +302,11 @@ class SimulationOptions:
         """Keyword arguments of :func:`~pipelines.drivermodel.mpc.simulate_closed_loop` for the brake."""
         if not self.brake:
             return {}
-        return {"brake_target_mps": scenario.target_speed_mps, "max_brake_mps2": self.max_brake_mps2,
-                "dt_s": scenario.dt_s}
+        return {
+            "brake_target_mps": scenario.target_speed_mps,
+            "max_brake_mps2": self.max_brake_mps2,
+            "dt_s": scenario.dt_s,
+        }
 
 
 @dataclass(frozen=True)
@@ -343,8 +358,14 @@ def rms(x: FloatArray) -> float:
     return float(np.sqrt(np.mean(x * x))) if x.size else 0.0
 
 
-def mean_time_headway(t_s: FloatArray, gap_m: FloatArray, speed_mps: FloatArray, t_from_s: float = 60.0,
-                      t_to_s: float = 240.0, min_speed_mps: float = 0.5) -> float | None:
+def mean_time_headway(
+    t_s: FloatArray,
+    gap_m: FloatArray,
+    speed_mps: FloatArray,
+    t_from_s: float = 60.0,
+    t_to_s: float = 240.0,
+    min_speed_mps: float = 0.5,
+) -> float | None:
     """Mean time headway ``gap / v`` over ``[t_from, t_to]`` (eq 3.45), samples with v > min_speed only."""
     sel = (t_s >= t_from_s) & (t_s <= t_to_s) & (speed_mps > min_speed_mps)
     if not np.any(sel):
@@ -352,24 +373,39 @@ def mean_time_headway(t_s: FloatArray, gap_m: FloatArray, speed_mps: FloatArray,
     return float(np.mean(gap_m[sel] / speed_mps[sel]))
 
 
-def drive_metrics(t_s: FloatArray, speed_mps: FloatArray, target_speed_mps: FloatArray, pedal_rad: FloatArray,
-                  driver_force_n: FloatArray, feedback_force_n: FloatArray, position_m: FloatArray,
-                  lead_position_m: FloatArray | None, headway: Headway) -> DriveMetrics:
+def drive_metrics(
+    t_s: FloatArray,
+    speed_mps: FloatArray,
+    target_speed_mps: FloatArray,
+    pedal_rad: FloatArray,
+    driver_force_n: FloatArray,
+    feedback_force_n: FloatArray,
+    position_m: FloatArray,
+    lead_position_m: FloatArray | None,
+    headway: Headway,
+) -> DriveMetrics:
     """Metrics of §3.4: RMS speed error, RMS forces, RMS distance error about the THW target, pedal, THW (3.45)."""
     dist_err = thw = None
     if lead_position_m is not None:
         gap = lead_position_m - position_m
         dist_err = rms(gap - (speed_mps * headway.t_thw_s + headway.l_thw_m))
         thw = mean_time_headway(t_s, gap, speed_mps)
-    return DriveMetrics(rms_speed_error_mps=rms(speed_mps - target_speed_mps), rms_pedal_force_n=rms(driver_force_n),
-                        rms_feedback_force_n=rms(feedback_force_n), rms_distance_error_m=dist_err,
-                        peak_pedal_rad=float(np.max(pedal_rad)), mean_pedal_rad=float(np.mean(pedal_rad)),
-                        mean_thw_s=thw, distance_m=float(position_m[-1] - position_m[0]),
-                        duration_s=float(t_s[-1] - t_s[0]))
+    return DriveMetrics(
+        rms_speed_error_mps=rms(speed_mps - target_speed_mps),
+        rms_pedal_force_n=rms(driver_force_n),
+        rms_feedback_force_n=rms(feedback_force_n),
+        rms_distance_error_m=dist_err,
+        peak_pedal_rad=float(np.max(pedal_rad)),
+        mean_pedal_rad=float(np.mean(pedal_rad)),
+        mean_thw_s=thw,
+        distance_m=float(position_m[-1] - position_m[0]),
+        duration_s=float(t_s[-1] - t_s[0]),
+    )
 
 
-def noise_arrays(n: int, noise: SensorimotorNoise | None,
-                 rng: np.random.Generator | None) -> tuple[FloatArray | None, FloatArray | None]:
+def noise_arrays(
+    n: int, noise: SensorimotorNoise | None, rng: np.random.Generator | None
+) -> tuple[FloatArray | None, FloatArray | None]:
     """Draw the per-step noise sequences (only from an explicit generator)."""
     if noise is None or (noise.additive_n == 0 and noise.relative == 0):
         return None, None
@@ -382,12 +418,29 @@ def result_from_trace(trace: ClosedLoopTrace, scenario: Scenario, headway: Headw
     """Package a closed-loop trace with its metrics."""
     x = trace.x
     t = scenario.t_s
-    m = drive_metrics(t, x[:, IDX_V], scenario.target_speed_mps, x[:, IDX_PHI], trace.f1_n, trace.f2_n, x[:, IDX_Y],
-                      scenario.lead_position_m, headway)
-    return SimulationResult(t_s=t, pedal_rad=x[:, IDX_PHI].copy(), pedal_rate_radps=x[:, IDX_PHIDOT].copy(),
-                            speed_mps=x[:, IDX_V].copy(), position_m=x[:, IDX_Y].copy(), driver_force_n=trace.f1_n,
-                            feedback_force_n=trace.f2_n, target_speed_mps=scenario.target_speed_mps,
-                            lead_position_m=scenario.lead_position_m, metrics=m)
+    m = drive_metrics(
+        t,
+        x[:, IDX_V],
+        scenario.target_speed_mps,
+        x[:, IDX_PHI],
+        trace.f1_n,
+        trace.f2_n,
+        x[:, IDX_Y],
+        scenario.lead_position_m,
+        headway,
+    )
+    return SimulationResult(
+        t_s=t,
+        pedal_rad=x[:, IDX_PHI].copy(),
+        pedal_rate_radps=x[:, IDX_PHIDOT].copy(),
+        speed_mps=x[:, IDX_V].copy(),
+        position_m=x[:, IDX_Y].copy(),
+        driver_force_n=trace.f1_n,
+        feedback_force_n=trace.f2_n,
+        target_speed_mps=scenario.target_speed_mps,
+        lead_position_m=scenario.lead_position_m,
+        metrics=m,
+    )
 
 
 def driver_preview_mode(kind: TaskKind) -> PreviewMode:
@@ -395,9 +448,14 @@ def driver_preview_mode(kind: TaskKind) -> PreviewMode:
     return PreviewMode.EXACT if kind is TaskKind.DRIVE_CYCLE else PreviewMode.CONSTANT_ACCELERATION
 
 
-def simulate(scenario: Scenario, weights: DriverWeights, model: VehiclePedalModel | None = None,
-             options: SimulationOptions | None = None, rng: np.random.Generator | None = None,
-             gain: MpcGain | None = None) -> SimulationResult:
+def simulate(
+    scenario: Scenario,
+    weights: DriverWeights,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    rng: np.random.Generator | None = None,
+    gain: MpcGain | None = None,
+) -> SimulationResult:
     """Closed-loop run of the unassisted driver model on ``scenario`` (eq 3.34 in the loop).
 
     ``gain`` may be passed to reuse a solved gain (it must match the scenario's task, step and horizon).
@@ -410,25 +468,48 @@ def simulate(scenario: Scenario, weights: DriverWeights, model: VehiclePedalMode
     g1 = feedforward(gain.K_w, names, scenario, driver_preview_mode(scenario.kind))
     na, nr = noise_arrays(scenario.n_steps, options.noise, rng)
     hold = max(1, round(options.hold_s / scenario.dt_s)) if options.hold_s > 0 else 1
-    trace = simulate_closed_loop(prob.A, prob.B, scenario.x0, gain.K_x, g1, max_travel_rad=model.pedal.max_travel_rad,
-                                 hold_steps=hold, noise1_n=na, noise1_rel=nr, f1_max_n=options.f1_max_n,
-                                 **options.brake_kwargs(scenario))  # type: ignore[arg-type]
+    trace = simulate_closed_loop(
+        prob.A,
+        prob.B,
+        scenario.x0,
+        gain.K_x,
+        g1,
+        max_travel_rad=model.pedal.max_travel_rad,
+        hold_steps=hold,
+        noise1_n=na,
+        noise1_rel=nr,
+        f1_max_n=options.f1_max_n,
+        **options.brake_kwargs(scenario),
+    )  # type: ignore[arg-type]
     return result_from_trace(trace, scenario, options.headway)
 
 
-def simulate_drive_cycle(speed_mps: FloatArray, dt_s: float, weights: DriverWeights,
-                         model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-                         rng: np.random.Generator | None = None) -> SimulationResult:
+def simulate_drive_cycle(
+    speed_mps: FloatArray,
+    dt_s: float,
+    weights: DriverWeights,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    rng: np.random.Generator | None = None,
+) -> SimulationResult:
     """Drive-cycle following (§3.3.1) of a cycle sampled at ``dt_s`` [s] by the unassisted driver model."""
     return simulate(drive_cycle_scenario(speed_mps, dt_s), weights, model, options, rng)
 
 
-def simulate_car_following(lead_speed_mps: FloatArray, dt_s: float, weights: DriverWeights,
-                           model: VehiclePedalModel | None = None, options: SimulationOptions | None = None,
-                           rng: np.random.Generator | None = None, initial_gap_m: float | None = None
-                           ) -> SimulationResult:
+def simulate_car_following(
+    lead_speed_mps: FloatArray,
+    dt_s: float,
+    weights: DriverWeights,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    rng: np.random.Generator | None = None,
+    initial_gap_m: float | None = None,
+) -> SimulationResult:
     """Car following (§3.3.2) behind a lead vehicle driving ``lead_speed_mps`` (constant-acceleration preview)."""
     options = options or SimulationOptions()
-    gap = options.headway.l_thw_m + options.headway.t_thw_s * float(lead_speed_mps[0]) \
-        if initial_gap_m is None else initial_gap_m
+    gap = (
+        options.headway.l_thw_m + options.headway.t_thw_s * float(lead_speed_mps[0])
+        if initial_gap_m is None
+        else initial_gap_m
+    )
     return simulate(car_following_scenario(lead_speed_mps, dt_s, gap), weights, model, options, rng)

@@ -39,8 +39,7 @@ TABLE_3_2 = {"I_AB_kgm2": 2.56e-3, "I_CD_kgm2": 8.53e-5, "m_BC_kg": 0.4, "l1_m":
 I_PEDAL_THESIS_KGM2 = 0.0596
 
 
-def effective_pedal_inertia(I_AB_kgm2: float, I_CD_kgm2: float, m_BC_kg: float, l1_m: float,
-                            l_CD_m: float) -> float:
+def effective_pedal_inertia(I_AB_kgm2: float, I_CD_kgm2: float, m_BC_kg: float, l1_m: float, l_CD_m: float) -> float:
     """Effective moment of inertia of the pedal, motor lever and connecting rod about the pivot [kg m²].
 
     Eq 3.16: ``I_pedal = I_AB + (l1 / l_CD)² I_CD + l1² m_BC`` (D'Alembert balance of Figs 3-10–3-12).
@@ -52,8 +51,13 @@ def effective_pedal_inertia(I_AB_kgm2: float, I_CD_kgm2: float, m_BC_kg: float, 
     DriverModelError
         If any inertia, mass or length is not positive.
     """
-    for name, val in (("I_AB_kgm2", I_AB_kgm2), ("I_CD_kgm2", I_CD_kgm2), ("m_BC_kg", m_BC_kg), ("l1_m", l1_m),
-                      ("l_CD_m", l_CD_m)):
+    for name, val in (
+        ("I_AB_kgm2", I_AB_kgm2),
+        ("I_CD_kgm2", I_CD_kgm2),
+        ("m_BC_kg", m_BC_kg),
+        ("l1_m", l1_m),
+        ("l_CD_m", l_CD_m),
+    ):
         if not val > 0:
             raise DriverModelError(f"{name} must be > 0, got {val!r}")
     return I_AB_kgm2 + (l1_m / l_CD_m) ** 2 * I_CD_kgm2 + l1_m**2 * m_BC_kg
@@ -146,16 +150,25 @@ class VehicleParams:
             raise DriverModelError(f"VehicleParams.traction_n_per_rad must be > 0, got {self.traction_n_per_rad!r}")
 
     @classmethod
-    def from_truck(cls, truck: TruckSpec, gear_index: int = -1, aero_k_mps: float = 22.5,
-                   traction_n_per_rad: float | None = None) -> VehicleParams:
+    def from_truck(
+        cls, truck: TruckSpec, gear_index: int = -1, aero_k_mps: float = 22.5, traction_n_per_rad: float | None = None
+    ) -> VehicleParams:
         """Vehicle parameters of ``truck`` in one gear (default: top gear), optionally with a fitted traction slope."""
         try:
             gear = truck.gear_ratios[gear_index]
         except IndexError as exc:
             raise DriverModelError(f"gear_index {gear_index} out of range for {len(truck.gear_ratios)} gears") from exc
-        return cls(max_torque_nm=truck.max_torque_nm * truck.drivetrain_efficiency, gear_ratio=gear,
-                   final_drive=truck.final_drive, wheel_radius_m=truck.wheel_radius_m, cda_m2=truck.cda_m2,
-                   mass_kg=truck.mass_kg, crr=truck.crr, aero_k_mps=aero_k_mps, traction_n_per_rad=traction_n_per_rad)
+        return cls(
+            max_torque_nm=truck.max_torque_nm * truck.drivetrain_efficiency,
+            gear_ratio=gear,
+            final_drive=truck.final_drive,
+            wheel_radius_m=truck.wheel_radius_m,
+            cda_m2=truck.cda_m2,
+            mass_kg=truck.mass_kg,
+            crr=truck.crr,
+            aero_k_mps=aero_k_mps,
+            traction_n_per_rad=traction_n_per_rad,
+        )
 
     def traction_per_rad(self, max_travel_rad: float) -> float:
         """Traction force per radian of pedal [N/rad]: ``T_max G_Gear G_FD / (φ_max r_wheel)`` (eq 3.1–3.3)."""
@@ -218,7 +231,8 @@ class VehiclePedalModel:
         return self.pedal.stiffness_nmprad * pedal_rad / self.pedal.lever_m
 
 
-def initial_state(speed_mps: float = 0.0, position_m: float = 0.0, pedal_rad: float = 0.0,
-                  pedal_rate_radps: float = 0.0) -> FloatArray:
+def initial_state(
+    speed_mps: float = 0.0, position_m: float = 0.0, pedal_rad: float = 0.0, pedal_rate_radps: float = 0.0
+) -> FloatArray:
     """State vector ``[φ, φ̇, v, y, 1]`` (eq 3.20)."""
     return np.array([pedal_rad, pedal_rate_radps, speed_mps, position_m, 1.0])

@@ -109,8 +109,9 @@ class WhatIfScenario:
         return np.interp(t + self.t_s[0], self.t_s, self.speed_mps)
 
 
-def cycle_scenario(name: str, modify: bool = True, duration_s: float | None = 240.0,
-                   max_decel_mps2: float | None = 0.1) -> WhatIfScenario:
+def cycle_scenario(
+    name: str, modify: bool = True, duration_s: float | None = 240.0, max_decel_mps2: float | None = 0.1
+) -> WhatIfScenario:
     """A shipped cycle as a what-if scenario: stop-free (§3.3.1), truncated and coastable by default."""
     c = load_cycle(name)
     if modify:
@@ -165,10 +166,12 @@ class PedalSetting:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_speed_mps) and 1.0 <= self.max_speed_mps <= 45.0):
             raise DriverModelError(f"PedalSetting.max_speed_mps must be in [1, 45] m/s, got {self.max_speed_mps!r}")
-        if self.max_accel_mps2 is not None and not (math.isfinite(self.max_accel_mps2)
-                                                    and 0.05 <= self.max_accel_mps2 <= 3.0):
-            raise DriverModelError(f"PedalSetting.max_accel_mps2 must be in [0.05, 3] m/s², "
-                                   f"got {self.max_accel_mps2!r}")
+        if self.max_accel_mps2 is not None and not (
+            math.isfinite(self.max_accel_mps2) and 0.05 <= self.max_accel_mps2 <= 3.0
+        ):
+            raise DriverModelError(
+                f"PedalSetting.max_accel_mps2 must be in [0.05, 3] m/s², got {self.max_accel_mps2!r}"
+            )
 
     def speed_mps(self, t_s: FloatArray, speed_mps: FloatArray) -> FloatArray | None:
         """The controller's speed reference on a scenario (None: the scenario's own, the thesis default)."""
@@ -185,8 +188,9 @@ class PedalSetting:
         return d
 
 
-def eco_speed_profile(t_s: FloatArray, speed_mps: FloatArray, max_speed_mps: float,
-                      max_accel_mps2: float | None = None) -> FloatArray:
+def eco_speed_profile(
+    t_s: FloatArray, speed_mps: FloatArray, max_speed_mps: float, max_accel_mps2: float | None = None
+) -> FloatArray:
     """The eco target [m/s]: the largest profile under both ``speed_mps`` and ``max_speed_mps`` rising <= ``a``.
 
     ``w(t) = min_{τ ≤ t} (u(τ) + a (t − τ))`` with ``u = min(v, v_eco)`` (a running minimum, the
@@ -203,8 +207,9 @@ def eco_speed_profile(t_s: FloatArray, speed_mps: FloatArray, max_speed_mps: flo
     t = np.asarray(t_s, float)
     v = np.asarray(speed_mps, float)
     if t.shape != v.shape or t.ndim != 1:
-        raise DriverModelError(f"eco_speed_profile: t_s and speed_mps must be 1-D of one shape, "
-                               f"got {t.shape}, {v.shape}")
+        raise DriverModelError(
+            f"eco_speed_profile: t_s and speed_mps must be 1-D of one shape, got {t.shape}, {v.shape}"
+        )
     if not (max_speed_mps > 0 and (max_accel_mps2 is None or max_accel_mps2 > 0)):
         raise DriverModelError(f"eco_speed_profile: limits must be > 0, got {max_speed_mps!r}, {max_accel_mps2!r}")
     u = np.minimum(v, max_speed_mps)
@@ -257,8 +262,15 @@ class PedalMapFuel:
         from pipelines.fleet.fuel_map import FUEL_TERMS
         from pipelines.fleet.traction_map import polynomial_surface
 
-        return np.maximum(polynomial_surface(self.coefficients, FUEL_TERMS, np.asarray(speed_mps, float),
-                                             np.clip(np.asarray(pedal_pct, float), 0.0, 100.0)), 0.0)
+        return np.maximum(
+            polynomial_surface(
+                self.coefficients,
+                FUEL_TERMS,
+                np.asarray(speed_mps, float),
+                np.clip(np.asarray(pedal_pct, float), 0.0, 100.0),
+            ),
+            0.0,
+        )
 
 
 def _coefficients(table: object, terms_name: str, field: str) -> tuple[float, ...]:
@@ -269,8 +281,11 @@ def _coefficients(table: object, terms_name: str, field: str) -> tuple[float, ..
     if not isinstance(table, Mapping):
         raise SimulationSpecError(field, f"must be an object of coefficients, got {type(table).__name__}")
     try:  # the power map names its terms q_ij (PowerFuelMap.to_dict), the eq 2.5 map p_ij (Table 2-4)
-        c = tuple(float(table[f"q{i}{j}"]) for i, j in terms) if terms_name == "POWER_TERMS" else \
-            coefficients_from_table(table, terms)
+        c = (
+            tuple(float(table[f"q{i}{j}"]) for i, j in terms)
+            if terms_name == "POWER_TERMS"
+            else coefficients_from_table(table, terms)
+        )
     except (KeyError, TypeError, ValueError) as exc:
         raise SimulationSpecError(field, f"needs coefficients {sorted(table)} to cover the map's terms: {exc}") from exc
     if not all(math.isfinite(x) for x in c):
@@ -278,8 +293,9 @@ def _coefficients(table: object, terms_name: str, field: str) -> tuple[float, ..
     return tuple(float(x) for x in c)
 
 
-def fuel_model_from_maps(maps: Mapping[str, Any] | None, powertrain: Powertrain
-                         ) -> tuple[FuelModel | PedalMapFuel, str]:
+def fuel_model_from_maps(
+    maps: Mapping[str, Any] | None, powertrain: Powertrain
+) -> tuple[FuelModel | PedalMapFuel, str]:
     """The fuel model of a what-if: the truck's fitted maps when given, else the VECTO engine map.
 
     Preference: the power-based map (consistent with the simulated traction force whatever the pedal
@@ -352,13 +368,21 @@ class WhatIfReport:
     differences: dict[str, dict[str, Difference]]
 
     def as_dict(self) -> dict[str, Any]:
-        return {"runs": {k: [r.as_dict() for r in v] for k, v in self.runs.items()},
-                "differences": {k: {m: d.as_dict() for m, d in v.items()} for k, v in self.differences.items()}}
+        return {
+            "runs": {k: [r.as_dict() for r in v] for k, v in self.runs.items()},
+            "differences": {k: {m: d.as_dict() for m, d in v.items()} for k, v in self.differences.items()},
+        }
 
 
-def summarise_run(r: SimulationResult, scenario: str, framework: str, model: VehiclePedalModel,
-                  powertrain: Powertrain, fuel: FuelModel | PedalMapFuel,
-                  traction_n: FloatArray | None = None) -> RunSummary:
+def summarise_run(
+    r: SimulationResult,
+    scenario: str,
+    framework: str,
+    model: VehiclePedalModel,
+    powertrain: Powertrain,
+    fuel: FuelModel | PedalMapFuel,
+    traction_n: FloatArray | None = None,
+) -> RunSummary:
     """Fuel (fuel map through the gear choice, or the truck's (v, φ) map), journey time and pedal/force metrics."""
     from pipelines.drivermodel.nmpc import fuel_used_l
 
@@ -376,17 +400,38 @@ def summarise_run(r: SimulationResult, scenario: str, framework: str, model: Veh
         target_dist = float(np.trapezoid(r.target_speed_mps, r.t_s))
     v_mean = max(target_dist / max(r.metrics.duration_s, 1e-9), 0.1)
     m = r.metrics
-    return RunSummary(scenario, framework, fuel_l, 100e3 * fuel_l / max(dist, 1.0),
-                      m.duration_s + (target_dist - dist) / v_mean, m.rms_speed_error_mps, m.rms_distance_error_m,
-                      m.peak_pedal_rad, m.mean_pedal_rad, m.rms_pedal_force_n, m.rms_feedback_force_n)
+    return RunSummary(
+        scenario,
+        framework,
+        fuel_l,
+        100e3 * fuel_l / max(dist, 1.0),
+        m.duration_s + (target_dist - dist) / v_mean,
+        m.rms_speed_error_mps,
+        m.rms_distance_error_m,
+        m.peak_pedal_rad,
+        m.mean_pedal_rad,
+        m.rms_pedal_force_n,
+        m.rms_feedback_force_n,
+    )
 
 
-def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], frameworks: Sequence[Framework | str],
-               task: TaskKind | str = TaskKind.DRIVE_CYCLE, rho1: float = 0.75, feedback: FeedbackWeights | None = None,
-               model: VehiclePedalModel | None = None, powertrain: Powertrain | None = None,
-               fuel: FuelModel | PedalMapFuel | None = None, dt_s: float = 0.1, horizon_s: float = 4.0,
-               headway: Headway | None = None, nonlinear: bool = False,
-               pedal: PedalSetting | None = None, brake: bool = False) -> WhatIfReport:
+def run_whatif(
+    weights: DriverWeights,
+    scenarios: Sequence[WhatIfScenario],
+    frameworks: Sequence[Framework | str],
+    task: TaskKind | str = TaskKind.DRIVE_CYCLE,
+    rho1: float = 0.75,
+    feedback: FeedbackWeights | None = None,
+    model: VehiclePedalModel | None = None,
+    powertrain: Powertrain | None = None,
+    fuel: FuelModel | PedalMapFuel | None = None,
+    dt_s: float = 0.1,
+    horizon_s: float = 4.0,
+    headway: Headway | None = None,
+    nonlinear: bool = False,
+    pedal: PedalSetting | None = None,
+    brake: bool = False,
+) -> WhatIfReport:
     """Simulate every scenario without feedback and with each framework; summarise and difference.
 
     ``pedal`` is the pedal setting (:class:`PedalSetting`: the controller's speed reference and
@@ -409,16 +454,27 @@ def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], fram
     runs: dict[str, list[RunSummary]] = {str(f): [] for f in fws}
     for sc in scenarios:  # loop over routes and frameworks, not samples
         v = sc.on_grid(dt_s)
-        scen = drive_cycle_scenario(v, dt_s) if kind is TaskKind.DRIVE_CYCLE else \
-            car_following_scenario(v, dt_s, opts.headway.l_thw_m)
+        scen = (
+            drive_cycle_scenario(v, dt_s)
+            if kind is TaskKind.DRIVE_CYCLE
+            else car_following_scenario(v, dt_s, opts.headway.l_thw_m)
+        )
         v2 = target.speed_mps(scen.t_s, v)
         for fw in fws:
             if fw is Framework.NONE and nonlinear:
                 nfuel = fuel if not isinstance(fuel, PedalMapFuel) else FuelMap.from_vecto()  # NMPC cost: engine map
-                res, _ = simulate_nmpc(scen.t_s, v, None, model.pedal, pt,
-                                       NmpcOptions(q_speed=max(weights.q1s, 1.0), dt_s=0.02), nfuel)
-                s = summarise_run(res, sc.name, str(fw), model, pt, fuel,
-                                  pt.traction_n(res.speed_mps, res.pedal_rad / model.pedal.max_travel_rad))
+                res, _ = simulate_nmpc(
+                    scen.t_s, v, None, model.pedal, pt, NmpcOptions(q_speed=max(weights.q1s, 1.0), dt_s=0.02), nfuel
+                )
+                s = summarise_run(
+                    res,
+                    sc.name,
+                    str(fw),
+                    model,
+                    pt,
+                    fuel,
+                    pt.traction_n(res.speed_mps, res.pedal_rad / model.pedal.max_travel_rad),
+                )
             else:
                 res = simulate_assisted(scen, weights, fw, rho1, feedback, model, opts, feedback_speed_mps=v2)
                 s = summarise_run(res, sc.name, str(fw), model, pt, fuel)
@@ -428,15 +484,28 @@ def run_whatif(weights: DriverWeights, scenarios: Sequence[WhatIfScenario], fram
     for fw in fws[1:]:
         rs = runs[str(fw)]
         diffs[str(fw)] = {
-            "fuel_saving_pct": mean_ci([100 * (b.fuel_l_per_100km - r.fuel_l_per_100km) / max(b.fuel_l_per_100km, 1e-9)
-                                        for b, r in zip(base, rs, strict=True)]),
+            "fuel_saving_pct": mean_ci(
+                [
+                    100 * (b.fuel_l_per_100km - r.fuel_l_per_100km) / max(b.fuel_l_per_100km, 1e-9)
+                    for b, r in zip(base, rs, strict=True)
+                ]
+            ),
             "added_time_s": mean_ci([r.journey_time_s - b.journey_time_s for b, r in zip(base, rs, strict=True)]),
-            "speed_error_increase_mps": mean_ci([r.rms_speed_error_mps - b.rms_speed_error_mps
-                                                 for b, r in zip(base, rs, strict=True)]),
-            "peak_pedal_change_pct": mean_ci([100 * (r.peak_pedal_rad - b.peak_pedal_rad) / max(b.peak_pedal_rad, 1e-9)
-                                              for b, r in zip(base, rs, strict=True)]),
-            "mean_pedal_change_pct": mean_ci([100 * (r.mean_pedal_rad - b.mean_pedal_rad) / max(b.mean_pedal_rad, 1e-9)
-                                              for b, r in zip(base, rs, strict=True)]),
+            "speed_error_increase_mps": mean_ci(
+                [r.rms_speed_error_mps - b.rms_speed_error_mps for b, r in zip(base, rs, strict=True)]
+            ),
+            "peak_pedal_change_pct": mean_ci(
+                [
+                    100 * (r.peak_pedal_rad - b.peak_pedal_rad) / max(b.peak_pedal_rad, 1e-9)
+                    for b, r in zip(base, rs, strict=True)
+                ]
+            ),
+            "mean_pedal_change_pct": mean_ci(
+                [
+                    100 * (r.mean_pedal_rad - b.mean_pedal_rad) / max(b.mean_pedal_rad, 1e-9)
+                    for b, r in zip(base, rs, strict=True)
+                ]
+            ),
             "rms_feedback_force_n": mean_ci([r.rms_feedback_force_n for r in rs]),
         }
     return WhatIfReport(runs, diffs)
@@ -458,8 +527,10 @@ class StrategyLimits:
             if not (np.isfinite(v) and v >= 0):
                 raise DriverModelError(f"StrategyLimits.{k} must be finite and >= 0, got {v!r}")
         if self.max_rms_feedback_force_n == 0:
-            raise DriverModelError("StrategyLimits.max_rms_feedback_force_n = 0 allows no feedback at all: "
-                                   "an impossible limit for a pedal strategy")
+            raise DriverModelError(
+                "StrategyLimits.max_rms_feedback_force_n = 0 allows no feedback at all: "
+                "an impossible limit for a pedal strategy"
+            )
 
 
 @dataclass(frozen=True)
@@ -484,8 +555,11 @@ class StrategyResult:
     best: StrategyPoint | None
 
     def as_dict(self) -> dict[str, Any]:
-        return {"points": [p.__dict__ for p in self.points], "pareto": [p.__dict__ for p in self.pareto],
-                "best": None if self.best is None else self.best.__dict__}
+        return {
+            "points": [p.__dict__ for p in self.points],
+            "pareto": [p.__dict__ for p in self.pareto],
+            "best": None if self.best is None else self.best.__dict__,
+        }
 
 
 def pareto_front(points: Sequence[StrategyPoint]) -> list[StrategyPoint]:
@@ -500,14 +574,22 @@ def pareto_front(points: Sequence[StrategyPoint]) -> list[StrategyPoint]:
     return front
 
 
-def optimise_pedal_strategy(weights: DriverWeights, scenarios: Sequence[WhatIfScenario],
-                            framework: Framework | str = Framework.DECENTRALISED, rho1: float = 0.75,
-                            limits: StrategyLimits | None = None, q2s_grid: Sequence[float] = (10, 40, 80, 160, 320),
-                            q2phi_grid: Sequence[float] = (10, 50, 200, 800, 3200),
-                            task: TaskKind | str = TaskKind.DRIVE_CYCLE, base: FeedbackWeights | None = None,
-                            model: VehiclePedalModel | None = None, dt_s: float = 0.1,
-                            fuel: FuelModel | PedalMapFuel | None = None,
-                            pedal: PedalSetting | None = None, brake: bool = False) -> StrategyResult:
+def optimise_pedal_strategy(
+    weights: DriverWeights,
+    scenarios: Sequence[WhatIfScenario],
+    framework: Framework | str = Framework.DECENTRALISED,
+    rho1: float = 0.75,
+    limits: StrategyLimits | None = None,
+    q2s_grid: Sequence[float] = (10, 40, 80, 160, 320),
+    q2phi_grid: Sequence[float] = (10, 50, 200, 800, 3200),
+    task: TaskKind | str = TaskKind.DRIVE_CYCLE,
+    base: FeedbackWeights | None = None,
+    model: VehiclePedalModel | None = None,
+    dt_s: float = 0.1,
+    fuel: FuelModel | PedalMapFuel | None = None,
+    pedal: PedalSetting | None = None,
+    brake: bool = False,
+) -> StrategyResult:
     """Grid search of the feedback weights maximising predicted fuel saving within ``limits`` (§5.2.5).
 
     ``fuel`` is the prediction's fuel model (the truck's fitted maps, :func:`fuel_model_from_maps`), default VECTO;
@@ -520,14 +602,24 @@ def optimise_pedal_strategy(weights: DriverWeights, scenarios: Sequence[WhatIfSc
     for q2s in q2s_grid:
         for q2phi in q2phi_grid:
             fb = replace(base, q2s=float(q2s), q2phi=float(q2phi))
-            rep = run_whatif(weights, scenarios, [framework], task, rho1, fb, model, fuel=fuel, dt_s=dt_s,
-                             pedal=pedal, brake=brake)
+            rep = run_whatif(
+                weights, scenarios, [framework], task, rho1, fb, model, fuel=fuel, dt_s=dt_s, pedal=pedal, brake=brake
+            )
             d = rep.differences[str(Framework(framework))]
-            p = StrategyPoint(float(q2s), float(q2phi), d["fuel_saving_pct"].mean, d["rms_feedback_force_n"].mean,
-                              d["added_time_s"].mean, d["speed_error_increase_mps"].mean, False)
-            feas = (p.rms_feedback_force_n <= limits.max_rms_feedback_force_n
-                    and p.added_time_s <= limits.max_added_time_s
-                    and p.speed_error_increase_mps <= limits.max_speed_error_increase_mps)
+            p = StrategyPoint(
+                float(q2s),
+                float(q2phi),
+                d["fuel_saving_pct"].mean,
+                d["rms_feedback_force_n"].mean,
+                d["added_time_s"].mean,
+                d["speed_error_increase_mps"].mean,
+                False,
+            )
+            feas = (
+                p.rms_feedback_force_n <= limits.max_rms_feedback_force_n
+                and p.added_time_s <= limits.max_added_time_s
+                and p.speed_error_increase_mps <= limits.max_speed_error_increase_mps
+            )
             pts.append(replace(p, feasible=feas))
     feasible = [p for p in pts if p.feasible]
     best = max(feasible, key=lambda p: p.fuel_saving_pct) if feasible else None
@@ -536,12 +628,34 @@ def optimise_pedal_strategy(weights: DriverWeights, scenarios: Sequence[WhatIfSc
 
 # --- JSON entry point for the worker and API ---------------------------------------------------------------
 
-SPEC_KEYS = {"driver", "task", "frameworks", "framework", "rho1", "feedback", "scenarios", "horizon_s", "dt_s",
-             "model", "optimise", "headway", "maps", "pedal", "brake"}
+SPEC_KEYS = {
+    "driver",
+    "task",
+    "frameworks",
+    "framework",
+    "rho1",
+    "feedback",
+    "scenarios",
+    "horizon_s",
+    "dt_s",
+    "model",
+    "optimise",
+    "headway",
+    "maps",
+    "pedal",
+    "brake",
+}
 
 
-def _num(spec: Mapping[str, Any], key: str, lo: float, hi: float, default: float, field: str | None = None,
-         lo_open: bool = False) -> float:
+def _num(
+    spec: Mapping[str, Any],
+    key: str,
+    lo: float,
+    hi: float,
+    default: float,
+    field: str | None = None,
+    lo_open: bool = False,
+) -> float:
     f = field or key
     v = spec.get(key, default)
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
@@ -556,8 +670,7 @@ def validate_pedal_setting(raw: object) -> PedalSetting:
     if raw is None:
         return PedalSetting()
     if not isinstance(raw, Mapping):
-        raise SimulationSpecError("pedal", f"must be an object such as {{\"target\": \"eco\"}}, "
-                                           f"got {type(raw).__name__}")
+        raise SimulationSpecError("pedal", f'must be an object such as {{"target": "eco"}}, got {type(raw).__name__}')
     keys = {"target", "max_speed_mps", "max_accel_mps2", "haptic"}
     for k in raw:
         if k not in keys:
@@ -565,8 +678,9 @@ def validate_pedal_setting(raw: object) -> PedalSetting:
     try:
         target = FeedbackTargetKind(raw.get("target", "scenario"))
     except ValueError as exc:
-        raise SimulationSpecError("pedal.target", f"must be one of {[k.value for k in FeedbackTargetKind]}, "
-                                                  f"got {raw.get('target')!r}") from exc
+        raise SimulationSpecError(
+            "pedal.target", f"must be one of {[k.value for k in FeedbackTargetKind]}, got {raw.get('target')!r}"
+        ) from exc
     haptic = raw.get("haptic", False)
     if not isinstance(haptic, bool):
         raise SimulationSpecError("pedal.haptic", f"must be true or false, got {haptic!r}")
@@ -603,11 +717,12 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         raise SimulationSpecError(sorted(unknown)[0], f"unknown key; expected one of {sorted(SPEC_KEYS)}")
     drv = spec.get("driver")
     if not isinstance(drv, Mapping):
-        raise SimulationSpecError("driver", "required: an object with the driver's fitted weights "
-                                            "(fit the driver first: drivermodel fit)")
+        raise SimulationSpecError(
+            "driver", "required: an object with the driver's fitted weights (fit the driver first: drivermodel fit)"
+        )
     wmap = drv.get("weights", drv)
     if not isinstance(wmap, Mapping) or not wmap:
-        raise SimulationSpecError("driver.weights", "required: fitted weights such as {\"q1s\": 300}")
+        raise SimulationSpecError("driver.weights", 'required: fitted weights such as {"q1s": 300}')
     wkeys = {"q1s", "q1phi", "q1phidot", "q1d", "r1"}
     weights = {}
     for k in wmap:
@@ -617,8 +732,9 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
     try:
         task = TaskKind(spec.get("task", "drive-cycle"))
     except ValueError as exc:
-        raise SimulationSpecError("task", f"must be one of {[t.value for t in TaskKind]}, "
-                                          f"got {spec.get('task')!r}") from exc
+        raise SimulationSpecError(
+            "task", f"must be one of {[t.value for t in TaskKind]}, got {spec.get('task')!r}"
+        ) from exc
     if task is TaskKind.DRIVE_CYCLE and weights.get("q1s", 0) == 0:
         raise SimulationSpecError("driver.weights.q1s", "drive-cycle what-ifs need a fitted q1s > 0")
     if task is TaskKind.CAR_FOLLOWING and weights.get("q1d", 0) == 0 and weights.get("q1s", 0) == 0:
@@ -631,8 +747,9 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         try:
             fws.append(str(Framework(f)))
         except ValueError as exc:
-            raise SimulationSpecError("framework", f"unknown framework {f!r}; expected one of "
-                                                   f"{[x.value for x in Framework]}") from exc
+            raise SimulationSpecError(
+                "framework", f"unknown framework {f!r}; expected one of {[x.value for x in Framework]}"
+            ) from exc
     rho1 = _num(spec, "rho1", 0.0, 1.0, 0.75)
     if "cooperative" in fws and rho1 in (0.0, 1.0):
         raise SimulationSpecError("rho1", "must be strictly between 0 and 1 for the cooperative framework")
@@ -643,9 +760,18 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
     for k in fb_raw:
         if k not in fb_keys:
             raise SimulationSpecError(f"feedback.{k}", f"unknown key; expected {sorted(fb_keys)}")
-    fb = {k: _num(fb_raw, k, 0.0, 1e6, getattr(FeedbackWeights(), k, 0.0) if k not in ("t_thw_s", "l_thw_m") else 0.0,
-                  f"feedback.{k}", lo_open=k in ("r2", "f2_limit_n"))
-          for k in fb_raw}
+    fb = {
+        k: _num(
+            fb_raw,
+            k,
+            0.0,
+            1e6,
+            getattr(FeedbackWeights(), k, 0.0) if k not in ("t_thw_s", "l_thw_m") else 0.0,
+            f"feedback.{k}",
+            lo_open=k in ("r2", "f2_limit_n"),
+        )
+        for k in fb_raw
+    }
     if "t_thw_s" in fb and fb["t_thw_s"] > 10:
         raise SimulationSpecError("feedback.t_thw_s", f"must be <= 10 s, got {fb['t_thw_s']}")
     horizon = _num(spec, "horizon_s", 0.0, 30.0, 4.0, lo_open=True)
@@ -666,9 +792,12 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         if "cycle" in s:
             if s["cycle"] not in CATALOGUE:
                 raise SimulationSpecError(f"{f}.cycle", f"unknown cycle {s['cycle']!r}; see drivermodel cycles")
-            sc = {"cycle": s["cycle"], "modify": bool(s.get("modify", True)),
-                  "duration_s": _num(s, "duration_s", 10.0, 1e6, 240.0, f"{f}.duration_s"),
-                  "max_decel_mps2": _num(s, "max_decel_mps2", 0.01, 10.0, 0.1, f"{f}.max_decel_mps2")}
+            sc = {
+                "cycle": s["cycle"],
+                "modify": bool(s.get("modify", True)),
+                "duration_s": _num(s, "duration_s", 10.0, 1e6, 240.0, f"{f}.duration_s"),
+                "max_decel_mps2": _num(s, "max_decel_mps2", 0.01, 10.0, 0.1, f"{f}.max_decel_mps2"),
+            }
         elif "speed_mps" in s:
             try:
                 v = np.asarray(s["speed_mps"], float)
@@ -680,8 +809,17 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         else:
             raise SimulationSpecError(f, "needs 'cycle' or 'speed_mps'")
         scenarios.append(sc)
-    out: dict[str, Any] = {"driver": {"weights": weights}, "task": str(task), "frameworks": fws, "rho1": rho1,
-                           "feedback": fb, "scenarios": scenarios, "horizon_s": horizon, "dt_s": dt, "model": model}
+    out: dict[str, Any] = {
+        "driver": {"weights": weights},
+        "task": str(task),
+        "frameworks": fws,
+        "rho1": rho1,
+        "feedback": fb,
+        "scenarios": scenarios,
+        "horizon_s": horizon,
+        "dt_s": dt,
+        "model": model,
+    }
     out["pedal"] = validate_pedal_setting(spec.get("pedal")).as_dict()
     if not isinstance(spec.get("brake", False), bool):
         raise SimulationSpecError("brake", f"must be true or false, got {spec.get('brake')!r}")
@@ -689,8 +827,9 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
     if spec.get("maps") is not None:
         mp = spec["maps"]
         if not isinstance(mp, Mapping) or not any(isinstance(mp.get(k), Mapping) for k in ("power_fuel", "fuel")):
-            raise SimulationSpecError("maps", "must be an object with a 'power_fuel' or 'fuel' map (a truck's "
-                                              f"fitted maps), got {mp!r:.80}")
+            raise SimulationSpecError(
+                "maps", f"must be an object with a 'power_fuel' or 'fuel' map (a truck's fitted maps), got {mp!r:.80}"
+            )
         for k in ("power_fuel", "fuel"):
             if mp.get(k) is not None and not isinstance(mp[k], Mapping):
                 raise SimulationSpecError(f"maps.{k}", f"must be an object, got {type(mp[k]).__name__}")
@@ -716,8 +855,12 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         for g in ("q2s_grid", "q2phi_grid"):
             if g in o:
                 vals = o[g]
-                if not isinstance(vals, list) or not vals or len(vals) > 12 or any(
-                        isinstance(x, bool) or not isinstance(x, int | float) or not 0 <= x <= 1e6 for x in vals):
+                if (
+                    not isinstance(vals, list)
+                    or not vals
+                    or len(vals) > 12
+                    or any(isinstance(x, bool) or not isinstance(x, int | float) or not 0 <= x <= 1e6 for x in vals)
+                ):
                     raise SimulationSpecError(f"optimise.{g}", "must be a list of 1–12 weights in [0, 1e6]")
                 grids[g] = [float(x) for x in vals]
         out["optimise"] = {"limits": lims, **grids}
@@ -743,16 +886,39 @@ def run_simulation(spec: Mapping[str, Any]) -> dict[str, Any]:
     pt = Powertrain()
     fuel, fuel_desc = fuel_model_from_maps(s.get("maps"), pt)
     pedal = validate_pedal_setting(s["pedal"])
-    rep = run_whatif(w, scenarios, s["frameworks"], s["task"], s["rho1"], fb, powertrain=pt, fuel=fuel, dt_s=s["dt_s"],
-                     horizon_s=s["horizon_s"], nonlinear=s["model"] == "nonlinear", pedal=pedal,
-                     brake=s["brake"])
+    rep = run_whatif(
+        w,
+        scenarios,
+        s["frameworks"],
+        s["task"],
+        s["rho1"],
+        fb,
+        powertrain=pt,
+        fuel=fuel,
+        dt_s=s["dt_s"],
+        horizon_s=s["horizon_s"],
+        nonlinear=s["model"] == "nonlinear",
+        pedal=pedal,
+        brake=s["brake"],
+    )
     out: dict[str, Any] = {"spec": s, "fuel_model": fuel_desc, "whatif": rep.as_dict()}
     if "optimise" in s:
         o = s["optimise"]
         fw = next((f for f in s["frameworks"] if f != "none"), "decentralised")
         kw: dict[str, Any] = {k: o[k] for k in ("q2s_grid", "q2phi_grid") if k in o}
-        res = optimise_pedal_strategy(w, scenarios, fw, s["rho1"], StrategyLimits(**o["limits"]), task=s["task"],
-                                      base=fb, dt_s=s["dt_s"], fuel=fuel, pedal=pedal, brake=s["brake"],
-                                      **kw)
+        res = optimise_pedal_strategy(
+            w,
+            scenarios,
+            fw,
+            s["rho1"],
+            StrategyLimits(**o["limits"]),
+            task=s["task"],
+            base=fb,
+            dt_s=s["dt_s"],
+            fuel=fuel,
+            pedal=pedal,
+            brake=s["brake"],
+            **kw,
+        )
         out["strategy"] = res.as_dict()
     return out

@@ -77,26 +77,76 @@ class DriverStyle:
         if not 0 < self.pedal_max_pct <= 100:
             raise ValueError(f"DriverStyle.pedal_max_pct must be in (0, 100], got {self.pedal_max_pct!r}")
         if self.update_s <= 0 or self.pedal_tau_s <= 0 or self.decel_mps2 <= 0:
-            raise ValueError("DriverStyle.update_s, pedal_tau_s and decel_mps2 must be > 0, got "
-                             f"{self.update_s!r}, {self.pedal_tau_s!r}, {self.decel_mps2!r}")
+            raise ValueError(
+                "DriverStyle.update_s, pedal_tau_s and decel_mps2 must be > 0, got "
+                f"{self.update_s!r}, {self.pedal_tau_s!r}, {self.decel_mps2!r}"
+            )
 
     def as_array(self) -> npt.NDArray[np.float64]:
         """The numeric parameters in field order (for the time-stepping core)."""
         return np.array(astuple(self)[1:], dtype=np.float64)
 
 
-AGGRESSIVE = DriverStyle("aggressive", speed_factor=1.0, lat_accel_mps2=1.5, accel_mps2=0.72, decel_mps2=1.1,
-                         speed_gain_1ps=0.7, pedal_max_pct=100.0, update_s=0.45, pedal_noise_pct=3.0, preview_s=4.0,
-                         cruise_motorway=0.03, cruise_roundabout=0.0, cruise_min_mps=8.0, pedal_tau_s=0.2,
-                         reaction_s=1.6, speed_noise=0.025, dwell_factor=1.35, retarder_use=0.4)
-ECONOMICAL = DriverStyle("economical", speed_factor=0.97, lat_accel_mps2=1.45, accel_mps2=0.65, decel_mps2=1.0,
-                         speed_gain_1ps=0.65, pedal_max_pct=90.0, update_s=0.5, pedal_noise_pct=2.5, preview_s=6.0,
-                         cruise_motorway=0.25, cruise_roundabout=0.25, cruise_min_mps=4.0, pedal_tau_s=0.25,
-                         reaction_s=1.2, speed_noise=0.02, dwell_factor=1.0, retarder_use=0.7)
-NORMAL = DriverStyle("normal", speed_factor=1.0, lat_accel_mps2=1.6, accel_mps2=0.9, decel_mps2=1.2,
-                     speed_gain_1ps=0.8, pedal_max_pct=95.0, update_s=0.45, pedal_noise_pct=3.0, preview_s=4.0,
-                     cruise_motorway=0.1, cruise_roundabout=0.1, cruise_min_mps=6.0, pedal_tau_s=0.18,
-                     reaction_s=1.5, speed_noise=0.025, dwell_factor=1.15, retarder_use=0.5)
+AGGRESSIVE = DriverStyle(
+    "aggressive",
+    speed_factor=1.0,
+    lat_accel_mps2=1.5,
+    accel_mps2=0.72,
+    decel_mps2=1.1,
+    speed_gain_1ps=0.7,
+    pedal_max_pct=100.0,
+    update_s=0.45,
+    pedal_noise_pct=3.0,
+    preview_s=4.0,
+    cruise_motorway=0.03,
+    cruise_roundabout=0.0,
+    cruise_min_mps=8.0,
+    pedal_tau_s=0.2,
+    reaction_s=1.6,
+    speed_noise=0.025,
+    dwell_factor=1.35,
+    retarder_use=0.4,
+)
+ECONOMICAL = DriverStyle(
+    "economical",
+    speed_factor=0.97,
+    lat_accel_mps2=1.45,
+    accel_mps2=0.65,
+    decel_mps2=1.0,
+    speed_gain_1ps=0.65,
+    pedal_max_pct=90.0,
+    update_s=0.5,
+    pedal_noise_pct=2.5,
+    preview_s=6.0,
+    cruise_motorway=0.25,
+    cruise_roundabout=0.25,
+    cruise_min_mps=4.0,
+    pedal_tau_s=0.25,
+    reaction_s=1.2,
+    speed_noise=0.02,
+    dwell_factor=1.0,
+    retarder_use=0.7,
+)
+NORMAL = DriverStyle(
+    "normal",
+    speed_factor=1.0,
+    lat_accel_mps2=1.6,
+    accel_mps2=0.9,
+    decel_mps2=1.2,
+    speed_gain_1ps=0.8,
+    pedal_max_pct=95.0,
+    update_s=0.45,
+    pedal_noise_pct=3.0,
+    preview_s=4.0,
+    cruise_motorway=0.1,
+    cruise_roundabout=0.1,
+    cruise_min_mps=6.0,
+    pedal_tau_s=0.18,
+    reaction_s=1.5,
+    speed_noise=0.025,
+    dwell_factor=1.15,
+    retarder_use=0.5,
+)
 
 #: the named styles a fleet can use
 STYLES: dict[str, DriverStyle] = {s.name: s for s in (AGGRESSIVE, ECONOMICAL, NORMAL)}
@@ -111,10 +161,42 @@ def style(name: str) -> DriverStyle:
 
 
 #: first names and surnames for generated drivers
-_FIRST = ("Alex", "Sam", "Chris", "Jo", "Pat", "Robin", "Lee", "Kim", "Dana", "Toni", "Jamie", "Morgan", "Casey",
-          "Jordan", "Riley", "Charlie")
-_LAST = ("Walker", "Hughes", "Patel", "Khan", "Evans", "Clarke", "Murray", "Shaw", "Barnes", "Lloyd", "Reid",
-         "Hayes", "Porter", "Fox", "Mills", "Grant")
+_FIRST = (
+    "Alex",
+    "Sam",
+    "Chris",
+    "Jo",
+    "Pat",
+    "Robin",
+    "Lee",
+    "Kim",
+    "Dana",
+    "Toni",
+    "Jamie",
+    "Morgan",
+    "Casey",
+    "Jordan",
+    "Riley",
+    "Charlie",
+)
+_LAST = (
+    "Walker",
+    "Hughes",
+    "Patel",
+    "Khan",
+    "Evans",
+    "Clarke",
+    "Murray",
+    "Shaw",
+    "Barnes",
+    "Lloyd",
+    "Reid",
+    "Hayes",
+    "Porter",
+    "Fox",
+    "Mills",
+    "Grant",
+)
 
 
 def driver_name(rng: np.random.Generator) -> str:

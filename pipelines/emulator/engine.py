@@ -62,8 +62,9 @@ class EngineMap:
 
     def full_torque(self, speed_radps: npt.ArrayLike) -> FloatArray:
         """Full-load torque [N m] at engine speed [rad/s] (linear in the table, 0 outside its range)."""
-        return np.interp(np.asarray(speed_radps, dtype=np.float64), self.speed_radps, self.full_torque_nm,
-                         left=0.0, right=0.0)
+        return np.interp(
+            np.asarray(speed_radps, dtype=np.float64), self.speed_radps, self.full_torque_nm, left=0.0, right=0.0
+        )
 
     def drag_torque(self, speed_radps: npt.ArrayLike) -> FloatArray:
         """Motoring torque [N m] (≤ 0) at engine speed [rad/s]."""
@@ -87,8 +88,12 @@ class EngineMap:
         u = fi - i
         v = fj - j
         f = self.fuel_gph
-        out = ((1 - u) * (1 - v) * f[i, j] + u * (1 - v) * f[i + 1, j] + (1 - u) * v * f[i, j + 1]
-               + u * v * f[i + 1, j + 1])
+        out = (
+            (1 - u) * (1 - v) * f[i, j]
+            + u * (1 - v) * f[i + 1, j]
+            + (1 - u) * v * f[i, j + 1]
+            + u * v * f[i + 1, j + 1]
+        )
         return np.where(tq < 0.0, 0.0, out)
 
     def fuel_rate_lph(self, speed_radps: npt.ArrayLike, torque_nm: npt.ArrayLike) -> FloatArray:
@@ -120,8 +125,9 @@ def table_2_2_full_torque(speed_radps: npt.ArrayLike, spec: TruckSpec = DAF_CF85
     return np.minimum(spec.max_torque_nm, spec.max_power_w / w)
 
 
-def build_engine_map(spec: TruckSpec = DAF_CF85, directory: Path = VECTO_DIR, d_speed_radps: float = 2.0,
-                     d_torque_nm: float = 25.0) -> EngineMap:
+def build_engine_map(
+    spec: TruckSpec = DAF_CF85, directory: Path = VECTO_DIR, d_speed_radps: float = 2.0, d_torque_nm: float = 25.0
+) -> EngineMap:
     """Scale the VECTO 40 t engine to ``spec`` (Table 2-2) on regular grids.
 
     Parameters

@@ -186,15 +186,25 @@ def build_network(config: FleetConfig) -> tuple[Route, ...]:
         net = load_osm_network(str(config.osm_path))
         dem = load_dem_geotiff(config.dem_path) if config.dem_path else None
         for k, child in enumerate(ss.spawn(config.routes)):
-            routes.append(osm_route(net, np.random.default_rng(child), name=f"R{k + 1}",
-                                    n_roundabouts=config.osm_roundabouts, dem=dem))
+            routes.append(
+                osm_route(
+                    net, np.random.default_rng(child), name=f"R{k + 1}", n_roundabouts=config.osm_roundabouts, dem=dem
+                )
+            )
         return tuple(routes)
     for k, child in enumerate(ss.spawn(config.routes)):
         rng = np.random.default_rng(child)
-        routes.append(generate_route(rng, name=f"R{k + 1}", lat0=config.origin_lat_deg, lon0=config.origin_lon_deg,
-                                     motorway_km=config.motorway_km * float(rng.uniform(0.6, 1.4)),
-                                     rural_km=config.rural_km * float(rng.uniform(0.6, 1.4)),
-                                     urban_features=config.urban_features))
+        routes.append(
+            generate_route(
+                rng,
+                name=f"R{k + 1}",
+                lat0=config.origin_lat_deg,
+                lon0=config.origin_lon_deg,
+                motorway_km=config.motorway_km * float(rng.uniform(0.6, 1.4)),
+                rural_km=config.rural_km * float(rng.uniform(0.6, 1.4)),
+                urban_features=config.urban_features,
+            )
+        )
     return tuple(routes)
 
 
@@ -217,8 +227,18 @@ def plan_stops(route: Route, drv: DriverStyle, rng: np.random.Generator, mass_kg
     rows: list[tuple[float, int, float, float, float, float, float, float]] = []
     for lt in route.lights:
         n_q = int(rng.poisson(1.2))
-        rows.append((lt.s_m, StopKind.LIGHT, drv.reaction_s * float(rng.uniform(0.5, 1.5)) + 1.8 * n_q,
-                     lt.cycle_s, lt.green_s, lt.offset_s, 9.0 * n_q, 0.0))
+        rows.append(
+            (
+                lt.s_m,
+                StopKind.LIGHT,
+                drv.reaction_s * float(rng.uniform(0.5, 1.5)) + 1.8 * n_q,
+                lt.cycle_s,
+                lt.green_s,
+                lt.offset_s,
+                9.0 * n_q,
+                0.0,
+            )
+        )
     for st in route.stops:
         if st.kind == "give_way":
             busy = rng.random() < 0.35
@@ -235,29 +255,62 @@ def plan_stops(route: Route, drv: DriverStyle, rng: np.random.Generator, mass_kg
     return StopPlan(a[:, 0], a[:, 1].astype(np.int64), a[:, 2], a[:, 3], a[:, 4], a[:, 5], a[:, 6], a[:, 7])
 
 
-def simulate_trip(route: Route, truck: FleetTruck, params: VehicleParams, rng: np.random.Generator, *,
-                  t_epoch0_s: float, mass_kg: float, trip_code: str, counters: TruckCounters,
-                  logger_cfg: LoggerConfig, wind_mps: float, wind_from_deg: float) -> SimulatedTrip:
+def simulate_trip(
+    route: Route,
+    truck: FleetTruck,
+    params: VehicleParams,
+    rng: np.random.Generator,
+    *,
+    t_epoch0_s: float,
+    mass_kg: float,
+    trip_code: str,
+    counters: TruckCounters,
+    logger_cfg: LoggerConfig,
+    wind_mps: float,
+    wind_from_deg: float,
+) -> SimulatedTrip:
     """Drive ``route`` once with ``truck``'s driver and log it."""
     stops = plan_stops(route, truck.style, rng, mass_kg)
     head = wind_mps * np.cos(np.radians(route.bearing_deg - wind_from_deg))
-    drive = simulate_drive(params, truck.style, speed_limit_mps=route.speed_limit_mps,
-                           curvature_1pm=route.curvature_1pm,
-                           grade_rad=route.grade_rad, zone=route.zone, stops=stops, mass_kg=mass_kg, rng=rng,
-                           t0_s=t_epoch0_s, wind_mps=head)
+    drive = simulate_drive(
+        params,
+        truck.style,
+        speed_limit_mps=route.speed_limit_mps,
+        curvature_1pm=route.curvature_1pm,
+        grade_rad=route.grade_rad,
+        zone=route.zone,
+        stops=stops,
+        mass_kg=mass_kg,
+        rng=rng,
+        t0_s=t_epoch0_s,
+        wind_mps=head,
+    )
     if not drive.completed:
-        raise RuntimeError(f"trip {trip_code} of {truck.registration} on route {route.name} did not reach its "
-                           f"destination ({drive.data[-1, 1]:.0f} of {route.length_m:.0f} m) within the time cap")
+        raise RuntimeError(
+            f"trip {trip_code} of {truck.registration} on route {route.name} did not reach its "
+            f"destination ({drive.data[-1, 1]:.0f} of {route.length_m:.0f} m) within the time cap"
+        )
     rel = drive.data.copy()
     rel[:, 0] -= t_epoch0_s
     drive_rel = DriveResult(rel, drive.completed)
     ident = {"truck": truck.registration, "driver": truck.driver, "style": truck.style.name, "trip_code": trip_code}
     gaps = draw_gaps(float(rel[-1, 0]), logger_cfg, rng)
     meta = {**ident, "weighbridge_mass_kg": round(mass_kg, 1), "route": route.name}
-    raw = log_trip(drive_rel, route, params.engine, t_epoch0_s=t_epoch0_s, counters=counters, rng=rng, cfg=logger_cfg,
-                   retarder_max_n=params.retarder_max_n, gaps=gaps, meta=meta)
-    truth = build_truth(drive_rel, route, t_epoch0_s=t_epoch0_s, ident=ident, gaps=gaps, weighbridge_mass_kg=mass_kg,
-                        head_wind_mps=head)
+    raw = log_trip(
+        drive_rel,
+        route,
+        params.engine,
+        t_epoch0_s=t_epoch0_s,
+        counters=counters,
+        rng=rng,
+        cfg=logger_cfg,
+        retarder_max_n=params.retarder_max_n,
+        gaps=gaps,
+        meta=meta,
+    )
+    truth = build_truth(
+        drive_rel, route, t_epoch0_s=t_epoch0_s, ident=ident, gaps=gaps, weighbridge_mass_kg=mass_kg, head_wind_mps=head
+    )
     return SimulatedTrip(truck.registration, truck.driver, truck.style.name, trip_code, raw, truth, route)
 
 
@@ -287,12 +340,30 @@ def simulate_fleet(config: FleetConfig, *, engine: EngineMap | None = None) -> I
                 mass = float(draw_weighbridge_mass(rng))
                 code = f"{date:%Y.%m.%d}-{k + 1}"
                 counters = TruckCounters(odo, fuel_total, def_pct, ambient)
-                trip = simulate_trip(route, truck, params, rng, t_epoch0_s=round(t, 2), mass_kg=mass, trip_code=code,
-                                     counters=counters, logger_cfg=config.logger, wind_mps=wind,
-                                     wind_from_deg=wind_from)
+                trip = simulate_trip(
+                    route,
+                    truck,
+                    params,
+                    rng,
+                    t_epoch0_s=round(t, 2),
+                    mass_kg=mass,
+                    trip_code=code,
+                    counters=counters,
+                    logger_cfg=config.logger,
+                    wind_mps=wind,
+                    wind_from_deg=wind_from,
+                )
                 if day_lost:
-                    trip = SimulatedTrip(trip.truck, trip.driver, trip.style, trip.trip_code,
-                                         RawTrip({}, trip.raw.meta), trip.truth, trip.route, logged=False)
+                    trip = SimulatedTrip(
+                        trip.truck,
+                        trip.driver,
+                        trip.style,
+                        trip.trip_code,
+                        RawTrip({}, trip.raw.meta),
+                        trip.truth,
+                        trip.route,
+                        logged=False,
+                    )
                 yield trip
                 odo += trip.truth.summary["distance_m"]
                 fuel_total += trip.truth.summary["fuel_used_l"]
@@ -332,18 +403,31 @@ def write_fleet(config: FleetConfig, out_dir: str | Path, fmt: Literal["mcap", "
         elif trip.logged:
             write_long_csv(trip.raw, data_path)  # (a lost logger day writes the truth only)
         (folder / f"{trip.trip_code}.truth.json").write_text(
-            json.dumps(trip.truth.summary, indent=1, sort_keys=True, default=_json_default) + "\n")
+            json.dumps(trip.truth.summary, indent=1, sort_keys=True, default=_json_default) + "\n"
+        )
         trip.truth.samples.to_parquet(folder / f"{trip.trip_code}.truth.parquet", index=False)
-        trips_index.append({"truck": trip.truck, "driver": trip.driver, "style": trip.style,
-                            "trip_code": trip.trip_code,
-                            "route": trip.route.name, "logged": trip.logged,
-                            "path": str(data_path.relative_to(out)) if trip.logged else None,
-                            "fuel_used_l": trip.truth.summary["fuel_used_l"],
-                            "distance_m": trip.truth.summary["distance_m"]})
+        trips_index.append(
+            {
+                "truck": trip.truck,
+                "driver": trip.driver,
+                "style": trip.style,
+                "trip_code": trip.trip_code,
+                "route": trip.route.name,
+                "logged": trip.logged,
+                "path": str(data_path.relative_to(out)) if trip.logged else None,
+                "fuel_used_l": trip.truth.summary["fuel_used_l"],
+                "distance_m": trip.truth.summary["distance_m"],
+            }
+        )
     fleet = {
-        "seed": config.seed, "days": config.days, "start_date": config.start_date.isoformat(), "format": fmt,
-        "trucks": [{"registration": t.registration, "driver": t.driver, "style": t.style.name,
-                    "spec": asdict(t.spec)} for t in trucks],
+        "seed": config.seed,
+        "days": config.days,
+        "start_date": config.start_date.isoformat(),
+        "format": fmt,
+        "trucks": [
+            {"registration": t.registration, "driver": t.driver, "style": t.style.name, "spec": asdict(t.spec)}
+            for t in trucks
+        ],
         "drivers": [{"name": t.driver, "truck": t.registration, "style": asdict(t.style)} for t in trucks],
         "styles": sorted({t.style.name for t in trucks}),
         "routes": [r.geometry() for r in routes],

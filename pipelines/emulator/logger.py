@@ -111,13 +111,26 @@ def draw_gaps(duration_s: float, cfg: LoggerConfig, rng: np.random.Generator) ->
     n = int(rng.poisson(cfg.gap_rate_per_h * duration_s / 3600.0))
     starts = np.sort(rng.uniform(30.0, max(duration_s - 30.0, 31.0), n))
     lengths = rng.exponential(cfg.gap_mean_s, n) + 2.0
-    return [(float(a), float(min(a + b, duration_s - 5.0))) for a, b in zip(starts, lengths, strict=True)
-            if a + 2.0 < duration_s - 5.0]
+    return [
+        (float(a), float(min(a + b, duration_s - 5.0)))
+        for a, b in zip(starts, lengths, strict=True)
+        if a + 2.0 < duration_s - 5.0
+    ]
 
 
-def log_trip(drive: DriveResult, route: Route, engine: EngineMap, *, t_epoch0_s: float, counters: TruckCounters,
-             rng: np.random.Generator, cfg: LoggerConfig | None = None, retarder_max_n: float = 18000.0,
-             gaps: list[tuple[float, float]] | None = None, meta: dict[str, object] | None = None) -> RawTrip:
+def log_trip(
+    drive: DriveResult,
+    route: Route,
+    engine: EngineMap,
+    *,
+    t_epoch0_s: float,
+    counters: TruckCounters,
+    rng: np.random.Generator,
+    cfg: LoggerConfig | None = None,
+    retarder_max_n: float = 18000.0,
+    gaps: list[tuple[float, float]] | None = None,
+    meta: dict[str, object] | None = None,
+) -> RawTrip:
     """Sample every Table 2-1 signal of one drive as the SRF logger would.
 
     Parameters
@@ -219,8 +232,10 @@ def log_trip(drive: DriveResult, route: Route, engine: EngineMap, *, t_epoch0_s:
     ax3 = m - 6900.0 - 5600.0 - 0.45 * payload + 0.2 * transfer
     wob = _gauss_markov(rng, t.shape[0], 1.0, 8.0, cfg.weight_wobble_kg)
     for sig, ax, share in (("axle1_weight", ax1, 0.2), ("axle2_weight", ax2, 0.35), ("axle3_weight", ax3, 0.45)):
-        out[sig] = (t, _quant(np.clip(ax + share * wob + rng.normal(0, 0.3 * cfg.weight_sigma_kg, t.shape), 0, 32767),
-                              0.5))
+        out[sig] = (
+            t,
+            _quant(np.clip(ax + share * wob + rng.normal(0, 0.3 * cfg.weight_sigma_kg, t.shape), 0, 32767), 0.5),
+        )
     gross = m + wob + rng.normal(0, cfg.weight_sigma_kg, t.shape)
     out["gross_weight"] = (t, _quant(np.clip(gross, 0, 655350), 10.0))
     # --- phone GPS (1 Hz)
@@ -233,8 +248,11 @@ def log_trip(drive: DriveResult, route: Route, engine: EngineMap, *, t_epoch0_s:
     lat, lon = to_wgs84(x, y, route.origin_lat_deg, route.origin_lon_deg)
     out["latitude"] = (t, np.round(lat, 7).astype(np.float64))
     out["longitude"] = (t, np.round(lon, 7).astype(np.float64))
-    alt = (np.interp(s_t, route.s_m, route.road_elevation_m) + float(rng.normal(0, cfg.gps_alt_bias_m))
-           + _gauss_markov(rng, t.shape[0], 1.0, 60.0, cfg.gps_alt_sigma_m))
+    alt = (
+        np.interp(s_t, route.s_m, route.road_elevation_m)
+        + float(rng.normal(0, cfg.gps_alt_bias_m))
+        + _gauss_markov(rng, t.shape[0], 1.0, 60.0, cfg.gps_alt_sigma_m)
+    )
     out["altitude"] = (t, np.round(alt, 1))
     v_gps = lin(t, "speed_mps")
     brg = np.interp(s_t, route.s_m, np.unwrap(np.radians(route.bearing_deg)))
@@ -270,8 +288,15 @@ def log_trip(drive: DriveResult, route: Route, engine: EngineMap, *, t_epoch0_s:
     return RawTrip(signals, dict(meta or {}))
 
 
-def transmit(packets: list[dict[str, Any]], rng: np.random.Generator, *, p_drop_link: float = 0.02,
-             outage_packets_mean: float = 6.0, p_duplicate: float = 0.05, p_swap: float = 0.02) -> list[dict[str, Any]]:
+def transmit(
+    packets: list[dict[str, Any]],
+    rng: np.random.Generator,
+    *,
+    p_drop_link: float = 0.02,
+    outage_packets_mean: float = 6.0,
+    p_duplicate: float = 0.05,
+    p_swap: float = 0.02,
+) -> list[dict[str, Any]]:
     """Deliver ``packets`` (from :func:`pipelines.packets.packetize`) as a phone with a flaky link would.
 
     The link drops with probability ``p_drop_link`` per packet; while it is down (a geometric number

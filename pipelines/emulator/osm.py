@@ -35,13 +35,32 @@ FloatArray = npt.NDArray[np.float64]
 
 #: drivable highway types and their default speed limit [km/h] for a heavy truck
 HIGHWAY_LIMITS_KMH: dict[str, float] = {
-    "motorway": 90, "trunk": 80, "primary": 50, "secondary": 50, "tertiary": 50, "unclassified": 40,
-    "residential": 30, "motorway_link": 60, "trunk_link": 50, "primary_link": 40, "secondary_link": 40,
-    "tertiary_link": 30, "living_street": 15, "service": 20,
+    "motorway": 90,
+    "trunk": 80,
+    "primary": 50,
+    "secondary": 50,
+    "tertiary": 50,
+    "unclassified": 40,
+    "residential": 30,
+    "motorway_link": 60,
+    "trunk_link": 50,
+    "primary_link": 40,
+    "secondary_link": 40,
+    "tertiary_link": 30,
+    "living_street": 15,
+    "service": 20,
 }
-_ZONES = {"motorway": Zone.MOTORWAY, "trunk": Zone.DUAL, "primary": Zone.URBAN, "secondary": Zone.URBAN,
-          "tertiary": Zone.URBAN, "unclassified": Zone.RURAL, "residential": Zone.URBAN, "living_street": Zone.URBAN,
-          "service": Zone.YARD}
+_ZONES = {
+    "motorway": Zone.MOTORWAY,
+    "trunk": Zone.DUAL,
+    "primary": Zone.URBAN,
+    "secondary": Zone.URBAN,
+    "tertiary": Zone.URBAN,
+    "unclassified": Zone.RURAL,
+    "residential": Zone.URBAN,
+    "living_street": Zone.URBAN,
+    "service": Zone.YARD,
+}
 
 
 @dataclass(frozen=True)
@@ -173,8 +192,20 @@ def load_osm_network(path: str) -> OsmNetwork:
     signals = frozenset(index[s] for s in signal_nodes if s in index)
     for arr in (ids, x, y):
         arr.setflags(write=False)  # the network is cached and shared: read-only
-    return OsmNetwork(lat0, lon0, ids, x, y, graph, MappingProxyType(limits), MappingProxyType(zones),
-                      tuple(roundabouts), MappingProxyType(ring_of), MappingProxyType(arm_names), signals)
+    return OsmNetwork(
+        lat0,
+        lon0,
+        ids,
+        x,
+        y,
+        graph,
+        MappingProxyType(limits),
+        MappingProxyType(zones),
+        tuple(roundabouts),
+        MappingProxyType(ring_of),
+        MappingProxyType(arm_names),
+        signals,
+    )
 
 
 def _path(pred: np.ndarray, target: int) -> list[int]:
@@ -184,9 +215,18 @@ def _path(pred: np.ndarray, target: int) -> list[int]:
     return out[::-1]
 
 
-def osm_route(net: OsmNetwork, rng: np.random.Generator, *, name: str = "OSM1", n_roundabouts: int = 4,
-              dem: DemRaster | None = None, max_grade: float = 0.12, delivery_min_m: float = 200.0,
-              delivery_max_m: float = 1500.0, delivery_clear_m: float = 80.0) -> Route:
+def osm_route(
+    net: OsmNetwork,
+    rng: np.random.Generator,
+    *,
+    name: str = "OSM1",
+    n_roundabouts: int = 4,
+    dem: DemRaster | None = None,
+    max_grade: float = 0.12,
+    delivery_min_m: float = 200.0,
+    delivery_max_m: float = 1500.0,
+    delivery_clear_m: float = 80.0,
+) -> Route:
     """A round trip on ``net`` through ``n_roundabouts`` real roundabouts and back, with a delivery at the far end.
 
     Parameters
@@ -229,8 +269,9 @@ def osm_route(net: OsmNetwork, rng: np.random.Generator, *, name: str = "OSM1", 
     # far end: a customer off the last ring (a truck does not unload on a roundabout), then back to the start
     dist_far, pred = dijkstra(net.graph, indices=nodes[-1], return_predecessors=True)
     clear, _ = cKDTree(np.c_[net.x_m, net.y_m][list(net.ring_of_node)]).query(np.c_[net.x_m, net.y_m])
-    customers = np.flatnonzero(both & (dist_far > delivery_min_m) & (dist_far < delivery_max_m)
-                               & (clear > delivery_clear_m))
+    customers = np.flatnonzero(
+        both & (dist_far > delivery_min_m) & (dist_far < delivery_max_m) & (clear > delivery_clear_m)
+    )
     if customers.size:
         leg = _path(pred, int(customers[int(rng.integers(customers.size))]))
         if leg[0] == nodes[-1]:
@@ -260,8 +301,15 @@ def _drop_backtracks(nodes: list[int], keep: int) -> tuple[list[int], int]:
     return out, keep_new
 
 
-def _route_from_nodes(net: OsmNetwork, nodes: list[int], delivery_at: int, rng: np.random.Generator, name: str,
-                      dem: DemRaster | None, max_grade: float) -> Route:
+def _route_from_nodes(
+    net: OsmNetwork,
+    nodes: list[int],
+    delivery_at: int,
+    rng: np.random.Generator,
+    name: str,
+    dem: DemRaster | None,
+    max_grade: float,
+) -> Route:
     b = _Builder(rng, name)
     x0, y0 = float(net.x_m[nodes[0]]), float(net.y_m[nodes[0]])
     b.x, b.y, b.limit, b.zone = [x0], [y0], [10 * MPH], [int(Zone.YARD)]
@@ -277,9 +325,15 @@ def _route_from_nodes(net: OsmNetwork, nodes: list[int], delivery_at: int, rng: 
     for k, n in enumerate(nodes):
         if n in net.signals and n not in seen_signal:
             cyc = float(rng.uniform(60, 100))
-            b.lights.append({"i": max(raw_index_of_node[k] - 5, 0), "cycle_s": cyc,
-                             "green_s": cyc * float(rng.uniform(0.4, 0.6)), "offset_s": float(rng.uniform(0, cyc)),
-                             "junction_id": f"signal-{int(net.node_ids[n])}"})
+            b.lights.append(
+                {
+                    "i": max(raw_index_of_node[k] - 5, 0),
+                    "cycle_s": cyc,
+                    "green_s": cyc * float(rng.uniform(0.4, 0.6)),
+                    "offset_s": float(rng.uniform(0, cyc)),
+                    "junction_id": f"signal-{int(net.node_ids[n])}",
+                }
+            )
             seen_signal.add(n)
     # roundabout passes: maximal runs of consecutive path nodes on the same ring
     ring_nodes = {wid: ring for wid, ring, _ in net.roundabouts}
@@ -300,19 +354,43 @@ def _route_from_nodes(net: OsmNetwork, nodes: list[int], delivery_at: int, rng: 
             arms = []
             for n in ring:
                 if n in net.arm_names:
-                    arms.append((f"{net.arm_names[n]} @{int(net.node_ids[n])}",
-                                 math.atan2(net.y_m[n] - cy, net.x_m[n] - cx)))
+                    arms.append(
+                        (f"{net.arm_names[n]} @{int(net.node_ids[n])}", math.atan2(net.y_m[n] - cy, net.x_m[n] - cx))
+                    )
             entry = next((a for a in arms if a[0].endswith(f"@{int(net.node_ids[nodes[k]])}")), None)
             exit_ = next((a for a in arms if a[0].endswith(f"@{int(net.node_ids[nodes[k1]])}")), None)
             b.stops.append({"i": max(raw_index_of_node[k] - 3, 0), "kind": "give_way", "junction_id": f"osm-{wid}"})
-            b.junctions.append({"id": f"osm-{wid}", "kind": "roundabout", "cx": cx, "cy": cy, "radius_m": radius,
-                                "arms": arms, "entry": entry[0] if entry else "", "exit": exit_[0] if exit_ else "",
-                                "i_enter": raw_index_of_node[k], "i_exit": raw_index_of_node[k1], "light": False})
+            b.junctions.append(
+                {
+                    "id": f"osm-{wid}",
+                    "kind": "roundabout",
+                    "cx": cx,
+                    "cy": cy,
+                    "radius_m": radius,
+                    "arms": arms,
+                    "entry": entry[0] if entry else "",
+                    "exit": exit_[0] if exit_ else "",
+                    "i_enter": raw_index_of_node[k],
+                    "i_exit": raw_index_of_node[k1],
+                    "light": False,
+                }
+            )
         k = k1 + 1
     b.straight(20.0, 10 * MPH, Zone.YARD)
     if dem is not None:
-        return _finish(b, name, net.lat0, net.lon0, rng, dem=dem, ground_fn=dem.elevation_m, source="osm",
-                       traffic_side="right", max_grade=max_grade)
+        return _finish(
+            b,
+            name,
+            net.lat0,
+            net.lon0,
+            rng,
+            dem=dem,
+            ground_fn=dem.elevation_m,
+            source="osm",
+            traffic_side="right",
+            max_grade=max_grade,
+        )
     terrain = Terrain.random(rng, h0_m=450.0)
-    return _finish(b, name, net.lat0, net.lon0, rng, terrain=terrain, source="osm", traffic_side="right",
-                   max_grade=max_grade)
+    return _finish(
+        b, name, net.lat0, net.lon0, rng, terrain=terrain, source="osm", traffic_side="right", max_grade=max_grade
+    )

@@ -133,8 +133,12 @@ class DemRaster:
         u = fx - ix
         w = fy - iy
         e = self.elevation
-        return ((1 - u) * (1 - w) * e[iy, ix] + u * (1 - w) * e[iy, ix + 1] + (1 - u) * w * e[iy + 1, ix]
-                + u * w * e[iy + 1, ix + 1])
+        return (
+            (1 - u) * (1 - w) * e[iy, ix]
+            + u * (1 - w) * e[iy, ix + 1]
+            + (1 - u) * w * e[iy + 1, ix]
+            + u * w * e[iy + 1, ix + 1]
+        )
 
 
 @dataclass(frozen=True)
@@ -180,13 +184,25 @@ class Route:
     def geometry(self) -> dict[str, object]:
         """JSON-serialisable junction geometry (centre, radius, arms) for the ground truth."""
         return {
-            "name": self.name, "source": self.source, "length_m": self.length_m, "traffic_side": self.traffic_side,
-            "junctions": [{
-                "id": j.id, "kind": j.kind, "centre_lat": j.centre_lat_deg, "centre_lon": j.centre_lon_deg,
-                "radius_m": j.radius_m, "has_light": j.has_light,
-                "arms": [{"name": a.name, "bearing_deg": a.bearing_deg, "lat": a.lat_deg, "lon": a.lon_deg}
-                         for a in j.arms],
-            } for j in self.junctions],
+            "name": self.name,
+            "source": self.source,
+            "length_m": self.length_m,
+            "traffic_side": self.traffic_side,
+            "junctions": [
+                {
+                    "id": j.id,
+                    "kind": j.kind,
+                    "centre_lat": j.centre_lat_deg,
+                    "centre_lon": j.centre_lon_deg,
+                    "radius_m": j.radius_m,
+                    "has_light": j.has_light,
+                    "arms": [
+                        {"name": a.name, "bearing_deg": a.bearing_deg, "lat": a.lat_deg, "lon": a.lon_deg}
+                        for a in j.arms
+                    ],
+                }
+                for j in self.junctions
+            ],
         }
 
 
@@ -247,10 +263,17 @@ class Terrain:
         return self.h0_m + np.sum(self.amp_m * np.sin(self.kx * x + self.ky * y + self.phase), axis=-1)
 
 
-def dem_from_terrain(terrain: Terrain, lat0: float, lon0: float, x_range: tuple[float, float],
-                     y_range: tuple[float, float], rng: np.random.Generator, cell_m: float = 90.0,
-                     bump: tuple[FloatArray, FloatArray, FloatArray] | None = None,
-                     bump_width_m: float = 250.0) -> DemRaster:
+def dem_from_terrain(
+    terrain: Terrain,
+    lat0: float,
+    lon0: float,
+    x_range: tuple[float, float],
+    y_range: tuple[float, float],
+    rng: np.random.Generator,
+    cell_m: float = 90.0,
+    bump: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+    bump_width_m: float = 250.0,
+) -> DemRaster:
     """A coarse DEM of ``terrain`` over a local box: values at cell centres, 1.5 m noise, integer metres (like SRTM).
 
     ``bump = (x_m, y_m, dz_m)``: a landscape change along a path (the hills of a VECTO leg), spread sideways
@@ -294,14 +317,15 @@ def vecto_landscape(ground_m: FloatArray, vecto_grade: FloatArray, smooth_m: flo
     for a, b in zip(edges[::2], edges[1::2], strict=True):
         if b - a < 50:
             continue
-        z = g_s[a] + np.concatenate(([0.0], np.cumsum(vecto_grade[a:b - 1])))
+        z = g_s[a] + np.concatenate(([0.0], np.cumsum(vecto_grade[a : b - 1])))
         z -= np.linspace(0.0, z[-1] - g_s[b - 1], b - a)
         delta[a:b] = z - g_s[a:b]
     return gaussian_filter1d(delta, 60.0, mode="nearest")
 
 
-def road_profile(ground_m: FloatArray, zone: npt.NDArray[np.int64], max_grade: float = 0.07,
-                 smooth_m: float = 120.0) -> FloatArray:
+def road_profile(
+    ground_m: FloatArray, zone: npt.NDArray[np.int64], max_grade: float = 0.07, smooth_m: float = 120.0
+) -> FloatArray:
     """Road elevation [m] that follows the ground through a ``smooth_m`` Gaussian window with a gradient cap.
 
     The road cannot follow short undulations of the ground: it is cut into crests and built up over
@@ -415,8 +439,15 @@ class _Builder:
         if light:
             cyc = float(self.rng.uniform(60, 120))
             green = cyc * float(self.rng.uniform(0.35, 0.6))
-            self.lights.append({"i": max(self.i - 6, 0), "cycle_s": cyc, "green_s": green,
-                                "offset_s": float(self.rng.uniform(0, cyc)), "junction_id": jid})
+            self.lights.append(
+                {
+                    "i": max(self.i - 6, 0),
+                    "cycle_s": cyc,
+                    "green_s": green,
+                    "offset_s": float(self.rng.uniform(0, cyc)),
+                    "junction_id": jid,
+                }
+            )
         elif (kind == "t_junction" and turn != "straight") or kind == "crossroads":
             self.stops.append({"i": max(self.i - 4, 0), "kind": "give_way", "junction_id": jid})
         if turn == "straight":
@@ -429,15 +460,31 @@ class _Builder:
         a_in = h_in + math.pi
         a_out = h_out
         if kind == "crossroads":
-            others = [a for a in (h_in, h_in + math.pi / 2, h_in - math.pi / 2)
-                      if abs(math.remainder(a - a_out, 2 * math.pi)) > 0.1]
+            others = [
+                a
+                for a in (h_in, h_in + math.pi / 2, h_in - math.pi / 2)
+                if abs(math.remainder(a - a_out, 2 * math.pi)) > 0.1
+            ]
         elif turn == "straight":
             others = [h_in + (math.pi / 2 if self.rng.random() < 0.5 else -math.pi / 2)]
         else:
             others = [h_in]  # T-junction: the straight-on arm of the major road
         arms = [("A", a_in), ("B", a_out)] + [(chr(ord("C") + k), a) for k, a in enumerate(others)]
-        self.junctions.append({"id": jid, "kind": kind, "cx": cx, "cy": cy, "radius_m": r, "arms": arms,
-                               "entry": "A", "exit": "B", "i_enter": s_enter, "i_exit": s_exit, "light": bool(light)})
+        self.junctions.append(
+            {
+                "id": jid,
+                "kind": kind,
+                "cx": cx,
+                "cy": cy,
+                "radius_m": r,
+                "arms": arms,
+                "entry": "A",
+                "exit": "B",
+                "i_enter": s_enter,
+                "i_exit": s_exit,
+                "light": bool(light),
+            }
+        )
 
     def roundabout(self, radius: float, n_arms: int, exit_k: int, limit: float) -> None:
         """A clockwise (left-hand traffic) roundabout of ``radius`` [m] with ``n_arms`` arms; exit at arm ``exit_k``.
@@ -455,9 +502,18 @@ class _Builder:
         arm_angles = [a_in - k * spacing + float(self.rng.normal(0, 0.12)) * (k > 0) for k in range(n_arms)]
         self.stops.append({"i": self.i, "kind": "give_way", "junction_id": jid})
         names = [chr(ord("A") + k) for k in range(n_arms)]
-        j = {"id": jid, "kind": "roundabout", "cx": cx, "cy": cy, "radius_m": radius,
-             "arms": list(zip(names, arm_angles, strict=True)), "entry": names[0], "exit": names[exit_k],
-             "light": False, "i_arm_in": self.i}
+        j = {
+            "id": jid,
+            "kind": "roundabout",
+            "cx": cx,
+            "cy": cy,
+            "radius_m": radius,
+            "arms": list(zip(names, arm_angles, strict=True)),
+            "entry": names[0],
+            "exit": names[exit_k],
+            "light": False,
+            "i_arm_in": self.i,
+        }
         self.circulate(j, a_in, arm_angles[exit_k], limit)
         self.junctions.append(j)
 
@@ -479,8 +535,9 @@ class _Builder:
             self._point(cx + r_drive * math.cos(a), cy + r_drive * math.sin(a), limit, Zone.ROUNDABOUT)
         j["i_exit"] = self.i
         leg = 20.0
-        self._line_to(cx + (radius + leg) * math.cos(a_out), cy + (radius + leg) * math.sin(a_out), limit,
-                      Zone.ROUNDABOUT)
+        self._line_to(
+            cx + (radius + leg) * math.cos(a_out), cy + (radius + leg) * math.sin(a_out), limit, Zone.ROUNDABOUT
+        )
         j["i_arm_out"] = self.i
         self.h = a_out
 
@@ -513,8 +570,11 @@ class _Builder:
             self.h += kap[k]
             self._emit(math.cos(self.h), math.sin(self.h), float(vk[k]) * KMH, zone)
             self.vgrade[self.i] = float(gk[k])
-        for sk, dur in zip(s[(stop > 0) & (s > start) & (s < start + length)],
-                           stop[(stop > 0) & (s > start) & (s < start + length)], strict=True):
+        for sk, dur in zip(
+            s[(stop > 0) & (s > start) & (s < start + length)],
+            stop[(stop > 0) & (s > start) & (s < start + length)],
+            strict=True,
+        ):
             self.stops.append({"i": i0 + int(sk - start), "kind": "stop", "duration_s": float(min(dur, 60.0))})
 
     def yard_turn(self) -> None:
@@ -539,8 +599,16 @@ def _urban_section(b: _Builder, rng: np.random.Generator, n_features: int, limit
             b.junction("t_junction", ("left", "right")[int(rng.integers(2))], limit, light=rng.random() < 0.3)
 
 
-def generate_route(rng: np.random.Generator, *, name: str = "R1", lat0: float = 51.48, lon0: float = 0.32,
-                   motorway_km: float = 12.0, rural_km: float = 6.0, urban_features: int = 5) -> Route:
+def generate_route(
+    rng: np.random.Generator,
+    *,
+    name: str = "R1",
+    lat0: float = 51.48,
+    lon0: float = 0.32,
+    motorway_km: float = 12.0,
+    rural_km: float = 6.0,
+    urban_features: int = 5,
+) -> Route:
     """A generated round trip depot → customer → depot (UK-like, left-hand traffic).
 
     Layout: depot yard, urban streets with roundabouts, T-junctions, crossroads and lights, a slip road
@@ -557,8 +625,9 @@ def generate_route(rng: np.random.Generator, *, name: str = "R1", lat0: float = 
     urban_features : number of junctions in each urban section
     """
     if motorway_km < 0 or rural_km < 0 or urban_features < 0:
-        raise ValueError(f"motorway_km, rural_km, urban_features must be >= 0, got {motorway_km}, {rural_km}, "
-                         f"{urban_features}")
+        raise ValueError(
+            f"motorway_km, rural_km, urban_features must be >= 0, got {motorway_km}, {rural_km}, {urban_features}"
+        )
     b = _Builder(rng, name)
     b.straight(40.0, 10 * MPH, Zone.YARD)
     b.stops.append({"i": b.i, "kind": "stop", "duration_s": 20.0})  # depot gate / weighbridge exit
@@ -641,8 +710,16 @@ def _mirror_return(b: _Builder, rng: np.random.Generator) -> _Builder:
                 i_enter = base + len(px) - 1
                 span = jj["i_exit"] - jj["i_enter"]
                 arms = dict(jj["arms"])
-                new_j.append({**jj, "entry": "B", "exit": "A", "i_enter": i_enter, "i_exit": i_enter + span,
-                              "arms": list(arms.items())})
+                new_j.append(
+                    {
+                        **jj,
+                        "entry": "B",
+                        "exit": "A",
+                        "i_enter": i_enter,
+                        "i_exit": i_enter + span,
+                        "arms": list(arms.items()),
+                    }
+                )
                 if jj["light"]:
                     lt = next(lt for lt in b.lights if lt["junction_id"] == jj["id"])
                     new_lights.append({**lt, "i": max(i_enter - 6, 0)})
@@ -671,10 +748,20 @@ def _mirror_return(b: _Builder, rng: np.random.Generator) -> _Builder:
     return b
 
 
-def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Generator,
-            terrain: Terrain | None = None, dem: DemRaster | None = None, ground_fn=None,
-            source: str = "generated", traffic_side: str = "left", smooth_sigma_m: float = 5.0,
-            max_grade: float = 0.07) -> Route:
+def _finish(
+    b: _Builder,
+    name: str,
+    lat0: float,
+    lon0: float,
+    rng: np.random.Generator,
+    terrain: Terrain | None = None,
+    dem: DemRaster | None = None,
+    ground_fn=None,
+    source: str = "generated",
+    traffic_side: str = "left",
+    smooth_sigma_m: float = 5.0,
+    max_grade: float = 0.07,
+) -> Route:
     """Resample the builder's polyline at 1 m, smooth it, and derive curvature, bearing, elevation and features."""
     x = np.asarray(b.x)
     y = np.asarray(b.y)
@@ -726,8 +813,9 @@ def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Gen
     if dem is None:
         if terrain is None:
             raise ValueError("a route needs a DEM: pass dem= with ground_fn=, or let a terrain be drawn")
-        dem = dem_from_terrain(terrain, lat0, lon0, (float(xm.min()), float(xm.max())),
-                               (float(ym.min()), float(ym.max())), rng, bump=bump)
+        dem = dem_from_terrain(
+            terrain, lat0, lon0, (float(xm.min()), float(xm.max())), (float(ym.min()), float(ym.max())), rng, bump=bump
+        )
     junctions = []
     for j in b.junctions:
         clat, clon = to_wgs84([j["cx"]], [j["cy"]], lat0, lon0)
@@ -736,16 +824,64 @@ def _finish(b: _Builder, name: str, lat0: float, lon0: float, rng: np.random.Gen
             d = j["radius_m"] + 15.0
             alat, alon = to_wgs84([j["cx"] + d * math.cos(a)], [j["cy"] + d * math.sin(a)], lat0, lon0)
             arms.append(Arm(nm, float(bearing_from_math(a)), float(alat[0]), float(alon[0])))
-        junctions.append(Junction(j["id"], j["kind"], float(clat[0]), float(clon[0]), float(j["radius_m"]),
-                                  tuple(arms), j["entry"], j["exit"], at(j["i_enter"]), at(j["i_exit"]), j["light"]))
+        junctions.append(
+            Junction(
+                j["id"],
+                j["kind"],
+                float(clat[0]),
+                float(clon[0]),
+                float(j["radius_m"]),
+                tuple(arms),
+                j["entry"],
+                j["exit"],
+                at(j["i_enter"]),
+                at(j["i_exit"]),
+                j["light"],
+            )
+        )
     junctions.sort(key=lambda jn: jn.s_enter_m)
-    lights = tuple(sorted((TrafficLight(at(lt["i"]), lt["cycle_s"], lt["green_s"], lt["offset_s"], lt["junction_id"])
-                           for lt in b.lights), key=lambda lt: lt.s_m))
-    stops = tuple(sorted((RouteStop(at(st["i"]), st["kind"], float(st.get("duration_s", 0.0)),
-                                    str(st.get("junction_id", ""))) for st in b.stops), key=lambda st: st.s_m))
+    lights = tuple(
+        sorted(
+            (
+                TrafficLight(at(lt["i"]), lt["cycle_s"], lt["green_s"], lt["offset_s"], lt["junction_id"])
+                for lt in b.lights
+            ),
+            key=lambda lt: lt.s_m,
+        )
+    )
+    stops = tuple(
+        sorted(
+            (
+                RouteStop(at(st["i"]), st["kind"], float(st.get("duration_s", 0.0)), str(st.get("junction_id", "")))
+                for st in b.stops
+            ),
+            key=lambda st: st.s_m,
+        )
+    )
     limit = np.maximum(limit, 5.0 * KMH)
-    return Route(name, source, lat0, lon0, s, xm, ym, lat, lon, bearing_from_math(heading), kappa, limit, zone,
-                 road, ground, grade, tuple(junctions), lights, stops, dem, traffic_side)
+    return Route(
+        name,
+        source,
+        lat0,
+        lon0,
+        s,
+        xm,
+        ym,
+        lat,
+        lon,
+        bearing_from_math(heading),
+        kappa,
+        limit,
+        zone,
+        road,
+        ground,
+        grade,
+        tuple(junctions),
+        lights,
+        stops,
+        dem,
+        traffic_side,
+    )
 
 
 def load_dem_geotiff(path: str | Path) -> DemRaster:

@@ -54,19 +54,31 @@ class TripTruth:
 def group_a_states(speed_mps: np.ndarray, accel_mps2: np.ndarray, rate_hz: float = 20.0) -> np.ndarray:
     """Thesis Table 2-5 states per sample from true speed [m/s] and acceleration [m/s²] (1 s mean)."""
     a = uniform_filter1d(accel_mps2, max(int(rate_hz), 1), mode="nearest")
-    return np.select([np.abs(speed_mps) < 0.5, a > 0.2, a < -0.2], ["stationary", "accelerating", "decelerating"],
-                     "constant")
+    return np.select(
+        [np.abs(speed_mps) < 0.5, a > 0.2, a < -0.2], ["stationary", "accelerating", "decelerating"], "constant"
+    )
 
 
 def group_b_states(speed_mps: np.ndarray, brake: np.ndarray, cruise: np.ndarray, pedal_pct: np.ndarray) -> np.ndarray:
     """Thesis Table 2-6 states per sample; ``""`` when stationary."""
-    return np.select([np.abs(speed_mps) < 0.5, brake > 0.5, cruise > 0.5, pedal_pct > 5.0],
-                     ["", "braking", "cruise", "accelerator"], "coasting")
+    return np.select(
+        [np.abs(speed_mps) < 0.5, brake > 0.5, cruise > 0.5, pedal_pct > 5.0],
+        ["", "braking", "cruise", "accelerator"],
+        "coasting",
+    )
 
 
-def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: dict[str, Any],
-                gaps: list[tuple[float, float]], weighbridge_mass_kg: float, border_m: float = 100.0,
-                head_wind_mps: np.ndarray | None = None) -> TripTruth:
+def build_truth(
+    drive: DriveResult,
+    route: Route,
+    *,
+    t_epoch0_s: float,
+    ident: dict[str, Any],
+    gaps: list[tuple[float, float]],
+    weighbridge_mass_kg: float,
+    border_m: float = 100.0,
+    head_wind_mps: np.ndarray | None = None,
+) -> TripTruth:
     """Assemble the per-sample truth frame and the summary of one drive.
 
     ``border_m`` [m]: approach and exit road included in a crossing's distance, fuel and cruise figures (the
@@ -82,42 +94,44 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
     jid = np.full(s.shape, "", dtype=object)
     for j in route.junctions:
         jid[(s >= j.s_enter_m) & (s <= j.s_exit_m)] = j.id
-    df = pd.DataFrame({
-        "t_s": t_epoch0_s + t_rel,
-        "speed_mps": v,
-        "accel_mps2": c["accel_mps2"],
-        "gear": c["gear"].astype(np.int64),
-        "clutch_open": c["clutch_open"] > 0.5,
-        "traction_force_n": c["traction_force_n"],
-        "engine_force_n": c["engine_force_n"],
-        "brake_force_n": c["brake_force_n"],
-        "retarder_force_n": c["retarder_force_n"],
-        "f_aero_n": c["f_aero_n"],
-        "f_roll_n": c["f_roll_n"],
-        "f_grade_n": c["f_grade_n"],
-        "grade_rad": c["grade_rad"],
-        "road_elevation_m": route.road_elevation_m[idx],
-        "ground_elevation_m": route.ground_elevation_m[idx],
-        "mass_kg": c["mass_kg"],
-        "state_a": group_a_states(v, c["accel_mps2"]),
-        "state_b": group_b_states(v, c["brake"], c["cruise"], c["pedal_pct"]),
-        "cruise": c["cruise"] > 0.5,
-        "brake": c["brake"] > 0.5,
-        "pedal_pct": c["pedal_pct"],
-        "engine_speed_radps": c["engine_speed_radps"],
-        "engine_torque_nm": c["engine_torque_nm"],
-        "fuel_rate_lph": c["fuel_rate_lph"],
-        "fuel_used_l": c["fuel_used_l"],
-        "lat_deg": lat,
-        "lon_deg": lon,
-        "heading_deg": route.bearing_deg[idx],
-        "curvature_1pm": c["curvature_1pm"],
-        "accel_lat_mps2": v * v * c["curvature_1pm"],
-        "distance_m": s,
-        "zone": c["zone"].astype(np.int64),
-        "junction_id": jid.astype(str),
-        "head_wind_mps": np.zeros(s.shape) if head_wind_mps is None else head_wind_mps[idx],
-    })
+    df = pd.DataFrame(
+        {
+            "t_s": t_epoch0_s + t_rel,
+            "speed_mps": v,
+            "accel_mps2": c["accel_mps2"],
+            "gear": c["gear"].astype(np.int64),
+            "clutch_open": c["clutch_open"] > 0.5,
+            "traction_force_n": c["traction_force_n"],
+            "engine_force_n": c["engine_force_n"],
+            "brake_force_n": c["brake_force_n"],
+            "retarder_force_n": c["retarder_force_n"],
+            "f_aero_n": c["f_aero_n"],
+            "f_roll_n": c["f_roll_n"],
+            "f_grade_n": c["f_grade_n"],
+            "grade_rad": c["grade_rad"],
+            "road_elevation_m": route.road_elevation_m[idx],
+            "ground_elevation_m": route.ground_elevation_m[idx],
+            "mass_kg": c["mass_kg"],
+            "state_a": group_a_states(v, c["accel_mps2"]),
+            "state_b": group_b_states(v, c["brake"], c["cruise"], c["pedal_pct"]),
+            "cruise": c["cruise"] > 0.5,
+            "brake": c["brake"] > 0.5,
+            "pedal_pct": c["pedal_pct"],
+            "engine_speed_radps": c["engine_speed_radps"],
+            "engine_torque_nm": c["engine_torque_nm"],
+            "fuel_rate_lph": c["fuel_rate_lph"],
+            "fuel_used_l": c["fuel_used_l"],
+            "lat_deg": lat,
+            "lon_deg": lon,
+            "heading_deg": route.bearing_deg[idx],
+            "curvature_1pm": c["curvature_1pm"],
+            "accel_lat_mps2": v * v * c["curvature_1pm"],
+            "distance_m": s,
+            "zone": c["zone"].astype(np.int64),
+            "junction_id": jid.astype(str),
+            "head_wind_mps": np.zeros(s.shape) if head_wind_mps is None else head_wind_mps[idx],
+        }
+    )
     t_abs = df["t_s"].to_numpy()
     fuel = c["fuel_used_l"]
     dt = np.diff(t_rel, prepend=t_rel[0])
@@ -135,17 +149,28 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
         border = (s >= j.s_enter_m - border_m) & (s <= j.s_exit_m + border_m)
         kb = np.flatnonzero(border)
         b0, b1 = int(kb[0]), int(kb[-1])
-        crossings.append({
-            "kind": j.kind, "id": j.id, "t_enter_s": float(t_abs[k0]), "t_exit_s": float(t_abs[k1]),
-            "lat": j.centre_lat_deg, "lon": j.centre_lon_deg, "radius_m": j.radius_m,
-            "entry_arm": j.entry_arm, "exit_arm": j.exit_arm, "border_m": border_m,
-            "t_border_enter_s": float(t_abs[b0]), "t_border_exit_s": float(t_abs[b1]),
-            "cruise_distance_m": float(np.sum(ds[b0 + 1:b1 + 1] * (c["cruise"][b0 + 1:b1 + 1] > 0.5))),
-            "distance_m": float(s[b1] - s[b0]), "fuel_used_l": float(np.sum(driving_fuel[b0 + 1:b1 + 1])),
-            "junction_distance_m": float(s[k1] - s[k0]),
-            "junction_fuel_used_l": float(np.sum(driving_fuel[k0 + 1:k1 + 1])),
-            "junction_cruise_distance_m": float(np.sum(ds[k0 + 1:k1 + 1] * (c["cruise"][k0 + 1:k1 + 1] > 0.5))),
-        })
+        crossings.append(
+            {
+                "kind": j.kind,
+                "id": j.id,
+                "t_enter_s": float(t_abs[k0]),
+                "t_exit_s": float(t_abs[k1]),
+                "lat": j.centre_lat_deg,
+                "lon": j.centre_lon_deg,
+                "radius_m": j.radius_m,
+                "entry_arm": j.entry_arm,
+                "exit_arm": j.exit_arm,
+                "border_m": border_m,
+                "t_border_enter_s": float(t_abs[b0]),
+                "t_border_exit_s": float(t_abs[b1]),
+                "cruise_distance_m": float(np.sum(ds[b0 + 1 : b1 + 1] * (c["cruise"][b0 + 1 : b1 + 1] > 0.5))),
+                "distance_m": float(s[b1] - s[b0]),
+                "fuel_used_l": float(np.sum(driving_fuel[b0 + 1 : b1 + 1])),
+                "junction_distance_m": float(s[k1] - s[k0]),
+                "junction_fuel_used_l": float(np.sum(driving_fuel[k0 + 1 : k1 + 1])),
+                "junction_cruise_distance_m": float(np.sum(ds[k0 + 1 : k1 + 1] * (c["cruise"][k0 + 1 : k1 + 1] > 0.5))),
+            }
+        )
     lights = []
     for lt in route.lights:
         kp = int(np.searchsorted(s, lt.s_m))
@@ -153,10 +178,17 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
             continue
         near = (s >= lt.s_m - 60.0) & (s <= lt.s_m + 1.0)
         stopped = near & (v < 0.5)
-        lights.append({"junction_id": lt.junction_id, "s_m": lt.s_m, "t_pass_s": float(t_abs[kp]),
-                       "lat": float(np.interp(lt.s_m, route.s_m, route.lat_deg)),
-                       "lon": float(np.interp(lt.s_m, route.s_m, route.lon_deg)),
-                       "stopped": bool(stopped.any()), "wait_s": float(np.sum(dt * stopped))})
+        lights.append(
+            {
+                "junction_id": lt.junction_id,
+                "s_m": lt.s_m,
+                "t_pass_s": float(t_abs[kp]),
+                "lat": float(np.interp(lt.s_m, route.s_m, route.lat_deg)),
+                "lon": float(np.interp(lt.s_m, route.s_m, route.lon_deg)),
+                "stopped": bool(stopped.any()),
+                "wait_s": float(np.sum(dt * stopped)),
+            }
+        )
     m = c["mass_kg"]
     changing = np.abs(np.diff(m, prepend=m[0])) > 1e-9
     drops = []
@@ -166,18 +198,33 @@ def build_truth(drive: DriveResult, route: Route, *, t_epoch0_s: float, ident: d
         runs = np.split(k, np.flatnonzero(np.diff(k) > 1) + 1)
         for r in runs:
             k0, k1 = max(int(r[0]) - 1, 0), int(r[-1])
-            drops.append({"t_start_s": float(t_abs[k0]), "t_end_s": float(t_abs[k1]), "lat": float(lat[k0]),
-                          "lon": float(lon[k0]), "mass_before_kg": float(m[k0]), "mass_after_kg": float(m[k1])})
+            drops.append(
+                {
+                    "t_start_s": float(t_abs[k0]),
+                    "t_end_s": float(t_abs[k1]),
+                    "lat": float(lat[k0]),
+                    "lon": float(lon[k0]),
+                    "mass_before_kg": float(m[k0]),
+                    "mass_after_kg": float(m[k1]),
+                }
+            )
             profile.append({"t_s": float(t_abs[k1]), "mass_kg": float(m[k1])})
     moving = v >= 0.5
     summary = {
         **ident,
         "route": route.name,
-        "t_start_s": float(t_abs[0]), "t_end_s": float(t_abs[-1]), "duration_s": float(t_rel[-1]),
-        "distance_m": float(s[-1] - s[0]), "fuel_used_l": float(fuel[-1] - fuel[0]),
-        "weighbridge_mass_kg": float(weighbridge_mass_kg), "engine_on_s": float(t_rel[-1]),
+        "t_start_s": float(t_abs[0]),
+        "t_end_s": float(t_abs[-1]),
+        "duration_s": float(t_rel[-1]),
+        "distance_m": float(s[-1] - s[0]),
+        "fuel_used_l": float(fuel[-1] - fuel[0]),
+        "weighbridge_mass_kg": float(weighbridge_mass_kg),
+        "engine_on_s": float(t_rel[-1]),
         "cruise_share": float(np.sum(dt * (c["cruise"] > 0.5)) / max(np.sum(dt * moving), 1e-9)),
-        "mass_profile": profile, "payload_drops": drops, "crossings": crossings, "lights": lights,
+        "mass_profile": profile,
+        "payload_drops": drops,
+        "crossings": crossings,
+        "lights": lights,
         "gaps": [{"t_start_s": t_epoch0_s + a, "t_end_s": t_epoch0_s + b} for a, b in gaps],
     }
     return TripTruth(summary, df)

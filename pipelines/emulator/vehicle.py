@@ -117,26 +117,69 @@ class VehicleParams:
 
     def __post_init__(self) -> None:
         if not 1 <= self.launch_gear <= len(self.spec.gear_ratios):
-            raise ValueError(f"VehicleParams.launch_gear must be in 1..{len(self.spec.gear_ratios)}, "
-                             f"got {self.launch_gear}")
+            raise ValueError(
+                f"VehicleParams.launch_gear must be in 1..{len(self.spec.gear_ratios)}, got {self.launch_gear}"
+            )
         if not self.speed_limiter_mps > 0:
             raise ValueError(f"VehicleParams.speed_limiter_mps must be > 0, got {self.speed_limiter_mps}")
 
     def as_array(self) -> FloatArray:
         s = self.spec
-        return np.array([s.wheel_inertia_kgm2 / s.wheel_radius_m**2, s.wheel_radius_m, s.drivetrain_efficiency,
-                         s.cda_m2, s.crr, s.final_drive, s.engine_inertia_kgm2, self.engine.idle_radps,
-                         s.max_engine_speed_radps, RHO_AIR_KGPM3, self.speed_limiter_mps, self.shift_s,
-                         float(self.launch_gear - 1), self.retarder_max_n, self.service_brake_max_mps2,
-                         self.pto_torque_nm, self.pto_speed_radps], dtype=np.float64)
+        return np.array(
+            [
+                s.wheel_inertia_kgm2 / s.wheel_radius_m**2,
+                s.wheel_radius_m,
+                s.drivetrain_efficiency,
+                s.cda_m2,
+                s.crr,
+                s.final_drive,
+                s.engine_inertia_kgm2,
+                self.engine.idle_radps,
+                s.max_engine_speed_radps,
+                RHO_AIR_KGPM3,
+                self.speed_limiter_mps,
+                self.shift_s,
+                float(self.launch_gear - 1),
+                self.retarder_max_n,
+                self.service_brake_max_mps2,
+                self.pto_torque_nm,
+                self.pto_speed_radps,
+            ],
+            dtype=np.float64,
+        )
 
 
 #: recorded columns of the core, in order (20 Hz)
 CORE_COLUMNS: tuple[str, ...] = (
-    "t_s", "s_m", "speed_mps", "accel_mps2", "gear", "pedal_pct", "engine_torque_nm", "engine_speed_radps",
-    "cruise", "brake", "brake_force_n", "retarder_force_n", "traction_force_n", "fuel_rate_lph", "fuel_used_l",
-    "mass_kg", "grade_rad", "curvature_1pm", "zone", "clutch_open", "target_speed_mps", "engine_force_n",
-    "f_aero_n", "f_roll_n", "f_grade_n", "shifting", "held", "pto", "cruise_set_mps",
+    "t_s",
+    "s_m",
+    "speed_mps",
+    "accel_mps2",
+    "gear",
+    "pedal_pct",
+    "engine_torque_nm",
+    "engine_speed_radps",
+    "cruise",
+    "brake",
+    "brake_force_n",
+    "retarder_force_n",
+    "traction_force_n",
+    "fuel_rate_lph",
+    "fuel_used_l",
+    "mass_kg",
+    "grade_rad",
+    "curvature_1pm",
+    "zone",
+    "clutch_open",
+    "target_speed_mps",
+    "engine_force_n",
+    "f_aero_n",
+    "f_roll_n",
+    "f_grade_n",
+    "shifting",
+    "held",
+    "pto",
+    "cruise_set_mps",
 )
 _NCOL = len(CORE_COLUMNS)
 _NSTATE = 40
@@ -166,8 +209,12 @@ def _fuel_gph(w: float, tq: float, w0: float, dw: float, t0: float, dtq: float, 
     j = int(fj)
     u = fi - i
     v = fj - j
-    return ((1 - u) * (1 - v) * grid[i, j] + u * (1 - v) * grid[i + 1, j] + (1 - u) * v * grid[i, j + 1]
-            + u * v * grid[i + 1, j + 1])
+    return (
+        (1 - u) * (1 - v) * grid[i, j]
+        + u * (1 - v) * grid[i + 1, j]
+        + (1 - u) * v * grid[i, j + 1]
+        + u * v * grid[i + 1, j + 1]
+    )
 
 
 @numba.njit(cache=True)
@@ -176,24 +223,81 @@ def _light_green(t: float, cycle: float, green: float, offset: float) -> bool:
 
 
 @numba.njit(cache=True)
-def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,
-              limit, kappa, grade, zone, wind, st_s, st_kind, st_dwell, st_cycle, st_green, st_off, st_queue,
-              st_dm, normals, uniforms, out, dt, rec_every):
+def _run_core(
+    S,
+    P,
+    D,
+    ratios,
+    ew0,
+    edw,
+    efull,
+    edrag,
+    ept1,
+    ft0,
+    fdt,
+    fgrid,
+    limit,
+    kappa,
+    grade,
+    zone,
+    wind,
+    st_s,
+    st_kind,
+    st_dwell,
+    st_cycle,
+    st_green,
+    st_off,
+    st_queue,
+    st_dm,
+    normals,
+    uniforms,
+    out,
+    dt,
+    rec_every,
+):
     """Advance state ``S`` until the route ends, ``out`` is full or the random numbers run out.
 
     Returns the number of rows written to ``out``.
     """
     g = 9.81
-    m_rot_w, r, eta, cda, crr, fd, je, idle, wmax, rho, limiter, shift_s = (P[0], P[1], P[2], P[3], P[4], P[5],
-                                                                            P[6], P[7], P[8], P[9], P[10], P[11])
+    m_rot_w, r, eta, cda, crr, fd, je, idle, wmax, rho, limiter, shift_s = (
+        P[0],
+        P[1],
+        P[2],
+        P[3],
+        P[4],
+        P[5],
+        P[6],
+        P[7],
+        P[8],
+        P[9],
+        P[10],
+        P[11],
+    )
     launch = int(P[12])
     ret_max = P[13]
     sb_max = P[14]
     pto_tq = P[15]
     pto_w = P[16]
-    (vf, alat, amax, bcomf, kv, pmax, upd, pnoise, prev_s, p_cc_mw, p_cc_rb, cc_min, ptau, _react, vnoise, _dwf,
-     ret_use) = (D[0], D[1], D[2], D[3], D[4], D[5], D[6], D[7], D[8], D[9], D[10], D[11], D[12], D[13], D[14],
-                 D[15], D[16])
+    (
+        vf,
+        alat,
+        amax,
+        bcomf,
+        kv,
+        pmax,
+        upd,
+        pnoise,
+        prev_s,
+        p_cc_mw,
+        p_cc_rb,
+        cc_min,
+        ptau,
+        _react,
+        vnoise,
+        _dwf,
+        ret_use,
+    ) = (D[0], D[1], D[2], D[3], D[4], D[5], D[6], D[7], D[8], D[9], D[10], D[11], D[12], D[13], D[14], D[15], D[16])
     ngear = ratios.shape[0]
     nst = st_s.shape[0]
     L = limit.shape[0] - 1
@@ -340,8 +444,13 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,
                     S[10] = 0.0
             else:
                 p_eng = p_cc_mw if cruise_zone else (p_cc_rb if rb_zone else 0.0)
-                if p_eng > 0.0 and v > cc_min and abs(vt - v) < 0.6 and v > venv - 1.5 and \
-                        not (stop_active and d_stop < n_prev):
+                if (
+                    p_eng > 0.0
+                    and v > cc_min
+                    and abs(vt - v) < 0.6
+                    and v > venv - 1.5
+                    and not (stop_active and d_stop < n_prev)
+                ):
                     u1 = uniforms[int(S[25])]
                     S[25] += 1
                     if u1 < p_eng * S[11]:
@@ -508,8 +617,11 @@ def _run_core(S, P, D, ratios, ew0, edw, efull, edrag, ept1, ft0, fdt, fgrid,
             elif gi > launch and w_wheel < w_dn and w_wheel * ratios[gi - 1] / ratios[gi] < wmax - 8.0:
                 tgt = gi - 1
                 # skip-downshift when far below the threshold (slowing fast)
-                while tgt > launch and w_wheel * ratios[tgt] / ratios[gi] < w_dn and \
-                        w_wheel * ratios[tgt - 1] / ratios[gi] < wmax - 20.0:
+                while (
+                    tgt > launch
+                    and w_wheel * ratios[tgt] / ratios[gi] < w_dn
+                    and w_wheel * ratios[tgt - 1] / ratios[gi] < wmax - 20.0
+                ):
                     tgt -= 1
             elif gi > 0 and gi <= launch and w_wheel < idle * 1.05 and tdem > 0.9 * tf:
                 tgt = gi - 1
@@ -606,10 +718,23 @@ class DriveResult:
         return self.data[:, CORE_COLUMNS.index(name)]
 
 
-def simulate_drive(params: VehicleParams, style: DriverStyle, *, speed_limit_mps: FloatArray, curvature_1pm: FloatArray,
-                   grade_rad: FloatArray, zone: npt.NDArray[np.int64], stops: StopPlan, mass_kg: float,
-                   rng: np.random.Generator, t0_s: float = 0.0, wind_mps: FloatArray | None = None,
-                   v0_mps: float = 0.0, max_duration_s: float = 48 * 3600.0, ds_m: float = 1.0) -> DriveResult:
+def simulate_drive(
+    params: VehicleParams,
+    style: DriverStyle,
+    *,
+    speed_limit_mps: FloatArray,
+    curvature_1pm: FloatArray,
+    grade_rad: FloatArray,
+    zone: npt.NDArray[np.int64],
+    stops: StopPlan,
+    mass_kg: float,
+    rng: np.random.Generator,
+    t0_s: float = 0.0,
+    wind_mps: FloatArray | None = None,
+    v0_mps: float = 0.0,
+    max_duration_s: float = 48 * 3600.0,
+    ds_m: float = 1.0,
+) -> DriveResult:
     """Drive a route (arrays sampled every ``ds_m`` metre along it) from a standstill to its END stop.
 
     Parameters
@@ -674,11 +799,38 @@ def simulate_drive(params: VehicleParams, style: DriverStyle, *, speed_limit_mps
         uniforms = rng.random(chunk_rows * 4)
         S[24] = 0.0
         S[25] = 0.0
-        nrow = _run_core(S, P, D, ratios, eng.speed_radps[0], eng.speed_radps[1] - eng.speed_radps[0],
-                         eng.full_torque_nm, eng.drag_torque_nm, eng.pt1_s, eng.torque_nm[0],
-                         eng.torque_nm[1] - eng.torque_nm[0], eng.fuel_gph, speed_limit_mps, curvature_1pm,
-                         grade_rad, zone_i, wind, stops.s_m, kind, stops.dwell_s, stops.cycle_s, stops.green_s,
-                         stops.offset_s, stops.queue_m, stops.mass_change_kg, normals, uniforms, out, DT_S, rec_every)
+        nrow = _run_core(
+            S,
+            P,
+            D,
+            ratios,
+            eng.speed_radps[0],
+            eng.speed_radps[1] - eng.speed_radps[0],
+            eng.full_torque_nm,
+            eng.drag_torque_nm,
+            eng.pt1_s,
+            eng.torque_nm[0],
+            eng.torque_nm[1] - eng.torque_nm[0],
+            eng.fuel_gph,
+            speed_limit_mps,
+            curvature_1pm,
+            grade_rad,
+            zone_i,
+            wind,
+            stops.s_m,
+            kind,
+            stops.dwell_s,
+            stops.cycle_s,
+            stops.green_s,
+            stops.offset_s,
+            stops.queue_m,
+            stops.mass_change_kg,
+            normals,
+            uniforms,
+            out,
+            DT_S,
+            rec_every,
+        )
         chunks.append(out[:nrow])
         total_rows += nrow
         if S[23] > 0.5 or total_rows >= max_rows:
@@ -692,5 +844,14 @@ def fuel_density_kgpl() -> float:
     return DIESEL_DENSITY_KGPL
 
 
-__all__ = ["CORE_COLUMNS", "DT_S", "G_MPS2", "OUT_HZ", "DriveResult", "StopKind", "StopPlan", "VehicleParams",
-           "simulate_drive"]
+__all__ = [
+    "CORE_COLUMNS",
+    "DT_S",
+    "G_MPS2",
+    "OUT_HZ",
+    "DriveResult",
+    "StopKind",
+    "StopPlan",
+    "VehicleParams",
+    "simulate_drive",
+]

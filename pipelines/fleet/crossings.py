@@ -35,9 +35,23 @@ _GEOD = Geod(ellps="WGS84")
 
 #: Columns of the crossing log returned by :meth:`GeofenceIndex.match` (plus any ``meta`` columns).
 CROSSING_COLUMNS: tuple[str, ...] = (
-    "geofence_id", "entry_gate", "exit_gate", "entry_t_s", "exit_t_s", "duration_s",
-    "entry_lat_deg", "entry_lon_deg", "exit_lat_deg", "exit_lon_deg",
-    "entry_gate_distance_m", "exit_gate_distance_m", "i_entry", "i_exit", "n_fixes", "complete", "bridged_gap_s",
+    "geofence_id",
+    "entry_gate",
+    "exit_gate",
+    "entry_t_s",
+    "exit_t_s",
+    "duration_s",
+    "entry_lat_deg",
+    "entry_lon_deg",
+    "exit_lat_deg",
+    "exit_lon_deg",
+    "entry_gate_distance_m",
+    "exit_gate_distance_m",
+    "i_entry",
+    "i_exit",
+    "n_fixes",
+    "complete",
+    "bridged_gap_s",
 )
 
 
@@ -103,8 +117,13 @@ class GeofenceIndex:
     pass_tolerance_m: float = 0.0
     min_core_s: float = 2.0
 
-    def match(self, t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
-              meta: Mapping[str, object] | None = None) -> pd.DataFrame:
+    def match(
+        self,
+        t_s: npt.ArrayLike,
+        lat_deg: npt.ArrayLike,
+        lon_deg: npt.ArrayLike,
+        meta: Mapping[str, object] | None = None,
+    ) -> pd.DataFrame:
         """All crossings of one track through the indexed geofences (thesis §2.3.3).
 
         A *pass* is a run of consecutive fixes inside a border; runs separated by less than
@@ -137,8 +156,9 @@ class GeofenceIndex:
         lat = np.asarray(lat_deg, dtype=float)
         lon = np.asarray(lon_deg, dtype=float)
         if not (t.ndim == lat.ndim == lon.ndim == 1 and t.shape == lat.shape == lon.shape):
-            raise CrossingInputError(f"t_s, lat_deg, lon_deg must be 1-D of equal length, got shapes {t.shape}, "
-                                     f"{lat.shape}, {lon.shape}")
+            raise CrossingInputError(
+                f"t_s, lat_deg, lon_deg must be 1-D of equal length, got shapes {t.shape}, {lat.shape}, {lon.shape}"
+            )
         if t.size > 1 and np.any(np.diff(t) < 0):
             k = int(np.argmax(np.diff(t) < 0))
             raise CrossingInputError(f"t_s must be non-decreasing, but t_s[{k + 1}] = {t[k + 1]} < t_s[{k}] = {t[k]}")
@@ -204,16 +224,27 @@ class GeofenceIndex:
             exit_sel = (members[after], run_of_fix[after])
         entry_gate, entry_d = self._nearest_gates(run_g, *entry_sel, lat, lon, GateRole.ENTRY)
         exit_gate, exit_d = self._nearest_gates(run_g, *exit_sel, lat, lon, GateRole.EXIT)
-        df = pd.DataFrame({
-            "geofence_id": [self.geofences[g].geofence_id for g in run_g],
-            "entry_gate": entry_gate, "exit_gate": exit_gate,
-            "entry_t_s": t[i_in], "exit_t_s": t[i_out], "duration_s": t[i_out] - t[i_in],
-            "entry_lat_deg": lat[i_in], "entry_lon_deg": lon[i_in],
-            "exit_lat_deg": lat[i_out], "exit_lon_deg": lon[i_out],
-            "entry_gate_distance_m": entry_d, "exit_gate_distance_m": exit_d,
-            "i_entry": i_in.astype(np.int64), "i_exit": i_out.astype(np.int64),
-            "n_fixes": n_fixes.astype(np.int64), "complete": complete, "bridged_gap_s": run_bridged,
-        })
+        df = pd.DataFrame(
+            {
+                "geofence_id": [self.geofences[g].geofence_id for g in run_g],
+                "entry_gate": entry_gate,
+                "exit_gate": exit_gate,
+                "entry_t_s": t[i_in],
+                "exit_t_s": t[i_out],
+                "duration_s": t[i_out] - t[i_in],
+                "entry_lat_deg": lat[i_in],
+                "entry_lon_deg": lon[i_in],
+                "exit_lat_deg": lat[i_out],
+                "exit_lon_deg": lon[i_out],
+                "entry_gate_distance_m": entry_d,
+                "exit_gate_distance_m": exit_d,
+                "i_entry": i_in.astype(np.int64),
+                "i_exit": i_out.astype(np.int64),
+                "n_fixes": n_fixes.astype(np.int64),
+                "complete": complete,
+                "bridged_gap_s": run_bridged,
+            }
+        )
         for k, v in meta.items():
             df[k] = v
         return df.sort_values(["entry_t_s", "geofence_id"], kind="stable").reset_index(drop=True)
@@ -223,8 +254,9 @@ class GeofenceIndex:
         missing = [c for c in (T_S, LAT_DEG, LON_DEG) if c not in frame.columns]
         if missing:
             raise CrossingInputError(f"trip frame lacks column(s) {missing}; expected {T_S}, {LAT_DEG}, {LON_DEG}")
-        return self.match(frame[T_S].to_numpy(float), frame[LAT_DEG].to_numpy(float),
-                          frame[LON_DEG].to_numpy(float), meta)
+        return self.match(
+            frame[T_S].to_numpy(float), frame[LAT_DEG].to_numpy(float), frame[LON_DEG].to_numpy(float), meta
+        )
 
     def match_tracks(self, tracks: Iterable[Track]) -> pd.DataFrame:
         """Crossing log of many tracks: the concatenation of :meth:`match` over ``tracks``."""
@@ -296,8 +328,9 @@ class GeofenceIndex:
         ok_next = has_next & (t[nxt] - t[i_out] <= self.max_gap_s)
         return ok_prev & ok_next
 
-    def _nearest_gates(self, run_g: IntArray, mem_fix: IntArray, mem_run: IntArray, lat: FloatArray,
-                       lon: FloatArray, role: GateRole) -> tuple[list[str], FloatArray]:
+    def _nearest_gates(
+        self, run_g: IntArray, mem_fix: IntArray, mem_run: IntArray, lat: FloatArray, lon: FloatArray, role: GateRole
+    ) -> tuple[list[str], FloatArray]:
         """Per run: the ``role`` gate with the smallest geodesic distance to any of the run's member fixes.
 
         ``mem_fix``/``mem_run`` list the fixes considered (sorted by run, ≥ 1 per run). All (run, gate, fix)
@@ -334,8 +367,9 @@ class GeofenceIndex:
         d_min = np.minimum.reduceat(d_gate, first_block)
         # gates the track passed (within pass_tolerance_m of the closest): for an entry the one passed last
         # before the ring, for an exit the one passed first after it (arms sharing a road further out)
-        passed = np.flatnonzero(d_gate <= d_min[np.searchsorted(first_block, np.arange(block.size), "right") - 1]
-                                + self.pass_tolerance_m)
+        passed = np.flatnonzero(
+            d_gate <= d_min[np.searchsorted(first_block, np.arange(block.size), "right") - 1] + self.pass_tolerance_m
+        )
         when = fix_k[best_pair][passed].astype(float) * (-1.0 if role == GateRole.ENTRY else 1.0)
         order = passed[np.lexsort((d_gate[passed], when, run_of_block[passed]))]
         _, first = np.unique(run_of_block[order], return_index=True)
@@ -360,22 +394,46 @@ class GateTable:
         gates = [[g for g in gf.gates if g.role == role] for gf in geofences]
         count = np.array([len(g) for g in gates], dtype=np.int64)
         flat = [g for gs in gates for g in gs]
-        return cls(np.array([g.lat_deg for g in flat]), np.array([g.lon_deg for g in flat]),
-                   np.cumsum(count) - count, count, tuple(g.name for g in flat))
+        return cls(
+            np.array([g.lat_deg for g in flat]),
+            np.array([g.lon_deg for g in flat]),
+            np.cumsum(count) - count,
+            count,
+            tuple(g.name for g in flat),
+        )
 
 
 def _empty(meta: Mapping[str, object]) -> pd.DataFrame:
     df = pd.DataFrame({c: pd.Series(dtype=float) for c in CROSSING_COLUMNS})
-    df = df.astype({"geofence_id": object, "entry_gate": object, "exit_gate": object, "i_entry": np.int64,
-                    "i_exit": np.int64, "n_fixes": np.int64, "complete": bool, "bridged_gap_s": float})
+    df = df.astype(
+        {
+            "geofence_id": object,
+            "entry_gate": object,
+            "exit_gate": object,
+            "i_entry": np.int64,
+            "i_exit": np.int64,
+            "n_fixes": np.int64,
+            "complete": bool,
+            "bridged_gap_s": float,
+        }
+    )
     for k in meta:
         df[k] = pd.Series(dtype=object)
     return df
 
 
-def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None, max_gap_s: float = 5.0,
-                merge_gap_s: float = 3.0, bridge_gap_s: float = 600.0, gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
-                coarse_dt_s: float = 1.0, pass_tolerance_m: float = 0.0, min_core_s: float = 2.0) -> GeofenceIndex:
+def build_index(
+    geofences: Iterable[Geofence],
+    *,
+    cell_deg: float | None = None,
+    max_gap_s: float = 5.0,
+    merge_gap_s: float = 3.0,
+    bridge_gap_s: float = 600.0,
+    gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
+    coarse_dt_s: float = 1.0,
+    pass_tolerance_m: float = 0.0,
+    min_core_s: float = 2.0,
+) -> GeofenceIndex:
     """Index ``geofences`` for :meth:`GeofenceIndex.match`.
 
     Parameters
@@ -430,21 +488,41 @@ def build_index(geofences: Iterable[Geofence], *, cell_deg: float | None = None,
     for g, a, b, c, d in zip(borders, ix0, ix1, iy0, iy1, strict=True):  # per geofence, not per sample
         # keep only the cells of the bounding box that the border really touches
         gx, gy = np.meshgrid(np.arange(a, b + 1), np.arange(c, d + 1))
-        boxes = shapely.box(lon0 + gx * cell_deg, lat0 + gy * cell_deg, lon0 + (gx + 1) * cell_deg,
-                            lat0 + (gy + 1) * cell_deg)
+        boxes = shapely.box(
+            lon0 + gx * cell_deg, lat0 + gy * cell_deg, lon0 + (gx + 1) * cell_deg, lat0 + (gy + 1) * cell_deg
+        )
         touched = shapely.intersects(boxes, g)
         keys.append(gy[touched] * nx + gx[touched])
     cell_keys = np.unique(np.concatenate(keys))
-    return GeofenceIndex(gfs, shapely.STRtree(borders), lon0, lat0, float(cell_deg), cell_keys, nx, float(max_gap_s),
-                         float(merge_gap_s), float(bridge_gap_s), GateRule(gate_rule),
-                         np.array([g.centre_lat_deg for g in gfs]), np.array([g.centre_lon_deg for g in gfs]),
-                         float(coarse_dt_s),
-                         {role: GateTable.build(gfs, role) for role in GateRole}, float(pass_tolerance_m),
-                         float(min_core_s))
+    return GeofenceIndex(
+        gfs,
+        shapely.STRtree(borders),
+        lon0,
+        lat0,
+        float(cell_deg),
+        cell_keys,
+        nx,
+        float(max_gap_s),
+        float(merge_gap_s),
+        float(bridge_gap_s),
+        GateRule(gate_rule),
+        np.array([g.centre_lat_deg for g in gfs]),
+        np.array([g.centre_lon_deg for g in gfs]),
+        float(coarse_dt_s),
+        {role: GateTable.build(gfs, role) for role in GateRole},
+        float(pass_tolerance_m),
+        float(min_core_s),
+    )
 
 
-def find_crossings(t_s: npt.ArrayLike, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
-                   geofences: Iterable[Geofence], *, gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
-                   **meta: object) -> pd.DataFrame:
+def find_crossings(
+    t_s: npt.ArrayLike,
+    lat_deg: npt.ArrayLike,
+    lon_deg: npt.ArrayLike,
+    geofences: Iterable[Geofence],
+    *,
+    gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
+    **meta: object,
+) -> pd.DataFrame:
     """One-shot convenience: :func:`build_index` then :meth:`GeofenceIndex.match` (thesis §2.3.3)."""
     return build_index(geofences, gate_rule=gate_rule).match(t_s, lat_deg, lon_deg, meta)

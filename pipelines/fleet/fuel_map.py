@@ -63,8 +63,17 @@ FloatArray = npt.NDArray[np.float64]
 FUEL_TERMS: Terms = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2), (3, 0), (2, 1), (1, 2))
 
 #: Thesis Table 2-4: fuel-rate map, v in m/s, φ in % → λ in L/h (lag 5.0 Hz, r² 0.89; surface r² 0.87).
-TABLE_2_4: Mapping[str, float] = {"p00": -1.15, "p10": 1.97, "p01": 0.052, "p20": -0.175, "p11": 0.015,
-                                  "p02": 0.0013, "p30": 0.0049, "p21": -0.00095, "p12": 0.00017}
+TABLE_2_4: Mapping[str, float] = {
+    "p00": -1.15,
+    "p10": 1.97,
+    "p01": 0.052,
+    "p20": -0.175,
+    "p11": 0.015,
+    "p02": 0.0013,
+    "p30": 0.0049,
+    "p21": -0.00095,
+    "p12": 0.00017,
+}
 THESIS_FUEL_LAG_HZ = 5.0  # §2.2.7
 THESIS_FUEL_R2 = 0.89  # §2.2.7, dynamic model
 THESIS_FUEL_STEADY_R2 = 0.87  # §2.2.7, steady-state surface
@@ -106,8 +115,9 @@ class FuelMap(LaggedPolynomialMap):
         """JSON-serialisable dict (both surfaces, lag, r², bins, fit window, mass band, counts)."""
         d = self._base_dict()
         d["steady"] = {
-            "coefficients": None if self.steady_coefficients is None else
-            dict(zip(term_names(self.terms), self.steady_coefficients, strict=True)),
+            "coefficients": None
+            if self.steady_coefficients is None
+            else dict(zip(term_names(self.terms), self.steady_coefficients, strict=True)),
             "r2": _num(self.r2_steady),
             "bins": None if self.steady_bins is None else self.steady_bins.to_dict(),
             "n_samples": self.n_steady_samples,
@@ -121,21 +131,34 @@ class FuelMap(LaggedPolynomialMap):
         s = d.get("steady") or {}
         sc = s.get("coefficients")
         sb = s.get("bins")
-        return cls(**cls._base_kwargs(d),
-                   steady_coefficients=None if sc is None else coefficients_from_table(sc, cls.terms),
-                   r2_steady=_flt(s.get("r2")), steady_bins=None if sb is None else BinStats.from_dict(sb),
-                   n_steady_samples=int(s.get("n_samples", 0)), mass_band_kg=tuple(d["mass_band_kg"]))
+        return cls(
+            **cls._base_kwargs(d),
+            steady_coefficients=None if sc is None else coefficients_from_table(sc, cls.terms),
+            r2_steady=_flt(s.get("r2")),
+            steady_bins=None if sb is None else BinStats.from_dict(sb),
+            n_steady_samples=int(s.get("n_samples", 0)),
+            mass_band_kg=tuple(d["mass_band_kg"]),
+        )
 
 
-def fit_fuel_map(frames: Sequence[pd.DataFrame], *,
-                 bins: tuple[Sequence[float], Sequence[float]] = (DEFAULT_SPEED_EDGES_MPS, DEFAULT_PEDAL_EDGES_PCT),
-                 lag: LagSpec = "fit", mass_band_kg: tuple[float, float] = FUEL_MASS_BAND_KG,
-                 max_pedal_rate_pct_per_s: float = STEADY_PEDAL_RATE_PCT_PER_S,
-                 min_bin_count: int = DEFAULT_MIN_BIN_COUNT, min_bins: int | None = None,
-                 lag_bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ, min_speed_mps: float | None = None,
-                 bootstrap: int = 0, rng: np.random.Generator | None = None, ci_level: float = 0.95,
-                 max_lag_search_samples: int | None = None, weighting: Weighting = "none",
-                 bin_location: BinLocation = "centre") -> FuelMap:
+def fit_fuel_map(
+    frames: Sequence[pd.DataFrame],
+    *,
+    bins: tuple[Sequence[float], Sequence[float]] = (DEFAULT_SPEED_EDGES_MPS, DEFAULT_PEDAL_EDGES_PCT),
+    lag: LagSpec = "fit",
+    mass_band_kg: tuple[float, float] = FUEL_MASS_BAND_KG,
+    max_pedal_rate_pct_per_s: float = STEADY_PEDAL_RATE_PCT_PER_S,
+    min_bin_count: int = DEFAULT_MIN_BIN_COUNT,
+    min_bins: int | None = None,
+    lag_bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ,
+    min_speed_mps: float | None = None,
+    bootstrap: int = 0,
+    rng: np.random.Generator | None = None,
+    ci_level: float = 0.95,
+    max_lag_search_samples: int | None = None,
+    weighting: Weighting = "none",
+    bin_location: BinLocation = "centre",
+) -> FuelMap:
     """Fit the fuel-rate map of eq 2.5 (Table 2-4) to a truck's trips (§2.2.7).
 
     1. Steady-state surface: ``select_samples(kind="fuel")`` (no cruise, brake or gear change within
@@ -167,18 +190,52 @@ def fit_fuel_map(frames: Sequence[pd.DataFrame], *,
     """
     sel = {"mass_band_kg": mass_band_kg, "max_pedal_rate_pct_per_s": max_pedal_rate_pct_per_s}
     min_count = _check_min_count(min_bin_count)
-    steady = _fit_lagged(FuelMap, frames, "fuel", True, bins=bins, lag=None, min_bin_count=min_count,
-                         min_bins=min_bins, lag_bounds_hz=lag_bounds_hz, min_speed_mps=min_speed_mps, bootstrap=0,
-                         rng=None, ci_level=ci_level, selection_kwargs=sel,
-                         what="steady-state fuel map", weighting=weighting,
-                         bin_location=bin_location)
-    dyn = _fit_lagged(FuelMap, frames, "fuel", False, bins=bins, lag=lag, min_bin_count=min_count,
-                      min_bins=min_bins, lag_bounds_hz=lag_bounds_hz, min_speed_mps=min_speed_mps,
-                      bootstrap=bootstrap, rng=rng, ci_level=ci_level, selection_kwargs=sel, what="dynamic fuel map",
-                      max_search_samples=max_lag_search_samples, weighting=weighting, bin_location=bin_location,
-                      extra=lambda _b: {"steady_coefficients": steady.coefficients, "r2_steady": steady.r2,
-                                        "steady_bins": steady.bins, "n_steady_samples": steady.n_samples,
-                                        "mass_band_kg": (float(mass_band_kg[0]), float(mass_band_kg[1]))})
+    steady = _fit_lagged(
+        FuelMap,
+        frames,
+        "fuel",
+        True,
+        bins=bins,
+        lag=None,
+        min_bin_count=min_count,
+        min_bins=min_bins,
+        lag_bounds_hz=lag_bounds_hz,
+        min_speed_mps=min_speed_mps,
+        bootstrap=0,
+        rng=None,
+        ci_level=ci_level,
+        selection_kwargs=sel,
+        what="steady-state fuel map",
+        weighting=weighting,
+        bin_location=bin_location,
+    )
+    dyn = _fit_lagged(
+        FuelMap,
+        frames,
+        "fuel",
+        False,
+        bins=bins,
+        lag=lag,
+        min_bin_count=min_count,
+        min_bins=min_bins,
+        lag_bounds_hz=lag_bounds_hz,
+        min_speed_mps=min_speed_mps,
+        bootstrap=bootstrap,
+        rng=rng,
+        ci_level=ci_level,
+        selection_kwargs=sel,
+        what="dynamic fuel map",
+        max_search_samples=max_lag_search_samples,
+        weighting=weighting,
+        bin_location=bin_location,
+        extra=lambda _b: {
+            "steady_coefficients": steady.coefficients,
+            "r2_steady": steady.r2,
+            "steady_bins": steady.bins,
+            "n_steady_samples": steady.n_samples,
+            "mass_band_kg": (float(mass_band_kg[0]), float(mass_band_kg[1])),
+        },
+    )
     return dyn
 
 
@@ -186,8 +243,18 @@ def thesis_fuel_map() -> FuelMap:
     """The published map: Table 2-4 coefficients with the 5.0 Hz lag (no bins; for comparisons)."""
     t = thesis_traction_map()
     c = coefficients_from_table(TABLE_2_4, FUEL_TERMS)
-    return FuelMap(c, THESIS_FUEL_LAG_HZ, THESIS_FUEL_R2, math.nan, t.bins, 0, 0, (math.nan, math.nan),
-                   steady_coefficients=c, r2_steady=THESIS_FUEL_STEADY_R2)
+    return FuelMap(
+        c,
+        THESIS_FUEL_LAG_HZ,
+        THESIS_FUEL_R2,
+        math.nan,
+        t.bins,
+        0,
+        0,
+        (math.nan, math.nan),
+        steady_coefficients=c,
+        r2_steady=THESIS_FUEL_STEADY_R2,
+    )
 
 
 # ------------------------------------------------------------------------- improved formulation
@@ -236,12 +303,17 @@ class PowerFuelMap:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict."""
-        return {"kind": self.kind, "terms": [list(t) for t in self.terms], "power_scale_w": POWER_SCALE_W,
-                "coefficients": {f"q{i}{j}": float(c) for (i, j), c in zip(self.terms, self.coefficients,
-                                                                           strict=True)},
-                "r2": _num(self.r2), "n_samples": self.n_samples,
-                "fit_window": {"t_start_s": _num(self.fit_window_s[0]), "t_end_s": _num(self.fit_window_s[1])},
-                "lag_hz": self.lag_hz, "selection": None if self.selection is None else self.selection.to_dict()}
+        return {
+            "kind": self.kind,
+            "terms": [list(t) for t in self.terms],
+            "power_scale_w": POWER_SCALE_W,
+            "coefficients": {f"q{i}{j}": float(c) for (i, j), c in zip(self.terms, self.coefficients, strict=True)},
+            "r2": _num(self.r2),
+            "n_samples": self.n_samples,
+            "fit_window": {"t_start_s": _num(self.fit_window_s[0]), "t_end_s": _num(self.fit_window_s[1])},
+            "lag_hz": self.lag_hz,
+            "selection": None if self.selection is None else self.selection.to_dict(),
+        }
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> PowerFuelMap:
@@ -250,15 +322,27 @@ class PowerFuelMap:
             raise MapDataError(f"PowerFuelMap.from_dict: kind must be {cls.kind!r}, got {d.get('kind')!r}")
         sel = d.get("selection")
         c = d["coefficients"]
-        return cls(tuple(float(c[f"q{i}{j}"]) for i, j in cls.terms), _flt(d["r2"]), int(d["n_samples"]),
-                   (_flt(d["fit_window"]["t_start_s"]), _flt(d["fit_window"]["t_end_s"])),
-                   None if d.get("lag_hz") is None else float(d["lag_hz"]),
-                   None if sel is None else SelectionReport(
-                       **{**sel, "mass_band_kg": None if sel["mass_band_kg"] is None else tuple(sel["mass_band_kg"])}))
+        return cls(
+            tuple(float(c[f"q{i}{j}"]) for i, j in cls.terms),
+            _flt(d["r2"]),
+            int(d["n_samples"]),
+            (_flt(d["fit_window"]["t_start_s"]), _flt(d["fit_window"]["t_end_s"])),
+            None if d.get("lag_hz") is None else float(d["lag_hz"]),
+            None
+            if sel is None
+            else SelectionReport(
+                **{**sel, "mass_band_kg": None if sel["mass_band_kg"] is None else tuple(sel["mass_band_kg"])}
+            ),
+        )
 
 
-def fit_power_fuel_map(frames: Sequence[pd.DataFrame], *, mass_band_kg: tuple[float, float] | None = None,
-                       min_speed_mps: float | None = None, min_samples: int = 2000) -> PowerFuelMap:
+def fit_power_fuel_map(
+    frames: Sequence[pd.DataFrame],
+    *,
+    mass_band_kg: tuple[float, float] | None = None,
+    min_speed_mps: float | None = None,
+    min_samples: int = 2000,
+) -> PowerFuelMap:
     """Fit the improved fuel model λ(ω, P⁺) (see :class:`PowerFuelMap`) by least squares on samples.
 
     Selection as the traction map (§2.2.6: no cruise, no brake, no gear change within 2 s, valid,
@@ -307,8 +391,11 @@ def fit_power_fuel_map(frames: Sequence[pd.DataFrame], *, mass_band_kg: tuple[fl
         t = f[cols.T_S].to_numpy(dtype=float)[sel]
         t_lo, t_hi = min(t_lo, float(t[0])), max(t_hi, float(t[-1]))
     if n < min_samples:
-        raise InsufficientData(f"power fuel map: {n} usable samples, need ≥ {min_samples} "
-                               f"({report.summary()})", missing="selected samples", report=report)
+        raise InsufficientData(
+            f"power fuel map: {n} usable samples, need ≥ {min_samples} ({report.summary()})",
+            missing="selected samples",
+            report=report,
+        )
     beta = np.linalg.lstsq(G, b, rcond=None)[0]
     ss_res = max(syy - 2.0 * float(beta @ b) + float(beta @ G @ beta), 0.0)  # from the normal equations
     ss_tot = syy - sy * sy / n
@@ -321,5 +408,17 @@ def _power_design(engine_speed_radps: FloatArray, power_100kw: FloatArray) -> Fl
     return np.stack([engine_speed_radps**i * power_100kw**j for i, j in POWER_TERMS], axis=-1)
 
 
-__all__ = ["FUEL_TERMS", "POWER_TERMS", "TABLE_2_4", "THESIS_FUEL_LAG_HZ", "THESIS_FUEL_R2", "THESIS_FUEL_STEADY_R2",
-           "FuelMap", "InsufficientData", "PowerFuelMap", "fit_fuel_map", "fit_power_fuel_map", "thesis_fuel_map"]
+__all__ = [
+    "FUEL_TERMS",
+    "POWER_TERMS",
+    "TABLE_2_4",
+    "THESIS_FUEL_LAG_HZ",
+    "THESIS_FUEL_R2",
+    "THESIS_FUEL_STEADY_R2",
+    "FuelMap",
+    "InsufficientData",
+    "PowerFuelMap",
+    "fit_fuel_map",
+    "fit_power_fuel_map",
+    "thesis_fuel_map",
+]

@@ -34,10 +34,23 @@ from shapely.geometry import LineString, MultiPoint, Point, Polygon
 FloatArray = npt.NDArray[np.float64]
 
 #: OSM highway classes a heavy goods vehicle can use to join or leave a roundabout.
-TRUCK_HIGHWAYS: frozenset[str] = frozenset({
-    "motorway", "trunk", "primary", "secondary", "tertiary", "unclassified", "residential",
-    "motorway_link", "trunk_link", "primary_link", "secondary_link", "tertiary_link", "living_street",
-})
+TRUCK_HIGHWAYS: frozenset[str] = frozenset(
+    {
+        "motorway",
+        "trunk",
+        "primary",
+        "secondary",
+        "tertiary",
+        "unclassified",
+        "residential",
+        "motorway_link",
+        "trunk_link",
+        "primary_link",
+        "secondary_link",
+        "tertiary_link",
+        "living_street",
+    }
+)
 
 
 class GeofenceError(ValueError):
@@ -145,10 +158,13 @@ class Geofence:
                 raise GeofenceError(f"geofence {self.geofence_id!r}: duplicate {role.value} gate names {dup}")
         outside = [g for g in self.gates if not self.border.covers(Point(g.lon_deg, g.lat_deg))]
         if outside:
-            desc = ", ".join(f"{g.role.value} {g.name!r} at (lat {g.lat_deg:.6f}, lon {g.lon_deg:.6f})"
-                             for g in outside)
-            raise GateOutsideBorderError(f"geofence {self.geofence_id!r}: gate(s) outside the border: {desc}; "
-                                         "expected every entry/exit point inside the border polygon")
+            desc = ", ".join(
+                f"{g.role.value} {g.name!r} at (lat {g.lat_deg:.6f}, lon {g.lon_deg:.6f})" for g in outside
+            )
+            raise GateOutsideBorderError(
+                f"geofence {self.geofence_id!r}: gate(s) outside the border: {desc}; "
+                "expected every entry/exit point inside the border polygon"
+            )
 
     @property
     def entries(self) -> tuple[Gate, ...]:
@@ -176,15 +192,19 @@ def _check_polygon(poly: object, what: str) -> None:
         raise GeofenceError(f"{what} must be a shapely Polygon, got {type(poly).__name__}")
     if poly.is_empty or not poly.is_valid:
         reason = shapely.is_valid_reason(poly) if not poly.is_empty else "empty polygon"
-        raise SelfIntersectingBorderError(f"{what} is not a valid simple polygon: {reason}; "
-                                          "expected a closed ring without self-intersections")
+        raise SelfIntersectingBorderError(
+            f"{what} is not a valid simple polygon: {reason}; expected a closed ring without self-intersections"
+        )
     xs, ys = np.asarray(poly.exterior.coords).T
     if xs.min() < -180 or xs.max() > 180 or ys.min() < -90 or ys.max() > 90:
-        raise GeofenceError(f"{what} has coordinates outside lon [-180, 180] / lat [-90, 90]; "
-                            "expected GeoJSON (lon, lat) order in degrees")
+        raise GeofenceError(
+            f"{what} has coordinates outside lon [-180, 180] / lat [-90, 90]; "
+            "expected GeoJSON (lon, lat) order in degrees"
+        )
 
 
 # --------------------------------------------------------------------------- projections
+
 
 def local_metric_crs(lat0_deg: float, lon0_deg: float) -> CRS:
     """Azimuthal equidistant CRS centred at (lat0, lon0): metres, negligible distortion over tens of km."""
@@ -201,13 +221,15 @@ def local_transformers(lat0_deg: float, lon0_deg: float) -> tuple[Transformer, T
 
 # --------------------------------------------------------------------------- GeoJSON
 
+
 def _geojson_obj(doc: str | bytes | Mapping[str, Any]) -> Mapping[str, Any]:
     if isinstance(doc, str | bytes):
         try:
             obj = json.loads(doc)
         except json.JSONDecodeError as exc:
-            raise MalformedGeoJSONError(f"GeoJSON is not valid JSON: {exc.msg} at line {exc.lineno} "
-                                        f"column {exc.colno}") from exc
+            raise MalformedGeoJSONError(
+                f"GeoJSON is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
+            ) from exc
     else:
         obj = doc
     if not isinstance(obj, Mapping):
@@ -216,8 +238,12 @@ def _geojson_obj(doc: str | bytes | Mapping[str, Any]) -> Mapping[str, Any]:
 
 
 def _position(coord: object, where: str) -> tuple[float, float]:
-    if (not isinstance(coord, Sequence) or isinstance(coord, str) or len(coord) < 2
-            or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in coord[:2])):
+    if (
+        not isinstance(coord, Sequence)
+        or isinstance(coord, str)
+        or len(coord) < 2
+        or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in coord[:2])
+    ):
         raise MalformedGeoJSONError(f"{where}: a position must be [lon, lat] numbers, got {coord!r}")
     lon, lat = float(coord[0]), float(coord[1])
     if not (math.isfinite(lon) and math.isfinite(lat)):
@@ -228,16 +254,16 @@ def _position(coord: object, where: str) -> tuple[float, float]:
 def _polygon(geom: Mapping[str, Any], where: str) -> Polygon:
     rings = geom.get("coordinates")
     if not isinstance(rings, Sequence) or isinstance(rings, str) or not rings:
-        raise MalformedGeoJSONError(f"{where}: Polygon 'coordinates' must be a non-empty list of rings, "
-                                    f"got {rings!r}")
+        raise MalformedGeoJSONError(f"{where}: Polygon 'coordinates' must be a non-empty list of rings, got {rings!r}")
     parsed = []
     for k, ring in enumerate(rings):
         if not isinstance(ring, Sequence) or isinstance(ring, str):
             raise MalformedGeoJSONError(f"{where}: ring {k} must be a list of positions, got {ring!r}")
         pts = [_position(c, f"{where} ring {k}") for c in ring]
         if len(pts) < 4 or pts[0] != pts[-1]:
-            raise MalformedGeoJSONError(f"{where}: ring {k} must be closed (first == last) with ≥ 4 positions, "
-                                        f"got {len(pts)} positions")
+            raise MalformedGeoJSONError(
+                f"{where}: ring {k} must be closed (first == last) with ≥ 4 positions, got {len(pts)} positions"
+            )
         parsed.append(pts)
     return Polygon(parsed[0], parsed[1:])
 
@@ -305,8 +331,9 @@ def geofence_from_geojson(doc: str | bytes | Mapping[str, Any]) -> Geofence:
                 raise MalformedGeoJSONError(f"{where}: {role} gate needs a non-empty 'name', got {name!r}")
             gates.append(Gate(name, GateRole(role), lat, lon))
         else:
-            raise MalformedGeoJSONError(f"{where}: properties.role must be one of 'border', 'core', 'entry', "
-                                        f"'exit', got {role!r}")
+            raise MalformedGeoJSONError(
+                f"{where}: properties.role must be one of 'border', 'core', 'entry', 'exit', got {role!r}"
+            )
     if border is None:
         raise MalformedGeoJSONError("no feature with properties.role == 'border'; expected one Polygon border")
     gid = props_border.get("id", obj.get("id"))
@@ -315,30 +342,57 @@ def geofence_from_geojson(doc: str | bytes | Mapping[str, Any]) -> Geofence:
     name = props_border.get("name", str(gid))
     source = props_border.get("source", GeofenceSource.MANUAL.value)
     if source not in {s.value for s in GeofenceSource}:
-        raise MalformedGeoJSONError(f"border properties.source must be one of {[s.value for s in GeofenceSource]}, "
-                                    f"got {source!r}")
-    return Geofence(str(gid), str(name), border, tuple(gates), core=core, source=GeofenceSource(source),
-                    osm_way_ids=tuple(int(w) for w in props_border.get("osm_way_ids", ())))
+        raise MalformedGeoJSONError(
+            f"border properties.source must be one of {[s.value for s in GeofenceSource]}, got {source!r}"
+        )
+    return Geofence(
+        str(gid),
+        str(name),
+        border,
+        tuple(gates),
+        core=core,
+        source=GeofenceSource(source),
+        osm_way_ids=tuple(int(w) for w in props_border.get("osm_way_ids", ())),
+    )
 
 
 def geofence_to_geojson(geofence: Geofence) -> dict[str, Any]:
     """The GeoJSON FeatureCollection of ``geofence`` (inverse of :func:`geofence_from_geojson`)."""
-    def poly(p: Polygon) -> dict[str, Any]:
-        return {"type": "Polygon", "coordinates": [[list(c) for c in p.exterior.coords]]
-                + [[list(c) for c in r.coords] for r in p.interiors]}
 
-    feats: list[dict[str, Any]] = [{
-        "type": "Feature", "geometry": poly(geofence.border),
-        "properties": {"role": "border", "id": geofence.geofence_id, "name": geofence.name,
-                       "source": geofence.source.value, "osm_way_ids": list(geofence.osm_way_ids)}}]
+    def poly(p: Polygon) -> dict[str, Any]:
+        return {
+            "type": "Polygon",
+            "coordinates": [[list(c) for c in p.exterior.coords]] + [[list(c) for c in r.coords] for r in p.interiors],
+        }
+
+    feats: list[dict[str, Any]] = [
+        {
+            "type": "Feature",
+            "geometry": poly(geofence.border),
+            "properties": {
+                "role": "border",
+                "id": geofence.geofence_id,
+                "name": geofence.name,
+                "source": geofence.source.value,
+                "osm_way_ids": list(geofence.osm_way_ids),
+            },
+        }
+    ]
     if geofence.core is not None:
         feats.append({"type": "Feature", "geometry": poly(geofence.core), "properties": {"role": "core"}})
-    feats += [{"type": "Feature", "geometry": {"type": "Point", "coordinates": [g.lon_deg, g.lat_deg]},
-               "properties": {"role": g.role.value, "name": g.name}} for g in geofence.gates]
+    feats += [
+        {
+            "type": "Feature",
+            "geometry": {"type": "Point", "coordinates": [g.lon_deg, g.lat_deg]},
+            "properties": {"role": g.role.value, "name": g.name},
+        }
+        for g in geofence.gates
+    ]
     return {"type": "FeatureCollection", "features": feats}
 
 
 # --------------------------------------------------------------------------- OSM import
+
 
 @dataclass(frozen=True)
 class _Way:
@@ -376,8 +430,15 @@ def _read_osm_highways(path: Path, highways: frozenset[str]) -> list[_Way]:
         nodes = [n for n in obj.nodes if n.location.valid()]
         if len(nodes) < 2:
             continue
-        out.append(_Way(obj.id, tuple(n.ref for n in nodes), np.array([n.lon for n in nodes]),
-                        np.array([n.lat for n in nodes]), tags))
+        out.append(
+            _Way(
+                obj.id,
+                tuple(n.ref for n in nodes),
+                np.array([n.lon for n in nodes]),
+                np.array([n.lat for n in nodes]),
+                tags,
+            )
+        )
     return out
 
 
@@ -411,9 +472,17 @@ class _Arm:
     ring_node_id: int
 
 
-def _follow_arm(start_node: int, way: _Way, idx: int, step: int, xy_of: Mapping[int, FloatArray],
-                ways_at: Mapping[int, list[tuple[_Way, int]]], ring_nodes: frozenset[int],
-                all_ring_nodes: frozenset[int], length_m: float) -> _Arm:
+def _follow_arm(
+    start_node: int,
+    way: _Way,
+    idx: int,
+    step: int,
+    xy_of: Mapping[int, FloatArray],
+    ways_at: Mapping[int, list[tuple[_Way, int]]],
+    ring_nodes: frozenset[int],
+    all_ring_nodes: frozenset[int],
+    length_m: float,
+) -> _Arm:
     """Walk along the road graph from a ring node, away from the ring, for ``length_m`` metres."""
     pts = [xy_of[start_node]]
     direction = way.oneway * step  # +1: node order points away from the ring → traffic exits
@@ -452,8 +521,15 @@ def _follow_arm(start_node: int, way: _Way, idx: int, step: int, xy_of: Mapping[
     return _Arm(np.array(pts), direction, road, start_node)
 
 
-def _place_gate(placed: list[tuple[GateRole, FloatArray, str]], gates: list[Gate], role: GateRole, xy: FloatArray,
-                name: str, merge_m: float, inv: Transformer) -> str:
+def _place_gate(
+    placed: list[tuple[GateRole, FloatArray, str]],
+    gates: list[Gate],
+    role: GateRole,
+    xy: FloatArray,
+    name: str,
+    merge_m: float,
+    inv: Transformer,
+) -> str:
     """Add a gate unless a same-role gate lies within ``merge_m`` (arms merging before the border); its name."""
     for r, p, n in placed:
         if r == role and float(np.hypot(*(p - xy))) < merge_m:
@@ -498,21 +574,44 @@ class OsmRoundabout:
     arms: tuple[OsmArm, ...]
 
 
-def geofences_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corridor_halfwidth_m: float = 15.0,
-                       ring_buffer_m: float = 12.0, gate_offset_m: float = 10.0, merge_gates_m: float = 8.0,
-                       highways: Iterable[str] = TRUCK_HIGHWAYS) -> tuple[Geofence, ...]:
+def geofences_from_osm(
+    path: str | Path,
+    *,
+    arm_length_m: float = 60.0,
+    corridor_halfwidth_m: float = 15.0,
+    ring_buffer_m: float = 12.0,
+    gate_offset_m: float = 10.0,
+    merge_gates_m: float = 8.0,
+    highways: Iterable[str] = TRUCK_HIGHWAYS,
+) -> tuple[Geofence, ...]:
     """Import every ``junction=roundabout`` ring of an OSM extract as a :class:`Geofence` (thesis §2.3.3).
 
     See :func:`roundabouts_from_osm` (same parameters), which also returns the arm geometry.
     """
-    return tuple(r.geofence for r in roundabouts_from_osm(
-        path, arm_length_m=arm_length_m, corridor_halfwidth_m=corridor_halfwidth_m, ring_buffer_m=ring_buffer_m,
-        gate_offset_m=gate_offset_m, merge_gates_m=merge_gates_m, highways=highways))
+    return tuple(
+        r.geofence
+        for r in roundabouts_from_osm(
+            path,
+            arm_length_m=arm_length_m,
+            corridor_halfwidth_m=corridor_halfwidth_m,
+            ring_buffer_m=ring_buffer_m,
+            gate_offset_m=gate_offset_m,
+            merge_gates_m=merge_gates_m,
+            highways=highways,
+        )
+    )
 
 
-def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corridor_halfwidth_m: float = 15.0,
-                         ring_buffer_m: float = 12.0, gate_offset_m: float = 10.0, merge_gates_m: float = 8.0,
-                         highways: Iterable[str] = TRUCK_HIGHWAYS) -> tuple[OsmRoundabout, ...]:
+def roundabouts_from_osm(
+    path: str | Path,
+    *,
+    arm_length_m: float = 60.0,
+    corridor_halfwidth_m: float = 15.0,
+    ring_buffer_m: float = 12.0,
+    gate_offset_m: float = 10.0,
+    merge_gates_m: float = 8.0,
+    highways: Iterable[str] = TRUCK_HIGHWAYS,
+) -> tuple[OsmRoundabout, ...]:
     """Import every ``junction=roundabout`` ring of an OSM extract as a :class:`Geofence` (thesis §2.3.3).
 
     The roundabout ways are read with ``osmium``; ways sharing nodes are joined into one ring. Each highway
@@ -550,9 +649,13 @@ def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corrid
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"OSM extract {path} does not exist")
-    for nm, v in (("arm_length_m", arm_length_m), ("corridor_halfwidth_m", corridor_halfwidth_m),
-                  ("ring_buffer_m", ring_buffer_m), ("gate_offset_m", gate_offset_m),
-                  ("merge_gates_m", merge_gates_m)):
+    for nm, v in (
+        ("arm_length_m", arm_length_m),
+        ("corridor_halfwidth_m", corridor_halfwidth_m),
+        ("ring_buffer_m", ring_buffer_m),
+        ("gate_offset_m", gate_offset_m),
+        ("merge_gates_m", merge_gates_m),
+    ):
         if not v > 0:
             raise GeofenceError(f"{nm} must be > 0 [m], got {v!r}")
     if gate_offset_m >= arm_length_m:
@@ -591,8 +694,9 @@ def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corrid
                     continue
                 for step in (1, -1):
                     if 0 <= k + step < len(w.node_ids) and w.node_ids[k + step] not in ring_nodes:
-                        arms.append(_follow_arm(nid, w, k, step, xy_of, ways_at, ring_nodes, all_ring_nodes,
-                                                arm_length_m))
+                        arms.append(
+                            _follow_arm(nid, w, k, step, xy_of, ways_at, ring_nodes, all_ring_nodes, arm_length_m)
+                        )
         arms = [a for a in arms if len(a.xy_m) >= 2]
         if not arms:
             continue
@@ -603,9 +707,16 @@ def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corrid
         border_m = shapely.union_all([Polygon(border_m.exterior).simplify(0.5), core_m])  # keep the core inside
         border_m = Polygon(border_m.exterior) if isinstance(border_m, Polygon) else border_m.convex_hull
         # gates: clockwise from north around the ring centre
-        gate_xy = [_point_at_distance(a.xy_m, max(float(np.hypot(*np.diff(a.xy_m, axis=0).T).sum()) - gate_offset_m,
-                                                  0.5 * float(np.hypot(*np.diff(a.xy_m, axis=0).T).sum())))
-                   for a in arms]
+        gate_xy = [
+            _point_at_distance(
+                a.xy_m,
+                max(
+                    float(np.hypot(*np.diff(a.xy_m, axis=0).T).sum()) - gate_offset_m,
+                    0.5 * float(np.hypot(*np.diff(a.xy_m, axis=0).T).sum()),
+                ),
+            )
+            for a in arms
+        ]
         bearing = [math.degrees(math.atan2(p[0] - centre[0], p[1] - centre[1])) % 360 for p in gate_xy]
         order = np.argsort(bearing, kind="stable")
         gates: list[Gate] = []
@@ -614,10 +725,14 @@ def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corrid
         for rank, a_i in enumerate(order, start=1):
             arm, gxy = arms[a_i], gate_xy[a_i]
             name = f"arm{rank}" + (f" {arm.road}" if arm.road else "")
-            entry_name = (_place_gate(placed, gates, GateRole.ENTRY, gxy, name, merge_gates_m, inv)
-                          if arm.direction <= 0 else None)
-            exit_name = (_place_gate(placed, gates, GateRole.EXIT, gxy, name, merge_gates_m, inv)
-                         if arm.direction >= 0 else None)
+            entry_name = (
+                _place_gate(placed, gates, GateRole.ENTRY, gxy, name, merge_gates_m, inv)
+                if arm.direction <= 0
+                else None
+            )
+            exit_name = (
+                _place_gate(placed, gates, GateRole.EXIT, gxy, name, merge_gates_m, inv) if arm.direction >= 0 else None
+            )
             alon, alat = inv.transform(arm.xy_m[:, 0], arm.xy_m[:, 1])
             osm_arms.append(OsmArm(entry_name, exit_name, arm.ring_node_id, np.asarray(alat), np.asarray(alon)))
         if not any(g.role == GateRole.ENTRY for g in gates) or not any(g.role == GateRole.EXIT for g in gates):
@@ -627,9 +742,15 @@ def roundabouts_from_osm(path: str | Path, *, arm_length_m: float = 60.0, corrid
         wid = min(ring_ids)
         names = sorted({w.tags["name"] for w in group if "name" in w.tags})
         border = border if border.is_valid else border.buffer(0)
-        gf = Geofence(f"osm-{wid}", names[0] if names else f"roundabout {wid}", border, tuple(gates),
-                      core=core if core.is_valid else None, source=GeofenceSource.OSM,
-                      osm_way_ids=tuple(sorted(ring_ids)))
+        gf = Geofence(
+            f"osm-{wid}",
+            names[0] if names else f"roundabout {wid}",
+            border,
+            tuple(gates),
+            core=core if core.is_valid else None,
+            source=GeofenceSource.OSM,
+            osm_way_ids=tuple(sorted(ring_ids)),
+        )
         out.append(OsmRoundabout(gf, tuple(osm_arms)))
     return tuple(out)
 
@@ -653,8 +774,9 @@ def osm_junction_nodes(path: str | Path, *, highways: Iterable[str] = TRUCK_HIGH
     lat = np.concatenate([w.lat_deg for w in ways])
     lon = np.concatenate([w.lon_deg for w in ways])
     # undirected segment ends per node: interior nodes of a way add 2, its end nodes 1
-    ends = np.concatenate([np.r_[1, np.full(len(w.node_ids) - 2, 2), 1] if len(w.node_ids) > 1 else np.zeros(1)
-                           for w in ways])
+    ends = np.concatenate(
+        [np.r_[1, np.full(len(w.node_ids) - 2, 2), 1] if len(w.node_ids) > 1 else np.zeros(1) for w in ways]
+    )
     uniq, inv, _ = np.unique(ids, return_inverse=True, return_counts=True)
     degree = np.bincount(inv, weights=ends)
     first = np.zeros(uniq.size, dtype=np.int64)

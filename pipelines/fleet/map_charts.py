@@ -37,8 +37,9 @@ def max_power_force_n(speed_mps: np.ndarray, truck: TruckSpec = DAF_CF85) -> np.
         return truck.drivetrain_efficiency * truck.max_power_w / v
 
 
-def surface_chart_png(m: LaggedPolynomialMap, *, truck: TruckSpec | None = DAF_CF85, steady: bool = False,
-                      dpi: int = 100) -> bytes:
+def surface_chart_png(
+    m: LaggedPolynomialMap, *, truck: TruckSpec | None = DAF_CF85, steady: bool = False, dpi: int = 100
+) -> bytes:
     """Fitted surface over the bin means (circles), Fig 2-13 (traction) / Fig 2-18 (fuel).
 
     For a traction map the engine's maximum-power contour η P_max / v is drawn on the 100 % pedal
@@ -76,8 +77,7 @@ def surface_chart_png(m: LaggedPolynomialMap, *, truck: TruckSpec | None = DAF_C
     return _png(fig, dpi)
 
 
-def bin_std_chart_png(m: LaggedPolynomialMap, *, relative: bool = False, steady: bool = False,
-                      dpi: int = 100) -> bytes:
+def bin_std_chart_png(m: LaggedPolynomialMap, *, relative: bool = False, steady: bool = False, dpi: int = 100) -> bytes:
     """Bin standard deviations over speed × pedal, Fig 2-14 (traction) / Fig 2-19 (fuel).
 
     ``relative=True`` shows std / mean (the thesis reads them as ≈ 20 % resp. 10–20 % of the mean).
@@ -103,9 +103,13 @@ def bin_std_chart_png(m: LaggedPolynomialMap, *, relative: bool = False, steady:
     return _png(fig, dpi)
 
 
-def fuel_timeseries_chart_png(pred: FuelPrediction, *, window_s: tuple[float, float] | None = None,
-                              methods: tuple[Literal["thesis", "power"], ...] = ("thesis", "power"),
-                              dpi: int = 100) -> bytes:
+def fuel_timeseries_chart_png(
+    pred: FuelPrediction,
+    *,
+    window_s: tuple[float, float] | None = None,
+    methods: tuple[Literal["thesis", "power"], ...] = ("thesis", "power"),
+    dpi: int = 100,
+) -> bytes:
     """Measured vs predicted fuel rate over time, Fig 2-20; cruise control shaded grey (Fig 2-21).
 
     ``window_s`` = (start, end) relative to the trip start [s], e.g. a 500 s extract as in the thesis.

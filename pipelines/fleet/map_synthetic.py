@@ -37,8 +37,17 @@ from pipelines.truck import DAF_CF85, TruckSpec
 FloatArray = npt.NDArray[np.float64]
 
 #: Thesis Table 2-4 (copied here to keep this module free of the fuel-map module's imports).
-_TABLE_2_4 = {"p00": -1.15, "p10": 1.97, "p01": 0.052, "p20": -0.175, "p11": 0.015, "p02": 0.0013,
-              "p30": 0.0049, "p21": -0.00095, "p12": 0.00017}
+_TABLE_2_4 = {
+    "p00": -1.15,
+    "p10": 1.97,
+    "p01": 0.052,
+    "p20": -0.175,
+    "p11": 0.015,
+    "p02": 0.0013,
+    "p30": 0.0049,
+    "p21": -0.00095,
+    "p12": 0.00017,
+}
 _FUEL_TERMS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2), (3, 0), (2, 1), (1, 2))
 
 
@@ -52,8 +61,13 @@ class WillansFuel:
     fuel_energy_j_per_l: float = 35.8e6  # diesel, lower heating value × density
 
 
-def willans_fuel_rate_lph(force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, engine_speed_radps: npt.ArrayLike,
-                          truck: TruckSpec = DAF_CF85, model: WillansFuel = WillansFuel()) -> FloatArray:
+def willans_fuel_rate_lph(
+    force_n: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    engine_speed_radps: npt.ArrayLike,
+    truck: TruckSpec = DAF_CF85,
+    model: WillansFuel = WillansFuel(),
+) -> FloatArray:
     """Fuel rate of a Willans-line engine [L/h]: friction/idle term linear in ω plus positive power / η."""
     P = np.maximum(np.asarray(force_n, float) * np.asarray(speed_mps, float), 0.0) / truck.drivetrain_efficiency
     lph = model.idle_lph + model.per_radps_lph * np.asarray(engine_speed_radps, float)
@@ -70,8 +84,14 @@ def cont_lag(pedal_pct: FloatArray, dt_s: float, lag_hz: float) -> FloatArray:
     return signal.lfilter(b, a, pedal_pct, zi=zi)[0]
 
 
-def _knots(rng: np.random.Generator, duration_s: float, hold_s: tuple[float, float], ramp_s: tuple[float, float],
-           level: tuple[float, float], p_zero: float) -> tuple[FloatArray, FloatArray]:
+def _knots(
+    rng: np.random.Generator,
+    duration_s: float,
+    hold_s: tuple[float, float],
+    ramp_s: tuple[float, float],
+    level: tuple[float, float],
+    p_zero: float,
+) -> tuple[FloatArray, FloatArray]:
     n = int(duration_s / (hold_s[0] + ramp_s[0])) + 2
     hold = rng.uniform(*hold_s, n)
     ramp = rng.uniform(*ramp_s, n)
@@ -95,15 +115,26 @@ def _segments(rng: np.random.Generator, t: FloatArray, fraction: float, mean_len
     return (k % 2) == 1
 
 
-def synthetic_map_trips(rng: np.random.Generator, *, n_trips: int = 10, duration_s: float = 1800.0,
-                        traction_coefficients: Sequence[float] | None = None,
-                        traction_lag_hz: float = THESIS_TRACTION_LAG_HZ,
-                        fuel_coefficients: Sequence[float] | None = None, fuel_lag_hz: float = 5.0,
-                        noise_frac: float = 0.2, mass_kg: float | Sequence[float] = 41900.0,
-                        cruise_fraction: float = 0.0, brake_fraction: float = 0.0,
-                        fuel_truth: Literal["map", "willans"] = "map", truck: TruckSpec = DAF_CF85,
-                        speed_range_mps: tuple[float, float] = (2.0, 30.0), rate_hz: float = cols.RATE_HZ,
-                        t0_s: float = 1.7e9, mass_change_at: float | None = None) -> list[pd.DataFrame]:
+def synthetic_map_trips(
+    rng: np.random.Generator,
+    *,
+    n_trips: int = 10,
+    duration_s: float = 1800.0,
+    traction_coefficients: Sequence[float] | None = None,
+    traction_lag_hz: float = THESIS_TRACTION_LAG_HZ,
+    fuel_coefficients: Sequence[float] | None = None,
+    fuel_lag_hz: float = 5.0,
+    noise_frac: float = 0.2,
+    mass_kg: float | Sequence[float] = 41900.0,
+    cruise_fraction: float = 0.0,
+    brake_fraction: float = 0.0,
+    fuel_truth: Literal["map", "willans"] = "map",
+    truck: TruckSpec = DAF_CF85,
+    speed_range_mps: tuple[float, float] = (2.0, 30.0),
+    rate_hz: float = cols.RATE_HZ,
+    t0_s: float = 1.7e9,
+    mass_change_at: float | None = None,
+) -> list[pd.DataFrame]:
     """Trip frames (columns of :mod:`pipelines.columns`) from known traction and fuel maps.
 
     Parameters
@@ -124,12 +155,15 @@ def synthetic_map_trips(rng: np.random.Generator, *, n_trips: int = 10, duration
     mass_change_at : fraction of each trip after which ``mass_valid`` is False (None = never)
     """
     if n_trips < 0 or not duration_s > 0 or not rate_hz > 0:
-        raise ValueError(f"n_trips ≥ 0, duration_s > 0 and rate_hz > 0 required, got {n_trips}, {duration_s}, "
-                         f"{rate_hz}")
-    cT = tuple(traction_coefficients) if traction_coefficients is not None else \
-        coefficients_from_table(TABLE_2_3, TRACTION_TERMS)
-    cF = tuple(fuel_coefficients) if fuel_coefficients is not None else coefficients_from_table(_TABLE_2_4,
-                                                                                               _FUEL_TERMS)
+        raise ValueError(
+            f"n_trips ≥ 0, duration_s > 0 and rate_hz > 0 required, got {n_trips}, {duration_s}, {rate_hz}"
+        )
+    cT = (
+        tuple(traction_coefficients)
+        if traction_coefficients is not None
+        else coefficients_from_table(TABLE_2_3, TRACTION_TERMS)
+    )
+    cF = tuple(fuel_coefficients) if fuel_coefficients is not None else coefficients_from_table(_TABLE_2_4, _FUEL_TERMS)
     masses = np.broadcast_to(np.asarray(mass_kg, dtype=float), (n_trips,))
     dt = 1.0 / rate_hz
     n = round(duration_s * rate_hz)
@@ -166,24 +200,28 @@ def synthetic_map_trips(rng: np.random.Generator, *, n_trips: int = 10, duration
         lam = np.maximum(lam_true * (1.0 + noise_frac * rng.standard_normal(n)), 0.0)
         mass_valid = np.ones(n, dtype=bool) if mass_change_at is None else t < mass_change_at * duration_s
         pedal_col = np.where(cruise | brake, 0.0, pedal_eff)
-        frames.append(pd.DataFrame({
-            cols.T_S: t0_s + k * (duration_s + 3600.0) + t,
-            cols.VALID: np.ones(n, dtype=bool),
-            cols.SPEED_MPS: v,
-            cols.ACCEL_MPS2: np.gradient(v, dt),
-            cols.PEDAL_PCT: pedal_col,
-            cols.BRAKE: brake,
-            cols.CRUISE: cruise,
-            cols.CLUTCH: np.zeros(n, dtype=bool),
-            cols.ENGINE_SPEED_RADPS: omega,
-            cols.FUEL_RATE_LPH: lam,
-            cols.GEAR: gear_idx + 1,
-            cols.GEAR_CHANGE: change,
-            cols.NO_GEAR_CHANGE_2S: ~near,
-            cols.MASS_KG: np.full(n, masses[k]),
-            cols.MASS_VALID: mass_valid,
-            cols.TRACTION_FORCE_N: F,
-            "traction_force_true_n": F_true,
-            "fuel_rate_true_lph": lam_true,
-        }))
+        frames.append(
+            pd.DataFrame(
+                {
+                    cols.T_S: t0_s + k * (duration_s + 3600.0) + t,
+                    cols.VALID: np.ones(n, dtype=bool),
+                    cols.SPEED_MPS: v,
+                    cols.ACCEL_MPS2: np.gradient(v, dt),
+                    cols.PEDAL_PCT: pedal_col,
+                    cols.BRAKE: brake,
+                    cols.CRUISE: cruise,
+                    cols.CLUTCH: np.zeros(n, dtype=bool),
+                    cols.ENGINE_SPEED_RADPS: omega,
+                    cols.FUEL_RATE_LPH: lam,
+                    cols.GEAR: gear_idx + 1,
+                    cols.GEAR_CHANGE: change,
+                    cols.NO_GEAR_CHANGE_2S: ~near,
+                    cols.MASS_KG: np.full(n, masses[k]),
+                    cols.MASS_VALID: mass_valid,
+                    cols.TRACTION_FORCE_N: F,
+                    "traction_force_true_n": F_true,
+                    "fuel_rate_true_lph": lam_true,
+                }
+            )
+        )
     return frames

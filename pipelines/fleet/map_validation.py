@@ -39,8 +39,15 @@ THESIS_PEDAL_ERROR = 0.04  # non-cruise region of Fig 2-21, 0.33 L vs 0.31 L
 THESIS_CRUISE_ERROR = 0.51  # cruise region of Fig 2-21, 0.43 L vs 0.87 L
 THESIS_SEGMENT_S = 500.0  # length of the thesis's extract [s]
 
-_REQUIRED = (cols.T_S, cols.VALID, cols.SPEED_MPS, cols.PEDAL_PCT, cols.CRUISE, cols.FUEL_RATE_LPH,
-             cols.TRACTION_FORCE_N)
+_REQUIRED = (
+    cols.T_S,
+    cols.VALID,
+    cols.SPEED_MPS,
+    cols.PEDAL_PCT,
+    cols.CRUISE,
+    cols.FUEL_RATE_LPH,
+    cols.TRACTION_FORCE_N,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,9 +104,15 @@ def integration_weights_s(t_s: npt.ArrayLike, max_step_s: float = 1.0) -> FloatA
     return np.where((dt > 0) & (dt <= max_step_s), dt, 0.0)
 
 
-def predict_fuel_rate(frame: pd.DataFrame, fuel_map: FuelMap, traction_map: TractionMap,
-                      power_map: PowerFuelMap | None = None, *, min_speed_mps: float = MIN_SPEED_MPS,
-                      require_mass_valid: bool = True) -> FuelPrediction:
+def predict_fuel_rate(
+    frame: pd.DataFrame,
+    fuel_map: FuelMap,
+    traction_map: TractionMap,
+    power_map: PowerFuelMap | None = None,
+    *,
+    min_speed_mps: float = MIN_SPEED_MPS,
+    require_mass_valid: bool = True,
+) -> FuelPrediction:
     """Predict one trip's fuel rate by the thesis method (§2.2.8) and, optionally, the power-based model.
 
     Without cruise control the fuel map (eq 2.5) takes the measured pedal through its own lag. Under
@@ -162,10 +175,18 @@ class FuelComparison:
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict (NaN → None)."""
         e = self.error_frac
-        return {"trip": self.trip, "segment": self.segment, "mode": self.mode, "method": self.method,
-                "t_start_s": self.t_start_s, "t_end_s": self.t_end_s, "duration_s": self.duration_s,
-                "measured_l": self.measured_l, "predicted_l": self.predicted_l,
-                "error_frac": None if not math.isfinite(e) else e}
+        return {
+            "trip": self.trip,
+            "segment": self.segment,
+            "mode": self.mode,
+            "method": self.method,
+            "t_start_s": self.t_start_s,
+            "t_end_s": self.t_end_s,
+            "duration_s": self.duration_s,
+            "measured_l": self.measured_l,
+            "predicted_l": self.predicted_l,
+            "error_frac": None if not math.isfinite(e) else e,
+        }
 
 
 @dataclass(frozen=True)
@@ -221,26 +242,38 @@ class ValidationReport:
                     "median_abs_trip_error": _num(float(np.median(te))) if te.size else None,
                     "max_abs_trip_error": _num(float(np.max(te))) if te.size else None,
                     "median_abs_segment_error": _num(float(np.median(se))) if se.size else None,
-                    "n_trips": int(te.size), "n_segments": int(se.size)}
+                    "n_trips": int(te.size),
+                    "n_segments": int(se.size),
+                }
         return out
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict with the summary, the thesis reference figures and all rows."""
-        return {"segment_s": self.segment_s, "min_fuel_l": self.min_fuel_l, "methods": list(self.methods),
-                "fuel_map_r2": _num(self.fuel_map_r2), "traction_map_r2": _num(self.traction_map_r2),
-                "power_map_r2": None if self.power_map_r2 is None else _num(self.power_map_r2),
-                "thesis_reference": {"extract_500s_error": THESIS_EXTRACT_ERROR, "pedal_error": THESIS_PEDAL_ERROR,
-                                     "cruise_error": THESIS_CRUISE_ERROR},
-                "summary": self.summary(), "trips": [r.to_dict() for r in self.trips],
-                "segments": [r.to_dict() for r in self.segments]}
+        return {
+            "segment_s": self.segment_s,
+            "min_fuel_l": self.min_fuel_l,
+            "methods": list(self.methods),
+            "fuel_map_r2": _num(self.fuel_map_r2),
+            "traction_map_r2": _num(self.traction_map_r2),
+            "power_map_r2": None if self.power_map_r2 is None else _num(self.power_map_r2),
+            "thesis_reference": {
+                "extract_500s_error": THESIS_EXTRACT_ERROR,
+                "pedal_error": THESIS_PEDAL_ERROR,
+                "cruise_error": THESIS_CRUISE_ERROR,
+            },
+            "summary": self.summary(),
+            "trips": [r.to_dict() for r in self.trips],
+            "segments": [r.to_dict() for r in self.segments],
+        }
 
 
 def _num(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _comparisons(trip: int, pred: FuelPrediction, segment_s: float | None, methods: Sequence[Method]) -> list[
-        FuelComparison]:
+def _comparisons(
+    trip: int, pred: FuelPrediction, segment_s: float | None, methods: Sequence[Method]
+) -> list[FuelComparison]:
     t = pred.t_s
     if t.size == 0:
         return []
@@ -266,15 +299,33 @@ def _comparisons(trip: int, pred: FuelPrediction, segment_s: float | None, metho
             for s in range(nseg):
                 if dur[s] <= 0:
                     continue
-                rows.append(FuelComparison(trip, None if segment_s is None else s, mode, method, float(t0[s]),
-                                           float(t1[s]), float(dur[s]), float(meas[s]), float(p[s])))
+                rows.append(
+                    FuelComparison(
+                        trip,
+                        None if segment_s is None else s,
+                        mode,
+                        method,
+                        float(t0[s]),
+                        float(t1[s]),
+                        float(dur[s]),
+                        float(meas[s]),
+                        float(p[s]),
+                    )
+                )
     return rows
 
 
-def validate_fuel(frames: Sequence[pd.DataFrame], fuel_map: FuelMap, traction_map: TractionMap,
-                  power_map: PowerFuelMap | None = None, *, segment_s: float = THESIS_SEGMENT_S,
-                  min_fuel_l: float = 0.05, min_speed_mps: float = MIN_SPEED_MPS,
-                  require_mass_valid: bool = True) -> ValidationReport:
+def validate_fuel(
+    frames: Sequence[pd.DataFrame],
+    fuel_map: FuelMap,
+    traction_map: TractionMap,
+    power_map: PowerFuelMap | None = None,
+    *,
+    segment_s: float = THESIS_SEGMENT_S,
+    min_fuel_l: float = 0.05,
+    min_speed_mps: float = MIN_SPEED_MPS,
+    require_mass_valid: bool = True,
+) -> ValidationReport:
     """Compare predicted with measured cumulative fuel per trip and per segment (thesis §2.2.8).
 
     Parameters
@@ -305,12 +356,21 @@ def validate_fuel(frames: Sequence[pd.DataFrame], fuel_map: FuelMap, traction_ma
     segments: list[FuelComparison] = []
     for i, f in enumerate(frames):
         _check(f, i, power_map is not None)
-        pred = predict_fuel_rate(f, fuel_map, traction_map, power_map, min_speed_mps=min_speed_mps,
-                                 require_mass_valid=require_mass_valid)
+        pred = predict_fuel_rate(
+            f, fuel_map, traction_map, power_map, min_speed_mps=min_speed_mps, require_mass_valid=require_mass_valid
+        )
         trips += _comparisons(i, pred, None, methods)
         segments += _comparisons(i, pred, segment_s, methods)
-    return ValidationReport(tuple(trips), tuple(segments), float(segment_s), float(min_fuel_l), methods,
-                            fuel_map.r2, traction_map.r2, None if power_map is None else power_map.r2)
+    return ValidationReport(
+        tuple(trips),
+        tuple(segments),
+        float(segment_s),
+        float(min_fuel_l),
+        methods,
+        fuel_map.r2,
+        traction_map.r2,
+        None if power_map is None else power_map.r2,
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -325,9 +385,17 @@ class FuelInterval:
     level: float
 
 
-def predicted_fuel_ci(frames: Sequence[pd.DataFrame], fuel_map: FuelMap, traction_map: TractionMap,
-                      rng: np.random.Generator, *, mode: Mode = "pedal", n_boot: int = 500, level: float = 0.95,
-                      min_speed_mps: float = MIN_SPEED_MPS) -> tuple[FuelInterval, ...]:
+def predicted_fuel_ci(
+    frames: Sequence[pd.DataFrame],
+    fuel_map: FuelMap,
+    traction_map: TractionMap,
+    rng: np.random.Generator,
+    *,
+    mode: Mode = "pedal",
+    n_boot: int = 500,
+    level: float = 0.95,
+    min_speed_mps: float = MIN_SPEED_MPS,
+) -> tuple[FuelInterval, ...]:
     """Bootstrap confidence interval of each trip's predicted cumulative fuel (thesis method).
 
     Replicates of the fuel-map coefficients come from :meth:`FuelMap.bootstrap` (bins resampled).
@@ -345,8 +413,9 @@ def predicted_fuel_ci(frames: Sequence[pd.DataFrame], fuel_map: FuelMap, tractio
         pred = predict_fuel_rate(f, fuel_map, traction_map, min_speed_mps=min_speed_mps)
         w = np.where(pred.mode_mask(mode) & (pred.thesis_lph > 0), pred.dt_s, 0.0) / 3600.0
         v = f[cols.SPEED_MPS].to_numpy(dtype=float, na_value=0.0)
-        S = (polynomial_design(np.nan_to_num(v), np.nan_to_num(pred.effective_pedal_pct), fuel_map.terms)
-             * w[:, None]).sum(axis=0)
+        S = (
+            polynomial_design(np.nan_to_num(v), np.nan_to_num(pred.effective_pedal_pct), fuel_map.terms) * w[:, None]
+        ).sum(axis=0)
         reps = draws @ S
         lo, hi = np.quantile(reps, [a, 1 - a])
         out.append(FuelInterval(i, mode, float(np.sum(w * pred.thesis_lph)), float(lo), float(hi), float(level)))
@@ -372,20 +441,33 @@ class TruckMaps:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict of all maps and the validation (``from_dict`` restores the maps)."""
-        return {"traction": self.traction.to_dict(), "fuel": self.fuel.to_dict(),
-                "power": None if self.power is None else self.power.to_dict(),
-                "validation": None if self.validation is None else self.validation.to_dict()}
+        return {
+            "traction": self.traction.to_dict(),
+            "fuel": self.fuel.to_dict(),
+            "power": None if self.power is None else self.power.to_dict(),
+            "validation": None if self.validation is None else self.validation.to_dict(),
+        }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TruckMaps:
         """The maps back from :meth:`to_dict` (the validation is kept only as its dict, so it is None here)."""
-        return cls(TractionMap.from_dict(d["traction"]), FuelMap.from_dict(d["fuel"]),
-                   None if d.get("power") is None else PowerFuelMap.from_dict(d["power"]), None)
+        return cls(
+            TractionMap.from_dict(d["traction"]),
+            FuelMap.from_dict(d["fuel"]),
+            None if d.get("power") is None else PowerFuelMap.from_dict(d["power"]),
+            None,
+        )
 
 
-def fit_truck_maps(frames: Sequence[pd.DataFrame], *, mass_band_kg: tuple[float, float] = (41800.0, 42000.0),
-                   bin_location: Literal["centre", "mean"] = "centre", validate: bool = True, bootstrap: int = 0,
-                   rng: np.random.Generator | None = None) -> TruckMaps:
+def fit_truck_maps(
+    frames: Sequence[pd.DataFrame],
+    *,
+    mass_band_kg: tuple[float, float] = (41800.0, 42000.0),
+    bin_location: Literal["centre", "mean"] = "centre",
+    validate: bool = True,
+    bootstrap: int = 0,
+    rng: np.random.Generator | None = None,
+) -> TruckMaps:
     """Fit the traction map, the fuel map and the power-based fuel map to one truck's trips, and check them.
 
     One call for the service (``haulwise fit maps``, the worker): :func:`fit_traction_map`,

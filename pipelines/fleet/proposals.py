@@ -76,8 +76,9 @@ def _single_link(p: FloatArray, eps_m: float, min_size: int) -> npt.NDArray[np.i
     return np.where(sizes[lab] >= min_size, lab, -1)
 
 
-def _gates_from_passes(first_xy: FloatArray, last_xy: FloatArray, x0: float, y0: float, r: float,
-                       gate_eps_m: float, min_uses: int) -> list[tuple[GateRole, float, float]]:
+def _gates_from_passes(
+    first_xy: FloatArray, last_xy: FloatArray, x0: float, y0: float, r: float, gate_eps_m: float, min_uses: int
+) -> list[tuple[GateRole, float, float]]:
     """Gate positions [m]: clusters of the first (entry) and last (exit) fixes of passes through the disk."""
     out: list[tuple[GateRole, float, float]] = []
     for role, p in ((GateRole.ENTRY, first_xy), (GateRole.EXIT, last_xy)):
@@ -93,12 +94,24 @@ def _gates_from_passes(first_xy: FloatArray, last_xy: FloatArray, x0: float, y0:
     return out
 
 
-def propose_geofences(events: pd.DataFrame, *, tracks: Iterable[Track] | None = None, eps_m: float = 30.0,
-                      min_trips: int = 3, visit_gap_s: float = 60.0, margin_m: float = 40.0,
-                      min_radius_m: float = 50.0, max_radius_m: float = 150.0, gate_eps_m: float = 20.0,
-                      min_gate_uses: int = 2, min_arms: int = 3, min_roundabout_share: float = 0.1,
-                      junction_lat_deg: npt.ArrayLike | None = None, junction_lon_deg: npt.ArrayLike | None = None,
-                      junction_radius_m: float = 30.0) -> tuple[Proposal, ...]:
+def propose_geofences(
+    events: pd.DataFrame,
+    *,
+    tracks: Iterable[Track] | None = None,
+    eps_m: float = 30.0,
+    min_trips: int = 3,
+    visit_gap_s: float = 60.0,
+    margin_m: float = 40.0,
+    min_radius_m: float = 50.0,
+    max_radius_m: float = 150.0,
+    gate_eps_m: float = 20.0,
+    min_gate_uses: int = 2,
+    min_arms: int = 3,
+    min_roundabout_share: float = 0.1,
+    junction_lat_deg: npt.ArrayLike | None = None,
+    junction_lon_deg: npt.ArrayLike | None = None,
+    junction_radius_m: float = 30.0,
+) -> tuple[Proposal, ...]:
     """Cluster junction detections of many trips into ranked geofence proposals.
 
     Parameters
@@ -133,8 +146,13 @@ def propose_geofences(events: pd.DataFrame, *, tracks: Iterable[Track] | None = 
     missing = [c for c in EVENT_COLUMNS if c not in events.columns]
     if missing:
         raise ProposalInputError(f"events lack column(s) {missing}; expected {list(EVENT_COLUMNS)}")
-    for nm, v in (("eps_m", eps_m), ("visit_gap_s", visit_gap_s), ("margin_m", margin_m),
-                  ("min_radius_m", min_radius_m), ("gate_eps_m", gate_eps_m)):
+    for nm, v in (
+        ("eps_m", eps_m),
+        ("visit_gap_s", visit_gap_s),
+        ("margin_m", margin_m),
+        ("min_radius_m", min_radius_m),
+        ("gate_eps_m", gate_eps_m),
+    ):
         if not v > 0:
             raise ProposalInputError(f"{nm} must be > 0, got {v!r}")
     if min_trips < 1 or min_gate_uses < 1:
@@ -168,8 +186,10 @@ def propose_geofences(events: pd.DataFrame, *, tracks: Iterable[Track] | None = 
         disks = []
         for i, (_, c, r) in enumerate(clusters):
             clon, clat = inv.transform(c[0], c[1])
-            centre = (Gate("c", GateRole.ENTRY, float(clat), float(clon)), Gate("c", GateRole.EXIT, float(clat),
-                                                                                  float(clon)))
+            centre = (
+                Gate("c", GateRole.ENTRY, float(clat), float(clon)),
+                Gate("c", GateRole.EXIT, float(clat), float(clon)),
+            )
             disks.append(Geofence(str(i), str(i), _disk(c[0], c[1], r, inv), centre))
         cr = build_index(disks, gate_rule=GateRule.FIRST_LAST_FIX).match_tracks(tracks)
         cr = cr[cr["complete"]]
@@ -186,8 +206,9 @@ def propose_geofences(events: pd.DataFrame, *, tracks: Iterable[Track] | None = 
         order = np.lexsort((t[m], trip[m]))
         tt, tp = t[m][order], trip[m][order]
         new_visit = np.r_[True, (tp[1:] != tp[:-1]) | (np.diff(tt) > visit_gap_s)]
-        gates_xy = (_gates_from_passes(*first_last[i], c[0], c[1], r, gate_eps_m, min_gate_uses)
-                    if i in first_last else [])
+        gates_xy = (
+            _gates_from_passes(*first_last[i], c[0], c[1], r, gate_eps_m, min_gate_uses) if i in first_last else []
+        )
         roles = {g[0] for g in gates_xy}
         places = 0
         if gates_xy:
@@ -214,10 +235,24 @@ def propose_geofences(events: pd.DataFrame, *, tracks: Iterable[Track] | None = 
         clon, clat = inv.transform(c[0], c[1])
         border = _disk(c[0], c[1], r, inv)
         gid = f"proposed-{clat:.5f}-{clon:.5f}"
-        gf = Geofence(gid, f"proposed junction at {clat:.5f}, {clon:.5f}", border, tuple(gates),
-                      core=None, source=GeofenceSource.PROPOSED)
+        gf = Geofence(
+            gid,
+            f"proposed junction at {clat:.5f}, {clon:.5f}",
+            border,
+            tuple(gates),
+            core=None,
+            source=GeofenceSource.PROPOSED,
+        )
         kinds, counts = np.unique(kinds_all[m], return_counts=True)
-        out.append(Proposal(gf, int(new_visit.sum()), int(m.sum()), n_trips, r,
-                            {str(a): int(b) for a, b in zip(kinds, counts, strict=True)}))
+        out.append(
+            Proposal(
+                gf,
+                int(new_visit.sum()),
+                int(m.sum()),
+                n_trips,
+                r,
+                {str(a): int(b) for a, b in zip(kinds, counts, strict=True)},
+            )
+        )
     out.sort(key=lambda p: (-p.n_crossings, p.geofence.geofence_id))
     return tuple(out)

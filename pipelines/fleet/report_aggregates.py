@@ -86,8 +86,11 @@ def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: fl
         "speed_hist": _hist(v[moving], SPEED_EDGES_MPS),
         "accel_hist": _hist(a[moving & np.isfinite(a)], ACCEL_EDGES_MPS2),
         "pedal_hist": _hist(pedal[np.isfinite(pedal) & (pedal > 0)], PEDAL_EDGES_PCT),
-        "speed_pedal_hist": np.histogram2d(v[moving & np.isfinite(pedal)], pedal[moving & np.isfinite(pedal)],
-                                           bins=[SPEED_EDGES_MPS, PEDAL_EDGES_PCT])[0].astype(float).tolist(),
+        "speed_pedal_hist": np.histogram2d(
+            v[moving & np.isfinite(pedal)], pedal[moving & np.isfinite(pedal)], bins=[SPEED_EDGES_MPS, PEDAL_EDGES_PCT]
+        )[0]
+        .astype(float)
+        .tolist(),
         "cruise_by_speed": _hist(v[moving & cruise], SPEED_EDGES_MPS),
         "cruise_by_accel": _hist(a[moving & cruise & np.isfinite(a)], ACCEL_EDGES_MPS2),
         "harsh_accel": _events(a > HARSH_ACCEL_MPS2, int(0.5 * rate_hz)),
@@ -103,15 +106,18 @@ def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: fl
         out["idle_fuel_l"] = float(fr[engine_on & ~moving].sum())
         # coaching evidence (service/reports): fuel and distance with cruise engaged per band, and while
         # the pedal is above HIGH_PEDAL_PCT at speeds above HIGH_SPEED_MPS
-        out["cruise_band_fuel_l"] = {b: float(fr[cruise & (v >= lo) & (v < hi)].sum())
-                                     for b, (lo, hi) in SPEED_BANDS_MPS.items()}
+        out["cruise_band_fuel_l"] = {
+            b: float(fr[cruise & (v >= lo) & (v < hi)].sum()) for b, (lo, hi) in SPEED_BANDS_MPS.items()
+        }
         hp = (pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)
         out["high_pedal_high_speed_fuel_l"] = float(fr[hp].sum())
-    out["cruise_band_m"] = {b: float(dist_step[cruise & (v >= lo) & (v < hi)].sum())
-                            for b, (lo, hi) in SPEED_BANDS_MPS.items()}
+    out["cruise_band_m"] = {
+        b: float(dist_step[cruise & (v >= lo) & (v < hi)].sum()) for b, (lo, hi) in SPEED_BANDS_MPS.items()
+    }
     nz = moving & np.isfinite(pedal) & (pedal > 0)  # Fig 2-36 is given non-zero pedal position
-    out["speed_pedal_nonzero_hist"] = np.histogram2d(v[nz], pedal[nz], bins=[SPEED_EDGES_MPS, PEDAL_EDGES_PCT])[
-        0].astype(float).tolist()
+    out["speed_pedal_nonzero_hist"] = (
+        np.histogram2d(v[nz], pedal[nz], bins=[SPEED_EDGES_MPS, PEDAL_EDGES_PCT])[0].astype(float).tolist()
+    )
     out["high_pedal_high_speed_m"] = float(dist_step[(pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)].sum())
     return out
 
@@ -162,8 +168,15 @@ def pdf(counts: list[float], edges: np.ndarray) -> list[float]:
     return (c / (tot * w)).tolist() if tot > 0 else np.zeros_like(c).tolist()
 
 
-def fit_band_fuel_model(tonne_km: np.ndarray, fuel_l: np.ndarray, group: np.ndarray, n_groups: int, *,
-                        max_iter: int = 200, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+def fit_band_fuel_model(
+    tonne_km: np.ndarray,
+    fuel_l: np.ndarray,
+    group: np.ndarray,
+    n_groups: int,
+    *,
+    max_iter: int = 200,
+    tol: float = 1e-12,
+) -> tuple[np.ndarray, np.ndarray]:
     """Fleet fuel per tonne-km per speed band and a per-driver efficiency factor, fitted jointly.
 
     Model (ours, extending the thesis's two-driver comparison of §2.3.4 to a fleet): trip ``t`` driven by
@@ -197,8 +210,9 @@ def fit_band_fuel_model(tonne_km: np.ndarray, fuel_l: np.ndarray, group: np.ndar
     f = np.asarray(fuel_l, float)
     g = np.asarray(group, np.int64)
     if x.ndim != 2 or f.shape != (x.shape[0],) or g.shape != f.shape:
-        raise ValueError(f"tonne_km (n, B), fuel_l (n,) and group (n,) must agree, got shapes {x.shape}, "
-                         f"{f.shape}, {g.shape}")
+        raise ValueError(
+            f"tonne_km (n, B), fuel_l (n,) and group (n,) must agree, got shapes {x.shape}, {f.shape}, {g.shape}"
+        )
     if not (np.isfinite(x).all() and np.isfinite(f).all()) or (x < 0).any() or (f < 0).any():
         raise ValueError("tonne_km and fuel_l must be finite and >= 0")
     if g.size and (g.min() < 0 or g.max() >= n_groups):
@@ -255,8 +269,9 @@ def merge_groups(aggs: list[Mapping[str, Any]], groups: Mapping[Any, np.ndarray]
         if isinstance(sample, dict):
             sub = sorted({s for v in vals if isinstance(v, dict) for s in v})
             nested[k] = {s: np.array([float((v or {}).get(s) or 0.0) for v in vals]) for s in sub}
-            present.update({f"{k}.{s}": np.array([isinstance(v, dict) and v.get(s) is not None for v in vals])
-                            for s in sub})
+            present.update(
+                {f"{k}.{s}": np.array([isinstance(v, dict) and v.get(s) is not None for v in vals]) for s in sub}
+            )
         elif isinstance(sample, list):
             shape = np.asarray(sample, float).shape
             arrays[k] = np.array([v if v is not None else np.zeros(shape) for v in vals], float)

@@ -17,9 +17,17 @@ from pipelines.fleet.report_aggregates import STATES_A, STATES_B
 from pipelines.fleet.roundabouts import RouteComparison, max_traction_force_n, state_runs
 from pipelines.truck import DAF_CF85, TruckSpec
 
-_STATE_COLOURS = {"accelerating": "tab:green", "constant": "tab:blue", "decelerating": "tab:orange",
-                  "stationary": "tab:grey", "braking": "tab:red", "cruise": "tab:purple", "accelerator": "tab:green",
-                  "coasting": "tab:cyan", "": "white"}
+_STATE_COLOURS = {
+    "accelerating": "tab:green",
+    "constant": "tab:blue",
+    "decelerating": "tab:orange",
+    "stationary": "tab:grey",
+    "braking": "tab:red",
+    "cruise": "tab:purple",
+    "accelerator": "tab:green",
+    "coasting": "tab:cyan",
+    "": "white",
+}
 
 
 def _png(fig: Figure, dpi: int) -> bytes:
@@ -51,8 +59,13 @@ def states_png(comparison: RouteComparison, *, group: str = "A", dpi: int = 100)
     return _png(fig, dpi)
 
 
-def traction_png(comparison: RouteComparison, *, truck: TruckSpec = DAF_CF85, gears: tuple[int, ...] = (7, 8, 9, 10,
-                 11, 12), dpi: int = 100) -> bytes:
+def traction_png(
+    comparison: RouteComparison,
+    *,
+    truck: TruckSpec = DAF_CF85,
+    gears: tuple[int, ...] = (7, 8, 9, 10, 11, 12),
+    dpi: int = 100,
+) -> bytes:
     """Traction force against speed of each typical pass, gear marked, with max torque/power contours (Fig 2-28)."""
     fig = Figure(figsize=(8, 5))
     ax = fig.add_subplot(1, 1, 1)
@@ -64,8 +77,16 @@ def traction_png(comparison: RouteComparison, *, truck: TruckSpec = DAF_CF85, ge
         p = d.typical
         ax.plot(p.speed_mps, p.traction_force_n / 1e3, lw=1.0, label=d.driver)
         step = max(p.speed_mps.size // 60, 1)
-        sc = ax.scatter(p.speed_mps[::step], p.traction_force_n[::step] / 1e3, c=p.gear[::step], cmap="viridis",
-                        marker=markers[k % len(markers)], s=18, vmin=1, vmax=len(truck.gear_ratios))
+        sc = ax.scatter(
+            p.speed_mps[::step],
+            p.traction_force_n[::step] / 1e3,
+            c=p.gear[::step],
+            cmap="viridis",
+            marker=markers[k % len(markers)],
+            s=18,
+            vmin=1,
+            vmax=len(truck.gear_ratios),
+        )
     if comparison.drivers:
         fig.colorbar(sc, ax=ax, label="gear")
     ax.set_xlabel("speed [m/s]")
@@ -82,13 +103,15 @@ def fuel_png(comparison: RouteComparison, *, dpi: int = 100) -> bytes:
     for d in comparison.drivers:
         p = d.typical
         dfuel, dtime = comparison.fuel_diff_pct[d.driver], comparison.time_diff_pct[d.driver]
-        label = (f"{d.driver}: {d.fuel_typical_l:.2f} L, {d.time_typical_s:.0f} s "
-                 f"({dfuel:+.0f} % fuel, {dtime:+.0f} % time)")
+        label = (
+            f"{d.driver}: {d.fuel_typical_l:.2f} L, {d.time_typical_s:.0f} s ({dfuel:+.0f} % fuel, {dtime:+.0f} % time)"
+        )
         ax.plot(p.distance_m, p.fuel_l, label=label)
     ax.set_xlabel("distance from entry [m]")
     ax.set_ylabel("fuel used [L]")
-    ax.set_title(f"{comparison.geofence_id}: {comparison.entry_gate} → {comparison.exit_gate} "
-                 f"(vs {comparison.reference_driver})")
+    ax.set_title(
+        f"{comparison.geofence_id}: {comparison.entry_gate} → {comparison.exit_gate} (vs {comparison.reference_driver})"
+    )
     ax.legend(fontsize=8)
     return _png(fig, dpi)
 
@@ -109,9 +132,16 @@ def table_png(long: pd.DataFrame, *, dpi: int = 100) -> bytes:
         ax.bar(x + k * w, sub["fuel_typical_l"], width=w, label=f"{d} (typical pass)", alpha=0.7)
         err = np.vstack([sub["fuel_mean_l"] - sub["fuel_ci_low_l"], sub["fuel_ci_high_l"] - sub["fuel_mean_l"]])
         ax.errorbar(x + k * w, sub["fuel_mean_l"], yerr=np.nan_to_num(err), fmt="k.", capsize=2)
-    ax.set_xticks(x + 0.4 - w / 2, [f"{i}\n{a:.3f}, {b:.3f}" for i, a, b in
-                                    long.drop_duplicates("geofence_id")[["geofence_id", "lat_deg", "lon_deg"]]
-                                    .itertuples(index=False)], fontsize=6)
+    ax.set_xticks(
+        x + 0.4 - w / 2,
+        [
+            f"{i}\n{a:.3f}, {b:.3f}"
+            for i, a, b in long.drop_duplicates("geofence_id")[["geofence_id", "lat_deg", "lon_deg"]].itertuples(
+                index=False
+            )
+        ],
+        fontsize=6,
+    )
     ax.set_ylabel("fuel per crossing [L]")
     ax.set_title("Fuel per roundabout crossing (bars: most typical pass; dots: mean of all passes, CI)")
     ax.legend(fontsize=8)

@@ -32,8 +32,17 @@ from pipelines.truck import DAF_CF85, TruckSpec
 
 FloatArray = npt.NDArray[np.float64]
 
-_PASS_COLUMNS = (C.T_S, C.DISTANCE_M, C.SPEED_MPS, C.STATE_A, C.STATE_B, C.CRUISE, C.FUEL_USED_L,
-                 C.TRACTION_FORCE_N, C.GEAR)
+_PASS_COLUMNS = (
+    C.T_S,
+    C.DISTANCE_M,
+    C.SPEED_MPS,
+    C.STATE_A,
+    C.STATE_B,
+    C.CRUISE,
+    C.FUEL_USED_L,
+    C.TRACTION_FORCE_N,
+    C.GEAR,
+)
 
 
 class RoundaboutInputError(ValueError):
@@ -96,8 +105,14 @@ class Pass:
         return float(np.sum(ds * self.cruise[1:])) / total if total > 0 else float("nan")
 
 
-def extract_passes(crossings: pd.DataFrame, frames: Mapping[str, pd.DataFrame], *, trip_col: str = "trip_id",
-                   driver_col: str = "driver", complete_only: bool = True) -> list[Pass]:
+def extract_passes(
+    crossings: pd.DataFrame,
+    frames: Mapping[str, pd.DataFrame],
+    *,
+    trip_col: str = "trip_id",
+    driver_col: str = "driver",
+    complete_only: bool = True,
+) -> list[Pass]:
     """Cut every crossing out of its trip frame as a :class:`Pass`.
 
     Parameters
@@ -128,21 +143,37 @@ def extract_passes(crossings: pd.DataFrame, frames: Mapping[str, pd.DataFrame], 
             raise RoundaboutInputError(f"frame of trip {trip!r} lacks column(s) {lack}")
         a, b = int(r.i_entry), int(r.i_exit)
         if not 0 <= a < b < len(f):
-            raise RoundaboutInputError(f"crossing of trip {trip!r}: i_entry={a}, i_exit={b} outside the frame "
-                                       f"(0 … {len(f) - 1}) or not increasing")
-        seg = f.iloc[a:b + 1]
+            raise RoundaboutInputError(
+                f"crossing of trip {trip!r}: i_entry={a}, i_exit={b} outside the frame "
+                f"(0 … {len(f) - 1}) or not increasing"
+            )
+        seg = f.iloc[a : b + 1]
         t = seg[C.T_S].to_numpy(float)
         d = seg[C.DISTANCE_M].to_numpy(float)
         fuel = seg[C.FUEL_USED_L].to_numpy(float)
-        out.append(Pass(str(r.geofence_id), str(r.entry_gate), str(r.exit_gate), str(getattr(r, driver_col)), trip,
-                        t - t[0], d - d[0], seg[C.SPEED_MPS].to_numpy(float),
-                        seg[C.STATE_A].to_numpy(object), seg[C.STATE_B].to_numpy(object),
-                        seg[C.CRUISE].to_numpy(bool), fuel - fuel[0], seg[C.TRACTION_FORCE_N].to_numpy(float),
-                        seg[C.GEAR].to_numpy(np.int64)))
+        out.append(
+            Pass(
+                str(r.geofence_id),
+                str(r.entry_gate),
+                str(r.exit_gate),
+                str(getattr(r, driver_col)),
+                trip,
+                t - t[0],
+                d - d[0],
+                seg[C.SPEED_MPS].to_numpy(float),
+                seg[C.STATE_A].to_numpy(object),
+                seg[C.STATE_B].to_numpy(object),
+                seg[C.CRUISE].to_numpy(bool),
+                fuel - fuel[0],
+                seg[C.TRACTION_FORCE_N].to_numpy(float),
+                seg[C.GEAR].to_numpy(np.int64),
+            )
+        )
     return out
 
 
 # --------------------------------------------------------------------------- most typical pass
+
 
 def _resampled_speed(p: Pass, rate_hz: float) -> FloatArray:
     t = np.arange(0.0, p.t_s[-1] + 1e-9, 1.0 / rate_hz)
@@ -215,6 +246,7 @@ def most_typical_pass(passes: Sequence[Pass], *, rate_hz: float = 5.0) -> tuple[
 
 # --------------------------------------------------------------------------- engine limits (Fig 2-28)
 
+
 def max_traction_force_n(speed_mps: npt.ArrayLike, gear: int, truck: TruckSpec = DAF_CF85) -> FloatArray:
     """Maximum traction force in ``gear`` at ``speed_mps``: the max-torque line and max-power contour (Fig 2-8/2-28).
 
@@ -257,6 +289,7 @@ def state_runs(distance_m: npt.ArrayLike, states: npt.ArrayLike) -> pd.DataFrame
 
 
 # --------------------------------------------------------------------------- per-route comparison
+
 
 @dataclass(frozen=True)
 class DriverRoute:
@@ -313,8 +346,9 @@ class RouteComparison:
         for d in self.drivers:
             if d.driver == name:
                 return d
-        raise RoundaboutInputError(f"driver {name!r} has no passes on this route; drivers: "
-                                   f"{[d.driver for d in self.drivers]}")
+        raise RoundaboutInputError(
+            f"driver {name!r} has no passes on this route; drivers: {[d.driver for d in self.drivers]}"
+        )
 
 
 def t_interval(x: npt.ArrayLike, level: float = 0.95) -> tuple[float, float]:
@@ -355,16 +389,34 @@ def summarise_driver(passes: Sequence[Pass], *, rate_hz: float = 5.0, ci_level: 
     time = np.array([p.time_s for p in passes])
     share = np.array([p.cruise_distance_share for p in passes])
     length = np.array([p.length_m for p in passes])
-    cruise_mean = float(np.nansum(share * length) / np.sum(length[np.isfinite(share)])) if length.sum() > 0 \
-        else float("nan")
+    cruise_mean = (
+        float(np.nansum(share * length) / np.sum(length[np.isfinite(share)])) if length.sum() > 0 else float("nan")
+    )
     lo, hi = t_interval(100.0 * share, ci_level)
-    return DriverRoute(typ.driver, len(passes), typ, float(scores[k]), typ.fuel_used_l, typ.time_s,
-                       100.0 * typ.cruise_distance_share, float(fuel.mean()), t_interval(fuel, ci_level),
-                       float(time.mean()), 100.0 * cruise_mean, (lo, hi))
+    return DriverRoute(
+        typ.driver,
+        len(passes),
+        typ,
+        float(scores[k]),
+        typ.fuel_used_l,
+        typ.time_s,
+        100.0 * typ.cruise_distance_share,
+        float(fuel.mean()),
+        t_interval(fuel, ci_level),
+        float(time.mean()),
+        100.0 * cruise_mean,
+        (lo, hi),
+    )
 
 
-def compare_route(passes: Iterable[Pass], *, reference_driver: str | None = None, drivers: Sequence[str] | None = None,
-                  rate_hz: float = 5.0, ci_level: float = 0.95) -> RouteComparison:
+def compare_route(
+    passes: Iterable[Pass],
+    *,
+    reference_driver: str | None = None,
+    drivers: Sequence[str] | None = None,
+    rate_hz: float = 5.0,
+    ci_level: float = 0.95,
+) -> RouteComparison:
     """Compare drivers on one route (one geofence, one entry → exit): typical passes and all-pass statistics.
 
     Parameters
@@ -401,10 +453,12 @@ def compare_route(passes: Iterable[Pass], *, reference_driver: str | None = None
     fuel_ref = np.array([p.fuel_used_l for p in by[ref]])
     fd, td, md, mci = {}, {}, {}, {}
     for s in summaries:
-        fd[s.driver] = 100.0 * (s.fuel_typical_l - r.fuel_typical_l) / r.fuel_typical_l \
-            if r.fuel_typical_l > 0 else float("nan")
-        td[s.driver] = 100.0 * (s.time_typical_s - r.time_typical_s) / r.time_typical_s \
-            if r.time_typical_s > 0 else float("nan")
+        fd[s.driver] = (
+            100.0 * (s.fuel_typical_l - r.fuel_typical_l) / r.fuel_typical_l if r.fuel_typical_l > 0 else float("nan")
+        )
+        td[s.driver] = (
+            100.0 * (s.time_typical_s - r.time_typical_s) / r.time_typical_s if r.time_typical_s > 0 else float("nan")
+        )
         diff, lo, hi = ratio_interval_pct([p.fuel_used_l for p in by[s.driver]], fuel_ref, ci_level)
         md[s.driver], mci[s.driver] = diff, (lo, hi)
     g, e, x = routes.pop()
@@ -412,6 +466,7 @@ def compare_route(passes: Iterable[Pass], *, reference_driver: str | None = None
 
 
 # --------------------------------------------------------------------------- multi-roundabout table (Table 2-7)
+
 
 def most_frequent_route(crossings: pd.DataFrame, geofence_id: str, *, complete_only: bool = True) -> tuple[str, str]:
     """The (entry, exit) gates crossed most often through ``geofence_id`` by all drivers (§2.3.3, Table 2-7).
@@ -429,17 +484,45 @@ def most_frequent_route(crossings: pd.DataFrame, geofence_id: str, *, complete_o
 
 
 TABLE_COLUMNS: tuple[str, ...] = (
-    "geofence_id", "name", "lat_deg", "lon_deg", "entry_gate", "exit_gate", "route_passes", "driver", "n_passes",
-    "cruise_pct_mean", "cruise_pct_ci_low", "cruise_pct_ci_high", "cruise_pct_typical", "fuel_typical_l",
-    "fuel_mean_l", "fuel_ci_low_l", "fuel_ci_high_l", "time_typical_s", "time_mean_s", "fuel_diff_typical_pct",
-    "fuel_diff_mean_pct", "fuel_diff_ci_low_pct", "fuel_diff_ci_high_pct",
+    "geofence_id",
+    "name",
+    "lat_deg",
+    "lon_deg",
+    "entry_gate",
+    "exit_gate",
+    "route_passes",
+    "driver",
+    "n_passes",
+    "cruise_pct_mean",
+    "cruise_pct_ci_low",
+    "cruise_pct_ci_high",
+    "cruise_pct_typical",
+    "fuel_typical_l",
+    "fuel_mean_l",
+    "fuel_ci_low_l",
+    "fuel_ci_high_l",
+    "time_typical_s",
+    "time_mean_s",
+    "fuel_diff_typical_pct",
+    "fuel_diff_mean_pct",
+    "fuel_diff_ci_low_pct",
+    "fuel_diff_ci_high_pct",
 )
 
 
-def roundabout_table(crossings: pd.DataFrame, frames: Mapping[str, pd.DataFrame], geofences: Iterable[Geofence], *,
-                     drivers: Sequence[str] | None = None, reference_driver: str | None = None, min_passes: int = 1,
-                     trip_col: str = "trip_id", driver_col: str = "driver", rate_hz: float = 5.0,
-                     ci_level: float = 0.95) -> pd.DataFrame:
+def roundabout_table(
+    crossings: pd.DataFrame,
+    frames: Mapping[str, pd.DataFrame],
+    geofences: Iterable[Geofence],
+    *,
+    drivers: Sequence[str] | None = None,
+    reference_driver: str | None = None,
+    min_passes: int = 1,
+    trip_col: str = "trip_id",
+    driver_col: str = "driver",
+    rate_hz: float = 5.0,
+    ci_level: float = 0.95,
+) -> pd.DataFrame:
     """The multi-roundabout summary (thesis Table 2-7), one row per (geofence, driver), long format.
 
     Per geofence with crossings, the most frequent route across all drivers is analysed: each driver's
@@ -462,8 +545,9 @@ def roundabout_table(crossings: pd.DataFrame, frames: Mapping[str, pd.DataFrame]
         if not (done["geofence_id"] == g.geofence_id).any():
             continue
         entry, exit_ = most_frequent_route(done, g.geofence_id)
-        sel = done[(done["geofence_id"] == g.geofence_id) & (done["entry_gate"] == entry)
-                   & (done["exit_gate"] == exit_)]
+        sel = done[
+            (done["geofence_id"] == g.geofence_id) & (done["entry_gate"] == entry) & (done["exit_gate"] == exit_)
+        ]
         passes = extract_passes(sel, frames, trip_col=trip_col, driver_col=driver_col)
         counts: dict[str, int] = {}
         for p in passes:
@@ -472,21 +556,45 @@ def roundabout_table(crossings: pd.DataFrame, frames: Mapping[str, pd.DataFrame]
         if not names:
             continue
         ref = reference_driver if reference_driver in names else names[0]
-        cmp_ = compare_route([p for p in passes if p.driver in names], reference_driver=ref, drivers=names,
-                             rate_hz=rate_hz, ci_level=ci_level)
+        cmp_ = compare_route(
+            [p for p in passes if p.driver in names],
+            reference_driver=ref,
+            drivers=names,
+            rate_hz=rate_hz,
+            ci_level=ci_level,
+        )
         for s in cmp_.drivers:
-            rows.append({
-                "geofence_id": g.geofence_id, "name": g.name, "lat_deg": g.centre_lat_deg, "lon_deg": g.centre_lon_deg,
-                "entry_gate": entry, "exit_gate": exit_, "route_passes": len(passes), "driver": s.driver,
-                "n_passes": s.n_passes, "cruise_pct_mean": s.cruise_pct_mean, "cruise_pct_ci_low": s.cruise_pct_ci[0],
-                "cruise_pct_ci_high": s.cruise_pct_ci[1], "cruise_pct_typical": s.cruise_pct_typical,
-                "fuel_typical_l": s.fuel_typical_l, "fuel_mean_l": s.fuel_mean_l, "fuel_ci_low_l": s.fuel_ci_l[0],
-                "fuel_ci_high_l": s.fuel_ci_l[1], "time_typical_s": s.time_typical_s, "time_mean_s": s.time_mean_s,
-                "fuel_diff_typical_pct": cmp_.fuel_diff_pct[s.driver] if s.driver != ref else float("nan"),
-                "fuel_diff_mean_pct": cmp_.fuel_mean_diff_pct[s.driver] if s.driver != ref else float("nan"),
-                "fuel_diff_ci_low_pct": cmp_.fuel_mean_diff_ci_pct[s.driver][0] if s.driver != ref else float("nan"),
-                "fuel_diff_ci_high_pct": cmp_.fuel_mean_diff_ci_pct[s.driver][1] if s.driver != ref else float("nan"),
-            })
+            rows.append(
+                {
+                    "geofence_id": g.geofence_id,
+                    "name": g.name,
+                    "lat_deg": g.centre_lat_deg,
+                    "lon_deg": g.centre_lon_deg,
+                    "entry_gate": entry,
+                    "exit_gate": exit_,
+                    "route_passes": len(passes),
+                    "driver": s.driver,
+                    "n_passes": s.n_passes,
+                    "cruise_pct_mean": s.cruise_pct_mean,
+                    "cruise_pct_ci_low": s.cruise_pct_ci[0],
+                    "cruise_pct_ci_high": s.cruise_pct_ci[1],
+                    "cruise_pct_typical": s.cruise_pct_typical,
+                    "fuel_typical_l": s.fuel_typical_l,
+                    "fuel_mean_l": s.fuel_mean_l,
+                    "fuel_ci_low_l": s.fuel_ci_l[0],
+                    "fuel_ci_high_l": s.fuel_ci_l[1],
+                    "time_typical_s": s.time_typical_s,
+                    "time_mean_s": s.time_mean_s,
+                    "fuel_diff_typical_pct": cmp_.fuel_diff_pct[s.driver] if s.driver != ref else float("nan"),
+                    "fuel_diff_mean_pct": cmp_.fuel_mean_diff_pct[s.driver] if s.driver != ref else float("nan"),
+                    "fuel_diff_ci_low_pct": cmp_.fuel_mean_diff_ci_pct[s.driver][0]
+                    if s.driver != ref
+                    else float("nan"),
+                    "fuel_diff_ci_high_pct": cmp_.fuel_mean_diff_ci_pct[s.driver][1]
+                    if s.driver != ref
+                    else float("nan"),
+                }
+            )
     return pd.DataFrame(rows, columns=list(TABLE_COLUMNS))
 
 
@@ -503,13 +611,18 @@ def table_2_7(long: pd.DataFrame, drivers: Sequence[str]) -> pd.DataFrame:
     a = long[long["driver"] == d1].set_index("geofence_id")
     b = long[long["driver"] == d2].set_index("geofence_id")
     ids = [g for g in a.index if g in b.index]
-    out = pd.DataFrame({
-        "geofence_id": ids, "lat_deg": a.loc[ids, "lat_deg"].to_numpy(), "lon_deg": a.loc[ids, "lon_deg"].to_numpy(),
-        f"{d1} cruise_pct": a.loc[ids, "cruise_pct_mean"].to_numpy(),
-        f"{d2} cruise_pct": b.loc[ids, "cruise_pct_mean"].to_numpy(),
-        f"{d1} fuel_l": a.loc[ids, "fuel_typical_l"].to_numpy(),
-        f"{d2} fuel_l": b.loc[ids, "fuel_typical_l"].to_numpy(),
-        f"{d1} n_passes": a.loc[ids, "n_passes"].to_numpy(), f"{d2} n_passes": b.loc[ids, "n_passes"].to_numpy(),
-    })
+    out = pd.DataFrame(
+        {
+            "geofence_id": ids,
+            "lat_deg": a.loc[ids, "lat_deg"].to_numpy(),
+            "lon_deg": a.loc[ids, "lon_deg"].to_numpy(),
+            f"{d1} cruise_pct": a.loc[ids, "cruise_pct_mean"].to_numpy(),
+            f"{d2} cruise_pct": b.loc[ids, "cruise_pct_mean"].to_numpy(),
+            f"{d1} fuel_l": a.loc[ids, "fuel_typical_l"].to_numpy(),
+            f"{d2} fuel_l": b.loc[ids, "fuel_typical_l"].to_numpy(),
+            f"{d1} n_passes": a.loc[ids, "n_passes"].to_numpy(),
+            f"{d2} n_passes": b.loc[ids, "n_passes"].to_numpy(),
+        }
+    )
     out["fuel_diff_pct"] = 100.0 * (out[f"{d2} fuel_l"] - out[f"{d1} fuel_l"]) / out[f"{d1} fuel_l"]
     return out

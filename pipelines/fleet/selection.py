@@ -108,10 +108,31 @@ class SelectionReport:
 
 
 _REQUIRED: dict[str, tuple[str, ...]] = {
-    "traction": (cols.T_S, cols.SPEED_MPS, cols.PEDAL_PCT, cols.BRAKE, cols.CRUISE, cols.NO_GEAR_CHANGE_2S, cols.GEAR,
-                 cols.MASS_VALID, cols.VALID, cols.TRACTION_FORCE_N),
-    "fuel": (cols.T_S, cols.SPEED_MPS, cols.PEDAL_PCT, cols.BRAKE, cols.CRUISE, cols.NO_GEAR_CHANGE_2S, cols.GEAR,
-             cols.MASS_VALID, cols.VALID, cols.FUEL_RATE_LPH, cols.MASS_KG),
+    "traction": (
+        cols.T_S,
+        cols.SPEED_MPS,
+        cols.PEDAL_PCT,
+        cols.BRAKE,
+        cols.CRUISE,
+        cols.NO_GEAR_CHANGE_2S,
+        cols.GEAR,
+        cols.MASS_VALID,
+        cols.VALID,
+        cols.TRACTION_FORCE_N,
+    ),
+    "fuel": (
+        cols.T_S,
+        cols.SPEED_MPS,
+        cols.PEDAL_PCT,
+        cols.BRAKE,
+        cols.CRUISE,
+        cols.NO_GEAR_CHANGE_2S,
+        cols.GEAR,
+        cols.MASS_VALID,
+        cols.VALID,
+        cols.FUEL_RATE_LPH,
+        cols.MASS_KG,
+    ),
 }
 
 
@@ -127,8 +148,9 @@ def check_frame(frame: pd.DataFrame, kind: MapKind, index: int = 0) -> None:
         raise MapDataError(f"frames[{index}] must be a pandas DataFrame, got {type(frame).__name__}")
     missing = [c for c in _REQUIRED[kind] if c not in frame.columns]
     if missing:
-        raise MapDataError(f"frames[{index}] lacks column(s) {missing} needed for the {kind} map "
-                           f"(see pipelines.columns)")
+        raise MapDataError(
+            f"frames[{index}] lacks column(s) {missing} needed for the {kind} map (see pipelines.columns)"
+        )
 
 
 def pedal_rate_pct_per_s(t_s: npt.ArrayLike, pedal_pct: npt.ArrayLike, window_s: float = 1.0) -> npt.NDArray:
@@ -158,10 +180,15 @@ def _bool(frame: pd.DataFrame, name: str) -> BoolArray:
     return s.fillna(False).to_numpy(dtype=bool) if s.dtype == object else s.to_numpy(dtype=bool, na_value=False)
 
 
-def frame_mask(frame: pd.DataFrame, kind: MapKind, *, steady_state: bool | None = None,
-               mass_band_kg: tuple[float, float] = FUEL_MASS_BAND_KG,
-               max_pedal_rate_pct_per_s: float = STEADY_PEDAL_RATE_PCT_PER_S,
-               min_speed_mps: float = MIN_SPEED_MPS) -> tuple[BoolArray, dict[str, int]]:
+def frame_mask(
+    frame: pd.DataFrame,
+    kind: MapKind,
+    *,
+    steady_state: bool | None = None,
+    mass_band_kg: tuple[float, float] = FUEL_MASS_BAND_KG,
+    max_pedal_rate_pct_per_s: float = STEADY_PEDAL_RATE_PCT_PER_S,
+    min_speed_mps: float = MIN_SPEED_MPS,
+) -> tuple[BoolArray, dict[str, int]]:
     """Selection mask of one trip frame and the per-criterion counts (see :func:`select_samples`).
 
     Returns
@@ -191,19 +218,32 @@ def frame_mask(frame: pd.DataFrame, kind: MapKind, *, steady_state: bool | None 
     if steady:
         rate = pedal_rate_pct_per_s(frame[cols.T_S].to_numpy(dtype=float), np.nan_to_num(phi, nan=0.0))
         not_steady = ~(np.abs(rate) <= max_pedal_rate_pct_per_s)
-    bad = {"n_invalid": invalid, "n_stationary": stationary, "n_cruise": cruise, "n_brake": brake,
-           "n_clutch": clutch, "n_gear_change": gear_change, "n_mass_changed": mass_changed,
-           "n_outside_mass_band": out_band, "n_not_steady": not_steady}
+    bad = {
+        "n_invalid": invalid,
+        "n_stationary": stationary,
+        "n_cruise": cruise,
+        "n_brake": brake,
+        "n_clutch": clutch,
+        "n_gear_change": gear_change,
+        "n_mass_changed": mass_changed,
+        "n_outside_mass_band": out_band,
+        "n_not_steady": not_steady,
+    }
     mask = ~np.logical_or.reduce(list(bad.values()))
     counts = {k: int(b.sum()) for k, b in bad.items()}
     counts["n_selected"] = int(mask.sum())
     return mask, counts
 
 
-def selection_masks(frames: Sequence[pd.DataFrame], kind: MapKind, *, steady_state: bool | None = None,
-                    mass_band_kg: tuple[float, float] = FUEL_MASS_BAND_KG,
-                    max_pedal_rate_pct_per_s: float = STEADY_PEDAL_RATE_PCT_PER_S,
-                    min_speed_mps: float = MIN_SPEED_MPS) -> tuple[list[BoolArray], SelectionReport]:
+def selection_masks(
+    frames: Sequence[pd.DataFrame],
+    kind: MapKind,
+    *,
+    steady_state: bool | None = None,
+    mass_band_kg: tuple[float, float] = FUEL_MASS_BAND_KG,
+    max_pedal_rate_pct_per_s: float = STEADY_PEDAL_RATE_PCT_PER_S,
+    min_speed_mps: float = MIN_SPEED_MPS,
+) -> tuple[list[BoolArray], SelectionReport]:
     """Per-trip selection masks and the pooled :class:`SelectionReport` (parameters as :func:`select_samples`)."""
     _check_kind(kind)
     if isinstance(frames, pd.DataFrame):
@@ -217,24 +257,50 @@ def selection_masks(frames: Sequence[pd.DataFrame], kind: MapKind, *, steady_sta
     totals: dict[str, int] = {}
     for i, f in enumerate(frames):
         check_frame(f, kind, i)
-        m, counts = frame_mask(f, kind, steady_state=steady_state, mass_band_kg=(lo, hi),
-                               max_pedal_rate_pct_per_s=max_pedal_rate_pct_per_s, min_speed_mps=min_speed_mps)
+        m, counts = frame_mask(
+            f,
+            kind,
+            steady_state=steady_state,
+            mass_band_kg=(lo, hi),
+            max_pedal_rate_pct_per_s=max_pedal_rate_pct_per_s,
+            min_speed_mps=min_speed_mps,
+        )
         masks.append(m)
         for k, n in counts.items():
             totals[k] = totals.get(k, 0) + n
     steady = (kind == "fuel") if steady_state is None else bool(steady_state)
-    keys = ("n_invalid", "n_stationary", "n_cruise", "n_brake", "n_clutch", "n_gear_change", "n_mass_changed",
-            "n_outside_mass_band", "n_not_steady", "n_selected")
-    report = SelectionReport(kind=kind, steady_state=steady, n_trips=len(masks),
-                             n_total=int(sum(len(f) for f in frames)), **{k: totals.get(k, 0) for k in keys},
-                             mass_band_kg=(lo, hi) if kind == "fuel" else None)
+    keys = (
+        "n_invalid",
+        "n_stationary",
+        "n_cruise",
+        "n_brake",
+        "n_clutch",
+        "n_gear_change",
+        "n_mass_changed",
+        "n_outside_mass_band",
+        "n_not_steady",
+        "n_selected",
+    )
+    report = SelectionReport(
+        kind=kind,
+        steady_state=steady,
+        n_trips=len(masks),
+        n_total=int(sum(len(f) for f in frames)),
+        **{k: totals.get(k, 0) for k in keys},
+        mass_band_kg=(lo, hi) if kind == "fuel" else None,
+    )
     return masks, report
 
 
-def select_samples(frames: Sequence[pd.DataFrame], kind: MapKind, *,
-                   mass_band_kg: tuple[float, float] = FUEL_MASS_BAND_KG, steady_state: bool | None = None,
-                   max_pedal_rate_pct_per_s: float = STEADY_PEDAL_RATE_PCT_PER_S,
-                   min_speed_mps: float = MIN_SPEED_MPS) -> tuple[pd.DataFrame, SelectionReport]:
+def select_samples(
+    frames: Sequence[pd.DataFrame],
+    kind: MapKind,
+    *,
+    mass_band_kg: tuple[float, float] = FUEL_MASS_BAND_KG,
+    steady_state: bool | None = None,
+    max_pedal_rate_pct_per_s: float = STEADY_PEDAL_RATE_PCT_PER_S,
+    min_speed_mps: float = MIN_SPEED_MPS,
+) -> tuple[pd.DataFrame, SelectionReport]:
     """Pool the samples of many trips that may enter a traction (§2.2.6) or fuel (§2.2.7) map.
 
     Criteria (thesis §2.2.6): cruise control off, brake released, no gear change within 2 s (and a
@@ -263,8 +329,14 @@ def select_samples(frames: Sequence[pd.DataFrame], kind: MapKind, *,
     MapDataError
         A frame lacks a needed column, or a parameter is out of range.
     """
-    masks, report = selection_masks(frames, kind, steady_state=steady_state, mass_band_kg=mass_band_kg,
-                                    max_pedal_rate_pct_per_s=max_pedal_rate_pct_per_s, min_speed_mps=min_speed_mps)
+    masks, report = selection_masks(
+        frames,
+        kind,
+        steady_state=steady_state,
+        mass_band_kg=mass_band_kg,
+        max_pedal_rate_pct_per_s=max_pedal_rate_pct_per_s,
+        min_speed_mps=min_speed_mps,
+    )
     parts = [f.loc[m].assign(trip=i) for i, (f, m) in enumerate(zip(frames, masks, strict=True))]
     if not parts:
         return pd.DataFrame(columns=[*_REQUIRED[kind], "trip"]), report

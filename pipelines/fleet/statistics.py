@@ -110,8 +110,9 @@ def _same(**arrays: FloatArray) -> None:
         raise StatisticsInputError(f"arrays must have equal length, got {sizes}")
 
 
-def pdf(x: npt.ArrayLike, edges: npt.ArrayLike, *, select: npt.ArrayLike | None = None,
-        given: npt.ArrayLike | None = None) -> Pdf:
+def pdf(
+    x: npt.ArrayLike, edges: npt.ArrayLike, *, select: npt.ArrayLike | None = None, given: npt.ArrayLike | None = None
+) -> Pdf:
     """Density histogram of ``x[select]`` normalised by the count of ``given`` samples.
 
     With ``given`` = ``select`` (default) the PDF integrates to 1 over the bins (values outside the edges are
@@ -135,15 +136,20 @@ def pdf(x: npt.ArrayLike, edges: npt.ArrayLike, *, select: npt.ArrayLike | None 
     return Pdf(e, dens, int(counts.sum()), float(np.sum(dens * np.diff(e))))
 
 
-def speed_pdf(speed_mps: npt.ArrayLike, edges: npt.ArrayLike = SPEED_EDGES_MPS,
-              stationary_mps: float = STATIONARY_MPS) -> Pdf:
+def speed_pdf(
+    speed_mps: npt.ArrayLike, edges: npt.ArrayLike = SPEED_EDGES_MPS, stationary_mps: float = STATIONARY_MPS
+) -> Pdf:
     """PDF of vehicle speed given non-zero (non-stationary) speed [1/(m/s)] (Fig 2-33)."""
     v = _arr(speed_mps, "speed_mps")
     return pdf(v, edges, select=v >= stationary_mps)
 
 
-def accel_pdf(accel_mps2: npt.ArrayLike, speed_mps: npt.ArrayLike, edges: npt.ArrayLike = ACCEL_EDGES_MPS2,
-              stationary_mps: float = STATIONARY_MPS) -> Pdf:
+def accel_pdf(
+    accel_mps2: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    edges: npt.ArrayLike = ACCEL_EDGES_MPS2,
+    stationary_mps: float = STATIONARY_MPS,
+) -> Pdf:
     """PDF of acceleration while moving [1/(m/s²)] (Fig 2-34)."""
     a, v = _arr(accel_mps2, "accel_mps2"), _arr(speed_mps, "speed_mps")
     _same(accel_mps2=a, speed_mps=v)
@@ -156,8 +162,13 @@ def pedal_pdf(pedal_pct: npt.ArrayLike, edges: npt.ArrayLike = PEDAL_EDGES_PCT) 
     return pdf(p, edges, select=p > 0)
 
 
-def speed_pedal_pdf(speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike, speed_edges: npt.ArrayLike = SPEED_EDGES_MPS,
-                    pedal_edges: npt.ArrayLike = PEDAL_EDGES_PCT, stationary_mps: float = STATIONARY_MPS) -> Pdf2D:
+def speed_pedal_pdf(
+    speed_mps: npt.ArrayLike,
+    pedal_pct: npt.ArrayLike,
+    speed_edges: npt.ArrayLike = SPEED_EDGES_MPS,
+    pedal_edges: npt.ArrayLike = PEDAL_EDGES_PCT,
+    stationary_mps: float = STATIONARY_MPS,
+) -> Pdf2D:
     """Bivariate PDF of speed × pedal position given non-zero pedal, while moving [1/(m/s·%)] (Fig 2-36)."""
     v, p = _arr(speed_mps, "speed_mps"), _arr(pedal_pct, "pedal_pct")
     _same(speed_mps=v, pedal_pct=p)
@@ -169,8 +180,13 @@ def speed_pedal_pdf(speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike, speed_ed
     return Pdf2D(xe, ye, h / (tot * area) if tot > 0 else h, int(tot))
 
 
-def cruise_pdf(x: npt.ArrayLike, speed_mps: npt.ArrayLike, cruise: npt.ArrayLike, edges: npt.ArrayLike,
-               stationary_mps: float = STATIONARY_MPS) -> Pdf:
+def cruise_pdf(
+    x: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    cruise: npt.ArrayLike,
+    edges: npt.ArrayLike,
+    stationary_mps: float = STATIONARY_MPS,
+) -> Pdf:
     """Joint density of cruise engaged and ``x`` (speed or acceleration) given non-zero speed (Figs 2-37/2-38).
 
     Integrates to the share of non-stationary time in cruise control, not to 1 (§2.3.4).
@@ -197,8 +213,9 @@ def group_a_shares(state_a: npt.ArrayLike, engine_on: npt.ArrayLike) -> dict[str
     return group_shares(state_a, engine_on, STATES_A)
 
 
-def group_b_shares(state_b: npt.ArrayLike, speed_mps: npt.ArrayLike, stationary_mps: float = STATIONARY_MPS
-                   ) -> dict[str, float]:
+def group_b_shares(
+    state_b: npt.ArrayLike, speed_mps: npt.ArrayLike, stationary_mps: float = STATIONARY_MPS
+) -> dict[str, float]:
     """Group B (Table 2-6) shares of non-stationary time (Fig 2-32)."""
     v = _arr(speed_mps, "speed_mps")
     return group_shares(state_b, v >= stationary_mps, STATES_B)
@@ -226,8 +243,9 @@ def mass_statistics(masses_kg: npt.ArrayLike, bin_kg: float = 500.0) -> MassStat
     counts = np.histogram(m, bins=edges)[0]
     k = int(np.argmax(counts))
     std = float(m.std(ddof=1)) if m.size > 1 else float("nan")
-    return MassStatistics(int(m.size), float(m.mean()), float(np.median(m)), float(0.5 * (edges[k] + edges[k + 1])),
-                          std, float(bin_kg))
+    return MassStatistics(
+        int(m.size), float(m.mean()), float(np.median(m)), float(0.5 * (edges[k] + edges[k + 1])), std, float(bin_kg)
+    )
 
 
 def welch_t_test(a: npt.ArrayLike, b: npt.ArrayLike) -> WelchTest:
@@ -260,10 +278,15 @@ def event_count(mask: npt.ArrayLike, min_samples: int) -> int:
     return int(np.count_nonzero(ends - starts >= min_samples))
 
 
-def harsh_events_per_100km(accel_mps2: npt.ArrayLike, distance_m: float, *, rate_hz: float = 20.0,
-                           accel_threshold_mps2: float = HARSH_ACCEL_MPS2,
-                           brake_threshold_mps2: float = HARSH_BRAKE_MPS2, min_duration_s: float = 0.5
-                           ) -> dict[str, float]:
+def harsh_events_per_100km(
+    accel_mps2: npt.ArrayLike,
+    distance_m: float,
+    *,
+    rate_hz: float = 20.0,
+    accel_threshold_mps2: float = HARSH_ACCEL_MPS2,
+    brake_threshold_mps2: float = HARSH_BRAKE_MPS2,
+    min_duration_s: float = 0.5,
+) -> dict[str, float]:
     """Harsh acceleration (a > threshold) and braking (a < threshold) events per 100 km.
 
     An event is a run of samples beyond the threshold lasting ≥ ``min_duration_s``. Returns counts and rates
@@ -276,12 +299,17 @@ def harsh_events_per_100km(accel_mps2: npt.ArrayLike, distance_m: float, *, rate
     k = max(round(min_duration_s * rate_hz), 1)
     n_acc, n_brk = event_count(a > accel_threshold_mps2, k), event_count(a < brake_threshold_mps2, k)
     per = 1e5 / distance_m if distance_m > 0 else float("nan")
-    return {"harsh_accel": float(n_acc), "harsh_brake": float(n_brk), "harsh_accel_per_100km": n_acc * per,
-            "harsh_brake_per_100km": n_brk * per}
+    return {
+        "harsh_accel": float(n_acc),
+        "harsh_brake": float(n_brk),
+        "harsh_accel_per_100km": n_acc * per,
+        "harsh_brake_per_100km": n_brk * per,
+    }
 
 
-def idle_time_s(speed_mps: npt.ArrayLike, engine_on: npt.ArrayLike, *, rate_hz: float = 20.0,
-                stationary_mps: float = STATIONARY_MPS) -> float:
+def idle_time_s(
+    speed_mps: npt.ArrayLike, engine_on: npt.ArrayLike, *, rate_hz: float = 20.0, stationary_mps: float = STATIONARY_MPS
+) -> float:
     """Time stationary with the engine on [s] (idling)."""
     v = _arr(speed_mps, "speed_mps")
     on = np.asarray(engine_on, dtype=bool)
@@ -308,9 +336,17 @@ class DriverStatistics:
     harsh: Mapping[str, float]
 
 
-def driver_statistics(speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike, pedal_pct: npt.ArrayLike,
-                      cruise: npt.ArrayLike, state_a: npt.ArrayLike, state_b: npt.ArrayLike,
-                      engine_on: npt.ArrayLike, *, rate_hz: float = 20.0) -> DriverStatistics:
+def driver_statistics(
+    speed_mps: npt.ArrayLike,
+    accel_mps2: npt.ArrayLike,
+    pedal_pct: npt.ArrayLike,
+    cruise: npt.ArrayLike,
+    state_a: npt.ArrayLike,
+    state_b: npt.ArrayLike,
+    engine_on: npt.ArrayLike,
+    *,
+    rate_hz: float = 20.0,
+) -> DriverStatistics:
     """Every §2.3.4 figure from concatenated 20 Hz samples of a driver's trips (gap samples removed).
 
     Distance is ∫ v dt over the samples [m].
@@ -321,7 +357,17 @@ def driver_statistics(speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike, pedal
     _same(speed_mps=v, accel_mps2=a, pedal_pct=p, cruise=c.astype(float), engine_on=on.astype(float))
     dist = float(np.nansum(v) / rate_hz)
     return DriverStatistics(
-        int(v.size), float(np.count_nonzero(on)) / rate_hz, idle_time_s(v, on, rate_hz=rate_hz), dist,
-        group_a_shares(state_a, on), group_b_shares(state_b, v), speed_pdf(v), accel_pdf(a, v), pedal_pdf(p),
-        speed_pedal_pdf(v, p), cruise_pdf(v, v, c, SPEED_EDGES_MPS), cruise_pdf(a, v, c, ACCEL_EDGES_MPS2),
-        harsh_events_per_100km(a, dist, rate_hz=rate_hz))
+        int(v.size),
+        float(np.count_nonzero(on)) / rate_hz,
+        idle_time_s(v, on, rate_hz=rate_hz),
+        dist,
+        group_a_shares(state_a, on),
+        group_b_shares(state_b, v),
+        speed_pdf(v),
+        accel_pdf(a, v),
+        pedal_pdf(p),
+        speed_pedal_pdf(v, p),
+        cruise_pdf(v, v, c, SPEED_EDGES_MPS),
+        cruise_pdf(a, v, c, ACCEL_EDGES_MPS2),
+        harsh_events_per_100km(a, dist, rate_hz=rate_hz),
+    )

@@ -82,8 +82,9 @@ def polynomial_design(speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike, terms:
     return np.stack([v**i * p**j for i, j in terms], axis=-1)
 
 
-def polynomial_surface(coefficients: Sequence[float], terms: Terms, speed_mps: npt.ArrayLike,
-                       pedal_pct: npt.ArrayLike) -> FloatArray:
+def polynomial_surface(
+    coefficients: Sequence[float], terms: Terms, speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike
+) -> FloatArray:
     """Evaluate Σ p_ij v^i φ^j (eq 2.3 / eq 2.5) at speed [m/s] and pedal [%]."""
     v = np.asarray(speed_mps, dtype=float)
     p = np.asarray(pedal_pct, dtype=float)
@@ -207,20 +208,28 @@ class BinStats:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict (NaN → None)."""
-        return {"speed_edges_mps": self.speed_edges_mps.tolist(), "pedal_edges_pct": self.pedal_edges_pct.tolist(),
-                "mean": _nan_to_none(self.mean), "std": _nan_to_none(self.std), "count": self.count.tolist(),
-                "speed_mean_mps": None if self.speed_mean_mps is None else _nan_to_none(self.speed_mean_mps),
-                "pedal_mean_pct": None if self.pedal_mean_pct is None else _nan_to_none(self.pedal_mean_pct)}
+        return {
+            "speed_edges_mps": self.speed_edges_mps.tolist(),
+            "pedal_edges_pct": self.pedal_edges_pct.tolist(),
+            "mean": _nan_to_none(self.mean),
+            "std": _nan_to_none(self.std),
+            "count": self.count.tolist(),
+            "speed_mean_mps": None if self.speed_mean_mps is None else _nan_to_none(self.speed_mean_mps),
+            "pedal_mean_pct": None if self.pedal_mean_pct is None else _nan_to_none(self.pedal_mean_pct),
+        }
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> BinStats:
         """Inverse of :meth:`to_dict`."""
-        return cls(speed_edges_mps=_ro(np.asarray(d["speed_edges_mps"], dtype=float)),
-                   pedal_edges_pct=_ro(np.asarray(d["pedal_edges_pct"], dtype=float)),
-                   mean=_ro(_none_to_nan(d["mean"])), std=_ro(_none_to_nan(d["std"])),
-                   count=_ro(np.asarray(d["count"], dtype=np.int64)),
-                   speed_mean_mps=None if d.get("speed_mean_mps") is None else _ro(_none_to_nan(d["speed_mean_mps"])),
-                   pedal_mean_pct=None if d.get("pedal_mean_pct") is None else _ro(_none_to_nan(d["pedal_mean_pct"])))
+        return cls(
+            speed_edges_mps=_ro(np.asarray(d["speed_edges_mps"], dtype=float)),
+            pedal_edges_pct=_ro(np.asarray(d["pedal_edges_pct"], dtype=float)),
+            mean=_ro(_none_to_nan(d["mean"])),
+            std=_ro(_none_to_nan(d["std"])),
+            count=_ro(np.asarray(d["count"], dtype=np.int64)),
+            speed_mean_mps=None if d.get("speed_mean_mps") is None else _ro(_none_to_nan(d["speed_mean_mps"])),
+            pedal_mean_pct=None if d.get("pedal_mean_pct") is None else _ro(_none_to_nan(d["pedal_mean_pct"])),
+        )
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -251,9 +260,13 @@ def bin_index(values: npt.ArrayLike, edges: FloatArray) -> npt.NDArray[np.int64]
     return np.where((x >= edges[0]) & (x <= edges[-1]), i, -1).astype(np.int64)
 
 
-def bin_statistics(speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike, values: npt.ArrayLike,
-                   speed_edges_mps: Sequence[float] = DEFAULT_SPEED_EDGES_MPS,
-                   pedal_edges_pct: Sequence[float] = DEFAULT_PEDAL_EDGES_PCT) -> BinStats:
+def bin_statistics(
+    speed_mps: npt.ArrayLike,
+    pedal_pct: npt.ArrayLike,
+    values: npt.ArrayLike,
+    speed_edges_mps: Sequence[float] = DEFAULT_SPEED_EDGES_MPS,
+    pedal_edges_pct: Sequence[float] = DEFAULT_PEDAL_EDGES_PCT,
+) -> BinStats:
     """Mean, standard deviation and count of ``values`` per speed × pedal bin (§2.2.6).
 
     Samples outside the bin grid are ignored. Vectorised with ``np.bincount``.
@@ -265,8 +278,15 @@ def bin_statistics(speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike, values: n
     return _bin_stats_idx(bin_index(v, ve), bin_index(p, pe), np.asarray(values, dtype=float), ve, pe, v, p)
 
 
-def _bin_stats_idx(iv: npt.NDArray[np.int64], ip: npt.NDArray[np.int64], y: FloatArray, ve: FloatArray,
-                   pe: FloatArray, v: FloatArray | None = None, p: FloatArray | None = None) -> BinStats:
+def _bin_stats_idx(
+    iv: npt.NDArray[np.int64],
+    ip: npt.NDArray[np.int64],
+    y: FloatArray,
+    ve: FloatArray,
+    pe: FloatArray,
+    v: FloatArray | None = None,
+    p: FloatArray | None = None,
+) -> BinStats:
     nv, npd = ve.size - 1, pe.size - 1
     ok = (iv >= 0) & (ip >= 0) & np.isfinite(y)
     flat = iv * npd + ip
@@ -291,15 +311,31 @@ def _bin_stats_idx(iv: npt.NDArray[np.int64], ip: npt.NDArray[np.int64], y: Floa
     locs: list[FloatArray | None] = [None, None]
     if v is not None and p is not None:
         with np.errstate(invalid="ignore", divide="ignore"):
-            locs = [_ro(np.where(n > 0, np.bincount(flat, weights=x, minlength=nv * npd) / n, np.nan).reshape(shape))
-                    for x in (v, p)]
-    return BinStats(_ro(ve.copy()), _ro(pe.copy()), _ro(mean.reshape(shape)), _ro(std.reshape(shape)),
-                    _ro(n.reshape(shape)), locs[0], locs[1])
+            locs = [
+                _ro(np.where(n > 0, np.bincount(flat, weights=x, minlength=nv * npd) / n, np.nan).reshape(shape))
+                for x in (v, p)
+            ]
+    return BinStats(
+        _ro(ve.copy()),
+        _ro(pe.copy()),
+        _ro(mean.reshape(shape)),
+        _ro(std.reshape(shape)),
+        _ro(n.reshape(shape)),
+        locs[0],
+        locs[1],
+    )
 
 
-def fit_bin_means(bins: BinStats, terms: Terms, min_count: int, *, what: str = "map",
-                  min_bins: int | None = None, weighting: Weighting = "none",
-                  location: BinLocation = "centre") -> FloatArray:
+def fit_bin_means(
+    bins: BinStats,
+    terms: Terms,
+    min_count: int,
+    *,
+    what: str = "map",
+    min_bins: int | None = None,
+    weighting: Weighting = "none",
+    location: BinLocation = "centre",
+) -> FloatArray:
     """Least squares of the map polynomial on the bin means at the bin centres (§2.2.6, eq 2.3/2.5).
 
     ``location="centre"`` is the thesis (bin means placed at the bin centres); ``"mean"`` places each
@@ -325,7 +361,9 @@ def fit_bin_means(bins: BinStats, terms: Terms, min_count: int, *, what: str = "
     if n_ok < need:
         raise InsufficientData(
             f"{what}: only {n_ok} speed×pedal bins hold ≥ {min_count} selected samples; need ≥ {need} "
-            f"for the {k}-coefficient polynomial", missing="filled bins")
+            f"for the {k}-coefficient polynomial",
+            missing="filled bins",
+        )
     deg_v = max(i for i, _ in terms)
     deg_p = max(j for _, j in terms)
     n_v = int(np.any(ok, axis=1).sum())
@@ -333,7 +371,9 @@ def fit_bin_means(bins: BinStats, terms: Terms, min_count: int, *, what: str = "
     if n_v <= deg_v or n_p <= deg_p:
         raise InsufficientData(
             f"{what}: filled bins span {n_v} speed and {n_p} pedal levels; the polynomial needs ≥ {deg_v + 1} "
-            f"speed and ≥ {deg_p + 1} pedal levels", missing="speed/pedal coverage")
+            f"speed and ≥ {deg_p + 1} pedal levels",
+            missing="speed/pedal coverage",
+        )
     vc, pc = bins.locations(location)
     X = polynomial_design(vc[ok], pc[ok], terms)
     y = bins.mean[ok]
@@ -368,10 +408,20 @@ class LaggedSurfaceProblem:
     evaluation costs one lag filter, two ``bincount`` calls and one small matrix product per sample.
     """
 
-    def __init__(self, frames: Sequence[pd.DataFrame], masks: Sequence[npt.NDArray[np.bool_]], target: str,
-                 terms: Terms, speed_edges_mps: Sequence[float], pedal_edges_pct: Sequence[float],
-                 min_count: int, what: str, min_bins: int | None = None, weighting: Weighting = "none",
-                 location: BinLocation = "centre") -> None:
+    def __init__(
+        self,
+        frames: Sequence[pd.DataFrame],
+        masks: Sequence[npt.NDArray[np.bool_]],
+        target: str,
+        terms: Terms,
+        speed_edges_mps: Sequence[float],
+        pedal_edges_pct: Sequence[float],
+        min_count: int,
+        what: str,
+        min_bins: int | None = None,
+        weighting: Weighting = "none",
+        location: BinLocation = "centre",
+    ) -> None:
         self.terms = terms
         self.weighting = weighting
         self.location = location
@@ -414,8 +464,9 @@ class LaggedSurfaceProblem:
         """Selected samples of the lagged pedal [%] (lag applied per trip over the whole trip), clipped to the grid."""
         if not self._pedal:
             return np.zeros(0)
-        phi = np.concatenate([first_order_lag(p, dt, lag_hz)[i]
-                              for p, dt, i in zip(self._pedal, self._dt, self._idx, strict=True)])
+        phi = np.concatenate(
+            [first_order_lag(p, dt, lag_hz)[i] for p, dt, i in zip(self._pedal, self._dt, self._idx, strict=True)]
+        )
         return np.clip(phi, self.pe[0], self.pe[-1], out=phi)
 
     def _pedal_bins(self, phi: FloatArray) -> npt.NDArray[np.int64]:
@@ -461,8 +512,9 @@ class LaggedSurfaceProblem:
     def bins(self, lag_hz: float | None) -> BinStats:
         """Full bin statistics (mean, std, count) over speed × lagged pedal."""
         phi = self.lagged_pedal(lag_hz)
-        return _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe,
-                              self.speed_mps, phi)
+        return _bin_stats_idx(
+            self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe, self.speed_mps, phi
+        )
 
     def evaluate(self, lag_hz: float | None) -> _Evaluation:
         """Bin, fit and score the map for one lag frequency [Hz] (None: no lag)."""
@@ -471,10 +523,18 @@ class LaggedSurfaceProblem:
     def evaluate_with_bins(self, lag_hz: float | None) -> tuple[_Evaluation, BinStats]:
         """:meth:`evaluate` plus the full bin statistics (mean, std, count) at that lag."""
         phi = self.lagged_pedal(lag_hz)
-        bins = _bin_stats_idx(self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe,
-                              self.speed_mps, phi)
-        coef = fit_bin_means(bins, self.terms, self.min_count, what=self.what, min_bins=self.min_bins,
-                             weighting=self.weighting, location=self.location)  # type: ignore[arg-type]
+        bins = _bin_stats_idx(
+            self._base // self._npd, self._pedal_bins(phi), self.y, self.ve, self.pe, self.speed_mps, phi
+        )
+        coef = fit_bin_means(
+            bins,
+            self.terms,
+            self.min_count,
+            what=self.what,
+            min_bins=self.min_bins,
+            weighting=self.weighting,
+            location=self.location,
+        )  # type: ignore[arg-type]
         return _Evaluation(lag_hz, coef, self._r2(coef, phi)), bins
 
     def _r2(self, coef: FloatArray, phi: FloatArray) -> float:
@@ -496,14 +556,26 @@ class LaggedSurfaceProblem:
             with np.errstate(invalid="ignore", divide="ignore"):
                 locs = [(np.bincount(flat, weights=x, minlength=nb) / n).reshape(shape) for x in (self.speed_mps, phi)]
         stub = BinStats(self.ve, self.pe, mean.reshape(shape), mean.reshape(shape), n.reshape(shape), *locs)
-        coef = fit_bin_means(stub, self.terms, self.min_count, what=self.what, min_bins=self.min_bins,
-                             weighting=self.weighting, location=self.location)  # type: ignore[arg-type]
+        coef = fit_bin_means(
+            stub,
+            self.terms,
+            self.min_count,
+            what=self.what,
+            min_bins=self.min_bins,
+            weighting=self.weighting,
+            location=self.location,
+        )  # type: ignore[arg-type]
         r2 = self._r2(coef, phi)
         self.history.append((lag_hz, r2))
         return _Evaluation(lag_hz, coef, r2)
 
-    def solve(self, lag: LagSpec, bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ, grid_points: int = 7,
-              xatol_log: float = 0.01) -> _Evaluation:
+    def solve(
+        self,
+        lag: LagSpec,
+        bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ,
+        grid_points: int = 7,
+        xatol_log: float = 0.01,
+    ) -> _Evaluation:
         """Best map for ``lag``: ``"fit"`` maximises r² over the lag frequency, a number fixes it, None = no lag.
 
         The grid (``grid_points`` log-spaced over ``bounds_hz``) brackets the maximum; Brent's bounded
@@ -562,9 +634,16 @@ class CoefficientBootstrap:
     upper: FloatArray
 
 
-def bootstrap_bin_fit(bins: BinStats, terms: Terms, min_count: int, rng: np.random.Generator, n_boot: int = 500,
-                      level: float = 0.95, weighting: Weighting = "none",
-                      location: BinLocation = "centre") -> CoefficientBootstrap:
+def bootstrap_bin_fit(
+    bins: BinStats,
+    terms: Terms,
+    min_count: int,
+    rng: np.random.Generator,
+    n_boot: int = 500,
+    level: float = 0.95,
+    weighting: Weighting = "none",
+    location: BinLocation = "centre",
+) -> CoefficientBootstrap:
     """Bootstrap CIs of the bin-mean least squares (§2.2.6): resample filled bins with replacement.
 
     The lag frequency is held at its fitted value (refitting it per replicate would cost ``n_boot``
@@ -647,8 +726,10 @@ class LaggedPolynomialMap:
 
     def __post_init__(self) -> None:
         if len(self.coefficients) != len(self.terms):
-            raise MapDataError(f"{type(self).__name__}.coefficients needs {len(self.terms)} values "
-                               f"{term_names(self.terms)}, got {len(self.coefficients)}")
+            raise MapDataError(
+                f"{type(self).__name__}.coefficients needs {len(self.terms)} values "
+                f"{term_names(self.terms)}, got {len(self.coefficients)}"
+            )
 
     def coefficient_dict(self) -> dict[str, float]:
         """Coefficients by thesis name (``p00``, ``p10`` …)."""
@@ -668,15 +749,17 @@ class LaggedPolynomialMap:
 
     def with_bootstrap(self, rng: np.random.Generator, n_boot: int = 500, level: float = 0.95) -> Any:
         """A copy with bootstrap coefficient intervals (see :func:`bootstrap_bin_fit`)."""
-        bs = bootstrap_bin_fit(self.bins, self.terms, self.min_bin_count, rng, n_boot, level,
-                               self.weighting, self.bin_location)  # type: ignore[arg-type]
+        bs = bootstrap_bin_fit(
+            self.bins, self.terms, self.min_bin_count, rng, n_boot, level, self.weighting, self.bin_location
+        )  # type: ignore[arg-type]
         ci = tuple((float(a), float(b)) for a, b in zip(bs.lower, bs.upper, strict=True))
         return replace(self, coefficient_ci=ci, ci_level=float(level))
 
     def bootstrap(self, rng: np.random.Generator, n_boot: int = 500, level: float = 0.95) -> CoefficientBootstrap:
         """Bootstrap replicates of the coefficients (for prediction intervals, see map_validation)."""
-        return bootstrap_bin_fit(self.bins, self.terms, self.min_bin_count, rng, n_boot, level,
-                                 self.weighting, self.bin_location)  # type: ignore[arg-type]
+        return bootstrap_bin_fit(
+            self.bins, self.terms, self.min_bin_count, rng, n_boot, level, self.weighting, self.bin_location
+        )  # type: ignore[arg-type]
 
     def _base_dict(self) -> dict[str, Any]:
         return {
@@ -692,8 +775,9 @@ class LaggedPolynomialMap:
             "fit_window": {"t_start_s": _num(self.fit_window_s[0]), "t_end_s": _num(self.fit_window_s[1])},
             "min_bin_count": self.min_bin_count,
             "selection": None if self.selection is None else self.selection.to_dict(),
-            "coefficient_ci": None if self.coefficient_ci is None else
-            {n: list(ci) for n, ci in zip(term_names(self.terms), self.coefficient_ci, strict=True)},
+            "coefficient_ci": None
+            if self.coefficient_ci is None
+            else {n: list(ci) for n, ci in zip(term_names(self.terms), self.coefficient_ci, strict=True)},
             "ci_level": self.ci_level,
             "n_lag_search_samples": self.n_lag_search_samples,
             "weighting": self.weighting,
@@ -713,13 +797,18 @@ class LaggedPolynomialMap:
         return {
             "coefficients": coefficients_from_table(d["coefficients"], cls.terms),
             "lag_hz": None if d["lag_hz"] is None else float(d["lag_hz"]),
-            "r2": _flt(d["r2"]), "r2_bins": _flt(d["r2_bins"]),
+            "r2": _flt(d["r2"]),
+            "r2_bins": _flt(d["r2_bins"]),
             "bins": BinStats.from_dict(d["bins"]),
-            "n_samples": int(d["n_samples"]), "n_trips": int(d["n_trips"]),
+            "n_samples": int(d["n_samples"]),
+            "n_trips": int(d["n_trips"]),
             "fit_window_s": (_flt(fw["t_start_s"]), _flt(fw["t_end_s"])),
             "min_bin_count": int(d["min_bin_count"]),
-            "selection": None if sel is None else SelectionReport(
-                **{**sel, "mass_band_kg": None if sel["mass_band_kg"] is None else tuple(sel["mass_band_kg"])}),
+            "selection": None
+            if sel is None
+            else SelectionReport(
+                **{**sel, "mass_band_kg": None if sel["mass_band_kg"] is None else tuple(sel["mass_band_kg"])}
+            ),
             "coefficient_ci": None if ci is None else tuple(tuple(map(float, ci[n])) for n in term_names(cls.terms)),
             "ci_level": d.get("ci_level"),
             "n_lag_search_samples": int(d.get("n_lag_search_samples", 0)),
@@ -787,25 +876,44 @@ class TractionMap(LaggedPolynomialMap):
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict (coefficients, lag, r², bins, fit window, counts, simple map)."""
         d = self._base_dict()
-        d["simple_map"] = {"gain_n_per_pct": _num(self.simple_gain_n_per_pct), "r2": _num(self.simple_r2),
-                           "r2_det": _num(self.simple_r2_det)}
+        d["simple_map"] = {
+            "gain_n_per_pct": _num(self.simple_gain_n_per_pct),
+            "r2": _num(self.simple_r2),
+            "r2_det": _num(self.simple_r2_det),
+        }
         return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> TractionMap:
         """Inverse of :meth:`to_dict`."""
         s = d.get("simple_map") or {}
-        return cls(**cls._base_kwargs(d), simple_gain_n_per_pct=_flt(s.get("gain_n_per_pct")),
-                   simple_r2=_flt(s.get("r2")), simple_r2_det=_flt(s.get("r2_det")))
+        return cls(
+            **cls._base_kwargs(d),
+            simple_gain_n_per_pct=_flt(s.get("gain_n_per_pct")),
+            simple_r2=_flt(s.get("r2")),
+            simple_r2_det=_flt(s.get("r2_det")),
+        )
 
 
 def thesis_traction_map() -> TractionMap:
     """The published map: Table 2-3 coefficients with the 2.84 Hz lag (no bins; for comparisons)."""
-    empty = BinStats(_ro(np.array(DEFAULT_SPEED_EDGES_MPS)), _ro(np.array(DEFAULT_PEDAL_EDGES_PCT)),
-                     _ro(np.full((16, 10), np.nan)), _ro(np.full((16, 10), np.nan)),
-                     _ro(np.zeros((16, 10), dtype=np.int64)))
-    return TractionMap(coefficients_from_table(TABLE_2_3, TRACTION_TERMS), THESIS_TRACTION_LAG_HZ,
-                       THESIS_TRACTION_R2, math.nan, empty, 0, 0, (math.nan, math.nan))
+    empty = BinStats(
+        _ro(np.array(DEFAULT_SPEED_EDGES_MPS)),
+        _ro(np.array(DEFAULT_PEDAL_EDGES_PCT)),
+        _ro(np.full((16, 10), np.nan)),
+        _ro(np.full((16, 10), np.nan)),
+        _ro(np.zeros((16, 10), dtype=np.int64)),
+    )
+    return TractionMap(
+        coefficients_from_table(TABLE_2_3, TRACTION_TERMS),
+        THESIS_TRACTION_LAG_HZ,
+        THESIS_TRACTION_R2,
+        math.nan,
+        empty,
+        0,
+        0,
+        (math.nan, math.nan),
+    )
 
 
 # ------------------------------------------------------------------------------------ simple map
@@ -829,8 +937,9 @@ def simple_traction_gain_n_per_pct(truck: TruckSpec = DAF_CF85, gear_ratio: floa
     return truck.drivetrain_efficiency * truck.max_torque_nm * g * truck.final_drive / truck.wheel_radius_m / 100.0
 
 
-def simple_traction_force_n(pedal_pct: npt.ArrayLike, truck: TruckSpec = DAF_CF85,
-                            gear_ratio: float | None = None) -> FloatArray:
+def simple_traction_force_n(
+    pedal_pct: npt.ArrayLike, truck: TruckSpec = DAF_CF85, gear_ratio: float | None = None
+) -> FloatArray:
     """Simple traction map eq 2.4: force proportional to pedal, independent of speed [N]."""
     return simple_traction_gain_n_per_pct(truck, gear_ratio) * np.asarray(pedal_pct, dtype=float)
 
@@ -842,16 +951,24 @@ def _check_min_count(min_bin_count: int) -> int:
     return int(min_bin_count)
 
 
-def fit_traction_map(frames: Sequence[pd.DataFrame], *,
-                     bins: tuple[Sequence[float], Sequence[float]] = (DEFAULT_SPEED_EDGES_MPS,
-                                                                      DEFAULT_PEDAL_EDGES_PCT),
-                     lag: LagSpec = "fit", min_bin_count: int = DEFAULT_MIN_BIN_COUNT,
-                     min_bins: int | None = None, lag_bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ,
-                     truck: TruckSpec = DAF_CF85, simple_gear_ratio: float | None = None,
-                     min_speed_mps: float | None = None, bootstrap: int = 0,
-                     rng: np.random.Generator | None = None, ci_level: float = 0.95,
-                     max_lag_search_samples: int | None = None, weighting: Weighting = "none",
-                     bin_location: BinLocation = "centre") -> TractionMap:
+def fit_traction_map(
+    frames: Sequence[pd.DataFrame],
+    *,
+    bins: tuple[Sequence[float], Sequence[float]] = (DEFAULT_SPEED_EDGES_MPS, DEFAULT_PEDAL_EDGES_PCT),
+    lag: LagSpec = "fit",
+    min_bin_count: int = DEFAULT_MIN_BIN_COUNT,
+    min_bins: int | None = None,
+    lag_bounds_hz: tuple[float, float] = LAG_BOUNDS_HZ,
+    truck: TruckSpec = DAF_CF85,
+    simple_gear_ratio: float | None = None,
+    min_speed_mps: float | None = None,
+    bootstrap: int = 0,
+    rng: np.random.Generator | None = None,
+    ci_level: float = 0.95,
+    max_lag_search_samples: int | None = None,
+    weighting: Weighting = "none",
+    bin_location: BinLocation = "centre",
+) -> TractionMap:
     """Fit the traction-force map of eq 2.3 (Table 2-3) to a truck's trips (§2.2.6).
 
     Selection: :func:`~pipelines.fleet.selection.select_samples` with ``kind="traction"`` (no cruise,
@@ -887,11 +1004,25 @@ def fit_traction_map(frames: Sequence[pd.DataFrame], *,
     MapDataError
         Missing columns or bad parameters.
     """
-    return _fit_lagged(TractionMap, frames, "traction", None, bins=bins, lag=lag, min_bin_count=min_bin_count,
-                       min_bins=min_bins, lag_bounds_hz=lag_bounds_hz, min_speed_mps=min_speed_mps,
-                       bootstrap=bootstrap, rng=rng, ci_level=ci_level, max_search_samples=max_lag_search_samples,
-                       weighting=weighting, bin_location=bin_location,
-                       extra=lambda b: _simple_scores(b, _check_min_count(min_bin_count), truck, simple_gear_ratio))
+    return _fit_lagged(
+        TractionMap,
+        frames,
+        "traction",
+        None,
+        bins=bins,
+        lag=lag,
+        min_bin_count=min_bin_count,
+        min_bins=min_bins,
+        lag_bounds_hz=lag_bounds_hz,
+        min_speed_mps=min_speed_mps,
+        bootstrap=bootstrap,
+        rng=rng,
+        ci_level=ci_level,
+        max_search_samples=max_lag_search_samples,
+        weighting=weighting,
+        bin_location=bin_location,
+        extra=lambda b: _simple_scores(b, _check_min_count(min_bin_count), truck, simple_gear_ratio),
+    )
 
 
 def _simple_scores(b: BinStats, min_count: int, truck: TruckSpec, gear_ratio: float | None) -> dict[str, float]:
@@ -899,17 +1030,35 @@ def _simple_scores(b: BinStats, min_count: int, truck: TruckSpec, gear_ratio: fl
     _, pc = b.centres()
     gain = simple_traction_gain_n_per_pct(truck, gear_ratio)
     pred = gain * pc[ok]
-    return {"simple_gain_n_per_pct": gain, "simple_r2": squared_correlation(b.mean[ok], pred),
-            "simple_r2_det": r_squared(b.mean[ok], pred)}
+    return {
+        "simple_gain_n_per_pct": gain,
+        "simple_r2": squared_correlation(b.mean[ok], pred),
+        "simple_r2_det": r_squared(b.mean[ok], pred),
+    }
 
 
-def _fit_lagged(cls: type, frames: Sequence[pd.DataFrame], kind: MapKind, steady_state: bool | None, *,
-                bins: tuple[Sequence[float], Sequence[float]], lag: LagSpec, min_bin_count: int,
-                min_bins: int | None, lag_bounds_hz: tuple[float, float], min_speed_mps: float | None,
-                bootstrap: int, rng: np.random.Generator | None, ci_level: float,
-                extra: Any = None, selection_kwargs: Mapping[str, Any] | None = None,
-                what: str | None = None, max_search_samples: int | None = None,
-                weighting: Weighting = "none", bin_location: BinLocation = "centre") -> Any:
+def _fit_lagged(
+    cls: type,
+    frames: Sequence[pd.DataFrame],
+    kind: MapKind,
+    steady_state: bool | None,
+    *,
+    bins: tuple[Sequence[float], Sequence[float]],
+    lag: LagSpec,
+    min_bin_count: int,
+    min_bins: int | None,
+    lag_bounds_hz: tuple[float, float],
+    min_speed_mps: float | None,
+    bootstrap: int,
+    rng: np.random.Generator | None,
+    ci_level: float,
+    extra: Any = None,
+    selection_kwargs: Mapping[str, Any] | None = None,
+    what: str | None = None,
+    max_search_samples: int | None = None,
+    weighting: Weighting = "none",
+    bin_location: BinLocation = "centre",
+) -> Any:
     """Shared fit of a lagged polynomial map (traction eq 2.3, fuel eq 2.5)."""
     max_search_samples = MAX_LAG_SEARCH_SAMPLES if max_search_samples is None else int(max_search_samples)
     min_count = _check_min_count(min_bin_count)
@@ -924,10 +1073,12 @@ def _fit_lagged(cls: type, frames: Sequence[pd.DataFrame], kind: MapKind, steady
         missing = "selected samples"
         if kind == "fuel":
             band = report.mass_band_kg
-            missing = ("steady-state samples" if report.steady_state else "samples") + \
-                f" in the mass band {band[0]:.0f}–{band[1]:.0f} kg"  # type: ignore[index]
-        raise InsufficientData(f"{what}: no {missing} pass the selection ({report.summary()})",
-                               missing=missing, report=report)
+            missing = (
+                "steady-state samples" if report.steady_state else "samples"
+            ) + f" in the mass band {band[0]:.0f}–{band[1]:.0f} kg"  # type: ignore[index]
+        raise InsufficientData(
+            f"{what}: no {missing} pass the selection ({report.summary()})", missing=missing, report=report
+        )
     target = cols.TRACTION_FORCE_N if kind == "traction" else cols.FUEL_RATE_LPH
     if isinstance(lag, str) and lag != "fit":
         raise MapDataError(f"lag must be 'fit', a frequency in Hz or None, got {lag!r}")
@@ -936,14 +1087,25 @@ def _fit_lagged(cls: type, frames: Sequence[pd.DataFrame], kind: MapKind, steady
         search_trips = _search_subset(masks, lag, max_search_samples)
         if search_trips is not None:
             # lag search on every m-th trip, coefficients and r² on all trips at the found lag
-            sub = LaggedSurfaceProblem([frames[i] for i in search_trips], [masks[i] for i in search_trips], target,
-                                       cls.terms, bins[0], bins[1], min_count, what, min_bins, weighting,
-                                       bin_location)
+            sub = LaggedSurfaceProblem(
+                [frames[i] for i in search_trips],
+                [masks[i] for i in search_trips],
+                target,
+                cls.terms,
+                bins[0],
+                bins[1],
+                min_count,
+                what,
+                min_bins,
+                weighting,
+                bin_location,
+            )
             lag = sub.solve(lag, lag_bounds_hz).lag_hz
             n_search = sub.n_samples
             del sub
-        problem = LaggedSurfaceProblem(frames, masks, target, cls.terms, bins[0], bins[1], min_count, what, min_bins,
-                                       weighting, bin_location)
+        problem = LaggedSurfaceProblem(
+            frames, masks, target, cls.terms, bins[0], bins[1], min_count, what, min_bins, weighting, bin_location
+        )
         if lag == "fit":
             best = problem.solve(lag, lag_bounds_hz)
             best_bins = problem.bins(best.lag_hz)
@@ -953,11 +1115,22 @@ def _fit_lagged(cls: type, frames: Sequence[pd.DataFrame], kind: MapKind, steady
     except InsufficientData as exc:
         raise InsufficientData(f"{exc} ({report.summary()})", missing=exc.missing, report=report) from None
     fields: dict[str, Any] = {} if extra is None else dict(extra(best_bins))
-    m = cls(coefficients=tuple(float(c) for c in best.coefficients), lag_hz=best.lag_hz, r2=float(best.r2),
-            r2_bins=_bins_r2(best_bins, best.coefficients, cls.terms, min_count, bin_location), bins=best_bins,
-            n_samples=problem.n_samples, n_trips=int(sum(bool(x.any()) for x in masks)),
-            fit_window_s=fit_window_s(frames, masks), min_bin_count=min_count, selection=report,
-            n_lag_search_samples=int(n_search), weighting=weighting, bin_location=bin_location, **fields)
+    m = cls(
+        coefficients=tuple(float(c) for c in best.coefficients),
+        lag_hz=best.lag_hz,
+        r2=float(best.r2),
+        r2_bins=_bins_r2(best_bins, best.coefficients, cls.terms, min_count, bin_location),
+        bins=best_bins,
+        n_samples=problem.n_samples,
+        n_trips=int(sum(bool(x.any()) for x in masks)),
+        fit_window_s=fit_window_s(frames, masks),
+        min_bin_count=min_count,
+        selection=report,
+        n_lag_search_samples=int(n_search),
+        weighting=weighting,
+        bin_location=bin_location,
+        **fields,
+    )
     if bootstrap:
         m = m.with_bootstrap(rng, int(bootstrap), ci_level)  # type: ignore[arg-type]
     return m
@@ -977,19 +1150,43 @@ def _search_subset(masks: Sequence[npt.NDArray[np.bool_]], lag: LagSpec, max_sam
     return chosen if len(chosen) >= 2 else None
 
 
-def _bins_r2(b: BinStats, coef: Sequence[float], terms: Terms, min_count: int,
-             location: BinLocation = "centre") -> float:
+def _bins_r2(
+    b: BinStats, coef: Sequence[float], terms: Terms, min_count: int, location: BinLocation = "centre"
+) -> float:
     ok = b.filled(min_count) & np.isfinite(b.mean)
     vc, pc = b.locations(location)
     return r_squared(b.mean[ok], polynomial_surface(coef, terms, vc[ok], pc[ok]))
 
 
 __all__ = [
-    "DEFAULT_MIN_BIN_COUNT", "DEFAULT_PEDAL_EDGES_PCT", "DEFAULT_SPEED_EDGES_MPS", "TABLE_2_3", "THESIS_SIMPLE_R2",
-    "THESIS_TRACTION_LAG_HZ", "THESIS_TRACTION_R2", "TRACTION_TERMS", "BinStats", "CoefficientBootstrap",
-    "InsufficientData", "LaggedPolynomialMap", "LaggedSurfaceProblem", "MapDataError", "TractionMap",
-    "bin_statistics", "bootstrap_bin_fit", "coefficients_from_table", "first_order_lag", "fit_bin_means",
-    "fit_traction_map", "lag_coefficients", "mid_gear_ratio", "polynomial_design", "polynomial_surface",
-    "r_squared", "simple_traction_force_n", "simple_traction_gain_n_per_pct", "squared_correlation",
+    "DEFAULT_MIN_BIN_COUNT",
+    "DEFAULT_PEDAL_EDGES_PCT",
+    "DEFAULT_SPEED_EDGES_MPS",
+    "TABLE_2_3",
+    "THESIS_SIMPLE_R2",
+    "THESIS_TRACTION_LAG_HZ",
+    "THESIS_TRACTION_R2",
+    "TRACTION_TERMS",
+    "BinStats",
+    "CoefficientBootstrap",
+    "InsufficientData",
+    "LaggedPolynomialMap",
+    "LaggedSurfaceProblem",
+    "MapDataError",
+    "TractionMap",
+    "bin_statistics",
+    "bootstrap_bin_fit",
+    "coefficients_from_table",
+    "first_order_lag",
+    "fit_bin_means",
+    "fit_traction_map",
+    "lag_coefficients",
+    "mid_gear_ratio",
+    "polynomial_design",
+    "polynomial_surface",
+    "r_squared",
+    "simple_traction_force_n",
+    "simple_traction_gain_n_per_pct",
+    "squared_correlation",
     "thesis_traction_map",
 ]

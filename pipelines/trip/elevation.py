@@ -103,13 +103,14 @@ class RasterElevation:
         fc = np.where(ok, col, 0) - c0
         fr = np.where(ok, row, 0) - r0
         z = self.z_m
-        out = ((1 - fr) * ((1 - fc) * z[r0, c0] + fc * z[r0, c1]) + fr * ((1 - fc) * z[r1, c0] + fc * z[r1, c1]))
+        out = (1 - fr) * ((1 - fc) * z[r0, c0] + fc * z[r0, c1]) + fr * ((1 - fc) * z[r1, c0] + fc * z[r1, c1])
         out[~ok] = np.nan
         return out
 
 
-def as_elevation_source(src: ElevationSource | Callable[[FloatArray, FloatArray], npt.ArrayLike] | str | Path
-                        ) -> ElevationSource:
+def as_elevation_source(
+    src: ElevationSource | Callable[[FloatArray, FloatArray], npt.ArrayLike] | str | Path,
+) -> ElevationSource:
     """Accept an :class:`ElevationSource`, an object with ``elevation_m(lat, lon)``, a raster path or a callable."""
     if isinstance(src, ElevationSource):
         return src

@@ -27,8 +27,14 @@ def butter_sos(order: int = 4, cutoff_hz: float = 1.0, rate_hz: float = 20.0) ->
     return np.asarray(sps.butter(order, cutoff_hz, btype="low", fs=rate_hz, output="sos"))
 
 
-def lowpass_runs(x: npt.ArrayLike, *, order: int = 4, cutoff_hz: float = 1.0, rate_hz: float = 20.0,
-                 valid: npt.ArrayLike | None = None) -> FloatArray:
+def lowpass_runs(
+    x: npt.ArrayLike,
+    *,
+    order: int = 4,
+    cutoff_hz: float = 1.0,
+    rate_hz: float = 20.0,
+    valid: npt.ArrayLike | None = None,
+) -> FloatArray:
     """Zero-phase Butterworth low-pass applied per run of finite (and ``valid``) samples (§2.2.1).
 
     Parameters

@@ -41,8 +41,7 @@ def speed_ratio(engine_speed_radps: npt.ArrayLike, speed_mps: npt.ArrayLike, min
     return r
 
 
-def assign_gears(ratio_radpm: npt.ArrayLike, spec_ratios_radpm: tuple[float, ...],
-                 tolerance: float = 0.08) -> IntArray:
+def assign_gears(ratio_radpm: npt.ArrayLike, spec_ratios_radpm: tuple[float, ...], tolerance: float = 0.08) -> IntArray:
     """Nearest specified gear for each speed ratio (§2.2.2, Fig 2-6); 0 if none within ``tolerance``.
 
     Parameters
@@ -65,8 +64,9 @@ def assign_gears(ratio_radpm: npt.ArrayLike, spec_ratios_radpm: tuple[float, ...
     return gear
 
 
-def fill_shift_holes(gear: npt.ArrayLike, ratio_radpm: npt.ArrayLike, spec_ratios_radpm: tuple[float, ...],
-                     max_len: int = 10) -> IntArray:
+def fill_shift_holes(
+    gear: npt.ArrayLike, ratio_radpm: npt.ArrayLike, spec_ratios_radpm: tuple[float, ...], max_len: int = 10
+) -> IntArray:
     """Assign short runs of gear 0 between two identified gears, where a speed ratio exists, to the nearer one.
 
     While the automated gearbox shifts, engine speed moves between the two gears' ratios for a few
@@ -124,9 +124,18 @@ def no_event_within(events: npt.ArrayLike, window_s: float = 2.0, rate_hz: float
     return (c[hi] - c[lo]) == 0
 
 
-def identify_gears(engine_speed_radps: npt.ArrayLike, speed_mps: npt.ArrayLike, truck: TruckSpec, *,
-                   clutch: npt.ArrayLike | None = None, min_speed_mps: float = 1.0, tolerance: float = 0.08,
-                   window_s: float = 2.0, rate_hz: float = 20.0, fill_s: float = 1.0) -> GearResult:
+def identify_gears(
+    engine_speed_radps: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    truck: TruckSpec,
+    *,
+    clutch: npt.ArrayLike | None = None,
+    min_speed_mps: float = 1.0,
+    tolerance: float = 0.08,
+    window_s: float = 2.0,
+    rate_hz: float = 20.0,
+    fill_s: float = 1.0,
+) -> GearResult:
     """Gears, gear changes and the no-change mask for a trip on a uniform grid (thesis §2.2.2).
 
     Parameters
@@ -144,7 +153,8 @@ def identify_gears(engine_speed_radps: npt.ArrayLike, speed_mps: npt.ArrayLike, 
     if clutch is not None:
         c = np.asarray(clutch, dtype=np.float64)
         r = np.where(c > 0.5, np.nan, r)
-    g = fill_shift_holes(assign_gears(r, truck.speed_ratios(), tolerance), r, truck.speed_ratios(),
-                         max_len=round(fill_s * rate_hz))
+    g = fill_shift_holes(
+        assign_gears(r, truck.speed_ratios(), tolerance), r, truck.speed_ratios(), max_len=round(fill_s * rate_hz)
+    )
     ev = gear_changes(g)
     return GearResult(g, r, ev, no_event_within(ev, window_s, rate_hz))

@@ -71,8 +71,13 @@ class GradientEstimate:
     elevation_m: FloatArray | None = None
 
 
-def grade_eq21(elevation_m: npt.ArrayLike, speed_mps: npt.ArrayLike, rate_hz: float = 20.0,
-               min_speed_mps: float = 2.0, filter_cutoff_hz: float | None = 1.0) -> FloatArray:
+def grade_eq21(
+    elevation_m: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    rate_hz: float = 20.0,
+    min_speed_mps: float = 2.0,
+    filter_cutoff_hz: float | None = 1.0,
+) -> FloatArray:
     """Thesis eq 2.1, θ = Δh / (v t_s) [rad], on a uniform grid.
 
     Δh is the forward difference of the elevation [m] between grid samples, v the mean speed over the
@@ -111,8 +116,9 @@ def _hold_fill(x: FloatArray) -> FloatArray:
     return out
 
 
-def force_balance_grade(wheel_force_n: npt.ArrayLike, accel_mps2: npt.ArrayLike, aero_n: npt.ArrayLike,
-                        mass_kg: float, crr: float) -> FloatArray:
+def force_balance_grade(
+    wheel_force_n: npt.ArrayLike, accel_mps2: npt.ArrayLike, aero_n: npt.ArrayLike, mass_kg: float, crr: float
+) -> FloatArray:
     """Gradient implied by the force balance (§2.2.6 solved for θ) [rad].
 
     sin θ + C_rr cos θ = (F − M a − F_aero) / (M g); with small θ this is θ ≈ (F − M a − F_aero)/(M g) − C_rr.
@@ -142,16 +148,49 @@ def _block_mean(x: FloatArray, k: int) -> FloatArray:
 
 
 @numba.njit(inline="always", cache=True, nogil=True)
-def _predict(x0_: float, x1: float, P00: float, P01: float, P02: float, P11: float, P12: float, P22: float,
-             d: float, dtk: float, q_th: float, q_h: float, q_b: float):  # pragma: no cover - compiled
+def _predict(
+    x0_: float,
+    x1: float,
+    P00: float,
+    P01: float,
+    P02: float,
+    P11: float,
+    P12: float,
+    P22: float,
+    d: float,
+    dtk: float,
+    q_th: float,
+    q_h: float,
+    q_b: float,
+):  # pragma: no cover - compiled
     """Time update over a step of ``d`` metres (``dtk`` seconds): h += d·θ, random-walk noise on h, θ and b."""
-    return (x0_ + d * x1, P00 + 2.0 * d * P01 + d * d * P11 + q_h * d, P01 + d * P11, P02 + d * P12,
-            P11 + q_th * d, P22 + q_b * dtk)
+    return (
+        x0_ + d * x1,
+        P00 + 2.0 * d * P01 + d * d * P11 + q_h * d,
+        P01 + d * P11,
+        P02 + d * P12,
+        P11 + q_th * d,
+        P22 + q_b * dtk,
+    )
 
 
 @numba.njit(inline="always", cache=True, nogil=True)
-def _update(x0_: float, x1: float, x2: float, P00: float, P01: float, P02: float, P11: float, P12: float,
-            P22: float, z: float, r: float, h0: float, h1: float, h2: float):  # pragma: no cover - compiled
+def _update(
+    x0_: float,
+    x1: float,
+    x2: float,
+    P00: float,
+    P01: float,
+    P02: float,
+    P11: float,
+    P12: float,
+    P22: float,
+    z: float,
+    r: float,
+    h0: float,
+    h1: float,
+    h2: float,
+):  # pragma: no cover - compiled
     """Scalar measurement update for z = h·x + v, v ~ N(0, r); returns the new state, covariance and the
     innovation's log-likelihood."""
     a0 = P00 * h0 + P01 * h1 + P02 * h2
@@ -160,14 +199,37 @@ def _update(x0_: float, x1: float, x2: float, P00: float, P01: float, P02: float
     S = h0 * a0 + h1 * a1 + h2 * a2 + r
     e = z - (h0 * x0_ + h1 * x1 + h2 * x2)
     k0, k1, k2 = a0 / S, a1 / S, a2 / S
-    return (x0_ + k0 * e, x1 + k1 * e, x2 + k2 * e, P00 - k0 * a0, P01 - k0 * a1, P02 - k0 * a2, P11 - k1 * a1,
-            P12 - k1 * a2, P22 - k2 * a2, -0.5 * (np.log(2.0 * np.pi * S) + e * e / S))
+    return (
+        x0_ + k0 * e,
+        x1 + k1 * e,
+        x2 + k2 * e,
+        P00 - k0 * a0,
+        P01 - k0 * a1,
+        P02 - k0 * a2,
+        P11 - k1 * a1,
+        P12 - k1 * a2,
+        P22 - k2 * a2,
+        -0.5 * (np.log(2.0 * np.pi * S) + e * e / S),
+    )
 
 
 @numba.njit(cache=True, nogil=True)
-def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z_gps: np.ndarray,
-         r_gps: np.ndarray, z_fb: np.ndarray, r_fb: np.ndarray, x0: np.ndarray, p0: np.ndarray,
-         q_th: float, q_h: float, q_b: float, smooth: bool):  # pragma: no cover - compiled
+def _rts(
+    ds: np.ndarray,
+    dt: np.ndarray,
+    z_dem: np.ndarray,
+    r_dem: np.ndarray,
+    z_gps: np.ndarray,
+    r_gps: np.ndarray,
+    z_fb: np.ndarray,
+    r_fb: np.ndarray,
+    x0: np.ndarray,
+    p0: np.ndarray,
+    q_th: float,
+    q_h: float,
+    q_b: float,
+    smooth: bool,
+):  # pragma: no cover - compiled
     """Kalman filter + RTS smoother for x = [h, θ, b] (see the module docstring); scalar arithmetic, no allocations
     inside the loops. Returns smoothed states (m, 3), covariances (m, 3, 3) and the log-likelihood."""
     m = z_dem.shape[0]
@@ -180,8 +242,9 @@ def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z
     ll = 0.0
     for k in range(m):
         if k > 0:
-            x0_, P00, P01, P02, P11, P22 = _predict(x0_, x1, P00, P01, P02, P11, P12, P22, ds[k - 1], dt[k - 1],
-                                                     q_th, q_h, q_b)
+            x0_, P00, P01, P02, P11, P22 = _predict(
+                x0_, x1, P00, P01, P02, P11, P12, P22, ds[k - 1], dt[k - 1], q_th, q_h, q_b
+            )
         xp[k, 0], xp[k, 1], xp[k, 2] = x0_, x1, x2
         pp[k, 0, 0], pp[k, 0, 1], pp[k, 0, 2] = P00, P01, P02
         pp[k, 1, 0], pp[k, 1, 1], pp[k, 1, 2] = P01, P11, P12
@@ -195,8 +258,9 @@ def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z
                 z, r, h0, h1, h2 = z_fb[k], r_fb[k], 0.0, 1.0, 0.0
             if not np.isfinite(z):
                 continue
-            x0_, x1, x2, P00, P01, P02, P11, P12, P22, dll = _update(x0_, x1, x2, P00, P01, P02, P11, P12, P22,
-                                                                     z, r, h0, h1, h2)
+            x0_, x1, x2, P00, P01, P02, P11, P12, P22, dll = _update(
+                x0_, x1, x2, P00, P01, P02, P11, P12, P22, z, r, h0, h1, h2
+            )
             ll += dll
         xf[k, 0], xf[k, 1], xf[k, 2] = x0_, x1, x2
         pf[k, 0, 0], pf[k, 0, 1], pf[k, 0, 2] = P00, P01, P02
@@ -252,17 +316,30 @@ def _rts(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z
 
 
 @numba.njit(cache=True, nogil=True)
-def _loglik(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray, z_gps: np.ndarray,
-            r_gps: np.ndarray, z_fb: np.ndarray, r_fb: float, x0: np.ndarray, p0: np.ndarray,
-            q_th: float, q_h: float, q_b: float) -> float:  # pragma: no cover - compiled
+def _loglik(
+    ds: np.ndarray,
+    dt: np.ndarray,
+    z_dem: np.ndarray,
+    r_dem: np.ndarray,
+    z_gps: np.ndarray,
+    r_gps: np.ndarray,
+    z_fb: np.ndarray,
+    r_fb: float,
+    x0: np.ndarray,
+    p0: np.ndarray,
+    q_th: float,
+    q_h: float,
+    q_b: float,
+) -> float:  # pragma: no cover - compiled
     """Forward Kalman filter of the same model as :func:`_rts`, scalar arithmetic, innovations' log-likelihood."""
     x0_, x1, x2 = x0[0], x0[1], x0[2]
     P00, P01, P02, P11, P12, P22 = p0[0, 0], p0[0, 1], p0[0, 2], p0[1, 1], p0[1, 2], p0[2, 2]
     ll = 0.0
     for k in range(z_dem.shape[0]):
         if k > 0:
-            x0_, P00, P01, P02, P11, P22 = _predict(x0_, x1, P00, P01, P02, P11, P12, P22, ds[k - 1], dt[k - 1],
-                                                     q_th, q_h, q_b)
+            x0_, P00, P01, P02, P11, P22 = _predict(
+                x0_, x1, P00, P01, P02, P11, P12, P22, ds[k - 1], dt[k - 1], q_th, q_h, q_b
+            )
         for j in range(3):
             if j == 0:
                 z, r, h0, h1, h2 = z_dem[k], r_dem[k], 1.0, 0.0, 0.0
@@ -272,14 +349,16 @@ def _loglik(ds: np.ndarray, dt: np.ndarray, z_dem: np.ndarray, r_dem: np.ndarray
                 z, r, h0, h1, h2 = z_fb[k], r_fb, 0.0, 1.0, 0.0
             if not np.isfinite(z):
                 continue
-            x0_, x1, x2, P00, P01, P02, P11, P12, P22, dll = _update(x0_, x1, x2, P00, P01, P02, P11, P12, P22,
-                                                                     z, r, h0, h1, h2)
+            x0_, x1, x2, P00, P01, P02, P11, P12, P22, dll = _update(
+                x0_, x1, x2, P00, P01, P02, P11, P12, P22, z, r, h0, h1, h2
+            )
             ll += dll
     return ll
 
 
-def _prepare(t_s: FloatArray, distance_m: FloatArray, dem: FloatArray, gps: FloatArray, params: FusionParams
-             ) -> tuple[FloatArray, tuple]:
+def _prepare(
+    t_s: FloatArray, distance_m: FloatArray, dem: FloatArray, gps: FloatArray, params: FusionParams
+) -> tuple[FloatArray, tuple]:
     """Block means and noise variances shared by every smoother run on the same trip."""
     n = t_s.size
     k = max(int(params.block), 1)
@@ -293,25 +372,45 @@ def _prepare(t_s: FloatArray, distance_m: FloatArray, dem: FloatArray, gps: Floa
     ds_c = np.concatenate((ds, ds[-1:] if ds.size else [0.0]))
     dt_c = np.concatenate((dt, dt[-1:] if dt.size else [1.0]))
     # correlated errors: one independent DEM observation per dem_corr_m, GPS per gps_corr_s
-    r_dem = params.sigma_dem_m ** 2 * np.maximum(1.0, params.dem_corr_m / np.maximum(ds_c, 1e-3))
-    r_gps = params.sigma_gps_m ** 2 * np.maximum(1.0, params.gps_corr_s / np.maximum(dt_c, 1e-3))
+    r_dem = params.sigma_dem_m**2 * np.maximum(1.0, params.dem_corr_m / np.maximum(ds_c, 1e-3))
+    r_gps = params.sigma_gps_m**2 * np.maximum(1.0, params.gps_corr_s / np.maximum(dt_c, 1e-3))
     fin_d, fin_g = np.isfinite(zd), np.isfinite(zg)
     h0 = zd[fin_d][0] if fin_d.any() else (zg[fin_g][0] if fin_g.any() else 0.0)
     x0 = np.array([h0, 0.0, 0.0])
-    p0 = np.diag([100.0 ** 2, 0.05 ** 2, (20.0 if fin_d.any() else 1e-6) ** 2])
+    p0 = np.diag([100.0**2, 0.05**2, (20.0 if fin_d.any() else 1e-6) ** 2])
     return tb, (ds, dt, zd, r_dem, zg, r_gps, x0, p0)
 
 
 def _run(prep: tuple, zf: FloatArray, params: FusionParams, smooth: bool) -> tuple[FloatArray, FloatArray, float]:
     ds, dt, zd, r_dem, zg, r_gps, x0, p0 = prep
-    r_fb = np.full(zd.size, params.sigma_fb_rad ** 2)
-    return _rts(ds, dt, zd, r_dem, zg, r_gps, zf, r_fb, x0, p0, params.q_grade_rad2pm, params.q_height_m2pm,
-                params.q_bias_m2ps, smooth)
+    r_fb = np.full(zd.size, params.sigma_fb_rad**2)
+    return _rts(
+        ds,
+        dt,
+        zd,
+        r_dem,
+        zg,
+        r_gps,
+        zf,
+        r_fb,
+        x0,
+        p0,
+        params.q_grade_rad2pm,
+        params.q_height_m2pm,
+        params.q_bias_m2ps,
+        smooth,
+    )
 
 
-def fuse_gradient(t_s: FloatArray, distance_m: FloatArray, *, dem_elevation_m: FloatArray | None = None,
-                  gps_altitude_m: FloatArray | None = None, fb_grade_rad: FloatArray | None = None,
-                  params: FusionParams = FusionParams()) -> GradientEstimate:
+def fuse_gradient(
+    t_s: FloatArray,
+    distance_m: FloatArray,
+    *,
+    dem_elevation_m: FloatArray | None = None,
+    gps_altitude_m: FloatArray | None = None,
+    fb_grade_rad: FloatArray | None = None,
+    params: FusionParams = FusionParams(),
+) -> GradientEstimate:
     """Fused road gradient with uncertainty: Kalman/RTS smoother over DEM, GPS altitude and force balance.
 
     Parameters
@@ -333,8 +432,9 @@ def fuse_gradient(t_s: FloatArray, distance_m: FloatArray, *, dem_elevation_m: F
     dem = nan if dem_elevation_m is None else np.asarray(dem_elevation_m, dtype=np.float64)
     gps = nan if gps_altitude_m is None else np.asarray(gps_altitude_m, dtype=np.float64)
     fb = nan if fb_grade_rad is None else np.asarray(fb_grade_rad, dtype=np.float64)
-    used = [name for name, arr in (("dem", dem), ("gps_altitude", gps), ("force_balance", fb))
-            if np.isfinite(arr).any()]
+    used = [
+        name for name, arr in (("dem", dem), ("gps_altitude", gps), ("force_balance", fb)) if np.isfinite(arr).any()
+    ]
     if n == 0 or not used:
         return GradientEstimate(np.zeros(n), np.full(n, np.nan), "none")
     tb, prep = _prepare(t_s, distance_m, dem, gps, params)
@@ -376,16 +476,36 @@ class FusionLikelihood:
     def from_blocks(self, z_fb_blocks: FloatArray) -> float:
         ds, dt, zd, r_dem, zg, r_gps, x0, p0 = self.prep
         p = self.params
-        return float(_loglik(ds, dt, zd, r_dem, zg, r_gps, np.ascontiguousarray(z_fb_blocks, dtype=np.float64),
-                             p.sigma_fb_rad ** 2, x0, p0, p.q_grade_rad2pm, p.q_height_m2pm, p.q_bias_m2ps))
+        return float(
+            _loglik(
+                ds,
+                dt,
+                zd,
+                r_dem,
+                zg,
+                r_gps,
+                np.ascontiguousarray(z_fb_blocks, dtype=np.float64),
+                p.sigma_fb_rad**2,
+                x0,
+                p0,
+                p.q_grade_rad2pm,
+                p.q_height_m2pm,
+                p.q_bias_m2ps,
+            )
+        )
 
     def __call__(self, fb_grade_rad: FloatArray) -> float:
         return self.from_blocks(_block_mean(np.asarray(fb_grade_rad, dtype=np.float64), self.block))
 
 
-def fusion_loglik_fn(t_s: FloatArray, distance_m: FloatArray, *, dem_elevation_m: FloatArray | None = None,
-                     gps_altitude_m: FloatArray | None = None, params: FusionParams = FusionParams()
-                     ) -> FusionLikelihood:
+def fusion_loglik_fn(
+    t_s: FloatArray,
+    distance_m: FloatArray,
+    *,
+    dem_elevation_m: FloatArray | None = None,
+    gps_altitude_m: FloatArray | None = None,
+    params: FusionParams = FusionParams(),
+) -> FusionLikelihood:
     """The fusion model's likelihood of a force-balance gradient series, with DEM/GPS blocks prepared once.
 
     Used to estimate a static parameter of the force-balance observation (the mass) by maximum

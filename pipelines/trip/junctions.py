@@ -34,8 +34,19 @@ from pipelines.trip.resample import valid_runs
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-JUNCTION_COLUMNS = ("t_s", "lat_deg", "lon_deg", "speed_mps", "kind", "peak_lat_accel", "min_radius_m", "detector",
-                    "t_start_s", "t_end_s", "turn_deg")
+JUNCTION_COLUMNS = (
+    "t_s",
+    "lat_deg",
+    "lon_deg",
+    "speed_mps",
+    "kind",
+    "peak_lat_accel",
+    "min_radius_m",
+    "detector",
+    "t_start_s",
+    "t_end_s",
+    "turn_deg",
+)
 
 
 @dataclass(frozen=True)
@@ -96,8 +107,9 @@ def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray, stride: int = 10) -> tu
         return out_x, out_y
     idx = np.flatnonzero(ok)
     lat0, lon0 = float(np.median(lat_deg[idx])), float(np.median(lon_deg[idx]))
-    tr = Transformer.from_crs("EPSG:4326", f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +datum=WGS84 +units=m",
-                              always_xy=True)
+    tr = Transformer.from_crs(
+        "EPSG:4326", f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +datum=WGS84 +units=m", always_xy=True
+    )
     runs = valid_runs(ok)  # run ends are always projected, so nothing is interpolated across a gap
     pick = np.unique(np.concatenate((idx[:: max(stride, 1)], runs[:, 0], runs[:, 1] - 1)))
     x, y = tr.transform(lon_deg[pick], lat_deg[pick])
@@ -106,8 +118,9 @@ def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray, stride: int = 10) -> tu
     return out_x, out_y
 
 
-def heading_rate_from_track(x_m: FloatArray, y_m: FloatArray, rate_hz: float = 20.0,
-                            cutoff_hz: float = 0.25) -> tuple[FloatArray, FloatArray, FloatArray]:
+def heading_rate_from_track(
+    x_m: FloatArray, y_m: FloatArray, rate_hz: float = 20.0, cutoff_hz: float = 0.25
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Heading ψ [rad] (clockwise from north, unwrapped), heading rate ψ̇ [rad/s] and track speed [m/s].
 
     The projected track is low-pass filtered per gap-free run and differentiated.
@@ -124,8 +137,9 @@ def heading_rate_from_track(x_m: FloatArray, y_m: FloatArray, rate_hz: float = 2
     return out, derivative(out, rate_hz), sp
 
 
-def heading_rate_from_bearing(heading_deg: FloatArray, rate_hz: float = 20.0,
-                              cutoff_hz: float = 0.25) -> tuple[FloatArray, FloatArray]:
+def heading_rate_from_bearing(
+    heading_deg: FloatArray, rate_hz: float = 20.0, cutoff_hz: float = 0.25
+) -> tuple[FloatArray, FloatArray]:
     """Heading ψ [rad] (unwrapped per run) and heading rate ψ̇ [rad/s] from the GPS course over ground.
 
     A phone's course comes from Doppler velocity and is far less noisy than differencing noisy
@@ -152,8 +166,16 @@ def _event_runs(flag: BoolArray, merge_gap: int, min_len: int) -> npt.NDArray[np
     return np.column_stack((starts[keep], ends[keep]))
 
 
-def _near_long_stop(t_s: FloatArray, v: FloatArray, x_m: FloatArray, y_m: FloatArray, runs: npt.NDArray[np.int64],
-                    peak: npt.NDArray[np.int64], params: JunctionParams, rate_hz: float) -> BoolArray:
+def _near_long_stop(
+    t_s: FloatArray,
+    v: FloatArray,
+    x_m: FloatArray,
+    y_m: FloatArray,
+    runs: npt.NDArray[np.int64],
+    peak: npt.NDArray[np.int64],
+    params: JunctionParams,
+    rate_hz: float,
+) -> BoolArray:
     """Yard manoeuvres: events near where the trip starts or ends or the truck stood longer than ``yard_stop_s``.
 
     With positions, "near" is within ``yard_radius_m`` in the local metric frame; without, within
@@ -178,10 +200,17 @@ def _near_long_stop(t_s: FloatArray, v: FloatArray, x_m: FloatArray, y_m: FloatA
     return np.any((t1[:, None] >= m[None, :] - w) & (t0[:, None] <= m[None, :] + w), axis=1)
 
 
-def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: FloatArray | None = None,
-                     lat_deg: FloatArray | None = None, lon_deg: FloatArray | None = None,
-                     heading_deg: FloatArray | None = None, rate_hz: float = 20.0,
-                     params: JunctionParams = JunctionParams()) -> pd.DataFrame:
+def detect_junctions(
+    t_s: FloatArray,
+    speed_mps: FloatArray,
+    *,
+    accel_lat_mps2: FloatArray | None = None,
+    lat_deg: FloatArray | None = None,
+    lon_deg: FloatArray | None = None,
+    heading_deg: FloatArray | None = None,
+    rate_hz: float = 20.0,
+    params: JunctionParams = JunctionParams(),
+) -> pd.DataFrame:
     """Junction events of one trip (thesis §2.3.2); see the module docstring for the method.
 
     Parameters
@@ -198,8 +227,9 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
     DataFrame with columns :data:`JUNCTION_COLUMNS` (empty if neither input is available).
     """
     n = t_s.size
-    empty = pd.DataFrame({c: pd.Series(dtype="object" if c in ("kind", "detector") else "float64")
-                          for c in JUNCTION_COLUMNS})
+    empty = pd.DataFrame(
+        {c: pd.Series(dtype="object" if c in ("kind", "detector") else "float64") for c in JUNCTION_COLUMNS}
+    )
     v = np.asarray(speed_mps, dtype=np.float64)
     acc_flag = np.zeros(n, dtype=bool)
     gps_flag = np.zeros(n, dtype=bool)
@@ -217,8 +247,11 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
             wrate = np.where(np.isfinite(w_brg), w_brg, wrate)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             radius = v / np.abs(wrate)
-        gps_flag = ((v > params.min_speed_mps) & (np.abs(wrate) > params.min_yaw_rate_radps)
-                    & (radius < params.radius_threshold_m))
+        gps_flag = (
+            (v > params.min_speed_mps)
+            & (np.abs(wrate) > params.min_yaw_rate_radps)
+            & (radius < params.radius_threshold_m)
+        )
     if n == 0 or not (acc_flag.any() or gps_flag.any()):
         return empty
     # turning direction per sample: a_lat is left-positive, ψ̇ (clockwise from north) right-positive
@@ -256,13 +289,14 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
     # accumulated turning: ∫|ψ̇| dt from GPS, else from the accelerometer via ψ̇ = a_lat / v
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         w_acc = np.where(v > params.min_speed_mps, a_lat / v, 0.0)
-    w_use = np.where(np.isfinite(wrate), np.where(v > params.min_speed_mps, np.abs(wrate), 0.0),
-                     np.abs(np.nan_to_num(w_acc)))
+    w_use = np.where(
+        np.isfinite(wrate), np.where(v > params.min_speed_mps, np.abs(wrate), 0.0), np.abs(np.nan_to_num(w_acc))
+    )
     cw = np.concatenate(([0.0], np.cumsum(np.nan_to_num(w_use)) / rate_hz))
     turn_deg = np.degrees(cw[stops] - cw[starts])
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         r_gps = np.where(v > params.min_speed_mps, v / np.abs(wrate), np.nan)
-        r_acc = np.where(v > params.min_speed_mps, v ** 2 / np.abs(a_lat), np.nan)
+        r_acc = np.where(v > params.min_speed_mps, v**2 / np.abs(a_lat), np.nan)
     r_all = np.where(np.isfinite(r_acc), r_acc, r_gps)  # the accelerometer radius when there is one
     min_r = np.array([np.nanmin(r_all[a:b]) if np.isfinite(r_all[a:b]).any() else np.nan for a, b in runs])
     peak_lat = np.where(np.isfinite(a_lat[peak]), np.abs(a_lat[peak]), np.abs(lat_gps[peak]))
@@ -273,14 +307,29 @@ def detect_junctions(t_s: FloatArray, speed_mps: FloatArray, *, accel_lat_mps2: 
         pred = np.array([np.nanmax(np.abs(lat_gps[a:b])) if np.isfinite(lat_gps[a:b]).any() else 0.0 for a, b in runs])
         meas = np.array([np.nanmax(np.abs(a_lat[a:b])) if np.isfinite(a_lat[a:b]).any() else np.inf for a, b in runs])
         keep &= ~((detector == "gps") & (meas < params.accel_veto_ratio * pred))
-    runs, peak, turn_deg, min_r, peak_lat, detector = (runs[keep], peak[keep], turn_deg[keep], min_r[keep],
-                                                        peak_lat[keep], detector[keep])
+    runs, peak, turn_deg, min_r, peak_lat, detector = (
+        runs[keep],
+        peak[keep],
+        turn_deg[keep],
+        min_r[keep],
+        peak_lat[keep],
+        detector[keep],
+    )
     starts, stops = runs[:, 0], runs[:, 1]
     lat = np.full(n, np.nan) if lat_deg is None else np.asarray(lat_deg, dtype=np.float64)
     lon = np.full(n, np.nan) if lon_deg is None else np.asarray(lon_deg, dtype=np.float64)
-    return pd.DataFrame({
-        "t_s": t_s[peak], "lat_deg": lat[peak], "lon_deg": lon[peak], "speed_mps": v[peak],
-        "kind": np.where(turn_deg >= params.roundabout_turn_deg, "roundabout", "turn").astype(object),
-        "peak_lat_accel": peak_lat, "min_radius_m": min_r, "detector": detector.astype(object),
-        "t_start_s": t_s[starts], "t_end_s": t_s[stops - 1], "turn_deg": turn_deg,
-    })
+    return pd.DataFrame(
+        {
+            "t_s": t_s[peak],
+            "lat_deg": lat[peak],
+            "lon_deg": lon[peak],
+            "speed_mps": v[peak],
+            "kind": np.where(turn_deg >= params.roundabout_turn_deg, "roundabout", "turn").astype(object),
+            "peak_lat_accel": peak_lat,
+            "min_radius_m": min_r,
+            "detector": detector.astype(object),
+            "t_start_s": t_s[starts],
+            "t_end_s": t_s[stops - 1],
+            "turn_deg": turn_deg,
+        }
+    )

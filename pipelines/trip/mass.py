@@ -58,11 +58,11 @@ class LogNormalFit:
 
     @property
     def mode_kg(self) -> float:
-        return float(np.exp(self.mu - self.sigma ** 2))
+        return float(np.exp(self.mu - self.sigma**2))
 
     @property
     def mean_kg(self) -> float:
-        return float(np.exp(self.mu + self.sigma ** 2 / 2))
+        return float(np.exp(self.mu + self.sigma**2 / 2))
 
 
 @dataclass(frozen=True)
@@ -106,9 +106,17 @@ def held_for(mask: npt.ArrayLike, hold_s: float, rate_hz: float = 20.0) -> BoolA
     return m & (i + 1 >= k) & (c[i + 1] - c[lo] == 0)
 
 
-def full_power_mask(pedal_pct: npt.ArrayLike, brake: npt.ArrayLike, cruise: npt.ArrayLike,
-                    no_gear_change: npt.ArrayLike, p_eng_w: npt.ArrayLike, *, pedal_threshold_pct: float = 95.0,
-                    hold_s: float = 2.0, rate_hz: float = 20.0) -> BoolArray:
+def full_power_mask(
+    pedal_pct: npt.ArrayLike,
+    brake: npt.ArrayLike,
+    cruise: npt.ArrayLike,
+    no_gear_change: npt.ArrayLike,
+    p_eng_w: npt.ArrayLike,
+    *,
+    pedal_threshold_pct: float = 95.0,
+    hold_s: float = 2.0,
+    rate_hz: float = 20.0,
+) -> BoolArray:
     """Samples where the engine is assumed at full power (§2.2.5 criteria).
 
     pedal > ``pedal_threshold_pct`` [%] for ≥ ``hold_s`` [s], brake and cruise off (NaN = unknown →
@@ -117,12 +125,24 @@ def full_power_mask(pedal_pct: npt.ArrayLike, brake: npt.ArrayLike, cruise: npt.
     p = np.asarray(pedal_pct, dtype=np.float64)
     b = np.asarray(brake, dtype=np.float64)
     c = np.asarray(cruise, dtype=np.float64)
-    return (held_for(p > pedal_threshold_pct, hold_s, rate_hz) & (b < 0.5) & (c < 0.5)
-            & np.asarray(no_gear_change, dtype=bool) & np.isfinite(np.asarray(p_eng_w, dtype=np.float64)))
+    return (
+        held_for(p > pedal_threshold_pct, hold_s, rate_hz)
+        & (b < 0.5)
+        & (c < 0.5)
+        & np.asarray(no_gear_change, dtype=bool)
+        & np.isfinite(np.asarray(p_eng_w, dtype=np.float64))
+    )
 
 
-def mass_eq22(p_eng_w: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike, grade_rad: npt.ArrayLike,
-              truck: TruckSpec, wind_mps: float = 0.0, rho_kgpm3: float = RHO_AIR_KGPM3) -> FloatArray:
+def mass_eq22(
+    p_eng_w: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    accel_mps2: npt.ArrayLike,
+    grade_rad: npt.ArrayLike,
+    truck: TruckSpec,
+    wind_mps: float = 0.0,
+    rho_kgpm3: float = RHO_AIR_KGPM3,
+) -> FloatArray:
     """Per-sample mass estimate of eq 2.2 (derived form, see module docstring) [kg].
 
     Parameters
@@ -135,7 +155,8 @@ def mass_eq22(p_eng_w: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.
     v = np.asarray(speed_mps, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         num = truck.drivetrain_efficiency * np.asarray(p_eng_w, dtype=np.float64) / v - aero_force_n(
-            v, truck.cda_m2, rho_kgpm3, wind_mps)
+            v, truck.cda_m2, rho_kgpm3, wind_mps
+        )
         den = np.asarray(accel_mps2, dtype=np.float64) + G_MPS2 * (np.asarray(grade_rad, dtype=np.float64) + truck.crr)
         return num / den
 
@@ -167,8 +188,9 @@ def moving_average(x: npt.ArrayLike, window: int) -> FloatArray:
         return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1), np.nan)
 
 
-def detect_mass_change(gross_weight_kg: npt.ArrayLike, *, rate_hz: float = 20.0, window_s: float = 60.0,
-                       threshold: float = 0.10) -> int | None:
+def detect_mass_change(
+    gross_weight_kg: npt.ArrayLike, *, rate_hz: float = 20.0, window_s: float = 60.0, threshold: float = 0.10
+) -> int | None:
     """Index of the first detected mass change, or ``None`` (§2.2.5).
 
     The moving average of the FMS gross weight over ``window_s`` [s] is compared with its first
@@ -185,9 +207,14 @@ def detect_mass_change(gross_weight_kg: npt.ArrayLike, *, rate_hz: float = 20.0,
     return int(hit[0]) if hit.size else None
 
 
-def mass_regression_terms(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike,
-                          grade_rad: npt.ArrayLike, truck: TruckSpec, rho_kgpm3: float = RHO_AIR_KGPM3
-                          ) -> tuple[FloatArray, FloatArray]:
+def mass_regression_terms(
+    wheel_force_n: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    accel_mps2: npt.ArrayLike,
+    grade_rad: npt.ArrayLike,
+    truck: TruckSpec,
+    rho_kgpm3: float = RHO_AIR_KGPM3,
+) -> tuple[FloatArray, FloatArray]:
     """``y = F_wheel − F_aero`` [N] and ``φ = a + g(sin θ + C_rr cos θ)`` [m/s²], so that y = M φ (§2.2.6)."""
     th = np.asarray(grade_rad, dtype=np.float64)
     y = np.asarray(wheel_force_n, dtype=np.float64) - aero_force_n(speed_mps, truck.cda_m2, rho_kgpm3)
@@ -237,9 +264,16 @@ def rls_mass_trace(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, forgetting: floa
         return np.where(den > 0, num / den, np.nan)
 
 
-def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: npt.ArrayLike, *,
-                           psi: npt.ArrayLike | None = None, block: int = 20, level: float = 0.95,
-                           min_blocks: int = 10) -> MassFit:
+def fit_mass_least_squares(
+    y_n: npt.ArrayLike,
+    phi_mps2: npt.ArrayLike,
+    mask: npt.ArrayLike,
+    *,
+    psi: npt.ArrayLike | None = None,
+    block: int = 20,
+    level: float = 0.95,
+    min_blocks: int = 10,
+) -> MassFit:
     """Least-squares mass over ≈ 1 Hz blocks of suitable samples, with a t-interval [kg].
 
     Model y = M φ (+ J ψ): without ``psi`` M = Σφy/Σφ² (the final value of :func:`rls_mass_trace`
@@ -267,10 +301,10 @@ def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: np
     nb = m.size // block
     if nb == 0:
         raise TripInputError(f"mask: no complete block of {block} samples, got {m.size} samples")
-    mb = m[:nb * block].reshape(nb, block).all(axis=1)
+    mb = m[: nb * block].reshape(nb, block).all(axis=1)
 
     def bmean(x: FloatArray) -> FloatArray:
-        return np.where(m, x, 0.0)[:nb * block].reshape(nb, block).mean(axis=1)[mb]
+        return np.where(m, x, 0.0)[: nb * block].reshape(nb, block).mean(axis=1)[mb]
 
     yb = bmean(y)
     X = np.column_stack([bmean(c) for c in cols])
@@ -290,10 +324,19 @@ def fit_mass_least_squares(y_n: npt.ArrayLike, phi_mps2: npt.ArrayLike, mask: np
     return MassFit(M, (M - q * se, M + q * se), int(yb.size), level, J)
 
 
-def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike,
-                   mask: npt.ArrayLike, loglik: FusionLikelihood, truck: TruckSpec, *,
-                   bounds_kg: tuple[float, float] = (8000.0, 90000.0), level: float = 0.95, min_samples: int = 200,
-                   rho_kgpm3: float = RHO_AIR_KGPM3) -> MassFit:
+def fit_mass_joint(
+    wheel_force_n: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    accel_mps2: npt.ArrayLike,
+    mask: npt.ArrayLike,
+    loglik: FusionLikelihood,
+    truck: TruckSpec,
+    *,
+    bounds_kg: tuple[float, float] = (8000.0, 90000.0),
+    level: float = 0.95,
+    min_samples: int = 200,
+    rho_kgpm3: float = RHO_AIR_KGPM3,
+) -> MassFit:
     """Maximum-likelihood mass with the road gradient marginalised by the fusion Kalman filter (§5.2.1).
 
     For a candidate mass M the force balance gives a gradient observation per block,
@@ -319,8 +362,9 @@ def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel
     a = np.asarray(accel_mps2, dtype=np.float64)
     m = np.asarray(mask, dtype=bool) & np.isfinite(F) & np.isfinite(a)
     if np.count_nonzero(m) < min_samples:
-        raise TripInputError(f"mask: need >= {min_samples} force-balance samples for the mass fit, "
-                         f"got {np.count_nonzero(m)}")
+        raise TripInputError(
+            f"mask: need >= {min_samples} force-balance samples for the mass fit, got {np.count_nonzero(m)}"
+        )
     drive = F - aero_force_n(speed_mps, truck.cda_m2, rho_kgpm3)
     s_drive, cnt = loglik.block_sums(drive, m)
     s_acc, _ = loglik.block_sums(a, m)
@@ -335,8 +379,9 @@ def fit_mass_joint(wheel_force_n: npt.ArrayLike, speed_mps: npt.ArrayLike, accel
     grid = np.geomspace(lo, hi, 13)  # coarse scan against local optima, then refine
     vals = np.array([nll(g) for g in grid])
     i = int(np.argmin(vals))
-    res = optimize.minimize_scalar(nll, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
-                                   method="bounded", options={"xatol": 10.0})
+    res = optimize.minimize_scalar(
+        nll, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]), method="bounded", options={"xatol": 10.0}
+    )
     M = float(res.x)
     f_max = -float(res.fun)
     drop = float(stats.chi2.ppf(level, 1)) / 2.0

@@ -133,8 +133,9 @@ def build_grid(spans: Sequence[tuple[float, float]], rate_hz: float = 20.0) -> G
     return Grid(t, float(rate_hz), np.asarray(starts, dtype=np.int64))
 
 
-def resample_series(t_s: FloatArray, values: FloatArray, grid_t_s: FloatArray, kind: Interp,
-                    max_gap_s: float) -> tuple[FloatArray, tuple[tuple[float, float], ...]]:
+def resample_series(
+    t_s: FloatArray, values: FloatArray, grid_t_s: FloatArray, kind: Interp, max_gap_s: float
+) -> tuple[FloatArray, tuple[tuple[float, float], ...]]:
     """Interpolate one cleaned series onto ``grid_t_s`` (thesis §2.2.1).
 
     Parameters
@@ -170,8 +171,15 @@ def resample_series(t_s: FloatArray, values: FloatArray, grid_t_s: FloatArray, k
     return out, gaps
 
 
-def resample_trip(raw: RawTrip, names: Sequence[str], *, rate_hz: float = 20.0, max_gap_s: float = 2.0,
-                  max_hole_s: float = 300.0, span_signals: Sequence[str] | None = None) -> Resampled:
+def resample_trip(
+    raw: RawTrip,
+    names: Sequence[str],
+    *,
+    rate_hz: float = 20.0,
+    max_gap_s: float = 2.0,
+    max_hole_s: float = 300.0,
+    span_signals: Sequence[str] | None = None,
+) -> Resampled:
     """Resample the ``names`` signals of ``raw`` onto a common grid, converted to SI.
 
     Parameters

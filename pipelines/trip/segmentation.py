@@ -105,8 +105,13 @@ def douglas_peucker_speed(t_s: npt.ArrayLike, speed_mps: npt.ArrayLike, toleranc
     return np.flatnonzero(_dp_keep(t, v, float(tolerance_mps))).astype(np.int64)
 
 
-def classify_segment(mean_accel_mps2: npt.ArrayLike, v_start_mps: npt.ArrayLike, v_end_mps: npt.ArrayLike,
-                     accel_threshold_mps2: float = 0.2, stationary_speed_mps: float = 0.5) -> npt.NDArray[np.str_]:
+def classify_segment(
+    mean_accel_mps2: npt.ArrayLike,
+    v_start_mps: npt.ArrayLike,
+    v_end_mps: npt.ArrayLike,
+    accel_threshold_mps2: float = 0.2,
+    stationary_speed_mps: float = 0.5,
+) -> npt.NDArray[np.str_]:
     """Group A state of each segment (Table 2-5).
 
     Stationary if both end speeds are below ``stationary_speed_mps`` [m/s]; otherwise accelerating
@@ -115,13 +120,25 @@ def classify_segment(mean_accel_mps2: npt.ArrayLike, v_start_mps: npt.ArrayLike,
     a = np.asarray(mean_accel_mps2, dtype=np.float64)
     v0 = np.abs(np.asarray(v_start_mps, dtype=np.float64))
     v1 = np.abs(np.asarray(v_end_mps, dtype=np.float64))
-    return np.select([(v0 < stationary_speed_mps) & (v1 < stationary_speed_mps), a > accel_threshold_mps2,
-                      a < -accel_threshold_mps2], [StateA.STATIONARY.value, StateA.ACCELERATING.value,
-                                                   StateA.DECELERATING.value], StateA.CONSTANT.value)
+    return np.select(
+        [
+            (v0 < stationary_speed_mps) & (v1 < stationary_speed_mps),
+            a > accel_threshold_mps2,
+            a < -accel_threshold_mps2,
+        ],
+        [StateA.STATIONARY.value, StateA.ACCELERATING.value, StateA.DECELERATING.value],
+        StateA.CONSTANT.value,
+    )
 
 
-def segment_speed(t_s: npt.ArrayLike, speed_mps: npt.ArrayLike, tolerance_mps: float, *,
-                  accel_threshold_mps2: float = 0.2, stationary_speed_mps: float = 0.5) -> pd.DataFrame:
+def segment_speed(
+    t_s: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    tolerance_mps: float,
+    *,
+    accel_threshold_mps2: float = 0.2,
+    stationary_speed_mps: float = 0.5,
+) -> pd.DataFrame:
     """Douglas-Peucker segments of one gap-free speed trace with their Group A states (§2.3.1).
 
     Returns a frame with ``i_start, i_end`` (sample indices, inclusive), ``t_start_s, t_end_s``,
@@ -131,15 +148,35 @@ def segment_speed(t_s: npt.ArrayLike, speed_mps: npt.ArrayLike, tolerance_mps: f
     v = np.asarray(speed_mps, dtype=np.float64)
     k = douglas_peucker_speed(t, v, tolerance_mps)
     if k.size < 2:
-        return pd.DataFrame({c: pd.Series(dtype=d) for c, d in
-                             (("i_start", "int64"), ("i_end", "int64"), ("t_start_s", "float64"),
-                              ("t_end_s", "float64"), ("v_start", "float64"), ("v_end", "float64"),
-                              ("mean_accel_mps2", "float64"), ("state_a", "object"))})
+        return pd.DataFrame(
+            {
+                c: pd.Series(dtype=d)
+                for c, d in (
+                    ("i_start", "int64"),
+                    ("i_end", "int64"),
+                    ("t_start_s", "float64"),
+                    ("t_end_s", "float64"),
+                    ("v_start", "float64"),
+                    ("v_end", "float64"),
+                    ("mean_accel_mps2", "float64"),
+                    ("state_a", "object"),
+                )
+            }
+        )
     a, b = k[:-1], k[1:]
     acc = (v[b] - v[a]) / (t[b] - t[a])
-    return pd.DataFrame({"i_start": a, "i_end": b, "t_start_s": t[a], "t_end_s": t[b], "v_start": v[a],
-                         "v_end": v[b], "mean_accel_mps2": acc,
-                         "state_a": classify_segment(acc, v[a], v[b], accel_threshold_mps2, stationary_speed_mps)})
+    return pd.DataFrame(
+        {
+            "i_start": a,
+            "i_end": b,
+            "t_start_s": t[a],
+            "t_end_s": t[b],
+            "v_start": v[a],
+            "v_end": v[b],
+            "mean_accel_mps2": acc,
+            "state_a": classify_segment(acc, v[a], v[b], accel_threshold_mps2, stationary_speed_mps),
+        }
+    )
 
 
 def simplify_track(lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike, tolerance_m: float) -> npt.NDArray[np.int64]:

@@ -35,8 +35,9 @@ STATES_A: tuple[str, ...] = (*(x.value for x in StateA), "")
 STATES_B: tuple[str, ...] = (*(x.value for x in StateB), "")
 
 
-def state_a_per_sample(n: int, segments: pd.DataFrame, speed_mps: npt.ArrayLike,
-                       stationary_speed_mps: float = 0.5) -> pd.Categorical:
+def state_a_per_sample(
+    n: int, segments: pd.DataFrame, speed_mps: npt.ArrayLike, stationary_speed_mps: float = 0.5
+) -> pd.Categorical:
     """Spread segment states (columns ``i_start``, ``i_end``, ``state_a``) onto ``n`` samples.
 
     A sample belongs to the segment that starts at or before it (the last kept point belongs to the
@@ -61,8 +62,13 @@ def state_a_per_sample(n: int, segments: pd.DataFrame, speed_mps: npt.ArrayLike,
     return pd.Categorical.from_codes(codes, categories=list(STATES_A))
 
 
-def state_b_per_sample(brake: npt.ArrayLike, cruise: npt.ArrayLike, pedal_pct: npt.ArrayLike,
-                       moving: npt.ArrayLike, pedal_threshold_pct: float = 5.0) -> pd.Categorical:
+def state_b_per_sample(
+    brake: npt.ArrayLike,
+    cruise: npt.ArrayLike,
+    pedal_pct: npt.ArrayLike,
+    moving: npt.ArrayLike,
+    pedal_threshold_pct: float = 5.0,
+) -> pd.Categorical:
     """Group B state per sample (Table 2-6); '' where not ``moving`` or where the inputs are missing.
 
     ``brake``/``cruise`` are switches (NaN = unknown, treated as off); ``pedal_pct`` φ [%]. Samples
@@ -76,8 +82,13 @@ def state_b_per_sample(brake: npt.ArrayLike, cruise: npt.ArrayLike, pedal_pct: n
     return pd.Categorical.from_codes(codes.astype(np.int8), categories=list(STATES_B))
 
 
-def state_shares(states: npt.ArrayLike | pd.Categorical, base: npt.ArrayLike, speed_mps: npt.ArrayLike,
-                 names: list[str], rate_hz: float = 20.0) -> dict[str, dict[str, float]]:
+def state_shares(
+    states: npt.ArrayLike | pd.Categorical,
+    base: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    names: list[str],
+    rate_hz: float = 20.0,
+) -> dict[str, dict[str, float]]:
     """Seconds, share of the ``base`` time and distance per state.
 
     Parameters
@@ -103,6 +114,9 @@ def state_shares(states: npt.ArrayLike | pd.Categorical, base: npt.ArrayLike, sp
     for name in names:  # a handful of states, not samples
         k = cats.index(name) if name in cats else -1
         sec = float(counts[k]) * dt if k >= 0 else 0.0
-        out[name] = {"seconds": sec, "share": sec / total if total > 0 else float("nan"),
-                     "distance_m": float(dist[k] * dt) if k >= 0 else 0.0}
+        out[name] = {
+            "seconds": sec,
+            "share": sec / total if total > 0 else float("nan"),
+            "distance_m": float(dist[k] * dt) if k >= 0 else 0.0,
+        }
     return out

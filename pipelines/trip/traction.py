@@ -34,15 +34,22 @@ class TractionForces:
         return self.inertia_n + self.grade_n + self.aero_n + self.roll_n
 
 
-def aero_force_n(speed_mps: npt.ArrayLike, cda_m2: float, rho_kgpm3: float = RHO_AIR_KGPM3,
-                 wind_mps: float = 0.0) -> FloatArray:
+def aero_force_n(
+    speed_mps: npt.ArrayLike, cda_m2: float, rho_kgpm3: float = RHO_AIR_KGPM3, wind_mps: float = 0.0
+) -> FloatArray:
     """Aerodynamic drag ½ρC_dA(v + v_wind)² [N] (§2.2.4, eq 2.2), sign-preserving."""
     u = np.asarray(speed_mps, dtype=np.float64) + wind_mps
     return 0.5 * rho_kgpm3 * cda_m2 * u * np.abs(u)
 
 
-def traction_forces(speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike, grade_rad: npt.ArrayLike,
-                    mass_kg: npt.ArrayLike, truck: TruckSpec, rho_kgpm3: float = RHO_AIR_KGPM3) -> TractionForces:
+def traction_forces(
+    speed_mps: npt.ArrayLike,
+    accel_mps2: npt.ArrayLike,
+    grade_rad: npt.ArrayLike,
+    mass_kg: npt.ArrayLike,
+    truck: TruckSpec,
+    rho_kgpm3: float = RHO_AIR_KGPM3,
+) -> TractionForces:
     """Split the traction force into inertia, gradient, aero and rolling parts (§2.2.6).
 
     Parameters
@@ -54,8 +61,9 @@ def traction_forces(speed_mps: npt.ArrayLike, accel_mps2: npt.ArrayLike, grade_r
     a = np.asarray(accel_mps2, dtype=np.float64)
     th = np.asarray(grade_rad, dtype=np.float64)
     m = np.broadcast_to(np.asarray(mass_kg, dtype=np.float64), v.shape)
-    return TractionForces(m * a, m * G_MPS2 * np.sin(th), aero_force_n(v, truck.cda_m2, rho_kgpm3),
-                          m * G_MPS2 * truck.crr * np.cos(th))
+    return TractionForces(
+        m * a, m * G_MPS2 * np.sin(th), aero_force_n(v, truck.cda_m2, rho_kgpm3), m * G_MPS2 * truck.crr * np.cos(th)
+    )
 
 
 def wheel_force_from_torque_n(engine_torque_pct: npt.ArrayLike, gear: npt.ArrayLike, truck: TruckSpec) -> FloatArray:

@@ -81,8 +81,9 @@ def spec_from_dict(d: dict[str, Any] | None) -> TruckSpec:
         raise Unprocessable(f"spec: {exc}") from None
 
 
-def create_truck(session: Session, fleet: str | int, registration: str,
-                 spec: dict[str, Any] | None = None) -> dict[str, Any]:
+def create_truck(
+    session: Session, fleet: str | int, registration: str, spec: dict[str, Any] | None = None
+) -> dict[str, Any]:
     f = _fleet(session, fleet)
     if not registration.strip():
         raise Unprocessable("registration: must not be empty")
@@ -102,8 +103,9 @@ def create_driver(session: Session, fleet: str | int, name: str, card_id: str | 
     return {"id": driver.id, "fleet_id": f.id, "name": driver.name, "card_id": card_id}
 
 
-def assign_driver(session: Session, truck: str | int, driver: str | int, from_s: float | None = None,
-                  fleet_id: int | None = None) -> dict[str, Any]:
+def assign_driver(
+    session: Session, truck: str | int, driver: str | int, from_s: float | None = None, fleet_id: int | None = None
+) -> dict[str, Any]:
     """Driver drives truck from ``from_s`` (default: now); trips starting later get this driver."""
     tr = _truck(session, truck, fleet_id)
     dr = _driver(session, driver, tr.fleet_id)
@@ -112,9 +114,12 @@ def assign_driver(session: Session, truck: str | int, driver: str | int, from_s:
     session.add(a)
     session.flush()
     # trips that already started in the assignment's validity get re-attributed
-    nxt = session.scalar(select(DriverAssignment.valid_from_s).where(
-        DriverAssignment.truck_id == tr.id, DriverAssignment.valid_from_s > t0).order_by(
-        DriverAssignment.valid_from_s).limit(1))
+    nxt = session.scalar(
+        select(DriverAssignment.valid_from_s)
+        .where(DriverAssignment.truck_id == tr.id, DriverAssignment.valid_from_s > t0)
+        .order_by(DriverAssignment.valid_from_s)
+        .limit(1)
+    )
     q = select(Trip).where(Trip.truck_id == tr.id, Trip.start_s >= t0)
     if nxt is not None:
         q = q.where(Trip.start_s < nxt)
@@ -181,6 +186,9 @@ def list_fleet(session: Session, fleet: str | int) -> dict[str, Any]:
     f = _fleet(session, fleet)
     trucks = session.scalars(select(Truck).where(Truck.fleet_id == f.id).order_by(Truck.id)).all()
     drivers = session.scalars(select(Driver).where(Driver.fleet_id == f.id).order_by(Driver.id)).all()
-    return {"id": f.id, "name": f.name,
-            "trucks": [{"id": t.id, "registration": t.registration} for t in trucks],
-            "drivers": [{"id": d.id, "name": d.name} for d in drivers]}
+    return {
+        "id": f.id,
+        "name": f.name,
+        "trucks": [{"id": t.id, "registration": t.registration} for t in trucks],
+        "drivers": [{"id": d.id, "name": d.name} for d in drivers],
+    }

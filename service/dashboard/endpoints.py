@@ -15,8 +15,12 @@ from fastapi.responses import FileResponse, RedirectResponse
 from service.errors import NotFound
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
-MEDIA_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
-               ".css": "text/css; charset=utf-8", ".svg": "image/svg+xml"}
+MEDIA_TYPES = {
+    ".html": "text/html; charset=utf-8",
+    ".js": "text/javascript; charset=utf-8",
+    ".css": "text/css; charset=utf-8",
+    ".svg": "image/svg+xml",
+}
 
 router = APIRouter(tags=["dashboard"])
 
@@ -24,8 +28,9 @@ router = APIRouter(tags=["dashboard"])
 @router.get("/dashboard", summary="The web dashboard for fleet managers (HTML)", response_class=FileResponse)
 def dashboard() -> FileResponse:
     """Sign in with a manager token; fleet overview, driver, trip and roundabout pages."""
-    return FileResponse(STATIC_DIR / "index.html", media_type=MEDIA_TYPES[".html"],
-                        headers={"Cache-Control": "no-cache"})
+    return FileResponse(
+        STATIC_DIR / "index.html", media_type=MEDIA_TYPES[".html"], headers={"Cache-Control": "no-cache"}
+    )
 
 
 @router.get("/dashboard/", include_in_schema=False)

@@ -14,20 +14,29 @@ from service.errors import UnsupportedMediaType
 
 router = APIRouter(tags=["driver model"])
 
-SESSION_CSV_DOC = ("CSV with header `time_s,pedal_position_rad,pedal_force_n,feedback_force_n,speed_mps"
-                   "[,position_m][,target_speed_mps][,lead_position_m]` (pipelines/drivermodel/sessions.py): "
-                   "time in s (strictly increasing), pedal angle in rad (0–0.36), forces in N, speed in m/s, "
-                   "positions in m; `lead_position_m` makes it a car-following session, else "
-                   "`target_speed_mps` is required. Wrong units are detected by range.")
+SESSION_CSV_DOC = (
+    "CSV with header `time_s,pedal_position_rad,pedal_force_n,feedback_force_n,speed_mps"
+    "[,position_m][,target_speed_mps][,lead_position_m]` (pipelines/drivermodel/sessions.py): "
+    "time in s (strictly increasing), pedal angle in rad (0–0.36), forces in N, speed in m/s, "
+    "positions in m; `lead_position_m` makes it a car-following session, else "
+    "`target_speed_mps` is required. Wrong units are detected by range."
+)
 
 
-@router.post("/v1/sessions", status_code=201, summary="Import a driving-simulator session (CSV body)",
-             description=SESSION_CSV_DOC,
-             openapi_extra={"requestBody": {"required": True, "content": {"text/csv": {"schema": {
-                 "type": "string"}}}}})
-async def import_session(request: Request, session: SessionDep, user: Analyst,
-                         driver: Annotated[int, Query(description="driver id")],
-                         name: Annotated[str | None, Query(max_length=200)] = None) -> dict[str, Any]:
+@router.post(
+    "/v1/sessions",
+    status_code=201,
+    summary="Import a driving-simulator session (CSV body)",
+    description=SESSION_CSV_DOC,
+    openapi_extra={"requestBody": {"required": True, "content": {"text/csv": {"schema": {"type": "string"}}}}},
+)
+async def import_session(
+    request: Request,
+    session: SessionDep,
+    user: Analyst,
+    driver: Annotated[int, Query(description="driver id")],
+    name: Annotated[str | None, Query(max_length=200)] = None,
+) -> dict[str, Any]:
     ctype = (request.headers.get("content-type") or "").split(";")[0].strip()
     if ctype not in ("text/csv", "text/plain"):
         raise UnsupportedMediaType(f"Content-Type {ctype!r}: send the session as text/csv")
@@ -48,23 +57,27 @@ async def import_session(request: Request, session: SessionDep, user: Analyst,
 
 
 @router.get("/v1/sessions", summary="List simulator sessions")
-def list_sessions(session: SessionDep, user: Reader,
-                  driver: Annotated[int | None, Query(description="driver id")] = None) -> list[dict[str, Any]]:
+def list_sessions(
+    session: SessionDep, user: Reader, driver: Annotated[int | None, Query(description="driver id")] = None
+) -> list[dict[str, Any]]:
     return svc.list_sessions(session, user.fleet_id, driver)
 
 
 class FitRequest(BaseModel):
     session_ids: list[int] | None = Field(default=None, description="simulator sessions of this driver")
     trip_ids: list[int] | None = Field(default=None, description="on-road trips of this driver (fits q1s)")
-    weights: list[str] | None = Field(default=None, description="weights to fit (default q1s drive cycle, q1d "
-                                      "car following; Tables 3-4/3-5)")
+    weights: list[str] | None = Field(
+        default=None, description="weights to fit (default q1s drive cycle, q1d car following; Tables 3-4/3-5)"
+    )
 
 
 @router.post("/v1/drivers/{driver_id}/fits", status_code=202, summary="Fit a driver's MPC weights (a job)")
-def submit_fit(driver_id: int, session: SessionDep, user: Analyst,
-               body: Annotated[FitRequest, Body()]) -> dict[str, Any]:
-    out = svc.submit_fit(session, driver_id, user.fleet_id, session_ids=body.session_ids, trip_ids=body.trip_ids,
-                         weights=body.weights)
+def submit_fit(
+    driver_id: int, session: SessionDep, user: Analyst, body: Annotated[FitRequest, Body()]
+) -> dict[str, Any]:
+    out = svc.submit_fit(
+        session, driver_id, user.fleet_id, session_ids=body.session_ids, trip_ids=body.trip_ids, weights=body.weights
+    )
     session.commit()
     return out
 
@@ -79,8 +92,11 @@ def list_fits(driver_id: int, session: SessionDep, user: Reader) -> list[dict[st
     return svc.list_fits(session, driver_id, user.fleet_id)
 
 
-@router.get("/v1/drivers/{driver_id}/fits/{fit_id}/charts/fit.png", response_class=Response,
-            summary="Measured vs modelled speed/gap, pedal position and force (Figs 3-37–3-39, 3-46–3-49)",
-            responses={200: {"content": {"image/png": {}}}})
+@router.get(
+    "/v1/drivers/{driver_id}/fits/{fit_id}/charts/fit.png",
+    response_class=Response,
+    summary="Measured vs modelled speed/gap, pedal position and force (Figs 3-37–3-39, 3-46–3-49)",
+    responses={200: {"content": {"image/png": {}}}},
+)
 def fit_chart(driver_id: int, fit_id: int, session: SessionDep, user: Reader) -> Response:
     return Response(svc.fit_chart(session, driver_id, fit_id, user.fleet_id), media_type="image/png")

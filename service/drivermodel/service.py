@@ -33,8 +33,9 @@ def _driver(session: Session, driver_id: int, fleet_id: int | None) -> Driver:
     return d
 
 
-def import_session(session: Session, driver_id: int, fleet_id: int | None, csv_text: str,
-                   name: str | None = None) -> dict[str, Any]:
+def import_session(
+    session: Session, driver_id: int, fleet_id: int | None, csv_text: str, name: str | None = None
+) -> dict[str, Any]:
     """Validate and store a simulator session CSV for ``driver_id``; 422 naming the problem."""
     d = _driver(session, driver_id, fleet_id)
     try:
@@ -42,18 +43,34 @@ def import_session(session: Session, driver_id: int, fleet_id: int | None, csv_t
         metrics = session_metrics(s).as_dict()
     except DriverModelError as exc:
         raise Unprocessable(f"session: {exc}") from None
-    row = SimulatorSession(fleet_id=d.fleet_id, driver_id=d.id, name=s.name, task=str(s.task),
-                           assisted=bool(abs(s.feedback_force_n).max() > 0), n_samples=len(s.t_s),
-                           duration_s=float(s.t_s[-1] - s.t_s[0]), metrics=metrics, csv=csv_text)
+    row = SimulatorSession(
+        fleet_id=d.fleet_id,
+        driver_id=d.id,
+        name=s.name,
+        task=str(s.task),
+        assisted=bool(abs(s.feedback_force_n).max() > 0),
+        n_samples=len(s.t_s),
+        duration_s=float(s.t_s[-1] - s.t_s[0]),
+        metrics=metrics,
+        csv=csv_text,
+    )
     session.add(row)
     session.flush()
     return session_public(row)
 
 
 def session_public(r: SimulatorSession) -> dict[str, Any]:
-    return {"id": r.id, "driver_id": r.driver_id, "name": r.name, "task": r.task, "assisted": r.assisted,
-            "n_samples": r.n_samples, "duration_s": r.duration_s, "metrics": r.metrics,
-            "created_at": r.created_at.isoformat() if r.created_at else None}
+    return {
+        "id": r.id,
+        "driver_id": r.driver_id,
+        "name": r.name,
+        "task": r.task,
+        "assisted": r.assisted,
+        "n_samples": r.n_samples,
+        "duration_s": r.duration_s,
+        "metrics": r.metrics,
+        "created_at": r.created_at.isoformat() if r.created_at else None,
+    }
 
 
 def list_sessions(session: Session, fleet_id: int | None, driver_id: int | None = None) -> list[dict[str, Any]]:
@@ -65,16 +82,25 @@ def list_sessions(session: Session, fleet_id: int | None, driver_id: int | None 
     return [session_public(r) for r in session.scalars(q.order_by(SimulatorSession.id))]
 
 
-def submit_fit(session: Session, driver_id: int, fleet_id: int | None, *, session_ids: list[int] | None,
-               trip_ids: list[int] | None, weights: list[str] | None) -> dict[str, Any]:
+def submit_fit(
+    session: Session,
+    driver_id: int,
+    fleet_id: int | None,
+    *,
+    session_ids: list[int] | None,
+    trip_ids: list[int] | None,
+    weights: list[str] | None,
+) -> dict[str, Any]:
     """Check a fit request now (so a bad one is a 4xx, not a failed job) and queue it."""
     d = _driver(session, driver_id, fleet_id)
     if bool(session_ids) == bool(trip_ids):
         raise Unprocessable("give exactly one of session_ids (simulator sessions) or trip_ids (on-road fit)")
     for w in weights or []:
         if w not in WEIGHT_NAMES or w == "r1":
-            raise Unprocessable(f"weights: {w!r} is not a fittable weight; expected some of "
-                                f"{[n for n in WEIGHT_NAMES if n != 'r1']} (r1 = 1 is fixed, §3.5)")
+            raise Unprocessable(
+                f"weights: {w!r} is not a fittable weight; expected some of "
+                f"{[n for n in WEIGHT_NAMES if n != 'r1']} (r1 = 1 is fixed, §3.5)"
+            )
     if session_ids:
         rows = session.scalars(select(SimulatorSession).where(SimulatorSession.id.in_(session_ids))).all()
         found = {r.id for r in rows if r.driver_id == d.id}
@@ -92,8 +118,14 @@ def submit_fit(session: Session, driver_id: int, fleet_id: int | None, *, sessio
         if missing:
             raise NotFound(f"trip(s) {missing} not found for driver {driver_id}")
         task = "drive-cycle"
-    fit = DriverFit(fleet_id=d.fleet_id, driver_id=d.id, source="sessions" if session_ids else "trips", task=task,
-                    request={"session_ids": session_ids, "trip_ids": trip_ids, "weights": weights}, status="queued")
+    fit = DriverFit(
+        fleet_id=d.fleet_id,
+        driver_id=d.id,
+        source="sessions" if session_ids else "trips",
+        task=task,
+        request={"session_ids": session_ids, "trip_ids": trip_ids, "weights": weights},
+        status="queued",
+    )
     session.add(fit)
     session.flush()
     job = jobs.enqueue(session, FIT_JOB, {"fit_id": fit.id}, fleet_id=d.fleet_id)
@@ -102,11 +134,19 @@ def submit_fit(session: Session, driver_id: int, fleet_id: int | None, *, sessio
 
 
 def fit_public(f: DriverFit, job_status: str | None = None) -> dict[str, Any]:
-    return {"id": f.id, "driver_id": f.driver_id, "job_id": f.job_id, "source": f.source, "task": f.task,
-            "request": f.request, "status": f.status if f.status in ("done", "failed") else (job_status or f.status),
-            "result": f.result, "error": f.error,
-            "created_at": f.created_at.isoformat() if f.created_at else None,
-            "finished_at": f.finished_at.isoformat() if f.finished_at else None}
+    return {
+        "id": f.id,
+        "driver_id": f.driver_id,
+        "job_id": f.job_id,
+        "source": f.source,
+        "task": f.task,
+        "request": f.request,
+        "status": f.status if f.status in ("done", "failed") else (job_status or f.status),
+        "result": f.result,
+        "error": f.error,
+        "created_at": f.created_at.isoformat() if f.created_at else None,
+        "finished_at": f.finished_at.isoformat() if f.finished_at else None,
+    }
 
 
 def get_fit(session: Session, driver_id: int, fit_id: int, fleet_id: int | None) -> dict[str, Any]:
@@ -121,8 +161,11 @@ def get_fit(session: Session, driver_id: int, fit_id: int, fleet_id: int | None)
 
 def latest_weights(session: Session, driver_id: int) -> dict[str, Any] | None:
     """The driver's most recent successful fit (weights, Γ), or None."""
-    f = session.scalars(select(DriverFit).where(DriverFit.driver_id == driver_id, DriverFit.status == "done")
-                        .order_by(DriverFit.id.desc())).first()
+    f = session.scalars(
+        select(DriverFit)
+        .where(DriverFit.driver_id == driver_id, DriverFit.status == "done")
+        .order_by(DriverFit.id.desc())
+    ).first()
     return None if f is None else {"fit_id": f.id, **(f.result or {})}
 
 
@@ -153,7 +196,7 @@ def _on_road_arrays(engine: Engine, trip_ids: list[int]) -> list[tuple[Any, Any,
         starts = np.concatenate([[0], breaks + 1])
         ends = np.concatenate([breaks, [idx.size - 1]])
         k = int(np.argmax(ends - starts))
-        sel = idx[starts[k]:ends[k] + 1]
+        sel = idx[starts[k] : ends[k] + 1]
         out.append((fr[C.T_S].to_numpy()[sel], fr[C.SPEED_MPS].to_numpy()[sel], fr[C.PEDAL_PCT].to_numpy()[sel]))
     return out
 
@@ -169,14 +212,23 @@ def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]
             raise NotFound(f"fit {fit_id} not found")
         f.status = "running"
         req = dict(f.request)
-        csvs = [(r.csv, r.name) for r in s.scalars(select(SimulatorSession).where(
-            SimulatorSession.id.in_(req.get("session_ids") or [])).order_by(SimulatorSession.id))]
+        csvs = [
+            (r.csv, r.name)
+            for r in s.scalars(
+                select(SimulatorSession)
+                .where(SimulatorSession.id.in_(req.get("session_ids") or []))
+                .order_by(SimulatorSession.id)
+            )
+        ]
     weights = req.get("weights") or None
     try:
         if req.get("session_ids"):
             sessions = [parse_session_csv(text, name) for text, name in csvs]
-            res = fit_driver(sessions[0], weights=weights) if len(sessions) == 1 else \
-                fit_driver_sessions(sessions, weights=weights)
+            res = (
+                fit_driver(sessions[0], weights=weights)
+                if len(sessions) == 1
+                else fit_driver_sessions(sessions, weights=weights)
+            )
         else:
             stretches = _on_road_arrays(engine, list(req["trip_ids"]))
             if not stretches:
@@ -242,11 +294,15 @@ def _fit_result(d: dict[str, Any]) -> Any:
     from pipelines.drivermodel.tasks import Headway, TaskKind
 
     hw = d.get("headway")
-    return FitResult(DriverWeights(**d["weights"]), tuple(d.get("fitted", ())),
-                     GammaValue(d["gamma"], d.get("gamma_pedal") or 0.0, d.get("gamma_task") or 0.0),
-                     TaskKind(d["task"]), Headway(hw["t_thw_s"], hw["l_thw_m"]) if hw else None,
-                     FitStatus(bool(d.get("converged")), str(d.get("message", "")), int(d.get("n_evaluations", 0))),
-                     (np.asarray(d.get("curve", {}).get("log10_weight", [])),
-                      np.asarray(d.get("curve", {}).get("gamma", []))),
-                     FitMethod(d.get("method", "output-error")), float(d.get("hold_s") or 0.0),
-                     d.get("prediction_error"))
+    return FitResult(
+        DriverWeights(**d["weights"]),
+        tuple(d.get("fitted", ())),
+        GammaValue(d["gamma"], d.get("gamma_pedal") or 0.0, d.get("gamma_task") or 0.0),
+        TaskKind(d["task"]),
+        Headway(hw["t_thw_s"], hw["l_thw_m"]) if hw else None,
+        FitStatus(bool(d.get("converged")), str(d.get("message", "")), int(d.get("n_evaluations", 0))),
+        (np.asarray(d.get("curve", {}).get("log10_weight", [])), np.asarray(d.get("curve", {}).get("gamma", []))),
+        FitMethod(d.get("method", "output-error")),
+        float(d.get("hold_s") or 0.0),
+        d.get("prediction_error"),
+    )

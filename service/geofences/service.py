@@ -37,11 +37,21 @@ PASS_ARRAYS = ("t_s", "distance_m", "speed_mps", "fuel_l", "traction_force_n")
 
 # ----------------------------------------------------------------------------------------------- storage
 
-def to_row(fleet_id: int, g: gf.Geofence, *, source: str, status: str = "active",
-           info: dict[str, Any] | None = None) -> GeofenceRow:
-    return GeofenceRow(fleet_id=fleet_id, key=g.geofence_id, name=g.name, source=source, status=status,
-                       lat_deg=g.centre_lat_deg, lon_deg=g.centre_lon_deg, geojson=gf.geofence_to_geojson(g),
-                       info=info or {})
+
+def to_row(
+    fleet_id: int, g: gf.Geofence, *, source: str, status: str = "active", info: dict[str, Any] | None = None
+) -> GeofenceRow:
+    return GeofenceRow(
+        fleet_id=fleet_id,
+        key=g.geofence_id,
+        name=g.name,
+        source=source,
+        status=status,
+        lat_deg=g.centre_lat_deg,
+        lon_deg=g.centre_lon_deg,
+        geojson=gf.geofence_to_geojson(g),
+        info=info or {},
+    )
 
 
 def from_row(r: GeofenceRow) -> gf.Geofence:
@@ -50,9 +60,20 @@ def from_row(r: GeofenceRow) -> gf.Geofence:
 
 def geofence_public(r: GeofenceRow, n_crossings: int | None = None) -> dict[str, Any]:
     g = from_row(r)
-    return {"id": r.id, "key": r.key, "name": r.name, "source": r.source, "status": r.status,
-            "lat_deg": r.lat_deg, "lon_deg": r.lon_deg, "entries": [x.name for x in g.entries],
-            "exits": [x.name for x in g.exits], "info": r.info, "n_crossings": n_crossings, "geojson": r.geojson}
+    return {
+        "id": r.id,
+        "key": r.key,
+        "name": r.name,
+        "source": r.source,
+        "status": r.status,
+        "lat_deg": r.lat_deg,
+        "lon_deg": r.lon_deg,
+        "entries": [x.name for x in g.entries],
+        "exits": [x.name for x in g.exits],
+        "info": r.info,
+        "n_crossings": n_crossings,
+        "geojson": r.geojson,
+    }
 
 
 def create_geofence(session: Session, fleet_id: int, doc: Any, *, source: str = "manual") -> dict[str, Any]:
@@ -134,6 +155,7 @@ def accept_proposal(session: Session, geofence_id: int, fleet_id: int | None) ->
 
 # ---------------------------------------------------------------------------------------------- matching
 
+
 def _pack(p: Pass) -> bytes:
     d: dict[str, Any] = {k: np.ascontiguousarray(getattr(p, k), "<f8").tobytes() for k in PASS_ARRAYS}
     d["gear"] = np.ascontiguousarray(p.gear, "<i2").tobytes()
@@ -146,17 +168,30 @@ def _pack(p: Pass) -> bytes:
 def _unpack(c: Crossing, key: str, driver: str) -> Pass:
     d = msgpack.unpackb(c.pass_data, raw=False)
     arr = {k: np.frombuffer(d[k], "<f8").astype(float) for k in PASS_ARRAYS}
-    return Pass(key, c.entry_gate or "", c.exit_gate or "", driver, str(c.trip_id), arr["t_s"], arr["distance_m"],
-                arr["speed_mps"], np.asarray(d["state_a"], dtype=object), np.asarray(d["state_b"], dtype=object),
-                np.frombuffer(d["cruise"], "u1").astype(bool), arr["fuel_l"], arr["traction_force_n"],
-                np.frombuffer(d["gear"], "<i2").astype(np.int64))
+    return Pass(
+        key,
+        c.entry_gate or "",
+        c.exit_gate or "",
+        driver,
+        str(c.trip_id),
+        arr["t_s"],
+        arr["distance_m"],
+        arr["speed_mps"],
+        np.asarray(d["state_a"], dtype=object),
+        np.asarray(d["state_b"], dtype=object),
+        np.frombuffer(d["cruise"], "u1").astype(bool),
+        arr["fuel_l"],
+        arr["traction_force_n"],
+        np.frombuffer(d["gear"], "<i2").astype(np.int64),
+    )
 
 
 def match_trip(session: Session, trip: Trip, frame: pd.DataFrame, mass_kg: float | None) -> int:
     """Replace the trip's crossings by matching its frame against the fleet's active geofences."""
     session.execute(delete(Crossing).where(Crossing.trip_id == trip.id))
-    rows = session.scalars(select(GeofenceRow).where(GeofenceRow.fleet_id == trip.fleet_id,
-                                                     GeofenceRow.status == "active")).all()
+    rows = session.scalars(
+        select(GeofenceRow).where(GeofenceRow.fleet_id == trip.fleet_id, GeofenceRow.status == "active")
+    ).all()
     if not rows or C.LAT_DEG not in frame or not np.isfinite(frame[C.LAT_DEG].to_numpy(float)).any():
         return 0
     by_key = {r.key: r for r in rows}
@@ -169,15 +204,30 @@ def match_trip(session: Session, trip: Trip, frame: pd.DataFrame, mass_kg: float
     for k, r in enumerate(found.itertuples(index=False)):
         g = by_key[str(r.geofence_id)]
         p = extract_passes(found.iloc[[k]], frames, complete_only=False)[0] if bool(r.complete) else None
-        session.add(Crossing(
-            fleet_id=trip.fleet_id, geofence_id=g.id, trip_id=trip.id, driver_id=trip.driver_id, truck_id=trip.truck_id,
-            t_enter_s=float(r.entry_t_s), t_exit_s=float(r.exit_t_s), entry_gate=_s(getattr(r, "entry_gate", None)),
-            exit_gate=_s(getattr(r, "exit_gate", None)), entry_lat_deg=_f(getattr(r, "entry_lat_deg", None)),
-            entry_lon_deg=_f(getattr(r, "entry_lon_deg", None)), exit_lat_deg=_f(getattr(r, "exit_lat_deg", None)),
-            exit_lon_deg=_f(getattr(r, "exit_lon_deg", None)), complete=bool(r.complete), mass_kg=mass_kg,
-            time_s=p.time_s if p else None, length_m=p.length_m if p else None,
-            fuel_l=_f(p.fuel_used_l) if p else None, cruise_share=_f(p.cruise_distance_share) if p else None,
-            pass_data=_pack(p) if p else None))
+        session.add(
+            Crossing(
+                fleet_id=trip.fleet_id,
+                geofence_id=g.id,
+                trip_id=trip.id,
+                driver_id=trip.driver_id,
+                truck_id=trip.truck_id,
+                t_enter_s=float(r.entry_t_s),
+                t_exit_s=float(r.exit_t_s),
+                entry_gate=_s(getattr(r, "entry_gate", None)),
+                exit_gate=_s(getattr(r, "exit_gate", None)),
+                entry_lat_deg=_f(getattr(r, "entry_lat_deg", None)),
+                entry_lon_deg=_f(getattr(r, "entry_lon_deg", None)),
+                exit_lat_deg=_f(getattr(r, "exit_lat_deg", None)),
+                exit_lon_deg=_f(getattr(r, "exit_lon_deg", None)),
+                complete=bool(r.complete),
+                mass_kg=mass_kg,
+                time_s=p.time_s if p else None,
+                length_m=p.length_m if p else None,
+                fuel_l=_f(p.fuel_used_l) if p else None,
+                cruise_share=_f(p.cruise_distance_share) if p else None,
+                pass_data=_pack(p) if p else None,
+            )
+        )
         n += 1
     return n
 
@@ -196,15 +246,34 @@ def _s(x: Any) -> str | None:
 
 # ---------------------------------------------------------------------------------------------- analysis
 
+
 def crossing_log(session: Session, geofence_id: int, fleet_id: int | None, limit: int = 1000) -> dict[str, Any]:
     g = get_geofence(session, geofence_id, fleet_id)
-    rows = session.scalars(select(Crossing).where(Crossing.geofence_id == g.id).order_by(Crossing.t_enter_s)
-                           .limit(limit)).all()
-    out = [{"id": c.id, "trip_id": c.trip_id, "driver_id": c.driver_id, "truck_id": c.truck_id,
-            "t_enter_s": c.t_enter_s, "t_exit_s": c.t_exit_s, "entry_gate": c.entry_gate, "exit_gate": c.exit_gate,
-            "entry_lat_deg": c.entry_lat_deg, "entry_lon_deg": c.entry_lon_deg, "exit_lat_deg": c.exit_lat_deg,
-            "exit_lon_deg": c.exit_lon_deg, "complete": c.complete, "mass_kg": c.mass_kg, "time_s": c.time_s,
-            "fuel_l": c.fuel_l, "cruise_share": c.cruise_share} for c in rows]
+    rows = session.scalars(
+        select(Crossing).where(Crossing.geofence_id == g.id).order_by(Crossing.t_enter_s).limit(limit)
+    ).all()
+    out = [
+        {
+            "id": c.id,
+            "trip_id": c.trip_id,
+            "driver_id": c.driver_id,
+            "truck_id": c.truck_id,
+            "t_enter_s": c.t_enter_s,
+            "t_exit_s": c.t_exit_s,
+            "entry_gate": c.entry_gate,
+            "exit_gate": c.exit_gate,
+            "entry_lat_deg": c.entry_lat_deg,
+            "entry_lon_deg": c.entry_lon_deg,
+            "exit_lat_deg": c.exit_lat_deg,
+            "exit_lon_deg": c.exit_lon_deg,
+            "complete": c.complete,
+            "mass_kg": c.mass_kg,
+            "time_s": c.time_s,
+            "fuel_l": c.fuel_l,
+            "cruise_share": c.cruise_share,
+        }
+        for c in rows
+    ]
     reason = None if out else "no crossings yet: no processed trip of this fleet passed through the border"
     return {"geofence_id": g.id, "name": g.name, "n": len(out), "crossings": out, "reason": reason}
 
@@ -215,10 +284,16 @@ def _driver_names(session: Session, ids: set[int | None]) -> dict[int | None, st
     return {i: names.get(i, f"driver {i}") for i in ids}
 
 
-def _passes(session: Session, g: GeofenceRow, entry: str | None = None, exit_: str | None = None,
-            driver_ids: Sequence[int] | None = None) -> tuple[list[Pass], dict[int | None, str]]:
-    q = select(Crossing).where(Crossing.geofence_id == g.id, Crossing.complete.is_(True),
-                               Crossing.pass_data.is_not(None))
+def _passes(
+    session: Session,
+    g: GeofenceRow,
+    entry: str | None = None,
+    exit_: str | None = None,
+    driver_ids: Sequence[int] | None = None,
+) -> tuple[list[Pass], dict[int | None, str]]:
+    q = select(Crossing).where(
+        Crossing.geofence_id == g.id, Crossing.complete.is_(True), Crossing.pass_data.is_not(None)
+    )
     if entry is not None:
         q = q.where(Crossing.entry_gate == entry, Crossing.exit_gate == exit_)
     if driver_ids:
@@ -232,26 +307,51 @@ def _route_doc(cmp: Any) -> dict[str, Any]:
     drivers = []
     for d in cmp.drivers:
         p = d.typical
-        drivers.append({
-            "driver": d.driver, "n_passes": d.n_passes, "typical_trip_id": p.trip_id,
-            "typical_score": d.typical_score, "fuel_typical_l": d.fuel_typical_l, "time_typical_s": d.time_typical_s,
-            "cruise_pct_typical": d.cruise_pct_typical, "fuel_mean_l": d.fuel_mean_l, "fuel_ci_l": list(d.fuel_ci_l),
-            "time_mean_s": d.time_mean_s, "cruise_pct_mean": d.cruise_pct_mean, "cruise_pct_ci": list(d.cruise_pct_ci),
-            "typical_pass": {"distance_m": p.distance_m.tolist(), "speed_mps": p.speed_mps.tolist(),
-                             "fuel_l": p.fuel_l.tolist(), "state_a": [str(x) for x in p.state_a],
-                             "state_b": [str(x) for x in p.state_b], "gear": p.gear.tolist(),
-                             "traction_force_n": p.traction_force_n.tolist()}})
+        drivers.append(
+            {
+                "driver": d.driver,
+                "n_passes": d.n_passes,
+                "typical_trip_id": p.trip_id,
+                "typical_score": d.typical_score,
+                "fuel_typical_l": d.fuel_typical_l,
+                "time_typical_s": d.time_typical_s,
+                "cruise_pct_typical": d.cruise_pct_typical,
+                "fuel_mean_l": d.fuel_mean_l,
+                "fuel_ci_l": list(d.fuel_ci_l),
+                "time_mean_s": d.time_mean_s,
+                "cruise_pct_mean": d.cruise_pct_mean,
+                "cruise_pct_ci": list(d.cruise_pct_ci),
+                "typical_pass": {
+                    "distance_m": p.distance_m.tolist(),
+                    "speed_mps": p.speed_mps.tolist(),
+                    "fuel_l": p.fuel_l.tolist(),
+                    "state_a": [str(x) for x in p.state_a],
+                    "state_b": [str(x) for x in p.state_b],
+                    "gear": p.gear.tolist(),
+                    "traction_force_n": p.traction_force_n.tolist(),
+                },
+            }
+        )
     from service.results.service import json_clean
 
-    return json_clean({"geofence": cmp.geofence_id, "entry": cmp.entry_gate, "exit": cmp.exit_gate,
-                       "reference_driver": cmp.reference_driver, "drivers": drivers,
-                       "fuel_diff_pct": dict(cmp.fuel_diff_pct), "time_diff_pct": dict(cmp.time_diff_pct),
-                       "fuel_mean_diff_pct": dict(cmp.fuel_mean_diff_pct),
-                       "fuel_mean_diff_ci_pct": {k: list(v) for k, v in cmp.fuel_mean_diff_ci_pct.items()}})
+    return json_clean(
+        {
+            "geofence": cmp.geofence_id,
+            "entry": cmp.entry_gate,
+            "exit": cmp.exit_gate,
+            "reference_driver": cmp.reference_driver,
+            "drivers": drivers,
+            "fuel_diff_pct": dict(cmp.fuel_diff_pct),
+            "time_diff_pct": dict(cmp.time_diff_pct),
+            "fuel_mean_diff_pct": dict(cmp.fuel_mean_diff_pct),
+            "fuel_mean_diff_ci_pct": {k: list(v) for k, v in cmp.fuel_mean_diff_ci_pct.items()},
+        }
+    )
 
 
-def _comparison(session: Session, geofence_id: int, entry: str, exit_: str, fleet_id: int | None,
-                driver_ids: Sequence[int] | None) -> tuple[GeofenceRow, Any]:
+def _comparison(
+    session: Session, geofence_id: int, entry: str, exit_: str, fleet_id: int | None, driver_ids: Sequence[int] | None
+) -> tuple[GeofenceRow, Any]:
     g = get_geofence(session, geofence_id, fleet_id)
     gate_names = {x.name for x in from_row(g).gates}
     for name, v in (("entry", entry), ("exit", exit_)):
@@ -266,21 +366,39 @@ def _comparison(session: Session, geofence_id: int, entry: str, exit_: str, flee
         raise Unprocessable(f"route: {exc}") from None
 
 
-def route_comparison(session: Session, geofence_id: int, entry: str, exit_: str, fleet_id: int | None,
-                     driver_ids: Sequence[int] | None = None) -> dict[str, Any]:
+def route_comparison(
+    session: Session,
+    geofence_id: int,
+    entry: str,
+    exit_: str,
+    fleet_id: int | None,
+    driver_ids: Sequence[int] | None = None,
+) -> dict[str, Any]:
     """The thesis's per-route comparison (most typical pass per driver, Figs 2-25…2-29)."""
     g, cmp = _comparison(session, geofence_id, entry, exit_, fleet_id, driver_ids)
     if cmp is None:
-        return {"geofence": g.key, "entry": entry, "exit": exit_, "drivers": [],
-                "reason": "no complete crossings on this route yet"}
+        return {
+            "geofence": g.key,
+            "entry": entry,
+            "exit": exit_,
+            "drivers": [],
+            "reason": "no complete crossings on this route yet",
+        }
     return _route_doc(cmp)
 
 
 ROUTE_CHARTS = ("states_a", "states_b", "traction", "fuel")
 
 
-def route_chart(session: Session, geofence_id: int, entry: str, exit_: str, name: str, fleet_id: int | None,
-                driver_ids: Sequence[int] | None = None) -> bytes:
+def route_chart(
+    session: Session,
+    geofence_id: int,
+    entry: str,
+    exit_: str,
+    name: str,
+    fleet_id: int | None,
+    driver_ids: Sequence[int] | None = None,
+) -> bytes:
     """Group A/B states along distance, traction force vs speed by gear (Fig 2-28), cumulative fuel (Fig 2-29)."""
     from pipelines.fleet import roundabout_charts as rc
 
@@ -304,8 +422,9 @@ def summary_chart(df: pd.DataFrame) -> bytes:
     return table_png(df)
 
 
-def summary_table(session: Session, fleet_id: int | None, driver_ids: Sequence[int] | None = None,
-                  min_passes: int = 1) -> pd.DataFrame:
+def summary_table(
+    session: Session, fleet_id: int | None, driver_ids: Sequence[int] | None = None, min_passes: int = 1
+) -> pd.DataFrame:
     """The multi-roundabout table (Table 2-7, long format): per geofence's most frequent route and driver."""
     q = select(GeofenceRow).where(GeofenceRow.status == "active")
     if fleet_id is not None:
@@ -315,9 +434,14 @@ def summary_table(session: Session, fleet_id: int | None, driver_ids: Sequence[i
         passes, _ = _passes(session, g, driver_ids=driver_ids)
         if not passes:
             continue
-        log = pd.DataFrame({"geofence_id": [p.geofence_id for p in passes],
-                            "entry_gate": [p.entry_gate for p in passes], "exit_gate": [p.exit_gate for p in passes],
-                            "complete": True})
+        log = pd.DataFrame(
+            {
+                "geofence_id": [p.geofence_id for p in passes],
+                "entry_gate": [p.entry_gate for p in passes],
+                "exit_gate": [p.exit_gate for p in passes],
+                "complete": True,
+            }
+        )
         entry, exit_ = most_frequent_route(log, g.key)
         route = [p for p in passes if (p.entry_gate, p.exit_gate) == (entry, exit_)]
         counts: dict[str, int] = {}
@@ -328,16 +452,30 @@ def summary_table(session: Session, fleet_id: int | None, driver_ids: Sequence[i
             continue
         cmp = compare_route(route)
         for d in cmp.drivers:
-            rows.append({"geofence_id": g.id, "name": g.name, "lat_deg": g.lat_deg, "lon_deg": g.lon_deg,
-                         "entry_gate": entry, "exit_gate": exit_, "route_passes": len(route), "driver": d.driver,
-                         "n_passes": d.n_passes, "cruise_pct_mean": d.cruise_pct_mean,
-                         "cruise_pct_ci_low": d.cruise_pct_ci[0], "cruise_pct_ci_high": d.cruise_pct_ci[1],
-                         "fuel_typical_l": d.fuel_typical_l, "fuel_mean_l": d.fuel_mean_l,
-                         "fuel_ci_low_l": d.fuel_ci_l[0], "fuel_ci_high_l": d.fuel_ci_l[1],
-                         "time_typical_s": d.time_typical_s,
-                         "fuel_diff_typical_pct": cmp.fuel_diff_pct.get(d.driver),
-                         "fuel_diff_mean_pct": cmp.fuel_mean_diff_pct.get(d.driver),
-                         "reference_driver": cmp.reference_driver})
+            rows.append(
+                {
+                    "geofence_id": g.id,
+                    "name": g.name,
+                    "lat_deg": g.lat_deg,
+                    "lon_deg": g.lon_deg,
+                    "entry_gate": entry,
+                    "exit_gate": exit_,
+                    "route_passes": len(route),
+                    "driver": d.driver,
+                    "n_passes": d.n_passes,
+                    "cruise_pct_mean": d.cruise_pct_mean,
+                    "cruise_pct_ci_low": d.cruise_pct_ci[0],
+                    "cruise_pct_ci_high": d.cruise_pct_ci[1],
+                    "fuel_typical_l": d.fuel_typical_l,
+                    "fuel_mean_l": d.fuel_mean_l,
+                    "fuel_ci_low_l": d.fuel_ci_l[0],
+                    "fuel_ci_high_l": d.fuel_ci_l[1],
+                    "time_typical_s": d.time_typical_s,
+                    "fuel_diff_typical_pct": cmp.fuel_diff_pct.get(d.driver),
+                    "fuel_diff_mean_pct": cmp.fuel_mean_diff_pct.get(d.driver),
+                    "reference_driver": cmp.reference_driver,
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -354,12 +492,20 @@ def propose(session: Session, fleet_id: int, osm_path: str | None = None, **para
     from service.models import TripResult
 
     events = []
-    for trip_id, junctions in session.execute(select(TripResult.trip_id, TripResult.junctions).where(
-            TripResult.fleet_id == fleet_id)):
+    for trip_id, junctions in session.execute(
+        select(TripResult.trip_id, TripResult.junctions).where(TripResult.fleet_id == fleet_id)
+    ):
         for j in junctions or []:
             if j.get("lat_deg") is not None and j.get("lon_deg") is not None:
-                events.append({"t_s": j["t_s"], "lat_deg": j["lat_deg"], "lon_deg": j["lon_deg"],
-                               "kind": j.get("kind", "turn"), "trip_id": str(trip_id)})
+                events.append(
+                    {
+                        "t_s": j["t_s"],
+                        "lat_deg": j["lat_deg"],
+                        "lon_deg": j["lon_deg"],
+                        "kind": j.get("kind", "turn"),
+                        "trip_id": str(trip_id),
+                    }
+                )
     if not events:
         return {"proposed": 0, "reason": "no junction detections in processed trips yet"}
     if osm_path is not None:
@@ -378,9 +524,20 @@ def propose(session: Session, fleet_id: int, osm_path: str | None = None, **para
         g = p.geofence
         if any(from_row(e).border.intersects(g.border) for e in existing):
             continue  # already covered by an existing (or earlier proposed) geofence
-        row = to_row(fleet_id, g, source="proposal", status="proposed",
-                     info={"rank": k + 1, "n_crossings": p.n_crossings, "n_detections": p.n_detections,
-                           "n_trips": p.n_trips, "radius_m": p.radius_m, "kinds": dict(p.kinds)})
+        row = to_row(
+            fleet_id,
+            g,
+            source="proposal",
+            status="proposed",
+            info={
+                "rank": k + 1,
+                "n_crossings": p.n_crossings,
+                "n_detections": p.n_detections,
+                "n_trips": p.n_trips,
+                "radius_m": p.radius_m,
+                "kinds": dict(p.kinds),
+            },
+        )
         session.add(row)
         existing.append(row)
         added += 1

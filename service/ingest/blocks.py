@@ -22,16 +22,27 @@ LZ4_MAGIC = b"\x04\x22\x4d\x18"
 
 
 def encode_block(signals: Columns) -> bytes:
-    raw = msgpack.packb({"s": {n: [np.ascontiguousarray(t, "<f8").tobytes(), np.ascontiguousarray(v, "<f8")
-                                   .tobytes()] for n, (t, v) in signals.items()}}, use_bin_type=True)
+    raw = msgpack.packb(
+        {
+            "s": {
+                n: [np.ascontiguousarray(t, "<f8").tobytes(), np.ascontiguousarray(v, "<f8").tobytes()]
+                for n, (t, v) in signals.items()
+            }
+        },
+        use_bin_type=True,
+    )
     return lz4.frame.compress(raw, compression_level=0)  # type: ignore[no-any-return]
 
 
-def decode_block(data: bytes, names: Iterable[str] | None = None
-                 ) -> dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]:
+def decode_block(
+    data: bytes, names: Iterable[str] | None = None
+) -> dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]:
     if data[:4] == LZ4_MAGIC:
         data = lz4.frame.decompress(data)
     doc = msgpack.unpackb(data, raw=False)["s"]
     wanted = set(names) if names is not None else None
-    return {n: (np.frombuffer(tv[0], "<f8"), np.frombuffer(tv[1], "<f8"))
-            for n, tv in doc.items() if wanted is None or n in wanted}
+    return {
+        n: (np.frombuffer(tv[0], "<f8"), np.frombuffer(tv[1], "<f8"))
+        for n, tv in doc.items()
+        if wanted is None or n in wanted
+    }

@@ -41,30 +41,48 @@ def decode(frames: Frames, rejects: list[dict[str, Any]] | None = None) -> Decod
 
 
 def encode_frames(frames: Frames) -> bytes:
-    return msgpack.packb({"t": np.ascontiguousarray(frames.t_s, "<f8").tobytes(),
-                          "id": np.ascontiguousarray(frames.can_id, "<u4").tobytes(),
-                          "dlc": np.ascontiguousarray(frames.dlc, "u1").tobytes(),
-                          "d": np.ascontiguousarray(frames.data, "u1").tobytes()}, use_bin_type=True)
+    return msgpack.packb(
+        {
+            "t": np.ascontiguousarray(frames.t_s, "<f8").tobytes(),
+            "id": np.ascontiguousarray(frames.can_id, "<u4").tobytes(),
+            "dlc": np.ascontiguousarray(frames.dlc, "u1").tobytes(),
+            "d": np.ascontiguousarray(frames.data, "u1").tobytes(),
+        },
+        use_bin_type=True,
+    )
 
 
 def decode_stored_frames(data: bytes) -> Frames:
     d = msgpack.unpackb(data, raw=False)
     t = np.frombuffer(d["t"], "<f8").astype(np.float64)
-    return Frames(t, np.frombuffer(d["id"], "<u4").astype(np.uint32), np.frombuffer(d["dlc"], "u1").copy(),
-                  np.frombuffer(d["d"], "u1").reshape(-1, 8).copy())
+    return Frames(
+        t,
+        np.frombuffer(d["id"], "<u4").astype(np.uint32),
+        np.frombuffer(d["dlc"], "u1").copy(),
+        np.frombuffer(d["d"], "u1").reshape(-1, 8).copy(),
+    )
 
 
-def store_frames(session: Session, packet_id: int, trip_ids: np.ndarray, trips: list[Trip], frames: Frames,
-                 counts: dict[str, int]) -> None:
+def store_frames(
+    session: Session, packet_id: int, trip_ids: np.ndarray, trips: list[Trip], frames: Frames, counts: dict[str, int]
+) -> None:
     """One ``can_blocks`` row per trip the frames fall in (``trip_ids[i]`` indexes ``trips``)."""
     version = dbc_version()
     for k in np.unique(trip_ids):
         sel = np.flatnonzero(trip_ids == k)
         part = frames.take(sel)
-        session.execute(CanBlock.__table__.insert().values(
-            packet_id=packet_id, trip_id=trips[int(k)].id, t_first=float(part.t_s.min()),
-            t_last=float(part.t_s.max()), n=len(part), dbc_version=version, counts=counts,
-            data=encode_frames(part)))
+        session.execute(
+            CanBlock.__table__.insert().values(
+                packet_id=packet_id,
+                trip_id=trips[int(k)].id,
+                t_first=float(part.t_s.min()),
+                t_last=float(part.t_s.max()),
+                n=len(part),
+                dbc_version=version,
+                counts=counts,
+                data=encode_frames(part),
+            )
+        )
 
 
 def apply_driver_ids(session: Session, trip: Trip, driver_ids: list[tuple[float, str]]) -> None:
@@ -88,8 +106,11 @@ def redecode_trip(session: Session, trip_id: int) -> dict[str, Any]:
     Decoding the whole trip at once also reassembles multi-packet messages that were split across
     ingest packets.
     """
-    rows = session.execute(select(CanBlock.id, CanBlock.packet_id, CanBlock.data).where(
-        CanBlock.trip_id == trip_id).order_by(CanBlock.t_first, CanBlock.id)).all()
+    rows = session.execute(
+        select(CanBlock.id, CanBlock.packet_id, CanBlock.data)
+        .where(CanBlock.trip_id == trip_id)
+        .order_by(CanBlock.t_first, CanBlock.id)
+    ).all()
     if not rows:
         return {"trip_id": trip_id, "frames": 0, "samples": 0, "dbc_version": dbc_version()}
     frames = concat_frames([decode_stored_frames(r.data) for r in rows]).sorted_by_time()
@@ -97,11 +118,18 @@ def redecode_trip(session: Session, trip_id: int) -> dict[str, Any]:
     session.execute(delete(SampleBlock).where(SampleBlock.trip_id == trip_id, SampleBlock.source == "can"))
     n = sum(int(t.shape[0]) for t, _ in dec.signals.values())
     if n:
-        session.execute(SampleBlock.__table__.insert().values(
-            packet_id=rows[0].packet_id, trip_id=trip_id,
-            t_first=float(min(t[0] for t, _ in dec.signals.values() if len(t))),
-            t_last=float(max(t[-1] for t, _ in dec.signals.values() if len(t))), n=n,
-            signals=",".join(sorted(dec.signals)), source="can", data=encode_block(dec.signals)))
+        session.execute(
+            SampleBlock.__table__.insert().values(
+                packet_id=rows[0].packet_id,
+                trip_id=trip_id,
+                t_first=float(min(t[0] for t, _ in dec.signals.values() if len(t))),
+                t_last=float(max(t[-1] for t, _ in dec.signals.values() if len(t))),
+                n=n,
+                signals=",".join(sorted(dec.signals)),
+                source="can",
+                data=encode_block(dec.signals),
+            )
+        )
     version = dbc_version()
     for r in rows:
         session.execute(CanBlock.__table__.update().where(CanBlock.id == r.id).values(dbc_version=version))
@@ -109,8 +137,9 @@ def redecode_trip(session: Session, trip_id: int) -> dict[str, Any]:
     if trip is not None:
         apply_driver_ids(session, trip, dec.driver_ids)
         session.flush()
-        trip.n_samples = int(session.scalar(select(func.coalesce(func.sum(SampleBlock.n), 0)).where(
-            SampleBlock.trip_id == trip_id)) or 0)
+        trip.n_samples = int(
+            session.scalar(select(func.coalesce(func.sum(SampleBlock.n), 0)).where(SampleBlock.trip_id == trip_id)) or 0
+        )
     return {"trip_id": trip_id, "frames": len(frames), "samples": n, "dbc_version": version, "counts": dec.counts}
 
 
@@ -130,8 +159,9 @@ def import_device(session: Session, truck_id: int) -> Any:
     return dev
 
 
-def import_frames(session: Session, truck_id: int, frames: Frames, *, packet_s: float = 10.0,
-                  idle_gap_s: float, tz: str) -> dict[str, Any]:
+def import_frames(
+    session: Session, truck_id: int, frames: Frames, *, packet_s: float = 10.0, idle_gap_s: float, tz: str
+) -> dict[str, Any]:
     """Store a CAN log as the truck's trips: 10 s packets through the ingest path, then each trip
     re-decoded whole (multi-packet messages reassembled) and closed with its pipeline queued."""
     from service.ingest.service import enqueue_pipeline, store_packet

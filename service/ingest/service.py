@@ -57,8 +57,15 @@ def enqueue_pipeline(session: Session, trip_id: int, fleet_id: int, settle_s: fl
         from service.settings import get_settings
 
         settle_s = get_settings().pipeline_settle_s
-    jobs.enqueue(session, PIPELINE_JOB, {"trip_id": trip_id}, fleet_id=fleet_id,
-                 dedupe_key=pipeline_dedupe_key(trip_id), priority=50, run_after_s=time.time() + settle_s)
+    jobs.enqueue(
+        session,
+        PIPELINE_JOB,
+        {"trip_id": trip_id},
+        fleet_id=fleet_id,
+        dedupe_key=pipeline_dedupe_key(trip_id),
+        priority=50,
+        run_after_s=time.time() + settle_s,
+    )
 
 
 def _segment_index(t: np.ndarray, segments: list[Segment]) -> np.ndarray:
@@ -74,13 +81,25 @@ def _insert_packet(conn: Any, values: dict[str, object]) -> int | None:
         from sqlalchemy.dialects.postgresql import insert as dialect_insert
     else:
         from sqlalchemy.dialects.sqlite import insert as dialect_insert
-    stmt = dialect_insert(Packet.__table__).values(**values).on_conflict_do_nothing(
-        index_elements=["device_id", "seq"]).returning(Packet.__table__.c.id)
+    stmt = (
+        dialect_insert(Packet.__table__)
+        .values(**values)
+        .on_conflict_do_nothing(index_elements=["device_id", "seq"])
+        .returning(Packet.__table__.c.id)
+    )
     return conn.execute(stmt).scalar()  # type: ignore[no-any-return]
 
 
-def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPacket, *, idle_gap_s: float,
-                 tz: str, can: DecodedFrames | None = None) -> IngestResult:
+def store_packet(
+    session: Session,
+    device_id: int,
+    truck_id: int,
+    pkt: ParsedPacket,
+    *,
+    idle_gap_s: float,
+    tz: str,
+    can: DecodedFrames | None = None,
+) -> IngestResult:
     """Store ``pkt`` from device ``device_id`` of truck ``truck_id`` (raises :class:`Conflict` for a reused
     seq with other content).
 
@@ -88,8 +107,11 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
     separate ``source="can"`` block next to the raw frames, so a re-decode can replace them.
     """
     conn = session.connection()
-    truck_row = conn.execute(select(Truck.__table__.c.id, Truck.__table__.c.fleet_id).where(
-        Truck.__table__.c.id == truck_id).with_for_update()).first()  # serialises this truck's packets
+    truck_row = conn.execute(
+        select(Truck.__table__.c.id, Truck.__table__.c.fleet_id)
+        .where(Truck.__table__.c.id == truck_id)
+        .with_for_update()
+    ).first()  # serialises this truck's packets
     if truck_row is None:
         raise LookupError(f"truck {truck_id} does not exist")
     digest = pkt.content_hash()
@@ -100,16 +122,30 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
     t_first, t_last = pkt.time_range
     n_frames = 0 if pkt.can_frames is None else len(pkt.can_frames)
     n_samples = sum(int(t.shape[0]) for cols in sources.values() for t, _ in cols.values())
-    packet_id = _insert_packet(conn, {"device_id": device_id, "seq": pkt.seq, "content_hash": digest,
-                                         "t_first": t_first, "t_last": t_last, "n_samples": n_samples,
-                                         "n_frames": n_frames})
+    packet_id = _insert_packet(
+        conn,
+        {
+            "device_id": device_id,
+            "seq": pkt.seq,
+            "content_hash": digest,
+            "t_first": t_first,
+            "t_last": t_last,
+            "n_samples": n_samples,
+            "n_frames": n_frames,
+        },
+    )
     if packet_id is None:
-        existing = session.execute(select(Packet.id, Packet.content_hash, Packet.n_samples).where(
-            Packet.device_id == device_id, Packet.seq == pkt.seq)).one()
+        existing = session.execute(
+            select(Packet.id, Packet.content_hash, Packet.n_samples).where(
+                Packet.device_id == device_id, Packet.seq == pkt.seq
+            )
+        ).one()
         if existing.content_hash == digest:
             return IngestResult(Outcome.DUPLICATE, existing.id, pkt.seq, existing.n_samples)
-        raise Conflict(f"seq {pkt.seq} of this device was already accepted with different content",
-                       details=[{"field": "seq", "reason": "sequence number reused with different content"}])
+        raise Conflict(
+            f"seq {pkt.seq} of this device was already accepted with different content",
+            details=[{"field": "seq", "reason": "sequence number reused with different content"}],
+        )
 
     all_t = [t for cols in sources.values() for t, _ in cols.values()]
     if pkt.can_frames is not None and n_frames:
@@ -129,8 +165,10 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
 
     # one block per (packet, trip, source): all signals' samples of that segment
     if pkt.ignition:
-        sources["signals"]["ignition"] = (np.array([t for t, _ in pkt.ignition], dtype=np.float64),
-                                          np.array([1.0 if on else 0.0 for _, on in pkt.ignition]))
+        sources["signals"]["ignition"] = (
+            np.array([t for t, _ in pkt.ignition], dtype=np.float64),
+            np.array([1.0 if on else 0.0 for _, on in pkt.ignition]),
+        )
     rows = []
     per_trip: dict[int, int] = {}
     for source, columns in sources.items():
@@ -149,10 +187,18 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
                 continue
             trip = pairs[k][1]
             n = sum(int(t.shape[0]) for name, (t, _v) in cols.items() if name != "ignition")
-            rows.append({"packet_id": packet_id, "trip_id": trip.id, "source": source,
-                         "t_first": float(min(t[0] for t, _ in cols.values())),
-                         "t_last": float(max(t[-1] for t, _ in cols.values())), "n": n,
-                         "signals": ",".join(sorted(cols)), "data": encode_block(cols)})
+            rows.append(
+                {
+                    "packet_id": packet_id,
+                    "trip_id": trip.id,
+                    "source": source,
+                    "t_first": float(min(t[0] for t, _ in cols.values())),
+                    "t_last": float(max(t[-1] for t, _ in cols.values())),
+                    "n": n,
+                    "signals": ",".join(sorted(cols)),
+                    "data": encode_block(cols),
+                }
+            )
             per_trip[trip.id] = per_trip.get(trip.id, 0) + n
     if rows:
         conn.execute(SampleBlock.__table__.insert(), rows)
@@ -168,8 +214,7 @@ def store_packet(session: Session, device_id: int, truck_id: int, pkt: ParsedPac
     trips = {trip.id: trip for _seg, trip in pairs}
     t = Trip.__table__
     for trip_id in trips:
-        values: dict[str, Any] = {"n_samples": t.c.n_samples + per_trip.get(trip_id, 0),
-                                  "n_packets": t.c.n_packets + 1}
+        values: dict[str, Any] = {"n_samples": t.c.n_samples + per_trip.get(trip_id, 0), "n_packets": t.c.n_packets + 1}
         if fast is not None:
             values["first_sample_s"] = min(fast.first_sample_s, segments[0].t_start_s)
             values["last_sample_s"] = max(fast.last_sample_s, segments[0].t_end_s)
@@ -201,10 +246,12 @@ def _continuing_trip(conn: Any, truck_id: int, segments: list[Segment], idle_gap
         return None
     seg = segments[0]
     t = Trip.__table__
-    row = conn.execute(select(t.c.id, t.c.fleet_id, t.c.start_s, t.c.first_sample_s, t.c.last_sample_s,
-                              t.c.ignition_off_s, t.c.status)
-                       .where(t.c.truck_id == truck_id, t.c.start_s <= seg.t_end_s + idle_gap_s)
-                       .order_by(t.c.start_s.desc(), t.c.id.desc()).limit(1)).first()
+    row = conn.execute(
+        select(t.c.id, t.c.fleet_id, t.c.start_s, t.c.first_sample_s, t.c.last_sample_s, t.c.ignition_off_s, t.c.status)
+        .where(t.c.truck_id == truck_id, t.c.start_s <= seg.t_end_s + idle_gap_s)
+        .order_by(t.c.start_s.desc(), t.c.id.desc())
+        .limit(1)
+    ).first()
     if row is None or row.status != TripStatus.OPEN or row.ignition_off_s is not None:
         return None
     if not row.start_s <= seg.t_start_s <= row.last_sample_s + idle_gap_s:

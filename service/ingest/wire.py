@@ -99,13 +99,15 @@ def gunzip_limited(body: bytes, limit: int) -> bytes:
     return out
 
 
-def decode_body(body: bytes, content_type: str | None, content_encoding: str | None, *,
-                max_decompressed_bytes: int) -> Any:
+def decode_body(
+    body: bytes, content_type: str | None, content_encoding: str | None, *, max_decompressed_bytes: int
+) -> Any:
     """Bytes on the wire → a Python object (JSON or msgpack, optionally gzip-compressed)."""
     media = _media_type(content_type)
     if media not in JSON_TYPES | MSGPACK_TYPES:
         raise UnsupportedMediaType(
-            f"Content-Type {content_type!r} is not supported; use application/json or application/msgpack")
+            f"Content-Type {content_type!r} is not supported; use application/json or application/msgpack"
+        )
     enc = (content_encoding or "identity").strip().lower()
     if enc == "gzip":
         body = gunzip_limited(body, max_decompressed_bytes)
@@ -119,8 +121,14 @@ def decode_body(body: bytes, content_type: str | None, content_encoding: str | N
         if media in JSON_TYPES:
             return orjson.loads(body)
         return msgpack.unpackb(body, raw=False, strict_map_key=True)
-    except (orjson.JSONDecodeError, ValueError, msgpack.ExtraData, msgpack.FormatError,
-            msgpack.StackError, TypeError) as exc:
+    except (
+        orjson.JSONDecodeError,
+        ValueError,
+        msgpack.ExtraData,
+        msgpack.FormatError,
+        msgpack.StackError,
+        TypeError,
+    ) as exc:
         kind = "JSON" if media in JSON_TYPES else "msgpack"
         raise BadRequest(f"body: malformed {kind} ({exc})") from None
 
@@ -171,23 +179,29 @@ def _first(mask: npt.NDArray[np.bool_]) -> int:
     return int(np.argmax(mask))
 
 
-def parse_packet(obj: Any, *, now_s: float, future_tolerance_s: float, earliest_s: float,
-                 max_samples: int) -> ParsedPacket:
+def parse_packet(
+    obj: Any, *, now_s: float, future_tolerance_s: float, earliest_s: float, max_samples: int
+) -> ParsedPacket:
     """Validate a decoded packet; raise :class:`InvalidPacket` listing every problem found."""
     p = _Problems()
     if not isinstance(obj, dict):
         raise InvalidPacket(f"packet: expected a JSON/msgpack object, got {type(obj).__name__}")
     unknown = sorted(str(k) for k in obj if k not in TOP_LEVEL_KEYS)
     if unknown:
-        raise InvalidPacket(f"packet: unknown field(s) {unknown}; expected {sorted(TOP_LEVEL_KEYS)}",
-                            details=[{"field": k, "reason": "unknown field"} for k in unknown])
+        raise InvalidPacket(
+            f"packet: unknown field(s) {unknown}; expected {sorted(TOP_LEVEL_KEYS)}",
+            details=[{"field": k, "reason": "unknown field"} for k in unknown],
+        )
     seq = obj.get("seq")
     if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= MAX_SEQ:
-        raise InvalidPacket(f"seq: expected an integer in 0..2^63-1, got {seq!r:.40}",
-                            details=[{"field": "seq", "reason": "expected a non-negative integer"}])
+        raise InvalidPacket(
+            f"seq: expected an integer in 0..2^63-1, got {seq!r:.40}",
+            details=[{"field": "seq", "reason": "expected a non-negative integer"}],
+        )
     sent_at = obj.get("sent_at")
-    if sent_at is not None and (isinstance(sent_at, bool) or not isinstance(sent_at, int | float)
-                                or not math.isfinite(sent_at)):
+    if sent_at is not None and (
+        isinstance(sent_at, bool) or not isinstance(sent_at, int | float) or not math.isfinite(sent_at)
+    ):
         p.add("expected a finite number of epoch seconds", field="sent_at")
     truck = obj.get("truck")
     if truck is not None and not isinstance(truck, str):
@@ -230,23 +244,36 @@ def parse_packet(obj: Any, *, now_s: float, future_tolerance_s: float, earliest_
         back = np.diff(t) < 0
         if back.any():
             i = _first(back) + 1
-            p.add(f"timestamp goes backwards ({float(t[i])!r} after {float(t[i - 1])!r})", signal=name, field="t",
-                  index=i)
+            p.add(
+                f"timestamp goes backwards ({float(t[i])!r} after {float(t[i - 1])!r})", signal=name, field="t", index=i
+            )
             continue
         if t[-1] > t_max:
             i = _first(t > t_max)
-            p.add(f"timestamp {float(t[i])!r} lies more than {future_tolerance_s:g} s in the future", signal=name,
-                  field="t", index=i)
+            p.add(
+                f"timestamp {float(t[i])!r} lies more than {future_tolerance_s:g} s in the future",
+                signal=name,
+                field="t",
+                index=i,
+            )
             continue
         if t[0] < earliest_s:
-            p.add(f"timestamp {float(t[0])!r} is implausibly early (before {earliest_s:g})", signal=name, field="t",
-                  index=0)
+            p.add(
+                f"timestamp {float(t[0])!r} is implausibly early (before {earliest_s:g})",
+                signal=name,
+                field="t",
+                index=0,
+            )
             continue
         out = (v < spec.lo) | (v > spec.hi)
         if out.any():
             i = _first(out)
-            p.add(f"value {float(v[i])!r} outside the physical range [{spec.lo:g}, {spec.hi:g}] {spec.wire_unit}",
-                  signal=name, field="v", index=i)
+            p.add(
+                f"value {float(v[i])!r} outside the physical range [{spec.lo:g}, {spec.hi:g}] {spec.wire_unit}",
+                signal=name,
+                field="v",
+                index=i,
+            )
             continue
         signals[name] = (t, v)
 
@@ -256,9 +283,14 @@ def parse_packet(obj: Any, *, now_s: float, future_tolerance_s: float, earliest_
         p.add("expected a list of {t, on} events", field="ignition")
         raw_ign = []
     for i, ev in enumerate(raw_ign):
-        if (not isinstance(ev, dict) or set(ev) != {"t", "on"} or not isinstance(ev["on"], bool)
-                or isinstance(ev["t"], bool) or not isinstance(ev["t"], int | float)):
-            p.add("expected {\"t\": epoch seconds, \"on\": true|false}", field="ignition", index=i)
+        if (
+            not isinstance(ev, dict)
+            or set(ev) != {"t", "on"}
+            or not isinstance(ev["on"], bool)
+            or isinstance(ev["t"], bool)
+            or not isinstance(ev["t"], int | float)
+        ):
+            p.add('expected {"t": epoch seconds, "on": true|false}', field="ignition", index=i)
             continue
         t = float(ev["t"])
         if not math.isfinite(t) or t > t_max or t < earliest_s:
@@ -275,17 +307,26 @@ def parse_packet(obj: Any, *, now_s: float, future_tolerance_s: float, earliest_
 
     p.raise_if_any()
     if total == 0 and not ignition:
-        raise InvalidPacket("packet: empty packet (no samples, no ignition events, no CAN frames)",
-                            details=[{"field": "signals", "reason": "empty packet"}])
+        raise InvalidPacket(
+            "packet: empty packet (no samples, no ignition events, no CAN frames)",
+            details=[{"field": "signals", "reason": "empty packet"}],
+        )
     if total > max_samples:
         raise PayloadTooLarge(f"packet: {total} samples exceed the limit of {max_samples} per packet")
-    return ParsedPacket(seq=seq, signals=signals, ignition=sorted(ignition), can_frames=can_frames,
-                        can_rejects=can_rejects, sent_at=float(sent_at) if sent_at is not None else None,
-                        truck=truck)
+    return ParsedPacket(
+        seq=seq,
+        signals=signals,
+        ignition=sorted(ignition),
+        can_frames=can_frames,
+        can_rejects=can_rejects,
+        sent_at=float(sent_at) if sent_at is not None else None,
+        truck=truck,
+    )
 
 
-def parse_can_frames(obj: Any, p: _Problems, *, t_max: float, earliest_s: float
-                     ) -> tuple[Any, list[dict[str, Any]]] | None:
+def parse_can_frames(
+    obj: Any, p: _Problems, *, t_max: float, earliest_s: float
+) -> tuple[Any, list[dict[str, Any]]] | None:
     """The ``can_frames`` columns (issue 11) as a :class:`pipelines.can.Frames` batch plus per-frame rejects.
 
     A structurally wrong object rejects the packet; individual bad frames (DLC > 8, malformed

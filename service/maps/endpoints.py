@@ -21,9 +21,13 @@ def list_maps(truck_id: int, session: SessionDep, user: Reader) -> dict[str, Any
 
 
 @router.post("/{truck_id}/maps/refit", status_code=202, summary="Refit the truck's maps (a worker job)")
-def refit(truck_id: int, session: SessionDep, user: Analyst,
-          from_: Annotated[str | None, Query(alias="from")] = None,
-          to: Annotated[str | None, Query()] = None) -> dict[str, Any]:
+def refit(
+    truck_id: int,
+    session: SessionDep,
+    user: Analyst,
+    from_: Annotated[str | None, Query(alias="from")] = None,
+    to: Annotated[str | None, Query()] = None,
+) -> dict[str, Any]:
     out = svc.submit_refit(session, truck_id, user.fleet_id, parse_time(from_, "from"), parse_time(to, "to"))
     session.commit()
     return out
@@ -34,10 +38,15 @@ def get_map(truck_id: int, version: int, session: SessionDep, user: Reader) -> d
     return svc.map_public(svc.get_map(session, truck_id, version, user.fleet_id))
 
 
-@router.get("/{truck_id}/maps/{version}/charts/{name}.png", summary="Map charts (Figs 2-13, 2-14, 2-18, 2-20)",
-            response_class=Response, responses={200: {"content": {"image/png": {}}}})
-async def chart(truck_id: int, version: int, name: str, request: Request, session: SessionDep,
-                user: Reader) -> Response:
+@router.get(
+    "/{truck_id}/maps/{version}/charts/{name}.png",
+    summary="Map charts (Figs 2-13, 2-14, 2-18, 2-20)",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+async def chart(
+    truck_id: int, version: int, name: str, request: Request, session: SessionDep, user: Reader
+) -> Response:
     m = svc.get_map(session, truck_id, version, user.fleet_id)
     png = await run_in_threadpool(svc.chart_png, request.app.state.engine, m, name)
     return Response(png, media_type="image/png")

@@ -35,8 +35,9 @@ def truck_trip_ids(session: Session, truck_id: int, from_s: float | None, to_s: 
     return list(session.scalars(q.order_by(Trip.start_s)))
 
 
-def trip_frames(engine: Engine, trip_ids: list[int], progress: Callable[[float], None] | None = None
-                ) -> tuple[list[pd.DataFrame], Any]:
+def trip_frames(
+    engine: Engine, trip_ids: list[int], progress: Callable[[float], None] | None = None
+) -> tuple[list[pd.DataFrame], Any]:
     """20 Hz frames of the trips (the per-trip pipeline, as the worker runs it) and the truck spec."""
     from pipelines.flows import run_trip
     from service.admin.service import spec_from_dict
@@ -57,9 +58,15 @@ def trip_frames(engine: Engine, trip_ids: list[int], progress: Callable[[float],
     return frames, spec
 
 
-def fit_truck_maps(engine: Engine, truck_id: int, *, from_s: float | None = None, to_s: float | None = None,
-                   mass_band_kg: tuple[float, float] | None = None, progress: Callable[[float], None] | None = None
-                   ) -> dict[str, Any]:
+def fit_truck_maps(
+    engine: Engine,
+    truck_id: int,
+    *,
+    from_s: float | None = None,
+    to_s: float | None = None,
+    mass_band_kg: tuple[float, float] | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> dict[str, Any]:
     """Fit and store a new map version for the truck; a map without enough data is recorded as such."""
     from pipelines.fleet.fuel_map import fit_fuel_map, fit_power_fuel_map
     from pipelines.fleet.map_validation import validate_fuel
@@ -100,16 +107,27 @@ def fit_truck_maps(engine: Engine, truck_id: int, *, from_s: float | None = None
             problems["validation"] = str(exc)
     status = "ok" if not problems else ("partial" if traction or fuel or power else "insufficient_data")
     with session_scope(engine) as s:
-        version = int(s.scalar(select(func.coalesce(func.max(TruckMap.version), 0)).where(
-            TruckMap.truck_id == truck_id)) or 0) + 1
-        starts = s.execute(select(func.min(Trip.start_s), func.max(Trip.last_sample_s)).where(
-            Trip.id.in_(ids))).one()
-        row = TruckMap(fleet_id=fleet_id, truck_id=truck_id, version=version, window_from_s=starts[0],
-                       window_to_s=starts[1], trip_ids=ids, status=status,
-                       traction=json_clean(traction.to_dict()) if traction else None,
-                       fuel=json_clean(fuel.to_dict()) if fuel else None,
-                       power_fuel=json_clean(power.to_dict()) if power else None,
-                       validation=json_clean(validation) if validation else None, problems=problems)
+        version = (
+            int(
+                s.scalar(select(func.coalesce(func.max(TruckMap.version), 0)).where(TruckMap.truck_id == truck_id)) or 0
+            )
+            + 1
+        )
+        starts = s.execute(select(func.min(Trip.start_s), func.max(Trip.last_sample_s)).where(Trip.id.in_(ids))).one()
+        row = TruckMap(
+            fleet_id=fleet_id,
+            truck_id=truck_id,
+            version=version,
+            window_from_s=starts[0],
+            window_to_s=starts[1],
+            trip_ids=ids,
+            status=status,
+            traction=json_clean(traction.to_dict()) if traction else None,
+            fuel=json_clean(fuel.to_dict()) if fuel else None,
+            power_fuel=json_clean(power.to_dict()) if power else None,
+            validation=json_clean(validation) if validation else None,
+            problems=problems,
+        )
         s.add(row)
         s.flush()
         out = map_public(row, brief=True)
@@ -124,12 +142,21 @@ def map_public(m: TruckMap, brief: bool = False) -> dict[str, Any]:
             return d
         return {k: v for k, v in d.items() if k not in ("bins", "bootstrap")}
 
-    out = {"truck_id": m.truck_id, "version": m.version, "status": m.status, "problems": m.problems,
-           "window_from_s": m.window_from_s, "window_to_s": m.window_to_s, "n_trips": len(m.trip_ids or []),
-           "created_at": m.created_at.isoformat() if m.created_at else None,
-           "traction": strip(m.traction), "fuel": strip(m.fuel), "power_fuel": strip(m.power_fuel),
-           "validation": (m.validation or {}).get("summary") if brief else m.validation,
-           "charts": [f"/v1/trucks/{m.truck_id}/maps/{m.version}/charts/{c}.png" for c in CHARTS]}
+    out = {
+        "truck_id": m.truck_id,
+        "version": m.version,
+        "status": m.status,
+        "problems": m.problems,
+        "window_from_s": m.window_from_s,
+        "window_to_s": m.window_to_s,
+        "n_trips": len(m.trip_ids or []),
+        "created_at": m.created_at.isoformat() if m.created_at else None,
+        "traction": strip(m.traction),
+        "fuel": strip(m.fuel),
+        "power_fuel": strip(m.power_fuel),
+        "validation": (m.validation or {}).get("summary") if brief else m.validation,
+        "charts": [f"/v1/trucks/{m.truck_id}/maps/{m.version}/charts/{c}.png" for c in CHARTS],
+    }
     return out
 
 
@@ -144,10 +171,15 @@ def list_maps(session: Session, truck_id: int, fleet_id: int | None) -> dict[str
     _truck(session, truck_id, fleet_id)
     rows = session.scalars(select(TruckMap).where(TruckMap.truck_id == truck_id).order_by(TruckMap.version.desc()))
     versions = [map_public(m, brief=True) for m in rows]
-    return {"truck_id": truck_id, "latest": versions[0] if versions else None,
-            "versions": [{k: v[k] for k in ("version", "status", "created_at", "n_trips", "window_from_s",
-                                            "window_to_s")} for v in versions],
-            "reason": None if versions else "no maps fitted yet: run `haulwise fit maps --truck …` or POST a refit"}
+    return {
+        "truck_id": truck_id,
+        "latest": versions[0] if versions else None,
+        "versions": [
+            {k: v[k] for k in ("version", "status", "created_at", "n_trips", "window_from_s", "window_to_s")}
+            for v in versions
+        ],
+        "reason": None if versions else "no maps fitted yet: run `haulwise fit maps --truck …` or POST a refit",
+    }
 
 
 def get_map(session: Session, truck_id: int, version: int, fleet_id: int | None) -> TruckMap:
@@ -159,8 +191,9 @@ def get_map(session: Session, truck_id: int, version: int, fleet_id: int | None)
 
 
 def latest_map(session: Session, truck_id: int) -> TruckMap | None:
-    return session.scalars(select(TruckMap).where(TruckMap.truck_id == truck_id).order_by(
-        TruckMap.version.desc())).first()
+    return session.scalars(
+        select(TruckMap).where(TruckMap.truck_id == truck_id).order_by(TruckMap.version.desc())
+    ).first()
 
 
 def chart_png(engine: Engine, m: TruckMap, name: str) -> bytes:
@@ -180,8 +213,11 @@ def chart_png(engine: Engine, m: TruckMap, name: str) -> bytes:
         if not m.traction:
             raise Unprocessable(f"map version {m.version} has no traction map: {m.problems.get('traction')}")
         tm = TractionMap.from_dict(m.traction)
-        return map_charts.surface_chart_png(tm, truck=spec) if name == "traction_surface" else \
-            map_charts.bin_std_chart_png(tm)
+        return (
+            map_charts.surface_chart_png(tm, truck=spec)
+            if name == "traction_surface"
+            else map_charts.bin_std_chart_png(tm)
+        )
     if not m.fuel:
         raise Unprocessable(f"map version {m.version} has no fuel map: {m.problems.get('fuel')}")
     fm = FuelMap.from_dict(m.fuel)
@@ -198,12 +234,22 @@ def chart_png(engine: Engine, m: TruckMap, name: str) -> bytes:
     return map_charts.fuel_timeseries_chart_png(pred)
 
 
-def submit_refit(session: Session, truck_id: int, fleet_id: int | None, from_s: float | None,
-                 to_s: float | None) -> dict[str, Any]:
+def submit_refit(
+    session: Session, truck_id: int, fleet_id: int | None, from_s: float | None, to_s: float | None
+) -> dict[str, Any]:
     from service import jobs
 
     t = _truck(session, truck_id, fleet_id)
-    job = jobs.enqueue(session, FIT_MAPS_JOB, {"truck_id": t.id, "from_s": from_s, "to_s": to_s}, fleet_id=t.fleet_id,
-                       dedupe_key=f"fit_maps:truck:{t.id}")
-    return {"job_id": job.id, "status": job.status, "truck_id": t.id,
-            "submitted_at": dt.datetime.now(dt.UTC).isoformat()}
+    job = jobs.enqueue(
+        session,
+        FIT_MAPS_JOB,
+        {"truck_id": t.id, "from_s": from_s, "to_s": to_s},
+        fleet_id=t.fleet_id,
+        dedupe_key=f"fit_maps:truck:{t.id}",
+    )
+    return {
+        "job_id": job.id,
+        "status": job.status,
+        "truck_id": t.id,
+        "submitted_at": dt.datetime.now(dt.UTC).isoformat(),
+    }

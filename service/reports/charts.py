@@ -62,19 +62,36 @@ def _draw(name: ChartName, doc: Mapping[str, Any], fig: Figure) -> None:
     draw: dict[ChartName, Callable[[], None]] = {
         ChartName.state_a: lambda: _pie(ax, f["state_a_share"], f"Group A states (% of engine-on time) — {who}"),
         ChartName.state_b: lambda: _pie(ax, f["state_b_share"], f"Group B states (% of non-stationary time) — {who}"),
-        ChartName.speed_pdf: lambda: _bars(ax, e["speed_mps"], f["speed_pdf"], "vehicle speed [m/s]",
-                                           f"Speed PDF given non-zero speed — {who}"),
-        ChartName.accel_pdf: lambda: _bars(ax, e["accel_mps2"], f["accel_pdf"], "acceleration [m/s²]",
-                                           f"Acceleration PDF — {who}"),
-        ChartName.pedal_pdf: lambda: _bars(ax, e["pedal_pct"], f["pedal_pdf"], "pedal position [%]",
-                                           f"Pedal PDF given non-zero pedal — {who}"),
-        ChartName.cruise_speed: lambda: _bars(ax, e["speed_mps"], f["cruise_speed_pdf"], "vehicle speed [m/s]",
-                                              f"Cruise control with speed, given non-zero speed — {who}"),
-        ChartName.cruise_accel: lambda: _bars(ax, e["accel_mps2"], f["cruise_accel_pdf"], "acceleration [m/s²]",
-                                              f"Cruise control with acceleration, given non-zero speed — {who}"),
-        ChartName.mass_pdf: lambda: _bars(ax, [x / 1000 for x in f["mass"]["edges_kg"]],
-                                          [p * 1000 for p in f["mass"]["pdf"]], "gross mass [t]",
-                                          f"Gross mass PDF (n={f['mass']['n']}) — {who}"),
+        ChartName.speed_pdf: lambda: _bars(
+            ax, e["speed_mps"], f["speed_pdf"], "vehicle speed [m/s]", f"Speed PDF given non-zero speed — {who}"
+        ),
+        ChartName.accel_pdf: lambda: _bars(
+            ax, e["accel_mps2"], f["accel_pdf"], "acceleration [m/s²]", f"Acceleration PDF — {who}"
+        ),
+        ChartName.pedal_pdf: lambda: _bars(
+            ax, e["pedal_pct"], f["pedal_pdf"], "pedal position [%]", f"Pedal PDF given non-zero pedal — {who}"
+        ),
+        ChartName.cruise_speed: lambda: _bars(
+            ax,
+            e["speed_mps"],
+            f["cruise_speed_pdf"],
+            "vehicle speed [m/s]",
+            f"Cruise control with speed, given non-zero speed — {who}",
+        ),
+        ChartName.cruise_accel: lambda: _bars(
+            ax,
+            e["accel_mps2"],
+            f["cruise_accel_pdf"],
+            "acceleration [m/s²]",
+            f"Cruise control with acceleration, given non-zero speed — {who}",
+        ),
+        ChartName.mass_pdf: lambda: _bars(
+            ax,
+            [x / 1000 for x in f["mass"]["edges_kg"]],
+            [p * 1000 for p in f["mass"]["pdf"]],
+            "gross mass [t]",
+            f"Gross mass PDF (n={f['mass']['n']}) — {who}",
+        ),
     }
     if name in draw:
         draw[name]()
@@ -82,8 +99,9 @@ def _draw(name: ChartName, doc: Mapping[str, Any], fig: Figure) -> None:
         z = np.asarray(f["speed_pedal_pdf"], float)
         pos = z[z > 0]
         norm = LogNorm(vmin=float(pos.min()), vmax=float(pos.max())) if pos.size and pos.max() > pos.min() else None
-        mesh = ax.pcolormesh(e["speed_mps"], e["pedal_pct"], np.ma.masked_less_equal(z.T, 0.0), cmap="viridis",
-                             shading="flat", norm=norm)
+        mesh = ax.pcolormesh(
+            e["speed_mps"], e["pedal_pct"], np.ma.masked_less_equal(z.T, 0.0), cmap="viridis", shading="flat", norm=norm
+        )
         fig.colorbar(mesh, ax=ax, label="probability density [1/(m/s·%)]")
         ax.set_xlabel("vehicle speed [m/s]")
         ax.set_ylabel("pedal position [%]")

@@ -45,32 +45,43 @@ def _period(q: Any, fleet_id: int, from_s: float | None, to_s: float | None) -> 
 def period_stamp(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> tuple[Any, ...]:
     """A cheap fingerprint of the fleet's processed trips in the period (count, last computation, trip and
     driver ids); it changes whenever a trip is added, rerun, deleted or re-attributed to another driver."""
-    q = select(func.count(TripResult.trip_id), func.max(TripResult.computed_at), func.sum(Trip.id),
-               func.sum(Trip.id * func.coalesce(Trip.driver_id, 0) % 1000003)).join(
-        Trip, Trip.id == TripResult.trip_id)
+    q = select(
+        func.count(TripResult.trip_id),
+        func.max(TripResult.computed_at),
+        func.sum(Trip.id),
+        func.sum(Trip.id * func.coalesce(Trip.driver_id, 0) % 1000003),
+    ).join(Trip, Trip.id == TripResult.trip_id)
     row = session.execute(_period(q, fleet_id, from_s, to_s)).one()
     return tuple(str(x) for x in row)
 
 
-def period_rows(session: Session, fleet_id: int, from_s: float | None,
-                to_s: float | None) -> list[TripAggregateRow]:
+def period_rows(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> list[TripAggregateRow]:
     """Every processed trip of ``fleet_id`` starting in ``[from_s, to_s)`` with its aggregates."""
     q = select(Trip.id, Trip.driver_id, Trip.truck_id, Trip.start_s, TripResult.aggregates).join(
-        TripResult, TripResult.trip_id == Trip.id)
+        TripResult, TripResult.trip_id == Trip.id
+    )
     rows = session.execute(_period(q, fleet_id, from_s, to_s).order_by(Trip.start_s)).all()
     return [TripAggregateRow(r[0], r[1], r[2], float(r[3]), r[4] or {}) for r in rows]
 
 
 def fleet_drivers(session: Session, fleet_id: int) -> Sequence[tuple[int, str]]:
     """``(id, name)`` of the fleet's drivers."""
-    return [(int(i), str(n)) for i, n in session.execute(
-        select(Driver.id, Driver.name).where(Driver.fleet_id == fleet_id).order_by(Driver.id)).all()]
+    return [
+        (int(i), str(n))
+        for i, n in session.execute(
+            select(Driver.id, Driver.name).where(Driver.fleet_id == fleet_id).order_by(Driver.id)
+        ).all()
+    ]
 
 
 def fleet_trucks(session: Session, fleet_id: int) -> Sequence[tuple[int, str]]:
     """``(id, registration)`` of the fleet's trucks."""
-    return [(int(i), str(n)) for i, n in session.execute(
-        select(Truck.id, Truck.registration).where(Truck.fleet_id == fleet_id).order_by(Truck.id)).all()]
+    return [
+        (int(i), str(n))
+        for i, n in session.execute(
+            select(Truck.id, Truck.registration).where(Truck.fleet_id == fleet_id).order_by(Truck.id)
+        ).all()
+    ]
 
 
 def subject_name(session: Session, kind: str, subject_id: int) -> str:

@@ -56,10 +56,13 @@ class Figures(BaseModel):
     speed_pdf: list[float] = Field(description="PDF of speed given non-zero speed, per m/s (Fig 2-33)")
     accel_pdf: list[float] = Field(description="PDF of acceleration, per m/s² (Fig 2-34)")
     pedal_pdf: list[float] = Field(description="PDF of pedal given non-zero pedal, per % (Fig 2-35)")
-    speed_pedal_pdf: list[list[float]] = Field(description="bivariate PDF [speed bin][pedal bin] given non-zero pedal "
-                                                            "(Fig 2-36)")
-    cruise_speed_pdf: list[float] = Field(description="cruise density vs speed given non-zero speed (Fig 2-37); "
-                                                      "the area is the cruise share of moving time")
+    speed_pedal_pdf: list[list[float]] = Field(
+        description="bivariate PDF [speed bin][pedal bin] given non-zero pedal (Fig 2-36)"
+    )
+    cruise_speed_pdf: list[float] = Field(
+        description="cruise density vs speed given non-zero speed (Fig 2-37); "
+        "the area is the cruise share of moving time"
+    )
     cruise_accel_pdf: list[float] = Field(description="cruise density vs acceleration (Fig 2-38)")
     cruise_share_time: float
     cruise_share_by_band: dict[str, float | None] = Field(description="cruise share of distance per speed band")

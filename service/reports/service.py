@@ -102,8 +102,14 @@ def _week(start_s: float) -> str:
     return (d - dt.timedelta(days=d.weekday())).isoformat()
 
 
-def build_fleet_period(fleet_id: int, rows: list[repo.TripAggregateRow], drivers: Mapping[int, str],
-                       trucks: Mapping[int, str], from_s: float | None, to_s: float | None) -> FleetPeriod:
+def build_fleet_period(
+    fleet_id: int,
+    rows: list[repo.TripAggregateRow],
+    drivers: Mapping[int, str],
+    trucks: Mapping[int, str],
+    from_s: float | None,
+    to_s: float | None,
+) -> FleetPeriod:
     """Merge the period's trip aggregates per driver, per truck, in total and per week (fuel trend)."""
     aggs = [with_band_tonne_km(r.aggregates) for r in rows]
     weeks: dict[int | None, dict[str, list[float]]] = {}
@@ -116,8 +122,16 @@ def build_fleet_period(fleet_id: int, rows: list[repo.TripAggregateRow], drivers
                 w[2] += 1
 
     def table(d: Mapping[str, list[float]]) -> list[dict[str, Any]]:
-        return [{"week": k, "distance_km": v[0] / 1000, "fuel_used_l": v[1], "n_trips": int(v[2]),
-                 "l_per_100km": (v[1] / (v[0] / 1e5) if v[0] > 0 else None)} for k, v in sorted(d.items())]
+        return [
+            {
+                "week": k,
+                "distance_km": v[0] / 1000,
+                "fuel_used_l": v[1],
+                "n_trips": int(v[2]),
+                "l_per_100km": (v[1] / (v[0] / 1e5) if v[0] > 0 else None),
+            }
+            for k, v in sorted(d.items())
+        ]
 
     groups: dict[tuple[str, int | None], list[int]] = {("total", None): list(range(len(rows)))}
     for i, r in enumerate(rows):
@@ -126,20 +140,32 @@ def build_fleet_period(fleet_id: int, rows: list[repo.TripAggregateRow], drivers
         groups.setdefault(("truck", r.truck_id), []).append(i)
     merged = ra.merge_groups(aggs, {k: np.asarray(v, np.int64) for k, v in groups.items()})
     total = merged[("total", None)]
-    return FleetPeriod(fleet_id, from_s, to_s, total,
-                       {k[1]: v for k, v in merged.items() if k[0] == "driver" and k[1] is not None},
-                       {k[1]: v for k, v in merged.items() if k[0] == "truck" and k[1] is not None},
-                       table(weeks.get(None, {})), dict(drivers), dict(trucks),
-                       {k: table(v) for k, v in weeks.items() if k is not None}, fit_band_k(rows, aggs, total))
+    return FleetPeriod(
+        fleet_id,
+        from_s,
+        to_s,
+        total,
+        {k[1]: v for k, v in merged.items() if k[0] == "driver" and k[1] is not None},
+        {k[1]: v for k, v in merged.items() if k[0] == "truck" and k[1] is not None},
+        table(weeks.get(None, {})),
+        dict(drivers),
+        dict(trucks),
+        {k: table(v) for k, v in weeks.items() if k is not None},
+        fit_band_k(rows, aggs, total),
+    )
 
 
-def fit_band_k(rows: list[repo.TripAggregateRow], aggs: list[dict[str, Any]],
-               total: Mapping[str, Any]) -> dict[str, float]:
+def fit_band_k(
+    rows: list[repo.TripAggregateRow], aggs: list[dict[str, Any]], total: Mapping[str, Any]
+) -> dict[str, float]:
     """Fleet fuel per tonne-km per band, fitted jointly with per-driver efficiencies
     (:func:`pipelines.fleet.report_aggregates.fit_band_fuel_model`) on trips with fuel-rate data; the
     pooled :func:`band_fuel_per_tkm` when no trip has band fuel."""
-    use = [(r, g) for r, g in zip(rows, aggs, strict=True)
-           if g.get("n_samples") and sum(_f(v) for v in (g.get("band_fuel_l") or {}).values()) > 0]
+    use = [
+        (r, g)
+        for r, g in zip(rows, aggs, strict=True)
+        if g.get("n_samples") and sum(_f(v) for v in (g.get("band_fuel_l") or {}).values()) > 0
+    ]
     if not use:
         return band_fuel_per_tkm(total)
     ids = sorted({r.driver_id if r.driver_id is not None else -1 for r, _ in use})
@@ -185,47 +211,82 @@ PERIOD_CACHE = _PeriodCache()
 
 def fleet_period(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> FleetPeriod:
     """The fleet's period, from the cache when the period's trip results have not changed."""
-    key = (fleet_id, from_s, to_s, session.get_bind().url.render_as_string(), *repo.period_stamp(
-        session, fleet_id, from_s, to_s))
+    key = (
+        fleet_id,
+        from_s,
+        to_s,
+        session.get_bind().url.render_as_string(),
+        *repo.period_stamp(session, fleet_id, from_s, to_s),
+    )
     hit = PERIOD_CACHE.get(key)
     if hit is not None:
         return hit
-    fp = build_fleet_period(fleet_id, repo.period_rows(session, fleet_id, from_s, to_s),
-                            dict(repo.fleet_drivers(session, fleet_id)), dict(repo.fleet_trucks(session, fleet_id)),
-                            from_s, to_s)
+    fp = build_fleet_period(
+        fleet_id,
+        repo.period_rows(session, fleet_id, from_s, to_s),
+        dict(repo.fleet_drivers(session, fleet_id)),
+        dict(repo.fleet_trucks(session, fleet_id)),
+        from_s,
+        to_s,
+    )
     PERIOD_CACHE.put(key, fp)
     return fp
 
 
 # --------------------------------------------------------------------------------------------- figures
 
+
 def mass_statistics(masses_kg: Iterable[float]) -> dict[str, Any]:
     """Gross mass statistics of Table 2-8 (mean, median, mode of the 0.5 t histogram, σ) and Fig 2-30's PDF."""
     m = np.asarray(list(masses_kg), float)
     m = m[np.isfinite(m)]
     if m.size == 0:
-        return {"n": 0, "mean_kg": None, "median_kg": None, "mode_kg": None, "std_kg": None,
-                "edges_kg": MASS_EDGES_KG.tolist(), "pdf": [0.0] * (MASS_EDGES_KG.size - 1)}
+        return {
+            "n": 0,
+            "mean_kg": None,
+            "median_kg": None,
+            "mode_kg": None,
+            "std_kg": None,
+            "edges_kg": MASS_EDGES_KG.tolist(),
+            "pdf": [0.0] * (MASS_EDGES_KG.size - 1),
+        }
     counts = np.histogram(m, MASS_EDGES_KG)[0]
     k = int(np.argmax(counts))
-    return {"n": int(m.size), "mean_kg": float(m.mean()), "median_kg": float(np.median(m)),
-            "mode_kg": float(0.5 * (MASS_EDGES_KG[k] + MASS_EDGES_KG[k + 1])) if counts.sum() else None,
-            "std_kg": float(m.std(ddof=1)) if m.size > 1 else 0.0, "edges_kg": MASS_EDGES_KG.tolist(),
-            "pdf": ra.pdf(counts.astype(float).tolist(), MASS_EDGES_KG)}
+    return {
+        "n": int(m.size),
+        "mean_kg": float(m.mean()),
+        "median_kg": float(np.median(m)),
+        "mode_kg": float(0.5 * (MASS_EDGES_KG[k] + MASS_EDGES_KG[k + 1])) if counts.sum() else None,
+        "std_kg": float(m.std(ddof=1)) if m.size > 1 else 0.0,
+        "edges_kg": MASS_EDGES_KG.tolist(),
+        "pdf": ra.pdf(counts.astype(float).tolist(), MASS_EDGES_KG),
+    }
 
 
 def welch_t_test(a_kg: Iterable[float], b_kg: Iterable[float]) -> dict[str, Any]:
     """Heteroscedastic (Welch) t-test of two drivers' trip masses, as §2.3.4 does for Table 2-8."""
     a, b = np.asarray(list(a_kg), float), np.asarray(list(b_kg), float)
     if a.size < 2 or b.size < 2:
-        return {"t": None, "p_value": None, "df": None, "n_a": int(a.size), "n_b": int(b.size),
-                "note": "needs at least two trips with a mass for each driver"}
+        return {
+            "t": None,
+            "p_value": None,
+            "df": None,
+            "n_a": int(a.size),
+            "n_b": int(b.size),
+            "note": "needs at least two trips with a mass for each driver",
+        }
     r = stats.ttest_ind(a, b, equal_var=False)
     va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
     df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1)) if va + vb > 0 else None
-    return {"t": float(r.statistic), "p_value": float(r.pvalue), "df": float(df) if df else None,
-            "n_a": int(a.size), "n_b": int(b.size),
-            "significant_5pct": bool(r.pvalue < 0.05), "note": "Welch (unequal variances) t-test on trip masses"}
+    return {
+        "t": float(r.statistic),
+        "p_value": float(r.pvalue),
+        "df": float(df) if df else None,
+        "n_a": int(a.size),
+        "n_b": int(b.size),
+        "significant_5pct": bool(r.pvalue < 0.05),
+        "note": "Welch (unequal variances) t-test on trip masses",
+    }
 
 
 def _hist_pdf(g: Mapping[str, Any], key: str, edges: np.ndarray, norm_key: str | None = None) -> list[float]:
@@ -245,8 +306,12 @@ def figures(g: Mapping[str, Any]) -> dict[str, Any]:
     tkm = _f(g.get("tonne_km"))
     engine_on = _f(g.get("engine_on_s"))
     moving = _f(g.get("moving_s"))
-    sp = np.asarray(g.get("speed_pedal_nonzero_hist") or g.get("speed_pedal_hist")
-                    or np.zeros((ra.SPEED_EDGES_MPS.size - 1, ra.PEDAL_EDGES_PCT.size - 1)), float)
+    sp = np.asarray(
+        g.get("speed_pedal_nonzero_hist")
+        or g.get("speed_pedal_hist")
+        or np.zeros((ra.SPEED_EDGES_MPS.size - 1, ra.PEDAL_EDGES_PCT.size - 1)),
+        float,
+    )
     sp_tot = sp.sum()
     area = np.outer(np.diff(ra.SPEED_EDGES_MPS), np.diff(ra.PEDAL_EDGES_PCT))
     band_m = {b: _f((g.get("band_m") or {}).get(b)) for b in BANDS}
@@ -285,6 +350,7 @@ def figures(g: Mapping[str, Any]) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------------------- fair comparison
+
 
 def band_fuel_per_tkm(total: Mapping[str, Any]) -> dict[str, float]:
     """Fleet fuel per tonne-km in each speed band, ``k_b = Σ fuel_b / Σ (m·d)_b`` [L/(t·km)].
@@ -326,15 +392,27 @@ def comparability(groups: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
     urban_spread = (max(urban) - min(urban)) if urban else None
     mw_spread = (max(motorway) - min(motorway)) if motorway else None
     comparable = bool((mass_spread or 0.0) <= 3000.0 and (urban_spread or 0.0) <= 0.15 and (mw_spread or 0.0) <= 0.15)
-    text = ("the drivers' work was comparable" if comparable else "the drivers' work differed") + (
-        f": mean gross mass spread {mass_spread / 1000:.1f} t, urban share spread {100 * urban_spread:.0f} points, "
-        f"motorway share spread {100 * mw_spread:.0f} points" if mass_spread is not None and urban_spread is not None
-        and mw_spread is not None else "") + "; the ranking uses the mass-and-route-adjusted fuel figure"
-    return {"comparable": comparable, "mass_spread_kg": mass_spread, "urban_share_spread": urban_spread,
-            "motorway_share_spread": mw_spread, "summary": text}
+    text = (
+        ("the drivers' work was comparable" if comparable else "the drivers' work differed")
+        + (
+            f": mean gross mass spread {mass_spread / 1000:.1f} t, urban share spread {100 * urban_spread:.0f} points, "
+            f"motorway share spread {100 * mw_spread:.0f} points"
+            if mass_spread is not None and urban_spread is not None and mw_spread is not None
+            else ""
+        )
+        + "; the ranking uses the mass-and-route-adjusted fuel figure"
+    )
+    return {
+        "comparable": comparable,
+        "mass_spread_kg": mass_spread,
+        "urban_share_spread": urban_spread,
+        "motorway_share_spread": mw_spread,
+        "summary": text,
+    }
 
 
 # -------------------------------------------------------------------------------------------- coaching
+
 
 def _median(values: Iterable[float | None]) -> float | None:
     v = [x for x in values if x is not None]
@@ -380,12 +458,21 @@ def findings(g: Mapping[str, Any], fleet: FleetPeriod) -> list[dict[str, Any]]:
                 f_cruise, f_manual = cf / cm, (df - cf) / (dm - cm)
                 per_band[b] = {"fleet_l_per_100km_cruise": 1e5 * f_cruise, "fleet_l_per_100km_manual": 1e5 * f_manual}
                 saved += max(f_manual - f_cruise, 0.0) * (med - share) * _f((g.get("band_m") or {}).get(b))
-        out.append({"kind": "cruise_control", "saving_l_per_1000km": saved * per_1000,
-                    "message": f"uses cruise control on {100 * share:.0f} % of rural and motorway distance vs "
-                               f"fleet median {100 * med:.0f} %",
-                    "evidence": {"driver_share": share, "fleet_median_share": med, "per_band": per_band,
-                                 "method": "fleet fuel per km with vs without cruise in the same band, times the "
-                                           "distance the driver would move to cruise at the fleet median share"}})
+        out.append(
+            {
+                "kind": "cruise_control",
+                "saving_l_per_1000km": saved * per_1000,
+                "message": f"uses cruise control on {100 * share:.0f} % of rural and motorway distance vs "
+                f"fleet median {100 * med:.0f} %",
+                "evidence": {
+                    "driver_share": share,
+                    "fleet_median_share": med,
+                    "per_band": per_band,
+                    "method": "fleet fuel per km with vs without cruise in the same band, times the "
+                    "distance the driver would move to cruise at the fleet median share",
+                },
+            }
+        )
 
     # full pedal at high speed
     share, med = _hp_share(g), _median(_hp_share(d) for d in fleet.by_driver.values())
@@ -399,14 +486,24 @@ def findings(g: Mapping[str, Any], fleet: FleetPeriod) -> list[dict[str, Any]]:
             f_hp, f_rest = hp_f / hp_m, fast_f / fast_m
             excess_m = _f(g.get("high_pedal_high_speed_m")) * (1.0 - med / share)
             saved = max(f_hp - f_rest, 0.0) * excess_m
-            ev |= {"fleet_l_per_100km_high_pedal": 1e5 * f_hp, "fleet_l_per_100km_other_fast": 1e5 * f_rest,
-                   "excess_distance_km": excess_m / 1000}
-        ev["method"] = ("fleet fuel per km at pedal > 90 % above 20 m/s vs the rest of the fleet's driving above "
-                        "50 km/h, times the driver's excess high-pedal distance")
-        out.append({"kind": "high_pedal", "saving_l_per_1000km": saved * per_1000,
-                    "message": f"pedal above {ra.HIGH_PEDAL_PCT:.0f} % at speeds above {ra.HIGH_SPEED_MPS:.0f} m/s "
-                               f"for {100 * share:.1f} % of driving time vs fleet median {100 * med:.1f} %",
-                    "evidence": ev})
+            ev |= {
+                "fleet_l_per_100km_high_pedal": 1e5 * f_hp,
+                "fleet_l_per_100km_other_fast": 1e5 * f_rest,
+                "excess_distance_km": excess_m / 1000,
+            }
+        ev["method"] = (
+            "fleet fuel per km at pedal > 90 % above 20 m/s vs the rest of the fleet's driving above "
+            "50 km/h, times the driver's excess high-pedal distance"
+        )
+        out.append(
+            {
+                "kind": "high_pedal",
+                "saving_l_per_1000km": saved * per_1000,
+                "message": f"pedal above {ra.HIGH_PEDAL_PCT:.0f} % at speeds above {ra.HIGH_SPEED_MPS:.0f} m/s "
+                f"for {100 * share:.1f} % of driving time vs fleet median {100 * med:.1f} %",
+                "evidence": ev,
+            }
+        )
 
     # idling
     share, med = _idle_share(g), _median(_idle_share(d) for d in fleet.by_driver.values())
@@ -414,17 +511,27 @@ def findings(g: Mapping[str, Any], fleet: FleetPeriod) -> list[dict[str, Any]]:
         idle_s, idle_f = _f(tot.get("idle_s")), _f(tot.get("idle_fuel_l"))
         rate_lph = idle_f / idle_s * 3600 if idle_s > 0 else 0.0
         excess_s = (share - med) * _f(g.get("engine_on_s"))
-        out.append({"kind": "idling", "saving_l_per_1000km": rate_lph * excess_s / 3600 * per_1000,
-                    "message": f"stationary with engine on {100 * share:.0f} % of engine time vs fleet median "
-                               f"{100 * med:.0f} %",
-                    "evidence": {"driver_share": share, "fleet_median_share": med, "fleet_idle_rate_lph": rate_lph,
-                                 "excess_idle_s": excess_s,
-                                 "method": "fleet's measured idle fuel rate times the driver's idle time above the "
-                                           "fleet median share"}})
+        out.append(
+            {
+                "kind": "idling",
+                "saving_l_per_1000km": rate_lph * excess_s / 3600 * per_1000,
+                "message": f"stationary with engine on {100 * share:.0f} % of engine time vs fleet median "
+                f"{100 * med:.0f} %",
+                "evidence": {
+                    "driver_share": share,
+                    "fleet_median_share": med,
+                    "fleet_idle_rate_lph": rate_lph,
+                    "excess_idle_s": excess_s,
+                    "method": "fleet's measured idle fuel rate times the driver's idle time above the "
+                    "fleet median share",
+                },
+            }
+        )
     return sorted(out, key=lambda f: -f["saving_l_per_1000km"])
 
 
 # ---------------------------------------------------------------------------------------------- reports
+
 
 def _authorised_fleet(session: Session, user: User, kind: SubjectKind, subject_id: int) -> int:
     fleet_id = repo.subject_fleet_id(session, kind, subject_id)
@@ -437,41 +544,75 @@ def _iso(t: float | None) -> str | None:
     return dt.datetime.fromtimestamp(t, dt.UTC).isoformat() if t is not None else None
 
 
-def report(session: Session, user: User, kind: SubjectKind, subject_id: int, from_s: float | None,
-           to_s: float | None, compare_to: int | None = None) -> dict[str, Any]:
+def report(
+    session: Session,
+    user: User,
+    kind: SubjectKind,
+    subject_id: int,
+    from_s: float | None,
+    to_s: float | None,
+    compare_to: int | None = None,
+) -> dict[str, Any]:
     """The report of a driver, truck or fleet over ``[from_s, to_s)`` (the ``ReportPublic`` document).
 
     The returned document is shared (memoised on the cached period): do not modify it.
     """
     fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to)
-    return fp.cached(("report", kind, subject_id, compare_to),  # type: ignore[no-any-return]
-                     lambda: report_doc(fp, kind, subject_id, name, compare_to))
+    return fp.cached(
+        ("report", kind, subject_id, compare_to),  # type: ignore[no-any-return]
+        lambda: report_doc(fp, kind, subject_id, name, compare_to),
+    )
 
 
-def report_json(session: Session, user: User, kind: SubjectKind, subject_id: int, from_s: float | None,
-                to_s: float | None, compare_to: int | None = None) -> bytes:
+def report_json(
+    session: Session,
+    user: User,
+    kind: SubjectKind,
+    subject_id: int,
+    from_s: float | None,
+    to_s: float | None,
+    compare_to: int | None = None,
+) -> bytes:
     """:func:`report` validated against ``ReportPublic`` and serialised (memoised with the period)."""
     from service.reports.schemas import ReportPublic
 
     fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to)
-    return fp.cached(("report.json", kind, subject_id, compare_to),  # type: ignore[no-any-return]
-                     lambda: ReportPublic.model_validate(fp.cached(
-                         ("report", kind, subject_id, compare_to),
-                         lambda: report_doc(fp, kind, subject_id, name, compare_to))).model_dump_json(
-                         by_alias=True).encode())
+    return fp.cached(
+        ("report.json", kind, subject_id, compare_to),  # type: ignore[no-any-return]
+        lambda: (
+            ReportPublic.model_validate(
+                fp.cached(
+                    ("report", kind, subject_id, compare_to), lambda: report_doc(fp, kind, subject_id, name, compare_to)
+                )
+            )
+            .model_dump_json(by_alias=True)
+            .encode()
+        ),
+    )
 
 
-def _report_period(session: Session, user: User, kind: SubjectKind, subject_id: int, from_s: float | None,
-                   to_s: float | None, compare_to: int | None) -> tuple[FleetPeriod, str]:
+def _report_period(
+    session: Session,
+    user: User,
+    kind: SubjectKind,
+    subject_id: int,
+    from_s: float | None,
+    to_s: float | None,
+    compare_to: int | None,
+) -> tuple[FleetPeriod, str]:
     """Check the period and access, and return the subject's fleet period and the subject's name."""
     if from_s is not None and to_s is not None and to_s <= from_s:
-        raise InsufficientData(f"query parameter 'to': {_iso(to_s)} must be after 'from' ({_iso(from_s)})",
-                               details=[{"parameter": "to", "reason": "must be after from"}])
+        raise InsufficientData(
+            f"query parameter 'to': {_iso(to_s)} must be after 'from' ({_iso(from_s)})",
+            details=[{"parameter": "to", "reason": "must be after from"}],
+        )
     fleet_id = _authorised_fleet(session, user, kind, subject_id)
     if compare_to is not None:
         if kind != "driver":
-            raise InsufficientData("query parameter 'compare_to': only driver reports compare with another driver",
-                                   details=[{"parameter": "compare_to", "reason": "driver reports only"}])
+            raise InsufficientData(
+                "query parameter 'compare_to': only driver reports compare with another driver",
+                details=[{"parameter": "compare_to", "reason": "driver reports only"}],
+            )
         if repo.subject_fleet_id(session, "driver", compare_to) != fleet_id:
             raise NotFound(f"driver {compare_to} not found")
     fp = fleet_period(session, fleet_id, from_s, to_s)
@@ -480,11 +621,15 @@ def _report_period(session: Session, user: User, kind: SubjectKind, subject_id: 
     return fp, name if name is not None else repo.subject_name(session, kind, subject_id)
 
 
-def report_doc(fp: FleetPeriod, kind: SubjectKind, subject_id: int, name: str,
-               compare_to: int | None = None) -> dict[str, Any]:
+def report_doc(
+    fp: FleetPeriod, kind: SubjectKind, subject_id: int, name: str, compare_to: int | None = None
+) -> dict[str, Any]:
     """The ``ReportPublic`` document of a subject of the fleet period ``fp`` (no database access)."""
-    g = {"driver": fp.by_driver, "truck": fp.by_truck}.get(kind, {}).get(subject_id, {}) if kind != "fleet" \
+    g = (
+        {"driver": fp.by_driver, "truck": fp.by_truck}.get(kind, {}).get(subject_id, {})
+        if kind != "fleet"
         else fp.total
+    )
     g = g or {}
     fig = figures(g)
     k = fp.band_k or band_fuel_per_tkm(fp.total)
@@ -498,8 +643,11 @@ def report_doc(fp: FleetPeriod, kind: SubjectKind, subject_id: int, name: str,
         "adjusted_l_per_100km": adjusted_l_per_100km(g, fp.total, k) if has else None,
         "expected_fuel_l": expected_fuel_l(g, k) if has else None,
         "band_fuel_per_tkm": k,
-        "edges": {"speed_mps": ra.SPEED_EDGES_MPS.tolist(), "accel_mps2": ra.ACCEL_EDGES_MPS2.tolist(),
-                  "pedal_pct": ra.PEDAL_EDGES_PCT.tolist()},
+        "edges": {
+            "speed_mps": ra.SPEED_EDGES_MPS.tolist(),
+            "accel_mps2": ra.ACCEL_EDGES_MPS2.tolist(),
+            "pedal_pct": ra.PEDAL_EDGES_PCT.tolist(),
+        },
         "findings": findings(g, fp) if kind == "driver" and has else [],
         "roundabouts": {"available": False, "message": NO_ROUNDABOUTS, "rows": []},
         "comparison": None,
@@ -510,10 +658,12 @@ def report_doc(fp: FleetPeriod, kind: SubjectKind, subject_id: int, name: str,
         out["weekly"] = fp.weekly_by_driver.get(subject_id, [])
     if compare_to is not None:
         other = fp.by_driver.get(compare_to, {})
-        out["comparison"] = {"driver_id": compare_to, "name": fp.drivers.get(compare_to, ""),
-                             "mass_welch_t_test": welch_t_test(g.get("trip_masses_kg") or [],
-                                                               other.get("trip_masses_kg") or []),
-                             "mass": mass_statistics(other.get("trip_masses_kg") or [])}
+        out["comparison"] = {
+            "driver_id": compare_to,
+            "name": fp.drivers.get(compare_to, ""),
+            "mass_welch_t_test": welch_t_test(g.get("trip_masses_kg") or [], other.get("trip_masses_kg") or []),
+            "mass": mass_statistics(other.get("trip_masses_kg") or []),
+        }
     return out
 
 
@@ -531,8 +681,16 @@ def ranking_json(session: Session, user: User, fleet_id: int, from_s: float | No
 
     fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
     fp = fleet_period(session, fleet_id, from_s, to_s)
-    return fp.cached(("ranking.json",), lambda: RankingPublic.model_validate(  # type: ignore[no-any-return]
-        fp.cached(("ranking",), lambda: ranking_doc(fp))).model_dump_json(by_alias=True).encode())
+    return fp.cached(
+        ("ranking.json",),
+        lambda: (
+            RankingPublic.model_validate(  # type: ignore[no-any-return]
+                fp.cached(("ranking",), lambda: ranking_doc(fp))
+            )
+            .model_dump_json(by_alias=True)
+            .encode()
+        ),
+    )
 
 
 def ranking_doc(fp: FleetPeriod) -> dict[str, Any]:
@@ -544,23 +702,39 @@ def ranking_doc(fp: FleetPeriod) -> dict[str, Any]:
         if not g.get("n_trips"):
             continue
         fig = figures(g)
-        rows.append({"driver_id": did, "name": fp.drivers.get(did, ""), "n_trips": fig["n_trips"],
-                     "distance_km": fig["distance_km"], "fuel_used_l": fig["fuel_used_l"],
-                     "l_per_100km": fig["l_per_100km"], "l_per_100tkm": fig["l_per_100tkm"],
-                     "adjusted_l_per_100km": adjusted_l_per_100km(g, fp.total, k),
-                     "mean_mass_kg": fig["mass"]["mean_kg"], "band_distance_share": fig["band_distance_share"],
-                     "idle_share": fig["idle_share"], "cruise_share_time": fig["cruise_share_time"],
-                     "high_pedal_high_speed_share": fig["high_pedal_high_speed_share"],
-                     "harsh_brake_per_100km": fig["harsh_brake_per_100km"]})
+        rows.append(
+            {
+                "driver_id": did,
+                "name": fp.drivers.get(did, ""),
+                "n_trips": fig["n_trips"],
+                "distance_km": fig["distance_km"],
+                "fuel_used_l": fig["fuel_used_l"],
+                "l_per_100km": fig["l_per_100km"],
+                "l_per_100tkm": fig["l_per_100tkm"],
+                "adjusted_l_per_100km": adjusted_l_per_100km(g, fp.total, k),
+                "mean_mass_kg": fig["mass"]["mean_kg"],
+                "band_distance_share": fig["band_distance_share"],
+                "idle_share": fig["idle_share"],
+                "cruise_share_time": fig["cruise_share_time"],
+                "high_pedal_high_speed_share": fig["high_pedal_high_speed_share"],
+                "harsh_brake_per_100km": fig["harsh_brake_per_100km"],
+            }
+        )
     rows.sort(key=lambda r: (r["adjusted_l_per_100km"] is None, r["adjusted_l_per_100km"] or 0.0))
     for i, r in enumerate(rows):
         r["rank"] = i + 1
     total = figures(fp.total)
-    return {"fleet_id": fleet_id, "period": {"from": _iso(from_s), "to": _iso(to_s), "from_s": from_s, "to_s": to_s},
-            "has_data": bool(rows), "message": None if rows else "no processed trips in this period",
-            "fleet_l_per_100km": total["l_per_100km"], "band_fuel_per_tkm": k,
-            "comparability": comparability({r["driver_id"]: fp.by_driver[r["driver_id"]] for r in rows}),
-            "drivers": rows, "weekly": fp.weekly}
+    return {
+        "fleet_id": fleet_id,
+        "period": {"from": _iso(from_s), "to": _iso(to_s), "from_s": from_s, "to_s": to_s},
+        "has_data": bool(rows),
+        "message": None if rows else "no processed trips in this period",
+        "fleet_l_per_100km": total["l_per_100km"],
+        "band_fuel_per_tkm": k,
+        "comparability": comparability({r["driver_id"]: fp.by_driver[r["driver_id"]] for r in rows}),
+        "drivers": rows,
+        "weekly": fp.weekly,
+    }
 
 
 def report_csv(doc: Mapping[str, Any]) -> str:
@@ -572,10 +746,17 @@ def report_csv(doc: Mapping[str, Any]) -> str:
     w = csv.writer(buf)
     w.writerow(["section", "key", "value"])
     s = doc["subject"]
-    w.writerows([["subject", "kind", s["kind"]], ["subject", "id", s["id"]], ["subject", "name", s["name"]],
-                 ["period", "from", doc["period"]["from"] or ""], ["period", "to", doc["period"]["to"] or ""],
-                 ["report", "has_data", doc["has_data"]], ["report", "adjusted_l_per_100km",
-                                                           doc["adjusted_l_per_100km"]]])
+    w.writerows(
+        [
+            ["subject", "kind", s["kind"]],
+            ["subject", "id", s["id"]],
+            ["subject", "name", s["name"]],
+            ["period", "from", doc["period"]["from"] or ""],
+            ["period", "to", doc["period"]["to"] or ""],
+            ["report", "has_data", doc["has_data"]],
+            ["report", "adjusted_l_per_100km", doc["adjusted_l_per_100km"]],
+        ]
+    )
     fig = doc["figures"]
     for key, val in fig.items():
         if isinstance(val, dict) and key != "mass":
@@ -583,8 +764,13 @@ def report_csv(doc: Mapping[str, Any]) -> str:
         elif key == "mass":
             w.writerows([["mass", k2, v2] for k2, v2 in val.items() if not isinstance(v2, list)])
         elif isinstance(val, list):
-            edges = {"speed_pdf": "speed_mps", "cruise_speed_pdf": "speed_mps", "accel_pdf": "accel_mps2",
-                     "cruise_accel_pdf": "accel_mps2", "pedal_pdf": "pedal_pct"}.get(key)
+            edges = {
+                "speed_pdf": "speed_mps",
+                "cruise_speed_pdf": "speed_mps",
+                "accel_pdf": "accel_mps2",
+                "cruise_accel_pdf": "accel_mps2",
+                "pedal_pdf": "pedal_pct",
+            }.get(key)
             if edges:
                 e = doc["edges"][edges]
                 w.writerows([[key, f"{e[i]:g}..{e[i + 1]:g}", v] for i, v in enumerate(val)])
@@ -595,8 +781,15 @@ def report_csv(doc: Mapping[str, Any]) -> str:
     return buf.getvalue()
 
 
-def chart(session: Session, user: User, driver_id: int, name: str, fmt: Literal["png", "svg"],
-          from_s: float | None, to_s: float | None) -> bytes:
+def chart(
+    session: Session,
+    user: User,
+    driver_id: int,
+    name: str,
+    fmt: Literal["png", "svg"],
+    from_s: float | None,
+    to_s: float | None,
+) -> bytes:
     """A figure of the driver's report rendered as PNG or SVG (see :mod:`service.reports.charts`)."""
     from service.reports import charts
 
@@ -609,5 +802,9 @@ def me(session: Session, user: User) -> dict[str, Any]:
     fid = user.fleet_id
     drivers = repo.fleet_drivers(session, fid) if fid is not None else []
     trucks = repo.fleet_trucks(session, fid) if fid is not None else []
-    return {"role": user.role.value, "fleet_id": fid, "drivers": [{"id": i, "name": n} for i, n in drivers],
-            "trucks": [{"id": i, "name": n} for i, n in trucks]}
+    return {
+        "role": user.role.value,
+        "fleet_id": fid,
+        "drivers": [{"id": i, "name": n} for i, n in drivers],
+        "trucks": [{"id": i, "name": n} for i, n in trucks],
+    }

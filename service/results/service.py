@@ -67,14 +67,26 @@ def persist_result(session: Session, trip: Trip, res: FlowResult) -> None:
     """Replace the trip's stored results with ``res`` (in the caller's transaction)."""
     d = res.to_dict()
     session.execute(delete(TripResult).where(TripResult.trip_id == trip.id))
-    session.add(TripResult(trip_id=trip.id, fleet_id=trip.fleet_id, pipeline_version=PIPELINE_VERSION,
-                           summary=d["summary"], steps=d["steps"], state_a=d["state_a"], state_b=d["state_b"],
-                           n_segments=d["segment_count"], junctions=d["junctions"], aggregates=_aggregates(res),
-                           computed_at=dt.datetime.now(dt.UTC)))
+    session.add(
+        TripResult(
+            trip_id=trip.id,
+            fleet_id=trip.fleet_id,
+            pipeline_version=PIPELINE_VERSION,
+            summary=d["summary"],
+            steps=d["steps"],
+            state_a=d["state_a"],
+            state_b=d["state_b"],
+            n_segments=d["segment_count"],
+            junctions=d["junctions"],
+            aggregates=_aggregates(res),
+            computed_at=dt.datetime.now(dt.UTC),
+        )
+    )
 
 
-def process_trip(engine: Engine, trip_id: int, *, progress: Callable[[float], None] | None = None,
-                 archive: bool = True) -> dict[str, Any]:
+def process_trip(
+    engine: Engine, trip_id: int, *, progress: Callable[[float], None] | None = None, archive: bool = True
+) -> dict[str, Any]:
     """Run the trip pipeline on stored trip ``trip_id``, archive it, persist the results."""
     settings = get_settings()
     with session_scope(engine) as session:
@@ -104,9 +116,14 @@ def process_trip(engine: Engine, trip_id: int, *, progress: Callable[[float], No
         from service.geofences.service import match_trip
 
         n_crossings = match_trip(session, trip, res.frame, res.summary.get("mass_kg"))
-    return {"trip_id": trip_id, "steps": res.steps, "distance_m": res.summary.get("distance_m"),
-            "fuel_used_l": res.summary.get("fuel_used_l"), "archive": uri if archive else None,
-            "crossings": n_crossings}
+    return {
+        "trip_id": trip_id,
+        "steps": res.steps,
+        "distance_m": res.summary.get("distance_m"),
+        "fuel_used_l": res.summary.get("fuel_used_l"),
+        "archive": uri if archive else None,
+        "crossings": n_crossings,
+    }
 
 
 @lru_cache(maxsize=4)
@@ -126,12 +143,39 @@ def get_result(session: Session, trip_id: int) -> TripResult | None:
 def result_public(trip: Trip, r: TripResult | None, job_status: str | None) -> dict[str, Any]:
     """The results document of ``GET /v1/trips/{id}/results`` and ``haulwise pipeline show``."""
     if r is None:
-        return {"trip_id": trip.id, "trip_code": trip.code, "status": "pending" if job_status else "not_computed",
-                "job_status": job_status,
-                "message": "the pipeline has not run for this trip yet" + (f" (job {job_status})" if job_status
-                                                                           else "; run haulwise pipeline run")}
-    return {"trip_id": trip.id, "trip_code": trip.code, "status": "done", "pipeline_version": r.pipeline_version,
-            "computed_at": r.computed_at.isoformat() if r.computed_at else None, "summary": r.summary,
-            "steps": r.steps, "state_a": r.state_a, "state_b": r.state_b, "segment_count": r.n_segments,
-            "junctions": [{k: j.get(k) for k in ("t_s", "lat_deg", "lon_deg", "speed_mps", "kind", "detector",
-                                                 "peak_lat_accel", "min_radius_m")} for j in r.junctions]}
+        return {
+            "trip_id": trip.id,
+            "trip_code": trip.code,
+            "status": "pending" if job_status else "not_computed",
+            "job_status": job_status,
+            "message": "the pipeline has not run for this trip yet"
+            + (f" (job {job_status})" if job_status else "; run haulwise pipeline run"),
+        }
+    return {
+        "trip_id": trip.id,
+        "trip_code": trip.code,
+        "status": "done",
+        "pipeline_version": r.pipeline_version,
+        "computed_at": r.computed_at.isoformat() if r.computed_at else None,
+        "summary": r.summary,
+        "steps": r.steps,
+        "state_a": r.state_a,
+        "state_b": r.state_b,
+        "segment_count": r.n_segments,
+        "junctions": [
+            {
+                k: j.get(k)
+                for k in (
+                    "t_s",
+                    "lat_deg",
+                    "lon_deg",
+                    "speed_mps",
+                    "kind",
+                    "detector",
+                    "peak_lat_accel",
+                    "min_radius_m",
+                )
+            }
+            for j in r.junctions
+        ],
+    }

@@ -15,40 +15,63 @@ router = APIRouter(prefix="/v1/simulations", tags=["simulations"])
 
 
 class SimulationRequest(BaseModel):
-    drivers: list[int] | None = Field(default=None, description="driver ids (default: every fitted driver of "
-                                      "the fleet)")
+    drivers: list[int] | None = Field(
+        default=None, description="driver ids (default: every fitted driver of the fleet)"
+    )
     frameworks: list[Literal["none", "decentralised", "cooperative", "one-sided"]] = Field(
-        default=["decentralised", "cooperative", "one-sided"], description="feedback frameworks (Ch. 4)")
+        default=["decentralised", "cooperative", "one-sided"], description="feedback frameworks (Ch. 4)"
+    )
     rho1: float = Field(default=0.75, ge=0, le=1, description="driver dominance ρ1 (one-sided cooperative)")
-    feedback: dict[str, float] | None = Field(default=None, description="feedback weights q2s, q2phi, q2d, r2, "
-                                              "t_thw_s, l_thw_m (defaults: q2s 80, q2φ 50, q2d 40, 2.5 s + 5 m)")
-    scenario: str = Field(default="cycle:cshvr", description="'cycle:NAME' (see `haulwise drivermodel cycles`) "
-                          "or 'trips' (the driver's own recorded routes)")
+    feedback: dict[str, float] | None = Field(
+        default=None,
+        description="feedback weights q2s, q2phi, q2d, r2, "
+        "t_thw_s, l_thw_m (defaults: q2s 80, q2φ 50, q2d 40, 2.5 s + 5 m)",
+    )
+    scenario: str = Field(
+        default="cycle:cshvr",
+        description="'cycle:NAME' (see `haulwise drivermodel cycles`) or 'trips' (the driver's own recorded routes)",
+    )
     duration_s: float = Field(default=240.0, gt=0, le=7200)
     max_trips: int = Field(default=5, ge=1, le=50)
     model: Literal["linear", "nonlinear"] = "linear"
     horizon_s: float = Field(default=4.0, gt=0, le=30)
     dt_s: float = Field(default=0.1, ge=0.01, le=0.5)
     task: Literal["drive-cycle", "car-following"] = "drive-cycle"
-    maps: Literal["truck", "vecto"] = Field(default="truck", description="fuel model of the prediction: 'truck' "
-                                            "(the truck's latest fitted fuel map when it has one, else VECTO) or "
-                                            "'vecto' (the VECTO engine map)")
-    pedal: dict[str, Any] | None = Field(default=None, description="pedal setting: {target: 'scenario' (the "
-                                         "thesis: the controller tracks the driver's own target) | 'eco' (the "
-                                         "driver's target capped at max_speed_mps, accelerations limited to "
-                                         "max_accel_mps2 if given; default 22.2 m/s, no acceleration limit), haptic: "
-                                         "bool (the motor "
-                                         "cannot press a released pedal; default false)}")
-    brake: bool = Field(default=False, description="the simulated driver brakes to their target when off the "
-                        "accelerator (recorded trips with stops); false = the thesis's brake-less model")
-    optimise: dict[str, Any] | None = Field(default=None, description="pedal-strategy search: {limits: "
-                                            "{max_rms_feedback_force_n, max_added_time_s, "
-                                            "max_speed_error_increase_mps}, q2s_grid, q2phi_grid}")
+    maps: Literal["truck", "vecto"] = Field(
+        default="truck",
+        description="fuel model of the prediction: 'truck' "
+        "(the truck's latest fitted fuel map when it has one, else VECTO) or "
+        "'vecto' (the VECTO engine map)",
+    )
+    pedal: dict[str, Any] | None = Field(
+        default=None,
+        description="pedal setting: {target: 'scenario' (the "
+        "thesis: the controller tracks the driver's own target) | 'eco' (the "
+        "driver's target capped at max_speed_mps, accelerations limited to "
+        "max_accel_mps2 if given; default 22.2 m/s, no acceleration limit), haptic: "
+        "bool (the motor "
+        "cannot press a released pedal; default false)}",
+    )
+    brake: bool = Field(
+        default=False,
+        description="the simulated driver brakes to their target when off the "
+        "accelerator (recorded trips with stops); false = the thesis's brake-less model",
+    )
+    optimise: dict[str, Any] | None = Field(
+        default=None,
+        description="pedal-strategy search: {limits: "
+        "{max_rms_feedback_force_n, max_added_time_s, "
+        "max_speed_error_increase_mps}, q2s_grid, q2phi_grid}",
+    )
 
 
 @router.post("", status_code=202, summary="Submit a what-if simulation (jobs per driver); returns its id")
-def submit(session: SessionDep, user: Analyst, body: Annotated[SimulationRequest, Body()],
-           fleet: Annotated[int | None, Query(description="fleet id (global admins only)")] = None) -> dict[str, Any]:
+def submit(
+    session: SessionDep,
+    user: Analyst,
+    body: Annotated[SimulationRequest, Body()],
+    fleet: Annotated[int | None, Query(description="fleet id (global admins only)")] = None,
+) -> dict[str, Any]:
     fleet_id = user.fleet_id if user.fleet_id is not None else fleet
     if fleet_id is None:
         raise Unprocessable("query parameter 'fleet': a global admin must say which fleet")
@@ -59,9 +82,11 @@ def submit(session: SessionDep, user: Analyst, body: Annotated[SimulationRequest
 
 
 @router.get("", summary="List simulations")
-def list_(session: SessionDep, user: Reader,
-          status: Annotated[Literal["queued", "running", "done", "failed", "cancelled"] | None, Query()] = None
-          ) -> list[dict[str, Any]]:
+def list_(
+    session: SessionDep,
+    user: Reader,
+    status: Annotated[Literal["queued", "running", "done", "failed", "cancelled"] | None, Query()] = None,
+) -> list[dict[str, Any]]:
     return svc.list_simulations(session, user.fleet_id, status)
 
 

@@ -31,8 +31,12 @@ def trip_speed_profiles(session: Session, driver_id: int, max_trips: int, durati
     from pipelines.signals import to_si
     from service.trips.repository import read_samples
 
-    trips = session.scalars(select(Trip).where(Trip.driver_id == driver_id, Trip.status == TripStatus.CLOSED)
-                            .order_by(Trip.start_s.desc()).limit(max_trips)).all()
+    trips = session.scalars(
+        select(Trip)
+        .where(Trip.driver_id == driver_id, Trip.status == TripStatus.CLOSED)
+        .order_by(Trip.start_s.desc())
+        .limit(max_trips)
+    ).all()
     out = []
     for t in trips:
         s = read_samples(session, t.id, ["wheel_speed"]).get("wheel_speed")
@@ -46,8 +50,13 @@ def trip_speed_profiles(session: Session, driver_id: int, max_trips: int, durati
         grid = np.arange(0.0, min(duration_s, s.t_s[-1] - t0), 1.0)
         if grid.size < 30:
             continue
-        out.append({"name": f"trip {t.id} ({t.code})", "t_s": grid.tolist(),
-                    "speed_mps": np.interp(t0 + grid, s.t_s, v).tolist()})
+        out.append(
+            {
+                "name": f"trip {t.id} ({t.code})",
+                "t_s": grid.tolist(),
+                "speed_mps": np.interp(t0 + grid, s.t_s, v).tolist(),
+            }
+        )
     return out
 
 
@@ -59,17 +68,34 @@ def truck_maps(session: Session, driver_id: int) -> dict[str, Any] | None:
     from service.maps.service import latest_map
     from service.models import DriverAssignment
 
-    truck_id = session.scalar(select(Trip.truck_id).where(Trip.driver_id == driver_id, Trip.status == TripStatus.CLOSED)
-                              .order_by(Trip.start_s.desc()).limit(1)) or session.scalar(
-        select(DriverAssignment.truck_id).where(DriverAssignment.driver_id == driver_id)
-        .order_by(DriverAssignment.valid_from_s.desc()).limit(1))
+    truck_id = session.scalar(
+        select(Trip.truck_id)
+        .where(Trip.driver_id == driver_id, Trip.status == TripStatus.CLOSED)
+        .order_by(Trip.start_s.desc())
+        .limit(1)
+    ) or session.scalar(
+        select(DriverAssignment.truck_id)
+        .where(DriverAssignment.driver_id == driver_id)
+        .order_by(DriverAssignment.valid_from_s.desc())
+        .limit(1)
+    )
     m = latest_map(session, truck_id) if truck_id is not None else None
     if m is None or not (m.power_fuel or m.fuel):
         return None
-    fuel = {"steady": {"coefficients": ((m.fuel.get("steady") or {}).get("coefficients"))},
-            "coefficients": m.fuel.get("coefficients")} if m.fuel else None
-    return {"truck_id": truck_id, "version": m.version,
-            "power_fuel": {"coefficients": m.power_fuel["coefficients"]} if m.power_fuel else None, "fuel": fuel}
+    fuel = (
+        {
+            "steady": {"coefficients": ((m.fuel.get("steady") or {}).get("coefficients"))},
+            "coefficients": m.fuel.get("coefficients"),
+        }
+        if m.fuel
+        else None
+    )
+    return {
+        "truck_id": truck_id,
+        "version": m.version,
+        "power_fuel": {"coefficients": m.power_fuel["coefficients"]} if m.power_fuel else None,
+        "fuel": fuel,
+    }
 
 
 def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, Any]:
@@ -79,14 +105,18 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
         driver_ids = list(session.scalars(select(Driver.id).where(Driver.fleet_id == fleet_id).order_by(Driver.id)))
         driver_ids = [d for d in driver_ids if latest_weights(session, d) is not None]
         if not driver_ids:
-            raise Unprocessable("drivers: no driver of this fleet has fitted weights yet; fit drivers first "
-                                "(POST /v1/drivers/{id}/fits)")
+            raise Unprocessable(
+                "drivers: no driver of this fleet has fitted weights yet; fit drivers first "
+                "(POST /v1/drivers/{id}/fits)"
+            )
     if not isinstance(driver_ids, list) or not driver_ids or not all(isinstance(d, int) for d in driver_ids):
         raise Unprocessable("drivers: expected a non-empty list of driver ids")
     scenario = req.get("scenario", "cycle:cshvr")
     if req.get("maps", "truck") not in ("truck", "vecto"):
-        raise Unprocessable(f"maps: expected 'truck' (the truck's latest fitted fuel map when it has one) or "
-                            f"'vecto' (the VECTO engine map), got {req.get('maps')!r}")
+        raise Unprocessable(
+            f"maps: expected 'truck' (the truck's latest fitted fuel map when it has one) or "
+            f"'vecto' (the VECTO engine map), got {req.get('maps')!r}"
+        )
     specs = {}
     for did in driver_ids:
         d = session.get(Driver, did)
@@ -94,22 +124,44 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
             raise NotFound(f"driver {did} not found")
         fit = latest_weights(session, did)
         if fit is None:
-            raise Unprocessable(f"drivers: driver {did} has no fitted weights; fit the driver first "
-                                f"(POST /v1/drivers/{did}/fits with session_ids or trip_ids)")
+            raise Unprocessable(
+                f"drivers: driver {did} has no fitted weights; fit the driver first "
+                f"(POST /v1/drivers/{did}/fits with session_ids or trip_ids)"
+            )
         weights = {k: v for k, v in (fit.get("weights") or {}).items() if k in WEIGHT_KEYS}
         if isinstance(scenario, str) and scenario.startswith("cycle:"):
-            scenarios: list[dict[str, Any]] = [{"cycle": scenario[6:], "duration_s": float(req.get("duration_s",
-                                                                                                 240.0))}]
+            scenarios: list[dict[str, Any]] = [
+                {"cycle": scenario[6:], "duration_s": float(req.get("duration_s", 240.0))}
+            ]
         elif scenario == "trips":
-            scenarios = trip_speed_profiles(session, did, int(req.get("max_trips", 5)),
-                                            float(req.get("duration_s", 600.0)))
+            scenarios = trip_speed_profiles(
+                session, did, int(req.get("max_trips", 5)), float(req.get("duration_s", 600.0))
+            )
             if not scenarios:
                 raise Unprocessable(f"scenario: driver {did} has no closed trips with speed data to use as routes")
         else:
             raise Unprocessable(f"scenario: expected 'cycle:NAME' or 'trips', got {scenario!r}")
-        spec = {"driver": {"weights": weights}, "scenarios": scenarios,
-                **{k: req[k] for k in ("frameworks", "framework", "rho1", "feedback", "horizon_s", "dt_s", "model",
-                                       "task", "optimise", "pedal", "brake") if k in req}}
+        spec = {
+            "driver": {"weights": weights},
+            "scenarios": scenarios,
+            **{
+                k: req[k]
+                for k in (
+                    "frameworks",
+                    "framework",
+                    "rho1",
+                    "feedback",
+                    "horizon_s",
+                    "dt_s",
+                    "model",
+                    "task",
+                    "optimise",
+                    "pedal",
+                    "brake",
+                )
+                if k in req
+            },
+        }
         maps = truck_maps(session, did) if req.get("maps", "truck") == "truck" else None
         if maps is not None:
             spec["maps"] = maps
@@ -122,8 +174,13 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
     session.flush()
     ids = []
     for did, spec in specs.items():
-        job = jobs.enqueue(session, SIMULATION_JOB, {"simulation_id": sim.id, "driver_id": did, "spec": spec},
-                           fleet_id=fleet_id, max_attempts=3)
+        job = jobs.enqueue(
+            session,
+            SIMULATION_JOB,
+            {"simulation_id": sim.id, "driver_id": did, "spec": spec},
+            fleet_id=fleet_id,
+            max_attempts=3,
+        )
         ids.append(job.id)
     sim.job_ids = ids
     return public(session, sim, with_results=False)
@@ -153,11 +210,23 @@ def _status(statuses: list[str]) -> str:
 def public(session: Session, sim: Simulation, with_results: bool = True) -> dict[str, Any]:
     rows = session.scalars(select(Job).where(Job.id.in_(sim.job_ids or []))).all() if sim.job_ids else []
     statuses = [r.status for r in rows]
-    out: dict[str, Any] = {"id": sim.id, "status": _status(statuses), "request": sim.request,
-                           "progress": float(np.mean([r.progress for r in rows])) if rows else 1.0,
-                           "jobs": [{"job_id": r.id, "driver_id": r.payload.get("driver_id"), "status": r.status,
-                                     "attempts": r.attempts, "error": (r.error or "")[:500] or None} for r in rows],
-                           "created_at": sim.created_at.isoformat() if sim.created_at else None}
+    out: dict[str, Any] = {
+        "id": sim.id,
+        "status": _status(statuses),
+        "request": sim.request,
+        "progress": float(np.mean([r.progress for r in rows])) if rows else 1.0,
+        "jobs": [
+            {
+                "job_id": r.id,
+                "driver_id": r.payload.get("driver_id"),
+                "status": r.status,
+                "attempts": r.attempts,
+                "error": (r.error or "")[:500] or None,
+            }
+            for r in rows
+        ],
+        "created_at": sim.created_at.isoformat() if sim.created_at else None,
+    }
     if with_results:
         out["results"] = [r.result for r in rows if r.result is not None]
         out["summary"] = fleet_summary(out["results"])
@@ -169,9 +238,23 @@ def fleet_summary(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     rows = []
     for r in results:
         for fw, diffs in (r.get("whatif", {}).get("differences") or {}).items():
-            rows.append({"driver_id": r["driver_id"], "framework": fw, **{
-                k: diffs[k] for k in ("fuel_saving_pct", "added_time_s", "peak_pedal_change_pct",
-                                      "speed_error_increase_mps", "rms_feedback_force_n") if k in diffs}})
+            rows.append(
+                {
+                    "driver_id": r["driver_id"],
+                    "framework": fw,
+                    **{
+                        k: diffs[k]
+                        for k in (
+                            "fuel_saving_pct",
+                            "added_time_s",
+                            "peak_pedal_change_pct",
+                            "speed_error_increase_mps",
+                            "rms_feedback_force_n",
+                        )
+                        if k in diffs
+                    },
+                }
+            )
     return rows
 
 

@@ -31,8 +31,10 @@ def parse_time(value: str | None, name: str) -> float | None:
     try:
         d = dt.datetime.fromisoformat(value.replace("Z", "+00:00"))
     except ValueError:
-        raise Unprocessable(f"query parameter '{name}': {value!r} is neither epoch seconds nor ISO 8601",
-                            details=[{"parameter": name, "reason": "expected epoch seconds or ISO 8601"}]) from None
+        raise Unprocessable(
+            f"query parameter '{name}': {value!r} is neither epoch seconds nor ISO 8601",
+            details=[{"parameter": name, "reason": "expected epoch seconds or ISO 8601"}],
+        ) from None
     if d.tzinfo is None:
         d = d.replace(tzinfo=dt.UTC)
     return d.timestamp()
@@ -58,12 +60,24 @@ class TripPublic(BaseModel):
 
 
 def trip_public(t: Trip) -> TripPublic:
-    return TripPublic(id=t.id, code=t.code, fleet_id=t.fleet_id, truck_id=t.truck_id, driver_id=t.driver_id,
-                      status=t.status, start_s=t.start_s, end_s=t.end_s,  # type: ignore[arg-type]
-                      start=dt.datetime.fromtimestamp(t.start_s, dt.UTC).isoformat(),
-                      first_sample_s=t.first_sample_s, last_sample_s=t.last_sample_s,
-                      ignition_on_s=t.ignition_on_s, ignition_off_s=t.ignition_off_s,
-                      weighbridge_mass_kg=t.weighbridge_mass_kg, n_samples=t.n_samples, n_packets=t.n_packets)
+    return TripPublic(
+        id=t.id,
+        code=t.code,
+        fleet_id=t.fleet_id,
+        truck_id=t.truck_id,
+        driver_id=t.driver_id,
+        status=t.status,
+        start_s=t.start_s,
+        end_s=t.end_s,  # type: ignore[arg-type]
+        start=dt.datetime.fromtimestamp(t.start_s, dt.UTC).isoformat(),
+        first_sample_s=t.first_sample_s,
+        last_sample_s=t.last_sample_s,
+        ignition_on_s=t.ignition_on_s,
+        ignition_off_s=t.ignition_off_s,
+        weighbridge_mass_kg=t.weighbridge_mass_kg,
+        n_samples=t.n_samples,
+        n_packets=t.n_packets,
+    )
 
 
 def get_trip_for(session: Any, user: Any, trip_id: int) -> Trip:
@@ -73,14 +87,17 @@ def get_trip_for(session: Any, user: Any, trip_id: int) -> Trip:
 
 
 @router.get("", response_model=list[TripPublic], summary="List trips of the caller's fleet")
-def list_trips(session: SessionDep, user: Reader,
-               truck: Annotated[str | None, Query(description="truck id or registration")] = None,
-               driver: Annotated[str | None, Query(description="driver id or name")] = None,
-               from_: Annotated[str | None, Query(alias="from", description="epoch s or ISO 8601")] = None,
-               to: Annotated[str | None, Query(description="epoch s or ISO 8601")] = None,
-               status: Annotated[Literal["open", "closed"] | None, Query()] = None,
-               limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-               offset: Annotated[int, Query(ge=0)] = 0) -> list[TripPublic]:
+def list_trips(
+    session: SessionDep,
+    user: Reader,
+    truck: Annotated[str | None, Query(description="truck id or registration")] = None,
+    driver: Annotated[str | None, Query(description="driver id or name")] = None,
+    from_: Annotated[str | None, Query(alias="from", description="epoch s or ISO 8601")] = None,
+    to: Annotated[str | None, Query(description="epoch s or ISO 8601")] = None,
+    status: Annotated[Literal["open", "closed"] | None, Query()] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> list[TripPublic]:
     truck_id = driver_id = None
     if truck is not None:
         tr = repo.truck_by_ref(session, truck, user.fleet_id)
@@ -92,9 +109,17 @@ def list_trips(session: SessionDep, user: Reader,
         if dr is None:
             return []
         driver_id = dr.id
-    trips = repo.list_trips(session, fleet_id=user.fleet_id, truck_id=truck_id, driver_id=driver_id,
-                            from_s=parse_time(from_, "from"), to_s=parse_time(to, "to"), status=status,
-                            limit=limit, offset=offset)
+    trips = repo.list_trips(
+        session,
+        fleet_id=user.fleet_id,
+        truck_id=truck_id,
+        driver_id=driver_id,
+        from_s=parse_time(from_, "from"),
+        to_s=parse_time(to, "to"),
+        status=status,
+        limit=limit,
+        offset=offset,
+    )
     return [trip_public(t) for t in trips]
 
 
@@ -114,30 +139,48 @@ class SamplesPublic(BaseModel):
     signals: dict[str, SignalSamples]
 
 
-@router.get("/{trip_id}/samples", summary="Raw samples of a trip (selected signals and time range)",
-            response_model=SamplesPublic,
-            responses={200: {"content": {"text/csv": {"schema": {"type": "string"}}},
-                             "description": "JSON columns, or long CSV time_s,signal,value"}})
-def get_samples(trip_id: int, session: SessionDep, user: Reader,
-                signals: Annotated[str | None, Query(description="comma-separated signal names")] = None,
-                from_: Annotated[str | None, Query(alias="from")] = None,
-                to: Annotated[str | None, Query()] = None,
-                format: Annotated[Literal["json", "csv"], Query()] = "json") -> Any:
+@router.get(
+    "/{trip_id}/samples",
+    summary="Raw samples of a trip (selected signals and time range)",
+    response_model=SamplesPublic,
+    responses={
+        200: {
+            "content": {"text/csv": {"schema": {"type": "string"}}},
+            "description": "JSON columns, or long CSV time_s,signal,value",
+        }
+    },
+)
+def get_samples(
+    trip_id: int,
+    session: SessionDep,
+    user: Reader,
+    signals: Annotated[str | None, Query(description="comma-separated signal names")] = None,
+    from_: Annotated[str | None, Query(alias="from")] = None,
+    to: Annotated[str | None, Query()] = None,
+    format: Annotated[Literal["json", "csv"], Query()] = "json",
+) -> Any:
     trip = get_trip_for(session, user, trip_id)
     names = None
     if signals:
         names = [s.strip() for s in signals.split(",") if s.strip()]
         unknown = [n for n in names if n not in SIGNALS]
         if unknown:
-            raise Unprocessable(f"query parameter 'signals': unknown signal(s) {unknown}",
-                                details=[{"parameter": "signals", "reason": f"unknown signal {n!r}"}
-                                         for n in unknown])
+            raise Unprocessable(
+                f"query parameter 'signals': unknown signal(s) {unknown}",
+                details=[{"parameter": "signals", "reason": f"unknown signal {n!r}"} for n in unknown],
+            )
     data = repo.read_samples(session, trip.id, names, parse_time(from_, "from"), parse_time(to, "to"))
     if format == "csv":
         buf = io.StringIO()
         write_long_csv(RawTrip(data), buf)
-        return Response(buf.getvalue(), media_type="text/csv",
-                        headers={"Content-Disposition": f'attachment; filename="trip-{trip.id}.csv"'})
-    return SamplesPublic(trip_id=trip.id, signals={
-        n: SignalSamples(t=s.t_s.tolist(), v=s.values.tolist(), unit=SIGNALS[n].wire_unit)
-        for n, s in data.items()})
+        return Response(
+            buf.getvalue(),
+            media_type="text/csv",
+            headers={"Content-Disposition": f'attachment; filename="trip-{trip.id}.csv"'},
+        )
+    return SamplesPublic(
+        trip_id=trip.id,
+        signals={
+            n: SignalSamples(t=s.t_s.tolist(), v=s.values.tolist(), unit=SIGNALS[n].wire_unit) for n, s in data.items()
+        },
+    )

@@ -81,13 +81,16 @@ def driver_at(session: Session, truck_id: int, t_s: float) -> int | None:
     return session.scalar(
         select(DriverAssignment.driver_id)
         .where(DriverAssignment.truck_id == truck_id, DriverAssignment.valid_from_s <= t_s)
-        .order_by(DriverAssignment.valid_from_s.desc(), DriverAssignment.id.desc()).limit(1))
+        .order_by(DriverAssignment.valid_from_s.desc(), DriverAssignment.id.desc())
+        .limit(1)
+    )
 
 
 def renumber_day(session: Session, truck_id: int, day: str) -> None:
     """Give the truck's trips of ``day`` the codes ``YYYY.MM.DD-1, -2, …`` in start order."""
-    trips = session.scalars(select(Trip).where(Trip.truck_id == truck_id, Trip.day == day)
-                            .order_by(Trip.start_s, Trip.id)).all()
+    trips = session.scalars(
+        select(Trip).where(Trip.truck_id == truck_id, Trip.day == day).order_by(Trip.start_s, Trip.id)
+    ).all()
     prefix = day.replace("-", ".")
     for k, trip in enumerate(trips, start=1):
         code = f"{prefix}-{k}"
@@ -103,8 +106,9 @@ def lock_truck(session: Session, truck_id: int) -> Truck:
     return truck
 
 
-def assign_segments(session: Session, truck: Truck, segments: list[Segment], *, idle_gap_s: float,
-                    tz: str) -> tuple[list[tuple[Segment, Trip]], set[int]]:
+def assign_segments(
+    session: Session, truck: Truck, segments: list[Segment], *, idle_gap_s: float, tz: str
+) -> tuple[list[tuple[Segment, Trip]], set[int]]:
     """Find or create the trip of every segment.
 
     Returns the ``(segment, trip)`` pairs and the ids of trips this packet closed (ignition-off, or an
@@ -114,17 +118,27 @@ def assign_segments(session: Session, truck: Truck, segments: list[Segment], *, 
     closed_ids: set[int] = set()
     lo = min(s.t_start_s for s in segments) - idle_gap_s
     hi = max(s.t_end_s for s in segments) + idle_gap_s
-    nearby = list(session.scalars(
-        select(Trip).where(Trip.truck_id == truck.id, Trip.start_s <= hi,
-                           func.coalesce(Trip.ignition_off_s, Trip.last_sample_s + idle_gap_s) >= lo)
-        .order_by(Trip.start_s)).all())
+    nearby = list(
+        session.scalars(
+            select(Trip)
+            .where(
+                Trip.truck_id == truck.id,
+                Trip.start_s <= hi,
+                func.coalesce(Trip.ignition_off_s, Trip.last_sample_s + idle_gap_s) >= lo,
+            )
+            .order_by(Trip.start_s)
+        ).all()
+    )
     touched_days: set[str] = set()
     for seg in segments:
         trip: Trip | None = None
         if seg.ignition_on:
             existing = [t for t in nearby if t.ignition_on_s == seg.t_start_s]
-            later = [t for t in nearby if t.ignition_on_s is None and seg.t_start_s <= t.start_s
-                     <= seg.t_start_s + idle_gap_s]
+            later = [
+                t
+                for t in nearby
+                if t.ignition_on_s is None and seg.t_start_s <= t.start_s <= seg.t_start_s + idle_gap_s
+            ]
             if existing:
                 trip = existing[0]
             elif later:
@@ -139,8 +153,11 @@ def assign_segments(session: Session, truck: Truck, segments: list[Segment], *, 
             if covering:
                 trip = covering[-1]
             else:
-                later = [t for t in nearby if t.ignition_on_s is None and seg.t_start_s < t.start_s
-                         <= seg.t_end_s + idle_gap_s]
+                later = [
+                    t
+                    for t in nearby
+                    if t.ignition_on_s is None and seg.t_start_s < t.start_s <= seg.t_end_s + idle_gap_s
+                ]
                 if later:
                     trip = later[0]
                     trip.start_s = seg.t_start_s
@@ -149,11 +166,20 @@ def assign_segments(session: Session, truck: Truck, segments: list[Segment], *, 
                     trip.day = new_day
         if trip is None:
             day = trip_day(seg.t_start_s, tz)
-            trip = Trip(fleet_id=truck.fleet_id, truck_id=truck.id,
-                        driver_id=driver_at(session, truck.id, seg.t_start_s), code="", day=day,
-                        start_s=seg.t_start_s, first_sample_s=seg.t_start_s, last_sample_s=seg.t_end_s,
-                        ignition_on_s=seg.t_start_s if seg.ignition_on else None, status=TripStatus.OPEN,
-                        n_samples=0, n_packets=0)
+            trip = Trip(
+                fleet_id=truck.fleet_id,
+                truck_id=truck.id,
+                driver_id=driver_at(session, truck.id, seg.t_start_s),
+                code="",
+                day=day,
+                start_s=seg.t_start_s,
+                first_sample_s=seg.t_start_s,
+                last_sample_s=seg.t_end_s,
+                ignition_on_s=seg.t_start_s if seg.ignition_on else None,
+                status=TripStatus.OPEN,
+                n_samples=0,
+                n_packets=0,
+            )
             session.add(trip)
             session.flush()
             nearby.append(trip)
@@ -183,9 +209,15 @@ def assign_segments(session: Session, truck: Truck, segments: list[Segment], *, 
 
 def close_idle_trips(session: Session, now_s: float, idle_gap_s: float) -> list[int]:
     """Close every open trip whose last sample is older than ``idle_gap_s``; returns their ids."""
-    ids = list(session.scalars(select(Trip.id).where(Trip.status == TripStatus.OPEN,
-                                                     Trip.last_sample_s < now_s - idle_gap_s)).all())
+    ids = list(
+        session.scalars(
+            select(Trip.id).where(Trip.status == TripStatus.OPEN, Trip.last_sample_s < now_s - idle_gap_s)
+        ).all()
+    )
     if ids:
-        session.execute(update(Trip).where(Trip.id.in_(ids)).values(
-            status=TripStatus.CLOSED, end_s=Trip.last_sample_s, closed_at=dt.datetime.now(dt.UTC)))
+        session.execute(
+            update(Trip)
+            .where(Trip.id.in_(ids))
+            .values(status=TripStatus.CLOSED, end_s=Trip.last_sample_s, closed_at=dt.datetime.now(dt.UTC))
+        )
     return ids

@@ -13,9 +13,18 @@ from service.ingest.blocks import decode_block
 from service.models import Driver, SampleBlock, Trip, Truck
 
 
-def list_trips(session: Session, *, fleet_id: int | None, truck_id: int | None = None,
-               driver_id: int | None = None, from_s: float | None = None, to_s: float | None = None,
-               status: str | None = None, limit: int = 100, offset: int = 0) -> Sequence[Trip]:
+def list_trips(
+    session: Session,
+    *,
+    fleet_id: int | None,
+    truck_id: int | None = None,
+    driver_id: int | None = None,
+    from_s: float | None = None,
+    to_s: float | None = None,
+    status: str | None = None,
+    limit: int = 100,
+    offset: int = 0,
+) -> Sequence[Trip]:
     q = select(Trip)
     if fleet_id is not None:
         q = q.where(Trip.fleet_id == fleet_id)
@@ -49,8 +58,13 @@ def driver_by_ref(session: Session, ref: str, fleet_id: int | None) -> Driver | 
     return session.scalars(q.limit(1)).first()
 
 
-def read_samples(session: Session, trip_id: int, signals: Sequence[str] | None = None,
-                 from_s: float | None = None, to_s: float | None = None) -> dict[str, SignalSeries]:
+def read_samples(
+    session: Session,
+    trip_id: int,
+    signals: Sequence[str] | None = None,
+    from_s: float | None = None,
+    to_s: float | None = None,
+) -> dict[str, SignalSeries]:
     """Samples of ``trip_id`` per signal with ``from_s <= t <= to_s``, in time order (stable)."""
     q = select(SampleBlock.signals, SampleBlock.data).where(SampleBlock.trip_id == trip_id)
     if from_s is not None:
@@ -85,7 +99,13 @@ def read_samples(session: Session, trip_id: int, signals: Sequence[str] | None =
 def load_raw_trip(session: Session, trip: Trip) -> RawTrip:
     """The whole trip as a :class:`RawTrip` (for pipelines and archives)."""
     truck = session.get(Truck, trip.truck_id)
-    meta = {"trip_id": trip.id, "trip_code": trip.code, "truck": truck.registration if truck else None,
-            "truck_id": trip.truck_id, "driver_id": trip.driver_id, "fleet_id": trip.fleet_id,
-            "weighbridge_mass_kg": trip.weighbridge_mass_kg}
+    meta = {
+        "trip_id": trip.id,
+        "trip_code": trip.code,
+        "truck": truck.registration if truck else None,
+        "truck_id": trip.truck_id,
+        "driver_id": trip.driver_id,
+        "fleet_id": trip.fleet_id,
+        "weighbridge_mass_kg": trip.weighbridge_mass_kg,
+    }
     return RawTrip(read_samples(session, trip.id), meta)

@@ -41,8 +41,9 @@ class Site:
     ingested_trip_id: int
 
     def api(self, path: str, **params: object) -> dict:
-        r = httpx.get(self.base + path, params=params, headers={"Authorization": f"Bearer {self.loaded.manager}"},
-                      timeout=30)
+        r = httpx.get(
+            self.base + path, params=params, headers={"Authorization": f"Bearer {self.loaded.manager}"}, timeout=30
+        )
         r.raise_for_status()
         return r.json()
 
@@ -67,8 +68,13 @@ def site() -> Iterator[Site]:
     loaded = load_fleet(engine, trips, skip=1)
     with session_scope(engine) as s:
         key = adm.create_device(s, loaded.truck_ids[trips[0].truth.truck])["secret"]
-    settings = Settings(database_url=url, archive_dir=str(tmp / "archive"), log_json=False,
-                        rate_limit_packets_per_s=1000, rate_limit_burst=10000)
+    settings = Settings(
+        database_url=url,
+        archive_dir=str(tmp / "archive"),
+        log_json=False,
+        rate_limit_packets_per_s=1000,
+        rate_limit_burst=10000,
+    )
     served = serve_in_thread(create_app(settings))
     base = served.__enter__()
     with pytest.MonkeyPatch.context() as mp:
@@ -99,9 +105,18 @@ def browser() -> Iterator[object]:
     profile = tempfile.mkdtemp(prefix="hw-chromium-")
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
-    for a in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-              "--disable-background-networking", "--disable-component-update", "--disable-sync",
-              f"--user-data-dir={profile}", "--window-size=1400,1000"):
+    for a in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={profile}",
+        "--window-size=1400,1000",
+    ):
         opts.add_argument(a)
     drv = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
     drv.set_page_load_timeout(60)
@@ -113,8 +128,12 @@ def browser() -> Iterator[object]:
 def _wait_view(drv, name: str, timeout_s: float = 60.0) -> None:
     from selenium.webdriver.support.ui import WebDriverWait
 
-    WebDriverWait(drv, timeout_s).until(lambda d: d.execute_script(
-        "return document.body.dataset.view + ':' + document.body.dataset.ready") in (f"{name}:1", "error:1"))
+    WebDriverWait(drv, timeout_s).until(
+        lambda d: (
+            d.execute_script("return document.body.dataset.view + ':' + document.body.dataset.ready")
+            in (f"{name}:1", "error:1")
+        )
+    )
     err = drv.execute_script("const e = document.getElementById('error'); return e ? e.textContent : null")
     assert err is None, f"dashboard error on {name}: {err}"
 
@@ -128,8 +147,10 @@ def _shot(drv, name: str) -> None:
 
 
 def _kpis(drv) -> dict[str, str]:
-    return drv.execute_script("const o = {}; for (const k of document.querySelectorAll('.kpi')) "
-                              "o[k.dataset.key] = k.querySelector('.value').dataset.value; return o")
+    return drv.execute_script(
+        "const o = {}; for (const k of document.querySelectorAll('.kpi')) "
+        "o[k.dataset.key] = k.querySelector('.value').dataset.value; return o"
+    )
 
 
 def _close(text: str, value: float, digits: int) -> bool:
@@ -169,7 +190,8 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     assert drv.find_element(By.ID, "comparability").text == rank["comparability"]["summary"]
     weeks = drv.find_elements(By.CSS_SELECTOR, "#trend circle.week")
     assert [float(w.get_attribute("data-value")) for w in weeks] == [
-        w["l_per_100km"] for w in rank["weekly"] if w["l_per_100km"] is not None]
+        w["l_per_100km"] for w in rank["weekly"] if w["l_per_100km"] is not None
+    ]
     assert float(_kpis(drv)["l_per_100km"]) == rank["fleet_l_per_100km"]
     _shot(drv, "fleet")
 
@@ -211,10 +233,14 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     k = _kpis(drv)
     assert float(k["distance_m"]) == res["summary"]["distance_m"]
     assert float(k["fuel_used_l"]) == res["summary"]["fuel_used_l"]
-    shares = {r.get_attribute("data-state"): float(r.find_element(By.CSS_SELECTOR, ".share").get_attribute(
-        "data-value")) for r in drv.find_elements(By.CSS_SELECTOR, "#trip-states tbody tr")}
-    assert shares == {**{s: v["share"] for s, v in res["state_a"].items()},
-                      **{s: v["share"] for s, v in res["state_b"].items()}}
+    shares = {
+        r.get_attribute("data-state"): float(r.find_element(By.CSS_SELECTOR, ".share").get_attribute("data-value"))
+        for r in drv.find_elements(By.CSS_SELECTOR, "#trip-states tbody tr")
+    }
+    assert shares == {
+        **{s: v["share"] for s, v in res["state_a"].items()},
+        **{s: v["share"] for s, v in res["state_b"].items()},
+    }
     assert int(drv.find_element(By.CSS_SELECTOR, "#speed-plot polyline").get_attribute("data-points")) > 1000
     _shot(drv, "trip")
 

@@ -77,10 +77,17 @@ def test_dbc_ranges_are_the_j1939_valid_ranges():
             assert s.maximum == pytest.approx(lim.max_valid * s.scale + s.offset, rel=1e-12), (msg.name, s.name)
 
 
-@pytest.mark.parametrize(("length", "max_valid", "error_lo", "na_lo"), [
-    (2, 1, 2, 3), (3, 5, 6, 7), (4, 13, 14, 15),
-    (8, 0xFA, 0xFE, 0xFF), (16, 0xFAFF, 0xFE00, 0xFF00), (32, 0xFAFFFFFF, 0xFE000000, 0xFF000000),
-])
+@pytest.mark.parametrize(
+    ("length", "max_valid", "error_lo", "na_lo"),
+    [
+        (2, 1, 2, 3),
+        (3, 5, 6, 7),
+        (4, 13, 14, 15),
+        (8, 0xFA, 0xFE, 0xFF),
+        (16, 0xFAFF, 0xFE00, 0xFF00),
+        (32, 0xFAFFFFFF, 0xFE000000, 0xFF000000),
+    ],
+)
 def test_j1939_limits(length, max_valid, error_lo, na_lo):
     lim = j1939_limits(length)
     assert (lim.max_valid, lim.error_lo, lim.na_lo) == (max_valid, error_lo, na_lo)
@@ -103,7 +110,12 @@ def test_can_package_imports_no_service_layer():
     for path in Path(pipelines.can.__file__).parent.glob("*.py"):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
             for n in names:
                 assert n.split(".")[0] not in {"service", "sqlalchemy", "fastapi"}, f"{path.name} imports {n}"

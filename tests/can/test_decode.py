@@ -39,12 +39,24 @@ VECTORS = [
     # CCVS1: B1 bits 3-4 parking brake = 01 (0b0000_0100); B2-3 speed 0x2580 = 9600 → 9600/256 km/h;
     # B4 = clutch(7-8) 01, brake(5-6) 00, cruise enable(3-4) 11, cruise active(1-2) 01 = 0b0100_1101;
     # B6 cruise set speed 88 km/h
-    (0xFEF1, [0b0000_0100, 0x80, 0x25, 0b0100_1101, FF, 88, FF, FF],
-     {"wheel_speed": 9600 / 256, "cruise_active": 1.0, "brake_switch": 0.0, "clutch_switch": 1.0,
-      "CCVS1.ParkingBrakeSwitch": 1.0, "CCVS1.CruiseControlSetSpeed": 88.0}),
+    (
+        0xFEF1,
+        [0b0000_0100, 0x80, 0x25, 0b0100_1101, FF, 88, FF, FF],
+        {
+            "wheel_speed": 9600 / 256,
+            "cruise_active": 1.0,
+            "brake_switch": 0.0,
+            "clutch_switch": 1.0,
+            "CCVS1.ParkingBrakeSwitch": 1.0,
+            "CCVS1.CruiseControlSetSpeed": 88.0,
+        },
+    ),
     # brake pressed (5-6 = 01), clutch released (7-8 = 00), cruise off (1-2 = 00): 0b0001_1100
-    (0xFEF1, [FF, 0x00, 0x00, 0b0001_1100, FF, FF, FF, FF],
-     {"wheel_speed": 0.0, "cruise_active": 0.0, "brake_switch": 1.0, "clutch_switch": 0.0}),
+    (
+        0xFEF1,
+        [FF, 0x00, 0x00, 0b0001_1100, FF, FF, FF, FF],
+        {"wheel_speed": 0.0, "cruise_active": 0.0, "brake_switch": 1.0, "clutch_switch": 0.0},
+    ),
     # EEC1: B3 torque 0xAF = 175 → 175 − 125 %; B4-5 speed 0x1F40 = 8000 → 8000 · 0.125 rpm
     (0xF004, [FF, FF, 0xAF, 0x40, 0x1F, FF, FF, FF], {"engine_torque": 50.0, "engine_speed": 1000.0}),
     # EEC1 torque 0x00 → −125 %, speed 0xFAFF = 64255 → the largest valid 8031.875 rpm
@@ -54,8 +66,11 @@ VECTORS = [
     # LFE1: B1-2 fuel rate 0x03E8 = 1000 → 1000 · 0.05 L/h; B3-4 economy 0x0A00 = 2560 → 2560/512 km/L
     (0xFEF2, [0xE8, 0x03, 0x00, 0x0A, FF, FF, FF, FF], {"fuel_rate": 50.0, "fuel_economy": 5.0}),
     # LFC1: B1-4 trip fuel 2 → 1 L; B5-8 total 0x00002710 = 10000 → 10000 · 0.5 L
-    (0xFEE9, [0x02, 0x00, 0x00, 0x00, 0x10, 0x27, 0x00, 0x00],
-     {"fuel_used_lowres": 5000.0, "LFC1.EngineTripFuel": 1.0}),
+    (
+        0xFEE9,
+        [0x02, 0x00, 0x00, 0x00, 0x10, 0x27, 0x00, 0x00],
+        {"fuel_used_lowres": 5000.0, "LFC1.EngineTripFuel": 1.0},
+    ),
     # HRLFC: B5-8 total 0x0001E240 = 123456 → 123456 · 0.001 L
     (0xFD09, [FF, FF, FF, FF, 0x40, 0xE2, 0x01, 0x00], {"fuel_used_hr": 123.456}),
     # VDHR: B1-4 distance 0x000186A0 = 100000 → 100000 · 5 m
@@ -81,20 +96,39 @@ VECTORS = [
     # ERC1: B2 retarder torque 0x64 = 100 → 100 − 125 %
     (0xF000, [FF, 0x64, FF, FF, FF, FF, FF, FF], {"retarder_torque": -25.0}),
     # ETC2: B1 selected gear 0x89 = 137 → 12; B2-3 ratio 0x0F3C = 3900 → 3.9; B4 current gear 0x88 → 11
-    (0xF005, [0x89, 0x3C, 0x0F, 0x88, FF, FF, FF, FF],
-     {"ETC2.TransmissionSelectedGear": 12.0, "ETC2.TransmissionActualGearRatio": 3.9,
-      "ETC2.TransmissionCurrentGear": 11.0}),
+    (
+        0xF005,
+        [0x89, 0x3C, 0x0F, 0x88, FF, FF, FF, FF],
+        {
+            "ETC2.TransmissionSelectedGear": 12.0,
+            "ETC2.TransmissionActualGearRatio": 3.9,
+            "ETC2.TransmissionCurrentGear": 11.0,
+        },
+    ),
     # ETC2 reverse: 0x7C = 124 → −1
-    (0xF005, [0x7C, FF, FF, 0x7C, FF, FF, FF, FF],
-     {"ETC2.TransmissionSelectedGear": -1.0, "ETC2.TransmissionCurrentGear": -1.0}),
+    (
+        0xF005,
+        [0x7C, FF, FF, 0x7C, FF, FF, FF, FF],
+        {"ETC2.TransmissionSelectedGear": -1.0, "ETC2.TransmissionCurrentGear": -1.0},
+    ),
     # VDC2: B6-7 lateral 0x8000 = 32768 → 32768/2048 − 15.687 m/s²; B8 longitudinal 0x82 = 130 → 13 − 12.5
-    (0xF009, [FF, FF, FF, FF, FF, 0x00, 0x80, 0x82],
-     {"VDC2.LateralAcceleration": 16.0 - 15.687, "VDC2.LongitudinalAcceleration": 0.5}),
+    (
+        0xF009,
+        [FF, FF, FF, FF, FF, 0x00, 0x80, 0x82],
+        {"VDC2.LateralAcceleration": 16.0 - 15.687, "VDC2.LongitudinalAcceleration": 0.5},
+    ),
     # TCO1: B1 = motion(7-8) 01, driver 2 state(4-6) 000 rest, driver 1 state(1-3) 011 drive = 0b01_000_011;
     # B7-8 tachograph speed 0x5000 = 20480 → 20480/256 km/h
-    (0xFE6C, [0b0100_0011, FF, FF, FF, FF, FF, 0x00, 0x50],
-     {"TCO1.Driver1WorkingState": 3.0, "TCO1.Driver2WorkingState": 0.0, "TCO1.VehicleMotion": 1.0,
-      "TCO1.TachographVehicleSpeed": 80.0}),
+    (
+        0xFE6C,
+        [0b0100_0011, FF, FF, FF, FF, FF, 0x00, 0x50],
+        {
+            "TCO1.Driver1WorkingState": 3.0,
+            "TCO1.Driver2WorkingState": 0.0,
+            "TCO1.VehicleMotion": 1.0,
+            "TCO1.TachographVehicleSpeed": 80.0,
+        },
+    ),
 ]
 
 
@@ -111,17 +145,33 @@ def test_hand_vectors(pgn, data, expected):
 
 # (pgn, payload, signal) whose value is J1939 not available (all ones) — must be missing, not a number
 NOT_AVAILABLE = [
-    (0xFEF1, [FF] * 8, "wheel_speed"), (0xFEF1, [FF] * 8, "cruise_active"), (0xFEF1, [FF] * 8, "brake_switch"),
-    (0xFEF1, [FF] * 8, "clutch_switch"), (0xF004, [FF] * 8, "engine_torque"), (0xF004, [FF] * 8, "engine_speed"),
-    (0xF003, [FF] * 8, "accel_pedal"), (0xF003, [FF] * 8, "engine_load"), (0xFEF2, [FF] * 8, "fuel_rate"),
-    (0xFEF2, [FF] * 8, "fuel_economy"), (0xFEE9, [FF] * 8, "fuel_used_lowres"), (0xFD09, [FF] * 8, "fuel_used_hr"),
-    (0xFEC1, [FF] * 8, "distance_hr"), (0xFEEE, [FF] * 8, "coolant_temp"), (0xFEF5, [FF] * 8, "ambient_temp"),
-    (0xFEEA, [0x10, FF, FF, FF, FF, FF, FF, FF], "axle1_weight"), (0xFE70, [FF] * 8, "gross_weight"),
-    (0xFEAE, [FF] * 8, "brake_air_pressure1"), (0xFEAE, [FF] * 8, "brake_air_pressure2"),
-    (0xFE56, [FF] * 8, "def_level"), (0xF000, [FF] * 8, "retarder_torque"),
-    (0xF005, [FF] * 8, "ETC2.TransmissionCurrentGear"), (0xF009, [FF] * 8, "VDC2.LateralAcceleration"),
-    (0xF009, [FF] * 8, "VDC2.LongitudinalAcceleration"), (0xFE6C, [FF] * 8, "TCO1.TachographVehicleSpeed"),
-    (0xFE6C, [FF] * 8, "TCO1.Driver1WorkingState"), (0xFEF1, [FF] * 8, "CCVS1.CruiseControlSetSpeed"),
+    (0xFEF1, [FF] * 8, "wheel_speed"),
+    (0xFEF1, [FF] * 8, "cruise_active"),
+    (0xFEF1, [FF] * 8, "brake_switch"),
+    (0xFEF1, [FF] * 8, "clutch_switch"),
+    (0xF004, [FF] * 8, "engine_torque"),
+    (0xF004, [FF] * 8, "engine_speed"),
+    (0xF003, [FF] * 8, "accel_pedal"),
+    (0xF003, [FF] * 8, "engine_load"),
+    (0xFEF2, [FF] * 8, "fuel_rate"),
+    (0xFEF2, [FF] * 8, "fuel_economy"),
+    (0xFEE9, [FF] * 8, "fuel_used_lowres"),
+    (0xFD09, [FF] * 8, "fuel_used_hr"),
+    (0xFEC1, [FF] * 8, "distance_hr"),
+    (0xFEEE, [FF] * 8, "coolant_temp"),
+    (0xFEF5, [FF] * 8, "ambient_temp"),
+    (0xFEEA, [0x10, FF, FF, FF, FF, FF, FF, FF], "axle1_weight"),
+    (0xFE70, [FF] * 8, "gross_weight"),
+    (0xFEAE, [FF] * 8, "brake_air_pressure1"),
+    (0xFEAE, [FF] * 8, "brake_air_pressure2"),
+    (0xFE56, [FF] * 8, "def_level"),
+    (0xF000, [FF] * 8, "retarder_torque"),
+    (0xF005, [FF] * 8, "ETC2.TransmissionCurrentGear"),
+    (0xF009, [FF] * 8, "VDC2.LateralAcceleration"),
+    (0xF009, [FF] * 8, "VDC2.LongitudinalAcceleration"),
+    (0xFE6C, [FF] * 8, "TCO1.TachographVehicleSpeed"),
+    (0xFE6C, [FF] * 8, "TCO1.Driver1WorkingState"),
+    (0xFEF1, [FF] * 8, "CCVS1.CruiseControlSetSpeed"),
     # the lowest not-available values of 2- and 4-byte parameters: 0xFF00 and 0xFF000000
     (0xF004, [FF, FF, FF, 0x00, 0xFF, FF, FF, FF], "engine_speed"),
     (0xFEC1, [0x00, 0x00, 0x00, 0xFF, FF, FF, FF, FF], "distance_hr"),
@@ -259,8 +309,12 @@ _MSGS = [m for m in fms_layout().values() if m.name != "VW"]  # VW maps by axle 
 
 
 @settings(max_examples=150, deadline=None)
-@given(msg_i=st.integers(0, len(_MSGS) - 1), payload=st.binary(min_size=8, max_size=8),
-       sa=st.integers(0, 253), prio=st.integers(0, 7))
+@given(
+    msg_i=st.integers(0, len(_MSGS) - 1),
+    payload=st.binary(min_size=8, max_size=8),
+    sa=st.integers(0, 253),
+    prio=st.integers(0, 7),
+)
 def test_vectorised_matches_cantools(msg_i, payload, sa, prio):
     """Every value we keep equals cantools' decode of the same bytes; every value we drop is one that
     cantools decodes outside the DBC's [minimum, maximum] (the J1939 valid range)."""
@@ -285,16 +339,23 @@ _PGNS = [*fms_layout(), 0xFE6B, 0xFEEC, 0xEC00, 0xEB00, 0xFECA, 0xEF00, 0x1F004]
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(st.tuples(st.floats(0, 100), st.sampled_from(_PGNS), st.integers(0, 255), st.integers(0, 7),
-                          st.binary(max_size=8)), max_size=60))
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(0, 100), st.sampled_from(_PGNS), st.integers(0, 255), st.integers(0, 7), st.binary(max_size=8)
+        ),
+        max_size=60,
+    )
+)
 def test_decode_never_raises_and_counts_add_up(rows):
     """Arbitrary frames (known, transport, unknown PGNs, any DLC, any order) decode without raising; every
     frame is counted exactly once and no decoded value is NaN or outside its signal's range."""
     if rows:
         t, p, sa, prio, payload = zip(*rows, strict=True)
         data = [list(b.ljust(8, b"\0")) for b in payload]
-        f = make_frames(t, [j1939_id(pg, s, pr) for pg, s, pr in zip(p, sa, prio, strict=True)], data,
-                        [len(b) for b in payload])
+        f = make_frames(
+            t, [j1939_id(pg, s, pr) for pg, s, pr in zip(p, sa, prio, strict=True)], data, [len(b) for b in payload]
+        )
     else:
         f = make_frames(np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 8), np.uint8))
     res = decode_frames(f)

@@ -42,8 +42,14 @@ def fms_trips(draw):
         else:
             v = draw(st.lists(st.floats(lo, hi), min_size=n, max_size=n))
         cols[name] = (t, np.asarray(v))
-    driver = draw(st.one_of(st.none(), st.text(st.characters(min_codepoint=48, max_codepoint=90), min_size=1,
-                                                max_size=20).filter(lambda s: "*" not in s)))
+    driver = draw(
+        st.one_of(
+            st.none(),
+            st.text(st.characters(min_codepoint=48, max_codepoint=90), min_size=1, max_size=20).filter(
+                lambda s: "*" not in s
+            ),
+        )
+    )
     return from_columns(cols, {"driver": driver} if driver else {})
 
 
@@ -90,8 +96,12 @@ def test_nan_and_out_of_range_values():
 
 def test_signals_sharing_a_message_at_different_rates():
     t = 1.0e9 + np.arange(0, 2, 0.05)
-    trip = RawTrip({"wheel_speed": SignalSeries(t, np.full(t.size, 80.0)),
-                    "brake_switch": SignalSeries(t[::2], np.ones(t[::2].size))})
+    trip = RawTrip(
+        {
+            "wheel_speed": SignalSeries(t, np.full(t.size, 80.0)),
+            "brake_switch": SignalSeries(t[::2], np.ones(t[::2].size)),
+        }
+    )
     frames = encode_trip(trip)
     assert len(frames) == t.size  # one CCVS1 frame per 20 Hz instant; the switch is "not available" between
     res = decode_frames(frames)
@@ -119,10 +129,14 @@ def test_emulated_packets_decode_like_the_whole_bus():
 
     rng = np.random.default_rng(3)
     t = 1.6e9 + np.arange(0, 35, 0.02)
-    trip = RawTrip({"engine_speed": SignalSeries(t, np.round(rng.uniform(600, 1800, t.size), 3)),
-                    "wheel_speed": SignalSeries(t[::5], rng.uniform(0, 90, t[::5].size)),
-                    "fuel_used_hr": SignalSeries(t[::50], 1000 + 0.01 * np.arange(t[::50].size))},
-                   {"driver": "NB00012345678901"})
+    trip = RawTrip(
+        {
+            "engine_speed": SignalSeries(t, np.round(rng.uniform(600, 1800, t.size), 3)),
+            "wheel_speed": SignalSeries(t[::5], rng.uniform(0, 90, t[::5].size)),
+            "fuel_used_hr": SignalSeries(t[::50], 1000 + 0.01 * np.arange(t[::50].size)),
+        },
+        {"driver": "NB00012345678901"},
+    )
     frames = encode_trip(trip, rng)
     edges = trip.t_start_s + 10.0 * np.arange(5)
     parts = [frames_from_wire(frames_to_wire(frames_window(frames, a, b)))[0] for a, b in itertools.pairwise(edges)]

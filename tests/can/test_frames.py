@@ -22,16 +22,19 @@ from pipelines.can.frames import (
 )
 
 
-@pytest.mark.parametrize(("can_id", "pgn"), [
-    (0x0CF00400, 0xF004),  # EEC1, priority 3, SA 0x00: PDU2 (PF 0xF0 = 240)
-    (0x18FEF117, 0xFEF1),  # CCVS1 from the instrument cluster 0x17
-    (0x18FD0900, 0xFD09),  # HRLFC
-    (0x1CECFF00, 0xEC00),  # TP.CM broadcast: PDU1 (PF 0xEC), PS = destination 0xFF not in the PGN
-    (0x1CEB2100, 0xEB00),  # TP.DT to destination 0x21
-    (0x18EF2103, 0xEF00),  # proprietary A, PDU1
-    (0x0DF00400, 0x1F004),  # data page bit set
-    (0x03F00400, 0x3F004),  # extended data page and data page set
-])
+@pytest.mark.parametrize(
+    ("can_id", "pgn"),
+    [
+        (0x0CF00400, 0xF004),  # EEC1, priority 3, SA 0x00: PDU2 (PF 0xF0 = 240)
+        (0x18FEF117, 0xFEF1),  # CCVS1 from the instrument cluster 0x17
+        (0x18FD0900, 0xFD09),  # HRLFC
+        (0x1CECFF00, 0xEC00),  # TP.CM broadcast: PDU1 (PF 0xEC), PS = destination 0xFF not in the PGN
+        (0x1CEB2100, 0xEB00),  # TP.DT to destination 0x21
+        (0x18EF2103, 0xEF00),  # proprietary A, PDU1
+        (0x0DF00400, 0x1F004),  # data page bit set
+        (0x03F00400, 0x3F004),  # extended data page and data page set
+    ],
+)
 def test_pgn_hand_cases(can_id, pgn):
     assert int(pgn_of(can_id)) == pgn
 
@@ -98,10 +101,15 @@ def test_wire_rejects_each_bad_field():
     np.testing.assert_array_equal(f.dlc, [1, 0])
 
 
-@pytest.mark.parametrize("obj", [
-    [1, 2, 3], {"t": [1.0], "id": [1]}, {"t": 1.0, "id": [1], "data": ["00"]},
-    {"t": [1.0, 2.0], "id": [1], "data": ["00"]},
-])
+@pytest.mark.parametrize(
+    "obj",
+    [
+        [1, 2, 3],
+        {"t": [1.0], "id": [1]},
+        {"t": 1.0, "id": [1], "data": ["00"]},
+        {"t": [1.0, 2.0], "id": [1], "data": ["00"]},
+    ],
+)
 def test_wire_structural_errors_raise(obj):
     with pytest.raises(WireFormatError):
         frames_from_wire(obj)
@@ -118,8 +126,16 @@ def test_wire_roundtrip_lossless(frames):
     assert frames_to_wire(parsed) == obj
 
 
-_junk = st.one_of(st.none(), st.booleans(), st.integers(-(1 << 40), 1 << 40), st.just(10**400), st.floats(),
-                  st.text(max_size=20), st.binary(max_size=10), st.lists(st.integers(), max_size=2))
+_junk = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(1 << 40), 1 << 40),
+    st.just(10**400),
+    st.floats(),
+    st.text(max_size=20),
+    st.binary(max_size=10),
+    st.lists(st.integers(), max_size=2),
+)
 
 
 @settings(max_examples=200)

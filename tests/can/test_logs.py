@@ -26,15 +26,17 @@ def _messages():
     return [
         can.Message(timestamp=T0 + 0.00, arbitration_id=0x0CF00400, is_extended_id=True, data=eec1, channel=0),
         can.Message(timestamp=T0 + 0.01, arbitration_id=0x0CF00401, is_extended_id=True, data=eec1, channel=0),
-        can.Message(timestamp=T0 + 0.02, arbitration_id=0x18FEF100, is_extended_id=True, data=b"\xff\x00\x32",
-                    channel=0),  # CCVS1 with DLC 3: 0x3200 / 256 = 50 km/h
+        can.Message(
+            timestamp=T0 + 0.02, arbitration_id=0x18FEF100, is_extended_id=True, data=b"\xff\x00\x32", channel=0
+        ),  # CCVS1 with DLC 3: 0x3200 / 256 = 50 km/h
         can.Message(timestamp=T0 + 0.03, arbitration_id=0x123, is_extended_id=False, data=b"\x01", channel=0),
         can.Message(timestamp=T0 + 0.04, arbitration_id=0x0, is_error_frame=True, channel=0),
     ]
 
 
-@pytest.mark.parametrize(("writer", "ext"), [(can.CanutilsLogWriter, "log"), (can.ASCWriter, "asc"),
-                                             (can.BLFWriter, "blf")])
+@pytest.mark.parametrize(
+    ("writer", "ext"), [(can.CanutilsLogWriter, "log"), (can.ASCWriter, "asc"), (can.BLFWriter, "blf")]
+)
 def test_python_can_formats(tmp_path, writer, ext):
     path = tmp_path / f"bus.{ext}"
     w = writer(str(path))
@@ -43,8 +45,7 @@ def test_python_can_formats(tmp_path, writer, ext):
     w.stop()
     frames, report = read_can_log_report(path)
     assert report.counts["kept"] == 3 and report.counts["standard_id"] == 1
-    assert report.counts["error_frame"] + report.counts["standard_id"] + report.counts["kept"] == \
-        report.counts["read"]
+    assert report.counts["error_frame"] + report.counts["standard_id"] + report.counts["kept"] == report.counts["read"]
     np.testing.assert_allclose(frames.t_s, T0 + np.array([0.0, 0.01, 0.02]), atol=1e-5)
     np.testing.assert_array_equal(frames.dlc, [8, 8, 3])
     res = decode_frames(frames)
@@ -52,15 +53,22 @@ def test_python_can_formats(tmp_path, writer, ext):
     np.testing.assert_array_equal(res.signals["wheel_speed"][1], [50.0])
 
 
-_frames_st = st.lists(st.tuples(st.floats(1e9, 2e9), st.integers(0, (1 << 29) - 1), st.binary(max_size=8)),
-                      max_size=30)
+_frames_st = st.lists(st.tuples(st.floats(1e9, 2e9), st.integers(0, (1 << 29) - 1), st.binary(max_size=8)), max_size=30)
 
 
 @settings(max_examples=25, deadline=None)
 @given(rows=_frames_st)
 def test_csv_roundtrip_lossless(rows):
-    f = make_frames([r[0] for r in rows], [r[1] for r in rows], [list(r[2].ljust(8, b"\0")) for r in rows],
-                    [len(r[2]) for r in rows]) if rows else make_frames([], [], np.zeros((0, 8)))
+    f = (
+        make_frames(
+            [r[0] for r in rows],
+            [r[1] for r in rows],
+            [list(r[2].ljust(8, b"\0")) for r in rows],
+            [len(r[2]) for r in rows],
+        )
+        if rows
+        else make_frames([], [], np.zeros((0, 8)))
+    )
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "bus.csv"
         write_can_csv(f, path)
@@ -73,13 +81,15 @@ def test_csv_roundtrip_lossless(rows):
 
 def test_csv_bad_rows_are_reported_not_raised(tmp_path):
     path = tmp_path / "bus.csv"
-    path.write_text("t_s,can_id,data\n"
-                    "1.0,0x0CF00400,FFFFAF401FFFFFFF\n"
-                    "nan,0CF00400,00\n"
-                    "2.0,zz,00\n"
-                    "3.0,20000000,00\n"  # 0x20000000 > 29 bits
-                    "4.0,0CF00400,000102030405060708\n"  # 9 bytes
-                    "5.0,0CF00400,\n")  # DLC 0 is valid
+    path.write_text(
+        "t_s,can_id,data\n"
+        "1.0,0x0CF00400,FFFFAF401FFFFFFF\n"
+        "nan,0CF00400,00\n"
+        "2.0,zz,00\n"
+        "3.0,20000000,00\n"  # 0x20000000 > 29 bits
+        "4.0,0CF00400,000102030405060708\n"  # 9 bytes
+        "5.0,0CF00400,\n"
+    )  # DLC 0 is valid
     frames, report = read_can_log_report(path)
     assert len(frames) == 2 and report.counts["rejected"] == 4
     assert sorted(r["index"] for r in report.rejects) == [1, 2, 3, 4]
@@ -128,8 +138,15 @@ def test_channel_filter_on_python_can_log(tmp_path):
     path = tmp_path / "bus.log"
     w = can.CanutilsLogWriter(str(path))
     for ch in (0, 1):
-        w.on_message_received(can.Message(timestamp=T0 + ch, arbitration_id=j1939_id(0xF004, 0),
-                                          is_extended_id=True, data=bytes(8), channel=f"can{ch}"))
+        w.on_message_received(
+            can.Message(
+                timestamp=T0 + ch,
+                arbitration_id=j1939_id(0xF004, 0),
+                is_extended_id=True,
+                data=bytes(8),
+                channel=f"can{ch}",
+            )
+        )
     w.stop()
     frames, report = read_can_log_report(path, channel="can1")
     assert len(frames) == 1 and report.counts["other_channel"] == 1

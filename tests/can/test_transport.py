@@ -13,18 +13,34 @@ from pipelines.can.transport import parse_identification, reassemble
 FF = 0xFF
 
 
-def bam(pgn: int, payload: bytes, sa: int, t0: float, gap: float = 0.05, drop: tuple[int, ...] = (),
-        control: int = 0x20, da: int = 0xFF):
+def bam(
+    pgn: int,
+    payload: bytes,
+    sa: int,
+    t0: float,
+    gap: float = 0.05,
+    drop: tuple[int, ...] = (),
+    control: int = 0x20,
+    da: int = 0xFF,
+):
     """A TP.CM + TP.DT sequence built byte by byte from the J1939-21 layout (not via the encoder)."""
     n = (len(payload) + 6) // 7
-    cm = [control, len(payload) & 0xFF, len(payload) >> 8, n, FF if control == 0x20 else n,
-          pgn & 0xFF, (pgn >> 8) & 0xFF, pgn >> 16]
+    cm = [
+        control,
+        len(payload) & 0xFF,
+        len(payload) >> 8,
+        n,
+        FF if control == 0x20 else n,
+        pgn & 0xFF,
+        (pgn >> 8) & 0xFF,
+        pgn >> 16,
+    ]
     rows, ids, ts = [cm], [0x1CEC0000 | (da << 8) | sa], [t0]
     padded = payload + b"\xff" * (7 * n - len(payload))
     for i in range(n):
         if i + 1 in drop:
             continue
-        rows.append([i + 1, *padded[7 * i: 7 * i + 7]])
+        rows.append([i + 1, *padded[7 * i : 7 * i + 7]])
         ids.append(0x1CEB0000 | (da << 8) | sa)
         ts.append(t0 + gap * (i + 1))
     return make_frames(ts, ids, rows)

@@ -54,8 +54,11 @@ def test_one_sided_at_rho1_one_equals_decentralised(kind: TaskKind, cycle_10hz: 
     a, b = plan_maps(m, Framework.ONE_SIDED), plan_maps(m, Framework.DECENTRALISED)
     for name in ("L1", "M11", "M12", "L2", "M22"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-9)
-    sc = drive_cycle_scenario(cycle_10hz.speed_mps, DT) if kind is TaskKind.DRIVE_CYCLE else \
-        car_following_scenario(cycle_10hz.speed_mps, DT, 5.0)
+    sc = (
+        drive_cycle_scenario(cycle_10hz.speed_mps, DT)
+        if kind is TaskKind.DRIVE_CYCLE
+        else car_following_scenario(cycle_10hz.speed_mps, DT, 5.0)
+    )
     opts = SimulationOptions(headway=HW)
     ra = simulate_assisted(sc, w, Framework.ONE_SIDED, 1.0, options=opts)
     rb = simulate_assisted(sc, w, Framework.DECENTRALISED, 1.0, options=opts)
@@ -98,8 +101,10 @@ def test_decentralised_driver_is_optimal_for_own_cost_given_the_feedback_plan() 
 def test_rho1_zero_ignores_the_drivers_own_target() -> None:
     rng = np.random.default_rng(10)
     x, T1, T2 = _random_problem(TaskKind.DRIVE_CYCLE, rng)
-    plans = [plan_maps(_matrices(TaskKind.DRIVE_CYCLE, 0.0, DriverWeights(q1s=q)), Framework.ONE_SIDED)
-             .plans(x, T1, T2)[0] for q in (100.0, 700.0)]
+    plans = [
+        plan_maps(_matrices(TaskKind.DRIVE_CYCLE, 0.0, DriverWeights(q1s=q)), Framework.ONE_SIDED).plans(x, T1, T2)[0]
+        for q in (100.0, 700.0)
+    ]
     np.testing.assert_allclose(plans[0], plans[1], rtol=1e-7, atol=1e-7)
 
 
@@ -122,10 +127,10 @@ def test_invalid_rho1_is_rejected() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("planted", "rho1"), [(Framework.ONE_SIDED, 0.6), (Framework.ONE_SIDED, 0.3),
-                                                (Framework.DECENTRALISED, 1.0)])
-def test_assisted_sessions_identify_framework_and_rho1(cycle_10hz: DriveCycle, planted: Framework,
-                                                       rho1: float) -> None:
+@pytest.mark.parametrize(
+    ("planted", "rho1"), [(Framework.ONE_SIDED, 0.6), (Framework.ONE_SIDED, 0.3), (Framework.DECENTRALISED, 1.0)]
+)
+def test_assisted_sessions_identify_framework_and_rho1(cycle_10hz: DriveCycle, planted: Framework, rho1: float) -> None:
     rng = np.random.default_rng(int(rho1 * 10))
     opts = SimulationOptions(hold_s=0.2, noise=SensorimotorNoise(additive_n=0.5, relative=0.03))
     sc = drive_cycle_scenario(cycle_10hz.speed_mps, DT)

@@ -72,15 +72,31 @@ def test_whatif_with_named_driver_and_weights_file(tmp_path, capsys: pytest.Capt
     w.write_text(json.dumps({"weights": {"q1s": 250.0}}))
     trip = tmp_path / "trip.csv"
     t = np.arange(0, 121.0)
-    np.savetxt(trip, np.column_stack([t, np.clip(t / 8, 0, 12)]), delimiter=",", header="time_s,speed_mps",
-               comments="")
+    np.savetxt(trip, np.column_stack([t, np.clip(t / 8, 0, 12)]), delimiter=",", header="time_s,speed_mps", comments="")
     assert _run(["whatif", "--driver", str(w), "--scenario", "trips", "--trip-file", str(trip)]) == 0
     assert "fuel saving" in capsys.readouterr().out
 
 
 def test_whatif_with_an_eco_pedal_setting(capsys: pytest.CaptureFixture[str]) -> None:
-    assert _run(["whatif", "--driver", "aggressive", "--framework", "decentralised", "--pedal-target", "eco",
-                 "--eco-speed-mps", "15", "--haptic", "--brake", "--json"]) == 0
+    assert (
+        _run(
+            [
+                "whatif",
+                "--driver",
+                "aggressive",
+                "--framework",
+                "decentralised",
+                "--pedal-target",
+                "eco",
+                "--eco-speed-mps",
+                "15",
+                "--haptic",
+                "--brake",
+                "--json",
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert out["spec"]["pedal"] == {"target": "eco", "haptic": True, "max_speed_mps": 15.0}
     assert out["spec"]["brake"] is True

@@ -43,8 +43,9 @@ NOISY = SensorimotorNoise(additive_n=1.0, relative=0.1)
 HUMAN = SimulationOptions(hold_s=0.3, noise=HUMAN_NOISE)
 
 
-def _dc_session(cycle: DriveCycle, dt: float, q1s: float, rng: np.random.Generator | None,
-                options: SimulationOptions = HUMAN) -> Session:
+def _dc_session(
+    cycle: DriveCycle, dt: float, q1s: float, rng: np.random.Generator | None, options: SimulationOptions = HUMAN
+) -> Session:
     r = simulate_drive_cycle(cycle.speed_mps, dt, DriverWeights(q1s=q1s), options=options, rng=rng)
     return session_from_result(r, measurement_noise=(0.002, 0.02) if rng else (0, 0), rng=rng)
 
@@ -60,8 +61,9 @@ def test_gamma_is_one_for_all_zero_weights(cycle_10hz: DriveCycle) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("q1s", [100.0, 300.0, 750.0])
-def test_drive_cycle_fit_recovers_planted_weight_from_human_like_sessions(cycle_50hz: DriveCycle, q1s: float,
-                                                                         seed: int) -> None:
+def test_drive_cycle_fit_recovers_planted_weight_from_human_like_sessions(
+    cycle_50hz: DriveCycle, q1s: float, seed: int
+) -> None:
     """Issue-8 identifiability, drive cycle at 50 Hz: default (prediction-error) fit within 1.5x, Γ_DC < 0.05."""
     s = _dc_session(cycle_50hz, 0.02, q1s, np.random.default_rng(100 * seed + int(q1s)))
     fit = fit_driver(s)
@@ -133,8 +135,7 @@ def test_hold_interval_is_recovered_from_the_force_trace(cycle_10hz: DriveCycle,
 
 
 @pytest.mark.parametrize("q1d", [25.0, 300.0, 2200.0])
-def test_car_following_fit_of_an_intermittent_driver_needs_their_interval(cycle_10hz: DriveCycle,
-                                                                          q1d: float) -> None:
+def test_car_following_fit_of_an_intermittent_driver_needs_their_interval(cycle_10hz: DriveCycle, q1d: float) -> None:
     """Cause of the issue-8 car-following identifiability failure: intermittency, not noise clipping.
 
     A continuous model fitted to a driver who holds the force 0.3 s overestimates q1d several-fold (the hold
@@ -163,8 +164,9 @@ def _cf_session(cycle: DriveCycle, dt: float, q1d: float, seed: int, noise: Sens
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("q1d", [25.0, 300.0, 2200.0])
-def test_car_following_fit_recovers_planted_weight_from_noisy_sessions(cycle_10hz: DriveCycle, q1d: float,
-                                                                        seed: int) -> None:
+def test_car_following_fit_recovers_planted_weight_from_noisy_sessions(
+    cycle_10hz: DriveCycle, q1d: float, seed: int
+) -> None:
     """Issue-8 identifiability, car following at the stress noise level (NOISY, over twice the thesis's drivers'
     residual): the default (prediction-error) fit still recovers q1d within 1.5x.
 
@@ -188,10 +190,16 @@ def test_car_following_fit_recovers_planted_weight_from_noisy_sessions(cycle_10h
 def test_human_noise_leaves_the_thesis_drivers_residual(cycle_50hz: DriveCycle) -> None:
     """The calibration of HUMAN_NOISE: Γ_DC of the planted weight q1s = 380 on five synthetic 50 Hz drive-cycle
     sessions averages the thesis's drivers' 0.0134 (Table 3-4) within 15 %; the stress level leaves over twice it."""
+
     def floor(noise: SensorimotorNoise, seed: int) -> float:
         rng = np.random.default_rng(seed)
-        r = simulate_drive_cycle(cycle_50hz.speed_mps, 0.02, DriverWeights(q1s=380.0),
-                                 options=SimulationOptions(hold_s=0.3, noise=noise), rng=rng)
+        r = simulate_drive_cycle(
+            cycle_50hz.speed_mps,
+            0.02,
+            DriverWeights(q1s=380.0),
+            options=SimulationOptions(hold_s=0.3, noise=noise),
+            rng=rng,
+        )
         sess = session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng)
         return fitting_problem(sess, options=SimulationOptions(hold_s=0.3))(DriverWeights(q1s=380.0)).gamma
 
@@ -235,8 +243,9 @@ def test_position_aided_observer_removes_the_speed_sensor_bias(cycle_10hz: Drive
 
     hw = Headway(2.0, 5.0)
     rng = np.random.default_rng(5)
-    r = simulate_car_following(cycle_10hz.speed_mps, 0.1, DriverWeights(q1d=2200.0),
-                               options=SimulationOptions(hold_s=0.3, headway=hw), rng=rng)
+    r = simulate_car_following(
+        cycle_10hz.speed_mps, 0.1, DriverWeights(q1d=2200.0), options=SimulationOptions(hold_s=0.3, headway=hw), rng=rng
+    )
     s = session_from_result(r, measurement_noise=(0.002, 0.02), rng=rng)
     assert fit_driver(s, headway=hw).weights.q1d == pytest.approx(2200.0, rel=0.05)
     x_pos = fitting.reconstruct_states(s, VehiclePedalModel())
@@ -257,17 +266,23 @@ def test_car_following_fit_at_the_simulator_rate(cycle_50hz: DriveCycle, q1d: fl
 
 def test_output_error_fit_is_biased_on_the_same_sessions(cycle_10hz: DriveCycle) -> None:
     """Why the default changed: the thesis's output-error fit with the driver's interval is ~0.2x at q1d = 2200."""
-    fit = fit_driver(_cf_session(cycle_10hz, 0.1, 2200.0, 2200), headway=Headway(2.0, 5.0), hold_s="auto",
-                     method="output-error")
+    fit = fit_driver(
+        _cf_session(cycle_10hz, 0.1, 2200.0, 2200), headway=Headway(2.0, 5.0), hold_s="auto", method="output-error"
+    )
     assert fit.method == "output-error"
     assert fit.weights.q1d < 2200.0 / 1.5
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(log10_q=st.floats(np.log10(25.0), np.log10(2200.0)), hold_steps=st.sampled_from([1, 2, 3, 5]),
-       skip=st.integers(0, 4), car_following=st.booleans())
-def test_prediction_error_fit_is_exact_on_noise_free_sessions(cycle_10hz: DriveCycle, log10_q: float,
-                                                              hold_steps: int, skip: int, car_following: bool) -> None:
+@given(
+    log10_q=st.floats(np.log10(25.0), np.log10(2200.0)),
+    hold_steps=st.sampled_from([1, 2, 3, 5]),
+    skip=st.integers(0, 4),
+    car_following=st.booleans(),
+)
+def test_prediction_error_fit_is_exact_on_noise_free_sessions(
+    cycle_10hz: DriveCycle, log10_q: float, hold_steps: int, skip: int, car_following: bool
+) -> None:
     """Round trip: on a noise-free session of the model, at any hold and update phase, the prediction error is 0
     at the planted weight and the fit returns it (the recorded state and preview are the model's own)."""
     from pipelines.drivermodel.fitting import prediction_error_problem
@@ -281,10 +296,16 @@ def test_prediction_error_fit_is_exact_on_noise_free_sessions(cycle_10hz: DriveC
         r = simulate_drive_cycle(cycle_10hz.speed_mps, 0.1, DriverWeights(q1s=q), options=opts)
     full = session_from_result(r)
     cut = slice(skip, None)  # a recording that starts mid-hold: the update phase is not the first sample's
-    s = Session(full.t_s[cut] - full.t_s[skip], full.pedal_rad[cut], full.pedal_force_n[cut],
-                full.feedback_force_n[cut], full.speed_mps[cut], full.position_m[cut],
-                None if full.target_speed_mps is None else full.target_speed_mps[cut],
-                None if full.lead_position_m is None else full.lead_position_m[cut])
+    s = Session(
+        full.t_s[cut] - full.t_s[skip],
+        full.pedal_rad[cut],
+        full.pedal_force_n[cut],
+        full.feedback_force_n[cut],
+        full.speed_mps[cut],
+        full.position_m[cut],
+        None if full.target_speed_mps is None else full.target_speed_mps[cut],
+        None if full.lead_position_m is None else full.lead_position_m[cut],
+    )
     fit = fit_driver(s, headway=hw if car_following else None)
     name = "q1d" if car_following else "q1s"
     assert fit.method == "prediction-error"
@@ -311,8 +332,9 @@ def test_fit_method_is_validated_and_needs_a_force_for_prediction_error(cycle_10
     with pytest.raises(DriverModelError, match="method"):
         fit_driver(s, method="closed-loop")
     r = simulate_drive_cycle(cycle_10hz.speed_mps, 0.1, DriverWeights(q1s=300.0))
-    on_road = Session(r.t_s, r.pedal_rad, np.zeros_like(r.t_s), np.zeros_like(r.t_s), r.speed_mps, r.position_m,
-                      r.target_speed_mps)
+    on_road = Session(
+        r.t_s, r.pedal_rad, np.zeros_like(r.t_s), np.zeros_like(r.t_s), r.speed_mps, r.position_m, r.target_speed_mps
+    )
     with pytest.raises(DriverModelError, match="pedal_force_n"):
         fit_driver(on_road, method="prediction-error")
     assert fit_driver(on_road).method == "output-error"  # auto: no recorded force, the thesis's fit

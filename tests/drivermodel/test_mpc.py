@@ -38,9 +38,18 @@ def _osqp_first_move(p: MpcProblem, x: np.ndarray, T: np.ndarray) -> float:
     H = Theta.T @ (Qd[:, None] * Theta) + p.r * np.eye(p.n_p)
     g = Theta.T @ (Qd * (Psi @ x - T))
     solver = osqp.OSQP()
-    solver.setup(P=sparse.csc_matrix(np.triu(2 * H)), q=2 * g, A=sparse.identity(p.n_p, format="csc"),
-                 l=-1e12 * np.ones(p.n_p), u=1e12 * np.ones(p.n_p), eps_abs=1e-13, eps_rel=1e-13, max_iter=200000,
-                 polishing=True, verbose=False)
+    solver.setup(
+        P=sparse.csc_matrix(np.triu(2 * H)),
+        q=2 * g,
+        A=sparse.identity(p.n_p, format="csc"),
+        l=-1e12 * np.ones(p.n_p),
+        u=1e12 * np.ones(p.n_p),
+        eps_abs=1e-13,
+        eps_rel=1e-13,
+        max_iter=200000,
+        polishing=True,
+        verbose=False,
+    )
     res = solver.solve(raise_error=True)
     return float(res.x[0])
 

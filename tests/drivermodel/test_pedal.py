@@ -18,8 +18,9 @@ DT = 0.02
 def _force(n: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     t = DT * np.arange(n)
-    f = 15 + sum(rng.uniform(2, 6) * np.sin(2 * np.pi * rng.uniform(0.1, 2.0) * t + rng.uniform(0, 6))
-                 for _ in range(4))
+    f = 15 + sum(
+        rng.uniform(2, 6) * np.sin(2 * np.pi * rng.uniform(0.1, 2.0) * t + rng.uniform(0, 6)) for _ in range(4)
+    )
     return np.clip(f, 0, None)
 
 
@@ -29,9 +30,16 @@ def test_simulate_pedal_matches_ode_with_held_force() -> None:
     phi, rate = simulate_pedal(f, DT, p)
     x = np.zeros(2)
     for k in range(50):
-        sol = solve_ivp(lambda _t, s, fk=f[k]: [s[1], (p.lever_m * fk - p.damping_nmsprad * s[1]
-                                                       - p.stiffness_nmprad * s[0]) / p.inertia_kgm2],
-                        (0, DT), x, rtol=1e-11, atol=1e-13)
+        sol = solve_ivp(
+            lambda _t, s, fk=f[k]: [
+                s[1],
+                (p.lever_m * fk - p.damping_nmsprad * s[1] - p.stiffness_nmprad * s[0]) / p.inertia_kgm2,
+            ],
+            (0, DT),
+            x,
+            rtol=1e-11,
+            atol=1e-13,
+        )
         x = sol.y[:, -1]
         assert phi[k + 1] == pytest.approx(x[0], rel=1e-7, abs=1e-12)
         assert rate[k + 1] == pytest.approx(x[1], rel=1e-6, abs=1e-10)

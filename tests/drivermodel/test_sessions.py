@@ -28,8 +28,9 @@ def _session(n: int = 1500, dt: float = 0.02, lead: bool = False, seed: int = 0)
     pos = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
     phi = np.clip(0.05 + 0.02 * np.sin(t / 3), 0, 0.36)
     f = 10 + rng.uniform(0, 5, n)
-    return Session(t, phi, f, np.zeros(n), v, pos, None if lead else v + 0.3,
-                   pos + 2.0 * v + 5.0 if lead else None, "s")
+    return Session(
+        t, phi, f, np.zeros(n), v, pos, None if lead else v + 0.3, pos + 2.0 * v + 5.0 if lead else None, "s"
+    )
 
 
 @settings(max_examples=20, deadline=None)
@@ -38,8 +39,13 @@ def test_csv_round_trip(seed: int, lead: bool, dt: float) -> None:
     s = _session(n=int(25 / dt) + 1, dt=dt, lead=lead, seed=seed)
     back = parse_session_csv(session_to_csv(s), name="s")
     assert back.task is s.task
-    for a, b in [(s.t_s, back.t_s), (s.pedal_rad, back.pedal_rad), (s.speed_mps, back.speed_mps),
-                 (s.position_m, back.position_m), (s.pedal_force_n, back.pedal_force_n)]:
+    for a, b in [
+        (s.t_s, back.t_s),
+        (s.pedal_rad, back.pedal_rad),
+        (s.speed_mps, back.speed_mps),
+        (s.position_m, back.position_m),
+        (s.pedal_force_n, back.pedal_force_n),
+    ]:
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
 
 
@@ -116,6 +122,7 @@ def test_driver_metrics_average_the_runs() -> None:
 
     a, b = _session(seed=1), _session(seed=2)
     m = driver_metrics([a, b])
-    assert m.rms_pedal_force_n == pytest.approx(0.5 * (session_metrics(a).rms_pedal_force_n
-                                                       + session_metrics(b).rms_pedal_force_n))
+    assert m.rms_pedal_force_n == pytest.approx(
+        0.5 * (session_metrics(a).rms_pedal_force_n + session_metrics(b).rms_pedal_force_n)
+    )
     assert m.rms_distance_error_m is None

@@ -101,5 +101,6 @@ def test_scenario_validation() -> None:
     with pytest.raises(DriverModelError, match="q1s"):
         DriverWeights(q1s=-1.0)
     with pytest.raises(DriverModelError, match="horizon_s"):
-        simulate(car_following_scenario(np.ones(50), 0.1), DriverWeights(q1d=1.0), options=SimulationOptions(
-            horizon_s=0.0))
+        simulate(
+            car_following_scenario(np.ones(50), 0.1), DriverWeights(q1d=1.0), options=SimulationOptions(horizon_s=0.0)
+        )

@@ -90,8 +90,10 @@ def test_from_truck_uses_efficiency_and_gear() -> None:
     assert VehicleParams(traction_n_per_rad=1e5).traction_per_rad(0.36) == 1e5
 
 
-@pytest.mark.parametrize(("kwargs", "field"), [({"mass_kg": -1.0}, "mass_kg"), ({"cda_m2": 0.0}, "cda_m2"),
-                                               ({"grade_rad": 1.0}, "grade_rad")])
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [({"mass_kg": -1.0}, "mass_kg"), ({"cda_m2": 0.0}, "cda_m2"), ({"grade_rad": 1.0}, "grade_rad")],
+)
 def test_invalid_vehicle_parameters_name_the_field(kwargs: dict[str, float], field: str) -> None:
     with pytest.raises(DriverModelError, match=field):
         VehicleParams(**kwargs)

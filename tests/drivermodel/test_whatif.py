@@ -24,8 +24,12 @@ from pipelines.drivermodel.whatif import (
     validate_simulation_spec,
 )
 
-GOOD = {"driver": {"weights": {"q1s": 300}}, "frameworks": ["decentralised", "one-sided"], "rho1": 0.75,
-        "scenarios": [{"cycle": "cshvr", "duration_s": 120}]}
+GOOD = {
+    "driver": {"weights": {"q1s": 300}},
+    "frameworks": ["decentralised", "one-sided"],
+    "rho1": 0.75,
+    "scenarios": [{"cycle": "cshvr", "duration_s": 120}],
+}
 
 
 def test_run_simulation_is_json_in_json_out() -> None:
@@ -37,27 +41,30 @@ def test_run_simulation_is_json_in_json_out() -> None:
     assert runs[0]["fuel_l"] > 0 and runs[0]["rms_feedback_force_n"] == 0.0
 
 
-@pytest.mark.parametrize(("change", "field"), [
-    ({"frameworks": ["telepathic"]}, "framework"),
-    ({"rho1": 1.5}, "rho1"),
-    ({"horizon_s": 0}, "horizon_s"),
-    ({"driver": {"weights": {"q1s": -5}}}, "driver.weights.q1s"),
-    ({"driver": None}, "driver"),
-    ({"driver": {"weights": {"q1s": 0}}}, "driver.weights.q1s"),
-    ({"scenarios": [{"cycle": "nowhere"}]}, "scenarios[0].cycle"),
-    ({"optimise": {"limits": {"max_rms_feedback_force_n": 0}}}, "optimise.limits"),
-    ({"optimise": {"limits": {"max_added_time_s": -1}}}, "optimise.limits.max_added_time_s"),
-    ({"frameworks": ["cooperative"], "rho1": 1.0}, "rho1"),
-    ({"colour": "red"}, "colour"),
-    ({"pedal": "eco"}, "pedal"),
-    ({"pedal": {"target": "green"}}, "pedal.target"),
-    ({"pedal": {"target": "eco", "max_speed_mps": 60}}, "pedal.max_speed_mps"),
-    ({"pedal": {"target": "eco", "max_accel_mps2": 0}}, "pedal.max_accel_mps2"),
-    ({"pedal": {"target": "scenario", "max_speed_mps": 20}}, "pedal.max_speed_mps"),
-    ({"pedal": {"haptic": "yes"}}, "pedal.haptic"),
-    ({"pedal": {"colour": 1}}, "pedal.colour"),
-    ({"brake": 1}, "brake"),
-])
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"frameworks": ["telepathic"]}, "framework"),
+        ({"rho1": 1.5}, "rho1"),
+        ({"horizon_s": 0}, "horizon_s"),
+        ({"driver": {"weights": {"q1s": -5}}}, "driver.weights.q1s"),
+        ({"driver": None}, "driver"),
+        ({"driver": {"weights": {"q1s": 0}}}, "driver.weights.q1s"),
+        ({"scenarios": [{"cycle": "nowhere"}]}, "scenarios[0].cycle"),
+        ({"optimise": {"limits": {"max_rms_feedback_force_n": 0}}}, "optimise.limits"),
+        ({"optimise": {"limits": {"max_added_time_s": -1}}}, "optimise.limits.max_added_time_s"),
+        ({"frameworks": ["cooperative"], "rho1": 1.0}, "rho1"),
+        ({"colour": "red"}, "colour"),
+        ({"pedal": "eco"}, "pedal"),
+        ({"pedal": {"target": "green"}}, "pedal.target"),
+        ({"pedal": {"target": "eco", "max_speed_mps": 60}}, "pedal.max_speed_mps"),
+        ({"pedal": {"target": "eco", "max_accel_mps2": 0}}, "pedal.max_accel_mps2"),
+        ({"pedal": {"target": "scenario", "max_speed_mps": 20}}, "pedal.max_speed_mps"),
+        ({"pedal": {"haptic": "yes"}}, "pedal.haptic"),
+        ({"pedal": {"colour": 1}}, "pedal.colour"),
+        ({"brake": 1}, "brake"),
+    ],
+)
 def test_bad_specs_are_rejected_with_the_field(change: dict, field: str) -> None:  # type: ignore[type-arg]
     spec = {**GOOD, **change}
     with pytest.raises(SimulationSpecError) as e:
@@ -77,22 +84,26 @@ def test_pareto_front_is_non_dominated_and_dominates_the_rest(pts: list[tuple[fl
     cands = [StrategyPoint(1, 1, s, f, 0, 0, True) for s, f in pts]
     front = pareto_front(cands)
     for p in front:
-        assert not any(q.fuel_saving_pct > p.fuel_saving_pct and q.rms_feedback_force_n <= p.rms_feedback_force_n
-                       for q in cands)
+        assert not any(
+            q.fuel_saving_pct > p.fuel_saving_pct and q.rms_feedback_force_n <= p.rms_feedback_force_n for q in cands
+        )
     for q in cands:
-        assert any(p.fuel_saving_pct >= q.fuel_saving_pct and p.rms_feedback_force_n <= q.rms_feedback_force_n
-                   for p in front)
+        assert any(
+            p.fuel_saving_pct >= q.fuel_saving_pct and p.rms_feedback_force_n <= q.rms_feedback_force_n for p in front
+        )
 
 
 def test_strategy_optimisation_respects_limits() -> None:
     sc = [cycle_scenario("cshvr", duration_s=120.0)]
     lim = StrategyLimits(max_rms_feedback_force_n=3.0, max_added_time_s=5.0, max_speed_error_increase_mps=0.3)
-    res = optimise_pedal_strategy(DriverWeights(q1s=300.0), sc, limits=lim, q2s_grid=(0.0, 80.0),
-                                  q2phi_grid=(50.0, 1e5))
+    res = optimise_pedal_strategy(
+        DriverWeights(q1s=300.0), sc, limits=lim, q2s_grid=(0.0, 80.0), q2phi_grid=(50.0, 1e5)
+    )
     assert len(res.points) == 4 and res.pareto
     for p in res.points:
-        assert p.feasible == (p.rms_feedback_force_n <= 3.0 and p.added_time_s <= 5.0
-                              and p.speed_error_increase_mps <= 0.3)
+        assert p.feasible == (
+            p.rms_feedback_force_n <= 3.0 and p.added_time_s <= 5.0 and p.speed_error_increase_mps <= 0.3
+        )
     if res.best is not None:
         assert res.best.feasible
         assert all(res.best.fuel_saving_pct >= p.fuel_saving_pct for p in res.points if p.feasible)
@@ -161,8 +172,15 @@ def test_fuel_model_from_a_trucks_fitted_maps():
 
     pt = Powertrain()
     coefs = {f"q{i}{j}": c for (i, j), c in zip(POWER_TERMS, (1.0, 0.01, 1e-5, 20.0, 0.02, -1.0), strict=True)}
-    model, desc = fuel_model_from_maps({"truck_id": 4, "version": 2, "power_fuel": {"coefficients": coefs},
-                                        "fuel": {"steady": {"coefficients": dict(TABLE_2_4)}}}, pt)
+    model, desc = fuel_model_from_maps(
+        {
+            "truck_id": 4,
+            "version": 2,
+            "power_fuel": {"coefficients": coefs},
+            "fuel": {"steady": {"coefficients": dict(TABLE_2_4)}},
+        },
+        pt,
+    )
     assert isinstance(model, PowerMapFuel) and "truck 4 map v2" in desc
     ref = PowerFuelMap(tuple(coefs[f"q{i}{j}"] for i, j in POWER_TERMS), 0.9, 10, (0.0, 1.0))
     w, T = np.array([100.0, 150.0, 200.0]), np.array([300.0, 1200.0, 2000.0])
@@ -172,19 +190,33 @@ def test_fuel_model_from_a_trucks_fitted_maps():
     assert isinstance(model, PedalMapFuel) and "eq 2.5" in desc
     v, phi = 20.0, 50.0  # Table 2-4 by hand
     c = TABLE_2_4
-    by_hand = (c["p00"] + c["p10"] * v + c["p01"] * phi + c["p20"] * v**2 + c["p11"] * v * phi + c["p02"] * phi**2
-               + c["p30"] * v**3 + c["p21"] * v**2 * phi + c["p12"] * v * phi**2)
+    by_hand = (
+        c["p00"]
+        + c["p10"] * v
+        + c["p01"] * phi
+        + c["p20"] * v**2
+        + c["p11"] * v * phi
+        + c["p02"] * phi**2
+        + c["p30"] * v**3
+        + c["p21"] * v**2 * phi
+        + c["p12"] * v * phi**2
+    )
     assert model.fuel_rate_lph_speed_pedal(np.array([v]), np.array([phi]))[0] == pytest.approx(by_hand, rel=1e-12)
     model, desc = fuel_model_from_maps(None, pt)
     assert isinstance(model, FuelMap) and "VECTO" in desc
 
 
-@pytest.mark.parametrize("maps, field", [({"power_fuel": {"coefficients": {"q00": 1.0}}}, "maps.power_fuel"),
-                                         ({"traction": {}}, "maps"), ("truck", "maps"),
-                                         ({"fuel": {"coefficients": {"p00": "x"}}}, "maps.fuel")])
+@pytest.mark.parametrize(
+    "maps, field",
+    [
+        ({"power_fuel": {"coefficients": {"q00": 1.0}}}, "maps.power_fuel"),
+        ({"traction": {}}, "maps"),
+        ("truck", "maps"),
+        ({"fuel": {"coefficients": {"p00": "x"}}}, "maps.fuel"),
+    ],
+)
 def test_bad_maps_are_rejected_at_validation(maps, field):
-    spec = {"driver": {"weights": {"q1s": 300.0}}, "scenarios": [{"cycle": "cshvr", "duration_s": 30}],
-            "maps": maps}
+    spec = {"driver": {"weights": {"q1s": 300.0}}, "scenarios": [{"cycle": "cshvr", "duration_s": 30}], "maps": maps}
     with pytest.raises(SimulationSpecError, match=field):
         validate_simulation_spec(spec)
 
@@ -192,8 +224,11 @@ def test_bad_maps_are_rejected_at_validation(maps, field):
 def test_run_simulation_reports_the_fuel_model_it_used():
     from pipelines.fleet.fuel_map import TABLE_2_4
 
-    spec = {"driver": {"weights": {"q1s": 300.0}}, "scenarios": [{"cycle": "cshvr", "duration_s": 60}],
-            "maps": {"truck_id": 1, "version": 1, "fuel": {"steady": {"coefficients": dict(TABLE_2_4)}}}}
+    spec = {
+        "driver": {"weights": {"q1s": 300.0}},
+        "scenarios": [{"cycle": "cshvr", "duration_s": 60}],
+        "maps": {"truck_id": 1, "version": 1, "fuel": {"steady": {"coefficients": dict(TABLE_2_4)}}},
+    }
     out = run_simulation(spec)
     assert "eq 2.5" in out["fuel_model"]
     assert out["whatif"]["runs"]["none"][0]["fuel_l"] > 0
@@ -277,8 +312,7 @@ def test_braking_driver_follows_a_stop_the_brake_less_model_overshoots():
     assert braked.metrics.rms_speed_error_mps < 0.2 < coast.metrics.rms_speed_error_mps
     dv = np.diff(braked.speed_mps) / 0.1
     assert dv.min() >= -3.0 - 0.2  # coasting plus at most max_brake_mps2
-    np.testing.assert_array_equal(simulate(scen, w, options=SimulationOptions(brake=False)).speed_mps,
-                                  coast.speed_mps)
+    np.testing.assert_array_equal(simulate(scen, w, options=SimulationOptions(brake=False)).speed_mps, coast.speed_mps)
 
 
 @pytest.mark.parametrize("q1s", [300.0, 1000.0, 3000.0])
@@ -297,8 +331,14 @@ def test_eco_pedal_on_a_cruise_moves_the_steady_speed_towards_eco_by_the_weight_
     t = np.arange(0.0, 600.0 + 1e-9, 0.1)
     v1, v2 = 24.0, ECO_SPEED_MPS
     scen = drive_cycle_scenario(np.full(t.size, v1), 0.1)
-    r = simulate_assisted(scen, DriverWeights(q1s=q1s), "decentralised", feedback=FeedbackWeights(haptic=True),
-                          options=SimulationOptions(brake=True), feedback_speed_mps=np.full(t.size, v2))
+    r = simulate_assisted(
+        scen,
+        DriverWeights(q1s=q1s),
+        "decentralised",
+        feedback=FeedbackWeights(haptic=True),
+        options=SimulationOptions(brake=True),
+        feedback_speed_mps=np.full(t.size, v2),
+    )
     share = (v1 - float(np.mean(r.speed_mps[-100:]))) / (v1 - v2)
     bound = 80.0 / (q1s + 80.0)
     assert 0.5 * bound < share < bound, (share, bound)
@@ -306,8 +346,10 @@ def test_eco_pedal_on_a_cruise_moves_the_steady_speed_towards_eco_by_the_weight_
     w = DriverWeights(q1s=q1s)
     eco, thesis = PedalSetting(FeedbackTargetKind.ECO, haptic=True), PedalSetting(haptic=True)
     fast = run_whatif(w, [WhatIfScenario("fast", t, np.full(t.size, v1))], ["decentralised"], pedal=eco, brake=True)
-    slow = [run_whatif(w, [WhatIfScenario("slow", t, np.full(t.size, 20.0))], ["decentralised"], pedal=p, brake=True)
-            for p in (eco, thesis)]
+    slow = [
+        run_whatif(w, [WhatIfScenario("slow", t, np.full(t.size, 20.0))], ["decentralised"], pedal=p, brake=True)
+        for p in (eco, thesis)
+    ]
     d_fast, d_slow = fast.differences["decentralised"], slow[0].differences["decentralised"]
     assert d_slow["fuel_saving_pct"].mean == slow[1].differences["decentralised"]["fuel_saving_pct"].mean
     assert d_fast["fuel_saving_pct"].mean > d_slow["fuel_saving_pct"].mean + 0.05

@@ -41,8 +41,9 @@ def free_port() -> int:
 
 def pg_ready(timeout_s: float = 1.0) -> bool:
     try:
-        eng = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT", poolclass=NullPool,
-                            connect_args={"connect_timeout": 2})
+        eng = create_engine(
+            PG_ADMIN_URL, isolation_level="AUTOCOMMIT", poolclass=NullPool, connect_args={"connect_timeout": 2}
+        )
         with eng.connect() as c:
             c.execute(text("SELECT 1"))
         eng.dispose()
@@ -91,8 +92,12 @@ def restart_postgres() -> float:
     """Restart the machine's PostgreSQL cluster and wait until it accepts connections; seconds taken."""
     t0 = time.monotonic()
     version = sorted(os.listdir("/etc/postgresql"))[-1]
-    subprocess.run(["pg_ctlcluster", "--skip-systemctl-redirect", version, "main", "restart"], check=True,
-                   capture_output=True, timeout=120)
+    subprocess.run(
+        ["pg_ctlcluster", "--skip-systemctl-redirect", version, "main", "restart"],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     wait_pg()
     return time.monotonic() - t0
 
@@ -122,8 +127,9 @@ class Proc:
 
     def start(self, wait_healthy: bool = True, timeout_s: float = 60.0) -> Proc:
         log = open(self.log_path, "ab")  # noqa: SIM115 - the child owns the handle
-        self.popen = subprocess.Popen(self.argv, env=self.env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
-                                      start_new_session=True)
+        self.popen = subprocess.Popen(
+            self.argv, env=self.env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, start_new_session=True
+        )
         log.close()
         self.starts += 1
         self.history.append(self.popen.pid)
@@ -135,8 +141,10 @@ class Proc:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.popen is not None and self.popen.poll() is not None:
-                raise RuntimeError(f"{self.name} exited with {self.popen.returncode}; see {self.log_path}:\n"
-                                   + self.log_path.read_text()[-2000:])
+                raise RuntimeError(
+                    f"{self.name} exited with {self.popen.returncode}; see {self.log_path}:\n"
+                    + self.log_path.read_text()[-2000:]
+                )
             try:
                 if httpx.get(self.url + "/healthz", timeout=1.0).status_code == 200:
                     return
@@ -163,16 +171,24 @@ class Proc:
 
 def service_env(db_url: str, archive_dir: Path, **extra: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("HAULWISE_")}
-    env.update({"HAULWISE_DATABASE_URL": db_url, "HAULWISE_ARCHIVE_DIR": str(archive_dir),
-                "HAULWISE_LOG_JSON": "true", "HAULWISE_LOG_LEVEL": "INFO", "PYTHONUNBUFFERED": "1"})
+    env.update(
+        {
+            "HAULWISE_DATABASE_URL": db_url,
+            "HAULWISE_ARCHIVE_DIR": str(archive_dir),
+            "HAULWISE_LOG_JSON": "true",
+            "HAULWISE_LOG_LEVEL": "INFO",
+            "PYTHONUNBUFFERED": "1",
+        }
+    )
     env.update(extra)
     return env
 
 
 def api_proc(name: str, env: dict[str, str], logs: Path, port: int | None = None) -> Proc:
     port = port or free_port()
-    return Proc(name, [HAULWISE, "serve", "--host", "127.0.0.1", "--port", str(port)], env, logs / f"{name}.log",
-                port=port)
+    return Proc(
+        name, [HAULWISE, "serve", "--host", "127.0.0.1", "--port", str(port)], env, logs / f"{name}.log", port=port
+    )
 
 
 def worker_proc(name: str, env: dict[str, str], logs: Path, argv: list[str] | None = None) -> Proc:

@@ -24,8 +24,9 @@ from tests.e2e.proxy import RoundRobinProxy
 
 pytestmark = [pytest.mark.postgres, pytest.mark.slow]
 
-CONFIG = FleetConfig(trucks=2, days=1, seed=3, motorway_km=3.0, rural_km=2.0, urban_features=2,
-                     trips_per_day=(2, 2), routes=2)
+CONFIG = FleetConfig(
+    trucks=2, days=1, seed=3, motorway_km=3.0, rural_km=2.0, urban_features=2, trips_per_day=(2, 2), routes=2
+)
 
 
 def wait_for(predicate, timeout_s: float, what: str, poll_s: float = 1.0):  # type: ignore[no-untyped-def]
@@ -59,6 +60,7 @@ def test_fleet_day_from_ingest_to_reports(tmp_path: Path) -> None:
                 assert summary.trips == len(summary.trip_ids) >= 2 * CONFIG.trucks
                 assert all(proxy.connections[i] > 0 for i in range(len(apis))), "load did not reach every API"
                 with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {root}"}, timeout=60) as http:
+
                     def all_done() -> list[dict] | None:
                         res = [http.get(f"/v1/trips/{t}/results").json() for t in sorted(summary.trip_ids)]
                         failed = [r for r in res if r.get("job_status") == "failed"]
@@ -82,8 +84,10 @@ def test_fleet_day_from_ingest_to_reports(tmp_path: Path) -> None:
                     assert ranking.status_code == 200, ranking.text[:300]
                 archives = sorted((tmp_path / "archive").rglob("*.mcap"))
                 assert len(archives) == len(summary.trip_ids)
-                print(f"E2E results: {len(results)} trips done, {len(archives)} archives, "
-                      f"{len(drivers)} driver reports with data, fleet report has_data={fleet_report['has_data']}")
+                print(
+                    f"E2E results: {len(results)} trips done, {len(archives)} archives, "
+                    f"{len(drivers)} driver reports with data, fleet report has_data={fleet_report['has_data']}"
+                )
             finally:
                 proxy.stop()
         # no credential in any process log

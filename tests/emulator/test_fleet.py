@@ -17,11 +17,19 @@ from pipelines.tripdata import read_long_csv
 from .conftest import SMALL
 
 
-@pytest.mark.parametrize(("kwargs", "field"), [
-    ({"trucks": -1}, "trucks"), ({"days": 0}, "days"), ({"seed": -3}, "seed"), ({"styles": ("reckless",)}, "reckless"),
-    ({"styles": ()}, "styles"), ({"motorway_km": -2.0}, "motorway_km"), ({"trips_per_day": (3, 1)}, "trips_per_day"),
-    ({"osm_path": "/nonexistent/x.osm.pbf"}, "osm_path"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"trucks": -1}, "trucks"),
+        ({"days": 0}, "days"),
+        ({"seed": -3}, "seed"),
+        ({"styles": ("reckless",)}, "reckless"),
+        ({"styles": ()}, "styles"),
+        ({"motorway_km": -2.0}, "motorway_km"),
+        ({"trips_per_day": (3, 1)}, "trips_per_day"),
+        ({"osm_path": "/nonexistent/x.osm.pbf"}, "osm_path"),
+    ],
+)
 def test_invalid_config_names_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         FleetConfig(**kwargs)
@@ -39,8 +47,19 @@ def test_trip_identity_truth_and_mass_drop(small_trip):
     assert re.fullmatch(r"\d{4}\.\d{2}\.\d{2}-\d+", t.trip_code)
     s = t.truth.summary
     json.dumps(s)  # JSON-serialisable
-    for key in ("truck", "driver", "style", "trip_code", "weighbridge_mass_kg", "mass_profile", "payload_drops",
-                "fuel_used_l", "distance_m", "duration_s", "crossings"):
+    for key in (
+        "truck",
+        "driver",
+        "style",
+        "trip_code",
+        "weighbridge_mass_kg",
+        "mass_profile",
+        "payload_drops",
+        "fuel_used_l",
+        "distance_m",
+        "duration_s",
+        "crossings",
+    ):
         assert key in s
     assert 30000 <= s["weighbridge_mass_kg"] <= 44000
     assert s["payload_drops"] and s["payload_drops"][0]["mass_after_kg"] < s["payload_drops"][0]["mass_before_kg"]
@@ -96,17 +115,33 @@ def test_csv_format_round_trips_the_raw_trip(tmp_path, small_config, small_trip)
 def test_economical_driver_uses_less_fuel_per_roundabout_and_more_cruise():
     """Thesis §2.3.3 / Table 2-7, over a simulated month of two trucks: Driver 2 (economical) uses cruise on ~40 % of
     roundabout distance, Driver 1 never, and less fuel per roundabout crossing; paired by roundabout and direction."""
-    cfg = FleetConfig(trucks=2, days=30, seed=21, routes=2, motorway_km=4.0, rural_km=2.0, urban_features=4,
-                      start_date=dt.date(2016, 9, 5))
+    cfg = FleetConfig(
+        trucks=2,
+        days=30,
+        seed=21,
+        routes=2,
+        motorway_km=4.0,
+        rural_km=2.0,
+        urban_features=4,
+        start_date=dt.date(2016, 9, 5),
+    )
     rows = []
     cruise_share = {"aggressive": [], "economical": []}
     for trip in simulate_fleet(cfg):
         cruise_share[trip.style].append(trip.truth.summary["cruise_share"])
         for c in trip.truth.summary["crossings"]:
             if c["kind"] == "roundabout":
-                rows.append({"style": trip.style, "key": f'{c["id"]}:{c["entry_arm"]}>{c["exit_arm"]}',
-                             "fuel": c["fuel_used_l"], "cruise_m": c["cruise_distance_m"], "dist": c["distance_m"],
-                             "jcruise_m": c["junction_cruise_distance_m"], "jdist": c["junction_distance_m"]})
+                rows.append(
+                    {
+                        "style": trip.style,
+                        "key": f"{c['id']}:{c['entry_arm']}>{c['exit_arm']}",
+                        "fuel": c["fuel_used_l"],
+                        "cruise_m": c["cruise_distance_m"],
+                        "dist": c["distance_m"],
+                        "jcruise_m": c["junction_cruise_distance_m"],
+                        "jdist": c["junction_distance_m"],
+                    }
+                )
     df = pd.DataFrame(rows)
     per = df.groupby(["key", "style"])["fuel"].mean().unstack().dropna()
     assert len(per) >= 5

@@ -39,9 +39,17 @@ def test_ignition_on_at_start_off_at_end(small_trip):
     assert ign.t_s[0] <= small_trip.raw.t_start_s and ign.t_s[-1] >= small_trip.raw.t_end_s
 
 
-@pytest.mark.parametrize(("name", "step"), [("fuel_used_lowres", 0.5), ("fuel_used_hr", 0.001),
-                                            ("accel_pedal", 1.0), ("engine_speed", 0.125),
-                                            ("wheel_speed", 1 / 256), ("distance_hr", 5.0)])
+@pytest.mark.parametrize(
+    ("name", "step"),
+    [
+        ("fuel_used_lowres", 0.5),
+        ("fuel_used_hr", 0.001),
+        ("accel_pedal", 1.0),
+        ("engine_speed", 0.125),
+        ("wheel_speed", 1 / 256),
+        ("distance_hr", 5.0),
+    ],
+)
 def test_quantisation_steps(small_trip, name, step):
     v = small_trip.raw.signals[name].values
     q = v / step
@@ -108,8 +116,12 @@ def test_gaps_remove_samples(small_trip):
 
 def _pk_trip(n: int) -> RawTrip:
     t = 1.49e9 + np.arange(n, dtype=np.float64)
-    return RawTrip({"wheel_speed": SignalSeries(t, np.arange(n, dtype=np.float64)),
-                    "ignition": SignalSeries(t[[0, -1]], np.array([1.0, 0.0]))})
+    return RawTrip(
+        {
+            "wheel_speed": SignalSeries(t, np.arange(n, dtype=np.float64)),
+            "ignition": SignalSeries(t[[0, -1]], np.array([1.0, 0.0])),
+        }
+    )
 
 
 @settings(max_examples=40, deadline=None)

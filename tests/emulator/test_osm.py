@@ -53,8 +53,9 @@ def test_route_passes_real_roundabouts_on_real_roads(monaco):
 
 
 def test_fleet_on_osm_roads():
-    cfg = FleetConfig(trucks=1, days=1, seed=3, routes=1, osm_path=LIECHTENSTEIN, osm_roundabouts=2,
-                      trips_per_day=(1, 1))
+    cfg = FleetConfig(
+        trucks=1, days=1, seed=3, routes=1, osm_path=LIECHTENSTEIN, osm_roundabouts=2, trips_per_day=(1, 1)
+    )
     trip = next(iter(simulate_fleet(cfg)))
     assert trip.route.source == "osm"
     crossings = [c for c in trip.truth.summary["crossings"] if c["kind"] == "roundabout"]

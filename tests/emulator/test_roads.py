@@ -53,8 +53,11 @@ def test_roundabouts_have_realistic_geometry(route):
 def test_curvature_matches_heading_rate(route):
     h = np.unwrap(np.radians(90.0 - route.bearing_deg))
     rate = np.gradient(h)  # per metre
-    np.testing.assert_allclose(np.convolve(rate, np.ones(9) / 9, "same")[20:-20],
-                               np.convolve(route.curvature_1pm, np.ones(9) / 9, "same")[20:-20], atol=0.01)
+    np.testing.assert_allclose(
+        np.convolve(rate, np.ones(9) / 9, "same")[20:-20],
+        np.convolve(route.curvature_1pm, np.ones(9) / 9, "same")[20:-20],
+        atol=0.01,
+    )
 
 
 def test_road_runs_in_cuttings_and_on_embankments_so_the_dem_disagrees(route):

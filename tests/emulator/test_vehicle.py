@@ -26,9 +26,17 @@ def _end_only(length_m: float) -> StopPlan:
 def _drive(params, style, length_m, limit_mps, grade_rad=0.0, seed=0):
     n = int(length_m) + 1
     grade = np.broadcast_to(np.asarray(grade_rad, dtype=float), (n,)).copy()
-    return simulate_drive(params, style, speed_limit_mps=np.full(n, limit_mps), curvature_1pm=np.zeros(n),
-                          grade_rad=grade, zone=np.full(n, 3), stops=_end_only(length_m), mass_kg=MASS,
-                          rng=np.random.default_rng(seed))
+    return simulate_drive(
+        params,
+        style,
+        speed_limit_mps=np.full(n, limit_mps),
+        curvature_1pm=np.zeros(n),
+        grade_rad=grade,
+        zone=np.full(n, 3),
+        stops=_end_only(length_m),
+        mass_kg=MASS,
+        rng=np.random.default_rng(seed),
+    )
 
 
 def _before_end(r, length_m, span_m=3000.0, margin_m=1500.0):
@@ -39,9 +47,11 @@ def _before_end(r, length_m, span_m=3000.0, margin_m=1500.0):
 
 def _steady_speed_from_power(spec, theta):
     """Hand calculation: η P_max = v (m g (sin θ + C_rr cos θ) + ½ ρ C_dA v²)."""
+
     def f(v):
         res = MASS * G_MPS2 * (np.sin(theta) + spec.crr * np.cos(theta)) + 0.5 * RHO_AIR_KGPM3 * spec.cda_m2 * v * v
         return spec.drivetrain_efficiency * spec.max_power_w - v * res
+
     return brentq(f, 1.0, 80.0)
 
 
@@ -139,15 +149,27 @@ def test_braking_to_a_stop_and_force_balance(engine):
 
 
 @settings(max_examples=15, deadline=None)
-@given(grade_pct=st.floats(-4.0, 4.0), mass_t=st.floats(15.0, 44.0), limit_kmh=st.floats(30.0, 100.0),
-       seed=st.integers(0, 2**31))
+@given(
+    grade_pct=st.floats(-4.0, 4.0),
+    mass_t=st.floats(15.0, 44.0),
+    limit_kmh=st.floats(30.0, 100.0),
+    seed=st.integers(0, 2**31),
+)
 def test_any_flat_or_graded_drive_obeys_newton_and_the_limits(engine, grade_pct, mass_t, limit_kmh, seed):
     params = VehicleParams(DAF_CF85, engine)
     n = 2001
     stops = _end_only(n - 1)
-    r = simulate_drive(params, NORMAL, speed_limit_mps=np.full(n, limit_kmh / 3.6), curvature_1pm=np.zeros(n),
-                       grade_rad=np.full(n, np.arctan(grade_pct / 100)), zone=np.full(n, 3), stops=stops,
-                       mass_kg=mass_t * 1000, rng=np.random.default_rng(seed))
+    r = simulate_drive(
+        params,
+        NORMAL,
+        speed_limit_mps=np.full(n, limit_kmh / 3.6),
+        curvature_1pm=np.zeros(n),
+        grade_rad=np.full(n, np.arctan(grade_pct / 100)),
+        zone=np.full(n, 3),
+        stops=stops,
+        mass_kg=mass_t * 1000,
+        rng=np.random.default_rng(seed),
+    )
     d = r.data
     assert r.completed
     moving = d[:, 2] > 1.0
@@ -169,9 +191,17 @@ def test_bad_parameters_name_the_field(engine):
     with pytest.raises(ValueError, match=r"StopPlan\.kind"):
         StopPlan(np.zeros(2), np.zeros(1, dtype=np.int64), *(np.zeros(2) for _ in range(6)))
     with pytest.raises(ValueError, match="mass_kg"):
-        simulate_drive(VehicleParams(DAF_CF85, engine), NORMAL, speed_limit_mps=np.ones(10), curvature_1pm=np.zeros(10),
-                       grade_rad=np.zeros(10), zone=np.zeros(10, dtype=np.int64), stops=_end_only(9.0), mass_kg=0.0,
-                       rng=np.random.default_rng(0))
+        simulate_drive(
+            VehicleParams(DAF_CF85, engine),
+            NORMAL,
+            speed_limit_mps=np.ones(10),
+            curvature_1pm=np.zeros(10),
+            grade_rad=np.zeros(10),
+            zone=np.zeros(10, dtype=np.int64),
+            stops=_end_only(9.0),
+            mass_kg=0.0,
+            rng=np.random.default_rng(0),
+        )
     from pipelines.emulator.drivers import style
 
     with pytest.raises(ValueError, match="reckless"):

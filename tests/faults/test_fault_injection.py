@@ -65,13 +65,20 @@ class Logger:
         rng = np.random.default_rng(self.index)
         t0 = time.time() - 12 * 3600 + self.index * 1000.0
         seq = 0
-        with LoggerClient(self.url_ref[0], self.key, max_retries=self.max_retries, backoff_s=0.2,
-                          max_backoff_s=2.0, timeout_s=5.0) as client:
+        with LoggerClient(
+            self.url_ref[0], self.key, max_retries=self.max_retries, backoff_s=0.2, max_backoff_s=2.0, timeout_s=5.0
+        ) as client:
             while not stop.is_set():
                 k = seq % PACKETS_PER_TRIP
                 trip_gap = (seq // PACKETS_PER_TRIP) * 60.0  # ignition off → on: parked a minute
-                pkt = make_packet(seq, t0 + seq * 10.0 + trip_gap, rng, signals=SIGNALS, ignition_on=k == 0,
-                                  ignition_off=k == PACKETS_PER_TRIP - 1)
+                pkt = make_packet(
+                    seq,
+                    t0 + seq * 10.0 + trip_gap,
+                    rng,
+                    signals=SIGNALS,
+                    ignition_on=k == 0,
+                    ignition_off=k == PACKETS_PER_TRIP - 1,
+                )
                 self.sent[seq] = sum(len(c["t"]) for c in pkt["signals"].values())
                 client.send(pkt, self.report)
                 seq += 1
@@ -124,19 +131,24 @@ def audit(engine: Any, loggers: list[Logger], exec_log: Path) -> dict[str, Any]:
         out["unaccounted"] = len(sent - acked - gave_up - rejected)
         out["stored_not_acked"] = len(set(stored) - acked)
         out["stored_not_acked_unreported"] = len(set(stored) - acked - gave_up)
-        out["content_mismatch"] = sum(1 for lg in loggers for q in lg.report.acked_seqs
-                                      if stored_samples.get((lg.device_id, q)) != lg.sent[q])
+        out["content_mismatch"] = sum(
+            1 for lg in loggers for q in lg.report.acked_seqs if stored_samples.get((lg.device_id, q)) != lg.sent[q]
+        )
         # trips: counts equal their blocks, every block decodes
         corrupted, n_trips = 0, 0
         for trip in s.scalars(select(Trip)):
             n_trips += 1
-            rows = s.execute(select(SampleBlock.n, SampleBlock.packet_id, SampleBlock.data)
-                             .where(SampleBlock.trip_id == trip.id)).all()
-            decoded = sum(len(t) for r in rows for name, (t, _v) in decode_block(r.data).items()
-                          if name != "ignition")
+            rows = s.execute(
+                select(SampleBlock.n, SampleBlock.packet_id, SampleBlock.data).where(SampleBlock.trip_id == trip.id)
+            ).all()
+            decoded = sum(len(t) for r in rows for name, (t, _v) in decode_block(r.data).items() if name != "ignition")
             readable = sum(len(x) for name, x in read_samples(s, trip.id).items() if name != "ignition")
-            if (trip.n_samples != sum(r.n for r in rows) or decoded != trip.n_samples or readable != trip.n_samples
-                    or trip.n_packets != len({r.packet_id for r in rows})):
+            if (
+                trip.n_samples != sum(r.n for r in rows)
+                or decoded != trip.n_samples
+                or readable != trip.n_samples
+                or trip.n_packets != len({r.packet_id for r in rows})
+            ):
                 corrupted += 1
         out["trips"] = n_trips
         out["trips_corrupted"] = corrupted
@@ -148,8 +160,14 @@ def audit(engine: Any, loggers: list[Logger], exec_log: Path) -> dict[str, Any]:
         out["jobs"] = len(fault_jobs)
         out["jobs_done"] = sum(1 for j in fault_jobs if j.status == JobStatus.DONE)
         out["jobs_with_one_valid_result"] = sum(
-            1 for j in fault_jobs if j.status == JobStatus.DONE and j.result and j.result["job_id"] == j.id
-            and j.result["token"] == j.payload["token"] and j.worker_id.endswith(f":{j.result['pid']}"))
+            1
+            for j in fault_jobs
+            if j.status == JobStatus.DONE
+            and j.result
+            and j.result["job_id"] == j.id
+            and j.result["token"] == j.payload["token"]
+            and j.worker_id.endswith(f":{j.result['pid']}")
+        )
         execs = Counter(int(line.split()[0]) for line in exec_log.read_text().split("\n") if line.strip())
         out["job_executions"] = sum(execs.values())
         out["jobs_reexecuted_after_kill"] = sum(1 for c in execs.values() if c > 1)
@@ -162,12 +180,20 @@ def test_kills_and_database_restarts_lose_nothing(tmp_path: Path) -> None:
     with fresh_database() as url:
         engine = make_engine(url, pool_size=2)
         devices = setup_fleet(engine)
-        env = service_env(url, tmp_path / "archive", HAULWISE_RATE_LIMIT_PACKETS_PER_S="1000",
-                          HAULWISE_RATE_LIMIT_BURST="1000", HAULWISE_PIPELINE_SETTLE_S="3600",
-                          HAULWISE_FAULT_EXEC_LOG=str(exec_log), FAULT_LEASE_S="3")
+        env = service_env(
+            url,
+            tmp_path / "archive",
+            HAULWISE_RATE_LIMIT_PACKETS_PER_S="1000",
+            HAULWISE_RATE_LIMIT_BURST="1000",
+            HAULWISE_PIPELINE_SETTLE_S="3600",
+            HAULWISE_FAULT_EXEC_LOG=str(exec_log),
+            FAULT_LEASE_S="3",
+        )
         api = api_proc("api", env, tmp_path)
-        workers = [worker_proc(f"worker{i}", env, tmp_path, [PYTHON, str(ROOT / "tests/faults/slow_worker.py")])
-                   for i in range(2)]
+        workers = [
+            worker_proc(f"worker{i}", env, tmp_path, [PYTHON, str(ROOT / "tests/faults/slow_worker.py")])
+            for i in range(2)
+        ]
         with session_scope(engine) as s:
             for i in range(N_JOBS_FIRST):
                 jobs.enqueue(s, "fault_sleep", {"token": f"t{i}", "steps": 8, "step_s": 0.25}, max_attempts=20)
@@ -195,8 +221,9 @@ def test_kills_and_database_restarts_lose_nothing(tmp_path: Path) -> None:
                 # a worker holding a running job: queue a few slow ones now, kill the worker of one
                 with session_scope(engine) as s:
                     for i in range(JOBS_PER_ROUND):
-                        jobs.enqueue(s, "fault_sleep", {"token": f"r{round_}.{i}", "steps": 16, "step_s": 0.25},
-                                     max_attempts=20)
+                        jobs.enqueue(
+                            s, "fault_sleep", {"token": f"r{round_}.{i}", "steps": 16, "step_s": 0.25}, max_attempts=20
+                        )
                 n_jobs += JOBS_PER_ROUND
                 deadline = time.monotonic() + 20
                 while time.monotonic() < deadline:
@@ -220,8 +247,11 @@ def test_kills_and_database_restarts_lose_nothing(tmp_path: Path) -> None:
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline:
                 with session_scope(engine) as s:
-                    left = s.scalar(select(func.count()).select_from(Job).where(
-                        Job.kind == "fault_sleep", Job.status.in_([JobStatus.QUEUED, JobStatus.RUNNING])))
+                    left = s.scalar(
+                        select(func.count())
+                        .select_from(Job)
+                        .where(Job.kind == "fault_sleep", Job.status.in_([JobStatus.QUEUED, JobStatus.RUNNING]))
+                    )
                 if not left:
                     break
                 time.sleep(0.5)

@@ -106,9 +106,14 @@ def test_overload_sheds_with_retry_after_stays_bounded_and_recovers(tmp_path: Pa
             for i in range(N_LOGGERS + 1):
                 t = svc.create_truck(s, f["id"], f"OVL-{i}")
                 keys.append(svc.create_device(s, t["id"])["secret"])
-        env = service_env(url, tmp_path / "archive", HAULWISE_RATE_LIMIT_PACKETS_PER_S=str(RATE_LIMIT),
-                          HAULWISE_RATE_LIMIT_BURST=str(int(RATE_LIMIT)),
-                          HAULWISE_MAX_INFLIGHT_REQUESTS=str(MAX_INFLIGHT), HAULWISE_PIPELINE_SETTLE_S="3600")
+        env = service_env(
+            url,
+            tmp_path / "archive",
+            HAULWISE_RATE_LIMIT_PACKETS_PER_S=str(RATE_LIMIT),
+            HAULWISE_RATE_LIMIT_BURST=str(int(RATE_LIMIT)),
+            HAULWISE_MAX_INFLIGHT_REQUESTS=str(MAX_INFLIGHT),
+            HAULWISE_PIPELINE_SETTLE_S="3600",
+        )
         api = api_proc("api", env, tmp_path)
         api.start()
         proc = psutil.Process(api.pid)
@@ -134,7 +139,7 @@ def test_overload_sheds_with_retry_after_stays_bounded_and_recovers(tmp_path: Pa
         try:
             capacity = closed_loop(devices[:CAPACITY_LOGGERS], PHASE_S)
             assert capacity < CAPACITY_LOGGERS * RATE_LIMIT, "capacity measurement limited by the rate limit"
-            paced = devices[:min(N_LOGGERS, max(CAPACITY_LOGGERS, int(np.ceil(2 * capacity / PACED_MAX_RATE))))]
+            paced = devices[: min(N_LOGGERS, max(CAPACITY_LOGGERS, int(np.ceil(2 * capacity / PACED_MAX_RATE))))]
             warm_rss = proc.memory_info().rss / 2**20
             prober = threading.Thread(target=probe)
             prober.start()
@@ -154,12 +159,14 @@ def test_overload_sheds_with_retry_after_stays_bounded_and_recovers(tmp_path: Pa
 
             def runaway_run() -> None:
                 report = SendReport()  # one per thread, merged at the end
-                with LoggerClient(api.url, runaway.key, max_retries=60, backoff_s=0.1, max_backoff_s=2.0,
-                                  client=runaway.http) as client:
+                with LoggerClient(
+                    api.url, runaway.key, max_retries=60, backoff_s=0.1, max_backoff_s=2.0, client=runaway.http
+                ) as client:
                     while time.monotonic() < overload_end:
                         with runaway_lock:
-                            pkt = make_packet(runaway.seq, runaway.t0 + 10.0 * runaway.seq, runaway.rng,
-                                              signals=SIGNALS)
+                            pkt = make_packet(
+                                runaway.seq, runaway.t0 + 10.0 * runaway.seq, runaway.rng, signals=SIGNALS
+                            )
                             runaway.seq += 1
                         client.send(pkt, report)
                 with runaway_lock:
@@ -187,9 +194,14 @@ def test_overload_sheds_with_retry_after_stays_bounded_and_recovers(tmp_path: Pa
                 d.http.close()
         with session_scope(engine) as s:
             stored = s.scalar(select(func.count()).select_from(Packet))
-            dupes = s.scalar(select(func.count()).select_from(
-                select(Packet.device_id, Packet.seq).group_by(Packet.device_id, Packet.seq)
-                .having(func.count() > 1).subquery()))
+            dupes = s.scalar(
+                select(func.count()).select_from(
+                    select(Packet.device_id, Packet.seq)
+                    .group_by(Packet.device_id, Packet.seq)
+                    .having(func.count() > 1)
+                    .subquery()
+                )
+            )
         engine.dispose()
     sent = sum(d.seq for d in devices)
     acked = sum(len(d.report.acked_seqs) for d in devices)
@@ -197,15 +209,17 @@ def test_overload_sheds_with_retry_after_stays_bounded_and_recovers(tmp_path: Pa
     rejected = sum(d.report.rejected for d in devices)
     peak_rss = max(rss) if rss else float("nan")
     other_5xx = sum(n for code, n in rec.status.items() if code >= 500 and code != 503)
-    print(f"\nOVERLOAD capacity={capacity:.0f} packets/s offered={offered:.0f} new packets/s "
-          f"(×{offered / capacity:.2f}) by {len(paced)} paced loggers + a runaway on {RUNAWAY_THREADS} connections; "
-          f"during-overload statuses={dict(sorted(during.items()))} "
-          f"all statuses={dict(sorted(rec.status.items()))} missing_retry_after={rec.missing_retry_after} "
-          f"other_5xx={other_5xx} drain_s={drained_s:.1f} sent={sent} acked={acked} stored={stored} "
-          f"duplicates={dupes} gave_up={gave_up} rejected={rejected} healthz_ok={health['ok']} "
-          f"healthz_fail={health['fail']} healthz_max_s={health['max_s']:.3f} warm_rss_mb={warm_rss:.0f} "
-          f"peak_rss_mb={peak_rss:.0f} bound_mb={warm_rss + RSS_BOUND_MB:.0f} recovered={recovered:.0f} "
-          f"packets/s (×{recovered / capacity:.2f})")
+    print(
+        f"\nOVERLOAD capacity={capacity:.0f} packets/s offered={offered:.0f} new packets/s "
+        f"(×{offered / capacity:.2f}) by {len(paced)} paced loggers + a runaway on {RUNAWAY_THREADS} connections; "
+        f"during-overload statuses={dict(sorted(during.items()))} "
+        f"all statuses={dict(sorted(rec.status.items()))} missing_retry_after={rec.missing_retry_after} "
+        f"other_5xx={other_5xx} drain_s={drained_s:.1f} sent={sent} acked={acked} stored={stored} "
+        f"duplicates={dupes} gave_up={gave_up} rejected={rejected} healthz_ok={health['ok']} "
+        f"healthz_fail={health['fail']} healthz_max_s={health['max_s']:.3f} warm_rss_mb={warm_rss:.0f} "
+        f"peak_rss_mb={peak_rss:.0f} bound_mb={warm_rss + RSS_BOUND_MB:.0f} recovered={recovered:.0f} "
+        f"packets/s (×{recovered / capacity:.2f})"
+    )
     assert offered >= 1.8 * capacity
     assert during[503] > 0 and during[429] > 0, "the service did not shed load"
     assert rec.missing_retry_after == 0

@@ -38,15 +38,25 @@ class EmulatedTrip:
 @cache
 def monaco_fleet(days: int, seed: int = 11) -> tuple[EmulatedTrip, ...]:
     """``days`` days of the two-style Monaco fleet, processed by the trip pipeline."""
-    cfg = FleetConfig(trucks=2, days=days, seed=seed, routes=2, osm_path=MONACO, osm_roundabouts=4,
-                      trips_per_day=(2, 3))
+    cfg = FleetConfig(
+        trucks=2, days=days, seed=seed, routes=2, osm_path=MONACO, osm_roundabouts=4, trips_per_day=(2, 3)
+    )
     out = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # overflow warnings inside the trip steps at v = 0
         for trip in simulate_fleet(cfg):
             res = run_trip(trip.raw, DAF_CF85)
-            out.append(EmulatedTrip(f"{trip.truck}/{trip.trip_code}", trip.driver, trip.style, res.frame,
-                                    res.junctions, trip.truth.summary, trip.truth.samples))
+            out.append(
+                EmulatedTrip(
+                    f"{trip.truck}/{trip.trip_code}",
+                    trip.driver,
+                    trip.style,
+                    res.frame,
+                    res.junctions,
+                    trip.truth.summary,
+                    trip.truth.samples,
+                )
+            )
     return tuple(out)
 
 
@@ -80,9 +90,18 @@ def truth_passes(trip: EmulatedTrip, way_to_geofence: dict[int, str]) -> list[Tr
         if rows and rows[-1]["gid"] == gid and c["t_enter_s"] - rows[-1]["t1"] < 60.0:
             rows[-1].update(t1=c["t_exit_s"], exit=c["exit_arm"])
         else:
-            rows.append({"gid": gid, "t0": c["t_enter_s"], "t1": c["t_exit_s"], "entry": c["entry_arm"],
-                         "exit": c["exit_arm"]})
+            rows.append(
+                {"gid": gid, "t0": c["t_enter_s"], "t1": c["t_exit_s"], "entry": c["entry_arm"], "exit": c["exit_arm"]}
+            )
     gaps = trip.truth["gaps"]
-    return [TruthPass(r["gid"], r["t0"], r["t1"], _node(r["entry"]), _node(r["exit"]),
-                      any(g["t_start_s"] <= r["t1"] + 30 and g["t_end_s"] >= r["t0"] - 30 for g in gaps))
-            for r in rows]
+    return [
+        TruthPass(
+            r["gid"],
+            r["t0"],
+            r["t1"],
+            _node(r["entry"]),
+            _node(r["exit"]),
+            any(g["t_start_s"] <= r["t1"] + 30 and g["t_end_s"] >= r["t0"] - 30 for g in gaps),
+        )
+        for r in rows
+    ]

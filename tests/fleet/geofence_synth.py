@@ -73,8 +73,17 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.hypot(*v)
 
 
-def synth_pass(rb: OsmRoundabout, entry: str, exit_: str, rng: np.random.Generator, *, t0_s: float = 0.0,
-               speed_mps: float = 8.0, rate_hz: float = 1.0, noise_m: float = 2.0) -> SynthPass:
+def synth_pass(
+    rb: OsmRoundabout,
+    entry: str,
+    exit_: str,
+    rng: np.random.Generator,
+    *,
+    t0_s: float = 0.0,
+    speed_mps: float = 8.0,
+    rate_hz: float = 1.0,
+    noise_m: float = 2.0,
+) -> SynthPass:
     """Fixes at ``rate_hz`` along :func:`pass_path_xy` at constant speed, Gaussian 1 Hz GPS noise ``noise_m``."""
     geofence = rb.geofence
     path, _, inv = pass_path_xy(rb, entry, exit_)
@@ -93,11 +102,23 @@ def synth_pass(rb: OsmRoundabout, entry: str, exit_: str, rng: np.random.Generat
     xn = x + np.interp(t, knots, rng.normal(0, noise_m, knots.size))
     yn = y + np.interp(t, knots, rng.normal(0, noise_m, knots.size))
     lon, lat = inv.transform(xn, yn)
-    return SynthPass(t + t0_s, np.asarray(lat), np.asarray(lon), np.full(t.size, speed_mps), entry, exit_,
-                     t0_s + sf[k[0]] / speed_mps, t0_s + sf[k[-1]] / speed_mps)
+    return SynthPass(
+        t + t0_s,
+        np.asarray(lat),
+        np.asarray(lon),
+        np.full(t.size, speed_mps),
+        entry,
+        exit_,
+        t0_s + sf[k[0]] / speed_mps,
+        t0_s + sf[k[-1]] / speed_mps,
+    )
 
 
 def gate_pairs(rb: OsmRoundabout) -> list[tuple[str, str]]:
     """All (entry, exit) gate-name pairs whose gates are on different arms."""
-    return [(a.entry_name, b.exit_name) for a in rb.arms for b in rb.arms
-            if a.entry_name is not None and b.exit_name is not None and a is not b]
+    return [
+        (a.entry_name, b.exit_name)
+        for a in rb.arms
+        for b in rb.arms
+        if a.entry_name is not None and b.exit_name is not None and a is not b
+    ]

@@ -136,8 +136,12 @@ def _square_geofence(core: bool) -> Geofence:
         lon, lat = inv.transform(x, y)
         return Gate(name, role, float(lat), float(lon))
 
-    gates = (gate("W", GateRole.ENTRY, -45, 0), gate("E", GateRole.EXIT, 45, 0), gate("S", GateRole.ENTRY, 0, -45),
-             gate("N", GateRole.EXIT, 0, 45))
+    gates = (
+        gate("W", GateRole.ENTRY, -45, 0),
+        gate("E", GateRole.EXIT, 45, 0),
+        gate("S", GateRole.ENTRY, 0, -45),
+        gate("N", GateRole.EXIT, 0, 45),
+    )
     return Geofence("sq", "square", poly(50), gates, core=poly(10) if core else None)
 
 
@@ -252,6 +256,7 @@ def test_bad_inputs_raise_clear_errors():
 
 # --------------------------------------------------------------------------- acceptance on the emulated fleet
 
+
 @pytest.mark.slow
 def test_acceptance_emulated_fleet_every_true_crossing_with_right_arms_none_invented():
     """Issue 6: on an emulated fleet (two drivers, ten days of Monaco round trips through real OSM
@@ -276,16 +281,20 @@ def test_acceptance_emulated_fleet_every_true_crossing_with_right_arms_none_inve
         if node is None:
             return True
         tx, ty = node_xy[node]
-        return any(np.hypot(node_xy[a.ring_node_id][0] - tx, node_xy[a.ring_node_id][1] - ty) <= 5.0
-                   for a in arms[gid] if (a.entry_name if role == GateRole.ENTRY else a.exit_name) == gate)
+        return any(
+            np.hypot(node_xy[a.ring_node_id][0] - tx, node_xy[a.ring_node_id][1] - ty) <= 5.0
+            for a in arms[gid]
+            if (a.entry_name if role == GateRole.ENTRY else a.exit_name) == gate
+        )
 
     n = right = missed = invented = 0
     for trip in monaco_fleet(10):
         df = index.match_frame(trip.frame, trip_id=trip.trip_id)
         used = np.zeros(len(df), dtype=bool)
         for tp in truth_passes(trip, way_to_g):
-            sel = ((df.geofence_id == tp.geofence_id) & (df.entry_t_s <= tp.t_exit_s)
-                   & (df.exit_t_s >= tp.t_enter_s)).to_numpy()
+            sel = (
+                (df.geofence_id == tp.geofence_id) & (df.entry_t_s <= tp.t_exit_s) & (df.exit_t_s >= tp.t_enter_s)
+            ).to_numpy()
             used |= sel
             if tp.in_gap:
                 continue
@@ -294,8 +303,11 @@ def test_acceptance_emulated_fleet_every_true_crossing_with_right_arms_none_inve
             if m.empty:
                 missed += 1
                 continue
-            right += (len(m) == 1 and arm_ok(tp.geofence_id, m.entry_gate.iloc[0], tp.entry_node, GateRole.ENTRY)
-                      and arm_ok(tp.geofence_id, m.exit_gate.iloc[0], tp.exit_node, GateRole.EXIT))
+            right += (
+                len(m) == 1
+                and arm_ok(tp.geofence_id, m.entry_gate.iloc[0], tp.entry_node, GateRole.ENTRY)
+                and arm_ok(tp.geofence_id, m.exit_gate.iloc[0], tp.exit_node, GateRole.EXIT)
+            )
         invented += int(np.count_nonzero(~used & df.complete.to_numpy()))
     print(f"true passes {n}: right arms {right} ({100 * right / n:.1f} %), missed {missed}, invented {invented}")
     assert n > 300

@@ -35,8 +35,9 @@ def relative_rms(a: np.ndarray, b: np.ndarray) -> float:
 @pytest.fixture(scope="module")
 def thesis_frames() -> list[pd.DataFrame]:
     """Samples drawn from Table 2-4 with the thesis lag (5.0 Hz) and 20 % noise, in the mass band."""
-    return synthetic_map_trips(np.random.default_rng(20170321), n_trips=8, duration_s=1800.0, fuel_lag_hz=5.0,
-                               noise_frac=0.2, mass_kg=41900.0)
+    return synthetic_map_trips(
+        np.random.default_rng(20170321), n_trips=8, duration_s=1800.0, fuel_lag_hz=5.0, noise_frac=0.2, mass_kg=41900.0
+    )
 
 
 @pytest.fixture(scope="module")
@@ -96,14 +97,16 @@ def test_fuel_map_dict_round_trip_through_json(fitted: FuelMap) -> None:
 def test_power_map_recovers_a_willans_engine() -> None:
     """Round trip: fuel = idle + a ω + P/(η_d η_e E) → q00, q10, q01 exactly, other terms 0."""
     w = WillansFuel()
-    frames = synthetic_map_trips(np.random.default_rng(5), n_trips=2, duration_s=900.0, noise_frac=0.0,
-                                 fuel_truth="willans")
+    frames = synthetic_map_trips(
+        np.random.default_rng(5), n_trips=2, duration_s=900.0, noise_frac=0.0, fuel_truth="willans"
+    )
     pm = fit_power_fuel_map(frames)
     expect = dict.fromkeys(POWER_TERMS, 0.0)
     expect[(0, 0)] = w.idle_lph
     expect[(1, 0)] = w.per_radps_lph
-    expect[(0, 1)] = POWER_SCALE_W * 3600 / (DAF_CF85.drivetrain_efficiency * w.engine_efficiency
-                                             * w.fuel_energy_j_per_l)
+    expect[(0, 1)] = (
+        POWER_SCALE_W * 3600 / (DAF_CF85.drivetrain_efficiency * w.engine_efficiency * w.fuel_energy_j_per_l)
+    )
     np.testing.assert_allclose(pm.coefficients, [expect[t] for t in POWER_TERMS], rtol=1e-6, atol=1e-9)
     assert pm.r2 == pytest.approx(1.0)
     back = PowerFuelMap.from_dict(json.loads(json.dumps(pm.to_dict(), allow_nan=False)))

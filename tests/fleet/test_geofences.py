@@ -55,10 +55,20 @@ def _doc() -> dict:
 
 # --------------------------------------------------------------------------- GeoJSON
 
+
 def test_geojson_round_trip_preserves_everything():
     core = _square(10.0)
-    g = Geofence("g1", "square", _square(), (_gate("west", GateRole.ENTRY, -40, 0), _gate("east", GateRole.EXIT, 40, 0),
-                                              _gate("west", GateRole.EXIT, -40, 5)), core=core)
+    g = Geofence(
+        "g1",
+        "square",
+        _square(),
+        (
+            _gate("west", GateRole.ENTRY, -40, 0),
+            _gate("east", GateRole.EXIT, 40, 0),
+            _gate("west", GateRole.EXIT, -40, 5),
+        ),
+        core=core,
+    )
     back = geofence_from_geojson(json.dumps(geofence_to_geojson(g)))
     assert back.geofence_id == g.geofence_id and back.name == g.name
     assert back.border.equals(g.border) and back.core is not None and back.core.equals(core)
@@ -71,18 +81,21 @@ def test_malformed_json_text_names_position():
         geofence_from_geojson('{"type": "FeatureCollection", ')
 
 
-@pytest.mark.parametrize(("mutate", "match"), [
-    (lambda d: d.update(type="Feature"), "FeatureCollection"),
-    (lambda d: d.update(features={}), "'features' must be a list"),
-    (lambda d: d["features"].pop(0), "no feature with properties.role == 'border'"),
-    (lambda d: d["features"][0]["geometry"]["coordinates"][0].pop(), "must be closed"),
-    (lambda d: d["features"][0]["geometry"].update(type="LineString"), "must be a Polygon"),
-    (lambda d: d["features"][1]["properties"].update(role="door"), "properties.role must be one of"),
-    (lambda d: d["features"][1]["properties"].pop("name"), "needs a non-empty 'name'"),
-    (lambda d: d["features"][1]["geometry"].update(coordinates=["a", 1]), r"\[lon, lat\] numbers"),
-    (lambda d: d["features"][0]["properties"].update(id=""), "properties.id"),
-    (lambda d: d["features"].append(d["features"][0]), "more than one border"),
-])
+@pytest.mark.parametrize(
+    ("mutate", "match"),
+    [
+        (lambda d: d.update(type="Feature"), "FeatureCollection"),
+        (lambda d: d.update(features={}), "'features' must be a list"),
+        (lambda d: d["features"].pop(0), "no feature with properties.role == 'border'"),
+        (lambda d: d["features"][0]["geometry"]["coordinates"][0].pop(), "must be closed"),
+        (lambda d: d["features"][0]["geometry"].update(type="LineString"), "must be a Polygon"),
+        (lambda d: d["features"][1]["properties"].update(role="door"), "properties.role must be one of"),
+        (lambda d: d["features"][1]["properties"].pop("name"), "needs a non-empty 'name'"),
+        (lambda d: d["features"][1]["geometry"].update(coordinates=["a", 1]), r"\[lon, lat\] numbers"),
+        (lambda d: d["features"][0]["properties"].update(id=""), "properties.id"),
+        (lambda d: d["features"].append(d["features"][0]), "more than one border"),
+    ],
+)
 def test_malformed_geojson_structures_raise_clear_errors(mutate, match):
     doc = _doc()
     mutate(doc)
@@ -110,13 +123,20 @@ def test_missing_role_and_duplicate_gate_names_are_rejected():
     with pytest.raises(GeofenceError, match="at least one exit gate"):
         Geofence("g", "g", _square(), (_gate("a", GateRole.ENTRY, 0, 0),))
     with pytest.raises(GeofenceError, match="duplicate entry gate names"):
-        Geofence("g", "g", _square(), (_gate("a", GateRole.ENTRY, 0, 0), _gate("a", GateRole.ENTRY, 5, 0),
-                                       _gate("b", GateRole.EXIT, 0, 5)))
+        Geofence(
+            "g",
+            "g",
+            _square(),
+            (_gate("a", GateRole.ENTRY, 0, 0), _gate("a", GateRole.ENTRY, 5, 0), _gate("b", GateRole.EXIT, 0, 5)),
+        )
 
 
 @settings(max_examples=40, deadline=None)
-@given(radii=st.lists(st.floats(20.0, 200.0), min_size=5, max_size=16),
-       fr=st.lists(st.floats(0.0, 0.95), min_size=2, max_size=6), seed=st.integers(0, 2**31))
+@given(
+    radii=st.lists(st.floats(20.0, 200.0), min_size=5, max_size=16),
+    fr=st.lists(st.floats(0.0, 0.95), min_size=2, max_size=6),
+    seed=st.integers(0, 2**31),
+)
 def test_property_star_polygons_round_trip_and_gates_inside(radii, fr, seed):
     """Star-shaped polygons are simple; gates placed inside (fraction of the local radius) are accepted."""
     _, inv = local_transformers(LAT0, LON0)
@@ -140,6 +160,7 @@ def test_property_star_polygons_round_trip_and_gates_inside(radii, fr, seed):
 
 
 # --------------------------------------------------------------------------- OSM import
+
 
 @pytest.mark.parametrize(("name", "n_ways"), [("monaco", 48), ("liechtenstein", 20)])
 def test_osm_import_covers_every_roundabout_way_once(name, n_ways):

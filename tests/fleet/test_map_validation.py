@@ -51,15 +51,24 @@ def _true_maps(lag_hz: float) -> tuple[FuelMap, TractionMap]:
 @pytest.fixture(scope="module")
 def cruise_frames() -> list[pd.DataFrame]:
     """Map truth, 30 % cruise control, 5 % braking, 20 % noise."""
-    return synthetic_map_trips(np.random.default_rng(11), n_trips=6, duration_s=1800.0, cruise_fraction=0.3,
-                               brake_fraction=0.05)
+    return synthetic_map_trips(
+        np.random.default_rng(11), n_trips=6, duration_s=1800.0, cruise_fraction=0.3, brake_fraction=0.05
+    )
 
 
 def test_constant_fuel_rate_integrates_to_rate_times_time() -> None:
     n = 20 * 600
-    f = pd.DataFrame({cols.T_S: np.arange(n) / 20.0, cols.VALID: True, cols.SPEED_MPS: 15.0,
-                      cols.PEDAL_PCT: 50.0, cols.CRUISE: np.arange(n) >= n // 2, cols.FUEL_RATE_LPH: 36.0,
-                      cols.TRACTION_FORCE_N: 8000.0})
+    f = pd.DataFrame(
+        {
+            cols.T_S: np.arange(n) / 20.0,
+            cols.VALID: True,
+            cols.SPEED_MPS: 15.0,
+            cols.PEDAL_PCT: 50.0,
+            cols.CRUISE: np.arange(n) >= n // 2,
+            cols.FUEL_RATE_LPH: 36.0,
+            cols.TRACTION_FORCE_N: 8000.0,
+        }
+    )
     fm, tm = _true_maps(3.0)
     rep = validate_fuel([f], fm, tm, segment_s=100.0)
     trip = {r.mode: r for r in rep.trips if r.method == "thesis"}
@@ -79,9 +88,16 @@ def test_exact_maps_predict_exact_fuel_including_cruise() -> None:
     """Oracle: with the generator's own maps and no noise, the thesis method is exact — also under cruise
     control, where the inverse traction map recovers the hidden pedal (speeds where eq 2.3 rises in φ)."""
     lag = 3.0
-    frames = synthetic_map_trips(np.random.default_rng(12), n_trips=3, duration_s=1200.0, noise_frac=0.0,
-                                 cruise_fraction=0.4, traction_lag_hz=lag, fuel_lag_hz=lag,
-                                 speed_range_mps=(2.0, 15.0))
+    frames = synthetic_map_trips(
+        np.random.default_rng(12),
+        n_trips=3,
+        duration_s=1200.0,
+        noise_frac=0.0,
+        cruise_fraction=0.4,
+        traction_lag_hz=lag,
+        fuel_lag_hz=lag,
+        speed_range_mps=(2.0, 15.0),
+    )
     fm, tm = _true_maps(lag)
     rep = validate_fuel(frames, fm, tm)
     for mode in ("pedal", "cruise"):
@@ -110,13 +126,20 @@ def test_modes_partition_and_segments_sum_to_trips(cruise_frames: list[pd.DataFr
 def test_power_map_beats_thesis_method_under_cruise_on_a_power_based_engine() -> None:
     """Fuel from engine power (Willans), traction from Table 2-3: the (v, φ) maps cannot represent the
     gear-dependent fuel, the power map can; it is fitted on pedal driving and tested on cruise."""
-    frames = synthetic_map_trips(np.random.default_rng(13), n_trips=6, duration_s=1800.0, cruise_fraction=0.3,
-                                 fuel_truth="willans", noise_frac=0.2)
+    frames = synthetic_map_trips(
+        np.random.default_rng(13),
+        n_trips=6,
+        duration_s=1800.0,
+        cruise_fraction=0.3,
+        fuel_truth="willans",
+        noise_frac=0.2,
+    )
     tm, fm, pm = fit_traction_map(frames), fit_fuel_map(frames), fit_power_fuel_map(frames)
     rep = validate_fuel(frames, fm, tm, pm)
     assert abs(rep.pooled_error("cruise", "power")) < abs(rep.pooled_error("cruise", "thesis"))
     assert np.median(np.abs(rep.segment_errors("cruise", "power"))) < np.median(
-        np.abs(rep.segment_errors("cruise", "thesis")))
+        np.abs(rep.segment_errors("cruise", "thesis"))
+    )
 
 
 def test_predicted_fuel_ci(cruise_frames: list[pd.DataFrame]) -> None:
@@ -156,9 +179,13 @@ def test_charts_are_png(cruise_frames: list[pd.DataFrame]) -> None:
     tm = fit_traction_map(cruise_frames[:3])
     fm = fit_fuel_map(cruise_frames[:3])
     pred = predict_fuel_rate(cruise_frames[0], fm, tm)
-    for png in (map_charts.surface_chart_png(tm), map_charts.surface_chart_png(fm, steady=True),
-                map_charts.bin_std_chart_png(tm), map_charts.bin_std_chart_png(fm, relative=True, steady=True),
-                map_charts.fuel_timeseries_chart_png(pred, window_s=(0.0, 500.0))):
+    for png in (
+        map_charts.surface_chart_png(tm),
+        map_charts.surface_chart_png(fm, steady=True),
+        map_charts.bin_std_chart_png(tm),
+        map_charts.bin_std_chart_png(fm, relative=True, steady=True),
+        map_charts.fuel_timeseries_chart_png(pred, window_s=(0.0, 500.0)),
+    ):
         assert png.startswith(PNG) and len(png) > 5000
     with pytest.raises(MapDataError, match="steady"):
         map_charts.surface_chart_png(thesis_traction_map(), steady=True)
@@ -186,8 +213,9 @@ def emulated_fleet() -> dict[str, list[pd.DataFrame]]:
     from pipelines.flows import run_trip
     from pipelines.truck import DAF_CF85
 
-    cfg = FleetConfig(trucks=2, days=6, seed=5, routes=3, motorway_km=8.0, rural_km=4.0, urban_features=3,
-                      trips_per_day=(2, 2))
+    cfg = FleetConfig(
+        trucks=2, days=6, seed=5, routes=3, motorway_km=8.0, rural_km=4.0, urban_features=3, trips_per_day=(2, 2)
+    )
     out: dict[str, list[pd.DataFrame]] = {}
     for trip in simulate_fleet(cfg):
         res = run_trip(trip.raw, DAF_CF85, elevation=_nan_safe(trip.route.dem))
@@ -219,9 +247,11 @@ def test_emulated_fleet_acceptance(emulated_fleet: dict[str, list[pd.DataFrame]]
             fm = fit_fuel_map(fit, mass_band_kg=band, bin_location="mean")
             pm = fit_power_fuel_map(fit)
             assert 0 < tm.r2 < 1 and 0 < fm.r2 < 1 and 0 < fm.r2_steady < 1 and 0 < pm.r2 < 1
-            lines.append(f"{truck} fold {fold}: traction lag {tm.lag_hz:.2f} Hz r² {tm.r2:.3f} (simple eq 2.4 "
-                         f"r² {tm.simple_r2:.2f}); fuel lag {fm.lag_hz:.2f} Hz r² {fm.r2:.3f}, steady r² "
-                         f"{fm.r2_steady:.3f}; power map r² {pm.r2:.3f}")
+            lines.append(
+                f"{truck} fold {fold}: traction lag {tm.lag_hz:.2f} Hz r² {tm.r2:.3f} (simple eq 2.4 "
+                f"r² {tm.simple_r2:.2f}); fuel lag {fm.lag_hz:.2f} Hz r² {fm.r2:.3f}, steady r² "
+                f"{fm.r2_steady:.3f}; power map r² {pm.r2:.3f}"
+            )
             rep = validate_fuel(val, fm, tm, pm)
             for mode in ("pedal", "cruise"):
                 for method in ("thesis", "power"):
@@ -233,8 +263,10 @@ def test_emulated_fleet_acceptance(emulated_fleet: dict[str, list[pd.DataFrame]]
     pooled = {key: (p - m) / m for key, (m, p) in totals.items()}
     for (mode, method), e in errors.items():
         a = np.abs(e)
-        lines.append(f"{mode:6s} {method:6s}: pooled {pooled[(mode, method)]:+.3f}, median |trip| {np.median(a):.3f}, "
-                     f"max |trip| {a.max():.3f} over {a.size} trips")
+        lines.append(
+            f"{mode:6s} {method:6s}: pooled {pooled[(mode, method)]:+.3f}, median |trip| {np.median(a):.3f}, "
+            f"max |trip| {a.max():.3f} over {a.size} trips"
+        )
     print("\n".join(lines))
     assert np.all(np.abs(errors[("pedal", "thesis")]) <= 0.10)
     assert abs(pooled[("cruise", "power")]) < abs(pooled[("cruise", "thesis")])

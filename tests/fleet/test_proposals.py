@@ -132,8 +132,10 @@ def test_acceptance_emulated_fleet_proposals_cover_busy_roundabouts():
     gmap = {r.geofence.geofence_id: r.geofence for r in rbs}
     way_to_g = {w: r.geofence.geofence_id for r in rbs for w in r.geofence.osm_way_ids}
     ev = pd.concat([t.junctions.assign(trip_id=t.trip_id) for t in trips], ignore_index=True)
-    tracks = [Track(t.frame.t_s.to_numpy()[::20], t.frame.lat_deg.to_numpy()[::20], t.frame.lon_deg.to_numpy()[::20])
-              for t in trips]
+    tracks = [
+        Track(t.frame.t_s.to_numpy()[::20], t.frame.lat_deg.to_numpy()[::20], t.frame.lon_deg.to_numpy()[::20])
+        for t in trips
+    ]
     jlat, jlon = osm_junction_nodes(MONACO)
     props = propose_geofences(ev, tracks=tracks, junction_lat_deg=jlat, junction_lon_deg=jlon)
     counts: dict[str, int] = {}
@@ -145,8 +147,12 @@ def test_acceptance_emulated_fleet_proposals_cover_busy_roundabouts():
     net = load_osm_network(MONACO)
     und = (net.graph + net.graph.T) > 0
     jn = np.flatnonzero(np.asarray(und.sum(axis=1)).ravel() >= 3)
-    px, py = to_local(np.array([p.geofence.centre_lat_deg for p in props]),
-                      np.array([p.geofence.centre_lon_deg for p in props]), net.lat0, net.lon0)
+    px, py = to_local(
+        np.array([p.geofence.centre_lat_deg for p in props]),
+        np.array([p.geofence.centre_lon_deg for p in props]),
+        net.lat0,
+        net.lon0,
+    )
     px, py = np.asarray(px)[:, None], np.asarray(py)[:, None]
     dj = np.min(np.hypot(net.x_m[jn][None, :] - px, net.y_m[jn][None, :] - py), axis=1)
     on_ring = np.array([any(p.geofence.border.intersects(r.geofence.core) for r in rbs) for p in props])

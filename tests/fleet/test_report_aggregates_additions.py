@@ -42,14 +42,20 @@ def test_bad_input_names_the_problem():
 def _agg(rng: np.random.Generator, with_fuel: bool) -> dict:
     from pipelines.fleet import report_aggregates as ra
 
-    g = {"n_samples": int(rng.integers(1, 1000)), "distance_m": float(rng.uniform(0, 1e5)),
-         "fuel_used_l": float(rng.uniform(0, 50)) if with_fuel else None, "mass_kg": float(rng.uniform(3e4, 4.4e4)),
-         "mass_method": "weighbridge", "harsh_brake": int(rng.integers(0, 5)),
-         "state_a_s": {s: float(rng.uniform(0, 100)) for s in ra.STATES_A},
-         "band_fuel_l": {b: float(rng.uniform(0, 5)) for b in ra.SPEED_BANDS_MPS} if with_fuel else {},
-         "speed_hist": rng.integers(0, 50, ra.SPEED_EDGES_MPS.size - 1).astype(float).tolist(),
-         "speed_pedal_hist": rng.integers(0, 5, (ra.SPEED_EDGES_MPS.size - 1, ra.PEDAL_EDGES_PCT.size - 1)).astype(
-             float).tolist()}
+    g = {
+        "n_samples": int(rng.integers(1, 1000)),
+        "distance_m": float(rng.uniform(0, 1e5)),
+        "fuel_used_l": float(rng.uniform(0, 50)) if with_fuel else None,
+        "mass_kg": float(rng.uniform(3e4, 4.4e4)),
+        "mass_method": "weighbridge",
+        "harsh_brake": int(rng.integers(0, 5)),
+        "state_a_s": {s: float(rng.uniform(0, 100)) for s in ra.STATES_A},
+        "band_fuel_l": {b: float(rng.uniform(0, 5)) for b in ra.SPEED_BANDS_MPS} if with_fuel else {},
+        "speed_hist": rng.integers(0, 50, ra.SPEED_EDGES_MPS.size - 1).astype(float).tolist(),
+        "speed_pedal_hist": rng.integers(0, 5, (ra.SPEED_EDGES_MPS.size - 1, ra.PEDAL_EDGES_PCT.size - 1))
+        .astype(float)
+        .tolist(),
+    }
     if rng.random() < 0.3:
         g["idle_fuel_l"] = float(rng.uniform(0, 2))  # a key only some trips have
     return g

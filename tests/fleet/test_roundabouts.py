@@ -33,6 +33,7 @@ RATE = 20.0
 
 # --------------------------------------------------------------------------- cross-correlation
 
+
 @settings(max_examples=40, deadline=None)
 @given(n=st.integers(50, 400), shift=st.integers(0, 40), seed=st.integers(0, 2**31))
 def test_property_shifted_copy_has_peak_coefficient_one(n, shift, seed):
@@ -69,6 +70,7 @@ def test_constant_signal_has_no_shape():
 
 # --------------------------------------------------------------------------- synthetic passes
 
+
 def _template_speed(t: np.ndarray, stop_at_s: float) -> np.ndarray:
     """Approach at 12 m/s, brake to a stop at ``stop_at_s`` for 8 s, accelerate away (a smooth profile)."""
     v = 12.0 - 12.0 * np.clip((t - (stop_at_s - 8.0)) / 8.0, 0, 1)
@@ -86,13 +88,33 @@ def _pass_frame(v: np.ndarray, cruise_share: float, fuel_l: float, rng: np.rando
     a = np.gradient(v, 1.0 / RATE)
     state_a = np.select([v < 0.5, a > 0.2, a < -0.2], ["stationary", "accelerating", "decelerating"], "constant")
     state_b = np.where(v < 0.5, "", np.where(cruise, "cruise", "accelerator"))
-    return pd.DataFrame({"t_s": t, "distance_m": d, "speed_mps": v, "state_a": state_a, "state_b": state_b,
-                         "cruise": cruise, "fuel_used_l": fuel, "traction_force_n": rng.normal(2e4, 1e3, n),
-                         "gear": np.clip((v / 2).astype(int), 0, 12), "lat_deg": 0.0, "lon_deg": 0.0})
+    return pd.DataFrame(
+        {
+            "t_s": t,
+            "distance_m": d,
+            "speed_mps": v,
+            "state_a": state_a,
+            "state_b": state_b,
+            "cruise": cruise,
+            "fuel_used_l": fuel,
+            "traction_force_n": rng.normal(2e4, 1e3, n),
+            "gear": np.clip((v / 2).astype(int), 0, 12),
+            "lat_deg": 0.0,
+            "lon_deg": 0.0,
+        }
+    )
 
 
-def _fleet(rng: np.random.Generator, *, n_per_driver: int = 12, fuel_a: float = 1.0, fuel_b: float = 0.93,
-           cruise_b: float = 0.4, geofence_id: str = "g1", stop_jitter_s: float = 3.0):
+def _fleet(
+    rng: np.random.Generator,
+    *,
+    n_per_driver: int = 12,
+    fuel_a: float = 1.0,
+    fuel_b: float = 0.93,
+    cruise_b: float = 0.4,
+    geofence_id: str = "g1",
+    stop_jitter_s: float = 3.0,
+):
     """Passes of two drivers on one route; the truth is the fuel ratio, B's cruise share and the cleanest pass."""
     frames, rows = {}, []
     clean = {}
@@ -108,8 +130,18 @@ def _fleet(rng: np.random.Generator, *, n_per_driver: int = 12, fuel_a: float = 
             pre = f.iloc[:40].assign(t_s=lambda x: x.t_s - 2.0)  # 2 s before the border, dropped by i_entry
             trip = f"{driver}-{k}"
             frames[trip] = pd.concat([pre, f], ignore_index=True)
-            rows.append({"geofence_id": geofence_id, "entry_gate": "A", "exit_gate": "B", "i_entry": 40,
-                         "i_exit": 40 + len(f) - 1, "complete": True, "trip_id": trip, "driver": driver})
+            rows.append(
+                {
+                    "geofence_id": geofence_id,
+                    "entry_gate": "A",
+                    "exit_gate": "B",
+                    "i_entry": 40,
+                    "i_exit": 40 + len(f) - 1,
+                    "complete": True,
+                    "trip_id": trip,
+                    "driver": driver,
+                }
+            )
     # some passes on another route, and incomplete ones, which must be ignored
     rows.append({**rows[0], "exit_gate": "C"})
     rows.append({**rows[1], "complete": False})
@@ -175,8 +207,14 @@ def test_roundabout_table_and_table_2_7_layout():
 
 
 def test_most_frequent_route_and_errors():
-    cr = pd.DataFrame({"geofence_id": ["g"] * 5, "entry_gate": ["A", "A", "B", "B", "B"],
-                       "exit_gate": ["C", "C", "C", "D", "E"], "complete": True})
+    cr = pd.DataFrame(
+        {
+            "geofence_id": ["g"] * 5,
+            "entry_gate": ["A", "A", "B", "B", "B"],
+            "exit_gate": ["C", "C", "C", "D", "E"],
+            "complete": True,
+        }
+    )
     assert most_frequent_route(cr, "g") == ("A", "C")
     with pytest.raises(RoundaboutInputError, match="no complete crossings"):
         most_frequent_route(cr, "nowhere")
@@ -189,6 +227,7 @@ def test_most_frequent_route_and_errors():
 
 
 # --------------------------------------------------------------------------- engine contours (Fig 2-28)
+
 
 def test_max_traction_contour_oracle_torque_and_power_regimes():
     truck = DAF_CF85
@@ -219,6 +258,7 @@ def test_property_contour_never_exceeds_torque_or_power_limit(v, gear):
 
 
 # --------------------------------------------------------------------------- intervals and runs
+
 
 def test_t_interval_matches_scipy_and_ratio_interval_degenerate_cases():
     rng = np.random.default_rng(5)
@@ -252,21 +292,28 @@ def test_acceptance_emulated_fleet_table_economical_driver_less_fuel_and_true_cr
     gfs = osm_geofences("monaco")
     index = build_index(gfs)
     frames = {t.trip_id: t.frame for t in trips}
-    cr = pd.concat([index.match_frame(t.frame, trip_id=t.trip_id, driver=t.style) for t in trips],
-                   ignore_index=True)
-    long = roundabout_table(cr, frames, gfs, drivers=["aggressive", "economical"], reference_driver="aggressive",
-                            min_passes=3)
+    cr = pd.concat([index.match_frame(t.frame, trip_id=t.trip_id, driver=t.style) for t in trips], ignore_index=True)
+    long = roundabout_table(
+        cr, frames, gfs, drivers=["aggressive", "economical"], reference_driver="aggressive", min_passes=3
+    )
     w = table_2_7(long, ["aggressive", "economical"])
-    print(f"table rows {len(w)}: economical less fuel on {np.count_nonzero(w['fuel_diff_pct'] < 0)}, "
-          f"fuel diff % {np.round(w['fuel_diff_pct'].to_numpy(), 1).tolist()}")
+    print(
+        f"table rows {len(w)}: economical less fuel on {np.count_nonzero(w['fuel_diff_pct'] < 0)}, "
+        f"fuel diff % {np.round(w['fuel_diff_pct'].to_numpy(), 1).tolist()}"
+    )
     assert len(w) >= 5
     assert np.count_nonzero(w["fuel_diff_pct"] < 0) > 0.5 * len(w)
     # true cruise share of the economical driver on the same passes (truth samples between entry and exit)
     truth = {t.trip_id: t.truth_samples for t in trips}
     eco = long[long.driver == "economical"]
     for row in eco.itertuples():
-        sel = cr[(cr.geofence_id == row.geofence_id) & (cr.entry_gate == row.entry_gate)
-                 & (cr.exit_gate == row.exit_gate) & (cr.driver == "economical") & cr.complete]
+        sel = cr[
+            (cr.geofence_id == row.geofence_id)
+            & (cr.entry_gate == row.entry_gate)
+            & (cr.exit_gate == row.exit_gate)
+            & (cr.driver == "economical")
+            & cr.complete
+        ]
         dist = cruise_dist = 0.0
         for c in sel.itertuples():
             ts = truth[c.trip_id]

@@ -22,26 +22,34 @@ from pipelines.fleet.selection import (
 def _frame(n: int, rng: np.random.Generator, *, p_flag: float = 0.2, mass_kg: float = 41900.0) -> pd.DataFrame:
     """A frame whose flags are random; the expected mask is computed from them in the test."""
     t = np.arange(n) / 20.0
-    return pd.DataFrame({
-        cols.T_S: 1.7e9 + t,
-        cols.VALID: rng.random(n) > p_flag / 2,
-        cols.SPEED_MPS: rng.uniform(0.0, 25.0, n),
-        cols.PEDAL_PCT: np.full(n, 40.0),  # constant pedal: steady everywhere
-        cols.BRAKE: rng.random(n) < p_flag,
-        cols.CRUISE: rng.random(n) < p_flag,
-        cols.NO_GEAR_CHANGE_2S: rng.random(n) > p_flag,
-        cols.GEAR: np.where(rng.random(n) < p_flag / 2, 0, rng.integers(1, 13, n)),
-        cols.MASS_VALID: rng.random(n) > p_flag / 2,
-        cols.MASS_KG: np.full(n, mass_kg),
-        cols.TRACTION_FORCE_N: rng.normal(5000.0, 1000.0, n),
-        cols.FUEL_RATE_LPH: rng.uniform(0.0, 50.0, n),
-    })
+    return pd.DataFrame(
+        {
+            cols.T_S: 1.7e9 + t,
+            cols.VALID: rng.random(n) > p_flag / 2,
+            cols.SPEED_MPS: rng.uniform(0.0, 25.0, n),
+            cols.PEDAL_PCT: np.full(n, 40.0),  # constant pedal: steady everywhere
+            cols.BRAKE: rng.random(n) < p_flag,
+            cols.CRUISE: rng.random(n) < p_flag,
+            cols.NO_GEAR_CHANGE_2S: rng.random(n) > p_flag,
+            cols.GEAR: np.where(rng.random(n) < p_flag / 2, 0, rng.integers(1, 13, n)),
+            cols.MASS_VALID: rng.random(n) > p_flag / 2,
+            cols.MASS_KG: np.full(n, mass_kg),
+            cols.TRACTION_FORCE_N: rng.normal(5000.0, 1000.0, n),
+            cols.FUEL_RATE_LPH: rng.uniform(0.0, 50.0, n),
+        }
+    )
 
 
 def _expected(f: pd.DataFrame, min_speed: float = 1.0) -> np.ndarray:
-    return (f[cols.VALID].to_numpy() & (f[cols.SPEED_MPS].to_numpy() >= min_speed) & ~f[cols.BRAKE].to_numpy()
-            & ~f[cols.CRUISE].to_numpy() & f[cols.NO_GEAR_CHANGE_2S].to_numpy() & (f[cols.GEAR].to_numpy() > 0)
-            & f[cols.MASS_VALID].to_numpy())
+    return (
+        f[cols.VALID].to_numpy()
+        & (f[cols.SPEED_MPS].to_numpy() >= min_speed)
+        & ~f[cols.BRAKE].to_numpy()
+        & ~f[cols.CRUISE].to_numpy()
+        & f[cols.NO_GEAR_CHANGE_2S].to_numpy()
+        & (f[cols.GEAR].to_numpy() > 0)
+        & f[cols.MASS_VALID].to_numpy()
+    )
 
 
 @settings(max_examples=30, deadline=None)

@@ -106,7 +106,7 @@ def test_harsh_events_and_idle_time():
     rate = 20.0
     a = np.zeros(2000)
     for start in (100, 500, 900):
-        a[start:start + 20] = 2.0  # 1 s above 1.5 m/s²: harsh acceleration
+        a[start : start + 20] = 2.0  # 1 s above 1.5 m/s²: harsh acceleration
     a[1300:1304] = 2.0  # 0.2 s: too short
     a[1500:1540] = -3.0  # 2 s of hard braking
     h = harsh_events_per_100km(a, 50_000.0, rate_hz=rate)
@@ -129,8 +129,19 @@ def test_driver_statistics_agree_with_persisted_trip_aggregates():
     cruise = rng.random(n) < 0.35
     sa = np.select([v < 0.5, a > 0.2, a < -0.2], ["stationary", "accelerating", "decelerating"], "constant")
     sb = np.select([v < 0.5, cruise], ["", "cruise"], "accelerator")
-    frame = pd.DataFrame({"t_s": np.arange(n) / 20.0, "valid": True, "speed_mps": v, "accel_mps2": a,
-                          "pedal_pct": pedal, "cruise": cruise, "engine_on": True, "state_a": sa, "state_b": sb})
+    frame = pd.DataFrame(
+        {
+            "t_s": np.arange(n) / 20.0,
+            "valid": True,
+            "speed_mps": v,
+            "accel_mps2": a,
+            "pedal_pct": pedal,
+            "cruise": cruise,
+            "engine_on": True,
+            "state_a": sa,
+            "state_b": sb,
+        }
+    )
     agg = ra.trip_aggregates(frame, {"distance_m": float(v.sum() / 20)})
     s = driver_statistics(v, a, pedal, cruise, sa, sb, np.ones(n, bool))
     np.testing.assert_allclose(s.speed.density, ra.pdf(agg["speed_hist"], ra.SPEED_EDGES_MPS))

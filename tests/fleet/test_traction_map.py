@@ -42,8 +42,9 @@ def relative_rms(a: np.ndarray, b: np.ndarray) -> float:
 @pytest.fixture(scope="module")
 def thesis_frames() -> list[pd.DataFrame]:
     """Samples drawn from Table 2-3 with the thesis lag (2.84 Hz) and 20 % noise."""
-    return synthetic_map_trips(np.random.default_rng(20180101), n_trips=8, duration_s=1800.0,
-                               traction_lag_hz=2.84, noise_frac=0.2)
+    return synthetic_map_trips(
+        np.random.default_rng(20180101), n_trips=8, duration_s=1800.0, traction_lag_hz=2.84, noise_frac=0.2
+    )
 
 
 @pytest.fixture(scope="module")
@@ -233,8 +234,9 @@ def test_fit_does_not_mutate_frames(thesis_frames: list[pd.DataFrame]) -> None:
     pd.testing.assert_frame_equal(f, before)
 
 
-def test_large_selections_search_the_lag_on_a_trip_subset(thesis_frames: list[pd.DataFrame],
-                                                          fitted: TractionMap) -> None:
+def test_large_selections_search_the_lag_on_a_trip_subset(
+    thesis_frames: list[pd.DataFrame], fitted: TractionMap
+) -> None:
     sub = fit_traction_map(thesis_frames, max_lag_search_samples=fitted.n_samples // 3)
     assert 0 < sub.n_lag_search_samples < sub.n_samples == fitted.n_samples
     assert sub.lag_hz == pytest.approx(2.84, rel=0.10)
@@ -242,8 +244,12 @@ def test_large_selections_search_the_lag_on_a_trip_subset(thesis_frames: list[pd
 
 
 @settings(max_examples=50, deadline=None)
-@given(x=st.lists(st.one_of(st.floats(-5, 40), st.sampled_from([0.0, 2.0, 4.0, 6.0, 30.0, 32.0])), min_size=1,
-                  max_size=50), step=st.sampled_from([0.1, 2.0, 10.0 / 3.0]))
+@given(
+    x=st.lists(
+        st.one_of(st.floats(-5, 40), st.sampled_from([0.0, 2.0, 4.0, 6.0, 30.0, 32.0])), min_size=1, max_size=50
+    ),
+    step=st.sampled_from([0.1, 2.0, 10.0 / 3.0]),
+)
 def test_bin_index_matches_binary_search_with_a_closed_top_edge(x: list[float], step: float) -> None:
     from pipelines.fleet.traction_map import bin_index
 

@@ -23,8 +23,9 @@ from pipelines.flows import run_trip
 from pipelines.truck import DAF_CF85
 
 #: an emulated month: 4 trucks (2 per style) × 30 days × 1 trip = 120 trips (≈ 2 min of simulation and pipeline)
-CFG = FleetConfig(trucks=4, days=30, seed=11, trips_per_day=(1, 1), motorway_km=2.5, rural_km=1.5, urban_features=2,
-                  routes=2)
+CFG = FleetConfig(
+    trucks=4, days=30, seed=11, trips_per_day=(1, 1), motorway_km=2.5, rural_km=1.5, urban_features=2, routes=2
+)
 
 
 @dataclass(frozen=True)
@@ -68,12 +69,22 @@ def truth_figures(trip: SimulatedTrip) -> TruthFigures:
     fast = v >= 50 / 3.6
     sm = trip.truth.summary
     return TruthFigures(
-        trip.truck, trip.driver, trip.style, float(sm["t_start_s"]), float(sm["t_end_s"]), float(sm["distance_m"]),
-        float(sm["fuel_used_l"]), float(sm["weighbridge_mass_kg"]), float(sm["engine_on_s"]),
+        trip.truck,
+        trip.driver,
+        trip.style,
+        float(sm["t_start_s"]),
+        float(sm["t_end_s"]),
+        float(sm["distance_m"]),
+        float(sm["fuel_used_l"]),
+        float(sm["weighbridge_mass_kg"]),
+        float(sm["engine_on_s"]),
         float(dt_s[moving].sum()),
         {k: float(dt_s[sa == k].sum()) for k in ("accelerating", "constant", "decelerating", "stationary")},
         {k: float(dt_s[(sb == k) & moving].sum()) for k in ("braking", "cruise", "accelerator", "coasting")},
-        float(dt_s[(pedal > 90.0) & (v > 20.0)].sum()), float(ds[cruise & fast].sum()), float(ds[fast].sum()))
+        float(dt_s[(pedal > 90.0) & (v > 20.0)].sum()),
+        float(ds[cruise & fast].sum()),
+        float(ds[fast].sum()),
+    )
 
 
 @functools.cache
@@ -97,8 +108,9 @@ class LoadedFleet:
     styles: dict[str, str]  # driver name → style
 
 
-def load_fleet(engine: Engine, trips: tuple[EmulatedTrip, ...], name: str = "Emulated Haulage",
-               skip: int = 0) -> LoadedFleet:
+def load_fleet(
+    engine: Engine, trips: tuple[EmulatedTrip, ...], name: str = "Emulated Haulage", skip: int = 0
+) -> LoadedFleet:
     """Create the fleet, its trucks, drivers and a manager token, and store trips + results
     (``skip`` leaves the first trips out, e.g. to ingest them through the API instead)."""
     from service.admin import service as adm
@@ -126,10 +138,20 @@ def load_fleet(engine: Engine, trips: tuple[EmulatedTrip, ...], name: str = "Emu
         tf = tr.truth
         with session_scope(engine) as s:
             day = dt.datetime.fromtimestamp(tf.start_s, dt.UTC)
-            trip = Trip(fleet_id=f["id"], truck_id=trucks[tf.truck], driver_id=drivers[tf.driver],
-                        code=f"{day:%Y.%m.%d}-1", day=f"{day:%Y-%m-%d}", start_s=tf.start_s, end_s=tf.end_s,
-                        first_sample_s=tf.start_s, last_sample_s=tf.end_s, status=TripStatus.CLOSED,
-                        weighbridge_mass_kg=tf.mass_kg, n_samples=tr.raw.n_samples)
+            trip = Trip(
+                fleet_id=f["id"],
+                truck_id=trucks[tf.truck],
+                driver_id=drivers[tf.driver],
+                code=f"{day:%Y.%m.%d}-1",
+                day=f"{day:%Y-%m-%d}",
+                start_s=tf.start_s,
+                end_s=tf.end_s,
+                first_sample_s=tf.start_s,
+                last_sample_s=tf.end_s,
+                status=TripStatus.CLOSED,
+                weighbridge_mass_kg=tf.mass_kg,
+                n_samples=tr.raw.n_samples,
+            )
             s.add(trip)
             s.flush()
             persist_result(s, trip, tr.result)

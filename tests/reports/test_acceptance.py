@@ -67,7 +67,8 @@ def test_driver_reports_match_ground_truth(client, loaded, trips):
         idle_truth = sum(t.state_a_s["stationary"] for t in tfs) / engine_on
         assert f["idle_share"] == pytest.approx(idle_truth, abs=0.02)
         assert f["high_pedal_high_speed_share"] == pytest.approx(
-            sum(t.high_pedal_high_speed_s for t in tfs) / moving, abs=0.02)
+            sum(t.high_pedal_high_speed_s for t in tfs) / moving, abs=0.02
+        )
         cruise_fast = sum(t.cruise_rural_motorway_m for t in tfs) / sum(t.rural_motorway_m for t in tfs)
         got = [e for e in doc["findings"] if e["kind"] == "cruise_control"]
         if got:
@@ -83,7 +84,8 @@ def test_driver_reports_match_ground_truth(client, loaded, trips):
         for key, edges in (("speed_pdf", "speed_mps"), ("accel_pdf", "accel_mps2"), ("pedal_pdf", "pedal_pct")):
             assert np.dot(f[key], np.diff(e[edges])) == pytest.approx(1.0, abs=1e-9)
         assert np.dot(f["cruise_speed_pdf"], np.diff(e["speed_mps"])) == pytest.approx(
-            sum(t.state_b_s["cruise"] for t in tfs) / moving, abs=0.02)
+            sum(t.state_b_s["cruise"] for t in tfs) / moving, abs=0.02
+        )
         # mean speed from the speed PDF vs the true mean moving speed (bin width 1 m/s → ±0.5 m/s)
         centres = np.asarray(e["speed_mps"][:-1]) + 0.5
         assert np.dot(f["speed_pdf"], centres) == pytest.approx(dist / moving, abs=0.5)
@@ -111,8 +113,9 @@ def test_welch_t_test_between_two_drivers(client, loaded, trips):
     h = {"Authorization": f"Bearer {loaded.manager}"}
     by = _truth_by_driver(trips)
     a, b = list(by)[:2]
-    doc = client.get(f"/v1/drivers/{loaded.driver_ids[a]}/report",
-                     params={"compare_to": loaded.driver_ids[b]}, headers=h).json()
+    doc = client.get(
+        f"/v1/drivers/{loaded.driver_ids[a]}/report", params={"compare_to": loaded.driver_ids[b]}, headers=h
+    ).json()
     w = doc["comparison"]["mass_welch_t_test"]
     ref = stats.ttest_ind([t.mass_kg for t in by[a]], [t.mass_kg for t in by[b]], equal_var=False)
     assert w["t"] == pytest.approx(ref.statistic, rel=1e-9)

@@ -32,8 +32,13 @@ def test_other_fleet_and_unknown_subjects_are_404(client, engine, loaded):
     other = make_fleet(engine, "Other Fleet", "OT-01")
     did = next(iter(loaded.driver_ids.values()))
     tid = next(iter(loaded.truck_ids.values()))
-    for url in (f"/v1/drivers/{did}/report", f"/v1/trucks/{tid}/report", f"/v1/fleets/{loaded.fleet_id}/report",
-                f"/v1/fleets/{loaded.fleet_id}/ranking", f"/v1/drivers/{did}/charts/speed_pdf.png"):
+    for url in (
+        f"/v1/drivers/{did}/report",
+        f"/v1/trucks/{tid}/report",
+        f"/v1/fleets/{loaded.fleet_id}/report",
+        f"/v1/fleets/{loaded.fleet_id}/ranking",
+        f"/v1/drivers/{did}/charts/speed_pdf.png",
+    ):
         r = client.get(url, headers=other.h(other.manager))
         assert r.status_code == 404, url
         assert r.json()["error"] == "not_found"
@@ -46,9 +51,16 @@ def test_other_fleet_and_unknown_subjects_are_404(client, engine, loaded):
     assert client.get(f"/v1/drivers/{other.driver_id}/report", headers=other.h(other.analyst)).status_code == 200
 
 
-@pytest.mark.parametrize(("params", "name"), [({"from": "yesterday"}, "from"), ({"to": "13/12/2026"}, "to"),
-                                              ({"format": "xml"}, "format"), ({"compare_to": "x"}, "compare_to"),
-                                              ({"from": "2016-09-10", "to": "2016-09-01"}, "to")])
+@pytest.mark.parametrize(
+    ("params", "name"),
+    [
+        ({"from": "yesterday"}, "from"),
+        ({"to": "13/12/2026"}, "to"),
+        ({"format": "xml"}, "format"),
+        ({"compare_to": "x"}, "compare_to"),
+        ({"from": "2016-09-10", "to": "2016-09-01"}, "to"),
+    ],
+)
 def test_malformed_query_parameters_are_422_naming_the_parameter(client, fleet, params, name):
     r = client.get(f"/v1/drivers/{fleet.driver_id}/report", params=params, headers=fleet.h(fleet.manager))
     assert r.status_code == 422
@@ -59,17 +71,18 @@ def test_malformed_query_parameters_are_422_naming_the_parameter(client, fleet, 
 
 def test_empty_period_is_a_valid_report_saying_no_data(client, loaded):
     did = next(iter(loaded.driver_ids.values()))
-    r = client.get(f"/v1/drivers/{did}/report", params={"from": "2030-01-01", "to": "2030-02-01"},
-                   headers=_h(loaded.manager))
+    r = client.get(
+        f"/v1/drivers/{did}/report", params={"from": "2030-01-01", "to": "2030-02-01"}, headers=_h(loaded.manager)
+    )
     assert r.status_code == 200
     doc = r.json()
     assert doc["has_data"] is False and "no processed trips" in doc["message"]
     assert doc["figures"]["n_trips"] == 0 and doc["findings"] == [] and doc["figures"]["fuel_used_l"] is None
-    rank = client.get(f"/v1/fleets/{loaded.fleet_id}/ranking", params={"from": "2030-01-01"},
-                      headers=_h(loaded.manager)).json()
+    rank = client.get(
+        f"/v1/fleets/{loaded.fleet_id}/ranking", params={"from": "2030-01-01"}, headers=_h(loaded.manager)
+    ).json()
     assert rank["has_data"] is False and rank["drivers"] == []
-    png = client.get(f"/v1/drivers/{did}/charts/state_a.png", params={"from": "2030-01-01"},
-                     headers=_h(loaded.manager))
+    png = client.get(f"/v1/drivers/{did}/charts/state_a.png", params={"from": "2030-01-01"}, headers=_h(loaded.manager))
     assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -111,8 +124,14 @@ def test_every_chart_renders(client, loaded, fmt):
 
 def test_openapi_documents_the_report_api(client):
     spec = client.get("/openapi.json").json()
-    for path in ("/v1/drivers/{driver_id}/report", "/v1/trucks/{truck_id}/report", "/v1/fleets/{fleet_id}/report",
-                 "/v1/fleets/{fleet_id}/ranking", "/v1/drivers/{driver_id}/charts/{name}.{fmt}", "/dashboard"):
+    for path in (
+        "/v1/drivers/{driver_id}/report",
+        "/v1/trucks/{truck_id}/report",
+        "/v1/fleets/{fleet_id}/report",
+        "/v1/fleets/{fleet_id}/ranking",
+        "/v1/drivers/{driver_id}/charts/{name}.{fmt}",
+        "/dashboard",
+    ):
         op = spec["paths"][path]["get"]
         assert op.get("summary"), path
     rep = spec["paths"]["/v1/drivers/{driver_id}/report"]["get"]

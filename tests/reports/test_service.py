@@ -21,9 +21,19 @@ BANDS = ("urban", "rural", "motorway")
 K_TRUE = {"urban": 0.020, "rural": 0.012, "motorway": 0.009}
 
 
-def synthetic_trip(*, mass_kg: float, band_km: dict[str, float], efficiency: float, cruise_share: float = 0.0,
-                   f_cruise_l_per_m: float = 0.0, f_manual_l_per_m: float = 0.0, idle_s: float = 0.0,
-                   idle_lph: float = 0.0, engine_on_s: float = 3600.0, hp_s: float = 0.0) -> dict:
+def synthetic_trip(
+    *,
+    mass_kg: float,
+    band_km: dict[str, float],
+    efficiency: float,
+    cruise_share: float = 0.0,
+    f_cruise_l_per_m: float = 0.0,
+    f_manual_l_per_m: float = 0.0,
+    idle_s: float = 0.0,
+    idle_lph: float = 0.0,
+    engine_on_s: float = 3600.0,
+    hp_s: float = 0.0,
+) -> dict:
     """Aggregates of a trip whose band fuel is ``efficiency × K_TRUE × tonne-km`` (and, when the cruise
     rates are given, whose rural/motorway fuel is split into cruise and manual at those rates)."""
     band_m = {b: 1000.0 * band_km.get(b, 0.0) for b in BANDS}
@@ -37,19 +47,35 @@ def synthetic_trip(*, mass_kg: float, band_km: dict[str, float], efficiency: flo
     idle_fuel = idle_lph * idle_s / 3600
     dist = sum(band_m.values())
     moving_s = engine_on_s - idle_s
-    return {"n_samples": 1000, "distance_m": dist, "fuel_used_l": sum(fuel.values()) + idle_fuel,
-            "mass_kg": mass_kg, "tonne_km": mass_kg / 1000 * dist / 1000, "band_m": band_m, "band_fuel_l": fuel,
-            "cruise_band_m": cruise_m, "cruise_band_fuel_l": cruise_f, "idle_s": idle_s, "idle_fuel_l": idle_fuel,
-            "engine_on_s": engine_on_s, "moving_s": moving_s, "duration_s": engine_on_s,
-            "high_pedal_high_speed_s": hp_s, "high_pedal_high_speed_m": 25.0 * hp_s,
-            "high_pedal_high_speed_fuel_l": 0.0,
-            "state_a_s": {"stationary": idle_s, "constant": moving_s, "accelerating": 0.0, "decelerating": 0.0},
-            "state_b_s": {"cruise": 0.0, "accelerator": moving_s, "braking": 0.0, "coasting": 0.0}}
+    return {
+        "n_samples": 1000,
+        "distance_m": dist,
+        "fuel_used_l": sum(fuel.values()) + idle_fuel,
+        "mass_kg": mass_kg,
+        "tonne_km": mass_kg / 1000 * dist / 1000,
+        "band_m": band_m,
+        "band_fuel_l": fuel,
+        "cruise_band_m": cruise_m,
+        "cruise_band_fuel_l": cruise_f,
+        "idle_s": idle_s,
+        "idle_fuel_l": idle_fuel,
+        "engine_on_s": engine_on_s,
+        "moving_s": moving_s,
+        "duration_s": engine_on_s,
+        "high_pedal_high_speed_s": hp_s,
+        "high_pedal_high_speed_m": 25.0 * hp_s,
+        "high_pedal_high_speed_fuel_l": 0.0,
+        "state_a_s": {"stationary": idle_s, "constant": moving_s, "accelerating": 0.0, "decelerating": 0.0},
+        "state_b_s": {"cruise": 0.0, "accelerator": moving_s, "braking": 0.0, "coasting": 0.0},
+    }
 
 
 def fleet_of(trips_by_driver: dict[int, list[dict]]) -> svc.FleetPeriod:
-    rows = [TripAggregateRow(i * 100 + k, d, d, 1.47e9 + 86400 * k, g)
-            for i, (d, gs) in enumerate(trips_by_driver.items()) for k, g in enumerate(gs)]
+    rows = [
+        TripAggregateRow(i * 100 + k, d, d, 1.47e9 + 86400 * k, g)
+        for i, (d, gs) in enumerate(trips_by_driver.items())
+        for k, g in enumerate(gs)
+    ]
     return svc.build_fleet_period(1, rows, {d: f"D{d}" for d in trips_by_driver}, {}, None, None)
 
 
@@ -79,10 +105,14 @@ def test_adjusted_ranking_sees_through_heavier_urban_work():
     the efficiencies (the joint fit sees through the band mix because the drivers' trips overlap)."""
     town = {"urban": 60, "rural": 20}
     road = {"rural": 20, "motorway": 60}
-    fp = fleet_of({0: [synthetic_trip(mass_kg=44_000, band_km=town, efficiency=0.9)] * 3
-                   + [synthetic_trip(mass_kg=40_000, band_km=road, efficiency=0.9)],
-                   1: [synthetic_trip(mass_kg=32_000, band_km=road, efficiency=1.0)] * 3
-                   + [synthetic_trip(mass_kg=38_000, band_km=town, efficiency=1.0)]})
+    fp = fleet_of(
+        {
+            0: [synthetic_trip(mass_kg=44_000, band_km=town, efficiency=0.9)] * 3
+            + [synthetic_trip(mass_kg=40_000, band_km=road, efficiency=0.9)],
+            1: [synthetic_trip(mass_kg=32_000, band_km=road, efficiency=1.0)] * 3
+            + [synthetic_trip(mass_kg=38_000, band_km=town, efficiency=1.0)],
+        }
+    )
     f0, f1 = (svc.figures(fp.by_driver[d]) for d in (0, 1))
     assert f0["l_per_100km"] > f1["l_per_100km"]
     k = fp.band_k
@@ -96,10 +126,25 @@ def test_adjusted_ranking_sees_through_heavier_urban_work():
 
 def test_cruise_finding_saving_is_the_fleets_cruise_vs_manual_fuel_difference():
     fc, fm = 0.00028, 0.00036  # fleet fuel per metre with and without cruise [L/m]
-    good = [synthetic_trip(mass_kg=40_000, band_km={"urban": 10, "rural": 30, "motorway": 60}, efficiency=1,
-                           cruise_share=0.6, f_cruise_l_per_m=fc, f_manual_l_per_m=fm) for _ in range(2)]
-    bad = synthetic_trip(mass_kg=40_000, band_km={"urban": 10, "rural": 30, "motorway": 60}, efficiency=1,
-                         cruise_share=0.0, f_cruise_l_per_m=fc, f_manual_l_per_m=fm)
+    good = [
+        synthetic_trip(
+            mass_kg=40_000,
+            band_km={"urban": 10, "rural": 30, "motorway": 60},
+            efficiency=1,
+            cruise_share=0.6,
+            f_cruise_l_per_m=fc,
+            f_manual_l_per_m=fm,
+        )
+        for _ in range(2)
+    ]
+    bad = synthetic_trip(
+        mass_kg=40_000,
+        band_km={"urban": 10, "rural": 30, "motorway": 60},
+        efficiency=1,
+        cruise_share=0.0,
+        f_cruise_l_per_m=fc,
+        f_manual_l_per_m=fm,
+    )
     fp = fleet_of({0: good[:1], 1: good[1:], 2: [bad]})
     items = {f["kind"]: f for f in svc.findings(fp.by_driver[2], fp)}
     c = items["cruise_control"]
@@ -114,8 +159,10 @@ def test_cruise_finding_saving_is_the_fleets_cruise_vs_manual_fuel_difference():
 
 def test_idle_finding_uses_the_fleets_idle_rate():
     rate = 2.5  # L/h
-    trips = {d: [synthetic_trip(mass_kg=40_000, band_km={"motorway": 100}, efficiency=1, idle_s=s, idle_lph=rate)]
-             for d, s in enumerate((300.0, 360.0, 1800.0))}
+    trips = {
+        d: [synthetic_trip(mass_kg=40_000, band_km={"motorway": 100}, efficiency=1, idle_s=s, idle_lph=rate)]
+        for d, s in enumerate((300.0, 360.0, 1800.0))
+    }
     fp = fleet_of(trips)
     idle = next(f for f in svc.findings(fp.by_driver[2], fp) if f["kind"] == "idling")
     median_share = 360.0 / 3600
@@ -125,8 +172,10 @@ def test_idle_finding_uses_the_fleets_idle_rate():
 
 
 def test_high_pedal_finding_only_when_above_the_fleet():
-    trips = {d: [synthetic_trip(mass_kg=40_000, band_km={"motorway": 100}, efficiency=1, hp_s=s)]
-             for d, s in enumerate((0.0, 0.0, 300.0))}
+    trips = {
+        d: [synthetic_trip(mass_kg=40_000, band_km={"motorway": 100}, efficiency=1, hp_s=s)]
+        for d, s in enumerate((0.0, 0.0, 300.0))
+    }
     fp = fleet_of(trips)
     kinds = {f["kind"] for f in svc.findings(fp.by_driver[2], fp)}
     assert "high_pedal" in kinds
@@ -157,14 +206,18 @@ def test_welch_t_test_hand_formula():
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.lists(st.tuples(st.floats(30_000, 44_000), mix, st.floats(0.0, 3000.0)), min_size=1, max_size=8),
-       st.randoms(use_true_random=False))
+@given(
+    st.lists(st.tuples(st.floats(30_000, 44_000), mix, st.floats(0.0, 3000.0)), min_size=1, max_size=8),
+    st.randoms(use_true_random=False),
+)
 def test_report_figures_do_not_depend_on_trip_order(work, rnd):
     trips = [synthetic_trip(mass_kg=m, band_km=bk, efficiency=1.0, idle_s=i, idle_lph=2.0) for m, bk, i in work]
     shuffled = trips[:]
     rnd.shuffle(shuffled)
-    f1, f2 = svc.figures(ra.merge(map(svc.with_band_tonne_km, trips))), svc.figures(
-        ra.merge(map(svc.with_band_tonne_km, shuffled)))
+    f1, f2 = (
+        svc.figures(ra.merge(map(svc.with_band_tonne_km, trips))),
+        svc.figures(ra.merge(map(svc.with_band_tonne_km, shuffled))),
+    )
     for key in ("distance_km", "fuel_used_l", "l_per_100km", "l_per_100tkm", "idle_share"):
         assert f1[key] == pytest.approx(f2[key], rel=1e-9)
     assert sum(f1["state_a_share"].values()) == pytest.approx(1.0)
@@ -173,11 +226,19 @@ def test_report_figures_do_not_depend_on_trip_order(work, rnd):
 
 def test_csv_export_carries_the_json_figures():
     fp = fleet_of({0: [synthetic_trip(mass_kg=40_000, band_km={"urban": 5, "motorway": 50}, efficiency=1)]})
-    doc = {"subject": {"kind": "driver", "id": 0, "name": "D0", "fleet_id": 1},
-           "period": {"from": None, "to": None}, "has_data": True, "adjusted_l_per_100km": 30.0,
-           "figures": svc.figures(fp.by_driver[0]),
-           "edges": {"speed_mps": ra.SPEED_EDGES_MPS.tolist(), "accel_mps2": ra.ACCEL_EDGES_MPS2.tolist(),
-                     "pedal_pct": ra.PEDAL_EDGES_PCT.tolist()}, "findings": []}
+    doc = {
+        "subject": {"kind": "driver", "id": 0, "name": "D0", "fleet_id": 1},
+        "period": {"from": None, "to": None},
+        "has_data": True,
+        "adjusted_l_per_100km": 30.0,
+        "figures": svc.figures(fp.by_driver[0]),
+        "edges": {
+            "speed_mps": ra.SPEED_EDGES_MPS.tolist(),
+            "accel_mps2": ra.ACCEL_EDGES_MPS2.tolist(),
+            "pedal_pct": ra.PEDAL_EDGES_PCT.tolist(),
+        },
+        "findings": [],
+    }
     rows = {(r["section"], r["key"]): r["value"] for r in csv.DictReader(io.StringIO(svc.report_csv(doc)))}
     assert float(rows[("figures", "fuel_used_l")]) == pytest.approx(doc["figures"]["fuel_used_l"])
     assert float(rows[("state_a_share", "stationary")]) == pytest.approx(doc["figures"]["state_a_share"]["stationary"])

@@ -59,9 +59,11 @@ def build_world(client: Any, engine: Any, global_admin: str) -> World:
     a = make_fleet(engine, "Fleet A", "HW-A1")
     b = make_fleet(engine, "Fleet B", "HW-B1")
     t0 = float(int(time.time()) - 3600)
-    r = client.post("/v1/ingest/packets", json=make_packet(0, t0, np.random.default_rng(0),
-                                                           signals=("wheel_speed", "engine_speed"),
-                                                           ignition_on=True), headers=a.dev)
+    r = client.post(
+        "/v1/ingest/packets",
+        json=make_packet(0, t0, np.random.default_rng(0), signals=("wheel_speed", "engine_speed"), ignition_on=True),
+        headers=a.dev,
+    )
     assert r.status_code == 201, r.text
     with session_scope(engine) as s:
         spare_tok = svc.create_token(s, a.fleet_id, "manager", "spare")["id"]
@@ -72,47 +74,82 @@ def build_world(client: Any, engine: Any, global_admin: str) -> World:
     r = client.post("/v1/geofences", json=geofence_doc("A"), headers=a.h(a.analyst))
     assert r.status_code == 201, r.text
     with session_scope(engine) as s:  # a map version row, as a refit job would write it
-        s.add(TruckMap(fleet_id=a.fleet_id, truck_id=a.truck_id, version=1, status="partial",
-                       trip_ids=[], problems={"traction": "no trips"}))
+        s.add(
+            TruckMap(
+                fleet_id=a.fleet_id,
+                truck_id=a.truck_id,
+                version=1,
+                status="partial",
+                trip_ids=[],
+                problems={"traction": "no trips"},
+            )
+        )
         sim = Simulation(fleet_id=a.fleet_id, request={"scenario": "cycle:cshvr"}, job_ids=[])
         s.add(sim)
         s.flush()
         sim_id = sim.id
-    return World(a, b, global_admin, trip_id, spare_tok, spare_dev, fit_id, r.json()["id"], sim_id,
-                 itertools.count(1))
+    return World(a, b, global_admin, trip_id, spare_tok, spare_dev, fit_id, r.json()["id"], sim_id, itertools.count(1))
 
 
 def geofence_doc(tag: str) -> dict[str, Any]:
     """A small roundabout: border polygon, one entry and one exit point (WGS84 lon, lat)."""
     lon, lat, d = 5.10, 52.09, 0.0008
     ring = [[lon - d, lat - d], [lon + d, lat - d], [lon + d, lat + d], [lon - d, lat + d], [lon - d, lat - d]]
-    return {"type": "FeatureCollection", "features": [
-        {"type": "Feature", "properties": {"role": "border", "id": f"rb-{tag}", "name": f"Roundabout {tag}"},
-         "geometry": {"type": "Polygon", "coordinates": [ring]}},
-        {"type": "Feature", "properties": {"role": "entry", "name": "north"},
-         "geometry": {"type": "Point", "coordinates": [lon, lat + d]}},
-        {"type": "Feature", "properties": {"role": "exit", "name": "south"},
-         "geometry": {"type": "Point", "coordinates": [lon, lat - d]}}]}
+    return {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "properties": {"role": "border", "id": f"rb-{tag}", "name": f"Roundabout {tag}"},
+                "geometry": {"type": "Polygon", "coordinates": [ring]},
+            },
+            {
+                "type": "Feature",
+                "properties": {"role": "entry", "name": "north"},
+                "geometry": {"type": "Point", "coordinates": [lon, lat + d]},
+            },
+            {
+                "type": "Feature",
+                "properties": {"role": "exit", "name": "south"},
+                "geometry": {"type": "Point", "coordinates": [lon, lat - d]},
+            },
+        ],
+    }
 
 
 def session_csv() -> str:
     """A small valid drive-cycle simulator session (pipelines/drivermodel/sessions.py format)."""
     t = np.arange(0.0, 30.0, 0.1)
     rows = ["time_s,pedal_position_rad,pedal_force_n,feedback_force_n,speed_mps,target_speed_mps"]
-    rows += [f"{x:.1f},{0.1 + 0.05 * np.sin(x):.4f},{20 + 5 * np.sin(x):.3f},0,{15 + np.sin(x / 5):.3f},16"
-             for x in t]
+    rows += [f"{x:.1f},{0.1 + 0.05 * np.sin(x):.4f},{20 + 5 * np.sin(x):.3f},0,{15 + np.sin(x / 5):.3f},16" for x in t]
     return "\n".join(rows) + "\n"
 
 
 def path_params(w: World, path: str) -> dict[str, str]:
     """Concrete values for the path parameters: fleet A's objects (spare credentials for revocations)."""
-    values = {"trip_id": w.trip_id, "driver_id": w.a.driver_id, "truck_id": w.a.truck_id,
-              "fleet_id": w.a.fleet_id, "fleet": w.a.fleet_id, "device_id": w.spare_device_id,
-              "token_id": w.spare_token_id, "fmt": "png", "fit_id": w.fit_id, "geofence_id": w.geofence_id,
-              "sim_id": w.sim_id,
-              "version": 1, "entry": "north", "exit": "south",
-              "name": "index.html" if path.startswith("/dashboard") else
-              "traction_surface" if "/maps/" in path else "states_a" if "/routes/" in path else "speed_pdf"}
+    values = {
+        "trip_id": w.trip_id,
+        "driver_id": w.a.driver_id,
+        "truck_id": w.a.truck_id,
+        "fleet_id": w.a.fleet_id,
+        "fleet": w.a.fleet_id,
+        "device_id": w.spare_device_id,
+        "token_id": w.spare_token_id,
+        "fmt": "png",
+        "fit_id": w.fit_id,
+        "geofence_id": w.geofence_id,
+        "sim_id": w.sim_id,
+        "version": 1,
+        "entry": "north",
+        "exit": "south",
+        "name": "index.html"
+        if path.startswith("/dashboard")
+        else "traction_surface"
+        if "/maps/" in path
+        else "states_a"
+        if "/routes/" in path
+        else "speed_pdf",
+    }
     return {k: str(v) for k, v in values.items() if "{" + k + "}" in path}
 
 
@@ -120,13 +157,17 @@ def bodies(w: World) -> dict[tuple[str, str], Callable[[], dict[str, Any]]]:
     """A valid body per writing route (fresh names and sequence numbers each call)."""
     a = w.a
     return {
-        ("POST", "/v1/ingest/packets"): lambda: make_packet(1000 + next(w.counter), time.time() - 1800,
-                                                            np.random.default_rng(1), signals=("wheel_speed",)),
+        ("POST", "/v1/ingest/packets"): lambda: make_packet(
+            1000 + next(w.counter), time.time() - 1800, np.random.default_rng(1), signals=("wheel_speed",)
+        ),
         ("POST", "/v1/admin/fleets"): lambda: {"name": f"New fleet {next(w.counter)}"},
         ("POST", "/v1/admin/trucks"): lambda: {"fleet": str(a.fleet_id), "registration": f"NEW-{next(w.counter)}"},
         ("POST", "/v1/admin/drivers"): lambda: {"fleet": str(a.fleet_id), "name": f"Driver {next(w.counter)}"},
-        ("POST", "/v1/admin/assignments"): lambda: {"truck": str(a.truck_id), "driver": str(a.driver_id),
-                                                    "from_s": 0.0},
+        ("POST", "/v1/admin/assignments"): lambda: {
+            "truck": str(a.truck_id),
+            "driver": str(a.driver_id),
+            "from_s": 0.0,
+        },
         ("POST", "/v1/admin/devices"): lambda: {"truck": str(a.truck_id)},
         ("POST", "/v1/admin/tokens"): lambda: {"fleet": str(a.fleet_id), "role": "analyst"},
         ("PUT", "/v1/admin/trips/{trip_id}/weighbridge"): lambda: {"mass_kg": 32000.0},
@@ -152,8 +193,7 @@ def outcome(status: int) -> Any:
     return status if status in (401, 403, 404) else "allow"
 
 
-def audit(client: Any, w: World, routes: list[tuple[str, str]],
-          policy: dict[tuple[str, str], AccessRule]) -> list[str]:
+def audit(client: Any, w: World, routes: list[tuple[str, str]], policy: dict[tuple[str, str], AccessRule]) -> list[str]:
     """Every mismatch between the policy and the behaviour, as readable lines (empty = as documented)."""
     problems: list[str] = []
     for method, path in routes:
@@ -172,10 +212,12 @@ def audit(client: Any, w: World, routes: list[tuple[str, str]],
                 continue
             want, got = expected(rule, caller), outcome(r.status_code)
             if want != got:
-                problems.append(f"{method} {path} as {caller}: expected {want}, got HTTP {r.status_code} "
-                                f"{r.text[:120]}")
-        if rule.audience == Audience.PUBLIC and (len(set(statuses.values())) != 1
-                                                 or statuses[Caller.ANONYMOUS] in (401, 403)):
+                problems.append(
+                    f"{method} {path} as {caller}: expected {want}, got HTTP {r.status_code} {r.text[:120]}"
+                )
+        if rule.audience == Audience.PUBLIC and (
+            len(set(statuses.values())) != 1 or statuses[Caller.ANONYMOUS] in (401, 403)
+        ):
             problems.append(f"{method} {path}: public route answers callers differently: {statuses}")
     return problems
 

@@ -30,8 +30,16 @@ from tests.service.factories import make_packet
 
 NOW = time.time()
 LIMIT = 1 << 20
-CTYPES = ["application/json", "application/msgpack", "application/x-msgpack", "text/plain", None, "",
-          "application/json; charset=utf-8", "APPLICATION/MSGPACK"]
+CTYPES = [
+    "application/json",
+    "application/msgpack",
+    "application/x-msgpack",
+    "text/plain",
+    None,
+    "",
+    "application/json; charset=utf-8",
+    "APPLICATION/MSGPACK",
+]
 ENCODINGS = [None, "gzip", "identity", "br", "GZIP", "deflate"]
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -49,28 +57,47 @@ def run_decoder(body: bytes, ctype: str | None, enc: str | None) -> Any:
 
 
 def valid_body(seed: int, encoding: str) -> bytes:
-    pkt = make_packet(seed, NOW - 3600, np.random.default_rng(seed), seconds=1.0,
-                      signals=("wheel_speed", "engine_speed", "brake_switch"), ignition_on=seed % 2 == 0)
+    pkt = make_packet(
+        seed,
+        NOW - 3600,
+        np.random.default_rng(seed),
+        seconds=1.0,
+        signals=("wheel_speed", "engine_speed", "brake_switch"),
+        ignition_on=seed % 2 == 0,
+    )
     return encode_packet(pkt, encoding)[0]  # type: ignore[arg-type]
 
 
-scalars = st.one_of(st.none(), st.booleans(), st.integers(min_value=-(2**70), max_value=2**70),
-                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=20), st.binary(max_size=24))
-hostile = st.recursive(scalars, lambda kids: st.one_of(st.lists(kids, max_size=5),
-                                                       st.dictionaries(st.text(max_size=12), kids, max_size=5)),
-                       max_leaves=30)
+scalars = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(2**70), max_value=2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=20),
+    st.binary(max_size=24),
+)
+hostile = st.recursive(
+    scalars,
+    lambda kids: st.one_of(st.lists(kids, max_size=5), st.dictionaries(st.text(max_size=12), kids, max_size=5)),
+    max_leaves=30,
+)
 signal_names = st.one_of(st.sampled_from(sorted(SIGNALS)), st.text(max_size=16))
-columns = st.dictionaries(st.sampled_from(["t", "v", "x"]),
-                          st.one_of(st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=8),
-                                    st.binary(max_size=40), hostile), max_size=3)
+columns = st.dictionaries(
+    st.sampled_from(["t", "v", "x"]),
+    st.one_of(st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=8), st.binary(max_size=40), hostile),
+    max_size=3,
+)
 packets = st.fixed_dictionaries(
     {"seq": st.one_of(st.integers(min_value=-5, max_value=2**64), hostile)},
-    optional={"signals": st.one_of(st.dictionaries(signal_names, columns, max_size=4), hostile),
-              "ignition": st.one_of(st.lists(st.fixed_dictionaries({"t": scalars, "on": scalars}), max_size=3),
-                                    hostile),
-              "sent_at": scalars, "truck": scalars,
-              "can_frames": st.one_of(st.fixed_dictionaries({"t": hostile, "id": hostile, "data": hostile}), hostile),
-              "extra": hostile})
+    optional={
+        "signals": st.one_of(st.dictionaries(signal_names, columns, max_size=4), hostile),
+        "ignition": st.one_of(st.lists(st.fixed_dictionaries({"t": scalars, "on": scalars}), max_size=3), hostile),
+        "sent_at": scalars,
+        "truck": scalars,
+        "can_frames": st.one_of(st.fixed_dictionaries({"t": hostile, "id": hostile, "data": hostile}), hostile),
+        "extra": hostile,
+    },
+)
 
 
 @FUZZ
@@ -80,12 +107,20 @@ def test_random_bytes(body: bytes, ctype: str | None, enc: str | None) -> None:
 
 
 @FUZZ
-@given(seed=st.integers(0, 50), encoding=st.sampled_from(["json", "msgpack"]), gz=st.booleans(),
-       cuts=st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255), st.sampled_from(["flip", "del", "ins"])),
-                     min_size=1, max_size=6),
-       truncate=st.one_of(st.none(), st.integers(0, 10**6)))
-def test_mutated_valid_packets(seed: int, encoding: str, gz: bool, cuts: list[tuple[int, int, str]],
-                               truncate: int | None) -> None:
+@given(
+    seed=st.integers(0, 50),
+    encoding=st.sampled_from(["json", "msgpack"]),
+    gz=st.booleans(),
+    cuts=st.lists(
+        st.tuples(st.integers(0, 10**6), st.integers(0, 255), st.sampled_from(["flip", "del", "ins"])),
+        min_size=1,
+        max_size=6,
+    ),
+    truncate=st.one_of(st.none(), st.integers(0, 10**6)),
+)
+def test_mutated_valid_packets(
+    seed: int, encoding: str, gz: bool, cuts: list[tuple[int, int, str]], truncate: int | None
+) -> None:
     body = bytearray(valid_body(seed, encoding))
     for pos, byte, op in cuts:
         i = pos % max(1, len(body))
@@ -156,8 +191,10 @@ def test_gzip_bomb_is_413(factor: int) -> None:
 
 @pytest.mark.parametrize("depth", [1000, 100_000])
 def test_deep_nesting(depth: int) -> None:
-    for body, ctype in ((b"[" * depth + b"]" * depth, "application/json"),
-                        (b"\x91" * depth + b"\xc0", "application/msgpack")):
+    for body, ctype in (
+        (b"[" * depth + b"]" * depth, "application/json"),
+        (b"\x91" * depth + b"\xc0", "application/msgpack"),
+    ):
         out = run_decoder(body, ctype, None)
         assert isinstance(out, HaulwiseError)
 
@@ -167,6 +204,9 @@ def test_non_finite_and_huge_numbers_are_4xx() -> None:
         doc = {"seq": 1, "signals": {"wheel_speed": {"t": [NOW - 10, NOW - 9], "v": [bad, 1.0]}}}
         import json
 
-        out = run_decoder(msgpack.packb(doc) if isinstance(bad, float) else json.dumps({**doc, "seq": bad}).encode(),
-                          "application/msgpack" if isinstance(bad, float) else "application/json", None)
+        out = run_decoder(
+            msgpack.packb(doc) if isinstance(bad, float) else json.dumps({**doc, "seq": bad}).encode(),
+            "application/msgpack" if isinstance(bad, float) else "application/json",
+            None,
+        )
         assert isinstance(out, HaulwiseError) and out.status in (400, 422)

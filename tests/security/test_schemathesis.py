@@ -56,16 +56,35 @@ def st_app(postgres_url: str, tmp_path_factory: pytest.TempPathFactory) -> Itera
     b = make_fleet(engine, "Schema fleet B", "ST-B")
     with session_scope(engine) as s:
         root = svc.create_token(s, None, "admin", "root")["secret"]
-    app = create_app(Settings(database_url=postgres_url, archive_dir=str(tmp_path_factory.mktemp("st-archive")),
-                              log_json=False, rate_limit_packets_per_s=10_000, rate_limit_burst=100_000))
+    app = create_app(
+        Settings(
+            database_url=postgres_url,
+            archive_dir=str(tmp_path_factory.mktemp("st-archive")),
+            log_json=False,
+            rate_limit_packets_per_s=10_000,
+            rate_limit_burst=100_000,
+        )
+    )
     with TestClient(app) as c:  # one trip, so ids 1.. exist for the generated path parameters
-        r = c.post("/v1/ingest/packets", json=make_packet(0, time.time() - 3600, np.random.default_rng(0),
-                                                          signals=("wheel_speed",), ignition_on=True),
-                   headers=a.dev)
+        r = c.post(
+            "/v1/ingest/packets",
+            json=make_packet(
+                0, time.time() - 3600, np.random.default_rng(0), signals=("wheel_speed",), ignition_on=True
+            ),
+            headers=a.dev,
+        )
         assert r.status_code == 201, r.text
-    CALLERS.update({"anonymous": {}, "device": a.dev, "manager": a.h(a.manager), "analyst": a.h(a.analyst),
-                    "admin": a.h(a.admin), "global_admin": {"Authorization": f"Bearer {root}"},
-                    "admin_b": b.h(b.admin)})
+    CALLERS.update(
+        {
+            "anonymous": {},
+            "device": a.dev,
+            "manager": a.h(a.manager),
+            "analyst": a.h(a.analyst),
+            "admin": a.h(a.admin),
+            "global_admin": {"Authorization": f"Bearer {root}"},
+            "admin_b": b.h(b.admin),
+        }
+    )
     yield app
     app.state.engine.dispose()
     engine.dispose()
@@ -87,8 +106,14 @@ def fuzz_operation(op: Any, max_examples: int) -> list[str]:
     failures: list[str] = []
 
     @given(case=op.as_strategy())
-    @settings(max_examples=max_examples, deadline=None, suppress_health_check=list(HealthCheck),
-              derandomize=True, database=None, phases=[Phase.explicit, Phase.generate])
+    @settings(
+        max_examples=max_examples,
+        deadline=None,
+        suppress_health_check=list(HealthCheck),
+        derandomize=True,
+        database=None,
+        phases=[Phase.explicit, Phase.generate],
+    )
     def run(case: Any) -> None:
         for name, headers in CALLERS.items():
             try:
@@ -96,8 +121,10 @@ def fuzz_operation(op: Any, max_examples: int) -> list[str]:
             except (Exception, BaseExceptionGroup) as exc:  # noqa: BLE001 - collected, reported per operation
                 inner = exc.exceptions[0] if isinstance(exc, BaseExceptionGroup) else exc
                 title = (str(inner).strip().splitlines() or [repr(inner)])[0]
-                failures.append(f"{op.label} as {name}: {title}\n"
-                                f"    {case.method} {case.formatted_path} query={case.query} body={case.body!r:.200}")
+                failures.append(
+                    f"{op.label} as {name}: {title}\n"
+                    f"    {case.method} {case.formatted_path} query={case.query} body={case.body!r:.200}"
+                )
 
     run()
     return failures

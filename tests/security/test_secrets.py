@@ -65,13 +65,18 @@ def test_device_key_revocation_takes_effect_after_the_cache(client, fleet, monke
     deps._device_cache.clear()
     t0 = time.time() - 3600
     rng = np.random.default_rng(0)
-    assert client.post("/v1/ingest/packets", json=make_packet(0, t0, rng, signals=("wheel_speed",)),
-                       headers=fleet.dev).status_code == 201
+    assert (
+        client.post(
+            "/v1/ingest/packets", json=make_packet(0, t0, rng, signals=("wheel_speed",)), headers=fleet.dev
+        ).status_code
+        == 201
+    )
     r = client.post(f"/v1/admin/devices/{fleet.device_id}/revoke", headers=fleet.h(fleet.admin))
     assert r.status_code == 200
     time.sleep(0.3)
-    r = client.post("/v1/ingest/packets", json=make_packet(1, t0 + 10, rng, signals=("wheel_speed",)),
-                    headers=fleet.dev)
+    r = client.post(
+        "/v1/ingest/packets", json=make_packet(1, t0 + 10, rng, signals=("wheel_speed",)), headers=fleet.dev
+    )
     assert r.status_code == 401
     deps._device_cache.clear()
 
@@ -131,4 +136,5 @@ def test_no_secret_in_logs(client, fleet, global_admin, caplog: pytest.LogCaptur
     for cred in secrets:
         assert secret_part(cred) not in logged, "a credential's secret reached the log"
     assert auth.redact(fleet.device_key).endswith("_…") and secret_part(fleet.device_key) not in auth.redact(
-        fleet.device_key)
+        fleet.device_key
+    )

@@ -18,9 +18,16 @@ def signal_values(name: str, n: int, rng: np.random.Generator) -> np.ndarray:
     return rng.uniform(lo, hi, n)
 
 
-def make_packet(seq: int, t0_s: float, rng: np.random.Generator, *, seconds: float = 10.0,
-                signals: tuple[str, ...] = STREAMED_SIGNALS, ignition_on: bool = False,
-                ignition_off: bool = False) -> dict[str, Any]:
+def make_packet(
+    seq: int,
+    t0_s: float,
+    rng: np.random.Generator,
+    *,
+    seconds: float = 10.0,
+    signals: tuple[str, ...] = STREAMED_SIGNALS,
+    ignition_on: bool = False,
+    ignition_off: bool = False,
+) -> dict[str, Any]:
     """A valid packet of ``seconds`` of data from ``t0_s`` with every signal at its native rate."""
     sig: dict[str, dict[str, list[float]]] = {}
     for name in signals:

@@ -35,15 +35,22 @@ def test_session_import_fit_and_errors(client, fleet, engine, env_settings, plan
     lines = text.splitlines()
     hdr = lines[0].split(",")
     i = hdr.index("pedal_position_rad")
-    pct = [lines[0]] + [",".join(str(float(v) * 100 / 0.36) if k == i else v for k, v in enumerate(ln.split(",")))
-                        for ln in lines[1:]]
+    pct = [lines[0]] + [
+        ",".join(str(float(v) * 100 / 0.36) if k == i else v for k, v in enumerate(ln.split(","))) for ln in lines[1:]
+    ]
     r = client.post(f"/v1/sessions?driver={fleet.driver_id}", content="\n".join(pct), headers=h)
     assert r.status_code == 422 and "rad" in r.json()["message"]
-    r = client.post(f"/v1/sessions?driver={fleet.driver_id}", content=text,
-                    headers={**fleet.h(fleet.analyst), "Content-Type": "application/json"})
+    r = client.post(
+        f"/v1/sessions?driver={fleet.driver_id}",
+        content=text,
+        headers={**fleet.h(fleet.analyst), "Content-Type": "application/json"},
+    )
     assert r.status_code == 415
-    r = client.post(f"/v1/sessions?driver={fleet.driver_id}", content=text,
-                    headers={**fleet.h(fleet.manager), "Content-Type": "text/csv"})
+    r = client.post(
+        f"/v1/sessions?driver={fleet.driver_id}",
+        content=text,
+        headers={**fleet.h(fleet.manager), "Content-Type": "text/csv"},
+    )
     assert r.status_code == 403
     from tests.conftest import make_fleet
 
@@ -54,8 +61,12 @@ def test_session_import_fit_and_errors(client, fleet, engine, env_settings, plan
     # fit: bad requests are rejected at submission, a good one runs as a job
     url = f"/v1/drivers/{fleet.driver_id}/fits"
     assert client.post(url, json={}, headers=fleet.h(fleet.analyst)).status_code == 422
-    assert client.post(url, json={"session_ids": [sess["id"]], "weights": ["q9"]},
-                       headers=fleet.h(fleet.analyst)).status_code == 422
+    assert (
+        client.post(
+            url, json={"session_ids": [sess["id"]], "weights": ["q9"]}, headers=fleet.h(fleet.analyst)
+        ).status_code
+        == 422
+    )
     assert client.post(url, json={"session_ids": [99999]}, headers=fleet.h(fleet.analyst)).status_code == 404
     r = client.post(url, json={"session_ids": [sess["id"]], "weights": ["q1s"]}, headers=fleet.h(fleet.analyst))
     assert r.status_code == 202, r.text
@@ -67,8 +78,9 @@ def test_session_import_fit_and_errors(client, fleet, engine, env_settings, plan
     res = done["result"]
     assert 1 / 1.5 <= res["weights"]["q1s"] / q1s <= 1.5  # identifiability on a planted, noise-free session
     assert res["gamma"] < 0.05 and isinstance(res["converged"], bool)
-    assert client.get(f"/v1/drivers/{other.driver_id}/fits/{fit['id']}",
-                      headers=other.h(other.manager)).status_code == 404
+    assert (
+        client.get(f"/v1/drivers/{other.driver_id}/fits/{fit['id']}", headers=other.h(other.manager)).status_code == 404
+    )
     assert np.isfinite(res["gamma"])
     listed = client.get(f"{url}", headers=fleet.h(fleet.manager)).json()
     assert [f["id"] for f in listed] == [fit["id"]]

@@ -9,8 +9,9 @@ import pytest
 from pipelines.archive import read_archive
 from pipelines.emulator.fleet import FleetConfig, write_fleet
 
-CFG = FleetConfig(trucks=2, days=1, seed=31, trips_per_day=(1, 1), motorway_km=1, rural_km=1, urban_features=1,
-                  routes=1)
+CFG = FleetConfig(
+    trucks=2, days=1, seed=31, trips_per_day=(1, 1), motorway_km=1, rural_km=1, urban_features=1, routes=1
+)
 
 
 def test_posted_fleet_reads_back_identical_to_the_archives(live_url, global_admin, engine, tmp_path):
@@ -33,13 +34,15 @@ def test_posted_fleet_reads_back_identical_to_the_archives(live_url, global_admi
     h = {"Authorization": f"Bearer {manager}"}
     with httpx.Client(base_url=live_url, headers=h, timeout=60) as c:
         trips = c.get("/v1/trips").json()
-        trucks = {t["registration"]: t["id"] for t in c.get(f"/v1/admin/fleets/{summary.fleet_id}",
-                                                               headers={"Authorization": f"Bearer {global_admin}"}
-                                                               ).json()["trucks"]}
+        trucks = {
+            t["registration"]: t["id"]
+            for t in c.get(
+                f"/v1/admin/fleets/{summary.fleet_id}", headers={"Authorization": f"Bearer {global_admin}"}
+            ).json()["trucks"]
+        }
         for entry in fleet["trips"]:
             archived = read_archive(out / entry["path"])
-            trip = next(t for t in trips
-                        if t["truck_id"] == trucks[entry["truck"]] and t["code"] == entry["trip_code"])
+            trip = next(t for t in trips if t["truck_id"] == trucks[entry["truck"]] and t["code"] == entry["trip_code"])
             assert trip["weighbridge_mass_kg"] == pytest.approx(archived.meta["weighbridge_mass_kg"])
             got = c.get(f"/v1/trips/{trip['id']}/samples").json()["signals"]
             assert set(got) == set(archived.signals)

@@ -11,8 +11,9 @@ from service.worker import Worker
 from tests.service.factories import post_trips
 
 GEOD = Geod(ellps="WGS84")
-CFG = FleetConfig(trucks=1, days=1, seed=21, trips_per_day=(2, 2), motorway_km=1, rural_km=1, urban_features=3,
-                  routes=1)
+CFG = FleetConfig(
+    trucks=1, days=1, seed=21, trips_per_day=(2, 2), motorway_km=1, rural_km=1, urban_features=3, routes=1
+)
 
 
 def ring(lat: float, lon: float, r_m: float, n: int = 48) -> list[list[float]]:
@@ -26,15 +27,28 @@ def junction_geojson(j: dict, border_m: float) -> dict:
     """A circular border around an emulated roundabout with a gate on every arm (names as the truth's)."""
     r = j["radius_m"]
     props = {"role": "border", "id": f"emu-{j['id']}", "name": f"Roundabout {j['id']}"}
-    feats = [{"type": "Feature", "properties": props,
-              "geometry": {"type": "Polygon", "coordinates": [ring(j["centre_lat"], j["centre_lon"], r + border_m)]}},
-             {"type": "Feature", "properties": {"role": "core"},
-              "geometry": {"type": "Polygon", "coordinates": [ring(j["centre_lat"], j["centre_lon"], r + 6)]}}]
+    feats = [
+        {
+            "type": "Feature",
+            "properties": props,
+            "geometry": {"type": "Polygon", "coordinates": [ring(j["centre_lat"], j["centre_lon"], r + border_m)]},
+        },
+        {
+            "type": "Feature",
+            "properties": {"role": "core"},
+            "geometry": {"type": "Polygon", "coordinates": [ring(j["centre_lat"], j["centre_lon"], r + 6)]},
+        },
+    ]
     for a in j["arms"]:
         lon, lat, _ = GEOD.fwd(j["centre_lon"], j["centre_lat"], a["bearing_deg"], r + border_m - 8)
         for role in ("entry", "exit"):
-            feats.append({"type": "Feature", "properties": {"role": role, "name": a["name"]},
-                          "geometry": {"type": "Point", "coordinates": [lon, lat]}})
+            feats.append(
+                {
+                    "type": "Feature",
+                    "properties": {"role": role, "name": a["name"]},
+                    "geometry": {"type": "Point", "coordinates": [lon, lat]},
+                }
+            )
     return {"type": "FeatureCollection", "features": feats}
 
 
@@ -75,13 +89,16 @@ def test_geofence_crossings_route_comparison_and_summary(client, fleet, engine, 
     f = by_key[f"emu-{rbs[0]['id']}"]
     log = client.get(f"/v1/geofences/{f['id']}/crossings", headers=fleet.h(fleet.manager)).json()["crossings"]
     c0 = next(c for c in log if c["complete"])
-    cmp = client.get(f"/v1/geofences/{f['id']}/routes/{c0['entry_gate']}/{c0['exit_gate']}",
-                     headers=fleet.h(fleet.manager)).json()
+    cmp = client.get(
+        f"/v1/geofences/{f['id']}/routes/{c0['entry_gate']}/{c0['exit_gate']}", headers=fleet.h(fleet.manager)
+    ).json()
     assert cmp["drivers"] and cmp["drivers"][0]["n_passes"] >= 1
     assert len(cmp["drivers"][0]["typical_pass"]["speed_mps"]) > 10
     for name in ("states_a", "states_b", "traction", "fuel"):
-        png = client.get(f"/v1/geofences/{f['id']}/routes/{c0['entry_gate']}/{c0['exit_gate']}/charts/{name}.png",
-                         headers=fleet.h(fleet.manager))
+        png = client.get(
+            f"/v1/geofences/{f['id']}/routes/{c0['entry_gate']}/{c0['exit_gate']}/charts/{name}.png",
+            headers=fleet.h(fleet.manager),
+        )
         assert png.status_code == 200 and png.content[:4] == b"\x89PNG", name
     assert client.get("/v1/geofences/summary/chart.png", headers=fleet.h(fleet.manager)).content[:4] == b"\x89PNG"
     summ = client.get("/v1/geofences/summary", headers=fleet.h(fleet.manager)).json()
@@ -100,8 +117,10 @@ def test_geofence_crossings_route_comparison_and_summary(client, fleet, engine, 
         assert acc.status_code == 200 and acc.json()["status"] == "active"
         assert client.post(f"/v1/geofences/{proposed[0]['id']}/accept", headers=h).status_code == 422
     # unknown gate, other fleet: 404
-    assert client.get(f"/v1/geofences/{f['id']}/routes/nope/{c0['exit_gate']}",
-                      headers=fleet.h(fleet.manager)).status_code == 404
+    assert (
+        client.get(f"/v1/geofences/{f['id']}/routes/nope/{c0['exit_gate']}", headers=fleet.h(fleet.manager)).status_code
+        == 404
+    )
     from tests.conftest import make_fleet
 
     other = make_fleet(engine, "Rival", "RV-2")
@@ -110,22 +129,38 @@ def test_geofence_crossings_route_comparison_and_summary(client, fleet, engine, 
 
 def test_bad_geojson_is_a_clear_422(client, fleet):
     h = fleet.h(fleet.analyst)
-    j = {"id": 1, "centre_lat": 51.5, "centre_lon": 0.3, "radius_m": 20.0,
-         "arms": [{"name": "a1", "bearing_deg": 0.0}, {"name": "a2", "bearing_deg": 120.0}]}
+    j = {
+        "id": 1,
+        "centre_lat": 51.5,
+        "centre_lon": 0.3,
+        "radius_m": 20.0,
+        "arms": [{"name": "a1", "bearing_deg": 0.0}, {"name": "a2", "bearing_deg": 120.0}],
+    }
     good = junction_geojson(j, 40.0)
     assert client.post("/v1/geofences", json=good, headers=h).status_code == 201
     assert client.post("/v1/geofences", json=good, headers=h).status_code == 409
     r = client.post("/v1/geofences", json={"type": "FeatureCollection"}, headers=h)
     assert r.status_code == 422 and "geofence" in r.json()["message"]
     bow = {**good, "features": [dict(good["features"][0]), *good["features"][1:]]}
-    bow["features"][0] = {**bow["features"][0], "properties": {"role": "border", "id": "bow"},
-                          "geometry": {"type": "Polygon", "coordinates": [[[0.3, 51.5], [0.301, 51.501], [0.301, 51.5],
-                                                                           [0.3, 51.501], [0.3, 51.5]]]}}
+    bow["features"][0] = {
+        **bow["features"][0],
+        "properties": {"role": "border", "id": "bow"},
+        "geometry": {
+            "type": "Polygon",
+            "coordinates": [[[0.3, 51.5], [0.301, 51.501], [0.301, 51.5], [0.3, 51.501], [0.3, 51.5]]],
+        },
+    }
     r = client.post("/v1/geofences", json=bow, headers=h)
     assert r.status_code == 422 and ("self" in r.json()["message"].lower() or "valid" in r.json()["message"])
     far = dict(good)
-    far["features"] = [*good["features"], {"type": "Feature", "properties": {"role": "entry", "name": "far"},
-                                           "geometry": {"type": "Point", "coordinates": [1.0, 52.0]}}]
+    far["features"] = [
+        *good["features"],
+        {
+            "type": "Feature",
+            "properties": {"role": "entry", "name": "far"},
+            "geometry": {"type": "Point", "coordinates": [1.0, 52.0]},
+        },
+    ]
     far["features"][0] = {**far["features"][0], "properties": {"role": "border", "id": "far", "name": "x"}}
     r = client.post("/v1/geofences", json=far, headers=h)
     assert r.status_code == 422 and "outside" in r.json()["message"]

@@ -22,9 +22,11 @@ FEW = ("wheel_speed", "engine_speed", "accel_pedal", "brake_switch")
 
 def counts(engine) -> tuple[int, int, int]:
     with session_scope(engine) as s:
-        return (s.scalar(select(func.count()).select_from(Packet)),
-                s.scalar(select(func.count()).select_from(SampleBlock)),
-                s.scalar(select(func.count()).select_from(Trip)))
+        return (
+            s.scalar(select(func.count()).select_from(Packet)),
+            s.scalar(select(func.count()).select_from(SampleBlock)),
+            s.scalar(select(func.count()).select_from(Trip)),
+        )
 
 
 @pytest.fixture
@@ -53,8 +55,9 @@ def test_msgpack_binary_and_gzip_give_identical_content(client, fleet, t0):
     doc = dict(pkt)
     doc["signals"] = {n: {k: np.asarray(c[k], "<f8").tobytes() for k in ("t", "v")} for n, c in pkt["signals"].items()}
     body = gzip.compress(msgpack.packb(doc, use_bin_type=True))
-    r = client.post(URL, content=body, headers={**fleet.dev, "Content-Type": "application/msgpack",
-                                                "Content-Encoding": "gzip"})
+    r = client.post(
+        URL, content=body, headers={**fleet.dev, "Content-Type": "application/msgpack", "Content-Encoding": "gzip"}
+    )
     assert r.status_code == 201, r.text
     # the same content as JSON is recognised as the same packet
     r2 = client.post(URL, json=pkt, headers=fleet.dev)
@@ -79,8 +82,7 @@ def test_duplicate_retry_is_stored_once_and_conflict_is_409(client, fleet, engin
 
 def test_out_of_order_packets_form_one_trip_in_time_order(client, fleet, engine, t0):
     rng = np.random.default_rng(4)
-    pkts = [make_packet(k, t0 + 10 * k, rng, signals=FEW, ignition_on=k == 0, ignition_off=k == 5)
-            for k in range(6)]
+    pkts = [make_packet(k, t0 + 10 * k, rng, signals=FEW, ignition_on=k == 0, ignition_off=k == 5) for k in range(6)]
     for k in (3, 0, 5, 1, 4, 2):
         assert client.post(URL, json=pkts[k], headers=fleet.dev).status_code == 201
     trips = client.get("/v1/trips", headers=fleet.h(fleet.manager)).json()
@@ -115,8 +117,11 @@ def test_trip_codes_several_a_day_and_across_midnight(client, fleet):
     for k, s in enumerate(starts):
         for j in range(2):
             t = s + 30 * j if k < 2 else s + j * 60
-            client.post(URL, json=make_packet(seq, t, rng, signals=FEW, ignition_on=j == 0, ignition_off=j == 1),
-                        headers=fleet.dev).raise_for_status()
+            client.post(
+                URL,
+                json=make_packet(seq, t, rng, signals=FEW, ignition_on=j == 0, ignition_off=j == 1),
+                headers=fleet.dev,
+            ).raise_for_status()
             seq += 1
     trips = client.get("/v1/trips", headers=fleet.h(fleet.manager)).json()
     import datetime as dt
@@ -151,24 +156,27 @@ def test_trip_driver_is_the_assigned_one_at_trip_start(client, engine, global_ad
     f = make_fleet(engine, "Driverco", "DR-1")
     h = {"Authorization": f"Bearer {global_admin}"}
     d2 = client.post("/v1/admin/drivers", json={"fleet": str(f.fleet_id), "name": "Second"}, headers=h).json()
-    client.post("/v1/admin/assignments", json={"truck": "DR-1", "driver": str(d2["id"]), "from_s": t0 + 1000},
-                headers=h).raise_for_status()
+    client.post(
+        "/v1/admin/assignments", json={"truck": "DR-1", "driver": str(d2["id"]), "from_s": t0 + 1000}, headers=h
+    ).raise_for_status()
     rng = np.random.default_rng(9)
-    client.post(URL, json=make_packet(0, t0, rng, signals=FEW, ignition_on=True, ignition_off=True),
-                headers=f.dev).raise_for_status()
-    client.post(URL, json=make_packet(1, t0 + 2000, rng, signals=FEW, ignition_on=True, ignition_off=True),
-                headers=f.dev).raise_for_status()
+    client.post(
+        URL, json=make_packet(0, t0, rng, signals=FEW, ignition_on=True, ignition_off=True), headers=f.dev
+    ).raise_for_status()
+    client.post(
+        URL, json=make_packet(1, t0 + 2000, rng, signals=FEW, ignition_on=True, ignition_off=True), headers=f.dev
+    ).raise_for_status()
     trips = client.get("/v1/trips", headers=f.h(f.manager)).json()
     assert [t["driver_id"] for t in trips] == [f.driver_id, d2["id"]]
 
 
 # ---------------------------------------------------------------------------------------------- rejections
 
+
 def _bad(client, fleet, engine, pkt=None, *, content=None, headers=None, status=422):
     before = counts(engine)
     hdrs = {**fleet.dev, **(headers or {})}
-    r = client.post(URL, json=pkt, headers=hdrs) if content is None else client.post(URL, content=content,
-                                                                                   headers=hdrs)
+    r = client.post(URL, json=pkt, headers=hdrs) if content is None else client.post(URL, content=content, headers=hdrs)
     assert r.status_code == status, r.text
     assert counts(engine) == before, "a rejected packet must store nothing"
     j = r.json()
@@ -176,15 +184,18 @@ def _bad(client, fleet, engine, pkt=None, *, content=None, headers=None, status=
     return j
 
 
-@pytest.mark.parametrize("mutate, signal, reason", [
-    (lambda p: p["signals"].__setitem__("warp_drive", {"t": [1.0], "v": [1.0]}), "warp_drive", "unknown signal"),
-    (lambda p: p["signals"]["wheel_speed"]["v"].pop(), "wheel_speed", "unequal length"),
-    (lambda p: p["signals"]["wheel_speed"]["v"].__setitem__(3, float("nan")), "wheel_speed", "non-finite"),
-    (lambda p: p["signals"]["engine_speed"]["t"].__setitem__(5, 0.0), "engine_speed", "backwards"),
-    (lambda p: p["signals"]["wheel_speed"]["t"].__setitem__(-1, time.time() + 86400), "wheel_speed", "future"),
-    (lambda p: p["signals"]["accel_pedal"]["v"].__setitem__(2, 140.0), "accel_pedal", "physical range"),
-    (lambda p: p["signals"]["wheel_speed"]["v"].__setitem__(1, "fast"), "wheel_speed", "expected a number"),
-])
+@pytest.mark.parametrize(
+    "mutate, signal, reason",
+    [
+        (lambda p: p["signals"].__setitem__("warp_drive", {"t": [1.0], "v": [1.0]}), "warp_drive", "unknown signal"),
+        (lambda p: p["signals"]["wheel_speed"]["v"].pop(), "wheel_speed", "unequal length"),
+        (lambda p: p["signals"]["wheel_speed"]["v"].__setitem__(3, float("nan")), "wheel_speed", "non-finite"),
+        (lambda p: p["signals"]["engine_speed"]["t"].__setitem__(5, 0.0), "engine_speed", "backwards"),
+        (lambda p: p["signals"]["wheel_speed"]["t"].__setitem__(-1, time.time() + 86400), "wheel_speed", "future"),
+        (lambda p: p["signals"]["accel_pedal"]["v"].__setitem__(2, 140.0), "accel_pedal", "physical range"),
+        (lambda p: p["signals"]["wheel_speed"]["v"].__setitem__(1, "fast"), "wheel_speed", "expected a number"),
+    ],
+)
 def test_invalid_samples_rejected_naming_signal_index_reason(client, fleet, engine, t0, mutate, signal, reason):
     rng = np.random.default_rng(10)
     good = make_packet(0, t0, rng, signals=FEW)
@@ -223,17 +234,35 @@ def test_size_limits_and_gzip_bomb(client, fleet, engine, settings):
     _bad(client, fleet, engine, content=big, headers={"Content-Type": "application/json"}, status=413)
     bomb = gzip.compress(b" " * (settings.max_decompressed_bytes + 10))
     assert len(bomb) < settings.max_body_bytes
-    j = _bad(client, fleet, engine, content=bomb, headers={"Content-Type": "application/json",
-                                                           "Content-Encoding": "gzip"}, status=413)
+    j = _bad(
+        client,
+        fleet,
+        engine,
+        content=bomb,
+        headers={"Content-Type": "application/json", "Content-Encoding": "gzip"},
+        status=413,
+    )
     assert "decompressed" in j["message"]
-    _bad(client, fleet, engine, content=b"\x1f\x8b garbage", headers={"Content-Type": "application/json",
-                                                                       "Content-Encoding": "gzip"}, status=400)
+    _bad(
+        client,
+        fleet,
+        engine,
+        content=b"\x1f\x8b garbage",
+        headers={"Content-Type": "application/json", "Content-Encoding": "gzip"},
+        status=400,
+    )
 
 
 def test_wrong_content_type_or_encoding_415(client, fleet, engine):
     _bad(client, fleet, engine, content=b"seq=1", headers={"Content-Type": "text/plain"}, status=415)
-    _bad(client, fleet, engine, content=b"{}", headers={"Content-Type": "application/json",
-                                                         "Content-Encoding": "br"}, status=415)
+    _bad(
+        client,
+        fleet,
+        engine,
+        content=b"{}",
+        headers={"Content-Type": "application/json", "Content-Encoding": "br"},
+        status=415,
+    )
 
 
 def test_auth_missing_wrong_and_other_trucks_device(client, fleet, engine, t0):
@@ -260,8 +289,10 @@ def test_flood_from_one_device_gets_429_without_hurting_others(engine, settings,
     a, b = make_fleet(engine, "Flood A", "FA-1"), make_fleet(engine, "Flood B", "FB-1")
     rng = np.random.default_rng(12)
     with TestClient(app) as c:
-        statuses = [c.post(URL, json=make_packet(k, t0 + 10 * k, rng, signals=("wheel_speed",)),
-                           headers=a.dev) for k in range(8)]
+        statuses = [
+            c.post(URL, json=make_packet(k, t0 + 10 * k, rng, signals=("wheel_speed",)), headers=a.dev)
+            for k in range(8)
+        ]
         assert [r.status_code for r in statuses[:3]] == [201] * 3
         limited = [r for r in statuses if r.status_code == 429]
         assert limited and all(int(r.headers["Retry-After"]) >= 1 for r in limited)
@@ -270,6 +301,7 @@ def test_flood_from_one_device_gets_429_without_hurting_others(engine, settings,
 
 
 # ----------------------------------------------------------------------------------------------- tenancy
+
 
 def test_manager_of_another_fleet_gets_404_not_403(client, fleet, engine, t0):
     rng = np.random.default_rng(13)
@@ -288,8 +320,11 @@ def test_samples_query_filters_signals_time_and_csv(client, fleet, t0):
     rng = np.random.default_rng(14)
     pkt = make_packet(0, t0, rng, signals=FEW)
     trip_id = client.post(URL, json=pkt, headers=fleet.dev).json()["trip_ids"][0]
-    r = client.get(f"/v1/trips/{trip_id}/samples", params={"signals": "wheel_speed", "from": t0 + 2, "to": t0 + 3},
-                   headers=fleet.h(fleet.manager))
+    r = client.get(
+        f"/v1/trips/{trip_id}/samples",
+        params={"signals": "wheel_speed", "from": t0 + 2, "to": t0 + 3},
+        headers=fleet.h(fleet.manager),
+    )
     t = np.asarray(pkt["signals"]["wheel_speed"]["t"])
     assert r.json()["signals"]["wheel_speed"]["t"] == t[(t >= t0 + 2) & (t <= t0 + 3)].tolist()
     assert set(r.json()["signals"]) == {"wheel_speed"}

@@ -13,15 +13,26 @@ from pipelines.tripdata import RawTrip
 
 URL = "/v1/ingest/packets"
 #: wire resolution of each FMS signal in the project DBC (FMS-Standard scalings, issue 11)
-RESOLUTION = {"wheel_speed": 1 / 256, "engine_speed": 0.125, "accel_pedal": 0.4, "engine_torque": 1.0,
-              "engine_load": 1.0, "fuel_rate": 0.05, "coolant_temp": 1.0, "ambient_temp": 0.03125,
-              "brake_switch": 0.0, "cruise_active": 0.0, "clutch_switch": 0.0}
+RESOLUTION = {
+    "wheel_speed": 1 / 256,
+    "engine_speed": 0.125,
+    "accel_pedal": 0.4,
+    "engine_torque": 1.0,
+    "engine_load": 1.0,
+    "fuel_rate": 0.05,
+    "coolant_temp": 1.0,
+    "ambient_temp": 0.03125,
+    "brake_switch": 0.0,
+    "cruise_active": 0.0,
+    "clutch_switch": 0.0,
+}
 
 
 @pytest.fixture(scope="module")
 def short_trip() -> RawTrip:
-    cfg = FleetConfig(trucks=1, days=1, seed=5, trips_per_day=(1, 1), motorway_km=1, rural_km=1, urban_features=1,
-                      routes=1)
+    cfg = FleetConfig(
+        trucks=1, days=1, seed=5, trips_per_day=(1, 1), motorway_km=1, rural_km=1, urban_features=1, routes=1
+    )
     raw = next(iter(simulate_fleet(cfg))).raw
     t0 = raw.t_start_s
     return RawTrip({n: s.window(t0, t0 + 120) for n, s in raw.signals.items()}, raw.meta)

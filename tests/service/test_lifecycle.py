@@ -25,8 +25,10 @@ FEW = ("wheel_speed", "engine_speed", "accel_pedal", "brake_switch")
 
 def ingest_trip(client: Any, fleet: Any, seq0: int, t0: float, n: int, rng: np.random.Generator) -> int:
     """Post ``n`` packets (ignition on at the first, off at the last) — out of order — and return the trip id."""
-    pkts = [make_packet(seq0 + i, t0 + 10.0 * i, rng, signals=FEW, ignition_on=i == 0, ignition_off=i == n - 1)
-            for i in range(n)]
+    pkts = [
+        make_packet(seq0 + i, t0 + 10.0 * i, rng, signals=FEW, ignition_on=i == 0, ignition_off=i == n - 1)
+        for i in range(n)
+    ]
     trip_ids = set()
     for pkt in pkts[1:] + pkts[:1]:
         r = client.post(URL, json=pkt, headers=fleet.dev)
@@ -60,9 +62,11 @@ def trips(client: Any, fleet: Any, engine: Any, tmp_path: Path) -> dict[str, int
     """Three closed trips two hours old: archived, archived with a broken archive, never archived."""
     rng = np.random.default_rng(11)
     t0 = float(int(time.time()) - 7200)
-    ids = {"archived": ingest_trip(client, fleet, 0, t0, 5, rng),
-           "broken": ingest_trip(client, fleet, 10, t0 + 600, 3, rng),
-           "unarchived": ingest_trip(client, fleet, 20, t0 + 1200, 3, rng)}
+    ids = {
+        "archived": ingest_trip(client, fleet, 0, t0, 5, rng),
+        "broken": ingest_trip(client, fleet, 10, t0 + 600, 3, rng),
+        "unarchived": ingest_trip(client, fleet, 20, t0 + 1200, 3, rng),
+    }
     archive(engine, ids["archived"], tmp_path / "a.mcap")
     archive(engine, ids["broken"], tmp_path / "b.mcap")
     (tmp_path / "b.mcap").write_bytes(b"not an archive")
@@ -102,8 +106,7 @@ def test_purge_deletes_only_old_verified_archived_trips_and_restore_is_exact(cli
     assert out["samples"] == rep.samples_deleted
     assert samples(client, fleet, trips["archived"]) == before  # bit-exact: JSON floats round-trip exactly
     with session_scope(engine) as s:
-        restored_packets = set(s.scalars(select(SampleBlock.packet_id)
-                                         .where(SampleBlock.trip_id == trips["archived"])))
+        restored_packets = set(s.scalars(select(SampleBlock.packet_id).where(SampleBlock.trip_id == trips["archived"])))
     assert restored_packets == block_packets  # blocks follow the original packets again
 
 

@@ -11,8 +11,7 @@ from service.cli import main
 from service.worker import Worker
 from tests.service.factories import post_trips
 
-CFG = FleetConfig(trucks=1, days=2, seed=8, trips_per_day=(2, 2), motorway_km=3, rural_km=2, urban_features=2,
-                  routes=1)
+CFG = FleetConfig(trucks=1, days=2, seed=8, trips_per_day=(2, 2), motorway_km=3, rural_km=2, urban_features=2, routes=1)
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,7 @@ def test_healthz_readyz_metrics(client, fleet):
     assert r.status_code == 200 and r.json()["migrations"]["current"] == r.json()["migrations"]["head"]
     rng = np.random.default_rng(0)
     client.post("/v1/ingest/packets", json=make_packet(0, 1.7e9, rng, signals=("wheel_speed",)), headers=fleet.dev)
-    client.post("/v1/ingest/packets", json={"seq": 1, "signals": {"nope": {"t": [1.7e9], "v": [1]}}},
-                headers=fleet.dev)
+    client.post("/v1/ingest/packets", json={"seq": 1, "signals": {"nope": {"t": [1.7e9], "v": [1]}}}, headers=fleet.dev)
     m = client.get("/metrics").text
     assert "haulwise_ingest_samples_total" in m and 'haulwise_ingest_packets_total{outcome="accepted"}' in m
     assert 'haulwise_ingest_rejects_total{reason="invalid_packet"}' in m

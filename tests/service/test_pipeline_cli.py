@@ -10,8 +10,9 @@ import pytest
 from pipelines.emulator.fleet import FleetConfig, write_fleet
 from service.cli import main
 
-CFG = FleetConfig(trucks=2, days=1, seed=11, trips_per_day=(1, 1), motorway_km=1, rural_km=1, urban_features=1,
-                  routes=1)
+CFG = FleetConfig(
+    trucks=2, days=1, seed=11, trips_per_day=(1, 1), motorway_km=1, rural_km=1, urban_features=1, routes=1
+)
 
 
 @pytest.fixture(scope="module")
@@ -21,8 +22,7 @@ def archive_dir(tmp_path_factory):
 
 def test_pipeline_run_over_archives_is_resumable(archive_dir, tmp_path, capsys):
     out = tmp_path / "summaries.parquet"
-    assert main(["pipeline", "run", "--archive", str(archive_dir), "--out", str(out), "--workers", "1",
-                 "--json"]) == 0
+    assert main(["pipeline", "run", "--archive", str(archive_dir), "--out", str(out), "--workers", "1", "--json"]) == 0
     first = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     n_trips = len(json.loads((archive_dir / "fleet.json").read_text())["trips"])
     assert first["processed"] == n_trips and first["failed"] == 0
@@ -33,13 +33,16 @@ def test_pipeline_run_over_archives_is_resumable(archive_dir, tmp_path, capsys):
         with open(str(row["path"]).replace(".mcap", ".truth.json")) as fh:
             truth = json.load(fh)
         assert row["distance_m"] == pytest.approx(truth["distance_m"], rel=0.035)
-    assert main(["pipeline", "run", "--archive", str(archive_dir), "--out", str(out), "--workers", "1",
-                 "--json"]) == 0
+    assert main(["pipeline", "run", "--archive", str(archive_dir), "--out", str(out), "--workers", "1", "--json"]) == 0
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert again["processed"] == 0  # resumed: nothing left to do
     assert len(pd.read_parquet(out)) == n_trips
-    assert main(["pipeline", "run", "--archive", str(archive_dir), "--out", str(out), "--workers", "1", "--force",
-                 "--json"]) == 0
+    assert (
+        main(
+            ["pipeline", "run", "--archive", str(archive_dir), "--out", str(out), "--workers", "1", "--force", "--json"]
+        )
+        == 0
+    )
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["processed"] == n_trips
 
 

@@ -9,8 +9,7 @@ from pipelines.packets import packetize
 from service.loggerclient import LoggerClient
 from service.worker import Worker
 
-CFG = FleetConfig(trucks=1, days=1, seed=3, trips_per_day=(1, 1), motorway_km=2, rural_km=1, urban_features=2,
-                  routes=1)
+CFG = FleetConfig(trucks=1, days=1, seed=3, trips_per_day=(1, 1), motorway_km=2, rural_km=1, urban_features=2, routes=1)
 
 
 @pytest.fixture(scope="module")
@@ -18,8 +17,9 @@ def emulated_trip():
     return next(iter(simulate_fleet(CFG)))
 
 
-def test_closed_trip_is_processed_by_worker_and_results_served(client, fleet, engine, env_settings, emulated_trip,
-                                                               tmp_path):
+def test_closed_trip_is_processed_by_worker_and_results_served(
+    client, fleet, engine, env_settings, emulated_trip, tmp_path
+):
     lc = LoggerClient("http://testserver", fleet.device_key, client=client)
     rep = lc.send_all(packetize(emulated_trip.raw, 10.0))
     assert rep.rejected == 0 and rep.gave_up == 0

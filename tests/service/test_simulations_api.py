@@ -10,17 +10,26 @@ from service.worker import Worker
 def plant_fit(engine, fleet_id: int, driver_id: int, q1s: float) -> None:
     """A completed fit with known weights (the fitting itself is tested in test_drivermodel_api)."""
     with session_scope(engine) as s:
-        s.add(DriverFit(fleet_id=fleet_id, driver_id=driver_id, source="sessions", task="drive-cycle", request={},
-                        status="done", result={"weights": {"q1s": q1s, "q1phi": 0.0, "q1phidot": 0.0, "q1d": 0.0,
-                                                           "r1": 1.0}, "gamma": 0.01}))
+        s.add(
+            DriverFit(
+                fleet_id=fleet_id,
+                driver_id=driver_id,
+                source="sessions",
+                task="drive-cycle",
+                request={},
+                status="done",
+                result={"weights": {"q1s": q1s, "q1phi": 0.0, "q1phidot": 0.0, "q1d": 0.0, "r1": 1.0}, "gamma": 0.01},
+            )
+        )
 
 
 def test_what_if_for_two_drivers_and_bad_requests(client, fleet, engine, env_settings):
     from tests.conftest import make_fleet
 
     h = fleet.h(fleet.analyst)
-    d2 = client.post("/v1/admin/drivers", json={"fleet": str(fleet.fleet_id), "name": "Second"},
-                     headers=fleet.h(fleet.admin)).json()["id"]
+    d2 = client.post(
+        "/v1/admin/drivers", json={"fleet": str(fleet.fleet_id), "name": "Second"}, headers=fleet.h(fleet.admin)
+    ).json()["id"]
     # nobody fitted yet: a clear 422 saying what to do first
     r = client.post("/v1/simulations", json={"scenario": "cycle:cshvr"}, headers=h)
     assert r.status_code == 422 and "fit" in r.json()["message"]
@@ -28,12 +37,18 @@ def test_what_if_for_two_drivers_and_bad_requests(client, fleet, engine, env_set
     r = client.post("/v1/simulations", json={"drivers": [fleet.driver_id, d2]}, headers=h)
     assert r.status_code == 422 and str(d2) in r.json()["message"]
     plant_fit(engine, fleet.fleet_id, d2, 150.0)
-    bad = [({"rho1": 1.5}, "rho1"), ({"frameworks": ["telepathic"]}, "frameworks"),
-           ({"scenario": "cycle:nope"}, "cycle"), ({"scenario": "moon"}, "scenario"),
-           ({"horizon_s": 0}, "horizon_s"), ({"frameworks": ["cooperative"], "rho1": 1.0}, "rho1"),
-           ({"pedal": {"target": "green"}}, "pedal.target"),
-           ({"pedal": {"target": "eco", "max_speed_mps": 99}}, "pedal.max_speed_mps"),
-           ({"pedal": {"haptic": "sometimes"}}, "pedal.haptic"), ({"brake": "banana"}, "brake")]
+    bad = [
+        ({"rho1": 1.5}, "rho1"),
+        ({"frameworks": ["telepathic"]}, "frameworks"),
+        ({"scenario": "cycle:nope"}, "cycle"),
+        ({"scenario": "moon"}, "scenario"),
+        ({"horizon_s": 0}, "horizon_s"),
+        ({"frameworks": ["cooperative"], "rho1": 1.0}, "rho1"),
+        ({"pedal": {"target": "green"}}, "pedal.target"),
+        ({"pedal": {"target": "eco", "max_speed_mps": 99}}, "pedal.max_speed_mps"),
+        ({"pedal": {"haptic": "sometimes"}}, "pedal.haptic"),
+        ({"brake": "banana"}, "brake"),
+    ]
     for body, field in bad:
         r = client.post("/v1/simulations", json=body, headers=h)
         assert r.status_code == 422 and field in r.text, (body, r.text)
@@ -55,8 +70,9 @@ def test_what_if_for_two_drivers_and_bad_requests(client, fleet, engine, env_set
     assert done["status"] == "done", done["jobs"]
     assert {x["driver_id"] for x in done["results"]} == {fleet.driver_id, d2}
     rows = done["summary"]
-    assert {(x["driver_id"], x["framework"]) for x in rows} == {(d, f) for d in (fleet.driver_id, d2)
-                                                               for f in ("decentralised", "one-sided")}
+    assert {(x["driver_id"], x["framework"]) for x in rows} == {
+        (d, f) for d in (fleet.driver_id, d2) for f in ("decentralised", "one-sided")
+    }
     for x in rows:
         assert set(x["fuel_saving_pct"]) >= {"mean", "ci_low", "ci_high", "n"}
     listed = client.get("/v1/simulations?status=done", headers=fleet.h(fleet.manager)).json()

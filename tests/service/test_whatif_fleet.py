@@ -26,8 +26,17 @@ from service.worker import Worker
 
 pytestmark = pytest.mark.slow
 
-CFG = FleetConfig(trucks=2, days=30, seed=21, styles=("aggressive", "economical"), trips_per_day=(1, 1),
-                  motorway_km=3, rural_km=2, urban_features=2, routes=1)
+CFG = FleetConfig(
+    trucks=2,
+    days=30,
+    seed=21,
+    styles=("aggressive", "economical"),
+    trips_per_day=(1, 1),
+    motorway_km=3,
+    rural_km=2,
+    urban_features=2,
+    routes=1,
+)
 
 
 def _run_two_workers(engine) -> list[Worker]:
@@ -50,8 +59,9 @@ def test_fleet_whatif_over_an_emulated_month_of_both_styles(live_url, global_adm
     from service.models import Driver, Job, Trip, Truck
 
     # one logger packet a minute (the same samples as 10 s packets, a sixth of the requests: 2.5x faster here)
-    summary = post_fleet(live_url, global_admin, CFG, fleet_name="What-if fleet", threads=1, flaky_link=False,
-                         packet_s=60.0)
+    summary = post_fleet(
+        live_url, global_admin, CFG, fleet_name="What-if fleet", threads=1, flaky_link=False, packet_s=60.0
+    )
     assert summary.report.rejected == 0 and summary.report.gave_up == 0
     assert len(summary.trip_ids) == CFG.trucks * CFG.days
     with session_scope(engine) as s:
@@ -88,8 +98,15 @@ def test_fleet_whatif_over_an_emulated_month_of_both_styles(live_url, global_adm
         maps = {tid: c.get(f"/v1/trucks/{tid}/maps").json()["latest"] for tid in trucks}
         assert all(m is not None for m in maps.values())
 
-        eco = {"scenario": "trips", "frameworks": ["decentralised", "one-sided"], "rho1": 0.75, "duration_s": 600,
-               "max_trips": CFG.days, "pedal": {"target": "eco", "haptic": True}, "brake": True}
+        eco = {
+            "scenario": "trips",
+            "frameworks": ["decentralised", "one-sided"],
+            "rho1": 0.75,
+            "duration_s": 600,
+            "max_trips": CFG.days,
+            "pedal": {"target": "eco", "haptic": True},
+            "brake": True,
+        }
         thesis = {k: v for k, v in eco.items() if k not in ("pedal", "brake")}
         sims = {}
         for name, body in (("eco", eco), ("thesis", thesis)):
@@ -119,8 +136,10 @@ def test_fleet_whatif_over_an_emulated_month_of_both_styles(live_url, global_adm
     saving_t = {(style, fw): by_t[(did, fw)]["fuel_saving_pct"] for style, did in drivers.items() for fw in fws}
 
     def fmt(d):  # type: ignore[no-untyped-def]
-        return {f"{k[0]}/{k[1]}": f"{v['mean']:+.3f} [{v['ci_low']:+.3f}, {v['ci_high']:+.3f}] (n={v['n']})"
-                for k, v in d.items()}
+        return {
+            f"{k[0]}/{k[1]}": f"{v['mean']:+.3f} [{v['ci_low']:+.3f}, {v['ci_high']:+.3f}] (n={v['n']})"
+            for k, v in d.items()
+        }
 
     print("\non-road weights", {k: round(v["q1s"]) for k, v in weights.items()})
     print("eco pedal + brake, predicted fuel saving % (mean [95 % CI])", fmt(saving))

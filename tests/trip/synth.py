@@ -31,8 +31,9 @@ from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, TruckSpec
 RATE = 20.0
 DT = 1.0 / RATE
 LAT0, LON0 = 52.0, -1.0
-_FWD = Transformer.from_crs("EPSG:4326", f"+proj=aeqd +lat_0={LAT0} +lon_0={LON0} +datum=WGS84 +units=m",
-                            always_xy=True)
+_FWD = Transformer.from_crs(
+    "EPSG:4326", f"+proj=aeqd +lat_0={LAT0} +lon_0={LON0} +datum=WGS84 +units=m", always_xy=True
+)
 
 
 @dataclass(frozen=True)
@@ -107,11 +108,23 @@ def _route(cfg: SynthConfig, rng: np.random.Generator):
         legs.append(("straight", rng.uniform(400, 1500), v_leg, {}))
         r = rng.uniform(0, 1)
         if r < 0.4:
-            legs.append(("roundabout", 0.0, rng.uniform(6.0, 8.0),
-                         {"radius": rng.uniform(15, 25), "sweep_deg": rng.choice([180.0, 270.0, 360.0])}))
+            legs.append(
+                (
+                    "roundabout",
+                    0.0,
+                    rng.uniform(6.0, 8.0),
+                    {"radius": rng.uniform(15, 25), "sweep_deg": rng.choice([180.0, 270.0, 360.0])},
+                )
+            )
         elif r < 0.8:
-            legs.append(("turn", 0.0, rng.uniform(4.5, 7.0),
-                         {"radius": rng.uniform(12, 22), "angle_deg": rng.choice([-90.0, 90.0])}))
+            legs.append(
+                (
+                    "turn",
+                    0.0,
+                    rng.uniform(4.5, 7.0),
+                    {"radius": rng.uniform(12, 22), "angle_deg": rng.choice([-90.0, 90.0])},
+                )
+            )
         else:
             legs.append(("stop", 0.0, 0.0, {"wait_s": rng.uniform(10, 40)}))
         if i % 3 == 1:
@@ -177,8 +190,25 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
     ratios = np.array(truck.gear_ratios) * truck.final_drive / truck.wheel_radius_m
     M = cfg.mass_kg
     n_max = int(cfg.duration_s * RATE)
-    rec = {k: np.zeros(n_max) for k in ("v", "a", "s", "psi", "kappa", "gear", "w", "pedal", "brake", "cruise",
-                                         "torque_pct", "grade", "elev", "shift")}
+    rec = {
+        k: np.zeros(n_max)
+        for k in (
+            "v",
+            "a",
+            "s",
+            "psi",
+            "kappa",
+            "gear",
+            "w",
+            "pedal",
+            "brake",
+            "cruise",
+            "torque_pct",
+            "grade",
+            "elev",
+            "shift",
+        )
+    }
     v, s, psi = 0.0, 0.0, 0.0
     gear, shift_left, shift_to = 1, 0.0, 1
     stop_idx = 0
@@ -237,12 +267,16 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
         if shifting:
             frac = 1.0 - shift_left / 0.4
             w_eng = max(idle, ((1 - frac) * ratios[gear - 1] + frac * ratios[shift_to - 1]) * v)
-        T_full = min(truck.max_torque_nm, truck.max_power_w / w_eng) if w_eng >= 104.0 else \
-            truck.max_torque_nm * (0.55 + 0.45 * (w_eng - idle) / (104.0 - idle))
+        T_full = (
+            min(truck.max_torque_nm, truck.max_power_w / w_eng)
+            if w_eng >= 104.0
+            else truck.max_torque_nm * (0.55 + 0.45 * (w_eng - idle) / (104.0 - idle))
+        )
         G_w = truck.gear_ratios[gear - 1] * truck.final_drive / truck.wheel_radius_m
         F_full = truck.drivetrain_efficiency * T_full * G_w
-        resist = (0.5 * RHO_AIR_KGPM3 * truck.cda_m2 * v * v
-                  + M * G_MPS2 * (math.sin(grade) + truck.crr * math.cos(grade)))
+        resist = 0.5 * RHO_AIR_KGPM3 * truck.cda_m2 * v * v + M * G_MPS2 * (
+            math.sin(grade) + truck.crr * math.cos(grade)
+        )
         err = v_ref - v
         a_des = max(min(kp * err, 1.0), -1.5)
         F_req = M * a_des + resist
@@ -282,7 +316,7 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
             T = 0.0
         F = truck.drivetrain_efficiency * T * truck.gear_ratios[gear - 1] * truck.final_drive / truck.wheel_radius_m
         # rotating parts add their equivalent mass (engine side only with the driveline closed)
-        m_wheels = truck.wheel_inertia_kgm2 / truck.wheel_radius_m ** 2
+        m_wheels = truck.wheel_inertia_kgm2 / truck.wheel_radius_m**2
         m_eff = M + (m_wheels if shifting else truck.rotating_mass_kg(gear))
         acc = (F - F_brake - resist) / m_eff
         if v <= 0 and acc < 0:
@@ -338,19 +372,39 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
         _, idx = _tree.query(np.column_stack((xx[ok], yy[ok])))
         out[ok] = np.interp(_s[idx], _sc, _hc)  # bilinear-like between cell centres along the road
         return out
+
     dem = CallableElevation(dem_fn, name="synth-dem")
 
     # --- truth states (Tables 2-5/2-6) per sample
-    st_a = np.select([rec["v"] < 0.5, rec["a"] > 0.2, rec["a"] < -0.2],
-                     ["stationary", "accelerating", "decelerating"], "constant")
-    st_b = np.select([rec["brake"] > 0.5, rec["cruise"] > 0.5, rec["pedal"] > 5.0],
-                     ["braking", "cruise", "accelerator"], "coasting")
+    st_a = np.select(
+        [rec["v"] < 0.5, rec["a"] > 0.2, rec["a"] < -0.2], ["stationary", "accelerating", "decelerating"], "constant"
+    )
+    st_b = np.select(
+        [rec["brake"] > 0.5, rec["cruise"] > 0.5, rec["pedal"] > 5.0], ["braking", "cruise", "accelerator"], "coasting"
+    )
     st_b = np.where(st_a == "stationary", "", st_b)
-    samples = pd.DataFrame({"t_s": t, "speed_mps": rec["v"], "accel_mps2": rec["a"], "distance_m": rec["s"],
-                            "gear": rec["gear"].astype(int), "grade_rad": rec["grade"], "elev_m": road_h, "x_m": x,
-                            "y_m": y, "lat_deg": lat, "lon_deg": lon, "pedal_pct": rec["pedal"],
-                            "brake": rec["brake"] > 0.5, "cruise": rec["cruise"] > 0.5, "state_a": st_a,
-                            "state_b": st_b, "engine_speed_radps": rec["w"], "torque_pct": rec["torque_pct"]})
+    samples = pd.DataFrame(
+        {
+            "t_s": t,
+            "speed_mps": rec["v"],
+            "accel_mps2": rec["a"],
+            "distance_m": rec["s"],
+            "gear": rec["gear"].astype(int),
+            "grade_rad": rec["grade"],
+            "elev_m": road_h,
+            "x_m": x,
+            "y_m": y,
+            "lat_deg": lat,
+            "lon_deg": lon,
+            "pedal_pct": rec["pedal"],
+            "brake": rec["brake"] > 0.5,
+            "cruise": rec["cruise"] > 0.5,
+            "state_a": st_a,
+            "state_b": st_b,
+            "engine_speed_radps": rec["w"],
+            "torque_pct": rec["torque_pct"],
+        }
+    )
     jrows = []
     for kind, a, b, _v in slow_marks:
         ia = int(np.searchsorted(rec["s"], a))
@@ -358,16 +412,25 @@ def generate(cfg: SynthConfig, truck: TruckSpec, rng: np.random.Generator) -> Sy
         if ib >= n or ia >= n:
             continue
         im = (ia + ib) // 2
-        jrows.append({"t_start_s": t[ia], "t_end_s": t[min(ib, n - 1)], "t_mid_s": t[im], "kind": kind,
-                      "x_m": x[im], "y_m": y[im]})
+        jrows.append(
+            {
+                "t_start_s": t[ia],
+                "t_end_s": t[min(ib, n - 1)],
+                "t_mid_s": t[im],
+                "kind": kind,
+                "x_m": x[im],
+                "y_m": y[im],
+            }
+        )
     junctions = pd.DataFrame(jrows, columns=["t_start_s", "t_end_s", "t_mid_s", "kind", "x_m", "y_m"])
 
     raw = _to_raw(cfg, truck, samples, rec, rng)
     return SynthTrip(raw, Truth(samples, junctions, M, {"s_total_m": s_total}), dem, truck)
 
 
-def _sample(name: str, t_truth: np.ndarray, y: np.ndarray, rng: np.random.Generator, kind: str = "linear",
-            jitter: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def _sample(
+    name: str, t_truth: np.ndarray, y: np.ndarray, rng: np.random.Generator, kind: str = "linear", jitter: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     rate = SIGNALS[name].rate_hz
     t0, t1 = t_truth[0], t_truth[-1]
     ts = t0 + rng.uniform(0, 1.0 / rate) + np.arange(0, t1 - t0, 1.0 / rate)
@@ -432,6 +495,7 @@ def _to_raw(cfg: SynthConfig, truck: TruckSpec, samples: pd.DataFrame, rec: dict
         put("accel_long", rec["a"], 0.3)
         put("accel_vert", np.zeros_like(v), 0.3)
     out["ignition"] = (np.array([t[0] - 1.0, t[-1] + 1.0]), np.array([1.0, 0.0]))
-    sigs = {k: SignalSeries(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)) for k, (a, b) in
-            out.items()}
+    sigs = {
+        k: SignalSeries(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)) for k, (a, b) in out.items()
+    }
     return RawTrip(sigs, {"truck": "synth", "style": cfg.style})

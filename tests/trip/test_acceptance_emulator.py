@@ -28,8 +28,7 @@ MIN_TURN_DEG = 30.0  # crossings that turn the truck less than this are straight
 
 @pytest.fixture(scope="module")
 def fleet() -> list[tuple[SimulatedTrip, TripResult, TripResult]]:
-    cfg = FleetConfig(trucks=2, days=5, seed=11, motorway_km=2.0, rural_km=2.0, urban_features=3,
-                      trips_per_day=(2, 2))
+    cfg = FleetConfig(trucks=2, days=5, seed=11, motorway_km=2.0, rural_km=2.0, urban_features=3, trips_per_day=(2, 2))
     out = []
     for trip in simulate_fleet(cfg):
         res = run_trip(trip.raw, DAF_CF85, elevation=trip.route.dem)
@@ -90,20 +89,30 @@ def _table(fleet: list[tuple[SimulatedTrip, TripResult, TripResult]]) -> pd.Data
         tb = st_b[st_b != ""].value_counts(normalize=True)
         m_true = trip.truth.summary["weighbridge_mass_kg"]
         s = res.summary
-        rows.append({
-            "style": trip.style, "trip": trip.trip_code, "gear_ok": gear_ok,
-            "j_found": fj, "j_true": nj, "j_match": md, "j_det": nd,
-            "g_found": fg, "g_true": ng, "g_match": mg, "g_det": ngd,
-            "rms_dem": float(np.sqrt(np.mean((eq21[sel] - grade_true[sel]) ** 2))),
-            "rms_fused": float(np.sqrt(np.mean((f["grade_rad"].to_numpy()[sel] - grade_true[sel]) ** 2))),
-            "err_eq22_kg": (s["eq22_mass_kg"] or np.nan) - m_true,
-            "err_improved_kg": (s["improved_mass_kg"] if s["improved_mass_kg"] is not None else np.nan) - m_true,
-            "err_joint_kg": (s["joint_mass_kg"] if s["joint_mass_kg"] is not None else np.nan) - m_true,
-            "err_ls_kg": (s["ls_mass_kg"] or np.nan) - m_true,
-            "ci_covers": bool(s["mass_ci_kg"] and s["mass_ci_kg"][0] <= m_true <= s["mass_ci_kg"][1]),
-            "dA_pp": 100 * max(abs(res.state_a[k]["share"] - ta.get(k, 0.0)) for k in res.state_a),
-            "dB_pp": 100 * max(abs(res.state_b[k]["share"] - tb.get(k, 0.0)) for k in res.state_b),
-        })
+        rows.append(
+            {
+                "style": trip.style,
+                "trip": trip.trip_code,
+                "gear_ok": gear_ok,
+                "j_found": fj,
+                "j_true": nj,
+                "j_match": md,
+                "j_det": nd,
+                "g_found": fg,
+                "g_true": ng,
+                "g_match": mg,
+                "g_det": ngd,
+                "rms_dem": float(np.sqrt(np.mean((eq21[sel] - grade_true[sel]) ** 2))),
+                "rms_fused": float(np.sqrt(np.mean((f["grade_rad"].to_numpy()[sel] - grade_true[sel]) ** 2))),
+                "err_eq22_kg": (s["eq22_mass_kg"] or np.nan) - m_true,
+                "err_improved_kg": (s["improved_mass_kg"] if s["improved_mass_kg"] is not None else np.nan) - m_true,
+                "err_joint_kg": (s["joint_mass_kg"] if s["joint_mass_kg"] is not None else np.nan) - m_true,
+                "err_ls_kg": (s["ls_mass_kg"] or np.nan) - m_true,
+                "ci_covers": bool(s["mass_ci_kg"] and s["mass_ci_kg"][0] <= m_true <= s["mass_ci_kg"][1]),
+                "dA_pp": 100 * max(abs(res.state_a[k]["share"] - ta.get(k, 0.0)) for k in res.state_a),
+                "dB_pp": 100 * max(abs(res.state_b[k]["share"] - tb.get(k, 0.0)) for k in res.state_b),
+            }
+        )
     df = pd.DataFrame(rows)
     with pd.option_context("display.width", 250, "display.max_columns", 30):
         print("\n", df.round(4).to_string())
@@ -134,9 +143,11 @@ def test_mass_improved_beats_eq22(table: pd.DataFrame) -> None:
     mae_imp = float(np.nanmedian(np.abs(table["err_improved_kg"])))
     mae_ls = float(np.nanmedian(np.abs(table["err_ls_kg"])))
     mae_joint = float(np.nanmedian(np.abs(table["err_joint_kg"])))
-    print(f"mass median |error|: eq 2.2 {mae_22:.0f} kg ({table['err_eq22_kg'].notna().sum()} trips with full-power "
-          f"samples), improved {mae_imp:.0f} kg (joint ML {mae_joint:.0f} kg, least squares {mae_ls:.0f} kg); "
-          f"its 95 % CI covers the truth in {table['ci_covers'].mean():.0%} of trips")
+    print(
+        f"mass median |error|: eq 2.2 {mae_22:.0f} kg ({table['err_eq22_kg'].notna().sum()} trips with full-power "
+        f"samples), improved {mae_imp:.0f} kg (joint ML {mae_joint:.0f} kg, least squares {mae_ls:.0f} kg); "
+        f"its 95 % CI covers the truth in {table['ci_covers'].mean():.0%} of trips"
+    )
     assert table["err_improved_kg"].notna().all()
     assert mae_imp < mae_22
 

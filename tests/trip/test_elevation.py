@@ -22,8 +22,18 @@ def _write_plane(path: Path, a: float, b: float, c: float) -> tuple[float, float
     lon_c = lon0 + (np.arange(cols) + 0.5) * d
     lat_c = lat0 - (np.arange(rows) + 0.5) * d
     z = a + b * lon_c[None, :] + c * lat_c[:, None]
-    with rasterio.open(path, "w", driver="GTiff", height=rows, width=cols, count=1, dtype="float64",
-                       crs="EPSG:4326", transform=Affine(d, 0.0, lon0, 0.0, -d, lat0), nodata=-9999.0) as ds:
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        height=rows,
+        width=cols,
+        count=1,
+        dtype="float64",
+        crs="EPSG:4326",
+        transform=Affine(d, 0.0, lon0, 0.0, -d, lat0),
+        nodata=-9999.0,
+    ) as ds:
         ds.write(z, 1)
     return lon0, lat0, d
 

@@ -62,7 +62,7 @@ def test_valid_mask_and_input_untouched() -> None:
 def test_derivative_of_quadratic_exact() -> None:
     rate = 20.0
     t = np.arange(0, 5, 1 / rate)
-    d = derivative(3 * t ** 2 + 2 * t, rate)
+    d = derivative(3 * t**2 + 2 * t, rate)
     np.testing.assert_allclose(d[1:-1], 6 * t[1:-1] + 2, atol=1e-9)
     assert np.isfinite(d).all()
 

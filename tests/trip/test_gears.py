@@ -55,6 +55,7 @@ def test_shift_holes_filled_with_nearer_gear_but_long_holes_kept() -> None:
     r[3] = ratios[5] * 1.02  # closer to gear 6
     r[6:12] = ratios[5]
     from pipelines.trip.gears import fill_shift_holes
+
     out = fill_shift_holes(g, r, ratios, max_len=3)
     assert out.tolist() == [5, 5, 5, 6, 6, 6, 0, 0, 0, 0, 0, 0, 6]
     g2 = np.array([5, 0, 6])

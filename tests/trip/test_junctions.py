@@ -35,8 +35,14 @@ def _path(segments: list[tuple[float, float, float]]):
 
 def test_turn_and_roundabout_found_with_kinds_and_radius() -> None:
     r_turn, r_rb = 15.0, 20.0
-    segs = [(60, 15, 0), (np.pi / 2 * r_turn / 6, 6, 1 / r_turn), (40, 15, 0),
-            (1.5 * np.pi * r_rb / 7, 7, -1 / r_rb), (40, 15, 0), (60, 22, 1 / 1000)]  # last: motorway bend
+    segs = [
+        (60, 15, 0),
+        (np.pi / 2 * r_turn / 6, 6, 1 / r_turn),
+        (40, 15, 0),
+        (1.5 * np.pi * r_rb / 7, 7, -1 / r_rb),
+        (40, 15, 0),
+        (60, 22, 1 / 1000),
+    ]  # last: motorway bend
     t, v, a_lat, lat, lon, windows = _path(segs)
     rng = np.random.default_rng(0)
     ev = detect_junctions(t, v, accel_lat_mps2=a_lat + rng.normal(0, 0.05, t.size), lat_deg=lat, lon_deg=lon)

@@ -77,9 +77,13 @@ def test_clock_jump_is_cut_out_of_the_grid() -> None:
 def test_resample_trip_converts_to_si_and_keeps_native_spacing() -> None:
     t_fast = np.arange(0, 10, 0.05)
     t_slow = np.arange(0, 10, 1.0)  # 1 Hz signal: 1 s spacing is not a gap
-    raw = from_columns({"wheel_speed": (t_fast, from_si("wheel_speed", np.full(t_fast.size, 10.0))),
-                        "engine_speed": (t_slow, from_si("engine_speed", np.full(t_slow.size, 150.0))),
-                        "latitude": (t_slow, np.full(t_slow.size, 52.0))})
+    raw = from_columns(
+        {
+            "wheel_speed": (t_fast, from_si("wheel_speed", np.full(t_fast.size, 10.0))),
+            "engine_speed": (t_slow, from_si("engine_speed", np.full(t_slow.size, 150.0))),
+            "latitude": (t_slow, np.full(t_slow.size, 52.0)),
+        }
+    )
     rs = resample_trip(raw, ["wheel_speed", "engine_speed", "latitude", "gps_speed"], max_gap_s=0.5)
     np.testing.assert_allclose(rs.values["wheel_speed"], 10.0)
     fin = np.isfinite(rs.values["latitude"])

@@ -13,6 +13,7 @@ from pipelines.trip.segmentation import StateA, classify_segment, douglas_peucke
 
 def reference_dp(t: np.ndarray, v: np.ndarray, tol: float) -> list[int]:
     """Straightforward recursive Douglas-Peucker with the vertical error |v − chord(t)|."""
+
     def rec(a: int, b: int) -> list[int]:
         if b - a < 2:
             return [a, b]
@@ -22,6 +23,7 @@ def reference_dp(t: np.ndarray, v: np.ndarray, tol: float) -> list[int]:
             i = a + 1 + k
             return rec(a, i)[:-1] + rec(i, b)
         return [a, b]
+
     return rec(0, len(t) - 1) if len(t) > 1 else list(range(len(t)))
 
 
@@ -74,8 +76,12 @@ def test_recovers_breakpoints_of_piecewise_linear_speed() -> None:
     kept = seg["t_end_s"].to_numpy()
     for corner in (20, 50, 60):
         assert np.min(np.abs(kept - corner)) < 0.5
-    for t_mid, state, acc in ((10, "accelerating", 0.5), (35, "constant", 0.0), (55, "decelerating", -1.0),
-                              (65, "stationary", 0.0)):
+    for t_mid, state, acc in (
+        (10, "accelerating", 0.5),
+        (35, "constant", 0.0),
+        (55, "decelerating", -1.0),
+        (65, "stationary", 0.0),
+    ):
         row = seg[(seg["t_start_s"] <= t_mid) & (seg["t_end_s"] > t_mid)].iloc[0]
         assert row["state_a"] == state
         assert row["mean_accel_mps2"] == pytest.approx(acc, abs=0.03)
@@ -83,16 +89,24 @@ def test_recovers_breakpoints_of_piecewise_linear_speed() -> None:
 
 def test_classify_segment_table_2_5() -> None:
     got = classify_segment([0.3, 0.1, -0.1, -0.5, 0.0], [5, 5, 5, 5, 0.1], [6, 5, 5, 4, 0.2])
-    assert got.tolist() == [StateA.ACCELERATING, StateA.CONSTANT, StateA.CONSTANT, StateA.DECELERATING,
-                            StateA.STATIONARY]
+    assert got.tolist() == [
+        StateA.ACCELERATING,
+        StateA.CONSTANT,
+        StateA.CONSTANT,
+        StateA.DECELERATING,
+        StateA.STATIONARY,
+    ]
 
 
-@pytest.mark.parametrize("bad", [
-    dict(t=[0, 1, 1], v=[0, 1, 2], tol=0.1),
-    dict(t=[0, 1, 2], v=[0, np.nan, 2], tol=0.1),
-    dict(t=[0, 1, 2], v=[0, 1, 2], tol=-1.0),
-    dict(t=[0, 1], v=[0, 1, 2], tol=0.1),
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(t=[0, 1, 1], v=[0, 1, 2], tol=0.1),
+        dict(t=[0, 1, 2], v=[0, np.nan, 2], tol=0.1),
+        dict(t=[0, 1, 2], v=[0, 1, 2], tol=-1.0),
+        dict(t=[0, 1], v=[0, 1, 2], tol=0.1),
+    ],
+)
 def test_bad_input_raises(bad: dict) -> None:
     with pytest.raises(TripInputError):
         douglas_peucker_speed(np.asarray(bad["t"], float), np.asarray(bad["v"], float), bad["tol"])
@@ -109,8 +123,7 @@ def test_simplify_track_in_metres() -> None:
 
     from pipelines.trip.segmentation import simplify_track
 
-    inv = Transformer.from_crs("+proj=aeqd +lat_0=51.5 +lon_0=-0.5 +datum=WGS84 +units=m", "EPSG:4326",
-                               always_xy=True)
+    inv = Transformer.from_crs("+proj=aeqd +lat_0=51.5 +lon_0=-0.5 +datum=WGS84 +units=m", "EPSG:4326", always_xy=True)
     # an L-shaped track: 1 km east then 1 km north, 1 m steps, ±0.3 m noise, one NaN fix
     rng = np.random.default_rng(0)
     x = np.concatenate((np.arange(0, 1000.0), np.full(1000, 1000.0)))
