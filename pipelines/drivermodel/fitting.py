@@ -32,6 +32,7 @@ target and the recorded pedal as what to reproduce, on the truck's vehicle model
 from __future__ import annotations
 
 import io
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
@@ -42,6 +43,20 @@ from scipy.optimize import minimize, minimize_scalar
 
 from pipelines.drivermodel.errors import DriverModelError
 from pipelines.drivermodel.mpc import solve_gain
+from pipelines.drivermodel.quality import (
+    DEFAULT_CRITERIA,
+    FitQuality,
+    QualityCriteria,
+    WeightInterval,
+    check_bounds,
+    check_gamma,
+    check_identifiability,
+    check_motion,
+    classify,
+    effective_sample_size,
+    likelihood_interval,
+    verdict_of,
+)
 from pipelines.drivermodel.sessions import Session, estimate_headway
 from pipelines.drivermodel.tasks import (
     WEIGHT_NAMES,
@@ -123,6 +138,12 @@ class FitResult:
     hold_s : the fitted model's intermittent-control interval [s] (0 = continuous)
     prediction_error : normalised prediction error of the force at the fit (prediction-error fits;
         :class:`PredictionErrorProblem`), else None
+    objective_curve : (log10 weight, objective) of what was minimised (the prediction error for
+        prediction-error fits, with l_THW profiled out), None for output-error fits (``curve`` is it)
+    headway_source : how the THW target was set (car following): ``"joint"`` (estimated with the
+        weights), ``"given"`` (passed in) or ``"least-squares"`` (the (speed, gap) line, output error)
+    interval : likelihood interval of the first fitted weight (:mod:`~pipelines.drivermodel.quality`)
+    quality : the verdict (good / weak / failed) with its reasons and checks (:func:`assess_fit`)
     """
 
     weights: DriverWeights
@@ -135,6 +156,14 @@ class FitResult:
     method: FitMethod = FitMethod.OUTPUT_ERROR
     hold_s: float = 0.0
     prediction_error: float | None = None
+    objective_curve: tuple[FloatArray, FloatArray] | None = None
+    headway_source: str | None = None
+    interval: WeightInterval | None = None
+    quality: FitQuality | None = None
+
+    @property
+    def verdict(self) -> str | None:
+        return None if self.quality is None else str(self.quality.verdict)
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -154,6 +183,13 @@ class FitResult:
             "method": str(self.method),
             "hold_s": self.hold_s,
             "prediction_error": self.prediction_error,
+            "objective_curve": None
+            if self.objective_curve is None
+            else {"log10_weight": self.objective_curve[0].tolist(), "value": self.objective_curve[1].tolist()},
+            "headway_source": self.headway_source,
+            "interval": None if self.interval is None else self.interval.as_dict(),
+            "verdict": self.verdict,
+            "quality": None if self.quality is None else self.quality.as_dict(),
         }
 
 
@@ -180,12 +216,21 @@ class FittingProblem:
     task: TaskKind
     headway: Headway | None
     hold_s: float = 0.0
+    measured_speed_mps: FloatArray | None = None
 
     def __call__(self, weights: DriverWeights) -> GammaValue:
         r = self.runner(weights)
         ep = float(np.sum((self.measured_pedal - r.pedal_rad) ** 2)) / self.zero_pedal_sse
         et = float(np.sum((self.measured_task - _task_signal(r)) ** 2)) / self.zero_task_sse
         return GammaValue(0.5 * ep + 0.5 * et, 0.5 * ep, 0.5 * et)
+
+    def residual(self, weights: DriverWeights) -> tuple[FloatArray, FloatArray]:
+        """The two normalised residual series of Γ at ``weights`` (pedal, task), for the effective sample count."""
+        r = self.runner(weights)
+        return (
+            (self.measured_pedal - r.pedal_rad) / math.sqrt(self.zero_pedal_sse),
+            (self.measured_task - _task_signal(r)) / math.sqrt(self.zero_task_sse),
+        )
 
 
 @dataclass(frozen=True)
@@ -255,7 +300,7 @@ def fitting_problem(
             f"{session.name}: the all-q-zero run reproduces the session exactly (driver never "
             "presses the pedal); nothing to fit"
         )
-    return FittingProblem(runner, s.pedal_rad, measured_task, zp, zt, session.task, hw, options.hold_s)
+    return FittingProblem(runner, s.pedal_rad, measured_task, zp, zt, session.task, hw, options.hold_s, s.speed_mps)
 
 
 def default_fit_weights(task: TaskKind) -> tuple[str, ...]:
@@ -358,6 +403,7 @@ def fit_weights(
         (m.grid, m.scan),
         FitMethod.OUTPUT_ERROR,
         hold,
+        headway_source=None if problem.headway is None else "least-squares",
     )
 
 
@@ -491,18 +537,42 @@ class PredictionErrorProblem:
     task: TaskKind
     headway: Headway | None
 
-    def predict(self, weights: DriverWeights) -> FloatArray:
-        """The model's force [N] at the update instants from the recorded state and preview (eq 3.34)."""
+    def unclipped(self, weights: DriverWeights, headway: Headway | None = None) -> FloatArray:
+        """The law's force [N] at the update instants, before the foot's limits (eq 3.34), at ``headway``."""
         sc, o = self.scenario, self.options
-        gain = solve_gain(driver_problem(self.model, sc.kind, weights, sc.dt_s, o.horizon_s, o.headway))
+        hw = headway or o.headway
+        gain = solve_gain(driver_problem(self.model, sc.kind, weights, sc.dt_s, o.horizon_s, hw))
         g = feedforward(gain.K_w, driver_outputs(sc.kind), sc, driver_preview_mode(sc.kind))
-        return np.clip(self.states @ gain.K_x + g[self.index], 0.0, o.f1_max_n)
+        return np.asarray(self.states @ gain.K_x + g[self.index], dtype=float)
 
-    def sse(self, weights: DriverWeights) -> float:
-        return float(np.sum((self.force_n - self.predict(weights)) ** 2))
+    def offset_slope(self, weights: DriverWeights, t_thw_s: float) -> tuple[FloatArray, float]:
+        """``(f0, S)`` with the law's force ``f = f0 − l_THW · S`` for every standstill offset ``l_THW`` (eq 3.38–3.39).
 
-    def __call__(self, weights: DriverWeights) -> float:
-        return self.sse(weights) / float(np.sum(self.force_n**2))
+        ``l_THW`` sits in the distance row's constant column (eq 3.39), so it enters only ``Ψ``'s constant
+        column, never ``Θ`` (the constant state has no input): the gain is the one for ``l = 0`` and
+        ``K_x[1] = −K_w Ψ[:, 1]`` falls by ``l`` times the sum of the first-move gains on the distance rows.
+        """
+        sc, o = self.scenario, self.options
+        gain = solve_gain(driver_problem(self.model, sc.kind, weights, sc.dt_s, o.horizon_s, Headway(t_thw_s, 0.0)))
+        names = driver_outputs(sc.kind)
+        g = feedforward(gain.K_w, names, sc, driver_preview_mode(sc.kind))
+        f0 = np.asarray(self.states @ gain.K_x + g[self.index], dtype=float)
+        slope = float(np.sum(gain.K_w.reshape(-1, len(names))[:, names.index("distance")]))
+        return f0, slope
+
+    def predict(self, weights: DriverWeights, headway: Headway | None = None) -> FloatArray:
+        """The model's force [N] at the update instants from the recorded state and preview (eq 3.34)."""
+        return np.clip(self.unclipped(weights, headway), 0.0, self.options.f1_max_n)
+
+    def sse(self, weights: DriverWeights, headway: Headway | None = None) -> float:
+        return float(np.sum((self.force_n - self.predict(weights, headway)) ** 2))
+
+    @property
+    def force_ss(self) -> float:
+        return float(np.sum(self.force_n**2))
+
+    def __call__(self, weights: DriverWeights, headway: Headway | None = None) -> float:
+        return self.sse(weights, headway) / self.force_ss
 
 
 @dataclass(frozen=True)
@@ -515,8 +585,8 @@ class PooledPredictionErrorProblem:
     def task(self) -> TaskKind:
         return self.problems[0].task
 
-    def __call__(self, weights: DriverWeights) -> float:
-        return sum(p.sse(weights) for p in self.problems) / sum(float(np.sum(p.force_n**2)) for p in self.problems)
+    def __call__(self, weights: DriverWeights, headway: Headway | None = None) -> float:
+        return sum(p.sse(weights, headway) for p in self.problems) / sum(p.force_ss for p in self.problems)
 
 
 def prediction_error_problem(
@@ -558,42 +628,274 @@ def prediction_error_problem(
     return PredictionErrorProblem(scen, model, options, x, idx, f, session.task, hw)
 
 
+GammaProblem = FittingProblem | PooledFittingProblem
+
+
 def fit_weights_prediction_error(
     problem: PredictionErrorProblem | PooledPredictionErrorProblem,
-    gamma_problem: FittingProblem | PooledFittingProblem,
+    gamma_problem: GammaProblem | Callable[[Headway], GammaProblem],
     weights: Sequence[str],
     base: DriverWeights | None = None,
     n_scan: int = 13,
     bounds_log10: tuple[float, float] = LOG10_BOUNDS,
+    headway_start: Headway | None = None,
 ) -> FitResult:
     """Prediction-error fit: minimise the force prediction error over the named weights (log10, bounded, r1 = 1).
 
     Same search as :func:`fit_weights` on the objective of :class:`PredictionErrorProblem`; the result
     reports Γ (``gamma_problem``, eq 3.46/3.47) at the fitted weights and the Γ sensitivity curve over
-    the same log10 grid (Figs 3-33/3-42).
+    the same log10 grid (Figs 3-33/3-42), and the prediction error's own curve (what was minimised).
+    With ``headway_start`` (car following) the headway target is estimated jointly with the weights
+    (:func:`_minimise_with_headway`, from that start) and ``gamma_problem`` is a callable building Γ
+    at a headway; otherwise the problem's own headway is used.
     """
     names = _check_names(problem.task, weights)
     base = base or DriverWeights()
-    m = _minimise_log10(problem, names, base, n_scan, bounds_log10)
     lo = bounds_log10[0]
-    curve = np.array([gamma_problem(_weights_from(base, names, [z] + [lo] * (len(names) - 1))).gamma for z in m.grid])
-    hold = (
-        gamma_problem.hold_s
-        if isinstance(gamma_problem, FittingProblem)
-        else float(np.median([p.hold_s for p in gamma_problem.problems]))
-    )
+    if headway_start is not None:
+        if problem.task is not TaskKind.CAR_FOLLOWING:
+            raise DriverModelError("headway_start: the headway is a car-following parameter")
+        jm = _minimise_with_headway(problem, names, base, headway_start, n_scan, bounds_log10)
+        w, status, grid, pe_curve = jm.weights, jm.status, jm.grid, jm.scan
+        hw: Headway | None = jm.headway
+        gp = (
+            gamma_problem(jm.headway)
+            if callable(gamma_problem) and not isinstance(gamma_problem, GammaProblem)
+            else None
+        )
+        if gp is None:
+            raise DriverModelError("gamma_problem must be a callable of the headway when it is estimated jointly")
+        source = "joint"
+        pe_at = problem(w, jm.headway)
+    else:
+        if not isinstance(gamma_problem, GammaProblem):
+            raise DriverModelError("gamma_problem must be a fitting problem when the headway is given")
+        gp = gamma_problem
+        m = _minimise_log10(problem, names, base, n_scan, bounds_log10)
+        w, status, grid, pe_curve = m.weights, m.status, m.grid, m.scan
+        hw, source, pe_at = gp.headway, "given", problem(m.weights)
+    curve = np.array([gp(_weights_from(base, names, [z] + [lo] * (len(names) - 1))).gamma for z in grid])
+    hold = gp.hold_s if isinstance(gp, FittingProblem) else float(np.median([p.hold_s for p in gp.problems]))
     return FitResult(
-        m.weights,
+        w,
         names,
-        gamma_problem(m.weights),
-        gamma_problem.task,
-        gamma_problem.headway,
-        m.status,
-        (m.grid, curve),
+        gp(w),
+        gp.task,
+        hw,
+        status,
+        (grid, curve),
         FitMethod.PREDICTION_ERROR,
         hold,
-        problem(m.weights),
+        pe_at,
+        objective_curve=(grid, np.asarray(pe_curve, float)),
+        headway_source=source if hw is not None else None,
     )
+
+
+#: Search range [s] of the jointly estimated time headway t_THW (eq 3.38) and of its standstill offset l_THW [m].
+T_THW_BOUNDS_S = (0.2, 6.0)
+L_THW_BOUNDS_M = (0.0, 40.0)
+
+
+def _pooled(problem: PredictionErrorProblem | PooledPredictionErrorProblem) -> tuple[PredictionErrorProblem, ...]:
+    return problem.problems if isinstance(problem, PooledPredictionErrorProblem) else (problem,)
+
+
+def headway_profile(
+    problem: PredictionErrorProblem | PooledPredictionErrorProblem, weights: DriverWeights, t_thw_s: float
+) -> tuple[float, float]:
+    """Normalised prediction error minimised over the standstill offset l_THW for given weights and t_THW.
+
+    ``f = f0 − l S`` (:meth:`PredictionErrorProblem.offset_slope`), so l_THW needs no gain solve: a
+    least-squares start on the samples where the recorded foot pushes, then a bounded scalar search of
+    the clipped error ``Σ (f − clip(f0 − l S))²`` over :data:`L_THW_BOUNDS_M`. Returns ``(error, l_THW)``.
+    """
+    parts = [(p, *p.offset_slope(weights, t_thw_s)) for p in _pooled(problem)]
+    f_meas = np.concatenate([p.force_n for p, _, _ in parts])
+    f0 = np.concatenate([f for _, f, _ in parts])
+    sl = np.concatenate([np.full(p.force_n.shape, k) for p, _, k in parts])
+    fmax = parts[0][0].options.f1_max_n
+    norm = float(np.sum(f_meas**2))
+    lo, hi = L_THW_BOUNDS_M
+
+    def err(l_m: float) -> float:
+        return float(np.sum((f_meas - np.clip(f0 - l_m * sl, 0.0, fmax)) ** 2)) / norm
+
+    on = f_meas > 0
+    den = float(np.sum(sl[on] ** 2))
+    l_ls = float(np.clip(np.sum((f0[on] - f_meas[on]) * sl[on]) / den, lo, hi)) if den > 0 else lo
+    res = minimize_scalar(err, bounds=(max(lo, l_ls - 10.0), min(hi, l_ls + 10.0)), method="bounded")
+    best = (float(res.fun), float(res.x))
+    return min(best, (err(l_ls), l_ls))
+
+
+@dataclass(frozen=True)
+class _JointMinimum:
+    weights: DriverWeights
+    headway: Headway
+    status: FitStatus
+    grid: FloatArray
+    scan: FloatArray
+
+
+def _minimise_with_headway(
+    problem: PredictionErrorProblem | PooledPredictionErrorProblem,
+    names: tuple[str, ...],
+    base: DriverWeights,
+    start: Headway,
+    n_scan: int,
+    bounds_log10: tuple[float, float],
+) -> _JointMinimum:
+    """Weights and headway (t_THW, l_THW) minimising the prediction error jointly (car following, eq 3.38–3.41).
+
+    The headway is a parameter of the driver's law like the weights: the least-squares line through
+    (speed, gap) (:func:`~pipelines.drivermodel.sessions.estimate_headway`) is biased because the
+    driver's gap error is what makes them press (a steady force needs a steady gap error; the weight
+    absorbs the bias: 0.03× at q1d = 300). Here l_THW is profiled out in closed form
+    (:func:`headway_profile`); the weights and t_THW are searched: a log-spaced scan of the first
+    weight at the starting t_THW, a Nelder–Mead refinement of (log10 weights, t_THW), then a rescan
+    at the refined headway and a second refinement from the best scan point if it is lower (the
+    scan at a biased headway can sit in the wrong basin).
+    """
+    lo, hi = bounds_log10
+    tlo, thi = T_THW_BOUNDS_S
+    n_eval = 0
+    l_at: dict[tuple[float, ...], float] = {}
+
+    def J(z: Sequence[float]) -> float:
+        nonlocal n_eval
+        n_eval += 1
+        zw = np.clip(np.asarray(z[:-1], float), lo, hi)
+        t = float(np.clip(z[-1], tlo, thi))
+        pen = float(np.sum((np.asarray(z[:-1], float) - zw) ** 2) + (float(z[-1]) - t) ** 2)
+        e, l_m = headway_profile(problem, _weights_from(base, names, zw.tolist()), t)
+        l_at[tuple(float(v) for v in z)] = l_m
+        return e + pen
+
+    def scan(t: float) -> tuple[FloatArray, FloatArray]:
+        grid = np.linspace(lo, hi, n_scan)
+        rest = [lo] * (len(names) - 1)
+        return grid, np.array([J([g, *rest, t]) for g in grid])
+
+    def refine(z0: Sequence[float]) -> tuple[FloatArray, float, bool, str]:
+        steps = np.diag([0.3] * len(names) + [0.1])
+        simplex = np.vstack([z0, np.asarray(z0) + steps])
+        res = minimize(
+            J,
+            np.asarray(z0, float),
+            method="Nelder-Mead",
+            options={"initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-8, "maxfev": 400},
+        )
+        return np.asarray(res.x, float), float(res.fun), bool(res.success), str(res.message)
+
+    rest = [lo] * (len(names) - 1)
+    grid, curve = scan(start.t_thw_s)
+    z, fun, ok, msg = refine([grid[int(np.argmin(curve))], *rest, start.t_thw_s])
+    grid, curve = scan(float(z[-1]))
+    i = int(np.argmin(curve))
+    if curve[i] < fun - 1e-9:  # the scan at the refined headway found a better basin
+        z2, fun2, ok2, msg2 = refine([grid[i], *rest, float(z[-1])])
+        if fun2 < fun:
+            z, fun, ok, msg = z2, fun2, ok2, msg2 + "; re-scanned at the refined headway"
+    zw = [float(v) for v in np.clip(z[:-1], lo, hi)]
+    t = float(np.clip(z[-1], tlo, thi))
+    _, l_m = headway_profile(problem, _weights_from(base, names, zw), t)
+    at_bound = [n for n, v in zip(names, zw, strict=True) if min(v - lo, hi - v) < 1e-2]
+    if at_bound:
+        msg += f"; at the bound of {', '.join(at_bound)} (the fit is flat there: the value is a bound, not a point)"
+    if min(t - tlo, thi - t) < 1e-3:
+        msg += f"; t_thw_s at its search bound {t:.2f} s"
+    grid, curve = scan(t)
+    return _JointMinimum(_weights_from(base, names, zw), Headway(t, l_m), FitStatus(ok, msg, n_eval), grid, curve)
+
+
+def _gamma_parts(gp: GammaProblem) -> tuple[FittingProblem, ...]:
+    return gp.problems if isinstance(gp, PooledFittingProblem) else (gp,)
+
+
+def assess_fit(
+    fit: FitResult,
+    gamma_problem: GammaProblem,
+    pe_problem: PredictionErrorProblem | PooledPredictionErrorProblem | None = None,
+    criteria: QualityCriteria = DEFAULT_CRITERIA,
+    bounds_log10: tuple[float, float] = LOG10_BOUNDS,
+) -> FitResult:
+    """``fit`` with its weight interval and quality verdict (:mod:`~pipelines.drivermodel.quality`).
+
+    The interval is the likelihood-ratio set of the objective that was minimised (the prediction
+    error, with l_THW profiled at the fitted t_THW for a joint headway; else Γ) along the first fitted
+    weight, with the effective sample count of its residual at the fit. The motion check replays the
+    fitted model on each session's task (the runs Γ compares) against the recorded speed and distance.
+    """
+    name = fit.fitted[0]
+    z_fit = math.log10(max(getattr(fit.weights, name), 1e-12))
+    hw = fit.headway
+
+    def w_at(z: float) -> DriverWeights:
+        return replace(fit.weights, **{name: float(10.0**z)})
+
+    if fit.method is FitMethod.PREDICTION_ERROR and pe_problem is not None:
+        parts = _pooled(pe_problem)
+        if fit.headway_source == "joint" and hw is not None:
+            t_fit = hw.t_thw_s
+
+            def objective(z: float) -> float:
+                return headway_profile(pe_problem, w_at(z), t_fit)[0]
+
+        else:
+
+            def objective(z: float) -> float:
+                return float(pe_problem(w_at(z), hw))
+
+        n_eff = effective_sample_size(np.concatenate([p.force_n - p.predict(fit.weights, hw) for p in parts]))
+    else:
+
+        def objective(z: float) -> float:
+            return gamma_problem(w_at(z)).gamma
+
+        res = [p.residual(fit.weights) for p in _gamma_parts(gamma_problem)]
+        # Γ adds a pedal and a task sum of squares: the more autocorrelated of the two bounds the information
+        n_eff = min(effective_sample_size(np.concatenate([r[k] for r in res])) for k in (0, 1))
+    j_fit = max(objective(z_fit), 1e-12)
+    lo, hi, lo_open, hi_open = likelihood_interval(objective, z_fit, j_fit, n_eff, bounds_log10, criteria.level)
+    interval = WeightInterval(
+        name,
+        float(10.0**z_fit),
+        float(10.0**lo),
+        float(10.0**hi),
+        lo_open,
+        hi_open,
+        criteria.level,
+        n_eff,
+        classify(lo_open, hi_open),
+    )
+    lo_b, hi_b = bounds_log10
+    at_bound = tuple(
+        n
+        for n in fit.fitted
+        if min(
+            math.log10(max(getattr(fit.weights, n), 1e-12)) - lo_b,
+            hi_b - math.log10(max(getattr(fit.weights, n), 1e-12)),
+        )
+        < 1e-2
+    )
+    v_model, v_rec, d_model, d_rec = [], [], 0.0, 0.0
+    for p in _gamma_parts(gamma_problem):
+        r = p.runner(fit.weights)
+        v_model.append(r.speed_mps)
+        d_model += float(r.position_m[-1] - r.position_m[0])
+        if p.measured_speed_mps is not None:
+            v_rec.append(p.measured_speed_mps[: r.speed_mps.size])
+            d_rec += float(np.trapezoid(p.measured_speed_mps, dx=float(r.t_s[1] - r.t_s[0])))
+    checks = [
+        check_gamma(fit.gamma.gamma, fit.task, criteria),
+        check_identifiability(interval, criteria),
+        check_bounds(at_bound),
+    ]
+    if v_rec:
+        vm = np.concatenate([v[: r.size] for v, r in zip(v_model, v_rec, strict=True)])
+        checks.extend(check_motion(vm, d_model, np.concatenate(v_rec), d_rec, criteria))
+    return replace(fit, interval=interval, quality=verdict_of(tuple(checks)))
 
 
 def estimate_hold_s(session: Session, max_hold_s: float = 1.0, concentration: float = 0.95) -> float:
@@ -684,12 +986,21 @@ def fit_driver(
         raise DriverModelError(f"task: session {session.name!r} is a {session.task} session, not {TaskKind(task)}")
     m = _resolve_method(method, [session])
     options = _resolve_hold(session, hold_s, options, m)
-    prob = fitting_problem(session, model, options, headway)
     names = weights or default_fit_weights(session.task)
+    joint = session.task is TaskKind.CAR_FOLLOWING and headway is None and m is FitMethod.PREDICTION_ERROR
+    if joint:
+        start = estimate_headway(session)
+        pe = prediction_error_problem(session, model, options, start)
+        fit = fit_weights_prediction_error(
+            pe, lambda hw: fitting_problem(session, model, options, hw), names, headway_start=start
+        )
+        return assess_fit(fit, fitting_problem(session, model, options, fit.headway), pe)
+    prob = fitting_problem(session, model, options, headway)
     if m is FitMethod.OUTPUT_ERROR:
-        return fit_weights(prob, names)
+        fit = fit_weights(prob, names)
+        return assess_fit(replace(fit, headway_source="given") if headway is not None else fit, prob)
     pe = prediction_error_problem(session, model, options, prob.headway)
-    return fit_weights_prediction_error(pe, prob, names)
+    return assess_fit(fit_weights_prediction_error(pe, prob, names), prob, pe)
 
 
 def fit_driver_sessions(
@@ -714,21 +1025,32 @@ def fit_driver_sessions(
     if len(tasks) != 1:
         raise DriverModelError(f"sessions: all sessions must be of one task, got {sorted(map(str, tasks))}")
     task = sessions[0].task
+    given = headway is not None
     if task is TaskKind.CAR_FOLLOWING and headway is None:
         hws = [estimate_headway(s) for s in sessions]
         headway = Headway(float(np.mean([h.t_thw_s for h in hws])), float(np.mean([h.l_thw_m for h in hws])))
     m = _resolve_method(method, sessions)
     opts = [_resolve_hold(s, hold_s, options, m) for s in sessions]
-    pooled = PooledFittingProblem(
-        tuple(fitting_problem(s, model, o, headway) for s, o in zip(sessions, opts, strict=True))
-    )
     names = weights or default_fit_weights(task)
+
+    def pooled_at(hw: Headway | None) -> PooledFittingProblem:
+        return PooledFittingProblem(
+            tuple(fitting_problem(s, model, o, hw) for s, o in zip(sessions, opts, strict=True))
+        )
+
     if m is FitMethod.OUTPUT_ERROR:
-        return fit_weights(pooled, names)
+        gp = pooled_at(headway)
+        fit = fit_weights(gp, names)
+        return assess_fit(replace(fit, headway_source="given") if given else fit, gp)
     pe = PooledPredictionErrorProblem(
         tuple(prediction_error_problem(s, model, o, headway) for s, o in zip(sessions, opts, strict=True))
     )
-    return fit_weights_prediction_error(pe, pooled, names)
+    if task is TaskKind.CAR_FOLLOWING and not given:
+        assert headway is not None
+        fit = fit_weights_prediction_error(pe, pooled_at, names, headway_start=headway)
+        return assess_fit(fit, pooled_at(fit.headway), pe)
+    gp = pooled_at(headway)
+    return assess_fit(fit_weights_prediction_error(pe, gp, names), gp, pe)
 
 
 def compare_weight_sets(
@@ -847,7 +1169,10 @@ def fit_on_road(
     dt_s: float = 0.1,
 ) -> FitResult:
     """Fit q1s to an on-road drive (issue 8 §6): the driver's own speed trace as the previewed target and
-    their pedal trace as what to reproduce, on the truck's fitted vehicle model (Γ_DC, eq 3.46).
+    their pedal trace as what to reproduce, on the given vehicle model (Γ_DC, eq 3.46), with its verdict.
+
+    For a truck's recorded trips use :func:`pipelines.drivermodel.onroad.fit_on_road_stretches`: this
+    raw form feeds the recorded pedal percentage to one fixed-gear model (the issue-19 failure).
 
     Segments where the driver brakes are not modelled (no brake in the model); pass accelerator-only
     stretches for a meaningful fit. The target is the driver's own (realised) speed, so a driver who
@@ -856,7 +1181,7 @@ def fit_on_road(
     """
     s = on_road_session(t_s, speed_mps, pedal_pct, model.pedal.max_travel_rad)
     prob = fitting_problem(s, model, options, dt_s=dt_s)
-    return fit_weights(prob, ("q1s",))
+    return assess_fit(fit_weights(prob, ("q1s",)), prob)
 
 
 def fit_chart_png(
