@@ -317,6 +317,57 @@ def feedback_scenario(scenario: Scenario, feedback_speed_mps: FloatArray | None)
     return replace(scenario, target_speed_mps=v2)
 
 
+def _laws(
+    scenario: Scenario,
+    driver: DriverWeights,
+    fw: Framework,
+    rho1: float,
+    feedback: FeedbackWeights,
+    model: VehiclePedalModel,
+    options: SimulationOptions,
+    feedback_speed_mps: FloatArray | None,
+) -> tuple[PlanMaps, FloatArray, FloatArray]:
+    kind = scenario.kind
+    m = framework_matrices(model, kind, driver, feedback, rho1, scenario.dt_s, options.horizon_s, options.headway)
+    pm = plan_maps(m, fw)
+    mode1 = driver_preview_mode(kind)
+    scen2 = feedback_scenario(scenario, feedback_speed_mps)
+    g1 = _first_row_feedforward(pm.M11[0], pm.M12[0], kind, scenario, mode1, scen2)
+    g2 = _first_row_feedforward(pm.M21[0], pm.M22[0], kind, scenario, mode1, scen2)
+    return pm, g1, g2
+
+
+def driver_law(
+    scenario: Scenario,
+    driver: DriverWeights,
+    framework: Framework | str,
+    rho1: float = 1.0,
+    feedback: FeedbackWeights | None = None,
+    model: VehiclePedalModel | None = None,
+    options: SimulationOptions | None = None,
+    feedback_speed_mps: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """The driver's receding-horizon law in a framework: ``f1(k) = k_x · x(k) + g1(k)`` (eq 4.6, 4.29, 4.43).
+
+    Returns the state gain ``k_x`` (5,) and the preview feed-forward ``g1`` (n,) on ``scenario`` — what
+    :func:`simulate_assisted` runs, for the prediction-error fit of assisted sessions.
+    """
+    fw = Framework(framework)
+    model = model or VehiclePedalModel()
+    options = options or SimulationOptions()
+    if fw is Framework.NONE:
+        from pipelines.drivermodel.mpc import solve_gain
+        from pipelines.drivermodel.tasks import driver_problem
+
+        gain = solve_gain(
+            driver_problem(model, scenario.kind, driver, scenario.dt_s, options.horizon_s, options.headway)
+        )
+        g = feedforward(gain.K_w, driver_outputs(scenario.kind), scenario, driver_preview_mode(scenario.kind))
+        return gain.K_x, g
+    pm, g1, _ = _laws(scenario, driver, fw, rho1, feedback or FeedbackWeights(), model, options, feedback_speed_mps)
+    return pm.L1[0], g1
+
+
 def simulate_assisted(
     scenario: Scenario,
     driver: DriverWeights,
@@ -343,13 +394,7 @@ def simulate_assisted(
     if fw is Framework.NONE:
         return simulate(scenario, driver, model, options, rng)
     feedback = feedback or FeedbackWeights()
-    kind = scenario.kind
-    m = framework_matrices(model, kind, driver, feedback, rho1, scenario.dt_s, options.horizon_s, options.headway)
-    pm = plan_maps(m, fw)
-    mode1 = driver_preview_mode(kind)
-    scen2 = feedback_scenario(scenario, feedback_speed_mps)
-    g1 = _first_row_feedforward(pm.M11[0], pm.M12[0], kind, scenario, mode1, scen2)
-    g2 = _first_row_feedforward(pm.M21[0], pm.M22[0], kind, scenario, mode1, scen2)
+    pm, g1, g2 = _laws(scenario, driver, fw, rho1, feedback, model, options, feedback_speed_mps)
     A, B = model.discretise(scenario.dt_s)
     na, nr = noise_arrays(scenario.n_steps, options.noise, rng)
     hold = max(1, round(options.hold_s / scenario.dt_s)) if options.hold_s > 0 else 1
@@ -369,7 +414,7 @@ def simulate_assisted(
         f2_limit_n=feedback.f2_limit_n,
         f2_needs_foot=feedback.haptic,
         **options.brake_kwargs(scenario),
-    )  # type: ignore[arg-type]
+    )
     return result_from_trace(trace, scenario, options.headway)
 
 

@@ -10,10 +10,10 @@ from documented criteria (:class:`QualityCriteria`), each a measured value with 
   the issue-19 on-road fit had Γ = 0.917).
 * **Identifiability** (the Γ / prediction-error curve's curvature): the weights whose objective is
   within the likelihood-ratio threshold of the minimum (:func:`likelihood_interval`; the residual's
-  autocorrelation sets the effective number of independent samples). A closed interval is a point
-  estimate; a closed lower and open upper end is the thesis's reading (§3.5: "the optimal value ... can
-  be treated as a lower bound"; weights above it change the model's behaviour little) and is accepted;
-  an open lower end or an interval over the whole search range is not identified (weak).
+  autocorrelation sets the effective number of independent samples). The thesis reads a fit as a
+  lower bound (§3.5: "the optimal value ... can be treated as a lower bound"; weights above it change
+  the model's behaviour little), so the check is on the lower side: an open lower end, or one more
+  than ``max_good_lower_decades`` below the estimate, is weak; the upper end is reported.
 * **Bounds hit**: a weight at its search bound is a bound, not a point (weak).
 * **Does the fitted model move the vehicle like the recording**: the fitted model re-run on the
   session's task (the replay of Γ) must cover the recorded distance and follow the recorded speed:
@@ -82,7 +82,9 @@ class QualityCriteria:
     good_gamma_max : ... and Γ ≤ this
     failed_gamma : failed above this Γ
     level : confidence level of the weight's likelihood interval
-    max_good_width_decades : a closed interval wider than this (log10) is weak
+    max_good_lower_decades : weak when the interval reaches more than this many decades (log10) below the
+        estimate; its upper side is not held against a fit, as the thesis reads its fits as lower bounds
+        (§3.5: weights above them change the model's behaviour little)
     good_distance_ratio : good while the replay's distance / the recorded distance is within ±this of 1
     failed_distance_ratio : failed when the replay covers less than this share of the recorded distance
     good_speed_error : good while RMS(v_model − v_recorded) / RMS(v_recorded) ≤ this
@@ -99,7 +101,7 @@ class QualityCriteria:
     good_gamma_max: float = 0.15
     failed_gamma: float = 0.4
     level: float = 0.95
-    max_good_width_decades: float = 1.5
+    max_good_lower_decades: float = 1.0
     good_distance_ratio: float = 0.1
     failed_distance_ratio: float = 0.5
     good_speed_error: float = 0.1
@@ -293,12 +295,13 @@ def check_identifiability(w: WeightInterval, c: QualityCriteria = DEFAULT_CRITER
             str(w.identifiability),
             f"no lower bound (smaller weights fit as well): {span}",
         )
-    if w.identifiability is Identifiability.POINT and w.width_decades > c.max_good_width_decades:
+    below = math.log10(w.estimate) - math.log10(w.low)
+    if below > c.max_good_lower_decades:
         return Check(
             "identifiability",
             Verdict.WEAK,
-            w.width_decades,
-            f"wide: {w.width_decades:.1f} decades > {c.max_good_width_decades}: {span}",
+            below,
+            f"weights {10**below:.0f}× lower fit as well ({below:.1f} decades > {c.max_good_lower_decades}): {span}",
         )
     what = "a lower bound (thesis §3.5)" if w.identifiability is Identifiability.LOWER_BOUND else "identified"
     return Check("identifiability", Verdict.GOOD, str(w.identifiability), f"{what}: {span}")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -298,7 +299,7 @@ class SimulationOptions:
         if not (np.isfinite(self.max_brake_mps2) and 0 < self.max_brake_mps2 <= 10):
             raise DriverModelError(f"max_brake_mps2 must be in (0, 10] m/s², got {self.max_brake_mps2!r}")
 
-    def brake_kwargs(self, scenario: Scenario) -> dict[str, object]:
+    def brake_kwargs(self, scenario: Scenario) -> dict[str, Any]:
         """Keyword arguments of :func:`~pipelines.drivermodel.mpc.simulate_closed_loop` for the brake."""
         if not self.brake:
             return {}
@@ -480,7 +481,7 @@ def simulate(
         noise1_rel=nr,
         f1_max_n=options.f1_max_n,
         **options.brake_kwargs(scenario),
-    )  # type: ignore[arg-type]
+    )
     return result_from_trace(trace, scenario, options.headway)
 
 

@@ -1,0 +1,114 @@
+"""Issue-19 item 2: on-road fits from a truck's own trips (the pipeline's 20 Hz frame), and why the old one failed.
+
+The emulated fleets are default ``simulate-fleet`` fleets (FleetConfig defaults: 2 trucks, both styles) run
+through the trip pipeline as a user's trips are. Tuning: the stretch selection, the rotating-mass and
+gear-change corrections and MAX_BALANCE_RATIO were set on seeds 11 and 5 (2 days); checked here on seed 21
+and, for the issue's own fleet, seed 11 (the failure it reports).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipelines import columns as C
+from pipelines.drivermodel.fitting import fit_on_road
+from pipelines.drivermodel.onroad import (
+    MAX_BALANCE_RATIO,
+    OnRoadModel,
+    driver_stretches,
+    fit_on_road_stretches,
+    on_road_model,
+    thesis_traction_n_per_rad,
+)
+from pipelines.drivermodel.vehicle import VehiclePedalModel
+from pipelines.truck import DAF_CF85
+
+
+def _frame(n: int = 4000, dt: float = 0.05) -> pd.DataFrame:
+    t = 1.5e9 + dt * np.arange(n)
+    v = 15.0 + 2.0 * np.sin(np.arange(n) * dt / 20.0)
+    return pd.DataFrame(
+        {
+            C.T_S: t,
+            C.VALID: True,
+            C.BRAKE: False,
+            C.CRUISE: False,
+            C.GEAR: 11,
+            C.SPEED_MPS: v,
+            C.ACCEL_MPS2: np.gradient(v, t),
+            C.STATE_B: "accelerator",
+            C.ENGINE_TORQUE_PCT: 30.0,
+            C.MASS_KG: 40000.0,
+            C.GRADE_RAD: 0.0,
+            C.GEAR_CHANGE: False,
+        }
+    )
+
+
+def test_stretches_are_where_the_driver_works_the_pedal() -> None:
+    fr = _frame()
+    fr.loc[1000:1500, C.CRUISE] = True  # 25 s of cruise control
+    fr.loc[3000:3050, C.BRAKE] = True
+    st = driver_stretches(fr, DAF_CF85, "trip")
+    assert [round(s.duration_s) for s in st] == [75]  # 75–150 s; 0–50 s and 152.5–200 s are < 60 s
+    fr2 = _frame()
+    fr2.loc[:, C.STATE_B] = "cruise"
+    assert driver_stretches(fr2, DAF_CF85, "trip") == []
+    with pytest.raises(Exception, match="lacks column"):
+        driver_stretches(fr.drop(columns=[C.ENGINE_TORQUE_PCT]), DAF_CF85)
+
+
+def test_on_road_model_has_the_thesis_pedal_scale() -> None:
+    """One radian of the thesis-equivalent pedal gives this truck the acceleration it gives the Chapter 3 truck."""
+    m = on_road_model(DAF_CF85, 40000.0)
+    assert m.traction_n_per_rad / m.mass_kg == pytest.approx(thesis_traction_n_per_rad() / 36600.0)
+    assert OnRoadModel.from_dict(m.as_dict()) == m
+
+
+def _fleet_stretches(seed: int, days: int) -> tuple[dict[str, list], dict[str, list]]:
+    from pipelines.emulator.fleet import FleetConfig, simulate_fleet
+    from pipelines.flows import run_trip
+
+    stretches: dict[str, list] = {}
+    longest: dict[str, list] = {}
+    for trip in simulate_fleet(FleetConfig(trucks=2, days=days, seed=seed)):
+        if not trip.logged:
+            continue
+        fr = run_trip(trip.raw, DAF_CF85).frame
+        stretches.setdefault(trip.style, []).extend(driver_stretches(fr, DAF_CF85, trip.trip_code))
+        ok = fr[C.VALID].to_numpy(bool) & ~fr[C.BRAKE].to_numpy(bool) & (fr[C.SPEED_MPS].to_numpy() > 1.0)
+        longest.setdefault(trip.style, []).append(fr[ok])
+    return stretches, longest
+
+
+@pytest.mark.slow
+def test_issue_19_fleet_seed_11_the_old_fit_fails_the_new_one_is_good() -> None:
+    """``simulate-fleet --trucks 2 --days 2 --seed 11``: the aggressive driver's first trip's longest non-braking
+    stretch is motorway cruise control (pedal ≈ 0 %). Fed to the thesis-pedal fit it gives the issue's
+    q1s ≈ 0.8, Γ ≈ 0.92 — now failed; the driver's own accelerator stretches on the truck's model are good."""
+    stretches, frames = _fleet_stretches(11, 2)
+    fr = frames["aggressive"][0]
+    idx = np.flatnonzero(np.ones(len(fr), bool))
+    old = fit_on_road(
+        fr[C.T_S].to_numpy()[idx], fr[C.SPEED_MPS].to_numpy()[idx], fr[C.PEDAL_PCT].to_numpy()[idx], VehiclePedalModel()
+    )
+    assert old.verdict == "failed"
+    for style in ("aggressive", "economical"):
+        of = fit_on_road_stretches(stretches[style], DAF_CF85)
+        assert of.fit.verdict == "good", (style, of.fit.quality)
+        assert of.fit.gamma.gamma < 0.03
+        assert all(r.startswith("force balance") for _, r in of.excluded)
+
+
+@pytest.mark.slow
+def test_on_road_fits_on_a_fleet_not_tuned_on() -> None:
+    """Seed 21 (2 days), both styles: good verdicts, weights inside the thesis drivers' range ×/÷ 3 (100–750)."""
+    stretches, _ = _fleet_stretches(21, 2)
+    for style in ("aggressive", "economical"):
+        of = fit_on_road_stretches(stretches[style], DAF_CF85)
+        assert of.fit.verdict == "good", (style, of.fit.quality)
+        assert 100.0 / 3 <= of.fit.weights.q1s <= 750.0 * 3
+        assert of.model.mass_kg > 30000.0 and len(of.stretches) >= 1
+        assert all(s.balance_ratio <= MAX_BALANCE_RATIO for s in stretches[style] if s.name in dict(of.stretches))
