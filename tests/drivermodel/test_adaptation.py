@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipelines.drivermodel.adaptation import THESIS_PRIOR, adapted_case, fit_adaptation
 from pipelines.drivermodel.aap import Framework, simulate_assisted
+from pipelines.drivermodel.adaptation import THESIS_PRIOR, adapted_case, fit_adaptation
 from pipelines.drivermodel.cycles import DriveCycle
 from pipelines.drivermodel.fitting import fit_driver
 from pipelines.drivermodel.sessions import Session, session_from_result
