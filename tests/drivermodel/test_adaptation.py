@@ -82,7 +82,7 @@ def test_thesis_prior_draws_follow_the_documented_groups() -> None:
     coop = rho < 0.8
     assert coop.mean() == pytest.approx(1 / 9, abs=0.01)
     assert np.mean(rho[coop]) == pytest.approx(0.5, abs=0.01) and rho[~coop].min() >= 0.85
-    dc_ratio, dc_rho = THESIS_PRIOR[TaskKind.DRIVE_CYCLE].draw(np.random.default_rng(1), 100)
+    _, dc_rho = THESIS_PRIOR[TaskKind.DRIVE_CYCLE].draw(np.random.default_rng(1), 100)
     assert np.all(dc_rho == 1.0) and THESIS_PRIOR[TaskKind.DRIVE_CYCLE].framework is Framework.DECENTRALISED
     assert all("assumed" in " ".join(q.notes) for q in THESIS_PRIOR.values())
 
