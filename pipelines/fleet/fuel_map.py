@@ -278,6 +278,8 @@ class PowerFuelMap:
     fit_window_s : (first, last) time of those samples [epoch s]
     lag_hz : lag applied to the traction force before the map (None = none)
     selection : the :class:`SelectionReport` of the fit
+    coefficient_draws : trip-bootstrap replicates of the coefficients (trips resampled with replacement:
+        samples within a trip are autocorrelated, trips are the independent units), or None
     """
 
     kind: ClassVar[str] = "fuel_power"
@@ -289,6 +291,7 @@ class PowerFuelMap:
     fit_window_s: tuple[float, float]
     lag_hz: float | None = None
     selection: SelectionReport | None = None
+    coefficient_draws: tuple[tuple[float, ...], ...] | None = None
 
     def predict(self, engine_speed_radps: npt.ArrayLike, traction_power_w: npt.ArrayLike) -> FloatArray:
         """Fuel rate [L/h] at engine speed [rad/s] and traction power [W] (negative power counts as 0)."""
@@ -313,6 +316,9 @@ class PowerFuelMap:
             "fit_window": {"t_start_s": _num(self.fit_window_s[0]), "t_end_s": _num(self.fit_window_s[1])},
             "lag_hz": self.lag_hz,
             "selection": None if self.selection is None else self.selection.to_dict(),
+            "bootstrap": None
+            if self.coefficient_draws is None
+            else {"unit": "trip", "draws": [list(c) for c in self.coefficient_draws]},
         }
 
     @classmethod
@@ -333,6 +339,7 @@ class PowerFuelMap:
             else SelectionReport(
                 **{**sel, "mass_band_kg": None if sel["mass_band_kg"] is None else tuple(sel["mass_band_kg"])}
             ),
+            None if not d.get("bootstrap") else tuple(tuple(float(x) for x in c) for c in d["bootstrap"]["draws"]),
         )
 
 
@@ -342,6 +349,8 @@ def fit_power_fuel_map(
     mass_band_kg: tuple[float, float] | None = None,
     min_speed_mps: float | None = None,
     min_samples: int = 2000,
+    bootstrap: int = 0,
+    rng: np.random.Generator | None = None,
 ) -> PowerFuelMap:
     """Fit the improved fuel model λ(ω, P⁺) (see :class:`PowerFuelMap`) by least squares on samples.
 
@@ -349,6 +358,8 @@ def fit_power_fuel_map(
     moving, before a mass change), so a fit on pedal driving is *tested* on cruise control. The
     traction force already contains the mass, so no mass band is needed (``mass_band_kg`` restricts
     it if given). Needs the ``fuel_rate_lph``, ``engine_speed_radps`` and ``traction_force_n`` columns.
+    ``bootstrap`` > 0 (needs ``rng``) adds that many trip-bootstrap coefficient replicates
+    (:attr:`PowerFuelMap.coefficient_draws`; one trip gives none).
 
     Raises
     ------
@@ -367,6 +378,7 @@ def fit_power_fuel_map(
     n = 0
     sy = syy = 0.0
     t_lo, t_hi = math.inf, -math.inf
+    per_trip: list[tuple[FloatArray, FloatArray]] = []
     for i, (f, m) in enumerate(zip(frames, masks, strict=True)):
         for c in (cols.FUEL_RATE_LPH, cols.ENGINE_SPEED_RADPS):
             if c not in f.columns:
@@ -385,6 +397,7 @@ def fit_power_fuel_map(
         ys = y[sel]
         G += X.T @ X
         b += X.T @ ys
+        per_trip.append((X.T @ X, X.T @ ys))
         n += ys.size
         sy += float(ys.sum())
         syy += float(ys @ ys)
@@ -401,7 +414,16 @@ def fit_power_fuel_map(
     ss_tot = syy - sy * sy / n
     r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
     coef = beta / scale
-    return PowerFuelMap(tuple(float(c) for c in coef), float(r2), int(n), (t_lo, t_hi), None, report)
+    draws = None
+    if bootstrap > 0 and len(per_trip) > 1:
+        if not isinstance(rng, np.random.Generator):
+            raise MapDataError("power fuel map bootstrap: rng must be a numpy.random.Generator")
+        Gs = np.stack([g for g, _ in per_trip])
+        bs = np.stack([v for _, v in per_trip])
+        idx = rng.integers(0, len(per_trip), size=(bootstrap, len(per_trip)))
+        reps = [np.linalg.lstsq(Gs[k].sum(axis=0), bs[k].sum(axis=0), rcond=None)[0] / scale for k in idx]
+        draws = tuple(tuple(float(c) for c in r) for r in reps)
+    return PowerFuelMap(tuple(float(c) for c in coef), float(r2), int(n), (t_lo, t_hi), None, report, draws)
 
 
 def _power_design(engine_speed_radps: FloatArray, power_100kw: FloatArray) -> FloatArray:

@@ -118,3 +118,24 @@ def test_power_map_needs_samples() -> None:
     frames = synthetic_map_trips(np.random.default_rng(6), n_trips=1, duration_s=30.0)
     with pytest.raises(InsufficientData, match="power fuel map"):
         fit_power_fuel_map(frames)
+
+
+def test_power_map_trip_bootstrap() -> None:
+    """Trip-bootstrap replicates: exact data give replicates equal to the fit; noisy data spread around it."""
+    exact = synthetic_map_trips(
+        np.random.default_rng(5), n_trips=3, duration_s=600.0, noise_frac=0.0, fuel_truth="willans"
+    )
+    pm = fit_power_fuel_map(exact, bootstrap=20, rng=np.random.default_rng(0))
+    assert pm.coefficient_draws is not None and len(pm.coefficient_draws) == 20
+    np.testing.assert_allclose(
+        np.asarray(pm.coefficient_draws), np.tile(pm.coefficients, (20, 1)), rtol=1e-6, atol=1e-9
+    )
+    noisy = synthetic_map_trips(
+        np.random.default_rng(7), n_trips=4, duration_s=600.0, noise_frac=0.1, fuel_truth="willans"
+    )
+    pn = fit_power_fuel_map(noisy, bootstrap=50, rng=np.random.default_rng(1))
+    d = np.asarray(pn.coefficient_draws)
+    assert np.all(np.std(d, axis=0) > 0)
+    back = PowerFuelMap.from_dict(json.loads(json.dumps(pn.to_dict(), allow_nan=False)))
+    assert back.coefficient_draws == pn.coefficient_draws
+    assert fit_power_fuel_map(noisy).coefficient_draws is None  # off by default
