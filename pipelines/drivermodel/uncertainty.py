@@ -182,6 +182,7 @@ class SavingInterval:
     ----------
     mean : the point prediction (point weights, point map, mean over routes)
     low, high : the combined percentile interval at ``level``
+    expected : the mean over every weight draw, map replicate and route (the Monte Carlo mean)
     routes, weights, fuel_map : each source's own interval (the others at their point), None when absent
     detectable : the combined interval excludes 0
     reading : "saving" / "cost" / :data:`NOT_DETECTABLE`
@@ -197,10 +198,12 @@ class SavingInterval:
     n_routes: int
     detectable: bool
     reading: str
+    expected: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "mean": self.mean,
+            "expected": self.expected,
             "ci_low": self.low,
             "ci_high": self.high,
             "level": self.level,
@@ -253,4 +256,5 @@ def combine_saving(
     lo, hi = min(lo, routes[0]), max(hi, routes[1])  # never narrower than the routes' own interval
     detectable = not (lo <= 0.0 <= hi)
     reading = NOT_DETECTABLE if not detectable else (positive if mean > 0 else negative)
-    return SavingInterval(mean, lo, hi, level, routes, wq, mq, R, detectable, reading)  # type: ignore[arg-type]
+    expected = float(np.mean(v[:, 1:] if M > 1 else v))
+    return SavingInterval(mean, lo, hi, level, routes, wq, mq, R, detectable, reading, expected)  # type: ignore[arg-type]

@@ -95,3 +95,28 @@ def test_adapted_case_uses_the_own_fit_where_it_exists(cycle_10hz: DriveCycle) -
     own = adapted_case(w, "drive-cycle", af, np.random.default_rng(2), 6)
     assert own.source == "own assisted fit" and own.framework is Framework.ONE_SIDED
     assert own.point[1] == pytest.approx(af.best.rho1)
+
+
+def test_peak_pedal_with_feedback_in_car_following_against_the_thesis(capsys: pytest.CaptureFixture[str]) -> None:
+    """The thesis's finding (§4.6): peak pedal ≈ 20 % lower with feedback. In the model: nine drivers over the thesis
+    range q1d 25–2200, the reference cycle, the thesis controller; ``fixed`` and ``adapted`` (the Chapter 4 prior,
+    8 draws each). Measured: the peak falls on average, by 14–22 % for the loose third (q1d ≤ 80), ~0 for tight
+    drivers whose peak is the lead vehicle's launch, and adaptation adds little to it (README, limitations)."""
+    from pipelines.drivermodel.whatif import DriverModel, cycle_scenario, run_whatif_cases
+
+    fixed, adapted = [], []
+    for i, q in enumerate(np.geomspace(25.0, 2200.0, 9)):
+        w = DriverWeights(q1d=float(q))
+        dm = DriverModel(w, None, adapted=adapted_case(w, "car-following", None, np.random.default_rng(i), 8))
+        out = run_whatif_cases(
+            dm, [cycle_scenario("cshvr")], ["decentralised"], "car-following", headway=Headway(2.0, 5.0)
+        )
+        fixed.append(out.cases["fixed"].differences["decentralised"]["peak_pedal_change_pct"].expected)
+        adapted.append(out.cases["adapted"].differences["one-sided"]["peak_pedal_change_pct"].expected)
+    with capsys.disabled():
+        print(
+            f"\npeak pedal with feedback, car following, thesis drivers q1d 25–2200: fixed {np.mean(fixed):+.1f} %, "
+            f"adapted {np.mean(adapted):+.1f} % (loose third {np.mean(adapted[:3]):+.1f} %); thesis ≈ −20 %"
+        )
+    assert np.mean(adapted) < 0 and np.mean(fixed) < 0
+    assert np.mean(adapted[:3]) < -10.0
