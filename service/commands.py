@@ -471,22 +471,44 @@ def register_maps(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
 
 
 def _whatif_with_database(local: Any) -> Any:
-    """``haulwise whatif``: a ``--driver`` that names a driver in the database (id or name) uses their
-    latest fitted weights, and ``--scenario trips`` without ``--trip-file`` uses their recorded trips."""
+    """``haulwise whatif``: a ``--driver`` that names a driver in the database (id or name) runs the service's own
+    what-if for them (``service.simulations.service.build_specs``: their latest fit with its verdict and interval,
+    the vehicle it was fitted on, their recorded trips with ``--scenario trips``, the truck's fitted fuel map
+    with its replicates, the fixed and adapted cases) in this process."""
 
     def run(args: argparse.Namespace) -> int:
-        import tempfile
         from pathlib import Path
 
-        from pipelines.drivermodel.cli import NAMED_DRIVERS
+        from pipelines.drivermodel.cli import NAMED_DRIVERS, format_whatif
 
         if Path(args.driver).is_file() or args.driver in NAMED_DRIVERS:
             return int(local(args))
+        from pipelines.drivermodel.whatif import run_simulation
         from service.db import get_engine, session_scope
-        from service.drivermodel.service import latest_weights
-        from service.simulations.service import trip_speed_profiles
+        from service.errors import HaulwiseError
+        from service.simulations.service import build_specs
         from service.trips import repository as repo
 
+        scen = args.scenario or ["cycle:cshvr"]
+        req: dict[str, Any] = {
+            "scenario": "trips" if "trips" in scen else scen[0],
+            "frameworks": [args.framework] if args.framework else ["decentralised", "one-sided"],
+            "rho1": args.rho1,
+            "model": args.model,
+            "task": args.task,
+            "allow_unreliable": bool(getattr(args, "allow_unreliable", False)),
+            "gap_to_best": False,
+        }
+        if args.pedal_target != "scenario" or args.haptic:
+            req["pedal"] = {"target": args.pedal_target, "haptic": args.haptic}
+            if args.eco_speed_mps is not None:
+                req["pedal"]["max_speed_mps"] = args.eco_speed_mps
+            if args.eco_accel_mps2 is not None:
+                req["pedal"]["max_accel_mps2"] = args.eco_accel_mps2
+        if args.brake:
+            req["brake"] = True
+        if args.optimise:
+            req["optimise"] = {"limits": {}}
         with session_scope(get_engine(), write=False) as s:
             driver = repo.driver_by_ref(s, args.driver, None)
             if driver is None:
@@ -496,33 +518,73 @@ def _whatif_with_database(local: Any) -> Any:
                     file=sys.stderr,
                 )
                 return 2
-            fit = latest_weights(s, driver.id)
-            if fit is None:
-                print(
-                    f"whatif: driver {driver.id} ({driver.name}) has no fitted weights; fit first: "
-                    "POST /v1/drivers/{id}/fits or haulwise drivermodel fit",
-                    file=sys.stderr,
-                )
+            req["drivers"] = [driver.id]
+            try:
+                spec = build_specs(s, driver.fleet_id, req)[driver.id]
+            except HaulwiseError as exc:
+                print(f"whatif: {exc}", file=sys.stderr)
                 return 2
-            profiles = (
-                trip_speed_profiles(s, driver.id, 5, 600.0)
-                if "trips" in (args.scenario or []) and not args.trip_file
-                else []
-            )
-        with tempfile.TemporaryDirectory() as tmp:
-            wfile = Path(tmp) / "weights.json"
-            wfile.write_text(json.dumps({"weights": fit["weights"]}))
-            args.driver = str(wfile)
-            if profiles:
-                args.trip_file = []
-                for k, p in enumerate(profiles):
-                    f = Path(tmp) / f"trip{k}.csv"
-                    f.write_text(
-                        "time_s,speed_mps\n"
-                        + "\n".join(f"{t},{v}" for t, v in zip(p["t_s"], p["speed_mps"], strict=True))
-                    )
-                    args.trip_file.append(str(f))
+        out = run_simulation(spec)
+        print(json.dumps(out, indent=2, default=float) if args.json else "\n".join(format_whatif(out)))
+        return 0
+
+    return run
+
+
+def _fit_with_database(local: Any) -> Any:
+    """``haulwise drivermodel fit --driver D``: fit a driver in the database on their trips (or ``--session-ids``)
+    through the service's fit (the job the worker runs, here in this process) and print the verdict."""
+
+    def run(args: argparse.Namespace) -> int:
+        if not getattr(args, "driver", None):
             return int(local(args))
+        from sqlalchemy import select
+
+        from service.db import get_engine, session_scope
+        from service.drivermodel import service as dsvc
+        from service.errors import HaulwiseError
+        from service.models import Trip, TripStatus
+        from service.trips import repository as repo
+
+        engine = get_engine()
+        try:
+            with session_scope(engine) as s:
+                driver = repo.driver_by_ref(s, args.driver, None)
+                if driver is None:
+                    print(f"drivermodel fit: driver {args.driver!r} not found in the database", file=sys.stderr)
+                    return 2
+                sids = [int(x) for x in args.session_ids.split(",")] if args.session_ids else None
+                tids = None
+                if not sids:
+                    tids = list(
+                        s.scalars(
+                            select(Trip.id)
+                            .where(Trip.driver_id == driver.id, Trip.status == TripStatus.CLOSED)
+                            .order_by(Trip.start_s.desc())
+                            .limit(args.max_trips)
+                        )
+                    )
+                    if not tids:
+                        print(f"drivermodel fit: driver {driver.id} has no closed trips", file=sys.stderr)
+                        return 2
+                fit = dsvc.submit_fit(s, driver.id, None, session_ids=sids, trip_ids=tids, weights=None)
+            dsvc.run_fit(engine, fit["id"])
+            with session_scope(engine, write=False) as s:
+                out = dsvc.get_fit(s, driver.id, fit["id"], None)
+        except HaulwiseError as exc:
+            print(f"drivermodel fit: {exc}", file=sys.stderr)
+            return 2
+        r = out["result"] or {}
+        w = ", ".join(f"{k} = {r['weights'][k]:.4g}" for k in r.get("fitted", []))
+        iv = r.get("interval") or {}
+        print(
+            json.dumps(out, default=float)
+            if args.json
+            else f"driver {driver.id} fit {fit['id']} ({out['source']}): {w} [{iv.get('low', 0):.3g}, "
+            f"{iv.get('high', 0):.3g}], Γ = {r.get('gamma', float('nan')):.4f}; verdict {out['verdict']}"
+            + ("" if not out.get("reasons") else ": " + "; ".join(out["reasons"]))
+        )
+        return 1 if out["verdict"] == "failed" else 0
 
     return run
 
@@ -532,4 +594,10 @@ def register_drivermodel(sub: argparse._SubParsersAction) -> None:  # type: igno
 
     register(sub)
     whatif = sub.choices["whatif"]
+    whatif.add_argument("--allow-unreliable", action="store_true", help="simulate a driver whose fit is failed")
     whatif.set_defaults(func=_whatif_with_database(whatif.get_default("func")))
+    fit = sub.choices["drivermodel"]._subparsers._group_actions[0].choices["fit"]  # type: ignore[union-attr]
+    fit.add_argument("--driver", help="a driver in the database (id or name): fit on their trips (or --session-ids)")
+    fit.add_argument("--session-ids", help="with --driver: comma-separated simulator session ids instead of trips")
+    fit.add_argument("--max-trips", type=int, default=30, help="with --driver: their latest N closed trips")
+    fit.set_defaults(func=_fit_with_database(fit.get_default("func")))

@@ -556,3 +556,35 @@ def adapted_case(
     rho_point = 1.0 if p.framework is not Framework.ONE_SIDED else float(np.mean(p.rho1_noncooperative))
     point = (_scaled(unassisted, kind, p.weight_ratio_median), rho_point)
     return AdaptedCase("thesis Chapter 4 prior", p.framework, point, draws, p.as_dict())
+
+
+def adapted_case_from_fit(
+    fit: dict[str, Any], task: TaskKind | str, rng: np.random.Generator, n_draws: int = 5
+) -> AdaptedCase:
+    """The ``adapted`` driver from a stored assisted fit (:meth:`AdaptationFit.as_dict` merged into a fit result).
+
+    ``fit`` carries ``framework``, ``rho1``, ``weights`` and optionally ``interval`` (of the task weight); the
+    draws span the interval like :func:`adapted_case` does for a fresh fit.
+
+    Raises
+    ------
+    DriverModelError
+        If a field is missing or the framework is unknown.
+    """
+    kind = TaskKind(task)
+    try:
+        fw = Framework(fit["framework"])
+        rho = float(fit["rho1"])
+        w0 = DriverWeights(**{k: float(v) for k, v in fit["weights"].items()})
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DriverModelError(f"adaptation: needs framework, rho1 and weights ({exc})") from exc
+    name = default_fit_weights(kind)[0]
+    iv = fit.get("interval") or {}
+    lo, hi = iv.get("low"), iv.get("high")
+    if lo and hi and hi > lo:
+        z = rng.uniform(math.log10(lo), math.log10(hi), n_draws)
+        draws = tuple((replace(w0, **{name: float(10.0**x)}), rho) for x in z)
+    else:
+        draws = ((w0, rho),) * n_draws
+    detail = {k: fit.get(k) for k in ("fit_id", "framework", "rho1", "verdict", "weight_ratio") if k in fit}
+    return AdaptedCase("own assisted fit", fw, (w0, rho), draws, detail)

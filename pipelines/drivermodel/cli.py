@@ -65,8 +65,23 @@ def _options(args: argparse.Namespace) -> SimulationOptions:
     return SimulationOptions(horizon_s=args.horizon_s, headway=Headway(args.t_thw_s, args.l_thw_m), hold_s=args.hold_s)
 
 
+#: ``drivermodel simulate`` / ``sweep`` without weights: the thesis drivers' mean fitted weights (issue 18):
+#: q1s = 380 (Table 3-4, speed-only cost) for the drive cycle, q1d = 750 (Table 3-5, distance-only) for car following.
+THESIS_MEAN_WEIGHTS = {"drive-cycle": {"q1s": 380.0}, "car-following": {"q1d": 750.0}}
+
+
 def _weights(args: argparse.Namespace) -> DriverWeights:
-    return DriverWeights(q1s=args.q1s, q1phi=args.q1phi, q1phidot=args.q1phidot, q1d=args.q1d)
+    given = {w: getattr(args, w) for w in WEIGHT_NAMES if getattr(args, w) is not None}
+    if not given:
+        given = dict(THESIS_MEAN_WEIGHTS[args.task])
+    return DriverWeights(**given)
+
+
+def _weights_note(args: argparse.Namespace) -> str:
+    if any(getattr(args, w) is not None for w in WEIGHT_NAMES):
+        return ""
+    w = ", ".join(f"{k} = {v:g}" for k, v in THESIS_MEAN_WEIGHTS[args.task].items())
+    return f" [weights: the thesis drivers' mean, {w} (Tables 3-4/3-5); set --q1s/--q1d to change]"
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -78,14 +93,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"{c.name} ({args.task}, {c.duration_s:.0f} s): RMS speed error {m['rms_speed_error_mps']:.3f} m/s, "
         f"RMS pedal force {m['rms_pedal_force_n']:.2f} N, RMS distance error "
         f"{'-' if m['rms_distance_error_m'] is None else format(m['rms_distance_error_m'], '.2f')} m, "
-        f"peak pedal {m['peak_pedal_rad']:.3f} rad"
+        f"peak pedal {m['peak_pedal_rad']:.3f} rad" + _weights_note(args)
     )
     _print(args, {"cycle": c.name, "task": args.task, "weights": _weights(args).as_dict(), "metrics": m}, human)
     return 0
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
-    """``drivermodel fit``: fit weights to a session CSV; prints weights, Γ and the optimiser status."""
+    """``drivermodel fit``: fit weights to a session CSV; prints weights, their interval, Γ and the verdict."""
+    if not args.session:
+        raise DriverModelError("--session: give a session CSV file (or --driver D to fit a driver in the database)")
     s = read_session_csv(args.session)
     weights = tuple(w.strip() for w in args.weights.split(",")) if args.weights else None
     fit = fit_driver(s, args.task, weights, options=SimulationOptions(horizon_s=args.horizon_s), method=args.method)
@@ -95,13 +112,17 @@ def cmd_fit(args: argparse.Namespace) -> int:
     d["session"] = s.name
     d["session_metrics"] = session_metrics(s, fit.headway).as_dict()
     fitted = ", ".join(f"{n} = {getattr(fit.weights, n):.4g}" for n in fit.fitted)
+    hw = "" if fit.headway is None else f", headway {fit.headway.t_thw_s:.2f} s + {fit.headway.l_thw_m:.1f} m"
+    iv = fit.interval
+    span = "" if iv is None else f" [{iv.low:.3g}, {iv.high:.3g}] ({iv.identifiability})"
+    reasons = "" if fit.quality is None or not fit.quality.reasons else ": " + "; ".join(fit.quality.reasons)
     human = (
-        f"{s.name} ({s.task}, {fit.method} fit, hold {fit.hold_s:.2f} s): {fitted} (r1 = 1), "
-        f"Γ = {fit.gamma.gamma:.4f}; "
+        f"{s.name} ({s.task}, {fit.method} fit, hold {fit.hold_s:.2f} s): {fitted}{span} (r1 = 1){hw}, "
+        f"Γ = {fit.gamma.gamma:.4f}; verdict {fit.verdict}{reasons}; "
         f"{'converged' if fit.status.converged else 'NOT converged'}: {fit.status.message}"
     )
     _print(args, d, human)
-    return 0 if fit.status.converged else 1
+    return 0 if fit.status.converged and fit.verdict != "failed" else 1
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -112,7 +133,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if args.values
         else np.logspace(np.log10(args.min), np.log10(args.max), args.n).tolist()
     )
-    res = sweep(sc, args.weight, values, _weights(args), options=_options(args))
+    base = DriverWeights(**{w: getattr(args, w) for w in WEIGHT_NAMES if getattr(args, w) is not None})
+    res = sweep(sc, args.weight, values, base, options=_options(args))  # other weights: as given, else 0
     lines = [f"{args.weight:>10} {'rms_v_err':>10} {'rms_d_err':>10} {'rms_force':>10} {'peak_pedal':>10}"]
     lines += [
         f"{v:10.4g} {e:10.3f} {d:10.3f} {f:10.3f} {p:10.3f}"
@@ -181,6 +203,7 @@ def cmd_whatif(args: argparse.Namespace) -> int:
         "rho1": args.rho1,
         "scenarios": scenarios,
         "model": args.model,
+        "cases": ["fixed", "adapted"],
     }
     if args.pedal_target != "scenario" or args.haptic:
         spec["pedal"] = {"target": args.pedal_target, "haptic": args.haptic}
@@ -193,6 +216,12 @@ def cmd_whatif(args: argparse.Namespace) -> int:
     if args.optimise:
         spec["optimise"] = {"limits": {}}
     out = run_simulation(spec)
+    _print(args, out, "\n".join(format_whatif(out)))
+    return 0
+
+
+def format_whatif(out: dict[str, Any]) -> list[str]:
+    """Human lines of a what-if result: the old per-framework differences, the fixed/adapted cases, the fuel model."""
     lines = []
     for name, diff in out["whatif"]["differences"].items():
         lines.append(
@@ -209,8 +238,23 @@ def cmd_whatif(args: argparse.Namespace) -> int:
         lines.append(
             f"best pedal strategy: q2s = {b['q2s']:g}, q2φ = {b['q2phi']:g}: saving {b['fuel_saving_pct']:+.2f} %"
         )
-    _print(args, out, "\n".join(lines))
-    return 0
+    cases = out.get("cases") or {}
+    for case, cr in (cases.get("cases") or {}).items():
+        for fw, d in cr["differences"].items():
+            f = d["fuel_saving_pct"]
+            p = d["peak_pedal_change_pct"]
+            lines.append(
+                f"{case} ({cr['source']}), {fw}: fuel saving {f['mean']:+.2f} % [{f['ci_low']:+.2f}, "
+                f"{f['ci_high']:+.2f}] ({f['reading']}), peak pedal {p['mean']:+.1f} % [{p['ci_low']:+.1f}, "
+                f"{p['ci_high']:+.1f}]"
+            )
+    if cases:
+        fu = cases["fuel"]
+        lines.append(
+            f"fuel model: {fu['fuel_model']}; map uncertainty: {fu['map_uncertainty']}; weight draws "
+            f"{cases['weight_draws']}; {cases['n_simulations']} simulations"
+        )
+    return lines
 
 
 def _guard(fn):  # type: ignore[no-untyped-def]
@@ -237,7 +281,15 @@ def _task_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--t-thw-s", type=float, default=2.0)
     p.add_argument("--l-thw-m", type=float, default=5.0)
     for w in WEIGHT_NAMES:
-        p.add_argument(f"--{w}", type=float, default=0.0)
+        p.add_argument(
+            f"--{w}",
+            type=float,
+            default=None,
+            help="driver weight (r1 = 1); none given: the thesis drivers' mean, q1s = 380 (drive cycle, Table "
+            "3-4) or q1d = 750 (car following, Table 3-5)"
+            if w in ("q1s", "q1d")
+            else "driver weight (default 0)",
+        )
     p.add_argument("--json", action="store_true")
 
 
@@ -250,8 +302,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     _task_args(p)
     p.set_defaults(func=_guard(cmd_simulate))
 
-    p = sub.add_parser("fit", help="fit driver weights to a session CSV")
-    p.add_argument("--session", required=True)
+    p = sub.add_parser("fit", help="fit driver weights to a session CSV (or, with a database, a driver's trips)")
+    p.add_argument("--session", help="session CSV file")
     p.add_argument("--task", choices=[t.value for t in TaskKind], default=None)
     p.add_argument("--weights", default=None, help="comma-separated weights to fit (default q1s or q1d)")
     p.add_argument(

@@ -145,14 +145,56 @@ def fleet_gap(
             raise DriverModelError(f"drivers: {fd.name} has no recorded routes to re-drive")
     kind = TaskKind(task)
     hw = headway or Headway()
-    rng = rng or np.random.default_rng(0)
     n_sim = 0
-    table: dict[tuple[str, str], FloatArray] = {}  # (route owner, model) → (K, M, R)
+    table: dict[str, dict[str, FloatArray]] = {}  # route owner → model → (K, M, R)
     for fd in drivers:
-        for fc in drivers:
-            table[(fd.name, fc.name)], n = _l100(fd, fc.model, kind, dt_s, horizon_s, hw, brake)
-            n_sim += n
-    names = [d.name for d in drivers]
+        table[fd.name], n = fuel_table(fd, {fc.name: fc.model for fc in drivers}, kind, dt_s, horizon_s, hw, brake)
+        n_sim += n
+    return gaps_from_tables(table, savings_l_per_100km, rng, level, n_sim)
+
+
+def fuel_table(
+    owner: FleetDriver,
+    candidates: Mapping[str, DriverModel],
+    task: TaskKind | str = TaskKind.DRIVE_CYCLE,
+    dt_s: float = 0.1,
+    horizon_s: float = 4.0,
+    headway: Headway | None = None,
+    brake: bool = True,
+) -> tuple[dict[str, FloatArray], int]:
+    """Fuel [L/100 km] of every candidate driver model on ``owner``'s routes and truck, ``(K, M, R)`` each.
+
+    The per-driver half of :func:`fleet_gap` (a driver's simulation job runs it on their own routes).
+    """
+    kind, hw = TaskKind(task), headway or Headway()
+    out, n_sim = {}, 0
+    for name, model in candidates.items():
+        out[name], n = _l100(owner, model, kind, dt_s, horizon_s, hw, brake)
+        n_sim += n
+    return out, n_sim
+
+
+def gaps_from_tables(
+    tables: Mapping[str, Mapping[str, FloatArray]],
+    savings_l_per_100km: Mapping[str, Mapping[str, FloatArray]] | None = None,
+    rng: np.random.Generator | None = None,
+    level: float = 0.95,
+    n_simulations: int = 0,
+) -> FleetGap:
+    """The best driver and every driver's gap from the fuel tables of :func:`fuel_table` (one per route owner).
+
+    Raises
+    ------
+    DriverModelError
+        If a table lacks a candidate the others have (every owner's routes must be re-driven by every model).
+    """
+    rng = rng or np.random.default_rng(0)
+    names = list(tables)
+    for d in names:
+        missing = sorted(set(names) - set(tables[d]))
+        if missing:
+            raise DriverModelError(f"fuel tables: {d}'s routes were not re-driven by {missing}")
+    table = {(d, c): np.asarray(tables[d][c], float) for d in names for c in names}
 
     def pooled(c: str) -> float:  # the point draw and map, over every route of the fleet
         return float(np.mean(np.concatenate([table[(d, c)][table[(d, c)].shape[0] // 2, 0] for d in names])))
@@ -181,7 +223,7 @@ def fleet_gap(
                 shares,
             )
         )
-    return FleetGap(best, means, tuple(gaps), n_sim)
+    return FleetGap(best, means, tuple(gaps), n_simulations)
 
 
 def _share(

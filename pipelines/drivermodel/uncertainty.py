@@ -37,6 +37,8 @@ FloatArray = npt.NDArray[np.float64]
 
 #: How an interval that contains 0 is reported.
 NOT_DETECTABLE = "no effect detectable at this data volume"
+#: How a one-route prediction is reported (no route spread: not an interval).
+SINGLE_ROUTE = "not assessable from one route (no route-to-route spread)"
 
 #: Quantiles at which the weight interval is sampled (a five-point quadrature of the split normal).
 WEIGHT_QUANTILES = (0.1, 0.3, 0.5, 0.7, 0.9)
@@ -254,7 +256,9 @@ def combine_saving(
     samples = v[ks[:, None], ms[:, None], rs].mean(axis=1)
     lo, hi = (float(x) for x in np.quantile(samples, [a, 1 - a]))
     lo, hi = min(lo, routes[0]), max(hi, routes[1])  # never narrower than the routes' own interval
-    detectable = not (lo <= 0.0 <= hi)
+    detectable = not (lo <= 0.0 <= hi) and R >= 2
     reading = NOT_DETECTABLE if not detectable else (positive if mean > 0 else negative)
+    if R < 2:  # one route: the route-to-route spread is unknown, so no interval can be claimed
+        reading = f"{SINGLE_ROUTE}; point {positive if mean > 0 else negative}"
     expected = float(np.mean(v[:, 1:] if M > 1 else v))
     return SavingInterval(mean, lo, hi, level, routes, wq, mq, R, detectable, reading, expected)  # type: ignore[arg-type]

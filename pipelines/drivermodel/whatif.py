@@ -644,6 +644,7 @@ SPEC_KEYS = {
     "maps",
     "pedal",
     "brake",
+    *("cases", "adaptation", "gap_models", "uncertainty", "driver_extra"),  # issue 19: validate_cases_spec
 }
 
 
@@ -864,6 +865,189 @@ def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
                     raise SimulationSpecError(f"optimise.{g}", "must be a list of 1–12 weights in [0, 1e6]")
                 grids[g] = [float(x) for x in vals]
         out["optimise"] = {"limits": lims, **grids}
+    out.update(validate_cases_spec(spec))  # issue 19: fixed/adapted cases, uncertainty, the fleet gap
+    return out
+
+
+def _interval_spec(raw: object, field_name: str) -> dict[str, Any] | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, Mapping):
+        raise SimulationSpecError(field_name, "must be an object (the fit's interval) or null")
+    name = raw.get("name")
+    if name not in ("q1s", "q1phi", "q1phidot", "q1d"):
+        raise SimulationSpecError(f"{field_name}.name", f"must name a fitted weight, got {name!r}")
+    vals = {k: _num(raw, k, 0.0, 1e9, 0.0, f"{field_name}.{k}", lo_open=True) for k in ("estimate", "low", "high")}
+    if not vals["low"] <= vals["estimate"] <= vals["high"]:
+        raise SimulationSpecError(field_name, f"needs low <= estimate <= high, got {vals}")
+    return {"name": name, **vals, "level": _num(raw, "level", 0.5, 0.999, 0.95, f"{field_name}.level")}
+
+
+def validate_cases_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """The issue-19 keys of a what-if spec, checked; :class:`SimulationSpecError` names a bad field.
+
+    ``cases`` (list of "fixed" | "adapted"; absent = the old single report only), ``driver.interval`` (the
+    fit's :class:`~pipelines.drivermodel.quality.WeightInterval` dict), ``driver.vehicle`` (an on-road fit's
+    :class:`~pipelines.drivermodel.onroad.OnRoadModel` dict), ``driver.hold_s``, ``driver.fit_id``,
+    ``driver.verdict``, ``driver.headway`` (the fit's THW target, car following), ``adaptation`` (a
+    stored assisted fit: framework, rho1, weights[, interval]; null = the thesis Chapter 4 prior), ``gap_models``
+    (other drivers' ``{"name", "weights", "interval",
+    "hold_s"}`` to re-drive this driver's routes with, for the gap to the fleet's best driver),
+    ``uncertainty`` ({"n_map_draws": 0–200, "seed": int}).
+    """
+    out: dict[str, Any] = {}
+    drv = spec.get("driver") if isinstance(spec.get("driver"), Mapping) else {}
+    if isinstance(spec.get("driver_extra"), Mapping):  # an already normalised spec (the worker re-validates)
+        drv = {**drv, **spec["driver_extra"]}
+    extra: dict[str, Any] = {}
+    if "interval" in drv:
+        extra["interval"] = _interval_spec(drv.get("interval"), "driver.interval")
+    if drv.get("vehicle") is not None:
+        from pipelines.drivermodel.onroad import OnRoadModel
+
+        try:
+            extra["vehicle"] = OnRoadModel.from_dict(dict(drv["vehicle"])).as_dict()
+        except (DriverModelError, TypeError, ValueError) as exc:
+            raise SimulationSpecError("driver.vehicle", str(exc)) from exc
+    if "hold_s" in drv:
+        extra["hold_s"] = _num(drv, "hold_s", 0.0, 5.0, 0.0, "driver.hold_s")
+    for k in ("fit_id", "verdict"):
+        if k in drv:
+            extra[k] = drv[k]
+    if drv.get("headway") is not None:
+        h = drv["headway"]
+        if not isinstance(h, Mapping):
+            raise SimulationSpecError("driver.headway", "must be an object {t_thw_s, l_thw_m}")
+        extra["headway"] = {
+            "t_thw_s": _num(h, "t_thw_s", 0.0, 10.0, 2.0, "driver.headway.t_thw_s"),
+            "l_thw_m": _num(h, "l_thw_m", 0.0, 200.0, 5.0, "driver.headway.l_thw_m"),
+        }
+    if extra:
+        out["driver_extra"] = extra
+    if "cases" in spec:
+        raw = spec["cases"]
+        if not isinstance(raw, list) or not raw:
+            raise SimulationSpecError("cases", 'must be a non-empty list of "fixed" | "adapted"')
+        try:
+            out["cases"] = [str(WhatIfCase(c)) for c in raw]
+        except ValueError as exc:
+            raise SimulationSpecError("cases", f"unknown case; expected 'fixed' or 'adapted' ({exc})") from exc
+    if spec.get("adaptation") is not None:
+        a = spec["adaptation"]
+        if not isinstance(a, Mapping):
+            raise SimulationSpecError("adaptation", "must be an object (a stored assisted fit) or null")
+        try:
+            Framework(a.get("framework"))
+        except ValueError as exc:
+            raise SimulationSpecError("adaptation.framework", f"unknown framework {a.get('framework')!r}") from exc
+        _num(a, "rho1", 0.0, 1.0, 1.0, "adaptation.rho1")
+        if not isinstance(a.get("weights"), Mapping):
+            raise SimulationSpecError("adaptation.weights", "required: the assisted fit's weights")
+        out["adaptation"] = {
+            "framework": str(a["framework"]),
+            "rho1": float(a.get("rho1", 1.0)),
+            "weights": {k: _num(a["weights"], k, 0.0, 1e9, 0.0, f"adaptation.weights.{k}") for k in a["weights"]},
+            "interval": _interval_spec(a.get("interval"), "adaptation.interval"),
+            **{k: a[k] for k in ("fit_id", "verdict") if k in a},
+        }
+    if spec.get("gap_models") is not None:
+        g = spec["gap_models"]
+        if not isinstance(g, list) or not all(isinstance(m, Mapping) and "name" in m and "weights" in m for m in g):
+            raise SimulationSpecError("gap_models", 'must be a list of {"name", "weights", "interval", "hold_s"}')
+        out["gap_models"] = [
+            {
+                "name": str(m["name"]),
+                "weights": {
+                    k: _num(m["weights"], k, 0.0, 1e9, 0.0, f"gap_models[{i}].weights.{k}") for k in m["weights"]
+                },
+                "interval": _interval_spec(m.get("interval"), f"gap_models[{i}].interval"),
+                "hold_s": _num(m, "hold_s", 0.0, 5.0, 0.0, f"gap_models[{i}].hold_s"),
+            }
+            for i, m in enumerate(g)
+        ]
+    u = spec.get("uncertainty") or {}
+    if not isinstance(u, Mapping):
+        raise SimulationSpecError("uncertainty", "must be an object")
+    out["uncertainty"] = {
+        "n_map_draws": int(_num(u, "n_map_draws", 0, 200, 40, "uncertainty.n_map_draws")),
+        "seed": int(_num(u, "seed", 0, 2**31, 0, "uncertainty.seed")),
+    }
+    return out
+
+
+def _weight_interval(d: Mapping[str, Any] | None) -> Any:
+    from pipelines.drivermodel.quality import Identifiability, WeightInterval
+
+    if not d:
+        return None
+    return WeightInterval(
+        d["name"], d["estimate"], d["low"], d["high"], False, False, d.get("level", 0.95), 0.0, Identifiability.POINT
+    )
+
+
+def run_cases(
+    s: Mapping[str, Any], scenarios: Sequence[WhatIfScenario], fb: FeedbackWeights, pedal: PedalSetting
+) -> dict[str, Any]:
+    """The issue-19 part of :func:`run_simulation`: fixed/adapted cases with propagated intervals, and the fuel of
+    the fleet's other driver models on this driver's routes (for the gap to the best driver)."""
+    from pipelines.drivermodel.adaptation import adapted_case, adapted_case_from_fit
+    from pipelines.drivermodel.fleetgap import FleetDriver, fuel_table
+    from pipelines.drivermodel.onroad import OnRoadModel
+    from pipelines.drivermodel.uncertainty import fuel_ensemble, weight_draws
+
+    kind = TaskKind(s["task"])
+    u = s.get("uncertainty") or {"n_map_draws": 40, "seed": 0}
+    rng = np.random.default_rng(int(u["seed"]))
+    extra = s.get("driver_extra") or {}
+    w = DriverWeights(**s["driver"]["weights"])
+    vehicle = (
+        OnRoadModel.from_dict(extra["vehicle"]).vehicle_pedal_model() if extra.get("vehicle") else VehiclePedalModel()
+    )
+    interval = _weight_interval(extra.get("interval"))
+    n_w = len(weight_draws(w, interval))
+    adapted = (
+        adapted_case_from_fit(s["adaptation"], kind, rng, n_w)
+        if s.get("adaptation")
+        else adapted_case(w, kind, None, rng, n_w)
+    )
+    driver = DriverModel(w, interval, vehicle, float(extra.get("hold_s", 0.0)), adapted)
+    pt = Powertrain()
+    ens = fuel_ensemble(s.get("maps"), pt, rng, int(u["n_map_draws"]))
+    hw = Headway(**extra["headway"]) if extra.get("headway") else None
+    wc = run_whatif_cases(
+        driver,
+        scenarios,
+        s["frameworks"],
+        kind,
+        s["rho1"],
+        fb,
+        pt,
+        ens,
+        s["dt_s"],
+        s["horizon_s"],
+        hw,
+        pedal,
+        s["brake"],
+        s["cases"],
+        rng,
+    )
+    out: dict[str, Any] = {
+        "cases": wc.as_dict(),
+        "savings_l_per_100km": {
+            f"{c}/{fw}": cr.samples[fw]["fuel_saving_l_per_100km"].tolist()
+            for c, cr in wc.cases.items()
+            for fw in cr.samples
+        },
+    }
+    if s.get("gap_models"):
+        me = FleetDriver("self", driver, tuple(scenarios), ens, pt)
+        cands = {
+            m["name"]: DriverModel(DriverWeights(**m["weights"]), _weight_interval(m["interval"]), vehicle, m["hold_s"])
+            for m in s["gap_models"]
+        }
+        table, n = fuel_table(me, cands, kind, s["dt_s"], s["horizon_s"], hw, s["brake"])
+        out["gap_fuel_l_per_100km"] = {k: v.tolist() for k, v in table.items()}
+        out["cases"]["n_simulations"] += n
     return out
 
 
@@ -902,6 +1086,8 @@ def run_simulation(spec: Mapping[str, Any]) -> dict[str, Any]:
         brake=s["brake"],
     )
     out: dict[str, Any] = {"spec": s, "fuel_model": fuel_desc, "whatif": rep.as_dict()}
+    if s.get("cases"):
+        out.update(run_cases(s, scenarios, fb, pedal))
     if "optimise" in s:
         o = s["optimise"]
         fw = next((f for f in s["frameworks"] if f != "none"), "decentralised")

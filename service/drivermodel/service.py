@@ -1,8 +1,12 @@
-"""Driver-model domain logic (issue 8): simulator sessions, fit jobs and their results.
+"""Driver-model domain logic (issues 8, 19): simulator sessions, fit jobs and their results.
 
 Sessions are validated and summarised on import (RMS pedal force, RMS speed error, RMS distance
 error, mean THW over 60–240 s, eq 3.45); fits run as worker jobs calling
-:func:`pipelines.drivermodel.fitting.fit_driver` / ``fit_driver_sessions`` / ``fit_on_road``.
+:func:`pipelines.drivermodel.fitting.fit_driver` / ``fit_driver_sessions`` (unassisted sessions),
+:func:`pipelines.drivermodel.adaptation.fit_adaptation` (assisted sessions: framework, weights, ρ1) or
+:func:`pipelines.drivermodel.onroad.fit_on_road_stretches` (the driver's trips). Every fit carries its
+verdict (good / weak / failed) and the reasons; a failed fit never feeds a simulation unless the request
+says ``allow_unreliable``.
 """
 
 from __future__ import annotations
@@ -109,7 +113,13 @@ def submit_fit(
             raise NotFound(f"session(s) {missing} not found for driver {driver_id}")
         if len({r.task for r in rows}) > 1:
             raise Unprocessable("session_ids: sessions of one fit must share a task (drive-cycle or car-following)")
+        if len({r.assisted for r in rows}) > 1:
+            raise Unprocessable(
+                "session_ids: assisted sessions (feedback recorded) and unassisted sessions are separate fits: "
+                "fit the unassisted ones first, then the assisted ones (their adaptation, thesis §4.5)"
+            )
         task = rows[0].task
+        assisted = rows[0].assisted
     else:
         assert trip_ids is not None
         trips = session.scalars(select(Trip).where(Trip.id.in_(trip_ids))).all()
@@ -118,10 +128,11 @@ def submit_fit(
         if missing:
             raise NotFound(f"trip(s) {missing} not found for driver {driver_id}")
         task = "drive-cycle"
+        assisted = False
     fit = DriverFit(
         fleet_id=d.fleet_id,
         driver_id=d.id,
-        source="sessions" if session_ids else "trips",
+        source=("assisted" if assisted else "sessions") if session_ids else "trips",
         task=task,
         request={"session_ids": session_ids, "trip_ids": trip_ids, "weights": weights},
         status="queued",
@@ -142,6 +153,8 @@ def fit_public(f: DriverFit, job_status: str | None = None) -> dict[str, Any]:
         "task": f.task,
         "request": f.request,
         "status": f.status if f.status in ("done", "failed") else (job_status or f.status),
+        "verdict": (f.result or {}).get("verdict"),
+        "reasons": ((f.result or {}).get("quality") or {}).get("reasons"),
         "result": f.result,
         "error": f.error,
         "created_at": f.created_at.isoformat() if f.created_at else None,
@@ -160,51 +173,81 @@ def get_fit(session: Session, driver_id: int, fit_id: int, fleet_id: int | None)
 
 
 def latest_weights(session: Session, driver_id: int) -> dict[str, Any] | None:
-    """The driver's most recent successful fit (weights, Γ), or None."""
+    """The driver's most recent successful unassisted fit (weights, Γ, verdict, interval, vehicle), or None.
+
+    Assisted fits (the driver's adaptation to feedback) are not a driver's weights: :func:`latest_adaptation`.
+    """
     f = session.scalars(
         select(DriverFit)
-        .where(DriverFit.driver_id == driver_id, DriverFit.status == "done")
+        .where(DriverFit.driver_id == driver_id, DriverFit.status == "done", DriverFit.source != "assisted")
+        .order_by(DriverFit.id.desc())
+    ).first()
+    return None if f is None else {"fit_id": f.id, "source": f.source, **(f.result or {})}
+
+
+def latest_adaptation(session: Session, driver_id: int, task: str) -> dict[str, Any] | None:
+    """The driver's most recent successful assisted fit of ``task`` (framework, weights, ρ1; thesis §4.5), or None."""
+    f = session.scalars(
+        select(DriverFit)
+        .where(
+            DriverFit.driver_id == driver_id,
+            DriverFit.status == "done",
+            DriverFit.source == "assisted",
+            DriverFit.task == task,
+        )
         .order_by(DriverFit.id.desc())
     ).first()
     return None if f is None else {"fit_id": f.id, **(f.result or {})}
 
 
-def _on_road_arrays(engine: Engine, trip_ids: list[int]) -> list[tuple[Any, Any, Any]]:
-    """Accelerator-pedal stretches (no braking, speed > 1 m/s) of the trips' 20 Hz frames."""
-    import numpy as np
+def _on_road_stretches(engine: Engine, trip_ids: list[int]) -> tuple[list[Any], Any]:
+    """The driver's accelerator stretches of the trips' 20 Hz frames (``pipelines.drivermodel.onroad``) and the truck.
 
-    from pipelines import columns as C
+    The truck (C_dA, C_rr, gears, inertias) is the first trip's; stretches of every trip are pooled.
+    """
+    from pipelines.drivermodel.onroad import driver_stretches
     from pipelines.flows import run_trip
     from service.admin.service import spec_from_dict
     from service.models import Truck
     from service.trips.repository import load_raw_trip
 
-    out = []
+    out: list[Any] = []
+    spec0 = None
     for tid in trip_ids:
         with session_scope(engine) as s:
             trip = s.get(Trip, tid)
             assert trip is not None
             spec = spec_from_dict(s.get(Truck, trip.truck_id).spec)  # type: ignore[union-attr]
             raw = load_raw_trip(s, trip)
+            code = trip.code
+        spec0 = spec0 or spec
         fr = run_trip(raw, spec, weighbridge_mass_kg=trip.weighbridge_mass_kg).frame
-        ok = fr[C.VALID].to_numpy(bool) & ~fr[C.BRAKE].to_numpy(bool) & (fr[C.SPEED_MPS].to_numpy() > 1.0)
-        idx = np.flatnonzero(ok)
-        if idx.size < 400:  # the on-road fit needs >= 20 s of accelerator driving
-            continue
-        # longest run of accelerator driving
-        breaks = np.flatnonzero(np.diff(idx) > 1)
-        starts = np.concatenate([[0], breaks + 1])
-        ends = np.concatenate([breaks, [idx.size - 1]])
-        k = int(np.argmax(ends - starts))
-        sel = idx[starts[k] : ends[k] + 1]
-        out.append((fr[C.T_S].to_numpy()[sel], fr[C.SPEED_MPS].to_numpy()[sel], fr[C.PEDAL_PCT].to_numpy()[sel]))
-    return out
+        out.extend(driver_stretches(fr, spec, f"trip {tid} ({code})"))
+    return out, spec0
+
+
+def _unassisted_fit(engine: Engine, driver_id: int, task: str) -> Any:
+    """The driver's latest good-or-weak unassisted session fit of ``task`` as a FitResult (its THW for §4.5.2)."""
+    with session_scope(engine, write=False) as s:
+        f = s.scalars(
+            select(DriverFit)
+            .where(
+                DriverFit.driver_id == driver_id,
+                DriverFit.status == "done",
+                DriverFit.source == "sessions",
+                DriverFit.task == task,
+            )
+            .order_by(DriverFit.id.desc())
+        ).first()
+        res = None if f is None else dict(f.result or {})
+    if res is None or res.get("verdict") == "failed":
+        return None
+    return _fit_result(res)
 
 
 def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]:
     """The ``driver_fit`` job: fit and store the result on the fit row."""
-    from pipelines.drivermodel.fitting import fit_driver, fit_driver_sessions, fit_on_road
-    from pipelines.drivermodel.vehicle import VehiclePedalModel
+    from pipelines.drivermodel.fitting import fit_driver, fit_driver_sessions
 
     with session_scope(engine) as s:
         f = s.get(DriverFit, fit_id)
@@ -212,6 +255,7 @@ def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]
             raise NotFound(f"fit {fit_id} not found")
         f.status = "running"
         req = dict(f.request)
+        source, driver_id, task = f.source, f.driver_id, f.task
         csvs = [
             (r.csv, r.name)
             for r in s.scalars(
@@ -222,20 +266,26 @@ def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]
         ]
     weights = req.get("weights") or None
     try:
-        if req.get("session_ids"):
+        if req.get("session_ids") and source == "assisted":
+            from pipelines.drivermodel.adaptation import fit_adaptation
+
+            sessions = [parse_session_csv(text, name) for text, name in csvs]
+            af = fit_adaptation(sessions, _unassisted_fit(engine, driver_id, str(task)))
+            result = {**af.best.fit.as_dict(), "framework": str(af.best.framework), "rho1": af.best.rho1}
+            result["adaptation"] = af.as_dict()
+        elif req.get("session_ids"):
             sessions = [parse_session_csv(text, name) for text, name in csvs]
             res = (
                 fit_driver(sessions[0], weights=weights)
                 if len(sessions) == 1
                 else fit_driver_sessions(sessions, weights=weights)
             )
+            result = res.as_dict()
         else:
-            stretches = _on_road_arrays(engine, list(req["trip_ids"]))
-            if not stretches:
-                raise Unprocessable("trips: no accelerator-pedal stretch of at least 20 s to fit to")
-            t, v, p = max(stretches, key=lambda x: len(x[0]))
-            res = fit_on_road(t, v, p, VehiclePedalModel())
-        result = res.as_dict()
+            from pipelines.drivermodel.onroad import fit_on_road_stretches
+
+            stretches, truck = _on_road_stretches(engine, list(req["trip_ids"]))
+            result = fit_on_road_stretches(stretches, truck).as_dict()
     except Exception as exc:
         with session_scope(engine) as s:
             f = s.get(DriverFit, fit_id)
@@ -249,7 +299,12 @@ def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]
         f = s.get(DriverFit, fit_id)
         assert f is not None
         f.status, f.result, f.error, f.finished_at = "done", result, None, dt.datetime.now(dt.UTC)
-    return {"fit_id": fit_id, "gamma": result.get("gamma"), "converged": result.get("converged")}
+    return {
+        "fit_id": fit_id,
+        "gamma": result.get("gamma"),
+        "converged": result.get("converged"),
+        "verdict": result.get("verdict"),
+    }
 
 
 def list_fits(session: Session, driver_id: int, fleet_id: int | None) -> list[dict[str, Any]]:

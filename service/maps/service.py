@@ -96,7 +96,9 @@ def fit_truck_maps(
     except MapDataError as exc:
         problems["fuel"] = str(exc)
     try:
-        power = fit_power_fuel_map(fit_on)
+        import numpy as np  # the trip bootstrap is the what-if's fuel-map uncertainty (issue 19)
+
+        power = fit_power_fuel_map(fit_on, bootstrap=50, rng=np.random.default_rng([truck_id, len(ids)]))
     except MapDataError as exc:
         problems["power_fuel"] = str(exc)
     if traction is not None and fuel is not None:

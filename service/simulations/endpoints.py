@@ -57,6 +57,20 @@ class SimulationRequest(BaseModel):
         description="the simulated driver brakes to their target when off the "
         "accelerator (recorded trips with stops); false = the thesis's brake-less model",
     )
+    cases: list[Literal["fixed", "adapted"]] = Field(
+        default=["fixed", "adapted"],
+        description="drivers under feedback: 'fixed' (the fitted weights held fixed) and/or 'adapted' (the "
+        "driver's own assisted fit where one exists, else the thesis Chapter 4 prior); each reported with "
+        "intervals over routes, the fit's weight interval and the truck's fuel-map replicates",
+    )
+    allow_unreliable: bool = Field(
+        default=False, description="simulate drivers whose latest fit is 'failed' (otherwise 422 naming the fit)"
+    )
+    gap_to_best: bool | None = Field(
+        default=None,
+        description="re-drive each driver's routes with every driver's model: the fuel gap to the fleet's best "
+        "driver and the share each setting closes (default: on for scenario 'trips' with two or more drivers)",
+    )
     optimise: dict[str, Any] | None = Field(
         default=None,
         description="pedal-strategy search: {limits: "

@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session
 from pipelines.drivermodel.errors import DriverModelError
 from pipelines.drivermodel.whatif import run_simulation, validate_simulation_spec
 from service import jobs
-from service.drivermodel.service import latest_weights
+from service.drivermodel.service import latest_adaptation, latest_weights
 from service.errors import NotFound, Unprocessable
 from service.models import Driver, Job, JobStatus, Simulation, Trip, TripStatus
 
@@ -82,9 +82,10 @@ def truck_maps(session: Session, driver_id: int) -> dict[str, Any] | None:
     m = latest_map(session, truck_id) if truck_id is not None else None
     if m is None or not (m.power_fuel or m.fuel):
         return None
+    steady = (m.fuel or {}).get("steady") or {}
     fuel = (
         {
-            "steady": {"coefficients": ((m.fuel.get("steady") or {}).get("coefficients"))},
+            "steady": {"coefficients": steady.get("coefficients"), "bins": steady.get("bins")},
             "coefficients": m.fuel.get("coefficients"),
         }
         if m.fuel
@@ -93,13 +94,64 @@ def truck_maps(session: Session, driver_id: int) -> dict[str, Any] | None:
     return {
         "truck_id": truck_id,
         "version": m.version,
-        "power_fuel": {"coefficients": m.power_fuel["coefficients"]} if m.power_fuel else None,
+        "power_fuel": {"coefficients": m.power_fuel["coefficients"], "bootstrap": m.power_fuel.get("bootstrap")}
+        if m.power_fuel
+        else None,
         "fuel": fuel,
+    }
+
+
+def check_fit_usable(driver_id: int, fit: dict[str, Any], allow_unreliable: bool) -> None:
+    """A failed fit never feeds a simulation: 422 naming the fit and its reasons, unless ``allow_unreliable``."""
+    if fit.get("verdict") == "failed" and not allow_unreliable:
+        reasons = "; ".join((fit.get("quality") or {}).get("reasons") or ["no reason recorded"])
+        raise Unprocessable(
+            f"drivers: driver {driver_id}'s fit {fit.get('fit_id')} is failed ({reasons}); refit the driver "
+            "(more or other trips/sessions) or pass allow_unreliable: true to simulate it anyway"
+        )
+
+
+def driver_model_spec(fit: dict[str, Any]) -> dict[str, Any]:
+    """The parts of a stored fit the what-if needs besides the weights: interval, vehicle, hold, headway, verdict."""
+    out: dict[str, Any] = {"fit_id": fit.get("fit_id"), "verdict": fit.get("verdict") or "unassessed"}
+    if fit.get("interval"):
+        out["interval"] = fit["interval"]
+    vehicle = (fit.get("on_road") or {}).get("model")
+    if vehicle:
+        out["vehicle"] = vehicle
+    if fit.get("hold_s"):
+        out["hold_s"] = float(fit["hold_s"])
+    if fit.get("headway"):
+        out["headway"] = fit["headway"]
+    return out
+
+
+def adaptation_spec(session: Session, driver_id: int, task: str, req: dict[str, Any]) -> dict[str, Any] | None:
+    """The driver's own assisted fit for the ``adapted`` case (None: the thesis Chapter 4 prior is used)."""
+    a = latest_adaptation(session, driver_id, task)
+    if a is None or (a.get("verdict") == "failed" and not req.get("allow_unreliable")):
+        return None
+    return {
+        "fit_id": a["fit_id"],
+        "verdict": a.get("verdict"),
+        "framework": a.get("framework"),
+        "rho1": a.get("rho1"),
+        "weights": a.get("weights"),
+        "interval": a.get("interval"),
     }
 
 
 def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, Any]:
     """Validate a what-if request for every driver now (4xx on any problem) and queue the jobs."""
+    specs = build_specs(session, fleet_id, req)
+    return _enqueue(session, fleet_id, req, specs)
+
+
+def build_specs(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[int, dict[str, Any]]:
+    """The validated what-if spec of every requested driver (the API and ``haulwise whatif`` share it).
+
+    Raises :class:`Unprocessable` / :class:`NotFound` naming the driver, fit or field.
+    """
     driver_ids = req.get("drivers")
     if driver_ids is None:
         driver_ids = list(session.scalars(select(Driver.id).where(Driver.fleet_id == fleet_id).order_by(Driver.id)))
@@ -118,6 +170,7 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
             f"'vecto' (the VECTO engine map), got {req.get('maps')!r}"
         )
     specs = {}
+    fits = {}
     for did in driver_ids:
         d = session.get(Driver, did)
         if d is None or d.fleet_id != fleet_id:
@@ -128,6 +181,12 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
                 f"drivers: driver {did} has no fitted weights; fit the driver first "
                 f"(POST /v1/drivers/{did}/fits with session_ids or trip_ids)"
             )
+        check_fit_usable(did, fit, bool(req.get("allow_unreliable")))
+        fits[did] = fit
+    cases = req.get("cases", ["fixed", "adapted"])
+    gap = bool(req.get("gap_to_best", scenario == "trips")) and len(driver_ids) > 1
+    for did in driver_ids:
+        fit = fits[did]
         weights = {k: v for k, v in (fit.get("weights") or {}).items() if k in WEIGHT_KEYS}
         if isinstance(scenario, str) and scenario.startswith("cycle:"):
             scenarios: list[dict[str, Any]] = [
@@ -142,7 +201,7 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
         else:
             raise Unprocessable(f"scenario: expected 'cycle:NAME' or 'trips', got {scenario!r}")
         spec = {
-            "driver": {"weights": weights},
+            "driver": {"weights": weights, **driver_model_spec(fit)},
             "scenarios": scenarios,
             **{
                 k: req[k]
@@ -165,10 +224,26 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
         maps = truck_maps(session, did) if req.get("maps", "truck") == "truck" else None
         if maps is not None:
             spec["maps"] = maps
+        if cases:  # issue 19: fixed and adapted side by side, intervals propagated, the gap to the fleet's best
+            spec["cases"] = cases
+            spec["adaptation"] = adaptation_spec(session, did, str(req.get("task", "drive-cycle")), req)
+            if gap:
+                spec["gap_models"] = [
+                    {
+                        "name": str(o),
+                        **{k: v for k, v in driver_model_spec(fits[o]).items() if k in ("interval", "hold_s")},
+                    }
+                    | {"weights": {k: v for k, v in (fits[o].get("weights") or {}).items() if k in WEIGHT_KEYS}}
+                    for o in driver_ids
+                ]
         try:
             specs[did] = validate_simulation_spec(spec)
         except DriverModelError as exc:
             raise Unprocessable(f"{exc}") from None
+    return specs
+
+
+def _enqueue(session: Session, fleet_id: int, req: dict[str, Any], specs: dict[int, dict[str, Any]]) -> dict[str, Any]:
     sim = Simulation(fleet_id=fleet_id, request=req, job_ids=[])
     session.add(sim)
     session.flush()
@@ -192,6 +267,7 @@ def run_job(payload: dict[str, Any], progress: Any = None) -> dict[str, Any]:
 
     out = run_simulation(payload["spec"])
     out.pop("spec", None)
+    out["fit"] = {k: (payload["spec"].get("driver_extra") or {}).get(k) for k in ("fit_id", "verdict")}
     return json_clean({"driver_id": payload["driver_id"], **out})  # type: ignore[no-any-return]
 
 
@@ -230,7 +306,55 @@ def public(session: Session, sim: Simulation, with_results: bool = True) -> dict
     if with_results:
         out["results"] = [r.result for r in rows if r.result is not None]
         out["summary"] = fleet_summary(out["results"])
+        out["cases"] = case_summary(out["results"])
+        if out["status"] == JobStatus.DONE:
+            out["gap_to_best"] = gap_summary(out["results"])
     return out
+
+
+def case_summary(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per driver, case (fixed / adapted) and framework: the saving with its propagated interval and reading."""
+    rows = []
+    for r in results:
+        for case, cr in ((r.get("cases") or {}).get("cases") or {}).items():
+            for fw, diffs in (cr.get("differences") or {}).items():
+                rows.append(
+                    {
+                        "driver_id": r["driver_id"],
+                        "case": case,
+                        "source": cr.get("source"),
+                        "framework": fw,
+                        **{
+                            k: diffs[k]
+                            for k in (
+                                "fuel_saving_pct",
+                                "fuel_saving_l_per_100km",
+                                "added_time_s",
+                                "peak_pedal_change_pct",
+                            )
+                            if k in diffs
+                        },
+                    }
+                )
+    return rows
+
+
+def gap_summary(results: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """Each driver's fuel gap to the fleet's best driver model and the share each setting closes (issue 19 item 5)."""
+    from pipelines.drivermodel.fleetgap import gaps_from_tables
+
+    tables = {str(r["driver_id"]): r["gap_fuel_l_per_100km"] for r in results if r.get("gap_fuel_l_per_100km")}
+    if len(tables) < 2 or len(tables) != len(results):
+        return None
+    savings = {str(r["driver_id"]): r.get("savings_l_per_100km") or {} for r in results}
+    try:
+        g = gaps_from_tables(
+            {k: {c: np.asarray(v, float) for c, v in t.items()} for k, t in tables.items()},
+            {k: {c: np.asarray(v, float) for c, v in t.items()} for k, t in savings.items()},
+        )
+    except DriverModelError as exc:
+        return {"error": str(exc)}
+    return g.as_dict()
 
 
 def fleet_summary(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
