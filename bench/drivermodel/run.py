@@ -29,6 +29,7 @@ from pipelines.drivermodel.tasks import (
     PreviewMode,
     SensorimotorNoise,
     SimulationOptions,
+    car_following_scenario,
     drive_cycle_scenario,
     driver_outputs,
     driver_problem,
@@ -109,6 +110,14 @@ def main() -> None:
     human = SimulationOptions(hold_s=0.3, noise=SensorimotorNoise(additive_n=1.0, relative=0.1))
     session = session_from_result(simulate(sc, w, model, human, rng), measurement_noise=(0.002, 0.02), rng=rng)
     t_fit, fit = median_time(lambda: fit_driver(session), repeats=3)
+    # the user's car-following path (issue 19): a session CSV has no headway, so it is estimated with q1d
+    cf = car_following_scenario(cyc.speed_mps, DT, 5.0 + 2.0 * float(cyc.speed_mps[0]))
+    cf_opts = SimulationOptions(hold_s=0.3, noise=SensorimotorNoise(0.65, 0.065), headway=Headway(2.0, 5.0))
+    rng = np.random.default_rng(2)
+    cf_session = session_from_result(
+        simulate(cf, DriverWeights(q1d=300.0), model, cf_opts, rng), measurement_noise=(0.002, 0.02), rng=rng
+    )
+    t_cf, cf_fit = median_time(lambda: fit_driver(cf_session), repeats=3)
     X_qp, t_qp = osqp_closed_loop(prob, sc, gain)
     dev = float(np.max(np.abs(X_qp[:, :4] - trace.x[:, :4]) / np.maximum(1.0, np.abs(trace.x[:, :4]))))  # type: ignore[union-attr]
 
@@ -127,6 +136,12 @@ def main() -> None:
         f"{fit.status.n_evaluations} objective evaluations + Γ_DC curve, "  # type: ignore[union-attr]
         f"q1s = {fit.weights.q1s:.0f} planted 300, Γ = {fit.gamma.gamma:.4f}) target <= 5 s: "  # type: ignore[union-attr]
         f"{'met' if t_fit <= 5 else 'NOT met'}"
+    )
+    hw = cf_fit.headway  # type: ignore[union-attr]
+    print(
+        f"car-following fit (joint headway) median {t_cf:8.3f} s (3 runs; q1d = {cf_fit.weights.q1d:.0f} planted 300, "  # type: ignore[union-attr]
+        f"headway {hw.t_thw_s:.3f} s + {hw.l_thw_m:.2f} m planted 2 s + 5 m, verdict {cf_fit.verdict}) "  # type: ignore[union-attr]
+        f"target <= 5 s: {'met' if t_cf <= 5 else 'NOT met'}"
     )
     print(f"per-step OSQP, same 240 s     {t_qp:8.3f} s    (1 run, {sc.n_steps} QPs)")
     ratio = t_qp / (t_gain + t_sim)

@@ -40,9 +40,40 @@ def _sims(fw: Framework, dt: float, n: int) -> float:
     return time.perf_counter() - t0
 
 
+def _cpu(fn) -> float:  # type: ignore[no-untyped-def]
+    c0 = time.process_time()
+    fn()
+    return time.process_time() - c0
+
+
 def rate(fw: Framework, dt: float, n: int) -> float:
     """Median simulations per second (each a different driver, gain included)."""
     return statistics.median(n / _sims(fw, dt, n) for _ in range(REPEATS))
+
+
+def cases_rate(repeats: int = 3) -> tuple[float, int, str]:
+    """Simulations per CPU second of the issue-19 what-if: fixed + adapted cases, 5 weight draws, 4 routes, a
+    power-based map with 40 trip-bootstrap replicates (fuel re-integrated per replicate), intervals combined."""
+    from pipelines.drivermodel.adaptation import adapted_case
+    from pipelines.drivermodel.quality import Identifiability, WeightInterval
+    from pipelines.drivermodel.uncertainty import FuelEnsemble
+    from pipelines.drivermodel.whatif import DriverModel, PowerMapFuel, cycle_scenario, run_whatif_cases
+
+    rng = np.random.default_rng(0)
+    c0 = np.array([2.0, 0.01, 0.0, 20.0, 0.1, 0.5])
+    draws = tuple(PowerMapFuel(tuple(c0 * (1 + 0.05 * rng.standard_normal(6))), 0.92) for _ in range(40))
+    ens = FuelEnsemble(PowerMapFuel(tuple(c0), 0.92), draws, "power map", "trip bootstrap")
+    w = DriverWeights(q1s=300.0)
+    iv = WeightInterval("q1s", 300.0, 150.0, 600.0, False, False, 0.95, 50.0, Identifiability.POINT)
+    dm = DriverModel(w, iv, adapted=adapted_case(w, "drive-cycle", None, np.random.default_rng(1), 5))
+    routes = [cycle_scenario(n) for n in ("cshvr", "ukbus6", "wvusub", "nyctruck")]
+    rates, n = [], 0
+    for _ in range(repeats):
+        c0_ = time.process_time()
+        out = run_whatif_cases(dm, routes, ["decentralised"], "drive-cycle", ensemble=ens)
+        n = out.n_simulations
+        rates.append(n / (time.process_time() - c0_))
+    return statistics.median(rates), n, out.fuel["map_uncertainty"]
 
 
 def _worker(args: tuple[str, int]) -> tuple[float, float]:
@@ -74,6 +105,15 @@ def main() -> None:
             f"linear {fw.value:14} 10 Hz: {r10:7.1f} sim/s  ({r10 / target:5.2f} x target 50/s)   "
             f"50 Hz: {r50:6.1f} sim/s"
         )
+    bare_cpu = statistics.median(
+        20 / t for t in (_cpu(lambda: _sims(Framework.DECENTRALISED, 0.1, 20)) for _ in range(REPEATS))
+    )
+    cr, n_sims, unc = cases_rate()
+    print(
+        f"what-if with propagated uncertainty (fixed + adapted, 5 weight draws x 4 routes, {unc}): "
+        f"{n_sims} simulations, {cr:6.1f} sim per CPU s ({cr / target:5.2f} x target 50/s per core; bare "
+        f"decentralised {bare_cpu:6.1f} sim per CPU s in the same run, ratio {cr / bare_cpu:4.2f})"
+    )
     cyc = reference_cycle(0.1)
     fuel = FuelMap.from_vecto()
     ts = []

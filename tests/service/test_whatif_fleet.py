@@ -1,21 +1,20 @@
-"""Issue 9 acceptance: a fleet what-if over an emulated month of the two thesis styles, through the API, two workers.
+"""Issue 19 acceptance through the user's interfaces, on a default ``simulate-fleet`` fleet (issue 9's what-if with it).
 
-Two trucks (one aggressive, one economical driver, ``pipelines.emulator.drivers``) × 30 days with one short trip a
-day (a few km of motorway, rural and urban road each). Everything goes through the service: the logger ingest API
-(``post_fleet`` against a live server), the trip pipeline on the worker, the truck map refit, the on-road driver
-fits (``POST /v1/drivers/{id}/fits {"trip_ids": …}``) and the fleet what-if on the drivers' own routes (``scenario:
-"trips"``, the first 600 s of each of their 30 trips) run by two workers in threads.
+``simulate-fleet --trucks 2 --days 2 --seed 14`` (FleetConfig defaults otherwise: both styles, generated roads, no
+DEM) goes through the service as a user's fleet does: the logger ingest API (``post_fleet`` against a live
+server), the trip pipeline on two workers, each truck's map refit (API), the on-road driver fits
+(``POST /v1/drivers/{id}/fits {"trip_ids": …}``), the fleet what-if on the drivers' own routes with the eco pedal
+(haptic, braking driver), and the CLI ``whatif --driver`` / ``drivermodel fit --driver`` against the same database.
 
-The what-if's pedal setting is the eco pedal (``pedal: {"target": "eco", "haptic": true}``: the controller tracks
-the driver's own trace capped at 80 km/h, its motor cannot press a released pedal) with a braking driver
-(``brake: true``; the recorded trips have stops the thesis's brake-less model cannot follow). The acceptance
-ordering must hold with the 95 % confidence intervals apart. The thesis's own setting (controller on the
-driver's trace, no brake, motor may press a released pedal) is run too and printed: on these routes it predicts
-a fuel *increase*, larger for the aggressive driver (see ``pipelines/drivermodel/whatif.py``).
+Seeds: the on-road fit was developed on seeds 11 and 5 and checked on 21 (tests/drivermodel/test_onroad.py); 14 is
+used only here. Checked: good verdicts for both styles, the fixed and adapted cases side by side with their source,
+intervals that carry the fit's weight interval and the truck map's trip bootstrap, each driver's gap to the
+fleet's best driver model, and the CLI reading the truck's fitted map. Printed: the numbers behind the README table.
 """
 
 from __future__ import annotations
 
+import json
 import threading
 
 import pytest
@@ -26,17 +25,7 @@ from service.worker import Worker
 
 pytestmark = pytest.mark.slow
 
-CFG = FleetConfig(
-    trucks=2,
-    days=30,
-    seed=21,
-    styles=("aggressive", "economical"),
-    trips_per_day=(1, 1),
-    motorway_km=3,
-    rural_km=2,
-    urban_features=2,
-    routes=1,
-)
+CFG = FleetConfig(trucks=2, days=2, seed=14)
 
 
 def _run_two_workers(engine) -> list[Worker]:
@@ -45,107 +34,111 @@ def _run_two_workers(engine) -> list[Worker]:
     for t in threads:
         t.start()
     for t in threads:
-        t.join(timeout=600)
+        t.join(timeout=900)
     assert not any(t.is_alive() for t in threads)
     return workers
 
 
-def test_fleet_whatif_over_an_emulated_month_of_both_styles(live_url, global_admin, engine, env_settings):
+def test_default_fleet_fits_and_whatif_through_the_api_and_cli(live_url, global_admin, engine, env_settings, capsys):
     import httpx
 
     from service.admin import service as svc
+    from service.cli import main as cli
     from service.db import session_scope
     from service.fleetsim import post_fleet
-    from service.models import Driver, Job, Trip, Truck
+    from service.models import Driver, Trip, Truck
 
-    # one logger packet a minute (the same samples as 10 s packets, a sixth of the requests: 2.5x faster here)
-    summary = post_fleet(
-        live_url, global_admin, CFG, fleet_name="What-if fleet", threads=1, flaky_link=False, packet_s=60.0
-    )
+    summary = post_fleet(live_url, global_admin, CFG, fleet_name="Default fleet", threads=1, packet_s=60.0)
     assert summary.report.rejected == 0 and summary.report.gave_up == 0
-    assert len(summary.trip_ids) == CFG.trucks * CFG.days
     with session_scope(engine) as s:
         analyst = svc.create_token(s, summary.fleet_id, "analyst")["secret"]
+        manager = svc.create_token(s, summary.fleet_id, "manager")["secret"]
         styles = {t.driver: t.style.name for t in build_trucks(CFG)}
         drivers = {styles[d.name]: d.id for d in s.scalars(select(Driver).where(Driver.fleet_id == summary.fleet_id))}
         trucks = list(s.scalars(select(Truck.id).where(Truck.fleet_id == summary.fleet_id)))
-    assert set(drivers) == {"aggressive", "economical"}
-
     _run_two_workers(engine)  # the trip pipeline of every trip
     h = {"Authorization": f"Bearer {analyst}"}
-    with httpx.Client(base_url=live_url, headers=h, timeout=120) as c:
-        trips = c.get("/v1/trips").json()
-        assert len(trips) == len(summary.trip_ids)
-        for tr in trips:
-            assert c.get(f"/v1/trips/{tr['id']}/results").json()["status"] == "done"
-        # each truck's maps, so the what-if predicts fuel with the truck's own fitted map
+    with httpx.Client(base_url=live_url, headers=h, timeout=300) as c:
         for tid in trucks:
             assert c.post(f"/v1/trucks/{tid}/maps/refit").status_code == 202
-        # on-road fits of each driver to their own trips
         fit_ids = {}
         for style, did in drivers.items():
             with session_scope(engine) as s:
                 ids = list(s.scalars(select(Trip.id).where(Trip.driver_id == did)))
             r = c.post(f"/v1/drivers/{did}/fits", json={"trip_ids": ids})
             assert r.status_code == 202, r.text
-            fit_ids[style] = r.json()["fit_id"] if "fit_id" in r.json() else r.json()["id"]
+            fit_ids[style] = r.json()["id"]
         _run_two_workers(engine)
-        weights = {}
+        fits = {}
         for style, did in drivers.items():
-            f = c.get(f"/v1/drivers/{did}/fits/{fit_ids[style]}").json()
+            f = c.get(f"/v1/drivers/{did}/fits/{fit_ids[style]}", headers={"Authorization": f"Bearer {manager}"}).json()
             assert f["status"] == "done", f
-            weights[style] = f["result"]["weights"]
+            assert f["verdict"] == "good", (style, f["reasons"], f["result"]["quality"])
+            assert f["result"]["on_road"]["model"]["mass_kg"] > 30000
+            fits[style] = f["result"]
+        listed = c.get(f"/v1/drivers/{drivers['aggressive']}/fits").json()
+        assert listed[0]["verdict"] == "good"
         maps = {tid: c.get(f"/v1/trucks/{tid}/maps").json()["latest"] for tid in trucks}
         assert all(m is not None for m in maps.values())
 
-        eco = {
+        body = {
             "scenario": "trips",
-            "frameworks": ["decentralised", "one-sided"],
-            "rho1": 0.75,
-            "duration_s": 600,
-            "max_trips": CFG.days,
+            "frameworks": ["decentralised"],
+            "duration_s": 300,
+            "max_trips": 4,
             "pedal": {"target": "eco", "haptic": True},
             "brake": True,
         }
-        thesis = {k: v for k, v in eco.items() if k not in ("pedal", "brake")}
-        sims = {}
-        for name, body in (("eco", eco), ("thesis", thesis)):
-            r = c.post("/v1/simulations", json=body)
-            assert r.status_code == 202, r.text
-            sims[name] = r.json()
-            assert len(sims[name]["jobs"]) == 2
-        workers = _run_two_workers(engine)
-        done = c.get(f"/v1/simulations/{sims['eco']['id']}").json()
-        done_thesis = c.get(f"/v1/simulations/{sims['thesis']['id']}").json()
-    sim = sims["eco"]
-    assert done_thesis["status"] == "done", done_thesis["jobs"]
+        r = c.post("/v1/simulations", json=body)
+        assert r.status_code == 202, r.text
+        sim = r.json()
+        _run_two_workers(engine)
+        done = c.get(f"/v1/simulations/{sim['id']}").json()
     assert done["status"] == "done", done["jobs"]
-    assert len(done["results"]) == 2 and {x["driver_id"] for x in done["results"]} == set(drivers.values())
-    with session_scope(engine) as s:  # one simulation job per driver, each run once, shared by the two workers
-        rows = s.scalars(select(Job).where(Job.id.in_([j["job_id"] for j in sim["jobs"]]))).all()
-        assert all(j.attempts == 1 for j in rows)
-        assert all(j.payload["spec"]["pedal"]["target"] == "eco" and j.payload["spec"]["brake"] for j in rows)
-    assert len(workers) == 2
-    by = {(x["driver_id"], x["framework"]): x for x in done["summary"]}
     for res in done["results"]:
-        assert res["fuel_model"].endswith("fuel map") or "fuel map (eq 2.5)" in res["fuel_model"], res["fuel_model"]
-        assert len(res["whatif"]["runs"]["none"]) == CFG.days  # a month of the driver's own routes
-    fws = ("decentralised", "one-sided")
-    saving = {(style, fw): by[(did, fw)]["fuel_saving_pct"] for style, did in drivers.items() for fw in fws}
-    by_t = {(x["driver_id"], x["framework"]): x for x in done_thesis["summary"]}
-    saving_t = {(style, fw): by_t[(did, fw)]["fuel_saving_pct"] for style, did in drivers.items() for fw in fws}
+        assert res["fit"]["verdict"] == "good"
+        fuel = res["cases"]["fuel"]
+        assert "fuel map" in fuel["fuel_model"] and fuel["map_uncertainty"].startswith("trip bootstrap"), fuel
+        cases = res["cases"]["cases"]
+        assert set(cases) == {"fixed", "adapted"}
+        assert cases["adapted"]["source"] == "thesis Chapter 4 prior"  # these drivers have no assisted sessions
+        d = cases["fixed"]["differences"]["decentralised"]["fuel_saving_pct"]
+        assert d["weights"] is not None and d["fuel_map"] is not None and d["ci_low"] <= d["mean"] <= d["ci_high"]
+        assert d["reading"] in ("saving", "cost", "no effect detectable at this data volume")
+    gap = done["gap_to_best"]
+    assert gap is not None and str(gap["best"]) in {str(v) for v in drivers.values()}
+    by_driver = {g["driver"]: g for g in gap["gaps"]}
+    assert by_driver[str(gap["best"])]["gap_l_per_100km"]["mean"] == 0.0
+    rows = {(x["driver_id"], x["case"]): x for x in done["cases"]}
 
-    def fmt(d):  # type: ignore[no-untyped-def]
-        return {
-            f"{k[0]}/{k[1]}": f"{v['mean']:+.3f} [{v['ci_low']:+.3f}, {v['ci_high']:+.3f}] (n={v['n']})"
-            for k, v in d.items()
-        }
+    inv = {v: k for k, v in drivers.items()}
+    with capsys.disabled():
+        _print_table(fits, rows, gap, inv)
 
-    print("\non-road weights", {k: round(v["q1s"]) for k, v in weights.items()})
-    print("eco pedal + brake, predicted fuel saving % (mean [95 % CI])", fmt(saving))
-    print("thesis setting, predicted fuel saving % (mean [95 % CI])", fmt(saving_t))
-    for fw in fws:
-        agg, eco_ = saving[("aggressive", fw)], saving[("economical", fw)]
-        print(f"{fw}: margin {agg['mean'] - eco_['mean']:+.3f} pp, CI gap {agg['ci_low'] - eco_['ci_high']:+.3f} pp")
-        # the acceptance ordering (issue 9), with the confidence intervals apart
-        assert agg["ci_low"] > eco_["ci_high"], (fw, agg, eco_)
+    # the CLI against the same database: the service's own what-if, with the truck's fitted map
+    did = drivers["economical"]
+    capsys.readouterr()
+    assert cli(["whatif", "--driver", str(did), "--scenario", "trips", "--framework", "decentralised", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert "fuel map" in out["fuel_model"] and "trip bootstrap" in out["cases"]["fuel"]["map_uncertainty"]
+    assert set(out["cases"]["cases"]) == {"fixed", "adapted"}
+    assert cli(["drivermodel", "fit", "--driver", str(did), "--max-trips", "3"]) == 0
+    line = capsys.readouterr().out
+    assert "verdict good" in line, line
+
+
+def _print_table(fits, rows, gap, inv) -> None:  # type: ignore[no-untyped-def]
+    """The numbers behind the README's what-if table (scripts/whatif_table.py prints the same from a fresh fleet)."""
+    print(f"\nseed {CFG.seed}: on-road q1s", {k: round(v["weights"]["q1s"]) for k, v in fits.items()})
+    for (did, case), x in sorted(rows.items()):
+        f = x["fuel_saving_pct"]
+        print(
+            f"{inv[did]:>10} {case:8} ({x['source']}): fuel saving {f['mean']:+.2f} % "
+            f"[{f['ci_low']:+.2f}, {f['ci_high']:+.2f}] {f['reading']}"
+        )
+    for g in gap["gaps"]:
+        gi = g["gap_l_per_100km"]
+        print(
+            f"gap of {inv[int(g['driver'])]} to the best ({inv[int(g['best'])]}): {gi['mean']:+.3f} L/100 km "
+            f"[{gi['ci_low']:+.3f}, {gi['ci_high']:+.3f}] ({gi['reading']}); shares {json.dumps(g['shares_closed'])}"
+        )

@@ -159,6 +159,20 @@ async function renderFleet() {
 }
 
 /* ---------------------------------------------------------------- driver page */
+async function fitSection(driverId) {
+  /* the latest finished driver-model fit with its verdict (issue 19): a failed fit never feeds a what-if */
+  const box = el("div", { id: "driver-fit" });
+  const fits = (await json(`/v1/drivers/${driverId}/fits`)).filter((f) => f.status === "done");
+  if (!fits.length) { box.append(el("p", { class: "muted", id: "no-fit", text: "not fitted yet" })); return box; }
+  const f = fits[0], r = f.result || {};
+  const w = (r.fitted || []).map((k) => `${k} = ${Number(r.weights[k]).toPrecision(3)}`).join(", ");
+  const iv = r.interval ? ` [${Number(r.interval.low).toPrecision(3)}, ${Number(r.interval.high).toPrecision(3)}]` : "";
+  box.append(el("div", { class: "verdict", "data-verdict": f.verdict || "unassessed",
+    text: `fit ${f.id} (${f.source}): ${w}${iv}, Γ = ${fmt(r.gamma, 4)} — ${f.verdict || "unassessed"}` }));
+  for (const reason of f.reasons || []) box.append(el("div", { class: "muted reason", text: reason }));
+  return box;
+}
+
 async function loadChart(img, driverId, name) {
   const r = await api(`/v1/drivers/${driverId}/charts/${name}.png`, periodQuery());
   const url = URL.createObjectURL(await r.blob());
@@ -195,6 +209,8 @@ async function renderDriver(id) {
       el("div", { class: "muted", text: x.evidence.method || "" })));
   }
   view.append(list);
+  view.append(el("h2", { text: "Driver model" }));
+  view.append(await fitSection(id));
   view.append(el("h2", { text: "Charts" }));
   const grid = el("div", { class: "charts" });
   const loads = [];
