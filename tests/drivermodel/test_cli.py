@@ -102,3 +102,18 @@ def test_whatif_with_an_eco_pedal_setting(capsys: pytest.CaptureFixture[str]) ->
     assert out["spec"]["brake"] is True
     assert _run(["whatif", "--driver", "aggressive", "--pedal-target", "eco", "--eco-speed-mps", "99"]) == 2
     assert "pedal.max_speed_mps" in capsys.readouterr().err
+
+
+def test_simulate_defaults_to_the_thesis_drivers_mean_weights(capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 18: no weight given → q1s = 380 (drive cycle) / q1d = 750 (car following), said in the output."""
+    assert _run(["drivermodel", "simulate", "--dt-s", "0.1"]) == 0
+    out = capsys.readouterr().out
+    assert "thesis drivers' mean, q1s = 380" in out
+    assert _run(["drivermodel", "simulate", "--dt-s", "0.1", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["weights"]["q1s"] == 380.0 and d["metrics"]["rms_speed_error_mps"] < 0.5
+    assert _run(["drivermodel", "simulate", "--dt-s", "0.1", "--task", "car-following", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["weights"]["q1d"] == 750.0 and d["metrics"]["rms_pedal_force_n"] > 0
+    assert _run(["drivermodel", "simulate", "--dt-s", "0.1", "--q1s", "0", "--json"]) == 0  # explicit 0 stays 0
+    assert json.loads(capsys.readouterr().out)["metrics"]["rms_pedal_force_n"] == 0.0

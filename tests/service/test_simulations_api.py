@@ -78,3 +78,47 @@ def test_what_if_for_two_drivers_and_bad_requests(client, fleet, engine, env_set
     listed = client.get("/v1/simulations?status=done", headers=fleet.h(fleet.manager)).json()
     assert [s["id"] for s in listed] == [sim["id"]]
     assert client.get(f"/v1/simulations/{sim['id']}", headers=other.h(other.manager)).status_code == 404
+
+
+def test_a_failed_fit_never_feeds_a_simulation_unless_allowed(client, fleet, engine, env_settings):
+    """Issue 19: the issue's on-road failure (a cruise-control stretch on the thesis truck: the model never moves)
+    gives a real failed fit; the what-if answers 422 naming the fit and its reasons, unless allow_unreliable."""
+    import numpy as np
+
+    from pipelines.drivermodel.fitting import fit_on_road
+    from pipelines.drivermodel.vehicle import VehiclePedalModel
+    from service.results.service import json_clean
+
+    t = np.arange(0.0, 300.0, 0.05)
+    v = 19.5 + 2.5 * np.sin(2 * np.pi * t / 120.0)
+    failed = fit_on_road(t, v, np.where((t > 100) & (t < 104), 3.0, 0.0), VehiclePedalModel())
+    assert failed.verdict == "failed"
+    with session_scope(engine) as s:
+        row = DriverFit(
+            fleet_id=fleet.fleet_id,
+            driver_id=fleet.driver_id,
+            source="trips",
+            task="drive-cycle",
+            request={},
+            status="done",
+            result=json_clean(failed.as_dict()),
+        )
+        s.add(row)
+        s.flush()
+        fit_id = row.id
+    h = fleet.h(fleet.analyst)
+    listed = client.get(f"/v1/drivers/{fleet.driver_id}/fits", headers=fleet.h(fleet.manager)).json()
+    assert listed[0]["verdict"] == "failed" and listed[0]["reasons"]
+    r = client.post("/v1/simulations", json={"scenario": "cycle:cshvr", "duration_s": 60}, headers=h)
+    assert r.status_code == 422, r.text
+    msg = r.json()["message"]
+    assert f"fit {fit_id}" in msg and "failed" in msg and "allow_unreliable" in msg
+    assert ("Γ" in msg) or ("distance" in msg)
+    r = client.post(
+        "/v1/simulations", json={"scenario": "cycle:cshvr", "duration_s": 60, "allow_unreliable": True}, headers=h
+    )
+    assert r.status_code == 202, r.text
+    Worker(engine, poll_s=0.05).run(once=True)
+    done = client.get(f"/v1/simulations/{r.json()['id']}", headers=h).json()
+    assert done["status"] == "done" and done["results"][0]["fit"]["verdict"] == "failed"
+    assert {x["case"] for x in done["cases"]} == {"fixed", "adapted"}
