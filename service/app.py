@@ -9,11 +9,12 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
+from pydantic import ValidationError
 from sqlalchemy import text
 from sqlalchemy.exc import DataError, DBAPIError, OperationalError
 
 from service.db import make_engine, session_factory, writer
-from service.errors import HaulwiseError
+from service.errors import HaulwiseError, error_document, validation_document
 from service.observability import LATENCY, REJECTS, REQUESTS, InflightLimiter, TokenBuckets, metrics_payload
 from service.settings import Settings, get_settings
 
@@ -55,6 +56,48 @@ class MetricsMiddleware:
             REQUESTS.labels(label, scope.get("method", ""), str(status["code"])).inc()
 
 
+#: Headers of every dashboard response: scripts, styles and images from the service itself only (charts are
+#: fetched and shown as blob: URLs), no framing by other sites, no MIME sniffing.
+DASHBOARD_HEADERS: dict[str, str] = {
+    "Content-Security-Policy": (
+        "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; "
+        "connect-src 'self'; object-src 'none'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"
+    ),
+    "X-Frame-Options": "DENY",
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",
+}
+
+
+class SecurityHeadersMiddleware:
+    """``X-Content-Type-Options: nosniff`` on every response; the dashboard's CSP and framing headers on
+    ``/dashboard`` responses (pure ASGI, like :class:`MetricsMiddleware`)."""
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+
+    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        path = scope.get("path", "")
+        dashboard = path == "/dashboard" or path.startswith("/dashboard/")
+        extra_raw = _DASHBOARD_RAW if dashboard else _NOSNIFF_RAW
+
+        async def _send(msg: dict[str, Any]) -> None:
+            if msg["type"] == "http.response.start":
+                present = {k.lower() for k, _ in msg.get("headers", [])}
+                added = [(k, v) for k, v in extra_raw if k not in present]
+                msg = {**msg, "headers": [*msg.get("headers", []), *added]}
+            await send(msg)
+
+        await self.app(scope, receive, _send)
+
+
+_DASHBOARD_RAW = [(k.lower().encode(), v.encode()) for k, v in DASHBOARD_HEADERS.items()]
+_NOSNIFF_RAW = [(b"x-content-type-options", b"nosniff")]
+
+
 def _error_response(exc: HaulwiseError) -> JSONResponse:
     if exc.status >= 400 and exc.status != 500:
         REJECTS.labels(exc.code).inc()
@@ -80,24 +123,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_req: Request, exc: RequestValidationError) -> JSONResponse:
-        details = [
-            {
-                "parameter": ".".join(str(x) for x in e.get("loc", ()) if x not in ("query", "path", "body")) or "body",
-                "location": (e.get("loc") or ["?"])[0],
-                "reason": e.get("msg", "invalid"),
-            }
-            for e in exc.errors()
-        ]
-        first = details[0] if details else {"parameter": "?", "reason": "invalid"}
         REJECTS.labels("validation").inc()
-        return JSONResponse(
-            {
-                "error": "unprocessable",
-                "message": f"{first['location']} parameter '{first['parameter']}': {first['reason']}",
-                "details": details,
-            },
-            status_code=422,
-        )
+        return JSONResponse(validation_document(exc.errors()), status_code=422)
+
+    @app.exception_handler(ValidationError)
+    async def _schema_error(_req: Request, exc: ValidationError) -> JSONResponse:
+        # a schema built by a service from client input (e.g. a simulation spec per driver)
+        REJECTS.labels("validation").inc()
+        return JSONResponse(validation_document(exc.errors(), location="body"), status_code=422)
 
     @app.exception_handler(OperationalError)
     async def _db_down(_req: Request, exc: OperationalError) -> JSONResponse:
@@ -112,11 +145,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def _db_data_error(_req: Request, _exc: DataError) -> JSONResponse:
         # SQLSTATE class 22 (e.g. an id beyond BIGINT): the value sent is wrong, not the server
         REJECTS.labels("validation").inc()
+        # (validation stops ids beyond 2^63-1 and NUL bytes first; this is the last line of defence)
         return JSONResponse(
-            {
-                "error": "unprocessable",
-                "message": "a value in the request is out of the database's range (ids are at most 2^63-1)",
-            },
+            error_document(
+                "unprocessable", "a value in the request cannot be stored or compared by the database (SQLSTATE 22)"
+            ),
             status_code=422,
         )
 
@@ -129,7 +162,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 headers={"Retry-After": "2"},
             )
         log.exception("database error")
-        return JSONResponse({"error": "internal_error", "message": "internal database error"}, status_code=500)
+        return JSONResponse(error_document("internal_error", "internal database error"), status_code=500)
 
     @app.get("/healthz", tags=["ops"], summary="Liveness: the process answers")
     def healthz() -> dict[str, str]:
@@ -181,5 +214,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         dashboard_router,
     ):
         app.include_router(r)
+    app.add_middleware(SecurityHeadersMiddleware)
     app.add_middleware(MetricsMiddleware)
     return app

@@ -90,7 +90,7 @@ def _admin(args: argparse.Namespace) -> int:
             case "create-driver":
                 return svc.create_driver(session, a.fleet, a.name, a.card_id)
             case "assign-driver":
-                from service.trips.endpoints import parse_time
+                from service.params import parse_time
 
                 return svc.assign_driver(session, a.truck, a.driver, parse_time(a.from_, "--from"))
             case "create-device":

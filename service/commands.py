@@ -181,9 +181,9 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
 
     from service.db import get_engine, session_scope
     from service.models import Trip, TripResult, TripStatus
+    from service.params import parse_time
     from service.settings import get_settings
     from service.trips import repository as repo
-    from service.trips.endpoints import parse_time
 
     engine = get_engine()
     with session_scope(engine) as s:
@@ -426,8 +426,8 @@ def register_geofences(sub: argparse._SubParsersAction) -> None:  # type: ignore
 def cmd_fit_maps(args: argparse.Namespace) -> int:
     from service.db import get_engine, session_scope
     from service.maps.service import fit_truck_maps
+    from service.params import parse_time
     from service.trips import repository as repo
-    from service.trips.endpoints import parse_time
 
     engine = get_engine()
     with session_scope(engine) as s:

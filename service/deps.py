@@ -12,8 +12,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from service import auth
-from service.errors import Forbidden, NotFound, Unauthorized
-from service.models import ApiToken, Device, Role, Truck
+from service.errors import Forbidden, NotFound, Unauthorized, Unprocessable
+from service.models import ApiToken, Device, Fleet, Role, Truck
 from service.settings import Settings
 
 
@@ -135,6 +135,18 @@ def current_device(request: Request, session: SessionDep) -> DevicePrincipal:
 
 
 DeviceDep = Annotated[DevicePrincipal, Depends(current_device)]
+
+
+def caller_fleet(session: Session, user: User, fleet: int | None) -> int:
+    """The fleet a write acts on: the token's own, or for a global admin the ``?fleet=`` it names (422 when
+    missing, 404 when no such fleet)."""
+    if user.fleet_id is not None:
+        return user.fleet_id
+    if fleet is None:
+        raise Unprocessable("query parameter 'fleet': a global admin must say which fleet")
+    if session.get(Fleet, fleet) is None:
+        raise NotFound(f"fleet {fleet} not found")
+    return fleet
 
 
 def check_fleet(user: User, fleet_id: int | None, what: str) -> None:

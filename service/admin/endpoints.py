@@ -9,48 +9,50 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from fastapi import APIRouter
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from service.admin import service as svc
 from service.deps import Admin, SessionDep, User
 from service.errors import Forbidden, NotFound
+from service.params import MAX_EPOCH_S, Id, JsonObject, Label, Name, Ref, Registration
+from service.schemas import RequestModel
 
 router = APIRouter(prefix="/v1/admin", tags=["admin"])
 
 
-class FleetCreate(BaseModel):
-    name: str = Field(min_length=1, max_length=200)
+class FleetCreate(RequestModel):
+    name: Name
 
 
-class TruckCreate(BaseModel):
-    fleet: str = Field(description="fleet id or name")
-    registration: str = Field(min_length=1, max_length=64)
-    spec: dict[str, Any] | None = Field(default=None, description="TruckSpec overrides (pipelines.truck)")
+class TruckCreate(RequestModel):
+    fleet: Ref = Field(description="fleet id or name")
+    registration: Registration
+    spec: JsonObject | None = Field(default=None, description="TruckSpec overrides (pipelines.truck)")
 
 
-class DriverCreate(BaseModel):
-    fleet: str
-    name: str = Field(min_length=1, max_length=200)
-    card_id: str | None = None
+class DriverCreate(RequestModel):
+    fleet: Ref
+    name: Name
+    card_id: Registration | None = None
 
 
-class AssignmentCreate(BaseModel):
-    truck: str
-    driver: str
-    from_s: float | None = Field(default=None, description="epoch seconds; default now")
+class AssignmentCreate(RequestModel):
+    truck: Ref
+    driver: Ref
+    from_s: float | None = Field(default=None, ge=0, le=MAX_EPOCH_S, description="epoch seconds; default now")
 
 
-class DeviceCreate(BaseModel):
-    truck: str
+class DeviceCreate(RequestModel):
+    truck: Ref
 
 
-class TokenCreate(BaseModel):
-    fleet: str | None = Field(default=None, description="omit for a global admin token (global admins only)")
+class TokenCreate(RequestModel):
+    fleet: Ref | None = Field(default=None, description="omit for a global admin token (global admins only)")
     role: Literal["manager", "analyst", "admin"]
-    name: str = ""
+    name: Label = ""
 
 
-class MassSet(BaseModel):
+class MassSet(RequestModel):
     mass_kg: float = Field(description="weighbridge gross mass at departure [kg]")
 
 
@@ -77,7 +79,7 @@ def create_fleet(body: FleetCreate, session: SessionDep, user: Admin) -> dict[st
 
 
 @router.get("/fleets/{fleet}", summary="A fleet with its trucks and drivers")
-def get_fleet(fleet: str, session: SessionDep, user: Admin) -> dict[str, Any]:
+def get_fleet(fleet: Ref, session: SessionDep, user: Admin) -> dict[str, Any]:
     _own_fleet(session, user, fleet)
     return svc.list_fleet(session, fleet)
 
@@ -105,7 +107,7 @@ def create_device(body: DeviceCreate, session: SessionDep, user: Admin) -> dict[
 
 
 @router.post("/devices/{device_id}/revoke", summary="Revoke a device key")
-def revoke_device(device_id: int, session: SessionDep, user: Admin) -> dict[str, Any]:
+def revoke_device(device_id: Id, session: SessionDep, user: Admin) -> dict[str, Any]:
     return _commit(session, svc.revoke_device(session, device_id, user.fleet_id))
 
 
@@ -116,10 +118,10 @@ def create_token(body: TokenCreate, session: SessionDep, user: Admin) -> dict[st
 
 
 @router.post("/tokens/{token_id}/revoke", summary="Revoke a user token")
-def revoke_token(token_id: int, session: SessionDep, user: Admin) -> dict[str, Any]:
+def revoke_token(token_id: Id, session: SessionDep, user: Admin) -> dict[str, Any]:
     return _commit(session, svc.revoke_token(session, token_id, user.fleet_id))
 
 
 @router.put("/trips/{trip_id}/weighbridge", summary="Record the weighbridge mass of a trip")
-def set_mass(trip_id: int, body: MassSet, session: SessionDep, user: Admin) -> dict[str, Any]:
+def set_mass(trip_id: Id, body: MassSet, session: SessionDep, user: Admin) -> dict[str, Any]:
     return _commit(session, svc.set_weighbridge_mass(session, trip_id, body.mass_kg, user.fleet_id))

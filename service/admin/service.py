@@ -18,12 +18,13 @@ from pipelines.truck import DAF_CF85, TruckSpec
 from service import auth
 from service.errors import Conflict, NotFound, Unprocessable
 from service.models import ApiToken, Device, Driver, DriverAssignment, Fleet, Role, Trip, Truck
+from service.params import check_text, parse_id, parse_ref, parse_time
 from service.trips import repository as trips_repo
 
 
 def _fleet(session: Session, ref: str | int) -> Fleet:
-    ref = str(ref)
-    q = select(Fleet).where(Fleet.id == int(ref)) if ref.isdigit() else select(Fleet).where(Fleet.name == ref)
+    key = parse_ref(ref, "fleet")
+    q = select(Fleet).where(Fleet.id == key) if isinstance(key, int) else select(Fleet).where(Fleet.name == key)
     fleet = session.scalar(q)
     if fleet is None:
         raise NotFound(f"fleet {ref!r} not found")
@@ -53,9 +54,8 @@ def _flush_unique(session: Session, what: str) -> None:
 
 
 def create_fleet(session: Session, name: str) -> dict[str, Any]:
-    if not name.strip():
-        raise Unprocessable("name: must not be empty")
-    fleet = Fleet(name=name.strip())
+    name = check_text("name", name)
+    fleet = Fleet(name=name)
     session.add(fleet)
     _flush_unique(session, f"fleet {name!r}")
     return {"id": fleet.id, "name": fleet.name}
@@ -85,9 +85,8 @@ def create_truck(
     session: Session, fleet: str | int, registration: str, spec: dict[str, Any] | None = None
 ) -> dict[str, Any]:
     f = _fleet(session, fleet)
-    if not registration.strip():
-        raise Unprocessable("registration: must not be empty")
-    truck = Truck(fleet_id=f.id, registration=registration.strip(), spec=truck_spec_dict(spec_from_dict(spec)))
+    registration = check_text("registration", registration, max_length=64)
+    truck = Truck(fleet_id=f.id, registration=registration, spec=truck_spec_dict(spec_from_dict(spec)))
     session.add(truck)
     _flush_unique(session, f"truck {registration!r} in fleet {f.name!r}")
     return {"id": truck.id, "fleet_id": f.id, "registration": truck.registration, "spec": truck.spec}
@@ -95,9 +94,9 @@ def create_truck(
 
 def create_driver(session: Session, fleet: str | int, name: str, card_id: str | None = None) -> dict[str, Any]:
     f = _fleet(session, fleet)
-    if not name.strip():
-        raise Unprocessable("name: must not be empty")
-    driver = Driver(fleet_id=f.id, name=name.strip(), card_id=card_id)
+    name = check_text("name", name)
+    card_id = None if card_id is None else check_text("card_id", card_id, max_length=64)
+    driver = Driver(fleet_id=f.id, name=name, card_id=card_id)
     session.add(driver)
     session.flush()
     return {"id": driver.id, "fleet_id": f.id, "name": driver.name, "card_id": card_id}
@@ -109,7 +108,8 @@ def assign_driver(
     """Driver drives truck from ``from_s`` (default: now); trips starting later get this driver."""
     tr = _truck(session, truck, fleet_id)
     dr = _driver(session, driver, tr.fleet_id)
-    t0 = dt.datetime.now(dt.UTC).timestamp() if from_s is None else float(from_s)
+    t0 = dt.datetime.now(dt.UTC).timestamp() if from_s is None else parse_time(from_s, "from_s")
+    assert t0 is not None
     a = DriverAssignment(truck_id=tr.id, driver_id=dr.id, valid_from_s=t0)
     session.add(a)
     session.flush()
@@ -144,6 +144,7 @@ def create_token(session: Session, fleet: str | int | None, role: str, name: str
         r = Role(role)
     except ValueError:
         raise Unprocessable(f"role: {role!r} is not one of {[x.value for x in Role]}") from None
+    name = check_text("name", name, allow_empty=True)
     fleet_id = None
     if fleet is not None:
         fleet_id = _fleet(session, fleet).id
@@ -157,7 +158,7 @@ def create_token(session: Session, fleet: str | int | None, role: str, name: str
 
 
 def revoke_token(session: Session, token_id: int, fleet_id: int | None = None) -> dict[str, Any]:
-    tok = session.get(ApiToken, token_id)
+    tok = session.get(ApiToken, parse_id(token_id, "token_id"))
     if tok is None or (fleet_id is not None and tok.fleet_id != fleet_id):
         raise NotFound(f"token {token_id} not found")
     tok.revoked_at = dt.datetime.now(dt.UTC)
@@ -165,7 +166,7 @@ def revoke_token(session: Session, token_id: int, fleet_id: int | None = None) -
 
 
 def revoke_device(session: Session, device_id: int, fleet_id: int | None = None) -> dict[str, Any]:
-    dev = session.get(Device, device_id)
+    dev = session.get(Device, parse_id(device_id, "device_id"))
     if dev is None or (fleet_id is not None and _truck(session, dev.truck_id).fleet_id != fleet_id):
         raise NotFound(f"device {device_id} not found")
     dev.revoked_at = dt.datetime.now(dt.UTC)
@@ -173,7 +174,7 @@ def revoke_device(session: Session, device_id: int, fleet_id: int | None = None)
 
 
 def set_weighbridge_mass(session: Session, trip_id: int, mass_kg: float, fleet_id: int | None = None) -> dict:
-    trip = session.get(Trip, trip_id)
+    trip = session.get(Trip, parse_id(trip_id, "trip_id"))
     if trip is None or (fleet_id is not None and trip.fleet_id != fleet_id):
         raise NotFound(f"trip {trip_id} not found")
     if not 1000 <= mass_kg <= 80000:

@@ -7,12 +7,13 @@ to the API, so the dashboard itself needs no server-side session.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from fastapi import APIRouter
 from fastapi.responses import FileResponse, RedirectResponse
 
-from service.errors import NotFound
+from service.errors import NotFound, echo
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 MEDIA_TYPES = {
@@ -21,6 +22,9 @@ MEDIA_TYPES = {
     ".css": "text/css; charset=utf-8",
     ".svg": "image/svg+xml",
 }
+
+#: a static file's name: letters, digits, '_', '-' and a single extension
+SAFE_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}\.[a-z]{1,8}")
 
 router = APIRouter(tags=["dashboard"])
 
@@ -40,7 +44,10 @@ def dashboard_slash() -> RedirectResponse:
 
 @router.get("/dashboard/static/{name}", summary="A static file of the dashboard", response_class=FileResponse)
 def static_file(name: str) -> FileResponse:
+    # only plain file names (no NUL, separators or "..": Path() raises on a NUL byte)
+    if not SAFE_NAME.fullmatch(name):
+        raise NotFound(f"dashboard file {echo(name)} not found")
     path = (STATIC_DIR / name).resolve()
     if path.parent != STATIC_DIR or not path.is_file() or path.suffix not in MEDIA_TYPES:
-        raise NotFound(f"dashboard file {name!r} not found")
+        raise NotFound(f"dashboard file {echo(name)} not found")
     return FileResponse(path, media_type=MEDIA_TYPES[path.suffix], headers={"Cache-Control": "no-cache"})

@@ -6,11 +6,13 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Query, Request
 from fastapi.responses import Response
-from pydantic import BaseModel, Field
+from pydantic import Field
 
 from service.deps import Analyst, Reader, SessionDep
 from service.drivermodel import service as svc
 from service.errors import UnsupportedMediaType
+from service.params import Id, Name
+from service.schemas import RequestModel
 
 router = APIRouter(tags=["driver model"])
 
@@ -34,8 +36,8 @@ async def import_session(
     request: Request,
     session: SessionDep,
     user: Analyst,
-    driver: Annotated[int, Query(description="driver id")],
-    name: Annotated[str | None, Query(max_length=200)] = None,
+    driver: Annotated[Id, Query(description="driver id")],
+    name: Annotated[Name | None, Query()] = None,
 ) -> dict[str, Any]:
     ctype = (request.headers.get("content-type") or "").split(";")[0].strip()
     if ctype not in ("text/csv", "text/plain"):
@@ -58,14 +60,14 @@ async def import_session(
 
 @router.get("/v1/sessions", summary="List simulator sessions")
 def list_sessions(
-    session: SessionDep, user: Reader, driver: Annotated[int | None, Query(description="driver id")] = None
+    session: SessionDep, user: Reader, driver: Annotated[Id | None, Query(description="driver id")] = None
 ) -> list[dict[str, Any]]:
     return svc.list_sessions(session, user.fleet_id, driver)
 
 
-class FitRequest(BaseModel):
-    session_ids: list[int] | None = Field(default=None, description="simulator sessions of this driver")
-    trip_ids: list[int] | None = Field(default=None, description="on-road trips of this driver (fits q1s)")
+class FitRequest(RequestModel):
+    session_ids: list[Id] | None = Field(default=None, description="simulator sessions of this driver")
+    trip_ids: list[Id] | None = Field(default=None, description="on-road trips of this driver (fits q1s)")
     weights: list[str] | None = Field(
         default=None, description="weights to fit (default q1s drive cycle, q1d car following; Tables 3-4/3-5)"
     )
@@ -73,7 +75,7 @@ class FitRequest(BaseModel):
 
 @router.post("/v1/drivers/{driver_id}/fits", status_code=202, summary="Fit a driver's MPC weights (a job)")
 def submit_fit(
-    driver_id: int, session: SessionDep, user: Analyst, body: Annotated[FitRequest, Body()]
+    driver_id: Id, session: SessionDep, user: Analyst, body: Annotated[FitRequest, Body()]
 ) -> dict[str, Any]:
     out = svc.submit_fit(
         session, driver_id, user.fleet_id, session_ids=body.session_ids, trip_ids=body.trip_ids, weights=body.weights
@@ -83,12 +85,12 @@ def submit_fit(
 
 
 @router.get("/v1/drivers/{driver_id}/fits/{fit_id}", summary="A fit: status, weights and fitting-function value")
-def get_fit(driver_id: int, fit_id: int, session: SessionDep, user: Reader) -> dict[str, Any]:
+def get_fit(driver_id: Id, fit_id: Id, session: SessionDep, user: Reader) -> dict[str, Any]:
     return svc.get_fit(session, driver_id, fit_id, user.fleet_id)
 
 
 @router.get("/v1/drivers/{driver_id}/fits", summary="A driver's fits, newest first")
-def list_fits(driver_id: int, session: SessionDep, user: Reader) -> list[dict[str, Any]]:
+def list_fits(driver_id: Id, session: SessionDep, user: Reader) -> list[dict[str, Any]]:
     return svc.list_fits(session, driver_id, user.fleet_id)
 
 
@@ -98,5 +100,5 @@ def list_fits(driver_id: int, session: SessionDep, user: Reader) -> list[dict[st
     summary="Measured vs modelled speed/gap, pedal position and force (Figs 3-37–3-39, 3-46–3-49)",
     responses={200: {"content": {"image/png": {}}}},
 )
-def fit_chart(driver_id: int, fit_id: int, session: SessionDep, user: Reader) -> Response:
+def fit_chart(driver_id: Id, fit_id: Id, session: SessionDep, user: Reader) -> Response:
     return Response(svc.fit_chart(session, driver_id, fit_id, user.fleet_id), media_type="image/png")

@@ -7,9 +7,9 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Body, Query
 from fastapi.responses import Response
 
-from service.deps import Analyst, Reader, SessionDep
-from service.errors import Unprocessable
+from service.deps import Analyst, Reader, SessionDep, caller_fleet
 from service.geofences import service as svc
+from service.params import Id, JsonObject, parse_ids
 
 router = APIRouter(prefix="/v1/geofences", tags=["geofences"])
 
@@ -21,15 +21,7 @@ GEOJSON_DOC = (
 
 
 def _drivers(drivers: str | None) -> list[int] | None:
-    if not drivers:
-        return None
-    try:
-        return [int(x) for x in drivers.split(",") if x.strip()]
-    except ValueError:
-        raise Unprocessable(
-            "query parameter 'drivers': expected comma-separated driver ids",
-            details=[{"parameter": "drivers", "reason": "not integers"}],
-        ) from None
+    return parse_ids(drivers, "drivers")
 
 
 @router.get("", summary="List the fleet's geofences (active and proposed)")
@@ -43,12 +35,10 @@ def list_geofences(
 def create_geofence(
     session: SessionDep,
     user: Analyst,
-    body: Annotated[dict[str, Any], Body()],
-    fleet: Annotated[int | None, Query(description="fleet id (global admins only)")] = None,
+    body: Annotated[JsonObject, Body()],
+    fleet: Annotated[Id | None, Query(description="fleet id (global admins only)")] = None,
 ) -> dict[str, Any]:
-    fleet_id = user.fleet_id if user.fleet_id is not None else fleet
-    if fleet_id is None:
-        raise Unprocessable("query parameter 'fleet': a global admin must say which fleet")
+    fleet_id = caller_fleet(session, user, fleet)
     out = svc.create_geofence(session, fleet_id, body)
     session.commit()
     return out
@@ -99,12 +89,12 @@ def summary_chart(
 
 
 @router.get("/{geofence_id}", summary="A geofence")
-def get_geofence(geofence_id: int, session: SessionDep, user: Reader) -> dict[str, Any]:
+def get_geofence(geofence_id: Id, session: SessionDep, user: Reader) -> dict[str, Any]:
     return svc.geofence_public(svc.get_geofence(session, geofence_id, user.fleet_id))
 
 
 @router.post("/{geofence_id}/accept", summary="Accept a proposed geofence (it becomes active)")
-def accept(geofence_id: int, session: SessionDep, user: Analyst) -> dict[str, Any]:
+def accept(geofence_id: Id, session: SessionDep, user: Analyst) -> dict[str, Any]:
     out = svc.accept_proposal(session, geofence_id, user.fleet_id)
     session.commit()
     return out
@@ -112,14 +102,14 @@ def accept(geofence_id: int, session: SessionDep, user: Analyst) -> dict[str, An
 
 @router.get("/{geofence_id}/crossings", summary="Crossing log of a geofence")
 def crossings(
-    geofence_id: int, session: SessionDep, user: Reader, limit: Annotated[int, Query(ge=1, le=10000)] = 1000
+    geofence_id: Id, session: SessionDep, user: Reader, limit: Annotated[int, Query(ge=1, le=10000)] = 1000
 ) -> dict[str, Any]:
     return svc.crossing_log(session, geofence_id, user.fleet_id, limit)
 
 
 @router.get("/{geofence_id}/routes/{entry}/{exit}", summary="Per-route comparison of drivers (most typical passes)")
 def route(
-    geofence_id: int,
+    geofence_id: Id,
     entry: str,
     exit: str,
     session: SessionDep,
@@ -136,7 +126,7 @@ def route(
     responses={200: {"content": {"image/png": {}}}},
 )
 def route_chart(
-    geofence_id: int,
+    geofence_id: Id,
     entry: str,
     exit: str,
     name: str,

@@ -10,19 +10,19 @@ from fastapi.responses import Response
 
 from service.deps import Analyst, Reader, SessionDep
 from service.maps import service as svc
-from service.trips.endpoints import parse_time
+from service.params import Id, parse_time
 
 router = APIRouter(prefix="/v1/trucks", tags=["maps"])
 
 
 @router.get("/{truck_id}/maps", summary="Latest map of a truck with its version history")
-def list_maps(truck_id: int, session: SessionDep, user: Reader) -> dict[str, Any]:
+def list_maps(truck_id: Id, session: SessionDep, user: Reader) -> dict[str, Any]:
     return svc.list_maps(session, truck_id, user.fleet_id)
 
 
 @router.post("/{truck_id}/maps/refit", status_code=202, summary="Refit the truck's maps (a worker job)")
 def refit(
-    truck_id: int,
+    truck_id: Id,
     session: SessionDep,
     user: Analyst,
     from_: Annotated[str | None, Query(alias="from")] = None,
@@ -34,7 +34,7 @@ def refit(
 
 
 @router.get("/{truck_id}/maps/{version}", summary="One map version: coefficients, lag, r², bins, validation")
-def get_map(truck_id: int, version: int, session: SessionDep, user: Reader) -> dict[str, Any]:
+def get_map(truck_id: Id, version: Id, session: SessionDep, user: Reader) -> dict[str, Any]:
     return svc.map_public(svc.get_map(session, truck_id, version, user.fleet_id))
 
 
@@ -44,9 +44,7 @@ def get_map(truck_id: int, version: int, session: SessionDep, user: Reader) -> d
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}},
 )
-async def chart(
-    truck_id: int, version: int, name: str, request: Request, session: SessionDep, user: Reader
-) -> Response:
+async def chart(truck_id: Id, version: Id, name: str, request: Request, session: SessionDep, user: Reader) -> Response:
     m = svc.get_map(session, truck_id, version, user.fleet_id)
     png = await run_in_threadpool(svc.chart_png, request.app.state.engine, m, name)
     return Response(png, media_type="image/png")

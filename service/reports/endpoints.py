@@ -11,10 +11,10 @@ from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
 from service.deps import Reader, SessionDep
+from service.params import Id, parse_time
 from service.reports import service as svc
 from service.reports.charts import ChartName
 from service.reports.schemas import MePublic, RankingPublic, ReportPublic
-from service.trips.endpoints import parse_time
 
 router = APIRouter(tags=["reports"])
 
@@ -22,7 +22,7 @@ From = Annotated[str | None, Query(alias="from", description="period start, epoc
 To = Annotated[str | None, Query(description="period end, epoch s or ISO 8601 (exclusive)")]
 Format = Annotated[Literal["json", "csv"], Query(description="json (default) or csv (section,key,value)")]
 CompareTo = Annotated[
-    int | None, Query(description="another driver of the fleet: adds the Welch t-test of trip masses (Table 2-8)")
+    Id | None, Query(description="another driver of the fleet: adds the Welch t-test of trip masses (Table 2-8)")
 ]
 
 REPORT_DOC = """Distance, driving and engine-on time, fuel (L, L/100 km, L/100 t·km), CO2; Group A shares of
@@ -68,7 +68,7 @@ def _report(
     description=REPORT_DOC,
 )
 def driver_report(
-    driver_id: int,
+    driver_id: Id,
     session: SessionDep,
     user: Reader,
     from_: From = None,
@@ -87,7 +87,7 @@ def driver_report(
     description=REPORT_DOC,
 )
 def truck_report(
-    truck_id: int, session: SessionDep, user: Reader, from_: From = None, to: To = None, format: Format = "json"
+    truck_id: Id, session: SessionDep, user: Reader, from_: From = None, to: To = None, format: Format = "json"
 ) -> Any:
     return _report(session, user, "truck", truck_id, from_, to, format)
 
@@ -100,7 +100,7 @@ def truck_report(
     description=REPORT_DOC,
 )
 def fleet_report(
-    fleet_id: int, session: SessionDep, user: Reader, from_: From = None, to: To = None, format: Format = "json"
+    fleet_id: Id, session: SessionDep, user: Reader, from_: From = None, to: To = None, format: Format = "json"
 ) -> Any:
     return _report(session, user, "fleet", fleet_id, from_, to, format)
 
@@ -110,7 +110,7 @@ def fleet_report(
     response_model=RankingPublic,
     summary="The fleet's drivers ranked on mass-and-route-adjusted fuel",
 )
-def fleet_ranking(fleet_id: int, session: SessionDep, user: Reader, from_: From = None, to: To = None) -> Response:
+def fleet_ranking(fleet_id: Id, session: SessionDep, user: Reader, from_: From = None, to: To = None) -> Response:
     """Ranked lowest adjusted L/100 km first (the L/100 km each driver would have on the fleet's average
     work, from the fleet's fuel per tonne-km in each speed band); raw L/100 km, L/100 t·km, mean mass and
     speed-band shares alongside, and how comparable the drivers' work was."""
@@ -127,7 +127,7 @@ def fleet_ranking(fleet_id: int, session: SessionDep, user: Reader, from_: From 
     responses={200: {"content": {"image/png": {}, "image/svg+xml": {}}, "description": "the chart"}},
 )
 def driver_chart(
-    driver_id: int,
+    driver_id: Id,
     name: ChartName,
     fmt: Literal["png", "svg"],
     session: SessionDep,

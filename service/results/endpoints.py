@@ -10,6 +10,7 @@ from sqlalchemy import select
 from service.deps import Reader, SessionDep
 from service.ingest.service import pipeline_dedupe_key
 from service.models import Job
+from service.params import Id
 from service.results.service import get_result, result_public
 from service.trips.endpoints import get_trip_for
 
@@ -21,7 +22,7 @@ def job_status(session: SessionDep, trip_id: int) -> str | None:
 
 
 @router.get("/{trip_id}/results", summary="Pipeline results of a trip: summary, states, segments, junctions")
-def trip_results(trip_id: int, session: SessionDep, user: Reader) -> dict[str, Any]:
+def trip_results(trip_id: Id, session: SessionDep, user: Reader) -> dict[str, Any]:
     """Summary (distance, duration, engine-on time, fuel, L/100 km, mass and method, gaps), Group A/B
     shares and durations, segment count, junction events and per-step status (``ok`` or
     ``skipped: reason``); ``status`` is ``pending`` while the pipeline job has not finished."""

@@ -5,19 +5,18 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Body, Query
-from pydantic import BaseModel, Field
+from pydantic import Field
 
-from service.deps import Analyst, Reader, SessionDep
-from service.errors import Unprocessable
+from service.deps import Analyst, Reader, SessionDep, caller_fleet
+from service.params import Id
+from service.schemas import RequestModel
 from service.simulations import service as svc
 
 router = APIRouter(prefix="/v1/simulations", tags=["simulations"])
 
 
-class SimulationRequest(BaseModel):
-    drivers: list[int] | None = Field(
-        default=None, description="driver ids (default: every fitted driver of the fleet)"
-    )
+class SimulationRequest(RequestModel):
+    drivers: list[Id] | None = Field(default=None, description="driver ids (default: every fitted driver of the fleet)")
     frameworks: list[Literal["none", "decentralised", "cooperative", "one-sided"]] = Field(
         default=["decentralised", "cooperative", "one-sided"], description="feedback frameworks (Ch. 4)"
     )
@@ -70,11 +69,9 @@ def submit(
     session: SessionDep,
     user: Analyst,
     body: Annotated[SimulationRequest, Body()],
-    fleet: Annotated[int | None, Query(description="fleet id (global admins only)")] = None,
+    fleet: Annotated[Id | None, Query(description="fleet id (global admins only)")] = None,
 ) -> dict[str, Any]:
-    fleet_id = user.fleet_id if user.fleet_id is not None else fleet
-    if fleet_id is None:
-        raise Unprocessable("query parameter 'fleet': a global admin must say which fleet")
+    fleet_id = caller_fleet(session, user, fleet)
     req = body.model_dump(exclude_none=True)
     out = svc.submit(session, fleet_id, req)
     session.commit()
@@ -91,12 +88,12 @@ def list_(
 
 
 @router.get("/{sim_id}", summary="Status, progress, per-driver results and the fleet summary")
-def get(sim_id: int, session: SessionDep, user: Reader) -> dict[str, Any]:
+def get(sim_id: Id, session: SessionDep, user: Reader) -> dict[str, Any]:
     return svc.public(session, svc.get(session, sim_id, user.fleet_id))
 
 
 @router.post("/{sim_id}/cancel", summary="Cancel a simulation's queued and running jobs")
-def cancel(sim_id: int, session: SessionDep, user: Analyst) -> dict[str, Any]:
+def cancel(sim_id: Id, session: SessionDep, user: Analyst) -> dict[str, Any]:
     out = svc.cancel(session, sim_id, user.fleet_id)
     session.commit()
     return out

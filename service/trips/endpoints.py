@@ -13,31 +13,12 @@ from pydantic import BaseModel, Field
 from pipelines.signals import SIGNALS
 from pipelines.tripdata import RawTrip, write_long_csv
 from service.deps import Reader, SessionDep, check_fleet
-from service.errors import Unprocessable
+from service.errors import Unprocessable, echo
 from service.models import Trip
+from service.params import Id, Offset, Ref, parse_time
 from service.trips import repository as repo
 
 router = APIRouter(prefix="/v1/trips", tags=["trips"])
-
-
-def parse_time(value: str | None, name: str) -> float | None:
-    """Epoch seconds or an ISO 8601 date/time (UTC if no offset) → epoch seconds; 422 naming ``name``."""
-    if value is None or value == "":
-        return None
-    try:
-        return float(value)
-    except ValueError:
-        pass
-    try:
-        d = dt.datetime.fromisoformat(value.replace("Z", "+00:00"))
-    except ValueError:
-        raise Unprocessable(
-            f"query parameter '{name}': {value!r} is neither epoch seconds nor ISO 8601",
-            details=[{"parameter": name, "reason": "expected epoch seconds or ISO 8601"}],
-        ) from None
-    if d.tzinfo is None:
-        d = d.replace(tzinfo=dt.UTC)
-    return d.timestamp()
 
 
 class TripPublic(BaseModel):
@@ -90,22 +71,22 @@ def get_trip_for(session: Any, user: Any, trip_id: int) -> Trip:
 def list_trips(
     session: SessionDep,
     user: Reader,
-    truck: Annotated[str | None, Query(description="truck id or registration")] = None,
-    driver: Annotated[str | None, Query(description="driver id or name")] = None,
+    truck: Annotated[Ref | None, Query(description="truck id or registration")] = None,
+    driver: Annotated[Ref | None, Query(description="driver id or name")] = None,
     from_: Annotated[str | None, Query(alias="from", description="epoch s or ISO 8601")] = None,
     to: Annotated[str | None, Query(description="epoch s or ISO 8601")] = None,
     status: Annotated[Literal["open", "closed"] | None, Query()] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[Offset, Query()] = 0,
 ) -> list[TripPublic]:
     truck_id = driver_id = None
     if truck is not None:
-        tr = repo.truck_by_ref(session, truck, user.fleet_id)
+        tr = repo.truck_by_ref(session, truck, user.fleet_id, "query parameter 'truck'")
         if tr is None:
             return []
         truck_id = tr.id
     if driver is not None:
-        dr = repo.driver_by_ref(session, driver, user.fleet_id)
+        dr = repo.driver_by_ref(session, driver, user.fleet_id, "query parameter 'driver'")
         if dr is None:
             return []
         driver_id = dr.id
@@ -124,7 +105,7 @@ def list_trips(
 
 
 @router.get("/{trip_id}", response_model=TripPublic, summary="One trip")
-def get_trip(trip_id: int, session: SessionDep, user: Reader) -> TripPublic:
+def get_trip(trip_id: Id, session: SessionDep, user: Reader) -> TripPublic:
     return trip_public(get_trip_for(session, user, trip_id))
 
 
@@ -151,7 +132,7 @@ class SamplesPublic(BaseModel):
     },
 )
 def get_samples(
-    trip_id: int,
+    trip_id: Id,
     session: SessionDep,
     user: Reader,
     signals: Annotated[str | None, Query(description="comma-separated signal names")] = None,
@@ -166,8 +147,8 @@ def get_samples(
         unknown = [n for n in names if n not in SIGNALS]
         if unknown:
             raise Unprocessable(
-                f"query parameter 'signals': unknown signal(s) {unknown}",
-                details=[{"parameter": "signals", "reason": f"unknown signal {n!r}"} for n in unknown],
+                f"query parameter 'signals': unknown signal(s) {', '.join(echo(n) for n in unknown[:10])}",
+                details=[{"parameter": "signals", "reason": f"unknown signal {echo(n)}"} for n in unknown[:10]],
             )
     data = repo.read_samples(session, trip.id, names, parse_time(from_, "from"), parse_time(to, "to"))
     if format == "csv":

@@ -3,7 +3,8 @@
 Each generated request (valid and invalid path/query/body values) is sent in-process (ASGI) once per
 caller — anonymous, device, manager, analyst, admin of the fleet that owns the fixture's objects, global
 admin, and another fleet's admin — and must give no 5xx and a response that conforms to the documented
-schema. Runs on the real PostgreSQL (integer overflows and type errors surface there, not on SQLite).
+schema. Runs on both databases: ids beyond 2^63-1 overflow SQLite's driver and PostgreSQL's BIGINT in
+different ways, and NUL bytes are stored by one and refused by the other.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from service.db import make_engine
 from tests.conftest import make_fleet, truncate_all
 from tests.service.factories import make_packet
 
-pytestmark = [pytest.mark.postgres, pytest.mark.slow]
+pytestmark = [pytest.mark.slow]
 
 CALLERS: dict[str, dict[str, str]] = {}
 
@@ -41,8 +42,8 @@ def _raw_bytes(_ctx: Any, value: Any) -> bytes:
 schemathesis.serializer("application/msgpack", "text/csv")(_raw_bytes)
 
 
-@pytest.fixture(scope="module")
-def st_app(postgres_url: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def st_app(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     from fastapi.testclient import TestClient
 
     from service.admin import service as svc
@@ -50,7 +51,8 @@ def st_app(postgres_url: str, tmp_path_factory: pytest.TempPathFactory) -> Itera
     from service.db import session_scope
     from service.settings import Settings
 
-    engine = make_engine(postgres_url, pool_size=2)
+    url = request.getfixturevalue("sqlite_url" if request.param == "sqlite" else "postgres_url")
+    engine = make_engine(url, pool_size=2)
     truncate_all(engine)
     a = make_fleet(engine, "Schema fleet A", "ST-A")
     b = make_fleet(engine, "Schema fleet B", "ST-B")
@@ -58,7 +60,7 @@ def st_app(postgres_url: str, tmp_path_factory: pytest.TempPathFactory) -> Itera
         root = svc.create_token(s, None, "admin", "root")["secret"]
     app = create_app(
         Settings(
-            database_url=postgres_url,
+            database_url=url,
             archive_dir=str(tmp_path_factory.mktemp("st-archive")),
             log_json=False,
             rate_limit_packets_per_s=10_000,
