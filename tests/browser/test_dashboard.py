@@ -118,6 +118,7 @@ def browser() -> Iterator[object]:
         "--window-size=1400,1000",
     ):
         opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})  # console, including CSP violations
     drv = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
     drv.set_page_load_timeout(60)
     yield drv
@@ -255,3 +256,6 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     drv.find_element(By.ID, "signout").click()
     _wait_view(drv, "signin")
     assert drv.execute_script("return sessionStorage.getItem('haulwise_token')") is None
+    # the dashboard's Content-Security-Policy (service/app.py) blocked nothing it needs
+    blocked = [e["message"] for e in drv.get_log("browser") if "Content Security Policy" in e["message"]]
+    assert blocked == [], blocked
