@@ -19,6 +19,7 @@ import numpy.typing as npt
 import pandas as pd
 
 from pipelines import columns as C
+from pipelines.jsonsafe import json_clean
 from pipelines.trip import TripInputError
 from pipelines.trip.elevation import ElevationSource, as_elevation_source
 from pipelines.trip.filtering import derivative, lowpass_runs
@@ -169,7 +170,7 @@ class TripResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable results (no frame): NaN/inf become ``None``, numpy scalars become Python ones."""
-        return _jsonable(
+        return json_clean(
             {
                 "summary": self.summary,
                 "steps": self.steps,
@@ -180,18 +181,6 @@ class TripResult:
                 "junctions": self.junctions.to_dict(orient="records"),
             }
         )
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _skip(reason: str) -> str:

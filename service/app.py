@@ -10,12 +10,12 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import ValidationError
-from sqlalchemy import text
 from sqlalchemy.exc import DataError, DBAPIError, OperationalError
 
-from service.db import make_engine, session_factory, writer
+from service.db import make_engine, ping, session_factory, writer
 from service.errors import HaulwiseError, error_document, validation_document
 from service.observability import LATENCY, REJECTS, REQUESTS, InflightLimiter, TokenBuckets, metrics_payload
+from service.schemas import Health, Migrations, Readiness, file_response
 from service.settings import Settings, get_settings
 
 log = logging.getLogger("haulwise.api")
@@ -164,29 +164,38 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         log.exception("database error")
         return JSONResponse(error_document("internal_error", "internal database error"), status_code=500)
 
-    @app.get("/healthz", tags=["ops"], summary="Liveness: the process answers")
-    def healthz() -> dict[str, str]:
-        return {"status": "ok"}
+    @app.get("/healthz", tags=["ops"], response_model=Health, summary="Liveness: the process answers")
+    def healthz() -> Health:
+        return Health(status="ok")
 
-    @app.get("/readyz", tags=["ops"], summary="Readiness: database reachable and migrations current")
+    @app.get(
+        "/readyz",
+        tags=["ops"],
+        response_model=Readiness,
+        responses={503: {"model": Readiness, "description": "database unreachable or migrations not at head"}},
+        summary="Readiness: database reachable and migrations current",
+    )
     def readyz() -> JSONResponse:
         from service.migrate import current_revision, head_revision
 
         try:
-            with engine.connect() as conn:
-                conn.execute(text("SELECT 1"))
+            ping(engine)
             current, head = current_revision(engine), head_revision()
         except Exception as exc:  # noqa: BLE001 - any failure means not ready
-            return JSONResponse(
-                {"status": "unavailable", "database": f"unreachable: {exc.__class__.__name__}"}, status_code=503
-            )
-        if current != head:
-            return JSONResponse(
-                {"status": "unavailable", "migrations": {"current": current, "head": head}}, status_code=503
-            )
-        return JSONResponse({"status": "ok", "migrations": {"current": current, "head": head}})
+            doc = Readiness(status="unavailable", database=f"unreachable: {exc.__class__.__name__}")
+            return JSONResponse(doc.model_dump(exclude_unset=True), status_code=503)
+        migrations = Migrations(current=current, head=head)
+        ready = current == head
+        doc = Readiness(status="ok" if ready else "unavailable", migrations=migrations)
+        return JSONResponse(doc.model_dump(exclude_unset=True), status_code=200 if ready else 503)
 
-    @app.get("/metrics", tags=["ops"], summary="Prometheus metrics", response_class=PlainTextResponse)
+    @app.get(
+        "/metrics",
+        tags=["ops"],
+        summary="Prometheus metrics",
+        response_class=PlainTextResponse,
+        responses=file_response("text/plain", description="Prometheus text exposition format 0.0.4"),
+    )
     def metrics() -> PlainTextResponse:
         return PlainTextResponse(metrics_payload().decode(), media_type="text/plain; version=0.0.4")
 

@@ -16,13 +16,22 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 
 def is_sqlite(url: str) -> bool:
     return url.startswith("sqlite")
+
+
+def database_exists(url: str) -> bool:
+    """Whether ``url`` names a database that exists, without creating one (a SQLite file is created by
+    connecting to it; a server database is assumed to exist)."""
+    if not is_sqlite(url):
+        return True
+    path = make_url(url).database
+    return path in (None, "", ":memory:") or Path(path).exists()
 
 
 def make_engine(url: str, *, pool_size: int = 8, sqlite_synchronous: str = "FULL") -> Engine:
@@ -65,6 +74,12 @@ def get_engine(url: str | None = None) -> Engine:
 
     s = get_settings()
     return _cached_engine(url or s.database_url, s.db_pool_size, s.sqlite_synchronous)
+
+
+def ping(engine: Engine) -> None:
+    """One round trip to the database (raises when it is unreachable)."""
+    with engine.connect() as conn:
+        conn.execute(text("SELECT 1"))
 
 
 def writer(engine: Engine) -> Engine:

@@ -1,24 +1,29 @@
-"""FastAPI dependencies: the database session per request and the authenticated principal."""
+"""FastAPI dependencies: the database session per request and the authenticated principal.
+
+The lookups of tokens and device keys are in :mod:`service.admin.repository`; this module only reads
+the credentials from the request and decides.
+"""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, Request
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from service import auth
+from service.admin import repository as admin_repo
 from service.errors import Forbidden, NotFound, Unauthorized, Unprocessable
-from service.models import ApiToken, Device, Fleet, Role, Truck
+from service.models import Role
 from service.settings import Settings
 
 
 def get_settings_dep(request: Request) -> Settings:
-    return request.app.state.settings  # type: ignore[no-any-return]
+    settings: Settings = request.app.state.settings
+    return settings
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
@@ -78,7 +83,7 @@ def current_user(request: Request, session: SessionDep) -> User:
     parts = auth.split(cred, auth.TOKEN_KIND)
     if parts is None:
         raise Unauthorized("malformed or wrong kind of token", headers={"WWW-Authenticate": "Bearer"})
-    tok = session.scalar(select(ApiToken).where(ApiToken.token_prefix == parts[0]))
+    tok = admin_repo.token_by_prefix(session, parts[0])
     if tok is None or tok.revoked_at is not None or not auth.verify(parts[1], tok.token_hash):
         raise Unauthorized("invalid or revoked token", headers={"WWW-Authenticate": "Bearer"})
     return User(tok.id, Role(tok.role), tok.fleet_id)
@@ -87,7 +92,7 @@ def current_user(request: Request, session: SessionDep) -> User:
 UserDep = Annotated[User, Depends(current_user)]
 
 
-def require(*roles: Role):  # type: ignore[no-untyped-def]
+def require(*roles: Role) -> Any:
     """Dependency factory: the user must have one of ``roles``."""
 
     def _dep(user: UserDep) -> User:
@@ -122,10 +127,10 @@ def current_device(request: Request, session: SessionDep) -> DevicePrincipal:
     parts = auth.split(cred, auth.DEVICE_KIND)
     if parts is None:
         raise Unauthorized("malformed device key")
-    dev = session.scalar(select(Device).where(Device.key_prefix == parts[0]))
+    dev = admin_repo.device_by_prefix(session, parts[0])
     if dev is None or dev.revoked_at is not None or not auth.verify(parts[1], dev.key_hash):
         raise Unauthorized("invalid or revoked device key")
-    fleet_id = session.scalar(select(Truck.fleet_id).where(Truck.id == dev.truck_id))
+    fleet_id = admin_repo.truck_fleet_id(session, dev.truck_id)
     assert fleet_id is not None
     principal = DevicePrincipal(dev.id, dev.truck_id, fleet_id)
     if len(_device_cache) > 50_000:
@@ -144,7 +149,7 @@ def caller_fleet(session: Session, user: User, fleet: int | None) -> int:
         return user.fleet_id
     if fleet is None:
         raise Unprocessable("query parameter 'fleet': a global admin must say which fleet")
-    if session.get(Fleet, fleet) is None:
+    if not admin_repo.fleet_exists(session, fleet):
         raise NotFound(f"fleet {fleet} not found")
     return fleet
 

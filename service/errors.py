@@ -125,6 +125,15 @@ class UnsupportedMediaType(HaulwiseError):
 class Unprocessable(HaulwiseError, ValueError):
     status, code = 422, "unprocessable"
 
+    @classmethod
+    def from_validation(cls, errors: Sequence[Any]) -> Unprocessable:
+        """A 422 from pydantic errors of a schema a service validated: ``"field: reason"`` of the first one,
+        every problem in ``details``."""
+        doc = validation_document(errors, location="body")
+        details = doc.get("details") or []
+        first = details[0] if details else {"parameter": "body", "reason": "invalid"}
+        return cls(f"{first['parameter']}: {first['reason']}", details=details)
+
 
 class TooManyRequests(HaulwiseError):
     status, code = 429, "too_many_requests"

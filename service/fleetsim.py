@@ -11,7 +11,7 @@ import time
 from collections import Counter
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import httpx
 import numpy as np
@@ -63,7 +63,8 @@ def register_fleet(http: httpx.Client, config: FleetConfig, fleet_name: str) -> 
         r = http.post(path, json=body)
         if r.status_code >= 300:
             raise RuntimeError(f"POST {path} failed: HTTP {r.status_code} {r.text[:300]}")
-        return r.json()  # type: ignore[no-any-return]
+        doc: dict[str, Any] = r.json()
+        return doc
 
     fleet = post("/v1/admin/fleets", {"name": fleet_name})
     trucks: dict[str, dict[str, Any]] = {}
@@ -135,7 +136,8 @@ def post_fleet(
                 summary.packets += len(sent)
                 summary.truth_fuel_l += float(trip.truth.summary["fuel_used_l"])
                 # the weighbridge ticket (0.1 kg) as the archive records it
-                futures.append(pool.submit(deliver, trip.truck, sent, trip.raw.meta.get("weighbridge_mass_kg")))
+                mass = cast(float | None, trip.raw.meta.get("weighbridge_mass_kg"))
+                futures.append(pool.submit(deliver, trip.truck, sent, mass))
             for f in futures:
                 f.result()
         for c in clients.values():

@@ -12,14 +12,45 @@ still holds the lease, so a job completes once with one result.
 from __future__ import annotations
 
 import datetime as dt
+import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import or_, select, update
+from sqlalchemy import Engine, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from service.models import Job, JobStatus
+
+
+class JobCancelled(Exception):
+    """Raised inside a handler when the job's cancellation was requested."""
+
+
+@dataclass
+class JobContext:
+    """What a handler gets: the engine, the job's id and payload, progress and cancellation."""
+
+    engine: Engine
+    job_id: int
+    payload: dict[str, Any]
+    fleet_id: int | None
+    _cancelled: threading.Event
+    _progress: list[float]
+
+    def progress(self, fraction: float) -> None:
+        self._progress[0] = max(0.0, min(1.0, float(fraction)))
+        if self._cancelled.is_set():
+            raise JobCancelled(f"job {self.job_id} cancelled")
+
+    @property
+    def cancelled(self) -> bool:
+        return self._cancelled.is_set()
+
+
+Handler = Callable[[JobContext], dict[str, Any]]
 
 
 def _now() -> dt.datetime:
@@ -194,3 +225,13 @@ def request_cancel(session: Session, job: Job) -> Job:
     elif job.status == JobStatus.RUNNING:
         job.cancel_requested = True
     return job
+
+
+def pending_count(session: Session, kinds: list[str]) -> int:
+    """Jobs of ``kinds`` queued or running."""
+    n = session.scalar(
+        select(func.count())
+        .select_from(Job)
+        .where(Job.status.in_([JobStatus.QUEUED, JobStatus.RUNNING]), Job.kind.in_(kinds))
+    )
+    return int(n or 0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from service.worker import JobContext
+    from service.jobs import Handler, JobContext
 
 
 def run_pipeline(ctx: JobContext) -> dict[str, Any]:
@@ -27,9 +27,10 @@ def run_fit_maps(ctx: JobContext) -> dict[str, Any]:
     from service.maps.service import fit_truck_maps
 
     p = ctx.payload
-    return fit_truck_maps(
+    out = fit_truck_maps(
         ctx.engine, int(p["truck_id"]), from_s=p.get("from_s"), to_s=p.get("to_s"), progress=ctx.progress
     )
+    return out.model_dump(mode="json")
 
 
 def run_simulation_job(ctx: JobContext) -> dict[str, Any]:
@@ -39,7 +40,7 @@ def run_simulation_job(ctx: JobContext) -> dict[str, Any]:
     return run_job(ctx.payload, progress=ctx.progress)
 
 
-HANDLERS = {
+HANDLERS: dict[str, Handler] = {
     "pipeline": run_pipeline,
     "driver_fit": run_driver_fit,
     "fit_maps": run_fit_maps,

@@ -15,45 +15,16 @@ import socket
 import threading
 import time
 import traceback
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import Engine
 
 from service import jobs
 from service.db import get_engine, session_scope
+from service.jobs import Handler, JobCancelled, JobContext
 from service.settings import get_settings
 
 log = logging.getLogger("haulwise.worker")
-
-
-class JobCancelled(Exception):
-    """Raised inside a handler when the job's cancellation was requested."""
-
-
-@dataclass
-class JobContext:
-    """What a handler gets: the engine, the job's id and payload, progress and cancellation."""
-
-    engine: Engine
-    job_id: int
-    payload: dict[str, Any]
-    fleet_id: int | None
-    _cancelled: threading.Event
-    _progress: list[float]
-
-    def progress(self, fraction: float) -> None:
-        self._progress[0] = max(0.0, min(1.0, float(fraction)))
-        if self._cancelled.is_set():
-            raise JobCancelled(f"job {self.job_id} cancelled")
-
-    @property
-    def cancelled(self) -> bool:
-        return self._cancelled.is_set()
-
-
-Handler = Callable[[JobContext], dict[str, Any]]
 
 
 def handlers() -> dict[str, Handler]:
@@ -84,13 +55,13 @@ class Worker:
     def sweep(self) -> None:
         """Close idle trips (no data for the idle gap) and queue their pipeline runs."""
         from service.ingest.service import enqueue_pipeline
-        from service.models import Trip
         from service.trips.lifecycle import close_idle_trips
+        from service.trips.repository import get_trip
 
         s = get_settings()
         with session_scope(self.engine) as session:
             for trip_id in close_idle_trips(session, time.time(), s.trip_idle_gap_s):
-                trip = session.get(Trip, trip_id)
+                trip = get_trip(session, trip_id)
                 if trip is not None:
                     enqueue_pipeline(session, trip_id, trip.fleet_id)
 
@@ -169,17 +140,8 @@ class Worker:
                 t.join(timeout=0.5)
 
     def _has_work(self) -> bool:
-        from sqlalchemy import func, select
-
-        from service.models import Job, JobStatus
-
         with session_scope(self.engine) as session:
-            n = session.scalar(
-                select(func.count())
-                .select_from(Job)
-                .where(Job.status.in_([JobStatus.QUEUED, JobStatus.RUNNING]), Job.kind.in_(list(handlers())))
-            )
-        return bool(n)
+            return jobs.pending_count(session, list(handlers())) > 0
 
 
 def run_worker(*, concurrency: int = 1, once: bool = False, poll_s: float = 1.0) -> int:

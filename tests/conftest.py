@@ -170,18 +170,18 @@ def make_fleet(engine: Engine, name: str = "Acme Haulage", registration: str = "
 
     with session_scope(engine) as s:
         f = svc.create_fleet(s, name)
-        t = svc.create_truck(s, f["id"], registration)
-        d = svc.create_driver(s, f["id"], f"Driver of {registration}")
-        svc.assign_driver(s, t["id"], d["id"], 0.0)
-        dev = svc.create_device(s, t["id"])
-        toks = {r: svc.create_token(s, f["id"], r)["secret"] for r in ("manager", "analyst", "admin")}
+        t = svc.create_truck(s, f.id, registration)
+        d = svc.create_driver(s, f.id, f"Driver of {registration}")
+        svc.assign_driver(s, t.id, d.id, 0.0)
+        dev = svc.create_device(s, t.id)
+        toks = {r: svc.create_token(s, f.id, r).secret for r in ("manager", "analyst", "admin")}
     return FleetFixture(
-        f["id"],
-        t["id"],
+        f.id,
+        t.id,
         registration,
-        d["id"],
-        dev["id"],
-        dev["secret"],
+        d.id,
+        dev.id,
+        dev.secret,
         toks["manager"],
         toks["analyst"],
         toks["admin"],
@@ -199,7 +199,7 @@ def global_admin(engine: Engine) -> str:
     from service.db import session_scope
 
     with session_scope(engine) as s:
-        return str(svc.create_token(s, None, "admin", "root")["secret"])
+        return str(svc.create_token(s, None, "admin", "root").secret)
 
 
 @contextmanager

@@ -88,8 +88,8 @@ def setup_fleet(url: str, n: int) -> list[str]:
     with session_scope(eng) as s:
         f = svc.create_fleet(s, "bench")
         for i in range(n):
-            t = svc.create_truck(s, f["id"], f"B-{i:04d}")
-            keys.append(svc.create_device(s, t["id"])["secret"])
+            t = svc.create_truck(s, f.id, f"B-{i:04d}")
+            keys.append(svc.create_device(s, t.id).secret)
     eng.dispose()
     return keys
 

@@ -48,8 +48,8 @@ def templates() -> dict[str, list[dict[str, Any]]]:
     from pipelines.emulator.fleet import FleetConfig, simulate_fleet
     from pipelines.fleet.report_aggregates import trip_aggregates
     from pipelines.flows import run_trip
+    from pipelines.jsonsafe import json_clean
     from pipelines.truck import DAF_CF85
-    from service.results.service import json_clean
 
     out: dict[str, list[dict[str, Any]]] = {}
     cfg = FleetConfig(
@@ -87,12 +87,12 @@ def build(db_url: str, rng: np.random.Generator) -> dict[str, Any]:
         f = adm.create_fleet(s, "Bench Haulage")
         trucks, drivers = [], []
         for i in range(TRUCKS):
-            t = adm.create_truck(s, f["id"], f"BENCH-{i:02d}")
-            d = adm.create_driver(s, f["id"], f"Driver {i:02d}")
-            adm.assign_driver(s, t["id"], d["id"], 0.0)
-            trucks.append(t["id"])
-            drivers.append(d["id"])
-        token = adm.create_token(s, f["id"], "manager")["secret"]
+            t = adm.create_truck(s, f.id, f"BENCH-{i:02d}")
+            d = adm.create_driver(s, f.id, f"Driver {i:02d}")
+            adm.assign_driver(s, t.id, d.id, 0.0)
+            trucks.append(t.id)
+            drivers.append(d.id)
+        token = adm.create_token(s, f.id, "manager").secret
     styles = ("aggressive", "economical")
     trips, results = [], []
     tid = 0
@@ -113,7 +113,7 @@ def build(db_url: str, rng: np.random.Generator) -> dict[str, Any]:
                 trips.append(
                     {
                         "id": tid,
-                        "fleet_id": f["id"],
+                        "fleet_id": f.id,
                         "truck_id": trucks[i],
                         "driver_id": drivers[i],
                         "code": f"{d0:%Y.%m.%d}-{k + 1}",
@@ -131,7 +131,7 @@ def build(db_url: str, rng: np.random.Generator) -> dict[str, Any]:
                 results.append(
                     {
                         "trip_id": tid,
-                        "fleet_id": f["id"],
+                        "fleet_id": f.id,
                         "pipeline_version": "1",
                         "summary": {
                             "distance_m": g["distance_m"],
@@ -156,7 +156,7 @@ def build(db_url: str, rng: np.random.Generator) -> dict[str, Any]:
     with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as conn:
         conn.exec_driver_sql("ANALYZE")  # planner statistics, as autovacuum would gather after a bulk load
     engine.dispose()
-    return {"fleet_id": f["id"], "drivers": drivers, "token": token, "n_trips": len(trips)}
+    return {"fleet_id": f.id, "drivers": drivers, "token": token, "n_trips": len(trips)}
 
 
 def prepare(rebuild: bool) -> tuple[str, dict[str, Any]]:
@@ -197,7 +197,7 @@ def prepare(rebuild: bool) -> tuple[str, dict[str, Any]]:
     with session_scope(eng) as s:
         fleet_id = s.query(Fleet.id).filter(Fleet.name == "Bench Haulage").scalar()
         drivers = [d for (d,) in s.query(Driver.id).filter(Driver.fleet_id == fleet_id).order_by(Driver.id)]
-        token = adm.create_token(s, fleet_id, "manager", "bench")["secret"]
+        token = adm.create_token(s, fleet_id, "manager", "bench").secret
     eng.dispose()
     return url, {"fleet_id": fleet_id, "drivers": drivers, "token": token}
 

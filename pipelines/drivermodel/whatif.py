@@ -56,15 +56,15 @@ Pedal strategy optimisation (thesis future work §5.2.5): search the feedback co
 feedback force, added journey time, speed-error increase) and report the Pareto front of saving vs
 RMS feedback force.
 
-:func:`run_simulation` is the JSON-in/JSON-out entry point the worker and API call; it validates
-first (:func:`validate_simulation_spec`), so bad specs are rejected at submission.
+:func:`run_simulation` runs one driver's :class:`WhatIfSpec` for the worker and the CLI; the service
+validates requests with its schema (``service/simulations/schemas.py``) at submission and builds the spec.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any
 
@@ -73,7 +73,7 @@ import numpy.typing as npt
 from scipy import stats
 
 from pipelines.drivermodel.aap import FeedbackWeights, Framework, simulate_assisted
-from pipelines.drivermodel.cycles import CATALOGUE, limit_deceleration, load_cycle, modify_cycle
+from pipelines.drivermodel.cycles import limit_deceleration, load_cycle, modify_cycle
 from pipelines.drivermodel.errors import DriverModelError, SimulationSpecError
 from pipelines.drivermodel.nmpc import FuelMap, FuelModel, NmpcOptions, Powertrain, simulate_nmpc
 from pipelines.drivermodel.tasks import (
@@ -626,299 +626,97 @@ def optimise_pedal_strategy(
     return StrategyResult(pts, pareto_front(pts), best)
 
 
-# --- JSON entry point for the worker and API ---------------------------------------------------------------
-
-SPEC_KEYS = {
-    "driver",
-    "task",
-    "frameworks",
-    "framework",
-    "rho1",
-    "feedback",
-    "scenarios",
-    "horizon_s",
-    "dt_s",
-    "model",
-    "optimise",
-    "headway",
-    "maps",
-    "pedal",
-    "brake",
-}
+# --- the what-if of one driver: a typed spec in, JSON-ready results out ------------------------------------
 
 
-def _num(
-    spec: Mapping[str, Any],
-    key: str,
-    lo: float,
-    hi: float,
-    default: float,
-    field: str | None = None,
-    lo_open: bool = False,
-) -> float:
-    f = field or key
-    v = spec.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise SimulationSpecError(f, f"must be a number, got {v!r}")
-    if v < lo or v > hi or (lo_open and v == lo):
-        raise SimulationSpecError(f, f"must be in {'(' if lo_open else '['}{lo}, {hi}], got {v!r}")
-    return float(v)
+@dataclass(frozen=True)
+class StrategySearch:
+    """The pedal-strategy search of a what-if (§5.2.5): the driver's limits and the weight grids
+    (``None``: the grids of :func:`optimise_pedal_strategy`)."""
+
+    limits: StrategyLimits = field(default_factory=StrategyLimits)
+    q2s_grid: tuple[float, ...] | None = None
+    q2phi_grid: tuple[float, ...] | None = None
 
 
-def validate_pedal_setting(raw: object) -> PedalSetting:
-    """The spec's ``pedal`` as a :class:`PedalSetting`; :class:`SimulationSpecError` names a bad field."""
-    if raw is None:
-        return PedalSetting()
-    if not isinstance(raw, Mapping):
-        raise SimulationSpecError("pedal", f'must be an object such as {{"target": "eco"}}, got {type(raw).__name__}')
-    keys = {"target", "max_speed_mps", "max_accel_mps2", "haptic"}
-    for k in raw:
-        if k not in keys:
-            raise SimulationSpecError(f"pedal.{k}", f"unknown key; expected {sorted(keys)}")
-    try:
-        target = FeedbackTargetKind(raw.get("target", "scenario"))
-    except ValueError as exc:
-        raise SimulationSpecError(
-            "pedal.target", f"must be one of {[k.value for k in FeedbackTargetKind]}, got {raw.get('target')!r}"
-        ) from exc
-    haptic = raw.get("haptic", False)
-    if not isinstance(haptic, bool):
-        raise SimulationSpecError("pedal.haptic", f"must be true or false, got {haptic!r}")
-    if target is FeedbackTargetKind.SCENARIO:
-        extra = sorted(set(raw) - {"target", "haptic"})
-        if extra:
-            raise SimulationSpecError(f"pedal.{extra[0]}", "applies only to target 'eco'")
-        return PedalSetting(haptic=haptic)
-    vmax = _num(raw, "max_speed_mps", 1.0, 45.0, ECO_SPEED_MPS, "pedal.max_speed_mps")
-    amax = _num(raw, "max_accel_mps2", 0.05, 3.0, 1.0, "pedal.max_accel_mps2") if "max_accel_mps2" in raw else None
-    return PedalSetting(target, vmax, amax, haptic)
+@dataclass(frozen=True)
+class WhatIfSpec:
+    """One driver's what-if: their fitted weights (eq 4.4), the routes, the frameworks and the pedal.
 
+    The service builds it from its validated request schema (``service/simulations/schemas.py``, which
+    checks every field at submission and names a bad one); the numerics take it as it is.
 
-def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
-    """Check a what-if spec and return it normalised; raise :class:`SimulationSpecError` naming the field.
-
-    Keys: ``driver`` ({"weights": {...}} or a weights mapping), ``task`` ("drive-cycle" |
-    "car-following"), ``frameworks`` (list of "none" | "decentralised" | "cooperative" | "one-sided") or
-    ``framework``, ``rho1`` [0, 1], ``feedback`` (q2s, q2phi, q2d, r2, t_thw_s, l_thw_m, f2_limit_n),
-    ``scenarios`` (list of {"cycle": NAME, "modify": bool, "duration_s": s, "max_decel_mps2": a} or
-    {"name": str, "t_s": [...], "speed_mps": [...]}), ``horizon_s`` (0, 30], ``dt_s`` [0.01, 0.5],
-    ``model`` ("linear" | "nonlinear"), ``optimise`` ({"limits": {...}, "q2s_grid": [...], "q2phi_grid": [...]}),
-    ``maps`` (the truck's fitted maps, see :func:`fuel_model_from_maps`; the fuel model of the prediction),
-    ``pedal`` (the pedal setting, :class:`PedalSetting`: {"target": "scenario" (default, the thesis) |
-    "eco", "max_speed_mps": [1, 45] (default 22.2), "max_accel_mps2": [0.05, 3] (default none), "haptic": bool
-    (default false)}),
-    ``brake`` (bool, default false as the thesis: the simulated driver brakes to their target when off the
-    accelerator; see :func:`run_whatif`).
+    Attributes
+    ----------
+    weights : the driver's fitted weights
+    scenarios : the routes to drive (cycles or recorded trips)
+    frameworks : feedback frameworks (Ch. 4) besides the unassisted run
+    task : drive cycle or car following
+    rho1 : driver dominance ρ1 [0, 1] (one-sided cooperative)
+    feedback : the controller's weights (q2s 80, q2φ 50, …)
+    horizon_s, dt_s : MPC horizon [s] and step [s]
+    nonlinear : unassisted runs with the Appendix 2 controller
+    pedal : the pedal setting (:class:`PedalSetting`)
+    brake : the simulated driver brakes to their target
+    maps : the truck's fitted maps (:func:`fuel_model_from_maps`), None: VECTO
+    optimise : the pedal-strategy search, None: none
     """
-    if not isinstance(spec, Mapping):
-        raise SimulationSpecError("spec", f"must be a JSON object, got {type(spec).__name__}")
-    unknown = set(spec) - SPEC_KEYS
-    if unknown:
-        raise SimulationSpecError(sorted(unknown)[0], f"unknown key; expected one of {sorted(SPEC_KEYS)}")
-    drv = spec.get("driver")
-    if not isinstance(drv, Mapping):
-        raise SimulationSpecError(
-            "driver", "required: an object with the driver's fitted weights (fit the driver first: drivermodel fit)"
-        )
-    wmap = drv.get("weights", drv)
-    if not isinstance(wmap, Mapping) or not wmap:
-        raise SimulationSpecError("driver.weights", 'required: fitted weights such as {"q1s": 300}')
-    wkeys = {"q1s", "q1phi", "q1phidot", "q1d", "r1"}
-    weights = {}
-    for k in wmap:
-        if k not in wkeys:
-            raise SimulationSpecError(f"driver.weights.{k}", f"unknown weight; expected {sorted(wkeys)}")
-        weights[k] = _num(wmap, k, 0.0, 1e6, 0.0, f"driver.weights.{k}")
-    try:
-        task = TaskKind(spec.get("task", "drive-cycle"))
-    except ValueError as exc:
-        raise SimulationSpecError(
-            "task", f"must be one of {[t.value for t in TaskKind]}, got {spec.get('task')!r}"
-        ) from exc
-    if task is TaskKind.DRIVE_CYCLE and weights.get("q1s", 0) == 0:
-        raise SimulationSpecError("driver.weights.q1s", "drive-cycle what-ifs need a fitted q1s > 0")
-    if task is TaskKind.CAR_FOLLOWING and weights.get("q1d", 0) == 0 and weights.get("q1s", 0) == 0:
-        raise SimulationSpecError("driver.weights.q1d", "car-following what-ifs need a fitted q1d > 0")
-    fws_raw = spec.get("frameworks", [spec["framework"]] if "framework" in spec else ["decentralised"])
-    if not isinstance(fws_raw, list) or not fws_raw:
-        raise SimulationSpecError("frameworks", "must be a non-empty list")
-    fws = []
-    for f in fws_raw:
-        try:
-            fws.append(str(Framework(f)))
-        except ValueError as exc:
-            raise SimulationSpecError(
-                "framework", f"unknown framework {f!r}; expected one of {[x.value for x in Framework]}"
-            ) from exc
-    rho1 = _num(spec, "rho1", 0.0, 1.0, 0.75)
-    if "cooperative" in fws and rho1 in (0.0, 1.0):
-        raise SimulationSpecError("rho1", "must be strictly between 0 and 1 for the cooperative framework")
-    fb_raw = spec.get("feedback", {})
-    if not isinstance(fb_raw, Mapping):
-        raise SimulationSpecError("feedback", "must be an object")
-    fb_keys = {"q2s", "q2phi", "q2d", "r2", "t_thw_s", "l_thw_m", "f2_limit_n"}
-    for k in fb_raw:
-        if k not in fb_keys:
-            raise SimulationSpecError(f"feedback.{k}", f"unknown key; expected {sorted(fb_keys)}")
-    fb = {
-        k: _num(
-            fb_raw,
-            k,
-            0.0,
-            1e6,
-            getattr(FeedbackWeights(), k, 0.0) if k not in ("t_thw_s", "l_thw_m") else 0.0,
-            f"feedback.{k}",
-            lo_open=k in ("r2", "f2_limit_n"),
-        )
-        for k in fb_raw
-    }
-    if "t_thw_s" in fb and fb["t_thw_s"] > 10:
-        raise SimulationSpecError("feedback.t_thw_s", f"must be <= 10 s, got {fb['t_thw_s']}")
-    horizon = _num(spec, "horizon_s", 0.0, 30.0, 4.0, lo_open=True)
-    dt = _num(spec, "dt_s", 0.01, 0.5, 0.1)
-    if horizon / dt > 1000:
-        raise SimulationSpecError("horizon_s", f"horizon_s / dt_s must be <= 1000 steps, got {horizon / dt:.0f}")
-    model = spec.get("model", "linear")
-    if model not in ("linear", "nonlinear"):
-        raise SimulationSpecError("model", f"must be 'linear' or 'nonlinear', got {model!r}")
-    scen_raw = spec.get("scenarios", [{"cycle": "cshvr"}])
-    if not isinstance(scen_raw, list) or not scen_raw:
-        raise SimulationSpecError("scenarios", "must be a non-empty list")
-    scenarios = []
-    for i, s in enumerate(scen_raw):
-        f = f"scenarios[{i}]"
-        if not isinstance(s, Mapping):
-            raise SimulationSpecError(f, "must be an object")
-        if "cycle" in s:
-            if s["cycle"] not in CATALOGUE:
-                raise SimulationSpecError(f"{f}.cycle", f"unknown cycle {s['cycle']!r}; see drivermodel cycles")
-            sc = {
-                "cycle": s["cycle"],
-                "modify": bool(s.get("modify", True)),
-                "duration_s": _num(s, "duration_s", 10.0, 1e6, 240.0, f"{f}.duration_s"),
-                "max_decel_mps2": _num(s, "max_decel_mps2", 0.01, 10.0, 0.1, f"{f}.max_decel_mps2"),
-            }
-        elif "speed_mps" in s:
-            try:
-                v = np.asarray(s["speed_mps"], float)
-                t = np.asarray(s.get("t_s", np.arange(v.size, dtype=float)), float)
-                WhatIfScenario(str(s.get("name", f"trip-{i}")), t, v)
-            except (ValueError, TypeError) as exc:
-                raise SimulationSpecError(f"{f}.speed_mps", str(exc)) from exc
-            sc = {"name": str(s.get("name", f"trip-{i}")), "t_s": t.tolist(), "speed_mps": v.tolist()}
-        else:
-            raise SimulationSpecError(f, "needs 'cycle' or 'speed_mps'")
-        scenarios.append(sc)
-    out: dict[str, Any] = {
-        "driver": {"weights": weights},
-        "task": str(task),
-        "frameworks": fws,
-        "rho1": rho1,
-        "feedback": fb,
-        "scenarios": scenarios,
-        "horizon_s": horizon,
-        "dt_s": dt,
-        "model": model,
-    }
-    out["pedal"] = validate_pedal_setting(spec.get("pedal")).as_dict()
-    if not isinstance(spec.get("brake", False), bool):
-        raise SimulationSpecError("brake", f"must be true or false, got {spec.get('brake')!r}")
-    out["brake"] = bool(spec.get("brake", False))
-    if spec.get("maps") is not None:
-        mp = spec["maps"]
-        if not isinstance(mp, Mapping) or not any(isinstance(mp.get(k), Mapping) for k in ("power_fuel", "fuel")):
-            raise SimulationSpecError(
-                "maps", f"must be an object with a 'power_fuel' or 'fuel' map (a truck's fitted maps), got {mp!r:.80}"
-            )
-        for k in ("power_fuel", "fuel"):
-            if mp.get(k) is not None and not isinstance(mp[k], Mapping):
-                raise SimulationSpecError(f"maps.{k}", f"must be an object, got {type(mp[k]).__name__}")
-        fuel_model_from_maps(mp, Powertrain())  # raises naming the bad coefficients
-        out["maps"] = dict(mp)
-    if "optimise" in spec:
-        o = spec["optimise"]
-        if not isinstance(o, Mapping):
-            raise SimulationSpecError("optimise", "must be an object")
-        lim = o.get("limits", {})
-        if not isinstance(lim, Mapping):
-            raise SimulationSpecError("optimise.limits", "must be an object")
-        lkeys = {"max_rms_feedback_force_n", "max_added_time_s", "max_speed_error_increase_mps"}
-        for k in lim:
-            if k not in lkeys:
-                raise SimulationSpecError(f"optimise.limits.{k}", f"unknown limit; expected {sorted(lkeys)}")
-        lims = {k: _num(lim, k, 0.0, 1e6, 0.0, f"optimise.limits.{k}") for k in lim}
-        try:
-            StrategyLimits(**lims)
-        except DriverModelError as exc:
-            raise SimulationSpecError("optimise.limits", str(exc)) from exc
-        grids = {}
-        for g in ("q2s_grid", "q2phi_grid"):
-            if g in o:
-                vals = o[g]
-                if (
-                    not isinstance(vals, list)
-                    or not vals
-                    or len(vals) > 12
-                    or any(isinstance(x, bool) or not isinstance(x, int | float) or not 0 <= x <= 1e6 for x in vals)
-                ):
-                    raise SimulationSpecError(f"optimise.{g}", "must be a list of 1–12 weights in [0, 1e6]")
-                grids[g] = [float(x) for x in vals]
-        out["optimise"] = {"limits": lims, **grids}
-    return out
+
+    weights: DriverWeights
+    scenarios: tuple[WhatIfScenario, ...]
+    frameworks: tuple[Framework, ...] = (Framework.DECENTRALISED,)
+    task: TaskKind = TaskKind.DRIVE_CYCLE
+    rho1: float = 0.75
+    feedback: FeedbackWeights = field(default_factory=FeedbackWeights)
+    horizon_s: float = 4.0
+    dt_s: float = 0.1
+    nonlinear: bool = False
+    pedal: PedalSetting = field(default_factory=PedalSetting)
+    brake: bool = False
+    maps: Mapping[str, Any] | None = None
+    optimise: StrategySearch | None = None
 
 
-def _scenario_from(s: Mapping[str, Any]) -> WhatIfScenario:
-    if "cycle" in s:
-        return cycle_scenario(s["cycle"], s["modify"], s["duration_s"], s["max_decel_mps2"])
-    return WhatIfScenario(s["name"], np.asarray(s["t_s"], float), np.asarray(s["speed_mps"], float))
-
-
-def run_simulation(spec: Mapping[str, Any]) -> dict[str, Any]:
-    """JSON-in/JSON-out what-if (and optional pedal-strategy optimisation) for the worker and the CLI."""
-    s = validate_simulation_spec(spec)
-    w = DriverWeights(**s["driver"]["weights"])
-    fb_raw = dict(s["feedback"])
-    hw = FeedbackWeights().headway
-    if "t_thw_s" in fb_raw or "l_thw_m" in fb_raw:
-        hw = Headway(fb_raw.pop("t_thw_s", hw.t_thw_s), fb_raw.pop("l_thw_m", hw.l_thw_m))
-    fb = FeedbackWeights(**fb_raw, headway=hw)
-    scenarios = [_scenario_from(x) for x in s["scenarios"]]
+def run_simulation(spec: WhatIfSpec) -> dict[str, Any]:
+    """The what-if of ``spec`` (and its pedal-strategy search) as JSON-ready dicts, for the worker and the CLI:
+    ``{"fuel_model": description, "whatif": WhatIfReport.as_dict(), "strategy": StrategyResult.as_dict()?}``."""
     pt = Powertrain()
-    fuel, fuel_desc = fuel_model_from_maps(s.get("maps"), pt)
-    pedal = validate_pedal_setting(s["pedal"])
+    fuel, fuel_desc = fuel_model_from_maps(spec.maps, pt)
     rep = run_whatif(
-        w,
-        scenarios,
-        s["frameworks"],
-        s["task"],
-        s["rho1"],
-        fb,
+        spec.weights,
+        spec.scenarios,
+        spec.frameworks,
+        spec.task,
+        spec.rho1,
+        spec.feedback,
         powertrain=pt,
         fuel=fuel,
-        dt_s=s["dt_s"],
-        horizon_s=s["horizon_s"],
-        nonlinear=s["model"] == "nonlinear",
-        pedal=pedal,
-        brake=s["brake"],
+        dt_s=spec.dt_s,
+        horizon_s=spec.horizon_s,
+        nonlinear=spec.nonlinear,
+        pedal=spec.pedal,
+        brake=spec.brake,
     )
-    out: dict[str, Any] = {"spec": s, "fuel_model": fuel_desc, "whatif": rep.as_dict()}
-    if "optimise" in s:
-        o = s["optimise"]
-        fw = next((f for f in s["frameworks"] if f != "none"), "decentralised")
-        kw: dict[str, Any] = {k: o[k] for k in ("q2s_grid", "q2phi_grid") if k in o}
+    out: dict[str, Any] = {"fuel_model": fuel_desc, "whatif": rep.as_dict()}
+    if spec.optimise is not None:
+        o = spec.optimise
+        fw = next((f for f in spec.frameworks if f is not Framework.NONE), Framework.DECENTRALISED)
+        grids: dict[str, Any] = {
+            k: v for k, v in (("q2s_grid", o.q2s_grid), ("q2phi_grid", o.q2phi_grid)) if v is not None
+        }
         res = optimise_pedal_strategy(
-            w,
-            scenarios,
+            spec.weights,
+            spec.scenarios,
             fw,
-            s["rho1"],
-            StrategyLimits(**o["limits"]),
-            task=s["task"],
-            base=fb,
-            dt_s=s["dt_s"],
+            spec.rho1,
+            o.limits,
+            task=spec.task,
+            base=spec.feedback,
+            dt_s=spec.dt_s,
             fuel=fuel,
-            pedal=pedal,
-            brake=s["brake"],
-            **kw,
+            pedal=spec.pedal,
+            brake=spec.brake,
+            **grids,
         )
         out["strategy"] = res.as_dict()
     return out

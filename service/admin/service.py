@@ -1,7 +1,10 @@
-"""Administration: fleets, trucks, drivers, assignments, devices and tokens (CLI and HTTP share it).
+"""Administration use cases: fleets, trucks, drivers, assignments, devices and tokens.
 
-Functions take a session and return plain dicts; the caller commits. New secrets are returned once
-in ``secret`` and only their hash is stored.
+The HTTP API (``/v1/admin``) and the CLI (``haulwise admin …``) call these functions. Each takes a
+session, validates its input (names and registrations without control characters, ids in range), does
+one action, commits, and returns its schema. ``scope`` is the acting admin's fleet: ``None`` for a
+global admin (or the CLI), else objects of other fleets are 404 to it. New secrets are returned once in
+``secret``; only their digest is stored.
 """
 
 from __future__ import annotations
@@ -10,58 +13,58 @@ import dataclasses
 import datetime as dt
 from typing import Any
 
-from sqlalchemy import select
-from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from pipelines.truck import DAF_CF85, TruckSpec
 from service import auth
-from service.errors import Conflict, NotFound, Unprocessable
-from service.models import ApiToken, Device, Driver, DriverAssignment, Fleet, Role, Trip, Truck
-from service.params import check_text, parse_id, parse_ref, parse_time
-from service.trips import repository as trips_repo
+from service.admin import repository as repo
+from service.admin.schemas import (
+    AssignmentPublic,
+    DevicePublic,
+    DriverBrief,
+    DriverPublic,
+    FleetDetail,
+    FleetPublic,
+    Revoked,
+    TokenPublic,
+    TruckBrief,
+    TruckPublic,
+    WeighbridgePublic,
+)
+from service.errors import Forbidden, NotFound, Unprocessable
+from service.models import ApiToken, Device, Driver, DriverAssignment, Fleet, Role, Truck
+from service.params import check_text, parse_id, parse_time
+
+#: plausible weighbridge gross mass of a truck [kg]
+MASS_RANGE_KG = (1000.0, 80000.0)
 
 
-def _fleet(session: Session, ref: str | int) -> Fleet:
-    key = parse_ref(ref, "fleet")
-    q = select(Fleet).where(Fleet.id == key) if isinstance(key, int) else select(Fleet).where(Fleet.name == key)
-    fleet = session.scalar(q)
-    if fleet is None:
+def fleet(session: Session, ref: str | int, scope: int | None = None) -> Fleet:
+    """The fleet ``ref`` (id or name); 404 when missing or outside ``scope``."""
+    f = repo.fleet_by_ref(session, ref)
+    if f is None or (scope is not None and f.id != scope):
         raise NotFound(f"fleet {ref!r} not found")
-    return fleet
+    return f
 
 
-def _truck(session: Session, ref: str | int, fleet_id: int | None = None) -> Truck:
-    truck = trips_repo.truck_by_ref(session, str(ref), fleet_id)
-    if truck is None:
+def truck(session: Session, ref: str | int, scope: int | None = None) -> Truck:
+    """The truck ``ref`` (id or registration); 404 when missing or outside ``scope``."""
+    t = repo.truck_by_ref(session, ref, scope)
+    if t is None:
         raise NotFound(f"truck {ref!r} not found")
-    return truck
+    return t
 
 
-def _driver(session: Session, ref: str | int, fleet_id: int | None = None) -> Driver:
-    driver = trips_repo.driver_by_ref(session, str(ref), fleet_id)
-    if driver is None:
+def driver(session: Session, ref: str | int, scope: int | None = None) -> Driver:
+    """The driver ``ref`` (id or name); 404 when missing or outside ``scope``."""
+    d = repo.driver_by_ref(session, ref, scope)
+    if d is None:
         raise NotFound(f"driver {ref!r} not found")
-    return driver
-
-
-def _flush_unique(session: Session, what: str) -> None:
-    try:
-        with session.begin_nested():
-            session.flush()
-    except IntegrityError:
-        raise Conflict(f"{what} already exists") from None
-
-
-def create_fleet(session: Session, name: str) -> dict[str, Any]:
-    name = check_text("name", name)
-    fleet = Fleet(name=name)
-    session.add(fleet)
-    _flush_unique(session, f"fleet {name!r}")
-    return {"id": fleet.id, "name": fleet.name}
+    return d
 
 
 def truck_spec_dict(spec: TruckSpec) -> dict[str, Any]:
+    """A TruckSpec as stored JSON (tuples become lists)."""
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(spec).items()}
 
 
@@ -81,115 +84,139 @@ def spec_from_dict(d: dict[str, Any] | None) -> TruckSpec:
         raise Unprocessable(f"spec: {exc}") from None
 
 
+def create_fleet(session: Session, name: str) -> FleetPublic:
+    name = check_text("name", name)
+    row = Fleet(name=name)
+    repo.insert(session, row, unique_what=f"fleet {name!r}")
+    session.commit()
+    return FleetPublic(id=row.id, name=row.name)
+
+
 def create_truck(
-    session: Session, fleet: str | int, registration: str, spec: dict[str, Any] | None = None
-) -> dict[str, Any]:
-    f = _fleet(session, fleet)
+    session: Session,
+    fleet_ref: str | int,
+    registration: str,
+    spec: dict[str, Any] | None = None,
+    *,
+    scope: int | None = None,
+) -> TruckPublic:
+    f = fleet(session, fleet_ref, scope)
     registration = check_text("registration", registration, max_length=64)
-    truck = Truck(fleet_id=f.id, registration=registration, spec=truck_spec_dict(spec_from_dict(spec)))
-    session.add(truck)
-    _flush_unique(session, f"truck {registration!r} in fleet {f.name!r}")
-    return {"id": truck.id, "fleet_id": f.id, "registration": truck.registration, "spec": truck.spec}
+    row = Truck(fleet_id=f.id, registration=registration, spec=truck_spec_dict(spec_from_dict(spec)))
+    repo.insert(session, row, unique_what=f"truck {registration!r} in fleet {f.name!r}")
+    session.commit()
+    return TruckPublic(id=row.id, fleet_id=f.id, registration=row.registration, spec=row.spec)
 
 
-def create_driver(session: Session, fleet: str | int, name: str, card_id: str | None = None) -> dict[str, Any]:
-    f = _fleet(session, fleet)
+def create_driver(
+    session: Session, fleet_ref: str | int, name: str, card_id: str | None = None, *, scope: int | None = None
+) -> DriverPublic:
+    f = fleet(session, fleet_ref, scope)
     name = check_text("name", name)
     card_id = None if card_id is None else check_text("card_id", card_id, max_length=64)
-    driver = Driver(fleet_id=f.id, name=name, card_id=card_id)
-    session.add(driver)
-    session.flush()
-    return {"id": driver.id, "fleet_id": f.id, "name": driver.name, "card_id": card_id}
+    row = Driver(fleet_id=f.id, name=name, card_id=card_id)
+    repo.insert(session, row)
+    session.commit()
+    return DriverPublic(id=row.id, fleet_id=f.id, name=row.name, card_id=card_id)
 
 
 def assign_driver(
-    session: Session, truck: str | int, driver: str | int, from_s: float | None = None, fleet_id: int | None = None
-) -> dict[str, Any]:
-    """Driver drives truck from ``from_s`` (default: now); trips starting later get this driver."""
-    tr = _truck(session, truck, fleet_id)
-    dr = _driver(session, driver, tr.fleet_id)
+    session: Session,
+    truck_ref: str | int,
+    driver_ref: str | int,
+    from_s: float | str | None = None,
+    *,
+    scope: int | None = None,
+) -> AssignmentPublic:
+    """Driver drives truck from ``from_s`` (epoch s or ISO 8601; default now); trips starting later get
+    this driver, up to the truck's next assignment."""
+    tr = truck(session, truck_ref, scope)
+    dr = driver(session, driver_ref, tr.fleet_id)
     t0 = dt.datetime.now(dt.UTC).timestamp() if from_s is None else parse_time(from_s, "from_s")
     assert t0 is not None
-    a = DriverAssignment(truck_id=tr.id, driver_id=dr.id, valid_from_s=t0)
-    session.add(a)
-    session.flush()
+    row = DriverAssignment(truck_id=tr.id, driver_id=dr.id, valid_from_s=t0)
+    repo.insert(session, row)
     # trips that already started in the assignment's validity get re-attributed
-    nxt = session.scalar(
-        select(DriverAssignment.valid_from_s)
-        .where(DriverAssignment.truck_id == tr.id, DriverAssignment.valid_from_s > t0)
-        .order_by(DriverAssignment.valid_from_s)
-        .limit(1)
-    )
-    q = select(Trip).where(Trip.truck_id == tr.id, Trip.start_s >= t0)
-    if nxt is not None:
-        q = q.where(Trip.start_s < nxt)
-    n = 0
-    for trip in session.scalars(q):
+    trips = repo.trips_starting_between(session, tr.id, t0, repo.next_assignment_from(session, tr.id, t0))
+    for trip in trips:
         trip.driver_id = dr.id
-        n += 1
-    return {"id": a.id, "truck_id": tr.id, "driver_id": dr.id, "valid_from_s": t0, "trips_updated": n}
+    session.commit()
+    return AssignmentPublic(id=row.id, truck_id=tr.id, driver_id=dr.id, valid_from_s=t0, trips_updated=len(trips))
 
 
-def create_device(session: Session, truck: str | int, fleet_id: int | None = None) -> dict[str, Any]:
-    tr = _truck(session, truck, fleet_id)
+def create_device(session: Session, truck_ref: str | int, *, scope: int | None = None) -> DevicePublic:
+    tr = truck(session, truck_ref, scope)
     s = auth.mint(auth.DEVICE_KIND)
-    dev = Device(truck_id=tr.id, key_prefix=s.prefix, key_hash=s.digest)
-    session.add(dev)
-    session.flush()
-    return {"id": dev.id, "truck_id": tr.id, "fleet_id": tr.fleet_id, "secret": s.plaintext}
+    row = Device(truck_id=tr.id, key_prefix=s.prefix, key_hash=s.digest)
+    repo.insert(session, row)
+    session.commit()
+    return DevicePublic(id=row.id, truck_id=tr.id, fleet_id=tr.fleet_id, secret=s.plaintext)
 
 
-def create_token(session: Session, fleet: str | int | None, role: str, name: str = "") -> dict[str, Any]:
+def create_token(
+    session: Session, fleet_ref: str | int | None, role: str, name: str = "", *, scope: int | None = None
+) -> TokenPublic:
+    """A user token of ``role`` for a fleet; a token without a fleet is a global admin's (only global
+    admins, ``scope=None``, may create one)."""
     try:
         r = Role(role)
     except ValueError:
         raise Unprocessable(f"role: {role!r} is not one of {[x.value for x in Role]}") from None
     name = check_text("name", name, allow_empty=True)
     fleet_id = None
-    if fleet is not None:
-        fleet_id = _fleet(session, fleet).id
+    if fleet_ref is not None:
+        fleet_id = fleet(session, fleet_ref, scope).id
+    elif scope is not None:
+        raise Forbidden("only a global admin may create global tokens")
     elif r != Role.ADMIN:
         raise Unprocessable("fleet: a manager or analyst token needs a fleet")
     s = auth.mint(auth.TOKEN_KIND)
-    tok = ApiToken(fleet_id=fleet_id, role=r.value, name=name, token_prefix=s.prefix, token_hash=s.digest)
-    session.add(tok)
-    session.flush()
-    return {"id": tok.id, "fleet_id": fleet_id, "role": r.value, "name": name, "secret": s.plaintext}
+    row = ApiToken(fleet_id=fleet_id, role=r.value, name=name, token_prefix=s.prefix, token_hash=s.digest)
+    repo.insert(session, row)
+    session.commit()
+    return TokenPublic(id=row.id, fleet_id=fleet_id, role=r, name=name, secret=s.plaintext)
 
 
-def revoke_token(session: Session, token_id: int, fleet_id: int | None = None) -> dict[str, Any]:
-    tok = session.get(ApiToken, parse_id(token_id, "token_id"))
-    if tok is None or (fleet_id is not None and tok.fleet_id != fleet_id):
+def revoke_token(session: Session, token_id: int, *, scope: int | None = None) -> Revoked:
+    tok = repo.get_token(session, parse_id(token_id, "token_id"))
+    if tok is None or (scope is not None and tok.fleet_id != scope):
         raise NotFound(f"token {token_id} not found")
     tok.revoked_at = dt.datetime.now(dt.UTC)
-    return {"id": tok.id, "revoked": True}
+    session.commit()
+    return Revoked(id=tok.id, revoked=True)
 
 
-def revoke_device(session: Session, device_id: int, fleet_id: int | None = None) -> dict[str, Any]:
-    dev = session.get(Device, parse_id(device_id, "device_id"))
-    if dev is None or (fleet_id is not None and _truck(session, dev.truck_id).fleet_id != fleet_id):
+def revoke_device(session: Session, device_id: int, *, scope: int | None = None) -> Revoked:
+    dev = repo.get_device(session, parse_id(device_id, "device_id"))
+    owner = repo.get_truck(session, dev.truck_id) if dev is not None else None
+    if dev is None or owner is None or (scope is not None and owner.fleet_id != scope):
         raise NotFound(f"device {device_id} not found")
     dev.revoked_at = dt.datetime.now(dt.UTC)
-    return {"id": dev.id, "revoked": True}
+    session.commit()
+    return Revoked(id=dev.id, revoked=True)
 
 
-def set_weighbridge_mass(session: Session, trip_id: int, mass_kg: float, fleet_id: int | None = None) -> dict:
-    trip = session.get(Trip, parse_id(trip_id, "trip_id"))
-    if trip is None or (fleet_id is not None and trip.fleet_id != fleet_id):
+def set_weighbridge_mass(
+    session: Session, trip_id: int, mass_kg: float, *, scope: int | None = None
+) -> WeighbridgePublic:
+    """Record a trip's weighbridge gross mass [kg] (the pipeline's mass reference, thesis §2.2.6)."""
+    trip = repo.get_trip(session, parse_id(trip_id, "trip_id"))
+    if trip is None or (scope is not None and trip.fleet_id != scope):
         raise NotFound(f"trip {trip_id} not found")
-    if not 1000 <= mass_kg <= 80000:
-        raise Unprocessable(f"mass_kg: {mass_kg!r} outside the plausible range 1000..80000 kg")
+    lo, hi = MASS_RANGE_KG
+    if not lo <= mass_kg <= hi:
+        raise Unprocessable(f"mass_kg: {mass_kg!r} outside the plausible range {lo:.0f}..{hi:.0f} kg")
     trip.weighbridge_mass_kg = float(mass_kg)
-    return {"trip_id": trip.id, "weighbridge_mass_kg": trip.weighbridge_mass_kg}
+    session.commit()
+    return WeighbridgePublic(trip_id=trip.id, weighbridge_mass_kg=trip.weighbridge_mass_kg)
 
 
-def list_fleet(session: Session, fleet: str | int) -> dict[str, Any]:
-    f = _fleet(session, fleet)
-    trucks = session.scalars(select(Truck).where(Truck.fleet_id == f.id).order_by(Truck.id)).all()
-    drivers = session.scalars(select(Driver).where(Driver.fleet_id == f.id).order_by(Driver.id)).all()
-    return {
-        "id": f.id,
-        "name": f.name,
-        "trucks": [{"id": t.id, "registration": t.registration} for t in trucks],
-        "drivers": [{"id": d.id, "name": d.name} for d in drivers],
-    }
+def show_fleet(session: Session, fleet_ref: str | int, *, scope: int | None = None) -> FleetDetail:
+    """A fleet with its trucks and drivers."""
+    f = fleet(session, fleet_ref, scope)
+    return FleetDetail(
+        id=f.id,
+        name=f.name,
+        trucks=[TruckBrief(id=t.id, registration=t.registration) for t in repo.fleet_trucks(session, f.id)],
+        drivers=[DriverBrief(id=d.id, name=d.name) for d in repo.fleet_drivers(session, f.id)],
+    )

@@ -14,6 +14,7 @@ from fastapi import APIRouter
 from fastapi.responses import FileResponse, RedirectResponse
 
 from service.errors import NotFound, echo
+from service.schemas import file_response
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 MEDIA_TYPES = {
@@ -29,7 +30,12 @@ SAFE_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}\.[a-z]{1,8}")
 router = APIRouter(tags=["dashboard"])
 
 
-@router.get("/dashboard", summary="The web dashboard for fleet managers (HTML)", response_class=FileResponse)
+@router.get(
+    "/dashboard",
+    summary="The web dashboard for fleet managers (HTML)",
+    response_class=FileResponse,
+    responses=file_response("text/html", description="the dashboard page"),
+)
 def dashboard() -> FileResponse:
     """Sign in with a manager token; fleet overview, driver, trip and roundabout pages."""
     return FileResponse(
@@ -42,7 +48,12 @@ def dashboard_slash() -> RedirectResponse:
     return RedirectResponse("/dashboard")
 
 
-@router.get("/dashboard/static/{name}", summary="A static file of the dashboard", response_class=FileResponse)
+@router.get(
+    "/dashboard/static/{name}",
+    summary="A static file of the dashboard",
+    response_class=FileResponse,
+    responses=file_response(*sorted(set(MEDIA_TYPES.values())), description="the file"),
+)
 def static_file(name: str) -> FileResponse:
     # only plain file names (no NUL, separators or "..": Path() raises on a NUL byte)
     if not SAFE_NAME.fullmatch(name):

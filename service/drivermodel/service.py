@@ -11,23 +11,29 @@ import dataclasses
 import datetime as dt
 from typing import Any
 
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 from pipelines.drivermodel.errors import DriverModelError
 from pipelines.drivermodel.sessions import parse_session_csv, session_metrics
 from pipelines.drivermodel.tasks import DriverWeights
+from pipelines.jsonsafe import json_clean
 from service import jobs
+from service.admin import repository as admin_repo
+from service.admin.service import spec_from_dict
 from service.db import session_scope
+from service.drivermodel import repository as repo
+from service.drivermodel.schemas import FitPublic, SessionPublic
 from service.errors import NotFound, Unprocessable
-from service.models import Driver, DriverFit, SimulatorSession, Trip
+from service.models import Driver, DriverFit, SimulatorSession
+from service.trips.repository import get_trip, load_raw_trip
 
 FIT_JOB = "driver_fit"
 WEIGHT_NAMES = tuple(f.name for f in dataclasses.fields(DriverWeights))
 
 
 def _driver(session: Session, driver_id: int, fleet_id: int | None) -> Driver:
-    d = session.get(Driver, driver_id)
+    d = repo.get_driver(session, driver_id)
     if d is None or (fleet_id is not None and d.fleet_id != fleet_id):
         raise NotFound(f"driver {driver_id} not found")
     return d
@@ -35,7 +41,7 @@ def _driver(session: Session, driver_id: int, fleet_id: int | None) -> Driver:
 
 def import_session(
     session: Session, driver_id: int, fleet_id: int | None, csv_text: str, name: str | None = None
-) -> dict[str, Any]:
+) -> SessionPublic:
     """Validate and store a simulator session CSV for ``driver_id``; 422 naming the problem."""
     d = _driver(session, driver_id, fleet_id)
     try:
@@ -56,30 +62,26 @@ def import_session(
     )
     session.add(row)
     session.flush()
+    session.commit()
     return session_public(row)
 
 
-def session_public(r: SimulatorSession) -> dict[str, Any]:
-    return {
-        "id": r.id,
-        "driver_id": r.driver_id,
-        "name": r.name,
-        "task": r.task,
-        "assisted": r.assisted,
-        "n_samples": r.n_samples,
-        "duration_s": r.duration_s,
-        "metrics": r.metrics,
-        "created_at": r.created_at.isoformat() if r.created_at else None,
-    }
+def session_public(r: SimulatorSession) -> SessionPublic:
+    return SessionPublic(
+        id=r.id,
+        driver_id=r.driver_id,
+        name=r.name,
+        task=r.task,  # type: ignore[arg-type]  # a TaskKind value, validated by pydantic
+        assisted=r.assisted,
+        n_samples=r.n_samples,
+        duration_s=r.duration_s,
+        metrics=r.metrics,
+        created_at=r.created_at.isoformat() if r.created_at else None,
+    )
 
 
-def list_sessions(session: Session, fleet_id: int | None, driver_id: int | None = None) -> list[dict[str, Any]]:
-    q = select(SimulatorSession)
-    if fleet_id is not None:
-        q = q.where(SimulatorSession.fleet_id == fleet_id)
-    if driver_id is not None:
-        q = q.where(SimulatorSession.driver_id == driver_id)
-    return [session_public(r) for r in session.scalars(q.order_by(SimulatorSession.id))]
+def list_sessions(session: Session, fleet_id: int | None, driver_id: int | None = None) -> list[SessionPublic]:
+    return [session_public(r) for r in repo.list_sessions(session, fleet_id, driver_id)]
 
 
 def submit_fit(
@@ -90,7 +92,7 @@ def submit_fit(
     session_ids: list[int] | None,
     trip_ids: list[int] | None,
     weights: list[str] | None,
-) -> dict[str, Any]:
+) -> FitPublic:
     """Check a fit request now (so a bad one is a 4xx, not a failed job) and queue it."""
     d = _driver(session, driver_id, fleet_id)
     if bool(session_ids) == bool(trip_ids):
@@ -102,7 +104,7 @@ def submit_fit(
                 f"{[n for n in WEIGHT_NAMES if n != 'r1']} (r1 = 1 is fixed, §3.5)"
             )
     if session_ids:
-        rows = session.scalars(select(SimulatorSession).where(SimulatorSession.id.in_(session_ids))).all()
+        rows = repo.sessions_by_ids(session, session_ids)
         found = {r.id for r in rows if r.driver_id == d.id}
         missing = sorted(set(session_ids) - found)
         if missing:
@@ -112,7 +114,7 @@ def submit_fit(
         task = rows[0].task
     else:
         assert trip_ids is not None
-        trips = session.scalars(select(Trip).where(Trip.id.in_(trip_ids))).all()
+        trips = repo.trips_by_ids(session, trip_ids)
         found = {t.id for t in trips if t.driver_id == d.id}
         missing = sorted(set(trip_ids) - found)
         if missing:
@@ -130,42 +132,42 @@ def submit_fit(
     session.flush()
     job = jobs.enqueue(session, FIT_JOB, {"fit_id": fit.id}, fleet_id=d.fleet_id)
     fit.job_id = job.id
+    session.commit()
     return fit_public(fit, job.status)
 
 
-def fit_public(f: DriverFit, job_status: str | None = None) -> dict[str, Any]:
-    return {
-        "id": f.id,
-        "driver_id": f.driver_id,
-        "job_id": f.job_id,
-        "source": f.source,
-        "task": f.task,
-        "request": f.request,
-        "status": f.status if f.status in ("done", "failed") else (job_status or f.status),
-        "result": f.result,
-        "error": f.error,
-        "created_at": f.created_at.isoformat() if f.created_at else None,
-        "finished_at": f.finished_at.isoformat() if f.finished_at else None,
-    }
+def fit_public(f: DriverFit, job_status: str | None = None, *, with_curve: bool = True) -> FitPublic:
+    result = f.result if with_curve or not f.result else {k: v for k, v in f.result.items() if k != "curve"}
+    return FitPublic(
+        id=f.id,
+        driver_id=f.driver_id,
+        job_id=f.job_id,
+        source=f.source,  # type: ignore[arg-type]  # "sessions" | "trips", validated by pydantic
+        task=f.task,  # type: ignore[arg-type]
+        request=f.request,
+        status=f.status if f.status in ("done", "failed") else (job_status or f.status),  # type: ignore[arg-type]
+        result=result,
+        error=f.error,
+        created_at=f.created_at.isoformat() if f.created_at else None,
+        finished_at=f.finished_at.isoformat() if f.finished_at else None,
+    )
 
 
-def get_fit(session: Session, driver_id: int, fit_id: int, fleet_id: int | None) -> dict[str, Any]:
-    from service.models import Job
-
-    f = session.get(DriverFit, fit_id)
+def _fit(session: Session, driver_id: int, fit_id: int, fleet_id: int | None) -> DriverFit:
+    f = repo.get_fit(session, fit_id)
     if f is None or f.driver_id != driver_id or (fleet_id is not None and f.fleet_id != fleet_id):
         raise NotFound(f"fit {fit_id} of driver {driver_id} not found")
-    job = session.get(Job, f.job_id) if f.job_id else None
-    return fit_public(f, job.status if job else None)
+    return f
+
+
+def get_fit(session: Session, driver_id: int, fit_id: int, fleet_id: int | None) -> FitPublic:
+    f = _fit(session, driver_id, fit_id, fleet_id)
+    return fit_public(f, repo.job_status(session, f.job_id))
 
 
 def latest_weights(session: Session, driver_id: int) -> dict[str, Any] | None:
-    """The driver's most recent successful fit (weights, Γ), or None."""
-    f = session.scalars(
-        select(DriverFit)
-        .where(DriverFit.driver_id == driver_id, DriverFit.status == "done")
-        .order_by(DriverFit.id.desc())
-    ).first()
+    """The driver's most recent successful fit (``fit_id``, weights, Γ, …), or None."""
+    f = repo.latest_done_fit(session, driver_id)
     return None if f is None else {"fit_id": f.id, **(f.result or {})}
 
 
@@ -175,16 +177,14 @@ def _on_road_arrays(engine: Engine, trip_ids: list[int]) -> list[tuple[Any, Any,
 
     from pipelines import columns as C
     from pipelines.flows import run_trip
-    from service.admin.service import spec_from_dict
-    from service.models import Truck
-    from service.trips.repository import load_raw_trip
 
     out = []
     for tid in trip_ids:
         with session_scope(engine) as s:
-            trip = s.get(Trip, tid)
+            trip = get_trip(s, tid)
             assert trip is not None
-            spec = spec_from_dict(s.get(Truck, trip.truck_id).spec)  # type: ignore[union-attr]
+            truck = admin_repo.get_truck(s, trip.truck_id)
+            spec = spec_from_dict(truck.spec if truck else None)
             raw = load_raw_trip(s, trip)
         fr = run_trip(raw, spec, weighbridge_mass_kg=trip.weighbridge_mass_kg).frame
         ok = fr[C.VALID].to_numpy(bool) & ~fr[C.BRAKE].to_numpy(bool) & (fr[C.SPEED_MPS].to_numpy() > 1.0)
@@ -207,19 +207,12 @@ def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]
     from pipelines.drivermodel.vehicle import VehiclePedalModel
 
     with session_scope(engine) as s:
-        f = s.get(DriverFit, fit_id)
+        f = repo.get_fit(s, fit_id)
         if f is None:
             raise NotFound(f"fit {fit_id} not found")
         f.status = "running"
         req = dict(f.request)
-        csvs = [
-            (r.csv, r.name)
-            for r in s.scalars(
-                select(SimulatorSession)
-                .where(SimulatorSession.id.in_(req.get("session_ids") or []))
-                .order_by(SimulatorSession.id)
-            )
-        ]
+        csvs = [(r.csv, r.name) for r in repo.sessions_by_ids(s, req.get("session_ids") or [])]
     weights = req.get("weights") or None
     try:
         if req.get("session_ids"):
@@ -238,33 +231,25 @@ def run_fit(engine: Engine, fit_id: int, progress: Any = None) -> dict[str, Any]
         result = res.as_dict()
     except Exception as exc:
         with session_scope(engine) as s:
-            f = s.get(DriverFit, fit_id)
+            f = repo.get_fit(s, fit_id)
             if f is not None:
                 f.status, f.error, f.finished_at = "failed", str(exc), dt.datetime.now(dt.UTC)
         raise
-    from service.results.service import json_clean
-
     result = json_clean(result)
     with session_scope(engine) as s:
-        f = s.get(DriverFit, fit_id)
+        f = repo.get_fit(s, fit_id)
         assert f is not None
         f.status, f.result, f.error, f.finished_at = "done", result, None, dt.datetime.now(dt.UTC)
     return {"fit_id": fit_id, "gamma": result.get("gamma"), "converged": result.get("converged")}
 
 
-def list_fits(session: Session, driver_id: int, fleet_id: int | None) -> list[dict[str, Any]]:
-    from service.models import Job
-
+def list_fits(session: Session, driver_id: int, fleet_id: int | None) -> list[FitPublic]:
+    """The driver's fits, newest first (results without the Γ curve)."""
     _driver(session, driver_id, fleet_id)
-    rows = session.scalars(select(DriverFit).where(DriverFit.driver_id == driver_id).order_by(DriverFit.id.desc()))
-    out = []
-    for f in rows:
-        job = session.get(Job, f.job_id) if f.job_id else None
-        d = fit_public(f, job.status if job else None)
-        if d["result"]:
-            d["result"] = {k: v for k, v in d["result"].items() if k != "curve"}
-        out.append(d)
-    return out
+    return [
+        fit_public(f, repo.job_status(session, f.job_id), with_curve=False)
+        for f in repo.driver_fits(session, driver_id)
+    ]
 
 
 def fit_chart(session: Session, driver_id: int, fit_id: int, fleet_id: int | None) -> bytes:
@@ -272,15 +257,13 @@ def fit_chart(session: Session, driver_id: int, fit_id: int, fleet_id: int | Non
     from pipelines.drivermodel.fitting import fit_chart_png
     from pipelines.drivermodel.sessions import parse_session_csv
 
-    f = session.get(DriverFit, fit_id)
-    if f is None or f.driver_id != driver_id or (fleet_id is not None and f.fleet_id != fleet_id):
-        raise NotFound(f"fit {fit_id} of driver {driver_id} not found")
+    f = _fit(session, driver_id, fit_id, fleet_id)
     if f.status != "done" or not f.result:
         raise Unprocessable(f"fit {fit_id} is {f.status}; charts exist once it is done")
     ids = (f.request or {}).get("session_ids") or []
     if not ids:
         raise Unprocessable(f"fit {fit_id} is an on-road fit; the chart compares simulator sessions")
-    row = session.get(SimulatorSession, ids[0])
+    row = repo.get_session(session, ids[0])
     assert row is not None
     s = parse_session_csv(row.csv, row.name)
     return fit_chart_png(s, _fit_result(f.result))

@@ -16,7 +16,6 @@ from typing import Any
 import msgpack
 import numpy as np
 import pandas as pd
-from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from pipelines import columns as C
@@ -29,8 +28,21 @@ from pipelines.fleet.roundabouts import (
     extract_passes,
     most_frequent_route,
 )
-from service.errors import NotFound, Unprocessable
-from service.models import Crossing, Driver, GeofenceRow, Trip
+from pipelines.jsonsafe import json_clean
+from service.errors import Conflict, NotFound, Unprocessable
+from service.geofences import repository as repo
+from service.geofences.schemas import (
+    CrossingLog,
+    CrossingPublic,
+    GeofencePublic,
+    ImportReport,
+    ProposeReport,
+    RouteComparison,
+    SummaryPublic,
+    SummaryRow,
+)
+from service.models import Crossing, GeofenceRow, Trip
+from service.results import repository as results_repo
 
 PASS_ARRAYS = ("t_s", "distance_m", "speed_mps", "fuel_l", "traction_force_n")
 
@@ -58,42 +70,42 @@ def from_row(r: GeofenceRow) -> gf.Geofence:
     return gf.geofence_from_geojson(r.geojson)
 
 
-def geofence_public(r: GeofenceRow, n_crossings: int | None = None) -> dict[str, Any]:
+def geofence_public(r: GeofenceRow, n_crossings: int | None = None) -> GeofencePublic:
     g = from_row(r)
-    return {
-        "id": r.id,
-        "key": r.key,
-        "name": r.name,
-        "source": r.source,
-        "status": r.status,
-        "lat_deg": r.lat_deg,
-        "lon_deg": r.lon_deg,
-        "entries": [x.name for x in g.entries],
-        "exits": [x.name for x in g.exits],
-        "info": r.info,
-        "n_crossings": n_crossings,
-        "geojson": r.geojson,
-    }
+    return GeofencePublic(
+        id=r.id,
+        key=r.key,
+        name=r.name,
+        source=r.source,  # type: ignore[arg-type]
+        status=r.status,  # type: ignore[arg-type]
+        lat_deg=r.lat_deg,
+        lon_deg=r.lon_deg,
+        entries=[x.name for x in g.entries],
+        exits=[x.name for x in g.exits],
+        info=r.info,
+        n_crossings=n_crossings,
+        geojson=r.geojson,
+    )
 
 
-def create_geofence(session: Session, fleet_id: int, doc: Any, *, source: str = "manual") -> dict[str, Any]:
-    """Validate GeoJSON (422 naming the problem: malformed, self-intersecting, gate outside) and store it."""
+def create_geofence(session: Session, fleet_id: int, doc: Any, *, source: str = "manual") -> GeofencePublic:
+    """Validate GeoJSON (422 naming the problem: malformed, self-intersecting, gate outside), store it and
+    queue the fleet's processed trips so their past passes are matched."""
     try:
         g = gf.geofence_from_geojson(doc)
     except gf.GeofenceError as exc:
         raise Unprocessable(f"geofence: {exc}") from None
-    if session.scalar(select(GeofenceRow.id).where(GeofenceRow.fleet_id == fleet_id, GeofenceRow.key == g.geofence_id)):
-        from service.errors import Conflict
-
+    if repo.key_exists(session, fleet_id, g.geofence_id):
         raise Conflict(f"geofence {g.geofence_id!r} already exists in this fleet")
     row = to_row(fleet_id, g, source=source)
     session.add(row)
     session.flush()
     requeue_fleet_trips(session, fleet_id)
+    session.commit()
     return geofence_public(row, 0)
 
 
-def import_osm(session: Session, fleet_id: int, path: str) -> dict[str, Any]:
+def import_osm(session: Session, fleet_id: int, path: str) -> ImportReport:
     """Every ``junction=roundabout`` ring of an OSM extract, with its arms, as an active geofence."""
     from pathlib import Path
 
@@ -103,53 +115,50 @@ def import_osm(session: Session, fleet_id: int, path: str) -> dict[str, Any]:
         fences = gf.geofences_from_osm(path)
     except (gf.GeofenceError, RuntimeError, OSError) as exc:  # osmium raises RuntimeError for unreadable input
         raise Unprocessable(f"osm: {path!r} is not a readable OSM extract ({exc})") from None
-    existing = set(session.scalars(select(GeofenceRow.key).where(GeofenceRow.fleet_id == fleet_id)))
+    existing = repo.fleet_keys(session, fleet_id)
     added = [g for g in fences if g.geofence_id not in existing]
     for g in added:
         session.add(to_row(fleet_id, g, source="osm", info={"osm_way_ids": list(g.osm_way_ids)}))
     session.flush()
     if added:
         requeue_fleet_trips(session, fleet_id)
-    return {"found": len(fences), "added": len(added), "skipped_existing": len(fences) - len(added)}
+    session.commit()
+    return ImportReport(found=len(fences), added=len(added), skipped_existing=len(fences) - len(added))
 
 
 def requeue_fleet_trips(session: Session, fleet_id: int) -> int:
     """Queue the pipeline of the fleet's processed trips so they are matched against new geofences."""
     from service.ingest.service import enqueue_pipeline
-    from service.models import TripResult
 
-    ids = list(session.scalars(select(TripResult.trip_id).where(TripResult.fleet_id == fleet_id)))
+    ids = results_repo.fleet_result_trip_ids(session, fleet_id)
     for trip_id in ids:
         enqueue_pipeline(session, trip_id, fleet_id, settle_s=0.0)
     return len(ids)
 
 
-def list_geofences(session: Session, fleet_id: int | None, status: str | None = None) -> list[dict[str, Any]]:
-    from sqlalchemy import func
-
-    q = select(GeofenceRow)
-    if fleet_id is not None:
-        q = q.where(GeofenceRow.fleet_id == fleet_id)
-    if status is not None:
-        q = q.where(GeofenceRow.status == status)
-    rows = session.scalars(q.order_by(GeofenceRow.id)).all()
-    counts = dict(session.execute(select(Crossing.geofence_id, func.count()).group_by(Crossing.geofence_id)).all())
-    return [geofence_public(r, int(counts.get(r.id, 0))) for r in rows]
+def list_geofences(session: Session, fleet_id: int | None, status: str | None = None) -> list[GeofencePublic]:
+    counts = repo.crossing_counts(session)
+    return [geofence_public(r, counts.get(r.id, 0)) for r in repo.list_geofences(session, fleet_id, status)]
 
 
 def get_geofence(session: Session, geofence_id: int, fleet_id: int | None) -> GeofenceRow:
-    r = session.get(GeofenceRow, geofence_id)
+    r = repo.get_geofence(session, geofence_id)
     if r is None or (fleet_id is not None and r.fleet_id != fleet_id):
         raise NotFound(f"geofence {geofence_id} not found")
     return r
 
 
-def accept_proposal(session: Session, geofence_id: int, fleet_id: int | None) -> dict[str, Any]:
+def show_geofence(session: Session, geofence_id: int, fleet_id: int | None) -> GeofencePublic:
+    return geofence_public(get_geofence(session, geofence_id, fleet_id))
+
+
+def accept_proposal(session: Session, geofence_id: int, fleet_id: int | None) -> GeofencePublic:
     r = get_geofence(session, geofence_id, fleet_id)
     if r.status != "proposed":
         raise Unprocessable(f"geofence {geofence_id} is {r.status}, not a proposal")
     r.status = "active"
     requeue_fleet_trips(session, r.fleet_id)
+    session.commit()
     return geofence_public(r, 0)
 
 
@@ -188,10 +197,8 @@ def _unpack(c: Crossing, key: str, driver: str) -> Pass:
 
 def match_trip(session: Session, trip: Trip, frame: pd.DataFrame, mass_kg: float | None) -> int:
     """Replace the trip's crossings by matching its frame against the fleet's active geofences."""
-    session.execute(delete(Crossing).where(Crossing.trip_id == trip.id))
-    rows = session.scalars(
-        select(GeofenceRow).where(GeofenceRow.fleet_id == trip.fleet_id, GeofenceRow.status == "active")
-    ).all()
+    repo.delete_trip_crossings(session, trip.id)
+    rows = repo.active_geofences(session, trip.fleet_id)
     if not rows or C.LAT_DEG not in frame or not np.isfinite(frame[C.LAT_DEG].to_numpy(float)).any():
         return 0
     by_key = {r.key: r for r in rows}
@@ -247,41 +254,16 @@ def _s(x: Any) -> str | None:
 # ---------------------------------------------------------------------------------------------- analysis
 
 
-def crossing_log(session: Session, geofence_id: int, fleet_id: int | None, limit: int = 1000) -> dict[str, Any]:
+def crossing_log(session: Session, geofence_id: int, fleet_id: int | None, limit: int = 1000) -> CrossingLog:
     g = get_geofence(session, geofence_id, fleet_id)
-    rows = session.scalars(
-        select(Crossing).where(Crossing.geofence_id == g.id).order_by(Crossing.t_enter_s).limit(limit)
-    ).all()
-    out = [
-        {
-            "id": c.id,
-            "trip_id": c.trip_id,
-            "driver_id": c.driver_id,
-            "truck_id": c.truck_id,
-            "t_enter_s": c.t_enter_s,
-            "t_exit_s": c.t_exit_s,
-            "entry_gate": c.entry_gate,
-            "exit_gate": c.exit_gate,
-            "entry_lat_deg": c.entry_lat_deg,
-            "entry_lon_deg": c.entry_lon_deg,
-            "exit_lat_deg": c.exit_lat_deg,
-            "exit_lon_deg": c.exit_lon_deg,
-            "complete": c.complete,
-            "mass_kg": c.mass_kg,
-            "time_s": c.time_s,
-            "fuel_l": c.fuel_l,
-            "cruise_share": c.cruise_share,
-        }
-        for c in rows
-    ]
+    out = [CrossingPublic.model_validate(c) for c in repo.crossings(session, g.id, limit)]
     reason = None if out else "no crossings yet: no processed trip of this fleet passed through the border"
-    return {"geofence_id": g.id, "name": g.name, "n": len(out), "crossings": out, "reason": reason}
+    return CrossingLog(geofence_id=g.id, name=g.name, n=len(out), crossings=out, reason=reason)
 
 
 def _driver_names(session: Session, ids: set[int | None]) -> dict[int | None, str]:
-    rows = session.execute(select(Driver.id, Driver.name).where(Driver.id.in_([i for i in ids if i]))).all()
-    names = {i: n for i, n in rows}
-    return {i: names.get(i, f"driver {i}") for i in ids}
+    names = repo.driver_names(session, ids)
+    return {i: names.get(i, f"driver {i}") if i else f"driver {i}" for i in ids}
 
 
 def _passes(
@@ -291,19 +273,12 @@ def _passes(
     exit_: str | None = None,
     driver_ids: Sequence[int] | None = None,
 ) -> tuple[list[Pass], dict[int | None, str]]:
-    q = select(Crossing).where(
-        Crossing.geofence_id == g.id, Crossing.complete.is_(True), Crossing.pass_data.is_not(None)
-    )
-    if entry is not None:
-        q = q.where(Crossing.entry_gate == entry, Crossing.exit_gate == exit_)
-    if driver_ids:
-        q = q.where(Crossing.driver_id.in_(list(driver_ids)))
-    rows = session.scalars(q.order_by(Crossing.t_enter_s)).all()
+    rows = repo.complete_passes(session, g.id, entry, exit_, driver_ids)
     names = _driver_names(session, {c.driver_id for c in rows})
     return [_unpack(c, g.key, names[c.driver_id]) for c in rows], names
 
 
-def _route_doc(cmp: Any) -> dict[str, Any]:
+def _route_doc(cmp: Any) -> RouteComparison:
     drivers = []
     for d in cmp.drivers:
         p = d.typical
@@ -332,20 +307,20 @@ def _route_doc(cmp: Any) -> dict[str, Any]:
                 },
             }
         )
-    from service.results.service import json_clean
-
-    return json_clean(
-        {
-            "geofence": cmp.geofence_id,
-            "entry": cmp.entry_gate,
-            "exit": cmp.exit_gate,
-            "reference_driver": cmp.reference_driver,
-            "drivers": drivers,
-            "fuel_diff_pct": dict(cmp.fuel_diff_pct),
-            "time_diff_pct": dict(cmp.time_diff_pct),
-            "fuel_mean_diff_pct": dict(cmp.fuel_mean_diff_pct),
-            "fuel_mean_diff_ci_pct": {k: list(v) for k, v in cmp.fuel_mean_diff_ci_pct.items()},
-        }
+    return RouteComparison.model_validate(
+        json_clean(
+            {
+                "geofence": cmp.geofence_id,
+                "entry": cmp.entry_gate,
+                "exit": cmp.exit_gate,
+                "reference_driver": cmp.reference_driver,
+                "drivers": drivers,
+                "fuel_diff_pct": dict(cmp.fuel_diff_pct),
+                "time_diff_pct": dict(cmp.time_diff_pct),
+                "fuel_mean_diff_pct": dict(cmp.fuel_mean_diff_pct),
+                "fuel_mean_diff_ci_pct": {k: list(v) for k, v in cmp.fuel_mean_diff_ci_pct.items()},
+            }
+        )
     )
 
 
@@ -373,17 +348,13 @@ def route_comparison(
     exit_: str,
     fleet_id: int | None,
     driver_ids: Sequence[int] | None = None,
-) -> dict[str, Any]:
+) -> RouteComparison:
     """The thesis's per-route comparison (most typical pass per driver, Figs 2-25…2-29)."""
     g, cmp = _comparison(session, geofence_id, entry, exit_, fleet_id, driver_ids)
     if cmp is None:
-        return {
-            "geofence": g.key,
-            "entry": entry,
-            "exit": exit_,
-            "drivers": [],
-            "reason": "no complete crossings on this route yet",
-        }
+        return RouteComparison(
+            geofence=g.key, entry=entry, exit=exit_, drivers=[], reason="no complete crossings on this route yet"
+        )
     return _route_doc(cmp)
 
 
@@ -414,9 +385,22 @@ def route_chart(
     return rc.traction_png(cmp) if name == "traction" else rc.fuel_png(cmp)
 
 
-def summary_chart(df: pd.DataFrame) -> bytes:
+def summary(
+    session: Session, fleet_id: int | None, driver_ids: Sequence[int] | None = None, min_passes: int = 1
+) -> SummaryPublic:
+    """The Table 2-7 summary as rows (see :func:`summary_table`)."""
+    df = summary_table(session, fleet_id, driver_ids, min_passes)
+    rows = [SummaryRow.model_validate(r) for r in json_clean(df.to_dict(orient="records"))]
+    return SummaryPublic(rows=rows, reason=None if rows else "no complete crossings of active geofences yet")
+
+
+def summary_chart(
+    session: Session, fleet_id: int | None, driver_ids: Sequence[int] | None = None, min_passes: int = 1
+) -> bytes:
+    """The Table 2-7 summary drawn as a chart (PNG)."""
     from pipelines.fleet.roundabout_charts import table_png
 
+    df = summary_table(session, fleet_id, driver_ids, min_passes)
     if df.empty:
         raise Unprocessable("summary: no complete crossings of active geofences yet")
     return table_png(df)
@@ -426,11 +410,8 @@ def summary_table(
     session: Session, fleet_id: int | None, driver_ids: Sequence[int] | None = None, min_passes: int = 1
 ) -> pd.DataFrame:
     """The multi-roundabout table (Table 2-7, long format): per geofence's most frequent route and driver."""
-    q = select(GeofenceRow).where(GeofenceRow.status == "active")
-    if fleet_id is not None:
-        q = q.where(GeofenceRow.fleet_id == fleet_id)
     rows = []
-    for g in session.scalars(q.order_by(GeofenceRow.id)):
+    for g in repo.active_geofences(session, fleet_id):
         passes, _ = _passes(session, g, driver_ids=driver_ids)
         if not passes:
             continue
@@ -479,23 +460,23 @@ def summary_table(
     return pd.DataFrame(rows)
 
 
-def summary_csv(df: pd.DataFrame) -> str:
+def summary_csv(
+    session: Session, fleet_id: int | None, driver_ids: Sequence[int] | None = None, min_passes: int = 1
+) -> str:
+    """The Table 2-7 summary as CSV (one row per geofence route and driver)."""
     buf = io.StringIO()
-    df.to_csv(buf, index=False)
+    summary_table(session, fleet_id, driver_ids, min_passes).to_csv(buf, index=False)
     return buf.getvalue()
 
 
-def propose(session: Session, fleet_id: int, osm_path: str | None = None, **params: Any) -> dict[str, Any]:
+def propose(session: Session, fleet_id: int, osm_path: str | None = None, **params: Any) -> ProposeReport:
     """Cluster the fleet's junction detections (stored with trip results) into proposed geofences; with an
     OSM extract, clusters are kept only where the map has a junction (three or more road segments)."""
     from pipelines.fleet.proposals import ProposalInputError, propose_geofences
-    from service.models import TripResult
 
     events = []
-    for trip_id, junctions in session.execute(
-        select(TripResult.trip_id, TripResult.junctions).where(TripResult.fleet_id == fleet_id)
-    ):
-        for j in junctions or []:
+    for trip_id, junctions in results_repo.fleet_junctions(session, fleet_id):
+        for j in junctions:
             if j.get("lat_deg") is not None and j.get("lon_deg") is not None:
                 events.append(
                     {
@@ -507,7 +488,7 @@ def propose(session: Session, fleet_id: int, osm_path: str | None = None, **para
                     }
                 )
     if not events:
-        return {"proposed": 0, "reason": "no junction detections in processed trips yet"}
+        return ProposeReport(proposed=0, reason="no junction detections in processed trips yet")
     if osm_path is not None:
         try:
             lat, lon = gf.osm_junction_nodes(osm_path)
@@ -518,7 +499,7 @@ def propose(session: Session, fleet_id: int, osm_path: str | None = None, **para
         proposals = propose_geofences(pd.DataFrame(events), **params)
     except ProposalInputError as exc:
         raise Unprocessable(f"propose: {exc}") from None
-    existing = list(session.scalars(select(GeofenceRow).where(GeofenceRow.fleet_id == fleet_id)))
+    existing = repo.fleet_geofences(session, fleet_id)
     added = 0
     for k, p in enumerate(proposals):
         g = p.geofence
@@ -541,4 +522,5 @@ def propose(session: Session, fleet_id: int, osm_path: str | None = None, **para
         session.add(row)
         existing.append(row)
         added += 1
-    return {"clusters": len(proposals), "proposed": added}
+    session.commit()
+    return ProposeReport(clusters=len(proposals), proposed=added)

@@ -14,25 +14,22 @@ from collections.abc import Callable
 from typing import Any
 
 import pandas as pd
-from sqlalchemy import Engine, func, select
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
+from pipelines.jsonsafe import json_clean
+from service import jobs
+from service.admin import repository as admin_repo
+from service.admin.service import spec_from_dict
 from service.db import session_scope
 from service.errors import NotFound, Unprocessable
-from service.models import Trip, TripStatus, Truck, TruckMap
-from service.results.service import json_clean
+from service.maps import repository as repo
+from service.maps.schemas import MapList, MapPublic, MapVersion, RefitAccepted
+from service.models import JobStatus, Truck, TruckMap
+from service.trips.repository import get_trip, load_raw_trip
 
 FIT_MAPS_JOB = "fit_maps"
 CHARTS = ("traction_surface", "traction_std", "fuel_surface", "fuel_std", "fuel_timeseries")
-
-
-def truck_trip_ids(session: Session, truck_id: int, from_s: float | None, to_s: float | None) -> list[int]:
-    q = select(Trip.id).where(Trip.truck_id == truck_id, Trip.status == TripStatus.CLOSED)
-    if from_s is not None:
-        q = q.where(Trip.start_s >= from_s)
-    if to_s is not None:
-        q = q.where(Trip.start_s < to_s)
-    return list(session.scalars(q.order_by(Trip.start_s)))
 
 
 def trip_frames(
@@ -40,15 +37,13 @@ def trip_frames(
 ) -> tuple[list[pd.DataFrame], Any]:
     """20 Hz frames of the trips (the per-trip pipeline, as the worker runs it) and the truck spec."""
     from pipelines.flows import run_trip
-    from service.admin.service import spec_from_dict
-    from service.trips.repository import load_raw_trip
 
     frames, spec = [], None
     for k, tid in enumerate(trip_ids):
         with session_scope(engine) as s:
-            trip = s.get(Trip, tid)
+            trip = get_trip(s, tid)
             assert trip is not None
-            truck = s.get(Truck, trip.truck_id)
+            truck = admin_repo.get_truck(s, trip.truck_id)
             spec = spec_from_dict(truck.spec if truck else None)
             raw = load_raw_trip(s, trip)
             mass = trip.weighbridge_mass_kg
@@ -66,19 +61,20 @@ def fit_truck_maps(
     to_s: float | None = None,
     mass_band_kg: tuple[float, float] | None = None,
     progress: Callable[[float], None] | None = None,
-) -> dict[str, Any]:
-    """Fit and store a new map version for the truck; a map without enough data is recorded as such."""
+) -> MapPublic:
+    """Fit and store a new map version for the truck; a map without enough data is recorded as such
+    (the ``fit_maps`` job and ``haulwise fit maps``)."""
     from pipelines.fleet.fuel_map import fit_fuel_map, fit_power_fuel_map
     from pipelines.fleet.map_validation import validate_fuel
     from pipelines.fleet.selection import MapDataError
     from pipelines.fleet.traction_map import fit_traction_map
 
     with session_scope(engine) as s:
-        truck = s.get(Truck, truck_id)
+        truck = admin_repo.get_truck(s, truck_id)
         if truck is None:
             raise NotFound(f"truck {truck_id} not found")
         fleet_id = truck.fleet_id
-        ids = truck_trip_ids(s, truck_id, from_s, to_s)
+        ids = repo.truck_trip_ids(s, truck_id, from_s, to_s)
     if not ids:
         raise Unprocessable(f"truck {truck_id}: insufficient data: no closed trips in the window")
     frames, _spec = trip_frames(engine, ids, progress)
@@ -90,9 +86,8 @@ def fit_truck_maps(
         traction = fit_traction_map(fit_on)
     except MapDataError as exc:
         problems["traction"] = str(exc)
-    kw = {"mass_band_kg": mass_band_kg} if mass_band_kg else {}
     try:
-        fuel = fit_fuel_map(fit_on, **kw)
+        fuel = fit_fuel_map(fit_on, mass_band_kg=mass_band_kg) if mass_band_kg else fit_fuel_map(fit_on)
     except MapDataError as exc:
         problems["fuel"] = str(exc)
     try:
@@ -107,19 +102,13 @@ def fit_truck_maps(
             problems["validation"] = str(exc)
     status = "ok" if not problems else ("partial" if traction or fuel or power else "insufficient_data")
     with session_scope(engine) as s:
-        version = (
-            int(
-                s.scalar(select(func.coalesce(func.max(TruckMap.version), 0)).where(TruckMap.truck_id == truck_id)) or 0
-            )
-            + 1
-        )
-        starts = s.execute(select(func.min(Trip.start_s), func.max(Trip.last_sample_s)).where(Trip.id.in_(ids))).one()
+        window = repo.trips_window(s, ids)
         row = TruckMap(
             fleet_id=fleet_id,
             truck_id=truck_id,
-            version=version,
-            window_from_s=starts[0],
-            window_to_s=starts[1],
+            version=repo.next_version(s, truck_id),
+            window_from_s=window[0],
+            window_to_s=window[1],
             trip_ids=ids,
             status=status,
             traction=json_clean(traction.to_dict()) if traction else None,
@@ -136,79 +125,78 @@ def fit_truck_maps(
     return out
 
 
-def map_public(m: TruckMap, brief: bool = False) -> dict[str, Any]:
+def map_public(m: TruckMap, brief: bool = False) -> MapPublic:
     def strip(d: dict[str, Any] | None) -> dict[str, Any] | None:
         if d is None or not brief:
             return d
         return {k: v for k, v in d.items() if k not in ("bins", "bootstrap")}
 
-    out = {
-        "truck_id": m.truck_id,
-        "version": m.version,
-        "status": m.status,
-        "problems": m.problems,
-        "window_from_s": m.window_from_s,
-        "window_to_s": m.window_to_s,
-        "n_trips": len(m.trip_ids or []),
-        "created_at": m.created_at.isoformat() if m.created_at else None,
-        "traction": strip(m.traction),
-        "fuel": strip(m.fuel),
-        "power_fuel": strip(m.power_fuel),
-        "validation": (m.validation or {}).get("summary") if brief else m.validation,
-        "charts": [f"/v1/trucks/{m.truck_id}/maps/{m.version}/charts/{c}.png" for c in CHARTS],
-    }
-    return out
+    return MapPublic(
+        truck_id=m.truck_id,
+        version=m.version,
+        status=m.status,  # type: ignore[arg-type]  # a MapStatus value, validated by pydantic
+        problems=m.problems,
+        window_from_s=m.window_from_s,
+        window_to_s=m.window_to_s,
+        n_trips=len(m.trip_ids or []),
+        created_at=m.created_at.isoformat() if m.created_at else None,
+        traction=strip(m.traction),
+        fuel=strip(m.fuel),
+        power_fuel=strip(m.power_fuel),
+        validation=(m.validation or {}).get("summary") if brief else m.validation,
+        charts=[f"/v1/trucks/{m.truck_id}/maps/{m.version}/charts/{c}.png" for c in CHARTS],
+    )
 
 
 def _truck(session: Session, truck_id: int, fleet_id: int | None) -> Truck:
-    t = session.get(Truck, truck_id)
+    t = admin_repo.get_truck(session, truck_id)
     if t is None or (fleet_id is not None and t.fleet_id != fleet_id):
         raise NotFound(f"truck {truck_id} not found")
     return t
 
 
-def list_maps(session: Session, truck_id: int, fleet_id: int | None) -> dict[str, Any]:
+def list_maps(session: Session, truck_id: int, fleet_id: int | None) -> MapList:
+    """The truck's latest map and its version history."""
     _truck(session, truck_id, fleet_id)
-    rows = session.scalars(select(TruckMap).where(TruckMap.truck_id == truck_id).order_by(TruckMap.version.desc()))
-    versions = [map_public(m, brief=True) for m in rows]
-    return {
-        "truck_id": truck_id,
-        "latest": versions[0] if versions else None,
-        "versions": [
-            {k: v[k] for k in ("version", "status", "created_at", "n_trips", "window_from_s", "window_to_s")}
-            for v in versions
-        ],
-        "reason": None if versions else "no maps fitted yet: run `haulwise fit maps --truck …` or POST a refit",
-    }
+    versions = [map_public(m, brief=True) for m in repo.truck_maps(session, truck_id)]
+    return MapList(
+        truck_id=truck_id,
+        latest=versions[0] if versions else None,
+        versions=[MapVersion.model_validate(v.model_dump()) for v in versions],
+        reason=None if versions else "no maps fitted yet: run `haulwise fit maps --truck …` or POST a refit",
+    )
 
 
 def get_map(session: Session, truck_id: int, version: int, fleet_id: int | None) -> TruckMap:
     _truck(session, truck_id, fleet_id)
-    m = session.scalar(select(TruckMap).where(TruckMap.truck_id == truck_id, TruckMap.version == version))
+    m = repo.get_map(session, truck_id, version)
     if m is None:
         raise NotFound(f"map version {version} of truck {truck_id} not found")
     return m
 
 
+def show_map(session: Session, truck_id: int, version: int, fleet_id: int | None) -> MapPublic:
+    """One map version in full: coefficients, lag, r², bins, validation."""
+    return map_public(get_map(session, truck_id, version, fleet_id))
+
+
 def latest_map(session: Session, truck_id: int) -> TruckMap | None:
-    return session.scalars(
-        select(TruckMap).where(TruckMap.truck_id == truck_id).order_by(TruckMap.version.desc())
-    ).first()
+    return repo.latest_map(session, truck_id)
 
 
-def chart_png(engine: Engine, m: TruckMap, name: str) -> bytes:
-    """One of :data:`CHARTS` for map version ``m``."""
+def chart_png(engine: Engine, truck_id: int, version: int, name: str, fleet_id: int | None) -> bytes:
+    """One of :data:`CHARTS` for map ``version`` of the truck (charts of the held-out trips re-run their pipeline)."""
     from pipelines.fleet import map_charts
     from pipelines.fleet.fuel_map import FuelMap, PowerFuelMap
     from pipelines.fleet.map_validation import predict_fuel_rate
     from pipelines.fleet.traction_map import TractionMap
-    from service.admin.service import spec_from_dict
 
+    with session_scope(engine, write=False) as s:
+        m = get_map(s, truck_id, version, fleet_id)
+        truck = admin_repo.get_truck(s, m.truck_id)
+        spec = spec_from_dict(truck.spec if truck else None)
     if name not in CHARTS:
         raise NotFound(f"chart {name!r} not found; charts: {', '.join(CHARTS)}")
-    with session_scope(engine) as s:
-        truck = s.get(Truck, m.truck_id)
-        spec = spec_from_dict(truck.spec if truck else None)
     if name.startswith("traction"):
         if not m.traction:
             raise Unprocessable(f"map version {m.version} has no traction map: {m.problems.get('traction')}")
@@ -236,9 +224,8 @@ def chart_png(engine: Engine, m: TruckMap, name: str) -> bytes:
 
 def submit_refit(
     session: Session, truck_id: int, fleet_id: int | None, from_s: float | None, to_s: float | None
-) -> dict[str, Any]:
-    from service import jobs
-
+) -> RefitAccepted:
+    """Queue a refit of the truck's maps over trips starting in ``[from_s, to_s)`` (one pending per truck)."""
     t = _truck(session, truck_id, fleet_id)
     job = jobs.enqueue(
         session,
@@ -247,9 +234,7 @@ def submit_refit(
         fleet_id=t.fleet_id,
         dedupe_key=f"fit_maps:truck:{t.id}",
     )
-    return {
-        "job_id": job.id,
-        "status": job.status,
-        "truck_id": t.id,
-        "submitted_at": dt.datetime.now(dt.UTC).isoformat(),
-    }
+    session.commit()
+    return RefitAccepted(
+        job_id=job.id, status=JobStatus(job.status), truck_id=t.id, submitted_at=dt.datetime.now(dt.UTC).isoformat()
+    )

@@ -15,6 +15,7 @@ from service.params import Id, parse_time
 from service.reports import service as svc
 from service.reports.charts import ChartName
 from service.reports.schemas import MePublic, RankingPublic, ReportPublic
+from service.schemas import also_as, file_response
 
 router = APIRouter(tags=["reports"])
 
@@ -31,9 +32,7 @@ acceleration and pedal (Figs 2-33…2-35); speed × pedal (Fig 2-36); cruise con
 (Figs 2-37/2-38); gross mass statistics (Table 2-8); harsh events per 100 km; the mass-and-route-adjusted
 fuel figure; coaching findings (driver reports). An empty period gives a valid report with
 `has_data: false`."""
-CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
-    200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "JSON report or CSV"}
-}
+CSV_RESPONSE = also_as("text/csv", "JSON report or CSV")
 
 
 def _report(
@@ -124,7 +123,7 @@ def fleet_ranking(fleet_id: Id, session: SessionDep, user: Reader, from_: From =
     "/v1/drivers/{driver_id}/charts/{name}.{fmt}",
     summary="A figure of the driver report (PNG or SVG)",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}, "image/svg+xml": {}}, "description": "the chart"}},
+    responses=file_response("image/png", "image/svg+xml", description="the chart"),
 )
 def driver_chart(
     driver_id: Id,

@@ -138,7 +138,7 @@ def build_fleet_period(
         if r.driver_id is not None:
             groups.setdefault(("driver", r.driver_id), []).append(i)
         groups.setdefault(("truck", r.truck_id), []).append(i)
-    merged = ra.merge_groups(aggs, {k: np.asarray(v, np.int64) for k, v in groups.items()})
+    merged = ra.merge_groups(list[Mapping[str, Any]](aggs), {k: np.asarray(v, np.int64) for k, v in groups.items()})
     total = merged[("total", None)]
     return FleetPeriod(
         fleet_id,
@@ -215,7 +215,7 @@ def fleet_period(session: Session, fleet_id: int, from_s: float | None, to_s: fl
         fleet_id,
         from_s,
         to_s,
-        session.get_bind().url.render_as_string(),
+        session.get_bind().engine.url.render_as_string(),
         *repo.period_stamp(session, fleet_id, from_s, to_s),
     )
     hit = PERIOD_CACHE.get(key)
@@ -559,7 +559,7 @@ def report(
     """
     fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to)
     return fp.cached(
-        ("report", kind, subject_id, compare_to),  # type: ignore[no-any-return]
+        ("report", kind, subject_id, compare_to),
         lambda: report_doc(fp, kind, subject_id, name, compare_to),
     )
 
@@ -578,7 +578,7 @@ def report_json(
 
     fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to)
     return fp.cached(
-        ("report.json", kind, subject_id, compare_to),  # type: ignore[no-any-return]
+        ("report.json", kind, subject_id, compare_to),
         lambda: (
             ReportPublic.model_validate(
                 fp.cached(
@@ -672,7 +672,7 @@ def ranking(session: Session, user: User, fleet_id: int, from_s: float | None, t
     and how comparable their work was."""
     fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
     fp = fleet_period(session, fleet_id, from_s, to_s)
-    return fp.cached(("ranking",), lambda: ranking_doc(fp))  # type: ignore[no-any-return]
+    return fp.cached(("ranking",), lambda: ranking_doc(fp))
 
 
 def ranking_json(session: Session, user: User, fleet_id: int, from_s: float | None, to_s: float | None) -> bytes:
@@ -684,9 +684,7 @@ def ranking_json(session: Session, user: User, fleet_id: int, from_s: float | No
     return fp.cached(
         ("ranking.json",),
         lambda: (
-            RankingPublic.model_validate(  # type: ignore[no-any-return]
-                fp.cached(("ranking",), lambda: ranking_doc(fp))
-            )
+            RankingPublic.model_validate(fp.cached(("ranking",), lambda: ranking_doc(fp)))
             .model_dump_json(by_alias=True)
             .encode()
         ),

@@ -1,34 +1,48 @@
-"""Per-trip pipeline results: run :func:`pipelines.flows.run_trip` on a stored trip and persist them.
+"""Per-trip pipeline results: run :func:`pipelines.flows.run_trip` on stored trips and persist them.
 
-The same function serves the worker (a trip closed), the batch runner (``haulwise pipeline run``)
-and reruns; results are replaced wholesale, so rerunning a trip is idempotent. The trip is also
-written to its MCAP archive (thesis §2.1.2 trip organisation: ``<fleet>/<truck>/<trip code>``).
+:func:`process_trip` serves the worker (a trip closed), the batch runner (``haulwise pipeline run``,
+:func:`run_database_batch`) and reruns; results are replaced wholesale, so rerunning a trip is
+idempotent. The trip is also written to its MCAP archive (thesis §2.1.2 trip organisation:
+``<fleet>/<truck>/<trip code>``) and matched against the fleet's geofences. :func:`run_archive_batch`
+runs the same pipeline over a folder of archives (no database). Reads: :func:`trip_results` (HTTP) and
+:func:`show_trip_results` (CLI) give the same document.
 """
 
 from __future__ import annotations
 
 import datetime as dt
+import json
 import logging
-import math
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, delete, select
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 from pipelines.flows import TripResult as FlowResult
 from pipelines.flows import run_trip
+from pipelines.jsonsafe import json_clean
+from pipelines.truck import TruckSpec
+from service.admin import repository as admin_repo
 from service.admin.service import spec_from_dict
 from service.db import session_scope
+from service.deps import User
 from service.errors import NotFound
-from service.models import Trip, TripResult, Truck
+from service.geofences.service import match_trip
+from service.models import Trip, TripResult
+from service.params import is_ascii_digits, parse_id
+from service.results import repository as repo
+from service.results.schemas import JunctionEvent, StateShare, TripResultsPublic
 from service.settings import get_settings
-from service.trips.repository import load_raw_trip
+from service.trips.repository import get_trip, load_raw_trip
+from service.trips.service import authorised_trip
 
 log = logging.getLogger("haulwise.results")
 PIPELINE_VERSION = "2"  # 2: report aggregates gained cruise/high-pedal band keys
+JUNCTION_FIELDS = tuple(JunctionEvent.model_fields)
 
 
 def archive_path(archive_dir: str, trip: Trip, registration: str) -> str:
@@ -44,30 +58,18 @@ def write_trip_archive(raw: Any, uri: str) -> None:
     write_archive(raw, uri)
 
 
-def json_clean(x: Any) -> Any:
-    """JSON-safe copy: NaN/inf → None (PostgreSQL's json rejects them), numpy scalars → Python."""
-    if isinstance(x, dict):
-        return {str(k): json_clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [json_clean(v) for v in x]
-    if hasattr(x, "item") and not isinstance(x, str | bytes):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def _aggregates(res: FlowResult) -> dict[str, Any]:
     from pipelines.fleet.report_aggregates import trip_aggregates
 
-    return json_clean(trip_aggregates(res.frame, res.summary))  # type: ignore[no-any-return]
+    out: dict[str, Any] = json_clean(trip_aggregates(res.frame, res.summary))
+    return out
 
 
 def persist_result(session: Session, trip: Trip, res: FlowResult) -> None:
     """Replace the trip's stored results with ``res`` (in the caller's transaction)."""
     d = res.to_dict()
-    session.execute(delete(TripResult).where(TripResult.trip_id == trip.id))
-    session.add(
+    repo.replace_result(
+        session,
         TripResult(
             trip_id=trip.id,
             fleet_id=trip.fleet_id,
@@ -80,20 +82,20 @@ def persist_result(session: Session, trip: Trip, res: FlowResult) -> None:
             junctions=d["junctions"],
             aggregates=_aggregates(res),
             computed_at=dt.datetime.now(dt.UTC),
-        )
+        ),
     )
 
 
 def process_trip(
     engine: Engine, trip_id: int, *, progress: Callable[[float], None] | None = None, archive: bool = True
 ) -> dict[str, Any]:
-    """Run the trip pipeline on stored trip ``trip_id``, archive it, persist the results."""
+    """Run the trip pipeline on stored trip ``trip_id``, archive it, persist the results (the ``pipeline`` job)."""
     settings = get_settings()
     with session_scope(engine) as session:
-        trip = session.get(Trip, trip_id)
+        trip = get_trip(session, trip_id)
         if trip is None:
             raise NotFound(f"trip {trip_id} not found")
-        truck = session.get(Truck, trip.truck_id)
+        truck = admin_repo.get_truck(session, trip.truck_id)
         assert truck is not None
         spec = spec_from_dict(truck.spec)
         raw = load_raw_trip(session, trip)
@@ -107,14 +109,12 @@ def process_trip(
     if archive and raw.n_samples:
         write_trip_archive(raw, uri)
     with session_scope(engine) as session:
-        trip = session.get(Trip, trip_id)
+        trip = get_trip(session, trip_id)
         if trip is None:  # deleted meanwhile
             raise NotFound(f"trip {trip_id} not found")
         persist_result(session, trip, res)
         if archive and raw.n_samples:
             trip.archive_uri = uri
-        from service.geofences.service import match_trip
-
         n_crossings = match_trip(session, trip, res.frame, res.summary.get("mass_kg"))
     return {
         "trip_id": trip_id,
@@ -136,46 +136,198 @@ def elevation_source(dem_path: str | None) -> Any:
     return RasterElevation.open(dem_path)
 
 
-def get_result(session: Session, trip_id: int) -> TripResult | None:
-    return session.scalar(select(TripResult).where(TripResult.trip_id == trip_id))
-
-
-def result_public(trip: Trip, r: TripResult | None, job_status: str | None) -> dict[str, Any]:
+def result_public(trip: Trip, r: TripResult | None, job_status: str | None) -> TripResultsPublic:
     """The results document of ``GET /v1/trips/{id}/results`` and ``haulwise pipeline show``."""
     if r is None:
-        return {
-            "trip_id": trip.id,
-            "trip_code": trip.code,
-            "status": "pending" if job_status else "not_computed",
-            "job_status": job_status,
-            "message": "the pipeline has not run for this trip yet"
+        return TripResultsPublic(
+            trip_id=trip.id,
+            trip_code=trip.code,
+            status="pending" if job_status else "not_computed",
+            job_status=job_status,
+            message="the pipeline has not run for this trip yet"
             + (f" (job {job_status})" if job_status else "; run haulwise pipeline run"),
-        }
-    return {
-        "trip_id": trip.id,
-        "trip_code": trip.code,
-        "status": "done",
-        "pipeline_version": r.pipeline_version,
-        "computed_at": r.computed_at.isoformat() if r.computed_at else None,
-        "summary": r.summary,
-        "steps": r.steps,
-        "state_a": r.state_a,
-        "state_b": r.state_b,
-        "segment_count": r.n_segments,
-        "junctions": [
-            {
-                k: j.get(k)
-                for k in (
-                    "t_s",
-                    "lat_deg",
-                    "lon_deg",
-                    "speed_mps",
-                    "kind",
-                    "detector",
-                    "peak_lat_accel",
-                    "min_radius_m",
-                )
-            }
-            for j in r.junctions
-        ],
-    }
+        )
+    return TripResultsPublic(
+        trip_id=trip.id,
+        trip_code=trip.code,
+        status="done",
+        pipeline_version=r.pipeline_version,
+        computed_at=r.computed_at.isoformat() if r.computed_at else None,
+        summary=r.summary,
+        steps=r.steps,
+        state_a={k: StateShare.model_validate(v) for k, v in (r.state_a or {}).items()},
+        state_b={k: StateShare.model_validate(v) for k, v in (r.state_b or {}).items()},
+        segment_count=r.n_segments,
+        junctions=[JunctionEvent(**{k: j.get(k) for k in JUNCTION_FIELDS}) for j in r.junctions],
+    )
+
+
+def trip_results(session: Session, user: User, trip_id: int) -> TripResultsPublic:
+    """A trip's results for a caller who may see the trip (404 otherwise)."""
+    trip = authorised_trip(session, user, trip_id)
+    return result_public(trip, repo.get_result(session, trip.id), repo.pipeline_job_status(session, trip.id))
+
+
+def show_trip_results(session: Session, ref: str) -> TripResultsPublic:
+    """A trip's results by id or trip code (the CLI: every fleet)."""
+    trip = repo.trip_by_id_or_code(session, parse_id(ref, "trip") if is_ascii_digits(ref) else ref)
+    if trip is None:
+        raise NotFound(f"trip {ref!r} not found")
+    return result_public(trip, repo.get_result(session, trip.id), repo.pipeline_job_status(session, trip.id))
+
+
+# --- batches (``haulwise pipeline run``) -------------------------------------------------------------------
+
+
+class DbTripTask:
+    """Picklable Dask task: run and persist the pipeline of one stored trip (in a worker process)."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+
+    def __call__(self, trip_id: int) -> dict[str, Any]:
+        from service.db import make_engine
+
+        engine = make_engine(self.url, pool_size=1)
+        try:
+            return process_trip(engine, trip_id)
+        finally:
+            engine.dispose()
+
+
+class SpecByFolder:
+    """Picklable truck lookup for archives laid out ``<truck>/<trip>.mcap`` next to a ``fleet.json``."""
+
+    def __init__(self, specs: dict[str, TruckSpec]) -> None:
+        self.specs = specs
+
+    def __call__(self, path: str) -> TruckSpec:
+        from pipelines.truck import DAF_CF85
+
+        return self.specs.get(Path(path).parent.name, DAF_CF85)
+
+
+def archive_specs(root: Path) -> SpecByFolder:
+    """Truck specs of an archive folder written by ``simulate-fleet --archive`` (its ``fleet.json``)."""
+    fleet_json = root / "fleet.json"
+    specs = {}
+    if fleet_json.exists():
+        for t in json.loads(fleet_json.read_text()).get("trucks", []):
+            specs[t["registration"].replace(" ", "_")] = spec_from_dict(t.get("spec"))
+    return SpecByFolder(specs)
+
+
+@dataclass
+class BatchReport:
+    """What a batch did: trips processed, failures (trip or archive → error text), where summaries went."""
+
+    to_process: int
+    processed: int = 0
+    failed: dict[str, str] = field(default_factory=dict)
+    out: str | None = None
+
+
+def trips_to_process(
+    session: Session,
+    *,
+    fleet: str | None = None,
+    truck: str | None = None,
+    driver: str | None = None,
+    from_s: float | None = None,
+    to_s: float | None = None,
+    force: bool = False,
+) -> list[int]:
+    """Closed trips matching the filters (fleet/truck/driver by id or name, start in ``[from_s, to_s)``);
+    without ``force``, trips with results of the current pipeline version are left out (older ones are redone)."""
+    from service.admin import service as admin
+
+    return repo.closed_trip_ids(
+        session,
+        fleet_id=admin.fleet(session, fleet).id if fleet else None,
+        truck_id=admin.truck(session, truck).id if truck else None,
+        driver_id=admin.driver(session, driver).id if driver else None,
+        from_s=from_s,
+        to_s=to_s,
+        skip_version=None if force else PIPELINE_VERSION,
+    )
+
+
+def run_database_batch(
+    trip_ids: list[int],
+    *,
+    out: str | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> BatchReport:
+    """Process stored trips on Dask (:func:`pipelines.batch.run_batch`, :class:`DbTripTask`); per-trip
+    summaries to the Parquet file ``out`` when given."""
+    from pipelines.batch import run_batch
+
+    report = BatchReport(len(trip_ids), out=out)
+    results = []
+    task = DbTripTask(get_settings().database_url)
+    for trip_id, res in run_batch(trip_ids, task, workers=workers, scheduler=scheduler, progress=progress):
+        if isinstance(res, BaseException):
+            report.failed[f"trip {trip_id}"] = repr(res)
+        else:
+            results.append((trip_id, res))
+    report.processed = len(results)
+    if out and results:
+        import pandas as pd
+
+        rows = [{"trip_id": t, **{k: v for k, v in r.items() if k != "steps"}} for t, r in results]
+        pd.DataFrame(rows).to_parquet(out, index=False)
+    return report
+
+
+def archives_to_process(
+    root: Path, *, truck: str | None = None, out: str | None = None, force: bool = False
+) -> list[str]:
+    """MCAP archives under ``root`` (of ``truck``'s folder when given), without those already in ``out``
+    (unless ``force``)."""
+    paths = sorted(str(p) for p in root.rglob("*.mcap"))
+    if truck:
+        paths = [p for p in paths if Path(p).parent.name == truck.replace(" ", "_")]
+    if out is not None and Path(out).exists() and not force:
+        import pandas as pd
+
+        done = set(pd.read_parquet(out)["path"])
+        paths = [p for p in paths if p not in done]
+    return paths
+
+
+def run_archive_batch(
+    root: Path,
+    paths: list[str],
+    *,
+    out: str | None = None,
+    force: bool = False,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> BatchReport:
+    """Run the trip pipeline over archives on Dask (:func:`pipelines.batch.run_archives`); per-trip summaries
+    are added to the Parquet file ``out`` (resumable: :func:`archives_to_process` skips what it holds; with
+    ``force`` the file is replaced)."""
+    import pandas as pd
+
+    from pipelines.batch import run_archives
+
+    report = BatchReport(len(paths), out=out)
+    out_path = Path(out) if out else None
+    tmp = out_path.with_suffix(".new.parquet") if out_path is not None else None
+    records = (
+        run_archives(paths, archive_specs(root), tmp, workers=workers, scheduler=scheduler, progress=progress)
+        if paths
+        else []
+    )
+    if out_path is not None and tmp is not None and tmp.exists():
+        new = pd.read_parquet(tmp)
+        keep = out_path.exists() and not force
+        merged = pd.concat([pd.read_parquet(out_path), new], ignore_index=True) if keep else new
+        merged.to_parquet(out_path, index=False)
+        tmp.unlink()
+    report.processed = len(records)
+    report.failed = {r["path"]: str(r["error"]) for r in records if r.get("error")}
+    return report

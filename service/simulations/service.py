@@ -1,29 +1,42 @@
 """What-if simulations (issue 9): per driver, their fitted weights on cycles or their own trips.
 
-``POST /v1/simulations`` checks everything at submission — drivers exist in the caller's fleet and
-have fitted weights, the spec passes :func:`pipelines.drivermodel.whatif.validate_simulation_spec`
-(frameworks, ρ1, weights, horizon, limits) — then queues one ``simulation`` job per driver, so any
-number of workers share a fleet what-if. The simulation's status, progress and results are derived
-from its jobs.
+:func:`submit` (``POST /v1/simulations``) checks everything at submission — drivers exist in the
+caller's fleet and have fitted weights, and each driver's :class:`~service.simulations.schemas.SimulationSpec`
+validates (frameworks, ρ1, weights, horizon, pedal, limits, the truck's maps) — then queues one
+``simulation`` job per driver, so any number of workers share a fleet what-if. The simulation's status,
+progress and results are derived from its jobs. :func:`run_spec` runs one spec: the ``simulation`` job
+and ``haulwise whatif`` both call it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
-from pipelines.drivermodel.errors import DriverModelError
-from pipelines.drivermodel.whatif import run_simulation, validate_simulation_spec
+from pipelines.drivermodel.whatif import run_simulation
+from pipelines.jsonsafe import json_clean
 from service import jobs
+from service.admin import repository as admin_repo
 from service.drivermodel.service import latest_weights
 from service.errors import NotFound, Unprocessable
-from service.models import Driver, Job, JobStatus, Simulation, Trip, TripStatus
+from service.models import Job, JobStatus, Simulation
+from service.simulations import repository as repo
+from service.simulations.schemas import (
+    SimulationJob,
+    SimulationPublic,
+    SimulationRequest,
+    SimulationSpec,
+    SummaryRow,
+)
 
 SIMULATION_JOB = "simulation"
 WEIGHT_KEYS = ("q1s", "q1phi", "q1phidot", "q1d", "r1")
+#: keys of the request that go into every driver's spec as they are
+SPEC_KEYS = ("frameworks", "rho1", "feedback", "horizon_s", "dt_s", "model", "task", "optimise", "pedal", "brake")
 
 
 def trip_speed_profiles(session: Session, driver_id: int, max_trips: int, duration_s: float) -> list[dict[str, Any]]:
@@ -31,14 +44,8 @@ def trip_speed_profiles(session: Session, driver_id: int, max_trips: int, durati
     from pipelines.signals import to_si
     from service.trips.repository import read_samples
 
-    trips = session.scalars(
-        select(Trip)
-        .where(Trip.driver_id == driver_id, Trip.status == TripStatus.CLOSED)
-        .order_by(Trip.start_s.desc())
-        .limit(max_trips)
-    ).all()
     out = []
-    for t in trips:
+    for t in repo.latest_closed_trips(session, driver_id, max_trips):
         s = read_samples(session, t.id, ["wheel_speed"]).get("wheel_speed")
         if s is None or len(s) < 10:
             continue
@@ -66,19 +73,8 @@ def truck_maps(session: Session, driver_id: int) -> dict[str, Any] | None:
     The truck is the one of the driver's latest closed trip, else of their latest assignment.
     """
     from service.maps.service import latest_map
-    from service.models import DriverAssignment
 
-    truck_id = session.scalar(
-        select(Trip.truck_id)
-        .where(Trip.driver_id == driver_id, Trip.status == TripStatus.CLOSED)
-        .order_by(Trip.start_s.desc())
-        .limit(1)
-    ) or session.scalar(
-        select(DriverAssignment.truck_id)
-        .where(DriverAssignment.driver_id == driver_id)
-        .order_by(DriverAssignment.valid_from_s.desc())
-        .limit(1)
-    )
+    truck_id = repo.driver_truck_id(session, driver_id)
     m = latest_map(session, truck_id) if truck_id is not None else None
     if m is None or not (m.power_fuel or m.fuel):
         return None
@@ -98,28 +94,41 @@ def truck_maps(session: Session, driver_id: int) -> dict[str, Any] | None:
     }
 
 
-def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, Any]:
-    """Validate a what-if request for every driver now (4xx on any problem) and queue the jobs."""
-    driver_ids = req.get("drivers")
+def validate_spec(spec: dict[str, Any]) -> SimulationSpec:
+    """``spec`` as a :class:`SimulationSpec`; 422 naming the first bad field (``scenarios[0].cycle: …``)."""
+    try:
+        return SimulationSpec.model_validate(spec)
+    except ValidationError as exc:
+        raise Unprocessable.from_validation(exc.errors()) from None
+
+
+def _scenarios(session: Session, driver_id: int, req: SimulationRequest) -> list[dict[str, Any]]:
+    if req.scenario.startswith("cycle:"):
+        return [{"cycle": req.scenario[6:], "duration_s": float(req.duration_s)}]
+    if req.scenario == "trips":
+        scenarios = trip_speed_profiles(session, driver_id, req.max_trips, float(req.duration_s))
+        if not scenarios:
+            raise Unprocessable(f"scenario: driver {driver_id} has no closed trips with speed data to use as routes")
+        return scenarios
+    raise Unprocessable(f"scenario: expected 'cycle:NAME' or 'trips', got {req.scenario!r:.200}")
+
+
+def submit(session: Session, fleet_id: int, req: SimulationRequest) -> SimulationPublic:
+    """Validate a what-if request for every driver now (4xx on any problem) and queue one job per driver."""
+    driver_ids = req.drivers
     if driver_ids is None:
-        driver_ids = list(session.scalars(select(Driver.id).where(Driver.fleet_id == fleet_id).order_by(Driver.id)))
-        driver_ids = [d for d in driver_ids if latest_weights(session, d) is not None]
+        driver_ids = [d for d in repo.fleet_driver_ids(session, fleet_id) if latest_weights(session, d) is not None]
         if not driver_ids:
             raise Unprocessable(
                 "drivers: no driver of this fleet has fitted weights yet; fit drivers first "
                 "(POST /v1/drivers/{id}/fits)"
             )
-    if not isinstance(driver_ids, list) or not driver_ids or not all(isinstance(d, int) for d in driver_ids):
+    if not driver_ids:
         raise Unprocessable("drivers: expected a non-empty list of driver ids")
-    scenario = req.get("scenario", "cycle:cshvr")
-    if req.get("maps", "truck") not in ("truck", "vecto"):
-        raise Unprocessable(
-            f"maps: expected 'truck' (the truck's latest fitted fuel map when it has one) or "
-            f"'vecto' (the VECTO engine map), got {req.get('maps')!r}"
-        )
-    specs = {}
+    shared = req.model_dump(mode="json", include=set(SPEC_KEYS), exclude_none=True)
+    specs: dict[int, SimulationSpec] = {}
     for did in driver_ids:
-        d = session.get(Driver, did)
+        d = repo.get_driver(session, did)
         if d is None or d.fleet_id != fleet_id:
             raise NotFound(f"driver {did} not found")
         fit = latest_weights(session, did)
@@ -129,73 +138,38 @@ def submit(session: Session, fleet_id: int, req: dict[str, Any]) -> dict[str, An
                 f"(POST /v1/drivers/{did}/fits with session_ids or trip_ids)"
             )
         weights = {k: v for k, v in (fit.get("weights") or {}).items() if k in WEIGHT_KEYS}
-        if isinstance(scenario, str) and scenario.startswith("cycle:"):
-            scenarios: list[dict[str, Any]] = [
-                {"cycle": scenario[6:], "duration_s": float(req.get("duration_s", 240.0))}
-            ]
-        elif scenario == "trips":
-            scenarios = trip_speed_profiles(
-                session, did, int(req.get("max_trips", 5)), float(req.get("duration_s", 600.0))
-            )
-            if not scenarios:
-                raise Unprocessable(f"scenario: driver {did} has no closed trips with speed data to use as routes")
-        else:
-            raise Unprocessable(f"scenario: expected 'cycle:NAME' or 'trips', got {scenario!r}")
-        spec = {
-            "driver": {"weights": weights},
-            "scenarios": scenarios,
-            **{
-                k: req[k]
-                for k in (
-                    "frameworks",
-                    "framework",
-                    "rho1",
-                    "feedback",
-                    "horizon_s",
-                    "dt_s",
-                    "model",
-                    "task",
-                    "optimise",
-                    "pedal",
-                    "brake",
-                )
-                if k in req
-            },
-        }
-        maps = truck_maps(session, did) if req.get("maps", "truck") == "truck" else None
+        spec: dict[str, Any] = {"driver": {"weights": weights}, "scenarios": _scenarios(session, did, req), **shared}
+        maps = truck_maps(session, did) if req.maps == "truck" else None
         if maps is not None:
             spec["maps"] = maps
-        try:
-            specs[did] = validate_simulation_spec(spec)
-        except DriverModelError as exc:
-            raise Unprocessable(f"{exc}") from None
-    sim = Simulation(fleet_id=fleet_id, request=req, job_ids=[])
+        specs[did] = validate_spec(spec)
+    sim = Simulation(fleet_id=fleet_id, request=req.model_dump(mode="json", exclude_none=True), job_ids=[])
     session.add(sim)
     session.flush()
     ids = []
-    for did, spec in specs.items():
-        job = jobs.enqueue(
-            session,
-            SIMULATION_JOB,
-            {"simulation_id": sim.id, "driver_id": did, "spec": spec},
-            fleet_id=fleet_id,
-            max_attempts=3,
-        )
-        ids.append(job.id)
+    for did, s in specs.items():
+        payload = {"simulation_id": sim.id, "driver_id": did, "spec": s.model_dump(mode="json", exclude_none=True)}
+        ids.append(jobs.enqueue(session, SIMULATION_JOB, payload, fleet_id=fleet_id, max_attempts=3).id)
     sim.job_ids = ids
+    session.commit()
     return public(session, sim, with_results=False)
 
 
+def run_spec(spec: SimulationSpec) -> dict[str, Any]:
+    """Run one driver's what-if: ``{"spec", "fuel_model", "whatif", "strategy"?}``, JSON-safe."""
+    out = run_simulation(spec.to_whatif())
+    clean: dict[str, Any] = json_clean({"spec": spec.model_dump(mode="json", exclude_none=True), **out})
+    return clean
+
+
 def run_job(payload: dict[str, Any], progress: Any = None) -> dict[str, Any]:
-    """The ``simulation`` job: one driver's what-if."""
-    from service.results.service import json_clean
-
-    out = run_simulation(payload["spec"])
+    """The ``simulation`` job: one driver's what-if (the spec was validated at submission)."""
+    out = run_spec(SimulationSpec.model_validate(payload["spec"]))
     out.pop("spec", None)
-    return json_clean({"driver_id": payload["driver_id"], **out})  # type: ignore[no-any-return]
+    return {"driver_id": payload["driver_id"], **out}
 
 
-def _status(statuses: list[str]) -> str:
+def _status(statuses: Sequence[str]) -> JobStatus:
     if not statuses:
         return JobStatus.DONE
     if all(s == JobStatus.CANCELLED for s in statuses):
@@ -207,75 +181,90 @@ def _status(statuses: list[str]) -> str:
     return JobStatus.DONE if all(s == JobStatus.DONE for s in statuses) else JobStatus.CANCELLED
 
 
-def public(session: Session, sim: Simulation, with_results: bool = True) -> dict[str, Any]:
-    rows = session.scalars(select(Job).where(Job.id.in_(sim.job_ids or []))).all() if sim.job_ids else []
-    statuses = [r.status for r in rows]
-    out: dict[str, Any] = {
-        "id": sim.id,
-        "status": _status(statuses),
-        "request": sim.request,
-        "progress": float(np.mean([r.progress for r in rows])) if rows else 1.0,
-        "jobs": [
-            {
-                "job_id": r.id,
-                "driver_id": r.payload.get("driver_id"),
-                "status": r.status,
-                "attempts": r.attempts,
-                "error": (r.error or "")[:500] or None,
-            }
-            for r in rows
-        ],
-        "created_at": sim.created_at.isoformat() if sim.created_at else None,
-    }
+def _job(r: Job) -> SimulationJob:
+    return SimulationJob(
+        job_id=r.id,
+        driver_id=r.payload.get("driver_id"),
+        status=JobStatus(r.status),
+        attempts=r.attempts,
+        error=(r.error or "")[:500] or None,
+    )
+
+
+def public(session: Session, sim: Simulation, with_results: bool = True) -> SimulationPublic:
+    rows = repo.jobs_by_ids(session, sim.job_ids or [])
+    out = SimulationPublic(
+        id=sim.id,
+        status=_status([r.status for r in rows]),
+        request=sim.request,
+        progress=float(np.mean([r.progress for r in rows])) if rows else 1.0,
+        jobs=[_job(r) for r in rows],
+        created_at=sim.created_at.isoformat() if sim.created_at else None,
+    )
     if with_results:
-        out["results"] = [r.result for r in rows if r.result is not None]
-        out["summary"] = fleet_summary(out["results"])
+        out.results = [r.result for r in rows if r.result is not None]
+        out.summary = fleet_summary(out.results)
     return out
 
 
-def fleet_summary(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def fleet_summary(results: list[dict[str, Any]]) -> list[SummaryRow]:
     """Per driver and framework: predicted fuel saving, added time, peak-pedal change (with CIs)."""
-    rows = []
-    for r in results:
-        for fw, diffs in (r.get("whatif", {}).get("differences") or {}).items():
-            rows.append(
-                {
-                    "driver_id": r["driver_id"],
-                    "framework": fw,
-                    **{
-                        k: diffs[k]
-                        for k in (
-                            "fuel_saving_pct",
-                            "added_time_s",
-                            "peak_pedal_change_pct",
-                            "speed_error_increase_mps",
-                            "rms_feedback_force_n",
-                        )
-                        if k in diffs
-                    },
-                }
-            )
-    return rows
+    keys = (
+        "fuel_saving_pct",
+        "added_time_s",
+        "peak_pedal_change_pct",
+        "speed_error_increase_mps",
+        "rms_feedback_force_n",
+    )
+    return [
+        SummaryRow(driver_id=r["driver_id"], framework=fw, **{k: diffs[k] for k in keys if k in diffs})
+        for r in results
+        for fw, diffs in (r.get("whatif", {}).get("differences") or {}).items()
+    ]
 
 
 def get(session: Session, sim_id: int, fleet_id: int | None) -> Simulation:
-    sim = session.get(Simulation, sim_id)
+    sim = repo.get_simulation(session, sim_id)
     if sim is None or (fleet_id is not None and sim.fleet_id != fleet_id):
         raise NotFound(f"simulation {sim_id} not found")
     return sim
 
 
-def list_simulations(session: Session, fleet_id: int | None, status: str | None) -> list[dict[str, Any]]:
-    q = select(Simulation)
-    if fleet_id is not None:
-        q = q.where(Simulation.fleet_id == fleet_id)
-    out = [public(session, s, with_results=False) for s in session.scalars(q.order_by(Simulation.id.desc()).limit(200))]
-    return [s for s in out if status is None or s["status"] == status]
+def show(session: Session, sim_id: int, fleet_id: int | None) -> SimulationPublic:
+    """Status, progress, per-driver results and the fleet summary of a simulation."""
+    return public(session, get(session, sim_id, fleet_id))
 
 
-def cancel(session: Session, sim_id: int, fleet_id: int | None) -> dict[str, Any]:
+def list_simulations(session: Session, fleet_id: int | None, status: str | None) -> list[SimulationPublic]:
+    out = [public(session, s, with_results=False) for s in repo.list_simulations(session, fleet_id)]
+    return [s for s in out if status is None or s.status == status]
+
+
+def cancel(session: Session, sim_id: int, fleet_id: int | None) -> SimulationPublic:
+    """Cancel a simulation's queued jobs now and ask the workers running the others to stop."""
     sim = get(session, sim_id, fleet_id)
-    for job in session.scalars(select(Job).where(Job.id.in_(sim.job_ids or []))):
+    for job in repo.jobs_by_ids(session, sim.job_ids or []):
         jobs.request_cancel(session, job)
-    session.flush()
+    session.commit()
     return public(session, sim, with_results=False)
+
+
+def driver_spec(session: Session, driver_ref: str, spec: dict[str, Any], *, own_trips: bool) -> SimulationSpec:
+    """``haulwise whatif --driver D`` for a driver in the database: ``spec`` with the driver's latest fitted
+    weights and, with ``own_trips``, their recorded trips as the routes (5 trips, 600 s each)."""
+    driver = admin_repo.driver_by_ref(session, driver_ref, None, "--driver")
+    if driver is None:
+        raise NotFound(f"driver {driver_ref!r} not found")
+    fit = latest_weights(session, driver.id)
+    if fit is None:
+        raise Unprocessable(
+            f"whatif: driver {driver.id} ({driver.name}) has no fitted weights; fit first: "
+            "POST /v1/drivers/{id}/fits or haulwise drivermodel fit"
+        )
+    weights = {k: v for k, v in (fit.get("weights") or {}).items() if k in WEIGHT_KEYS}
+    out = {**spec, "driver": {"weights": weights}}
+    if own_trips:
+        out["scenarios"] = trip_speed_profiles(session, driver.id, 5, 600.0)
+        if not out["scenarios"]:
+            raise Unprocessable(f"scenario: driver {driver.id} has no closed trips with speed data to use as routes")
+    return validate_spec(out)

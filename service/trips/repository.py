@@ -10,8 +10,7 @@ from sqlalchemy.orm import Session
 
 from pipelines.tripdata import RawTrip, SignalSeries
 from service.ingest.blocks import decode_block
-from service.models import Driver, SampleBlock, Trip, Truck
-from service.params import parse_ref
+from service.models import SampleBlock, Trip, Truck
 
 
 def list_trips(
@@ -42,24 +41,8 @@ def list_trips(
     return session.scalars(q.order_by(Trip.start_s, Trip.id).limit(limit).offset(offset)).all()
 
 
-def truck_by_ref(session: Session, ref: str | int, fleet_id: int | None, field: str = "truck") -> Truck | None:
-    """A truck by id (ASCII digits) or registration, within ``fleet_id`` when given (:func:`parse_ref`)."""
-    key = parse_ref(ref, field)
-    q = select(Truck)
-    q = q.where(Truck.id == key) if isinstance(key, int) else q.where(Truck.registration == key)
-    if fleet_id is not None:
-        q = q.where(Truck.fleet_id == fleet_id)
-    return session.scalars(q.limit(1)).first()
-
-
-def driver_by_ref(session: Session, ref: str | int, fleet_id: int | None, field: str = "driver") -> Driver | None:
-    """A driver by id (ASCII digits) or name, within ``fleet_id`` when given (:func:`parse_ref`)."""
-    key = parse_ref(ref, field)
-    q = select(Driver)
-    q = q.where(Driver.id == key) if isinstance(key, int) else q.where(Driver.name == key)
-    if fleet_id is not None:
-        q = q.where(Driver.fleet_id == fleet_id)
-    return session.scalars(q.limit(1)).first()
+def get_trip(session: Session, trip_id: int) -> Trip | None:
+    return session.get(Trip, trip_id)
 
 
 def read_samples(

@@ -67,7 +67,7 @@ def site() -> Iterator[Site]:
     engine = make_engine(url)
     loaded = load_fleet(engine, trips, skip=1)
     with session_scope(engine) as s:
-        key = adm.create_device(s, loaded.truck_ids[trips[0].truth.truck])["secret"]
+        key = adm.create_device(s, loaded.truck_ids[trips[0].truth.truck]).secret
     settings = Settings(
         database_url=url,
         archive_dir=str(tmp / "archive"),

@@ -1,4 +1,4 @@
-"""CLI handlers of ``drivermodel`` and ``whatif`` (through :func:`register`, as the service CLI uses them)."""
+"""CLI handlers of ``drivermodel`` and ``whatif`` (service/cli/drivermodel.py, through :func:`register`)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from pipelines.drivermodel.cli import register
 from pipelines.drivermodel.sessions import session_from_result, write_session_csv
 from pipelines.drivermodel.tasks import DriverWeights, simulate_drive_cycle
+from service.cli.drivermodel import register
 
 
 def _run(argv: list[str]) -> int:

@@ -1,4 +1,8 @@
-"""What-if simulations, pedal-strategy optimisation and the JSON entry point (issue 9 items 4–5)."""
+"""What-if simulations, pedal-strategy optimisation and the typed entry point (issue 9 items 4–5).
+
+The request validation (every field named when bad) moved with the schema to
+``tests/service/test_simulation_schemas.py``.
+"""
 
 from __future__ import annotations
 
@@ -10,66 +14,35 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from pipelines.drivermodel.errors import SimulationSpecError
+from pipelines.drivermodel.aap import Framework
 from pipelines.drivermodel.tasks import DriverWeights
 from pipelines.drivermodel.whatif import (
     StrategyLimits,
     StrategyPoint,
+    WhatIfSpec,
     cycle_scenario,
     mean_ci,
     optimise_pedal_strategy,
     pareto_front,
     run_simulation,
     run_whatif,
-    validate_simulation_spec,
 )
 
-GOOD = {
-    "driver": {"weights": {"q1s": 300}},
-    "frameworks": ["decentralised", "one-sided"],
-    "rho1": 0.75,
-    "scenarios": [{"cycle": "cshvr", "duration_s": 120}],
-}
+GOOD = WhatIfSpec(
+    DriverWeights(q1s=300.0),
+    (cycle_scenario("cshvr", duration_s=120.0),),
+    (Framework.DECENTRALISED, Framework.ONE_SIDED),
+    rho1=0.75,
+)
 
 
-def test_run_simulation_is_json_in_json_out() -> None:
+def test_run_simulation_gives_json_ready_results() -> None:
     out = run_simulation(GOOD)
     json.dumps(out)
     d = out["whatif"]["differences"]
     assert set(d) == {"decentralised", "one-sided"}
     runs = out["whatif"]["runs"]["none"]
     assert runs[0]["fuel_l"] > 0 and runs[0]["rms_feedback_force_n"] == 0.0
-
-
-@pytest.mark.parametrize(
-    ("change", "field"),
-    [
-        ({"frameworks": ["telepathic"]}, "framework"),
-        ({"rho1": 1.5}, "rho1"),
-        ({"horizon_s": 0}, "horizon_s"),
-        ({"driver": {"weights": {"q1s": -5}}}, "driver.weights.q1s"),
-        ({"driver": None}, "driver"),
-        ({"driver": {"weights": {"q1s": 0}}}, "driver.weights.q1s"),
-        ({"scenarios": [{"cycle": "nowhere"}]}, "scenarios[0].cycle"),
-        ({"optimise": {"limits": {"max_rms_feedback_force_n": 0}}}, "optimise.limits"),
-        ({"optimise": {"limits": {"max_added_time_s": -1}}}, "optimise.limits.max_added_time_s"),
-        ({"frameworks": ["cooperative"], "rho1": 1.0}, "rho1"),
-        ({"colour": "red"}, "colour"),
-        ({"pedal": "eco"}, "pedal"),
-        ({"pedal": {"target": "green"}}, "pedal.target"),
-        ({"pedal": {"target": "eco", "max_speed_mps": 60}}, "pedal.max_speed_mps"),
-        ({"pedal": {"target": "eco", "max_accel_mps2": 0}}, "pedal.max_accel_mps2"),
-        ({"pedal": {"target": "scenario", "max_speed_mps": 20}}, "pedal.max_speed_mps"),
-        ({"pedal": {"haptic": "yes"}}, "pedal.haptic"),
-        ({"pedal": {"colour": 1}}, "pedal.colour"),
-        ({"brake": 1}, "brake"),
-    ],
-)
-def test_bad_specs_are_rejected_with_the_field(change: dict, field: str) -> None:  # type: ignore[type-arg]
-    spec = {**GOOD, **change}
-    with pytest.raises(SimulationSpecError) as e:
-        validate_simulation_spec(spec)
-    assert e.value.field == field
 
 
 def test_mean_ci_matches_the_t_interval() -> None:
@@ -206,29 +179,14 @@ def test_fuel_model_from_a_trucks_fitted_maps():
     assert isinstance(model, FuelMap) and "VECTO" in desc
 
 
-@pytest.mark.parametrize(
-    "maps, field",
-    [
-        ({"power_fuel": {"coefficients": {"q00": 1.0}}}, "maps.power_fuel"),
-        ({"traction": {}}, "maps"),
-        ("truck", "maps"),
-        ({"fuel": {"coefficients": {"p00": "x"}}}, "maps.fuel"),
-    ],
-)
-def test_bad_maps_are_rejected_at_validation(maps, field):
-    spec = {"driver": {"weights": {"q1s": 300.0}}, "scenarios": [{"cycle": "cshvr", "duration_s": 30}], "maps": maps}
-    with pytest.raises(SimulationSpecError, match=field):
-        validate_simulation_spec(spec)
-
-
 def test_run_simulation_reports_the_fuel_model_it_used():
     from pipelines.fleet.fuel_map import TABLE_2_4
 
-    spec = {
-        "driver": {"weights": {"q1s": 300.0}},
-        "scenarios": [{"cycle": "cshvr", "duration_s": 60}],
-        "maps": {"truck_id": 1, "version": 1, "fuel": {"steady": {"coefficients": dict(TABLE_2_4)}}},
-    }
+    spec = WhatIfSpec(
+        DriverWeights(q1s=300.0),
+        (cycle_scenario("cshvr", duration_s=60.0),),
+        maps={"truck_id": 1, "version": 1, "fuel": {"steady": {"coefficients": dict(TABLE_2_4)}}},
+    )
     out = run_simulation(spec)
     assert "eq 2.5" in out["fuel_model"]
     assert out["whatif"]["runs"]["none"][0]["fuel_l"] > 0

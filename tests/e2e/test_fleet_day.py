@@ -43,7 +43,7 @@ def test_fleet_day_from_ingest_to_reports(tmp_path: Path) -> None:
     with fresh_database() as url:
         engine = make_engine(url, pool_size=1)
         with session_scope(engine) as s:
-            root = svc.create_token(s, None, "admin", "e2e root")["secret"]
+            root = svc.create_token(s, None, "admin", "e2e root").secret
         engine.dispose()
         env = service_env(url, tmp_path / "archive", HAULWISE_PIPELINE_SETTLE_S="2", HAULWISE_TRIP_IDLE_GAP_S="600")
         apis = [api_proc(f"api{i}", env, tmp_path) for i in range(2)]

@@ -90,11 +90,11 @@ def setup_fleet(engine: Any) -> list[tuple[int, str]]:
         f = svc.create_fleet(s, "Fault fleet")
         out = []
         for i in range(N_LOGGERS):
-            t = svc.create_truck(s, f["id"], f"FLT-{i}")
-            d = svc.create_driver(s, f["id"], f"Driver {i}")
-            svc.assign_driver(s, t["id"], d["id"], 0.0)
-            dev = svc.create_device(s, t["id"])
-            out.append((dev["id"], dev["secret"]))
+            t = svc.create_truck(s, f.id, f"FLT-{i}")
+            d = svc.create_driver(s, f.id, f"Driver {i}")
+            svc.assign_driver(s, t.id, d.id, 0.0)
+            dev = svc.create_device(s, t.id)
+            out.append((dev.id, dev.secret))
     return out
 
 

@@ -104,8 +104,8 @@ def test_overload_sheds_with_retry_after_stays_bounded_and_recovers(tmp_path: Pa
             f = svc.create_fleet(s, "Overload fleet")
             keys = []
             for i in range(N_LOGGERS + 1):
-                t = svc.create_truck(s, f["id"], f"OVL-{i}")
-                keys.append(svc.create_device(s, t["id"])["secret"])
+                t = svc.create_truck(s, f.id, f"OVL-{i}")
+                keys.append(svc.create_device(s, t.id).secret)
         env = service_env(
             url,
             tmp_path / "archive",

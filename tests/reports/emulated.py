@@ -126,11 +126,11 @@ def load_fleet(
         for tr in trips:
             tf = tr.truth
             if tf.truck not in trucks:
-                trucks[tf.truck] = adm.create_truck(s, f["id"], tf.truck)["id"]
-                drivers[tf.driver] = adm.create_driver(s, f["id"], tf.driver)["id"]
+                trucks[tf.truck] = adm.create_truck(s, f.id, tf.truck).id
+                drivers[tf.driver] = adm.create_driver(s, f.id, tf.driver).id
                 adm.assign_driver(s, trucks[tf.truck], drivers[tf.driver], 0.0)
                 styles[tf.driver] = tf.style
-        manager = adm.create_token(s, f["id"], "manager")["secret"]
+        manager = adm.create_token(s, f.id, "manager").secret
     ids = []
     for k, tr in enumerate(trips):
         if k < skip:
@@ -139,7 +139,7 @@ def load_fleet(
         with session_scope(engine) as s:
             day = dt.datetime.fromtimestamp(tf.start_s, dt.UTC)
             trip = Trip(
-                fleet_id=f["id"],
+                fleet_id=f.id,
                 truck_id=trucks[tf.truck],
                 driver_id=drivers[tf.driver],
                 code=f"{day:%Y.%m.%d}-1",
@@ -156,4 +156,4 @@ def load_fleet(
             s.flush()
             persist_result(s, trip, tr.result)
             ids.append(trip.id)
-    return LoadedFleet(f["id"], manager, drivers, trucks, ids, styles)
+    return LoadedFleet(f.id, manager, drivers, trucks, ids, styles)

@@ -66,8 +66,8 @@ def build_world(client: Any, engine: Any, global_admin: str) -> World:
     )
     assert r.status_code == 201, r.text
     with session_scope(engine) as s:
-        spare_tok = svc.create_token(s, a.fleet_id, "manager", "spare")["id"]
-        spare_dev = svc.create_device(s, a.truck_id)["id"]
+        spare_tok = svc.create_token(s, a.fleet_id, "manager", "spare").id
+        spare_dev = svc.create_device(s, a.truck_id).id
     trip_id = r.json()["trip_ids"][0]
     fit = client.post(f"/v1/drivers/{a.driver_id}/fits", json={"trip_ids": [trip_id]}, headers=a.h(a.analyst))
     fit_id = fit.json()["id"] if fit.status_code == 202 else None

@@ -57,7 +57,7 @@ def st_app(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
     a = make_fleet(engine, "Schema fleet A", "ST-A")
     b = make_fleet(engine, "Schema fleet B", "ST-B")
     with session_scope(engine) as s:
-        root = svc.create_token(s, None, "admin", "root")["secret"]
+        root = svc.create_token(s, None, "admin", "root").secret
     app = create_app(
         Settings(
             database_url=url,

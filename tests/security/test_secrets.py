@@ -51,7 +51,7 @@ def test_user_token_revocation_is_immediate(client, fleet, global_admin):
     other = None
     with session_scope(client.app.state.engine) as s:
         f2 = svc.create_fleet(s, "Other fleet")
-        other = svc.create_token(s, f2["id"], "admin")["secret"]
+        other = svc.create_token(s, f2.id, "admin").secret
     assert client.post(f"/v1/admin/tokens/{tok_id}/revoke", headers=fleet.h(other)).status_code == 404
     assert client.get("/v1/trips", headers=h).status_code == 200
     r = client.post(f"/v1/admin/tokens/{tok_id}/revoke", headers=fleet.h(fleet.admin))

@@ -30,7 +30,7 @@ def test_posted_fleet_reads_back_identical_to_the_archives(live_url, global_admi
     from service.db import session_scope
 
     with session_scope(engine) as s:
-        manager = svc.create_token(s, summary.fleet_id, "manager")["secret"]
+        manager = svc.create_token(s, summary.fleet_id, "manager").secret
     h = {"Authorization": f"Bearer {manager}"}
     with httpx.Client(base_url=live_url, headers=h, timeout=60) as c:
         trips = c.get("/v1/trips").json()

@@ -1,4 +1,4 @@
-"""Retention of archived raw samples and restore of a trip from its MCAP archive (service/lifecycle.py)."""
+"""Retention of archived raw samples and restore of a trip from its MCAP archive (service/retention)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from pipelines.archive import write_archive
 from service.cli import main as cli_main
 from service.db import session_scope
 from service.errors import Conflict, Unprocessable
-from service.lifecycle import DAY_S, purge_archived_samples, restore_trip
 from service.models import Packet, SampleBlock, Trip, TripStatus
+from service.retention.service import DAY_S, purge_archived_samples, restore_trip
 from service.trips.repository import load_raw_trip
 from tests.service.factories import make_packet
 

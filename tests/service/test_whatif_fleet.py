@@ -65,7 +65,7 @@ def test_fleet_whatif_over_an_emulated_month_of_both_styles(live_url, global_adm
     assert summary.report.rejected == 0 and summary.report.gave_up == 0
     assert len(summary.trip_ids) == CFG.trucks * CFG.days
     with session_scope(engine) as s:
-        analyst = svc.create_token(s, summary.fleet_id, "analyst")["secret"]
+        analyst = svc.create_token(s, summary.fleet_id, "analyst").secret
         styles = {t.driver: t.style.name for t in build_trucks(CFG)}
         drivers = {styles[d.name]: d.id for d in s.scalars(select(Driver).where(Driver.fleet_id == summary.fleet_id))}
         trucks = list(s.scalars(select(Truck.id).where(Truck.fleet_id == summary.fleet_id)))

@@ -1,7 +1,11 @@
-"""CLI of the driver model: ``haulwise drivermodel simulate|fit|sweep|cycles`` and ``haulwise whatif``.
+"""``haulwise drivermodel simulate|fit|sweep|cycles`` and ``haulwise whatif``: the MPC driver model (Ch. 3–4).
 
-:func:`register` adds the parsers to the service CLI's subparsers; every handler takes the parsed
-``argparse.Namespace`` and returns an exit code (0 ok, 2 bad input), printing human output or JSON.
+``drivermodel …`` run the numerics of :mod:`pipelines.drivermodel` on files and shipped cycles (no
+database). ``whatif`` runs an AAP what-if for a driver given as a fitted-weights JSON file, a named style
+or a driver in the database (their latest fit and, with ``--scenario trips``, their recorded trips):
+the request is the service's :class:`~service.simulations.schemas.SimulationSpec` and it runs through
+:func:`service.simulations.service.run_spec`, as the ``simulation`` job does. Every handler returns an
+exit code (0 ok, 1 a fit did not converge, 2 bad input with the reason on stderr).
 """
 
 from __future__ import annotations
@@ -9,27 +13,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from pipelines.drivermodel.aap import Framework
-from pipelines.drivermodel.cycles import limit_deceleration, list_cycles, load_cycle, modify_cycle
-from pipelines.drivermodel.errors import DriverModelError
-from pipelines.drivermodel.fitting import FitMethod, fit_chart_png, fit_driver, sweep
-from pipelines.drivermodel.sessions import read_session_csv, session_metrics
-from pipelines.drivermodel.tasks import (
-    WEIGHT_NAMES,
-    DriverWeights,
-    Headway,
-    SimulationOptions,
-    TaskKind,
-    car_following_scenario,
-    drive_cycle_scenario,
-    simulate,
-)
-from pipelines.drivermodel.whatif import run_simulation
+# The choices of the flags, kept here so ``--help`` imports no numerics; tests/service/test_cli.py checks
+# them against pipelines.drivermodel (TaskKind, FitMethod, Framework, WEIGHT_NAMES).
+TASKS = ("drive-cycle", "car-following")
+FIT_METHODS = ("output-error", "prediction-error", "auto")
+FRAMEWORKS = ("none", "decentralised", "decentralised-unaware", "cooperative", "one-sided")
+WEIGHT_NAMES = ("q1s", "q1phi", "q1phidot", "q1d")
 
 #: Named driver styles for local what-if runs (the thesis's fitted ranges: q1s 100–750, q1d 25–2200).
 NAMED_DRIVERS: dict[str, dict[str, float]] = {
@@ -43,7 +36,10 @@ def _print(args: argparse.Namespace, payload: dict[str, Any], human: str) -> Non
     print(json.dumps(payload, indent=2, default=float) if getattr(args, "json", False) else human)
 
 
-def _scenario(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def _scenario(args: argparse.Namespace) -> tuple[Any, Any]:
+    from pipelines.drivermodel.cycles import limit_deceleration, load_cycle, modify_cycle
+    from pipelines.drivermodel.tasks import TaskKind, car_following_scenario, drive_cycle_scenario
+
     c = load_cycle(args.cycle)
     if args.modify:
         c = modify_cycle(c, duration_s=args.duration_s)
@@ -61,16 +57,22 @@ def _scenario(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     return c, sc
 
 
-def _options(args: argparse.Namespace) -> SimulationOptions:
+def _options(args: argparse.Namespace) -> Any:
+    from pipelines.drivermodel.tasks import Headway, SimulationOptions
+
     return SimulationOptions(horizon_s=args.horizon_s, headway=Headway(args.t_thw_s, args.l_thw_m), hold_s=args.hold_s)
 
 
-def _weights(args: argparse.Namespace) -> DriverWeights:
+def _weights(args: argparse.Namespace) -> Any:
+    from pipelines.drivermodel.tasks import DriverWeights
+
     return DriverWeights(q1s=args.q1s, q1phi=args.q1phi, q1phidot=args.q1phidot, q1d=args.q1d)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``drivermodel simulate``: one closed-loop run; RMS speed error, RMS force, RMS distance error, peak pedal."""
+    from pipelines.drivermodel.tasks import simulate
+
     c, sc = _scenario(args)
     r = simulate(sc, _weights(args), options=_options(args))
     m = r.metrics.as_dict()
@@ -86,6 +88,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_fit(args: argparse.Namespace) -> int:
     """``drivermodel fit``: fit weights to a session CSV; prints weights, Γ and the optimiser status."""
+    from pipelines.drivermodel.fitting import fit_chart_png, fit_driver
+    from pipelines.drivermodel.sessions import read_session_csv, session_metrics
+    from pipelines.drivermodel.tasks import SimulationOptions
+
     s = read_session_csv(args.session)
     weights = tuple(w.strip() for w in args.weights.split(",")) if args.weights else None
     fit = fit_driver(s, args.task, weights, options=SimulationOptions(horizon_s=args.horizon_s), method=args.method)
@@ -106,6 +112,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``drivermodel sweep``: trade-off curve (RMS error vs RMS force) over one weight."""
+    import numpy as np
+
+    from pipelines.drivermodel.fitting import sweep
+
     _, sc = _scenario(args)
     values = (
         [float(v) for v in args.values.split(",")]
@@ -131,6 +141,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_cycles(args: argparse.Namespace) -> int:
     """``drivermodel cycles``: the shipped cycles with source and licence."""
+    from pipelines.drivermodel.cycles import list_cycles
+
     infos = list_cycles()
     _print(
         args,
@@ -140,44 +152,37 @@ def cmd_cycles(args: argparse.Namespace) -> int:
     return 0
 
 
-def _driver_weights(spec: str) -> dict[str, float]:
-    if spec in NAMED_DRIVERS:
-        return dict(NAMED_DRIVERS[spec])
-    p = Path(spec)
-    if not p.is_file():
-        raise DriverModelError(
-            f"--driver: {spec!r} is neither a fitted-weights JSON file nor a named driver "
-            f"({', '.join(NAMED_DRIVERS)}); fit the driver first (drivermodel fit --json)"
-        )
-    d = json.loads(p.read_text())
+def _weights_file(path: Path) -> dict[str, float]:
+    d = json.loads(path.read_text())
     w = d.get("weights", d)
     return {k: float(v) for k, v in w.items() if k in (*WEIGHT_NAMES, "r1")}
 
 
-def cmd_whatif(args: argparse.Namespace) -> int:
-    """``whatif``: predicted fuel, time and pedal metrics with and without feedback for a driver (local run)."""
+def _trip_files(files: list[str]) -> list[dict[str, Any]]:
+    import numpy as np
+
+    out = []
+    for f in files:
+        d = np.genfromtxt(f, delimiter=",", names=True)
+        out.append({"name": Path(f).stem, "t_s": d["time_s"].tolist(), "speed_mps": d["speed_mps"].tolist()})
+    return out
+
+
+def _whatif_request(args: argparse.Namespace) -> dict[str, Any]:
+    """The what-if spec of the flags (without the driver's weights)."""
+    from pipelines.drivermodel.errors import DriverModelError
+
     scenarios: list[dict[str, Any]] = []
     for sc in args.scenario or ["cycle:cshvr"]:
         if sc.startswith("cycle:"):
             scenarios.append({"cycle": sc.split(":", 1)[1]})
-        elif sc == "trips":
-            if not args.trip_file:
-                raise DriverModelError(
-                    "--scenario trips needs --trip-file FILE (CSV time_s,speed_mps) for a local "
-                    "run; the service resolves a driver's trips itself"
-                )
-            for f in args.trip_file:
-                d = np.genfromtxt(f, delimiter=",", names=True)
-                scenarios.append(
-                    {"name": Path(f).stem, "t_s": d["time_s"].tolist(), "speed_mps": d["speed_mps"].tolist()}
-                )
-        else:
+        elif sc != "trips":
             raise DriverModelError(f"--scenario: expected cycle:NAME or trips, got {sc!r}")
-    fw = [args.framework] if args.framework else ["decentralised", "one-sided"]
+    if "trips" in (args.scenario or []) and args.trip_file:
+        scenarios += _trip_files(args.trip_file)
     spec: dict[str, Any] = {
-        "driver": {"weights": _driver_weights(args.driver)},
         "task": args.task,
-        "frameworks": fw,
+        "frameworks": [args.framework] if args.framework else ["decentralised", "one-sided"],
         "rho1": args.rho1,
         "scenarios": scenarios,
         "model": args.model,
@@ -192,7 +197,44 @@ def cmd_whatif(args: argparse.Namespace) -> int:
         spec["brake"] = True
     if args.optimise:
         spec["optimise"] = {"limits": {}}
-    out = run_simulation(spec)
+    return spec
+
+
+def _whatif_spec(args: argparse.Namespace) -> Any:
+    """The validated spec: weights from a file, a named driver, or a driver in the database."""
+    from pipelines.drivermodel.errors import DriverModelError
+    from service.simulations.service import driver_spec, validate_spec
+
+    spec = _whatif_request(args)
+    own_trips = "trips" in (args.scenario or []) and not args.trip_file
+    if args.driver in NAMED_DRIVERS or Path(args.driver).is_file():
+        if own_trips:
+            raise DriverModelError(
+                "--scenario trips needs --trip-file FILE (CSV time_s,speed_mps) for a local "
+                "run; the service resolves a driver's trips itself"
+            )
+        weights = NAMED_DRIVERS.get(args.driver) or _weights_file(Path(args.driver))
+        return validate_spec({**spec, "driver": {"weights": dict(weights)}})
+    from service.db import database_exists, get_engine, session_scope
+    from service.settings import get_settings
+
+    if database_exists(get_settings().database_url):
+        with session_scope(get_engine(), write=False) as s:
+            from service.admin.repository import driver_by_ref
+
+            if driver_by_ref(s, args.driver, None, "--driver") is not None:
+                return driver_spec(s, args.driver, spec, own_trips=own_trips)
+    raise DriverModelError(
+        f"--driver: {args.driver!r} is neither a fitted-weights JSON file, a named driver "
+        f"({', '.join(NAMED_DRIVERS)}) nor a driver in the database; fit the driver first (drivermodel fit --json)"
+    )
+
+
+def cmd_whatif(args: argparse.Namespace) -> int:
+    """``whatif``: predicted fuel, time and pedal metrics with and without feedback for a driver."""
+    from service.simulations.service import run_spec
+
+    out = run_spec(_whatif_spec(args))
     lines = []
     for name, diff in out["whatif"]["differences"].items():
         lines.append(
@@ -213,12 +255,20 @@ def cmd_whatif(args: argparse.Namespace) -> int:
     return 0
 
 
-def _guard(fn):  # type: ignore[no-untyped-def]
+def _guard(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """Bad input (the numerics' DriverModelError, a service error such as a spec naming a bad field): exit 2."""
+
     def run(args: argparse.Namespace) -> int:
+        from pipelines.drivermodel.errors import DriverModelError
+        from service.errors import HaulwiseError
+
         try:
             return int(fn(args))
         except DriverModelError as exc:
             print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except HaulwiseError as exc:
+            print(f"error: {exc.message}", file=sys.stderr)
             return 2
 
     run.__doc__ = fn.__doc__
@@ -226,7 +276,7 @@ def _guard(fn):  # type: ignore[no-untyped-def]
 
 
 def _task_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--task", choices=[t.value for t in TaskKind], default=TaskKind.DRIVE_CYCLE.value)
+    p.add_argument("--task", choices=TASKS, default="drive-cycle")
     p.add_argument("--cycle", default="cshvr", help="shipped cycle name (see 'drivermodel cycles') or a file")
     p.add_argument("--no-modify", dest="modify", action="store_false", help="do not remove stops (§3.3.1)")
     p.add_argument("--duration-s", type=float, default=240.0)
@@ -241,8 +291,8 @@ def _task_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true")
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add ``drivermodel {simulate,fit,sweep,cycles}`` and ``whatif`` to the service CLI."""
+def register(subparsers: Any) -> None:
+    """Add ``drivermodel {simulate,fit,sweep,cycles}`` and ``whatif``."""
     dm = subparsers.add_parser("drivermodel", help="MPC driver model (thesis Chapter 3)")
     sub = dm.add_subparsers(dest="drivermodel_command", required=True)
 
@@ -252,12 +302,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
     p = sub.add_parser("fit", help="fit driver weights to a session CSV")
     p.add_argument("--session", required=True)
-    p.add_argument("--task", choices=[t.value for t in TaskKind], default=None)
+    p.add_argument("--task", choices=TASKS, default=None)
     p.add_argument("--weights", default=None, help="comma-separated weights to fit (default q1s or q1d)")
     p.add_argument(
         "--method",
-        choices=[m.value for m in FitMethod],
-        default=FitMethod.AUTO.value,
+        choices=FIT_METHODS,
+        default="auto",
         help="output-error (minimise Γ, the thesis) or prediction-error (the force predicted from the "
         "recorded state); auto: prediction error when the session records the force",
     )
@@ -279,13 +329,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_guard(cmd_cycles))
 
-    w = subparsers.add_parser("whatif", help="AAP what-if for a driver (local run)")
+    w = subparsers.add_parser("whatif", help="AAP what-if for a driver (weights file, named style or database driver)")
     w.add_argument(
-        "--driver", required=True, help=f"fitted-weights JSON file or a named driver ({', '.join(NAMED_DRIVERS)})"
+        "--driver",
+        required=True,
+        help=f"fitted-weights JSON file, a named driver ({', '.join(NAMED_DRIVERS)}) or a driver in the database "
+        "(id or name: latest fit, recorded trips)",
     )
-    w.add_argument("--framework", choices=[f.value for f in Framework], default=None)
+    w.add_argument("--framework", choices=FRAMEWORKS, default=None)
     w.add_argument("--rho1", type=float, default=0.75)
-    w.add_argument("--task", choices=[t.value for t in TaskKind], default=TaskKind.DRIVE_CYCLE.value)
+    w.add_argument("--task", choices=TASKS, default="drive-cycle")
     w.add_argument("--scenario", action="append", help="cycle:NAME or trips (repeatable)")
     w.add_argument("--trip-file", action="append", help="CSV time_s,speed_mps for --scenario trips")
     w.add_argument("--model", choices=["linear", "nonlinear"], default="linear")
@@ -302,15 +355,3 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     w.add_argument("--optimise", action="store_true", help="also search the pedal strategy (§5.2.5)")
     w.add_argument("--json", action="store_true")
     w.set_defaults(func=_guard(cmd_whatif))
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (``python -m pipelines.drivermodel.cli …``) for local use and tests."""
-    parser = argparse.ArgumentParser(prog="haulwise")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return int(args.func(args))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

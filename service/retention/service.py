@@ -1,4 +1,4 @@
-"""Data lifecycle of raw samples: retention once a trip is archived, and restore of a trip from its archive.
+"""Retention of raw samples once a trip is archived, and restore of a trip from its archive.
 
 A closed trip whose pipeline has run has an MCAP archive (``trips.archive_uri``, written by the worker:
 ``service/results/service.py``) holding every raw sample bit-exact. Raw ``sample_blocks`` of such trips
@@ -10,25 +10,23 @@ original packets (each sample to the packet whose time range it falls in), so th
 sample-for-sample as before the purge. The ``packets`` rows are never deleted: they keep ingest idempotent
 (a logger retrying an old packet still gets "duplicate").
 
-``haulwise lifecycle purge [--older-than-days N] [--dry-run]`` and ``haulwise lifecycle restore TRIP``.
+``haulwise lifecycle purge [--older-than-days N] [--dry-run]`` and ``haulwise lifecycle restore TRIP``
+(``service/cli/lifecycle.py``) call :func:`purge_archived_samples` and :func:`restore_trip`.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from service.errors import Conflict, NotFound, Unprocessable
 from service.ingest.blocks import encode_block
-from service.models import Device, Packet, SampleBlock, Trip, TripStatus
+from service.params import parse_id
+from service.retention import repository as repo
 
 DEFAULT_RETENTION_DAYS = 90.0
 DAY_S = 86400.0
@@ -76,13 +74,7 @@ def purge_archived_samples(
     now_s = time.time() if now_s is None else now_s
     cutoff = now_s - older_than_days * DAY_S
     report = PurgeReport(dry_run=dry_run)
-    candidates = session.execute(
-        select(Trip.id, Trip.archive_uri, Trip.n_samples)
-        .where(Trip.archive_uri.is_not(None), Trip.status == TripStatus.CLOSED, Trip.last_sample_s < cutoff)
-        .where(select(SampleBlock.id).where(SampleBlock.trip_id == Trip.id).exists())
-        .order_by(Trip.id)
-    ).all()
-    for trip_id, uri, n_samples in candidates:
+    for trip_id, uri, n_samples in repo.archived_trips_before(session, cutoff):
         if verify:
             try:
                 n_archived = archive_sample_count(uri)
@@ -92,28 +84,14 @@ def purge_archived_samples(
             if n_archived != n_samples:
                 report.skipped[trip_id] = f"archive {uri} holds {n_archived} samples, the trip {n_samples}"
                 continue
-        n_blocks, n_in_blocks = session.execute(
-            select(func.count(), func.coalesce(func.sum(SampleBlock.n), 0)).where(SampleBlock.trip_id == trip_id)
-        ).one()
+        n_blocks, n_in_blocks = repo.block_counts(session, trip_id)
         report.trips_purged.append(trip_id)
-        report.blocks_deleted += int(n_blocks)
-        report.samples_deleted += int(n_in_blocks)
+        report.blocks_deleted += n_blocks
+        report.samples_deleted += n_in_blocks
         if not dry_run:
-            session.execute(delete(SampleBlock).where(SampleBlock.trip_id == trip_id))
+            repo.delete_blocks(session, trip_id)
+    session.commit()
     return report
-
-
-def _trip_packets(session: Session, trip: Trip) -> tuple[np.ndarray, np.ndarray]:
-    """Ids and first timestamps of the packets of the trip's truck that overlap the trip, by ``t_first``."""
-    rows = session.execute(
-        select(Packet.id, Packet.t_first)
-        .join(Device, Device.id == Packet.device_id)
-        .where(
-            Device.truck_id == trip.truck_id, Packet.t_last >= trip.first_sample_s, Packet.t_first <= trip.last_sample_s
-        )
-        .order_by(Packet.t_first, Packet.id)
-    ).all()
-    return (np.array([r[0] for r in rows], dtype=np.int64), np.array([r[1] for r in rows], dtype=np.float64))
 
 
 def restore_trip(session: Session, trip_id: int, *, uri: str | None = None) -> dict[str, Any]:
@@ -125,17 +103,17 @@ def restore_trip(session: Session, trip_id: int, *, uri: str | None = None) -> d
     """
     from pipelines.archive import read_archive
 
-    trip = session.get(Trip, trip_id)
+    trip = repo.get_trip(session, parse_id(trip_id, "trip"))
     if trip is None:
         raise NotFound(f"trip {trip_id} not found")
     uri = uri or trip.archive_uri
     if not uri:
         raise Unprocessable(f"trip {trip_id}: archive_uri is empty; the trip was never archived")
-    n_existing = session.scalar(select(func.count()).select_from(SampleBlock).where(SampleBlock.trip_id == trip_id))
+    n_existing, _ = repo.block_counts(session, trip_id)
     if n_existing:
         raise Conflict(f"trip {trip_id} still has {n_existing} sample blocks; restore only after a purge")
     raw = read_archive(uri)
-    ids, starts = _trip_packets(session, trip)
+    ids, starts = repo.trip_packets(session, trip)
     if ids.size == 0:
         raise Unprocessable(f"trip {trip_id}: no packets of truck {trip.truck_id} overlap the trip's time range")
     per_packet: dict[int, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
@@ -147,7 +125,7 @@ def restore_trip(session: Session, trip_id: int, *, uri: str | None = None) -> d
         for seg in np.split(np.arange(k.size), bounds):
             # k is non-decreasing (sorted t, sorted starts): one run per packet and signal
             per_packet.setdefault(int(ids[k[seg[0]]]), {})[name] = (s.t_s[seg], s.values[seg])
-    rows = []
+    rows: list[dict[str, Any]] = []
     for packet_id, cols in per_packet.items():
         n = sum(int(t.shape[0]) for name, (t, _v) in cols.items() if name != "ignition")
         rows.append(
@@ -162,14 +140,14 @@ def restore_trip(session: Session, trip_id: int, *, uri: str | None = None) -> d
                 "data": encode_block(cols),
             }
         )
-    n_samples = sum(r["n"] for r in rows)
+    n_samples = sum(int(r["n"]) for r in rows)
     if trip.n_samples != n_samples:
         raise Conflict(
             f"trip {trip_id}: the archive {uri} holds {n_samples} samples but the trip recorded "
             f"{trip.n_samples}; nothing restored"
         )
-    if rows:
-        session.execute(SampleBlock.__table__.insert(), rows)
+    repo.insert_blocks(session, rows)
+    session.commit()
     return {
         "trip_id": trip_id,
         "archive_uri": uri,
@@ -179,66 +157,8 @@ def restore_trip(session: Session, trip_id: int, *, uri: str | None = None) -> d
     }
 
 
-# -- CLI -------------------------------------------------------------------------------------------------
-
-
 def retention_days_default() -> float:
     """The configured retention, ``HAULWISE_RAW_RETENTION_DAYS`` (settings' ``raw_retention_days``, default 90)."""
     from service.settings import get_settings
 
     return float(get_settings().raw_retention_days)
-
-
-def cmd_purge(args: argparse.Namespace) -> int:
-    from service.db import get_engine, session_scope
-
-    days = args.older_than_days if args.older_than_days is not None else retention_days_default()
-    with session_scope(get_engine()) as session:
-        rep = purge_archived_samples(session, older_than_days=days, dry_run=args.dry_run, verify=not args.no_verify)
-    out = rep.as_dict()
-    if args.json:
-        print(json.dumps(out))
-    else:
-        verb = "would delete" if rep.dry_run else "deleted"
-        print(
-            f"{verb} {rep.samples_deleted} samples in {rep.blocks_deleted} blocks of {len(rep.trips_purged)} "
-            f"archived trips older than {days:g} days"
-        )
-        for tid, why in rep.skipped.items():
-            print(f"  kept trip {tid}: {why}", file=sys.stderr)
-    return 0
-
-
-def cmd_restore(args: argparse.Namespace) -> int:
-    from service.db import get_engine, session_scope
-
-    with session_scope(get_engine()) as session:
-        out = restore_trip(session, int(args.trip), uri=args.archive)
-    print(
-        json.dumps(out)
-        if args.json
-        else f"trip {out['trip_id']}: restored {out['samples']} samples in {out['blocks']} blocks "
-        f"from {out['archive_uri']}"
-    )
-    return 0
-
-
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """``haulwise lifecycle purge|restore``."""
-    s = sub.add_parser("lifecycle", help="retention of archived raw samples; restore a trip from its archive")
-    ls = s.add_subparsers(dest="lifecycle_cmd", required=True)
-    p = ls.add_parser("purge", help="delete raw sample blocks of archived trips older than the retention period")
-    p.add_argument(
-        "--older-than-days",
-        type=float,
-        help=f"retention period (default HAULWISE_RAW_RETENTION_DAYS or {DEFAULT_RETENTION_DAYS:g})",
-    )
-    p.add_argument("--dry-run", action="store_true", help="report what would be deleted")
-    p.add_argument("--no-verify", action="store_true", help="skip opening each archive before deleting")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_purge)
-    r = ls.add_parser("restore", help="write a trip's raw samples back from its MCAP archive")
-    r.add_argument("trip", help="trip id")
-    r.add_argument("--archive", help="archive path or URL (default: the trip's archive_uri)")
-    r.add_argument("--json", action="store_true")
-    r.set_defaults(func=cmd_restore)

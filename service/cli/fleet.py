@@ -1,0 +1,72 @@
+"""``haulwise simulate-fleet``: the physics-based fleet emulator, to archives or through the ingest API."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import sys
+from typing import Any
+
+
+def cmd_simulate_fleet(args: argparse.Namespace) -> int:
+    from pipelines.emulator.fleet import FleetConfig, write_fleet
+
+    if bool(args.archive) == bool(args.post):
+        print("simulate-fleet: give exactly one of --archive DIR or --post URL", file=sys.stderr)
+        return 2
+    if args.post and not args.admin_token:
+        print("simulate-fleet: --post needs --admin-token (a global admin token)", file=sys.stderr)
+        return 2
+    styles = tuple(s.strip() for s in args.styles.split(",") if s.strip())
+    try:
+        start = dt.date.fromisoformat(args.start_date)
+    except ValueError:
+        print(f"simulate-fleet: --start-date {args.start_date!r} is not YYYY-MM-DD", file=sys.stderr)
+        return 2
+    config = FleetConfig(
+        trucks=args.trucks,
+        days=args.days,
+        seed=args.seed,
+        styles=styles,
+        start_date=start,
+        osm_path=args.osm,
+        dem_path=args.dem,
+        osm_roundabouts=args.osm_roundabouts,
+    )
+    if args.archive:
+        out = write_fleet(config, args.archive, args.format)
+        fleet = json.loads((out / "fleet.json").read_text())
+        print(
+            f"wrote {len(fleet['trips'])} trips of {len(fleet['trucks'])} trucks to {out} ({args.format}, "
+            "with .truth.json/.truth.parquet next to each trip)"
+        )
+        return 0
+    from service.fleetsim import post_fleet
+
+    summary = post_fleet(
+        args.post, args.admin_token, config, fleet_name=args.fleet_name, flaky_link=not args.reliable_link
+    )
+    doc = summary.as_dict()
+    print(json.dumps(doc) if args.json else " ".join(f"{k}={v}" for k, v in doc.items()))
+    return 1 if summary.report.rejected or summary.report.gave_up else 0
+
+
+def register(sub: Any) -> None:
+    s = sub.add_parser("simulate-fleet", help="emulate a fleet: write trip archives or post to a service")
+    s.add_argument("--trucks", type=int, default=2)
+    s.add_argument("--days", type=int, default=1)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--styles", default="aggressive,economical", help="comma-separated, assigned round-robin")
+    s.add_argument("--start-date", default="2016-09-05", help="first day, YYYY-MM-DD")
+    s.add_argument("--osm", help="OSM extract (.osm.pbf): route on its real roads and roundabouts")
+    s.add_argument("--dem", help="GeoTIFF ground elevation for --osm routes (e.g. the Monaco SRTM tile)")
+    s.add_argument("--osm-roundabouts", type=int, default=4, help="roundabouts per OSM route")
+    s.add_argument("--archive", help="write trip archives (and ground truth) to this folder")
+    s.add_argument("--format", choices=["mcap", "csv"], default="mcap")
+    s.add_argument("--post", metavar="URL", help="post through the ingest API of the service at URL")
+    s.add_argument("--admin-token", help="global admin token for --post")
+    s.add_argument("--fleet-name", help="name of the fleet to create with --post")
+    s.add_argument("--reliable-link", action="store_true", help="no reordering/duplicates on the link")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_simulate_fleet)

@@ -1,0 +1,55 @@
+"""``haulwise fit maps``: fit and version a truck's traction-force and fuel-rate maps (:mod:`service.maps.service`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def cmd_fit_maps(args: argparse.Namespace) -> int:
+    from service.admin.service import truck
+    from service.db import get_engine, session_scope
+    from service.errors import Unprocessable
+    from service.maps.service import fit_truck_maps
+    from service.params import parse_time
+
+    engine = get_engine()
+    with session_scope(engine, write=False) as s:
+        truck_id = truck(s, args.truck).id
+    band = None
+    if args.mass_band:
+        try:
+            lo, hi = (float(x) for x in args.mass_band.split(","))
+        except ValueError:
+            raise Unprocessable(f"--mass-band: expected 'LO,HI' in kg, got {args.mass_band!r}") from None
+        band = (lo, hi)
+    m = fit_truck_maps(
+        engine, truck_id, from_s=parse_time(args.from_, "--from"), to_s=parse_time(args.to, "--to"), mass_band_kg=band
+    )
+    out = m.model_dump(mode="json")
+    if args.json:
+        print(json.dumps(out, default=str))
+        return 0
+    print(f"truck {truck_id}: map version {out['version']} ({out['status']}) from {out['n_trips']} trips")
+    for name in ("traction", "fuel", "power_fuel"):
+        fitted = out.get(name)
+        if fitted:
+            print(f"  {name}: r2={fitted.get('r2')} lag_hz={fitted.get('lag_hz')}")
+        else:
+            print(f"  {name}: {out['problems'].get(name)}")
+    if out.get("validation"):
+        print(f"  validation: {json.dumps(out['validation'], default=str)[:400]}")
+    return 0 if out["status"] != "insufficient_data" else 1
+
+
+def register(sub: Any) -> None:
+    s = sub.add_parser("fit", help="fit vehicle models from fleet data")
+    fs = s.add_subparsers(dest="fit_cmd", required=True)
+    x = fs.add_parser("maps", help="fit a truck's traction-force and fuel-rate maps (eq 2.3-2.5)")
+    x.add_argument("--truck", required=True)
+    x.add_argument("--from", dest="from_")
+    x.add_argument("--to")
+    x.add_argument("--mass-band", help="fuel-map mass band in kg, 'LO,HI' (default 41800,42000, §2.2.7)")
+    x.add_argument("--json", action="store_true")
+    x.set_defaults(func=cmd_fit_maps)

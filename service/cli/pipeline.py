@@ -1,0 +1,117 @@
+"""``haulwise pipeline run|show``: batch trip pipelines (archives or the database) and a trip's results."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def _report(rep: Any, as_json: bool, what: str) -> int:
+    if as_json:
+        doc: dict[str, Any] = {"processed": rep.processed, "failed": len(rep.failed)}
+        if what == "archives":
+            doc["out"] = rep.out
+        print(json.dumps(doc))
+    else:
+        where = f"; summaries in {rep.out}" if rep.out and what == "archives" else ""
+        print(f"processed {rep.processed} trips, {len(rep.failed)} failed{where}")
+    for where, err in list(rep.failed.items())[:10]:
+        print(f"  {where}: {err}", file=sys.stderr)
+    return 1 if rep.failed else 0
+
+
+def cmd_pipeline_run(args: argparse.Namespace) -> int:
+    from service.results import service as svc
+
+    if args.archive:
+        root = Path(args.archive)
+        if not root.is_dir():
+            print(f"pipeline run: --archive {root} is not a folder", file=sys.stderr)
+            return 2
+        paths = svc.archives_to_process(root, truck=args.truck, out=args.out, force=args.force)
+        resumed = args.out is not None and Path(args.out).exists() and not args.force
+        print(f"pipeline run: {len(paths)} archives to process" + (" (others already done)" if resumed else ""))
+        rep = svc.run_archive_batch(
+            root,
+            paths,
+            out=args.out,
+            force=args.force,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=not args.json,
+        )
+        return _report(rep, args.json, "archives")
+
+    from service.db import get_engine, session_scope
+    from service.params import parse_time
+
+    with session_scope(get_engine(), write=False) as s:
+        trip_ids = svc.trips_to_process(
+            s,
+            fleet=args.fleet,
+            truck=args.truck,
+            driver=args.driver,
+            from_s=parse_time(args.from_, "--from"),
+            to_s=parse_time(args.to, "--to"),
+            force=args.force,
+        )
+    print(
+        f"pipeline run: {len(trip_ids)} trips to process"
+        + ("" if args.force else " (trips done by this pipeline version skipped)")
+    )
+    rep = svc.run_database_batch(
+        trip_ids, out=args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.json
+    )
+    return _report(rep, args.json, "database")
+
+
+def cmd_pipeline_show(args: argparse.Namespace) -> int:
+    from service.db import get_engine, session_scope
+    from service.results.service import show_trip_results
+
+    with session_scope(get_engine(), write=False) as s:
+        doc = show_trip_results(s, str(args.trip)).model_dump(mode="json")
+    if args.json:
+        print(json.dumps(doc, default=str))
+        return 0
+    print(f"trip {doc['trip_id']} ({doc['trip_code']}): {doc['status']}")
+    if doc["status"] != "done":
+        print(f"  {doc['message']}")
+        return 0
+    sm = doc["summary"]
+    for k in ("distance_m", "duration_s", "engine_on_s", "fuel_used_l", "l_per_100km", "mass_kg", "mass_method"):
+        print(f"  {k}: {sm.get(k)}")
+    print(f"  gaps: {len(sm.get('gaps') or [])}")
+    print("  group A:", ", ".join(f"{k} {(v.get('share') or 0):.1%}" for k, v in doc["state_a"].items()))
+    print("  group B:", ", ".join(f"{k} {(v.get('share') or 0):.1%}" for k, v in doc["state_b"].items()))
+    print(f"  segments: {doc['segment_count']}, junction events: {len(doc['junctions'])}")
+    for step, st in doc["steps"].items():
+        print(f"  step {step}: {st}")
+    return 0
+
+
+def register(sub: Any) -> None:
+    s = sub.add_parser("pipeline", help="run the trip pipelines (batch) and show results")
+    ps = s.add_subparsers(dest="pipeline_cmd", required=True)
+    r = ps.add_parser("run", help="run over archives or the database, in parallel with Dask")
+    src = r.add_mutually_exclusive_group()
+    src.add_argument("--archive", help="folder of MCAP trip archives (e.g. from simulate-fleet --archive)")
+    src.add_argument("--database", action="store_true", help="closed trips in the database (default)")
+    r.add_argument("--fleet")
+    r.add_argument("--truck")
+    r.add_argument("--driver")
+    r.add_argument("--from", dest="from_", help="trip start on or after (epoch s or ISO 8601)")
+    r.add_argument("--to", help="trip start before")
+    r.add_argument("--out", help="write per-trip summaries to this Parquet file")
+    r.add_argument("--workers", type=int, help="local Dask worker processes (default: CPU count)")
+    r.add_argument("--scheduler", help="existing Dask scheduler, tcp://HOST:PORT")
+    r.add_argument("--force", action="store_true", help="redo trips already done")
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=cmd_pipeline_run)
+    sh = ps.add_parser("show", help="print a trip's results")
+    sh.add_argument("trip", help="trip id or trip code")
+    sh.add_argument("--json", action="store_true")
+    sh.set_defaults(func=cmd_pipeline_show)
