@@ -173,9 +173,12 @@ def parse_time(value: str | float | None, name: str) -> float | None:
 
 
 def _finite_json(value: Any, path: str = "") -> Any:
-    """Reject NaN/inf anywhere in a JSON value (``json.loads`` accepts ``NaN``; PostgreSQL's json does not)."""
+    """Reject NaN/inf and integers beyond 64 bits anywhere in a JSON value (``json.loads`` accepts ``NaN``,
+    PostgreSQL's json does not; a 400-digit integer overflows every float conversion downstream)."""
     if isinstance(value, float) and not math.isfinite(value):
         raise ValueError(f"{path or 'value'}: must be a finite number, got {value!r}")
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_ID:
+        raise ValueError(f"{path or 'value'}: integers are at most 2^63-1 in magnitude")
     if isinstance(value, dict):
         for k, v in value.items():
             _finite_json(v, f"{path}.{k}" if path else str(k))

@@ -139,6 +139,60 @@ def test_every_route_survives_hostile_path_and_query_values(app: Any, engine: An
     assert failures == [], "\n".join(failures)
 
 
+#: JSON values a hostile client puts in a body field (NaN and inf go out as the non-standard tokens)
+HOSTILE_JSON: tuple[Any, ...] = (
+    10**30,
+    -(10**30),
+    2**63,
+    -1,
+    0,
+    1e308,
+    float("nan"),
+    float("inf"),
+    "\x00",
+    "a\x00b",
+    "x" * 20_000,
+    "\u00b2",
+    True,
+    None,
+    [],
+    {},
+    [10**30],
+    {"a": 10**30},
+    [[[[[[[[[[[]]]]]]]]]]],
+)
+
+
+def test_every_json_body_survives_hostile_field_values(app: Any, engine: Any, global_admin: str) -> None:
+    from fastapi.testclient import TestClient
+
+    from service.simulations.schemas import SimulationRequest
+    from tests.service.test_simulations_api import plant_fit
+
+    client = TestClient(app, raise_server_exceptions=False)
+    w = build_world(client, engine, global_admin)
+    plant_fit(engine, w.a.fleet_id, w.a.driver_id, 300.0)  # so a what-if request gets past "fit first"
+    valid = {k: f for k, f in bodies(w).items() if k[1] != "/v1/ingest/packets"}  # ingest: test_fuzz_decoder
+    valid[("POST", "/v1/simulations")] = dict  # every field optional: probe each of the model's fields
+    root = {"Authorization": f"Bearer {global_admin}", "Content-Type": "application/json"}
+    fleet_admin = {**w.a.h(w.a.admin), "Content-Type": "application/json"}
+    failures, n = [], 0
+    for (method, path), make in valid.items():
+        url = _url(path, path_params(w, path))
+        fields = list(make()) or list(SimulationRequest.model_fields)
+        for field in fields:
+            for value in HOSTILE_JSON:
+                body = {**make(), field: value}
+                headers = root if path == "/v1/admin/fleets" else fleet_admin
+                r = client.request(method, url, content=json.dumps(body, allow_nan=True), headers=headers)
+                n += 1
+                if r.status_code >= 500:
+                    failures.append(f"{method} {path} {field}={value!r:.40}: {r.status_code} {r.text[:200]}")
+    print(f"\nhostile bodies: {n} requests, {len(failures)} answered 5xx")
+    assert n > 500
+    assert failures == [], "\n".join(failures)
+
+
 def test_ids_beyond_bigint_are_422_naming_the_parameter(client: Any, fleet: Any) -> None:
     h = fleet.h(fleet.manager)
     for url, name in [
