@@ -53,14 +53,14 @@ def postgres_url() -> Iterator[str]:
             pytest.fail(f"PostgreSQL is required in CI but unreachable at {PG_ADMIN_URL}: {problem}")
         pytest.skip(f"PostgreSQL unreachable ({problem}); set up the server or run in CI")
     name = f"haulwise_test_{uuid.uuid4().hex[:10]}"
-    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT", pool_pre_ping=True)  # survives a restart
+    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
     with admin.connect() as c:
         c.execute(text(f'CREATE DATABASE "{name}"'))
     url = PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
     migrate.upgrade(url)
     admin.dispose()
     yield url
-    # a fresh connection: the fault suite may have restarted PostgreSQL meanwhile
+    # a fresh connection, retried: the shared server may be briefly out of connections at the end of a run
     import time
 
     for attempt in range(30):

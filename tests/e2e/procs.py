@@ -2,8 +2,9 @@
 
 Used by the end-to-end tests (``tests/e2e``) and the fault-injection suite (``tests/faults``). Every
 process runs the real console command on loopback with its own free port and its own log file; the
-harness can SIGKILL and restart them. Nothing here needs Docker: these are the same services the
-``docker-compose.yml`` stack runs, as local processes.
+harness can SIGKILL and restart them. PostgreSQL restarts happen only on a private cluster the test
+makes itself (:mod:`tests.e2e.pgcluster`), never on the machine's. Nothing here needs Docker: these are
+the same services the ``docker-compose.yml`` stack runs, as local processes.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from sqlalchemy import create_engine, text
 from sqlalchemy.pool import NullPool
 
 from service import migrate
+from tests.e2e.pgcluster import PrivateCluster
 
 ROOT = Path(__file__).resolve().parents[2]
 HAULWISE = str(ROOT / ".venv" / "bin" / "haulwise")
@@ -39,10 +41,11 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def pg_ready(timeout_s: float = 1.0) -> bool:
+def pg_ready(admin_url: str = PG_ADMIN_URL) -> bool:
+    """Whether the PostgreSQL server at ``admin_url`` answers ``SELECT 1``."""
     try:
         eng = create_engine(
-            PG_ADMIN_URL, isolation_level="AUTOCOMMIT", poolclass=NullPool, connect_args={"connect_timeout": 2}
+            admin_url, isolation_level="AUTOCOMMIT", poolclass=NullPool, connect_args={"connect_timeout": 2}
         )
         with eng.connect() as c:
             c.execute(text("SELECT 1"))
@@ -52,54 +55,57 @@ def pg_ready(timeout_s: float = 1.0) -> bool:
         return False
 
 
-def wait_pg(timeout_s: float = 60.0) -> None:
-    """Block until PostgreSQL accepts connections (after a restart)."""
+def wait_pg(admin_url: str = PG_ADMIN_URL, timeout_s: float = 60.0) -> None:
+    """Block until the PostgreSQL server at ``admin_url`` accepts connections (after a restart)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if pg_ready():
+        if pg_ready(admin_url):
             return
         time.sleep(0.3)
-    raise RuntimeError(f"PostgreSQL at {PG_ADMIN_URL} did not come back within {timeout_s:.0f} s")
+    raise RuntimeError(f"PostgreSQL at {admin_url} did not come back within {timeout_s:.0f} s")
 
 
-def require_pg() -> None:
-    if not pg_ready():
+def require_pg(admin_url: str = PG_ADMIN_URL) -> None:
+    if not pg_ready(admin_url):
         if os.environ.get("CI"):
-            pytest.fail(f"PostgreSQL is required in CI but unreachable at {PG_ADMIN_URL}")
+            pytest.fail(f"PostgreSQL is required in CI but unreachable at {admin_url}")
         pytest.skip("PostgreSQL unreachable; the multi-process tests need it")
 
 
 @contextmanager
-def fresh_database() -> Iterator[str]:
-    """A new, migrated PostgreSQL database (dropped afterwards); yields its URL."""
-    require_pg()
+def fresh_database(admin_url: str = PG_ADMIN_URL) -> Iterator[str]:
+    """A new, migrated database on the server of ``admin_url`` (dropped afterwards); yields its URL.
+
+    The default is the machine's server, which no test may stop or restart; a test that restarts
+    PostgreSQL passes the ``admin_url`` of its own :class:`tests.e2e.pgcluster.PrivateCluster`.
+    """
+    require_pg(admin_url)
     name = f"haulwise_mp_{uuid.uuid4().hex[:10]}"
-    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT", poolclass=NullPool)
+    admin = create_engine(admin_url, isolation_level="AUTOCOMMIT", poolclass=NullPool)
     with admin.connect() as c:
         c.execute(text(f'CREATE DATABASE "{name}"'))
-    url = PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
+    url = admin_url.rsplit("/", 1)[0] + f"/{name}"
     try:
         migrate.upgrade(url)
         yield url
     finally:
-        wait_pg()
+        wait_pg(admin_url)
         with admin.connect() as c:
             c.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
         admin.dispose()
 
 
-def restart_postgres() -> float:
-    """Restart the machine's PostgreSQL cluster and wait until it accepts connections; seconds taken."""
-    t0 = time.monotonic()
-    version = sorted(os.listdir("/etc/postgresql"))[-1]
-    subprocess.run(
-        ["pg_ctlcluster", "--skip-systemctl-redirect", version, "main", "restart"],
-        check=True,
-        capture_output=True,
-        timeout=120,
-    )
-    wait_pg()
-    return time.monotonic() - t0
+def restart_postgres(cluster: PrivateCluster) -> float:
+    """Restart the test's own private cluster and wait until it accepts connections; seconds taken.
+
+    Only a :class:`~tests.e2e.pgcluster.PrivateCluster` can be restarted: the machine's cluster is shared
+    and never stopped or restarted by a test.
+    """
+    if not isinstance(cluster, PrivateCluster):
+        raise TypeError("restart_postgres restarts a PrivateCluster only, never the machine's PostgreSQL")
+    took = cluster.restart()
+    wait_pg(cluster.admin_url)
+    return took
 
 
 @dataclass

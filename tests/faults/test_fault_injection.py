@@ -2,8 +2,9 @@
 
 A steady ingest load from emulated loggers (threads with :class:`service.loggerclient.LoggerClient`, which
 retries with the same ``seq``) runs against a ``haulwise serve`` process on a fresh PostgreSQL database
-while slow jobs run on two workers. During the load the API is SIGKILLed and restarted, PostgreSQL is
-restarted and a worker holding a running job is SIGKILLed and restarted — at least three times each.
+while slow jobs run on two workers. During the load the API is SIGKILLed and restarted, PostgreSQL (the
+test's own private cluster, never the machine's) is restarted and a worker holding a running job is
+SIGKILLed and restarted — at least three times each.
 Afterwards the database is audited against what the loggers were told:
 
 * every acknowledged packet is stored exactly once, with the content the logger sent;
@@ -36,6 +37,7 @@ from service.ingest.blocks import decode_block
 from service.loggerclient import LoggerClient, SendReport
 from service.models import Job, JobStatus, Packet, SampleBlock, Trip
 from service.trips.repository import read_samples
+from tests.e2e.pgcluster import PrivateCluster
 from tests.e2e.procs import PYTHON, ROOT, api_proc, fresh_database, restart_postgres, service_env, worker_proc
 from tests.service.factories import make_packet
 
@@ -174,10 +176,10 @@ def audit(engine: Any, loggers: list[Logger], exec_log: Path) -> dict[str, Any]:
     return out
 
 
-def test_kills_and_database_restarts_lose_nothing(tmp_path: Path) -> None:
+def test_kills_and_database_restarts_lose_nothing(tmp_path: Path, private_pg: PrivateCluster) -> None:
     exec_log = tmp_path / "executions.log"
     exec_log.touch()
-    with fresh_database() as url:
+    with fresh_database(private_pg.admin_url) as url:
         engine = make_engine(url, pool_size=2)
         devices = setup_fleet(engine)
         env = service_env(
@@ -236,7 +238,7 @@ def test_kills_and_database_restarts_lose_nothing(tmp_path: Path) -> None:
                     time.sleep(0.1)
                 time.sleep(1.0)
                 engine.dispose()
-                faults["postgres_restart_s"] += restart_postgres()
+                faults["postgres_restart_s"] += restart_postgres(private_pg)
                 faults["postgres_restarts"] += 1
                 time.sleep(1.5)
             stop.set()

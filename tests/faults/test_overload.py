@@ -1,6 +1,7 @@
 """Ingest beyond capacity: shed load with 429/503 + Retry-After, bounded memory, /healthz answers, recovery.
 
-Against a ``haulwise serve`` process on a fresh PostgreSQL database:
+Against a ``haulwise serve`` process on a fresh database of a private PostgreSQL cluster (the suite's own,
+not the machine's: the overload would slow everyone's server):
 
 1. capacity — a few loggers send back to back; the acknowledged packets per second are the capacity C;
 2. overload — many loggers offer 2·C new packets per second (plus their retries), and one runaway logger
@@ -29,6 +30,7 @@ from service.admin import service as svc
 from service.db import make_engine, session_scope
 from service.loggerclient import LoggerClient, SendReport
 from service.models import Packet
+from tests.e2e.pgcluster import PrivateCluster
 from tests.e2e.procs import api_proc, fresh_database, service_env
 from tests.service.factories import make_packet
 
@@ -96,9 +98,9 @@ def closed_loop(devices: list[Device], seconds: float) -> float:
     return (sum(len(d.report.acked_seqs) for d in devices) - before) / (time.monotonic() - t0)
 
 
-def test_overload_sheds_with_retry_after_stays_bounded_and_recovers(tmp_path: Path) -> None:
+def test_overload_sheds_with_retry_after_stays_bounded_and_recovers(tmp_path: Path, private_pg: PrivateCluster) -> None:
     rec = Recorder()
-    with fresh_database() as url:
+    with fresh_database(private_pg.admin_url) as url:
         engine = make_engine(url, pool_size=1)
         with session_scope(engine) as s:
             f = svc.create_fleet(s, "Overload fleet")
