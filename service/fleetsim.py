@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -125,9 +125,11 @@ def post_fleet(
                 summary.report.merge(rep)
                 summary.trip_ids.update(trip_ids)
 
-        futures: list[Future[None]] = []
+        futures: deque[Future[None]] = deque()
         with ThreadPoolExecutor(max_workers=threads) as pool:
             for trip in simulate_fleet(config):
+                while len(futures) >= 2 * threads:  # back-pressure: hold at most two trips' packets per sender
+                    futures.popleft().result()
                 packets = packetize(trip.raw, packet_s, first_seq=seqs[trip.truck])
                 seqs[trip.truck] += len(packets)
                 sent = transmit(packets, rng) if flaky_link else packets

@@ -22,8 +22,14 @@ from sqlalchemy import Engine, create_engine, text
 from service import migrate
 from service.db import make_engine
 from service.models import Base
+from tests import isolation
 
 PG_ADMIN_URL = os.environ.get("HAULWISE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Heavy tests marked ``isolated`` run in subprocesses; the run ends with its resource account."""
+    isolation.configure(config)
 
 
 def _pg_available() -> str | None:

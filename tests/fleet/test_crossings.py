@@ -258,6 +258,7 @@ def test_bad_inputs_raise_clear_errors():
 
 
 @pytest.mark.slow
+@pytest.mark.isolated(group="monaco-fleet")  # monaco_fleet(10), built once for the three modules, freed after
 def test_acceptance_emulated_fleet_every_true_crossing_with_right_arms_none_invented():
     """Issue 6: on an emulated fleet (two drivers, ten days of Monaco round trips through real OSM
     roundabouts, trip frames from the trip pipeline) every true crossing is found, with the right entry and

@@ -113,6 +113,7 @@ def test_bad_inputs():
 
 
 @pytest.mark.slow
+@pytest.mark.isolated(group="monaco-fleet")  # monaco_fleet(10), built once for the three modules, freed after
 def test_acceptance_emulated_fleet_proposals_cover_busy_roundabouts():
     """Issue 6: proposals from the trip pipeline's junction detections of an emulated fleet (ten days, Monaco)
     cover ≥ 90 % of the roundabouts crossed ≥ 5 times, with ≤ 10 % proposals that are not junctions.

@@ -281,6 +281,7 @@ def test_state_runs_cover_the_distance():
 
 
 @pytest.mark.slow
+@pytest.mark.isolated(group="monaco-fleet")  # monaco_fleet(10), built once for the three modules, freed after
 def test_acceptance_emulated_fleet_table_economical_driver_less_fuel_and_true_cruise_share():
     """Issue 6: on the emulated two-style fleet the table shows the economical driver using less fuel per
     crossing (most typical pass) on most roundabouts, and its cruise share near the true share (the emulator's

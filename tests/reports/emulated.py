@@ -4,7 +4,9 @@ Two driving styles (``aggressive``, ``economical``), several trucks, short route
 simulated by :func:`pipelines.emulator.fleet.simulate_fleet`, processed by
 :func:`pipelines.flows.run_trip` and stored with :func:`service.results.service.persist_result`, the
 worker's own persistence. Per trip we keep the figures recomputed from the emulator's ground truth
-(``truth.samples`` / ``truth.summary``), not the truth frame itself, to keep memory small.
+(``truth.samples`` / ``truth.summary``), not the truth frame itself, to keep memory small; the pipeline
+result and the raw trip are built once per test session and kept on disk (:mod:`tests.fleet_cache`),
+loaded when a test touches ``result`` or ``raw``.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pipelines.emulator.fleet import FleetConfig, SimulatedTrip, simulate_fleet
 from pipelines.flows import TripResult as FlowResult
 from pipelines.flows import run_trip
 from pipelines.truck import DAF_CF85
+from tests.fleet_cache import Stored, cached_trips
 
 #: an emulated month: 4 trucks (2 per style) × 30 days × 1 trip = 120 trips (≈ 2 min of simulation and pipeline)
 CFG = FleetConfig(
@@ -51,9 +54,20 @@ class TruthFigures:
 
 @dataclass(frozen=True)
 class EmulatedTrip:
+    """One trip: its truth figures in memory; its pipeline result and raw trip loaded from disk on access."""
+
     truth: TruthFigures
-    result: FlowResult
-    raw: Any
+    n_samples: int
+    stored_result: Stored[FlowResult]
+    stored_raw: Stored[Any]
+
+    @property
+    def result(self) -> FlowResult:
+        return self.stored_result.load()
+
+    @property
+    def raw(self) -> Any:
+        return self.stored_raw.load()
 
 
 def truth_figures(trip: SimulatedTrip) -> TruthFigures:
@@ -89,13 +103,18 @@ def truth_figures(trip: SimulatedTrip) -> TruthFigures:
 
 @functools.cache
 def emulated_fleet() -> tuple[EmulatedTrip, ...]:
-    """The emulated fleet's trips, processed (cached for the test session)."""
-    out = []
-    for trip in simulate_fleet(CFG):
-        mass = float(trip.truth.summary["weighbridge_mass_kg"])
-        res = run_trip(trip.raw, DAF_CF85, weighbridge_mass_kg=mass)
-        out.append(EmulatedTrip(truth_figures(trip), res, trip.raw))
-    return tuple(out)
+    """The emulated fleet's trips, processed (once per test session, shared on disk by its processes)."""
+
+    def build(store: Any) -> list[EmulatedTrip]:
+        out = []
+        for k, trip in enumerate(simulate_fleet(CFG)):
+            mass = float(trip.truth.summary["weighbridge_mass_kg"])
+            res = run_trip(trip.raw, DAF_CF85, weighbridge_mass_kg=mass)
+            stored_result, stored_raw = store(f"{k}.result", res), store(f"{k}.raw", trip.raw)
+            out.append(EmulatedTrip(truth_figures(trip), trip.raw.n_samples, stored_result, stored_raw))
+        return out
+
+    return tuple(cached_trips("reports-month", CFG, build))
 
 
 @dataclass(frozen=True)
@@ -150,7 +169,7 @@ def load_fleet(
                 last_sample_s=tf.end_s,
                 status=TripStatus.CLOSED,
                 weighbridge_mass_kg=tf.mass_kg,
-                n_samples=tr.raw.n_samples,
+                n_samples=tr.n_samples,
             )
             s.add(trip)
             s.flush()

@@ -16,7 +16,7 @@ from scipy import stats
 
 from tests.reports.emulated import emulated_fleet, load_fleet
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.isolated(group="reports-month")]  # with test_endpoints
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,8 @@ from service.reports.charts import ChartName
 from tests.conftest import make_fleet
 from tests.reports.emulated import emulated_fleet, load_fleet
 
+pytestmark = pytest.mark.isolated(group="reports-month")  # the emulated month, with test_acceptance
+
 
 @pytest.fixture(scope="module")
 def trips():

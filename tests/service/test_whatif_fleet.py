@@ -24,7 +24,7 @@ from sqlalchemy import select
 from pipelines.emulator.fleet import FleetConfig, build_trucks
 from service.worker import Worker
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.isolated, pytest.mark.timeout(1800)]  # ≈ 110 s idle, 340 s under load
 
 CFG = FleetConfig(
     trucks=2,
