@@ -203,22 +203,32 @@ class IsolationPlugin:
             self.timeouts[item.nodeid] = item_timeout_s(item)
         if not self.enabled:
             return
-        order: list[Any] = []
+        # Each group runs as one block, placed after the last test of the module holding its first test:
+        # every module's in-process tests stay together, so module fixtures are set up once.
         groups: dict[str, list[Any]] = {}
+        anchored: dict[str, list[str]] = {}  # module → groups that start in it, in order
         for item in items:
             marker = item.get_closest_marker("isolated")
             if marker is None:
-                order.append(item)
                 continue
-            group = item.nodeid if self.per_item else marker.kwargs.get("group") or item.nodeid.split("::")[0]
+            module = item.nodeid.split("::")[0]
+            group = item.nodeid if self.per_item else marker.kwargs.get("group") or module
             item.stash[GROUP_KEY] = group
             item.stash[TIMEOUT_KEY] = self.timeouts[item.nodeid]
             item.add_marker(pytest.mark.timeout(0), append=False)  # the child applies the real timeout
             if group not in groups:
                 groups[group] = []
-                order.append(groups[group])
+                anchored.setdefault(module, []).append(group)
             groups[group].append(item)
-        items[:] = [x for entry in order for x in (entry if isinstance(entry, list) else [entry])]
+        order: list[Any] = []
+        for k, item in enumerate(items):
+            if GROUP_KEY not in item.stash:
+                order.append(item)
+            module = item.nodeid.split("::")[0]
+            if k + 1 == len(items) or items[k + 1].nodeid.split("::")[0] != module:  # the module's last test
+                for group in anchored.pop(module, []):
+                    order.extend(groups[group])
+        items[:] = order
         self.items = list(items)
 
     def _child_argv(self, nodeids: list[str], basetemp: Path) -> list[str]:
@@ -304,6 +314,9 @@ class IsolationPlugin:
         run = self.runs.get(group) or self._start(group)
         ihook = item.ihook
         ihook.pytest_runtest_logstart(nodeid=item.nodeid, location=item.location)
+        # what pytest's own teardown phase would do: finish the fixtures (of earlier tests) that the next
+        # test does not share, so that it starts from a consistent setup stack
+        finish = pytest.CallInfo.from_call(lambda: item.session._setupstate.teardown_exact(nextitem), "teardown")
         problem = self._wait_for(run, item)
         if problem is None:
             for data in run.reports.pop(item.nodeid):
@@ -318,6 +331,8 @@ class IsolationPlugin:
             phase: Literal["setup", "call"] = "call" if any(d["when"] == "setup" for d in got) else "setup"
             rep = pytest.TestReport(item.nodeid, item.location, {}, "failed", problem, phase, [], 0.0)
             ihook.pytest_runtest_logreport(report=rep)
+        if finish.excinfo is not None:  # a fixture of an earlier test failed to finish
+            ihook.pytest_runtest_logreport(report=pytest.TestReport.from_item_and_call(item, finish))
         ihook.pytest_runtest_logfinish(nodeid=item.nodeid, location=item.location)
         self.processed.add(item.nodeid)
         if run.returncode is not None or item.nodeid == run.nodeids[-1]:
