@@ -39,8 +39,8 @@ def summary_line(wall_s: float, tree_maxrss_kb: int, figures: dict[str, Any] | N
     isolated = figures.get("isolated") or []
     if isolated:
         top = max(isolated, key=lambda r: r["maxrss_kb"])
-        parts.append(f"{_gb(top['maxrss_kb'])} (largest subprocess: {top['group']}, of {len(isolated)})")
-    parts.append(f"{_gb(figures['descendants_maxrss_kb'])} (largest other process started by pytest)")
+        parts.append(f"{_gb(top['maxrss_kb'])} (largest of {len(isolated)} isolated subprocesses: {top['group']})")
+    parts.append(f"{_gb(figures['descendants_maxrss_kb'])} (largest of all processes pytest started)")
     return ", ".join(parts)
 
 

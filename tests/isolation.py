@@ -25,6 +25,7 @@ writes these figures as JSON for ``scripts/run_tests.sh``.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import json
 import os
 import re
@@ -34,6 +35,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,6 +70,18 @@ def item_timeout_s(item: pytest.Item) -> float:
         return 0.0
 
 
+def _warning_category(name: str) -> type[Warning]:
+    """The warning class named ``module.qualname`` (``UserWarning`` if it cannot be imported here)."""
+    module, _, qualname = name.rpartition(".")
+    try:
+        obj: Any = importlib.import_module(module)
+        for part in qualname.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError, ValueError):
+        return UserWarning
+    return obj if isinstance(obj, type) and issubclass(obj, Warning) else UserWarning
+
+
 def _gb(kb: int) -> str:
     return f"{kb / 2**20:.2f} GB"
 
@@ -86,6 +100,22 @@ class ChildPlugin:
     def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
         data = self.config.hook.pytest_report_to_serializable(config=self.config, report=report)
         self._write({"kind": "test", "report": data})
+
+    def pytest_warning_recorded(
+        self, warning_message: warnings.WarningMessage, when: str, nodeid: str, location: Any
+    ) -> None:
+        category = warning_message.category
+        self._write(
+            {
+                "kind": "warning",
+                "message": str(warning_message.message),
+                "category": f"{category.__module__}.{category.__qualname__}",
+                "filename": warning_message.filename,
+                "lineno": warning_message.lineno,
+                "when": when,
+                "nodeid": nodeid,
+            }
+        )
 
     def pytest_collectreport(self, report: pytest.CollectReport) -> None:
         if report.failed:
@@ -117,6 +147,7 @@ class ChildRun:
     reports: dict[str, list[dict[str, Any]]] = field(default_factory=dict)  # nodeid → serialised reports
     done: set[str] = field(default_factory=set)  # nodeids whose teardown report arrived
     collect_errors: list[str] = field(default_factory=list)
+    warnings: list[dict[str, Any]] = field(default_factory=list)  # recorded by the child, not yet shown
     end: dict[str, Any] | None = None
     returncode: int | None = None
     maxrss_kb: int = 0  # the child's peak RSS (and that of its own children) from wait4
@@ -146,6 +177,8 @@ class ChildRun:
                     self.done.add(nodeid)
             elif rec["kind"] == "collect":
                 self.collect_errors.append(f"{rec['nodeid']}: {rec['longrepr']}")
+            elif rec["kind"] == "warning":
+                self.warnings.append(rec)
             elif rec["kind"] == "end":
                 self.end = rec
 
@@ -275,6 +308,7 @@ class IsolationPlugin:
             time.sleep(0.1)
         run.kill()
         run.poll_reports()
+        self._emit_warnings(run)
         self.runs.pop(run.group, None)
         self.finished.append(run)
 
@@ -306,6 +340,16 @@ class IsolationPlugin:
                 )
             time.sleep(0.05)
 
+    def _emit_warnings(self, run: ChildRun) -> None:
+        """Pass the child's recorded warnings to our own warning summary."""
+        for w in run.warnings:
+            category = _warning_category(w["category"])
+            msg = warnings.WarningMessage(category(w["message"]), category, w["filename"], w["lineno"])
+            self.config.hook.pytest_warning_recorded.call_historic(
+                kwargs={"warning_message": msg, "when": w["when"], "nodeid": w["nodeid"], "location": None}
+            )
+        run.warnings.clear()
+
     @pytest.hookimpl(tryfirst=True)
     def pytest_runtest_protocol(self, item: pytest.Item, nextitem: pytest.Item | None) -> bool | None:
         group = item.stash.get(GROUP_KEY, None)
@@ -318,6 +362,7 @@ class IsolationPlugin:
         # test does not share, so that it starts from a consistent setup stack
         finish = pytest.CallInfo.from_call(lambda: item.session._setupstate.teardown_exact(nextitem), "teardown")
         problem = self._wait_for(run, item)
+        self._emit_warnings(run)
         if problem is None:
             for data in run.reports.pop(item.nodeid):
                 rep = self.config.hook.pytest_report_from_serializable(config=self.config, data=data)
@@ -390,9 +435,9 @@ class IsolationPlugin:
         tr.write_line(f"{_gb(figs['main_maxrss_kb']):>9}  pytest main")
         for r in figs["isolated"]:
             tr.write_line(
-                f"{_gb(r['maxrss_kb']):>9}  isolated subprocess, {r['tests']} tests, {r['wall_s']:.0f} s: {r['group']}"
+                f"{_gb(r['maxrss_kb']):>9}  isolated subprocess ({r['tests']} tests, {r['wall_s']:.0f} s): {r['group']}"
             )
-        tr.write_line(f"{_gb(figs['descendants_maxrss_kb']):>9}  largest process started by pytest main (any kind)")
+        tr.write_line(f"{_gb(figs['descendants_maxrss_kb']):>9}  largest of all processes pytest main started")
         path = os.environ.get(RESOURCES_ENV)
         if path:
             Path(path).write_text(json.dumps(figs, indent=1))
