@@ -22,8 +22,14 @@ from sqlalchemy import Engine, create_engine, text
 from service import migrate
 from service.db import make_engine
 from service.models import Base
+from tests import isolation
 
 PG_ADMIN_URL = os.environ.get("HAULWISE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Heavy tests marked ``isolated`` run in subprocesses; the run ends with its resource account."""
+    isolation.configure(config)
 
 
 def _pg_available() -> str | None:
@@ -53,14 +59,14 @@ def postgres_url() -> Iterator[str]:
             pytest.fail(f"PostgreSQL is required in CI but unreachable at {PG_ADMIN_URL}: {problem}")
         pytest.skip(f"PostgreSQL unreachable ({problem}); set up the server or run in CI")
     name = f"haulwise_test_{uuid.uuid4().hex[:10]}"
-    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT", pool_pre_ping=True)  # survives a restart
+    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
     with admin.connect() as c:
         c.execute(text(f'CREATE DATABASE "{name}"'))
     url = PG_ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
     migrate.upgrade(url)
     admin.dispose()
     yield url
-    # a fresh connection: the fault suite may have restarted PostgreSQL meanwhile
+    # a fresh connection, retried: the shared server may be briefly out of connections at the end of a run
     import time
 
     for attempt in range(30):
