@@ -1,17 +1,19 @@
 """Per-trip flow: the composition of the trip steps that the worker, the CLI and the batch runner call.
 
 :func:`run_trip` turns one :class:`~pipelines.tripdata.RawTrip` into a :class:`TripResult` — the 20 Hz
-frame of :mod:`pipelines.columns`, a summary, Douglas-Peucker segments, Group A/B state shares and
-junction events — following thesis §2.2–2.3 (see each step's module). Every step either runs or
-records ``"skipped: <reason>"``; missing signals, NaNs, clock jumps, duplicated timestamps or a
-single sample never raise. Thresholds live in one frozen :class:`TripConfig` with thesis defaults.
+frame of :mod:`pipelines.columns`, a :class:`TripSummary`, Douglas-Peucker segments, Group A/B state
+shares and junction events — following thesis §2.2–2.3. It is a sequence of named steps
+(:mod:`pipelines.tripsteps`), each returning a typed result with a :class:`~pipelines.status.StepStatus`;
+missing signals, NaNs, clock jumps, duplicated timestamps or a single sample never raise. Every result
+that could not be measured is listed in ``summary.missing`` with a :class:`~pipelines.status.Reason`.
+Thresholds live in one frozen :class:`TripConfig` with thesis defaults.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 import numpy as np
@@ -19,28 +21,39 @@ import numpy.typing as npt
 import pandas as pd
 
 from pipelines import columns as C
+from pipelines.status import Missing, Reason, StepStatus
 from pipelines.trip import TripInputError
-from pipelines.trip.elevation import ElevationSource, as_elevation_source
-from pipelines.trip.filtering import derivative, lowpass_runs
-from pipelines.trip.gears import identify_gears
-from pipelines.trip.gradient import FusionParams, force_balance_grade, fuse_gradient, fusion_loglik_fn, grade_eq21
-from pipelines.trip.junctions import JUNCTION_COLUMNS, JunctionParams, detect_junctions
-from pipelines.trip.mass import (
-    detect_mass_change,
-    fit_lognormal,
-    fit_mass_joint,
-    fit_mass_least_squares,
-    full_load_power_w,
-    full_power_mask,
-    mass_eq22,
-    mass_regression_terms,
-    rotating_mass_kg,
-)
-from pipelines.trip.resample import gap_intervals, resample_trip, valid_runs
-from pipelines.trip.segmentation import StateA, segment_speed
-from pipelines.trip.states import STATES_A, StateB, state_a_per_sample, state_b_per_sample, state_shares
-from pipelines.trip.traction import aero_force_n, traction_forces, wheel_force_from_torque_n
+from pipelines.trip.elevation import ElevationSource
+from pipelines.trip.gradient import FusionParams
+from pipelines.trip.junctions import JunctionParams
+from pipelines.trip.mass import MassBounds
 from pipelines.tripdata import RawTrip
+from pipelines.tripsteps import (
+    Elevation,
+    Filtered,
+    Gears,
+    Gradient,
+    Junctions,
+    Mass,
+    Resampled,
+    Segments,
+    States,
+    Totals,
+    Traction,
+    elevation_step,
+    filter_step,
+    gears_step,
+    gradient_prior,
+    gradient_step,
+    junctions_step,
+    mass_step,
+    position_of,
+    resample_step,
+    segmentation_step,
+    states_step,
+    totals_step,
+    traction_step,
+)
 from pipelines.truck import TruckSpec
 
 FloatArray = npt.NDArray[np.float64]
@@ -48,30 +61,6 @@ FloatArray = npt.NDArray[np.float64]
 #: the frame columns, in the order of :mod:`pipelines.columns`
 FRAME_COLUMNS: tuple[str, ...] = tuple(v for k, v in vars(C).items() if k.isupper() and isinstance(v, str))
 SEGMENT_COLUMNS = ("t_start_s", "t_end_s", "v_start", "v_end", "mean_accel_mps2", "state_a")
-
-
-_SIGNALS_USED = (
-    "wheel_speed",
-    "gps_speed",
-    "engine_speed",
-    "accel_pedal",
-    "brake_switch",
-    "cruise_active",
-    "clutch_switch",
-    "engine_torque",
-    "retarder_torque",
-    "fuel_rate",
-    "fuel_used_hr",
-    "fuel_used_lowres",
-    "distance_hr",
-    "latitude",
-    "longitude",
-    "altitude",
-    "bearing",
-    "accel_lat",
-    "gross_weight",
-    "ignition",
-)
 
 
 @dataclass(frozen=True)
@@ -94,6 +83,7 @@ class TripConfig:
     rotating_inertia : subtract the rotating parts' equivalent mass (``TruckSpec.rotating_mass_kg``) in the
         improved mass estimators and the force-balance gradient (beyond the thesis)
     ls_min_torque_pct, ls_min_speed_mps : selection of the least-squares mass estimator (§5.2.1)
+    mass_bounds : plausibility bounds of the mass estimators (:class:`~pipelines.trip.mass.MassBounds`)
     dp_tolerance_mps : Douglas-Peucker vertical speed tolerance [m/s] (§2.3.1)
     accel_threshold_mps2, stationary_speed_mps, pedal_threshold_pct : Tables 2-5/2-6 (0.2, 0.5, 5 %)
     engine_on_speed_radps : engine speed above which the engine counts as running [rad/s]
@@ -119,6 +109,7 @@ class TripConfig:
     rotating_inertia: bool = True
     ls_min_torque_pct: float = 10.0
     ls_min_speed_mps: float = 3.0
+    mass_bounds: MassBounds = field(default_factory=MassBounds)
     dp_tolerance_mps: float = 0.15
     accel_threshold_mps2: float = 0.2
     stationary_speed_mps: float = 0.5
@@ -136,6 +127,104 @@ class TripConfig:
             raise TripInputError(f"TripConfig.mass_band must be 'power' or 'full_load', got {self.mass_band!r}")
 
 
+#: summary fields left out of the JSON form when ``None`` (they only exist when the step had something to say)
+_OPTIONAL_KEYS = frozenset({"elevation_error", "elevation_source", "eq22_samples"})
+
+
+@dataclass(frozen=True)
+class TripSummary:
+    """The trip's facts (SI units), each with its source; what is not measured is in ``missing``.
+
+    It reads like the persisted summary dict too (``summary["mass_kg"]``, ``summary.get(...)``), so the
+    stored JSON (:meth:`to_dict`) keeps one shape for readers of earlier results.
+
+    Attributes
+    ----------
+    distance_m, distance_source : trip distance [m] from ``distance_hr`` or the speed integral
+    duration_s, valid_s, engine_on_s, engine_on_source : times [s] and where engine-on came from
+    fuel_used_l, l_per_100km, fuel_source : fuel [L], consumption [L/100 km] and their source (``None`` with
+        a ``missing["fuel"]`` entry when no fuel signal was logged)
+    mass_kg, mass_method : the mass used for the force balance [kg] and where it came from (weighbridge |
+        joint_ml | least_squares | eq2.2 | fms_gross_weight | nominal)
+    mass_ci_kg : 95 % interval of the improved estimate [kg]; improved_mass_kg / improved_mass_method: it
+    eq22_mass_kg, eq22_samples : thesis eq 2.2 log-normal median [kg] and its sample count
+    ls_mass_kg, ls_mass_ci_kg, joint_mass_kg, joint_mass_ci_kg : the least-squares and joint-ML fits [kg]
+    mass_change_t_s : time of a detected mass change [s]
+    gaps : logger outages of the speed signal [{t_start_s, t_end_s}]
+    gradient_method, grade_eq21_available, eq21_source (dem | gps_altitude_fallback), elevation_source,
+        elevation_error : how the gradient was found
+    speed_source, gear_changes, segment_count, junction_count, n_samples
+    missing : result → {reason (a :class:`~pipelines.status.Reason` code), detail}
+    """
+
+    speed_source: str | None
+    gaps: list[dict[str, float]]
+    gear_changes: int
+    eq21_source: str | None
+    mass_change_t_s: float | None
+    eq22_mass_kg: float | None
+    ls_mass_kg: float | None
+    joint_mass_kg: float | None
+    joint_mass_ci_kg: list[float] | None
+    ls_mass_ci_kg: list[float] | None
+    improved_mass_kg: float | None
+    improved_mass_method: str | None
+    mass_ci_kg: list[float] | None
+    mass_kg: float
+    mass_method: str
+    gradient_method: str
+    grade_eq21_available: bool
+    duration_s: float
+    valid_s: float
+    engine_on_s: float
+    engine_on_source: str
+    distance_m: float
+    distance_source: str
+    fuel_source: str | None
+    fuel_used_l: float | None
+    l_per_100km: float | None
+    n_samples: int
+    segment_count: int
+    junction_count: int
+    missing: dict[str, Missing]
+    elevation_source: str | None = None
+    elevation_error: str | None = None
+    eq22_samples: int | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (the shape persisted as ``trip_results.summary``)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in _OPTIONAL_KEYS and v is None:
+                continue
+            out[f.name] = {k: m.to_dict() for k, m in v.items()} if f.name == "missing" else v
+        return out
+
+    # read-only mapping access, as for the persisted dict
+    def __getitem__(self, key: str) -> Any:
+        if key not in self:
+            raise KeyError(key)
+        return self.to_dict()[key] if key == "missing" else getattr(self, key)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        try:
+            return self[key]
+        except KeyError:
+            return default
+
+    def __contains__(self, key: object) -> bool:
+        if not isinstance(key, str) or key not in _FIELD_NAMES:
+            return False
+        return not (key in _OPTIONAL_KEYS and getattr(self, key) is None)
+
+    def keys(self) -> Iterator[str]:
+        return iter(self.to_dict())
+
+
+_FIELD_NAMES = frozenset(f.name for f in fields(TripSummary))
+
+
 @dataclass(frozen=True)
 class TripResult:
     """Everything the per-trip flow produces (see the module docstring and ``pipelines.columns``).
@@ -143,15 +232,8 @@ class TripResult:
     Attributes
     ----------
     frame : the 20 Hz frame, exactly the columns of :mod:`pipelines.columns` (states as categoricals)
-    summary : ``distance_m``, ``duration_s``, ``valid_s``, ``engine_on_s``, ``fuel_used_l``, ``l_per_100km``,
-        ``mass_kg`` and ``mass_method`` (weighbridge | joint_ml | least_squares | eq2.2 | fms_gross_weight |
-        nominal), ``mass_ci_kg`` (95 % interval of the improved estimate), ``eq22_mass_kg`` (thesis eq 2.2
-        log-normal median), ``ls_mass_kg``, ``joint_mass_kg``, ``improved_mass_kg``/``improved_mass_method``,
-        ``mass_change_t_s``, ``gaps`` [{t_start_s, t_end_s}], ``gradient_method``, ``eq21_source``
-        (dem | gps_altitude_fallback), ``speed_source``, ``distance_source``, ``fuel_source``,
-        ``engine_on_source``, ``gear_changes``, ``segment_count``, ``junction_count``, ``n_samples`` and
-        ``missing`` {step: reason}
-    steps : step → ``"ok"`` (possibly ``"ok (…)"`` with a qualifier) or ``"skipped: <reason>"``
+    summary : :class:`TripSummary`
+    status : step → :class:`~pipelines.status.StepStatus`
     segments : Douglas-Peucker segments: i_start, i_end, t_start_s, t_end_s, v_start, v_end, mean_accel_mps2, state_a
     state_a, state_b : state → {seconds, share, distance_m}; Group A shares of engine-on time, Group B of
         non-stationary time (thesis Figs 2-31/2-32)
@@ -160,18 +242,23 @@ class TripResult:
     """
 
     frame: pd.DataFrame
-    summary: dict[str, Any]
-    steps: dict[str, str]
+    summary: TripSummary
+    status: Mapping[str, StepStatus]
     segments: pd.DataFrame
     state_a: dict[str, dict[str, float]]
     state_b: dict[str, dict[str, float]]
     junctions: pd.DataFrame
 
+    @property
+    def steps(self) -> dict[str, str]:
+        """Step → one-line status (``"ok"``, ``"ok (…)"``, ``"skipped: <reason>"``, ``"failed: <reason>"``)."""
+        return {k: s.label for k, s in self.status.items()}
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable results (no frame): NaN/inf become ``None``, numpy scalars become Python ones."""
         return _jsonable(
             {
-                "summary": self.summary,
+                "summary": self.summary.to_dict(),
                 "steps": self.steps,
                 "segments": self.segments.loc[:, list(SEGMENT_COLUMNS)].to_dict(orient="records"),
                 "segment_count": len(self.segments),
@@ -192,23 +279,6 @@ def _jsonable(x: Any) -> Any:
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
-
-
-def _skip(reason: str) -> str:
-    return f"skipped: {reason}"
-
-
-def _switch(x: FloatArray | None, n: int) -> FloatArray:
-    return np.full(n, np.nan) if x is None else x
-
-
-def _cumtrapz(v: FloatArray, rate_hz: float) -> FloatArray:
-    """Cumulative ∫v dt over finite samples (non-finite samples add nothing) [unit·s]."""
-    vv = np.nan_to_num(v, nan=0.0)
-    inc = np.zeros(v.size)
-    both = np.isfinite(v[1:]) & np.isfinite(v[:-1])
-    inc[1:] = np.where(both, 0.5 * (vv[1:] + vv[:-1]) / rate_hz, 0.0)
-    return np.cumsum(inc)
 
 
 def run_trip(
@@ -232,397 +302,154 @@ def run_trip(
 
     Returns
     -------
-    :class:`TripResult`. Never raises for bad data: failed/missing inputs are reported in ``steps``.
+    :class:`TripResult`. Never raises for bad data: failed/missing inputs are reported in ``status``.
     """
     cfg = config
-    rate = cfg.rate_hz
-    steps: dict[str, str] = {}
-    summary: dict[str, Any] = {}
+    rs = resample_step(raw, cfg)
+    flt = filter_step(rs, cfg)
+    pos = position_of(rs)
+    gears = gears_step(rs, flt, truck, cfg)
+    elev = elevation_step(rs, flt, pos, elevation, cfg)
+    mass = mass_step(raw, rs, flt, gears, elev, gradient_prior(rs, flt, elev, cfg), truck, weighbridge_mass_kg, cfg)
+    grad = gradient_step(rs, flt, elev, mass, truck, cfg)
+    traction = traction_step(rs, flt, grad, mass, truck)
+    seg = segmentation_step(rs, flt, cfg)
+    states = states_step(rs, flt, seg, cfg)
+    junctions = junctions_step(rs, flt, pos, cfg)
+    totals = totals_step(rs, flt, states, cfg)
+    status = {
+        "resample": rs.status,
+        "filter": flt.status,
+        "gears": gears.status,
+        "elevation": elev.status,
+        "mass": mass.status,
+        "gradient": grad.status,
+        "traction": traction.status,
+        "segmentation": seg.status,
+        "states": states.status,
+        "junctions": junctions.status,
+    }
+    summary = _summary(rs, gears, elev, mass, grad, seg, states, junctions, totals, status)
+    frame = _frame(rs, flt, gears, mass, grad, traction, states, totals)
+    return TripResult(frame, summary, status, seg.table, states.shares_a, states.shares_b, junctions.events)
 
-    # --- resample (§2.2.1) ------------------------------------------------------------------------
-    rs = resample_trip(
-        raw,
-        _SIGNALS_USED,
-        rate_hz=rate,
-        max_gap_s=cfg.gap_threshold_s,
-        max_hole_s=cfg.max_hole_s,
-        span_signals=[s for s in _SIGNALS_USED if s != "ignition"],
-    )
-    t = rs.grid.t_s
-    n = t.size
-    sig = rs.values
-    primary = "wheel_speed" if "wheel_speed" in sig else ("gps_speed" if "gps_speed" in sig else None)
-    if n == 0:
-        steps["resample"] = _skip("trip has no finite samples")
-    elif primary is None:
-        steps["resample"] = _skip("no wheel_speed or gps_speed signal")
-    else:
-        steps["resample"] = "ok"
-    summary["speed_source"] = primary
-    v_raw = sig[primary] if primary else np.full(n, np.nan)
-    valid = np.isfinite(v_raw)
-    summary["gaps"] = gap_intervals(rs.grid, rs.gaps.get(primary, ()) if primary else ())
 
-    # --- filter (§2.2.1) ---------------------------------------------------------------------------
-    fk = dict(order=cfg.filter_order, cutoff_hz=cfg.filter_cutoff_hz, rate_hz=rate)
-    if valid.any():
-        v = np.maximum(lowpass_runs(v_raw, **fk, valid=valid), 0.0)
-        acc = derivative(v, rate)
-        steps["filter"] = "ok"
-    else:
-        v = np.full(n, np.nan)
-        acc = np.full(n, np.nan)
-        steps["filter"] = _skip("no valid speed samples")
-    a_lat = lowpass_runs(sig["accel_lat"], **fk) if "accel_lat" in sig else None
-    dist = _cumtrapz(v, rate)
-    pedal = _switch(sig.get("accel_pedal"), n)
-    brake = _switch(sig.get("brake_switch"), n)
-    cruise = _switch(sig.get("cruise_active"), n)
-    clutch = _switch(sig.get("clutch_switch"), n)
-    w_eng = _switch(sig.get("engine_speed"), n)
-    torque = _switch(sig.get("engine_torque"), n)
-    lat, lon = sig.get("latitude"), sig.get("longitude")
-    has_pos = lat is not None and lon is not None and bool(np.isfinite(lat).any() & np.isfinite(lon).any())
-
-    # --- gears (§2.2.2) ----------------------------------------------------------------------------
-    gear = np.zeros(n, dtype=np.int64)
-    gchange = np.zeros(n, dtype=bool)
-    no_gc = np.ones(n, dtype=bool)
-    if "engine_speed" not in sig:
-        steps["gears"] = _skip("no engine_speed signal")
-    elif not valid.any():
-        steps["gears"] = _skip("no valid speed samples")
-    else:
-        gr = identify_gears(
-            w_eng,
-            v,
-            truck,
-            clutch=clutch if "clutch_switch" in sig else None,
-            min_speed_mps=cfg.gear_min_speed_mps,
-            tolerance=cfg.gear_tolerance,
-            window_s=cfg.gear_window_s,
-            rate_hz=rate,
-        )
-        gear, gchange, no_gc = gr.gear, gr.gear_change, gr.no_gear_change
-        steps["gears"] = "ok"
-    summary["gear_changes"] = int(gchange.sum())
-
-    # --- elevation and eq 2.1 gradient (§2.2.3) ----------------------------------------------------
-    dem = None
-    if elevation is None:
-        steps["elevation"] = _skip("no elevation source given")
-    elif not has_pos:
-        steps["elevation"] = _skip("no GPS position to query the elevation source")
-    else:
-        pos_ok = np.isfinite(lat) & np.isfinite(lon)
-        dem = np.full(n, np.nan)
-        name = repr(elevation)[:80]
-        try:  # a missing raster or a failing plug-in source must not crash the trip; query only real fixes
-            src = as_elevation_source(elevation)
-            name = src.name
-            dem[pos_ok] = src.elevation_m(lat[pos_ok], lon[pos_ok])
-        except Exception as exc:  # noqa: BLE001 - reported in the step status and the summary
-            dem[:] = np.nan
-            summary["elevation_error"] = f"{type(exc).__name__}: {exc}"
-        if np.isfinite(dem).any():
-            steps["elevation"] = "ok"
-            summary["elevation_source"] = name
+def missing_results(status: Mapping[str, StepStatus], totals: Totals, rs: Resampled) -> dict[str, Missing]:
+    """Every result that is not measured, with its reason: skipped/failed steps and fuel without a signal."""
+    out = {k: Missing(s.reason or Reason.STEP_ERROR, s.detail) for k, s in status.items() if not s.ok}
+    if totals.fuel_used_l is None:
+        if totals.fuel_source is None:
+            out["fuel"] = Missing(Reason.NO_SIGNAL, "no fuel_used_hr, fuel_used_lowres or fuel_rate signal")
         else:
-            dem = None
-            why = summary.get("elevation_error", "no data along the route")
-            steps["elevation"] = _skip(f"elevation source {name!r}: {why}")
-    gps_alt = sig.get("altitude")
-    if gps_alt is not None and not np.isfinite(gps_alt).any():
-        gps_alt = None
-    if dem is not None:
-        eq21 = grade_eq21(dem, v, rate, cfg.eq21_min_speed_mps, cfg.filter_cutoff_hz)
-        summary["eq21_source"] = "dem"
-    elif gps_alt is not None:
-        eq21 = grade_eq21(gps_alt, v, rate, cfg.eq21_min_speed_mps, cfg.filter_cutoff_hz)
-        summary["eq21_source"] = "gps_altitude_fallback"
-    else:
-        eq21 = np.full(n, np.nan)
-        summary["eq21_source"] = None
-    prior = fuse_gradient(t, dist, dem_elevation_m=dem, gps_altitude_m=gps_alt, params=cfg.fusion)
+            out["fuel"] = Missing(Reason.TOO_FEW_SAMPLES, f"{totals.fuel_source} has no finite sample")
+    return out
 
-    # --- mass (§2.2.5, §5.2.1) ---------------------------------------------------------------------
-    wb = weighbridge_mass_kg
-    if wb is None and raw.meta.get("weighbridge_mass_kg") is not None:
-        try:
-            wb = float(raw.meta["weighbridge_mass_kg"])  # type: ignore[arg-type]
-        except (TypeError, ValueError):
-            wb = None
-    if wb is not None and not (math.isfinite(wb) and wb > 0):
-        wb = None
-    mass_valid = np.ones(n, dtype=bool)
-    gw = sig.get("gross_weight")
-    summary["mass_change_t_s"] = None
-    if gw is not None:
-        i_change = detect_mass_change(
-            gw, rate_hz=rate, window_s=cfg.mass_change_window_s, threshold=cfg.mass_change_threshold
-        )
-        if i_change is not None:
-            mass_valid[i_change:] = False
-            summary["mass_change_t_s"] = float(t[i_change])
-    grade_for_mass = prior.grade_rad if prior.method != "none" else np.zeros(n)
-    eq22_kg = ls = None
-    reasons = []
-    if "engine_speed" in sig and "accel_pedal" in sig and valid.any():
-        p_eng = full_load_power_w(w_eng, truck, cfg.mass_band)
-        sel = full_power_mask(
-            pedal,
-            brake if "brake_switch" in sig else np.zeros(n),
-            cruise if "cruise_active" in sig else np.zeros(n),
-            no_gc,
-            p_eng,
-            pedal_threshold_pct=cfg.mass_pedal_pct,
-            hold_s=cfg.mass_hold_s,
-            rate_hz=rate,
-        )
-        sel &= valid & mass_valid & (v > cfg.ls_min_speed_mps) & (gear > 0)
-        m22 = mass_eq22(p_eng, v, acc, grade_for_mass, truck, cfg.wind_mps)[sel]
-        try:
-            fit = fit_lognormal(m22[(m22 > 1000) & (m22 < 200000)])
-            eq22_kg = fit.median_kg
-            summary["eq22_samples"] = fit.n
-        except ValueError:
-            reasons.append("eq 2.2: too few full-power samples")
-    else:
-        reasons.append("eq 2.2: needs engine_speed and accel_pedal")
-    F_wheel = wheel_force_from_torque_n(torque, gear, truck)
-    F_drive = F_wheel
-    fb_ok = np.zeros(n, dtype=bool)
-    joint = None
-    if "engine_torque" in sig and steps["gears"] == "ok":
-        fb_ok = (
-            valid
-            & mass_valid
-            & (gear > 0)
-            & no_gc
-            & (torque > cfg.ls_min_torque_pct)
-            & (v > cfg.ls_min_speed_mps)
-            & ~(brake > 0.5)
-            & ~(clutch > 0.5)
-        )
-        if "retarder_torque" in sig:
-            fb_ok &= ~(np.abs(sig["retarder_torque"]) > 0.5)
-        if cfg.rotating_inertia:
-            F_drive = F_wheel - rotating_mass_kg(gear, truck) * acc  # force left for the truck's own mass
-        y, phi = mass_regression_terms(F_drive, v, acc, grade_for_mass, truck)
-        try:
-            ls = fit_mass_least_squares(y, phi, fb_ok, block=max(round(rate), 1))
-        except ValueError:
-            reasons.append("least squares: too few suitable samples")
-        if dem is not None or gps_alt is not None:
-            ll = fusion_loglik_fn(t, dist, dem_elevation_m=dem, gps_altitude_m=gps_alt, params=cfg.fusion)
-            try:
-                joint = fit_mass_joint(F_drive, v, acc, fb_ok, ll, truck)
-            except ValueError:
-                reasons.append("joint ML: too few force-balance samples")
-        else:
-            reasons.append("joint ML: needs an elevation source or GPS altitude")
-    else:
-        reasons.append("least squares / joint ML: need engine_torque and identified gears")
-    summary["eq22_mass_kg"] = eq22_kg
-    summary["ls_mass_kg"] = ls.mass_kg if ls else None
-    summary["joint_mass_kg"] = joint.mass_kg if joint else None
-    summary["joint_mass_ci_kg"] = list(joint.ci_kg) if joint else None
-    summary["ls_mass_ci_kg"] = list(ls.ci_kg) if ls else None
-    # the improved estimate: joint ML (gradient marginalised) when available, else least squares
-    cands = [f for f in (joint, ls) if f is not None and 5000 < f.mass_kg < 100000]
-    best = cands[0] if cands else None
-    summary["improved_mass_kg"] = best.mass_kg if best else None
-    summary["improved_mass_method"] = ("joint_ml" if best is joint else "least_squares") if best else None
-    summary["mass_ci_kg"] = list(best.ci_kg) if best else None  # 95 % interval of the improved estimate
-    fms_kg = (
-        float(np.nanmedian(gw[: max(round(cfg.mass_change_window_s * rate), 1)]))
-        if gw is not None and np.isfinite(gw[: max(round(cfg.mass_change_window_s * rate), 1)]).any()
-        else None
-    )
-    if wb is not None:
-        mass_kg, method = wb, "weighbridge"
-    elif best is not None and 5000 < best.mass_kg < 100000:
-        mass_kg, method = best.mass_kg, ("joint_ml" if best is joint else "least_squares")
-    elif eq22_kg is not None:
-        mass_kg, method = eq22_kg, "eq2.2"
-    elif fms_kg is not None and fms_kg > 0:
-        mass_kg, method = fms_kg, "fms_gross_weight"
-    else:
-        mass_kg, method = truck.mass_kg, "nominal"
-    summary["mass_kg"] = float(mass_kg)
-    summary["mass_method"] = method
-    steps["mass"] = (
-        "ok"
-        if method in ("weighbridge", "joint_ml", "least_squares", "eq2.2")
-        else _skip("; ".join(reasons) + f" — using {method} mass")
+
+def _ci(fit: Any) -> list[float] | None:
+    return list(fit.ci_kg) if fit is not None else None
+
+
+def _summary(
+    rs: Resampled,
+    gears: Gears,
+    elev: Elevation,
+    mass: Mass,
+    grad: Gradient,
+    seg: Segments,
+    states: States,
+    junctions: Junctions,
+    totals: Totals,
+    status: Mapping[str, StepStatus],
+) -> TripSummary:
+    ch = mass.choice
+    return TripSummary(
+        speed_source=rs.speed_source,
+        gaps=rs.gaps,
+        gear_changes=int(gears.gear_change.sum()),
+        eq21_source=elev.eq21_source,
+        mass_change_t_s=mass.change_t_s,
+        eq22_mass_kg=mass.eq22_kg,
+        ls_mass_kg=mass.ls.mass_kg if mass.ls else None,
+        joint_mass_kg=mass.joint.mass_kg if mass.joint else None,
+        joint_mass_ci_kg=_ci(mass.joint),
+        ls_mass_ci_kg=_ci(mass.ls),
+        improved_mass_kg=ch.improved.mass_kg if ch.improved else None,
+        improved_mass_method=ch.improved_method,
+        mass_ci_kg=_ci(ch.improved),
+        mass_kg=float(ch.mass_kg),
+        mass_method=ch.method,
+        gradient_method=grad.method,
+        grade_eq21_available=bool(np.isfinite(elev.eq21_grade_rad).any()),
+        duration_s=totals.duration_s,
+        valid_s=totals.valid_s,
+        engine_on_s=totals.engine_on_s,
+        engine_on_source=states.engine_on_source,
+        distance_m=totals.distance_m,
+        distance_source=totals.distance_source,
+        fuel_source=totals.fuel_source,
+        fuel_used_l=totals.fuel_used_l,
+        l_per_100km=totals.l_per_100km,
+        n_samples=rs.n,
+        segment_count=len(seg.table),
+        junction_count=len(junctions.events),
+        missing=missing_results(status, totals, rs),
+        elevation_source=elev.source_name,
+        elevation_error=elev.error,
+        eq22_samples=mass.eq22_samples,
     )
 
-    # --- fused gradient (§2.2.3 + §5.2.2) ----------------------------------------------------------
-    fb = None
-    if fb_ok.any():
-        fb = np.where(
-            fb_ok, force_balance_grade(F_drive, acc, aero_force_n(v, truck.cda_m2), mass_kg, truck.crr), np.nan
-        )
-    fused = fuse_gradient(t, dist, dem_elevation_m=dem, gps_altitude_m=gps_alt, fb_grade_rad=fb, params=cfg.fusion)
-    if fused.method == "none":
-        grade, grade_std = np.zeros(n), np.full(n, np.nan)
-        steps["gradient"] = _skip("no elevation source, GPS altitude or engine torque; gradient set to 0")
-    else:
-        grade, grade_std = fused.grade_rad, fused.grade_std_rad
-        steps["gradient"] = "ok"
-    summary["gradient_method"] = fused.method
-    summary["grade_eq21_available"] = bool(np.isfinite(eq21).any())
 
-    # --- traction force (§2.2.6) -------------------------------------------------------------------
-    tf = traction_forces(v, acc, grade, mass_kg, truck)
-    steps["traction"] = "ok" if valid.any() else _skip("no valid speed samples")
-
-    # --- Douglas-Peucker segments and Group A (§2.3.1, Table 2-5) ----------------------------------
-    seg_frames = []
-    for a, b in valid_runs(valid & np.isfinite(v)):  # per gap-free run (few)
-        if b - a < 2:
-            continue
-        s = segment_speed(
-            t[a:b],
-            v[a:b],
-            cfg.dp_tolerance_mps,
-            accel_threshold_mps2=cfg.accel_threshold_mps2,
-            stationary_speed_mps=cfg.stationary_speed_mps,
-        )
-        s["i_start"] += a
-        s["i_end"] += a
-        seg_frames.append(s)
-    segments = (
-        pd.concat(seg_frames, ignore_index=True)
-        if seg_frames
-        else segment_speed(np.zeros(0), np.zeros(0), cfg.dp_tolerance_mps)
-    )
-    steps["segmentation"] = "ok" if len(segments) else _skip("no gap-free run of at least 2 speed samples")
-
-    # --- states (Tables 2-5/2-6) -------------------------------------------------------------------
-    st_a = state_a_per_sample(n, segments, v, cfg.stationary_speed_mps)
-    a_codes = np.asarray(st_a.codes)
-    moving = valid & (a_codes != STATES_A.index("")) & (a_codes != STATES_A.index(StateA.STATIONARY.value))
-    st_b = state_b_per_sample(brake, cruise, pedal, moving, cfg.pedal_threshold_pct)
-    if "engine_speed" in sig:
-        engine_on = w_eng > cfg.engine_on_speed_radps
-        on_src = "engine_speed"
-    elif "ignition" in sig:
-        engine_on = sig["ignition"] > 0.5
-        on_src = "ignition"
-    else:
-        engine_on = valid.copy()
-        on_src = "valid_speed"
-    summary["engine_on_source"] = on_src
-    names_a = [s.value for s in StateA]
-    names_b = [s.value for s in StateB]
-    state_a = state_shares(st_a, engine_on & valid, v, names_a, rate)
-    state_b = state_shares(st_b, moving, v, names_b, rate)
-    if not len(segments):
-        steps["states"] = _skip("no segments")
-    elif "accel_pedal" not in sig:
-        steps["states"] = "ok (group B without pedal: accelerator/coasting unknown)"
-    else:
-        steps["states"] = "ok"
-
-    # --- junctions (§2.3.2) ------------------------------------------------------------------------
-    if a_lat is None and not has_pos:
-        junctions = pd.DataFrame({c: pd.Series(dtype="float64") for c in JUNCTION_COLUMNS})
-        steps["junctions"] = _skip("no lateral acceleration and no GPS position")
-    else:
-        junctions = detect_junctions(
-            t,
-            v,
-            accel_lat_mps2=a_lat,
-            lat_deg=lat if has_pos else None,
-            lon_deg=lon if has_pos else None,
-            heading_deg=sig.get("bearing") if has_pos else None,
-            rate_hz=rate,
-            params=cfg.junctions,
-        )
-        steps["junctions"] = (
-            "ok"
-            if a_lat is not None and has_pos
-            else ("ok (GPS curvature only)" if has_pos else "ok (accelerometer only)")
-        )
-
-    # --- summary -----------------------------------------------------------------------------------
-    dt = 1.0 / rate
-    summary["duration_s"] = float(t[-1] - t[0]) if n else 0.0
-    summary["valid_s"] = float(valid.sum() * dt)
-    summary["engine_on_s"] = float(np.count_nonzero(engine_on) * dt)
-    dist_hr = sig.get("distance_hr")
-    if dist_hr is not None and np.isfinite(dist_hr).sum() >= 2:
-        d_fin = dist_hr[np.isfinite(dist_hr)]
-        summary["distance_m"] = float(d_fin[-1] - d_fin[0])
-        summary["distance_source"] = "distance_hr"
-    else:
-        summary["distance_m"] = float(dist[-1]) if n else 0.0
-        summary["distance_source"] = "speed_integral"
-    fuel_cum = np.full(n, np.nan)
-    for name in ("fuel_used_hr", "fuel_used_lowres"):
-        f = sig.get(name)
-        if f is not None and np.isfinite(f).any():
-            fuel_cum = f - f[np.isfinite(f)][0]
-            summary["fuel_source"] = name
-            break
-    else:
-        if "fuel_rate" in sig:
-            fuel_cum = _cumtrapz(sig["fuel_rate"], rate) / 3600.0
-            summary["fuel_source"] = "fuel_rate_integral"
-        else:
-            summary["fuel_source"] = None
-    fin = fuel_cum[np.isfinite(fuel_cum)]
-    summary["fuel_used_l"] = float(fin[-1]) if fin.size else None
-    dm = summary["distance_m"]
-    summary["l_per_100km"] = (
-        (summary["fuel_used_l"] / dm * 1e5) if summary["fuel_used_l"] is not None and dm > 100 else None
-    )
-    summary["n_samples"] = int(n)
-    summary["segment_count"] = len(segments)
-    summary["junction_count"] = len(junctions)
-    summary["missing"] = {k: s[len("skipped: ") :] for k, s in steps.items() if s.startswith("skipped")}
-
-    frame = pd.DataFrame(
+def _frame(
+    rs: Resampled,
+    flt: Filtered,
+    gears: Gears,
+    mass: Mass,
+    grad: Gradient,
+    traction: Traction,
+    states: States,
+    totals: Totals,
+) -> pd.DataFrame:
+    n = rs.n
+    tf = traction.forces
+    return pd.DataFrame(
         {
-            C.T_S: t,
-            C.VALID: valid,
-            C.SPEED_MPS: v,
-            C.SPEED_RAW_MPS: v_raw,
-            C.ACCEL_MPS2: acc,
-            C.DISTANCE_M: dist,
-            C.PEDAL_PCT: pedal,
-            C.BRAKE: brake > 0.5,
-            C.CRUISE: cruise > 0.5,
-            C.CLUTCH: clutch > 0.5,
-            C.ENGINE_SPEED_RADPS: w_eng,
-            C.ENGINE_TORQUE_PCT: torque,
-            C.FUEL_RATE_LPH: _switch(sig.get("fuel_rate"), n),
-            C.FUEL_USED_L: fuel_cum,
-            C.GEAR: gear,
-            C.GEAR_CHANGE: gchange,
-            C.NO_GEAR_CHANGE_2S: no_gc,
-            C.GRADE_RAD: grade,
-            C.GRADE_STD_RAD: grade_std,
-            C.MASS_KG: np.full(n, float(mass_kg)),
-            C.MASS_VALID: mass_valid,
+            C.T_S: rs.t_s,
+            C.VALID: rs.valid,
+            C.SPEED_MPS: flt.speed_mps,
+            C.SPEED_RAW_MPS: rs.speed_raw_mps,
+            C.ACCEL_MPS2: flt.accel_mps2,
+            C.DISTANCE_M: flt.distance_m,
+            C.PEDAL_PCT: rs.channel("accel_pedal"),
+            C.BRAKE: rs.channel("brake_switch") > 0.5,
+            C.CRUISE: rs.channel("cruise_active") > 0.5,
+            C.CLUTCH: rs.channel("clutch_switch") > 0.5,
+            C.ENGINE_SPEED_RADPS: rs.channel("engine_speed"),
+            C.ENGINE_TORQUE_PCT: rs.channel("engine_torque"),
+            C.FUEL_RATE_LPH: rs.channel("fuel_rate"),
+            C.FUEL_USED_L: totals.fuel_used_cum_l,
+            C.GEAR: gears.gear,
+            C.GEAR_CHANGE: gears.gear_change,
+            C.NO_GEAR_CHANGE_2S: gears.no_gear_change,
+            C.GRADE_RAD: grad.grade_rad,
+            C.GRADE_STD_RAD: grad.grade_std_rad,
+            C.MASS_KG: np.full(n, float(mass.choice.mass_kg)),
+            C.MASS_VALID: mass.mass_valid,
             C.TRACTION_FORCE_N: tf.traction_n,
             C.F_INERTIA_N: tf.inertia_n,
             C.F_GRADE_N: tf.grade_n,
             C.F_AERO_N: tf.aero_n,
             C.F_ROLL_N: tf.roll_n,
-            C.LAT_DEG: _switch(lat, n),
-            C.LON_DEG: _switch(lon, n),
-            C.HEADING_DEG: _switch(sig.get("bearing"), n),
-            C.ACCEL_LAT_MPS2: _switch(a_lat, n),
-            C.STATE_A: st_a,
-            C.STATE_B: st_b,
-            C.ENGINE_ON: engine_on,
+            C.LAT_DEG: rs.channel("latitude"),
+            C.LON_DEG: rs.channel("longitude"),
+            C.HEADING_DEG: rs.channel("bearing"),
+            C.ACCEL_LAT_MPS2: flt.accel_lat_mps2 if flt.accel_lat_mps2 is not None else np.full(n, np.nan),
+            C.STATE_A: states.state_a,
+            C.STATE_B: states.state_b,
+            C.ENGINE_ON: states.engine_on,
         },
         columns=list(FRAME_COLUMNS),
         copy=False,
-    )  # fresh arrays: no need to copy/consolidate 35 columns
-    return TripResult(frame, summary, steps, segments, state_a, state_b, junctions)
+    )  # fresh arrays: no need to copy/consolidate the columns
 
 
 def config_to_dict(config: TripConfig) -> dict[str, Any]:

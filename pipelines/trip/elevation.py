@@ -26,7 +26,8 @@ FloatArray = npt.NDArray[np.float64]
 class ElevationSource(Protocol):
     """Maps positions to ground elevation: ``elevation_m(lat_deg, lon_deg) -> metres`` (NaN outside)."""
 
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def elevation_m(self, lat_deg: FloatArray, lon_deg: FloatArray) -> FloatArray: ...
 
@@ -117,7 +118,7 @@ def as_elevation_source(
     if isinstance(src, str | Path):
         return RasterElevation.open(src)
     if callable(getattr(src, "elevation_m", None)):  # duck-typed source without a name
-        return CallableElevation(src.elevation_m, name=type(src).__name__)  # type: ignore[union-attr]
+        return CallableElevation(src.elevation_m, name=type(src).__name__)  # type: ignore[attr-defined]
     if callable(src):
         return CallableElevation(src)
     raise TripInputError(f"elevation must be an ElevationSource, a raster path or a callable, got {type(src)!r}")

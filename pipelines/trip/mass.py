@@ -29,6 +29,7 @@ not confounded), with a profile-likelihood confidence interval.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
@@ -392,3 +393,91 @@ def fit_mass_joint(
     m_lo = optimize.brentq(g, lo, M, xtol=20.0) if g(lo) < 0 else lo
     m_hi = optimize.brentq(g, M, hi, xtol=20.0) if g(hi) < 0 else hi
     return MassFit(M, (float(m_lo), float(m_hi)), int(np.count_nonzero(m)), level)
+
+
+# --------------------------------------------------------------------------------------------- policy
+@dataclass(frozen=True)
+class MassBounds:
+    """Plausibility bounds of the mass estimators [kg].
+
+    Attributes
+    ----------
+    eq22_sample_kg : per-sample eq 2.2 values outside are dropped before the log-normal fit (a sample with
+        a + gα near zero divides by almost nothing: such values are not estimates)
+    plausible_kg : a fitted gross mass outside is not a loaded or empty HGV (Table 2-8: 30–44 t laden,
+        ≈ 15 t empty) and is not used
+    """
+
+    eq22_sample_kg: tuple[float, float] = (1000.0, 200000.0)
+    plausible_kg: tuple[float, float] = (5000.0, 100000.0)
+
+    def __post_init__(self) -> None:
+        for name in ("eq22_sample_kg", "plausible_kg"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo < hi:
+                raise TripInputError(f"MassBounds.{name} must be (lo, hi) with 0 < lo < hi [kg], got {(lo, hi)!r}")
+
+    def plausible(self, mass_kg: float) -> bool:
+        lo, hi = self.plausible_kg
+        return lo < mass_kg < hi
+
+
+class MassMethod(StrEnum):
+    """Where the mass used for the force balance came from, best first."""
+
+    WEIGHBRIDGE = "weighbridge"
+    JOINT_ML = "joint_ml"
+    LEAST_SQUARES = "least_squares"
+    EQ22 = "eq2.2"
+    FMS_GROSS_WEIGHT = "fms_gross_weight"
+    NOMINAL = "nominal"
+
+
+@dataclass(frozen=True)
+class MassChoice:
+    """The mass used for the trip's force balance [kg] and the best estimate with its 95 % interval.
+
+    Attributes
+    ----------
+    mass_kg, method : the mass used and where it came from (:class:`MassMethod` value)
+    improved : the best plausible improved estimate (joint ML, else least squares) or ``None``
+    improved_method : its method name
+    """
+
+    mass_kg: float
+    method: str
+    improved: MassFit | None
+    improved_method: str | None
+
+    @property
+    def measured(self) -> bool:
+        """True when the mass comes from the weighbridge or an estimator (not an FMS reading or the nominal)."""
+        return self.method not in (MassMethod.FMS_GROSS_WEIGHT, MassMethod.NOMINAL)
+
+
+def select_mass(
+    *,
+    weighbridge_kg: float | None,
+    improved: list[tuple[str, MassFit | None]],
+    eq22_kg: float | None,
+    fms_kg: float | None,
+    nominal_kg: float,
+    bounds: MassBounds = MassBounds(),
+) -> MassChoice:
+    """The mass-selection policy of the trip flow (§2.2.5 and beyond).
+
+    Order: the weighbridge mass at departure when known (the thesis's reference); else the first plausible
+    improved estimate of ``improved`` (in preference order, e.g. joint ML then least squares, §5.2.1); else
+    the eq 2.2 log-normal median; else the FMS gross weight at departure (air-suspension reading, noisy);
+    else the truck's nominal mass. Improved estimates outside ``bounds.plausible_kg`` are not used.
+    """
+    best_name, best = next(((m, f) for m, f in improved if f is not None and bounds.plausible(f.mass_kg)), (None, None))
+    if weighbridge_kg is not None:
+        return MassChoice(float(weighbridge_kg), MassMethod.WEIGHBRIDGE.value, best, best_name)
+    if best is not None:
+        return MassChoice(float(best.mass_kg), str(best_name), best, best_name)
+    if eq22_kg is not None:
+        return MassChoice(float(eq22_kg), MassMethod.EQ22.value, None, None)
+    if fms_kg is not None and fms_kg > 0:
+        return MassChoice(float(fms_kg), MassMethod.FMS_GROSS_WEIGHT.value, None, None)
+    return MassChoice(float(nominal_kg), MassMethod.NOMINAL.value, None, None)

@@ -1,0 +1,683 @@
+"""The named steps of the per-trip flow (thesis §2.2–2.3), each a small function returning a typed result.
+
+:func:`pipelines.flows.run_trip` wires them in order (pvlib ``ModelChain`` style: one function per step,
+each with a :class:`~pipelines.status.StepStatus`): :func:`resample_step` → :func:`filter_step` →
+:func:`gears_step` → :func:`elevation_step` → :func:`mass_step` → :func:`gradient_step` →
+:func:`traction_step` → :func:`segmentation_step` → :func:`states_step` → :func:`junctions_step` →
+:func:`totals_step`. A step never raises for bad data; what it could not do is in its status, with a
+:class:`~pipelines.status.Reason` code.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from pipelines.status import Reason, StepStatus
+from pipelines.trip.elevation import ElevationSource, as_elevation_source
+from pipelines.trip.filtering import derivative, lowpass_runs
+from pipelines.trip.gears import identify_gears
+from pipelines.trip.gradient import GradientEstimate, force_balance_grade, fuse_gradient, fusion_loglik_fn, grade_eq21
+from pipelines.trip.junctions import JUNCTION_COLUMNS, detect_junctions
+from pipelines.trip.mass import (
+    MassChoice,
+    MassFit,
+    detect_mass_change,
+    fit_lognormal,
+    fit_mass_joint,
+    fit_mass_least_squares,
+    full_load_power_w,
+    full_power_mask,
+    mass_eq22,
+    mass_regression_terms,
+    rotating_mass_kg,
+    select_mass,
+)
+from pipelines.trip.resample import gap_intervals, resample_trip, valid_runs
+from pipelines.trip.segmentation import StateA, segment_speed
+from pipelines.trip.states import STATES_A, StateB, state_a_per_sample, state_b_per_sample, state_shares
+from pipelines.trip.traction import TractionForces, aero_force_n, traction_forces, wheel_force_from_torque_n
+from pipelines.tripdata import RawTrip
+from pipelines.truck import TruckSpec
+
+if TYPE_CHECKING:
+    from pipelines.flows import TripConfig
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+ElevationLike = ElevationSource | Callable[[FloatArray, FloatArray], npt.ArrayLike] | None
+
+#: the raw signals the flow reads
+SIGNALS_USED = (
+    "wheel_speed",
+    "gps_speed",
+    "engine_speed",
+    "accel_pedal",
+    "brake_switch",
+    "cruise_active",
+    "clutch_switch",
+    "engine_torque",
+    "retarder_torque",
+    "fuel_rate",
+    "fuel_used_hr",
+    "fuel_used_lowres",
+    "distance_hr",
+    "latitude",
+    "longitude",
+    "altitude",
+    "bearing",
+    "accel_lat",
+    "gross_weight",
+    "ignition",
+)
+
+
+def _nan_if_none(x: FloatArray | None, n: int) -> FloatArray:
+    return np.full(n, np.nan) if x is None else x
+
+
+def cumtrapz(v: FloatArray, rate_hz: float) -> FloatArray:
+    """Cumulative ∫v dt over finite samples (non-finite samples add nothing) [unit·s]."""
+    vv = np.nan_to_num(v, nan=0.0)
+    inc = np.zeros(v.size)
+    both = np.isfinite(v[1:]) & np.isfinite(v[:-1])
+    inc[1:] = np.where(both, 0.5 * (vv[1:] + vv[:-1]) / rate_hz, 0.0)
+    return np.cumsum(inc)
+
+
+# --------------------------------------------------------------------------------------------- resample
+@dataclass(frozen=True)
+class Resampled:
+    """The trip on the common grid (§2.2.1).
+
+    Attributes
+    ----------
+    t_s : grid times [s]; sig : signal name → values on the grid (wire units; NaN across long gaps)
+    speed_source : ``wheel_speed``, ``gps_speed`` or ``None``; speed_raw_mps : that signal on the grid
+    valid : samples with a finite primary speed; gaps : the primary speed's gaps [{t_start_s, t_end_s}]
+    """
+
+    t_s: FloatArray
+    sig: Mapping[str, FloatArray]
+    speed_source: str | None
+    speed_raw_mps: FloatArray
+    valid: BoolArray
+    gaps: list[dict[str, float]]
+    status: StepStatus
+
+    @property
+    def n(self) -> int:
+        return int(self.t_s.size)
+
+    def channel(self, name: str) -> FloatArray:
+        """Signal ``name`` on the grid, all-NaN when it was not logged."""
+        return _nan_if_none(self.sig.get(name), self.n)
+
+    def has(self, name: str) -> bool:
+        return name in self.sig
+
+
+def resample_step(raw: RawTrip, cfg: TripConfig) -> Resampled:
+    """Resample every used signal onto the common grid without bridging long gaps (§2.2.1)."""
+    rs = resample_trip(
+        raw,
+        SIGNALS_USED,
+        rate_hz=cfg.rate_hz,
+        max_gap_s=cfg.gap_threshold_s,
+        max_hole_s=cfg.max_hole_s,
+        span_signals=[s for s in SIGNALS_USED if s != "ignition"],
+    )
+    t = rs.grid.t_s
+    sig = rs.values
+    primary = "wheel_speed" if "wheel_speed" in sig else ("gps_speed" if "gps_speed" in sig else None)
+    if t.size == 0:
+        status = StepStatus.skipped(Reason.NO_SAMPLES, "trip has no finite samples")
+    elif primary is None:
+        status = StepStatus.skipped(Reason.NO_SPEED, "no wheel_speed or gps_speed signal")
+    else:
+        status = StepStatus.done()
+    v_raw = sig[primary] if primary else np.full(t.size, np.nan)
+    gaps = gap_intervals(rs.grid, rs.gaps.get(primary, ()) if primary else ())
+    return Resampled(t, sig, primary, v_raw, np.isfinite(v_raw), gaps, status)
+
+
+# --------------------------------------------------------------------------------------------- filter
+@dataclass(frozen=True)
+class Filtered:
+    """Filtered speed [m/s], its derivative [m/s²], filtered lateral acceleration [m/s²] and distance [m]."""
+
+    speed_mps: FloatArray
+    accel_mps2: FloatArray
+    accel_lat_mps2: FloatArray | None
+    distance_m: FloatArray
+    status: StepStatus
+
+
+def filter_step(rs: Resampled, cfg: TripConfig) -> Filtered:
+    """4th-order zero-phase Butterworth low-pass at 1 Hz per gap-free run; acceleration = d/dt of it (§2.2.1)."""
+    fk: dict[str, Any] = dict(order=cfg.filter_order, cutoff_hz=cfg.filter_cutoff_hz, rate_hz=cfg.rate_hz)
+    if rs.valid.any():
+        v = np.maximum(lowpass_runs(rs.speed_raw_mps, **fk, valid=rs.valid), 0.0)
+        acc = derivative(v, cfg.rate_hz)
+        status = StepStatus.done()
+    else:
+        v = np.full(rs.n, np.nan)
+        acc = np.full(rs.n, np.nan)
+        status = StepStatus.skipped(Reason.NO_SPEED, "no valid speed samples")
+    a_lat = lowpass_runs(rs.sig["accel_lat"], **fk) if rs.has("accel_lat") else None
+    return Filtered(v, acc, a_lat, cumtrapz(v, cfg.rate_hz), status)
+
+
+@dataclass(frozen=True)
+class Position:
+    """GPS position on the grid [deg] (``None`` when not logged) and whether any fix is finite."""
+
+    lat_deg: FloatArray | None
+    lon_deg: FloatArray | None
+    has_fix: bool
+
+
+def position_of(rs: Resampled) -> Position:
+    lat, lon = rs.sig.get("latitude"), rs.sig.get("longitude")
+    has = lat is not None and lon is not None and bool(np.isfinite(lat).any() & np.isfinite(lon).any())
+    return Position(lat, lon, has)
+
+
+# --------------------------------------------------------------------------------------------- gears
+@dataclass(frozen=True)
+class Gears:
+    """Identified gear per sample (0 = none), gear-change events and the ±2 s no-change mask (§2.2.2)."""
+
+    gear: npt.NDArray[np.int64]
+    gear_change: BoolArray
+    no_gear_change: BoolArray
+    status: StepStatus
+
+
+def gears_step(rs: Resampled, flt: Filtered, truck: TruckSpec, cfg: TripConfig) -> Gears:
+    """Gear from the engine-speed / vehicle-speed ratio (§2.2.2, Fig 2-6)."""
+    n = rs.n
+    if not rs.has("engine_speed"):
+        return Gears(
+            np.zeros(n, np.int64),
+            np.zeros(n, bool),
+            np.ones(n, bool),
+            StepStatus.skipped(Reason.NO_SIGNAL, "no engine_speed signal"),
+        )
+    if not rs.valid.any():
+        return Gears(
+            np.zeros(n, np.int64),
+            np.zeros(n, bool),
+            np.ones(n, bool),
+            StepStatus.skipped(Reason.NO_SPEED, "no valid speed samples"),
+        )
+    gr = identify_gears(
+        rs.channel("engine_speed"),
+        flt.speed_mps,
+        truck,
+        clutch=rs.channel("clutch_switch") if rs.has("clutch_switch") else None,
+        min_speed_mps=cfg.gear_min_speed_mps,
+        tolerance=cfg.gear_tolerance,
+        window_s=cfg.gear_window_s,
+        rate_hz=cfg.rate_hz,
+    )
+    return Gears(gr.gear, gr.gear_change, gr.no_gear_change, StepStatus.done())
+
+
+# --------------------------------------------------------------------------------------------- elevation
+@dataclass(frozen=True)
+class Elevation:
+    """Ground elevation from the DEM [m] (``None`` without one), usable GPS altitude [m] and the eq 2.1 grade.
+
+    ``source_name`` names the DEM that answered; ``error`` is the exception text of a failing source.
+    """
+
+    dem_m: FloatArray | None
+    gps_altitude_m: FloatArray | None
+    source_name: str | None
+    error: str | None
+    eq21_grade_rad: FloatArray
+    eq21_source: str | None
+    status: StepStatus
+
+
+def elevation_step(rs: Resampled, flt: Filtered, pos: Position, elevation: ElevationLike, cfg: TripConfig) -> Elevation:
+    """Query the elevation source along the route and compute eq 2.1 θ = Δh / (v t_s) (§2.2.3)."""
+    n = rs.n
+    dem: FloatArray | None = None
+    name: str | None = None
+    error: str | None = None
+    if elevation is None:
+        status = StepStatus.skipped(Reason.NO_ELEVATION_SOURCE, "no elevation source given")
+    elif not pos.has_fix:
+        status = StepStatus.skipped(Reason.NO_POSITION, "no GPS position to query the elevation source")
+    else:
+        assert pos.lat_deg is not None and pos.lon_deg is not None
+        pos_ok = np.isfinite(pos.lat_deg) & np.isfinite(pos.lon_deg)
+        dem = np.full(n, np.nan)
+        label = repr(elevation)[:80]
+        try:  # a missing raster or a failing plug-in source must not crash the trip; query only real fixes
+            src = as_elevation_source(elevation)
+            label = src.name
+            dem[pos_ok] = src.elevation_m(pos.lat_deg[pos_ok], pos.lon_deg[pos_ok])
+        except Exception as exc:  # noqa: BLE001 - reported in the step status and the summary
+            dem[:] = np.nan
+            error = f"{type(exc).__name__}: {exc}"
+        if np.isfinite(dem).any():
+            status = StepStatus.done()
+            name = label
+        else:
+            dem = None
+            why = error or "no data along the route"
+            code = Reason.ELEVATION_SOURCE_FAILED if error else Reason.NO_ELEVATION_DATA
+            status = StepStatus.skipped(code, f"elevation source {label!r}: {why}")
+    gps_alt = rs.sig.get("altitude")
+    if gps_alt is not None and not np.isfinite(gps_alt).any():
+        gps_alt = None
+    v = flt.speed_mps
+    if dem is not None:
+        eq21 = grade_eq21(dem, v, cfg.rate_hz, cfg.eq21_min_speed_mps, cfg.filter_cutoff_hz)
+        eq21_source: str | None = "dem"
+    elif gps_alt is not None:
+        eq21 = grade_eq21(gps_alt, v, cfg.rate_hz, cfg.eq21_min_speed_mps, cfg.filter_cutoff_hz)
+        eq21_source = "gps_altitude_fallback"
+    else:
+        eq21 = np.full(n, np.nan)
+        eq21_source = None
+    return Elevation(dem, gps_alt, name, error, eq21, eq21_source, status)
+
+
+# --------------------------------------------------------------------------------------------- mass
+def weighbridge_mass(raw: RawTrip, given_kg: float | None) -> float | None:
+    """The departure mass from the weighbridge [kg]: ``given_kg``, else ``raw.meta``; ``None`` if unusable."""
+    wb = given_kg
+    if wb is None and raw.meta.get("weighbridge_mass_kg") is not None:
+        try:
+            wb = float(raw.meta["weighbridge_mass_kg"])  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            wb = None
+    if wb is not None and not (math.isfinite(wb) and wb > 0):
+        wb = None
+    return wb
+
+
+@dataclass(frozen=True)
+class Mass:
+    """Every mass estimate of the trip and the one used (§2.2.5, §5.2.1).
+
+    Attributes
+    ----------
+    choice : the mass used for the force balance, its method and interval (:func:`~pipelines.trip.mass.select_mass`)
+    eq22_kg, eq22_samples : thesis eq 2.2 log-normal median [kg] and its sample count
+    ls, joint : least-squares and joint-ML fits (``None`` where not possible)
+    mass_valid : samples before any detected mass change; change_t_s : its time [s]
+    drive_force_n : wheel force from the engine torque, less the rotating parts' inertia [N]
+    force_balance_ok : samples where the force balance holds (driving torque, known gear, no brake/shift)
+    reasons : why estimators could not run
+    """
+
+    choice: MassChoice
+    eq22_kg: float | None
+    eq22_samples: int | None
+    ls: MassFit | None
+    joint: MassFit | None
+    mass_valid: BoolArray
+    change_t_s: float | None
+    drive_force_n: FloatArray
+    force_balance_ok: BoolArray
+    reasons: tuple[str, ...]
+    status: StepStatus
+
+
+def mass_step(
+    raw: RawTrip,
+    rs: Resampled,
+    flt: Filtered,
+    gears: Gears,
+    elev: Elevation,
+    prior: GradientEstimate,
+    truck: TruckSpec,
+    weighbridge_mass_kg: float | None,
+    cfg: TripConfig,
+) -> Mass:
+    """Mass change detection, eq 2.2 on full-power samples, least squares and joint ML, then the policy."""
+    n, rate = rs.n, cfg.rate_hz
+    t, v, acc, valid = rs.t_s, flt.speed_mps, flt.accel_mps2, rs.valid
+    gear, no_gc = gears.gear, gears.no_gear_change
+    wb = weighbridge_mass(raw, weighbridge_mass_kg)
+    mass_valid = np.ones(n, dtype=bool)
+    gw = rs.sig.get("gross_weight")
+    change_t_s = None
+    if gw is not None:
+        i_change = detect_mass_change(
+            gw, rate_hz=rate, window_s=cfg.mass_change_window_s, threshold=cfg.mass_change_threshold
+        )
+        if i_change is not None:
+            mass_valid[i_change:] = False
+            change_t_s = float(t[i_change])
+    grade_for_mass = prior.grade_rad if prior.method != "none" else np.zeros(n)
+    brake, clutch, torque = rs.channel("brake_switch"), rs.channel("clutch_switch"), rs.channel("engine_torque")
+    eq22_kg = None
+    eq22_n = None
+    ls = joint = None
+    reasons: list[str] = []
+    if rs.has("engine_speed") and rs.has("accel_pedal") and valid.any():
+        p_eng = full_load_power_w(rs.channel("engine_speed"), truck, cfg.mass_band)
+        sel = full_power_mask(
+            rs.channel("accel_pedal"),
+            brake if rs.has("brake_switch") else np.zeros(n),
+            rs.channel("cruise_active") if rs.has("cruise_active") else np.zeros(n),
+            no_gc,
+            p_eng,
+            pedal_threshold_pct=cfg.mass_pedal_pct,
+            hold_s=cfg.mass_hold_s,
+            rate_hz=rate,
+        )
+        sel &= valid & mass_valid & (v > cfg.ls_min_speed_mps) & (gear > 0)
+        m22 = mass_eq22(p_eng, v, acc, grade_for_mass, truck, cfg.wind_mps)[sel]
+        lo, hi = cfg.mass_bounds.eq22_sample_kg
+        try:
+            fit = fit_lognormal(m22[(m22 > lo) & (m22 < hi)])
+            eq22_kg, eq22_n = fit.median_kg, fit.n
+        except ValueError:
+            reasons.append("eq 2.2: too few full-power samples")
+    else:
+        reasons.append("eq 2.2: needs engine_speed and accel_pedal")
+    F_wheel = wheel_force_from_torque_n(torque, gear, truck)
+    F_drive = F_wheel
+    fb_ok = np.zeros(n, dtype=bool)
+    if rs.has("engine_torque") and gears.status.ok:
+        fb_ok = (
+            valid
+            & mass_valid
+            & (gear > 0)
+            & no_gc
+            & (torque > cfg.ls_min_torque_pct)
+            & (v > cfg.ls_min_speed_mps)
+            & ~(brake > 0.5)
+            & ~(clutch > 0.5)
+        )
+        if rs.has("retarder_torque"):
+            fb_ok &= ~(np.abs(rs.sig["retarder_torque"]) > 0.5)
+        if cfg.rotating_inertia:
+            F_drive = F_wheel - rotating_mass_kg(gear, truck) * acc  # force left for the truck's own mass
+        y, phi = mass_regression_terms(F_drive, v, acc, grade_for_mass, truck)
+        try:
+            ls = fit_mass_least_squares(y, phi, fb_ok, block=max(round(rate), 1))
+        except ValueError:
+            reasons.append("least squares: too few suitable samples")
+        if elev.dem_m is not None or elev.gps_altitude_m is not None:
+            ll = fusion_loglik_fn(
+                t, flt.distance_m, dem_elevation_m=elev.dem_m, gps_altitude_m=elev.gps_altitude_m, params=cfg.fusion
+            )
+            try:
+                joint = fit_mass_joint(F_drive, v, acc, fb_ok, ll, truck)
+            except ValueError:
+                reasons.append("joint ML: too few force-balance samples")
+        else:
+            reasons.append("joint ML: needs an elevation source or GPS altitude")
+    else:
+        reasons.append("least squares / joint ML: need engine_torque and identified gears")
+    window = max(round(cfg.mass_change_window_s * rate), 1)
+    fms_kg = float(np.nanmedian(gw[:window])) if gw is not None and np.isfinite(gw[:window]).any() else None
+    choice = select_mass(
+        weighbridge_kg=wb,
+        improved=[("joint_ml", joint), ("least_squares", ls)],
+        eq22_kg=eq22_kg,
+        fms_kg=fms_kg,
+        nominal_kg=truck.mass_kg,
+        bounds=cfg.mass_bounds,
+    )
+    if choice.measured:
+        status = StepStatus.done()
+    else:
+        status = StepStatus.skipped(Reason.ASSUMED_VALUE, "; ".join(reasons) + f" — using {choice.method} mass")
+    return Mass(choice, eq22_kg, eq22_n, ls, joint, mass_valid, change_t_s, F_drive, fb_ok, tuple(reasons), status)
+
+
+# --------------------------------------------------------------------------------------------- gradient
+@dataclass(frozen=True)
+class Gradient:
+    """Fused road gradient θ [rad] and its 1-σ [rad] (§2.2.3 + §5.2.2)."""
+
+    grade_rad: FloatArray
+    grade_std_rad: FloatArray
+    method: str
+    status: StepStatus
+
+
+def gradient_prior(rs: Resampled, flt: Filtered, elev: Elevation, cfg: TripConfig) -> GradientEstimate:
+    """The gradient from DEM and GPS altitude alone (before the mass is known): the mass estimators' prior."""
+    return fuse_gradient(
+        rs.t_s, flt.distance_m, dem_elevation_m=elev.dem_m, gps_altitude_m=elev.gps_altitude_m, params=cfg.fusion
+    )
+
+
+def gradient_step(
+    rs: Resampled, flt: Filtered, elev: Elevation, mass: Mass, truck: TruckSpec, cfg: TripConfig
+) -> Gradient:
+    """Kalman fusion of DEM, GPS altitude and the force-balance gradient at the chosen mass."""
+    n = rs.n
+    fb = None
+    if mass.force_balance_ok.any():
+        fb = np.where(
+            mass.force_balance_ok,
+            force_balance_grade(
+                mass.drive_force_n,
+                flt.accel_mps2,
+                aero_force_n(flt.speed_mps, truck.cda_m2),
+                mass.choice.mass_kg,
+                truck.crr,
+            ),
+            np.nan,
+        )
+    fused = fuse_gradient(
+        rs.t_s,
+        flt.distance_m,
+        dem_elevation_m=elev.dem_m,
+        gps_altitude_m=elev.gps_altitude_m,
+        fb_grade_rad=fb,
+        params=cfg.fusion,
+    )
+    if fused.method == "none":
+        return Gradient(
+            np.zeros(n),
+            np.full(n, np.nan),
+            fused.method,
+            StepStatus.skipped(
+                Reason.NO_SIGNAL, "no elevation source, GPS altitude or engine torque; gradient set to 0"
+            ),
+        )
+    return Gradient(fused.grade_rad, fused.grade_std_rad, fused.method, StepStatus.done())
+
+
+# --------------------------------------------------------------------------------------------- traction
+@dataclass(frozen=True)
+class Traction:
+    """Force balance of §2.2.6 (inertia + gradient + aero + rolling) at the chosen mass."""
+
+    forces: TractionForces
+    status: StepStatus
+
+
+def traction_step(rs: Resampled, flt: Filtered, grad: Gradient, mass: Mass, truck: TruckSpec) -> Traction:
+    tf = traction_forces(flt.speed_mps, flt.accel_mps2, grad.grade_rad, mass.choice.mass_kg, truck)
+    status = StepStatus.done() if rs.valid.any() else StepStatus.skipped(Reason.NO_SPEED, "no valid speed samples")
+    return Traction(tf, status)
+
+
+# --------------------------------------------------------------------------------------------- segments
+@dataclass(frozen=True)
+class Segments:
+    """Douglas-Peucker speed segments with their Group A state (§2.3.1, Table 2-5)."""
+
+    table: pd.DataFrame
+    status: StepStatus
+
+
+def segmentation_step(rs: Resampled, flt: Filtered, cfg: TripConfig) -> Segments:
+    t, v = rs.t_s, flt.speed_mps
+    seg_frames = []
+    for a, b in valid_runs(rs.valid & np.isfinite(v)):  # per gap-free run (few)
+        if b - a < 2:
+            continue
+        s = segment_speed(
+            t[a:b],
+            v[a:b],
+            cfg.dp_tolerance_mps,
+            accel_threshold_mps2=cfg.accel_threshold_mps2,
+            stationary_speed_mps=cfg.stationary_speed_mps,
+        )
+        s["i_start"] += a
+        s["i_end"] += a
+        seg_frames.append(s)
+    segments = (
+        pd.concat(seg_frames, ignore_index=True)
+        if seg_frames
+        else segment_speed(np.zeros(0), np.zeros(0), cfg.dp_tolerance_mps)
+    )
+    status = (
+        StepStatus.done()
+        if len(segments)
+        else StepStatus.skipped(Reason.NO_SEGMENTS, "no gap-free run of at least 2 speed samples")
+    )
+    return Segments(segments, status)
+
+
+# --------------------------------------------------------------------------------------------- states
+@dataclass(frozen=True)
+class States:
+    """Group A/B state per sample and their shares (Tables 2-5/2-6, Figs 2-31/2-32)."""
+
+    state_a: pd.Categorical
+    state_b: pd.Categorical
+    engine_on: BoolArray
+    engine_on_source: str
+    shares_a: dict[str, dict[str, float]]
+    shares_b: dict[str, dict[str, float]]
+    status: StepStatus
+
+
+def states_step(rs: Resampled, flt: Filtered, seg: Segments, cfg: TripConfig) -> States:
+    n, v, valid = rs.n, flt.speed_mps, rs.valid
+    st_a = state_a_per_sample(n, seg.table, v, cfg.stationary_speed_mps)
+    a_codes = np.asarray(st_a.codes)
+    moving = valid & (a_codes != STATES_A.index("")) & (a_codes != STATES_A.index(StateA.STATIONARY.value))
+    st_b = state_b_per_sample(
+        rs.channel("brake_switch"),
+        rs.channel("cruise_active"),
+        rs.channel("accel_pedal"),
+        moving,
+        cfg.pedal_threshold_pct,
+    )
+    if rs.has("engine_speed"):
+        engine_on = rs.sig["engine_speed"] > cfg.engine_on_speed_radps
+        on_src = "engine_speed"
+    elif rs.has("ignition"):
+        engine_on = rs.sig["ignition"] > 0.5
+        on_src = "ignition"
+    else:
+        engine_on = valid.copy()
+        on_src = "valid_speed"
+    shares_a = state_shares(st_a, engine_on & valid, v, [s.value for s in StateA], cfg.rate_hz)
+    shares_b = state_shares(st_b, moving, v, [s.value for s in StateB], cfg.rate_hz)
+    if not len(seg.table):
+        status = StepStatus.skipped(Reason.NO_SEGMENTS, "no segments")
+    elif not rs.has("accel_pedal"):
+        status = StepStatus.done("group B without pedal: accelerator/coasting unknown", Reason.NO_SIGNAL)
+    else:
+        status = StepStatus.done()
+    return States(st_a, st_b, engine_on, on_src, shares_a, shares_b, status)
+
+
+# --------------------------------------------------------------------------------------------- junctions
+@dataclass(frozen=True)
+class Junctions:
+    """Junction and roundabout events (§2.3.2), columns :data:`~pipelines.trip.junctions.JUNCTION_COLUMNS`."""
+
+    events: pd.DataFrame
+    status: StepStatus
+
+
+def junctions_step(rs: Resampled, flt: Filtered, pos: Position, cfg: TripConfig) -> Junctions:
+    a_lat = flt.accel_lat_mps2
+    if a_lat is None and not pos.has_fix:
+        return Junctions(
+            pd.DataFrame({c: pd.Series(dtype="float64") for c in JUNCTION_COLUMNS}),
+            StepStatus.skipped(Reason.NO_SIGNAL, "no lateral acceleration and no GPS position"),
+        )
+    events = detect_junctions(
+        rs.t_s,
+        flt.speed_mps,
+        accel_lat_mps2=a_lat,
+        lat_deg=pos.lat_deg if pos.has_fix else None,
+        lon_deg=pos.lon_deg if pos.has_fix else None,
+        heading_deg=rs.sig.get("bearing") if pos.has_fix else None,
+        rate_hz=cfg.rate_hz,
+        params=cfg.junctions,
+    )
+    if a_lat is not None and pos.has_fix:
+        status = StepStatus.done()
+    elif pos.has_fix:
+        status = StepStatus.done("GPS curvature only", Reason.NO_SIGNAL)
+    else:
+        status = StepStatus.done("accelerometer only", Reason.NO_POSITION)
+    return Junctions(events, status)
+
+
+# --------------------------------------------------------------------------------------------- totals
+@dataclass(frozen=True)
+class Totals:
+    """Trip totals: duration, valid and engine-on time [s], distance [m] and fuel [L] with their sources."""
+
+    duration_s: float
+    valid_s: float
+    engine_on_s: float
+    distance_m: float
+    distance_source: str
+    fuel_used_cum_l: FloatArray
+    fuel_source: str | None
+    fuel_used_l: float | None
+    l_per_100km: float | None
+
+
+def totals_step(rs: Resampled, flt: Filtered, states: States, cfg: TripConfig) -> Totals:
+    n, t, dt = rs.n, rs.t_s, 1.0 / cfg.rate_hz
+    dist_hr = rs.sig.get("distance_hr")
+    if dist_hr is not None and np.isfinite(dist_hr).sum() >= 2:
+        d_fin = dist_hr[np.isfinite(dist_hr)]
+        distance_m, distance_source = float(d_fin[-1] - d_fin[0]), "distance_hr"
+    else:
+        distance_m, distance_source = (float(flt.distance_m[-1]) if n else 0.0), "speed_integral"
+    fuel_cum = np.full(n, np.nan)
+    fuel_source: str | None = None
+    for name in ("fuel_used_hr", "fuel_used_lowres"):
+        f = rs.sig.get(name)
+        if f is not None and np.isfinite(f).any():
+            fuel_cum = f - f[np.isfinite(f)][0]
+            fuel_source = name
+            break
+    else:
+        if rs.has("fuel_rate"):
+            fuel_cum = cumtrapz(rs.sig["fuel_rate"], cfg.rate_hz) / 3600.0
+            fuel_source = "fuel_rate_integral"
+    fin = fuel_cum[np.isfinite(fuel_cum)]
+    fuel_l = float(fin[-1]) if fin.size else None
+    l100 = (fuel_l / distance_m * 1e5) if fuel_l is not None and distance_m > 100 else None
+    return Totals(
+        float(t[-1] - t[0]) if n else 0.0,
+        float(rs.valid.sum() * dt),
+        float(np.count_nonzero(states.engine_on) * dt),
+        distance_m,
+        distance_source,
+        fuel_cum,
+        fuel_source,
+        fuel_l,
+        l100,
+    )
