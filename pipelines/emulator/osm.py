@@ -20,7 +20,6 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
@@ -29,27 +28,13 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from pipelines.emulator.roads import KMH, MPH, DemRaster, Route, Terrain, Zone, _Builder, _finish, to_local
+from pipelines.emulator.roads import KMH, MPH, DemRaster, Route, Terrain, Zone, _Builder, _finish
+from pipelines.roadmap import DRIVABLE_HIGHWAYS_KMH, RoadMap, junction_passes, load_road_map, ring_groups
 
 FloatArray = npt.NDArray[np.float64]
 
 #: drivable highway types and their default speed limit [km/h] for a heavy truck
-HIGHWAY_LIMITS_KMH: dict[str, float] = {
-    "motorway": 90,
-    "trunk": 80,
-    "primary": 50,
-    "secondary": 50,
-    "tertiary": 50,
-    "unclassified": 40,
-    "residential": 30,
-    "motorway_link": 60,
-    "trunk_link": 50,
-    "primary_link": 40,
-    "secondary_link": 40,
-    "tertiary_link": 30,
-    "living_street": 15,
-    "service": 20,
-}
+HIGHWAY_LIMITS_KMH: dict[str, float] = DRIVABLE_HIGHWAYS_KMH
 _ZONES = {
     "motorway": Zone.MOTORWAY,
     "trunk": Zone.DUAL,
@@ -74,10 +59,12 @@ class OsmNetwork:
     x_m, y_m : node positions in the local frame [m]
     graph : CSR adjacency with edge lengths [m]
     edge_limit_mps, edge_zone : per directed edge ``(i, j)``: speed limit [m/s] and zone (dicts)
-    roundabouts : tuple of (way id, node indices in ring order, name)
-    ring_of_node : graph node → roundabout way id for nodes on a ring
+    roundabouts : tuple of (ring id, node indices of the ring, name): ``junction=roundabout`` ways sharing
+        nodes are one ring (OSM often draws a ring as several ways), its id the smallest way id
+    ring_of_node : graph node → ring id for nodes on a ring
     arm_names : graph node → name of the (non-roundabout) way(s) meeting it
     signals : graph nodes tagged ``highway=traffic_signals``
+    road_map : the extract's :class:`~pipelines.roadmap.RoadMap` (junctions for the ground truth)
     """
 
     lat0: float
@@ -92,80 +79,30 @@ class OsmNetwork:
     ring_of_node: Mapping[int, int]
     arm_names: Mapping[int, str]
     signals: frozenset[int]
-
-
-def _maxspeed_kmh(tag: str | None) -> float | None:
-    if not tag:
-        return None
-    t = tag.strip().lower()
-    try:
-        if t.endswith("mph"):
-            return float(t[:-3].strip()) * MPH * 3.6
-        return float(t.split()[0])
-    except ValueError:
-        return None
+    road_map: RoadMap
 
 
 @lru_cache(maxsize=4)
 def load_osm_network(path: str) -> OsmNetwork:
-    """Read the drivable network of an ``.osm.pbf`` extract.
+    """Read the drivable network of an ``.osm.pbf`` extract (via :func:`~pipelines.roadmap.load_road_map`).
 
-    Raises ``ValueError`` naming the file if it cannot be read or has no drivable roundabouts.
+    Raises ``ValueError`` naming the file if it cannot be read or has no drivable ways.
     """
-    import osmium
-
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"OSM file {path!r} does not exist")
-    ways: list[tuple[int, list[int], dict[str, str]]] = []
-    loc: dict[int, tuple[float, float]] = {}
-    signal_nodes: set[int] = set()
-    try:
-        for o in osmium.FileProcessor(str(p)).with_locations():
-            if isinstance(o, osmium.osm.Node):
-                if o.tags.get("highway") == "traffic_signals":
-                    signal_nodes.add(o.id)
-            elif isinstance(o, osmium.osm.Way):
-                hw = o.tags.get("highway")
-                if hw not in HIGHWAY_LIMITS_KMH:
-                    continue
-                refs = []
-                for nd in o.nodes:
-                    if nd.location.valid():
-                        loc[nd.ref] = (nd.lat, nd.lon)
-                        refs.append(nd.ref)
-                if len(refs) >= 2:
-                    ways.append((o.id, refs, dict(o.tags)))
-    except RuntimeError as exc:
-        raise ValueError(f"OSM file {path!r} is not readable: {exc}") from exc
-    if not ways:
-        raise ValueError(f"OSM file {path!r} has no drivable highway ways")
-    ids = np.array(sorted(loc), dtype=np.int64)
-    index = {int(n): i for i, n in enumerate(ids)}
-    lat = np.array([loc[int(n)][0] for n in ids])
-    lon = np.array([loc[int(n)][1] for n in ids])
-    lat0, lon0 = float(lat.mean()), float(lon.mean())
-    x, y = to_local(lat, lon, lat0, lon0)
+    rm = load_road_map(path)
+    x, y = rm.x_m, rm.y_m
     rows: list[int] = []
     cols: list[int] = []
     lens: list[float] = []
     limits: dict[tuple[int, int], float] = {}
     zones: dict[tuple[int, int], int] = {}
-    roundabouts = []
-    ring_of: dict[int, int] = {}
     arm_names: dict[int, str] = {}
-    for wid, refs, tags in ways:
-        hw = tags["highway"]
-        nodes = [index[r] for r in refs]
-        is_ring = tags.get("junction") in ("roundabout", "circular")
-        oneway = tags.get("oneway", "no")
-        fwd = True
-        back = not (is_ring or oneway in ("yes", "true", "1") or hw in ("motorway", "motorway_link"))
-        if oneway == "-1":
-            fwd, back = False, True
-        limit = (_maxspeed_kmh(tags.get("maxspeed")) or HIGHWAY_LIMITS_KMH[hw]) * KMH
-        zone = Zone.ROUNDABOUT if is_ring else (Zone.SLIP if hw.endswith("_link") else _ZONES.get(hw, Zone.URBAN))
-        name = tags.get("name") or tags.get("ref") or f"way {wid}"
+    for w in rm.ways:
+        hw = w.highway
+        nodes = w.nodes.tolist()
+        fwd = w.oneway >= 0
+        back = w.oneway <= 0
+        limit = (w.maxspeed_kmh or HIGHWAY_LIMITS_KMH[hw]) * KMH
+        zone = Zone.ROUNDABOUT if w.ring else (Zone.SLIP if hw.endswith("_link") else _ZONES.get(hw, Zone.URBAN))
         for a, b in itertools.pairwise(nodes):
             d = float(math.hypot(x[b] - x[a], y[b] - y[a]))
             if d <= 0:
@@ -177,25 +114,24 @@ def load_osm_network(path: str) -> OsmNetwork:
                     lens.append(d)
                     limits[(i, j)] = limit
                     zones[(i, j)] = int(zone)
-        if is_ring:
-            ring = tuple(nodes[:-1] if nodes[0] == nodes[-1] else nodes)
-            roundabouts.append((wid, ring, name))
-            for n in ring:
-                ring_of[n] = wid
-        else:
+        if not w.ring:
             for n in (nodes[0], nodes[-1], *nodes[1:-1]):
-                arm_names.setdefault(n, name)
-    n = ids.shape[0]
+                arm_names.setdefault(n, w.name)
+    roundabouts = []
+    ring_of: dict[int, int] = {}
+    for g in ring_groups(rm.ways):
+        rid = min(rm.ways[k].way_id for k in g)
+        ring = tuple(sorted({int(v) for k in g for v in rm.ways[k].nodes.tolist()}))
+        names = sorted({rm.ways[k].name for k in g if not rm.ways[k].name.startswith("way ")})
+        roundabouts.append((rid, ring, names[0] if names else f"way {rid}"))
+        for n in ring:
+            ring_of[n] = rid
+    n = rm.node_ids.shape[0]
     graph = csr_matrix((np.asarray(lens), (np.asarray(rows), np.asarray(cols))), shape=(n, n))
-    if not roundabouts:
-        raise ValueError(f"OSM file {path!r} has no junction=roundabout ways")
-    signals = frozenset(index[s] for s in signal_nodes if s in index)
-    for arr in (ids, x, y):
-        arr.setflags(write=False)  # the network is cached and shared: read-only
     return OsmNetwork(
-        lat0,
-        lon0,
-        ids,
+        rm.lat0,
+        rm.lon0,
+        rm.node_ids,
         x,
         y,
         graph,
@@ -204,7 +140,8 @@ def load_osm_network(path: str) -> OsmNetwork:
         tuple(roundabouts),
         MappingProxyType(ring_of),
         MappingProxyType(arm_names),
-        signals,
+        rm.signal_nodes,
+        rm,
     )
 
 
@@ -244,16 +181,25 @@ def osm_route(
     """
     if n_roundabouts < 1:
         raise ValueError(f"n_roundabouts must be >= 1, got {n_roundabouts}")
-    # start: a node of the largest strongly reachable set from a random roundabout
-    rb = list(net.roundabouts)
-    start_ring = rb[int(rng.integers(len(rb)))]
-    dist0, _ = dijkstra(net.graph, indices=start_ring[1][0], return_predecessors=True)
-    back0 = dijkstra(net.graph.T.tocsr(), indices=start_ring[1][0])
-    both = np.isfinite(dist0) & np.isfinite(back0)
-    rings = [r for r in rb if all(both[n] for n in r[1])]
-    cands = np.flatnonzero(both & (dist0 > 300) & (dist0 < 3000))
-    if cands.size == 0 or len(rings) < 2:
-        raise ValueError(f"OSM network around roundabout way {start_ring[0]} is too small for a route")
+    # waypoints: the real roundabouts; an extract without any (a US grid) is toured through its intersections
+    rb: list[tuple[int | str, tuple[int, ...], str]] = list(net.roundabouts)
+    if not rb:
+        rb = [(j.id, j.nodes, j.id) for j in net.road_map.junctions if j.kind == "intersection"]
+    if not rb:
+        raise ValueError("OSM network has no roundabouts and no intersections to route through")
+    # start: a node of the largest strongly reachable set from a random waypoint (a few draws: an isolated
+    # piece of road around the first one cannot hold a route)
+    for _attempt in range(10):
+        start_ring = rb[int(rng.integers(len(rb)))]
+        dist0, _ = dijkstra(net.graph, indices=start_ring[1][0], return_predecessors=True)
+        back0 = dijkstra(net.graph.T.tocsr(), indices=start_ring[1][0])
+        both = np.isfinite(dist0) & np.isfinite(back0)
+        rings = [r for r in rb if all(both[n] for n in r[1])]
+        cands = np.flatnonzero(both & (dist0 > 300) & (dist0 < 3000))
+        if cands.size and len(rings) >= 2:
+            break
+    else:
+        raise ValueError(f"OSM network around waypoint {start_ring[0]} is too small for a route")
     start = int(cands[int(rng.integers(cands.size))])
     order = [rings[int(k)] for k in rng.permutation(len(rings))[: min(n_roundabouts, len(rings))]]
     nodes = [start]
@@ -268,7 +214,10 @@ def osm_route(
         nodes.extend(leg[1:])
     # far end: a customer off the last ring (a truck does not unload on a roundabout), then back to the start
     dist_far, pred = dijkstra(net.graph, indices=nodes[-1], return_predecessors=True)
-    clear, _ = cKDTree(np.c_[net.x_m, net.y_m][list(net.ring_of_node)]).query(np.c_[net.x_m, net.y_m])
+    if net.ring_of_node:
+        clear, _ = cKDTree(np.c_[net.x_m, net.y_m][list(net.ring_of_node)]).query(np.c_[net.x_m, net.y_m])
+    else:
+        clear = np.full(net.x_m.shape, np.inf)
     customers = np.flatnonzero(
         both & (dist_far > delivery_min_m) & (dist_far < delivery_max_m) & (clear > delivery_clear_m)
     )
@@ -335,47 +284,41 @@ def _route_from_nodes(
                 }
             )
             seen_signal.add(n)
-    # roundabout passes: maximal runs of consecutive path nodes on the same ring
-    ring_nodes = {wid: ring for wid, ring, _ in net.roundabouts}
-    k = 0
-    while k < len(nodes):
-        wid = net.ring_of_node.get(nodes[k])
-        if wid is None:
-            k += 1
-            continue
-        k1 = k
-        while k1 + 1 < len(nodes) and net.ring_of_node.get(nodes[k1 + 1]) == wid:
-            k1 += 1
-        if k1 > k:
-            ring = ring_nodes[wid]
-            cx = float(np.mean(net.x_m[list(ring)]))
-            cy = float(np.mean(net.y_m[list(ring)]))
-            radius = float(np.mean(np.hypot(net.x_m[list(ring)] - cx, net.y_m[list(ring)] - cy)))
-            arms = []
-            for n in ring:
-                if n in net.arm_names:
-                    arms.append(
-                        (f"{net.arm_names[n]} @{int(net.node_ids[n])}", math.atan2(net.y_m[n] - cy, net.x_m[n] - cx))
-                    )
-            entry = next((a for a in arms if a[0].endswith(f"@{int(net.node_ids[nodes[k]])}")), None)
-            exit_ = next((a for a in arms if a[0].endswith(f"@{int(net.node_ids[nodes[k1]])}")), None)
-            b.stops.append({"i": max(raw_index_of_node[k] - 3, 0), "kind": "give_way", "junction_id": f"osm-{wid}"})
-            b.junctions.append(
-                {
-                    "id": f"osm-{wid}",
-                    "kind": "roundabout",
-                    "cx": cx,
-                    "cy": cy,
-                    "radius_m": radius,
-                    "arms": arms,
-                    "entry": entry[0] if entry else "",
-                    "exit": exit_[0] if exit_ else "",
-                    "i_enter": raw_index_of_node[k],
-                    "i_exit": raw_index_of_node[k1],
-                    "light": False,
-                }
-            )
-        k = k1 + 1
+    # every junction of the map the path passes (roundabouts as whole rings, intersections as node clusters)
+    rm = net.road_map
+    last = len(b.x) - 1
+    for jp in junction_passes(rm, nodes):
+        j = rm.junctions[jp.junction]
+        ring = list(j.nodes)
+        cx, cy = float(np.mean(net.x_m[ring])), float(np.mean(net.y_m[ring]))
+        arms = [(a.name, math.atan2(net.y_m[a.node] - cy, net.x_m[a.node] - cx)) for a in j.arms]
+        i0, i1 = raw_index_of_node[jp.k_first], raw_index_of_node[jp.k_last]
+        if j.kind == "roundabout":
+            if jp.k_last == jp.k_first:
+                continue  # touching one ring node is not a pass round the ring
+            radius = float(np.mean(np.hypot(net.x_m[ring] - cx, net.y_m[ring] - cy)))
+            b.stops.append({"i": max(i0 - 3, 0), "kind": "give_way", "junction_id": j.id})
+        else:  # the junction area: its nodes and a few metres of each arm
+            radius = j.radius_m
+            reach = round(max(radius, 8.0))
+            i0, i1 = max(i0 - reach, 0), min(i1 + reach, last)
+            if j.kind == "mini_roundabout":
+                b.stops.append({"i": max(i0 - 3, 0), "kind": "give_way", "junction_id": j.id})
+        b.junctions.append(
+            {
+                "id": j.id,
+                "kind": j.kind,
+                "cx": cx,
+                "cy": cy,
+                "radius_m": radius,
+                "arms": arms,
+                "entry": jp.entry_arm,
+                "exit": jp.exit_arm,
+                "i_enter": i0,
+                "i_exit": i1,
+                "light": j.signals,
+            }
+        )
     b.straight(20.0, 10 * MPH, Zone.YARD)
     if dem is not None:
         return _finish(

@@ -22,7 +22,8 @@ Summary (:attr:`TripTruth.summary`, JSON-serialisable)::
      "mass_profile": [{"t_s", "mass_kg"}],                       # piecewise constant between drops
      "payload_drops": [{"t_start_s", "t_end_s", "lat", "lon", "mass_before_kg", "mass_after_kg"}],
      "crossings": [{"kind", "id", "t_enter_s", "t_exit_s",          # entering/leaving the junction itself
-                    "lat", "lon", "radius_m", "entry_arm", "exit_arm",
+                    "lat", "lon", "radius_m", "entry_arm", "exit_arm", "arms",
+                    "turn_deg", "abs_turn_deg", "manoeuvre",  # net turn (left +) [deg], ∫|κ|ds [deg], left|right|…
                     "border_m", "t_border_enter_s", "t_border_exit_s",  # the border: ±border_m of road
                     "cruise_distance_m", "distance_m", "fuel_used_l",    # over the border
                     "junction_distance_m", "junction_fuel_used_l", "junction_cruise_distance_m"}],  # junction only
@@ -66,6 +67,30 @@ def group_b_states(speed_mps: np.ndarray, brake: np.ndarray, cruise: np.ndarray,
         ["", "braking", "cruise", "accelerator"],
         "coasting",
     )
+
+
+def junction_turn_deg(route: Route, s_enter_m: float, s_exit_m: float, reach_m: float = 15.0) -> tuple[float, float]:
+    """How a pass over ``[s_enter_m, s_exit_m]`` turns the truck [deg]: net heading change and ∫|κ| ds.
+
+    Net: bearing ``reach_m`` [m] after the exit minus bearing ``reach_m`` before the entry, wrapped to
+    (−180, 180], left positive (so a straight-over roundabout pass is ≈ 0 however much it steers on the
+    ring). Accumulated: ∫|κ| ds over the pass widened by ``reach_m`` on each side (the steering work).
+    """
+    n = route.s_m.shape[0]
+    a = int(np.clip(round(s_enter_m - reach_m), 0, n - 1))
+    b = int(np.clip(round(s_exit_m + reach_m), 0, n - 1))
+    net = -float((route.bearing_deg[b] - route.bearing_deg[a] + 180.0) % 360.0 - 180.0)
+    acc = float(np.degrees(np.sum(np.abs(route.curvature_1pm[a : b + 1]))))
+    return net, acc
+
+
+def manoeuvre(turn_deg: float, straight_deg: float = 30.0, u_turn_deg: float = 150.0) -> str:
+    """``straight`` within ±``straight_deg``, ``u_turn`` beyond ``u_turn_deg``, else ``left`` or ``right`` [deg]."""
+    if abs(turn_deg) < straight_deg:
+        return "straight"
+    if abs(turn_deg) > u_turn_deg:
+        return "u_turn"
+    return "left" if turn_deg > 0 else "right"
 
 
 def build_truth(
@@ -140,6 +165,7 @@ def build_truth(
     driving_fuel = np.diff(fuel, prepend=fuel[0]) * (c["pto"] < 0.5)
     crossings = []
     for j in route.junctions:
+        turn, abs_turn = junction_turn_deg(route, j.s_enter_m, j.s_exit_m)
         inside = (s >= j.s_enter_m) & (s <= j.s_exit_m)
         if not inside.any():
             continue
@@ -160,6 +186,10 @@ def build_truth(
                 "radius_m": j.radius_m,
                 "entry_arm": j.entry_arm,
                 "exit_arm": j.exit_arm,
+                "arms": [a.name for a in j.arms],
+                "turn_deg": turn,
+                "abs_turn_deg": abs_turn,
+                "manoeuvre": manoeuvre(turn),
                 "border_m": border_m,
                 "t_border_enter_s": float(t_abs[b0]),
                 "t_border_exit_s": float(t_abs[b1]),

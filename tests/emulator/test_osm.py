@@ -14,6 +14,7 @@ from pipelines.emulator.roads import load_dem_geotiff, to_local
 
 MONACO = str(DATA_DIR / "osm" / "monaco.osm.pbf")
 LIECHTENSTEIN = str(DATA_DIR / "osm" / "liechtenstein.osm.pbf")
+HARRISBURG = str(DATA_DIR / "osm" / "harrisburg.osm.pbf")
 
 
 @pytest.fixture(scope="module")
@@ -21,9 +22,49 @@ def monaco():
     return load_osm_network(MONACO)
 
 
-def test_network_has_the_extract_roundabouts(monaco):
-    assert len(monaco.roundabouts) == 48  # data/README: 48 junction=roundabout ways
-    assert len(load_osm_network(LIECHTENSTEIN).roundabouts) == 20
+def test_network_has_the_extract_roundabouts_with_split_rings_merged(monaco):
+    # data/README: 48 junction=roundabout ways in Monaco, 20 in Liechtenstein; OSM draws some rings as several
+    # ways (Rond-Point du Portier: 7), which are one roundabout (issue 16)
+    rm = monaco.road_map
+    ring_ways = [w for w in rm.ways if w.ring]
+    assert len(ring_ways) == 48
+    assert len(monaco.roundabouts) == 42
+    assert (
+        sum(len({w.way_id for w in ring_ways if set(w.nodes.tolist()) & set(r)}) for _, r, _ in monaco.roundabouts)
+        == 48
+    )
+    assert len(load_osm_network(LIECHTENSTEIN).roundabouts) == 15
+    # every ring node belongs to exactly one roundabout
+    nodes = [n for _, r, _ in monaco.roundabouts for n in r]
+    assert len(nodes) == len(set(nodes))
+
+
+def test_truth_lists_every_junction_passed_with_turn_and_arms():
+    """Issue 16 item 2: on OSM routes the truth has every intersection node passed (kind, turn, arms), and one
+    crossing per pass of a ring drawn as several ways (with both arm names)."""
+    cfg = FleetConfig(trucks=1, days=1, seed=5, routes=1, osm_path=MONACO, osm_roundabouts=3, trips_per_day=(1, 1))
+    trip = next(iter(simulate_fleet(cfg)))
+    cr = trip.truth.summary["crossings"]
+    kinds = {c["kind"] for c in cr}
+    assert {"roundabout", "intersection"} <= kinds
+    for c in cr:
+        assert {"turn_deg", "abs_turn_deg", "manoeuvre", "arms"} <= set(c)
+        assert c["manoeuvre"] in ("left", "right", "straight", "u_turn")
+        assert c["arms"]
+        if c["kind"] == "roundabout":
+            assert c["entry_arm"] and c["exit_arm"]  # merged rings: entry and exit are arms, never ring joints
+    rm = load_osm_network(MONACO).road_map
+    ids = {j.id for j in rm.junctions}
+    assert {c["id"] for c in cr} <= ids
+    # the route passes no junction node that the truth leaves out
+    route_ids = {j.id for j in trip.route.junctions}
+    assert route_ids == {c["id"] for c in cr}
+
+
+def test_route_on_a_grid_without_roundabouts():
+    r = osm_route(load_osm_network(HARRISBURG), np.random.default_rng(0), n_roundabouts=3)
+    assert r.source == "osm" and r.length_m > 1000
+    assert sum(j.kind == "intersection" for j in r.junctions) >= 10
 
 
 def test_route_passes_real_roundabouts_on_real_roads(monaco):
