@@ -10,9 +10,11 @@ the summaries into a Parquet file.
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import ExitStack
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -116,12 +118,25 @@ class FixedTruck:
         return self.truck
 
 
-def _trip_task(path: str, truck_for_path: Callable[[str], Any], elevation: Any, config: Any) -> dict[str, Any]:
+@lru_cache(maxsize=4)
+def _raster(path: str) -> Any:
+    """A DEM opened once per worker process."""
+    from pipelines.trip.elevation import RasterElevation
+
+    return RasterElevation.open(path)
+
+
+def _trip_task(
+    path: str, truck_for_path: Callable[[str], Any], elevation: Any, config: Any, road_map: str | None = None
+) -> dict[str, Any]:
     from pipelines.archive import read_archive
     from pipelines.flows import TripConfig, run_trip
+    from pipelines.roadmap import load_road_map
 
     raw = read_archive(path)
-    res = run_trip(raw, truck_for_path(path), elevation=elevation, config=config or TripConfig())
+    elev = _raster(str(elevation)) if isinstance(elevation, str | Path) else elevation
+    rm = load_road_map(str(road_map)) if road_map else None
+    res = run_trip(raw, truck_for_path(path), elevation=elev, road_map=rm, config=config or TripConfig())
     out = res.to_dict()
     out["path"] = path
     return out
@@ -130,11 +145,13 @@ def _trip_task(path: str, truck_for_path: Callable[[str], Any], elevation: Any, 
 class _ArchiveFn:
     """Picklable per-archive function for :func:`run_archives`."""
 
-    def __init__(self, truck_for_path: Callable[[str], Any], elevation: Any, config: Any) -> None:
-        self.truck_for_path, self.elevation, self.config = truck_for_path, elevation, config
+    def __init__(
+        self, truck_for_path: Callable[[str], Any], elevation: Any, config: Any, road_map: str | None = None
+    ) -> None:
+        self.truck_for_path, self.elevation, self.config, self.road_map = truck_for_path, elevation, config, road_map
 
     def __call__(self, path: str) -> dict[str, Any]:
-        return _trip_task(path, self.truck_for_path, self.elevation, self.config)
+        return _trip_task(path, self.truck_for_path, self.elevation, self.config, self.road_map)
 
 
 def run_archives(
@@ -143,6 +160,7 @@ def run_archives(
     out_parquet: str | Path | None = None,
     *,
     elevation: Any = None,
+    road_map: str | None = None,
     config: Any = None,
     workers: int | None = None,
     scheduler: str | None = None,
@@ -152,9 +170,12 @@ def run_archives(
 
     Returns one record per archive: the :meth:`~pipelines.flows.TripResult.to_dict` results plus
     ``path``, or ``{"path", "error"}`` for a failed one. With ``out_parquet`` the flattened summaries
-    (one row per trip) are written there.
+    (one row per trip) are written there: scalar summary values as columns, the others (``mass_ci_kg``,
+    ``gaps``, ``missing`` …) as JSON text, and the trip's junction events as JSON text in ``junctions``.
+    ``elevation`` is an elevation source or a GeoTIFF path (opened once per worker); ``road_map`` an OSM
+    extract path for map-matched junctions (:func:`pipelines.roadmap.load_road_map`, read once per worker).
     """
-    fn = _ArchiveFn(truck_for_path, elevation, config)
+    fn = _ArchiveFn(truck_for_path, elevation, config, road_map)
     records: list[dict[str, Any]] = []
     for path, res in run_batch([str(p) for p in paths], fn, workers=workers, scheduler=scheduler, progress=progress):
         records.append({"path": path, "error": repr(res)} if isinstance(res, BaseException) else res)
@@ -165,9 +186,9 @@ def run_archives(
         for r in records:
             row = {"path": r["path"], "error": r.get("error")}
             for k, v in (r.get("summary") or {}).items():
-                if isinstance(v, int | float | str | bool) or v is None:
-                    row[k] = v
+                row[k] = v if isinstance(v, int | float | str | bool) or v is None else json.dumps(v)
             row["steps"] = str(r.get("steps"))
+            row["junctions"] = json.dumps(r.get("junctions") or [])
             rows.append(row)
         pd.DataFrame(rows).to_parquet(out_parquet, index=False)
     return records

@@ -21,11 +21,13 @@ import numpy.typing as npt
 import pandas as pd
 
 from pipelines import columns as C
+from pipelines.roadmap import RoadMap
 from pipelines.status import Missing, Reason, StepStatus
 from pipelines.trip import TripInputError
 from pipelines.trip.elevation import ElevationSource
 from pipelines.trip.gradient import FusionParams
 from pipelines.trip.junctions import JunctionParams
+from pipelines.trip.mapmatch import MatchParams
 from pipelines.trip.mass import MassBounds
 from pipelines.tripdata import RawTrip
 from pipelines.tripsteps import (
@@ -88,6 +90,7 @@ class TripConfig:
     accel_threshold_mps2, stationary_speed_mps, pedal_threshold_pct : Tables 2-5/2-6 (0.2, 0.5, 5 %)
     engine_on_speed_radps : engine speed above which the engine counts as running [rad/s]
     junctions : junction detector thresholds (§2.3.2)
+    map_match : map matcher parameters (junctions with a road map)
     """
 
     rate_hz: float = C.RATE_HZ
@@ -116,6 +119,7 @@ class TripConfig:
     pedal_threshold_pct: float = 5.0
     engine_on_speed_radps: float = 30.0
     junctions: JunctionParams = field(default_factory=JunctionParams)
+    map_match: MatchParams = field(default_factory=MatchParams)
 
     def __post_init__(self) -> None:
         for name in ("rate_hz", "gap_threshold_s", "max_hole_s", "filter_cutoff_hz"):
@@ -154,6 +158,7 @@ class TripSummary:
     gradient_method, grade_eq21_available, eq21_source (dem | gps_altitude_fallback), elevation_source,
         elevation_error : how the gradient was found
     speed_source, gear_changes, segment_count, junction_count, n_samples
+    junction_method, junction_map : ``map`` (matched to the named map) or ``lateral_dynamics`` (no map)
     missing : result → {reason (a :class:`~pipelines.status.Reason` code), detail}
     """
 
@@ -187,6 +192,8 @@ class TripSummary:
     segment_count: int
     junction_count: int
     missing: dict[str, Missing]
+    junction_method: str | None
+    junction_map: str | None
     elevation_source: str | None = None
     elevation_error: str | None = None
     eq22_samples: int | None = None
@@ -287,6 +294,7 @@ def run_trip(
     *,
     elevation: ElevationSource | Callable[[FloatArray, FloatArray], npt.ArrayLike] | None = None,
     weighbridge_mass_kg: float | None = None,
+    road_map: RoadMap | None = None,
     config: TripConfig = TripConfig(),
 ) -> TripResult:
     """Run the per-trip pipeline of thesis §2.2–2.3 on one raw trip.
@@ -298,6 +306,9 @@ def run_trip(
     elevation : ground-elevation source for eq 2.1 and the fused gradient (GeoTIFF source, callable);
         without it GPS altitude is used as a labelled fallback
     weighbridge_mass_kg : departure mass from the weighbridge [kg]; if ``None``, ``raw.meta`` is consulted
+    road_map : the road map of the region (:func:`~pipelines.roadmap.load_road_map`): junctions are then
+        found by matching the trace to it; without one (or where it does not cover the trip) they come from
+        the lateral dynamics and ``summary.missing["junction_map"]`` says so
     config : thresholds
 
     Returns
@@ -315,7 +326,7 @@ def run_trip(
     traction = traction_step(rs, flt, grad, mass, truck)
     seg = segmentation_step(rs, flt, cfg)
     states = states_step(rs, flt, seg, cfg)
-    junctions = junctions_step(rs, flt, pos, cfg)
+    junctions = junctions_step(rs, flt, pos, road_map, cfg)
     totals = totals_step(rs, flt, states, cfg)
     status = {
         "resample": rs.status,
@@ -334,9 +345,12 @@ def run_trip(
     return TripResult(frame, summary, status, seg.table, states.shares_a, states.shares_b, junctions.events)
 
 
-def missing_results(status: Mapping[str, StepStatus], totals: Totals, rs: Resampled) -> dict[str, Missing]:
-    """Every result that is not measured, with its reason: skipped/failed steps and fuel without a signal."""
+def missing_results(status: Mapping[str, StepStatus], totals: Totals, junctions: Junctions) -> dict[str, Missing]:
+    """Every result that is not measured, with its reason: skipped/failed steps, fuel without a signal, and
+    map-based junction results when no map was used."""
     out = {k: Missing(s.reason or Reason.STEP_ERROR, s.detail) for k, s in status.items() if not s.ok}
+    if junctions.no_map is not None and "junctions" not in out:
+        out["junction_map"] = junctions.no_map
     if totals.fuel_used_l is None:
         if totals.fuel_source is None:
             out["fuel"] = Missing(Reason.NO_SIGNAL, "no fuel_used_hr, fuel_used_lowres or fuel_rate signal")
@@ -392,7 +406,9 @@ def _summary(
         n_samples=rs.n,
         segment_count=len(seg.table),
         junction_count=len(junctions.events),
-        missing=missing_results(status, totals, rs),
+        missing=missing_results(status, totals, junctions),
+        junction_method=junctions.method,
+        junction_map=junctions.map_name,
         elevation_source=elev.source_name,
         elevation_error=elev.error,
         eq22_samples=mass.eq22_samples,

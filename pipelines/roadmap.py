@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -155,7 +156,7 @@ class RoadMap:
 
 
 @lru_cache(maxsize=32)
-def _transformers(lat0: float, lon0: float):  # type: ignore[no-untyped-def]
+def _transformers(lat0: float, lon0: float) -> tuple[Any, Any]:
     from pyproj import Transformer
 
     aeqd = f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +datum=WGS84 +units=m"
@@ -212,13 +213,13 @@ def load_road_map(path: str, cluster_m: float = 12.0) -> RoadMap:
     mini_ids: set[int] = set()
     try:
         for o in osmium.FileProcessor(str(p)).with_locations():
-            if o.is_node():
+            if isinstance(o, osmium.osm.Node):
                 hw = o.tags.get("highway")
                 if hw == "traffic_signals":
                     signal_ids.add(o.id)
                 elif hw == "mini_roundabout":
                     mini_ids.add(o.id)
-            elif o.is_way():
+            elif isinstance(o, osmium.osm.Way):
                 if o.tags.get("highway") not in DRIVABLE_HIGHWAYS_KMH:
                     continue
                 refs = []

@@ -19,12 +19,13 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from pipelines.status import Reason, StepStatus
+from pipelines.roadmap import RoadMap
+from pipelines.status import Missing, Reason, StepStatus
 from pipelines.trip.elevation import ElevationSource, as_elevation_source
 from pipelines.trip.filtering import derivative, lowpass_runs
 from pipelines.trip.gears import identify_gears
 from pipelines.trip.gradient import GradientEstimate, force_balance_grade, fuse_gradient, fusion_loglik_fn, grade_eq21
-from pipelines.trip.junctions import JUNCTION_COLUMNS, detect_junctions
+from pipelines.trip.junctions import detect_junctions, empty_events, junctions_on_map
 from pipelines.trip.mass import (
     MassChoice,
     MassFit,
@@ -599,19 +600,73 @@ def states_step(rs: Resampled, flt: Filtered, seg: Segments, cfg: TripConfig) ->
 # --------------------------------------------------------------------------------------------- junctions
 @dataclass(frozen=True)
 class Junctions:
-    """Junction and roundabout events (§2.3.2), columns :data:`~pipelines.trip.junctions.JUNCTION_COLUMNS`."""
+    """Junction and roundabout events (§2.3.2), columns :data:`~pipelines.trip.junctions.JUNCTION_COLUMNS`.
+
+    ``method`` is ``map`` (matched to ``map_name``) or ``lateral_dynamics`` (no map: thesis detectors, bends
+    rejected); ``no_map`` says why no map was used (``None`` when one was).
+    """
 
     events: pd.DataFrame
+    method: str | None
+    map_name: str | None
+    no_map: Missing | None
     status: StepStatus
 
 
-def junctions_step(rs: Resampled, flt: Filtered, pos: Position, cfg: TripConfig) -> Junctions:
+#: a map is used when at least this share of the trip's fixes lies on it
+MIN_MAP_COVER = 0.5
+
+
+def junctions_step(rs: Resampled, flt: Filtered, pos: Position, road_map: RoadMap | None, cfg: TripConfig) -> Junctions:
+    """Junctions from the road map where one covers the trip, else from the lateral dynamics (§2.3.2)."""
     a_lat = flt.accel_lat_mps2
     if a_lat is None and not pos.has_fix:
         return Junctions(
-            pd.DataFrame({c: pd.Series(dtype="float64") for c in JUNCTION_COLUMNS}),
+            empty_events(),
+            None,
+            None,
+            None,
             StepStatus.skipped(Reason.NO_SIGNAL, "no lateral acceleration and no GPS position"),
         )
+    no_map: Missing | None
+    if road_map is None:
+        no_map = Missing(
+            Reason.NO_MAP,
+            "no road map given: junctions from lateral dynamics only (bends rejected); straight-over crossings "
+            "and mini-roundabouts are not found",
+        )
+    elif not pos.has_fix:
+        no_map = Missing(Reason.NO_POSITION, f"no GPS position to match to the map {road_map.name}")
+    else:
+        assert pos.lat_deg is not None and pos.lon_deg is not None
+        cover = road_map.covers(pos.lat_deg, pos.lon_deg)
+        no_map = (
+            None
+            if cover >= MIN_MAP_COVER
+            else Missing(
+                Reason.MAP_NOT_COVERING, f"the map {road_map.name} covers {100 * cover:.0f} % of the trip's fixes"
+            )
+        )
+    if no_map is None:
+        assert road_map is not None and pos.lat_deg is not None and pos.lon_deg is not None
+        try:
+            events = junctions_on_map(
+                road_map,
+                rs.t_s,
+                flt.speed_mps,
+                pos.lat_deg,
+                pos.lon_deg,
+                distance_m=flt.distance_m,
+                accel_lat_mps2=a_lat,
+                heading_deg=rs.sig.get("bearing"),
+                rate_hz=cfg.rate_hz,
+                params=cfg.junctions,
+                match=cfg.map_match,
+            )
+        except Exception as exc:  # noqa: BLE001 - a map-matching failure falls back to the lateral detectors
+            no_map = Missing(Reason.STEP_ERROR, f"map matching failed ({type(exc).__name__}: {exc})")
+        else:
+            return Junctions(events, "map", road_map.name, None, StepStatus.done(f"map-matched to {road_map.name}"))
     events = detect_junctions(
         rs.t_s,
         flt.speed_mps,
@@ -623,12 +678,12 @@ def junctions_step(rs: Resampled, flt: Filtered, pos: Position, cfg: TripConfig)
         params=cfg.junctions,
     )
     if a_lat is not None and pos.has_fix:
-        status = StepStatus.done()
+        status = StepStatus.done("no map", no_map.reason)
     elif pos.has_fix:
-        status = StepStatus.done("GPS curvature only", Reason.NO_SIGNAL)
+        status = StepStatus.done("GPS curvature only, no map", Reason.NO_SIGNAL)
     else:
-        status = StepStatus.done("accelerometer only", Reason.NO_POSITION)
-    return Junctions(events, status)
+        status = StepStatus.done("accelerometer only, no map", Reason.NO_POSITION)
+    return Junctions(events, "lateral_dynamics", None, no_map, status)
 
 
 # --------------------------------------------------------------------------------------------- totals

@@ -41,6 +41,8 @@ def cmd_simulate_fleet(args: argparse.Namespace) -> int:
             f"wrote {len(fleet['trips'])} trips of {len(fleet['trucks'])} trucks to {out} ({args.format}, "
             "with .truth.json/.truth.parquet next to each trip)"
         )
+        if fleet.get("dem"):
+            print(f"elevation raster of the roads: {out / fleet['dem']} (pipeline run --archive {out} --dem ...)")
         return 0
     from service.fleetsim import post_fleet
 
@@ -155,9 +157,25 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
             f"pipeline run: {len(paths)} archives to process" + (" (others already done)" if done is not None else "")
         )
         tmp = out.with_suffix(".new.parquet") if out is not None else None
+        from service.settings import get_settings
+
+        dem = args.dem or get_settings().dem_path  # --dem, else HAULWISE_DEM_PATH
+        osm = args.osm or get_settings().osm_path  # --osm, else HAULWISE_OSM_PATH
+        for flag, f in (("--dem", dem), ("--osm", osm)):
+            if f and not Path(f).is_file():
+                print(f"pipeline run: {flag} {f} is not a readable file", file=sys.stderr)
+                return 2
+        print(f"pipeline run: elevation {dem or 'none (GPS altitude fallback)'}; road map {osm or 'none'}")
         records = (
             run_archives(
-                paths, _archive_specs(root), tmp, workers=args.workers, scheduler=args.scheduler, progress=not args.json
+                paths,
+                _archive_specs(root),
+                tmp,
+                elevation=dem,
+                road_map=osm,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                progress=not args.json,
             )
             if paths
             else []
@@ -297,6 +315,8 @@ def register_pipeline(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     r.add_argument("--workers", type=int, help="local Dask worker processes (default: CPU count)")
     r.add_argument("--scheduler", help="existing Dask scheduler, tcp://HOST:PORT")
     r.add_argument("--force", action="store_true", help="redo trips already done")
+    r.add_argument("--dem", help="GeoTIFF ground elevation for the gradient (default: HAULWISE_DEM_PATH)")
+    r.add_argument("--osm", help="OSM extract for map-matched junctions (default: HAULWISE_OSM_PATH)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_pipeline_run)
     sh = ps.add_parser("show", help="print a trip's results")

@@ -26,6 +26,11 @@ class Settings(BaseSettings):
         description="GeoTIFF ground-elevation model for the road "
         "gradient (thesis §2.2.3); GPS altitude is the labelled fallback without it",
     )
+    osm_path: str | None = Field(
+        default=None,
+        description="OSM extract (.osm.pbf) of the fleet's region: junctions are found by map matching "
+        "(without it, from the lateral dynamics)",
+    )
     log_level: str = Field(default="INFO", description="logging level")
     log_json: bool = Field(default=True, description="structured JSON log lines")
 

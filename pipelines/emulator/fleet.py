@@ -26,7 +26,7 @@ from pipelines.archive import write_archive
 from pipelines.emulator.drivers import DriverStyle, driver_name, style
 from pipelines.emulator.engine import EngineMap, build_engine_map
 from pipelines.emulator.logger import LoggerConfig, TruckCounters, draw_gaps, log_trip
-from pipelines.emulator.roads import Route, generate_route
+from pipelines.emulator.roads import Route, Terrain, generate_route, mosaic_dem, write_dem_geotiff
 from pipelines.emulator.truth import TripTruth, build_truth
 from pipelines.emulator.vehicle import DriveResult, StopKind, StopPlan, VehicleParams, simulate_drive
 from pipelines.tripdata import RawTrip, write_long_csv
@@ -192,6 +192,9 @@ def build_network(config: FleetConfig) -> tuple[Route, ...]:
                 )
             )
         return tuple(routes)
+    # one world: the generated routes run over one terrain, so one elevation raster (written by write_fleet)
+    # is the ground of every road of the fleet
+    terrain = Terrain.random(np.random.default_rng(np.random.SeedSequence([config.seed, 5])))
     for k, child in enumerate(ss.spawn(config.routes)):
         rng = np.random.default_rng(child)
         routes.append(
@@ -203,6 +206,7 @@ def build_network(config: FleetConfig) -> tuple[Route, ...]:
                 motorway_km=config.motorway_km * float(rng.uniform(0.6, 1.4)),
                 rural_km=config.rural_km * float(rng.uniform(0.6, 1.4)),
                 urban_features=config.urban_features,
+                terrain=terrain,
             )
         )
     return tuple(routes)
@@ -384,6 +388,10 @@ def _json_default(o: object) -> object:
 def write_fleet(config: FleetConfig, out_dir: str | Path, fmt: Literal["mcap", "csv"] = "mcap") -> Path:
     """Simulate the fleet; write ``<truck>/<trip_code>.<fmt>``, ``.truth.json``, ``.truth.parquet`` and ``fleet.json``.
 
+    Without ``config.dem_path`` the roads' ground elevation is the emulator's own: it is written as GeoTIFFs,
+    ``dem/<route>.tif`` per route and ``dem.tif`` for the whole network (:func:`~pipelines.emulator.roads.
+    mosaic_dem`), named in ``fleet.json["dem"]``, so ``pipeline run --dem`` can be given what the road was.
+
     Output is byte-identical for the same config. Returns ``out_dir``. Raises ``ValueError`` for an
     unknown ``fmt`` before anything is written.
     """
@@ -419,8 +427,15 @@ def write_fleet(config: FleetConfig, out_dir: str | Path, fmt: Literal["mcap", "
                 "distance_m": trip.truth.summary["distance_m"],
             }
         )
+    dem_file = None
+    if config.dem_path is None:  # the roads' own ground (generated terrain): write it so a user can hand it back
+        dem_file = "dem.tif"
+        write_dem_geotiff(mosaic_dem(routes), out / dem_file)
+        for r in routes:
+            write_dem_geotiff(r.dem, out / "dem" / f"{r.name}.tif")
     fleet = {
         "seed": config.seed,
+        "dem": dem_file,
         "days": config.days,
         "start_date": config.start_date.isoformat(),
         "format": fmt,

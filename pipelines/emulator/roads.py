@@ -608,6 +608,7 @@ def generate_route(
     motorway_km: float = 12.0,
     rural_km: float = 6.0,
     urban_features: int = 5,
+    terrain: Terrain | None = None,
 ) -> Route:
     """A generated round trip depot → customer → depot (UK-like, left-hand traffic).
 
@@ -623,6 +624,8 @@ def generate_route(
     lat0, lon0 : WGS84 origin of the depot [deg] (default: Thurrock, the thesis's test route)
     motorway_km, rural_km : leg lengths [km] (0 skips the leg)
     urban_features : number of junctions in each urban section
+    terrain : the ground the road is laid on (a fleet's routes share one, so one DEM holds them all); a random
+        terrain is drawn from ``rng`` when ``None``
     """
     if motorway_km < 0 or rural_km < 0 or urban_features < 0:
         raise ValueError(
@@ -648,7 +651,7 @@ def generate_route(
     b.straight(60.0, 10 * MPH, Zone.YARD)
     b.stops.append({"i": b.i, "kind": "delivery"})
     b.yard_turn()
-    return _finish(_mirror_return(b, rng), name, lat0, lon0, rng)
+    return _finish(_mirror_return(b, rng), name, lat0, lon0, rng, terrain=terrain)
 
 
 def _mirror_return(b: _Builder, rng: np.random.Generator) -> _Builder:
@@ -904,3 +907,66 @@ def load_dem_geotiff(path: str | Path) -> DemRaster:
         elev = elev[::-1]
     cell = abs(tr.e) * 111_320.0
     return DemRaster(lats, lons, elev, cell)
+
+
+def write_dem_geotiff(dem: DemRaster, path: str | Path) -> Path:
+    """Write ``dem`` as a north-up EPSG:4326 GeoTIFF (float32, cell centres as in :class:`DemRaster`) with
+    rasterio; :func:`load_dem_geotiff` reads it back to the same grid. Returns the path."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    dlat = float(dem.lat_deg[1] - dem.lat_deg[0])
+    dlon = float(dem.lon_deg[1] - dem.lon_deg[0])
+    west = float(dem.lon_deg[0]) - dlon / 2
+    north = float(dem.lat_deg[-1]) + dlat / 2
+    data = np.asarray(dem.elevation[::-1], dtype=np.float32)  # rows north to south
+    with rasterio.open(
+        p,
+        "w",
+        driver="GTiff",
+        height=data.shape[0],
+        width=data.shape[1],
+        count=1,
+        dtype="float32",
+        crs="EPSG:4326",
+        transform=from_origin(west, north, dlon, dlat),
+    ) as ds:
+        ds.write(data, 1)
+    return p
+
+
+def mosaic_dem(routes: tuple[Route, ...] | list[Route], spacing_m: float = 20.0) -> DemRaster:
+    """One DEM for several routes: each cell of a grid covering all the routes' DEMs takes the elevation of
+    the DEM of the route whose path passes nearest to it (generated routes each have their own terrain, so
+    where two routes run close — around the depot — only one of them can be exact).
+
+    The grid has the first route's cell size; ``spacing_m`` [m] thins the paths for the nearest-route search.
+    """
+    from scipy.spatial import cKDTree
+
+    if not routes:
+        raise ValueError("mosaic_dem needs at least one route, got none")
+    d0 = routes[0].dem
+    dlat = float(d0.lat_deg[1] - d0.lat_deg[0])
+    dlon = float(d0.lon_deg[1] - d0.lon_deg[0])
+    lat_lo = min(float(r.dem.lat_deg[0]) for r in routes)
+    lat_hi = max(float(r.dem.lat_deg[-1]) for r in routes)
+    lon_lo = min(float(r.dem.lon_deg[0]) for r in routes)
+    lon_hi = max(float(r.dem.lon_deg[-1]) for r in routes)
+    lats = lat_lo + dlat * np.arange(int(np.ceil((lat_hi - lat_lo) / dlat)) + 1)
+    lons = lon_lo + dlon * np.arange(int(np.ceil((lon_hi - lon_lo) / dlon)) + 1)
+    glon, glat = np.meshgrid(lons, lats)
+    step = max(int(spacing_m), 1)
+    pts = np.concatenate([np.c_[r.lat_deg[::step], r.lon_deg[::step]] for r in routes])
+    owner = np.concatenate([np.full(r.lat_deg[::step].shape[0], k) for k, r in enumerate(routes)])
+    coslat = math.cos(math.radians(float(np.mean(lats))))
+    scale = np.array([1.0, coslat])
+    _, idx = cKDTree(pts * scale).query(np.c_[glat.ravel(), glon.ravel()] * scale)
+    near = owner[idx]
+    h = np.empty(glat.size)
+    for k, r in enumerate(routes):
+        sel = near == k
+        h[sel] = r.dem.elevation_m(glat.ravel()[sel], glon.ravel()[sel])
+    return DemRaster(lats, lons, h.reshape(glat.shape), d0.cell_m)

@@ -28,7 +28,9 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
+from pipelines.roadmap import RoadMap, junction_passes
 from pipelines.trip.filtering import derivative, lowpass_runs
+from pipelines.trip.mapmatch import MatchParams, match_trace
 from pipelines.trip.resample import valid_runs
 
 FloatArray = npt.NDArray[np.float64]
@@ -46,7 +48,20 @@ JUNCTION_COLUMNS = (
     "t_start_s",
     "t_end_s",
     "turn_deg",
+    "net_turn_deg",
+    "junction_id",
+    "map_kind",
+    "entry_arm",
+    "exit_arm",
+    "n_arms",
+    "node_distance_m",
 )
+_TEXT_COLUMNS = frozenset({"kind", "detector", "junction_id", "map_kind", "entry_arm", "exit_arm"})
+
+
+def empty_events() -> pd.DataFrame:
+    """An event table with no rows and the columns of :data:`JUNCTION_COLUMNS`."""
+    return pd.DataFrame({c: pd.Series(dtype="object" if c in _TEXT_COLUMNS else "float64") for c in JUNCTION_COLUMNS})
 
 
 @dataclass(frozen=True)
@@ -72,6 +87,7 @@ class JunctionParams:
     min_turn_deg : events with less accumulated heading change are dropped (a junction turns the truck) [deg]
     accel_veto_ratio : with an accelerometer, a GPS-only event whose peak |a_lat| is below this fraction
         of the v²/r the GPS curvature implies is dropped as GPS noise (the two must agree physically) [-]
+    straight_deg : with a map, an intersection left with less net heading change is ``passed_straight`` [deg]
     """
 
     lat_accel_threshold_mps2: float = 1.0
@@ -89,6 +105,7 @@ class JunctionParams:
     yard_window_s: float = 30.0
     min_turn_deg: float = 25.0
     accel_veto_ratio: float = 0.5
+    straight_deg: float = 30.0
 
 
 def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray, stride: int = 10) -> tuple[FloatArray, FloatArray]:
@@ -227,9 +244,7 @@ def detect_junctions(
     DataFrame with columns :data:`JUNCTION_COLUMNS` (empty if neither input is available).
     """
     n = t_s.size
-    empty = pd.DataFrame(
-        {c: pd.Series(dtype="object" if c in ("kind", "detector") else "float64") for c in JUNCTION_COLUMNS}
-    )
+    empty = empty_events()
     v = np.asarray(speed_mps, dtype=np.float64)
     acc_flag = np.zeros(n, dtype=bool)
     gps_flag = np.zeros(n, dtype=bool)
@@ -331,5 +346,145 @@ def detect_junctions(
             "t_start_s": t_s[starts],
             "t_end_s": t_s[stops - 1],
             "turn_deg": turn_deg,
-        }
+            "net_turn_deg": np.full(len(runs), np.nan),
+            "junction_id": np.full(len(runs), "", dtype=object),
+            "map_kind": np.full(len(runs), "", dtype=object),
+            "entry_arm": np.full(len(runs), "", dtype=object),
+            "exit_arm": np.full(len(runs), "", dtype=object),
+            "n_arms": np.full(len(runs), np.nan),
+            "node_distance_m": np.full(len(runs), np.nan),
+        },
+        columns=list(JUNCTION_COLUMNS),
     )
+
+
+# --------------------------------------------------------------------------------------------- with a map
+def _path_bearing_deg(x: FloatArray, y: FloatArray, cum: FloatArray, k: int, reach_m: float, step: int) -> float:
+    """Bearing [deg] of the matched path between node ``k`` and the point ``reach_m`` along it (backwards for
+    ``step = −1``), measured in the travel direction."""
+    target = cum[k] + step * reach_m
+    j = k
+    while 0 <= j + step < cum.size and (cum[j] > target if step < 0 else cum[j] < target):
+        j += step
+    if j == k:
+        return float("nan")
+    ax, ay, bx, by = (x[j], y[j], x[k], y[k]) if step < 0 else (x[k], y[k], x[j], y[j])
+    return float(np.degrees(np.arctan2(bx - ax, by - ay)))
+
+
+def junctions_on_map(
+    road_map: RoadMap,
+    t_s: FloatArray,
+    speed_mps: FloatArray,
+    lat_deg: FloatArray,
+    lon_deg: FloatArray,
+    *,
+    distance_m: FloatArray | None = None,
+    accel_lat_mps2: FloatArray | None = None,
+    heading_deg: FloatArray | None = None,
+    rate_hz: float = 20.0,
+    params: JunctionParams = JunctionParams(),
+    match: MatchParams = MatchParams(),
+) -> pd.DataFrame:
+    """Junction events of one trip from the road map (beyond thesis §2.3.2).
+
+    The trace is matched to the map (:func:`~pipelines.trip.mapmatch.match_trace`); every junction of the map
+    the matched path passes is an event, whether the truck turned or not: ``kind`` is ``roundabout`` (a ring),
+    ``mini_roundabout``, ``turn`` (an intersection left with ≥ ``straight_deg`` of net heading change on the
+    matched path) or ``passed_straight``. Each event carries the map junction's id and kind, the arms taken,
+    its number of arms, and the distance of the GPS fixes to the junction's nearest node. ``t_s`` is the middle
+    of the pass (first to last junction node), its position the fix at that time; peak lateral acceleration,
+    tightest radius and accumulated turning come from the lateral dynamics over the pass (± 3 s).
+
+    Parameters
+    ----------
+    road_map : the map; t_s : grid times [s]; speed_mps : filtered speed [m/s]
+    lat_deg, lon_deg : grid positions [deg]; distance_m : odometer on the grid [m] (pass times along it)
+    accel_lat_mps2 : filtered lateral acceleration [m/s²] or ``None``; heading_deg : GPS course [deg] or ``None``
+    """
+    lat = np.asarray(lat_deg, dtype=np.float64)
+    lon = np.asarray(lon_deg, dtype=np.float64)
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    if not ok.any():
+        return empty_events()
+    # match on ≈ 1 Hz fixes (the grid interpolates the GPS anyway)
+    step = max(round(rate_hz), 1)
+    sub = np.flatnonzero(ok)[::step]
+    mp = match_trace(
+        road_map, t_s[sub], lat[sub], lon[sub], match, distance_m=None if distance_m is None else distance_m[sub]
+    )
+    passes = junction_passes(road_map, mp.nodes)
+    passes = [p for p in passes if mp.run[p.k_first] == mp.run[p.k_last]]
+    if not passes:
+        return empty_events()
+    n = t_s.size
+    v = np.asarray(speed_mps, dtype=np.float64)
+    x, y = road_map.to_local(lat, lon)
+    # lateral dynamics, for the measured figures of each pass
+    wrate = np.full(n, np.nan)
+    _, wrate, _ = heading_rate_from_track(
+        np.where(ok, x - np.nanmean(x), np.nan), np.where(ok, y - np.nanmean(y), np.nan), rate_hz, params.gps_cutoff_hz
+    )
+    if heading_deg is not None and np.isfinite(heading_deg).any():
+        _, w_brg = heading_rate_from_bearing(heading_deg, rate_hz, params.gps_cutoff_hz)
+        wrate = np.where(np.isfinite(w_brg), w_brg, wrate)
+    a_lat = np.full(n, np.nan) if accel_lat_mps2 is None else np.asarray(accel_lat_mps2, dtype=np.float64)
+    fast = v > params.min_speed_mps
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        w_use = np.where(fast, np.abs(np.nan_to_num(wrate)), 0.0)
+        r_gps = np.where(fast, v / np.abs(wrate), np.nan)
+        r_acc = np.where(fast, v**2 / np.abs(a_lat), np.nan)
+    r_all = np.where(np.isfinite(r_acc), r_acc, r_gps)
+    lat_gps = v * np.nan_to_num(wrate)
+    strength = np.where(np.isfinite(a_lat), np.abs(a_lat), np.abs(lat_gps))
+    cw = np.concatenate(([0.0], np.cumsum(w_use) / rate_hz))
+    nx, ny = road_map.x_m[mp.nodes], road_map.y_m[mp.nodes]
+    cum = np.r_[0.0, np.cumsum(np.hypot(np.diff(nx), np.diff(ny)))]
+    rows = []
+    for p in passes:  # per junction passed (tens to hundreds per trip)
+        j = road_map.junctions[p.junction]
+        t0, t1 = float(mp.t_s[p.k_first]), float(mp.t_s[p.k_last])
+        tm = 0.5 * (t0 + t1)
+        a = int(np.searchsorted(t_s, t0 - 3.0))
+        b = max(int(np.searchsorted(t_s, t1 + 3.0, side="right")), a + 1)
+        b = min(b, n)
+        k = min(int(np.searchsorted(t_s, tm)), n - 1)
+        b_in = _path_bearing_deg(nx, ny, cum, p.k_first, 20.0, -1)
+        b_out = _path_bearing_deg(nx, ny, cum, p.k_last, 20.0, +1)
+        net = -float((b_out - b_in + 180.0) % 360.0 - 180.0) if np.isfinite(b_in + b_out) else float("nan")
+        if j.kind in ("roundabout", "mini_roundabout"):
+            kind = j.kind
+        else:
+            kind = "turn" if abs(net) >= params.straight_deg else "passed_straight"
+        win = slice(a, b)
+        okw = ok[win]
+        jx, jy = road_map.x_m[list(j.nodes)], road_map.y_m[list(j.nodes)]
+        d_node = (
+            float(np.min(np.hypot(x[win][okw][:, None] - jx[None, :], y[win][okw][:, None] - jy[None, :])))
+            if okw.any()
+            else float("nan")
+        )
+        rr = r_all[win]
+        rows.append(
+            {
+                "t_s": tm,
+                "lat_deg": lat[k],
+                "lon_deg": lon[k],
+                "speed_mps": v[k],
+                "kind": kind,
+                "peak_lat_accel": float(np.nanmax(strength[win])) if np.isfinite(strength[win]).any() else np.nan,
+                "min_radius_m": float(np.nanmin(rr)) if np.isfinite(rr).any() else np.nan,
+                "detector": "map",
+                "t_start_s": t0,
+                "t_end_s": t1,
+                "turn_deg": float(np.degrees(cw[b] - cw[a])),
+                "net_turn_deg": net,
+                "junction_id": j.id,
+                "map_kind": j.kind,
+                "entry_arm": p.entry_arm,
+                "exit_arm": p.exit_arm,
+                "n_arms": float(len(j.arms)),
+                "node_distance_m": d_node,
+            }
+        )
+    return pd.DataFrame(rows, columns=list(JUNCTION_COLUMNS))

@@ -101,7 +101,13 @@ def process_trip(
         uri = archive_path(settings.archive_dir, trip, truck.registration)
     if progress:
         progress(0.1)
-    res = run_trip(raw, spec, elevation=elevation_source(settings.dem_path), weighbridge_mass_kg=mass)
+    res = run_trip(
+        raw,
+        spec,
+        elevation=elevation_source(settings.dem_path),
+        weighbridge_mass_kg=mass,
+        road_map=road_map(settings.osm_path),
+    )
     if progress:
         progress(0.8)
     if archive and raw.n_samples:
@@ -134,6 +140,16 @@ def elevation_source(dem_path: str | None) -> Any:
     from pipelines.trip.elevation import RasterElevation
 
     return RasterElevation.open(dem_path)
+
+
+@lru_cache(maxsize=4)
+def road_map(osm_path: str | None) -> Any:
+    """The configured OSM road map (map-matched junctions, issue 16), read once per process, or None."""
+    if not osm_path:
+        return None
+    from pipelines.roadmap import load_road_map
+
+    return load_road_map(osm_path)
 
 
 def get_result(session: Session, trip_id: int) -> TripResult | None:
