@@ -345,12 +345,11 @@ def run_trip(
     return TripResult(frame, summary, status, seg.table, states.shares_a, states.shares_b, junctions.events)
 
 
-def missing_results(status: Mapping[str, StepStatus], totals: Totals, junctions: Junctions) -> dict[str, Missing]:
-    """Every result that is not measured, with its reason: skipped/failed steps, fuel without a signal, and
-    map-based junction results when no map was used."""
+def missing_results(status: Mapping[str, StepStatus], totals: Totals) -> dict[str, Missing]:
+    """Every result that is not measured, with its reason: skipped/failed steps, steps done only in part (a
+    qualifier with a reason: Group B without pedal, junctions without a map), and fuel without a signal."""
     out = {k: Missing(s.reason or Reason.STEP_ERROR, s.detail) for k, s in status.items() if not s.ok}
-    if junctions.no_map is not None and "junctions" not in out:
-        out["junction_map"] = junctions.no_map
+    out.update({k: Missing(s.reason, s.detail) for k, s in status.items() if s.ok and s.reason is not None})
     if totals.fuel_used_l is None:
         if totals.fuel_source is None:
             out["fuel"] = Missing(Reason.NO_SIGNAL, "no fuel_used_hr, fuel_used_lowres or fuel_rate signal")
@@ -406,7 +405,7 @@ def _summary(
         n_samples=rs.n,
         segment_count=len(seg.table),
         junction_count=len(junctions.events),
-        missing=missing_results(status, totals, junctions),
+        missing=missing_results(status, totals),
         junction_method=junctions.method,
         junction_map=junctions.map_name,
         elevation_source=elev.source_name,

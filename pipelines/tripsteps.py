@@ -678,11 +678,11 @@ def junctions_step(rs: Resampled, flt: Filtered, pos: Position, road_map: RoadMa
         params=cfg.junctions,
     )
     if a_lat is not None and pos.has_fix:
-        status = StepStatus.done("no map", no_map.reason)
+        status = StepStatus.done(no_map.detail, no_map.reason)
     elif pos.has_fix:
-        status = StepStatus.done("GPS curvature only, no map", Reason.NO_SIGNAL)
+        status = StepStatus.done(f"GPS curvature only; {no_map.detail}", no_map.reason)
     else:
-        status = StepStatus.done("accelerometer only, no map", Reason.NO_POSITION)
+        status = StepStatus.done(f"accelerometer only; {no_map.detail}", no_map.reason)
     return Junctions(events, "lateral_dynamics", None, no_map, status)
 
 

@@ -13,6 +13,7 @@ import pytest
 import pipelines
 from pipelines import columns as C
 from pipelines.flows import FRAME_COLUMNS, TripConfig, TripResult, run_trip
+from pipelines.status import Reason, StepState
 from pipelines.trip import TripInputError
 from pipelines.tripdata import RawTrip, SignalSeries, from_columns
 from pipelines.truck import DAF_CF85
@@ -59,7 +60,11 @@ def _check_contract(res: TripResult) -> None:
 
 def test_full_trip_contract_and_truth(trip: SynthTrip, result: TripResult) -> None:
     _check_contract(result)
-    assert all(s == "ok" for s in result.steps.values()), result.steps
+    assert all(s == "ok" for k, s in result.steps.items() if k != "junctions"), result.steps
+    # no road map was given: the results say so, with a machine-readable reason (issue 16)
+    assert result.status["junctions"].reason is Reason.NO_MAP
+    assert result.summary["missing"]["junctions"]["reason"] == "no_map"
+    assert result.summary["junction_method"] == "lateral_dynamics" and result.summary["junction_map"] is None
     f = result.frame
     assert np.allclose(np.diff(f[C.T_S]), 0.05)
     assert gear_accuracy(result, trip.truth.samples) > 0.98
@@ -118,13 +123,13 @@ def test_missing_signals_are_skipped_with_reason(
 def test_no_gps_still_finds_gradient_from_force_balance_and_junctions_from_accel(trip: SynthTrip) -> None:
     res = run_trip(_without(trip.raw, "latitude", "longitude", "altitude"), DAF_CF85, elevation=trip.dem)
     assert res.summary["gradient_method"] == "fused:force_balance"
-    assert res.steps["junctions"] == "ok (accelerometer only)"
+    assert res.steps["junctions"].startswith("ok (accelerometer only")
     assert len(res.junctions) > 0
 
 
 def test_gps_only_junctions(trip: SynthTrip) -> None:
     res = run_trip(_without(trip.raw, "accel_lat"), DAF_CF85, elevation=trip.dem)
-    assert res.steps["junctions"] == "ok (GPS curvature only)"
+    assert res.steps["junctions"].startswith("ok (GPS curvature only")
     recall, precision = junction_scores(res, trip.truth.junctions)
     assert recall >= 0.95 and precision >= 0.9
 
@@ -211,3 +216,44 @@ def test_missing_raster_or_failing_source_is_skipped(trip: SynthTrip, tmp_path: 
     res = run_trip(trip.raw, DAF_CF85, elevation=broken)
     assert "DEM service down" in res.steps["elevation"]
     assert res.steps["gradient"] == "ok"
+
+
+# --------------------------------------------------------------------------------------------- missing reasons
+GPS_ONLY = ("latitude", "longitude", "altitude", "bearing", "gps_speed", "accel_lat", "accel_long", "accel_vert")
+
+
+def test_gps_only_trip_names_every_missing_result(trip: SynthTrip) -> None:
+    """Issue 16 item 5: a phone-only trip (GPS and accelerometer) says why fuel, mass, gears, states and
+    map-based junctions are not measured, with stable reason codes (no string parsed back)."""
+    raw = RawTrip({k: v for k, v in trip.raw.signals.items() if k in GPS_ONLY}, {})
+    res = run_trip(raw, DAF_CF85)
+    _check_contract(res)
+    miss = res.summary["missing"]
+    assert miss["fuel"]["reason"] == Reason.NO_SIGNAL.value and "fuel_rate" in miss["fuel"]["detail"]
+    assert miss["gears"]["reason"] == Reason.NO_SIGNAL.value and "engine_speed" in miss["gears"]["detail"]
+    assert miss["mass"]["reason"] == Reason.ASSUMED_VALUE.value and "nominal" in miss["mass"]["detail"]
+    assert miss["states"]["reason"] == Reason.NO_SIGNAL.value and "pedal" in miss["states"]["detail"]
+    assert miss["junctions"]["reason"] == Reason.NO_MAP.value
+    assert miss["elevation"]["reason"] == Reason.NO_ELEVATION_SOURCE.value
+    assert res.summary["fuel_used_l"] is None and res.summary["l_per_100km"] is None
+    assert res.summary["mass_method"] == "nominal"
+    assert res.status["gears"].state is StepState.SKIPPED
+    # the speed comes from the GPS, the gradient from GPS altitude: measured, so not missing
+    assert res.summary["speed_source"] == "gps_speed" and "gradient" not in miss
+
+
+def test_gps_only_without_altitude_names_the_gradient(trip: SynthTrip) -> None:
+    raw = RawTrip({k: v for k, v in trip.raw.signals.items() if k in GPS_ONLY and k != "altitude"}, {})
+    miss = run_trip(raw, DAF_CF85).summary["missing"]
+    assert miss["gradient"]["reason"] == Reason.NO_SIGNAL.value
+
+
+def test_trip_without_fuel_signals_names_fuel(trip: SynthTrip) -> None:
+    raw = _without(trip.raw, "fuel_rate", "fuel_used_hr", "fuel_used_lowres", "fuel_economy")
+    res = run_trip(raw, DAF_CF85, elevation=trip.dem)
+    assert res.summary["fuel_used_l"] is None and res.summary["fuel_source"] is None
+    assert res.summary["missing"]["fuel"] == {
+        "reason": "no_signal",
+        "detail": "no fuel_used_hr, fuel_used_lowres or fuel_rate signal",
+    }
+    json.dumps(res.to_dict(), allow_nan=False)

@@ -88,6 +88,10 @@ class JunctionParams:
     accel_veto_ratio : with an accelerometer, a GPS-only event whose peak |a_lat| is below this fraction
         of the v²/r the GPS curvature implies is dropped as GPS noise (the two must agree physically) [-]
     straight_deg : with a map, an intersection left with less net heading change is ``passed_straight`` [deg]
+    bend_sustain_share, bend_stop_window_s, bend_stop_speed_mps, bend_dip_share : without a map, an event whose
+        heading rate stays above half its peak over ≥ ``bend_sustain_share`` of it, with no stop (speed below
+        ``bend_stop_speed_mps`` [m/s] within ``bend_stop_window_s`` [s]) and no speed dip (slowest speed not
+        ``bend_dip_share`` below the speed before/after) is a bend and dropped (issue 16)
     """
 
     lat_accel_threshold_mps2: float = 1.0
@@ -106,6 +110,10 @@ class JunctionParams:
     min_turn_deg: float = 25.0
     accel_veto_ratio: float = 0.5
     straight_deg: float = 30.0
+    bend_sustain_share: float = 0.5
+    bend_stop_window_s: float = 10.0
+    bend_stop_speed_mps: float = 1.0
+    bend_dip_share: float = 0.25
 
 
 def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray, stride: int = 10) -> tuple[FloatArray, FloatArray]:
@@ -217,6 +225,31 @@ def _near_long_stop(
     return np.any((t1[:, None] >= m[None, :] - w) & (t0[:, None] <= m[None, :] + w), axis=1)
 
 
+def _is_bend(
+    t_s: FloatArray, v: FloatArray, w_abs: FloatArray, runs: npt.NDArray[np.int64], params: JunctionParams
+) -> BoolArray:
+    """Events that are bends of the road (issue 16): the heading rate is sustained (≥ half its peak over at
+    least ``bend_sustain_share`` of the event), the truck does not stop within ``bend_stop_window_s`` [s] and its
+    slowest speed in the event is no more than ``bend_dip_share`` below its speed before and after."""
+    out = np.zeros(len(runs), dtype=bool)
+    vv = np.nan_to_num(v, nan=0.0)
+    for k, (a, b) in enumerate(runs):  # per event (few)
+        w = w_abs[a:b]
+        peak = float(np.max(w)) if w.size else 0.0
+        if peak <= 0:
+            continue
+        sustained = float(np.mean(w >= 0.5 * peak)) >= params.bend_sustain_share
+        t0, t1 = t_s[a], t_s[b - 1]
+        near = (t_s >= t0 - params.bend_stop_window_s) & (t_s <= t1 + params.bend_stop_window_s)
+        stop = bool(np.any(vv[near] < params.bend_stop_speed_mps))
+        before = vv[(t_s >= t0 - 15.0) & (t_s < t0 - 3.0)]
+        after = vv[(t_s > t1 + 3.0) & (t_s <= t1 + 15.0)]
+        ref = max(float(np.median(before)) if before.size else 0.0, float(np.median(after)) if after.size else 0.0)
+        dip = ref > 0 and float(np.min(vv[a:b])) < (1.0 - params.bend_dip_share) * ref
+        out[k] = sustained and not stop and not dip
+    return out
+
+
 def detect_junctions(
     t_s: FloatArray,
     speed_mps: FloatArray,
@@ -317,6 +350,8 @@ def detect_junctions(
     peak_lat = np.where(np.isfinite(a_lat[peak]), np.abs(a_lat[peak]), np.abs(lat_gps[peak]))
     keep = (turn_deg >= params.min_turn_deg) & ~(min_r > params.max_radius_m)
     keep &= ~_near_long_stop(t_s, v, x, y, runs, peak, params, rate_hz)
+    # bends: a sustained constant-curvature arc taken without a stop or a speed dip is the road, not a junction
+    keep &= ~(_is_bend(t_s, v, w_use, runs, params) & (turn_deg < params.roundabout_turn_deg))
     if accel_lat_mps2 is not None:
         # physical consistency: GPS-implied lateral acceleration v·ψ̇ vs the accelerometer
         pred = np.array([np.nanmax(np.abs(lat_gps[a:b])) if np.isfinite(lat_gps[a:b]).any() else 0.0 for a, b in runs])
