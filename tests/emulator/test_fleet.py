@@ -84,7 +84,8 @@ def test_same_seed_gives_byte_identical_files(tmp_path):
     b = write_fleet(cfg, tmp_path / "b")
     files_a = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
     files_b = sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
-    assert files_a == files_b and len(files_a) == 1 + 2 * 3
+    # fleet.json, 2 trips × (archive, truth json, truth parquet), the network DEM and one DEM per route
+    assert files_a == files_b and len(files_a) == 1 + 2 * 3 + 1 + cfg.routes
     for rel in files_a:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     fleet = json.loads((a / "fleet.json").read_text())
