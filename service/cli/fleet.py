@@ -41,6 +41,8 @@ def cmd_simulate_fleet(args: argparse.Namespace) -> int:
             f"wrote {len(fleet['trips'])} trips of {len(fleet['trucks'])} trucks to {out} ({args.format}, "
             "with .truth.json/.truth.parquet next to each trip)"
         )
+        if fleet.get("dem"):
+            print(f"elevation raster of the roads: {out / fleet['dem']} (pipeline run --archive {out} --dem ...)")
         return 0
     from service.fleetsim import post_fleet
 

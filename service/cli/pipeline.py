@@ -33,12 +33,23 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
             return 2
         paths = svc.archives_to_process(root, truck=args.truck, out=args.out, force=args.force)
         resumed = args.out is not None and Path(args.out).exists() and not args.force
+        from service.settings import get_settings
+
+        dem = args.dem or get_settings().dem_path  # --dem, else HAULWISE_DEM_PATH
+        osm = args.osm or get_settings().osm_path  # --osm, else HAULWISE_OSM_PATH
+        for flag, f in (("--dem", dem), ("--osm", osm)):
+            if f and not Path(f).is_file():
+                print(f"pipeline run: {flag} {f} is not a readable file", file=sys.stderr)
+                return 2
         print(f"pipeline run: {len(paths)} archives to process" + (" (others already done)" if resumed else ""))
+        print(f"pipeline run: elevation {dem or 'none (GPS altitude fallback)'}; road map {osm or 'none'}")
         rep = svc.run_archive_batch(
             root,
             paths,
             out=args.out,
             force=args.force,
+            dem=dem,
+            osm=osm,
             workers=args.workers,
             scheduler=args.scheduler,
             progress=not args.json,
@@ -109,6 +120,8 @@ def register(sub: Any) -> None:
     r.add_argument("--workers", type=int, help="local Dask worker processes (default: CPU count)")
     r.add_argument("--scheduler", help="existing Dask scheduler, tcp://HOST:PORT")
     r.add_argument("--force", action="store_true", help="redo trips already done")
+    r.add_argument("--dem", help="GeoTIFF ground elevation for the gradient (default: HAULWISE_DEM_PATH)")
+    r.add_argument("--osm", help="OSM extract for map-matched junctions (default: HAULWISE_OSM_PATH)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_pipeline_run)
     sh = ps.add_parser("show", help="print a trip's results")

@@ -103,7 +103,13 @@ def process_trip(
         uri = archive_path(settings.archive_dir, trip, truck.registration)
     if progress:
         progress(0.1)
-    res = run_trip(raw, spec, elevation=elevation_source(settings.dem_path), weighbridge_mass_kg=mass)
+    res = run_trip(
+        raw,
+        spec,
+        elevation=elevation_source(settings.dem_path),
+        weighbridge_mass_kg=mass,
+        road_map=road_map(settings.osm_path),
+    )
     if progress:
         progress(0.8)
     if archive and raw.n_samples:
@@ -134,6 +140,16 @@ def elevation_source(dem_path: str | None) -> Any:
     from pipelines.trip.elevation import RasterElevation
 
     return RasterElevation.open(dem_path)
+
+
+@lru_cache(maxsize=4)
+def road_map(osm_path: str | None) -> Any:
+    """The configured OSM road map (map-matched junctions, issue 16), read once per process, or None."""
+    if not osm_path:
+        return None
+    from pipelines.roadmap import load_road_map
+
+    return load_road_map(osm_path)
 
 
 def result_public(trip: Trip, r: TripResult | None, job_status: str | None) -> TripResultsPublic:
@@ -303,13 +319,16 @@ def run_archive_batch(
     *,
     out: str | None = None,
     force: bool = False,
+    dem: str | None = None,
+    osm: str | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = False,
 ) -> BatchReport:
     """Run the trip pipeline over archives on Dask (:func:`pipelines.batch.run_archives`); per-trip summaries
     are added to the Parquet file ``out`` (resumable: :func:`archives_to_process` skips what it holds; with
-    ``force`` the file is replaced)."""
+    ``force`` the file is replaced). ``dem`` is a GeoTIFF of ground elevation for the gradient, ``osm`` an OSM
+    extract for map-matched junctions (issue 16)."""
     import pandas as pd
 
     from pipelines.batch import run_archives
@@ -318,7 +337,16 @@ def run_archive_batch(
     out_path = Path(out) if out else None
     tmp = out_path.with_suffix(".new.parquet") if out_path is not None else None
     records = (
-        run_archives(paths, archive_specs(root), tmp, workers=workers, scheduler=scheduler, progress=progress)
+        run_archives(
+            paths,
+            archive_specs(root),
+            tmp,
+            elevation=dem,
+            road_map=osm,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+        )
         if paths
         else []
     )
