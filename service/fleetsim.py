@@ -8,10 +8,10 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import httpx
 import numpy as np
@@ -63,7 +63,8 @@ def register_fleet(http: httpx.Client, config: FleetConfig, fleet_name: str) -> 
         r = http.post(path, json=body)
         if r.status_code >= 300:
             raise RuntimeError(f"POST {path} failed: HTTP {r.status_code} {r.text[:300]}")
-        return r.json()  # type: ignore[no-any-return]
+        doc: dict[str, Any] = r.json()
+        return doc
 
     fleet = post("/v1/admin/fleets", {"name": fleet_name})
     trucks: dict[str, dict[str, Any]] = {}
@@ -125,9 +126,11 @@ def post_fleet(
                 summary.report.merge(rep)
                 summary.trip_ids.update(trip_ids)
 
-        futures: list[Future[None]] = []
+        futures: deque[Future[None]] = deque()
         with ThreadPoolExecutor(max_workers=threads) as pool:
             for trip in simulate_fleet(config):
+                while len(futures) >= 2 * threads:  # back-pressure: hold at most two trips' packets per sender
+                    futures.popleft().result()
                 packets = packetize(trip.raw, packet_s, first_seq=seqs[trip.truck])
                 seqs[trip.truck] += len(packets)
                 sent = transmit(packets, rng) if flaky_link else packets
@@ -135,7 +138,8 @@ def post_fleet(
                 summary.packets += len(sent)
                 summary.truth_fuel_l += float(trip.truth.summary["fuel_used_l"])
                 # the weighbridge ticket (0.1 kg) as the archive records it
-                futures.append(pool.submit(deliver, trip.truck, sent, trip.raw.meta.get("weighbridge_mass_kg")))
+                mass = cast(float | None, trip.raw.meta.get("weighbridge_mass_kg"))
+                futures.append(pool.submit(deliver, trip.truck, sent, mass))
             for f in futures:
                 f.result()
         for c in clients.values():

@@ -56,8 +56,8 @@ Pedal strategy optimisation (thesis future work §5.2.5): search the feedback co
 feedback force, added journey time, speed-error increase) and report the Pareto front of saving vs
 RMS feedback force.
 
-:func:`run_simulation` is the JSON-in/JSON-out entry point the worker and API call; it validates
-first (:func:`validate_simulation_spec`), so bad specs are rejected at submission.
+:func:`run_simulation` runs one driver's :class:`WhatIfSpec` for the worker and the CLI; the service
+validates requests with its schema (``service/simulations/schemas.py``) at submission and builds the spec.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ import numpy.typing as npt
 from scipy import stats
 
 from pipelines.drivermodel.aap import FeedbackWeights, Framework, simulate_assisted
-from pipelines.drivermodel.cycles import CATALOGUE, limit_deceleration, load_cycle, modify_cycle
+from pipelines.drivermodel.cycles import limit_deceleration, load_cycle, modify_cycle
 from pipelines.drivermodel.errors import DriverModelError, SimulationSpecError
 from pipelines.drivermodel.nmpc import FuelMap, FuelModel, NmpcOptions, Powertrain, simulate_nmpc
 from pipelines.drivermodel.tasks import (
@@ -626,485 +626,128 @@ def optimise_pedal_strategy(
     return StrategyResult(pts, pareto_front(pts), best)
 
 
-# --- JSON entry point for the worker and API ---------------------------------------------------------------
-
-SPEC_KEYS = {
-    "driver",
-    "task",
-    "frameworks",
-    "framework",
-    "rho1",
-    "feedback",
-    "scenarios",
-    "horizon_s",
-    "dt_s",
-    "model",
-    "optimise",
-    "headway",
-    "maps",
-    "pedal",
-    "brake",
-    *("cases", "adaptation", "gap_models", "uncertainty", "driver_extra"),  # issue 19: validate_cases_spec
-}
+# --- the what-if of one driver: a typed spec in, JSON-ready results out ------------------------------------
 
 
-def _num(
-    spec: Mapping[str, Any],
-    key: str,
-    lo: float,
-    hi: float,
-    default: float,
-    field: str | None = None,
-    lo_open: bool = False,
-) -> float:
-    f = field or key
-    v = spec.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise SimulationSpecError(f, f"must be a number, got {v!r}")
-    if v < lo or v > hi or (lo_open and v == lo):
-        raise SimulationSpecError(f, f"must be in {'(' if lo_open else '['}{lo}, {hi}], got {v!r}")
-    return float(v)
+@dataclass(frozen=True)
+class StrategySearch:
+    """The pedal-strategy search of a what-if (§5.2.5): the driver's limits and the weight grids
+    (``None``: the grids of :func:`optimise_pedal_strategy`)."""
+
+    limits: StrategyLimits = field(default_factory=StrategyLimits)
+    q2s_grid: tuple[float, ...] | None = None
+    q2phi_grid: tuple[float, ...] | None = None
 
 
-def validate_pedal_setting(raw: object) -> PedalSetting:
-    """The spec's ``pedal`` as a :class:`PedalSetting`; :class:`SimulationSpecError` names a bad field."""
-    if raw is None:
-        return PedalSetting()
-    if not isinstance(raw, Mapping):
-        raise SimulationSpecError("pedal", f'must be an object such as {{"target": "eco"}}, got {type(raw).__name__}')
-    keys = {"target", "max_speed_mps", "max_accel_mps2", "haptic"}
-    for k in raw:
-        if k not in keys:
-            raise SimulationSpecError(f"pedal.{k}", f"unknown key; expected {sorted(keys)}")
-    try:
-        target = FeedbackTargetKind(raw.get("target", "scenario"))
-    except ValueError as exc:
-        raise SimulationSpecError(
-            "pedal.target", f"must be one of {[k.value for k in FeedbackTargetKind]}, got {raw.get('target')!r}"
-        ) from exc
-    haptic = raw.get("haptic", False)
-    if not isinstance(haptic, bool):
-        raise SimulationSpecError("pedal.haptic", f"must be true or false, got {haptic!r}")
-    if target is FeedbackTargetKind.SCENARIO:
-        extra = sorted(set(raw) - {"target", "haptic"})
-        if extra:
-            raise SimulationSpecError(f"pedal.{extra[0]}", "applies only to target 'eco'")
-        return PedalSetting(haptic=haptic)
-    vmax = _num(raw, "max_speed_mps", 1.0, 45.0, ECO_SPEED_MPS, "pedal.max_speed_mps")
-    amax = _num(raw, "max_accel_mps2", 0.05, 3.0, 1.0, "pedal.max_accel_mps2") if "max_accel_mps2" in raw else None
-    return PedalSetting(target, vmax, amax, haptic)
+@dataclass(frozen=True)
+class WhatIfSpec:
+    """One driver's what-if: their fitted weights (eq 4.4), the routes, the frameworks and the pedal.
 
+    The service builds it from its validated request schema (``service/simulations/schemas.py``, which
+    checks every field at submission and names a bad one); the numerics take it as it is.
 
-def validate_simulation_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
-    """Check a what-if spec and return it normalised; raise :class:`SimulationSpecError` naming the field.
-
-    Keys: ``driver`` ({"weights": {...}} or a weights mapping), ``task`` ("drive-cycle" |
-    "car-following"), ``frameworks`` (list of "none" | "decentralised" | "cooperative" | "one-sided") or
-    ``framework``, ``rho1`` [0, 1], ``feedback`` (q2s, q2phi, q2d, r2, t_thw_s, l_thw_m, f2_limit_n),
-    ``scenarios`` (list of {"cycle": NAME, "modify": bool, "duration_s": s, "max_decel_mps2": a} or
-    {"name": str, "t_s": [...], "speed_mps": [...]}), ``horizon_s`` (0, 30], ``dt_s`` [0.01, 0.5],
-    ``model`` ("linear" | "nonlinear"), ``optimise`` ({"limits": {...}, "q2s_grid": [...], "q2phi_grid": [...]}),
-    ``maps`` (the truck's fitted maps, see :func:`fuel_model_from_maps`; the fuel model of the prediction),
-    ``pedal`` (the pedal setting, :class:`PedalSetting`: {"target": "scenario" (default, the thesis) |
-    "eco", "max_speed_mps": [1, 45] (default 22.2), "max_accel_mps2": [0.05, 3] (default none), "haptic": bool
-    (default false)}),
-    ``brake`` (bool, default false as the thesis: the simulated driver brakes to their target when off the
-    accelerator; see :func:`run_whatif`).
+    Attributes
+    ----------
+    weights : the driver's fitted weights
+    scenarios : the routes to drive (cycles or recorded trips)
+    frameworks : feedback frameworks (Ch. 4) besides the unassisted run
+    task : drive cycle or car following
+    rho1 : driver dominance ρ1 [0, 1] (one-sided cooperative)
+    feedback : the controller's weights (q2s 80, q2φ 50, …)
+    horizon_s, dt_s : MPC horizon [s] and step [s]
+    nonlinear : unassisted runs with the Appendix 2 controller
+    pedal : the pedal setting (:class:`PedalSetting`)
+    brake : the simulated driver brakes to their target
+    maps : the truck's fitted maps (:func:`fuel_model_from_maps`), None: VECTO
+    optimise : the pedal-strategy search, None: none
+    cases : ``"fixed"`` / ``"adapted"`` drivers under feedback with propagated intervals (issue 19,
+        :func:`run_whatif_cases`); empty: the single report only
+    interval : the fit's weight interval (:class:`~pipelines.drivermodel.quality.WeightInterval`), None: none
+    vehicle : the on-road model the weights were fitted on (:class:`~pipelines.drivermodel.onroad.OnRoadModel`),
+        None: the thesis's Chapter 3 truck (session fits)
+    hold_s : the driver's intermittent-control interval of the fit [s]
+    headway : the driver's own THW target of the fit (car following), None: 2 s + 5 m
+    adaptation : the driver's stored assisted fit (framework, rho1, weights, interval), None: the thesis prior
+    gap_models : the fleet's driver models to re-drive these routes with (the gap to the best driver)
+    n_map_draws : fuel-map replicates to propagate; seed : of the draws
     """
-    if not isinstance(spec, Mapping):
-        raise SimulationSpecError("spec", f"must be a JSON object, got {type(spec).__name__}")
-    unknown = set(spec) - SPEC_KEYS
-    if unknown:
-        raise SimulationSpecError(sorted(unknown)[0], f"unknown key; expected one of {sorted(SPEC_KEYS)}")
-    drv = spec.get("driver")
-    if not isinstance(drv, Mapping):
-        raise SimulationSpecError(
-            "driver", "required: an object with the driver's fitted weights (fit the driver first: drivermodel fit)"
-        )
-    wmap = drv.get("weights", drv)
-    if not isinstance(wmap, Mapping) or not wmap:
-        raise SimulationSpecError("driver.weights", 'required: fitted weights such as {"q1s": 300}')
-    wkeys = {"q1s", "q1phi", "q1phidot", "q1d", "r1"}
-    weights = {}
-    for k in wmap:
-        if k not in wkeys:
-            raise SimulationSpecError(f"driver.weights.{k}", f"unknown weight; expected {sorted(wkeys)}")
-        weights[k] = _num(wmap, k, 0.0, 1e6, 0.0, f"driver.weights.{k}")
-    try:
-        task = TaskKind(spec.get("task", "drive-cycle"))
-    except ValueError as exc:
-        raise SimulationSpecError(
-            "task", f"must be one of {[t.value for t in TaskKind]}, got {spec.get('task')!r}"
-        ) from exc
-    if task is TaskKind.DRIVE_CYCLE and weights.get("q1s", 0) == 0:
-        raise SimulationSpecError("driver.weights.q1s", "drive-cycle what-ifs need a fitted q1s > 0")
-    if task is TaskKind.CAR_FOLLOWING and weights.get("q1d", 0) == 0 and weights.get("q1s", 0) == 0:
-        raise SimulationSpecError("driver.weights.q1d", "car-following what-ifs need a fitted q1d > 0")
-    fws_raw = spec.get("frameworks", [spec["framework"]] if "framework" in spec else ["decentralised"])
-    if not isinstance(fws_raw, list) or not fws_raw:
-        raise SimulationSpecError("frameworks", "must be a non-empty list")
-    fws = []
-    for f in fws_raw:
-        try:
-            fws.append(str(Framework(f)))
-        except ValueError as exc:
-            raise SimulationSpecError(
-                "framework", f"unknown framework {f!r}; expected one of {[x.value for x in Framework]}"
-            ) from exc
-    rho1 = _num(spec, "rho1", 0.0, 1.0, 0.75)
-    if "cooperative" in fws and rho1 in (0.0, 1.0):
-        raise SimulationSpecError("rho1", "must be strictly between 0 and 1 for the cooperative framework")
-    fb_raw = spec.get("feedback", {})
-    if not isinstance(fb_raw, Mapping):
-        raise SimulationSpecError("feedback", "must be an object")
-    fb_keys = {"q2s", "q2phi", "q2d", "r2", "t_thw_s", "l_thw_m", "f2_limit_n"}
-    for k in fb_raw:
-        if k not in fb_keys:
-            raise SimulationSpecError(f"feedback.{k}", f"unknown key; expected {sorted(fb_keys)}")
-    fb = {
-        k: _num(
-            fb_raw,
-            k,
-            0.0,
-            1e6,
-            getattr(FeedbackWeights(), k, 0.0) if k not in ("t_thw_s", "l_thw_m") else 0.0,
-            f"feedback.{k}",
-            lo_open=k in ("r2", "f2_limit_n"),
-        )
-        for k in fb_raw
-    }
-    if "t_thw_s" in fb and fb["t_thw_s"] > 10:
-        raise SimulationSpecError("feedback.t_thw_s", f"must be <= 10 s, got {fb['t_thw_s']}")
-    horizon = _num(spec, "horizon_s", 0.0, 30.0, 4.0, lo_open=True)
-    dt = _num(spec, "dt_s", 0.01, 0.5, 0.1)
-    if horizon / dt > 1000:
-        raise SimulationSpecError("horizon_s", f"horizon_s / dt_s must be <= 1000 steps, got {horizon / dt:.0f}")
-    model = spec.get("model", "linear")
-    if model not in ("linear", "nonlinear"):
-        raise SimulationSpecError("model", f"must be 'linear' or 'nonlinear', got {model!r}")
-    scen_raw = spec.get("scenarios", [{"cycle": "cshvr"}])
-    if not isinstance(scen_raw, list) or not scen_raw:
-        raise SimulationSpecError("scenarios", "must be a non-empty list")
-    scenarios = []
-    for i, s in enumerate(scen_raw):
-        f = f"scenarios[{i}]"
-        if not isinstance(s, Mapping):
-            raise SimulationSpecError(f, "must be an object")
-        if "cycle" in s:
-            if s["cycle"] not in CATALOGUE:
-                raise SimulationSpecError(f"{f}.cycle", f"unknown cycle {s['cycle']!r}; see drivermodel cycles")
-            sc = {
-                "cycle": s["cycle"],
-                "modify": bool(s.get("modify", True)),
-                "duration_s": _num(s, "duration_s", 10.0, 1e6, 240.0, f"{f}.duration_s"),
-                "max_decel_mps2": _num(s, "max_decel_mps2", 0.01, 10.0, 0.1, f"{f}.max_decel_mps2"),
-            }
-        elif "speed_mps" in s:
-            try:
-                v = np.asarray(s["speed_mps"], float)
-                t = np.asarray(s.get("t_s", np.arange(v.size, dtype=float)), float)
-                WhatIfScenario(str(s.get("name", f"trip-{i}")), t, v)
-            except (ValueError, TypeError) as exc:
-                raise SimulationSpecError(f"{f}.speed_mps", str(exc)) from exc
-            sc = {"name": str(s.get("name", f"trip-{i}")), "t_s": t.tolist(), "speed_mps": v.tolist()}
-        else:
-            raise SimulationSpecError(f, "needs 'cycle' or 'speed_mps'")
-        scenarios.append(sc)
-    out: dict[str, Any] = {
-        "driver": {"weights": weights},
-        "task": str(task),
-        "frameworks": fws,
-        "rho1": rho1,
-        "feedback": fb,
-        "scenarios": scenarios,
-        "horizon_s": horizon,
-        "dt_s": dt,
-        "model": model,
-    }
-    out["pedal"] = validate_pedal_setting(spec.get("pedal")).as_dict()
-    if not isinstance(spec.get("brake", False), bool):
-        raise SimulationSpecError("brake", f"must be true or false, got {spec.get('brake')!r}")
-    out["brake"] = bool(spec.get("brake", False))
-    if spec.get("maps") is not None:
-        mp = spec["maps"]
-        if not isinstance(mp, Mapping) or not any(isinstance(mp.get(k), Mapping) for k in ("power_fuel", "fuel")):
-            raise SimulationSpecError(
-                "maps", f"must be an object with a 'power_fuel' or 'fuel' map (a truck's fitted maps), got {mp!r:.80}"
-            )
-        for k in ("power_fuel", "fuel"):
-            if mp.get(k) is not None and not isinstance(mp[k], Mapping):
-                raise SimulationSpecError(f"maps.{k}", f"must be an object, got {type(mp[k]).__name__}")
-        fuel_model_from_maps(mp, Powertrain())  # raises naming the bad coefficients
-        out["maps"] = dict(mp)
-    if "optimise" in spec:
-        o = spec["optimise"]
-        if not isinstance(o, Mapping):
-            raise SimulationSpecError("optimise", "must be an object")
-        lim = o.get("limits", {})
-        if not isinstance(lim, Mapping):
-            raise SimulationSpecError("optimise.limits", "must be an object")
-        lkeys = {"max_rms_feedback_force_n", "max_added_time_s", "max_speed_error_increase_mps"}
-        for k in lim:
-            if k not in lkeys:
-                raise SimulationSpecError(f"optimise.limits.{k}", f"unknown limit; expected {sorted(lkeys)}")
-        lims = {k: _num(lim, k, 0.0, 1e6, 0.0, f"optimise.limits.{k}") for k in lim}
-        try:
-            StrategyLimits(**lims)
-        except DriverModelError as exc:
-            raise SimulationSpecError("optimise.limits", str(exc)) from exc
-        grids = {}
-        for g in ("q2s_grid", "q2phi_grid"):
-            if g in o:
-                vals = o[g]
-                if (
-                    not isinstance(vals, list)
-                    or not vals
-                    or len(vals) > 12
-                    or any(isinstance(x, bool) or not isinstance(x, int | float) or not 0 <= x <= 1e6 for x in vals)
-                ):
-                    raise SimulationSpecError(f"optimise.{g}", "must be a list of 1–12 weights in [0, 1e6]")
-                grids[g] = [float(x) for x in vals]
-        out["optimise"] = {"limits": lims, **grids}
-    out.update(validate_cases_spec(spec))  # issue 19: fixed/adapted cases, uncertainty, the fleet gap
-    return out
+
+    weights: DriverWeights
+    scenarios: tuple[WhatIfScenario, ...]
+    frameworks: tuple[Framework, ...] = (Framework.DECENTRALISED,)
+    task: TaskKind = TaskKind.DRIVE_CYCLE
+    rho1: float = 0.75
+    feedback: FeedbackWeights = field(default_factory=FeedbackWeights)
+    horizon_s: float = 4.0
+    dt_s: float = 0.1
+    nonlinear: bool = False
+    pedal: PedalSetting = field(default_factory=PedalSetting)
+    brake: bool = False
+    maps: Mapping[str, Any] | None = None
+    optimise: StrategySearch | None = None
+    cases: tuple[str, ...] = ()
+    interval: Any = None
+    vehicle: Any = None
+    hold_s: float = 0.0
+    headway: Headway | None = None
+    adaptation: Mapping[str, Any] | None = None
+    gap_models: tuple[GapModel, ...] = ()
+    n_map_draws: int = 40
+    seed: int = 0
 
 
-def _interval_spec(raw: object, field_name: str) -> dict[str, Any] | None:
-    if raw is None:
-        return None
-    if not isinstance(raw, Mapping):
-        raise SimulationSpecError(field_name, "must be an object (the fit's interval) or null")
-    name = raw.get("name")
-    if name not in ("q1s", "q1phi", "q1phidot", "q1d"):
-        raise SimulationSpecError(f"{field_name}.name", f"must name a fitted weight, got {name!r}")
-    vals = {k: _num(raw, k, 0.0, 1e9, 0.0, f"{field_name}.{k}", lo_open=True) for k in ("estimate", "low", "high")}
-    if not vals["low"] <= vals["estimate"] <= vals["high"]:
-        raise SimulationSpecError(field_name, f"needs low <= estimate <= high, got {vals}")
-    return {"name": name, **vals, "level": _num(raw, "level", 0.5, 0.999, 0.95, f"{field_name}.level")}
+@dataclass(frozen=True)
+class GapModel:
+    """Another driver of the fleet, to re-drive this driver's routes with (the gap to the fleet's best driver)."""
+
+    name: str
+    weights: DriverWeights
+    interval: Any = None
+    hold_s: float = 0.0
 
 
-def validate_cases_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
-    """The issue-19 keys of a what-if spec, checked; :class:`SimulationSpecError` names a bad field.
-
-    ``cases`` (list of "fixed" | "adapted"; absent = the old single report only), ``driver.interval`` (the
-    fit's :class:`~pipelines.drivermodel.quality.WeightInterval` dict), ``driver.vehicle`` (an on-road fit's
-    :class:`~pipelines.drivermodel.onroad.OnRoadModel` dict), ``driver.hold_s``, ``driver.fit_id``,
-    ``driver.verdict``, ``driver.headway`` (the fit's THW target, car following), ``adaptation`` (a
-    stored assisted fit: framework, rho1, weights[, interval]; null = the thesis Chapter 4 prior), ``gap_models``
-    (other drivers' ``{"name", "weights", "interval",
-    "hold_s"}`` to re-drive this driver's routes with, for the gap to the fleet's best driver),
-    ``uncertainty`` ({"n_map_draws": 0–200, "seed": int}).
-    """
-    out: dict[str, Any] = {}
-    drv = spec.get("driver") if isinstance(spec.get("driver"), Mapping) else {}
-    if isinstance(spec.get("driver_extra"), Mapping):  # an already normalised spec (the worker re-validates)
-        drv = {**drv, **spec["driver_extra"]}
-    extra: dict[str, Any] = {}
-    if "interval" in drv:
-        extra["interval"] = _interval_spec(drv.get("interval"), "driver.interval")
-    if drv.get("vehicle") is not None:
-        from pipelines.drivermodel.onroad import OnRoadModel
-
-        try:
-            extra["vehicle"] = OnRoadModel.from_dict(dict(drv["vehicle"])).as_dict()
-        except (DriverModelError, TypeError, ValueError) as exc:
-            raise SimulationSpecError("driver.vehicle", str(exc)) from exc
-    if "hold_s" in drv:
-        extra["hold_s"] = _num(drv, "hold_s", 0.0, 5.0, 0.0, "driver.hold_s")
-    for k in ("fit_id", "verdict"):
-        if k in drv:
-            extra[k] = drv[k]
-    if drv.get("headway") is not None:
-        h = drv["headway"]
-        if not isinstance(h, Mapping):
-            raise SimulationSpecError("driver.headway", "must be an object {t_thw_s, l_thw_m}")
-        extra["headway"] = {
-            "t_thw_s": _num(h, "t_thw_s", 0.0, 10.0, 2.0, "driver.headway.t_thw_s"),
-            "l_thw_m": _num(h, "l_thw_m", 0.0, 200.0, 5.0, "driver.headway.l_thw_m"),
-        }
-    if extra:
-        out["driver_extra"] = extra
-    if "cases" in spec:
-        raw = spec["cases"]
-        if not isinstance(raw, list) or not raw:
-            raise SimulationSpecError("cases", 'must be a non-empty list of "fixed" | "adapted"')
-        try:
-            out["cases"] = [str(WhatIfCase(c)) for c in raw]
-        except ValueError as exc:
-            raise SimulationSpecError("cases", f"unknown case; expected 'fixed' or 'adapted' ({exc})") from exc
-    if spec.get("adaptation") is not None:
-        a = spec["adaptation"]
-        if not isinstance(a, Mapping):
-            raise SimulationSpecError("adaptation", "must be an object (a stored assisted fit) or null")
-        try:
-            Framework(a.get("framework"))
-        except ValueError as exc:
-            raise SimulationSpecError("adaptation.framework", f"unknown framework {a.get('framework')!r}") from exc
-        _num(a, "rho1", 0.0, 1.0, 1.0, "adaptation.rho1")
-        if not isinstance(a.get("weights"), Mapping):
-            raise SimulationSpecError("adaptation.weights", "required: the assisted fit's weights")
-        out["adaptation"] = {
-            "framework": str(a["framework"]),
-            "rho1": float(a.get("rho1", 1.0)),
-            "weights": {k: _num(a["weights"], k, 0.0, 1e9, 0.0, f"adaptation.weights.{k}") for k in a["weights"]},
-            "interval": _interval_spec(a.get("interval"), "adaptation.interval"),
-            **{k: a[k] for k in ("fit_id", "verdict") if k in a},
-        }
-    if spec.get("gap_models") is not None:
-        g = spec["gap_models"]
-        if not isinstance(g, list) or not all(isinstance(m, Mapping) and "name" in m and "weights" in m for m in g):
-            raise SimulationSpecError("gap_models", 'must be a list of {"name", "weights", "interval", "hold_s"}')
-        out["gap_models"] = [
-            {
-                "name": str(m["name"]),
-                "weights": {
-                    k: _num(m["weights"], k, 0.0, 1e9, 0.0, f"gap_models[{i}].weights.{k}") for k in m["weights"]
-                },
-                "interval": _interval_spec(m.get("interval"), f"gap_models[{i}].interval"),
-                "hold_s": _num(m, "hold_s", 0.0, 5.0, 0.0, f"gap_models[{i}].hold_s"),
-            }
-            for i, m in enumerate(g)
-        ]
-    u = spec.get("uncertainty") or {}
-    if not isinstance(u, Mapping):
-        raise SimulationSpecError("uncertainty", "must be an object")
-    out["uncertainty"] = {
-        "n_map_draws": int(_num(u, "n_map_draws", 0, 200, 40, "uncertainty.n_map_draws")),
-        "seed": int(_num(u, "seed", 0, 2**31, 0, "uncertainty.seed")),
-    }
-    return out
-
-
-def _weight_interval(d: Mapping[str, Any] | None) -> Any:
-    from pipelines.drivermodel.quality import Identifiability, WeightInterval
-
-    if not d:
-        return None
-    return WeightInterval(
-        d["name"], d["estimate"], d["low"], d["high"], False, False, d.get("level", 0.95), 0.0, Identifiability.POINT
-    )
-
-
-def run_cases(
-    s: Mapping[str, Any], scenarios: Sequence[WhatIfScenario], fb: FeedbackWeights, pedal: PedalSetting
-) -> dict[str, Any]:
-    """The issue-19 part of :func:`run_simulation`: fixed/adapted cases with propagated intervals, and the fuel of
-    the fleet's other driver models on this driver's routes (for the gap to the best driver)."""
-    from pipelines.drivermodel.adaptation import adapted_case, adapted_case_from_fit
-    from pipelines.drivermodel.fleetgap import FleetDriver, fuel_table
-    from pipelines.drivermodel.onroad import OnRoadModel
-    from pipelines.drivermodel.uncertainty import fuel_ensemble, weight_draws
-
-    kind = TaskKind(s["task"])
-    u = s.get("uncertainty") or {"n_map_draws": 40, "seed": 0}
-    rng = np.random.default_rng(int(u["seed"]))
-    extra = s.get("driver_extra") or {}
-    w = DriverWeights(**s["driver"]["weights"])
-    vehicle = (
-        OnRoadModel.from_dict(extra["vehicle"]).vehicle_pedal_model() if extra.get("vehicle") else VehiclePedalModel()
-    )
-    interval = _weight_interval(extra.get("interval"))
-    n_w = len(weight_draws(w, interval))
-    adapted = (
-        adapted_case_from_fit(s["adaptation"], kind, rng, n_w)
-        if s.get("adaptation")
-        else adapted_case(w, kind, None, rng, n_w)
-    )
-    driver = DriverModel(w, interval, vehicle, float(extra.get("hold_s", 0.0)), adapted)
+def run_simulation(spec: WhatIfSpec) -> dict[str, Any]:
+    """The what-if of ``spec`` (and its pedal-strategy search) as JSON-ready dicts, for the worker and the CLI:
+    ``{"fuel_model": description, "whatif": WhatIfReport.as_dict(), "strategy": StrategyResult.as_dict()?}``."""
     pt = Powertrain()
-    ens = fuel_ensemble(s.get("maps"), pt, rng, int(u["n_map_draws"]))
-    hw = Headway(**extra["headway"]) if extra.get("headway") else None
-    wc = run_whatif_cases(
-        driver,
-        scenarios,
-        s["frameworks"],
-        kind,
-        s["rho1"],
-        fb,
-        pt,
-        ens,
-        s["dt_s"],
-        s["horizon_s"],
-        hw,
-        pedal,
-        s["brake"],
-        s["cases"],
-        rng,
-    )
-    out: dict[str, Any] = {
-        "cases": wc.as_dict(),
-        "savings_l_per_100km": {
-            f"{c}/{fw}": cr.samples[fw]["fuel_saving_l_per_100km"].tolist()
-            for c, cr in wc.cases.items()
-            for fw in cr.samples
-        },
-    }
-    if s.get("gap_models"):
-        me = FleetDriver("self", driver, tuple(scenarios), ens, pt)
-        cands = {
-            m["name"]: DriverModel(DriverWeights(**m["weights"]), _weight_interval(m["interval"]), vehicle, m["hold_s"])
-            for m in s["gap_models"]
-        }
-        table, n = fuel_table(me, cands, kind, s["dt_s"], s["horizon_s"], hw, s["brake"])
-        out["gap_fuel_l_per_100km"] = {k: v.tolist() for k, v in table.items()}
-        out["cases"]["n_simulations"] += n
-    return out
-
-
-def _scenario_from(s: Mapping[str, Any]) -> WhatIfScenario:
-    if "cycle" in s:
-        return cycle_scenario(s["cycle"], s["modify"], s["duration_s"], s["max_decel_mps2"])
-    return WhatIfScenario(s["name"], np.asarray(s["t_s"], float), np.asarray(s["speed_mps"], float))
-
-
-def run_simulation(spec: Mapping[str, Any]) -> dict[str, Any]:
-    """JSON-in/JSON-out what-if (and optional pedal-strategy optimisation) for the worker and the CLI."""
-    s = validate_simulation_spec(spec)
-    w = DriverWeights(**s["driver"]["weights"])
-    fb_raw = dict(s["feedback"])
-    hw = FeedbackWeights().headway
-    if "t_thw_s" in fb_raw or "l_thw_m" in fb_raw:
-        hw = Headway(fb_raw.pop("t_thw_s", hw.t_thw_s), fb_raw.pop("l_thw_m", hw.l_thw_m))
-    fb = FeedbackWeights(**fb_raw, headway=hw)
-    scenarios = [_scenario_from(x) for x in s["scenarios"]]
-    pt = Powertrain()
-    fuel, fuel_desc = fuel_model_from_maps(s.get("maps"), pt)
-    pedal = validate_pedal_setting(s["pedal"])
+    fuel, fuel_desc = fuel_model_from_maps(spec.maps, pt)
     rep = run_whatif(
-        w,
-        scenarios,
-        s["frameworks"],
-        s["task"],
-        s["rho1"],
-        fb,
+        spec.weights,
+        spec.scenarios,
+        spec.frameworks,
+        spec.task,
+        spec.rho1,
+        spec.feedback,
         powertrain=pt,
         fuel=fuel,
-        dt_s=s["dt_s"],
-        horizon_s=s["horizon_s"],
-        nonlinear=s["model"] == "nonlinear",
-        pedal=pedal,
-        brake=s["brake"],
+        dt_s=spec.dt_s,
+        horizon_s=spec.horizon_s,
+        nonlinear=spec.nonlinear,
+        pedal=spec.pedal,
+        brake=spec.brake,
     )
-    out: dict[str, Any] = {"spec": s, "fuel_model": fuel_desc, "whatif": rep.as_dict()}
-    if s.get("cases"):
-        out.update(run_cases(s, scenarios, fb, pedal))
-    if "optimise" in s:
-        o = s["optimise"]
-        fw = next((f for f in s["frameworks"] if f != "none"), "decentralised")
-        kw: dict[str, Any] = {k: o[k] for k in ("q2s_grid", "q2phi_grid") if k in o}
+    out: dict[str, Any] = {"fuel_model": fuel_desc, "whatif": rep.as_dict()}
+    if spec.cases:
+        out.update(run_cases(spec))
+    if spec.optimise is not None:
+        o = spec.optimise
+        fw = next((f for f in spec.frameworks if f is not Framework.NONE), Framework.DECENTRALISED)
+        grids: dict[str, Any] = {
+            k: v for k, v in (("q2s_grid", o.q2s_grid), ("q2phi_grid", o.q2phi_grid)) if v is not None
+        }
         res = optimise_pedal_strategy(
-            w,
-            scenarios,
+            spec.weights,
+            spec.scenarios,
             fw,
-            s["rho1"],
-            StrategyLimits(**o["limits"]),
-            task=s["task"],
-            base=fb,
-            dt_s=s["dt_s"],
+            spec.rho1,
+            o.limits,
+            task=spec.task,
+            base=spec.feedback,
+            dt_s=spec.dt_s,
             fuel=fuel,
-            pedal=pedal,
-            brake=s["brake"],
-            **kw,
+            pedal=spec.pedal,
+            brake=spec.brake,
+            **grids,
         )
         out["strategy"] = res.as_dict()
     return out
@@ -1361,3 +1004,55 @@ def run_whatif_cases(
             str(WhatIfCase.ADAPTED), ad.source, {str(ad.framework): d}, ad.as_dict(), {str(ad.framework): s}
         )
     return WhatIfCases(results, ens.as_dict(), base_summary, K, n_sim, base)
+
+
+def run_cases(spec: WhatIfSpec) -> dict[str, Any]:
+    """The issue-19 part of :func:`run_simulation`: the fixed/adapted cases with propagated intervals, and the fuel
+    of the fleet's driver models on this driver's routes (for the gap to the best driver, ``fleetgap``)."""
+    from pipelines.drivermodel.adaptation import adapted_case, adapted_case_from_fit
+    from pipelines.drivermodel.fleetgap import FleetDriver, fuel_table
+    from pipelines.drivermodel.uncertainty import fuel_ensemble, weight_draws
+
+    rng = np.random.default_rng(spec.seed)
+    vehicle = spec.vehicle.vehicle_pedal_model() if spec.vehicle is not None else VehiclePedalModel()
+    n_w = len(weight_draws(spec.weights, spec.interval))
+    adapted = (
+        adapted_case_from_fit(dict(spec.adaptation), spec.task, rng, n_w)
+        if spec.adaptation
+        else adapted_case(spec.weights, spec.task, None, rng, n_w)
+    )
+    driver = DriverModel(spec.weights, spec.interval, vehicle, spec.hold_s, adapted)
+    pt = Powertrain()
+    ens = fuel_ensemble(spec.maps, pt, rng, spec.n_map_draws)
+    wc = run_whatif_cases(
+        driver,
+        spec.scenarios,
+        spec.frameworks,
+        spec.task,
+        spec.rho1,
+        spec.feedback,
+        pt,
+        ens,
+        spec.dt_s,
+        spec.horizon_s,
+        spec.headway,
+        spec.pedal,
+        spec.brake,
+        spec.cases,
+        rng,
+    )
+    out: dict[str, Any] = {
+        "cases": wc.as_dict(),
+        "savings_l_per_100km": {
+            f"{c}/{fw}": cr.samples[fw]["fuel_saving_l_per_100km"].tolist()
+            for c, cr in wc.cases.items()
+            for fw in cr.samples
+        },
+    }
+    if spec.gap_models:
+        me = FleetDriver("self", driver, tuple(spec.scenarios), ens, pt)
+        cands = {m.name: DriverModel(m.weights, m.interval, vehicle, m.hold_s) for m in spec.gap_models}
+        table, n = fuel_table(me, cands, spec.task, spec.dt_s, spec.horizon_s, spec.headway, spec.brake)
+        out["gap_fuel_l_per_100km"] = {k: v.tolist() for k, v in table.items()}
+        out["cases"]["n_simulations"] += n
+    return out

@@ -7,12 +7,14 @@ to the API, so the dashboard itself needs no server-side session.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from fastapi import APIRouter
 from fastapi.responses import FileResponse, RedirectResponse
 
-from service.errors import NotFound
+from service.errors import NotFound, echo
+from service.schemas import file_response
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 MEDIA_TYPES = {
@@ -22,10 +24,18 @@ MEDIA_TYPES = {
     ".svg": "image/svg+xml",
 }
 
+#: a static file's name: letters, digits, '_', '-' and a single extension
+SAFE_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}\.[a-z]{1,8}")
+
 router = APIRouter(tags=["dashboard"])
 
 
-@router.get("/dashboard", summary="The web dashboard for fleet managers (HTML)", response_class=FileResponse)
+@router.get(
+    "/dashboard",
+    summary="The web dashboard for fleet managers (HTML)",
+    response_class=FileResponse,
+    responses=file_response("text/html", description="the dashboard page"),
+)
 def dashboard() -> FileResponse:
     """Sign in with a manager token; fleet overview, driver, trip and roundabout pages."""
     return FileResponse(
@@ -38,9 +48,17 @@ def dashboard_slash() -> RedirectResponse:
     return RedirectResponse("/dashboard")
 
 
-@router.get("/dashboard/static/{name}", summary="A static file of the dashboard", response_class=FileResponse)
+@router.get(
+    "/dashboard/static/{name}",
+    summary="A static file of the dashboard",
+    response_class=FileResponse,
+    responses=file_response(*sorted(set(MEDIA_TYPES.values())), description="the file"),
+)
 def static_file(name: str) -> FileResponse:
+    # only plain file names (no NUL, separators or "..": Path() raises on a NUL byte)
+    if not SAFE_NAME.fullmatch(name):
+        raise NotFound(f"dashboard file {echo(name)} not found")
     path = (STATIC_DIR / name).resolve()
     if path.parent != STATIC_DIR or not path.is_file() or path.suffix not in MEDIA_TYPES:
-        raise NotFound(f"dashboard file {name!r} not found")
+        raise NotFound(f"dashboard file {echo(name)} not found")
     return FileResponse(path, media_type=MEDIA_TYPES[path.suffix], headers={"Cache-Control": "no-cache"})

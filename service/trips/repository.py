@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session
 
 from pipelines.tripdata import RawTrip, SignalSeries
 from service.ingest.blocks import decode_block
-from service.models import Driver, SampleBlock, Trip, Truck
+from service.models import SampleBlock, Trip, Truck
 
 
 def list_trips(
@@ -41,21 +41,8 @@ def list_trips(
     return session.scalars(q.order_by(Trip.start_s, Trip.id).limit(limit).offset(offset)).all()
 
 
-def truck_by_ref(session: Session, ref: str, fleet_id: int | None) -> Truck | None:
-    """A truck by numeric id or registration, within ``fleet_id`` when given."""
-    q = select(Truck)
-    q = q.where(Truck.id == int(ref)) if ref.isdigit() else q.where(Truck.registration == ref)
-    if fleet_id is not None:
-        q = q.where(Truck.fleet_id == fleet_id)
-    return session.scalars(q.limit(1)).first()
-
-
-def driver_by_ref(session: Session, ref: str, fleet_id: int | None) -> Driver | None:
-    q = select(Driver)
-    q = q.where(Driver.id == int(ref)) if ref.isdigit() else q.where(Driver.name == ref)
-    if fleet_id is not None:
-        q = q.where(Driver.fleet_id == fleet_id)
-    return session.scalars(q.limit(1)).first()
+def get_trip(session: Session, trip_id: int) -> Trip | None:
+    return session.get(Trip, trip_id)
 
 
 def read_samples(

@@ -103,7 +103,7 @@ def test_drivermodel_fit_cli_on_a_session_file(tmp_path, capsys: pytest.CaptureF
     """The user's path: a session CSV (no headway in it) through ``drivermodel fit --session FILE --json``."""
     import argparse
 
-    from pipelines.drivermodel.cli import register
+    from service.cli.drivermodel import register
 
     f = tmp_path / "cf.csv"
     write_session_csv(_session(_cycle("ukbus6"), 300.0, 21), f)

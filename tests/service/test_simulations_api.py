@@ -87,7 +87,7 @@ def test_a_failed_fit_never_feeds_a_simulation_unless_allowed(client, fleet, eng
 
     from pipelines.drivermodel.fitting import fit_on_road
     from pipelines.drivermodel.vehicle import VehiclePedalModel
-    from service.results.service import json_clean
+    from pipelines.jsonsafe import json_clean
 
     t = np.arange(0.0, 300.0, 0.05)
     v = 19.5 + 2.5 * np.sin(2 * np.pi * t / 120.0)

@@ -23,7 +23,7 @@ from sqlalchemy import select
 from pipelines.emulator.fleet import FleetConfig, build_trucks
 from service.worker import Worker
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.isolated, pytest.mark.timeout(1800)]  # ≈ 100 s idle per backend
 
 CFG = FleetConfig(trucks=2, days=2, seed=14)
 
@@ -51,8 +51,8 @@ def test_default_fleet_fits_and_whatif_through_the_api_and_cli(live_url, global_
     summary = post_fleet(live_url, global_admin, CFG, fleet_name="Default fleet", threads=1, packet_s=60.0)
     assert summary.report.rejected == 0 and summary.report.gave_up == 0
     with session_scope(engine) as s:
-        analyst = svc.create_token(s, summary.fleet_id, "analyst")["secret"]
-        manager = svc.create_token(s, summary.fleet_id, "manager")["secret"]
+        analyst = svc.create_token(s, summary.fleet_id, "analyst").secret
+        manager = svc.create_token(s, summary.fleet_id, "manager").secret
         styles = {t.driver: t.style.name for t in build_trucks(CFG)}
         drivers = {styles[d.name]: d.id for d in s.scalars(select(Driver).where(Driver.fleet_id == summary.fleet_id))}
         trucks = list(s.scalars(select(Truck.id).where(Truck.fleet_id == summary.fleet_id)))
