@@ -62,8 +62,10 @@ from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, THESIS_CH3_TRUCK, TruckSpec
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Shortest stretch of the driver's own accelerator control that enters a fit [s].
-MIN_STRETCH_S = 60.0
+#: Shortest stretch of the driver's own accelerator control that enters a fit [s]. Tuning (2-day default fleets,
+#: seeds 11, 5, 14, 21): at 60 s a day's trips leave 2–5 usable stretches per driver and some fits weak for want of
+#: data (q1s interval 10³ wide); at 30 s 15–25, every fit good. Checked on seeds 27, 33, 40.
+MIN_STRETCH_S = 30.0
 #: Stretches pooled in one fit (the longest first): enough for a stable Γ, bounded run time.
 MAX_STRETCHES = 30
 #: Step of the fitted closed-loop runs [s] (the frame is 20 Hz; the driver model's dynamics are slower).
@@ -240,10 +242,11 @@ def driver_stretches(
 
 
 #: A stretch whose force balance leaves more than this share of its traction unexplained is left out of a
-#: fit. On the default fleet (GPS-altitude gradient, no DEM) the stretches the model fits (Γ ≈ 0.003–0.04)
-#: have 0.13–0.40; the few at 0.8–2.6 are slow urban stretches where a gradient estimate off by several per
-#: cent (tens of kN on a 40 t truck) swamps the driver's traction (Γ 0.16–2.3 at any weight).
-MAX_BALANCE_RATIO = 0.5
+#: fit. On the default fleet (GPS-altitude gradient, no DEM) the ratio is bimodal: stretches the model fits
+#: (Γ ≈ 0.003–0.04, gradient estimate within 2–4 mrad of the truth) have 0.13–0.5; those at 0.8–3.5 are
+#: low-traction stretches where the estimate is off by 10–14 mrad (≈ 5 kN on a 40 t truck, more than the
+#: driver's own traction; Γ 1–5.6 at any weight). The threshold sits between the modes.
+MAX_BALANCE_RATIO = 0.6
 
 
 def balance_ratio(

@@ -2,8 +2,8 @@
 
 The emulated fleets are default ``simulate-fleet`` fleets (FleetConfig defaults: 2 trucks, both styles) run
 through the trip pipeline as a user's trips are. Tuning: the stretch selection, the rotating-mass and
-gear-change corrections and MAX_BALANCE_RATIO were set on seeds 11 and 5 (2 days); checked here on seed 21
-and, for the issue's own fleet, seed 11 (the failure it reports).
+gear-change corrections, MIN_STRETCH_S and MAX_BALANCE_RATIO were set on seeds 11, 5, 14 and 21 (2 days);
+checked here on seeds 27 and 40 and, for the issue's own fleet, seed 11 (the failure it reports).
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def test_stretches_are_where_the_driver_works_the_pedal() -> None:
     fr.loc[1000:1500, C.CRUISE] = True  # 25 s of cruise control
     fr.loc[3000:3050, C.BRAKE] = True
     st = driver_stretches(fr, DAF_CF85, "trip")
-    assert [round(s.duration_s) for s in st] == [75]  # 75–150 s; 0–50 s and 152.5–200 s are < 60 s
+    assert [round(s.duration_s) for s in st] == [50, 75, 47]  # 0–50, 75–150 and 152.6–200 s; cruise and brake cut
     fr2 = _frame()
     fr2.loc[:, C.STATE_B] = "cruise"
     assert driver_stretches(fr2, DAF_CF85, "trip") == []
@@ -103,12 +103,19 @@ def test_issue_19_fleet_seed_11_the_old_fit_fails_the_new_one_is_good() -> None:
 
 
 @pytest.mark.slow
-def test_on_road_fits_on_a_fleet_not_tuned_on() -> None:
-    """Seed 21 (2 days), both styles: good verdicts, weights inside the thesis drivers' range ×/÷ 3 (100–750)."""
-    stretches, _ = _fleet_stretches(21, 2)
+@pytest.mark.parametrize("seed", [27, 40])
+def test_on_road_fits_on_fleets_not_tuned_on(seed: int) -> None:
+    """Seeds 27 and 40 (2 days), both styles: good verdicts, weights inside the thesis drivers' range ×/÷ 3
+    (100–750), and the aggressive driver's q1s above the economical's — the emulator built the aggressive style
+    with the tighter speed control (speed gain 0.7 vs 0.65 /s, pedal update 0.45 vs 0.5 s, pedal lag 0.2 vs
+    0.25 s, pipelines/emulator/drivers.py). Measured over the seven seeds 11, 5, 14, 21, 27, 33, 40: 7 of 7."""
+    stretches, _ = _fleet_stretches(seed, 2)
+    q = {}
     for style in ("aggressive", "economical"):
         of = fit_on_road_stretches(stretches[style], DAF_CF85)
         assert of.fit.verdict == "good", (style, of.fit.quality)
         assert 100.0 / 3 <= of.fit.weights.q1s <= 750.0 * 3
-        assert of.model.mass_kg > 30000.0 and len(of.stretches) >= 1
+        assert of.model.mass_kg > 30000.0 and len(of.stretches) >= 5
         assert all(s.balance_ratio <= MAX_BALANCE_RATIO for s in stretches[style] if s.name in dict(of.stretches))
+        q[style] = of.fit.weights.q1s
+    assert q["aggressive"] > q["economical"], q
