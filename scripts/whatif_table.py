@@ -69,11 +69,11 @@ def table(sim: dict[str, Any], fits: dict[int, dict[str, Any]], names: dict[int,
             sc = g["shares_closed"]
             shares = " / ".join(
                 (
-                    f"{v['share']:.0%} [{v['ci_low']:.0%}, {v['ci_high']:.0%}]"
+                    f"{v['share']:.0%} [{v['ci_low']:.0%}, {v['ci_high']:.0%}]: {v['reading']}"
                     if v.get("share") is not None
                     else v["reading"]
                 )
-                for k, v in sorted(sc.items())
+                for k, v in sorted(sc.items(), key=lambda kv: not kv[0].startswith("fixed"))
             )
         out.append(
             f"| {names[did]} | {f['weights']['q1s']:.0f} [{iv.get('low', 0):.0f}, {iv.get('high', 0):.0f}], "

@@ -244,9 +244,12 @@ def _share(
     a = (1 - level) / 2
     lo, hi = (float(x) for x in np.quantile(ratio, [a, 1 - a]))
     point = float(np.mean(saving[saving.shape[0] // 2, 0]) / gi.mean)
-    return {
-        "share": point,
-        "ci_low": lo,
-        "ci_high": hi,
-        "reading": NOT_DETECTABLE if lo <= 0.0 <= hi else ("closes" if point > 0 else "widens"),
-    }
+    if lo <= 0.0 <= hi:
+        reading = NOT_DETECTABLE
+    elif lo > 1.0:
+        reading = "closes all of it (the saving exceeds the gap)"
+    elif lo > 0.0:
+        reading = "closes part of it"
+    else:
+        reading = "widens it"
+    return {"share": point, "ci_low": lo, "ci_high": hi, "reading": reading}
