@@ -586,5 +586,7 @@ def adapted_case_from_fit(
         draws = tuple((replace(w0, **{name: float(10.0**x)}), rho) for x in z)
     else:
         draws = ((w0, rho),) * n_draws
-    detail = {k: fit.get(k) for k in ("fit_id", "framework", "rho1", "verdict", "weight_ratio") if k in fit}
+    detail: dict[str, Any] = {
+        k: fit.get(k) for k in ("fit_id", "framework", "rho1", "verdict", "weight_ratio") if k in fit
+    }
     return AdaptedCase("own assisted fit", fw, (w0, rho), draws, detail)

@@ -38,6 +38,9 @@ from service.models import JobStatus
 from service.params import Id
 from service.schemas import PublicModel, RequestModel, StrictRequestModel
 
+#: the what-if's drivers under feedback (issue 19): fitted weights held fixed, or adapted to the pedal
+CaseName = Literal["fixed", "adapted"]
+DEFAULT_CASES: tuple[CaseName, ...] = ("fixed", "adapted")
 #: a JSON number (not a string or a boolean), finite
 Num = Annotated[float, Field(strict=True)]
 Weight = Annotated[float, Field(strict=True, ge=0.0, le=1e6)]
@@ -325,7 +328,7 @@ class SimulationSpec(StrictRequestModel):
     brake: StrictBool = False
     maps: dict[str, Any] | None = Field(default=None, description="the truck's fitted maps (coefficients)")
     optimise: OptimiseSpec | None = None
-    cases: list[Literal["fixed", "adapted"]] = Field(default_factory=list)
+    cases: list[CaseName] = Field(default_factory=list)
     adaptation: AdaptationSpec | None = None
     gap_models: list[GapModelSpec] | None = None
     uncertainty: UncertaintySpec = Field(default_factory=UncertaintySpec)
@@ -455,8 +458,8 @@ class SimulationRequest(RequestModel):
         "stops); false = the thesis's brake-less model",
     )
     optimise: OptimiseSpec | None = Field(default=None, description="pedal-strategy search (§5.2.5)")
-    cases: list[Literal["fixed", "adapted"]] = Field(
-        default_factory=lambda: ["fixed", "adapted"],
+    cases: list[CaseName] = Field(
+        default_factory=lambda: list(DEFAULT_CASES),
         description="drivers under feedback: 'fixed' (the fitted weights held fixed) and/or 'adapted' (the "
         "driver's own assisted fit where one exists, else the thesis Chapter 4 prior); each reported with "
         "intervals over routes, the fit's weight interval and the truck's fuel-map replicates",
