@@ -12,8 +12,8 @@ Thresholds live in one frozen :class:`TripConfig` with thesis defaults.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Literal
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -23,12 +23,7 @@ from pipelines import columns as C
 from pipelines.jsonsafe import json_clean
 from pipelines.roadmap import RoadMap
 from pipelines.status import Missing, Reason, StepStatus
-from pipelines.trip import TripInputError
 from pipelines.trip.elevation import ElevationSource
-from pipelines.trip.gradient import FusionParams
-from pipelines.trip.junctions import JunctionParams
-from pipelines.trip.mapmatch import MatchParams
-from pipelines.trip.mass import MassBounds
 from pipelines.tripdata import RawTrip
 from pipelines.tripsteps import (
     Elevation,
@@ -42,6 +37,7 @@ from pipelines.tripsteps import (
     States,
     Totals,
     Traction,
+    TripConfig,
     elevation_step,
     filter_step,
     gears_step,
@@ -65,73 +61,6 @@ FRAME_COLUMNS: tuple[str, ...] = tuple(v for k, v in vars(C).items() if k.isuppe
 SEGMENT_COLUMNS = ("t_start_s", "t_end_s", "v_start", "v_end", "mean_accel_mps2", "state_a")
 
 
-@dataclass(frozen=True)
-class TripConfig:
-    """All thresholds of the trip flow, with the thesis defaults (SI units).
-
-    Attributes
-    ----------
-    rate_hz : common grid rate [Hz] (§2.2.1: 20)
-    gap_threshold_s : gaps longer than this in a signal are marked invalid, not bridged [s]
-    max_hole_s : holes in time longer than this (clock jumps) are cut out of the grid [s]
-    filter_order, filter_cutoff_hz : Butterworth low-pass (§2.2.1: 4th order, 1 Hz), zero phase
-    gear_min_speed_mps, gear_tolerance, gear_window_s : §2.2.2 gear identification (±2 s no-change window)
-    eq21_min_speed_mps : eq 2.1 is held below this speed [m/s]
-    fusion : noise model of the fused gradient (§5.2.2)
-    mass_pedal_pct, mass_hold_s, mass_band : eq 2.2 full-power selection (§2.2.5: > 95 % for ≥ 2 s,
-        engine speed in the power band)
-    wind_mps : effective head-wind of eq 2.2 [m/s]
-    mass_change_window_s, mass_change_threshold : FMS gross-weight moving average and relative change (10 %)
-    rotating_inertia : subtract the rotating parts' equivalent mass (``TruckSpec.rotating_mass_kg``) in the
-        improved mass estimators and the force-balance gradient (beyond the thesis)
-    ls_min_torque_pct, ls_min_speed_mps : selection of the least-squares mass estimator (§5.2.1)
-    mass_bounds : plausibility bounds of the mass estimators (:class:`~pipelines.trip.mass.MassBounds`)
-    dp_tolerance_mps : Douglas-Peucker vertical speed tolerance [m/s] (§2.3.1)
-    accel_threshold_mps2, stationary_speed_mps, pedal_threshold_pct : Tables 2-5/2-6 (0.2, 0.5, 5 %)
-    engine_on_speed_radps : engine speed above which the engine counts as running [rad/s]
-    junctions : junction detector thresholds (§2.3.2)
-    map_match : map matcher parameters (junctions with a road map)
-    """
-
-    rate_hz: float = C.RATE_HZ
-    gap_threshold_s: float = 2.0
-    max_hole_s: float = 300.0
-    filter_order: int = 4
-    filter_cutoff_hz: float = 1.0
-    gear_min_speed_mps: float = 1.0
-    gear_tolerance: float = 0.08
-    gear_window_s: float = 2.0
-    eq21_min_speed_mps: float = 2.0
-    fusion: FusionParams = field(default_factory=FusionParams)
-    mass_pedal_pct: float = 95.0
-    mass_hold_s: float = 2.0
-    mass_band: Literal["power", "full_load"] = "power"
-    wind_mps: float = 0.0
-    mass_change_window_s: float = 60.0
-    mass_change_threshold: float = 0.10
-    rotating_inertia: bool = True
-    ls_min_torque_pct: float = 10.0
-    ls_min_speed_mps: float = 3.0
-    mass_bounds: MassBounds = field(default_factory=MassBounds)
-    dp_tolerance_mps: float = 0.15
-    accel_threshold_mps2: float = 0.2
-    stationary_speed_mps: float = 0.5
-    pedal_threshold_pct: float = 5.0
-    engine_on_speed_radps: float = 30.0
-    junctions: JunctionParams = field(default_factory=JunctionParams)
-    map_match: MatchParams = field(default_factory=MatchParams)
-
-    def __post_init__(self) -> None:
-        for name in ("rate_hz", "gap_threshold_s", "max_hole_s", "filter_cutoff_hz"):
-            if not getattr(self, name) > 0:
-                raise TripInputError(f"TripConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        if not self.dp_tolerance_mps >= 0:
-            raise TripInputError(f"TripConfig.dp_tolerance_mps must be >= 0 m/s, got {self.dp_tolerance_mps!r}")
-        if self.mass_band not in ("power", "full_load"):
-            raise TripInputError(f"TripConfig.mass_band must be 'power' or 'full_load', got {self.mass_band!r}")
-
-
-#: summary fields left out of the JSON form when ``None`` (they only exist when the step had something to say)
 _OPTIONAL_KEYS = frozenset({"elevation_error", "elevation_source", "eq22_samples"})
 
 

@@ -32,7 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("service", "pipelines")
 DOMAINS = ("trip", "fleet", "drivermodel", "emulator", "can")
-COMPOSITIONS = ("pipelines.flows", "pipelines.batch")
+COMPOSITIONS = ("pipelines.flows", "pipelines.tripsteps", "pipelines.batch")
 #: sibling domain imports that are part of the design
 ALLOWED_SIBLINGS = {("drivermodel", "fleet")}
 FOREIGN_TO_PIPELINES = ("service", "sqlalchemy", "fastapi", "starlette", "uvicorn", "pydantic")
