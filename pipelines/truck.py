@@ -10,6 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+import numpy.typing as npt
+
 G_MPS2 = 9.81  # gravitational acceleration [m/s²]
 RHO_AIR_KGPM3 = 1.225  # air density [kg/m³], Table 3-1
 
@@ -103,3 +106,19 @@ THESIS_CH3_TRUCK = TruckSpec(
     mass_kg=36600.0,
     drivetrain_efficiency=1.0,
 )
+
+
+def wheel_force_from_torque_n(
+    engine_torque_pct: npt.ArrayLike, gear: npt.ArrayLike, truck: TruckSpec
+) -> npt.NDArray[np.float64]:
+    """Traction at the wheels from the FMS actual engine torque in the identified gear [N].
+
+    F = η · (τ/100) T_max · G_gear G_FD / r_wheel (eqs 3.1–3.3 with the Chapter 2 truck); NaN where
+    the gear is unknown (0). The FMS torque is a percentage of the reference (maximum) torque.
+    """
+    tau = np.asarray(engine_torque_pct, dtype=np.float64)
+    g = np.asarray(gear, dtype=np.int64)
+    ratios = np.concatenate(([np.nan], np.asarray(truck.gear_ratios, dtype=np.float64)))
+    gr = ratios[np.clip(g, 0, len(truck.gear_ratios))]
+    overall = gr * truck.final_drive / truck.wheel_radius_m
+    return truck.drivetrain_efficiency * tau / 100.0 * truck.max_torque_nm * overall

@@ -55,9 +55,11 @@ def cases_rate(repeats: int = 3) -> tuple[float, int, str]:
     """Simulations per CPU second of the issue-19 what-if: fixed + adapted cases, 5 weight draws, 4 routes, a
     power-based map with 40 trip-bootstrap replicates (fuel re-integrated per replicate), intervals combined."""
     from pipelines.drivermodel.adaptation import adapted_case
+    from pipelines.drivermodel.cases import DriverModel, run_whatif_cases
+    from pipelines.drivermodel.fuelmodels import PowerMapFuel
     from pipelines.drivermodel.quality import Identifiability, WeightInterval
     from pipelines.drivermodel.uncertainty import FuelEnsemble
-    from pipelines.drivermodel.whatif import DriverModel, PowerMapFuel, cycle_scenario, run_whatif_cases
+    from pipelines.drivermodel.whatif import cycle_scenario
 
     rng = np.random.default_rng(0)
     c0 = np.array([2.0, 0.01, 0.0, 20.0, 0.1, 0.5])

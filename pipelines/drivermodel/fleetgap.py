@@ -25,11 +25,12 @@ import numpy as np
 import numpy.typing as npt
 
 from pipelines.drivermodel.aap import Framework, simulate_assisted
+from pipelines.drivermodel.cases import DriverModel, _run_values, _scenario_of
 from pipelines.drivermodel.errors import DriverModelError
 from pipelines.drivermodel.nmpc import FuelMap, Powertrain
 from pipelines.drivermodel.tasks import Headway, SimulationOptions, TaskKind
 from pipelines.drivermodel.uncertainty import NOT_DETECTABLE, FuelEnsemble, SavingInterval, combine_saving, weight_draws
-from pipelines.drivermodel.whatif import DriverModel, WhatIfScenario, _run_values, _scenario_of
+from pipelines.drivermodel.whatif import WhatIfScenario
 
 FloatArray = npt.NDArray[np.float64]
 

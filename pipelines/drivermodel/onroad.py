@@ -57,8 +57,7 @@ from pipelines.drivermodel.fitting import (
 from pipelines.drivermodel.sessions import Session
 from pipelines.drivermodel.tasks import SimulationOptions
 from pipelines.drivermodel.vehicle import PedalParams, VehicleParams, VehiclePedalModel
-from pipelines.trip.traction import wheel_force_from_torque_n
-from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, THESIS_CH3_TRUCK, TruckSpec
+from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, THESIS_CH3_TRUCK, TruckSpec, wheel_force_from_torque_n
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -29,6 +29,7 @@ import numpy.typing as npt
 from scipy import stats
 
 from pipelines.drivermodel.errors import DriverModelError
+from pipelines.drivermodel.fuelmodels import PedalMapFuel, PowerMapFuel, fuel_model_from_maps
 from pipelines.drivermodel.nmpc import FuelMap, Powertrain
 from pipelines.drivermodel.quality import WeightInterval
 from pipelines.drivermodel.tasks import DriverWeights
@@ -75,7 +76,6 @@ def fuel_ensemble(
     (``maps["fuel"]["steady"]["bins"]``, :func:`pipelines.fleet.traction_map.bootstrap_bin_fit`). Without
     either the uncertainty is reported as missing, never assumed.
     """
-    from pipelines.drivermodel.whatif import PedalMapFuel, PowerMapFuel, fuel_model_from_maps
 
     point, desc = fuel_model_from_maps(maps, powertrain)
     if isinstance(point, PowerMapFuel):
@@ -122,7 +122,6 @@ def fuel_litres(
     The engine operating point (gear choice, eq 3.1–3.3 inverted) is computed once; the power maps'
     polynomials are evaluated for all replicates in one product.
     """
-    from pipelines.drivermodel.whatif import PedalMapFuel, PowerMapFuel
 
     t = np.asarray(t_s, float)
     moving = np.asarray(speed_mps, float) > 0.1

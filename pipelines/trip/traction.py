@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, TruckSpec
+from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, TruckSpec, wheel_force_from_torque_n
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -66,15 +66,5 @@ def traction_forces(
     )
 
 
-def wheel_force_from_torque_n(engine_torque_pct: npt.ArrayLike, gear: npt.ArrayLike, truck: TruckSpec) -> FloatArray:
-    """Traction at the wheels from the FMS actual engine torque in the identified gear [N].
-
-    F = η · (τ/100) T_max · G_gear G_FD / r_wheel (eqs 3.1–3.3 with the Chapter 2 truck); NaN where
-    the gear is unknown (0). The FMS torque is a percentage of the reference (maximum) torque.
-    """
-    tau = np.asarray(engine_torque_pct, dtype=np.float64)
-    g = np.asarray(gear, dtype=np.int64)
-    ratios = np.concatenate(([np.nan], np.asarray(truck.gear_ratios, dtype=np.float64)))
-    gr = ratios[np.clip(g, 0, len(truck.gear_ratios))]
-    overall = gr * truck.final_drive / truck.wheel_radius_m
-    return truck.drivetrain_efficiency * tau / 100.0 * truck.max_torque_nm * overall
+#: re-exported: the drivetrain relation lives with the truck (``pipelines.truck``)
+__all__ = ["TractionForces", "aero_force_n", "traction_forces", "wheel_force_from_torque_n"]

@@ -20,6 +20,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 from pipelines.drivermodel.aap import FeedbackWeights, Framework
 from pipelines.drivermodel.cycles import CATALOGUE
 from pipelines.drivermodel.errors import DriverModelError, SimulationSpecError
+from pipelines.drivermodel.fuelmodels import fuel_model_from_maps
 from pipelines.drivermodel.nmpc import Powertrain
 from pipelines.drivermodel.tasks import DriverWeights, Headway, TaskKind
 from pipelines.drivermodel.whatif import (
@@ -32,7 +33,6 @@ from pipelines.drivermodel.whatif import (
     WhatIfScenario,
     WhatIfSpec,
     cycle_scenario,
-    fuel_model_from_maps,
 )
 from service.models import JobStatus
 from service.params import Id
@@ -374,7 +374,7 @@ class SimulationSpec(StrictRequestModel):
         return self
 
     def to_whatif(self) -> WhatIfSpec:
-        """The frozen spec the numerics take (:func:`pipelines.drivermodel.whatif.run_simulation`)."""
+        """The frozen spec the numerics take (:func:`pipelines.drivermodel.simulation.run_simulation`)."""
         return WhatIfSpec(
             weights=DriverWeights(**self.driver.weights.model_dump()),
             scenarios=tuple(s.to_scenario(i) for i, s in enumerate(self.scenarios)),

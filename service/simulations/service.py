@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
 from pipelines.drivermodel.errors import DriverModelError
-from pipelines.drivermodel.whatif import run_simulation
+from pipelines.drivermodel.simulation import run_simulation
 from pipelines.jsonsafe import json_clean
 from service import jobs
 from service.admin import repository as admin_repo

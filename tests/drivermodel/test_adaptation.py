@@ -102,7 +102,8 @@ def test_peak_pedal_with_feedback_in_car_following_against_the_thesis(capsys: py
     range q1d 25–2200, the reference cycle, the thesis controller; ``fixed`` and ``adapted`` (the Chapter 4 prior,
     8 draws each). Measured: the peak falls on average, by 14–22 % for the loose third (q1d ≤ 80), ~0 for tight
     drivers whose peak is the lead vehicle's launch, and adaptation adds little to it (README, limitations)."""
-    from pipelines.drivermodel.whatif import DriverModel, cycle_scenario, run_whatif_cases
+    from pipelines.drivermodel.cases import DriverModel, run_whatif_cases
+    from pipelines.drivermodel.whatif import cycle_scenario
 
     fixed, adapted = [], []
     for i, q in enumerate(np.geomspace(25.0, 2200.0, 9)):

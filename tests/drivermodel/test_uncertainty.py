@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from pipelines.drivermodel.adaptation import adapted_case
+from pipelines.drivermodel.cases import DriverModel, run_whatif_cases
 from pipelines.drivermodel.fleetgap import FleetDriver, fleet_gap
+from pipelines.drivermodel.fuelmodels import PowerMapFuel
 from pipelines.drivermodel.nmpc import Powertrain
 from pipelines.drivermodel.quality import Identifiability, WeightInterval
 from pipelines.drivermodel.tasks import DriverWeights
@@ -18,7 +20,7 @@ from pipelines.drivermodel.uncertainty import (
     fuel_litres,
     weight_draws,
 )
-from pipelines.drivermodel.whatif import DriverModel, PowerMapFuel, cycle_scenario, run_whatif_cases
+from pipelines.drivermodel.whatif import cycle_scenario
 
 C0 = (2.0, 0.01, 0.0, 20.0, 0.1, 0.5)
 

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from pipelines.drivermodel.aap import Framework
+from pipelines.drivermodel.simulation import run_simulation
 from pipelines.drivermodel.tasks import DriverWeights
 from pipelines.drivermodel.whatif import (
     StrategyLimits,
@@ -24,7 +25,6 @@ from pipelines.drivermodel.whatif import (
     mean_ci,
     optimise_pedal_strategy,
     pareto_front,
-    run_simulation,
     run_whatif,
 )
 
@@ -139,8 +139,8 @@ def test_push_beyond_full_travel_adds_no_traction():
 
 def test_fuel_model_from_a_trucks_fitted_maps():
     """The spec's ``maps`` pick the truck's power map first, then its eq 2.5 map, else VECTO (named)."""
+    from pipelines.drivermodel.fuelmodels import PedalMapFuel, PowerMapFuel, fuel_model_from_maps
     from pipelines.drivermodel.nmpc import FuelMap, Powertrain
-    from pipelines.drivermodel.whatif import PedalMapFuel, PowerMapFuel, fuel_model_from_maps
     from pipelines.fleet.fuel_map import POWER_TERMS, TABLE_2_4, PowerFuelMap
 
     pt = Powertrain()
