@@ -127,7 +127,12 @@ def _raster(path: str) -> Any:
 
 
 def _trip_task(
-    path: str, truck_for_path: Callable[[str], Any], elevation: Any, config: Any, road_map: str | None = None
+    path: str,
+    truck_for_path: Callable[[str], Any],
+    elevation: Any,
+    config: Any,
+    road_map: str | None = None,
+    frames_dir: str | None = None,
 ) -> dict[str, Any]:
     from pipelines.archive import read_archive
     from pipelines.flows import TripConfig, run_trip
@@ -139,19 +144,38 @@ def _trip_task(
     res = run_trip(raw, truck_for_path(path), elevation=elev, road_map=rm, config=config or TripConfig())
     out = res.to_dict()
     out["path"] = path
+    if frames_dir is not None:
+        out["frame_path"] = write_frame(res.frame, frames_dir, path)
     return out
+
+
+def write_frame(frame: Any, frames_dir: str | Path, archive_path: str | Path) -> str:
+    """Write a trip's 20 Hz result frame to ``frames_dir/<truck folder>/<trip>.parquet``; return the path."""
+    p = Path(archive_path)
+    dest = Path(frames_dir) / p.parent.name / f"{p.stem}.parquet"
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_suffix(".tmp")
+    frame.to_parquet(tmp, index=False)
+    tmp.replace(dest)  # never a half-written frame under the final name
+    return str(dest)
 
 
 class _ArchiveFn:
     """Picklable per-archive function for :func:`run_archives`."""
 
     def __init__(
-        self, truck_for_path: Callable[[str], Any], elevation: Any, config: Any, road_map: str | None = None
+        self,
+        truck_for_path: Callable[[str], Any],
+        elevation: Any,
+        config: Any,
+        road_map: str | None = None,
+        frames_dir: str | None = None,
     ) -> None:
         self.truck_for_path, self.elevation, self.config, self.road_map = truck_for_path, elevation, config, road_map
+        self.frames_dir = frames_dir
 
     def __call__(self, path: str) -> dict[str, Any]:
-        return _trip_task(path, self.truck_for_path, self.elevation, self.config, self.road_map)
+        return _trip_task(path, self.truck_for_path, self.elevation, self.config, self.road_map, self.frames_dir)
 
 
 def run_archives(
@@ -165,6 +189,7 @@ def run_archives(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = False,
+    frames_dir: str | Path | None = None,
 ) -> list[dict[str, Any]]:
     """Run the trip flow over archived trips (``pipelines.archive.read_archive``) in parallel.
 
@@ -174,8 +199,10 @@ def run_archives(
     ``gaps``, ``missing`` …) as JSON text, and the trip's junction events as JSON text in ``junctions``.
     ``elevation`` is an elevation source or a GeoTIFF path (opened once per worker); ``road_map`` an OSM
     extract path for map-matched junctions (:func:`pipelines.roadmap.load_road_map`, read once per worker).
+    With ``frames_dir`` each trip's 20 Hz frame (:mod:`pipelines.columns`) is written by its worker to
+    ``frames_dir/<truck folder>/<trip>.parquet`` (:func:`write_frame`), named in the record's ``frame_path``.
     """
-    fn = _ArchiveFn(truck_for_path, elevation, config, road_map)
+    fn = _ArchiveFn(truck_for_path, elevation, config, road_map, str(frames_dir) if frames_dir is not None else None)
     records: list[dict[str, Any]] = []
     for path, res in run_batch([str(p) for p in paths], fn, workers=workers, scheduler=scheduler, progress=progress):
         records.append({"path": path, "error": repr(res)} if isinstance(res, BaseException) else res)
@@ -189,6 +216,8 @@ def run_archives(
                 row[k] = v if isinstance(v, int | float | str | bool) or v is None else json.dumps(v)
             row["steps"] = str(r.get("steps"))
             row["junctions"] = json.dumps(r.get("junctions") or [])
+            if "frame_path" in r:
+                row["frame_path"] = r["frame_path"]
             rows.append(row)
         pd.DataFrame(rows).to_parquet(out_parquet, index=False)
     return records

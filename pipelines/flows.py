@@ -28,7 +28,7 @@ from pipelines.trip.elevation import ElevationSource
 from pipelines.trip.gradient import FusionParams
 from pipelines.trip.junctions import JunctionParams
 from pipelines.trip.mapmatch import MatchParams
-from pipelines.trip.mass import MassBounds
+from pipelines.trip.mass import MassBounds, MassModel
 from pipelines.tripdata import RawTrip
 from pipelines.tripsteps import (
     Elevation,
@@ -86,6 +86,8 @@ class TripConfig:
         improved mass estimators and the force-balance gradient (beyond the thesis)
     ls_min_torque_pct, ls_min_speed_mps : selection of the least-squares mass estimator (§5.2.1)
     mass_bounds : plausibility bounds of the mass estimators (:class:`~pipelines.trip.mass.MassBounds`)
+    mass_model : assumptions and calibration of the force-balance mass posterior
+        (:class:`~pipelines.trip.mass.MassModel`)
     dp_tolerance_mps : Douglas-Peucker vertical speed tolerance [m/s] (§2.3.1)
     accel_threshold_mps2, stationary_speed_mps, pedal_threshold_pct : Tables 2-5/2-6 (0.2, 0.5, 5 %)
     engine_on_speed_radps : engine speed above which the engine counts as running [rad/s]
@@ -113,6 +115,7 @@ class TripConfig:
     ls_min_torque_pct: float = 10.0
     ls_min_speed_mps: float = 3.0
     mass_bounds: MassBounds = field(default_factory=MassBounds)
+    mass_model: MassModel = field(default_factory=MassModel)
     dp_tolerance_mps: float = 0.15
     accel_threshold_mps2: float = 0.2
     stationary_speed_mps: float = 0.5
@@ -153,7 +156,12 @@ class TripSummary:
     mass_ci_kg : 95 % interval of the improved estimate [kg]; improved_mass_kg / improved_mass_method: it
     eq22_mass_kg, eq22_samples : thesis eq 2.2 log-normal median [kg] and its sample count
     ls_mass_kg, ls_mass_ci_kg, joint_mass_kg, joint_mass_ci_kg : the least-squares and joint-ML fits [kg]
-    mass_change_t_s : time of a detected mass change [s]
+    mass_change_t_s : time of the first detected mass change [s]
+    fb_mass_kg, fb_mass_ci_kg : the departure segment's force-balance likelihood alone (no prior) [kg]
+    fms_mass_kg : mean FMS gross weight of the departure segment (the prior's mean) [kg]
+    mass_regressor : specific force of the force-balance estimator (``accelerometer`` | ``grade (…)``)
+    mass_segments : [{t_start_s, t_end_s, mass_kg, ci_kg, method}] — the mass used between detected mass
+        changes (the first is the departure; after a payload drop the frame's forces use the next one)
     gaps : logger outages of the speed signal [{t_start_s, t_end_s}]
     gradient_method, grade_eq21_available, eq21_source (dem | gps_altitude_fallback), elevation_source,
         elevation_error : how the gradient was found
@@ -197,6 +205,11 @@ class TripSummary:
     elevation_source: str | None = None
     elevation_error: str | None = None
     eq22_samples: int | None = None
+    fb_mass_kg: float | None = None
+    fb_mass_ci_kg: list[float] | None = None
+    fms_mass_kg: float | None = None
+    mass_regressor: str | None = None
+    mass_segments: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (the shape persisted as ``trip_results.summary``)."""
@@ -375,6 +388,8 @@ def _summary(
     status: Mapping[str, StepStatus],
 ) -> TripSummary:
     ch = mass.choice
+    dep = mass.departure
+    fb = dep.likelihood.mass_fit() if dep is not None and dep.likelihood is not None else None
     return TripSummary(
         speed_source=rs.speed_source,
         gaps=rs.gaps,
@@ -411,6 +426,21 @@ def _summary(
         elevation_source=elev.source_name,
         elevation_error=elev.error,
         eq22_samples=mass.eq22_samples,
+        fb_mass_kg=fb.mass_kg if fb is not None and math.isfinite(fb.mass_kg) else None,
+        fb_mass_ci_kg=_ci(fb) if fb is not None and math.isfinite(fb.mass_kg) else None,
+        fms_mass_kg=dep.prior.mean_kg if dep is not None and dep.prior is not None else None,
+        mass_regressor=mass.regressor,
+        mass_segments=[
+            {
+                "t_start_s": float(rs.t_s[sg.i_start]),
+                "t_end_s": float(rs.t_s[sg.i_end - 1]),
+                "mass_kg": float(sg.mass_kg),
+                "ci_kg": list(sg.ci_kg) if sg.ci_kg is not None else None,
+                "method": sg.method,
+            }
+            for sg in mass.segments
+            if sg.i_end > sg.i_start
+        ],
     )
 
 
@@ -447,7 +477,9 @@ def _frame(
             C.NO_GEAR_CHANGE_2S: gears.no_gear_change,
             C.GRADE_RAD: grad.grade_rad,
             C.GRADE_STD_RAD: grad.grade_std_rad,
-            C.MASS_KG: np.full(n, float(mass.choice.mass_kg)),
+            C.MASS_KG: mass.per_sample_kg,
+            C.MASS_LO_KG: mass.mass_lo_kg if mass.mass_lo_kg is not None else np.full(n, np.nan),
+            C.MASS_HI_KG: mass.mass_hi_kg if mass.mass_hi_kg is not None else np.full(n, np.nan),
             C.MASS_VALID: mass.mass_valid,
             C.TRACTION_FORCE_N: tf.traction_n,
             C.F_INERTIA_N: tf.inertia_n,

@@ -20,6 +20,7 @@ import numpy.typing as npt
 import pandas as pd
 
 from pipelines.roadmap import RoadMap
+from pipelines.signals import to_si
 from pipelines.status import Missing, Reason, StepStatus
 from pipelines.trip.elevation import ElevationSource, as_elevation_source
 from pipelines.trip.filtering import derivative, lowpass_runs
@@ -29,23 +30,30 @@ from pipelines.trip.junctions import detect_junctions, empty_events, junctions_o
 from pipelines.trip.mass import (
     MassChoice,
     MassFit,
-    detect_mass_change,
+    MassMethod,
+    MassModel,
+    MassPrior,
+    MassSegment,
     fit_lognormal,
+    fit_mass_force_balance,
     fit_mass_joint,
     fit_mass_least_squares,
+    fms_mass_prior,
     full_load_power_w,
     full_power_mask,
+    mass_change_points,
     mass_eq22,
+    mass_posterior,
     mass_regression_terms,
     rotating_mass_kg,
     select_mass,
 )
-from pipelines.trip.resample import gap_intervals, resample_trip, valid_runs
+from pipelines.trip.resample import bin_mean_series, gap_intervals, resample_trip, valid_runs
 from pipelines.trip.segmentation import StateA, segment_speed
 from pipelines.trip.states import STATES_A, StateB, state_a_per_sample, state_b_per_sample, state_shares
 from pipelines.trip.traction import TractionForces, aero_force_n, traction_forces, wheel_force_from_torque_n
 from pipelines.tripdata import RawTrip
-from pipelines.truck import TruckSpec
+from pipelines.truck import G_MPS2, TruckSpec
 
 if TYPE_CHECKING:
     from pipelines.flows import TripConfig
@@ -310,16 +318,21 @@ def weighbridge_mass(raw: RawTrip, given_kg: float | None) -> float | None:
 
 @dataclass(frozen=True)
 class Mass:
-    """Every mass estimate of the trip and the one used (§2.2.5, §5.2.1).
+    """Every mass estimate of the trip, the mass used per sample and its segments (§2.2.5, §5.2.1).
 
     Attributes
     ----------
-    choice : the mass used for the force balance, its method and interval (:func:`~pipelines.trip.mass.select_mass`)
-    eq22_kg, eq22_samples : thesis eq 2.2 log-normal median [kg] and its sample count
-    ls, joint : least-squares and joint-ML fits (``None`` where not possible)
+    choice : the departure mass used, its method and the best improved estimate
+        (:func:`~pipelines.trip.mass.select_mass`)
+    eq22_kg, eq22_samples : thesis eq 2.2 log-normal median [kg] and its sample count (departure segment)
+    ls, joint : least-squares and joint-ML fits of the departure segment (``None`` where not possible)
+    segments : the trip's mass segments between detected mass changes, each with its mass, interval and
+        method (:class:`~pipelines.trip.mass.MassSegment`); the first is the departure
+    mass_kg, mass_lo_kg, mass_hi_kg : per sample, the mass used and its interval [kg] (NaN: unknown)
     mass_valid : samples before any detected mass change; change_t_s : its time [s]
     drive_force_n : wheel force from the engine torque, less the rotating parts' inertia [N]
     force_balance_ok : samples where the force balance holds (driving torque, known gear, no brake/shift)
+    regressor : the force-balance estimator's specific force (``accelerometer`` | ``grade``) or ``None``
     reasons : why estimators could not run
     """
 
@@ -334,6 +347,77 @@ class Mass:
     force_balance_ok: BoolArray
     reasons: tuple[str, ...]
     status: StepStatus
+    segments: tuple[MassSegment, ...] = ()
+    mass_kg: FloatArray | None = None
+    mass_lo_kg: FloatArray | None = None
+    mass_hi_kg: FloatArray | None = None
+    regressor: str | None = None
+
+    @property
+    def departure(self) -> MassSegment | None:
+        return self.segments[0] if self.segments else None
+
+    @property
+    def per_sample_kg(self) -> FloatArray:
+        """The mass used at each sample [kg] (segment-wise; the departure mass where segments are unknown)."""
+        if self.mass_kg is None:
+            return np.full(self.mass_valid.size, float(self.choice.mass_kg))
+        return self.mass_kg
+
+
+def _eq22_departure(
+    rs: Resampled,
+    flt: Filtered,
+    gears: Gears,
+    grade_rad: FloatArray,
+    mass_valid: BoolArray,
+    truck: TruckSpec,
+    cfg: TripConfig,
+) -> tuple[float | None, int | None, str | None]:
+    """Thesis eq 2.2 on the departure segment's full-power samples: log-normal median, count, or why not."""
+    n, v = rs.n, flt.speed_mps
+    if not (rs.has("engine_speed") and rs.has("accel_pedal") and rs.valid.any()):
+        return None, None, "eq 2.2: needs engine_speed and accel_pedal"
+    p_eng = full_load_power_w(rs.channel("engine_speed"), truck, cfg.mass_band)
+    sel = full_power_mask(
+        rs.channel("accel_pedal"),
+        rs.channel("brake_switch") if rs.has("brake_switch") else np.zeros(n),
+        rs.channel("cruise_active") if rs.has("cruise_active") else np.zeros(n),
+        gears.no_gear_change,
+        p_eng,
+        pedal_threshold_pct=cfg.mass_pedal_pct,
+        hold_s=cfg.mass_hold_s,
+        rate_hz=cfg.rate_hz,
+    )
+    sel &= rs.valid & mass_valid & (v > cfg.ls_min_speed_mps) & (gears.gear > 0)
+    m22 = mass_eq22(p_eng, v, flt.accel_mps2, grade_rad, truck, cfg.wind_mps)[sel]
+    lo, hi = cfg.mass_bounds.eq22_sample_kg
+    try:
+        fit = fit_lognormal(m22[(m22 > lo) & (m22 < hi)])
+    except ValueError:
+        return None, None, "eq 2.2: too few full-power samples"
+    return fit.median_kg, fit.n, None
+
+
+def _specific_force(
+    raw: RawTrip, rs: Resampled, flt: Filtered, prior: GradientEstimate
+) -> tuple[FloatArray | None, FloatArray | None, str | None]:
+    """The force-balance regressor z = a + g sin θ [m/s²], its 1-σ [m/s²] (``None``: small) and its label.
+
+    The phone's longitudinal accelerometer measures z directly (no gradient needed); it is averaged onto the
+    grid from all its samples (:func:`~pipelines.trip.resample.bin_mean_series`). Without it z is the
+    kinematic acceleration plus g sin θ of the DEM / GPS-altitude gradient, with g σ_θ as its uncertainty.
+    """
+    s = raw.get("accel_long")
+    if s is not None:
+        z = bin_mean_series(s.t_s, to_si("accel_long", np.asarray(s.values, dtype=np.float64)), rs.t_s)
+        z[~rs.valid] = np.nan
+        if np.isfinite(z).sum() > 0.5 * max(int(rs.valid.sum()), 1):
+            return z, None, "accelerometer"
+    if prior.method == "none":
+        return None, None, None
+    z = flt.accel_mps2 + G_MPS2 * np.sin(prior.grade_rad)
+    return z, G_MPS2 * prior.grade_std_rad, f"grade ({prior.method})"
 
 
 def mass_step(
@@ -347,56 +431,43 @@ def mass_step(
     weighbridge_mass_kg: float | None,
     cfg: TripConfig,
 ) -> Mass:
-    """Mass change detection, eq 2.2 on full-power samples, least squares and joint ML, then the policy."""
-    n, rate = rs.n, cfg.rate_hz
+    """Mass segments (changes from the FMS gross weight), a force-balance posterior per segment, then the policy.
+
+    The departure segment also gets the thesis's eq 2.2 and the least-squares / joint-ML fits (figures kept
+    for comparison). After a detected payload change the new segment's mass is its own posterior (the
+    weighbridge only knew the departure mass), so the frame's forces use the mass the truck has.
+    """
+    n, rate, mm = rs.n, cfg.rate_hz, cfg.mass_model
     t, v, acc, valid = rs.t_s, flt.speed_mps, flt.accel_mps2, rs.valid
     gear, no_gc = gears.gear, gears.no_gear_change
     wb = weighbridge_mass(raw, weighbridge_mass_kg)
-    mass_valid = np.ones(n, dtype=bool)
     gw = rs.sig.get("gross_weight")
+    moving = valid & (v > cfg.stationary_speed_mps)
+    changes = (
+        mass_change_points(
+            gw, moving, rate_hz=rate, window_s=cfg.mass_change_window_s, threshold=cfg.mass_change_threshold
+        )
+        if gw is not None
+        else []
+    )
+    mass_valid = np.ones(n, dtype=bool)
     change_t_s = None
-    if gw is not None:
-        i_change = detect_mass_change(
-            gw, rate_hz=rate, window_s=cfg.mass_change_window_s, threshold=cfg.mass_change_threshold
-        )
-        if i_change is not None:
-            mass_valid[i_change:] = False
-            change_t_s = float(t[i_change])
+    if changes:
+        mass_valid[changes[0][0] :] = False
+        change_t_s = float(t[changes[0][0]])
     grade_for_mass = prior.grade_rad if prior.method != "none" else np.zeros(n)
-    brake, clutch, torque = rs.channel("brake_switch"), rs.channel("clutch_switch"), rs.channel("engine_torque")
-    eq22_kg = None
-    eq22_n = None
-    ls = joint = None
     reasons: list[str] = []
-    if rs.has("engine_speed") and rs.has("accel_pedal") and valid.any():
-        p_eng = full_load_power_w(rs.channel("engine_speed"), truck, cfg.mass_band)
-        sel = full_power_mask(
-            rs.channel("accel_pedal"),
-            brake if rs.has("brake_switch") else np.zeros(n),
-            rs.channel("cruise_active") if rs.has("cruise_active") else np.zeros(n),
-            no_gc,
-            p_eng,
-            pedal_threshold_pct=cfg.mass_pedal_pct,
-            hold_s=cfg.mass_hold_s,
-            rate_hz=rate,
-        )
-        sel &= valid & mass_valid & (v > cfg.ls_min_speed_mps) & (gear > 0)
-        m22 = mass_eq22(p_eng, v, acc, grade_for_mass, truck, cfg.wind_mps)[sel]
-        lo, hi = cfg.mass_bounds.eq22_sample_kg
-        try:
-            fit = fit_lognormal(m22[(m22 > lo) & (m22 < hi)])
-            eq22_kg, eq22_n = fit.median_kg, fit.n
-        except ValueError:
-            reasons.append("eq 2.2: too few full-power samples")
-    else:
-        reasons.append("eq 2.2: needs engine_speed and accel_pedal")
-    F_wheel = wheel_force_from_torque_n(torque, gear, truck)
-    F_drive = F_wheel
+    eq22_kg, eq22_n, why = _eq22_departure(rs, flt, gears, grade_for_mass, mass_valid, truck, cfg)
+    if why:
+        reasons.append(why)
+    brake, clutch, torque = rs.channel("brake_switch"), rs.channel("clutch_switch"), rs.channel("engine_torque")
+    F_drive = wheel_force_from_torque_n(torque, gear, truck)
     fb_ok = np.zeros(n, dtype=bool)
-    if rs.has("engine_torque") and gears.status.ok:
+    ls = joint = None
+    has_fb = rs.has("engine_torque") and gears.status.ok
+    if has_fb:
         fb_ok = (
             valid
-            & mass_valid
             & (gear > 0)
             & no_gc
             & (torque > cfg.ls_min_torque_pct)
@@ -407,10 +478,10 @@ def mass_step(
         if rs.has("retarder_torque"):
             fb_ok &= ~(np.abs(rs.sig["retarder_torque"]) > 0.5)
         if cfg.rotating_inertia:
-            F_drive = F_wheel - rotating_mass_kg(gear, truck) * acc  # force left for the truck's own mass
+            F_drive = F_drive - rotating_mass_kg(gear, truck) * acc  # force left for the truck's own mass
         y, phi = mass_regression_terms(F_drive, v, acc, grade_for_mass, truck)
         try:
-            ls = fit_mass_least_squares(y, phi, fb_ok, block=max(round(rate), 1))
+            ls = fit_mass_least_squares(y, phi, fb_ok & mass_valid, block=max(round(rate), 1))
         except ValueError:
             reasons.append("least squares: too few suitable samples")
         if elev.dem_m is not None or elev.gps_altitude_m is not None:
@@ -418,28 +489,99 @@ def mass_step(
                 t, flt.distance_m, dem_elevation_m=elev.dem_m, gps_altitude_m=elev.gps_altitude_m, params=cfg.fusion
             )
             try:
-                joint = fit_mass_joint(F_drive, v, acc, fb_ok, ll, truck)
+                joint = fit_mass_joint(F_drive, v, acc, fb_ok & mass_valid, ll, truck)
             except ValueError:
                 reasons.append("joint ML: too few force-balance samples")
         else:
             reasons.append("joint ML: needs an elevation source or GPS altitude")
     else:
-        reasons.append("least squares / joint ML: need engine_torque and identified gears")
-    window = max(round(cfg.mass_change_window_s * rate), 1)
-    fms_kg = float(np.nanmedian(gw[:window])) if gw is not None and np.isfinite(gw[:window]).any() else None
-    choice = select_mass(
-        weighbridge_kg=wb,
-        improved=[("joint_ml", joint), ("least_squares", ls)],
-        eq22_kg=eq22_kg,
-        fms_kg=fms_kg,
-        nominal_kg=truck.mass_kg,
-        bounds=cfg.mass_bounds,
-    )
+        reasons.append("force balance (least squares, joint ML, posterior): needs engine_torque and identified gears")
+    z, z_std, regressor = _specific_force(raw, rs, flt, prior) if has_fb else (None, None, None)
+    if has_fb and z is None:
+        reasons.append("force-balance posterior: needs the phone accelerometer, an elevation source or GPS altitude")
+    heading = rs.sig.get("bearing")
+    bounds = [0, *(c for c, _ in changes), n]
+    settled = [0, *(s for _, s in changes)]
+    segments: list[MassSegment] = []
+    mass_kg = np.full(n, np.nan)
+    lo_kg = np.full(n, np.nan)
+    hi_kg = np.full(n, np.nan)
+    choice = None
+    for k in range(len(bounds) - 1):
+        i0, i_set, i1 = bounds[k], min(settled[k], bounds[k + 1]), bounds[k + 1]
+        seg = np.zeros(n, dtype=bool)
+        seg[i_set:i1] = True
+        lik = None
+        if z is not None:
+            try:
+                lik = fit_mass_force_balance(
+                    F_drive,
+                    v,
+                    z,
+                    fb_ok & seg,
+                    truck,
+                    heading_deg=heading,
+                    specific_force_std_mps2=z_std,
+                    regressor=regressor or "",
+                    rate_hz=rate,
+                    model=mm,
+                )
+            except ValueError as exc:
+                reasons.append(f"force-balance posterior (segment {k}): {exc}")
+        pr = fms_mass_prior(gw, seg, rate_hz=rate, model=mm) if gw is not None else None
+        post = mass_posterior(lik, pr, model=mm) if lik is not None else None
+        post_method = MassMethod.POSTERIOR.value if pr is not None else MassMethod.FORCE_BALANCE.value
+        ch = select_mass(
+            weighbridge_kg=wb if k == 0 else None,
+            improved=[(post_method, post)] + ([("joint_ml", joint), ("least_squares", ls)] if k == 0 else []),
+            eq22_kg=eq22_kg if k == 0 else None,
+            fms_kg=pr.mean_kg if pr is not None else None,
+            nominal_kg=truck.mass_kg if k == 0 or choice is None else choice.mass_kg,
+            bounds=cfg.mass_bounds,
+        )
+        if k == 0:
+            choice = ch
+        ci = _segment_interval(ch, wb, pr, mm)
+        segments.append(MassSegment(i0, i_set, i1, ch.mass_kg, ci, ch.method, post, lik, pr))
+        mass_kg[i0:i1] = ch.mass_kg
+        if ci is not None:
+            lo_kg[i0:i1], hi_kg[i0:i1] = ci
+    assert choice is not None
     if choice.measured:
         status = StepStatus.done()
     else:
         status = StepStatus.skipped(Reason.ASSUMED_VALUE, "; ".join(reasons) + f" — using {choice.method} mass")
-    return Mass(choice, eq22_kg, eq22_n, ls, joint, mass_valid, change_t_s, F_drive, fb_ok, tuple(reasons), status)
+    return Mass(
+        choice,
+        eq22_kg,
+        eq22_n,
+        ls,
+        joint,
+        mass_valid,
+        change_t_s,
+        F_drive,
+        fb_ok,
+        tuple(reasons),
+        status,
+        tuple(segments),
+        mass_kg,
+        lo_kg,
+        hi_kg,
+        regressor,
+    )
+
+
+def _segment_interval(
+    ch: MassChoice, wb: float | None, prior: MassPrior | None, mm: MassModel
+) -> tuple[float, float] | None:
+    """The 95 % interval of a segment's mass used [kg]: the posterior's, the weighbridge's tolerance, the prior's."""
+    if ch.method == MassMethod.WEIGHBRIDGE and wb is not None:
+        return (wb * (1 - mm.weighbridge_rel), wb * (1 + mm.weighbridge_rel))
+    if ch.improved is not None and ch.method == ch.improved_method:
+        return ch.improved.ci_kg
+    if ch.method == MassMethod.FMS_GROSS_WEIGHT and prior is not None:
+        return (prior.mean_kg - 1.96 * prior.std_kg, prior.mean_kg + 1.96 * prior.std_kg)
+    return None
 
 
 # --------------------------------------------------------------------------------------------- gradient
@@ -473,7 +615,7 @@ def gradient_step(
                 mass.drive_force_n,
                 flt.accel_mps2,
                 aero_force_n(flt.speed_mps, truck.cda_m2),
-                mass.choice.mass_kg,
+                mass.per_sample_kg,
                 truck.crr,
             ),
             np.nan,
@@ -508,7 +650,7 @@ class Traction:
 
 
 def traction_step(rs: Resampled, flt: Filtered, grad: Gradient, mass: Mass, truck: TruckSpec) -> Traction:
-    tf = traction_forces(flt.speed_mps, flt.accel_mps2, grad.grade_rad, mass.choice.mass_kg, truck)
+    tf = traction_forces(flt.speed_mps, flt.accel_mps2, grad.grade_rad, mass.per_sample_kg, truck)
     status = StepStatus.done() if rs.valid.any() else StepStatus.skipped(Reason.NO_SPEED, "no valid speed samples")
     return Traction(tf, status)
 

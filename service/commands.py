@@ -136,6 +136,9 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
 
     from pipelines.batch import run_batch
 
+    if getattr(args, "frames", None) and not args.archive:
+        print("pipeline run: --frames needs --archive (database results are read with pipeline show)", file=sys.stderr)
+        return 2
     if args.archive:
         import pandas as pd
 
@@ -176,6 +179,7 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
                 workers=args.workers,
                 scheduler=args.scheduler,
                 progress=not args.json,
+                frames_dir=args.frames,
             )
             if paths
             else []
@@ -317,6 +321,11 @@ def register_pipeline(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     r.add_argument("--force", action="store_true", help="redo trips already done")
     r.add_argument("--dem", help="GeoTIFF ground elevation for the gradient (default: HAULWISE_DEM_PATH)")
     r.add_argument("--osm", help="OSM extract for map-matched junctions (default: HAULWISE_OSM_PATH)")
+    r.add_argument(
+        "--frames",
+        metavar="DIR",
+        help="with --archive: write each trip's 20 Hz result frame to DIR/<truck>/<trip>.parquet",
+    )
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_pipeline_run)
     sh = ps.add_parser("show", help="print a trip's results")

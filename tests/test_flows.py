@@ -75,7 +75,7 @@ def test_full_trip_contract_and_truth(trip: SynthTrip, result: TripResult) -> No
     assert s["duration_s"] == pytest.approx(
         trip.truth.samples["t_s"].iloc[-1] - trip.truth.samples["t_s"].iloc[0], abs=0.2
     )
-    assert s["mass_method"] in ("least_squares", "joint_ml")
+    assert s["mass_method"] == "force_balance_posterior"  # likelihood × FMS gross-weight prior (no weighbridge)
     assert s["mass_kg"] == pytest.approx(38000.0, rel=0.08)
     assert s["gaps"] == []
     share_a = sum(v["share"] for v in result.state_a.values())

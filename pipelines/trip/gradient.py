@@ -117,7 +117,7 @@ def _hold_fill(x: FloatArray) -> FloatArray:
 
 
 def force_balance_grade(
-    wheel_force_n: npt.ArrayLike, accel_mps2: npt.ArrayLike, aero_n: npt.ArrayLike, mass_kg: float, crr: float
+    wheel_force_n: npt.ArrayLike, accel_mps2: npt.ArrayLike, aero_n: npt.ArrayLike, mass_kg: npt.ArrayLike, crr: float
 ) -> FloatArray:
     """Gradient implied by the force balance (§2.2.6 solved for θ) [rad].
 
@@ -126,6 +126,7 @@ def force_balance_grade(
     """
     F = np.asarray(wheel_force_n, dtype=np.float64)
     a = np.asarray(accel_mps2, dtype=np.float64)
+    mass_kg = np.asarray(mass_kg, dtype=np.float64)  # scalar or per sample (segment-wise mass)
     s = (F - mass_kg * a - np.asarray(aero_n, dtype=np.float64)) / (mass_kg * G_MPS2)
     # solve sin θ + crr cos θ = s exactly: R sin(θ + φ) = s with R = √(1 + crr²), φ = atan(crr)
     R = np.hypot(1.0, crr)

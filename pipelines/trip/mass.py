@@ -28,6 +28,7 @@ not confounded), with a profile-likelihood confidence interval.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -426,6 +427,8 @@ class MassMethod(StrEnum):
     """Where the mass used for the force balance came from, best first."""
 
     WEIGHBRIDGE = "weighbridge"
+    POSTERIOR = "force_balance_posterior"  # force-balance likelihood × FMS gross-weight prior
+    FORCE_BALANCE = "force_balance"  # force-balance likelihood alone (no prior reading)
     JOINT_ML = "joint_ml"
     LEAST_SQUARES = "least_squares"
     EQ22 = "eq2.2"
@@ -481,3 +484,366 @@ def select_mass(
     if fms_kg is not None and fms_kg > 0:
         return MassChoice(float(fms_kg), MassMethod.FMS_GROSS_WEIGHT.value, None, None)
     return MassChoice(float(nominal_kg), MassMethod.NOMINAL.value, None, None)
+
+
+# --------------------------------------------------------------------------------------------- posterior
+#: head-wind terms of the force balance: ½ρC_dA (v + w)|v + w| ≈ ½ρC_dA (v² + 2 v w) with w = W_x cos h + W_y sin h
+WIND_TERMS = ("v_cos_heading", "v_sin_heading")
+
+
+@dataclass(frozen=True)
+class MassModel:
+    """Assumptions of the force-balance mass posterior (:func:`fit_mass_force_balance`, :func:`mass_posterior`).
+
+    Attributes
+    ----------
+    block_s : the regression works on block means of this length [s] (the phone accelerometer is low-passed at
+        1 Hz, so 1 s blocks are close to independent)
+    min_fill : a block is used when at least this share of its samples are suitable [-]
+    cluster_s : residuals are summed over clusters of this length for the standard error [s] (grade and
+        misalignment errors are correlated over many blocks; a cluster-robust variance counts them once)
+    se_inflation : factor on the cluster-robust standard error of 1/M, calibrated on emulated fleets so the
+        95 % interval covers the truth (see ``bench/mass``); ``1`` is the plain estimate
+    cda_rel_std : assumed 1-σ relative error of C_dA·ρ (the truck's drag area from a generic model, air
+        density not measured) [-]; propagated into the interval by refitting at C_dA (1 ± cda_rel_std)
+    noise_floor_mps2 : 1-σ of the specific-force measurement besides its stated per-sample std [m/s²]
+        (weights of the grade path: 1 / (floor² + g² σ_θ²))
+    min_blocks : fewer usable blocks: no force-balance likelihood
+    fms_calibration_rel : assumed 1-σ relative calibration error of the FMS gross weight (air-suspension
+        load sensing; its prior is the segment's mean reading with this uncertainty) [-]
+    fms_block_s : block length for the statistical error of the mean gross-weight reading [s]
+    weighbridge_rel : tolerance given to a weighbridge mass in the per-sample interval [-]
+    grid_kg : (lo, hi, n) of the mass grid on which the posterior is evaluated [kg, kg, -]
+    """
+
+    block_s: float = 1.0
+    min_fill: float = 0.5
+    cluster_s: float = 60.0
+    se_inflation: float = 1.0
+    cda_rel_std: float = 0.10
+    noise_floor_mps2: float = 0.1
+    min_blocks: int = 60
+    fms_calibration_rel: float = 0.05
+    fms_block_s: float = 60.0
+    weighbridge_rel: float = 0.005
+    grid_kg: tuple[float, float, int] = (3000.0, 120000.0, 4000)
+
+    def __post_init__(self) -> None:
+        for name in ("block_s", "cluster_s", "se_inflation", "fms_block_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise TripInputError(f"MassModel.{name} must be a finite number > 0, got {v!r}")
+        for name in ("cda_rel_std", "noise_floor_mps2", "fms_calibration_rel", "weighbridge_rel"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise TripInputError(f"MassModel.{name} must be a finite number >= 0, got {v!r}")
+        if not 0 < self.min_fill <= 1:
+            raise TripInputError(f"MassModel.min_fill must be in (0, 1], got {self.min_fill!r}")
+        lo, hi, n = self.grid_kg
+        if not (0 < lo < hi and n >= 100):
+            raise TripInputError(
+                f"MassModel.grid_kg must be (lo, hi, n) with 0 < lo < hi [kg], n >= 100, got {self.grid_kg!r}"
+            )
+
+
+@dataclass(frozen=True)
+class MassPrior:
+    """A normal prior N(mean_kg, std_kg²) on the gross mass [kg] and where it came from (e.g. ``fms_gross_weight``)."""
+
+    mean_kg: float
+    std_kg: float
+    source: str
+
+    def logpdf(self, mass_kg: FloatArray) -> FloatArray:
+        return -0.5 * ((mass_kg - self.mean_kg) / self.std_kg) ** 2
+
+
+def fms_mass_prior(
+    gross_weight_kg: npt.ArrayLike, mask: npt.ArrayLike, *, rate_hz: float = 20.0, model: MassModel = MassModel()
+) -> MassPrior | None:
+    """Prior on the gross mass from the FMS gross weight over ``mask`` (one mass segment) [kg] (§2.2.5).
+
+    The air-suspension reading wanders by tonnes over seconds (load transfer, suspension oscillation) but is
+    the only on-board weighing. The prior mean is the mean of the finite readings in ``mask``; its 1-σ combines
+    the statistical error of that mean (from means over ``model.fms_block_s`` blocks, which are close to
+    independent) with an assumed calibration error ``model.fms_calibration_rel`` of the reading — the thesis
+    reports the reading as unreliable, so it is a prior, never the answer. ``None`` without finite readings.
+    """
+    w = np.asarray(gross_weight_kg, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool) & np.isfinite(w) & (w > 0)
+    if not m.any():
+        return None
+    mean = float(w[m].mean())
+    k = max(round(model.fms_block_s * rate_hz), 1)
+    b = np.flatnonzero(m) // k
+    _, inv, counts = np.unique(b, return_inverse=True, return_counts=True)
+    blocks = np.bincount(inv, weights=w[m]) / counts
+    se = float(blocks.std(ddof=1) / np.sqrt(blocks.size)) if blocks.size >= 3 else 0.1 * mean
+    return MassPrior(mean, float(np.hypot(se, model.fms_calibration_rel * mean)), "fms_gross_weight")
+
+
+@dataclass(frozen=True)
+class ForceBalanceFit:
+    """Likelihood of the gross mass from the force balance, as a regression on 1/M (beyond the thesis, §5.2.1).
+
+    Attributes
+    ----------
+    inv_mass_per_kg, inv_mass_se_per_kg : estimate of β = 1/M [1/kg] and its standard error (cluster-robust,
+        drag-area uncertainty added, × ``MassModel.se_inflation``)
+    dof : degrees of freedom of the Student-t likelihood (clusters − parameters)
+    n_blocks, n_clusters : blocks and clusters used
+    regressor : ``accelerometer`` (phone specific force) or ``grade`` (kinematic acceleration + g sin θ)
+    wind_fitted : the head-wind terms were fitted (heading known)
+    """
+
+    inv_mass_per_kg: float
+    inv_mass_se_per_kg: float
+    dof: int
+    n_blocks: int
+    n_clusters: int
+    regressor: str
+    wind_fitted: bool
+
+    def loglik(self, mass_kg: npt.ArrayLike) -> FloatArray:
+        """Log-likelihood of the masses ``mass_kg`` [kg] (Student-t in 1/M, up to a constant)."""
+        m = np.asarray(mass_kg, dtype=np.float64)
+        return stats.t.logpdf((1.0 / m - self.inv_mass_per_kg) / self.inv_mass_se_per_kg, self.dof)
+
+    def mass_fit(self, level: float = 0.95, bounds_kg: tuple[float, float] = (3000.0, 120000.0)) -> MassFit:
+        """The likelihood alone as an estimate: M = 1/β̂ with the t-interval of β inverted [kg] (clipped to bounds)."""
+        q = float(stats.t.ppf(0.5 + level / 2, self.dof))
+        b, s = self.inv_mass_per_kg, self.inv_mass_se_per_kg
+        lo = 1.0 / (b + q * s) if b + q * s > 0 else bounds_kg[0]
+        hi = 1.0 / (b - q * s) if b - q * s > 0 else bounds_kg[1]
+        M = 1.0 / b if b > 0 else float("nan")
+        return MassFit(M, (max(lo, bounds_kg[0]), min(hi, bounds_kg[1])), self.n_blocks, level)
+
+
+def _block_means(x: FloatArray, m: BoolArray, k: int, keep: BoolArray, cnt: npt.NDArray[np.int64]) -> FloatArray:
+    nb = keep.size
+    s = np.where(m, x, 0.0)[: nb * k].reshape(nb, k).sum(axis=1)
+    return (s / np.maximum(cnt, 1))[keep]
+
+
+def _wls_inverse_mass(
+    X: FloatArray, z: FloatArray, w: FloatArray, cluster: npt.NDArray[np.int64]
+) -> tuple[float, float, int]:
+    """WLS of z on X with weights w; β₀ and its cluster-robust standard error; number of clusters."""
+    sw = np.sqrt(w)
+    beta, *_ = np.linalg.lstsq(X * sw[:, None], z * sw, rcond=None)
+    r = z - X @ beta
+    Xw = X * w[:, None]
+    bread = np.linalg.inv(X.T @ Xw)
+    _, inv = np.unique(cluster, return_inverse=True)
+    ng = int(inv.max()) + 1
+    scores = np.zeros((ng, X.shape[1]))
+    np.add.at(scores, inv, Xw * r[:, None])
+    cov = bread @ (scores.T @ scores) @ bread * ng / max(ng - 1, 1)
+    return float(beta[0]), float(np.sqrt(max(cov[0, 0], 0.0))), ng
+
+
+def fit_mass_force_balance(
+    drive_force_n: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    specific_force_mps2: npt.ArrayLike,
+    mask: npt.ArrayLike,
+    truck: TruckSpec,
+    *,
+    heading_deg: npt.ArrayLike | None = None,
+    specific_force_std_mps2: npt.ArrayLike | None = None,
+    regressor: str = "accelerometer",
+    rate_hz: float = 20.0,
+    model: MassModel = MassModel(),
+    rho_kgpm3: float = RHO_AIR_KGPM3,
+) -> ForceBalanceFit:
+    """Force-balance likelihood of the gross mass over all usable samples of one mass segment (§2.2.6, §5.2.1).
+
+    The balance of Fig 2-10, M (a + g sin θ) = F − ½ρC_dA (v + w)|v + w| − M g C_rr cos θ, is solved for the
+    *specific force* z = a + g sin θ — measured directly by the phone's longitudinal accelerometer (no
+    gradient needed), or the kinematic acceleration plus g sin θ of the estimated gradient — and written
+    as a linear regression on 1 s block means::
+
+        z = β (F − ½ρC_dA v|v|) + c + γ₁ v cos h + γ₂ v sin h + ε,      β = 1/M
+
+    The intercept c takes −g C_rr cos θ ≈ const (so C_rr need not be known) and an accelerometer's
+    pitch-mounting bias. γ₁, γ₂ take a steady wind — thesis eq 2.2's v_wind, which the thesis took from
+    weather logs — as the head-wind w = W_x cos h + W_y sin h at heading h, linearised. The force F is
+    exact from the FMS torque and the noise is in z, so regressing z on F (not F on z, as eq 2.2 does) has
+    no errors-in-variables bias; the accelerometer's block means average all its samples (at 100 Hz its
+    white noise averages down ten-fold in a second). The standard error of β is cluster-robust over
+    ``model.cluster_s`` (gradient and mounting errors are correlated in time), the drag-area uncertainty
+    ``model.cda_rel_std`` is added by refitting, and the result is inflated by ``model.se_inflation``.
+
+    Parameters
+    ----------
+    drive_force_n : traction at the wheels from the engine torque less the rotating parts' inertia [N]
+    speed_mps : v [m/s]; specific_force_mps2 : z [m/s²] (accelerometer, or a + g sin θ)
+    mask : samples where the balance holds (driving torque, known gear, no shift/brake/clutch/retarder)
+    truck : C_dA [m²]
+    heading_deg : GPS bearing [deg]; without it no wind terms are fitted
+    specific_force_std_mps2 : per-sample 1-σ of z [m/s²] (e.g. g σ_θ of the gradient), weights the blocks
+    regressor : label of z (``accelerometer`` | ``grade``)
+
+    Raises ``ValueError`` (:class:`~pipelines.trip.TripInputError`) with fewer than ``model.min_blocks``
+    usable blocks or a singular design.
+    """
+    F = np.asarray(drive_force_n, dtype=np.float64)
+    v = np.asarray(speed_mps, dtype=np.float64)
+    z = np.asarray(specific_force_mps2, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool) & np.isfinite(F) & np.isfinite(v) & np.isfinite(z)
+    wind = heading_deg is not None
+    h = np.radians(np.asarray(heading_deg, dtype=np.float64)) if heading_deg is not None else np.zeros(v.size)
+    if wind:
+        m &= np.isfinite(h)
+    zs = np.asarray(specific_force_std_mps2, dtype=np.float64) if specific_force_std_mps2 is not None else None
+    if zs is not None:
+        m &= np.isfinite(zs)
+    k = max(round(model.block_s * rate_hz), 1)
+    nb = m.size // k
+    cnt = m[: nb * k].reshape(nb, k).sum(axis=1)
+    keep = cnt >= max(math.ceil(model.min_fill * k), 1)
+    if int(keep.sum()) < model.min_blocks:
+        raise TripInputError(
+            f"mask: need >= {model.min_blocks} usable {model.block_s:g} s blocks for the force-balance mass, "
+            f"got {int(keep.sum())}"
+        )
+    kd = 0.5 * rho_kgpm3 * truck.cda_m2
+
+    def bm(x: FloatArray) -> FloatArray:
+        return _block_means(x, m, k, keep, cnt)
+
+    cols = [bm(F - kd * v * np.abs(v)), np.ones(int(keep.sum()))]
+    if wind:
+        cols += [bm(v * np.cos(h)), bm(v * np.sin(h))]
+    X = np.column_stack(cols)
+    zb = bm(z)
+    var = model.noise_floor_mps2**2 + (bm(zs) ** 2 if zs is not None else 0.0)
+    w = (cnt[keep] / k) / var
+    idx = np.flatnonzero(keep)
+    cluster = (idx * model.block_s // model.cluster_s).astype(np.int64)
+    if np.linalg.matrix_rank(X) < X.shape[1]:
+        raise TripInputError("mask: the force-balance design is singular (no variation in force or heading)")
+    beta, se, ng = _wls_inverse_mass(X, zb, w, cluster)
+    # drag area: refit with C_dA (1 + r); the change of β is its 1-σ contribution
+    X2 = X.copy()
+    X2[:, 0] = bm(F - (1.0 + model.cda_rel_std) * kd * v * np.abs(v))
+    beta2, _, _ = _wls_inverse_mass(X2, zb, w, cluster)
+    se_total = float(np.hypot(se, beta2 - beta)) * model.se_inflation
+    dof = max(ng - X.shape[1], 1)
+    return ForceBalanceFit(beta, se_total, dof, int(keep.sum()), ng, regressor, wind)
+
+
+def mass_posterior(
+    likelihood: ForceBalanceFit | None,
+    prior: MassPrior | None,
+    *,
+    level: float = 0.95,
+    model: MassModel = MassModel(),
+) -> MassFit:
+    """Posterior median and equal-tailed ``level`` interval of the gross mass [kg] on a grid.
+
+    p(M | data) ∝ L(M) p(M): the force-balance likelihood (:func:`fit_mass_force_balance`) times the prior
+    (:func:`fms_mass_prior`, or uniform over ``model.grid_kg`` when there is none). With only a prior, the
+    posterior is the prior. Raises ``ValueError`` when both are ``None``.
+    """
+    if likelihood is None and prior is None:
+        raise TripInputError("mass_posterior: needs a force-balance likelihood or a prior")
+    lo, hi, n = model.grid_kg
+    grid = np.linspace(lo, hi, int(n))
+    logp = np.zeros(grid.size)
+    if likelihood is not None:
+        logp += likelihood.loglik(grid)
+    if prior is not None:
+        logp += prior.logpdf(grid)
+    p = np.exp(logp - logp.max())
+    cdf = np.cumsum(p)
+    cdf /= cdf[-1]
+    q = np.interp([0.5 - level / 2, 0.5, 0.5 + level / 2], cdf, grid)
+    n_blocks = likelihood.n_blocks if likelihood is not None else 0
+    return MassFit(float(q[1]), (float(q[0]), float(q[2])), n_blocks, level)
+
+
+@dataclass(frozen=True)
+class MassSegment:
+    """A stretch of a trip with one gross mass (between detected mass changes, §2.2.5).
+
+    Attributes
+    ----------
+    i_start, i_end : sample range [i_start, i_end) on the trip grid; i_settled : first sample after the change
+        where the truck moves again (the mass is settled; estimators use samples from here)
+    mass_kg, ci_kg : the mass used for these samples and its interval [kg] (``None``: unknown)
+    method : where it came from (:class:`MassMethod` value)
+    posterior : the force-balance posterior of the segment (``None`` if it could not be formed)
+    likelihood : the force-balance likelihood alone (``None`` with too few samples)
+    prior : the FMS gross-weight prior (``None`` without readings)
+    """
+
+    i_start: int
+    i_settled: int
+    i_end: int
+    mass_kg: float
+    ci_kg: tuple[float, float] | None
+    method: str
+    posterior: MassFit | None
+    likelihood: ForceBalanceFit | None
+    prior: MassPrior | None
+
+
+def mass_change_points(
+    gross_weight_kg: npt.ArrayLike,
+    moving: npt.ArrayLike,
+    *,
+    rate_hz: float = 20.0,
+    window_s: float = 60.0,
+    threshold: float = 0.10,
+    confirm_s: float = 300.0,
+) -> list[tuple[int, int]]:
+    """Every detected mass change as ``(i_change, i_settled)`` (§2.2.5, repeated after each change).
+
+    As :func:`detect_mass_change`, a change is flagged where the ``window_s`` moving average of the FMS gross
+    weight leaves the reference (the median reading since the segment began) by more than ``threshold``.
+    A payload is loaded or dropped at a stop, so the mass is settled at the first ``moving`` sample after
+    the flag (one window later if flagged while moving). The flag is confirmed only if the median reading
+    over the next ``confirm_s`` [s] of settled data (or what is left of the trip) also differs from the
+    reference by more than ``threshold``: the reading wanders by tonnes, and on a light truck 10 % is
+    within its wander, so an unconfirmed flag is not a change.
+    """
+    gw = np.asarray(gross_weight_kg, dtype=np.float64)
+    mv = np.asarray(moving, dtype=bool)
+    win = max(round(window_s * rate_hz), 1)
+    conf = max(round(confirm_s * rate_hz), 1)
+    ma = moving_average(gw, win)
+    n = gw.size
+    out: list[tuple[int, int]] = []
+    seg0 = 0  # first settled sample of the current segment
+    start = 0  # where the search resumes
+    while start < n:
+        ref_src = gw[seg0 : max(start, seg0 + conf)]
+        ref_src = ref_src[np.isfinite(ref_src)]
+        if ref_src.size == 0 or not np.median(ref_src) > 0:
+            ok = np.flatnonzero(np.isfinite(gw[start:]))
+            if ok.size == 0:
+                break
+            seg0 = start = start + int(ok[0])
+            continue
+        ref = float(np.median(ref_src))
+        scan = max(start, seg0 + win // 2)
+        with np.errstate(invalid="ignore"):
+            hit = np.flatnonzero(np.abs(ma[scan:] - ref) > threshold * ref)
+        if hit.size == 0:
+            break
+        i = scan + int(hit[0])
+        after = np.flatnonzero(mv[i:])
+        settled = i + int(after[0]) if after.size else n
+        if settled == i:  # flagged while moving: wait for the window to clear the old readings
+            settled = min(i + win, n)
+        new = gw[settled : settled + conf]
+        new = new[np.isfinite(new)]
+        if new.size and abs(float(np.median(new)) - ref) > threshold * ref:
+            out.append((i, settled))
+            seg0 = start = settled
+        else:  # not confirmed: resume after this excursion of the moving average
+            with np.errstate(invalid="ignore"):
+                back = np.flatnonzero(~(np.abs(ma[i:] - ref) > threshold * ref))
+            start = i + (int(back[0]) if back.size else n - i) + 1
+    return out

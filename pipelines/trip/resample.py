@@ -231,3 +231,26 @@ def gap_intervals(grid: Grid, raw_gaps: Sequence[tuple[float, float]] = ()) -> l
         out.append((float(t[i - 1]), float(t[i])))
     out.sort()
     return [{"t_start_s": a, "t_end_s": b} for a, b in out]
+
+
+def bin_mean_series(t_s: npt.ArrayLike, values: npt.ArrayLike, grid_t_s: npt.ArrayLike) -> FloatArray:
+    """Mean of the samples falling in each grid cell (±half a grid step around each grid time); NaN if none.
+
+    For a signal logged faster than the grid (the 100 Hz phone accelerometer on the 20 Hz grid) this keeps
+    every sample's information — linear interpolation would use 1 in 5 and its white noise would stay 2.2×
+    larger — so averages over longer blocks reach the noise of all samples. ``grid_t_s`` must be increasing.
+    """
+    t, x = clean_series(t_s, values)
+    g = np.asarray(grid_t_s, dtype=np.float64)
+    out = np.full(g.size, np.nan)
+    if g.size < 2 or t.size == 0:
+        return out
+    step = np.diff(g)
+    half = 0.5 * np.minimum(np.concatenate((step[:1], step)), np.concatenate((step, step[-1:])))  # cell half-width
+    j = np.clip(np.searchsorted(g, t), 1, g.size - 1)
+    i = np.where(t - g[j - 1] <= g[j] - t, j - 1, j)  # nearest grid time
+    ok = np.abs(t - g[i]) <= half[i]  # not across a hole cut out of the grid
+    cnt = np.bincount(i[ok], minlength=g.size)
+    s = np.bincount(i[ok], weights=x[ok], minlength=g.size)
+    np.divide(s, cnt, out=out, where=cnt > 0)
+    return out
