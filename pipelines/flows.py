@@ -165,14 +165,14 @@ class TripSummary:
     gaps : logger outages of the speed signal [{t_start_s, t_end_s}]
     gradient_method, grade_eq21_available, eq21_source (dem | gps_altitude_fallback), elevation_source,
         elevation_error : how the gradient was found
-    speed_source, gear_changes, segment_count, junction_count, n_samples
+    speed_source, gear_changes (``None`` when gears were not identified), segment_count, junction_count, n_samples
     junction_method, junction_map : ``map`` (matched to the named map) or ``lateral_dynamics`` (no map)
     missing : result → {reason (a :class:`~pipelines.status.Reason` code), detail}
     """
 
     speed_source: str | None
     gaps: list[dict[str, float]]
-    gear_changes: int
+    gear_changes: int | None
     eq21_source: str | None
     mass_change_t_s: float | None
     eq22_mass_kg: float | None
@@ -393,7 +393,7 @@ def _summary(
     return TripSummary(
         speed_source=rs.speed_source,
         gaps=rs.gaps,
-        gear_changes=int(gears.gear_change.sum()),
+        gear_changes=int(gears.gear_change.sum()) if gears.status.ok else None,  # not 0 when not identified
         eq21_source=elev.eq21_source,
         mass_change_t_s=mass.change_t_s,
         eq22_mass_kg=mass.eq22_kg,

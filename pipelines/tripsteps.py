@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -497,6 +497,9 @@ def mass_step(
     else:
         reasons.append("force balance (least squares, joint ML, posterior): needs engine_torque and identified gears")
     z, z_std, regressor = _specific_force(raw, rs, flt, prior) if has_fb else (None, None, None)
+    if regressor is not None and regressor != "accelerometer":  # calibrated separately (MassModel docstring)
+        infl = mm.se_inflation_grade_dem if "dem" in prior.method else mm.se_inflation_grade_gps
+        mm = replace(mm, se_inflation=infl)
     if has_fb and z is None:
         reasons.append("force-balance posterior: needs the phone accelerometer, an elevation source or GPS altitude")
     heading = rs.sig.get("bearing")

@@ -3,7 +3,7 @@
 For each seed: ``haulwise simulate-fleet --archive DIR --seed S`` (default settings: 2 trucks × 1 day, generated
 roads on one terrain, ``DIR/dem.tif`` written), then ``haulwise pipeline run --archive DIR --out … --frames …``
 once with ``--dem DIR/dem.tif`` and once without, scored only against the ``.truth.json`` / ``.truth.parquet``
-files (:mod:`score`). Prints per seed and DEM setting: median |error| of the departure mass of the improved
+files (:mod:`mass_score`). Prints per seed and DEM setting: median |error| of the departure mass of the improved
 estimator (force-balance posterior with the FMS gross-weight prior; no weighbridge) and of the force-balance
 likelihood alone vs eq 2.2 (on the trips where eq 2.2 has full-power samples), 95 % interval coverage, the mass
 after the payload drop, and the mean traction-force error after the drop (segment-wise mass vs the departure
@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from score import MassScore, pipeline, score_mass, simulate
+from mass_score import MassScore, pipeline, score_mass, simulate
 
 
 def _fmt(s: MassScore) -> str:

@@ -502,8 +502,12 @@ class MassModel:
     min_fill : a block is used when at least this share of its samples are suitable [-]
     cluster_s : residuals are summed over clusters of this length for the standard error [s] (grade and
         misalignment errors are correlated over many blocks; a cluster-robust variance counts them once)
-    se_inflation : factor on the cluster-robust standard error of 1/M, calibrated on emulated fleets so the
-        95 % interval covers the truth (see ``bench/mass``); ``1`` is the plain estimate
+    se_inflation : factor on the cluster-robust standard error of 1/M with the accelerometer regressor
+        (``1``: on the tuning fleets, seeds 1–5, the plain interval already covered every segment, |z| ≤ 1.9
+        at the 95th percentile; it is not narrowed below the plain estimate)
+    se_inflation_grade_dem, se_inflation_grade_gps : the same without an accelerometer, z = a + g sin θ from
+        a gradient fused with a DEM, or from GPS altitude only (its errors are correlated over kilometres and
+        correlate with the force on hills: the 95th percentile of |z| on seeds 1–5 was 3.8 and 5.3)
     cda_rel_std : assumed 1-σ relative error of C_dA·ρ (the truck's drag area from a generic model, air
         density not measured) [-]; propagated into the interval by refitting at C_dA (1 ± cda_rel_std)
     noise_floor_mps2 : 1-σ of the specific-force measurement besides its stated per-sample std [m/s²]
@@ -520,6 +524,8 @@ class MassModel:
     min_fill: float = 0.5
     cluster_s: float = 60.0
     se_inflation: float = 1.0
+    se_inflation_grade_dem: float = 2.0
+    se_inflation_grade_gps: float = 2.8
     cda_rel_std: float = 0.10
     noise_floor_mps2: float = 0.1
     min_blocks: int = 60
@@ -529,7 +535,14 @@ class MassModel:
     grid_kg: tuple[float, float, int] = (3000.0, 120000.0, 4000)
 
     def __post_init__(self) -> None:
-        for name in ("block_s", "cluster_s", "se_inflation", "fms_block_s"):
+        for name in (
+            "block_s",
+            "cluster_s",
+            "se_inflation",
+            "se_inflation_grade_dem",
+            "se_inflation_grade_gps",
+            "fms_block_s",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise TripInputError(f"MassModel.{name} must be a finite number > 0, got {v!r}")

@@ -112,3 +112,100 @@ def test_joint_fit_recovers_mass_with_grade_unknown() -> None:
     fit = fit_mass_joint(F, v, a, F > 0, ll, DAF_CF85)
     assert fit.mass_kg == pytest.approx(m_true, rel=0.03)
     assert fit.ci_kg[0] < fit.mass_kg < fit.ci_kg[1]
+
+
+# ------------------------------------------------------------------ force-balance posterior (issue 16 item 3)
+def _drive(rng: np.random.Generator, m_true: float, n_s: int = 900, wind_mps: float = 4.0) -> dict[str, np.ndarray]:
+    """A synthetic drive at 20 Hz: speed, heading, wind, grade; the wheel force of the exact balance (Fig 2-10)."""
+    rate = 20.0
+    n = int(n_s * rate)
+    t = np.arange(n) / rate
+    v = 15 + 5 * np.sin(t / 60) + 2 * np.sin(t / 13)
+    a = np.gradient(v, t)
+    heading = np.degrees(np.cumsum(rng.normal(0, 0.02, n))) % 360
+    w = wind_mps * np.cos(np.radians(heading - 40.0))  # head-wind of a steady wind from 40°
+    th = 0.03 * np.sin(t / 150)
+    F = m_true * (a + G_MPS2 * (np.sin(th) + DAF_CF85.crr * np.cos(th))) + aero_force_n(v, DAF_CF85.cda_m2, wind_mps=w)
+    return {"t": t, "v": v, "a": a, "h": heading, "th": th, "F": F + rng.normal(0, 200, n)}
+
+
+def test_force_balance_likelihood_recovers_mass_with_wind_bias_and_unknown_rolling() -> None:
+    """Round trip: wind, an accelerometer mounting bias and C_rr are unknown to the fit; the interval covers M."""
+    from pipelines.trip.mass import MassModel, fit_mass_force_balance
+
+    rng = np.random.default_rng(5)
+    covered = []
+    for m_true in (15000.0, 28000.0, 41000.0, 44000.0):
+        for _ in range(5):
+            d = _drive(rng, m_true)
+            # the phone: specific force a + g sin θ plus a pitch bias and white noise, averaged to 20 Hz
+            z = d["a"] + G_MPS2 * np.sin(d["th"]) + 0.12 + rng.normal(0, 0.1, d["t"].size)
+            fit = fit_mass_force_balance(d["F"], d["v"], z, d["F"] > 0, DAF_CF85, heading_deg=d["h"])
+            mf = fit.mass_fit()
+            assert mf.mass_kg == pytest.approx(m_true, rel=0.03)
+            covered.append(mf.ci_kg[0] <= m_true <= mf.ci_kg[1])
+            assert fit.wind_fitted and fit.regressor == "accelerometer"
+    assert np.mean(covered) >= 0.9
+    # without the wind terms the steady wind biases the mass (what the thesis's eq 2.2 needs weather logs for)
+    d = _drive(np.random.default_rng(6), 41000.0, wind_mps=6.0)
+    z = d["a"] + G_MPS2 * np.sin(d["th"])
+    no_wind = fit_mass_force_balance(d["F"], d["v"], z, d["F"] > 0, DAF_CF85).mass_fit()
+    with_wind = fit_mass_force_balance(d["F"], d["v"], z, d["F"] > 0, DAF_CF85, heading_deg=d["h"]).mass_fit()
+    assert abs(with_wind.mass_kg - 41000) < abs(no_wind.mass_kg - 41000)
+    with pytest.raises(ValueError, match="usable"):
+        fit_mass_force_balance(d["F"], d["v"], z, np.zeros(d["t"].size, bool), DAF_CF85)
+    with pytest.raises(ValueError, match="se_inflation"):
+        MassModel(se_inflation=0.0)
+
+
+def test_posterior_is_the_prior_alone_and_narrows_with_data() -> None:
+    """Analytical oracles: prior only → its normal quantiles; prior × likelihood lies between and is narrower."""
+    from pipelines.trip.mass import ForceBalanceFit, MassPrior, mass_posterior
+
+    prior = MassPrior(40000.0, 2000.0, "fms_gross_weight")
+    p = mass_posterior(None, prior)
+    assert p.mass_kg == pytest.approx(40000.0, abs=30)
+    assert p.ci_kg[0] == pytest.approx(40000 - 1.96 * 2000, abs=60) and p.ci_kg[1] == pytest.approx(
+        40000 + 1.96 * 2000, abs=60
+    )
+    lik = ForceBalanceFit(1 / 38000.0, 0.01 / 38000.0, 500, 1000, 40, "accelerometer", True)  # ±1 %
+    alone = mass_posterior(lik, None)
+    assert alone.mass_kg == pytest.approx(38000.0, rel=0.002)
+    both = mass_posterior(lik, prior)
+    assert 38000.0 < both.mass_kg < 38100.0  # a 1 % likelihood outweighs a 5 % prior
+    assert both.ci_kg[1] - both.ci_kg[0] < alone.ci_kg[1] - alone.ci_kg[0]
+    with pytest.raises(ValueError, match="likelihood or a prior"):
+        mass_posterior(None, None)
+
+
+def test_fms_prior_mean_and_uncertainty() -> None:
+    from pipelines.trip.mass import MassModel, fms_mass_prior
+
+    rng = np.random.default_rng(7)
+    w = 30000.0 + rng.normal(0, 1500, 20 * 1200)
+    pr = fms_mass_prior(w, np.ones(w.size, bool), model=MassModel(fms_calibration_rel=0.05))
+    assert pr is not None and pr.mean_kg == pytest.approx(30000.0, rel=0.002)
+    assert pr.std_kg == pytest.approx(0.05 * 30000.0, rel=0.05)  # calibration dominates the statistical error
+    assert fms_mass_prior(np.full(10, np.nan), np.ones(10, bool)) is None
+
+
+def test_mass_change_points_confirmed_and_repeated() -> None:
+    """Two drops at stops are found and settle where the truck moves off; a 12 % wander on a light truck is not."""
+    from pipelines.trip.mass import mass_change_points
+
+    rng = np.random.default_rng(8)
+    r = 20
+    level = np.concatenate([np.full(r * 900, 40000.0), np.full(r * 900, 25000.0), np.full(r * 900, 15000.0)])
+    moving = np.ones(level.size, bool)
+    for k in (900, 1800):  # a 10-minute stop at each drop, the mass steps half-way through it
+        moving[r * (k - 300) : r * (k + 300)] = False
+    level[r * 900 - r * 300 : r * 900] = 40000.0
+    w = level + rng.normal(0, 800, level.size)
+    w[r * 2100 : r * 2160] += 1800.0  # a one-minute excursion of the reading: not a change
+    cps = mass_change_points(w, moving)
+    assert len(cps) == 2
+    (i1, s1), (i2, s2) = cps
+    # the centred 60 s average leaves the band up to half a window before the step
+    assert r * 870 <= i1 < r * 1000 and s1 == r * 1200
+    assert r * 1770 <= i2 < r * 1900 and s2 == r * 2100
+    assert mass_change_points(np.full(r * 600, 15000.0) + rng.normal(0, 800, r * 600), np.ones(r * 600, bool)) == []

@@ -95,3 +95,32 @@ def test_resample_trip_converts_to_si_and_keeps_native_spacing() -> None:
 def test_valid_runs() -> None:
     assert valid_runs(np.array([0, 1, 1, 0, 1], bool)).tolist() == [[1, 3], [4, 5]]
     assert valid_runs(np.zeros(0, bool)).shape == (0, 2)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    n=st.integers(min_value=2, max_value=200),
+    k=st.integers(min_value=1, max_value=8),
+    c=st.floats(min_value=-50, max_value=50, allow_nan=False),
+)
+def test_bin_mean_series_keeps_constants_and_the_sum(n: int, k: int, c: float) -> None:
+    """Samples k times faster than the grid: a constant stays constant, each cell holds the mean of its own
+    samples (so the total is kept), and a series already on the grid is returned unchanged."""
+    from pipelines.trip.resample import bin_mean_series
+
+    g = 1000.0 + np.arange(n) * 0.05
+    t = 1000.0 - 0.025 + (np.arange(n * k) + 0.5) * 0.05 / k  # k samples inside each grid cell
+    x = c + np.sin(np.arange(n * k))
+    y = bin_mean_series(t, x, g)
+    np.testing.assert_allclose(y, x.reshape(n, k).mean(axis=1), atol=1e-9)
+    np.testing.assert_allclose(bin_mean_series(t, np.full(t.size, c), g), c, atol=1e-9)
+    np.testing.assert_allclose(bin_mean_series(g, x[:n], g), x[:n], atol=1e-12)
+
+
+def test_bin_mean_series_does_not_fill_holes() -> None:
+    from pipelines.trip.resample import bin_mean_series
+
+    g = np.concatenate((np.arange(0, 1, 0.05), 100 + np.arange(0, 1, 0.05)))  # a hole cut out of the grid
+    t = np.arange(0, 101, 0.01)
+    y = bin_mean_series(t, t, g)
+    assert np.isfinite(y).all() and np.abs(y - g).max() < 0.011  # samples in the hole go nowhere
