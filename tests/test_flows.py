@@ -257,3 +257,33 @@ def test_trip_without_fuel_signals_names_fuel(trip: SynthTrip) -> None:
         "detail": "no fuel_used_hr, fuel_used_lowres or fuel_rate signal",
     }
     json.dumps(res.to_dict(), allow_nan=False)
+
+
+def test_payload_drop_gives_the_frame_the_new_mass() -> None:
+    """After a detected payload drop the frame carries the new mass and its interval, and the forces use it
+    (issue 16 item 3); checked against the emulator's truth of a short delivery trip."""
+    from pipelines.emulator.fleet import FleetConfig, simulate_fleet
+
+    cfg = FleetConfig(trucks=1, days=1, seed=3, trips_per_day=(1, 1), motorway_km=2, rural_km=2, urban_features=2)
+    trip = next(iter(simulate_fleet(cfg)))
+    drop = trip.truth.summary["payload_drops"][0]
+    res = run_trip(trip.raw, DAF_CF85, elevation=trip.route.dem)
+    segs = res.summary["mass_segments"]
+    assert [s["method"] for s in segs] == ["weighbridge", "force_balance_posterior"]
+    assert drop["t_start_s"] <= segs[1]["t_start_s"] <= drop["t_end_s"]
+    after = segs[1]
+    assert after["ci_kg"][0] <= drop["mass_after_kg"] <= after["ci_kg"][1]
+    assert after["mass_kg"] == pytest.approx(drop["mass_after_kg"], rel=0.05)
+    f = res.frame
+    t = f[C.T_S].to_numpy()
+    late = t > drop["t_end_s"]
+    assert np.allclose(f[C.MASS_KG].to_numpy()[late], after["mass_kg"])
+    assert np.allclose(f[C.MASS_LO_KG].to_numpy()[late], after["ci_kg"][0])
+    np.testing.assert_allclose(
+        f[C.MASS_KG].to_numpy()[t < drop["t_start_s"]], trip.truth.summary["weighbridge_mass_kg"], atol=0.1
+    )
+    assert not f[C.MASS_VALID].to_numpy()[late].any()  # the thesis's selection still sets the data aside for maps
+    # the force balance at the new mass: inertia, grade and rolling forces scale with it
+    roll = f[C.F_ROLL_N].to_numpy()[late]
+    grade = f[C.GRADE_RAD].to_numpy()[late]
+    np.testing.assert_allclose(roll, after["mass_kg"] * 9.81 * DAF_CF85.crr * np.cos(grade), rtol=1e-3)

@@ -9,8 +9,9 @@ likelihood alone vs eq 2.2 (on the trips where eq 2.2 has full-power samples), 9
 after the payload drop, and the mean traction-force error after the drop (segment-wise mass vs the departure
 mass the frame carried before).
 
-Calibration: ``MassModel.se_inflation`` was set on seeds 1–5; acceptance (``tests/trip/test_mass_acceptance.py``)
-checks seeds 31 and 32. Usage: ``python bench/mass/run.py [--seeds 6,7,8] [--workers 1] [--keep DIR]``.
+Calibration: ``MassModel.se_inflation*`` was set on seeds 1–20; the acceptance test (``tests/trip/
+test_mass_acceptance.py``) checks seeds 41–43, and the default seeds here (44–46) were not used for either.
+Usage: ``python bench/mass/run.py [--seeds 44,45,46] [--workers 1] [--keep DIR]``.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def _fmt(s: MassScore) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seeds", default="6,7,8")
+    ap.add_argument("--seeds", default="44,45,46")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--keep", help="keep the archives in this folder")
     a = ap.parse_args()

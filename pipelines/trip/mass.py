@@ -497,17 +497,19 @@ class MassModel:
 
     Attributes
     ----------
-    block_s : the regression works on block means of this length [s] (the phone accelerometer is low-passed at
-        1 Hz, so 1 s blocks are close to independent)
+    block_s : the regression works on block means of this length [s] (the accelerometer's white noise averages
+        down over all its samples in a block; the FMS signals come at 10–50 Hz)
     min_fill : a block is used when at least this share of its samples are suitable [-]
     cluster_s : residuals are summed over clusters of this length for the standard error [s] (grade and
         misalignment errors are correlated over many blocks; a cluster-robust variance counts them once)
-    se_inflation : factor on the cluster-robust standard error of 1/M with the accelerometer regressor
-        (``1``: on the tuning fleets, seeds 1–5, the plain interval already covered every segment, |z| ≤ 1.9
-        at the 95th percentile; it is not narrowed below the plain estimate)
+    se_inflation : factor on the cluster-robust standard error of 1/M with the accelerometer regressor. Set on
+        the tuning fleets (default ``simulate-fleet``, seeds 1–20, 208 mass segments): the plain interval
+        covered the truth on 95.2 % of segments alone and 96.6 % with the FMS prior; 1.1 (96.2 %, 98.1 %)
+        leaves a margin for trips unlike them. Checked on seeds 41–43 (``tests/trip/test_mass_acceptance.py``)
     se_inflation_grade_dem, se_inflation_grade_gps : the same without an accelerometer, z = a + g sin θ from
         a gradient fused with a DEM, or from GPS altitude only (its errors are correlated over kilometres and
-        correlate with the force on hills: the 95th percentile of |z| on seeds 1–5 was 3.8 and 5.3)
+        correlate with the force on hills): the 95th percentile of |z| on seeds 1–5 was 3.8 and 5.3; on seeds
+        6–8 the inflated intervals covered 97 % and 100 % of 32 segments
     cda_rel_std : assumed 1-σ relative error of C_dA·ρ (the truck's drag area from a generic model, air
         density not measured) [-]; propagated into the interval by refitting at C_dA (1 ± cda_rel_std)
     noise_floor_mps2 : 1-σ of the specific-force measurement besides its stated per-sample std [m/s²]
@@ -523,7 +525,7 @@ class MassModel:
     block_s: float = 1.0
     min_fill: float = 0.5
     cluster_s: float = 60.0
-    se_inflation: float = 1.0
+    se_inflation: float = 1.1
     se_inflation_grade_dem: float = 2.0
     se_inflation_grade_gps: float = 2.8
     cda_rel_std: float = 0.10
