@@ -532,8 +532,12 @@ def mass_step(
             except ValueError as exc:
                 reasons.append(f"force-balance posterior (segment {k}): {exc}")
         pr = fms_mass_prior(gw, seg, rate_hz=rate, model=mm) if gw is not None else None
-        post = mass_posterior(lik, pr, model=mm) if lik is not None else None
-        post_method = MassMethod.POSTERIOR.value if pr is not None else MassMethod.FORCE_BALANCE.value
+        # the posterior; with too few force-balance samples it is the FMS prior alone (an honest, wide interval)
+        post = mass_posterior(lik, pr, model=mm) if lik is not None or pr is not None else None
+        if lik is None:
+            post_method = MassMethod.FMS_GROSS_WEIGHT.value
+        else:
+            post_method = MassMethod.POSTERIOR.value if pr is not None else MassMethod.FORCE_BALANCE.value
         ch = select_mass(
             weighbridge_kg=wb if k == 0 else None,
             improved=[(post_method, post)] + ([("joint_ml", joint), ("least_squares", ls)] if k == 0 else []),

@@ -38,9 +38,13 @@ def haulwise(*args: str, env: dict[str, str] | None = None) -> str:
     return out.stdout
 
 
-def simulate(out: Path, seed: int) -> Path:
-    """``haulwise simulate-fleet --archive OUT --seed S`` with default settings (writes ``OUT/dem.tif``)."""
-    haulwise("simulate-fleet", "--archive", str(out), "--seed", str(seed))
+def simulate(out: Path, seed: int, osm: str | None = None, dem: str | None = None) -> Path:
+    """``haulwise simulate-fleet --archive OUT --seed S`` with default settings (generated roads: writes
+    ``OUT/dem.tif``), or over the real roads of an OSM extract (``--osm``, with its ``--dem`` if given)."""
+    args = ["simulate-fleet", "--archive", str(out), "--seed", str(seed)]
+    args += ["--osm", osm] if osm else []
+    args += ["--dem", dem] if dem else []
+    haulwise(*args)
     return out
 
 
@@ -75,7 +79,8 @@ class MassScore:
     """Per-trip figures of one ``pipeline run`` output (arrays over trips; NaN where not available).
 
     err_*_pct : departure-mass error [%] of the improved estimate, the likelihood alone and eq 2.2
-    cover_* : the 95 % interval covers the true departure mass
+    cover_* : the 95 % interval covers the true departure mass (``cover_fb``: NaN where the likelihood alone
+        could not be formed — too few force-balance samples before the drop)
     post_err_pct, post_cover : the mass after the (first) payload drop and its interval
     force_err_pct, force_err_departure_pct : mean traction force after the drop, frame (segment mass) vs truth,
         and at the departure mass
@@ -119,7 +124,9 @@ class MassScore:
 
     @property
     def coverage_fb(self) -> float:
-        return float(np.mean(self.cover_fb)) if self.cover_fb.size else float("nan")
+        """Coverage of the likelihood-alone interval over the trips where it could be formed."""
+        ok = np.isfinite(self.cover_fb)
+        return float(np.mean(self.cover_fb[ok])) if ok.any() else float("nan")
 
     @property
     def post_coverage(self) -> float:
@@ -185,7 +192,7 @@ def score_mass(out_parquet: Path, *, forces: bool = True) -> MassScore:
                 _err_pct(row.get("fb_mass_kg"), m),
                 _err_pct(row.get("eq22_mass_kg"), m),
                 float(_covers(ci, m)),
-                float(_covers(fb_ci, m)),
+                float(_covers(fb_ci, m)) if fb_ci is not None else float("nan"),
                 post_err,
                 post_cov,
                 f_err,
@@ -193,6 +200,4 @@ def score_mass(out_parquet: Path, *, forces: bool = True) -> MassScore:
             ]
         )
     a = np.asarray(rows, dtype=np.float64).reshape(-1, 9)
-    return MassScore(
-        a[:, 0], a[:, 1], a[:, 2], a[:, 3].astype(bool), a[:, 4].astype(bool), a[:, 5], a[:, 6], a[:, 7], a[:, 8]
-    )
+    return MassScore(a[:, 0], a[:, 1], a[:, 2], a[:, 3].astype(bool), a[:, 4], a[:, 5], a[:, 6], a[:, 7], a[:, 8])

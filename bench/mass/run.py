@@ -11,7 +11,9 @@ mass the frame carried before).
 
 Calibration: ``MassModel.se_inflation*`` was set on seeds 1–20; the acceptance test (``tests/trip/
 test_mass_acceptance.py``) checks seeds 41–43, and the default seeds here (44–46) were not used for either.
-Usage: ``python bench/mass/run.py [--seeds 44,45,46] [--workers 1] [--keep DIR]``.
+Usage: ``python bench/mass/run.py [--seeds 44,45,46] [--workers 1] [--keep DIR]``; on real roads
+``--osm pipelines/data/osm/monaco.osm.pbf --dem pipelines/data/dem/monaco_srtm3.tif`` (routes of the extract, the
+region's DEM; without ``--dem`` only the run without a DEM).
 """
 
 from __future__ import annotations
@@ -45,21 +47,24 @@ def main() -> None:
     ap.add_argument("--seeds", default="44,45,46")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--keep", help="keep the archives in this folder")
+    ap.add_argument("--osm", help="real roads: an OSM extract for simulate-fleet --osm (default: generated roads)")
+    ap.add_argument("--dem", help="with --osm: the region's DEM (simulate-fleet --dem and pipeline run --dem)")
     a = ap.parse_args()
     base = Path(a.keep) if a.keep else Path(tempfile.mkdtemp(prefix="mass-"))
     pooled: dict[bool, list[MassScore]] = {True: [], False: []}
     for seed in (int(s) for s in a.seeds.split(",")):
-        root = base / f"seed{seed}"
+        root = base / (f"{Path(a.osm).name.split('.')[0]}-{seed}" if a.osm else f"seed{seed}")
         t0 = time.time()
         if not (root / "fleet.json").exists():
-            simulate(root, seed)
-        for with_dem in (True, False):
+            simulate(root, seed, a.osm, a.dem)
+        dem = a.dem if a.osm else str(root / "dem.tif")
+        for with_dem in (True, False) if dem else (False,):
             tag = "dem" if with_dem else "nodem"
             out = pipeline(
                 root,
-                base / f"seed{seed}-{tag}.parquet",
-                base / f"frames-{seed}-{tag}",
-                dem=str(root / "dem.tif") if with_dem else None,
+                base / f"{root.name}-{tag}.parquet",
+                base / f"frames-{root.name}-{tag}",
+                dem=dem if with_dem else None,
                 workers=a.workers,
             )
             s = score_mass(out)
@@ -67,6 +72,8 @@ def main() -> None:
             print(f"seed {seed:3d} DEM {'yes' if with_dem else 'no ':3s} trips {s.err_improved_pct.size:2d}  {_fmt(s)}")
         print(f"          ({time.time() - t0:.0f} s)")
     for with_dem, scores in pooled.items():
+        if not scores:
+            continue
         cat = MassScore(*(np.concatenate([getattr(s, f) for s in scores]) for f in MassScore.__dataclass_fields__))
         print(f"all seeds DEM {'yes' if with_dem else 'no ':3s} trips {cat.err_improved_pct.size:2d}  {_fmt(cat)}")
     print(f"\narchives in {base}")

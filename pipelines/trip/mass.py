@@ -502,10 +502,12 @@ class MassModel:
     min_fill : a block is used when at least this share of its samples are suitable [-]
     cluster_s : residuals are summed over clusters of this length for the standard error [s] (grade and
         misalignment errors are correlated over many blocks; a cluster-robust variance counts them once)
-    se_inflation : factor on the cluster-robust standard error of 1/M with the accelerometer regressor. Set on
-        the tuning fleets (default ``simulate-fleet``, seeds 1–20, 208 mass segments): the plain interval
-        covered the truth on 95.2 % of segments alone and 96.6 % with the FMS prior; 1.1 (96.2 %, 98.1 %)
-        leaves a margin for trips unlike them. Checked on seeds 41–43 (``tests/trip/test_mass_acceptance.py``)
+    se_inflation : factor on the cluster-robust standard error of 1/M with the accelerometer regressor. On the
+        tuning fleets (default ``simulate-fleet``, seeds 1–20, 208 mass segments) the plain interval covered
+        the truth on 95.2 % of segments alone and 96.6 % with the FMS prior (1.1: 96.2 / 98.1 %; 1.5: 99.0 /
+        99.5 %). With 1.1, check fleets missed at |z| 2.4–3.2 (seeds 44–46: 2 of 16 departures; Monaco's real
+        roads: 2 of 11) — heavier tails than the tuning set — so 1.5: a wider honest interval. Checked on
+        seeds 41–43 (``tests/trip/test_mass_acceptance.py``) and 47–49, Monaco seed 3, Harrisburg seed 1
     se_inflation_grade_dem, se_inflation_grade_gps : the same without an accelerometer, z = a + g sin θ from
         a gradient fused with a DEM, or from GPS altitude only (its errors are correlated over kilometres and
         correlate with the force on hills): the 95th percentile of |z| on seeds 1–5 was 3.8 and 5.3; on seeds
@@ -525,7 +527,7 @@ class MassModel:
     block_s: float = 1.0
     min_fill: float = 0.5
     cluster_s: float = 60.0
-    se_inflation: float = 1.1
+    se_inflation: float = 1.5
     se_inflation_grade_dem: float = 2.0
     se_inflation_grade_gps: float = 2.8
     cda_rel_std: float = 0.10

@@ -51,3 +51,20 @@ def test_pipeline_run_bad_arguments(archive_dir, tmp_path, capsys):
     assert "is not a folder" in capsys.readouterr().err
     assert main(["pipeline", "run", "--archive", str(archive_dir), "--scheduler", "localhost:1"]) == 2
     assert "tcp://HOST:PORT" in capsys.readouterr().err
+
+
+def test_pipeline_run_writes_the_frames(archive_dir, tmp_path, capsys):
+    """``--frames DIR``: each trip's 20 Hz result frame next to the summaries, named in ``frame_path``."""
+    from pipelines.flows import FRAME_COLUMNS
+
+    out, frames = tmp_path / "s.parquet", tmp_path / "frames"
+    args = ["pipeline", "run", "--archive", str(archive_dir), "--out", str(out), "--frames", str(frames)]
+    assert main([*args, "--workers", "1", "--json"]) == 0
+    capsys.readouterr()
+    df = pd.read_parquet(out)
+    for _, row in df.iterrows():
+        f = pd.read_parquet(row["frame_path"])
+        assert tuple(f.columns) == FRAME_COLUMNS and len(f) == row["n_samples"]
+        assert row["frame_path"].startswith(str(frames)) and not list(frames.rglob("*.tmp"))
+    assert main(["pipeline", "run", "--database", "--frames", str(frames)]) == 2
+    assert "--frames needs --archive" in capsys.readouterr().err
