@@ -61,6 +61,7 @@ FRAME_COLUMNS: tuple[str, ...] = tuple(v for k, v in vars(C).items() if k.isuppe
 SEGMENT_COLUMNS = ("t_start_s", "t_end_s", "v_start", "v_end", "mean_accel_mps2", "state_a")
 
 
+#: summary fields left out of the JSON form when ``None`` (they only exist when the step had something to say)
 _OPTIONAL_KEYS = frozenset({"elevation_error", "elevation_source", "eq22_samples"})
 
 
@@ -82,18 +83,23 @@ class TripSummary:
     mass_ci_kg : 95 % interval of the improved estimate [kg]; improved_mass_kg / improved_mass_method: it
     eq22_mass_kg, eq22_samples : thesis eq 2.2 log-normal median [kg] and its sample count
     ls_mass_kg, ls_mass_ci_kg, joint_mass_kg, joint_mass_ci_kg : the least-squares and joint-ML fits [kg]
-    mass_change_t_s : time of a detected mass change [s]
+    mass_change_t_s : time of the first detected mass change [s]
+    fb_mass_kg, fb_mass_ci_kg : the departure segment's force-balance likelihood alone (no prior) [kg]
+    fms_mass_kg : mean FMS gross weight of the departure segment (the prior's mean) [kg]
+    mass_regressor : specific force of the force-balance estimator (``accelerometer`` | ``grade (…)``)
+    mass_segments : [{t_start_s, t_end_s, mass_kg, ci_kg, method}] — the mass used between detected mass
+        changes (the first is the departure; after a payload drop the frame's forces use the next one)
     gaps : logger outages of the speed signal [{t_start_s, t_end_s}]
     gradient_method, grade_eq21_available, eq21_source (dem | gps_altitude_fallback), elevation_source,
         elevation_error : how the gradient was found
-    speed_source, gear_changes, segment_count, junction_count, n_samples
+    speed_source, gear_changes (``None`` when gears were not identified), segment_count, junction_count, n_samples
     junction_method, junction_map : ``map`` (matched to the named map) or ``lateral_dynamics`` (no map)
     missing : result → {reason (a :class:`~pipelines.status.Reason` code), detail}
     """
 
     speed_source: str | None
     gaps: list[dict[str, float]]
-    gear_changes: int
+    gear_changes: int | None
     eq21_source: str | None
     mass_change_t_s: float | None
     eq22_mass_kg: float | None
@@ -126,6 +132,11 @@ class TripSummary:
     elevation_source: str | None = None
     elevation_error: str | None = None
     eq22_samples: int | None = None
+    fb_mass_kg: float | None = None
+    fb_mass_ci_kg: list[float] | None = None
+    fms_mass_kg: float | None = None
+    mass_regressor: str | None = None
+    mass_segments: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (the shape persisted as ``trip_results.summary``)."""
@@ -292,10 +303,12 @@ def _summary(
     status: Mapping[str, StepStatus],
 ) -> TripSummary:
     ch = mass.choice
+    dep = mass.departure
+    fb = dep.likelihood.mass_fit() if dep is not None and dep.likelihood is not None else None
     return TripSummary(
         speed_source=rs.speed_source,
         gaps=rs.gaps,
-        gear_changes=int(gears.gear_change.sum()),
+        gear_changes=int(gears.gear_change.sum()) if gears.status.ok else None,  # not 0 when not identified
         eq21_source=elev.eq21_source,
         mass_change_t_s=mass.change_t_s,
         eq22_mass_kg=mass.eq22_kg,
@@ -328,6 +341,21 @@ def _summary(
         elevation_source=elev.source_name,
         elevation_error=elev.error,
         eq22_samples=mass.eq22_samples,
+        fb_mass_kg=fb.mass_kg if fb is not None and math.isfinite(fb.mass_kg) else None,
+        fb_mass_ci_kg=_ci(fb) if fb is not None and math.isfinite(fb.mass_kg) else None,
+        fms_mass_kg=dep.prior.mean_kg if dep is not None and dep.prior is not None else None,
+        mass_regressor=mass.regressor,
+        mass_segments=[
+            {
+                "t_start_s": float(rs.t_s[sg.i_start]),
+                "t_end_s": float(rs.t_s[sg.i_end - 1]),
+                "mass_kg": float(sg.mass_kg),
+                "ci_kg": list(sg.ci_kg) if sg.ci_kg is not None else None,
+                "method": sg.method,
+            }
+            for sg in mass.segments
+            if sg.i_end > sg.i_start
+        ],
     )
 
 
@@ -364,7 +392,9 @@ def _frame(
             C.NO_GEAR_CHANGE_2S: gears.no_gear_change,
             C.GRADE_RAD: grad.grade_rad,
             C.GRADE_STD_RAD: grad.grade_std_rad,
-            C.MASS_KG: np.full(n, float(mass.choice.mass_kg)),
+            C.MASS_KG: mass.per_sample_kg,
+            C.MASS_LO_KG: mass.mass_lo_kg if mass.mass_lo_kg is not None else np.full(n, np.nan),
+            C.MASS_HI_KG: mass.mass_hi_kg if mass.mass_hi_kg is not None else np.full(n, np.nan),
             C.MASS_VALID: mass.mass_valid,
             C.TRACTION_FORCE_N: tf.traction_n,
             C.F_INERTIA_N: tf.inertia_n,

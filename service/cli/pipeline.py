@@ -26,6 +26,9 @@ def _report(rep: Any, as_json: bool, what: str) -> int:
 def cmd_pipeline_run(args: argparse.Namespace) -> int:
     from service.results import service as svc
 
+    if args.frames and not args.archive:
+        print("pipeline run: --frames needs --archive (database results are read with pipeline show)", file=sys.stderr)
+        return 2
     if args.archive:
         root = Path(args.archive)
         if not root.is_dir():
@@ -50,6 +53,7 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
             force=args.force,
             dem=dem,
             osm=osm,
+            frames_dir=args.frames,
             workers=args.workers,
             scheduler=args.scheduler,
             progress=not args.json,
@@ -122,6 +126,11 @@ def register(sub: Any) -> None:
     r.add_argument("--force", action="store_true", help="redo trips already done")
     r.add_argument("--dem", help="GeoTIFF ground elevation for the gradient (default: HAULWISE_DEM_PATH)")
     r.add_argument("--osm", help="OSM extract for map-matched junctions (default: HAULWISE_OSM_PATH)")
+    r.add_argument(
+        "--frames",
+        metavar="DIR",
+        help="with --archive: write each trip's 20 Hz result frame to DIR/<truck>/<trip>.parquet",
+    )
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_pipeline_run)
     sh = ps.add_parser("show", help="print a trip's results")

@@ -321,6 +321,7 @@ def run_archive_batch(
     force: bool = False,
     dem: str | None = None,
     osm: str | None = None,
+    frames_dir: str | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = False,
@@ -328,7 +329,7 @@ def run_archive_batch(
     """Run the trip pipeline over archives on Dask (:func:`pipelines.batch.run_archives`); per-trip summaries
     are added to the Parquet file ``out`` (resumable: :func:`archives_to_process` skips what it holds; with
     ``force`` the file is replaced). ``dem`` is a GeoTIFF of ground elevation for the gradient, ``osm`` an OSM
-    extract for map-matched junctions (issue 16)."""
+    extract for map-matched junctions (issue 16); with ``frames_dir`` each trip's 20 Hz frame is written there."""
     import pandas as pd
 
     from pipelines.batch import run_archives
@@ -346,6 +347,7 @@ def run_archive_batch(
             workers=workers,
             scheduler=scheduler,
             progress=progress,
+            frames_dir=frames_dir,
         )
         if paths
         else []
