@@ -11,8 +11,9 @@ Thresholds live in one frozen :class:`TripConfig` with thesis defaults.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
