@@ -11,10 +11,11 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from sqlalchemy import text
 from sqlalchemy.exc import DataError, DBAPIError, OperationalError
+from starlette.requests import ClientDisconnect
 
 from service.db import make_engine, session_factory, writer
 from service.errors import HaulwiseError
-from service.observability import LATENCY, REJECTS, REQUESTS, InflightLimiter, TokenBuckets, metrics_payload
+from service.observability import LATENCY, REJECTS, REQUESTS, metrics_payload
 from service.settings import Settings, get_settings
 
 log = logging.getLogger("haulwise.api")
@@ -71,12 +72,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.engine = engine
     app.state.sessions = session_factory(engine)  # request sessions: deferred (read) transactions
     app.state.write_sessions = session_factory(writer(engine))  # ingest: takes SQLite's write lock up front
-    app.state.rate_limiter = TokenBuckets(settings.rate_limit_packets_per_s, settings.rate_limit_burst)
-    app.state.inflight = InflightLimiter(settings.max_inflight_requests)
+    from service.ingest.service import IngestGateway
+
+    app.state.ingest = IngestGateway(settings, engine, app.state.write_sessions)  # auth, limits, slots, PG pool
 
     @app.exception_handler(HaulwiseError)
     async def _haulwise_error(_req: Request, exc: HaulwiseError) -> JSONResponse:
         return _error_response(exc)
+
+    @app.exception_handler(ClientDisconnect)
+    async def _client_gone(_req: Request, _exc: ClientDisconnect) -> JSONResponse:
+        # the client went away mid-request: a client abort (nginx's 499), not a server error
+        REJECTS.labels("client_closed_request").inc()
+        return JSONResponse({"error": "client_closed_request", "message": "client disconnected"}, status_code=499)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_req: Request, exc: RequestValidationError) -> JSONResponse:

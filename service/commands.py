@@ -311,7 +311,7 @@ def register_pipeline(sub: argparse._SubParsersAction) -> None:  # type: ignore[
 def cmd_import_can(args: argparse.Namespace) -> int:
     from pipelines.can.logs import read_can_log_report
     from service.db import get_engine, session_scope
-    from service.ingest.can import import_frames
+    from service.ingest.service import import_frames
     from service.settings import get_settings
     from service.trips import repository as repo
 
@@ -336,8 +336,7 @@ def cmd_import_can(args: argparse.Namespace) -> int:
 
 def cmd_redecode(args: argparse.Namespace) -> int:
     from service.db import get_engine, session_scope
-    from service.ingest.can import redecode_trip
-    from service.ingest.service import enqueue_pipeline
+    from service.ingest.service import enqueue_pipeline, redecode_trip
     from service.models import Trip
 
     with session_scope(get_engine()) as session:

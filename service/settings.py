@@ -45,8 +45,29 @@ class Settings(BaseSettings):
     trip_idle_gap_s: float = Field(default=1800.0, gt=0, description="a trip closes after this long without data")
     rate_limit_packets_per_s: float = Field(default=20.0, gt=0, description="per-device sustained packet rate")
     rate_limit_burst: int = Field(default=200, gt=0, description="per-device burst")
+    rate_limit_samples_per_s: float = Field(
+        default=20_000.0, gt=0, description="per-device sustained samples/s (a driving truck sends ≈ 537)"
+    )
+    rate_limit_samples_burst: float = Field(
+        default=2_000_000.0, gt=0, description="per-device samples banked (≈ 1 h of driving; ≥ the largest packet)"
+    )
+    rate_limit_bytes_per_s: float = Field(default=4 * 1024 * 1024, gt=0, description="per-device request bytes/s")
+    rate_limit_bytes_burst: float = Field(
+        default=256 * 1024 * 1024, gt=0, description="per-device request bytes banked (≥ the largest body)"
+    )
     max_inflight_requests: int = Field(
-        default=64, gt=0, description="ingest requests in progress per process before shedding with 503"
+        default=64, gt=0, description="ingest requests decoding or storing per process before shedding with 503"
+    )
+    body_timeout_s: float = Field(
+        default=30.0, gt=0, description="an ingest body must arrive completely within this long (else 408)"
+    )
+    header_timeout_s: float = Field(
+        default=10.0, gt=0, description="a request's headers must arrive completely within this long"
+    )
+    max_header_bytes: int = Field(default=16 * 1024, gt=0, description="request line + headers, at most (else 431)")
+    keepalive_timeout_s: float = Field(default=5.0, gt=0, description="an idle keep-alive connection is closed after")
+    max_connections: int = Field(
+        default=1000, gt=0, description="open connections per API process; beyond it the longest-idle one is closed"
     )
     db_pool_size: int = Field(default=8, gt=0)
     sqlite_synchronous: str = Field(default="FULL", description="SQLite synchronous pragma (FULL = durable)")

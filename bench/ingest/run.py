@@ -36,20 +36,39 @@ sys.path.insert(0, str(ROOT))
 
 from pipelines.signals import SAMPLES_PER_SECOND, SIGNALS, STREAMED_SIGNALS  # noqa: E402
 
+#: seq numbers of consecutive phases are this far apart (a new trip per logger per phase)
+SEQ_STRIDE = 100_000
 PG_ADMIN = os.environ.get("HAULWISE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 
 
 def make_packet(seq: int, t0: float, rng: np.random.Generator) -> dict:
-    sig = {}
-    for name in STREAMED_SIGNALS:
-        s = SIGNALS[name]
-        n = round(10 * s.rate_hz)
-        t = t0 + np.arange(n) / s.rate_hz
-        v = rng.uniform(max(s.lo, 0), min(s.hi, 100), n)
-        if s.hi - s.lo <= 1:
-            v = np.round(v / 100)
-        sig[name] = {"t": t.astype("<f8").tobytes(), "v": v.astype("<f8").tobytes()}
-    return {"seq": seq, "signals": sig}
+    """One 10 s packet of every streamed signal at its native rate, t/v as float64 binaries."""
+    return PacketSource(rng).packet(seq, t0)
+
+
+class PacketSource:
+    """Packets of one emulated logger: fixed random values per signal, timestamps moved per packet.
+
+    Building a packet costs a few array additions and one msgpack call, so the clients generate
+    them as they go instead of holding every body in memory.
+    """
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.base: dict[str, tuple[np.ndarray, bytes]] = {}
+        for name in STREAMED_SIGNALS:
+            s = SIGNALS[name]
+            n = round(10 * s.rate_hz)
+            v = rng.uniform(max(s.lo, 0), min(s.hi, 100), n)
+            if s.hi - s.lo <= 1:
+                v = np.round(v / 100)
+            self.base[name] = (np.arange(n) / s.rate_hz, v.astype("<f8").tobytes())
+
+    def packet(self, seq: int, t0: float) -> dict:
+        sig = {name: {"t": (t0 + dt).astype("<f8").tobytes(), "v": v} for name, (dt, v) in self.base.items()}
+        return {"seq": seq, "signals": sig}
+
+    def body(self, seq: int, t0: float) -> bytes:
+        return encode(self.packet(seq, t0))
 
 
 def encode(pkt: dict) -> bytes:
@@ -97,75 +116,69 @@ def setup_fleet(url: str, n: int) -> list[str]:
 async def _logger(
     url: str,
     key: str,
-    bodies: list[bytes],
+    source: PacketSource,
+    t_start: float,
     stop_at: float,
     lat: list[float],
-    acked: list[int],
     interval_s: float | None,
     seq0: int,
-) -> None:
+) -> int:
+    """One logger sending consecutive 10 s packets until ``stop_at``; returns the packets acknowledged."""
     import httpx
 
     headers = {"Content-Type": "application/msgpack", "X-Device-Key": key}
+    acked = 0
     async with httpx.AsyncClient(timeout=30) as client:
-        k = 0
         # open loop: each logger starts at a random phase of its interval, as real trucks do
         next_t = time.perf_counter() + (
             np.random.default_rng(seq0 + hash(key) % 10_000).uniform(0, interval_s) if interval_s is not None else 0.0
         )
-        while time.perf_counter() < stop_at and k < len(bodies):
+        body = source.body(seq0, t_start)
+        while time.perf_counter() < stop_at:
             if interval_s is not None:
                 delay = next_t - time.perf_counter()
                 if delay > 0:
                     await asyncio.sleep(delay)
                 next_t += interval_s
             t0 = time.perf_counter()
-            r = await client.post(url, content=bodies[k], headers=headers)
+            r = await client.post(url, content=body, headers=headers)
             if r.status_code in (200, 201):
                 lat.append(time.perf_counter() - t0)
-                acked.append(1)
-                k += 1
+                acked += 1
+                body = source.body(seq0 + acked, t_start + 10.0 * acked)
             elif r.status_code in (429, 503):
                 await asyncio.sleep(float(r.headers.get("retry-after", "0.1")))
             else:
                 raise RuntimeError(f"unexpected {r.status_code}: {r.text[:200]}")
+    return acked
 
 
 def _client_proc(args: tuple) -> tuple[list[float], int, float]:
-    url, keys, seconds, interval_s, seq0, n_packets, seed = args
+    url, keys, seconds, interval_s, seq0, seed = args
     rng = np.random.default_rng(seed)
     t_base = time.time() - 200 * 86400
-    bodies_per_key = []
-    for i, _ in enumerate(keys):
-        bodies_per_key.append(
-            [encode(make_packet(seq0 + k, t_base + i * 1e5 + (seq0 + k) * 10, rng)) for k in range(n_packets)]
-        )
+    sources = [PacketSource(rng) for _ in keys]
     lat: list[float] = []
-    acked: list[int] = []
 
-    async def main() -> float:
+    async def main() -> tuple[int, float]:
         start = time.perf_counter()
         stop_at = start + seconds
-        await asyncio.gather(
+        acked = await asyncio.gather(
             *[
-                _logger(url, k, b, stop_at, lat, acked, interval_s, seq0)
-                for k, b in zip(keys, bodies_per_key, strict=True)
+                _logger(url, k, src, t_base + i * 1e5 + seq0 * 10.0, stop_at, lat, interval_s, seq0)
+                for i, (k, src) in enumerate(zip(keys, sources, strict=True))
             ]
         )
-        return time.perf_counter() - start
+        return sum(acked), time.perf_counter() - start
 
-    elapsed = asyncio.run(main())
-    return lat, len(acked), elapsed
+    n, elapsed = asyncio.run(main())
+    return lat, n, elapsed
 
 
-def run_phase(
-    url: str, keys: list[str], seconds: float, interval_s: float | None, seq0: int, procs: int, n_packets: int
-) -> dict:
+def run_phase(url: str, keys: list[str], seconds: float, interval_s: float | None, seq0: int, procs: int) -> dict:
     chunks = [keys[i::procs] for i in range(procs)]
     with mp.get_context("spawn").Pool(procs) as pool:
-        res = pool.map(
-            _client_proc, [(url, c, seconds, interval_s, seq0, n_packets, 100 + i) for i, c in enumerate(chunks)]
-        )
+        res = pool.map(_client_proc, [(url, c, seconds, interval_s, seq0, 100 + i) for i, c in enumerate(chunks)])
     lat = sorted(x for r in res for x in r[0])
     n = sum(r[1] for r in res)
     elapsed = max(r[2] for r in res)
@@ -242,12 +255,15 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args()
 
+    load_start = os.getloadavg()
     url = create_database()
     env = {
         **os.environ,
         "HAULWISE_DATABASE_URL": url,
         "HAULWISE_RATE_LIMIT_PACKETS_PER_S": "1000",
         "HAULWISE_RATE_LIMIT_BURST": "100000",
+        "HAULWISE_RATE_LIMIT_SAMPLES_PER_S": "1e9",
+        "HAULWISE_RATE_LIMIT_BYTES_PER_S": "1e10",
         "HAULWISE_MAX_INFLIGHT_REQUESTS": "512",
         "HAULWISE_LOG_LEVEL": "WARNING",
     }
@@ -273,40 +289,49 @@ def main() -> int:
             except httpx.TransportError:
                 time.sleep(0.2)
         ingest = base + "/v1/ingest/packets"
-        per_logger = int(a.seconds * 60) + 10  # enough packets for the phase
-        closed = []
-        seq0 = 0
-        for _ in range(a.repeats):
-            closed.append(run_phase(ingest, keys, a.seconds, None, seq0, a.client_procs, per_logger))
-            seq0 += per_logger
+        # every closed-loop run is followed by the COPY reference, so each ratio compares like with like
+        closed, copies = [], []
+        for k in range(a.repeats):
+            closed.append(run_phase(ingest, keys, a.seconds, None, k * SEQ_STRIDE, a.client_procs))
+            copies.append(copy_reference(url, 200))
         best = statistics.median([c["samples_per_s"] for c in closed])
         pkt_rate = statistics.median([c["packets_per_s"] for c in closed])
+        copy_rate = statistics.median(copies)
+        ratio = statistics.median([c["samples_per_s"] / r for c, r in zip(closed, copies, strict=True)])
         half_interval = a.loggers / (pkt_rate / 2)
-        half = run_phase(
-            ingest, keys, a.seconds, half_interval, seq0, a.client_procs, int(a.seconds / half_interval) + 5
-        )
-        copy_rate = copy_reference(url, 200)
+        half = run_phase(ingest, keys, a.seconds, half_interval, a.repeats * SEQ_STRIDE, a.client_procs)
+        load_end = os.getloadavg()
         print(
-            f"loggers={a.loggers} server_workers={a.server_workers} samples/packet="
-            f"{round(SAMPLES_PER_SECOND * 10)} phase={a.seconds:g}s repeats={a.repeats}"
+            f"loggers={a.loggers} server_workers={a.server_workers} client_procs={a.client_procs} "
+            f"samples/packet={round(SAMPLES_PER_SECOND * 10)} phase={a.seconds:g}s repeats={a.repeats}"
         )
-        for i, c in enumerate(closed):
+        for i, (c, r) in enumerate(zip(closed, copies, strict=True)):
             print(
                 f"  closed-loop run {i + 1}: {c['samples_per_s']:,.0f} samples/s, {c['packets_per_s']:.1f} "
-                f"packets/s, p50 {c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms"
+                f"packets/s, p50 {c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms; COPY after it {r:,.0f} rows/s "
+                f"(ratio {c['samples_per_s'] / r:.2f})"
             )
         print(
             f"sustained durable ingest (median): {best:,.0f} samples/s, {pkt_rate:.1f} packets/s "
             f"(≈ {best / SAMPLES_PER_SECOND:,.0f} trucks driving)"
         )
+        print(f"reference bare psycopg binary COPY, one row per sample, no indexes (median): {copy_rate:,.0f} rows/s")
+        print(f"ratio service / COPY (median of the per-run ratios): {ratio:.2f}")
         print(
             f"open loop at half load ({half['packets_per_s']:.1f} packets/s): p50 {half['p50_ms']:.1f} ms, "
             f"p99 {half['p99_ms']:.1f} ms"
         )
         print(
-            f"reference bare psycopg binary COPY, one row per sample, no indexes (median of 3): {copy_rate:,.0f} rows/s"
+            "load average (1, 5, 15 min) at start: {:.2f} {:.2f} {:.2f}; at end: {:.2f} {:.2f} {:.2f}".format(
+                *load_start, *load_end
+            )
         )
-        print(f"ratio service / COPY: {best / copy_rate:.2f}")
+        checks = [
+            ("samples/s >= 1,000,000", best >= 1e6),
+            ("ratio >= 0.40", ratio >= 0.4),
+            ("p99 at half load < 250 ms", half["p99_ms"] < 250),
+        ]
+        print("targets: " + "; ".join(f"{name}: {'met' if ok else 'NOT met'}" for name, ok in checks))
     finally:
         if server is not None:
             os.killpg(server.pid, signal.SIGTERM)

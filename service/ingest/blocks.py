@@ -31,7 +31,7 @@ def encode_block(signals: Columns) -> bytes:
         },
         use_bin_type=True,
     )
-    return lz4.frame.compress(raw, compression_level=0)  # type: ignore[no-any-return]
+    return bytes(lz4.frame.compress(raw, compression_level=0))
 
 
 def decode_block(

@@ -1,18 +1,24 @@
 """Decoding and validating logger packets (the wire format is documented in ``pipelines/packets.py``).
 
-Everything a client sends passes through :func:`decode_body` (content type, gzip, size limits) and
-:func:`parse_packet` (structure, signal names, lengths, finiteness, time order, plausibility, physical
-range). Both raise :class:`~service.errors.HaulwiseError` subclasses whose details name the signal,
-the index and the reason, so a rejected packet is explained and nothing of it is stored.
+Everything a client sends passes through :func:`decode_body` (content type, gzip, size and memory
+limits) and :func:`parse_packet` (structure, signal names, strict number types, lengths, finiteness,
+time order, plausibility, physical range). Both raise :class:`~service.errors.HaulwiseError`
+subclasses whose details name the signal, the index and the reason, so a rejected packet is
+explained and nothing of it is stored.
+
+Memory is bounded *before* anything is materialised: gzip is inflated in chunks and stops at the
+decompressed-size limit; a JSON body's values and objects are counted with two byte scans (a value
+needs a comma, an object a brace), a msgpack body's with a skim over its headers
+(:func:`msgpack_counts`, vectorised over runs of same-typed numbers). A packet over budget is a 413
+naming the limit, at the cost of a scan of its bytes. Validation is vectorised over all of a
+packet's samples at once; the per-signal loop runs only to explain a rejection.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
-import struct
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import msgpack
@@ -22,115 +28,229 @@ import orjson
 
 from pipelines.signals import SIGNALS
 from service.errors import BadRequest, InvalidPacket, PayloadTooLarge, UnsupportedMediaType
+from service.ingest.schemas import Columns, ParsedPacket
+
+__all__ = ["DecodeLimits", "ParsedPacket", "decode_body", "gunzip_limited", "msgpack_counts", "parse_packet"]
 
 JSON_TYPES = frozenset({"application/json"})
 MSGPACK_TYPES = frozenset({"application/msgpack", "application/x-msgpack", "application/vnd.msgpack"})
 MAX_DETAILS = 20
 TOP_LEVEL_KEYS = frozenset({"seq", "sent_at", "truck", "ignition", "signals", "can_frames"})
 MAX_SEQ = 2**63 - 1
+#: objects (maps) a packet may hold: the packet, ``signals``, one per signal, ``can_frames`` and the
+#: ignition events — far more than any logger sends, far fewer than a hostile body of 100 k keys
+MAX_OBJECTS = 4096
+#: entries a single object may hold (the largest legitimate one is ``signals``)
+MAX_OBJECT_ENTRIES = max(len(SIGNALS), len(TOP_LEVEL_KEYS)) + 16
+MAX_DEPTH = 16
+GUNZIP_CHUNK = 1 << 18
+_NUMBER_TYPES = (float, int)
 
 
 @dataclass(frozen=True)
-class ParsedPacket:
-    """A validated packet: per-signal float64 arrays in wire units, ignition events, raw CAN frames."""
+class DecodeLimits:
+    """Per-request decode budget: decompressed bytes, values (numbers, strings, …) and objects."""
 
-    seq: int
-    signals: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]
-    ignition: list[tuple[float, bool]] = field(default_factory=list)
-    can_frames: Any = None  # pipelines.can.Frames of the valid raw frames, time-ordered as sent
-    can_rejects: list[dict[str, Any]] = field(default_factory=list)  # frames dropped, with reasons
-    sent_at: float | None = None
-    truck: str | None = None  # optional registration the logger believes it is installed in
+    max_decompressed_bytes: int
+    max_values: int = 1_000_000
+    max_objects: int = MAX_OBJECTS
 
-    @property
-    def n_samples(self) -> int:
-        return sum(int(t.shape[0]) for t, _ in self.signals.values())
 
-    @property
-    def time_range(self) -> tuple[float, float]:
-        lo, hi = math.inf, -math.inf
-        for t, _ in self.signals.values():
-            if t.shape[0]:
-                lo, hi = min(lo, float(t[0])), max(hi, float(t[-1]))
-        for t, _on in self.ignition:
-            lo, hi = min(lo, t), max(hi, t)
-        if self.can_frames is not None and len(self.can_frames):
-            lo = min(lo, float(np.min(self.can_frames.t_s)))
-            hi = max(hi, float(np.max(self.can_frames.t_s)))
-        return lo, hi
-
-    def content_hash(self) -> str:
-        """SHA-256 of the packet's content (not of its encoding, not of ``sent_at``), so a retried packet
-        is recognised whether it was re-sent as JSON, msgpack or gzip."""
-        h = hashlib.sha256()
-        h.update(struct.pack("<q", self.seq))
-        for name in sorted(self.signals):
-            t, v = self.signals[name]
-            h.update(name.encode())
-            h.update(struct.pack("<q", t.shape[0]))
-            h.update(t.astype("<f8").tobytes())
-            h.update(v.astype("<f8").tobytes())
-        for t, on in sorted(self.ignition):
-            h.update(struct.pack("<d?", t, on))
-        if self.can_frames is not None:
-            f = self.can_frames
-            h.update(b"can")
-            for arr, dt in ((f.t_s, "<f8"), (f.can_id, "<u4"), (f.dlc, "u1"), (f.data, "u1")):
-                h.update(np.ascontiguousarray(arr, dt).tobytes())
-            h.update(str(len(self.can_rejects)).encode())
-        return h.hexdigest()
+def values_budget(max_samples_per_packet: int) -> int:
+    """Values a packet of ``max_samples_per_packet`` samples may need: 2 per sample, 3 per CAN frame."""
+    return 3 * max_samples_per_packet + 4096
 
 
 def _media_type(content_type: str | None) -> str:
     return (content_type or "").split(";", 1)[0].strip().lower()
 
 
-def gunzip_limited(body: bytes, limit: int) -> bytes:
-    """Decompress a gzip body, refusing (413) once the output would exceed ``limit`` bytes."""
+def _too_many(what: str, n: int, limit: int, setting: str) -> PayloadTooLarge:
+    return PayloadTooLarge(
+        f"packet: more than {limit} {what} ({n} counted before decoding; limit {setting})",
+        details=[{"field": "body", "reason": f"more than {limit} {what}", "limit": setting}],
+    )
+
+
+class _JsonBudget:
+    """Counts a JSON body's commas (≥ values − 1) and opening braces (= objects) as bytes arrive."""
+
+    def __init__(self, limits: DecodeLimits) -> None:
+        self.limits, self.values, self.objects = limits, 0, 0
+
+    def feed(self, chunk: bytes) -> None:
+        self.values += chunk.count(b",")
+        self.objects += chunk.count(b"{")
+        if self.values > self.limits.max_values:
+            raise _too_many("values", self.values, self.limits.max_values, "HAULWISE_MAX_SAMPLES_PER_PACKET")
+        if self.objects > self.limits.max_objects:
+            raise _too_many("objects", self.objects, self.limits.max_objects, f"{MAX_OBJECTS} per packet")
+
+
+def gunzip_limited(body: bytes, limit: int, budget: _JsonBudget | None = None) -> bytes:
+    """Inflate a gzip body chunk by chunk, refusing (413) once the output would exceed ``limit`` bytes
+    (or, for JSON, once ``budget`` counts too many values): memory never exceeds the limit."""
     d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+    out = bytearray()
+    data = body
     try:
-        out = d.decompress(body, limit + 1)
+        while True:
+            chunk = d.decompress(data, GUNZIP_CHUNK)
+            data = d.unconsumed_tail
+            if budget is not None and chunk:
+                budget.feed(chunk)
+            out += chunk
+            if len(out) > limit:
+                raise PayloadTooLarge(f"body: decompressed size exceeds the limit of {limit} bytes")
+            if d.eof or (not chunk and not data):
+                break
     except zlib.error as exc:
         raise BadRequest(f"body: invalid gzip data ({exc})") from None
-    if len(out) > limit or d.unconsumed_tail:
-        raise PayloadTooLarge(f"body: decompressed size exceeds the limit of {limit} bytes")
     if not d.eof:
         raise BadRequest("body: truncated gzip data")
-    return out
+    return bytes(out)
 
 
 def decode_body(
-    body: bytes, content_type: str | None, content_encoding: str | None, *, max_decompressed_bytes: int
+    body: bytes,
+    content_type: str | None,
+    content_encoding: str | None,
+    *,
+    max_decompressed_bytes: int,
+    max_values: int = 1_000_000,
+    max_objects: int = MAX_OBJECTS,
 ) -> Any:
-    """Bytes on the wire → a Python object (JSON or msgpack, optionally gzip-compressed)."""
+    """Bytes on the wire → a Python object (JSON or msgpack, optionally gzip-compressed), within budget."""
+    limits = DecodeLimits(max_decompressed_bytes, max_values, max_objects)
     media = _media_type(content_type)
     if media not in JSON_TYPES | MSGPACK_TYPES:
         raise UnsupportedMediaType(
             f"Content-Type {content_type!r} is not supported; use application/json or application/msgpack"
         )
+    is_json = media in JSON_TYPES
+    budget = _JsonBudget(limits) if is_json else None
     enc = (content_encoding or "identity").strip().lower()
     if enc == "gzip":
-        body = gunzip_limited(body, max_decompressed_bytes)
+        body = gunzip_limited(body, max_decompressed_bytes, budget)
     elif enc != "identity":
         raise UnsupportedMediaType(f"Content-Encoding {content_encoding!r} is not supported; use gzip or none")
-    if len(body) > max_decompressed_bytes:
+    elif len(body) > max_decompressed_bytes:
         raise PayloadTooLarge(f"body: size exceeds the limit of {max_decompressed_bytes} bytes")
+    elif budget is not None:
+        budget.feed(body)
     if not body:
         raise InvalidPacket("body: empty packet")
-    try:
-        if media in JSON_TYPES:
+    if is_json:
+        try:
             return orjson.loads(body)
+        except orjson.JSONDecodeError as exc:
+            raise BadRequest(f"body: malformed JSON ({exc})") from None
+    msgpack_counts(body, limits)
+    try:
         return msgpack.unpackb(body, raw=False, strict_map_key=True)
-    except (
-        orjson.JSONDecodeError,
-        ValueError,
-        msgpack.ExtraData,
-        msgpack.FormatError,
-        msgpack.StackError,
-        TypeError,
-    ) as exc:
-        kind = "JSON" if media in JSON_TYPES else "msgpack"
-        raise BadRequest(f"body: malformed {kind} ({exc})") from None
+    except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, TypeError) as exc:
+        raise BadRequest(f"body: malformed msgpack ({exc})") from None
+
+
+# ------------------------------------------------------------------------------------ msgpack skim
+
+# fixed-size scalars: tag → total size in bytes
+_FIXED = {0xC0: 1, 0xC2: 1, 0xC3: 1, 0xCA: 5, 0xCB: 9, 0xCC: 2, 0xCD: 3, 0xCE: 5, 0xCF: 9}
+_FIXED.update({0xD0: 2, 0xD1: 3, 0xD2: 5, 0xD3: 9})
+# str/bin with a length field: tag → bytes of the length field
+_SIZED = {0xD9: 1, 0xDA: 2, 0xDB: 4, 0xC4: 1, 0xC5: 2, 0xC6: 4}
+
+
+def _malformed(reason: str) -> BadRequest:
+    return BadRequest(f"body: malformed msgpack ({reason})")
+
+
+def msgpack_counts(buf: bytes, limits: DecodeLimits) -> tuple[int, int]:
+    """Values and objects in a msgpack document, counted from its headers without building it.
+
+    Raises 413 (:class:`PayloadTooLarge`) as soon as either exceeds ``limits`` or an object has more
+    than :data:`MAX_OBJECT_ENTRIES` entries, 400 for truncated, over-deep or extension-typed data.
+    An array of same-typed numbers (float64, float32, small ints) is skipped in one vectorised step.
+    """
+    n = len(buf)
+    arr = np.frombuffer(buf, np.uint8)
+    pos, values, objects = 0, 0, 0
+    stack = [1]
+    while stack:
+        if stack[-1] == 0:
+            stack.pop()
+            continue
+        stack[-1] -= 1
+        if pos >= n:
+            raise _malformed("truncated")
+        b = buf[pos]
+        if b <= 0x7F or b >= 0xE0:
+            pos += 1
+            continue
+        if 0xA0 <= b <= 0xBF:
+            pos += 1 + (b & 0x1F)
+            continue
+        size = _FIXED.get(b)
+        if size is not None:
+            pos += size
+            continue
+        width = _SIZED.get(b)
+        if width is not None:
+            if pos + 1 + width > n:
+                raise _malformed("truncated")
+            pos += 1 + width + int.from_bytes(buf[pos + 1 : pos + 1 + width], "big")
+            continue
+        if 0x90 <= b <= 0x9F or b in (0xDC, 0xDD):
+            width = 0 if b <= 0x9F else (2 if b == 0xDC else 4)
+            length = (b & 0x0F) if width == 0 else int.from_bytes(buf[pos + 1 : pos + 1 + width], "big")
+            pos += 1 + width
+            values += length
+            if values > limits.max_values:
+                raise _too_many("values", values, limits.max_values, "HAULWISE_MAX_SAMPLES_PER_PACKET")
+            step = _uniform_run(arr, pos, length)
+            if step:
+                pos += step
+                continue
+        elif 0x80 <= b <= 0x8F or b in (0xDE, 0xDF):
+            width = 0 if b <= 0x8F else (2 if b == 0xDE else 4)
+            entries = (b & 0x0F) if width == 0 else int.from_bytes(buf[pos + 1 : pos + 1 + width], "big")
+            pos += 1 + width
+            objects += 1
+            if entries > MAX_OBJECT_ENTRIES:
+                raise _too_many("entries in one object", entries, MAX_OBJECT_ENTRIES, "the known signals")
+            if objects > limits.max_objects:
+                raise _too_many("objects", objects, limits.max_objects, f"{MAX_OBJECTS} per packet")
+            length = 2 * entries
+            values += entries
+            if values > limits.max_values:
+                raise _too_many("values", values, limits.max_values, "HAULWISE_MAX_SAMPLES_PER_PACKET")
+        else:
+            raise _malformed(f"unsupported type byte 0x{b:02x} at offset {pos}")
+        if len(stack) > MAX_DEPTH:
+            raise _malformed(f"nested deeper than {MAX_DEPTH} levels")
+        stack.append(length)
+    if pos > n:
+        raise _malformed("truncated")
+    if pos < n:
+        raise _malformed(f"extra data after the document at offset {pos}")
+    return values, objects
+
+
+def _uniform_run(arr: npt.NDArray[np.uint8], pos: int, length: int) -> int:
+    """Bytes taken by ``length`` array elements at ``pos`` if they all have one fixed-size number type
+    (float64, float32 or positive fixint), else 0."""
+    if length < 8:
+        return 0
+    tag = int(arr[pos]) if pos < arr.size else -1
+    size = 9 if tag == 0xCB else 5 if tag == 0xCA else 1 if 0 <= tag <= 0x7F else 0
+    if not size or pos + size * length > arr.size:
+        return 0
+    tags = arr[pos : pos + size * length : size]
+    ok = bool(np.all(tags == tag)) if size > 1 else bool(np.all(tags <= 0x7F))
+    return size * length if ok else 0
+
+
+# ------------------------------------------------------------------------------------------ validation
 
 
 class _Problems:
@@ -146,37 +266,102 @@ class _Problems:
     def raise_if_any(self) -> None:
         if self.items:
             first = self.items[0]
-            where = ", ".join(f"{k}={v!r}" for k, v in first.items() if k != "reason")
+            where = ", ".join(f"{k}={v!r:.80}" for k, v in first.items() if k != "reason")
             more = f" (and {len(self.items) - 1} more)" if len(self.items) > 1 else ""
             raise InvalidPacket(f"invalid packet: {where}: {first['reason']}{more}", details=self.items)
 
 
+def _type_name(x: Any) -> str:
+    return "string" if isinstance(x, str) else "boolean" if isinstance(x, bool) else type(x).__name__
+
+
 def _as_float_array(x: Any, problems: _Problems, **where: Any) -> npt.NDArray[np.float64] | None:
-    """A JSON/msgpack list of numbers, or a msgpack bin of little-endian float64, as an array."""
+    """A list of numbers (ints or floats — never booleans, strings or nulls), or a msgpack bin of
+    little-endian float64, as a float64 array (a bin is viewed, not copied)."""
     if isinstance(x, bytes | bytearray):
         if len(x) % 8:
             problems.add(f"binary array length {len(x)} is not a multiple of 8 (float64)", **where)
             return None
-        return np.frombuffer(x, dtype="<f8").astype(np.float64)
+        return np.frombuffer(x, dtype="<f8")
     if not isinstance(x, list):
-        problems.add(f"expected an array of numbers, got {type(x).__name__}", **where)
+        problems.add(f"expected an array of numbers, got {_type_name(x)}", **where)
         return None
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError):
-        for i, item in enumerate(x):
-            if isinstance(item, bool) or not isinstance(item, int | float):
-                problems.add(f"expected a number, got {type(item).__name__} {item!r:.40}", index=i, **where)
-                break
+    if not set(map(type, x)) <= {float, int}:
+        i, item = next((i, e) for i, e in enumerate(x) if type(e) not in _NUMBER_TYPES)
+        problems.add(f"expected a number, got {_type_name(item)} {item!r:.40}", index=i, **where)
         return None
-    if arr.ndim != 1:
-        problems.add("expected a flat array of numbers", **where)
-        return None
-    return arr
+    return np.array(x, dtype=np.float64)
+
+
+def _check_column(
+    name: str, t: npt.NDArray[np.float64], v: npt.NDArray[np.float64], p: _Problems, **lim: float
+) -> None:
+    """Explain why one signal's column failed the vectorised checks (first failing check only)."""
+    spec = SIGNALS[name]
+    t_max, earliest_s, future_tolerance_s = lim["t_max"], lim["earliest_s"], lim["future_tolerance_s"]
+    bad = ~np.isfinite(t)
+    if bad.any():
+        p.add("non-finite timestamp", signal=name, field="t", index=_first(bad))
+        return
+    bad = ~np.isfinite(v)
+    if bad.any():
+        p.add("non-finite value", signal=name, field="v", index=_first(bad))
+        return
+    back = np.diff(t) < 0
+    if back.any():
+        i = _first(back) + 1
+        p.add(f"timestamp goes backwards ({float(t[i])!r} after {float(t[i - 1])!r})", signal=name, field="t", index=i)
+        return
+    if t[-1] > t_max:
+        i = _first(t > t_max)
+        p.add(
+            f"timestamp {float(t[i])!r} lies more than {future_tolerance_s:g} s in the future",
+            signal=name,
+            field="t",
+            index=i,
+        )
+        return
+    if t[0] < earliest_s:
+        p.add(
+            f"timestamp {float(t[0])!r} is implausibly early (before {earliest_s:g})", signal=name, field="t", index=0
+        )
+        return
+    out = (v < spec.lo) | (v > spec.hi)
+    if out.any():
+        i = _first(out)
+        p.add(
+            f"value {float(v[i])!r} outside the physical range [{spec.lo:g}, {spec.hi:g}] {spec.wire_unit}",
+            signal=name,
+            field="v",
+            index=i,
+        )
 
 
 def _first(mask: npt.NDArray[np.bool_]) -> int:
     return int(np.argmax(mask))
+
+
+def _columns_valid(cols: Columns, *, t_max: float, earliest_s: float) -> bool:
+    """All checks of every column at once (one pass over the concatenated samples)."""
+    if not cols:
+        return True
+    ts = [t for t, _ in cols.values()]
+    vs = [v for _, v in cols.values()]
+    lengths = np.array([t.shape[0] for t in ts])
+    t_all = np.concatenate(ts)
+    v_all = np.concatenate(vs)
+    lo = np.repeat([SIGNALS[n].lo for n in cols], lengths)
+    hi = np.repeat([SIGNALS[n].hi for n in cols], lengths)
+    if not (np.isfinite(t_all).all() and np.isfinite(v_all).all()):
+        return False
+    if t_all.max() > t_max or t_all.min() < earliest_s:
+        return False
+    if ((v_all < lo) | (v_all > hi)).any():
+        return False
+    d = np.diff(t_all)
+    starts = np.cumsum(lengths)[:-1] - 1  # diff across a column boundary does not count
+    d[starts[starts < d.size]] = 0.0
+    return not (d < 0).any()
 
 
 def parse_packet(
@@ -185,12 +370,12 @@ def parse_packet(
     """Validate a decoded packet; raise :class:`InvalidPacket` listing every problem found."""
     p = _Problems()
     if not isinstance(obj, dict):
-        raise InvalidPacket(f"packet: expected a JSON/msgpack object, got {type(obj).__name__}")
+        raise InvalidPacket(f"packet: expected a JSON/msgpack object, got {_type_name(obj)}")
     unknown = sorted(str(k) for k in obj if k not in TOP_LEVEL_KEYS)
     if unknown:
         raise InvalidPacket(
-            f"packet: unknown field(s) {unknown}; expected {sorted(TOP_LEVEL_KEYS)}",
-            details=[{"field": k, "reason": "unknown field"} for k in unknown],
+            f"packet: unknown field(s) {[u[:40] for u in unknown[:MAX_DETAILS]]}; expected {sorted(TOP_LEVEL_KEYS)}",
+            details=[{"field": k[:80], "reason": "unknown field"} for k in unknown[:MAX_DETAILS]],
         )
     seq = obj.get("seq")
     if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= MAX_SEQ:
@@ -209,17 +394,18 @@ def parse_packet(
         truck = None
     t_max = now_s + future_tolerance_s
 
-    signals: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] = {}
+    signals: Columns = {}
     raw_signals = obj.get("signals", {})
     if not isinstance(raw_signals, dict):
         raise InvalidPacket("signals: expected an object mapping signal name to {t, v}")
+    for name in [k for k in raw_signals if k not in SIGNALS or k == "ignition"]:
+        hint = " (send ignition as the 'ignition' event list)" if name == "ignition" else ""
+        p.add(f"unknown signal name{hint}; see thesis Table 2-1 / pipelines.signals", signal=str(name)[:80])
     total = 0
     for name, col in raw_signals.items():
         if name not in SIGNALS or name == "ignition":
-            hint = " (send ignition as the 'ignition' event list)" if name == "ignition" else ""
-            p.add(f"unknown signal name{hint}; see thesis Table 2-1 / pipelines.signals", signal=name)
             continue
-        if not isinstance(col, dict) or set(col) != {"t", "v"}:
+        if not isinstance(col, dict) or col.keys() != {"t", "v"}:
             p.add("expected an object with exactly the arrays 't' and 'v'", signal=name)
             continue
         t = _as_float_array(col["t"], p, signal=name, field="t")
@@ -232,50 +418,13 @@ def parse_packet(
         if t.shape[0] == 0:
             continue
         total += int(t.shape[0])
-        spec = SIGNALS[name]
-        bad = ~np.isfinite(t)
-        if bad.any():
-            p.add("non-finite timestamp", signal=name, field="t", index=_first(bad))
-            continue
-        bad = ~np.isfinite(v)
-        if bad.any():
-            p.add("non-finite value", signal=name, field="v", index=_first(bad))
-            continue
-        back = np.diff(t) < 0
-        if back.any():
-            i = _first(back) + 1
-            p.add(
-                f"timestamp goes backwards ({float(t[i])!r} after {float(t[i - 1])!r})", signal=name, field="t", index=i
-            )
-            continue
-        if t[-1] > t_max:
-            i = _first(t > t_max)
-            p.add(
-                f"timestamp {float(t[i])!r} lies more than {future_tolerance_s:g} s in the future",
-                signal=name,
-                field="t",
-                index=i,
-            )
-            continue
-        if t[0] < earliest_s:
-            p.add(
-                f"timestamp {float(t[0])!r} is implausibly early (before {earliest_s:g})",
-                signal=name,
-                field="t",
-                index=0,
-            )
-            continue
-        out = (v < spec.lo) | (v > spec.hi)
-        if out.any():
-            i = _first(out)
-            p.add(
-                f"value {float(v[i])!r} outside the physical range [{spec.lo:g}, {spec.hi:g}] {spec.wire_unit}",
-                signal=name,
-                field="v",
-                index=i,
-            )
-            continue
         signals[name] = (t, v)
+    if total > max_samples:
+        raise PayloadTooLarge(f"packet: {total} samples exceed the limit of {max_samples} per packet")
+    if not _columns_valid(signals, t_max=t_max, earliest_s=earliest_s):
+        lim = {"t_max": t_max, "earliest_s": earliest_s, "future_tolerance_s": future_tolerance_s}
+        for name, (t, v) in signals.items():
+            _check_column(name, t, v, p, **lim)
 
     ignition: list[tuple[float, bool]] = []
     raw_ign = obj.get("ignition", [])
@@ -285,20 +434,21 @@ def parse_packet(
     for i, ev in enumerate(raw_ign):
         if (
             not isinstance(ev, dict)
-            or set(ev) != {"t", "on"}
+            or ev.keys() != {"t", "on"}
             or not isinstance(ev["on"], bool)
             or isinstance(ev["t"], bool)
             or not isinstance(ev["t"], int | float)
         ):
             p.add('expected {"t": epoch seconds, "on": true|false}', field="ignition", index=i)
             continue
-        t = float(ev["t"])
-        if not math.isfinite(t) or t > t_max or t < earliest_s:
-            p.add(f"implausible event time {t!r}", field="ignition", index=i)
+        t_ev = float(ev["t"])
+        if not math.isfinite(t_ev) or t_ev > t_max or t_ev < earliest_s:
+            p.add(f"implausible event time {t_ev!r}", field="ignition", index=i)
             continue
-        ignition.append((t, ev["on"]))
+        ignition.append((t_ev, ev["on"]))
 
-    can_frames, can_rejects = None, []
+    can_frames: Any = None
+    can_rejects: list[dict[str, Any]] = []
     if obj.get("can_frames") is not None:
         parsed = parse_can_frames(obj["can_frames"], p, t_max=t_max, earliest_s=earliest_s)
         if parsed is not None:

@@ -1,223 +1,173 @@
-"""Trip lifecycle: which trip a packet's samples belong to, opening and closing trips, trip codes.
+"""Trip lifecycle: which trip every stored sample belongs to, as a pure function of the truck's timeline.
 
-Rules (thesis §2.1.2, issue 2):
+Rules (thesis §2.1.2, issues 2 and 17):
 
-* a trip opens on ignition-on, or on the first data of a truck with no trip covering that time;
-* it closes on ignition-off, or once no data arrived for ``idle_gap_s`` (closed lazily when later data
-  comes, or by the worker's sweep);
-* packets may arrive late and out of order: data that falls inside an existing trip's span (or
-  within the idle gap after its last sample, unless ignition-off ended it) joins that trip; a late
-  ignition-on just before a trip that started without one moves that trip's start back;
-* trip codes ``YYYY.MM.DD-t`` count per truck per day in start order and are renumbered when a late
-  packet creates an earlier trip on the same day;
-* the driver is the one assigned to the truck at the trip's start.
+* the truck's timeline is the union of every packet's samples, CAN frames and ignition events;
+* an ignition-on at ``t`` starts a trip at ``t`` (samples at or after ``t`` belong to it), an
+  ignition-off at ``t`` ends the trip it falls in at ``t`` (samples at ``t`` still belong to it);
+* between one ignition-on and the next ignition-off with no other event between (one ignition
+  cycle) everything is one trip, however long the logger was silent inside it;
+* everywhere else (no ignition seen, or an ignition-on whose ignition-off never arrived) a silence
+  longer than ``idle_gap_s`` ends a trip and the next data starts a new one;
+* trip codes ``YYYY.MM.DD-t`` count per truck per day in start order (renumbered when trips change);
+* the driver is the one assigned to the truck at the trip's start (or the CAN driver card seen).
 
-All changes happen in the caller's transaction, with the truck's row locked.
+Because the trips are a function of the *set* of packets, they do not depend on arrival order: a late
+packet joins the trip whose span it falls in, and late events move samples between trips, split trips
+and merge them (``service.ingest.service`` re-plans the affected window on every such packet).
+
+The functions here are pure: they see stored rows only as :class:`Span` intervals. A *cut* is a
+boundary ``b`` such that a time ``x`` lies right of it iff ``x >= b``: an ignition-on at ``t`` cuts at
+``t``, an ignition-off at ``t`` at the next float after ``t``. A stored row never straddles a cut
+(:func:`straddling_cuts` finds the rows that must be split first) and never holds a silence longer
+than the idle gap that no other row fills (rows are cut at a packet's own silences when written,
+:func:`packet_bounds`), so treating rows as intervals gives the same trips as treating every sample.
 """
 
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass
 from zoneinfo import ZoneInfo
 
 import numpy as np
-from sqlalchemy import func, select, update
-from sqlalchemy.orm import Session
+import numpy.typing as npt
 
-from service.models import DriverAssignment, Trip, TripStatus, Truck
+
+@dataclass(frozen=True, order=True)
+class Ignition:
+    """An ignition event: ``on`` at ``t_s`` [epoch s]."""
+
+    t_s: float
+    on: bool
+
+    @property
+    def cut_s(self) -> float:
+        """The cut's boundary: ``x`` lies right of the cut iff ``x >= cut_s``."""
+        return self.t_s if self.on else float(np.nextafter(self.t_s, np.inf))
 
 
 @dataclass(frozen=True)
-class Segment:
-    """A slice of one packet's timeline that belongs to one trip."""
+class Span:
+    """A stored (or about to be stored) row of the truck's timeline: its first and last time [epoch s].
 
-    t_start_s: float  # first sample or ignition-on time
-    t_end_s: float  # last sample or event time
-    ignition_on: bool  # the segment starts with an ignition-on event
-    ignition_off_s: float | None  # ignition-off inside the segment
-
-
-def split_timeline(sample_times: np.ndarray, ignition: list[tuple[float, bool]]) -> list[Segment]:
-    """Cut a packet's timeline at its ignition-on events (pure function).
-
-    ``sample_times`` are all of the packet's sample timestamps (any order); samples at or after an
-    ignition-on belong to the trip that it starts.
+    ``key`` identifies the row for the caller; ``n_samples`` and ``packet_id`` are carried through to
+    the trip totals.
     """
-    times = np.sort(np.asarray(sample_times, dtype=np.float64))
-    ons = sorted(t for t, on in ignition if on)
-    offs = sorted(t for t, on in ignition if not on)
-    cuts = [-np.inf, *ons, np.inf]
-    segs: list[Segment] = []
-    for k in range(len(cuts) - 1):
-        lo, hi = cuts[k], cuts[k + 1]
-        ts = times[(times >= lo) & (times < hi)]
-        seg_offs = [t for t in offs if lo <= t < hi]
-        starts_on = k > 0
-        if not len(ts) and not starts_on and not seg_offs:
+
+    key: Hashable
+    t_first_s: float
+    t_last_s: float
+    n_samples: int = 0
+    packet_id: int | None = None
+
+
+@dataclass(frozen=True)
+class TripPlan:
+    """One trip of the plan: its extent, its ignition events and the keys of its rows."""
+
+    first_s: float  # first point of the timeline in the trip (ignition-on time if it started with one)
+    last_s: float  # last point (ignition-off time if it ended with one)
+    ignition_on_s: float | None
+    ignition_off_s: float | None
+    members: tuple[Hashable, ...]
+    n_samples: int
+    packet_ids: frozenset[int]
+
+
+def unique_events(events: Iterable[Ignition]) -> list[Ignition]:
+    """The distinct events in cut order (an ignition-on sorts before an ignition-off at the same time)."""
+    return sorted(set(events), key=lambda e: (e.cut_s, not e.on))
+
+
+def straddling_cuts(span: Span, events: Sequence[Ignition]) -> list[Ignition]:
+    """The events whose cut falls strictly inside ``span`` (its row must be split at them)."""
+    return [e for e in events if span.t_first_s < e.cut_s <= span.t_last_s]
+
+
+def packet_bounds(times_s: npt.NDArray[np.float64], events: Iterable[Ignition], idle_gap_s: float) -> np.ndarray:
+    """Where one packet's rows are cut: at every event's cut and inside every silence > ``idle_gap_s``.
+
+    ``times_s`` are all of the packet's times (samples, frames, its own event times; any order).
+    Returns sorted boundaries; the piece of a time ``x`` is ``np.searchsorted(bounds, x, "right")``.
+    """
+    t = np.sort(np.asarray(times_s, dtype=np.float64))
+    gaps = t[1:][np.diff(t) > idle_gap_s] if t.size > 1 else np.empty(0)
+    cuts = np.array([e.cut_s for e in events], dtype=np.float64)
+    return np.unique(np.concatenate([gaps, cuts]))
+
+
+def plan_trips(spans: Sequence[Span], events: Iterable[Ignition], idle_gap_s: float) -> list[TripPlan]:
+    """The trips of a stretch of a truck's timeline (pure; see the module docstring for the rules).
+
+    ``spans`` must not straddle any cut of ``events`` (raises ``ValueError`` naming the row).
+    Trips come back in time order; every span and every event belongs to exactly one trip.
+    """
+    evs = unique_events(events)
+    bounds = np.array([e.cut_s for e in evs], dtype=np.float64)
+    n_seg = len(evs) + 1
+    members: list[list[tuple[float, float, Span | Ignition]]] = [[] for _ in range(n_seg)]
+    for sp in spans:
+        k0 = int(np.searchsorted(bounds, sp.t_first_s, "right"))
+        k1 = int(np.searchsorted(bounds, sp.t_last_s, "right"))
+        if k0 != k1:
+            raise ValueError(f"row {sp.key!r} [{sp.t_first_s!r}, {sp.t_last_s!r}] straddles an ignition cut")
+        members[k0].append((sp.t_first_s, sp.t_last_s, sp))
+    for ev in evs:
+        k = int(np.searchsorted(bounds, ev.t_s, "right"))
+        members[k].append((ev.t_s, ev.t_s, ev))
+    plans: list[TripPlan] = []
+    for k, items in enumerate(members):
+        if not items:
             continue
-        t0 = float(lo) if starts_on else float(ts[0]) if len(ts) else float(seg_offs[0])
-        t1_candidates = [float(ts[-1])] if len(ts) else []
-        t1_candidates += seg_offs
-        t1 = max(t1_candidates) if t1_candidates else t0
-        segs.append(Segment(t0, t1, starts_on, max(seg_offs) if seg_offs else None))
-    return segs
+        items.sort(key=lambda x: (x[0], x[1]))
+        cycle = 0 < k < n_seg - 1 and evs[k - 1].on and not evs[k].on
+        group: list[tuple[float, float, Span | Ignition]] = []
+        reach = -np.inf
+        for item in items:
+            if group and not cycle and item[0] > reach + idle_gap_s:
+                plans.append(_plan(group))
+                group, reach = [], -np.inf
+            group.append(item)
+            reach = max(reach, item[1])
+        plans.append(_plan(group))
+    return plans
+
+
+def _plan(group: list[tuple[float, float, Span | Ignition]]) -> TripPlan:
+    spans = [x[2] for x in group if isinstance(x[2], Span)]
+    evs = [x[2] for x in group if isinstance(x[2], Ignition)]
+    on = [e.t_s for e in evs if e.on]
+    off = [e.t_s for e in evs if not e.on]
+    return TripPlan(
+        first_s=min(x[0] for x in group),
+        last_s=max(x[1] for x in group),
+        ignition_on_s=on[0] if on else None,
+        ignition_off_s=off[-1] if off else None,
+        members=tuple(s.key for s in spans),
+        n_samples=sum(s.n_samples for s in spans),
+        packet_ids=frozenset(s.packet_id for s in spans if s.packet_id is not None),
+    )
 
 
 def trip_day(t_s: float, tz: str) -> str:
+    """The trip's day ``YYYY-MM-DD`` in time zone ``tz`` (trip codes count per truck per day)."""
     return dt.datetime.fromtimestamp(t_s, ZoneInfo(tz)).date().isoformat()
 
 
-def _trip_covers(trip: Trip, t: float, idle_gap_s: float) -> bool:
-    if t < trip.start_s:
-        return False
-    if trip.ignition_off_s is not None:
-        return t <= trip.ignition_off_s
-    return t <= trip.last_sample_s + idle_gap_s
-
-
-def driver_at(session: Session, truck_id: int, t_s: float) -> int | None:
-    """The driver assigned to ``truck_id`` at time ``t_s`` (latest assignment starting at or before it)."""
-    return session.scalar(
-        select(DriverAssignment.driver_id)
-        .where(DriverAssignment.truck_id == truck_id, DriverAssignment.valid_from_s <= t_s)
-        .order_by(DriverAssignment.valid_from_s.desc(), DriverAssignment.id.desc())
-        .limit(1)
-    )
-
-
-def renumber_day(session: Session, truck_id: int, day: str) -> None:
-    """Give the truck's trips of ``day`` the codes ``YYYY.MM.DD-1, -2, …`` in start order."""
-    trips = session.scalars(
-        select(Trip).where(Trip.truck_id == truck_id, Trip.day == day).order_by(Trip.start_s, Trip.id)
-    ).all()
+def day_codes(day: str, n: int) -> list[str]:
+    """The codes ``YYYY.MM.DD-1 … -n`` of a truck's ``n`` trips of ``day`` in start order."""
     prefix = day.replace("-", ".")
-    for k, trip in enumerate(trips, start=1):
-        code = f"{prefix}-{k}"
-        if trip.code != code:
-            trip.code = code
+    return [f"{prefix}-{k}" for k in range(1, n + 1)]
 
 
-def lock_truck(session: Session, truck_id: int) -> Truck:
-    """Lock the truck row for the transaction (PostgreSQL ``FOR UPDATE``; SQLite holds a write lock)."""
-    truck = session.scalar(select(Truck).where(Truck.id == truck_id).with_for_update())
-    if truck is None:
-        raise LookupError(f"truck {truck_id} does not exist")
-    return truck
+def close_idle_trips(session: object, now_s: float, idle_gap_s: float) -> list[int]:
+    """Close every open trip whose last data is older than ``idle_gap_s``; returns their ids.
 
-
-def assign_segments(
-    session: Session, truck: Truck, segments: list[Segment], *, idle_gap_s: float, tz: str
-) -> tuple[list[tuple[Segment, Trip]], set[int]]:
-    """Find or create the trip of every segment.
-
-    Returns the ``(segment, trip)`` pairs and the ids of trips this packet closed (ignition-off, or an
-    earlier open trip made obsolete by later data) — the caller enqueues their pipeline runs.
+    Kept here for the worker's sweep; the work (with each truck's ingest lock held) is
+    :func:`service.ingest.service.close_idle_trips`.
     """
-    out: list[tuple[Segment, Trip]] = []
-    closed_ids: set[int] = set()
-    lo = min(s.t_start_s for s in segments) - idle_gap_s
-    hi = max(s.t_end_s for s in segments) + idle_gap_s
-    nearby = list(
-        session.scalars(
-            select(Trip)
-            .where(
-                Trip.truck_id == truck.id,
-                Trip.start_s <= hi,
-                func.coalesce(Trip.ignition_off_s, Trip.last_sample_s + idle_gap_s) >= lo,
-            )
-            .order_by(Trip.start_s)
-        ).all()
-    )
-    touched_days: set[str] = set()
-    for seg in segments:
-        trip: Trip | None = None
-        if seg.ignition_on:
-            existing = [t for t in nearby if t.ignition_on_s == seg.t_start_s]
-            later = [
-                t
-                for t in nearby
-                if t.ignition_on_s is None and seg.t_start_s <= t.start_s <= seg.t_start_s + idle_gap_s
-            ]
-            if existing:
-                trip = existing[0]
-            elif later:
-                trip = later[0]
-                trip.start_s = seg.t_start_s
-                trip.ignition_on_s = seg.t_start_s
-                new_day = trip_day(seg.t_start_s, tz)
-                touched_days.update({trip.day, new_day})
-                trip.day = new_day
-        else:
-            covering = [t for t in nearby if _trip_covers(t, seg.t_start_s, idle_gap_s)]
-            if covering:
-                trip = covering[-1]
-            else:
-                later = [
-                    t
-                    for t in nearby
-                    if t.ignition_on_s is None and seg.t_start_s < t.start_s <= seg.t_end_s + idle_gap_s
-                ]
-                if later:
-                    trip = later[0]
-                    trip.start_s = seg.t_start_s
-                    new_day = trip_day(seg.t_start_s, tz)
-                    touched_days.update({trip.day, new_day})
-                    trip.day = new_day
-        if trip is None:
-            day = trip_day(seg.t_start_s, tz)
-            trip = Trip(
-                fleet_id=truck.fleet_id,
-                truck_id=truck.id,
-                driver_id=driver_at(session, truck.id, seg.t_start_s),
-                code="",
-                day=day,
-                start_s=seg.t_start_s,
-                first_sample_s=seg.t_start_s,
-                last_sample_s=seg.t_end_s,
-                ignition_on_s=seg.t_start_s if seg.ignition_on else None,
-                status=TripStatus.OPEN,
-                n_samples=0,
-                n_packets=0,
-            )
-            session.add(trip)
-            session.flush()
-            nearby.append(trip)
-            nearby.sort(key=lambda t: t.start_s)
-            touched_days.add(day)
-        trip.first_sample_s = min(trip.first_sample_s, seg.t_start_s)
-        trip.last_sample_s = max(trip.last_sample_s, seg.t_end_s)
-        if seg.ignition_off_s is not None and trip.ignition_off_s is None:
-            trip.ignition_off_s = seg.ignition_off_s
-            trip.end_s = seg.ignition_off_s
-            if trip.status != TripStatus.CLOSED:
-                trip.status = TripStatus.CLOSED
-                trip.closed_at = dt.datetime.now(dt.UTC)
-            closed_ids.add(trip.id)
-        out.append((seg, trip))
-    # an open trip that ended before a later trip began is over: close it by its idle gap
-    for t in nearby:
-        if t.status == TripStatus.OPEN and any(o.start_s > t.last_sample_s and o.id != t.id for o in nearby):
-            t.status = TripStatus.CLOSED
-            t.end_s = t.last_sample_s
-            t.closed_at = dt.datetime.now(dt.UTC)
-            closed_ids.add(t.id)
-    for day in touched_days:
-        renumber_day(session, truck.id, day)
-    return out, closed_ids
+    from service.ingest.service import close_idle_trips as _close
 
-
-def close_idle_trips(session: Session, now_s: float, idle_gap_s: float) -> list[int]:
-    """Close every open trip whose last sample is older than ``idle_gap_s``; returns their ids."""
-    ids = list(
-        session.scalars(
-            select(Trip.id).where(Trip.status == TripStatus.OPEN, Trip.last_sample_s < now_s - idle_gap_s)
-        ).all()
-    )
-    if ids:
-        session.execute(
-            update(Trip)
-            .where(Trip.id.in_(ids))
-            .values(status=TripStatus.CLOSED, end_s=Trip.last_sample_s, closed_at=dt.datetime.now(dt.UTC))
-        )
-    return ids
+    return _close(session, now_s, idle_gap_s)  # type: ignore[arg-type]

@@ -101,7 +101,7 @@ def test_redecode_rebuilds_signals_and_reassembles_split_driver_id(client, fleet
     from pipelines.can.encode import identification_frames
     from pipelines.can.frames import concat_frames
     from service.db import session_scope
-    from service.ingest.can import redecode_trip
+    from service.ingest.service import redecode_trip
 
     t0 = short_trip.t_start_s
     di = identification_frames(0xFE6B, "NB12345678*", t0 + 9.9, 0x17)  # BAM spans the packet boundary
