@@ -32,22 +32,13 @@ def _with_session(fn: Callable[..., dict[str, Any]]) -> Callable[[argparse.Names
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    import uvicorn
-
+    from service import server
     from service.observability import configure_logging
     from service.settings import get_settings
 
     s = get_settings()
     configure_logging(s.log_level, s.log_json)
-    uvicorn.run(
-        "service.asgi:app",
-        host=args.host,
-        port=args.port,
-        workers=args.workers,
-        log_level=s.log_level.lower(),
-        access_log=False,
-        timeout_graceful_shutdown=5,
-    )
+    server.run(args.host, args.port, args.workers)  # header/connection limits: service/server.py
     return 0
 
 

@@ -4,18 +4,17 @@ Two shapes of the same statements:
 
 * synchronous SQLAlchemy Core on a ``Connection`` (SQLite and PostgreSQL): every use case in
   :mod:`service.ingest.service`, run in the caller's transaction (the service commits);
-* one asynchronous psycopg pipeline for PostgreSQL's hot path, :func:`append_continuing_pg`: the
-  lock, the packet, its block and the trip update in one round trip, committed before it returns.
+* one asynchronous psycopg statement for PostgreSQL's hot path, :func:`append_continuing_pg`: the
+  packet, its block and the trip update in one round trip, committed before it returns.
 
-Every writing transaction of a truck's packets first takes that truck's ingest lock
-(:func:`lock_truck`: a transaction-scoped advisory lock on PostgreSQL, so no row is locked or
-written for it; SQLite's ``BEGIN IMMEDIATE`` already serialises writers), so two API processes
-never plan the same truck's trips at once.
+Every planning transaction of a truck's packets first takes that truck's ingest lock
+(:func:`lock_truck`: a transaction-scoped advisory lock plus a row lock on its latest trip on
+PostgreSQL; SQLite's ``BEGIN IMMEDIATE`` already serialises writers), so two API processes never plan
+the same truck's trips at once, nor plan while the hot path appends.
 """
 
 from __future__ import annotations
 
-import contextlib
 import datetime as dt
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -92,10 +91,22 @@ def truck_registration(conn: Connection, truck_id: int) -> str | None:
 
 
 def lock_truck(conn: Connection, truck_id: int) -> int | None:
-    """Take the truck's ingest lock for this transaction; the truck's fleet id (``None``: no such truck)."""
+    """Take the truck's ingest lock for this transaction; the truck's fleet id (``None``: no such truck).
+
+    On PostgreSQL: the truck's advisory lock (serialises the planning transactions), then a row lock
+    on the truck's latest trip — the row the hot path (:data:`APPEND_CONTINUING_PG`, one autocommit
+    statement that locks that row) appends to, so a plan and an append never interleave.
+    """
     if _is_pg(conn):
         conn.execute(
             text("SELECT pg_advisory_xact_lock(:ns, :k)"), {"ns": TRUCK_LOCK_NAMESPACE, "k": truck_lock_key(truck_id)}
+        )
+        conn.execute(
+            select(T.c.id)
+            .where(T.c.truck_id == truck_id)
+            .order_by(T.c.start_s.desc(), T.c.id.desc())
+            .limit(1)
+            .with_for_update()
         )
     return conn.execute(select(TRUCKS.c.fleet_id).where(TRUCKS.c.id == truck_id)).scalar()
 
@@ -442,16 +453,23 @@ def pipeline_jobs(conn: Connection, dedupe_keys: Sequence[str]) -> list[tuple[in
 
 # ------------------------------------------------------------------------------ PostgreSQL hot path
 
-#: One statement: if the truck's latest trip is open and this packet (no ignition events, no CAN
-#: frames, no silence longer than the idle gap inside) simply continues it — it starts at or after
-#: the trip's start and within the idle gap of its last data, or inside its ignition cycle — insert
-#: the packet, its block and extend the trip. Otherwise nothing is written and the caller takes the
-#: general path. ``packet_id`` is NULL for a seq that already exists (a retry or a conflict).
+#: One autocommit statement — its own durable transaction: if the truck's latest trip is open and this
+#: packet (no ignition events, no CAN frames, no silence longer than the idle gap inside) simply
+#: continues it — it starts at or after the trip's start and within the idle gap of its last data,
+#: or inside its ignition cycle — insert the packet, its block and extend the trip; otherwise write
+#: nothing (the caller plans the packet). ``packet_id`` is NULL for a seq that exists already.
+#:
+#: Concurrency: ``FOR UPDATE`` locks the latest trip's row. A planning transaction locks that row
+#: first (:func:`lock_truck`) and changes it whenever the trip stops being the open latest one (it
+#: closes it when a later trip appears, deletes it when merging, updates it when re-planning), so
+#: this statement either runs before the plan reads anything or re-checks the row's committed
+#: version after it (READ COMMITTED re-evaluation) and then writes nothing.
 APPEND_CONTINUING_PG = """
 WITH cur AS (
     SELECT id, fleet_id, start_s, last_sample_s, ignition_off_s, status FROM trips
     WHERE truck_id = %(truck_id)s AND start_s <= %(hi)s + %(gap)s
     ORDER BY start_s DESC, id DESC LIMIT 1
+    FOR UPDATE
 ), ok AS (
     SELECT id, fleet_id FROM cur
     WHERE status = 'open' AND start_s <= %(lo)s AND (
@@ -488,32 +506,19 @@ class AppendOutcome:
 
 
 async def append_continuing_pg(aconn: Any, params: dict[str, Any]) -> AppendOutcome:
-    """The hot path on an autocommit psycopg ``AsyncConnection``, in one pipelined round trip:
-    ``BEGIN``; the truck's lock; :data:`APPEND_CONTINUING_PG`; ``COMMIT``. Durable when it returns.
+    """The hot path on an autocommit psycopg ``AsyncConnection``: :data:`APPEND_CONTINUING_PG`, one
+    round trip, committed (durable) when it returns.
 
-    ``params`` holds ``truck_id, device_id, seq, hash, lo, hi, n, signals, data, gap``. On any error
-    the transaction is rolled back and the error re-raised.
+    ``params`` holds ``truck_id, device_id, seq, hash, lo, hi, n, signals, data, gap``.
     """
-    try:
-        async with aconn.pipeline():
-            await aconn.execute("BEGIN")
-            await aconn.execute(
-                "SELECT pg_advisory_xact_lock(%s, %s)", (TRUCK_LOCK_NAMESPACE, truck_lock_key(params["truck_id"]))
-            )
-            cur = await aconn.execute(APPEND_CONTINUING_PG, params)
-            await aconn.execute("COMMIT")
-        trip_id, fleet_id, packet_id, _n = await cur.fetchone()
-        existing = None
-        if trip_id is not None and packet_id is None:  # a retry or a conflict: rare, one more query
-            cur = await aconn.execute(PACKET_BY_SEQ_PG, (params["device_id"], params["seq"]))
-            row = await cur.fetchone()
-            existing = None if row is None else StoredPacket(row[0], row[1], row[2])
-        return AppendOutcome(trip_id, fleet_id, packet_id, existing)
-    except BaseException:
-        if not aconn.closed:
-            with contextlib.suppress(Exception):  # a broken connection: the pool discards it
-                await aconn.execute("ROLLBACK")
-        raise
+    cur = await aconn.execute(APPEND_CONTINUING_PG, params)
+    trip_id, fleet_id, packet_id, _n = await cur.fetchone()
+    existing = None
+    if trip_id is not None and packet_id is None:  # a retry or a conflict: rare, one more query
+        cur = await aconn.execute(PACKET_BY_SEQ_PG, (params["device_id"], params["seq"]))
+        row = await cur.fetchone()
+        existing = None if row is None else StoredPacket(row[0], row[1], row[2])
+    return AppendOutcome(trip_id, fleet_id, packet_id, existing)
 
 
 # ------------------------------------------------------------------------------------------------ CAN

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import psycopg
+from prometheus_client import Counter
 from sqlalchemy import Connection
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
@@ -67,6 +68,8 @@ from service.trips.lifecycle import (
 )
 
 PIPELINE_JOB = "pipeline"
+#: accepted packets by how they were stored: "append" (the hot path) or "plan" (attribution re-planned)
+STORE_PATH = Counter("haulwise_ingest_store_path_total", "accepted packets by storage path", ["path"])
 
 
 class Outcome(StrEnum):
@@ -207,6 +210,7 @@ def store_packet(
         trip = _continued_trip(conn, truck_id, t_first, t_last, idle_gap_s)
         if trip is not None:
             repo.append_block(conn, trip, {**_block_row(packet_id, "signals", sources["signals"])}, t_first, t_last)
+            STORE_PATH.labels("append").inc()
             return IngestResult(Outcome.ACCEPTED, packet_id, pkt.seq, n_samples, [trip.id])
     trip_ids = attribute_packet(
         session,
@@ -219,6 +223,7 @@ def store_packet(
         idle_gap_s=idle_gap_s,
         tz=tz,
     )
+    STORE_PATH.labels("plan").inc()
     return IngestResult(Outcome.ACCEPTED, packet_id, pkt.seq, n_samples, trip_ids)
 
 
@@ -883,6 +888,7 @@ class IngestGateway:
             if out.existing is not None and out.existing.content_hash == digest:
                 return IngestResult(Outcome.DUPLICATE, out.existing.id, pkt.seq, out.existing.n_samples)
             raise conflict(pkt.seq)
+        STORE_PATH.labels("append").inc()
         return IngestResult(Outcome.ACCEPTED, out.packet_id, pkt.seq, n, [out.trip_id])
 
     def _store_sync(self, principal: DevicePrincipal, pkt: ParsedPacket) -> IngestResult:

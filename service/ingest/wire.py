@@ -16,6 +16,7 @@ packet's samples at once; the per-signal loop runs only to explain a rejection.
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from dataclasses import dataclass
@@ -45,6 +46,7 @@ MAX_OBJECT_ENTRIES = max(len(SIGNALS), len(TOP_LEVEL_KEYS)) + 16
 MAX_DEPTH = 16
 GUNZIP_CHUNK = 1 << 18
 _NUMBER_TYPES = (float, int)
+_TV = frozenset({"t", "v"})
 
 
 @dataclass(frozen=True)
@@ -66,8 +68,9 @@ def _media_type(content_type: str | None) -> str:
 
 
 def _too_many(what: str, n: int, limit: int, setting: str) -> PayloadTooLarge:
+    counted = f"{n} counted before decoding; " if n >= 0 else ""
     return PayloadTooLarge(
-        f"packet: more than {limit} {what} ({n} counted before decoding; limit {setting})",
+        f"packet: more than {limit} {what} ({counted}limit: {setting})",
         details=[{"field": "body", "reason": f"more than {limit} {what}", "limit": setting}],
     )
 
@@ -145,10 +148,15 @@ def decode_body(
             return orjson.loads(body)
         except orjson.JSONDecodeError as exc:
             raise BadRequest(f"body: malformed JSON ({exc})") from None
-    msgpack_counts(body, limits)
+    if len(body) > limits.max_values:  # every value takes a byte: a smaller body cannot exceed the budget
+        msgpack_counts(body, limits)
     try:
-        return msgpack.unpackb(body, raw=False, strict_map_key=True)
-    except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, TypeError) as exc:
+        return msgpack.unpackb(body, raw=False, strict_map_key=True, max_map_len=MAX_OBJECT_ENTRIES)
+    except ValueError as exc:
+        if "max_map_len" in str(exc):
+            raise _too_many("entries in one object", -1, MAX_OBJECT_ENTRIES, "the known signals") from None
+        raise BadRequest(f"body: malformed msgpack ({exc})") from None
+    except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, TypeError) as exc:
         raise BadRequest(f"body: malformed msgpack ({exc})") from None
 
 
@@ -272,6 +280,8 @@ class _Problems:
 
 
 def _type_name(x: Any) -> str:
+    if x is None:
+        return "null"
     return "string" if isinstance(x, str) else "boolean" if isinstance(x, bool) else type(x).__name__
 
 
@@ -341,27 +351,35 @@ def _first(mask: npt.NDArray[np.bool_]) -> int:
     return int(np.argmax(mask))
 
 
-def _columns_valid(cols: Columns, *, t_max: float, earliest_s: float) -> bool:
-    """All checks of every column at once (one pass over the concatenated samples)."""
-    if not cols:
+@functools.lru_cache(maxsize=256)
+def _ranges(names: tuple[str, ...]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    return (
+        np.array([SIGNALS[n].lo for n in names], dtype=np.float64),
+        np.array([SIGNALS[n].hi for n in names], dtype=np.float64),
+    )
+
+
+def _columns_valid(
+    names: list[str],
+    t_all: npt.NDArray[np.float64],
+    v_all: npt.NDArray[np.float64],
+    starts: npt.NDArray[np.intp],
+    *,
+    t_max: float,
+    earliest_s: float,
+) -> bool:
+    """All checks of every column at once, over the concatenated samples (column k starts at
+    ``starts[k]``; no column is empty). NaN fails every comparison, so it fails the range checks."""
+    if not names:
         return True
-    ts = [t for t, _ in cols.values()]
-    vs = [v for _, v in cols.values()]
-    lengths = np.array([t.shape[0] for t in ts])
-    t_all = np.concatenate(ts)
-    v_all = np.concatenate(vs)
-    lo = np.repeat([SIGNALS[n].lo for n in cols], lengths)
-    hi = np.repeat([SIGNALS[n].hi for n in cols], lengths)
-    if not (np.isfinite(t_all).all() and np.isfinite(v_all).all()):
+    lo, hi = _ranges(tuple(names))
+    if not (np.minimum.reduceat(v_all, starts) >= lo).all() or not (np.maximum.reduceat(v_all, starts) <= hi).all():
         return False
-    if t_all.max() > t_max or t_all.min() < earliest_s:
-        return False
-    if ((v_all < lo) | (v_all > hi)).any():
+    if not (t_all.min() >= earliest_s and t_all.max() <= t_max):
         return False
     d = np.diff(t_all)
-    starts = np.cumsum(lengths)[:-1] - 1  # diff across a column boundary does not count
-    d[starts[starts < d.size]] = 0.0
-    return not (d < 0).any()
+    d[starts[1:] - 1] = 0.0  # the step from one column to the next does not count
+    return not bool((d < 0).any())
 
 
 def parse_packet(
@@ -394,34 +412,50 @@ def parse_packet(
         truck = None
     t_max = now_s + future_tolerance_s
 
-    signals: Columns = {}
     raw_signals = obj.get("signals", {})
     if not isinstance(raw_signals, dict):
         raise InvalidPacket("signals: expected an object mapping signal name to {t, v}")
     for name in [k for k in raw_signals if k not in SIGNALS or k == "ignition"]:
         hint = " (send ignition as the 'ignition' event list)" if name == "ignition" else ""
         p.add(f"unknown signal name{hint}; see thesis Table 2-1 / pipelines.signals", signal=str(name)[:80])
-    total = 0
+    names: list[str] = []
+    t_parts: list[Any] = []
+    v_parts: list[Any] = []
     for name, col in raw_signals.items():
         if name not in SIGNALS or name == "ignition":
             continue
-        if not isinstance(col, dict) or col.keys() != {"t", "v"}:
+        if type(col) is not dict or col.keys() != _TV:
             p.add("expected an object with exactly the arrays 't' and 'v'", signal=name)
             continue
-        t = _as_float_array(col["t"], p, signal=name, field="t")
-        v = _as_float_array(col["v"], p, signal=name, field="v")
+        t_raw, v_raw = col["t"], col["v"]
+        if type(t_raw) is bytes and type(v_raw) is bytes and len(t_raw) == len(v_raw) and not len(t_raw) % 8:
+            if t_raw:  # the common case, float64 binaries: joined below without a copy per column
+                names.append(name)
+                t_parts.append(t_raw)
+                v_parts.append(v_raw)
+            continue
+        t = _as_float_array(t_raw, p, signal=name, field="t")
+        v = _as_float_array(v_raw, p, signal=name, field="v")
         if t is None or v is None:
             continue
         if t.shape != v.shape:
             p.add(f"arrays of unequal length: t has {t.shape[0]}, v has {v.shape[0]}", signal=name)
             continue
-        if t.shape[0] == 0:
-            continue
-        total += int(t.shape[0])
-        signals[name] = (t, v)
+        if t.shape[0]:
+            names.append(name)
+            t_parts.append(t.astype("<f8").tobytes())
+            v_parts.append(v.astype("<f8").tobytes())
+    t_all = np.frombuffer(b"".join(t_parts), "<f8")
+    v_all = np.frombuffer(b"".join(v_parts), "<f8")
+    total = int(t_all.size)
     if total > max_samples:
         raise PayloadTooLarge(f"packet: {total} samples exceed the limit of {max_samples} per packet")
-    if not _columns_valid(signals, t_max=t_max, earliest_s=earliest_s):
+    ends = np.cumsum([len(b) // 8 for b in t_parts], dtype=np.intp)
+    starts = ends - np.array([len(b) // 8 for b in t_parts], dtype=np.intp)
+    signals: Columns = {
+        n: (t_all[a:b], v_all[a:b]) for n, a, b in zip(names, starts.tolist(), ends.tolist(), strict=True)
+    }
+    if not _columns_valid(names, t_all, v_all, starts, t_max=t_max, earliest_s=earliest_s):
         lim = {"t_max": t_max, "earliest_s": earliest_s, "future_tolerance_s": future_tolerance_s}
         for name, (t, v) in signals.items():
             _check_column(name, t, v, p, **lim)
