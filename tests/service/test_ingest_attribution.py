@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,26 +37,29 @@ class Timeline:
     packets: list[dict[str, Any]]
 
 
-@st.composite
-def timelines(draw: st.DrawFn) -> Timeline:
-    """Packets of one logger: 2–4 ignition cycles of 1–4 ten-second packets each."""
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+Pick = Callable[[Sequence[Any]], Any]
+
+
+def build_timeline(pick: Pick, seed: int, cycles: int) -> Timeline:
+    """Packets of one logger over ``cycles`` ignition cycles of 1–4 ten-second packets each; ``pick``
+    chooses among options (hypothesis draws or a seeded generator)."""
+    rng = np.random.default_rng(seed)
     t = T0
     windows: list[tuple[float, float]] = []
     events: list[tuple[float, bool]] = []
-    for _cycle in range(draw(st.integers(2, 4))):
+    for _cycle in range(cycles):
         start = t
-        for k in range(draw(st.integers(1, 4))):
-            if k and draw(st.integers(0, 4)) == 0:
+        for k in range(pick([1, 2, 3, 4])):
+            if k and pick([True, False, False, False, False]):
                 t += 3 * GAP  # a silence longer than the idle gap inside the cycle
             windows.append((t, t + 10.0))
             t += 10.0
-        if draw(st.integers(0, 3)):  # the ignition-on arrived (at the start or inside the first packet)
-            events.append((start + draw(st.sampled_from([0.0, 3.5])), True))
-        if draw(st.integers(0, 3)):  # the ignition-off arrived (inside the last packet or right after it)
-            events.append((t - draw(st.sampled_from([0.0, 2.5, -4.0])), False))
-        t += draw(st.sampled_from([30.0, 3 * GAP, 50 * GAP]))
-    alone = draw(st.lists(st.booleans(), min_size=len(events), max_size=len(events)))
+        if pick([True, True, True, False]):  # the ignition-on arrived (at the start or inside the first packet)
+            events.append((start + pick([0.0, 3.5]), True))
+        if pick([True, True, True, False]):  # the ignition-off arrived (inside the last packet or after it)
+            events.append((t - pick([0.0, 2.5, -4.0]), False))
+        t += pick([30.0, 3 * GAP, 50 * GAP])
+    alone = [pick([True, False]) for _ in events]
     packets: list[dict[str, Any]] = []
     for a, b in windows:
         sig = {}
@@ -74,6 +78,14 @@ def timelines(draw: st.DrawFn) -> Timeline:
         if not p["ignition"]:
             del p["ignition"]
     return Timeline(packets)
+
+
+@st.composite
+def timelines(draw: st.DrawFn) -> Timeline:
+    """Timelines of 2–4 ignition cycles, every choice drawn by hypothesis (so failures shrink)."""
+    return build_timeline(
+        lambda options: draw(st.sampled_from(list(options))), draw(st.integers(0, 2**32 - 1)), draw(st.integers(2, 4))
+    )
 
 
 def oracle(packets: list[dict[str, Any]], gap: float) -> list[dict[str, Any]]:
@@ -238,3 +250,45 @@ def test_late_ignition_off_merges_and_late_ignition_on_splits(gap_client, engine
     with session_scope(engine) as s:
         queued = set(s.scalars(select(Job.dedupe_key).where(Job.kind == "pipeline", Job.status == "queued")))
     assert {f"pipeline:trip:{t['id']}" for t in trips} <= queued  # every changed closed trip is rerun
+
+
+def test_two_api_processes_receiving_one_device_concurrently(db_url, engine, tmp_path):
+    """Two ``haulwise serve`` processes, two client threads each, one device's packets shuffled across
+    them: the trips are exactly the oracle's (the truck's ingest lock serialises the planning)."""
+    import threading
+
+    import httpx
+
+    from tests.service.test_ingest_server import serve
+
+    rng = np.random.default_rng(17)
+    env = {"HAULWISE_TRIP_IDLE_GAP_S": str(GAP)}
+    with serve(db_url, tmp_path, **env) as a, serve(db_url, tmp_path, **env) as b:
+        for round_ in range(3):
+            tl = build_timeline(lambda options: options[int(rng.integers(len(options)))], 100 + round_, 8)
+            fleet = make_fleet(engine, f"Concurrent {round_}", f"CC-{round_}")
+            order = rng.permutation(len(tl.packets))
+            lanes = [[tl.packets[i] for i in order[k::4]] for k in range(4)]
+            failures: list[str] = []
+
+            def run(base: str, packets: list[dict[str, Any]], headers: dict[str, str], failures: list[str]) -> None:
+                with httpx.Client(base_url=base, timeout=60) as c:
+                    for p in packets:
+                        r = c.post(URL, json=p, headers=headers)
+                        if r.status_code != 201:
+                            failures.append(f"{r.status_code} {r.text[:200]}")
+
+            threads = [
+                threading.Thread(target=run, args=(srv.base, lane, fleet.dev, failures))
+                for srv, lane in zip((a, b, a, b), lanes, strict=True)
+            ]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            assert failures == []
+            with httpx.Client(base_url=a.base) as c:
+                got = observed(c, fleet)
+            assert core(got) == oracle(tl.packets, GAP), f"round {round_}"
+            assert [t["code"][-2:] for t in got] == [t["code"][-2:] for t in sorted(got, key=lambda x: x["start_s"])]
+        assert "Traceback" not in a.log() + b.log()
