@@ -53,10 +53,13 @@ class Settings(BaseSettings):
     )
     rate_limit_bytes_per_s: float = Field(default=4 * 1024 * 1024, gt=0, description="per-device request bytes/s")
     rate_limit_bytes_burst: float = Field(
-        default=256 * 1024 * 1024, gt=0, description="per-device request bytes banked (≥ the largest body)"
+        default=64 * 1024 * 1024, gt=0, description="per-device request bytes banked (≥ the largest body)"
     )
     max_inflight_requests: int = Field(
         default=64, gt=0, description="ingest requests decoding or storing per process before shedding with 503"
+    )
+    max_heavy_decodes: int = Field(
+        default=4, gt=0, description="gzip or > 256 KiB bodies decoded at once per process (each within its budget)"
     )
     body_timeout_s: float = Field(
         default=30.0, gt=0, description="an ingest body must arrive completely within this long (else 408)"

@@ -1,24 +1,34 @@
-"""Ingest load test on loopback against the service on PostgreSQL (issue 2).
+"""Ingest load test on loopback against the service on PostgreSQL (issues 2 and 17).
 
 N emulated loggers each send 10 s packets carrying every Table 2-1 signal at its native rate
 (≈ 537 samples per second of driving, so 5,370 samples a packet) as msgpack with binary float64
-arrays. The service runs as ``haulwise serve --workers W`` on a fresh PostgreSQL database. The
-benchmark prints
+arrays, each logger continuing its own trip from phase to phase. The service runs as
+``haulwise serve --workers W`` on a fresh PostgreSQL database. After a 3 s warm-up the benchmark
+prints
 
-* closed loop (every logger sends its next packet as soon as the previous one is acknowledged):
-  sustained durable samples/s and packets/s (a packet counts once its 2xx arrived, i.e. after the
-  commit), p50/p99 latency;
-* open loop at half that rate: p50/p99 latency;
-* the reference: a bare psycopg ``COPY`` of the same samples, one row per sample, into an unindexed
-  table of the same database, and the ratio of the service's rate to it.
+* closed loop (every logger sends its next packet as soon as the previous one is acknowledged),
+  ``--repeats`` runs: sustained durable samples/s and packets/s (a packet counts once its 2xx
+  arrived, i.e. after the commit), p50/p99 latency, and the CPU per packet of the API processes,
+  the PostgreSQL backends and the load clients;
+* after every closed-loop run, the reference: a bare psycopg binary ``COPY`` of the same samples, one
+  row per sample, into an unindexed table of the same database (median of 3), so each ratio
+  service/COPY compares runs made under the same machine load; the median ratio;
+* open loop at half the closed-loop rate: p50/p99 latency, measured from each packet's scheduled
+  send time (a late send counts);
+* the load average at start and end, and whether the targets (≥ 1 M samples/s, ratio ≥ 0.4,
+  p99 < 250 ms at half load) are met.
 
-Bounded: every phase runs for ``--seconds`` and stops by itself; only 127.0.0.1 is contacted.
+The load clients speak HTTP/1.1 over raw asyncio streams (:class:`RawHttp`): on a 2-core machine
+httpx's ≈ 3 ms of CPU per request was more than the server's whole work per packet. Bounded: every
+phase runs for ``--seconds`` and stops by itself (≈ 2 min in all with the defaults); only 127.0.0.1
+is contacted.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import multiprocessing as mp
 import os
 import signal
@@ -28,6 +38,7 @@ import sys
 import time
 import uuid
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,8 +47,6 @@ sys.path.insert(0, str(ROOT))
 
 from pipelines.signals import SAMPLES_PER_SECOND, SIGNALS, STREAMED_SIGNALS  # noqa: E402
 
-#: seq numbers of consecutive phases are this far apart (a new trip per logger per phase)
-SEQ_STRIDE = 100_000
 PG_ADMIN = os.environ.get("HAULWISE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 
 
@@ -113,72 +122,167 @@ def setup_fleet(url: str, n: int) -> list[str]:
     return keys
 
 
+class RawHttp:
+    """A minimal keep-alive HTTP/1.1 client for the load generator: httpx costs ≈ 3 ms of CPU per
+    request, more than the server's work per packet, on the same 2 cores; this costs ≈ 0.1 ms.
+    It sends ``POST`` with a ``Content-Length`` body and reads the status, headers and body."""
+
+    def __init__(self, url: str) -> None:
+        rest = url.split("://", 1)[1]
+        hostport, _, path = rest.partition("/")
+        self.host, _, port = hostport.partition(":")
+        self.port = int(port or 80)
+        self.path = "/" + path
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def post(self, body: bytes, headers: dict[str, str]) -> tuple[int, dict[str, str], bytes]:
+        for attempt in range(2):
+            if self.writer is None:
+                self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+            assert self.reader is not None
+            head = f"POST {self.path} HTTP/1.1\r\nHost: {self.host}\r\nContent-Length: {len(body)}\r\n"
+            head += "".join(f"{k}: {v}\r\n" for k, v in headers.items()) + "\r\n"
+            try:
+                self.writer.write(head.encode() + body)
+                raw = await self.reader.readuntil(b"\r\n\r\n")
+            except (ConnectionError, asyncio.IncompleteReadError):
+                await self.close()
+                if attempt:
+                    raise
+                continue
+            lines = raw.decode("latin-1").split("\r\n")
+            status = int(lines[0].split(" ", 2)[1])
+            hdrs = {k.strip().lower(): v.strip() for k, _, v in (ln.partition(":") for ln in lines[1:] if ln)}
+            content = await self.reader.readexactly(int(hdrs.get("content-length", "0")))
+            if hdrs.get("connection", "").lower() == "close":
+                await self.close()
+            return status, hdrs, content
+        raise RuntimeError("unreachable")
+
+    async def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            with contextlib.suppress(Exception):
+                await self.writer.wait_closed()
+        self.reader = self.writer = None
+
+
 async def _logger(
     url: str,
     key: str,
     source: PacketSource,
-    t_start: float,
+    state: dict[str, tuple[int, float]],
     stop_at: float,
     lat: list[float],
     interval_s: float | None,
-    seq0: int,
 ) -> int:
-    """One logger sending consecutive 10 s packets until ``stop_at``; returns the packets acknowledged."""
-    import httpx
-
+    """One logger sending consecutive 10 s packets until ``stop_at``, continuing from ``state[key]``
+    (next seq, next packet start); returns the packets acknowledged."""
     headers = {"Content-Type": "application/msgpack", "X-Device-Key": key}
+    seq, t_next = state[key]
     acked = 0
-    async with httpx.AsyncClient(timeout=30) as client:
+    client = RawHttp(url)
+    try:
         # open loop: each logger starts at a random phase of its interval, as real trucks do
         next_t = time.perf_counter() + (
-            np.random.default_rng(seq0 + hash(key) % 10_000).uniform(0, interval_s) if interval_s is not None else 0.0
+            np.random.default_rng(seq + hash(key) % 10_000).uniform(0, interval_s) if interval_s is not None else 0.0
         )
-        body = source.body(seq0, t_start)
+        body = source.body(seq, t_next)
         while time.perf_counter() < stop_at:
+            t0 = time.perf_counter()
             if interval_s is not None:
-                delay = next_t - time.perf_counter()
+                delay = next_t - t0
                 if delay > 0:
                     await asyncio.sleep(delay)
+                t0 = next_t  # latency from the scheduled send time: a late send counts (no coordinated omission)
                 next_t += interval_s
-            t0 = time.perf_counter()
-            r = await client.post(url, content=body, headers=headers)
-            if r.status_code in (200, 201):
+            status, hdrs, content = await asyncio.wait_for(client.post(body, headers), 60)
+            if status in (200, 201):
                 lat.append(time.perf_counter() - t0)
                 acked += 1
-                body = source.body(seq0 + acked, t_start + 10.0 * acked)
-            elif r.status_code in (429, 503):
-                await asyncio.sleep(float(r.headers.get("retry-after", "0.1")))
+                seq, t_next = seq + 1, t_next + 10.0
+                body = source.body(seq, t_next)
+            elif status in (429, 503):
+                await asyncio.sleep(float(hdrs.get("retry-after", "0.1")))
             else:
-                raise RuntimeError(f"unexpected {r.status_code}: {r.text[:200]}")
+                raise RuntimeError(f"unexpected {status}: {content[:200]!r}")
+    finally:
+        await client.close()
+    state[key] = (seq, t_next)
     return acked
 
 
-def _client_proc(args: tuple) -> tuple[list[float], int, float]:
-    url, keys, seconds, interval_s, seq0, seed = args
+def _client_proc(args: tuple) -> tuple[list[float], int, float, float, dict[str, tuple[int, float]]]:
+    url, keys, seconds, interval_s, state, seed = args
     rng = np.random.default_rng(seed)
-    t_base = time.time() - 200 * 86400
     sources = [PacketSource(rng) for _ in keys]
     lat: list[float] = []
+    cpu0 = time.process_time()
 
     async def main() -> tuple[int, float]:
         start = time.perf_counter()
         stop_at = start + seconds
         acked = await asyncio.gather(
-            *[
-                _logger(url, k, src, t_base + i * 1e5 + seq0 * 10.0, stop_at, lat, interval_s, seq0)
-                for i, (k, src) in enumerate(zip(keys, sources, strict=True))
-            ]
+            *[_logger(url, k, src, state, stop_at, lat, interval_s) for k, src in zip(keys, sources, strict=True)]
         )
         return sum(acked), time.perf_counter() - start
 
     n, elapsed = asyncio.run(main())
-    return lat, n, elapsed
+    return lat, n, elapsed, time.process_time() - cpu0, state
 
 
-def run_phase(url: str, keys: list[str], seconds: float, interval_s: float | None, seq0: int, procs: int) -> dict:
+def cpu_seconds(server_pid: int, dbname: str) -> tuple[float, float]:
+    """CPU seconds used so far by the API processes and by the PostgreSQL backends of the database."""
+    import psutil
+
+    api = pg = 0.0
+    procs = [psutil.Process(server_pid), *psutil.Process(server_pid).children(recursive=True)]
+    for p in procs:
+        with contextlib.suppress(psutil.Error):
+            t = p.cpu_times()
+            api += t.user + t.system
+    for p in psutil.process_iter(["cmdline"]):
+        with contextlib.suppress(psutil.Error):
+            cmd = " ".join(p.info["cmdline"] or [])
+            if cmd.startswith("postgres:") and f" {dbname} " in cmd:
+                t = p.cpu_times()
+                pg += t.user + t.system
+    return api, pg
+
+
+def measured(fn: Any, server_pid: int, dbname: str) -> dict:
+    """Run a phase and add the API's and PostgreSQL's CPU per packet to its figures."""
+    api0, pg0 = cpu_seconds(server_pid, dbname)
+    out = fn()
+    api1, pg1 = cpu_seconds(server_pid, dbname)
+    n = max(out["packets"], 1)
+    return {**out, "api_cpu_ms_per_packet": 1000 * (api1 - api0) / n, "pg_cpu_ms_per_packet": 1000 * (pg1 - pg0) / n}
+
+
+def start_state(keys: list[str]) -> dict[str, tuple[int, float]]:
+    """Every logger's first seq and packet start: 200 days ago, the loggers 1e5 s apart."""
+    t_base = time.time() - 200 * 86400
+    return {k: (0, t_base + i * 1e5) for i, k in enumerate(keys)}
+
+
+def run_phase(
+    url: str,
+    keys: list[str],
+    seconds: float,
+    interval_s: float | None,
+    state: dict[str, tuple[int, float]],
+    procs: int,
+) -> dict:
+    """One load phase; ``state`` is advanced so the next phase continues every logger's trip."""
     chunks = [keys[i::procs] for i in range(procs)]
     with mp.get_context("spawn").Pool(procs) as pool:
-        res = pool.map(_client_proc, [(url, c, seconds, interval_s, seq0, 100 + i) for i, c in enumerate(chunks)])
+        res = pool.map(
+            _client_proc,
+            [(url, c, seconds, interval_s, {k: state[k] for k in c}, 100 + i) for i, c in enumerate(chunks)],
+        )
+    for r in res:
+        state.update(r[4])
     lat = sorted(x for r in res for x in r[0])
     n = sum(r[1] for r in res)
     elapsed = max(r[2] for r in res)
@@ -190,6 +294,7 @@ def run_phase(url: str, keys: list[str], seconds: float, interval_s: float | Non
         "samples_per_s": n * per_packet / elapsed,
         "p50_ms": 1000 * lat[len(lat) // 2] if lat else float("nan"),
         "p99_ms": 1000 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else float("nan"),
+        "client_cpu_ms_per_packet": 1000 * sum(r[3] for r in res) / max(n, 1),
     }
 
 
@@ -289,17 +394,22 @@ def main() -> int:
             except httpx.TransportError:
                 time.sleep(0.2)
         ingest = base + "/v1/ingest/packets"
+        state = start_state(keys)
+        run_phase(ingest, keys, 3.0, None, state, a.client_procs)  # warm-up: trips open, caches and pools
         # every closed-loop run is followed by the COPY reference, so each ratio compares like with like
         closed, copies = [], []
-        for k in range(a.repeats):
-            closed.append(run_phase(ingest, keys, a.seconds, None, k * SEQ_STRIDE, a.client_procs))
+        dbname = url.rsplit("/", 1)[1]
+        for _ in range(a.repeats):
+            closed.append(
+                measured(lambda: run_phase(ingest, keys, a.seconds, None, state, a.client_procs), server.pid, dbname)
+            )
             copies.append(copy_reference(url, 200))
         best = statistics.median([c["samples_per_s"] for c in closed])
         pkt_rate = statistics.median([c["packets_per_s"] for c in closed])
         copy_rate = statistics.median(copies)
         ratio = statistics.median([c["samples_per_s"] / r for c, r in zip(closed, copies, strict=True)])
         half_interval = a.loggers / (pkt_rate / 2)
-        half = run_phase(ingest, keys, a.seconds, half_interval, a.repeats * SEQ_STRIDE, a.client_procs)
+        half = run_phase(ingest, keys, a.seconds, half_interval, state, a.client_procs)
         load_end = os.getloadavg()
         print(
             f"loggers={a.loggers} server_workers={a.server_workers} client_procs={a.client_procs} "
@@ -309,7 +419,8 @@ def main() -> int:
             print(
                 f"  closed-loop run {i + 1}: {c['samples_per_s']:,.0f} samples/s, {c['packets_per_s']:.1f} "
                 f"packets/s, p50 {c['p50_ms']:.1f} ms, p99 {c['p99_ms']:.1f} ms; COPY after it {r:,.0f} rows/s "
-                f"(ratio {c['samples_per_s'] / r:.2f})"
+                f"(ratio {c['samples_per_s'] / r:.2f}); CPU per packet: API {c['api_cpu_ms_per_packet']:.2f} ms, "
+                f"PostgreSQL {c['pg_cpu_ms_per_packet']:.2f} ms, load clients {c['client_cpu_ms_per_packet']:.2f} ms"
             )
         print(
             f"sustained durable ingest (median): {best:,.0f} samples/s, {pkt_rate:.1f} packets/s "

@@ -3,7 +3,8 @@
 A device's cost is not its request count: one 5 MB packet costs as much decoding as a hundred
 ordinary ones. So each device has three buckets — packets, bytes on the wire and samples — refilled
 at the configured rates up to their bursts; a request that would overdraw one is refused with 429,
-a ``Retry-After`` of when it would fit, and the name of the limit. Buckets live in each API process
+a ``Retry-After`` of when it would fit, and the name of the limit (a single request larger than a
+burst can never fit: 413). Buckets live in each API process
 (with R replicas a device gets at most R× the rates).
 """
 
@@ -13,7 +14,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from service.errors import TooManyRequests
+from service.errors import PayloadTooLarge, TooManyRequests
 
 
 @dataclass(frozen=True)
@@ -53,9 +54,10 @@ class CostBuckets:
     def admit(self, key: object, n: float = 1.0, *, who: str) -> None:
         """Take ``n`` tokens or raise 429 naming this limit, with ``Retry-After``."""
         lim = self.limit
-        if n > lim.burst:
-            raise TooManyRequests(
-                f"{who}: one request of {n:g} {lim.name} exceeds the burst of {lim.burst:g} {lim.name}",
+        if n > lim.burst:  # waiting would not help: too large for this device's budget at all
+            raise PayloadTooLarge(
+                f"{who}: one request of {n:g} {lim.name} exceeds the burst of {lim.burst:g} {lim.name} "
+                f"({lim.setting.replace('_PER_S', '_BURST')})",
                 details=[{"limit": lim.name, "reason": "request larger than the burst", "setting": lim.setting}],
             )
         wait = self.take(key, n)

@@ -23,6 +23,7 @@ so concurrent API processes never plan one truck at the same time.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import datetime as dt
 import time
@@ -751,6 +752,7 @@ class IngestGateway:
         self.inflight = InflightLimiter(s.max_inflight_requests)
         self.limits = DecodeLimits(s.max_decompressed_bytes, values_budget(s.max_samples_per_packet))
         self._keys: dict[str, tuple[DevicePrincipal, float]] = {}
+        self._heavy: tuple[asyncio.AbstractEventLoop, asyncio.Semaphore] | None = None
 
     # -- 1. authentication
 
@@ -820,6 +822,14 @@ class IngestGateway:
 
     # -- 5. decode and store
 
+    def _heavy_decodes(self) -> asyncio.Semaphore:
+        """At most ``HAULWISE_MAX_HEAVY_DECODES`` large or gzip bodies decode at once per process (per
+        event loop), so the process's decode memory is bounded by that many request budgets."""
+        loop = asyncio.get_running_loop()
+        if self._heavy is None or self._heavy[0] is not loop:
+            self._heavy = (loop, asyncio.Semaphore(self.settings.max_heavy_decodes))
+        return self._heavy[1]
+
     def decode(self, body: bytes, content_type: str | None, content_encoding: str | None) -> ParsedPacket:
         s = self.settings
         obj = decode_body(
@@ -845,8 +855,9 @@ class IngestGateway:
         enc = (content_encoding or "").strip().lower()
         if len(body) <= INLINE_DECODE_BYTES and enc in ("", "identity"):
             pkt = self.decode(body, content_type, content_encoding)
-        else:
-            pkt = await run_in_threadpool(self.decode, body, content_type, content_encoding)
+        else:  # a heavy decode (up to the per-request budget): a worker thread, a few at a time
+            async with self._heavy_decodes():
+                pkt = await run_in_threadpool(self.decode, body, content_type, content_encoding)
         n_frames = 0 if pkt.can_frames is None else len(pkt.can_frames)
         self.samples.admit(principal.device_id, pkt.n_samples + n_frames, who=f"device {principal.device_id}")
         if pkt.truck is not None and pkt.truck != principal.registration:

@@ -335,3 +335,44 @@ def test_samples_query_filters_signals_time_and_csv(client, fleet, t0):
     csv = client.get(f"/v1/trips/{trip_id}/samples?format=csv", headers=fleet.h(fleet.manager)).text
     assert csv.splitlines()[0] == "time_s,signal,value"
     assert len(csv.splitlines()) == 1 + sum(len(c["t"]) for c in pkt["signals"].values())
+
+
+@pytest.mark.parametrize(
+    "limits, limit_name",
+    [
+        ({"rate_limit_samples_per_s": 100.0, "rate_limit_samples_burst": 6000.0}, "samples"),
+        ({"rate_limit_bytes_per_s": 1000.0, "rate_limit_bytes_burst": 300_000.0}, "bytes"),
+    ],
+)
+def test_device_limits_by_samples_and_bytes_name_the_limit(engine, settings, t0, limits, limit_name):
+    """A device is limited by what it costs, not only by its request count (issue 17 item 5)."""
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+
+    app = create_app(settings.model_copy(update=limits))
+    a, b = make_fleet(engine, "Heavy A", "HA-1"), make_fleet(engine, "Heavy B", "HB-1")
+    rng = np.random.default_rng(15)
+    with TestClient(app) as c:
+        first = c.post(URL, json=make_packet(0, t0, rng), headers=a.dev)  # 5,370 samples, ≈ 200 kB of JSON
+        assert first.status_code == 201, first.text
+        before = counts(engine)
+        r = c.post(URL, json=make_packet(1, t0 + 10, rng), headers=a.dev)
+        assert r.status_code == 429 and int(r.headers["Retry-After"]) >= 1
+        assert r.json()["details"][0]["limit"] == limit_name and limit_name in r.json()["message"]
+        assert counts(engine) == before  # nothing stored
+        assert c.post(URL, json=make_packet(0, t0, rng), headers=b.dev).status_code == 201  # others unaffected
+    app.state.engine.dispose()
+
+
+def test_a_packet_larger_than_the_samples_burst_is_refused_with_the_reason(engine, settings, t0):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+
+    app = create_app(settings.model_copy(update={"rate_limit_samples_burst": 1000.0}))
+    rng = np.random.default_rng(16)
+    with TestClient(app) as c:
+        r = c.post(URL, json=make_packet(0, t0, rng), headers=make_fleet(engine, "Burst", "BU-1").dev)
+    assert r.status_code == 413 and "exceeds the burst" in r.json()["message"]
+    app.state.engine.dispose()

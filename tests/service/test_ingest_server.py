@@ -224,7 +224,7 @@ def test_idle_connections_are_capped_and_closed(db_url, engine, fleet, tmp_path)
     env = {"HAULWISE_MAX_CONNECTIONS": "200", "HAULWISE_HEADER_TIMEOUT_S": "3"}
     with serve(db_url, tmp_path, **env) as s:
         idle = []
-        for _ in range(2000):  # ten times the cap
+        for _ in range(16_000):  # the 16 k, eighty times the cap
             with contextlib.suppress(OSError):
                 idle.append(socket.create_connection((s.host, s.port), timeout=5))
         try:
