@@ -46,14 +46,17 @@ class Settings(BaseSettings):
     rate_limit_packets_per_s: float = Field(default=20.0, gt=0, description="per-device sustained packet rate")
     rate_limit_burst: int = Field(default=200, gt=0, description="per-device burst")
     rate_limit_samples_per_s: float = Field(
-        default=20_000.0, gt=0, description="per-device sustained samples/s (a driving truck sends ≈ 537)"
+        default=1_000_000.0,
+        gt=0,
+        description="per-device sustained samples/s (a driving truck sends ≈ 537; a backfill is allowed to be fast, "
+        "but one device cannot take the whole service)",
     )
     rate_limit_samples_burst: float = Field(
-        default=2_000_000.0, gt=0, description="per-device samples banked (≈ 1 h of driving; ≥ the largest packet)"
+        default=20_000_000.0, gt=0, description="per-device samples banked (≈ 10 h of driving; ≥ the largest packet)"
     )
-    rate_limit_bytes_per_s: float = Field(default=4 * 1024 * 1024, gt=0, description="per-device request bytes/s")
+    rate_limit_bytes_per_s: float = Field(default=32 * 1024 * 1024, gt=0, description="per-device request bytes/s")
     rate_limit_bytes_burst: float = Field(
-        default=64 * 1024 * 1024, gt=0, description="per-device request bytes banked (≥ the largest body)"
+        default=256 * 1024 * 1024, gt=0, description="per-device request bytes banked (≥ the largest body)"
     )
     max_inflight_requests: int = Field(
         default=64, gt=0, description="ingest requests decoding or storing per process before shedding with 503"
