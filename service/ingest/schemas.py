@@ -8,6 +8,7 @@ below document the JSON wire format in OpenAPI and shape the reply.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import struct
@@ -33,11 +34,11 @@ class ParsedPacket:
     sent_at: float | None = None
     truck: str | None = None  # optional registration the logger believes it is installed in
 
-    @property
+    @functools.cached_property
     def n_samples(self) -> int:
         return sum(int(t.shape[0]) for t, _ in self.signals.values())
 
-    @property
+    @functools.cached_property
     def time_range(self) -> tuple[float, float]:
         """First and last time of anything in the packet (samples, events, frames) [epoch s]."""
         lo, hi = math.inf, -math.inf
