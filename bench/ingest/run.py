@@ -347,6 +347,9 @@ def copy_reference(url: str, n_packets: int) -> float:
                 for off in range(0, len(payload), 1 << 20):
                     cp.write(payload[off : off + (1 << 20)])
             rates.append(n / (time.perf_counter() - t0))
+        # its ≈ 0.2 GB of WAL would otherwise make the next phase pay for the checkpoint it triggers
+        conn.execute("DROP TABLE copy_ref")
+        conn.execute("CHECKPOINT")
         return statistics.median(rates)
 
 
