@@ -83,9 +83,8 @@ class Worker:
 
     def sweep(self) -> None:
         """Close idle trips (no data for the idle gap) and queue their pipeline runs."""
-        from service.ingest.service import enqueue_pipeline
+        from service.ingest.service import close_idle_trips, enqueue_pipeline
         from service.models import Trip
-        from service.trips.lifecycle import close_idle_trips
 
         s = get_settings()
         with session_scope(self.engine) as session:

@@ -47,6 +47,8 @@ sys.path.insert(0, str(ROOT))
 
 from pipelines.signals import SAMPLES_PER_SECOND, SIGNALS, STREAMED_SIGNALS  # noqa: E402
 
+#: the client processes start sending this long after they are launched (spawn and imports done)
+CLIENT_START_S = 4.0
 PG_ADMIN = os.environ.get("HAULWISE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 
 
@@ -214,10 +216,11 @@ async def _logger(
 
 
 def _client_proc(args: tuple) -> tuple[list[float], int, float, float, dict[str, tuple[int, float]]]:
-    url, keys, seconds, interval_s, state, seed = args
+    url, keys, seconds, interval_s, state, seed, start_at = args
     rng = np.random.default_rng(seed)
     sources = [PacketSource(rng) for _ in keys]
     lat: list[float] = []
+    time.sleep(max(0.0, start_at - time.time()))  # every client process starts together, imports done
     cpu0 = time.process_time()
 
     async def main() -> tuple[int, float]:
@@ -276,10 +279,11 @@ def run_phase(
 ) -> dict:
     """One load phase; ``state`` is advanced so the next phase continues every logger's trip."""
     chunks = [keys[i::procs] for i in range(procs)]
+    start_at = time.time() + CLIENT_START_S
     with mp.get_context("spawn").Pool(procs) as pool:
         res = pool.map(
             _client_proc,
-            [(url, c, seconds, interval_s, {k: state[k] for k in c}, 100 + i) for i, c in enumerate(chunks)],
+            [(url, c, seconds, interval_s, {k: state[k] for k in c}, 100 + i, start_at) for i, c in enumerate(chunks)],
         )
     for r in res:
         state.update(r[4])

@@ -160,14 +160,3 @@ def day_codes(day: str, n: int) -> list[str]:
     """The codes ``YYYY.MM.DD-1 … -n`` of a truck's ``n`` trips of ``day`` in start order."""
     prefix = day.replace("-", ".")
     return [f"{prefix}-{k}" for k in range(1, n + 1)]
-
-
-def close_idle_trips(session: object, now_s: float, idle_gap_s: float) -> list[int]:
-    """Close every open trip whose last data is older than ``idle_gap_s``; returns their ids.
-
-    Kept here for the worker's sweep; the work (with each truck's ingest lock held) is
-    :func:`service.ingest.service.close_idle_trips`.
-    """
-    from service.ingest.service import close_idle_trips as _close
-
-    return _close(session, now_s, idle_gap_s)  # type: ignore[arg-type]

@@ -376,3 +376,25 @@ def test_a_packet_larger_than_the_samples_burst_is_refused_with_the_reason(engin
         r = c.post(URL, json=make_packet(0, t0, rng), headers=make_fleet(engine, "Burst", "BU-1").dev)
     assert r.status_code == 413 and "exceeds the burst" in r.json()["message"]
     app.state.engine.dispose()
+
+
+def test_idle_sweep_closes_the_open_trip_and_a_continuing_packet_reopens_it(client, fleet, engine, env_settings, t0):
+    """The worker's sweep closes a trip idle for the gap (with the truck's ingest lock) and queues its
+    pipeline; data that continues it later reopens it (the sweep closes it again)."""
+    from service.models import Job
+    from service.worker import Worker
+
+    rng = np.random.default_rng(17)
+    first = client.post(URL, json=make_packet(0, t0, rng, signals=FEW), headers=fleet.dev).json()
+    trip_id = first["trip_ids"][0]
+    Worker(engine).sweep()
+    trip = client.get(f"/v1/trips/{trip_id}", headers=fleet.h(fleet.manager)).json()
+    assert trip["status"] == "closed" and trip["end_s"] == trip["last_sample_s"]
+    with session_scope(engine) as s:
+        assert s.scalar(select(Job.status).where(Job.dedupe_key == f"pipeline:trip:{trip_id}")) == "queued"
+    r = client.post(URL, json=make_packet(1, t0 + 10, rng, signals=FEW), headers=fleet.dev)
+    assert r.status_code == 201 and r.json()["trip_ids"] == [trip_id]
+    trip = client.get(f"/v1/trips/{trip_id}", headers=fleet.h(fleet.manager)).json()
+    assert trip["status"] == "open" and trip["n_packets"] == 2
+    Worker(engine).sweep()
+    assert client.get(f"/v1/trips/{trip_id}", headers=fleet.h(fleet.manager)).json()["status"] == "closed"
