@@ -74,7 +74,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.write_sessions = session_factory(writer(engine))  # ingest: takes SQLite's write lock up front
     from service.ingest.service import IngestGateway
 
-    app.state.ingest = IngestGateway(settings, engine, app.state.write_sessions)  # auth, limits, slots, PG pool
+    app.state.ingest = IngestGateway(settings, engine, app.state.write_sessions, app.state.sessions)
 
     @app.exception_handler(HaulwiseError)
     async def _haulwise_error(_req: Request, exc: HaulwiseError) -> JSONResponse:

@@ -730,13 +730,14 @@ class IngestGateway:
     5. :meth:`store`: decode within the memory budget, charge the sample bucket, store, commit.
     """
 
-    def __init__(self, settings: Any, engine: Any, write_sessions: Any) -> None:
+    def __init__(self, settings: Any, engine: Any, write_sessions: Any, read_sessions: Any = None) -> None:
         from service.ingest.limits import CostBuckets, Limit
         from service.ingest.pgpool import AsyncPgPool
         from service.observability import InflightLimiter
 
         s = self.settings = settings
         self.write_sessions = write_sessions
+        self.read_sessions = read_sessions or write_sessions  # key lookups need no write lock (SQLite)
         self.pg = AsyncPgPool(s.database_url, s.db_pool_size) if engine.dialect.name == "postgresql" else None
         self.packets = CostBuckets(
             Limit("packets", s.rate_limit_packets_per_s, s.rate_limit_burst, "HAULWISE_RATE_LIMIT_PACKETS_PER_S")
@@ -786,7 +787,7 @@ class IngestGateway:
                 raise DatabaseUnavailable("the database is unavailable; retry", headers={"Retry-After": "2"}) from None
 
         def lookup() -> repo.DeviceRow | None:
-            with self.write_sessions() as session:
+            with self.read_sessions() as session:
                 try:
                     return repo.device_by_prefix(session.connection(), prefix)
                 finally:
