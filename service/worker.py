@@ -54,8 +54,7 @@ class Worker:
 
     def sweep(self) -> None:
         """Close idle trips (no data for the idle gap) and queue their pipeline runs."""
-        from service.ingest.service import enqueue_pipeline
-        from service.trips.lifecycle import close_idle_trips
+        from service.ingest.service import close_idle_trips, enqueue_pipeline
         from service.trips.repository import get_trip
 
         s = get_settings()

@@ -17,7 +17,7 @@ functions and under ``TYPE_CHECKING`` (a cycle hidden in a function is still a c
 3. **No cycles** between modules; :data:`KNOWN_CYCLES` lists the ones still to remove (each must still
    exist, so the list only shrinks).
 4. **The CLI and the endpoints hold no SQL**: ``service/cli/*`` and ``service/*/endpoints.py`` never
-   import SQLAlchemy (``service/ingest/endpoints.py`` is listed in :data:`KNOWN_SQL_IN_ENDPOINTS`).
+   import SQLAlchemy.
 
 The checks are functions of an import graph; ``test_the_checks_catch_violations`` feeds them a graph
 that breaks every contract, so a checker that passes everything fails the suite.
@@ -37,10 +37,8 @@ COMPOSITIONS = ("pipelines.flows", "pipelines.tripsteps", "pipelines.batch")
 ALLOWED_SIBLINGS = {("drivermodel", "fleet")}
 FOREIGN_TO_PIPELINES = ("service", "sqlalchemy", "fastapi", "starlette", "uvicorn", "pydantic")
 #: cycles still to remove, owner in the comment (the test fails when one disappears: delete it here)
-KNOWN_CYCLES: set[frozenset[str]] = {
-    frozenset({"service.ingest.can", "service.ingest.service"}),  # ingest: store_packet ↔ CAN decoding
-}
-KNOWN_SQL_IN_ENDPOINTS = {"service.ingest.endpoints"}  # ingest: the truck registration lookup
+KNOWN_CYCLES: set[frozenset[str]] = set()
+KNOWN_SQL_IN_ENDPOINTS: set[str] = set()
 RANK = {"service": 4, "compose": 3, "domain": 2, "core": 1}
 
 Graph = Mapping[str, set[str]]

@@ -14,7 +14,7 @@ def cmd_import_can(args: argparse.Namespace) -> int:
     from pipelines.can.logs import read_can_log_report
     from service.admin.service import truck
     from service.db import get_engine, session_scope
-    from service.ingest.can import import_frames
+    from service.ingest.service import import_frames
     from service.settings import get_settings
 
     frames, report = read_can_log_report(args.file, args.format, args.channel)
@@ -37,8 +37,7 @@ def cmd_import_can(args: argparse.Namespace) -> int:
 def cmd_redecode(args: argparse.Namespace) -> int:
     from service.db import get_engine, session_scope
     from service.errors import NotFound
-    from service.ingest.can import redecode_trip
-    from service.ingest.service import enqueue_pipeline
+    from service.ingest.service import enqueue_pipeline, redecode_trip
     from service.params import parse_id
     from service.trips.repository import get_trip
 
