@@ -47,3 +47,4 @@ ACCEL_LAT_MPS2: Final = "accel_lat_mps2"  # filtered lateral acceleration [m/s²
 STATE_A: Final = "state_a"  # Group A state (Table 2-5): accelerating|constant|decelerating|stationary
 STATE_B: Final = "state_b"  # Group B state (Table 2-6): braking|cruise|accelerator|coasting ('' when stationary)
 ENGINE_ON: Final = "engine_on"  # bool: engine running (engine speed > 0 or ignition on)
+PTO: Final = "pto"  # PTO engaged: 1.0 engaged, 0.0 off, NaN no PTO signal logged (FMS CCVS1 PTO state)

@@ -12,7 +12,7 @@ Thresholds live in one frozen :class:`TripConfig` with thesis defaults.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -274,10 +274,34 @@ def run_trip(
     return TripResult(frame, summary, status, seg.table, states.shares_a, states.shares_b, junctions.events)
 
 
-def missing_results(status: Mapping[str, StepStatus], totals: Totals) -> dict[str, Missing]:
+#: result key in ``summary.missing`` → the raw signal it needs (a report figure from it is "not measured"
+#: for a trip without the signal: pedal shares, cruise use, braking, fuel rate per band, PTO time)
+SIGNAL_RESULTS: dict[str, str] = {
+    "pedal": "accel_pedal",
+    "cruise": "cruise_active",
+    "brake": "brake_switch",
+    "fuel_rate": "fuel_rate",
+    "pto": "pto_state",
+    "engine_torque": "engine_torque",
+}
+
+
+def missing_results(
+    status: Mapping[str, StepStatus], totals: Totals, logged: Iterable[str] | None = None
+) -> dict[str, Missing]:
     """Every result that is not measured, with its reason: skipped/failed steps, steps done only in part (a
-    qualifier with a reason: Group B without pedal, junctions without a map), and fuel without a signal."""
+    qualifier with a reason: Group B without pedal, junctions without a map), fuel without a signal, and
+    (given the ``logged`` signal names) each :data:`SIGNAL_RESULTS` signal the trip did not log."""
     out = {k: Missing(s.reason or Reason.STEP_ERROR, s.detail) for k, s in status.items() if not s.ok}
+    if logged is not None:
+        have = set(logged)
+        out.update(
+            {
+                k: Missing(Reason.NO_SIGNAL, f"no {sig} signal logged")
+                for k, sig in SIGNAL_RESULTS.items()
+                if sig not in have
+            }
+        )
     out.update({k: Missing(s.reason, s.detail) for k, s in status.items() if s.ok and s.reason is not None})
     if totals.fuel_used_l is None:
         if totals.fuel_source is None:
@@ -336,7 +360,7 @@ def _summary(
         n_samples=rs.n,
         segment_count=len(seg.table),
         junction_count=len(junctions.events),
-        missing=missing_results(status, totals),
+        missing=missing_results(status, totals, rs.sig.keys()),
         junction_method=junctions.method,
         junction_map=junctions.map_name,
         elevation_source=elev.source_name,
@@ -358,6 +382,13 @@ def _summary(
             if sg.i_end > sg.i_start
         ],
     )
+
+
+def _pto_engaged(state: FloatArray) -> FloatArray:
+    """1.0 where the FMS PTO governor state (SPN 976) is an engaged state, 0.0 for off (0) or standby (3, 4),
+    NaN where the signal is not available."""
+    engaged = (state >= 0.5) & (np.abs(state - 3.0) > 0.5) & (np.abs(state - 4.0) > 0.5)
+    return np.where(np.isfinite(state), engaged.astype(np.float64), np.nan)
 
 
 def _frame(
@@ -409,6 +440,7 @@ def _frame(
             C.STATE_A: states.state_a,
             C.STATE_B: states.state_b,
             C.ENGINE_ON: states.engine_on,
+            C.PTO: _pto_engaged(rs.channel("pto_state")),
         },
         columns=list(FRAME_COLUMNS),
         copy=False,

@@ -151,6 +151,7 @@ SIGNALS_USED = (
     "accel_pedal",
     "brake_switch",
     "cruise_active",
+    "pto_state",
     "clutch_switch",
     "engine_torque",
     "retarder_torque",

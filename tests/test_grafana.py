@@ -205,7 +205,7 @@ def test_fleet_panels_agree_with_the_report_api(pg_with_data):
         l100 = conn.execute(text(substitute(panel["targets"][0]["rawSql"], {"fleet": str(fleet.fleet_id)}))).scalar()
     with session_scope(engine) as s:
         rep = svc.report(s, User(0, Role.MANAGER, fleet.fleet_id), "fleet", fleet.fleet_id, None, None)
-    assert l100 == pytest.approx(rep["figures"]["l_per_100km"], rel=1e-9)
+    assert l100 == pytest.approx(rep["figures"]["l_per_100km"]["value"], rel=1e-9)
 
 
 def test_substitute_handles_nested_arguments():

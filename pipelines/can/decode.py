@@ -40,6 +40,7 @@ CANONICAL: Mapping[tuple[str, str], str] = MappingProxyType(
         ("CCVS1", "CruiseControlActive"): "cruise_active",
         ("CCVS1", "BrakeSwitch"): "brake_switch",
         ("CCVS1", "ClutchSwitch"): "clutch_switch",
+        ("CCVS1", "PtoState"): "pto_state",
         ("EEC1", "ActualEnginePercentTorque"): "engine_torque",
         ("EEC1", "EngineSpeed"): "engine_speed",
         ("EEC2", "AcceleratorPedalPosition1"): "accel_pedal",

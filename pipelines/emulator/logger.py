@@ -13,6 +13,8 @@ logger produces a :class:`pipelines.tripdata.RawTrip` in wire units at each sign
   ~10 m, §2.2.3), bearing and speed noise. Phone accelerometer at 100 Hz, calibrated to vehicle axes:
   longitudinal specific force ``a + g sin θ``, lateral ``v² κ`` (left positive — the path curvature of
   §2.3.2), vertical ``g cos θ``, each with vibration noise and a small residual misalignment.
+* The PTO governor state of CCVS1 (``pto_state``): 5 (set) while the delivery's discharge compressor runs
+  on the PTO, 0 (off) otherwise.
 * Ignition on at the start and off at the end; occasional logger outages (gaps) in which no signal
   (ignition events excepted) is recorded.
 
@@ -181,6 +183,9 @@ def log_trip(
     for sig, col in (("clutch_switch", "clutch_open"), ("brake_switch", "brake"), ("cruise_active", "cruise")):
         t = grid(rate[sig])
         out[sig] = (t, prev(t, col).round())
+    # FMS CCVS1 PTO governor state (SPN 976): 5 "set" while the discharge compressor runs, else 0 "off"
+    t = grid(rate["pto_state"])
+    out["pto_state"] = (t, np.where(prev(t, "pto") > 0.5, 5.0, 0.0))
     t = grid(rate["engine_torque"])
     te = lin(t, "engine_torque_nm")
     out["engine_torque"] = (t, np.clip(np.round(100 * te / engine.full_torque_nm.max()), -125, 125))

@@ -5,7 +5,8 @@ apply; SI units)::
 
     t_s (epoch s), speed_mps, accel_mps2, gear (1–12), clutch_open, traction_force_n (at the road, net of
     driveline inertia), engine_force_n, brake_force_n, retarder_force_n, f_aero_n, f_roll_n, f_grade_n,
-    grade_rad, road_elevation_m, ground_elevation_m, mass_kg, state_a, state_b, cruise, brake,
+    grade_rad, road_elevation_m, ground_elevation_m, mass_kg, state_a, state_b, cruise, pto (the delivery's
+    discharge compressor runs on the PTO; the engine is on for the whole trip), brake,
     pedal_pct, engine_speed_radps, engine_torque_nm, fuel_rate_lph, fuel_used_l (since trip start),
     lat_deg, lon_deg, heading_deg, curvature_1pm, accel_lat_mps2 (v²κ), distance_m, zone, junction_id,
     head_wind_mps (the v_wind of eq. 2.2, positive against the truck)
@@ -140,6 +141,7 @@ def build_truth(
             "state_a": group_a_states(v, c["accel_mps2"]),
             "state_b": group_b_states(v, c["brake"], c["cruise"], c["pedal_pct"]),
             "cruise": c["cruise"] > 0.5,
+            "pto": c["pto"] > 0.5,
             "brake": c["brake"] > 0.5,
             "pedal_pct": c["pedal_pct"],
             "engine_speed_radps": c["engine_speed_radps"],

@@ -24,6 +24,13 @@ SPEED_BANDS_MPS = {"urban": (0.5, 50 / 3.6), "rural": (50 / 3.6, 80 / 3.6), "mot
 HARSH_ACCEL_MPS2 = 1.5  # a > 1.5 m/s² for ≥ 0.5 s
 HARSH_BRAKE_MPS2 = -2.0  # a < −2 m/s² for ≥ 0.5 s
 HIGH_PEDAL_PCT, HIGH_SPEED_MPS = 90.0, 20.0
+#: stationary engine-on time without a PTO signal is *working* (PTO / body equipment) rather than idling
+#: where the 10 s rolling median of the fuel rate exceeds WORKING_FUEL_LPH (about twice the warm idle of a
+#: heavy-truck diesel, 2–3 L/h) or that of the actual engine torque exceeds WORKING_TORQUE_PCT (idling
+#: needs only the engine's own friction); a heuristic, so the idle figures are then marked ``estimated``
+WORKING_FUEL_LPH, WORKING_TORQUE_PCT, WORKING_WINDOW_S = 6.0, 12.0, 10.0
+#: signals a report figure needs (``summary.missing`` key → raw signal, as pipelines.flows.SIGNAL_RESULTS)
+COVERED_SIGNALS = ("pedal", "cruise", "brake", "fuel_rate", "pto", "engine_torque")
 STATES_A = ("accelerating", "constant", "decelerating", "stationary")
 STATES_B = ("braking", "cruise", "accelerator", "coasting")
 
@@ -42,10 +49,36 @@ def _events(mask: np.ndarray, min_len: int) -> int:
     return int(np.count_nonzero(ends - starts >= min_len))
 
 
+def _rolling_median(x: np.ndarray, n: int) -> np.ndarray:
+    from scipy.ndimage import median_filter
+
+    if x.size == 0 or n <= 1:
+        return x
+    return np.asarray(median_filter(np.nan_to_num(x), size=n, mode="nearest"), float)
+
+
+def _logged(frame: pd.DataFrame, missing: Mapping[str, Any], key: str, column: str | None) -> bool:
+    """Whether the trip logged the signal behind ``key``: from ``summary.missing`` (results since the
+    signal entries exist), else (older results) from the frame column having a finite sample."""
+    if key in missing:
+        return False
+    if any(k in missing for k in COVERED_SIGNALS) or column is None or column not in frame:
+        return True
+    return bool(np.isfinite(frame[column].to_numpy(dtype=float)).any())
+
+
 def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: float = C.RATE_HZ) -> dict[str, Any]:
     """Aggregates of one trip's 20 Hz frame (columns of :mod:`pipelines.columns`).
 
-    Samples outside gap-free runs (``valid`` false) are left out of every figure.
+    Samples outside gap-free runs (``valid`` false) are left out of every figure. A figure whose signal the
+    trip did not log (``summary["missing"]``: pedal, cruise, brake, fuel rate, PTO) is ``None`` — never 0 —
+    and ``cov_s`` / ``cov_m`` hold the time and distance over which each signal *was* logged, so a report
+    divides by the covered time only. The assumed (nominal) mass is kept apart: ``mass_assumed``.
+
+    Idle time is stationary engine-on time that is not PTO/working time: with the FMS PTO state (``pto``
+    column) the engaged time is ``pto_s``; without it, stationary engine-on time is classified by fuel rate
+    and engine torque (:data:`WORKING_FUEL_LPH`, :data:`WORKING_TORQUE_PCT`) into idle and ``working_s``,
+    and ``idle_estimated_s`` says how much of the idle time is so estimated.
     """
     dt = 1.0 / rate_hz
     n = len(frame)
@@ -119,7 +152,104 @@ def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: fl
         np.histogram2d(v[nz], pedal[nz], bins=[SPEED_EDGES_MPS, PEDAL_EDGES_PCT])[0].astype(float).tolist()
     )
     out["high_pedal_high_speed_m"] = float(dist_step[(pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)].sum())
+    _coverage(out, frame, summary, valid, v, moving, engine_on, cruise, dist_step, rate_hz)
     return out
+
+
+def _coverage(
+    out: dict[str, Any],
+    frame: pd.DataFrame,
+    summary: Mapping[str, Any],
+    valid: np.ndarray,
+    v: np.ndarray,
+    moving: np.ndarray,
+    engine_on: np.ndarray,
+    cruise: np.ndarray,
+    dist_step: np.ndarray,
+    rate_hz: float,
+) -> None:
+    """Signal coverage, not-measured figures as ``None``, PTO/working time apart from idling (in place)."""
+    dt = 1.0 / rate_hz
+    missing = summary.get("missing") or {}
+    has = {
+        "pedal": _logged(frame, missing, "pedal", C.PEDAL_PCT),
+        "cruise": _logged(frame, missing, "cruise", None),
+        "brake": _logged(frame, missing, "brake", None),
+        "fuel_rate": _logged(frame, missing, "fuel_rate", C.FUEL_RATE_LPH),
+        "pto": C.PTO in frame and bool(np.isfinite(frame[C.PTO].to_numpy(dtype=float)).any()),
+        "engine_torque": _logged(frame, missing, "engine_torque", C.ENGINE_TORQUE_PCT),
+    }
+    engine_measured = summary.get("engine_on_source") not in ("valid_speed",)
+    moving_s = float(moving.sum() * dt)
+    out["signals"] = {k: 1.0 for k, ok in has.items() if ok}
+    out["missing_n"] = {k: 1.0 for k, ok in has.items() if not ok}
+    if out["fuel_used_l"] is None:
+        out["missing_n"]["fuel"] = 1.0
+    if not engine_measured:
+        out["missing_n"]["engine_on"] = 1.0
+    out["cov_s"] = {k: (moving_s if ok else 0.0) for k, ok in has.items() if k not in ("pto", "engine_torque")}
+    out["cov_m"] = {"fuel": out["distance_m"] if out["fuel_used_l"] is not None else 0.0}
+    bm = out["band_m"]
+    out["cov_band_m"] = {f"cruise.{b}": (bm[b] if has["cruise"] else 0.0) for b in bm} | {
+        f"fuel_rate.{b}": (bm[b] if has["fuel_rate"] else 0.0) for b in bm
+    }
+    mass_assumed = summary.get("mass_method") == "nominal"
+    out["mass_assumed"] = 1.0 if mass_assumed else 0.0
+    out["n_mass_assumed"] = 1 if mass_assumed else 0
+    out["fuel_with_mass_l"] = out["fuel_used_l"] if not mass_assumed else None
+    if not (has["pedal"] and has["brake"] and has["cruise"]):
+        out["state_b_s"] = None
+        out["state_b_m"] = None
+    if not has["pedal"]:
+        for k in ("pedal_hist", "speed_pedal_hist", "speed_pedal_nonzero_hist", "high_pedal_high_speed_s"):
+            out[k] = None
+        out["high_pedal_high_speed_m"] = None
+        out["high_pedal_high_speed_fuel_l"] = None
+    brake = np.nan_to_num(frame[C.BRAKE].to_numpy()[valid]).astype(bool) if C.BRAKE in frame else np.zeros(v.size, bool)
+    if has["cruise"]:
+        out["cruise_s"] = float((moving & cruise & ~brake).sum() * dt)
+    else:
+        for k in ("cruise_by_speed", "cruise_by_accel", "cruise_band_m", "cruise_band_fuel_l"):
+            out[k] = None
+    if not has["fuel_rate"]:
+        out["band_fuel_l"] = None
+    # stationary engine-on time: PTO (signal) / working (estimated) / idle
+    stat_on = engine_on & ~moving
+    win = max(int(WORKING_WINDOW_S * rate_hz), 1)
+    if has["pto"]:
+        pto = np.nan_to_num(frame[C.PTO].to_numpy(dtype=float)[valid]) > 0.5
+        working = stat_on & pto
+        out["pto_s"] = float(working.sum() * dt)
+        out["working_s"] = 0.0
+        method = "pto_signal"
+    else:
+        fr = frame[C.FUEL_RATE_LPH].to_numpy(dtype=float)[valid] if has["fuel_rate"] else np.full(v.size, np.nan)
+        tq = (
+            frame[C.ENGINE_TORQUE_PCT].to_numpy(dtype=float)[valid] if has["engine_torque"] else np.full(v.size, np.nan)
+        )
+        busy = np.zeros(v.size, bool)
+        if has["fuel_rate"]:
+            busy |= _rolling_median(fr, win) > WORKING_FUEL_LPH
+        if has["engine_torque"]:
+            busy |= _rolling_median(tq, win) > WORKING_TORQUE_PCT
+        working = stat_on & busy
+        out["pto_s"] = None
+        out["working_s"] = float(working.sum() * dt)
+        method = "estimated" if (has["fuel_rate"] or has["engine_torque"]) else "unclassified"
+    idle = stat_on & ~working
+    out["stationary_on_s"] = float(stat_on.sum() * dt)
+    out["idle_s"] = float(idle.sum() * dt) if engine_measured else None
+    out["idle_estimated_s"] = float(idle.sum() * dt) if engine_measured and method != "pto_signal" else 0.0
+    out["idle_unclassified_s"] = float(idle.sum() * dt) if engine_measured and method == "unclassified" else 0.0
+    out["cov_s"]["engine_on"] = out["engine_on_s"] if engine_measured else 0.0
+    if has["fuel_rate"]:
+        frate = np.nan_to_num(frame[C.FUEL_RATE_LPH].to_numpy(dtype=float)[valid]) * dt / 3600.0
+        out["idle_fuel_l"] = float(frate[idle].sum())
+        out["working_fuel_l"] = float(frate[working].sum())
+        out["cov_s"]["idle_fuel"] = out["idle_s"] or 0.0
+    else:
+        out["idle_fuel_l"] = None
+        out["working_fuel_l"] = None
 
 
 def _add(a: Any, b: Any) -> Any:

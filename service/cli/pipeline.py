@@ -97,11 +97,31 @@ def cmd_pipeline_show(args: argparse.Namespace) -> int:
         print(f"  {doc['message']}")
         return 0
     sm = doc["summary"]
+    missing = sm.get("missing") or {}
     for k in ("distance_m", "duration_s", "engine_on_s", "fuel_used_l", "l_per_100km", "mass_kg", "mass_method"):
-        print(f"  {k}: {sm.get(k)}")
+        v = sm.get(k)
+        if v is None:
+            why = (missing.get("fuel") or {}).get("detail") if k in ("fuel_used_l", "l_per_100km") else None
+            print(f"  {k}: not measured" + (f" ({why})" if why else ""))
+        elif k == "mass_kg" and sm.get("mass_method") == "nominal":
+            print(f"  {k}: {v} (assumed: nominal mass, not measured)")
+        else:
+            print(f"  {k}: {v}")
     print(f"  gaps: {len(sm.get('gaps') or [])}")
-    print("  group A:", ", ".join(f"{k} {(v.get('share') or 0):.1%}" for k, v in doc["state_a"].items()))
-    print("  group B:", ", ".join(f"{k} {(v.get('share') or 0):.1%}" for k, v in doc["state_b"].items()))
+    no_b = [k for k in ("pedal", "brake", "cruise") if k in missing]
+
+    def share(v: dict[str, Any], unmeasured: bool) -> str:
+        x = v.get("share")
+        return "not measured" if unmeasured or x is None else f"{x:.1%}"
+
+    print("  group A:", ", ".join(f"{k} {share(v, False)}" for k, v in doc["state_a"].items()))
+    print(
+        "  group B:",
+        ", ".join(f"{k} {share(v, bool(no_b))}" for k, v in doc["state_b"].items())
+        + (f" (no {', '.join(no_b)} signal)" if no_b else ""),
+    )
+    for k, m in missing.items():
+        print(f"  not measured: {k}: {m.get('detail')}")
     print(f"  segments: {doc['segment_count']}, junction events: {len(doc['junctions'])}")
     for step, st in doc["steps"].items():
         print(f"  step {step}: {st}")

@@ -1,7 +1,8 @@
-"""Report figures as PNG or SVG (matplotlib, Agg backend), in the style of thesis Figs 2-30…2-38.
+"""Report charts as PNG or SVG (matplotlib, Agg backend) for the manager pages (thesis Figs 2-30…2-38 in
+manager units: speed in km/h, histograms as % of driving time).
 
 Every chart is drawn from a report document (:func:`service.reports.service.report`), so a chart shows
-exactly the numbers of the JSON report.
+exactly the numbers of the JSON report; a figure that was not measured is drawn as "not measured", never 0.
 """
 
 from __future__ import annotations
@@ -34,22 +35,55 @@ class ChartName(StrEnum):
     fuel_trend = "fuel_trend"  # weekly L/100 km of the subject's fleet period
 
 
-def _pie(ax: Any, shares: Mapping[str, float], title: str) -> None:
-    labels = [k for k, v in shares.items() if v > 0]
-    vals = [shares[k] for k in labels]
-    if not vals:
-        ax.text(0.5, 0.5, "no data", ha="center", va="center")
-        ax.axis("off")
+NOT_MEASURED = "not measured"
+
+
+def _value(x: Any) -> float | None:
+    """The value of a report ``Figure`` (or a plain number)."""
+    if isinstance(x, Mapping):
+        v = x.get("value")
+        return float(v) if v is not None else None
+    return float(x) if x is not None else None
+
+
+def _reason(shares: Mapping[str, Any]) -> str:
+    for v in shares.values():
+        if isinstance(v, Mapping) and v.get("reason"):
+            return str(v["reason"])
+    return ""
+
+
+def _blank(ax: Any, text: str) -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", wrap=True)
+    ax.axis("off")
+
+
+def _pie(ax: Any, shares: Mapping[str, Any], title: str) -> None:
+    vals = {k: _value(v) for k, v in shares.items()}
+    if any(v is None for v in vals.values()):
+        _blank(ax, f"{NOT_MEASURED}: {_reason(shares)}")
+    elif not any((v or 0.0) > 0 for v in vals.values()):
+        _blank(ax, "no data")
     else:
-        ax.pie(vals, labels=labels, autopct="%1.0f%%", startangle=90, counterclock=False)
+        labels = [k for k, v in vals.items() if (v or 0.0) > 0]
+        ax.pie([vals[k] for k in labels], labels=labels, autopct="%1.0f%%", startangle=90, counterclock=False)
     ax.set_title(title)
 
 
-def _bars(ax: Any, edges: list[float], pdf: list[float], xlabel: str, title: str) -> None:
-    e = np.asarray(edges)
-    ax.bar(e[:-1], pdf, width=np.diff(e), align="edge", edgecolor="k", linewidth=0.3)
+def _bars(
+    ax: Any, edges: list[float], pdf: list[float], xlabel: str, title: str, scale: float = 1.0, what: str = ""
+) -> None:
+    """A histogram as percent of time per bin (density × bin width × 100); ``scale`` converts the edges
+    (3.6: m/s → km/h); an empty ``pdf`` is a signal that was not measured."""
+    if not pdf:
+        _blank(ax, f"{NOT_MEASURED}{': ' + what if what else ''}")
+        ax.set_title(title)
+        return
+    e = np.asarray(edges, float)
+    share = 100.0 * np.asarray(pdf, float) * np.diff(e)
+    ax.bar(e[:-1] * scale, share, width=np.diff(e) * scale, align="edge", edgecolor="k", linewidth=0.3)
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("probability density")
+    ax.set_ylabel("% of driving time")
     ax.set_title(title)
     ax.grid(alpha=0.3)
 
@@ -60,62 +94,90 @@ def _draw(name: ChartName, doc: Mapping[str, Any], fig: Figure) -> None:
     ax = fig.add_subplot(1, 1, 1)
     who = doc["subject"]["name"] or f"{doc['subject']['kind']} {doc['subject']['id']}"
     draw: dict[ChartName, Callable[[], None]] = {
-        ChartName.state_a: lambda: _pie(ax, f["state_a_share"], f"Group A states (% of engine-on time) — {who}"),
-        ChartName.state_b: lambda: _pie(ax, f["state_b_share"], f"Group B states (% of non-stationary time) — {who}"),
+        ChartName.state_a: lambda: _pie(
+            ax, f["state_a_share"], f"Accelerating, steady, slowing, stopped (% of engine time) — {who}"
+        ),
+        ChartName.state_b: lambda: _pie(
+            ax, f["state_b_share"], f"Braking, cruise, pedal, coasting (% of driving time) — {who}"
+        ),
         ChartName.speed_pdf: lambda: _bars(
-            ax, e["speed_mps"], f["speed_pdf"], "vehicle speed [m/s]", f"Speed PDF given non-zero speed — {who}"
+            ax, e["speed_mps"], f["speed_pdf"], "speed [km/h]", f"Speed while moving — {who}", 3.6
         ),
         ChartName.accel_pdf: lambda: _bars(
-            ax, e["accel_mps2"], f["accel_pdf"], "acceleration [m/s²]", f"Acceleration PDF — {who}"
+            ax, e["accel_mps2"], f["accel_pdf"], "acceleration [m/s²]", f"Acceleration while moving — {who}"
         ),
         ChartName.pedal_pdf: lambda: _bars(
-            ax, e["pedal_pct"], f["pedal_pdf"], "pedal position [%]", f"Pedal PDF given non-zero pedal — {who}"
+            ax,
+            e["pedal_pct"],
+            f["pedal_pdf"],
+            "accelerator pedal [%]",
+            f"Accelerator pedal when pressed — {who}",
+            what="no accelerator pedal signal",
         ),
         ChartName.cruise_speed: lambda: _bars(
             ax,
             e["speed_mps"],
             f["cruise_speed_pdf"],
-            "vehicle speed [m/s]",
-            f"Cruise control with speed, given non-zero speed — {who}",
+            "speed [km/h]",
+            f"Cruise control use by speed — {who}",
+            3.6,
+            "no cruise control signal",
         ),
         ChartName.cruise_accel: lambda: _bars(
             ax,
             e["accel_mps2"],
             f["cruise_accel_pdf"],
             "acceleration [m/s²]",
-            f"Cruise control with acceleration, given non-zero speed — {who}",
-        ),
-        ChartName.mass_pdf: lambda: _bars(
-            ax,
-            [x / 1000 for x in f["mass"]["edges_kg"]],
-            [p * 1000 for p in f["mass"]["pdf"]],
-            "gross mass [t]",
-            f"Gross mass PDF (n={f['mass']['n']}) — {who}",
+            f"Cruise control use by acceleration — {who}",
+            what="no cruise control signal",
         ),
     }
     if name in draw:
         draw[name]()
+    elif name == ChartName.mass_pdf:
+        m = f["mass"]
+        if not m["n"]:
+            _blank(ax, f"{NOT_MEASURED}: {m.get('reason') or 'no measured mass'}")
+        else:
+            edges = np.asarray(m["edges_kg"], float)
+            share = 100.0 * np.asarray(m["pdf"], float) * np.diff(edges)
+            ax.bar(edges[:-1] / 1000, share, width=np.diff(edges) / 1000, align="edge", edgecolor="k", linewidth=0.3)
+            ax.set_xlabel("gross mass [t]")
+            ax.set_ylabel("% of trips")
+            ax.grid(alpha=0.3)
+        ax.set_title(f"Gross mass of the trips (n={m['n']}) — {who}")
     elif name == ChartName.speed_pedal:
         z = np.asarray(f["speed_pedal_pdf"], float)
-        pos = z[z > 0]
-        norm = LogNorm(vmin=float(pos.min()), vmax=float(pos.max())) if pos.size and pos.max() > pos.min() else None
-        mesh = ax.pcolormesh(
-            e["speed_mps"], e["pedal_pct"], np.ma.masked_less_equal(z.T, 0.0), cmap="viridis", shading="flat", norm=norm
-        )
-        fig.colorbar(mesh, ax=ax, label="probability density [1/(m/s·%)]")
-        ax.set_xlabel("vehicle speed [m/s]")
-        ax.set_ylabel("pedal position [%]")
-        ax.set_title(f"Speed × pedal PDF given non-zero pedal — {who}")
+        if z.size == 0:
+            _blank(ax, f"{NOT_MEASURED}: no accelerator pedal signal")
+        else:
+            share = 100.0 * z * np.outer(np.diff(e["speed_mps"]), np.diff(e["pedal_pct"]))
+            pos = share[share > 0]
+            norm = LogNorm(vmin=float(pos.min()), vmax=float(pos.max())) if pos.size and pos.max() > pos.min() else None
+            mesh = ax.pcolormesh(
+                np.asarray(e["speed_mps"]) * 3.6,
+                e["pedal_pct"],
+                np.ma.masked_less_equal(share.T, 0.0),
+                cmap="viridis",
+                shading="flat",
+                norm=norm,
+            )
+            fig.colorbar(mesh, ax=ax, label="% of pedal time")
+            ax.set_xlabel("speed [km/h]")
+            ax.set_ylabel("accelerator pedal [%]")
+        ax.set_title(f"Pedal by speed — {who}")
     elif name == ChartName.fuel_trend:
         weeks = doc.get("weekly") or []
-        xs = [w["week"] for w in weeks]
-        ys = [w["l_per_100km"] if w["l_per_100km"] is not None else np.nan for w in weeks]
-        ax.plot(xs, ys, marker="o")
-        ax.set_ylabel("fuel [L/100 km]")
-        ax.set_xlabel("week starting")
+        pts: list[tuple[str, float]] = [(w["week"], v) for w in weeks if (v := _value(w["l_per_100km"])) is not None]
+        if not pts:
+            _blank(ax, f"{NOT_MEASURED}: no fuel signal" if weeks else "no data")
+        else:
+            ax.plot([k for k, _ in pts], [v for _, v in pts], marker="o")
+            ax.set_ylabel("fuel [L/100 km]")
+            ax.set_xlabel("week starting")
+            ax.grid(alpha=0.3)
+            fig.autofmt_xdate()
         ax.set_title(f"Weekly fuel consumption — {who}")
-        ax.grid(alpha=0.3)
-        fig.autofmt_xdate()
 
 
 def render(name: str | ChartName, doc: Mapping[str, Any], fmt: Literal["png", "svg"]) -> bytes:

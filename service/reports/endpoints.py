@@ -15,13 +15,27 @@ from service.params import Id, parse_time
 from service.reports import service as svc
 from service.reports.charts import ChartName
 from service.reports.schemas import MePublic, RankingPublic, ReportPublic
-from service.schemas import also_as, file_response
+from service.schemas import file_response
+from service.tables import XLSX_MEDIA_TYPE
 
 router = APIRouter(tags=["reports"])
 
 From = Annotated[str | None, Query(alias="from", description="period start, epoch s or ISO 8601 (inclusive)")]
 To = Annotated[str | None, Query(description="period end, epoch s or ISO 8601 (exclusive)")]
-Format = Annotated[Literal["json", "csv"], Query(description="json (default) or csv (section,key,value)")]
+Format = Annotated[
+    Literal["json", "csv", "xlsx"],
+    Query(
+        description="json (default), csv or xlsx: a wide table, one row per driver (fleet report: one row per "
+        "driver and a fleet total row); not-measured figures read 'not measured', never 0"
+    ),
+]
+IncludeAssumed = Annotated[
+    bool,
+    Query(
+        description="include trips whose gross mass is only assumed (nominal) in mass statistics, t·km and "
+        "per-t·km figures (marked 'assumed'); by default they are left out"
+    ),
+]
 CompareTo = Annotated[
     Id | None, Query(description="another driver of the fleet: adds the Welch t-test of trip masses (Table 2-8)")
 ]
@@ -32,7 +46,21 @@ acceleration and pedal (Figs 2-33…2-35); speed × pedal (Fig 2-36); cruise con
 (Figs 2-37/2-38); gross mass statistics (Table 2-8); harsh events per 100 km; the mass-and-route-adjusted
 fuel figure; coaching findings (driver reports). An empty period gives a valid report with
 `has_data: false`."""
-CSV_RESPONSE = also_as("text/csv", "JSON report or CSV")
+CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
+    200: {
+        "content": {
+            "text/csv": {"schema": {"type": "string"}},
+            XLSX_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}},
+        },
+        "description": "JSON, or a wide CSV / XLSX table",
+    }
+}
+
+
+def _download(body: bytes, media_type: str, name: str, fmt: str) -> Response:
+    return Response(
+        body, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{name}.{fmt}"'}
+    )
 
 
 def _report(
@@ -44,18 +72,16 @@ def _report(
     to: str | None,
     fmt: str,
     compare_to: int | None = None,
+    include_assumed_mass: bool = False,
 ) -> Any:
     from_s, to_s = parse_time(from_, "from"), parse_time(to, "to")
-    if fmt == "csv":
-        doc = svc.report(session, user, kind, subject_id, from_s, to_s, compare_to)
-        return Response(
-            svc.report_csv(doc),
-            media_type="text/csv",
-            headers={"Content-Disposition": f'attachment; filename="{kind}-{subject_id}-report.csv"'},
-        )
+    if fmt in ("csv", "xlsx"):
+        body, media = svc.report_export(session, user, kind, subject_id, from_s, to_s, fmt, include_assumed_mass)
+        return _download(body, media, f"{kind}-{subject_id}-report", fmt)
     # serialised once per cached period (validated against ReportPublic there)
     return Response(
-        svc.report_json(session, user, kind, subject_id, from_s, to_s, compare_to), media_type="application/json"
+        svc.report_json(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass),
+        media_type="application/json",
     )
 
 
@@ -74,8 +100,9 @@ def driver_report(
     to: To = None,
     format: Format = "json",
     compare_to: CompareTo = None,
+    include_assumed_mass: IncludeAssumed = False,
 ) -> Any:
-    return _report(session, user, "driver", driver_id, from_, to, format, compare_to)
+    return _report(session, user, "driver", driver_id, from_, to, format, compare_to, include_assumed_mass)
 
 
 @router.get(
@@ -86,9 +113,15 @@ def driver_report(
     description=REPORT_DOC,
 )
 def truck_report(
-    truck_id: Id, session: SessionDep, user: Reader, from_: From = None, to: To = None, format: Format = "json"
+    truck_id: Id,
+    session: SessionDep,
+    user: Reader,
+    from_: From = None,
+    to: To = None,
+    format: Format = "json",
+    include_assumed_mass: IncludeAssumed = False,
 ) -> Any:
-    return _report(session, user, "truck", truck_id, from_, to, format)
+    return _report(session, user, "truck", truck_id, from_, to, format, None, include_assumed_mass)
 
 
 @router.get(
@@ -99,22 +132,45 @@ def truck_report(
     description=REPORT_DOC,
 )
 def fleet_report(
-    fleet_id: Id, session: SessionDep, user: Reader, from_: From = None, to: To = None, format: Format = "json"
+    fleet_id: Id,
+    session: SessionDep,
+    user: Reader,
+    from_: From = None,
+    to: To = None,
+    format: Format = "json",
+    include_assumed_mass: IncludeAssumed = False,
 ) -> Any:
-    return _report(session, user, "fleet", fleet_id, from_, to, format)
+    return _report(session, user, "fleet", fleet_id, from_, to, format, None, include_assumed_mass)
 
 
 @router.get(
     "/v1/fleets/{fleet_id}/ranking",
     response_model=RankingPublic,
+    responses=CSV_RESPONSE,
     summary="The fleet's drivers ranked on mass-and-route-adjusted fuel",
 )
-def fleet_ranking(fleet_id: Id, session: SessionDep, user: Reader, from_: From = None, to: To = None) -> Response:
+def fleet_ranking(
+    fleet_id: Id,
+    session: SessionDep,
+    user: Reader,
+    from_: From = None,
+    to: To = None,
+    format: Format = "json",
+    include_assumed_mass: IncludeAssumed = False,
+) -> Response:
     """Ranked lowest adjusted L/100 km first (the L/100 km each driver would have on the fleet's average
     work, from the fleet's fuel per tonne-km in each speed band); raw L/100 km, L/100 t·km, mean mass and
-    speed-band shares alongside, and how comparable the drivers' work was."""
+    speed-band shares alongside, and how comparable the drivers' work was. ``format=csv|xlsx``: one row
+    per driver."""
+    from_s, to_s = parse_time(from_, "from"), parse_time(to, "to")
+    if format in ("csv", "xlsx"):
+        from service.tables import export
+
+        doc = svc.ranking(session, user, fleet_id, from_s, to_s, include_assumed_mass)
+        body, media = export(svc.ranking_rows(doc), format, "ranking")
+        return _download(body, media, f"fleet-{fleet_id}-ranking", format)
     return Response(
-        svc.ranking_json(session, user, fleet_id, parse_time(from_, "from"), parse_time(to, "to")),
+        svc.ranking_json(session, user, fleet_id, from_s, to_s, include_assumed_mass),
         media_type="application/json",
     )
 

@@ -1,10 +1,38 @@
-"""Pydantic schemas of the report API (documented in OpenAPI). Units: SI, shares as fractions 0–1."""
+"""Pydantic schemas of the report API (documented in OpenAPI). Units: SI, shares as fractions 0–1.
+
+Every report and ranking figure is a :class:`Figure`: its value, unit and whether it is measured, missing
+(null, never 0), assumed or estimated."""
 
 from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
+
+FigureStatus = Literal["measured", "missing", "assumed", "estimated"]
+
+
+class Figure(BaseModel):
+    """One report figure with its provenance — the one type for every figure of reports and rankings.
+
+    * ``measured``: from logged signals (over the trips that logged them; ``reason`` then says how many
+      trips lacked the signal, if any)
+    * ``missing``: ``value`` is null — the inputs were not logged (e.g. a GPS-only phone trip has no fuel,
+      cruise, pedal or brake signal); shown as "not measured", never as 0
+    * ``assumed``: computed from an assumed input (the nominal 40 t mass, a default truck spec)
+    * ``estimated``: from a heuristic (e.g. idle vs PTO work split by fuel rate without a PTO signal)
+    """
+
+    value: float | None = Field(description="null when not measured")
+    status: FigureStatus
+    reason: str | None = Field(None, description="why missing / how assumed or estimated / partial coverage")
+    unit: str = Field(description="unit of value (SI; shares as fractions 0-1)")
+
+    @model_validator(mode="after")
+    def _missing_is_null(self) -> Figure:
+        if (self.value is None) != (self.status == "missing"):
+            raise ValueError("a figure is null exactly when its status is 'missing'")
+        return self
 
 
 class Subject(BaseModel):
@@ -24,8 +52,13 @@ class Period(BaseModel):
 
 
 class MassStatistics(BaseModel):
-    """Gross mass statistics (thesis Table 2-8) and the PDF over 0.5 t bins (Fig 2-30)."""
+    """Gross mass statistics (thesis Table 2-8) and the PDF over 0.5 t bins (Fig 2-30).
 
+    Nominal (assumed) masses are left out unless the request includes them (``status: assumed``)."""
+
+    status: FigureStatus = "measured"
+    reason: str | None = None
+    n_assumed: int = Field(0, description="trips whose assumed nominal mass is included")
     n: int = Field(description="trips with a mass")
     mean_kg: float | None
     median_kg: float | None
@@ -36,47 +69,56 @@ class MassStatistics(BaseModel):
 
 
 class Figures(BaseModel):
-    """Every figure of the report (thesis §2.3.4)."""
+    """Every figure of the report; each scalar is a :class:`Figure` (value, status, reason, unit)."""
 
     n_trips: int
-    distance_km: float
-    driving_time_s: float = Field(description="time with speed ≥ 0.5 m/s")
-    engine_on_s: float
-    duration_s: float
-    fuel_used_l: float | None
-    l_per_100km: float | None
-    l_per_100tkm: float | None = Field(description="mass-normalised fuel, L per 100 tonne-km")
-    co2_kg: float | None = Field(description="tank-to-wheel CO2, 2.67 kg/L (EN 16258)")
-    tonne_km: float
-    idle_s: float = Field(description="stationary with the engine on")
-    idle_share: float = Field(description="idle time / engine-on time")
-    idle_fuel_l: float | None
-    state_a_share: dict[str, float] = Field(description="Group A shares of engine-on time (Fig 2-31)")
-    state_b_share: dict[str, float] = Field(description="Group B shares of non-stationary time (Fig 2-32)")
-    speed_pdf: list[float] = Field(description="PDF of speed given non-zero speed, per m/s (Fig 2-33)")
-    accel_pdf: list[float] = Field(description="PDF of acceleration, per m/s² (Fig 2-34)")
-    pedal_pdf: list[float] = Field(description="PDF of pedal given non-zero pedal, per % (Fig 2-35)")
+    distance_km: Figure
+    driving_time_s: Figure = Field(description="time with speed ≥ 0.5 m/s (1.8 km/h)")
+    engine_on_s: Figure
+    duration_s: Figure
+    fuel_used_l: Figure
+    l_per_100km: Figure = Field(description="over the distance of the trips with a fuel signal")
+    l_per_100tkm: Figure = Field(description="mass-normalised fuel, L per 100 tonne-km (measured masses only)")
+    co2_kg: Figure = Field(description="tank-to-wheel CO2, 2.67 kg/L (EN 16258)")
+    tonne_km: Figure
+    idle_s: Figure = Field(description="stationary with the engine on, PTO / working time excluded")
+    idle_share: Figure = Field(description="idle time / engine-on time (PTO / working time excluded)")
+    idle_fuel_l: Figure
+    pto_s: Figure = Field(description="stationary engine-on time with the PTO engaged (FMS PTO state)")
+    working_s: Figure = Field(
+        description="stationary engine-on time classified as working (no PTO signal; fuel rate / engine torque)"
+    )
+    state_a_share: dict[str, Figure] = Field(description="Group A shares of engine-on time")
+    state_b_share: dict[str, Figure] = Field(description="Group B shares of driving time (needs pedal, brake, cruise)")
+    state_b_distance_share: dict[str, Figure] = Field(description="Group B shares of distance")
+    speed_pdf: list[float] = Field(description="PDF of speed given non-zero speed, per m/s")
+    accel_pdf: list[float] = Field(description="PDF of acceleration, per m/s²")
+    pedal_pdf: list[float] = Field(description="PDF of pedal given non-zero pedal, per % ([] when not measured)")
     speed_pedal_pdf: list[list[float]] = Field(
-        description="bivariate PDF [speed bin][pedal bin] given non-zero pedal (Fig 2-36)"
+        description="bivariate PDF [speed bin][pedal bin] given non-zero pedal ([] when not measured)"
     )
     cruise_speed_pdf: list[float] = Field(
-        description="cruise density vs speed given non-zero speed (Fig 2-37); "
-        "the area is the cruise share of moving time"
+        description="cruise density vs speed given non-zero speed; the area is the cruise share of moving time "
+        "([] when not measured)"
     )
-    cruise_accel_pdf: list[float] = Field(description="cruise density vs acceleration (Fig 2-38)")
-    cruise_share_time: float
-    cruise_share_by_band: dict[str, float | None] = Field(description="cruise share of distance per speed band")
-    high_pedal_high_speed_share: float = Field(description="share of driving time with pedal > 90 % above 20 m/s")
-    harsh_accel_per_100km: float | None
-    harsh_brake_per_100km: float | None
-    band_distance_share: dict[str, float] = Field(description="urban (<50 km/h), rural, motorway (>80 km/h) shares")
+    cruise_accel_pdf: list[float] = Field(description="cruise density vs acceleration ([] when not measured)")
+    cruise_share_time: Figure = Field(description="cruise engaged (not braking), share of driving time")
+    cruise_share_by_band: dict[str, Figure] = Field(description="cruise share of distance per speed band")
+    high_pedal_high_speed_share: Figure = Field(description="share of driving time with pedal > 90 % above 72 km/h")
+    harsh_accel_per_100km: Figure = Field(description="accelerations > 1.5 m/s² for ≥ 0.5 s, per 100 km")
+    harsh_brake_per_100km: Figure = Field(description="decelerations > 2 m/s² for ≥ 0.5 s, per 100 km")
+    band_distance_share: dict[str, Figure] = Field(description="urban (<50 km/h), rural, motorway (>80 km/h) shares")
     mass: MassStatistics
+    coverage: dict[str, Figure] = Field(
+        default_factory=dict, description="share of driving time (distance, trips) each signal was logged for"
+    )
 
 
 class Finding(BaseModel):
     """A coaching item: what to change, the estimated saving and the evidence behind it."""
 
-    kind: Literal["cruise_control", "high_pedal", "idling"]
+    kind: Literal["cruise_control", "high_pedal", "idling", "harsh_braking", "harsh_acceleration"]
+    status: FigureStatus = Field("measured", description="measured, or estimated (idling without a PTO signal)")
     message: str
     saving_l_per_1000km: float = Field(description="estimated from the fleet's own data over the period")
     evidence: dict[str, Any]
@@ -108,9 +150,9 @@ class Comparison(BaseModel):
 class WeekFuel(BaseModel):
     week: str = Field(description="Monday of the ISO week (UTC)")
     distance_km: float
-    fuel_used_l: float
+    fuel_used_l: Figure
     n_trips: int
-    l_per_100km: float | None
+    l_per_100km: Figure
 
 
 class ReportPublic(BaseModel):
@@ -121,7 +163,7 @@ class ReportPublic(BaseModel):
     has_data: bool
     message: str | None = Field(description="why the report is empty, when it is")
     figures: Figures
-    adjusted_l_per_100km: float | None = Field(description="mass-and-route-adjusted fuel figure the ranking uses")
+    adjusted_l_per_100km: Figure = Field(description="mass-and-route-adjusted fuel figure the ranking uses")
     expected_fuel_l: float | None = Field(description="fuel the fleet's average driving would use on this work")
     band_fuel_per_tkm: dict[str, float] = Field(description="fleet fuel per tonne-km per speed band [L/(t·km)]")
     edges: dict[str, list[float]] = Field(description="histogram bin edges (speed m/s, accel m/s², pedal %)")
@@ -144,17 +186,18 @@ class RankedDriver(BaseModel):
     driver_id: int
     name: str
     n_trips: int
-    distance_km: float
-    fuel_used_l: float | None
-    l_per_100km: float | None
-    l_per_100tkm: float | None
-    adjusted_l_per_100km: float | None
-    mean_mass_kg: float | None
-    band_distance_share: dict[str, float]
-    idle_share: float
-    cruise_share_time: float
-    high_pedal_high_speed_share: float
-    harsh_brake_per_100km: float | None
+    distance_km: Figure
+    fuel_used_l: Figure
+    l_per_100km: Figure
+    l_per_100tkm: Figure
+    adjusted_l_per_100km: Figure
+    mean_mass_kg: Figure
+    band_distance_share: dict[str, Figure]
+    idle_share: Figure
+    cruise_share_time: Figure
+    high_pedal_high_speed_share: Figure
+    harsh_accel_per_100km: Figure
+    harsh_brake_per_100km: Figure
 
 
 class RankingPublic(BaseModel):
@@ -164,7 +207,7 @@ class RankingPublic(BaseModel):
     period: Period
     has_data: bool
     message: str | None
-    fleet_l_per_100km: float | None
+    fleet_l_per_100km: Figure
     band_fuel_per_tkm: dict[str, float]
     comparability: Comparability
     drivers: list[RankedDriver]

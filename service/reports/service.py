@@ -42,6 +42,7 @@ from service.errors import InsufficientData, NotFound
 from service.reports import repository as repo
 
 SubjectKind = Literal["driver", "truck", "fleet"]
+FigureStatus = Literal["measured", "missing", "assumed", "estimated"]
 #: tank-to-wheel CO2 of diesel [kg/L] (EN 16258:2012 Table A.1, 2.67 kg CO2e per litre)
 CO2_KG_PER_L = 2.67
 MASS_EDGES_KG = np.arange(20_000.0, 50_001.0, 500.0)  # Fig 2-30 bins (0.5 t)
@@ -61,10 +62,21 @@ def _band(g: Mapping[str, Any], key: str, bands: Iterable[str] = BANDS) -> float
     return float(sum(_f(d.get(b)) for b in bands))
 
 
-def with_band_tonne_km(agg: Mapping[str, Any]) -> dict[str, Any]:
-    """A trip's aggregates plus ``band_tkm`` (tonne-km per speed band, from the trip mass), mergeable."""
+def with_band_tonne_km(agg: Mapping[str, Any], include_assumed_mass: bool = False) -> dict[str, Any]:
+    """A trip's aggregates plus ``band_tkm`` (tonne-km per speed band, from the trip mass), mergeable.
+
+    A trip whose mass is only assumed (the nominal mass: no weighbridge, no estimate) has no mass, no
+    tonne-km and no per-tonne-km fuel unless ``include_assumed_mass`` (then ``n_mass_assumed_included``
+    counts it and those figures are marked ``assumed``)."""
     out = dict(agg)
-    m = agg.get("mass_kg")
+    if agg.get("mass_assumed"):
+        if include_assumed_mass:
+            out["n_mass_assumed_included"] = 1
+            out["fuel_with_mass_l"] = agg.get("fuel_used_l")
+        else:
+            out["mass_kg"] = None
+            out["tonne_km"] = None
+    m = out.get("mass_kg") if agg.get("fuel_used_l") is not None else None  # the work whose fuel was measured
     bm = agg.get("band_m") or {}
     out["band_tkm"] = {b: (_f(m) / 1000.0 * _f(bm.get(b)) / 1000.0 if m is not None else 0.0) for b in BANDS}
     return out
@@ -109,26 +121,36 @@ def build_fleet_period(
     trucks: Mapping[int, str],
     from_s: float | None,
     to_s: float | None,
+    include_assumed_mass: bool = False,
 ) -> FleetPeriod:
     """Merge the period's trip aggregates per driver, per truck, in total and per week (fuel trend)."""
-    aggs = [with_band_tonne_km(r.aggregates) for r in rows]
+    aggs = [with_band_tonne_km(r.aggregates, include_assumed_mass) for r in rows]
     weeks: dict[int | None, dict[str, list[float]]] = {}
     for r, g in zip(rows, aggs, strict=True):
         if g.get("n_samples"):
             for who in {None, r.driver_id}:
-                w = weeks.setdefault(who, {}).setdefault(_week(r.start_s), [0.0, 0.0, 0.0])
+                w = weeks.setdefault(who, {}).setdefault(_week(r.start_s), [0.0, 0.0, 0.0, 0.0, 0.0])
                 w[0] += _f(g.get("distance_m"))
                 w[1] += _f(g.get("fuel_used_l"))
                 w[2] += 1
+                if g.get("fuel_used_l") is not None:  # L/100 km over the distance that has a fuel signal
+                    w[3] += _f(g.get("distance_m"))
+                    w[4] += 1
 
     def table(d: Mapping[str, list[float]]) -> list[dict[str, Any]]:
         return [
             {
                 "week": k,
                 "distance_km": v[0] / 1000,
-                "fuel_used_l": v[1],
+                "fuel_used_l": figure(v[1] if v[4] else None, "L", reason="no fuel signal on any trip of the week"),
                 "n_trips": int(v[2]),
-                "l_per_100km": (v[1] / (v[0] / 1e5) if v[0] > 0 else None),
+                "l_per_100km": figure(
+                    v[1] / (v[3] / 1e5) if v[3] > 0 else None,
+                    "L/100 km",
+                    reason=None if v[4] == v[2] else f"fuel measured on {int(v[4])} of {int(v[2])} trips",
+                )
+                if v[3] > 0
+                else figure(None, "L/100 km", reason="no fuel signal on any trip of the week"),
             }
             for k, v in sorted(d.items())
         ]
@@ -164,7 +186,9 @@ def fit_band_k(
     use = [
         (r, g)
         for r, g in zip(rows, aggs, strict=True)
-        if g.get("n_samples") and sum(_f(v) for v in (g.get("band_fuel_l") or {}).values()) > 0
+        if g.get("n_samples")
+        and sum(_f(v) for v in (g.get("band_fuel_l") or {}).values()) > 0
+        and sum(_f(v) for v in (g.get("band_tkm") or {}).values()) > 0
     ]
     if not use:
         return band_fuel_per_tkm(total)
@@ -209,12 +233,15 @@ class _PeriodCache:
 PERIOD_CACHE = _PeriodCache()
 
 
-def fleet_period(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> FleetPeriod:
+def fleet_period(
+    session: Session, fleet_id: int, from_s: float | None, to_s: float | None, include_assumed_mass: bool = False
+) -> FleetPeriod:
     """The fleet's period, from the cache when the period's trip results have not changed."""
     key = (
         fleet_id,
         from_s,
         to_s,
+        include_assumed_mass,
         session.get_bind().engine.url.render_as_string(),
         *repo.period_stamp(session, fleet_id, from_s, to_s),
     )
@@ -228,6 +255,7 @@ def fleet_period(session: Session, fleet_id: int, from_s: float | None, to_s: fl
         dict(repo.fleet_trucks(session, fleet_id)),
         from_s,
         to_s,
+        include_assumed_mass,
     )
     PERIOD_CACHE.put(key, fp)
     return fp
@@ -299,12 +327,83 @@ def _hist_pdf(g: Mapping[str, Any], key: str, edges: np.ndarray, norm_key: str |
     return (c / (tot * np.diff(edges))).tolist() if tot > 0 else np.zeros_like(c).tolist()
 
 
+#: what a not-measured figure lacks, by ``missing_n`` key of the aggregates (manager wording)
+SIGNAL_WORDS = {
+    "pedal": "accelerator pedal signal",
+    "cruise": "cruise control signal",
+    "brake": "brake switch signal",
+    "fuel_rate": "fuel rate signal",
+    "fuel": "fuel signal",
+    "pto": "PTO signal",
+    "engine_on": "engine speed or ignition signal",
+    "engine_torque": "engine torque signal",
+}
+
+
+def figure(
+    value: float | None,
+    unit: str,
+    status: FigureStatus = "measured",
+    reason: str | None = None,
+) -> dict[str, Any]:
+    """One report figure (the ``Figure`` schema): a value with its unit and status; a ``None`` value is
+    always ``missing`` with a reason, never 0."""
+    if value is None or not np.isfinite(value):
+        return {"value": None, "status": "missing", "reason": reason or "not measured", "unit": unit}
+    return {"value": float(value), "status": status, "reason": reason, "unit": unit}
+
+
+def _legacy(g: Mapping[str, Any]) -> bool:
+    """Aggregates stored before signal coverage was recorded (every signal then counts as logged)."""
+    return g.get("cov_s") is None
+
+
+def _missing_reason(g: Mapping[str, Any], *keys: str) -> str | None:
+    """``not measured: no <signal> on n of N trips`` for the first of ``keys`` some trip lacks."""
+    n_trips = int(g.get("n_trips") or 0)
+    miss = g.get("missing_n") or {}
+    for k in keys:
+        n = round(_f(miss.get(k)))
+        if n:
+            word = SIGNAL_WORDS.get(k, k)
+            return f"no {word}" + (" on any trip" if n >= n_trips else f" on {n} of {n_trips} trips")
+    return None
+
+
+def _covered(g: Mapping[str, Any], key: str, default: float) -> float:
+    """Time or distance over which signal ``key`` was logged (``cov_s``), ``default`` for legacy aggregates."""
+    if _legacy(g):
+        return default
+    return _f((g.get("cov_s") or {}).get(key))
+
+
+def _share(
+    num: float | None, den: float, g: Mapping[str, Any], *keys: str, status: FigureStatus = "measured"
+) -> dict[str, Any]:
+    """``num / den`` as a share figure: missing (with the reason) when the signal was never logged; a
+    partial coverage says over which trips it was measured."""
+    if num is None or den <= 0:
+        return figure(None, "fraction", reason=_missing_reason(g, *keys) or "no data")
+    return figure(num / den, "fraction", status, _missing_reason(g, *keys))
+
+
 def figures(g: Mapping[str, Any]) -> dict[str, Any]:
-    """The report figures of merged aggregates ``g`` (SI units, shares as fractions)."""
+    """The report figures of merged aggregates ``g`` (SI units, shares as fractions), each a ``Figure``.
+
+    A figure whose inputs no trip logged is ``missing`` (value ``None``, never 0) with the reason; a figure
+    from some trips only is computed over those trips' time or distance (the reason says how many lack
+    it); figures from an assumed mass are ``assumed``; idle time without a PTO signal is ``estimated``.
+    """
     dist_m = _f(g.get("distance_m"))
     fuel = g.get("fuel_used_l")
+    fuel_m = _f((g.get("cov_m") or {}).get("fuel")) if not _legacy(g) else dist_m
     tkm = _f(g.get("tonne_km"))
+    n_assumed = int(g.get("n_mass_assumed_included") or 0)
+    mass_status: FigureStatus = "assumed" if n_assumed else "measured"
+    mass_reason = f"includes the nominal mass of {n_assumed} trips without a mass measurement" if n_assumed else None
+    fuel_tkm = g.get("fuel_with_mass_l") if not _legacy(g) else fuel
     engine_on = _f(g.get("engine_on_s"))
+    engine_cov = _covered(g, "engine_on", engine_on)
     moving = _f(g.get("moving_s"))
     sp = np.asarray(
         g.get("speed_pedal_nonzero_hist")
@@ -316,37 +415,176 @@ def figures(g: Mapping[str, Any]) -> dict[str, Any]:
     area = np.outer(np.diff(ra.SPEED_EDGES_MPS), np.diff(ra.PEDAL_EDGES_PCT))
     band_m = {b: _f((g.get("band_m") or {}).get(b)) for b in BANDS}
     band_tot = sum(band_m.values())
-    cruise_m = {b: _f((g.get("cruise_band_m") or {}).get(b)) for b in BANDS}
+    cov_band = g.get("cov_band_m") or {}
+    cruise_band = g.get("cruise_band_m")
+    cruise_cov_m = {b: (_f(cov_band.get(f"cruise.{b}")) if not _legacy(g) else band_m[b]) for b in BANDS}
+    # idle: stationary engine-on time less PTO / working time
+    idle_s = g.get("idle_s")
+    est = _f(g.get("idle_estimated_s"))
+    unclassified = _f(g.get("idle_unclassified_s"))
+    idle_status: FigureStatus = "estimated" if est > 0 else "measured"
+    idle_reason = None
+    if unclassified > 0:
+        idle_reason = (
+            "no PTO, fuel rate or engine torque signal on some trips: all their stationary engine time counts as idle"
+        )
+    elif est > 0:
+        idle_reason = (
+            "no PTO signal on some trips: their stationary engine time is split into idling and working "
+            "(PTO/body equipment) by fuel rate and engine torque"
+        )
+    if idle_s is None or engine_cov <= 0:
+        idle_s = None
+        idle_reason = _missing_reason(g, "engine_on") or "no engine-on time"
+    sb = g.get("state_b_s")
+    sb_tot = sum(_f(v) for v in (sb or {}).values())
+    sb_m = g.get("state_b_m")
+    hp = g.get("high_pedal_high_speed_s")
+    pedal_cov = _covered(g, "pedal", moving)
+    cruise_cov = _covered(g, "cruise", moving)
+    cruise_s = g.get("cruise_s") if not _legacy(g) else _f((sb or {}).get("cruise"))
+    idle_fuel = g.get("idle_fuel_l")
+    pto_s = g.get("pto_s")
+    n_trips = int(g.get("n_trips") or 0)
     return {
-        "distance_km": dist_m / 1000,
-        "driving_time_s": moving,
-        "engine_on_s": engine_on,
-        "duration_s": _f(g.get("duration_s")),
-        "fuel_used_l": float(fuel) if fuel is not None else None,
-        "l_per_100km": float(fuel) / (dist_m / 1e5) if fuel is not None and dist_m > 0 else None,
-        "l_per_100tkm": float(fuel) / (tkm / 100) if fuel is not None and tkm > 0 else None,
-        "co2_kg": float(fuel) * CO2_KG_PER_L if fuel is not None else None,
-        "tonne_km": tkm,
-        "idle_s": _f(g.get("idle_s")),
-        "idle_share": _f(g.get("idle_s")) / engine_on if engine_on > 0 else 0.0,
-        "idle_fuel_l": g.get("idle_fuel_l"),
-        "state_a_share": ra.shares(g.get("state_a_s") or dict.fromkeys(ra.STATES_A, 0.0)),
-        "state_b_share": ra.shares(g.get("state_b_s") or dict.fromkeys(ra.STATES_B, 0.0)),
+        "n_trips": n_trips,
+        "distance_km": figure(dist_m / 1000 if n_trips else None, "km", reason="no trips"),
+        "driving_time_s": figure(moving if n_trips else None, "s", reason="no trips"),
+        "engine_on_s": figure(engine_on if engine_cov > 0 else None, "s", reason=_missing_reason(g, "engine_on")),
+        "duration_s": figure(_f(g.get("duration_s")) if n_trips else None, "s", reason="no trips"),
+        "fuel_used_l": figure(
+            float(fuel) if fuel is not None else None, "L", reason=_missing_reason(g, "fuel") or "no fuel signal"
+        ),
+        "l_per_100km": figure(
+            float(fuel) / (fuel_m / 1e5) if fuel is not None and fuel_m > 0 else None,
+            "L/100 km",
+            reason=_missing_reason(g, "fuel") or "no fuel signal",
+        ),
+        "l_per_100tkm": figure(
+            float(fuel_tkm) / (tkm / 100) if fuel_tkm is not None and tkm > 0 else None,
+            "L/100 t·km",
+            mass_status,
+            mass_reason
+            or ("no trip with both a fuel signal and a measured mass" if not tkm or fuel_tkm is None else None),
+        ),
+        "co2_kg": figure(
+            float(fuel) * CO2_KG_PER_L if fuel is not None else None,
+            "kg",
+            reason=_missing_reason(g, "fuel") or "no fuel signal",
+        ),
+        "tonne_km": figure(tkm if tkm > 0 else None, "t·km", mass_status, mass_reason or "no measured mass"),
+        "idle_s": figure(idle_s, "s", idle_status, idle_reason),
+        "idle_share": figure(
+            float(idle_s) / engine_on if idle_s is not None and engine_on > 0 else None,
+            "fraction",
+            idle_status,
+            idle_reason,
+        ),
+        "idle_fuel_l": figure(
+            idle_fuel if idle_s is not None else None,
+            "L",
+            idle_status,
+            (idle_reason if idle_fuel is not None else _missing_reason(g, "fuel_rate")) or idle_reason,
+        ),
+        "pto_s": figure(pto_s, "s", reason=_missing_reason(g, "pto") or "no PTO signal"),
+        "working_s": figure(
+            g.get("working_s") if g.get("working_s") is not None and est > 0 else None,
+            "s",
+            "estimated",
+            "stationary engine time classified as working (PTO/body equipment) from fuel rate and engine torque"
+            if est > 0
+            else "no trip without a PTO signal",
+        ),
+        "state_a_share": {
+            k: figure(v, "fraction")
+            for k, v in ra.shares(g.get("state_a_s") or dict.fromkeys(ra.STATES_A, 0.0)).items()
+        }
+        if n_trips
+        else {k: figure(None, "fraction", reason="no trips") for k in ra.STATES_A},
+        "state_b_share": {
+            k: _share(_f((sb or {}).get(k)) if sb else None, sb_tot, g, "pedal", "brake", "cruise") for k in ra.STATES_B
+        },
+        "state_b_distance_share": {
+            k: _share(
+                _f((sb_m or {}).get(k)) if sb_m else None,
+                sum(_f(v) for v in (sb_m or {}).values()),
+                g,
+                "pedal",
+                "brake",
+                "cruise",
+            )
+            for k in ra.STATES_B
+        },
         "speed_pdf": _hist_pdf(g, "speed_hist", ra.SPEED_EDGES_MPS),
         "accel_pdf": _hist_pdf(g, "accel_hist", ra.ACCEL_EDGES_MPS2),
-        "pedal_pdf": _hist_pdf(g, "pedal_hist", ra.PEDAL_EDGES_PCT),
-        "speed_pedal_pdf": (sp / (sp_tot * area)).tolist() if sp_tot > 0 else sp.tolist(),
-        "cruise_speed_pdf": _hist_pdf(g, "cruise_by_speed", ra.SPEED_EDGES_MPS, "speed_hist"),
-        "cruise_accel_pdf": _hist_pdf(g, "cruise_by_accel", ra.ACCEL_EDGES_MPS2, "accel_hist"),
-        "cruise_share_time": _f((g.get("state_b_s") or {}).get("cruise")) / moving if moving > 0 else 0.0,
-        "cruise_share_by_band": {b: (cruise_m[b] / band_m[b] if band_m[b] > 0 else None) for b in BANDS},
-        "high_pedal_high_speed_share": _f(g.get("high_pedal_high_speed_s")) / moving if moving > 0 else 0.0,
-        "harsh_accel_per_100km": _f(g.get("harsh_accel")) / (dist_m / 1e5) if dist_m > 0 else None,
-        "harsh_brake_per_100km": _f(g.get("harsh_brake")) / (dist_m / 1e5) if dist_m > 0 else None,
-        "band_distance_share": {b: (band_m[b] / band_tot if band_tot > 0 else 0.0) for b in BANDS},
-        "mass": mass_statistics(g.get("trip_masses_kg") or []),
-        "n_trips": int(g.get("n_trips") or 0),
+        "pedal_pdf": _hist_pdf(g, "pedal_hist", ra.PEDAL_EDGES_PCT)
+        if g.get("pedal_hist") is not None or _legacy(g)
+        else [],
+        "speed_pedal_pdf": (sp / (sp_tot * area)).tolist() if sp_tot > 0 else [],
+        "cruise_speed_pdf": _hist_pdf(g, "cruise_by_speed", ra.SPEED_EDGES_MPS, "speed_hist")
+        if g.get("cruise_by_speed") is not None
+        else [],
+        "cruise_accel_pdf": _hist_pdf(g, "cruise_by_accel", ra.ACCEL_EDGES_MPS2, "accel_hist")
+        if g.get("cruise_by_accel") is not None
+        else [],
+        "cruise_share_time": _share(cruise_s, cruise_cov, g, "cruise"),
+        "cruise_share_by_band": {
+            b: _share(_f(cruise_band.get(b)) if cruise_band is not None else None, cruise_cov_m[b], g, "cruise")
+            for b in BANDS
+        },
+        "high_pedal_high_speed_share": _share(hp, pedal_cov, g, "pedal"),
+        "harsh_accel_per_100km": figure(
+            _f(g.get("harsh_accel")) / (dist_m / 1e5) if dist_m > 0 else None, "per 100 km", reason="no distance"
+        ),
+        "harsh_brake_per_100km": figure(
+            _f(g.get("harsh_brake")) / (dist_m / 1e5) if dist_m > 0 else None, "per 100 km", reason="no distance"
+        ),
+        "band_distance_share": {
+            b: figure(band_m[b] / band_tot if band_tot > 0 else None, "fraction", reason="no distance") for b in BANDS
+        },
+        "mass": mass_statistics(g.get("trip_masses_kg") or [])
+        | {
+            "status": mass_status if g.get("trip_masses_kg") else "missing",
+            "n_assumed": n_assumed,
+            "reason": mass_reason if g.get("trip_masses_kg") else "no measured mass (nominal masses are left out)",
+        },
+        "coverage": coverage(g),
     }
+
+
+def coverage(g: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """Share of the subject's driving time each signal was logged for (``Figure`` per signal)."""
+    moving = _f(g.get("moving_s"))
+    if _legacy(g) or not g.get("n_trips"):
+        return {}
+    cov = g.get("cov_s") or {}
+    out = {
+        k: _share(_f(cov.get(k)), moving, g, k)
+        if _f(cov.get(k)) > 0
+        else figure(None, "fraction", reason=_missing_reason(g, k))
+        for k in ("pedal", "cruise", "brake", "fuel_rate")
+    }
+    n = int(g.get("n_trips") or 0)
+    sig = g.get("signals") or {}
+    out["pto"] = (
+        figure(_f(sig.get("pto")) / n, "fraction of trips", reason=_missing_reason(g, "pto"))
+        if _f(sig.get("pto")) > 0
+        else figure(None, "fraction of trips", reason=_missing_reason(g, "pto"))
+    )
+    fm = _f((g.get("cov_m") or {}).get("fuel"))
+    dist = _f(g.get("distance_m"))
+    out["fuel"] = figure(
+        fm / dist if fm > 0 and dist > 0 else None, "fraction of distance", reason=_missing_reason(g, "fuel")
+    )
+    return out
+
+
+def fv(x: Any) -> float | None:
+    """The value of a ``Figure`` dict (or a plain number)."""
+    if isinstance(x, dict):
+        v = x.get("value")
+        return float(v) if v is not None else None
+    return float(x) if x is not None else None
 
 
 # ------------------------------------------------------------------------------------- fair comparison
@@ -373,10 +611,23 @@ def expected_fuel_l(g: Mapping[str, Any], k: Mapping[str, float]) -> float:
 def adjusted_l_per_100km(g: Mapping[str, Any], total: Mapping[str, Any], k: Mapping[str, float]) -> float | None:
     """Mass-and-route-adjusted L/100 km: the fleet's L/100 km × (actual/expected) / (fleet actual/expected)."""
     exp_d, exp_f = expected_fuel_l(g, k), expected_fuel_l(total, k)
-    fuel_d, fuel_f, dist_f = g.get("fuel_used_l"), _f(total.get("fuel_used_l")), _f(total.get("distance_m"))
+    fuel_d, fuel_f = g.get("fuel_used_l"), _f(total.get("fuel_used_l"))
+    dist_f = _f(total.get("distance_m")) if _legacy(total) else _f((total.get("cov_m") or {}).get("fuel"))
     if fuel_d is None or exp_d <= 0 or exp_f <= 0 or fuel_f <= 0 or dist_f <= 0:
         return None
     return float(fuel_f / (dist_f / 1e5) * (float(fuel_d) / exp_d) / (fuel_f / exp_f))
+
+
+def adjusted_figure(g: Mapping[str, Any], total: Mapping[str, Any], k: Mapping[str, float]) -> dict[str, Any]:
+    """:func:`adjusted_l_per_100km` as a ``Figure`` (``assumed`` when nominal masses were included)."""
+    n_assumed = int(g.get("n_mass_assumed_included") or 0)
+    value = adjusted_l_per_100km(g, total, k) if g.get("n_trips") else None
+    reason = None
+    if value is None:
+        reason = _missing_reason(g, "fuel") or "needs trips with a fuel signal and a measured mass"
+    elif n_assumed:
+        reason = f"includes the nominal mass of {n_assumed} trips without a mass measurement"
+    return figure(value, "L/100 km", "assumed" if n_assumed else "measured", reason)
 
 
 def comparability(groups: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
@@ -386,12 +637,20 @@ def comparability(groups: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
         fig = figures(g)
         rows.append((gid, fig["mass"]["mean_kg"], fig["band_distance_share"]))
     masses = [m for _, m, _ in rows if m is not None]
-    urban = [s["urban"] for _, _, s in rows]
-    motorway = [s["motorway"] for _, _, s in rows]
+    urban = [v for _, _, s in rows if (v := fv(s["urban"])) is not None]
+    motorway = [v for _, _, s in rows if (v := fv(s["motorway"])) is not None]
     mass_spread = (max(masses) - min(masses)) if masses else None
     urban_spread = (max(urban) - min(urban)) if urban else None
     mw_spread = (max(motorway) - min(motorway)) if motorway else None
     comparable = bool((mass_spread or 0.0) <= 3000.0 and (urban_spread or 0.0) <= 0.15 and (mw_spread or 0.0) <= 0.15)
+    if not rows:
+        return {
+            "comparable": False,
+            "mass_spread_kg": None,
+            "urban_share_spread": None,
+            "motorway_share_spread": None,
+            "summary": "no drivers with trips in this period: nothing to compare",
+        }
     text = (
         ("the drivers' work was comparable" if comparable else "the drivers' work differed")
         + (
@@ -419,19 +678,34 @@ def _median(values: Iterable[float | None]) -> float | None:
     return float(np.median(v)) if v else None
 
 
+def _cruise_cov_m(g: Mapping[str, Any], bands: Iterable[str] = CRUISE_BANDS) -> float:
+    """Distance in ``bands`` driven with a cruise control signal logged [m]."""
+    if _legacy(g):
+        return _band(g, "band_m", bands)
+    cov = g.get("cov_band_m") or {}
+    return float(sum(_f(cov.get(f"cruise.{b}")) for b in bands))
+
+
 def _cruise_share(g: Mapping[str, Any]) -> float | None:
-    d = _band(g, "band_m", CRUISE_BANDS)
-    return _band(g, "cruise_band_m", CRUISE_BANDS) / d if d > 0 else None
+    """Cruise share of rural and motorway distance, over the distance with a cruise signal (None: no signal)."""
+    d = _cruise_cov_m(g)
+    if g.get("cruise_band_m") is None or d <= 0:
+        return None
+    return _band(g, "cruise_band_m", CRUISE_BANDS) / d
 
 
 def _hp_share(g: Mapping[str, Any]) -> float | None:
-    mv = _f(g.get("moving_s"))
-    return _f(g.get("high_pedal_high_speed_s")) / mv if mv > 0 else None
+    """Share of driving time at full pedal at speed, over the time with a pedal signal (None: no signal)."""
+    mv = _covered(g, "pedal", _f(g.get("moving_s")))
+    hp = g.get("high_pedal_high_speed_s")
+    return _f(hp) / mv if hp is not None and mv > 0 else None
 
 
 def _idle_share(g: Mapping[str, Any]) -> float | None:
-    on = _f(g.get("engine_on_s"))
-    return _f(g.get("idle_s")) / on if on > 0 else None
+    """Idle (PTO/working time excluded) share of engine-on time (None: engine-on time not measured)."""
+    on = _covered(g, "engine_on", _f(g.get("engine_on_s")))
+    idle = g.get("idle_s")
+    return _f(idle) / _f(g.get("engine_on_s")) if idle is not None and on > 0 else None
 
 
 def findings(g: Mapping[str, Any], fleet: FleetPeriod) -> list[dict[str, Any]]:
@@ -452,15 +726,16 @@ def findings(g: Mapping[str, Any], fleet: FleetPeriod) -> list[dict[str, Any]]:
         saved = 0.0
         per_band = {}
         for b in CRUISE_BANDS:
-            dm, cm = _f((tot.get("band_m") or {}).get(b)), _f((tot.get("cruise_band_m") or {}).get(b))
+            dm, cm = _cruise_cov_m(tot, (b,)), _f((tot.get("cruise_band_m") or {}).get(b))
             df, cf = _f((tot.get("band_fuel_l") or {}).get(b)), _f((tot.get("cruise_band_fuel_l") or {}).get(b))
             if cm > 0 and dm - cm > 0:
                 f_cruise, f_manual = cf / cm, (df - cf) / (dm - cm)
                 per_band[b] = {"fleet_l_per_100km_cruise": 1e5 * f_cruise, "fleet_l_per_100km_manual": 1e5 * f_manual}
-                saved += max(f_manual - f_cruise, 0.0) * (med - share) * _f((g.get("band_m") or {}).get(b))
+                saved += max(f_manual - f_cruise, 0.0) * (med - share) * _cruise_cov_m(g, (b,))
         out.append(
             {
                 "kind": "cruise_control",
+                "status": "measured",
                 "saving_l_per_1000km": saved * per_1000,
                 "message": f"uses cruise control on {100 * share:.0f} % of rural and motorway distance vs "
                 f"fleet median {100 * med:.0f} %",
@@ -492,14 +767,15 @@ def findings(g: Mapping[str, Any], fleet: FleetPeriod) -> list[dict[str, Any]]:
                 "excess_distance_km": excess_m / 1000,
             }
         ev["method"] = (
-            "fleet fuel per km at pedal > 90 % above 20 m/s vs the rest of the fleet's driving above "
+            "fleet fuel per km at pedal > 90 % above 72 km/h vs the rest of the fleet's driving above "
             "50 km/h, times the driver's excess high-pedal distance"
         )
         out.append(
             {
                 "kind": "high_pedal",
                 "saving_l_per_1000km": saved * per_1000,
-                "message": f"pedal above {ra.HIGH_PEDAL_PCT:.0f} % at speeds above {ra.HIGH_SPEED_MPS:.0f} m/s "
+                "status": "measured",
+                "message": f"pedal above {ra.HIGH_PEDAL_PCT:.0f} % at speeds above {3.6 * ra.HIGH_SPEED_MPS:.0f} km/h "
                 f"for {100 * share:.1f} % of driving time vs fleet median {100 * med:.1f} %",
                 "evidence": ev,
             }
@@ -508,15 +784,18 @@ def findings(g: Mapping[str, Any], fleet: FleetPeriod) -> list[dict[str, Any]]:
     # idling
     share, med = _idle_share(g), _median(_idle_share(d) for d in fleet.by_driver.values())
     if share is not None and med is not None and share - med >= IDLE_GAP:
-        idle_s, idle_f = _f(tot.get("idle_s")), _f(tot.get("idle_fuel_l"))
+        idle_s = _covered(tot, "idle_fuel", _f(tot.get("idle_s")))
+        idle_f = _f(tot.get("idle_fuel_l"))
         rate_lph = idle_f / idle_s * 3600 if idle_s > 0 else 0.0
         excess_s = (share - med) * _f(g.get("engine_on_s"))
+        estimated = _f(g.get("idle_estimated_s")) > 0
         out.append(
             {
                 "kind": "idling",
+                "status": "estimated" if estimated else "measured",
                 "saving_l_per_1000km": rate_lph * excess_s / 3600 * per_1000,
-                "message": f"stationary with engine on {100 * share:.0f} % of engine time vs fleet median "
-                f"{100 * med:.0f} %",
+                "message": f"engine idling (stationary, no PTO work) {100 * share:.0f} % of engine time vs fleet "
+                f"median {100 * med:.0f} %" + (" (estimated: no PTO signal on some trips)" if estimated else ""),
                 "evidence": {
                     "driver_share": share,
                     "fleet_median_share": med,
@@ -552,12 +831,13 @@ def report(
     from_s: float | None,
     to_s: float | None,
     compare_to: int | None = None,
+    include_assumed_mass: bool = False,
 ) -> dict[str, Any]:
     """The report of a driver, truck or fleet over ``[from_s, to_s)`` (the ``ReportPublic`` document).
 
     The returned document is shared (memoised on the cached period): do not modify it.
     """
-    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to)
+    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass)
     return fp.cached(
         ("report", kind, subject_id, compare_to),
         lambda: report_doc(fp, kind, subject_id, name, compare_to),
@@ -572,11 +852,12 @@ def report_json(
     from_s: float | None,
     to_s: float | None,
     compare_to: int | None = None,
+    include_assumed_mass: bool = False,
 ) -> bytes:
     """:func:`report` validated against ``ReportPublic`` and serialised (memoised with the period)."""
     from service.reports.schemas import ReportPublic
 
-    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to)
+    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass)
     return fp.cached(
         ("report.json", kind, subject_id, compare_to),
         lambda: (
@@ -599,6 +880,7 @@ def _report_period(
     from_s: float | None,
     to_s: float | None,
     compare_to: int | None,
+    include_assumed_mass: bool = False,
 ) -> tuple[FleetPeriod, str]:
     """Check the period and access, and return the subject's fleet period and the subject's name."""
     if from_s is not None and to_s is not None and to_s <= from_s:
@@ -615,7 +897,7 @@ def _report_period(
             )
         if repo.subject_fleet_id(session, "driver", compare_to) != fleet_id:
             raise NotFound(f"driver {compare_to} not found")
-    fp = fleet_period(session, fleet_id, from_s, to_s)
+    fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
     names = {"driver": fp.drivers, "truck": fp.trucks}.get(kind, {})
     name = names.get(subject_id) if kind != "fleet" else None
     return fp, name if name is not None else repo.subject_name(session, kind, subject_id)
@@ -640,7 +922,7 @@ def report_doc(
         "has_data": has,
         "message": None if has else "no processed trips in this period",
         "figures": fig,
-        "adjusted_l_per_100km": adjusted_l_per_100km(g, fp.total, k) if has else None,
+        "adjusted_l_per_100km": adjusted_figure(g, fp.total, k),
         "expected_fuel_l": expected_fuel_l(g, k) if has else None,
         "band_fuel_per_tkm": k,
         "edges": {
@@ -667,20 +949,34 @@ def report_doc(
     return out
 
 
-def ranking(session: Session, user: User, fleet_id: int, from_s: float | None, to_s: float | None) -> dict[str, Any]:
+def ranking(
+    session: Session,
+    user: User,
+    fleet_id: int,
+    from_s: float | None,
+    to_s: float | None,
+    include_assumed_mass: bool = False,
+) -> dict[str, Any]:
     """The fleet's drivers ranked on mass-and-route-adjusted L/100 km (lowest first), with the raw figures
     and how comparable their work was."""
     fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
-    fp = fleet_period(session, fleet_id, from_s, to_s)
+    fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
     return fp.cached(("ranking",), lambda: ranking_doc(fp))
 
 
-def ranking_json(session: Session, user: User, fleet_id: int, from_s: float | None, to_s: float | None) -> bytes:
+def ranking_json(
+    session: Session,
+    user: User,
+    fleet_id: int,
+    from_s: float | None,
+    to_s: float | None,
+    include_assumed_mass: bool = False,
+) -> bytes:
     """:func:`ranking` validated against ``RankingPublic`` and serialised (memoised with the period)."""
     from service.reports.schemas import RankingPublic
 
     fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
-    fp = fleet_period(session, fleet_id, from_s, to_s)
+    fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
     return fp.cached(
         ("ranking.json",),
         lambda: (
@@ -709,16 +1005,17 @@ def ranking_doc(fp: FleetPeriod) -> dict[str, Any]:
                 "fuel_used_l": fig["fuel_used_l"],
                 "l_per_100km": fig["l_per_100km"],
                 "l_per_100tkm": fig["l_per_100tkm"],
-                "adjusted_l_per_100km": adjusted_l_per_100km(g, fp.total, k),
-                "mean_mass_kg": fig["mass"]["mean_kg"],
+                "adjusted_l_per_100km": adjusted_figure(g, fp.total, k),
+                "mean_mass_kg": figure(fig["mass"]["mean_kg"], "kg", fig["mass"]["status"], fig["mass"]["reason"]),
                 "band_distance_share": fig["band_distance_share"],
                 "idle_share": fig["idle_share"],
                 "cruise_share_time": fig["cruise_share_time"],
                 "high_pedal_high_speed_share": fig["high_pedal_high_speed_share"],
+                "harsh_accel_per_100km": fig["harsh_accel_per_100km"],
                 "harsh_brake_per_100km": fig["harsh_brake_per_100km"],
             }
         )
-    rows.sort(key=lambda r: (r["adjusted_l_per_100km"] is None, r["adjusted_l_per_100km"] or 0.0))
+    rows.sort(key=lambda r: (fv(r["adjusted_l_per_100km"]) is None, fv(r["adjusted_l_per_100km"]) or 0.0))
     for i, r in enumerate(rows):
         r["rank"] = i + 1
     total = figures(fp.total)
@@ -735,48 +1032,62 @@ def ranking_doc(fp: FleetPeriod) -> dict[str, Any]:
     }
 
 
-def report_csv(doc: Mapping[str, Any]) -> str:
-    """Flat ``section,key,value`` CSV of a report: scalars, shares, findings, and every PDF bin."""
-    import csv
-    import io
+def _export_row(fp: FleetPeriod, g: Mapping[str, Any], kind: str, sid: int | None, name: str) -> dict[str, Any]:
+    """One wide-table row of a subject's merged aggregates: its figures, adjusted fuel and coaching."""
+    k = fp.band_k or band_fuel_per_tkm(fp.total)
+    fig = figures(g)
+    mass = fig.pop("mass")
+    row: dict[str, Any] = {
+        "kind": kind,
+        "id": "" if sid is None else sid,
+        "name": name,
+        "from": _iso(fp.from_s) or "",
+        "to": _iso(fp.to_s) or "",
+        "n_trips": fig.pop("n_trips"),
+        "adjusted_l_per_100km": adjusted_figure(g, fp.total, k),
+        "mean_mass_kg": figure(mass["mean_kg"], "kg", mass["status"], mass["reason"]),
+    }
+    row |= fig
+    if kind == "driver" and g.get("n_trips"):
+        row["coaching"] = "; ".join(f["message"] for f in findings(g, fp))
+    return row
 
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(["section", "key", "value"])
-    s = doc["subject"]
-    w.writerows(
-        [
-            ["subject", "kind", s["kind"]],
-            ["subject", "id", s["id"]],
-            ["subject", "name", s["name"]],
-            ["period", "from", doc["period"]["from"] or ""],
-            ["period", "to", doc["period"]["to"] or ""],
-            ["report", "has_data", doc["has_data"]],
-            ["report", "adjusted_l_per_100km", doc["adjusted_l_per_100km"]],
-        ]
-    )
-    fig = doc["figures"]
-    for key, val in fig.items():
-        if isinstance(val, dict) and key != "mass":
-            w.writerows([[key, k2, v2] for k2, v2 in val.items()])
-        elif key == "mass":
-            w.writerows([["mass", k2, v2] for k2, v2 in val.items() if not isinstance(v2, list)])
-        elif isinstance(val, list):
-            edges = {
-                "speed_pdf": "speed_mps",
-                "cruise_speed_pdf": "speed_mps",
-                "accel_pdf": "accel_mps2",
-                "cruise_accel_pdf": "accel_mps2",
-                "pedal_pdf": "pedal_pct",
-            }.get(key)
-            if edges:
-                e = doc["edges"][edges]
-                w.writerows([[key, f"{e[i]:g}..{e[i + 1]:g}", v] for i, v in enumerate(val)])
-        else:
-            w.writerow(["figures", key, "" if val is None else val])
-    for f in doc["findings"]:
-        w.writerow(["finding", f["kind"], f"{f['message']} (saving {f['saving_l_per_1000km']:.1f} L/1000 km)"])
-    return buf.getvalue()
+
+def report_rows(fp: FleetPeriod, kind: SubjectKind, subject_id: int, name: str) -> list[dict[str, Any]]:
+    """The wide table of a report: one row for a driver or truck; for a fleet one row per driver with trips
+    in the period and a last row for the fleet in total."""
+    if kind == "driver":
+        return [_export_row(fp, fp.by_driver.get(subject_id, {}), "driver", subject_id, name)]
+    if kind == "truck":
+        return [_export_row(fp, fp.by_truck.get(subject_id, {}), "truck", subject_id, name)]
+    rows = [
+        _export_row(fp, g, "driver", did, fp.drivers.get(did, ""))
+        for did, g in sorted(fp.by_driver.items())
+        if g.get("n_trips")
+    ]
+    return [*rows, _export_row(fp, fp.total, "fleet", subject_id, name or "fleet total")]
+
+
+def report_export(
+    session: Session,
+    user: User,
+    kind: SubjectKind,
+    subject_id: int,
+    from_s: float | None,
+    to_s: float | None,
+    fmt: str,
+    include_assumed_mass: bool = False,
+) -> tuple[bytes, str]:
+    """The report as a wide CSV or XLSX table (:func:`report_rows`): ``(body, media type)``."""
+    from service.tables import export
+
+    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, None, include_assumed_mass)
+    return export(report_rows(fp, kind, subject_id, name), fmt, f"{kind} report")
+
+
+def ranking_rows(doc: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The ranking as a wide table: one row per driver, in rank order."""
+    return [dict(r) for r in doc["drivers"]]
 
 
 def chart(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query
 from fastapi.responses import Response
@@ -11,6 +11,7 @@ from service.deps import Reader, SessionDep
 from service.models import TripStatus
 from service.params import Id, Offset, Ref, parse_time
 from service.schemas import also_as
+from service.tables import XLSX_MEDIA_TYPE, export
 from service.trips import service as svc
 from service.trips.schemas import SamplesPublic, TripPublic
 
@@ -20,7 +21,20 @@ From = Annotated[str | None, Query(alias="from", description="epoch s or ISO 860
 To = Annotated[str | None, Query(description="epoch s or ISO 8601")]
 
 
-@router.get("", response_model=list[TripPublic], summary="List trips of the caller's fleet")
+@router.get(
+    "",
+    response_model=list[TripPublic],
+    summary="List trips of the caller's fleet",
+    responses={
+        200: {
+            "content": {
+                "text/csv": {"schema": {"type": "string"}},
+                XLSX_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}},
+            },
+            "description": "JSON, or a CSV / XLSX table with one row per trip",
+        }
+    },
+)
 def list_trips(
     session: SessionDep,
     user: Reader,
@@ -31,8 +45,11 @@ def list_trips(
     status: Annotated[TripStatus | None, Query()] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[Offset, Query()] = 0,
-) -> list[TripPublic]:
-    return svc.list_trips(
+    format: Annotated[
+        Literal["json", "csv", "xlsx"], Query(description="json (default), or csv / xlsx: one row per trip")
+    ] = "json",
+) -> Any:
+    trips = svc.list_trips(
         session,
         user,
         truck=truck,
@@ -43,6 +60,10 @@ def list_trips(
         limit=limit,
         offset=offset,
     )
+    if format == "json":
+        return trips
+    body, media = export([t.model_dump(mode="json") for t in trips], format, "trips")
+    return Response(body, media_type=media, headers={"Content-Disposition": f'attachment; filename="trips.{format}"'})
 
 
 @router.get("/{trip_id}", response_model=TripPublic, summary="One trip")

@@ -185,15 +185,15 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     for r, d in zip(rows, rank["drivers"], strict=True):
         assert r.find_element(By.CSS_SELECTOR, ".name").text == d["name"]
         adj = r.find_element(By.CSS_SELECTOR, ".adjusted")
-        assert float(adj.get_attribute("data-value")) == d["adjusted_l_per_100km"]
-        assert _close(adj.text, d["adjusted_l_per_100km"], 1)
-        assert _close(r.find_element(By.CSS_SELECTOR, ".l100").text, d["l_per_100km"], 1)
+        assert float(adj.get_attribute("data-value")) == d["adjusted_l_per_100km"]["value"]
+        assert _close(adj.text, d["adjusted_l_per_100km"]["value"], 1)
+        assert _close(r.find_element(By.CSS_SELECTOR, ".l100").text, d["l_per_100km"]["value"], 1)
     assert drv.find_element(By.ID, "comparability").text == rank["comparability"]["summary"]
     weeks = drv.find_elements(By.CSS_SELECTOR, "#trend circle.week")
     assert [float(w.get_attribute("data-value")) for w in weeks] == [
-        w["l_per_100km"] for w in rank["weekly"] if w["l_per_100km"] is not None
+        w["l_per_100km"]["value"] for w in rank["weekly"] if w["l_per_100km"]["value"] is not None
     ]
-    assert float(_kpis(drv)["l_per_100km"]) == rank["fleet_l_per_100km"]
+    assert float(_kpis(drv)["l_per_100km"]) == rank["fleet_l_per_100km"]["value"]
     _shot(drv, "fleet")
 
     # driver pages: KPIs, findings and all charts; the best and the worst driver
@@ -205,8 +205,8 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
         assert drv.find_element(By.ID, "driver-name").text == rep["subject"]["name"]
         k = _kpis(drv)
         for key in ("distance_km", "fuel_used_l", "l_per_100km", "l_per_100tkm", "idle_share", "cruise_share_time"):
-            assert float(k[key]) == rep["figures"][key], key
-        assert float(k["adjusted_l_per_100km"]) == rep["adjusted_l_per_100km"]
+            assert float(k[key]) == rep["figures"][key]["value"], key
+        assert float(k["adjusted_l_per_100km"]) == rep["adjusted_l_per_100km"]["value"]
         kinds = [f.get_attribute("data-kind") for f in drv.find_elements(By.CSS_SELECTOR, "#findings .finding")]
         assert kinds == [f["kind"] for f in rep["findings"]]
         if label == "worst":

@@ -50,6 +50,8 @@ class TruthFigures:
     high_pedal_high_speed_s: float
     cruise_rural_motorway_m: float
     rural_motorway_m: float
+    idle_s: float = 0.0  # stationary with the engine on and the PTO off (the emulator's engine runs all trip)
+    pto_s: float = 0.0  # stationary with the discharge PTO running
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,8 @@ def truth_figures(trip: SimulatedTrip) -> TruthFigures:
         float(dt_s[(pedal > 90.0) & (v > 20.0)].sum()),
         float(ds[cruise & fast].sum()),
         float(ds[fast].sum()),
+        float(dt_s[~moving & ~s["pto"].to_numpy()].sum()),
+        float(dt_s[~moving & s["pto"].to_numpy()].sum()),
     )
 
 

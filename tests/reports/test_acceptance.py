@@ -42,7 +42,9 @@ def test_driver_reports_match_ground_truth(client, loaded, trips):
         rep = client.get(f"/v1/drivers/{loaded.driver_ids[name]}/report", headers=h)
         assert rep.status_code == 200, rep.text
         doc = rep.json()
-        f = doc["figures"]
+        f = {k: (v["value"] if isinstance(v, dict) and "unit" in v else v) for k, v in doc["figures"].items()}
+        for k in ("state_a_share", "state_b_share"):
+            f[k] = {s: v["value"] for s, v in doc["figures"][k].items()}
         assert doc["has_data"] and f["n_trips"] == len(tfs)
         dist = sum(t.distance_m for t in tfs)
         fuel = sum(t.fuel_used_l for t in tfs)
@@ -64,8 +66,10 @@ def test_driver_reports_match_ground_truth(client, loaded, trips):
         for k in ("braking", "cruise", "accelerator", "coasting"):
             truth = sum(t.state_b_s[k] for t in tfs) / moving
             assert f["state_b_share"][k] == pytest.approx(truth, abs=0.02), (name, k)
-        idle_truth = sum(t.state_a_s["stationary"] for t in tfs) / engine_on
-        assert f["idle_share"] == pytest.approx(idle_truth, abs=0.02)
+        # idling: stationary with the engine on, the delivery's PTO time excluded (FMS PTO state logged)
+        idle_truth = sum(t.idle_s for t in tfs) / engine_on
+        assert f["idle_share"] == pytest.approx(idle_truth, abs=0.01)
+        assert doc["figures"]["idle_share"]["status"] == "measured"
         assert f["high_pedal_high_speed_share"] == pytest.approx(
             sum(t.high_pedal_high_speed_s for t in tfs) / moving, abs=0.02
         )
@@ -106,7 +110,7 @@ def test_ranking_and_findings(client, loaded, trips):
             assert all(f["saving_l_per_1000km"] > 0 for f in doc["findings"] if f["kind"] != "idling")
         else:
             assert "high_pedal" not in kinds and "cruise_control" not in kinds
-        assert doc["adjusted_l_per_100km"] == pytest.approx(r["adjusted_l_per_100km"])
+        assert doc["adjusted_l_per_100km"]["value"] == pytest.approx(r["adjusted_l_per_100km"]["value"])
 
 
 def test_welch_t_test_between_two_drivers(client, loaded, trips):
@@ -125,7 +129,8 @@ def test_welch_t_test_between_two_drivers(client, loaded, trips):
 def test_fleet_and_truck_reports_add_up(client, loaded, trips):
     h = {"Authorization": f"Bearer {loaded.manager}"}
     fleet = client.get(f"/v1/fleets/{loaded.fleet_id}/report", headers=h).json()
-    assert fleet["figures"]["fuel_used_l"] == pytest.approx(sum(t.truth.fuel_used_l for t in trips), rel=0.02)
+    fuel = fleet["figures"]["fuel_used_l"]["value"]
+    assert fuel == pytest.approx(sum(t.truth.fuel_used_l for t in trips), rel=0.02)
     trucks = [client.get(f"/v1/trucks/{tid}/report", headers=h).json() for tid in loaded.truck_ids.values()]
-    assert sum(t["figures"]["fuel_used_l"] for t in trucks) == pytest.approx(fleet["figures"]["fuel_used_l"])
+    assert sum(t["figures"]["fuel_used_l"]["value"] for t in trucks) == pytest.approx(fuel)
     assert sum(w["n_trips"] for w in fleet["weekly"]) == len(trips)

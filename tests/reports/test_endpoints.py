@@ -79,7 +79,8 @@ def test_empty_period_is_a_valid_report_saying_no_data(client, loaded):
     assert r.status_code == 200
     doc = r.json()
     assert doc["has_data"] is False and "no processed trips" in doc["message"]
-    assert doc["figures"]["n_trips"] == 0 and doc["findings"] == [] and doc["figures"]["fuel_used_l"] is None
+    assert doc["figures"]["n_trips"] == 0 and doc["findings"] == []
+    assert doc["figures"]["fuel_used_l"]["value"] is None and doc["figures"]["fuel_used_l"]["status"] == "missing"
     rank = client.get(
         f"/v1/fleets/{loaded.fleet_id}/ranking", params={"from": "2030-01-01"}, headers=_h(loaded.manager)
     ).json()
@@ -97,16 +98,21 @@ def test_period_selects_trips_by_start(client, loaded, trips):
 
 
 def test_csv_export_matches_json(client, loaded):
+    """Driver report CSV: one wide row whose cells are the JSON figures (shares in percent)."""
     did = next(iter(loaded.driver_ids.values()))
     doc = client.get(f"/v1/drivers/{did}/report", headers=_h(loaded.manager)).json()
     r = client.get(f"/v1/drivers/{did}/report", params={"format": "csv"}, headers=_h(loaded.manager))
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
-    rows = {(x["section"], x["key"]): x["value"] for x in csv.DictReader(io.StringIO(r.text))}
-    assert float(rows[("figures", "fuel_used_l")]) == pytest.approx(doc["figures"]["fuel_used_l"])
-    assert float(rows[("figures", "l_per_100km")]) == pytest.approx(doc["figures"]["l_per_100km"])
-    assert float(rows[("report", "adjusted_l_per_100km")]) == pytest.approx(doc["adjusted_l_per_100km"])
-    for kind in {f["kind"] for f in doc["findings"]}:
-        assert ("finding", kind) in rows
+    rows = list(csv.DictReader(io.StringIO(r.text)))
+    assert len(rows) == 1
+    row = rows[0]
+    f = doc["figures"]
+    assert float(row["fuel_used_l [L]"]) == pytest.approx(f["fuel_used_l"]["value"])
+    assert float(row["l_per_100km [L/100 km]"]) == pytest.approx(f["l_per_100km"]["value"])
+    assert float(row["idle_share [%]"]) == pytest.approx(100 * f["idle_share"]["value"])
+    assert float(row["adjusted_l_per_100km [L/100 km]"]) == pytest.approx(doc["adjusted_l_per_100km"]["value"])
+    for x in doc["findings"]:
+        assert x["message"] in row["coaching"]
 
 
 @pytest.mark.parametrize("fmt", ["png", "svg"])
@@ -154,7 +160,9 @@ def test_report_sees_new_and_rerun_trips(client, engine, loaded, trips):
         s.query(TripResult).filter(TripResult.trip_id == loaded.trip_ids[0]).delete()
     after = client.get(f"/v1/fleets/{fid}/report", headers=_h(loaded.manager)).json()["figures"]
     assert after["n_trips"] == before["n_trips"] - 1
-    assert after["fuel_used_l"] == pytest.approx(before["fuel_used_l"] - trips[0].result.summary["fuel_used_l"])
+    assert after["fuel_used_l"]["value"] == pytest.approx(
+        before["fuel_used_l"]["value"] - trips[0].result.summary["fuel_used_l"]
+    )
 
 
 def test_me_lists_the_fleet(client, loaded):
@@ -179,8 +187,8 @@ def test_report_is_consistent_with_the_trip_results_of_an_ingested_trip(client, 
     doc = client.get(f"/v1/drivers/{fleet.driver_id}/report", headers=fleet.h(fleet.manager)).json()
     f = doc["figures"]
     assert f["n_trips"] == 1
-    assert f["fuel_used_l"] == pytest.approx(res["summary"]["fuel_used_l"])
-    assert f["distance_km"] * 1000 == pytest.approx(res["summary"]["distance_m"])
+    assert f["fuel_used_l"]["value"] == pytest.approx(res["summary"]["fuel_used_l"])
+    assert f["distance_km"]["value"] * 1000 == pytest.approx(res["summary"]["distance_m"])
     for k, v in res["state_a"].items():
-        assert f["state_a_share"][k] == pytest.approx(v["share"], abs=0.01)
-    assert f["fuel_used_l"] == pytest.approx(trips[0].truth.fuel_used_l, rel=0.02)
+        assert f["state_a_share"][k]["value"] == pytest.approx(v["share"], abs=0.01)
+    assert f["fuel_used_l"]["value"] == pytest.approx(trips[0].truth.fuel_used_l, rel=0.02)

@@ -114,7 +114,7 @@ def test_adjusted_ranking_sees_through_heavier_urban_work():
         }
     )
     f0, f1 = (svc.figures(fp.by_driver[d]) for d in (0, 1))
-    assert f0["l_per_100km"] > f1["l_per_100km"]
+    assert f0["l_per_100km"]["value"] > f1["l_per_100km"]["value"]
     k = fp.band_k
     a0, a1 = (svc.adjusted_l_per_100km(fp.by_driver[d], fp.total, k) for d in (0, 1))
     assert a0 / a1 == pytest.approx(0.9, rel=1e-6)
@@ -219,28 +219,24 @@ def test_report_figures_do_not_depend_on_trip_order(work, rnd):
         svc.figures(ra.merge(map(svc.with_band_tonne_km, shuffled))),
     )
     for key in ("distance_km", "fuel_used_l", "l_per_100km", "l_per_100tkm", "idle_share"):
-        assert f1[key] == pytest.approx(f2[key], rel=1e-9)
-    assert sum(f1["state_a_share"].values()) == pytest.approx(1.0)
+        assert f1[key]["value"] == pytest.approx(f2[key]["value"], rel=1e-9)
+    assert sum(x["value"] for x in f1["state_a_share"].values()) == pytest.approx(1.0)
     assert f1["mass"]["n"] == len(trips)
 
 
-def test_csv_export_carries_the_json_figures():
+def test_wide_csv_export_carries_the_json_figures():
+    """The report CSV is a wide table (one row per driver) whose cells are the JSON figures' values
+    (shares in percent)."""
+    from service.tables import table, to_csv
+
     fp = fleet_of({0: [synthetic_trip(mass_kg=40_000, band_km={"urban": 5, "motorway": 50}, efficiency=1)]})
-    doc = {
-        "subject": {"kind": "driver", "id": 0, "name": "D0", "fleet_id": 1},
-        "period": {"from": None, "to": None},
-        "has_data": True,
-        "adjusted_l_per_100km": 30.0,
-        "figures": svc.figures(fp.by_driver[0]),
-        "edges": {
-            "speed_mps": ra.SPEED_EDGES_MPS.tolist(),
-            "accel_mps2": ra.ACCEL_EDGES_MPS2.tolist(),
-            "pedal_pct": ra.PEDAL_EDGES_PCT.tolist(),
-        },
-        "findings": [],
-    }
-    rows = {(r["section"], r["key"]): r["value"] for r in csv.DictReader(io.StringIO(svc.report_csv(doc)))}
-    assert float(rows[("figures", "fuel_used_l")]) == pytest.approx(doc["figures"]["fuel_used_l"])
-    assert float(rows[("state_a_share", "stationary")]) == pytest.approx(doc["figures"]["state_a_share"]["stationary"])
-    assert float(rows[("mass", "mean_kg")]) == 40_000.0
-    assert len([k for k in rows if k[0] == "speed_pdf"]) == ra.SPEED_EDGES_MPS.size - 1
+    rows = svc.report_rows(fp, "driver", 0, "D0")
+    header, body = table(rows)
+    doc = dict(zip(header, body[0], strict=True))
+    fig = svc.figures(fp.by_driver[0])
+    assert doc["fuel_used_l [L]"] == pytest.approx(fig["fuel_used_l"]["value"])
+    assert doc["state_a_share.stationary [%]"] == pytest.approx(100 * fig["state_a_share"]["stationary"]["value"])
+    assert doc["mean_mass_kg [kg]"] == 40_000.0
+    assert doc["name"] == "D0" and len(body) == 1
+    parsed = list(csv.DictReader(io.StringIO(to_csv(header, body))))
+    assert float(parsed[0]["fuel_used_l [L]"]) == pytest.approx(fig["fuel_used_l"]["value"])

@@ -5,12 +5,14 @@
 
 const TOKEN_KEY = "haulwise_token";
 const CHARTS = [
-  ["state_a", "Group A states (Fig 2-31)"], ["state_b", "Group B states (Fig 2-32)"],
-  ["speed_pdf", "Speed PDF (Fig 2-33)"], ["accel_pdf", "Acceleration PDF (Fig 2-34)"],
-  ["pedal_pdf", "Pedal PDF (Fig 2-35)"], ["speed_pedal", "Speed × pedal (Fig 2-36)"],
-  ["cruise_speed", "Cruise vs speed (Fig 2-37)"], ["cruise_accel", "Cruise vs acceleration (Fig 2-38)"],
-  ["mass_pdf", "Gross mass PDF (Fig 2-30)"], ["fuel_trend", "Weekly fuel"],
+  ["state_a", "Accelerating, steady, slowing, stopped (% of engine time)"],
+  ["state_b", "Braking, cruise, pedal, coasting (% of driving time)"],
+  ["speed_pdf", "Speed (% of driving time)"], ["accel_pdf", "Acceleration (% of driving time)"],
+  ["pedal_pdf", "Accelerator pedal (% of pedal time)"], ["speed_pedal", "Pedal by speed"],
+  ["cruise_speed", "Cruise control use by speed"], ["cruise_accel", "Cruise control use by acceleration"],
+  ["mass_pdf", "Gross mass of the trips"], ["fuel_trend", "Weekly fuel"],
 ];
+const NOT_MEASURED = "not measured";
 const view = document.getElementById("view");
 const objectUrls = [];
 let me = null;
@@ -29,8 +31,27 @@ function el(tag, attrs = {}, ...children) {
   return e;
 }
 
-function fmt(x, digits = 1) { return x === null || x === undefined ? "—" : Number(x).toFixed(digits); }
-function pct(x, digits = 0) { return x === null || x === undefined ? "—" : (100 * x).toFixed(digits) + " %"; }
+/* a report Figure is {value, status, reason, unit}: missing → "not measured" (never 0); assumed/estimated marked */
+function isFig(x) { return x !== null && typeof x === "object" && "status" in x && "value" in x; }
+function val(x) { return isFig(x) ? x.value : x; }
+function mark(x, text) {
+  if (!isFig(x)) return text;
+  if (x.status === "missing") return NOT_MEASURED;
+  if (x.status === "assumed") return text + " (assumed)";
+  if (x.status === "estimated") return "≈ " + text;
+  return text;
+}
+function fmt(x, digits = 1, scale = 1) {
+  const v = val(x);
+  if (v === null || v === undefined) return isFig(x) ? NOT_MEASURED : "—";
+  return mark(x, (Number(v) * scale).toFixed(digits));
+}
+function pct(x, digits = 0) {
+  const v = val(x);
+  if (v === null || v === undefined) return isFig(x) ? NOT_MEASURED : "—";
+  return mark(x, (100 * v).toFixed(digits) + " %");
+}
+function why(x) { return isFig(x) && x.reason ? x.reason : null; }
 
 function periodQuery() {
   const q = new URLSearchParams();
@@ -59,9 +80,15 @@ function busy() { document.body.dataset.ready = "0"; objectUrls.splice(0).forEac
 function fail(err) { view.append(el("p", { class: "error", id: "error", text: String(err.message || err) })); ready("error"); }
 
 function kpi(key, label, value, shown) {
-  return el("div", { class: "kpi", "data-key": key },
+  const v = val(value);
+  return el("div", { class: "kpi", "data-key": key, "data-status": isFig(value) ? value.status : null, title: why(value) },
     el("div", { class: "label", text: label }),
-    el("div", { class: "value", "data-value": value === null || value === undefined ? "" : String(value), text: shown }));
+    el("div", { class: "value", "data-value": v === null || v === undefined ? "" : String(v), text: shown }));
+}
+function cell(cls, x, shown) {
+  const v = val(x);
+  return el("td", { class: cls, "data-value": v === null || v === undefined ? "" : String(v),
+    "data-status": isFig(x) ? x.status : null, title: why(x), text: shown });
 }
 
 /* ---------------------------------------------------------------- sign in */
@@ -96,10 +123,13 @@ function signOut() { sessionStorage.removeItem(TOKEN_KEY); me = null; location.h
 /* ---------------------------------------------------------------- fleet overview */
 function trendSvg(weekly) {
   const W = 760, H = 220, P = 40;
-  const pts = weekly.filter((w) => w.l_per_100km !== null);
+  const pts = weekly.filter((w) => val(w.l_per_100km) !== null).map((w) => ({ ...w, l_per_100km: val(w.l_per_100km) }));
   const svg = el("svg", { id: "trend", width: W, height: H, viewBox: `0 0 ${W} ${H}`, role: "img",
     "aria-label": "weekly fuel consumption" });
-  if (!pts.length) { svg.append(el("text", { x: P, y: H / 2, text: "no data" })); return svg; }
+  if (!pts.length) {
+    svg.append(el("text", { x: P, y: H / 2, text: weekly.length ? NOT_MEASURED + ": no fuel signal" : "no data" }));
+    return svg;
+  }
   const ys = pts.map((w) => w.l_per_100km);
   const lo = Math.min(...ys) * 0.95, hi = Math.max(...ys) * 1.05;
   const x = (i) => P + (pts.length === 1 ? (W - 2 * P) / 2 : (i * (W - 2 * P)) / (pts.length - 1));
@@ -133,7 +163,8 @@ async function renderFleet() {
     kpi("distance_km", "distance [km]", f.distance_km, fmt(f.distance_km, 0)),
     kpi("fuel_used_l", "fuel [L]", f.fuel_used_l, fmt(f.fuel_used_l, 0)),
     kpi("l_per_100tkm", "L/100 t·km", f.l_per_100tkm, fmt(f.l_per_100tkm, 2)),
-    kpi("co2_kg", "CO2 [t]", f.co2_kg, fmt(f.co2_kg / 1000, 2)),
+    kpi("co2_kg", "CO2 [t]", f.co2_kg, fmt(f.co2_kg, 2, 1 / 1000)),
+    kpi("idle_share", "idling (% of engine time)", f.idle_share, pct(f.idle_share)),
     kpi("n_trips", "trips", f.n_trips, String(f.n_trips))));
   view.append(el("h2", { text: "Drivers ranked on mass-and-route-adjusted fuel" }));
   view.append(el("p", { id: "comparability", class: "muted", text: rank.comparability.summary }));
@@ -142,18 +173,35 @@ async function renderFleet() {
     tbody.append(el("tr", { "data-driver-id": d.driver_id },
       el("td", { class: "rank", text: String(d.rank) }),
       el("td", { class: "name" }, el("a", { href: `#/driver/${d.driver_id}`, text: d.name })),
-      el("td", { class: "adjusted", "data-value": String(d.adjusted_l_per_100km), text: fmt(d.adjusted_l_per_100km) }),
-      el("td", { class: "l100", "data-value": String(d.l_per_100km), text: fmt(d.l_per_100km) }),
-      el("td", { class: "l100tkm", "data-value": String(d.l_per_100tkm), text: fmt(d.l_per_100tkm, 2) }),
-      el("td", { class: "mass", "data-value": String(d.mean_mass_kg), text: fmt(d.mean_mass_kg / 1000) }),
-      el("td", { class: "urban", text: pct(d.band_distance_share.urban) }),
-      el("td", { class: "distance", "data-value": String(d.distance_km), text: fmt(d.distance_km, 0) }),
-      el("td", { class: "cruise", text: pct(d.cruise_share_time) }),
-      el("td", { class: "idle", text: pct(d.idle_share) })));
+      cell("adjusted", d.adjusted_l_per_100km, fmt(d.adjusted_l_per_100km)),
+      cell("l100", d.l_per_100km, fmt(d.l_per_100km)),
+      cell("l100tkm", d.l_per_100tkm, fmt(d.l_per_100tkm, 2)),
+      cell("mass", d.mean_mass_kg, fmt(d.mean_mass_kg, 1, 1 / 1000)),
+      cell("urban", d.band_distance_share.urban, pct(d.band_distance_share.urban)),
+      cell("distance", d.distance_km, fmt(d.distance_km, 0)),
+      cell("cruise", d.cruise_share_time, pct(d.cruise_share_time)),
+      cell("idle", d.idle_share, pct(d.idle_share)),
+      cell("harsh-brake", d.harsh_brake_per_100km, fmt(d.harsh_brake_per_100km, 2))));
   }
   view.append(el("table", { id: "ranking" }, el("thead", {}, el("tr", {},
-    ...["#", "driver", "adjusted L/100 km", "L/100 km", "L/100 t·km", "mean mass [t]", "urban share",
-      "distance [km]", "cruise (time)", "idle (engine time)"].map((h) => el("th", { text: h })))), tbody));
+    ...["#", "driver", "adjusted L/100 km", "L/100 km", "L/100 t·km", "mean mass [t]", "urban (% of distance)",
+      "distance [km]", "cruise (% of driving time)", "idling (% of engine time)", "harsh brakes /100 km"]
+      .map((h) => el("th", { text: h })))), tbody));
+  const exp = el("p", { id: "exports", class: "muted" }, "Download: ");
+  for (const [what, path] of [["ranking", `/v1/fleets/${fid}/ranking`], ["fleet report", `/v1/fleets/${fid}/report`]]) {
+    for (const fmtName of ["csv", "xlsx"]) {
+      const a = el("a", { href: "#", "data-export": `${what}.${fmtName}`, text: `${what} (${fmtName.toUpperCase()})` });
+      a.addEventListener("click", async (ev) => {
+        ev.preventDefault();
+        const q = periodQuery(); q.set("format", fmtName);
+        const blob = await (await api(path, q)).blob();
+        const url = URL.createObjectURL(blob); objectUrls.push(url);
+        const dl = el("a", { href: url, download: `${what.replace(" ", "-")}.${fmtName}` }); dl.click();
+      });
+      exp.append(a, " ");
+    }
+  }
+  view.append(exp);
   view.append(el("h2", { text: "Fuel trend" }), trendSvg(rep.weekly || []));
   ready("fleet");
 }
@@ -171,6 +219,10 @@ async function fitSection(driverId) {
     text: `fit ${f.id} (${f.source}): ${w}${iv}, Γ = ${fmt(r.gamma, 4)} — ${f.verdict || "unassessed"}` }));
   for (const reason of f.reasons || []) box.append(el("div", { class: "muted reason", text: reason }));
   return box;
+}
+
+function massFig(m) {
+  return { value: m.mean_kg, status: m.mean_kg === null ? "missing" : m.status, reason: m.reason, unit: "kg" };
 }
 
 async function loadChart(img, driverId, name) {
@@ -194,13 +246,24 @@ async function renderDriver(id) {
     kpi("adjusted_l_per_100km", "adjusted L/100 km", rep.adjusted_l_per_100km, fmt(rep.adjusted_l_per_100km)),
     kpi("l_per_100tkm", "L/100 t·km", f.l_per_100tkm, fmt(f.l_per_100tkm, 2)),
     kpi("co2_kg", "CO2 [kg]", f.co2_kg, fmt(f.co2_kg, 0)),
-    kpi("idle_share", "idle (engine time)", f.idle_share, pct(f.idle_share)),
-    kpi("cruise_share_time", "cruise (driving time)", f.cruise_share_time, pct(f.cruise_share_time)),
+    kpi("idle_share", "idling (% of engine time)", f.idle_share, pct(f.idle_share)),
+    kpi("cruise_share_time", "cruise (% of driving time)", f.cruise_share_time, pct(f.cruise_share_time)),
     kpi("harsh_brake_per_100km", "harsh brakes /100 km", f.harsh_brake_per_100km, fmt(f.harsh_brake_per_100km, 2)),
-    kpi("mean_mass_kg", "mean gross mass [t]", f.mass.mean_kg, fmt(f.mass.mean_kg / 1000))));
+    kpi("harsh_accel_per_100km", "harsh accelerations /100 km", f.harsh_accel_per_100km, fmt(f.harsh_accel_per_100km, 2)),
+    kpi("mean_mass_kg", "mean gross mass [t]", massFig(f.mass), fmt(massFig(f.mass), 1, 1 / 1000))));
   view.append(el("h2", { text: "Coaching" }));
   const list = el("div", { id: "findings" });
-  if (!rep.findings.length) list.append(el("p", { class: "muted", id: "no-findings", text: "No coaching items: at or better than the fleet median on cruise control, pedal at speed and idling." }));
+  const measured = [["cruise control", f.cruise_share_time], ["pedal at speed", f.high_pedal_high_speed_share],
+    ["idling", f.idle_share]].filter(([, x]) => val(x) !== null).map(([n]) => n);
+  const unmeasured = [["cruise control", f.cruise_share_time], ["pedal at speed", f.high_pedal_high_speed_share],
+    ["idling", f.idle_share]].filter(([, x]) => val(x) === null).map(([n]) => n);
+  if (!rep.findings.length) {
+    const text = measured.length
+      ? `No coaching items: at or better than the fleet median on ${measured.join(", ")}.`
+      : "No coaching items: the signals they need were not measured.";
+    list.append(el("p", { class: "muted", id: "no-findings", text }));
+  }
+  if (unmeasured.length) list.append(el("p", { class: "muted", id: "not-coached", text: `Not coached (${NOT_MEASURED}): ${unmeasured.join(", ")}.` }));
   for (const x of rep.findings) {
     list.append(el("div", { class: "finding", "data-kind": x.kind },
       el("div", { class: "message", text: x.message }),
@@ -251,7 +314,7 @@ function mapSvg(lat, lon, junctions) {
   for (const j of junctions) {
     if (j.lat_deg === null || j.lon_deg === null) continue;
     svg.append(el("circle", { class: "junction", cx: px(j.lon_deg), cy: py(j.lat_deg), r: 5, fill: "#d1242f", "fill-opacity": 0.8 },
-      el("title", { text: `${j.kind || "junction"} at ${fmt(j.speed_mps)} m/s (${j.detector || ""})` })));
+      el("title", { text: `${j.kind || "junction"} at ${fmt(j.speed_mps, 0, 3.6)} km/h` })));
   }
   const km = (1000 * s) / 111320;  // scale bar: 1 km in px (1° of latitude ≈ 111.32 km)
   svg.append(el("line", { x1: P, y1: H - 8, x2: P + km, y2: H - 8, stroke: "#000", "stroke-width": 2 }));
@@ -262,7 +325,7 @@ function mapSvg(lat, lon, junctions) {
 function seriesSvg(id, t, v, label, unit) {
   const W = 560, H = 200, P = 36;
   const svg = el("svg", { id, width: W, height: H, viewBox: `0 0 ${W} ${H}`, role: "img", "aria-label": label });
-  if (!t.length) { svg.append(el("text", { x: P, y: H / 2, text: "no samples" })); return svg; }
+  if (!t.length) { svg.append(el("text", { x: P, y: H / 2, text: NOT_MEASURED })); return svg; }
   const idx = every([...t.keys()], 1500);
   const t0 = t[0], t1 = t[t.length - 1], hi = Math.max(...idx.map((i) => v[i]), 1e-9);
   const x = (tt) => P + ((tt - t0) / (t1 - t0 || 1)) * (W - 2 * P), y = (vv) => H - P - (vv / hi) * (H - 2 * P);
@@ -278,7 +341,8 @@ function statesTable(res) {
   for (const [group, states] of [["A", res.state_a], ["B", res.state_b]]) {
     for (const [k, v] of Object.entries(states || {})) {
       tb.append(el("tr", { "data-state": k }, el("td", { text: group }), el("td", { text: k }),
-        el("td", { class: "share", "data-value": String(v.share), text: pct(v.share, 1) })));
+        el("td", { class: "share", "data-value": v.share === null ? "" : String(v.share),
+          text: v.share === null || v.share === undefined ? NOT_MEASURED : pct(v.share, 1) })));
     }
   }
   return el("table", { id: "trip-states" }, el("thead", {}, el("tr", {},
@@ -288,7 +352,7 @@ function statesTable(res) {
 async function renderTrip(id) {
   busy();
   const [trip, res] = await Promise.all([json(`/v1/trips/${id}`), json(`/v1/trips/${id}/results`)]);
-  const q = new URLSearchParams({ signals: "latitude,longitude,wheel_speed,accel_pedal" });
+  const q = new URLSearchParams({ signals: "latitude,longitude,wheel_speed,gps_speed,accel_pedal" });
   const samples = (await json(`/v1/trips/${id}/samples`, q)).signals;
   view.append(el("h1", { id: "trip-code", text: `Trip ${trip.code}` }));
   const sm = res.summary || {};
@@ -301,12 +365,16 @@ async function renderTrip(id) {
     kpi("junctions", "junction events", (res.junctions || []).length, String((res.junctions || []).length))));
   const lat = samples.latitude ? samples.latitude.v : [], lon = samples.longitude ? samples.longitude.v : [];
   const n = Math.min(lat.length, lon.length);
-  const sp = samples.wheel_speed || { t: [], v: [] }, pd = samples.accel_pedal || { t: [], v: [] };
+  /* speed from whichever source exists: wheel speed (km/h on the wire), else GPS speed (m/s on the wire) */
+  const ws = samples.wheel_speed, gs = samples.gps_speed;
+  const sp = ws && ws.t.length ? { t: ws.t, v: ws.v, src: "wheel speed" }
+    : gs && gs.t.length ? { t: gs.t, v: gs.v.map((x) => x * 3.6), src: "GPS speed" } : { t: [], v: [], src: "speed" };
+  const pd = samples.accel_pedal || { t: [], v: [] };
   view.append(el("div", { class: "row" },
     el("div", {}, el("h2", { text: "GPS track and junction events" }), mapSvg(lat.slice(0, n), lon.slice(0, n), res.junctions || [])),
-    el("div", {}, el("h2", { text: "Speed" }), seriesSvg("speed-plot", sp.t, sp.v.map((x) => x / 3.6), "wheel speed", "m/s"),
+    el("div", {}, el("h2", { text: "Speed" }), seriesSvg("speed-plot", sp.t, sp.v, sp.src, "km/h"),
       el("h2", { text: "Pedal" }), seriesSvg("pedal-plot", pd.t, pd.v, "accelerator pedal", "%"))));
-  view.append(el("h2", { text: "Driver states (Tables 2-5/2-6)" }), statesTable(res));
+  view.append(el("h2", { text: "Driving states (% of time)" }), statesTable(res));
   ready("trip");
 }
 
