@@ -65,8 +65,11 @@ def complete_passes(
     entry: str | None = None,
     exit_: str | None = None,
     driver_ids: Sequence[int] | None = None,
+    from_s: float | None = None,
+    to_s: float | None = None,
 ) -> Sequence[Crossing]:
-    """Complete crossings with stored traces, on the route ``entry → exit_`` when given, in time order."""
+    """Complete crossings with stored traces, on the route ``entry → exit_`` when given, entered in
+    ``[from_s, to_s)`` when given, in time order."""
     q = select(Crossing).where(
         Crossing.geofence_id == geofence_id, Crossing.complete.is_(True), Crossing.pass_data.is_not(None)
     )
@@ -74,6 +77,10 @@ def complete_passes(
         q = q.where(Crossing.entry_gate == entry, Crossing.exit_gate == exit_)
     if driver_ids:
         q = q.where(Crossing.driver_id.in_(list(driver_ids)))
+    if from_s is not None:
+        q = q.where(Crossing.t_enter_s >= from_s)
+    if to_s is not None:
+        q = q.where(Crossing.t_enter_s < to_s)
     return session.scalars(q.order_by(Crossing.t_enter_s)).all()
 
 

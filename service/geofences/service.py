@@ -272,8 +272,10 @@ def _passes(
     entry: str | None = None,
     exit_: str | None = None,
     driver_ids: Sequence[int] | None = None,
+    from_s: float | None = None,
+    to_s: float | None = None,
 ) -> tuple[list[Pass], dict[int | None, str]]:
-    rows = repo.complete_passes(session, g.id, entry, exit_, driver_ids)
+    rows = repo.complete_passes(session, g.id, entry, exit_, driver_ids, from_s, to_s)
     names = _driver_names(session, {c.driver_id for c in rows})
     return [_unpack(c, g.key, names[c.driver_id]) for c in rows], names
 
@@ -386,10 +388,15 @@ def route_chart(
 
 
 def summary(
-    session: Session, fleet_id: int | None, driver_ids: Sequence[int] | None = None, min_passes: int = 1
+    session: Session,
+    fleet_id: int | None,
+    driver_ids: Sequence[int] | None = None,
+    min_passes: int = 1,
+    from_s: float | None = None,
+    to_s: float | None = None,
 ) -> SummaryPublic:
     """The Table 2-7 summary as rows (see :func:`summary_table`)."""
-    df = summary_table(session, fleet_id, driver_ids, min_passes)
+    df = summary_table(session, fleet_id, driver_ids, min_passes, from_s, to_s)
     rows = [SummaryRow.model_validate(r) for r in json_clean(df.to_dict(orient="records"))]
     return SummaryPublic(rows=rows, reason=None if rows else "no complete crossings of active geofences yet")
 
@@ -407,12 +414,18 @@ def summary_chart(
 
 
 def summary_table(
-    session: Session, fleet_id: int | None, driver_ids: Sequence[int] | None = None, min_passes: int = 1
+    session: Session,
+    fleet_id: int | None,
+    driver_ids: Sequence[int] | None = None,
+    min_passes: int = 1,
+    from_s: float | None = None,
+    to_s: float | None = None,
 ) -> pd.DataFrame:
-    """The multi-roundabout table (Table 2-7, long format): per geofence's most frequent route and driver."""
+    """The multi-roundabout table (Table 2-7, long format): per geofence's most frequent route and driver
+    (crossings entered in ``[from_s, to_s)`` when given)."""
     rows = []
     for g in repo.active_geofences(session, fleet_id):
-        passes, _ = _passes(session, g, driver_ids=driver_ids)
+        passes, _ = _passes(session, g, driver_ids=driver_ids, from_s=from_s, to_s=to_s)
         if not passes:
             continue
         log = pd.DataFrame(

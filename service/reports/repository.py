@@ -9,7 +9,7 @@ from typing import Any
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from service.models import Driver, Fleet, Trip, TripResult, Truck
+from service.models import Crossing, Driver, Fleet, GeofenceRow, Trip, TripResult, Truck
 
 _SUBJECTS: dict[str, Any] = {"driver": Driver, "truck": Truck, "fleet": Fleet}
 
@@ -89,3 +89,17 @@ def subject_name(session: Session, kind: str, subject_id: int) -> str:
     col = {"driver": Driver.name, "truck": Truck.registration, "fleet": Fleet.name}[kind]
     model = _SUBJECTS[kind]
     return str(session.scalar(select(col).where(model.id == subject_id)) or "")
+
+
+def crossing_stamp(session: Session, fleet_id: int) -> tuple[Any, ...]:
+    """A cheap fingerprint of the fleet's geofence crossings and active geofences (the roundabout section
+    of a report changes with them)."""
+    c = session.execute(
+        select(func.count(Crossing.id), func.max(Crossing.id)).where(Crossing.fleet_id == fleet_id)
+    ).one()
+    g = session.execute(
+        select(func.count(GeofenceRow.id), func.sum(GeofenceRow.id)).where(
+            GeofenceRow.fleet_id == fleet_id, GeofenceRow.status == "active"
+        )
+    ).one()
+    return tuple(str(x) for x in (*c, *g))

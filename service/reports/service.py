@@ -50,7 +50,9 @@ BANDS = tuple(ra.SPEED_BANDS_MPS)
 CRUISE_BANDS = ("rural", "motorway")  # where cruise control applies
 #: a driver is coached on an item only when behind the fleet median by at least this much
 CRUISE_GAP, HIGH_PEDAL_GAP, IDLE_GAP = 0.05, 0.005, 0.02
-NO_ROUNDABOUTS = "no roundabout analysis yet: the geofence crossing analysis (issue 6) has not produced results"
+NO_ROUNDABOUTS = (
+    "no roundabout results yet: no complete crossings of the fleet's active roundabout geofences in this period"
+)
 
 
 def _f(x: Any) -> float:
@@ -838,9 +840,21 @@ def report(
     The returned document is shared (memoised on the cached period): do not modify it.
     """
     fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass)
+    stamp = repo.crossing_stamp(session, fp.fleet_id)
+    rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
     return fp.cached(
-        ("report", kind, subject_id, compare_to),
-        lambda: report_doc(fp, kind, subject_id, name, compare_to),
+        ("report", kind, subject_id, compare_to, stamp),
+        lambda: report_doc(fp, kind, subject_id, name, compare_to, rb),
+    )
+
+
+def _roundabouts(
+    session: Session, fp: FleetPeriod, kind: SubjectKind, subject_id: int, name: str, stamp: tuple[Any, ...]
+) -> Any:
+    """The roundabout section, memoised with the period while the fleet's crossings and geofences are unchanged."""
+    return fp.cached(
+        ("roundabouts", kind, subject_id, stamp),
+        lambda: roundabouts_section(session, fp, kind, subject_id, name),
     )
 
 
@@ -858,12 +872,15 @@ def report_json(
     from service.reports.schemas import ReportPublic
 
     fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass)
+    stamp = repo.crossing_stamp(session, fp.fleet_id)
+    rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
     return fp.cached(
-        ("report.json", kind, subject_id, compare_to),
+        ("report.json", kind, subject_id, compare_to, stamp),
         lambda: (
             ReportPublic.model_validate(
                 fp.cached(
-                    ("report", kind, subject_id, compare_to), lambda: report_doc(fp, kind, subject_id, name, compare_to)
+                    ("report", kind, subject_id, compare_to, stamp),
+                    lambda: report_doc(fp, kind, subject_id, name, compare_to, rb),
                 )
             )
             .model_dump_json(by_alias=True)
@@ -903,8 +920,33 @@ def _report_period(
     return fp, name if name is not None else repo.subject_name(session, kind, subject_id)
 
 
+def roundabouts_section(
+    session: Session, fp: FleetPeriod, kind: SubjectKind, subject_id: int, name: str
+) -> dict[str, Any]:
+    """The report's roundabout section, from the geofence summary (:func:`service.geofences.service.summary`)
+    of the fleet's crossings in the period: every driver's row on each roundabout's most frequent route for a
+    fleet report, the driver's own rows (compared with the route's reference driver) for a driver report."""
+    from service.geofences.service import summary
+
+    if kind == "truck":
+        return {"available": False, "message": "roundabout results are per driver and fleet", "rows": []}
+    doc = summary(session, fp.fleet_id, None, 1, fp.from_s, fp.to_s).model_dump(mode="json")
+    rows = doc["rows"]
+    if kind == "driver":
+        rows = [r for r in rows if r["driver"] == name]
+    if not rows:
+        msg = NO_ROUNDABOUTS if kind == "fleet" or not doc["rows"] else f"{name} has no complete roundabout crossings"
+        return {"available": False, "message": msg, "rows": []}
+    return {"available": True, "message": None, "rows": rows}
+
+
 def report_doc(
-    fp: FleetPeriod, kind: SubjectKind, subject_id: int, name: str, compare_to: int | None = None
+    fp: FleetPeriod,
+    kind: SubjectKind,
+    subject_id: int,
+    name: str,
+    compare_to: int | None = None,
+    roundabouts: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The ``ReportPublic`` document of a subject of the fleet period ``fp`` (no database access)."""
     g = (
@@ -931,7 +973,13 @@ def report_doc(
             "pedal_pct": ra.PEDAL_EDGES_PCT.tolist(),
         },
         "findings": findings(g, fp) if kind == "driver" and has else [],
-        "roundabouts": {"available": False, "message": NO_ROUNDABOUTS, "rows": []},
+        "roundabouts": dict(roundabouts)
+        if roundabouts is not None
+        else {
+            "available": False,
+            "message": NO_ROUNDABOUTS,
+            "rows": [],
+        },
         "comparison": None,
     }
     if kind == "fleet":

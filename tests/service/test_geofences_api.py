@@ -105,6 +105,16 @@ def test_geofence_crossings_route_comparison_and_summary(client, fleet, engine, 
     assert summ["rows"] and {"fuel_typical_l", "cruise_pct_mean", "n_passes"} <= set(summ["rows"][0])
     csv = client.get("/v1/geofences/summary?format=csv", headers=fleet.h(fleet.manager)).text
     assert csv.splitlines()[0].startswith("geofence_id,name,lat_deg,lon_deg")
+    # the fleet report's roundabout section is the geofence summary (issue 15 item 4), the driver's own rows
+    rep = client.get(f"/v1/fleets/{fleet.fleet_id}/report", headers=fleet.h(fleet.manager)).json()["roundabouts"]
+    assert rep["available"] is True and rep["message"] is None
+    assert rep["rows"] == summ["rows"]
+    drep = client.get(f"/v1/drivers/{fleet.driver_id}/report", headers=fleet.h(fleet.manager)).json()["roundabouts"]
+    assert drep["available"] and drep["rows"] and {r["driver"] for r in drep["rows"]} == {summ["rows"][0]["driver"]}
+    later = client.get(
+        f"/v1/fleets/{fleet.fleet_id}/report", params={"from": "2030-01-01"}, headers=fleet.h(fleet.manager)
+    ).json()["roundabouts"]
+    assert later["available"] is False and later["rows"] == [] and "no complete crossings" in later["message"]
     # proposals from the processed trips' junction detections: clusters already covered are not re-proposed
     from service.cli import main
 

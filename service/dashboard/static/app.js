@@ -387,9 +387,22 @@ async function renderRoundabouts() {
   if (!r.available || !r.rows.length) {
     view.append(el("p", { id: "roundabouts-message", class: "muted", text: r.message || "no roundabout analysis yet" }));
   } else {
+    /* per roundabout (its most frequent route) and driver, with 95 % intervals */
+    const cols = [["name", "roundabout", (x) => x.name], ["route", "route", (x) => `${x.entry_gate} → ${x.exit_gate}`],
+      ["driver", "driver", (x) => x.driver], ["n_passes", "passes", (x) => String(x.n_passes)],
+      ["cruise", "cruise (% of distance)", (x) => x.cruise_pct_mean === null ? NOT_MEASURED
+        : `${fmt(x.cruise_pct_mean, 0)} % (${fmt(x.cruise_pct_ci_low, 0)}–${fmt(x.cruise_pct_ci_high, 0)})`],
+      ["fuel", "fuel per pass [L]", (x) => x.fuel_mean_l === null ? NOT_MEASURED
+        : `${fmt(x.fuel_mean_l, 2)} (${fmt(x.fuel_ci_low_l, 2)}–${fmt(x.fuel_ci_high_l, 2)})`],
+      ["fuel_diff", "fuel vs reference driver", (x) => x.fuel_diff_mean_pct === null ? "—" : `${fmt(x.fuel_diff_mean_pct, 0)} %`],
+      ["time", "typical time [s]", (x) => fmt(x.time_typical_s, 0)]];
     const tb = el("tbody");
-    for (const row of r.rows) tb.append(el("tr", {}, ...Object.values(row).map((v) => el("td", { text: String(v) }))));
-    view.append(el("table", { id: "roundabouts" }, tb));
+    for (const row of r.rows) {
+      tb.append(el("tr", { "data-geofence-id": row.geofence_id, "data-driver": row.driver },
+        ...cols.map(([cls, , f]) => el("td", { class: cls, text: f(row) }))));
+    }
+    view.append(el("table", { id: "roundabouts" },
+      el("thead", {}, el("tr", {}, ...cols.map(([, h]) => el("th", { text: h })))), tb));
   }
   ready("roundabouts");
 }
