@@ -31,6 +31,11 @@ class Settings(BaseSettings):
         description="OSM extract (.osm.pbf) of the fleet's region: junctions are found by map matching "
         "(without it, from the lateral dynamics)",
     )
+    report_speed_limit_kmh: float = Field(
+        default=90.0,
+        gt=0,
+        description="speed limit of the driver score's overspeed sub-score [km/h] (EU trucks: 90 km/h limiter)",
+    )
     log_level: str = Field(default="INFO", description="logging level")
     log_json: bool = Field(default=True, description="structured JSON log lines")
 

@@ -157,6 +157,10 @@ def fleet_ranking(
     to: To = None,
     format: Format = "json",
     include_assumed_mass: IncludeAssumed = False,
+    sort: Annotated[
+        Literal["adjusted_fuel", "score"],
+        Query(description="adjusted_fuel (default: lowest adjusted L/100 km first) or score (highest first)"),
+    ] = "adjusted_fuel",
 ) -> Response:
     """Ranked lowest adjusted L/100 km first (the L/100 km each driver would have on the fleet's average
     work, from the fleet's fuel per tonne-km in each speed band); raw L/100 km, L/100 t·km, mean mass and
@@ -166,11 +170,11 @@ def fleet_ranking(
     if format in ("csv", "xlsx"):
         from service.tables import export
 
-        doc = svc.ranking(session, user, fleet_id, from_s, to_s, include_assumed_mass)
+        doc = svc.ranking(session, user, fleet_id, from_s, to_s, include_assumed_mass, sort)
         body, media = export(svc.ranking_rows(doc), format, "ranking")
         return _download(body, media, f"fleet-{fleet_id}-ranking", format)
     return Response(
-        svc.ranking_json(session, user, fleet_id, from_s, to_s, include_assumed_mass),
+        svc.ranking_json(session, user, fleet_id, from_s, to_s, include_assumed_mass, sort),
         media_type="application/json",
     )
 

@@ -155,6 +155,30 @@ class WeekFuel(BaseModel):
     l_per_100km: Figure
 
 
+class SubScore(BaseModel):
+    """One sub-score of the driver score: 0–100, linear between ``best`` (100) and ``worst`` (0) of its figure."""
+
+    score: Figure
+    figure: str = Field(description="the measured figure behind it")
+    input: Figure = Field(description="that figure's value")
+    best: float
+    worst: float
+    weight: float
+    description: str
+
+
+class DriverScore(BaseModel):
+    """The driver score 0–100 (pipelines/fleet/driver_score.py documents every formula)."""
+
+    score: Figure = Field(description="weighted mean of the measured sub-scores; reason names those left out")
+    sub_scores: dict[str, SubScore]
+    left_out: dict[str, str] = Field(description="sub-scores left out because their signal was not measured")
+    change: Figure = Field(description="score minus the score of the previous period of equal length")
+    previous_period: Period | None
+    speed_limit_kmh: float = Field(description="limit of the overspeed sub-score (setting report_speed_limit_kmh)")
+    method: str
+
+
 class ReportPublic(BaseModel):
     """A driver, truck or fleet report over a period."""
 
@@ -171,6 +195,7 @@ class ReportPublic(BaseModel):
     roundabouts: Roundabouts
     comparison: Comparison | None
     weekly: list[WeekFuel] | None = None
+    score: DriverScore | None = Field(None, description="driver reports: the driver score and its change")
 
 
 class Comparability(BaseModel):
@@ -198,10 +223,13 @@ class RankedDriver(BaseModel):
     high_pedal_high_speed_share: Figure
     harsh_accel_per_100km: Figure
     harsh_brake_per_100km: Figure
+    score: Figure = Field(description="driver score 0–100 (see DriverScore)")
+    score_change: Figure = Field(description="change against the previous period of equal length")
+    sub_scores: dict[str, Figure]
 
 
 class RankingPublic(BaseModel):
-    """The fleet's drivers ranked on the adjusted fuel figure (lowest first)."""
+    """The fleet's drivers ranked on the adjusted fuel figure (lowest first) or on the score (highest first)."""
 
     fleet_id: int
     period: Period
@@ -212,6 +240,8 @@ class RankingPublic(BaseModel):
     comparability: Comparability
     drivers: list[RankedDriver]
     weekly: list[WeekFuel]
+    sort: Literal["adjusted_fuel", "score"] = "adjusted_fuel"
+    previous_period: Period | None = None
 
 
 class NamedRef(BaseModel):

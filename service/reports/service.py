@@ -36,6 +36,7 @@ import numpy as np
 from scipy import stats
 from sqlalchemy.orm import Session
 
+from pipelines.fleet import driver_score as ds
 from pipelines.fleet import report_aggregates as ra
 from service.deps import User, check_fleet
 from service.errors import InsufficientData, NotFound
@@ -43,6 +44,7 @@ from service.reports import repository as repo
 
 SubjectKind = Literal["driver", "truck", "fleet"]
 FigureStatus = Literal["measured", "missing", "assumed", "estimated"]
+RankingSort = Literal["adjusted_fuel", "score"]
 #: tank-to-wheel CO2 of diesel [kg/L] (EN 16258:2012 Table A.1, 2.67 kg CO2e per litre)
 CO2_KG_PER_L = 2.67
 MASS_EDGES_KG = np.arange(20_000.0, 50_001.0, 500.0)  # Fig 2-30 bins (0.5 t)
@@ -50,6 +52,8 @@ BANDS = tuple(ra.SPEED_BANDS_MPS)
 CRUISE_BANDS = ("rural", "motorway")  # where cruise control applies
 #: a driver is coached on an item only when behind the fleet median by at least this much
 CRUISE_GAP, HIGH_PEDAL_GAP, IDLE_GAP = 0.05, 0.005, 0.02
+#: harsh braking is coached at this many per 100 km and this far above the fleet median [per 100 km]
+HARSH_BRAKE_MIN, HARSH_BRAKE_GAP = 1.0, 0.5
 NO_ROUNDABOUTS = (
     "no roundabout results yet: no complete crossings of the fleet's active roundabout geofences in this period"
 )
@@ -808,7 +812,133 @@ def findings(g: Mapping[str, Any], fleet: FleetPeriod) -> list[dict[str, Any]]:
                 },
             }
         )
+    # harsh braking (a safety and wear item: no fuel saving is claimed)
+    rate = _harsh_rate(g)
+    med = _median(_harsh_rate(d) for d in fleet.by_driver.values())
+    if rate is not None and med is not None and rate >= HARSH_BRAKE_MIN and rate - med >= HARSH_BRAKE_GAP:
+        out.append(
+            {
+                "kind": "harsh_braking",
+                "status": "measured",
+                "saving_l_per_1000km": 0.0,
+                "message": f"{rate:.1f} harsh brakings per 100 km vs fleet median {med:.1f}: look further ahead "
+                "and ease off earlier",
+                "evidence": {
+                    "driver_per_100km": rate,
+                    "fleet_median_per_100km": med,
+                    "threshold_mps2": -ra.HARSH_BRAKE_MPS2,
+                    "method": f"decelerations stronger than {-ra.HARSH_BRAKE_MPS2:g} m/s² for at least 0.5 s, per "
+                    f"100 km; coached at ≥ {HARSH_BRAKE_MIN:g} per 100 km and ≥ {HARSH_BRAKE_GAP:g} above the fleet "
+                    "median (safety and wear: no fuel saving is estimated)",
+                },
+            }
+        )
     return sorted(out, key=lambda f: -f["saving_l_per_1000km"])
+
+
+def _harsh_rate(g: Mapping[str, Any]) -> float | None:
+    d = _f(g.get("distance_m"))
+    return _f(g.get("harsh_brake")) / (d / 1e5) if d > 0 else None
+
+
+# ----------------------------------------------------------------------------------------------- score
+
+
+def speed_limit_kmh() -> float:
+    from service.settings import get_settings
+
+    return float(get_settings().report_speed_limit_kmh)
+
+
+def score_inputs(g: Mapping[str, Any], limit_kmh: float) -> tuple[dict[str, float | None], dict[str, str], bool]:
+    """The measured figures behind the driver score (:mod:`pipelines.fleet.driver_score`), why any is
+    missing, and whether one is estimated."""
+    fig = figures(g)
+    sb = g.get("state_b_s")
+    coast = brake = None
+    if sb:
+        coast, brake = _f(sb.get("coasting")), _f(sb.get("braking"))
+    dist = _f(g.get("distance_m"))
+    harsh = (_f(g.get("harsh_accel")) + _f(g.get("harsh_brake"))) / (dist / 1e5) if dist > 0 else None
+    vals: dict[str, float | None] = {
+        "coasting_vs_braking": coast / (coast + brake)
+        if coast is not None and brake is not None and coast + brake > 0
+        else None,
+        "high_pedal_high_speed_share": fv(fig["high_pedal_high_speed_share"]),
+        "cruise_share_non_urban": _cruise_share(g),
+        "idle_share": fv(fig["idle_share"]),
+        "harsh_per_100km": harsh,
+        "overspeed_share": ds.overspeed_share(g.get("speed_hist"), ra.SPEED_EDGES_MPS, limit_kmh / 3.6),
+    }
+    reasons = {
+        "coasting_vs_braking": _missing_reason(g, "pedal", "brake", "cruise") or "no time off the pedal",
+        "high_pedal_high_speed_share": fig["high_pedal_high_speed_share"]["reason"] or "not measured",
+        "cruise_share_non_urban": _missing_reason(g, "cruise") or "no rural or motorway distance",
+        "idle_share": fig["idle_share"]["reason"] or "not measured",
+        "harsh_per_100km": "no distance",
+        "overspeed_share": "no driving time",
+    }
+    return vals, reasons, fig["idle_share"]["status"] == "estimated"
+
+
+def score_doc(
+    g: Mapping[str, Any], prev: Mapping[str, Any] | None, limit_kmh: float, prev_period: Any
+) -> dict[str, Any]:
+    """The ``DriverScore`` document of merged aggregates ``g`` (and of the previous equal period ``prev``)."""
+    vals, reasons, est = score_inputs(g, limit_kmh) if g.get("n_trips") else ({}, {}, False)
+    sc = ds.driver_score(vals, reasons)
+    subs = {}
+    for spec in ds.SUB_SCORES:
+        if spec.name not in sc.sub_scores:
+            continue
+        status: FigureStatus = "estimated" if est and spec.name == "idling" else "measured"
+        subs[spec.name] = {
+            "score": figure(sc.sub_scores[spec.name], "points", status),
+            "figure": spec.figure,
+            "input": figure(
+                sc.inputs[spec.figure], "per 100 km" if spec.figure == "harsh_per_100km" else "fraction", status
+            ),
+            "best": spec.best,
+            "worst": spec.worst,
+            "weight": spec.weight,
+            "description": spec.description,
+        }
+    status_all: FigureStatus = "estimated" if est and "idling" in subs else "measured"
+    reason = None
+    if sc.left_out and sc.score is not None:
+        reason = "left out (not measured): " + ", ".join(f"{k} ({v})" for k, v in sc.left_out.items())
+    score = figure(sc.score, "points", status_all, reason if sc.score is not None else "no measured sub-score")
+    change = figure(None, "points", reason="needs a period with both 'from' and 'to'")
+    if prev_period is not None:
+        prev_sc = ds.driver_score(score_inputs(prev, limit_kmh)[0]).score if prev and prev.get("n_trips") else None
+        if sc.score is None or prev_sc is None:
+            change = figure(None, "points", reason="no score in the previous period of equal length")
+        else:
+            change = figure(sc.score - prev_sc, "points", status_all)
+    return {
+        "score": score,
+        "sub_scores": subs,
+        "left_out": sc.left_out,
+        "change": change,
+        "previous_period": prev_period,
+        "speed_limit_kmh": limit_kmh,
+        "method": "weighted mean of the measured sub-scores, each linear between its best (100) and worst (0) "
+        "value; sub-scores whose signal was not measured are left out and the weights renormalised",
+    }
+
+
+def previous_period(session: Session, fp: FleetPeriod, include_assumed_mass: bool) -> FleetPeriod | None:
+    """The fleet's period of equal length just before ``fp`` (``None`` for an open period)."""
+    if fp.from_s is None or fp.to_s is None:
+        return None
+    length = fp.to_s - fp.from_s
+    return fleet_period(session, fp.fleet_id, fp.from_s - length, fp.from_s, include_assumed_mass)
+
+
+def _period_doc(fp: FleetPeriod | None) -> dict[str, Any] | None:
+    if fp is None:
+        return None
+    return {"from": _iso(fp.from_s), "to": _iso(fp.to_s), "from_s": fp.from_s, "to_s": fp.to_s}
 
 
 # ---------------------------------------------------------------------------------------------- reports
@@ -842,9 +972,11 @@ def report(
     fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass)
     stamp = repo.crossing_stamp(session, fp.fleet_id)
     rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
+    prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
+    limit = speed_limit_kmh()
     return fp.cached(
-        ("report", kind, subject_id, compare_to, stamp),
-        lambda: report_doc(fp, kind, subject_id, name, compare_to, rb),
+        ("report", kind, subject_id, compare_to, stamp, id(prev), limit),
+        lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit),
     )
 
 
@@ -874,14 +1006,14 @@ def report_json(
     fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass)
     stamp = repo.crossing_stamp(session, fp.fleet_id)
     rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
+    prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
+    limit = speed_limit_kmh()
+    key = ("report", kind, subject_id, compare_to, stamp, id(prev), limit)
     return fp.cached(
-        ("report.json", kind, subject_id, compare_to, stamp),
+        ("report.json", *key[1:]),
         lambda: (
             ReportPublic.model_validate(
-                fp.cached(
-                    ("report", kind, subject_id, compare_to, stamp),
-                    lambda: report_doc(fp, kind, subject_id, name, compare_to, rb),
-                )
+                fp.cached(key, lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit))
             )
             .model_dump_json(by_alias=True)
             .encode()
@@ -947,6 +1079,8 @@ def report_doc(
     name: str,
     compare_to: int | None = None,
     roundabouts: Mapping[str, Any] | None = None,
+    previous: FleetPeriod | None = None,
+    limit_kmh: float = 90.0,
 ) -> dict[str, Any]:
     """The ``ReportPublic`` document of a subject of the fleet period ``fp`` (no database access)."""
     g = (
@@ -986,6 +1120,8 @@ def report_doc(
         out["weekly"] = fp.weekly
     elif kind == "driver":
         out["weekly"] = fp.weekly_by_driver.get(subject_id, [])
+        prev = previous.by_driver.get(subject_id) if previous is not None else None
+        out["score"] = score_doc(g, prev, limit_kmh, _period_doc(previous))
     if compare_to is not None:
         other = fp.by_driver.get(compare_to, {})
         out["comparison"] = {
@@ -1004,12 +1140,15 @@ def ranking(
     from_s: float | None,
     to_s: float | None,
     include_assumed_mass: bool = False,
+    sort: RankingSort = "adjusted_fuel",
 ) -> dict[str, Any]:
-    """The fleet's drivers ranked on mass-and-route-adjusted L/100 km (lowest first), with the raw figures
-    and how comparable their work was."""
+    """The fleet's drivers ranked on mass-and-route-adjusted L/100 km (lowest first) or on the driver score
+    (highest first), with the raw figures, the score and its change, and how comparable their work was."""
     fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
     fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
-    return fp.cached(("ranking",), lambda: ranking_doc(fp))
+    prev = previous_period(session, fp, include_assumed_mass)
+    limit = speed_limit_kmh()
+    return fp.cached(("ranking", sort, id(prev), limit), lambda: ranking_doc(fp, prev, limit, sort))
 
 
 def ranking_json(
@@ -1019,24 +1158,31 @@ def ranking_json(
     from_s: float | None,
     to_s: float | None,
     include_assumed_mass: bool = False,
+    sort: RankingSort = "adjusted_fuel",
 ) -> bytes:
     """:func:`ranking` validated against ``RankingPublic`` and serialised (memoised with the period)."""
     from service.reports.schemas import RankingPublic
 
     fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
     fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
+    prev = previous_period(session, fp, include_assumed_mass)
+    limit = speed_limit_kmh()
+    key = ("ranking", sort, id(prev), limit)
     return fp.cached(
-        ("ranking.json",),
+        ("ranking.json", *key[1:]),
         lambda: (
-            RankingPublic.model_validate(fp.cached(("ranking",), lambda: ranking_doc(fp)))
+            RankingPublic.model_validate(fp.cached(key, lambda: ranking_doc(fp, prev, limit, sort)))
             .model_dump_json(by_alias=True)
             .encode()
         ),
     )
 
 
-def ranking_doc(fp: FleetPeriod) -> dict[str, Any]:
-    """The ``RankingPublic`` document of the fleet period ``fp`` (no database access)."""
+def ranking_doc(
+    fp: FleetPeriod, previous: FleetPeriod | None = None, limit_kmh: float = 90.0, sort: RankingSort = "adjusted_fuel"
+) -> dict[str, Any]:
+    """The ``RankingPublic`` document of the fleet period ``fp`` (no database access); ``previous`` is the
+    period of equal length before it (for the score's change)."""
     fleet_id, from_s, to_s = fp.fleet_id, fp.from_s, fp.to_s
     k = fp.band_k or band_fuel_per_tkm(fp.total)
     rows = []
@@ -1063,7 +1209,18 @@ def ranking_doc(fp: FleetPeriod) -> dict[str, Any]:
                 "harsh_brake_per_100km": fig["harsh_brake_per_100km"],
             }
         )
-    rows.sort(key=lambda r: (fv(r["adjusted_l_per_100km"]) is None, fv(r["adjusted_l_per_100km"]) or 0.0))
+        sc = score_doc(
+            g, previous.by_driver.get(did) if previous is not None else None, limit_kmh, _period_doc(previous)
+        )
+        rows[-1] |= {
+            "score": sc["score"],
+            "score_change": sc["change"],
+            "sub_scores": {k: v["score"] for k, v in sc["sub_scores"].items()},
+        }
+    if sort == "score":
+        rows.sort(key=lambda r: (fv(r["score"]) is None, -(fv(r["score"]) or 0.0)))
+    else:
+        rows.sort(key=lambda r: (fv(r["adjusted_l_per_100km"]) is None, fv(r["adjusted_l_per_100km"]) or 0.0))
     for i, r in enumerate(rows):
         r["rank"] = i + 1
     total = figures(fp.total)
@@ -1077,6 +1234,8 @@ def ranking_doc(fp: FleetPeriod) -> dict[str, Any]:
         "comparability": comparability({r["driver_id"]: fp.by_driver[r["driver_id"]] for r in rows}),
         "drivers": rows,
         "weekly": fp.weekly,
+        "sort": sort,
+        "previous_period": _period_doc(previous),
     }
 
 

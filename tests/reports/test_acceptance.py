@@ -107,7 +107,10 @@ def test_ranking_and_findings(client, loaded, trips):
         kinds = {f["kind"] for f in doc["findings"]}
         if loaded.styles[r["name"]] == "aggressive":
             assert {"cruise_control", "high_pedal"} <= kinds, doc["findings"]
-            assert all(f["saving_l_per_1000km"] > 0 for f in doc["findings"] if f["kind"] != "idling")
+            # fuel items carry a saving; harsh braking is a safety item without one
+            assert all(
+                f["saving_l_per_1000km"] > 0 for f in doc["findings"] if f["kind"] not in ("idling", "harsh_braking")
+            )
         else:
             assert "high_pedal" not in kinds and "cruise_control" not in kinds
         assert doc["adjusted_l_per_100km"]["value"] == pytest.approx(r["adjusted_l_per_100km"]["value"])

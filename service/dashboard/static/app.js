@@ -153,7 +153,10 @@ async function renderFleet() {
   busy();
   const fid = me.fleet_id;
   if (fid === null) { fail(new Error("this token is not bound to a fleet; use a fleet manager token")); return; }
-  const [rank, rep] = await Promise.all([json(`/v1/fleets/${fid}/ranking`, periodQuery()),
+  const rq = periodQuery();
+  const sortBy = sessionStorage.getItem("haulwise_sort") || "adjusted_fuel";
+  rq.set("sort", sortBy);
+  const [rank, rep] = await Promise.all([json(`/v1/fleets/${fid}/ranking`, rq),
     json(`/v1/fleets/${fid}/report`, periodQuery())]);
   const f = rep.figures;
   view.append(el("h1", { id: "fleet-name", text: rep.subject.name || `Fleet ${fid}` }));
@@ -166,13 +169,22 @@ async function renderFleet() {
     kpi("co2_kg", "CO2 [t]", f.co2_kg, fmt(f.co2_kg, 2, 1 / 1000)),
     kpi("idle_share", "idling (% of engine time)", f.idle_share, pct(f.idle_share)),
     kpi("n_trips", "trips", f.n_trips, String(f.n_trips))));
-  view.append(el("h2", { text: "Drivers ranked on mass-and-route-adjusted fuel" }));
+  view.append(el("h2", { text: sortBy === "score" ? "Drivers ranked on the driver score"
+    : "Drivers ranked on mass-and-route-adjusted fuel" }));
+  const sortSel = el("select", { id: "sort" },
+    el("option", { value: "adjusted_fuel", text: "rank by adjusted fuel" }), el("option", { value: "score", text: "rank by score" }));
+  sortSel.value = sortBy;
+  sortSel.addEventListener("change", () => { sessionStorage.setItem("haulwise_sort", sortSel.value); route(); });
+  view.append(sortSel);
   view.append(el("p", { id: "comparability", class: "muted", text: rank.comparability.summary }));
   const tbody = el("tbody");
   for (const d of rank.drivers) {
     tbody.append(el("tr", { "data-driver-id": d.driver_id },
       el("td", { class: "rank", text: String(d.rank) }),
       el("td", { class: "name" }, el("a", { href: `#/driver/${d.driver_id}`, text: d.name })),
+      cell("score", d.score, fmt(d.score, 0)),
+      cell("score-change", d.score_change, val(d.score_change) === null ? "—"
+        : (val(d.score_change) >= 0 ? "+" : "") + fmt(d.score_change, 0)),
       cell("adjusted", d.adjusted_l_per_100km, fmt(d.adjusted_l_per_100km)),
       cell("l100", d.l_per_100km, fmt(d.l_per_100km)),
       cell("l100tkm", d.l_per_100tkm, fmt(d.l_per_100tkm, 2)),
@@ -184,7 +196,7 @@ async function renderFleet() {
       cell("harsh-brake", d.harsh_brake_per_100km, fmt(d.harsh_brake_per_100km, 2))));
   }
   view.append(el("table", { id: "ranking" }, el("thead", {}, el("tr", {},
-    ...["#", "driver", "adjusted L/100 km", "L/100 km", "L/100 t·km", "mean mass [t]", "urban (% of distance)",
+    ...["#", "driver", "score /100", "change", "adjusted L/100 km", "L/100 km", "L/100 t·km", "mean mass [t]", "urban (% of distance)",
       "distance [km]", "cruise (% of driving time)", "idling (% of engine time)", "harsh brakes /100 km"]
       .map((h) => el("th", { text: h })))), tbody));
   const exp = el("p", { id: "exports", class: "muted" }, "Download: ");
@@ -221,6 +233,31 @@ async function fitSection(driverId) {
   return box;
 }
 
+const SUB_LABELS = { anticipation: "anticipation (coasting instead of braking)", pedal_at_speed: "pedal at speed",
+  cruise: "cruise control use", idling: "idling", harsh_events: "harsh accelerations and brakings", overspeed: "overspeed" };
+function scoreSection(sc) {
+  const box = el("div", { id: "score" });
+  const ch = val(sc.change);
+  box.append(el("h2", { text: "Driver score" }),
+    el("div", { class: "kpis" },
+      kpi("score", "score /100", sc.score, fmt(sc.score, 0)),
+      kpi("score_change", "change vs previous period", sc.change,
+        ch === null ? NOT_MEASURED : (ch >= 0 ? "+" : "") + fmt(sc.change, 0))));
+  const tb = el("tbody");
+  for (const [k, sub] of Object.entries(sc.sub_scores)) {
+    const unit = sub.input.unit === "fraction" ? pct(sub.input, 1) : fmt(sub.input, 2) + " " + sub.input.unit;
+    tb.append(el("tr", { "data-sub": k }, el("td", { text: SUB_LABELS[k] || k }), cell("sub-score", sub.score, fmt(sub.score, 0)),
+      el("td", { text: unit }), el("td", { class: "muted", text: sub.description })));
+  }
+  for (const [k, why] of Object.entries(sc.left_out || {})) {
+    tb.append(el("tr", { "data-sub": k, class: "left-out" }, el("td", { text: SUB_LABELS[k] || k }),
+      el("td", { text: NOT_MEASURED }), el("td", { text: "" }), el("td", { class: "muted", text: `left out of the score: ${why}` })));
+  }
+  box.append(el("table", { id: "sub-scores" }, el("thead", {}, el("tr", {},
+    ...["part", "score", "measured", "how"].map((h) => el("th", { text: h })))), tb));
+  return box;
+}
+
 function massFig(m) {
   return { value: m.mean_kg, status: m.mean_kg === null ? "missing" : m.status, reason: m.reason, unit: "kg" };
 }
@@ -251,6 +288,7 @@ async function renderDriver(id) {
     kpi("harsh_brake_per_100km", "harsh brakes /100 km", f.harsh_brake_per_100km, fmt(f.harsh_brake_per_100km, 2)),
     kpi("harsh_accel_per_100km", "harsh accelerations /100 km", f.harsh_accel_per_100km, fmt(f.harsh_accel_per_100km, 2)),
     kpi("mean_mass_kg", "mean gross mass [t]", massFig(f.mass), fmt(massFig(f.mass), 1, 1 / 1000))));
+  if (rep.score) view.append(scoreSection(rep.score));
   view.append(el("h2", { text: "Coaching" }));
   const list = el("div", { id: "findings" });
   const measured = [["cruise control", f.cruise_share_time], ["pedal at speed", f.high_pedal_high_speed_share],
