@@ -220,7 +220,7 @@ async function renderFleet() {
 
 /* ---------------------------------------------------------------- driver page */
 async function fitSection(driverId) {
-  /* the latest finished driver-model fit with its verdict (issue 19): a failed fit never feeds a what-if */
+  /* the latest finished driver-model fit with its verdict: a failed fit never feeds a what-if */
   const box = el("div", { id: "driver-fit" });
   const fits = (await json(`/v1/drivers/${driverId}/fits`)).filter((f) => f.status === "done");
   if (!fits.length) { box.append(el("p", { class: "muted", id: "no-fit", text: "not fitted yet" })); return box; }
