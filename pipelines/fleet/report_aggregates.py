@@ -57,12 +57,13 @@ def _rolling_median(x: np.ndarray, n: int) -> np.ndarray:
     return np.asarray(median_filter(np.nan_to_num(x), size=n, mode="nearest"), float)
 
 
-def _logged(frame: pd.DataFrame, missing: Mapping[str, Any], key: str, column: str | None) -> bool:
-    """Whether the trip logged the signal behind ``key``: from ``summary.missing`` (results since the
-    signal entries exist), else (older results) from the frame column having a finite sample."""
-    if key in missing:
+def _logged(frame: pd.DataFrame, missing: Mapping[str, Any], key: str, column: str) -> bool:
+    """Whether the trip logged the signal behind ``key``: not when the frame lacks ``column`` or
+    ``summary.missing`` names it; otherwise (older results, before the signal entries existed) when the
+    column has a finite sample."""
+    if key in missing or column not in frame:
         return False
-    if any(k in missing for k in COVERED_SIGNALS) or column is None or column not in frame:
+    if any(k in missing for k in COVERED_SIGNALS) or frame[column].dtype == bool:
         return True
     return bool(np.isfinite(frame[column].to_numpy(dtype=float)).any())
 
@@ -173,8 +174,8 @@ def _coverage(
     missing = summary.get("missing") or {}
     has = {
         "pedal": _logged(frame, missing, "pedal", C.PEDAL_PCT),
-        "cruise": _logged(frame, missing, "cruise", None),
-        "brake": _logged(frame, missing, "brake", None),
+        "cruise": _logged(frame, missing, "cruise", C.CRUISE),
+        "brake": _logged(frame, missing, "brake", C.BRAKE),
         "fuel_rate": _logged(frame, missing, "fuel_rate", C.FUEL_RATE_LPH),
         "pto": C.PTO in frame and bool(np.isfinite(frame[C.PTO].to_numpy(dtype=float)).any()),
         "engine_torque": _logged(frame, missing, "engine_torque", C.ENGINE_TORQUE_PCT),
