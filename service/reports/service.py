@@ -935,6 +935,15 @@ def previous_period(session: Session, fp: FleetPeriod, include_assumed_mass: boo
     return fleet_period(session, fp.fleet_id, fp.from_s - length, fp.from_s, include_assumed_mass)
 
 
+def _prev_key(fp: FleetPeriod, prev: FleetPeriod | None) -> int:
+    """A memo-key part for the previous period ``prev`` of ``fp``: its id, kept valid by holding a reference
+    to it in ``fp``'s memo (a new trip in the previous period makes a new object, hence a new key)."""
+    if prev is None:
+        return 0
+    fp.cached(("previous-period", id(prev)), lambda: prev)
+    return id(prev)
+
+
 def _period_doc(fp: FleetPeriod | None) -> dict[str, Any] | None:
     if fp is None:
         return None
@@ -975,7 +984,7 @@ def report(
     prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
     limit = speed_limit_kmh()
     return fp.cached(
-        ("report", kind, subject_id, compare_to, stamp, id(prev), limit),
+        ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit),
         lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit),
     )
 
@@ -1008,7 +1017,7 @@ def report_json(
     rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
     prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
     limit = speed_limit_kmh()
-    key = ("report", kind, subject_id, compare_to, stamp, id(prev), limit)
+    key = ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit)
     return fp.cached(
         ("report.json", *key[1:]),
         lambda: (
@@ -1148,7 +1157,7 @@ def ranking(
     fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
     prev = previous_period(session, fp, include_assumed_mass)
     limit = speed_limit_kmh()
-    return fp.cached(("ranking", sort, id(prev), limit), lambda: ranking_doc(fp, prev, limit, sort))
+    return fp.cached(("ranking", sort, _prev_key(fp, prev), limit), lambda: ranking_doc(fp, prev, limit, sort))
 
 
 def ranking_json(
@@ -1167,7 +1176,7 @@ def ranking_json(
     fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
     prev = previous_period(session, fp, include_assumed_mass)
     limit = speed_limit_kmh()
-    key = ("ranking", sort, id(prev), limit)
+    key = ("ranking", sort, _prev_key(fp, prev), limit)
     return fp.cached(
         ("ranking.json", *key[1:]),
         lambda: (

@@ -41,7 +41,7 @@ from service.trips.repository import get_trip, load_raw_trip
 from service.trips.service import authorised_trip
 
 log = logging.getLogger("haulwise.results")
-PIPELINE_VERSION = "2"  # 2: report aggregates gained cruise/high-pedal band keys
+PIPELINE_VERSION = "3"  # 2: cruise/high-pedal band keys; 3: signal coverage, PTO/working time, assumed mass
 JUNCTION_FIELDS = tuple(JunctionEvent.model_fields)
 
 
