@@ -389,3 +389,28 @@ class TruckMap(Base):
     validation: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     problems: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)  # what was missing, per map
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class ReportRollup(Base):
+    """Per-driver-per-day (and per-month) report parts (:mod:`pipelines.fleet.report_rollup`, issue 15 item 8).
+
+    One row per (fleet, span, day, driver, truck, assumed-mass variant): ``span`` ``day`` rows hold one UTC
+    day's trips, ``month`` rows (``day`` = the 1st) the sum of the month's day rows. Maintained in the
+    transaction that persists a trip's results, rebuilt by ``haulwise reports rebuild-rollup``;
+    ``n_rows``/``id_sum``/``drv_sum`` let a report check the rows against the trips before using them."""
+
+    __tablename__ = "report_rollups"
+    __table_args__ = (Index("ix_report_rollups_period", "fleet_id", "span", "assumed", "day"),)
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"))
+    span: Mapped[str] = mapped_column(String(8))  # day | month
+    day: Mapped[str] = mapped_column(String(10))  # ISO date (the 1st for a month row)
+    month: Mapped[str] = mapped_column(String(10))  # ISO date of the month's 1st
+    driver_id: Mapped[int | None] = mapped_column(ForeignKey("drivers.id", ondelete="CASCADE"), nullable=True)
+    truck_id: Mapped[int] = mapped_column(ForeignKey("trucks.id", ondelete="CASCADE"))
+    assumed: Mapped[bool] = mapped_column(Boolean)  # include_assumed_mass variant
+    n_rows: Mapped[int] = mapped_column(Integer)
+    id_sum: Mapped[int] = mapped_column(BigInteger)
+    drv_sum: Mapped[int] = mapped_column(BigInteger)
+    data: Mapped[dict[str, Any]] = mapped_column(JSON)
+    updated_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)

@@ -15,6 +15,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from pipelines.fleet.report_rollup import day_of
 from pipelines.truck import DAF_CF85, TruckSpec
 from service import auth
 from service.admin import repository as repo
@@ -34,6 +35,7 @@ from service.admin.schemas import (
 from service.errors import Forbidden, NotFound, Unprocessable
 from service.models import ApiToken, Device, Driver, DriverAssignment, Fleet, Role, Truck
 from service.params import check_text, parse_id, parse_time
+from service.reports import rollup as report_rollup
 
 #: plausible weighbridge gross mass of a truck [kg]
 MASS_RANGE_KG = (1000.0, 80000.0)
@@ -138,8 +140,12 @@ def assign_driver(
     repo.insert(session, row)
     # trips that already started in the assignment's validity get re-attributed
     trips = repo.trips_starting_between(session, tr.id, t0, repo.next_assignment_from(session, tr.id, t0))
+    touched = [(trip.fleet_id, trip.start_s, trip.driver_id) for trip in trips if trip.driver_id != dr.id]
     for trip in trips:
         trip.driver_id = dr.id
+    if touched:  # the report rollup follows the re-attribution (each driver-day and month once)
+        days = [(day_of(start_s), d) for _f, start_s, old in touched for d in (old, dr.id)]
+        report_rollup.refresh(session, tr.fleet_id, days)
     session.commit()
     return AssignmentPublic(id=row.id, truck_id=tr.id, driver_id=dr.id, valid_from_s=t0, trips_updated=len(trips))
 

@@ -19,6 +19,7 @@ module                         commands
 :mod:`service.cli.geofences`   ``geofences import-osm|propose|list``
 :mod:`service.cli.maps`        ``fit maps``
 :mod:`service.cli.drivermodel` ``drivermodel simulate|fit|sweep|cycles``, ``whatif``
+:mod:`service.cli.reports`     ``reports rebuild-rollup``
 =============================  ==========================================
 """
 
@@ -28,10 +29,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from service.cli import admin, can, drivermodel, fleet, geofences, lifecycle, maps, pipeline, replay, serve
+from service.cli import admin, can, drivermodel, fleet, geofences, lifecycle, maps, pipeline, replay, reports, serve
 
 #: the command groups, in the order of ``haulwise --help``
-GROUPS = (serve, admin, replay, fleet, pipeline, can, lifecycle, geofences, maps, drivermodel)
+GROUPS = (serve, admin, replay, fleet, pipeline, can, lifecycle, geofences, maps, drivermodel, reports)
 
 
 def build_parser() -> argparse.ArgumentParser:

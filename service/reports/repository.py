@@ -6,10 +6,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import delete, func, or_, select
 from sqlalchemy.orm import Session
 
-from service.models import Crossing, Driver, Fleet, GeofenceRow, Trip, TripResult, Truck
+from service.models import Crossing, Driver, Fleet, GeofenceRow, ReportRollup, Trip, TripResult, Truck
 
 _SUBJECTS: dict[str, Any] = {"driver": Driver, "truck": Truck, "fleet": Fleet}
 
@@ -103,3 +103,112 @@ def crossing_stamp(session: Session, fleet_id: int) -> tuple[Any, ...]:
         )
     ).one()
     return tuple(str(x) for x in (*c, *g))
+
+
+# --------------------------------------------------------------- report rollup (issue 15 item 8)
+
+
+def _driver_is(col: Any, driver_id: int | None) -> Any:
+    return col.is_(None) if driver_id is None else col == driver_id
+
+
+def driver_rows(
+    session: Session, fleet_id: int, driver_id: int | None, from_s: float, to_s: float
+) -> list[TripAggregateRow]:
+    """The processed trips of one driver (``None``: unattributed) of ``fleet_id`` starting in ``[from_s, to_s)``."""
+    q = select(Trip.id, Trip.driver_id, Trip.truck_id, Trip.start_s, TripResult.aggregates).join(
+        TripResult, TripResult.trip_id == Trip.id
+    )
+    q = _period(q, fleet_id, from_s, to_s).where(_driver_is(Trip.driver_id, driver_id))
+    rows = session.execute(q.order_by(Trip.start_s, Trip.id)).all()
+    return [TripAggregateRow(r[0], r[1], r[2], float(r[3]), r[4] or {}) for r in rows]
+
+
+def trip_id_stamp(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> tuple[int, int, int]:
+    """(count, Σ id, Σ id·driver mod 1000003) of the fleet's processed trips starting in the period."""
+    q = select(
+        func.count(TripResult.trip_id),
+        func.coalesce(func.sum(Trip.id), 0),
+        func.coalesce(func.sum(Trip.id * func.coalesce(Trip.driver_id, 0) % 1000003), 0),
+    ).join(Trip, Trip.id == TripResult.trip_id)
+    n, s, d = session.execute(_period(q, fleet_id, from_s, to_s)).one()
+    return int(n), int(s), int(d)
+
+
+def rollup_rows(
+    session: Session,
+    fleet_id: int,
+    assumed: bool,
+    day_lo: str | None,
+    day_hi: str | None,
+    month_lo: str | None,
+    month_hi: str | None,
+) -> list[ReportRollup]:
+    """Rollup rows covering the days ``[day_lo, day_hi)``: the month rows of the months ``[month_lo,
+    month_hi)`` (wholly inside) and the day rows of the other days (``None``: unbounded)."""
+    months = (ReportRollup.span == "month") & (ReportRollup.fleet_id == fleet_id) & (ReportRollup.assumed == assumed)
+    if month_lo is not None:
+        months &= ReportRollup.day >= month_lo
+    if month_hi is not None:
+        months &= ReportRollup.day < month_hi
+    days = (ReportRollup.span == "day") & (ReportRollup.fleet_id == fleet_id) & (ReportRollup.assumed == assumed)
+    if day_lo is not None:
+        days &= ReportRollup.day >= day_lo
+    if day_hi is not None:
+        days &= ReportRollup.day < day_hi
+    inside = ReportRollup.month == ReportRollup.month
+    if month_lo is not None:
+        inside &= ReportRollup.month >= month_lo
+    if month_hi is not None:
+        inside &= ReportRollup.month < month_hi
+    has_months = month_lo is None or month_hi is None or month_lo < month_hi
+    q = select(ReportRollup).where(or_(months, days & ~inside) if has_months else days)
+    return list(session.scalars(q.order_by(ReportRollup.day, ReportRollup.id)))
+
+
+def day_rollups_of_month(session: Session, fleet_id: int, month: str, driver_id: int | None) -> list[ReportRollup]:
+    """The day rows of one driver's month (both variants)."""
+    q = select(ReportRollup).where(
+        ReportRollup.fleet_id == fleet_id,
+        ReportRollup.span == "day",
+        ReportRollup.month == month,
+        _driver_is(ReportRollup.driver_id, driver_id),
+    )
+    return list(session.scalars(q.order_by(ReportRollup.day, ReportRollup.id)))
+
+
+def delete_rollups(
+    session: Session,
+    fleet_id: int,
+    span: str | None = None,
+    day: str | None = None,
+    driver: tuple[int | None] | None = None,
+) -> None:
+    """Delete the fleet's rollup rows (of one span, day and driver when given)."""
+    q = delete(ReportRollup).where(ReportRollup.fleet_id == fleet_id)
+    if span is not None:
+        q = q.where(ReportRollup.span == span)
+    if day is not None:
+        q = q.where(ReportRollup.day == day)
+    if driver is not None:
+        q = q.where(_driver_is(ReportRollup.driver_id, driver[0]))
+    session.execute(q)
+
+
+def add_rollups(session: Session, rows: Sequence[ReportRollup]) -> None:
+    session.add_all(list(rows))
+    session.flush()
+
+
+def fleet_ids(session: Session) -> list[int]:
+    return [int(i) for i in session.scalars(select(Fleet.id).order_by(Fleet.id))]
+
+
+def trip_start_range(session: Session, fleet_id: int) -> tuple[float | None, float | None]:
+    """First and last start of the fleet's processed trips."""
+    lo, hi = session.execute(
+        select(func.min(Trip.start_s), func.max(Trip.start_s))
+        .join(TripResult, TripResult.trip_id == Trip.id)
+        .where(Trip.fleet_id == fleet_id)
+    ).one()
+    return (float(lo) if lo is not None else None, float(hi) if hi is not None else None)

@@ -38,9 +38,12 @@ from sqlalchemy.orm import Session
 
 from pipelines.fleet import driver_score as ds
 from pipelines.fleet import report_aggregates as ra
+from pipelines.fleet import report_rollup as rr
+from pipelines.fleet.report_rollup import with_band_tonne_km
 from service.deps import User, check_fleet
 from service.errors import InsufficientData, NotFound
 from service.reports import repository as repo
+from service.reports import rollup
 
 SubjectKind = Literal["driver", "truck", "fleet"]
 FigureStatus = Literal["measured", "missing", "assumed", "estimated"]
@@ -66,26 +69,6 @@ def _f(x: Any) -> float:
 def _band(g: Mapping[str, Any], key: str, bands: Iterable[str] = BANDS) -> float:
     d = g.get(key) or {}
     return float(sum(_f(d.get(b)) for b in bands))
-
-
-def with_band_tonne_km(agg: Mapping[str, Any], include_assumed_mass: bool = False) -> dict[str, Any]:
-    """A trip's aggregates plus ``band_tkm`` (tonne-km per speed band, from the trip mass), mergeable.
-
-    A trip whose mass is only assumed (the nominal mass: no weighbridge, no estimate) has no mass, no
-    tonne-km and no per-tonne-km fuel unless ``include_assumed_mass`` (then ``n_mass_assumed_included``
-    counts it and those figures are marked ``assumed``)."""
-    out = dict(agg)
-    if agg.get("mass_assumed"):
-        if include_assumed_mass:
-            out["n_mass_assumed_included"] = 1
-            out["fuel_with_mass_l"] = agg.get("fuel_used_l")
-        else:
-            out["mass_kg"] = None
-            out["tonne_km"] = None
-    m = out.get("mass_kg") if agg.get("fuel_used_l") is not None else None  # the work whose fuel was measured
-    bm = agg.get("band_m") or {}
-    out["band_tkm"] = {b: (_f(m) / 1000.0 * _f(bm.get(b)) / 1000.0 if m is not None else 0.0) for b in BANDS}
-    return out
 
 
 @dataclass(frozen=True)
@@ -120,6 +103,26 @@ def _week(start_s: float) -> str:
     return (d - dt.timedelta(days=d.weekday())).isoformat()
 
 
+def _week_table(d: Mapping[str, list[float]]) -> list[dict[str, Any]]:
+    """The weekly fuel-trend rows of week → [distance m, fuel L, trips, distance with fuel m, trips with fuel]."""
+    return [
+        {
+            "week": k,
+            "distance_km": v[0] / 1000,
+            "fuel_used_l": figure(v[1] if v[4] else None, "L", reason="no fuel signal on any trip of the week"),
+            "n_trips": int(v[2]),
+            "l_per_100km": figure(
+                v[1] / (v[3] / 1e5) if v[3] > 0 else None,
+                "L/100 km",
+                reason=None if v[4] == v[2] else f"fuel measured on {int(v[4])} of {int(v[2])} trips",
+            )
+            if v[3] > 0
+            else figure(None, "L/100 km", reason="no fuel signal on any trip of the week"),
+        }
+        for k, v in sorted(d.items())
+    ]
+
+
 def build_fleet_period(
     fleet_id: int,
     rows: list[repo.TripAggregateRow],
@@ -143,24 +146,6 @@ def build_fleet_period(
                     w[3] += _f(g.get("distance_m"))
                     w[4] += 1
 
-    def table(d: Mapping[str, list[float]]) -> list[dict[str, Any]]:
-        return [
-            {
-                "week": k,
-                "distance_km": v[0] / 1000,
-                "fuel_used_l": figure(v[1] if v[4] else None, "L", reason="no fuel signal on any trip of the week"),
-                "n_trips": int(v[2]),
-                "l_per_100km": figure(
-                    v[1] / (v[3] / 1e5) if v[3] > 0 else None,
-                    "L/100 km",
-                    reason=None if v[4] == v[2] else f"fuel measured on {int(v[4])} of {int(v[2])} trips",
-                )
-                if v[3] > 0
-                else figure(None, "L/100 km", reason="no fuel signal on any trip of the week"),
-            }
-            for k, v in sorted(d.items())
-        ]
-
     groups: dict[tuple[str, int | None], list[int]] = {("total", None): list(range(len(rows)))}
     for i, r in enumerate(rows):
         if r.driver_id is not None:
@@ -175,10 +160,10 @@ def build_fleet_period(
         total,
         {k[1]: v for k, v in merged.items() if k[0] == "driver" and k[1] is not None},
         {k[1]: v for k, v in merged.items() if k[0] == "truck" and k[1] is not None},
-        table(weeks.get(None, {})),
+        _week_table(weeks.get(None, {})),
         dict(drivers),
         dict(trucks),
-        {k: table(v) for k, v in weeks.items() if k is not None},
+        {k: _week_table(v) for k, v in weeks.items() if k is not None},
         fit_band_k(rows, aggs, total),
     )
 
@@ -254,17 +239,69 @@ def fleet_period(
     hit = PERIOD_CACHE.get(key)
     if hit is not None:
         return hit
-    fp = build_fleet_period(
-        fleet_id,
-        repo.period_rows(session, fleet_id, from_s, to_s),
-        dict(repo.fleet_drivers(session, fleet_id)),
-        dict(repo.fleet_trucks(session, fleet_id)),
-        from_s,
-        to_s,
-        include_assumed_mass,
-    )
+    drivers, trucks = dict(repo.fleet_drivers(session, fleet_id)), dict(repo.fleet_trucks(session, fleet_id))
+    parts = rollup.period_parts(session, fleet_id, from_s, to_s, include_assumed_mass)
+    if parts is not None:
+        fp = fleet_period_from_parts(fleet_id, parts, drivers, trucks, from_s, to_s)
+    else:
+        rows = repo.period_rows(session, fleet_id, from_s, to_s)
+        fp = build_fleet_period(fleet_id, rows, drivers, trucks, from_s, to_s, include_assumed_mass)
     PERIOD_CACHE.put(key, fp)
     return fp
+
+
+# ------------------------------------------------------------- report rollup (issue 15 item 8)
+
+
+def fleet_period_from_parts(
+    fleet_id: int,
+    parts: list[rr.Part],
+    drivers: Mapping[int, str],
+    trucks: Mapping[int, str],
+    from_s: float | None,
+    to_s: float | None,
+) -> FleetPeriod:
+    """:func:`build_fleet_period` from report parts (rollup rows and trip parts, :mod:`service.reports.rollup`)
+    instead of the trips: the same merge per driver, per truck, in total and per week, and the same fit."""
+    groups: dict[tuple[str, int | None], list[int]] = {("total", None): list(range(len(parts)))}
+    for i, p in enumerate(parts):
+        if p.driver_id is not None:
+            groups.setdefault(("driver", p.driver_id), []).append(i)
+        groups.setdefault(("truck", p.truck_id), []).append(i)
+    merged = rr.combine(parts, groups)
+    total = rr.merged_aggregates(merged[("total", None)])
+    use = [(p.driver_id if p.driver_id is not None else -1, row) for p in parts for row in p.fit]
+    band_k = band_fuel_per_tkm(total)
+    if use:
+        ids = sorted({d for d, _ in use})
+        index = {d: i for i, d in enumerate(ids)}
+        x = np.array([row[: len(BANDS)] for _, row in use], float)
+        fuel = np.array([row[len(BANDS)] for _, row in use], float)
+        k, _e = ra.fit_band_fuel_model(x, fuel, np.array([index[d] for d, _ in use]), len(ids))
+        band_k = {b: (float(k[i]) if x[:, i].sum() > 0 else band_k[b]) for i, b in enumerate(BANDS)}
+    return FleetPeriod(
+        fleet_id,
+        from_s,
+        to_s,
+        total,
+        {k[1]: rr.merged_aggregates(v) for k, v in merged.items() if k[0] == "driver" and k[1] is not None},
+        {k[1]: rr.merged_aggregates(v) for k, v in merged.items() if k[0] == "truck" and k[1] is not None},
+        _week_table(merged[("total", None)].weeks),
+        dict(drivers),
+        dict(trucks),
+        {k[1]: _week_table(v.weeks) for k, v in merged.items() if k[0] == "driver" and k[1] is not None and v.weeks},
+        band_k,
+    )
+
+
+def rebuild_rollup(session: Session, fleet_id: int | None = None) -> dict[int, int]:
+    """Rebuild the report rollup from the trips (``haulwise reports rebuild-rollup``); fleet id → rows."""
+    if fleet_id is not None and repo.subject_fleet_id(session, "fleet", fleet_id) is None:
+        raise NotFound(f"fleet {fleet_id} not found")
+    out = rollup.rebuild(session, fleet_id)
+    session.commit()
+    PERIOD_CACHE.clear()
+    return out
 
 
 # --------------------------------------------------------------------------------------------- figures

@@ -34,6 +34,7 @@ from service.errors import NotFound
 from service.geofences.service import match_trip
 from service.models import Trip, TripResult
 from service.params import is_ascii_digits, parse_id
+from service.reports import rollup as report_rollup
 from service.results import repository as repo
 from service.results.schemas import JunctionEvent, StateShare, TripResultsPublic
 from service.settings import get_settings
@@ -66,7 +67,8 @@ def _aggregates(res: FlowResult) -> dict[str, Any]:
 
 
 def persist_result(session: Session, trip: Trip, res: FlowResult) -> None:
-    """Replace the trip's stored results with ``res`` (in the caller's transaction)."""
+    """Replace the trip's stored results with ``res`` and refresh the trip's driver-day in the report rollup
+    (in the caller's transaction)."""
     d = res.to_dict()
     repo.replace_result(
         session,
@@ -84,6 +86,7 @@ def persist_result(session: Session, trip: Trip, res: FlowResult) -> None:
             computed_at=dt.datetime.now(dt.UTC),
         ),
     )
+    report_rollup.refresh_trip(session, trip.fleet_id, trip.start_s, [trip.driver_id])
 
 
 def process_trip(

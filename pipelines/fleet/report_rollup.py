@@ -1,0 +1,181 @@
+"""Mergeable report parts: the per-driver-per-day rollup behind fast reports (issue 15 item 8).
+
+A *part* is what a report needs from a set of trips of one driver and truck: their merged aggregates
+(:func:`pipelines.fleet.report_aggregates.merge_groups` of the trips' :func:`with_band_tonne_km`
+aggregates), the trip masses (mass statistics and the t-test need each trip's mass), the weekly fuel-trend
+sums and, per trip with band fuel and tonne-km, the four numbers the fleet's band fuel model is fitted on.
+Parts add: the part of a month is the sum of its days' parts, and a report built from parts has the same
+figures as one built from the trips (up to the order of floating-point additions).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pipelines.fleet import report_aggregates as ra
+
+BANDS = tuple(ra.SPEED_BANDS_MPS)
+#: the driver fingerprint of a trip, as :func:`service.reports.repository.period_stamp` sums it
+STAMP_MOD = 1000003
+
+
+def _f(x: Any) -> float:
+    return float(x) if x is not None else 0.0
+
+
+def with_band_tonne_km(agg: Mapping[str, Any], include_assumed_mass: bool = False) -> dict[str, Any]:
+    """A trip's aggregates plus ``band_tkm`` (tonne-km per speed band, from the trip mass), mergeable.
+
+    A trip whose mass is only assumed (the nominal mass: no weighbridge, no estimate) has no mass, no
+    tonne-km and no per-tonne-km fuel unless ``include_assumed_mass`` (then ``n_mass_assumed_included``
+    counts it and those figures are marked ``assumed``)."""
+    out = dict(agg)
+    if agg.get("mass_assumed"):
+        if include_assumed_mass:
+            out["n_mass_assumed_included"] = 1
+            out["fuel_with_mass_l"] = agg.get("fuel_used_l")
+        else:
+            out["mass_kg"] = None
+            out["tonne_km"] = None
+    m = out.get("mass_kg") if agg.get("fuel_used_l") is not None else None  # the work whose fuel was measured
+    bm = agg.get("band_m") or {}
+    out["band_tkm"] = {b: (_f(m) / 1000.0 * _f(bm.get(b)) / 1000.0 if m is not None else 0.0) for b in BANDS}
+    return out
+
+
+def week_of(start_s: float) -> str:
+    """Monday (UTC) of the week a trip starting at ``start_s`` belongs to, ISO date."""
+    d = dt.datetime.fromtimestamp(start_s, dt.UTC).date()
+    return (d - dt.timedelta(days=d.weekday())).isoformat()
+
+
+def day_of(start_s: float) -> str:
+    """UTC day of ``start_s``, ISO date."""
+    return dt.datetime.fromtimestamp(start_s, dt.UTC).date().isoformat()
+
+
+@dataclass
+class Part:
+    """Report inputs of a set of trips of one driver (``None``: unattributed) and truck.
+
+    ``agg`` merged aggregates without ``trip_masses_kg``/``n_trips``; ``masses`` the trips' masses
+    [kg]; ``weeks`` week → [distance m, fuel L, trips, distance with fuel m, trips with fuel];
+    ``fit`` per fitted trip [t·km urban, rural, motorway, band fuel L]; ``n_rows``/``id_sum``/``drv_sum``
+    the count and id fingerprints of the trips (processed trips, empty ones included)."""
+
+    driver_id: int | None
+    truck_id: int
+    agg: dict[str, Any] = field(default_factory=dict)
+    n_trips: int = 0
+    masses: list[float] = field(default_factory=list)
+    weeks: dict[str, list[float]] = field(default_factory=dict)
+    fit: list[list[float]] = field(default_factory=list)
+    n_rows: int = 0
+    id_sum: int = 0
+    drv_sum: int = 0
+
+    def to_json(self) -> dict[str, Any]:
+        return {"agg": self.agg, "n_trips": self.n_trips, "masses": self.masses, "weeks": self.weeks, "fit": self.fit}
+
+    @classmethod
+    def from_json(
+        cls, driver_id: int | None, truck_id: int, d: Mapping[str, Any], n_rows: int, id_sum: int, drv_sum: int
+    ) -> Part:
+        return cls(
+            driver_id,
+            truck_id,
+            dict(d.get("agg") or {}),
+            int(d.get("n_trips") or 0),
+            [float(x) for x in d.get("masses") or []],
+            {k: [float(x) for x in v] for k, v in (d.get("weeks") or {}).items()},
+            [[float(x) for x in r] for r in d.get("fit") or []],
+            n_rows,
+            id_sum,
+            drv_sum,
+        )
+
+
+def trip_part(
+    trip_id: int,
+    driver_id: int | None,
+    truck_id: int,
+    start_s: float,
+    aggregates: Mapping[str, Any],
+    include_assumed_mass: bool = False,
+) -> Part:
+    """The part of one processed trip (a trip without samples counts in ``n_rows`` only)."""
+    g = with_band_tonne_km(aggregates or {}, include_assumed_mass)
+    p = Part(
+        driver_id,
+        truck_id,
+        agg=g,
+        n_rows=1,
+        id_sum=int(trip_id),
+        drv_sum=int(trip_id) * int(driver_id or 0) % STAMP_MOD,
+    )
+    if not g.get("n_samples"):
+        p.agg = {}
+        return p
+    p.n_trips = 1
+    if g.get("mass_kg") is not None:
+        p.masses = [float(g["mass_kg"])]
+    fuel = g.get("fuel_used_l")
+    p.weeks = {
+        week_of(start_s): [
+            _f(g.get("distance_m")),
+            _f(fuel),
+            1.0,
+            _f(g.get("distance_m")) if fuel is not None else 0.0,
+            1.0 if fuel is not None else 0.0,
+        ]
+    }
+    band_fuel = sum(_f(v) for v in (g.get("band_fuel_l") or {}).values())
+    tkm = [_f((g.get("band_tkm") or {}).get(b)) for b in BANDS]
+    if band_fuel > 0 and sum(tkm) > 0:
+        p.fit = [[*tkm, float(sum(_f((g.get("band_fuel_l") or {}).get(b)) for b in BANDS))]]
+    return p
+
+
+def combine(parts: Sequence[Part], groups: Mapping[Any, Sequence[int]]) -> dict[Any, Part]:
+    """The sum of ``parts[i]`` for ``i`` in each group (one vectorised merge of the aggregates).
+
+    A group's ``agg`` equals ``merge_groups`` over the trips behind its parts; its driver/truck are the
+    first part's (callers group parts of one driver and truck, or use only the sums)."""
+    merged = ra.merge_groups([p.agg for p in parts], {k: np.asarray(v, np.int64) for k, v in groups.items()})
+    out: dict[Any, Part] = {}
+    for k, idx in groups.items():
+        ps = [parts[i] for i in idx]
+        agg = dict(merged[k])
+        agg.pop("trip_masses_kg", None)
+        agg.pop("n_trips", None)
+        weeks: dict[str, list[float]] = {}
+        for p in ps:
+            for w, v in p.weeks.items():
+                acc = weeks.setdefault(w, [0.0] * 5)
+                for j in range(5):
+                    acc[j] += v[j]
+        out[k] = Part(
+            ps[0].driver_id if ps else None,
+            ps[0].truck_id if ps else 0,
+            agg if any(p.n_trips for p in ps) else {},
+            sum(p.n_trips for p in ps),
+            [m for p in ps for m in p.masses],
+            weeks,
+            [r for p in ps for r in p.fit],
+            sum(p.n_rows for p in ps),
+            sum(p.id_sum for p in ps),
+            sum(p.drv_sum for p in ps),
+        )
+    return out
+
+
+def merged_aggregates(p: Part) -> dict[str, Any]:
+    """``p``'s aggregates in the form of :func:`~pipelines.fleet.report_aggregates.merge_groups` output."""
+    if not p.n_trips:
+        return {"trip_masses_kg": [], "n_trips": 0}
+    return {**p.agg, "trip_masses_kg": list(p.masses), "n_trips": p.n_trips}

@@ -1,0 +1,187 @@
+"""The per-driver-per-day report rollup (issue 15 item 8): maintained as trips finish, read by reports.
+
+Rows (:class:`service.models.ReportRollup`) hold :class:`pipelines.fleet.report_rollup.Part` documents per
+(UTC day, driver, truck, assumed-mass variant), and per month the sum of the month's day rows. A report
+period is read as: the month rows of the months wholly inside it, the day rows of its other whole days,
+and the trips of its partial first and last days. Before rows are used their trip count and id
+fingerprints are checked against the trips of those days; on any difference (a rollup not yet built, a
+trip re-attributed or deleted without a refresh) the report falls back to the trips, so a stale rollup
+can make a report slower, never different. ``HAULWISE_REPORT_ROLLUP=0`` turns the rollup path off.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+from collections.abc import Iterable, Sequence
+
+from sqlalchemy.orm import Session
+
+from pipelines.fleet import report_rollup as rr
+from service.models import ReportRollup
+from service.reports import repository as repo
+
+DAY_S = 86400.0
+VARIANTS = (False, True)
+
+
+def enabled() -> bool:
+    return os.environ.get("HAULWISE_REPORT_ROLLUP", "1") not in ("0", "false", "no", "off")
+
+
+def _date(s: str) -> dt.date:
+    return dt.date.fromisoformat(s)
+
+
+def _ts(d: dt.date) -> float:
+    return dt.datetime(d.year, d.month, d.day, tzinfo=dt.UTC).timestamp()
+
+
+def _month(d: dt.date) -> dt.date:
+    return d.replace(day=1)
+
+
+def _next_month(d: dt.date) -> dt.date:
+    return (d.replace(day=28) + dt.timedelta(days=4)).replace(day=1)
+
+
+def _rows_of(
+    parts: dict[tuple[int | None, int], rr.Part], fleet_id: int, span: str, day: str, assumed: bool
+) -> list[ReportRollup]:
+    month = _month(_date(day)).isoformat()
+    return [
+        ReportRollup(
+            fleet_id=fleet_id,
+            span=span,
+            day=day,
+            month=month,
+            driver_id=p.driver_id,
+            truck_id=p.truck_id,
+            assumed=assumed,
+            n_rows=p.n_rows,
+            id_sum=p.id_sum,
+            drv_sum=p.drv_sum,
+            data=p.to_json(),
+        )
+        for p in parts.values()
+    ]
+
+
+def _by_key(parts: Sequence[rr.Part]) -> dict[tuple[int | None, int], rr.Part]:
+    groups: dict[tuple[int | None, int], list[int]] = {}
+    for i, p in enumerate(parts):
+        groups.setdefault((p.driver_id, p.truck_id), []).append(i)
+    return rr.combine(parts, groups)
+
+
+def _part(row: ReportRollup) -> rr.Part:
+    return rr.Part.from_json(row.driver_id, row.truck_id, row.data, row.n_rows, row.id_sum, row.drv_sum)
+
+
+def _trip_parts(rows: Iterable[repo.TripAggregateRow], assumed: bool) -> list[rr.Part]:
+    return [rr.trip_part(r.trip_id, r.driver_id, r.truck_id, r.start_s, r.aggregates, assumed) for r in rows]
+
+
+def _refresh_month(session: Session, fleet_id: int, month: str, driver_id: int | None) -> None:
+    repo.delete_rollups(session, fleet_id, "month", month, (driver_id,))
+    days = repo.day_rollups_of_month(session, fleet_id, month, driver_id)
+    for assumed in VARIANTS:
+        parts = [_part(r) for r in days if r.assumed == assumed]
+        if parts:
+            repo.add_rollups(session, _rows_of(_by_key(parts), fleet_id, "month", month, assumed))
+
+
+def refresh(session: Session, fleet_id: int, driver_days: Iterable[tuple[str, int | None]]) -> None:
+    """Recompute the rollup rows of the given (UTC day, driver) pairs and of their months, in the caller's
+    transaction (from the trips' stored aggregates)."""
+    months: set[tuple[str, int | None]] = set()
+    session.flush()
+    for day, driver_id in sorted(set(driver_days), key=lambda x: (x[0], x[1] or 0)):
+        d0 = _ts(_date(day))
+        repo.delete_rollups(session, fleet_id, "day", day, (driver_id,))
+        trips = repo.driver_rows(session, fleet_id, driver_id, d0, d0 + DAY_S)
+        for assumed in VARIANTS:
+            parts = _trip_parts(trips, assumed)
+            if parts:
+                repo.add_rollups(session, _rows_of(_by_key(parts), fleet_id, "day", day, assumed))
+        months.add((_month(_date(day)).isoformat(), driver_id))
+    for month, driver_id in sorted(months, key=lambda x: (x[0], x[1] or 0)):
+        _refresh_month(session, fleet_id, month, driver_id)
+
+
+def refresh_trip(session: Session, fleet_id: int, start_s: float, driver_ids: Iterable[int | None]) -> None:
+    """Recompute the day of a trip that was processed, rerun, re-attributed or deleted (for each of the
+    drivers it had)."""
+    refresh(session, fleet_id, [(rr.day_of(start_s), d) for d in set(driver_ids)])
+
+
+def rebuild(session: Session, fleet_id: int | None = None) -> dict[int, int]:
+    """Rebuild the rollup of one fleet (every fleet when ``None``) from the trips, month by month, in the
+    caller's transaction. Returns fleet id → rows written."""
+    out: dict[int, int] = {}
+    for fid in [fleet_id] if fleet_id is not None else repo.fleet_ids(session):
+        repo.delete_rollups(session, fid)
+        n = 0
+        lo, hi = repo.trip_start_range(session, fid)
+        if lo is None or hi is None:
+            out[fid] = 0
+            continue
+        m = _month(dt.datetime.fromtimestamp(lo, dt.UTC).date())
+        while _ts(m) <= hi:
+            nxt = _next_month(m)
+            trips = repo.period_rows(session, fid, _ts(m), _ts(nxt))
+            for assumed in VARIANTS:
+                by_day: dict[str, list[rr.Part]] = {}
+                for p, r in zip(_trip_parts(trips, assumed), trips, strict=True):
+                    by_day.setdefault(rr.day_of(r.start_s), []).append(p)
+                day_parts: list[rr.Part] = []
+                rows: list[ReportRollup] = []
+                for day, parts in sorted(by_day.items()):
+                    merged = _by_key(parts)
+                    day_parts.extend(merged.values())
+                    rows += _rows_of(merged, fid, "day", day, assumed)
+                if day_parts:
+                    rows += _rows_of(_by_key(day_parts), fid, "month", m.isoformat(), assumed)
+                repo.add_rollups(session, rows)
+                n += len(rows)
+            session.expunge_all()
+            m = nxt
+        out[fid] = n
+    return out
+
+
+def period_parts(
+    session: Session, fleet_id: int, from_s: float | None, to_s: float | None, include_assumed_mass: bool
+) -> list[rr.Part] | None:
+    """The report parts of a period from the rollup (whole days) and the trips (partial days); ``None``
+    when the rollup is off or its rows do not match the trips of those days (the caller reads the trips)."""
+    if not enabled():
+        return None
+    lo = None if from_s is None else dt.datetime.fromtimestamp(from_s, dt.UTC).date()
+    if lo is not None and from_s is not None and _ts(lo) < from_s:
+        lo += dt.timedelta(days=1)  # first whole day
+    hi = None if to_s is None else dt.datetime.fromtimestamp(to_s, dt.UTC).date()  # whole days end before hi
+    if lo is not None and hi is not None and lo >= hi:
+        return None  # no whole day: the trips are few
+    lo_s, hi_s = (None if lo is None else _ts(lo)), (None if hi is None else _ts(hi))
+    m_lo = None if lo is None else (lo if lo.day == 1 else _next_month(lo))
+    m_hi = None if hi is None else _month(hi)
+    rows = repo.rollup_rows(
+        session,
+        fleet_id,
+        include_assumed_mass,
+        None if lo is None else lo.isoformat(),
+        None if hi is None else hi.isoformat(),
+        None if m_lo is None else m_lo.isoformat(),
+        None if m_hi is None else m_hi.isoformat(),
+    )
+    stamp = (sum(r.n_rows for r in rows), sum(int(r.id_sum) for r in rows), sum(int(r.drv_sum) for r in rows))
+    if stamp != repo.trip_id_stamp(session, fleet_id, lo_s, hi_s):
+        return None
+    parts = [_part(r) for r in rows]
+    edges: list[repo.TripAggregateRow] = []
+    if from_s is not None and lo_s is not None and from_s < lo_s:
+        edges += repo.period_rows(session, fleet_id, from_s, lo_s)
+    if to_s is not None and hi_s is not None and hi_s < to_s:
+        edges += repo.period_rows(session, fleet_id, hi_s, to_s)
+    return parts + _trip_parts(edges, include_assumed_mass)
