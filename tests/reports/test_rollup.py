@@ -1,0 +1,214 @@
+"""The report rollup (issue 15 item 8) gives the same reports as the trips, and is kept so.
+
+The emulated month of :mod:`tests.reports.emulated` (seed 11: 4 trucks, 2 economical and 2 aggressive
+drivers, 120 trips run through the trip pipeline) is stored twice on SQLite and PostgreSQL: as emulated
+(``load_fleet``, through the worker's ``persist_result``, which maintains the rollup), and spread over
+108 days from 2025-01-01 with two trips on some days (so whole calendar months are read from month rows),
+with a few trips' masses marked assumed (the include-assumed-mass variant differs). Every driver, truck and
+fleet report and the ranking (both sorts) are computed from the rollup and from the trips
+(``HAULWISE_REPORT_ROLLUP=0``) for aligned, unaligned and open periods, and compared field by field: equal
+strings, keys, list lengths and statuses, numbers equal to 1e-9 relative (the rollup adds the same numbers
+in another order). Nothing here was tuned: the periods are fixed before looking at any figure.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from typing import Any
+
+import pytest
+from sqlalchemy import Engine, select
+
+from service.db import session_scope
+from service.deps import User
+from service.models import ReportRollup, Role, Trip, TripResult, TripStatus
+from service.reports import rollup
+from service.reports import service as svc
+from tests.reports.emulated import EmulatedTrip, LoadedFleet, emulated_fleet, load_fleet
+
+pytestmark = [pytest.mark.isolated(group="reports-month"), pytest.mark.slow]
+
+T0 = dt.datetime(2025, 1, 1, tzinfo=dt.UTC).timestamp()
+DAY = 86400.0
+
+
+def _ts(y: int, m: int, d: int, h: float = 0.0) -> float:
+    return dt.datetime(y, m, d, tzinfo=dt.UTC).timestamp() + h * 3600
+
+
+SPREAD_PERIODS: dict[str, tuple[float | None, float | None]] = {
+    "all": (None, None),
+    "february": (_ts(2025, 2, 1), _ts(2025, 3, 1)),
+    "unaligned, february inside": (_ts(2025, 1, 10, 7.0), _ts(2025, 3, 20, 13.5)),
+    "day-aligned, two months inside": (_ts(2025, 1, 5), _ts(2025, 4, 1)),
+    "open start": (None, _ts(2025, 2, 15, 12.0)),
+    "open end": (_ts(2025, 3, 3, 5.0), None),
+    "one week": (_ts(2025, 1, 13), _ts(2025, 1, 20)),
+}
+
+
+def assert_same(a: Any, b: Any, path: str = "") -> None:
+    """``a == b`` with numbers to 1e-9 relative (1e-9 absolute near 0)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), f"{path}: keys {set(a) ^ set(b)}"
+        for k in a:
+            assert_same(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list | tuple):
+        assert isinstance(b, list | tuple) and len(a) == len(b), f"{path}: lengths"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and not isinstance(b, bool) and isinstance(b, int | float):
+        if math.isnan(a):
+            assert math.isnan(b), path
+        else:
+            assert b == pytest.approx(a, rel=1e-9, abs=1e-9), f"{path}: {a} != {b}"
+    else:
+        assert a == b, f"{path}: {a!r} != {b!r}"
+
+
+def reports(engine: Engine, fleet: LoadedFleet, period: tuple[float | None, float | None], assumed: bool) -> Any:
+    svc.PERIOD_CACHE.clear()
+    user = User(token_id=0, role=Role.MANAGER, fleet_id=fleet.fleet_id)
+    f, t = period
+    out: dict[str, Any] = {}
+    with session_scope(engine) as s:
+        for kind, ids in (("driver", fleet.driver_ids), ("truck", fleet.truck_ids)):
+            for name, sid in sorted(ids.items()):
+                out[f"{kind} {name}"] = svc.report(s, user, kind, sid, f, t, include_assumed_mass=assumed)  # type: ignore[arg-type]
+        out["fleet"] = svc.report(s, user, "fleet", fleet.fleet_id, f, t, include_assumed_mass=assumed)
+        for sort in ("adjusted_fuel", "score"):
+            out[f"ranking {sort}"] = svc.ranking(s, user, fleet.fleet_id, f, t, assumed, sort)  # type: ignore[arg-type]
+    return out
+
+
+def both_ways(
+    engine: Engine, fleet: LoadedFleet, period: tuple[float | None, float | None], assumed: bool, monkeypatch: Any
+) -> tuple[Any, Any]:
+    with session_scope(engine) as s:
+        parts = rollup.period_parts(s, fleet.fleet_id, period[0], period[1], assumed)
+    assert parts is not None, "the rollup must be used for a period with whole days"
+    fast = reports(engine, fleet, period, assumed)
+    monkeypatch.setenv("HAULWISE_REPORT_ROLLUP", "0")
+    slow = reports(engine, fleet, period, assumed)
+    monkeypatch.delenv("HAULWISE_REPORT_ROLLUP")
+    return fast, slow
+
+
+def load_spread(engine: Engine, trips: tuple[EmulatedTrip, ...]) -> LoadedFleet:
+    """The emulated trips re-timed over 108 days from 2025-01-01 (trip k at day 0.9·k, 05:00 + 7 h · k mod 3)."""
+    from service.admin import service as adm
+    from service.results.service import persist_result
+
+    with session_scope(engine) as s:
+        f = adm.create_fleet(s, "Spread Haulage")
+        trucks: dict[str, int] = {}
+        drivers: dict[str, int] = {}
+        styles: dict[str, str] = {}
+        for tr in trips:
+            tf = tr.truth
+            if tf.truck not in trucks:
+                trucks[tf.truck] = adm.create_truck(s, f.id, tf.truck).id
+                drivers[tf.driver] = adm.create_driver(s, f.id, tf.driver).id
+                adm.assign_driver(s, trucks[tf.truck], drivers[tf.driver], 0.0)
+                styles[tf.driver] = tf.style
+        manager = adm.create_token(s, f.id, "manager").secret
+    ids = []
+    for k, tr in enumerate(trips):
+        tf = tr.truth
+        start = T0 + math.floor(0.9 * k) * DAY + 5 * 3600 + (k % 3) * 7 * 3600
+        day = dt.datetime.fromtimestamp(start, dt.UTC)
+        with session_scope(engine) as s:
+            trip = Trip(
+                fleet_id=f.id,
+                truck_id=trucks[tf.truck],
+                driver_id=drivers[tf.driver],
+                code=f"{day:%Y.%m.%d}-{k}",
+                day=f"{day:%Y-%m-%d}",
+                start_s=start,
+                end_s=start + (tf.end_s - tf.start_s),
+                first_sample_s=start,
+                last_sample_s=start + (tf.end_s - tf.start_s),
+                status=TripStatus.CLOSED,
+                weighbridge_mass_kg=tf.mass_kg,
+                n_samples=tr.n_samples,
+            )
+            s.add(trip)
+            s.flush()
+            persist_result(s, trip, tr.result)
+            ids.append(trip.id)
+    return LoadedFleet(f.id, manager, drivers, trucks, ids, styles)
+
+
+def test_rollup_reports_equal_the_trip_reports_on_the_emulated_month(engine: Engine, monkeypatch: Any) -> None:
+    fleet = load_fleet(engine, emulated_fleet())
+    start = min(tr.truth.start_s for tr in emulated_fleet())
+    d0 = dt.datetime.fromtimestamp(start, dt.UTC).replace(hour=0, minute=0, second=0).timestamp()
+    for period in ((None, None), (d0 + 3 * DAY, d0 + 17 * DAY), (d0 + 2.3 * DAY, d0 + 26.6 * DAY)):
+        fast, slow = both_ways(engine, fleet, period, False, monkeypatch)
+        assert_same(slow, fast)
+
+
+def test_rollup_over_months_with_assumed_masses_reruns_reattribution_and_rebuild(
+    engine: Engine, monkeypatch: Any
+) -> None:
+    trips = emulated_fleet()
+    fleet = load_spread(engine, trips)
+    with session_scope(engine) as s:
+        assert s.scalar(select(ReportRollup.id).where(ReportRollup.span == "month")) is not None
+        # three trips' masses only assumed (as a trip without weighbridge or estimate stores them)
+        for tid in fleet.trip_ids[5:8]:
+            res = s.get(TripResult, tid)
+            assert res is not None
+            res.aggregates = {**res.aggregates, "mass_assumed": True, "mass_method": "nominal"}
+        s.commit()
+    with session_scope(engine) as s:
+        parts = rollup.period_parts(s, fleet.fleet_id, None, None, False)
+        assert parts is not None  # the ids did not change: the rollup does not see the edit ...
+        assert svc.rebuild_rollup(s, fleet.fleet_id)[fleet.fleet_id] > 0  # ... so rebuild it
+    for name, period in SPREAD_PERIODS.items():
+        for assumed in (False, True):
+            fast, slow = both_ways(engine, fleet, period, assumed, monkeypatch)
+            assert_same(slow, fast, f"{name} assumed={assumed}")
+    feb = SPREAD_PERIODS["february"]
+    # a rerun (the worker persists trip 40 again, with another trip's result) refreshes its day and month
+    from service.results.service import persist_result
+
+    with session_scope(engine) as s:
+        trip = s.get(Trip, fleet.trip_ids[40])
+        assert trip is not None and feb[0] is not None and feb[1] is not None and feb[0] <= trip.start_s < feb[1]
+        persist_result(s, trip, trips[41].result)
+        s.commit()
+    fast, slow = both_ways(engine, fleet, feb, False, monkeypatch)
+    assert_same(slow, fast, "after a rerun")
+    # re-attribution: every trip of one truck from mid-February goes to another driver
+    from service.admin import service as adm
+
+    truck, driver = sorted(fleet.truck_ids.values())[0], sorted(fleet.driver_ids.values())[-1]
+    with session_scope(engine) as s:
+        assert adm.assign_driver(s, truck, driver, _ts(2025, 2, 14)).trips_updated > 0
+    for period in (feb, (None, None)):
+        fast, slow = both_ways(engine, fleet, period, False, monkeypatch)
+        assert_same(slow, fast, "after a re-attribution")
+    # a trip deleted without a refresh: the fingerprints differ, the report reads the trips (still right)
+    with session_scope(engine) as s:
+        s.delete(s.get(Trip, fleet.trip_ids[45]))
+        s.commit()
+    with session_scope(engine) as s:
+        assert rollup.period_parts(s, fleet.fleet_id, *feb, False) is None
+        svc.rebuild_rollup(s, fleet.fleet_id)
+    fast, slow = both_ways(engine, fleet, feb, False, monkeypatch)
+    assert_same(slow, fast, "after a delete and rebuild")
+
+
+def test_rebuild_rollup_command(engine: Engine, env_settings: Any, capsys: Any) -> None:
+    from service.cli import main
+
+    trips = emulated_fleet()[:12]
+    fleet = load_fleet(engine, trips)
+    with session_scope(engine) as s:
+        n_before = len(list(s.scalars(select(ReportRollup.id).where(ReportRollup.fleet_id == fleet.fleet_id))))
+    assert n_before > 0
+    assert main(["reports", "rebuild-rollup", "--fleet", str(fleet.fleet_id)]) == 0
+    assert f"fleet {fleet.fleet_id}: {n_before} rollup rows" in capsys.readouterr().out
+    assert main(["reports", "rebuild-rollup", "--fleet", "999999"]) == 2
