@@ -181,12 +181,15 @@ def test_rollup_over_months_with_assumed_masses_reruns_reattribution_and_rebuild
         s.commit()
     fast, slow = both_ways(engine, fleet, feb, False, monkeypatch)
     assert_same(slow, fast, "after a rerun")
-    # re-attribution: every trip of one truck from mid-February goes to another driver
+    # re-attribution: the trips of trip 50's truck from trip 50 on go to another driver
     from service.admin import service as adm
 
-    truck, driver = sorted(fleet.truck_ids.values())[0], sorted(fleet.driver_ids.values())[-1]
+    truck = fleet.truck_ids[trips[50].truth.truck]
+    driver = next(d for n, d in sorted(fleet.driver_ids.items()) if n != trips[50].truth.driver)
     with session_scope(engine) as s:
-        assert adm.assign_driver(s, truck, driver, _ts(2025, 2, 14)).trips_updated > 0
+        t50 = s.get(Trip, fleet.trip_ids[50])
+        assert t50 is not None
+        assert adm.assign_driver(s, truck, driver, t50.start_s).trips_updated > 0
     for period in (feb, (None, None)):
         fast, slow = both_ways(engine, fleet, period, False, monkeypatch)
         assert_same(slow, fast, "after a re-attribution")
