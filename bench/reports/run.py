@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 PG_ADMIN = os.environ.get("HAULWISE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
-DB_NAME = "haulwise_bench_reports"
+DB_NAME = "haulwise_bench_reports_rollup"
 TRUCKS, DAYS, TRIPS_PER_DAY = 20, 365, 2
 START = dt.datetime(2025, 1, 1, tzinfo=dt.UTC)
 EXTENSIVE_SKIP = {"mass_kg", "mass_method", "tonne_km", "n_samples"}
@@ -192,10 +192,15 @@ def prepare(rebuild: bool) -> tuple[str, dict[str, Any]]:
     from service.admin import service as adm
     from service.db import make_engine, session_scope
     from service.models import Driver, Fleet
+    from service.reports.service import rebuild_rollup
 
+    migrate.upgrade(url)  # a database built before the rollup migration
     eng = make_engine(url)
     with session_scope(eng) as s:
         fleet_id = s.query(Fleet.id).filter(Fleet.name == "Bench Haulage").scalar()
+        t0 = time.perf_counter()
+        n = rebuild_rollup(s, fleet_id)[fleet_id]  # the trips were inserted directly, not by the worker
+        print(f"rebuilt the report rollup ({n} rows) in {time.perf_counter() - t0:.1f} s")
         drivers = [d for (d,) in s.query(Driver.id).filter(Driver.fleet_id == fleet_id).order_by(Driver.id)]
         token = adm.create_token(s, fleet_id, "manager", "bench").secret
     eng.dispose()
@@ -260,11 +265,45 @@ def pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs) * 1000, q))
 
 
+def clear_cache(base: str) -> None:
+    import httpx
+
+    httpx.post(base + "/_bench/clear-cache", timeout=30).raise_for_status()
+
+
+def measure(url: str, info: dict[str, Any], a: argparse.Namespace, rollup: bool, paths: Any, periods: Any) -> Any:
+    """Cold (cache cleared before each, ``a.cold`` times) and warm latencies per (period, endpoint)."""
+    os.environ["HAULWISE_REPORT_ROLLUP"] = "1" if rollup else "0"
+    cold: dict[tuple[str, str], list[float]] = {}
+    warm: dict[tuple[str, str], list[list[float]]] = {}
+    proc, base = start_server(url, 64)
+    try:
+        load(base, info["token"], ["/v1/me"] * a.clients, a.clients)  # connections, imports
+        for period in periods:
+            for kind in ("report", "ranking"):
+                xs = []
+                for _ in range(a.cold if rollup else a.cold_base):
+                    clear_cache(base)
+                    xs.append(load(base, info["token"], paths(kind, period, 1), 1)[0])
+                cold[(period, kind)] = xs
+                # warm: the period is cached (the cold request above built it)
+                warm[(period, kind)] = [
+                    load(base, info["token"], paths(kind, period, a.requests), a.clients)
+                    for _ in range(a.repeats if rollup else 1)
+                ]
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        os.environ.pop("HAULWISE_REPORT_ROLLUP", None)
+    return cold, warm
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--clients", type=int, default=10)
     ap.add_argument("--requests", type=int, default=200, help="warm requests per endpoint and period")
-    ap.add_argument("--baseline-requests", type=int, default=10)
+    ap.add_argument("--cold", type=int, default=5, help="cold requests per endpoint and period (rollup)")
+    ap.add_argument("--cold-base", type=int, default=2, help="cold requests per endpoint and period (no rollup)")
     ap.add_argument("--rebuild", action="store_true", help="rebuild the database")
     ap.add_argument("--repeats", type=int, default=3, help="warm runs; the median of their p50/p95 is printed")
     a = ap.parse_args()
@@ -281,56 +320,35 @@ def main() -> None:
             return [f"/v1/fleets/{info['fleet_id']}/ranking?{periods[period]}"] * n
         return [f"/v1/drivers/{int(rng.choice(info['drivers']))}/report?{periods[period]}" for _ in range(n)]
 
+    load0 = os.getloadavg()
     print(f"fleet of {TRUCKS} trucks, {DAYS} days, {TRUCKS * DAYS * TRIPS_PER_DAY} trips; {a.clients} clients")
-    cold: dict[str, float] = {}
-    warm: dict[tuple[str, str], list[list[float]]] = {}
-    proc, base = start_server(url, 64)
-    try:
-        load(base, info["token"], ["/v1/me"] * a.clients, a.clients)  # connections, imports
-        for period in periods:
-            # cold: the first request of a period after its data changed loads and merges the period;
-            # the ranking and every driver report of that period then share it
-            cold[period] = load(base, info["token"], paths("report", period, 1), 1)[0]
-            for kind in ("report", "ranking"):
-                warm[(period, kind)] = [
-                    load(base, info["token"], paths(kind, period, a.requests), a.clients) for _ in range(a.repeats)
-                ]
-    finally:
-        proc.terminate()
-        proc.wait(10)
-    baseline: dict[tuple[str, str], list[float]] = {}
-    proc, base = start_server(url, 0)
-    try:
-        load(base, info["token"], ["/v1/me"] * a.clients, a.clients)
-        for kind in ("report", "ranking"):
-            baseline[("30 days", kind)] = load(
-                base, info["token"], paths(kind, "30 days", a.baseline_requests), a.clients
-            )
-    finally:
-        proc.terminate()
-        proc.wait(10)
+    print(f"load average at start (1/5/15 min): {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} on {os.cpu_count()} cpus")
+    cold_r, warm_r = measure(url, info, a, True, paths, periods)
+    cold_b, warm_b = measure(url, info, a, False, paths, periods)
+    load1 = os.getloadavg()
     print(
-        f"cold (first request of the period, sequential): 30 days {1000 * cold['30 days']:.0f} ms, "
-        f"year {1000 * cold['year']:.0f} ms"
+        f"{'period':8} {'endpoint':8} {'cold med':>9} {'cold max':>9} {'warm p50':>9} {'warm p95':>9} "
+        f"{'base cold':>10} {'base p95':>9} {'cold ratio':>10} {'p95 ratio':>9}"
     )
-    print(
-        f"{'period':8} {'endpoint':8} {'warm p50':>9} {'warm p95':>9} {'base p50':>9} {'base p95':>9} "
-        f"{'p50 ratio':>9} {'p95 ratio':>9}  (ms; warm: median of {a.repeats} runs of {a.requests} requests)"
-    )
-    for (period, kind), runs in warm.items():
+    for key, runs in warm_r.items():
+        period, kind = key
         w50 = statistics.median(pct(w, 50) for w in runs)
         w95 = statistics.median(pct(w, 95) for w in runs)
-        b = baseline.get((period, kind))
-        if b:
-            b50, b95 = pct(b, 50), pct(b, 95)
-            tail = f"{b50:9.1f} {b95:9.1f} {w50 / b50:9.4f} {w95 / b95:9.4f}"
-        else:
-            tail = f"{'—':>9} {'—':>9} {'—':>9} {'—':>9}"
+        c_med, c_max = 1000 * statistics.median(cold_r[key]), 1000 * max(cold_r[key])
+        b_cold = 1000 * statistics.median(cold_b[key])
+        b95 = statistics.median(pct(w, 95) for w in warm_b[key])
+        ok = "ok" if c_max <= 1000 and w95 <= 100 else "MISSED"
         print(
-            f"{period:8} {kind:8} {w50:9.1f} {w95:9.1f} {tail}  target p95 <= 100 ms: "
-            f"{'ok' if w95 <= 100 else 'MISSED'}"
+            f"{period:8} {kind:8} {c_med:9.0f} {c_max:9.0f} {w50:9.1f} {w95:9.1f} {b_cold:10.0f} {b95:9.1f} "
+            f"{c_med / b_cold:10.3f} {w95 / b95:9.3f}  targets cold <= 1000 ms, warm p95 <= 100 ms: {ok}"
         )
-    print("baseline = the same requests with the period cache off (every request loads and merges the period)")
+    print(f"load average at end (1/5/15 min): {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
+    print(
+        f"ms; cold: first request of the period with the report cache cleared ({a.cold} times with the rollup, "
+        f"{a.cold_base} without), sequential; warm: median over {a.repeats} runs of the p50/p95 of {a.requests} "
+        f"requests by {a.clients} clients; base: the same server and requests with HAULWISE_REPORT_ROLLUP=0 "
+        "(every trip's aggregates merged), measured in this run; ratio = rollup / base"
+    )
 
 
 if __name__ == "__main__":
