@@ -11,6 +11,7 @@ figures as one built from the trips (up to the order of floating-point additions
 from __future__ import annotations
 
 import datetime as dt
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -65,8 +66,9 @@ class Part:
 
     ``agg`` merged aggregates without ``trip_masses_kg``/``n_trips``; ``masses`` the trips' masses
     [kg]; ``weeks`` week → [distance m, fuel L, trips, distance with fuel m, trips with fuel];
-    ``fit`` per fitted trip [t·km urban, rural, motorway, band fuel L]; ``n_rows``/``id_sum``/``drv_sum``
-    the count and id fingerprints of the trips (processed trips, empty ones included)."""
+    ``fit`` the :func:`fit_stats` of the trips with band fuel and tonne-km (empty: none);
+    ``n_rows``/``id_sum``/``drv_sum`` the count and id fingerprints of the trips (processed trips, empty ones
+    included)."""
 
     driver_id: int | None
     truck_id: int
@@ -74,7 +76,7 @@ class Part:
     n_trips: int = 0
     masses: list[float] = field(default_factory=list)
     weeks: dict[str, list[float]] = field(default_factory=dict)
-    fit: list[list[float]] = field(default_factory=list)
+    fit: list[float] = field(default_factory=list)
     n_rows: int = 0
     id_sum: int = 0
     drv_sum: int = 0
@@ -93,7 +95,7 @@ class Part:
             int(d.get("n_trips") or 0),
             [float(x) for x in d.get("masses") or []],
             {k: [float(x) for x in v] for k, v in (d.get("weeks") or {}).items()},
-            [[float(x) for x in r] for r in d.get("fit") or []],
+            [float(x) for x in d.get("fit") or []],
             n_rows,
             id_sum,
             drv_sum,
@@ -137,8 +139,59 @@ def trip_part(
     band_fuel = sum(_f(v) for v in (g.get("band_fuel_l") or {}).values())
     tkm = [_f((g.get("band_tkm") or {}).get(b)) for b in BANDS]
     if band_fuel > 0 and sum(tkm) > 0:
-        p.fit = [[*tkm, float(sum(_f((g.get("band_fuel_l") or {}).get(b)) for b in BANDS))]]
+        p.fit = fit_stats(np.asarray([tkm]), np.asarray([sum(_f((g.get("band_fuel_l") or {}).get(b)) for b in BANDS)]))
     return p
+
+
+def fit_stats(x: np.ndarray, fuel: np.ndarray) -> list[float]:
+    """Sufficient statistics of trips for :func:`fit_band_fuel_model_gram`: [n, Σx (B), Σ x·fuel (B), Σ x xᵀ (B²)]."""
+    return [float(len(fuel)), *x.sum(axis=0).tolist(), *(x.T @ fuel).tolist(), *(x.T @ x).ravel().tolist()]
+
+
+def _nnls_gram(a: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``argmin_{k >= 0} ||X k - f||²`` from ``a = XᵀX`` and ``c = Xᵀf`` (``c`` lies in the range of ``a``)."""
+    from scipy.optimize import nnls
+
+    lam, v = np.linalg.eigh(a)
+    keep = lam > max(float(lam.max()), 0.0) * 1e-13
+    if not keep.any():
+        return np.zeros(a.shape[0])
+    r = np.sqrt(lam[keep])
+    return np.asarray(nnls(r[:, None] * v[:, keep].T, (v[:, keep].T @ c) / r)[0])
+
+
+def fit_band_fuel_model_gram(
+    stats: np.ndarray, *, max_iter: int = 200, tol: float = 1e-12
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pipelines.fleet.report_aggregates.fit_band_fuel_model` from per-group sufficient statistics
+    (:func:`fit_stats` rows, one per group): the same alternating least squares, each NNLS step solved from
+    ``Σ_g e_g² X_gᵀX_g`` and ``Σ_g e_g X_gᵀf_g`` (the least-squares objective depends on the trips only
+    through them), so the result equals the per-trip fit up to rounding.
+
+    Returns ``k`` (B,) and ``e`` (n_groups,)."""
+    st = np.asarray(stats, float)
+    n_b = math.isqrt(st.shape[1]) - 1  # 1 + B + B + B² = (B + 1)² columns
+    xs, xf = st[:, 1 : 1 + n_b], st[:, 1 + n_b : 1 + 2 * n_b]
+    xx = st[:, 1 + 2 * n_b :].reshape(-1, n_b, n_b)
+    e = np.ones(st.shape[0])
+    if st[:, 0].sum() == 0 or xs.sum() <= 0:
+        return np.zeros(n_b), e
+    w = xs.sum(axis=1)
+
+    def solve(e: np.ndarray) -> np.ndarray:
+        return _nnls_gram(np.einsum("g,gij->ij", e * e, xx), e @ xf)
+
+    for _ in range(max_iter):
+        k = solve(e)
+        num, den = xf @ k, np.einsum("gij,i,j->g", xx, k, k)
+        e_new = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
+        scale = float(w @ e_new / w.sum())
+        e_new = e_new / scale if scale > 0 else e_new
+        done = float(np.max(np.abs(e_new - e))) < tol
+        e = e_new
+        if done:
+            break
+    return solve(e), e
 
 
 def combine(parts: Sequence[Part], groups: Mapping[Any, Sequence[int]]) -> dict[Any, Part]:
@@ -166,12 +219,17 @@ def combine(parts: Sequence[Part], groups: Mapping[Any, Sequence[int]]) -> dict[
             sum(p.n_trips for p in ps),
             [m for p in ps for m in p.masses],
             weeks,
-            [r for p in ps for r in p.fit],
+            _sum_fit([p.fit for p in ps]),
             sum(p.n_rows for p in ps),
             sum(p.id_sum for p in ps),
             sum(p.drv_sum for p in ps),
         )
     return out
+
+
+def _sum_fit(fits: list[list[float]]) -> list[float]:
+    rows = [f for f in fits if f]
+    return np.sum(np.asarray(rows, float), axis=0).tolist() if rows else []
 
 
 def merged_aggregates(p: Part) -> dict[str, Any]:

@@ -270,15 +270,17 @@ def fleet_period_from_parts(
         groups.setdefault(("truck", p.truck_id), []).append(i)
     merged = rr.combine(parts, groups)
     total = rr.merged_aggregates(merged[("total", None)])
-    use = [(p.driver_id if p.driver_id is not None else -1, row) for p in parts for row in p.fit]
+    fit: dict[int, np.ndarray] = {}  # driver (-1: none) → the sufficient statistics of its fitted trips
+    for p in parts:
+        if p.fit:
+            d = p.driver_id if p.driver_id is not None else -1
+            fit[d] = fit[d] + np.asarray(p.fit) if d in fit else np.asarray(p.fit, float)
     band_k = band_fuel_per_tkm(total)
-    if use:
-        ids = sorted({d for d, _ in use})
-        index = {d: i for i, d in enumerate(ids)}
-        x = np.array([row[: len(BANDS)] for _, row in use], float)
-        fuel = np.array([row[len(BANDS)] for _, row in use], float)
-        k, _e = ra.fit_band_fuel_model(x, fuel, np.array([index[d] for d, _ in use]), len(ids))
-        band_k = {b: (float(k[i]) if x[:, i].sum() > 0 else band_k[b]) for i, b in enumerate(BANDS)}
+    if fit:
+        st = np.array([fit[d] for d in sorted(fit)])
+        k, _e = rr.fit_band_fuel_model_gram(st)
+        xs = st[:, 1 : 1 + len(BANDS)].sum(axis=0)
+        band_k = {b: (float(k[i]) if xs[i] > 0 else band_k[b]) for i, b in enumerate(BANDS)}
     return FleetPeriod(
         fleet_id,
         from_s,
