@@ -75,7 +75,10 @@ def test_default_fleet_fits_and_whatif_through_the_api_and_cli(live_url, global_
             f = c.get(f"/v1/drivers/{did}/fits/{fit_ids[style]}", headers={"Authorization": f"Bearer {manager}"}).json()
             assert f["status"] == "done", f
             assert f["verdict"] == "good", (style, f["reasons"], f["result"]["quality"])
-            assert f["result"]["on_road"]["model"]["mass_kg"] > 30000
+            # the model runs at the median of the fitted stretches' segment masses; this fleet's trucks go out
+            # laden (≈ 39–42 t) and come back unladen (15 t) after the payload drop (emulator truth, per-stretch
+            # masses against it in tests/drivermodel/test_onroad.py)
+            assert 14000.0 <= f["result"]["on_road"]["model"]["mass_kg"] <= 44000.0
             fits[style] = f["result"]
         listed = c.get(f"/v1/drivers/{drivers['aggressive']}/fits").json()
         assert listed[0]["verdict"] == "good"
