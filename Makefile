@@ -42,6 +42,8 @@ chromium:
 lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy service pipelines
+	$(BIN)/python -m pytest -q -p no:cacheprovider tests/test_import_contracts.py
 
 test: venv postgres chromium lint
 	bash scripts/run_tests.sh

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import io
+import typing
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -102,18 +103,20 @@ def from_columns(
 
 def write_long_csv(trip: RawTrip, path: str | Path | io.TextIOBase) -> None:
     """Write ``trip`` in the long CSV format (``time_s,signal,value``), values with ``repr`` precision."""
-    own = isinstance(path, str | Path)
-    fh = open(path, "w", newline="") if own else path  # noqa: SIM115
-    try:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(["time_s", "signal", "value"])
-        for name in sorted(trip.signals):
-            s = trip.signals[name]
-            for t, v in zip(s.t_s.tolist(), s.values.tolist(), strict=True):
-                w.writerow([repr(t), name, repr(v)])
-    finally:
-        if own:
-            fh.close()
+    if isinstance(path, str | Path):
+        with open(path, "w", newline="") as fh:
+            _write_long_rows(trip, fh)
+    else:
+        _write_long_rows(trip, path)
+
+
+def _write_long_rows(trip: RawTrip, fh: typing.TextIO | io.TextIOBase) -> None:
+    w = csv.writer(typing.cast(typing.TextIO, fh), lineterminator="\n")
+    w.writerow(["time_s", "signal", "value"])
+    for name in sorted(trip.signals):
+        s = trip.signals[name]
+        for t, v in zip(s.t_s.tolist(), s.values.tolist(), strict=True):
+            w.writerow([repr(t), name, repr(v)])
 
 
 def read_long_csv(path: str | Path | io.TextIOBase, meta: Mapping[str, object] | None = None) -> RawTrip:

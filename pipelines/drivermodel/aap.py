@@ -240,8 +240,8 @@ def plan_maps(m: FrameworkMatrices, framework: Framework) -> PlanMaps:
         Th, Om, Ps = m.Theta_c, m.Omega_c, m.Psi_c
         eye = np.eye(m.n_p)
         # eq 4.27–4.28: U1 = (I − K1 Ω K2 Θ)⁻¹ K1 (I − Ω K2) ε,  U2 = (I − K2 Θ K1 Ω)⁻¹ K2 (I − Θ K1) ε
-        G1 = np.linalg.solve(eye - K1 @ Om @ K2 @ Th, K1 - K1 @ Om @ K2)
-        G2 = np.linalg.solve(eye - K2 @ Th @ K1 @ Om, K2 - K2 @ Th @ K1)
+        G1 = np.asarray(np.linalg.solve(eye - K1 @ Om @ K2 @ Th, K1 - K1 @ Om @ K2), dtype=np.float64)
+        G2 = np.asarray(np.linalg.solve(eye - K2 @ Th @ K1 @ Om, K2 - K2 @ Th @ K1), dtype=np.float64)
         return PlanMaps(-G1 @ Ps, G1[:, :n1], G1[:, n1:], -G2 @ Ps, G2[:, :n1], G2[:, n1:])
     # decentralised and one-sided: the controller is unaware of the driver (eq 4.32–4.34)
     K2 = m.K2_unaware()
@@ -473,7 +473,7 @@ def fit_assisted(
     wname = weight or default_fit_weights(session.task)[0]
     rho_state = {"rho1": 1.0}
 
-    def factory(scen: Scenario, mdl: VehiclePedalModel, opts: SimulationOptions):  # type: ignore[no-untyped-def]
+    def factory(scen: Scenario, mdl: VehiclePedalModel, opts: SimulationOptions):
         def run(w: DriverWeights) -> SimulationResult:
             return simulate_assisted(scen, w, fw, rho_state["rho1"], fb, mdl, opts)
 

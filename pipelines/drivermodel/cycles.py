@@ -292,7 +292,7 @@ def modify_cycle(
     pieces_g: list[FloatArray] = []
     v_end = None
     prev_end = 0
-    for a, b in zip(starts, ends, strict=True):  # loop over sections (a handful), not samples
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):  # loop over sections (a handful), not samples
         # start from the slowest (last, on ties) standstill sample before the move-off, so the cycle starts at rest
         a0 = a - 1 - int(np.argmin(v[prev_end:a][::-1])) if a > prev_end else a
         prev_end = b
@@ -313,7 +313,7 @@ def modify_cycle(
         pieces_g.append(seg_g)
         v_end = float(seg_v[-1])
     sv, sg = np.concatenate(pieces_v), np.concatenate(pieces_g)
-    t = dt_s * np.arange(sv.size)
+    t = (dt_s * np.arange(sv.size)).astype(np.float64)
     out = DriveCycle(
         f"{cycle.name}-modified",
         t,

@@ -44,8 +44,8 @@ def prediction_matrices(A: FloatArray, B: FloatArray, C: FloatArray, n_p: int) -
     CA = C @ powers  # (n_p+1, ny, nx)
     Psi = CA[1:].reshape(n_p * ny, nx)
     H = np.concatenate([np.zeros((1, ny)), CA[:-1] @ B], axis=0)  # H[m+1] = C A^m B, H[0] = 0
-    i, j = np.meshgrid(np.arange(n_p), np.arange(n_p), indexing="ij")
-    lag = np.where(i >= j, i - j + 1, 0)
+    row, col = np.meshgrid(np.arange(n_p), np.arange(n_p), indexing="ij")
+    lag = np.where(row >= col, row - col + 1, 0)
     Theta = H[lag].transpose(0, 2, 1).reshape(n_p * ny, n_p)
     return Psi, Theta
 

@@ -241,7 +241,9 @@ def simulate_nmpc(
         * dt
     )
     Ep = np.zeros((3, 3))
-    Ep[:2, :2] = [[0, 1], [-pedal.stiffness_nmprad / pedal.inertia_kgm2, -pedal.damping_nmsprad / pedal.inertia_kgm2]]
+    Ep[:2, :2] = np.array(
+        [[0, 1], [-pedal.stiffness_nmprad / pedal.inertia_kgm2, -pedal.damping_nmsprad / pedal.inertia_kgm2]]
+    )
     Ep[1, 2] = pedal.lever_m / pedal.inertia_kgm2
     Bp = expm(Ep * dt)[:2, 2]
     x = np.array([0.0, 0.0, float(v_ref[0] if start_speed_mps is None else start_speed_mps), 0.0, 1.0])

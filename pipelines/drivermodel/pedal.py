@@ -110,7 +110,8 @@ def fit_pedal_dynamics(
         gtol=1e-12,
         max_nfev=2000,
     )
-    p = PedalParams(*(float(v) for v in np.exp(res.x)), init.lever_m, init.max_travel_rad)
+    inertia, damping, stiffness = (float(v) for v in np.exp(res.x))  # the order of z0
+    p = PedalParams(inertia, damping, stiffness, init.lever_m, init.max_travel_rad)
     return PedalFit(p, float(2 * res.cost), bool(res.success), str(res.message))
 
 

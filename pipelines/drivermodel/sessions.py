@@ -94,18 +94,21 @@ class Session:
         """The session on a uniform grid of ``dt_s`` from its first sample (linear interpolation)."""
         t = self.t_s[0] + dt_s * np.arange(int(np.floor((self.t_s[-1] - self.t_s[0]) / dt_s + 1e-9)) + 1)
 
-        def f(a: FloatArray | None) -> FloatArray | None:
-            return None if a is None else np.interp(t, self.t_s, a)
+        def f(a: FloatArray) -> FloatArray:
+            return np.interp(t, self.t_s, a)
+
+        def f_opt(a: FloatArray | None) -> FloatArray | None:
+            return None if a is None else f(a)
 
         return Session(
             t - t[0],
             f(self.pedal_rad),
             f(self.pedal_force_n),
-            f(self.feedback_force_n),  # type: ignore[arg-type]
+            f(self.feedback_force_n),
             f(self.speed_mps),
             f(self.position_m),
-            f(self.target_speed_mps),
-            f(self.lead_position_m),  # type: ignore[arg-type]
+            f_opt(self.target_speed_mps),
+            f_opt(self.lead_position_m),
             self.name,
         )
 
@@ -120,12 +123,17 @@ class Session:
         )
         if s.task is TaskKind.CAR_FOLLOWING:
             lead = s.lead_position_m
+            assert lead is not None  # the car-following task is the one with a lead vehicle
             dt = s.dt_s
             v_lead = np.empty_like(lead)  # inverse of the position integration in car_following_scenario
-            v_lead[:-1] = np.diff(lead) / dt  # type: ignore[arg-type]
+            v_lead[:-1] = np.diff(lead) / dt
             v_lead[-1] = v_lead[-2]
             return Scenario(TaskKind.CAR_FOLLOWING, dt, np.clip(v_lead, 0, None), lead, x0)
-        return Scenario(TaskKind.DRIVE_CYCLE, s.dt_s, s.target_speed_mps, None, x0)  # type: ignore[arg-type]
+        if s.target_speed_mps is None:
+            raise SessionFormatError(
+                f"{self.name}: a drive-cycle session needs target_speed_mps (or lead_position_m for car following)"
+            )
+        return Scenario(TaskKind.DRIVE_CYCLE, s.dt_s, s.target_speed_mps, None, x0)
 
 
 def validate_session_arrays(s: Session) -> None:
@@ -222,20 +230,24 @@ def parse_session_csv(text: str, name: str = "session") -> Session:
     def col(c: str) -> FloatArray | None:
         return data[:, header.index(c)].copy() if c in header else None
 
-    t = col("time_s")
-    v = col("speed_mps")
+    def req(c: str) -> FloatArray:  # a REQUIRED_COLUMNS column (checked above) or zeros
+        a = col(c)
+        return np.zeros(data.shape[0]) if a is None else a
+
+    t = req("time_s")
+    v = req("speed_mps")
     pos = col("position_m")
-    if pos is None and t is not None and t.size > 1 and np.all(np.diff(t) > 0):
-        pos = _position_from_speed(t, v)  # type: ignore[arg-type]
+    if pos is None and t.size > 1 and np.all(np.diff(t) > 0):
+        pos = _position_from_speed(t, v)
     elif pos is None:
         pos = np.zeros_like(t)
     return Session(
         t,
-        col("pedal_position_rad"),
-        col("pedal_force_n"),
-        col("feedback_force_n"),
+        req("pedal_position_rad"),
+        req("pedal_force_n"),
+        req("feedback_force_n"),
         v,
-        pos,  # type: ignore[arg-type]
+        pos,
         col("target_speed_mps"),
         col("lead_position_m"),
         name,
@@ -263,7 +275,7 @@ def session_to_csv(s: Session) -> str:
         "lead_position_m": s.lead_position_m,
     }
     names = [k for k, v in cols.items() if v is not None]
-    arr = np.column_stack([cols[k] for k in names])
+    arr = np.column_stack([v for v in cols.values() if v is not None])
     buf = io.StringIO()
     buf.write(",".join(names) + "\n")
     np.savetxt(buf, arr, delimiter=",", fmt="%.10g")
@@ -336,7 +348,7 @@ def session_metrics(s: Session, headway: Headway | None = None) -> DriveMetrics:
         target,
         s.pedal_rad,
         s.pedal_force_n,
-        s.feedback_force_n,  # type: ignore[arg-type]
+        s.feedback_force_n,
         s.position_m,
         s.lead_position_m,
         hw,
@@ -353,6 +365,8 @@ def cost_diagram_png(points: dict[str, DriveMetrics], task: TaskKind = TaskKind.
     fig, ax = plt.subplots(figsize=(5, 4))
     for label, m in points.items():
         err = m.rms_distance_error_m if task is TaskKind.CAR_FOLLOWING else m.rms_speed_error_mps
+        if err is None:  # the session did not record the task's reference (no point to place)
+            continue
         ax.scatter([err], [m.rms_pedal_force_n], label=label)
     ax.set_xlabel("RMS following-distance error [m]" if task is TaskKind.CAR_FOLLOWING else "RMS speed error [m/s]")
     ax.set_ylabel("RMS pedal force [N]")

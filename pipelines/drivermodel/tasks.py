@@ -136,7 +136,7 @@ class Scenario:
 
     @property
     def t_s(self) -> FloatArray:
-        return self.dt_s * np.arange(self.n_steps + 1)
+        return (self.dt_s * np.arange(self.n_steps + 1)).astype(np.float64)
 
 
 def drive_cycle_scenario(speed_mps: FloatArray, dt_s: float, start_speed_mps: float | None = None) -> Scenario:

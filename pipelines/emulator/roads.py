@@ -969,4 +969,4 @@ def mosaic_dem(routes: tuple[Route, ...] | list[Route], spacing_m: float = 20.0)
     for k, r in enumerate(routes):
         sel = near == k
         h[sel] = r.dem.elevation_m(glat.ravel()[sel], glon.ravel()[sel])
-    return DemRaster(lats, lons, h.reshape(glat.shape), d0.cell_m)
+    return DemRaster(lats.astype(np.float64), lons.astype(np.float64), h.reshape(glat.shape), d0.cell_m)

@@ -245,8 +245,8 @@ class GeofenceIndex:
                 "bridged_gap_s": run_bridged,
             }
         )
-        for k, v in meta.items():
-            df[k] = v
+        for key, value in meta.items():
+            df[key] = value
         return df.sort_values(["entry_t_s", "geofence_id"], kind="stable").reset_index(drop=True)
 
     def match_frame(self, frame: pd.DataFrame, **meta: object) -> pd.DataFrame:

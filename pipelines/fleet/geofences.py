@@ -422,7 +422,7 @@ def _read_osm_highways(path: Path, highways: frozenset[str]) -> list[_Way]:
     out: list[_Way] = []
     fp = osmium.FileProcessor(str(path)).with_locations().with_filter(osmium.filter.KeyFilter("highway"))
     for obj in fp:
-        if not obj.is_way():
+        if not isinstance(obj, osmium.osm.Way):
             continue
         tags = dict(obj.tags)
         if tags.get("highway") not in highways and tags.get("junction") != "roundabout":

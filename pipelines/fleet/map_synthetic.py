@@ -170,7 +170,7 @@ def synthetic_map_trips(
     ratios = np.asarray(truck.speed_ratios())
     frames = []
     for k in range(n_trips):
-        t = np.arange(n) * dt
+        t = (np.arange(n) * dt).astype(np.float64)
         tk, vk = _knots(rng, duration_s, (20.0, 60.0), (10.0, 30.0), speed_range_mps, 0.0)
         v = np.interp(t, tk, vk)
         tp, pk = _knots(rng, duration_s, (0.5, 5.0), (0.1, 1.0), (3.0, 100.0), 0.1)

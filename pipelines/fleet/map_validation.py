@@ -287,7 +287,7 @@ def _comparisons(
     rows: list[FuelComparison] = []
     series = {"thesis": pred.thesis_lph, "power": pred.power_lph}
     for mode in ("pedal", "cruise", "all"):
-        m = pred.mode_mask(mode)  # type: ignore[arg-type]
+        m = pred.mode_mask(mode)
         w = np.where(m, pred.dt_s, 0.0)
         dur = np.bincount(seg, weights=w, minlength=nseg)
         meas = np.bincount(seg, weights=w * np.nan_to_num(pred.measured_lph) / 3600.0, minlength=nseg)

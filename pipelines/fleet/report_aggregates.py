@@ -9,7 +9,7 @@ samples. :func:`merge` adds aggregates; :func:`shares` and :func:`pdf` turn them
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
@@ -42,7 +42,13 @@ def _events(mask: np.ndarray, min_len: int) -> int:
     return int(np.count_nonzero(ends - starts >= min_len))
 
 
-def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: float = C.RATE_HZ) -> dict[str, Any]:
+class SummaryLike(Protocol):
+    """What the aggregates read of a trip summary: a mapping or the pipeline's ``TripSummary``."""
+
+    def get(self, key: str, default: Any = None) -> Any: ...
+
+
+def trip_aggregates(frame: pd.DataFrame, summary: SummaryLike, rate_hz: float = C.RATE_HZ) -> dict[str, Any]:
     """Aggregates of one trip's 20 Hz frame (columns of :mod:`pipelines.columns`).
 
     Samples outside gap-free runs (``valid`` false) are left out of every figure.

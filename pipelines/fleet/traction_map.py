@@ -83,7 +83,7 @@ def polynomial_design(speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike, terms:
 
 
 def polynomial_surface(
-    coefficients: Sequence[float], terms: Terms, speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike
+    coefficients: Sequence[float] | FloatArray, terms: Terms, speed_mps: npt.ArrayLike, pedal_pct: npt.ArrayLike
 ) -> FloatArray:
     """Evaluate Σ p_ij v^i φ^j (eq 2.3 / eq 2.5) at speed [m/s] and pedal [%]."""
     v = np.asarray(speed_mps, dtype=float)
@@ -383,7 +383,7 @@ def fit_bin_means(
     elif weighting != "none":
         raise MapDataError(f"weighting must be 'none' or 'count', got {weighting!r}")
     coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    return coef
+    return np.asarray(coef, dtype=np.float64)
 
 
 # ------------------------------------------------------------------------------------- lag search
@@ -477,13 +477,13 @@ class LaggedSurfaceProblem:
             return np.minimum(k, self._npd - 1, out=k)
         return bin_index(phi, self.pe)
 
-    def _coef_matrix(self, coefficients: Sequence[float]) -> FloatArray:
+    def _coef_matrix(self, coefficients: Sequence[float] | FloatArray) -> FloatArray:
         Cm = np.zeros((self._deg_v + 1, self._deg_p + 1))
         for c, (i, j) in zip(coefficients, self.terms, strict=True):
             Cm[i, j] = c
         return Cm
 
-    def predict_samples(self, coefficients: Sequence[float], pedal_pct: FloatArray) -> FloatArray:
+    def predict_samples(self, coefficients: Sequence[float] | FloatArray, pedal_pct: FloatArray) -> FloatArray:
         """Map at the selected samples' speeds and the given pedal, by nested Horner (φ outer, v inner).
 
         Written as in-place vector operations (≈ 10 passes over the samples for eq 2.3): this is the
@@ -534,7 +534,7 @@ class LaggedSurfaceProblem:
             min_bins=self.min_bins,
             weighting=self.weighting,
             location=self.location,
-        )  # type: ignore[arg-type]
+        )
         return _Evaluation(lag_hz, coef, self._r2(coef, phi)), bins
 
     def _r2(self, coef: FloatArray, phi: FloatArray) -> float:
@@ -564,7 +564,7 @@ class LaggedSurfaceProblem:
             min_bins=self.min_bins,
             weighting=self.weighting,
             location=self.location,
-        )  # type: ignore[arg-type]
+        )
         r2 = self._r2(coef, phi)
         self.history.append((lag_hz, r2))
         return _Evaluation(lag_hz, coef, r2)
@@ -721,8 +721,8 @@ class LaggedPolynomialMap:
     coefficient_ci: tuple[tuple[float, float], ...] | None = None
     ci_level: float | None = None
     n_lag_search_samples: int = 0
-    weighting: str = "none"
-    bin_location: str = "centre"
+    weighting: Weighting = "none"
+    bin_location: BinLocation = "centre"
 
     def __post_init__(self) -> None:
         if len(self.coefficients) != len(self.terms):
@@ -751,7 +751,7 @@ class LaggedPolynomialMap:
         """A copy with bootstrap coefficient intervals (see :func:`bootstrap_bin_fit`)."""
         bs = bootstrap_bin_fit(
             self.bins, self.terms, self.min_bin_count, rng, n_boot, level, self.weighting, self.bin_location
-        )  # type: ignore[arg-type]
+        )
         ci = tuple((float(a), float(b)) for a, b in zip(bs.lower, bs.upper, strict=True))
         return replace(self, coefficient_ci=ci, ci_level=float(level))
 
@@ -759,7 +759,7 @@ class LaggedPolynomialMap:
         """Bootstrap replicates of the coefficients (for prediction intervals, see map_validation)."""
         return bootstrap_bin_fit(
             self.bins, self.terms, self.min_bin_count, rng, n_boot, level, self.weighting, self.bin_location
-        )  # type: ignore[arg-type]
+        )
 
     def _base_dict(self) -> dict[str, Any]:
         return {
@@ -1038,7 +1038,7 @@ def _simple_scores(b: BinStats, min_count: int, truck: TruckSpec, gear_ratio: fl
 
 
 def _fit_lagged(
-    cls: type,
+    cls: type[Any],
     frames: Sequence[pd.DataFrame],
     kind: MapKind,
     steady_state: bool | None,
@@ -1073,9 +1073,9 @@ def _fit_lagged(
         missing = "selected samples"
         if kind == "fuel":
             band = report.mass_band_kg
-            missing = (
-                "steady-state samples" if report.steady_state else "samples"
-            ) + f" in the mass band {band[0]:.0f}–{band[1]:.0f} kg"  # type: ignore[index]
+            missing = ("steady-state samples" if report.steady_state else "samples") + (
+                f" in the mass band {band[0]:.0f}–{band[1]:.0f} kg" if band is not None else ""
+            )
         raise InsufficientData(
             f"{what}: no {missing} pass the selection ({report.summary()})", missing=missing, report=report
         )
@@ -1132,7 +1132,7 @@ def _fit_lagged(
         **fields,
     )
     if bootstrap:
-        m = m.with_bootstrap(rng, int(bootstrap), ci_level)  # type: ignore[arg-type]
+        m = m.with_bootstrap(rng, int(bootstrap), ci_level)
     return m
 
 
@@ -1151,7 +1151,7 @@ def _search_subset(masks: Sequence[npt.NDArray[np.bool_]], lag: LagSpec, max_sam
 
 
 def _bins_r2(
-    b: BinStats, coef: Sequence[float], terms: Terms, min_count: int, location: BinLocation = "centre"
+    b: BinStats, coef: Sequence[float] | FloatArray, terms: Terms, min_count: int, location: BinLocation = "centre"
 ) -> float:
     ok = b.filled(min_count) & np.isfinite(b.mean)
     vc, pc = b.locations(location)
