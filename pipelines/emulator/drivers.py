@@ -17,6 +17,7 @@ lag.
 from __future__ import annotations
 
 from dataclasses import astuple, dataclass, fields
+from typing import Final
 
 import numpy as np
 import numpy.typing as npt
@@ -86,6 +87,26 @@ class DriverStyle:
         """The numeric parameters in field order (for the time-stepping core)."""
         return np.array(astuple(self)[1:], dtype=np.float64)
 
+
+#: Slots of the driver pack (:meth:`DriverStyle.as_array`: the numeric fields in declaration order) that the
+#: vehicle core reads by name (tests/emulator check the order against the dataclass).
+D_SPEED_FACTOR: Final = 0
+D_LAT_ACCEL_MPS2: Final = 1
+D_ACCEL_MPS2: Final = 2
+D_DECEL_MPS2: Final = 3
+D_SPEED_GAIN_1PS: Final = 4
+D_PEDAL_MAX_PCT: Final = 5
+D_UPDATE_S: Final = 6
+D_PEDAL_NOISE_PCT: Final = 7
+D_PREVIEW_S: Final = 8
+D_CRUISE_MOTORWAY: Final = 9
+D_CRUISE_ROUNDABOUT: Final = 10
+D_CRUISE_MIN_MPS: Final = 11
+D_PEDAL_TAU_S: Final = 12
+D_REACTION_S: Final = 13
+D_SPEED_NOISE: Final = 14
+D_DWELL_FACTOR: Final = 15
+D_RETARDER_USE: Final = 16
 
 AGGRESSIVE = DriverStyle(
     "aggressive",

@@ -30,12 +30,30 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Final
 
 import numba
 import numpy as np
 import numpy.typing as npt
 
-from pipelines.emulator.drivers import DriverStyle
+from pipelines.emulator.drivers import (
+    D_ACCEL_MPS2,
+    D_CRUISE_MIN_MPS,
+    D_CRUISE_MOTORWAY,
+    D_CRUISE_ROUNDABOUT,
+    D_DECEL_MPS2,
+    D_LAT_ACCEL_MPS2,
+    D_PEDAL_MAX_PCT,
+    D_PEDAL_NOISE_PCT,
+    D_PEDAL_TAU_S,
+    D_PREVIEW_S,
+    D_RETARDER_USE,
+    D_SPEED_FACTOR,
+    D_SPEED_GAIN_1PS,
+    D_SPEED_NOISE,
+    D_UPDATE_S,
+    DriverStyle,
+)
 from pipelines.emulator.engine import DIESEL_DENSITY_KGPL, EngineMap
 from pipelines.truck import G_MPS2, RHO_AIR_KGPM3, TruckSpec
 
@@ -184,6 +202,88 @@ CORE_COLUMNS: tuple[str, ...] = (
 _NCOL = len(CORE_COLUMNS)
 _NSTATE = 40
 
+#: Slots of the vehicle parameter pack (:meth:`VehicleParams.as_array`), in the order it builds them.
+P_ROT_MASS_KG: Final = 0
+P_WHEEL_RADIUS_M: Final = 1
+P_DRIVETRAIN_EFF: Final = 2
+P_CDA_M2: Final = 3
+P_CRR: Final = 4
+P_FINAL_DRIVE: Final = 5
+P_ENGINE_INERTIA_KGM2: Final = 6
+P_IDLE_RADPS: Final = 7
+P_MAX_ENGINE_RADPS: Final = 8
+P_RHO_AIR_KGPM3: Final = 9
+P_LIMITER_MPS: Final = 10
+P_SHIFT_S: Final = 11
+P_LAUNCH_IDX: Final = 12
+P_RETARDER_MAX_N: Final = 13
+P_SERVICE_BRAKE_MAX_MPS2: Final = 14
+P_PTO_TORQUE_NM: Final = 15
+P_PTO_SPEED_RADPS: Final = 16
+
+#: State slots of the core's state vector ``S`` (:func:`_run_core`); numba folds these module constants, so the
+#: names cost nothing in the kernel. Slots not listed are spare (the vector keeps its length for saved states).
+ST_T_S: Final = 0  # simulation time [s]
+ST_S_M: Final = 1  # distance along the route [m]
+ST_SPEED_MPS: Final = 2  # speed [m/s]
+ST_GEAR_IDX: Final = 3  # engaged gear, 0-based index into the ratios
+ST_PEDAL_PCT: Final = 4  # accelerator pedal after the driver's lag [%]
+ST_PEDAL_CMD_PCT: Final = 5  # pedal the driver commands [%]
+ST_ENGINE_TORQUE_NM: Final = 6  # engine torque [N m] (PT1 response)
+ST_ENGINE_SPEED_RADPS: Final = 7  # engine speed [rad/s]
+ST_CRUISE_ON: Final = 8  # cruise control engaged (1.0) or off (0.0)
+ST_CRUISE_SET_MPS: Final = 9  # cruise control set speed [m/s]
+ST_CRUISE_INTEGRAL: Final = 10  # cruise control PI integrator [m]
+ST_PERCEPTION_LEFT_S: Final = 11  # time to the driver's next perception update [s]
+ST_SHIFT_LEFT_S: Final = 12  # time left in the gear change under way [s]
+ST_SINCE_SHIFT_S: Final = 13  # time since the last gear change [s]
+ST_NEXT_STOP: Final = 14  # index of the next stop (light, junction, customer, end)
+ST_HELD_S: Final = 15  # time held at the stop [s]; < 0 when not held
+ST_MASS_KG: Final = 16  # vehicle mass [kg] (falls during a payload drop)
+ST_FUEL_USED_L: Final = 17  # fuel used [L]
+ST_BRAKE_CMD_N: Final = 18  # service brake force the driver commands [N]
+ST_TARGET_SPEED_MPS: Final = 19  # the driver's target speed [m/s]
+ST_ACCEL_DESIRED_MPS2: Final = 20  # the driver's desired acceleration [m/s²]
+ST_SHIFT_TARGET_IDX: Final = 22  # gear index the change under way ends in
+ST_ROUTE_DONE: Final = 23  # 1.0 once the route's end stop is reached
+ST_NORMAL_IDX: Final = 24  # next unused standard normal of the chunk
+ST_UNIFORM_IDX: Final = 25  # next unused uniform of the chunk
+ST_STEP: Final = 26  # integration step counter (recording every rec_every steps)
+ST_RETARDER_CMD_N: Final = 27  # retarder force commanded [N]
+ST_GREEN_S: Final = 31  # time the held-at light has been green [s]; < 0 when red
+ST_DILEMMA_GO: Final = 32  # 1.0 when the driver chose to go through an amber/red light (dilemma zone)
+
+#: Columns of the core's output rows (the index of each name in :data:`CORE_COLUMNS`).
+OUT_T_S: Final = 0
+OUT_S_M: Final = 1
+OUT_SPEED_MPS: Final = 2
+OUT_ACCEL_MPS2: Final = 3
+OUT_GEAR: Final = 4
+OUT_PEDAL_PCT: Final = 5
+OUT_ENGINE_TORQUE_NM: Final = 6
+OUT_ENGINE_SPEED_RADPS: Final = 7
+OUT_CRUISE: Final = 8
+OUT_BRAKE: Final = 9
+OUT_BRAKE_FORCE_N: Final = 10
+OUT_RETARDER_FORCE_N: Final = 11
+OUT_TRACTION_FORCE_N: Final = 12
+OUT_FUEL_RATE_LPH: Final = 13
+OUT_FUEL_USED_L: Final = 14
+OUT_MASS_KG: Final = 15
+OUT_GRADE_RAD: Final = 16
+OUT_CURVATURE_1PM: Final = 17
+OUT_ZONE: Final = 18
+OUT_CLUTCH_OPEN: Final = 19
+OUT_TARGET_SPEED_MPS: Final = 20
+OUT_ENGINE_FORCE_N: Final = 21
+OUT_F_AERO_N: Final = 22
+OUT_F_ROLL_N: Final = 23
+OUT_F_GRADE_N: Final = 24
+OUT_SHIFTING: Final = 25
+OUT_HELD: Final = 26
+OUT_PTO: Final = 27
+OUT_CRUISE_SET_MPS: Final = 28
+
 
 @numba.njit(cache=True)
 def _interp_u(x: float, x0: float, dx: float, y: np.ndarray) -> float:
@@ -260,44 +360,18 @@ def _run_core(
     Returns the number of rows written to ``out``.
     """
     g = 9.81
-    m_rot_w, r, eta, cda, crr, fd, je, idle, wmax, rho, limiter, shift_s = (
-        P[0],
-        P[1],
-        P[2],
-        P[3],
-        P[4],
-        P[5],
-        P[6],
-        P[7],
-        P[8],
-        P[9],
-        P[10],
-        P[11],
-    )
-    launch = int(P[12])
-    ret_max = P[13]
-    sb_max = P[14]
-    pto_tq = P[15]
-    pto_w = P[16]
-    (
-        vf,
-        alat,
-        amax,
-        bcomf,
-        kv,
-        pmax,
-        upd,
-        pnoise,
-        prev_s,
-        p_cc_mw,
-        p_cc_rb,
-        cc_min,
-        ptau,
-        _react,
-        vnoise,
-        _dwf,
-        ret_use,
-    ) = (D[0], D[1], D[2], D[3], D[4], D[5], D[6], D[7], D[8], D[9], D[10], D[11], D[12], D[13], D[14], D[15], D[16])
+    m_rot_w, r, eta, cda, crr = P[P_ROT_MASS_KG], P[P_WHEEL_RADIUS_M], P[P_DRIVETRAIN_EFF], P[P_CDA_M2], P[P_CRR]
+    fd, je, idle, wmax = P[P_FINAL_DRIVE], P[P_ENGINE_INERTIA_KGM2], P[P_IDLE_RADPS], P[P_MAX_ENGINE_RADPS]
+    rho, limiter, shift_s = P[P_RHO_AIR_KGPM3], P[P_LIMITER_MPS], P[P_SHIFT_S]
+    launch = int(P[P_LAUNCH_IDX])
+    ret_max = P[P_RETARDER_MAX_N]
+    sb_max = P[P_SERVICE_BRAKE_MAX_MPS2]
+    pto_tq = P[P_PTO_TORQUE_NM]
+    pto_w = P[P_PTO_SPEED_RADPS]
+    vf, alat, amax, bcomf = D[D_SPEED_FACTOR], D[D_LAT_ACCEL_MPS2], D[D_ACCEL_MPS2], D[D_DECEL_MPS2]
+    kv, pmax, upd, pnoise = D[D_SPEED_GAIN_1PS], D[D_PEDAL_MAX_PCT], D[D_UPDATE_S], D[D_PEDAL_NOISE_PCT]
+    prev_s, p_cc_mw, p_cc_rb = D[D_PREVIEW_S], D[D_CRUISE_MOTORWAY], D[D_CRUISE_ROUNDABOUT]
+    cc_min, ptau, vnoise, ret_use = D[D_CRUISE_MIN_MPS], D[D_PEDAL_TAU_S], D[D_SPEED_NOISE], D[D_RETARDER_USE]
     ngear = ratios.shape[0]
     nst = st_s.shape[0]
     L = limit.shape[0] - 1
@@ -306,13 +380,13 @@ def _run_core(
     nu = uniforms.shape[0]
     row = 0
     while row < n_out:
-        if S[23] > 0.5:
+        if S[ST_ROUTE_DONE] > 0.5:
             break
-        if int(S[24]) > nn - 8 or int(S[25]) > nu - 8:
+        if int(S[ST_NORMAL_IDX]) > nn - 8 or int(S[ST_UNIFORM_IDX]) > nu - 8:
             break
-        t = S[0]
-        s = S[1]
-        v = S[2]
+        t = S[ST_T_S]
+        s = S[ST_S_M]
+        v = S[ST_SPEED_MPS]
         k = int(s)
         if k > L:
             k = L
@@ -321,15 +395,15 @@ def _run_core(
         th = grade[k]
         kap = kappa[k]
         z = zone[k]
-        m = S[16]
-        gi = int(S[3])
+        m = S[ST_MASS_KG]
+        gi = int(S[ST_GEAR_IDX])
         G = ratios[gi] * fd
         sth = np.sin(th)
         cth = np.cos(th)
         vw = wind[k]
         # ---------------------------------------------------------------- stops
-        sp = int(S[14])
-        held = S[15] >= 0.0
+        sp = int(S[ST_NEXT_STOP])
+        held = S[ST_HELD_S] >= 0.0
         stop_active = False
         d_stop = 1e9
         kind = -1
@@ -339,64 +413,64 @@ def _run_core(
             ss = st_s[sp] - st_queue[sp]
             d_stop = ss - s
             if held:
-                S[15] += dt
+                S[ST_HELD_S] += dt
                 release = False
                 if kind == 0:
                     if _light_green(t, st_cycle[sp], st_green[sp], st_off[sp]):
-                        if S[31] < 0:
-                            S[31] = 0.0
-                        S[31] += dt
-                        release = S[31] >= st_dwell[sp]
+                        if S[ST_GREEN_S] < 0:
+                            S[ST_GREEN_S] = 0.0
+                        S[ST_GREEN_S] += dt
+                        release = S[ST_GREEN_S] >= st_dwell[sp]
                     else:
-                        S[31] = -1.0
+                        S[ST_GREEN_S] = -1.0
                 elif kind == 4:
-                    S[23] = 1.0
+                    S[ST_ROUTE_DONE] = 1.0
                 else:
-                    release = S[15] >= st_dwell[sp]
+                    release = S[ST_HELD_S] >= st_dwell[sp]
                     if kind == 2:
                         pto = True
                         if st_dwell[sp] > 0:
-                            S[16] = m + st_dm[sp] * dt / st_dwell[sp]
-                            m = S[16]
+                            S[ST_MASS_KG] = m + st_dm[sp] * dt / st_dwell[sp]
+                            m = S[ST_MASS_KG]
                 if release:
-                    S[14] = sp + 1.0
-                    S[15] = -1.0
-                    S[31] = -1.0
-                    S[32] = 0.0
-                    S[11] = 0.0
+                    S[ST_NEXT_STOP] = sp + 1.0
+                    S[ST_HELD_S] = -1.0
+                    S[ST_GREEN_S] = -1.0
+                    S[ST_DILEMMA_GO] = 0.0
+                    S[ST_PERCEPTION_LEFT_S] = 0.0
                     held = False
             else:
                 if kind == 0:
                     green = _light_green(t, st_cycle[sp], st_green[sp], st_off[sp])
                     if green:
-                        S[32] = 0.0 if d_stop > 0 else S[32]
+                        S[ST_DILEMMA_GO] = 0.0 if d_stop > 0 else S[ST_DILEMMA_GO]
                         stop_active = False
                     else:
                         # dilemma zone: too close to stop comfortably when it turns red -> go through
-                        if S[32] < 0.5 and d_stop > 0 and v * v / (2.0 * max(d_stop, 0.1)) > 3.0:
-                            S[32] = 1.0
-                        stop_active = S[32] < 0.5
+                        if S[ST_DILEMMA_GO] < 0.5 and d_stop > 0 and v * v / (2.0 * max(d_stop, 0.1)) > 3.0:
+                            S[ST_DILEMMA_GO] = 1.0
+                        stop_active = S[ST_DILEMMA_GO] < 0.5
                 elif kind == 1:
                     stop_active = st_dwell[sp] > 0.0
                 else:
                     stop_active = True
                 if stop_active and d_stop < 2.0 and v < 0.3:
-                    S[15] = 0.0
-                    S[31] = -1.0
+                    S[ST_HELD_S] = 0.0
+                    S[ST_GREEN_S] = -1.0
                     held = True
                     v = 0.0
-                    S[2] = 0.0
+                    S[ST_SPEED_MPS] = 0.0
                 elif d_stop < -1.0 or (not stop_active and d_stop < 0.0):
-                    S[14] = sp + 1.0
-                    S[32] = 0.0
+                    S[ST_NEXT_STOP] = sp + 1.0
+                    S[ST_DILEMMA_GO] = 0.0
         # ---------------------------------------------------------------- driver perception (intermittent)
-        S[11] -= dt
-        if not held and S[11] <= 0.0:
-            u0 = uniforms[int(S[25])]
-            S[25] += 1
-            S[11] = upd * (0.5 + u0)
+        S[ST_PERCEPTION_LEFT_S] -= dt
+        if not held and S[ST_PERCEPTION_LEFT_S] <= 0.0:
+            u0 = uniforms[int(S[ST_UNIFORM_IDX])]
+            S[ST_UNIFORM_IDX] += 1
+            S[ST_PERCEPTION_LEFT_S] = upd * (0.5 + u0)
             if stop_active and d_stop < 25.0:
-                S[11] = min(S[11], 0.1)
+                S[ST_PERCEPTION_LEFT_S] = min(S[ST_PERCEPTION_LEFT_S], 0.1)
             bb = bcomf
             n_prev = prev_s * v + v * v / (2.0 * bb) + 40.0
             kend = min(L, k + int(n_prev))
@@ -415,14 +489,14 @@ def _run_core(
             if stop_active and d_stop < n_prev:
                 venv = min(venv, np.sqrt(2.0 * bb * max(d_stop - 1.0, 0.0)))
                 a_stop = -v * v / (2.0 * max(d_stop - 0.5, 0.3))
-            nz = normals[int(S[24])]
-            S[24] += 1
+            nz = normals[int(S[ST_NORMAL_IDX])]
+            S[ST_NORMAL_IDX] += 1
             vt = max(venv * (1.0 + vnoise * nz), 0.0)
             if venv < 0.5:
                 vt = venv
             vt = min(vt, limiter)
             venv = min(venv, limiter)
-            S[19] = vt
+            S[ST_TARGET_SPEED_MPS] = vt
             ades = kv * (vt - v)
             if ades > amax:
                 ades = amax
@@ -432,16 +506,21 @@ def _run_core(
                 ades = min(ades, a_stop)
             if stop_active and d_stop < 1.0:
                 ades = min(ades, -1.0)
-            S[20] = ades
+            S[ST_ACCEL_DESIRED_MPS2] = ades
             # cruise control decisions (per second probabilities scaled to the update interval)
             cruise_zone = z == 1 or z == 2 or z == 3
             rb_zone = z == 4
-            if S[8] > 0.5:
+            if S[ST_CRUISE_ON] > 0.5:
                 # off when slower is needed (brake tap) or when the driver wants to go much faster (takes over)
                 stop_ahead = stop_active and d_stop < n_prev
-                if venv < S[9] - 1.0 or venv > S[9] + 2.0 or stop_ahead or not (cruise_zone or rb_zone):
-                    S[8] = 0.0
-                    S[10] = 0.0
+                if (
+                    venv < S[ST_CRUISE_SET_MPS] - 1.0
+                    or venv > S[ST_CRUISE_SET_MPS] + 2.0
+                    or stop_ahead
+                    or not (cruise_zone or rb_zone)
+                ):
+                    S[ST_CRUISE_ON] = 0.0
+                    S[ST_CRUISE_INTEGRAL] = 0.0
             else:
                 p_eng = p_cc_mw if cruise_zone else (p_cc_rb if rb_zone else 0.0)
                 if (
@@ -451,14 +530,14 @@ def _run_core(
                     and v > venv - 1.5
                     and not (stop_active and d_stop < n_prev)
                 ):
-                    u1 = uniforms[int(S[25])]
-                    S[25] += 1
-                    if u1 < p_eng * S[11]:
-                        S[8] = 1.0
-                        S[9] = np.floor(v * 3.6 + 0.5) / 3.6
-                        S[10] = 0.0
+                    u1 = uniforms[int(S[ST_UNIFORM_IDX])]
+                    S[ST_UNIFORM_IDX] += 1
+                    if u1 < p_eng * S[ST_PERCEPTION_LEFT_S]:
+                        S[ST_CRUISE_ON] = 1.0
+                        S[ST_CRUISE_SET_MPS] = np.floor(v * 3.6 + 0.5) / 3.6
+                        S[ST_CRUISE_INTEGRAL] = 0.0
             # pedal / brake command from the driver's internal model
-            if S[8] < 0.5:
+            if S[ST_CRUISE_ON] < 0.5:
                 wq = max(G * v / r, idle)
                 tf = _interp_u(wq, ew0, edw, efull)
                 td = _interp_u(wq, ew0, edw, edrag)
@@ -468,108 +547,108 @@ def _run_core(
                 f_need = m * ades + f_res
                 if f_need >= f_drag + 0.08 * m:
                     pc = 100.0 * (f_need - f_drag) / max(f_full - f_drag, 1.0)
-                    nz2 = normals[int(S[24])]
-                    S[24] += 1
+                    nz2 = normals[int(S[ST_NORMAL_IDX])]
+                    S[ST_NORMAL_IDX] += 1
                     pc += pnoise * nz2
                     if pc < 0.0:
                         pc = 0.0
                     if pc > pmax:
                         pc = pmax
-                    S[5] = pc
-                    S[18] = 0.0
-                    S[27] = 0.0
+                    S[ST_PEDAL_CMD_PCT] = pc
+                    S[ST_BRAKE_CMD_N] = 0.0
+                    S[ST_RETARDER_CMD_N] = 0.0
                 else:
-                    S[5] = 0.0
+                    S[ST_PEDAL_CMD_PCT] = 0.0
                     fb = f_drag - f_res - m * ades
                     if fb < 0.0:
                         fb = 0.0
-                    u2 = uniforms[int(S[25])]
-                    S[25] += 1
+                    u2 = uniforms[int(S[ST_UNIFORM_IDX])]
+                    S[ST_UNIFORM_IDX] += 1
                     if v > 8.0 and u2 < ret_use + 0.3 and fb > 0.0:
                         fr = min(fb, ret_max)
-                        S[27] = fr
-                        S[18] = fb - fr
+                        S[ST_RETARDER_CMD_N] = fr
+                        S[ST_BRAKE_CMD_N] = fb - fr
                     else:
-                        S[27] = 0.0
-                        S[18] = fb
+                        S[ST_RETARDER_CMD_N] = 0.0
+                        S[ST_BRAKE_CMD_N] = fb
             else:
-                S[5] = 0.0
-                S[18] = 0.0
-                S[27] = 0.0
+                S[ST_PEDAL_CMD_PCT] = 0.0
+                S[ST_BRAKE_CMD_N] = 0.0
+                S[ST_RETARDER_CMD_N] = 0.0
         if held:
-            S[5] = 0.0
-            S[18] = 0.0
-            S[27] = 0.0
-            S[8] = 0.0
+            S[ST_PEDAL_CMD_PCT] = 0.0
+            S[ST_BRAKE_CMD_N] = 0.0
+            S[ST_RETARDER_CMD_N] = 0.0
+            S[ST_CRUISE_ON] = 0.0
         # ---------------------------------------------------------------- pedal lag
-        S[4] += (S[5] - S[4]) * dt / ptau
-        phi = S[4]
+        S[ST_PEDAL_PCT] += (S[ST_PEDAL_CMD_PCT] - S[ST_PEDAL_PCT]) * dt / ptau
+        phi = S[ST_PEDAL_PCT]
         # ---------------------------------------------------------------- gearbox and engine speed
         w_wheel = G * v / r
-        shifting = S[12] > 0.0
+        shifting = S[ST_SHIFT_LEFT_S] > 0.0
         clutch_open = False
-        if held or (v < 0.3 and phi < 1.0 and S[8] < 0.5):
+        if held or (v < 0.3 and phi < 1.0 and S[ST_CRUISE_ON] < 0.5):
             # standing: clutch open, launch gear preselected
-            S[3] = float(launch)
+            S[ST_GEAR_IDX] = float(launch)
             gi = launch
             G = ratios[gi] * fd
             w_wheel = G * v / r
             clutch_open = True
-            S[12] = 0.0
+            S[ST_SHIFT_LEFT_S] = 0.0
             shifting = False
         if shifting:
-            S[12] -= dt
-            tgt = int(S[22])
+            S[ST_SHIFT_LEFT_S] -= dt
+            tgt = int(S[ST_SHIFT_TARGET_IDX])
             w_new = ratios[tgt] * fd * v / r
-            frac = 1.0 - S[12] / shift_s
-            we = S[7] + (w_new - S[7]) * min(max(frac, 0.0), 1.0) * 0.5
-            if S[12] <= 0.0:
-                S[3] = float(tgt)
+            frac = 1.0 - S[ST_SHIFT_LEFT_S] / shift_s
+            we = S[ST_ENGINE_SPEED_RADPS] + (w_new - S[ST_ENGINE_SPEED_RADPS]) * min(max(frac, 0.0), 1.0) * 0.5
+            if S[ST_SHIFT_LEFT_S] <= 0.0:
+                S[ST_GEAR_IDX] = float(tgt)
                 gi = tgt
                 G = ratios[gi] * fd
-                S[13] = 0.0
+                S[ST_SINCE_SHIFT_S] = 0.0
                 we = G * v / r
             clutch_open = True
         elif pto:
             we = pto_w
         elif w_wheel < idle * 1.02:
             clutch_open = True
-            we = max(w_wheel, 75.0 + 45.0 * phi / 100.0) if phi > 1.0 or S[8] > 0.5 else idle
+            we = max(w_wheel, 75.0 + 45.0 * phi / 100.0) if phi > 1.0 or S[ST_CRUISE_ON] > 0.5 else idle
         else:
             we = w_wheel
         if we > wmax:
             we = wmax
         if we < idle * 0.95 and not shifting:
             we = idle * 0.95
-        S[7] = we
-        S[13] += dt
+        S[ST_ENGINE_SPEED_RADPS] = we
+        S[ST_SINCE_SHIFT_S] += dt
         tf = _interp_u(we, ew0, edw, efull)
         td = _interp_u(we, ew0, edw, edrag)
         f_res_true = m * g * (sth + crr * cth) + 0.5 * rho * cda * (v + vw) * abs(v + vw)
         # ---------------------------------------------------------------- torque demand
         if pto:
             tdem = pto_tq
-        elif S[8] > 0.5:
-            e = S[9] - v
-            f_cc = m * (1.5 * e + 0.3 * S[10]) + f_res_true
+        elif S[ST_CRUISE_ON] > 0.5:
+            e = S[ST_CRUISE_SET_MPS] - v
+            f_cc = m * (1.5 * e + 0.3 * S[ST_CRUISE_INTEGRAL]) + f_res_true
             tdem = f_cc * r / (G * eta)
             # PI with conditional integration (no wind-up while the torque saturates)
             if (td < tdem < tf) or (tdem >= tf and e < 0) or (tdem <= td and e > 0):
-                S[10] += e * dt
-            if S[10] > 3.0:
-                S[10] = 3.0
-            if S[10] < -3.0:
-                S[10] = -3.0
+                S[ST_CRUISE_INTEGRAL] += e * dt
+            if S[ST_CRUISE_INTEGRAL] > 3.0:
+                S[ST_CRUISE_INTEGRAL] = 3.0
+            if S[ST_CRUISE_INTEGRAL] < -3.0:
+                S[ST_CRUISE_INTEGRAL] = -3.0
             if tdem < td:
                 # downhill speed control with the retarder above the set speed
                 f_drag_w = td * G / (eta * r)
-                if v > S[9] + 0.15:
-                    S[27] = min(max(f_drag_w - f_cc, 0.0), ret_max)
+                if v > S[ST_CRUISE_SET_MPS] + 0.15:
+                    S[ST_RETARDER_CMD_N] = min(max(f_drag_w - f_cc, 0.0), ret_max)
                 else:
-                    S[27] = 0.0
+                    S[ST_RETARDER_CMD_N] = 0.0
                 tdem = td
             else:
-                S[27] = 0.0
+                S[ST_RETARDER_CMD_N] = 0.0
             if tdem > tf:
                 tdem = tf
         elif held or (clutch_open and phi < 1.0):
@@ -582,7 +661,7 @@ def _run_core(
             if tdem > t_lim:
                 tdem = max(t_lim, td)
         # engine torque response: PT1 build-up, fast reduction
-        te = S[6]
+        te = S[ST_ENGINE_TORQUE_NM]
         if tdem > te:
             tau = _interp_u(we, ew0, edw, ept1)
             te += (tdem - te) * min(dt / max(tau, 0.02), 1.0)
@@ -592,7 +671,7 @@ def _run_core(
             te = tf
         if te < td:
             te = td
-        S[6] = te
+        S[ST_ENGINE_TORQUE_NM] = te
         # ---------------------------------------------------------------- automated gear selection
         slipping = clutch_open and not shifting and not held and not pto and w_wheel < idle * 1.02
         if slipping and gi > launch:
@@ -602,10 +681,10 @@ def _run_core(
                 if ratios[gg] * fd * v / r >= idle * 1.1:
                     tgt = gg
                     break
-            S[22] = float(tgt)
-            S[12] = shift_s
+            S[ST_SHIFT_TARGET_IDX] = float(tgt)
+            S[ST_SHIFT_LEFT_S] = shift_s
             shifting = True
-        elif not shifting and not clutch_open and S[13] > 1.5 and not held:
+        elif not shifting and not clutch_open and S[ST_SINCE_SHIFT_S] > 1.5 and not held:
             dem = 0.0 if tf <= 0 else max(min(tdem / tf, 1.0), 0.0)
             w_up = 125.0 + 55.0 * dem
             w_dn = 85.0 + 40.0 * dem
@@ -626,11 +705,11 @@ def _run_core(
             elif gi > 0 and gi <= launch and w_wheel < idle * 1.05 and tdem > 0.9 * tf:
                 tgt = gi - 1
             if tgt != gi:
-                S[22] = float(tgt)
-                S[12] = shift_s
+                S[ST_SHIFT_TARGET_IDX] = float(tgt)
+                S[ST_SHIFT_LEFT_S] = shift_s
                 shifting = True
         # ---------------------------------------------------------------- forces and motion
-        if shifting or (held and not pto) or (clutch_open and phi < 1.0 and S[8] < 0.5) or pto:
+        if shifting or (held and not pto) or (clutch_open and phi < 1.0 and S[ST_CRUISE_ON] < 0.5) or pto:
             f_t = 0.0
             m_eff = m + m_rot_w
         elif clutch_open:
@@ -639,8 +718,8 @@ def _run_core(
         else:
             f_t = eta * te * G / r if te >= 0 else te * G / (eta * r)
             m_eff = m + m_rot_w + eta * je * (G / r) ** 2
-        f_sb = S[18]
-        f_ret = S[27] if v > 2.0 else 0.0
+        f_sb = S[ST_BRAKE_CMD_N]
+        f_ret = S[ST_RETARDER_CMD_N] if v > 2.0 else 0.0
         brake_on = f_sb > 1.0 or held or (v < 0.3 and phi < 1.0)
         f_aero = 0.5 * rho * cda * (v + vw) * abs(v + vw)
         f_roll = m * g * crr * cth
@@ -667,43 +746,43 @@ def _run_core(
         else:
             fg = _fuel_gph(we, max(te, 0.0), ew0, edw, ft0, fdt, fgrid)
         flph = fg / (1000.0 * DIESEL_DENSITY_KGPL)
-        S[17] += flph * dt / 3600.0
+        S[ST_FUEL_USED_L] += flph * dt / 3600.0
         # ---------------------------------------------------------------- record
-        if int(S[26]) % rec_every == 0:
-            out[row, 0] = t
-            out[row, 1] = s
-            out[row, 2] = v
-            out[row, 3] = a
-            out[row, 4] = gi + 1.0
-            out[row, 5] = phi
-            out[row, 6] = te
-            out[row, 7] = we
-            out[row, 8] = S[8]
-            out[row, 9] = 1.0 if brake_on else 0.0
-            out[row, 10] = f_sb
-            out[row, 11] = f_ret
-            out[row, 12] = f_contact
-            out[row, 13] = flph
-            out[row, 14] = S[17]
-            out[row, 15] = m
-            out[row, 16] = th
-            out[row, 17] = kap
-            out[row, 18] = z
-            out[row, 19] = 1.0 if clutch_open else 0.0
-            out[row, 20] = S[19]
-            out[row, 21] = f_t
-            out[row, 22] = f_aero
-            out[row, 23] = f_roll
-            out[row, 24] = f_grade
-            out[row, 25] = 1.0 if shifting else 0.0
-            out[row, 26] = 1.0 if held else 0.0
-            out[row, 27] = 1.0 if pto else 0.0
-            out[row, 28] = S[9] if S[8] > 0.5 else 0.0
+        if int(S[ST_STEP]) % rec_every == 0:
+            out[row, OUT_T_S] = t
+            out[row, OUT_S_M] = s
+            out[row, OUT_SPEED_MPS] = v
+            out[row, OUT_ACCEL_MPS2] = a
+            out[row, OUT_GEAR] = gi + 1.0
+            out[row, OUT_PEDAL_PCT] = phi
+            out[row, OUT_ENGINE_TORQUE_NM] = te
+            out[row, OUT_ENGINE_SPEED_RADPS] = we
+            out[row, OUT_CRUISE] = S[ST_CRUISE_ON]
+            out[row, OUT_BRAKE] = 1.0 if brake_on else 0.0
+            out[row, OUT_BRAKE_FORCE_N] = f_sb
+            out[row, OUT_RETARDER_FORCE_N] = f_ret
+            out[row, OUT_TRACTION_FORCE_N] = f_contact
+            out[row, OUT_FUEL_RATE_LPH] = flph
+            out[row, OUT_FUEL_USED_L] = S[ST_FUEL_USED_L]
+            out[row, OUT_MASS_KG] = m
+            out[row, OUT_GRADE_RAD] = th
+            out[row, OUT_CURVATURE_1PM] = kap
+            out[row, OUT_ZONE] = z
+            out[row, OUT_CLUTCH_OPEN] = 1.0 if clutch_open else 0.0
+            out[row, OUT_TARGET_SPEED_MPS] = S[ST_TARGET_SPEED_MPS]
+            out[row, OUT_ENGINE_FORCE_N] = f_t
+            out[row, OUT_F_AERO_N] = f_aero
+            out[row, OUT_F_ROLL_N] = f_roll
+            out[row, OUT_F_GRADE_N] = f_grade
+            out[row, OUT_SHIFTING] = 1.0 if shifting else 0.0
+            out[row, OUT_HELD] = 1.0 if held else 0.0
+            out[row, OUT_PTO] = 1.0 if pto else 0.0
+            out[row, OUT_CRUISE_SET_MPS] = S[ST_CRUISE_SET_MPS] if S[ST_CRUISE_ON] > 0.5 else 0.0
             row += 1
-        S[26] += 1
-        S[0] = t + dt
-        S[1] = s_new
-        S[2] = v_new
+        S[ST_STEP] += 1
+        S[ST_T_S] = t + dt
+        S[ST_S_M] = s_new
+        S[ST_SPEED_MPS] = v_new
     return row
 
 
@@ -769,20 +848,20 @@ def simulate_drive(
     wind = np.zeros(n) if wind_mps is None else np.asarray(wind_mps, dtype=np.float64)
     eng = params.engine
     S = np.zeros(_NSTATE)
-    S[0] = t0_s
-    S[2] = v0_mps
-    S[3] = float(params.launch_gear - 1)
-    S[7] = eng.idle_radps
-    S[13] = 10.0
-    S[14] = 0.0
-    S[15] = -1.0
-    S[16] = mass_kg
-    S[31] = -1.0
+    S[ST_T_S] = t0_s
+    S[ST_SPEED_MPS] = v0_mps
+    S[ST_GEAR_IDX] = float(params.launch_gear - 1)
+    S[ST_ENGINE_SPEED_RADPS] = eng.idle_radps
+    S[ST_SINCE_SHIFT_S] = 10.0
+    S[ST_NEXT_STOP] = 0.0
+    S[ST_HELD_S] = -1.0
+    S[ST_MASS_KG] = mass_kg
+    S[ST_GREEN_S] = -1.0
     if v0_mps > 0:  # start rolling in a gear that suits the speed
         ratios = np.asarray(params.spec.speed_ratios())
         ok = np.flatnonzero(ratios * v0_mps < 150.0)
-        S[3] = float(ok[0]) if ok.size else float(len(ratios) - 1)
-        S[19] = v0_mps
+        S[ST_GEAR_IDX] = float(ok[0]) if ok.size else float(len(ratios) - 1)
+        S[ST_TARGET_SPEED_MPS] = v0_mps
     P = params.as_array()
     D = style.as_array()
     ratios = np.asarray(params.spec.gear_ratios, dtype=np.float64)
@@ -797,8 +876,8 @@ def simulate_drive(
         out = np.empty((chunk_rows, _NCOL))
         normals = rng.standard_normal(chunk_rows * 4)
         uniforms = rng.random(chunk_rows * 4)
-        S[24] = 0.0
-        S[25] = 0.0
+        S[ST_NORMAL_IDX] = 0.0
+        S[ST_UNIFORM_IDX] = 0.0
         nrow = _run_core(
             S,
             P,
@@ -833,10 +912,10 @@ def simulate_drive(
         )
         chunks.append(out[:nrow])
         total_rows += nrow
-        if S[23] > 0.5 or total_rows >= max_rows:
+        if S[ST_ROUTE_DONE] > 0.5 or total_rows >= max_rows:
             break
     data = np.concatenate(chunks) if len(chunks) > 1 else chunks[0]
-    return DriveResult(data, bool(S[23] > 0.5))
+    return DriveResult(data, bool(S[ST_ROUTE_DONE] > 0.5))
 
 
 def fuel_density_kgpl() -> float:

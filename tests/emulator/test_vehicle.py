@@ -206,3 +206,28 @@ def test_bad_parameters_name_the_field(engine):
 
     with pytest.raises(ValueError, match="reckless"):
         style("reckless")
+
+
+def test_the_core_reads_its_parameter_packs_by_the_names_the_dataclasses_give(engine):
+    """The kernel reads the driver and vehicle packs through named slots (D_*, P_*): each slot must hold the field
+    its name says, so a field added or reordered in a dataclass cannot shift what the kernel reads."""
+    from pipelines.emulator import drivers, vehicle
+
+    numeric = [f.name for f in dataclasses.fields(AGGRESSIVE)][1:]  # after the style's name
+    packed = AGGRESSIVE.as_array()
+    for name in dir(drivers):
+        if name.startswith("D_"):
+            field = name[2:].lower()
+            assert numeric.index(field) == getattr(drivers, name), name
+            assert packed[getattr(drivers, name)] == getattr(AGGRESSIVE, field)
+    params = VehicleParams(DAF_CF85, engine)
+    p = params.as_array()
+    assert p[vehicle.P_CRR] == DAF_CF85.crr and p[vehicle.P_CDA_M2] == DAF_CF85.cda_m2
+    assert p[vehicle.P_WHEEL_RADIUS_M] == DAF_CF85.wheel_radius_m and p[vehicle.P_FINAL_DRIVE] == DAF_CF85.final_drive
+    assert p[vehicle.P_IDLE_RADPS] == engine.idle_radps and p[vehicle.P_LIMITER_MPS] == params.speed_limiter_mps
+    assert p[vehicle.P_LAUNCH_IDX] == params.launch_gear - 1 and p[vehicle.P_PTO_SPEED_RADPS] == params.pto_speed_radps
+    assert p.shape[0] == 1 + max(getattr(vehicle, n) for n in dir(vehicle) if n.startswith("P_"))
+    slots = [getattr(vehicle, n) for n in dir(vehicle) if n.startswith("ST_")]
+    assert len(set(slots)) == len(slots) and max(slots) < vehicle._NSTATE
+    cols = {getattr(vehicle, n): n[4:].lower() for n in dir(vehicle) if n.startswith("OUT_")}
+    assert [cols[i] for i in range(len(cols))] == list(vehicle.CORE_COLUMNS)
