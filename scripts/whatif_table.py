@@ -53,6 +53,7 @@ def table(sim: dict[str, Any], fits: dict[int, dict[str, Any]], names: dict[int,
     """The README table from a finished simulation (GET /v1/simulations/{id}) and the drivers' fits."""
     rows = {(x["driver_id"], x["case"]): x for x in sim["cases"]}
     gaps = {int(g["driver"]): g for g in (sim.get("gap_to_best") or {}).get("gaps", [])}
+    best = (sim.get("gap_to_best") or {}).get("best")
     out = [
         "| driver | on-road q1s [95 %], verdict | fixed: fuel saving [95 %] | adapted (source): fuel saving [95 %] "
         "| gap to the fleet's best driver [95 %] | share of the gap closed (fixed / adapted) |",
@@ -65,7 +66,9 @@ def table(sim: dict[str, Any], fits: dict[int, dict[str, Any]], names: dict[int,
         g = gaps.get(did)
         gap = "—" if g is None else f"{_fmt(g['gap_l_per_100km'], 3, ' L/100 km')} ({g['gap_l_per_100km']['reading']})"
         shares = "—"
-        if g is not None:
+        if best is not None and str(did) == str(best):
+            gap = "0 (the fleet's best driver model)"
+        elif g is not None:
             sc = g["shares_closed"]
             shares = " / ".join(
                 (
