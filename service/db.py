@@ -10,6 +10,7 @@ fine for one machine, while PostgreSQL serves any number of API replicas and wor
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
@@ -18,7 +19,10 @@ from typing import Any
 
 from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
+from sqlalchemy.exc import OperationalError, SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
+
+from service.errors import HaulwiseError
 
 
 def is_sqlite(url: str) -> bool:
@@ -101,3 +105,66 @@ def session_scope(engine: Engine, *, write: bool = True) -> Iterator[Session]:
         except BaseException:
             session.rollback()
             raise
+
+
+class DatabaseNotReady(HaulwiseError):
+    """The configured database is missing, unreachable or not migrated (the CLI says how to fix it)."""
+
+    status, code = 503, "database_not_ready"
+
+
+def database_source() -> str:
+    """Where the configured database URL came from, for messages."""
+    if os.environ.get("HAULWISE_DATABASE_URL"):
+        return "HAULWISE_DATABASE_URL"
+    return "the default; HAULWISE_DATABASE_URL is unset"
+
+
+def _where(url: str) -> str:
+    return url.split("@")[-1] if "@" in url else url.removeprefix("sqlite:///")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(getattr(exc, "orig", None) or exc).strip() or type(exc).__name__
+    return text.splitlines()[0][:300]
+
+
+def open_migrated(url: str | None = None) -> Engine:
+    """The engine of ``url`` (default: the configured database) after checking that the database exists
+    and is at the migrations' head; never creates a SQLite file. :class:`DatabaseNotReady` otherwise,
+    naming the database, where its URL came from and the fix (``haulwise db upgrade``)."""
+    from service import migrate
+    from service.settings import get_settings
+
+    url = url or get_settings().database_url
+    fix = "run `haulwise db upgrade` (or `make run`) in the repository, or set HAULWISE_DATABASE_URL"
+    if not database_exists(url):
+        raise DatabaseNotReady(f"no database at {_where(url)} ({database_source()}): {fix}")
+    engine = get_engine(url)
+    try:
+        current = migrate.current_revision(engine)
+    except SQLAlchemyError as exc:
+        raise DatabaseNotReady(
+            f"cannot open the database {_where(url)} ({database_source()}): {_first_line(exc)}; "
+            "is the server running and the URL right?"
+        ) from exc
+    head = migrate.head_revision()
+    if current != head:
+        state = "not migrated" if current is None else f"at revision {current}, not {head}"
+        raise DatabaseNotReady(
+            f"the database {_where(url)} is {state} ({database_source()}): run `haulwise db upgrade`"
+        )
+    return engine
+
+
+def explain_database_error(exc: BaseException) -> str | None:
+    """One line for a database exception (a missing table → run ``haulwise db upgrade``), else None."""
+    if not isinstance(exc, SQLAlchemyError):
+        return None
+    text = _first_line(exc)
+    low = text.lower()
+    if "no such table" in low or ("relation" in low and "does not exist" in low):
+        return f"the database is not migrated ({text}): run `haulwise db upgrade`"
+    if isinstance(exc, OperationalError):
+        return f"database error: {text}; check HAULWISE_DATABASE_URL and that the server runs"
+    return None

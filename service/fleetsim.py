@@ -19,6 +19,7 @@ import numpy as np
 from pipelines.emulator.fleet import FleetConfig, build_trucks, simulate_fleet
 from pipelines.emulator.logger import transmit
 from pipelines.packets import packetize
+from service.errors import Forbidden, Unauthorized
 from service.loggerclient import LoggerClient, SendReport, encode_packet
 
 
@@ -61,6 +62,16 @@ def register_fleet(http: httpx.Client, config: FleetConfig, fleet_name: str) -> 
 
     def post(path: str, body: dict[str, Any]) -> dict[str, Any]:
         r = http.post(path, json=body)
+        if r.status_code == 401:
+            raise Unauthorized(
+                f"{http.base_url} refused the admin token (HTTP 401): give a global admin token as --admin-token "
+                "(make one with `haulwise admin create-token --role admin`; `make run` keeps it in var/admin-token)"
+            )
+        if r.status_code == 403:
+            raise Forbidden(
+                f"{http.base_url} answered HTTP 403 for {path}: --admin-token must be a global admin token "
+                "(created without --fleet)"
+            )
         if r.status_code >= 300:
             raise RuntimeError(f"POST {path} failed: HTTP {r.status_code} {r.text[:300]}")
         doc: dict[str, Any] = r.json()

@@ -1,6 +1,6 @@
 """Service configuration: one validated ``Settings`` object from ``HAULWISE_*`` environment variables
 or a ``.env`` file. Safe defaults make ``haulwise serve`` work with no configuration (SQLite under
-``./var/``)."""
+the repository's ``var/``, see :func:`default_var_dir`)."""
 
 from __future__ import annotations
 
@@ -11,16 +11,29 @@ from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
+def default_var_dir() -> Path:
+    """Where ``make run`` keeps the embedded database and archives: ``<repository>/var`` when the package runs
+    from its repository (an editable install, as ``make venv`` makes), else ``./var``. So ``haulwise`` run
+    from another folder finds the demo's database instead of creating an empty one there (issue 18)."""
+    root = Path(__file__).resolve().parents[1]
+    if (root / "Makefile").is_file() and (root / "migrations").is_dir():
+        return root / "var"
+    return Path("var").resolve()
+
+
 class Settings(BaseSettings):
     """All tunables of the API, the worker and the CLI."""
 
     model_config = SettingsConfigDict(env_prefix="HAULWISE_", env_file=".env", extra="ignore")
 
     database_url: str = Field(
-        default_factory=lambda: f"sqlite:///{Path('var/haulwise.db').resolve()}",
+        default_factory=lambda: f"sqlite:///{default_var_dir() / 'haulwise.db'}",
         description="SQLAlchemy URL: sqlite:///path (embedded default, WAL) or postgresql+psycopg://…",
     )
-    archive_dir: str = Field(default="var/archive", description="folder or fsspec URL for MCAP trip archives")
+    archive_dir: str = Field(
+        default_factory=lambda: str(default_var_dir() / "archive"),
+        description="folder or fsspec URL for MCAP trip archives (default: the database's var/archive)",
+    )
     dem_path: str | None = Field(
         default=None,
         description="GeoTIFF ground-elevation model for the road "

@@ -29,13 +29,19 @@ import sys
 from collections.abc import Sequence
 
 from service.cli import admin, can, drivermodel, fleet, geofences, lifecycle, maps, pipeline, replay, serve
+from service.cli.common import Parser, debug_requested, report
 
 #: the command groups, in the order of ``haulwise --help``
 GROUPS = (serve, admin, replay, fleet, pipeline, can, lifecycle, geofences, maps, drivermodel)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="haulwise", description="Haulwise fleet telematics analytics")
+    p = Parser(
+        prog="haulwise",
+        description="Haulwise fleet telematics analytics. A mistake prints one line and exits 2; "
+        "--debug (anywhere) shows the traceback instead.",
+    )
+    p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     for group in GROUPS:
         group.register(sub)
@@ -43,16 +49,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from service.errors import HaulwiseError
-
-    args = build_parser().parse_args(argv)
+    """Run one command; every exception ends as one line on stderr (exit 2 for a mistake, 1 for a bug)
+    unless ``--debug`` is given (anywhere on the line) or ``HAULWISE_DEBUG=1``."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    debug = debug_requested(args_list)
+    args_list = [a for a in args_list if a != "--debug"]
+    args = build_parser().parse_args(args_list)
+    prog = " ".join(["haulwise", args.cmd, *(v for k, v in vars(args).items() if k.endswith("_cmd") and v)])
     try:
         return int(args.func(args) or 0)
-    except HaulwiseError as exc:
-        print(f"haulwise: {exc.message}", file=sys.stderr)
-        for d in exc.details[:10]:
-            print(f"  {d}", file=sys.stderr)
-        return 2
-    except (ValueError, FileNotFoundError, KeyError) as exc:
-        print(f"haulwise: {exc}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if debug:
+            raise
+        return report(prog, exc)

@@ -6,6 +6,7 @@ import argparse
 import json
 from typing import Any
 
+from service.cli.common import db_id, positive_float, time_value
 from service.cli.output import emit
 
 ROLES = ("manager", "analyst", "admin")  # service.models.Role (tests/service/test_cli.py checks)
@@ -13,7 +14,8 @@ ROLES = ("manager", "analyst", "admin")  # service.models.Role (tests/service/te
 
 def _run(a: argparse.Namespace) -> Any:
     from service.admin import service as svc
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.params import parse_time
 
     with session_scope(get_engine()) as session:
@@ -72,16 +74,16 @@ def register(sub: Any) -> None:
     x = a("assign-driver", "assign a driver to a truck from a time on")
     x.add_argument("--truck", required=True)
     x.add_argument("--driver", required=True)
-    x.add_argument("--from", dest="from_", help="epoch s or ISO 8601 (default now)")
+    x.add_argument("--from", dest="from_", type=time_value, help="epoch s or ISO 8601 (default now)")
     a("create-device", "register a logger; prints its key once").add_argument("--truck", required=True)
     x = a("create-token", "create a user token; prints it once")
     x.add_argument("--fleet", help="fleet id or name (omit for a global admin)")
     x.add_argument("--role", required=True, choices=ROLES)
     x.add_argument("--name")
-    a("revoke-token", "revoke a user token").add_argument("token_id", type=int)
-    a("revoke-device", "revoke a device key").add_argument("device_id", type=int)
+    a("revoke-token", "revoke a user token").add_argument("token_id", type=db_id)
+    a("revoke-device", "revoke a device key").add_argument("device_id", type=db_id)
     x = a("set-mass", "record a trip's weighbridge mass")
-    x.add_argument("trip_id", type=int)
-    x.add_argument("mass_kg", type=float)
+    x.add_argument("trip_id", type=db_id)
+    x.add_argument("mass_kg", type=positive_float)
     a("show-fleet", "show a fleet's trucks and drivers").add_argument("fleet")
     s.set_defaults(func=cmd_admin)

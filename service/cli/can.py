@@ -9,11 +9,14 @@ import argparse
 import json
 from typing import Any
 
+from service.cli.common import db_id, non_negative_int
+
 
 def cmd_import_can(args: argparse.Namespace) -> int:
     from pipelines.can.logs import read_can_log_report
     from service.admin.service import truck
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.ingest.service import import_frames
     from service.settings import get_settings
 
@@ -35,7 +38,8 @@ def cmd_import_can(args: argparse.Namespace) -> int:
 
 
 def cmd_redecode(args: argparse.Namespace) -> int:
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.errors import NotFound
     from service.ingest.service import enqueue_pipeline, redecode_trip
     from service.params import parse_id
@@ -61,10 +65,10 @@ def register(sub: Any) -> None:
     s.add_argument("file")
     s.add_argument("--truck", required=True, help="truck id or registration")
     s.add_argument("--format", choices=["candump", "asc", "blf", "csv", "mf4"], help="default: from the extension")
-    s.add_argument("--channel", type=int, help="only frames of this bus channel")
+    s.add_argument("--channel", type=non_negative_int, help="only frames of this bus channel")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_import_can)
     s = sub.add_parser("redecode", help="rebuild a trip's signals from its stored raw CAN frames")
-    s.add_argument("trip", help="trip id")
+    s.add_argument("trip", type=db_id, help="trip id")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_redecode)

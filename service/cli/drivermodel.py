@@ -141,7 +141,8 @@ def _fit_database_driver(args: argparse.Namespace) -> int:
     """``drivermodel fit --driver D``: the service's fit of a driver in the database on their latest closed trips
     (or ``--session-ids``), run here as the worker runs it; prints the verdict (exit 1 when failed)."""
     from service.admin.repository import driver_by_ref
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.drivermodel import service as dsvc
     from service.errors import NotFound, Unprocessable
     from service.simulations import repository as sim_repo

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import sys
 from typing import Any
+
+from service.cli.common import iso_date, non_negative_int, positive_int
 
 
 def cmd_simulate_fleet(args: argparse.Namespace) -> int:
@@ -19,11 +20,7 @@ def cmd_simulate_fleet(args: argparse.Namespace) -> int:
         print("simulate-fleet: --post needs --admin-token (a global admin token)", file=sys.stderr)
         return 2
     styles = tuple(s.strip() for s in args.styles.split(",") if s.strip())
-    try:
-        start = dt.date.fromisoformat(args.start_date)
-    except ValueError:
-        print(f"simulate-fleet: --start-date {args.start_date!r} is not YYYY-MM-DD", file=sys.stderr)
-        return 2
+    start = args.start_date
     config = FleetConfig(
         trucks=args.trucks,
         days=args.days,
@@ -56,14 +53,14 @@ def cmd_simulate_fleet(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     s = sub.add_parser("simulate-fleet", help="emulate a fleet: write trip archives or post to a service")
-    s.add_argument("--trucks", type=int, default=2)
-    s.add_argument("--days", type=int, default=1)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--trucks", type=positive_int, default=2)
+    s.add_argument("--days", type=positive_int, default=1)
+    s.add_argument("--seed", type=non_negative_int, default=0)
     s.add_argument("--styles", default="aggressive,economical", help="comma-separated, assigned round-robin")
-    s.add_argument("--start-date", default="2016-09-05", help="first day, YYYY-MM-DD")
+    s.add_argument("--start-date", type=iso_date, default=iso_date("2016-09-05"), help="first day, YYYY-MM-DD")
     s.add_argument("--osm", help="OSM extract (.osm.pbf): route on its real roads and roundabouts")
     s.add_argument("--dem", help="GeoTIFF ground elevation for --osm routes (e.g. the Monaco SRTM tile)")
-    s.add_argument("--osm-roundabouts", type=int, default=4, help="roundabouts per OSM route")
+    s.add_argument("--osm-roundabouts", type=non_negative_int, default=4, help="roundabouts per OSM route")
     s.add_argument("--archive", help="write trip archives (and ground truth) to this folder")
     s.add_argument("--format", choices=["mcap", "csv"], default="mcap")
     s.add_argument("--post", metavar="URL", help="post through the ingest API of the service at URL")

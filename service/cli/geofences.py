@@ -9,7 +9,8 @@ from typing import Any
 
 def cmd_geofences(args: argparse.Namespace) -> int:
     from service.admin.service import fleet
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.geofences import service as svc
 
     with session_scope(get_engine()) as session:

@@ -7,12 +7,15 @@ import json
 import sys
 from typing import Any
 
+from service.cli.common import db_id, positive_float
+
 #: service.retention.service.DEFAULT_RETENTION_DAYS (kept here so ``--help`` imports nothing; tested equal)
 DEFAULT_RETENTION_DAYS = 90.0
 
 
 def cmd_purge(args: argparse.Namespace) -> int:
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.retention.service import purge_archived_samples, retention_days_default
 
     days = args.older_than_days if args.older_than_days is not None else retention_days_default()
@@ -32,7 +35,8 @@ def cmd_purge(args: argparse.Namespace) -> int:
 
 
 def cmd_restore(args: argparse.Namespace) -> int:
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.params import parse_id
     from service.retention.service import restore_trip
 
@@ -53,7 +57,7 @@ def register(sub: Any) -> None:
     p = ls.add_parser("purge", help="delete raw sample blocks of archived trips older than the retention period")
     p.add_argument(
         "--older-than-days",
-        type=float,
+        type=positive_float,
         help=f"retention period (default HAULWISE_RAW_RETENTION_DAYS or {DEFAULT_RETENTION_DAYS:g})",
     )
     p.add_argument("--dry-run", action="store_true", help="report what would be deleted")
@@ -61,7 +65,7 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_purge)
     r = ls.add_parser("restore", help="write a trip's raw samples back from its MCAP archive")
-    r.add_argument("trip", help="trip id")
+    r.add_argument("trip", type=db_id, help="trip id")
     r.add_argument("--archive", help="archive path or URL (default: the trip's archive_uri)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_restore)

@@ -6,24 +6,20 @@ import argparse
 import json
 from typing import Any
 
+from service.cli.common import mass_band, time_value
+
 
 def cmd_fit_maps(args: argparse.Namespace) -> int:
     from service.admin.service import truck
-    from service.db import get_engine, session_scope
-    from service.errors import Unprocessable
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.maps.service import fit_truck_maps
     from service.params import parse_time
 
     engine = get_engine()
     with session_scope(engine, write=False) as s:
         truck_id = truck(s, args.truck).id
-    band = None
-    if args.mass_band:
-        try:
-            lo, hi = (float(x) for x in args.mass_band.split(","))
-        except ValueError:
-            raise Unprocessable(f"--mass-band: expected 'LO,HI' in kg, got {args.mass_band!r}") from None
-        band = (lo, hi)
+    band = args.mass_band
     m = fit_truck_maps(
         engine, truck_id, from_s=parse_time(args.from_, "--from"), to_s=parse_time(args.to, "--to"), mass_band_kg=band
     )
@@ -48,8 +44,10 @@ def register(sub: Any) -> None:
     fs = s.add_subparsers(dest="fit_cmd", required=True)
     x = fs.add_parser("maps", help="fit a truck's traction-force and fuel-rate maps (eq 2.3-2.5)")
     x.add_argument("--truck", required=True)
-    x.add_argument("--from", dest="from_")
-    x.add_argument("--to")
-    x.add_argument("--mass-band", help="fuel-map mass band in kg, 'LO,HI' (default 41800,42000, §2.2.7)")
+    x.add_argument("--from", dest="from_", type=time_value, help="trips starting on or after (epoch s or ISO 8601)")
+    x.add_argument("--to", type=time_value, help="trips starting before")
+    x.add_argument(
+        "--mass-band", type=mass_band, help="fuel-map mass band in kg, 'LO,HI' (default 41800,42000, §2.2.7)"
+    )
     x.add_argument("--json", action="store_true")
     x.set_defaults(func=cmd_fit_maps)

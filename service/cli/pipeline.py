@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from service.cli.common import positive_int, time_value
+
 
 def _report(rep: Any, as_json: bool, what: str) -> int:
     if as_json:
@@ -60,7 +62,8 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
         )
         return _report(rep, args.json, "archives")
 
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.params import parse_time
 
     with session_scope(get_engine(), write=False) as s:
@@ -84,7 +87,8 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
 
 
 def cmd_pipeline_show(args: argparse.Namespace) -> int:
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.results.service import show_trip_results
 
     with session_scope(get_engine(), write=False) as s:
@@ -118,10 +122,10 @@ def register(sub: Any) -> None:
     r.add_argument("--fleet")
     r.add_argument("--truck")
     r.add_argument("--driver")
-    r.add_argument("--from", dest="from_", help="trip start on or after (epoch s or ISO 8601)")
-    r.add_argument("--to", help="trip start before")
+    r.add_argument("--from", dest="from_", type=time_value, help="trip start on or after (epoch s or ISO 8601)")
+    r.add_argument("--to", type=time_value, help="trip start before")
     r.add_argument("--out", help="write per-trip summaries to this Parquet file")
-    r.add_argument("--workers", type=int, help="local Dask worker processes (default: CPU count)")
+    r.add_argument("--workers", type=positive_int, help="local Dask worker processes (default: CPU count)")
     r.add_argument("--scheduler", help="existing Dask scheduler, tcp://HOST:PORT")
     r.add_argument("--force", action="store_true", help="redo trips already done")
     r.add_argument("--dem", help="GeoTIFF ground elevation for the gradient (default: HAULWISE_DEM_PATH)")

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from service.cli.common import non_negative_int, positive_float
 from service.cli.output import emit
 
 
@@ -51,9 +52,9 @@ def register(sub: Any) -> None:
     s.add_argument("file", help="long CSV (time_s,signal,value) or .mcap trip archive")
     s.add_argument("--url", required=True, help="service base URL, e.g. http://127.0.0.1:8000")
     s.add_argument("--device-key", required=True)
-    s.add_argument("--packet-s", type=float, default=10.0, help="seconds of data per packet")
-    s.add_argument("--first-seq", type=int, default=0)
-    s.add_argument("--max-retries", type=int, default=8)
+    s.add_argument("--packet-s", type=positive_float, default=10.0, help="seconds of data per packet")
+    s.add_argument("--first-seq", type=non_negative_int, default=0)
+    s.add_argument("--max-retries", type=non_negative_int, default=8)
     s.add_argument("--encoding", choices=["msgpack", "json"], default="msgpack")
     s.add_argument("--gzip", action="store_true")
     s.add_argument("--json", action="store_true")

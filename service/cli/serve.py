@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from service.cli.common import positive_float, positive_int
+
 
 def cmd_serve(args: argparse.Namespace) -> int:
     from service import server
@@ -44,13 +46,13 @@ def register(sub: Any) -> None:
     s = sub.add_parser("serve", help="run the HTTP API")
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=int, default=8000)
-    s.add_argument("--workers", type=int, default=1, help="API processes")
+    s.add_argument("--workers", type=positive_int, default=1, help="API processes")
     s.set_defaults(func=cmd_serve)
 
     s = sub.add_parser("worker", help="run background jobs (pipelines, fits, simulations)")
-    s.add_argument("--concurrency", type=int, default=1, help="jobs run at once by this worker")
+    s.add_argument("--concurrency", type=positive_int, default=1, help="jobs run at once by this worker")
     s.add_argument("--once", action="store_true", help="exit when the queue is empty")
-    s.add_argument("--poll-s", type=float, default=1.0, help="idle polling interval [s]")
+    s.add_argument("--poll-s", type=positive_float, default=1.0, help="idle polling interval [s]")
     s.set_defaults(func=cmd_worker)
 
     s = sub.add_parser("db", help="database migrations")
