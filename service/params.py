@@ -172,6 +172,33 @@ def parse_time(value: str | float | None, name: str) -> float | None:
     return t
 
 
+def _iso(t: float) -> str:
+    return dt.datetime.fromtimestamp(t, dt.UTC).isoformat().replace("+00:00", "Z")
+
+
+def check_period(
+    from_s: float | None,
+    to_s: float | None,
+    from_name: str = "from",
+    to_name: str = "to",
+    *,
+    allow_equal: bool = False,
+) -> tuple[float | None, float | None]:
+    """The one rule for time ranges (issue 18), in the API and the CLI alike: a backwards range is a 422
+    naming both bounds (``to`` must be after ``from``; equal bounds only where ``allow_equal``, e.g. the
+    closed sample window). Either bound may be open (None)."""
+    if from_s is None or to_s is None or to_s > from_s or (allow_equal and to_s == from_s):
+        return from_s, to_s
+    what = "at or after" if allow_equal else "after"
+    raise Unprocessable(
+        f"backwards time range: '{to_name}' ({_iso(to_s)}) must be {what} '{from_name}' ({_iso(from_s)}); swap them",
+        details=[
+            {"parameter": from_name, "value": _iso(from_s), "reason": f"after '{to_name}'"},
+            {"parameter": to_name, "value": _iso(to_s), "reason": f"must be {what} '{from_name}'"},
+        ],
+    )
+
+
 def _finite_json(value: Any, path: str = "") -> Any:
     """Reject NaN/inf and integers beyond 64 bits anywhere in a JSON value (``json.loads`` accepts ``NaN``,
     PostgreSQL's json does not; a 400-digit integer overflows every float conversion downstream)."""

@@ -14,15 +14,14 @@ def cmd_fit_maps(args: argparse.Namespace) -> int:
     from service.cli.common import get_engine
     from service.db import session_scope
     from service.maps.service import fit_truck_maps
-    from service.params import parse_time
+    from service.params import check_period, parse_time
 
     engine = get_engine()
     with session_scope(engine, write=False) as s:
         truck_id = truck(s, args.truck).id
     band = args.mass_band
-    m = fit_truck_maps(
-        engine, truck_id, from_s=parse_time(args.from_, "--from"), to_s=parse_time(args.to, "--to"), mass_band_kg=band
-    )
+    from_s, to_s = check_period(parse_time(args.from_, "--from"), parse_time(args.to, "--to"), "--from", "--to")
+    m = fit_truck_maps(engine, truck_id, from_s=from_s, to_s=to_s, mass_band_kg=band)
     out = m.model_dump(mode="json")
     if args.json:
         print(json.dumps(out, default=str))

@@ -64,17 +64,12 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
 
     from service.cli.common import get_engine
     from service.db import session_scope
-    from service.params import parse_time
+    from service.params import check_period, parse_time
 
+    from_s, to_s = check_period(parse_time(args.from_, "--from"), parse_time(args.to, "--to"), "--from", "--to")
     with session_scope(get_engine(), write=False) as s:
         trip_ids = svc.trips_to_process(
-            s,
-            fleet=args.fleet,
-            truck=args.truck,
-            driver=args.driver,
-            from_s=parse_time(args.from_, "--from"),
-            to_s=parse_time(args.to, "--to"),
-            force=args.force,
+            s, fleet=args.fleet, truck=args.truck, driver=args.driver, from_s=from_s, to_s=to_s, force=args.force
         )
     print(
         f"pipeline run: {len(trip_ids)} trips to process"

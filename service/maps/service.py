@@ -26,6 +26,7 @@ from service.errors import NotFound, Unprocessable
 from service.maps import repository as repo
 from service.maps.schemas import MapList, MapPublic, MapVersion, RefitAccepted
 from service.models import JobStatus, Truck, TruckMap
+from service.params import check_period
 from service.trips.repository import get_trip, load_raw_trip
 
 FIT_MAPS_JOB = "fit_maps"
@@ -69,6 +70,7 @@ def fit_truck_maps(
     from pipelines.fleet.selection import MapDataError
     from pipelines.fleet.traction_map import fit_traction_map
 
+    check_period(from_s, to_s)
     with session_scope(engine) as s:
         truck = admin_repo.get_truck(s, truck_id)
         if truck is None:
@@ -228,6 +230,7 @@ def submit_refit(
     session: Session, truck_id: int, fleet_id: int | None, from_s: float | None, to_s: float | None
 ) -> RefitAccepted:
     """Queue a refit of the truck's maps over trips starting in ``[from_s, to_s)`` (one pending per truck)."""
+    check_period(from_s, to_s)
     t = _truck(session, truck_id, fleet_id)
     job = jobs.enqueue(
         session,

@@ -39,6 +39,7 @@ from sqlalchemy.orm import Session
 from pipelines.fleet import report_aggregates as ra
 from service.deps import User, check_fleet
 from service.errors import InsufficientData, NotFound
+from service.params import check_period
 from service.reports import repository as repo
 
 SubjectKind = Literal["driver", "truck", "fleet"]
@@ -601,11 +602,7 @@ def _report_period(
     compare_to: int | None,
 ) -> tuple[FleetPeriod, str]:
     """Check the period and access, and return the subject's fleet period and the subject's name."""
-    if from_s is not None and to_s is not None and to_s <= from_s:
-        raise InsufficientData(
-            f"query parameter 'to': {_iso(to_s)} must be after 'from' ({_iso(from_s)})",
-            details=[{"parameter": "to", "reason": "must be after from"}],
-        )
+    check_period(from_s, to_s)
     fleet_id = _authorised_fleet(session, user, kind, subject_id)
     if compare_to is not None:
         if kind != "driver":

@@ -256,7 +256,9 @@ def trips_to_process(
     """Closed trips matching the filters (fleet/truck/driver by id or name, start in ``[from_s, to_s)``);
     without ``force``, trips with results of the current pipeline version are left out (older ones are redone)."""
     from service.admin import service as admin
+    from service.params import check_period
 
+    check_period(from_s, to_s)
     return repo.closed_trip_ids(
         session,
         fleet_id=admin.fleet(session, fleet).id if fleet else None,

@@ -15,8 +15,9 @@ from pipelines.signals import SIGNALS
 from pipelines.tripdata import RawTrip, SignalSeries, write_long_csv
 from service.admin import repository as admin_repo
 from service.deps import User, check_fleet
-from service.errors import Unprocessable, echo
+from service.errors import NotFound, Unprocessable, echo
 from service.models import Trip, TripStatus
+from service.params import check_period
 from service.trips import repository as repo
 from service.trips.schemas import SamplesPublic, SignalSamples, TripPublic
 
@@ -63,18 +64,19 @@ def list_trips(
     offset: int = 0,
 ) -> list[TripPublic]:
     """Trips of the caller's fleet, filtered by truck (id or registration), driver (id or name), the
-    period ``[from_s, to_s)`` they overlap and status, in start order; an unknown truck or driver gives
-    an empty list."""
+    period ``[from_s, to_s)`` they overlap and status, in start order. An unknown truck or driver (or one
+    of another fleet) is a 404 naming it; a backwards period a 422 naming both bounds (issue 18)."""
+    check_period(from_s, to_s)
     truck_id = driver_id = None
     if truck is not None:
         tr = admin_repo.truck_by_ref(session, truck, user.fleet_id, "query parameter 'truck'")
         if tr is None:
-            return []
+            raise NotFound(f"query parameter 'truck': truck {truck!r} not found")
         truck_id = tr.id
     if driver is not None:
         dr = admin_repo.driver_by_ref(session, driver, user.fleet_id, "query parameter 'driver'")
         if dr is None:
-            return []
+            raise NotFound(f"query parameter 'driver': driver {driver!r} not found")
         driver_id = dr.id
     trips = repo.list_trips(
         session,
@@ -111,6 +113,7 @@ def _samples(
     session: Session, user: User, trip_id: int, signals: str | None, from_s: float | None, to_s: float | None
 ) -> tuple[Trip, dict[str, SignalSeries]]:
     trip = authorised_trip(session, user, trip_id)
+    check_period(from_s, to_s, allow_equal=True)
     return trip, repo.read_samples(session, trip.id, _signal_names(signals), from_s, to_s)
 
 

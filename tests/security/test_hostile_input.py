@@ -215,7 +215,7 @@ def test_unicode_digits_are_names_not_ids(client: Any, fleet: Any, global_admin:
     h = fleet.h(fleet.manager)
     for v in ("%C2%B2", "%D9%A1", "%EF%BC%91"):  # ², ١, １
         r = client.get(f"/v1/trips?truck={v}", headers=h)
-        assert r.status_code == 200 and r.json() == [], r.text  # looked up as a registration: none
+        assert r.status_code == 404 and "not found" in r.json()["message"], r.text  # looked up as a registration
     r = client.get("/v1/admin/fleets/%C2%B2", headers={"Authorization": f"Bearer {global_admin}"})
     assert r.status_code == 404 and "not found" in r.json()["message"]
     r = client.get(f"/v1/admin/fleets/{fleet.fleet_id}", headers={"Authorization": f"Bearer {global_admin}"})
