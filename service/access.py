@@ -123,6 +123,7 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     ("GET", "/dashboard/static/{name}"): _public("dashboard static files"),
     # loggers
     ("POST", "/v1/ingest/packets"): AccessRule(Audience.DEVICE, note="a logger's packets, for its own truck"),
+    ("GET", "/v1/ingest/sequence"): AccessRule(Audience.DEVICE, note="the device's next free seq (replay, loggers)"),
     # reads of a fleet's data
     ("GET", "/v1/trips"): _readers("caller", "trips of the caller's fleet"),
     ("GET", "/v1/trips/{trip_id}"): _readers("object", "one trip"),

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import gzip as gzip_mod
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -34,6 +34,7 @@ class SendReport:
     gave_up_seqs: list[int] = field(default_factory=list)
     acked_seqs: list[int] = field(default_factory=list)
     last_trip_ids: list[int] = field(default_factory=list)  # trips of the most recently acknowledged packet
+    last_error: str | None = None  # why the latest retry was needed ("HTTP 503", "ConnectError: …")
 
     def merge(self, other: SendReport) -> None:
         for k in ("accepted", "duplicate", "rejected", "gave_up", "retries", "samples"):
@@ -81,13 +82,16 @@ class LoggerClient:
         encoding: Literal["json", "msgpack"] = "msgpack",
         compress: bool = False,
         client: httpx.Client | None = None,
+        on_retry: Callable[[int, str, float], None] | None = None,
     ) -> None:
+        """``on_retry(seq, reason, wait_s)`` is told of every retry (the replay's progress line shows them)."""
         self.url = base_url.rstrip("/") + "/v1/ingest/packets"
         self.key = device_key
         self.max_retries, self.backoff_s, self.max_backoff_s = max_retries, backoff_s, max_backoff_s
         self.encoding, self.compress = encoding, compress
         self._client = client or httpx.Client(timeout=timeout_s)
         self._own = client is None
+        self.on_retry = on_retry
 
     def close(self) -> None:
         if self._own:
@@ -111,8 +115,9 @@ class LoggerClient:
             retry_after: float | None = None
             try:
                 r = self._client.post(self.url, content=data, headers=headers)
-            except httpx.TransportError:
+            except httpx.TransportError as exc:
                 r = None
+                report.last_error = f"{type(exc).__name__}: {str(exc).strip() or 'no reply'}"
             if r is not None and r.status_code in (200, 201):
                 j = r.json()
                 if j["status"] == "duplicate":
@@ -131,6 +136,8 @@ class LoggerClient:
                     detail = {"message": r.text[:200]}
                 report.rejections.append({"seq": pkt.get("seq"), "status": r.status_code, **detail})
                 return report
+            if r is not None:
+                report.last_error = f"HTTP {r.status_code}"
             if r is not None and "retry-after" in r.headers:
                 try:
                     retry_after = float(r.headers["retry-after"])
@@ -139,7 +146,10 @@ class LoggerClient:
             if attempt == self.max_retries:
                 break
             report.retries += 1
-            time.sleep(min(self.max_backoff_s, retry_after if retry_after is not None else delay))
+            wait = min(self.max_backoff_s, retry_after if retry_after is not None else delay)
+            if self.on_retry is not None:
+                self.on_retry(int(pkt["seq"]), report.last_error or "?", wait)
+            time.sleep(wait)
             delay = min(self.max_backoff_s, delay * 2)
         report.gave_up += 1
         report.gave_up_seqs.append(int(pkt["seq"]))

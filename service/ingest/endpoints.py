@@ -8,16 +8,17 @@ reply is serialised here once (no response-model round trip per packet).
 from __future__ import annotations
 
 import asyncio
-from typing import Any
+from typing import Annotated, Any
 
 import orjson
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter, Query, Request, Response
 from starlette.requests import ClientDisconnect
 
 from service.errors import PayloadTooLarge
-from service.ingest.schemas import IngestReply, PacketDoc
+from service.ingest.schemas import DeviceSequence, IngestReply, PacketDoc
 from service.ingest.service import BodyTimeout, ClientAborted, IngestGateway, IngestResult, Outcome
 from service.observability import PACKETS, SAMPLES
+from service.params import parse_time
 
 router = APIRouter(prefix="/v1/ingest", tags=["ingest"])
 
@@ -126,3 +127,20 @@ async def ingest_packet(request: Request) -> Response:
     async with gw.slot():
         result = await gw.store(principal, body, content_type, encoding)
     return reply(result)
+
+
+@router.get(
+    "/sequence",
+    response_model=DeviceSequence,
+    summary="The calling device's packet numbering: next free seq (and the seq of already-sent data)",
+    responses={401: {"description": "missing/wrong key"}},
+)
+async def device_sequence(
+    request: Request,
+    at: Annotated[str | None, Query(description="epoch s or ISO 8601: also find the stored packet holding it")] = None,
+) -> DeviceSequence:
+    """A logger that lost its counter (or ``haulwise replay``) continues the device's sequence from ``next_seq``;
+    ``seq_at`` says whether data from time ``at`` was stored already (resend from it: duplicates, not 409s)."""
+    gw: IngestGateway = request.app.state.ingest
+    principal = await gw.authenticate(device_credential(request))
+    return await gw.sequence(principal, parse_time(at, "at"))

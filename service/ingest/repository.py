@@ -141,6 +141,20 @@ def packet_by_seq(conn: Connection, device_id: int, seq: int) -> StoredPacket:
     return StoredPacket(row.id, row.content_hash, row.n_samples)
 
 
+def device_sequence(conn: Connection, device_id: int, at_s: float | None) -> tuple[int, int | None, int | None]:
+    """(packets stored, highest seq or None, seq of the first packet whose time range holds ``at_s``)."""
+    n, top = conn.execute(select(func.count(), func.max(P.c.seq)).where(P.c.device_id == device_id)).one()
+    seq_at = None
+    if at_s is not None:
+        seq_at = conn.execute(
+            select(P.c.seq)
+            .where(P.c.device_id == device_id, P.c.t_first <= at_s, P.c.t_last >= at_s)
+            .order_by(P.c.seq)
+            .limit(1)
+        ).scalar()
+    return int(n), None if top is None else int(top), None if seq_at is None else int(seq_at)
+
+
 PACKET_BY_SEQ_PG = "SELECT id, content_hash, n_samples FROM packets WHERE device_id = %s AND seq = %s"
 
 

@@ -141,3 +141,18 @@ class IngestReply(BaseModel):
     can_rejects: list[dict[str, Any]] | None = Field(
         default=None, description="the dropped frames: index, field, reason (first 20)"
     )
+
+
+class DeviceSequence(BaseModel):
+    """``GET /v1/ingest/sequence``: where the calling device's packet numbering stands, so a logger (or
+    ``haulwise replay``) that lost its counter continues it instead of reusing numbers (a reused ``seq``
+    with other content is a 409)."""
+
+    device_id: int
+    packets: int = Field(description="packets stored for this device")
+    next_seq: int = Field(description="one past the highest stored seq (0 for a device that sent nothing)")
+    seq_at: int | None = Field(
+        default=None,
+        description="with ?at=T: the seq of the device's first stored packet whose time range holds T "
+        "(the data from T was sent before: resending from this seq is idempotent); null when none",
+    )

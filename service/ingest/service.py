@@ -53,7 +53,7 @@ from service.ingest.can import (
     driver_card,
     encode_frames,
 )
-from service.ingest.schemas import Columns, ParsedPacket
+from service.ingest.schemas import Columns, DeviceSequence, ParsedPacket
 from service.ingest.wire import DecodeLimits, decode_body, parse_packet, values_budget
 from service.models import TripStatus
 from service.trips.lifecycle import (
@@ -777,6 +777,21 @@ class IngestGateway:
         # a revoked key stops working within service.deps.DEVICE_CACHE_S (one setting for all device auth)
         self._keys[credential] = (principal, now + deps.DEVICE_CACHE_S)
         return principal
+
+    async def sequence(self, principal: DevicePrincipal, at_s: float | None) -> DeviceSequence:
+        """Where the device's packet numbering stands (``GET /v1/ingest/sequence``)."""
+
+        def query() -> DeviceSequence:
+            with self.read_sessions() as session:
+                try:
+                    n, top, seq_at = repo.device_sequence(session.connection(), principal.device_id, at_s)
+                finally:
+                    session.rollback()
+            return DeviceSequence(
+                device_id=principal.device_id, packets=n, next_seq=0 if top is None else top + 1, seq_at=seq_at
+            )
+
+        return await run_in_threadpool(query)
 
     async def _device(self, prefix: str) -> repo.DeviceRow | None:
         if self.pg is not None:
