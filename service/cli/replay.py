@@ -57,7 +57,7 @@ def probe_sequence(url: str, key: str, at_s: float, tries: int = PROBE_TRIES) ->
         if attempt < tries:
             _say(f"cannot reach {url} ({reason}); try {attempt + 1}/{tries} in {attempt} s")
             time.sleep(attempt)
-    raise CliError(f"cannot reach {url} after {tries} tries ({reason}): is `haulwise serve` running there, --url right?")
+    raise CliError(f"cannot reach {url} after {tries} tries ({reason}): is `haulwise serve` running, --url right?")
 
 
 def _message(r: Any) -> str:
