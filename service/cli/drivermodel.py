@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -350,16 +349,15 @@ def _guard(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namesp
 
     def run(args: argparse.Namespace) -> int:
         from pipelines.drivermodel.errors import DriverModelError
+        from service.cli.common import CliError
         from service.errors import HaulwiseError
 
         try:
             return int(fn(args))
         except DriverModelError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+            raise CliError(str(exc)) from exc  # one line from the CLI's error boundary (service.cli.main)
         except HaulwiseError as exc:
-            print(f"error: {exc.message}", file=sys.stderr)
-            return 2
+            raise CliError(exc.message) from exc
 
     run.__doc__ = fn.__doc__
     return run
