@@ -349,15 +349,16 @@ def _guard(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namesp
 
     def run(args: argparse.Namespace) -> int:
         from pipelines.drivermodel.errors import DriverModelError
-        from service.cli.common import CliError
         from service.errors import HaulwiseError
 
         try:
             return int(fn(args))
         except DriverModelError as exc:
-            raise CliError(str(exc)) from exc  # one line from the CLI's error boundary (service.cli.main)
+            print(f"haulwise: {exc}", file=sys.stderr)  # one line, as the CLI's error boundary prints
+            return 2
         except HaulwiseError as exc:
-            raise CliError(exc.message) from exc
+            print(f"haulwise: {exc.message}", file=sys.stderr)
+            return 2
 
     run.__doc__ = fn.__doc__
     return run
