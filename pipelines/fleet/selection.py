@@ -341,3 +341,36 @@ def select_samples(
     if not parts:
         return pd.DataFrame(columns=[*_REQUIRED[kind], "trip"]), report
     return pd.concat(parts, ignore_index=True), report
+
+
+def busiest_mass_band(
+    frames: Sequence[pd.DataFrame],
+    width_kg: float = FUEL_MASS_BAND_KG[1] - FUEL_MASS_BAND_KG[0],
+    min_speed_mps: float = MIN_SPEED_MPS,
+) -> tuple[float, float] | None:
+    """The ``width_kg`` gross-mass band holding the most moving samples with a valid mass estimate (the
+    default fuel-map band of a truck's own data: the thesis' 41 800–42 000 kg band is of the same width,
+    but a truck loaded at 38.7–41.2 t has no sample in it). None when no sample has a mass.
+
+    The band starts at a sample's mass (a sliding window over the sorted masses), so it always holds
+    at least one sample; ties go to the lightest band.
+    """
+    masses = []
+    for f in frames:
+        if cols.MASS_KG not in f.columns:
+            continue
+        m = f[cols.MASS_KG].to_numpy(dtype=float, na_value=np.nan)
+        ok = np.isfinite(m)
+        if cols.MASS_VALID in f.columns:
+            ok &= _bool(f, cols.MASS_VALID)
+        if cols.SPEED_MPS in f.columns:
+            ok &= np.nan_to_num(f[cols.SPEED_MPS].to_numpy(dtype=float, na_value=np.nan), nan=0.0) >= min_speed_mps
+        masses.append(m[ok])
+    if not masses:
+        return None
+    m = np.sort(np.concatenate(masses))
+    if m.size == 0:
+        return None
+    counts = np.searchsorted(m, m + width_kg, side="right") - np.arange(m.size)
+    lo = float(m[int(np.argmax(counts))])
+    return lo, lo + float(width_kg)

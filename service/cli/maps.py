@@ -27,6 +27,10 @@ def cmd_fit_maps(args: argparse.Namespace) -> int:
         print(json.dumps(out, default=str))
         return 0
     print(f"truck {truck_id}: map version {out['version']} ({out['status']}) from {out['n_trips']} trips")
+    band = (out.get("fuel") or {}).get("mass_band_kg")
+    if band:
+        how = "--mass-band" if args.mass_band else "the busiest 200 kg band of this truck's data; --mass-band overrides"
+        print(f"  fuel-map mass band: {band[0]:.0f}–{band[1]:.0f} kg ({how})")
     for name in ("traction", "fuel", "power_fuel"):
         fitted = out.get(name)
         if fitted:
@@ -46,7 +50,10 @@ def register(sub: Any) -> None:
     x.add_argument("--from", dest="from_", type=time_value, help="trips starting on or after (epoch s or ISO 8601)")
     x.add_argument("--to", type=time_value, help="trips starting before")
     x.add_argument(
-        "--mass-band", type=mass_band, help="fuel-map mass band in kg, 'LO,HI' (default 41800,42000, §2.2.7)"
+        "--mass-band",
+        type=mass_band,
+        help="fuel-map mass band in kg, 'LO,HI' (default: the busiest 200 kg band of the truck's "
+        "own data, printed; the thesis used 41800,42000, §2.2.7)",
     )
     x.add_argument("--json", action="store_true")
     x.set_defaults(func=cmd_fit_maps)

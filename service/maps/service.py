@@ -64,10 +64,12 @@ def fit_truck_maps(
     progress: Callable[[float], None] | None = None,
 ) -> MapPublic:
     """Fit and store a new map version for the truck; a map without enough data is recorded as such
-    (the ``fit_maps`` job and ``haulwise fit maps``)."""
+    (the ``fit_maps`` job and ``haulwise fit maps``). Without ``mass_band_kg`` the fuel map uses the busiest
+    200 kg gross-mass band of the truck's own samples (:func:`pipelines.fleet.selection.busiest_mass_band`);
+    the band used is in the fuel map (``mass_band_kg``) or in its problem."""
     from pipelines.fleet.fuel_map import fit_fuel_map, fit_power_fuel_map
     from pipelines.fleet.map_validation import validate_fuel
-    from pipelines.fleet.selection import MapDataError
+    from pipelines.fleet.selection import MapDataError, busiest_mass_band
     from pipelines.fleet.traction_map import fit_traction_map
 
     check_period(from_s, to_s)
@@ -88,10 +90,18 @@ def fit_truck_maps(
         traction = fit_traction_map(fit_on)
     except MapDataError as exc:
         problems["traction"] = str(exc)
+    band_note = "given"
+    if mass_band_kg is None:  # issue 18: the busiest band of the truck's own data, not the thesis' fixed one
+        mass_band_kg, band_note = busiest_mass_band(fit_on), "the busiest 200 kg band of the truck's data"
     try:
-        fuel = fit_fuel_map(fit_on, mass_band_kg=mass_band_kg) if mass_band_kg else fit_fuel_map(fit_on)
+        if mass_band_kg is None:
+            raise MapDataError("no sample has a valid mass estimate: no fuel-map mass band (give one)")
+        fuel = fit_fuel_map(fit_on, mass_band_kg=mass_band_kg)
     except MapDataError as exc:
-        problems["fuel"] = str(exc)
+        band = (
+            "" if mass_band_kg is None else f" (mass band {mass_band_kg[0]:.0f}–{mass_band_kg[1]:.0f} kg, {band_note})"
+        )
+        problems["fuel"] = f"{exc}{band}"
     try:
         import numpy as np  # the trip bootstrap is the what-if's fuel-map uncertainty (issue 19)
 

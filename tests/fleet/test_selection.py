@@ -135,3 +135,19 @@ def test_report_is_json_ready() -> None:
     d = report.to_dict()
     assert SelectionReport(**{**d, "mass_band_kg": tuple(d["mass_band_kg"])}) == report
     assert "n_selected" in report.summary()
+
+
+def test_busiest_mass_band_is_chosen_from_the_trucks_own_masses() -> None:
+    """Issue 18: a truck loaded at 38.7–41.2 t gets the 200 kg band holding most of its moving samples with a
+    valid mass (the truth: 3 trips near 38.7 t, one at 41.2 t), never the thesis' empty 41.8–42.0 t."""
+    from pipelines.fleet.selection import busiest_mass_band
+
+    rng = np.random.default_rng(3)
+    frames = [_frame(400, rng, p_flag=0.0, mass_kg=m) for m in (38700.0, 38750.0, 38850.0, 41200.0)]
+    lo, hi = busiest_mass_band(frames)  # type: ignore[misc]
+    assert (lo, hi) == (38700.0, 38900.0)
+    _, report = select_samples(frames, "fuel", mass_band_kg=(lo, hi))
+    assert report.n_outside_mass_band == 400  # only the 41.2 t trip lies outside
+    none = _frame(50, rng, p_flag=0.0)
+    none[cols.MASS_VALID] = False
+    assert busiest_mass_band([none]) is None and busiest_mass_band([]) is None

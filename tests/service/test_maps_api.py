@@ -42,6 +42,13 @@ def test_fit_maps_version_and_charts(client, fleet, engine, env_settings, trips,
     assert client.post(f"/v1/trucks/{fleet.truck_id}/maps/refit", headers=h).status_code == 403
     Worker(engine, poll_s=0.05).run(once=True)
     assert client.get(f"/v1/trucks/{fleet.truck_id}/maps", headers=h).json()["latest"]["version"] == 2
+    # no band given: the fuel map's band is the busiest 200 kg of this truck's own data (issue 18)
+    v2 = client.get(f"/v1/trucks/{fleet.truck_id}/maps/2", headers=h).json()
+    if v2["fuel"] is not None:
+        lo, hi = v2["fuel"]["mass_band_kg"]
+        assert (hi - lo == 200.0 and (lo, hi) != (41800.0, 42000.0)) or "busiest" in json.dumps(v2["problems"])
+    else:
+        assert "busiest 200 kg band" in v2["problems"]["fuel"], v2["problems"]
     from tests.conftest import make_fleet
 
     other = make_fleet(engine, "Other", "OT-3")
