@@ -2,8 +2,11 @@
 
 Formats
 -------
-``candump``  Linux can-utils ``candump -L`` text, ``(1635188455.020850) can0 18FEF100#FF00327D...``
-             (``python-can`` ``CanutilsLogReader``)
+``candump``  Linux can-utils ``candump -L`` log text, ``(1635188455.020850) can0 18FEF100#FF00327D...``
+             (``python-can`` ``CanutilsLogReader``), or the screen format of ``candump -t a|z|d``,
+             ``(000.005)  can0  18FEF100   [8]  FF 00 32 7D 00 FF FF FF``: absolute epoch times as they
+             are; times below 10^9 s are relative (``-t z``: from the first frame; ``-t d``: deltas,
+             recognised by going backwards) and start at ``start_s`` (the caller says which)
 ``asc``      Vector ASCII log (``python-can`` ``ASCReader``, absolute time from the header date)
 ``blf``      Vector binary log (``python-can`` ``BLFReader``)
 ``csv``      Haulwise CSV, header ``t_s,can_id,data`` plus optional ``channel``: ``t_s`` epoch seconds,
@@ -20,6 +23,7 @@ frames (other buses, e.g. a GNSS/IMU module), error and remote frames, CAN FD fr
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -77,6 +81,7 @@ class LogReport:
     fmt: LogFormatName
     counts: dict[str, int]
     rejects: list[dict[str, Any]] = field(default_factory=list)
+    start_s: float | None = None  # the start given to a candump screen log's relative times
 
 
 def log_format(path: str | Path, fmt: LogFormat | None = None) -> LogFormatName:
@@ -253,8 +258,106 @@ def _mf4_group_frames(
     return make_frames(t[ok], ident[ok] & MAX_EXTENDED_ID, data[ok, :width], length[ok])
 
 
+_LOG_LINE = re.compile(r"^\(\s*[\d.]+\)\s+\S+\s+[0-9A-Fa-f]+#")
+_SCREEN_LINE = re.compile(
+    r"^\s*(?:\(\s*(?P<t>[\d.]+)\)\s+)?(?P<ch>\S+)\s+(?P<id>[0-9A-Fa-f]{1,8})\s+\[(?P<dlc>\d+)\]\s*(?P<rest>.*)$"
+)
+#: times below this are relative (candump -t z or -t d), not epoch seconds [s]
+RELATIVE_TIME_BELOW_S = 1e9
+CANDUMP_FORMATS = (
+    "candump -L log lines '(1635188455.020850) can0 18FEF100#FF00327D00FFFFFF' or "
+    "screen lines with times '(000.005)  can0  18FEF100   [8]  FF 00 32 7D 00 FF FF FF' (candump -t a|z|d)"
+)
+
+
+def candump_kind(path: Path) -> str:
+    """``"log"`` (candump -L), ``"screen"`` (candump -t …) or a :class:`CanLogError` naming both formats."""
+    with path.open("r", errors="replace") as fh:
+        for line in fh:
+            if not line.strip():
+                continue
+            if _LOG_LINE.match(line):
+                return "log"
+            m = _SCREEN_LINE.match(line)
+            if m:
+                if m.group("t") is None:
+                    raise CanLogError(
+                        f"candump log {str(path)!r} has no timestamps ({line.strip()[:60]!r}): record with "
+                        "candump -L or -t a (or -t z/-t d and give the start time)"
+                    )
+                return "screen"
+            raise CanLogError(
+                f"{str(path)!r} is not a candump log: its first line is {line.strip()[:80]!r}; expected "
+                + CANDUMP_FORMATS
+            )
+    return "log"  # an empty file: no frames
+
+
+def _read_candump_screen(
+    path: Path, channel: int | str | None, start_s: float | None
+) -> tuple[Frames, dict[str, int], float | None]:
+    """Frames of a ``candump -t a|z|d`` screen log; the start time used for relative times (or None)."""
+    counts = _new_counts()
+    t: list[float] = []
+    ids: list[int] = []
+    data: list[bytes] = []
+    chans: list[str] = []
+    raw_t: list[float] = []
+    for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+        if not line.strip():
+            continue
+        m = _SCREEN_LINE.match(line)
+        if m is None or m.group("t") is None:
+            raise CanLogError(f"candump log {str(path)!r} line {n} is malformed: {line.strip()[:80]!r}")
+        counts["read"] += 1
+        rest = m.group("rest")
+        hexbytes = rest.split("'")[0].split()
+        if "remote" in rest.lower():
+            counts["remote_frame"] += 1
+            continue
+        if "error" in rest.lower():
+            counts["error_frame"] += 1
+            continue
+        try:
+            payload = bytes(int(b, 16) for b in hexbytes)
+        except ValueError:
+            raise CanLogError(
+                f"candump log {str(path)!r} line {n}: data {rest.strip()[:40]!r} is not hex bytes"
+            ) from None
+        if len(m.group("id")) <= 3:
+            counts["standard_id"] += 1
+            continue
+        if len(payload) > MAX_DLC or int(m.group("dlc")) > MAX_DLC:
+            counts["too_long"] += 1
+            continue
+        raw_t.append(float(m.group("t")))
+        chans.append(m.group("ch"))
+        ids.append(int(m.group("id"), 16) & MAX_EXTENDED_ID)
+        data.append(payload)
+    used_start = None
+    if raw_t and max(raw_t) < RELATIVE_TIME_BELOW_S:
+        if start_s is None:
+            raise CanLogError(f"candump log {str(path)!r} has relative times (candump -t z/-t d): give the start time")
+        used_start = float(start_s)
+        arr = np.asarray(raw_t)
+        rel = np.cumsum(arr) if np.any(np.diff(arr) < 0) else arr - arr[0]  # -t d deltas go backwards
+        t = (used_start + rel).tolist()
+    else:
+        t = raw_t
+    keep = [i for i, ch in enumerate(chans) if channel is None or ch == str(channel)]
+    counts["other_channel"] = len(chans) - len(keep)
+    counts["kept"] = len(keep)
+    if not keep:
+        return empty_frames(), counts, used_start
+    dlc = np.asarray([len(data[i]) for i in keep], np.int64)
+    block = np.zeros((len(keep), MAX_DLC), np.uint8)
+    for r, i in enumerate(keep):
+        block[r, : len(data[i])] = np.frombuffer(data[i], np.uint8)
+    return make_frames([t[i] for i in keep], [ids[i] for i in keep], block, dlc), counts, used_start
+
+
 def read_can_log_report(
-    path: str | Path, fmt: LogFormat | None = None, channel: int | str | None = None
+    path: str | Path, fmt: LogFormat | None = None, channel: int | str | None = None, start_s: float | None = None
 ) -> tuple[Frames, LogReport]:
     """Read a CAN log into frames plus a report of what was skipped (see the module docstring).
 
@@ -263,6 +366,7 @@ def read_can_log_report(
     path : the log file
     fmt : ``"candump" | "asc" | "blf" | "csv" | "mf4"``; from the extension when ``None``
     channel : keep only this bus (MF4 ``BusChannel`` number, python-can channel, CSV ``channel``)
+    start_s : epoch time of the first frame of a candump screen log with relative times (-t z/-t d)
 
     Raises
     ------
@@ -274,6 +378,9 @@ def read_can_log_report(
     if not p.is_file():
         raise CanLogError(f"CAN log {str(p)!r} does not exist or is not a file")
     rejects: list[dict[str, Any]] = []
+    if kind is LogFormatName.CANDUMP and candump_kind(p) == "screen":
+        frames, counts, used = _read_candump_screen(p, channel, start_s)
+        return frames, LogReport(kind, counts, rejects, start_s=used)
     if kind in (LogFormatName.CANDUMP, LogFormatName.ASC, LogFormatName.BLF):
         frames, counts = _read_python_can(p, kind, channel)
     elif kind is LogFormatName.CSV:

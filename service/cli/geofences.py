@@ -6,6 +6,8 @@ import argparse
 import json
 from typing import Any
 
+from service.cli.common import db_id, positive_float, positive_int
+
 
 def cmd_geofences(args: argparse.Namespace) -> int:
     from service.admin.service import fleet
@@ -20,6 +22,8 @@ def cmd_geofences(args: argparse.Namespace) -> int:
         elif args.geofences_cmd == "propose":
             report = svc.propose(session, fleet_id, args.osm, eps_m=args.eps_m, min_trips=args.min_trips)
             out = report.model_dump(mode="json", exclude_none=True)
+        elif args.geofences_cmd == "accept":
+            out = svc.accept_proposal(session, args.geofence_id, fleet_id).model_dump(mode="json", exclude={"geojson"})
         else:
             fences = svc.list_geofences(session, fleet_id)
             out = {"geofences": [g.model_dump(mode="json", exclude={"geojson"}) for g in fences]}
@@ -37,7 +41,7 @@ def cmd_geofences(args: argparse.Namespace) -> int:
 
 
 def register(sub: Any) -> None:
-    s = sub.add_parser("geofences", help="junction/roundabout geofences: import from OSM, propose, list")
+    s = sub.add_parser("geofences", help="junction/roundabout geofences: import from OSM, propose, accept, list")
     gs = s.add_subparsers(dest="geofences_cmd", required=True)
     x = gs.add_parser("import-osm", help="import every junction=roundabout way (with its arms) of an OSM extract")
     x.add_argument("file")
@@ -45,9 +49,13 @@ def register(sub: Any) -> None:
     x.add_argument("--json", action="store_true")
     x = gs.add_parser("propose", help="propose geofences by clustering the fleet's junction detections (DBSCAN)")
     x.add_argument("--fleet", required=True)
-    x.add_argument("--eps-m", type=float, default=30.0, help="DBSCAN radius in metres")
-    x.add_argument("--min-trips", type=int, default=3)
+    x.add_argument("--eps-m", type=positive_float, default=30.0, help="DBSCAN radius in metres")
+    x.add_argument("--min-trips", type=positive_int, default=3)
     x.add_argument("--osm", help="OSM extract: keep only clusters at a mapped junction")
+    x.add_argument("--json", action="store_true")
+    x = gs.add_parser("accept", help="accept a proposed geofence (it becomes active; see `geofences list`)")
+    x.add_argument("geofence_id", type=db_id, help="id of a proposed geofence")
+    x.add_argument("--fleet", required=True)
     x.add_argument("--json", action="store_true")
     x = gs.add_parser("list", help="list the fleet's geofences")
     x.add_argument("--fleet", required=True)

@@ -87,7 +87,7 @@ def cmd_pipeline_show(args: argparse.Namespace) -> int:
     from service.results.service import show_trip_results
 
     with session_scope(get_engine(), write=False) as s:
-        doc = show_trip_results(s, str(args.trip)).model_dump(mode="json")
+        doc = show_trip_results(s, str(args.trip), truck=args.truck).model_dump(mode="json")
     if args.json:
         print(json.dumps(doc, default=str))
         return 0
@@ -133,6 +133,7 @@ def register(sub: Any) -> None:
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_pipeline_run)
     sh = ps.add_parser("show", help="print a trip's results")
-    sh.add_argument("trip", help="trip id or trip code")
+    sh.add_argument("trip", help="trip id or trip code (YYYY.MM.DD-n; one per truck and day)")
+    sh.add_argument("--truck", help="truck id or registration: picks one of several trips with the same code")
     sh.add_argument("--json", action="store_true")
     sh.set_defaults(func=cmd_pipeline_show)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from sqlalchemy import delete, select
@@ -31,6 +32,14 @@ def trip_by_id_or_code(session: Session, ref: int | str) -> Trip | None:
     if isinstance(ref, int):
         return session.get(Trip, ref)
     return session.scalars(select(Trip).where(Trip.code == ref).order_by(Trip.id)).first()
+
+
+def trips_by_code(session: Session, code: str, truck_id: int | None = None) -> Sequence[Trip]:
+    """Every trip with code ``code`` (one per truck and day-ordinal), optionally of one truck, by id."""
+    q = select(Trip).where(Trip.code == code)
+    if truck_id is not None:
+        q = q.where(Trip.truck_id == truck_id)
+    return session.scalars(q.order_by(Trip.id)).all()
 
 
 def closed_trip_ids(

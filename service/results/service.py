@@ -30,7 +30,7 @@ from service.admin import repository as admin_repo
 from service.admin.service import spec_from_dict
 from service.db import session_scope
 from service.deps import User
-from service.errors import NotFound
+from service.errors import NotFound, Unprocessable
 from service.geofences.service import match_trip
 from service.models import Trip, TripResult
 from service.params import is_ascii_digits, parse_id
@@ -184,12 +184,43 @@ def trip_results(session: Session, user: User, trip_id: int) -> TripResultsPubli
     return result_public(trip, repo.get_result(session, trip.id), repo.pipeline_job_status(session, trip.id))
 
 
-def show_trip_results(session: Session, ref: str) -> TripResultsPublic:
-    """A trip's results by id or trip code (the CLI: every fleet)."""
-    trip = repo.trip_by_id_or_code(session, parse_id(ref, "trip") if is_ascii_digits(ref) else ref)
-    if trip is None:
-        raise NotFound(f"trip {ref!r} not found")
+def show_trip_results(session: Session, ref: str, truck: str | None = None) -> TripResultsPublic:
+    """A trip's results by id or trip code (the CLI: every fleet). A code is a day's ordinal, so several
+    trucks can have a trip ``2016.09.05-1``: then ``truck`` (id or registration) picks one, and without it
+    the answer is a 422 listing the matches (issue 18)."""
+    from service.admin import service as admin
+
+    if is_ascii_digits(ref):
+        trip = repo.trip_by_id_or_code(session, parse_id(ref, "trip"))
+        if trip is None or (truck is not None and trip.truck_id != admin.truck(session, truck).id):
+            raise NotFound(f"trip {ref!r} not found" + (f" for truck {truck!r}" if truck else ""))
+    else:
+        truck_id = admin.truck(session, truck).id if truck is not None else None
+        matches = repo.trips_by_code(session, ref, truck_id)
+        if not matches:
+            raise NotFound(f"trip {ref!r} not found" + (f" for truck {truck!r}" if truck else ""))
+        if len(matches) > 1:
+            regs = admin_registrations(session, [t.truck_id for t in matches])
+            listing = ", ".join(f"trip {t.id} (truck {regs.get(t.truck_id, t.truck_id)})" for t in matches[:10])
+            raise Unprocessable(
+                f"trip code {ref!r} is ambiguous: {len(matches)} trips have it ({listing}); "
+                "give --truck T or the trip id",
+                details=[{"trip_id": t.id, "truck_id": t.truck_id} for t in matches[:100]],
+            )
+        trip = matches[0]
     return result_public(trip, repo.get_result(session, trip.id), repo.pipeline_job_status(session, trip.id))
+
+
+def admin_registrations(session: Session, truck_ids: list[int]) -> dict[int, str]:
+    """Registration of each truck id (for listing matches)."""
+    from service.admin import repository as admin_repo
+
+    out = {}
+    for tid in set(truck_ids):
+        t = admin_repo.get_truck(session, tid)
+        if t is not None:
+            out[tid] = t.registration
+    return out
 
 
 # --- batches (``haulwise pipeline run``) -------------------------------------------------------------------
