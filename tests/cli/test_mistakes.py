@@ -373,3 +373,67 @@ def test_replay_continues_the_devices_sequence(
     r = client.get("/v1/ingest/sequence", headers=fleet.dev)
     assert r.status_code == 200 and r.json()["next_seq"] == 2 * n and r.json()["packets"] == 2 * n
     assert client.get("/v1/ingest/sequence", headers=fleet.h(fleet.manager)).status_code == 401
+
+
+# ---------------------------------------------------------------------------------------------------------
+# issue 18 item 4: ambiguous trip codes, redecode without frames, geofences accept (both databases)
+
+
+def _one_trip(client: Any, fx: FleetFixture, t0: float) -> dict[str, Any]:
+    """One packet with ignition on for ``fx``'s truck → its trip (as the API lists it)."""
+    from tests.service.factories import make_packet
+
+    pkt = make_packet(0, t0, np.random.default_rng(0), signals=("wheel_speed",), ignition_on=True)
+    r = client.post("/v1/ingest/packets", json=pkt, headers=fx.dev)
+    assert r.status_code == 201, r.text
+    trips: list[dict[str, Any]] = client.get("/v1/trips", headers=fx.h(fx.manager)).json()
+    assert len(trips) == 1
+    return trips[0]
+
+
+def test_pipeline_show_ambiguous_code_lists_matches(
+    capsys: Any, client: Any, cli_db: FleetFixture, engine: Any
+) -> None:
+    import time
+
+    from tests.conftest import make_fleet
+
+    other = make_fleet(engine, "Other haulage", "HW-02")
+    t0 = float(int(time.time()) - 7200)
+    a, b = _one_trip(client, cli_db, t0), _one_trip(client, other, t0)
+    assert a["code"] == b["code"]  # the same day's first trip of two trucks
+    rc, _o, err = run(capsys, "pipeline", "show", a["code"])
+    one_line(rc, err, "ambiguous", a["code"], "--truck", "HW-01", "HW-02", f"trip {a['id']}", f"trip {b['id']}")
+    rc, out, err = run(capsys, "pipeline", "show", a["code"], "--truck", "HW-02", "--json")
+    assert rc == 0 and json.loads(out)["trip_id"] == b["id"], err
+    rc, _o, err = run(capsys, "pipeline", "show", str(a["id"]), "--truck", "HW-02")
+    one_line(rc, err, "not found", "HW-02")
+
+
+def test_redecode_without_frames_says_nothing_to_do(capsys: Any, client: Any, cli_db: FleetFixture) -> None:
+    import time
+
+    trip = _one_trip(client, cli_db, float(int(time.time()) - 7200))
+    rc, out, err = run(capsys, "redecode", str(trip["id"]))
+    assert rc == 0 and "nothing to redecode" in out and "queued" not in out.replace("nothing queued", ""), (out, err)
+
+
+def test_geofences_accept(capsys: Any, client: Any, cli_db: FleetFixture, engine: Any) -> None:
+    from service.db import session_scope
+    from service.models import GeofenceRow
+    from tests.security.test_access import geofence_doc
+
+    r = client.post("/v1/geofences", json=geofence_doc("A"), headers=cli_db.h(cli_db.analyst))
+    assert r.status_code == 201, r.text
+    gid = r.json()["id"]
+    rc, _o, err = run(capsys, "geofences", "accept", str(gid), "--fleet", str(cli_db.fleet_id))
+    one_line(rc, err, f"geofence {gid}", "not a proposal")
+    with session_scope(engine) as s:
+        row = s.get(GeofenceRow, gid)
+        assert row is not None
+        row.status = "proposed"
+        s.commit()
+    rc, out, err = run(capsys, "geofences", "accept", str(gid), "--fleet", str(cli_db.fleet_id), "--json")
+    assert rc == 0 and json.loads(out)["status"] == "active", err
+    rc, _o, err = run(capsys, "geofences", "accept", "999999", "--fleet", str(cli_db.fleet_id))
+    one_line(rc, err, "999999", "not found")
