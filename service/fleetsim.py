@@ -9,6 +9,7 @@ import dataclasses
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, cast
@@ -103,8 +104,12 @@ def post_fleet(
     threads: int = 4,
     packet_s: float = 10.0,
     flaky_link: bool = True,
+    progress: Callable[[PostSummary, int], None] | None = None,
 ) -> PostSummary:
-    """Simulate ``config`` and deliver it to the service at ``base_url``; returns what happened."""
+    """Simulate ``config`` and deliver it to the service at ``base_url``; returns what happened.
+
+    ``progress(summary, trips_delivered)`` is called after each trip's packets are delivered (and once
+    with 0 after registration), from the sending threads (serialised)."""
     name = fleet_name or f"Emulated fleet (seed {config.seed})"
     headers = {"Authorization": f"Bearer {admin_token}"}
     with httpx.Client(base_url=base_url.rstrip("/"), headers=headers, timeout=60) as http:
@@ -114,6 +119,9 @@ def post_fleet(
         lock = threading.Lock()
         rng = np.random.default_rng(np.random.SeedSequence([config.seed, 99]))
         clients = {r: LoggerClient(base_url, t["device_key"]) for r, t in reg.trucks.items()}
+        delivered = [0]
+        if progress is not None:
+            progress(summary, 0)
 
         def deliver(reg_no: str, packets: list[dict[str, Any]], mass_kg: float | None) -> None:
             rep = SendReport()
@@ -136,6 +144,9 @@ def post_fleet(
             with lock:
                 summary.report.merge(rep)
                 summary.trip_ids.update(trip_ids)
+                delivered[0] += 1
+                if progress is not None:
+                    progress(summary, delivered[0])
 
         futures: deque[Future[None]] = deque()
         with ThreadPoolExecutor(max_workers=threads) as pool:

@@ -318,6 +318,17 @@ def simulate_trip(
     return SimulatedTrip(truck.registration, truck.driver, truck.style.name, trip_code, raw, truth, route)
 
 
+def planned_trip_count(config: FleetConfig) -> int:
+    """How many trips :func:`simulate_fleet` yields for ``config``, without simulating them (the same first
+    draw of each truck-day's generator; for progress bars)."""
+    n = 0
+    for ti in range(config.trucks):
+        for day in range(config.days):
+            rng = np.random.default_rng(np.random.SeedSequence([config.seed, 4, ti, day]))
+            n += int(rng.integers(config.trips_per_day[0], config.trips_per_day[1] + 1))
+    return n
+
+
 def simulate_fleet(config: FleetConfig, *, engine: EngineMap | None = None) -> Iterator[SimulatedTrip]:
     """Yield every trip of the fleet, truck by truck, day by day (deterministic for ``config.seed``)."""
     routes = build_network(config)

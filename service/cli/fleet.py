@@ -41,11 +41,51 @@ def cmd_simulate_fleet(args: argparse.Namespace) -> int:
         if fleet.get("dem"):
             print(f"elevation raster of the roads: {out / fleet['dem']} (pipeline run --archive {out} --dem ...)")
         return 0
+    from tqdm import tqdm
+
+    from pipelines.emulator.fleet import planned_trip_count
     from service.fleetsim import post_fleet
 
-    summary = post_fleet(
-        args.post, args.admin_token, config, fleet_name=args.fleet_name, flaky_link=not args.reliable_link
-    )
+    total = planned_trip_count(config)
+    bar = tqdm(total=total, unit="trip", desc="feeding the fleet", file=sys.stderr, disable=True if args.json else None)
+    last_line = [0.0]
+
+    def progress(summary: Any, delivered: int) -> None:
+        import time
+
+        if delivered == 0:
+            print(
+                f"simulate-fleet: fleet {summary.fleet_id} registered with {summary.trucks} trucks; emulating and "
+                f"sending ≈ {total} trips (each is simulated first: this takes a while)",
+                file=sys.stderr,
+                flush=True,
+            )
+            return
+        r = summary.report
+        bar.update(1)
+        bar.set_postfix_str(
+            f"packets={r.accepted + r.duplicate} samples={r.samples} retries={r.retries}", refresh=False
+        )
+        if bar.disable and (time.monotonic() - last_line[0] > 10 or delivered == total):  # no terminal: a line
+            last_line[0] = time.monotonic()
+            print(
+                f"simulate-fleet: {delivered}/{total} trips sent, {r.accepted + r.duplicate} packets, "
+                f"{r.samples} samples, {r.retries} retries",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    try:
+        summary = post_fleet(
+            args.post,
+            args.admin_token,
+            config,
+            fleet_name=args.fleet_name,
+            flaky_link=not args.reliable_link,
+            progress=None if args.json else progress,
+        )
+    finally:
+        bar.close()
     doc = summary.as_dict()
     print(json.dumps(doc) if args.json else " ".join(f"{k}={v}" for k, v in doc.items()))
     return 1 if summary.report.rejected or summary.report.gave_up else 0
