@@ -20,7 +20,7 @@ export HAULWISE_DATABASE_URL HAULWISE_ARCHIVE_DIR
 
 # stop an earlier demo, then start fresh processes
 bash "$0" --stop >/dev/null 2>&1 || true
-port_busy() { (exec 3<>"/dev/tcp/$HOST/$PORT") 2>/dev/null; }
+port_busy() { timeout 2 bash -c 'exec 3<>"/dev/tcp/$0/$1"' "$HOST" "$PORT" 2>/dev/null; }
 for _ in $(seq 1 25); do port_busy || break; sleep 0.2; done  # the stopped demo may take a moment to let go
 if port_busy; then
   echo "make run: port $PORT on $HOST is already in use (another server?): stop it, or run 'make run PORT=8001'" >&2

@@ -58,6 +58,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     prog = " ".join(["haulwise", args.cmd, *(v for k, v in vars(args).items() if k.endswith("_cmd") and v)])
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # `haulwise … | head`: the reader left; not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130

@@ -437,3 +437,32 @@ def test_geofences_accept(capsys: Any, client: Any, cli_db: FleetFixture, engine
     assert rc == 0 and json.loads(out)["status"] == "active", err
     rc, _o, err = run(capsys, "geofences", "accept", "999999", "--fleet", str(cli_db.fleet_id))
     one_line(rc, err, "999999", "not found")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# `make run` (scripts/run_demo.sh) with the port taken: named, and nothing left running
+
+
+def test_make_run_with_a_busy_port_says_so_and_leaves_nothing_running(tmp_path: Path) -> None:
+    """The demo script in a scratch copy of the layout it expects (scripts/ + the repository's .venv)."""
+    (tmp_path / "scripts").mkdir()
+    (tmp_path / "scripts" / "run_demo.sh").write_text((REPO / "scripts" / "run_demo.sh").read_text())
+    (tmp_path / ".venv").symlink_to(REPO / ".venv")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("HAULWISE_")}
+    env["HAULWISE_DATABASE_URL"] = f"sqlite:///{tmp_path / 'var' / 'haulwise.db'}"
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(64)  # room for the script's probes (nobody accepts them)
+        port = busy.getsockname()[1]
+        r = subprocess.run(
+            ["bash", "scripts/run_demo.sh", "127.0.0.1", str(port)],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    line = one_line(r.returncode, r.stderr, f"port {port}", "already in use", "PORT=", code=1)
+    assert "make run" in line
+    assert not (tmp_path / "var" / "serve.pid").exists() and not (tmp_path / "var" / "worker.pid").exists()
