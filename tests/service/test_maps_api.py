@@ -19,6 +19,12 @@ def trips():
     return list(simulate_fleet(CFG))
 
 
+def test_planned_trip_count_is_what_the_emulator_yields(trips):
+    from pipelines.emulator.fleet import planned_trip_count
+
+    assert planned_trip_count(CFG) == len(trips)  # simulate-fleet's progress total (issue 18)
+
+
 def test_fit_maps_version_and_charts(client, fleet, engine, env_settings, trips, capsys):
     post_trips(client, fleet.device_key, [t.raw for t in trips])
     h = fleet.h(fleet.manager)
