@@ -5,7 +5,27 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from service.cli.common import positive_float, positive_int
+from service.cli.common import CliError, positive_float, positive_int
+
+
+def check_port_free(host: str, port: int) -> None:
+    """A :class:`CliError` naming the port when another process listens on it (before the app starts)."""
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except OSError as exc:
+        raise CliError(f"--host {host!r}: {exc.strerror or exc}") from None
+    family, _t, _p, _c, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind(addr)
+        except OSError as exc:
+            raise CliError(
+                f"cannot listen on {host}:{port}: {exc.strerror or exc} (another server? `make stop`, "
+                "or choose another --port)"
+            ) from None
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -13,6 +33,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from service.observability import configure_logging
     from service.settings import get_settings
 
+    check_port_free(args.host, args.port)
     s = get_settings()
     configure_logging(s.log_level, s.log_json)
     server.run(args.host, args.port, args.workers)  # header/connection limits: service/server.py

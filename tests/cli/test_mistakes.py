@@ -466,3 +466,56 @@ def test_make_run_with_a_busy_port_says_so_and_leaves_nothing_running(tmp_path: 
     line = one_line(r.returncode, r.stderr, f"port {port}", "already in use", "PORT=", code=1)
     assert "make run" in line
     assert not (tmp_path / "var" / "serve.pid").exists() and not (tmp_path / "var" / "worker.pid").exists()
+
+
+def test_serve_on_a_busy_port_names_it(capsys: Any) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(8)
+        port = busy.getsockname()[1]
+        rc, _o, err = run(capsys, "serve", "--port", str(port))
+    one_line(rc, err, f"127.0.0.1:{port}", "in use", "--port")
+
+
+class _FlakyService:
+    """A stand-in service: the sequence endpoint answers, every packet gets HTTP 503 (an outage mid-replay)."""
+
+    def __enter__(self) -> str:
+        import threading
+        from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+        class H(BaseHTTPRequestHandler):
+            def log_message(self, *a: Any) -> None:
+                pass
+
+            def do_GET(self) -> None:
+                body = json.dumps({"device_id": 1, "packets": 0, "next_seq": 0, "seq_at": None}).encode()
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def do_POST(self) -> None:
+                self.rfile.read(int(self.headers.get("Content-Length", "0")))
+                self.send_response(503)
+                self.send_header("Content-Length", "0")
+                self.end_headers()
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), H)
+        threading.Thread(target=self.server.serve_forever, daemon=True).start()
+        return f"http://127.0.0.1:{self.server.server_address[1]}"
+
+    def __exit__(self, *exc: object) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def test_replay_stops_at_the_first_packet_it_gives_up_on(capsys: Any, tmp_path: Path) -> None:
+    trip = tiny_trip_csv(tmp_path / "t.csv", 1.7e9)
+    with _FlakyService() as url:
+        rc, out, err = run(capsys, "replay", str(trip), "--url", url, "--device-key", "k", "--max-retries", "2")
+    assert rc == 1 and "Traceback" not in err
+    assert "packets=2 sent=1" in out and "gave_up=1" in out and "retries=2" in out, out
+    assert "seq 0: HTTP 503; retry in" in err  # each retry is visible
+    assert "gave up on seq 0 after 2 retries (HTTP 503)" in err and "rerun the same command" in err
