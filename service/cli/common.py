@@ -178,6 +178,8 @@ def describe(exc: BaseException) -> tuple[int, str]:
             return EXIT_MISTAKE, f"cannot reach {url}: {_first_line(exc)}; is `haulwise serve` running there?"
         if isinstance(exc, httpx.InvalidURL | httpx.UnsupportedProtocol):
             return EXIT_MISTAKE, f"bad URL: {_first_line(exc)} (expected e.g. http://127.0.0.1:8000)"
+    if type(exc).__module__.startswith("alembic"):  # db upgrade/downgrade REVISION: an unknown revision
+        return EXIT_MISTAKE, f"{_first_line(exc)} (`haulwise db current` shows where the database is; 'head' = latest)"
     if isinstance(exc, FileNotFoundError | IsADirectoryError | NotADirectoryError | PermissionError):
         name = exc.filename if exc.filename is not None else ""
         return EXIT_MISTAKE, f"{name}: {exc.strerror or exc}".lstrip(": ")

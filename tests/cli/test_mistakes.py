@@ -100,6 +100,10 @@ def tiny_trip_csv(path: Path, t0: float, n: int = 400) -> Path:
         (["serve", "--workers", "many"], ["--workers", "many"]),
         (["worker", "--poll-s", "0"], ["--poll-s"]),
         (["drivermodel", "simulate", "--task", "drive"], ["--task", "drive"]),
+        (["drivermodel", "sweep", "--weight", "q9"], ["--weight", "q9"]),
+        (["drivermodel", "cycles", "--bogus"], ["unrecognized arguments", "--bogus"]),
+        (["geofences", "propose", "--fleet", "1", "--eps-m", "-3"], ["--eps-m"]),
+        (["geofences", "import-osm", "x.osm.pbf"], ["--fleet", "required"]),
         (["whatif", "--driver", "x", "--framework", "coop"], ["--framework", "coop"]),
         (["nonsense"], ["invalid choice", "nonsense"]),
     ],
@@ -269,6 +273,12 @@ def cli_db(env_settings: Any, fleet: FleetFixture) -> FleetFixture:
         (["admin", "create-device", "--truck", "NOPE"], ["truck", "NOPE", "not found"]),
         (["admin", "assign-driver", "--truck", "HW-01", "--driver", "Nobody"], ["driver", "Nobody", "not found"]),
         (["admin", "revoke-token", "999999"], ["999999"]),
+        (["admin", "revoke-device", "999999"], ["999999", "not found"]),
+        (["admin", "create-driver", "--fleet", "NOPE", "--name", "D"], ["fleet", "NOPE", "not found"]),
+        (["admin", "create-fleet", "Acme Haulage"], ["Acme Haulage"]),
+        (["db", "upgrade", "nope"], ["nope", "haulwise db current"]),
+        (["geofences", "propose", "--fleet", "NOPE"], ["fleet", "NOPE", "not found"]),
+        (["geofences", "import-osm", "missing.osm.pbf", "--fleet", "NOPE"], ["NOPE", "not found"]),
         (["admin", "set-mass", "999999", "30000"], ["999999", "not found"]),
         (["redecode", "999999"], ["999999", "not found"]),
         (["lifecycle", "restore", "999999"], ["999999", "not found"]),
@@ -519,3 +529,21 @@ def test_replay_stops_at_the_first_packet_it_gives_up_on(capsys: Any, tmp_path: 
     assert "packets=2 sent=1" in out and "gave_up=1" in out and "retries=2" in out, out
     assert "seq 0: HTTP 503; retry in" in err  # each retry is visible
     assert "gave up on seq 0 after 2 retries (HTTP 503)" in err and "rerun the same command" in err
+
+
+def test_every_readme_command_is_driven_here() -> None:
+    """Each command (and subcommand) of the README's CLI table appears in a mistake test of this module."""
+    from tests.service.test_cli import _readme_rows, _subcommands
+
+    text = Path(__file__).read_text()
+    missing = []
+    for groups in _readme_rows():
+        for g in groups:
+            words = g.split()
+            cmd = groups[0].split()[0]
+            subs = _subcommands(words[1:]) if words[0] == cmd else _subcommands(words)
+            for sub in subs or [None]:
+                argv = f'"{cmd}", "{sub}"' if sub else f'"{cmd}"'
+                if argv not in text and not (sub is None and f'["{cmd}"' in text):
+                    missing.append(argv)
+    assert not missing, f"README commands without a mistake test here: {sorted(set(missing))}"
