@@ -41,6 +41,7 @@ class Parser(argparse.ArgumentParser):
         import re
 
         message = re.sub(r"^argument (\w+_cmd|cmd|COMMAND): ", "", message)
+        message = re.sub(r"\b\w+_cmd\b|\bcmd\b", "COMMAND", message)
         self.exit(EXIT_MISTAKE, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 

@@ -106,6 +106,7 @@ def tiny_trip_csv(path: Path, t0: float, n: int = 400) -> Path:
         (["geofences", "import-osm", "x.osm.pbf"], ["--fleet", "required"]),
         (["whatif", "--driver", "x", "--framework", "coop"], ["--framework", "coop"]),
         (["nonsense"], ["invalid choice", "nonsense"]),
+        (["admin"], ["required", "COMMAND"]),
     ],
 )
 def test_typod_flag_values_are_one_line(capsys: Any, argv: list[str], words: list[str]) -> None:
