@@ -20,7 +20,15 @@ From = Annotated[str | None, Query(alias="from", description="epoch s or ISO 860
 To = Annotated[str | None, Query(description="epoch s or ISO 8601")]
 
 
-@router.get("", response_model=list[TripPublic], summary="List trips of the caller's fleet")
+@router.get(
+    "",
+    response_model=list[TripPublic],
+    summary="List trips of the caller's fleet",
+    responses={
+        404: {"description": "unknown truck or driver (named in the message)"},
+        422: {"description": "a backwards period ('to' before 'from', both named) or a bad value"},
+    },
+)
 def list_trips(
     session: SessionDep,
     user: Reader,
