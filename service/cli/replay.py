@@ -131,7 +131,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         else:
             bar.set_postfix_str(f"samples={rep.samples} retries={rep.retries} ({msg})")
 
-    t0 = time.monotonic()
+    t0 = last_line = time.monotonic()
     stop: str | None = None
     with LoggerClient(
         args.url,
@@ -146,6 +146,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
             client.send(pkt, rep)
             bar.update(1)
             bar.set_postfix_str(f"samples={rep.samples} retries={rep.retries}", refresh=False)
+            if bar.disable and not args.json and time.monotonic() - last_line > 10:  # no terminal: a line each 10 s
+                last_line = time.monotonic()
+                done = rep.accepted + rep.duplicate + rep.rejected + rep.gave_up
+                eta = (last_line - t0) / done * (len(packets) - done)
+                _say(f"{done}/{len(packets)} packets, {rep.samples} samples, {rep.retries} retries, ETA {eta:.0f} s")
             if rep.rejected > rejected and rep.rejections[-1].get("status") in (401, 403):
                 bar.close()
                 r = rep.rejections[-1]
