@@ -141,7 +141,8 @@ def _fit_database_driver(args: argparse.Namespace) -> int:
     """``drivermodel fit --driver D``: the service's fit of a driver in the database on their latest closed trips
     (or ``--session-ids``), run here as the worker runs it; prints the verdict (exit 1 when failed)."""
     from service.admin.repository import driver_by_ref
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.drivermodel import service as dsvc
     from service.errors import NotFound, Unprocessable
     from service.simulations import repository as sim_repo
@@ -354,10 +355,10 @@ def _guard(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namesp
         try:
             return int(fn(args))
         except DriverModelError as exc:
-            print(f"error: {exc}", file=sys.stderr)
+            print(f"haulwise: {exc}", file=sys.stderr)  # one line, as the CLI's error boundary prints
             return 2
         except HaulwiseError as exc:
-            print(f"error: {exc.message}", file=sys.stderr)
+            print(f"haulwise: {exc.message}", file=sys.stderr)
             return 2
 
     run.__doc__ = fn.__doc__

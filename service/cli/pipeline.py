@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from service.cli.common import positive_int, time_value
+
 
 def _report(rep: Any, as_json: bool, what: str) -> int:
     if as_json:
@@ -60,18 +62,14 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
         )
         return _report(rep, args.json, "archives")
 
-    from service.db import get_engine, session_scope
-    from service.params import parse_time
+    from service.cli.common import get_engine
+    from service.db import session_scope
+    from service.params import check_period, parse_time
 
+    from_s, to_s = check_period(parse_time(args.from_, "--from"), parse_time(args.to, "--to"), "--from", "--to")
     with session_scope(get_engine(), write=False) as s:
         trip_ids = svc.trips_to_process(
-            s,
-            fleet=args.fleet,
-            truck=args.truck,
-            driver=args.driver,
-            from_s=parse_time(args.from_, "--from"),
-            to_s=parse_time(args.to, "--to"),
-            force=args.force,
+            s, fleet=args.fleet, truck=args.truck, driver=args.driver, from_s=from_s, to_s=to_s, force=args.force
         )
     print(
         f"pipeline run: {len(trip_ids)} trips to process"
@@ -84,11 +82,12 @@ def cmd_pipeline_run(args: argparse.Namespace) -> int:
 
 
 def cmd_pipeline_show(args: argparse.Namespace) -> int:
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.results.service import show_trip_results
 
     with session_scope(get_engine(), write=False) as s:
-        doc = show_trip_results(s, str(args.trip)).model_dump(mode="json")
+        doc = show_trip_results(s, str(args.trip), truck=args.truck).model_dump(mode="json")
     if args.json:
         print(json.dumps(doc, default=str))
         return 0
@@ -118,10 +117,10 @@ def register(sub: Any) -> None:
     r.add_argument("--fleet")
     r.add_argument("--truck")
     r.add_argument("--driver")
-    r.add_argument("--from", dest="from_", help="trip start on or after (epoch s or ISO 8601)")
-    r.add_argument("--to", help="trip start before")
+    r.add_argument("--from", dest="from_", type=time_value, help="trip start on or after (epoch s or ISO 8601)")
+    r.add_argument("--to", type=time_value, help="trip start before")
     r.add_argument("--out", help="write per-trip summaries to this Parquet file")
-    r.add_argument("--workers", type=int, help="local Dask worker processes (default: CPU count)")
+    r.add_argument("--workers", type=positive_int, help="local Dask worker processes (default: CPU count)")
     r.add_argument("--scheduler", help="existing Dask scheduler, tcp://HOST:PORT")
     r.add_argument("--force", action="store_true", help="redo trips already done")
     r.add_argument("--dem", help="GeoTIFF ground elevation for the gradient (default: HAULWISE_DEM_PATH)")
@@ -134,6 +133,7 @@ def register(sub: Any) -> None:
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_pipeline_run)
     sh = ps.add_parser("show", help="print a trip's results")
-    sh.add_argument("trip", help="trip id or trip code")
+    sh.add_argument("trip", help="trip id or trip code (YYYY.MM.DD-n; one per truck and day)")
+    sh.add_argument("--truck", help="truck id or registration: picks one of several trips with the same code")
     sh.add_argument("--json", action="store_true")
     sh.set_defaults(func=cmd_pipeline_show)
