@@ -26,7 +26,7 @@ import shapely
 from pyproj import Geod
 
 from pipelines.columns import LAT_DEG, LON_DEG, T_S
-from pipelines.fleet.geofences import GateRole, Geofence, GeofenceError
+from pipelines.fleet.geofences import GateRole, Geofence, GeofenceError, RoadKind
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -64,10 +64,18 @@ class GateRule(StrEnum):
     gates passed about equally close (``pass_tolerance_m``), the entry passed last / the exit passed first. It
     agrees with the thesis rule whenever the track crosses the border at its arm's end, and stays right when
     a track enters an arm corridor from the side or where two arms run close together at the border.
+
+    ``MATCHED_ARM`` (the default) reads the gates off the map-matched track where the geofence has its roads
+    (:attr:`~pipelines.fleet.geofences.Geofence.roads`, OSM imports): the entry is the arm the track was on
+    when it joined the ring, the exit the arm it left the ring on, however the track reached that arm (a
+    side road joining the arm inside the border, a pass entering the corridor from the side). Where the
+    geofence has no roads, or the matched track joins the ring from no arm, it falls back to
+    ``CLOSEST_APPROACH``.
     """
 
     FIRST_LAST_FIX = "first_last_fix"
     CLOSEST_APPROACH = "closest_approach"
+    MATCHED_ARM = "matched_arm"
 
 
 class CrossingInputError(ValueError):
@@ -116,6 +124,8 @@ class GeofenceIndex:
     gate_tables: Mapping[GateRole, GateTable] = field(default_factory=dict)
     pass_tolerance_m: float = 0.0
     min_core_s: float = 2.0
+    road_models: tuple[RoadModel | None, ...] = ()
+    match_sigma_m: float = 5.0
 
     def match(
         self,
@@ -131,8 +141,10 @@ class GeofenceIndex:
         separated only by missing data (no fix outside in between) for up to ``bridge_gap_s`` — a logger
         outage while queueing or delivering inside the border does not split the pass (``bridged_gap_s``
         reports the time bridged). When the geofence
-        has a ``core``, a pass counts only if its fixes are inside the core for ``min_core_s``. The entry (exit) gate
-        is the entry (exit) gate nearest, by geodesic distance, to the first (last) fix inside.
+        has a ``core``, a pass counts only if its fixes are inside the core for ``min_core_s``. When it has its
+        roads (OSM imports), a pass counts only if its track, map-matched on them (:class:`RoadModel`), uses
+        the ring: a street passing the ring within GPS noise, or turning off an arm before the ring, is no
+        crossing. The gates follow ``gate_rule`` (:class:`GateRule`).
 
         Parameters
         ----------
@@ -193,6 +205,23 @@ class GeofenceIndex:
         t_last = np.maximum.reduceat(np.where(in_core, t_fix, -np.inf), starts)
         has_core = np.array([self.geofences[g].core is not None for g in run_g])
         keep = np.logical_or.reduceat(in_core, starts) & (~has_core | (t_last - t_first >= self.min_core_s))
+        # the ring-way rule: where the geofence has its roads, the map-matched track must use the ring
+        matched = np.full((starts.size, 2), None, dtype=object)  # (entry arm gate, exit arm gate) per run
+        if self.road_models:
+            stride = _stride(t, _MATCH_DT_S)
+            for r in np.flatnonzero(keep):
+                model = self.road_models[run_g[r]]
+                if model is None:
+                    continue
+                i0, i1 = fix[starts[r]], fix[ends[r]]
+                idx = np.r_[np.arange(i0, i1, stride), i1]
+                idx = idx[np.isfinite(lat[idx]) & np.isfinite(lon[idx])]
+                m = model.match(lat[idx], lon[idx], self.match_sigma_m)
+                if m is None:
+                    keep[r] = False
+                else:
+                    matched[r] = m
+        matched = matched[keep]
         run_bridged = np.add.reduceat(bridged, starts)[keep]
         keep_elem = keep[np.cumsum(new) - 1]
         starts, ends, run_g = starts[keep], ends[keep], run_g[keep]
@@ -224,6 +253,14 @@ class GeofenceIndex:
             exit_sel = (members[after], run_of_fix[after])
         entry_gate, entry_d = self._nearest_gates(run_g, *entry_sel, lat, lon, GateRole.ENTRY)
         exit_gate, exit_d = self._nearest_gates(run_g, *exit_sel, lat, lon, GateRole.EXIT)
+        if self.gate_rule == GateRule.MATCHED_ARM:
+            for col, role, gate, dist, (sel_fix, sel_run) in (
+                (0, GateRole.ENTRY, entry_gate, entry_d, entry_sel),
+                (1, GateRole.EXIT, exit_gate, exit_d, exit_sel),
+            ):
+                for r in np.flatnonzero(matched[:, col] != None):  # noqa: E711 (object array)
+                    gate[r] = str(matched[r, col])
+                    dist[r] = self._gate_distance(int(run_g[r]), gate[r], sel_fix[sel_run == r], lat, lon, role)
         df = pd.DataFrame(
             {
                 "geofence_id": [self.geofences[g].geofence_id for g in run_g],
@@ -328,6 +365,17 @@ class GeofenceIndex:
         ok_next = has_next & (t[nxt] - t[i_out] <= self.max_gap_s)
         return ok_prev & ok_next
 
+    def _gate_distance(
+        self, g: int, name: str, fixes: IntArray, lat: FloatArray, lon: FloatArray, role: GateRole
+    ) -> float:
+        """Geodesic distance [m] from gate ``name`` of geofence ``g`` to the nearest of ``fixes``."""
+        tab = self.gate_tables[role]
+        k = int(tab.start[g]) + tab.names[tab.start[g] : tab.start[g] + tab.count[g]].index(name)
+        glat, glon = float(tab.lat_deg[k]), float(tab.lon_deg[k])
+        dx = (lon[fixes] - glon) * np.cos(np.radians(glat))
+        best = int(fixes[np.argmin(dx * dx + (lat[fixes] - glat) ** 2)])
+        return float(_GEOD.inv(lon[best], lat[best], glon, glat)[2])
+
     def _nearest_gates(
         self, run_g: IntArray, mem_fix: IntArray, mem_run: IntArray, lat: FloatArray, lon: FloatArray, role: GateRole
     ) -> tuple[list[str], FloatArray]:
@@ -403,6 +451,121 @@ class GateTable:
         )
 
 
+#: map-matching: one matched fix per this interval [s] (the 20 Hz frame interpolates 1 Hz GPS)
+_MATCH_DT_S = 0.5
+#: roads closer than this share a node [m] (OSM ways meet at common nodes: distance 0 up to rounding)
+_TOUCH_M = 0.5
+#: cost of changing road between consecutive matched fixes (negative log-probability; emission is d²/2σ²)
+_SWITCH_COST = 2.0
+_RING, _INBOUND, _OUTBOUND, _ROAD = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class RoadModel:
+    """The roads of one geofence as the states of a small hidden-Markov map matcher.
+
+    States: the ring (all its ways), each arm *inbound* (towards the ring; arms with an entry gate) and
+    *outbound* (arms with an exit gate), and every other road inside the border. A matched track may stay on
+    a road, or change to a road it meets (a shared node): inbound arm → ring → outbound arm, arm ↔ road,
+    road ↔ road, road ↔ ring. It may not go from an arm straight onto another arm, or from the ring back onto
+    an inbound arm. Emission cost is d²/2σ² for the distance d of a fix to the road. Coordinates are a local
+    equirectangular frame [m] around the geofence centre (a border spans a few hundred metres).
+    """
+
+    lat0_deg: float
+    lon0_deg: float
+    m_per_deg_lat: float
+    m_per_deg_lon: float
+    lines: tuple[shapely.Geometry, ...]  # per state, metric
+    kind: IntArray  # per state: _RING, _INBOUND, _OUTBOUND, _ROAD
+    gate: tuple[str | None, ...]  # per state: the arm's entry (inbound) / exit (outbound) gate name
+    cost: FloatArray  # (state from, state to) transition cost; inf where not allowed
+
+    @classmethod
+    def build(cls, g: Geofence) -> RoadModel | None:
+        """The model of ``g``'s roads, or None when it has none (or no ring)."""
+        rings = [r.line for r in g.roads if r.kind == RoadKind.RING]
+        if not rings:
+            return None
+        lat0, lon0 = g.centre_lat_deg, g.centre_lon_deg
+        ky = 111_132.954  # m per degree of latitude (mean)
+        kx = ky * float(np.cos(np.radians(lat0)))
+
+        def metric(line: shapely.Geometry) -> shapely.Geometry:
+            return shapely.transform(line, lambda c: np.c_[(c[:, 0] - lon0) * kx, (c[:, 1] - lat0) * ky])
+
+        lines: list[shapely.Geometry] = [shapely.union_all([metric(x) for x in rings])]
+        kind, gate, road_of = [_RING], [None], [-1]
+        for k, r in enumerate(g.roads):
+            if r.kind == RoadKind.ARM:
+                for st, nm in ((_INBOUND, r.entry_name), (_OUTBOUND, r.exit_name)):
+                    if nm is not None:
+                        lines.append(metric(r.line))
+                        kind.append(st)
+                        gate.append(nm)
+                        road_of.append(k)
+            elif r.kind == RoadKind.ROAD:
+                lines.append(metric(r.line))
+                kind.append(_ROAD)
+                gate.append(None)
+                road_of.append(k)
+        n = len(lines)
+        kd = np.array(kind, dtype=np.int64)
+        geoms = np.array(lines, dtype=object)
+        touch = shapely.distance(geoms[:, None], geoms[None, :]) <= _TOUCH_M
+        a, b = kd[:, None], kd[None, :]
+        arm_a, arm_b = (a == _INBOUND) | (a == _OUTBOUND), (b == _INBOUND) | (b == _OUTBOUND)
+        allowed = touch & (
+            ((a == _INBOUND) & (b == _RING))
+            | ((a == _RING) & (b == _OUTBOUND))
+            | (arm_a & (b == _ROAD))
+            | ((a == _ROAD) & (arm_b | (b == _ROAD) | (b == _RING)))
+            | ((a == _RING) & (b == _ROAD))
+        )
+        cost = np.where(allowed, _SWITCH_COST, np.inf)
+        cost[np.arange(n), np.arange(n)] = 0.0
+        return cls(lat0, lon0, ky, kx, tuple(lines), kd, tuple(gate), cost)
+
+    def match(self, lat_deg: FloatArray, lon_deg: FloatArray, sigma_m: float) -> tuple[str | None, str | None] | None:
+        """Map-match fixes (in time order) with Viterbi; None if the matched track never uses the ring, else
+        the gate names of the arm it joined the ring from and the arm it left on (None where it came from or
+        went onto a road that is no arm, or the pass starts / ends on the ring)."""
+        if lat_deg.size == 0:
+            return None
+        pts = shapely.points(
+            (lon_deg - self.lon0_deg) * self.m_per_deg_lon, (lat_deg - self.lat0_deg) * self.m_per_deg_lat
+        )
+        d = np.stack([shapely.distance(line, pts) for line in self.lines], axis=1)
+        emit = 0.5 * (d / sigma_m) ** 2
+        n, s = emit.shape
+        back = np.zeros((n, s), dtype=np.int64)
+        acc = emit[0].copy()
+        cols = np.arange(s)
+        for k in range(1, n):
+            tot = acc[:, None] + self.cost
+            back[k] = np.argmin(tot, axis=0)
+            acc = tot[back[k], cols] + emit[k]
+        path = np.empty(n, dtype=np.int64)
+        path[-1] = int(np.argmin(acc))
+        for k in range(n - 1, 0, -1):
+            path[k - 1] = back[k, path[k]]
+        on_ring = self.kind[path] == _RING
+        if not on_ring.any():
+            return None
+        first = int(np.argmax(on_ring))
+        last = n - 1 - int(np.argmax(on_ring[::-1]))
+        entry = self.gate[path[first - 1]] if first > 0 and self.kind[path[first - 1]] == _INBOUND else None
+        exit_ = self.gate[path[last + 1]] if last + 1 < n and self.kind[path[last + 1]] == _OUTBOUND else None
+        return entry, exit_
+
+
+def _stride(t: FloatArray, dt_s: float) -> int:
+    """Sample stride giving about one sample per ``dt_s`` [s] (from the median interval of the first samples)."""
+    dt = np.diff(t[: min(t.size, 4001)])
+    dt_med = float(np.median(dt)) if dt.size else 0.0
+    return max(1, round(dt_s / dt_med)) if dt_med > 0 else 1
+
+
 def _empty(meta: Mapping[str, object]) -> pd.DataFrame:
     df = pd.DataFrame({c: pd.Series(dtype=float) for c in CROSSING_COLUMNS})
     df = df.astype(
@@ -429,10 +592,11 @@ def build_index(
     max_gap_s: float = 5.0,
     merge_gap_s: float = 3.0,
     bridge_gap_s: float = 600.0,
-    gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
+    gate_rule: GateRule = GateRule.MATCHED_ARM,
     coarse_dt_s: float = 1.0,
     pass_tolerance_m: float = 0.0,
     min_core_s: float = 2.0,
+    match_sigma_m: float = 5.0,
 ) -> GeofenceIndex:
     """Index ``geofences`` for :meth:`GeofenceIndex.match`.
 
@@ -450,6 +614,7 @@ def build_index(
         fix inside it) for at least this long [s]: a road skirting the ring within GPS noise is no crossing
     pass_tolerance_m : with ``CLOSEST_APPROACH``, gates passed within this distance of the closest one count as
         passed; the entry is the one passed last before the ring, the exit the one passed first after it [m]
+    match_sigma_m : GPS error scale of the map matcher on geofences with roads [m] (emission cost d²/2σ²)
     coarse_dt_s : subsample interval of the coarse-to-fine search [s] (the 1 Hz phone GPS rate; 0 tests every
         fix). Passes shorter than this can be missed; they are not junction manoeuvres.
 
@@ -470,6 +635,8 @@ def build_index(
     for nm, v in (("max_gap_s", max_gap_s), ("merge_gap_s", merge_gap_s), ("bridge_gap_s", bridge_gap_s)):
         if not v > 0:
             raise CrossingInputError(f"{nm} must be > 0 [s], got {v!r}")
+    if not match_sigma_m > 0:
+        raise CrossingInputError(f"match_sigma_m must be > 0 [m], got {match_sigma_m!r}")
     if not coarse_dt_s >= 0:
         raise CrossingInputError(f"coarse_dt_s must be >= 0 [s], got {coarse_dt_s!r}")
     borders = np.array([g.border for g in gfs], dtype=object)
@@ -512,6 +679,8 @@ def build_index(
         {role: GateTable.build(gfs, role) for role in GateRole},
         float(pass_tolerance_m),
         float(min_core_s),
+        tuple(RoadModel.build(g) for g in gfs),
+        float(match_sigma_m),
     )
 
 
@@ -521,7 +690,7 @@ def find_crossings(
     lon_deg: npt.ArrayLike,
     geofences: Iterable[Geofence],
     *,
-    gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
+    gate_rule: GateRule = GateRule.MATCHED_ARM,
     **meta: object,
 ) -> pd.DataFrame:
     """One-shot convenience: :func:`build_index` then :meth:`GeofenceIndex.match` (thesis §2.3.3)."""

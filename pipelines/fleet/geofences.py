@@ -31,6 +31,8 @@ import shapely
 from pyproj import CRS, Transformer
 from shapely.geometry import LineString, MultiPoint, Point, Polygon
 
+from pipelines.roadmap import DRIVABLE_HIGHWAYS_KMH
+
 FloatArray = npt.NDArray[np.float64]
 
 #: OSM highway classes a heavy goods vehicle can use to join or leave a roundabout.
@@ -51,6 +53,12 @@ TRUCK_HIGHWAYS: frozenset[str] = frozenset(
         "living_street",
     }
 )
+
+
+#: OSM highway classes of a roundabout's arms and of the roads a pass is map-matched on: every class the road
+#: map routes trucks on (:data:`pipelines.roadmap.DRIVABLE_HIGHWAYS_KMH`, service roads included: a truck
+#: leaving a yard joins the ring from one), so a geofence has a gate wherever a truck can join or leave
+ARM_HIGHWAYS: frozenset[str] = frozenset(DRIVABLE_HIGHWAYS_KMH)
 
 
 class GeofenceError(ValueError):
@@ -109,6 +117,38 @@ class Gate:
             raise GeofenceError(f"gate {self.name!r}: lon_deg must be in [-180, 180], got {self.lon_deg!r}")
 
 
+class RoadKind(StrEnum):
+    """What a road centre line inside a geofence is (see :class:`GeofenceRoad`)."""
+
+    RING = "ring"  # a way of the roundabout ring
+    ARM = "arm"  # an arm: from its ring node outwards, behind an entry and/or exit gate
+    ROAD = "road"  # any other road inside the border (a street passing by, a side road joining an arm)
+
+
+@dataclass(frozen=True)
+class GeofenceRoad:
+    """A road centre line inside a geofence, for map-matching passes (OSM imports).
+
+    Attributes
+    ----------
+    kind : :class:`RoadKind`
+    line : WGS84 LineString (lon, lat) [deg]; an arm runs from its ring node outwards
+    entry_name, exit_name : for an arm, the names of its entry / exit gate (None where traffic cannot
+        join / leave the ring on it)
+    """
+
+    kind: RoadKind
+    line: LineString
+    entry_name: str | None = None
+    exit_name: str | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.line, LineString) or self.line.is_empty or len(self.line.coords) < 2:
+            raise GeofenceError(f"a geofence road needs a LineString of >= 2 positions, got {self.line!r:.80}")
+        if self.kind != RoadKind.ARM and (self.entry_name or self.exit_name):
+            raise GeofenceError(f"only an arm has entry/exit gate names, got a {self.kind.value} road with some")
+
+
 @dataclass(frozen=True)
 class Geofence:
     """A junction/roundabout border with entry and exit gates (thesis §2.3.3, Fig 2-24).
@@ -124,6 +164,9 @@ class Geofence:
         are not mistaken for roundabout crossings
     source : :class:`GeofenceSource`
     osm_way_ids : the OSM ways of the roundabout ring, for OSM imports
+    roads : road centre lines inside the border (ring ways, arms with their gate names, other roads), for
+        OSM imports; with them a pass counts only if its map-matched track uses the ring, and its gates are
+        the arms it arrived and left on (:mod:`pipelines.fleet.crossings`). Empty for manual borders.
 
     Raises
     ------
@@ -142,6 +185,7 @@ class Geofence:
     core: Polygon | None = None
     source: GeofenceSource = GeofenceSource.MANUAL
     osm_way_ids: tuple[int, ...] = field(default=())
+    roads: tuple[GeofenceRoad, ...] = field(default=())
 
     def __post_init__(self) -> None:
         if not self.geofence_id:
@@ -165,6 +209,14 @@ class Geofence:
                 f"geofence {self.geofence_id!r}: gate(s) outside the border: {desc}; "
                 "expected every entry/exit point inside the border polygon"
             )
+        names_of = {role: {g.name for g in self.gates if g.role == role} for role in GateRole}
+        for r in self.roads:
+            for role, nm in ((GateRole.ENTRY, r.entry_name), (GateRole.EXIT, r.exit_name)):
+                if nm is not None and nm not in names_of[role]:
+                    raise GeofenceError(
+                        f"geofence {self.geofence_id!r}: arm names {role.value} gate {nm!r}, which does not exist; "
+                        f"expected one of {sorted(names_of[role])}"
+                    )
 
     @property
     def entries(self) -> tuple[Gate, ...]:
@@ -273,7 +325,9 @@ def geofence_from_geojson(doc: str | bytes | Mapping[str, Any]) -> Geofence:
 
     Format: a ``FeatureCollection`` whose features are one ``Polygon`` with ``properties.role ==
     "border"`` (and ``id``/``name`` properties), optionally one ``Polygon`` with role ``"core"``, and
-    ``Point`` features with role ``"entry"`` or ``"exit"`` and a ``name``. Coordinates are WGS84 (lon, lat).
+    ``Point`` features with role ``"entry"`` or ``"exit"`` and a ``name``. Optional ``LineString`` features with
+    role ``"ring"``, ``"arm"`` (properties ``entry``/``exit``: the arm's gate names, or null) or ``"road"`` are
+    the :class:`GeofenceRoad` s the crossing matcher map-matches passes on. Coordinates are WGS84 (lon, lat).
 
     Parameters
     ----------
@@ -302,6 +356,7 @@ def geofence_from_geojson(doc: str | bytes | Mapping[str, Any]) -> Geofence:
     core: Polygon | None = None
     props_border: Mapping[str, Any] = {}
     gates: list[Gate] = []
+    roads: list[GeofenceRoad] = []
     for i, feat in enumerate(features):
         where = f"features[{i}]"
         if not isinstance(feat, Mapping) or feat.get("type") != "Feature":
@@ -330,9 +385,24 @@ def geofence_from_geojson(doc: str | bytes | Mapping[str, Any]) -> Geofence:
             if not isinstance(name, str) or not name:
                 raise MalformedGeoJSONError(f"{where}: {role} gate needs a non-empty 'name', got {name!r}")
             gates.append(Gate(name, GateRole(role), lat, lon))
+        elif role in {k.value for k in RoadKind}:
+            if gtype != "LineString":
+                raise MalformedGeoJSONError(f"{where}: a {role} road must be a LineString, got geometry type {gtype!r}")
+            coords = geom.get("coordinates")
+            if not isinstance(coords, Sequence) or isinstance(coords, str) or len(coords) < 2:
+                raise MalformedGeoJSONError(f"{where}: a {role} road needs >= 2 positions, got {coords!r:.80}")
+            pts = [_position(c, where) for c in coords]
+            names = []
+            for key in ("entry", "exit"):
+                nm = props.get(key)
+                if nm is not None and (not isinstance(nm, str) or not nm):
+                    raise MalformedGeoJSONError(f"{where}: {role} '{key}' must be a gate name or null, got {nm!r}")
+                names.append(nm)
+            roads.append(GeofenceRoad(RoadKind(role), LineString(pts), names[0], names[1]))
         else:
             raise MalformedGeoJSONError(
-                f"{where}: properties.role must be one of 'border', 'core', 'entry', 'exit', got {role!r}"
+                f"{where}: properties.role must be one of 'border', 'core', 'entry', 'exit', 'ring', 'arm', 'road', "
+                f"got {role!r}"
             )
     if border is None:
         raise MalformedGeoJSONError("no feature with properties.role == 'border'; expected one Polygon border")
@@ -353,6 +423,7 @@ def geofence_from_geojson(doc: str | bytes | Mapping[str, Any]) -> Geofence:
         core=core,
         source=GeofenceSource(source),
         osm_way_ids=tuple(int(w) for w in props_border.get("osm_way_ids", ())),
+        roads=tuple(roads),
     )
 
 
@@ -387,6 +458,15 @@ def geofence_to_geojson(geofence: Geofence) -> dict[str, Any]:
             "properties": {"role": g.role.value, "name": g.name},
         }
         for g in geofence.gates
+    ]
+    feats += [
+        {
+            "type": "Feature",
+            "geometry": {"type": "LineString", "coordinates": [list(c) for c in r.line.coords]},
+            "properties": {"role": r.kind.value}
+            | ({"entry": r.entry_name, "exit": r.exit_name} if r.kind == RoadKind.ARM else {}),
+        }
+        for r in geofence.roads
     ]
     return {"type": "FeatureCollection", "features": feats}
 
@@ -470,6 +550,7 @@ class _Arm:
     direction: int  # +1 traffic leaves the ring (exit), −1 enters (entry), 0 both
     road: str
     ring_node_id: int
+    node_ids: tuple[int, ...] = ()  # the OSM nodes of the polyline
 
 
 def _follow_arm(
@@ -485,6 +566,7 @@ def _follow_arm(
 ) -> _Arm:
     """Walk along the road graph from a ring node, away from the ring, for ``length_m`` metres."""
     pts = [xy_of[start_node]]
+    nodes = [start_node]
     direction = way.oneway * step  # +1: node order points away from the ring → traffic exits
     road = way.tags.get("name") or way.tags.get("ref") or way.tags.get("highway", "")
     travelled = 0.0
@@ -497,6 +579,7 @@ def _follow_arm(
             p = xy_of[nid]
             travelled += float(np.hypot(*(p - pts[-1])))
             pts.append(p)
+            nodes.append(nid)
             i = j
             if travelled >= length_m or (nid in all_ring_nodes and nid not in ring_nodes):
                 break
@@ -518,7 +601,7 @@ def _follow_arm(
             break
         _, cur_way, i, s = best
         visited.add(cur_way.way_id)
-    return _Arm(np.array(pts), direction, road, start_node)
+    return _Arm(np.array(pts), direction, road, start_node, tuple(nodes))
 
 
 def _place_gate(
@@ -582,7 +665,7 @@ def geofences_from_osm(
     ring_buffer_m: float = 12.0,
     gate_offset_m: float = 10.0,
     merge_gates_m: float = 8.0,
-    highways: Iterable[str] = TRUCK_HIGHWAYS,
+    highways: Iterable[str] = ARM_HIGHWAYS,
 ) -> tuple[Geofence, ...]:
     """Import every ``junction=roundabout`` ring of an OSM extract as a :class:`Geofence` (thesis §2.3.3).
 
@@ -610,7 +693,7 @@ def roundabouts_from_osm(
     ring_buffer_m: float = 12.0,
     gate_offset_m: float = 10.0,
     merge_gates_m: float = 8.0,
-    highways: Iterable[str] = TRUCK_HIGHWAYS,
+    highways: Iterable[str] = ARM_HIGHWAYS,
 ) -> tuple[OsmRoundabout, ...]:
     """Import every ``junction=roundabout`` ring of an OSM extract as a :class:`Geofence` (thesis §2.3.3).
 
@@ -676,6 +759,22 @@ def roundabouts_from_osm(
             xy_of[nid] = np.array([x[k], y[k]])
             ways_at.setdefault(nid, []).append((w, k))
     all_ring_nodes = frozenset(n for g in rings for w in g for n in w.node_ids)
+    # every non-ring road segment, for the roads inside each border that are no arm (map-matching)
+    seg_way: list[int] = []
+    seg_k: list[int] = []
+    for wi, w in enumerate(ways):
+        if w.tags.get("junction") != "roundabout":
+            seg_way += [wi] * (len(w.node_ids) - 1)
+            seg_k += list(range(len(w.node_ids) - 1))
+    seg_lines = [
+        LineString([xy_of[ways[wi].node_ids[k]], xy_of[ways[wi].node_ids[k + 1]]])
+        for wi, k in zip(seg_way, seg_k, strict=True)
+    ]
+    seg_tree = shapely.STRtree(seg_lines)
+
+    def to_wgs84(xy: FloatArray) -> LineString:
+        lon, lat = inv.transform(xy[:, 0], xy[:, 1])
+        return LineString(np.c_[lon, lat])
 
     out: list[OsmRoundabout] = []
     for group in rings:
@@ -737,6 +836,25 @@ def roundabouts_from_osm(
             osm_arms.append(OsmArm(entry_name, exit_name, arm.ring_node_id, np.asarray(alat), np.asarray(alon)))
         if not any(g.role == GateRole.ENTRY for g in gates) or not any(g.role == GateRole.EXIT for g in gates):
             continue
+        # the roads inside the border: ring ways, the arms (with their gates) and every other road segment
+        roads = [GeofenceRoad(RoadKind.RING, to_wgs84(np.asarray(ln.coords))) for ln in ring_lines]
+        roads += [
+            GeofenceRoad(RoadKind.ARM, to_wgs84(arms[a_i].xy_m), oa.entry_name, oa.exit_name)
+            for a_i, oa in zip(order, osm_arms, strict=True)
+        ]
+        on_arm = {frozenset(p) for a in arms for p in zip(a.node_ids[:-1], a.node_ids[1:], strict=True)}
+        hits = sorted(
+            (seg_way[q], seg_k[q])
+            for q in seg_tree.query(border_m, predicate="intersects").tolist()
+            if frozenset(ways[seg_way[q]].node_ids[seg_k[q] : seg_k[q] + 2]) not in on_arm
+        )
+        run: list[int] = []
+        for h, (wi, k) in enumerate(hits):  # consecutive segments of one way: one polyline
+            run.append(k)
+            if h + 1 == len(hits) or hits[h + 1] != (wi, k + 1):
+                nodes = ways[wi].node_ids[run[0] : run[-1] + 2]
+                roads.append(GeofenceRoad(RoadKind.ROAD, to_wgs84(np.array([xy_of[n] for n in nodes]))))
+                run = []
         border = shapely.transform(border_m, lambda xy: np.c_[inv.transform(xy[:, 0], xy[:, 1])])
         core = shapely.transform(core_m, lambda xy: np.c_[inv.transform(xy[:, 0], xy[:, 1])])
         wid = min(ring_ids)
@@ -750,6 +868,7 @@ def roundabouts_from_osm(
             core=core if core.is_valid else None,
             source=GeofenceSource.OSM,
             osm_way_ids=tuple(sorted(ring_ids)),
+            roads=tuple(roads),
         )
         out.append(OsmRoundabout(gf, tuple(osm_arms)))
     return tuple(out)
