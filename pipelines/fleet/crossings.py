@@ -457,6 +457,12 @@ _MATCH_DT_S = 0.5
 _TOUCH_M = 0.5
 #: cost of changing road between consecutive matched fixes (negative log-probability; emission is d²/2σ²)
 _SWITCH_COST = 2.0
+#: a change of road happens where the roads meet: the fix within this of their shared node(s) [m]
+_LINK_REACH_M = 15.0
+#: cost per fix of moving along an arm against its state's direction (vs d²/2σ² ≈ 0.5 at d = σ)
+_WRONG_WAY_COST = 3.0
+#: a fix moves along a road only when the track advances at least this between its neighbours [m]
+_MOVING_M = 1.0
 _RING, _INBOUND, _OUTBOUND, _ROAD = 0, 1, 2, 3
 
 
@@ -466,10 +472,14 @@ class RoadModel:
 
     States: the ring (all its ways), each arm *inbound* (towards the ring; arms with an entry gate) and
     *outbound* (arms with an exit gate), and every other road inside the border. A matched track may stay on
-    a road, or change to a road it meets (a shared node): inbound arm → ring → outbound arm, arm ↔ road,
-    road ↔ road, road ↔ ring. It may not go from an arm straight onto another arm, or from the ring back onto
-    an inbound arm. Emission cost is d²/2σ² for the distance d of a fix to the road. Coordinates are a local
-    equirectangular frame [m] around the geofence centre (a border spans a few hundred metres).
+    a road, or change to a road it meets, where it meets it (the fix within ``_LINK_REACH_M`` of the shared
+    node): inbound arm → ring → outbound arm, arm ↔ road, road ↔ road, road ↔ ring. It may not go from an
+    arm straight onto another arm, or from the ring back onto an inbound arm. Emission cost is d²/2σ² for the
+    distance d of a fix to the road, plus ``_WRONG_WAY_COST`` where the track moves along an arm against its
+    state's direction (towards the ring on an outbound arm, away from it on an inbound one): a dual
+    carriageway's two one-way arms a few metres apart are told apart by the way the track moves, not by a
+    GPS error of the same size. Coordinates are a local equirectangular frame [m] around the geofence
+    centre (a border spans a few hundred metres).
     """
 
     lat0_deg: float
@@ -480,6 +490,9 @@ class RoadModel:
     kind: IntArray  # per state: _RING, _INBOUND, _OUTBOUND, _ROAD
     gate: tuple[str | None, ...]  # per state: the arm's entry (inbound) / exit (outbound) gate name
     cost: FloatArray  # (state from, state to) transition cost; inf where not allowed
+    link_a: IntArray  # allowed changes of road (off the diagonal): from state, to state,
+    link_b: IntArray
+    link_at: tuple[shapely.Geometry, ...]  # and where the two roads meet (metric)
 
     @classmethod
     def build(cls, g: Geofence) -> RoadModel | None:
@@ -522,9 +535,14 @@ class RoadModel:
             | ((a == _ROAD) & (arm_b | (b == _ROAD) | (b == _RING)))
             | ((a == _RING) & (b == _ROAD))
         )
+        np.fill_diagonal(allowed, False)
         cost = np.where(allowed, _SWITCH_COST, np.inf)
         cost[np.arange(n), np.arange(n)] = 0.0
-        return cls(lat0, lon0, ky, kx, tuple(lines), kd, tuple(gate), cost)
+        la, lb = np.nonzero(allowed)
+        at = tuple(shapely.intersection(geoms[a_].buffer(_TOUCH_M), geoms[b_]) for a_, b_ in zip(la, lb, strict=True))
+        return cls(
+            lat0, lon0, ky, kx, tuple(lines), kd, tuple(gate), cost, la.astype(np.int64), lb.astype(np.int64), at
+        )
 
     def match(self, lat_deg: FloatArray, lon_deg: FloatArray, sigma_m: float) -> tuple[str | None, str | None] | None:
         """Map-match fixes (in time order) with Viterbi; None if the matched track never uses the ring, else
@@ -538,11 +556,35 @@ class RoadModel:
         d = np.stack([shapely.distance(line, pts) for line in self.lines], axis=1)
         emit = 0.5 * (d / sigma_m) ** 2
         n, s = emit.shape
+        # direction: the track's motion (central difference) against each arm's direction at its nearest point
+        xy = shapely.get_coordinates(pts)
+        motion = xy[np.minimum(np.arange(n) + 1, n - 1)] - xy[np.maximum(np.arange(n) - 1, 0)]
+        moving = np.hypot(motion[:, 0], motion[:, 1]) >= _MOVING_M
+        for st in np.flatnonzero((self.kind == _INBOUND) | (self.kind == _OUTBOUND)):
+            line = self.lines[st]
+            pos = shapely.line_locate_point(line, pts)
+            ahead = shapely.get_coordinates(shapely.line_interpolate_point(line, pos + 1.0))
+            behind = shapely.get_coordinates(shapely.line_interpolate_point(line, pos - 1.0))
+            outward = np.einsum("ij,ij->i", motion, ahead - behind)  # > 0: moving away from the ring
+            wrong = outward < 0 if self.kind[st] == _OUTBOUND else outward > 0
+            emit[:, st] += np.where(moving & wrong, _WRONG_WAY_COST, 0.0)
+        # a change of road only where the two roads meet
+        near = (
+            np.stack([shapely.distance(g, pts) <= _LINK_REACH_M for g in self.link_at], axis=1)
+            if self.link_at
+            else None
+        )
         back = np.zeros((n, s), dtype=np.int64)
         acc = emit[0].copy()
         cols = np.arange(s)
         for k in range(1, n):
-            tot = acc[:, None] + self.cost
+            cost = self.cost
+            if near is not None:
+                far = ~near[k]
+                if far.any():
+                    cost = cost.copy()
+                    cost[self.link_a[far], self.link_b[far]] = np.inf
+            tot = acc[:, None] + cost
             back[k] = np.argmin(tot, axis=0)
             acc = tot[back[k], cols] + emit[k]
         path = np.empty(n, dtype=np.int64)
