@@ -259,8 +259,14 @@ class GeofenceIndex:
                 (1, GateRole.EXIT, exit_gate, exit_d, exit_sel),
             ):
                 for r in np.flatnonzero(matched[:, col] != None):  # noqa: E711 (object array)
-                    gate[r] = str(matched[r, col])
-                    dist[r] = self._gate_distance(int(run_g[r]), gate[r], sel_fix[sel_run == r], lat, lon, role)
+                    name = str(matched[r, col])
+                    if name == gate[r]:
+                        continue
+                    d = self._gate_distance(int(run_g[r]), name, sel_fix[sel_run == r], lat, lon, role)
+                    # a gate the track passed through (within 2σ) stands against a matched arm whose gate it
+                    # did not pass: the map decides where the track passed no gate (joined an arm inside)
+                    if not (d > 2.0 * self.match_sigma_m >= dist[r]):
+                        gate[r], dist[r] = name, d
         df = pd.DataFrame(
             {
                 "geofence_id": [self.geofences[g].geofence_id for g in run_g],
