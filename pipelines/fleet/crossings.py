@@ -514,20 +514,19 @@ class RoadModel:
             return shapely.transform(line, lambda c: np.c_[(c[:, 0] - lon0) * kx, (c[:, 1] - lat0) * ky])
 
         lines: list[shapely.Geometry] = [shapely.union_all([metric(x) for x in rings])]
-        kind, gate, road_of = [_RING], [None], [-1]
-        for k, r in enumerate(g.roads):
+        kind: list[int] = [_RING]
+        gate: list[str | None] = [None]
+        for r in g.roads:
             if r.kind == RoadKind.ARM:
                 for st, nm in ((_INBOUND, r.entry_name), (_OUTBOUND, r.exit_name)):
                     if nm is not None:
                         lines.append(metric(r.line))
                         kind.append(st)
                         gate.append(nm)
-                        road_of.append(k)
             elif r.kind == RoadKind.ROAD:
                 lines.append(metric(r.line))
                 kind.append(_ROAD)
                 gate.append(None)
-                road_of.append(k)
         n = len(lines)
         kd = np.array(kind, dtype=np.int64)
         geoms = np.array(lines, dtype=object)
