@@ -463,6 +463,8 @@ _MATCH_DT_S = 0.5
 _TOUCH_M = 0.5
 #: cost of changing road between consecutive matched fixes (negative log-probability; emission is d²/2σ²)
 _SWITCH_COST = 2.0
+#: emission distances are capped at this many σ (d²/2σ² ≤ 4.5)
+_EMIT_CAP = 3.0
 #: a change of road happens where the roads meet: the fix within this of their shared node(s) [m]
 _LINK_REACH_M = 15.0
 #: cost per fix of moving along an arm against its state's direction (vs d²/2σ² ≈ 0.5 at d = σ)
@@ -481,7 +483,7 @@ class RoadModel:
     a road, or change to a road it meets, where it meets it (the fix within ``_LINK_REACH_M`` of the shared
     node): inbound arm → ring → outbound arm, arm ↔ road, road ↔ road, road ↔ ring. It may not go from an
     arm straight onto another arm, or from the ring back onto an inbound arm. Emission cost is d²/2σ² for the
-    distance d of a fix to the road, plus ``_WRONG_WAY_COST`` where the track moves along an arm against its
+    distance d (capped at 3σ) of a fix to the road, plus ``_WRONG_WAY_COST`` where the track moves along an arm against its
     state's direction (towards the ring on an outbound arm, away from it on an inbound one): a dual
     carriageway's two one-way arms a few metres apart are told apart by the way the track moves, not by a
     GPS error of the same size. Coordinates are a local equirectangular frame [m] around the geofence
@@ -559,7 +561,9 @@ class RoadModel:
             (lon_deg - self.lon0_deg) * self.m_per_deg_lon, (lat_deg - self.lat0_deg) * self.m_per_deg_lat
         )
         d = np.stack([shapely.distance(line, pts) for line in self.lines], axis=1)
-        emit = 0.5 * (d / sigma_m) ** 2
+        # robust emission: a fix further than _EMIT_CAP σ from a road (past an arm's cut end, off the map) costs
+        # the same on every road, so it does not drag the match onto a wrong road
+        emit = 0.5 * (np.minimum(d, _EMIT_CAP * sigma_m) / sigma_m) ** 2
         n, s = emit.shape
         # direction: the track's motion (central difference) against each arm's direction at its nearest point
         xy = shapely.get_coordinates(pts)
