@@ -483,8 +483,8 @@ class RoadModel:
     a road, or change to a road it meets, where it meets it (the fix within ``_LINK_REACH_M`` of the shared
     node): inbound arm → ring → outbound arm, arm ↔ road, road ↔ road, road ↔ ring. It may not go from an
     arm straight onto another arm, or from the ring back onto an inbound arm. Emission cost is d²/2σ² for the
-    distance d (capped at 3σ) of a fix to the road, plus ``_WRONG_WAY_COST`` where the track moves along an arm against its
-    state's direction (towards the ring on an outbound arm, away from it on an inbound one): a dual
+    distance d (capped at 3σ) of a fix to the road, plus ``_WRONG_WAY_COST`` where the track moves along an arm
+    against its state's direction (towards the ring on an outbound arm, away from it on an inbound one): a dual
     carriageway's two one-way arms a few metres apart are told apart by the way the track moves, not by a
     GPS error of the same size. Coordinates are a local equirectangular frame [m] around the geofence
     centre (a border spans a few hundred metres).
