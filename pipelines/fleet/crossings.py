@@ -156,8 +156,13 @@ class GeofenceIndex:
         -------
         DataFrame with :data:`CROSSING_COLUMNS` (+ meta), sorted by ``entry_t_s``. ``complete`` is False when
         the pass starts or ends at the track's end or at a data gap longer than ``max_gap_s`` (entry or
-        exit then unknown). ``i_entry``/``i_exit`` index the input arrays. Empty (with the columns) when
-        nothing is crossed.
+        exit then unknown). ``entry_t_s``/``exit_t_s`` are when the track crosses the border: where the track,
+        drawn as straight segments between fixes, first enters it before the first fix inside (last leaves it
+        after the last fix inside), linear in time along the segment — a 1 Hz track's entry is not up to a
+        second late, nor a second or two late where the track grazes a border corner between fixes; the
+        first (last) inside fix's time where no fix outside lies within ``max_gap_s``. ``entry_lat_deg`` …
+        and ``i_entry``/``i_exit`` are the first and last fixes inside (indices into the input arrays). Empty
+        (with the columns) when nothing is crossed.
 
         Raises
         ------
@@ -230,6 +235,7 @@ class GeofenceIndex:
         i_in, i_out = fix[starts], fix[ends]
         n_fixes = i_out - i_in + 1  # samples spanned (the search may skip samples inside a pass)
         complete = self._complete(t, lat, i_in, i_out)
+        t_in, t_out = self._border_times(t, lat, lon, run_g, i_in, i_out)
         runs = np.arange(starts.size)
         if self.gate_rule == GateRule.FIRST_LAST_FIX:
             entry_sel, exit_sel = (i_in, runs), (i_out, runs)
@@ -272,9 +278,9 @@ class GeofenceIndex:
                 "geofence_id": [self.geofences[g].geofence_id for g in run_g],
                 "entry_gate": entry_gate,
                 "exit_gate": exit_gate,
-                "entry_t_s": t[i_in],
-                "exit_t_s": t[i_out],
-                "duration_s": t[i_out] - t[i_in],
+                "entry_t_s": t_in,
+                "exit_t_s": t_out,
+                "duration_s": t_out - t_in,
                 "entry_lat_deg": lat[i_in],
                 "entry_lon_deg": lon[i_in],
                 "exit_lat_deg": lat[i_out],
@@ -370,6 +376,31 @@ class GeofenceIndex:
         ok_prev = has_prev & (t[i_in] - t[prev] <= self.max_gap_s)
         ok_next = has_next & (t[nxt] - t[i_out] <= self.max_gap_s)
         return ok_prev & ok_next
+
+    def _border_times(
+        self, t: FloatArray, lat: FloatArray, lon: FloatArray, run_g: IntArray, i_in: IntArray, i_out: IntArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """When the track crosses the border: on the straight segments between consecutive finite fixes, the
+        earliest crossing of the run of border-touching segments that ends at the first fix inside (entry),
+        the latest of the run that starts at the last fix inside (exit), within ``max_gap_s`` of that fix;
+        linear in time along a segment. The fix's own time where no fix outside lies within ``max_gap_s``."""
+        finite = np.flatnonzero(np.isfinite(lat) & np.isfinite(lon))
+        t_in, t_out = t[i_in].astype(float), t[i_out].astype(float)
+        for r in range(i_in.size):
+            border = self.geofences[run_g[r]].border
+            for inside, step, out in ((int(i_in[r]), -1, t_in), (int(i_out[r]), 1, t_out)):
+                pos, k = int(np.searchsorted(finite, inside)), inside
+                while 0 <= pos + step < finite.size:
+                    j = int(finite[pos + step])
+                    if abs(t[j] - t[inside]) > self.max_gap_s or shapely.intersects_xy(border, lon[j], lat[j]):
+                        break  # too far back in time, or into another pass through this border
+                    seg = shapely.LineString([(lon[k], lat[k]), (lon[j], lat[j])])  # from the inner end outwards
+                    if seg.length > 0:
+                        if not seg.intersects(border):
+                            break
+                        out[r] = t[k] + _outermost(seg, border) * (t[j] - t[k])
+                    k, pos = j, pos + step
+        return t_in, t_out
 
     def _gate_distance(
         self, g: int, name: str, fixes: IntArray, lat: FloatArray, lon: FloatArray, role: GateRole
@@ -608,6 +639,15 @@ class RoadModel:
         entry = self.gate[path[first - 1]] if first > 0 and self.kind[path[first - 1]] == _INBOUND else None
         exit_ = self.gate[path[last + 1]] if last + 1 < n and self.kind[path[last + 1]] == _OUTBOUND else None
         return entry, exit_
+
+
+def _outermost(seg: shapely.LineString, border: shapely.Geometry) -> float:
+    """Fraction along ``seg`` (from its first point) of the last point where it touches ``border``."""
+    hit = seg.intersection(border)
+    pts = shapely.get_coordinates(hit)
+    if pts.size == 0:
+        return 0.0
+    return float(np.max(shapely.line_locate_point(seg, shapely.points(pts)))) / seg.length
 
 
 def _stride(t: FloatArray, dt_s: float) -> int:

@@ -39,7 +39,7 @@ class SynthPass:
     speed_mps: np.ndarray
     entry_gate: str
     exit_gate: str
-    t_entry_s: float  # time the path first enters the border (noise-free)
+    t_entry_s: float  # time the path first enters the border (noise-free, to < 1 ms)
     t_exit_s: float  # time it last leaves
 
 
@@ -92,11 +92,26 @@ def synth_pass(
     t = np.arange(0.0, cum[-1] / speed_mps, 1.0 / rate_hz)
     s = t * speed_mps
     x, y = np.interp(s, cum, path[:, 0]), np.interp(s, cum, path[:, 1])
-    # truth: inside times of the noise-free path, sampled finely
+
+    # truth: inside times of the noise-free path, sampled finely, the first entry and last exit then
+    # resolved by bisection to < 1 mm of path (the 4000 samples alone are 0.04 s apart on a 1.4 km path)
+    def inside_at(sv: np.ndarray) -> np.ndarray:
+        lon_f, lat_f = inv.transform(np.interp(sv, cum, path[:, 0]), np.interp(sv, cum, path[:, 1]))
+        return shapely.intersects_xy(geofence.border, lon_f, lat_f)
+
+    def boundary(s_out: float, s_in: float) -> float:
+        for _ in range(30):
+            mid = 0.5 * (s_out + s_in)
+            if inside_at(np.array([mid]))[0]:
+                s_in = mid
+            else:
+                s_out = mid
+        return s_in
+
     sf = np.linspace(0, cum[-1], 4000)
-    lon_f, lat_f = inv.transform(np.interp(sf, cum, path[:, 0]), np.interp(sf, cum, path[:, 1]))
-    inside = shapely.intersects_xy(geofence.border, lon_f, lat_f)
-    k = np.flatnonzero(inside)
+    k = np.flatnonzero(inside_at(sf))
+    s_enter = boundary(sf[k[0] - 1], sf[k[0]]) if k[0] > 0 else sf[k[0]]
+    s_leave = boundary(sf[k[-1] + 1], sf[k[-1]]) if k[-1] + 1 < sf.size else sf[k[-1]]
     # GPS noise drawn at the phone's 1 Hz and interpolated, as in a resampled 20 Hz trip frame (§2.2.1)
     knots = np.arange(0.0, t[-1] + 2.0)
     xn = x + np.interp(t, knots, rng.normal(0, noise_m, knots.size))
@@ -109,8 +124,8 @@ def synth_pass(
         np.full(t.size, speed_mps),
         entry,
         exit_,
-        t0_s + sf[k[0]] / speed_mps,
-        t0_s + sf[k[-1]] / speed_mps,
+        t0_s + s_enter / speed_mps,
+        t0_s + s_leave / speed_mps,
     )
 
 

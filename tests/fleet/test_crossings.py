@@ -53,11 +53,12 @@ def test_every_synthetic_pass_found_once_with_true_gates(name):
             n_right[noise_m] += row.entry_gate == p.entry_gate and row.exit_gate == p.exit_gate
             assert row.complete
             if noise_m == 0.0:
-                # exact fixes: the first fix inside comes within one fix interval (1 s) after the true entry
-                # (truth resolved to 0.02 s by the generator),
-                # the last one within one interval before the true exit
-                assert -0.02 <= row.entry_t_s - p.t_entry_s < 1.02
-                assert -0.02 <= p.t_exit_s - row.exit_t_s < 1.02
+                # exact fixes: the border times are where the track's segments cross the border, so they
+                # hit the true entry and exit (generator truth to < 1 ms) where the first fix inside would be
+                # up to one fix interval (1 s) late (a path grazing a border corner between fixes: later)
+                assert abs(row.entry_t_s - p.t_entry_s) <= 0.02
+                assert abs(p.t_exit_s - row.exit_t_s) <= 0.02
+                assert row.entry_t_s <= p.t_s[row.i_entry] and row.exit_t_s >= p.t_s[row.i_exit]
     assert n[0.0] > 100
     assert n_right[0.0] == n[0.0]  # exact fixes: every arm right
     assert n_right[3.0] >= 0.98 * n[3.0]  # issue 6 acceptance: right entry and exit arm in ≥ 98 % of passes
