@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pyproj import Geod
-from shapely.geometry import Point, Polygon
+from shapely.geometry import LineString, Point, Polygon
 
 from pipelines.fleet.crossings import (
     CROSSING_COLUMNS,
@@ -18,7 +18,17 @@ from pipelines.fleet.crossings import (
     build_index,
     find_crossings,
 )
-from pipelines.fleet.geofences import Gate, GateRole, Geofence, GeofenceError, local_transformers
+from pipelines.fleet.geofences import (
+    Gate,
+    GateRole,
+    Geofence,
+    GeofenceError,
+    GeofenceRoad,
+    RoadKind,
+    geofence_from_geojson,
+    geofence_to_geojson,
+    local_transformers,
+)
 from tests.fleet.geofence_synth import gate_pairs, osm_roundabouts, synth_pass
 
 LAT0, LON0 = 43.7384, 7.4246
@@ -172,6 +182,91 @@ def test_pass_that_misses_the_core_is_not_a_crossing():
     t, lat, lon = _line_track(-200, 30, 200, 30)  # through the border, 20 m off the 10 m core
     assert len(find_crossings(t, lat, lon, [_square_geofence(core=True)])) == 0
     assert len(find_crossings(t, lat, lon, [_square_geofence(core=False)])) == 1
+
+
+def _roads_geofence(with_roads: bool = True) -> Geofence:
+    """A hand-drawn roundabout: ring r = 6 m, entry arms W and S, exit arms E and N (gates 45 m out), a 15 m
+    core; a street along y = −12 m meeting arm S, and a side road from (−10, −50) joining arm W at x = −20."""
+    _, inv = local_transformers(LAT0, LON0)
+
+    def line(xy):
+        lon, lat = inv.transform(*np.asarray(xy, dtype=float).T)
+        return LineString(np.c_[lon, lat])
+
+    def gate(name, role, x, y):
+        lon, lat = inv.transform(x, y)
+        return Gate(name, role, float(lat), float(lon))
+
+    a = np.linspace(0, 2 * np.pi, 25)
+    ring = np.c_[6 * np.cos(a), 6 * np.sin(a)]
+    roads = (
+        GeofenceRoad(RoadKind.RING, line(ring)),
+        GeofenceRoad(RoadKind.ARM, line([(-6, 0), (-50, 0)]), "W", None),
+        GeofenceRoad(RoadKind.ARM, line([(0, -6), (0, -50)]), "S", None),
+        GeofenceRoad(RoadKind.ARM, line([(6, 0), (50, 0)]), None, "E"),
+        GeofenceRoad(RoadKind.ARM, line([(0, 6), (0, 50)]), None, "N"),
+        GeofenceRoad(RoadKind.ROAD, line([(-50, -12), (0, -12), (50, -12)])),
+        GeofenceRoad(RoadKind.ROAD, line([(-10, -50), (-20, 0)])),
+    )
+    sq = _square_geofence(core=False)
+    core = Polygon(np.c_[inv.transform(np.array([-15, 15, 15, -15]), np.array([-15, -15, 15, 15]))])
+    gates = (
+        gate("W", GateRole.ENTRY, -45, 0),
+        gate("S", GateRole.ENTRY, 0, -45),
+        gate("E", GateRole.EXIT, 45, 0),
+        gate("N", GateRole.EXIT, 0, 45),
+    )
+    return Geofence("rb", "roundabout", sq.border, gates, core=core, roads=roads if with_roads else ())
+
+
+def _polyline_track(xy, speed_mps=8.0, rate_hz=1.0):
+    _, inv = local_transformers(LAT0, LON0)
+    xy = np.asarray(xy, dtype=float)
+    cum = np.r_[0.0, np.cumsum(np.hypot(*np.diff(xy, axis=0).T))]
+    s = np.arange(0.0, cum[-1], speed_mps / rate_hz)
+    lon, lat = inv.transform(np.interp(s, cum, xy[:, 0]), np.interp(s, cum, xy[:, 1]))
+    return s / speed_mps, np.asarray(lat), np.asarray(lon)
+
+
+def test_ring_way_rule_a_street_through_the_core_past_the_ring_is_no_crossing():
+    """A street 12 m from the centre of a 6 m ring runs 3 s through the core: without the roads that counts
+    (the core rule alone), with them the map-matched track never uses the ring, so it is no crossing."""
+    t, lat, lon = _line_track(-200, -12, 200, -12)
+    assert len(find_crossings(t, lat, lon, [_roads_geofence(with_roads=False)])) == 1
+    assert len(find_crossings(t, lat, lon, [_roads_geofence()])) == 0
+    # turning off arm W onto the side road before the ring: no crossing either
+    t, lat, lon = _polyline_track([(-150, 0), (-20, 0), (-10, -50), (-5, -150)])
+    assert len(find_crossings(t, lat, lon, [_roads_geofence()])) == 0
+
+
+def test_matched_arm_a_side_road_joining_an_arm_inside_the_border():
+    """The track comes up a side road past gate S, joins arm W inside the border and enters the ring from W:
+    the nearest-gate rules say S, the map-matched arm says W (as the track really did)."""
+    a = np.linspace(np.pi, 2 * np.pi, 12)  # anticlockwise from W (180°) via S to E (360°)
+    path = [(-5, -150), (-10, -50), (-20, 0), (-6, 0), *zip(6 * np.cos(a), 6 * np.sin(a), strict=True), (150, 0)]
+    t, lat, lon = _polyline_track(path)
+    g = _roads_geofence()
+    for rule, entry in ((GateRule.MATCHED_ARM, "W"), (GateRule.CLOSEST_APPROACH, "S"), (GateRule.FIRST_LAST_FIX, "S")):
+        df = find_crossings(t, lat, lon, [g], gate_rule=rule)
+        assert list(zip(df.entry_gate, df.exit_gate, strict=True)) == [(entry, "E")], rule
+    # the roads survive GeoJSON, and so does the match
+    back = geofence_from_geojson(geofence_to_geojson(g))
+    assert back.roads == g.roads
+    pd.testing.assert_frame_equal(find_crossings(t, lat, lon, [back]), find_crossings(t, lat, lon, [g]))
+
+
+def test_border_times_on_the_segments_between_fixes():
+    """Fixes 10 m apart at 1 Hz from x = −205: the border (x = ±50) is crossed half-way between two fixes,
+    at t = 15.5 s and 25.5 s; the first and last fixes inside are at 16 s and 25 s."""
+    g = _square_geofence(core=False)
+    t, lat, lon = _line_track(-205, 0, 205, 0, speed_mps=10.0)
+    row = find_crossings(t, lat, lon, [g]).iloc[0]
+    assert (row.i_entry, row.i_exit) == (16, 25)
+    assert row.entry_t_s == pytest.approx(15.5, abs=1e-6) and row.exit_t_s == pytest.approx(25.5, abs=1e-6)
+    assert row.duration_s == pytest.approx(10.0, abs=1e-6)
+    # a pass starting inside has no entry crossing: the first fix's time
+    t2, lat2, lon2 = _line_track(0, 0, 205, 0)
+    assert find_crossings(t2, lat2, lon2, [g]).entry_t_s.iloc[0] == 0.0
 
 
 def test_far_away_track_gives_empty_log_with_columns():

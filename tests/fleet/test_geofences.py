@@ -181,6 +181,47 @@ def test_osm_import_covers_every_roundabout_way_once(name, n_ways):
             assert g.core.buffer(1e-6).covers(Point(a.lon_deg[0], a.lat_deg[0]))
 
 
+@pytest.mark.parametrize("name", ["monaco", "liechtenstein"])
+def test_osm_import_carries_its_roads_for_map_matching(name):
+    """Each OSM geofence holds its ring ways, its arms (the same polylines as the arm geometry, with the same
+    gate names) and the other roads inside the border; the roads survive GeoJSON."""
+    from pipelines.fleet.geofences import RoadKind
+
+    for r in osm_roundabouts(name):
+        g = r.geofence
+        kinds = [x.kind for x in g.roads]
+        assert kinds.count(RoadKind.RING) == len(g.osm_way_ids)
+        arms = [x for x in g.roads if x.kind == RoadKind.ARM]
+        assert sorted((x.entry_name or "", x.exit_name or "") for x in arms) == sorted(
+            (a.entry_name or "", a.exit_name or "") for a in r.arms
+        )
+        for x in arms:  # an arm runs from the ring (inside the core) outwards
+            assert g.core.buffer(1e-6).covers(Point(x.line.coords[0]))
+        for x in g.roads:
+            if x.kind == RoadKind.ROAD:
+                assert x.line.intersects(g.border)
+        assert geofence_from_geojson(geofence_to_geojson(g)).roads == g.roads
+
+
+def test_osm_import_has_gates_on_service_road_arms():
+    """A truck joins Monaco's roundabout 212764300 from a service road (the emulator's routes do): it has a
+    gate of both roles there."""
+    g = next(r.geofence for r in osm_roundabouts("monaco") if r.geofence.geofence_id == "osm-212764300")
+    assert any("service" in x.name for x in g.entries) and any("service" in x.name for x in g.exits)
+
+
+def test_geojson_road_features_are_validated():
+    g = next(r.geofence for r in osm_roundabouts("liechtenstein"))
+    doc = geofence_to_geojson(g)
+    arm = next(f for f in doc["features"] if f["properties"]["role"] == "arm")
+    arm["properties"]["entry"] = arm["properties"]["exit"] = "no such gate"
+    with pytest.raises(GeofenceError, match="no such gate"):
+        geofence_from_geojson(doc)
+    arm["geometry"] = {"type": "Point", "coordinates": [7.5, 47.1]}
+    with pytest.raises(MalformedGeoJSONError, match="must be a LineString"):
+        geofence_from_geojson(doc)
+
+
 def test_osm_import_arms_are_followed_to_the_requested_length():
     fwd, _ = local_transformers(43.74, 7.42)
     rbs = roundabouts_from_osm(pipelines.DATA_DIR / "osm/monaco.osm.pbf", arm_length_m=40.0)
