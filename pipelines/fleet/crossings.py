@@ -19,6 +19,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+import numba
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
@@ -489,7 +490,7 @@ class GateTable:
 
 
 #: map-matching: one matched fix per this interval [s] (the 20 Hz frame interpolates 1 Hz GPS)
-_MATCH_DT_S = 0.5
+_MATCH_DT_S = 1.0
 #: roads closer than this share a node [m] (OSM ways meet at common nodes: distance 0 up to rounding)
 _TOUCH_M = 0.5
 #: cost of changing road between consecutive matched fixes (negative log-probability; emission is d²/2σ²)
@@ -532,6 +533,10 @@ class RoadModel:
     link_a: IntArray  # allowed changes of road (off the diagonal): from state, to state,
     link_b: IntArray
     link_at: tuple[shapely.Geometry, ...]  # and where the two roads meet (metric)
+    seg: FloatArray  # (segment, [x0, y0, dx, dy]) of all states' lines, grouped by state in state order
+    seg_start: IntArray  # first segment of each state
+    link_xy: FloatArray  # (point, 2) vertices of the link_at geometries, grouped by link
+    link_start: IntArray  # first point of each link
 
     @classmethod
     def build(cls, g: Geofence) -> RoadModel | None:
@@ -578,8 +583,31 @@ class RoadModel:
         cost[np.arange(n), np.arange(n)] = 0.0
         la, lb = np.nonzero(allowed)
         at = tuple(shapely.intersection(geoms[a_].buffer(_TOUCH_M), geoms[b_]) for a_, b_ in zip(la, lb, strict=True))
+        segs = []
+        for line in lines:
+            c = shapely.get_coordinates(line)  # a ring of several ways is a MultiLineString: drop the joins
+            parts = shapely.get_parts(line)
+            ends = np.cumsum([len(shapely.get_coordinates(q)) for q in parts])[:-1] - 1
+            ok = np.ones(len(c) - 1, dtype=bool)
+            ok[ends] = False
+            segs.append(np.c_[c[:-1], c[1:] - c[:-1]][ok])
+        link_pts = [shapely.get_coordinates(x) for x in at]
         return cls(
-            lat0, lon0, ky, kx, tuple(lines), kd, tuple(gate), cost, la.astype(np.int64), lb.astype(np.int64), at
+            lat0,
+            lon0,
+            ky,
+            kx,
+            tuple(lines),
+            kd,
+            tuple(gate),
+            cost,
+            la.astype(np.int64),
+            lb.astype(np.int64),
+            at,
+            np.concatenate(segs),
+            np.cumsum([0] + [len(x) for x in segs[:-1]]).astype(np.int64),
+            np.concatenate(link_pts) if link_pts else np.zeros((0, 2)),
+            np.cumsum([0] + [len(x) for x in link_pts[:-1]]).astype(np.int64),
         )
 
     def match(self, lat_deg: FloatArray, lon_deg: FloatArray, sigma_m: float) -> tuple[str | None, str | None] | None:
@@ -588,49 +616,35 @@ class RoadModel:
         went onto a road that is no arm, or the pass starts / ends on the ring)."""
         if lat_deg.size == 0:
             return None
-        pts = shapely.points(
-            (lon_deg - self.lon0_deg) * self.m_per_deg_lon, (lat_deg - self.lat0_deg) * self.m_per_deg_lat
-        )
-        d = np.stack([shapely.distance(line, pts) for line in self.lines], axis=1)
+        x = (lon_deg - self.lon0_deg) * self.m_per_deg_lon
+        y = (lat_deg - self.lat0_deg) * self.m_per_deg_lat
+        n = x.size
+        # distance of every fix to every segment, then to every state's line (the nearest of its segments)
+        x0, y0, dx, dy = self.seg.T
+        len2 = dx * dx + dy * dy
+        u = np.clip(((x[:, None] - x0) * dx + (y[:, None] - y0) * dy) / np.where(len2 > 0, len2, 1.0), 0.0, 1.0)
+        dseg = np.hypot(x0 + u * dx - x[:, None], y0 + u * dy - y[:, None])  # (fix, segment)
+        d = np.minimum.reduceat(dseg, self.seg_start, axis=1)  # (fix, state)
         # robust emission: a fix further than _EMIT_CAP σ from a road (past an arm's cut end, off the map) costs
         # the same on every road, so it does not drag the match onto a wrong road
         emit = 0.5 * (np.minimum(d, _EMIT_CAP * sigma_m) / sigma_m) ** 2
-        n, s = emit.shape
-        # direction: the track's motion (central difference) against each arm's direction at its nearest point
-        xy = shapely.get_coordinates(pts)
-        motion = xy[np.minimum(np.arange(n) + 1, n - 1)] - xy[np.maximum(np.arange(n) - 1, 0)]
-        moving = np.hypot(motion[:, 0], motion[:, 1]) >= _MOVING_M
+        # direction: the track's motion (central difference) against each arm's direction at its nearest segment
+        mx = x[np.minimum(np.arange(n) + 1, n - 1)] - x[np.maximum(np.arange(n) - 1, 0)]
+        my = y[np.minimum(np.arange(n) + 1, n - 1)] - y[np.maximum(np.arange(n) - 1, 0)]
+        moving = np.hypot(mx, my) >= _MOVING_M
+        seg_end = np.append(self.seg_start[1:], len(self.seg))
         for st in np.flatnonzero((self.kind == _INBOUND) | (self.kind == _OUTBOUND)):
-            line = self.lines[st]
-            pos = shapely.line_locate_point(line, pts)
-            ahead = shapely.get_coordinates(shapely.line_interpolate_point(line, pos + 1.0))
-            behind = shapely.get_coordinates(shapely.line_interpolate_point(line, pos - 1.0))
-            outward = np.einsum("ij,ij->i", motion, ahead - behind)  # > 0: moving away from the ring
-            wrong = outward < 0 if self.kind[st] == _OUTBOUND else outward > 0
+            k = self.seg_start[st] + np.argmin(dseg[:, self.seg_start[st] : seg_end[st]], axis=1)
+            outward = mx * dx[k] + my * dy[k]  # > 0: moving away from the ring (arms run from the ring outwards)
+            wrong = (outward < 0) if self.kind[st] == _OUTBOUND else (outward > 0)
             emit[:, st] += np.where(moving & wrong, _WRONG_WAY_COST, 0.0)
         # a change of road only where the two roads meet
-        near = (
-            np.stack([shapely.distance(g, pts) <= _LINK_REACH_M for g in self.link_at], axis=1)
-            if self.link_at
-            else None
-        )
-        back = np.zeros((n, s), dtype=np.int64)
-        acc = emit[0].copy()
-        cols = np.arange(s)
-        for k in range(1, n):
-            cost = self.cost
-            if near is not None:
-                far = ~near[k]
-                if far.any():
-                    cost = cost.copy()
-                    cost[self.link_a[far], self.link_b[far]] = np.inf
-            tot = acc[:, None] + cost
-            back[k] = np.argmin(tot, axis=0)
-            acc = tot[back[k], cols] + emit[k]
-        path = np.empty(n, dtype=np.int64)
-        path[-1] = int(np.argmin(acc))
-        for k in range(n - 1, 0, -1):
-            path[k - 1] = back[k, path[k]]
+        if self.link_a.size:
+            dl = np.hypot(self.link_xy[:, 0] - x[:, None], self.link_xy[:, 1] - y[:, None])
+            near = np.minimum.reduceat(dl, self.link_start, axis=1) <= _LINK_REACH_M
+        else:
+            near = np.zeros((n, 0), dtype=bool)
+        path = _viterbi(emit, self.link_a, self.link_b, near, _SWITCH_COST)
         on_ring = self.kind[path] == _RING
         if not on_ring.any():
             return None
@@ -639,6 +653,35 @@ class RoadModel:
         entry = self.gate[path[first - 1]] if first > 0 and self.kind[path[first - 1]] == _INBOUND else None
         exit_ = self.gate[path[last + 1]] if last + 1 < n and self.kind[path[last + 1]] == _OUTBOUND else None
         return entry, exit_
+
+
+@numba.njit(cache=True)
+def _viterbi(
+    emit: FloatArray, link_a: IntArray, link_b: IntArray, near: npt.NDArray[np.bool_], switch: float
+) -> IntArray:
+    """Least-cost state path: stay on a state for free, or take link ``l`` (``link_a[l]`` → ``link_b[l]``)
+    at step k for ``switch`` where ``near[k, l]``; ``emit[k, s]`` is the cost of state s at step k."""
+    n, s = emit.shape
+    back = np.empty((n, s), dtype=np.int64)
+    acc = emit[0].copy()
+    new = np.empty(s)
+    for k in range(1, n):
+        for j in range(s):
+            new[j] = acc[j]
+            back[k, j] = j
+        for m in range(link_a.size):
+            if near[k, m]:
+                c = acc[link_a[m]] + switch
+                if c < new[link_b[m]]:
+                    new[link_b[m]] = c
+                    back[k, link_b[m]] = link_a[m]
+        for j in range(s):
+            acc[j] = new[j] + emit[k, j]
+    path = np.empty(n, dtype=np.int64)
+    path[n - 1] = np.argmin(acc)
+    for k in range(n - 1, 0, -1):
+        path[k - 1] = back[k, path[k]]
+    return path
 
 
 def _outermost(seg: shapely.LineString, border: shapely.Geometry) -> float:
