@@ -127,6 +127,7 @@ class GeofenceIndex:
     min_core_s: float = 2.0
     road_models: tuple[RoadModel | None, ...] = ()
     match_sigma_m: float = 5.0
+    border_rings: tuple[FloatArray, ...] = ()  # exterior (lon, lat) of each border, for the border times
 
     def match(
         self,
@@ -389,17 +390,19 @@ class GeofenceIndex:
         t_in, t_out = t[i_in].astype(float), t[i_out].astype(float)
         for r in range(i_in.size):
             border = self.geofences[run_g[r]].border
+            ring = self.border_rings[run_g[r]]
             for inside, step, out in ((int(i_in[r]), -1, t_in), (int(i_out[r]), 1, t_out)):
                 pos, k = int(np.searchsorted(finite, inside)), inside
                 while 0 <= pos + step < finite.size:
                     j = int(finite[pos + step])
-                    if abs(t[j] - t[inside]) > self.max_gap_s or shapely.intersects_xy(border, lon[j], lat[j]):
-                        break  # too far back in time, or into another pass through this border
-                    seg = shapely.LineString([(lon[k], lat[k]), (lon[j], lat[j])])  # from the inner end outwards
-                    if seg.length > 0:
-                        if not seg.intersects(border):
-                            break
-                        out[r] = t[k] + _outermost(seg, border) * (t[j] - t[k])
+                    if abs(t[j] - t[inside]) > self.max_gap_s:
+                        break  # too far back in time
+                    if lon[j] != lon[k] or lat[j] != lat[k]:
+                        # the last point where the segment from the inner fix outwards meets the border
+                        u = _last_border_hit(lon[k], lat[k], lon[j], lat[j], ring)
+                        if u < 0 or shapely.intersects_xy(border, lon[j], lat[j]):
+                            break  # no crossing on it, or into another pass through this border
+                        out[r] = t[k] + u * (t[j] - t[k])
                     k, pos = j, pos + step
         return t_in, t_out
 
@@ -618,33 +621,19 @@ class RoadModel:
             return None
         x = (lon_deg - self.lon0_deg) * self.m_per_deg_lon
         y = (lat_deg - self.lat0_deg) * self.m_per_deg_lat
+        path = _match_path(
+            x,
+            y,
+            self.seg,
+            self.seg_start,
+            self.kind,
+            self.link_a,
+            self.link_b,
+            self.link_xy,
+            self.link_start,
+            sigma_m,
+        )
         n = x.size
-        # distance of every fix to every segment, then to every state's line (the nearest of its segments)
-        x0, y0, dx, dy = self.seg.T
-        len2 = dx * dx + dy * dy
-        u = np.clip(((x[:, None] - x0) * dx + (y[:, None] - y0) * dy) / np.where(len2 > 0, len2, 1.0), 0.0, 1.0)
-        dseg = np.hypot(x0 + u * dx - x[:, None], y0 + u * dy - y[:, None])  # (fix, segment)
-        d = np.minimum.reduceat(dseg, self.seg_start, axis=1)  # (fix, state)
-        # robust emission: a fix further than _EMIT_CAP σ from a road (past an arm's cut end, off the map) costs
-        # the same on every road, so it does not drag the match onto a wrong road
-        emit = 0.5 * (np.minimum(d, _EMIT_CAP * sigma_m) / sigma_m) ** 2
-        # direction: the track's motion (central difference) against each arm's direction at its nearest segment
-        mx = x[np.minimum(np.arange(n) + 1, n - 1)] - x[np.maximum(np.arange(n) - 1, 0)]
-        my = y[np.minimum(np.arange(n) + 1, n - 1)] - y[np.maximum(np.arange(n) - 1, 0)]
-        moving = np.hypot(mx, my) >= _MOVING_M
-        seg_end = np.append(self.seg_start[1:], len(self.seg))
-        for st in np.flatnonzero((self.kind == _INBOUND) | (self.kind == _OUTBOUND)):
-            k = self.seg_start[st] + np.argmin(dseg[:, self.seg_start[st] : seg_end[st]], axis=1)
-            outward = mx * dx[k] + my * dy[k]  # > 0: moving away from the ring (arms run from the ring outwards)
-            wrong = (outward < 0) if self.kind[st] == _OUTBOUND else (outward > 0)
-            emit[:, st] += np.where(moving & wrong, _WRONG_WAY_COST, 0.0)
-        # a change of road only where the two roads meet
-        if self.link_a.size:
-            dl = np.hypot(self.link_xy[:, 0] - x[:, None], self.link_xy[:, 1] - y[:, None])
-            near = np.minimum.reduceat(dl, self.link_start, axis=1) <= _LINK_REACH_M
-        else:
-            near = np.zeros((n, 0), dtype=bool)
-        path = _viterbi(emit, self.link_a, self.link_b, near, _SWITCH_COST)
         on_ring = self.kind[path] == _RING
         if not on_ring.any():
             return None
@@ -656,12 +645,56 @@ class RoadModel:
 
 
 @numba.njit(cache=True)
-def _viterbi(
-    emit: FloatArray, link_a: IntArray, link_b: IntArray, near: npt.NDArray[np.bool_], switch: float
+def _match_path(
+    x: FloatArray,
+    y: FloatArray,
+    seg: FloatArray,
+    seg_start: IntArray,
+    kind: IntArray,
+    link_a: IntArray,
+    link_b: IntArray,
+    link_xy: FloatArray,
+    link_start: IntArray,
+    sigma_m: float,
 ) -> IntArray:
-    """Least-cost state path: stay on a state for free, or take link ``l`` (``link_a[l]`` → ``link_b[l]``)
-    at step k for ``switch`` where ``near[k, l]``; ``emit[k, s]`` is the cost of state s at step k."""
-    n, s = emit.shape
+    """The least-cost state path of fixes (x, y) [m] through a :class:`RoadModel` (see there): emission
+    min(d, cap σ)²/2σ² plus the wrong-way cost on arms, free stays, links at the switch cost where the fix is
+    within reach of where the two roads meet."""
+    n, s, n_seg, n_link = x.size, seg_start.size, seg.shape[0], link_a.size
+    cap = _EMIT_CAP * sigma_m
+    emit = np.empty((n, s))
+    near = np.zeros((n, n_link), dtype=np.bool_)
+    for k in range(n):
+        ka, kb = max(k - 1, 0), min(k + 1, n - 1)
+        mx, my = x[kb] - x[ka], y[kb] - y[ka]
+        moving = mx * mx + my * my >= _MOVING_M * _MOVING_M
+        for st in range(s):
+            end = seg_start[st + 1] if st + 1 < s else n_seg
+            best, best_i = np.inf, seg_start[st]
+            for i in range(seg_start[st], end):
+                x0, y0, dx, dy = seg[i, 0], seg[i, 1], seg[i, 2], seg[i, 3]
+                len2 = dx * dx + dy * dy
+                u = ((x[k] - x0) * dx + (y[k] - y0) * dy) / len2 if len2 > 0 else 0.0
+                u = min(max(u, 0.0), 1.0)
+                ex, ey = x0 + u * dx - x[k], y0 + u * dy - y[k]
+                d2 = ex * ex + ey * ey
+                if d2 < best:
+                    best, best_i = d2, i
+            d = min(np.sqrt(best), cap)
+            e = 0.5 * (d / sigma_m) ** 2
+            if moving and (kind[st] == _INBOUND or kind[st] == _OUTBOUND):
+                outward = mx * seg[best_i, 2] + my * seg[best_i, 3]  # > 0: away from the ring
+                if (kind[st] == _OUTBOUND and outward < 0) or (kind[st] == _INBOUND and outward > 0):
+                    e += _WRONG_WAY_COST
+            emit[k, st] = e
+        for m in range(n_link):
+            end = link_start[m + 1] if m + 1 < n_link else link_xy.shape[0]
+            for i in range(link_start[m], end):
+                ex, ey = link_xy[i, 0] - x[k], link_xy[i, 1] - y[k]
+                if ex * ex + ey * ey <= _LINK_REACH_M * _LINK_REACH_M:
+                    near[k, m] = True
+                    break
+    # Viterbi over stays and links
     back = np.empty((n, s), dtype=np.int64)
     acc = emit[0].copy()
     new = np.empty(s)
@@ -669,9 +702,9 @@ def _viterbi(
         for j in range(s):
             new[j] = acc[j]
             back[k, j] = j
-        for m in range(link_a.size):
+        for m in range(n_link):
             if near[k, m]:
-                c = acc[link_a[m]] + switch
+                c = acc[link_a[m]] + _SWITCH_COST
                 if c < new[link_b[m]]:
                     new[link_b[m]] = c
                     back[k, link_b[m]] = link_a[m]
@@ -684,13 +717,23 @@ def _viterbi(
     return path
 
 
-def _outermost(seg: shapely.LineString, border: shapely.Geometry) -> float:
-    """Fraction along ``seg`` (from its first point) of the last point where it touches ``border``."""
-    hit = seg.intersection(border)
-    pts = shapely.get_coordinates(hit)
-    if pts.size == 0:
-        return 0.0
-    return float(np.max(shapely.line_locate_point(seg, shapely.points(pts)))) / seg.length
+@numba.njit(cache=True)
+def _last_border_hit(x0: float, y0: float, x1: float, y1: float, ring: FloatArray) -> float:
+    """Largest fraction u ∈ [0, 1] along (x0, y0) → (x1, y1) where the segment meets the closed polyline
+    ``ring`` (n, 2); −1 if it does not. Affine-invariant, so lon/lat [deg] serve as well as metres."""
+    dx, dy = x1 - x0, y1 - y0
+    best = -1.0
+    for i in range(ring.shape[0] - 1):
+        ax, ay = ring[i, 0], ring[i, 1]
+        bx, by = ring[i + 1, 0] - ax, ring[i + 1, 1] - ay
+        den = dx * by - dy * bx
+        if den == 0.0:
+            continue  # parallel (a segment along the edge meets it at a vertex of a neighbouring edge)
+        u = ((ax - x0) * by - (ay - y0) * bx) / den
+        v = ((ax - x0) * dy - (ay - y0) * dx) / den
+        if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0 and u > best:
+            best = u
+    return best
 
 
 def _stride(t: FloatArray, dt_s: float) -> int:
@@ -815,6 +858,7 @@ def build_index(
         float(min_core_s),
         tuple(RoadModel.build(g) for g in gfs),
         float(match_sigma_m),
+        tuple(np.ascontiguousarray(shapely.get_coordinates(g.border.exterior)) for g in gfs),
     )
 
 
