@@ -179,8 +179,8 @@ class GeofenceIndex:
                 f"t_s, lat_deg, lon_deg must be 1-D of equal length, got shapes {t.shape}, {lat.shape}, {lon.shape}"
             )
         if t.size > 1 and np.any(np.diff(t) < 0):
-            k = int(np.argmax(np.diff(t) < 0))
-            raise CrossingInputError(f"t_s must be non-decreasing, but t_s[{k + 1}] = {t[k + 1]} < t_s[{k}] = {t[k]}")
+            b = int(np.argmax(np.diff(t) < 0))
+            raise CrossingInputError(f"t_s must be non-decreasing, but t_s[{b + 1}] = {t[b + 1]} < t_s[{b}] = {t[b]}")
         meta = dict(meta or {})
         fix, g_idx = self._inside_pairs(t, lat, lon)
         if fix.size == 0:
@@ -616,7 +616,7 @@ class RoadModel:
     def match(self, lat_deg: FloatArray, lon_deg: FloatArray, sigma_m: float) -> tuple[str | None, str | None] | None:
         """Map-match fixes (in time order) with Viterbi; None if the matched track never uses the ring, else
         the gate names of the arm it joined the ring from and the arm it left on (None where it came from or
-        went onto a road that is no arm, or the pass starts / ends on the ring)."""
+        went onto a road that is no arm)."""
         if lat_deg.size == 0:
             return None
         x = (lon_deg - self.lon0_deg) * self.m_per_deg_lon
@@ -641,7 +641,21 @@ class RoadModel:
         last = n - 1 - int(np.argmax(on_ring[::-1]))
         entry = self.gate[path[first - 1]] if first > 0 and self.kind[path[first - 1]] == _INBOUND else None
         exit_ = self.gate[path[last + 1]] if last + 1 < n and self.kind[path[last + 1]] == _OUTBOUND else None
+        # a track that starts (ends) on the ring — the logger started (stopped) there — came from (left on)
+        # the arm whose ring node is nearest its first (last) fix
+        if first == 0:
+            entry = self._arm_at(_INBOUND, x[0], y[0])
+        if last == n - 1:
+            exit_ = self._arm_at(_OUTBOUND, x[-1], y[-1])
         return entry, exit_
+
+    def _arm_at(self, kind: int, x: float, y: float) -> str | None:
+        """Gate of the ``kind`` arm whose ring end (its line's first point) is nearest (x, y) [m]."""
+        st = np.flatnonzero(self.kind == kind)
+        if st.size == 0:
+            return None
+        start = self.seg[self.seg_start[st], :2]
+        return self.gate[int(st[np.argmin(np.hypot(start[:, 0] - x, start[:, 1] - y))])]
 
 
 @numba.njit(cache=True)
