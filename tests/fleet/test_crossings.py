@@ -255,6 +255,15 @@ def test_matched_arm_a_side_road_joining_an_arm_inside_the_border():
     pd.testing.assert_frame_equal(find_crossings(t, lat, lon, [back]), find_crossings(t, lat, lon, [g]))
 
 
+def test_matched_arm_a_track_ending_on_the_ring_left_on_the_arm_nearest_its_last_fix():
+    """The logger stops on the ring just before exit E's ring node (a depot right off the roundabout): the
+    pass is incomplete and its exit is the outbound arm whose ring node is nearest the last fix."""
+    a = np.linspace(np.pi, 2 * np.pi - 0.2, 12)
+    t, lat, lon = _polyline_track([(-150, 0), (-6, 0), *zip(6 * np.cos(a), 6 * np.sin(a), strict=True)], 4.0)
+    df = find_crossings(t, lat, lon, [_roads_geofence()])
+    assert list(zip(df.entry_gate, df.exit_gate, df.complete, strict=True)) == [("W", "E", False)]
+
+
 def test_border_times_on_the_segments_between_fixes():
     """Fixes 10 m apart at 1 Hz from x = −205: the border (x = ±50) is crossed half-way between two fixes,
     at t = 15.5 s and 25.5 s; the first and last fixes inside are at 16 s and 25 s."""
