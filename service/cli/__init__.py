@@ -14,6 +14,7 @@ module                         commands
 :mod:`service.cli.replay`      ``replay``
 :mod:`service.cli.fleet`       ``simulate-fleet``
 :mod:`service.cli.pipeline`    ``pipeline run|show``
+:mod:`service.cli.report`      ``report`` (driver / truck / fleet report, ranking)
 :mod:`service.cli.can`         ``import-can``, ``redecode``
 :mod:`service.cli.lifecycle`   ``lifecycle purge|restore``
 :mod:`service.cli.geofences`   ``geofences import-osm|propose|list``
@@ -28,10 +29,22 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from service.cli import admin, can, drivermodel, fleet, geofences, lifecycle, maps, pipeline, replay, serve
+from service.cli import (
+    admin,
+    can,
+    drivermodel,
+    fleet,
+    geofences,
+    lifecycle,
+    maps,
+    pipeline,
+    replay,
+    report,
+    serve,
+)
 
 #: the command groups, in the order of ``haulwise --help``
-GROUPS = (serve, admin, replay, fleet, pipeline, can, lifecycle, geofences, maps, drivermodel)
+GROUPS = (serve, admin, replay, fleet, pipeline, report, can, lifecycle, geofences, maps, drivermodel)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -52,3 +52,16 @@ def test_gps_only_trip_is_not_measured_in_pipeline_show_and_the_report(client, f
         f"/v1/drivers/{fleet.driver_id}/report", params={"include_assumed_mass": "true"}, headers=h
     ).json()["figures"]
     assert with_assumed["mass"]["status"] == "assumed" and with_assumed["tonne_km"]["status"] == "assumed"
+    # the CLI report renders the same figures in manager units
+    capsys.readouterr()
+    assert main(["report", "--fleet", str(fleet.fleet_id), "--driver", str(fleet.driver_id)]) == 0
+    out = capsys.readouterr().out
+    assert "fuel consumption: not measured" in out and "cruise control: not measured" in out
+    assert "cruise: not measured" in out  # the score's sub-score left out, said so
+    assert "mean gross mass: not measured" in out
+    assert main(["report", "--fleet", str(fleet.fleet_id), "--ranking"]) == 0
+    line = capsys.readouterr().out.splitlines()[0]
+    assert "adjusted not measured" in line and "cruise not measured" in line
+    assert main(["report", "--fleet", str(fleet.fleet_id), "--ranking", "--format", "csv"]) == 0
+    rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert rows[0]["l_per_100km [L/100 km]"] == "not measured"
