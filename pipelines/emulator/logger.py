@@ -183,8 +183,10 @@ def log_trip(
     for sig, col in (("clutch_switch", "clutch_open"), ("brake_switch", "brake"), ("cruise_active", "cruise")):
         t = grid(rate[sig])
         out[sig] = (t, prev(t, col).round())
-    # FMS CCVS1 PTO governor state (SPN 976): 5 "set" while the discharge compressor runs, else 0 "off"
-    t = grid(rate["pto_state"])
+    # FMS CCVS1 PTO governor state (SPN 976): 5 "set" while the discharge compressor runs, else 0 "off"; on an
+    # exact 10 Hz grid, drawing nothing from ``rng`` (every other signal's noise stays as it was before the PTO
+    # signal existed)
+    t = np.arange(int(np.floor(T * rate["pto_state"])) + 1) / rate["pto_state"]
     out["pto_state"] = (t, np.where(prev(t, "pto") > 0.5, 5.0, 0.0))
     t = grid(rate["engine_torque"])
     te = lin(t, "engine_torque_nm")
