@@ -9,6 +9,8 @@ import json
 import sys
 from typing import Any
 
+from service.cli.common import db_id, time_value
+
 #: report figures printed in text form: key, label, scale, digits, unit
 TEXT_FIGURES = (
     ("distance_km", "distance", 1.0, 0, "km"),
@@ -66,14 +68,15 @@ def _print_report(doc: dict[str, Any]) -> None:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from service.admin.service import fleet as fleet_of
-    from service.db import get_engine, session_scope
+    from service.cli.common import get_engine
+    from service.db import session_scope
     from service.deps import User
     from service.models import Role
-    from service.params import parse_time
+    from service.params import check_period, parse_time
     from service.reports import service as svc
     from service.tables import export
 
-    from_s, to_s = parse_time(args.from_, "from"), parse_time(args.to, "to")
+    from_s, to_s = check_period(parse_time(args.from_, "--from"), parse_time(args.to, "--to"), "--from", "--to")
     with session_scope(get_engine(), write=False) as session:
         fid = fleet_of(session, args.fleet).id
         user = User(0, Role.ADMIN, fid)
@@ -110,11 +113,11 @@ def register(sub: Any) -> None:
     s = sub.add_parser("report", help="a driver, truck or fleet report, or the ranking, in manager units")
     s.add_argument("--fleet", required=True, help="fleet id or name")
     who = s.add_mutually_exclusive_group()
-    who.add_argument("--driver", type=int, help="driver id (default: the fleet report)")
-    who.add_argument("--truck", type=int, help="truck id")
+    who.add_argument("--driver", type=db_id, help="driver id (default: the fleet report)")
+    who.add_argument("--truck", type=db_id, help="truck id")
     who.add_argument("--ranking", action="store_true", help="the fleet's ranking instead of a report")
-    s.add_argument("--from", dest="from_", help="period start, epoch s or ISO 8601")
-    s.add_argument("--to", help="period end, epoch s or ISO 8601")
+    s.add_argument("--from", dest="from_", type=time_value, help="period start, epoch s or ISO 8601")
+    s.add_argument("--to", type=time_value, help="period end, epoch s or ISO 8601")
     s.add_argument("--sort", choices=["adjusted_fuel", "score"], default="adjusted_fuel")
     s.add_argument("--include-assumed-mass", action="store_true", help="include nominal masses (marked assumed)")
     s.add_argument("--format", choices=["text", "json", "csv", "xlsx"], default="text")

@@ -105,6 +105,9 @@ def tiny_trip_csv(path: Path, t0: float, n: int = 400) -> Path:
         (["geofences", "propose", "--fleet", "1", "--eps-m", "-3"], ["--eps-m"]),
         (["geofences", "import-osm", "x.osm.pbf"], ["--fleet", "required"]),
         (["whatif", "--driver", "x", "--framework", "coop"], ["--framework", "coop"]),
+        (["report", "--fleet", "1", "--format", "pdf"], ["--format", "pdf"]),
+        (["report", "--fleet", "1", "--driver", "abc"], ["--driver", "abc"]),
+        (["report", "--fleet", "1", "--from", "last week"], ["--from", "last week"]),
         (["nonsense"], ["invalid choice", "nonsense"]),
         (["admin"], ["required", "COMMAND"]),
     ],
@@ -286,6 +289,9 @@ def cli_db(env_settings: Any, fleet: FleetFixture) -> FleetFixture:
         (["geofences", "list", "--fleet", "NOPE"], ["fleet", "NOPE", "not found"]),
         (["drivermodel", "fit", "--driver", "Nobody"], ["Nobody", "not found"]),
         (["whatif", "--driver", "Nobody"], ["Nobody"]),
+        (["report", "--fleet", "NOPE"], ["fleet", "NOPE", "not found"]),
+        (["report", "--fleet", "Acme Haulage", "--driver", "999999"], ["999999", "not found"]),
+        (["report", "--fleet", "Acme Haulage", "--truck", "999999"], ["999999", "not found"]),
     ],
 )
 def test_unknown_ids_and_names(capsys: Any, cli_db: FleetFixture, argv: list[str], words: list[str]) -> None:
@@ -293,7 +299,9 @@ def test_unknown_ids_and_names(capsys: Any, cli_db: FleetFixture, argv: list[str
     one_line(rc, err, *words)
 
 
-@pytest.mark.parametrize("command", [["pipeline", "run"], ["fit", "maps", "--truck", "HW-01"]])
+@pytest.mark.parametrize(
+    "command", [["pipeline", "run"], ["fit", "maps", "--truck", "HW-01"], ["report", "--fleet", "Acme Haulage"]]
+)
 def test_backwards_range_names_both_bounds(capsys: Any, cli_db: FleetFixture, command: list[str]) -> None:
     rc, _o, err = run(capsys, *command, "--from", "2016-09-06", "--to", "2016-09-05")
     one_line(rc, err, "backwards", "--from", "--to", "2016-09-06", "2016-09-05", "swap")
