@@ -70,12 +70,30 @@ DASHBOARD_HEADERS: dict[str, str] = {
 }
 
 
+def dashboard_headers(tile_url: str = "") -> dict[str, str]:
+    """:data:`DASHBOARD_HEADERS` with the basemap tile server's origin (the ``map_tile_url`` setting) allowed as
+    an image source, so the trip map's tiles load and nothing else does."""
+    import re
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(tile_url) if tile_url else None
+    if parts is None or parts.scheme not in ("http", "https") or not parts.netloc:
+        return dict(DASHBOARD_HEADERS)
+    host = re.sub(r"^\{s\}\.", "*.", parts.netloc)  # {s}.tile.example.org: any subdomain
+    if "{" in host or " " in host or ";" in host:
+        return dict(DASHBOARD_HEADERS)
+    origin = f"{parts.scheme}://{host}"
+    csp = DASHBOARD_HEADERS["Content-Security-Policy"].replace("img-src 'self'", f"img-src 'self' {origin}")
+    return {**DASHBOARD_HEADERS, "Content-Security-Policy": csp}
+
+
 class SecurityHeadersMiddleware:
     """``X-Content-Type-Options: nosniff`` on every response; the dashboard's CSP and framing headers on
     ``/dashboard`` responses (pure ASGI, like :class:`MetricsMiddleware`)."""
 
-    def __init__(self, app: Any) -> None:
+    def __init__(self, app: Any, tile_url: str = "") -> None:
         self.app = app
+        self.dashboard_raw = [(k.lower().encode(), v.encode()) for k, v in dashboard_headers(tile_url).items()]
 
     async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
         if scope["type"] != "http":
@@ -83,7 +101,7 @@ class SecurityHeadersMiddleware:
             return
         path = scope.get("path", "")
         dashboard = path == "/dashboard" or path.startswith("/dashboard/")
-        extra_raw = _DASHBOARD_RAW if dashboard else _NOSNIFF_RAW
+        extra_raw = self.dashboard_raw if dashboard else _NOSNIFF_RAW
 
         async def _send(msg: dict[str, Any]) -> None:
             if msg["type"] == "http.response.start":
@@ -95,7 +113,6 @@ class SecurityHeadersMiddleware:
         await self.app(scope, receive, _send)
 
 
-_DASHBOARD_RAW = [(k.lower().encode(), v.encode()) for k, v in DASHBOARD_HEADERS.items()]
 _NOSNIFF_RAW = [(b"x-content-type-options", b"nosniff")]
 
 
@@ -231,6 +248,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         dashboard_router,
     ):
         app.include_router(r)
-    app.add_middleware(SecurityHeadersMiddleware)
+    app.add_middleware(SecurityHeadersMiddleware, tile_url=settings.map_tile_url)
     app.add_middleware(MetricsMiddleware)
     return app

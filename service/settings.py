@@ -93,7 +93,17 @@ class Settings(BaseSettings):
         description="raw sample blocks of closed, archived "
         "trips older than this are purged by `haulwise lifecycle purge`",
     )
-    trip_timezone: str = Field(default="UTC", description="time zone for trip codes YYYY.MM.DD-t")
+    trip_timezone: str = Field(
+        default="UTC", description="the fleet's time zone: trip codes YYYY.MM.DD-t and local times on the trip page"
+    )
+    map_tile_url: str = Field(
+        default="https://tile.openstreetmap.org/{z}/{x}/{y}.png",
+        description="basemap tile URL template of the dashboard's trip map ({z}/{x}/{y}); empty = no tiles "
+        "(the track, events and the fleet's imported roundabouts/geofences still draw)",
+    )
+    map_tile_attribution: str = Field(
+        default="© OpenStreetMap contributors", description="attribution shown on the trip map with the tiles"
+    )
 
     @field_validator("sqlite_synchronous")
     @classmethod

@@ -22,7 +22,10 @@ MEDIA_TYPES = {
     ".js": "text/javascript; charset=utf-8",
     ".css": "text/css; charset=utf-8",
     ".svg": "image/svg+xml",
+    ".txt": "text/plain; charset=utf-8",
 }
+#: third-party files vendored unmodified (Leaflet for the trip map; version and licence in the folder)
+VENDOR_DIR = STATIC_DIR / "vendor"
 
 #: a static file's name: letters, digits, '_', '-' and a single extension
 SAFE_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}\.[a-z]{1,8}")
@@ -61,4 +64,19 @@ def static_file(name: str) -> FileResponse:
     path = (STATIC_DIR / name).resolve()
     if path.parent != STATIC_DIR or not path.is_file() or path.suffix not in MEDIA_TYPES:
         raise NotFound(f"dashboard file {echo(name)} not found")
+    return FileResponse(path, media_type=MEDIA_TYPES[path.suffix], headers={"Cache-Control": "no-cache"})
+
+
+@router.get(
+    "/dashboard/static/vendor/{package}/{name}",
+    summary="A vendored third-party file of the dashboard (Leaflet)",
+    response_class=FileResponse,
+    responses=file_response(*sorted(set(MEDIA_TYPES.values())), description="the file"),
+)
+def vendor_file(package: str, name: str) -> FileResponse:
+    if not (SAFE_NAME.fullmatch(name) and re.fullmatch(r"[a-z0-9-]{1,32}", package)):
+        raise NotFound(f"dashboard file {echo(package)}/{echo(name)} not found")
+    path = (VENDOR_DIR / package / name).resolve()
+    if path.parent.parent != VENDOR_DIR or not path.is_file() or path.suffix not in MEDIA_TYPES:
+        raise NotFound(f"dashboard file {echo(package)}/{echo(name)} not found")
     return FileResponse(path, media_type=MEDIA_TYPES[path.suffix], headers={"Cache-Control": "no-cache"})

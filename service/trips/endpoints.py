@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 
 from service.deps import Reader, SessionDep
@@ -13,7 +13,7 @@ from service.params import Id, Offset, Ref, parse_time
 from service.schemas import also_as
 from service.tables import XLSX_MEDIA_TYPE, export
 from service.trips import service as svc
-from service.trips.schemas import SamplesPublic, TripPublic
+from service.trips.schemas import SamplesPublic, TrackPublic, TripPublic
 
 router = APIRouter(prefix="/v1/trips", tags=["trips"])
 
@@ -94,3 +94,28 @@ def get_samples(
             headers={"Content-Disposition": f'attachment; filename="trip-{trip_id}.csv"'},
         )
     return svc.trip_samples(session, user, trip_id, signals, from_s, to_s)
+
+
+@router.get(
+    "/{trip_id}/track",
+    response_model=TrackPublic,
+    summary="A trip downsampled for display: track, speed (wheel, else GPS) and pedal by LTTB, harsh events, "
+    "driver, truck, local times",
+)
+def get_track(
+    trip_id: Id,
+    request: Request,
+    session: SessionDep,
+    user: Reader,
+    max_points: Annotated[int, Query(ge=10, le=20000, description="points per series at most")] = 1500,
+) -> TrackPublic:
+    s = request.app.state.settings
+    return svc.trip_track(
+        session,
+        user,
+        trip_id,
+        max_points,
+        time_zone=s.trip_timezone,
+        tile_url=s.map_tile_url,
+        attribution=s.map_tile_attribution,
+    )

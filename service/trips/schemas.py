@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 
 from service.models import TripStatus
@@ -36,3 +38,55 @@ class SignalSamples(PublicModel):
 class SamplesPublic(PublicModel):
     trip_id: int
     signals: dict[str, SignalSamples]
+
+
+class TrackSeries(PublicModel):
+    t: list[float] = Field(description="timestamps, epoch s")
+    v: list[float] = Field(description="values in the stated unit")
+
+
+class TrackPoints(PublicModel):
+    t: list[float] = Field(description="timestamps, epoch s")
+    lat: list[float] = Field(description="WGS84 latitude [deg]")
+    lon: list[float] = Field(description="WGS84 longitude [deg]")
+
+
+class TrackEvent(PublicModel):
+    kind: Literal["harsh_accel", "harsh_brake"]
+    t_s: float = Field(description="time of the peak, epoch s")
+    duration_s: float
+    peak_mps2: float = Field(description="peak longitudinal acceleration [m/s²] (negative when braking)")
+    lat_deg: float | None = Field(description="position at the peak (GPS interpolated); null without GPS")
+    lon_deg: float | None
+
+
+class MapSettings(PublicModel):
+    tile_url: str | None = Field(description="basemap tile URL template ({z}/{x}/{y}); null: no tiles")
+    attribution: str | None
+
+
+class TrackPublic(PublicModel):
+    """A trip downsampled for display: the GPS track, speed and pedal by LTTB, harsh events located on the
+    track, who drove which truck and the local start/end times (the dashboard's trip page)."""
+
+    trip_id: int
+    code: str
+    driver_id: int | None
+    driver: str | None = Field(description="driver name")
+    truck_id: int
+    truck: str = Field(description="truck registration")
+    time_zone: str = Field(description="the fleet's time zone (IANA)")
+    start_local: str = Field(description="first sample, ISO 8601 in the fleet's time zone")
+    end_local: str = Field(description="last sample, ISO 8601 in the fleet's time zone")
+    duration_s: float
+    max_points: int
+    n_raw: dict[str, int] = Field(description="raw sample count per signal before downsampling")
+    track: TrackPoints
+    speed_source: Literal["wheel_speed", "gps_speed"] | None = Field(
+        description="wheel speed where the truck logs it, else GPS speed; null: no speed signal"
+    )
+    speed_kmh: TrackSeries
+    accel_pedal_pct: TrackSeries | None = Field(description="accelerator pedal [%]; null: not measured")
+    harsh_events: list[TrackEvent]
+    harsh_thresholds: dict[str, float] = Field(description="accel_mps2, brake_mps2, min_duration_s (as the reports)")
+    map: MapSettings

@@ -8,17 +8,31 @@ from __future__ import annotations
 
 import datetime as dt
 import io
+from typing import Literal
+from zoneinfo import ZoneInfo
 
+import numpy as np
 from sqlalchemy.orm import Session
 
+from pipelines.fleet.report_aggregates import HARSH_ACCEL_MPS2, HARSH_BRAKE_MPS2
 from pipelines.signals import SIGNALS
+from pipelines.trip.track import harsh_events, lttb, lttb_track
 from pipelines.tripdata import RawTrip, SignalSeries, write_long_csv
 from service.admin import repository as admin_repo
 from service.deps import User, check_fleet
 from service.errors import Unprocessable, echo
 from service.models import Trip, TripStatus
 from service.trips import repository as repo
-from service.trips.schemas import SamplesPublic, SignalSamples, TripPublic
+from service.trips.schemas import (
+    MapSettings,
+    SamplesPublic,
+    SignalSamples,
+    TrackEvent,
+    TrackPoints,
+    TrackPublic,
+    TrackSeries,
+    TripPublic,
+)
 
 
 def trip_public(t: Trip) -> TripPublic:
@@ -145,3 +159,98 @@ def trip_samples_csv(
     buf = io.StringIO()
     write_long_csv(RawTrip(data), buf)
     return buf.getvalue()
+
+
+#: harsh events on the trip page use the reports' thresholds (pipelines/fleet/report_aggregates.py)
+HARSH_MIN_DURATION_S = 0.5
+TRACK_SIGNALS = ("latitude", "longitude", "wheel_speed", "gps_speed", "accel_pedal")
+
+
+def _r(x: np.ndarray, digits: int) -> list[float]:
+    return [float(v) for v in np.round(np.asarray(x, float), digits)]
+
+
+def trip_track(
+    session: Session,
+    user: User,
+    trip_id: int,
+    max_points: int,
+    *,
+    time_zone: str = "UTC",
+    tile_url: str | None = None,
+    attribution: str | None = None,
+) -> TrackPublic:
+    """The trip downsampled for display: at most ``max_points`` track points (LTTB in the metric plane) and as
+    many speed and pedal samples (LTTB on the series), harsh events from the full-rate speed, located on the
+    GPS track; speed from wheel speed where logged, else GPS speed (a GPS-only trip has a speed)."""
+    trip = authorised_trip(session, user, trip_id)
+    data = repo.read_samples(session, trip.id, list(TRACK_SIGNALS))
+    n_raw = {k: len(v) for k, v in data.items()}
+    lat_s, lon_s = data.get("latitude"), data.get("longitude")
+    if lat_s is not None and lon_s is not None and len(lat_s) and len(lon_s):
+        # latitude and longitude are logged together; align on the latitude timestamps
+        t_gps = lat_s.t_s
+        lat = lat_s.values
+        lon = np.interp(t_gps, lon_s.t_s, lon_s.values) if len(lon_s) != len(lat_s) else lon_s.values
+    else:
+        t_gps = lat = lon = np.empty(0)
+    ti = lttb_track(lat, lon, max_points)
+    track = TrackPoints(t=_r(t_gps[ti], 2), lat=_r(lat[ti], 6), lon=_r(lon[ti], 6))
+
+    ws, gs = data.get("wheel_speed"), data.get("gps_speed")
+    source: Literal["wheel_speed", "gps_speed"] | None
+    if ws is not None and len(ws) and np.isfinite(ws.values).any():
+        # the wire unit of wheel_speed is km/h, of gps_speed m/s (pipelines/signals.py)
+        source, sp_t, sp_kmh = "wheel_speed", ws.t_s, ws.values
+    elif gs is not None and len(gs) and np.isfinite(gs.values).any():
+        source, sp_t, sp_kmh = "gps_speed", gs.t_s, gs.values * 3.6
+    else:
+        source, sp_t, sp_kmh = None, np.empty(0), np.empty(0)
+    si = lttb(sp_t, sp_kmh, max_points)
+    pedal = None
+    pd = data.get("accel_pedal")
+    if pd is not None and len(pd) and np.isfinite(pd.values).any():
+        pi = lttb(pd.t_s, pd.values, max_points)
+        pedal = TrackSeries(t=_r(pd.t_s[pi], 2), v=_r(pd.values[pi], 1))
+
+    events = []
+    for ev in harsh_events(sp_t, sp_kmh / 3.6, HARSH_ACCEL_MPS2, HARSH_BRAKE_MPS2, HARSH_MIN_DURATION_S):
+        has_gps = t_gps.size > 0 and t_gps[0] <= ev.t_peak_s <= t_gps[-1]
+        events.append(
+            TrackEvent(
+                kind="harsh_accel" if ev.kind == "harsh_accel" else "harsh_brake",
+                t_s=round(ev.t_peak_s, 2),
+                duration_s=round(ev.t_end_s - ev.t_start_s, 2),
+                peak_mps2=round(ev.peak_mps2, 2),
+                lat_deg=round(float(np.interp(ev.t_peak_s, t_gps, lat)), 6) if has_gps else None,
+                lon_deg=round(float(np.interp(ev.t_peak_s, t_gps, lon)), 6) if has_gps else None,
+            )
+        )
+    zone = ZoneInfo(time_zone)
+    driver = admin_repo.driver_by_ref(session, trip.driver_id, trip.fleet_id) if trip.driver_id is not None else None
+    truck = admin_repo.get_truck(session, trip.truck_id)
+    return TrackPublic(
+        trip_id=trip.id,
+        code=trip.code,
+        driver_id=trip.driver_id,
+        driver=driver.name if driver is not None else None,
+        truck_id=trip.truck_id,
+        truck=truck.registration if truck is not None else str(trip.truck_id),
+        time_zone=time_zone,
+        start_local=dt.datetime.fromtimestamp(trip.first_sample_s, zone).isoformat(timespec="seconds"),
+        end_local=dt.datetime.fromtimestamp(trip.last_sample_s, zone).isoformat(timespec="seconds"),
+        duration_s=round(trip.last_sample_s - trip.first_sample_s, 2),
+        max_points=max_points,
+        n_raw=n_raw,
+        track=track,
+        speed_source=source,
+        speed_kmh=TrackSeries(t=_r(sp_t[si], 2), v=_r(sp_kmh[si], 1)),
+        accel_pedal_pct=pedal,
+        harsh_events=events,
+        harsh_thresholds={
+            "accel_mps2": HARSH_ACCEL_MPS2,
+            "brake_mps2": HARSH_BRAKE_MPS2,
+            "min_duration_s": HARSH_MIN_DURATION_S,
+        },
+        map=MapSettings(tile_url=tile_url or None, attribution=attribution if tile_url else None),
+    )

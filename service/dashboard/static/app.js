@@ -360,18 +360,73 @@ function mapSvg(lat, lon, junctions) {
   return svg;
 }
 
-function seriesSvg(id, t, v, label, unit) {
-  const W = 560, H = 200, P = 36;
+function seriesSvg(id, t, v, label, unit, marks = []) {
+  /* a time series with km/h (or %) on the y axis and minutes on the x axis; marks: [{t, cls, title}] */
+  const W = 560, H = 220, P = 44;
   const svg = el("svg", { id, width: W, height: H, viewBox: `0 0 ${W} ${H}`, role: "img", "aria-label": label });
-  if (!t.length) { svg.append(el("text", { x: P, y: H / 2, text: NOT_MEASURED })); return svg; }
-  const idx = every([...t.keys()], 1500);
-  const t0 = t[0], t1 = t[t.length - 1], hi = Math.max(...idx.map((i) => v[i]), 1e-9);
+  if (!t.length) { svg.append(el("text", { x: P, y: H / 2, class: "not-measured", text: `${label}: ${NOT_MEASURED}` })); return svg; }
+  const t0 = t[0], t1 = t[t.length - 1], top = Math.max(...v.filter(Number.isFinite), 1e-9);
+  const step = top > 60 ? 20 : top > 20 ? 10 : 5, hi = Math.ceil(top / step) * step;
   const x = (tt) => P + ((tt - t0) / (t1 - t0 || 1)) * (W - 2 * P), y = (vv) => H - P - (vv / hi) * (H - 2 * P);
-  svg.append(el("polyline", { fill: "none", stroke: "#1f6feb", "stroke-width": 1,
-    "data-points": String(t.length), points: idx.map((i) => `${x(t[i]).toFixed(1)},${y(v[i]).toFixed(1)}`).join(" ") }));
-  svg.append(el("text", { x: 4, y: 14, "font-size": 11, text: `${label} [${unit}], max ${fmt(hi)}` }));
-  svg.append(el("text", { x: W - P, y: H - 8, "font-size": 10, "text-anchor": "end", text: `${fmt((t1 - t0) / 60, 0)} min` }));
+  const axis = el("g", { class: "axis" });
+  for (let k = 0; k <= hi; k += step) {
+    axis.append(el("line", { x1: P, x2: W - P, y1: y(k), y2: y(k), stroke: "#e5e9ee" }));
+    axis.append(el("text", { class: "y-tick", x: P - 4, y: y(k) + 3, "font-size": 10, "text-anchor": "end", text: String(k) }));
+  }
+  const mins = (t1 - t0) / 60, ms = mins > 60 ? 15 : mins > 20 ? 10 : mins > 5 ? 2 : 1;
+  for (let m = 0; m <= mins; m += ms) {
+    axis.append(el("text", { class: "x-tick", x: x(t0 + 60 * m), y: H - P + 14, "font-size": 10, "text-anchor": "middle", text: String(m) }));
+  }
+  axis.append(el("text", { class: "y-label", x: 4, y: 14, "font-size": 11, text: `${label} [${unit}]` }));
+  axis.append(el("text", { class: "x-label", x: W - P, y: H - 6, "font-size": 10, "text-anchor": "end", text: "time [min]" }));
+  svg.append(axis);
+  svg.append(el("polyline", { fill: "none", stroke: "#1f6feb", "stroke-width": 1, "data-points": String(t.length),
+    points: t.map((tt, i) => `${x(tt).toFixed(1)},${y(v[i]).toFixed(1)}`).join(" ") }));
+  for (const mk of marks) {
+    svg.append(el("line", { class: mk.cls, x1: x(mk.t), x2: x(mk.t), y1: P, y2: H - P, stroke: "#d1242f", "stroke-dasharray": "2 2" },
+      el("title", { text: mk.title })));
+  }
   return svg;
+}
+
+const EVENT_LABEL = { harsh_brake: "harsh braking", harsh_accel: "harsh acceleration" };
+function localTime(iso) { return iso.slice(0, 16).replace("T", " "); }
+
+function leafletMap(track, junctions, harsh, geofences, tiles) {
+  /* the track on a basemap (Leaflet, vendored); without tiles the track, events and the fleet's imported
+   * roundabouts/geofences still draw on a plain background */
+  const box = el("div", { id: "map", class: "map", "data-tiles": tiles.tile_url ? "1" : "0" });
+  const n = track.lat.length;
+  box.dataset.points = String(n);
+  if (!n) { box.append(el("p", { class: "muted", id: "no-gps", text: "no GPS samples" })); return { box, draw() {} }; }
+  return { box, draw() {
+    const map = L.map(box, { preferCanvas: false, attributionControl: Boolean(tiles.tile_url) });
+    if (tiles.tile_url) L.tileLayer(tiles.tile_url, { maxZoom: 19, attribution: tiles.attribution || "" }).addTo(map);
+    for (const g of geofences) {
+      L.geoJSON(g.geojson, { style: { className: "geofence", color: "#8250df", weight: 3, opacity: 0.7 },
+        pointToLayer: (_, ll) => L.circleMarker(ll, { radius: 2, className: "geofence" }) })
+        .bindTooltip(g.name).addTo(map);
+    }
+    const pts = track.lat.map((la, i) => [la, track.lon[i]]);
+    const line = L.polyline(pts, { className: "track", color: "#1f6feb", weight: 4 }).addTo(map);
+    L.circleMarker(pts[0], { className: "start", radius: 7, color: "#2da44e", fillOpacity: 0.9 }).bindTooltip("start").addTo(map);
+    L.circleMarker(pts[n - 1], { className: "end", radius: 7, color: "#24292f", fillOpacity: 0.9 }).bindTooltip("end").addTo(map);
+    for (const j of junctions) {
+      if (j.lat_deg === null || j.lon_deg === null) continue;
+      const kind = j.kind === "roundabout" ? "roundabout" : "junction";
+      L.circleMarker([j.lat_deg, j.lon_deg], { className: `event junction ${kind}`, radius: 6, color: "#bf8700", fillOpacity: 0.8 })
+        .bindTooltip(`${kind} at ${fmt(j.speed_mps, 0, 3.6)} km/h`).addTo(map);
+    }
+    for (const h of harsh) {
+      if (h.lat_deg === null || h.lon_deg === null) continue;
+      L.circleMarker([h.lat_deg, h.lon_deg], { className: `event harsh ${h.kind}`, radius: 6, color: "#d1242f", fillOpacity: 0.9 })
+        .bindTooltip(`${EVENT_LABEL[h.kind]}: ${fmt(h.peak_mps2, 1)} m/s²`).addTo(map);
+    }
+    const path = line.getElement();
+    if (path) path.setAttribute("data-points", String(n));
+    map.fitBounds(line.getBounds(), { padding: [20, 20] });
+    L.control.scale({ imperial: false }).addTo(map);
+  } };
 }
 
 function statesTable(res) {
@@ -389,29 +444,49 @@ function statesTable(res) {
 
 async function renderTrip(id) {
   busy();
-  const [trip, res] = await Promise.all([json(`/v1/trips/${id}`), json(`/v1/trips/${id}/results`)]);
-  const q = new URLSearchParams({ signals: "latitude,longitude,wheel_speed,gps_speed,accel_pedal" });
-  const samples = (await json(`/v1/trips/${id}/samples`, q)).signals;
+  const [trip, res, tr] = await Promise.all([json(`/v1/trips/${id}`), json(`/v1/trips/${id}/results`),
+    json(`/v1/trips/${id}/track`, new URLSearchParams({ max_points: "1500" }))]);
+  let geofences = [];
+  try { geofences = await json("/v1/geofences"); } catch (_) { /* no geofences for this token: track only */ }
   view.append(el("h1", { id: "trip-code", text: `Trip ${trip.code}` }));
+  view.append(el("p", { id: "trip-who" },
+    "Driver ", tr.driver_id === null ? el("span", { id: "trip-driver", text: "not assigned" })
+      : el("a", { id: "trip-driver", href: `#/driver/${tr.driver_id}`, text: tr.driver || `driver ${tr.driver_id}` }),
+    " · truck ", el("span", { id: "trip-truck", text: tr.truck }),
+    " · ", el("span", { id: "trip-start", "data-value": tr.start_local, text: localTime(tr.start_local) }),
+    " – ", el("span", { id: "trip-end", "data-value": tr.end_local, text: localTime(tr.end_local) }),
+    el("span", { class: "muted", id: "trip-tz", text: ` (${tr.time_zone})` })));
   const sm = res.summary || {};
   if (res.status !== "done") view.append(el("p", { class: "muted", id: "trip-pending", text: res.message }));
+  const fuel = (k) => (res.status === "done" && (sm[k] === null || sm[k] === undefined)
+    ? { value: null, status: "missing", reason: "no fuel signal" } : sm[k]);
+  const nBrake = tr.harsh_events.filter((h) => h.kind === "harsh_brake").length;
+  const nAccel = tr.harsh_events.length - nBrake;
   view.append(el("div", { class: "kpis" },
     kpi("distance_m", "distance [km]", sm.distance_m, fmt(sm.distance_m / 1000, 2)),
-    kpi("fuel_used_l", "fuel [L]", sm.fuel_used_l, fmt(sm.fuel_used_l, 2)),
-    kpi("l_per_100km", "L/100 km", sm.l_per_100km, fmt(sm.l_per_100km)),
+    kpi("duration_s", "duration [min]", tr.duration_s, fmt(tr.duration_s / 60, 0)),
+    kpi("fuel_used_l", "fuel [L]", fuel("fuel_used_l"), isFig(fuel("fuel_used_l")) ? NOT_MEASURED : fmt(sm.fuel_used_l, 2)),
+    kpi("l_per_100km", "L/100 km", fuel("l_per_100km"), isFig(fuel("l_per_100km")) ? NOT_MEASURED : fmt(sm.l_per_100km)),
     kpi("mass_kg", "gross mass [t]", sm.mass_kg, fmt(sm.mass_kg / 1000)),
-    kpi("junctions", "junction events", (res.junctions || []).length, String((res.junctions || []).length))));
-  const lat = samples.latitude ? samples.latitude.v : [], lon = samples.longitude ? samples.longitude.v : [];
-  const n = Math.min(lat.length, lon.length);
-  /* speed from whichever source exists: wheel speed (km/h on the wire), else GPS speed (m/s on the wire) */
-  const ws = samples.wheel_speed, gs = samples.gps_speed;
-  const sp = ws && ws.t.length ? { t: ws.t, v: ws.v, src: "wheel speed" }
-    : gs && gs.t.length ? { t: gs.t, v: gs.v.map((x) => x * 3.6), src: "GPS speed" } : { t: [], v: [], src: "speed" };
-  const pd = samples.accel_pedal || { t: [], v: [] };
+    kpi("junctions", "junction events", (res.junctions || []).length, String((res.junctions || []).length)),
+    kpi("harsh_brakes", "harsh brakings", nBrake, String(nBrake)),
+    kpi("harsh_accels", "harsh accelerations", nAccel, String(nAccel))));
+  const srcLabel = { wheel_speed: "speed (wheel)", gps_speed: "speed (GPS)" }[tr.speed_source] || "speed";
+  const marks = tr.harsh_events.map((h) => ({ t: h.t_s, cls: `harsh ${h.kind}`, title: EVENT_LABEL[h.kind] }));
+  const m = leafletMap(tr.track, res.junctions || [], tr.harsh_events, geofences, tr.map);
+  const haveLeaflet = typeof L !== "undefined";
+  const mapBox = haveLeaflet ? m.box
+    : mapSvg(tr.track.lat, tr.track.lon, res.junctions || []);
   view.append(el("div", { class: "row" },
-    el("div", {}, el("h2", { text: "GPS track and junction events" }), mapSvg(lat.slice(0, n), lon.slice(0, n), res.junctions || [])),
-    el("div", {}, el("h2", { text: "Speed" }), seriesSvg("speed-plot", sp.t, sp.v, sp.src, "km/h"),
-      el("h2", { text: "Pedal" }), seriesSvg("pedal-plot", pd.t, pd.v, "accelerator pedal", "%"))));
+    el("div", {}, el("h2", { text: "Route, junctions and harsh events" }), mapBox,
+      el("p", { class: "muted", id: "map-note", text: tr.map.tile_url ? "" : "no basemap tiles (map_tile_url is empty): the track is drawn on a plain background"
+        + (geofences.length ? " with the fleet's imported roundabouts and geofences" : "") })),
+    el("div", {}, el("h2", { text: "Speed" }),
+      seriesSvg("speed-plot", tr.speed_kmh.t, tr.speed_kmh.v, srcLabel, "km/h", marks),
+      el("h2", { text: "Accelerator pedal" }),
+      tr.accel_pedal_pct ? seriesSvg("pedal-plot", tr.accel_pedal_pct.t, tr.accel_pedal_pct.v, "accelerator pedal", "%")
+        : seriesSvg("pedal-plot", [], [], "accelerator pedal", "%"))));
+  if (haveLeaflet) m.draw();
   view.append(el("h2", { text: "Driving states (% of time)" }), statesTable(res));
   ready("trip");
 }

@@ -1,0 +1,127 @@
+"""Downsampling a trip for display, and harsh events located on its track (the trip page, issue 15 item 6).
+
+* :func:`lttb` — Largest-Triangle-Three-Buckets (Steinarsson 2013): keeps the first and last sample and, per
+  bucket of equal sample count, the sample spanning the largest triangle with the previously kept sample and the
+  next bucket's mean. A time series keeps its peaks and its shape at a few hundred points.
+* :func:`lttb_track` — the same on a GPS track, with the triangle area measured in a local metric plane
+  (equirectangular about the track's mean latitude), so corners and roundabouts are kept and straight
+  stretches thinned.
+* :func:`harsh_events` — runs where the longitudinal acceleration (from the speed series) exceeds a threshold
+  for a minimum duration, each with its time and peak; the caller passes the thresholds (the reports' ones).
+
+Pure numerics: NumPy arrays in, arrays / tuples out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+EARTH_RADIUS_M = 6_371_000.0
+
+
+def _lttb_xy(x: FloatArray, y: FloatArray, n_out: int) -> IntArray:
+    n = x.size
+    if n_out >= n or n <= 2:
+        return np.arange(n, dtype=np.intp)
+    if n_out < 3:
+        return np.array([0, n - 1] if n_out == 2 else [0], dtype=np.intp)
+    edges = np.linspace(1, n - 1, n_out - 1).astype(np.intp)  # n_out - 2 inner buckets over samples 1..n-2
+    keep = np.empty(n_out, dtype=np.intp)
+    keep[0], keep[-1] = 0, n - 1
+    a = 0
+    for b in range(n_out - 2):
+        lo, hi = edges[b], edges[b + 1]
+        if hi <= lo:
+            hi = lo + 1
+        nlo, nhi = edges[b + 1], (edges[b + 2] if b + 2 < edges.size else n)
+        if nhi <= nlo:
+            nhi = nlo + 1
+        cx, cy = float(x[nlo:nhi].mean()), float(y[nlo:nhi].mean())
+        bx, by = x[lo:hi], y[lo:hi]
+        area = np.abs((x[a] - cx) * (by - y[a]) - (x[a] - bx) * (cy - y[a]))
+        a = lo + int(np.argmax(area))
+        keep[b + 1] = a
+    return np.unique(keep)
+
+
+def _finite(*arrays: FloatArray) -> IntArray:
+    ok = np.ones(arrays[0].shape, dtype=bool)
+    for arr in arrays:
+        ok &= np.isfinite(arr)
+    return np.flatnonzero(ok)
+
+
+def lttb(t: FloatArray, y: FloatArray, n_out: int) -> IntArray:
+    """Indices (increasing) of at most ``n_out`` samples of the series ``(t, y)`` chosen by LTTB; non-finite
+    samples are never chosen. ``t`` must be non-decreasing."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    idx = _finite(t, y)
+    return idx[_lttb_xy(t[idx], y[idx], n_out)]
+
+
+def lttb_track(lat_deg: FloatArray, lon_deg: FloatArray, n_out: int) -> IntArray:
+    """Indices (increasing) of at most ``n_out`` points of a GPS track chosen by LTTB with the triangle area in a
+    local metric plane (x east, y north in metres); non-finite points are never chosen."""
+    lat, lon = np.asarray(lat_deg, float), np.asarray(lon_deg, float)
+    idx = _finite(lat, lon)
+    if idx.size == 0:
+        return idx
+    la, lo = np.radians(lat[idx]), np.radians(lon[idx])
+    y = EARTH_RADIUS_M * la
+    x = EARTH_RADIUS_M * np.cos(float(la.mean())) * lo
+    return idx[_lttb_xy(x, y, n_out)]
+
+
+@dataclass(frozen=True)
+class HarshEvent:
+    kind: str  # "harsh_accel" | "harsh_brake"
+    t_start_s: float
+    t_end_s: float
+    t_peak_s: float
+    peak_mps2: float
+
+
+def acceleration(t_s: FloatArray, v_mps: FloatArray, smooth_s: float = 1.0) -> FloatArray:
+    """Longitudinal acceleration [m/s²] from a speed series: the speed is averaged over ``smooth_s`` (a
+    centred moving mean at the median sample rate, against wheel-tick and GPS jitter), then differentiated."""
+    t, v = np.asarray(t_s, float), np.asarray(v_mps, float)
+    if t.size < 3:
+        return np.full(t.shape, np.nan)
+    dt = float(np.median(np.diff(t)))
+    k = max(1, round(smooth_s / dt)) if dt > 0 else 1
+    if k > 1:
+        kernel = np.ones(k) / k
+        pad = np.pad(v, (k // 2, k - 1 - k // 2), mode="edge")
+        v = np.convolve(pad, kernel, mode="valid")
+    return np.gradient(v, t)
+
+
+def harsh_events(
+    t_s: FloatArray, v_mps: FloatArray, accel_mps2: float, brake_mps2: float, min_duration_s: float
+) -> list[HarshEvent]:
+    """Harsh accelerations (``a > accel_mps2``) and brakings (``a < brake_mps2``, negative) lasting at least
+    ``min_duration_s``, in time order, with ``a`` from :func:`acceleration`."""
+    t = np.asarray(t_s, float)
+    a = acceleration(t, v_mps)
+    if t.size < 3:
+        return []
+    dt = float(np.median(np.diff(t)))
+    min_len = max(1, round(min_duration_s / dt)) if dt > 0 else 1
+    out: list[HarshEvent] = []
+    for kind, mask in (("harsh_accel", a > accel_mps2), ("harsh_brake", a < brake_mps2)):
+        m = np.concatenate([[0], mask.astype(np.int8), [0]])
+        d = np.diff(m)
+        for s, e in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
+            if e - s < min_len:
+                continue
+            seg = a[s:e]
+            p = s + int(np.argmax(seg) if kind == "harsh_accel" else np.argmin(seg))
+            out.append(HarshEvent(kind, float(t[s]), float(t[e - 1]), float(t[p]), float(a[p])))
+    out.sort(key=lambda ev: ev.t_peak_s)
+    return out
