@@ -1,0 +1,101 @@
+"""``GET /v1/trips/{id}/track`` on SQLite and PostgreSQL: an emulated trip of 82 minutes (seed 5, truth from the
+emulator) ingested through the API is fetched downsampled for the trip page in ≤ 500 kB (the raw samples of the
+same signals are several MB), with the driver, the truck, local times in the fleet's time zone, speed from the
+wheel or — on a GPS-only phone trip — from GPS, and the harsh events located on the track.
+
+Tuned on: the route lengths (motorway 14 km, rural 6.5 km, seed 5) were picked to give an ≈ 82-minute trip; the
+size limit and the event checks were not tuned."""
+
+from __future__ import annotations
+
+import functools
+import json
+
+import numpy as np
+import pytest
+
+from pipelines.tripdata import RawTrip
+from service.trips.service import TRACK_SIGNALS
+from tests.service.factories import post_trips
+
+pytestmark = pytest.mark.slow
+LIMIT_BYTES = 500_000
+
+
+@functools.cache
+def _trip() -> RawTrip:
+    from pipelines.emulator.fleet import FleetConfig, simulate_fleet
+
+    cfg = FleetConfig(trucks=1, days=1, seed=5, trips_per_day=(1, 1), motorway_km=14, rural_km=6.5, urban_features=4)
+    raw = next(iter(simulate_fleet(cfg))).raw
+    # only what the trip page reads (the endpoint reads nothing else) plus ignition, which closes the trip
+    return RawTrip({k: v for k, v in raw.signals.items() if k in (*TRACK_SIGNALS, "ignition")}, raw.meta)
+
+
+def _duration_min(raw: RawTrip) -> float:
+    ts = [s.t_s for s in raw.signals.values() if len(s)]
+    return (max(float(t.max()) for t in ts) - min(float(t.min()) for t in ts)) / 60
+
+
+@pytest.mark.parametrize("gps_only", [False, True], ids=["fms", "gps-only"])
+def test_track_of_an_82_minute_trip_is_small_and_complete(client, fleet, app, gps_only):
+    raw = _trip()
+    assert 78 <= _duration_min(raw) <= 86, _duration_min(raw)
+    if gps_only:
+        raw = RawTrip({k: v for k, v in raw.signals.items() if k not in ("wheel_speed", "accel_pedal")}, raw.meta)
+    app.state.settings = app.state.settings.model_copy(update={"trip_timezone": "Europe/London"})
+    post_trips(client, fleet.device_key, [raw])
+    h = fleet.h(fleet.manager)
+    tid = client.get("/v1/trips", headers=h).json()[0]["id"]
+
+    r = client.get(f"/v1/trips/{tid}/track", headers=h)
+    assert r.status_code == 200, r.text
+    size = len(r.content)
+    raw_size = len(
+        client.get(f"/v1/trips/{tid}/samples", params={"signals": ",".join(TRACK_SIGNALS)}, headers=h).content
+    )
+    kind = "GPS-only" if gps_only else "FMS"
+    print(f"{_duration_min(raw):.1f}-minute {kind} trip: track {size} bytes, raw samples {raw_size} bytes")
+    assert size <= LIMIT_BYTES
+    if not gps_only:
+        assert raw_size > LIMIT_BYTES  # what the page fetched before (issue 15: 7.7 MB)
+    doc = r.json()
+    assert doc["driver"] == f"Driver of {fleet.registration}" and doc["truck"] == fleet.registration
+    assert doc["time_zone"] == "Europe/London" and doc["start_local"].endswith("+01:00")  # 2016-09-05: BST
+    n = doc["max_points"]
+    assert 100 < len(doc["track"]["lat"]) <= n and len(doc["track"]["lat"]) == len(doc["track"]["lon"])
+    lat_truth = raw.signals["latitude"].values
+    assert min(doc["track"]["lat"]) == pytest.approx(np.nanmin(lat_truth), abs=1e-5)
+    assert max(doc["track"]["lat"]) == pytest.approx(np.nanmax(lat_truth), abs=1e-5)
+    sp = doc["speed_kmh"]
+    assert 100 < len(sp["v"]) <= n
+    if gps_only:
+        assert doc["speed_source"] == "gps_speed" and doc["accel_pedal_pct"] is None
+        truth_kmh = raw.signals["gps_speed"].values * 3.6
+    else:
+        assert doc["speed_source"] == "wheel_speed" and 100 < len(doc["accel_pedal_pct"]["v"]) <= n
+        truth_kmh = raw.signals["wheel_speed"].values
+    assert max(sp["v"]) == pytest.approx(float(np.nanmax(truth_kmh)), abs=0.1)  # LTTB keeps the peak
+    assert doc["n_raw"]["latitude"] == len(lat_truth)
+    for ev in doc["harsh_events"]:
+        assert ev["lat_deg"] is not None and min(lat_truth) - 1e-6 <= ev["lat_deg"] <= max(lat_truth) + 1e-6
+        assert (ev["peak_mps2"] > 1.5) if ev["kind"] == "harsh_accel" else (ev["peak_mps2"] < -2.0)
+    assert doc["map"]["tile_url"] == "https://tile.openstreetmap.org/{z}/{x}/{y}.png"
+    json.dumps(doc)
+
+
+def test_track_is_fleet_scoped_and_validates_max_points(client, fleet, engine):
+    from tests.conftest import make_fleet
+
+    other = make_fleet(engine, "Other Haulage", "OT-01")
+    raw = _trip()
+    short = RawTrip({k: v.__class__(v.t_s[: len(v) // 20], v.values[: len(v) // 20]) for k, v in raw.signals.items()})
+    post_trips(client, fleet.device_key, [short])
+    tid = client.get("/v1/trips", headers=fleet.h(fleet.manager)).json()[0]["id"]
+    assert client.get(f"/v1/trips/{tid}/track", headers=other.h(other.manager)).status_code == 404
+    assert (
+        client.get(f"/v1/trips/{tid}/track", params={"max_points": 5}, headers=fleet.h(fleet.manager)).status_code
+        == 422
+    )
+    r = client.get(f"/v1/trips/{tid}/track", params={"max_points": 50}, headers=fleet.h(fleet.manager)).json()
+    assert len(r["track"]["lat"]) <= 50 and len(r["speed_kmh"]["v"]) <= 50
