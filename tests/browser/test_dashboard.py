@@ -3,7 +3,11 @@ are the API's, save screenshots under ``test-artifacts/``.
 
 The service runs under uvicorn on a random loopback port against a migrated SQLite file holding an
 emulated fleet: one trip posted by a logger client and processed by the worker (so the trip page has raw
-samples), the others stored through the worker's persistence.
+samples), the others stored through the worker's persistence; plus a phone (GPS-only) truck and driver whose
+emulated trip (tests/reports/test_measured.py, seed 23) passes roundabouts that are geofenced before it is
+ingested, so the Roundabouts page has rows and the GPS-only pages show "not measured". Basemap tiles are off
+(``map_tile_url=""``: the test machine reaches no tile server), so the map shows the no-tiles fallback: the
+track, events and the fleet's geofences on a plain background.
 """
 
 from __future__ import annotations
@@ -39,6 +43,8 @@ class Site:
     base: str
     loaded: LoadedFleet
     ingested_trip_id: int
+    gps_driver_id: int = 0
+    gps_trip_id: int = 0
 
     def api(self, path: str, **params: object) -> dict:
         r = httpx.get(
@@ -66,14 +72,33 @@ def site() -> Iterator[Site]:
     trips = emulated_fleet()
     engine = make_engine(url)
     loaded = load_fleet(engine, trips, skip=1)
+    from pipelines.emulator.fleet import simulate_fleet
+    from pipelines.fleet.geofences import geofence_from_geojson
+    from pipelines.tripdata import RawTrip
+    from service.geofences import service as gsvc
+    from tests.reports.test_measured import CFG as PHONE_CFG
+    from tests.reports.test_measured import PHONE_SIGNALS
+    from tests.service.test_geofences_api import junction_geojson
+
+    phone_sim = next(iter(simulate_fleet(PHONE_CFG)))
     with session_scope(engine) as s:
         key = adm.create_device(s, loaded.truck_ids[trips[0].truth.truck]).secret
+        ph_truck = adm.create_truck(s, loaded.fleet_id, "PHONE-01")
+        ph_driver = adm.create_driver(s, loaded.fleet_id, "Phone Driver")
+        adm.assign_driver(s, ph_truck.id, ph_driver.id, 0.0)
+        phone_key = adm.create_device(s, ph_truck.id).secret
+        gps_driver_id = ph_driver.id
+    geo = phone_sim.route.geometry()
+    rbs = list({j["id"]: j for j in geo["junctions"] if j["kind"] == "roundabout"}.values())
+    border_m = next(c["border_m"] for c in phone_sim.truth.summary["crossings"] if c["kind"] == "roundabout")
+    assert rbs, "the phone trip's route passes roundabouts"
     settings = Settings(
         database_url=url,
         archive_dir=str(tmp / "archive"),
         log_json=False,
         rate_limit_packets_per_s=1000,
         rate_limit_burst=10000,
+        map_tile_url="",
     )
     served = serve_in_thread(create_app(settings))
     base = served.__enter__()
@@ -84,12 +109,23 @@ def site() -> Iterator[Site]:
         get_settings.cache_clear()
         rep = LoggerClient(base, key).send_all(packetize(trips[0].raw, 10.0))
         assert rep.rejected == 0 and rep.gave_up == 0
+        # geofences stored directly: create_geofence would requeue the stored trips, which have no samples here
+        with session_scope(engine) as s:
+            for j in rbs:
+                s.add(
+                    gsvc.to_row(loaded.fleet_id, geofence_from_geojson(junction_geojson(j, border_m)), source="manual")
+                )
+        meta = {k: v for k, v in phone_sim.raw.meta.items() if "mass" not in k}
+        phone = RawTrip({k: v for k, v in phone_sim.raw.signals.items() if k in (*PHONE_SIGNALS, "ignition")}, meta)
+        rep = LoggerClient(base, phone_key).send_all(packetize(phone, 10.0))
+        assert rep.rejected == 0 and rep.gave_up == 0
         Worker(engine, poll_s=0.05).run(once=True)
         get_settings.cache_clear()
-    site = Site(base, loaded, 0)
+    site = Site(base, loaded, 0, gps_driver_id=gps_driver_id)
     ingested = [t for t in site.api("/v1/trips", limit=1000) if t["n_packets"] > 0]
-    assert len(ingested) == 1
-    site.ingested_trip_id = ingested[0]["id"]
+    assert len(ingested) == 2
+    site.ingested_trip_id = next(t["id"] for t in ingested if t["driver_id"] != gps_driver_id)
+    site.gps_trip_id = next(t["id"] for t in ingested if t["driver_id"] == gps_driver_id)
     yield site
     served.__exit__(None, None, None)
     engine.dispose()
@@ -185,6 +221,9 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     for r, d in zip(rows, rank["drivers"], strict=True):
         assert r.find_element(By.CSS_SELECTOR, ".name").text == d["name"]
         adj = r.find_element(By.CSS_SELECTOR, ".adjusted")
+        if d["adjusted_l_per_100km"]["value"] is None:  # the phone driver: no fuel signal
+            assert adj.text == r.find_element(By.CSS_SELECTOR, ".l100").text == "not measured"
+            continue
         assert float(adj.get_attribute("data-value")) == d["adjusted_l_per_100km"]["value"]
         assert _close(adj.text, d["adjusted_l_per_100km"]["value"], 1)
         assert _close(r.find_element(By.CSS_SELECTOR, ".l100").text, d["l_per_100km"]["value"], 1)
@@ -197,8 +236,10 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     _shot(drv, "fleet")
 
     # driver pages: KPIs, findings and all charts; the best and the worst driver
+    fms = [d for d in rank["drivers"] if d["adjusted_l_per_100km"]["value"] is not None]
+    assert any(d["driver_id"] == site.gps_driver_id for d in rank["drivers"]) and len(fms) >= 2
     for pos, label in ((0, "best"), (-1, "worst")):
-        d = rank["drivers"][pos]
+        d = fms[pos]
         drv.get(site.base + f"/dashboard#/driver/{d['driver_id']}")
         _wait_view(drv, "driver")
         rep = site.api(f"/v1/drivers/{d['driver_id']}/report")
@@ -207,6 +248,16 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
         for key in ("distance_km", "fuel_used_l", "l_per_100km", "l_per_100tkm", "idle_share", "cruise_share_time"):
             assert float(k[key]) == rep["figures"][key]["value"], key
         assert float(k["adjusted_l_per_100km"]) == rep["adjusted_l_per_100km"]["value"]
+        # the score and its change against the previous period
+        sc = rep["score"]
+        assert float(k["score"]) == sc["score"]["value"] and 0 <= sc["score"]["value"] <= 100
+        shown = drv.find_element(By.CSS_SELECTOR, '.kpi[data-key="score_change"] .value').text
+        if sc["change"]["value"] is None:
+            assert shown == "not measured"
+        else:
+            assert float(shown) == pytest.approx(sc["change"]["value"], abs=0.5)
+        subs = drv.find_elements(By.CSS_SELECTOR, "#sub-scores tbody tr")
+        assert len(subs) == len(sc["sub_scores"]) + len(sc["left_out"]) > 0
         kinds = [f.get_attribute("data-kind") for f in drv.find_elements(By.CSS_SELECTOR, "#findings .finding")]
         assert kinds == [f["kind"] for f in rep["findings"]]
         if label == "worst":
@@ -220,20 +271,32 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
             assert drv.execute_script("return arguments[0].naturalWidth", img) > 100
         _shot(drv, f"driver-{label}")
 
-    # trip page of the ingested trip: the track is the samples' lat/lon, junctions from the results
+    # trip page of the ingested trip: the map draws the downsampled track, junction and harsh-event markers,
+    # the fleet's geofences (no tiles here); driver, truck, local times; speed in km/h
     tid = site.ingested_trip_id
     drv.get(site.base + f"/dashboard#/trip/{tid}")
     _wait_view(drv, "trip")
     res = site.api(f"/v1/trips/{tid}/results")
-    sam = site.api(f"/v1/trips/{tid}/samples", signals="latitude,longitude")
-    n = min(len(sam["signals"]["latitude"]["v"]), len(sam["signals"]["longitude"]["v"]))
-    assert n > 100
-    assert int(drv.find_element(By.ID, "track").get_attribute("data-points")) == n
+    tr = site.api(f"/v1/trips/{tid}/track", max_points=1500)
+    n = len(tr["track"]["lat"])
+    assert 100 < n <= 1500
+    track = drv.find_element(By.CSS_SELECTOR, "#map path.track")
+    assert int(track.get_attribute("data-points")) == n and len(track.get_attribute("d")) > 100
+    assert drv.find_element(By.ID, "map").get_attribute("data-tiles") == "0"
+    assert not drv.find_elements(By.CSS_SELECTOR, "#map .leaflet-tile")
     n_j = sum(1 for j in res["junctions"] if j["lat_deg"] is not None and j["lon_deg"] is not None)
-    assert n_j > 0 and len(drv.find_elements(By.CSS_SELECTOR, "#map circle.junction")) == n_j
+    assert n_j > 0 and len(drv.find_elements(By.CSS_SELECTOR, "#map path.junction")) == n_j
+    n_h = sum(1 for h in tr["harsh_events"] if h["lat_deg"] is not None)
+    assert len(drv.find_elements(By.CSS_SELECTOR, "#map path.harsh")) == n_h
+    assert drv.find_elements(By.CSS_SELECTOR, "#map path.geofence")  # the fleet's roundabouts as the fallback
+    assert drv.find_element(By.ID, "trip-driver").text == tr["driver"]
+    assert drv.find_element(By.ID, "trip-truck").text == tr["truck"]
+    assert drv.find_element(By.ID, "trip-start").get_attribute("data-value") == tr["start_local"]
+    assert drv.find_element(By.ID, "trip-end").get_attribute("data-value") == tr["end_local"]
     k = _kpis(drv)
     assert float(k["distance_m"]) == res["summary"]["distance_m"]
     assert float(k["fuel_used_l"]) == res["summary"]["fuel_used_l"]
+    assert int(k["harsh_brakes"]) == sum(1 for h in tr["harsh_events"] if h["kind"] == "harsh_brake")
     shares = {
         r.get_attribute("data-state"): float(r.find_element(By.CSS_SELECTOR, ".share").get_attribute("data-value"))
         for r in drv.find_elements(By.CSS_SELECTOR, "#trip-states tbody tr")
@@ -242,14 +305,52 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
         **{s: v["share"] for s, v in res["state_a"].items()},
         **{s: v["share"] for s, v in res["state_b"].items()},
     }
-    assert int(drv.find_element(By.CSS_SELECTOR, "#speed-plot polyline").get_attribute("data-points")) > 1000
+    assert tr["speed_source"] == "wheel_speed"
+    speed = drv.find_element(By.CSS_SELECTOR, "#speed-plot polyline")
+    assert int(speed.get_attribute("data-points")) == len(tr["speed_kmh"]["t"]) > 100
+    assert "km/h" in drv.find_element(By.CSS_SELECTOR, "#speed-plot .y-label").text
+    ticks = [int(t.text) for t in drv.find_elements(By.CSS_SELECTOR, "#speed-plot .y-tick")]
+    assert ticks[0] == 0 and ticks[-1] >= max(tr["speed_kmh"]["v"])  # the axis spans the speeds, in km/h
     _shot(drv, "trip")
 
-    # roundabouts: says there is no analysis yet, with the API's message
+    # the GPS-only phone trip: speed from GPS (never "no samples"), fuel and pedal not measured
+    drv.get(site.base + f"/dashboard#/trip/{site.gps_trip_id}")
+    _wait_view(drv, "trip")
+    tr = site.api(f"/v1/trips/{site.gps_trip_id}/track")
+    assert tr["speed_source"] == "gps_speed"
+    speed = drv.find_element(By.CSS_SELECTOR, "#speed-plot polyline")
+    assert int(speed.get_attribute("data-points")) == len(tr["speed_kmh"]["t"]) > 100
+    assert drv.find_element(By.CSS_SELECTOR, "#speed-plot .y-label").text == "speed (GPS) [km/h]"
+    assert "not measured" in drv.find_element(By.ID, "pedal-plot").text
+    fuel = drv.find_element(By.CSS_SELECTOR, '.kpi[data-key="fuel_used_l"] .value')
+    assert fuel.text == "not measured" and fuel.get_attribute("data-value") == ""
+    assert drv.find_element(By.CSS_SELECTOR, "#map path.track")
+    _shot(drv, "trip-gps-only")
+
+    # the GPS-only driver: fuel, cruise, pedal read "not measured", never 0; the score says what it left out
+    drv.get(site.base + f"/dashboard#/driver/{site.gps_driver_id}")
+    _wait_view(drv, "driver")
+    rep = site.api(f"/v1/drivers/{site.gps_driver_id}/report")
+    for key in ("fuel_used_l", "l_per_100km", "cruise_share_time"):
+        assert rep["figures"][key]["value"] is None
+        v = drv.find_element(By.CSS_SELECTOR, f'.kpi[data-key="{key}"] .value')
+        assert v.text == "not measured" and v.get_attribute("data-value") == "", key
+    left = {r.get_attribute("data-sub") for r in drv.find_elements(By.CSS_SELECTOR, "#sub-scores tr.left-out")}
+    assert {"cruise", "pedal_at_speed"} <= left == set(rep["score"]["left_out"])
+    _shot(drv, "driver-gps-only")
+
+    # roundabouts: the geofence summary's rows (the phone trip's crossings), fuel not measured on a phone
     drv.get(site.base + "/dashboard#/roundabouts")
     _wait_view(drv, "roundabouts")
-    msg = site.api(f"/v1/fleets/{site.loaded.fleet_id}/report")["roundabouts"]["message"]
-    assert drv.find_element(By.ID, "roundabouts-message").text == msg
+    rb = site.api(f"/v1/fleets/{site.loaded.fleet_id}/report")["roundabouts"]
+    assert rb["available"] and rb["rows"]
+    rows = drv.find_elements(By.CSS_SELECTOR, "#roundabouts tbody tr")
+    assert len(rows) == len(rb["rows"])
+    for r, row in zip(rows, rb["rows"], strict=True):
+        assert r.find_element(By.CSS_SELECTOR, ".name").text == row["name"]
+        assert r.find_element(By.CSS_SELECTOR, ".n_passes").text == str(row["n_passes"])
+        if row["driver"] == "Phone Driver":
+            assert r.find_element(By.CSS_SELECTOR, ".fuel").text == "not measured"
     _shot(drv, "roundabouts")
 
     # sign out clears the token
