@@ -400,14 +400,15 @@ function leafletMap(track, junctions, harsh, geofences, tiles) {
   box.dataset.points = String(n);
   if (!n) { box.append(el("p", { class: "muted", id: "no-gps", text: "no GPS samples" })); return { box, draw() {} }; }
   return { box, draw() {
+    const pts = track.lat.map((la, i) => [la, track.lon[i]]);
     const map = L.map(box, { preferCanvas: false, attributionControl: Boolean(tiles.tile_url) });
+    map.fitBounds(L.latLngBounds(pts), { padding: [20, 20] });  // a view before any layer is added
     if (tiles.tile_url) L.tileLayer(tiles.tile_url, { maxZoom: 19, attribution: tiles.attribution || "" }).addTo(map);
     for (const g of geofences) {
       L.geoJSON(g.geojson, { style: { className: "geofence", color: "#8250df", weight: 3, opacity: 0.7 },
         pointToLayer: (_, ll) => L.circleMarker(ll, { radius: 2, className: "geofence" }) })
         .bindTooltip(g.name).addTo(map);
     }
-    const pts = track.lat.map((la, i) => [la, track.lon[i]]);
     const line = L.polyline(pts, { className: "track", color: "#1f6feb", weight: 4 }).addTo(map);
     L.circleMarker(pts[0], { className: "start", radius: 7, color: "#2da44e", fillOpacity: 0.9 }).bindTooltip("start").addTo(map);
     L.circleMarker(pts[n - 1], { className: "end", radius: 7, color: "#24292f", fillOpacity: 0.9 }).bindTooltip("end").addTo(map);
@@ -424,7 +425,6 @@ function leafletMap(track, junctions, harsh, geofences, tiles) {
     }
     const path = line.getElement();
     if (path) path.setAttribute("data-points", String(n));
-    map.fitBounds(line.getBounds(), { padding: [20, 20] });
     L.control.scale({ imperial: false }).addTo(map);
   } };
 }
