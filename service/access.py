@@ -121,12 +121,14 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     ("GET", "/dashboard"): _public("dashboard HTML; the data comes from the API with the user's token"),
     ("GET", "/dashboard/"): _public("redirect to /dashboard"),
     ("GET", "/dashboard/static/{name}"): _public("dashboard static files"),
+    ("GET", "/dashboard/static/vendor/{package}/{name}"): _public("dashboard vendored files (Leaflet)"),
     # loggers
     ("POST", "/v1/ingest/packets"): AccessRule(Audience.DEVICE, note="a logger's packets, for its own truck"),
     # reads of a fleet's data
     ("GET", "/v1/trips"): _readers("caller", "trips of the caller's fleet"),
     ("GET", "/v1/trips/{trip_id}"): _readers("object", "one trip"),
     ("GET", "/v1/trips/{trip_id}/samples"): _readers("object", "raw samples of a trip"),
+    ("GET", "/v1/trips/{trip_id}/track"): _readers("object", "a trip downsampled for display (trip page)"),
     ("GET", "/v1/trips/{trip_id}/results"): _readers("object", "pipeline results of a trip"),
     ("GET", "/v1/drivers/{driver_id}/report"): _readers("object", "driver report"),
     ("GET", "/v1/trucks/{truck_id}/report"): _readers("object", "truck report"),

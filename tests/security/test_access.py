@@ -142,7 +142,10 @@ def path_params(w: World, path: str) -> dict[str, str]:
         "version": 1,
         "entry": "north",
         "exit": "south",
-        "name": "index.html"
+        "package": "leaflet",
+        "name": "leaflet.js"
+        if "/vendor/" in path
+        else "index.html"
         if path.startswith("/dashboard")
         else "traction_surface"
         if "/maps/" in path

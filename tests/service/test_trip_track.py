@@ -99,3 +99,20 @@ def test_track_is_fleet_scoped_and_validates_max_points(client, fleet, engine):
     )
     r = client.get(f"/v1/trips/{tid}/track", params={"max_points": 50}, headers=fleet.h(fleet.manager)).json()
     assert len(r["track"]["lat"]) <= 50 and len(r["speed_kmh"]["v"]) <= 50
+
+
+def test_dashboard_csp_allows_the_tile_server_only_and_leaflet_is_served(client):
+    from service.app import dashboard_headers
+
+    csp = client.get("/dashboard").headers["content-security-policy"]
+    assert "img-src 'self' https://tile.openstreetmap.org blob: data:;" in csp and "script-src 'self';" in csp
+    assert "img-src 'self' blob:" in dashboard_headers("")["Content-Security-Policy"]
+    sub = dashboard_headers("https://{s}.tiles.example.org/{z}/{x}/{y}.png")["Content-Security-Policy"]
+    assert "img-src 'self' https://*.tiles.example.org blob:" in sub
+    bad = dashboard_headers("https://x.org; script-src *")["Content-Security-Policy"]
+    assert "script-src 'self';" in bad and "*" not in bad
+    js = client.get("/dashboard/static/vendor/leaflet/leaflet.js")
+    assert js.status_code == 200 and js.headers["content-type"].startswith("text/javascript")
+    assert "Leaflet 1.9.4" in js.text[:200]
+    assert client.get("/dashboard/static/vendor/leaflet/..%2Fapp.js").status_code == 404
+    assert client.get("/dashboard/static/vendor/nope/leaflet.js").status_code == 404
