@@ -9,6 +9,7 @@ import dataclasses
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, cast
@@ -19,6 +20,7 @@ import numpy as np
 from pipelines.emulator.fleet import FleetConfig, build_trucks, simulate_fleet
 from pipelines.emulator.logger import transmit
 from pipelines.packets import packetize
+from service.errors import Forbidden, Unauthorized
 from service.loggerclient import LoggerClient, SendReport, encode_packet
 
 
@@ -61,6 +63,16 @@ def register_fleet(http: httpx.Client, config: FleetConfig, fleet_name: str) -> 
 
     def post(path: str, body: dict[str, Any]) -> dict[str, Any]:
         r = http.post(path, json=body)
+        if r.status_code == 401:
+            raise Unauthorized(
+                f"{http.base_url} refused the admin token (HTTP 401): give a global admin token as --admin-token "
+                "(make one with `haulwise admin create-token --role admin`; `make run` keeps it in var/admin-token)"
+            )
+        if r.status_code == 403:
+            raise Forbidden(
+                f"{http.base_url} answered HTTP 403 for {path}: --admin-token must be a global admin token "
+                "(created without --fleet)"
+            )
         if r.status_code >= 300:
             raise RuntimeError(f"POST {path} failed: HTTP {r.status_code} {r.text[:300]}")
         doc: dict[str, Any] = r.json()
@@ -92,8 +104,12 @@ def post_fleet(
     threads: int = 4,
     packet_s: float = 10.0,
     flaky_link: bool = True,
+    progress: Callable[[PostSummary, int], None] | None = None,
 ) -> PostSummary:
-    """Simulate ``config`` and deliver it to the service at ``base_url``; returns what happened."""
+    """Simulate ``config`` and deliver it to the service at ``base_url``; returns what happened.
+
+    ``progress(summary, trips_delivered)`` is called after each trip's packets are delivered (and once
+    with 0 after registration), from the sending threads (serialised)."""
     name = fleet_name or f"Emulated fleet (seed {config.seed})"
     headers = {"Authorization": f"Bearer {admin_token}"}
     with httpx.Client(base_url=base_url.rstrip("/"), headers=headers, timeout=60) as http:
@@ -103,6 +119,9 @@ def post_fleet(
         lock = threading.Lock()
         rng = np.random.default_rng(np.random.SeedSequence([config.seed, 99]))
         clients = {r: LoggerClient(base_url, t["device_key"]) for r, t in reg.trucks.items()}
+        delivered = [0]
+        if progress is not None:
+            progress(summary, 0)
 
         def deliver(reg_no: str, packets: list[dict[str, Any]], mass_kg: float | None) -> None:
             rep = SendReport()
@@ -125,6 +144,9 @@ def post_fleet(
             with lock:
                 summary.report.merge(rep)
                 summary.trip_ids.update(trip_ids)
+                delivered[0] += 1
+                if progress is not None:
+                    progress(summary, delivered[0])
 
         futures: deque[Future[None]] = deque()
         with ThreadPoolExecutor(max_workers=threads) as pool:

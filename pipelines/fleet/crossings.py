@@ -19,6 +19,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+import numba
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
@@ -26,7 +27,7 @@ import shapely
 from pyproj import Geod
 
 from pipelines.columns import LAT_DEG, LON_DEG, T_S
-from pipelines.fleet.geofences import GateRole, Geofence, GeofenceError
+from pipelines.fleet.geofences import GateRole, Geofence, GeofenceError, RoadKind
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -64,10 +65,18 @@ class GateRule(StrEnum):
     gates passed about equally close (``pass_tolerance_m``), the entry passed last / the exit passed first. It
     agrees with the thesis rule whenever the track crosses the border at its arm's end, and stays right when
     a track enters an arm corridor from the side or where two arms run close together at the border.
+
+    ``MATCHED_ARM`` (the default) reads the gates off the map-matched track where the geofence has its roads
+    (:attr:`~pipelines.fleet.geofences.Geofence.roads`, OSM imports): the entry is the arm the track was on
+    when it joined the ring, the exit the arm it left the ring on, however the track reached that arm (a
+    side road joining the arm inside the border, a pass entering the corridor from the side). Where the
+    geofence has no roads, or the matched track joins the ring from no arm, it falls back to
+    ``CLOSEST_APPROACH``.
     """
 
     FIRST_LAST_FIX = "first_last_fix"
     CLOSEST_APPROACH = "closest_approach"
+    MATCHED_ARM = "matched_arm"
 
 
 class CrossingInputError(ValueError):
@@ -116,6 +125,9 @@ class GeofenceIndex:
     gate_tables: Mapping[GateRole, GateTable] = field(default_factory=dict)
     pass_tolerance_m: float = 0.0
     min_core_s: float = 2.0
+    road_models: tuple[RoadModel | None, ...] = ()
+    match_sigma_m: float = 5.0
+    border_rings: tuple[FloatArray, ...] = ()  # exterior (lon, lat) of each border, for the border times
 
     def match(
         self,
@@ -131,8 +143,10 @@ class GeofenceIndex:
         separated only by missing data (no fix outside in between) for up to ``bridge_gap_s`` — a logger
         outage while queueing or delivering inside the border does not split the pass (``bridged_gap_s``
         reports the time bridged). When the geofence
-        has a ``core``, a pass counts only if its fixes are inside the core for ``min_core_s``. The entry (exit) gate
-        is the entry (exit) gate nearest, by geodesic distance, to the first (last) fix inside.
+        has a ``core``, a pass counts only if its fixes are inside the core for ``min_core_s``. When it has its
+        roads (OSM imports), a pass counts only if its track, map-matched on them (:class:`RoadModel`), uses
+        the ring: a street passing the ring within GPS noise, or turning off an arm before the ring, is no
+        crossing. The gates follow ``gate_rule`` (:class:`GateRule`).
 
         Parameters
         ----------
@@ -144,8 +158,13 @@ class GeofenceIndex:
         -------
         DataFrame with :data:`CROSSING_COLUMNS` (+ meta), sorted by ``entry_t_s``. ``complete`` is False when
         the pass starts or ends at the track's end or at a data gap longer than ``max_gap_s`` (entry or
-        exit then unknown). ``i_entry``/``i_exit`` index the input arrays. Empty (with the columns) when
-        nothing is crossed.
+        exit then unknown). ``entry_t_s``/``exit_t_s`` are when the track crosses the border: where the track,
+        drawn as straight segments between fixes, first enters it before the first fix inside (last leaves it
+        after the last fix inside), linear in time along the segment — a 1 Hz track's entry is not up to a
+        second late, nor a second or two late where the track grazes a border corner between fixes; the
+        first (last) inside fix's time where no fix outside lies within ``max_gap_s``. ``entry_lat_deg`` …
+        and ``i_entry``/``i_exit`` are the first and last fixes inside (indices into the input arrays). Empty
+        (with the columns) when nothing is crossed.
 
         Raises
         ------
@@ -160,8 +179,8 @@ class GeofenceIndex:
                 f"t_s, lat_deg, lon_deg must be 1-D of equal length, got shapes {t.shape}, {lat.shape}, {lon.shape}"
             )
         if t.size > 1 and np.any(np.diff(t) < 0):
-            k = int(np.argmax(np.diff(t) < 0))
-            raise CrossingInputError(f"t_s must be non-decreasing, but t_s[{k + 1}] = {t[k + 1]} < t_s[{k}] = {t[k]}")
+            b = int(np.argmax(np.diff(t) < 0))
+            raise CrossingInputError(f"t_s must be non-decreasing, but t_s[{b + 1}] = {t[b + 1]} < t_s[{b}] = {t[b]}")
         meta = dict(meta or {})
         fix, g_idx = self._inside_pairs(t, lat, lon)
         if fix.size == 0:
@@ -193,6 +212,23 @@ class GeofenceIndex:
         t_last = np.maximum.reduceat(np.where(in_core, t_fix, -np.inf), starts)
         has_core = np.array([self.geofences[g].core is not None for g in run_g])
         keep = np.logical_or.reduceat(in_core, starts) & (~has_core | (t_last - t_first >= self.min_core_s))
+        # the ring-way rule: where the geofence has its roads, the map-matched track must use the ring
+        matched = np.full((starts.size, 2), None, dtype=object)  # (entry arm gate, exit arm gate) per run
+        if self.road_models:
+            stride = _stride(t, _MATCH_DT_S)
+            for r in np.flatnonzero(keep):
+                model = self.road_models[run_g[r]]
+                if model is None:
+                    continue
+                i0, i1 = fix[starts[r]], fix[ends[r]]
+                idx = np.r_[np.arange(i0, i1, stride), i1]
+                idx = idx[np.isfinite(lat[idx]) & np.isfinite(lon[idx])]
+                m = model.match(lat[idx], lon[idx], self.match_sigma_m)
+                if m is None:
+                    keep[r] = False
+                else:
+                    matched[r] = m
+        matched = matched[keep]
         run_bridged = np.add.reduceat(bridged, starts)[keep]
         keep_elem = keep[np.cumsum(new) - 1]
         starts, ends, run_g = starts[keep], ends[keep], run_g[keep]
@@ -201,6 +237,7 @@ class GeofenceIndex:
         i_in, i_out = fix[starts], fix[ends]
         n_fixes = i_out - i_in + 1  # samples spanned (the search may skip samples inside a pass)
         complete = self._complete(t, lat, i_in, i_out)
+        t_in, t_out = self._border_times(t, lat, lon, run_g, i_in, i_out)
         runs = np.arange(starts.size)
         if self.gate_rule == GateRule.FIRST_LAST_FIX:
             entry_sel, exit_sel = (i_in, runs), (i_out, runs)
@@ -224,14 +261,28 @@ class GeofenceIndex:
             exit_sel = (members[after], run_of_fix[after])
         entry_gate, entry_d = self._nearest_gates(run_g, *entry_sel, lat, lon, GateRole.ENTRY)
         exit_gate, exit_d = self._nearest_gates(run_g, *exit_sel, lat, lon, GateRole.EXIT)
+        if self.gate_rule == GateRule.MATCHED_ARM:
+            for col, role, gate, dist, (sel_fix, sel_run) in (
+                (0, GateRole.ENTRY, entry_gate, entry_d, entry_sel),
+                (1, GateRole.EXIT, exit_gate, exit_d, exit_sel),
+            ):
+                for r in np.flatnonzero(matched[:, col] != None):  # noqa: E711 (object array)
+                    name = str(matched[r, col])
+                    if name == gate[r]:
+                        continue
+                    d = self._gate_distance(int(run_g[r]), name, sel_fix[sel_run == r], lat, lon, role)
+                    # a gate the track passed through (within 2σ) stands against a matched arm whose gate it
+                    # did not pass: the map decides where the track passed no gate (joined an arm inside)
+                    if not (d > 2.0 * self.match_sigma_m >= dist[r]):
+                        gate[r], dist[r] = name, d
         df = pd.DataFrame(
             {
                 "geofence_id": [self.geofences[g].geofence_id for g in run_g],
                 "entry_gate": entry_gate,
                 "exit_gate": exit_gate,
-                "entry_t_s": t[i_in],
-                "exit_t_s": t[i_out],
-                "duration_s": t[i_out] - t[i_in],
+                "entry_t_s": t_in,
+                "exit_t_s": t_out,
+                "duration_s": t_out - t_in,
                 "entry_lat_deg": lat[i_in],
                 "entry_lon_deg": lon[i_in],
                 "exit_lat_deg": lat[i_out],
@@ -245,8 +296,8 @@ class GeofenceIndex:
                 "bridged_gap_s": run_bridged,
             }
         )
-        for k, v in meta.items():
-            df[k] = v
+        for key, value in meta.items():
+            df[key] = value
         return df.sort_values(["entry_t_s", "geofence_id"], kind="stable").reset_index(drop=True)
 
     def match_frame(self, frame: pd.DataFrame, **meta: object) -> pd.DataFrame:
@@ -328,6 +379,44 @@ class GeofenceIndex:
         ok_next = has_next & (t[nxt] - t[i_out] <= self.max_gap_s)
         return ok_prev & ok_next
 
+    def _border_times(
+        self, t: FloatArray, lat: FloatArray, lon: FloatArray, run_g: IntArray, i_in: IntArray, i_out: IntArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """When the track crosses the border: on the straight segments between consecutive finite fixes, the
+        earliest crossing of the run of border-touching segments that ends at the first fix inside (entry),
+        the latest of the run that starts at the last fix inside (exit), within ``max_gap_s`` of that fix;
+        linear in time along a segment. The fix's own time where no fix outside lies within ``max_gap_s``."""
+        finite = np.flatnonzero(np.isfinite(lat) & np.isfinite(lon))
+        t_in, t_out = t[i_in].astype(float), t[i_out].astype(float)
+        for r in range(i_in.size):
+            border = self.geofences[run_g[r]].border
+            ring = self.border_rings[run_g[r]]
+            for inside, step, out in ((int(i_in[r]), -1, t_in), (int(i_out[r]), 1, t_out)):
+                pos, k = int(np.searchsorted(finite, inside)), inside
+                while 0 <= pos + step < finite.size:
+                    j = int(finite[pos + step])
+                    if abs(t[j] - t[inside]) > self.max_gap_s:
+                        break  # too far back in time
+                    if lon[j] != lon[k] or lat[j] != lat[k]:
+                        # the last point where the segment from the inner fix outwards meets the border
+                        u = _last_border_hit(lon[k], lat[k], lon[j], lat[j], ring)
+                        if u < 0 or shapely.intersects_xy(border, lon[j], lat[j]):
+                            break  # no crossing on it, or into another pass through this border
+                        out[r] = t[k] + u * (t[j] - t[k])
+                    k, pos = j, pos + step
+        return t_in, t_out
+
+    def _gate_distance(
+        self, g: int, name: str, fixes: IntArray, lat: FloatArray, lon: FloatArray, role: GateRole
+    ) -> float:
+        """Geodesic distance [m] from gate ``name`` of geofence ``g`` to the nearest of ``fixes``."""
+        tab = self.gate_tables[role]
+        k = int(tab.start[g]) + tab.names[tab.start[g] : tab.start[g] + tab.count[g]].index(name)
+        glat, glon = float(tab.lat_deg[k]), float(tab.lon_deg[k])
+        dx = (lon[fixes] - glon) * np.cos(np.radians(glat))
+        best = int(fixes[np.argmin(dx * dx + (lat[fixes] - glat) ** 2)])
+        return float(_GEOD.inv(lon[best], lat[best], glon, glat)[2])
+
     def _nearest_gates(
         self, run_g: IntArray, mem_fix: IntArray, mem_run: IntArray, lat: FloatArray, lon: FloatArray, role: GateRole
     ) -> tuple[list[str], FloatArray]:
@@ -403,6 +492,271 @@ class GateTable:
         )
 
 
+#: map-matching: one matched fix per this interval [s] (the 20 Hz frame interpolates 1 Hz GPS)
+_MATCH_DT_S = 1.0
+#: roads closer than this share a node [m] (OSM ways meet at common nodes: distance 0 up to rounding)
+_TOUCH_M = 0.5
+#: cost of changing road between consecutive matched fixes (negative log-probability; emission is d²/2σ²)
+_SWITCH_COST = 2.0
+#: emission distances are capped at this many σ (d²/2σ² ≤ 4.5)
+_EMIT_CAP = 3.0
+#: a change of road happens where the roads meet: the fix within this of their shared node(s) [m]
+_LINK_REACH_M = 15.0
+#: cost per fix of moving along an arm against its state's direction (vs d²/2σ² ≈ 0.5 at d = σ)
+_WRONG_WAY_COST = 3.0
+#: a fix moves along a road only when the track advances at least this between its neighbours [m]
+_MOVING_M = 1.0
+_RING, _INBOUND, _OUTBOUND, _ROAD = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class RoadModel:
+    """The roads of one geofence as the states of a small hidden-Markov map matcher.
+
+    States: the ring (all its ways), each arm *inbound* (towards the ring; arms with an entry gate) and
+    *outbound* (arms with an exit gate), and every other road inside the border. A matched track may stay on
+    a road, or change to a road it meets, where it meets it (the fix within ``_LINK_REACH_M`` of the shared
+    node): inbound arm → ring → outbound arm, arm ↔ road, road ↔ road, road ↔ ring. It may not go from an
+    arm straight onto another arm, or from the ring back onto an inbound arm. Emission cost is d²/2σ² for the
+    distance d (capped at 3σ) of a fix to the road, plus ``_WRONG_WAY_COST`` where the track moves along an arm
+    against its state's direction (towards the ring on an outbound arm, away from it on an inbound one): a dual
+    carriageway's two one-way arms a few metres apart are told apart by the way the track moves, not by a
+    GPS error of the same size. Coordinates are a local equirectangular frame [m] around the geofence
+    centre (a border spans a few hundred metres).
+    """
+
+    lat0_deg: float
+    lon0_deg: float
+    m_per_deg_lat: float
+    m_per_deg_lon: float
+    lines: tuple[shapely.Geometry, ...]  # per state, metric
+    kind: IntArray  # per state: _RING, _INBOUND, _OUTBOUND, _ROAD
+    gate: tuple[str | None, ...]  # per state: the arm's entry (inbound) / exit (outbound) gate name
+    cost: FloatArray  # (state from, state to) transition cost; inf where not allowed
+    link_a: IntArray  # allowed changes of road (off the diagonal): from state, to state,
+    link_b: IntArray
+    link_at: tuple[shapely.Geometry, ...]  # and where the two roads meet (metric)
+    seg: FloatArray  # (segment, [x0, y0, dx, dy]) of all states' lines, grouped by state in state order
+    seg_start: IntArray  # first segment of each state
+    link_xy: FloatArray  # (point, 2) vertices of the link_at geometries, grouped by link
+    link_start: IntArray  # first point of each link
+
+    @classmethod
+    def build(cls, g: Geofence) -> RoadModel | None:
+        """The model of ``g``'s roads, or None when it has none (or no ring)."""
+        rings = [r.line for r in g.roads if r.kind == RoadKind.RING]
+        if not rings:
+            return None
+        lat0, lon0 = g.centre_lat_deg, g.centre_lon_deg
+        ky = 111_132.954  # m per degree of latitude (mean)
+        kx = ky * float(np.cos(np.radians(lat0)))
+
+        def metric(line: shapely.Geometry) -> shapely.Geometry:
+            return shapely.transform(line, lambda c: np.c_[(c[:, 0] - lon0) * kx, (c[:, 1] - lat0) * ky])
+
+        lines: list[shapely.Geometry] = [shapely.union_all([metric(x) for x in rings])]
+        kind: list[int] = [_RING]
+        gate: list[str | None] = [None]
+        for r in g.roads:
+            if r.kind == RoadKind.ARM:
+                for st, nm in ((_INBOUND, r.entry_name), (_OUTBOUND, r.exit_name)):
+                    if nm is not None:
+                        lines.append(metric(r.line))
+                        kind.append(st)
+                        gate.append(nm)
+            elif r.kind == RoadKind.ROAD:
+                lines.append(metric(r.line))
+                kind.append(_ROAD)
+                gate.append(None)
+        n = len(lines)
+        kd = np.array(kind, dtype=np.int64)
+        geoms = np.array(lines, dtype=object)
+        touch = shapely.distance(geoms[:, None], geoms[None, :]) <= _TOUCH_M
+        a, b = kd[:, None], kd[None, :]
+        arm_a, arm_b = (a == _INBOUND) | (a == _OUTBOUND), (b == _INBOUND) | (b == _OUTBOUND)
+        allowed = touch & (
+            ((a == _INBOUND) & (b == _RING))
+            | ((a == _RING) & (b == _OUTBOUND))
+            | (arm_a & (b == _ROAD))
+            | ((a == _ROAD) & (arm_b | (b == _ROAD) | (b == _RING)))
+            | ((a == _RING) & (b == _ROAD))
+        )
+        np.fill_diagonal(allowed, False)
+        cost = np.where(allowed, _SWITCH_COST, np.inf)
+        cost[np.arange(n), np.arange(n)] = 0.0
+        la, lb = np.nonzero(allowed)
+        at = tuple(shapely.intersection(geoms[a_].buffer(_TOUCH_M), geoms[b_]) for a_, b_ in zip(la, lb, strict=True))
+        segs = []
+        for line in lines:
+            c = shapely.get_coordinates(line)  # a ring of several ways is a MultiLineString: drop the joins
+            parts = shapely.get_parts(line)
+            ends = np.cumsum([len(shapely.get_coordinates(q)) for q in parts])[:-1] - 1
+            ok = np.ones(len(c) - 1, dtype=bool)
+            ok[ends] = False
+            segs.append(np.c_[c[:-1], c[1:] - c[:-1]][ok])
+        link_pts = [shapely.get_coordinates(x) for x in at]
+        return cls(
+            lat0,
+            lon0,
+            ky,
+            kx,
+            tuple(lines),
+            kd,
+            tuple(gate),
+            cost,
+            la.astype(np.int64),
+            lb.astype(np.int64),
+            at,
+            np.concatenate(segs),
+            np.cumsum([0] + [len(x) for x in segs[:-1]]).astype(np.int64),
+            np.concatenate(link_pts) if link_pts else np.zeros((0, 2)),
+            np.cumsum([0] + [len(x) for x in link_pts[:-1]]).astype(np.int64),
+        )
+
+    def match(self, lat_deg: FloatArray, lon_deg: FloatArray, sigma_m: float) -> tuple[str | None, str | None] | None:
+        """Map-match fixes (in time order) with Viterbi; None if the matched track never uses the ring, else
+        the gate names of the arm it joined the ring from and the arm it left on (None where it came from or
+        went onto a road that is no arm)."""
+        if lat_deg.size == 0:
+            return None
+        x = (lon_deg - self.lon0_deg) * self.m_per_deg_lon
+        y = (lat_deg - self.lat0_deg) * self.m_per_deg_lat
+        path = _match_path(
+            x,
+            y,
+            self.seg,
+            self.seg_start,
+            self.kind,
+            self.link_a,
+            self.link_b,
+            self.link_xy,
+            self.link_start,
+            sigma_m,
+        )
+        n = x.size
+        on_ring = self.kind[path] == _RING
+        if not on_ring.any():
+            return None
+        first = int(np.argmax(on_ring))
+        last = n - 1 - int(np.argmax(on_ring[::-1]))
+        entry = self.gate[path[first - 1]] if first > 0 and self.kind[path[first - 1]] == _INBOUND else None
+        exit_ = self.gate[path[last + 1]] if last + 1 < n and self.kind[path[last + 1]] == _OUTBOUND else None
+        # a track that starts (ends) on the ring — the logger started (stopped) there — came from (left on)
+        # the arm whose ring node is nearest its first (last) fix
+        if first == 0:
+            entry = self._arm_at(_INBOUND, x[0], y[0])
+        if last == n - 1:
+            exit_ = self._arm_at(_OUTBOUND, x[-1], y[-1])
+        return entry, exit_
+
+    def _arm_at(self, kind: int, x: float, y: float) -> str | None:
+        """Gate of the ``kind`` arm whose ring end (its line's first point) is nearest (x, y) [m]."""
+        st = np.flatnonzero(self.kind == kind)
+        if st.size == 0:
+            return None
+        start = self.seg[self.seg_start[st], :2]
+        return self.gate[int(st[np.argmin(np.hypot(start[:, 0] - x, start[:, 1] - y))])]
+
+
+@numba.njit(cache=True)
+def _match_path(
+    x: FloatArray,
+    y: FloatArray,
+    seg: FloatArray,
+    seg_start: IntArray,
+    kind: IntArray,
+    link_a: IntArray,
+    link_b: IntArray,
+    link_xy: FloatArray,
+    link_start: IntArray,
+    sigma_m: float,
+) -> IntArray:
+    """The least-cost state path of fixes (x, y) [m] through a :class:`RoadModel` (see there): emission
+    min(d, cap σ)²/2σ² plus the wrong-way cost on arms, free stays, links at the switch cost where the fix is
+    within reach of where the two roads meet."""
+    n, s, n_seg, n_link = x.size, seg_start.size, seg.shape[0], link_a.size
+    cap = _EMIT_CAP * sigma_m
+    emit = np.empty((n, s))
+    near = np.zeros((n, n_link), dtype=np.bool_)
+    for k in range(n):
+        ka, kb = max(k - 1, 0), min(k + 1, n - 1)
+        mx, my = x[kb] - x[ka], y[kb] - y[ka]
+        moving = mx * mx + my * my >= _MOVING_M * _MOVING_M
+        for st in range(s):
+            end = seg_start[st + 1] if st + 1 < s else n_seg
+            best, best_i = np.inf, seg_start[st]
+            for i in range(seg_start[st], end):
+                x0, y0, dx, dy = seg[i, 0], seg[i, 1], seg[i, 2], seg[i, 3]
+                len2 = dx * dx + dy * dy
+                u = ((x[k] - x0) * dx + (y[k] - y0) * dy) / len2 if len2 > 0 else 0.0
+                u = min(max(u, 0.0), 1.0)
+                ex, ey = x0 + u * dx - x[k], y0 + u * dy - y[k]
+                d2 = ex * ex + ey * ey
+                if d2 < best:
+                    best, best_i = d2, i
+            d = min(np.sqrt(best), cap)
+            e = 0.5 * (d / sigma_m) ** 2
+            if moving and (kind[st] == _INBOUND or kind[st] == _OUTBOUND):
+                outward = mx * seg[best_i, 2] + my * seg[best_i, 3]  # > 0: away from the ring
+                if (kind[st] == _OUTBOUND and outward < 0) or (kind[st] == _INBOUND and outward > 0):
+                    e += _WRONG_WAY_COST
+            emit[k, st] = e
+        for m in range(n_link):
+            end = link_start[m + 1] if m + 1 < n_link else link_xy.shape[0]
+            for i in range(link_start[m], end):
+                ex, ey = link_xy[i, 0] - x[k], link_xy[i, 1] - y[k]
+                if ex * ex + ey * ey <= _LINK_REACH_M * _LINK_REACH_M:
+                    near[k, m] = True
+                    break
+    # Viterbi over stays and links
+    back = np.empty((n, s), dtype=np.int64)
+    acc = emit[0].copy()
+    new = np.empty(s)
+    for k in range(1, n):
+        for j in range(s):
+            new[j] = acc[j]
+            back[k, j] = j
+        for m in range(n_link):
+            if near[k, m]:
+                c = acc[link_a[m]] + _SWITCH_COST
+                if c < new[link_b[m]]:
+                    new[link_b[m]] = c
+                    back[k, link_b[m]] = link_a[m]
+        for j in range(s):
+            acc[j] = new[j] + emit[k, j]
+    path = np.empty(n, dtype=np.int64)
+    path[n - 1] = np.argmin(acc)
+    for k in range(n - 1, 0, -1):
+        path[k - 1] = back[k, path[k]]
+    return path
+
+
+@numba.njit(cache=True)
+def _last_border_hit(x0: float, y0: float, x1: float, y1: float, ring: FloatArray) -> float:
+    """Largest fraction u ∈ [0, 1] along (x0, y0) → (x1, y1) where the segment meets the closed polyline
+    ``ring`` (n, 2); −1 if it does not. Affine-invariant, so lon/lat [deg] serve as well as metres."""
+    dx, dy = x1 - x0, y1 - y0
+    best = -1.0
+    for i in range(ring.shape[0] - 1):
+        ax, ay = ring[i, 0], ring[i, 1]
+        bx, by = ring[i + 1, 0] - ax, ring[i + 1, 1] - ay
+        den = dx * by - dy * bx
+        if den == 0.0:
+            continue  # parallel (a segment along the edge meets it at a vertex of a neighbouring edge)
+        u = ((ax - x0) * by - (ay - y0) * bx) / den
+        v = ((ax - x0) * dy - (ay - y0) * dx) / den
+        if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0 and u > best:
+            best = u
+    return best
+
+
+def _stride(t: FloatArray, dt_s: float) -> int:
+    """Sample stride giving about one sample per ``dt_s`` [s] (from the median interval of the first samples)."""
+    dt = np.diff(t[: min(t.size, 4001)])
+    dt_med = float(np.median(dt)) if dt.size else 0.0
+    return max(1, round(dt_s / dt_med)) if dt_med > 0 else 1
+
+
 def _empty(meta: Mapping[str, object]) -> pd.DataFrame:
     df = pd.DataFrame({c: pd.Series(dtype=float) for c in CROSSING_COLUMNS})
     df = df.astype(
@@ -429,10 +783,11 @@ def build_index(
     max_gap_s: float = 5.0,
     merge_gap_s: float = 3.0,
     bridge_gap_s: float = 600.0,
-    gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
+    gate_rule: GateRule = GateRule.MATCHED_ARM,
     coarse_dt_s: float = 1.0,
     pass_tolerance_m: float = 0.0,
     min_core_s: float = 2.0,
+    match_sigma_m: float = 5.0,
 ) -> GeofenceIndex:
     """Index ``geofences`` for :meth:`GeofenceIndex.match`.
 
@@ -450,6 +805,7 @@ def build_index(
         fix inside it) for at least this long [s]: a road skirting the ring within GPS noise is no crossing
     pass_tolerance_m : with ``CLOSEST_APPROACH``, gates passed within this distance of the closest one count as
         passed; the entry is the one passed last before the ring, the exit the one passed first after it [m]
+    match_sigma_m : GPS error scale of the map matcher on geofences with roads [m] (emission cost d²/2σ²)
     coarse_dt_s : subsample interval of the coarse-to-fine search [s] (the 1 Hz phone GPS rate; 0 tests every
         fix). Passes shorter than this can be missed; they are not junction manoeuvres.
 
@@ -470,6 +826,8 @@ def build_index(
     for nm, v in (("max_gap_s", max_gap_s), ("merge_gap_s", merge_gap_s), ("bridge_gap_s", bridge_gap_s)):
         if not v > 0:
             raise CrossingInputError(f"{nm} must be > 0 [s], got {v!r}")
+    if not match_sigma_m > 0:
+        raise CrossingInputError(f"match_sigma_m must be > 0 [m], got {match_sigma_m!r}")
     if not coarse_dt_s >= 0:
         raise CrossingInputError(f"coarse_dt_s must be >= 0 [s], got {coarse_dt_s!r}")
     borders = np.array([g.border for g in gfs], dtype=object)
@@ -512,6 +870,9 @@ def build_index(
         {role: GateTable.build(gfs, role) for role in GateRole},
         float(pass_tolerance_m),
         float(min_core_s),
+        tuple(RoadModel.build(g) for g in gfs),
+        float(match_sigma_m),
+        tuple(np.ascontiguousarray(shapely.get_coordinates(g.border.exterior)) for g in gfs),
     )
 
 
@@ -521,7 +882,7 @@ def find_crossings(
     lon_deg: npt.ArrayLike,
     geofences: Iterable[Geofence],
     *,
-    gate_rule: GateRule = GateRule.CLOSEST_APPROACH,
+    gate_rule: GateRule = GateRule.MATCHED_ARM,
     **meta: object,
 ) -> pd.DataFrame:
     """One-shot convenience: :func:`build_index` then :meth:`GeofenceIndex.match` (thesis §2.3.3)."""

@@ -9,7 +9,7 @@ samples. :func:`merge` adds aggregates; :func:`shares` and :func:`pdf` turn them
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
@@ -68,7 +68,13 @@ def _logged(frame: pd.DataFrame, missing: Mapping[str, Any], key: str, column: s
     return bool(np.isfinite(frame[column].to_numpy(dtype=float)).any())
 
 
-def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: float = C.RATE_HZ) -> dict[str, Any]:
+class SummaryLike(Protocol):
+    """What the aggregates read of a trip summary: a mapping or the pipeline's ``TripSummary``."""
+
+    def get(self, key: str, default: Any = None) -> Any: ...
+
+
+def trip_aggregates(frame: pd.DataFrame, summary: SummaryLike, rate_hz: float = C.RATE_HZ) -> dict[str, Any]:
     """Aggregates of one trip's 20 Hz frame (columns of :mod:`pipelines.columns`).
 
     Samples outside gap-free runs (``valid`` false) are left out of every figure. A figure whose signal the
@@ -160,7 +166,7 @@ def trip_aggregates(frame: pd.DataFrame, summary: Mapping[str, Any], rate_hz: fl
 def _coverage(
     out: dict[str, Any],
     frame: pd.DataFrame,
-    summary: Mapping[str, Any],
+    summary: SummaryLike,
     valid: np.ndarray,
     v: np.ndarray,
     moving: np.ndarray,

@@ -40,6 +40,7 @@ from pipelines.fleet import driver_score as ds
 from pipelines.fleet import report_aggregates as ra
 from service.deps import User, check_fleet
 from service.errors import InsufficientData, NotFound
+from service.params import check_period
 from service.reports import repository as repo
 
 SubjectKind = Literal["driver", "truck", "fleet"]
@@ -1041,11 +1042,7 @@ def _report_period(
     include_assumed_mass: bool = False,
 ) -> tuple[FleetPeriod, str]:
     """Check the period and access, and return the subject's fleet period and the subject's name."""
-    if from_s is not None and to_s is not None and to_s <= from_s:
-        raise InsufficientData(
-            f"query parameter 'to': {_iso(to_s)} must be after 'from' ({_iso(from_s)})",
-            details=[{"parameter": "to", "reason": "must be after from"}],
-        )
+    check_period(from_s, to_s)
     fleet_id = _authorised_fleet(session, user, kind, subject_id)
     if compare_to is not None:
         if kind != "driver":

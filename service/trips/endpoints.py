@@ -32,7 +32,9 @@ To = Annotated[str | None, Query(description="epoch s or ISO 8601")]
                 XLSX_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}},
             },
             "description": "JSON, or a CSV / XLSX table with one row per trip",
-        }
+        },
+        404: {"description": "unknown truck or driver (named in the message)"},
+        422: {"description": "a backwards period ('to' before 'from', both named) or a bad value"},
     },
 )
 def list_trips(
