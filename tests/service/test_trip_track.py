@@ -116,3 +116,36 @@ def test_dashboard_csp_allows_the_tile_server_only_and_leaflet_is_served(client)
     assert "Leaflet 1.9.4" in js.text[:200]
     assert client.get("/dashboard/static/vendor/leaflet/..%2Fapp.js").status_code == 404
     assert client.get("/dashboard/static/vendor/nope/leaflet.js").status_code == 404
+
+
+def test_planted_harsh_brakings_are_placed_on_the_track(client, fleet):
+    """A generated 10-minute trip (truth known): 20 Hz wheel speed at 72 km/h with two planted harsh brakings
+    (−3 m/s² for 2 s at 200 s and 400 s) and one ordinary braking (−1 m/s²), 1 Hz GPS heading north."""
+    from pipelines.tripdata import SignalSeries
+
+    t0 = 1_473_055_700.0
+    t = t0 + np.arange(0.0, 600.0, 0.05)
+    a = np.zeros_like(t)
+    for start, acc in ((200.0, -3.0), (400.0, -3.0), (300.0, -1.0)):
+        a[(t - t0 >= start) & (t - t0 < start + 2.0)] = acc
+    v = 20.0 + np.cumsum(a) * 0.05
+    tg = t0 + np.arange(0.0, 600.0, 1.0)
+    dist = np.interp(tg, t, np.cumsum(v) * 0.05)
+    lat = 51.48 + dist / 111_320.0
+    sig = {
+        "wheel_speed": SignalSeries(t, v * 3.6),
+        "gps_speed": SignalSeries(tg, np.interp(tg, t, v)),
+        "latitude": SignalSeries(tg, lat),
+        "longitude": SignalSeries(tg, np.full(tg.size, 0.32)),
+        "ignition": SignalSeries(np.array([t0, t0 + 599.0]), np.array([1.0, 0.0])),
+    }
+    post_trips(client, fleet.device_key, [RawTrip(sig)])
+    h = fleet.h(fleet.manager)
+    tid = client.get("/v1/trips", headers=h).json()[0]["id"]
+    doc = client.get(f"/v1/trips/{tid}/track", headers=h).json()
+    ev = doc["harsh_events"]
+    assert [e["kind"] for e in ev] == ["harsh_brake", "harsh_brake"]
+    for e, start in zip(ev, (200.0, 400.0), strict=True):
+        assert start - 1 <= e["t_s"] - t0 <= start + 3 and e["peak_mps2"] == pytest.approx(-3.0, abs=0.3)
+        assert e["lat_deg"] == pytest.approx(float(np.interp(e["t_s"], tg, lat)), abs=1e-5)
+        assert e["lon_deg"] == pytest.approx(0.32, abs=1e-6)
