@@ -324,6 +324,10 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     assert "not measured" in drv.find_element(By.ID, "pedal-plot").text
     fuel = drv.find_element(By.CSS_SELECTOR, '.kpi[data-key="fuel_used_l"] .value')
     assert fuel.text == "not measured" and fuel.get_attribute("data-value") == ""
+    res = site.api(f"/v1/trips/{site.gps_trip_id}/results")
+    assert res["summary"]["mass_method"] == "nominal"  # no weighbridge ticket: the nominal mass is marked
+    mass = drv.find_element(By.CSS_SELECTOR, '.kpi[data-key="mass_kg"]')
+    assert mass.get_attribute("data-status") == "assumed" and mass.text.endswith("(assumed)")
     assert drv.find_element(By.CSS_SELECTOR, "#map path.track")
     _shot(drv, "trip-gps-only")
 

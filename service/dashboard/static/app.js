@@ -467,7 +467,10 @@ async function renderTrip(id) {
     kpi("duration_s", "duration [min]", tr.duration_s, fmt(tr.duration_s / 60, 0)),
     kpi("fuel_used_l", "fuel [L]", fuel("fuel_used_l"), isFig(fuel("fuel_used_l")) ? NOT_MEASURED : fmt(sm.fuel_used_l, 2)),
     kpi("l_per_100km", "L/100 km", fuel("l_per_100km"), isFig(fuel("l_per_100km")) ? NOT_MEASURED : fmt(sm.l_per_100km)),
-    kpi("mass_kg", "gross mass [t]", sm.mass_kg, fmt(sm.mass_kg / 1000)),
+    kpi("mass_kg", "gross mass [t]", sm.mass_method === "nominal"
+      ? { value: sm.mass_kg, status: "assumed", reason: "nominal mass: no weighbridge ticket or estimate" } : sm.mass_kg,
+    sm.mass_kg === null || sm.mass_kg === undefined ? "—"
+      : (sm.mass_kg / 1000).toFixed(1) + (sm.mass_method === "nominal" ? " (assumed)" : "")),
     kpi("junctions", "junction events", (res.junctions || []).length, String((res.junctions || []).length)),
     kpi("harsh_brakes", "harsh brakings", nBrake, String(nBrake)),
     kpi("harsh_accels", "harsh accelerations", nAccel, String(nAccel))));
