@@ -24,6 +24,7 @@ import pytest
 
 from tests.conftest import serve_in_thread
 from tests.reports.emulated import LoadedFleet, emulated_fleet, load_fleet
+from tests.service.test_trip_track import PLANTED_BRAKES_S
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
@@ -45,6 +46,7 @@ class Site:
     ingested_trip_id: int
     gps_driver_id: int = 0
     gps_trip_id: int = 0
+    harsh_trip_id: int = 0
 
     def api(self, path: str, **params: object) -> dict:
         r = httpx.get(
@@ -79,6 +81,7 @@ def site() -> Iterator[Site]:
     from tests.reports.test_measured import CFG as PHONE_CFG
     from tests.reports.test_measured import PHONE_SIGNALS
     from tests.service.test_geofences_api import junction_geojson
+    from tests.service.test_trip_track import planted_harsh_trip
 
     phone_sim = next(iter(simulate_fleet(PHONE_CFG)))
     with session_scope(engine) as s:
@@ -88,6 +91,12 @@ def site() -> Iterator[Site]:
         adm.assign_driver(s, ph_truck.id, ph_driver.id, 0.0)
         phone_key = adm.create_device(s, ph_truck.id).secret
         gps_driver_id = ph_driver.id
+        # a generated trip with two planted harsh brakings (tests/service/test_trip_track.py), its own truck
+        hz_truck = adm.create_truck(s, loaded.fleet_id, "PLANTED-01")
+        hz_driver = adm.create_driver(s, loaded.fleet_id, "Planted Braker")
+        adm.assign_driver(s, hz_truck.id, hz_driver.id, 0.0)
+        harsh_key = adm.create_device(s, hz_truck.id).secret
+        harsh_driver_id = hz_driver.id
     geo = phone_sim.route.geometry()
     rbs = list({j["id"]: j for j in geo["junctions"] if j["kind"] == "roundabout"}.values())
     border_m = next(c["border_m"] for c in phone_sim.truth.summary["crossings"] if c["kind"] == "roundabout")
@@ -119,12 +128,16 @@ def site() -> Iterator[Site]:
         phone = RawTrip({k: v for k, v in phone_sim.raw.signals.items() if k in (*PHONE_SIGNALS, "ignition")}, meta)
         rep = LoggerClient(base, phone_key).send_all(packetize(phone, 10.0))
         assert rep.rejected == 0 and rep.gave_up == 0
+        planted, _, _ = planted_harsh_trip(1_472_000_000.0, 51.30, 0.60)
+        rep = LoggerClient(base, harsh_key).send_all(packetize(planted, 10.0))
+        assert rep.rejected == 0 and rep.gave_up == 0
         Worker(engine, poll_s=0.05).run(once=True)
         get_settings.cache_clear()
     site = Site(base, loaded, 0, gps_driver_id=gps_driver_id)
     ingested = [t for t in site.api("/v1/trips", limit=1000) if t["n_packets"] > 0]
-    assert len(ingested) == 2
-    site.ingested_trip_id = next(t["id"] for t in ingested if t["driver_id"] != gps_driver_id)
+    assert len(ingested) == 3
+    site.harsh_trip_id = next(t["id"] for t in ingested if t["driver_id"] == harsh_driver_id)
+    site.ingested_trip_id = next(t["id"] for t in ingested if t["driver_id"] not in (gps_driver_id, harsh_driver_id))
     site.gps_trip_id = next(t["id"] for t in ingested if t["driver_id"] == gps_driver_id)
     yield site
     served.__exit__(None, None, None)
@@ -312,6 +325,16 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     ticks = [int(t.text) for t in drv.find_elements(By.CSS_SELECTOR, "#speed-plot .y-tick")]
     assert ticks[0] == 0 and ticks[-1] >= max(tr["speed_kmh"]["v"])  # the axis spans the speeds, in km/h
     _shot(drv, "trip")
+
+    # the planted harsh brakings: one red marker each on the map and a mark each on the speed plot
+    drv.get(site.base + f"/dashboard#/trip/{site.harsh_trip_id}")
+    _wait_view(drv, "trip")
+    tr = site.api(f"/v1/trips/{site.harsh_trip_id}/track")
+    assert [h["kind"] for h in tr["harsh_events"]] == ["harsh_brake"] * len(PLANTED_BRAKES_S)
+    assert len(drv.find_elements(By.CSS_SELECTOR, "#map path.harsh_brake")) == len(PLANTED_BRAKES_S)
+    assert len(drv.find_elements(By.CSS_SELECTOR, "#speed-plot line.harsh_brake")) == len(PLANTED_BRAKES_S)
+    assert _kpis(drv)["harsh_brakes"] == str(len(PLANTED_BRAKES_S))
+    _shot(drv, "trip-harsh")
 
     # the GPS-only phone trip: speed from GPS (never "no samples"), fuel and pedal not measured
     drv.get(site.base + f"/dashboard#/trip/{site.gps_trip_id}")

@@ -118,34 +118,43 @@ def test_dashboard_csp_allows_the_tile_server_only_and_leaflet_is_served(client)
     assert client.get("/dashboard/static/vendor/nope/leaflet.js").status_code == 404
 
 
-def test_planted_harsh_brakings_are_placed_on_the_track(client, fleet):
-    """A generated 10-minute trip (truth known): 20 Hz wheel speed at 72 km/h with two planted harsh brakings
-    (−3 m/s² for 2 s at 200 s and 400 s) and one ordinary braking (−1 m/s²), 1 Hz GPS heading north."""
+PLANTED_BRAKES_S = (200.0, 400.0)  # harsh brakings: −3 m/s² for 2 s; an ordinary one (−1 m/s²) at 300 s
+
+
+def planted_harsh_trip(t0: float, lat0: float = 51.48, lon0: float = 0.32) -> tuple[RawTrip, np.ndarray, np.ndarray]:
+    """A generated 10-minute trip whose truth is known: 20 Hz wheel speed at 72 km/h with the harsh brakings of
+    :data:`PLANTED_BRAKES_S` and one ordinary braking, 1 Hz GPS heading north; also the GPS times and latitudes."""
     from pipelines.tripdata import SignalSeries
 
-    t0 = 1_473_055_700.0
     t = t0 + np.arange(0.0, 600.0, 0.05)
     a = np.zeros_like(t)
-    for start, acc in ((200.0, -3.0), (400.0, -3.0), (300.0, -1.0)):
+    for start, acc in ((PLANTED_BRAKES_S[0], -3.0), (PLANTED_BRAKES_S[1], -3.0), (300.0, -1.0)):
         a[(t - t0 >= start) & (t - t0 < start + 2.0)] = acc
     v = 20.0 + np.cumsum(a) * 0.05
     tg = t0 + np.arange(0.0, 600.0, 1.0)
     dist = np.interp(tg, t, np.cumsum(v) * 0.05)
-    lat = 51.48 + dist / 111_320.0
+    lat = lat0 + dist / 111_320.0
     sig = {
         "wheel_speed": SignalSeries(t, v * 3.6),
         "gps_speed": SignalSeries(tg, np.interp(tg, t, v)),
         "latitude": SignalSeries(tg, lat),
-        "longitude": SignalSeries(tg, np.full(tg.size, 0.32)),
-        "ignition": SignalSeries(np.array([t0, t0 + 599.0]), np.array([1.0, 0.0])),
+        "longitude": SignalSeries(tg, np.full(tg.size, lon0)),
+        "ignition": SignalSeries(np.array([t0, t0 + 600.0]), np.array([1.0, 0.0])),  # off after the last sample
     }
-    post_trips(client, fleet.device_key, [RawTrip(sig)])
+    return RawTrip(sig), tg, lat
+
+
+def test_planted_harsh_brakings_are_placed_on_the_track(client, fleet):
+    t0 = 1_473_055_700.0
+    raw, tg, lat = planted_harsh_trip(t0)
+    post_trips(client, fleet.device_key, [raw])
     h = fleet.h(fleet.manager)
-    tid = client.get("/v1/trips", headers=h).json()[0]["id"]
-    doc = client.get(f"/v1/trips/{tid}/track", headers=h).json()
+    trips = client.get("/v1/trips", headers=h).json()
+    assert len(trips) == 1
+    doc = client.get(f"/v1/trips/{trips[0]['id']}/track", headers=h).json()
     ev = doc["harsh_events"]
     assert [e["kind"] for e in ev] == ["harsh_brake", "harsh_brake"]
-    for e, start in zip(ev, (200.0, 400.0), strict=True):
+    for e, start in zip(ev, PLANTED_BRAKES_S, strict=True):
         assert start - 1 <= e["t_s"] - t0 <= start + 3 and e["peak_mps2"] == pytest.approx(-3.0, abs=0.3)
         assert e["lat_deg"] == pytest.approx(float(np.interp(e["t_s"], tg, lat)), abs=1e-5)
         assert e["lon_deg"] == pytest.approx(0.32, abs=1e-6)
