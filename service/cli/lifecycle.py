@@ -7,7 +7,7 @@ import json
 import sys
 from typing import Any
 
-from service.cli.common import db_id, positive_float
+from service.cli.common import db_id, non_negative_float
 
 #: service.retention.service.DEFAULT_RETENTION_DAYS (kept here so ``--help`` imports nothing; tested equal)
 DEFAULT_RETENTION_DAYS = 90.0
@@ -57,8 +57,8 @@ def register(sub: Any) -> None:
     p = ls.add_parser("purge", help="delete raw sample blocks of archived trips older than the retention period")
     p.add_argument(
         "--older-than-days",
-        type=positive_float,
-        help=f"retention period (default HAULWISE_RAW_RETENTION_DAYS or {DEFAULT_RETENTION_DAYS:g})",
+        type=non_negative_float,
+        help=f"retention period, 0 = every archived trip (default HAULWISE_RAW_RETENTION_DAYS or {DEFAULT_RETENTION_DAYS:g})",
     )
     p.add_argument("--dry-run", action="store_true", help="report what would be deleted")
     p.add_argument("--no-verify", action="store_true", help="skip opening each archive before deleting")
