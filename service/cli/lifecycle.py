@@ -58,7 +58,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--older-than-days",
         type=non_negative_float,
-        help=f"retention period, 0 = every archived trip (default HAULWISE_RAW_RETENTION_DAYS or {DEFAULT_RETENTION_DAYS:g})",
+        help=f"days; 0 = every archived trip (default {DEFAULT_RETENTION_DAYS:g}, HAULWISE_RAW_RETENTION_DAYS)",
     )
     p.add_argument("--dry-run", action="store_true", help="report what would be deleted")
     p.add_argument("--no-verify", action="store_true", help="skip opening each archive before deleting")
