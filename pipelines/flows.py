@@ -63,7 +63,7 @@ SEGMENT_COLUMNS = ("t_start_s", "t_end_s", "v_start", "v_end", "mean_accel_mps2"
 
 
 #: summary fields left out of the JSON form when ``None`` (they only exist when the step had something to say)
-_OPTIONAL_KEYS = frozenset({"elevation_error", "elevation_source", "eq22_samples"})
+_OPTIONAL_KEYS = frozenset({"elevation_error", "elevation_source", "eq22_samples", "bbox_deg"})
 
 
 @dataclass(frozen=True)
@@ -95,6 +95,7 @@ class TripSummary:
         elevation_error : how the gradient was found
     speed_source, gear_changes (``None`` when gears were not identified), segment_count, junction_count, n_samples
     junction_method, junction_map : ``map`` (matched to the named map) or ``lateral_dynamics`` (no map)
+    bbox_deg : [lat_min, lon_min, lat_max, lon_max] of the GPS fixes [deg] (absent without GPS)
     missing : result → {reason (a :class:`~pipelines.status.Reason` code), detail}
     """
 
@@ -138,6 +139,7 @@ class TripSummary:
     fms_mass_kg: float | None = None
     mass_regressor: str | None = None
     mass_segments: list[dict[str, Any]] = field(default_factory=list)
+    bbox_deg: list[float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (the shape persisted as ``trip_results.summary``)."""
@@ -215,6 +217,16 @@ class TripResult:
                 "junctions": self.junctions.to_dict(orient="records"),
             }
         )
+
+
+def track_bbox_deg(lat_deg: FloatArray, lon_deg: FloatArray) -> list[float] | None:
+    """``[lat_min, lon_min, lat_max, lon_max]`` [deg] of the trip's GPS fixes, None without GPS: where the
+    trip went, so a new geofence re-matches only the trips that pass near it."""
+    ok = np.isfinite(lat_deg) & np.isfinite(lon_deg)
+    if not ok.any():
+        return None
+    la, lo = lat_deg[ok], lon_deg[ok]
+    return [float(la.min()), float(lo.min()), float(la.max()), float(lo.max())]
 
 
 def run_trip(
@@ -369,6 +381,7 @@ def _summary(
         fb_mass_kg=fb.mass_kg if fb is not None and math.isfinite(fb.mass_kg) else None,
         fb_mass_ci_kg=_ci(fb) if fb is not None and math.isfinite(fb.mass_kg) else None,
         fms_mass_kg=dep.prior.mean_kg if dep is not None and dep.prior is not None else None,
+        bbox_deg=track_bbox_deg(rs.channel("latitude"), rs.channel("longitude")),
         mass_regressor=mass.regressor,
         mass_segments=[
             {

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from service.cli.common import db_id, positive_float, positive_int
@@ -36,7 +37,10 @@ def cmd_geofences(args: argparse.Namespace) -> int:
                 f"{g['lat_deg']:.5f},{g['lon_deg']:.5f} crossings={g['n_crossings']}"
             )
     else:
+        warning = out.pop("warning", None)
         print(" ".join(f"{k}={v}" for k, v in out.items()))
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr)
     return 0
 
 

@@ -131,6 +131,8 @@ class ImportReport(PublicModel):
     found: int
     added: int
     skipped_existing: int
+    trips_requeued: int = Field(default=0, description="processed trips queued to be matched (those passing near)")
+    warning: str | None = Field(default=None, description="e.g. no trip of the fleet passes near these roundabouts")
 
 
 class ProposeReport(PublicModel):

@@ -100,7 +100,7 @@ def create_geofence(session: Session, fleet_id: int, doc: Any, *, source: str = 
     row = to_row(fleet_id, g, source=source)
     session.add(row)
     session.flush()
-    requeue_fleet_trips(session, fleet_id)
+    requeue_fleet_trips(session, fleet_id, [g])
     session.commit()
     return geofence_public(row, 0)
 
@@ -120,20 +120,69 @@ def import_osm(session: Session, fleet_id: int, path: str) -> ImportReport:
     for g in added:
         session.add(to_row(fleet_id, g, source="osm", info={"osm_way_ids": list(g.osm_way_ids)}))
     session.flush()
+    requeued, warning = 0, None
     if added:
-        requeue_fleet_trips(session, fleet_id)
+        requeued = requeue_fleet_trips(session, fleet_id, added)
+        warning = far_from_fleet_warning(session, fleet_id, added)
     session.commit()
-    return ImportReport(found=len(fences), added=len(added), skipped_existing=len(fences) - len(added))
+    return ImportReport(
+        found=len(fences),
+        added=len(added),
+        skipped_existing=len(fences) - len(added),
+        trips_requeued=requeued,
+        warning=warning,
+    )
 
 
-def requeue_fleet_trips(session: Session, fleet_id: int) -> int:
-    """Queue the pipeline of the fleet's processed trips so they are matched against new geofences."""
+#: how far [deg] (≈ 200 m) a trip's GPS extent may lie from a geofence and still be re-matched against it
+NEAR_MARGIN_DEG = 0.002
+
+
+def _box(g: gf.Geofence) -> tuple[float, float, float, float]:
+    lon0, lat0, lon1, lat1 = g.border.bounds  # border coordinates are (lon, lat)
+    m = NEAR_MARGIN_DEG
+    return lat0 - m, lon0 - m, lat1 + m, lon1 + m
+
+
+def _overlaps(a: list[float], b: tuple[float, float, float, float]) -> bool:
+    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
+
+
+def requeue_fleet_trips(session: Session, fleet_id: int, near: Sequence[gf.Geofence] | None = None) -> int:
+    """Queue the pipeline of the fleet's processed trips so they are matched against new geofences: only the
+    trips whose GPS extent comes within :data:`NEAR_MARGIN_DEG` of one of ``near`` (every trip when ``near``
+    is None; a trip whose extent is unknown — results from before trips carried it — is queued)."""
     from service.ingest.service import enqueue_pipeline
 
-    ids = results_repo.fleet_result_trip_ids(session, fleet_id)
+    boxes = [_box(g) for g in near] if near is not None else None
+    ids = [
+        t
+        for t, ext in results_repo.fleet_result_extents(session, fleet_id)
+        if boxes is None or ext is None or any(_overlaps(ext, b) for b in boxes)
+    ]
     for trip_id in ids:
         enqueue_pipeline(session, trip_id, fleet_id, settle_s=0.0)
     return len(ids)
+
+
+def far_from_fleet_warning(session: Session, fleet_id: int, fences: Sequence[gf.Geofence]) -> str | None:
+    """A warning when the fleet has trips with a known extent and none of them passes near any of ``fences``
+    (e.g. Monaco's roundabouts imported for a fleet that drives in Kent)."""
+    known = [ext for _, ext in results_repo.fleet_result_extents(session, fleet_id) if ext is not None]
+    if not known or not fences:
+        return None
+    boxes = [_box(g) for g in fences]
+    if any(_overlaps(ext, b) for ext in known for b in boxes):
+        return None
+    lat = (min(b[0] for b in boxes), max(b[2] for b in boxes))
+    lon = (min(b[1] for b in boxes), max(b[3] for b in boxes))
+    tlat = (min(e[0] for e in known), max(e[2] for e in known))
+    tlon = (min(e[1] for e in known), max(e[3] for e in known))
+    return (
+        f"none of the fleet's {len(known)} processed trips passes near these {len(fences)} geofences "
+        f"(geofences lat {lat[0]:.3f}…{lat[1]:.3f}, lon {lon[0]:.3f}…{lon[1]:.3f}; trips lat {tlat[0]:.3f}…"
+        f"{tlat[1]:.3f}, lon {tlon[0]:.3f}…{tlon[1]:.3f}): is this extract of the region the fleet drives in?"
+    )
 
 
 def list_geofences(session: Session, fleet_id: int | None, status: str | None = None) -> list[GeofencePublic]:
@@ -157,7 +206,7 @@ def accept_proposal(session: Session, geofence_id: int, fleet_id: int | None) ->
     if r.status != "proposed":
         raise Unprocessable(f"geofence {geofence_id} is {r.status}, not a proposal")
     r.status = "active"
-    requeue_fleet_trips(session, r.fleet_id)
+    requeue_fleet_trips(session, r.fleet_id, [gf.geofence_from_geojson(r.geojson)])
     session.commit()
     return geofence_public(r, 0)
 

@@ -72,9 +72,15 @@ def closed_trip_ids(
     return list(session.scalars(q.order_by(Trip.id)).all())
 
 
-def fleet_result_trip_ids(session: Session, fleet_id: int) -> list[int]:
-    """Trips of the fleet that have results (to rematch them after a geofence change)."""
-    return list(session.scalars(select(TripResult.trip_id).where(TripResult.fleet_id == fleet_id)))
+def fleet_result_extents(session: Session, fleet_id: int) -> list[tuple[int, list[float] | None]]:
+    """``(trip id, [lat_min, lon_min, lat_max, lon_max] or None)`` of the fleet's processed trips (None:
+    results from before trips carried their extent, or a trip without GPS)."""
+    rows = session.execute(select(TripResult.trip_id, TripResult.summary).where(TripResult.fleet_id == fleet_id))
+    out: list[tuple[int, list[float] | None]] = []
+    for t, summary in rows:
+        box = (summary or {}).get("bbox_deg")
+        out.append((int(t), [float(x) for x in box] if isinstance(box, list) and len(box) == 4 else None))
+    return out
 
 
 def fleet_junctions(session: Session, fleet_id: int) -> list[tuple[int, list[dict[str, Any]]]]:

@@ -175,3 +175,61 @@ def test_bad_geojson_is_a_clear_422(client, fleet):
     r = client.post("/v1/geofences", json=far, headers=h)
     assert r.status_code == 422 and "outside" in r.json()["message"]
     assert client.post("/v1/geofences", json=good, headers=fleet.h(fleet.manager)).status_code == 403
+
+
+def _queued_pipelines(engine) -> int:
+    from sqlalchemy import func, select
+
+    from service.db import session_scope
+    from service.ingest.service import PIPELINE_JOB
+    from service.models import Job
+
+    with session_scope(engine) as s:
+        return int(s.scalar(select(func.count(Job.id)).where(Job.kind == PIPELINE_JOB, Job.status == "queued")) or 0)
+
+
+def test_new_geofences_rematch_only_the_trips_near_them_and_warn_when_none_is(
+    client, fleet, engine, env_settings, trips, capsys
+):
+    """Issue 18: a geofence re-queues only the processed trips whose GPS extent passes near it, and importing
+    an extract of another region (Monaco, for this fleet near 51.5 N 0.3 E) says so."""
+    import json
+    from pathlib import Path
+
+    from service.cli import main
+
+    post_trips(client, fleet.device_key, [t.raw for t in trips])
+    Worker(engine, poll_s=0.05).run(once=True)
+    n_trips = len(client.get("/v1/trips", headers=fleet.h(fleet.manager)).json())
+    assert n_trips >= 2 and _queued_pipelines(engine) == 0
+
+    monaco = Path(__file__).resolve().parents[2] / "pipelines" / "data" / "osm" / "monaco.osm.pbf"
+    assert main(["geofences", "import-osm", str(monaco), "--fleet", str(fleet.fleet_id), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["added"] > 0 and rep["trips_requeued"] == 0 and _queued_pipelines(engine) == 0
+    assert f"none of the fleet's {n_trips} processed trips passes near these {rep['added']} geofences" in rep["warning"]
+
+    h = fleet.h(fleet.analyst)
+    far = {"centre_lat": 52.2, "centre_lon": 0.12, "radius_m": 15.0, "id": "far", "arms": []}  # Cambridge: no trip
+    far_doc = junction_geojson(far, 30.0)
+    far_doc["features"].append(
+        {
+            "type": "Feature",
+            "properties": {"role": "entry", "name": "a"},
+            "geometry": {"type": "Point", "coordinates": [0.12, 52.2002]},
+        }
+    )
+    far_doc["features"].append(
+        {
+            "type": "Feature",
+            "properties": {"role": "exit", "name": "a"},
+            "geometry": {"type": "Point", "coordinates": [0.12, 52.2002]},
+        }
+    )
+    assert client.post("/v1/geofences", json=far_doc, headers=h).status_code == 201
+    assert _queued_pipelines(engine) == 0
+    route = trips[0].route.geometry()
+    j = next(j for j in route["junctions"] if j["kind"] == "roundabout")
+    near = [t for t in trips if any(x["id"] == j["id"] for x in t.route.geometry()["junctions"])]
+    assert client.post("/v1/geofences", json=junction_geojson(j, 30.0), headers=h).status_code == 201
+    assert _queued_pipelines(engine) == len(near) >= 1
