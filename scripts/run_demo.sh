@@ -8,8 +8,15 @@ HW=.venv/bin/haulwise
 mkdir -p var
 if [ "${1:-}" = "--stop" ]; then
   for p in var/serve.pid var/worker.pid; do
-    [ -f "$p" ] && kill "$(cat "$p")" 2>/dev/null && echo "stopped $(basename "$p" .pid) ($(cat "$p"))"
-    rm -f "$p"
+    if [ -f "$p" ]; then
+      pid=$(cat "$p")
+      if kill "$pid" 2>/dev/null; then
+        # wait (up to 10 s) until it has exited, so its port and database are free when `make stop` returns
+        for _ in $(seq 1 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.2; done
+        echo "stopped $(basename "$p" .pid) ($pid)"
+      fi
+      rm -f "$p"
+    fi
   done
   exit 0
 fi
