@@ -363,14 +363,21 @@ def fit_band_fuel_model(
         k = nnls(x * e[g][:, None], f)[0]
         pred = x @ k
         num, den = np.bincount(g, f * pred, n_groups), np.bincount(g, pred * pred, n_groups)
-        e_new = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
-        scale = float(w @ e_new / w.sum())
-        e_new = e_new / scale if scale > 0 else e_new
-        done = float(np.max(np.abs(e_new - e))) < tol
-        e = e_new
+        e, done = efficiency_update(num, den, w, e, tol)
         if done:
             break
     return nnls(x * e[g][:, None], f)[0], e
+
+
+def efficiency_update(
+    num: np.ndarray, den: np.ndarray, w: np.ndarray, e: np.ndarray, tol: float
+) -> tuple[np.ndarray, bool]:
+    """One alternating step of the band-fuel fit: each group's efficiency ``num / den`` (1 where the group
+    has no prediction), normalised to a weighted mean of 1 (weights ``w``); and whether it moved < ``tol``."""
+    e_new = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
+    scale = float(w @ e_new / w.sum())
+    e_new = e_new / scale if scale > 0 else e_new
+    return e_new, float(np.max(np.abs(e_new - e))) < tol
 
 
 def merge_groups(aggs: list[Mapping[str, Any]], groups: Mapping[Any, np.ndarray]) -> dict[Any, dict[str, Any]]:

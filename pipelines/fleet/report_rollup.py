@@ -184,11 +184,7 @@ def fit_band_fuel_model_gram(
     for _ in range(max_iter):
         k = solve(e)
         num, den = xf @ k, np.einsum("gij,i,j->g", xx, k, k)
-        e_new = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
-        scale = float(w @ e_new / w.sum())
-        e_new = e_new / scale if scale > 0 else e_new
-        done = float(np.max(np.abs(e_new - e))) < tol
-        e = e_new
+        e, done = ra.efficiency_update(num, den, w, e, tol)
         if done:
             break
     return solve(e), e
