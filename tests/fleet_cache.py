@@ -10,11 +10,13 @@ as if it had been kept in memory.
 
 The directory is ``$HAULWISE_TEST_FLEET_CACHE``: the main pytest process makes it in its base temporary
 directory and removes it at the end of the session (``tests/isolation.py``); the isolated subprocesses
-inherit it, so a fleet built by one of them is loaded, not rebuilt, by the next.
+inherit it, so a fleet built by one of them is loaded, not rebuilt, by the next (a build holds a lock on its
+folder, so two processes asking at once build it once).
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import os
 import pickle
@@ -77,6 +79,12 @@ def cached_trips(name: str, params: object, build: Callable[[Callable[[str, Any]
         _write(obj, path)
         return Stored(path)
 
-    trips = build(store)
-    _write(trips, index)
+    # the main process and an isolated subprocess running beside it may want the same fleet at once:
+    # the first builds it under an exclusive lock, the other waits and loads what it built
+    with open(folder / ".lock", "wb") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if index.exists():
+            return Stored[list[T]](index).load()
+        trips = build(store)
+        _write(trips, index)
     return trips

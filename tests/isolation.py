@@ -14,6 +14,14 @@ as the failure of the test it was running, with the tail of its output.
 
 ``HAULWISE_TEST_ISOLATION=off`` runs isolated tests in the main process (e.g. under a debugger).
 
+**In the background.** By default (``HAULWISE_TEST_BACKGROUND=1``) the children run *while* the main process
+runs the in-process tests: the isolated tests are moved to the end of the run, the first group's child starts
+with the first test, and each next group's child starts when the previous one exits (one child at a time,
+so with the main process two busy processes: the machine's two cores). When the main process reaches the
+isolated tests it shows their reports, waiting for those not yet in. ``HAULWISE_TEST_BACKGROUND=0`` runs each
+group when the main process reaches it, as one block after its module, with nothing else running;
+``HAULWISE_TEST_BACKGROUND=N`` allows N children at once.
+
 The main process also owns the session's emulated-fleet cache (:mod:`tests.fleet_cache`,
 ``$HAULWISE_TEST_FLEET_CACHE``), which its subprocesses share and which it removes at the end.
 
@@ -47,6 +55,7 @@ from tests.fleet_cache import CACHE_ENV
 
 CHILD_ENV = "HAULWISE_ISOLATED_REPORTS"  # set in a child: the JSON-lines file it streams its reports to
 SWITCH_ENV = "HAULWISE_TEST_ISOLATION"
+BACKGROUND_ENV = "HAULWISE_TEST_BACKGROUND"  # children running beside the main process (0: none, inline)
 RESOURCES_ENV = "HAULWISE_TEST_RESOURCES"
 STARTUP_GRACE_S = 180.0  # interpreter start, imports and collection of the child, under load
 HEADROOM = 3.0  # a test should take at most 1/HEADROOM of its timeout when the machine is idle
@@ -152,6 +161,7 @@ class ChildRun:
     returncode: int | None = None
     maxrss_kb: int = 0  # the child's peak RSS (and that of its own children) from wait4
     wall_s: float = 0.0
+    last_progress: float = 0.0  # monotonic time of the child's start or of its latest report line
     _offset: int = 0
 
     def poll_reports(self) -> None:
@@ -166,6 +176,7 @@ class ChildRun:
         if end < 0:
             return
         self._offset += end + 1
+        self.last_progress = time.monotonic()
         for line in chunk[: end + 1].decode("utf-8").splitlines():
             if not line.strip():
                 continue
@@ -214,6 +225,9 @@ class IsolationPlugin:
     def __init__(self, config: pytest.Config) -> None:
         self.config = config
         self.enabled = os.environ.get(SWITCH_ENV, "on").lower() not in ("0", "off", "no", "false")
+        self.background = max(0, int(os.environ.get(BACKGROUND_ENV, "1") or 0))
+        self.queue: list[str] = []  # groups in the order their children start
+        self.started: set[str] = set()  # groups whose (first) child has been started
         self.per_item = hasattr(config, "workerinput")  # an xdist worker does not know its later items
         self.runs: dict[str, ChildRun] = {}
         self.finished: list[ChildRun] = []
@@ -253,6 +267,11 @@ class IsolationPlugin:
                 groups[group] = []
                 anchored.setdefault(module, []).append(group)
             groups[group].append(item)
+        self.queue = list(groups)
+        if self.background:  # in-process tests first; the groups' children run beside them
+            items[:] = [it for it in items if GROUP_KEY not in it.stash] + [it for g in groups for it in groups[g]]
+            self.items = list(items)
+            return
         order: list[Any] = []
         for k, item in enumerate(items):
             if GROUP_KEY not in item.stash:
@@ -298,9 +317,23 @@ class IsolationPlugin:
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,  # killed as a group: the child and anything it started
             )
-        run = ChildRun(group, nodeids, popen, reports, log, time.monotonic())
+        now = time.monotonic()
+        run = ChildRun(group, nodeids, popen, reports, log, now, last_progress=now)
         self.runs[group] = run
+        self.started.add(group)
         return run
+
+    def _pump(self) -> None:
+        """Start queued groups' children while fewer than ``background`` children are still running."""
+        if not self.background:
+            return
+        running = sum(1 for r in self.runs.values() if not r.reap())
+        for group in self.queue:
+            if running >= self.background:
+                break
+            if group not in self.started:
+                self._start(group)
+                running += 1
 
     def _finish(self, run: ChildRun) -> None:
         deadline = time.monotonic() + 120.0
@@ -314,12 +347,16 @@ class IsolationPlugin:
 
     def _wait_for(self, run: ChildRun, item: pytest.Item) -> str | None:
         """Wait until ``item``'s reports are in; a failure text if the child died or hung first."""
-        first = not run.reports and not run.done
         limit = item.stash.get(TIMEOUT_KEY, 0.0)
-        allowance = (limit if limit > 0 else 3600.0) + 60.0 + (STARTUP_GRACE_S if first else 0.0)
-        deadline = time.monotonic() + allowance
+        waiting_since = time.monotonic()
         while True:
             run.poll_reports()
+            self._pump()
+            # the child started this test at about its latest report (or its own start): the allowance
+            # runs from then, so a child that ran in the background is judged by its own progress
+            first = not run.reports and not run.done
+            allowance = (limit if limit > 0 else 3600.0) + 60.0 + (STARTUP_GRACE_S if first else 0.0)
+            deadline = max(waiting_since, run.last_progress) + allowance
             if item.nodeid in run.done:
                 return None
             if run.reap():
@@ -352,6 +389,7 @@ class IsolationPlugin:
 
     @pytest.hookimpl(tryfirst=True)
     def pytest_runtest_protocol(self, item: pytest.Item, nextitem: pytest.Item | None) -> bool | None:
+        self._pump()
         group = item.stash.get(GROUP_KEY, None)
         if group is None:
             return None
@@ -380,7 +418,10 @@ class IsolationPlugin:
             ihook.pytest_runtest_logreport(report=pytest.TestReport.from_item_and_call(item, finish))
         ihook.pytest_runtest_logfinish(nodeid=item.nodeid, location=item.location)
         self.processed.add(item.nodeid)
-        if run.returncode is not None or item.nodeid == run.nodeids[-1]:
+        # done with this child after its last test, or when it died without this test's result (the next
+        # test of the group then gets a new child); a child that ran ahead in the background and exited
+        # after its last report is not finished before the main process has shown all of its reports
+        if item.nodeid == run.nodeids[-1] or (problem is not None and run.returncode is not None):
             self._finish(run)
         return True
 
