@@ -128,6 +128,10 @@ class GeofenceIndex:
     road_models: tuple[RoadModel | None, ...] = ()
     match_sigma_m: float = 5.0
     border_rings: tuple[FloatArray, ...] = ()  # exterior (lon, lat) of each border, for the border times
+    # per touched cell (same order as ``cell_keys``) the geofences whose border touches it, as CSR:
+    # ``cell_gids[cell_ptr[k]:cell_ptr[k + 1]]`` for cell ``cell_keys[k]``
+    cell_ptr: IntArray = field(default_factory=lambda: np.zeros(1, dtype=np.int64))
+    cell_gids: IntArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def match(
         self,
@@ -318,8 +322,11 @@ class GeofenceIndex:
         return pd.concat(parts, ignore_index=True)
 
     # ------------------------------------------------------------------ internals
-    def _candidates(self, lat: FloatArray, lon: FloatArray) -> IntArray:
-        """Indices of fixes in a grid cell that some border touches (one ``searchsorted`` on the cell keys)."""
+    def _candidates(self, lat: FloatArray, lon: FloatArray) -> tuple[IntArray, IntArray]:
+        """Fixes in a grid cell that some border touches, and that cell's position in ``cell_keys``.
+
+        One ``searchsorted`` on the sorted cell keys.
+        """
         with np.errstate(invalid="ignore"):
             fx = np.floor((lon - self.lon0_deg) * (1.0 / self.cell_deg))
             fy = np.floor((lat - self.lat0_deg) * (1.0 / self.cell_deg))
@@ -327,15 +334,33 @@ class GeofenceIndex:
         idx = np.flatnonzero(ok)
         key = fy[idx].astype(np.int64) * self.nx + fx[idx].astype(np.int64)
         pos = np.minimum(np.searchsorted(self.cell_keys, key), self.cell_keys.size - 1)
-        return idx[self.cell_keys[pos] == key]
+        hit = self.cell_keys[pos] == key
+        return idx[hit], pos[hit]
 
     def _inside(self, idx: IntArray, lat: FloatArray, lon: FloatArray) -> tuple[IntArray, IntArray]:
-        """(fix, geofence) pairs with fix ``idx[k]`` inside that geofence's border (grid, then STRtree)."""
-        c = idx[self._candidates(lat[idx], lon[idx])]
+        """(fix, geofence) pairs with fix ``idx[k]`` inside that geofence's border.
+
+        The grid gives each candidate fix the geofences whose border touches its cell; each of those
+        geofences then tests its own fixes with ``shapely.intersects_xy`` on its prepared border (no point
+        geometries are made: building them cost more than the polygon tests).
+        """
+        c_local, pos = self._candidates(lat[idx], lon[idx])
+        c = idx[c_local]
         if c.size == 0:
             return c.astype(np.int64), c.astype(np.int64)
-        hit, g = self.tree.query(shapely.points(lon[c], lat[c]), predicate="intersects")
-        return c[hit].astype(np.int64), g.astype(np.int64)
+        start = self.cell_ptr[pos]
+        count = self.cell_ptr[pos + 1] - start
+        fix = np.repeat(c, count)
+        first = np.cumsum(count) - count
+        gid = self.cell_gids[np.repeat(start - first, count) + np.arange(fix.size)]
+        order = np.argsort(gid, kind="stable")
+        fix, gid = fix[order], gid[order]
+        bounds = np.flatnonzero(np.diff(gid)) + 1
+        keep = np.zeros(fix.size, dtype=bool)
+        for a, b in zip(np.r_[0, bounds], np.r_[bounds, fix.size], strict=True):
+            f = fix[a:b]
+            keep[a:b] = shapely.intersects_xy(self.geofences[int(gid[a])].border, lon[f], lat[f])
+        return fix[keep].astype(np.int64), gid[keep].astype(np.int64)
 
     def _inside_pairs(self, t: FloatArray, lat: FloatArray, lon: FloatArray) -> tuple[IntArray, IntArray]:
         """(fix, geofence) inside pairs: on a ``coarse_dt_s`` subsample, at full rate where membership changes.
@@ -842,8 +867,8 @@ def build_index(
     ix1 = np.floor((bounds[:, 2] - lon0) / cell_deg).astype(np.int64)
     iy0 = np.floor((bounds[:, 1] - lat0) / cell_deg).astype(np.int64)
     iy1 = np.floor((bounds[:, 3] - lat0) / cell_deg).astype(np.int64)
-    keys = []
-    for g, a, b, c, d in zip(borders, ix0, ix1, iy0, iy1, strict=True):  # per geofence, not per sample
+    keys, owners = [], []
+    for k, (g, a, b, c, d) in enumerate(zip(borders, ix0, ix1, iy0, iy1, strict=True)):  # per geofence
         # keep only the cells of the bounding box that the border really touches
         gx, gy = np.meshgrid(np.arange(a, b + 1), np.arange(c, d + 1))
         boxes = shapely.box(
@@ -851,7 +876,13 @@ def build_index(
         )
         touched = shapely.intersects(boxes, g)
         keys.append(gy[touched] * nx + gx[touched])
-    cell_keys = np.unique(np.concatenate(keys))
+        owners.append(np.full(int(touched.sum()), k, dtype=np.int64))
+        shapely.prepare(g)  # the point-in-border tests of match() run on the prepared geometry
+    all_keys, all_owners = np.concatenate(keys), np.concatenate(owners)
+    by_cell = np.lexsort((all_owners, all_keys))
+    cell_keys, n_per_cell = np.unique(all_keys[by_cell], return_counts=True)
+    cell_ptr = np.r_[0, np.cumsum(n_per_cell)].astype(np.int64)
+    cell_gids = all_owners[by_cell].astype(np.int64)
     return GeofenceIndex(
         gfs,
         shapely.STRtree(borders),
@@ -873,6 +904,8 @@ def build_index(
         tuple(RoadModel.build(g) for g in gfs),
         float(match_sigma_m),
         tuple(np.ascontiguousarray(shapely.get_coordinates(g.border.exterior)) for g in gfs),
+        cell_ptr,
+        cell_gids,
     )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pyproj import Geod
@@ -134,6 +135,30 @@ def test_coarse_to_fine_search_equals_exhaustive_search_at_20hz():
             a, b = fast.match(p.t_s, p.lat_deg, p.lon_deg), full.match(p.t_s, p.lat_deg, p.lon_deg)
             cols = ["geofence_id", "entry_gate", "exit_gate", "entry_t_s", "exit_t_s", "i_entry", "i_exit", "complete"]
             pd.testing.assert_frame_equal(a[cols], b[cols])
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), spread_m=st.sampled_from([30.0, 150.0, 800.0]))
+def test_grid_point_in_border_equals_strtree_on_every_fix(seed, spread_m):
+    """The grid + per-geofence ``intersects_xy`` test gives exactly the (fix, geofence) pairs of a plain
+    shapely STRtree ``intersects`` query on point geometries (the reference it replaced), borders included."""
+    gfs = [r.geofence for r in osm_roundabouts("monaco")]
+    index = build_index(gfs)
+    rng = np.random.default_rng(seed)
+    centre = gfs[int(rng.integers(len(gfs)))]
+    n = 2000
+    lat = centre.centre_lat_deg + rng.normal(0, spread_m / 111_320.0, n)
+    lon = centre.centre_lon_deg + rng.normal(0, spread_m / (111_320.0 * np.cos(np.radians(LAT0))), n)
+    # fixes exactly on border vertices, and NaN fixes
+    ring = np.asarray(centre.border.exterior.coords)[:50]
+    lon[: ring.shape[0]], lat[: ring.shape[0]] = ring[:, 0], ring[:, 1]
+    lat[-5:] = np.nan
+    fix, g = index._inside(np.arange(n), lat, lon)
+    ref_fix, ref_g = index.tree.query(shapely.points(lon, lat), predicate="intersects")
+    assert sorted(zip(fix.tolist(), g.tolist(), strict=True)) == sorted(
+        zip(ref_fix.tolist(), ref_g.tolist(), strict=True)
+    )
+    assert fix.size > 0
 
 
 def _square_geofence(core: bool) -> Geofence:
