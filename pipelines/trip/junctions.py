@@ -13,11 +13,19 @@ Flagged samples of either detector turning the same way are merged into events: 
 ``merge_gap_s`` closed, same-direction pieces closer than ``merge_m`` metres (local frame) joined,
 events shorter than ``min_duration_s`` dropped. Splitting by turning direction keeps two roundabouts in
 quick succession apart and leaves a roundabout's entry/exit deflections as small events that the
-``min_turn_deg`` filter removes. Also dropped: bends (tightest radius above ``max_radius_m``), GPS-only
-events the accelerometer contradicts, and yard manoeuvres near long stops and the trip ends. Each event
-gets its time and position (at the peak), speed, peak lateral acceleration, minimum radius, which
+``min_turn_deg`` filter removes. Touching pieces with the yaw pattern of a ring pass (one way, the other
+way, back: entry deflection, circulation, exit deflection) are then one manoeuvre (:func:`group_manoeuvres`).
+Also dropped: bends (tightest radius above ``max_radius_m``; without a map the two rules of :func:`is_bend`:
+an arc at road speed, a curve of a winding road), GPS-only events the accelerometer contradicts, and yard
+manoeuvres near long stops and the trip ends. Each event gets its time and position (where half of its
+turning is done, :func:`turning_centre`), speed, peak lateral acceleration, minimum radius, which
 detector(s) fired, and a type hint: *roundabout* for sustained turning (accumulated |Δψ| ≥
-``roundabout_turn_deg``) else *turn*. Thresholds were tuned on emulated trips, as the thesis tuned its own.
+``roundabout_turn_deg``) or a ring's yaw pattern, else *turn*. Thresholds were tuned on emulated trips, as
+the thesis tuned its own (issue 16's on real-road trips: see :class:`JunctionParams`).
+
+Without a map the detector cannot tell a junction corner from a road corner of the same shape taken at the
+same speed; on the emulator's OSM trips such corners and junction nodes strung along one curve are what
+keeps its precision and recall of turning crossings below issue 16's targets (README, "Figures").
 """
 
 from __future__ import annotations
@@ -92,6 +100,16 @@ class JunctionParams:
         heading rate stays above half its peak over ≥ ``bend_sustain_share`` of it, with no stop (speed below
         ``bend_stop_speed_mps`` [m/s] within ``bend_stop_window_s`` [s]) and no speed dip (slowest speed not
         ``bend_dip_share`` below the speed before/after) is a bend and dropped (issue 16)
+    group_gap_s : one-way turning runs at most this far apart [s] touch; three touching runs turning
+        one way, the other, the first again are one ring pass (:func:`group_manoeuvres`)
+    winding_reach_m, winding_turn_deg, winding_dip_ratio : an event with ≥ ``winding_turn_deg`` [deg] of
+        further turning within ``winding_reach_m`` [m] of road before or after it, taken at ≥
+        ``winding_dip_ratio`` of the speed before/after it, is a curve of a winding road (:func:`is_bend`)
+
+    The four issue-16 parameters (``group_gap_s``, ``winding_*``) were chosen on the tuning trips only (Monaco and
+    Liechtenstein seed 1, ``bench/realroads/tune.py``): the highest lower precision of the two regions while
+    their pooled recall of turning crossings stays within 5 points of the detector before them. Seeds 2 and 3
+    of every region and all of Harrisburg are the check set (README "Figures").
     """
 
     lat_accel_threshold_mps2: float = 1.0
@@ -114,6 +132,10 @@ class JunctionParams:
     bend_stop_window_s: float = 10.0
     bend_stop_speed_mps: float = 1.0
     bend_dip_share: float = 0.25
+    group_gap_s: float = 1.0
+    winding_reach_m: float = 40.0
+    winding_turn_deg: float = 60.0
+    winding_dip_ratio: float = 0.6
 
 
 def local_xy_m(lat_deg: FloatArray, lon_deg: FloatArray, stride: int = 10) -> tuple[FloatArray, FloatArray]:
@@ -191,6 +213,75 @@ def _event_runs(flag: BoolArray, merge_gap: int, min_len: int) -> npt.NDArray[np
     return np.column_stack((starts[keep], ends[keep]))
 
 
+def group_manoeuvres(
+    runs: npt.NDArray[np.int64],
+    sign: FloatArray,
+    *,
+    gap_samples: int,
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Join one-way turning pieces into manoeuvres (issue 16; the event merging of thesis §2.3.2 across a sign flip).
+
+    The detectors cut a trace into runs of turning one way (``sign`` +1/−1 per run, ``runs`` [start, end)
+    sample indices sorted by start). A roundabout pass is three such runs that touch: the entry deflection
+    (away from the ring), the circulation (the other way) and the exit deflection (away again) — the
+    right-left-right yaw pattern of a ring under right-hand traffic, left-right-left under left-hand traffic.
+    A run joins the manoeuvre before it when
+
+    * it overlaps that manoeuvre (a hole-closing of one direction spans a short piece of the other: the
+      same samples cannot be two manoeuvres), or
+    * it completes a ring pattern: it starts at most ``gap_samples`` after the manoeuvre's end (the truck
+      never drove straight in between), turns against the manoeuvre's last run, and either the next run
+      touches it and turns back (it is the circulation) or it is the turn back after a circulation (the exit
+      deflection). At a large ring the deflections reach 80–90°, so size does not enter; two touching opposite
+      turns without a third (an S through two junctions) stay two events.
+
+    Returns the manoeuvres' [start, end) index pairs, their number of pieces and of direction flips.
+    """
+    runs = np.asarray(runs, dtype=np.int64).reshape(-1, 2)
+    if runs.shape[0] == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return runs, z, z
+    out: list[list[int]] = [[int(runs[0, 0]), int(runs[0, 1])]]
+    pieces, flips = [1], [0]
+    n = runs.shape[0]
+    last_sign = float(sign[0])
+    after_middle = False  # the last piece joined was the middle of a ring pattern
+    for k in range(1, n):  # per run (tens per trip)
+        a, b = int(runs[k, 0]), int(runs[k, 1])
+        overlaps = a < out[-1][1]  # the same samples cannot be two manoeuvres
+        touches = a - out[-1][1] <= gap_samples
+        flip = float(sign[k]) != last_sign
+        # ring pattern: this run turns against the one before and the next run, touching it, turns back
+        middle = k + 1 < n and runs[k + 1, 0] - b <= gap_samples and float(sign[k + 1]) == last_sign
+        joined = overlaps or (touches and flip and (middle or after_middle))
+        if joined:
+            out[-1][1] = max(out[-1][1], b)
+            pieces[-1] += 1
+            flips[-1] += int(flip)
+        else:
+            out.append([a, b])
+            pieces.append(1)
+            flips.append(0)
+        after_middle = joined and touches and flip and middle and not after_middle
+        last_sign = float(sign[k])
+    return np.asarray(out, dtype=np.int64), np.asarray(pieces, dtype=np.int64), np.asarray(flips, dtype=np.int64)
+
+
+def turning_centre(cum_turn: FloatArray, runs: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """Index in each event [start, end) where half of its accumulated turning is done.
+
+    ``cum_turn`` is the accumulated |heading change| at sample boundaries (length n + 1, non-decreasing);
+    an event without turning gets its middle sample.
+    """
+    runs = np.asarray(runs, dtype=np.int64).reshape(-1, 2)
+    a, b = runs[:, 0], runs[:, 1]
+    half = 0.5 * (cum_turn[a] + cum_turn[b])
+    idx = np.searchsorted(cum_turn, half, side="left") - 1  # boundary j+1 is the first at/after half: sample j
+    flat = cum_turn[b] <= cum_turn[a]
+    idx = np.where(flat, (a + b - 1) // 2, idx)
+    return np.clip(idx, a, b - 1)
+
+
 def _near_long_stop(
     t_s: FloatArray,
     v: FloatArray,
@@ -225,29 +316,90 @@ def _near_long_stop(
     return np.any((t1[:, None] >= m[None, :] - w) & (t0[:, None] <= m[None, :] + w), axis=1)
 
 
-def _is_bend(
-    t_s: FloatArray, v: FloatArray, w_abs: FloatArray, runs: npt.NDArray[np.int64], params: JunctionParams
-) -> BoolArray:
-    """Events that are bends of the road (issue 16): the heading rate is sustained (≥ half its peak over at
-    least ``bend_sustain_share`` of the event), the truck does not stop within ``bend_stop_window_s`` [s] and its
-    slowest speed in the event is no more than ``bend_dip_share`` below its speed before and after."""
-    out = np.zeros(len(runs), dtype=bool)
-    vv = np.nan_to_num(v, nan=0.0)
-    for k, (a, b) in enumerate(runs):  # per event (few)
-        w = w_abs[a:b]
+@dataclass(frozen=True)
+class ManoeuvreFeatures:
+    """What a logger without a map knows of each candidate manoeuvre (issue 16; thesis §2.3.2 signals).
+
+    Attributes (one entry per event)
+    --------------------------------
+    sustained_share : share of the event whose heading rate stays ≥ half its peak [-] (a constant-curvature arc
+        is near 1, a sharp corner lower)
+    stop : the truck stood (speed < ``bend_stop_speed_mps``) within ``bend_stop_window_s`` of the event
+    dip_ratio : slowest speed in the event / the larger median speed 3–15 s before and after it [-]
+        (1 = taken at road speed; a junction turn from a street is taken far slower than the street)
+    approach_turn_deg, exit_turn_deg : accumulated heading change ∫|ψ̇| over the ``winding_reach_m`` of road
+        before the event's start and after its end [deg] (a junction is reached and left on straight road; a
+        curve of a winding road is reached from and left into further curves)
+    """
+
+    sustained_share: FloatArray
+    stop: BoolArray
+    dip_ratio: FloatArray
+    approach_turn_deg: FloatArray
+    exit_turn_deg: FloatArray
+
+
+def manoeuvre_features(
+    t_s: FloatArray,
+    v: FloatArray,
+    w_abs: FloatArray,
+    runs: npt.NDArray[np.int64],
+    params: JunctionParams,
+    rate_hz: float,
+) -> ManoeuvreFeatures:
+    """The :class:`ManoeuvreFeatures` of events ``runs`` ([start, end) indices) from speed ``v`` [m/s] and the
+    absolute heading rate ``w_abs`` [rad/s] (0 where ψ̇ is ill-defined); arc length is ∫v dt."""
+    k = len(runs)
+    vv = np.nan_to_num(np.asarray(v, dtype=np.float64), nan=0.0)
+    ww = np.nan_to_num(np.asarray(w_abs, dtype=np.float64), nan=0.0)
+    s = np.concatenate(([0.0], np.cumsum(vv) / rate_hz))  # arc length at sample boundaries [m]
+    cw = np.concatenate(([0.0], np.cumsum(ww) / rate_hz))  # accumulated |heading change| [rad]
+    sus, dip = np.zeros(k), np.ones(k)
+    stop = np.zeros(k, dtype=bool)
+    for i, (a, b) in enumerate(runs):  # per event (tens per trip)
+        w = ww[a:b]
         peak = float(np.max(w)) if w.size else 0.0
-        if peak <= 0:
-            continue
-        sustained = float(np.mean(w >= 0.5 * peak)) >= params.bend_sustain_share
+        sus[i] = float(np.mean(w >= 0.5 * peak)) if peak > 0 else 0.0
         t0, t1 = t_s[a], t_s[b - 1]
         near = (t_s >= t0 - params.bend_stop_window_s) & (t_s <= t1 + params.bend_stop_window_s)
-        stop = bool(np.any(vv[near] < params.bend_stop_speed_mps))
+        stop[i] = bool(np.any(vv[near] < params.bend_stop_speed_mps))
         before = vv[(t_s >= t0 - 15.0) & (t_s < t0 - 3.0)]
         after = vv[(t_s > t1 + 3.0) & (t_s <= t1 + 15.0)]
         ref = max(float(np.median(before)) if before.size else 0.0, float(np.median(after)) if after.size else 0.0)
-        dip = ref > 0 and float(np.min(vv[a:b])) < (1.0 - params.bend_dip_share) * ref
-        out[k] = sustained and not stop and not dip
-    return out
+        dip[i] = float(np.min(vv[a:b])) / ref if ref > 0 else 1.0
+    a_idx, b_idx = runs[:, 0], runs[:, 1]
+    reach = params.winding_reach_m
+    lo = np.searchsorted(s, s[a_idx] - reach)
+    hi = np.minimum(np.searchsorted(s, s[b_idx] + reach), s.size - 1)
+    return ManoeuvreFeatures(
+        sus,
+        stop,
+        dip,
+        np.degrees(cw[a_idx] - cw[lo]),
+        np.degrees(cw[hi] - cw[b_idx]),
+    )
+
+
+def is_bend(f: ManoeuvreFeatures, turn_deg: FloatArray, ring: BoolArray, params: JunctionParams) -> BoolArray:
+    """Events that are bends of the road, not junction turns (issue 16, without a map). Never an event where the
+    truck stopped, one with the yaw pattern of a ring pass (``ring``) or one turning ≥ ``roundabout_turn_deg``
+    (a full hairpin looks like a U-turn at a junction or a ring; on the tuning trips judging those too cost more
+    turning crossings than it saved false events). Two rules:
+
+    * **arc at road speed** (the rule of the first issue-16 change): the heading rate is sustained (≥ half its
+      peak over ≥ ``bend_sustain_share`` of the event) and there is no speed dip (``dip_ratio`` ≥
+      1 − ``bend_dip_share``);
+    * **curve of a winding road**: the road turns ≥ ``winding_turn_deg`` within ``winding_reach_m`` before or
+      after the event (a junction turn joins straight streets; hairpins and mountain curves come in series)
+      and the truck is not slowed far below the road's own speed (``dip_ratio`` ≥ ``winding_dip_ratio``: a
+      driver takes a run of curves at one curve speed, a junction turn from a street is a deep dip).
+    """
+    free = ~f.stop & ~np.asarray(ring, dtype=bool) & (np.asarray(turn_deg) < params.roundabout_turn_deg)
+    arc = (f.sustained_share >= params.bend_sustain_share) & (f.dip_ratio >= 1.0 - params.bend_dip_share)
+    winding = (np.maximum(f.approach_turn_deg, f.exit_turn_deg) >= params.winding_turn_deg) & (
+        f.dip_ratio >= params.winding_dip_ratio
+    )
+    return free & (arc | winding)
 
 
 def detect_junctions(
@@ -307,7 +459,7 @@ def detect_junctions(
         direction = np.where(np.isfinite(a_lat), np.sign(a_lat), -np.sign(np.nan_to_num(wrate)))
     flag = acc_flag | gps_flag
     gap, min_len = round(params.merge_gap_s * rate_hz), round(params.min_duration_s * rate_hz)
-    parts = []
+    parts, part_sign = [], []
     for sgn in (1.0, -1.0):  # events are runs of turning one way: a roundabout's circulating part, a turn
         r = _event_runs(flag & (direction == sgn), gap, min_len)
         if r.size and np.isfinite(x).any():  # join same-direction pieces closer than merge_m (metric frame)
@@ -319,10 +471,20 @@ def detect_junctions(
             np.maximum.at(ends, gid, r[:, 1])
             r = np.column_stack((r[new, 0], ends))
         parts.append(r.reshape(-1, 2))
+        part_sign.append(np.full(len(parts[-1]), sgn))
     runs = np.concatenate(parts)
-    runs = runs[np.argsort(runs[:, 0], kind="stable")]
+    order = np.argsort(runs[:, 0], kind="stable")
+    runs, run_sign = runs[order], np.concatenate(part_sign)[order]
     if runs.size == 0:
         return empty
+    # accumulated turning: ∫|ψ̇| dt from GPS, else from the accelerometer via ψ̇ = a_lat / v
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        w_acc = np.where(v > params.min_speed_mps, a_lat / v, 0.0)
+    w_use = np.where(
+        np.isfinite(wrate), np.where(v > params.min_speed_mps, np.abs(wrate), 0.0), np.abs(np.nan_to_num(w_acc))
+    )
+    cw = np.concatenate(([0.0], np.cumsum(np.nan_to_num(w_use)) / rate_hz))
+    runs, _, n_flips = group_manoeuvres(runs, run_sign, gap_samples=round(params.group_gap_s * rate_hz))
     starts, stops = runs[:, 0], runs[:, 1]
     with np.errstate(invalid="ignore"):
         lat_gps = v * wrate
@@ -334,13 +496,6 @@ def detect_junctions(
     acc_any = (ca[stops] - ca[starts]) > 0
     gps_any = (cg[stops] - cg[starts]) > 0
     detector = np.where(acc_any & gps_any, "both", np.where(acc_any, "accel", "gps"))
-    # accumulated turning: ∫|ψ̇| dt from GPS, else from the accelerometer via ψ̇ = a_lat / v
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        w_acc = np.where(v > params.min_speed_mps, a_lat / v, 0.0)
-    w_use = np.where(
-        np.isfinite(wrate), np.where(v > params.min_speed_mps, np.abs(wrate), 0.0), np.abs(np.nan_to_num(w_acc))
-    )
-    cw = np.concatenate(([0.0], np.cumsum(np.nan_to_num(w_use)) / rate_hz))
     turn_deg = np.degrees(cw[stops] - cw[starts])
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         r_gps = np.where(v > params.min_speed_mps, v / np.abs(wrate), np.nan)
@@ -351,30 +506,37 @@ def detect_junctions(
     keep = (turn_deg >= params.min_turn_deg) & ~(min_r > params.max_radius_m)
     keep &= ~_near_long_stop(t_s, v, x, y, runs, peak, params, rate_hz)
     # bends: a sustained constant-curvature arc taken without a stop or a speed dip is the road, not a junction
-    keep &= ~(_is_bend(t_s, v, w_use, runs, params) & (turn_deg < params.roundabout_turn_deg))
+    keep &= ~is_bend(manoeuvre_features(t_s, v, w_use, runs, params, rate_hz), turn_deg, n_flips >= 2, params)
     if accel_lat_mps2 is not None:
         # physical consistency: GPS-implied lateral acceleration v·ψ̇ vs the accelerometer
         pred = np.array([np.nanmax(np.abs(lat_gps[a:b])) if np.isfinite(lat_gps[a:b]).any() else 0.0 for a, b in runs])
         meas = np.array([np.nanmax(np.abs(a_lat[a:b])) if np.isfinite(a_lat[a:b]).any() else np.inf for a, b in runs])
         keep &= ~((detector == "gps") & (meas < params.accel_veto_ratio * pred))
-    runs, peak, turn_deg, min_r, peak_lat, detector = (
+    runs, peak, turn_deg, min_r, peak_lat, detector, n_flips = (
         runs[keep],
         peak[keep],
         turn_deg[keep],
         min_r[keep],
         peak_lat[keep],
         detector[keep],
+        n_flips[keep],
     )
+    # a roundabout: sustained turning, or the yaw pattern of a ring pass (deflect, circulate the other way,
+    # deflect back: two flips of the turning direction within one manoeuvre)
+    is_ring = (turn_deg >= params.roundabout_turn_deg) | (n_flips >= 2)
     starts, stops = runs[:, 0], runs[:, 1]
+    # the event's time and place: where half of its turning is done (a corner's apex, a ring's middle), not the
+    # sharpest sample (for a ring pass that is often the entry deflection, at the arm's junction, not the ring)
+    centre = turning_centre(cw, runs)
     lat = np.full(n, np.nan) if lat_deg is None else np.asarray(lat_deg, dtype=np.float64)
     lon = np.full(n, np.nan) if lon_deg is None else np.asarray(lon_deg, dtype=np.float64)
     return pd.DataFrame(
         {
-            "t_s": t_s[peak],
-            "lat_deg": lat[peak],
-            "lon_deg": lon[peak],
-            "speed_mps": v[peak],
-            "kind": np.where(turn_deg >= params.roundabout_turn_deg, "roundabout", "turn").astype(object),
+            "t_s": t_s[centre],
+            "lat_deg": lat[centre],
+            "lon_deg": lon[centre],
+            "speed_mps": v[centre],
+            "kind": np.where(is_ring, "roundabout", "turn").astype(object),
             "peak_lat_accel": peak_lat,
             "min_radius_m": min_r,
             "detector": detector.astype(object),
