@@ -2,8 +2,9 @@
 roads, ``haulwise pipeline run --archive`` (with ``--osm``/``--dem`` or ``HAULWISE_DEM_PATH``), scored against
 the truth files only (``bench/realroads/score.py``; the bench runs the same over more seeds and regions).
 
-The map matcher's parameters were set on one Monaco trip; the region checked here (Harrisburg, a suburban
-grid without roundabouts) was not used for tuning.
+The map matcher's parameters were set on one Monaco trip, the no-map bend rules on Monaco and Liechtenstein
+seed 1 (``bench/realroads/tune.py``); the region checked here (Harrisburg, a suburban grid without roundabouts)
+was used for neither.
 """
 
 from __future__ import annotations
@@ -25,10 +26,19 @@ pytestmark = pytest.mark.slow
 HARRISBURG = str(DATA_DIR / "osm" / "harrisburg.osm.pbf")
 
 
-def test_map_junctions_on_an_untuned_region_through_the_cli(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def harrisburg(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    """One default fleet over Harrisburg (seed 7) run through ``pipeline run --archive`` with and without the map."""
+    tmp = tmp_path_factory.mktemp("harrisburg")
+    root = simulate(tmp / "fleet", seed=7, osm=HARRISBURG)
+    with_map = pipeline(root, tmp / "results.parquet", osm=HARRISBURG, dem=str(root / "dem.tif"), workers=2)
+    no_map = pipeline(root, tmp / "results-nomap.parquet", dem=str(root / "dem.tif"), workers=2)
+    return root, with_map, no_map
+
+
+def test_map_junctions_on_an_untuned_region_through_the_cli(harrisburg: tuple[Path, Path, Path]) -> None:
     """With the map: precision and recall ≥ 95 % of all junction crossings (turns, straight-over, every kind)."""
-    root = simulate(tmp_path / "fleet", seed=7, osm=HARRISBURG)
-    out = pipeline(root, tmp_path / "results.parquet", osm=HARRISBURG, dem=str(root / "dem.tif"), workers=2)
+    _, out, _ = harrisburg
     s = score_junctions(out)
     print(f"Harrisburg seed 7 with map: precision {s.precision:.3f} recall {s.recall:.3f} over {s.n_true} crossings")
     assert s.n_true > 200
@@ -39,6 +49,36 @@ def test_map_junctions_on_an_untuned_region_through_the_cli(tmp_path: Path) -> N
     assert {"turn", "passed_straight"} <= set(ev["kind"])
     assert ev["junction_id"].str.startswith("node-").all() and (ev["node_distance_m"] < 30).mean() > 0.95
     assert (ev["entry_arm"] != "").mean() > 0.95 and (ev["exit_arm"] != "").mean() > 0.95
+
+
+def test_no_map_junctions_through_the_cli_say_no_map_was_used(harrisburg: tuple[Path, Path, Path]) -> None:
+    """Without the map: the lateral-dynamics detectors (§2.3.2) with the issue-16 bend rules, and the results say
+    so; their figures on this untuned region are printed (the targets are the next test)."""
+    _, _, out = harrisburg
+    df = pd.read_parquet(out)
+    assert (df["junction_method"] == "lateral_dynamics").all() and df["junction_map"].isna().all()
+    assert all(json.loads(m)["junctions"]["reason"] == "no_map" for m in df["missing"])
+    ev = pd.DataFrame([e for j in df["junctions"] for e in json.loads(j)])
+    assert set(ev["kind"]) <= {"turn", "roundabout"} and (ev["junction_id"] == "").all()
+    assert (ev["turn_deg"] >= 25.0).all() and ev["detector"].isin(["accel", "gps", "both"]).all()
+    s = score_junctions(out)
+    print(
+        f"Harrisburg seed 7 without map: precision {s.precision:.3f}, recall of turning crossings "
+        f"{s.recall_turning:.3f} over {s.n_turning} ({s.n_det} detections)"
+    )
+    assert s.n_turning > 100 and s.n_det > 0.5 * s.n_turning
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 16 no-map targets not met (README 'Figures'): a junction corner and a road corner of the same "
+    "shape look alike to lateral dynamics; junction nodes strung along one curve give one manoeuvre",
+)
+def test_no_map_junctions_meet_the_issue_targets(harrisburg: tuple[Path, Path, Path]) -> None:
+    """Issue 16 without a map: precision ≥ 90 % and recall ≥ 95 % of crossings turning ≥ 30° (strict xfail: it
+    fails loudly once the detector meets them, so the marker goes)."""
+    s = score_junctions(harrisburg[2])
+    assert s.precision >= 0.90 and s.recall_turning >= 0.95
 
 
 def test_generated_fleet_writes_its_dem_and_pipeline_run_uses_it(tmp_path: Path, monkeypatch) -> None:
