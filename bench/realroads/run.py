@@ -7,7 +7,9 @@ scored against the ``.truth.json`` files (:mod:`score`). Prints junction precisi
 without the map, mass error of the improved estimator vs eq 2.2 and its 95 % interval coverage per seed.
 
 The junction matcher's parameters were set on one Monaco trip (seed 5); Liechtenstein and Harrisburg were not
-looked at before these figures were taken. Usage: ``python bench/realroads/run.py [--seeds 1,2] [--regions …]``.
+looked at before these figures were taken. The no-map bend rules were tuned on Monaco and Liechtenstein seed 1
+only (``tune.py``); seeds 2, 3 and Harrisburg are their check set. Usage:
+``python bench/realroads/run.py [--seeds 1,2] [--regions …] [--keep DIR] [--no-map-only]``.
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ def main() -> None:
     ap.add_argument("--seeds", default="1,2")
     ap.add_argument("--regions", default=",".join(REGIONS))
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--keep", help="keep the archives in this folder")
+    ap.add_argument("--keep", help="keep the archives in this folder (archives already there are reused)")
+    ap.add_argument("--no-map-only", action="store_true", help="junctions without the map only (no map, no mass runs)")
     a = ap.parse_args()
     seeds = [int(s) for s in a.seeds.split(",")]
     base = Path(a.keep) if a.keep else Path(tempfile.mkdtemp(prefix="realroads-"))
@@ -50,7 +53,7 @@ def main() -> None:
                 simulate(root, seed, str(osm), str(dem) if dem else None)
             t_sim = time.time() - t0
             dem_used = str(dem) if dem else str(root / "dem.tif")  # what simulate-fleet wrote for the roads
-            for use_map in (True, False):
+            for use_map in (False,) if a.no_map_only else (True, False):
                 t1 = time.time()
                 out = pipeline(
                     root,
@@ -65,13 +68,14 @@ def main() -> None:
                     f"{s.recall_turning:6.3f}  {s.n_true:9d}  {s.n_det:10d}   (sim {t_sim:.0f} s, pipeline "
                     f"{time.time() - t1:.0f} s)"
                 )
-            for with_dem in (True, False):
+            for with_dem in () if a.no_map_only else (True, False):
                 out = pipeline(
                     root, root / f"mass-{with_dem}.parquet", dem=dem_used if with_dem else None, workers=a.workers
                 )
                 m = score_mass(out)
                 mass_rows.append((region, seed, with_dem, m))
-    print("\nmass: median |error| of the improved estimate vs eq 2.2 (per trip, %), 95 % interval coverage")
+    if not a.no_map_only:
+        print("\nmass: median |error| of the improved estimate vs eq 2.2 (per trip, %), 95 % interval coverage")
     for region, seed, with_dem, m in mass_rows:
         print(
             f"{region:14s} seed {seed:2d} DEM {'yes' if with_dem else 'no ':3s} improved {m.median_improved:5.1f} % "
