@@ -106,10 +106,12 @@ class JunctionParams:
         further turning within ``winding_reach_m`` [m] of road before or after it, taken at ≥
         ``winding_dip_ratio`` of the speed before/after it, is a curve of a winding road (:func:`is_bend`)
 
-    The four issue-16 parameters (``group_gap_s``, ``winding_*``) were chosen on the tuning trips only (Monaco and
-    Liechtenstein seed 1, ``bench/realroads/tune.py``): the highest lower precision of the two regions while
-    their pooled recall of turning crossings stays within 5 points of the detector before them. Seeds 2 and 3
-    of every region and all of Harrisburg are the check set (README "Figures").
+    Issue 16: ``group_gap_s`` (1 s) and ``winding_reach_m`` (40 m, two truck lengths of junction approach) were
+    set beforehand; ``winding_turn_deg`` and ``winding_dip_ratio`` were chosen on a grid (45/60/90/120°,
+    0.6/0.65/0.7) on the tuning trips only (Monaco and Liechtenstein seed 1, ``bench/realroads/tune.py``): the
+    highest lower precision of the two regions while their pooled recall of turning crossings stays within 5
+    points of the detector before them. Seeds 2 and 3 of every region and all of Harrisburg are the check set
+    (README "Figures").
     """
 
     lat_accel_threshold_mps2: float = 1.0
