@@ -46,6 +46,7 @@ from pipelines.trip.mass import (
     MassPrior,
     MassSegment,
     fit_lognormal,
+    fit_mass_eq22_likelihood,
     fit_mass_force_balance,
     fit_mass_joint,
     fit_mass_least_squares,
@@ -447,19 +448,13 @@ class Mass:
         return self.mass_kg
 
 
-def _eq22_departure(
-    rs: Resampled,
-    flt: Filtered,
-    gears: Gears,
-    grade_rad: FloatArray,
-    mass_valid: BoolArray,
-    truck: TruckSpec,
-    cfg: TripConfig,
-) -> tuple[float | None, int | None, str | None]:
-    """Thesis eq 2.2 on the departure segment's full-power samples: log-normal median, count, or why not."""
+def _full_power(
+    rs: Resampled, flt: Filtered, gears: Gears, truck: TruckSpec, cfg: TripConfig
+) -> tuple[FloatArray, BoolArray] | None:
+    """Rated power at the engine speed [W] and eq 2.2's full-power samples (§2.2.5), or ``None`` without pedal."""
     n, v = rs.n, flt.speed_mps
     if not (rs.has("engine_speed") and rs.has("accel_pedal") and rs.valid.any()):
-        return None, None, "eq 2.2: needs engine_speed and accel_pedal"
+        return None
     p_eng = full_load_power_w(rs.channel("engine_speed"), truck, cfg.mass_band)
     sel = full_power_mask(
         rs.channel("accel_pedal"),
@@ -471,8 +466,24 @@ def _eq22_departure(
         hold_s=cfg.mass_hold_s,
         rate_hz=cfg.rate_hz,
     )
-    sel &= rs.valid & mass_valid & (v > cfg.ls_min_speed_mps) & (gears.gear > 0)
-    m22 = mass_eq22(p_eng, v, flt.accel_mps2, grade_rad, truck, cfg.wind_mps)[sel]
+    return p_eng, sel & rs.valid & (v > cfg.ls_min_speed_mps) & (gears.gear > 0)
+
+
+def _eq22_departure(
+    rs: Resampled,
+    flt: Filtered,
+    gears: Gears,
+    grade_rad: FloatArray,
+    mass_valid: BoolArray,
+    truck: TruckSpec,
+    cfg: TripConfig,
+) -> tuple[float | None, int | None, str | None]:
+    """Thesis eq 2.2 on the departure segment's full-power samples: log-normal median, count, or why not."""
+    fp = _full_power(rs, flt, gears, truck, cfg)
+    if fp is None:
+        return None, None, "eq 2.2: needs engine_speed and accel_pedal"
+    p_eng, sel = fp
+    m22 = mass_eq22(p_eng, flt.speed_mps, flt.accel_mps2, grade_rad, truck, cfg.wind_mps)[sel & mass_valid]
     lo, hi = cfg.mass_bounds.eq22_sample_kg
     try:
         fit = fit_lognormal(m22[(m22 > lo) & (m22 < hi)])
@@ -585,6 +596,11 @@ def mass_step(
     if has_fb and z is None:
         reasons.append("force-balance posterior: needs the phone accelerometer, an elevation source or GPS altitude")
     heading = rs.sig.get("bearing")
+    # eq 2.2's full-power samples join the posterior where the gradient comes from a DEM (with GPS altitude
+    # alone its error on a climb is a bias common to all clusters, which their scatter does not show)
+    full_power = _full_power(rs, flt, gears, truck, cfg) if "dem" in prior.method else None
+    if full_power is None:
+        reasons.append("eq 2.2 in the posterior: needs pedal, engine speed and a DEM gradient")
     bounds = [0, *(c for c, _ in changes), n]
     settled = [0, *(s for _, s in changes)]
     segments: list[MassSegment] = []
@@ -614,8 +630,25 @@ def mass_step(
             except ValueError as exc:
                 reasons.append(f"force-balance posterior (segment {k}): {exc}")
         pr = fms_mass_prior(gw, seg, rate_hz=rate, model=mm) if gw is not None else None
+        l22 = None
+        if full_power is not None and lik is not None:
+            try:
+                l22 = fit_mass_eq22_likelihood(
+                    full_power[0],
+                    v,
+                    acc,
+                    grade_for_mass,
+                    full_power[1] & seg,
+                    truck,
+                    sample_bounds_kg=cfg.mass_bounds.eq22_sample_kg,
+                    wind_mps=cfg.wind_mps,
+                    rate_hz=rate,
+                    model=mm,
+                )
+            except ValueError as exc:
+                reasons.append(f"eq 2.2 in the posterior (segment {k}): {exc}")
         # the posterior; with too few force-balance samples it is the FMS prior alone (an honest, wide interval)
-        post = mass_posterior(lik, pr, model=mm) if lik is not None or pr is not None else None
+        post = mass_posterior(lik, pr, eq22=l22, model=mm) if lik is not None or pr is not None else None
         if lik is None:
             post_method = MassMethod.FMS_GROSS_WEIGHT.value
         else:
@@ -631,7 +664,7 @@ def mass_step(
         if k == 0:
             choice = ch
         ci = _segment_interval(ch, wb, pr, mm)
-        segments.append(MassSegment(i0, i_set, i1, ch.mass_kg, ci, ch.method, post, lik, pr))
+        segments.append(MassSegment(i0, i_set, i1, ch.mass_kg, ci, ch.method, post, lik, pr, l22))
         mass_kg[i0:i1] = ch.mass_kg
         if ci is not None:
             lo_kg[i0:i1], hi_kg[i0:i1] = ci

@@ -29,7 +29,7 @@ not confounded), with a profile-likelihood confidence interval.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
@@ -522,6 +522,11 @@ class MassModel:
     fms_block_s : block length for the statistical error of the mean gross-weight reading [s]
     weighbridge_rel : tolerance given to a weighbridge mass in the per-sample interval [-]
     grid_kg : (lo, hi, n) of the mass grid on which the posterior is evaluated [kg, kg, -]
+    eq22_min_clusters : eq 2.2's full-power samples enter the posterior (:func:`fit_mass_eq22_likelihood`)
+        only from at least this many ``cluster_s`` clusters (its standard error is their scatter)
+    eq22_crr_rel_std : assumed 1-σ relative error of the rolling-resistance coefficient eq 2.2 takes as known
+        (the force balance fits it; eq 2.2 cannot) [-]; propagated by recomputing at C_rr (1 + eq22_crr_rel_std)
+    eq22_se_inflation : factor on eq 2.2's standard error of ln M (see :func:`fit_mass_eq22_likelihood`)
     """
 
     block_s: float = 1.0
@@ -537,6 +542,9 @@ class MassModel:
     fms_block_s: float = 60.0
     weighbridge_rel: float = 0.005
     grid_kg: tuple[float, float, int] = (3000.0, 120000.0, 4000)
+    eq22_min_clusters: int = 3
+    eq22_crr_rel_std: float = 0.10
+    eq22_se_inflation: float = 1.5
 
     def __post_init__(self) -> None:
         for name in (
@@ -546,16 +554,19 @@ class MassModel:
             "se_inflation_grade_dem",
             "se_inflation_grade_gps",
             "fms_block_s",
+            "eq22_se_inflation",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise TripInputError(f"MassModel.{name} must be a finite number > 0, got {v!r}")
-        for name in ("cda_rel_std", "noise_floor_mps2", "fms_calibration_rel", "weighbridge_rel"):
+        for name in ("cda_rel_std", "noise_floor_mps2", "fms_calibration_rel", "weighbridge_rel", "eq22_crr_rel_std"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise TripInputError(f"MassModel.{name} must be a finite number >= 0, got {v!r}")
         if not 0 < self.min_fill <= 1:
             raise TripInputError(f"MassModel.min_fill must be in (0, 1], got {self.min_fill!r}")
+        if self.eq22_min_clusters < 2:
+            raise TripInputError(f"MassModel.eq22_min_clusters must be >= 2, got {self.eq22_min_clusters!r}")
         lo, hi, n = self.grid_kg
         if not (0 < lo < hi and n >= 100):
             raise TripInputError(
@@ -750,18 +761,115 @@ def fit_mass_force_balance(
     return ForceBalanceFit(beta, se_total, dof, int(keep.sum()), ng, regressor, wind)
 
 
+@dataclass(frozen=True)
+class Eq22Likelihood:
+    """Likelihood of the gross mass from eq 2.2 on full-power samples (§2.2.5), for the posterior.
+
+    Attributes
+    ----------
+    log_mass : mean over ``MassModel.cluster_s`` clusters of the per-sample ln M of eq 2.2 [ln kg]
+    log_se : its standard error (scatter of the cluster means, C_dA and C_rr uncertainty, × inflation) [-]
+    dof : degrees of freedom of the Student-t likelihood (clusters − 1)
+    n_samples, n_clusters : full-power samples and clusters used
+    """
+
+    log_mass: float
+    log_se: float
+    dof: int
+    n_samples: int
+    n_clusters: int
+
+    @property
+    def mass_kg(self) -> float:
+        return float(np.exp(self.log_mass))
+
+    def loglik(self, mass_kg: npt.ArrayLike) -> FloatArray:
+        """Log-likelihood of the masses ``mass_kg`` [kg] (Student-t in ln M, up to a constant)."""
+        m = np.asarray(mass_kg, dtype=np.float64)
+        return stats.t.logpdf((np.log(m) - self.log_mass) / self.log_se, self.dof)
+
+
+def fit_mass_eq22_likelihood(
+    p_eng_w: npt.ArrayLike,
+    speed_mps: npt.ArrayLike,
+    accel_mps2: npt.ArrayLike,
+    grade_rad: npt.ArrayLike,
+    mask: npt.ArrayLike,
+    truck: TruckSpec,
+    *,
+    sample_bounds_kg: tuple[float, float] = (5000.0, 80000.0),
+    wind_mps: float = 0.0,
+    rate_hz: float = 20.0,
+    model: MassModel = MassModel(),
+    rho_kgpm3: float = RHO_AIR_KGPM3,
+) -> Eq22Likelihood:
+    """Eq 2.2 on the full-power samples ``mask`` of one mass segment as a likelihood with an honest spread.
+
+    Eq 2.2 (:func:`mass_eq22`) gives a mass per full-power sample from the rated power and the gradient; its
+    samples are far from independent (a climb at full power lasts a minute; the gradient's and the wind's
+    errors are correlated along it). So ln M is averaged per ``model.cluster_s`` cluster and the standard
+    error of the mean of those cluster means is their own scatter / √n (Student-t, n − 1 dof). Eq 2.2 takes
+    C_dA and C_rr as known, which the force balance does not need: their assumed errors
+    (``model.cda_rel_std``, ``model.eq22_crr_rel_std``) are added by recomputing at the shifted values, and
+    the total is inflated by ``model.eq22_se_inflation``. Samples outside ``sample_bounds_kg`` are dropped
+    (as for the log-normal fit). The result is meant for a gradient from a DEM: with GPS altitude alone the
+    gradient on long climbs is biased the same way in every cluster, which no scatter shows.
+
+    Raises ``ValueError`` (:class:`~pipelines.trip.TripInputError`) with fewer than ``model.eq22_min_clusters``
+    clusters of usable samples.
+    """
+    P = np.asarray(p_eng_w, dtype=np.float64)
+    v = np.asarray(speed_mps, dtype=np.float64)
+    a = np.asarray(accel_mps2, dtype=np.float64)
+    th = np.asarray(grade_rad, dtype=np.float64)
+    lo, hi = sample_bounds_kg
+
+    def logm(t: TruckSpec) -> FloatArray:
+        return np.log(np.clip(mass_eq22(P, v, a, th, t, wind_mps, rho_kgpm3), 1.0, None))
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m22 = mass_eq22(P, v, a, th, truck, wind_mps, rho_kgpm3)
+        ok = np.asarray(mask, dtype=bool) & np.isfinite(m22) & (m22 > lo) & (m22 < hi)
+    idx = np.flatnonzero(ok)
+    cl = (idx / rate_hz // model.cluster_s).astype(np.int64)
+    _, inv, cnt = np.unique(cl, return_inverse=True, return_counts=True)
+    nc = int(cnt.size)
+    if nc < model.eq22_min_clusters:
+        raise TripInputError(
+            f"mask: eq 2.2 likelihood needs full-power samples in >= {model.eq22_min_clusters} "
+            f"{model.cluster_s:g} s clusters, got {nc}"
+        )
+
+    def mean_log(x: FloatArray) -> float:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return float(np.mean(np.bincount(inv, weights=x[idx]) / cnt))
+
+    lm = logm(truck)
+    cmeans = np.bincount(inv, weights=lm[idx]) / cnt
+    mu = float(cmeans.mean())
+    se = float(cmeans.std(ddof=1) / np.sqrt(nc))
+    d_cda = mean_log(logm(replace(truck, cda_m2=truck.cda_m2 * (1 + model.cda_rel_std)))) - mu
+    d_crr = mean_log(logm(replace(truck, crr=truck.crr * (1 + model.eq22_crr_rel_std)))) - mu
+    total = float(np.sqrt(se**2 + d_cda**2 + d_crr**2)) * model.eq22_se_inflation
+    return Eq22Likelihood(mu, total, nc - 1, int(idx.size), nc)
+
+
 def mass_posterior(
     likelihood: ForceBalanceFit | None,
     prior: MassPrior | None,
     *,
+    eq22: Eq22Likelihood | None = None,
     level: float = 0.95,
     model: MassModel = MassModel(),
 ) -> MassFit:
     """Posterior median and equal-tailed ``level`` interval of the gross mass [kg] on a grid.
 
-    p(M | data) ∝ L(M) p(M): the force-balance likelihood (:func:`fit_mass_force_balance`) times the prior
-    (:func:`fms_mass_prior`, or uniform over ``model.grid_kg`` when there is none). With only a prior, the
-    posterior is the prior. Raises ``ValueError`` when both are ``None``.
+    p(M | data) ∝ L(M) L₂₂(M) p(M): the force-balance likelihood (:func:`fit_mass_force_balance`), eq 2.2's
+    likelihood on full-power samples where it could be formed (:func:`fit_mass_eq22_likelihood`; its data —
+    the rated power and the gradient — are not in the force balance with the accelerometer, and its errors
+    are treated as independent of it) and the prior (:func:`fms_mass_prior`, or uniform over
+    ``model.grid_kg`` when there is none). With only a prior, the posterior is the prior. Raises
+    ``ValueError`` when the force-balance likelihood and the prior are both ``None``.
     """
     if likelihood is None and prior is None:
         raise TripInputError("mass_posterior: needs a force-balance likelihood or a prior")
@@ -770,6 +878,8 @@ def mass_posterior(
     logp = np.zeros(grid.size)
     if likelihood is not None:
         logp += likelihood.loglik(grid)
+    if eq22 is not None:
+        logp += eq22.loglik(grid)
     if prior is not None:
         logp += prior.logpdf(grid)
     p = np.exp(logp - logp.max())
@@ -793,6 +903,8 @@ class MassSegment:
     posterior : the force-balance posterior of the segment (``None`` if it could not be formed)
     likelihood : the force-balance likelihood alone (``None`` with too few samples)
     prior : the FMS gross-weight prior (``None`` without readings)
+    eq22 : eq 2.2's likelihood in the posterior (``None``: not formed — no DEM gradient or too few
+        full-power clusters)
     """
 
     i_start: int
@@ -804,6 +916,7 @@ class MassSegment:
     posterior: MassFit | None
     likelihood: ForceBalanceFit | None
     prior: MassPrior | None
+    eq22: Eq22Likelihood | None = None
 
 
 def mass_change_points(

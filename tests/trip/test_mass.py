@@ -209,3 +209,55 @@ def test_mass_change_points_confirmed_and_repeated() -> None:
     assert r * 870 <= i1 < r * 1000 and s1 == r * 1200
     assert r * 1770 <= i2 < r * 1900 and s2 == r * 2100
     assert mass_change_points(np.full(r * 600, 15000.0) + rng.normal(0, 800, r * 600), np.ones(r * 600, bool)) == []
+
+
+def _full_power_climbs(rng: np.random.Generator, m_true: float, n_clusters: int, grade_err: float):
+    """``n_clusters`` minutes at rated power (20 Hz, 1 min apart), each with its own gradient error (the DEM's,
+    correlated along a climb) and white noise in the acceleration; returns eq 2.2's inputs and the mask."""
+    k = 20 * 60
+    n = 2 * k * n_clusters
+    mask = (np.arange(n) // k) % 2 == 0  # a minute at full power, a minute not
+    v = rng.uniform(9, 18, n)
+    th = rng.uniform(0.01, 0.04, n)
+    p = full_load_power_w(rng.uniform(155, 175, n), DAF_CF85)
+    a = (DAF_CF85.drivetrain_efficiency * p / v - aero_force_n(v, DAF_CF85.cda_m2)) / m_true - G_MPS2 * (
+        th + DAF_CF85.crr
+    )
+    th_est = th + np.repeat(rng.normal(0, grade_err, n // k), k)
+    return p, v, a + rng.normal(0, 0.05, n), th_est, mask
+
+
+def test_eq22_likelihood_spread_from_its_own_clusters_and_in_the_posterior() -> None:
+    """The scatter of eq 2.2's per-minute means gives an interval that covers the truth at about its level when
+    the gradient error is independent between minutes; C_dA/C_rr uncertainty only widens it; too few clusters
+    raise; in the posterior it narrows the force-balance interval and pulls towards it."""
+    from scipy import stats
+
+    from pipelines.trip.mass import (
+        Eq22Likelihood,
+        ForceBalanceFit,
+        MassModel,
+        fit_mass_eq22_likelihood,
+        mass_posterior,
+    )
+
+    rng = np.random.default_rng(11)
+    bare = MassModel(cda_rel_std=0.0, eq22_crr_rel_std=0.0, eq22_se_inflation=1.0)
+    hits = []
+    for _ in range(200):
+        p, v, a, th, m = _full_power_climbs(rng, 40000.0, 8, 0.002)
+        e = fit_mass_eq22_likelihood(p, v, a, th, m, DAF_CF85, model=bare)
+        assert e.n_clusters == 8 and e.dof == 7 and 0.99 * 8 * 1200 <= e.n_samples <= 8 * 1200
+        hits.append(abs(np.log(40000.0) - e.log_mass) <= stats.t.ppf(0.975, e.dof) * e.log_se)
+    assert 0.90 <= np.mean(hits) <= 0.99
+    default = fit_mass_eq22_likelihood(p, v, a, th, m, DAF_CF85)
+    assert default.log_se > 1.5 * e.log_se and default.log_mass == pytest.approx(e.log_mass)
+    with pytest.raises(ValueError, match="clusters"):
+        fit_mass_eq22_likelihood(p, v, a, th, m & (np.arange(m.size) < 2 * 1200), DAF_CF85)
+    with pytest.raises(ValueError, match="eq22_min_clusters"):
+        MassModel(eq22_min_clusters=1)
+    lik = ForceBalanceFit(1 / 41000.0, 0.02 / 41000.0, 500, 1000, 40, "accelerometer", True)  # ±2 %
+    e22 = Eq22Likelihood(float(np.log(39000.0)), 0.02, 7, 9600, 8)  # ±2 % too: the posterior lies half-way
+    alone, fused = mass_posterior(lik, None), mass_posterior(lik, None, eq22=e22)
+    assert 39700.0 < fused.mass_kg < 40300.0
+    assert fused.ci_kg[1] - fused.ci_kg[0] < 0.8 * (alone.ci_kg[1] - alone.ci_kg[0])
