@@ -596,11 +596,13 @@ def mass_step(
     if has_fb and z is None:
         reasons.append("force-balance posterior: needs the phone accelerometer, an elevation source or GPS altitude")
     heading = rs.sig.get("bearing")
-    # eq 2.2's full-power samples join the posterior where the gradient comes from a DEM (with GPS altitude
-    # alone its error on a climb is a bias common to all clusters, which their scatter does not show)
-    full_power = _full_power(rs, flt, gears, truck, cfg) if "dem" in prior.method else None
-    if full_power is None:
-        reasons.append("eq 2.2 in the posterior: needs pedal, engine speed and a DEM gradient")
+    # eq 2.2's full-power samples can join the posterior where the gradient comes from a DEM (with GPS
+    # altitude alone its error on a climb is a bias common to all clusters, which their scatter does not show)
+    full_power = None
+    if mm.eq22_in_posterior:  # off by default (MassModel docstring)
+        full_power = _full_power(rs, flt, gears, truck, cfg) if "dem" in prior.method else None
+        if full_power is None:
+            reasons.append("eq 2.2 in the posterior: needs pedal, engine speed and a DEM gradient")
     bounds = [0, *(c for c, _ in changes), n]
     settled = [0, *(s for _, s in changes)]
     segments: list[MassSegment] = []

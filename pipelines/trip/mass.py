@@ -522,11 +522,19 @@ class MassModel:
     fms_block_s : block length for the statistical error of the mean gross-weight reading [s]
     weighbridge_rel : tolerance given to a weighbridge mass in the per-sample interval [-]
     grid_kg : (lo, hi, n) of the mass grid on which the posterior is evaluated [kg, kg, -]
+    eq22_in_posterior : multiply eq 2.2's likelihood (:func:`fit_mass_eq22_likelihood`) into the posterior where
+        the gradient comes from a DEM. Off: on the tuning fleets (seeds 1–10, 31 departures with full-power
+        samples) it was neutral (median |error| 0.92 vs 0.89 %, rms 1.28 vs 1.33 %), and on the first check
+        fleets (seeds 50–52 with their DEM) it made the departure mass worse on the eq-2.2 trips (0.44 vs
+        0.35 %, 1.23 vs 0.25 %, 1.67 vs 1.22 %): eq 2.2's error with a DEM is at times a bias common to all its
+        clusters (12 % on seed 51), which their scatter does not show
     eq22_min_clusters : eq 2.2's full-power samples enter the posterior (:func:`fit_mass_eq22_likelihood`)
         only from at least this many ``cluster_s`` clusters (its standard error is their scatter)
     eq22_crr_rel_std : assumed 1-σ relative error of the rolling-resistance coefficient eq 2.2 takes as known
         (the force balance fits it; eq 2.2 cannot) [-]; propagated by recomputing at C_rr (1 + eq22_crr_rel_std)
-    eq22_se_inflation : factor on eq 2.2's standard error of ln M (see :func:`fit_mass_eq22_likelihood`)
+    eq22_se_inflation : factor on eq 2.2's standard error of ln M (see :func:`fit_mass_eq22_likelihood`): with
+        1.5 the truth lay outside ±1.96 σ of eq 2.2's likelihood alone on 1 of 31 departures of seeds 1–10
+        (3 %; 23 % with 1.0, 13 % with 1.25)
     """
 
     block_s: float = 1.0
@@ -542,6 +550,7 @@ class MassModel:
     fms_block_s: float = 60.0
     weighbridge_rel: float = 0.005
     grid_kg: tuple[float, float, int] = (3000.0, 120000.0, 4000)
+    eq22_in_posterior: bool = False
     eq22_min_clusters: int = 3
     eq22_crr_rel_std: float = 0.10
     eq22_se_inflation: float = 1.5
