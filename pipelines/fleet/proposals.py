@@ -111,6 +111,7 @@ def propose_geofences(
     junction_lat_deg: npt.ArrayLike | None = None,
     junction_lon_deg: npt.ArrayLike | None = None,
     junction_radius_m: float = 30.0,
+    max_junction_m: float = 80.0,
 ) -> tuple[Proposal, ...]:
     """Cluster junction detections of many trips into ranked geofence proposals.
 
@@ -133,6 +134,9 @@ def propose_geofences(
     junction_lat_deg, junction_lon_deg : optional known junction positions (e.g. OSM nodes joining ≥ 3 road
         segments, :func:`pipelines.fleet.geofences.osm_junction_nodes`); when given, the map decides: a cluster
         is kept if and only if one lies within ``junction_radius_m`` [m] of its centre
+    max_junction_m : a DBSCAN cluster wider than this [m] is split by complete linkage into groups at most
+        this far across (single-link DBSCAN chains the detections of neighbouring junctions — two rings 100 m
+        apart on one street — into one cluster whose centre lies between them, near neither)
 
     Returns
     -------
@@ -152,6 +156,7 @@ def propose_geofences(
         ("margin_m", margin_m),
         ("min_radius_m", min_radius_m),
         ("gate_eps_m", gate_eps_m),
+        ("max_junction_m", max_junction_m),
     ):
         if not v > 0:
             raise ProposalInputError(f"{nm} must be > 0, got {v!r}")
@@ -173,8 +178,21 @@ def propose_geofences(
     trip = ev["trip_id"].astype(str).to_numpy()
     t = ev["t_s"].to_numpy(float)
     clusters = []
-    for k in sorted(set(labels) - {-1}):  # one iteration per cluster
+    groups = []
+    for k in sorted(set(labels) - {-1}):
         m = labels == k
+        sub = np.zeros(1, dtype=np.int64)
+        if m.sum() > 1 and float(np.ptp(xy[m], axis=0).max()) > max_junction_m / np.sqrt(2):
+            sub = fcluster(linkage(xy[m], method="complete"), t=max_junction_m, criterion="distance")
+        if sub.size == 1 or np.unique(sub).size == 1:
+            groups.append(m)
+            continue
+        where = np.flatnonzero(m)
+        for j in np.unique(sub):
+            g = np.zeros(len(xy), dtype=bool)
+            g[where[sub == j]] = True
+            groups.append(g)
+    for m in groups:  # one iteration per cluster
         if len(set(trip[m])) < min_trips:
             continue
         c = xy[m].mean(axis=0)

@@ -163,3 +163,31 @@ def test_acceptance_emulated_fleet_proposals_cover_busy_roundabouts():
     print(f"busy roundabouts covered {len(covered)}/{len(busy)}, proposals {len(props)}, non-junction {non_junction}")
     assert len(busy) >= 10
     assert len(covered) >= 0.9 * len(busy), sorted(set(busy) - set(covered))
+
+
+def test_neighbouring_rings_chained_by_detections_between_them_are_split():
+    """Two 18 m rings 100 m apart on one street, detections round both and along the street between them: single
+    link chains them into one cluster centred between the rings, > 30 m from every map node (so the map rule
+    dropped both — Monaco's Rond-Point Papalins and its neighbour, seed 12); complete linkage at
+    ``max_junction_m`` splits it into one proposal per ring."""
+    rng = np.random.default_rng(4)
+    _, inv = local_transformers(LAT0, LON0)
+    rows, nodes = [], []
+    for cx in (0.0, 100.0):
+        nodes += [(cx + 18 * np.cos(a), 18 * np.sin(a)) for a in np.radians([0, 90, 180, 270])]
+    for v in range(12):
+        t0 = 1e9 + 600.0 * v
+        pts = [(cx + 18 * np.cos(a), 18 * np.sin(a)) for cx in (0.0, 100.0) for a in rng.uniform(0, 2 * np.pi, 3)]
+        pts += [(x, rng.normal(0, 2)) for x in (30.0, 50.0, 70.0)]  # turns on the street between the rings
+        for j, (x, y) in enumerate(pts):
+            lon, lat = inv.transform(x + rng.normal(0, 3), y + rng.normal(0, 3))
+            rows.append({"t_s": t0 + 5.0 * j, "lat_deg": lat, "lon_deg": lon, "trip_id": f"t{v}", "kind": "turn"})
+    ev = pd.DataFrame(rows)
+    nlon, nlat = inv.transform(*np.array(nodes).T)
+    merged = propose_geofences(ev, junction_lat_deg=nlat, junction_lon_deg=nlon, max_junction_m=1000.0)
+    assert merged == ()  # the chained cluster's centre is near no node
+    props = propose_geofences(ev, junction_lat_deg=nlat, junction_lon_deg=nlon)
+    for cx in (0.0, 100.0):
+        clon, clat = inv.transform(cx, 0.0)
+        assert sum(p.geofence.border.covers(Point(clon, clat)) for p in props) >= 1
+    assert 2 <= len(props) <= 4
