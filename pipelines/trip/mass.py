@@ -523,8 +523,8 @@ class MassModel:
     weighbridge_rel : tolerance given to a weighbridge mass in the per-sample interval [-]
     grid_kg : (lo, hi, n) of the mass grid on which the posterior is evaluated [kg, kg, -]
     eq22_in_posterior : multiply eq 2.2's likelihood (:func:`fit_mass_eq22_likelihood`) into the posterior where
-        the gradient comes from a DEM. Off: on the tuning fleets (seeds 1–10, 31 departures with full-power
-        samples) it was neutral (median |error| 0.92 vs 0.89 %, rms 1.28 vs 1.33 %), and on the first check
+        the gradient comes from a DEM. Off: on the tuning fleets (seeds 1–10, 48, Monaco 1; 31 departures with
+        full-power samples) it was neutral (median |error| 0.92 vs 0.89 %, rms 1.28 vs 1.33 %), and on the first check
         fleets (seeds 50–52 with their DEM) it made the departure mass worse on the eq-2.2 trips (0.44 vs
         0.35 %, 1.23 vs 0.25 %, 1.67 vs 1.22 %): eq 2.2's error with a DEM is at times a bias common to all its
         clusters (12 % on seed 51), which their scatter does not show
@@ -533,8 +533,8 @@ class MassModel:
     eq22_crr_rel_std : assumed 1-σ relative error of the rolling-resistance coefficient eq 2.2 takes as known
         (the force balance fits it; eq 2.2 cannot) [-]; propagated by recomputing at C_rr (1 + eq22_crr_rel_std)
     eq22_se_inflation : factor on eq 2.2's standard error of ln M (see :func:`fit_mass_eq22_likelihood`): with
-        1.5 the truth lay outside ±1.96 σ of eq 2.2's likelihood alone on 1 of 31 departures of seeds 1–10
-        (3 %; 23 % with 1.0, 13 % with 1.25)
+        1.5 the truth lay outside ±1.96 σ of eq 2.2's likelihood alone on 1 of 31 departures (seeds 1–10, 48,
+        Monaco 1; 3 %; 23 % with 1.0, 13 % with 1.25)
     """
 
     block_s: float = 1.0
