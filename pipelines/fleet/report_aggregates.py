@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from pipelines import columns as C
+from pipelines.fleet import difficulty
 
 #: Histogram bin edges (SI units). Speed and pedal PDFs exclude zeros, as Figs 2-33/2-35 do.
 SPEED_EDGES_MPS = np.arange(0.0, 36.0, 1.0)  # 0…35 m/s
@@ -160,6 +161,8 @@ def trip_aggregates(frame: pd.DataFrame, summary: SummaryLike, rate_hz: float = 
     )
     out["high_pedal_high_speed_m"] = float(dist_step[(pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)].sum())
     _coverage(out, frame, summary, valid, v, moving, engine_on, cruise, dist_step, rate_hz)
+    out["n_stops"] = difficulty.count_stops(moving, rate_hz)
+    out.update(difficulty.trip_stats(out))
     return out
 
 

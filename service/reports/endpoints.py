@@ -158,8 +158,11 @@ def fleet_ranking(
     format: Format = "json",
     include_assumed_mass: IncludeAssumed = False,
     sort: Annotated[
-        Literal["adjusted_fuel", "score"],
-        Query(description="adjusted_fuel (default: lowest adjusted L/100 km first) or score (highest first)"),
+        Literal["adjusted_fuel", "score", "adjusted_score"],
+        Query(
+            description="adjusted_fuel (default: lowest adjusted L/100 km first), score or adjusted_score "
+            "(the difficulty-adjusted score; highest first)"
+        ),
     ] = "adjusted_fuel",
 ) -> Response:
     """Ranked lowest adjusted L/100 km first (the L/100 km each driver would have on the fleet's average

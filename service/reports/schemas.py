@@ -167,6 +167,31 @@ class SubScore(BaseModel):
     description: str
 
 
+class DifficultySubScore(BaseModel):
+    """How the difficulty adjustment moved one sub-score's figure."""
+
+    input_adjustment: float = Field(description="added to the figure: −β·(driver's covariates − fleet's)")
+    input_adjustment_se: float | None = Field(description="standard error of input_adjustment (null: unknown)")
+    adjusted_input: float
+    adjusted_score: float
+    coefficients: dict[str, float] = Field(description="within-driver slope β per covariate (figure per unit)")
+
+
+class DifficultyAdjustment(BaseModel):
+    """The score on the fleet's average work (pipelines/fleet/difficulty.py documents the model)."""
+
+    adjusted_score: Figure = Field(description="score of the difficulty-adjusted figures (estimated); null: why not")
+    adjustment: Figure = Field(description="adjusted score minus score (estimated)")
+    inputs: dict[str, Figure] = Field(
+        description="the driver's difficulty: mean gross mass [t], urban share of distance, stops per km"
+    )
+    fleet_reference: dict[str, float] = Field(description="the fleet's mean of the same covariates")
+    n_trips: int = Field(description="the driver's trips with every covariate (measured mass)")
+    fleet_n_trips: int = Field(description="the fleet's trips the slopes were fitted on")
+    sub_scores: dict[str, DifficultySubScore]
+    method: str
+
+
 class DriverScore(BaseModel):
     """The driver score 0–100 (pipelines/fleet/driver_score.py documents every formula)."""
 
@@ -177,6 +202,7 @@ class DriverScore(BaseModel):
     previous_period: Period | None
     speed_limit_kmh: float = Field(description="limit of the overspeed sub-score (setting report_speed_limit_kmh)")
     method: str
+    difficulty: DifficultyAdjustment | None = Field(None, description="the score adjusted for the work's difficulty")
 
 
 class ReportPublic(BaseModel):
@@ -226,6 +252,7 @@ class RankedDriver(BaseModel):
     score: Figure = Field(description="driver score 0–100 (see DriverScore)")
     score_change: Figure = Field(description="change against the previous period of equal length")
     sub_scores: dict[str, Figure]
+    adjusted_score: Figure | None = Field(None, description="the difficulty-adjusted score (estimated)")
 
 
 class RankingPublic(BaseModel):
@@ -240,7 +267,7 @@ class RankingPublic(BaseModel):
     comparability: Comparability
     drivers: list[RankedDriver]
     weekly: list[WeekFuel]
-    sort: Literal["adjusted_fuel", "score"] = "adjusted_fuel"
+    sort: Literal["adjusted_fuel", "score", "adjusted_score"] = "adjusted_fuel"
     previous_period: Period | None = None
 
 

@@ -36,6 +36,7 @@ import numpy as np
 from scipy import stats
 from sqlalchemy.orm import Session
 
+from pipelines.fleet import difficulty as dd
 from pipelines.fleet import driver_score as ds
 from pipelines.fleet import report_aggregates as ra
 from pipelines.fleet import report_rollup as rr
@@ -48,7 +49,7 @@ from service.reports import rollup
 
 SubjectKind = Literal["driver", "truck", "fleet"]
 FigureStatus = Literal["measured", "missing", "assumed", "estimated"]
-RankingSort = Literal["adjusted_fuel", "score"]
+RankingSort = Literal["adjusted_fuel", "score", "adjusted_score"]
 #: tank-to-wheel CO2 of diesel [kg/L] (EN 16258:2012 Table A.1, 2.67 kg CO2e per litre)
 CO2_KG_PER_L = 2.67
 MASS_EDGES_KG = np.arange(20_000.0, 50_001.0, 500.0)  # Fig 2-30 bins (0.5 t)
@@ -921,10 +922,97 @@ def score_inputs(g: Mapping[str, Any], limit_kmh: float) -> tuple[dict[str, floa
     return vals, reasons, fig["idle_share"]["status"] == "estimated"
 
 
-def score_doc(
-    g: Mapping[str, Any], prev: Mapping[str, Any] | None, limit_kmh: float, prev_period: Any
+def difficulty_model(fp: FleetPeriod, limit_kmh: float) -> dd.DifficultyModel:
+    """The fleet period's difficulty slopes (:func:`pipelines.fleet.difficulty.fit`), memoised with it."""
+    return fp.cached(
+        ("difficulty", limit_kmh),
+        lambda: dd.fit([g for g in fp.by_driver.values() if g.get("n_trips")], limit_kmh / 3.6, ra.SPEED_EDGES_MPS),
+    )
+
+
+DIFFICULTY_UNITS = {"mass_t": "t", "urban_share": "fraction", "stops_per_km": "per km"}
+DIFFICULTY_METHOD = (
+    "each sub-score's figure minus its within-driver slope on the trip's gross mass, urban share of distance "
+    "(speed < 50 km/h) and stops per km times the driver's difference from the fleet's mean of those, scored "
+    "with the same best/worst values and weights (pipelines/fleet/difficulty.py)"
+)
+
+
+def difficulty_doc(
+    g: Mapping[str, Any],
+    vals: Mapping[str, float | None],
+    sc: ds.Score,
+    model: dd.DifficultyModel | None,
+    limit_kmh: float,
 ) -> dict[str, Any]:
-    """The ``DriverScore`` document of merged aggregates ``g`` (and of the previous equal period ``prev``)."""
+    """The ``DifficultyAdjustment`` document: the score of the driver's difficulty-adjusted figures, the
+    inputs it used, or (value null) why there is no adjustment."""
+    zbar = dd.mean_covariates(g)
+    inputs = {
+        c: figure(zbar[c] if zbar else None, DIFFICULTY_UNITS[c], reason="no trip with a measured mass")
+        for c in dd.COVARIATES
+    }
+    doc: dict[str, Any] = {
+        "inputs": inputs,
+        "fleet_reference": {},
+        "n_trips": int(g.get("difficulty_n") or 0),
+        "fleet_n_trips": model.n_trips if model is not None else 0,
+        "sub_scores": {},
+        "method": DIFFICULTY_METHOD,
+    }
+    reason = None
+    if model is None:
+        reason = "no fleet model for the difficulty adjustment"
+    elif model.reason:
+        reason = model.reason
+    elif sc.score is None:
+        reason = "no measured sub-score"
+    elif zbar is None:
+        reason = "no trip of this driver has a measured mass (weighbridge or estimate): difficulty unknown"
+    if reason is not None or model is None:
+        doc["adjusted_score"] = figure(None, "points", reason=reason)
+        doc["adjustment"] = figure(None, "points", reason=reason)
+        return doc
+    adj = dd.adjust(model, g, limit_kmh / 3.6, ra.SPEED_EDGES_MPS)
+    ref = model.figures.get("harsh_per_100km")
+    doc["fleet_reference"] = {c: float(ref.z_ref[j]) for j, c in enumerate(dd.COVARIATES)} if ref else {}
+    adjusted = dict(vals)
+    not_adjusted = []
+    for spec in ds.SUB_SCORES:
+        x = vals.get(spec.figure)
+        if x is None or spec.name not in sc.sub_scores:
+            continue
+        a = adj.get(spec.figure)
+        if a is None:
+            not_adjusted.append(spec.name)
+            continue
+        adjusted[spec.figure] = x + a.delta
+        fm = model.figures[spec.figure]
+        doc["sub_scores"][spec.name] = {
+            "input_adjustment": a.delta,
+            "input_adjustment_se": a.se if np.isfinite(a.se) else None,
+            "adjusted_input": x + a.delta,
+            "adjusted_score": ds.sub_score(x + a.delta, spec.best, spec.worst),
+            "coefficients": {c: float(fm.beta[j]) for j, c in enumerate(dd.COVARIATES)},
+        }
+    asc = ds.driver_score(adjusted).score
+    why = f"not adjusted (too few trips): {', '.join(not_adjusted)}" if not_adjusted else None
+    doc["adjusted_score"] = figure(asc, "points", "estimated", why)
+    doc["adjustment"] = figure(
+        asc - sc.score if asc is not None and sc.score is not None else None, "points", "estimated", why
+    )
+    return doc
+
+
+def score_doc(
+    g: Mapping[str, Any],
+    prev: Mapping[str, Any] | None,
+    limit_kmh: float,
+    prev_period: Any,
+    model: dd.DifficultyModel | None = None,
+) -> dict[str, Any]:
+    """The ``DriverScore`` document of merged aggregates ``g`` (and of the previous equal period ``prev``);
+    ``model`` the period's difficulty slopes (:func:`difficulty_model`) for the adjusted score."""
     vals, reasons, est = score_inputs(g, limit_kmh) if g.get("n_trips") else ({}, {}, False)
     sc = ds.driver_score(vals, reasons)
     subs = {}
@@ -964,6 +1052,7 @@ def score_doc(
         "speed_limit_kmh": limit_kmh,
         "method": "weighted mean of the measured sub-scores, each linear between its best (100) and worst (0) "
         "value; sub-scores whose signal was not measured are left out and the weights renormalised",
+        "difficulty": difficulty_doc(g, vals, sc, model, limit_kmh),
     }
 
 
@@ -1166,7 +1255,7 @@ def report_doc(
     elif kind == "driver":
         out["weekly"] = fp.weekly_by_driver.get(subject_id, [])
         prev = previous.by_driver.get(subject_id) if previous is not None else None
-        out["score"] = score_doc(g, prev, limit_kmh, _period_doc(previous))
+        out["score"] = score_doc(g, prev, limit_kmh, _period_doc(previous), difficulty_model(fp, limit_kmh))
     if compare_to is not None:
         other = fp.by_driver.get(compare_to, {})
         out["comparison"] = {
@@ -1230,6 +1319,7 @@ def ranking_doc(
     period of equal length before it (for the score's change)."""
     fleet_id, from_s, to_s = fp.fleet_id, fp.from_s, fp.to_s
     k = fp.band_k or band_fuel_per_tkm(fp.total)
+    model = difficulty_model(fp, limit_kmh)
     rows = []
     for did, g in fp.by_driver.items():
         if not g.get("n_trips"):
@@ -1255,15 +1345,16 @@ def ranking_doc(
             }
         )
         sc = score_doc(
-            g, previous.by_driver.get(did) if previous is not None else None, limit_kmh, _period_doc(previous)
+            g, previous.by_driver.get(did) if previous is not None else None, limit_kmh, _period_doc(previous), model
         )
         rows[-1] |= {
             "score": sc["score"],
+            "adjusted_score": sc["difficulty"]["adjusted_score"],
             "score_change": sc["change"],
             "sub_scores": {k: v["score"] for k, v in sc["sub_scores"].items()},
         }
-    if sort == "score":
-        rows.sort(key=lambda r: (fv(r["score"]) is None, -(fv(r["score"]) or 0.0)))
+    if sort in ("score", "adjusted_score"):
+        rows.sort(key=lambda r: (fv(r[sort]) is None, -(fv(r[sort]) or 0.0)))
     else:
         rows.sort(key=lambda r: (fv(r["adjusted_l_per_100km"]) is None, fv(r["adjusted_l_per_100km"]) or 0.0))
     for i, r in enumerate(rows):
