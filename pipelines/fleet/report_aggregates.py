@@ -24,6 +24,8 @@ PEDAL_EDGES_PCT = np.arange(0.0, 102.0, 2.0)  # 0…100 %
 SPEED_BANDS_MPS = {"urban": (0.5, 50 / 3.6), "rural": (50 / 3.6, 80 / 3.6), "motorway": (80 / 3.6, 1e9)}
 HARSH_ACCEL_MPS2 = 1.5  # a > 1.5 m/s² for ≥ 0.5 s
 HARSH_BRAKE_MPS2 = -2.0  # a < −2 m/s² for ≥ 0.5 s
+#: a harsh event: the 20 Hz acceleration of the filtered wheel speed beyond its threshold for >= HARSH_MIN_S
+HARSH_MIN_S = 0.5
 HIGH_PEDAL_PCT, HIGH_SPEED_MPS = 90.0, 20.0
 #: stationary engine-on time without a PTO signal is *working* (PTO / body equipment) rather than idling
 #: where the 10 s rolling median of the fuel rate exceeds WORKING_FUEL_LPH (about twice the warm idle of a
@@ -40,14 +42,29 @@ def _hist(x: np.ndarray, edges: np.ndarray, weights: np.ndarray | None = None) -
     return np.histogram(x, bins=edges, weights=weights)[0].astype(float).tolist()
 
 
-def _events(mask: np.ndarray, min_len: int) -> int:
-    """Number of runs of True at least ``min_len`` samples long."""
+def _events(mask: np.ndarray, min_len: int, max_gap: int = 0) -> int:
+    """Number of runs of True at least ``min_len`` samples long, after joining runs separated by fewer than
+    ``max_gap`` False samples (0: none joined)."""
     if not mask.any():
         return 0
     m = np.concatenate([[False], mask, [False]]).astype(np.int8)
     d = np.diff(m)
     starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    if max_gap > 0 and starts.size > 1:
+        join = starts[1:] - ends[:-1] < max_gap
+        keep_s = np.concatenate([[True], ~join])
+        keep_e = np.concatenate([~join, [True]])
+        starts, ends = starts[keep_s], ends[keep_e]
     return int(np.count_nonzero(ends - starts >= min_len))
+
+
+def harsh_events(accel_mps2: np.ndarray, rate_hz: float, kind: str) -> int:
+    """Harsh accelerations (``kind="accel"``: a > :data:`HARSH_ACCEL_MPS2`) or brakings (``"brake"``:
+    a < :data:`HARSH_BRAKE_MPS2`) lasting at least :data:`HARSH_MIN_S` (NaN accelerations are not events)."""
+    a = np.asarray(accel_mps2, float)
+    with np.errstate(invalid="ignore"):
+        mask = a > HARSH_ACCEL_MPS2 if kind == "accel" else a < HARSH_BRAKE_MPS2
+    return _events(mask, int(round(HARSH_MIN_S * rate_hz)))
 
 
 class SummaryLike(Protocol):
@@ -134,8 +151,8 @@ def trip_aggregates(frame: pd.DataFrame, summary: SummaryLike, rate_hz: float = 
         .tolist(),
         "cruise_by_speed": _hist(v[moving & cruise], SPEED_EDGES_MPS),
         "cruise_by_accel": _hist(a[moving & cruise & np.isfinite(a)], ACCEL_EDGES_MPS2),
-        "harsh_accel": _events(a > HARSH_ACCEL_MPS2, int(0.5 * rate_hz)),
-        "harsh_brake": _events(a < HARSH_BRAKE_MPS2, int(0.5 * rate_hz)),
+        "harsh_accel": harsh_events(a, rate_hz, "accel"),
+        "harsh_brake": harsh_events(a, rate_hz, "brake"),
         "high_pedal_high_speed_s": float(np.count_nonzero((pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)) * dt),
         "band_m": {b: float(dist_step[(v >= lo) & (v < hi)].sum()) for b, (lo, hi) in SPEED_BANDS_MPS.items()},
         "band_fuel_l": {},

@@ -96,3 +96,83 @@ def difficulty_trips(cfg: Config) -> tuple[Trip, ...]:
         return out
 
     return tuple(cached_trips("difficulty", cfg, build))
+
+
+@dataclass(frozen=True)
+class HarshConfig:
+    """A driver who brakes and accelerates hard (the aggressive style with a 2.6 m/s² braking, 1.9 m/s²
+    acceleration aim and a 1 s preview) on a part-loaded urban round: tens of harsh events per trip."""
+
+    seed: int
+    trips: int = 6
+    decel_mps2: float = 2.6
+    accel_mps2: float = 1.9
+    preview_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class HarshTrip:
+    distance_m: float
+    harsh_brake: int
+    harsh_accel: int
+    true_brake: int
+    true_accel: int
+
+
+@functools.cache
+def harsh_trips(cfg: HarshConfig) -> tuple[HarshTrip, ...]:
+    """The trips with the counter's events and the same event definition applied to the emulator's true
+    acceleration (averaged over 0.25 s, the wheel-speed filter's scale)."""
+    import dataclasses
+
+    from scipy.ndimage import uniform_filter1d
+
+    from pipelines.emulator.drivers import AGGRESSIVE
+
+    def build(store: object) -> list[HarshTrip]:
+        drv = dataclasses.replace(
+            AGGRESSIVE, name="harsh", decel_mps2=cfg.decel_mps2, accel_mps2=cfg.accel_mps2, preview_s=cfg.preview_s
+        )
+        terrain = Terrain.random(np.random.default_rng([cfg.seed, 5]))
+        route = generate_route(
+            np.random.default_rng([cfg.seed, 1]),
+            name="H",
+            motorway_km=0.5,
+            rural_km=1.0,
+            urban_features=6,
+            terrain=terrain,
+        )
+        params = VehicleParams(DAF_CF85, build_engine_map(DAF_CF85))
+        truck = FleetTruck("HW16 HAR", "Harsh Driver", drv, DAF_CF85)
+        rng = np.random.default_rng([cfg.seed, 9])
+        out = []
+        for j in range(cfg.trips):
+            mass = float(rng.uniform(16_000.0, 26_000.0))
+            trip = simulate_trip(
+                route,
+                truck,
+                params,
+                rng,
+                t_epoch0_s=1.5e9 + 7200.0 * j,
+                mass_kg=mass,
+                trip_code=str(j),
+                counters=TruckCounters(1e8, 1e5, 50.0, 12.0),
+                logger_cfg=LoggerConfig(),
+                wind_mps=0.0,
+                wind_from_deg=0.0,
+            )
+            res = run_trip(trip.raw, DAF_CF85, weighbridge_mass_kg=mass)
+            agg = ra.trip_aggregates(res.frame, res.summary)
+            a = uniform_filter1d(trip.truth.samples["accel_mps2"].to_numpy(), 5, mode="nearest")
+            out.append(
+                HarshTrip(
+                    float(agg["distance_m"]),
+                    int(agg["harsh_brake"]),
+                    int(agg["harsh_accel"]),
+                    ra.harsh_events(a, 20.0, "brake"),
+                    ra.harsh_events(a, 20.0, "accel"),
+                )
+            )
+        return out
+
+    return tuple(cached_trips("harsh", cfg, build))
