@@ -64,7 +64,7 @@ def harsh_events(accel_mps2: np.ndarray, rate_hz: float, kind: str) -> int:
     a = np.asarray(accel_mps2, float)
     with np.errstate(invalid="ignore"):
         mask = a > HARSH_ACCEL_MPS2 if kind == "accel" else a < HARSH_BRAKE_MPS2
-    return _events(mask, int(round(HARSH_MIN_S * rate_hz)))
+    return _events(mask, round(HARSH_MIN_S * rate_hz))
 
 
 class SummaryLike(Protocol):
