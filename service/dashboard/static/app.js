@@ -242,7 +242,18 @@ function scoreSection(sc) {
     el("div", { class: "kpis" },
       kpi("score", "score /100", sc.score, fmt(sc.score, 0)),
       kpi("score_change", "change vs previous period", sc.change,
-        ch === null ? NOT_MEASURED : (ch >= 0 ? "+" : "") + fmt(sc.change, 0))));
+        ch === null ? NOT_MEASURED : (ch >= 0 ? "+" : "") + fmt(sc.change, 0)),
+      ...(sc.difficulty ? [kpi("adjusted_score", "adjusted for mass, urban share, stops /100", sc.difficulty.adjusted_score,
+        val(sc.difficulty.adjusted_score) === null ? "not adjusted" : "≈ " + fmt(sc.difficulty.adjusted_score, 0))] : [])));
+  if (sc.difficulty) {
+    const d = sc.difficulty, inp = d.inputs || {};
+    const parts = [inp.mass_t && val(inp.mass_t) !== null ? fmt(inp.mass_t, 1) + " t" : null,
+      inp.urban_share && val(inp.urban_share) !== null ? pct(inp.urban_share, 0) + " urban" : null,
+      inp.stops_per_km && val(inp.stops_per_km) !== null ? fmt(inp.stops_per_km, 2) + " stops/km" : null].filter((x) => x);
+    box.append(el("p", { class: "muted", id: "difficulty", text: val(d.adjusted_score) === null
+      ? `Not adjusted for difficulty: ${d.adjusted_score.reason}`
+      : `Adjusted (estimated) to the fleet's average work from this driver's ${parts.join(", ")}; ${d.n_trips} trips.` }));
+  }
   const tb = el("tbody");
   for (const [k, sub] of Object.entries(sc.sub_scores)) {
     const unit = sub.input.unit === "fraction" ? pct(sub.input, 1) : fmt(sub.input, 2) + " " + sub.input.unit;
