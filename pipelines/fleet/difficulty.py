@@ -25,11 +25,9 @@ Model
     that have every covariate; the adjusted score is the score of the adjusted figures (same best/worst
     values and weights). The slope is solved on covariates scaled to unit within-driver spread with a
     pseudo-inverse (relative singular-value cut-off :data:`RCOND`), so a covariate that does not vary within
-    drivers (or one collinear with another) gets no slope in that direction rather than a wild one. Each
-    slope is then shrunk towards 0 by the positive-part empirical-Bayes factor ``max(0, 1 − se²/β²)`` (the
-    posterior mean under a normal prior whose variance is estimated as ``β² − se²``): a slope within its
-    noise is dropped, a clear one kept almost whole, so the adjustment does not extrapolate noise from a
-    few trips over the difference between drivers. And a driver's difference from the fleet's mean
+    drivers (or one collinear with another) gets no slope in that direction rather than a wild one. (An
+    empirical-Bayes shrinkage of each slope, ``max(0, 1 − se²/β²)``, and one of each driver's adjustment were
+    tried on the emulated seeds 1–5 and left the bias larger, README.) A driver's difference from the fleet's mean
     covariates is clipped to :data:`REACH_SD` within-driver standard deviations of the fit: where drivers
     always carry different loads (each truck its own work), the slope is known only over the loads a
     driver varies across, and is not extrapolated beyond them (the adjustment is then partial).
@@ -279,11 +277,6 @@ def fit(drivers: Sequence[Mapping[str, Any]], limit_mps: float, edges_mps: np.nd
         if np.isfinite(ssy) and dof > 0:
             sigma2 = max(ssy - float(beta @ r), 0.0) / dof
             cov = sigma2 * P / np.outer(scale, scale)
-            se2 = np.diag(cov)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                shrink = np.where(beta != 0, np.clip(1.0 - se2 / (beta * beta), 0.0, 1.0), 0.0)
-            beta = beta * shrink
-            cov = cov * np.outer(shrink, shrink)
         out[name] = FigureModel(beta, cov, sz / sw, np.sqrt(np.clip(np.diag(W), 0.0, None) / sw))
     return DifficultyModel(out, n_trips, n_drv)
 
@@ -315,8 +308,9 @@ def adjust(
         reach = REACH_SD * fm.sd_within
         dz = np.clip(z - fm.z_ref, -reach, reach)
         var = float(dz @ fm.cov @ dz)
+        delta = -float(fm.beta @ dz)
         out[name] = Adjustment(
-            -float(fm.beta @ dz), float(np.sqrt(var)) if np.isfinite(var) and var >= 0 else float("nan"), z
+            delta, float(np.sqrt(var)) if np.isfinite(var) and var >= 0 else float("nan"), z
         )
     return out
 
