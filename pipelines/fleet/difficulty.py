@@ -309,9 +309,7 @@ def adjust(
         dz = np.clip(z - fm.z_ref, -reach, reach)
         var = float(dz @ fm.cov @ dz)
         delta = -float(fm.beta @ dz)
-        out[name] = Adjustment(
-            delta, float(np.sqrt(var)) if np.isfinite(var) and var >= 0 else float("nan"), z
-        )
+        out[name] = Adjustment(delta, float(np.sqrt(var)) if np.isfinite(var) and var >= 0 else float("nan"), z)
     return out
 
 
