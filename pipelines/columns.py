@@ -48,3 +48,5 @@ STATE_A: Final = "state_a"  # Group A state (Table 2-5): accelerating|constant|d
 STATE_B: Final = "state_b"  # Group B state (Table 2-6): braking|cruise|accelerator|coasting ('' when stationary)
 ENGINE_ON: Final = "engine_on"  # bool: engine running (engine speed > 0 or ignition on)
 PTO: Final = "pto"  # PTO engaged: 1.0 engaged, 0.0 off, NaN no PTO signal logged (FMS CCVS1 PTO state)
+SPEED_LIMIT_MPS: Final = "speed_limit_mps"  # OSM speed limit of the map-matched way [m/s] (NaN: no map / not matched)
+SPEED_LIMIT_TAGGED: Final = "speed_limit_tagged"  # bool: that limit is a maxspeed tag (else the road class default)

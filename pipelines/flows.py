@@ -282,7 +282,7 @@ def run_trip(
         "junctions": junctions.status,
     }
     summary = _summary(rs, gears, elev, mass, grad, seg, states, junctions, totals, status)
-    frame = _frame(rs, flt, gears, mass, grad, traction, states, totals)
+    frame = _frame(rs, flt, gears, mass, grad, traction, states, totals, junctions)
     return TripResult(frame, summary, status, seg.table, states.shares_a, states.shares_b, junctions.events)
 
 
@@ -413,8 +413,11 @@ def _frame(
     traction: Traction,
     states: States,
     totals: Totals,
+    junctions: Junctions | None = None,
 ) -> pd.DataFrame:
     n = rs.n
+    limit = junctions.speed_limit_mps if junctions is not None else None
+    tagged = junctions.speed_limit_tagged if junctions is not None else None
     tf = traction.forces
     return pd.DataFrame(
         {
@@ -454,6 +457,8 @@ def _frame(
             C.STATE_B: states.state_b,
             C.ENGINE_ON: states.engine_on,
             C.PTO: _pto_engaged(rs.channel("pto_state")),
+            C.SPEED_LIMIT_MPS: limit if limit is not None else np.full(n, np.nan),
+            C.SPEED_LIMIT_TAGGED: tagged if tagged is not None else np.zeros(n, bool),
         },
         columns=list(FRAME_COLUMNS),
         copy=False,

@@ -35,7 +35,7 @@ from pipelines.trip.gradient import (
     fusion_loglik_fn,
     grade_eq21,
 )
-from pipelines.trip.junctions import JunctionParams, detect_junctions, empty_events, junctions_on_map
+from pipelines.trip.junctions import JunctionParams, detect_junctions, empty_events, junctions_on_map, match_grid
 from pipelines.trip.mapmatch import MatchParams
 from pipelines.trip.mass import (
     MassBounds,
@@ -61,6 +61,7 @@ from pipelines.trip.mass import (
 )
 from pipelines.trip.resample import bin_mean_series, gap_intervals, resample_trip, valid_runs
 from pipelines.trip.segmentation import StateA, segment_speed
+from pipelines.trip.speedlimit import speed_limit_on_grid
 from pipelines.trip.states import STATES_A, StateB, state_a_per_sample, state_b_per_sample, state_shares
 from pipelines.trip.traction import TractionForces, aero_force_n, traction_forces, wheel_force_from_torque_n
 from pipelines.tripdata import RawTrip
@@ -842,6 +843,10 @@ class Junctions:
     map_name: str | None
     no_map: Missing | None
     status: StepStatus
+    #: per grid sample the OSM speed limit of the matched way [m/s] (NaN: not matched) and whether it is a
+    #: ``maxspeed`` tag (else the highway-class default); ``None`` without a map
+    speed_limit_mps: FloatArray | None = None
+    speed_limit_tagged: npt.NDArray[np.bool_] | None = None
 
 
 #: a map is used when at least this share of the trip's fixes lies on it
@@ -881,6 +886,8 @@ def junctions_step(rs: Resampled, flt: Filtered, pos: Position, road_map: RoadMa
     if no_map is None:
         assert road_map is not None and pos.lat_deg is not None and pos.lon_deg is not None
         try:
+            mp = match_grid(road_map, rs.t_s, pos.lat_deg, pos.lon_deg, flt.distance_m, cfg.rate_hz, cfg.map_match)
+            limit, tagged = speed_limit_on_grid(road_map, mp, rs.t_s)
             events = junctions_on_map(
                 road_map,
                 rs.t_s,
@@ -893,11 +900,20 @@ def junctions_step(rs: Resampled, flt: Filtered, pos: Position, road_map: RoadMa
                 rate_hz=cfg.rate_hz,
                 params=cfg.junctions,
                 match=cfg.map_match,
+                matched=mp,
             )
         except Exception as exc:  # noqa: BLE001 - a map-matching failure falls back to the lateral detectors
             no_map = Missing(Reason.STEP_ERROR, f"map matching failed ({type(exc).__name__}: {exc})")
         else:
-            return Junctions(events, "map", road_map.name, None, StepStatus.done(f"map-matched to {road_map.name}"))
+            return Junctions(
+                events,
+                "map",
+                road_map.name,
+                None,
+                StepStatus.done(f"map-matched to {road_map.name}"),
+                limit,
+                tagged,
+            )
     events = detect_junctions(
         rs.t_s,
         flt.speed_mps,

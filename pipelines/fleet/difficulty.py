@@ -55,6 +55,8 @@ from typing import Any
 
 import numpy as np
 
+from pipelines.fleet.overspeed import configured_fraction
+
 #: the covariates of a trip's difficulty, in this order
 COVARIATES = ("mass_t", "urban_share", "stops_per_km")
 K = len(COVARIATES)
@@ -139,10 +141,11 @@ def ratio_parts(agg: Mapping[str, Any]) -> dict[str, tuple[float, float]]:
 def trip_stats(agg: Mapping[str, Any]) -> dict[str, Any]:
     """The mergeable difficulty statistics of one trip's aggregates (empty when a covariate is unknown):
     ``difficulty_n`` (1), ``difficulty_stats`` (``len(RATIO_FIGURES) · BLOCK + WEIGHT_BLOCK`` numbers) and
-    ``difficulty_speed_hist`` (``(K+1) × bins``)."""
+    ``difficulty_speed_hist`` (``(K+1) × bins``: the speed histogram without a map limit times ``[1, z]``)
+    and ``difficulty_overspeed_map`` (``[n, n·z]`` of the samples over their map limit)."""
     z = covariates(agg)
-    hist = agg.get("speed_hist")
-    if z is None or hist is None:
+    hist = agg.get("speed_hist_no_map")
+    if z is None or hist is None or agg.get("speed_hist") is None:
         return {}
     zz = np.outer(z, z).ravel()
     out: list[float] = []
@@ -152,12 +155,14 @@ def trip_stats(agg: Mapping[str, Any]) -> dict[str, Any]:
             num = den = 0.0
         out += [den, *(den * z), *(den * zz), num, *(num * z), num * num / den if den > 0 else 0.0]
     h = np.asarray(hist, float)
-    w = float(h.sum())
+    w = float(np.sum(agg["speed_hist"]))
+    m = float(agg.get("overspeed_map_n") or 0)
     out += [w, *(w * z), *(w * zz)]
     return {
         "difficulty_n": 1,
         "difficulty_stats": [float(x) for x in out],
         "difficulty_speed_hist": np.vstack([h, np.outer(z, h)]).tolist(),
+        "difficulty_overspeed_map": [m, *(m * z)],
     }
 
 
@@ -195,9 +200,9 @@ def blocks(g: Mapping[str, Any], limit_mps: float, edges_mps: np.ndarray) -> dic
         )
     b = a[len(RATIO_FIGURES) * BLOCK :]
     hz = np.asarray(h, float)
-    lo, hi = edges_mps[:-1], edges_mps[1:]
-    frac = np.clip((hi - limit_mps) / (hi - lo), 0.0, 1.0)
-    yz = hz @ frac
+    yz = hz @ configured_fraction(limit_mps, edges_mps) + np.asarray(
+        g.get("difficulty_overspeed_map") or np.zeros(K + 1)
+    )
     out[OVERSPEED] = Block(float(b[0]), b[1 : 1 + K], b[1 + K :].reshape(K, K), float(yz[0]), yz[1:], float("nan"))
     return out
 

@@ -16,6 +16,7 @@ import pandas as pd
 
 from pipelines import columns as C
 from pipelines.fleet import difficulty
+from pipelines.fleet.overspeed import MAP_MARGIN_KMH
 
 #: Histogram bin edges (SI units). Speed and pedal PDFs exclude zeros, as Figs 2-33/2-35 do.
 SPEED_EDGES_MPS = np.arange(0.0, 36.0, 1.0)  # 0…35 m/s
@@ -65,6 +66,26 @@ def harsh_events(accel_mps2: np.ndarray, rate_hz: float, kind: str) -> int:
     with np.errstate(invalid="ignore"):
         mask = a > HARSH_ACCEL_MPS2 if kind == "accel" else a < HARSH_BRAKE_MPS2
     return _events(mask, round(HARSH_MIN_S * rate_hz))
+
+
+def _limit_parts(
+    limit_mps: np.ndarray, tagged: np.ndarray, v: np.ndarray, moving: np.ndarray, dt: float
+) -> dict[str, Any]:
+    """Overspeed against the map: moving samples above their map-matched OSM limit by more than
+    :data:`~pipelines.fleet.overspeed.MAP_MARGIN_KMH` (``overspeed_map_n``), the speed histogram of the
+    moving samples without a map limit (``speed_hist_no_map``, judged against the configured limit at report
+    time), and the moving time with a map limit / with a ``maxspeed`` tag (``map_limit_s``,
+    ``map_limit_tagged_s``)."""
+    lim = np.asarray(limit_mps, float)
+    has = moving & np.isfinite(lim)
+    tag = np.nan_to_num(np.asarray(tagged, float)) > 0.5
+    over = has & (v > np.where(has, lim, np.inf) + MAP_MARGIN_KMH / 3.6)
+    return {
+        "overspeed_map_n": int(over.sum()),
+        "speed_hist_no_map": _hist(v[moving & ~has], SPEED_EDGES_MPS),
+        "map_limit_s": float(has.sum() * dt),
+        "map_limit_tagged_s": float((has & tag).sum() * dt),
+    }
 
 
 class SummaryLike(Protocol):
@@ -149,6 +170,7 @@ def trip_aggregates(frame: pd.DataFrame, summary: SummaryLike, rate_hz: float = 
         )[0]
         .astype(float)
         .tolist(),
+        **_limit_parts(col(C.SPEED_LIMIT_MPS)[valid], col(C.SPEED_LIMIT_TAGGED, 0.0)[valid], v, moving, dt),
         "cruise_by_speed": _hist(v[moving & cruise], SPEED_EDGES_MPS),
         "cruise_by_accel": _hist(a[moving & cruise & np.isfinite(a)], ACCEL_EDGES_MPS2),
         "harsh_accel": harsh_events(a, rate_hz, "accel"),

@@ -30,7 +30,7 @@ import pandas as pd
 
 from pipelines.roadmap import RoadMap, junction_passes
 from pipelines.trip.filtering import derivative, lowpass_runs
-from pipelines.trip.mapmatch import MatchParams, match_trace
+from pipelines.trip.mapmatch import MatchedPath, MatchParams, match_trace
 from pipelines.trip.resample import valid_runs
 
 FloatArray = npt.NDArray[np.float64]
@@ -407,6 +407,26 @@ def _path_bearing_deg(x: FloatArray, y: FloatArray, cum: FloatArray, k: int, rea
     return float(np.degrees(np.arctan2(bx - ax, by - ay)))
 
 
+def match_grid(
+    road_map: RoadMap,
+    t_s: FloatArray,
+    lat_deg: FloatArray,
+    lon_deg: FloatArray,
+    distance_m: FloatArray | None,
+    rate_hz: float = 20.0,
+    match: MatchParams = MatchParams(),
+) -> MatchedPath:
+    """The trip's grid trace matched to the map on ≈ 1 Hz fixes (the grid interpolates the GPS anyway)."""
+    lat = np.asarray(lat_deg, dtype=np.float64)
+    lon = np.asarray(lon_deg, dtype=np.float64)
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    step = max(round(rate_hz), 1)
+    sub = np.flatnonzero(ok)[::step]
+    return match_trace(
+        road_map, t_s[sub], lat[sub], lon[sub], match, distance_m=None if distance_m is None else distance_m[sub]
+    )
+
+
 def junctions_on_map(
     road_map: RoadMap,
     t_s: FloatArray,
@@ -420,6 +440,7 @@ def junctions_on_map(
     rate_hz: float = 20.0,
     params: JunctionParams = JunctionParams(),
     match: MatchParams = MatchParams(),
+    matched: MatchedPath | None = None,
 ) -> pd.DataFrame:
     """Junction events of one trip from the road map (beyond thesis §2.3.2).
 
@@ -442,12 +463,7 @@ def junctions_on_map(
     ok = np.isfinite(lat) & np.isfinite(lon)
     if not ok.any():
         return empty_events()
-    # match on ≈ 1 Hz fixes (the grid interpolates the GPS anyway)
-    step = max(round(rate_hz), 1)
-    sub = np.flatnonzero(ok)[::step]
-    mp = match_trace(
-        road_map, t_s[sub], lat[sub], lon[sub], match, distance_m=None if distance_m is None else distance_m[sub]
-    )
+    mp = matched if matched is not None else match_grid(road_map, t_s, lat, lon, distance_m, rate_hz, match)
     passes = junction_passes(road_map, mp.nodes)
     passes = [p for p in passes if mp.run[p.k_first] == mp.run[p.k_last]]
     if not passes:

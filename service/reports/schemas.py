@@ -192,6 +192,16 @@ class DifficultyAdjustment(BaseModel):
     method: str
 
 
+class SpeedLimitSource(BaseModel):
+    """Which limit the overspeed sub-score was measured against."""
+
+    source: Literal["configured", "osm_maxspeed", "osm_maxspeed+configured"]
+    osm_share: float | None = Field(description="share of driving time with an OSM limit (map-matched)")
+    osm_tagged_share: float | None = Field(description="of that, the share on ways with a maxspeed tag")
+    configured_kmh: float = Field(description="the configured truck limit (report_speed_limit_kmh)")
+    note: str
+
+
 class DriverScore(BaseModel):
     """The driver score 0–100 (pipelines/fleet/driver_score.py documents every formula)."""
 
@@ -201,6 +211,7 @@ class DriverScore(BaseModel):
     change: Figure = Field(description="score minus the score of the previous period of equal length")
     previous_period: Period | None
     speed_limit_kmh: float = Field(description="limit of the overspeed sub-score (setting report_speed_limit_kmh)")
+    speed_limit_source: SpeedLimitSource | None = None
     method: str
     difficulty: DifficultyAdjustment | None = Field(None, description="the score adjusted for the work's difficulty")
 

@@ -38,6 +38,7 @@ from sqlalchemy.orm import Session
 
 from pipelines.fleet import difficulty as dd
 from pipelines.fleet import driver_score as ds
+from pipelines.fleet import overspeed as osp
 from pipelines.fleet import report_aggregates as ra
 from pipelines.fleet import report_rollup as rr
 from pipelines.fleet.report_rollup import with_band_tonne_km
@@ -909,7 +910,15 @@ def score_inputs(g: Mapping[str, Any], limit_kmh: float) -> tuple[dict[str, floa
         "cruise_share_non_urban": _cruise_share(g),
         "idle_share": fv(fig["idle_share"]),
         "harsh_per_100km": harsh,
-        "overspeed_share": ds.overspeed_share(g.get("speed_hist"), ra.SPEED_EDGES_MPS, limit_kmh / 3.6),
+        "overspeed_share": osp.overspeed_share(
+            g["speed_hist_no_map"],
+            _f(g.get("overspeed_map_n")),
+            float(np.sum(g.get("speed_hist") or [0.0])),
+            limit_kmh / 3.6,
+            ra.SPEED_EDGES_MPS,
+        )
+        if g.get("speed_hist_no_map") is not None
+        else ds.overspeed_share(g.get("speed_hist"), ra.SPEED_EDGES_MPS, limit_kmh / 3.6),
     }
     reasons = {
         "coasting_vs_braking": _missing_reason(g, "pedal", "brake", "cruise") or "no time off the pedal",
@@ -920,6 +929,35 @@ def score_inputs(g: Mapping[str, Any], limit_kmh: float) -> tuple[dict[str, floa
         "overspeed_share": "no driving time",
     }
     return vals, reasons, fig["idle_share"]["status"] == "estimated"
+
+
+def speed_limit_source(g: Mapping[str, Any], limit_kmh: float) -> dict[str, Any]:
+    """Which limit the overspeed sub-score used: the OSM limit of the map-matched roads over the driving time
+    on the fleet's map (:mod:`pipelines.fleet.overspeed`), the configured limit elsewhere."""
+    moving = _f(g.get("moving_s"))
+    on_map = _f(g.get("map_limit_s"))
+    tagged = _f(g.get("map_limit_tagged_s"))
+    share = on_map / moving if moving > 0 else None
+    if not on_map:
+        source = "configured"
+        note = (
+            f"configured limit {limit_kmh:g} km/h (setting report_speed_limit_kmh): no trip of the period was "
+            "matched to an imported OSM map (HAULWISE_OSM_PATH)"
+        )
+    else:
+        source = "osm_maxspeed" if share is not None and share >= 0.999 else "osm_maxspeed+configured"
+        note = (
+            f"OSM limits of the map-matched roads (+{osp.MAP_MARGIN_KMH:g} km/h margin) over "
+            f"{100 * (share or 0):.0f} % of the driving time ({100 * tagged / on_map:.0f} % of it on roads with a "
+            f"maxspeed tag, the rest at the road class's default); the configured {limit_kmh:g} km/h elsewhere"
+        )
+    return {
+        "source": source,
+        "osm_share": share,
+        "osm_tagged_share": tagged / on_map if on_map > 0 else None,
+        "configured_kmh": limit_kmh,
+        "note": note,
+    }
 
 
 def difficulty_model(fp: FleetPeriod, limit_kmh: float) -> dd.DifficultyModel:
@@ -1050,6 +1088,7 @@ def score_doc(
         "change": change,
         "previous_period": prev_period,
         "speed_limit_kmh": limit_kmh,
+        "speed_limit_source": speed_limit_source(g, limit_kmh),
         "method": "weighted mean of the measured sub-scores, each linear between its best (100) and worst (0) "
         "value; sub-scores whose signal was not measured are left out and the weights renormalised",
         "difficulty": difficulty_doc(g, vals, sc, model, limit_kmh),

@@ -44,6 +44,7 @@ def _agg(mass_t: float, urban: float, stops_km: float, idle: float, harsh: float
         "harsh_brake": harsh * dist / 1e5,
         "speed_hist": np.histogram(np.full(100, 15.0), EDGES)[0].astype(float).tolist(),
     }
+    g["speed_hist_no_map"] = g["speed_hist"]
     return g | dd.trip_stats(g)
 
 
