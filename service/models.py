@@ -70,6 +70,9 @@ class Fleet(Base):
     __tablename__ = "fleets"
     id: Mapped[int] = mapped_column(BigId, primary_key=True)
     name: Mapped[str] = mapped_column(String(200), unique=True)
+    #: IANA time zone of the fleet (trip codes, trip page local times, report labels); None: the setting
+    #: ``trip_timezone`` (``HAULWISE_TRIP_TIMEZONE``, default UTC)
+    time_zone: Mapped[str | None] = mapped_column(String(64), nullable=True, default=None)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
 
 

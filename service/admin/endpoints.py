@@ -19,6 +19,7 @@ from service.admin.schemas import (
     FleetCreate,
     FleetDetail,
     FleetPublic,
+    FleetUpdate,
     MassSet,
     Revoked,
     TokenCreate,
@@ -38,7 +39,12 @@ router = APIRouter(prefix="/v1/admin", tags=["admin"])
 def create_fleet(body: FleetCreate, session: SessionDep, user: Admin) -> FleetPublic:
     if user.fleet_id is not None:
         raise Forbidden("only a global admin may create fleets")
-    return svc.create_fleet(session, body.name)
+    return svc.create_fleet(session, body.name, body.time_zone)
+
+
+@router.patch("/fleets/{fleet}", response_model=FleetPublic, summary="Set a fleet's time zone")
+def update_fleet(fleet: Ref, body: FleetUpdate, session: SessionDep, user: Admin) -> FleetPublic:
+    return svc.set_fleet_time_zone(session, fleet, body.time_zone, scope=user.fleet_id)
 
 
 @router.get("/fleets/{fleet}", response_model=FleetDetail, summary="A fleet with its trucks and drivers")

@@ -112,3 +112,9 @@ def device_by_prefix(session: Session, prefix: str) -> Device | None:
 
 def truck_fleet_id(session: Session, truck_id: int) -> int | None:
     return session.scalar(select(Truck.fleet_id).where(Truck.id == truck_id))
+
+
+def fleet_time_zone(session: Session, fleet_id: int, default: str = "UTC") -> str:
+    """The fleet's IANA time zone, else ``default`` (the setting ``trip_timezone``)."""
+    f = session.get(Fleet, fleet_id)
+    return (f.time_zone if f is not None else None) or default

@@ -19,6 +19,15 @@ from service.schemas import PublicModel, RequestModel
 
 class FleetCreate(RequestModel):
     name: Name
+    time_zone: str | None = Field(
+        default=None, max_length=64, description="IANA time zone (e.g. Europe/London); default the setting"
+    )
+
+
+class FleetUpdate(RequestModel):
+    time_zone: str | None = Field(
+        max_length=64, description="IANA time zone (e.g. Europe/London); null = the setting trip_timezone"
+    )
 
 
 class TruckCreate(RequestModel):
@@ -59,6 +68,7 @@ class MassSet(RequestModel):
 class FleetPublic(PublicModel):
     id: int
     name: str
+    time_zone: str | None = Field(default=None, description="the fleet's IANA time zone (null: the setting)")
 
 
 class TruckPublic(PublicModel):
@@ -123,5 +133,6 @@ class FleetDetail(PublicModel):
 
     id: int
     name: str
+    time_zone: str | None = None
     trucks: list[TruckBrief]
     drivers: list[DriverBrief]

@@ -86,12 +86,38 @@ def spec_from_dict(d: dict[str, Any] | None) -> TruckSpec:
         raise Unprocessable(f"spec: {exc}") from None
 
 
-def create_fleet(session: Session, name: str) -> FleetPublic:
+def check_time_zone(time_zone: str | None) -> str | None:
+    """``time_zone`` if it is a known IANA zone (``None`` passes: the setting applies); else a 422."""
+    if time_zone is None:
+        return None
+    from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+    try:
+        ZoneInfo(time_zone)
+    except (ZoneInfoNotFoundError, ValueError):
+        raise Unprocessable(
+            f"time_zone: {time_zone!r} is not an IANA time zone (e.g. Europe/London, UTC)",
+            details=[{"field": "time_zone", "reason": "unknown time zone"}],
+        ) from None
+    return time_zone
+
+
+def create_fleet(session: Session, name: str, time_zone: str | None = None) -> FleetPublic:
     name = check_text("name", name)
-    row = Fleet(name=name)
+    row = Fleet(name=name, time_zone=check_time_zone(time_zone))
     repo.insert(session, row, unique_what=f"fleet {name!r}")
     session.commit()
-    return FleetPublic(id=row.id, name=row.name)
+    return FleetPublic(id=row.id, name=row.name, time_zone=row.time_zone)
+
+
+def set_fleet_time_zone(
+    session: Session, fleet_ref: str | int, time_zone: str | None, *, scope: int | None = None
+) -> FleetPublic:
+    """Set (``None``: clear) the fleet's time zone."""
+    f = fleet(session, fleet_ref, scope)
+    f.time_zone = check_time_zone(time_zone)
+    session.commit()
+    return FleetPublic(id=f.id, name=f.name, time_zone=f.time_zone)
 
 
 def create_truck(
@@ -223,6 +249,7 @@ def show_fleet(session: Session, fleet_ref: str | int, *, scope: int | None = No
     return FleetDetail(
         id=f.id,
         name=f.name,
+        time_zone=f.time_zone,
         trucks=[TruckBrief(id=t.id, registration=t.registration) for t in repo.fleet_trucks(session, f.id)],
         drivers=[DriverBrief(id=d.id, name=d.name) for d in repo.fleet_drivers(session, f.id)],
     )

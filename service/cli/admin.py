@@ -21,7 +21,9 @@ def _run(a: argparse.Namespace) -> Any:
     with session_scope(get_engine()) as session:
         match a.admin_cmd:
             case "create-fleet":
-                return svc.create_fleet(session, a.name)
+                return svc.create_fleet(session, a.name, a.time_zone)
+            case "set-time-zone":
+                return svc.set_fleet_time_zone(session, a.fleet, None if a.time_zone in ("", "-") else a.time_zone)
             case "create-truck":
                 return svc.create_truck(session, a.fleet, a.registration, json.loads(a.spec) if a.spec else None)
             case "create-driver":
@@ -62,7 +64,12 @@ def register(sub: Any) -> None:
         x.add_argument("--json", action="store_true", help="machine-readable output")
         return x
 
-    a("create-fleet", "create a fleet").add_argument("name")
+    x = a("create-fleet", "create a fleet")
+    x.add_argument("name")
+    x.add_argument("--time-zone", help="IANA time zone (default: HAULWISE_TRIP_TIMEZONE)")
+    x = a("set-time-zone", "set a fleet's time zone (trip codes, trip page times, report labels)")
+    x.add_argument("fleet", help="fleet id or name")
+    x.add_argument("time_zone", help="IANA time zone, e.g. Europe/London; '-' = the setting")
     x = a("create-truck", "create a truck")
     x.add_argument("--fleet", required=True)
     x.add_argument("--registration", required=True)

@@ -47,6 +47,9 @@ class Period(BaseModel):
     to: str | None = Field(None, description="end (ISO 8601 UTC), exclusive; null = open")
     from_s: float | None = None
     to_s: float | None = None
+    time_zone: str | None = Field(None, description="the fleet's time zone (IANA) of the local labels")
+    from_local: str | None = Field(None, description="start in the fleet's time zone (ISO 8601 with offset)")
+    to_local: str | None = Field(None, description="end in the fleet's time zone")
 
     model_config = {"populate_by_name": True}
 

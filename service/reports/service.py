@@ -1132,6 +1132,27 @@ def _iso(t: float | None) -> str | None:
     return dt.datetime.fromtimestamp(t, dt.UTC).isoformat() if t is not None else None
 
 
+def _local_period(from_s: float | None, to_s: float | None, time_zone: str | None) -> dict[str, Any]:
+    """The period document: UTC bounds, and their local times in the fleet's ``time_zone``."""
+    out: dict[str, Any] = {"from": _iso(from_s), "to": _iso(to_s), "from_s": from_s, "to_s": to_s}
+    if time_zone is not None:
+        from zoneinfo import ZoneInfo
+
+        z = ZoneInfo(time_zone)
+        out["time_zone"] = time_zone
+        out["from_local"] = dt.datetime.fromtimestamp(from_s, z).isoformat() if from_s is not None else None
+        out["to_local"] = dt.datetime.fromtimestamp(to_s, z).isoformat() if to_s is not None else None
+    return out
+
+
+def fleet_time_zone(session: Session, fleet_id: int) -> str:
+    """The fleet's time zone (the setting ``trip_timezone`` when it has none)."""
+    from service.admin import repository as admin_repo
+    from service.settings import get_settings
+
+    return admin_repo.fleet_time_zone(session, fleet_id, get_settings().trip_timezone)
+
+
 def report(
     session: Session,
     user: User,
@@ -1151,9 +1172,10 @@ def report(
     rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
     prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
     limit = speed_limit_kmh()
+    tz = fleet_time_zone(session, fp.fleet_id)
     return fp.cached(
-        ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit),
-        lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit),
+        ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit, tz),
+        lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit, tz),
     )
 
 
@@ -1185,12 +1207,13 @@ def report_json(
     rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
     prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
     limit = speed_limit_kmh()
-    key = ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit)
+    tz = fleet_time_zone(session, fp.fleet_id)
+    key = ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit, tz)
     return fp.cached(
         ("report.json", *key[1:]),
         lambda: (
             ReportPublic.model_validate(
-                fp.cached(key, lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit))
+                fp.cached(key, lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit, tz))
             )
             .model_dump_json(by_alias=True)
             .encode()
@@ -1254,6 +1277,7 @@ def report_doc(
     roundabouts: Mapping[str, Any] | None = None,
     previous: FleetPeriod | None = None,
     limit_kmh: float = 90.0,
+    time_zone: str | None = None,
 ) -> dict[str, Any]:
     """The ``ReportPublic`` document of a subject of the fleet period ``fp`` (no database access)."""
     g = (
@@ -1267,7 +1291,7 @@ def report_doc(
     has = bool(g.get("n_trips"))
     out: dict[str, Any] = {
         "subject": {"kind": kind, "id": subject_id, "name": name, "fleet_id": fp.fleet_id},
-        "period": {"from": _iso(fp.from_s), "to": _iso(fp.to_s), "from_s": fp.from_s, "to_s": fp.to_s},
+        "period": _local_period(fp.from_s, fp.to_s, time_zone),
         "has_data": has,
         "message": None if has else "no processed trips in this period",
         "figures": fig,
@@ -1321,7 +1345,8 @@ def ranking(
     fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
     prev = previous_period(session, fp, include_assumed_mass)
     limit = speed_limit_kmh()
-    return fp.cached(("ranking", sort, _prev_key(fp, prev), limit), lambda: ranking_doc(fp, prev, limit, sort))
+    tz = fleet_time_zone(session, fp.fleet_id)
+    return fp.cached(("ranking", sort, _prev_key(fp, prev), limit, tz), lambda: ranking_doc(fp, prev, limit, sort, tz))
 
 
 def ranking_json(
@@ -1340,11 +1365,12 @@ def ranking_json(
     fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
     prev = previous_period(session, fp, include_assumed_mass)
     limit = speed_limit_kmh()
-    key = ("ranking", sort, _prev_key(fp, prev), limit)
+    tz = fleet_time_zone(session, fp.fleet_id)
+    key = ("ranking", sort, _prev_key(fp, prev), limit, tz)
     return fp.cached(
         ("ranking.json", *key[1:]),
         lambda: (
-            RankingPublic.model_validate(fp.cached(key, lambda: ranking_doc(fp, prev, limit, sort)))
+            RankingPublic.model_validate(fp.cached(key, lambda: ranking_doc(fp, prev, limit, sort, tz)))
             .model_dump_json(by_alias=True)
             .encode()
         ),
@@ -1352,7 +1378,11 @@ def ranking_json(
 
 
 def ranking_doc(
-    fp: FleetPeriod, previous: FleetPeriod | None = None, limit_kmh: float = 90.0, sort: RankingSort = "adjusted_fuel"
+    fp: FleetPeriod,
+    previous: FleetPeriod | None = None,
+    limit_kmh: float = 90.0,
+    sort: RankingSort = "adjusted_fuel",
+    time_zone: str | None = None,
 ) -> dict[str, Any]:
     """The ``RankingPublic`` document of the fleet period ``fp`` (no database access); ``previous`` is the
     period of equal length before it (for the score's change)."""
@@ -1401,7 +1431,7 @@ def ranking_doc(
     total = figures(fp.total)
     return {
         "fleet_id": fleet_id,
-        "period": {"from": _iso(from_s), "to": _iso(to_s), "from_s": from_s, "to_s": to_s},
+        "period": _local_period(from_s, to_s, time_zone),
         "has_data": bool(rows),
         "message": None if rows else "no processed trips in this period",
         "fleet_l_per_100km": total["l_per_100km"],

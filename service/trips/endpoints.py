@@ -117,7 +117,8 @@ def get_track(
         user,
         trip_id,
         max_points,
-        time_zone=s.trip_timezone,
+        time_zone=None,
+        default_time_zone=s.trip_timezone,
         tile_url=s.map_tile_url,
         attribution=s.map_tile_attribution,
     )

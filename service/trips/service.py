@@ -179,9 +179,10 @@ def trip_track(
     trip_id: int,
     max_points: int,
     *,
-    time_zone: str = "UTC",
+    time_zone: str | None = "UTC",
     tile_url: str | None = None,
     attribution: str | None = None,
+    default_time_zone: str = "UTC",
 ) -> TrackPublic:
     """The trip downsampled for display: at most ``max_points`` track points (LTTB in the metric plane) and as
     many speed and pedal samples (LTTB on the series), harsh events from the full-rate speed, located on the
@@ -229,6 +230,8 @@ def trip_track(
                 lon_deg=round(float(np.interp(ev.t_peak_s, t_gps, lon)), 6) if has_gps else None,
             )
         )
+    if time_zone is None:  # the fleet's own time zone, else the setting
+        time_zone = admin_repo.fleet_time_zone(session, trip.fleet_id, default_time_zone)
     zone = ZoneInfo(time_zone)
     driver = admin_repo.driver_by_ref(session, trip.driver_id, trip.fleet_id) if trip.driver_id is not None else None
     truck = admin_repo.get_truck(session, trip.truck_id)

@@ -1,0 +1,73 @@
+"""The fleet's own time zone (issue 15 item 4) on SQLite and PostgreSQL: set through the admin API and CLI,
+validated, used by the trip page's local times and the reports' period labels; without one the setting
+``trip_timezone`` applies."""
+
+from __future__ import annotations
+
+from service.settings import get_settings
+from tests.conftest import make_fleet
+from tests.service.factories import post_trips
+from tests.service.test_trip_track import planted_harsh_trip
+
+T0 = 1_473_055_700.0  # 2016-09-05 06:08 UTC: summer time in Europe and America
+
+
+def test_admin_sets_validates_and_clears_the_fleet_time_zone(client, fleet, engine):
+    h = fleet.h(fleet.admin)
+    r = client.patch(f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": "Europe/Berlin"}, headers=h)
+    assert r.status_code == 200, r.text
+    assert r.json()["time_zone"] == "Europe/Berlin"
+    assert client.get(f"/v1/admin/fleets/{fleet.fleet_id}", headers=h).json()["time_zone"] == "Europe/Berlin"
+    bad = client.patch(f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": "Mars/Olympus"}, headers=h)
+    assert bad.status_code == 422 and "Mars/Olympus" in bad.text
+    other = make_fleet(engine, "Other Haulage", "OT-01")
+    assert (
+        client.patch(f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": "UTC"}, headers=other.h(other.admin))
+    ).status_code == 404
+    assert (
+        client.patch(
+            f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": "UTC"}, headers=fleet.h(fleet.manager)
+        ).status_code
+        == 403
+    )
+    r = client.patch(f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": None}, headers=h)
+    assert r.status_code == 200 and r.json()["time_zone"] is None
+
+
+def test_trip_page_and_report_labels_use_the_fleets_time_zone_else_the_setting(client, fleet, app):
+    app.state.settings = app.state.settings.model_copy(update={"trip_timezone": "Europe/London"})
+    raw, _, _ = planted_harsh_trip(T0)
+    post_trips(client, fleet.device_key, [raw])
+    h = fleet.h(fleet.manager)
+    tid = client.get("/v1/trips", headers=h).json()[0]["id"]
+    doc = client.get(f"/v1/trips/{tid}/track", headers=h).json()
+    assert doc["time_zone"] == "Europe/London" and doc["start_local"].endswith("+01:00")  # the setting
+    period = {"from": T0 - 3600, "to": T0 + 86400}
+    rep = client.get(f"/v1/fleets/{fleet.fleet_id}/report", params=period, headers=h).json()["period"]
+    assert rep["time_zone"] == get_settings().trip_timezone  # the reports read the process settings
+    r = client.patch(
+        f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": "America/New_York"}, headers=fleet.h(fleet.admin)
+    )
+    assert r.status_code == 200
+    doc = client.get(f"/v1/trips/{tid}/track", headers=h).json()
+    assert doc["time_zone"] == "America/New_York" and doc["start_local"].endswith("-04:00")
+    for url in (f"/v1/fleets/{fleet.fleet_id}/report", f"/v1/fleets/{fleet.fleet_id}/ranking"):
+        rep = client.get(url, params=period, headers=h).json()["period"]
+        assert rep["time_zone"] == "America/New_York" and rep["from_local"] == "2016-09-05T01:08:20-04:00"
+        assert rep["from"] == "2016-09-05T05:08:20+00:00"  # the bounds themselves stay UTC
+
+
+def test_cli_sets_the_fleet_time_zone(engine, env_settings, capsys):
+    import json
+
+    from service.cli import main
+
+    f = make_fleet(engine)
+    assert main(["admin", "set-time-zone", str(f.fleet_id), "Europe/Paris", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["time_zone"] == "Europe/Paris"
+    assert main(["admin", "show-fleet", str(f.fleet_id), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["time_zone"] == "Europe/Paris"
+    assert main(["admin", "set-time-zone", str(f.fleet_id), "Nowhere/Land"]) == 2
+    assert "not an IANA time zone" in capsys.readouterr().err
+    assert main(["admin", "set-time-zone", str(f.fleet_id), "-", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["time_zone"] is None
