@@ -15,6 +15,7 @@ Pure numerics: NumPy arrays in, arrays / tuples out.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -124,4 +125,41 @@ def harsh_events(
             p = s + int(np.argmax(seg) if kind == "harsh_accel" else np.argmin(seg))
             out.append(HarshEvent(kind, float(t[s]), float(t[e - 1]), float(t[p]), float(a[p])))
     out.sort(key=lambda ev: ev.t_peak_s)
+    return out
+
+
+def roads_near(
+    road_map: Any, lat_deg: np.ndarray, lon_deg: np.ndarray, margin_deg: float = 0.005, max_points: int = 20_000
+) -> list[dict[str, Any]]:
+    """The road map's ways that have a node within the track's bounding box widened by ``margin_deg``, as
+    ``{"highway", "lat", "lon"}`` polylines (rounded to 1e-5 deg, the track's own precision), for the trip map
+    without basemap tiles; the most important classes first, up to ``max_points`` points in all."""
+    lat = np.asarray(lat_deg, float)
+    lon = np.asarray(lon_deg, float)
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    if road_map is None or not ok.any():
+        return []
+    la0, la1 = float(lat[ok].min()) - margin_deg, float(lat[ok].max()) + margin_deg
+    lo0, lo1 = float(lon[ok].min()) - margin_deg, float(lon[ok].max()) + margin_deg
+    inside = (
+        (road_map.lat_deg >= la0) & (road_map.lat_deg <= la1) & (road_map.lon_deg >= lo0) & (road_map.lon_deg <= lo1)
+    )
+    from pipelines.roadmap import DRIVABLE_HIGHWAYS_KMH
+
+    rank = {h: i for i, h in enumerate(DRIVABLE_HIGHWAYS_KMH)}
+    ways = [w for w in road_map.ways if inside[w.nodes].any()]
+    ways.sort(key=lambda w: rank.get(w.highway, len(rank)))
+    out: list[dict[str, Any]] = []
+    n = 0
+    for w in ways:
+        if n + w.nodes.size > max_points:
+            break
+        n += int(w.nodes.size)
+        out.append(
+            {
+                "highway": w.highway,
+                "lat": np.round(road_map.lat_deg[w.nodes], 5).tolist(),
+                "lon": np.round(road_map.lon_deg[w.nodes], 5).tolist(),
+            }
+        )
     return out

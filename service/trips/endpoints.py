@@ -120,5 +120,6 @@ def get_track(
         time_zone=None,
         default_time_zone=s.trip_timezone,
         tile_url=s.map_tile_url,
+        osm_path=s.osm_path,
         attribution=s.map_tile_attribution,
     )

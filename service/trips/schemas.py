@@ -60,9 +60,19 @@ class TrackEvent(PublicModel):
     lon_deg: float | None
 
 
+class RoadLine(PublicModel):
+    highway: str = Field(description="OSM highway class")
+    lat: list[float]
+    lon: list[float]
+
+
 class MapSettings(PublicModel):
     tile_url: str | None = Field(description="basemap tile URL template ({z}/{x}/{y}); null: no tiles")
     attribution: str | None
+    roads: list[RoadLine] = Field(
+        default_factory=list,
+        description="without tiles: the roads of the fleet's OSM extract (HAULWISE_OSM_PATH) around the track",
+    )
 
 
 class TrackPublic(PublicModel):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import datetime as dt
 import io
-from typing import Literal
+from typing import Any, Literal
 from zoneinfo import ZoneInfo
 
 import numpy as np
@@ -26,6 +26,7 @@ from service.params import check_period
 from service.trips import repository as repo
 from service.trips.schemas import (
     MapSettings,
+    RoadLine,
     SamplesPublic,
     SignalSamples,
     TrackEvent,
@@ -173,6 +174,21 @@ def _r(x: np.ndarray, digits: int) -> list[float]:
     return [float(v) for v in np.round(np.asarray(x, float), digits)]
 
 
+def _fallback_roads(osm_path: str | None, lat: np.ndarray, lon: np.ndarray) -> list[dict[str, Any]]:
+    """The OSM extract's roads around the track (the map without tiles); none without an extract or when it
+    cannot be read (the track still draws)."""
+    if not osm_path:
+        return []
+    from pipelines.roadmap import load_road_map  # cached per process
+    from pipelines.trip.track import roads_near
+
+    try:
+        rm = load_road_map(osm_path)
+    except Exception:  # noqa: BLE001 - an unreadable extract only loses the background roads
+        return []
+    return roads_near(rm, lat, lon)
+
+
 def trip_track(
     session: Session,
     user: User,
@@ -183,6 +199,7 @@ def trip_track(
     tile_url: str | None = None,
     attribution: str | None = None,
     default_time_zone: str = "UTC",
+    osm_path: str | None = None,
 ) -> TrackPublic:
     """The trip downsampled for display: at most ``max_points`` track points (LTTB in the metric plane) and as
     many speed and pedal samples (LTTB on the series), harsh events from the full-rate speed, located on the
@@ -258,5 +275,9 @@ def trip_track(
             "brake_mps2": HARSH_BRAKE_MPS2,
             "min_duration_s": HARSH_MIN_DURATION_S,
         },
-        map=MapSettings(tile_url=tile_url or None, attribution=attribution if tile_url else None),
+        map=MapSettings(
+            tile_url=tile_url or None,
+            attribution=attribution if tile_url else None,
+            roads=[RoadLine(**r) for r in _fallback_roads(osm_path, lat, lon)] if not tile_url else [],
+        ),
     )

@@ -415,6 +415,14 @@ function leafletMap(track, junctions, harsh, geofences, tiles) {
     const map = L.map(box, { preferCanvas: false, attributionControl: Boolean(tiles.tile_url) });
     map.fitBounds(L.latLngBounds(pts), { padding: [20, 20] });  // a view before any layer is added
     if (tiles.tile_url) L.tileLayer(tiles.tile_url, { maxZoom: 19, attribution: tiles.attribution || "" }).addTo(map);
+    else {  // no tiles: the roads of the fleet's OSM extract around the track, if the service has one
+      const major = new Set(["motorway", "trunk", "primary", "motorway_link", "trunk_link"]);
+      for (const r of tiles.roads || []) {
+        L.polyline(r.lat.map((la, i) => [la, r.lon[i]]), { className: `road ${r.highway}`, color: "#8c959f",
+          weight: major.has(r.highway) ? 3 : 1.5, opacity: 0.8, interactive: false }).addTo(map);
+      }
+      box.dataset.roads = String((tiles.roads || []).length);
+    }
     for (const g of geofences) {
       L.geoJSON(g.geojson, { style: { className: "geofence", color: "#8250df", weight: 3, opacity: 0.7 },
         pointToLayer: (_, ll) => L.circleMarker(ll, { radius: 2, className: "geofence" }) })
@@ -493,7 +501,8 @@ async function renderTrip(id) {
     : mapSvg(tr.track.lat, tr.track.lon, res.junctions || []);
   view.append(el("div", { class: "row" },
     el("div", {}, el("h2", { text: "Route, junctions and harsh events" }), mapBox,
-      el("p", { class: "muted", id: "map-note", text: tr.map.tile_url ? "" : "no basemap tiles (map_tile_url is empty): the track is drawn on a plain background"
+      el("p", { class: "muted", id: "map-note", text: tr.map.tile_url ? "" : "no basemap tiles (map_tile_url is empty): the track is drawn on "
+        + ((tr.map.roads || []).length ? "the roads of the fleet's OSM extract" : "a plain background")
         + (geofences.length ? " with the fleet's imported roundabouts and geofences" : "") })),
     el("div", {}, el("h2", { text: "Speed" }),
       seriesSvg("speed-plot", tr.speed_kmh.t, tr.speed_kmh.v, srcLabel, "km/h", marks),
