@@ -170,9 +170,11 @@ async function renderFleet() {
     kpi("idle_share", "idling (% of engine time)", f.idle_share, pct(f.idle_share)),
     kpi("n_trips", "trips", f.n_trips, String(f.n_trips))));
   view.append(el("h2", { text: sortBy === "score" ? "Drivers ranked on the driver score"
+    : sortBy === "adjusted_score" ? "Drivers ranked on the difficulty-adjusted driver score (≈, estimated)"
     : "Drivers ranked on mass-and-route-adjusted fuel" }));
   const sortSel = el("select", { id: "sort" },
-    el("option", { value: "adjusted_fuel", text: "rank by adjusted fuel" }), el("option", { value: "score", text: "rank by score" }));
+    el("option", { value: "adjusted_fuel", text: "rank by adjusted fuel" }), el("option", { value: "score", text: "rank by score" }),
+    el("option", { value: "adjusted_score", text: "rank by difficulty-adjusted score" }));
   sortSel.value = sortBy;
   sortSel.addEventListener("change", () => { sessionStorage.setItem("haulwise_sort", sortSel.value); route(); });
   view.append(sortSel);
