@@ -27,8 +27,8 @@ Model
     pseudo-inverse (relative singular-value cut-off :data:`RCOND`), so a covariate that does not vary within
     drivers (or one collinear with another) gets no slope in that direction rather than a wild one. (An
     empirical-Bayes shrinkage of each slope, ``max(0, 1 − se²/β²)``, and one of each driver's adjustment were
-    tried on the emulated seeds 1–5 and left the bias larger, README.) A driver's difference from the fleet's mean
-    covariates is clipped to :data:`REACH_SD` within-driver standard deviations of the fit: where drivers
+    tried on the emulated seeds 1–5 and left the bias larger, README.) A driver's difference from the
+    fleet's mean covariates is clipped to :data:`REACH_SD` within-driver standard deviations of the fit: where drivers
     always carry different loads (each truck its own work), the slope is known only over the loads a
     driver varies across, and is not extrapolated beyond them (the adjustment is then partial).
 
@@ -42,9 +42,10 @@ Inputs and missing inputs
 
 Per-trip statistics (mergeable sums)
     :func:`trip_stats` returns, per figure, ``[Σw, Σw·z (K), Σw·zzᵀ (K²), Σnum, Σnum·z (K), Σnum²/w]`` with
-    ``w = den``, plus for the overspeed figure (whose limit is a report-time setting) the weight block and
-    the speed histogram times ``[1, z]`` (``(K+1) × bins``); sums over trips are a driver's or a period's
-    statistics, so the rollup merges them like every other aggregate.
+    ``w = den``, plus for the overspeed figure (whose configured limit is a report-time setting) the weight
+    block, the speed histogram of the samples without a map limit times ``[1, z]`` (``(K+1) × bins``) and
+    the count of samples over their map limit times ``[1, z]``; sums over trips are a driver's or a
+    period's statistics, so the rollup merges them like every other aggregate.
 """
 
 from __future__ import annotations
