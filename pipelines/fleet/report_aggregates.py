@@ -15,6 +15,8 @@ import numpy as np
 import pandas as pd
 
 from pipelines import columns as C
+from pipelines.fleet import difficulty
+from pipelines.fleet.overspeed import MAP_MARGIN_KMH
 
 #: Histogram bin edges (SI units). Speed and pedal PDFs exclude zeros, as Figs 2-33/2-35 do.
 SPEED_EDGES_MPS = np.arange(0.0, 36.0, 1.0)  # 0…35 m/s
@@ -23,6 +25,8 @@ PEDAL_EDGES_PCT = np.arange(0.0, 102.0, 2.0)  # 0…100 %
 SPEED_BANDS_MPS = {"urban": (0.5, 50 / 3.6), "rural": (50 / 3.6, 80 / 3.6), "motorway": (80 / 3.6, 1e9)}
 HARSH_ACCEL_MPS2 = 1.5  # a > 1.5 m/s² for ≥ 0.5 s
 HARSH_BRAKE_MPS2 = -2.0  # a < −2 m/s² for ≥ 0.5 s
+#: a harsh event: the 20 Hz acceleration of the filtered wheel speed beyond its threshold for >= HARSH_MIN_S
+HARSH_MIN_S = 0.5
 HIGH_PEDAL_PCT, HIGH_SPEED_MPS = 90.0, 20.0
 #: stationary engine-on time without a PTO signal is *working* (PTO / body equipment) rather than idling
 #: where the 10 s rolling median of the fuel rate exceeds WORKING_FUEL_LPH (about twice the warm idle of a
@@ -39,14 +43,49 @@ def _hist(x: np.ndarray, edges: np.ndarray, weights: np.ndarray | None = None) -
     return np.histogram(x, bins=edges, weights=weights)[0].astype(float).tolist()
 
 
-def _events(mask: np.ndarray, min_len: int) -> int:
-    """Number of runs of True at least ``min_len`` samples long."""
+def _events(mask: np.ndarray, min_len: int, max_gap: int = 0) -> int:
+    """Number of runs of True at least ``min_len`` samples long, after joining runs separated by fewer than
+    ``max_gap`` False samples (0: none joined)."""
     if not mask.any():
         return 0
     m = np.concatenate([[False], mask, [False]]).astype(np.int8)
     d = np.diff(m)
     starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    if max_gap > 0 and starts.size > 1:
+        join = starts[1:] - ends[:-1] < max_gap
+        keep_s = np.concatenate([[True], ~join])
+        keep_e = np.concatenate([~join, [True]])
+        starts, ends = starts[keep_s], ends[keep_e]
     return int(np.count_nonzero(ends - starts >= min_len))
+
+
+def harsh_events(accel_mps2: np.ndarray, rate_hz: float, kind: str) -> int:
+    """Harsh accelerations (``kind="accel"``: a > :data:`HARSH_ACCEL_MPS2`) or brakings (``"brake"``:
+    a < :data:`HARSH_BRAKE_MPS2`) lasting at least :data:`HARSH_MIN_S` (NaN accelerations are not events)."""
+    a = np.asarray(accel_mps2, float)
+    with np.errstate(invalid="ignore"):
+        mask = a > HARSH_ACCEL_MPS2 if kind == "accel" else a < HARSH_BRAKE_MPS2
+    return _events(mask, round(HARSH_MIN_S * rate_hz))
+
+
+def _limit_parts(
+    limit_mps: np.ndarray, tagged: np.ndarray, v: np.ndarray, moving: np.ndarray, dt: float
+) -> dict[str, Any]:
+    """Overspeed against the map: moving samples above their map-matched OSM limit by more than
+    :data:`~pipelines.fleet.overspeed.MAP_MARGIN_KMH` (``overspeed_map_n``), the speed histogram of the
+    moving samples without a map limit (``speed_hist_no_map``, judged against the configured limit at report
+    time), and the moving time with a map limit / with a ``maxspeed`` tag (``map_limit_s``,
+    ``map_limit_tagged_s``)."""
+    lim = np.asarray(limit_mps, float)
+    has = moving & np.isfinite(lim)
+    tag = np.nan_to_num(np.asarray(tagged, float)) > 0.5
+    over = has & (v > np.where(has, lim, np.inf) + MAP_MARGIN_KMH / 3.6)
+    return {
+        "overspeed_map_n": int(over.sum()),
+        "speed_hist_no_map": _hist(v[moving & ~has], SPEED_EDGES_MPS),
+        "map_limit_s": float(has.sum() * dt),
+        "map_limit_tagged_s": float((has & tag).sum() * dt),
+    }
 
 
 class SummaryLike(Protocol):
@@ -131,10 +170,11 @@ def trip_aggregates(frame: pd.DataFrame, summary: SummaryLike, rate_hz: float = 
         )[0]
         .astype(float)
         .tolist(),
+        **_limit_parts(col(C.SPEED_LIMIT_MPS)[valid], col(C.SPEED_LIMIT_TAGGED, 0.0)[valid], v, moving, dt),
         "cruise_by_speed": _hist(v[moving & cruise], SPEED_EDGES_MPS),
         "cruise_by_accel": _hist(a[moving & cruise & np.isfinite(a)], ACCEL_EDGES_MPS2),
-        "harsh_accel": _events(a > HARSH_ACCEL_MPS2, int(0.5 * rate_hz)),
-        "harsh_brake": _events(a < HARSH_BRAKE_MPS2, int(0.5 * rate_hz)),
+        "harsh_accel": harsh_events(a, rate_hz, "accel"),
+        "harsh_brake": harsh_events(a, rate_hz, "brake"),
         "high_pedal_high_speed_s": float(np.count_nonzero((pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)) * dt),
         "band_m": {b: float(dist_step[(v >= lo) & (v < hi)].sum()) for b, (lo, hi) in SPEED_BANDS_MPS.items()},
         "band_fuel_l": {},
@@ -160,6 +200,8 @@ def trip_aggregates(frame: pd.DataFrame, summary: SummaryLike, rate_hz: float = 
     )
     out["high_pedal_high_speed_m"] = float(dist_step[(pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)].sum())
     _coverage(out, frame, summary, valid, v, moving, engine_on, cruise, dist_step, rate_hz)
+    out["n_stops"] = difficulty.count_stops(moving, rate_hz)
+    out.update(difficulty.trip_stats(out))
     return out
 
 

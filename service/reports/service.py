@@ -36,7 +36,9 @@ import numpy as np
 from scipy import stats
 from sqlalchemy.orm import Session
 
+from pipelines.fleet import difficulty as dd
 from pipelines.fleet import driver_score as ds
+from pipelines.fleet import overspeed as osp
 from pipelines.fleet import report_aggregates as ra
 from pipelines.fleet import report_rollup as rr
 from pipelines.fleet.report_rollup import with_band_tonne_km
@@ -48,7 +50,7 @@ from service.reports import rollup
 
 SubjectKind = Literal["driver", "truck", "fleet"]
 FigureStatus = Literal["measured", "missing", "assumed", "estimated"]
-RankingSort = Literal["adjusted_fuel", "score"]
+RankingSort = Literal["adjusted_fuel", "score", "adjusted_score"]
 #: tank-to-wheel CO2 of diesel [kg/L] (EN 16258:2012 Table A.1, 2.67 kg CO2e per litre)
 CO2_KG_PER_L = 2.67
 MASS_EDGES_KG = np.arange(20_000.0, 50_001.0, 500.0)  # Fig 2-30 bins (0.5 t)
@@ -908,7 +910,15 @@ def score_inputs(g: Mapping[str, Any], limit_kmh: float) -> tuple[dict[str, floa
         "cruise_share_non_urban": _cruise_share(g),
         "idle_share": fv(fig["idle_share"]),
         "harsh_per_100km": harsh,
-        "overspeed_share": ds.overspeed_share(g.get("speed_hist"), ra.SPEED_EDGES_MPS, limit_kmh / 3.6),
+        "overspeed_share": osp.overspeed_share(
+            g["speed_hist_no_map"],
+            _f(g.get("overspeed_map_n")),
+            float(np.sum(g.get("speed_hist") or [0.0])),
+            limit_kmh / 3.6,
+            ra.SPEED_EDGES_MPS,
+        )
+        if g.get("speed_hist_no_map") is not None
+        else ds.overspeed_share(g.get("speed_hist"), ra.SPEED_EDGES_MPS, limit_kmh / 3.6),
     }
     reasons = {
         "coasting_vs_braking": _missing_reason(g, "pedal", "brake", "cruise") or "no time off the pedal",
@@ -921,10 +931,126 @@ def score_inputs(g: Mapping[str, Any], limit_kmh: float) -> tuple[dict[str, floa
     return vals, reasons, fig["idle_share"]["status"] == "estimated"
 
 
-def score_doc(
-    g: Mapping[str, Any], prev: Mapping[str, Any] | None, limit_kmh: float, prev_period: Any
+def speed_limit_source(g: Mapping[str, Any], limit_kmh: float) -> dict[str, Any]:
+    """Which limit the overspeed sub-score used: the OSM limit of the map-matched roads over the driving time
+    on the fleet's map (:mod:`pipelines.fleet.overspeed`), the configured limit elsewhere."""
+    moving = _f(g.get("moving_s"))
+    on_map = _f(g.get("map_limit_s"))
+    tagged = _f(g.get("map_limit_tagged_s"))
+    share = on_map / moving if moving > 0 else None
+    if not on_map:
+        source = "configured"
+        note = (
+            f"configured limit {limit_kmh:g} km/h (setting report_speed_limit_kmh): no trip of the period was "
+            "matched to an imported OSM map (HAULWISE_OSM_PATH)"
+        )
+    else:
+        source = "osm_maxspeed" if share is not None and share >= 0.999 else "osm_maxspeed+configured"
+        note = (
+            f"OSM limits of the map-matched roads (+{osp.MAP_MARGIN_KMH:g} km/h margin) over "
+            f"{100 * (share or 0):.0f} % of the driving time ({100 * tagged / on_map:.0f} % of it on roads with a "
+            f"maxspeed tag, the rest at the road class's default); the configured {limit_kmh:g} km/h elsewhere"
+        )
+    return {
+        "source": source,
+        "osm_share": share,
+        "osm_tagged_share": tagged / on_map if on_map > 0 else None,
+        "configured_kmh": limit_kmh,
+        "note": note,
+    }
+
+
+def difficulty_model(fp: FleetPeriod, limit_kmh: float) -> dd.DifficultyModel:
+    """The fleet period's difficulty slopes (:func:`pipelines.fleet.difficulty.fit`), memoised with it."""
+    return fp.cached(
+        ("difficulty", limit_kmh),
+        lambda: dd.fit([g for g in fp.by_driver.values() if g.get("n_trips")], limit_kmh / 3.6, ra.SPEED_EDGES_MPS),
+    )
+
+
+DIFFICULTY_UNITS = {"mass_t": "t", "urban_share": "fraction", "stops_per_km": "per km"}
+DIFFICULTY_METHOD = (
+    "each sub-score's figure minus its within-driver slope on the trip's gross mass, urban share of distance "
+    "(speed < 50 km/h) and stops per km times the driver's difference from the fleet's mean of those, scored "
+    "with the same best/worst values and weights (pipelines/fleet/difficulty.py)"
+)
+
+
+def difficulty_doc(
+    g: Mapping[str, Any],
+    vals: Mapping[str, float | None],
+    sc: ds.Score,
+    model: dd.DifficultyModel | None,
+    limit_kmh: float,
 ) -> dict[str, Any]:
-    """The ``DriverScore`` document of merged aggregates ``g`` (and of the previous equal period ``prev``)."""
+    """The ``DifficultyAdjustment`` document: the score of the driver's difficulty-adjusted figures, the
+    inputs it used, or (value null) why there is no adjustment."""
+    zbar = dd.mean_covariates(g)
+    inputs = {
+        c: figure(zbar[c] if zbar else None, DIFFICULTY_UNITS[c], reason="no trip with a measured mass")
+        for c in dd.COVARIATES
+    }
+    doc: dict[str, Any] = {
+        "inputs": inputs,
+        "fleet_reference": {},
+        "n_trips": int(g.get("difficulty_n") or 0),
+        "fleet_n_trips": model.n_trips if model is not None else 0,
+        "sub_scores": {},
+        "method": DIFFICULTY_METHOD,
+    }
+    reason = None
+    if model is None:
+        reason = "no fleet model for the difficulty adjustment"
+    elif model.reason:
+        reason = model.reason
+    elif sc.score is None:
+        reason = "no measured sub-score"
+    elif zbar is None:
+        reason = "no trip of this driver has a measured mass (weighbridge or estimate): difficulty unknown"
+    if reason is not None or model is None:
+        doc["adjusted_score"] = figure(None, "points", reason=reason)
+        doc["adjustment"] = figure(None, "points", reason=reason)
+        return doc
+    adj = dd.adjust(model, g, limit_kmh / 3.6, ra.SPEED_EDGES_MPS)
+    ref = model.figures.get("harsh_per_100km")
+    doc["fleet_reference"] = {c: float(ref.z_ref[j]) for j, c in enumerate(dd.COVARIATES)} if ref else {}
+    adjusted = dict(vals)
+    not_adjusted = []
+    for spec in ds.SUB_SCORES:
+        x = vals.get(spec.figure)
+        if x is None or spec.name not in sc.sub_scores:
+            continue
+        a = adj.get(spec.figure)
+        if a is None:
+            not_adjusted.append(spec.name)
+            continue
+        adjusted[spec.figure] = x + a.delta
+        fm = model.figures[spec.figure]
+        doc["sub_scores"][spec.name] = {
+            "input_adjustment": a.delta,
+            "input_adjustment_se": a.se if np.isfinite(a.se) else None,
+            "adjusted_input": x + a.delta,
+            "adjusted_score": ds.sub_score(x + a.delta, spec.best, spec.worst),
+            "coefficients": {c: float(fm.beta[j]) for j, c in enumerate(dd.COVARIATES)},
+        }
+    asc = ds.driver_score(adjusted).score
+    why = f"not adjusted (too few trips): {', '.join(not_adjusted)}" if not_adjusted else None
+    doc["adjusted_score"] = figure(asc, "points", "estimated", why)
+    doc["adjustment"] = figure(
+        asc - sc.score if asc is not None and sc.score is not None else None, "points", "estimated", why
+    )
+    return doc
+
+
+def score_doc(
+    g: Mapping[str, Any],
+    prev: Mapping[str, Any] | None,
+    limit_kmh: float,
+    prev_period: Any,
+    model: dd.DifficultyModel | None = None,
+) -> dict[str, Any]:
+    """The ``DriverScore`` document of merged aggregates ``g`` (and of the previous equal period ``prev``);
+    ``model`` the period's difficulty slopes (:func:`difficulty_model`) for the adjusted score."""
     vals, reasons, est = score_inputs(g, limit_kmh) if g.get("n_trips") else ({}, {}, False)
     sc = ds.driver_score(vals, reasons)
     subs = {}
@@ -962,8 +1088,10 @@ def score_doc(
         "change": change,
         "previous_period": prev_period,
         "speed_limit_kmh": limit_kmh,
+        "speed_limit_source": speed_limit_source(g, limit_kmh),
         "method": "weighted mean of the measured sub-scores, each linear between its best (100) and worst (0) "
         "value; sub-scores whose signal was not measured are left out and the weights renormalised",
+        "difficulty": difficulty_doc(g, vals, sc, model, limit_kmh),
     }
 
 
@@ -1004,6 +1132,27 @@ def _iso(t: float | None) -> str | None:
     return dt.datetime.fromtimestamp(t, dt.UTC).isoformat() if t is not None else None
 
 
+def _local_period(from_s: float | None, to_s: float | None, time_zone: str | None) -> dict[str, Any]:
+    """The period document: UTC bounds, and their local times in the fleet's ``time_zone``."""
+    out: dict[str, Any] = {"from": _iso(from_s), "to": _iso(to_s), "from_s": from_s, "to_s": to_s}
+    if time_zone is not None:
+        from zoneinfo import ZoneInfo
+
+        z = ZoneInfo(time_zone)
+        out["time_zone"] = time_zone
+        out["from_local"] = dt.datetime.fromtimestamp(from_s, z).isoformat() if from_s is not None else None
+        out["to_local"] = dt.datetime.fromtimestamp(to_s, z).isoformat() if to_s is not None else None
+    return out
+
+
+def fleet_time_zone(session: Session, fleet_id: int) -> str:
+    """The fleet's time zone (the setting ``trip_timezone`` when it has none)."""
+    from service.admin import repository as admin_repo
+    from service.settings import get_settings
+
+    return admin_repo.fleet_time_zone(session, fleet_id, get_settings().trip_timezone)
+
+
 def report(
     session: Session,
     user: User,
@@ -1023,9 +1172,10 @@ def report(
     rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
     prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
     limit = speed_limit_kmh()
+    tz = fleet_time_zone(session, fp.fleet_id)
     return fp.cached(
-        ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit),
-        lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit),
+        ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit, tz),
+        lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit, tz),
     )
 
 
@@ -1057,12 +1207,13 @@ def report_json(
     rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
     prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
     limit = speed_limit_kmh()
-    key = ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit)
+    tz = fleet_time_zone(session, fp.fleet_id)
+    key = ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit, tz)
     return fp.cached(
         ("report.json", *key[1:]),
         lambda: (
             ReportPublic.model_validate(
-                fp.cached(key, lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit))
+                fp.cached(key, lambda: report_doc(fp, kind, subject_id, name, compare_to, rb, prev, limit, tz))
             )
             .model_dump_json(by_alias=True)
             .encode()
@@ -1126,6 +1277,7 @@ def report_doc(
     roundabouts: Mapping[str, Any] | None = None,
     previous: FleetPeriod | None = None,
     limit_kmh: float = 90.0,
+    time_zone: str | None = None,
 ) -> dict[str, Any]:
     """The ``ReportPublic`` document of a subject of the fleet period ``fp`` (no database access)."""
     g = (
@@ -1139,7 +1291,7 @@ def report_doc(
     has = bool(g.get("n_trips"))
     out: dict[str, Any] = {
         "subject": {"kind": kind, "id": subject_id, "name": name, "fleet_id": fp.fleet_id},
-        "period": {"from": _iso(fp.from_s), "to": _iso(fp.to_s), "from_s": fp.from_s, "to_s": fp.to_s},
+        "period": _local_period(fp.from_s, fp.to_s, time_zone),
         "has_data": has,
         "message": None if has else "no processed trips in this period",
         "figures": fig,
@@ -1166,7 +1318,7 @@ def report_doc(
     elif kind == "driver":
         out["weekly"] = fp.weekly_by_driver.get(subject_id, [])
         prev = previous.by_driver.get(subject_id) if previous is not None else None
-        out["score"] = score_doc(g, prev, limit_kmh, _period_doc(previous))
+        out["score"] = score_doc(g, prev, limit_kmh, _period_doc(previous), difficulty_model(fp, limit_kmh))
     if compare_to is not None:
         other = fp.by_driver.get(compare_to, {})
         out["comparison"] = {
@@ -1193,7 +1345,8 @@ def ranking(
     fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
     prev = previous_period(session, fp, include_assumed_mass)
     limit = speed_limit_kmh()
-    return fp.cached(("ranking", sort, _prev_key(fp, prev), limit), lambda: ranking_doc(fp, prev, limit, sort))
+    tz = fleet_time_zone(session, fp.fleet_id)
+    return fp.cached(("ranking", sort, _prev_key(fp, prev), limit, tz), lambda: ranking_doc(fp, prev, limit, sort, tz))
 
 
 def ranking_json(
@@ -1212,11 +1365,12 @@ def ranking_json(
     fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
     prev = previous_period(session, fp, include_assumed_mass)
     limit = speed_limit_kmh()
-    key = ("ranking", sort, _prev_key(fp, prev), limit)
+    tz = fleet_time_zone(session, fp.fleet_id)
+    key = ("ranking", sort, _prev_key(fp, prev), limit, tz)
     return fp.cached(
         ("ranking.json", *key[1:]),
         lambda: (
-            RankingPublic.model_validate(fp.cached(key, lambda: ranking_doc(fp, prev, limit, sort)))
+            RankingPublic.model_validate(fp.cached(key, lambda: ranking_doc(fp, prev, limit, sort, tz)))
             .model_dump_json(by_alias=True)
             .encode()
         ),
@@ -1224,12 +1378,17 @@ def ranking_json(
 
 
 def ranking_doc(
-    fp: FleetPeriod, previous: FleetPeriod | None = None, limit_kmh: float = 90.0, sort: RankingSort = "adjusted_fuel"
+    fp: FleetPeriod,
+    previous: FleetPeriod | None = None,
+    limit_kmh: float = 90.0,
+    sort: RankingSort = "adjusted_fuel",
+    time_zone: str | None = None,
 ) -> dict[str, Any]:
     """The ``RankingPublic`` document of the fleet period ``fp`` (no database access); ``previous`` is the
     period of equal length before it (for the score's change)."""
     fleet_id, from_s, to_s = fp.fleet_id, fp.from_s, fp.to_s
     k = fp.band_k or band_fuel_per_tkm(fp.total)
+    model = difficulty_model(fp, limit_kmh)
     rows = []
     for did, g in fp.by_driver.items():
         if not g.get("n_trips"):
@@ -1255,15 +1414,16 @@ def ranking_doc(
             }
         )
         sc = score_doc(
-            g, previous.by_driver.get(did) if previous is not None else None, limit_kmh, _period_doc(previous)
+            g, previous.by_driver.get(did) if previous is not None else None, limit_kmh, _period_doc(previous), model
         )
         rows[-1] |= {
             "score": sc["score"],
+            "adjusted_score": sc["difficulty"]["adjusted_score"],
             "score_change": sc["change"],
             "sub_scores": {k: v["score"] for k, v in sc["sub_scores"].items()},
         }
-    if sort == "score":
-        rows.sort(key=lambda r: (fv(r["score"]) is None, -(fv(r["score"]) or 0.0)))
+    if sort in ("score", "adjusted_score"):
+        rows.sort(key=lambda r: (fv(r[sort]) is None, -(fv(r[sort]) or 0.0)))
     else:
         rows.sort(key=lambda r: (fv(r["adjusted_l_per_100km"]) is None, fv(r["adjusted_l_per_100km"]) or 0.0))
     for i, r in enumerate(rows):
@@ -1271,7 +1431,7 @@ def ranking_doc(
     total = figures(fp.total)
     return {
         "fleet_id": fleet_id,
-        "period": {"from": _iso(from_s), "to": _iso(to_s), "from_s": from_s, "to_s": to_s},
+        "period": _local_period(from_s, to_s, time_zone),
         "has_data": bool(rows),
         "message": None if rows else "no processed trips in this period",
         "fleet_l_per_100km": total["l_per_100km"],

@@ -170,9 +170,11 @@ async function renderFleet() {
     kpi("idle_share", "idling (% of engine time)", f.idle_share, pct(f.idle_share)),
     kpi("n_trips", "trips", f.n_trips, String(f.n_trips))));
   view.append(el("h2", { text: sortBy === "score" ? "Drivers ranked on the driver score"
+    : sortBy === "adjusted_score" ? "Drivers ranked on the difficulty-adjusted driver score (≈, estimated)"
     : "Drivers ranked on mass-and-route-adjusted fuel" }));
   const sortSel = el("select", { id: "sort" },
-    el("option", { value: "adjusted_fuel", text: "rank by adjusted fuel" }), el("option", { value: "score", text: "rank by score" }));
+    el("option", { value: "adjusted_fuel", text: "rank by adjusted fuel" }), el("option", { value: "score", text: "rank by score" }),
+    el("option", { value: "adjusted_score", text: "rank by difficulty-adjusted score" }));
   sortSel.value = sortBy;
   sortSel.addEventListener("change", () => { sessionStorage.setItem("haulwise_sort", sortSel.value); route(); });
   view.append(sortSel);
@@ -242,7 +244,18 @@ function scoreSection(sc) {
     el("div", { class: "kpis" },
       kpi("score", "score /100", sc.score, fmt(sc.score, 0)),
       kpi("score_change", "change vs previous period", sc.change,
-        ch === null ? NOT_MEASURED : (ch >= 0 ? "+" : "") + fmt(sc.change, 0))));
+        ch === null ? NOT_MEASURED : (ch >= 0 ? "+" : "") + fmt(sc.change, 0)),
+      ...(sc.difficulty ? [kpi("adjusted_score", "adjusted for mass, urban share, stops /100", sc.difficulty.adjusted_score,
+        val(sc.difficulty.adjusted_score) === null ? "not adjusted" : "≈ " + fmt(sc.difficulty.adjusted_score, 0))] : [])));
+  if (sc.difficulty) {
+    const d = sc.difficulty, inp = d.inputs || {};
+    const parts = [inp.mass_t && val(inp.mass_t) !== null ? fmt(inp.mass_t, 1) + " t" : null,
+      inp.urban_share && val(inp.urban_share) !== null ? pct(inp.urban_share, 0) + " urban" : null,
+      inp.stops_per_km && val(inp.stops_per_km) !== null ? fmt(inp.stops_per_km, 2) + " stops/km" : null].filter((x) => x);
+    box.append(el("p", { class: "muted", id: "difficulty", text: val(d.adjusted_score) === null
+      ? `Not adjusted for difficulty: ${d.adjusted_score.reason}`
+      : `Adjusted (estimated) to the fleet's average work from this driver's ${parts.join(", ")}; ${d.n_trips} trips.` }));
+  }
   const tb = el("tbody");
   for (const [k, sub] of Object.entries(sc.sub_scores)) {
     const unit = sub.input.unit === "fraction" ? pct(sub.input, 1) : fmt(sub.input, 2) + " " + sub.input.unit;
@@ -404,6 +417,14 @@ function leafletMap(track, junctions, harsh, geofences, tiles) {
     const map = L.map(box, { preferCanvas: false, attributionControl: Boolean(tiles.tile_url) });
     map.fitBounds(L.latLngBounds(pts), { padding: [20, 20] });  // a view before any layer is added
     if (tiles.tile_url) L.tileLayer(tiles.tile_url, { maxZoom: 19, attribution: tiles.attribution || "" }).addTo(map);
+    else {  // no tiles: the roads of the fleet's OSM extract around the track, if the service has one
+      const major = new Set(["motorway", "trunk", "primary", "motorway_link", "trunk_link"]);
+      for (const r of tiles.roads || []) {
+        L.polyline(r.lat.map((la, i) => [la, r.lon[i]]), { className: `road ${r.highway}`, color: "#8c959f",
+          weight: major.has(r.highway) ? 3 : 1.5, opacity: 0.8, interactive: false }).addTo(map);
+      }
+      box.dataset.roads = String((tiles.roads || []).length);
+    }
     for (const g of geofences) {
       L.geoJSON(g.geojson, { style: { className: "geofence", color: "#8250df", weight: 3, opacity: 0.7 },
         pointToLayer: (_, ll) => L.circleMarker(ll, { radius: 2, className: "geofence" }) })
@@ -482,7 +503,8 @@ async function renderTrip(id) {
     : mapSvg(tr.track.lat, tr.track.lon, res.junctions || []);
   view.append(el("div", { class: "row" },
     el("div", {}, el("h2", { text: "Route, junctions and harsh events" }), mapBox,
-      el("p", { class: "muted", id: "map-note", text: tr.map.tile_url ? "" : "no basemap tiles (map_tile_url is empty): the track is drawn on a plain background"
+      el("p", { class: "muted", id: "map-note", text: tr.map.tile_url ? "" : "no basemap tiles (map_tile_url is empty): the track is drawn on "
+        + ((tr.map.roads || []).length ? "the roads of the fleet's OSM extract" : "a plain background")
         + (geofences.length ? " with the fleet's imported roundabouts and geofences" : "") })),
     el("div", {}, el("h2", { text: "Speed" }),
       seriesSvg("speed-plot", tr.speed_kmh.t, tr.speed_kmh.v, srcLabel, "km/h", marks),
