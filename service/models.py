@@ -391,11 +391,23 @@ class TruckMap(Base):
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
 
 
+class ReportVersion(Base):
+    """A per-fleet counter of the data behind reports (migration 0007, issue 15 item 8): database triggers
+    raise it whenever a trip result is written or deleted, or a trip with a result is deleted or changes
+    fleet, driver or start, so a cached report is checked with one primary-key read. No foreign key (a
+    fleet's deletion cascades to trips whose triggers still write here)."""
+
+    __tablename__ = "report_versions"
+    fleet_id: Mapped[int] = mapped_column(BigId, primary_key=True, autoincrement=False)
+    version: Mapped[int] = mapped_column(BigInteger)
+
+
 class ReportRollup(Base):
     """Per-driver-per-day (and per-month) report parts (:mod:`pipelines.fleet.report_rollup`, issue 15 item 8).
 
     One row per (fleet, span, day, driver, truck, assumed-mass variant): ``span`` ``day`` rows hold one UTC
-    day's trips, ``month`` rows (``day`` = the 1st) the sum of the month's day rows. Maintained in the
+    day's trips, ``week`` rows (``day`` = the Monday) and ``month`` rows (``day`` = the 1st) the sums of
+    their day rows. The aggregates' numbers are float64 bytes in ``agg_f8`` (migration 0007). Maintained in the
     transaction that persists a trip's results, rebuilt by ``haulwise reports rebuild-rollup``;
     ``n_rows``/``id_sum``/``drv_sum`` let a report check the rows against the trips before using them."""
 
@@ -403,7 +415,7 @@ class ReportRollup(Base):
     __table_args__ = (Index("ix_report_rollups_period", "fleet_id", "span", "assumed", "day"),)
     id: Mapped[int] = mapped_column(BigId, primary_key=True)
     fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"))
-    span: Mapped[str] = mapped_column(String(8))  # day | month
+    span: Mapped[str] = mapped_column(String(8))  # day | week | month
     day: Mapped[str] = mapped_column(String(10))  # ISO date (the 1st for a month row)
     month: Mapped[str] = mapped_column(String(10))  # ISO date of the month's 1st
     driver_id: Mapped[int | None] = mapped_column(ForeignKey("drivers.id", ondelete="CASCADE"), nullable=True)
@@ -413,4 +425,7 @@ class ReportRollup(Base):
     id_sum: Mapped[int] = mapped_column(BigInteger)
     drv_sum: Mapped[int] = mapped_column(BigInteger)
     data: Mapped[dict[str, Any]] = mapped_column(JSON)
+    #: the aggregates' numbers as float64 bytes, laid out by ``data["layout"]`` (migration 0007;
+    #: ``None``: a row written before it, whose ``data["agg"]`` holds them as JSON)
+    agg_f8: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
     updated_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)

@@ -7,14 +7,19 @@ drawn as in the emulator). Then, against the service under uvicorn on 127.0.0.1,
 request driver reports (random driver) and the fleet ranking, for the last 30 days and for the whole
 year, and the benchmark prints p50/p95 latency:
 
-* ``cold``: the first request for a (fleet, period) after the data changed (the period is loaded and
-  merged from the per-trip aggregates);
-* ``warm``: the steady state (the merged period is reused while its fingerprint is unchanged);
-* ``baseline``: the 30-day requests with the period cache disabled (every request loads and merges the
-  period, i.e. the cold path under load), and the ratio of the warm p50/p95 to it. (The year's
-  baseline is its cold figure: ten concurrent year-long loads would take minutes on this machine.)
+* ``cold``: the first request for a (fleet, period) with the report cache cleared (the period is read
+  from the report rollup, or from the trips where the rollup does not cover it);
+* ``warm``: the steady state (the period's documents are reused while the fleet's report data version is
+  unchanged);
+* ``trips`` baseline (unless ``--no-trips-base``): the same server and requests with
+  ``HAULWISE_REPORT_ROLLUP=0`` (every trip's aggregates merged).
 
-Target: p95 ≤ 100 ms.
+With ``--before-tree DIR`` (a checkout of older code, e.g. ``git archive <commit> | tar -x -C DIR``) the
+older code's service is measured the same way in the same run, on a copy of the database whose rollup
+that code rebuilt (``--before-db``, made once), and the ratios this code / before are printed; the load
+average is printed at the start, between the runs and at the end (the machine is shared).
+
+Targets (issue 15 item 8): cold ≤ 1 s (a year for 20 trucks) and warm p95 ≤ 100 ms, every endpoint and period.
 """
 
 from __future__ import annotations
@@ -213,14 +218,15 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_server(url: str, cache_size: int) -> tuple[subprocess.Popen[bytes], str]:
+def start_server(url: str, cache_size: int, tree: Path = ROOT) -> tuple[subprocess.Popen[bytes], str]:
+    """The service of the code in ``tree`` (this checkout, or ``--before-tree``) on a free port."""
     import httpx
 
     port = free_port()
     proc = subprocess.Popen(
         [
             sys.executable,
-            str(Path(__file__).with_name("serve.py")),
+            str(tree / "bench" / "reports" / "serve.py"),
             "--db",
             url,
             "--port",
@@ -271,12 +277,57 @@ def clear_cache(base: str) -> None:
     httpx.post(base + "/_bench/clear-cache", timeout=30).raise_for_status()
 
 
-def measure(url: str, info: dict[str, Any], a: argparse.Namespace, rollup: bool, paths: Any, periods: Any) -> Any:
+def prepare_before(tree: Path, url: str, name: str) -> str:
+    """The database of the ``--before-tree`` code: a copy of the bench database whose rollup the before
+    code rebuilt (in its own row layout); made once and reused."""
+    from sqlalchemy import create_engine, text
+
+    admin = create_engine(PG_ADMIN, isolation_level="AUTOCOMMIT")
+    before_url = PG_ADMIN.rsplit("/", 1)[0] + f"/{name}"
+    with admin.connect() as c:
+        exists = c.execute(text("SELECT 1 FROM pg_database WHERE datname = :n"), {"n": name}).scalar()
+        if not exists:
+            c.execute(text(f'CREATE DATABASE "{name}" TEMPLATE "{DB_NAME}"'))
+    admin.dispose()
+    if not exists:
+        code = (
+            f"import sys; sys.path.insert(0, {str(tree)!r}); "
+            "from service.db import make_engine, session_scope; "
+            "from service.reports.service import rebuild_rollup; "
+            f"s = session_scope(make_engine({before_url!r})).__enter__(); print(rebuild_rollup(s))"
+        )
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True, cwd=str(tree))
+        print(f"rebuilt the before code's rollup in {name} in {time.perf_counter() - t0:.1f} s")
+    return before_url
+
+
+def before_token(before_url: str, fleet_id: int) -> str:
+    """A manager token of the bench fleet in the before database."""
+    from service.admin import service as adm
+    from service.db import make_engine, session_scope
+
+    eng = make_engine(before_url)
+    with session_scope(eng) as s:
+        token = str(adm.create_token(s, fleet_id, "manager", "bench").secret)
+    eng.dispose()
+    return token
+
+
+def measure(
+    url: str,
+    info: dict[str, Any],
+    a: argparse.Namespace,
+    rollup: bool,
+    paths: Any,
+    periods: Any,
+    tree: Path = ROOT,
+) -> Any:
     """Cold (cache cleared before each, ``a.cold`` times) and warm latencies per (period, endpoint)."""
     os.environ["HAULWISE_REPORT_ROLLUP"] = "1" if rollup else "0"
     cold: dict[tuple[str, str], list[float]] = {}
     warm: dict[tuple[str, str], list[list[float]]] = {}
-    proc, base = start_server(url, 64)
+    proc, base = start_server(url, 64, tree)
     try:
         load(base, info["token"], ["/v1/me"] * a.clients, a.clients)  # connections, imports
         for period in periods:
@@ -306,8 +357,21 @@ def main() -> None:
     ap.add_argument("--cold-base", type=int, default=2, help="cold requests per endpoint and period (no rollup)")
     ap.add_argument("--rebuild", action="store_true", help="rebuild the database")
     ap.add_argument("--repeats", type=int, default=3, help="warm runs; the median of their p50/p95 is printed")
+    ap.add_argument(
+        "--before-tree",
+        type=Path,
+        help="a checkout of the code before a change (e.g. `git archive <commit> | tar -x -C DIR`): its "
+        "service is measured the same way in the same run, on a copy of the database with its own rollup",
+    )
+    ap.add_argument("--before-db", default=DB_NAME + "_before", help="database of --before-tree (made once)")
+    ap.add_argument(
+        "--no-trips-base",
+        action="store_true",
+        help="skip the baseline without the rollup (HAULWISE_REPORT_ROLLUP=0; its cold year takes ~25 s a request)",
+    )
     a = ap.parse_args()
     url, info = prepare(a.rebuild)
+    before_url = prepare_before(a.before_tree.resolve(), url, a.before_db) if a.before_tree else None
     rng = np.random.default_rng(3)
     end = (START + dt.timedelta(days=DAYS)).date().isoformat()
     periods = {
@@ -324,30 +388,50 @@ def main() -> None:
     print(f"fleet of {TRUCKS} trucks, {DAYS} days, {TRUCKS * DAYS * TRIPS_PER_DAY} trips; {a.clients} clients")
     print(f"load average at start (1/5/15 min): {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} on {os.cpu_count()} cpus")
     cold_r, warm_r = measure(url, info, a, True, paths, periods)
-    cold_b, warm_b = measure(url, info, a, False, paths, periods)
+    bases: dict[str, Any] = {}
+    lm = os.getloadavg()
+    print(f"load average after this code's run: {lm[0]:.2f} {lm[1]:.2f} {lm[2]:.2f}")
+    if before_url is not None:
+        assert a.before_tree is not None
+        binfo = {**info, "token": before_token(before_url, info["fleet_id"])}
+        bases["before"] = measure(before_url, binfo, a, True, paths, periods, a.before_tree.resolve())
+    if not a.no_trips_base:
+        bases["trips"] = measure(url, info, a, False, paths, periods)
     load1 = os.getloadavg()
-    print(
-        f"{'period':8} {'endpoint':8} {'cold med':>9} {'cold max':>9} {'warm p50':>9} {'warm p95':>9} "
-        f"{'base cold':>10} {'base p95':>9} {'cold ratio':>10} {'p95 ratio':>9}"
-    )
+    head = f"{'period':8} {'endpoint':8} {'cold med':>9} {'cold max':>9} {'warm p50':>9} {'warm p95':>9}"
+    for b in bases:
+        head += f" {b + ' cold':>12} {b + ' p95':>11} {'cold ratio':>10} {'p95 ratio':>9}"
+    print(head)
     for key, runs in warm_r.items():
         period, kind = key
         w50 = statistics.median(pct(w, 50) for w in runs)
         w95 = statistics.median(pct(w, 95) for w in runs)
         c_med, c_max = 1000 * statistics.median(cold_r[key]), 1000 * max(cold_r[key])
-        b_cold = 1000 * statistics.median(cold_b[key])
-        b95 = statistics.median(pct(w, 95) for w in warm_b[key])
+        line = f"{period:8} {kind:8} {c_med:9.0f} {c_max:9.0f} {w50:9.1f} {w95:9.1f}"
+        for cold_b, warm_b in bases.values():
+            b_cold = 1000 * statistics.median(cold_b[key])
+            b95 = statistics.median(pct(w, 95) for w in warm_b[key])
+            line += f" {b_cold:12.0f} {b95:11.1f} {c_med / b_cold:10.3f} {w95 / b95:9.3f}"
         ok = "ok" if c_max <= 1000 and w95 <= 100 else "MISSED"
-        print(
-            f"{period:8} {kind:8} {c_med:9.0f} {c_max:9.0f} {w50:9.1f} {w95:9.1f} {b_cold:10.0f} {b95:9.1f} "
-            f"{c_med / b_cold:10.3f} {w95 / b95:9.3f}  targets cold <= 1000 ms, warm p95 <= 100 ms: {ok}"
-        )
+        print(f"{line}  targets cold <= 1000 ms, warm p95 <= 100 ms: {ok}")
     print(f"load average at end (1/5/15 min): {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     print(
         f"ms; cold: first request of the period with the report cache cleared ({a.cold} times with the rollup, "
         f"{a.cold_base} without), sequential; warm: median over {a.repeats} runs of the p50/p95 of {a.requests} "
-        f"requests by {a.clients} clients; base: the same server and requests with HAULWISE_REPORT_ROLLUP=0 "
-        "(every trip's aggregates merged), measured in this run; ratio = rollup / base"
+        f"requests by {a.clients} clients; target ok only if the cold max (not only the median) is <= 1000 ms; "
+        + (
+            f"before: the code of {a.before_tree} on its own copy of the database ({a.before_db}), measured "
+            "in this run, same requests; "
+            if before_url is not None
+            else ""
+        )
+        + (
+            "trips: the same server and requests with HAULWISE_REPORT_ROLLUP=0 (every trip's aggregates "
+            "merged), measured in this run; "
+            if not a.no_trips_base
+            else ""
+        )
+        + "ratio = this code / baseline"
     )
 
 

@@ -416,7 +416,7 @@ def merge_groups(aggs: list[Mapping[str, Any]], groups: Mapping[Any, np.ndarray]
             present.update(
                 {f"{k}.{s}": np.array([isinstance(v, dict) and v.get(s) is not None for v in vals]) for s in sub}
             )
-        elif isinstance(sample, list):
+        elif isinstance(sample, list | np.ndarray):
             shape = np.asarray(sample, float).shape
             arrays[k] = np.array([v if v is not None else np.zeros(shape) for v in vals], float)
         elif isinstance(sample, int | float) and not isinstance(sample, bool):

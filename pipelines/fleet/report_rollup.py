@@ -21,7 +21,7 @@ import numpy as np
 from pipelines.fleet import report_aggregates as ra
 
 BANDS = tuple(ra.SPEED_BANDS_MPS)
-#: the driver fingerprint of a trip, as :func:`service.reports.repository.period_stamp` sums it
+#: the driver fingerprint of a trip, as :func:`service.reports.repository.trip_id_stamp` sums it
 STAMP_MOD = 1000003
 
 
@@ -84,14 +84,30 @@ class Part:
     def to_json(self) -> dict[str, Any]:
         return {"agg": self.agg, "n_trips": self.n_trips, "masses": self.masses, "weeks": self.weeks, "fit": self.fit}
 
+    def encode(self) -> tuple[dict[str, Any], bytes]:
+        """The part as stored in a rollup row: a small JSON document (the aggregates' layout, the masses,
+        weeks and fit) and the aggregates' numbers as little-endian float64 bytes (:func:`encode_agg`)."""
+        layout, values = encode_agg(self.agg)
+        doc = {"layout": layout, "n_trips": self.n_trips, "masses": self.masses, "weeks": self.weeks, "fit": self.fit}
+        return doc, values
+
     @classmethod
     def from_json(
-        cls, driver_id: int | None, truck_id: int, d: Mapping[str, Any], n_rows: int, id_sum: int, drv_sum: int
+        cls,
+        driver_id: int | None,
+        truck_id: int,
+        d: Mapping[str, Any],
+        n_rows: int,
+        id_sum: int,
+        drv_sum: int,
+        values: bytes | None = None,
     ) -> Part:
+        """A stored part: :meth:`encode`'s document and bytes, or (``values`` ``None``) a document of
+        :meth:`to_json` (rows written before the binary layout)."""
         return cls(
             driver_id,
             truck_id,
-            dict(d.get("agg") or {}),
+            decode_agg(d["layout"], values) if values is not None else dict(d.get("agg") or {}),
             int(d.get("n_trips") or 0),
             [float(x) for x in d.get("masses") or []],
             {k: [float(x) for x in v] for k, v in (d.get("weeks") or {}).items()},
@@ -100,6 +116,71 @@ class Part:
             id_sum,
             drv_sum,
         )
+
+
+def encode_agg(agg: Mapping[str, Any]) -> tuple[list[list[Any]], bytes]:
+    """Merged aggregates as ``(layout, float64 bytes)``: the numbers (scalars, the values of flat dicts of
+    floats, float arrays such as the 35 × 50 speed–pedal histogram) go to one little-endian float64 array
+    in key order; ``layout`` says per key how to read them back (``f`` float, ``i`` int, ``d`` dict with
+    its keys, ``a`` array with its shape, ``n`` null) or, for anything else, holds the value itself
+    (``j``). Decoding (:func:`decode_agg`) is a ``numpy.frombuffer`` instead of parsing ≈ 50 kB of JSON."""
+    layout: list[list[Any]] = []
+    chunks: list[np.ndarray] = []
+    for k in sorted(agg):
+        v = agg[k]
+        if v is None:
+            layout.append([k, "n"])
+        elif isinstance(v, bool):
+            layout.append([k, "j", v])
+        elif isinstance(v, int):
+            layout.append([k, "i"])
+            chunks.append(np.asarray([v], "<f8"))
+        elif isinstance(v, float):
+            layout.append([k, "f"])
+            chunks.append(np.asarray([v], "<f8"))
+        elif isinstance(v, dict) and all(type(x) is float for x in v.values()):
+            layout.append([k, "d", list(v)])
+            chunks.append(np.asarray(list(v.values()), "<f8"))
+        elif isinstance(v, list | np.ndarray) and len(v) and np.asarray(v).dtype == np.float64:
+            a = np.asarray(v, "<f8")
+            layout.append([k, "a", list(a.shape)])
+            chunks.append(a.ravel())
+        else:
+            layout.append([k, "j", v])
+    values = np.concatenate(chunks) if chunks else np.zeros(0, "<f8")
+    return layout, values.astype("<f8", copy=False).tobytes()
+
+
+def decode_agg(layout: Sequence[Sequence[Any]], values: bytes) -> dict[str, Any]:
+    """:func:`encode_agg`'s aggregates back; arrays come back as (read-only) float64 ``numpy`` arrays, which
+    :func:`~pipelines.fleet.report_aggregates.merge_groups` takes like lists."""
+    x = np.frombuffer(values, "<f8")
+    out: dict[str, Any] = {}
+    o = 0
+    for item in layout:
+        k, kind = item[0], item[1]
+        if kind == "n":
+            out[k] = None
+        elif kind == "j":
+            out[k] = item[2]
+        elif kind == "f":
+            out[k] = float(x[o])
+            o += 1
+        elif kind == "i":
+            out[k] = int(x[o])
+            o += 1
+        elif kind == "d":
+            keys = item[2]
+            out[k] = dict(zip(keys, x[o : o + len(keys)].tolist(), strict=True))
+            o += len(keys)
+        else:
+            shape = tuple(item[2])
+            n = math.prod(shape)
+            out[k] = x[o : o + n].reshape(shape)
+            o += n
+    if o != x.size:
+        raise ValueError(f"rollup values: {x.size} numbers for a layout of {o}")
+    return out
 
 
 def trip_part(

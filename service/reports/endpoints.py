@@ -5,9 +5,10 @@ Every read is scoped to the token's fleet; another fleet's driver, truck or flee
 
 from __future__ import annotations
 
+import hashlib
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 
 from service.deps import Reader, SessionDep
@@ -63,7 +64,19 @@ def _download(body: bytes, media_type: str, name: str, fmt: str) -> Response:
     )
 
 
+def _json(request: Request, body: bytes) -> Response:
+    """The stored JSON document as it is (serialised once per cached period), with an ETag; a request whose
+    ``If-None-Match`` names it gets ``304 Not Modified`` without the body."""
+    etag = '"' + hashlib.blake2b(body, digest_size=16).hexdigest() + '"'
+    headers = {"ETag": etag, "Cache-Control": "private, no-cache"}
+    inm = request.headers.get("if-none-match")
+    if inm is not None and (inm.strip() == "*" or etag in {t.strip().removeprefix("W/") for t in inm.split(",")}):
+        return Response(status_code=304, headers=headers)
+    return Response(body, media_type="application/json", headers=headers)
+
+
 def _report(
+    request: Request,
     session: SessionDep,
     user: Reader,
     kind: svc.SubjectKind,
@@ -79,9 +92,8 @@ def _report(
         body, media = svc.report_export(session, user, kind, subject_id, from_s, to_s, fmt, include_assumed_mass)
         return _download(body, media, f"{kind}-{subject_id}-report", fmt)
     # serialised once per cached period (validated against ReportPublic there)
-    return Response(
-        svc.report_json(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass),
-        media_type="application/json",
+    return _json(
+        request, svc.report_json(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass)
     )
 
 
@@ -93,6 +105,7 @@ def _report(
     description=REPORT_DOC,
 )
 def driver_report(
+    request: Request,
     driver_id: Id,
     session: SessionDep,
     user: Reader,
@@ -102,7 +115,7 @@ def driver_report(
     compare_to: CompareTo = None,
     include_assumed_mass: IncludeAssumed = False,
 ) -> Any:
-    return _report(session, user, "driver", driver_id, from_, to, format, compare_to, include_assumed_mass)
+    return _report(request, session, user, "driver", driver_id, from_, to, format, compare_to, include_assumed_mass)
 
 
 @router.get(
@@ -113,6 +126,7 @@ def driver_report(
     description=REPORT_DOC,
 )
 def truck_report(
+    request: Request,
     truck_id: Id,
     session: SessionDep,
     user: Reader,
@@ -121,7 +135,7 @@ def truck_report(
     format: Format = "json",
     include_assumed_mass: IncludeAssumed = False,
 ) -> Any:
-    return _report(session, user, "truck", truck_id, from_, to, format, None, include_assumed_mass)
+    return _report(request, session, user, "truck", truck_id, from_, to, format, None, include_assumed_mass)
 
 
 @router.get(
@@ -132,6 +146,7 @@ def truck_report(
     description=REPORT_DOC,
 )
 def fleet_report(
+    request: Request,
     fleet_id: Id,
     session: SessionDep,
     user: Reader,
@@ -140,7 +155,7 @@ def fleet_report(
     format: Format = "json",
     include_assumed_mass: IncludeAssumed = False,
 ) -> Any:
-    return _report(session, user, "fleet", fleet_id, from_, to, format, None, include_assumed_mass)
+    return _report(request, session, user, "fleet", fleet_id, from_, to, format, None, include_assumed_mass)
 
 
 @router.get(
@@ -150,6 +165,7 @@ def fleet_report(
     summary="The fleet's drivers ranked on mass-and-route-adjusted fuel",
 )
 def fleet_ranking(
+    request: Request,
     fleet_id: Id,
     session: SessionDep,
     user: Reader,
@@ -173,10 +189,7 @@ def fleet_ranking(
         doc = svc.ranking(session, user, fleet_id, from_s, to_s, include_assumed_mass, sort)
         body, media = export(svc.ranking_rows(doc), format, "ranking")
         return _download(body, media, f"fleet-{fleet_id}-ranking", format)
-    return Response(
-        svc.ranking_json(session, user, fleet_id, from_s, to_s, include_assumed_mass, sort),
-        media_type="application/json",
-    )
+    return _json(request, svc.ranking_json(session, user, fleet_id, from_s, to_s, include_assumed_mass, sort))
 
 
 @router.get(

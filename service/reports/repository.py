@@ -9,7 +9,17 @@ from typing import Any
 from sqlalchemy import delete, func, or_, select
 from sqlalchemy.orm import Session
 
-from service.models import Crossing, Driver, Fleet, GeofenceRow, ReportRollup, Trip, TripResult, Truck
+from service.models import (
+    Crossing,
+    Driver,
+    Fleet,
+    GeofenceRow,
+    ReportRollup,
+    ReportVersion,
+    Trip,
+    TripResult,
+    Truck,
+)
 
 _SUBJECTS: dict[str, Any] = {"driver": Driver, "truck": Truck, "fleet": Fleet}
 
@@ -42,17 +52,13 @@ def _period(q: Any, fleet_id: int, from_s: float | None, to_s: float | None) -> 
     return q
 
 
-def period_stamp(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> tuple[Any, ...]:
-    """A cheap fingerprint of the fleet's processed trips in the period (count, last computation, trip and
-    driver ids); it changes whenever a trip is added, rerun, deleted or re-attributed to another driver."""
-    q = select(
-        func.count(TripResult.trip_id),
-        func.max(TripResult.computed_at),
-        func.sum(Trip.id),
-        func.sum(Trip.id * func.coalesce(Trip.driver_id, 0) % 1000003),
-    ).join(Trip, Trip.id == TripResult.trip_id)
-    row = session.execute(_period(q, fleet_id, from_s, to_s)).one()
-    return tuple(str(x) for x in row)
+def report_version(session: Session, fleet_id: int) -> int | None:
+    """The fleet's report data version (table ``report_versions``, migration 0007): database triggers raise
+    it whenever a trip result is written or deleted, or a trip with a result is deleted or changes fleet,
+    driver or start — whoever does it (worker, admin, ingest, a bulk load). ``None`` until the first such
+    change after the migration."""
+    v = session.scalar(select(ReportVersion.version).where(ReportVersion.fleet_id == fleet_id))
+    return None if v is None else int(v)
 
 
 def period_rows(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> list[TripAggregateRow]:
@@ -93,16 +99,17 @@ def subject_name(session: Session, kind: str, subject_id: int) -> str:
 
 def crossing_stamp(session: Session, fleet_id: int) -> tuple[Any, ...]:
     """A cheap fingerprint of the fleet's geofence crossings and active geofences (the roundabout section
-    of a report changes with them)."""
-    c = session.execute(
-        select(func.count(Crossing.id), func.max(Crossing.id)).where(Crossing.fleet_id == fleet_id)
-    ).one()
-    g = session.execute(
-        select(func.count(GeofenceRow.id), func.sum(GeofenceRow.id)).where(
-            GeofenceRow.fleet_id == fleet_id, GeofenceRow.status == "active"
+    of a report changes with them); one round trip."""
+    active = (GeofenceRow.fleet_id == fleet_id) & (GeofenceRow.status == "active")
+    row = session.execute(
+        select(
+            select(func.count(Crossing.id)).where(Crossing.fleet_id == fleet_id).scalar_subquery(),
+            select(func.max(Crossing.id)).where(Crossing.fleet_id == fleet_id).scalar_subquery(),
+            select(func.count(GeofenceRow.id)).where(active).scalar_subquery(),
+            select(func.sum(GeofenceRow.id)).where(active).scalar_subquery(),
         )
     ).one()
-    return tuple(str(x) for x in (*c, *g))
+    return tuple(str(x) for x in row)
 
 
 # --------------------------------------------------------------- report rollup (issue 15 item 8)
@@ -139,30 +146,41 @@ def rollup_rows(
     session: Session,
     fleet_id: int,
     assumed: bool,
-    day_lo: str | None,
-    day_hi: str | None,
-    month_lo: str | None,
-    month_hi: str | None,
+    months: tuple[str | None, str | None] | None,
+    weeks: Sequence[str],
+    days: Sequence[str],
 ) -> list[ReportRollup]:
-    """Rollup rows covering the days ``[day_lo, day_hi)``: the month rows of the months ``[month_lo,
-    month_hi)`` (wholly inside) and the day rows of the other days (``None``: unbounded)."""
-    months = (ReportRollup.span == "month") & (ReportRollup.fleet_id == fleet_id) & (ReportRollup.assumed == assumed)
-    if month_lo is not None:
-        months &= ReportRollup.day >= month_lo
-    if month_hi is not None:
-        months &= ReportRollup.day < month_hi
-    days = (ReportRollup.span == "day") & (ReportRollup.fleet_id == fleet_id) & (ReportRollup.assumed == assumed)
-    if day_lo is not None:
-        days &= ReportRollup.day >= day_lo
-    if day_hi is not None:
-        days &= ReportRollup.day < day_hi
-    inside = ReportRollup.month == ReportRollup.month
-    if month_lo is not None:
-        inside &= ReportRollup.month >= month_lo
-    if month_hi is not None:
-        inside &= ReportRollup.month < month_hi
-    has_months = month_lo is None or month_hi is None or month_lo < month_hi
-    q = select(ReportRollup).where(or_(months, days & ~inside) if has_months else days)
+    """Rollup rows of one variant: the month rows of the months ``[months[0], months[1])`` (``None``:
+    unbounded; ``months`` ``None``: no month rows), the week rows of the Mondays ``weeks`` and the day rows
+    of ``days``."""
+    base = (ReportRollup.fleet_id == fleet_id) & (ReportRollup.assumed == assumed)
+    picks = []
+    if months is not None:
+        m = ReportRollup.span == "month"
+        if months[0] is not None:
+            m &= ReportRollup.day >= months[0]
+        if months[1] is not None:
+            m &= ReportRollup.day < months[1]
+        picks.append(m)
+    if weeks:
+        picks.append((ReportRollup.span == "week") & ReportRollup.day.in_(list(weeks)))
+    if days:
+        picks.append((ReportRollup.span == "day") & ReportRollup.day.in_(list(days)))
+    if not picks:
+        return []
+    q = select(ReportRollup).where(base & or_(*picks))
+    return list(session.scalars(q.order_by(ReportRollup.day, ReportRollup.id)))
+
+
+def day_rollups_between(
+    session: Session, fleet_id: int, lo: str, hi: str, driver_id: int | None, every_driver: bool = False
+) -> list[ReportRollup]:
+    """The day rows of the days ``[lo, hi)`` of one driver (``every_driver``: of all drivers), both variants."""
+    q = select(ReportRollup).where(
+        ReportRollup.fleet_id == fleet_id, ReportRollup.span == "day", ReportRollup.day >= lo, ReportRollup.day < hi
+    )
+    if not every_driver:
+        q = q.where(_driver_is(ReportRollup.driver_id, driver_id))
     return list(session.scalars(q.order_by(ReportRollup.day, ReportRollup.id)))
 
 

@@ -1,9 +1,11 @@
 """The per-driver-per-day report rollup (issue 15 item 8): maintained as trips finish, read by reports.
 
 Rows (:class:`service.models.ReportRollup`) hold :class:`pipelines.fleet.report_rollup.Part` documents per
-(UTC day, driver, truck, assumed-mass variant), and per month the sum of the month's day rows. A report
-period is read as: the month rows of the months wholly inside it, the day rows of its other whole days,
-and the trips of its partial first and last days. Before rows are used their trip count and id
+(UTC day, driver, truck, assumed-mass variant), and per ISO week (Monday to Sunday, ``day`` = the Monday)
+and per month the sums of their day rows. A report period is read as: the month rows of the months wholly
+inside it, the week rows of the weeks wholly inside the rest, the day rows of its other whole days, and
+the trips of its partial first and last days (a 30-day period: ≈ 10 rows per driver instead of 30).
+Before rows are used their trip count and id
 fingerprints are checked against the trips of those days; on any difference (a rollup not yet built, a
 trip re-attributed or deleted without a refresh) the report falls back to the trips, so a stale rollup
 can make a report slower, never different. ``HAULWISE_REPORT_ROLLUP=0`` turns the rollup path off.
@@ -45,26 +47,49 @@ def _next_month(d: dt.date) -> dt.date:
     return (d.replace(day=28) + dt.timedelta(days=4)).replace(day=1)
 
 
+def _monday(d: dt.date) -> dt.date:
+    return d - dt.timedelta(days=d.weekday())
+
+
+def _zone_keys(a: dt.date, b: dt.date) -> tuple[list[str], list[str]]:
+    """The whole ISO weeks (Mondays) inside the days ``[a, b)`` and the other days of it."""
+    weeks: list[str] = []
+    days: list[str] = []
+    d = a
+    while d < b:
+        if d.weekday() == 0 and d + dt.timedelta(days=7) <= b:
+            weeks.append(d.isoformat())
+            d += dt.timedelta(days=7)
+        else:
+            days.append(d.isoformat())
+            d += dt.timedelta(days=1)
+    return weeks, days
+
+
 def _rows_of(
     parts: dict[tuple[int | None, int], rr.Part], fleet_id: int, span: str, day: str, assumed: bool
 ) -> list[ReportRollup]:
     month = _month(_date(day)).isoformat()
-    return [
-        ReportRollup(
-            fleet_id=fleet_id,
-            span=span,
-            day=day,
-            month=month,
-            driver_id=p.driver_id,
-            truck_id=p.truck_id,
-            assumed=assumed,
-            n_rows=p.n_rows,
-            id_sum=p.id_sum,
-            drv_sum=p.drv_sum,
-            data=p.to_json(),
+    rows = []
+    for p in parts.values():
+        data, values = p.encode()
+        rows.append(
+            ReportRollup(
+                fleet_id=fleet_id,
+                span=span,
+                day=day,
+                month=month,
+                driver_id=p.driver_id,
+                truck_id=p.truck_id,
+                assumed=assumed,
+                n_rows=p.n_rows,
+                id_sum=p.id_sum,
+                drv_sum=p.drv_sum,
+                data=data,
+                agg_f8=values,
+            )
         )
-        for p in parts.values()
-    ]
+    return rows
 
 
 def _by_key(parts: Sequence[rr.Part]) -> dict[tuple[int | None, int], rr.Part]:
@@ -75,7 +100,7 @@ def _by_key(parts: Sequence[rr.Part]) -> dict[tuple[int | None, int], rr.Part]:
 
 
 def _part(row: ReportRollup) -> rr.Part:
-    return rr.Part.from_json(row.driver_id, row.truck_id, row.data, row.n_rows, row.id_sum, row.drv_sum)
+    return rr.Part.from_json(row.driver_id, row.truck_id, row.data, row.n_rows, row.id_sum, row.drv_sum, row.agg_f8)
 
 
 def _trip_parts(rows: Iterable[repo.TripAggregateRow], assumed: bool) -> list[rr.Part]:
@@ -91,10 +116,21 @@ def _refresh_month(session: Session, fleet_id: int, month: str, driver_id: int |
             repo.add_rollups(session, _rows_of(_by_key(parts), fleet_id, "month", month, assumed))
 
 
+def _refresh_week(session: Session, fleet_id: int, week: str, driver_id: int | None) -> None:
+    repo.delete_rollups(session, fleet_id, "week", week, (driver_id,))
+    end = (_date(week) + dt.timedelta(days=7)).isoformat()
+    days = repo.day_rollups_between(session, fleet_id, week, end, driver_id)
+    for assumed in VARIANTS:
+        parts = [_part(r) for r in days if r.assumed == assumed]
+        if parts:
+            repo.add_rollups(session, _rows_of(_by_key(parts), fleet_id, "week", week, assumed))
+
+
 def refresh(session: Session, fleet_id: int, driver_days: Iterable[tuple[str, int | None]]) -> None:
-    """Recompute the rollup rows of the given (UTC day, driver) pairs and of their months, in the caller's
-    transaction (from the trips' stored aggregates)."""
+    """Recompute the rollup rows of the given (UTC day, driver) pairs and of their weeks and months, in the
+    caller's transaction (from the trips' stored aggregates)."""
     months: set[tuple[str, int | None]] = set()
+    weeks: set[tuple[str, int | None]] = set()
     session.flush()
     for day, driver_id in sorted(set(driver_days), key=lambda x: (x[0], x[1] or 0)):
         d0 = _ts(_date(day))
@@ -105,6 +141,9 @@ def refresh(session: Session, fleet_id: int, driver_days: Iterable[tuple[str, in
             if parts:
                 repo.add_rollups(session, _rows_of(_by_key(parts), fleet_id, "day", day, assumed))
         months.add((_month(_date(day)).isoformat(), driver_id))
+        weeks.add((_monday(_date(day)).isoformat(), driver_id))
+    for week, driver_id in sorted(weeks, key=lambda x: (x[0], x[1] or 0)):
+        _refresh_week(session, fleet_id, week, driver_id)
     for month, driver_id in sorted(months, key=lambda x: (x[0], x[1] or 0)):
         _refresh_month(session, fleet_id, month, driver_id)
 
@@ -146,6 +185,19 @@ def rebuild(session: Session, fleet_id: int | None = None) -> dict[int, int]:
                 n += len(rows)
             session.expunge_all()
             m = nxt
+        # week rows: the sums of the day rows of each ISO week (weeks cross months), read back per week
+        week = _monday(_month(dt.datetime.fromtimestamp(lo, dt.UTC).date()))
+        while _ts(week) <= hi:
+            end = week + dt.timedelta(days=7)
+            days = repo.day_rollups_between(session, fid, week.isoformat(), end.isoformat(), None, every_driver=True)
+            for assumed in VARIANTS:
+                parts = [_part(r) for r in days if r.assumed == assumed]
+                if parts:
+                    rows = _rows_of(_by_key(parts), fid, "week", week.isoformat(), assumed)
+                    repo.add_rollups(session, rows)
+                    n += len(rows)
+            session.expunge_all()
+            week = end
         out[fid] = n
     return out
 
@@ -166,14 +218,31 @@ def period_parts(
     lo_s, hi_s = (None if lo is None else _ts(lo)), (None if hi is None else _ts(hi))
     m_lo = None if lo is None else (lo if lo.day == 1 else _next_month(lo))
     m_hi = None if hi is None else _month(hi)
+    has_months = m_lo is None or m_hi is None or m_lo < m_hi
+    zones: list[tuple[dt.date, dt.date]] = []  # the whole days outside whole months: weeks and days
+    if not has_months:
+        assert lo is not None and hi is not None
+        zones.append((lo, hi))
+    else:
+        if lo is not None and m_lo is not None and lo < m_lo:
+            zones.append((lo, m_lo))
+        if hi is not None and m_hi is not None and m_hi < hi:
+            zones.append((m_hi, hi))
+    weeks: list[str] = []
+    days: list[str] = []
+    for a, b in zones:
+        w, d = _zone_keys(a, b)
+        weeks += w
+        days += d
     rows = repo.rollup_rows(
         session,
         fleet_id,
         include_assumed_mass,
-        None if lo is None else lo.isoformat(),
-        None if hi is None else hi.isoformat(),
-        None if m_lo is None else m_lo.isoformat(),
-        None if m_hi is None else m_hi.isoformat(),
+        (None if m_lo is None else m_lo.isoformat(), None if m_hi is None else m_hi.isoformat())
+        if has_months
+        else None,
+        weeks,
+        days,
     )
     stamp = (sum(r.n_rows for r in rows), sum(int(r.id_sum) for r in rows), sum(int(r.drv_sum) for r in rows))
     if stamp != repo.trip_id_stamp(session, fleet_id, lo_s, hi_s):

@@ -2,9 +2,9 @@
 
 A report over a period is the merge (:func:`pipelines.fleet.report_aggregates.merge`) of the period's
 trip aggregates, so it is fast and consistent with the trip results. The fleet's period is loaded
-once and merged per driver, per truck and in total (:class:`FleetPeriod`); it is cached under a
-fingerprint of the period's trip results (:func:`repository.period_stamp`), so a rerun, a new trip
-or a driver re-assignment is visible on the next request.
+once and merged per driver, per truck and in total (:class:`FleetPeriod`); it is cached under the
+fleet's report data version (:func:`repository.report_version`, kept by database triggers), so a rerun,
+a new trip or a driver re-assignment is visible on the next request.
 
 Fair comparison
     Fuel depends on the work: gross mass and the speed-band (urban/rural/motorway) mix. The fleet's own
@@ -228,14 +228,16 @@ PERIOD_CACHE = _PeriodCache()
 def fleet_period(
     session: Session, fleet_id: int, from_s: float | None, to_s: float | None, include_assumed_mass: bool = False
 ) -> FleetPeriod:
-    """The fleet's period, from the cache when the period's trip results have not changed."""
+    """The fleet's period, from the cache while the fleet's report data version is unchanged
+    (:func:`repository.report_version`: raised by database triggers on every change of a trip result or
+    of a processed trip's driver, start or fleet)."""
     key = (
         fleet_id,
         from_s,
         to_s,
         include_assumed_mass,
         session.get_bind().engine.url.render_as_string(),
-        *repo.period_stamp(session, fleet_id, from_s, to_s),
+        repo.report_version(session, fleet_id),
     )
     hit = PERIOD_CACHE.get(key)
     if hit is not None:

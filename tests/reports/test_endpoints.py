@@ -155,10 +155,17 @@ def test_report_sees_new_and_rerun_trips(client, engine, loaded, trips):
     from service.models import TripResult
 
     fid = loaded.fleet_id
-    before = client.get(f"/v1/fleets/{fid}/report", headers=_h(loaded.manager)).json()["figures"]
+    r0 = client.get(f"/v1/fleets/{fid}/report", headers=_h(loaded.manager))
+    before = r0.json()["figures"]
+    etag = r0.headers["etag"]
+    # the same document again: 304 without a body for a client that has it
+    again = client.get(f"/v1/fleets/{fid}/report", headers={**_h(loaded.manager), "If-None-Match": etag})
+    assert again.status_code == 304 and again.content == b"" and again.headers["etag"] == etag
     with session_scope(engine) as s:
         s.query(TripResult).filter(TripResult.trip_id == loaded.trip_ids[0]).delete()
-    after = client.get(f"/v1/fleets/{fid}/report", headers=_h(loaded.manager)).json()["figures"]
+    r1 = client.get(f"/v1/fleets/{fid}/report", headers={**_h(loaded.manager), "If-None-Match": etag})
+    assert r1.status_code == 200 and r1.headers["etag"] != etag
+    after = r1.json()["figures"]
     assert after["n_trips"] == before["n_trips"] - 1
     assert after["fuel_used_l"]["value"] == pytest.approx(
         before["fuel_used_l"]["value"] - trips[0].result.summary["fuel_used_l"]

@@ -4,8 +4,10 @@ The emulated month of :mod:`tests.reports.emulated` (seed 11: 4 trucks, 2 econom
 drivers, 120 trips run through the trip pipeline) is stored twice on SQLite and PostgreSQL: as emulated
 (``load_fleet``, through the worker's ``persist_result``, which maintains the rollup), and spread over
 108 days from 2025-01-01 with two trips on some days (so whole calendar months are read from month rows),
-with a few trips' masses marked assumed (the include-assumed-mass variant differs). Every driver, truck and
-fleet report and the ranking (both sorts) are computed from the rollup and from the trips
+with a few trips' masses marked assumed (the include-assumed-mass variant differs); periods read month,
+week and day rows and edge trips. Every driver, truck and
+fleet report and the ranking (both sorts) are computed from the rollup (rows in the binary layout of
+migration 0007, and once rewritten in the JSON layout before it) and from the trips
 (``HAULWISE_REPORT_ROLLUP=0``) for aligned, unaligned and open periods, and compared field by field: equal
 strings, keys, list lengths and statuses, numbers equal to 1e-9 relative (the rollup adds the same numbers
 in another order). Nothing here was tuned: the periods are fixed before looking at any figure.
@@ -17,6 +19,7 @@ import datetime as dt
 import math
 from typing import Any
 
+import numpy as np
 import pytest
 from sqlalchemy import Engine, select
 
@@ -45,7 +48,10 @@ SPREAD_PERIODS: dict[str, tuple[float | None, float | None]] = {
     "open start": (None, _ts(2025, 2, 15, 12.0)),
     "open end": (_ts(2025, 3, 3, 5.0), None),
     "one week": (_ts(2025, 1, 13), _ts(2025, 1, 20)),
+    "30 days across a month end": (_ts(2025, 2, 10), _ts(2025, 3, 12)),
 }
+#: two whole weeks of February (read from week rows), around the rerun trip 40 and re-attributed trip 50
+FEB_WEEKS = (_ts(2025, 2, 3), _ts(2025, 2, 17))
 
 
 def assert_same(a: Any, b: Any, path: str = "") -> None:
@@ -147,6 +153,17 @@ def test_rollup_reports_equal_the_trip_reports_on_the_emulated_month(engine: Eng
     for period in ((None, None), (d0 + 3 * DAY, d0 + 17 * DAY), (d0 + 2.3 * DAY, d0 + 26.6 * DAY)):
         fast, slow = both_ways(engine, fleet, period, False, monkeypatch)
         assert_same(slow, fast)
+    # rows are written in the binary layout (migration 0007); rows of the JSON layout before it still read
+    with session_scope(engine) as s:
+        rows = list(s.scalars(select(ReportRollup).where(ReportRollup.fleet_id == fleet.fleet_id)))
+        assert rows and all(r.agg_f8 is not None and "agg" not in r.data for r in rows)
+        for r in rows:
+            doc = rollup._part(r).to_json()
+            doc["agg"] = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in doc["agg"].items()}
+            r.data, r.agg_f8 = doc, None
+        s.commit()
+    fast, slow = both_ways(engine, fleet, (d0 + 2.3 * DAY, d0 + 26.6 * DAY), False, monkeypatch)
+    assert_same(slow, fast, "rows of the JSON layout")
 
 
 def test_rollup_over_months_with_assumed_masses_reruns_reattribution_and_rebuild(
@@ -156,6 +173,7 @@ def test_rollup_over_months_with_assumed_masses_reruns_reattribution_and_rebuild
     fleet = load_spread(engine, trips)
     with session_scope(engine) as s:
         assert s.scalar(select(ReportRollup.id).where(ReportRollup.span == "month")) is not None
+        assert s.scalar(select(ReportRollup.id).where(ReportRollup.span == "week")) is not None
         # three trips' masses only assumed (as a trip without weighbridge or estimate stores them)
         for tid in fleet.trip_ids[5:8]:
             res = s.get(TripResult, tid)
@@ -179,8 +197,9 @@ def test_rollup_over_months_with_assumed_masses_reruns_reattribution_and_rebuild
         assert trip is not None and feb[0] is not None and feb[1] is not None and feb[0] <= trip.start_s < feb[1]
         persist_result(s, trip, trips[41].result)
         s.commit()
-    fast, slow = both_ways(engine, fleet, feb, False, monkeypatch)
-    assert_same(slow, fast, "after a rerun")
+    for period in (feb, FEB_WEEKS):
+        fast, slow = both_ways(engine, fleet, period, False, monkeypatch)
+        assert_same(slow, fast, "after a rerun")
     # re-attribution: the trips of trip 50's truck from trip 50 on go to another driver
     from service.admin import service as adm
 
@@ -190,7 +209,7 @@ def test_rollup_over_months_with_assumed_masses_reruns_reattribution_and_rebuild
         t50 = s.get(Trip, fleet.trip_ids[50])
         assert t50 is not None
         assert adm.assign_driver(s, truck, driver, t50.start_s).trips_updated > 0
-    for period in (feb, (None, None)):
+    for period in (feb, FEB_WEEKS, (None, None)):
         fast, slow = both_ways(engine, fleet, period, False, monkeypatch)
         assert_same(slow, fast, "after a re-attribution")
     # a trip deleted without a refresh: the fingerprints differ, the report reads the trips (still right)
