@@ -203,13 +203,34 @@ def prepare(rebuild: bool) -> tuple[str, dict[str, Any]]:
     eng = make_engine(url)
     with session_scope(eng) as s:
         fleet_id = s.query(Fleet.id).filter(Fleet.name == "Bench Haulage").scalar()
-        t0 = time.perf_counter()
-        n = rebuild_rollup(s, fleet_id)[fleet_id]  # the trips were inserted directly, not by the worker
-        print(f"rebuilt the report rollup ({n} rows) in {time.perf_counter() - t0:.1f} s")
+        if rebuild or not rollup_current(s, fleet_id):
+            t0 = time.perf_counter()
+            n = rebuild_rollup(s, fleet_id)[fleet_id]  # the trips were inserted directly, not by the worker
+            print(f"rebuilt the report rollup ({n} rows) in {time.perf_counter() - t0:.1f} s")
+        else:
+            print("the report rollup is current (every trip in it, rows of this code's layout): reused")
         drivers = [d for (d,) in s.query(Driver.id).filter(Driver.fleet_id == fleet_id).order_by(Driver.id)]
         token = adm.create_token(s, fleet_id, "manager", "bench").secret
     eng.dispose()
     return url, {"fleet_id": fleet_id, "drivers": drivers, "token": token}
+
+
+def rollup_current(session: Any, fleet_id: int) -> bool:
+    """Whether the bench fleet's rollup holds every trip, in this code's row layout (binary, with week rows)."""
+    from sqlalchemy import func, select
+
+    from service.models import ReportRollup
+    from service.reports import repository as repo
+
+    rows = select(func.count(ReportRollup.id)).where(ReportRollup.fleet_id == fleet_id)
+    if session.scalar(rows.where(ReportRollup.agg_f8.is_(None))) or not session.scalar(
+        rows.where(ReportRollup.span == "week")
+    ):
+        return False
+    days = select(func.coalesce(func.sum(ReportRollup.n_rows), 0)).where(
+        ReportRollup.fleet_id == fleet_id, ReportRollup.span == "day", ReportRollup.assumed.is_(False)
+    )
+    return int(session.scalar(days)) == repo.trip_id_stamp(session, fleet_id, None, None)[0]
 
 
 def free_port() -> int:

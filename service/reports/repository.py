@@ -61,6 +61,28 @@ def report_version(session: Session, fleet_id: int) -> int | None:
     return None if v is None else int(v)
 
 
+def report_stamps(session: Session, kind: str, subject_id: int) -> tuple[int | None, int | None, tuple[Any, ...]]:
+    """In one round trip: the fleet of driver/truck/fleet ``subject_id`` (``None``: no such subject), that
+    fleet's :func:`report_version` and a cheap fingerprint of its geofence crossings and active geofences
+    (the roundabout section of a report changes with them)."""
+    model = _SUBJECTS[kind]
+    fid = model.id if kind == "fleet" else model.fleet_id
+    active = (GeofenceRow.fleet_id == fid) & (GeofenceRow.status == "active")
+    row = session.execute(
+        select(
+            fid,
+            select(ReportVersion.version).where(ReportVersion.fleet_id == fid).scalar_subquery(),
+            select(func.count(Crossing.id)).where(Crossing.fleet_id == fid).scalar_subquery(),
+            select(func.max(Crossing.id)).where(Crossing.fleet_id == fid).scalar_subquery(),
+            select(func.count(GeofenceRow.id)).where(active).scalar_subquery(),
+            select(func.sum(GeofenceRow.id)).where(active).scalar_subquery(),
+        ).where(model.id == subject_id)
+    ).first()
+    if row is None:
+        return None, None, ()
+    return int(row[0]), None if row[1] is None else int(row[1]), tuple(str(x) for x in row[2:])
+
+
 def period_rows(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> list[TripAggregateRow]:
     """Every processed trip of ``fleet_id`` starting in ``[from_s, to_s)`` with its aggregates."""
     q = select(Trip.id, Trip.driver_id, Trip.truck_id, Trip.start_s, TripResult.aggregates).join(
@@ -95,21 +117,6 @@ def subject_name(session: Session, kind: str, subject_id: int) -> str:
     col = {"driver": Driver.name, "truck": Truck.registration, "fleet": Fleet.name}[kind]
     model = _SUBJECTS[kind]
     return str(session.scalar(select(col).where(model.id == subject_id)) or "")
-
-
-def crossing_stamp(session: Session, fleet_id: int) -> tuple[Any, ...]:
-    """A cheap fingerprint of the fleet's geofence crossings and active geofences (the roundabout section
-    of a report changes with them); one round trip."""
-    active = (GeofenceRow.fleet_id == fleet_id) & (GeofenceRow.status == "active")
-    row = session.execute(
-        select(
-            select(func.count(Crossing.id)).where(Crossing.fleet_id == fleet_id).scalar_subquery(),
-            select(func.max(Crossing.id)).where(Crossing.fleet_id == fleet_id).scalar_subquery(),
-            select(func.count(GeofenceRow.id)).where(active).scalar_subquery(),
-            select(func.sum(GeofenceRow.id)).where(active).scalar_subquery(),
-        )
-    ).one()
-    return tuple(str(x) for x in row)
 
 
 # --------------------------------------------------------------- report rollup (issue 15 item 8)

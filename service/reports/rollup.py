@@ -5,10 +5,10 @@ Rows (:class:`service.models.ReportRollup`) hold :class:`pipelines.fleet.report_
 and per month the sums of their day rows. A report period is read as: the month rows of the months wholly
 inside it, the week rows of the weeks wholly inside the rest, the day rows of its other whole days, and
 the trips of its partial first and last days (a 30-day period: ≈ 10 rows per driver instead of 30).
-Before rows are used their trip count and id
-fingerprints are checked against the trips of those days; on any difference (a rollup not yet built, a
-trip re-attributed or deleted without a refresh) the report falls back to the trips, so a stale rollup
-can make a report slower, never different. ``HAULWISE_REPORT_ROLLUP=0`` turns the rollup path off.
+Before rows are used their trip count and id fingerprints are checked against the trips of those days;
+on any difference (a rollup not yet built, a trip re-attributed or deleted without a refresh) the report
+falls back to the trips, so a stale rollup can make a report slower, never different.
+``HAULWISE_REPORT_ROLLUP=0`` turns the rollup path off.
 """
 
 from __future__ import annotations

@@ -225,19 +225,29 @@ class _PeriodCache:
 PERIOD_CACHE = _PeriodCache()
 
 
+#: ``fleet_period(version=...)`` default: read the fleet's report data version
+LOOKUP: Any = object()
+
+
 def fleet_period(
-    session: Session, fleet_id: int, from_s: float | None, to_s: float | None, include_assumed_mass: bool = False
+    session: Session,
+    fleet_id: int,
+    from_s: float | None,
+    to_s: float | None,
+    include_assumed_mass: bool = False,
+    version: Any = LOOKUP,
 ) -> FleetPeriod:
     """The fleet's period, from the cache while the fleet's report data version is unchanged
     (:func:`repository.report_version`: raised by database triggers on every change of a trip result or
-    of a processed trip's driver, start or fleet)."""
+    of a processed trip's driver, start or fleet); ``version``: that version, already read in this
+    request (:func:`repository.report_stamps`)."""
     key = (
         fleet_id,
         from_s,
         to_s,
         include_assumed_mass,
         session.get_bind().engine.url.render_as_string(),
-        repo.report_version(session, fleet_id),
+        repo.report_version(session, fleet_id) if version is LOOKUP else version,
     )
     hit = PERIOD_CACHE.get(key)
     if hit is not None:
@@ -969,12 +979,14 @@ def score_doc(
     }
 
 
-def previous_period(session: Session, fp: FleetPeriod, include_assumed_mass: bool) -> FleetPeriod | None:
+def previous_period(
+    session: Session, fp: FleetPeriod, include_assumed_mass: bool, version: Any = LOOKUP
+) -> FleetPeriod | None:
     """The fleet's period of equal length just before ``fp`` (``None`` for an open period)."""
     if fp.from_s is None or fp.to_s is None:
         return None
     length = fp.to_s - fp.from_s
-    return fleet_period(session, fp.fleet_id, fp.from_s - length, fp.from_s, include_assumed_mass)
+    return fleet_period(session, fp.fleet_id, fp.from_s - length, fp.from_s, include_assumed_mass, version)
 
 
 def _prev_key(fp: FleetPeriod, prev: FleetPeriod | None) -> int:
@@ -995,11 +1007,15 @@ def _period_doc(fp: FleetPeriod | None) -> dict[str, Any] | None:
 # ---------------------------------------------------------------------------------------------- reports
 
 
-def _authorised_fleet(session: Session, user: User, kind: SubjectKind, subject_id: int) -> int:
-    fleet_id = repo.subject_fleet_id(session, kind, subject_id)
+def _authorised_stamps(
+    session: Session, user: User, kind: SubjectKind, subject_id: int
+) -> tuple[int, int | None, tuple[Any, ...]]:
+    """The subject's fleet (404 unless the user may see it), the fleet's report data version and its
+    geofence stamp, in one round trip (:func:`repository.report_stamps`)."""
+    fleet_id, version, stamp = repo.report_stamps(session, kind, subject_id)
     check_fleet(user, fleet_id, f"{kind} {subject_id}")
     assert fleet_id is not None
-    return fleet_id
+    return fleet_id, version, stamp
 
 
 def _iso(t: float | None) -> str | None:
@@ -1020,10 +1036,11 @@ def report(
 
     The returned document is shared (memoised on the cached period): do not modify it.
     """
-    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass)
-    stamp = repo.crossing_stamp(session, fp.fleet_id)
+    fp, name, version, stamp = _report_period(
+        session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass
+    )
     rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
-    prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
+    prev = previous_period(session, fp, include_assumed_mass, version) if kind == "driver" else None
     limit = speed_limit_kmh()
     return fp.cached(
         ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit),
@@ -1054,10 +1071,11 @@ def report_json(
     """:func:`report` validated against ``ReportPublic`` and serialised (memoised with the period)."""
     from service.reports.schemas import ReportPublic
 
-    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass)
-    stamp = repo.crossing_stamp(session, fp.fleet_id)
+    fp, name, version, stamp = _report_period(
+        session, user, kind, subject_id, from_s, to_s, compare_to, include_assumed_mass
+    )
     rb = _roundabouts(session, fp, kind, subject_id, name, stamp)
-    prev = previous_period(session, fp, include_assumed_mass) if kind == "driver" else None
+    prev = previous_period(session, fp, include_assumed_mass, version) if kind == "driver" else None
     limit = speed_limit_kmh()
     key = ("report", kind, subject_id, compare_to, stamp, _prev_key(fp, prev), limit)
     return fp.cached(
@@ -1081,10 +1099,11 @@ def _report_period(
     to_s: float | None,
     compare_to: int | None,
     include_assumed_mass: bool = False,
-) -> tuple[FleetPeriod, str]:
-    """Check the period and access, and return the subject's fleet period and the subject's name."""
+) -> tuple[FleetPeriod, str, int | None, tuple[Any, ...]]:
+    """Check the period and access, and return the subject's fleet period, the subject's name, the fleet's
+    report data version and its geofence stamp."""
     check_period(from_s, to_s)
-    fleet_id = _authorised_fleet(session, user, kind, subject_id)
+    fleet_id, version, stamp = _authorised_stamps(session, user, kind, subject_id)
     if compare_to is not None:
         if kind != "driver":
             raise InsufficientData(
@@ -1093,10 +1112,10 @@ def _report_period(
             )
         if repo.subject_fleet_id(session, "driver", compare_to) != fleet_id:
             raise NotFound(f"driver {compare_to} not found")
-    fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
+    fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass, version)
     names = {"driver": fp.drivers, "truck": fp.trucks}.get(kind, {})
     name = names.get(subject_id) if kind != "fleet" else None
-    return fp, name if name is not None else repo.subject_name(session, kind, subject_id)
+    return fp, name if name is not None else repo.subject_name(session, kind, subject_id), version, stamp
 
 
 def roundabouts_section(
@@ -1191,9 +1210,9 @@ def ranking(
 ) -> dict[str, Any]:
     """The fleet's drivers ranked on mass-and-route-adjusted L/100 km (lowest first) or on the driver score
     (highest first), with the raw figures, the score and its change, and how comparable their work was."""
-    fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
-    fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
-    prev = previous_period(session, fp, include_assumed_mass)
+    fleet_id, version, _stamp = _authorised_stamps(session, user, "fleet", fleet_id)
+    fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass, version)
+    prev = previous_period(session, fp, include_assumed_mass, version)
     limit = speed_limit_kmh()
     return fp.cached(("ranking", sort, _prev_key(fp, prev), limit), lambda: ranking_doc(fp, prev, limit, sort))
 
@@ -1210,9 +1229,9 @@ def ranking_json(
     """:func:`ranking` validated against ``RankingPublic`` and serialised (memoised with the period)."""
     from service.reports.schemas import RankingPublic
 
-    fleet_id = _authorised_fleet(session, user, "fleet", fleet_id)
-    fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass)
-    prev = previous_period(session, fp, include_assumed_mass)
+    fleet_id, version, _stamp = _authorised_stamps(session, user, "fleet", fleet_id)
+    fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass, version)
+    prev = previous_period(session, fp, include_assumed_mass, version)
     limit = speed_limit_kmh()
     key = ("ranking", sort, _prev_key(fp, prev), limit)
     return fp.cached(
@@ -1335,7 +1354,7 @@ def report_export(
     """The report as a wide CSV or XLSX table (:func:`report_rows`): ``(body, media type)``."""
     from service.tables import export
 
-    fp, name = _report_period(session, user, kind, subject_id, from_s, to_s, None, include_assumed_mass)
+    fp, name, _v, _stamp = _report_period(session, user, kind, subject_id, from_s, to_s, None, include_assumed_mass)
     return export(report_rows(fp, kind, subject_id, name), fmt, f"{kind} report")
 
 
