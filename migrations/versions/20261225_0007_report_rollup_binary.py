@@ -5,7 +5,9 @@
   ``data["layout"]``). Rows written before keep their JSON ``data["agg"]`` (``agg_f8`` null) and are still
   read; ``haulwise reports rebuild-rollup`` rewrites them in the binary layout.
 * ``report_versions``: one counter per fleet, raised by database triggers whenever a trip result is
-  written or deleted, or a trip with a result is deleted or changes fleet, driver or start. A cached
+  written or deleted, or a trip with a result is deleted or changes fleet, driver or start (a trip
+  without results — an open trip being ingested — does not touch it, so ingest does not queue on the
+  fleet's counter row). A cached
   report stays valid while its fleet's counter is unchanged (one primary-key read per request instead of
   aggregating the period's trips). The counter is the later of its previous value + 1 and the time in
   microseconds, so it never repeats an earlier value even after the table is emptied (a truncated test
@@ -34,6 +36,13 @@ CREATE OR REPLACE FUNCTION report_version_bump() RETURNS trigger LANGUAGE plpgsq
 DECLARE
     now_us bigint := (extract(epoch FROM clock_timestamp()) * 1000000)::bigint;
 BEGIN
+    -- a trip without results is in no report: its ingest updates and deletions leave the version alone
+    -- (a deleted trip's result is deleted by the cascade, whose own trigger raises the version)
+    IF TG_TABLE_NAME = 'trips' THEN
+        IF NOT EXISTS (SELECT 1 FROM trip_results WHERE trip_id = OLD.id) THEN
+            RETURN NULL;
+        END IF;
+    END IF;
     IF TG_OP <> 'INSERT' THEN
         INSERT INTO report_versions (fleet_id, version) VALUES (OLD.fleet_id, now_us)
         ON CONFLICT (fleet_id) DO UPDATE SET version = greatest(report_versions.version + 1, now_us);
@@ -73,7 +82,8 @@ _SQLITE_TRIGGERS = (
     f"CREATE TRIGGER report_version_trip_results_delete AFTER DELETE ON trip_results BEGIN {_sqlite_bump('OLD')} END",
     f"CREATE TRIGGER report_version_trips_delete AFTER DELETE ON trips BEGIN {_sqlite_bump('OLD')} END",
     "CREATE TRIGGER report_version_trips_update AFTER UPDATE OF fleet_id, driver_id, start_s ON trips "
-    "WHEN OLD.fleet_id IS NOT NEW.fleet_id OR OLD.driver_id IS NOT NEW.driver_id OR OLD.start_s IS NOT NEW.start_s "
+    "WHEN (OLD.fleet_id IS NOT NEW.fleet_id OR OLD.driver_id IS NOT NEW.driver_id OR OLD.start_s IS NOT NEW.start_s) "
+    "AND EXISTS (SELECT 1 FROM trip_results WHERE trip_id = OLD.id) "
     f"BEGIN {_sqlite_bump('OLD')} {_sqlite_bump('NEW')} END",
 )
 _SQLITE_NAMES = (

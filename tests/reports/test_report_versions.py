@@ -72,6 +72,11 @@ def test_report_version_rises_on_every_change_a_report_sees(engine: Engine) -> N
         tid = trip.id
     unchanged("a new trip without results")
     with session_scope(engine) as s:
+        s.execute(update(Trip).where(Trip.id == tid).values(start_s=1.7e9 - 60, driver_id=other.driver_id))
+        s.execute(update(Trip).where(Trip.id == tid).values(start_s=1.7e9, driver_id=f.driver_id))
+        s.commit()
+    unchanged("an open trip's start and driver moving before it has results")
+    with session_scope(engine) as s:
         t = s.get(Trip, tid)
         assert t is not None
         s.add(_result(t, 10.0))
