@@ -395,7 +395,7 @@ class TruckMap(Base):
 
 
 class ReportVersion(Base):
-    """A per-fleet counter of the data behind reports (migration 0007, issue 15 item 8): database triggers
+    """A per-fleet counter of the data behind reports (migration 0008, issue 15 item 8): database triggers
     raise it whenever a trip result is written or deleted, or a trip with a result is deleted or changes
     fleet, driver or start, so a cached report is checked with one primary-key read. No foreign key (a
     fleet's deletion cascades to trips whose triggers still write here)."""
@@ -410,7 +410,7 @@ class ReportRollup(Base):
 
     One row per (fleet, span, day, driver, truck, assumed-mass variant): ``span`` ``day`` rows hold one UTC
     day's trips, ``week`` rows (``day`` = the Monday) and ``month`` rows (``day`` = the 1st) the sums of
-    their day rows. The aggregates' numbers are float64 bytes in ``agg_f8`` (migration 0007). Maintained in the
+    their day rows. The aggregates' numbers are float64 bytes in ``agg_f8`` (migration 0008). Maintained in the
     transaction that persists a trip's results, rebuilt by ``haulwise reports rebuild-rollup``;
     ``n_rows``/``id_sum``/``drv_sum`` let a report check the rows against the trips before using them."""
 
@@ -428,7 +428,7 @@ class ReportRollup(Base):
     id_sum: Mapped[int] = mapped_column(BigInteger)
     drv_sum: Mapped[int] = mapped_column(BigInteger)
     data: Mapped[dict[str, Any]] = mapped_column(JSON)
-    #: the aggregates' numbers as float64 bytes, laid out by ``data["layout"]`` (migration 0007;
+    #: the aggregates' numbers as float64 bytes, laid out by ``data["layout"]`` (migration 0008;
     #: ``None``: a row written before it, whose ``data["agg"]`` holds them as JSON)
     agg_f8: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
     updated_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)

@@ -53,7 +53,7 @@ def _period(q: Any, fleet_id: int, from_s: float | None, to_s: float | None) -> 
 
 
 def report_version(session: Session, fleet_id: int) -> int | None:
-    """The fleet's report data version (table ``report_versions``, migration 0007): database triggers raise
+    """The fleet's report data version (table ``report_versions``, migration 0008): database triggers raise
     it whenever a trip result is written or deleted, or a trip with a result is deleted or changes fleet,
     driver or start — whoever does it (worker, admin, ingest, a bulk load). ``None`` until the first such
     change after the migration."""

@@ -1,4 +1,4 @@
-"""The fleet's report data version (migration 0007): the database triggers that keep it, on SQLite and
+"""The fleet's report data version (migration 0008): the database triggers that keep it, on SQLite and
 PostgreSQL. Cached reports are keyed on it (``service.reports.service.fleet_period``), so every change a
 report can see must raise it — whoever makes the change (here: plain ORM writes, not the services) — and
 the ingest's per-packet trip updates must not."""

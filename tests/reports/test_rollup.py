@@ -7,7 +7,7 @@ drivers, 120 trips run through the trip pipeline) is stored twice on SQLite and 
 with a few trips' masses marked assumed (the include-assumed-mass variant differs); periods read month,
 week and day rows and edge trips. Every driver, truck and
 fleet report and the ranking (both sorts) are computed from the rollup (rows in the binary layout of
-migration 0007, and once rewritten in the JSON layout before it) and from the trips
+migration 0008, and once rewritten in the JSON layout before it) and from the trips
 (``HAULWISE_REPORT_ROLLUP=0``) for aligned, unaligned and open periods, and compared field by field: equal
 strings, keys, list lengths and statuses, numbers equal to 1e-9 relative (the rollup adds the same numbers
 in another order). Nothing here was tuned: the periods are fixed before looking at any figure.
@@ -153,7 +153,7 @@ def test_rollup_reports_equal_the_trip_reports_on_the_emulated_month(engine: Eng
     for period in ((None, None), (d0 + 3 * DAY, d0 + 17 * DAY), (d0 + 2.3 * DAY, d0 + 26.6 * DAY)):
         fast, slow = both_ways(engine, fleet, period, False, monkeypatch)
         assert_same(slow, fast)
-    # rows are written in the binary layout (migration 0007); rows of the JSON layout before it still read
+    # rows are written in the binary layout (migration 0008); rows of the JSON layout before it still read
     with session_scope(engine) as s:
         rows = list(s.scalars(select(ReportRollup).where(ReportRollup.fleet_id == fleet.fleet_id)))
         assert rows and all(r.agg_f8 is not None and "agg" not in r.data for r in rows)

@@ -1,4 +1,4 @@
-"""The binary layout of rollup rows (migration 0007): aggregates → (layout, float64 bytes) → aggregates is
+"""The binary layout of rollup rows (migration 0008): aggregates → (layout, float64 bytes) → aggregates is
 exact, keeps ints, nulls, flat dicts and array shapes, and merging decoded parts equals merging the
 originals. Synthetic aggregates of the stored shapes (no database); the rows' use in reports is checked
 against the trips in ``test_rollup.py``."""
