@@ -167,6 +167,7 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     # administration
     ("POST", "/v1/admin/fleets"): AccessRule(Audience.GLOBAL_ADMIN, note="create a fleet"),
     ("GET", "/v1/admin/fleets/{fleet}"): _admins("object", "a fleet with its trucks and drivers"),
+    ("PATCH", "/v1/admin/fleets/{fleet}"): _admins("object", "set a fleet's time zone (IANA name, or null)"),
     ("POST", "/v1/admin/trucks"): _admins("object", "create a truck in a fleet"),
     ("POST", "/v1/admin/drivers"): _admins("object", "create a driver in a fleet"),
     ("POST", "/v1/admin/assignments"): _admins("object", "assign a driver to a truck"),

@@ -164,6 +164,7 @@ def bodies(w: World) -> dict[tuple[str, str], Callable[[], dict[str, Any]]]:
             1000 + next(w.counter), time.time() - 1800, np.random.default_rng(1), signals=("wheel_speed",)
         ),
         ("POST", "/v1/admin/fleets"): lambda: {"name": f"New fleet {next(w.counter)}"},
+        ("PATCH", "/v1/admin/fleets/{fleet}"): lambda: {"time_zone": "Europe/London"},
         ("POST", "/v1/admin/trucks"): lambda: {"fleet": str(a.fleet_id), "registration": f"NEW-{next(w.counter)}"},
         ("POST", "/v1/admin/drivers"): lambda: {"fleet": str(a.fleet_id), "name": f"Driver {next(w.counter)}"},
         ("POST", "/v1/admin/assignments"): lambda: {
