@@ -7,11 +7,12 @@ the credentials from the request and decides.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
+from starlette.concurrency import run_in_threadpool
 from sqlalchemy.orm import Session
 
 from service import auth
@@ -21,7 +22,8 @@ from service.models import Role
 from service.settings import Settings
 
 
-def get_settings_dep(request: Request) -> Settings:
+async def get_settings_dep(request: Request) -> Settings:
+    """The app's settings (``async``: no I/O, so FastAPI runs it on the event loop, not in a thread)."""
     settings: Settings = request.app.state.settings
     return settings
 
@@ -29,20 +31,35 @@ def get_settings_dep(request: Request) -> Settings:
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 
 
-def get_session(request: Request) -> Iterator[Session]:
+async def get_session(request: Request) -> AsyncIterator[Session]:
     """One session per request; endpoints that write commit explicitly at the request boundary.
 
     Reads (GET/HEAD) get a deferred transaction; other methods take SQLite's write lock up front, so a
     write request waits its turn behind ingest instead of failing on a read-to-write upgrade.
+
+    ``async`` so that FastAPI does not move it to a worker thread twice per request (enter and exit): making
+    a session does no I/O (the connection is checked out at its first statement, in the endpoint's thread);
+    the closing rollback and the connection's return to the pool, which do, run in a worker thread, and only
+    when the session holds a connection.
     """
     factory = (
         request.app.state.sessions if request.method in ("GET", "HEAD", "OPTIONS") else request.app.state.write_sessions
     )
-    with factory() as session:
-        try:
-            yield session
-        finally:
-            session.rollback()
+    session = factory()
+    try:
+        yield session
+    finally:
+        if session.in_transaction():
+            await run_in_threadpool(_close, session)
+        else:
+            session.close()
+
+
+def _close(session: Session) -> None:
+    try:
+        session.rollback()
+    finally:
+        session.close()
 
 
 SessionDep = Annotated[Session, Depends(get_session)]
@@ -95,7 +112,7 @@ UserDep = Annotated[User, Depends(current_user)]
 def require(*roles: Role) -> Any:
     """Dependency factory: the user must have one of ``roles``."""
 
-    def _dep(user: UserDep) -> User:
+    async def _dep(user: UserDep) -> User:  # async: no I/O, no worker-thread hop
         if user.role not in roles:
             raise Forbidden(
                 f"this action needs role {' or '.join(r.value for r in roles)}; your token has role {user.role.value}"

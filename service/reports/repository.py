@@ -61,10 +61,12 @@ def report_version(session: Session, fleet_id: int) -> int | None:
     return None if v is None else int(v)
 
 
-def report_stamps(session: Session, kind: str, subject_id: int) -> tuple[int | None, int | None, tuple[Any, ...]]:
+def report_stamps(
+    session: Session, kind: str, subject_id: int
+) -> tuple[int | None, int | None, tuple[Any, ...], str | None]:
     """In one round trip: the fleet of driver/truck/fleet ``subject_id`` (``None``: no such subject), that
-    fleet's :func:`report_version` and a cheap fingerprint of its geofence crossings and active geofences
-    (the roundabout section of a report changes with them)."""
+    fleet's :func:`report_version`, a cheap fingerprint of its geofence crossings and active geofences
+    (the roundabout section of a report changes with them) and the fleet's own time zone (``None``: unset)."""
     model = _SUBJECTS[kind]
     fid = model.id if kind == "fleet" else model.fleet_id
     active = (GeofenceRow.fleet_id == fid) & (GeofenceRow.status == "active")
@@ -76,11 +78,13 @@ def report_stamps(session: Session, kind: str, subject_id: int) -> tuple[int | N
             select(func.max(Crossing.id)).where(Crossing.fleet_id == fid).scalar_subquery(),
             select(func.count(GeofenceRow.id)).where(active).scalar_subquery(),
             select(func.sum(GeofenceRow.id)).where(active).scalar_subquery(),
+            Fleet.time_zone if kind == "fleet" else select(Fleet.time_zone).where(Fleet.id == fid).scalar_subquery(),
         ).where(model.id == subject_id)
     ).first()
     if row is None:
-        return None, None, ()
-    return int(row[0]), None if row[1] is None else int(row[1]), tuple(str(x) for x in row[2:])
+        return None, None, (), None
+    version = None if row[1] is None else int(row[1])
+    return int(row[0]), version, tuple(str(x) for x in row[2:6]), row[6]
 
 
 def period_rows(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> list[TripAggregateRow]:

@@ -1139,10 +1139,13 @@ def _authorised_stamps(
     session: Session, user: User, kind: SubjectKind, subject_id: int
 ) -> tuple[int, int | None, tuple[Any, ...]]:
     """The subject's fleet (404 unless the user may see it), the fleet's report data version and its
-    geofence stamp, in one round trip (:func:`repository.report_stamps`)."""
-    fleet_id, version, stamp = repo.report_stamps(session, kind, subject_id)
+    geofence stamp, in one round trip (:func:`repository.report_stamps`). The fleet's time zone comes with
+    them and is kept for :func:`fleet_time_zone` in the request's session (``session.info``), so a warm
+    report costs no further statement."""
+    fleet_id, version, stamp, time_zone = repo.report_stamps(session, kind, subject_id)
     check_fleet(user, fleet_id, f"{kind} {subject_id}")
     assert fleet_id is not None
+    session.info.setdefault(_FLEET_TZ, {})[fleet_id] = time_zone
     return fleet_id, version, stamp
 
 
@@ -1163,11 +1166,19 @@ def _local_period(from_s: float | None, to_s: float | None, time_zone: str | Non
     return out
 
 
+#: ``session.info`` key: {fleet id: its time zone or None}, as read with the report stamps of this session
+_FLEET_TZ = "haulwise.fleet_time_zone"
+
+
 def fleet_time_zone(session: Session, fleet_id: int) -> str:
-    """The fleet's time zone (the setting ``trip_timezone`` when it has none)."""
+    """The fleet's time zone (the setting ``trip_timezone`` when it has none); read with the report stamps
+    where :func:`_authorised_stamps` ran in this session, else from the fleet row."""
     from service.admin import repository as admin_repo
     from service.settings import get_settings
 
+    known = session.info.get(_FLEET_TZ, {})
+    if fleet_id in known:
+        return known[fleet_id] or get_settings().trip_timezone
     return admin_repo.fleet_time_zone(session, fleet_id, get_settings().trip_timezone)
 
 
