@@ -32,6 +32,7 @@ def _alive(pidfile: Path) -> bool:
 
 
 @pytest.mark.slow
+@pytest.mark.isolated  # a child beside the in-process tests (tests/isolation.py)
 def test_make_run_twice_from_a_fresh_clone(tmp_path: Path) -> None:
     clone = tmp_path / "haulwise"
     subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True, timeout=120)

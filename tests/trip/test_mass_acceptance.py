@@ -19,7 +19,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "mass"))
 from mass_score import MassScore, pipeline, score_mass, simulate
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.isolated]  # a child beside the in-process tests (tests/isolation.py)
 
 SEEDS = (41, 42, 43)
 

@@ -21,7 +21,7 @@ from pipelines import DATA_DIR
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench" / "realroads"))
 from score import haulwise, pipeline, score_junctions, simulate
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.isolated]  # a child beside the in-process tests (tests/isolation.py)
 
 HARRISBURG = str(DATA_DIR / "osm" / "harrisburg.osm.pbf")
 
