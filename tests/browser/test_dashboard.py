@@ -233,6 +233,15 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     assert [int(r.get_attribute("data-driver-id")) for r in rows] == [d["driver_id"] for d in rank["drivers"]]
     for r, d in zip(rows, rank["drivers"], strict=True):
         assert r.find_element(By.CSS_SELECTOR, ".name").text == d["name"]
+        adj_score = r.find_element(By.CSS_SELECTOR, ".adjusted-score")  # the difficulty-adjusted score column
+        if d["adjusted_score"] is None or d["adjusted_score"]["value"] is None:
+            assert adj_score.text in ("not adjusted", "—") and adj_score.get_attribute("data-value") == ""
+            if d["adjusted_score"] is not None:
+                assert adj_score.get_attribute("title") == d["adjusted_score"]["reason"]
+        else:
+            assert float(adj_score.get_attribute("data-value")) == d["adjusted_score"]["value"]
+            assert adj_score.text.startswith("≈ ")  # estimated, so marked ≈
+            assert _close(adj_score.text.removeprefix("≈ "), d["adjusted_score"]["value"], 0)
         adj = r.find_element(By.CSS_SELECTOR, ".adjusted")
         if d["adjusted_l_per_100km"]["value"] is None:  # the phone driver: no fuel signal
             assert adj.text == r.find_element(By.CSS_SELECTOR, ".l100").text == "not measured"

@@ -187,6 +187,8 @@ async function renderFleet() {
       cell("score", d.score, fmt(d.score, 0)),
       cell("score-change", d.score_change, val(d.score_change) === null ? "—"
         : (val(d.score_change) >= 0 ? "+" : "") + fmt(d.score_change, 0)),
+      cell("adjusted-score", d.adjusted_score, val(d.adjusted_score) === null || val(d.adjusted_score) === undefined
+        ? (isFig(d.adjusted_score) ? "not adjusted" : "—") : fmt(d.adjusted_score, 0)),
       cell("adjusted", d.adjusted_l_per_100km, fmt(d.adjusted_l_per_100km)),
       cell("l100", d.l_per_100km, fmt(d.l_per_100km)),
       cell("l100tkm", d.l_per_100tkm, fmt(d.l_per_100tkm, 2)),
@@ -198,7 +200,7 @@ async function renderFleet() {
       cell("harsh-brake", d.harsh_brake_per_100km, fmt(d.harsh_brake_per_100km, 2))));
   }
   view.append(el("table", { id: "ranking" }, el("thead", {}, el("tr", {},
-    ...["#", "driver", "score /100", "change", "adjusted L/100 km", "L/100 km", "L/100 t·km", "mean mass [t]", "urban (% of distance)",
+    ...["#", "driver", "score /100", "change", "difficulty-adjusted score (≈)", "adjusted L/100 km", "L/100 km", "L/100 t·km", "mean mass [t]", "urban (% of distance)",
       "distance [km]", "cruise (% of driving time)", "idling (% of engine time)", "harsh brakes /100 km"]
       .map((h) => el("th", { text: h })))), tbody));
   const exp = el("p", { id: "exports", class: "muted" }, "Download: ");
