@@ -31,7 +31,6 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,14 +39,13 @@ sys.path.insert(0, str(ROOT))
 import pipelines  # noqa: E402
 from pipelines.emulator.fleet import FleetConfig, simulate_fleet  # noqa: E402
 from pipelines.emulator.osm import load_osm_network  # noqa: E402
-from pipelines.emulator.roads import to_local  # noqa: E402
 from pipelines.fleet.crossings import Track  # noqa: E402
 from pipelines.fleet.geofences import osm_junction_nodes, roundabouts_from_osm  # noqa: E402
 from pipelines.fleet.proposals import propose_geofences  # noqa: E402
 from pipelines.flows import run_trip  # noqa: E402
 from pipelines.roadmap import load_road_map  # noqa: E402
 from pipelines.truck import DAF_CF85  # noqa: E402
-from tests.fleet.emulated_fleet import EmulatedTrip, truth_passes  # noqa: E402
+from tests.fleet.emulated_fleet import EmulatedTrip, non_junction_proposals, truth_passes  # noqa: E402
 
 
 def fleet(osm: str, seed: int, days: int) -> tuple[list[EmulatedTrip], list[pd.DataFrame]]:
@@ -87,8 +85,6 @@ def score(trips: list[EmulatedTrip], mapped: list[pd.DataFrame], osm: str) -> No
     tracks = [Track(t.frame.t_s.to_numpy(), t.frame.lat_deg.to_numpy(), t.frame.lon_deg.to_numpy()) for t in trips]
     jlat, jlon = osm_junction_nodes(osm)
     net = load_osm_network(osm)
-    und = (net.graph + net.graph.T) > 0
-    jn = np.flatnonzero(np.asarray(und.sum(axis=1)).ravel() >= 3)
     variants = {
         "map-matched trips, --osm": (ev_map, {"junction_lat_deg": jlat, "junction_lon_deg": jlon}),
         "no-map trips, --osm": (ev, {"junction_lat_deg": jlat, "junction_lon_deg": jlon}),
@@ -98,19 +94,7 @@ def score(trips: list[EmulatedTrip], mapped: list[pd.DataFrame], osm: str) -> No
     for name, (events, kw) in variants.items():
         props = propose_geofences(events, **kw)
         covered = [g for g in busy if any(p.geofence.border.intersects(gmap[g].core) for p in props)]
-        if props:
-            px, py = to_local(
-                np.array([p.geofence.centre_lat_deg for p in props]),
-                np.array([p.geofence.centre_lon_deg for p in props]),
-                net.lat0,
-                net.lon0,
-            )
-            px, py = np.asarray(px)[:, None], np.asarray(py)[:, None]
-            dj = np.min(np.hypot(net.x_m[jn][None, :] - px, net.y_m[jn][None, :] - py), axis=1)
-            on_ring = np.array([any(p.geofence.border.intersects(r.geofence.core) for r in rbs) for p in props])
-            non_junction = int(np.count_nonzero((dj > 40.0) & ~on_ring))
-        else:
-            non_junction = 0
+        non_junction = non_junction_proposals(props, net, rbs)
         missed = sorted(set(busy) - set(covered))
         print(
             f"  {name:30s} busy covered {len(covered):2d}/{len(busy):2d} "

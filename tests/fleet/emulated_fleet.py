@@ -105,3 +105,27 @@ def truth_passes(trip: EmulatedTrip, way_to_geofence: dict[int, str]) -> list[Tr
         )
         for r in rows
     ]
+
+
+def non_junction_proposals(props: list[Any], net: Any, roundabouts: list[Any], max_m: float = 40.0) -> int:
+    """How many proposed geofences are neither within ``max_m`` of an OSM junction node (≥ 3 road links) nor on
+    a known ring: the issue-6 "non-junction" count, shared by ``tests/fleet/test_proposals.py`` and
+    ``bench/proposals``."""
+    import numpy as np
+
+    from pipelines.emulator.roads import to_local
+
+    if not props:
+        return 0
+    und = (net.graph + net.graph.T) > 0
+    jn = np.flatnonzero(np.asarray(und.sum(axis=1)).ravel() >= 3)
+    px, py = to_local(
+        np.array([p.geofence.centre_lat_deg for p in props]),
+        np.array([p.geofence.centre_lon_deg for p in props]),
+        net.lat0,
+        net.lon0,
+    )
+    px, py = np.asarray(px)[:, None], np.asarray(py)[:, None]
+    dj = np.min(np.hypot(net.x_m[jn][None, :] - px, net.y_m[jn][None, :] - py), axis=1)
+    on_ring = np.array([any(p.geofence.border.intersects(r.geofence.core) for r in roundabouts) for p in props])
+    return int(np.count_nonzero((dj > max_m) & ~on_ring))

@@ -124,8 +124,7 @@ def test_acceptance_emulated_fleet_proposals_cover_busy_roundabouts():
     roundabout to unload and the yard-manoeuvre filter rightly dropped its turns; customers are now off-ring.)
     """
     from pipelines.emulator.osm import load_osm_network
-    from pipelines.emulator.roads import to_local
-    from tests.fleet.emulated_fleet import MONACO, monaco_fleet, truth_passes
+    from tests.fleet.emulated_fleet import MONACO, monaco_fleet, non_junction_proposals, truth_passes
     from tests.fleet.geofence_synth import osm_roundabouts
 
     trips = monaco_fleet(10)
@@ -145,19 +144,7 @@ def test_acceptance_emulated_fleet_proposals_cover_busy_roundabouts():
             counts[tp.geofence_id] = counts.get(tp.geofence_id, 0) + 1
     busy = [g for g, c in counts.items() if c >= 5]
     covered = [g for g in busy if any(p.geofence.border.intersects(gmap[g].core) for p in props)]
-    net = load_osm_network(MONACO)
-    und = (net.graph + net.graph.T) > 0
-    jn = np.flatnonzero(np.asarray(und.sum(axis=1)).ravel() >= 3)
-    px, py = to_local(
-        np.array([p.geofence.centre_lat_deg for p in props]),
-        np.array([p.geofence.centre_lon_deg for p in props]),
-        net.lat0,
-        net.lon0,
-    )
-    px, py = np.asarray(px)[:, None], np.asarray(py)[:, None]
-    dj = np.min(np.hypot(net.x_m[jn][None, :] - px, net.y_m[jn][None, :] - py), axis=1)
-    on_ring = np.array([any(p.geofence.border.intersects(r.geofence.core) for r in rbs) for p in props])
-    non_junction = int(np.count_nonzero((dj > 40.0) & ~on_ring))
+    non_junction = non_junction_proposals(props, load_osm_network(MONACO), rbs)
     assert len(props) > 10
     assert non_junction <= 0.10 * len(props)
     print(f"busy roundabouts covered {len(covered)}/{len(busy)}, proposals {len(props)}, non-junction {non_junction}")
