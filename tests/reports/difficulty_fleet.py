@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -47,18 +48,20 @@ class Trip:
     agg: dict
 
 
+def _urban_round(seed: int) -> tuple[Terrain, Any]:
+    """The seed's terrain and its part-loaded urban round "H" (0.5 km motorway, 1 km rural, 6 urban features),
+    shared by the difficulty fleet's hard work and the harsh-event generator."""
+    terrain = Terrain.random(np.random.default_rng([seed, 5]))
+    route = generate_route(
+        np.random.default_rng([seed, 1]), name="H", motorway_km=0.5, rural_km=1.0, urban_features=6, terrain=terrain
+    )
+    return terrain, route
+
+
 @functools.cache
 def difficulty_trips(cfg: Config) -> tuple[Trip, ...]:
     def build(store: object) -> list[Trip]:
-        terrain = Terrain.random(np.random.default_rng([cfg.seed, 5]))
-        hard = generate_route(
-            np.random.default_rng([cfg.seed, 1]),
-            name="H",
-            motorway_km=0.5,
-            rural_km=1.0,
-            urban_features=6,
-            terrain=terrain,
-        )
+        terrain, hard = _urban_round(cfg.seed)
         easy = generate_route(
             np.random.default_rng([cfg.seed, 2]),
             name="E",
@@ -133,15 +136,7 @@ def harsh_trips(cfg: HarshConfig) -> tuple[HarshTrip, ...]:
         drv = dataclasses.replace(
             AGGRESSIVE, name="harsh", decel_mps2=cfg.decel_mps2, accel_mps2=cfg.accel_mps2, preview_s=cfg.preview_s
         )
-        terrain = Terrain.random(np.random.default_rng([cfg.seed, 5]))
-        route = generate_route(
-            np.random.default_rng([cfg.seed, 1]),
-            name="H",
-            motorway_km=0.5,
-            rural_km=1.0,
-            urban_features=6,
-            terrain=terrain,
-        )
+        _terrain, route = _urban_round(cfg.seed)
         params = VehicleParams(DAF_CF85, build_engine_map(DAF_CF85))
         truck = FleetTruck("HW16 HAR", "Harsh Driver", drv, DAF_CF85)
         rng = np.random.default_rng([cfg.seed, 9])
