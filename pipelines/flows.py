@@ -25,6 +25,7 @@ from pipelines.jsonsafe import json_clean
 from pipelines.roadmap import RoadMap
 from pipelines.status import Missing, Reason, StepStatus
 from pipelines.trip.elevation import ElevationSource
+from pipelines.trip.wheel_speed import wheel_speed_scale
 from pipelines.tripdata import RawTrip
 from pipelines.tripsteps import (
     Elevation,
@@ -63,7 +64,7 @@ SEGMENT_COLUMNS = ("t_start_s", "t_end_s", "v_start", "v_end", "mean_accel_mps2"
 
 
 #: summary fields left out of the JSON form when ``None`` (they only exist when the step had something to say)
-_OPTIONAL_KEYS = frozenset({"elevation_error", "elevation_source", "eq22_samples", "bbox_deg"})
+_OPTIONAL_KEYS = frozenset({"elevation_error", "elevation_source", "eq22_samples", "bbox_deg", "wheel_speed_scale"})
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,8 @@ class TripSummary:
     speed_source, gear_changes (``None`` when gears were not identified), segment_count, junction_count, n_samples
     junction_method, junction_map : ``map`` (matched to the named map) or ``lateral_dynamics`` (no map)
     bbox_deg : [lat_min, lon_min, lat_max, lon_max] of the GPS fixes [deg] (absent without GPS)
+    wheel_speed_scale : GPS / wheel-speed ratio over steady driving (the tyre's scale error; estimated, absent
+        without both speeds; :mod:`pipelines.trip.wheel_speed`), applied to the harsh-event thresholds
     missing : result → {reason (a :class:`~pipelines.status.Reason` code), detail}
     """
 
@@ -140,6 +143,7 @@ class TripSummary:
     mass_regressor: str | None = None
     mass_segments: list[dict[str, Any]] = field(default_factory=list)
     bbox_deg: list[float] | None = None
+    wheel_speed_scale: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (the shape persisted as ``trip_results.summary``)."""
@@ -382,6 +386,11 @@ def _summary(
         fb_mass_ci_kg=_ci(fb) if fb is not None and math.isfinite(fb.mass_kg) else None,
         fms_mass_kg=dep.prior.mean_kg if dep is not None and dep.prior is not None else None,
         bbox_deg=track_bbox_deg(rs.channel("latitude"), rs.channel("longitude")),
+        wheel_speed_scale=(
+            wheel_speed_scale(rs.speed_raw_mps, rs.channel("gps_speed"), _grid_rate_hz(rs.t_s))
+            if rs.speed_source == "wheel_speed" and rs.has("gps_speed")
+            else None
+        ),
         mass_regressor=mass.regressor,
         mass_segments=[
             {
@@ -395,6 +404,10 @@ def _summary(
             if sg.i_end > sg.i_start
         ],
     )
+
+
+def _grid_rate_hz(t_s: FloatArray) -> float:
+    return float(1.0 / (t_s[1] - t_s[0])) if t_s.size > 1 and t_s[1] > t_s[0] else 20.0
 
 
 def _pto_engaged(state: FloatArray) -> FloatArray:

@@ -25,7 +25,9 @@ PEDAL_EDGES_PCT = np.arange(0.0, 102.0, 2.0)  # 0…100 %
 SPEED_BANDS_MPS = {"urban": (0.5, 50 / 3.6), "rural": (50 / 3.6, 80 / 3.6), "motorway": (80 / 3.6, 1e9)}
 HARSH_ACCEL_MPS2 = 1.5  # a > 1.5 m/s² for ≥ 0.5 s
 HARSH_BRAKE_MPS2 = -2.0  # a < −2 m/s² for ≥ 0.5 s
-#: a harsh event: the 20 Hz acceleration of the filtered wheel speed beyond its threshold for >= HARSH_MIN_S
+#: a harsh event: the 20 Hz acceleration of the filtered wheel speed (4th-order 1 Hz zero-phase Butterworth,
+#: §2.2.1), times the trip's GPS-calibrated wheel-speed scale (pipelines/trip/wheel_speed.py), beyond its
+#: threshold for >= HARSH_MIN_S
 HARSH_MIN_S = 0.5
 HIGH_PEDAL_PCT, HIGH_SPEED_MPS = 90.0, 20.0
 #: stationary engine-on time without a PTO signal is *working* (PTO / body equipment) rather than idling
@@ -138,6 +140,8 @@ def trip_aggregates(frame: pd.DataFrame, summary: SummaryLike, rate_hz: float = 
     valid = col(C.VALID, True).astype(bool) & np.isfinite(col(C.SPEED_MPS))
     v = col(C.SPEED_MPS)[valid]
     a = col(C.ACCEL_MPS2)[valid]
+    # harsh thresholds are absolute: judge the truck's acceleration, not the tyre's programmed radius
+    k_wheel = float(summary.get("wheel_speed_scale") or 1.0)
     pedal = col(C.PEDAL_PCT)[valid]
     cruise = np.nan_to_num(col(C.CRUISE, 0.0)[valid]).astype(bool)
     engine_on = np.nan_to_num(col(C.ENGINE_ON, 1.0)[valid]).astype(bool)
@@ -173,8 +177,8 @@ def trip_aggregates(frame: pd.DataFrame, summary: SummaryLike, rate_hz: float = 
         **_limit_parts(col(C.SPEED_LIMIT_MPS)[valid], col(C.SPEED_LIMIT_TAGGED, 0.0)[valid], v, moving, dt),
         "cruise_by_speed": _hist(v[moving & cruise], SPEED_EDGES_MPS),
         "cruise_by_accel": _hist(a[moving & cruise & np.isfinite(a)], ACCEL_EDGES_MPS2),
-        "harsh_accel": harsh_events(a, rate_hz, "accel"),
-        "harsh_brake": harsh_events(a, rate_hz, "brake"),
+        "harsh_accel": harsh_events(a * k_wheel, rate_hz, "accel"),
+        "harsh_brake": harsh_events(a * k_wheel, rate_hz, "brake"),
         "high_pedal_high_speed_s": float(np.count_nonzero((pedal > HIGH_PEDAL_PCT) & (v > HIGH_SPEED_MPS)) * dt),
         "band_m": {b: float(dist_step[(v >= lo) & (v < hi)].sum()) for b, (lo, hi) in SPEED_BANDS_MPS.items()},
         "band_fuel_l": {},

@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pipelines.trip.filtering import derivative, lowpass_runs
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
@@ -88,28 +90,40 @@ class HarshEvent:
     peak_mps2: float
 
 
-def acceleration(t_s: FloatArray, v_mps: FloatArray, smooth_s: float = 1.0) -> FloatArray:
-    """Longitudinal acceleration [m/s²] from a speed series: the speed is averaged over ``smooth_s`` (a
-    centred moving mean at the median sample rate, against wheel-tick and GPS jitter), then differentiated."""
+def acceleration(t_s: FloatArray, v_mps: FloatArray, rate_hz: float = 20.0, max_gap_s: float = 1.0) -> FloatArray:
+    """Longitudinal acceleration [m/s²] from a speed series, as the reports count harsh events: the speed is
+    put on a uniform ``rate_hz`` grid, low-passed by the pipeline's 4th-order 1 Hz zero-phase Butterworth
+    per gap-free run (§2.2.1; a gap is longer than ``max_gap_s``), differentiated, and read back at ``t_s``."""
     t, v = np.asarray(t_s, float), np.asarray(v_mps, float)
     if t.size < 3:
         return np.full(t.shape, np.nan)
-    dt = float(np.median(np.diff(t)))
-    k = max(1, round(smooth_s / dt)) if dt > 0 else 1
-    if k > 1:
-        kernel = np.ones(k) / k
-        pad = np.pad(v, (k // 2, k - 1 - k // 2), mode="edge")
-        v = np.convolve(pad, kernel, mode="valid")
-    return np.gradient(v, t)
+    ok = np.isfinite(t) & np.isfinite(v)
+    if np.count_nonzero(ok) < 3:
+        return np.full(t.shape, np.nan)
+    to, vo = t[ok], v[ok]
+    grid = np.arange(to[0], to[-1] + 0.5 / rate_hz, 1.0 / rate_hz)
+    j = np.clip(np.searchsorted(to, grid), 1, to.size - 1)
+    covered = (to[j] - to[j - 1]) <= max_gap_s  # no bridging of logger outages
+    vg = np.where(covered, np.interp(grid, to, vo), np.nan)
+    ag = derivative(lowpass_runs(vg, rate_hz=rate_hz), rate_hz)
+    out = np.full(t.shape, np.nan)
+    out[ok] = np.interp(to, grid, np.nan_to_num(ag))
+    return out
 
 
 def harsh_events(
-    t_s: FloatArray, v_mps: FloatArray, accel_mps2: float, brake_mps2: float, min_duration_s: float
+    t_s: FloatArray,
+    v_mps: FloatArray,
+    accel_mps2: float,
+    brake_mps2: float,
+    min_duration_s: float,
+    speed_scale: float = 1.0,
 ) -> list[HarshEvent]:
     """Harsh accelerations (``a > accel_mps2``) and brakings (``a < brake_mps2``, negative) lasting at least
-    ``min_duration_s``, in time order, with ``a`` from :func:`acceleration`."""
+    ``min_duration_s``, in time order, with ``a`` from :func:`acceleration` times ``speed_scale`` (the trip's
+    GPS-calibrated wheel-speed scale, pipelines/trip/wheel_speed.py, as the reports' counter)."""
     t = np.asarray(t_s, float)
-    a = acceleration(t, v_mps)
+    a = acceleration(t, v_mps) * speed_scale
     if t.size < 3:
         return []
     dt = float(np.median(np.diff(t)))

@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session
 
 from pipelines.tripdata import RawTrip, SignalSeries
 from service.ingest.blocks import decode_block
-from service.models import SampleBlock, Trip, Truck
+from service.models import SampleBlock, Trip, TripResult, Truck
 
 
 def list_trips(
@@ -43,6 +43,14 @@ def list_trips(
 
 def get_trip(session: Session, trip_id: int) -> Trip | None:
     return session.get(Trip, trip_id)
+
+
+def wheel_speed_scale(session: Session, trip_id: int) -> float | None:
+    """The trip's GPS-calibrated wheel-speed scale from its pipeline results (``None`` before processing or
+    without both speeds)."""
+    summary = session.scalar(select(TripResult.summary).where(TripResult.trip_id == trip_id))
+    k = summary.get("wheel_speed_scale") if isinstance(summary, dict) else None
+    return float(k) if isinstance(k, int | float) else None
 
 
 def read_samples(

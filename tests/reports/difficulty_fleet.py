@@ -124,13 +124,14 @@ class HarshTrip:
 
 @functools.cache
 def harsh_trips(cfg: HarshConfig) -> tuple[HarshTrip, ...]:
-    """The trips with the counter's events and the same event definition applied to the emulator's true
-    acceleration (averaged over 0.25 s, the wheel-speed filter's scale)."""
+    """The trips with the counter's events and the counter's own definition applied to the emulator's true
+    speed: on the trip's grid, low-passed by the pipeline's filter (4th-order 1 Hz zero-phase Butterworth,
+    §2.2.1) and differentiated — so truth and count differ only by what the logger does to the speed (the
+    tyre's scale error, CAN noise and resolution, resampling), not by a different smoothing."""
     import dataclasses
 
-    from scipy.ndimage import uniform_filter1d
-
     from pipelines.emulator.drivers import AGGRESSIVE
+    from pipelines.trip.filtering import derivative, lowpass_runs
 
     def build(store: object) -> list[HarshTrip]:
         drv = dataclasses.replace(
@@ -158,7 +159,9 @@ def harsh_trips(cfg: HarshConfig) -> tuple[HarshTrip, ...]:
             )
             res = run_trip(trip.raw, DAF_CF85, weighbridge_mass_kg=mass)
             agg = ra.trip_aggregates(res.frame, res.summary)
-            a = uniform_filter1d(trip.truth.samples["accel_mps2"].to_numpy(), 5, mode="nearest")
+            truth = trip.truth.samples
+            v_true = np.interp(res.frame["t_s"].to_numpy(), truth["t_s"].to_numpy(), truth["speed_mps"].to_numpy())
+            a = derivative(np.maximum(lowpass_runs(v_true, order=4, cutoff_hz=1.0, rate_hz=20.0), 0.0), 20.0)
             out.append(
                 HarshTrip(
                     float(agg["distance_m"]),

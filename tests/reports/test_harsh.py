@@ -4,8 +4,11 @@ difficulty_fleet.py:HarshConfig), 6 trips ≈ 72–80 km, ≈ 105 true harsh bra
 accelerations per seed.
 
 The truth applies the counter's own definition (pipelines/fleet/report_aggregates.py:harsh_events, a < −2
-m/s² or a > 1.5 m/s² for ≥ 0.5 s) to the emulator's true acceleration averaged over 0.25 s. The generator
-was set up on seed 1 and checked on seed 2 (README lists both).
+m/s² or a > 1.5 m/s² for ≥ 0.5 s, a the derivative of the 1 Hz Butterworth-filtered speed) to the emulator's
+true speed; the count judges the logged wheel speed times its GPS-calibrated scale (pipelines/trip/
+wheel_speed.py). The generator was set up on seed 1; the truth's definition and the calibration were chosen
+from the pipeline's filter and the tyre model, looked at on seeds 1–6 (README), and seeds 7 and 8 were first
+run in this test.
 """
 
 from __future__ import annotations
@@ -27,17 +30,18 @@ def test_harsh_events_definition():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2])
-def test_harsh_braking_counts_within_10_percent_of_truth(seed):
+@pytest.mark.parametrize("seed", [1, 2, 7, 8])
+def test_harsh_event_counts_within_10_percent_of_truth(seed):
     from tests.reports.difficulty_fleet import HarshConfig, harsh_trips
 
     trips = harsh_trips(HarshConfig(seed=seed))
-    counted = sum(t.harsh_brake for t in trips)
-    true = sum(t.true_brake for t in trips)
     km = sum(t.distance_m for t in trips) / 1000
+    brk, brk_true = sum(t.harsh_brake for t in trips), sum(t.true_brake for t in trips)
+    acc, acc_true = sum(t.harsh_accel for t in trips), sum(t.true_accel for t in trips)
     print(
-        f"seed {seed}: {km:.0f} km, harsh brakings {counted} vs {true} true ({100 * (counted / true - 1):+.1f} %); "
-        f"harsh accelerations {sum(t.harsh_accel for t in trips)} vs {sum(t.true_accel for t in trips)} true"
+        f"seed {seed}: {km:.0f} km, harsh brakings {brk} vs {brk_true} true ({100 * (brk / brk_true - 1):+.1f} %), "
+        f"harsh accelerations {acc} vs {acc_true} true ({100 * (acc / acc_true - 1):+.1f} %)"
     )
-    assert true >= 50  # the check has enough events
-    assert abs(counted - true) <= 0.10 * true
+    assert brk_true >= 50 and acc_true >= 50  # the check has enough events
+    assert abs(brk - brk_true) <= 0.10 * brk_true
+    assert abs(acc - acc_true) <= 0.10 * acc_true
