@@ -76,6 +76,20 @@ class Fleet(Base):
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
 
 
+class FleetRoadMap(Base):
+    """The OSM extract a fleet imported (``geofences import-osm``), kept whole so every worker and API replica
+    map-matches that fleet's trips, reads its OSM speed limits and draws its roads from the same file
+    (issues 15 and 16); replaced by the next import."""
+
+    __tablename__ = "fleet_road_maps"
+    fleet_id: Mapped[int] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))  # the file's name (its suffix tells osmium the format)
+    sha256: Mapped[str] = mapped_column(String(64))
+    n_bytes: Mapped[int] = mapped_column(Integer)
+    content: Mapped[bytes] = mapped_column(LargeBinary)
+    imported_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
 class Truck(Base):
     __tablename__ = "trucks"
     __table_args__ = (UniqueConstraint("fleet_id", "registration", name="uq_trucks_fleet_registration"),)

@@ -133,6 +133,11 @@ class ImportReport(PublicModel):
     skipped_existing: int
     trips_requeued: int = Field(default=0, description="processed trips queued to be matched (those passing near)")
     warning: str | None = Field(default=None, description="e.g. no trip of the fleet passes near these roundabouts")
+    road_map: str | None = Field(
+        default=None,
+        description="the extract kept as the fleet's road map (map-matched junctions, OSM speed limits, the "
+        "no-tiles roads of its trip pages, for trips processed from now on); None when too large to keep",
+    )
 
 
 class ProposeReport(PublicModel):

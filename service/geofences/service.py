@@ -43,6 +43,7 @@ from service.geofences.schemas import (
 )
 from service.models import Crossing, GeofenceRow, Trip
 from service.results import repository as results_repo
+from service.roadmaps.service import store_fleet_map
 
 PASS_ARRAYS = ("t_s", "distance_m", "speed_mps", "fuel_l", "traction_force_n")
 
@@ -115,6 +116,7 @@ def import_osm(session: Session, fleet_id: int, path: str) -> ImportReport:
         fences = gf.geofences_from_osm(path)
     except (gf.GeofenceError, RuntimeError, OSError) as exc:  # osmium raises RuntimeError for unreadable input
         raise Unprocessable(f"osm: {path!r} is not a readable OSM extract ({exc})") from None
+    road_map = store_fleet_map(session, fleet_id, path)
     existing = repo.fleet_keys(session, fleet_id)
     added = [g for g in fences if g.geofence_id not in existing]
     for g in added:
@@ -131,6 +133,7 @@ def import_osm(session: Session, fleet_id: int, path: str) -> ImportReport:
         skipped_existing=len(fences) - len(added),
         trips_requeued=requeued,
         warning=warning,
+        road_map=road_map,
     )
 
 

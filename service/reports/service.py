@@ -954,7 +954,7 @@ def speed_limit_source(g: Mapping[str, Any], limit_kmh: float) -> dict[str, Any]
         source = "configured"
         note = (
             f"configured limit {limit_kmh:g} km/h (setting report_speed_limit_kmh): no trip of the period was "
-            "matched to an imported OSM map (HAULWISE_OSM_PATH)"
+            "matched to an OSM map (the fleet's geofences import-osm, or HAULWISE_OSM_PATH)"
         )
     else:
         source = "osm_maxspeed" if share is not None and share >= 0.999 else "osm_maxspeed+configured"

@@ -37,12 +37,15 @@ from service.params import is_ascii_digits, parse_id
 from service.reports import rollup as report_rollup
 from service.results import repository as repo
 from service.results.schemas import JunctionEvent, StateShare, TripResultsPublic
+from service.roadmaps.service import road_map_path
 from service.settings import get_settings
 from service.trips.repository import get_trip, load_raw_trip
 from service.trips.service import authorised_trip
 
 log = logging.getLogger("haulwise.results")
-PIPELINE_VERSION = "3"  # 2: cruise/high-pedal band keys; 3: signal coverage, PTO/working time, assumed mass
+#: 2: cruise/high-pedal band keys; 3: signal coverage, PTO/working time, assumed mass; 4: harsh events on the
+#: GPS-calibrated wheel speed (summary.wheel_speed_scale)
+PIPELINE_VERSION = "4"
 JUNCTION_FIELDS = tuple(JunctionEvent.model_fields)
 
 
@@ -104,6 +107,7 @@ def process_trip(
         raw = load_raw_trip(session, trip)
         mass = trip.weighbridge_mass_kg
         uri = archive_path(settings.archive_dir, trip, truck.registration)
+        osm_path = road_map_path(session, trip.fleet_id, settings.osm_path)  # the fleet's import, else the setting
     if progress:
         progress(0.1)
     res = run_trip(
@@ -111,7 +115,7 @@ def process_trip(
         spec,
         elevation=elevation_source(settings.dem_path),
         weighbridge_mass_kg=mass,
-        road_map=road_map(settings.osm_path),
+        road_map=road_map(osm_path),
     )
     if progress:
         progress(0.8)

@@ -71,7 +71,8 @@ class MapSettings(PublicModel):
     attribution: str | None
     roads: list[RoadLine] = Field(
         default_factory=list,
-        description="without tiles: the roads of the fleet's OSM extract (HAULWISE_OSM_PATH) around the track",
+        description="without tiles: the roads around the track of the fleet's imported OSM extract "
+        "(geofences import-osm), else of the deployment's (HAULWISE_OSM_PATH)",
     )
 
 

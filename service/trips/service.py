@@ -23,6 +23,7 @@ from service.deps import User, check_fleet
 from service.errors import NotFound, Unprocessable, echo
 from service.models import Trip, TripStatus
 from service.params import check_period
+from service.roadmaps.service import road_map_path
 from service.trips import repository as repo
 from service.trips.schemas import (
     MapSettings,
@@ -223,10 +224,11 @@ def trip_track(
     if ws is not None and len(ws) and np.isfinite(ws.values).any():
         # the wire unit of wheel_speed is km/h, of gps_speed m/s (pipelines/signals.py)
         source, sp_t, sp_kmh = "wheel_speed", ws.t_s, ws.values
+        scale = repo.wheel_speed_scale(session, trip.id) or 1.0  # the reports' calibrated threshold
     elif gs is not None and len(gs) and np.isfinite(gs.values).any():
-        source, sp_t, sp_kmh = "gps_speed", gs.t_s, gs.values * 3.6
+        source, sp_t, sp_kmh, scale = "gps_speed", gs.t_s, gs.values * 3.6, 1.0
     else:
-        source, sp_t, sp_kmh = None, np.empty(0), np.empty(0)
+        source, sp_t, sp_kmh, scale = None, np.empty(0), np.empty(0), 1.0
     si = lttb(sp_t, sp_kmh, max_points)
     pedal = None
     pd = data.get("accel_pedal")
@@ -235,7 +237,7 @@ def trip_track(
         pedal = TrackSeries(t=_r(pd.t_s[pi], 2), v=_r(pd.values[pi], 1))
 
     events = []
-    for ev in harsh_events(sp_t, sp_kmh / 3.6, HARSH_ACCEL_MPS2, HARSH_BRAKE_MPS2, HARSH_MIN_DURATION_S):
+    for ev in harsh_events(sp_t, sp_kmh / 3.6, HARSH_ACCEL_MPS2, HARSH_BRAKE_MPS2, HARSH_MIN_DURATION_S, scale):
         has_gps = t_gps.size > 0 and t_gps[0] <= ev.t_peak_s <= t_gps[-1]
         events.append(
             TrackEvent(
@@ -278,6 +280,8 @@ def trip_track(
         map=MapSettings(
             tile_url=tile_url or None,
             attribution=attribution if tile_url else None,
-            roads=[RoadLine(**r) for r in _fallback_roads(osm_path, lat, lon)] if not tile_url else [],
+            roads=[RoadLine(**r) for r in _fallback_roads(road_map_path(session, trip.fleet_id, osm_path), lat, lon)]
+            if not tile_url
+            else [],
         ),
     )

@@ -1,0 +1,1 @@
+"""The OSM extract each fleet imported: stored in the database, materialised once per process for osmium."""
