@@ -15,6 +15,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
+from zoneinfo import ZoneInfo
 
 import numpy as np
 
@@ -49,15 +50,20 @@ def with_band_tonne_km(agg: Mapping[str, Any], include_assumed_mass: bool = Fals
     return out
 
 
-def week_of(start_s: float) -> str:
-    """Monday (UTC) of the week a trip starting at ``start_s`` belongs to, ISO date."""
-    d = dt.datetime.fromtimestamp(start_s, dt.UTC).date()
+def local_date(t_s: float, time_zone: str = "UTC") -> dt.date:
+    """The calendar date of epoch ``t_s`` in the IANA ``time_zone`` (the fleet's: its report days and weeks)."""
+    return dt.datetime.fromtimestamp(t_s, ZoneInfo(time_zone)).date()
+
+
+def week_of(start_s: float, time_zone: str = "UTC") -> str:
+    """Monday (local to ``time_zone``) of the week a trip starting at ``start_s`` belongs to, ISO date."""
+    d = local_date(start_s, time_zone)
     return (d - dt.timedelta(days=d.weekday())).isoformat()
 
 
-def day_of(start_s: float) -> str:
-    """UTC day of ``start_s``, ISO date."""
-    return dt.datetime.fromtimestamp(start_s, dt.UTC).date().isoformat()
+def day_of(start_s: float, time_zone: str = "UTC") -> str:
+    """The day (local to ``time_zone``) of ``start_s``, ISO date."""
+    return local_date(start_s, time_zone).isoformat()
 
 
 @dataclass
@@ -190,8 +196,10 @@ def trip_part(
     start_s: float,
     aggregates: Mapping[str, Any],
     include_assumed_mass: bool = False,
+    time_zone: str = "UTC",
 ) -> Part:
-    """The part of one processed trip (a trip without samples counts in ``n_rows`` only)."""
+    """The part of one processed trip (a trip without samples counts in ``n_rows`` only); its fuel-trend week
+    is the local week of ``time_zone``."""
     g = with_band_tonne_km(aggregates or {}, include_assumed_mass)
     p = Part(
         driver_id,
@@ -209,7 +217,7 @@ def trip_part(
         p.masses = [float(g["mass_kg"])]
     fuel = g.get("fuel_used_l")
     p.weeks = {
-        week_of(start_s): [
+        week_of(start_s, time_zone): [
             _f(g.get("distance_m")),
             _f(fuel),
             1.0,

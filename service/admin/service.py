@@ -15,7 +15,6 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from pipelines.fleet.report_rollup import day_of
 from pipelines.truck import DAF_CF85, TruckSpec
 from service import auth
 from service.admin import repository as repo
@@ -113,9 +112,14 @@ def create_fleet(session: Session, name: str, time_zone: str | None = None) -> F
 def set_fleet_time_zone(
     session: Session, fleet_ref: str | int, time_zone: str | None, *, scope: int | None = None
 ) -> FleetPublic:
-    """Set (``None``: clear) the fleet's time zone."""
+    """Set (``None``: clear) the fleet's time zone; the report rollup is rebuilt on the new zone's days (in the
+    same transaction, so reports never mix two zones' days)."""
     f = fleet(session, fleet_ref, scope)
+    old = f.time_zone
     f.time_zone = check_time_zone(time_zone)
+    if f.time_zone != old:
+        session.flush()
+        report_rollup.rebuild(session, f.id)
     session.commit()
     return FleetPublic(id=f.id, name=f.name, time_zone=f.time_zone)
 
@@ -170,8 +174,8 @@ def assign_driver(
     for trip in trips:
         trip.driver_id = dr.id
     if touched:  # the report rollup follows the re-attribution (each driver-day and month once)
-        days = [(day_of(start_s), d) for _f, start_s, old in touched for d in (old, dr.id)]
-        report_rollup.refresh(session, tr.fleet_id, days)
+        starts = [(start_s, d) for _f, start_s, old in touched for d in (old, dr.id)]
+        report_rollup.refresh(session, tr.fleet_id, starts)
     session.commit()
     return AssignmentPublic(id=row.id, truck_id=tr.id, driver_id=dr.id, valid_from_s=t0, trips_updated=len(trips))
 

@@ -41,7 +41,6 @@ from starlette.concurrency import run_in_threadpool
 
 from pipelines.can.dbc import dbc_version
 from pipelines.can.frames import concat_frames
-from pipelines.fleet.report_rollup import day_of
 from service import auth, deps, jobs
 from service.errors import Conflict, Forbidden, HaulwiseError, Overloaded, Unauthorized
 from service.ingest import repository as repo
@@ -551,7 +550,7 @@ def _write_plan(
         cancel_pipelines(session, gone)
         repo.delete_trips(conn, gone)
         # the report rollup drops the deleted trips' results (each driver-day recomputed from what is left)
-        report_rollup.refresh(session, fleet_id, [(day_of(win.trips[t].start_s), win.trips[t].driver_id) for t in gone])
+        report_rollup.refresh(session, fleet_id, [(win.trips[t].start_s, win.trips[t].driver_id) for t in gone])
     for day in sorted(days):
         trips = repo.trips_of_day(conn, truck_id, day)
         for (tid, code), want in zip(trips, day_codes(day, len(trips)), strict=True):

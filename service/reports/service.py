@@ -101,9 +101,8 @@ class FleetPeriod:
         return hit
 
 
-def _week(start_s: float) -> str:
-    d = dt.datetime.fromtimestamp(start_s, dt.UTC).date()
-    return (d - dt.timedelta(days=d.weekday())).isoformat()
+def _week(start_s: float, time_zone: str = "UTC") -> str:
+    return rr.week_of(start_s, time_zone)
 
 
 def _week_table(d: Mapping[str, list[float]]) -> list[dict[str, Any]]:
@@ -134,14 +133,16 @@ def build_fleet_period(
     from_s: float | None,
     to_s: float | None,
     include_assumed_mass: bool = False,
+    time_zone: str = "UTC",
 ) -> FleetPeriod:
-    """Merge the period's trip aggregates per driver, per truck, in total and per week (fuel trend)."""
+    """Merge the period's trip aggregates per driver, per truck, in total and per week of the fleet's
+    ``time_zone`` (fuel trend)."""
     aggs = [with_band_tonne_km(r.aggregates, include_assumed_mass) for r in rows]
     weeks: dict[int | None, dict[str, list[float]]] = {}
     for r, g in zip(rows, aggs, strict=True):
         if g.get("n_samples"):
             for who in {None, r.driver_id}:
-                w = weeks.setdefault(who, {}).setdefault(_week(r.start_s), [0.0, 0.0, 0.0, 0.0, 0.0])
+                w = weeks.setdefault(who, {}).setdefault(_week(r.start_s, time_zone), [0.0, 0.0, 0.0, 0.0, 0.0])
                 w[0] += _f(g.get("distance_m"))
                 w[1] += _f(g.get("fuel_used_l"))
                 w[2] += 1
@@ -243,6 +244,7 @@ def fleet_period(
     (:func:`repository.report_version`: raised by database triggers on every change of a trip result or
     of a processed trip's driver, start or fleet); ``version``: that version, already read in this
     request (:func:`repository.report_stamps`)."""
+    tz = fleet_time_zone(session, fleet_id)  # the fleet's days and weeks (read with the stamps when warm)
     key = (
         fleet_id,
         from_s,
@@ -250,17 +252,18 @@ def fleet_period(
         include_assumed_mass,
         session.get_bind().engine.url.render_as_string(),
         repo.report_version(session, fleet_id) if version is LOOKUP else version,
+        tz,
     )
     hit = PERIOD_CACHE.get(key)
     if hit is not None:
         return hit
     drivers, trucks = dict(repo.fleet_drivers(session, fleet_id)), dict(repo.fleet_trucks(session, fleet_id))
-    parts = rollup.period_parts(session, fleet_id, from_s, to_s, include_assumed_mass)
+    parts = rollup.period_parts(session, fleet_id, from_s, to_s, include_assumed_mass, tz)
     if parts is not None:
         fp = fleet_period_from_parts(fleet_id, parts, drivers, trucks, from_s, to_s)
     else:
         rows = repo.period_rows(session, fleet_id, from_s, to_s)
-        fp = build_fleet_period(fleet_id, rows, drivers, trucks, from_s, to_s, include_assumed_mass)
+        fp = build_fleet_period(fleet_id, rows, drivers, trucks, from_s, to_s, include_assumed_mass, tz)
     PERIOD_CACHE.put(key, fp)
     return fp
 

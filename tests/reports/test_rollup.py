@@ -234,3 +234,57 @@ def test_rebuild_rollup_command(engine: Engine, env_settings: Any, capsys: Any) 
     assert main(["reports", "rebuild-rollup", "--fleet", str(fleet.fleet_id)]) == 0
     assert f"fleet {fleet.fleet_id}: {n_before} rollup rows" in capsys.readouterr().out
     assert main(["reports", "rebuild-rollup", "--fleet", "999999"]) == 2
+
+
+LA = "America/Los_Angeles"  # UTC−8, UTC−7 from 2025-03-09 (a 23-hour day inside the spread)
+
+
+def _local(y: int, m: int, d: int, h: float = 0.0) -> float:
+    from zoneinfo import ZoneInfo
+
+    return dt.datetime(y, m, d, tzinfo=ZoneInfo(LA)).timestamp() + h * 3600
+
+
+def test_rollup_days_and_weeks_are_the_fleets_local_ones(engine: Engine, monkeypatch: Any) -> None:
+    """Issue 15 item 4: a fleet in Los Angeles reads its report days, weeks and months in its local time. Setting
+    the zone rebuilds the rollup on local days (the trips at 05:00 UTC start at 21:00 or 22:00 the day before
+    there); reports of local months, a local week across the daylight-saving change and an
+    unaligned period are read from it and equal the trips' reports, whose weekly rows are local Mondays."""
+    from pipelines.fleet import report_rollup as rr
+    from service.admin import service as adm
+
+    trips = emulated_fleet()
+    fleet = load_spread(engine, trips)
+    with session_scope(engine) as s:
+        adm.set_fleet_time_zone(s, fleet.fleet_id, LA)
+    with session_scope(engine) as s:
+        starts = [t.start_s for t in s.scalars(select(Trip).where(Trip.fleet_id == fleet.fleet_id))]
+        days = set(
+            s.scalars(
+                select(ReportRollup.day).where(ReportRollup.fleet_id == fleet.fleet_id, ReportRollup.span == "day")
+            )
+        )
+    assert days == {rr.day_of(t, LA) for t in starts} != {rr.day_of(t) for t in starts}
+
+    periods = {
+        "local february": (_local(2025, 2, 1), _local(2025, 3, 1)),
+        "local march (23-hour day inside)": (_local(2025, 3, 1), _local(2025, 4, 1)),
+        "local week across the change": (_local(2025, 3, 3), _local(2025, 3, 10)),
+        "unaligned": (_local(2025, 1, 10, 7.0), _local(2025, 3, 20, 13.5)),
+    }
+    for name, (f, t) in periods.items():
+        with session_scope(engine) as s:
+            assert rollup.period_parts(s, fleet.fleet_id, f, t, False, LA) is not None, name
+        fast, slow = both_ways_tz(engine, fleet, (f, t), monkeypatch)
+        assert_same(slow, fast, name)
+        weeks = {w["week"] for w in fast["fleet"]["weekly"]}
+        assert weeks == {rr.week_of(x, LA) for x in starts if f <= x < t}, name
+        assert all(dt.date.fromisoformat(w).weekday() == 0 for w in weeks)
+
+
+def both_ways_tz(engine: Engine, fleet: LoadedFleet, period: tuple[float, float], monkeypatch: Any) -> tuple[Any, Any]:
+    fast = reports(engine, fleet, period, False)
+    monkeypatch.setenv("HAULWISE_REPORT_ROLLUP", "0")
+    slow = reports(engine, fleet, period, False)
+    monkeypatch.delenv("HAULWISE_REPORT_ROLLUP")
+    return fast, slow
