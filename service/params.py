@@ -18,7 +18,9 @@ from __future__ import annotations
 import datetime as dt
 import math
 import unicodedata
+from collections.abc import Callable
 from typing import Annotated, Any
+from zoneinfo import ZoneInfo
 
 from pydantic import AfterValidator, Field
 
@@ -135,8 +137,10 @@ def parse_ids(value: str | None, field: str) -> list[int] | None:
     return [parse_id(p, f"query parameter '{field}'") for p in parts]
 
 
-def parse_time(value: str | float | None, name: str) -> float | None:
-    """Epoch seconds or ISO 8601 date/time (UTC if no offset) → epoch seconds; 422 naming ``name``.
+def parse_time(value: str | float | None, name: str, local_zone: Callable[[], str] | None = None) -> float | None:
+    """Epoch seconds or ISO 8601 date/time → epoch seconds; 422 naming ``name``. A date or time without an
+    offset is in the zone ``local_zone()`` names (the reports: the fleet's, so ``2025-03-01`` is its local
+    midnight), else UTC.
 
     Times must be finite and within 1970-01-01 … 9999-12-31 (``nan``, ``inf`` and ``1e300`` are refused:
     they would break ISO formatting and the period arithmetic downstream).
@@ -161,7 +165,7 @@ def parse_time(value: str | float | None, name: str) -> float | None:
                     details=[{"parameter": name, "reason": "expected epoch seconds or ISO 8601"}],
                 ) from None
             if d.tzinfo is None:
-                d = d.replace(tzinfo=dt.UTC)
+                d = d.replace(tzinfo=ZoneInfo(local_zone()) if local_zone is not None else dt.UTC)
             t = d.timestamp()
     if not (math.isfinite(t) and 0.0 <= t <= MAX_EPOCH_S):
         raise Unprocessable(

@@ -21,8 +21,17 @@ from service.tables import XLSX_MEDIA_TYPE
 
 router = APIRouter(tags=["reports"])
 
-From = Annotated[str | None, Query(alias="from", description="period start, epoch s or ISO 8601 (inclusive)")]
-To = Annotated[str | None, Query(description="period end, epoch s or ISO 8601 (exclusive)")]
+From = Annotated[
+    str | None,
+    Query(
+        alias="from",
+        description="period start, epoch s or ISO 8601 (inclusive; without an offset: the fleet's local time)",
+    ),
+]
+To = Annotated[
+    str | None,
+    Query(description="period end, epoch s or ISO 8601 (exclusive; without an offset: the fleet's local time)"),
+]
 Format = Annotated[
     Literal["json", "csv", "xlsx"],
     Query(
@@ -87,7 +96,8 @@ def _report(
     compare_to: int | None = None,
     include_assumed_mass: bool = False,
 ) -> Any:
-    from_s, to_s = parse_time(from_, "from"), parse_time(to, "to")
+    zone = svc.caller_zone(session, user)
+    from_s, to_s = parse_time(from_, "from", zone), parse_time(to, "to", zone)
     if fmt in ("csv", "xlsx"):
         body, media = svc.report_export(session, user, kind, subject_id, from_s, to_s, fmt, include_assumed_mass)
         return _download(body, media, f"{kind}-{subject_id}-report", fmt)
@@ -185,7 +195,8 @@ def fleet_ranking(
     work, from the fleet's fuel per tonne-km in each speed band); raw L/100 km, L/100 t·km, mean mass and
     speed-band shares alongside, and how comparable the drivers' work was. ``format=csv|xlsx``: one row
     per driver."""
-    from_s, to_s = parse_time(from_, "from"), parse_time(to, "to")
+    zone = svc.caller_zone(session, user)
+    from_s, to_s = parse_time(from_, "from", zone), parse_time(to, "to", zone)
     if format in ("csv", "xlsx"):
         from service.tables import export
 
@@ -212,7 +223,8 @@ def driver_chart(
 ) -> Response:
     """`name`: state_a (Fig 2-31), state_b (2-32), speed_pdf (2-33), accel_pdf (2-34), pedal_pdf (2-35),
     speed_pedal (2-36), cruise_speed (2-37), cruise_accel (2-38), mass_pdf (2-30), fuel_trend."""
-    body = svc.chart(session, user, driver_id, name, fmt, parse_time(from_, "from"), parse_time(to, "to"))
+    zone = svc.caller_zone(session, user)
+    body = svc.chart(session, user, driver_id, name, fmt, parse_time(from_, "from", zone), parse_time(to, "to", zone))
     return Response(body, media_type="image/png" if fmt == "png" else "image/svg+xml")
 
 

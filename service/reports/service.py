@@ -1173,6 +1173,19 @@ def _local_period(from_s: float | None, to_s: float | None, time_zone: str | Non
 _FLEET_TZ = "haulwise.fleet_time_zone"
 
 
+def caller_zone(session: Session, user: User) -> Callable[[], str]:
+    """The caller's fleet's time zone, looked up only when called (a period given with no offset is read in
+    it: ``2025-03-01`` is the fleet's local midnight); the setting ``trip_timezone`` for a caller of no fleet."""
+    from service.settings import get_settings
+
+    def zone() -> str:
+        if user.fleet_id is None:
+            return get_settings().trip_timezone
+        return fleet_time_zone(session, user.fleet_id)
+
+    return zone
+
+
 def fleet_time_zone(session: Session, fleet_id: int) -> str:
     """The fleet's time zone (the setting ``trip_timezone`` when it has none); read with the report stamps
     where :func:`_authorised_stamps` ran in this session, else from the fleet row."""

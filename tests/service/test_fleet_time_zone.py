@@ -71,3 +71,33 @@ def test_cli_sets_the_fleet_time_zone(engine, env_settings, capsys):
     assert "not an IANA time zone" in capsys.readouterr().err
     assert main(["admin", "set-time-zone", str(f.fleet_id), "-", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["time_zone"] is None
+
+
+def test_a_period_without_an_offset_is_the_fleets_local_time(client, fleet, app):
+    """A manager's dates (the dashboard sends ``from=2016-09-05``) are the fleet's local midnights in the
+    reports, the ranking and the charts; an offset or epoch seconds are taken as given."""
+    import datetime as dt
+    from zoneinfo import ZoneInfo
+
+    raw, _, _ = planted_harsh_trip(T0)
+    post_trips(client, fleet.device_key, [raw])
+    h = fleet.h(fleet.manager)
+    client.patch(f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": "Asia/Tokyo"}, headers=fleet.h(fleet.admin))
+    tokyo = ZoneInfo("Asia/Tokyo")
+    want_from = dt.datetime(2016, 9, 5, tzinfo=tokyo).timestamp()
+    want_to = dt.datetime(2016, 9, 6, 12, 30, tzinfo=tokyo).timestamp()
+    local = {"from": "2016-09-05", "to": "2016-09-06T12:30"}
+    for url in (f"/v1/fleets/{fleet.fleet_id}/report", f"/v1/drivers/{fleet.driver_id}/report"):
+        p = client.get(url, params=local, headers=h).json()["period"]
+        assert (p["from_s"], p["to_s"]) == (want_from, want_to) and p["from_local"].startswith(
+            "2016-09-05T00:00:00+09:00"
+        )
+    p = client.get(f"/v1/fleets/{fleet.fleet_id}/ranking", params=local, headers=h).json()["period"]
+    assert (p["from_s"], p["to_s"]) == (want_from, want_to)
+    given = {"from": "2016-09-05T00:00:00+00:00", "to": str(int(T0 + 86400))}
+    p = client.get(f"/v1/fleets/{fleet.fleet_id}/report", params=given, headers=h).json()["period"]
+    assert (p["from_s"], p["to_s"]) == (dt.datetime(2016, 9, 5, tzinfo=dt.UTC).timestamp(), float(int(T0 + 86400)))
+    chart = client.get(f"/v1/drivers/{fleet.driver_id}/charts/speed_pdf.svg", params=local, headers=h)
+    assert chart.status_code == 200
+    bad = client.get(f"/v1/fleets/{fleet.fleet_id}/report", params={"from": "2016-13-01"}, headers=h)
+    assert bad.status_code == 422 and "'from'" in bad.text
