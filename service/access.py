@@ -130,6 +130,7 @@ POLICY: Mapping[tuple[str, str], AccessRule] = {
     ("GET", "/v1/trips/{trip_id}"): _readers("object", "one trip"),
     ("GET", "/v1/trips/{trip_id}/samples"): _readers("object", "raw samples of a trip"),
     ("GET", "/v1/trips/{trip_id}/track"): _readers("object", "a trip downsampled for display (trip page)"),
+    ("GET", "/v1/trips/{trip_id}/roads"): _readers("object", "the fleet map's roads around a trip (trip map fallback)"),
     ("GET", "/v1/trips/{trip_id}/results"): _readers("object", "pipeline results of a trip"),
     ("GET", "/v1/drivers/{driver_id}/report"): _readers("object", "driver report"),
     ("GET", "/v1/trucks/{truck_id}/report"): _readers("object", "truck report"),

@@ -13,7 +13,7 @@ from service.params import Id, Offset, Ref, parse_time
 from service.schemas import also_as
 from service.tables import XLSX_MEDIA_TYPE, export
 from service.trips import service as svc
-from service.trips.schemas import SamplesPublic, TrackPublic, TripPublic
+from service.trips.schemas import SamplesPublic, TrackPublic, TripPublic, TripRoadsPublic
 
 router = APIRouter(prefix="/v1/trips", tags=["trips"])
 
@@ -96,6 +96,16 @@ def get_samples(
             headers={"Content-Disposition": f'attachment; filename="trip-{trip_id}.csv"'},
         )
     return svc.trip_samples(session, user, trip_id, signals, from_s, to_s)
+
+
+@router.get(
+    "/{trip_id}/roads",
+    response_model=TripRoadsPublic,
+    summary="The roads of the fleet's OSM extract around the trip's track (the trip map's fallback when its "
+    "basemap tiles fail to load)",
+)
+def get_roads(trip_id: Id, request: Request, session: SessionDep, user: Reader) -> TripRoadsPublic:
+    return svc.trip_roads(session, user, trip_id, request.app.state.settings.osm_path)
 
 
 @router.get(

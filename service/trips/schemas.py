@@ -76,6 +76,15 @@ class MapSettings(PublicModel):
     )
 
 
+class TripRoadsPublic(PublicModel):
+    """The roads around a trip's track from its fleet's OSM extract: what the trip map draws when its basemap
+    tiles cannot be loaded."""
+
+    trip_id: int
+    road_map: str | None = Field(description="the extract's file name; null: the fleet and the service have none")
+    roads: list[RoadLine]
+
+
 class TrackPublic(PublicModel):
     """A trip downsampled for display: the GPS track, speed and pedal by LTTB, harsh events located on the
     track, who drove which truck and the local start/end times (the dashboard's trip page)."""

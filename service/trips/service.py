@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import datetime as dt
 import io
+from pathlib import Path
 from typing import Any, Literal
 from zoneinfo import ZoneInfo
 
@@ -35,6 +36,7 @@ from service.trips.schemas import (
     TrackPublic,
     TrackSeries,
     TripPublic,
+    TripRoadsPublic,
 )
 
 
@@ -188,6 +190,22 @@ def _fallback_roads(osm_path: str | None, lat: np.ndarray, lon: np.ndarray) -> l
     except Exception:  # noqa: BLE001 - an unreadable extract only loses the background roads
         return []
     return roads_near(rm, lat, lon)
+
+
+def trip_roads(session: Session, user: User, trip_id: int, osm_path: str | None = None) -> TripRoadsPublic:
+    """The roads of the fleet's OSM extract (else the deployment's ``osm_path``) around the trip's GPS track,
+    as the trip map's fallback when its tiles fail to load."""
+    trip = authorised_trip(session, user, trip_id)
+    data = repo.read_samples(session, trip.id, ["latitude", "longitude"])
+    lat_s, lon_s = data.get("latitude"), data.get("longitude")
+    path = road_map_path(session, trip.fleet_id, osm_path)
+    if lat_s is None or lon_s is None or not len(lat_s) or not len(lon_s):
+        return TripRoadsPublic(trip_id=trip.id, road_map=Path(path).name if path else None, roads=[])
+    lon = np.interp(lat_s.t_s, lon_s.t_s, lon_s.values) if len(lon_s) != len(lat_s) else lon_s.values
+    roads = _fallback_roads(path, lat_s.values, lon)
+    return TripRoadsPublic(
+        trip_id=trip.id, road_map=Path(path).name if path else None, roads=[RoadLine(**r) for r in roads]
+    )
 
 
 def trip_track(

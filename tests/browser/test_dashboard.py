@@ -39,6 +39,11 @@ def _need_chromium() -> None:
         pytest.skip(f"Chromium not installed: {missing}")
 
 
+MONACO = str(Path(__file__).resolve().parents[2] / "pipelines" / "data" / "osm" / "monaco.osm.pbf")
+#: a tile server nobody listens on (the discard port): every tile fails to load
+TILES_DOWN = "http://127.0.0.1:9/{z}/{x}/{y}.png"
+
+
 @dataclass
 class Site:
     base: str
@@ -47,6 +52,7 @@ class Site:
     gps_driver_id: int = 0
     gps_trip_id: int = 0
     harsh_trip_id: int = 0
+    tiles_down_base: str = ""  # the same service with a basemap tile server that cannot be reached
 
     def api(self, path: str, **params: object) -> dict:
         r = httpx.get(
@@ -128,18 +134,25 @@ def site() -> Iterator[Site]:
         phone = RawTrip({k: v for k, v in phone_sim.raw.signals.items() if k in (*PHONE_SIGNALS, "ignition")}, meta)
         rep = LoggerClient(base, phone_key).send_all(packetize(phone, 10.0))
         assert rep.rejected == 0 and rep.gave_up == 0
-        planted, _, _ = planted_harsh_trip(1_472_000_000.0, 51.30, 0.60)
+        planted, _, _ = planted_harsh_trip(1_472_000_000.0, 43.735, 7.42)  # in Monaco: its extract's roads
         rep = LoggerClient(base, harsh_key).send_all(packetize(planted, 10.0))
         assert rep.rejected == 0 and rep.gave_up == 0
         Worker(engine, poll_s=0.05).run(once=True)
         get_settings.cache_clear()
-    site = Site(base, loaded, 0, gps_driver_id=gps_driver_id)
+    # the fleet imports Monaco's extract as its road map after processing (the other trips are elsewhere)
+    from service.roadmaps.service import store_fleet_map
+
+    with session_scope(engine) as s:
+        store_fleet_map(s, loaded.fleet_id, str(MONACO))
+    down = serve_in_thread(create_app(settings.model_copy(update={"map_tile_url": TILES_DOWN})))
+    site = Site(base, loaded, 0, gps_driver_id=gps_driver_id, tiles_down_base=down.__enter__())
     ingested = [t for t in site.api("/v1/trips", limit=1000) if t["n_packets"] > 0]
     assert len(ingested) == 3
     site.harsh_trip_id = next(t["id"] for t in ingested if t["driver_id"] == harsh_driver_id)
     site.ingested_trip_id = next(t["id"] for t in ingested if t["driver_id"] not in (gps_driver_id, harsh_driver_id))
     site.gps_trip_id = next(t["id"] for t in ingested if t["driver_id"] == gps_driver_id)
     yield site
+    down.__exit__(None, None, None)
     served.__exit__(None, None, None)
     engine.dispose()
     shutil.rmtree(tmp, ignore_errors=True)
@@ -343,7 +356,32 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     assert len(drv.find_elements(By.CSS_SELECTOR, "#map path.harsh_brake")) == len(PLANTED_BRAKES_S)
     assert len(drv.find_elements(By.CSS_SELECTOR, "#speed-plot line.harsh_brake")) == len(PLANTED_BRAKES_S)
     assert _kpis(drv)["harsh_brakes"] == str(len(PLANTED_BRAKES_S))
+    # no tiles: the planted trip (in Monaco) draws over the roads of the fleet's imported extract
+    n_roads = len(tr["map"]["roads"])
+    assert n_roads > 5 and drv.find_element(By.ID, "map").get_attribute("data-roads") == str(n_roads)
+    assert len(drv.find_elements(By.CSS_SELECTOR, "#map path.road")) == n_roads
+    assert "roads of the fleet's OSM extract" in drv.find_element(By.ID, "map-note").text
     _shot(drv, "trip-harsh")
+
+    # a configured tile server that cannot be reached: after the failed tiles the map fetches the fleet's roads
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    drv.get(site.tiles_down_base + "/dashboard")
+    drv.execute_script("sessionStorage.setItem('haulwise_token', arguments[0])", site.loaded.manager)
+    drv.get(site.tiles_down_base + f"/dashboard#/trip/{site.harsh_trip_id}")
+    drv.refresh()
+    _wait_view(drv, "trip")
+    assert drv.find_element(By.ID, "map").get_attribute("data-tiles") == "1"
+    WebDriverWait(drv, 30).until(lambda d: d.find_element(By.ID, "map").get_attribute("data-roads") is not None)
+    roads = site.api(f"/v1/trips/{site.harsh_trip_id}/roads")
+    assert roads["road_map"] == "monaco.osm.pbf" and len(roads["roads"]) == n_roads
+    assert drv.find_element(By.ID, "map").get_attribute("data-tiles-failed") == "1"
+    assert len(drv.find_elements(By.CSS_SELECTOR, "#map path.road")) == n_roads
+    assert drv.find_element(By.ID, "map-note").text.startswith("the basemap tiles could not be loaded")
+    assert drv.find_elements(By.CSS_SELECTOR, "#map path.track") and not drv.find_elements(
+        By.CSS_SELECTOR, "#map img.leaflet-tile-loaded"
+    )
+    _shot(drv, "trip-tiles-unreachable")  # the next page load is back on the first origin (its token kept)
 
     # the GPS-only phone trip: speed from GPS (never "no samples"), fuel and pedal not measured
     drv.get(site.base + f"/dashboard#/trip/{site.gps_trip_id}")

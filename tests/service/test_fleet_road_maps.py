@@ -63,6 +63,7 @@ def test_an_imported_extract_becomes_the_fleets_road_map(
     base = app.state.settings
     app.state.settings = base.model_copy(update={"map_tile_url": ""})
     assert client.get(f"/v1/trips/{tid}/track", headers=h).json()["map"]["roads"] == []  # no map anywhere yet
+    assert client.get(f"/v1/trips/{tid}/roads", headers=h).json() == {"trip_id": tid, "road_map": None, "roads": []}
 
     assert main(["geofences", "import-osm", str(MONACO), "--fleet", str(fleet.fleet_id), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
@@ -83,8 +84,11 @@ def test_an_imported_extract_becomes_the_fleets_road_map(
     roads = client.get(f"/v1/trips/{tid}/track", headers=h).json()["map"]["roads"]
     assert len(roads) > 5  # the fleet's map, though HAULWISE_OSM_PATH is unset
     app.state.settings = base
+    fallback = client.get(f"/v1/trips/{tid}/roads", headers=h).json()  # the map's fallback when tiles fail
+    assert fallback["road_map"] == "monaco.osm.pbf" and fallback["roads"] == roads
 
     other = make_fleet(engine, name="Other Haulage", registration="HW-99")
+    assert client.get(f"/v1/trips/{tid}/roads", headers=other.h(other.manager)).status_code == 404
     with session_scope(engine) as s:
         assert roadmaps.road_map_path(s, other.fleet_id, None) is None
         assert roadmaps.road_map_path(s, other.fleet_id, "/deployment.osm.pbf") == "/deployment.osm.pbf"

@@ -407,9 +407,22 @@ function seriesSvg(id, t, v, label, unit, marks = []) {
 const EVENT_LABEL = { harsh_brake: "harsh braking", harsh_accel: "harsh acceleration" };
 function localTime(iso) { return iso.slice(0, 16).replace("T", " "); }
 
-function leafletMap(track, junctions, harsh, geofences, tiles) {
-  /* the track on a basemap (Leaflet, vendored); without tiles the track, events and the fleet's imported
-   * roundabouts/geofences still draw on a plain background */
+function drawRoads(map, box, roads) {
+  /* the roads of the fleet's OSM extract, under everything else (the map without basemap tiles) */
+  const major = new Set(["motorway", "trunk", "primary", "motorway_link", "trunk_link"]);
+  for (const r of roads) {
+    L.polyline(r.lat.map((la, i) => [la, r.lon[i]]), { className: `road ${r.highway}`, color: "#8c959f",
+      weight: major.has(r.highway) ? 3 : 1.5, opacity: 0.8, interactive: false }).addTo(map).bringToBack();
+  }
+  box.dataset.roads = String(roads.length);
+}
+
+//: tile errors before any tile loaded after which the map falls back to the fleet's roads
+const TILE_ERRORS_FALLBACK = 3;
+
+function leafletMap(track, junctions, harsh, geofences, tiles, tripId) {
+  /* the track on a basemap (Leaflet, vendored); without tiles — switched off, or failing to load — the track,
+   * events and the fleet's imported roundabouts/geofences still draw, over the roads of its OSM extract */
   const box = el("div", { id: "map", class: "map", "data-tiles": tiles.tile_url ? "1" : "0" });
   const n = track.lat.length;
   box.dataset.points = String(n);
@@ -418,15 +431,27 @@ function leafletMap(track, junctions, harsh, geofences, tiles) {
     const pts = track.lat.map((la, i) => [la, track.lon[i]]);
     const map = L.map(box, { preferCanvas: false, attributionControl: Boolean(tiles.tile_url) });
     map.fitBounds(L.latLngBounds(pts), { padding: [20, 20] });  // a view before any layer is added
-    if (tiles.tile_url) L.tileLayer(tiles.tile_url, { maxZoom: 19, attribution: tiles.attribution || "" }).addTo(map);
-    else {  // no tiles: the roads of the fleet's OSM extract around the track, if the service has one
-      const major = new Set(["motorway", "trunk", "primary", "motorway_link", "trunk_link"]);
-      for (const r of tiles.roads || []) {
-        L.polyline(r.lat.map((la, i) => [la, r.lon[i]]), { className: `road ${r.highway}`, color: "#8c959f",
-          weight: major.has(r.highway) ? 3 : 1.5, opacity: 0.8, interactive: false }).addTo(map);
-      }
-      box.dataset.roads = String((tiles.roads || []).length);
-    }
+    if (tiles.tile_url) {
+      const layer = L.tileLayer(tiles.tile_url, { maxZoom: 19, attribution: tiles.attribution || "" }).addTo(map);
+      let loaded = 0, errors = 0, fellBack = false;
+      layer.on("tileload", () => { loaded += 1; });
+      layer.on("tileerror", async () => {  // an unreachable tile server: draw the fleet's roads instead
+        errors += 1;
+        if (fellBack || loaded || errors < TILE_ERRORS_FALLBACK) return;
+        fellBack = true;
+        box.dataset.tilesFailed = "1";
+        const note = document.getElementById("map-note");
+        try {
+          const doc = await json(`/v1/trips/${tripId}/roads`);
+          drawRoads(map, box, doc.roads);
+          if (note) note.textContent = "the basemap tiles could not be loaded: the track is drawn on "
+            + (doc.roads.length ? `the roads of the fleet's OSM extract (${doc.road_map})` : "a plain background");
+        } catch (err) {
+          box.dataset.roads = "0";
+          if (note) note.textContent = "the basemap tiles could not be loaded: " + String(err.message || err);
+        }
+      });
+    } else drawRoads(map, box, tiles.roads || []);  // no tiles: the fleet's roads, if there is an extract
     for (const g of geofences) {
       L.geoJSON(g.geojson, { style: { className: "geofence", color: "#8250df", weight: 3, opacity: 0.7 },
         pointToLayer: (_, ll) => L.circleMarker(ll, { radius: 2, className: "geofence" }) })
@@ -499,7 +524,7 @@ async function renderTrip(id) {
     kpi("harsh_accels", "harsh accelerations", nAccel, String(nAccel))));
   const srcLabel = { wheel_speed: "speed (wheel)", gps_speed: "speed (GPS)" }[tr.speed_source] || "speed";
   const marks = tr.harsh_events.map((h) => ({ t: h.t_s, cls: `harsh ${h.kind}`, title: EVENT_LABEL[h.kind] }));
-  const m = leafletMap(tr.track, res.junctions || [], tr.harsh_events, geofences, tr.map);
+  const m = leafletMap(tr.track, res.junctions || [], tr.harsh_events, geofences, tr.map, id);
   const haveLeaflet = typeof L !== "undefined";
   const mapBox = haveLeaflet ? m.box
     : mapSvg(tr.track.lat, tr.track.lon, res.junctions || []);
