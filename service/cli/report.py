@@ -76,10 +76,14 @@ def cmd_report(args: argparse.Namespace) -> int:
     from service.reports import service as svc
     from service.tables import export
 
-    from_s, to_s = check_period(parse_time(args.from_, "--from"), parse_time(args.to, "--to"), "--from", "--to")
+    check_period(parse_time(args.from_, "--from"), parse_time(args.to, "--to"), "--from", "--to")  # mistakes first
     with session_scope(get_engine(), write=False) as session:
         fid = fleet_of(session, args.fleet).id
         user = User(0, Role.ADMIN, fid)
+        zone = svc.caller_zone(session, user)  # a time without an offset is the fleet's local time, as in the API
+        from_s, to_s = check_period(
+            parse_time(args.from_, "--from", zone), parse_time(args.to, "--to", zone), "--from", "--to"
+        )
         kind: svc.SubjectKind = "driver" if args.driver else "truck" if args.truck else "fleet"
         sid = int(args.driver or args.truck or fid)
         if args.ranking:
@@ -116,8 +120,10 @@ def register(sub: Any) -> None:
     who.add_argument("--driver", type=db_id, help="driver id (default: the fleet report)")
     who.add_argument("--truck", type=db_id, help="truck id")
     who.add_argument("--ranking", action="store_true", help="the fleet's ranking instead of a report")
-    s.add_argument("--from", dest="from_", type=time_value, help="period start, epoch s or ISO 8601")
-    s.add_argument("--to", type=time_value, help="period end, epoch s or ISO 8601")
+    s.add_argument(
+        "--from", dest="from_", type=time_value, help="period start, epoch s or ISO 8601 (no offset: fleet local time)"
+    )
+    s.add_argument("--to", type=time_value, help="period end, epoch s or ISO 8601 (no offset: fleet local time)")
     s.add_argument("--sort", choices=["adjusted_fuel", "score"], default="adjusted_fuel")
     s.add_argument("--include-assumed-mass", action="store_true", help="include nominal masses (marked assumed)")
     s.add_argument("--format", choices=["text", "json", "csv", "xlsx"], default="text")

@@ -101,3 +101,34 @@ def test_a_period_without_an_offset_is_the_fleets_local_time(client, fleet, app)
     assert chart.status_code == 200
     bad = client.get(f"/v1/fleets/{fleet.fleet_id}/report", params={"from": "2016-13-01"}, headers=h)
     assert bad.status_code == 422 and "'from'" in bad.text
+
+
+def test_cli_report_reads_a_period_without_an_offset_in_the_fleets_time_zone(engine, env_settings, capsys):
+    import datetime as dt
+    import json
+    from zoneinfo import ZoneInfo
+
+    from service.cli import main
+
+    f = make_fleet(engine)
+    assert main(["admin", "set-time-zone", str(f.fleet_id), "America/Chicago", "--json"]) == 0
+    capsys.readouterr()
+    args = [
+        "report",
+        "--fleet",
+        str(f.fleet_id),
+        "--from",
+        "2016-09-05",
+        "--to",
+        "2016-09-06T06:00",
+        "--format",
+        "json",
+    ]
+    assert main(args) == 0
+    period = json.loads(capsys.readouterr().out)["period"]
+    chicago = ZoneInfo("America/Chicago")
+    assert period["from_s"] == dt.datetime(2016, 9, 5, tzinfo=chicago).timestamp()
+    assert period["to_s"] == dt.datetime(2016, 9, 6, 6, tzinfo=chicago).timestamp()
+    assert main([*args[:3], "--from", "2016-09-05T00:00Z", "--to", "1473120000", "--format", "json"]) == 0
+    period = json.loads(capsys.readouterr().out)["period"]
+    assert (period["from_s"], period["to_s"]) == (dt.datetime(2016, 9, 5, tzinfo=dt.UTC).timestamp(), 1473120000.0)
