@@ -43,7 +43,7 @@ from service.geofences.schemas import (
 )
 from service.models import Crossing, GeofenceRow, Trip
 from service.results import repository as results_repo
-from service.roadmaps.service import store_fleet_map
+from service.roadmaps import service as roadmaps
 
 PASS_ARRAYS = ("t_s", "distance_m", "speed_mps", "fuel_l", "traction_force_n")
 
@@ -116,7 +116,7 @@ def import_osm(session: Session, fleet_id: int, path: str) -> ImportReport:
         fences = gf.geofences_from_osm(path)
     except (gf.GeofenceError, RuntimeError, OSError) as exc:  # osmium raises RuntimeError for unreadable input
         raise Unprocessable(f"osm: {path!r} is not a readable OSM extract ({exc})") from None
-    road_map = store_fleet_map(session, fleet_id, path)
+    road_map = roadmaps.store_fleet_map(session, fleet_id, path)
     existing = repo.fleet_keys(session, fleet_id)
     added = [g for g in fences if g.geofence_id not in existing]
     for g in added:
@@ -126,6 +126,9 @@ def import_osm(session: Session, fleet_id: int, path: str) -> ImportReport:
     if added:
         requeued = requeue_fleet_trips(session, fleet_id, added)
         warning = far_from_fleet_warning(session, fleet_id, added)
+    if road_map is None:
+        big = f"{path!r} is larger than {roadmaps.MAX_MAP_BYTES / 2**20:g} MiB: not kept as the fleet's road map"
+        warning = f"{warning}; {big}" if warning else big
     session.commit()
     return ImportReport(
         found=len(fences),

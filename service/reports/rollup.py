@@ -29,7 +29,6 @@ from pipelines.fleet import report_rollup as rr
 from service.models import ReportRollup
 from service.reports import repository as repo
 
-DAY_S = 86400.0
 VARIANTS = (False, True)
 
 

@@ -101,10 +101,6 @@ class FleetPeriod:
         return hit
 
 
-def _week(start_s: float, time_zone: str = "UTC") -> str:
-    return rr.week_of(start_s, time_zone)
-
-
 def _week_table(d: Mapping[str, list[float]]) -> list[dict[str, Any]]:
     """The weekly fuel-trend rows of week → [distance m, fuel L, trips, distance with fuel m, trips with fuel]."""
     return [
@@ -142,7 +138,7 @@ def build_fleet_period(
     for r, g in zip(rows, aggs, strict=True):
         if g.get("n_samples"):
             for who in {None, r.driver_id}:
-                w = weeks.setdefault(who, {}).setdefault(_week(r.start_s, time_zone), [0.0, 0.0, 0.0, 0.0, 0.0])
+                w = weeks.setdefault(who, {}).setdefault(rr.week_of(r.start_s, time_zone), [0.0, 0.0, 0.0, 0.0, 0.0])
                 w[0] += _f(g.get("distance_m"))
                 w[1] += _f(g.get("fuel_used_l"))
                 w[2] += 1

@@ -109,3 +109,20 @@ def test_a_new_import_replaces_the_map_and_the_cache_is_by_content(engine, env_s
         second = roadmaps.fleet_map_path(s, fleet.fleet_id)
         assert second is not None and Path(second).read_bytes() == LIECHTENSTEIN.read_bytes()
         assert Path(second).parent != Path(first).parent  # content-addressed
+
+
+def test_an_extract_too_large_to_keep_is_named_and_the_earlier_map_stays(
+    engine, env_settings, fleet, map_cache, monkeypatch, capsys
+):
+    from service.cli import main
+
+    with session_scope(engine) as s:
+        roadmaps.store_fleet_map(s, fleet.fleet_id, str(MONACO))
+    monkeypatch.setattr(roadmaps, "MAX_MAP_BYTES", LIECHTENSTEIN.stat().st_size - 1)
+    assert main(["geofences", "import-osm", str(LIECHTENSTEIN), "--fleet", str(fleet.fleet_id), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["road_map"] is None and "not kept as the fleet's road map" in rep["warning"]
+    assert str(LIECHTENSTEIN) in rep["warning"]
+    with session_scope(engine) as s:
+        kept = roadmaps.fleet_map_path(s, fleet.fleet_id)
+        assert kept is not None and Path(kept).name == "monaco.osm.pbf"
