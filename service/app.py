@@ -13,7 +13,7 @@ from pydantic import ValidationError
 from sqlalchemy.exc import DataError, DBAPIError, OperationalError
 from starlette.requests import ClientDisconnect
 
-from service.db import make_engine, ping, session_factory, writer
+from service.db import make_engine, ping, read_session_factory, session_factory, writer
 from service.errors import HaulwiseError, error_document, validation_document
 from service.observability import LATENCY, REJECTS, REQUESTS, metrics_payload
 from service.schemas import Health, Migrations, Readiness, file_response
@@ -130,11 +130,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.engine = engine
-    app.state.sessions = session_factory(engine)  # request sessions: deferred (read) transactions
+    app.state.sessions = read_session_factory(engine)  # read requests: deferred (SQLite), autocommit (PostgreSQL)
     app.state.write_sessions = session_factory(writer(engine))  # ingest: takes SQLite's write lock up front
     from service.ingest.service import IngestGateway
 
     app.state.ingest = IngestGateway(settings, engine, app.state.write_sessions, app.state.sessions)
+    app.state.pg = app.state.ingest.pg  # PostgreSQL: the async autocommit pool (token lookups too); else None
 
     @app.exception_handler(HaulwiseError)
     async def _haulwise_error(_req: Request, exc: HaulwiseError) -> JSONResponse:

@@ -11,6 +11,7 @@ fine for one machine, while PostgreSQL serves any number of API replicas and wor
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
@@ -19,8 +20,8 @@ from typing import Any
 
 from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
-from sqlalchemy.exc import OperationalError, SQLAlchemyError
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.exc import DisconnectionError, OperationalError, SQLAlchemyError
+from sqlalchemy.orm import ORMExecuteState, Session, sessionmaker
 
 from service.errors import HaulwiseError
 
@@ -64,7 +65,38 @@ def make_engine(url: str, *, pool_size: int = 8, sqlite_synchronous: str = "FULL
             conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
         return engine
-    return create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True)
+    engine = create_engine(url, pool_size=pool_size, max_overflow=pool_size)
+    _ping_when_idle(engine)
+    return engine
+
+
+#: a pooled server connection idle for longer than this is pinged before use (see :func:`_ping_when_idle`)
+PING_IDLE_S = 1.0
+
+
+def _ping_when_idle(engine: Engine) -> None:
+    """Pessimistic disconnect handling that costs nothing under load: a connection is pinged (``SELECT 1``)
+    at checkout only when it has been idle in the pool for more than :data:`PING_IDLE_S`; a dead one is
+    replaced by a fresh connection (``DisconnectionError``: the pool retries the checkout). This is
+    SQLAlchemy's ``pool_pre_ping`` made conditional — a ping on every checkout was one round trip in
+    every request. A server restart while a connection is in use still fails that statement, and the
+    pool then discards its older connections (SQLAlchemy's disconnect handling)."""
+
+    @event.listens_for(engine, "checkin")
+    def _checkin(_dbapi_conn: Any, rec: Any) -> None:
+        rec.info["haulwise.idle_since"] = time.monotonic()
+
+    @event.listens_for(engine, "checkout")
+    def _checkout(dbapi_conn: Any, rec: Any, _proxy: Any) -> None:
+        idle_since = rec.info.get("haulwise.idle_since")
+        if idle_since is None or time.monotonic() - idle_since <= PING_IDLE_S:
+            return  # a new connection, or one in use a moment ago
+        try:
+            engine.dialect.do_ping(dbapi_conn)
+            if not dbapi_conn.autocommit:
+                dbapi_conn.rollback()  # the ping's implicit transaction
+        except Exception as exc:
+            raise DisconnectionError(f"stale pooled connection: {exc}") from exc
 
 
 @lru_cache(maxsize=8)
@@ -93,6 +125,42 @@ def writer(engine: Engine) -> Engine:
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(bind=engine, expire_on_commit=False, autoflush=False)
+
+
+class ReadOnlySession(Session):
+    """A session of a read request (GET/HEAD): on PostgreSQL its statements run in autocommit mode — no
+    ``BEGIN`` and ``ROLLBACK`` round trips around a request's one or two ``SELECT`` s (under PostgreSQL's
+    default READ COMMITTED every statement takes its own snapshot anyway) — so it must not write, and any
+    write through it raises instead of committing statement by statement."""
+
+
+def _refuse_writes(session: Session, *_a: Any) -> None:
+    if session.new or session.dirty or session.deleted:
+        raise RuntimeError("a read request's session must not write (use a write session)")
+
+
+def _refuse_dml(state: ORMExecuteState) -> None:
+    if state.is_insert or state.is_update or state.is_delete:
+        raise RuntimeError("a read request's session must not write (use a write session)")
+
+
+event.listen(ReadOnlySession, "before_flush", _refuse_writes)
+event.listen(ReadOnlySession, "do_orm_execute", _refuse_dml)
+
+
+def read_session_factory(engine: Engine) -> sessionmaker[ReadOnlySession]:
+    """Sessions of read requests: deferred transactions on SQLite (a WAL snapshot for the request),
+    autocommit on PostgreSQL (see :class:`ReadOnlySession`)."""
+    bind = engine if is_sqlite(str(engine.url)) else engine.execution_options(isolation_level="AUTOCOMMIT")
+    return sessionmaker(bind=bind, class_=ReadOnlySession, expire_on_commit=False, autoflush=False)
+
+
+def holds_transaction(session: Session) -> bool:
+    """Whether closing ``session`` does I/O: it holds a connection in a database transaction (an
+    autocommit read session never does; its close only returns the connection to the pool)."""
+    if not session.in_transaction():
+        return False
+    return session.get_bind().get_execution_options().get("isolation_level") != "AUTOCOMMIT"
 
 
 @contextmanager

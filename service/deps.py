@@ -11,13 +11,15 @@ from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Annotated, Any
 
+import psycopg
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from service import auth
 from service.admin import repository as admin_repo
-from service.errors import Forbidden, NotFound, Unauthorized, Unprocessable
+from service.db import holds_transaction
+from service.errors import DatabaseUnavailable, Forbidden, NotFound, Unauthorized, Unprocessable
 from service.models import Role
 from service.settings import Settings
 
@@ -34,13 +36,14 @@ SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 async def get_session(request: Request) -> AsyncIterator[Session]:
     """One session per request; endpoints that write commit explicitly at the request boundary.
 
-    Reads (GET/HEAD) get a deferred transaction; other methods take SQLite's write lock up front, so a
+    Reads (GET/HEAD) get a read-only session (:func:`service.db.read_session_factory`: a deferred
+    transaction on SQLite, autocommit on PostgreSQL); other methods take SQLite's write lock up front, so a
     write request waits its turn behind ingest instead of failing on a read-to-write upgrade.
 
     ``async`` so that FastAPI does not move it to a worker thread twice per request (enter and exit): making
     a session does no I/O (the connection is checked out at its first statement, in the endpoint's thread);
     the closing rollback and the connection's return to the pool, which do, run in a worker thread, and only
-    when the session holds a connection.
+    when the session holds a database transaction.
     """
     factory = (
         request.app.state.sessions if request.method in ("GET", "HEAD", "OPTIONS") else request.app.state.write_sessions
@@ -49,7 +52,7 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
     try:
         yield session
     finally:
-        if session.in_transaction():
+        if holds_transaction(session):
             await run_in_threadpool(_close, session)
         else:
             session.close()
@@ -91,7 +94,12 @@ def _bearer(request: Request) -> str | None:
     return None
 
 
-def current_user(request: Request, session: SessionDep) -> User:
+async def current_user(request: Request, session: SessionDep) -> User:
+    """The token's user, read on every request (a revoked token fails at once, on every replica).
+
+    ``async``: on PostgreSQL the lookup is one autocommit statement on the event loop (the async psycopg
+    pool the ingest path uses, ``app.state.pg``), no worker-thread hop; on SQLite it runs in a worker
+    thread on the request's session."""
     cred = _bearer(request)
     if not cred:
         raise Unauthorized(
@@ -100,10 +108,22 @@ def current_user(request: Request, session: SessionDep) -> User:
     parts = auth.split(cred, auth.TOKEN_KIND)
     if parts is None:
         raise Unauthorized("malformed or wrong kind of token", headers={"WWW-Authenticate": "Bearer"})
-    tok = admin_repo.token_by_prefix(session, parts[0])
-    if tok is None or tok.revoked_at is not None or not auth.verify(parts[1], tok.token_hash):
+    pg = getattr(request.app.state, "pg", None)
+    tok: Any
+    if pg is not None:
+        try:
+            async with pg.connection() as aconn:
+                tok = await admin_repo.token_by_prefix_pg(aconn, parts[0])
+        except psycopg.OperationalError:
+            raise DatabaseUnavailable("the database is unavailable; retry", headers={"Retry-After": "2"}) from None
+    else:
+        tok = await run_in_threadpool(admin_repo.token_by_prefix, session, parts[0])
+    if tok is None:
         raise Unauthorized("invalid or revoked token", headers={"WWW-Authenticate": "Bearer"})
-    return User(tok.id, Role(tok.role), tok.fleet_id)
+    token_id, role, fleet_id, token_hash, revoked_at = tok
+    if revoked_at is not None or not auth.verify(parts[1], token_hash):
+        raise Unauthorized("invalid or revoked token", headers={"WWW-Authenticate": "Bearer"})
+    return User(token_id, Role(role), fleet_id)
 
 
 UserDep = Annotated[User, Depends(current_user)]

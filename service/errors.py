@@ -143,5 +143,9 @@ class Overloaded(HaulwiseError):
     status, code = 503, "overloaded"
 
 
+class DatabaseUnavailable(Overloaded):
+    code = "database_unavailable"
+
+
 class InsufficientData(Unprocessable):
     code = "insufficient_data"

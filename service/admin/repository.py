@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import datetime as dt
 from collections.abc import Sequence
+from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import Row, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -102,8 +104,26 @@ def fleet_drivers(session: Session, fleet_id: int) -> Sequence[Driver]:
 # --- principals (service/deps.py) -------------------------------------------------------------------------
 
 
-def token_by_prefix(session: Session, prefix: str) -> ApiToken | None:
-    return session.scalar(select(ApiToken).where(ApiToken.token_prefix == prefix))
+def token_by_prefix(session: Session, prefix: str) -> Row[int, str, int | None, str, dt.datetime | None] | None:
+    """The token's ``id, role, fleet_id, token_hash, revoked_at`` (columns, not an ORM object: it is read
+    on every authenticated request)."""
+    return session.execute(
+        select(ApiToken.id, ApiToken.role, ApiToken.fleet_id, ApiToken.token_hash, ApiToken.revoked_at).where(
+            ApiToken.token_prefix == prefix
+        )
+    ).first()
+
+
+#: :func:`token_by_prefix` as psycopg SQL, for the async autocommit pool (``service.ingest.pgpool``)
+TOKEN_BY_PREFIX_PG = "SELECT id, role, fleet_id, token_hash, revoked_at FROM api_tokens WHERE token_prefix = %s"
+
+
+async def token_by_prefix_pg(aconn: Any, prefix: str) -> tuple[int, str, int | None, str, dt.datetime | None] | None:
+    """:func:`token_by_prefix` on an autocommit psycopg ``AsyncConnection``: on PostgreSQL every
+    authenticated request reads its token from the event loop, with no worker-thread hop."""
+    cur = await aconn.execute(TOKEN_BY_PREFIX_PG, (prefix,))
+    row = await cur.fetchone()
+    return None if row is None else (int(row[0]), str(row[1]), row[2], str(row[3]), row[4])
 
 
 def device_by_prefix(session: Session, prefix: str) -> Device | None:

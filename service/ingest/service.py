@@ -42,7 +42,7 @@ from starlette.concurrency import run_in_threadpool
 from pipelines.can.dbc import dbc_version
 from pipelines.can.frames import concat_frames
 from service import auth, deps, jobs
-from service.errors import Conflict, Forbidden, HaulwiseError, Overloaded, Unauthorized
+from service.errors import Conflict, DatabaseUnavailable, Forbidden, HaulwiseError, Overloaded, Unauthorized
 from service.ingest import repository as repo
 from service.ingest.blocks import decode_block, encode_block
 from service.ingest.can import (
@@ -701,10 +701,6 @@ class ClientAborted(HaulwiseError):
 
 class BodyTimeout(HaulwiseError):
     status, code = 408, "request_timeout"
-
-
-class DatabaseUnavailable(Overloaded):
-    code = "database_unavailable"
 
 
 @dataclass(frozen=True)

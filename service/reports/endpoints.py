@@ -96,7 +96,7 @@ def _report(
     compare_to: int | None = None,
     include_assumed_mass: bool = False,
 ) -> Any:
-    zone = svc.caller_zone(session, user)
+    zone = svc.caller_zone(session, user, kind, subject_id)
     from_s, to_s = parse_time(from_, "from", zone), parse_time(to, "to", zone)
     if fmt in ("csv", "xlsx"):
         body, media = svc.report_export(session, user, kind, subject_id, from_s, to_s, fmt, include_assumed_mass)
@@ -195,7 +195,7 @@ def fleet_ranking(
     work, from the fleet's fuel per tonne-km in each speed band); raw L/100 km, L/100 t·km, mean mass and
     speed-band shares alongside, and how comparable the drivers' work was. ``format=csv|xlsx``: one row
     per driver."""
-    zone = svc.caller_zone(session, user)
+    zone = svc.caller_zone(session, user, "fleet", fleet_id)
     from_s, to_s = parse_time(from_, "from", zone), parse_time(to, "to", zone)
     if format in ("csv", "xlsx"):
         from service.tables import export
@@ -223,7 +223,7 @@ def driver_chart(
 ) -> Response:
     """`name`: state_a (Fig 2-31), state_b (2-32), speed_pdf (2-33), accel_pdf (2-34), pedal_pdf (2-35),
     speed_pedal (2-36), cruise_speed (2-37), cruise_accel (2-38), mass_pdf (2-30), fuel_trend."""
-    zone = svc.caller_zone(session, user)
+    zone = svc.caller_zone(session, user, "driver", driver_id)
     body = svc.chart(session, user, driver_id, name, fmt, parse_time(from_, "from", zone), parse_time(to, "to", zone))
     return Response(body, media_type="image/png" if fmt == "png" else "image/svg+xml")
 

@@ -22,6 +22,7 @@ from service.models import (
 )
 
 _SUBJECTS: dict[str, Any] = {"driver": Driver, "truck": Truck, "fleet": Fleet}
+_NAMES: dict[str, Any] = {"driver": Driver.name, "truck": Truck.registration, "fleet": Fleet.name}
 
 
 @dataclass(frozen=True)
@@ -63,10 +64,11 @@ def report_version(session: Session, fleet_id: int) -> int | None:
 
 def report_stamps(
     session: Session, kind: str, subject_id: int
-) -> tuple[int | None, int | None, tuple[Any, ...], str | None]:
+) -> tuple[int | None, int | None, tuple[Any, ...], str | None, str]:
     """In one round trip: the fleet of driver/truck/fleet ``subject_id`` (``None``: no such subject), that
     fleet's :func:`report_version`, a cheap fingerprint of its geofence crossings and active geofences
-    (the roundabout section of a report changes with them) and the fleet's own time zone (``None``: unset)."""
+    (the roundabout section of a report changes with them), the fleet's own time zone (``None``: unset)
+    and the subject's display name (driver name, truck registration, fleet name)."""
     model = _SUBJECTS[kind]
     fid = model.id if kind == "fleet" else model.fleet_id
     active = (GeofenceRow.fleet_id == fid) & (GeofenceRow.status == "active")
@@ -79,12 +81,13 @@ def report_stamps(
             select(func.count(GeofenceRow.id)).where(active).scalar_subquery(),
             select(func.sum(GeofenceRow.id)).where(active).scalar_subquery(),
             Fleet.time_zone if kind == "fleet" else select(Fleet.time_zone).where(Fleet.id == fid).scalar_subquery(),
+            _NAMES[kind],
         ).where(model.id == subject_id)
     ).first()
     if row is None:
-        return None, None, (), None
+        return None, None, (), None, ""
     version = None if row[1] is None else int(row[1])
-    return int(row[0]), version, tuple(str(x) for x in row[2:6]), row[6]
+    return int(row[0]), version, tuple(str(x) for x in row[2:6]), row[6], str(row[7] or "")
 
 
 def period_rows(session: Session, fleet_id: int, from_s: float | None, to_s: float | None) -> list[TripAggregateRow]:
@@ -114,13 +117,6 @@ def fleet_trucks(session: Session, fleet_id: int) -> Sequence[tuple[int, str]]:
             select(Truck.id, Truck.registration).where(Truck.fleet_id == fleet_id).order_by(Truck.id)
         ).all()
     ]
-
-
-def subject_name(session: Session, kind: str, subject_id: int) -> str:
-    """Display name of a subject (driver name, truck registration, fleet name)."""
-    col = {"driver": Driver.name, "truck": Truck.registration, "fleet": Fleet.name}[kind]
-    model = _SUBJECTS[kind]
-    return str(session.scalar(select(col).where(model.id == subject_id)) or "")
 
 
 # --------------------------------------------------------------- report rollup (issue 15 item 8)

@@ -1141,7 +1141,10 @@ def _authorised_stamps(
     geofence stamp, in one round trip (:func:`repository.report_stamps`). The fleet's time zone comes with
     them and is kept for :func:`fleet_time_zone` in the request's session (``session.info``), so a warm
     report costs no further statement."""
-    fleet_id, version, stamp, time_zone = repo.report_stamps(session, kind, subject_id)
+    memo = session.info.setdefault(_STAMPS, {})
+    if (kind, subject_id) not in memo:  # read once per request (see caller_zone)
+        memo[(kind, subject_id)] = repo.report_stamps(session, kind, subject_id)
+    fleet_id, version, stamp, time_zone, _name = memo[(kind, subject_id)]
     check_fleet(user, fleet_id, f"{kind} {subject_id}")
     assert fleet_id is not None
     session.info.setdefault(_FLEET_TZ, {})[fleet_id] = time_zone
@@ -1167,16 +1170,26 @@ def _local_period(from_s: float | None, to_s: float | None, time_zone: str | Non
 
 #: ``session.info`` key: {fleet id: its time zone or None}, as read with the report stamps of this session
 _FLEET_TZ = "haulwise.fleet_time_zone"
+#: ``session.info`` key: {(kind, subject id): :func:`repository.report_stamps`} of this session (one request)
+_STAMPS = "haulwise.report_stamps"
 
 
-def caller_zone(session: Session, user: User) -> Callable[[], str]:
+def caller_zone(
+    session: Session, user: User, kind: SubjectKind | None = None, subject_id: int | None = None
+) -> Callable[[], str]:
     """The caller's fleet's time zone, looked up only when called (a period given with no offset is read in
-    it: ``2025-03-01`` is the fleet's local midnight); the setting ``trip_timezone`` for a caller of no fleet."""
+    it: ``2025-03-01`` is the fleet's local midnight); the setting ``trip_timezone`` for a caller of no fleet.
+
+    With the request's subject (``kind``, ``subject_id``) the zone is read with the subject's report stamps
+    (:func:`_authorised_stamps`, which the report reads anyway): a warm report then costs one statement for
+    its data, not two. A subject the caller may not see is a 404 here already."""
     from service.settings import get_settings
 
     def zone() -> str:
         if user.fleet_id is None:
             return get_settings().trip_timezone
+        if kind is not None and subject_id is not None:
+            _authorised_stamps(session, user, kind, subject_id)
         return fleet_time_zone(session, user.fleet_id)
 
     return zone
@@ -1287,9 +1300,8 @@ def _report_period(
         if repo.subject_fleet_id(session, "driver", compare_to) != fleet_id:
             raise NotFound(f"driver {compare_to} not found")
     fp = fleet_period(session, fleet_id, from_s, to_s, include_assumed_mass, version)
-    names = {"driver": fp.drivers, "truck": fp.trucks}.get(kind, {})
-    name = names.get(subject_id) if kind != "fleet" else None
-    return fp, name if name is not None else repo.subject_name(session, kind, subject_id), version, stamp
+    name = session.info[_STAMPS][(kind, subject_id)][4]  # read with the stamps
+    return fp, name, version, stamp
 
 
 def roundabouts_section(
