@@ -10,6 +10,7 @@ from fastapi.responses import Response
 from service.deps import Reader, SessionDep
 from service.models import TripStatus
 from service.params import Id, Offset, Ref, parse_time
+from service.reports import service as report_svc
 from service.schemas import also_as
 from service.tables import XLSX_MEDIA_TYPE, export
 from service.trips import service as svc
@@ -17,8 +18,17 @@ from service.trips.schemas import SamplesPublic, TrackPublic, TripPublic, TripRo
 
 router = APIRouter(prefix="/v1/trips", tags=["trips"])
 
-From = Annotated[str | None, Query(alias="from", description="epoch s or ISO 8601")]
-To = Annotated[str | None, Query(description="epoch s or ISO 8601")]
+From = Annotated[
+    str | None,
+    Query(
+        alias="from",
+        description="trips still running at or after: epoch s or ISO 8601 (without an offset: the fleet's local time)",
+    ),
+]
+To = Annotated[
+    str | None,
+    Query(description="trips starting before: epoch s or ISO 8601 (without an offset: the fleet's local time)"),
+]
 
 
 @router.get(
@@ -51,13 +61,14 @@ def list_trips(
         Literal["json", "csv", "xlsx"], Query(description="json (default), or csv / xlsx: one row per trip")
     ] = "json",
 ) -> Any:
+    zone = report_svc.caller_zone(session, user)  # as the reports: 2025-03-01 is the fleet's local midnight
     trips = svc.list_trips(
         session,
         user,
         truck=truck,
         driver=driver,
-        from_s=parse_time(from_, "from"),
-        to_s=parse_time(to, "to"),
+        from_s=parse_time(from_, "from", zone),
+        to_s=parse_time(to, "to", zone),
         status=status,
         limit=limit,
         offset=offset,

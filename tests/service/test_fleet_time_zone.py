@@ -132,3 +132,28 @@ def test_cli_report_reads_a_period_without_an_offset_in_the_fleets_time_zone(eng
     assert main([*args[:3], "--from", "2016-09-05T00:00Z", "--to", "1473120000", "--format", "json"]) == 0
     period = json.loads(capsys.readouterr().out)["period"]
     assert (period["from_s"], period["to_s"]) == (dt.datetime(2016, 9, 5, tzinfo=dt.UTC).timestamp(), 1473120000.0)
+
+
+def test_trip_list_reads_dates_without_an_offset_in_the_fleets_time_zone(client, fleet):
+    """The trip list takes a manager's dates as the reports do: the planted trip runs from 06:08 UTC on
+    2016-09-05, which is 23:08 on 2016-09-04 in Los Angeles, and ends before the fleet's midnight (07:00 UTC),
+    so it is in the fleet's 4 September, not its 5th (read as UTC it would be the other way round); an
+    explicit offset is taken as given."""
+    raw, _, _ = planted_harsh_trip(T0)
+    post_trips(client, fleet.device_key, [raw])
+    h = fleet.h(fleet.manager)
+    client.patch(
+        f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": "America/Los_Angeles"}, headers=fleet.h(fleet.admin)
+    )
+
+    def listed(**period: str) -> int:
+        r = client.get("/v1/trips", params=period, headers=h)
+        assert r.status_code == 200, r.text
+        return len(r.json())
+
+    assert listed() == 1
+    assert listed(**{"from": "2016-09-04", "to": "2016-09-05"}) == 1
+    assert listed(**{"from": "2016-09-05", "to": "2016-09-06"}) == 0
+    assert listed(**{"from": "2016-09-05T00:00:00+00:00", "to": "2016-09-06T00:00:00+00:00"}) == 1
+    csv = client.get("/v1/trips", params={"from": "2016-09-04", "to": "2016-09-05", "format": "csv"}, headers=h)
+    assert csv.status_code == 200 and len(csv.text.strip().splitlines()) == 2  # header + the trip
