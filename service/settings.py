@@ -107,7 +107,9 @@ class Settings(BaseSettings):
         "trips older than this are purged by `haulwise lifecycle purge`",
     )
     trip_timezone: str = Field(
-        default="UTC", description="the fleet's time zone: trip codes YYYY.MM.DD-t and local times on the trip page"
+        default="UTC",
+        description="the time zone of a fleet without its own (fleets.time_zone): trip codes YYYY.MM.DD-t, local "
+        "times on the trip page, report days and dates given without an offset",
     )
     map_tile_url: str = Field(
         default="https://tile.openstreetmap.org/{z}/{x}/{y}.png",

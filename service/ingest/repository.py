@@ -22,13 +22,26 @@ from typing import Any, cast
 
 from sqlalchemy import Connection, Table, delete, func, insert, select, text, update
 
-from service.models import CanBlock, Device, Driver, DriverAssignment, Job, JobStatus, Packet, SampleBlock, Trip, Truck
+from service.models import (
+    CanBlock,
+    Device,
+    Driver,
+    DriverAssignment,
+    Fleet,
+    Job,
+    JobStatus,
+    Packet,
+    SampleBlock,
+    Trip,
+    Truck,
+)
 
 P = cast(Table, Packet.__table__)
 SB = cast(Table, SampleBlock.__table__)
 CB = cast(Table, CanBlock.__table__)
 T = cast(Table, Trip.__table__)
 TRUCKS = cast(Table, Truck.__table__)
+FLEETS = cast(Table, Fleet.__table__)
 
 #: first key of the advisory lock that serialises one truck's ingest (ASCII "HW")
 TRUCK_LOCK_NAMESPACE = 0x4857
@@ -81,6 +94,11 @@ async def device_by_prefix_pg(aconn: Any, prefix: str) -> DeviceRow | None:
     cur = await aconn.execute(DEVICE_BY_PREFIX_PG, (prefix,))
     row = await cur.fetchone()
     return None if row is None else DeviceRow(row[0], row[1], row[2], row[3], row[4], bool(row[5]))
+
+
+def fleet_time_zone(conn: Connection, fleet_id: int) -> str | None:
+    """The fleet's own IANA time zone (``None``: unset, the setting ``trip_timezone`` applies)."""
+    return conn.execute(select(FLEETS.c.time_zone).where(FLEETS.c.id == fleet_id)).scalar()
 
 
 def truck_registration(conn: Connection, truck_id: int) -> str | None:

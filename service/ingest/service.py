@@ -182,6 +182,9 @@ def store_packet(
     """Store ``pkt`` from device ``device_id`` of truck ``truck_id`` in the session's transaction (raises
     :class:`Conflict` for a reused seq with other content, ``LookupError`` for an unknown truck).
 
+    A new or re-planned trip's ``day`` and code (``YYYY.MM.DD-n``) are in the fleet's time zone, else in
+    ``tz`` (the setting ``trip_timezone``).
+
     ``can`` holds the canonical signals decoded from the packet's raw CAN frames: they are stored as a
     separate ``source="can"`` block next to the raw frames, so a re-decode can replace them.
     """
@@ -223,7 +226,7 @@ def store_packet(
         sources,
         can,
         idle_gap_s=idle_gap_s,
-        tz=tz,
+        tz=repo.fleet_time_zone(conn, fleet_id) or tz,  # trip days and codes in the fleet's local time
     )
     STORE_PATH.labels("plan").inc()
     return IngestResult(Outcome.ACCEPTED, packet_id, pkt.seq, n_samples, trip_ids)

@@ -46,16 +46,18 @@ def make_packet(
     return pkt
 
 
-def post_trips(client: Any, device_key: str, raws: list[Any], packet_s: float = 60.0) -> None:
-    """Send raw trips through the ingest API as one logger would (consecutive seq numbers); long packets
-    keep the tests fast. Fails the test if anything is rejected or given up."""
+def post_trips(client: Any, device_key: str, raws: list[Any], packet_s: float = 60.0, first_seq: int = 0) -> int:
+    """Send raw trips through the ingest API as one logger would (consecutive seq numbers from
+    ``first_seq``); long packets keep the tests fast. Fails the test if anything is rejected or given up.
+    Returns the next seq."""
     from pipelines.packets import packetize
     from service.loggerclient import LoggerClient
 
     lc = LoggerClient("http://testserver", device_key, client=client)
-    seq = 0
+    seq = first_seq
     for raw in raws:
         pk = packetize(raw, packet_s, first_seq=seq)
         seq += len(pk)
         rep = lc.send_all(pk)
         assert rep.rejected == 0 and rep.gave_up == 0, rep.rejections[:3]
+    return seq

@@ -43,23 +43,23 @@ def test_read_sessions_hold_no_transaction_on_postgresql(engine: Engine, fleet: 
             assert not db.holds_transaction(s)
 
 
-def test_an_idle_pooled_connection_is_pinged_and_a_dead_one_replaced(engine: Engine, monkeypatch) -> None:
-    """The pool pings a connection idle longer than PING_IDLE_S; one the server dropped meanwhile is replaced
-    without an error reaching the caller."""
-    if is_sqlite(str(engine.url)):
-        pytest.skip("a file database has no server connection to lose")
+def test_an_idle_pooled_connection_is_pinged_and_a_dead_one_replaced(postgres_url: str, monkeypatch) -> None:
+    """PostgreSQL (a SQLite file has no server connection to lose): the pool pings a connection idle longer
+    than PING_IDLE_S; one the server dropped meanwhile is replaced without an error reaching the caller."""
     monkeypatch.setattr(db, "PING_IDLE_S", 0.05)
-    eng = db.make_engine(str(engine.url.render_as_string(hide_password=False)), pool_size=1)
+    eng = db.make_engine(postgres_url, pool_size=1)
+    admin = db.make_engine(postgres_url, pool_size=1)
     try:
         with eng.connect() as c:
             pid = c.execute(text("SELECT pg_backend_pid()")).scalar()
-        with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as admin:
-            assert admin.execute(text("SELECT pg_terminate_backend(:p)"), {"p": pid}).scalar() is True
+        with admin.connect().execution_options(isolation_level="AUTOCOMMIT") as a:
+            assert a.execute(text("SELECT pg_terminate_backend(:p)"), {"p": pid}).scalar() is True
         time.sleep(0.1)
         with eng.connect() as c:  # pinged at checkout: dead, replaced by a fresh connection
             assert c.execute(text("SELECT pg_backend_pid()")).scalar() != pid
     finally:
         eng.dispose()
+        admin.dispose()
 
 
 def test_a_warm_report_costs_two_statements(client: Any, fleet: Any, monkeypatch) -> None:

@@ -157,3 +157,22 @@ def test_trip_list_reads_dates_without_an_offset_in_the_fleets_time_zone(client,
     assert listed(**{"from": "2016-09-05T00:00:00+00:00", "to": "2016-09-06T00:00:00+00:00"}) == 1
     csv = client.get("/v1/trips", params={"from": "2016-09-04", "to": "2016-09-05", "format": "csv"}, headers=h)
     assert csv.status_code == 200 and len(csv.text.strip().splitlines()) == 2  # header + the trip
+
+
+def test_trip_codes_are_made_in_the_fleets_time_zone(client, fleet, app):
+    """A trip's code is the fleet's local date where the fleet has a zone, else the setting's: a trip at 06:08
+    UTC on 2016-09-05 is 5 September in London (the setting); once the fleet is in Los Angeles, the next
+    day's trip (06:08 UTC on 6 September = 23:08 on 5 September there) is the second trip of 5 September."""
+    app.state.settings = app.state.settings.model_copy(update={"trip_timezone": "Europe/London"})
+    h = fleet.h(fleet.manager)
+    raw, _, _ = planted_harsh_trip(T0)
+    seq = post_trips(client, fleet.device_key, [raw])
+    (first,) = client.get("/v1/trips", headers=h).json()
+    assert first["code"] == "2016.09.05-1"
+    client.patch(
+        f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": "America/Los_Angeles"}, headers=fleet.h(fleet.admin)
+    )
+    raw2, _, _ = planted_harsh_trip(T0 + 86400)  # the next day's trip, 06:08 UTC = 23:08 the day before in LA
+    post_trips(client, fleet.device_key, [raw2], first_seq=seq)
+    trips = sorted(client.get("/v1/trips", headers=h).json(), key=lambda t: t["start_s"])
+    assert [t["code"] for t in trips] == ["2016.09.05-1", "2016.09.05-2"]  # one local day: numbered in start order
