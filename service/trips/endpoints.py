@@ -95,11 +95,16 @@ def get_samples(
     session: SessionDep,
     user: Reader,
     signals: Annotated[str | None, Query(description="comma-separated signal names")] = None,
-    from_: Annotated[str | None, Query(alias="from")] = None,
-    to: Annotated[str | None, Query()] = None,
+    from_: Annotated[
+        str | None, Query(alias="from", description="epoch s or ISO 8601 (without an offset: the fleet's local time)")
+    ] = None,
+    to: Annotated[
+        str | None, Query(description="epoch s or ISO 8601 (without an offset: the fleet's local time)")
+    ] = None,
     format: Annotated[Literal["json", "csv"], Query()] = "json",
 ) -> SamplesPublic | Response:
-    from_s, to_s = parse_time(from_, "from"), parse_time(to, "to")
+    zone = report_svc.caller_zone(session, user)  # one reading of a naive time across the API
+    from_s, to_s = parse_time(from_, "from", zone), parse_time(to, "to", zone)
     if format == "csv":
         return Response(
             svc.trip_samples_csv(session, user, trip_id, signals, from_s, to_s),

@@ -176,3 +176,29 @@ def test_trip_codes_are_made_in_the_fleets_time_zone(client, fleet, app):
     post_trips(client, fleet.device_key, [raw2], first_seq=seq)
     trips = sorted(client.get("/v1/trips", headers=h).json(), key=lambda t: t["start_s"])
     assert [t["code"] for t in trips] == ["2016.09.05-1", "2016.09.05-2"]  # one local day: numbered in start order
+
+
+def test_a_trips_sample_window_reads_local_times_in_the_fleets_zone(client, fleet):
+    """``/v1/trips/{id}/samples?from=…&to=…`` without an offset is the fleet's local time like every other
+    time in the API: 23:10–23:12 on 4 September in Los Angeles is 06:10–06:12 UTC on the 5th."""
+    import datetime as dt
+    from zoneinfo import ZoneInfo
+
+    raw, _, _ = planted_harsh_trip(T0)
+    post_trips(client, fleet.device_key, [raw])
+    h = fleet.h(fleet.manager)
+    client.patch(
+        f"/v1/admin/fleets/{fleet.fleet_id}", json={"time_zone": "America/Los_Angeles"}, headers=fleet.h(fleet.admin)
+    )
+    tid = client.get("/v1/trips", headers=h).json()[0]["id"]
+    la = ZoneInfo("America/Los_Angeles")
+    lo, hi = (dt.datetime(2016, 9, 4, 23, m, tzinfo=la).timestamp() for m in (10, 12))
+    r = client.get(
+        f"/v1/trips/{tid}/samples",
+        params={"signals": "wheel_speed", "from": "2016-09-04T23:10", "to": "2016-09-04T23:12"},
+        headers=h,
+    )
+    assert r.status_code == 200, r.text
+    t = r.json()["signals"]["wheel_speed"]["t"]
+    assert len(t) > 0 and min(t) >= lo and max(t) <= hi
+    assert max(t) - min(t) > 100  # the two minutes, not an empty or shifted window
