@@ -111,11 +111,7 @@ async def current_user(request: Request, session: SessionDep) -> User:
     pg = getattr(request.app.state, "pg", None)
     tok: Any
     if pg is not None:
-        try:
-            async with pg.connection() as aconn:
-                tok = await admin_repo.token_by_prefix_pg(aconn, parts[0])
-        except psycopg.OperationalError:
-            raise DatabaseUnavailable("the database is unavailable; retry", headers={"Retry-After": "2"}) from None
+        tok = await _token_pg(pg, parts[0])
     else:
         tok = await run_in_threadpool(admin_repo.token_by_prefix, session, parts[0])
     if tok is None:
@@ -124,6 +120,20 @@ async def current_user(request: Request, session: SessionDep) -> User:
     if revoked_at is not None or not auth.verify(parts[1], token_hash):
         raise Unauthorized("invalid or revoked token", headers={"WWW-Authenticate": "Bearer"})
     return User(token_id, Role(role), fleet_id)
+
+
+async def _token_pg(pg: Any, prefix: str) -> Any:
+    """The token row from the async pool; a failed connection (a server restart kills every pooled one)
+    empties the pool's idle connections and the lookup is tried once more on a new connection."""
+    for attempt in (1, 2):
+        try:
+            async with pg.connection() as aconn:
+                return await admin_repo.token_by_prefix_pg(aconn, prefix)
+        except psycopg.OperationalError:
+            if attempt == 2:
+                raise DatabaseUnavailable("the database is unavailable; retry", headers={"Retry-After": "2"}) from None
+            await pg.discard_idle()
+    raise AssertionError("unreachable")
 
 
 UserDep = Annotated[User, Depends(current_user)]

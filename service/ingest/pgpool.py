@@ -4,7 +4,8 @@ Connections are bound to the event loop that opened them; if the loop changes (a
 starting a new one) the idle connections are dropped and new ones opened. A connection goes back to
 the pool only when it is idle and healthy; anything else is closed. There is no pre-ping: a
 connection broken by a database restart fails its next statement, which the caller turns into a 503
-(the logger retries; nothing was acknowledged).
+(the logger retries; nothing was acknowledged), or — for a read such as a token lookup — retries once
+after :meth:`AsyncPgPool.discard_idle` (a restart leaves every pooled connection dead).
 """
 
 from __future__ import annotations
@@ -57,6 +58,10 @@ class AsyncPgPool:
                 else:
                     with contextlib.suppress(Exception):
                         await conn.close()
+
+    async def discard_idle(self) -> None:
+        """Close the idle connections (after a connection failed: the server may have restarted)."""
+        await self.close()
 
     async def close(self) -> None:
         idle, self._idle = self._idle, []
