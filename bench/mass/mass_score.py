@@ -201,3 +201,46 @@ def score_mass(out_parquet: Path, *, forces: bool = True) -> MassScore:
         )
     a = np.asarray(rows, dtype=np.float64).reshape(-1, 9)
     return MassScore(a[:, 0], a[:, 1], a[:, 2], a[:, 3].astype(bool), a[:, 4], a[:, 5], a[:, 6], a[:, 7], a[:, 8])
+
+
+@dataclass(frozen=True)
+class SeedOdds:
+    """How often the improved estimate beats eq 2.2 per seed, observed and expected from the per-trip errors.
+
+    A seed's verdict compares two medians over its eq-2.2 trips (those with full-power samples, 2–3 on a
+    default fleet). ``expected_win`` resamples seeds of the observed sizes from the pooled *pairs* of per-trip
+    errors (improved, eq 2.2 on the same trip), so it is the chance a seed is won when both estimators have
+    the accuracy they showed over all trips; with a 1 %-typical improved estimate and an eq 2.2 that is at
+    times 0.3 % off by luck it stays below 1, however well the improved estimate does pooled.
+    """
+
+    n_seeds: int
+    n_won: int
+    expected_win: float
+    pooled_improved_pct: float
+    pooled_eq22_pct: float
+    n_pairs: int
+
+
+def seed_odds(scores: list[MassScore], draws: int = 20000, seed: int = 0) -> SeedOdds:
+    """Observed and resampled per-seed win rate of the improved estimate over eq 2.2 (see :class:`SeedOdds`)."""
+    pairs, sizes, won = [], [], 0
+    for s in scores:
+        ok = np.isfinite(s.err_eq22_pct) & np.isfinite(s.err_improved_pct)
+        if not ok.any():
+            continue
+        imp, e22 = np.abs(s.err_improved_pct[ok]), np.abs(s.err_eq22_pct[ok])
+        pairs.append(np.column_stack((imp, e22)))
+        sizes.append(int(ok.sum()))
+        won += int(np.median(imp) < np.median(e22))
+    if not pairs:
+        return SeedOdds(0, 0, float("nan"), float("nan"), float("nan"), 0)
+    p = np.concatenate(pairs)
+    rng = np.random.default_rng(seed)
+    n = rng.choice(np.asarray(sizes), draws)
+    wins = 0
+    for k in np.unique(n):
+        m = int((n == k).sum())
+        idx = rng.integers(0, len(p), (m, int(k)))
+        wins += int((np.median(p[idx, 0], axis=1) < np.median(p[idx, 1], axis=1)).sum())
+    return SeedOdds(len(sizes), won, wins / draws, float(np.median(p[:, 0])), float(np.median(p[:, 1])), len(p))

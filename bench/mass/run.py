@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from mass_score import MassScore, pipeline, score_mass, simulate
+from mass_score import MassScore, pipeline, score_mass, seed_odds, simulate
 
 
 def _fmt(s: MassScore) -> str:
@@ -76,6 +76,12 @@ def main() -> None:
             continue
         cat = MassScore(*(np.concatenate([getattr(s, f) for s in scores]) for f in MassScore.__dataclass_fields__))
         print(f"all seeds DEM {'yes' if with_dem else 'no ':3s} trips {cat.err_improved_pct.size:2d}  {_fmt(cat)}")
+        o = seed_odds(scores)
+        print(
+            f"              per seed: improved beats eq 2.2 on {o.n_won} of {o.n_seeds} seeds; expected from the "
+            f"{o.n_pairs} per-trip pairs (median |error| {o.pooled_improved_pct:.2f} vs {o.pooled_eq22_pct:.2f} %): "
+            f"{100 * o.expected_win:.0f} % of seeds"
+        )
     print(f"\narchives in {base}")
 
 
