@@ -121,7 +121,10 @@ def cmd_pipeline_show(args: argparse.Namespace) -> int:
     )
     for k, m in missing.items():
         print(f"  not measured: {k}: {m.get('detail')}")
-    print(f"  segments: {doc['segment_count']}, junction events: {len(doc['junctions'])}")
+    jc = doc.get("junction_count") or {}
+    how = f" ({jc['status']}: {jc['reason']})" if jc.get("reason") else ""
+    shown = "not measured" if jc.get("status") == "missing" else str(len(doc["junctions"]))
+    print(f"  segments: {doc['segment_count']}, junction events: {shown}{how}")
     for step, st in doc["steps"].items():
         print(f"  step {step}: {st}")
     return 0

@@ -35,6 +35,7 @@ from service.geofences.service import match_trip
 from service.models import Trip, TripResult
 from service.params import is_ascii_digits, parse_id
 from service.reports import rollup as report_rollup
+from service.reports.schemas import Figure
 from service.results import repository as repo
 from service.results.schemas import JunctionEvent, StateShare, TripResultsPublic
 from service.roadmaps.service import road_map_path
@@ -149,6 +150,50 @@ def elevation_source(dem_path: str | None) -> Any:
     return RasterElevation.open(dem_path)
 
 
+_MAP_ONLY_TEXT = ("junction_id", "map_kind", "entry_arm", "exit_arm")
+
+
+def junction_event(stored: dict[str, Any]) -> JunctionEvent:
+    """A stored junction event as published: the map fields the lateral detector leaves empty become null."""
+    d = {k: stored.get(k) for k in JUNCTION_FIELDS}
+    for k in _MAP_ONLY_TEXT:
+        if d[k] == "":
+            d[k] = None
+    if d["n_arms"] is not None:
+        d["n_arms"] = round(d["n_arms"])
+    return JunctionEvent(**d)
+
+
+def junction_count(summary: dict[str, Any], steps: dict[str, str], n_events: int) -> Figure:
+    """How many junction events the trip has, and how they were found (issue 16 item 1).
+
+    ``measured`` where the trace was matched to a road map (every junction node the route passes is an
+    event); ``estimated`` from the lateral dynamics without one: road bends can look like turns, and
+    straight-over crossings and mini-roundabouts are not seen; ``missing`` when the step had no input.
+    """
+    method = summary.get("junction_method")
+    if method == "map":
+        return Figure(
+            value=n_events,
+            status="measured",
+            reason=f"matched to the road map {summary.get('junction_map')}",
+            unit="events",
+        )
+    if method == "lateral_dynamics":
+        detail = ((summary.get("missing") or {}).get("junctions") or {}).get("detail")
+        reason = "no road map: from the lateral dynamics; bends may count, straight-over crossings are missed"
+        return Figure(value=n_events, status="estimated", reason=detail or reason, unit="events")
+    step = steps.get("junctions", "")
+    if step.startswith("skipped"):
+        return Figure(value=None, status="missing", reason=step.removeprefix("skipped: "), unit="events")
+    return Figure(
+        value=n_events,
+        status="estimated",
+        reason="computed before results said how junctions were found",
+        unit="events",
+    )
+
+
 @lru_cache(maxsize=4)
 def road_map(osm_path: str | None) -> Any:
     """The configured OSM road map (map-matched junctions, issue 16), read once per process, or None."""
@@ -181,7 +226,8 @@ def result_public(trip: Trip, r: TripResult | None, job_status: str | None) -> T
         state_a={k: StateShare.model_validate(v) for k, v in (r.state_a or {}).items()},
         state_b={k: StateShare.model_validate(v) for k, v in (r.state_b or {}).items()},
         segment_count=r.n_segments,
-        junctions=[JunctionEvent(**{k: j.get(k) for k in JUNCTION_FIELDS}) for j in r.junctions],
+        junction_count=junction_count(r.summary or {}, r.steps or {}, len(r.junctions)),
+        junctions=[junction_event(j) for j in r.junctions],
     )
 
 

@@ -332,6 +332,12 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     assert float(k["distance_m"]) == res["summary"]["distance_m"]
     assert float(k["fuel_used_l"]) == res["summary"]["fuel_used_l"]
     assert int(k["harsh_brakes"]) == sum(1 for h in tr["harsh_events"] if h["kind"] == "harsh_brake")
+    # the junction count says how it was found: here no road map, so an estimate ("≈ N", reason as tooltip)
+    jk = drv.find_element(By.CSS_SELECTOR, '.kpi[data-key="junctions"]')
+    jc = res["junction_count"]
+    assert jk.get_attribute("data-status") == jc["status"] == "estimated"
+    assert jk.find_element(By.CSS_SELECTOR, ".value").text == f"≈ {len(res['junctions'])}"
+    assert jk.get_attribute("title") == jc["reason"]
     shares = {
         r.get_attribute("data-state"): float(r.find_element(By.CSS_SELECTOR, ".share").get_attribute("data-value"))
         for r in drv.find_elements(By.CSS_SELECTOR, "#trip-states tbody tr")

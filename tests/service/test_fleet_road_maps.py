@@ -57,8 +57,14 @@ def test_an_imported_extract_becomes_the_fleets_road_map(
     Worker(engine, poll_s=0.05).run(once=True)
     h = fleet.h(fleet.manager)
     tid = client.get("/v1/trips", headers=h).json()[0]["id"]
-    before = _results(client, h, tid)["summary"]
+    res_before = _results(client, h, tid)
+    before = res_before["summary"]
     assert before["junction_method"] == "lateral_dynamics" and before.get("junction_map") is None
+    # without a map the count is an estimate, and says why; the map fields of its events are null
+    jc = res_before["junction_count"]
+    assert jc["status"] == "estimated" and "no road map" in jc["reason"]
+    assert jc["value"] == len(res_before["junctions"]) > 0
+    assert all(j["junction_id"] is None and j["entry_arm"] is None for j in res_before["junctions"])
 
     base = app.state.settings
     app.state.settings = base.model_copy(update={"map_tile_url": ""})
@@ -70,8 +76,16 @@ def test_an_imported_extract_becomes_the_fleets_road_map(
     assert rep["road_map"] == "monaco.osm.pbf" and rep["trips_requeued"] == 1
     Worker(engine, poll_s=0.05).run(once=True)
 
-    after = _results(client, h, tid)["summary"]
+    res_after = _results(client, h, tid)
+    after = res_after["summary"]
     assert after["junction_method"] == "map" and after["junction_map"] == "monaco.osm.pbf"
+    jc = res_after["junction_count"]
+    assert (
+        jc["status"] == "measured" and "monaco.osm.pbf" in jc["reason"] and jc["value"] == len(res_after["junctions"])
+    )
+    # map-matched events name their junction, its kind and the arms taken
+    assert all(j["junction_id"] and j["map_kind"] and j["node_distance_m"] is not None for j in res_after["junctions"])
+    assert any(j["entry_arm"] and j["exit_arm"] and j["n_arms"] >= 3 for j in res_after["junctions"])
     cached = list(map_cache.rglob("monaco.osm.pbf"))
     assert len(cached) == 1 and cached[0].read_bytes() == MONACO.read_bytes()  # the stored bytes, whole
 

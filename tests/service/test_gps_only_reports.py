@@ -33,6 +33,8 @@ def test_gps_only_trip_is_not_measured_in_pipeline_show_and_the_report(client, f
     group_b = next(line for line in out.splitlines() if line.strip().startswith("group B:"))
     assert "0.0%" not in group_b and "not measured" in group_b
     assert "(assumed: nominal mass" in out
+    junctions = next(line for line in out.splitlines() if "junction events:" in line)
+    assert "(estimated: no road map given" in junctions  # a phone-only trip, no map: a count from lateral dynamics
 
     rep = client.get(f"/v1/drivers/{fleet.driver_id}/report", headers=h).json()
     f = rep["figures"]

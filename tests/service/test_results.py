@@ -40,6 +40,9 @@ def test_closed_trip_is_processed_by_worker_and_results_served(
     assert sm["fuel_used_l"] == pytest.approx(truth["fuel_used_l"], rel=0.02)
     assert set(res["steps"]) >= {"resample", "gears", "segmentation", "junctions"}
     assert res["segment_count"] > 0
+    # no road map configured: the junction count is an estimate from the lateral dynamics, with its reason
+    jc = res["junction_count"]
+    assert jc["status"] == "estimated" and jc["value"] == len(res["junctions"]) and jc["reason"]
     shares = sum(v["share"] for v in res["state_a"].values())
     assert shares == pytest.approx(1.0, abs=1e-6)
     # the trip was archived and the archive reads back the stored samples
@@ -60,3 +63,32 @@ def test_closed_trip_is_processed_by_worker_and_results_served(
     assert again["summary"]["distance_m"] == sm["distance_m"]
     other = client.get(f"/v1/trips/{trip_id}/results", headers={"Authorization": "Bearer hwt_x_y"})
     assert other.status_code == 401
+
+
+@pytest.mark.parametrize(
+    ("summary", "steps", "n", "status", "value", "in_reason"),
+    [
+        ({"junction_method": "map", "junction_map": "monaco.osm.pbf"}, {}, 7, "measured", 7, "monaco.osm.pbf"),
+        (
+            {"junction_method": "lateral_dynamics", "missing": {"junctions": {"detail": "no road map given: …"}}},
+            {},
+            3,
+            "estimated",
+            3,
+            "no road map given",
+        ),
+        (
+            {"junction_method": None},
+            {"junctions": "skipped: no lateral acceleration and no GPS position"},
+            0,
+            "missing",
+            None,
+            "no lateral acceleration",
+        ),
+    ],
+)
+def test_junction_count_says_how_the_events_were_found(summary, steps, n, status, value, in_reason):
+    from service.results.service import junction_count
+
+    f = junction_count(summary, steps, n)
+    assert (f.status, f.value, f.unit) == (status, value, "events") and in_reason in (f.reason or "")

@@ -519,7 +519,8 @@ async function renderTrip(id) {
       ? { value: sm.mass_kg, status: "assumed", reason: "nominal mass: no weighbridge ticket or estimate" } : sm.mass_kg,
     sm.mass_kg === null || sm.mass_kg === undefined ? "—"
       : (sm.mass_kg / 1000).toFixed(1) + (sm.mass_method === "nominal" ? " (assumed)" : "")),
-    kpi("junctions", "junction events", (res.junctions || []).length, String((res.junctions || []).length)),
+    kpi("junctions", "junction events", res.junction_count || (res.junctions || []).length,
+      res.junction_count ? fmt(res.junction_count, 0) : String((res.junctions || []).length)),
     kpi("harsh_brakes", "harsh brakings", nBrake, String(nBrake)),
     kpi("harsh_accels", "harsh accelerations", nAccel, String(nAccel))));
   const srcLabel = { wheel_speed: "speed (wheel)", gps_speed: "speed (GPS)" }[tr.speed_source] || "speed";
