@@ -104,6 +104,8 @@ def cmd_pipeline_show(args: argparse.Namespace) -> int:
             print(f"  {k}: not measured" + (f" ({why})" if why else ""))
         elif k == "mass_kg" and sm.get("mass_method") == "nominal":
             print(f"  {k}: {v} (assumed: nominal mass, not measured)")
+        elif k == "mass_kg" and (doc.get("mass") or {}).get("reason"):
+            print(f"  {k}: {v} ({doc['mass']['status']}: {doc['mass']['reason']})")
         else:
             print(f"  {k}: {v}")
     print(f"  gaps: {len(sm.get('gaps') or [])}")

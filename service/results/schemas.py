@@ -67,6 +67,11 @@ class TripResultsPublic(PublicModel):
     state_a: dict[str, StateShare] | None = None
     state_b: dict[str, StateShare] | None = None
     segment_count: int | None = None
+    mass: Figure | None = Field(
+        default=None,
+        description="departure gross mass the forces used [kg]: measured (weighbridge, FMS gross weight), "
+        "estimated (force balance, with its 95 % interval), assumed (nominal)",
+    )
     junction_count: Figure | None = Field(
         default=None,
         description="number of junction events: measured where they were matched to a road map, estimated from "

@@ -194,6 +194,33 @@ def junction_count(summary: dict[str, Any], steps: dict[str, str], n_events: int
     )
 
 
+#: mass methods that are readings rather than model estimates (pipelines.trip.mass.MassMethod values)
+_MASS_READINGS = {"weighbridge": "the weighbridge ticket", "fms_gross_weight": "the truck's FMS gross-weight reading"}
+
+
+def departure_mass(summary: dict[str, Any]) -> Figure:
+    """The departure gross mass the trip's forces used [kg], and where it came from (issue 16 item 3).
+
+    ``measured`` from a weighbridge ticket or the FMS gross-weight reading; ``estimated`` from the force balance
+    (posterior, likelihood, least squares, joint ML, eq 2.2), with its 95 % interval; ``assumed`` for the
+    nominal mass of a trip with neither; after a payload drop the reason also gives the mass carried after it.
+    """
+    m, method = summary.get("mass_kg"), str(summary.get("mass_method") or "")
+    if m is None:
+        return Figure(value=None, status="missing", reason="no mass step result", unit="kg")
+    segs = summary.get("mass_segments") or []
+    ci = segs[0].get("ci_kg") if segs and isinstance(segs[0], dict) else None
+    interval = f", 95 % interval {ci[0] / 1000:.1f}–{ci[1] / 1000:.1f} t" if ci and None not in ci else ""
+    after = ""
+    if len(segs) > 1 and segs[-1].get("mass_kg") is not None:
+        after = f"; {segs[-1]['mass_kg'] / 1000:.1f} t after the payload change ({segs[-1].get('method')})"
+    if method == "nominal":
+        return Figure(value=m, status="assumed", reason="nominal mass: no weighbridge ticket or estimate", unit="kg")
+    if method in _MASS_READINGS:
+        return Figure(value=m, status="measured", reason=f"{_MASS_READINGS[method]}{interval}{after}", unit="kg")
+    return Figure(value=m, status="estimated", reason=f"{method or 'estimate'}{interval}{after}", unit="kg")
+
+
 @lru_cache(maxsize=4)
 def road_map(osm_path: str | None) -> Any:
     """The configured OSM road map (map-matched junctions, issue 16), read once per process, or None."""
@@ -226,6 +253,7 @@ def result_public(trip: Trip, r: TripResult | None, job_status: str | None) -> T
         state_a={k: StateShare.model_validate(v) for k, v in (r.state_a or {}).items()},
         state_b={k: StateShare.model_validate(v) for k, v in (r.state_b or {}).items()},
         segment_count=r.n_segments,
+        mass=departure_mass(r.summary or {}),
         junction_count=junction_count(r.summary or {}, r.steps or {}, len(r.junctions)),
         junctions=[junction_event(j) for j in r.junctions],
     )

@@ -338,6 +338,11 @@ def test_dashboard_pages_show_the_api_numbers(site, browser):
     assert jk.get_attribute("data-status") == jc["status"] == "estimated"
     assert jk.find_element(By.CSS_SELECTOR, ".value").text == f"≈ {len(res['junctions'])}"
     assert jk.get_attribute("title") == jc["reason"]
+    # the mass says where it came from: a weighbridge / FMS reading is measured, a force-balance figure "≈"
+    mk, mf = drv.find_element(By.CSS_SELECTOR, '.kpi[data-key="mass_kg"]'), res["mass"]
+    assert mk.get_attribute("data-status") == mf["status"] and mk.get_attribute("title") == mf["reason"]
+    shown = f"{mf['value'] / 1000:.1f}"
+    assert mk.find_element(By.CSS_SELECTOR, ".value").text == (f"≈ {shown}" if mf["status"] == "estimated" else shown)
     shares = {
         r.get_attribute("data-state"): float(r.find_element(By.CSS_SELECTOR, ".share").get_attribute("data-value"))
         for r in drv.find_elements(By.CSS_SELECTOR, "#trip-states tbody tr")

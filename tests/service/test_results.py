@@ -92,3 +92,25 @@ def test_junction_count_says_how_the_events_were_found(summary, steps, n, status
 
     f = junction_count(summary, steps, n)
     assert (f.status, f.value, f.unit) == (status, value, "events") and in_reason in (f.reason or "")
+
+
+def test_departure_mass_says_where_it_came_from():
+    from service.results.service import departure_mass
+
+    segs = [
+        {"mass_kg": 40100.0, "ci_kg": [39900.0, 40300.0], "method": "weighbridge"},
+        {"mass_kg": 15000.0, "ci_kg": [14400.0, 15600.0], "method": "force_balance_posterior"},
+    ]
+    wb = departure_mass({"mass_kg": 40100.0, "mass_method": "weighbridge", "mass_segments": segs})
+    assert wb.status == "measured" and "weighbridge" in wb.reason and "15.0 t after the payload change" in wb.reason
+    fb = departure_mass(
+        {
+            "mass_kg": 39000.0,
+            "mass_method": "force_balance_posterior",
+            "mass_segments": [{"mass_kg": 39000.0, "ci_kg": [37000.0, 41000.0], "method": "force_balance_posterior"}],
+        }
+    )
+    assert fb.status == "estimated" and "95 % interval 37.0–41.0 t" in fb.reason
+    nominal = departure_mass({"mass_kg": 40000.0, "mass_method": "nominal"})
+    assert nominal.status == "assumed" and nominal.value == 40000.0
+    assert departure_mass({}).status == "missing"

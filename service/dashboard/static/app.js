@@ -515,10 +515,8 @@ async function renderTrip(id) {
     kpi("duration_s", "duration [min]", tr.duration_s, fmt(tr.duration_s / 60, 0)),
     kpi("fuel_used_l", "fuel [L]", fuel("fuel_used_l"), isFig(fuel("fuel_used_l")) ? NOT_MEASURED : fmt(sm.fuel_used_l, 2)),
     kpi("l_per_100km", "L/100 km", fuel("l_per_100km"), isFig(fuel("l_per_100km")) ? NOT_MEASURED : fmt(sm.l_per_100km)),
-    kpi("mass_kg", "gross mass [t]", sm.mass_method === "nominal"
-      ? { value: sm.mass_kg, status: "assumed", reason: "nominal mass: no weighbridge ticket or estimate" } : sm.mass_kg,
-    sm.mass_kg === null || sm.mass_kg === undefined ? "—"
-      : (sm.mass_kg / 1000).toFixed(1) + (sm.mass_method === "nominal" ? " (assumed)" : "")),
+    kpi("mass_kg", "gross mass [t]", res.mass || sm.mass_kg,
+      res.mass ? fmt(res.mass, 1, 0.001) : (sm.mass_kg === null || sm.mass_kg === undefined ? "—" : (sm.mass_kg / 1000).toFixed(1))),
     kpi("junctions", "junction events", res.junction_count || (res.junctions || []).length,
       res.junction_count ? fmt(res.junction_count, 0) : String((res.junctions || []).length)),
     kpi("harsh_brakes", "harsh brakings", nBrake, String(nBrake)),
