@@ -13,6 +13,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -159,8 +160,8 @@ def junction_event(stored: dict[str, Any]) -> JunctionEvent:
     for k in _MAP_ONLY_TEXT:
         if d[k] == "":
             d[k] = None
-    if d["n_arms"] is not None:
-        d["n_arms"] = round(d["n_arms"])
+    n_arms = d["n_arms"]
+    d["n_arms"] = round(n_arms) if isinstance(n_arms, int | float) and math.isfinite(n_arms) else None
     return JunctionEvent(**d)
 
 
@@ -196,6 +197,14 @@ def junction_count(summary: dict[str, Any], steps: dict[str, str], n_events: int
 
 #: mass methods that are readings rather than model estimates (pipelines.trip.mass.MassMethod values)
 _MASS_READINGS = {"weighbridge": "the weighbridge ticket", "fms_gross_weight": "the truck's FMS gross-weight reading"}
+#: the estimators, as a manager reads them
+_MASS_ESTIMATES = {
+    "force_balance_posterior": "force-balance estimate with the FMS gross-weight reading as prior",
+    "force_balance": "force-balance estimate",
+    "joint_ml": "force-balance and gradient estimate (joint ML)",
+    "least_squares": "least-squares force-balance estimate",
+    "eq2.2": "thesis eq 2.2 estimate from full-power driving",
+}
 
 
 def departure_mass(summary: dict[str, Any]) -> Figure:
@@ -213,12 +222,14 @@ def departure_mass(summary: dict[str, Any]) -> Figure:
     interval = f", 95 % interval {ci[0] / 1000:.1f}–{ci[1] / 1000:.1f} t" if ci and None not in ci else ""
     after = ""
     if len(segs) > 1 and segs[-1].get("mass_kg") is not None:
-        after = f"; {segs[-1]['mass_kg'] / 1000:.1f} t after the payload change ({segs[-1].get('method')})"
+        last = str(segs[-1].get("method") or "")
+        after = f"; {segs[-1]['mass_kg'] / 1000:.1f} t after the payload change ({_MASS_ESTIMATES.get(last, last)})"
     if method == "nominal":
         return Figure(value=m, status="assumed", reason="nominal mass: no weighbridge ticket or estimate", unit="kg")
     if method in _MASS_READINGS:
         return Figure(value=m, status="measured", reason=f"{_MASS_READINGS[method]}{interval}{after}", unit="kg")
-    return Figure(value=m, status="estimated", reason=f"{method or 'estimate'}{interval}{after}", unit="kg")
+    how = _MASS_ESTIMATES.get(method, method or "estimate")
+    return Figure(value=m, status="estimated", reason=f"{how}{interval}{after}", unit="kg")
 
 
 @lru_cache(maxsize=4)

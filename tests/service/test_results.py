@@ -110,7 +110,16 @@ def test_departure_mass_says_where_it_came_from():
             "mass_segments": [{"mass_kg": 39000.0, "ci_kg": [37000.0, 41000.0], "method": "force_balance_posterior"}],
         }
     )
-    assert fb.status == "estimated" and "95 % interval 37.0–41.0 t" in fb.reason
+    assert fb.status == "estimated" and fb.reason.startswith("force-balance estimate with the FMS")
+    assert "95 % interval 37.0–41.0 t" in fb.reason
     nominal = departure_mass({"mass_kg": 40000.0, "mass_method": "nominal"})
     assert nominal.status == "assumed" and nominal.value == 40000.0
     assert departure_mass({}).status == "missing"
+
+
+def test_a_stored_event_without_map_fields_publishes_nulls():
+    from service.results.service import junction_event
+
+    e = junction_event({"t_s": 1.0, "kind": "turn", "junction_id": "", "entry_arm": "", "n_arms": float("nan")})
+    assert (e.junction_id, e.entry_arm, e.n_arms, e.kind) == (None, None, None, "turn")
+    assert junction_event({"n_arms": 4.0, "junction_id": "osm-1"}).n_arms == 4
