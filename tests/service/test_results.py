@@ -18,7 +18,7 @@ def emulated_trip():
 
 
 def test_closed_trip_is_processed_by_worker_and_results_served(
-    client, fleet, engine, env_settings, emulated_trip, tmp_path
+    client, fleet, engine, env_settings, emulated_trip, tmp_path, capsys
 ):
     lc = LoggerClient("http://testserver", fleet.device_key, client=client)
     rep = lc.send_all(packetize(emulated_trip.raw, 10.0))
@@ -43,6 +43,15 @@ def test_closed_trip_is_processed_by_worker_and_results_served(
     # no road map configured: the junction count is an estimate from the lateral dynamics, with its reason
     jc = res["junction_count"]
     assert jc["status"] == "estimated" and jc["value"] == len(res["junctions"]) and jc["reason"]
+    # pipeline show prints both with how they were found
+    from service.cli import main
+
+    capsys.readouterr()
+    assert main(["pipeline", "show", str(trip_id)]) == 0
+    out = capsys.readouterr().out
+    mass_line = next(line for line in out.splitlines() if line.strip().startswith("mass_kg:"))
+    assert f"({res['mass']['status']}: {res['mass']['reason']})" in mass_line or "(assumed: nominal mass" in mass_line
+    assert f"junction events: {len(res['junctions'])} (estimated: {jc['reason']})" in out
     shares = sum(v["share"] for v in res["state_a"].values())
     assert shares == pytest.approx(1.0, abs=1e-6)
     # the trip was archived and the archive reads back the stored samples
